@@ -1,0 +1,19 @@
+//! Datasets for the grasp detector (SPEC section 1).
+//!
+//! - [`DataConfig`] reads an Ultralytics / Roboflow `data.yaml` and resolves its splits into image
+//!   and label paths exactly as Ultralytics does.
+//! - [`check_dataset`] lists every problem with `file:line: reason`; [`dataset_stats`] counts
+//!   images and boxes per class and split.
+//! - [`import_coco`] converts a COCO instances JSON into the YOLO layout.
+//! - the synthetic scene generator writes egocentric pick-and-place frames with gaze points.
+//! - [`Loader`] letterboxes, augments (HSV, flip, affine, mosaic) and batches images on worker
+//!   threads, identically for identical seeds whatever the thread count.
+//!
+//! Box conventions live in type names: [`XywhNorm`] (YOLO labels) and [`XyxyPx`].
+#![deny(missing_docs)]
+
+mod boxes;
+mod error;
+
+pub use boxes::{Label, XywhNorm, XyxyPx};
+pub use error::{Error, Result};
