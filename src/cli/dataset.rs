@@ -1,14 +1,191 @@
-//! `gazegate dataset ...`
+//! `gazegate dataset ...`: check, stats, synth, import-coco, preview.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::Subcommand;
+use anyhow::Context;
+use clap::{Args, Subcommand};
+use gazegate_dataset::{
+    AugmentConfig, CheckReport, DataConfig, ImageCheck, Loader, LoaderConfig, Mosaic, Split, check_dataset,
+    import_coco, size_histogram_text, summary_table, write_preview,
+};
 
 /// Dataset subcommands.
 #[derive(Debug, Subcommand)]
-pub enum DatasetCommand {}
+pub enum DatasetCommand {
+    /// List every problem of a YOLO dataset (`file:line: reason`) and count images and boxes per
+    /// class; exits 1 when there are errors. Never modifies the dataset.
+    Check(CheckArgs),
+    /// Images, boxes and boxes per class per split, and a box-size histogram.
+    Stats(StatsArgs),
+    /// Convert a COCO instances JSON into the YOLO layout.
+    ImportCoco(ImportCocoArgs),
+    /// A PNG grid of loader output (augmented, boxes and class names drawn).
+    Preview(PreviewArgs),
+}
+
+/// `gazegate dataset check`.
+#[derive(Debug, Args)]
+pub struct CheckArgs {
+    /// The dataset's `data.yaml`.
+    pub data: PathBuf,
+    /// Print the report as JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `gazegate dataset stats`.
+#[derive(Debug, Args)]
+pub struct StatsArgs {
+    /// The dataset's `data.yaml`.
+    pub data: PathBuf,
+    /// Print the counts as JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `gazegate dataset import-coco`.
+#[derive(Debug, Args)]
+pub struct ImportCocoArgs {
+    /// COCO instances JSON (`images`, `annotations`, `categories`).
+    #[arg(long)]
+    pub json: PathBuf,
+    /// Folder the JSON's `file_name`s are relative to.
+    #[arg(long)]
+    pub images: PathBuf,
+    /// New folder for the YOLO dataset (must not exist or be empty).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Split the images go into.
+    #[arg(long, default_value = "train")]
+    pub split: Split,
+}
+
+/// `gazegate dataset preview`.
+#[derive(Debug, Args)]
+pub struct PreviewArgs {
+    /// The dataset's `data.yaml`.
+    pub data: PathBuf,
+    /// PNG file to write.
+    #[arg(long, default_value = "preview.png")]
+    pub out: PathBuf,
+    /// Which split to preview.
+    #[arg(long, default_value = "train")]
+    pub split: Split,
+    /// Model input size (a multiple of 32).
+    #[arg(long, default_value_t = 320)]
+    pub imgsz: u32,
+    /// Number of samples in the grid.
+    #[arg(long, default_value_t = 16)]
+    pub count: usize,
+    /// Seed of the augmentation.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Show the non-mosaic path (as in the last epochs of training).
+    #[arg(long)]
+    pub no_mosaic: bool,
+    /// Show validation samples (letterbox only, no augmentation).
+    #[arg(long)]
+    pub no_augment: bool,
+}
 
 /// Run a dataset subcommand.
 pub fn run(cmd: DatasetCommand) -> anyhow::Result<ExitCode> {
-    match cmd {}
+    match cmd {
+        DatasetCommand::Check(args) => check(args),
+        DatasetCommand::Stats(args) => stats(args),
+        DatasetCommand::ImportCoco(args) => import(args),
+        DatasetCommand::Preview(args) => preview(args),
+    }
+}
+
+fn check(args: CheckArgs) -> anyhow::Result<ExitCode> {
+    let data = DataConfig::load(&args.data)?;
+    let report = check_dataset(&data, ImageCheck::Decode)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", check_text(&report));
+    }
+    Ok(if report.errors() > 0 { ExitCode::from(1) } else { ExitCode::SUCCESS })
+}
+
+/// The human form of a check report: every problem, the counts, the verdict.
+pub fn check_text(report: &CheckReport) -> String {
+    let mut out = String::new();
+    for p in &report.problems {
+        out.push_str(&format!("{p}\n"));
+    }
+    if !report.problems.is_empty() {
+        out.push('\n');
+    }
+    out.push_str(&summary_table(report));
+    let total = report.total();
+    out.push_str(&format!(
+        "\n{} errors, {} warnings; {} of {} images usable, {} background\n",
+        report.errors(),
+        report.warnings(),
+        total.usable_images,
+        total.images,
+        total.background_images
+    ));
+    out
+}
+
+fn stats(args: StatsArgs) -> anyhow::Result<ExitCode> {
+    let data = DataConfig::load(&args.data)?;
+    let report = check_dataset(&data, ImageCheck::Skip)?;
+    if args.json {
+        #[derive(serde::Serialize)]
+        struct Stats<'a> {
+            names: &'a [String],
+            splits: &'a [gazegate_dataset::SplitSummary],
+            total: gazegate_dataset::SplitSummary,
+            size_bin_edges: &'a [f32],
+        }
+        let stats = Stats { names: &report.names, splits: &report.splits, total: report.total(), size_bin_edges: &gazegate_dataset::SIZE_BIN_EDGES };
+        println!("{}", serde_json::to_string_pretty(&stats)?);
+    } else {
+        print!("{}\n{}", summary_table(&report), size_histogram_text(&report));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn import(args: ImportCocoArgs) -> anyhow::Result<ExitCode> {
+    let done = import_coco(&args.json, &args.images, &args.out, args.split)?;
+    println!(
+        "imported {} images, {} boxes in {} classes into {} ({} crowd and {} empty annotations skipped)",
+        done.images,
+        done.boxes,
+        done.categories.len(),
+        args.out.display(),
+        done.skipped_crowd,
+        done.skipped_empty
+    );
+    for c in &done.categories {
+        println!("  COCO category {} -> class {} ({})", c.coco_id, c.class, c.name);
+    }
+    println!("wrote {} and {}", done.data_yaml.display(), args.out.join("category_map.json").display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn preview(args: PreviewArgs) -> anyhow::Result<ExitCode> {
+    let data = DataConfig::load(&args.data)?;
+    let config = LoaderConfig {
+        imgsz: args.imgsz,
+        batch_size: args.count.max(1),
+        shuffle: true,
+        seed: args.seed,
+        augment: (!args.no_augment).then(AugmentConfig::default),
+        ..Default::default()
+    };
+    let (loader, skipped) = Loader::from_split(&data, args.split, config)?;
+    for p in &skipped {
+        eprintln!("skipped: {p}");
+    }
+    let mosaic = if args.no_mosaic { Mosaic::Off } else { Mosaic::On };
+    let n = write_preview(&loader, &data.names, args.count, 0, mosaic, &args.out)
+        .with_context(|| format!("writing the preview {}", args.out.display()))?;
+    println!("wrote {} ({n} samples at {}x{})", args.out.display(), args.imgsz, args.imgsz);
+    Ok(ExitCode::SUCCESS)
 }
