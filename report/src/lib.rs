@@ -5,7 +5,10 @@
 //! - [`render_png`]: a plotters drawing area rendered to an RGB buffer and encoded as PNG with the
 //!   `image` crate, using an embedded DejaVu Sans font (no system font libraries needed).
 //! - [`font`]: the same font for text drawn onto images (annotated predictions, previews).
+//! - [`bench`]: benchmark figures (min / median / max) and the machine they came from.
 #![deny(missing_docs)]
+
+pub mod bench;
 
 use std::fs::File;
 use std::io::{self, Write};

@@ -1,0 +1,109 @@
+//! Benchmark results in one shape for every area (`gazegate bench ...`): what was measured, on
+//! which machine, with min / median / max over repeats.
+
+use serde::Serialize;
+
+/// Summary of repeated measurements.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Spread {
+    /// Repeats.
+    pub n: usize,
+    /// Smallest value.
+    pub min: f64,
+    /// Median (mean of the middle two for an even count).
+    pub median: f64,
+    /// Largest value.
+    pub max: f64,
+}
+
+impl Spread {
+    /// Summarize samples (NaNs sort last and so never become the minimum).
+    pub fn of(samples: &[f64]) -> Self {
+        let mut v = samples.to_vec();
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        let median = match n {
+            0 => f64::NAN,
+            _ if n % 2 == 1 => v[n / 2],
+            _ => (v[n / 2 - 1] + v[n / 2]) / 2.0,
+        };
+        Self { n, min: v.first().copied().unwrap_or(f64::NAN), median, max: v.last().copied().unwrap_or(f64::NAN) }
+    }
+}
+
+/// One benchmark figure.
+#[derive(Debug, Clone, Serialize)]
+pub struct Measurement {
+    /// What was measured, e.g. `loader/mosaic/640`.
+    pub name: String,
+    /// Unit of the values, e.g. `images/s` or `ms`.
+    pub unit: String,
+    /// The spread over repeats.
+    #[serde(flatten)]
+    pub spread: Spread,
+    /// Settings that matter for reading the figure (image size, batch, threads...).
+    pub params: serde_json::Map<String, serde_json::Value>,
+}
+
+impl std::fmt::Display for Measurement {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let s = self.spread;
+        write!(f, "{:<32} median {:>10.2} {}  (min {:.2}, max {:.2}, n = {})", self.name, s.median, self.unit, s.min, s.max, s.n)
+    }
+}
+
+/// The machine a figure came from.
+#[derive(Debug, Clone, Serialize)]
+pub struct Machine {
+    /// CPU model name.
+    pub cpu: String,
+    /// Logical cores available to this process.
+    pub cores: usize,
+    /// Total memory in GiB.
+    pub memory_gib: f64,
+    /// Operating system.
+    pub os: String,
+}
+
+impl Machine {
+    /// Read the current machine's description (Linux `/proc`; elsewhere what std knows).
+    pub fn detect() -> Self {
+        let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+        let cpu = cpuinfo
+            .lines()
+            .find_map(|l| l.strip_prefix("model name").and_then(|r| r.split(':').nth(1)).map(|s| s.trim().to_string()))
+            .unwrap_or_else(|| std::env::consts::ARCH.to_string());
+        let meminfo = std::fs::read_to_string("/proc/meminfo").unwrap_or_default();
+        let memory_gib = meminfo
+            .lines()
+            .find_map(|l| l.strip_prefix("MemTotal:"))
+            .and_then(|r| r.split_whitespace().next()?.parse::<f64>().ok())
+            .map(|kib| (kib / 1024.0 / 1024.0 * 10.0).round() / 10.0)
+            .unwrap_or(0.0);
+        Self {
+            cpu,
+            cores: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+            memory_gib,
+            os: std::env::consts::OS.to_string(),
+        }
+    }
+}
+
+impl std::fmt::Display for Machine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} ({} cores, {} GiB, {})", self.cpu, self.cores, self.memory_gib, self.os)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spread_takes_the_middle_of_sorted_samples() {
+        let s = Spread::of(&[5.0, 1.0, 3.0]);
+        assert_eq!((s.n, s.min, s.median, s.max), (3, 1.0, 3.0, 5.0));
+        assert_eq!(Spread::of(&[4.0, 1.0, 2.0, 3.0]).median, 2.5);
+        assert_eq!(Spread::of(&[f64::NAN, 2.0]).min, 2.0);
+    }
+}
