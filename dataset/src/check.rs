@@ -26,6 +26,20 @@ pub struct SplitSummary {
     pub size_histogram: Vec<usize>,
 }
 
+impl SplitSummary {
+    fn empty(split: Split, nc: usize) -> Self {
+        Self {
+            split,
+            images: 0,
+            usable_images: 0,
+            background_images: 0,
+            boxes: 0,
+            boxes_per_class: vec![0; nc],
+            size_histogram: vec![0; SIZE_BIN_EDGES.len() - 1],
+        }
+    }
+}
+
 /// Edges of the box-size histogram bins, as sqrt of the normalised box area.
 pub const SIZE_BIN_EDGES: [f32; 9] = [0.0, 0.02, 0.04, 0.08, 0.16, 0.32, 0.5, 0.75, 1.0001];
 
@@ -54,15 +68,7 @@ impl CheckReport {
     /// All splits added up.
     pub fn total(&self) -> SplitSummary {
         let nc = self.names.len();
-        let mut t = SplitSummary {
-            split: Split::Train,
-            images: 0,
-            usable_images: 0,
-            background_images: 0,
-            boxes: 0,
-            boxes_per_class: vec![0; nc],
-            size_histogram: vec![0; SIZE_BIN_EDGES.len() - 1],
-        };
+        let mut t = SplitSummary::empty(Split::Train, nc);
         for s in &self.splits {
             t.images += s.images;
             t.usable_images += s.usable_images;
@@ -105,15 +111,7 @@ pub fn check_dataset(config: &DataConfig, images: ImageCheck) -> Result<CheckRep
 
 fn summarize(scan: &SplitScan, image_problems: &[Problem], nc: usize) -> SplitSummary {
     let bad_images: std::collections::BTreeSet<_> = image_problems.iter().map(|p| p.path.as_path()).collect();
-    let mut s = SplitSummary {
-        split: scan.split,
-        images: scan.records.len(),
-        usable_images: 0,
-        background_images: 0,
-        boxes: 0,
-        boxes_per_class: vec![0; nc],
-        size_histogram: vec![0; SIZE_BIN_EDGES.len() - 1],
-    };
+    let mut s = SplitSummary { images: scan.records.len(), ..SplitSummary::empty(scan.split, nc) };
     for r in &scan.records {
         if !r.has_label_errors && !bad_images.contains(r.image.as_path()) {
             s.usable_images += 1;
