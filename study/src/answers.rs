@@ -1,0 +1,403 @@
+//! Reading questionnaire answers from CSV, in either layout, and checking them.
+//!
+//! - **long**: header `subject,condition,item,score` (any order, any case), one answer per row.
+//! - **wide**: header `subject,condition,<item>,<item>,...`, one row per subject and condition,
+//!   one column per item; a blank cell means the item was not asked in that condition when no
+//!   subject answered it there, and a missing answer otherwise.
+//!
+//! The layout is detected from the header. Blank and `NA` scores count as no answer. Lines
+//! starting with `#` are comments. Every problem is collected and reported with its line.
+
+use std::collections::HashMap;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::error::{Error, Located, Problem, Result};
+
+/// The answer scale of the questionnaire (inclusive bounds).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Scale {
+    /// Lowest allowed score.
+    pub min: f64,
+    /// Highest allowed score.
+    pub max: f64,
+}
+
+impl Default for Scale {
+    /// The paper's 4-point Likert scale, 1..4.
+    fn default() -> Self {
+        Self { min: 1.0, max: 4.0 }
+    }
+}
+
+impl Scale {
+    /// A scale from `min` to `max`; errors unless `min < max` (both finite).
+    pub fn new(min: f64, max: f64) -> Result<Self> {
+        if min.is_finite() && max.is_finite() && min < max {
+            Ok(Self { min, max })
+        } else {
+            Err(Error::Scale { min, max })
+        }
+    }
+
+    fn contains(&self, score: f64) -> bool {
+        (self.min..=self.max).contains(&score)
+    }
+}
+
+/// How the answers file was laid out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Layout {
+    /// `subject,condition,item,score`, one answer per row.
+    Long,
+    /// One row per subject and condition, one column per item.
+    Wide,
+}
+
+/// One questionnaire item: the conditions it was asked in and every subject's scores there.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Item {
+    /// The item's name (header or `item` column).
+    pub name: String,
+    /// Indices into [`Answers::conditions`] of the conditions it was asked in, ascending.
+    pub conditions: Vec<usize>,
+    /// `scores[i][s]`: subject `s`'s score in the item's `i`-th condition.
+    pub scores: Vec<Vec<f64>>,
+}
+
+/// Checked, balanced answers: every subject answered every item in every condition it was asked.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Answers {
+    /// The layout the file used.
+    pub layout: Layout,
+    /// The scale the scores were checked against.
+    pub scale: Scale,
+    /// Subject ids, in order of first appearance.
+    pub subjects: Vec<String>,
+    /// Conditions, in order of first appearance.
+    pub conditions: Vec<String>,
+    /// Items, in order of first appearance (column order in the wide layout).
+    pub items: Vec<Item>,
+}
+
+impl Answers {
+    /// Read and check the answers in the CSV file at `path`.
+    pub fn read(path: impl AsRef<Path>, scale: Scale) -> Result<Self> {
+        let path = path.as_ref();
+        let file = std::fs::File::open(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+        Self::from_reader(path, file, scale)
+    }
+
+    /// Read and check CSV answers from `reader`; `path` names the input in errors.
+    pub fn from_reader(path: impl Into<PathBuf>, reader: impl Read, scale: Scale) -> Result<Self> {
+        let path = path.into();
+        let mut csv = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .comment(Some(b'#'))
+            .from_reader(reader);
+        let header_err = |message: String| Error::Header { path: path.clone(), message };
+        let header = csv.headers().map_err(|e| header_err(e.to_string()))?.clone();
+        let columns = Columns::detect(&header).map_err(header_err)?;
+        let mut builder = Builder::new(columns.layout(), scale);
+        for record in csv.records() {
+            let record = match record {
+                Ok(record) => record,
+                Err(err) => {
+                    let line = err.position().map(|p| p.line());
+                    if let csv::ErrorKind::Io(_) = err.kind() {
+                        let csv::ErrorKind::Io(source) = err.into_kind() else { unreachable!() };
+                        return Err(Error::Io { path, source });
+                    }
+                    builder.problem(line, Problem::Unreadable { message: err.to_string() });
+                    continue;
+                }
+            };
+            let line = record.position().map_or(0, |p| p.line());
+            builder.row(&columns, line, &record);
+        }
+        builder.finish(path)
+    }
+}
+
+/// Where the columns are, per layout.
+enum Columns {
+    Long { subject: usize, condition: usize, item: usize, score: usize },
+    Wide { subject: usize, condition: usize, items: Vec<(usize, String)> },
+}
+
+impl Columns {
+    fn detect(header: &csv::StringRecord) -> std::result::Result<Self, String> {
+        let names: Vec<String> = header.iter().map(|h| h.trim().to_lowercase()).collect();
+        let find = |name: &str| names.iter().position(|n| n == name);
+        let (Some(subject), Some(condition)) = (find("subject"), find("condition")) else {
+            return Err(format!(
+                "the header must name `subject` and `condition` columns, then either `item,score` (long layout) \
+                 or one column per item (wide layout); found `{}`",
+                header.iter().collect::<Vec<_>>().join(",")
+            ));
+        };
+        match (find("item"), find("score")) {
+            (Some(item), Some(score)) => {
+                let extra: Vec<&str> = (0..header.len())
+                    .filter(|i| ![subject, condition, item, score].contains(i))
+                    .map(|i| &header[i])
+                    .collect();
+                if !extra.is_empty() {
+                    return Err(format!(
+                        "the long layout takes exactly subject,condition,item,score; extra column(s) `{}`",
+                        extra.join(",")
+                    ));
+                }
+                Ok(Columns::Long { subject, condition, item, score })
+            }
+            (Some(_), None) | (None, Some(_)) => Err(
+                "the header has only one of `item` and `score`: the long layout needs both, the wide layout neither"
+                    .to_string(),
+            ),
+            (None, None) => {
+                let items: Vec<(usize, String)> = (0..header.len())
+                    .filter(|&i| i != subject && i != condition)
+                    .map(|i| (i, header[i].trim().to_string()))
+                    .collect();
+                if items.is_empty() {
+                    return Err("the wide layout needs at least one item column after subject,condition".to_string());
+                }
+                if let Some((i, _)) = items.iter().find(|(_, name)| name.is_empty()) {
+                    return Err(format!("column {} has no name", i + 1));
+                }
+                for (j, (_, name)) in items.iter().enumerate() {
+                    if items[..j].iter().any(|(_, other)| other == name) {
+                        return Err(format!("item column `{name}` appears twice"));
+                    }
+                }
+                Ok(Columns::Wide { subject, condition, items })
+            }
+        }
+    }
+
+    fn layout(&self) -> Layout {
+        match self {
+            Columns::Long { .. } => Layout::Long,
+            Columns::Wide { .. } => Layout::Wide,
+        }
+    }
+}
+
+/// A cell's content after parsing; problems with it are already reported.
+#[derive(Clone, Copy)]
+enum Value {
+    Score(f64),
+    Blank,
+    Invalid,
+}
+
+/// Interned names in order of first appearance.
+#[derive(Default)]
+struct Names {
+    names: Vec<String>,
+    index: HashMap<String, usize>,
+}
+
+impl Names {
+    fn intern(&mut self, name: &str) -> usize {
+        if let Some(&i) = self.index.get(name) {
+            return i;
+        }
+        self.names.push(name.to_string());
+        self.index.insert(name.to_string(), self.names.len() - 1);
+        self.names.len() - 1
+    }
+}
+
+struct Builder {
+    layout: Layout,
+    scale: Scale,
+    subjects: Names,
+    conditions: Names,
+    items: Names,
+    /// (subject, condition) -> first line: the subject took part in the condition.
+    rows: HashMap<(usize, usize), u64>,
+    /// (subject, condition, item) -> (line, value).
+    cells: HashMap<(usize, usize, usize), (u64, Value)>,
+    problems: Vec<Located>,
+}
+
+impl Builder {
+    fn new(layout: Layout, scale: Scale) -> Self {
+        Self {
+            layout,
+            scale,
+            subjects: Names::default(),
+            conditions: Names::default(),
+            items: Names::default(),
+            rows: HashMap::new(),
+            cells: HashMap::new(),
+            problems: Vec::new(),
+        }
+    }
+
+    fn problem(&mut self, line: Option<u64>, problem: Problem) {
+        self.problems.push(Located { line, problem });
+    }
+
+    /// The subject and condition of a row, or `None` (reported) when either is empty.
+    fn keys(&mut self, line: u64, subject: &str, condition: &str) -> Option<(usize, usize)> {
+        for (column, value) in [("subject", subject), ("condition", condition)] {
+            if value.is_empty() {
+                self.problem(Some(line), Problem::EmptyField { column });
+                return None;
+            }
+        }
+        Some((self.subjects.intern(subject), self.conditions.intern(condition)))
+    }
+
+    fn row(&mut self, columns: &Columns, line: u64, record: &csv::StringRecord) {
+        match columns {
+            Columns::Long { subject, condition, item, score } => {
+                let item_name = &record[*item];
+                if item_name.is_empty() {
+                    self.problem(Some(line), Problem::EmptyField { column: "item" });
+                    return;
+                }
+                let Some((s, c)) = self.keys(line, &record[*subject], &record[*condition]) else { return };
+                self.rows.entry((s, c)).or_insert(line);
+                let i = self.items.intern(item_name);
+                if let Some(&(first_line, _)) = self.cells.get(&(s, c, i)) {
+                    let problem = Problem::Duplicate {
+                        subject: self.subjects.names[s].clone(),
+                        condition: self.conditions.names[c].clone(),
+                        item: Some(item_name.to_string()),
+                        first_line,
+                    };
+                    self.problem(Some(line), problem);
+                    return;
+                }
+                let value = self.parse(line, s, c, i, &record[*score]);
+                self.cells.insert((s, c, i), (line, value));
+            }
+            Columns::Wide { subject, condition, items } => {
+                let Some((s, c)) = self.keys(line, &record[*subject], &record[*condition]) else { return };
+                if let Some(&first_line) = self.rows.get(&(s, c)) {
+                    let problem = Problem::Duplicate {
+                        subject: self.subjects.names[s].clone(),
+                        condition: self.conditions.names[c].clone(),
+                        item: None,
+                        first_line,
+                    };
+                    self.problem(Some(line), problem);
+                    return;
+                }
+                self.rows.insert((s, c), line);
+                for (column, name) in items {
+                    let i = self.items.intern(name);
+                    let value = self.parse(line, s, c, i, &record[*column]);
+                    self.cells.insert((s, c, i), (line, value));
+                }
+            }
+        }
+    }
+
+    fn parse(&mut self, line: u64, s: usize, c: usize, i: usize, text: &str) -> Value {
+        if text.is_empty() || text.eq_ignore_ascii_case("na") {
+            return Value::Blank;
+        }
+        let names = |b: &Self| {
+            (b.subjects.names[s].clone(), b.conditions.names[c].clone(), b.items.names[i].clone())
+        };
+        match text.parse::<f64>() {
+            Ok(score) if score.is_finite() => {
+                if self.scale.contains(score) {
+                    Value::Score(score)
+                } else {
+                    let (subject, condition, item) = names(self);
+                    let (min, max) = (self.scale.min, self.scale.max);
+                    self.problem(Some(line), Problem::OutOfScale { subject, condition, item, score, min, max });
+                    Value::Invalid
+                }
+            }
+            _ => {
+                let (subject, condition, item) = names(self);
+                self.problem(Some(line), Problem::NotANumber { subject, condition, item, value: text.to_string() });
+                Value::Invalid
+            }
+        }
+    }
+
+    fn finish(mut self, path: PathBuf) -> Result<Answers> {
+        let (n_subjects, n_conditions, n_items) =
+            (self.subjects.names.len(), self.conditions.names.len(), self.items.names.len());
+        // An item is asked in a condition when anyone answered it there (even with a bad score).
+        let mut asked = vec![vec![false; n_items]; n_conditions];
+        for (&(_, c, i), &(_, value)) in &self.cells {
+            if !matches!(value, Value::Blank) {
+                asked[c][i] = true;
+            }
+        }
+        let mut balance = Vec::new();
+        for s in 0..n_subjects {
+            let missing: Vec<String> = (0..n_conditions)
+                .filter(|&c| !self.rows.contains_key(&(s, c)))
+                .map(|c| self.conditions.names[c].clone())
+                .collect();
+            if !missing.is_empty() {
+                let subject = self.subjects.names[s].clone();
+                balance.push(Located { line: None, problem: Problem::Unbalanced { subject, missing } });
+                continue;
+            }
+            for c in 0..n_conditions {
+                for i in (0..n_items).filter(|&i| asked[c][i]) {
+                    let line = match self.cells.get(&(s, c, i)) {
+                        Some((_, Value::Score(_) | Value::Invalid)) => continue,
+                        Some(&(line, Value::Blank)) => Some(line),
+                        None => None,
+                    };
+                    let problem = Problem::MissingAnswer {
+                        subject: self.subjects.names[s].clone(),
+                        condition: self.conditions.names[c].clone(),
+                        item: self.items.names[i].clone(),
+                    };
+                    balance.push(Located { line, problem });
+                }
+            }
+        }
+        self.problems.extend(balance);
+        if n_subjects == 0 && self.problems.is_empty() {
+            self.problems.push(Located { line: None, problem: Problem::NoAnswers });
+        }
+        if !self.problems.is_empty() {
+            // Line order, answers without a row last (stable within each).
+            self.problems.sort_by_key(|p| p.line.unwrap_or(u64::MAX));
+            return Err(Error::Invalid { path, problems: self.problems });
+        }
+        let items = (0..n_items)
+            .filter_map(|i| {
+                let conditions: Vec<usize> = (0..n_conditions).filter(|&c| asked[c][i]).collect();
+                if conditions.is_empty() {
+                    return None; // a wide column nobody answered: not part of the questionnaire
+                }
+                let scores = conditions
+                    .iter()
+                    .map(|&c| {
+                        (0..n_subjects)
+                            .map(|s| match self.cells[&(s, c, i)].1 {
+                                Value::Score(score) => score,
+                                Value::Blank | Value::Invalid => unreachable!("checked above"),
+                            })
+                            .collect()
+                    })
+                    .collect();
+                Some(Item { name: self.items.names[i].clone(), conditions, scores })
+            })
+            .collect();
+        Ok(Answers {
+            layout: self.layout,
+            scale: self.scale,
+            subjects: self.subjects.names,
+            conditions: self.conditions.names,
+            items,
+        })
+    }
+}

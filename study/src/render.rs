@@ -1,0 +1,196 @@
+//! The report as a plain-text table (for the terminal) or Markdown; the CLI prints either.
+
+use std::fmt::Write;
+
+use crate::analysis::{PairTest, StudyReport};
+use crate::answers::Layout;
+use crate::describe::Descriptive;
+use crate::wilcoxon::{Alternative, Continuity, PMethod, PUsed, ZeroMethod};
+
+/// Output style of [`render`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Style {
+    /// Space-aligned columns.
+    Text,
+    /// GitHub-flavoured Markdown tables.
+    Markdown,
+}
+
+/// The report's tables in the given style.
+pub fn render(report: &StudyReport, style: Style) -> String {
+    let mut out = String::new();
+    let heading = |out: &mut String, title: &str| match style {
+        Style::Text => {
+            let _ = writeln!(out, "\n{title}");
+        }
+        Style::Markdown => {
+            let _ = writeln!(out, "\n### {title}\n");
+        }
+    };
+    let layout = match report.layout {
+        Layout::Long => "long",
+        Layout::Wide => "wide",
+    };
+    let _ = writeln!(
+        out,
+        "{} subjects, {} conditions ({}), {} items, scale {}..{} ({layout} layout)",
+        report.subjects,
+        report.conditions.len(),
+        report.conditions.join(", "),
+        report.descriptives.len(),
+        report.scale.min,
+        report.scale.max,
+    );
+    let config = &report.wilcoxon_config;
+    let _ = writeln!(
+        out,
+        "Wilcoxon signed-rank: zero_method {}, method {}, {}, {}; d = second - first",
+        match config.zero_method {
+            ZeroMethod::Wilcox => "wilcox",
+            ZeroMethod::Pratt => "pratt",
+            ZeroMethod::Zsplit => "zsplit",
+        },
+        match config.method {
+            PMethod::Auto => "auto",
+            PMethod::Exact => "exact",
+            PMethod::Approx => "approx",
+            PMethod::Permutation => "permutation",
+        },
+        match config.alternative {
+            Alternative::TwoSided => "two-sided",
+            Alternative::Less => "alternative less",
+            Alternative::Greater => "alternative greater",
+        },
+        match config.continuity {
+            Continuity::Uncorrected => "no continuity correction",
+            Continuity::Corrected => "continuity-corrected",
+        },
+    );
+
+    heading(&mut out, "Descriptives: mean ± SD [min-max]");
+    let mut header = vec!["item".to_string()];
+    header.extend(report.conditions.iter().cloned());
+    let rows = report
+        .descriptives
+        .iter()
+        .map(|d| {
+            let mut row = vec![d.item.clone()];
+            row.extend(d.by_condition.iter().map(|c| c.as_ref().map_or("-".to_string(), describe)));
+            row
+        })
+        .collect();
+    out.push_str(&table(header, rows, style));
+
+    if !report.friedman.is_empty() {
+        heading(&mut out, "Friedman test (tie-corrected) and Kendall's W");
+        let header = ["item", "conditions", "N", "chi2", "df", "p", "W"].map(String::from).to_vec();
+        let rows = report
+            .friedman
+            .iter()
+            .map(|f| {
+                let t = &f.friedman;
+                vec![
+                    f.item.clone(),
+                    f.conditions.join(", "),
+                    t.subjects.to_string(),
+                    num(t.chi2, 3),
+                    t.df.to_string(),
+                    p_value(t.p),
+                    num(t.kendall_w, 3),
+                ]
+            })
+            .collect();
+        out.push_str(&table(header, rows, style));
+
+        heading(&mut out, "Post-hoc Wilcoxon signed-rank, Holm-corrected within each item");
+        let post_hoc: Vec<&PairTest> = report.friedman.iter().flat_map(|f| &f.post_hoc).collect();
+        out.push_str(&pair_table(&post_hoc, style));
+    }
+    if !report.wilcoxon.is_empty() {
+        heading(&mut out, "Wilcoxon signed-rank, Holm-corrected across items");
+        let tests: Vec<&PairTest> = report.wilcoxon.iter().collect();
+        out.push_str(&pair_table(&tests, style));
+    }
+    out
+}
+
+fn pair_table(tests: &[&PairTest], style: Style) -> String {
+    let header = ["item", "pair", "n", "zeros", "W", "p", "p (Holm)", "r", "p from"].map(String::from).to_vec();
+    let rows = tests
+        .iter()
+        .map(|t| {
+            let w = &t.wilcoxon;
+            vec![
+                t.item.clone(),
+                format!("{} - {}", t.second, t.first),
+                w.n.to_string(),
+                w.zeros.to_string(),
+                num(w.statistic, 1),
+                p_value(w.p),
+                p_value(t.p_holm),
+                num(w.rank_biserial, 3),
+                match w.p_method {
+                    PUsed::Exact => "exact",
+                    PUsed::Approx => "normal",
+                    PUsed::Permutation => "permutation",
+                }
+                .to_string(),
+            ]
+        })
+        .collect();
+    table(header, rows, style)
+}
+
+/// `2.13 ± 0.83 [1-4]`, the paper's table cell.
+fn describe(d: &Descriptive) -> String {
+    format!("{} ± {} [{}-{}]", num(d.mean, 2), num(d.sd, 2), short(d.min), short(d.max))
+}
+
+fn num(value: f64, decimals: usize) -> String {
+    if value.is_nan() { "n/a".to_string() } else { format!("{value:.decimals$}") }
+}
+
+/// Integers as integers (Likert bounds), anything else with two decimals.
+fn short(value: f64) -> String {
+    if value.fract() == 0.0 { format!("{value:.0}") } else { format!("{value:.2}") }
+}
+
+/// Four decimals, or scientific notation below 0.0001 so small p-values keep their size.
+fn p_value(p: f64) -> String {
+    if p.is_nan() {
+        "n/a".to_string()
+    } else if p != 0.0 && p < 1e-4 {
+        format!("{p:.2e}")
+    } else {
+        format!("{p:.4}")
+    }
+}
+
+fn table(header: Vec<String>, rows: Vec<Vec<String>>, style: Style) -> String {
+    let mut out = String::new();
+    match style {
+        Style::Text => {
+            let widths: Vec<usize> = (0..header.len())
+                .map(|c| {
+                    std::iter::once(&header)
+                        .chain(&rows)
+                        .map(|r| r[c].chars().count())
+                        .max()
+                        .unwrap_or(0)
+                })
+                .collect();
+            for row in std::iter::once(&header).chain(&rows) {
+                let cells: Vec<String> = row.iter().zip(&widths).map(|(cell, w)| format!("{cell:<w$}")).collect();
+                let _ = writeln!(out, "{}", cells.join("  ").trim_end());
+            }
+        }
+        Style::Markdown => {
+            let _ = writeln!(out, "| {} |", header.join(" | "));
+            let _ = writeln!(out, "|{}", "---|".repeat(header.len()));
+            for row in &rows {
+                let _ = writeln!(out, "| {} |", row.join(" | "));
+            }
+        }
+    }
+    out
+}
