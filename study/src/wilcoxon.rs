@@ -325,3 +325,245 @@ fn permutation_p(flippable: &[f64], observed: f64, alternative: Alternative) -> 
     };
     p.clamp(0.0, 1.0)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    // The data sets, as named in the SciPy lines below (`import numpy as np; from scipy import stats`,
+    // SciPy 1.17.1). PINGOUIN is pingouin's `wilcoxon` docstring example (one zero, ties);
+    // LIKERT15 / LIKERT10 are 4-point answers with ties and zero differences (15 pairs: auto picks
+    // the normal approximation; 10: the permutation test); UNTIED has neither (auto: exact); HALF
+    // has ties that make R- = 6.5; ZEROS has only zero differences.
+    const PINGOUIN_X: &[f64] = &[20.0, 22.0, 19.0, 20.0, 22.0, 18.0, 24.0, 20.0, 19.0, 24.0, 26.0, 13.0];
+    const PINGOUIN_Y: &[f64] = &[38.0, 37.0, 33.0, 29.0, 14.0, 12.0, 20.0, 22.0, 17.0, 25.0, 26.0, 16.0];
+    const LIKERT15_X: &[f64] = &[3.0, 3.0, 4.0, 2.0, 3.0, 3.0, 4.0, 4.0, 2.0, 2.0, 4.0, 3.0, 1.0, 3.0, 4.0];
+    const LIKERT15_Y: &[f64] = &[2.0, 3.0, 2.0, 1.0, 3.0, 2.0, 2.0, 3.0, 1.0, 2.0, 3.0, 2.0, 2.0, 1.0, 3.0];
+    const LIKERT10_X: &[f64] = &[4.0, 3.0, 3.0, 2.0, 4.0, 1.0, 2.0, 3.0, 4.0, 2.0];
+    const LIKERT10_Y: &[f64] = &[3.0, 3.0, 1.0, 2.0, 2.0, 2.0, 1.0, 1.0, 2.0, 3.0];
+    const UNTIED_X: &[f64] = &[1.5, -0.3, 2.7, 4.1, -1.2, 3.3, 0.8, 5.6, -2.2];
+    const UNTIED_Y: &[f64] = &[0.0; 9];
+    const HALF_X: &[f64] = &[1.0, -1.0, 2.0, 3.0, 3.0, -3.0, 4.0, 5.0];
+    const HALF_Y: &[f64] = &[0.0; 8];
+    const ZEROS_X: &[f64] = &[2.0; 5];
+    const ZEROS_Y: &[f64] = &[2.0; 5];
+
+    /// Agreement required with SciPy: 1e-9 (absolute for p <= 1 and statistics of a few tens).
+    const TOL: f64 = 1e-9;
+
+    type Case = (&'static [f64], &'static [f64], ZeroMethod, PMethod, Alternative, Continuity, f64, f64, Option<f64>);
+
+    #[rustfmt::skip]
+    const SCIPY: &[Case] = &[
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='wilcox', method='auto', alternative='two-sided', correction=False)
+        (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Wilcox, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 20.5, 0.2880859375, None),
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='wilcox', method='exact', alternative='two-sided', correction=False)
+        (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 20.5, 0.3203125, None),
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='wilcox', method='asymptotic', alternative='two-sided', correction=False)
+        (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 20.5, 0.2661660677806492, Some(-1.1119350720038137)),
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='wilcox', method='asymptotic', alternative='two-sided', correction=True)
+        (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::TwoSided, Continuity::Corrected, 20.5, 0.2857652190231508, Some(-1.0674576691236612)),
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='pratt', method='auto', alternative='two-sided', correction=False)
+        (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Pratt, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 24.5, 0.2919921875, None),
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='pratt', method='exact', alternative='two-sided', correction=False)
+        (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Pratt, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 24.5, 0.30126953125, None),
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='pratt', method='asymptotic', alternative='two-sided', correction=False)
+        (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Pratt, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 24.5, 0.2715414171175814, Some(-1.099519766201732)),
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='pratt', method='asymptotic', alternative='two-sided', correction=True)
+        (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Pratt, PMethod::Approx, Alternative::TwoSided, Continuity::Corrected, 24.5, 0.2890303323787631, Some(-1.0602512031230986)),
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='zsplit', method='auto', alternative='two-sided', correction=False)
+        (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Zsplit, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 25.0, 0.2919921875, None),
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='zsplit', method='exact', alternative='two-sided', correction=False)
+        (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Zsplit, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 25.0, 0.30126953125, None),
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='zsplit', method='asymptotic', alternative='two-sided', correction=False)
+        (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Zsplit, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 25.0, 0.27191072157985785, Some(-1.0986730046081306)),
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='zsplit', method='asymptotic', alternative='two-sided', correction=True)
+        (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Zsplit, PMethod::Approx, Alternative::TwoSided, Continuity::Corrected, 25.0, 0.28940186128033996, Some(-1.059434683014983)),
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='wilcox', method='auto', alternative='two-sided', correction=False)
+        (LIKERT15_X, LIKERT15_Y, ZeroMethod::Wilcox, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 5.0, 0.0050430226038068, None),
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='wilcox', method='exact', alternative='two-sided', correction=False)
+        (LIKERT15_X, LIKERT15_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 5.0, 0.0048828125, None),
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='wilcox', method='asymptotic', alternative='two-sided', correction=False)
+        (LIKERT15_X, LIKERT15_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 5.0, 0.0050430226038068, Some(-2.8042727360638966)),
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='wilcox', method='asymptotic', alternative='two-sided', correction=True)
+        (LIKERT15_X, LIKERT15_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::TwoSided, Continuity::Corrected, 5.0, 0.005726690059161635, Some(-2.7630334311217806)),
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='pratt', method='auto', alternative='two-sided', correction=False)
+        (LIKERT15_X, LIKERT15_Y, ZeroMethod::Pratt, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 8.0, 0.004073271852818231, None),
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='pratt', method='exact', alternative='two-sided', correction=False)
+        (LIKERT15_X, LIKERT15_Y, ZeroMethod::Pratt, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 8.0, 0.0067138671875, None),
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='pratt', method='asymptotic', alternative='two-sided', correction=False)
+        (LIKERT15_X, LIKERT15_Y, ZeroMethod::Pratt, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 8.0, 0.004073271852818231, Some(-2.8724308706266912)),
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='pratt', method='asymptotic', alternative='two-sided', correction=True)
+        (LIKERT15_X, LIKERT15_Y, ZeroMethod::Pratt, PMethod::Approx, Alternative::TwoSided, Continuity::Corrected, 8.0, 0.004467419741564609, Some(-2.843120351538664)),
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='zsplit', method='auto', alternative='two-sided', correction=False)
+        (LIKERT15_X, LIKERT15_Y, ZeroMethod::Zsplit, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 11.0, 0.00426672482217613, None),
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='zsplit', method='exact', alternative='two-sided', correction=False)
+        (LIKERT15_X, LIKERT15_Y, ZeroMethod::Zsplit, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 11.0, 0.00335693359375, None),
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='zsplit', method='asymptotic', alternative='two-sided', correction=False)
+        (LIKERT15_X, LIKERT15_Y, ZeroMethod::Zsplit, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 11.0, 0.00426672482217613, Some(-2.857738033247041)),
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='zsplit', method='asymptotic', alternative='two-sided', correction=True)
+        (LIKERT15_X, LIKERT15_Y, ZeroMethod::Zsplit, PMethod::Approx, Alternative::TwoSided, Continuity::Corrected, 11.0, 0.0046755387604389236, Some(-2.828577441071051)),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method='auto', alternative='two-sided', correction=False)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Wilcox, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 5.0, 0.0859375, None),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method='exact', alternative='two-sided', correction=False)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 5.0, 0.078125, None),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method='asymptotic', alternative='two-sided', correction=False)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 5.0, 0.061944721613965525, Some(-1.866691212406119)),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method='asymptotic', alternative='two-sided', correction=True)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::TwoSided, Continuity::Corrected, 5.0, 0.07267036753477313, Some(-1.7948953965443453)),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method='auto', alternative='two-sided', correction=False)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Pratt, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 9.0, 0.1171875, None),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method='exact', alternative='two-sided', correction=False)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Pratt, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 9.0, 0.130859375, None),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method='asymptotic', alternative='two-sided', correction=False)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Pratt, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 9.0, 0.0771318411853022, Some(-1.7675758326941238)),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method='asymptotic', alternative='two-sided', correction=True)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Pratt, PMethod::Approx, Alternative::TwoSided, Continuity::Corrected, 9.0, 0.08623741992548661, Some(-1.71558830820312)),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method='auto', alternative='two-sided', correction=False)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Zsplit, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 10.5, 0.1171875, None),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method='exact', alternative='two-sided', correction=False)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Zsplit, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 10.5, 0.10546875, None),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method='asymptotic', alternative='two-sided', correction=False)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Zsplit, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 10.5, 0.07893074314203741, Some(-1.7569241237179263)),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method='asymptotic', alternative='two-sided', correction=True)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Zsplit, PMethod::Approx, Alternative::TwoSided, Continuity::Corrected, 10.5, 0.08814782989570828, Some(-1.7052498847850461)),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method=stats.PermutationMethod(), alternative='two-sided', correction=False)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Wilcox, PMethod::Permutation, Alternative::TwoSided, Continuity::Uncorrected, 5.0, 0.0859375, None),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method=stats.PermutationMethod(), alternative='greater', correction=False)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Wilcox, PMethod::Permutation, Alternative::Greater, Continuity::Uncorrected, 31.0, 0.04296875, None),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method='asymptotic', alternative='less', correction=True)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::Less, Continuity::Corrected, 31.0, 0.9737180840560228, Some(1.9384870282678928)),
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='wilcox', method=stats.PermutationMethod(), alternative='two-sided', correction=False)
+        (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Wilcox, PMethod::Permutation, Alternative::TwoSided, Continuity::Uncorrected, 20.5, 0.2880859375, None),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method=stats.PermutationMethod(), alternative='two-sided', correction=False)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Pratt, PMethod::Permutation, Alternative::TwoSided, Continuity::Uncorrected, 9.0, 0.1171875, None),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method=stats.PermutationMethod(), alternative='greater', correction=False)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Pratt, PMethod::Permutation, Alternative::Greater, Continuity::Uncorrected, 43.0, 0.05859375, None),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method='asymptotic', alternative='less', correction=True)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Pratt, PMethod::Approx, Alternative::Less, Continuity::Corrected, 43.0, 0.9655872369276144, Some(1.8195633571851275)),
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='pratt', method=stats.PermutationMethod(), alternative='two-sided', correction=False)
+        (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Pratt, PMethod::Permutation, Alternative::TwoSided, Continuity::Uncorrected, 24.5, 0.2919921875, None),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method=stats.PermutationMethod(), alternative='two-sided', correction=False)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Zsplit, PMethod::Permutation, Alternative::TwoSided, Continuity::Uncorrected, 10.5, 0.1171875, None),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method=stats.PermutationMethod(), alternative='greater', correction=False)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Zsplit, PMethod::Permutation, Alternative::Greater, Continuity::Uncorrected, 44.5, 0.05859375, None),
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method='asymptotic', alternative='less', correction=True)
+        (LIKERT10_X, LIKERT10_Y, ZeroMethod::Zsplit, PMethod::Approx, Alternative::Less, Continuity::Corrected, 44.5, 0.9647432884709594, Some(1.8085983626508064)),
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='zsplit', method=stats.PermutationMethod(), alternative='two-sided', correction=False)
+        (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Zsplit, PMethod::Permutation, Alternative::TwoSided, Continuity::Uncorrected, 25.0, 0.2919921875, None),
+        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method='auto', alternative='two-sided', correction=False)
+        (UNTIED_X, UNTIED_Y, ZeroMethod::Wilcox, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 9.0, 0.12890625, None),
+        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method='exact', alternative='two-sided', correction=False)
+        (UNTIED_X, UNTIED_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 9.0, 0.12890625, None),
+        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method='asymptotic', alternative='two-sided', correction=False)
+        (UNTIED_X, UNTIED_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 9.0, 0.10974463874701328, Some(-1.5993419699495492)),
+        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method=stats.PermutationMethod(), alternative='two-sided', correction=False)
+        (UNTIED_X, UNTIED_Y, ZeroMethod::Wilcox, PMethod::Permutation, Alternative::TwoSided, Continuity::Uncorrected, 9.0, 0.12890625, None),
+        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method='exact', alternative='less', correction=False)
+        (UNTIED_X, UNTIED_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::Less, Continuity::Uncorrected, 36.0, 0.951171875, None),
+        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method='exact', alternative='greater', correction=False)
+        (UNTIED_X, UNTIED_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::Greater, Continuity::Uncorrected, 36.0, 0.064453125, None),
+        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method='asymptotic', alternative='greater', correction=True)
+        (UNTIED_X, UNTIED_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::Greater, Continuity::Corrected, 36.0, 0.061767126876284745, Some(1.54010708217364)),
+        // stats.wilcoxon(HALF_X, HALF_Y, zero_method='wilcox', method='auto', alternative='two-sided', correction=False)
+        (HALF_X, HALF_Y, ZeroMethod::Wilcox, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 6.5, 0.1328125, None),
+        // stats.wilcoxon(HALF_X, HALF_Y, zero_method='wilcox', method='exact', alternative='two-sided', correction=False)
+        (HALF_X, HALF_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 6.5, 0.1484375, None),
+        // stats.wilcoxon(HALF_X, HALF_Y, zero_method='wilcox', method='asymptotic', alternative='two-sided', correction=False)
+        (HALF_X, HALF_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 6.5, 0.1051719513086604, Some(-1.620280893455598)),
+        // stats.wilcoxon(HALF_X, HALF_Y, zero_method='wilcox', method=stats.PermutationMethod(), alternative='two-sided', correction=False)
+        (HALF_X, HALF_Y, ZeroMethod::Wilcox, PMethod::Permutation, Alternative::TwoSided, Continuity::Uncorrected, 6.5, 0.1328125, None),
+        // stats.wilcoxon(HALF_X, HALF_Y, zero_method='wilcox', method='exact', alternative='less', correction=False)
+        (HALF_X, HALF_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::Less, Continuity::Uncorrected, 29.5, 0.9609375, None),
+        // stats.wilcoxon(HALF_X, HALF_Y, zero_method='wilcox', method='exact', alternative='greater', correction=False)
+        (HALF_X, HALF_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::Greater, Continuity::Uncorrected, 29.5, 0.07421875, None),
+        // stats.wilcoxon(ZEROS_X, ZEROS_Y, zero_method='wilcox', method='auto', alternative='two-sided', correction=False)
+        (ZEROS_X, ZEROS_Y, ZeroMethod::Wilcox, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 0.0, 1.0, None),
+        // stats.wilcoxon(ZEROS_X, ZEROS_Y, zero_method='pratt', method='auto', alternative='two-sided', correction=False)
+        (ZEROS_X, ZEROS_Y, ZeroMethod::Pratt, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 0.0, 1.0, None),
+        // stats.wilcoxon(ZEROS_X, ZEROS_Y, zero_method='zsplit', method='auto', alternative='two-sided', correction=False)
+        (ZEROS_X, ZEROS_Y, ZeroMethod::Zsplit, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 7.5, 1.0, None),
+        // stats.wilcoxon(ZEROS_X, ZEROS_Y, zero_method='wilcox', method='exact', alternative='two-sided', correction=False)
+        (ZEROS_X, ZEROS_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 0.0, 1.0, None),
+    ];
+
+    #[test]
+    fn every_option_agrees_with_scipy_to_1e_9() {
+        for (i, &(x, y, zero_method, method, alternative, continuity, statistic, p, z)) in SCIPY.iter().enumerate() {
+            let config = WilcoxonConfig { zero_method, method, alternative, continuity };
+            let got = wilcoxon(x, y, &config).unwrap();
+            let case = format!("case {i}: {config:?}: got {got:?}");
+            assert!((got.statistic - statistic).abs() < TOL, "statistic, {case}, want {statistic}");
+            assert!((got.p - p).abs() < TOL, "p, {case}, want {p}");
+            // SciPy reports -|z| for two-sided tests.
+            match (z, got.z, alternative) {
+                (Some(want), Some(z), Alternative::TwoSided) => assert!((z.abs() - want.abs()).abs() < TOL, "z, {case}"),
+                (Some(want), Some(z), _) => assert!((z - want).abs() < TOL, "z, {case}"),
+                (None, _, _) => {}
+                (Some(_), None, _) => panic!("no z, {case}"),
+            }
+        }
+    }
+
+    #[test]
+    fn auto_picks_scipys_method_from_sample_size_ties_and_zeros() {
+        let auto = WilcoxonConfig::default();
+        assert_eq!(wilcoxon(UNTIED_X, UNTIED_Y, &auto).unwrap().p_method, PUsed::Exact);
+        assert_eq!(wilcoxon(LIKERT10_X, LIKERT10_Y, &auto).unwrap().p_method, PUsed::Permutation);
+        assert_eq!(wilcoxon(LIKERT15_X, LIKERT15_Y, &auto).unwrap().p_method, PUsed::Approx);
+        let d: Vec<f64> = (1..=51).map(f64::from).collect();
+        assert_eq!(signed_rank(&d, &auto).unwrap().p_method, PUsed::Approx, "more than 50 pairs");
+    }
+
+    #[test]
+    fn zero_rules_count_and_rank_zeros_as_documented() {
+        // LIKERT10: d = [1, 0, 2, 0, 2, -1, 1, 2, 2, -1], two zeros.
+        let run = |zero_method| {
+            wilcoxon(LIKERT10_X, LIKERT10_Y, &WilcoxonConfig { zero_method, ..Default::default() }).unwrap()
+        };
+        let wilcox = run(ZeroMethod::Wilcox);
+        assert_eq!((wilcox.pairs, wilcox.zeros, wilcox.n), (10, 2, 8));
+        // |d| ranks without zeros: the four 1s share 2.5, the four 2s share 6.5.
+        assert_eq!((wilcox.r_plus, wilcox.r_minus), (2.0 * 2.5 + 4.0 * 6.5, 2.0 * 2.5));
+        let pratt = run(ZeroMethod::Pratt);
+        // With zeros ranked 1.5: 1s share 4.5, 2s share 8.5; zero ranks go nowhere.
+        assert_eq!((pratt.n, pratt.r_plus, pratt.r_minus), (10, 2.0 * 4.5 + 4.0 * 8.5, 2.0 * 4.5));
+        let zsplit = run(ZeroMethod::Zsplit);
+        assert_eq!((zsplit.r_plus, zsplit.r_minus), (pratt.r_plus + 1.5, pratt.r_minus + 1.5));
+    }
+
+    #[test]
+    fn rank_biserial_matches_pingouin() {
+        // pg.wilcoxon(PINGOUIN_X, PINGOUIN_Y)['RBC'] -> -0.37878787878787884 (pingouin 0.7.0)
+        // pg.wilcoxon(LIKERT15_X, LIKERT15_Y)['RBC'] -> 0.8717948717948718
+        // pg.wilcoxon(LIKERT10_X, LIKERT10_Y)['RBC'] -> 0.7222222222222223
+        for (x, y, want) in [
+            (PINGOUIN_X, PINGOUIN_Y, -0.37878787878787884),
+            (LIKERT15_X, LIKERT15_Y, 0.8717948717948718),
+            (LIKERT10_X, LIKERT10_Y, 0.7222222222222223),
+        ] {
+            for zero_method in [ZeroMethod::Wilcox, ZeroMethod::Pratt, ZeroMethod::Zsplit] {
+                let config = WilcoxonConfig { zero_method, ..Default::default() };
+                let got = wilcoxon(x, y, &config).unwrap().rank_biserial;
+                assert!((got - want).abs() < TOL, "{zero_method:?}: {got} vs {want}");
+            }
+        }
+        assert!(rank_biserial(&[0.0, 0.0]).is_nan(), "no non-zero difference, no direction");
+    }
+
+    #[test]
+    fn the_exact_null_distribution_counts_subsets() {
+        // n = 3: subsets of {1,2,3} by sum 0..6 are 1,1,1,2,1,1,1 of 8.
+        let pmf = signed_rank_pmf(3);
+        assert_eq!(pmf, [1.0, 1.0, 1.0, 2.0, 1.0, 1.0, 1.0].map(|c| c / 8.0));
+        let total: f64 = signed_rank_pmf(30).iter().sum();
+        assert!((total - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn unpaired_or_non_finite_samples_are_refused() {
+        let config = WilcoxonConfig::default();
+        assert!(matches!(wilcoxon(&[1.0, 2.0], &[1.0], &config), Err(Error::Unpaired { x: 2, y: 1 })));
+        assert!(matches!(signed_rank(&[1.0, f64::NAN], &config), Err(Error::NonFinite { .. })));
+    }
+}
