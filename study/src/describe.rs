@@ -30,3 +30,23 @@ impl Descriptive {
         Self { n, mean, sd, min, max }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mean_sample_sd_and_range_match_numpy() {
+        // x = [3,3,4,2,3,3,4,4,2,2,4,3,1,3,4]; np.mean(x), np.std(x, ddof=1) -> 3.0 0.9258200997725514
+        let x = [3.0, 3.0, 4.0, 2.0, 3.0, 3.0, 4.0, 4.0, 2.0, 2.0, 4.0, 3.0, 1.0, 3.0, 4.0];
+        let d = Descriptive::of(&x);
+        assert_eq!((d.n, d.min, d.max), (15, 1.0, 4.0));
+        assert!((d.mean - 3.0).abs() < 1e-12);
+        assert!((d.sd - 0.9258200997725514).abs() < 1e-12);
+    }
+
+    #[test]
+    fn one_score_has_no_sample_sd() {
+        assert!(Descriptive::of(&[2.0]).sd.is_nan());
+    }
+}

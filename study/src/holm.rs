@@ -18,3 +18,35 @@ pub fn holm(p: &[f64]) -> Vec<f64> {
     }
     adjusted
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn adjusted_p_values_agree_with_statsmodels() {
+        // from statsmodels.stats.multitest import multipletests (statsmodels 0.14):
+        // multipletests([0.5, 0.003, 0.32, 0.054, 0.0003], method='holm')[1] -> [0.64, 0.012, 0.64, 0.162, 0.0014999999999999998]
+        // multipletests([0.01, 0.04, 0.03, 0.005, 0.04, 0.2, 0.9], method='holm')[1] -> [0.06, 0.16, 0.15, 0.035, 0.16, 0.4, 0.9]
+        // multipletests([0.3], method='holm')[1] -> [0.3]
+        let cases: [(&[f64], &[f64]); 3] = [
+            (&[0.5, 0.003, 0.32, 0.054, 0.0003], &[0.64, 0.012, 0.64, 0.162, 0.0014999999999999998]),
+            (&[0.01, 0.04, 0.03, 0.005, 0.04, 0.2, 0.9], &[0.06, 0.16, 0.15, 0.035, 0.16, 0.4, 0.9]),
+            (&[0.3], &[0.3]),
+        ];
+        for (p, want) in cases {
+            let got = holm(p);
+            for (g, w) in got.iter().zip(want) {
+                assert!((g - w).abs() < 1e-12, "{got:?} vs {want:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn nan_p_values_stay_nan_and_do_not_count() {
+        let got = holm(&[0.01, f64::NAN, 0.04]);
+        assert_eq!(got[0], 0.02);
+        assert!(got[1].is_nan());
+        assert_eq!(got[2], 0.04);
+    }
+}

@@ -19,8 +19,8 @@
 //! let csv = "subject,condition,Q1\ns1,A,1\ns1,B,2\ns1,C,4\ns2,A,2\ns2,B,3\ns2,C,4\ns3,A,1\ns3,B,3\ns3,C,3\n";
 //! let answers = Answers::from_reader("answers.csv", csv.as_bytes(), Scale::default())?;
 //! let report = analyze(&answers, &WilcoxonConfig::default())?;
-//! // Every subject ranks A < B < C except s3 (B = C): chi2 = 5.6 with the tie correction.
-//! assert!((report.friedman[0].friedman.chi2 - 5.6).abs() < 1e-12);
+//! // Rank sums 3, 6.5, 8.5 and one tie (s3): chi2 = 62/11 (SciPy: 5.636363636363634).
+//! assert!((report.friedman[0].friedman.chi2 - 62.0 / 11.0).abs() < 1e-12);
 //! # Ok::<(), gazegate_study::Error>(())
 //! ```
 #![deny(missing_docs)]
