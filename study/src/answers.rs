@@ -92,12 +92,17 @@ impl Answers {
     }
 
     /// Read and check CSV answers from `reader`; `path` names the input in errors.
-    pub fn from_reader(path: impl Into<PathBuf>, reader: impl Read, scale: Scale) -> Result<Self> {
+    pub fn from_reader(path: impl Into<PathBuf>, mut reader: impl Read, scale: Scale) -> Result<Self> {
         let path = path.into();
+        // Questionnaire files are small; holding the bytes lets line numbers come from byte
+        // offsets (the CSV reader's own line count leaves out comment lines).
+        let mut bytes = Vec::new();
+        reader.read_to_end(&mut bytes).map_err(|source| Error::Io { path: path.clone(), source })?;
+        let line_of = |position: &csv::Position| line_at(&bytes, position.byte() as usize);
         let mut csv = csv::ReaderBuilder::new()
             .trim(csv::Trim::All)
             .comment(Some(b'#'))
-            .from_reader(reader);
+            .from_reader(bytes.as_slice());
         let header_err = |message: String| Error::Header { path: path.clone(), message };
         let header = csv.headers().map_err(|e| header_err(e.to_string()))?.clone();
         let columns = Columns::detect(&header).map_err(header_err)?;
@@ -106,7 +111,7 @@ impl Answers {
             let record = match record {
                 Ok(record) => record,
                 Err(err) => {
-                    let line = err.position().map(|p| p.line());
+                    let line = err.position().map(line_of);
                     if let csv::ErrorKind::Io(_) = err.kind() {
                         let csv::ErrorKind::Io(source) = err.into_kind() else { unreachable!() };
                         return Err(Error::Io { path, source });
@@ -115,11 +120,23 @@ impl Answers {
                     continue;
                 }
             };
-            let line = record.position().map_or(0, |p| p.line());
+            let line = record.position().map_or(0, line_of);
             builder.row(&columns, line, &record);
         }
         builder.finish(path)
     }
+}
+
+/// 1-based line of the record that starts at or after `byte`: the reader's record position
+/// points before any comment or blank lines it skipped on the way to the record.
+fn line_at(bytes: &[u8], mut byte: usize) -> u64 {
+    while byte < bytes.len() && matches!(bytes[byte], b'#' | b'\n' | b'\r') {
+        match bytes[byte..].iter().position(|&b| b == b'\n') {
+            Some(newline) => byte += newline + 1,
+            None => break,
+        }
+    }
+    1 + bytes[..byte.min(bytes.len())].iter().filter(|&&b| b == b'\n').count() as u64
 }
 
 /// Where the columns are, per layout.
@@ -399,5 +416,170 @@ impl Builder {
             conditions: self.conditions.names,
             items,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn read(csv: &str) -> Result<Answers> {
+        Answers::from_reader("answers.csv", csv.as_bytes(), Scale::default())
+    }
+
+    /// The problems of an invalid file as (line, problem).
+    fn problems(csv: &str) -> Vec<(Option<u64>, Problem)> {
+        match read(csv) {
+            Err(Error::Invalid { path, problems }) => {
+                assert_eq!(path, PathBuf::from("answers.csv"));
+                problems.into_iter().map(|p| (p.line, p.problem)).collect()
+            }
+            other => panic!("expected invalid answers, got {other:?}"),
+        }
+    }
+
+    fn header_error(csv: &str) -> String {
+        match read(csv) {
+            Err(Error::Header { message, .. }) => message,
+            other => panic!("expected a header error, got {other:?}"),
+        }
+    }
+
+    const LONG: &str = "\
+subject,condition,item,score
+s1,EC2,Q1,3
+s1,EC2,Q2,2
+s1,EC3,Q1,4
+s2,EC2,Q1,1
+s2,EC2,Q2,4
+s2,EC3,Q1,2
+";
+    // The same answers, wide; Q2 is not asked in EC3 (blank for everyone there).
+    const WIDE: &str = "\
+Subject , Condition,Q1,Q2
+s1,EC2,3,2
+s1,EC3,4,
+s2,EC2,1,4
+s2,EC3,2,NA
+";
+
+    #[test]
+    fn both_layouts_are_detected_and_read_alike() {
+        let long = read(LONG).unwrap();
+        let wide = read(WIDE).unwrap();
+        assert_eq!((long.layout, wide.layout), (Layout::Long, Layout::Wide));
+        assert_eq!(long.subjects, ["s1", "s2"]);
+        assert_eq!(long.conditions, ["EC2", "EC3"]);
+        assert_eq!(long.items[0], Item { name: "Q1".into(), conditions: vec![0, 1], scores: vec![vec![3.0, 1.0], vec![4.0, 2.0]] });
+        assert_eq!(long.items[1], Item { name: "Q2".into(), conditions: vec![0], scores: vec![vec![2.0, 4.0]] });
+        assert_eq!(Answers { layout: Layout::Long, ..wide }, long);
+    }
+
+    #[test]
+    fn a_score_that_is_not_a_number_is_reported_with_its_line() {
+        let csv = LONG.replace("s2,EC2,Q2,4", "s2,EC2,Q2,four");
+        let found = problems(&csv);
+        assert_eq!(found.len(), 1);
+        assert_eq!(found[0].0, Some(6));
+        assert!(matches!(&found[0].1, Problem::NotANumber { subject, item, value, .. } if subject == "s2" && item == "Q2" && value == "four"));
+    }
+
+    #[test]
+    fn a_score_outside_the_scale_is_reported_with_its_line() {
+        let csv = LONG.replace("s1,EC3,Q1,4", "s1,EC3,Q1,5").replace("s2,EC2,Q1,1", "s2,EC2,Q1,0");
+        let found = problems(&csv);
+        assert_eq!(found.iter().map(|p| p.0).collect::<Vec<_>>(), [Some(4), Some(5)]);
+        assert!(matches!(found[0].1, Problem::OutOfScale { score: 5.0, min: 1.0, max: 4.0, .. }));
+        // A 7-point scale accepts the 5.
+        let seven = Answers::from_reader("a.csv", LONG.replace("s1,EC3,Q1,4", "s1,EC3,Q1,5").as_bytes(), Scale::new(1.0, 7.0).unwrap());
+        assert!(seven.is_ok());
+    }
+
+    #[test]
+    fn a_duplicate_answer_names_both_lines() {
+        let csv = format!("{LONG}s1,EC2,Q2,3\n");
+        assert_eq!(
+            problems(&csv),
+            [(Some(8), Problem::Duplicate { subject: "s1".into(), condition: "EC2".into(), item: Some("Q2".into()), first_line: 3 })]
+        );
+        let wide = format!("{WIDE}s1,EC3,4,\n");
+        assert_eq!(
+            problems(&wide),
+            [(Some(6), Problem::Duplicate { subject: "s1".into(), condition: "EC3".into(), item: None, first_line: 3 })]
+        );
+    }
+
+    #[test]
+    fn a_missing_answer_is_reported_at_its_blank_cell_or_without_a_line_when_the_row_is_absent() {
+        let missing = |subject: &str, condition: &str, item: &str| Problem::MissingAnswer {
+            subject: subject.into(),
+            condition: condition.into(),
+            item: item.into(),
+        };
+        // Long, row absent.
+        let csv = LONG.replace("s2,EC2,Q2,4\n", "");
+        assert_eq!(problems(&csv), [(None, missing("s2", "EC2", "Q2"))]);
+        // Long, score blank.
+        let csv = LONG.replace("s2,EC2,Q2,4", "s2,EC2,Q2,");
+        assert_eq!(problems(&csv), [(Some(6), missing("s2", "EC2", "Q2"))]);
+        // Wide, blank cell where the other subject answered.
+        let csv = WIDE.replace("s2,EC2,1,4", "s2,EC2,1,");
+        assert_eq!(problems(&csv), [(Some(4), missing("s2", "EC2", "Q2"))]);
+    }
+
+    #[test]
+    fn a_subject_missing_a_whole_condition_makes_the_subjects_unbalanced() {
+        let csv = LONG.replace("s2,EC3,Q1,2\n", "");
+        assert_eq!(problems(&csv), [(None, Problem::Unbalanced { subject: "s2".into(), missing: vec!["EC3".into()] })]);
+    }
+
+    #[test]
+    fn empty_keys_and_unreadable_rows_are_reported_with_their_lines() {
+        let csv = LONG.replace("s1,EC2,Q2,2", ",EC2,Q2,2").replace("s2,EC2,Q2,4", "s2,EC2,Q2,4,9");
+        let found = problems(&csv);
+        assert_eq!(found[0], (Some(3), Problem::EmptyField { column: "subject" }));
+        assert_eq!(found[1].0, Some(6));
+        assert!(matches!(found[1].1, Problem::Unreadable { .. }));
+    }
+
+    #[test]
+    fn comment_lines_keep_line_numbers_true() {
+        let csv = LONG.replace("s2,EC2,Q1,1", "# second subject\n\n# (blank line above)\ns2,EC2,Q1,9");
+        assert_eq!(problems(&csv)[0].0, Some(8));
+    }
+
+    #[test]
+    fn a_header_without_answers_is_invalid() {
+        assert_eq!(problems("subject,condition,item,score\n"), [(None, Problem::NoAnswers)]);
+    }
+
+    #[test]
+    fn headers_that_name_neither_layout_are_refused() {
+        assert!(header_error("participant,condition,Q1\n").contains("`subject` and `condition`"));
+        assert!(header_error("subject,condition,item,score,notes\n").contains("extra column(s) `notes`"));
+        assert!(header_error("subject,condition,item,Q1\n").contains("only one of `item` and `score`"));
+        assert!(header_error("subject,condition,Q1,Q1\n").contains("`Q1` appears twice"));
+        assert!(header_error("subject,condition\n").contains("at least one item column"));
+    }
+
+    #[test]
+    fn the_error_message_lists_every_problem_as_file_line() {
+        let csv = LONG.replace("s1,EC3,Q1,4", "s1,EC3,Q1,5").replace("s2,EC2,Q2,4\n", "");
+        let message = read(&csv).unwrap_err().to_string();
+        assert!(message.starts_with("answers.csv: 2 problems in the answers"), "{message}");
+        assert!(message.contains("\n  answers.csv:4: score 5 of subject s1, condition EC3, item Q1 is outside the scale 1..4"), "{message}");
+        assert!(message.contains("\n  answers.csv: missing answer: subject s2 has no score for item Q2 in condition EC2"), "{message}");
+    }
+
+    #[test]
+    fn an_empty_scale_is_refused() {
+        assert!(matches!(Scale::new(4.0, 1.0), Err(Error::Scale { .. })));
+        assert!(Scale::new(1.0, f64::NAN).is_err());
+    }
+
+    #[test]
+    fn a_missing_file_names_the_path() {
+        let err = Answers::read("/nonexistent/answers.csv", Scale::default()).unwrap_err();
+        assert!(err.to_string().starts_with("/nonexistent/answers.csv: "), "{err}");
     }
 }
