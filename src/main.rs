@@ -24,6 +24,9 @@ enum Command {
     Dataset(cli::dataset::DatasetCommand),
     /// The main job: run the whole chain on built-in synthetic data and write a report.
     Demo(cli::demo::DemoArgs),
+    /// Questionnaire statistics of a user study: descriptives, Friedman + Kendall's W, Wilcoxon
+    /// signed-rank with Holm correction and rank-biserial r, a means plot.
+    Study(cli::study::StudyArgs),
     /// The project's benchmarks, with min / median / max over repeats.
     Bench(cli::bench::BenchArgs),
 }
@@ -33,6 +36,7 @@ fn main() -> ExitCode {
     let outcome = match cli.command {
         Command::Dataset(cmd) => cli::dataset::run(cmd),
         Command::Demo(args) => cli::demo::run(args),
+        Command::Study(args) => cli::study::run(args),
         Command::Bench(args) => cli::bench::run(args),
     };
     match outcome {

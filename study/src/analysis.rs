@@ -137,9 +137,97 @@ pub fn analyze(answers: &Answers, config: &WilcoxonConfig) -> Result<StudyReport
     })
 }
 
+impl StudyReport {
+    /// Write the report as pretty-printed JSON to `dest`, atomically. Undefined statistics (NaN)
+    /// are written as `null`.
+    pub fn write_json(&self, dest: impl AsRef<std::path::Path>) -> Result<()> {
+        let mut json = serde_json::to_string_pretty(self).expect("the report serialises");
+        json.push('\n');
+        gazegate_report::write_atomic(dest, json)?;
+        Ok(())
+    }
+}
+
 fn set_holm(family: &mut [PairTest]) {
     let p: Vec<f64> = family.iter().map(|t| t.wilcoxon.p).collect();
     for (test, adjusted) in family.iter_mut().zip(holm(&p)) {
         test.p_holm = adjusted;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Q1 asked in EC1-EC3 (the LIKERT15 Friedman set), Q2 and Q3 in EC2 and EC3 only: the
+    /// paper's design, 15 subjects, written in the wide layout.
+    fn paper_shaped() -> Answers {
+        let q1: [[u8; 3]; 15] = [
+            [2, 3, 3], [1, 3, 4], [2, 2, 3], [1, 2, 2], [3, 3, 4], [2, 3, 3], [1, 1, 2], [2, 4, 4],
+            [3, 2, 3], [1, 2, 4], [2, 2, 2], [1, 3, 3], [2, 3, 4], [2, 2, 3], [1, 2, 3],
+        ];
+        let q2 = [[2, 3, 2, 1, 3, 2, 2, 3, 1, 2, 3, 2, 2, 1, 3], [3, 3, 4, 2, 3, 3, 4, 4, 2, 2, 4, 3, 1, 3, 4]];
+        let q3 = [[3, 3, 1, 2, 2, 2, 1, 1, 2, 3, 2, 2, 3, 3, 2], [4, 3, 3, 2, 4, 1, 2, 3, 4, 2, 2, 3, 3, 4, 3]];
+        let mut csv = String::from("subject,condition,Q1,Q2,Q3\n");
+        for s in 0..15 {
+            csv += &format!("s{s},EC1,{},,\n", q1[s][0]);
+            csv += &format!("s{s},EC2,{},{},{}\n", q1[s][1], q2[0][s], q3[0][s]);
+            csv += &format!("s{s},EC3,{},{},{}\n", q1[s][2], q2[1][s], q3[1][s]);
+        }
+        Answers::from_reader("paper.csv", csv.as_bytes(), Scale::default()).unwrap()
+    }
+
+    const TOL: f64 = 1e-9;
+
+    #[test]
+    fn items_asked_everywhere_get_friedman_and_holm_corrected_post_hoc_tests() {
+        let report = analyze(&paper_shaped(), &WilcoxonConfig::default()).unwrap();
+        assert_eq!(report.friedman.len(), 1);
+        let q1 = &report.friedman[0];
+        assert_eq!((q1.item.as_str(), q1.conditions.as_slice()), ("Q1", ["EC1", "EC2", "EC3"].map(String::from).as_slice()));
+        // stats.friedmanchisquare(*LIKERT15.T) -> (20.130434782608702, 4.2533549591100746e-05)
+        assert!((q1.friedman.chi2 - 20.130434782608702).abs() < TOL);
+        // d = second - first: stats.wilcoxon(L[:, b], L[:, a]) for (a, b) in (0,1), (0,2), (1,2):
+        //   statistic 4.0, 0.0, 0.0; pvalue 0.012613437305241742, 0.001166712612090172, 0.003892417122778628
+        // multipletests(ps, method='holm')[1] -> [0.012613437305241742, 0.003500137836270516, 0.007784834245557256]
+        let want = [
+            ("EC1", "EC2", 4.0, 0.012613437305241742, 0.012613437305241742),
+            ("EC1", "EC3", 0.0, 0.001166712612090172, 0.003500137836270516),
+            ("EC2", "EC3", 0.0, 0.003892417122778628, 0.007784834245557256),
+        ];
+        for (test, (first, second, statistic, p, p_holm)) in q1.post_hoc.iter().zip(want) {
+            assert_eq!((test.first.as_str(), test.second.as_str()), (first, second));
+            assert!((test.wilcoxon.statistic - statistic).abs() < TOL);
+            assert!((test.wilcoxon.p - p).abs() < TOL, "{test:?}");
+            assert!((test.p_holm - p_holm).abs() < TOL, "{test:?}");
+            assert!(test.wilcoxon.rank_biserial > 0.0, "the later condition scores higher");
+        }
+    }
+
+    #[test]
+    fn two_condition_items_are_holm_corrected_across_items() {
+        let report = analyze(&paper_shaped(), &WilcoxonConfig::default()).unwrap();
+        // stats.wilcoxon(EC3, EC2) per item -> (5.0, 0.0050430226038068), (8.0, 0.021504800226331257);
+        // multipletests(p, method='holm')[1] -> [0.0100860452076136, 0.021504800226331257]
+        let want = [("Q2", 5.0, 0.0050430226038068, 0.0100860452076136), ("Q3", 8.0, 0.021504800226331257, 0.021504800226331257)];
+        assert_eq!(report.wilcoxon.len(), 2);
+        for (test, (item, statistic, p, p_holm)) in report.wilcoxon.iter().zip(want) {
+            assert_eq!((test.item.as_str(), test.first.as_str(), test.second.as_str()), (item, "EC2", "EC3"));
+            assert!((test.wilcoxon.statistic - statistic).abs() < TOL);
+            assert!((test.wilcoxon.p - p).abs() < TOL);
+            assert!((test.p_holm - p_holm).abs() < TOL);
+        }
+    }
+
+    #[test]
+    fn descriptives_leave_conditions_an_item_was_not_asked_in_empty() {
+        let report = analyze(&paper_shaped(), &WilcoxonConfig::default()).unwrap();
+        let q2 = &report.descriptives[1];
+        assert_eq!(q2.item, "Q2");
+        assert!(q2.by_condition[0].is_none());
+        let ec2 = q2.by_condition[1].unwrap();
+        // np.mean([2,3,2,1,3,2,2,3,1,2,3,2,2,1,3]) -> 2.1333333333333333
+        assert!((ec2.mean - 2.1333333333333333).abs() < 1e-12);
+        assert_eq!((ec2.min, ec2.max, ec2.n), (1.0, 3.0, 15));
     }
 }

@@ -45,11 +45,41 @@ pub fn example_answers_csv(seed: u64) -> String {
         for (c, condition) in EXAMPLE_CONDITIONS.iter().enumerate() {
             for (item, locations) in LOCATIONS {
                 let Some(location) = locations[c] else { continue };
-                let latent = location + leniency + rng.random_range(-0.9..0.9);
+                let latent = location + leniency + rng.random_range(-0.75..0.75);
                 let score = latent.round().clamp(1.0, 4.0) as u8;
                 csv.write_record([subject.as_str(), condition, item, &score.to_string()]).expect("writing to memory");
             }
         }
     }
     String::from_utf8(csv.into_inner().expect("writing to memory")).expect("CSV of ASCII text")
+}
+
+/// Write [`example_answers_csv`] to `dest` atomically.
+pub fn write_example(dest: impl AsRef<std::path::Path>, seed: u64) -> crate::Result<()> {
+    gazegate_report::write_atomic(dest, example_answers_csv(seed))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Answers, Scale};
+
+    #[test]
+    fn the_example_has_the_papers_shape() {
+        let answers = Answers::from_reader("example.csv", example_answers_csv(7).as_bytes(), Scale::default()).unwrap();
+        assert_eq!(answers.subjects.len(), 15);
+        assert_eq!(answers.conditions, EXAMPLE_CONDITIONS);
+        assert_eq!(answers.items.len(), 13);
+        assert_eq!(answers.items[0].conditions, [0, 1, 2], "Q1 in every condition");
+        for item in &answers.items[1..] {
+            assert_eq!(item.conditions, [1, 2], "{} only in EC2 and EC3", item.name);
+        }
+    }
+
+    #[test]
+    fn the_same_seed_writes_the_same_file() {
+        assert_eq!(example_answers_csv(3), example_answers_csv(3));
+        assert_ne!(example_answers_csv(3), example_answers_csv(4));
+    }
 }

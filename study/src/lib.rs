@@ -41,7 +41,7 @@ pub use analysis::{FriedmanItem, ItemDescriptives, PairTest, StudyReport, analyz
 pub use answers::{Answers, Item, Layout, Scale};
 pub use describe::Descriptive;
 pub use error::{Error, Located, Problem, Result};
-pub use example::{EXAMPLE_CONDITIONS, EXAMPLE_SUBJECTS, example_answers_csv};
+pub use example::{EXAMPLE_CONDITIONS, EXAMPLE_SUBJECTS, example_answers_csv, write_example};
 pub use friedman::{Friedman, friedman};
 pub use holm::holm;
 pub use plot::plot_means;

@@ -97,3 +97,25 @@ pub fn plot_means(report: &StudyReport, dest: impl AsRef<Path>) -> Result<()> {
     })?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Answers, Scale, WilcoxonConfig, analyze, example_answers_csv};
+
+    #[test]
+    fn the_paper_shaped_example_plots_one_bar_colour_per_condition() {
+        let answers = Answers::from_reader("example.csv", example_answers_csv(1).as_bytes(), Scale::default()).unwrap();
+        let report = analyze(&answers, &WilcoxonConfig::default()).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let dest = dir.path().join("means.png");
+        plot_means(&report, &dest).unwrap();
+        let image = image::open(&dest).unwrap().to_rgb8();
+        assert_eq!(image.height(), 480);
+        let count = |colour: RGBColor| image.pixels().filter(|p| p.0 == [colour.0, colour.1, colour.2]).count();
+        // EC1 has one bar (Q1), EC2 and EC3 thirteen each.
+        let (ec1, ec2, ec3) = (count(COLOURS[0]), count(COLOURS[1]), count(COLOURS[2]));
+        assert!(ec1 > 500, "EC1 bar drawn: {ec1} px");
+        assert!(ec2 > 8 * ec1 && ec3 > 8 * ec1, "EC2 {ec2} and EC3 {ec3} px vs EC1 {ec1}");
+    }
+}

@@ -194,3 +194,54 @@ fn table(header: Vec<String>, rows: Vec<Vec<String>>, style: Style) -> String {
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Answers, Scale, WilcoxonConfig, analyze};
+
+    fn report() -> StudyReport {
+        let csv = "subject,condition,Q1,Q2\n\
+                   a,EC1,1,\na,EC2,2,3\na,EC3,4,4\n\
+                   b,EC1,2,\nb,EC2,3,2\nb,EC3,4,4\n\
+                   c,EC1,1,\nc,EC2,3,1\nc,EC3,3,3\n";
+        let answers = Answers::from_reader("t.csv", csv.as_bytes(), Scale::default()).unwrap();
+        analyze(&answers, &WilcoxonConfig::default()).unwrap()
+    }
+
+    #[test]
+    fn the_text_table_shows_the_papers_cells_aligned() {
+        let text = render(&report(), Style::Text);
+        assert!(text.starts_with("3 subjects, 3 conditions (EC1, EC2, EC3), 2 items, scale 1..4 (wide layout)\n"), "{text}");
+        // Q1 in EC1: scores 1, 2, 1 -> mean 1.33, SD 0.58; Q2 was not asked in EC1.
+        assert!(text.contains("\nQ1    1.33 ± 0.58 [1-2]"), "{text}");
+        assert!(text.contains("\nQ2    -  "), "{text}");
+        assert!(text.contains("Friedman test (tie-corrected) and Kendall's W"), "{text}");
+        assert!(text.contains("\nQ1    EC2 - EC1"), "post-hoc rows: {text}");
+        assert!(text.contains("Holm-corrected across items\nitem  pair       n  zeros  W    p       p (Holm)  r      p from\nQ2    EC3 - EC2  3  0      0.0  0.2500  0.2500    1.000  permutation"), "{text}");
+    }
+
+    #[test]
+    fn markdown_tables_have_a_cell_per_column() {
+        let markdown = render(&report(), Style::Markdown);
+        assert!(markdown.contains("### Descriptives: mean ± SD [min-max]\n\n| item | EC1 | EC2 | EC3 |\n|---|---|---|---|\n"), "{markdown}");
+        // Within each table (a run of `|` lines) every row has as many cells as the header.
+        let mut header_pipes = None;
+        for line in markdown.lines() {
+            if !line.starts_with('|') {
+                header_pipes = None;
+                continue;
+            }
+            let pipes = line.matches('|').count();
+            assert_eq!(pipes, *header_pipes.get_or_insert(pipes), "{line}");
+        }
+        assert_eq!(markdown.matches("\n| Q2 | EC3 - EC2 |").count(), 1, "{markdown}");
+    }
+
+    #[test]
+    fn p_values_keep_their_size() {
+        assert_eq!(p_value(0.01234567), "0.0123");
+        assert_eq!(p_value(4.2533549591100746e-05), "4.25e-5");
+        assert_eq!(p_value(f64::NAN), "n/a");
+    }
+}

@@ -156,7 +156,8 @@ pub fn signed_rank(d: &[f64], config: &WilcoxonConfig) -> Result<Wilcoxon> {
     let abs: Vec<f64> = kept.iter().map(|v| v.abs()).collect();
     let (ranks, mut ties) = midranks(&abs);
     let sum_where = |keep: fn(f64) -> bool| -> f64 {
-        kept.iter().zip(&ranks).filter(|(v, _)| keep(**v)).map(|(_, r)| r).sum()
+        // fold from +0.0: `Sum for f64` starts at -0.0, which would print an empty R− as "-0".
+        kept.iter().zip(&ranks).filter(|(v, _)| keep(**v)).fold(0.0, |acc, (_, r)| acc + r)
     };
     let mut r_plus = sum_where(|v| v > 0.0);
     let mut r_minus = sum_where(|v| v < 0.0);
@@ -246,6 +247,11 @@ pub fn rank_biserial(d: &[f64]) -> f64 {
     (plus - minus) / (plus + minus)
 }
 
+/// Sum from +0.0 (an empty tail is a probability of +0, not -0).
+fn total<'a>(values: impl Iterator<Item = &'a f64>) -> f64 {
+    values.fold(0.0, |acc, v| acc + v)
+}
+
 /// `numpy.sign`: zero stays zero (no correction for z = 0).
 fn signum0(z: f64) -> f64 {
     if z > 0.0 {
@@ -287,10 +293,10 @@ fn signed_rank_pmf(n: usize) -> Vec<f64> {
 fn exact_p(n: usize, r_plus: f64, alternative: Alternative) -> f64 {
     let pmf = signed_rank_pmf(n);
     let cdf = |k: f64| -> f64 {
-        if k < 0.0 { 0.0 } else { pmf.iter().take(k as usize + 1).sum() }
+        if k < 0.0 { 0.0 } else { total(pmf.iter().take(k as usize + 1)) }
     };
     let sf = |k: f64| -> f64 {
-        if k < 0.0 { 1.0 } else { pmf.iter().skip(k as usize).sum() }
+        if k < 0.0 { 1.0 } else { total(pmf.iter().skip(k as usize)) }
     };
     match alternative {
         Alternative::Less => cdf(r_plus.ceil()),
@@ -316,8 +322,8 @@ fn permutation_p(flippable: &[f64], observed: f64, alternative: Alternative) -> 
         }
     }
     let obs = (2.0 * observed).round() as usize;
-    let less: f64 = pmf.iter().take(obs + 1).sum();
-    let greater: f64 = pmf.iter().skip(obs).sum();
+    let less = total(pmf.iter().take(obs + 1));
+    let greater = total(pmf.iter().skip(obs));
     let p = match alternative {
         Alternative::Less => less,
         Alternative::Greater => greater,
@@ -513,6 +519,12 @@ mod tests {
         assert_eq!(wilcoxon(LIKERT15_X, LIKERT15_Y, &auto).unwrap().p_method, PUsed::Approx);
         let d: Vec<f64> = (1..=51).map(f64::from).collect();
         assert_eq!(signed_rank(&d, &auto).unwrap().p_method, PUsed::Approx, "more than 50 pairs");
+    }
+
+    #[test]
+    fn an_empty_rank_sum_is_positive_zero() {
+        let got = signed_rank(&[1.0, 2.0, 3.0], &WilcoxonConfig::default()).unwrap();
+        assert!(got.r_minus == 0.0 && got.r_minus.is_sign_positive() && got.statistic.is_sign_positive());
     }
 
     #[test]
