@@ -14,6 +14,8 @@
 
 mod boxes;
 mod error;
+mod synth;
 
 pub use boxes::{Label, XywhNorm, XyxyPx};
 pub use error::{Error, Result};
+pub use synth::{SYNTH_NAMES, SynthConfig, SynthSummary, image_rng, synthesize, Scene, BoxKind, Carton, Cuboid, Face, Pt, Gaze, Grasp, Grip, Hand, HandPart, HandPartKind, HandRole, Side, Surface, Look, Tape, Decal, DecalKind, Backdrop, Bin, Clutter, Rack, Lighting, MotionBlur, BlurDirection, Worker, Rgb, CLASS_GRASPED, CLASS_NOT_GRASPED, MIN_VISIBLE_FRACTION};
