@@ -1,8 +1,9 @@
 //! Synthetic scene generator throughput: `cargo bench -p gazegate-dataset --bench synth`.
 //!
 //! Prints images per second for whole runs of `synthesize` (sample, render, JPEG encode, write)
-//! at 320x240 and 640x480 on the global rayon pool, plus single-thread render-only and
-//! render+encode rates to show where the time goes. Set `SYNTH_BENCH_IMAGES` to change the count.
+//! at 320x240 and 640x480 on the global rayon pool, plus the single-thread render-only rate
+//! (scene sampling and painting, no JPEG) to show where the time goes. Set `SYNTH_BENCH_IMAGES`
+//! to change the count.
 
 use std::time::Instant;
 
@@ -21,23 +22,13 @@ fn main() {
             std::hint::black_box(scene.render(&mut rng));
         }
         let render = n as f64 / t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        for i in 0..n {
-            let mut rng = image_rng(1, i);
-            let img = Scene::random(&mut rng, width, height).render(&mut rng);
-            let mut jpeg = Vec::new();
-            image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 90).encode_image(&img).expect("encode");
-            std::hint::black_box(jpeg);
-        }
-        let encode = n as f64 / t.elapsed().as_secs_f64();
-
         let dir = tempfile::tempdir().expect("temp dir");
         let config = SynthConfig { images, seed: 1, width, height, ..SynthConfig::default() };
         let t = Instant::now();
         let summary = synthesize(&config, &dir.path().join("out"), &|_| {}).expect("synthesize");
         let whole = images as f64 / t.elapsed().as_secs_f64();
         println!(
-            "{width}x{height}: synthesize {whole:.0} img/s ({} images, all threads); one thread: render {render:.0} img/s, render+jpeg {encode:.0} img/s; boxes {:?}, background {}",
+            "{width}x{height}: synthesize {whole:.0} img/s ({} images, all threads); one thread, render only: {render:.0} img/s; boxes {:?}, background {}",
             summary.images, summary.boxes_per_class, summary.background_images
         );
     }

@@ -274,8 +274,9 @@ mod tests {
         let c = Cuboid::new(Pt::new(100.0, 300.0), 80.0, 60.0, 0.0, Pt::new(320.0, 0.0), 0.8);
         assert_eq!(c.visible_faces(), vec![Face::Top, Face::Right, Face::Front]);
         let b = c.bbox();
-        // Back top-left corner: (320 + (60 - 320) * 0.8, 0 + 270 * 0.8) = (112, 216).
-        assert_eq!((b.x1, b.y1, b.x2, b.y2), (60.0, 216.0, 140.0, 330.0));
+        // Front: x 60..140, y 270..330. Back corners = vp + (front - vp) * 0.8, so the back top
+        // edge is at y 270 * 0.8 = 216 and the back right edge at 320 + (140 - 320) * 0.8 = 176.
+        assert_eq!((b.x1, b.y1, b.x2, b.y2), (60.0, 216.0, 176.0, 330.0));
     }
 
     #[test]

@@ -240,10 +240,7 @@ fn write_one(config: &SynthConfig, staging: &Path, index: usize, split: &str) ->
     let stem = stem(index);
     let image_rel = format!("images/{split}/{stem}.jpg");
     let image_path = staging.join(&image_rel);
-    let mut jpeg = Vec::with_capacity((config.width * config.height / 4) as usize);
-    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, config.jpeg_quality)
-        .encode_image(&img)
-        .map_err(|e| Error::Image { path: image_path.clone(), message: e.to_string() })?;
+    let jpeg = encode_jpeg(&img, config.jpeg_quality).map_err(|message| Error::Image { path: image_path.clone(), message })?;
     let mut file = std::fs::File::create(&image_path).map_err(io(&image_path))?;
     file.write_all(&jpeg).map_err(io(&image_path))?;
     let label_path = staging.join(format!("labels/{split}/{stem}.txt"));
@@ -262,6 +259,19 @@ fn write_one(config: &SynthConfig, staging: &Path, index: usize, split: &str) ->
         classes[l.class] += 1;
     }
     Ok(Written { classes, gaze_row, gaze_on_box: gaze_box.is_some(), background: labels.is_empty() })
+}
+
+/// JPEG with 4:2:0 chroma subsampling, as camera JPEGs are, at `quality`.
+pub(crate) fn encode_jpeg(img: &image::RgbImage, quality: u8) -> std::result::Result<Vec<u8>, String> {
+    let (w, h) = (u16::try_from(img.width()), u16::try_from(img.height()));
+    let (Ok(w), Ok(h)) = (w, h) else {
+        return Err(format!("{}x{} is larger than JPEG allows (65535)", img.width(), img.height()));
+    };
+    let mut out = Vec::with_capacity(img.as_raw().len() / 8);
+    let mut encoder = jpeg_encoder::Encoder::new(&mut out, quality);
+    encoder.set_sampling_factor(jpeg_encoder::SamplingFactor::R_4_2_0);
+    encoder.encode(img.as_raw(), w, h, jpeg_encoder::ColorType::Rgb).map_err(|e| e.to_string())?;
+    Ok(out)
 }
 
 #[cfg(test)]

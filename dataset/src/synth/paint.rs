@@ -470,8 +470,8 @@ fn line_blur(img: &mut RgbImage, direction: BlurDirection, len: usize) {
     }
     let (w, h) = (img.width() as isize, img.height() as isize);
     let (dx, dy): (isize, isize) = match direction {
-        BlurDirection::Horizontal => (1, 0),
-        BlurDirection::Vertical => (0, 1),
+        BlurDirection::Horizontal => return row_blur(img, len),
+        BlurDirection::Vertical => return column_blur(img, len),
         BlurDirection::Diagonal => (1, 1),
         BlurDirection::AntiDiagonal => (1, -1),
     };
@@ -529,15 +529,63 @@ fn line_blur(img: &mut RgbImage, direction: BlurDirection, len: usize) {
     }
 }
 
+/// [`line_blur`] along rows: a running sum per channel over a copy of each row.
+fn row_blur(img: &mut RgbImage, len: usize) {
+    let w = img.width() as usize;
+    let before = (len - 1) / 2;
+    let after = len - 1 - before;
+    let inv = (1u32 << 16) / len as u32;
+    let clamp = |k: isize| k.clamp(0, w as isize - 1) as usize * 3;
+    let mut tmp = vec![0u8; w * 3];
+    for row in img.as_mut().chunks_exact_mut(w * 3) {
+        tmp.copy_from_slice(row);
+        for c in 0..3 {
+            let mut sum: u32 = (-(before as isize)..=after as isize).map(|j| tmp[clamp(j) + c] as u32).sum();
+            for x in 0..w {
+                row[x * 3 + c] = ((sum * inv + (1 << 15)) >> 16).min(255) as u8;
+                sum = sum + tmp[clamp((x + after + 1) as isize) + c] as u32 - tmp[clamp(x as isize - before as isize) + c] as u32;
+            }
+        }
+    }
+}
+
+/// [`line_blur`] along columns: one running sum per column and channel, swept down the rows.
+fn column_blur(img: &mut RgbImage, len: usize) {
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let stride = w * 3;
+    let before = (len - 1) / 2;
+    let after = len - 1 - before;
+    let inv = (1u32 << 16) / len as u32;
+    let src = img.as_raw().clone();
+    let row = |k: isize| &src[k.clamp(0, h as isize - 1) as usize * stride..][..stride];
+    let mut sums = vec![0u32; stride];
+    for j in -(before as isize)..=after as isize {
+        for (s, &v) in sums.iter_mut().zip(row(j)) {
+            *s += v as u32;
+        }
+    }
+    let buf: &mut [u8] = img.as_mut();
+    for y in 0..h {
+        for (o, &s) in buf[y * stride..(y + 1) * stride].iter_mut().zip(&sums) {
+            *o = ((s * inv + (1 << 15)) >> 16).min(255) as u8;
+        }
+        let (add, sub) = (row((y + after + 1) as isize), row(y as isize - before as isize));
+        for ((s, &a), &b) in sums.iter_mut().zip(add).zip(sub) {
+            *s = *s + a as u32 - b as u32;
+        }
+    }
+}
+
 /// Exposure, white balance, light gradient, vignette and sensor noise in one sweep. Gain is a
 /// separable product of a row and a column factor; noise is logistic with the requested standard
 /// deviation (close to Gaussian), one random byte per sample through a 256-entry table.
 fn expose(img: &mut RgbImage, l: &super::scene::Lighting, rng: &mut impl Rng) {
     let (w, h) = (img.width() as usize, img.height() as usize);
-    let col: Vec<f32> = (0..w)
-        .map(|x| {
-            let nx = (x as f32 + 0.5) / w as f32 * 2.0 - 1.0;
-            (1.0 + l.gradient.x * nx) * (1.0 - l.vignette * 0.5 * nx * nx)
+    // Column factor times white balance, per sample; each row scales it by one number.
+    let col: Vec<f32> = (0..w * 3)
+        .map(|i| {
+            let nx = ((i / 3) as f32 + 0.5) / w as f32 * 2.0 - 1.0;
+            (1.0 + l.gradient.x * nx) * (1.0 - l.vignette * 0.5 * nx * nx) * l.tint[i % 3] * 256.0
         })
         .collect();
     // Logistic quantiles scaled to standard deviation sigma: s = sigma * sqrt(3) / pi.
@@ -552,10 +600,8 @@ fn expose(img: &mut RgbImage, l: &super::scene::Lighting, rng: &mut impl Rng) {
     for y in 0..h {
         let ny = (y as f32 + 0.5) / h as f32 * 2.0 - 1.0;
         let row = l.exposure * (1.0 + l.gradient.y * ny) * (1.0 - l.vignette * 0.5 * ny * ny);
-        for x in 0..w {
-            for c in 0..3 {
-                gains[x * 3 + c] = ((row * col[x] * l.tint[c]).max(0.0) * 256.0) as u32;
-            }
+        for (g, &c) in gains.iter_mut().zip(&col) {
+            *g = (row * c).max(0.0) as u32;
         }
         rng.fill_bytes(&mut noise);
         let line = &mut buf[y * w * 3..(y + 1) * w * 3];

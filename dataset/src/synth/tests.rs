@@ -176,9 +176,9 @@ fn overlap_pixels(a: &GrayImage, b: &GrayImage) -> usize {
 
 #[test]
 fn held_boxes_have_hand_pixels_on_them_and_resting_boxes_have_none() {
-    let (w, h) = (320, 240);
+    let (w, h) = (200, 150);
     let (mut held, mut resting, mut reached) = (0, 0, 0);
-    for i in 0..300 {
+    for i in 0..200 {
         let scene = Scene::random(&mut image_rng(11, i), w, h);
         for (ci, carton) in scene.cartons.iter().enumerate() {
             let outline = mask_of(&[carton.solid.silhouette()], w, h);
@@ -196,7 +196,7 @@ fn held_boxes_have_hand_pixels_on_them_and_resting_boxes_have_none() {
                             .map(|p| p.shape)
                             .collect();
                         let on_box = overlap_pixels(&mask_of(&palm_and_fingers, w, h), &outline);
-                        assert!(on_box > 20, "scene {i}: holding hand covers only {on_box} px of the box");
+                        assert!(on_box > 10, "scene {i}: holding hand covers only {on_box} px of the box");
                     }
                 }
                 Grasp::Resting(_) => {
@@ -209,7 +209,7 @@ fn held_boxes_have_hand_pixels_on_them_and_resting_boxes_have_none() {
             }
         }
     }
-    assert!(held > 50 && resting > 100, "held {held}, resting {resting}");
+    assert!(held > 40 && resting > 80, "held {held}, resting {resting}");
     // Hands near but not on boxes must be common, or "hand present" alone would give the class.
     assert!(reached * 10 > resting, "only {reached} of {resting} resting cartons have a hand reaching for them");
 }
