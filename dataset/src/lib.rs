@@ -34,6 +34,7 @@ mod layout;
 mod loader;
 mod preview;
 mod scan;
+pub mod synth;
 
 use std::path::Path;
 
@@ -81,3 +82,4 @@ pub fn write_data_yaml(dest: &Path, root: &Path, train: &str, val: &str, names: 
     let text = serde_norway::to_string(&doc).map_err(|e| Error::Yaml { path: dest.to_path_buf(), message: e.to_string() })?;
     gazegate_report::write_atomic(dest, text).map_err(coco::report_err)
 }
+pub use synth::{CLASS_GRASPED, CLASS_NOT_GRASPED, SYNTH_NAMES, Scene, SynthConfig, SynthSummary, synthesize};
