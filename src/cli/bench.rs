@@ -1,12 +1,119 @@
-//! `gazegate bench`
+//! `gazegate bench [area]`: the project's benchmarks in one place. Each prints what it measured,
+//! on which machine, with min / median / max over repeats, and can write JSON.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Instant;
+
+use clap::{Args, ValueEnum};
+use gazegate_dataset::{AugmentConfig, DataConfig, Loader, LoaderConfig, Mosaic, Split, SynthConfig, synthesize};
+use gazegate_report::bench::{Machine, Measurement, Spread};
+use serde_json::json;
+
+/// Which benchmarks to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Area {
+    /// Synthetic scene generation and the augmenting loader.
+    Dataset,
+    /// Everything above.
+    All,
+}
 
 /// Arguments of `gazegate bench`.
-#[derive(Debug, clap::Args)]
-pub struct BenchArgs {}
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Which benchmarks.
+    #[arg(value_enum, default_value = "all")]
+    pub area: Area,
+    /// Also write the results as JSON to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Repeats per figure.
+    #[arg(long, default_value_t = 5)]
+    pub repeats: usize,
+}
 
 /// Run benchmarks.
-pub fn run(_args: BenchArgs) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("benchmarks are being built")
+pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
+    let machine = Machine::detect();
+    println!("machine: {machine}");
+    let mut results = Vec::new();
+    if matches!(args.area, Area::Dataset | Area::All) {
+        results.extend(dataset(args.repeats.max(1))?);
+    }
+    if let Some(path) = &args.json {
+        let doc = json!({ "machine": machine, "results": results });
+        gazegate_report::write_atomic(path, serde_json::to_string_pretty(&doc)?)?;
+        println!("wrote {}", path.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn params(pairs: serde_json::Value) -> serde_json::Map<String, serde_json::Value> {
+    pairs.as_object().cloned().unwrap_or_default()
+}
+
+fn report(m: Measurement, out: &mut Vec<Measurement>) {
+    println!("{m}");
+    out.push(m);
+}
+
+/// Synth speed at two frame sizes, then loader throughput with mosaic at 320 and 640.
+fn dataset(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
+    let tmp = tempfile::tempdir()?;
+    let mut out = Vec::new();
+    let threads = rayon::current_num_threads();
+    for (w, h, n) in [(320u32, 240u32, 200usize), (640, 480, 100)] {
+        let mut rates = Vec::new();
+        for r in 0..repeats {
+            let dir = tmp.path().join(format!("synth-{w}-{r}"));
+            let config = SynthConfig { images: n, seed: r as u64, width: w, height: h, ..Default::default() };
+            let t = Instant::now();
+            synthesize(&config, &dir, &|_| {})?;
+            rates.push(n as f64 / t.elapsed().as_secs_f64());
+            if r + 1 < repeats {
+                std::fs::remove_dir_all(&dir)?;
+            }
+        }
+        let m = Measurement {
+            name: format!("synth/{w}x{h}"),
+            unit: "images/s".into(),
+            spread: Spread::of(&rates),
+            params: params(json!({ "images": n, "threads": threads, "format": "jpeg" })),
+        };
+        report(m, &mut out);
+    }
+    // The loader reads the 640x480 scenes written above.
+    let data = DataConfig::load(tmp.path().join(format!("synth-640-{}", repeats - 1)).join("data.yaml"))?;
+    for imgsz in [320u32, 640] {
+        for workers in [threads] {
+            let config = LoaderConfig {
+                imgsz,
+                batch_size: 8,
+                seed: 0,
+                workers,
+                prefetch: 2,
+                augment: Some(AugmentConfig::default()),
+                ..Default::default()
+            };
+            let (loader, _) = Loader::from_split(&data, Split::Train, config)?;
+            let mut rates = Vec::new();
+            for epoch in 0..repeats as u64 {
+                let t = Instant::now();
+                let mut images = 0;
+                for batch in loader.epoch(epoch, Mosaic::On) {
+                    images += batch?.shape[0];
+                }
+                rates.push(images as f64 / t.elapsed().as_secs_f64());
+            }
+            let m = Measurement {
+                name: format!("loader/mosaic/{imgsz}"),
+                unit: "images/s".into(),
+                spread: Spread::of(&rates),
+                params: params(json!({ "imgsz": imgsz, "batch": 8, "workers": workers, "images": loader.len(), "source": "640x480 jpeg", "cache": "none" })),
+            };
+            report(m, &mut out);
+        }
+    }
+    Ok(out)
 }

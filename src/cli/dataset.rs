@@ -6,8 +6,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use gazegate_dataset::{
-    AugmentConfig, CheckReport, DataConfig, ImageCheck, Loader, LoaderConfig, Mosaic, Split, check_dataset,
-    import_coco, size_histogram_text, summary_table, write_preview,
+    AugmentConfig, CheckReport, DataConfig, ImageCheck, Loader, LoaderConfig, Mosaic, Split, SynthConfig, check_dataset,
+    import_coco, size_histogram_text, summary_table, synthesize, write_preview,
 };
 
 /// Dataset subcommands.
@@ -18,6 +18,8 @@ pub enum DatasetCommand {
     Check(CheckArgs),
     /// Images, boxes and boxes per class per split, and a box-size histogram.
     Stats(StatsArgs),
+    /// Write synthetic egocentric pick-and-place scenes (YOLO layout plus gaze.csv).
+    Synth(SynthArgs),
     /// Convert a COCO instances JSON into the YOLO layout.
     ImportCoco(ImportCocoArgs),
     /// A PNG grid of loader output (augmented, boxes and class names drawn).
@@ -42,6 +44,38 @@ pub struct StatsArgs {
     /// Print the counts as JSON instead of text.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `gazegate dataset synth`.
+#[derive(Debug, Args)]
+pub struct SynthArgs {
+    /// New folder for the dataset (must not exist or be empty).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of images.
+    #[arg(long, default_value_t = 200)]
+    pub images: usize,
+    /// Seed: the same seed gives byte-identical output.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Frame size as `W,H`.
+    #[arg(long, default_value = "640,480", value_parser = parse_size)]
+    pub imgsz: (u32, u32),
+    /// Fraction of the images that go to the val split (the last ones).
+    #[arg(long, default_value_t = 0.2)]
+    pub val_fraction: f32,
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let parts: Vec<&str> = s.split([',', 'x']).collect();
+    match parts.as_slice() {
+        [w, h] => match (w.trim().parse(), h.trim().parse()) {
+            (Ok(w), Ok(h)) => Ok((w, h)),
+            _ => Err(format!("`{s}` is not W,H in pixels")),
+        },
+        [one] => one.trim().parse().map(|v| (v, v)).map_err(|_| format!("`{s}` is not W,H in pixels")),
+        _ => Err(format!("`{s}` is not W,H in pixels")),
+    }
 }
 
 /// `gazegate dataset import-coco`.
@@ -94,6 +128,7 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<ExitCode> {
     match cmd {
         DatasetCommand::Check(args) => check(args),
         DatasetCommand::Stats(args) => stats(args),
+        DatasetCommand::Synth(args) => synth(args),
         DatasetCommand::ImportCoco(args) => import(args),
         DatasetCommand::Preview(args) => preview(args),
     }
@@ -148,6 +183,37 @@ fn stats(args: StatsArgs) -> anyhow::Result<ExitCode> {
     } else {
         print!("{}\n{}", summary_table(&report), size_histogram_text(&report));
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn synth(args: SynthArgs) -> anyhow::Result<ExitCode> {
+    let config = SynthConfig {
+        images: args.images,
+        seed: args.seed,
+        width: args.imgsz.0,
+        height: args.imgsz.1,
+        val_fraction: args.val_fraction,
+        ..Default::default()
+    };
+    let bar = indicatif::ProgressBar::new(args.images as u64).with_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} images {per_sec} {eta}").expect("valid template"),
+    );
+    let started = std::time::Instant::now();
+    let summary = synthesize(&config, &args.out, &|done| bar.set_position(done as u64))?;
+    bar.finish_and_clear();
+    println!(
+        "wrote {} images ({} train, {} val, {} background) to {} in {:.1} s",
+        summary.images,
+        summary.train_images,
+        summary.val_images,
+        summary.background_images,
+        args.out.display(),
+        started.elapsed().as_secs_f64()
+    );
+    println!(
+        "boxes: {} box-grasped, {} box-not-grasped; gaze on a box in {} images (gaze.csv)",
+        summary.boxes_per_class[0], summary.boxes_per_class[1], summary.gaze_on_box
+    );
     Ok(ExitCode::SUCCESS)
 }
 
