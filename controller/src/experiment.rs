@@ -1,0 +1,383 @@
+//! The paper's comparison in simulation (SPEC 6): posture-only (EC2) against vision-gated
+//! (EC3) assistance on the same scripted stooping task, with the numbers that tell them apart
+//! and the figure (trunk angle with thresholds, tau_w and tau_box, assistance with and without
+//! vision) as PNG plus the ticks as CSV.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::controller::{Controller, Tick};
+use crate::error::{Error, Result};
+use crate::fsm::State;
+use crate::gate::{GateSource, NoVision, Outage};
+use crate::params::ControllerParams;
+use crate::profile::{Thresholds, UserProfile};
+use crate::plant::Exoskeleton;
+use crate::safety::SafePlant;
+use crate::sim::{HumanParams, SimPlant, StoopTask, TaskEvents};
+
+/// Experimental condition.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Condition {
+    /// Posture-only assistance (no vision).
+    Ec2,
+    /// Vision-gated assistance.
+    Ec3,
+}
+
+impl Condition {
+    /// `ec2` / `ec3`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Condition::Ec2 => "ec2",
+            Condition::Ec3 => "ec3",
+        }
+    }
+}
+
+/// One tick of a simulated run: the controller's tick plus what only the simulator knows.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SimRow {
+    /// The controller's tick.
+    pub tick: Tick,
+    /// Torque the safety wrapper sent.
+    pub applied_tau_nm: f64,
+    /// The user's residual torque (extension positive).
+    pub human_torque_nm: f64,
+    /// Whether the box is in the hands.
+    pub holding: bool,
+}
+
+/// The numbers of one run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SimMetrics {
+    /// From the grasp to the FSM entering state 2 (the lift assistance starts ramping in);
+    /// `None` if it never does.
+    pub grasp_to_assistance_lag_s: Option<f64>,
+    /// Total time in state 1 (bend to pick).
+    pub time_in_state1_s: f64,
+    /// Largest applied assistance (extension).
+    pub peak_assistance_nm: f64,
+    /// Mean applied assistance over the task.
+    pub mean_assistance_nm: f64,
+    /// RMS of the user's residual torque over the task.
+    pub residual_rms_nm: f64,
+    /// RMS of the user's residual torque from grasp to upright (the lift).
+    pub lift_residual_rms_nm: f64,
+}
+
+/// A whole simulated run.
+#[derive(Debug, Clone)]
+pub struct SimRun {
+    /// The condition.
+    pub condition: Condition,
+    /// Event times.
+    pub events: TaskEvents,
+    /// Thresholds used.
+    pub thresholds: Thresholds,
+    /// Every tick.
+    pub rows: Vec<SimRow>,
+    /// The numbers.
+    pub metrics: SimMetrics,
+}
+
+/// Everything a simulation needs.
+#[derive(Debug, Clone, Default)]
+pub struct SimSetup {
+    /// Controller parameters.
+    pub params: ControllerParams,
+    /// The user.
+    pub profile: UserProfile,
+    /// The user's motor control.
+    pub human: HumanParams,
+    /// The task.
+    pub task: StoopTask,
+    /// An optional gate failure (EC3 only).
+    pub outage: Option<Outage>,
+}
+
+/// Run one condition.
+pub fn simulate(setup: &SimSetup, condition: Condition) -> Result<SimRun> {
+    setup.params.validate()?;
+    setup.profile.validate()?;
+    let thresholds = setup.profile.require_thresholds(Path::new("<simulation profile>"))?;
+    let mut controller = Controller::new(setup.params.clone(), &setup.profile, thresholds);
+    let plant = SimPlant::new(&setup.profile, setup.params.motor.clone(), setup.human.clone(), setup.task.clone());
+    let mut plant = SafePlant::new(plant, setup.params.safety.clone());
+    let mut gate: Box<dyn GateSource> = match condition {
+        Condition::Ec2 => Box::new(NoVision),
+        Condition::Ec3 => {
+            let g = setup.task.gate();
+            Box::new(match setup.outage {
+                Some(o) => g.with_outage(o),
+                None => g,
+            })
+        }
+    };
+    let events = setup.task.events();
+    let mut rows = Vec::with_capacity((events.end_s * setup.params.loop_rate_hz) as usize + 16);
+    // The same steps as `runner::run_loop` with a simulated clock, done here because each row
+    // also records the simulator's hidden state (the user's residual torque).
+    let dt = setup.params.dt_s();
+    let mut prev_t: Option<f64> = None;
+    let mut k = 0u64;
+    loop {
+        let t = k as f64 * dt;
+        if t >= events.end_s - 1e-9 {
+            break;
+        }
+        k += 1;
+        let step_dt = prev_t.map_or(dt, |p| t - p);
+        prev_t = Some(t);
+        let sensors = plant.read(t)?;
+        let sample = gate.sample(t);
+        let (tick, command) = controller.update(t, &sensors, &sample, step_dt);
+        plant.command(command, t)?;
+        rows.push(SimRow {
+            tick,
+            applied_tau_nm: plant.applied_torque_nm(),
+            human_torque_nm: plant.inner().human_torque_nm(),
+            holding: plant.inner().holding_box(),
+        });
+    }
+    let metrics = metrics(&rows, &events, dt);
+    Ok(SimRun { condition, events, thresholds, rows, metrics })
+}
+
+fn rms(values: impl Iterator<Item = f64>) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for v in values {
+        sum += v * v;
+        n += 1;
+    }
+    if n == 0 { 0.0 } else { (sum / n as f64).sqrt() }
+}
+
+fn metrics(rows: &[SimRow], e: &TaskEvents, dt: f64) -> SimMetrics {
+    let onset = rows.iter().find(|r| r.tick.t_s >= e.grasp_s && r.tick.state == State::StandWithBox);
+    let assistance = |r: &SimRow| -r.applied_tau_nm;
+    SimMetrics {
+        grasp_to_assistance_lag_s: onset.map(|r| r.tick.t_s - e.grasp_s),
+        time_in_state1_s: rows.iter().filter(|r| r.tick.state == State::BendToPick).count() as f64 * dt,
+        peak_assistance_nm: rows.iter().map(assistance).fold(0.0, f64::max),
+        mean_assistance_nm: rows.iter().map(assistance).sum::<f64>() / rows.len().max(1) as f64,
+        residual_rms_nm: rms(rows.iter().map(|r| r.human_torque_nm)),
+        lift_residual_rms_nm: rms(
+            rows.iter().filter(|r| r.tick.t_s >= e.grasp_s && r.tick.t_s < e.lift_end_s).map(|r| r.human_torque_nm),
+        ),
+    }
+}
+
+/// Write `sim_<condition>.csv` for each run and `stooping.png` with all runs; returns the
+/// paths written.
+pub fn write_outputs(dir: &Path, runs: &[SimRun]) -> Result<Vec<PathBuf>> {
+    let mut written = Vec::new();
+    for run in runs {
+        let path = dir.join(format!("sim_{}.csv", run.condition.name()));
+        write_rows_csv(&path, &run.rows)?;
+        written.push(path);
+    }
+    let png = dir.join("stooping.png");
+    draw_figure(&png, runs)?;
+    written.push(png);
+    Ok(written)
+}
+
+/// The column names of the tick CSV (the `control --log` file uses the first 20).
+pub const TICK_COLUMNS: [&str; 20] = [
+    "t_s", "theta_rad", "omega_rad_s", "current_a", "tau_meas_nm", "gate", "state", "trigger", "alpha_w",
+    "alpha_b", "tau_w_nm", "tau_box_nm", "tau_ref_nm", "support_nm", "mode", "k_nm_per_rad", "theta_d_rad",
+    "omega_d_rad_s", "tau_cmd_nm", "applied_tau_nm",
+];
+
+/// Write one tick's fields (in [`TICK_COLUMNS`] order) without ending the record, so the
+/// caller can append its own columns and end it with `write_record(None::<&[u8]>)`. Numbers
+/// are formatted into stack buffers: logging a tick does not allocate.
+pub fn write_tick_fields<W: Write>(w: &mut csv::Writer<W>, t: &Tick, applied: f64) -> csv::Result<()> {
+    use crate::admittance::Mode;
+    use crate::fsm::{GateView, Trigger};
+    let trigger = match t.trigger {
+        None => "",
+        Some(Trigger::ThetaBend) => "theta_bend",
+        Some(Trigger::ThetaStand) => "theta_stand",
+        Some(Trigger::GateOn) => "gate_on",
+        Some(Trigger::GateOff) => "gate_off",
+    };
+    let gate = match t.gate {
+        GateView::On => "on",
+        GateView::Off => "off",
+        GateView::Unavailable => "unavailable",
+    };
+    let mode = match t.mode {
+        Mode::Soft => "soft",
+        Mode::Hard => "hard",
+    };
+    let mut buf = NumBuf::new();
+    let mut num = |w: &mut csv::Writer<W>, v: f64| {
+        buf.set(v);
+        w.write_field(buf.as_bytes())
+    };
+    num(w, t.t_s)?;
+    num(w, t.theta_rad)?;
+    num(w, t.omega_rad_s)?;
+    num(w, t.current_a)?;
+    num(w, t.tau_meas_nm)?;
+    w.write_field(gate)?;
+    w.write_field([b'0' + t.state.index()])?;
+    w.write_field(trigger)?;
+    num(w, t.alpha_w)?;
+    num(w, t.alpha_b)?;
+    num(w, t.tau_w_nm)?;
+    num(w, t.tau_box_nm)?;
+    num(w, t.tau_ref_nm)?;
+    num(w, t.support_nm)?;
+    w.write_field(mode)?;
+    num(w, t.k_nm_per_rad)?;
+    num(w, t.theta_d_rad)?;
+    num(w, t.omega_d_rad_s)?;
+    num(w, t.tau_cmd_nm)?;
+    num(w, applied)
+}
+
+/// A fixed buffer holding one formatted number (keeps the tick log allocation-free).
+#[derive(Clone, Copy)]
+struct NumBuf {
+    bytes: [u8; 48],
+    len: usize,
+}
+
+impl NumBuf {
+    fn new() -> Self {
+        Self { bytes: [0; 48], len: 0 }
+    }
+
+
+    fn set(&mut self, v: f64) {
+        let mut cursor = std::io::Cursor::new(&mut self.bytes[..]);
+        // Six decimals: micro-units of rad, N m, A and s are below any sensor's resolution.
+        let _ = write!(cursor, "{v:.6}");
+        self.len = cursor.position() as usize;
+    }
+    fn as_bytes(&self) -> &[u8] {
+        &self.bytes[..self.len]
+    }
+}
+
+/// Write ticks of a simulated run as CSV (the tick columns plus the simulator's).
+pub fn write_rows_csv(path: &Path, rows: &[SimRow]) -> Result<()> {
+    let mut file = gazegate_report::AtomicFile::create(path)?;
+    {
+        let mut w = csv::Writer::from_writer(&mut file);
+        let csv_err = |e: csv::Error| Error::Io { path: path.into(), source: std::io::Error::other(e) };
+        let mut header: Vec<&str> = TICK_COLUMNS.to_vec();
+        header.extend(["human_torque_nm", "holding"]);
+        w.write_record(&header).map_err(csv_err)?;
+        for r in rows {
+            write_tick_fields(&mut w, &r.tick, r.applied_tau_nm).map_err(csv_err)?;
+            let mut buf = NumBuf::new();
+            buf.set(r.human_torque_nm);
+            w.write_field(buf.as_bytes()).map_err(csv_err)?;
+            w.write_field(if r.holding { "1" } else { "0" }).map_err(csv_err)?;
+            w.write_record(None::<&[u8]>).map_err(csv_err)?;
+        }
+        w.flush().map_err(|source| Error::Io { path: path.into(), source })?;
+    }
+    file.commit()?;
+    Ok(())
+}
+
+/// Draw the stooping figure: trunk angle with thresholds and events; tau_w and tau_box; the
+/// assistance of each run.
+pub fn draw_figure(path: &Path, runs: &[SimRun]) -> Result<()> {
+    use gazegate_report::plotters::prelude::*;
+    let Some(first) = runs.first() else {
+        return Err(Error::Inconsistent { what: "draw_figure", message: "no runs to draw".into() });
+    };
+    let end = first.events.end_s;
+    gazegate_report::render_png(path, 1200, 1000, |root| -> std::result::Result<(), Box<dyn std::error::Error>> {
+        root.fill(&WHITE)?;
+        let panels = root.split_evenly((3, 1));
+        let font = (gazegate_report::FONT_FAMILY, 18);
+        let colour = |c: Condition| match c {
+            Condition::Ec2 => RGBColor(200, 80, 30),
+            Condition::Ec3 => RGBColor(30, 100, 200),
+        };
+        let events = [first.events.grasp_s, first.events.release_s];
+
+        // Panel 1: trunk angle.
+        let max_theta = first.rows.iter().map(|r| r.tick.theta_rad).fold(0.0, f64::max) * 1.1 + 0.05;
+        let mut c = ChartBuilder::on(&panels[0])
+            .caption("Trunk angle (thresholds dashed, grasp / release dotted)", font)
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..end, -0.1..max_theta)?;
+        c.configure_mesh().x_desc("t [s]").y_desc("theta [rad]").label_style(font).draw()?;
+        for run in runs {
+            c.draw_series(LineSeries::new(run.rows.iter().map(|r| (r.tick.t_s, r.tick.theta_rad)), colour(run.condition).stroke_width(2)))?
+                .label(format!("theta {}", run.condition.name().to_uppercase()))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour(run.condition)));
+        }
+        for (value, name) in [(first.thresholds.theta_stand_rad, "theta_stand"), (first.thresholds.theta_bend_rad, "theta_bend")] {
+            c.draw_series(DashedLineSeries::new([(0.0, value), (end, value)], 8, 6, BLACK.stroke_width(1)))?
+                .label(name)
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+        }
+        for t in events {
+            c.draw_series(DashedLineSeries::new([(t, -0.1), (t, max_theta)], 2, 4, RGBColor(90, 90, 90).stroke_width(1)))?;
+        }
+        c.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.8)).label_font(font).draw()?;
+
+        // Panel 2: gravity torques.
+        let max_g = first.rows.iter().map(|r| r.tick.tau_w_nm.max(r.tick.tau_box_nm)).fold(0.0, f64::max) * 1.1 + 1.0;
+        let mut c = ChartBuilder::on(&panels[1])
+            .caption("Gravity torques tau_w and tau_box", font)
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..end, 0.0..max_g)?;
+        c.configure_mesh().x_desc("t [s]").y_desc("torque [N m]").label_style(font).draw()?;
+        c.draw_series(LineSeries::new(first.rows.iter().map(|r| (r.tick.t_s, r.tick.tau_w_nm)), RGBColor(20, 140, 60).stroke_width(2)))?
+            .label("tau_w")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(20, 140, 60)));
+        c.draw_series(LineSeries::new(
+            first.rows.iter().map(|r| (r.tick.t_s, if r.holding { r.tick.tau_box_nm } else { 0.0 })),
+            RGBColor(140, 40, 160).stroke_width(2),
+        ))?
+        .label("tau_box (while held)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(140, 40, 160)));
+        c.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.8)).label_font(font).draw()?;
+
+        // Panel 3: assistance.
+        let max_a = runs
+            .iter()
+            .flat_map(|r| r.rows.iter().map(|x| -x.applied_tau_nm))
+            .fold(0.0, f64::max)
+            * 1.15
+            + 1.0;
+        let mut c = ChartBuilder::on(&panels[2])
+            .caption("Assistance (extension torque): EC2 without vision, EC3 with vision", font)
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..end, -2.0..max_a)?;
+        c.configure_mesh().x_desc("t [s]").y_desc("assistance [N m]").label_style(font).draw()?;
+        for run in runs {
+            let label = match run.condition {
+                Condition::Ec2 => "EC2 posture-only",
+                Condition::Ec3 => "EC3 vision-gated",
+            };
+            c.draw_series(LineSeries::new(run.rows.iter().map(|r| (r.tick.t_s, -r.applied_tau_nm)), colour(run.condition).stroke_width(2)))?
+                .label(label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour(run.condition)));
+        }
+        for t in events {
+            c.draw_series(DashedLineSeries::new([(t, -2.0), (t, max_a)], 2, 4, RGBColor(90, 90, 90).stroke_width(1)))?;
+        }
+        c.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.8)).label_font(font).draw()?;
+        Ok(())
+    })?;
+    Ok(())
+}

@@ -1,0 +1,75 @@
+//! The exoskeleton controller client (SPEC section 6): biomechanics, the assistance FSM, the
+//! variable admittance law, calibration, safety, the plant interface with a simulator and a
+//! UDP transport, and the EC2 / EC3 stooping simulation.
+//!
+//! The math is pure structs with `update`-style methods, no I/O and no allocation per tick
+//! (style habit 13): [`Biomechanics`], [`Fsm`], [`Ramp`], [`Admittance`], [`GateWatchdog`],
+//! and [`Controller`], which chains them. Plumbing sits around them: the [`Exoskeleton`] plant
+//! trait ([`SimPlant`], [`UdpExoskeleton`]), the [`SafePlant`] wrapper (torque and rate limits,
+//! angle limits, sensor faults, e-stop), the [`GateSource`] seam to the gaze-gate service,
+//! and [`run_loop`] with an injected [`Clock`].
+//!
+//! All parameters live in [`ControllerParams`], whose defaults are the paper's numbers
+//! (gamma 0.25, T_tau 0.8 s, M 0.5, C_soft 5, K 40, zeta 0.9, T_K 0.4 s, delta_theta 0.07 rad,
+//! 0.2 rad/s, 1 kHz).
+//!
+//! Frames: theta is the trunk angle from vertical, flexion positive; torques are in the joint
+//! frame (positive flexes), so gravity-balancing assistance is negative and reported as a
+//! positive "support" / "assistance" magnitude.
+//!
+//! ```
+//! use gazegate_controller::{Condition, SimSetup, simulate};
+//!
+//! let mut setup = SimSetup::default();
+//! setup.task.stand_end_s = 0.2; // keep the doctest short
+//! let ec3 = simulate(&setup, Condition::Ec3).unwrap();
+//! let lag = ec3.metrics.grasp_to_assistance_lag_s.unwrap();
+//! assert!(lag < setup.params.assistance.t_tau_s);
+//! ```
+//!
+//! UDP wire format: see [`udp`](crate::UdpExoskeleton) and `notes/controller-readme.md`.
+#![deny(missing_docs)]
+
+mod admittance;
+mod bench;
+mod biomech;
+mod calibrate;
+mod controller;
+mod error;
+mod experiment;
+mod fsm;
+mod gate;
+mod params;
+mod plant;
+mod profile;
+mod ramp;
+mod runner;
+mod safety;
+mod sim;
+mod udp;
+
+pub use admittance::{Admittance, AdmittanceInput, AdmittanceOutput, Mode};
+pub use bench::{LoopBenchReport, bench_control_loop};
+pub use biomech::{Biomechanics, G_M_PER_S2, GravityTorques};
+pub use calibrate::{Calibration, CalibrationRule, calibrate, calibrate_log};
+pub use controller::{Controller, Tick};
+pub use error::{Error, PlantError, Result};
+pub use experiment::{
+    Condition, SimMetrics, SimRow, SimRun, SimSetup, TICK_COLUMNS, draw_figure, simulate, write_outputs,
+    write_rows_csv, write_tick_fields,
+};
+pub use fsm::{Activation, Fsm, FsmInput, GateView, State, Transition, Trigger};
+pub use gate::{
+    GateDecision, GateLevel, GatePublisher, GateSample, GateSource, GateWatchdog, LinkState, NoVision, Outage,
+    ScriptedGate, SharedGate,
+};
+pub use params::{
+    AdmittanceParams, AssistanceParams, ControllerParams, MotorParams, SafetyParams, TrackingParams,
+};
+pub use plant::{Command, EStop, Exoskeleton, Sensors, TorqueEstimator};
+pub use profile::{HIP_HEIGHT_FRACTION, STERNUM_HEIGHT_FRACTION, Thresholds, UPPER_BODY_MASS_FRACTION, UserProfile};
+pub use ramp::{Ramp, smoothstep};
+pub use runner::{Clock, MonotonicClock, RunSummary, SimClock, TickSink, run_loop};
+pub use safety::{EStopHandle, Fault, SafePlant, SafetyState};
+pub use sim::{HumanParams, SimPlant, StoopTask, TaskEvents};
+pub use udp::{BoardConfig, BoardFaults, BoardHandle, UdpConfig, UdpExoskeleton, spawn_board, wire};
