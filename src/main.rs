@@ -26,6 +26,14 @@ enum Command {
     Demo(cli::demo::DemoArgs),
     /// The project's benchmarks, with min / median / max over repeats.
     Bench(cli::bench::BenchArgs),
+    /// Run the exoskeleton control loop against a simulated or UDP-connected device.
+    Control(cli::control::ControlArgs),
+    /// Simulate the stooping task: posture-only (EC2) vs vision-gated (EC3) assistance.
+    Sim(cli::sim::SimArgs),
+    /// Compute posture thresholds from an encoder log and store them in a user profile.
+    Calibrate(cli::calibrate::CalibrateArgs),
+    /// Serve a simulated motor board over UDP on loopback (for `control --device udp://...`).
+    BoardSim(cli::board_sim::BoardSimArgs),
 }
 
 fn main() -> ExitCode {
@@ -34,6 +42,10 @@ fn main() -> ExitCode {
         Command::Dataset(cmd) => cli::dataset::run(cmd),
         Command::Demo(args) => cli::demo::run(args),
         Command::Bench(args) => cli::bench::run(args),
+        Command::Control(args) => cli::control::run(args),
+        Command::Sim(args) => cli::sim::run(args),
+        Command::Calibrate(args) => cli::calibrate::run(args),
+        Command::BoardSim(args) => cli::board_sim::run(args),
     };
     match outcome {
         Ok(code) => code,

@@ -1,7 +1,7 @@
 //! Posture thresholds from an encoder log of a few slow bend/stand cycles (SPEC 6).
 //!
 //! The rule ([`CalibrationRule`], defaults in brackets):
-//! 1. Speed by a central difference over +-`window_s` [0.05 s] (robust to encoder steps).
+//! 1. Speed by a central difference over +-`window_s` [0.1 s] (robust to encoder steps and sway).
 //! 2. Dwell samples: |speed| < `dwell_speed_rad_s` [0.15 rad/s].
 //! 3. Split the range at the midpoint of the 5th and 95th percentiles of all angles; runs of
 //!    dwell samples on one side lasting at least `min_dwell_s` [0.3 s] are plateaus, standing
@@ -47,7 +47,7 @@ pub struct CalibrationRule {
 impl Default for CalibrationRule {
     fn default() -> Self {
         Self {
-            window_s: 0.05,
+            window_s: 0.1,
             dwell_speed_rad_s: 0.15,
             min_dwell_s: 0.3,
             min_cycles: 2,

@@ -357,12 +357,18 @@ pub fn draw_figure(path: &Path, runs: &[SimRun]) -> Result<()> {
             .fold(0.0, f64::max)
             * 1.15
             + 1.0;
+        let min_a = runs
+            .iter()
+            .flat_map(|r| r.rows.iter().map(|x| -x.applied_tau_nm))
+            .fold(0.0, f64::min)
+            * 1.15
+            - 1.0;
         let mut c = ChartBuilder::on(&panels[2])
             .caption("Assistance (extension torque): EC2 without vision, EC3 with vision", font)
             .margin(10)
             .x_label_area_size(30)
             .y_label_area_size(60)
-            .build_cartesian_2d(0.0..end, -2.0..max_a)?;
+            .build_cartesian_2d(0.0..end, min_a..max_a)?;
         c.configure_mesh().x_desc("t [s]").y_desc("assistance [N m]").label_style(font).draw()?;
         for run in runs {
             let label = match run.condition {
@@ -374,7 +380,7 @@ pub fn draw_figure(path: &Path, runs: &[SimRun]) -> Result<()> {
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour(run.condition)));
         }
         for t in events {
-            c.draw_series(DashedLineSeries::new([(t, -2.0), (t, max_a)], 2, 4, RGBColor(90, 90, 90).stroke_width(1)))?;
+            c.draw_series(DashedLineSeries::new([(t, min_a), (t, max_a)], 2, 4, RGBColor(90, 90, 90).stroke_width(1)))?;
         }
         c.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.8)).label_font(font).draw()?;
         Ok(())

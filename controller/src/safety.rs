@@ -364,7 +364,7 @@ mod tests {
     }
 
     macro_rules! sensor_fault {
-        ($($name:ident: $s:expr => $fault:pat;)*) => {$(
+        ($($name:ident: $s:expr => $fault:pat),* $(,)?) => {$(
             #[test]
             fn $name() {
                 let (mut p, mut t) = steady(-20.0);
@@ -387,12 +387,12 @@ mod tests {
     }
 
     sensor_fault! {
-        a_nan_angle_ramps_down: Ok(Sensors { theta_rad: f64::NAN, ..ok(0.5) }) => Fault::SensorNotFinite { sensor: "theta" };
-        an_infinite_current_ramps_down: Ok(Sensors { current_a: f64::INFINITY, ..ok(0.5) }) => Fault::SensorNotFinite { sensor: "current" };
-        an_implausible_angle_ramps_down: Ok(ok(3.0)) => Fault::SensorOutOfRange { sensor: "theta", .. };
-        an_implausible_speed_ramps_down: Ok(Sensors { omega_rad_s: 50.0, ..ok(0.5) }) => Fault::SensorOutOfRange { sensor: "omega", .. };
-        an_implausible_current_ramps_down: Ok(Sensors { current_a: -100.0, ..ok(0.5) }) => Fault::SensorOutOfRange { sensor: "current", .. };
-        a_lost_link_ramps_down: Err(()) => Fault::LinkLost;
+        a_nan_angle_ramps_down: Ok(Sensors { theta_rad: f64::NAN, ..ok(0.5) }) => Fault::SensorNotFinite { sensor: "theta" },
+        an_infinite_current_ramps_down: Ok(Sensors { current_a: f64::INFINITY, ..ok(0.5) }) => Fault::SensorNotFinite { sensor: "current" },
+        an_implausible_angle_ramps_down: Ok(ok(3.0)) => Fault::SensorOutOfRange { sensor: "theta", .. },
+        an_implausible_speed_ramps_down: Ok(Sensors { omega_rad_s: 50.0, ..ok(0.5) }) => Fault::SensorOutOfRange { sensor: "omega", .. },
+        an_implausible_current_ramps_down: Ok(Sensors { current_a: -100.0, ..ok(0.5) }) => Fault::SensorOutOfRange { sensor: "current", .. },
+        a_lost_link_ramps_down: Err(()) => Fault::LinkLost,
     }
 
     #[test]

@@ -1,5 +1,9 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod board_sim;
+pub mod calibrate;
+pub mod control;
 pub mod dataset;
 pub mod demo;
+pub mod sim;

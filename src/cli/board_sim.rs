@@ -1,0 +1,47 @@
+//! `gazegate board-sim`: a simulated motor board (the scripted stooping user) on UDP loopback.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use gazegate_controller::{BoardConfig, HumanParams, MotorParams, SimPlant, StoopTask, UserProfile, spawn_board};
+
+/// Arguments of `gazegate board-sim`.
+#[derive(Debug, clap::Args)]
+pub struct BoardSimArgs {
+    /// UDP port on 127.0.0.1 (0 picks a free one and prints it).
+    #[arg(long, default_value_t = 9000)]
+    pub port: u16,
+    /// Stop after this many seconds (default: run until interrupted).
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+    /// User profile JSON of the simulated wearer.
+    #[arg(long)]
+    pub profile: Option<PathBuf>,
+    /// A command older than this many milliseconds disables the motor.
+    #[arg(long, default_value_t = 100)]
+    pub command_timeout_ms: u64,
+}
+
+/// Serve until the duration ends.
+pub fn run(args: BoardSimArgs) -> anyhow::Result<ExitCode> {
+    let profile = match &args.profile {
+        Some(p) => UserProfile::load(p)?,
+        None => UserProfile::default(),
+    };
+    let plant = SimPlant::new(&profile, MotorParams::default(), HumanParams::default(), StoopTask::default());
+    let config = BoardConfig {
+        bind: ([127, 0, 0, 1], args.port).into(),
+        command_timeout_ms: args.command_timeout_ms,
+    };
+    let board = spawn_board(plant, config)?;
+    println!("board simulator listening on udp://{} (the scripted task starts at the first packet)", board.addr());
+    let started = Instant::now();
+    let limit = args.duration_s.map(Duration::from_secs_f64);
+    while board.is_running() && limit.is_none_or(|l| started.elapsed() < l) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    println!("received {} packets, {} command expirations", board.received(), board.expirations());
+    board.stop();
+    Ok(ExitCode::SUCCESS)
+}

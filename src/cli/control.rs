@@ -1,0 +1,177 @@
+//! `gazegate control`: the control loop against a device, logging every tick.
+//!
+//! The gate comes from the scripted task timing for now (`--gate scripted`) or not at all
+//! (`--gate none`, posture-only); the gRPC subscription to the gate service (`--server`,
+//! `--session`) plugs into the same `GateSource` seam once the service exists.
+
+use std::io::{IsTerminal, Write};
+use std::ops::ControlFlow;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use gazegate_controller::{
+    Clock, Controller, ControllerParams, Exoskeleton, GateSource, HumanParams, MonotonicClock, NoVision, SafePlant,
+    SafetyState, SimClock, SimPlant, StoopTask, TICK_COLUMNS, Tick, UdpConfig, UdpExoskeleton, UserProfile, run_loop,
+    write_tick_fields,
+};
+
+/// Where the gate decisions come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum GateArg {
+    /// The scripted task's synthetic gate timing (in-process).
+    Scripted,
+    /// No vision: posture-only (EC2).
+    None,
+}
+
+/// Arguments of `gazegate control`.
+#[derive(Debug, clap::Args)]
+pub struct ControlArgs {
+    /// `sim` (in-process simulated user) or `udp://IP:PORT` (a board, e.g. `gazegate board-sim`).
+    #[arg(long, default_value = "sim")]
+    pub device: String,
+    /// Write every tick to this CSV file.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// Run time in seconds (default: one scripted task).
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+    /// User profile JSON (must be calibrated; default: the built-in 75 kg / 1.75 m user).
+    #[arg(long)]
+    pub profile: Option<PathBuf>,
+    /// Controller parameters JSON.
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Gate source.
+    #[arg(long, value_enum, default_value = "scripted")]
+    pub gate: GateArg,
+    /// With `--device sim`: simulated time, as fast as the CPU allows.
+    #[arg(long)]
+    pub fast: bool,
+}
+
+/// Writes the tick CSV and shows the live status.
+struct Sink<W: Write> {
+    csv: Option<csv::Writer<W>>,
+    csv_error: Option<csv::Error>,
+    bar: Option<indicatif::ProgressBar>,
+    last_status_s: f64,
+    status_every_s: f64,
+}
+
+impl<W: Write> Sink<W> {
+    fn status(tick: &Tick, applied: f64, safety: SafetyState) -> String {
+        let safety = match safety {
+            SafetyState::Normal => "ok".to_string(),
+            SafetyState::RampDown { fault, .. } => format!("RAMP-DOWN ({fault})"),
+            SafetyState::Off { fault } => format!("OFF ({fault})"),
+        };
+        format!(
+            "t {:6.2} s  state {:<16}  theta {:5.2} rad  support {:5.1} N m  torque {:6.1} N m  gate {:?}  safety {safety}",
+            tick.t_s,
+            tick.state.to_string(),
+            tick.theta_rad,
+            tick.support_nm,
+            applied,
+            tick.gate
+        )
+    }
+}
+
+impl<W: Write> gazegate_controller::TickSink for Sink<W> {
+    fn tick(&mut self, tick: &Tick, applied: f64, safety: SafetyState) -> ControlFlow<()> {
+        if let Some(w) = self.csv.as_mut()
+            && self.csv_error.is_none()
+        {
+            let res = write_tick_fields(w, tick, applied).and_then(|()| w.write_record(None::<&[u8]>));
+            if let Err(e) = res {
+                self.csv_error = Some(e);
+            }
+        }
+        if tick.t_s - self.last_status_s >= self.status_every_s {
+            self.last_status_s = tick.t_s;
+            let line = Self::status(tick, applied, safety);
+            match &self.bar {
+                Some(bar) => bar.set_message(line),
+                None => eprintln!("{line}"),
+            }
+        }
+        ControlFlow::Continue(())
+    }
+}
+
+/// Run the loop.
+pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
+    let params = match &args.params {
+        Some(p) => ControllerParams::load(p)?,
+        None => ControllerParams::default(),
+    };
+    let (profile, profile_path) = match &args.profile {
+        Some(p) => (UserProfile::load(p)?, p.clone()),
+        None => (UserProfile::default(), PathBuf::from("<built-in profile>")),
+    };
+    let thresholds = profile.require_thresholds(&profile_path)?;
+    let task = StoopTask::default();
+    let duration = args.duration_s.unwrap_or(task.events().end_s);
+    anyhow::ensure!(duration.is_finite() && duration > 0.0, "--duration-s {duration} must be positive");
+
+    let plant: Box<dyn Exoskeleton> = if args.device == "sim" {
+        Box::new(SimPlant::new(&profile, params.motor.clone(), HumanParams::default(), task.clone()))
+    } else {
+        anyhow::ensure!(!args.fast, "--fast works with --device sim only");
+        let addr = UdpExoskeleton::parse_url(&args.device)?;
+        Box::new(UdpExoskeleton::connect(addr, UdpConfig::default())?)
+    };
+    let mut plant = SafePlant::new(plant, params.safety.clone());
+    let mut gate: Box<dyn GateSource> = match args.gate {
+        GateArg::Scripted => Box::new(task.gate()),
+        GateArg::None => Box::new(NoVision),
+    };
+    let mut clock: Box<dyn Clock> =
+        if args.fast { Box::new(SimClock::default()) } else { Box::new(MonotonicClock::default()) };
+
+    let log = match &args.log {
+        Some(path) => {
+            let mut w = csv::Writer::from_writer(std::io::BufWriter::new(gazegate_report::AtomicFile::create(path)?));
+            w.write_record(TICK_COLUMNS).with_context(|| format!("writing {}", path.display()))?;
+            Some(w)
+        }
+        None => None,
+    };
+    let bar = (std::io::stderr().is_terminal() && !args.fast).then(|| {
+        let bar = indicatif::ProgressBar::new_spinner();
+        bar.enable_steady_tick(Duration::from_millis(100));
+        bar
+    });
+    let mut sink = Sink {
+        csv: log,
+        csv_error: None,
+        status_every_s: if bar.is_some() { 0.05 } else { 1.0 },
+        bar,
+        last_status_s: f64::NEG_INFINITY,
+    };
+    let mut controller = Controller::new(params, &profile, thresholds);
+    let summary = run_loop(&mut controller, &mut plant, gate.as_mut(), clock.as_mut(), duration, &mut sink)?;
+    if let Some(bar) = sink.bar.take() {
+        bar.finish_and_clear();
+    }
+    if let Some(err) = sink.csv_error.take() {
+        anyhow::bail!("writing the tick log: {err}");
+    }
+    if let (Some(w), Some(path)) = (sink.csv.take(), &args.log) {
+        let file = w.into_inner().map_err(|e| anyhow::anyhow!("writing {}: {}", path.display(), e.error()))?;
+        let file = file.into_inner().map_err(|e| anyhow::anyhow!("writing {}: {}", path.display(), e.error()))?;
+        file.commit()?;
+        println!("wrote {} ({} ticks)", path.display(), summary.ticks);
+    }
+    println!(
+        "{} ticks, longest period {:.2} ms, {} command errors, safety at the end: {:?}",
+        summary.ticks,
+        summary.max_period_s * 1e3,
+        summary.command_errors,
+        summary.final_safety
+    );
+    Ok(ExitCode::SUCCESS)
+}

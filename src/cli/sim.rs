@@ -1,0 +1,92 @@
+//! `gazegate sim`: the paper's EC2 vs EC3 stooping comparison in simulation.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use gazegate_controller::{Condition, ControllerParams, SimRun, SimSetup, UserProfile, simulate, write_outputs};
+
+/// Which condition(s) to simulate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ConditionArg {
+    /// Posture-only assistance (no vision).
+    Ec2,
+    /// Vision-gated assistance.
+    Ec3,
+    /// Both, on one figure.
+    Both,
+}
+
+/// Arguments of `gazegate sim`.
+#[derive(Debug, clap::Args)]
+pub struct SimArgs {
+    /// Condition to simulate.
+    #[arg(long, value_enum, default_value = "both")]
+    pub condition: ConditionArg,
+    /// Output folder for `stooping.png`, `sim_<condition>.csv` and `metrics.json`.
+    #[arg(long, default_value = "sim-out")]
+    pub out: PathBuf,
+    /// User profile JSON (default: 75 kg, 1.75 m, calibrated for the scripted task).
+    #[arg(long)]
+    pub profile: Option<PathBuf>,
+    /// Controller parameters JSON (missing keys take the paper's defaults).
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Gate latency from grasp to gate on, seconds.
+    #[arg(long, default_value_t = 0.25)]
+    pub gate_latency_s: f64,
+}
+
+/// Run the simulation, write the outputs and print the numbers.
+pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
+    let mut setup = SimSetup::default();
+    if let Some(path) = &args.params {
+        setup.params = ControllerParams::load(path)?;
+    }
+    if let Some(path) = &args.profile {
+        setup.profile = UserProfile::load(path)?;
+        setup.profile.require_thresholds(path)?;
+    }
+    anyhow::ensure!(
+        args.gate_latency_s.is_finite() && (0.0..=5.0).contains(&args.gate_latency_s),
+        "--gate-latency-s {} is outside [0, 5] s",
+        args.gate_latency_s
+    );
+    setup.task.gate_on_latency_s = args.gate_latency_s;
+    setup.task.gate_off_latency_s = args.gate_latency_s;
+    let conditions: &[Condition] = match args.condition {
+        ConditionArg::Ec2 => &[Condition::Ec2],
+        ConditionArg::Ec3 => &[Condition::Ec3],
+        ConditionArg::Both => &[Condition::Ec2, Condition::Ec3],
+    };
+    let runs: Vec<SimRun> = conditions.iter().map(|&c| simulate(&setup, c)).collect::<Result<_, _>>()?;
+    let mut written = write_outputs(&args.out, &runs)?;
+    let metrics: serde_json::Map<String, serde_json::Value> = runs
+        .iter()
+        .map(|r| (r.condition.name().to_string(), serde_json::to_value(r.metrics).expect("metrics serialize")))
+        .collect();
+    let metrics_path = args.out.join("metrics.json");
+    gazegate_report::write_atomic(&metrics_path, serde_json::to_string_pretty(&metrics)? + "\n")
+        .with_context(|| "writing metrics")?;
+    written.push(metrics_path);
+
+    println!("condition  lag grasp->assist [s]  time in state 1 [s]  peak / mean assistance [N m]  residual RMS [N m] (lift)");
+    for r in &runs {
+        let m = &r.metrics;
+        let lag = m.grasp_to_assistance_lag_s.map_or("never".to_string(), |l| format!("{l:.3}"));
+        println!(
+            "{:<9}  {:>21}  {:>19.3}  {:>14.1} / {:<11.1}  {:>9.1} ({:.1})",
+            r.condition.name().to_uppercase(),
+            lag,
+            m.time_in_state1_s,
+            m.peak_assistance_nm,
+            m.mean_assistance_nm,
+            m.residual_rms_nm,
+            m.lift_residual_rms_nm
+        );
+    }
+    for path in written {
+        println!("wrote {}", path.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
