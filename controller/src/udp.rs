@@ -367,9 +367,9 @@ impl BoardHandle {
     pub fn addr(&self) -> SocketAddr {
         self.addr
     }
-    /// Fault injection switches.
-    pub fn faults(&self) -> &BoardFaults {
-        &self.faults
+    /// Fault injection switches (shared with the board thread).
+    pub fn faults(&self) -> Arc<BoardFaults> {
+        Arc::clone(&self.faults)
     }
     /// Valid packets received.
     pub fn received(&self) -> u64 {

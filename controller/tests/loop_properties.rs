@@ -107,3 +107,43 @@ proptest! {
         }
     }
 }
+
+/// The gRPC seam: a publisher (what the stream client will own) feeds a `SharedGate`; the
+/// stream dropping (`link_down`) takes the box term out while posture assistance goes on.
+#[test]
+fn a_dropped_decision_stream_falls_back_to_posture_only() {
+    use gazegate_controller::{
+        Controller, GateLevel, SafePlant, SafetyState, SharedGate, SimClock, SimPlant, Tick, run_loop,
+    };
+    let setup = SimSetup { task: task(1.0, 0.8, 3.0, 0.2), ..SimSetup::default() };
+    let p = setup.params.clone();
+    let e = setup.task.events();
+    let profile = setup.profile.clone();
+    let plant = SimPlant::new(&profile, p.motor.clone(), setup.human.clone(), setup.task.clone());
+    let mut plant = SafePlant::new(plant, p.safety.clone());
+    let mut controller = Controller::new(p.clone(), &profile, profile.thresholds.unwrap());
+    let (publisher, mut gate) = SharedGate::new();
+    let drop_at = e.lift_end_s + 0.5;
+    let mut ticks: Vec<Tick> = Vec::new();
+    let mut sink = |tick: &Tick, _applied: f64, _s: SafetyState| {
+        // Decisions at 25 fps, as the service would stream them.
+        let t = tick.t_s;
+        if t < drop_at && (t / 0.04).fract() < 0.001 / 0.04 {
+            let on = t >= e.grasp_s + 0.2 && t < e.release_s + 0.2;
+            publisher.decision(if on { GateLevel::On } else { GateLevel::Off }, t);
+        }
+        if (t - drop_at).abs() < 5e-4 {
+            publisher.link_down();
+        }
+        ticks.push(*tick);
+        std::ops::ControlFlow::Continue(())
+    };
+    run_loop(&mut controller, &mut plant, &mut gate, &mut SimClock::default(), e.end_s, &mut sink).unwrap();
+    let at = |t: f64| ticks.iter().find(|x| x.t_s >= t).unwrap();
+    assert_eq!(at(drop_at - 0.05).alpha_b, 1.0, "box term on while the stream runs");
+    let after = at(drop_at + p.assistance.t_tau_s + 0.01);
+    assert_eq!(after.alpha_b, 0.0);
+    assert_eq!(after.state, State::StandWithBox);
+    assert!((after.support_nm - p.assistance.gamma * after.tau_w_nm).abs() < 1e-6, "posture-only support");
+    assert!(ticks.iter().filter(|x| x.t_s > drop_at).all(|x| x.gate == gazegate_controller::GateView::Unavailable));
+}
