@@ -121,7 +121,11 @@ impl Admittance {
         };
         let k = self.k.update(k_target, dt_s).max(0.0);
         let c_hard = p.c_hard_nm_s_per_rad();
-        let share = if p.k_hard_nm_per_rad > 0.0 { k / p.k_hard_nm_per_rad } else { 0.0 };
+        let share = if p.k_hard_nm_per_rad > 0.0 {
+            k / p.k_hard_nm_per_rad
+        } else {
+            0.0
+        };
         let c = p.c_soft_nm_s_per_rad + share * (c_hard - p.c_soft_nm_s_per_rad);
 
         if moving {
@@ -140,8 +144,8 @@ impl Admittance {
         let force = input.tau_meas_nm + input.tau_ass_nm;
         let force = if force.is_finite() { force } else { 0.0 };
         let spring = k * (self.theta_d - self.theta_ref);
-        self.omega_d =
-            (self.omega_d + dt_s / m * (force - spring)) / (1.0 + dt_s * c / m + dt_s * dt_s * k / m);
+        self.omega_d = (self.omega_d + dt_s / m * (force - spring))
+            / (1.0 + dt_s * c / m + dt_s * dt_s * k / m);
         self.theta_d += dt_s * self.omega_d;
         AdmittanceOutput {
             theta_d_rad: self.theta_d,
@@ -161,7 +165,14 @@ mod tests {
     fn run(adm: &mut Admittance, omega: f64, force: f64, ticks: usize) -> AdmittanceOutput {
         let mut out = None;
         for _ in 0..ticks {
-            out = Some(adm.update(AdmittanceInput { omega_rad_s: omega, tau_meas_nm: force, tau_ass_nm: 0.0 }, 0.001));
+            out = Some(adm.update(
+                AdmittanceInput {
+                    omega_rad_s: omega,
+                    tau_meas_nm: force,
+                    tau_ass_nm: 0.0,
+                },
+                0.001,
+            ));
         }
         out.unwrap()
     }
@@ -189,7 +200,10 @@ mod tests {
         assert!((out.k_nm_per_rad - 40.0).abs() < 1e-12);
         assert!((out.c_nm_s_per_rad - p.c_hard_nm_s_per_rad()).abs() < 1e-12);
         // Static deflection F / K = 4 / 40 = 0.1 rad from the reference.
-        assert!((out.theta_d_rad - out.theta_ref_rad - 0.1).abs() < 1e-6, "{out:?}");
+        assert!(
+            (out.theta_d_rad - out.theta_ref_rad - 0.1).abs() < 1e-6,
+            "{out:?}"
+        );
     }
 
     #[test]
@@ -203,21 +217,47 @@ mod tests {
         assert_eq!(out.mode, Mode::Hard);
         assert!(out.theta_d_rad > 0.2, "{out:?}");
         let lag = out.theta_d_rad - out.theta_ref_rad;
-        assert!((0.0..p.delta_theta_ref_rad + 1e-9).contains(&lag), "spring stretch {lag}");
+        assert!(
+            (0.0..p.delta_theta_ref_rad + 1e-9).contains(&lag),
+            "spring stretch {lag}"
+        );
         let steps = out.theta_ref_rad / p.delta_theta_ref_rad;
-        assert!((steps - steps.round()).abs() < 1e-9, "theta_ref moves in whole steps: {steps}");
+        assert!(
+            (steps - steps.round()).abs() < 1e-9,
+            "theta_ref moves in whole steps: {steps}"
+        );
         let out = run(&mut adm, 0.5, 30.0, 200);
         assert_eq!(out.mode, Mode::Soft, "after T_hold, motion returns to soft");
     }
 
     #[test]
     fn implicit_integration_stays_bounded_even_at_a_huge_step() {
-        let p = AdmittanceParams { k_hard_nm_per_rad: 1e4, ..AdmittanceParams::default() };
+        let p = AdmittanceParams {
+            k_hard_nm_per_rad: 1e4,
+            ..AdmittanceParams::default()
+        };
         let mut adm = Admittance::new(p, 0.0);
-        let mut out = adm.update(AdmittanceInput { omega_rad_s: 0.0, tau_meas_nm: 1.0, tau_ass_nm: 0.0 }, 0.5);
+        let mut out = adm.update(
+            AdmittanceInput {
+                omega_rad_s: 0.0,
+                tau_meas_nm: 1.0,
+                tau_ass_nm: 0.0,
+            },
+            0.5,
+        );
         for _ in 0..100 {
-            out = adm.update(AdmittanceInput { omega_rad_s: 0.0, tau_meas_nm: 1.0, tau_ass_nm: 0.0 }, 0.5);
+            out = adm.update(
+                AdmittanceInput {
+                    omega_rad_s: 0.0,
+                    tau_meas_nm: 1.0,
+                    tau_ass_nm: 0.0,
+                },
+                0.5,
+            );
         }
-        assert!(out.theta_d_rad.is_finite() && out.theta_d_rad.abs() < 1.0, "{out:?}");
+        assert!(
+            out.theta_d_rad.is_finite() && out.theta_d_rad.abs() < 1.0,
+            "{out:?}"
+        );
     }
 }

@@ -30,7 +30,11 @@ impl Spread {
     fn of(v: &mut [f64]) -> Self {
         v.sort_by(f64::total_cmp);
         let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
-        Self { p50_us: at(0.5), p99_us: at(0.99), max_us: at(1.0) }
+        Self {
+            p50_us: at(0.5),
+            p99_us: at(0.99),
+            max_us: at(1.0),
+        }
     }
 }
 
@@ -58,7 +62,12 @@ pub fn bench_control_loop(ticks: usize) -> Result<LoopBenchReport> {
     let task = StoopTask::default();
     let thresholds = profile.require_thresholds(std::path::Path::new("<built-in profile>"))?;
     let mut controller = Controller::new(params.clone(), &profile, thresholds);
-    let plant = SimPlant::new(&profile, params.motor.clone(), HumanParams::default(), task.clone());
+    let plant = SimPlant::new(
+        &profile,
+        params.motor.clone(),
+        HumanParams::default(),
+        task.clone(),
+    );
     let mut plant = SafePlant::new(plant, params.safety.clone());
     let mut gate = task.gate();
     let mut clock = MonotonicClock::default();

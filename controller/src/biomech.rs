@@ -48,7 +48,13 @@ pub struct Biomechanics {
 impl Biomechanics {
     /// The model for a profile (see [`UserProfile`] for the anthropometric rule).
     pub fn from_profile(p: &UserProfile) -> Self {
-        Self { m_w_kg: p.m_w_kg(), l_w_m: p.l_w_m(), m_b_kg: p.box_mass_kg, l_int_m: p.l_int_m, l_b_m: p.l_b_m }
+        Self {
+            m_w_kg: p.m_w_kg(),
+            l_w_m: p.l_w_m(),
+            m_b_kg: p.box_mass_kg,
+            l_int_m: p.l_int_m,
+            l_b_m: p.l_b_m,
+        }
     }
 
     /// Both gravity torques at `theta_rad`.

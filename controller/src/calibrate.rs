@@ -76,7 +76,11 @@ pub struct Calibration {
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
 }
 
 fn percentile(sorted: &[f64], q: f64) -> f64 {
@@ -87,10 +91,20 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 
 /// Calibrate from samples `(t_s, theta_rad)` with increasing times; `source` names the input
 /// in errors.
-pub fn calibrate(samples: &[(f64, f64)], rule: &CalibrationRule, source: &Path) -> Result<Calibration> {
-    let fail = |message: String| Error::Calibration { path: source.into(), message };
+pub fn calibrate(
+    samples: &[(f64, f64)],
+    rule: &CalibrationRule,
+    source: &Path,
+) -> Result<Calibration> {
+    let fail = |message: String| Error::Calibration {
+        path: source.into(),
+        message,
+    };
     if samples.len() < 10 {
-        return Err(fail(format!("{} samples; a few bend/stand cycles are needed", samples.len())));
+        return Err(fail(format!(
+            "{} samples; a few bend/stand cycles are needed",
+            samples.len()
+        )));
     }
     let n = samples.len();
     // 1. speed
@@ -105,7 +119,11 @@ pub fn calibrate(samples: &[(f64, f64)], rule: &CalibrationRule, source: &Path) 
             hi += 1;
         }
         let dt = samples[hi].0 - samples[lo].0;
-        speed[i] = if dt > 0.0 { (samples[hi].1 - samples[lo].1) / dt } else { 0.0 };
+        speed[i] = if dt > 0.0 {
+            (samples[hi].1 - samples[lo].1) / dt
+        } else {
+            0.0
+        };
     }
     // 3. split
     let mut sorted: Vec<f64> = samples.iter().map(|s| s.1).collect();
@@ -172,26 +190,51 @@ pub fn calibrate(samples: &[(f64, f64)], rule: &CalibrationRule, source: &Path) 
         theta_bend_rad: theta_s + rule.bend_fraction * range,
     };
     thresholds.validate()?;
-    Ok(Calibration { thresholds, stand_plateau_rad: theta_s, bend_plateau_rad: theta_b, stand_plateaus: n_stand, bend_plateaus: n_bend })
+    Ok(Calibration {
+        thresholds,
+        stand_plateau_rad: theta_s,
+        bend_plateau_rad: theta_b,
+        stand_plateaus: n_stand,
+        bend_plateaus: n_bend,
+    })
 }
 
 /// Read an encoder log (CSV with header columns `t_s` and `theta_rad`; other columns are
 /// ignored) and calibrate. Errors name the file and line.
 pub fn calibrate_log(path: &Path, rule: &CalibrationRule) -> Result<Calibration> {
-    let io = |source| Error::Io { path: path.into(), source };
+    let io = |source| Error::Io {
+        path: path.into(),
+        source,
+    };
     let file = std::fs::File::open(path).map_err(io)?;
-    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(file);
-    let data = |line: u64, message: String| Error::Data { path: path.into(), line, message };
-    let headers = reader.headers().map_err(|e| data(1, e.to_string()))?.clone();
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_reader(file);
+    let data = |line: u64, message: String| Error::Data {
+        path: path.into(),
+        line,
+        message,
+    };
+    let headers = reader
+        .headers()
+        .map_err(|e| data(1, e.to_string()))?
+        .clone();
     let col = |name: &str| {
         headers.iter().position(|h| h == name).ok_or_else(|| {
-            data(1, format!("no `{name}` column (columns: {})", headers.iter().collect::<Vec<_>>().join(", ")))
+            data(
+                1,
+                format!(
+                    "no `{name}` column (columns: {})",
+                    headers.iter().collect::<Vec<_>>().join(", ")
+                ),
+            )
         })
     };
     let (ti, thi) = (col("t_s")?, col("theta_rad")?);
     let mut samples = Vec::new();
     for record in reader.records() {
-        let record = record.map_err(|e| data(e.position().map_or(0, |p| p.line()), e.to_string()))?;
+        let record =
+            record.map_err(|e| data(e.position().map_or(0, |p| p.line()), e.to_string()))?;
         let line = record.position().map_or(0, |p| p.line());
         let num = |i: usize, name: &str| -> Result<f64> {
             let text = record.get(i).unwrap_or("");
@@ -204,7 +247,10 @@ pub fn calibrate_log(path: &Path, rule: &CalibrationRule) -> Result<Calibration>
         if let Some(&(prev, _)) = samples.last()
             && t <= prev
         {
-            return Err(data(line, format!("t_s = {t} does not increase (previous {prev})")));
+            return Err(data(
+                line,
+                format!("t_s = {t} does not increase (previous {prev})"),
+            ));
         }
         samples.push((t, theta));
     }
@@ -241,7 +287,12 @@ mod tests {
 
     #[test]
     fn thresholds_sit_at_the_rules_fractions_of_the_plateaus() {
-        let c = calibrate(&cycles(3, 0.05, 1.2), &CalibrationRule::default(), Path::new("test")).unwrap();
+        let c = calibrate(
+            &cycles(3, 0.05, 1.2),
+            &CalibrationRule::default(),
+            Path::new("test"),
+        )
+        .unwrap();
         assert!((c.stand_plateau_rad - 0.05).abs() < 0.01, "{c:?}");
         assert!((c.bend_plateau_rad - 1.2).abs() < 0.01, "{c:?}");
         // 0.05 + 0.2 * 1.15 = 0.28; 0.05 + 0.4 * 1.15 = 0.51 (the default profile's values).
@@ -260,9 +311,22 @@ mod tests {
 
     #[test]
     fn too_few_cycles_or_too_little_bend_are_refused() {
-        let err = calibrate(&cycles(1, 0.05, 1.2)[..500], &CalibrationRule::default(), Path::new("log.csv")).unwrap_err();
-        assert!(err.to_string().contains("log.csv") && err.to_string().contains("plateaus"), "{err}");
-        let err = calibrate(&cycles(3, 0.05, 0.2), &CalibrationRule::default(), Path::new("log.csv")).unwrap_err();
+        let err = calibrate(
+            &cycles(1, 0.05, 1.2)[..500],
+            &CalibrationRule::default(),
+            Path::new("log.csv"),
+        )
+        .unwrap_err();
+        assert!(
+            err.to_string().contains("log.csv") && err.to_string().contains("plateaus"),
+            "{err}"
+        );
+        let err = calibrate(
+            &cycles(3, 0.05, 0.2),
+            &CalibrationRule::default(),
+            Path::new("log.csv"),
+        )
+        .unwrap_err();
         assert!(err.to_string().contains("range"), "{err}");
     }
 
@@ -271,10 +335,14 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("enc.csv");
         std::fs::write(&path, "t_s,theta_rad\n0.0,0.1\n0.01,abc\n").unwrap();
-        let err = calibrate_log(&path, &CalibrationRule::default()).unwrap_err().to_string();
+        let err = calibrate_log(&path, &CalibrationRule::default())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("enc.csv:3") && err.contains("abc"), "{err}");
         std::fs::write(&path, "time,theta_rad\n0.0,0.1\n").unwrap();
-        let err = calibrate_log(&path, &CalibrationRule::default()).unwrap_err().to_string();
+        let err = calibrate_log(&path, &CalibrationRule::default())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("enc.csv:1") && err.contains("t_s"), "{err}");
     }
 }

@@ -116,7 +116,13 @@ impl Controller {
     }
 
     /// One tick at `now_s`, `dt_s` after the previous one (the measured period).
-    pub fn update(&mut self, now_s: f64, sensors: &Sensors, gate: &GateSample, dt_s: f64) -> (Tick, Command) {
+    pub fn update(
+        &mut self,
+        now_s: f64,
+        sensors: &Sensors,
+        gate: &GateSample,
+        dt_s: f64,
+    ) -> (Tick, Command) {
         let theta = sensors.theta_rad;
         let omega = sensors.omega_rad_s;
         if !self.started {
@@ -129,18 +135,26 @@ impl Controller {
         }
         let tau_meas = self.estimator.tau_meas_nm(sensors.current_a, omega);
         let view = self.watchdog.view(gate, now_s);
-        let transition = self.fsm.update(FsmInput { theta_rad: theta, gate: view });
+        let transition = self.fsm.update(FsmInput {
+            theta_rad: theta,
+            gate: view,
+        });
         let activation = self.fsm.activation(view);
         if transition.is_some() || activation != self.activation {
             self.support.retarget();
             self.activation = activation;
         }
         let g = self.biomech.torques(theta);
-        let tau_ref = self.params.assistance.gamma * g.tau_g_nm(activation.alpha_w, activation.alpha_b);
+        let tau_ref =
+            self.params.assistance.gamma * g.tau_g_nm(activation.alpha_w, activation.alpha_b);
         let support = self.support.update(tau_ref, dt_s);
         let tau_ass = -support;
         let adm = self.admittance.update(
-            AdmittanceInput { omega_rad_s: omega, tau_meas_nm: tau_meas, tau_ass_nm: tau_ass },
+            AdmittanceInput {
+                omega_rad_s: omega,
+                tau_meas_nm: tau_meas,
+                tau_ass_nm: tau_ass,
+            },
             dt_s,
         );
         let t = &self.params.tracking;

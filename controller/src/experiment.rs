@@ -13,8 +13,8 @@ use crate::error::{Error, Result};
 use crate::fsm::State;
 use crate::gate::{GateSource, NoVision, Outage};
 use crate::params::ControllerParams;
-use crate::profile::{Thresholds, UserProfile};
 use crate::plant::Exoskeleton;
+use crate::profile::{Thresholds, UserProfile};
 use crate::safety::SafePlant;
 use crate::sim::{HumanParams, SimPlant, StoopTask, TaskEvents};
 
@@ -102,9 +102,16 @@ pub struct SimSetup {
 pub fn simulate(setup: &SimSetup, condition: Condition) -> Result<SimRun> {
     setup.params.validate()?;
     setup.profile.validate()?;
-    let thresholds = setup.profile.require_thresholds(Path::new("<simulation profile>"))?;
+    let thresholds = setup
+        .profile
+        .require_thresholds(Path::new("<simulation profile>"))?;
     let mut controller = Controller::new(setup.params.clone(), &setup.profile, thresholds);
-    let plant = SimPlant::new(&setup.profile, setup.params.motor.clone(), setup.human.clone(), setup.task.clone());
+    let plant = SimPlant::new(
+        &setup.profile,
+        setup.params.motor.clone(),
+        setup.human.clone(),
+        setup.task.clone(),
+    );
     let mut plant = SafePlant::new(plant, setup.params.safety.clone());
     let mut gate: Box<dyn GateSource> = match condition {
         Condition::Ec2 => Box::new(NoVision),
@@ -143,7 +150,13 @@ pub fn simulate(setup: &SimSetup, condition: Condition) -> Result<SimRun> {
         });
     }
     let metrics = metrics(&rows, &events, dt);
-    Ok(SimRun { condition, events, thresholds, rows, metrics })
+    Ok(SimRun {
+        condition,
+        events,
+        thresholds,
+        rows,
+        metrics,
+    })
 }
 
 fn rms(values: impl Iterator<Item = f64>) -> f64 {
@@ -156,17 +169,24 @@ fn rms(values: impl Iterator<Item = f64>) -> f64 {
 }
 
 fn metrics(rows: &[SimRow], e: &TaskEvents, dt: f64) -> SimMetrics {
-    let onset = rows.iter().find(|r| r.tick.t_s >= e.grasp_s && r.tick.state == State::StandWithBox);
+    let onset = rows
+        .iter()
+        .find(|r| r.tick.t_s >= e.grasp_s && r.tick.state == State::StandWithBox);
     let assistance = |r: &SimRow| -r.applied_tau_nm;
     SimMetrics {
         grasp_to_assistance_lag_s: onset.map(|r| r.tick.t_s - e.grasp_s),
-        time_in_state1_s: rows.iter().filter(|r| r.tick.state == State::BendToPick).count() as f64 * dt,
+        time_in_state1_s: rows
+            .iter()
+            .filter(|r| r.tick.state == State::BendToPick)
+            .count() as f64
+            * dt,
         peak_assistance_nm: rows.iter().map(assistance).fold(0.0, f64::max),
         mean_assistance_nm: rows.iter().map(assistance).sum::<f64>() / rows.len().max(1) as f64,
         residual_rms_nm: rms(rows.iter().map(|r| r.human_torque_nm)),
-        lift_residual_rms_nm: rms(
-            rows.iter().filter(|r| r.tick.t_s >= e.grasp_s && r.tick.t_s < e.lift_end_s).map(|r| r.human_torque_nm),
-        ),
+        lift_residual_rms_nm: rms(rows
+            .iter()
+            .filter(|r| r.tick.t_s >= e.grasp_s && r.tick.t_s < e.lift_end_s)
+            .map(|r| r.human_torque_nm)),
     }
 }
 
@@ -187,15 +207,36 @@ pub fn write_outputs(dir: &Path, runs: &[SimRun]) -> Result<Vec<PathBuf>> {
 
 /// The column names of the tick CSV (the `control --log` file uses the first 20).
 pub const TICK_COLUMNS: [&str; 20] = [
-    "t_s", "theta_rad", "omega_rad_s", "current_a", "tau_meas_nm", "gate", "state", "trigger", "alpha_w",
-    "alpha_b", "tau_w_nm", "tau_box_nm", "tau_ref_nm", "support_nm", "mode", "k_nm_per_rad", "theta_d_rad",
-    "omega_d_rad_s", "tau_cmd_nm", "applied_tau_nm",
+    "t_s",
+    "theta_rad",
+    "omega_rad_s",
+    "current_a",
+    "tau_meas_nm",
+    "gate",
+    "state",
+    "trigger",
+    "alpha_w",
+    "alpha_b",
+    "tau_w_nm",
+    "tau_box_nm",
+    "tau_ref_nm",
+    "support_nm",
+    "mode",
+    "k_nm_per_rad",
+    "theta_d_rad",
+    "omega_d_rad_s",
+    "tau_cmd_nm",
+    "applied_tau_nm",
 ];
 
 /// Write one tick's fields (in [`TICK_COLUMNS`] order) without ending the record, so the
 /// caller can append its own columns and end it with `write_record(None::<&[u8]>)`. Numbers
 /// are formatted into stack buffers: logging a tick does not allocate.
-pub fn write_tick_fields<W: Write>(w: &mut csv::Writer<W>, t: &Tick, applied: f64) -> csv::Result<()> {
+pub fn write_tick_fields<W: Write>(
+    w: &mut csv::Writer<W>,
+    t: &Tick,
+    applied: f64,
+) -> csv::Result<()> {
     use crate::admittance::Mode;
     use crate::fsm::{GateView, Trigger};
     let trigger = match t.trigger {
@@ -250,9 +291,11 @@ struct NumBuf {
 
 impl NumBuf {
     fn new() -> Self {
-        Self { bytes: [0; 48], len: 0 }
+        Self {
+            bytes: [0; 48],
+            len: 0,
+        }
     }
-
 
     fn set(&mut self, v: f64) {
         let mut cursor = std::io::Cursor::new(&mut self.bytes[..]);
@@ -270,7 +313,10 @@ pub fn write_rows_csv(path: &Path, rows: &[SimRow]) -> Result<()> {
     let mut file = gazegate_report::AtomicFile::create(path)?;
     {
         let mut w = csv::Writer::from_writer(&mut file);
-        let csv_err = |e: csv::Error| Error::Io { path: path.into(), source: std::io::Error::other(e) };
+        let csv_err = |e: csv::Error| Error::Io {
+            path: path.into(),
+            source: std::io::Error::other(e),
+        };
         let mut header: Vec<&str> = TICK_COLUMNS.to_vec();
         header.extend(["human_torque_nm", "holding"]);
         w.write_record(&header).map_err(csv_err)?;
@@ -279,10 +325,14 @@ pub fn write_rows_csv(path: &Path, rows: &[SimRow]) -> Result<()> {
             let mut buf = NumBuf::new();
             buf.set(r.human_torque_nm);
             w.write_field(buf.as_bytes()).map_err(csv_err)?;
-            w.write_field(if r.holding { "1" } else { "0" }).map_err(csv_err)?;
+            w.write_field(if r.holding { "1" } else { "0" })
+                .map_err(csv_err)?;
             w.write_record(None::<&[u8]>).map_err(csv_err)?;
         }
-        w.flush().map_err(|source| Error::Io { path: path.into(), source })?;
+        w.flush().map_err(|source| Error::Io {
+            path: path.into(),
+            source,
+        })?;
     }
     file.commit()?;
     Ok(())
@@ -293,97 +343,181 @@ pub fn write_rows_csv(path: &Path, rows: &[SimRow]) -> Result<()> {
 pub fn draw_figure(path: &Path, runs: &[SimRun]) -> Result<()> {
     use gazegate_report::plotters::prelude::*;
     let Some(first) = runs.first() else {
-        return Err(Error::Inconsistent { what: "draw_figure", message: "no runs to draw".into() });
+        return Err(Error::Inconsistent {
+            what: "draw_figure",
+            message: "no runs to draw".into(),
+        });
     };
     let end = first.events.end_s;
-    gazegate_report::render_png(path, 1200, 1000, |root| -> std::result::Result<(), Box<dyn std::error::Error>> {
-        root.fill(&WHITE)?;
-        let panels = root.split_evenly((3, 1));
-        let font = (gazegate_report::FONT_FAMILY, 18);
-        let colour = |c: Condition| match c {
-            Condition::Ec2 => RGBColor(200, 80, 30),
-            Condition::Ec3 => RGBColor(30, 100, 200),
-        };
-        let events = [first.events.grasp_s, first.events.release_s];
+    gazegate_report::render_png(
+        path,
+        1200,
+        1000,
+        |root| -> std::result::Result<(), Box<dyn std::error::Error>> {
+            root.fill(&WHITE)?;
+            let panels = root.split_evenly((3, 1));
+            let font = (gazegate_report::FONT_FAMILY, 18);
+            let colour = |c: Condition| match c {
+                Condition::Ec2 => RGBColor(200, 80, 30),
+                Condition::Ec3 => RGBColor(30, 100, 200),
+            };
+            let events = [first.events.grasp_s, first.events.release_s];
 
-        // Panel 1: trunk angle.
-        let max_theta = first.rows.iter().map(|r| r.tick.theta_rad).fold(0.0, f64::max) * 1.1 + 0.05;
-        let mut c = ChartBuilder::on(&panels[0])
-            .caption("Trunk angle (thresholds dashed, grasp / release dotted)", font)
-            .margin(10)
-            .x_label_area_size(30)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..end, -0.1..max_theta)?;
-        c.configure_mesh().x_desc("t [s]").y_desc("theta [rad]").label_style(font).draw()?;
-        for run in runs {
-            c.draw_series(LineSeries::new(run.rows.iter().map(|r| (r.tick.t_s, r.tick.theta_rad)), colour(run.condition).stroke_width(2)))?
+            // Panel 1: trunk angle.
+            let max_theta = first
+                .rows
+                .iter()
+                .map(|r| r.tick.theta_rad)
+                .fold(0.0, f64::max)
+                * 1.1
+                + 0.05;
+            let mut c = ChartBuilder::on(&panels[0])
+                .caption(
+                    "Trunk angle (thresholds dashed, grasp / release dotted)",
+                    font,
+                )
+                .margin(10)
+                .x_label_area_size(30)
+                .y_label_area_size(60)
+                .build_cartesian_2d(0.0..end, -0.1..max_theta)?;
+            c.configure_mesh()
+                .x_desc("t [s]")
+                .y_desc("theta [rad]")
+                .label_style(font)
+                .draw()?;
+            for run in runs {
+                c.draw_series(LineSeries::new(
+                    run.rows.iter().map(|r| (r.tick.t_s, r.tick.theta_rad)),
+                    colour(run.condition).stroke_width(2),
+                ))?
                 .label(format!("theta {}", run.condition.name().to_uppercase()))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour(run.condition)));
-        }
-        for (value, name) in [(first.thresholds.theta_stand_rad, "theta_stand"), (first.thresholds.theta_bend_rad, "theta_bend")] {
-            c.draw_series(DashedLineSeries::new([(0.0, value), (end, value)], 8, 6, BLACK.stroke_width(1)))?
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour(run.condition))
+                });
+            }
+            for (value, name) in [
+                (first.thresholds.theta_stand_rad, "theta_stand"),
+                (first.thresholds.theta_bend_rad, "theta_bend"),
+            ] {
+                c.draw_series(DashedLineSeries::new(
+                    [(0.0, value), (end, value)],
+                    8,
+                    6,
+                    BLACK.stroke_width(1),
+                ))?
                 .label(name)
                 .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
-        }
-        for t in events {
-            c.draw_series(DashedLineSeries::new([(t, -0.1), (t, max_theta)], 2, 4, RGBColor(90, 90, 90).stroke_width(1)))?;
-        }
-        c.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.8)).label_font(font).draw()?;
+            }
+            for t in events {
+                c.draw_series(DashedLineSeries::new(
+                    [(t, -0.1), (t, max_theta)],
+                    2,
+                    4,
+                    RGBColor(90, 90, 90).stroke_width(1),
+                ))?;
+            }
+            c.configure_series_labels()
+                .border_style(BLACK)
+                .background_style(WHITE.mix(0.8))
+                .label_font(font)
+                .draw()?;
 
-        // Panel 2: gravity torques.
-        let max_g = first.rows.iter().map(|r| r.tick.tau_w_nm.max(r.tick.tau_box_nm)).fold(0.0, f64::max) * 1.1 + 1.0;
-        let mut c = ChartBuilder::on(&panels[1])
-            .caption("Gravity torques tau_w and tau_box", font)
-            .margin(10)
-            .x_label_area_size(30)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..end, 0.0..max_g)?;
-        c.configure_mesh().x_desc("t [s]").y_desc("torque [N m]").label_style(font).draw()?;
-        c.draw_series(LineSeries::new(first.rows.iter().map(|r| (r.tick.t_s, r.tick.tau_w_nm)), RGBColor(20, 140, 60).stroke_width(2)))?
+            // Panel 2: gravity torques.
+            let max_g = first
+                .rows
+                .iter()
+                .map(|r| r.tick.tau_w_nm.max(r.tick.tau_box_nm))
+                .fold(0.0, f64::max)
+                * 1.1
+                + 1.0;
+            let mut c = ChartBuilder::on(&panels[1])
+                .caption("Gravity torques tau_w and tau_box", font)
+                .margin(10)
+                .x_label_area_size(30)
+                .y_label_area_size(60)
+                .build_cartesian_2d(0.0..end, 0.0..max_g)?;
+            c.configure_mesh()
+                .x_desc("t [s]")
+                .y_desc("torque [N m]")
+                .label_style(font)
+                .draw()?;
+            c.draw_series(LineSeries::new(
+                first.rows.iter().map(|r| (r.tick.t_s, r.tick.tau_w_nm)),
+                RGBColor(20, 140, 60).stroke_width(2),
+            ))?
             .label("tau_w")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(20, 140, 60)));
-        c.draw_series(LineSeries::new(
-            first.rows.iter().map(|r| (r.tick.t_s, if r.holding { r.tick.tau_box_nm } else { 0.0 })),
-            RGBColor(140, 40, 160).stroke_width(2),
-        ))?
-        .label("tau_box (while held)")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(140, 40, 160)));
-        c.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.8)).label_font(font).draw()?;
+            c.draw_series(LineSeries::new(
+                first
+                    .rows
+                    .iter()
+                    .map(|r| (r.tick.t_s, if r.holding { r.tick.tau_box_nm } else { 0.0 })),
+                RGBColor(140, 40, 160).stroke_width(2),
+            ))?
+            .label("tau_box (while held)")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(140, 40, 160)));
+            c.configure_series_labels()
+                .border_style(BLACK)
+                .background_style(WHITE.mix(0.8))
+                .label_font(font)
+                .draw()?;
 
-        // Panel 3: assistance.
-        let max_a = runs
-            .iter()
-            .flat_map(|r| r.rows.iter().map(|x| -x.applied_tau_nm))
-            .fold(0.0, f64::max)
-            * 1.15
-            + 1.0;
-        let min_a = runs
-            .iter()
-            .flat_map(|r| r.rows.iter().map(|x| -x.applied_tau_nm))
-            .fold(0.0, f64::min)
-            * 1.15
-            - 1.0;
-        let mut c = ChartBuilder::on(&panels[2])
-            .caption("Assistance (extension torque): EC2 without vision, EC3 with vision", font)
-            .margin(10)
-            .x_label_area_size(30)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..end, min_a..max_a)?;
-        c.configure_mesh().x_desc("t [s]").y_desc("assistance [N m]").label_style(font).draw()?;
-        for run in runs {
-            let label = match run.condition {
-                Condition::Ec2 => "EC2 posture-only",
-                Condition::Ec3 => "EC3 vision-gated",
-            };
-            c.draw_series(LineSeries::new(run.rows.iter().map(|r| (r.tick.t_s, -r.applied_tau_nm)), colour(run.condition).stroke_width(2)))?
+            // Panel 3: assistance.
+            let max_a = runs
+                .iter()
+                .flat_map(|r| r.rows.iter().map(|x| -x.applied_tau_nm))
+                .fold(0.0, f64::max)
+                * 1.15
+                + 1.0;
+            let min_a = runs
+                .iter()
+                .flat_map(|r| r.rows.iter().map(|x| -x.applied_tau_nm))
+                .fold(0.0, f64::min)
+                * 1.15
+                - 1.0;
+            let mut c = ChartBuilder::on(&panels[2])
+                .caption(
+                    "Assistance (extension torque): EC2 without vision, EC3 with vision",
+                    font,
+                )
+                .margin(10)
+                .x_label_area_size(30)
+                .y_label_area_size(60)
+                .build_cartesian_2d(0.0..end, min_a..max_a)?;
+            c.configure_mesh()
+                .x_desc("t [s]")
+                .y_desc("assistance [N m]")
+                .label_style(font)
+                .draw()?;
+            for run in runs {
+                let label = match run.condition {
+                    Condition::Ec2 => "EC2 posture-only",
+                    Condition::Ec3 => "EC3 vision-gated",
+                };
+                c.draw_series(LineSeries::new(
+                    run.rows.iter().map(|r| (r.tick.t_s, -r.applied_tau_nm)),
+                    colour(run.condition).stroke_width(2),
+                ))?
                 .label(label)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour(run.condition)));
-        }
-        for t in events {
-            c.draw_series(DashedLineSeries::new([(t, min_a), (t, max_a)], 2, 4, RGBColor(90, 90, 90).stroke_width(1)))?;
-        }
-        c.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.8)).label_font(font).draw()?;
-        Ok(())
-    })?;
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour(run.condition))
+                });
+            }
+            for t in events {
+                c.draw_series(DashedLineSeries::new(
+                    [(t, min_a), (t, max_a)],
+                    2,
+                    4,
+                    RGBColor(90, 90, 90).stroke_width(1),
+                ))?;
+            }
+            c.configure_series_labels()
+                .border_style(BLACK)
+                .background_style(WHITE.mix(0.8))
+                .label_font(font)
+                .draw()?;
+            Ok(())
+        },
+    )?;
     Ok(())
 }

@@ -112,7 +112,10 @@ impl Activation {
     pub fn masked(self, gate: GateView) -> Self {
         match gate {
             GateView::On => self,
-            GateView::Off | GateView::Unavailable => Self { alpha_b: 0.0, ..self },
+            GateView::Off | GateView::Unavailable => Self {
+                alpha_b: 0.0,
+                ..self
+            },
         }
     }
 }
@@ -151,7 +154,12 @@ pub struct Fsm {
 impl Fsm {
     /// A machine in state 0.
     pub fn new(thresholds: Thresholds) -> Self {
-        Self { thresholds, state: State::StandNoBox, was_bent: None, was_standing: None }
+        Self {
+            thresholds,
+            state: State::StandNoBox,
+            was_bent: None,
+            was_standing: None,
+        }
     }
 
     /// The current state.
@@ -190,13 +198,21 @@ impl Fsm {
         let (to, trigger) = match self.state {
             State::StandNoBox if crossed_bend => (State::BendToPick, Trigger::ThetaBend),
             State::BendToPick if crossed_stand => (State::StandWithBox, Trigger::ThetaStand),
-            State::BendToPick if input.gate == GateView::On => (State::StandWithBox, Trigger::GateOn),
+            State::BendToPick if input.gate == GateView::On => {
+                (State::StandWithBox, Trigger::GateOn)
+            }
             State::StandWithBox if crossed_bend => (State::BendToPlace, Trigger::ThetaBend),
             State::BendToPlace if crossed_stand => (State::StandNoBox, Trigger::ThetaStand),
-            State::BendToPlace if input.gate == GateView::Off => (State::StandNoBox, Trigger::GateOff),
+            State::BendToPlace if input.gate == GateView::Off => {
+                (State::StandNoBox, Trigger::GateOff)
+            }
             _ => return None,
         };
-        let transition = Transition { from: self.state, to, trigger };
+        let transition = Transition {
+            from: self.state,
+            to,
+            trigger,
+        };
         self.state = to;
         Some(transition)
     }
@@ -206,20 +222,30 @@ impl Fsm {
 mod tests {
     use super::*;
 
-    const TH: Thresholds = Thresholds { theta_stand_rad: 0.3, theta_bend_rad: 0.5 };
+    const TH: Thresholds = Thresholds {
+        theta_stand_rad: 0.3,
+        theta_bend_rad: 0.5,
+    };
 
     /// A machine put into `state` by driving it there through the table.
     fn in_state(state: State) -> Fsm {
         let mut fsm = Fsm::new(TH);
-        let mut feed = |theta: f64, gate| fsm.update(FsmInput { theta_rad: theta, gate });
+        let mut feed = |theta: f64, gate| {
+            fsm.update(FsmInput {
+                theta_rad: theta,
+                gate,
+            })
+        };
         feed(0.1, GateView::Unavailable);
         let path: &[(f64, GateView)] = match state {
             State::StandNoBox => &[],
             State::BendToPick => &[(0.6, GateView::Unavailable)],
             State::StandWithBox => &[(0.6, GateView::Unavailable), (0.2, GateView::Unavailable)],
-            State::BendToPlace => {
-                &[(0.6, GateView::Unavailable), (0.2, GateView::Unavailable), (0.6, GateView::Unavailable)]
-            }
+            State::BendToPlace => &[
+                (0.6, GateView::Unavailable),
+                (0.2, GateView::Unavailable),
+                (0.6, GateView::Unavailable),
+            ],
         };
         for &(theta, gate) in path {
             feed(theta, gate);
@@ -265,32 +291,88 @@ mod tests {
     #[test]
     fn staying_bent_does_not_retrigger_a_bend_after_a_gate_shortcut() {
         let mut fsm = in_state(State::BendToPick);
-        fsm.update(FsmInput { theta_rad: 1.0, gate: GateView::On });
+        fsm.update(FsmInput {
+            theta_rad: 1.0,
+            gate: GateView::On,
+        });
         assert_eq!(fsm.state(), State::StandWithBox);
         for _ in 0..10 {
-            assert_eq!(fsm.update(FsmInput { theta_rad: 1.0, gate: GateView::On }), None);
+            assert_eq!(
+                fsm.update(FsmInput {
+                    theta_rad: 1.0,
+                    gate: GateView::On
+                }),
+                None
+            );
         }
         // Rising through theta_bend while standing up is not a bend either.
-        assert_eq!(fsm.update(FsmInput { theta_rad: 0.4, gate: GateView::On }), None);
+        assert_eq!(
+            fsm.update(FsmInput {
+                theta_rad: 0.4,
+                gate: GateView::On
+            }),
+            None
+        );
         assert_eq!(fsm.state(), State::StandWithBox);
     }
 
     #[test]
     fn an_unavailable_gate_fires_no_gate_trigger() {
         let mut fsm = in_state(State::BendToPick);
-        assert_eq!(fsm.update(FsmInput { theta_rad: 1.0, gate: GateView::Unavailable }), None);
+        assert_eq!(
+            fsm.update(FsmInput {
+                theta_rad: 1.0,
+                gate: GateView::Unavailable
+            }),
+            None
+        );
         let mut fsm = in_state(State::BendToPlace);
-        assert_eq!(fsm.update(FsmInput { theta_rad: 1.0, gate: GateView::Unavailable }), None);
-        assert_eq!(fsm.update(FsmInput { theta_rad: 1.0, gate: GateView::Off }).map(|t| t.to), Some(State::StandNoBox));
+        assert_eq!(
+            fsm.update(FsmInput {
+                theta_rad: 1.0,
+                gate: GateView::Unavailable
+            }),
+            None
+        );
+        assert_eq!(
+            fsm.update(FsmInput {
+                theta_rad: 1.0,
+                gate: GateView::Off
+            })
+            .map(|t| t.to),
+            Some(State::StandNoBox)
+        );
     }
 
     #[test]
     fn the_first_sample_never_counts_as_a_crossing() {
         let mut fsm = Fsm::new(TH);
-        assert_eq!(fsm.update(FsmInput { theta_rad: 1.2, gate: GateView::Off }), None);
+        assert_eq!(
+            fsm.update(FsmInput {
+                theta_rad: 1.2,
+                gate: GateView::Off
+            }),
+            None
+        );
         let mut fsm = Fsm::new(TH);
-        fsm.update(FsmInput { theta_rad: 0.1, gate: GateView::Off });
-        assert!(fsm.update(FsmInput { theta_rad: f64::NAN, gate: GateView::Off }).is_none());
-        assert_eq!(fsm.update(FsmInput { theta_rad: 0.6, gate: GateView::Off }).map(|t| t.to), Some(State::BendToPick));
+        fsm.update(FsmInput {
+            theta_rad: 0.1,
+            gate: GateView::Off,
+        });
+        assert!(
+            fsm.update(FsmInput {
+                theta_rad: f64::NAN,
+                gate: GateView::Off
+            })
+            .is_none()
+        );
+        assert_eq!(
+            fsm.update(FsmInput {
+                theta_rad: 0.6,
+                gate: GateView::Off
+            })
+            .map(|t| t.to),
+            Some(State::BendToPick)
+        );
     }
 }

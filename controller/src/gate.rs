@@ -65,7 +65,11 @@ pub struct GateSample {
 
 impl GateSample {
     /// No link, nothing heard.
-    pub const DOWN: Self = Self { link: LinkState::Down, latest: None, last_heard_s: None };
+    pub const DOWN: Self = Self {
+        link: LinkState::Down,
+        latest: None,
+        last_heard_s: None,
+    };
 }
 
 /// Where the control loop gets gate decisions from.
@@ -111,7 +115,11 @@ pub struct ScriptedGate {
 impl ScriptedGate {
     /// On during each `[start, end)` interval, refreshed every `period_s`.
     pub fn new(on_intervals: Vec<(f64, f64)>, period_s: f64) -> Self {
-        Self { on_intervals, period_s, outage: None }
+        Self {
+            on_intervals,
+            period_s,
+            outage: None,
+        }
     }
 
     /// The same gate, failing from some time on.
@@ -121,23 +129,43 @@ impl ScriptedGate {
     }
 
     fn level_at(&self, t: f64) -> GateLevel {
-        if self.on_intervals.iter().any(|&(a, b)| t >= a && t < b) { GateLevel::On } else { GateLevel::Off }
+        if self.on_intervals.iter().any(|&(a, b)| t >= a && t < b) {
+            GateLevel::On
+        } else {
+            GateLevel::Off
+        }
     }
 }
 
 impl GateSource for ScriptedGate {
     fn sample(&mut self, now_s: f64) -> GateSample {
         let (link, heard_until) = match self.outage {
-            Some(Outage::Dropped { at_s }) if now_s >= at_s => return GateSample { link: LinkState::Down, ..self.sample(at_s - 1e-9) },
+            Some(Outage::Dropped { at_s }) if now_s >= at_s => {
+                return GateSample {
+                    link: LinkState::Down,
+                    ..self.sample(at_s - 1e-9)
+                };
+            }
             Some(Outage::Silent { at_s }) if now_s >= at_s => (LinkState::Up, at_s - 1e-9),
             _ => (LinkState::Up, now_s),
         };
         if heard_until < 0.0 {
-            return GateSample { link, latest: None, last_heard_s: None };
+            return GateSample {
+                link,
+                latest: None,
+                last_heard_s: None,
+            };
         }
         // The latest decision is the one of the last frame at or before `heard_until`.
         let at_s = (heard_until / self.period_s).floor() * self.period_s;
-        GateSample { link, latest: Some(GateDecision { level: self.level_at(at_s), at_s }), last_heard_s: Some(at_s) }
+        GateSample {
+            link,
+            latest: Some(GateDecision {
+                level: self.level_at(at_s),
+                at_s,
+            }),
+            last_heard_s: Some(at_s),
+        }
     }
 }
 
@@ -157,7 +185,11 @@ impl GatePublisher {
     /// A decision arrived at `at_s`: the link is up.
     pub fn decision(&self, level: GateLevel, at_s: f64) {
         self.with(|s| {
-            *s = GateSample { link: LinkState::Up, latest: Some(GateDecision { level, at_s }), last_heard_s: Some(at_s) };
+            *s = GateSample {
+                link: LinkState::Up,
+                latest: Some(GateDecision { level, at_s }),
+                last_heard_s: Some(at_s),
+            };
         });
     }
 
@@ -186,7 +218,15 @@ impl SharedGate {
     /// A new slot (link down) and its publisher.
     pub fn new() -> (GatePublisher, SharedGate) {
         let slot = Arc::new(Mutex::new(GateSample::DOWN));
-        (GatePublisher { slot: Arc::clone(&slot) }, SharedGate { slot, last: GateSample::DOWN })
+        (
+            GatePublisher {
+                slot: Arc::clone(&slot),
+            },
+            SharedGate {
+                slot,
+                last: GateSample::DOWN,
+            },
+        )
     }
 }
 
@@ -217,7 +257,9 @@ impl GateWatchdog {
 
     /// The view at `now_s`.
     pub fn view(&self, sample: &GateSample, now_s: f64) -> GateView {
-        let fresh = sample.last_heard_s.is_some_and(|t| now_s - t <= self.max_age_s);
+        let fresh = sample
+            .last_heard_s
+            .is_some_and(|t| now_s - t <= self.max_age_s);
         match (sample.link, sample.latest, fresh) {
             (LinkState::Up, Some(d), true) => match d.level {
                 GateLevel::On => GateView::On,
@@ -237,14 +279,34 @@ mod tests {
         let w = GateWatchdog::new(0.3);
         let on = GateSample {
             link: LinkState::Up,
-            latest: Some(GateDecision { level: GateLevel::On, at_s: 1.0 }),
+            latest: Some(GateDecision {
+                level: GateLevel::On,
+                at_s: 1.0,
+            }),
             last_heard_s: Some(1.0),
         };
         assert_eq!(w.view(&on, 1.2), GateView::On);
         assert_eq!(w.view(&on, 1.31), GateView::Unavailable, "stale");
-        assert_eq!(w.view(&GateSample { link: LinkState::Down, ..on }, 1.0), GateView::Unavailable, "down");
-        let kept_alive = GateSample { last_heard_s: Some(5.0), ..on };
-        assert_eq!(w.view(&kept_alive, 5.1), GateView::On, "keep-alives keep an old decision fresh");
+        assert_eq!(
+            w.view(
+                &GateSample {
+                    link: LinkState::Down,
+                    ..on
+                },
+                1.0
+            ),
+            GateView::Unavailable,
+            "down"
+        );
+        let kept_alive = GateSample {
+            last_heard_s: Some(5.0),
+            ..on
+        };
+        assert_eq!(
+            w.view(&kept_alive, 5.1),
+            GateView::On,
+            "keep-alives keep an old decision fresh"
+        );
         assert_eq!(w.view(&GateSample::DOWN, 0.0), GateView::Unavailable);
     }
 
@@ -277,6 +339,10 @@ mod tests {
         let s = gate.sample(1.6);
         assert_eq!(s.last_heard_s, Some(1.5));
         assert_eq!(s.latest.map(|d| d.level), Some(GateLevel::On));
-        assert_eq!(w.view(&s, 1.6), GateView::Unavailable, "link down wins over a fresh decision");
+        assert_eq!(
+            w.view(&s, 1.6),
+            GateView::Unavailable,
+            "link down wins over a fresh decision"
+        );
     }
 }

@@ -55,21 +55,25 @@ pub use calibrate::{Calibration, CalibrationRule, calibrate, calibrate_log};
 pub use controller::{Controller, Tick};
 pub use error::{Error, PlantError, Result};
 pub use experiment::{
-    Condition, SimMetrics, SimRow, SimRun, SimSetup, TICK_COLUMNS, draw_figure, simulate, write_outputs,
-    write_rows_csv, write_tick_fields,
+    Condition, SimMetrics, SimRow, SimRun, SimSetup, TICK_COLUMNS, draw_figure, simulate,
+    write_outputs, write_rows_csv, write_tick_fields,
 };
 pub use fsm::{Activation, Fsm, FsmInput, GateView, State, Transition, Trigger};
 pub use gate::{
-    GateDecision, GateLevel, GatePublisher, GateSample, GateSource, GateWatchdog, LinkState, NoVision, Outage,
-    ScriptedGate, SharedGate,
+    GateDecision, GateLevel, GatePublisher, GateSample, GateSource, GateWatchdog, LinkState,
+    NoVision, Outage, ScriptedGate, SharedGate,
 };
 pub use params::{
     AdmittanceParams, AssistanceParams, ControllerParams, MotorParams, SafetyParams, TrackingParams,
 };
 pub use plant::{Command, EStop, Exoskeleton, Sensors, TorqueEstimator};
-pub use profile::{HIP_HEIGHT_FRACTION, STERNUM_HEIGHT_FRACTION, Thresholds, UPPER_BODY_MASS_FRACTION, UserProfile};
+pub use profile::{
+    HIP_HEIGHT_FRACTION, STERNUM_HEIGHT_FRACTION, Thresholds, UPPER_BODY_MASS_FRACTION, UserProfile,
+};
 pub use ramp::{Ramp, smoothstep};
 pub use runner::{Clock, MonotonicClock, RunSummary, SimClock, TickSink, run_loop};
 pub use safety::{EStopHandle, Fault, SafePlant, SafetyState};
 pub use sim::{HumanParams, SimPlant, StoopTask, TaskEvents};
-pub use udp::{BoardConfig, BoardFaults, BoardHandle, UdpConfig, UdpExoskeleton, spawn_board, wire};
+pub use udp::{
+    BoardConfig, BoardFaults, BoardHandle, UdpConfig, UdpExoskeleton, spawn_board, wire,
+};

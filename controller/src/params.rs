@@ -51,7 +51,10 @@ pub struct AssistanceParams {
 
 impl Default for AssistanceParams {
     fn default() -> Self {
-        Self { gamma: 0.25, t_tau_s: 0.8 }
+        Self {
+            gamma: 0.25,
+            t_tau_s: 0.8,
+        }
     }
 }
 
@@ -115,7 +118,10 @@ pub struct TrackingParams {
 
 impl Default for TrackingParams {
     fn default() -> Self {
-        Self { kp_nm_per_rad: 300.0, kd_nm_s_per_rad: 20.0 }
+        Self {
+            kp_nm_per_rad: 300.0,
+            kd_nm_s_per_rad: 20.0,
+        }
     }
 }
 
@@ -222,7 +228,12 @@ pub(crate) fn check(what: &'static str, value: f64, min: f64, max: f64) -> Resul
     if value.is_finite() && value >= min && value <= max {
         Ok(())
     } else {
-        Err(Error::OutOfBounds { what, value, min, max })
+        Err(Error::OutOfBounds {
+            what,
+            value,
+            min,
+            max,
+        })
     }
 }
 
@@ -235,32 +246,92 @@ impl ControllerParams {
         check("assistance.t_tau_s", a.t_tau_s, 0.01, 10.0)?;
         let m = &self.admittance;
         check("admittance.m_kg_m2", m.m_kg_m2, 1e-3, 100.0)?;
-        check("admittance.c_soft_nm_s_per_rad", m.c_soft_nm_s_per_rad, 0.0, 1e3)?;
-        check("admittance.k_hard_nm_per_rad", m.k_hard_nm_per_rad, 0.0, 1e4)?;
+        check(
+            "admittance.c_soft_nm_s_per_rad",
+            m.c_soft_nm_s_per_rad,
+            0.0,
+            1e3,
+        )?;
+        check(
+            "admittance.k_hard_nm_per_rad",
+            m.k_hard_nm_per_rad,
+            0.0,
+            1e4,
+        )?;
         check("admittance.zeta_hard", m.zeta_hard, 0.0, 10.0)?;
         check("admittance.t_k_s", m.t_k_s, 0.001, 10.0)?;
         check("admittance.t_hold_s", m.t_hold_s, 0.0, 60.0)?;
-        check("admittance.delta_theta_ref_rad", m.delta_theta_ref_rad, 1e-4, 1.0)?;
+        check(
+            "admittance.delta_theta_ref_rad",
+            m.delta_theta_ref_rad,
+            1e-4,
+            1.0,
+        )?;
         check("admittance.omega_step_rad_s", m.omega_step_rad_s, 0.0, 10.0)?;
         let t = &self.tracking;
         check("tracking.kp_nm_per_rad", t.kp_nm_per_rad, 0.0, 1e5)?;
         check("tracking.kd_nm_s_per_rad", t.kd_nm_s_per_rad, 0.0, 1e4)?;
         let d = &self.motor;
-        check("motor.torque_constant_nm_per_a", d.torque_constant_nm_per_a, 1e-4, 10.0)?;
+        check(
+            "motor.torque_constant_nm_per_a",
+            d.torque_constant_nm_per_a,
+            1e-4,
+            10.0,
+        )?;
         check("motor.gear_ratio", d.gear_ratio, 1.0, 1e4)?;
         check("motor.efficiency", d.efficiency, 0.05, 1.0)?;
-        check("motor.coulomb_friction_nm", d.coulomb_friction_nm, 0.0, 100.0)?;
-        check("motor.viscous_friction_nm_s_per_rad", d.viscous_friction_nm_s_per_rad, 0.0, 100.0)?;
-        check("motor.friction_smoothing_rad_s", d.friction_smoothing_rad_s, 1e-4, 10.0)?;
+        check(
+            "motor.coulomb_friction_nm",
+            d.coulomb_friction_nm,
+            0.0,
+            100.0,
+        )?;
+        check(
+            "motor.viscous_friction_nm_s_per_rad",
+            d.viscous_friction_nm_s_per_rad,
+            0.0,
+            100.0,
+        )?;
+        check(
+            "motor.friction_smoothing_rad_s",
+            d.friction_smoothing_rad_s,
+            1e-4,
+            10.0,
+        )?;
         let s = &self.safety;
         check("safety.max_torque_nm", s.max_torque_nm, 0.0, 500.0)?;
-        check("safety.max_torque_rate_nm_per_s", s.max_torque_rate_nm_per_s, 1.0, 1e6)?;
+        check(
+            "safety.max_torque_rate_nm_per_s",
+            s.max_torque_rate_nm_per_s,
+            1.0,
+            1e6,
+        )?;
         check("safety.theta_min_rad", s.theta_min_rad, -3.2, 3.2)?;
         check("safety.theta_max_rad", s.theta_max_rad, -3.2, 3.2)?;
-        check("safety.sensor_theta_min_rad", s.sensor_theta_min_rad, -3.2, 3.2)?;
-        check("safety.sensor_theta_max_rad", s.sensor_theta_max_rad, -3.2, 3.2)?;
-        check("safety.sensor_max_abs_omega_rad_s", s.sensor_max_abs_omega_rad_s, 0.1, 1e3)?;
-        check("safety.sensor_max_abs_current_a", s.sensor_max_abs_current_a, 0.1, 1e3)?;
+        check(
+            "safety.sensor_theta_min_rad",
+            s.sensor_theta_min_rad,
+            -3.2,
+            3.2,
+        )?;
+        check(
+            "safety.sensor_theta_max_rad",
+            s.sensor_theta_max_rad,
+            -3.2,
+            3.2,
+        )?;
+        check(
+            "safety.sensor_max_abs_omega_rad_s",
+            s.sensor_max_abs_omega_rad_s,
+            0.1,
+            1e3,
+        )?;
+        check(
+            "safety.sensor_max_abs_current_a",
+            s.sensor_max_abs_current_a,
+            0.1,
+            1e3,
+        )?;
         check("safety.ramp_down_s", s.ramp_down_s, 0.01, 10.0)?;
         check("safety.gate_max_age_s", s.gate_max_age_s, 0.001, 60.0)?;
         if !(s.sensor_theta_min_rad <= s.theta_min_rad
@@ -283,9 +354,14 @@ impl ControllerParams {
 
     /// Read parameters from JSON (missing keys take the defaults) and validate them.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
-        let params: Self =
-            serde_json::from_str(&text).map_err(|source| Error::Json { path: path.into(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.into(),
+            source,
+        })?;
+        let params: Self = serde_json::from_str(&text).map_err(|source| Error::Json {
+            path: path.into(),
+            source,
+        })?;
         params.validate()?;
         Ok(params)
     }
@@ -313,7 +389,8 @@ mod tests {
 
     #[test]
     fn an_unknown_key_is_rejected() {
-        let err = serde_json::from_str::<ControllerParams>(r#"{"assistance": {"gama": 0.3}}"#).unwrap_err();
+        let err = serde_json::from_str::<ControllerParams>(r#"{"assistance": {"gama": 0.3}}"#)
+            .unwrap_err();
         assert!(err.to_string().contains("gama"), "{err}");
     }
 
@@ -322,9 +399,17 @@ mod tests {
         let mut p = ControllerParams::default();
         p.assistance.gamma = 1.5;
         let err = p.validate().unwrap_err().to_string();
-        assert!(err.contains("assistance.gamma") && err.contains("1.5"), "{err}");
+        assert!(
+            err.contains("assistance.gamma") && err.contains("1.5"),
+            "{err}"
+        );
         let mut p = ControllerParams::default();
         p.safety.theta_max_rad = 3.0;
-        assert!(p.validate().unwrap_err().to_string().contains("sensor_theta_max_rad"));
+        assert!(
+            p.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("sensor_theta_max_rad")
+        );
     }
 }

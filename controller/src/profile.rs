@@ -70,7 +70,12 @@ pub struct Thresholds {
 impl Thresholds {
     /// Check `theta_stand < theta_bend`, both within a plausible trunk range.
     pub fn validate(&self) -> Result<()> {
-        check("thresholds.theta_stand_rad", self.theta_stand_rad, -0.5, 1.5)?;
+        check(
+            "thresholds.theta_stand_rad",
+            self.theta_stand_rad,
+            -0.5,
+            1.5,
+        )?;
         check("thresholds.theta_bend_rad", self.theta_bend_rad, -0.5, 2.0)?;
         if self.theta_stand_rad >= self.theta_bend_rad {
             return Err(Error::Inconsistent {
@@ -96,7 +101,10 @@ impl Default for UserProfile {
             box_mass_kg: default_box_mass_kg(),
             l_b_m: default_l_b_m(),
             l_w_m: None,
-            thresholds: Some(Thresholds { theta_stand_rad: 0.28, theta_bend_rad: 0.51 }),
+            thresholds: Some(Thresholds {
+                theta_stand_rad: 0.28,
+                theta_bend_rad: 0.51,
+            }),
         }
     }
 }
@@ -109,7 +117,8 @@ impl UserProfile {
 
     /// l_w: the measured value, or `(0.720 - 0.530) height`.
     pub fn l_w_m(&self) -> f64 {
-        self.l_w_m.unwrap_or((STERNUM_HEIGHT_FRACTION - HIP_HEIGHT_FRACTION) * self.height_m)
+        self.l_w_m
+            .unwrap_or((STERNUM_HEIGHT_FRACTION - HIP_HEIGHT_FRACTION) * self.height_m)
     }
 
     /// Check every field.
@@ -132,15 +141,22 @@ impl UserProfile {
     pub fn require_thresholds(&self, path: &Path) -> Result<Thresholds> {
         self.thresholds.ok_or_else(|| Error::Profile {
             path: path.into(),
-            message: "no thresholds (theta_stand_rad / theta_bend_rad); run `gazegate calibrate` first".into(),
+            message:
+                "no thresholds (theta_stand_rad / theta_bend_rad); run `gazegate calibrate` first"
+                    .into(),
         })
     }
 
     /// Read and validate a profile.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
-        let profile: Self =
-            serde_json::from_str(&text).map_err(|source| Error::Json { path: path.into(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.into(),
+            source,
+        })?;
+        let profile: Self = serde_json::from_str(&text).map_err(|source| Error::Json {
+            path: path.into(),
+            source,
+        })?;
         profile.validate()?;
         Ok(profile)
     }
@@ -164,28 +180,53 @@ mod tests {
         // (0.720 - 0.530) * 1.75 = 0.3325 m; 0.55 * 75 = 41.25 kg.
         assert!((p.l_w_m() - 0.3325).abs() < 1e-12);
         assert!((p.m_w_kg() - 41.25).abs() < 1e-12);
-        let measured = UserProfile { l_w_m: Some(0.4), ..p };
+        let measured = UserProfile {
+            l_w_m: Some(0.4),
+            ..p
+        };
         assert_eq!(measured.l_w_m(), 0.4);
     }
 
     #[test]
     fn profile_round_trips_and_takes_defaults_for_optional_fields() {
-        let p: UserProfile = serde_json::from_str(r#"{"body_mass_kg": 80, "height_m": 1.8}"#).unwrap();
+        let p: UserProfile =
+            serde_json::from_str(r#"{"body_mass_kg": 80, "height_m": 1.8}"#).unwrap();
         assert_eq!(p.box_mass_kg, 4.0);
         assert!(p.thresholds.is_none());
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("u.json");
         p.save(&path).unwrap();
         assert_eq!(UserProfile::load(&path).unwrap(), p);
-        assert!(p.require_thresholds(&path).unwrap_err().to_string().contains("gazegate calibrate"));
+        assert!(
+            p.require_thresholds(&path)
+                .unwrap_err()
+                .to_string()
+                .contains("gazegate calibrate")
+        );
     }
 
     #[test]
     fn bad_profiles_are_rejected_with_the_field_name() {
-        assert!(serde_json::from_str::<UserProfile>(r#"{"body_mass_kg": 80, "height_m": 1.8, "weight": 3}"#).is_err());
-        let p = UserProfile { height_m: 0.3, ..UserProfile::default() };
-        assert!(p.validate().unwrap_err().to_string().contains("profile.height_m"));
-        let t = Thresholds { theta_stand_rad: 0.6, theta_bend_rad: 0.5 };
+        assert!(
+            serde_json::from_str::<UserProfile>(
+                r#"{"body_mass_kg": 80, "height_m": 1.8, "weight": 3}"#
+            )
+            .is_err()
+        );
+        let p = UserProfile {
+            height_m: 0.3,
+            ..UserProfile::default()
+        };
+        assert!(
+            p.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("profile.height_m")
+        );
+        let t = Thresholds {
+            theta_stand_rad: 0.6,
+            theta_bend_rad: 0.5,
+        };
         assert!(t.validate().is_err());
     }
 }

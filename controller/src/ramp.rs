@@ -27,7 +27,12 @@ pub struct Ramp {
 impl Ramp {
     /// A ramp of `duration_s` resting at `initial`.
     pub fn new(duration_s: f64, initial: f64) -> Self {
-        Self { duration_s, start: initial, elapsed_s: duration_s, output: initial }
+        Self {
+            duration_s,
+            start: initial,
+            elapsed_s: duration_s,
+            output: initial,
+        }
     }
 
     /// The target switched now: restart from the current output.
@@ -90,7 +95,10 @@ mod tests {
         assert_eq!(r.output(), 10.0, "a settled ramp tracks its target");
         r.retarget();
         let first = r.update(-5.0, 0.001);
-        assert!((first - 10.0).abs() < 0.001, "no jump at the switching instant: {first}");
+        assert!(
+            (first - 10.0).abs() < 0.001,
+            "no jump at the switching instant: {first}"
+        );
         for _ in 0..398 {
             r.update(-5.0, 0.001);
         }

@@ -48,7 +48,9 @@ pub struct MonotonicClock {
 
 impl Default for MonotonicClock {
     fn default() -> Self {
-        Self { origin: Instant::now() }
+        Self {
+            origin: Instant::now(),
+        }
     }
 }
 
@@ -110,7 +112,12 @@ pub fn run_loop<P: Exoskeleton>(
     let t0 = clock.now_s();
     let mut next = t0;
     let mut prev: Option<f64> = None;
-    let mut summary = RunSummary { ticks: 0, command_errors: 0, max_period_s: 0.0, final_safety: plant.state() };
+    let mut summary = RunSummary {
+        ticks: 0,
+        command_errors: 0,
+        max_period_s: 0.0,
+        final_safety: plant.state(),
+    };
     controller.reset();
     loop {
         let now = clock.now_s();
@@ -127,7 +134,10 @@ pub fn run_loop<P: Exoskeleton>(
             summary.command_errors += 1;
         }
         summary.ticks += 1;
-        if sink.tick(&tick, plant.applied_torque_nm(), plant.state()).is_break() {
+        if sink
+            .tick(&tick, plant.applied_torque_nm(), plant.state())
+            .is_break()
+        {
             break;
         }
         next += period;

@@ -60,7 +60,9 @@ impl std::fmt::Display for Fault {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Fault::SensorNotFinite { sensor } => write!(f, "{sensor} reading is not finite"),
-            Fault::SensorOutOfRange { sensor, value } => write!(f, "{sensor} reading {value} is out of range"),
+            Fault::SensorOutOfRange { sensor, value } => {
+                write!(f, "{sensor} reading {value} is out of range")
+            }
             Fault::CommandNotFinite => write!(f, "controller command is not finite"),
             Fault::LinkLost => write!(f, "link to the board lost"),
             Fault::EStop => write!(f, "e-stop pressed"),
@@ -184,10 +186,19 @@ impl<P: Exoskeleton> SafePlant<P> {
 
     fn latch(&mut self, fault: Fault) {
         match (self.state, fault) {
-            (SafetyState::Off { fault: Fault::EStop }, _) => {}
+            (
+                SafetyState::Off {
+                    fault: Fault::EStop,
+                },
+                _,
+            ) => {}
             (_, Fault::EStop) => self.state = SafetyState::Off { fault },
             (SafetyState::Normal, _) => {
-                self.state = SafetyState::RampDown { fault, from_nm: self.last_tau_nm, elapsed_s: 0.0 }
+                self.state = SafetyState::RampDown {
+                    fault,
+                    from_nm: self.last_tau_nm,
+                    elapsed_s: 0.0,
+                }
             }
             _ => {}
         }
@@ -196,9 +207,24 @@ impl<P: Exoskeleton> SafePlant<P> {
     fn check(&self, s: &Sensors) -> Option<Fault> {
         let l = &self.limits;
         let checks = [
-            ("theta", s.theta_rad, l.sensor_theta_min_rad, l.sensor_theta_max_rad),
-            ("omega", s.omega_rad_s, -l.sensor_max_abs_omega_rad_s, l.sensor_max_abs_omega_rad_s),
-            ("current", s.current_a, -l.sensor_max_abs_current_a, l.sensor_max_abs_current_a),
+            (
+                "theta",
+                s.theta_rad,
+                l.sensor_theta_min_rad,
+                l.sensor_theta_max_rad,
+            ),
+            (
+                "omega",
+                s.omega_rad_s,
+                -l.sensor_max_abs_omega_rad_s,
+                l.sensor_max_abs_omega_rad_s,
+            ),
+            (
+                "current",
+                s.current_a,
+                -l.sensor_max_abs_current_a,
+                l.sensor_max_abs_current_a,
+            ),
         ];
         for (sensor, value, min, max) in checks {
             if !value.is_finite() {
@@ -255,7 +281,10 @@ impl<P: Exoskeleton> Exoskeleton for SafePlant<P> {
         let finite = match command {
             Command::Disable => true,
             Command::Torque { tau_nm } => tau_nm.is_finite(),
-            Command::Position { theta_rad, omega_rad_s } => theta_rad.is_finite() && omega_rad_s.is_finite(),
+            Command::Position {
+                theta_rad,
+                omega_rad_s,
+            } => theta_rad.is_finite() && omega_rad_s.is_finite(),
         };
         if !finite {
             self.latch(Fault::CommandNotFinite);
@@ -265,14 +294,22 @@ impl<P: Exoskeleton> Exoskeleton for SafePlant<P> {
                 self.last_tau_nm = 0.0;
                 Command::Disable
             }
-            SafetyState::RampDown { fault, from_nm, elapsed_s } => {
+            SafetyState::RampDown {
+                fault,
+                from_nm,
+                elapsed_s,
+            } => {
                 let elapsed_s = elapsed_s + dt;
                 let target = from_nm * (1.0 - smoothstep(elapsed_s / self.limits.ramp_down_s));
                 let tau = self.rate_limited(target, dt);
                 self.state = if elapsed_s >= self.limits.ramp_down_s && tau == 0.0 {
                     SafetyState::Off { fault }
                 } else {
-                    SafetyState::RampDown { fault, from_nm, elapsed_s }
+                    SafetyState::RampDown {
+                        fault,
+                        from_nm,
+                        elapsed_s,
+                    }
                 };
                 self.last_tau_nm = tau;
                 Command::Torque { tau_nm: tau }
@@ -294,8 +331,12 @@ impl<P: Exoskeleton> Exoskeleton for SafePlant<P> {
                     self.last_tau_nm = tau;
                     Command::Torque { tau_nm: tau }
                 }
-                Command::Position { theta_rad, omega_rad_s } => Command::Position {
-                    theta_rad: theta_rad.clamp(self.limits.theta_min_rad, self.limits.theta_max_rad),
+                Command::Position {
+                    theta_rad,
+                    omega_rad_s,
+                } => Command::Position {
+                    theta_rad: theta_rad
+                        .clamp(self.limits.theta_min_rad, self.limits.theta_max_rad),
                     omega_rad_s,
                 },
             },
@@ -319,7 +360,10 @@ mod tests {
         fn read(&mut self, _now_s: f64) -> Result<Sensors, PlantError> {
             match self.reading.expect("test sets a reading") {
                 Ok(s) => Ok(s),
-                Err(()) => Err(PlantError::LinkLost { addr: "bench".into(), missed: 3 }),
+                Err(()) => Err(PlantError::LinkLost {
+                    addr: "bench".into(),
+                    missed: 3,
+                }),
             }
         }
         fn command(&mut self, command: Command, _now_s: f64) -> Result<(), PlantError> {
@@ -329,12 +373,23 @@ mod tests {
     }
 
     fn ok(theta: f64) -> Sensors {
-        Sensors { theta_rad: theta, omega_rad_s: 0.0, current_a: 0.0, estop: EStop::Released }
+        Sensors {
+            theta_rad: theta,
+            omega_rad_s: 0.0,
+            current_a: 0.0,
+            estop: EStop::Released,
+        }
     }
 
     /// A wrapper already sending `tau` steadily at 1 kHz.
     fn steady(tau: f64) -> (SafePlant<Bench>, f64) {
-        let mut p = SafePlant::new(Bench { reading: Some(Ok(ok(0.5))), sent: vec![] }, SafetyParams::default());
+        let mut p = SafePlant::new(
+            Bench {
+                reading: Some(Ok(ok(0.5))),
+                sent: vec![],
+            },
+            SafetyParams::default(),
+        );
         let mut t = 0.0;
         for _ in 0..1000 {
             p.read(t).unwrap();
@@ -351,14 +406,22 @@ mod tests {
 
     #[test]
     fn torque_is_clamped_and_rate_limited() {
-        let mut p = SafePlant::new(Bench { reading: Some(Ok(ok(0.5))), sent: vec![] }, SafetyParams::default());
+        let mut p = SafePlant::new(
+            Bench {
+                reading: Some(Ok(ok(0.5))),
+                sent: vec![],
+            },
+            SafetyParams::default(),
+        );
         p.read(0.0).unwrap();
         p.command(Command::Torque { tau_nm: -500.0 }, 0.0).unwrap();
-        p.command(Command::Torque { tau_nm: -500.0 }, 0.001).unwrap();
+        p.command(Command::Torque { tau_nm: -500.0 }, 0.001)
+            .unwrap();
         // 500 N m/s * 1 ms = 0.5 N m per tick from 0.
         assert_eq!(torque(&p.inner().sent[1]), -0.5);
         for i in 2..1000 {
-            p.command(Command::Torque { tau_nm: -500.0 }, i as f64 * 0.001).unwrap();
+            p.command(Command::Torque { tau_nm: -500.0 }, i as f64 * 0.001)
+                .unwrap();
         }
         assert_eq!(p.applied_torque_nm(), -50.0, "clamped to max_torque_nm");
     }
@@ -405,14 +468,19 @@ mod tests {
             p.command(Command::Torque { tau_nm: -20.0 }, t).unwrap();
         }
         // Half of ramp_down_s = 0.5 s: smoothstep(0.5) = 0.5 of the way.
-        assert!((p.applied_torque_nm() + 10.0).abs() < 0.1, "{}", p.applied_torque_nm());
+        assert!(
+            (p.applied_torque_nm() + 10.0).abs() < 0.1,
+            "{}",
+            p.applied_torque_nm()
+        );
         assert_eq!(p.read(t).unwrap(), ok(0.5), "the last good reading is kept");
     }
 
     #[test]
     fn a_non_finite_command_ramps_down() {
         let (mut p, t) = steady(-20.0);
-        p.command(Command::Torque { tau_nm: f64::NAN }, t + 0.001).unwrap();
+        p.command(Command::Torque { tau_nm: f64::NAN }, t + 0.001)
+            .unwrap();
         assert_eq!(p.fault(), Some(Fault::CommandNotFinite));
         assert!((p.applied_torque_nm() + 20.0).abs() < 0.5);
     }
@@ -422,7 +490,8 @@ mod tests {
         let (mut p, t) = steady(-20.0);
         let button = p.estop_handle();
         button.press();
-        p.command(Command::Torque { tau_nm: -20.0 }, t + 0.001).unwrap();
+        p.command(Command::Torque { tau_nm: -20.0 }, t + 0.001)
+            .unwrap();
         assert_eq!(p.inner().sent.last(), Some(&Command::Disable));
         assert_eq!(p.fault(), Some(Fault::EStop));
         assert!(!p.acknowledge(), "no reset while pressed");
@@ -434,9 +503,13 @@ mod tests {
     #[test]
     fn the_board_estop_bit_disables_too() {
         let (mut p, t) = steady(-20.0);
-        p.inner_mut().reading = Some(Ok(Sensors { estop: EStop::Pressed, ..ok(0.5) }));
+        p.inner_mut().reading = Some(Ok(Sensors {
+            estop: EStop::Pressed,
+            ..ok(0.5)
+        }));
         p.read(t).unwrap();
-        p.command(Command::Torque { tau_nm: -20.0 }, t + 0.001).unwrap();
+        p.command(Command::Torque { tau_nm: -20.0 }, t + 0.001)
+            .unwrap();
         assert_eq!(p.inner().sent.last(), Some(&Command::Disable));
     }
 
@@ -449,14 +522,35 @@ mod tests {
             t += 0.001;
             p.command(Command::Torque { tau_nm: 5.0 }, t).unwrap();
         }
-        assert_eq!(p.applied_torque_nm(), 0.0, "flexion torque beyond max flexion is refused");
+        assert_eq!(
+            p.applied_torque_nm(),
+            0.0,
+            "flexion torque beyond max flexion is refused"
+        );
         for _ in 0..100 {
             t += 0.001;
             p.command(Command::Torque { tau_nm: -5.0 }, t).unwrap();
         }
-        assert_eq!(p.applied_torque_nm(), -5.0, "extension back into range passes");
-        p.command(Command::Position { theta_rad: 2.2, omega_rad_s: 0.0 }, t).unwrap();
-        assert_eq!(p.inner().sent.last(), Some(&Command::Position { theta_rad: 1.75, omega_rad_s: 0.0 }));
+        assert_eq!(
+            p.applied_torque_nm(),
+            -5.0,
+            "extension back into range passes"
+        );
+        p.command(
+            Command::Position {
+                theta_rad: 2.2,
+                omega_rad_s: 0.0,
+            },
+            t,
+        )
+        .unwrap();
+        assert_eq!(
+            p.inner().sent.last(),
+            Some(&Command::Position {
+                theta_rad: 1.75,
+                omega_rad_s: 0.0
+            })
+        );
         assert_eq!(p.fault(), None);
     }
 }

@@ -151,7 +151,10 @@ impl StoopTask {
     pub fn gate(&self) -> ScriptedGate {
         let e = self.events();
         ScriptedGate::new(
-            vec![(e.grasp_s + self.gate_on_latency_s, e.release_s + self.gate_off_latency_s)],
+            vec![(
+                e.grasp_s + self.gate_on_latency_s,
+                e.release_s + self.gate_off_latency_s,
+            )],
             self.gate_period_s,
         )
     }
@@ -213,7 +216,12 @@ const SUBSTEP_S: f64 = 2.5e-4;
 
 impl SimPlant {
     /// A user of `profile` starting upright and still at t = 0.
-    pub fn new(profile: &UserProfile, motor: MotorParams, human: HumanParams, task: StoopTask) -> Self {
+    pub fn new(
+        profile: &UserProfile,
+        motor: MotorParams,
+        human: HumanParams,
+        task: StoopTask,
+    ) -> Self {
         let theta = task.script(0.0).0;
         let mut plant = Self {
             body: Biomechanics::from_profile(profile),
@@ -255,7 +263,11 @@ impl SimPlant {
 
     fn inertia(&self, holding: bool) -> f64 {
         let b = &self.body;
-        let box_part = if holding { b.m_b_kg * (b.l_int_m * b.l_int_m + b.l_b_m * b.l_b_m) } else { 0.0 };
+        let box_part = if holding {
+            b.m_b_kg * (b.l_int_m * b.l_int_m + b.l_b_m * b.l_b_m)
+        } else {
+            0.0
+        };
         1.25 * b.m_w_kg * b.l_w_m * b.l_w_m + box_part
     }
 
@@ -264,8 +276,12 @@ impl SimPlant {
         let tau_cmd = match self.command {
             Command::Disable => 0.0,
             Command::Torque { tau_nm } => tau_nm,
-            Command::Position { theta_rad, omega_rad_s } => {
-                h.board_kp_nm_per_rad * (theta_rad - self.theta) + h.board_kd_nm_s_per_rad * (omega_rad_s - self.omega)
+            Command::Position {
+                theta_rad,
+                omega_rad_s,
+            } => {
+                h.board_kp_nm_per_rad * (theta_rad - self.theta)
+                    + h.board_kd_nm_s_per_rad * (omega_rad_s - self.omega)
             }
         };
         self.current_a = (tau_cmd / self.motor.nm_per_a()).clamp(-h.max_current_a, h.max_current_a);
@@ -295,7 +311,12 @@ impl Exoskeleton for SimPlant {
             let dt = (now_s - self.t_s).min(SUBSTEP_S);
             self.step(dt);
         }
-        Ok(Sensors { theta_rad: self.theta, omega_rad_s: self.omega, current_a: self.current_a, estop: self.estop })
+        Ok(Sensors {
+            theta_rad: self.theta,
+            omega_rad_s: self.omega,
+            current_a: self.current_a,
+            estop: self.estop,
+        })
     }
 
     fn command(&mut self, command: Command, _now_s: f64) -> Result<(), PlantError> {
@@ -312,7 +333,11 @@ mod tests {
     fn the_script_visits_every_phase_with_events_in_order() {
         let task = StoopTask::default();
         let e = task.events();
-        assert!(e.grasp_s < e.lift_start_s && e.lift_start_s < e.lift_end_s && e.lift_end_s < e.release_s);
+        assert!(
+            e.grasp_s < e.lift_start_s
+                && e.lift_start_s < e.lift_end_s
+                && e.lift_end_s < e.release_s
+        );
         // Stand, bent at the grasp, upright after the lift, bent at release, upright at the end.
         assert!((task.script(0.5).0 - 0.05).abs() < 1e-12);
         assert!((task.script(e.grasp_s).0 - 1.2).abs() < 1e-12);
@@ -329,7 +354,12 @@ mod tests {
     fn the_unassisted_user_follows_the_script_and_carries_the_full_load() {
         let task = StoopTask::default();
         let profile = UserProfile::default();
-        let mut plant = SimPlant::new(&profile, MotorParams::default(), HumanParams::default(), task.clone());
+        let mut plant = SimPlant::new(
+            &profile,
+            MotorParams::default(),
+            HumanParams::default(),
+            task.clone(),
+        );
         let e = task.events();
         let mut worst: f64 = 0.0;
         let mut t = 0.0;
@@ -340,10 +370,19 @@ mod tests {
         }
         assert!(worst < 0.05, "tracking error {worst} rad");
         // Bent at 1.2 rad with the box, standing still: muscle = tau_w + tau_box (no device).
-        let mut plant = SimPlant::new(&profile, MotorParams::default(), HumanParams::default(), task.clone());
+        let mut plant = SimPlant::new(
+            &profile,
+            MotorParams::default(),
+            HumanParams::default(),
+            task.clone(),
+        );
         plant.read(e.grasp_s + 0.3).unwrap();
         let b = Biomechanics::from_profile(&profile).torques(1.2);
         let expected = b.tau_w_nm + b.tau_box_nm;
-        assert!((plant.human_torque_nm() - expected).abs() < 2.0, "{} vs {expected}", plant.human_torque_nm());
+        assert!(
+            (plant.human_torque_nm() - expected).abs() < 2.0,
+            "{} vs {expected}",
+            plant.human_torque_nm()
+        );
     }
 }

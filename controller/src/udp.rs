@@ -124,7 +124,10 @@ pub mod wire {
                 let (mode, a, b) = match command {
                     Command::Disable => (0u8, 0.0, 0.0),
                     Command::Torque { tau_nm } => (1, tau_nm, 0.0),
-                    Command::Position { theta_rad, omega_rad_s } => (2, theta_rad, omega_rad_s),
+                    Command::Position {
+                        theta_rad,
+                        omega_rad_s,
+                    } => (2, theta_rad, omega_rad_s),
                 };
                 buf[8] = mode;
                 put_f32(buf, 12, a);
@@ -132,12 +135,21 @@ pub mod wire {
                 (1u8, seq, 12)
             }
             Packet::Heartbeat { seq } => (2, seq, 0),
-            Packet::State { seq, echo, sensors, expired } => {
+            Packet::State {
+                seq,
+                echo,
+                sensors,
+                expired,
+            } => {
                 buf[8..12].copy_from_slice(&echo.to_le_bytes());
                 put_f32(buf, 12, sensors.theta_rad);
                 put_f32(buf, 16, sensors.omega_rad_s);
                 put_f32(buf, 20, sensors.current_a);
-                let estop = if sensors.estop == EStop::Pressed { FLAG_ESTOP } else { 0 };
+                let estop = if sensors.estop == EStop::Pressed {
+                    FLAG_ESTOP
+                } else {
+                    0
+                };
                 buf[24] = estop | if expired { FLAG_EXPIRED } else { 0 };
                 (3, seq, 20)
             }
@@ -176,8 +188,13 @@ pub mod wire {
             1 => {
                 let command = match bytes[8] {
                     0 => Command::Disable,
-                    1 => Command::Torque { tau_nm: get_f32(bytes, 12) },
-                    2 => Command::Position { theta_rad: get_f32(bytes, 12), omega_rad_s: get_f32(bytes, 16) },
+                    1 => Command::Torque {
+                        tau_nm: get_f32(bytes, 12),
+                    },
+                    2 => Command::Position {
+                        theta_rad: get_f32(bytes, 12),
+                        omega_rad_s: get_f32(bytes, 16),
+                    },
                     _ => return Err(Reject::Kind),
                 };
                 Packet::Command { seq, command }
@@ -190,7 +207,11 @@ pub mod wire {
                     theta_rad: get_f32(bytes, 12),
                     omega_rad_s: get_f32(bytes, 16),
                     current_a: get_f32(bytes, 20),
-                    estop: if bytes[24] & FLAG_ESTOP != 0 { EStop::Pressed } else { EStop::Released },
+                    estop: if bytes[24] & FLAG_ESTOP != 0 {
+                        EStop::Pressed
+                    } else {
+                        EStop::Released
+                    },
                 },
                 expired: bytes[24] & FLAG_EXPIRED != 0,
             },
@@ -214,7 +235,10 @@ impl Default for UdpConfig {
     fn default() -> Self {
         // 5 ms is five ticks at 1 kHz; 20 misses (OpenExo counts 40 motor timeouts) tolerate
         // a scheduler hiccup but not a dead board.
-        Self { reply_timeout_ms: 5, max_missed: 20 }
+        Self {
+            reply_timeout_ms: 5,
+            max_missed: 20,
+        }
     }
 }
 
@@ -233,23 +257,53 @@ pub struct UdpExoskeleton {
 impl UdpExoskeleton {
     /// Parse `udp://HOST:PORT` into an address.
     pub fn parse_url(device: &str) -> Result<SocketAddr, PlantError> {
-        let bad = |message: &str| PlantError::BadDevice { device: device.into(), message: message.into() };
-        let rest = device.strip_prefix("udp://").ok_or_else(|| bad("expected udp://HOST:PORT"))?;
-        rest.parse::<SocketAddr>().map_err(|_| bad("expected udp://IP:PORT, e.g. udp://127.0.0.1:9000"))
+        let bad = |message: &str| PlantError::BadDevice {
+            device: device.into(),
+            message: message.into(),
+        };
+        let rest = device
+            .strip_prefix("udp://")
+            .ok_or_else(|| bad("expected udp://HOST:PORT"))?;
+        rest.parse::<SocketAddr>()
+            .map_err(|_| bad("expected udp://IP:PORT, e.g. udp://127.0.0.1:9000"))
     }
 
     /// Open a socket towards `board`.
     pub fn connect(board: SocketAddr, config: UdpConfig) -> Result<Self, PlantError> {
-        let io = |source| PlantError::Io { addr: board.to_string(), source };
-        let local: SocketAddr = if board.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }.parse().expect("literal");
+        let io = |source| PlantError::Io {
+            addr: board.to_string(),
+            source,
+        };
+        let local: SocketAddr = if board.is_ipv4() {
+            "0.0.0.0:0"
+        } else {
+            "[::]:0"
+        }
+        .parse()
+        .expect("literal");
         let local = if board.ip().is_loopback() {
-            SocketAddr::new(if board.is_ipv4() { [127, 0, 0, 1].into() } else { std::net::Ipv6Addr::LOCALHOST.into() }, 0)
+            SocketAddr::new(
+                if board.is_ipv4() {
+                    [127, 0, 0, 1].into()
+                } else {
+                    std::net::Ipv6Addr::LOCALHOST.into()
+                },
+                0,
+            )
         } else {
             local
         };
         let socket = UdpSocket::bind(local).map_err(io)?;
         socket.connect(board).map_err(io)?;
-        Ok(Self { socket, board, config, seq: 0, missed: 0, rejected: 0, expired: false })
+        Ok(Self {
+            socket,
+            board,
+            config,
+            seq: 0,
+            missed: 0,
+            rejected: 0,
+            expired: false,
+        })
     }
 
     /// Datagrams rejected so far (bad CRC, header or length).
@@ -265,7 +319,12 @@ impl UdpExoskeleton {
     fn send(&mut self, packet: &Packet) -> Result<(), PlantError> {
         let mut buf = [0u8; wire::MAX_LEN];
         let n = wire::encode(packet, &mut buf);
-        self.socket.send(&buf[..n]).map_err(|source| PlantError::Io { addr: self.board.to_string(), source })?;
+        self.socket
+            .send(&buf[..n])
+            .map_err(|source| PlantError::Io {
+                addr: self.board.to_string(),
+                source,
+            })?;
         Ok(())
     }
 
@@ -277,9 +336,15 @@ impl UdpExoskeleton {
     fn miss(&mut self) -> PlantError {
         self.missed += 1;
         if self.missed >= self.config.max_missed {
-            PlantError::LinkLost { addr: self.board.to_string(), missed: self.missed }
+            PlantError::LinkLost {
+                addr: self.board.to_string(),
+                missed: self.missed,
+            }
         } else {
-            PlantError::Timeout { addr: self.board.to_string(), timeout_ms: self.config.reply_timeout_ms }
+            PlantError::Timeout {
+                addr: self.board.to_string(),
+                timeout_ms: self.config.reply_timeout_ms,
+            }
         }
     }
 }
@@ -287,11 +352,9 @@ impl UdpExoskeleton {
 impl Exoskeleton for UdpExoskeleton {
     fn read(&mut self, _now_s: f64) -> Result<Sensors, PlantError> {
         let seq = self.next_seq();
-        if let Err(err) = self.send(&Packet::Heartbeat { seq }) {
-            // Nothing listening (ICMP port unreachable) reads as a missed reply.
-            if let PlantError::Io { .. } = err {
-                return Err(self.miss());
-            }
+        // A failed send (nothing listening: ICMP port unreachable) reads as a missed reply.
+        if let Err(PlantError::Io { .. }) = self.send(&Packet::Heartbeat { seq }) {
+            return Err(self.miss());
         }
         let deadline = Instant::now() + Duration::from_millis(self.config.reply_timeout_ms);
         let mut buf = [0u8; 64];
@@ -303,7 +366,12 @@ impl Exoskeleton for UdpExoskeleton {
             let _ = self.socket.set_read_timeout(Some(left));
             match self.socket.recv(&mut buf) {
                 Ok(n) => match wire::decode(&buf[..n]) {
-                    Ok(Packet::State { echo, sensors, expired, .. }) if echo == seq => {
+                    Ok(Packet::State {
+                        echo,
+                        sensors,
+                        expired,
+                        ..
+                    }) if echo == seq => {
                         self.missed = 0;
                         self.expired = expired;
                         return Ok(sensors);
@@ -311,7 +379,12 @@ impl Exoskeleton for UdpExoskeleton {
                     Ok(_) => {}
                     Err(_) => self.rejected += 1,
                 },
-                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) =>
+                {
                     return Err(self.miss());
                 }
                 // ECONNREFUSED from an earlier send: the board is not there.
@@ -338,7 +411,10 @@ pub struct BoardConfig {
 
 impl Default for BoardConfig {
     fn default() -> Self {
-        Self { bind: SocketAddr::from(([127, 0, 0, 1], 0)), command_timeout_ms: 100 }
+        Self {
+            bind: SocketAddr::from(([127, 0, 0, 1], 0)),
+            command_timeout_ms: 100,
+        }
     }
 }
 
@@ -402,20 +478,36 @@ impl Drop for BoardHandle {
 }
 
 /// Start a board simulator thread serving `plant` (its time starts at the first packet).
-pub fn spawn_board<P: Exoskeleton + Send + 'static>(mut plant: P, config: BoardConfig) -> Result<BoardHandle, PlantError> {
+pub fn spawn_board<P: Exoskeleton + Send + 'static>(
+    mut plant: P,
+    config: BoardConfig,
+) -> Result<BoardHandle, PlantError> {
     let addr_text = config.bind.to_string();
     if !config.bind.ip().is_loopback() {
-        return Err(PlantError::BadDevice { device: addr_text, message: "the board simulator binds loopback only".into() });
+        return Err(PlantError::BadDevice {
+            device: addr_text,
+            message: "the board simulator binds loopback only".into(),
+        });
     }
-    let io = |source| PlantError::Io { addr: config.bind.to_string(), source };
+    let io = |source| PlantError::Io {
+        addr: config.bind.to_string(),
+        source,
+    };
     let socket = UdpSocket::bind(config.bind).map_err(io)?;
-    socket.set_read_timeout(Some(Duration::from_millis(2))).map_err(io)?;
+    socket
+        .set_read_timeout(Some(Duration::from_millis(2)))
+        .map_err(io)?;
     let addr = socket.local_addr().map_err(io)?;
     let stop = Arc::new(AtomicBool::new(false));
     let faults = Arc::new(BoardFaults::default());
     let received = Arc::new(AtomicU64::new(0));
     let expirations = Arc::new(AtomicU64::new(0));
-    let (stop2, faults2, received2, expirations2) = (stop.clone(), faults.clone(), received.clone(), expirations.clone());
+    let (stop2, faults2, received2, expirations2) = (
+        stop.clone(),
+        faults.clone(),
+        received.clone(),
+        expirations.clone(),
+    );
     let timeout = Duration::from_millis(config.command_timeout_ms);
     let thread = std::thread::Builder::new()
         .name("board-sim".into())
@@ -438,7 +530,9 @@ pub fn spawn_board<P: Exoskeleton + Send + 'static>(mut plant: P, config: BoardC
                     let _ = plant.command(Command::Disable, t);
                 }
                 let Ok((n, from)) = got else { continue };
-                let Ok(packet) = wire::decode(&buf[..n]) else { continue };
+                let Ok(packet) = wire::decode(&buf[..n]) else {
+                    continue;
+                };
                 received2.fetch_add(1, Ordering::SeqCst);
                 let origin = *origin.get_or_insert(now);
                 let t = now.duration_since(origin).as_secs_f64();
@@ -458,7 +552,15 @@ pub fn spawn_board<P: Exoskeleton + Send + 'static>(mut plant: P, config: BoardC
                 let Ok(sensors) = plant.read(t) else { continue };
                 seq = seq.wrapping_add(1);
                 let mut out = [0u8; wire::MAX_LEN];
-                let len = wire::encode(&Packet::State { seq, echo, sensors, expired }, &mut out);
+                let len = wire::encode(
+                    &Packet::State {
+                        seq,
+                        echo,
+                        sensors,
+                        expired,
+                    },
+                    &mut out,
+                );
                 if faults2.corrupt_crc.load(Ordering::SeqCst) {
                     out[len - 1] ^= 0xFF;
                 }
@@ -466,24 +568,53 @@ pub fn spawn_board<P: Exoskeleton + Send + 'static>(mut plant: P, config: BoardC
             }
         })
         .map_err(io)?;
-    Ok(BoardHandle { addr, stop, faults, received, expirations, thread: Some(thread) })
+    Ok(BoardHandle {
+        addr,
+        stop,
+        faults,
+        received,
+        expirations,
+        thread: Some(thread),
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::wire::*;
-    use crate::plant::EStop;
     use super::*;
+    use crate::plant::EStop;
 
     #[test]
     fn every_packet_kind_round_trips_through_the_wire_format() {
-        let sensors = Sensors { theta_rad: 0.75, omega_rad_s: -1.5, current_a: 2.25, estop: EStop::Pressed };
+        let sensors = Sensors {
+            theta_rad: 0.75,
+            omega_rad_s: -1.5,
+            current_a: 2.25,
+            estop: EStop::Pressed,
+        };
         for p in [
-            Packet::Command { seq: 7, command: Command::Torque { tau_nm: -12.5 } },
-            Packet::Command { seq: 8, command: Command::Position { theta_rad: 0.5, omega_rad_s: 0.25 } },
-            Packet::Command { seq: u32::MAX, command: Command::Disable },
+            Packet::Command {
+                seq: 7,
+                command: Command::Torque { tau_nm: -12.5 },
+            },
+            Packet::Command {
+                seq: 8,
+                command: Command::Position {
+                    theta_rad: 0.5,
+                    omega_rad_s: 0.25,
+                },
+            },
+            Packet::Command {
+                seq: u32::MAX,
+                command: Command::Disable,
+            },
             Packet::Heartbeat { seq: 9 },
-            Packet::State { seq: 10, echo: 9, sensors, expired: true },
+            Packet::State {
+                seq: 10,
+                echo: 9,
+                sensors,
+                expired: true,
+            },
         ] {
             let mut buf = [0u8; MAX_LEN];
             let n = encode(&p, &mut buf);
@@ -514,7 +645,17 @@ mod tests {
 
     #[test]
     fn urls_parse_or_say_what_is_expected() {
-        assert_eq!(UdpExoskeleton::parse_url("udp://127.0.0.1:9000").unwrap().port(), 9000);
-        assert!(UdpExoskeleton::parse_url("tcp://x").unwrap_err().to_string().contains("udp://"));
+        assert_eq!(
+            UdpExoskeleton::parse_url("udp://127.0.0.1:9000")
+                .unwrap()
+                .port(),
+            9000
+        );
+        assert!(
+            UdpExoskeleton::parse_url("tcp://x")
+                .unwrap_err()
+                .to_string()
+                .contains("udp://")
+        );
     }
 }

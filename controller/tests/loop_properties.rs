@@ -26,14 +26,22 @@ fn run(setup: &SimSetup, condition: Condition) -> SimRun {
     simulate(setup, condition).expect("simulation runs")
 }
 
-fn check_limits_and_continuity(run: &SimRun, params: &ControllerParams) -> Result<(), TestCaseError> {
+fn check_limits_and_continuity(
+    run: &SimRun,
+    params: &ControllerParams,
+) -> Result<(), TestCaseError> {
     let dt = params.dt_s();
     let s = &params.safety;
     let mut prev = 0.0;
     let mut prev_support = 0.0;
     for (i, r) in run.rows.iter().enumerate() {
         let tau = r.applied_tau_nm;
-        prop_assert!(tau.abs() <= s.max_torque_nm + 1e-9, "|tau| = {} at {}", tau.abs(), r.tick.t_s);
+        prop_assert!(
+            tau.abs() <= s.max_torque_nm + 1e-9,
+            "|tau| = {} at {}",
+            tau.abs(),
+            r.tick.t_s
+        );
         prop_assert!(
             (tau - prev).abs() <= s.max_torque_rate_nm_per_s * dt + 1e-9,
             "rate {} N m/s at {}",
@@ -45,7 +53,11 @@ fn check_limits_and_continuity(run: &SimRun, params: &ControllerParams) -> Resul
             // from the switching value, so one tick moves it by at most the reference's own
             // drift with theta plus a sliver of the smoothstep.
             let step = (r.tick.support_nm - prev_support).abs();
-            prop_assert!(step < 0.1, "support jumps by {step} N m at the transition at {} s", r.tick.t_s);
+            prop_assert!(
+                step < 0.1,
+                "support jumps by {step} N m at the transition at {} s",
+                r.tick.t_s
+            );
         }
         prev = tau;
         prev_support = r.tick.support_nm;
@@ -113,13 +125,22 @@ proptest! {
 #[test]
 fn a_dropped_decision_stream_falls_back_to_posture_only() {
     use gazegate_controller::{
-        Controller, GateLevel, SafePlant, SafetyState, SharedGate, SimClock, SimPlant, Tick, run_loop,
+        Controller, GateLevel, SafePlant, SafetyState, SharedGate, SimClock, SimPlant, Tick,
+        run_loop,
     };
-    let setup = SimSetup { task: task(1.0, 0.8, 3.0, 0.2), ..SimSetup::default() };
+    let setup = SimSetup {
+        task: task(1.0, 0.8, 3.0, 0.2),
+        ..SimSetup::default()
+    };
     let p = setup.params.clone();
     let e = setup.task.events();
     let profile = setup.profile.clone();
-    let plant = SimPlant::new(&profile, p.motor.clone(), setup.human.clone(), setup.task.clone());
+    let plant = SimPlant::new(
+        &profile,
+        p.motor.clone(),
+        setup.human.clone(),
+        setup.task.clone(),
+    );
     let mut plant = SafePlant::new(plant, p.safety.clone());
     let mut controller = Controller::new(p.clone(), &profile, profile.thresholds.unwrap());
     let (publisher, mut gate) = SharedGate::new();
@@ -138,12 +159,32 @@ fn a_dropped_decision_stream_falls_back_to_posture_only() {
         ticks.push(*tick);
         std::ops::ControlFlow::Continue(())
     };
-    run_loop(&mut controller, &mut plant, &mut gate, &mut SimClock::default(), e.end_s, &mut sink).unwrap();
+    run_loop(
+        &mut controller,
+        &mut plant,
+        &mut gate,
+        &mut SimClock::default(),
+        e.end_s,
+        &mut sink,
+    )
+    .unwrap();
     let at = |t: f64| ticks.iter().find(|x| x.t_s >= t).unwrap();
-    assert_eq!(at(drop_at - 0.05).alpha_b, 1.0, "box term on while the stream runs");
+    assert_eq!(
+        at(drop_at - 0.05).alpha_b,
+        1.0,
+        "box term on while the stream runs"
+    );
     let after = at(drop_at + p.assistance.t_tau_s + 0.01);
     assert_eq!(after.alpha_b, 0.0);
     assert_eq!(after.state, State::StandWithBox);
-    assert!((after.support_nm - p.assistance.gamma * after.tau_w_nm).abs() < 1e-6, "posture-only support");
-    assert!(ticks.iter().filter(|x| x.t_s > drop_at).all(|x| x.gate == gazegate_controller::GateView::Unavailable));
+    assert!(
+        (after.support_nm - p.assistance.gamma * after.tau_w_nm).abs() < 1e-6,
+        "posture-only support"
+    );
+    assert!(
+        ticks
+            .iter()
+            .filter(|x| x.t_s > drop_at)
+            .all(|x| x.gate == gazegate_controller::GateView::Unavailable)
+    );
 }

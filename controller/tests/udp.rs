@@ -6,20 +6,32 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use gazegate_controller::{
-    BoardConfig, Command, Controller, ControllerParams, EStop, Exoskeleton, Fault, HumanParams, MonotonicClock,
-    PlantError, SafePlant, SafetyState, SimPlant, StoopTask, Tick, UdpConfig, UdpExoskeleton, UserProfile, run_loop,
-    spawn_board,
+    BoardConfig, Command, Controller, ControllerParams, EStop, Exoskeleton, Fault, HumanParams,
+    MonotonicClock, PlantError, SafePlant, SafetyState, SimPlant, StoopTask, Tick, UdpConfig,
+    UdpExoskeleton, UserProfile, run_loop, spawn_board,
 };
 
 fn board() -> gazegate_controller::BoardHandle {
     let profile = UserProfile::default();
-    let plant = SimPlant::new(&profile, Default::default(), HumanParams::default(), StoopTask::default());
+    let plant = SimPlant::new(
+        &profile,
+        Default::default(),
+        HumanParams::default(),
+        StoopTask::default(),
+    );
     spawn_board(plant, BoardConfig::default()).expect("board binds 127.0.0.1:0")
 }
 
 fn host(addr: std::net::SocketAddr, max_missed: u32) -> UdpExoskeleton {
     // A generous reply timeout: the test machine is shared and busy.
-    UdpExoskeleton::connect(addr, UdpConfig { reply_timeout_ms: 50, max_missed }).unwrap()
+    UdpExoskeleton::connect(
+        addr,
+        UdpConfig {
+            reply_timeout_ms: 50,
+            max_missed,
+        },
+    )
+    .unwrap()
 }
 
 #[test]
@@ -47,7 +59,10 @@ fn corrupted_replies_are_rejected_then_the_link_is_lost() {
     board.faults().corrupt_crc.store(true, Ordering::SeqCst);
     assert!(matches!(exo.read(0.0), Err(PlantError::Timeout { .. })));
     assert!(exo.rejected() >= 1, "the bad CRC was counted");
-    assert!(matches!(exo.read(0.0), Err(PlantError::LinkLost { missed: 2, .. })));
+    assert!(matches!(
+        exo.read(0.0),
+        Err(PlantError::LinkLost { missed: 2, .. })
+    ));
     board.faults().corrupt_crc.store(false, Ordering::SeqCst);
     assert!(exo.read(0.0).is_ok(), "a good reply resets the miss count");
 }
@@ -55,7 +70,10 @@ fn corrupted_replies_are_rejected_then_the_link_is_lost() {
 #[test]
 fn no_board_at_all_is_a_timeout_not_a_hang() {
     // Bind and drop a socket to get a port nobody listens on.
-    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap();
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
     let mut exo = host(port, 2);
     assert!(exo.read(0.0).is_err());
     assert!(matches!(exo.read(0.0), Err(PlantError::LinkLost { .. })));
@@ -66,7 +84,14 @@ fn a_silent_board_makes_the_loop_ramp_down_and_the_board_expires_its_command() {
     let board = board();
     let params = ControllerParams::default();
     let profile = UserProfile::default();
-    let exo = UdpExoskeleton::connect(board.addr(), UdpConfig { reply_timeout_ms: 5, max_missed: 10 }).unwrap();
+    let exo = UdpExoskeleton::connect(
+        board.addr(),
+        UdpConfig {
+            reply_timeout_ms: 5,
+            max_missed: 10,
+        },
+    )
+    .unwrap();
     let mut plant = SafePlant::new(exo, params.safety.clone());
     let mut controller = Controller::new(params, &profile, profile.thresholds.unwrap());
     let mut gate = StoopTask::default().gate();
@@ -84,15 +109,39 @@ fn a_silent_board_makes_the_loop_ramp_down_and_the_board_expires_its_command() {
         }
         ControlFlow::Continue(())
     };
-    let summary = run_loop(&mut controller, &mut plant, &mut gate, &mut clock, 1.2, &mut sink).unwrap();
+    let summary = run_loop(
+        &mut controller,
+        &mut plant,
+        &mut gate,
+        &mut clock,
+        1.2,
+        &mut sink,
+    )
+    .unwrap();
     let (t_fault, state) = fault_at.expect("the loop noticed the silent board");
-    assert!(matches!(state, SafetyState::RampDown { fault: Fault::LinkLost, .. }), "{state:?}");
+    assert!(
+        matches!(
+            state,
+            SafetyState::RampDown {
+                fault: Fault::LinkLost,
+                ..
+            }
+        ),
+        "{state:?}"
+    );
     // 10 misses of 5 ms each after the board went quiet (plus scheduling slack).
-    assert!(t_fault - silenced_at.unwrap() < 0.5, "fault after {} s", t_fault - silenced_at.unwrap());
+    assert!(
+        t_fault - silenced_at.unwrap() < 0.5,
+        "fault after {} s",
+        t_fault - silenced_at.unwrap()
+    );
     assert!(summary.ticks > 100);
     // The host keeps sending commands while it ramps down, so the board's command expiry
     // fires only once the host stops: check it by waiting past command_timeout_ms.
     drop(plant);
     std::thread::sleep(Duration::from_millis(250));
-    assert!(board.expirations() >= 1, "the board disabled its stale command");
+    assert!(
+        board.expirations() >= 1,
+        "the board disabled its stale command"
+    );
 }

@@ -4,7 +4,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use gazegate_controller::{BoardConfig, HumanParams, MotorParams, SimPlant, StoopTask, UserProfile, spawn_board};
+use gazegate_controller::{
+    BoardConfig, HumanParams, MotorParams, SimPlant, StoopTask, UserProfile, spawn_board,
+};
 
 /// Arguments of `gazegate board-sim`.
 #[derive(Debug, clap::Args)]
@@ -29,19 +31,31 @@ pub fn run(args: BoardSimArgs) -> anyhow::Result<ExitCode> {
         Some(p) => UserProfile::load(p)?,
         None => UserProfile::default(),
     };
-    let plant = SimPlant::new(&profile, MotorParams::default(), HumanParams::default(), StoopTask::default());
+    let plant = SimPlant::new(
+        &profile,
+        MotorParams::default(),
+        HumanParams::default(),
+        StoopTask::default(),
+    );
     let config = BoardConfig {
         bind: ([127, 0, 0, 1], args.port).into(),
         command_timeout_ms: args.command_timeout_ms,
     };
     let board = spawn_board(plant, config)?;
-    println!("board simulator listening on udp://{} (the scripted task starts at the first packet)", board.addr());
+    println!(
+        "board simulator listening on udp://{} (the scripted task starts at the first packet)",
+        board.addr()
+    );
     let started = Instant::now();
     let limit = args.duration_s.map(Duration::from_secs_f64);
     while board.is_running() && limit.is_none_or(|l| started.elapsed() < l) {
         std::thread::sleep(Duration::from_millis(50));
     }
-    println!("received {} packets, {} command expirations", board.received(), board.expirations());
+    println!(
+        "received {} packets, {} command expirations",
+        board.received(),
+        board.expirations()
+    );
     board.stop();
     Ok(ExitCode::SUCCESS)
 }

@@ -12,9 +12,9 @@ use std::time::Duration;
 
 use anyhow::Context;
 use gazegate_controller::{
-    Clock, Controller, ControllerParams, Exoskeleton, GateSource, HumanParams, MonotonicClock, NoVision, SafePlant,
-    SafetyState, SimClock, SimPlant, StoopTask, TICK_COLUMNS, Tick, UdpConfig, UdpExoskeleton, UserProfile, run_loop,
-    write_tick_fields,
+    Clock, Controller, ControllerParams, Exoskeleton, GateSource, HumanParams, MonotonicClock,
+    NoVision, SafePlant, SafetyState, SimClock, SimPlant, StoopTask, TICK_COLUMNS, Tick, UdpConfig,
+    UdpExoskeleton, UserProfile, run_loop, write_tick_fields,
 };
 
 /// Where the gate decisions come from.
@@ -85,7 +85,8 @@ impl<W: Write> gazegate_controller::TickSink for Sink<W> {
         if let Some(w) = self.csv.as_mut()
             && self.csv_error.is_none()
         {
-            let res = write_tick_fields(w, tick, applied).and_then(|()| w.write_record(None::<&[u8]>));
+            let res =
+                write_tick_fields(w, tick, applied).and_then(|()| w.write_record(None::<&[u8]>));
             if let Err(e) = res {
                 self.csv_error = Some(e);
             }
@@ -115,10 +116,18 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
     let thresholds = profile.require_thresholds(&profile_path)?;
     let task = StoopTask::default();
     let duration = args.duration_s.unwrap_or(task.events().end_s);
-    anyhow::ensure!(duration.is_finite() && duration > 0.0, "--duration-s {duration} must be positive");
+    anyhow::ensure!(
+        duration.is_finite() && duration > 0.0,
+        "--duration-s {duration} must be positive"
+    );
 
     let plant: Box<dyn Exoskeleton> = if args.device == "sim" {
-        Box::new(SimPlant::new(&profile, params.motor.clone(), HumanParams::default(), task.clone()))
+        Box::new(SimPlant::new(
+            &profile,
+            params.motor.clone(),
+            HumanParams::default(),
+            task.clone(),
+        ))
     } else {
         anyhow::ensure!(!args.fast, "--fast works with --device sim only");
         let addr = UdpExoskeleton::parse_url(&args.device)?;
@@ -129,13 +138,19 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
         GateArg::Scripted => Box::new(task.gate()),
         GateArg::None => Box::new(NoVision),
     };
-    let mut clock: Box<dyn Clock> =
-        if args.fast { Box::new(SimClock::default()) } else { Box::new(MonotonicClock::default()) };
+    let mut clock: Box<dyn Clock> = if args.fast {
+        Box::new(SimClock::default())
+    } else {
+        Box::new(MonotonicClock::default())
+    };
 
     let log = match &args.log {
         Some(path) => {
-            let mut w = csv::Writer::from_writer(std::io::BufWriter::new(gazegate_report::AtomicFile::create(path)?));
-            w.write_record(TICK_COLUMNS).with_context(|| format!("writing {}", path.display()))?;
+            let mut w = csv::Writer::from_writer(std::io::BufWriter::new(
+                gazegate_report::AtomicFile::create(path)?,
+            ));
+            w.write_record(TICK_COLUMNS)
+                .with_context(|| format!("writing {}", path.display()))?;
             Some(w)
         }
         None => None,
@@ -153,7 +168,14 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
         last_status_s: f64::NEG_INFINITY,
     };
     let mut controller = Controller::new(params, &profile, thresholds);
-    let summary = run_loop(&mut controller, &mut plant, gate.as_mut(), clock.as_mut(), duration, &mut sink)?;
+    let summary = run_loop(
+        &mut controller,
+        &mut plant,
+        gate.as_mut(),
+        clock.as_mut(),
+        duration,
+        &mut sink,
+    )?;
     if let Some(bar) = sink.bar.take() {
         bar.finish_and_clear();
     }
@@ -161,8 +183,12 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
         anyhow::bail!("writing the tick log: {err}");
     }
     if let (Some(w), Some(path)) = (sink.csv.take(), &args.log) {
-        let file = w.into_inner().map_err(|e| anyhow::anyhow!("writing {}: {}", path.display(), e.error()))?;
-        let file = file.into_inner().map_err(|e| anyhow::anyhow!("writing {}: {}", path.display(), e.error()))?;
+        let file = w
+            .into_inner()
+            .map_err(|e| anyhow::anyhow!("writing {}: {}", path.display(), e.error()))?;
+        let file = file
+            .into_inner()
+            .map_err(|e| anyhow::anyhow!("writing {}: {}", path.display(), e.error()))?;
         file.commit()?;
         println!("wrote {} ({} ticks)", path.display(), summary.ticks);
     }

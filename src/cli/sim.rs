@@ -4,7 +4,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use gazegate_controller::{Condition, ControllerParams, SimRun, SimSetup, UserProfile, simulate, write_outputs};
+use gazegate_controller::{
+    Condition, ControllerParams, SimRun, SimSetup, UserProfile, simulate, write_outputs,
+};
 
 /// Which condition(s) to simulate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -59,21 +61,36 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
         ConditionArg::Ec3 => &[Condition::Ec3],
         ConditionArg::Both => &[Condition::Ec2, Condition::Ec3],
     };
-    let runs: Vec<SimRun> = conditions.iter().map(|&c| simulate(&setup, c)).collect::<Result<_, _>>()?;
+    let runs: Vec<SimRun> = conditions
+        .iter()
+        .map(|&c| simulate(&setup, c))
+        .collect::<Result<_, _>>()?;
     let mut written = write_outputs(&args.out, &runs)?;
     let metrics: serde_json::Map<String, serde_json::Value> = runs
         .iter()
-        .map(|r| (r.condition.name().to_string(), serde_json::to_value(r.metrics).expect("metrics serialize")))
+        .map(|r| {
+            (
+                r.condition.name().to_string(),
+                serde_json::to_value(r.metrics).expect("metrics serialize"),
+            )
+        })
         .collect();
     let metrics_path = args.out.join("metrics.json");
-    gazegate_report::write_atomic(&metrics_path, serde_json::to_string_pretty(&metrics)? + "\n")
-        .with_context(|| "writing metrics")?;
+    gazegate_report::write_atomic(
+        &metrics_path,
+        serde_json::to_string_pretty(&metrics)? + "\n",
+    )
+    .with_context(|| "writing metrics")?;
     written.push(metrics_path);
 
-    println!("condition  lag grasp->assist [s]  time in state 1 [s]  peak / mean assistance [N m]  residual RMS [N m] (lift)");
+    println!(
+        "condition  lag grasp->assist [s]  time in state 1 [s]  peak / mean assistance [N m]  residual RMS [N m] (lift)"
+    );
     for r in &runs {
         let m = &r.metrics;
-        let lag = m.grasp_to_assistance_lag_s.map_or("never".to_string(), |l| format!("{l:.3}"));
+        let lag = m
+            .grasp_to_assistance_lag_s
+            .map_or("never".to_string(), |l| format!("{l:.3}"));
         println!(
             "{:<9}  {:>21}  {:>19.3}  {:>14.1} / {:<11.1}  {:>9.1} ({:.1})",
             r.condition.name().to_uppercase(),
