@@ -1,1 +1,2 @@
 //! End-to-end tests through the `gazegate` binary.
+mod controller;
