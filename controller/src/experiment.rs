@@ -205,7 +205,8 @@ pub fn write_outputs(dir: &Path, runs: &[SimRun]) -> Result<Vec<PathBuf>> {
     Ok(written)
 }
 
-/// The column names of the tick CSV (the `control --log` file uses the first 20).
+/// The column names of the tick CSV (`control --log`); simulated runs append
+/// `human_torque_nm` and `holding`.
 pub const TICK_COLUMNS: [&str; 20] = [
     "t_s",
     "theta_rad",

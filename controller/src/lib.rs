@@ -27,7 +27,7 @@
 //! assert!(lag < setup.params.assistance.t_tau_s);
 //! ```
 //!
-//! UDP wire format: see [`udp`](crate::UdpExoskeleton) and `notes/controller-readme.md`.
+//! The UDP wire format is documented on the [`wire`] module and in `notes/controller-readme.md`.
 #![deny(missing_docs)]
 
 mod admittance;

@@ -1,35 +1,7 @@
 //! A real transport for an embedded motor board: a small binary protocol over UDP, and a
 //! board-side simulator for tests and demos (loopback only).
 //!
-//! # Wire format (version 1), all integers and floats little-endian
-//!
-//! ```text
-//! offset  size  field
-//! 0       2     magic "GG" (0x47 0x47)
-//! 2       1     version = 1
-//! 3       1     kind: 1 = Command, 2 = Heartbeat (host -> board); 3 = State (board -> host)
-//! 4       4     seq: u32, the sender's packet counter (wraps)
-//! 8       N     payload, by kind (below)
-//! 8+N     4     CRC-32 (IEEE 802.3 / ISO-HDLC polynomial, as zlib) of bytes 0 .. 8+N
-//!
-//! Command   (N = 12, 24 bytes): mode u8 (0 disable, 1 torque, 2 position), 3 bytes zero,
-//!                               f32 value (tau_nm or theta_rad), f32 omega_rad_s (position; else 0)
-//! Heartbeat (N = 0, 12 bytes):  keep-alive and state request
-//! State     (N = 20, 32 bytes): u32 echo (seq of the packet answered), f32 theta_rad,
-//!                               f32 omega_rad_s, f32 current_a, u8 flags
-//!                               (bit 0 e-stop pressed, bit 1 command expired: motor off),
-//!                               3 bytes zero
-//! ```
-//!
-//! # Exchange
-//! The board answers every valid Command and Heartbeat with a State echoing its seq. The
-//! host's [`Exoskeleton::read`] sends a Heartbeat and waits up to `reply_timeout_ms` for the
-//! State that echoes it, skipping older States and packets that fail the magic, version, length
-//! or CRC check (counted); [`Exoskeleton::command`] sends a Command without waiting. A read
-//! that times out is a [`PlantError::Timeout`]; `max_missed` consecutive ones are
-//! [`PlantError::LinkLost`] (the safety wrapper then ramps down). On the board, a command
-//! older than `command_timeout_ms` expires: the motor is disabled and flag bit 1 set, so a host
-//! that dies never leaves torque on.
+//! The format and the exchange are documented on [`wire`].
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Arc;
@@ -44,6 +16,36 @@ use crate::plant::{Command, Exoskeleton, Sensors};
 
 /// Encoding and decoding of the packets.
 pub mod wire {
+    //! # Wire format (version 1), all integers and floats little-endian
+    //!
+    //! ```text
+    //! offset  size  field
+    //! 0       2     magic "GG" (0x47 0x47)
+    //! 2       1     version = 1
+    //! 3       1     kind: 1 = Command, 2 = Heartbeat (host -> board); 3 = State (board -> host)
+    //! 4       4     seq: u32, the sender's packet counter (wraps)
+    //! 8       N     payload, by kind (below)
+    //! 8+N     4     CRC-32 (IEEE 802.3 / ISO-HDLC polynomial, as zlib) of bytes 0 .. 8+N
+    //!
+    //! Command   (N = 12, 24 bytes): mode u8 (0 disable, 1 torque, 2 position), 3 bytes zero,
+    //!                               f32 value (tau_nm or theta_rad), f32 omega_rad_s (position; else 0)
+    //! Heartbeat (N = 0, 12 bytes):  keep-alive and state request
+    //! State     (N = 20, 32 bytes): u32 echo (seq of the packet answered), f32 theta_rad,
+    //!                               f32 omega_rad_s, f32 current_a, u8 flags
+    //!                               (bit 0 e-stop pressed, bit 1 command expired: motor off),
+    //!                               3 bytes zero
+    //! ```
+    //!
+    //! # Exchange
+    //! The board answers every valid Command and Heartbeat with a State echoing its seq. The
+    //! host's `Exoskeleton::read` sends a Heartbeat and waits up to `reply_timeout_ms` for the
+    //! State that echoes it, skipping older States and packets that fail the magic, version, length
+    //! or CRC check (counted); `Exoskeleton::command` sends a Command without waiting. A read
+    //! that times out is a `PlantError::Timeout`; `max_missed` consecutive ones are
+    //! `PlantError::LinkLost` (the safety wrapper then ramps down). On the board, a command
+    //! older than `command_timeout_ms` expires: the motor is disabled and flag bit 1 set, so a host
+    //! that dies never leaves torque on.
+
     use crate::plant::{Command, EStop, Sensors};
 
     /// Packet magic.
