@@ -4,7 +4,10 @@ use std::path::Path;
 use std::process::{Command, Output, Stdio};
 
 fn gazegate(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gazegate")).args(args).output().expect("gazegate runs")
+    Command::new(env!("CARGO_BIN_EXE_gazegate"))
+        .args(args)
+        .output()
+        .expect("gazegate runs")
 }
 
 fn text(bytes: &[u8]) -> String {
@@ -18,11 +21,16 @@ fn sim_writes_the_figure_csvs_and_prints_both_conditions() {
     let run = gazegate(&["sim", "--condition", "both", "--out", out.to_str().unwrap()]);
     assert!(run.status.success(), "{}", text(&run.stderr));
     let stdout = text(&run.stdout);
-    assert!(stdout.lines().any(|l| l.starts_with("EC2")) && stdout.lines().any(|l| l.starts_with("EC3")), "{stdout}");
+    assert!(
+        stdout.lines().any(|l| l.starts_with("EC2"))
+            && stdout.lines().any(|l| l.starts_with("EC3")),
+        "{stdout}"
+    );
     for f in ["stooping.png", "sim_ec2.csv", "sim_ec3.csv", "metrics.json"] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
-    let metrics: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
     let lag = |c: &str| metrics[c]["grasp_to_assistance_lag_s"].as_f64().unwrap();
     assert!(lag("ec3") < lag("ec2"));
 }
@@ -57,41 +65,93 @@ fn calibrate_stores_thresholds_in_the_profile_and_leaves_the_log_alone() {
     encoder_log(&log);
     let before = std::fs::read(&log).unwrap();
     std::fs::write(&profile, r#"{"body_mass_kg": 70, "height_m": 1.70}"#).unwrap();
-    let run = gazegate(&["calibrate", "--log", log.to_str().unwrap(), "--profile", profile.to_str().unwrap()]);
+    let run = gazegate(&[
+        "calibrate",
+        "--log",
+        log.to_str().unwrap(),
+        "--profile",
+        profile.to_str().unwrap(),
+    ]);
     assert!(run.status.success(), "{}", text(&run.stderr));
-    let p: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&profile).unwrap()).unwrap();
+    let p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&profile).unwrap()).unwrap();
     // Plateaus 0.1 and 1.1 rad: 0.1 + 0.2 * 1.0 = 0.3 and 0.1 + 0.4 * 1.0 = 0.5 (the rule's fractions).
     let stand = p["thresholds"]["theta_stand_rad"].as_f64().unwrap();
     let bend = p["thresholds"]["theta_bend_rad"].as_f64().unwrap();
-    assert!((stand - 0.3).abs() < 0.01 && (bend - 0.5).abs() < 0.01, "{p}");
+    assert!(
+        (stand - 0.3).abs() < 0.01 && (bend - 0.5).abs() < 0.01,
+        "{p}"
+    );
     assert_eq!(p["body_mass_kg"].as_f64(), Some(70.0));
-    assert_eq!(std::fs::read(&log).unwrap(), before, "the input log is not modified");
+    assert_eq!(
+        std::fs::read(&log).unwrap(),
+        before,
+        "the input log is not modified"
+    );
 
     std::fs::write(&log, "t_s,theta_rad\n0.0,0.1\n0.01,oops\n").unwrap();
-    let run = gazegate(&["calibrate", "--log", log.to_str().unwrap(), "--profile", profile.to_str().unwrap()]);
+    let run = gazegate(&[
+        "calibrate",
+        "--log",
+        log.to_str().unwrap(),
+        "--profile",
+        profile.to_str().unwrap(),
+    ]);
     assert_eq!(run.status.code(), Some(2));
-    assert!(text(&run.stderr).contains("encoder.csv:3"), "{}", text(&run.stderr));
+    assert!(
+        text(&run.stderr).contains("encoder.csv:3"),
+        "{}",
+        text(&run.stderr)
+    );
 }
 
 #[test]
 fn control_on_the_simulated_device_logs_every_tick() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("ticks.csv");
-    let run = gazegate(&["control", "--device", "sim", "--fast", "--duration-s", "2", "--log", log.to_str().unwrap()]);
+    let run = gazegate(&[
+        "control",
+        "--device",
+        "sim",
+        "--fast",
+        "--duration-s",
+        "2",
+        "--log",
+        log.to_str().unwrap(),
+    ]);
     assert!(run.status.success(), "{}", text(&run.stderr));
     let csv = std::fs::read_to_string(&log).unwrap();
     let mut lines = csv.lines();
-    assert!(lines.next().unwrap().starts_with("t_s,theta_rad,omega_rad_s"));
+    assert!(
+        lines
+            .next()
+            .unwrap()
+            .starts_with("t_s,theta_rad,omega_rad_s")
+    );
     // 2 s at 1 kHz.
     assert_eq!(lines.count(), 2000);
-    assert!(text(&run.stdout).contains("2000 ticks"), "{}", text(&run.stdout));
+    assert!(
+        text(&run.stdout).contains("2000 ticks"),
+        "{}",
+        text(&run.stdout)
+    );
 }
 
 #[test]
 fn control_reaches_the_board_simulator_over_udp() {
-    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
     let mut board = Command::new(env!("CARGO_BIN_EXE_gazegate"))
-        .args(["board-sim", "--port", &port.to_string(), "--duration-s", "20"])
+        .args([
+            "board-sim",
+            "--port",
+            &port.to_string(),
+            "--duration-s",
+            "20",
+        ])
         .stdout(Stdio::null())
         .spawn()
         .unwrap();
@@ -99,7 +159,15 @@ fn control_reaches_the_board_simulator_over_udp() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("ticks.csv");
     let device = format!("udp://127.0.0.1:{port}");
-    let run = gazegate(&["control", "--device", &device, "--duration-s", "1", "--log", log.to_str().unwrap()]);
+    let run = gazegate(&[
+        "control",
+        "--device",
+        &device,
+        "--duration-s",
+        "1",
+        "--log",
+        log.to_str().unwrap(),
+    ]);
     let _ = board.kill();
     let _ = board.wait();
     assert!(run.status.success(), "{}", text(&run.stderr));

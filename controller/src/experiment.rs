@@ -102,6 +102,7 @@ pub struct SimSetup {
 pub fn simulate(setup: &SimSetup, condition: Condition) -> Result<SimRun> {
     setup.params.validate()?;
     setup.profile.validate()?;
+    setup.task.validate()?;
     let thresholds = setup
         .profile
         .require_thresholds(Path::new("<simulation profile>"))?;

@@ -89,6 +89,33 @@ pub struct TaskEvents {
 }
 
 impl StoopTask {
+    /// Check the timing and postures.
+    pub fn validate(&self) -> crate::error::Result<()> {
+        use crate::params::check;
+        check("task.theta_stand_rad", self.theta_stand_rad, -0.3, 1.0)?;
+        check(
+            "task.theta_bent_rad",
+            self.theta_bent_rad,
+            self.theta_stand_rad + 0.1,
+            1.7,
+        )?;
+        check("task.stand_start_s", self.stand_start_s, 0.0, 600.0)?;
+        check("task.move_s", self.move_s, 0.1, 60.0)?;
+        check("task.dwell_s", self.dwell_s, 0.0, 60.0)?;
+        check("task.grasp_after_s", self.grasp_after_s, 0.0, self.dwell_s)?;
+        check("task.carry_s", self.carry_s, 0.0, 600.0)?;
+        check("task.stand_end_s", self.stand_end_s, 0.0, 600.0)?;
+        check("task.gate_on_latency_s", self.gate_on_latency_s, 0.0, 10.0)?;
+        check(
+            "task.gate_off_latency_s",
+            self.gate_off_latency_s,
+            0.0,
+            10.0,
+        )?;
+        check("task.gate_period_s", self.gate_period_s, 1e-3, 1.0)?;
+        Ok(())
+    }
+
     /// Knots (time, angle) of the piecewise minimum-jerk script.
     fn knots(&self) -> [(f64, f64); 9] {
         let (up, down) = (self.theta_stand_rad, self.theta_bent_rad);
@@ -328,6 +355,31 @@ impl Exoskeleton for SimPlant {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_task_with_an_impossible_timing_is_refused() {
+        StoopTask::default().validate().unwrap();
+        let bad = StoopTask {
+            grasp_after_s: 2.0,
+            ..StoopTask::default()
+        };
+        assert!(
+            bad.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("task.grasp_after_s")
+        );
+        let bad = StoopTask {
+            theta_bent_rad: 0.1,
+            ..StoopTask::default()
+        };
+        assert!(
+            bad.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("task.theta_bent_rad")
+        );
+    }
 
     #[test]
     fn the_script_visits_every_phase_with_events_in_order() {

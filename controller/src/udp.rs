@@ -14,8 +14,9 @@ use serde::{Deserialize, Serialize};
 use crate::error::PlantError;
 use crate::plant::{Command, Exoskeleton, Sensors};
 
-/// Encoding and decoding of the packets.
 pub mod wire {
+    //! Encoding and decoding of the packets.
+    //!
     //! # Wire format (version 1), all integers and floats little-endian
     //!
     //! ```text
