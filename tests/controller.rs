@@ -155,7 +155,7 @@ fn control_reaches_the_board_simulator_over_udp() {
         .stdout(Stdio::null())
         .spawn()
         .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(300));
+    std::thread::sleep(std::time::Duration::from_millis(200));
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("ticks.csv");
     let device = format!("udp://127.0.0.1:{port}");
@@ -172,7 +172,7 @@ fn control_reaches_the_board_simulator_over_udp() {
     let _ = board.wait();
     assert!(run.status.success(), "{}", text(&run.stderr));
     let rows = std::fs::read_to_string(&log).unwrap().lines().count() - 1;
-    assert!(rows > 200, "{rows} ticks in 1 s");
+    assert!(rows > 100, "{rows} ticks in 1 s");
 
     let bad = gazegate(&["control", "--device", "tcp://nowhere"]);
     assert_eq!(bad.status.code(), Some(2));

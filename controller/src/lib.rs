@@ -71,7 +71,9 @@ pub use profile::{
     HIP_HEIGHT_FRACTION, STERNUM_HEIGHT_FRACTION, Thresholds, UPPER_BODY_MASS_FRACTION, UserProfile,
 };
 pub use ramp::{Ramp, smoothstep};
-pub use runner::{Clock, MonotonicClock, RunSummary, SimClock, TickSink, run_loop};
+pub use runner::{
+    Clock, MonotonicClock, RunSummary, START_TIMEOUT_S, SimClock, TickSink, run_loop,
+};
 pub use safety::{EStopHandle, Fault, SafePlant, SafetyState};
 pub use sim::{HumanParams, SimPlant, StoopTask, TaskEvents};
 pub use udp::{

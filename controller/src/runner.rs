@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 use crate::controller::{Controller, Tick};
-use crate::error::Result;
+use crate::error::{PlantError, Result};
 use crate::gate::GateSource;
 use crate::plant::{Command, Exoskeleton};
 use crate::safety::{SafePlant, SafetyState};
@@ -98,8 +98,12 @@ pub struct RunSummary {
     pub final_safety: SafetyState,
 }
 
+/// How long the loop waits for the device's first reading.
+pub const START_TIMEOUT_S: f64 = 2.0;
+
 /// Run `controller` on `plant` for `duration_s` at the controller's loop rate, then ramp the
-/// torque down and disable the motor.
+/// torque down and disable the motor. It first waits up to [`START_TIMEOUT_S`] for the
+/// device to answer.
 pub fn run_loop<P: Exoskeleton>(
     controller: &mut Controller,
     plant: &mut SafePlant<P>,
@@ -110,7 +114,6 @@ pub fn run_loop<P: Exoskeleton>(
 ) -> Result<RunSummary> {
     let period = controller.params().dt_s();
     let t0 = clock.now_s();
-    let mut next = t0;
     let mut prev: Option<f64> = None;
     let mut summary = RunSummary {
         ticks: 0,
@@ -119,6 +122,21 @@ pub fn run_loop<P: Exoskeleton>(
         final_safety: plant.state(),
     };
     controller.reset();
+    // Lifecycle `start`: wait (bounded) for the device's first reading.
+    loop {
+        match plant.read(clock.now_s()) {
+            Ok(_) => break,
+            Err(
+                PlantError::Timeout { .. } | PlantError::LinkLost { .. } | PlantError::Io { .. },
+            ) if clock.now_s() - t0 < START_TIMEOUT_S => {
+                let now = clock.now_s();
+                clock.sleep_until(now + period);
+            }
+            Err(err) => return Err(err.into()),
+        }
+    }
+    let t0 = clock.now_s();
+    let mut next = t0;
     loop {
         let now = clock.now_s();
         if now - t0 >= duration_s - 1e-9 {

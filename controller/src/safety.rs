@@ -246,7 +246,8 @@ impl<P: Exoskeleton> SafePlant<P> {
 
 impl<P: Exoskeleton> Exoskeleton for SafePlant<P> {
     /// The reading, checked. After a fault it returns the last good reading so the loop can
-    /// go on (the commands are ignored anyway); errors only when there never was one.
+    /// go on (the commands are ignored anyway); errors, without latching a fault, only while
+    /// there never was a good reading.
     fn read(&mut self, now_s: f64) -> Result<Sensors, PlantError> {
         if self.estop.is_pressed() {
             self.latch(Fault::EStop);
@@ -262,12 +263,9 @@ impl<P: Exoskeleton> Exoskeleton for SafePlant<P> {
                 }
             }
             Err(PlantError::Timeout { .. }) if self.last_good.is_some() => {}
-            Err(err) => {
-                self.latch(Fault::LinkLost);
-                if self.last_good.is_none() {
-                    return Err(err);
-                }
-            }
+            // Never connected: no torque was sent, nothing to ramp down; the caller may retry.
+            Err(err) if self.last_good.is_none() => return Err(err),
+            Err(_) => self.latch(Fault::LinkLost),
         }
         Ok(self.last_good.expect("set above or returned"))
     }

@@ -145,3 +145,60 @@ fn a_silent_board_makes_the_loop_ramp_down_and_the_board_expires_its_command() {
         "the board disabled its stale command"
     );
 }
+
+#[test]
+fn the_loop_waits_for_a_board_that_starts_late() {
+    let addr = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let late = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(200));
+        let profile = UserProfile::default();
+        let plant = SimPlant::new(
+            &profile,
+            Default::default(),
+            HumanParams::default(),
+            StoopTask::default(),
+        );
+        let board = spawn_board(
+            plant,
+            BoardConfig {
+                bind: addr,
+                ..BoardConfig::default()
+            },
+        )
+        .unwrap();
+        std::thread::sleep(Duration::from_millis(900));
+        board
+    });
+    let params = ControllerParams::default();
+    let profile = UserProfile::default();
+    let exo = UdpExoskeleton::connect(
+        addr,
+        UdpConfig {
+            reply_timeout_ms: 5,
+            max_missed: 40,
+        },
+    )
+    .unwrap();
+    let mut plant = SafePlant::new(exo, params.safety.clone());
+    let mut controller = Controller::new(params, &profile, profile.thresholds.unwrap());
+    let mut gate = StoopTask::default().gate();
+    let mut ticks = 0u64;
+    let mut sink = |_t: &Tick, _a: f64, _s: SafetyState| {
+        ticks += 1;
+        ControlFlow::Continue(())
+    };
+    let summary = run_loop(
+        &mut controller,
+        &mut plant,
+        &mut gate,
+        &mut MonotonicClock::default(),
+        0.3,
+        &mut sink,
+    )
+    .unwrap();
+    assert!(summary.ticks > 10 && ticks == summary.ticks);
+    late.join().unwrap().stop();
+}
