@@ -17,7 +17,9 @@
 //!   after `safety.gate_max_age_s`. The loop reads the slot without blocking.
 //!
 //! Times are seconds on the controller's clock: a network client stamps messages with their
-//! arrival time on that clock (the service's own timestamps are not comparable to it).
+//! arrival time on that clock (the service's own timestamps are not comparable to it). With
+//! the wall clock, give the client a copy of the loop's [`crate::MonotonicClock`] (it is
+//! `Copy` and shares its origin).
 
 use std::sync::{Arc, Mutex};
 

@@ -47,6 +47,9 @@ pub struct ControlArgs {
     /// Gate source.
     #[arg(long, value_enum, default_value = "scripted")]
     pub gate: GateArg,
+    /// With `--gate scripted`: the gate link drops at this time (s), to see the fallback.
+    #[arg(long)]
+    pub gate_drop_at_s: Option<f64>,
     /// With `--device sim`: simulated time, as fast as the CPU allows.
     #[arg(long)]
     pub fast: bool,
@@ -135,7 +138,13 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
     };
     let mut plant = SafePlant::new(plant, params.safety.clone());
     let mut gate: Box<dyn GateSource> = match args.gate {
-        GateArg::Scripted => Box::new(task.gate()),
+        GateArg::Scripted => match args.gate_drop_at_s {
+            Some(at_s) => Box::new(
+                task.gate()
+                    .with_outage(gazegate_controller::Outage::Dropped { at_s }),
+            ),
+            None => Box::new(task.gate()),
+        },
         GateArg::None => Box::new(NoVision),
     };
     let mut clock: Box<dyn Clock> = if args.fast {

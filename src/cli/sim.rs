@@ -37,6 +37,9 @@ pub struct SimArgs {
     /// Gate latency from grasp to gate on, seconds.
     #[arg(long, default_value_t = 0.25)]
     pub gate_latency_s: f64,
+    /// EC3 only: the gate link drops at this time (s), showing the posture-only fallback.
+    #[arg(long)]
+    pub gate_drop_at_s: Option<f64>,
 }
 
 /// Run the simulation, write the outputs and print the numbers.
@@ -56,6 +59,9 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
     );
     setup.task.gate_on_latency_s = args.gate_latency_s;
     setup.task.gate_off_latency_s = args.gate_latency_s;
+    setup.outage = args
+        .gate_drop_at_s
+        .map(|at_s| gazegate_controller::Outage::Dropped { at_s });
     let conditions: &[Condition] = match args.condition {
         ConditionArg::Ec2 => &[Condition::Ec2],
         ConditionArg::Ec3 => &[Condition::Ec3],
