@@ -31,6 +31,20 @@ fn ec3_assists_at_the_grasp_and_shortens_state_1() {
         ec3.metrics.time_in_state1_s,
         ec2.metrics.time_in_state1_s
     );
+    // From the onset the applied assistance climbs: by half a ramp later it is up by several N m.
+    let assist_at = |r: &gazegate_controller::SimRun, t: f64| {
+        -r.rows
+            .iter()
+            .find(|x| x.tick.t_s >= t)
+            .unwrap()
+            .applied_tau_nm
+    };
+    let onset = ec3.events.grasp_s + lag3;
+    let rise = assist_at(&ec3, onset + 0.5 * t_tau) - assist_at(&ec3, onset);
+    assert!(
+        rise > 3.0,
+        "EC3 assistance rose by only {rise} N m in T_tau / 2 after the onset"
+    );
     // The assistance is actually rising during the lift in EC3 and not in EC2.
     let e = ec3.events;
     let mid_lift = |r: &gazegate_controller::SimRun| {
