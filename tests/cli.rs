@@ -1,22 +1,13 @@
 //! End-to-end tests through the `gazegate` binary, each in a fresh temporary folder.
 
+mod controller;
+mod util;
 #[path = "../dataset/tests/support/mod.rs"]
 mod support;
 
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn gazegate(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gazegate")).args(args).current_dir(cwd).output().expect("run gazegate")
-}
-
-fn stdout(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+use util::{gazegate_in as gazegate, stderr, stdout};
 
 /// A dataset with each fault `check` knows exactly once.
 fn broken_dataset(root: &Path) -> std::path::PathBuf {
@@ -200,3 +191,4 @@ fn preview_writes_a_grid_of_augmented_samples() {
     let orange = img.pixels().filter(|p| p.0 == [255, 140, 0]).count();
     assert!(green > 20 && orange > 20, "green {green}, orange {orange}");
 }
+

@@ -1,6 +1,10 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod board_sim;
+pub mod calibrate;
+pub mod control;
 pub mod dataset;
 pub mod demo;
 pub mod study;
+pub mod sim;

@@ -1,0 +1,29 @@
+//! What every CLI test needs: run the built binary and read what it printed.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+/// Run `gazegate ARGS` in the current directory.
+pub fn gazegate(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gazegate")).args(args).output().expect("run gazegate")
+}
+
+/// Run `gazegate ARGS` in `cwd`.
+pub fn gazegate_in(args: &[&str], cwd: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gazegate")).args(args).current_dir(cwd).output().expect("run gazegate")
+}
+
+/// Bytes as text, lossily.
+pub fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+/// What the command printed on stdout.
+pub fn stdout(o: &Output) -> String {
+    text(&o.stdout)
+}
+
+/// What the command printed on stderr.
+pub fn stderr(o: &Output) -> String {
+    text(&o.stderr)
+}
