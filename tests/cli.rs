@@ -192,3 +192,48 @@ fn preview_writes_a_grid_of_augmented_samples() {
     assert!(green > 20 && orange > 20, "green {green}, orange {orange}");
 }
 
+
+/// Every label file under `root`, by relative path, with its bytes.
+fn label_files(root: &Path) -> Vec<(std::path::PathBuf, Vec<u8>)> {
+    snapshot(&root.join("labels"))
+        .into_iter()
+        .map(|(p, _, _)| (p.strip_prefix(root).unwrap().to_path_buf(), std::fs::read(&p).unwrap()))
+        .collect()
+}
+
+#[test]
+fn synth_then_check_passes_with_the_per_class_counts_and_a_seed_repeats_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let synth = |out: &str, seed: &str| gazegate(&["dataset", "synth", "--out", out, "--images", "40", "--seed", seed, "--imgsz", "160,120"], dir.path());
+    let run = synth("a", "5");
+    assert!(run.status.success(), "{}", stderr(&run));
+    let said = stdout(&run);
+    let grasped: usize = said.split(" box-grasped").next().unwrap().rsplit(' ').next().unwrap().parse().unwrap();
+    assert!(said.contains("wrote 40 images (32 train, 8 val"), "{said}");
+
+    let check = gazegate(&["dataset", "check", "a/data.yaml"], dir.path());
+    assert!(check.status.success(), "{}", stdout(&check));
+    let text = stdout(&check);
+    assert!(text.contains("0 errors, 0 warnings; 40 of 40 images usable"), "{text}");
+    let all = text.lines().find(|l| l.starts_with("all")).unwrap();
+    let cells: Vec<usize> = all.split_whitespace().skip(1).map(|c| c.parse().unwrap()).collect();
+    assert_eq!(cells[0], 40);
+    assert_eq!(cells[3], grasped, "check counts the grasped boxes synth wrote: {text}");
+    assert_eq!(cells[2], cells[3] + cells[4]);
+    assert!(cells[3] > 0 && cells[4] > 0, "both classes present: {text}");
+
+    assert!(synth("b", "5").status.success());
+    assert!(synth("c", "6").status.success());
+    let (a, b, c) = (label_files(&dir.path().join("a")), label_files(&dir.path().join("b")), label_files(&dir.path().join("c")));
+    assert_eq!(a.len(), 40);
+    assert_eq!(a, b, "the same seed gives byte-identical labels");
+    assert_ne!(a, c, "another seed gives other scenes");
+    assert_eq!(std::fs::read(dir.path().join("a/gaze.csv")).unwrap(), std::fs::read(dir.path().join("b/gaze.csv")).unwrap());
+
+    // never into an existing dataset; bad sizes named
+    let again = synth("a", "5");
+    assert_eq!(again.status.code(), Some(2));
+    assert!(stderr(&again).contains("not empty"), "{}", stderr(&again));
+    let bad = gazegate(&["dataset", "synth", "--out", "d", "--imgsz", "wide"], dir.path());
+    assert!(stderr(&bad).contains("`wide` is not W,H"), "{}", stderr(&bad));
+}

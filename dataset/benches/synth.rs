@@ -7,7 +7,8 @@
 
 use std::time::Instant;
 
-use gazegate_dataset::{Scene, SynthConfig, image_rng, synthesize};
+use gazegate_dataset::synth::image_rng;
+use gazegate_dataset::{Scene, SynthConfig, synthesize};
 
 fn main() {
     let images: usize = std::env::var("SYNTH_BENCH_IMAGES").ok().and_then(|v| v.parse().ok()).unwrap_or(400);

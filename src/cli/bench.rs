@@ -15,6 +15,8 @@ use serde_json::json;
 pub enum Area {
     /// Synthetic scene generation and the augmenting loader.
     Dataset,
+    /// The 1 kHz control loop on the simulated exoskeleton: tick time and period jitter.
+    Control,
     /// Everything above.
     All,
 }
@@ -40,6 +42,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let mut results = Vec::new();
     if matches!(args.area, Area::Dataset | Area::All) {
         results.extend(dataset(args.repeats.max(1))?);
+    }
+    if matches!(args.area, Area::Control | Area::All) {
+        results.extend(control(args.repeats.max(1))?);
     }
     if let Some(path) = &args.json {
         let doc = json!({ "machine": machine, "results": results });
@@ -115,5 +120,34 @@ fn dataset(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
             report(m, &mut out);
         }
     }
+    Ok(out)
+}
+
+/// Tick work time and period jitter of the control loop at 1 kHz (5000 ticks per repeat); the
+/// figures are per-repeat percentiles, spread over repeats.
+fn control(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
+    let mut runs = Vec::new();
+    for _ in 0..repeats {
+        runs.push(gazegate_controller::bench_control_loop(5000)?);
+    }
+    let rate = runs[0].rate_hz;
+    let figure = |name: &str, pick: &dyn Fn(&gazegate_controller::LoopBenchReport) -> f64| Measurement {
+        name: name.to_string(),
+        unit: "us".into(),
+        spread: Spread::of(&runs.iter().map(pick).collect::<Vec<_>>()),
+        params: params(json!({ "rate_hz": rate, "ticks": 5000, "plant": "simulator + safety wrapper" })),
+    };
+    let mut out = Vec::new();
+    report(figure("control/tick/p50", &|r| r.tick_time.p50_us), &mut out);
+    report(figure("control/tick/p99", &|r| r.tick_time.p99_us), &mut out);
+    report(figure("control/jitter/p50", &|r| r.period_jitter.p50_us), &mut out);
+    report(figure("control/jitter/p99", &|r| r.period_jitter.p99_us), &mut out);
+    let overruns = Measurement {
+        name: "control/overruns".into(),
+        unit: "% of periods".into(),
+        spread: Spread::of(&runs.iter().map(|r| 100.0 * r.overruns as f64 / r.ticks as f64).collect::<Vec<_>>()),
+        params: params(json!({ "rate_hz": rate, "ticks": 5000, "overrun": "period > 1.5 x nominal" })),
+    };
+    report(overruns, &mut out);
     Ok(out)
 }
