@@ -170,3 +170,47 @@ fn run_example(args: ExampleArgs) -> anyhow::Result<ExitCode> {
     eprintln!("wrote {} (seed {})", args.out.display(), args.seed);
     Ok(ExitCode::SUCCESS)
 }
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::*;
+    use crate::{Cli, Command};
+
+    fn parse(args: &[&str]) -> StudyArgs {
+        match Cli::try_parse_from(args).unwrap().command {
+            Command::Study(study) => study,
+            other => panic!("parsed {other:?}"),
+        }
+    }
+
+    #[test]
+    fn the_answers_file_may_follow_study_directly_or_analyze() {
+        let direct = parse(&["gazegate", "study", "answers.csv", "--zero-method", "pratt", "--correction"]);
+        assert!(direct.command.is_none());
+        assert_eq!(direct.analyze.answers.as_deref(), Some(std::path::Path::new("answers.csv")));
+        assert!(matches!(direct.analyze.zero_method, ZeroArg::Pratt) && direct.analyze.correction);
+        let explicit = parse(&["gazegate", "study", "analyze", "answers.csv", "--method", "asymptotic"]);
+        let Some(StudyCommand::Analyze(args)) = explicit.command else { panic!("analyze") };
+        assert!(matches!(args.method, MethodArg::Approx));
+        let example = parse(&["gazegate", "study", "example", "--out", "a.csv", "--seed", "9"]);
+        assert!(matches!(example.command, Some(StudyCommand::Example(ExampleArgs { seed: 9, .. }))));
+        assert!(Cli::try_parse_from(["gazegate", "study"]).is_err(), "an answers file is required");
+    }
+
+    #[test]
+    fn an_example_analyses_to_json_plot_and_refuses_to_overwrite() {
+        let dir = tempfile::tempdir().unwrap();
+        let csv = dir.path().join("answers.csv");
+        let (json, png) = (dir.path().join("r.json"), dir.path().join("means.png"));
+        let p = |path: &std::path::Path| path.to_str().unwrap().to_string();
+        run(parse(&["gazegate", "study", "example", "--out", &p(&csv)])).unwrap();
+        let err = run(parse(&["gazegate", "study", "example", "--out", &p(&csv), "--seed", "2"])).unwrap_err();
+        assert!(err.to_string().contains("exists; pass --force"), "{err}");
+        run(parse(&["gazegate", "study", &p(&csv), "--json", &p(&json), "--plot", &p(&png)])).unwrap();
+        let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        assert_eq!(report["wilcoxon"].as_array().unwrap().len(), 12, "Q2-Q13");
+        assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
+    }
+}

@@ -230,4 +230,27 @@ mod tests {
         assert!((ec2.mean - 2.1333333333333333).abs() < 1e-12);
         assert_eq!((ec2.min, ec2.max, ec2.n), (1.0, 3.0, 15));
     }
+
+    #[test]
+    fn the_json_report_round_trips_with_null_for_undefined_statistics() {
+        // Every subject gives Q3 the same score in EC2 and EC3: no non-zero difference, r undefined.
+        let mut answers = paper_shaped();
+        answers.items[2].scores[1] = answers.items[2].scores[0].clone();
+        let report = analyze(&answers, &WilcoxonConfig::default()).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let dest = dir.path().join("report.json");
+        report.write_json(&dest).unwrap();
+        let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&dest).unwrap()).unwrap();
+        assert_eq!(json["subjects"], 15);
+        assert_eq!(json["wilcoxon_config"]["zero_method"], "wilcox");
+        assert_eq!(json["friedman"][0]["post_hoc"].as_array().unwrap().len(), 3);
+        let q3 = &json["wilcoxon"][1];
+        assert_eq!(q3["item"], "Q3");
+        assert_eq!(q3["wilcoxon"]["zeros"], 15);
+        assert!(q3["wilcoxon"]["rank_biserial"].is_null());
+        // stats.wilcoxon(np.zeros(15)) -> pvalue nan: above 13 pairs auto uses the normal
+        // approximation, whose sigma is 0 here.
+        assert!(q3["wilcoxon"]["p"].is_null());
+        assert_eq!(json["descriptives"][1]["by_condition"][0], serde_json::Value::Null);
+    }
 }

@@ -264,6 +264,11 @@ fn signum0(z: f64) -> f64 {
 }
 
 fn normal_p(z: f64, alternative: Alternative) -> f64 {
+    if z.is_nan() {
+        // Every difference zero: σ = 0 and z = 0/0, undefined as in SciPy (`f64::min` would
+        // otherwise turn the NaN into 1).
+        return f64::NAN;
+    }
     let normal = Normal::standard();
     match alternative {
         Alternative::TwoSided => (2.0 * normal.cdf(z).min(normal.sf(z))).min(1.0),
@@ -519,6 +524,15 @@ mod tests {
         assert_eq!(wilcoxon(LIKERT15_X, LIKERT15_Y, &auto).unwrap().p_method, PUsed::Approx);
         let d: Vec<f64> = (1..=51).map(f64::from).collect();
         assert_eq!(signed_rank(&d, &auto).unwrap().p_method, PUsed::Approx, "more than 50 pairs");
+    }
+
+    #[test]
+    fn all_zero_differences_leave_the_normal_approximation_undefined() {
+        // stats.wilcoxon(np.zeros(5), method='asymptotic') -> (statistic=0.0, pvalue=nan)
+        let config = WilcoxonConfig { method: PMethod::Approx, ..Default::default() };
+        let got = wilcoxon(ZEROS_X, ZEROS_Y, &config).unwrap();
+        assert_eq!(got.statistic, 0.0);
+        assert!(got.p.is_nan());
     }
 
     #[test]
