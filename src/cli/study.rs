@@ -6,7 +6,8 @@ use std::process::ExitCode;
 use anyhow::{Context, bail};
 use clap::{Subcommand, ValueEnum};
 use gazegate_study::{
-    Alternative, Answers, Continuity, PMethod, Scale, Style, WilcoxonConfig, ZeroMethod, analyze, plot_means, render,
+    Alternative, Answers, Continuity, PMethod, Scale, Style, WilcoxonConfig, ZeroMethod, analyze,
+    plot_means, render,
 };
 
 /// Arguments of `gazegate study`: either a subcommand or the arguments of `analyze`.
@@ -144,7 +145,11 @@ fn run_analyze(args: AnalyzeArgs) -> anyhow::Result<ExitCode> {
             AlternativeArg::Less => Alternative::Less,
             AlternativeArg::Greater => Alternative::Greater,
         },
-        continuity: if args.correction { Continuity::Corrected } else { Continuity::Uncorrected },
+        continuity: if args.correction {
+            Continuity::Corrected
+        } else {
+            Continuity::Uncorrected
+        },
     };
     let answers = Answers::read(&path, scale)?;
     let report = analyze(&answers, &config)?;
@@ -156,7 +161,11 @@ fn run_analyze(args: AnalyzeArgs) -> anyhow::Result<ExitCode> {
         plot_means(&report, plot)?;
         eprintln!("wrote {}", plot.display());
     }
-    let style = if args.markdown { Style::Markdown } else { Style::Text };
+    let style = if args.markdown {
+        Style::Markdown
+    } else {
+        Style::Text
+    };
     use std::io::Write;
     std::io::stdout().write_all(render(&report, style).as_bytes())?;
     Ok(ExitCode::SUCCESS)
@@ -187,16 +196,43 @@ mod tests {
 
     #[test]
     fn the_answers_file_may_follow_study_directly_or_analyze() {
-        let direct = parse(&["gazegate", "study", "answers.csv", "--zero-method", "pratt", "--correction"]);
+        let direct = parse(&[
+            "gazegate",
+            "study",
+            "answers.csv",
+            "--zero-method",
+            "pratt",
+            "--correction",
+        ]);
         assert!(direct.command.is_none());
-        assert_eq!(direct.analyze.answers.as_deref(), Some(std::path::Path::new("answers.csv")));
+        assert_eq!(
+            direct.analyze.answers.as_deref(),
+            Some(std::path::Path::new("answers.csv"))
+        );
         assert!(matches!(direct.analyze.zero_method, ZeroArg::Pratt) && direct.analyze.correction);
-        let explicit = parse(&["gazegate", "study", "analyze", "answers.csv", "--method", "asymptotic"]);
-        let Some(StudyCommand::Analyze(args)) = explicit.command else { panic!("analyze") };
+        let explicit = parse(&[
+            "gazegate",
+            "study",
+            "analyze",
+            "answers.csv",
+            "--method",
+            "asymptotic",
+        ]);
+        let Some(StudyCommand::Analyze(args)) = explicit.command else {
+            panic!("analyze")
+        };
         assert!(matches!(args.method, MethodArg::Approx));
-        let example = parse(&["gazegate", "study", "example", "--out", "a.csv", "--seed", "9"]);
-        assert!(matches!(example.command, Some(StudyCommand::Example(ExampleArgs { seed: 9, .. }))));
-        assert!(Cli::try_parse_from(["gazegate", "study"]).is_err(), "an answers file is required");
+        let example = parse(&[
+            "gazegate", "study", "example", "--out", "a.csv", "--seed", "9",
+        ]);
+        assert!(matches!(
+            example.command,
+            Some(StudyCommand::Example(ExampleArgs { seed: 9, .. }))
+        ));
+        assert!(
+            Cli::try_parse_from(["gazegate", "study"]).is_err(),
+            "an answers file is required"
+        );
     }
 
     #[test]
@@ -206,10 +242,29 @@ mod tests {
         let (json, png) = (dir.path().join("r.json"), dir.path().join("means.png"));
         let p = |path: &std::path::Path| path.to_str().unwrap().to_string();
         run(parse(&["gazegate", "study", "example", "--out", &p(&csv)])).unwrap();
-        let err = run(parse(&["gazegate", "study", "example", "--out", &p(&csv), "--seed", "2"])).unwrap_err();
+        let err = run(parse(&[
+            "gazegate",
+            "study",
+            "example",
+            "--out",
+            &p(&csv),
+            "--seed",
+            "2",
+        ]))
+        .unwrap_err();
         assert!(err.to_string().contains("exists; pass --force"), "{err}");
-        run(parse(&["gazegate", "study", &p(&csv), "--json", &p(&json), "--plot", &p(&png)])).unwrap();
-        let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        run(parse(&[
+            "gazegate",
+            "study",
+            &p(&csv),
+            "--json",
+            &p(&json),
+            "--plot",
+            &p(&png),
+        ]))
+        .unwrap();
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
         assert_eq!(report["wilcoxon"].as_array().unwrap().len(), 12, "Q2-Q13");
         assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
     }

@@ -85,7 +85,10 @@ pub fn analyze(answers: &Answers, config: &WilcoxonConfig) -> Result<StudyReport
             for (scores, &c) in item.scores.iter().zip(&item.conditions) {
                 by_condition[c] = Some(Descriptive::of(scores));
             }
-            ItemDescriptives { item: item.name.clone(), by_condition }
+            ItemDescriptives {
+                item: item.name.clone(),
+                by_condition,
+            }
         })
         .collect();
 
@@ -106,8 +109,9 @@ pub fn analyze(answers: &Answers, config: &WilcoxonConfig) -> Result<StudyReport
             0 | 1 => {}
             2 => two_condition.push(pair(item, 0, 1)?),
             k => {
-                let blocks: Vec<Vec<f64>> =
-                    (0..answers.subjects.len()).map(|s| item.scores.iter().map(|c| c[s]).collect()).collect();
+                let blocks: Vec<Vec<f64>> = (0..answers.subjects.len())
+                    .map(|s| item.scores.iter().map(|c| c[s]).collect())
+                    .collect();
                 let mut post_hoc = Vec::new();
                 for a in 0..k {
                     for b in a + 1..k {
@@ -163,11 +167,30 @@ mod tests {
     /// paper's design, 15 subjects, written in the wide layout.
     fn paper_shaped() -> Answers {
         let q1: [[u8; 3]; 15] = [
-            [2, 3, 3], [1, 3, 4], [2, 2, 3], [1, 2, 2], [3, 3, 4], [2, 3, 3], [1, 1, 2], [2, 4, 4],
-            [3, 2, 3], [1, 2, 4], [2, 2, 2], [1, 3, 3], [2, 3, 4], [2, 2, 3], [1, 2, 3],
+            [2, 3, 3],
+            [1, 3, 4],
+            [2, 2, 3],
+            [1, 2, 2],
+            [3, 3, 4],
+            [2, 3, 3],
+            [1, 1, 2],
+            [2, 4, 4],
+            [3, 2, 3],
+            [1, 2, 4],
+            [2, 2, 2],
+            [1, 3, 3],
+            [2, 3, 4],
+            [2, 2, 3],
+            [1, 2, 3],
         ];
-        let q2 = [[2, 3, 2, 1, 3, 2, 2, 3, 1, 2, 3, 2, 2, 1, 3], [3, 3, 4, 2, 3, 3, 4, 4, 2, 2, 4, 3, 1, 3, 4]];
-        let q3 = [[3, 3, 1, 2, 2, 2, 1, 1, 2, 3, 2, 2, 3, 3, 2], [4, 3, 3, 2, 4, 1, 2, 3, 4, 2, 2, 3, 3, 4, 3]];
+        let q2 = [
+            [2, 3, 2, 1, 3, 2, 2, 3, 1, 2, 3, 2, 2, 1, 3],
+            [3, 3, 4, 2, 3, 3, 4, 4, 2, 2, 4, 3, 1, 3, 4],
+        ];
+        let q3 = [
+            [3, 3, 1, 2, 2, 2, 1, 1, 2, 3, 2, 2, 3, 3, 2],
+            [4, 3, 3, 2, 4, 1, 2, 3, 4, 2, 2, 3, 3, 4, 3],
+        ];
         let mut csv = String::from("subject,condition,Q1,Q2,Q3\n");
         for s in 0..15 {
             csv += &format!("s{s},EC1,{},,\n", q1[s][0]);
@@ -184,23 +207,47 @@ mod tests {
         let report = analyze(&paper_shaped(), &WilcoxonConfig::default()).unwrap();
         assert_eq!(report.friedman.len(), 1);
         let q1 = &report.friedman[0];
-        assert_eq!((q1.item.as_str(), q1.conditions.as_slice()), ("Q1", ["EC1", "EC2", "EC3"].map(String::from).as_slice()));
+        assert_eq!(
+            (q1.item.as_str(), q1.conditions.as_slice()),
+            ("Q1", ["EC1", "EC2", "EC3"].map(String::from).as_slice())
+        );
         // stats.friedmanchisquare(*LIKERT15.T) -> (20.130434782608702, 4.2533549591100746e-05)
         assert!((q1.friedman.chi2 - 20.130434782608702).abs() < TOL);
         // d = second - first: stats.wilcoxon(L[:, b], L[:, a]) for (a, b) in (0,1), (0,2), (1,2):
         //   statistic 4.0, 0.0, 0.0; pvalue 0.012613437305241742, 0.001166712612090172, 0.003892417122778628
         // multipletests(ps, method='holm')[1] -> [0.012613437305241742, 0.003500137836270516, 0.007784834245557256]
         let want = [
-            ("EC1", "EC2", 4.0, 0.012613437305241742, 0.012613437305241742),
-            ("EC1", "EC3", 0.0, 0.001166712612090172, 0.003500137836270516),
-            ("EC2", "EC3", 0.0, 0.003892417122778628, 0.007784834245557256),
+            (
+                "EC1",
+                "EC2",
+                4.0,
+                0.012613437305241742,
+                0.012613437305241742,
+            ),
+            (
+                "EC1",
+                "EC3",
+                0.0,
+                0.001166712612090172,
+                0.003500137836270516,
+            ),
+            (
+                "EC2",
+                "EC3",
+                0.0,
+                0.003892417122778628,
+                0.007784834245557256,
+            ),
         ];
         for (test, (first, second, statistic, p, p_holm)) in q1.post_hoc.iter().zip(want) {
             assert_eq!((test.first.as_str(), test.second.as_str()), (first, second));
             assert!((test.wilcoxon.statistic - statistic).abs() < TOL);
             assert!((test.wilcoxon.p - p).abs() < TOL, "{test:?}");
             assert!((test.p_holm - p_holm).abs() < TOL, "{test:?}");
-            assert!(test.wilcoxon.rank_biserial > 0.0, "the later condition scores higher");
+            assert!(
+                test.wilcoxon.rank_biserial > 0.0,
+                "the later condition scores higher"
+            );
         }
     }
 
@@ -209,10 +256,20 @@ mod tests {
         let report = analyze(&paper_shaped(), &WilcoxonConfig::default()).unwrap();
         // stats.wilcoxon(EC3, EC2) per item -> (5.0, 0.0050430226038068), (8.0, 0.021504800226331257);
         // multipletests(p, method='holm')[1] -> [0.0100860452076136, 0.021504800226331257]
-        let want = [("Q2", 5.0, 0.0050430226038068, 0.0100860452076136), ("Q3", 8.0, 0.021504800226331257, 0.021504800226331257)];
+        let want = [
+            ("Q2", 5.0, 0.0050430226038068, 0.0100860452076136),
+            ("Q3", 8.0, 0.021504800226331257, 0.021504800226331257),
+        ];
         assert_eq!(report.wilcoxon.len(), 2);
         for (test, (item, statistic, p, p_holm)) in report.wilcoxon.iter().zip(want) {
-            assert_eq!((test.item.as_str(), test.first.as_str(), test.second.as_str()), (item, "EC2", "EC3"));
+            assert_eq!(
+                (
+                    test.item.as_str(),
+                    test.first.as_str(),
+                    test.second.as_str()
+                ),
+                (item, "EC2", "EC3")
+            );
             assert!((test.wilcoxon.statistic - statistic).abs() < TOL);
             assert!((test.wilcoxon.p - p).abs() < TOL);
             assert!((test.p_holm - p_holm).abs() < TOL);
@@ -240,7 +297,8 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let dest = dir.path().join("report.json");
         report.write_json(&dest).unwrap();
-        let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&dest).unwrap()).unwrap();
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&dest).unwrap()).unwrap();
         assert_eq!(json["subjects"], 15);
         assert_eq!(json["wilcoxon_config"]["zero_method"], "wilcox");
         assert_eq!(json["friedman"][0]["post_hoc"].as_array().unwrap().len(), 3);
@@ -251,6 +309,9 @@ mod tests {
         // stats.wilcoxon(np.zeros(15)) -> pvalue nan: above 13 pairs auto uses the normal
         // approximation, whose sigma is 0 here.
         assert!(q3["wilcoxon"]["p"].is_null());
-        assert_eq!(json["descriptives"][1]["by_condition"][0], serde_json::Value::Null);
+        assert_eq!(
+            json["descriptives"][1]["by_condition"][0],
+            serde_json::Value::Null
+        );
     }
 }

@@ -87,24 +87,40 @@ impl Answers {
     /// Read and check the answers in the CSV file at `path`.
     pub fn read(path: impl AsRef<Path>, scale: Scale) -> Result<Self> {
         let path = path.as_ref();
-        let file = std::fs::File::open(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+        let file = std::fs::File::open(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Self::from_reader(path, file, scale)
     }
 
     /// Read and check CSV answers from `reader`; `path` names the input in errors.
-    pub fn from_reader(path: impl Into<PathBuf>, mut reader: impl Read, scale: Scale) -> Result<Self> {
+    pub fn from_reader(
+        path: impl Into<PathBuf>,
+        mut reader: impl Read,
+        scale: Scale,
+    ) -> Result<Self> {
         let path = path.into();
         // Questionnaire files are small; holding the bytes lets line numbers come from byte
         // offsets (the CSV reader's own line count leaves out comment lines).
         let mut bytes = Vec::new();
-        reader.read_to_end(&mut bytes).map_err(|source| Error::Io { path: path.clone(), source })?;
+        reader.read_to_end(&mut bytes).map_err(|source| Error::Io {
+            path: path.clone(),
+            source,
+        })?;
         let line_of = |position: &csv::Position| line_at(&bytes, position.byte() as usize);
         let mut csv = csv::ReaderBuilder::new()
             .trim(csv::Trim::All)
             .comment(Some(b'#'))
             .from_reader(bytes.as_slice());
-        let header_err = |message: String| Error::Header { path: path.clone(), message };
-        let header = csv.headers().map_err(|e| header_err(e.to_string()))?.clone();
+        let header_err = |message: String| Error::Header {
+            path: path.clone(),
+            message,
+        };
+        let header = csv
+            .headers()
+            .map_err(|e| header_err(e.to_string()))?
+            .clone();
         let columns = Columns::detect(&header).map_err(header_err)?;
         let mut builder = Builder::new(columns.layout(), scale);
         for record in csv.records() {
@@ -113,10 +129,17 @@ impl Answers {
                 Err(err) => {
                     let line = err.position().map(line_of);
                     if let csv::ErrorKind::Io(_) = err.kind() {
-                        let csv::ErrorKind::Io(source) = err.into_kind() else { unreachable!() };
+                        let csv::ErrorKind::Io(source) = err.into_kind() else {
+                            unreachable!()
+                        };
                         return Err(Error::Io { path, source });
                     }
-                    builder.problem(line, Problem::Unreadable { message: err.to_string() });
+                    builder.problem(
+                        line,
+                        Problem::Unreadable {
+                            message: err.to_string(),
+                        },
+                    );
                     continue;
                 }
             };
@@ -136,13 +159,25 @@ fn line_at(bytes: &[u8], mut byte: usize) -> u64 {
             None => break,
         }
     }
-    1 + bytes[..byte.min(bytes.len())].iter().filter(|&&b| b == b'\n').count() as u64
+    1 + bytes[..byte.min(bytes.len())]
+        .iter()
+        .filter(|&&b| b == b'\n')
+        .count() as u64
 }
 
 /// Where the columns are, per layout.
 enum Columns {
-    Long { subject: usize, condition: usize, item: usize, score: usize },
-    Wide { subject: usize, condition: usize, items: Vec<(usize, String)> },
+    Long {
+        subject: usize,
+        condition: usize,
+        item: usize,
+        score: usize,
+    },
+    Wide {
+        subject: usize,
+        condition: usize,
+        items: Vec<(usize, String)>,
+    },
 }
 
 impl Columns {
@@ -268,18 +303,28 @@ impl Builder {
                 return None;
             }
         }
-        Some((self.subjects.intern(subject), self.conditions.intern(condition)))
+        Some((
+            self.subjects.intern(subject),
+            self.conditions.intern(condition),
+        ))
     }
 
     fn row(&mut self, columns: &Columns, line: u64, record: &csv::StringRecord) {
         match columns {
-            Columns::Long { subject, condition, item, score } => {
+            Columns::Long {
+                subject,
+                condition,
+                item,
+                score,
+            } => {
                 let item_name = &record[*item];
                 if item_name.is_empty() {
                     self.problem(Some(line), Problem::EmptyField { column: "item" });
                     return;
                 }
-                let Some((s, c)) = self.keys(line, &record[*subject], &record[*condition]) else { return };
+                let Some((s, c)) = self.keys(line, &record[*subject], &record[*condition]) else {
+                    return;
+                };
                 self.rows.entry((s, c)).or_insert(line);
                 let i = self.items.intern(item_name);
                 if let Some(&(first_line, _)) = self.cells.get(&(s, c, i)) {
@@ -295,8 +340,14 @@ impl Builder {
                 let value = self.parse(line, s, c, i, &record[*score]);
                 self.cells.insert((s, c, i), (line, value));
             }
-            Columns::Wide { subject, condition, items } => {
-                let Some((s, c)) = self.keys(line, &record[*subject], &record[*condition]) else { return };
+            Columns::Wide {
+                subject,
+                condition,
+                items,
+            } => {
+                let Some((s, c)) = self.keys(line, &record[*subject], &record[*condition]) else {
+                    return;
+                };
                 if let Some(&first_line) = self.rows.get(&(s, c)) {
                     let problem = Problem::Duplicate {
                         subject: self.subjects.names[s].clone(),
@@ -322,7 +373,11 @@ impl Builder {
             return Value::Blank;
         }
         let names = |b: &Self| {
-            (b.subjects.names[s].clone(), b.conditions.names[c].clone(), b.items.names[i].clone())
+            (
+                b.subjects.names[s].clone(),
+                b.conditions.names[c].clone(),
+                b.items.names[i].clone(),
+            )
         };
         match text.parse::<f64>() {
             Ok(score) if score.is_finite() => {
@@ -331,21 +386,42 @@ impl Builder {
                 } else {
                     let (subject, condition, item) = names(self);
                     let (min, max) = (self.scale.min, self.scale.max);
-                    self.problem(Some(line), Problem::OutOfScale { subject, condition, item, score, min, max });
+                    self.problem(
+                        Some(line),
+                        Problem::OutOfScale {
+                            subject,
+                            condition,
+                            item,
+                            score,
+                            min,
+                            max,
+                        },
+                    );
                     Value::Invalid
                 }
             }
             _ => {
                 let (subject, condition, item) = names(self);
-                self.problem(Some(line), Problem::NotANumber { subject, condition, item, value: text.to_string() });
+                self.problem(
+                    Some(line),
+                    Problem::NotANumber {
+                        subject,
+                        condition,
+                        item,
+                        value: text.to_string(),
+                    },
+                );
                 Value::Invalid
             }
         }
     }
 
     fn finish(mut self, path: PathBuf) -> Result<Answers> {
-        let (n_subjects, n_conditions, n_items) =
-            (self.subjects.names.len(), self.conditions.names.len(), self.items.names.len());
+        let (n_subjects, n_conditions, n_items) = (
+            self.subjects.names.len(),
+            self.conditions.names.len(),
+            self.items.names.len(),
+        );
         // An item is asked in a condition when anyone answered it there (even with a bad score).
         let mut asked = vec![vec![false; n_items]; n_conditions];
         for (&(_, c, i), &(_, value)) in &self.cells {
@@ -361,11 +437,14 @@ impl Builder {
                 .collect();
             if !missing.is_empty() {
                 let subject = self.subjects.names[s].clone();
-                balance.push(Located { line: None, problem: Problem::Unbalanced { subject, missing } });
+                balance.push(Located {
+                    line: None,
+                    problem: Problem::Unbalanced { subject, missing },
+                });
                 continue;
             }
-            for c in 0..n_conditions {
-                for i in (0..n_items).filter(|&i| asked[c][i]) {
+            for (c, asked_in_c) in asked.iter().enumerate() {
+                for i in (0..n_items).filter(|&i| asked_in_c[i]) {
                     let line = match self.cells.get(&(s, c, i)) {
                         Some((_, Value::Score(_) | Value::Invalid)) => continue,
                         Some(&(line, Value::Blank)) => Some(line),
@@ -382,12 +461,18 @@ impl Builder {
         }
         self.problems.extend(balance);
         if n_subjects == 0 && self.problems.is_empty() {
-            self.problems.push(Located { line: None, problem: Problem::NoAnswers });
+            self.problems.push(Located {
+                line: None,
+                problem: Problem::NoAnswers,
+            });
         }
         if !self.problems.is_empty() {
             // Line order, answers without a row last (stable within each).
             self.problems.sort_by_key(|p| p.line.unwrap_or(u64::MAX));
-            return Err(Error::Invalid { path, problems: self.problems });
+            return Err(Error::Invalid {
+                path,
+                problems: self.problems,
+            });
         }
         let items = (0..n_items)
             .filter_map(|i| {
@@ -406,7 +491,11 @@ impl Builder {
                             .collect()
                     })
                     .collect();
-                Some(Item { name: self.items.names[i].clone(), conditions, scores })
+                Some(Item {
+                    name: self.items.names[i].clone(),
+                    conditions,
+                    scores,
+                })
             })
             .collect();
         Ok(Answers {
@@ -470,9 +559,29 @@ s2,EC3,2,NA
         assert_eq!((long.layout, wide.layout), (Layout::Long, Layout::Wide));
         assert_eq!(long.subjects, ["s1", "s2"]);
         assert_eq!(long.conditions, ["EC2", "EC3"]);
-        assert_eq!(long.items[0], Item { name: "Q1".into(), conditions: vec![0, 1], scores: vec![vec![3.0, 1.0], vec![4.0, 2.0]] });
-        assert_eq!(long.items[1], Item { name: "Q2".into(), conditions: vec![0], scores: vec![vec![2.0, 4.0]] });
-        assert_eq!(Answers { layout: Layout::Long, ..wide }, long);
+        assert_eq!(
+            long.items[0],
+            Item {
+                name: "Q1".into(),
+                conditions: vec![0, 1],
+                scores: vec![vec![3.0, 1.0], vec![4.0, 2.0]]
+            }
+        );
+        assert_eq!(
+            long.items[1],
+            Item {
+                name: "Q2".into(),
+                conditions: vec![0],
+                scores: vec![vec![2.0, 4.0]]
+            }
+        );
+        assert_eq!(
+            Answers {
+                layout: Layout::Long,
+                ..wide
+            },
+            long
+        );
     }
 
     #[test]
@@ -481,17 +590,36 @@ s2,EC3,2,NA
         let found = problems(&csv);
         assert_eq!(found.len(), 1);
         assert_eq!(found[0].0, Some(6));
-        assert!(matches!(&found[0].1, Problem::NotANumber { subject, item, value, .. } if subject == "s2" && item == "Q2" && value == "four"));
+        assert!(
+            matches!(&found[0].1, Problem::NotANumber { subject, item, value, .. } if subject == "s2" && item == "Q2" && value == "four")
+        );
     }
 
     #[test]
     fn a_score_outside_the_scale_is_reported_with_its_line() {
-        let csv = LONG.replace("s1,EC3,Q1,4", "s1,EC3,Q1,5").replace("s2,EC2,Q1,1", "s2,EC2,Q1,0");
+        let csv = LONG
+            .replace("s1,EC3,Q1,4", "s1,EC3,Q1,5")
+            .replace("s2,EC2,Q1,1", "s2,EC2,Q1,0");
         let found = problems(&csv);
-        assert_eq!(found.iter().map(|p| p.0).collect::<Vec<_>>(), [Some(4), Some(5)]);
-        assert!(matches!(found[0].1, Problem::OutOfScale { score: 5.0, min: 1.0, max: 4.0, .. }));
+        assert_eq!(
+            found.iter().map(|p| p.0).collect::<Vec<_>>(),
+            [Some(4), Some(5)]
+        );
+        assert!(matches!(
+            found[0].1,
+            Problem::OutOfScale {
+                score: 5.0,
+                min: 1.0,
+                max: 4.0,
+                ..
+            }
+        ));
         // A 7-point scale accepts the 5.
-        let seven = Answers::from_reader("a.csv", LONG.replace("s1,EC3,Q1,4", "s1,EC3,Q1,5").as_bytes(), Scale::new(1.0, 7.0).unwrap());
+        let seven = Answers::from_reader(
+            "a.csv",
+            LONG.replace("s1,EC3,Q1,4", "s1,EC3,Q1,5").as_bytes(),
+            Scale::new(1.0, 7.0).unwrap(),
+        );
         assert!(seven.is_ok());
     }
 
@@ -500,12 +628,28 @@ s2,EC3,2,NA
         let csv = format!("{LONG}s1,EC2,Q2,3\n");
         assert_eq!(
             problems(&csv),
-            [(Some(8), Problem::Duplicate { subject: "s1".into(), condition: "EC2".into(), item: Some("Q2".into()), first_line: 3 })]
+            [(
+                Some(8),
+                Problem::Duplicate {
+                    subject: "s1".into(),
+                    condition: "EC2".into(),
+                    item: Some("Q2".into()),
+                    first_line: 3
+                }
+            )]
         );
         let wide = format!("{WIDE}s1,EC3,4,\n");
         assert_eq!(
             problems(&wide),
-            [(Some(6), Problem::Duplicate { subject: "s1".into(), condition: "EC3".into(), item: None, first_line: 3 })]
+            [(
+                Some(6),
+                Problem::Duplicate {
+                    subject: "s1".into(),
+                    condition: "EC3".into(),
+                    item: None,
+                    first_line: 3
+                }
+            )]
         );
     }
 
@@ -530,43 +674,73 @@ s2,EC3,2,NA
     #[test]
     fn a_subject_missing_a_whole_condition_makes_the_subjects_unbalanced() {
         let csv = LONG.replace("s2,EC3,Q1,2\n", "");
-        assert_eq!(problems(&csv), [(None, Problem::Unbalanced { subject: "s2".into(), missing: vec!["EC3".into()] })]);
+        assert_eq!(
+            problems(&csv),
+            [(
+                None,
+                Problem::Unbalanced {
+                    subject: "s2".into(),
+                    missing: vec!["EC3".into()]
+                }
+            )]
+        );
     }
 
     #[test]
     fn empty_keys_and_unreadable_rows_are_reported_with_their_lines() {
-        let csv = LONG.replace("s1,EC2,Q2,2", ",EC2,Q2,2").replace("s2,EC2,Q2,4", "s2,EC2,Q2,4,9");
+        let csv = LONG
+            .replace("s1,EC2,Q2,2", ",EC2,Q2,2")
+            .replace("s2,EC2,Q2,4", "s2,EC2,Q2,4,9");
         let found = problems(&csv);
-        assert_eq!(found[0], (Some(3), Problem::EmptyField { column: "subject" }));
+        assert_eq!(
+            found[0],
+            (Some(3), Problem::EmptyField { column: "subject" })
+        );
         assert_eq!(found[1].0, Some(6));
         assert!(matches!(found[1].1, Problem::Unreadable { .. }));
     }
 
     #[test]
     fn comment_lines_keep_line_numbers_true() {
-        let csv = LONG.replace("s2,EC2,Q1,1", "# second subject\n\n# (blank line above)\ns2,EC2,Q1,9");
+        let csv = LONG.replace(
+            "s2,EC2,Q1,1",
+            "# second subject\n\n# (blank line above)\ns2,EC2,Q1,9",
+        );
         assert_eq!(problems(&csv)[0].0, Some(8));
     }
 
     #[test]
     fn a_header_without_answers_is_invalid() {
-        assert_eq!(problems("subject,condition,item,score\n"), [(None, Problem::NoAnswers)]);
+        assert_eq!(
+            problems("subject,condition,item,score\n"),
+            [(None, Problem::NoAnswers)]
+        );
     }
 
     #[test]
     fn headers_that_name_neither_layout_are_refused() {
         assert!(header_error("participant,condition,Q1\n").contains("`subject` and `condition`"));
-        assert!(header_error("subject,condition,item,score,notes\n").contains("extra column(s) `notes`"));
-        assert!(header_error("subject,condition,item,Q1\n").contains("only one of `item` and `score`"));
+        assert!(
+            header_error("subject,condition,item,score,notes\n")
+                .contains("extra column(s) `notes`")
+        );
+        assert!(
+            header_error("subject,condition,item,Q1\n").contains("only one of `item` and `score`")
+        );
         assert!(header_error("subject,condition,Q1,Q1\n").contains("`Q1` appears twice"));
         assert!(header_error("subject,condition\n").contains("at least one item column"));
     }
 
     #[test]
     fn the_error_message_lists_every_problem_as_file_line() {
-        let csv = LONG.replace("s1,EC3,Q1,4", "s1,EC3,Q1,5").replace("s2,EC2,Q2,4\n", "");
+        let csv = LONG
+            .replace("s1,EC3,Q1,4", "s1,EC3,Q1,5")
+            .replace("s2,EC2,Q2,4\n", "");
         let message = read(&csv).unwrap_err().to_string();
-        assert!(message.starts_with("answers.csv: 2 problems in the answers"), "{message}");
+        assert!(
+            message.starts_with("answers.csv: 2 problems in the answers"),
+            "{message}"
+        );
         assert!(message.contains("\n  answers.csv:4: score 5 of subject s1, condition EC3, item Q1 is outside the scale 1..4"), "{message}");
         assert!(message.contains("\n  answers.csv: missing answer: subject s2 has no score for item Q2 in condition EC2"), "{message}");
     }
@@ -580,6 +754,9 @@ s2,EC3,2,NA
     #[test]
     fn a_missing_file_names_the_path() {
         let err = Answers::read("/nonexistent/answers.csv", Scale::default()).unwrap_err();
-        assert!(err.to_string().starts_with("/nonexistent/answers.csv: "), "{err}");
+        assert!(
+            err.to_string().starts_with("/nonexistent/answers.csv: "),
+            "{err}"
+        );
     }
 }

@@ -24,10 +24,20 @@ impl Descriptive {
         let n = scores.len();
         let mean = scores.iter().sum::<f64>() / n as f64;
         let ss: f64 = scores.iter().map(|s| (s - mean).powi(2)).sum();
-        let sd = if n > 1 { (ss / (n - 1) as f64).sqrt() } else { f64::NAN };
+        let sd = if n > 1 {
+            (ss / (n - 1) as f64).sqrt()
+        } else {
+            f64::NAN
+        };
         let min = scores.iter().copied().fold(f64::INFINITY, f64::min);
         let max = scores.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        Self { n, mean, sd, min, max }
+        Self {
+            n,
+            mean,
+            sd,
+            min,
+            max,
+        }
     }
 }
 
@@ -38,7 +48,9 @@ mod tests {
     #[test]
     fn mean_sample_sd_and_range_match_numpy() {
         // x = [3,3,4,2,3,3,4,4,2,2,4,3,1,3,4]; np.mean(x), np.std(x, ddof=1) -> 3.0 0.9258200997725514
-        let x = [3.0, 3.0, 4.0, 2.0, 3.0, 3.0, 4.0, 4.0, 2.0, 2.0, 4.0, 3.0, 1.0, 3.0, 4.0];
+        let x = [
+            3.0, 3.0, 4.0, 2.0, 3.0, 3.0, 4.0, 4.0, 2.0, 2.0, 4.0, 3.0, 1.0, 3.0, 4.0,
+        ];
         let d = Descriptive::of(&x);
         assert_eq!((d.n, d.min, d.max), (15, 1.0, 4.0));
         assert!((d.mean - 3.0).abs() < 1e-12);

@@ -175,21 +175,53 @@ impl fmt::Display for Problem {
             Problem::Unreadable { message } => write!(f, "unreadable row: {message}"),
             Problem::NoAnswers => write!(f, "the file holds no answers"),
             Problem::EmptyField { column } => write!(f, "the {column} column is empty"),
-            Problem::NotANumber { subject, condition, item, value } => {
-                write!(f, "score {value:?} of subject {subject}, condition {condition}, item {item} is not a number")
+            Problem::NotANumber {
+                subject,
+                condition,
+                item,
+                value,
+            } => {
+                write!(
+                    f,
+                    "score {value:?} of subject {subject}, condition {condition}, item {item} is not a number"
+                )
             }
-            Problem::OutOfScale { subject, condition, item, score, min, max } => write!(
+            Problem::OutOfScale {
+                subject,
+                condition,
+                item,
+                score,
+                min,
+                max,
+            } => write!(
                 f,
                 "score {score} of subject {subject}, condition {condition}, item {item} is outside the scale {min}..{max}"
             ),
-            Problem::Duplicate { subject, condition, item: Some(item), first_line } => write!(
+            Problem::Duplicate {
+                subject,
+                condition,
+                item: Some(item),
+                first_line,
+            } => write!(
                 f,
                 "duplicate answer of subject {subject}, condition {condition}, item {item} (first on line {first_line})"
             ),
-            Problem::Duplicate { subject, condition, item: None, first_line } => {
-                write!(f, "duplicate row for subject {subject}, condition {condition} (first on line {first_line})")
+            Problem::Duplicate {
+                subject,
+                condition,
+                item: None,
+                first_line,
+            } => {
+                write!(
+                    f,
+                    "duplicate row for subject {subject}, condition {condition} (first on line {first_line})"
+                )
             }
-            Problem::MissingAnswer { subject, condition, item } => write!(
+            Problem::MissingAnswer {
+                subject,
+                condition,
+                item,
+            } => write!(
                 f,
                 "missing answer: subject {subject} has no score for item {item} in condition {condition}, which other subjects answered"
             ),
@@ -211,7 +243,12 @@ struct Problems<'a> {
 impl fmt::Display for Problems<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let count = self.problems.len();
-        write!(f, "{}: {count} problem{} in the answers", self.path.display(), if count == 1 { "" } else { "s" })?;
+        write!(
+            f,
+            "{}: {count} problem{} in the answers",
+            self.path.display(),
+            if count == 1 { "" } else { "s" }
+        )?;
         for located in self.problems {
             match located.line {
                 Some(line) => write!(f, "\n  {}:{line}: {}", self.path.display(), located.problem)?,

@@ -38,16 +38,20 @@ const LOCATIONS: [(&str, [Option<f64>; 3]); 13] = [
 pub fn example_answers_csv(seed: u64) -> String {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut csv = csv::Writer::from_writer(Vec::new());
-    csv.write_record(["subject", "condition", "item", "score"]).expect("writing to memory");
+    csv.write_record(["subject", "condition", "item", "score"])
+        .expect("writing to memory");
     for s in 1..=EXAMPLE_SUBJECTS {
         let subject = format!("S{s:02}");
         let leniency: f64 = rng.random_range(-0.5..0.5);
         for (c, condition) in EXAMPLE_CONDITIONS.iter().enumerate() {
             for (item, locations) in LOCATIONS {
-                let Some(location) = locations[c] else { continue };
+                let Some(location) = locations[c] else {
+                    continue;
+                };
                 let latent = location + leniency + rng.random_range(-0.75..0.75);
                 let score = latent.round().clamp(1.0, 4.0) as u8;
-                csv.write_record([subject.as_str(), condition, item, &score.to_string()]).expect("writing to memory");
+                csv.write_record([subject.as_str(), condition, item, &score.to_string()])
+                    .expect("writing to memory");
             }
         }
     }
@@ -67,11 +71,20 @@ mod tests {
 
     #[test]
     fn the_example_has_the_papers_shape() {
-        let answers = Answers::from_reader("example.csv", example_answers_csv(7).as_bytes(), Scale::default()).unwrap();
+        let answers = Answers::from_reader(
+            "example.csv",
+            example_answers_csv(7).as_bytes(),
+            Scale::default(),
+        )
+        .unwrap();
         assert_eq!(answers.subjects.len(), 15);
         assert_eq!(answers.conditions, EXAMPLE_CONDITIONS);
         assert_eq!(answers.items.len(), 13);
-        assert_eq!(answers.items[0].conditions, [0, 1, 2], "Q1 in every condition");
+        assert_eq!(
+            answers.items[0].conditions,
+            [0, 1, 2],
+            "Q1 in every condition"
+        );
         for item in &answers.items[1..] {
             assert_eq!(item.conditions, [1, 2], "{} only in EC2 and EC3", item.name);
         }

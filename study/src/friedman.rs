@@ -38,16 +38,27 @@ pub fn friedman(scores: &[Vec<f64>]) -> Result<Friedman> {
     let n = scores.len();
     let k = scores.first().map_or(0, Vec::len);
     if k < 3 {
-        return Err(Error::TooFewConditions { test: "Friedman", needed: 3, got: k });
+        return Err(Error::TooFewConditions {
+            test: "Friedman",
+            needed: 3,
+            got: k,
+        });
     }
     if n == 0 {
-        return Err(Error::TooFewSubjects { test: "Friedman", needed: 1, got: 0 });
+        return Err(Error::TooFewSubjects {
+            test: "Friedman",
+            needed: 1,
+            got: 0,
+        });
     }
     let mut rank_sums = vec![0.0; k];
     let mut ties = 0.0;
     for row in scores {
         if row.len() != k {
-            return Err(Error::Ragged { expected: k, got: row.len() });
+            return Err(Error::Ragged {
+                expected: k,
+                got: row.len(),
+            });
         }
         if let Some(&bad) = row.iter().find(|v| !v.is_finite()) {
             return Err(Error::NonFinite { value: bad });
@@ -66,9 +77,19 @@ pub fn friedman(scores: &[Vec<f64>]) -> Result<Friedman> {
     let p = if chi2.is_nan() {
         f64::NAN
     } else {
-        ChiSquared::new(df as f64).expect("k - 1 >= 2 degrees of freedom").sf(chi2)
+        ChiSquared::new(df as f64)
+            .expect("k - 1 >= 2 degrees of freedom")
+            .sf(chi2)
     };
-    Ok(Friedman { subjects: n, conditions: k, chi2, df, p, kendall_w: chi2 / (nf * (kf - 1.0)), rank_sums })
+    Ok(Friedman {
+        subjects: n,
+        conditions: k,
+        chi2,
+        df,
+        p,
+        kendall_w: chi2 / (nf * (kf - 1.0)),
+        rank_sums,
+    })
 }
 
 #[cfg(test)]
@@ -80,16 +101,40 @@ mod tests {
     // conditions tied.
     const DOC: &[&[f64]] = &[&[1.0, 2.0, 4.0], &[2.0, 3.0, 4.0], &[1.0, 3.0, 3.0]];
     const LIKERT15: &[&[f64]] = &[
-        &[2.0, 3.0, 3.0], &[1.0, 3.0, 4.0], &[2.0, 2.0, 3.0], &[1.0, 2.0, 2.0], &[3.0, 3.0, 4.0],
-        &[2.0, 3.0, 3.0], &[1.0, 1.0, 2.0], &[2.0, 4.0, 4.0], &[3.0, 2.0, 3.0], &[1.0, 2.0, 4.0],
-        &[2.0, 2.0, 2.0], &[1.0, 3.0, 3.0], &[2.0, 3.0, 4.0], &[2.0, 2.0, 3.0], &[1.0, 2.0, 3.0],
+        &[2.0, 3.0, 3.0],
+        &[1.0, 3.0, 4.0],
+        &[2.0, 2.0, 3.0],
+        &[1.0, 2.0, 2.0],
+        &[3.0, 3.0, 4.0],
+        &[2.0, 3.0, 3.0],
+        &[1.0, 1.0, 2.0],
+        &[2.0, 4.0, 4.0],
+        &[3.0, 2.0, 3.0],
+        &[1.0, 2.0, 4.0],
+        &[2.0, 2.0, 2.0],
+        &[1.0, 3.0, 3.0],
+        &[2.0, 3.0, 4.0],
+        &[2.0, 2.0, 3.0],
+        &[1.0, 2.0, 3.0],
     ];
     const UNTIED8X4: &[&[f64]] = &[
-        &[1.2, 3.4, 2.2, 5.1], &[0.5, 2.8, 3.9, 4.4], &[2.1, 1.9, 3.3, 4.0], &[1.7, 2.6, 2.4, 3.8],
-        &[0.9, 3.1, 2.7, 2.9], &[1.4, 2.2, 3.6, 3.0], &[2.6, 2.5, 2.9, 4.6], &[0.3, 1.8, 2.0, 3.5],
+        &[1.2, 3.4, 2.2, 5.1],
+        &[0.5, 2.8, 3.9, 4.4],
+        &[2.1, 1.9, 3.3, 4.0],
+        &[1.7, 2.6, 2.4, 3.8],
+        &[0.9, 3.1, 2.7, 2.9],
+        &[1.4, 2.2, 3.6, 3.0],
+        &[2.6, 2.5, 2.9, 4.6],
+        &[0.3, 1.8, 2.0, 3.5],
     ];
-    const TIEDROWS: &[&[f64]] =
-        &[&[2.0, 2.0, 2.0], &[1.0, 3.0, 2.0], &[4.0, 4.0, 4.0], &[1.0, 2.0, 2.0], &[3.0, 3.0, 1.0], &[2.0, 2.0, 2.0]];
+    const TIEDROWS: &[&[f64]] = &[
+        &[2.0, 2.0, 2.0],
+        &[1.0, 3.0, 2.0],
+        &[4.0, 4.0, 4.0],
+        &[1.0, 2.0, 2.0],
+        &[3.0, 3.0, 1.0],
+        &[2.0, 2.0, 2.0],
+    ];
 
     /// Agreement required: 1e-9.
     const TOL: f64 = 1e-9;
@@ -111,10 +156,17 @@ mod tests {
         for (scores, chi2, p, w) in cases {
             let rows: Vec<Vec<f64>> = scores.iter().map(|r| r.to_vec()).collect();
             let got = friedman(&rows).unwrap();
-            assert_eq!((got.subjects, got.conditions, got.df), (rows.len(), rows[0].len(), rows[0].len() - 1));
+            assert_eq!(
+                (got.subjects, got.conditions, got.df),
+                (rows.len(), rows[0].len(), rows[0].len() - 1)
+            );
             assert!((got.chi2 - chi2).abs() < TOL, "chi2 {} vs {chi2}", got.chi2);
             assert!((got.p - p).abs() < TOL, "p {} vs {p}", got.p);
-            assert!((got.kendall_w - w).abs() < TOL, "W {} vs {w}", got.kendall_w);
+            assert!(
+                (got.kendall_w - w).abs() < TOL,
+                "W {} vs {w}",
+                got.kendall_w
+            );
         }
     }
 
@@ -127,7 +179,16 @@ mod tests {
 
     #[test]
     fn fewer_than_three_conditions_or_ragged_rows_are_refused() {
-        assert!(matches!(friedman(&[vec![1.0, 2.0]]), Err(Error::TooFewConditions { got: 2, .. })));
-        assert!(matches!(friedman(&[vec![1.0, 2.0, 3.0], vec![1.0]]), Err(Error::Ragged { expected: 3, got: 1 })));
+        assert!(matches!(
+            friedman(&[vec![1.0, 2.0]]),
+            Err(Error::TooFewConditions { got: 2, .. })
+        ));
+        assert!(matches!(
+            friedman(&[vec![1.0, 2.0, 3.0], vec![1.0]]),
+            Err(Error::Ragged {
+                expected: 3,
+                got: 1
+            })
+        ));
     }
 }

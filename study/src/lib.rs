@@ -47,5 +47,6 @@ pub use holm::holm;
 pub use plot::plot_means;
 pub use render::{Style, render};
 pub use wilcoxon::{
-    Alternative, Continuity, PMethod, PUsed, Wilcoxon, WilcoxonConfig, ZeroMethod, rank_biserial, signed_rank, wilcoxon,
+    Alternative, Continuity, PMethod, PUsed, Wilcoxon, WilcoxonConfig, ZeroMethod, rank_biserial,
+    signed_rank, wilcoxon,
 };

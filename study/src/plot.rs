@@ -3,8 +3,8 @@
 
 use std::path::Path;
 
-use gazegate_report::plotters::style::text_anchor::{HPos, Pos, VPos};
 use gazegate_report::plotters::prelude::*;
+use gazegate_report::plotters::style::text_anchor::{HPos, Pos, VPos};
 use gazegate_report::{FONT_FAMILY, render_png};
 
 use crate::analysis::StudyReport;
@@ -66,20 +66,27 @@ pub fn plot_means(report: &StudyReport, dest: impl AsRef<Path>) -> Result<()> {
                 .collect();
             chart
                 .draw_series(bars.iter().map(|&(x0, mean)| {
-                    Rectangle::new([(x0 + 0.05 * bar, 0.0), (x0 + 0.95 * bar, mean)], colour.filled())
+                    Rectangle::new(
+                        [(x0 + 0.05 * bar, 0.0), (x0 + 0.95 * bar, mean)],
+                        colour.filled(),
+                    )
                 }))?
                 .label(condition.as_str())
-                .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 14, y + 6)], colour.filled()));
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 6), (x + 14, y + 6)], colour.filled())
+                });
             let errors: Vec<(f64, f64, f64)> = items
                 .iter()
                 .enumerate()
-                .filter_map(|(i, d)| d.by_condition[c].filter(|d| !d.sd.is_nan()).map(|d| (i as f64 + offset + bar / 2.0, d.mean, d.sd)))
+                .filter_map(|(i, d)| {
+                    d.by_condition[c]
+                        .filter(|d| !d.sd.is_nan())
+                        .map(|d| (i as f64 + offset + bar / 2.0, d.mean, d.sd))
+                })
                 .collect();
-            chart.draw_series(
-                errors
-                    .iter()
-                    .map(|&(x, mean, sd)| ErrorBar::new_vertical(x, mean - sd, mean, mean + sd, BLACK.stroke_width(1), 6)),
-            )?;
+            chart.draw_series(errors.iter().map(|&(x, mean, sd)| {
+                ErrorBar::new_vertical(x, mean - sd, mean, mean + sd, BLACK.stroke_width(1), 6)
+            }))?;
         }
         let label_style = TextStyle::from((FONT_FAMILY, 14)).pos(Pos::new(HPos::Center, VPos::Top));
         for (i, d) in items.iter().enumerate() {
@@ -105,17 +112,30 @@ mod tests {
 
     #[test]
     fn the_paper_shaped_example_plots_one_bar_colour_per_condition() {
-        let answers = Answers::from_reader("example.csv", example_answers_csv(1).as_bytes(), Scale::default()).unwrap();
+        let answers = Answers::from_reader(
+            "example.csv",
+            example_answers_csv(1).as_bytes(),
+            Scale::default(),
+        )
+        .unwrap();
         let report = analyze(&answers, &WilcoxonConfig::default()).unwrap();
         let dir = tempfile::tempdir().unwrap();
         let dest = dir.path().join("means.png");
         plot_means(&report, &dest).unwrap();
         let image = image::open(&dest).unwrap().to_rgb8();
         assert_eq!(image.height(), 480);
-        let count = |colour: RGBColor| image.pixels().filter(|p| p.0 == [colour.0, colour.1, colour.2]).count();
+        let count = |colour: RGBColor| {
+            image
+                .pixels()
+                .filter(|p| p.0 == [colour.0, colour.1, colour.2])
+                .count()
+        };
         // EC1 has one bar (Q1), EC2 and EC3 thirteen each.
         let (ec1, ec2, ec3) = (count(COLOURS[0]), count(COLOURS[1]), count(COLOURS[2]));
         assert!(ec1 > 500, "EC1 bar drawn: {ec1} px");
-        assert!(ec2 > 8 * ec1 && ec3 > 8 * ec1, "EC2 {ec2} and EC3 {ec3} px vs EC1 {ec1}");
+        assert!(
+            ec2 > 8 * ec1 && ec3 > 8 * ec1,
+            "EC2 {ec2} and EC3 {ec3} px vs EC1 {ec1}"
+        );
     }
 }

@@ -75,7 +75,11 @@ pub fn render(report: &StudyReport, style: Style) -> String {
         .iter()
         .map(|d| {
             let mut row = vec![d.item.clone()];
-            row.extend(d.by_condition.iter().map(|c| c.as_ref().map_or("-".to_string(), describe)));
+            row.extend(
+                d.by_condition
+                    .iter()
+                    .map(|c| c.as_ref().map_or("-".to_string(), describe)),
+            );
             row
         })
         .collect();
@@ -83,7 +87,9 @@ pub fn render(report: &StudyReport, style: Style) -> String {
 
     if !report.friedman.is_empty() {
         heading(&mut out, "Friedman test (tie-corrected) and Kendall's W");
-        let header = ["item", "conditions", "N", "chi2", "df", "p", "W"].map(String::from).to_vec();
+        let header = ["item", "conditions", "N", "chi2", "df", "p", "W"]
+            .map(String::from)
+            .to_vec();
         let rows = report
             .friedman
             .iter()
@@ -102,12 +108,18 @@ pub fn render(report: &StudyReport, style: Style) -> String {
             .collect();
         out.push_str(&table(header, rows, style));
 
-        heading(&mut out, "Post-hoc Wilcoxon signed-rank, Holm-corrected within each item");
+        heading(
+            &mut out,
+            "Post-hoc Wilcoxon signed-rank, Holm-corrected within each item",
+        );
         let post_hoc: Vec<&PairTest> = report.friedman.iter().flat_map(|f| &f.post_hoc).collect();
         out.push_str(&pair_table(&post_hoc, style));
     }
     if !report.wilcoxon.is_empty() {
-        heading(&mut out, "Wilcoxon signed-rank, Holm-corrected across items");
+        heading(
+            &mut out,
+            "Wilcoxon signed-rank, Holm-corrected across items",
+        );
         let tests: Vec<&PairTest> = report.wilcoxon.iter().collect();
         out.push_str(&pair_table(&tests, style));
     }
@@ -115,7 +127,11 @@ pub fn render(report: &StudyReport, style: Style) -> String {
 }
 
 fn pair_table(tests: &[&PairTest], style: Style) -> String {
-    let header = ["item", "pair", "n", "zeros", "W", "p", "p (Holm)", "r", "p from"].map(String::from).to_vec();
+    let header = [
+        "item", "pair", "n", "zeros", "W", "p", "p (Holm)", "r", "p from",
+    ]
+    .map(String::from)
+    .to_vec();
     let rows = tests
         .iter()
         .map(|t| {
@@ -143,16 +159,30 @@ fn pair_table(tests: &[&PairTest], style: Style) -> String {
 
 /// `2.13 ± 0.83 [1-4]`, the paper's table cell.
 fn describe(d: &Descriptive) -> String {
-    format!("{} ± {} [{}-{}]", num(d.mean, 2), num(d.sd, 2), short(d.min), short(d.max))
+    format!(
+        "{} ± {} [{}-{}]",
+        num(d.mean, 2),
+        num(d.sd, 2),
+        short(d.min),
+        short(d.max)
+    )
 }
 
 fn num(value: f64, decimals: usize) -> String {
-    if value.is_nan() { "n/a".to_string() } else { format!("{value:.decimals$}") }
+    if value.is_nan() {
+        "n/a".to_string()
+    } else {
+        format!("{value:.decimals$}")
+    }
 }
 
 /// Integers as integers (Likert bounds), anything else with two decimals.
 fn short(value: f64) -> String {
-    if value.fract() == 0.0 { format!("{value:.0}") } else { format!("{value:.2}") }
+    if value.fract() == 0.0 {
+        format!("{value:.0}")
+    } else {
+        format!("{value:.2}")
+    }
 }
 
 /// Four decimals, or scientific notation below 0.0001 so small p-values keep their size.
@@ -180,7 +210,11 @@ fn table(header: Vec<String>, rows: Vec<Vec<String>>, style: Style) -> String {
                 })
                 .collect();
             for row in std::iter::once(&header).chain(&rows) {
-                let cells: Vec<String> = row.iter().zip(&widths).map(|(cell, w)| format!("{cell:<w$}")).collect();
+                let cells: Vec<String> = row
+                    .iter()
+                    .zip(&widths)
+                    .map(|(cell, w)| format!("{cell:<w$}"))
+                    .collect();
                 let _ = writeln!(out, "{}", cells.join("  ").trim_end());
             }
         }
@@ -212,11 +246,19 @@ mod tests {
     #[test]
     fn the_text_table_shows_the_papers_cells_aligned() {
         let text = render(&report(), Style::Text);
-        assert!(text.starts_with("3 subjects, 3 conditions (EC1, EC2, EC3), 2 items, scale 1..4 (wide layout)\n"), "{text}");
+        assert!(
+            text.starts_with(
+                "3 subjects, 3 conditions (EC1, EC2, EC3), 2 items, scale 1..4 (wide layout)\n"
+            ),
+            "{text}"
+        );
         // Q1 in EC1: scores 1, 2, 1 -> mean 1.33, SD 0.58; Q2 was not asked in EC1.
         assert!(text.contains("\nQ1    1.33 ± 0.58 [1-2]"), "{text}");
         assert!(text.contains("\nQ2    -  "), "{text}");
-        assert!(text.contains("Friedman test (tie-corrected) and Kendall's W"), "{text}");
+        assert!(
+            text.contains("Friedman test (tie-corrected) and Kendall's W"),
+            "{text}"
+        );
         assert!(text.contains("\nQ1    EC2 - EC1"), "post-hoc rows: {text}");
         assert!(text.contains("Holm-corrected across items\nitem  pair       n  zeros  W    p       p (Holm)  r      p from\nQ2    EC3 - EC2  3  0      0.0  0.2500  0.2500    1.000  permutation"), "{text}");
     }
@@ -235,7 +277,11 @@ mod tests {
             let pipes = line.matches('|').count();
             assert_eq!(pipes, *header_pipes.get_or_insert(pipes), "{line}");
         }
-        assert_eq!(markdown.matches("\n| Q2 | EC3 - EC2 |").count(), 1, "{markdown}");
+        assert_eq!(
+            markdown.matches("\n| Q2 | EC3 - EC2 |").count(),
+            1,
+            "{markdown}"
+        );
     }
 
     #[test]

@@ -136,7 +136,10 @@ const AUTO_PERMUTATION_MAX_PAIRS: usize = 13;
 /// Errors when the samples differ in length or hold a non-finite value.
 pub fn wilcoxon(x: &[f64], y: &[f64], config: &WilcoxonConfig) -> Result<Wilcoxon> {
     if x.len() != y.len() {
-        return Err(Error::Unpaired { x: x.len(), y: y.len() });
+        return Err(Error::Unpaired {
+            x: x.len(),
+            y: y.len(),
+        });
     }
     let d: Vec<f64> = x.iter().zip(y).map(|(a, b)| a - b).collect();
     signed_rank(&d, config)
@@ -157,7 +160,10 @@ pub fn signed_rank(d: &[f64], config: &WilcoxonConfig) -> Result<Wilcoxon> {
     let (ranks, mut ties) = midranks(&abs);
     let sum_where = |keep: fn(f64) -> bool| -> f64 {
         // fold from +0.0: `Sum for f64` starts at -0.0, which would print an empty R− as "-0".
-        kept.iter().zip(&ranks).filter(|(v, _)| keep(**v)).fold(0.0, |acc, (_, r)| acc + r)
+        kept.iter()
+            .zip(&ranks)
+            .filter(|(v, _)| keep(**v))
+            .fold(0.0, |acc, (_, r)| acc + r)
     };
     let mut r_plus = sum_where(|v| v > 0.0);
     let mut r_minus = sum_where(|v| v < 0.0);
@@ -209,10 +215,21 @@ pub fn signed_rank(d: &[f64], config: &WilcoxonConfig) -> Result<Wilcoxon> {
         PUsed::Exact => (exact_p(n, r_plus, config.alternative), None),
         PUsed::Permutation => {
             // Only the signs of non-zero differences flip; zero ranks stay where the rule put them.
-            let flippable: Vec<f64> =
-                kept.iter().zip(&ranks).filter(|(v, _)| **v != 0.0).map(|(_, r)| *r).collect();
-            let offset = if config.zero_method == ZeroMethod::Zsplit { zero_ranks / 2.0 } else { 0.0 };
-            (permutation_p(&flippable, r_plus - offset, config.alternative), None)
+            let flippable: Vec<f64> = kept
+                .iter()
+                .zip(&ranks)
+                .filter(|(v, _)| **v != 0.0)
+                .map(|(_, r)| *r)
+                .collect();
+            let offset = if config.zero_method == ZeroMethod::Zsplit {
+                zero_ranks / 2.0
+            } else {
+                0.0
+            };
+            (
+                permutation_p(&flippable, r_plus - offset, config.alternative),
+                None,
+            )
         }
     };
 
@@ -298,10 +315,18 @@ fn signed_rank_pmf(n: usize) -> Vec<f64> {
 fn exact_p(n: usize, r_plus: f64, alternative: Alternative) -> f64 {
     let pmf = signed_rank_pmf(n);
     let cdf = |k: f64| -> f64 {
-        if k < 0.0 { 0.0 } else { total(pmf.iter().take(k as usize + 1)) }
+        if k < 0.0 {
+            0.0
+        } else {
+            total(pmf.iter().take(k as usize + 1))
+        }
     };
     let sf = |k: f64| -> f64 {
-        if k < 0.0 { 1.0 } else { total(pmf.iter().skip(k as usize)) }
+        if k < 0.0 {
+            1.0
+        } else {
+            total(pmf.iter().skip(k as usize))
+        }
     };
     match alternative {
         Alternative::Less => cdf(r_plus.ceil()),
@@ -314,7 +339,10 @@ fn exact_p(n: usize, r_plus: f64, alternative: Alternative) -> f64 {
 /// patterns of the `flippable` ranks. Mid-ranks are multiples of ½, so doubled ranks are integers
 /// and the distribution is counted exactly by dynamic programming over doubled sums.
 fn permutation_p(flippable: &[f64], observed: f64, alternative: Alternative) -> f64 {
-    let doubled: Vec<usize> = flippable.iter().map(|r| (2.0 * r).round() as usize).collect();
+    let doubled: Vec<usize> = flippable
+        .iter()
+        .map(|r| (2.0 * r).round() as usize)
+        .collect();
     let max: usize = doubled.iter().sum();
     let mut pmf = vec![0.0; max + 1];
     pmf[0] = 1.0;
@@ -346,10 +374,18 @@ mod tests {
     // LIKERT15 / LIKERT10 are 4-point answers with ties and zero differences (15 pairs: auto picks
     // the normal approximation; 10: the permutation test); UNTIED has neither (auto: exact); HALF
     // has ties that make R- = 6.5; ZEROS has only zero differences.
-    const PINGOUIN_X: &[f64] = &[20.0, 22.0, 19.0, 20.0, 22.0, 18.0, 24.0, 20.0, 19.0, 24.0, 26.0, 13.0];
-    const PINGOUIN_Y: &[f64] = &[38.0, 37.0, 33.0, 29.0, 14.0, 12.0, 20.0, 22.0, 17.0, 25.0, 26.0, 16.0];
-    const LIKERT15_X: &[f64] = &[3.0, 3.0, 4.0, 2.0, 3.0, 3.0, 4.0, 4.0, 2.0, 2.0, 4.0, 3.0, 1.0, 3.0, 4.0];
-    const LIKERT15_Y: &[f64] = &[2.0, 3.0, 2.0, 1.0, 3.0, 2.0, 2.0, 3.0, 1.0, 2.0, 3.0, 2.0, 2.0, 1.0, 3.0];
+    const PINGOUIN_X: &[f64] = &[
+        20.0, 22.0, 19.0, 20.0, 22.0, 18.0, 24.0, 20.0, 19.0, 24.0, 26.0, 13.0,
+    ];
+    const PINGOUIN_Y: &[f64] = &[
+        38.0, 37.0, 33.0, 29.0, 14.0, 12.0, 20.0, 22.0, 17.0, 25.0, 26.0, 16.0,
+    ];
+    const LIKERT15_X: &[f64] = &[
+        3.0, 3.0, 4.0, 2.0, 3.0, 3.0, 4.0, 4.0, 2.0, 2.0, 4.0, 3.0, 1.0, 3.0, 4.0,
+    ];
+    const LIKERT15_Y: &[f64] = &[
+        2.0, 3.0, 2.0, 1.0, 3.0, 2.0, 2.0, 3.0, 1.0, 2.0, 3.0, 2.0, 2.0, 1.0, 3.0,
+    ];
     const LIKERT10_X: &[f64] = &[4.0, 3.0, 3.0, 2.0, 4.0, 1.0, 2.0, 3.0, 4.0, 2.0];
     const LIKERT10_Y: &[f64] = &[3.0, 3.0, 1.0, 2.0, 2.0, 2.0, 1.0, 1.0, 2.0, 3.0];
     const UNTIED_X: &[f64] = &[1.5, -0.3, 2.7, 4.1, -1.2, 3.3, 0.8, 5.6, -2.2];
@@ -362,7 +398,17 @@ mod tests {
     /// Agreement required with SciPy: 1e-9 (absolute for p <= 1 and statistics of a few tens).
     const TOL: f64 = 1e-9;
 
-    type Case = (&'static [f64], &'static [f64], ZeroMethod, PMethod, Alternative, Continuity, f64, f64, Option<f64>);
+    type Case = (
+        &'static [f64],
+        &'static [f64],
+        ZeroMethod,
+        PMethod,
+        Alternative,
+        Continuity,
+        f64,
+        f64,
+        Option<f64>,
+    );
 
     #[rustfmt::skip]
     const SCIPY: &[Case] = &[
@@ -500,15 +546,27 @@ mod tests {
 
     #[test]
     fn every_option_agrees_with_scipy_to_1e_9() {
-        for (i, &(x, y, zero_method, method, alternative, continuity, statistic, p, z)) in SCIPY.iter().enumerate() {
-            let config = WilcoxonConfig { zero_method, method, alternative, continuity };
+        for (i, &(x, y, zero_method, method, alternative, continuity, statistic, p, z)) in
+            SCIPY.iter().enumerate()
+        {
+            let config = WilcoxonConfig {
+                zero_method,
+                method,
+                alternative,
+                continuity,
+            };
             let got = wilcoxon(x, y, &config).unwrap();
             let case = format!("case {i}: {config:?}: got {got:?}");
-            assert!((got.statistic - statistic).abs() < TOL, "statistic, {case}, want {statistic}");
+            assert!(
+                (got.statistic - statistic).abs() < TOL,
+                "statistic, {case}, want {statistic}"
+            );
             assert!((got.p - p).abs() < TOL, "p, {case}, want {p}");
             // SciPy reports -|z| for two-sided tests.
             match (z, got.z, alternative) {
-                (Some(want), Some(z), Alternative::TwoSided) => assert!((z.abs() - want.abs()).abs() < TOL, "z, {case}"),
+                (Some(want), Some(z), Alternative::TwoSided) => {
+                    assert!((z.abs() - want.abs()).abs() < TOL, "z, {case}")
+                }
                 (Some(want), Some(z), _) => assert!((z - want).abs() < TOL, "z, {case}"),
                 (None, _, _) => {}
                 (Some(_), None, _) => panic!("no z, {case}"),
@@ -519,17 +577,33 @@ mod tests {
     #[test]
     fn auto_picks_scipys_method_from_sample_size_ties_and_zeros() {
         let auto = WilcoxonConfig::default();
-        assert_eq!(wilcoxon(UNTIED_X, UNTIED_Y, &auto).unwrap().p_method, PUsed::Exact);
-        assert_eq!(wilcoxon(LIKERT10_X, LIKERT10_Y, &auto).unwrap().p_method, PUsed::Permutation);
-        assert_eq!(wilcoxon(LIKERT15_X, LIKERT15_Y, &auto).unwrap().p_method, PUsed::Approx);
+        assert_eq!(
+            wilcoxon(UNTIED_X, UNTIED_Y, &auto).unwrap().p_method,
+            PUsed::Exact
+        );
+        assert_eq!(
+            wilcoxon(LIKERT10_X, LIKERT10_Y, &auto).unwrap().p_method,
+            PUsed::Permutation
+        );
+        assert_eq!(
+            wilcoxon(LIKERT15_X, LIKERT15_Y, &auto).unwrap().p_method,
+            PUsed::Approx
+        );
         let d: Vec<f64> = (1..=51).map(f64::from).collect();
-        assert_eq!(signed_rank(&d, &auto).unwrap().p_method, PUsed::Approx, "more than 50 pairs");
+        assert_eq!(
+            signed_rank(&d, &auto).unwrap().p_method,
+            PUsed::Approx,
+            "more than 50 pairs"
+        );
     }
 
     #[test]
     fn all_zero_differences_leave_the_normal_approximation_undefined() {
         // stats.wilcoxon(np.zeros(5), method='asymptotic') -> (statistic=0.0, pvalue=nan)
-        let config = WilcoxonConfig { method: PMethod::Approx, ..Default::default() };
+        let config = WilcoxonConfig {
+            method: PMethod::Approx,
+            ..Default::default()
+        };
         let got = wilcoxon(ZEROS_X, ZEROS_Y, &config).unwrap();
         assert_eq!(got.statistic, 0.0);
         assert!(got.p.is_nan());
@@ -538,24 +612,45 @@ mod tests {
     #[test]
     fn an_empty_rank_sum_is_positive_zero() {
         let got = signed_rank(&[1.0, 2.0, 3.0], &WilcoxonConfig::default()).unwrap();
-        assert!(got.r_minus == 0.0 && got.r_minus.is_sign_positive() && got.statistic.is_sign_positive());
+        assert!(
+            got.r_minus == 0.0
+                && got.r_minus.is_sign_positive()
+                && got.statistic.is_sign_positive()
+        );
     }
 
     #[test]
     fn zero_rules_count_and_rank_zeros_as_documented() {
         // LIKERT10: d = [1, 0, 2, 0, 2, -1, 1, 2, 2, -1], two zeros.
         let run = |zero_method| {
-            wilcoxon(LIKERT10_X, LIKERT10_Y, &WilcoxonConfig { zero_method, ..Default::default() }).unwrap()
+            wilcoxon(
+                LIKERT10_X,
+                LIKERT10_Y,
+                &WilcoxonConfig {
+                    zero_method,
+                    ..Default::default()
+                },
+            )
+            .unwrap()
         };
         let wilcox = run(ZeroMethod::Wilcox);
         assert_eq!((wilcox.pairs, wilcox.zeros, wilcox.n), (10, 2, 8));
         // |d| ranks without zeros: the four 1s share 2.5, the four 2s share 6.5.
-        assert_eq!((wilcox.r_plus, wilcox.r_minus), (2.0 * 2.5 + 4.0 * 6.5, 2.0 * 2.5));
+        assert_eq!(
+            (wilcox.r_plus, wilcox.r_minus),
+            (2.0 * 2.5 + 4.0 * 6.5, 2.0 * 2.5)
+        );
         let pratt = run(ZeroMethod::Pratt);
         // With zeros ranked 1.5: 1s share 4.5, 2s share 8.5; zero ranks go nowhere.
-        assert_eq!((pratt.n, pratt.r_plus, pratt.r_minus), (10, 2.0 * 4.5 + 4.0 * 8.5, 2.0 * 4.5));
+        assert_eq!(
+            (pratt.n, pratt.r_plus, pratt.r_minus),
+            (10, 2.0 * 4.5 + 4.0 * 8.5, 2.0 * 4.5)
+        );
         let zsplit = run(ZeroMethod::Zsplit);
-        assert_eq!((zsplit.r_plus, zsplit.r_minus), (pratt.r_plus + 1.5, pratt.r_minus + 1.5));
+        assert_eq!(
+            (zsplit.r_plus, zsplit.r_minus),
+            (pratt.r_plus + 1.5, pratt.r_minus + 1.5)
+        );
     }
 
     #[test]
@@ -569,12 +664,18 @@ mod tests {
             (LIKERT10_X, LIKERT10_Y, 0.7222222222222223),
         ] {
             for zero_method in [ZeroMethod::Wilcox, ZeroMethod::Pratt, ZeroMethod::Zsplit] {
-                let config = WilcoxonConfig { zero_method, ..Default::default() };
+                let config = WilcoxonConfig {
+                    zero_method,
+                    ..Default::default()
+                };
                 let got = wilcoxon(x, y, &config).unwrap().rank_biserial;
                 assert!((got - want).abs() < TOL, "{zero_method:?}: {got} vs {want}");
             }
         }
-        assert!(rank_biserial(&[0.0, 0.0]).is_nan(), "no non-zero difference, no direction");
+        assert!(
+            rank_biserial(&[0.0, 0.0]).is_nan(),
+            "no non-zero difference, no direction"
+        );
     }
 
     #[test]
@@ -589,7 +690,13 @@ mod tests {
     #[test]
     fn unpaired_or_non_finite_samples_are_refused() {
         let config = WilcoxonConfig::default();
-        assert!(matches!(wilcoxon(&[1.0, 2.0], &[1.0], &config), Err(Error::Unpaired { x: 2, y: 1 })));
-        assert!(matches!(signed_rank(&[1.0, f64::NAN], &config), Err(Error::NonFinite { .. })));
+        assert!(matches!(
+            wilcoxon(&[1.0, 2.0], &[1.0], &config),
+            Err(Error::Unpaired { x: 2, y: 1 })
+        ));
+        assert!(matches!(
+            signed_rank(&[1.0, f64::NAN], &config),
+            Err(Error::NonFinite { .. })
+        ));
     }
 }
