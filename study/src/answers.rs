@@ -127,13 +127,8 @@ impl Answers {
             let record = match record {
                 Ok(record) => record,
                 Err(err) => {
+                    // Reading from memory, so these are format errors (field count, UTF-8).
                     let line = err.position().map(line_of);
-                    if let csv::ErrorKind::Io(_) = err.kind() {
-                        let csv::ErrorKind::Io(source) = err.into_kind() else {
-                            unreachable!()
-                        };
-                        return Err(Error::Io { path, source });
-                    }
                     builder.problem(
                         line,
                         Problem::Unreadable {
@@ -698,6 +693,12 @@ s2,EC3,2,NA
         );
         assert_eq!(found[1].0, Some(6));
         assert!(matches!(found[1].1, Problem::Unreadable { .. }));
+    }
+
+    #[test]
+    fn a_byte_order_mark_before_the_header_is_ignored() {
+        let answers = read(&format!("\u{feff}{LONG}")).unwrap();
+        assert_eq!(answers.layout, Layout::Long);
     }
 
     #[test]
