@@ -87,7 +87,7 @@ pub fn render(report: &StudyReport, style: Style) -> String {
 
     if !report.friedman.is_empty() {
         heading(&mut out, "Friedman test (tie-corrected) and Kendall's W");
-        let header = ["item", "conditions", "N", "chi2", "df", "p", "W"]
+        let header = ["item", "conditions", "N", "chi2", "df", "p", "Kendall W"]
             .map(String::from)
             .to_vec();
         let rows = report
