@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::{Args, ValueEnum};
-use gazegate_dataset::{AugmentConfig, DataConfig, Loader, LoaderConfig, Mosaic, Split, SynthConfig, synthesize};
+use gazegate_dataset::{AugmentConfig, Cache, DataConfig, Loader, LoaderConfig, Mosaic, Split, SynthConfig, synthesize};
 use gazegate_report::bench::{Machine, Measurement, Spread};
 use serde_json::json;
 
@@ -91,17 +91,24 @@ fn dataset(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
     // The loader reads the 640x480 scenes written above.
     let data = DataConfig::load(tmp.path().join(format!("synth-640-{}", repeats - 1)).join("data.yaml"))?;
     for imgsz in [320u32, 640] {
-        for workers in [threads] {
+        for cache in [Cache::None, Cache::Ram] {
             let config = LoaderConfig {
                 imgsz,
                 batch_size: 8,
                 seed: 0,
-                workers,
+                workers: threads,
                 prefetch: 2,
                 augment: Some(AugmentConfig::default()),
+                cache,
                 ..Default::default()
             };
             let (loader, _) = Loader::from_split(&data, Split::Train, config)?;
+            if cache == Cache::Ram {
+                // fill the cache first: the figure is the steady state of later epochs
+                for batch in loader.epoch(u64::MAX, Mosaic::On) {
+                    batch?;
+                }
+            }
             let mut rates = Vec::new();
             for epoch in 0..repeats as u64 {
                 let t = Instant::now();
@@ -111,11 +118,15 @@ fn dataset(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
                 }
                 rates.push(images as f64 / t.elapsed().as_secs_f64());
             }
+            let cache_name = match cache {
+                Cache::None => "none",
+                Cache::Ram => "ram",
+            };
             let m = Measurement {
-                name: format!("loader/mosaic/{imgsz}"),
+                name: format!("loader/mosaic/{imgsz}/cache-{cache_name}"),
                 unit: "images/s".into(),
                 spread: Spread::of(&rates),
-                params: params(json!({ "imgsz": imgsz, "batch": 8, "workers": workers, "images": loader.len(), "source": "640x480 jpeg", "cache": "none" })),
+                params: params(json!({ "imgsz": imgsz, "batch": 8, "workers": threads, "images": loader.len(), "source": "640x480 jpeg", "cache": cache_name })),
             };
             report(m, &mut out);
         }

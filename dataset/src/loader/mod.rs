@@ -364,24 +364,30 @@ impl Loader {
         Ok(loaded)
     }
 
-    /// Build a batch from samples.
+    /// Build a batch from samples (the pixel conversion runs in parallel on the current rayon
+    /// pool: at 640 it costs as much as the augmentation).
     pub fn collate(samples: Vec<Sample>) -> Batch {
         let n = samples.len();
         let (w, h) = samples.first().map(|s| s.image.dimensions()).unwrap_or((0, 0));
         let plane = (w * h) as usize;
         let mut images = vec![0f32; n * 3 * plane];
+        // a table keeps the exact `v / 255` values without a division per channel
+        let unit: [f32; 256] = std::array::from_fn(|v| v as f32 / 255.0);
+        if plane > 0 {
+            images.par_chunks_mut(3 * plane).zip(samples.par_iter()).for_each(|(dst, s)| {
+                let (r, rest) = dst.split_at_mut(plane);
+                let (g, b) = rest.split_at_mut(plane);
+                for (k, px) in s.image.chunks_exact(3).enumerate() {
+                    r[k] = unit[px[0] as usize];
+                    g[k] = unit[px[1] as usize];
+                    b[k] = unit[px[2] as usize];
+                }
+            });
+        }
         let mut targets = Vec::new();
         let mut sources = Vec::with_capacity(n);
         let mut letterboxes = Vec::with_capacity(n);
         for (i, s) in samples.into_iter().enumerate() {
-            let base = i * 3 * plane;
-            let (r, rest) = images[base..base + 3 * plane].split_at_mut(plane);
-            let (g, b) = rest.split_at_mut(plane);
-            for (k, p) in s.image.pixels().enumerate() {
-                r[k] = p.0[0] as f32 / 255.0;
-                g[k] = p.0[1] as f32 / 255.0;
-                b[k] = p.0[2] as f32 / 255.0;
-            }
             for l in &s.labels {
                 targets.push([i as f32, l.class as f32, l.bbox.cx, l.bbox.cy, l.bbox.w, l.bbox.h]);
             }
@@ -400,10 +406,10 @@ impl Loader {
     fn batch_from_order(&self, order: &[usize], epoch: u64, b: usize, mosaic: Mosaic) -> Result<Batch> {
         let bs = self.config.batch_size;
         let positions: Vec<usize> = (b * bs..((b + 1) * bs).min(order.len())).collect();
-        let samples = self
-            .pool
-            .install(|| positions.par_iter().map(|&p| self.sample_at(order[p], epoch, p, mosaic)).collect::<Result<Vec<_>>>())?;
-        Ok(Self::collate(samples))
+        self.pool.install(|| {
+            let samples = positions.par_iter().map(|&p| self.sample_at(order[p], epoch, p, mosaic)).collect::<Result<Vec<_>>>()?;
+            Ok(Self::collate(samples))
+        })
     }
 
     /// Every batch of `epoch`, in order, prepared ahead by a producer thread (at most `prefetch`

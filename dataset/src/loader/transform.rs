@@ -209,41 +209,54 @@ pub fn hsv_jitter(img: &mut RgbImage, gains: [f32; 3]) {
         lut_s[x] = (xf * gains[1]).clamp(0.0, 255.0) as u8;
         lut_v[x] = (xf * gains[2]).clamp(0.0, 255.0) as u8;
     }
-    for p in img.pixels_mut() {
-        let [h, s, v] = rgb_to_hsv(p.0);
-        p.0 = hsv_to_rgb([lut_h[h as usize], lut_s[s as usize], lut_v[v as usize]]);
+    // Per-pixel divisions dominate the conversion; reciprocal tables take them out.
+    let recip: [f32; 256] = std::array::from_fn(|d| if d == 0 { 0.0 } else { 1.0 / d as f32 });
+    for px in img.chunks_exact_mut(3) {
+        let [h, s, v] = rgb_to_hsv_with([px[0], px[1], px[2]], &recip);
+        px.copy_from_slice(&hsv_to_rgb([lut_h[h as usize], lut_s[s as usize], lut_v[v as usize]]));
     }
 }
 
 /// OpenCV `COLOR_RGB2HSV` for 8-bit images: H = degrees / 2, S and V in [0, 255].
-pub fn rgb_to_hsv([r, g, b]: [u8; 3]) -> [u8; 3] {
-    let (rf, gf, bf) = (r as f32, g as f32, b as f32);
-    let v = rf.max(gf).max(bf);
-    let min = rf.min(gf).min(bf);
+///
+/// Rounding is done as `(x + 0.5) as u8` on non-negative values: `f32::round` is a libm call on
+/// baseline x86-64 and made this the slowest step of the loader.
+#[cfg(test)]
+pub fn rgb_to_hsv(rgb: [u8; 3]) -> [u8; 3] {
+    let recip: [f32; 256] = std::array::from_fn(|d| if d == 0 { 0.0 } else { 1.0 / d as f32 });
+    rgb_to_hsv_with(rgb, &recip)
+}
+
+/// [`rgb_to_hsv`] with a table of `1 / d` for d in 0..256.
+#[inline]
+fn rgb_to_hsv_with([r, g, b]: [u8; 3], recip: &[f32; 256]) -> [u8; 3] {
+    let v = r.max(g).max(b);
+    let min = r.min(g).min(b);
     let diff = v - min;
-    let s = if v > 0.0 { 255.0 * diff / v } else { 0.0 };
-    let mut h = if diff == 0.0 {
-        0.0
-    } else if v == rf {
-        60.0 * (gf - bf) / diff
-    } else if v == gf {
-        120.0 + 60.0 * (bf - rf) / diff
+    let s = (255.0 * diff as f32 * recip[v as usize] + 0.5) as u8;
+    let (rf, gf, bf) = (r as f32, g as f32, b as f32);
+    let sixty = 60.0 * recip[diff as usize];
+    let mut h = if v == r {
+        (gf - bf) * sixty
+    } else if v == g {
+        120.0 + (bf - rf) * sixty
     } else {
-        240.0 + 60.0 * (rf - gf) / diff
+        240.0 + (rf - gf) * sixty
     };
     if h < 0.0 {
         h += 360.0;
     }
-    [((h / 2.0).round() as u32 % 180) as u8, s.round() as u8, v as u8]
+    let h = (h * 0.5 + 0.5) as u32;
+    [if h >= 180 { (h - 180) as u8 } else { h as u8 }, s, v]
 }
 
 /// The inverse of [`rgb_to_hsv`].
+#[inline]
 pub fn hsv_to_rgb([h, s, v]: [u8; 3]) -> [u8; 3] {
-    let hf = h as f32 * 2.0 / 60.0;
+    let sector = (h as u32 / 30) % 6;
+    let f = (h as u32 - 30 * (h as u32 / 30)) as f32 / 30.0;
     let sf = s as f32 / 255.0;
     let vf = v as f32;
-    let sector = (hf.floor() as i32).rem_euclid(6);
-    let f = hf - hf.floor();
     let p = vf * (1.0 - sf);
     let q = vf * (1.0 - sf * f);
     let t = vf * (1.0 - sf * (1.0 - f));
@@ -255,7 +268,7 @@ pub fn hsv_to_rgb([h, s, v]: [u8; 3]) -> [u8; 3] {
         4 => (t, p, vf),
         _ => (vf, p, q),
     };
-    [r.round() as u8, g.round() as u8, b.round() as u8]
+    [(r + 0.5) as u8, (g + 0.5) as u8, (b + 0.5) as u8]
 }
 
 #[cfg(test)]
