@@ -44,7 +44,7 @@ impl Pt {
     }
 
     /// `self - other`.
-    pub fn sub(self, other: Pt) -> Pt {
+    pub fn minus(self, other: Pt) -> Pt {
         Pt::new(self.x - other.x, self.y - other.y)
     }
 
@@ -61,7 +61,7 @@ impl Pt {
     /// Rotated by `angle` radians about `centre`.
     pub fn rotate_about(self, centre: Pt, angle: f32) -> Pt {
         let (s, c) = angle.sin_cos();
-        let d = self.sub(centre);
+        let d = self.minus(centre);
         Pt::new(centre.x + d.x * c - d.y * s, centre.y + d.x * s + d.y * c)
     }
 }
@@ -69,11 +69,12 @@ impl Pt {
 /// Twice the signed area (positive = clockwise on screen, y down).
 pub fn signed_area2(poly: &[Pt]) -> f32 {
     let n = poly.len();
-    (0..n).map(|i| {
-        let (a, b) = (poly[i], poly[(i + 1) % n]);
-        a.x * b.y - b.x * a.y
-    })
-    .sum()
+    (0..n)
+        .map(|i| {
+            let (a, b) = (poly[i], poly[(i + 1) % n]);
+            a.x * b.y - b.x * a.y
+        })
+        .sum()
 }
 
 /// Axis-aligned bounds of some points.
@@ -94,7 +95,7 @@ pub fn convex_overlap(a: &[Pt], b: &[Pt], margin: f32) -> bool {
     for poly in [a, b] {
         let n = poly.len();
         for i in 0..n {
-            let axis = poly[(i + 1) % n].sub(poly[i]).perp().unit();
+            let axis = poly[(i + 1) % n].minus(poly[i]).perp().unit();
             if axis == Pt::new(0.0, 0.0) {
                 continue;
             }
@@ -127,7 +128,8 @@ pub fn convex_hull(points: &[Pt]) -> Vec<Pt> {
     let mut hull: Vec<Pt> = Vec::with_capacity(pts.len() * 2);
     for pass in 0..2 {
         let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &Pt>> = if pass == 0 { Box::new(pts.iter()) } else { Box::new(pts.iter().rev()) };
+        let iter: Box<dyn Iterator<Item = &Pt>> =
+            if pass == 0 { Box::new(pts.iter()) } else { Box::new(pts.iter().rev()) };
         for &p in iter {
             while hull.len() >= start + 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0 {
                 hull.pop();
@@ -142,7 +144,7 @@ pub fn convex_hull(points: &[Pt]) -> Vec<Pt> {
 /// An elongated convex shape from `a` to `b`: width `wa` at `a`, `wb` at `b`, with pointed-round
 /// ends made of two extra vertices each (fingers, forearms, straps).
 pub fn capsule(a: Pt, b: Pt, wa: f32, wb: f32) -> Vec<Pt> {
-    let d = b.sub(a).unit();
+    let d = b.minus(a).unit();
     let n = d.perp();
     let (ha, hb) = (wa / 2.0, wb / 2.0);
     vec![

@@ -26,8 +26,9 @@ use rayon::prelude::*;
 
 pub use geom::{Cuboid, Face, Pt};
 pub use scene::{
-    Backdrop, Bin, BlurDirection, BoxKind, CLASS_GRASPED, CLASS_NOT_GRASPED, Carton, Clutter, Decal, DecalKind, Gaze, Grasp, Grip, Hand,
-    HandPart, HandPartKind, HandRole, Lighting, Look, MIN_VISIBLE_FRACTION, MotionBlur, Rack, Rgb, Scene, Side, Surface, Tape, Worker,
+    Backdrop, Bin, BlurDirection, BoxKind, CLASS_GRASPED, CLASS_NOT_GRASPED, Carton, Clutter, Decal, DecalKind, Gaze,
+    Grasp, Grip, Hand, HandPart, HandPartKind, HandRole, Lighting, Look, MIN_VISIBLE_FRACTION, MotionBlur, Rack, Rgb,
+    Scene, Side, Surface, Tape, Worker,
 };
 
 use crate::error::io;
@@ -69,7 +70,10 @@ impl SynthConfig {
             return invalid("images", "at least 1 image is needed".into());
         }
         if self.width < 64 || self.height < 64 {
-            return invalid("image size", format!("{}x{} is too small; width and height must be at least 64", self.width, self.height));
+            return invalid(
+                "image size",
+                format!("{}x{} is too small; width and height must be at least 64", self.width, self.height),
+            );
         }
         if !(0.0..1.0).contains(&self.val_fraction) {
             return invalid("val fraction", format!("{} is outside [0, 1)", self.val_fraction));
@@ -144,12 +148,18 @@ pub fn synthesize(config: &SynthConfig, out: &Path, progress: &(dyn Fn(usize) + 
     config.validate()?;
     if out.exists() {
         if !out.is_dir() {
-            return Err(Error::Invalid { name: "output folder", message: format!("{} exists and is not a folder", out.display()) });
+            return Err(Error::Invalid {
+                name: "output folder",
+                message: format!("{} exists and is not a folder", out.display()),
+            });
         }
         if std::fs::read_dir(out).map_err(io(out))?.next().is_some() {
             return Err(Error::Invalid {
                 name: "output folder",
-                message: format!("{} exists and is not empty; synth only writes into a new or empty folder", out.display()),
+                message: format!(
+                    "{} exists and is not empty; synth only writes into a new or empty folder",
+                    out.display()
+                ),
             });
         }
     }
@@ -175,7 +185,12 @@ pub fn synthesize(config: &SynthConfig, out: &Path, progress: &(dyn Fn(usize) + 
     result
 }
 
-fn write_all(config: &SynthConfig, staging: &Path, absolute: &Path, progress: &(dyn Fn(usize) + Sync)) -> Result<SynthSummary> {
+fn write_all(
+    config: &SynthConfig,
+    staging: &Path,
+    absolute: &Path,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<SynthSummary> {
     for dir in ["images/train", "images/val", "labels/train", "labels/val"] {
         let d = staging.join(dir);
         std::fs::create_dir_all(&d).map_err(io(&d))?;
@@ -196,7 +211,14 @@ fn write_all(config: &SynthConfig, staging: &Path, absolute: &Path, progress: &(
         .collect::<Result<_>>()?;
 
     let mut csv = String::from("image,gx,gy,box\n");
-    let mut summary = SynthSummary { images: config.images, train_images: first_val, val_images: val, background_images: 0, boxes_per_class: [0; 2], gaze_on_box: 0 };
+    let mut summary = SynthSummary {
+        images: config.images,
+        train_images: first_val,
+        val_images: val,
+        background_images: 0,
+        boxes_per_class: [0; 2],
+        gaze_on_box: 0,
+    };
     for w in &written {
         csv.push_str(&w.gaze_row);
         summary.background_images += usize::from(w.background);
@@ -240,7 +262,8 @@ fn write_one(config: &SynthConfig, staging: &Path, index: usize, split: &str) ->
     let stem = stem(index);
     let image_rel = format!("images/{split}/{stem}.jpg");
     let image_path = staging.join(&image_rel);
-    let jpeg = encode_jpeg(&img, config.jpeg_quality).map_err(|message| Error::Image { path: image_path.clone(), message })?;
+    let jpeg =
+        encode_jpeg(&img, config.jpeg_quality).map_err(|message| Error::Image { path: image_path.clone(), message })?;
     let mut file = std::fs::File::create(&image_path).map_err(io(&image_path))?;
     file.write_all(&jpeg).map_err(io(&image_path))?;
     let label_path = staging.join(format!("labels/{split}/{stem}.txt"));

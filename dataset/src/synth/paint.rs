@@ -8,7 +8,9 @@ use imageproc::point::Point;
 use rand::Rng;
 
 use super::geom::{Cuboid, Face, Pt, capsule, ellipse, quad_point, sub_quad};
-use super::scene::{BlurDirection, Carton, Clutter, Decal, DecalKind, Grasp, Hand, HandPartKind, HandRole, Rgb, Scene, Surface, Tape};
+use super::scene::{
+    BlurDirection, Carton, Clutter, Decal, DecalKind, Grasp, Hand, HandPartKind, HandRole, Rgb, Scene, Surface, Tape,
+};
 
 /// A canvas that darkens what is under a polygon (shadows) instead of covering it.
 struct Darken<'a> {
@@ -101,7 +103,13 @@ pub(super) fn render(scene: &Scene, rng: &mut impl Rng) -> RgbImage {
     if let Some(bin) = &scene.bin {
         items.push((bin.solid.front[2].y, Item::Bin));
     }
-    items.extend(scene.cartons.iter().filter(|c| c.grasp == Grasp::Resting(Surface::Floor)).map(|c| (c.base_row(), Item::Carton(c))));
+    items.extend(
+        scene
+            .cartons
+            .iter()
+            .filter(|c| c.grasp == Grasp::Resting(Surface::Floor))
+            .map(|c| (c.base_row(), Item::Carton(c))),
+    );
     items.sort_by(|a, b| a.0.total_cmp(&b.0));
     for (_, item) in items {
         match item {
@@ -162,7 +170,16 @@ fn paint_backdrop(img: &mut RgbImage, scene: &Scene) {
     if let Some((wall, _)) = b.wall {
         let skirt = (0.012 * h as f32).max(1.0);
         let wf = w as f32;
-        fill(img, &[Pt::new(0.0, wall_row - skirt), Pt::new(wf, wall_row - skirt), Pt::new(wf, wall_row), Pt::new(0.0, wall_row)], shade(wall, 0.55));
+        fill(
+            img,
+            &[
+                Pt::new(0.0, wall_row - skirt),
+                Pt::new(wf, wall_row - skirt),
+                Pt::new(wf, wall_row),
+                Pt::new(0.0, wall_row),
+            ],
+            shade(wall, 0.55),
+        );
     }
     for (quad, colour) in &b.markings {
         fill(img, quad, *colour);
@@ -174,7 +191,12 @@ fn paint_backdrop(img: &mut RgbImage, scene: &Scene) {
         for beam in &rack.beams {
             // The shelf deck behind the beam, then the beam.
             let deck_h = (beam[3].y - beam[0].y) * 2.5;
-            let deck = [beam[0].add_scaled(Pt::new(0.0, -1.0), deck_h), beam[1].add_scaled(Pt::new(0.0, -1.0), deck_h), beam[1], beam[0]];
+            let deck = [
+                beam[0].add_scaled(Pt::new(0.0, -1.0), deck_h),
+                beam[1].add_scaled(Pt::new(0.0, -1.0), deck_h),
+                beam[1],
+                beam[0],
+            ];
             fill(img, &deck, [96, 98, 100]);
             fill(img, beam, rack.beam_colour);
         }
@@ -197,7 +219,12 @@ fn floor_shadow(img: &mut RgbImage, solid: &Cuboid, light: f32) {
     let height = (f[3].y - f[0].y).abs();
     let shift = Pt::new(-light * 0.25 * height, 0.0);
     let grow = 0.06 * height;
-    let quad = [b[3].add_scaled(shift, 1.0), b[2].add_scaled(shift, 1.0), Pt::new(f[2].x + grow, f[2].y + grow * 0.5), Pt::new(f[3].x - grow, f[3].y + grow * 0.5)];
+    let quad = [
+        b[3].add_scaled(shift, 1.0),
+        b[2].add_scaled(shift, 1.0),
+        Pt::new(f[2].x + grow, f[2].y + grow * 0.5),
+        Pt::new(f[3].x - grow, f[3].y + grow * 0.5),
+    ];
     darken(img, &quad, 0.62);
 }
 
@@ -298,7 +325,8 @@ fn paint_decal(img: &mut RgbImage, q: &[Pt; 4], decal: &Decal, board: Rgb, k: f3
         DecalKind::Barcode => paint_barcode(img, q, decal.rect, k),
         DecalKind::Arrows(colour) => {
             for centre in [0.3, 0.7] {
-                let arrow = [(centre - 0.06, 0.45), (centre + 0.06, 0.45), (centre + 0.06, 0.8), (centre - 0.06, 0.8)].map(|(u, v)| at(u, v));
+                let arrow = [(centre - 0.06, 0.45), (centre + 0.06, 0.45), (centre + 0.06, 0.8), (centre - 0.06, 0.8)]
+                    .map(|(u, v)| at(u, v));
                 let head = [(centre - 0.16, 0.5), (centre, 0.0), (centre + 0.16, 0.5)].map(|(u, v)| at(u, v));
                 fill(img, &on_face(q, &arrow), shade(*colour, k));
                 fill(img, &on_face(q, &head), shade(*colour, k));
@@ -309,7 +337,8 @@ fn paint_decal(img: &mut RgbImage, q: &[Pt; 4], decal: &Decal, board: Rgb, k: f3
         DecalKind::Text(text, colour) => paint_text(img, q, decal.rect, text, shade(*colour, k)),
         DecalKind::Print { band, logo } => {
             fill(img, &sub_quad(q, u0, v0, u1, v1), shade(*band, k));
-            let circle: Vec<(f32, f32)> = ellipse(Pt::new(0.25, 0.5), 0.12, 0.3, 0.0, 14).iter().map(|p| at(p.x, p.y)).collect();
+            let circle: Vec<(f32, f32)> =
+                ellipse(Pt::new(0.25, 0.5), 0.12, 0.3, 0.0, 14).iter().map(|p| at(p.x, p.y)).collect();
             fill(img, &on_face(q, &circle), shade(*logo, k));
             let (a0, b0) = at(0.45, 0.4);
             let (a1, b1) = at(0.9, 0.6);
@@ -317,7 +346,8 @@ fn paint_decal(img: &mut RgbImage, q: &[Pt; 4], decal: &Decal, board: Rgb, k: f3
         }
         DecalKind::HandHole => {
             let (a, b) = (at(0.0, 0.5), at(1.0, 0.5));
-            let slot: Vec<(f32, f32)> = capsule(Pt::new(a.0, a.1), Pt::new(b.0, b.1), dv, dv).iter().map(|p| (p.x, p.y)).collect();
+            let slot: Vec<(f32, f32)> =
+                capsule(Pt::new(a.0, a.1), Pt::new(b.0, b.1), dv, dv).iter().map(|p| (p.x, p.y)).collect();
             fill(img, &on_face(q, &slot), shade(board, k * 0.22));
         }
     }
@@ -330,7 +360,7 @@ fn paint_text(img: &mut RgbImage, q: &[Pt; 4], rect: [f32; 4], text: &str, colou
     let n = text.chars().count().max(1) as f32;
     let (cell_u, cell_v) = ((u1 - u0) / (n * 8.0), (v1 - v0) / 8.0);
     // Too small to print legibly: a smudge reads better than noise.
-    let px = (quad_point(q, u0 + cell_u, v0).sub(quad_point(q, u0, v0))).norm();
+    let px = (quad_point(q, u0 + cell_u, v0).minus(quad_point(q, u0, v0))).norm();
     if px < 0.6 {
         fill(img, &sub_quad(q, u0, v0 + 0.3 * (v1 - v0), u1, v1 - 0.3 * (v1 - v0)), shade(colour, 1.2));
         return;
@@ -408,7 +438,16 @@ fn paint_clutter(img: &mut RgbImage, clutter: &Clutter, light: f32) {
         }
         Clutter::Cone { base, height } => {
             let (b, h) = (*base, *height);
-            fill(img, &[Pt::new(b.x - 0.38 * h, b.y), Pt::new(b.x + 0.38 * h, b.y), Pt::new(b.x + 0.38 * h, b.y - 0.06 * h), Pt::new(b.x - 0.38 * h, b.y - 0.06 * h)], [30, 30, 30]);
+            fill(
+                img,
+                &[
+                    Pt::new(b.x - 0.38 * h, b.y),
+                    Pt::new(b.x + 0.38 * h, b.y),
+                    Pt::new(b.x + 0.38 * h, b.y - 0.06 * h),
+                    Pt::new(b.x - 0.38 * h, b.y - 0.06 * h),
+                ],
+                [30, 30, 30],
+            );
             let at = |t: f32, s: f32| Pt::new(b.x + s * 0.25 * h * (1.0 - t), b.y - 0.06 * h - t * 0.94 * h);
             fill(img, &[at(0.0, -1.0), at(0.0, 1.0), at(1.0, 0.2), at(1.0, -0.2)], [240, 96, 24]);
             fill(img, &[at(0.4, -1.0), at(0.4, 1.0), at(0.58, 1.0), at(0.58, -1.0)], [236, 236, 230]);
@@ -438,7 +477,9 @@ fn paint_hand(img: &mut RgbImage, hand: &Hand, light: f32) {
         HandRole::Idle => (Pt::new(0.0, 0.0), 1.0),
     };
     if strength < 1.0 {
-        for part in parts.iter().filter(|p| matches!(p.kind, HandPartKind::Palm | HandPartKind::Finger | HandPartKind::Thumb)) {
+        for part in
+            parts.iter().filter(|p| matches!(p.kind, HandPartKind::Palm | HandPartKind::Finger | HandPartKind::Thumb))
+        {
             let moved: Vec<Pt> = part.shape.iter().map(|p| p.add_scaled(offset, 1.0)).collect();
             darken(img, &moved, strength);
         }
@@ -453,7 +494,7 @@ fn paint_hand(img: &mut RgbImage, hand: &Hand, light: f32) {
             let tip = part.shape[3].lerp(part.shape[4], 0.5);
             let base = part.shape[1].lerp(part.shape[6], 0.5);
             let nail_centre = tip.lerp(base, 0.22);
-            let d = tip.sub(base).unit();
+            let d = tip.minus(base).unit();
             let r = 0.06 * hw;
             let nail = ellipse(nail_centre, r * 1.3, r, d.y.atan2(d.x), 8);
             let c = part.colour;
@@ -516,8 +557,7 @@ fn line_blur(img: &mut RgbImage, direction: BlurDirection, len: usize) {
                 sum[c] += v[c] as u32;
             }
         }
-        for k in 0..n {
-            let i = line[k];
+        for (k, &i) in line.iter().enumerate() {
             for c in 0..3 {
                 buf[i + c] = ((sum[c] * inv + (1 << 15)) >> 16).min(255) as u8;
             }
@@ -543,7 +583,8 @@ fn row_blur(img: &mut RgbImage, len: usize) {
             let mut sum: u32 = (-(before as isize)..=after as isize).map(|j| tmp[clamp(j) + c] as u32).sum();
             for x in 0..w {
                 row[x * 3 + c] = ((sum * inv + (1 << 15)) >> 16).min(255) as u8;
-                sum = sum + tmp[clamp((x + after + 1) as isize) + c] as u32 - tmp[clamp(x as isize - before as isize) + c] as u32;
+                sum = sum + tmp[clamp((x + after + 1) as isize) + c] as u32
+                    - tmp[clamp(x as isize - before as isize) + c] as u32;
             }
         }
     }

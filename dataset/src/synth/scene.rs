@@ -300,34 +300,64 @@ impl Hand {
         let hand_colour = self.worker.glove.unwrap_or(skin);
         let mut parts = Vec::with_capacity(10);
 
-        let arm_dir = self.wrist.sub(self.shoulder).unit();
+        let arm_dir = self.wrist.minus(self.shoulder).unit();
         let bare = self.worker.bare_forearm * hw;
         let elbow_side = self.wrist.add_scaled(arm_dir, -bare);
         if bare > 0.0 {
-            parts.push(HandPart { kind: HandPartKind::Forearm, shape: capsule(self.wrist, elbow_side, 0.78 * hw, 0.9 * hw), colour: shade(skin, 0.92) });
+            parts.push(HandPart {
+                kind: HandPartKind::Forearm,
+                shape: capsule(self.wrist, elbow_side, 0.78 * hw, 0.9 * hw),
+                colour: shade(skin, 0.92),
+            });
         }
         let sleeve_start = if bare > 0.0 { elbow_side } else { self.wrist.add_scaled(arm_dir, -0.25 * hw) };
-        parts.push(HandPart { kind: HandPartKind::Sleeve, shape: capsule(sleeve_start, self.shoulder, 1.0 * hw, 1.5 * hw), colour: self.worker.sleeve });
+        parts.push(HandPart {
+            kind: HandPartKind::Sleeve,
+            shape: capsule(sleeve_start, self.shoulder, 1.0 * hw, 1.5 * hw),
+            colour: self.worker.sleeve,
+        });
         if let Some(glove) = self.worker.glove {
             parts.push(HandPart {
                 kind: HandPartKind::Cuff,
-                shape: capsule(self.wrist.add_scaled(arm_dir, 0.1 * hw), self.wrist.add_scaled(arm_dir, -0.45 * hw), 0.85 * hw, 0.9 * hw),
+                shape: capsule(
+                    self.wrist.add_scaled(arm_dir, 0.1 * hw),
+                    self.wrist.add_scaled(arm_dir, -0.45 * hw),
+                    0.85 * hw,
+                    0.9 * hw,
+                ),
                 colour: shade(glove, 0.8),
             });
         }
-        let palm = vec![at(0.0, -0.37), at(0.25, -0.47), at(0.85, -0.5), at(1.0, -0.42), at(1.0, 0.42), at(0.85, 0.5), at(0.25, 0.47), at(0.0, 0.37)];
+        let palm = vec![
+            at(0.0, -0.37),
+            at(0.25, -0.47),
+            at(0.85, -0.5),
+            at(1.0, -0.42),
+            at(1.0, 0.42),
+            at(0.85, 0.5),
+            at(0.25, 0.47),
+            at(0.0, 0.37),
+        ];
         parts.push(HandPart { kind: HandPartKind::Palm, shape: palm, colour: hand_colour });
         let thumb_base = at(0.25, 0.4 * thumb_side);
         let thumb_dir = Pt::from_angle(self.direction + 0.55 * thumb_side);
         let thumb_tip = thumb_base.add_scaled(thumb_dir, 0.55 * hw * (0.6 + 0.4 * self.curl));
-        parts.push(HandPart { kind: HandPartKind::Thumb, shape: capsule(thumb_base, thumb_tip, 0.3 * hw, 0.24 * hw), colour: shade(hand_colour, 0.95) });
+        parts.push(HandPart {
+            kind: HandPartKind::Thumb,
+            shape: capsule(thumb_base, thumb_tip, 0.3 * hw, 0.24 * hw),
+            colour: shade(hand_colour, 0.95),
+        });
         // Index (thumb side) to little finger: offset across the knuckles, length, width.
         let fingers = [(0.35, 0.78, 0.25), (0.12, 0.88, 0.26), (-0.12, 0.82, 0.25), (-0.35, 0.64, 0.22)];
         for (i, (across, len, w)) in fingers.into_iter().enumerate() {
             let base = at(0.93, across * thumb_side);
             let splay = (i as f32 - 1.5) * -0.035 * thumb_side;
             let tip = base.add_scaled(Pt::from_angle(self.direction + splay), len * hw * self.curl);
-            parts.push(HandPart { kind: HandPartKind::Finger, shape: capsule(base, tip, w * hw, w * hw * 0.85), colour: shade(hand_colour, 0.94) });
+            parts.push(HandPart {
+                kind: HandPartKind::Finger,
+                shape: capsule(base, tip, w * hw, w * hw * 0.85),
+                colour: shade(hand_colour, 0.94),
+            });
         }
         parts
     }
@@ -395,6 +425,27 @@ pub enum Clutter {
 }
 
 impl Clutter {
+    /// Axis-aligned bounds in pixels.
+    pub fn bounds(&self) -> XyxyPx {
+        match self {
+            Clutter::Pallet(c) => c.bbox(),
+            Clutter::Cone { base, height } => {
+                XyxyPx { x1: base.x - 0.38 * height, y1: base.y - height, x2: base.x + 0.38 * height, y2: base.y }
+            }
+            Clutter::TapeRoll { centre, radius, .. } => XyxyPx {
+                x1: centre.x - radius,
+                y1: centre.y - 0.5 * radius,
+                x2: centre.x + radius,
+                y2: centre.y + 0.5 * radius,
+            },
+            Clutter::Sheet { quad, .. } => bounds(quad.iter().copied()),
+            Clutter::Strap { path, width, .. } => {
+                let b = bounds(path.iter().copied());
+                XyxyPx { x1: b.x1 - width, y1: b.y1 - width, x2: b.x2 + width, y2: b.y2 + width }
+            }
+        }
+    }
+
     /// Row where it touches the floor, for painting far to near.
     pub fn base_row(&self) -> f32 {
         match self {
@@ -579,8 +630,26 @@ fn pick<T: Copy>(rng: &mut impl Rng, items: &[T]) -> T {
 }
 
 const KRAFT: [Rgb; 5] = [[184, 139, 94], [198, 156, 109], [166, 124, 82], [205, 170, 125], [150, 108, 70]];
-const SKIN: [Rgb; 8] = [[241, 204, 178], [224, 172, 140], [198, 144, 106], [170, 118, 82], [141, 94, 62], [110, 72, 48], [232, 190, 160], [186, 128, 92]];
-const SLEEVES: [Rgb; 8] = [[40, 48, 70], [28, 28, 30], [90, 90, 96], [200, 200, 204], [150, 40, 30], [35, 80, 60], [230, 120, 20], [210, 220, 40]];
+const SKIN: [Rgb; 8] = [
+    [241, 204, 178],
+    [224, 172, 140],
+    [198, 144, 106],
+    [170, 118, 82],
+    [141, 94, 62],
+    [110, 72, 48],
+    [232, 190, 160],
+    [186, 128, 92],
+];
+const SLEEVES: [Rgb; 8] = [
+    [40, 48, 70],
+    [28, 28, 30],
+    [90, 90, 96],
+    [200, 200, 204],
+    [150, 40, 30],
+    [35, 80, 60],
+    [230, 120, 20],
+    [210, 220, 40],
+];
 const GLOVES: [Rgb; 5] = [[200, 200, 196], [60, 70, 150], [230, 200, 40], [70, 70, 74], [220, 110, 40]];
 const TAPES: [Rgb; 4] = [[196, 160, 112], [150, 110, 70], [222, 214, 196], [160, 150, 130]];
 const PLASTICS: [Rgb; 6] = [[40, 90, 170], [80, 84, 90], [190, 40, 36], [50, 140, 70], [230, 180, 30], [30, 30, 34]];
@@ -631,6 +700,7 @@ impl Scene {
         if rng.random_bool(0.35) {
             bin = random_bin(rng, &cam, floor_top, &cartons, &hands);
         }
+        let clutter = random_clutter(rng, &cam, floor_top);
         let shelf_slots = backdrop.rack.as_ref().map(|r| r.beams.clone()).unwrap_or_default();
         let mut attempts = 0;
         while cartons.iter().filter(|c| c.class() == CLASS_NOT_GRASPED).count() < resting && attempts < 40 {
@@ -642,7 +712,7 @@ impl Scene {
             } else {
                 random_floor_carton(rng, &cam, floor_top, backdrop.rack.as_ref())
             };
-            if placement_ok(&candidate.solid, &cam, &cartons, bin.as_ref(), &hands) {
+            if placement_ok(&candidate, &cam, &cartons, bin.as_ref(), &clutter, &hands) {
                 cartons.push(candidate);
             }
         }
@@ -651,7 +721,6 @@ impl Scene {
         }
 
         add_free_hands(rng, &cam, worker, &cartons, &mut hands);
-        let clutter = random_clutter(rng, &cam, floor_top);
         let gaze = random_gaze(rng, &cam, &cartons, &hands);
         Scene { width, height, vanishing, backdrop, clutter, bin, cartons, hands, lighting, gaze }
     }
@@ -726,14 +795,24 @@ fn random_rack(rng: &mut impl Rng, cam: &Camera, dist: f32) -> Rack {
     let bays = if span > cam.width * 0.7 { 2 } else { 1 };
     for i in 0..=bays {
         let x = x0 + span * i as f32 / bays as f32;
-        uprights.push([Pt::new(x - post / 2.0, -2.0), Pt::new(x + post / 2.0, -2.0), Pt::new(x + post / 2.0, base_row), Pt::new(x - post / 2.0, base_row)]);
+        uprights.push([
+            Pt::new(x - post / 2.0, -2.0),
+            Pt::new(x + post / 2.0, -2.0),
+            Pt::new(x + post / 2.0, base_row),
+            Pt::new(x - post / 2.0, base_row),
+        ]);
     }
     let beam = (0.1 * k).max(2.0);
     let mut beams = Vec::new();
     for level in [0.15, 1.1, 2.05] {
         let top = base_row - level * k - beam;
         if top + beam > 0.0 {
-            beams.push([Pt::new(x0, top), Pt::new(x0 + span, top), Pt::new(x0 + span, top + beam), Pt::new(x0, top + beam)]);
+            beams.push([
+                Pt::new(x0, top),
+                Pt::new(x0 + span, top),
+                Pt::new(x0 + span, top + beam),
+                Pt::new(x0, top + beam),
+            ]);
         }
     }
     Rack {
@@ -756,7 +835,16 @@ fn random_lighting(rng: &mut impl Rng, w: f32) -> Lighting {
         light_from: rng.random_range(-1.0..1.0),
         noise_sigma: rng.random_range(1.5..7.0),
         motion_blur: rng.random_bool(0.35).then(|| MotionBlur {
-            direction: pick(rng, &[BlurDirection::Horizontal, BlurDirection::Horizontal, BlurDirection::Vertical, BlurDirection::Diagonal, BlurDirection::AntiDiagonal]),
+            direction: pick(
+                rng,
+                &[
+                    BlurDirection::Horizontal,
+                    BlurDirection::Horizontal,
+                    BlurDirection::Vertical,
+                    BlurDirection::Diagonal,
+                    BlurDirection::AntiDiagonal,
+                ],
+            ),
             length: ((w / 640.0) * rng.random_range(3.0..14.0)).round().max(2.0) as u32,
         }),
         defocus: u32::from(rng.random_bool(0.5)),
@@ -771,7 +859,11 @@ fn random_look(rng: &mut impl Rng, kind: BoxKind) -> Look {
     let label_on_front = |rng: &mut dyn rand::RngCore| {
         let u0 = rng.random_range(0.08..0.45);
         let v0 = rng.random_range(0.12..0.4);
-        Decal { face: Face::Front, rect: [u0, v0, u0 + rng.random_range(0.3..0.45), v0 + rng.random_range(0.3..0.45)], kind: DecalKind::ShippingLabel }
+        Decal {
+            face: Face::Front,
+            rect: [u0, v0, u0 + rng.random_range(0.3..0.45), v0 + rng.random_range(0.3..0.45)],
+            kind: DecalKind::ShippingLabel,
+        }
     };
     let (board, tape) = match kind {
         BoxKind::Shipping => {
@@ -790,9 +882,21 @@ fn random_look(rng: &mut impl Rng, kind: BoxKind) -> Look {
             (board, Tape::Band { colour: tape_colour, width: 0.12 })
         }
         BoxKind::Tall => {
-            decals.push(Decal { face: Face::Front, rect: [0.15, 0.06, 0.85, 0.26], kind: DecalKind::Arrows([30, 30, 30]) });
-            decals.push(Decal { face: Face::Right, rect: [0.2, 0.06, 0.8, 0.22], kind: DecalKind::Arrows([30, 30, 30]) });
-            decals.push(Decal { face: Face::Left, rect: [0.2, 0.06, 0.8, 0.22], kind: DecalKind::Arrows([30, 30, 30]) });
+            decals.push(Decal {
+                face: Face::Front,
+                rect: [0.15, 0.06, 0.85, 0.26],
+                kind: DecalKind::Arrows([30, 30, 30]),
+            });
+            decals.push(Decal {
+                face: Face::Right,
+                rect: [0.2, 0.06, 0.8, 0.22],
+                kind: DecalKind::Arrows([30, 30, 30]),
+            });
+            decals.push(Decal {
+                face: Face::Left,
+                rect: [0.2, 0.06, 0.8, 0.22],
+                kind: DecalKind::Arrows([30, 30, 30]),
+            });
             if rng.random_bool(0.5) {
                 decals.push(Decal { face: Face::Front, rect: [0.2, 0.55, 0.8, 0.8], kind: DecalKind::Barcode });
             }
@@ -803,13 +907,21 @@ fn random_look(rng: &mut impl Rng, kind: BoxKind) -> Look {
                 decals.push(Decal { face, rect: [0.38, 0.14, 0.62, 0.24], kind: DecalKind::HandHole });
             }
             let word = pick(rng, &WORDS);
-            decals.push(Decal { face: Face::Front, rect: [0.15, 0.45, 0.85, 0.65], kind: DecalKind::Text(word, [25, 25, 30]) });
+            decals.push(Decal {
+                face: Face::Front,
+                rect: [0.15, 0.45, 0.85, 0.65],
+                kind: DecalKind::Text(word, [25, 25, 30]),
+            });
             (shade(kraft, 1.06), Tape::Seam { colour: tape_colour, width: tape_w })
         }
         BoxKind::Retail => {
             let band = pick(rng, &PRINTS);
             let logo = pick(rng, &PRINTS);
-            decals.push(Decal { face: Face::Front, rect: [0.0, 0.25, 1.0, 0.75], kind: DecalKind::Print { band, logo } });
+            decals.push(Decal {
+                face: Face::Front,
+                rect: [0.0, 0.25, 1.0, 0.75],
+                kind: DecalKind::Print { band, logo },
+            });
             decals.push(Decal { face: Face::Top, rect: [0.0, 0.3, 1.0, 0.7], kind: DecalKind::Print { band, logo } });
             decals.push(Decal { face: Face::Right, rect: [0.55, 0.6, 0.9, 0.9], kind: DecalKind::Barcode });
             let board = if rng.random_bool(0.6) { jitter(rng, [236, 236, 232], 0.03) } else { kraft };
@@ -820,7 +932,11 @@ fn random_look(rng: &mut impl Rng, kind: BoxKind) -> Look {
             (kraft, Tape::Band { colour: tape_colour, width: 0.1 })
         }
         BoxKind::Fragile => {
-            decals.push(Decal { face: Face::Front, rect: [0.1, 0.6, 0.9, 0.8], kind: DecalKind::Text("FRAGILE", [200, 30, 30]) });
+            decals.push(Decal {
+                face: Face::Front,
+                rect: [0.1, 0.6, 0.9, 0.8],
+                kind: DecalKind::Text("FRAGILE", [200, 30, 30]),
+            });
             (kraft, Tape::Seam { colour: [205, 40, 36], width: 0.18 })
         }
     };
@@ -846,7 +962,18 @@ fn random_held(rng: &mut impl Rng, cam: &Camera, worker: Worker) -> Option<(Cart
         if visible_fraction(&solid, cam) < 0.6 {
             continue;
         }
-        let grip = pick(rng, &[Grip::BothSides, Grip::BothSides, Grip::BothBottom, Grip::OneSide(Side::Left), Grip::OneSide(Side::Right), Grip::TopEdge(Side::Left), Grip::TopEdge(Side::Right)]);
+        let grip = pick(
+            rng,
+            &[
+                Grip::BothSides,
+                Grip::BothSides,
+                Grip::BothBottom,
+                Grip::OneSide(Side::Left),
+                Grip::OneSide(Side::Right),
+                Grip::TopEdge(Side::Left),
+                Grip::TopEdge(Side::Right),
+            ],
+        );
         let hw = cam.focal * HAND_WIDTH_M / z * rng.random_range(0.9..1.1);
         let hands = grip_hands(rng, cam, &solid, grip, hw, worker, 0);
         let margin = 0.03 * cam.width.min(cam.height);
@@ -865,11 +992,19 @@ fn palm_centre(hand: &Hand) -> Pt {
 }
 
 /// Hands placed so that their palms straddle the carton's outline.
-fn grip_hands(rng: &mut impl Rng, cam: &Camera, solid: &Cuboid, grip: Grip, hw: f32, worker: Worker, index: usize) -> Vec<Hand> {
+fn grip_hands(
+    rng: &mut impl Rng,
+    cam: &Camera,
+    solid: &Cuboid,
+    grip: Grip,
+    hw: f32,
+    worker: Worker,
+    index: usize,
+) -> Vec<Hand> {
     let f = solid.front;
-    let right = f[1].sub(f[0]).unit();
+    let right = f[1].minus(f[0]).unit();
     let roll = right.y.atan2(right.x);
-    let up = f[0].sub(f[3]).unit();
+    let up = f[0].minus(f[3]).unit();
     let faces = solid.visible_faces();
     // A point on the outline's left or right edge at height t (0 = top, 1 = bottom).
     let side_point = |side: Side, t: f32| {
@@ -939,10 +1074,21 @@ fn grip_hands(rng: &mut impl Rng, cam: &Camera, solid: &Cuboid, grip: Grip, hw: 
 /// A hand with its arm running off the bottom of the frame; the wrist bends at most ~50 degrees
 /// away from the forearm.
 #[allow(clippy::too_many_arguments)]
-fn make_hand(rng: &mut dyn rand::RngCore, cam: &Camera, side: Side, role: HandRole, wrist: Pt, direction: f32, hw: f32, curl: f32, worker: Worker) -> Hand {
+fn make_hand(
+    rng: &mut dyn rand::RngCore,
+    cam: &Camera,
+    side: Side,
+    role: HandRole,
+    wrist: Pt,
+    direction: f32,
+    hw: f32,
+    curl: f32,
+    worker: Worker,
+) -> Hand {
     let sign = if side == Side::Left { -1.0 } else { 1.0 };
-    let shoulder = Pt::new(wrist.x + sign * cam.width * rng.random_range(0.05..0.3), cam.height * rng.random_range(1.3..1.6));
-    let arm = wrist.sub(shoulder);
+    let shoulder =
+        Pt::new(wrist.x + sign * cam.width * rng.random_range(0.05..0.3), cam.height * rng.random_range(1.3..1.6));
+    let arm = wrist.minus(shoulder);
     let arm_angle = arm.y.atan2(arm.x);
     let mut bend = direction - arm_angle;
     while bend > std::f32::consts::PI {
@@ -969,17 +1115,39 @@ fn overlap_fraction(a: &XyxyPx, b: &XyxyPx) -> f32 {
 }
 
 /// A resting carton is kept when it is mostly in view, big enough to label, not hidden behind
-/// another carton or the bin, and clear of every hand (so hands on a box mean "grasped").
-fn placement_ok(solid: &Cuboid, cam: &Camera, cartons: &[Carton], bin: Option<&Bin>, hands: &[Hand]) -> bool {
+/// another carton, the bin or clutter standing in front of it, and clear of every hand (so hands
+/// on a box mean "grasped").
+fn placement_ok(
+    carton: &Carton,
+    cam: &Camera,
+    cartons: &[Carton],
+    bin: Option<&Bin>,
+    clutter: &[Clutter],
+    hands: &[Hand],
+) -> bool {
+    let solid = &carton.solid;
     let b = solid.bbox();
     let clipped = b.clip(cam.width, cam.height);
-    if visible_fraction(solid, cam) < MIN_VISIBLE_FRACTION + 0.1 || clipped.width() < cam.min_side() || clipped.height() < cam.min_side() {
+    if visible_fraction(solid, cam) < MIN_VISIBLE_FRACTION + 0.1
+        || clipped.width() < cam.min_side()
+        || clipped.height() < cam.min_side()
+    {
         return false;
     }
     if cartons.iter().any(|c| overlap_fraction(&b, &c.solid.bbox()) > 0.3) {
         return false;
     }
     if bin.is_some_and(|bin| overlap_fraction(&b, &bin.solid.bbox()) > 0.2) {
+        return false;
+    }
+    let base = carton.base_row();
+    let covered = |c: &Clutter| {
+        let cb = c.bounds();
+        let inter =
+            XyxyPx { x1: b.x1.max(cb.x1), y1: b.y1.max(cb.y1), x2: b.x2.min(cb.x2), y2: b.y2.min(cb.y2) }.area();
+        c.base_row() > base && inter > 0.1 * b.area()
+    };
+    if clutter.iter().any(covered) {
         return false;
     }
     let outline = solid.silhouette();
@@ -1002,7 +1170,8 @@ fn random_floor_carton(rng: &mut impl Rng, cam: &Camera, floor_top: f32, rack: O
     let k = cam.px_per_m_at(base);
     let z = cam.distance_at(base);
     let (pw, ph) = (bw * k, bh * k);
-    let solid = Cuboid::new(Pt::new(cx, base - ph / 2.0), pw, ph, rng.random_range(-0.04..0.04), cam.vanishing, z / (z + bd));
+    let solid =
+        Cuboid::new(Pt::new(cx, base - ph / 2.0), pw, ph, rng.random_range(-0.04..0.04), cam.vanishing, z / (z + bd));
     Carton { kind, grasp: Grasp::Resting(Surface::Floor), solid, look: random_look(rng, kind) }
 }
 
@@ -1028,7 +1197,9 @@ fn random_bin(rng: &mut impl Rng, cam: &Camera, floor_top: f32, cartons: &[Carto
         let solid = Cuboid::new(Pt::new(cx, base - bh / 2.0), bw, bh, 0.0, cam.vanishing, z / (z + bd));
         let b = solid.bbox();
         let outline = solid.silhouette();
-        if cartons.iter().all(|c| overlap_fraction(&b, &c.solid.bbox()) < 0.2) && !hands.iter().any(|h| h.touches(&outline, 0.0)) {
+        if cartons.iter().all(|c| overlap_fraction(&b, &c.solid.bbox()) < 0.2)
+            && !hands.iter().any(|h| h.touches(&outline, 0.0))
+        {
             return Some(Bin { solid, colour: vary(rng, &PLASTICS, 0.08) });
         }
     }
@@ -1053,13 +1224,17 @@ fn add_free_hands(rng: &mut impl Rng, cam: &Camera, worker: Worker, cartons: &[C
         };
         let hw = cam.focal * HAND_WIDTH_M / rng.random_range(0.5..0.75);
         let curl = rng.random_range(0.55..1.0);
-        let reach_for = (!resting.is_empty() && rng.random_bool(0.7)).then(|| resting[rng.random_range(0..resting.len())]);
+        let reach_for =
+            (!resting.is_empty() && rng.random_bool(0.7)).then(|| resting[rng.random_range(0..resting.len())]);
         let mut placed = None;
         if let Some(target) = reach_for {
             let b = cartons[target].solid.bbox();
-            let goal = Pt::new(rng.random_range(b.x1 + 0.2 * b.width()..b.x2 - 0.2 * b.width() + 0.01), b.y2 - 0.1 * b.height());
+            let goal = Pt::new(
+                rng.random_range(b.x1 + 0.2 * b.width()..b.x2 - 0.2 * b.width() + 0.01),
+                b.y2 - 0.1 * b.height(),
+            );
             let shoulder = Pt::new(if side == Side::Left { 0.15 } else { 0.85 } * cam.width, 1.4 * cam.height);
-            let d = goal.sub(shoulder).unit();
+            let d = goal.minus(shoulder).unit();
             let direction = d.y.atan2(d.x);
             let reach = (1.0 + 0.86 * curl) * hw;
             let mut gap = rng.random_range(0.3..1.2) * hw;
@@ -1075,7 +1250,8 @@ fn add_free_hands(rng: &mut impl Rng, cam: &Camera, worker: Worker, cartons: &[C
             }
         }
         if placed.is_none() {
-            let x = cam.width * if side == Side::Left { rng.random_range(0.08..0.38) } else { rng.random_range(0.62..0.92) };
+            let x = cam.width
+                * if side == Side::Left { rng.random_range(0.08..0.38) } else { rng.random_range(0.62..0.92) };
             let wrist = Pt::new(x, cam.height * rng.random_range(0.88..1.05));
             let direction = -std::f32::consts::FRAC_PI_2 + rng.random_range(-0.5..0.5);
             let hand = make_hand(rng, cam, side, HandRole::Idle, wrist, direction, hw, curl, worker);
@@ -1098,14 +1274,27 @@ fn random_clutter(rng: &mut impl Rng, cam: &Camera, floor_top: f32) -> Vec<Clutt
         let z = cam.distance_at(base);
         let x = cam.width * rng.random_range(-0.1..1.1);
         let item = match rng.random_range(0..5) {
-            0 => Clutter::Pallet(Cuboid::new(Pt::new(x, base - 0.07 * k), 1.2 * k, 0.14 * k, 0.0, cam.vanishing, z / (z + 0.8))),
+            0 => Clutter::Pallet(Cuboid::new(
+                Pt::new(x, base - 0.07 * k),
+                1.2 * k,
+                0.14 * k,
+                0.0,
+                cam.vanishing,
+                z / (z + 0.8),
+            )),
             1 => Clutter::Cone { base: Pt::new(x, base), height: 0.5 * k },
             2 => Clutter::TapeRoll { centre: Pt::new(x, base), radius: 0.05 * k, colour: vary(rng, &TAPES, 0.05) },
             3 => {
                 let (hw, hd) = (0.15 * k, 0.1 * k);
                 let a = rng.random_range(-0.6..0.6);
                 let c = Pt::new(x, base);
-                let quad = [Pt::new(x - hw, base - hd), Pt::new(x + hw, base - hd), Pt::new(x + hw, base), Pt::new(x - hw, base)].map(|p| p.rotate_about(c, a));
+                let quad = [
+                    Pt::new(x - hw, base - hd),
+                    Pt::new(x + hw, base - hd),
+                    Pt::new(x + hw, base),
+                    Pt::new(x - hw, base),
+                ]
+                .map(|p| p.rotate_about(c, a));
                 Clutter::Sheet { quad, colour: pick(rng, &[[236, 236, 232], [200, 210, 220], [240, 235, 200]]) }
             }
             _ => {
@@ -1117,7 +1306,11 @@ fn random_clutter(rng: &mut impl Rng, cam: &Camera, floor_top: f32) -> Vec<Clutt
                     p = p.add_scaled(Pt::from_angle(angle), 0.25 * k);
                     path.push(p);
                 }
-                Clutter::Strap { path, width: (0.03 * k).max(2.0), colour: pick(rng, &[[20, 20, 20], [220, 180, 30], [30, 60, 160]]) }
+                Clutter::Strap {
+                    path,
+                    width: (0.03 * k).max(2.0),
+                    colour: pick(rng, &[[20, 20, 20], [220, 180, 30], [30, 60, 160]]),
+                }
             }
         };
         out.push(item);
@@ -1140,7 +1333,8 @@ fn random_gaze(rng: &mut impl Rng, cam: &Camera, cartons: &[Carton], hands: &[Ha
         let held = cartons.iter().position(|c| c.class() == CLASS_GRASPED);
         let target = held.unwrap_or_else(|| rng.random_range(0..cartons.len()));
         let b = cartons[target].solid.bbox().clip(cam.width, cam.height);
-        let p = Pt::new(b.x1 + b.width() * rng.random_range(0.25..0.75), b.y1 + b.height() * rng.random_range(0.25..0.75));
+        let p =
+            Pt::new(b.x1 + b.width() * rng.random_range(0.25..0.75), b.y1 + b.height() * rng.random_range(0.25..0.75));
         let p = Pt::new(p.x + normal(rng) * jitter_px, p.y + normal(rng) * jitter_px);
         return Gaze { point: clamp(p), intended: Some(target) };
     }

@@ -31,7 +31,12 @@ fn tree(root: &Path) -> BTreeMap<String, Vec<u8>> {
 
 /// data.yaml names its own absolute folder; everything else must match byte for byte.
 fn without_path_line(bytes: &[u8]) -> String {
-    String::from_utf8(bytes.to_vec()).unwrap().lines().filter(|l| !l.starts_with("path:")).collect::<Vec<_>>().join("\n")
+    String::from_utf8(bytes.to_vec())
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with("path:"))
+        .collect::<Vec<_>>()
+        .join("\n")
 }
 
 #[test]
@@ -152,7 +157,10 @@ fn a_sixty_image_run_has_valid_labels_both_classes_and_one_gaze_row_per_image() 
     assert_eq!(summary.gaze_on_box, on_box);
 
     let yaml = std::str::from_utf8(&files["data.yaml"]).unwrap();
-    assert!(yaml.contains("\ntrain: images/train\nval: images/val\nnc: 2\nnames: [box-grasped, box-not-grasped]\n"), "{yaml}");
+    assert!(
+        yaml.contains("\ntrain: images/train\nval: images/val\nnc: 2\nnames: [box-grasped, box-not-grasped]\n"),
+        "{yaml}"
+    );
     assert!(yaml.contains(&format!("path: {}", serde_json::to_string(&out.to_string_lossy()).unwrap())), "{yaml}");
     // Nothing left behind next to the output.
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
@@ -161,7 +169,8 @@ fn a_sixty_image_run_has_valid_labels_both_classes_and_one_gaze_row_per_image() 
 fn mask_of(polys: &[Vec<Pt>], w: u32, h: u32) -> GrayImage {
     let mut m = GrayImage::new(w, h);
     for poly in polys {
-        let mut pts: Vec<Point<i32>> = poly.iter().map(|p| Point::new(p.x.round() as i32, p.y.round() as i32)).collect();
+        let mut pts: Vec<Point<i32>> =
+            poly.iter().map(|p| Point::new(p.x.round() as i32, p.y.round() as i32)).collect();
         pts.dedup();
         if pts.len() >= 3 && pts.first() != pts.last() {
             draw_polygon_mut(&mut m, &pts, Luma([255]));
@@ -192,7 +201,9 @@ fn held_boxes_have_hand_pixels_on_them_and_resting_boxes_have_none() {
                         let palm_and_fingers: Vec<Vec<Pt>> = hand
                             .parts()
                             .into_iter()
-                            .filter(|p| matches!(p.kind, HandPartKind::Palm | HandPartKind::Finger | HandPartKind::Thumb))
+                            .filter(|p| {
+                                matches!(p.kind, HandPartKind::Palm | HandPartKind::Finger | HandPartKind::Thumb)
+                            })
                             .map(|p| p.shape)
                             .collect();
                         let on_box = overlap_pixels(&mask_of(&palm_and_fingers, w, h), &outline);
