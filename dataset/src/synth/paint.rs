@@ -569,22 +569,37 @@ fn line_blur(img: &mut RgbImage, direction: BlurDirection, len: usize) {
     }
 }
 
-/// [`line_blur`] along rows: a running sum per channel over a copy of each row.
+/// [`line_blur`] along rows: a running sum per channel over an edge-padded copy of each row.
 fn row_blur(img: &mut RgbImage, len: usize) {
     let w = img.width() as usize;
     let before = (len - 1) / 2;
-    let after = len - 1 - before;
     let inv = (1u32 << 16) / len as u32;
-    let clamp = |k: isize| k.clamp(0, w as isize - 1) as usize * 3;
-    let mut tmp = vec![0u8; w * 3];
+    // Output x averages ext[x..x + len], where ext is the row with `before` copies of its first
+    // pixel in front and `len - before` copies of its last behind.
+    let mut ext = vec![0u8; (w + len) * 3];
     for row in img.as_mut().chunks_exact_mut(w * 3) {
-        tmp.copy_from_slice(row);
-        for c in 0..3 {
-            let mut sum: u32 = (-(before as isize)..=after as isize).map(|j| tmp[clamp(j) + c] as u32).sum();
-            for x in 0..w {
-                row[x * 3 + c] = ((sum * inv + (1 << 15)) >> 16).min(255) as u8;
-                sum = sum + tmp[clamp((x + after + 1) as isize) + c] as u32
-                    - tmp[clamp(x as isize - before as isize) + c] as u32;
+        let (first, last) = ([row[0], row[1], row[2]], [row[w * 3 - 3], row[w * 3 - 2], row[w * 3 - 1]]);
+        for k in 0..w + len {
+            let px = if k < before {
+                first
+            } else if k >= before + w {
+                last
+            } else {
+                let i = (k - before) * 3;
+                [row[i], row[i + 1], row[i + 2]]
+            };
+            ext[k * 3..k * 3 + 3].copy_from_slice(&px);
+        }
+        let mut sum = [0u32; 3];
+        for j in 0..len {
+            for c in 0..3 {
+                sum[c] += ext[j * 3 + c] as u32;
+            }
+        }
+        for x in 0..w {
+            for c in 0..3 {
+                row[x * 3 + c] = ((sum[c] * inv + (1 << 15)) >> 16).min(255) as u8;
+                sum[c] = sum[c] + ext[(x + len) * 3 + c] as u32 - ext[x * 3 + c] as u32;
             }
         }
     }
@@ -622,11 +637,12 @@ fn column_blur(img: &mut RgbImage, len: usize) {
 /// deviation (close to Gaussian), one random byte per sample through a 256-entry table.
 fn expose(img: &mut RgbImage, l: &super::scene::Lighting, rng: &mut impl Rng) {
     let (w, h) = (img.width() as usize, img.height() as usize);
-    // Column factor times white balance, per sample; each row scales it by one number.
-    let col: Vec<f32> = (0..w * 3)
+    // Column factor times white balance per sample, 8.8 fixed point; each row scales it by one
+    // more 8.8 factor, so the sweep is integer arithmetic only.
+    let col: Vec<u32> = (0..w * 3)
         .map(|i| {
             let nx = ((i / 3) as f32 + 0.5) / w as f32 * 2.0 - 1.0;
-            (1.0 + l.gradient.x * nx) * (1.0 - l.vignette * 0.5 * nx * nx) * l.tint[i % 3] * 256.0
+            ((1.0 + l.gradient.x * nx) * (1.0 - l.vignette * 0.5 * nx * nx) * l.tint[i % 3] * 256.0).clamp(0.0, 1024.0) as u32
         })
         .collect();
     // Logistic quantiles scaled to standard deviation sigma: s = sigma * sqrt(3) / pi.
@@ -640,9 +656,9 @@ fn expose(img: &mut RgbImage, l: &super::scene::Lighting, rng: &mut impl Rng) {
     let buf: &mut [u8] = img.as_mut();
     for y in 0..h {
         let ny = (y as f32 + 0.5) / h as f32 * 2.0 - 1.0;
-        let row = l.exposure * (1.0 + l.gradient.y * ny) * (1.0 - l.vignette * 0.5 * ny * ny);
+        let row = (l.exposure * (1.0 + l.gradient.y * ny) * (1.0 - l.vignette * 0.5 * ny * ny) * 256.0).clamp(0.0, 1024.0) as u32;
         for (g, &c) in gains.iter_mut().zip(&col) {
-            *g = (row * c).max(0.0) as u32;
+            *g = (row * c) >> 8;
         }
         rng.fill_bytes(&mut noise);
         let line = &mut buf[y * w * 3..(y + 1) * w * 3];
@@ -650,5 +666,78 @@ fn expose(img: &mut RgbImage, l: &super::scene::Lighting, rng: &mut impl Rng) {
             let lit = ((*v as u32 * g) >> 8) as i32 + table[r as usize] as i32;
             *v = lit.clamp(0, 255) as u8;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::SeedableRng;
+
+    use super::*;
+
+    /// Reference: mean over the `len` samples centred on each pixel along the direction, with
+    /// positions clamped to the line's ends (as the running sums do).
+    fn direct_blur(img: &RgbImage, (dx, dy): (i64, i64), len: usize) -> RgbImage {
+        let (w, h) = (img.width() as i64, img.height() as i64);
+        let before = (len as i64 - 1) / 2;
+        let mut out = img.clone();
+        for y in 0..h {
+            for x in 0..w {
+                // Walk back to the start of this pixel's line to know where it ends.
+                let (mut k0, mut k1) = (0i64, 0i64);
+                while (0..w).contains(&(x - (k0 + 1) * dx)) && (0..h).contains(&(y - (k0 + 1) * dy)) {
+                    k0 += 1;
+                }
+                while (0..w).contains(&(x + (k1 + 1) * dx)) && (0..h).contains(&(y + (k1 + 1) * dy)) {
+                    k1 += 1;
+                }
+                let mut sum = [0u32; 3];
+                for j in -before..len as i64 - before {
+                    let k = j.clamp(-k0, k1);
+                    let p = img.get_pixel((x + k * dx) as u32, (y + k * dy) as u32);
+                    for c in 0..3 {
+                        sum[c] += p[c] as u32;
+                    }
+                }
+                let inv = (1u32 << 16) / len as u32;
+                out.put_pixel(x as u32, y as u32, Px(sum.map(|s| ((s * inv + (1 << 15)) >> 16).min(255) as u8)));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn line_blur_equals_a_direct_windowed_mean_in_every_direction() {
+        let img = RgbImage::from_fn(13, 9, |x, y| Px([(x * 19 + y * 7) as u8, (x * x + 3 * y) as u8, ((x ^ y) * 17) as u8]));
+        let cases = [
+            (BlurDirection::Horizontal, (1, 0)),
+            (BlurDirection::Vertical, (0, 1)),
+            (BlurDirection::Diagonal, (1, 1)),
+            (BlurDirection::AntiDiagonal, (1, -1)),
+        ];
+        for (direction, step) in cases {
+            for len in [2, 3, 6] {
+                let mut got = img.clone();
+                line_blur(&mut got, direction, len);
+                assert_eq!(got, direct_blur(&img, step, len), "{direction:?}, length {len}");
+            }
+        }
+    }
+
+    #[test]
+    fn exposure_without_noise_or_gradient_scales_every_pixel() {
+        let mut img = RgbImage::from_pixel(8, 4, Px([100, 50, 200]));
+        let lighting = super::super::scene::Lighting {
+            exposure: 0.5,
+            gradient: Pt::new(0.0, 0.0),
+            tint: [1.0, 1.0, 1.0],
+            vignette: 0.0,
+            light_from: 0.0,
+            noise_sigma: 0.0,
+            motion_blur: None,
+            defocus: 0,
+        };
+        expose(&mut img, &lighting, &mut rand_chacha::ChaCha8Rng::seed_from_u64(0));
+        assert!(img.pixels().all(|p| p.0 == [50, 25, 100]), "{:?}", img.get_pixel(0, 0));
     }
 }
