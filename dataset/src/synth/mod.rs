@@ -75,6 +75,12 @@ impl SynthConfig {
                 format!("{}x{} is too small; width and height must be at least 64", self.width, self.height),
             );
         }
+        if self.width > 16384 || self.height > 16384 {
+            return invalid(
+                "image size",
+                format!("{}x{} is too large; width and height must be at most 16384", self.width, self.height),
+            );
+        }
         if !(0.0..1.0).contains(&self.val_fraction) {
             return invalid("val fraction", format!("{} is outside [0, 1)", self.val_fraction));
         }
@@ -163,7 +169,8 @@ pub fn synthesize(config: &SynthConfig, out: &Path, progress: &(dyn Fn(usize) + 
             });
         }
     }
-    let absolute = std::path::absolute(out).map_err(io(out))?;
+    // An existing (empty) folder may be named `.` or through links: resolve it to its real name.
+    let absolute = if out.exists() { std::fs::canonicalize(out) } else { std::path::absolute(out) }.map_err(io(out))?;
     let parent = absolute.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("/"));
     std::fs::create_dir_all(&parent).map_err(io(&parent))?;
     let name = absolute.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "synth".into());

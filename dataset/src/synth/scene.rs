@@ -289,11 +289,12 @@ impl Hand {
         let d = Pt::from_angle(self.direction);
         let n = d.perp();
         let hw = self.width;
-        // The wearer sees the back of the hand: the left hand's thumb is on the image right of
-        // its pointing direction, the right hand's on the left.
+        // The wearer sees the back of the hand: with the fingers pointing up, the left hand's
+        // thumb is on the right (+n, a quarter turn clockwise from the fingers), the right hand's
+        // on the left.
         let thumb_side = match self.side {
-            Side::Left => -1.0,
-            Side::Right => 1.0,
+            Side::Left => 1.0,
+            Side::Right => -1.0,
         };
         let at = |along: f32, across: f32| self.wrist.add_scaled(d, along * hw).add_scaled(n, across * hw);
         let skin = self.worker.skin;

@@ -280,9 +280,10 @@ fn a_non_empty_output_folder_is_refused_and_left_alone() {
 
 #[test]
 fn settings_out_of_range_are_rejected_by_name() {
-    let cases: [(SynthConfig, &str); 5] = [
+    let cases: [(SynthConfig, &str); 6] = [
         (SynthConfig { images: 0, ..SynthConfig::default() }, "images"),
         (SynthConfig { width: 63, ..SynthConfig::default() }, "image size"),
+        (SynthConfig { height: 20000, ..SynthConfig::default() }, "image size"),
         (SynthConfig { val_fraction: 1.0, ..SynthConfig::default() }, "val fraction"),
         (SynthConfig { val_fraction: f32::NAN, ..SynthConfig::default() }, "val fraction"),
         (SynthConfig { jpeg_quality: 0, ..SynthConfig::default() }, "jpeg quality"),
