@@ -574,6 +574,10 @@ const P_BACKGROUND: f64 = 0.04;
 /// Probability that a non-background frame shows a held carton. With the resting-carton counts
 /// below this gives about one grasped to two not-grasped boxes, like the paper's set (622 : 1360).
 const P_HELD: f64 = 0.55;
+/// Probability that a frame without a held carton shows one right in front of the camera with the
+/// hands approaching it (the moment before the grasp), so that size and position alone never give
+/// the class away.
+const P_PRE_GRASP: f64 = 0.6;
 /// Probability that the gaze is aimed at a carton when there is one.
 const P_GAZE_ON_BOX: f64 = 0.7;
 /// Hand width in metres (palm across the knuckles, about 8.5 cm for adults).
@@ -684,9 +688,17 @@ impl Scene {
         let mut hands: Vec<Hand> = Vec::new();
         let background = rng.random_bool(P_BACKGROUND);
         let held = !background && rng.random_bool(P_HELD);
-        if held && let Some((carton, grip_hands)) = random_held(rng, &cam, worker) {
+        // A close carton: held, or (the hard negative) about to be grasped, hands just short of it.
+        let close = if held {
+            random_close(rng, &cam, worker, true)
+        } else if !background && rng.random_bool(P_PRE_GRASP) {
+            random_close(rng, &cam, worker, false)
+        } else {
+            None
+        };
+        if let Some((carton, close_hands)) = close {
             cartons.push(carton);
-            hands.extend(grip_hands);
+            hands.extend(close_hands);
         }
 
         // Resting cartons: fewer when the worker already holds one.
@@ -946,7 +958,11 @@ fn random_look(rng: &mut impl Rng, kind: BoxKind) -> Look {
 
 /// A held carton in front of the camera plus the hands holding it; `None` when no sampled pose
 /// keeps the box and its hands in view.
-fn random_held(rng: &mut impl Rng, cam: &Camera, worker: Worker) -> Option<(Carton, Vec<Hand>)> {
+/// A carton right in front of the camera with the hands that hold it (`held`), or the same pose
+/// a moment before the grasp: the carton resting and the hands backed off along their pointing
+/// direction until no part of them touches it. `None` when no sampled pose keeps the box and its
+/// hands in view.
+fn random_close(rng: &mut impl Rng, cam: &Camera, worker: Worker, held: bool) -> Option<(Carton, Vec<Hand>)> {
     for _ in 0..20 {
         let kind = pick(rng, &BoxKind::ALL);
         let [bw, bh, bd] = kind.dimensions().map(|d| d * rng.random_range(0.9..1.1));
@@ -963,8 +979,9 @@ fn random_held(rng: &mut impl Rng, cam: &Camera, worker: Worker) -> Option<(Cart
         if visible_fraction(&solid, cam) < 0.6 {
             continue;
         }
-        let grip = pick(
-            rng,
+        // Before a grasp the hands come from the sides or from below; an arm reaching over the
+        // top edge would lie across the carton.
+        let grips: &[Grip] = if held {
             &[
                 Grip::BothSides,
                 Grip::BothSides,
@@ -973,17 +990,47 @@ fn random_held(rng: &mut impl Rng, cam: &Camera, worker: Worker) -> Option<(Cart
                 Grip::OneSide(Side::Right),
                 Grip::TopEdge(Side::Left),
                 Grip::TopEdge(Side::Right),
-            ],
-        );
+            ]
+        } else {
+            &[Grip::BothSides, Grip::BothSides, Grip::BothBottom, Grip::OneSide(Side::Left), Grip::OneSide(Side::Right)]
+        };
+        let grip = pick(rng, grips);
         let hw = cam.focal * HAND_WIDTH_M / z * rng.random_range(0.9..1.1);
         let hands = grip_hands(rng, cam, &solid, grip, hw, worker, 0);
         let margin = 0.03 * cam.width.min(cam.height);
         let in_view = |p: Pt| p.x > margin && p.x < cam.width - margin && p.y > margin && p.y < cam.height - margin;
         let outline = solid.silhouette();
-        if hands.iter().all(|hand| in_view(palm_centre(hand)) && hand.hand_touches(&outline, 0.0)) {
-            let carton = Carton { kind, grasp: Grasp::Held(grip), solid, look: random_look(rng, kind) };
-            return Some((carton, hands));
+        if held {
+            if hands.iter().all(|hand| in_view(palm_centre(hand)) && hand.hand_touches(&outline, 0.0)) {
+                let carton = Carton { kind, grasp: Grasp::Held(grip), solid, look: random_look(rng, kind) };
+                return Some((carton, hands));
+            }
+            continue;
         }
+        let mut reaching = Vec::with_capacity(hands.len());
+        for hand in hands {
+            let back = Pt::from_angle(hand.direction);
+            let mut gap = rng.random_range(0.25..0.9) * hw;
+            for _ in 0..10 {
+                let mut moved = hand.clone();
+                moved.role = HandRole::Reaching(0);
+                moved.wrist = hand.wrist.add_scaled(back, -gap);
+                moved.shoulder = hand.shoulder.add_scaled(back, -gap);
+                if !moved.touches(&outline, 0.015 * cam.width) {
+                    let palm = palm_centre(&moved);
+                    if palm.x > 0.0 && palm.x < cam.width && palm.y > 0.0 && palm.y < cam.height {
+                        reaching.push(moved);
+                    }
+                    break;
+                }
+                gap += 0.3 * hw;
+            }
+        }
+        if reaching.is_empty() {
+            continue;
+        }
+        let carton = Carton { kind, grasp: Grasp::Resting(Surface::Floor), solid, look: random_look(rng, kind) };
+        return Some((carton, reaching));
     }
     None
 }
@@ -1331,8 +1378,13 @@ fn random_gaze(rng: &mut impl Rng, cam: &Camera, cartons: &[Carton], hands: &[Ha
     };
     let clamp = |p: Pt| Pt::new(p.x.clamp(0.0, cam.width - 1.0), p.y.clamp(0.0, cam.height - 1.0));
     if !cartons.is_empty() && rng.random_bool(P_GAZE_ON_BOX) {
+        // The held carton, else one a hand reaches for, else any.
         let held = cartons.iter().position(|c| c.class() == CLASS_GRASPED);
-        let target = held.unwrap_or_else(|| rng.random_range(0..cartons.len()));
+        let reached = hands.iter().find_map(|h| match h.role {
+            HandRole::Reaching(i) => Some(i),
+            _ => None,
+        });
+        let target = held.or(reached).unwrap_or_else(|| rng.random_range(0..cartons.len()));
         let b = cartons[target].solid.bbox().clip(cam.width, cam.height);
         let p =
             Pt::new(b.x1 + b.width() * rng.random_range(0.25..0.75), b.y1 + b.height() * rng.random_range(0.25..0.75));

@@ -297,3 +297,24 @@ fn settings_out_of_range_are_rejected_by_name() {
     assert!(SynthConfig::default().validate().is_ok());
     assert_eq!(SynthConfig { images: 7, val_fraction: 0.2, ..SynthConfig::default() }.val_images(), 1);
 }
+
+#[test]
+fn large_cartons_with_hands_approaching_appear_unheld_so_size_does_not_give_the_class() {
+    let (w, h) = (320, 240);
+    let (mut large_held, mut large_reached) = (0, 0);
+    for i in 0..400 {
+        let scene = Scene::random(&mut image_rng(17, i), w, h);
+        for (ci, c) in scene.cartons.iter().enumerate() {
+            if c.solid.bbox().clip(w as f32, h as f32).width() < 0.25 * w as f32 {
+                continue;
+            }
+            match c.grasp {
+                Grasp::Held(_) => large_held += 1,
+                Grasp::Resting(_) => large_reached += usize::from(scene.hands.iter().any(|h| h.role == HandRole::Reaching(ci))),
+            }
+        }
+    }
+    // P_PRE_GRASP = 0.6 of the unheld frames show a close carton with hands approaching (seed
+    // 17 gives 99 such against 233 held); demand at least one for every four held.
+    assert!(large_reached * 4 > large_held, "{large_reached} large approached cartons vs {large_held} large held");
+}
