@@ -642,7 +642,8 @@ fn expose(img: &mut RgbImage, l: &super::scene::Lighting, rng: &mut impl Rng) {
     let col: Vec<u32> = (0..w * 3)
         .map(|i| {
             let nx = ((i / 3) as f32 + 0.5) / w as f32 * 2.0 - 1.0;
-            ((1.0 + l.gradient.x * nx) * (1.0 - l.vignette * 0.5 * nx * nx) * l.tint[i % 3] * 256.0).clamp(0.0, 1024.0) as u32
+            ((1.0 + l.gradient.x * nx) * (1.0 - l.vignette * 0.5 * nx * nx) * l.tint[i % 3] * 256.0).clamp(0.0, 1024.0)
+                as u32
         })
         .collect();
     // Logistic quantiles scaled to standard deviation sigma: s = sigma * sqrt(3) / pi.
@@ -656,7 +657,8 @@ fn expose(img: &mut RgbImage, l: &super::scene::Lighting, rng: &mut impl Rng) {
     let buf: &mut [u8] = img.as_mut();
     for y in 0..h {
         let ny = (y as f32 + 0.5) / h as f32 * 2.0 - 1.0;
-        let row = (l.exposure * (1.0 + l.gradient.y * ny) * (1.0 - l.vignette * 0.5 * ny * ny) * 256.0).clamp(0.0, 1024.0) as u32;
+        let row = (l.exposure * (1.0 + l.gradient.y * ny) * (1.0 - l.vignette * 0.5 * ny * ny) * 256.0)
+            .clamp(0.0, 1024.0) as u32;
         for (g, &c) in gains.iter_mut().zip(&col) {
             *g = (row * c) >> 8;
         }
@@ -708,7 +710,8 @@ mod tests {
 
     #[test]
     fn line_blur_equals_a_direct_windowed_mean_in_every_direction() {
-        let img = RgbImage::from_fn(13, 9, |x, y| Px([(x * 19 + y * 7) as u8, (x * x + 3 * y) as u8, ((x ^ y) * 17) as u8]));
+        let img =
+            RgbImage::from_fn(13, 9, |x, y| Px([(x * 19 + y * 7) as u8, (x * x + 3 * y) as u8, ((x ^ y) * 17) as u8]));
         let cases = [
             (BlurDirection::Horizontal, (1, 0)),
             (BlurDirection::Vertical, (0, 1)),

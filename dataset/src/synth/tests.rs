@@ -310,7 +310,9 @@ fn large_cartons_with_hands_approaching_appear_unheld_so_size_does_not_give_the_
             }
             match c.grasp {
                 Grasp::Held(_) => large_held += 1,
-                Grasp::Resting(_) => large_reached += usize::from(scene.hands.iter().any(|h| h.role == HandRole::Reaching(ci))),
+                Grasp::Resting(_) => {
+                    large_reached += usize::from(scene.hands.iter().any(|h| h.role == HandRole::Reaching(ci)))
+                }
             }
         }
     }
