@@ -545,6 +545,29 @@ pub struct Gaze {
 }
 
 /// One egocentric frame of a pick-and-place task.
+///
+/// Every field is public so that a caller can script a sequence (say, a carton lifted a little
+/// more each frame) by editing a sampled scene before painting it:
+///
+/// ```
+/// use gazegate_dataset::{CLASS_GRASPED, Grasp, HandRole, Scene, image_rng};
+///
+/// let mut rng = image_rng(7, 0);
+/// let mut scene = Scene::random(&mut rng, 160, 120);
+/// assert_eq!(scene.labels().len(), scene.cartons.len());
+/// // Lift every held carton (and the hands on it) by 5 pixels.
+/// for carton in scene.cartons.iter_mut().filter(|c| matches!(c.grasp, Grasp::Held(_))) {
+///     for p in carton.solid.front.iter_mut().chain(carton.solid.back.iter_mut()) {
+///         p.y -= 5.0;
+///     }
+///     assert_eq!(carton.class(), CLASS_GRASPED);
+/// }
+/// for hand in scene.hands.iter_mut().filter(|h| matches!(h.role, HandRole::Holding(_))) {
+///     hand.wrist.y -= 5.0;
+/// }
+/// let frame = scene.render(&mut rng);
+/// assert_eq!(frame.dimensions(), (160, 120));
+/// ```
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Scene {
     /// Image width in pixels.
