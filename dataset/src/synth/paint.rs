@@ -181,6 +181,13 @@ fn paint_backdrop(img: &mut RgbImage, scene: &Scene) {
             shade(wall, 0.55),
         );
     }
+    for (outline, k) in &b.stains {
+        darken(img, outline, *k);
+    }
+    for (quad, colour) in &b.wall_features {
+        fill(img, quad, *colour);
+        outline(img, quad, shade(*colour, 0.6));
+    }
     for (quad, colour) in &b.markings {
         fill(img, quad, *colour);
     }

@@ -489,6 +489,10 @@ pub struct Backdrop {
     pub markings: Vec<([Pt; 4], Rgb)>,
     /// Shelf rack, if any.
     pub rack: Option<Rack>,
+    /// Stains and worn patches on the floor: outline and how much they darken (0..1 multiplier).
+    pub stains: Vec<(Vec<Pt>, f32)>,
+    /// Doors, windows and signs on the wall.
+    pub wall_features: Vec<([Pt; 4], Rgb)>,
 }
 
 /// Direction of a motion blur.
@@ -818,7 +822,36 @@ fn random_backdrop(rng: &mut impl Rng, cam: &Camera, looking_down: bool) -> Back
         let b = Pt::new(near.x + half, near.y);
         markings.push(([cam.vanishing.lerp(a, far_t), cam.vanishing.lerp(b, far_t), b, a], colour));
     }
-    Backdrop { floor_near, floor_far, wall, markings, rack }
+    let floor_top = wall.map_or(0.0, |(_, row)| row).max(0.0);
+    let mut stains = Vec::new();
+    for _ in 0..pick(rng, &[0, 1, 2, 3, 4]) {
+        let rx = cam.width * rng.random_range(0.04..0.25);
+        let ry = rx * rng.random_range(0.2..0.5);
+        let centre = Pt::new(
+            cam.width * rng.random_range(0.0..1.0),
+            rng.random_range((floor_top + ry).min(cam.height)..cam.height + ry),
+        );
+        stains
+            .push((super::geom::ellipse(centre, rx, ry, rng.random_range(-0.2..0.2), 14), rng.random_range(0.9..0.97)));
+    }
+    let mut wall_features = Vec::new();
+    if let Some((wall_colour, row)) = wall {
+        let k = cam.px_per_m_at(row);
+        for _ in 0..pick(rng, &[0, 1, 1, 2]) {
+            let x = cam.width * rng.random_range(-0.1..1.0);
+            let (w, h, bottom, colour) = match rng.random_range(0..3) {
+                // A door reaching the floor.
+                0 => (0.9 * k, 2.1 * k, row, pick(rng, &[[70, 90, 120], [120, 120, 124], [150, 60, 40]])),
+                // A window high on the wall.
+                1 => (1.2 * k, 0.8 * k, row - 1.2 * k, [206, 222, 236]),
+                // A safety sign.
+                _ => (0.3 * k, 0.3 * k, row - 1.5 * k, pick(rng, &[[30, 140, 70], [200, 30, 30], [230, 190, 30]])),
+            };
+            let quad = [Pt::new(x, bottom - h), Pt::new(x + w, bottom - h), Pt::new(x + w, bottom), Pt::new(x, bottom)];
+            wall_features.push((quad, if colour == wall_colour { shade(colour, 0.8) } else { colour }));
+        }
+    }
+    Backdrop { floor_near, floor_far, wall, markings, rack, stains, wall_features }
 }
 
 fn random_rack(rng: &mut impl Rng, cam: &Camera, dist: f32) -> Rack {
