@@ -320,3 +320,52 @@ fn large_cartons_with_hands_approaching_appear_unheld_so_size_does_not_give_the_
     // 17 gives 99 such against 233 held); demand at least one for every four held.
     assert!(large_reached * 4 > large_held, "{large_reached} large approached cartons vs {large_held} large held");
 }
+
+#[test]
+fn the_painted_held_carton_fills_its_label_box() {
+    let (w, h) = (160u32, 120u32);
+    let mut checked = 0;
+    for i in 0..60 {
+        let mut scene = Scene::random(&mut image_rng(23, i), w, h);
+        let Some(held) = scene.cartons.iter().position(|c| c.class() == CLASS_GRASPED) else { continue };
+        // Noise-free, sharp frames, so that only the carton differs between the two renders.
+        scene.lighting.noise_sigma = 0.0;
+        scene.lighting.motion_blur = None;
+        scene.lighting.defocus = 0;
+        let with = scene.render(&mut image_rng(0, 0));
+        let label = scene.labels()[held].bbox.to_xyxy_px(w as f32, h as f32);
+        let mut without_scene = scene.clone();
+        without_scene.cartons.remove(held);
+        let without = without_scene.render(&mut image_rng(0, 0));
+        let changed: Vec<(u32, u32)> = with
+            .enumerate_pixels()
+            .filter(|(x, y, p)| *p != without.get_pixel(*x, *y))
+            .map(|(x, y, _)| (x, y))
+            .collect();
+        assert!(!changed.is_empty(), "scene {i}: the held carton is not painted");
+        let xs = changed.iter().map(|c| c.0 as f32);
+        let ys = changed.iter().map(|c| c.1 as f32);
+        let painted = crate::XyxyPx {
+            x1: xs.clone().fold(f32::INFINITY, f32::min),
+            y1: ys.clone().fold(f32::INFINITY, f32::min),
+            x2: xs.fold(0.0, f32::max) + 1.0,
+            y2: ys.fold(0.0, f32::max) + 1.0,
+        };
+        // Painted pixels lie inside the label (1 px for rounding of polygon edges) ...
+        let tol = 1.5;
+        assert!(
+            painted.x1 >= label.x1 - tol
+                && painted.y1 >= label.y1 - tol
+                && painted.x2 <= label.x2 + tol
+                && painted.y2 <= label.y2 + tol,
+            "scene {i}: painted {painted:?} outside label {label:?}"
+        );
+        // ... and reach its edges, except where hands cover it.
+        assert!(
+            painted.area() >= 0.8 * label.area(),
+            "scene {i}: painted {painted:?} fills too little of label {label:?}"
+        );
+        checked += 1;
+    }
+    assert!(checked >= 20, "only {checked} scenes with a held carton");
+}
