@@ -1126,7 +1126,7 @@ fn grip_hands(
     };
     let side_grip = |rng: &mut dyn rand::RngCore, side: Side| -> (Pt, f32) {
         let t = rng.random_range(0.4..0.85);
-        let inward = if side == Side::Left { right } else { right.add_scaled(right, -2.0) };
+        let inward = if side == Side::Left { right } else { Pt::new(-right.x, -right.y) };
         let palm = side_point(side, t).add_scaled(inward, rng.random_range(0.0..0.25) * hw);
         let tilt = rng.random_range(0.0..0.6);
         let direction = match side {
