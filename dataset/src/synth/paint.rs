@@ -8,7 +8,9 @@ use imageproc::point::Point;
 use rand::Rng;
 
 use super::geom::{Cuboid, Face, Pt, capsule, ellipse, quad_point, sub_quad};
-use super::scene::{BlurDirection, Carton, Clutter, Decal, DecalKind, Grasp, Hand, HandPartKind, HandRole, Rgb, Scene, Surface, Tape};
+use super::scene::{
+    BlurDirection, Carton, Clutter, Decal, DecalKind, Grasp, Hand, HandPartKind, HandRole, Rgb, Scene, Surface, Tape,
+};
 
 /// A canvas that darkens what is under a polygon (shadows) instead of covering it.
 struct Darken<'a> {
@@ -101,7 +103,13 @@ pub(super) fn render(scene: &Scene, rng: &mut impl Rng) -> RgbImage {
     if let Some(bin) = &scene.bin {
         items.push((bin.solid.front[2].y, Item::Bin));
     }
-    items.extend(scene.cartons.iter().filter(|c| c.grasp == Grasp::Resting(Surface::Floor)).map(|c| (c.base_row(), Item::Carton(c))));
+    items.extend(
+        scene
+            .cartons
+            .iter()
+            .filter(|c| c.grasp == Grasp::Resting(Surface::Floor))
+            .map(|c| (c.base_row(), Item::Carton(c))),
+    );
     items.sort_by(|a, b| a.0.total_cmp(&b.0));
     for (_, item) in items {
         match item {
@@ -162,7 +170,23 @@ fn paint_backdrop(img: &mut RgbImage, scene: &Scene) {
     if let Some((wall, _)) = b.wall {
         let skirt = (0.012 * h as f32).max(1.0);
         let wf = w as f32;
-        fill(img, &[Pt::new(0.0, wall_row - skirt), Pt::new(wf, wall_row - skirt), Pt::new(wf, wall_row), Pt::new(0.0, wall_row)], shade(wall, 0.55));
+        fill(
+            img,
+            &[
+                Pt::new(0.0, wall_row - skirt),
+                Pt::new(wf, wall_row - skirt),
+                Pt::new(wf, wall_row),
+                Pt::new(0.0, wall_row),
+            ],
+            shade(wall, 0.55),
+        );
+    }
+    for (outline, k) in &b.stains {
+        darken(img, outline, *k);
+    }
+    for (quad, colour) in &b.wall_features {
+        fill(img, quad, *colour);
+        outline(img, quad, shade(*colour, 0.6));
     }
     for (quad, colour) in &b.markings {
         fill(img, quad, *colour);
@@ -174,7 +198,12 @@ fn paint_backdrop(img: &mut RgbImage, scene: &Scene) {
         for beam in &rack.beams {
             // The shelf deck behind the beam, then the beam.
             let deck_h = (beam[3].y - beam[0].y) * 2.5;
-            let deck = [beam[0].add_scaled(Pt::new(0.0, -1.0), deck_h), beam[1].add_scaled(Pt::new(0.0, -1.0), deck_h), beam[1], beam[0]];
+            let deck = [
+                beam[0].add_scaled(Pt::new(0.0, -1.0), deck_h),
+                beam[1].add_scaled(Pt::new(0.0, -1.0), deck_h),
+                beam[1],
+                beam[0],
+            ];
             fill(img, &deck, [96, 98, 100]);
             fill(img, beam, rack.beam_colour);
         }
@@ -197,7 +226,12 @@ fn floor_shadow(img: &mut RgbImage, solid: &Cuboid, light: f32) {
     let height = (f[3].y - f[0].y).abs();
     let shift = Pt::new(-light * 0.25 * height, 0.0);
     let grow = 0.06 * height;
-    let quad = [b[3].add_scaled(shift, 1.0), b[2].add_scaled(shift, 1.0), Pt::new(f[2].x + grow, f[2].y + grow * 0.5), Pt::new(f[3].x - grow, f[3].y + grow * 0.5)];
+    let quad = [
+        b[3].add_scaled(shift, 1.0),
+        b[2].add_scaled(shift, 1.0),
+        Pt::new(f[2].x + grow, f[2].y + grow * 0.5),
+        Pt::new(f[3].x - grow, f[3].y + grow * 0.5),
+    ];
     darken(img, &quad, 0.62);
 }
 
@@ -298,7 +332,8 @@ fn paint_decal(img: &mut RgbImage, q: &[Pt; 4], decal: &Decal, board: Rgb, k: f3
         DecalKind::Barcode => paint_barcode(img, q, decal.rect, k),
         DecalKind::Arrows(colour) => {
             for centre in [0.3, 0.7] {
-                let arrow = [(centre - 0.06, 0.45), (centre + 0.06, 0.45), (centre + 0.06, 0.8), (centre - 0.06, 0.8)].map(|(u, v)| at(u, v));
+                let arrow = [(centre - 0.06, 0.45), (centre + 0.06, 0.45), (centre + 0.06, 0.8), (centre - 0.06, 0.8)]
+                    .map(|(u, v)| at(u, v));
                 let head = [(centre - 0.16, 0.5), (centre, 0.0), (centre + 0.16, 0.5)].map(|(u, v)| at(u, v));
                 fill(img, &on_face(q, &arrow), shade(*colour, k));
                 fill(img, &on_face(q, &head), shade(*colour, k));
@@ -309,7 +344,8 @@ fn paint_decal(img: &mut RgbImage, q: &[Pt; 4], decal: &Decal, board: Rgb, k: f3
         DecalKind::Text(text, colour) => paint_text(img, q, decal.rect, text, shade(*colour, k)),
         DecalKind::Print { band, logo } => {
             fill(img, &sub_quad(q, u0, v0, u1, v1), shade(*band, k));
-            let circle: Vec<(f32, f32)> = ellipse(Pt::new(0.25, 0.5), 0.12, 0.3, 0.0, 14).iter().map(|p| at(p.x, p.y)).collect();
+            let circle: Vec<(f32, f32)> =
+                ellipse(Pt::new(0.25, 0.5), 0.12, 0.3, 0.0, 14).iter().map(|p| at(p.x, p.y)).collect();
             fill(img, &on_face(q, &circle), shade(*logo, k));
             let (a0, b0) = at(0.45, 0.4);
             let (a1, b1) = at(0.9, 0.6);
@@ -317,7 +353,8 @@ fn paint_decal(img: &mut RgbImage, q: &[Pt; 4], decal: &Decal, board: Rgb, k: f3
         }
         DecalKind::HandHole => {
             let (a, b) = (at(0.0, 0.5), at(1.0, 0.5));
-            let slot: Vec<(f32, f32)> = capsule(Pt::new(a.0, a.1), Pt::new(b.0, b.1), dv, dv).iter().map(|p| (p.x, p.y)).collect();
+            let slot: Vec<(f32, f32)> =
+                capsule(Pt::new(a.0, a.1), Pt::new(b.0, b.1), dv, dv).iter().map(|p| (p.x, p.y)).collect();
             fill(img, &on_face(q, &slot), shade(board, k * 0.22));
         }
     }
@@ -330,7 +367,7 @@ fn paint_text(img: &mut RgbImage, q: &[Pt; 4], rect: [f32; 4], text: &str, colou
     let n = text.chars().count().max(1) as f32;
     let (cell_u, cell_v) = ((u1 - u0) / (n * 8.0), (v1 - v0) / 8.0);
     // Too small to print legibly: a smudge reads better than noise.
-    let px = (quad_point(q, u0 + cell_u, v0).sub(quad_point(q, u0, v0))).norm();
+    let px = (quad_point(q, u0 + cell_u, v0).minus(quad_point(q, u0, v0))).norm();
     if px < 0.6 {
         fill(img, &sub_quad(q, u0, v0 + 0.3 * (v1 - v0), u1, v1 - 0.3 * (v1 - v0)), shade(colour, 1.2));
         return;
@@ -408,7 +445,16 @@ fn paint_clutter(img: &mut RgbImage, clutter: &Clutter, light: f32) {
         }
         Clutter::Cone { base, height } => {
             let (b, h) = (*base, *height);
-            fill(img, &[Pt::new(b.x - 0.38 * h, b.y), Pt::new(b.x + 0.38 * h, b.y), Pt::new(b.x + 0.38 * h, b.y - 0.06 * h), Pt::new(b.x - 0.38 * h, b.y - 0.06 * h)], [30, 30, 30]);
+            fill(
+                img,
+                &[
+                    Pt::new(b.x - 0.38 * h, b.y),
+                    Pt::new(b.x + 0.38 * h, b.y),
+                    Pt::new(b.x + 0.38 * h, b.y - 0.06 * h),
+                    Pt::new(b.x - 0.38 * h, b.y - 0.06 * h),
+                ],
+                [30, 30, 30],
+            );
             let at = |t: f32, s: f32| Pt::new(b.x + s * 0.25 * h * (1.0 - t), b.y - 0.06 * h - t * 0.94 * h);
             fill(img, &[at(0.0, -1.0), at(0.0, 1.0), at(1.0, 0.2), at(1.0, -0.2)], [240, 96, 24]);
             fill(img, &[at(0.4, -1.0), at(0.4, 1.0), at(0.58, 1.0), at(0.58, -1.0)], [236, 236, 230]);
@@ -438,7 +484,9 @@ fn paint_hand(img: &mut RgbImage, hand: &Hand, light: f32) {
         HandRole::Idle => (Pt::new(0.0, 0.0), 1.0),
     };
     if strength < 1.0 {
-        for part in parts.iter().filter(|p| matches!(p.kind, HandPartKind::Palm | HandPartKind::Finger | HandPartKind::Thumb)) {
+        for part in
+            parts.iter().filter(|p| matches!(p.kind, HandPartKind::Palm | HandPartKind::Finger | HandPartKind::Thumb))
+        {
             let moved: Vec<Pt> = part.shape.iter().map(|p| p.add_scaled(offset, 1.0)).collect();
             darken(img, &moved, strength);
         }
@@ -453,7 +501,7 @@ fn paint_hand(img: &mut RgbImage, hand: &Hand, light: f32) {
             let tip = part.shape[3].lerp(part.shape[4], 0.5);
             let base = part.shape[1].lerp(part.shape[6], 0.5);
             let nail_centre = tip.lerp(base, 0.22);
-            let d = tip.sub(base).unit();
+            let d = tip.minus(base).unit();
             let r = 0.06 * hw;
             let nail = ellipse(nail_centre, r * 1.3, r, d.y.atan2(d.x), 8);
             let c = part.colour;
@@ -516,8 +564,7 @@ fn line_blur(img: &mut RgbImage, direction: BlurDirection, len: usize) {
                 sum[c] += v[c] as u32;
             }
         }
-        for k in 0..n {
-            let i = line[k];
+        for (k, &i) in line.iter().enumerate() {
             for c in 0..3 {
                 buf[i + c] = ((sum[c] * inv + (1 << 15)) >> 16).min(255) as u8;
             }
@@ -529,21 +576,37 @@ fn line_blur(img: &mut RgbImage, direction: BlurDirection, len: usize) {
     }
 }
 
-/// [`line_blur`] along rows: a running sum per channel over a copy of each row.
+/// [`line_blur`] along rows: a running sum per channel over an edge-padded copy of each row.
 fn row_blur(img: &mut RgbImage, len: usize) {
     let w = img.width() as usize;
     let before = (len - 1) / 2;
-    let after = len - 1 - before;
     let inv = (1u32 << 16) / len as u32;
-    let clamp = |k: isize| k.clamp(0, w as isize - 1) as usize * 3;
-    let mut tmp = vec![0u8; w * 3];
+    // Output x averages ext[x..x + len], where ext is the row with `before` copies of its first
+    // pixel in front and `len - before` copies of its last behind.
+    let mut ext = vec![0u8; (w + len) * 3];
     for row in img.as_mut().chunks_exact_mut(w * 3) {
-        tmp.copy_from_slice(row);
-        for c in 0..3 {
-            let mut sum: u32 = (-(before as isize)..=after as isize).map(|j| tmp[clamp(j) + c] as u32).sum();
-            for x in 0..w {
-                row[x * 3 + c] = ((sum * inv + (1 << 15)) >> 16).min(255) as u8;
-                sum = sum + tmp[clamp((x + after + 1) as isize) + c] as u32 - tmp[clamp(x as isize - before as isize) + c] as u32;
+        let (first, last) = ([row[0], row[1], row[2]], [row[w * 3 - 3], row[w * 3 - 2], row[w * 3 - 1]]);
+        for k in 0..w + len {
+            let px = if k < before {
+                first
+            } else if k >= before + w {
+                last
+            } else {
+                let i = (k - before) * 3;
+                [row[i], row[i + 1], row[i + 2]]
+            };
+            ext[k * 3..k * 3 + 3].copy_from_slice(&px);
+        }
+        let mut sum = [0u32; 3];
+        for j in 0..len {
+            for c in 0..3 {
+                sum[c] += ext[j * 3 + c] as u32;
+            }
+        }
+        for x in 0..w {
+            for c in 0..3 {
+                row[x * 3 + c] = ((sum[c] * inv + (1 << 15)) >> 16).min(255) as u8;
+                sum[c] = sum[c] + ext[(x + len) * 3 + c] as u32 - ext[x * 3 + c] as u32;
             }
         }
     }
@@ -581,11 +644,13 @@ fn column_blur(img: &mut RgbImage, len: usize) {
 /// deviation (close to Gaussian), one random byte per sample through a 256-entry table.
 fn expose(img: &mut RgbImage, l: &super::scene::Lighting, rng: &mut impl Rng) {
     let (w, h) = (img.width() as usize, img.height() as usize);
-    // Column factor times white balance, per sample; each row scales it by one number.
-    let col: Vec<f32> = (0..w * 3)
+    // Column factor times white balance per sample, 8.8 fixed point; each row scales it by one
+    // more 8.8 factor, so the sweep is integer arithmetic only.
+    let col: Vec<u32> = (0..w * 3)
         .map(|i| {
             let nx = ((i / 3) as f32 + 0.5) / w as f32 * 2.0 - 1.0;
-            (1.0 + l.gradient.x * nx) * (1.0 - l.vignette * 0.5 * nx * nx) * l.tint[i % 3] * 256.0
+            ((1.0 + l.gradient.x * nx) * (1.0 - l.vignette * 0.5 * nx * nx) * l.tint[i % 3] * 256.0).clamp(0.0, 1024.0)
+                as u32
         })
         .collect();
     // Logistic quantiles scaled to standard deviation sigma: s = sigma * sqrt(3) / pi.
@@ -599,9 +664,10 @@ fn expose(img: &mut RgbImage, l: &super::scene::Lighting, rng: &mut impl Rng) {
     let buf: &mut [u8] = img.as_mut();
     for y in 0..h {
         let ny = (y as f32 + 0.5) / h as f32 * 2.0 - 1.0;
-        let row = l.exposure * (1.0 + l.gradient.y * ny) * (1.0 - l.vignette * 0.5 * ny * ny);
+        let row = (l.exposure * (1.0 + l.gradient.y * ny) * (1.0 - l.vignette * 0.5 * ny * ny) * 256.0)
+            .clamp(0.0, 1024.0) as u32;
         for (g, &c) in gains.iter_mut().zip(&col) {
-            *g = (row * c).max(0.0) as u32;
+            *g = (row * c) >> 8;
         }
         rng.fill_bytes(&mut noise);
         let line = &mut buf[y * w * 3..(y + 1) * w * 3];
@@ -609,5 +675,79 @@ fn expose(img: &mut RgbImage, l: &super::scene::Lighting, rng: &mut impl Rng) {
             let lit = ((*v as u32 * g) >> 8) as i32 + table[r as usize] as i32;
             *v = lit.clamp(0, 255) as u8;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::SeedableRng;
+
+    use super::*;
+
+    /// Reference: mean over the `len` samples centred on each pixel along the direction, with
+    /// positions clamped to the line's ends (as the running sums do).
+    fn direct_blur(img: &RgbImage, (dx, dy): (i64, i64), len: usize) -> RgbImage {
+        let (w, h) = (img.width() as i64, img.height() as i64);
+        let before = (len as i64 - 1) / 2;
+        let mut out = img.clone();
+        for y in 0..h {
+            for x in 0..w {
+                // Walk back to the start of this pixel's line to know where it ends.
+                let (mut k0, mut k1) = (0i64, 0i64);
+                while (0..w).contains(&(x - (k0 + 1) * dx)) && (0..h).contains(&(y - (k0 + 1) * dy)) {
+                    k0 += 1;
+                }
+                while (0..w).contains(&(x + (k1 + 1) * dx)) && (0..h).contains(&(y + (k1 + 1) * dy)) {
+                    k1 += 1;
+                }
+                let mut sum = [0u32; 3];
+                for j in -before..len as i64 - before {
+                    let k = j.clamp(-k0, k1);
+                    let p = img.get_pixel((x + k * dx) as u32, (y + k * dy) as u32);
+                    for c in 0..3 {
+                        sum[c] += p[c] as u32;
+                    }
+                }
+                let inv = (1u32 << 16) / len as u32;
+                out.put_pixel(x as u32, y as u32, Px(sum.map(|s| ((s * inv + (1 << 15)) >> 16).min(255) as u8)));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn line_blur_equals_a_direct_windowed_mean_in_every_direction() {
+        let img =
+            RgbImage::from_fn(13, 9, |x, y| Px([(x * 19 + y * 7) as u8, (x * x + 3 * y) as u8, ((x ^ y) * 17) as u8]));
+        let cases = [
+            (BlurDirection::Horizontal, (1, 0)),
+            (BlurDirection::Vertical, (0, 1)),
+            (BlurDirection::Diagonal, (1, 1)),
+            (BlurDirection::AntiDiagonal, (1, -1)),
+        ];
+        for (direction, step) in cases {
+            for len in [2, 3, 6] {
+                let mut got = img.clone();
+                line_blur(&mut got, direction, len);
+                assert_eq!(got, direct_blur(&img, step, len), "{direction:?}, length {len}");
+            }
+        }
+    }
+
+    #[test]
+    fn exposure_without_noise_or_gradient_scales_every_pixel() {
+        let mut img = RgbImage::from_pixel(8, 4, Px([100, 50, 200]));
+        let lighting = super::super::scene::Lighting {
+            exposure: 0.5,
+            gradient: Pt::new(0.0, 0.0),
+            tint: [1.0, 1.0, 1.0],
+            vignette: 0.0,
+            light_from: 0.0,
+            noise_sigma: 0.0,
+            motion_blur: None,
+            defocus: 0,
+        };
+        expose(&mut img, &lighting, &mut rand_chacha::ChaCha8Rng::seed_from_u64(0));
+        assert!(img.pixels().all(|p| p.0 == [50, 25, 100]), "{:?}", img.get_pixel(0, 0));
     }
 }

@@ -289,45 +289,76 @@ impl Hand {
         let d = Pt::from_angle(self.direction);
         let n = d.perp();
         let hw = self.width;
-        // The wearer sees the back of the hand: the left hand's thumb is on the image right of
-        // its pointing direction, the right hand's on the left.
+        // The wearer sees the back of the hand: with the fingers pointing up, the left hand's
+        // thumb is on the right (+n, a quarter turn clockwise from the fingers), the right hand's
+        // on the left.
         let thumb_side = match self.side {
-            Side::Left => -1.0,
-            Side::Right => 1.0,
+            Side::Left => 1.0,
+            Side::Right => -1.0,
         };
         let at = |along: f32, across: f32| self.wrist.add_scaled(d, along * hw).add_scaled(n, across * hw);
         let skin = self.worker.skin;
         let hand_colour = self.worker.glove.unwrap_or(skin);
         let mut parts = Vec::with_capacity(10);
 
-        let arm_dir = self.wrist.sub(self.shoulder).unit();
+        let arm_dir = self.wrist.minus(self.shoulder).unit();
         let bare = self.worker.bare_forearm * hw;
         let elbow_side = self.wrist.add_scaled(arm_dir, -bare);
         if bare > 0.0 {
-            parts.push(HandPart { kind: HandPartKind::Forearm, shape: capsule(self.wrist, elbow_side, 0.78 * hw, 0.9 * hw), colour: shade(skin, 0.92) });
+            parts.push(HandPart {
+                kind: HandPartKind::Forearm,
+                shape: capsule(self.wrist, elbow_side, 0.78 * hw, 0.9 * hw),
+                colour: shade(skin, 0.92),
+            });
         }
         let sleeve_start = if bare > 0.0 { elbow_side } else { self.wrist.add_scaled(arm_dir, -0.25 * hw) };
-        parts.push(HandPart { kind: HandPartKind::Sleeve, shape: capsule(sleeve_start, self.shoulder, 1.0 * hw, 1.5 * hw), colour: self.worker.sleeve });
+        parts.push(HandPart {
+            kind: HandPartKind::Sleeve,
+            shape: capsule(sleeve_start, self.shoulder, 1.0 * hw, 1.5 * hw),
+            colour: self.worker.sleeve,
+        });
         if let Some(glove) = self.worker.glove {
             parts.push(HandPart {
                 kind: HandPartKind::Cuff,
-                shape: capsule(self.wrist.add_scaled(arm_dir, 0.1 * hw), self.wrist.add_scaled(arm_dir, -0.45 * hw), 0.85 * hw, 0.9 * hw),
+                shape: capsule(
+                    self.wrist.add_scaled(arm_dir, 0.1 * hw),
+                    self.wrist.add_scaled(arm_dir, -0.45 * hw),
+                    0.85 * hw,
+                    0.9 * hw,
+                ),
                 colour: shade(glove, 0.8),
             });
         }
-        let palm = vec![at(0.0, -0.37), at(0.25, -0.47), at(0.85, -0.5), at(1.0, -0.42), at(1.0, 0.42), at(0.85, 0.5), at(0.25, 0.47), at(0.0, 0.37)];
+        let palm = vec![
+            at(0.0, -0.37),
+            at(0.25, -0.47),
+            at(0.85, -0.5),
+            at(1.0, -0.42),
+            at(1.0, 0.42),
+            at(0.85, 0.5),
+            at(0.25, 0.47),
+            at(0.0, 0.37),
+        ];
         parts.push(HandPart { kind: HandPartKind::Palm, shape: palm, colour: hand_colour });
         let thumb_base = at(0.25, 0.4 * thumb_side);
         let thumb_dir = Pt::from_angle(self.direction + 0.55 * thumb_side);
         let thumb_tip = thumb_base.add_scaled(thumb_dir, 0.55 * hw * (0.6 + 0.4 * self.curl));
-        parts.push(HandPart { kind: HandPartKind::Thumb, shape: capsule(thumb_base, thumb_tip, 0.3 * hw, 0.24 * hw), colour: shade(hand_colour, 0.95) });
+        parts.push(HandPart {
+            kind: HandPartKind::Thumb,
+            shape: capsule(thumb_base, thumb_tip, 0.3 * hw, 0.24 * hw),
+            colour: shade(hand_colour, 0.95),
+        });
         // Index (thumb side) to little finger: offset across the knuckles, length, width.
         let fingers = [(0.35, 0.78, 0.25), (0.12, 0.88, 0.26), (-0.12, 0.82, 0.25), (-0.35, 0.64, 0.22)];
         for (i, (across, len, w)) in fingers.into_iter().enumerate() {
             let base = at(0.93, across * thumb_side);
             let splay = (i as f32 - 1.5) * -0.035 * thumb_side;
             let tip = base.add_scaled(Pt::from_angle(self.direction + splay), len * hw * self.curl);
-            parts.push(HandPart { kind: HandPartKind::Finger, shape: capsule(base, tip, w * hw, w * hw * 0.85), colour: shade(hand_colour, 0.94) });
+            parts.push(HandPart {
+                kind: HandPartKind::Finger,
+                shape: capsule(base, tip, w * hw, w * hw * 0.85),
+                colour: shade(hand_colour, 0.94),
+            });
         }
         parts
     }
@@ -395,6 +426,27 @@ pub enum Clutter {
 }
 
 impl Clutter {
+    /// Axis-aligned bounds in pixels.
+    pub fn bounds(&self) -> XyxyPx {
+        match self {
+            Clutter::Pallet(c) => c.bbox(),
+            Clutter::Cone { base, height } => {
+                XyxyPx { x1: base.x - 0.38 * height, y1: base.y - height, x2: base.x + 0.38 * height, y2: base.y }
+            }
+            Clutter::TapeRoll { centre, radius, .. } => XyxyPx {
+                x1: centre.x - radius,
+                y1: centre.y - 0.5 * radius,
+                x2: centre.x + radius,
+                y2: centre.y + 0.5 * radius,
+            },
+            Clutter::Sheet { quad, .. } => bounds(quad.iter().copied()),
+            Clutter::Strap { path, width, .. } => {
+                let b = bounds(path.iter().copied());
+                XyxyPx { x1: b.x1 - width, y1: b.y1 - width, x2: b.x2 + width, y2: b.y2 + width }
+            }
+        }
+    }
+
     /// Row where it touches the floor, for painting far to near.
     pub fn base_row(&self) -> f32 {
         match self {
@@ -437,6 +489,10 @@ pub struct Backdrop {
     pub markings: Vec<([Pt; 4], Rgb)>,
     /// Shelf rack, if any.
     pub rack: Option<Rack>,
+    /// Stains and worn patches on the floor: outline and how much they darken (0..1 multiplier).
+    pub stains: Vec<(Vec<Pt>, f32)>,
+    /// Doors, windows and signs on the wall.
+    pub wall_features: Vec<([Pt; 4], Rgb)>,
 }
 
 /// Direction of a motion blur.
@@ -493,6 +549,29 @@ pub struct Gaze {
 }
 
 /// One egocentric frame of a pick-and-place task.
+///
+/// Every field is public so that a caller can script a sequence (say, a carton lifted a little
+/// more each frame) by editing a sampled scene before painting it:
+///
+/// ```
+/// use gazegate_dataset::{CLASS_GRASPED, Grasp, HandRole, Scene, image_rng};
+///
+/// let mut rng = image_rng(7, 0);
+/// let mut scene = Scene::random(&mut rng, 160, 120);
+/// assert_eq!(scene.labels().len(), scene.cartons.len());
+/// // Lift every held carton (and the hands on it) by 5 pixels.
+/// for carton in scene.cartons.iter_mut().filter(|c| matches!(c.grasp, Grasp::Held(_))) {
+///     for p in carton.solid.front.iter_mut().chain(carton.solid.back.iter_mut()) {
+///         p.y -= 5.0;
+///     }
+///     assert_eq!(carton.class(), CLASS_GRASPED);
+/// }
+/// for hand in scene.hands.iter_mut().filter(|h| matches!(h.role, HandRole::Holding(_))) {
+///     hand.wrist.y -= 5.0;
+/// }
+/// let frame = scene.render(&mut rng);
+/// assert_eq!(frame.dimensions(), (160, 120));
+/// ```
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Scene {
     /// Image width in pixels.
@@ -522,6 +601,10 @@ const P_BACKGROUND: f64 = 0.04;
 /// Probability that a non-background frame shows a held carton. With the resting-carton counts
 /// below this gives about one grasped to two not-grasped boxes, like the paper's set (622 : 1360).
 const P_HELD: f64 = 0.55;
+/// Probability that a frame without a held carton shows one right in front of the camera with the
+/// hands approaching it (the moment before the grasp), so that size and position alone never give
+/// the class away.
+const P_PRE_GRASP: f64 = 0.6;
 /// Probability that the gaze is aimed at a carton when there is one.
 const P_GAZE_ON_BOX: f64 = 0.7;
 /// Hand width in metres (palm across the knuckles, about 8.5 cm for adults).
@@ -579,8 +662,26 @@ fn pick<T: Copy>(rng: &mut impl Rng, items: &[T]) -> T {
 }
 
 const KRAFT: [Rgb; 5] = [[184, 139, 94], [198, 156, 109], [166, 124, 82], [205, 170, 125], [150, 108, 70]];
-const SKIN: [Rgb; 8] = [[241, 204, 178], [224, 172, 140], [198, 144, 106], [170, 118, 82], [141, 94, 62], [110, 72, 48], [232, 190, 160], [186, 128, 92]];
-const SLEEVES: [Rgb; 8] = [[40, 48, 70], [28, 28, 30], [90, 90, 96], [200, 200, 204], [150, 40, 30], [35, 80, 60], [230, 120, 20], [210, 220, 40]];
+const SKIN: [Rgb; 8] = [
+    [241, 204, 178],
+    [224, 172, 140],
+    [198, 144, 106],
+    [170, 118, 82],
+    [141, 94, 62],
+    [110, 72, 48],
+    [232, 190, 160],
+    [186, 128, 92],
+];
+const SLEEVES: [Rgb; 8] = [
+    [40, 48, 70],
+    [28, 28, 30],
+    [90, 90, 96],
+    [200, 200, 204],
+    [150, 40, 30],
+    [35, 80, 60],
+    [230, 120, 20],
+    [210, 220, 40],
+];
 const GLOVES: [Rgb; 5] = [[200, 200, 196], [60, 70, 150], [230, 200, 40], [70, 70, 74], [220, 110, 40]];
 const TAPES: [Rgb; 4] = [[196, 160, 112], [150, 110, 70], [222, 214, 196], [160, 150, 130]];
 const PLASTICS: [Rgb; 6] = [[40, 90, 170], [80, 84, 90], [190, 40, 36], [50, 140, 70], [230, 180, 30], [30, 30, 34]];
@@ -614,9 +715,17 @@ impl Scene {
         let mut hands: Vec<Hand> = Vec::new();
         let background = rng.random_bool(P_BACKGROUND);
         let held = !background && rng.random_bool(P_HELD);
-        if held && let Some((carton, grip_hands)) = random_held(rng, &cam, worker) {
+        // A close carton: held, or (the hard negative) about to be grasped, hands just short of it.
+        let close = if held {
+            random_close(rng, &cam, worker, true)
+        } else if !background && rng.random_bool(P_PRE_GRASP) {
+            random_close(rng, &cam, worker, false)
+        } else {
+            None
+        };
+        if let Some((carton, close_hands)) = close {
             cartons.push(carton);
-            hands.extend(grip_hands);
+            hands.extend(close_hands);
         }
 
         // Resting cartons: fewer when the worker already holds one.
@@ -631,6 +740,7 @@ impl Scene {
         if rng.random_bool(0.35) {
             bin = random_bin(rng, &cam, floor_top, &cartons, &hands);
         }
+        let clutter = random_clutter(rng, &cam, floor_top);
         let shelf_slots = backdrop.rack.as_ref().map(|r| r.beams.clone()).unwrap_or_default();
         let mut attempts = 0;
         while cartons.iter().filter(|c| c.class() == CLASS_NOT_GRASPED).count() < resting && attempts < 40 {
@@ -642,7 +752,7 @@ impl Scene {
             } else {
                 random_floor_carton(rng, &cam, floor_top, backdrop.rack.as_ref())
             };
-            if placement_ok(&candidate.solid, &cam, &cartons, bin.as_ref(), &hands) {
+            if placement_ok(&candidate, &cam, &cartons, bin.as_ref(), &clutter, &hands) {
                 cartons.push(candidate);
             }
         }
@@ -651,7 +761,6 @@ impl Scene {
         }
 
         add_free_hands(rng, &cam, worker, &cartons, &mut hands);
-        let clutter = random_clutter(rng, &cam, floor_top);
         let gaze = random_gaze(rng, &cam, &cartons, &hands);
         Scene { width, height, vanishing, backdrop, clutter, bin, cartons, hands, lighting, gaze }
     }
@@ -713,7 +822,36 @@ fn random_backdrop(rng: &mut impl Rng, cam: &Camera, looking_down: bool) -> Back
         let b = Pt::new(near.x + half, near.y);
         markings.push(([cam.vanishing.lerp(a, far_t), cam.vanishing.lerp(b, far_t), b, a], colour));
     }
-    Backdrop { floor_near, floor_far, wall, markings, rack }
+    let floor_top = wall.map_or(0.0, |(_, row)| row).max(0.0);
+    let mut stains = Vec::new();
+    for _ in 0..pick(rng, &[0, 1, 2, 3, 4]) {
+        let rx = cam.width * rng.random_range(0.04..0.25);
+        let ry = rx * rng.random_range(0.2..0.5);
+        let centre = Pt::new(
+            cam.width * rng.random_range(0.0..1.0),
+            rng.random_range((floor_top + ry).min(cam.height)..cam.height + ry),
+        );
+        stains
+            .push((super::geom::ellipse(centre, rx, ry, rng.random_range(-0.2..0.2), 14), rng.random_range(0.9..0.97)));
+    }
+    let mut wall_features = Vec::new();
+    if let Some((wall_colour, row)) = wall {
+        let k = cam.px_per_m_at(row);
+        for _ in 0..pick(rng, &[0, 1, 1, 2]) {
+            let x = cam.width * rng.random_range(-0.1..1.0);
+            let (w, h, bottom, colour) = match rng.random_range(0..3) {
+                // A door reaching the floor.
+                0 => (0.9 * k, 2.1 * k, row, pick(rng, &[[70, 90, 120], [120, 120, 124], [150, 60, 40]])),
+                // A window high on the wall.
+                1 => (1.2 * k, 0.8 * k, row - 1.2 * k, [206, 222, 236]),
+                // A safety sign.
+                _ => (0.3 * k, 0.3 * k, row - 1.5 * k, pick(rng, &[[30, 140, 70], [200, 30, 30], [230, 190, 30]])),
+            };
+            let quad = [Pt::new(x, bottom - h), Pt::new(x + w, bottom - h), Pt::new(x + w, bottom), Pt::new(x, bottom)];
+            wall_features.push((quad, if colour == wall_colour { shade(colour, 0.8) } else { colour }));
+        }
+    }
+    Backdrop { floor_near, floor_far, wall, markings, rack, stains, wall_features }
 }
 
 fn random_rack(rng: &mut impl Rng, cam: &Camera, dist: f32) -> Rack {
@@ -726,14 +864,24 @@ fn random_rack(rng: &mut impl Rng, cam: &Camera, dist: f32) -> Rack {
     let bays = if span > cam.width * 0.7 { 2 } else { 1 };
     for i in 0..=bays {
         let x = x0 + span * i as f32 / bays as f32;
-        uprights.push([Pt::new(x - post / 2.0, -2.0), Pt::new(x + post / 2.0, -2.0), Pt::new(x + post / 2.0, base_row), Pt::new(x - post / 2.0, base_row)]);
+        uprights.push([
+            Pt::new(x - post / 2.0, -2.0),
+            Pt::new(x + post / 2.0, -2.0),
+            Pt::new(x + post / 2.0, base_row),
+            Pt::new(x - post / 2.0, base_row),
+        ]);
     }
     let beam = (0.1 * k).max(2.0);
     let mut beams = Vec::new();
     for level in [0.15, 1.1, 2.05] {
         let top = base_row - level * k - beam;
         if top + beam > 0.0 {
-            beams.push([Pt::new(x0, top), Pt::new(x0 + span, top), Pt::new(x0 + span, top + beam), Pt::new(x0, top + beam)]);
+            beams.push([
+                Pt::new(x0, top),
+                Pt::new(x0 + span, top),
+                Pt::new(x0 + span, top + beam),
+                Pt::new(x0, top + beam),
+            ]);
         }
     }
     Rack {
@@ -756,7 +904,16 @@ fn random_lighting(rng: &mut impl Rng, w: f32) -> Lighting {
         light_from: rng.random_range(-1.0..1.0),
         noise_sigma: rng.random_range(1.5..7.0),
         motion_blur: rng.random_bool(0.35).then(|| MotionBlur {
-            direction: pick(rng, &[BlurDirection::Horizontal, BlurDirection::Horizontal, BlurDirection::Vertical, BlurDirection::Diagonal, BlurDirection::AntiDiagonal]),
+            direction: pick(
+                rng,
+                &[
+                    BlurDirection::Horizontal,
+                    BlurDirection::Horizontal,
+                    BlurDirection::Vertical,
+                    BlurDirection::Diagonal,
+                    BlurDirection::AntiDiagonal,
+                ],
+            ),
             length: ((w / 640.0) * rng.random_range(3.0..14.0)).round().max(2.0) as u32,
         }),
         defocus: u32::from(rng.random_bool(0.5)),
@@ -771,7 +928,11 @@ fn random_look(rng: &mut impl Rng, kind: BoxKind) -> Look {
     let label_on_front = |rng: &mut dyn rand::RngCore| {
         let u0 = rng.random_range(0.08..0.45);
         let v0 = rng.random_range(0.12..0.4);
-        Decal { face: Face::Front, rect: [u0, v0, u0 + rng.random_range(0.3..0.45), v0 + rng.random_range(0.3..0.45)], kind: DecalKind::ShippingLabel }
+        Decal {
+            face: Face::Front,
+            rect: [u0, v0, u0 + rng.random_range(0.3..0.45), v0 + rng.random_range(0.3..0.45)],
+            kind: DecalKind::ShippingLabel,
+        }
     };
     let (board, tape) = match kind {
         BoxKind::Shipping => {
@@ -790,9 +951,21 @@ fn random_look(rng: &mut impl Rng, kind: BoxKind) -> Look {
             (board, Tape::Band { colour: tape_colour, width: 0.12 })
         }
         BoxKind::Tall => {
-            decals.push(Decal { face: Face::Front, rect: [0.15, 0.06, 0.85, 0.26], kind: DecalKind::Arrows([30, 30, 30]) });
-            decals.push(Decal { face: Face::Right, rect: [0.2, 0.06, 0.8, 0.22], kind: DecalKind::Arrows([30, 30, 30]) });
-            decals.push(Decal { face: Face::Left, rect: [0.2, 0.06, 0.8, 0.22], kind: DecalKind::Arrows([30, 30, 30]) });
+            decals.push(Decal {
+                face: Face::Front,
+                rect: [0.15, 0.06, 0.85, 0.26],
+                kind: DecalKind::Arrows([30, 30, 30]),
+            });
+            decals.push(Decal {
+                face: Face::Right,
+                rect: [0.2, 0.06, 0.8, 0.22],
+                kind: DecalKind::Arrows([30, 30, 30]),
+            });
+            decals.push(Decal {
+                face: Face::Left,
+                rect: [0.2, 0.06, 0.8, 0.22],
+                kind: DecalKind::Arrows([30, 30, 30]),
+            });
             if rng.random_bool(0.5) {
                 decals.push(Decal { face: Face::Front, rect: [0.2, 0.55, 0.8, 0.8], kind: DecalKind::Barcode });
             }
@@ -803,13 +976,21 @@ fn random_look(rng: &mut impl Rng, kind: BoxKind) -> Look {
                 decals.push(Decal { face, rect: [0.38, 0.14, 0.62, 0.24], kind: DecalKind::HandHole });
             }
             let word = pick(rng, &WORDS);
-            decals.push(Decal { face: Face::Front, rect: [0.15, 0.45, 0.85, 0.65], kind: DecalKind::Text(word, [25, 25, 30]) });
+            decals.push(Decal {
+                face: Face::Front,
+                rect: [0.15, 0.45, 0.85, 0.65],
+                kind: DecalKind::Text(word, [25, 25, 30]),
+            });
             (shade(kraft, 1.06), Tape::Seam { colour: tape_colour, width: tape_w })
         }
         BoxKind::Retail => {
             let band = pick(rng, &PRINTS);
             let logo = pick(rng, &PRINTS);
-            decals.push(Decal { face: Face::Front, rect: [0.0, 0.25, 1.0, 0.75], kind: DecalKind::Print { band, logo } });
+            decals.push(Decal {
+                face: Face::Front,
+                rect: [0.0, 0.25, 1.0, 0.75],
+                kind: DecalKind::Print { band, logo },
+            });
             decals.push(Decal { face: Face::Top, rect: [0.0, 0.3, 1.0, 0.7], kind: DecalKind::Print { band, logo } });
             decals.push(Decal { face: Face::Right, rect: [0.55, 0.6, 0.9, 0.9], kind: DecalKind::Barcode });
             let board = if rng.random_bool(0.6) { jitter(rng, [236, 236, 232], 0.03) } else { kraft };
@@ -820,7 +1001,11 @@ fn random_look(rng: &mut impl Rng, kind: BoxKind) -> Look {
             (kraft, Tape::Band { colour: tape_colour, width: 0.1 })
         }
         BoxKind::Fragile => {
-            decals.push(Decal { face: Face::Front, rect: [0.1, 0.6, 0.9, 0.8], kind: DecalKind::Text("FRAGILE", [200, 30, 30]) });
+            decals.push(Decal {
+                face: Face::Front,
+                rect: [0.1, 0.6, 0.9, 0.8],
+                kind: DecalKind::Text("FRAGILE", [200, 30, 30]),
+            });
             (kraft, Tape::Seam { colour: [205, 40, 36], width: 0.18 })
         }
     };
@@ -829,7 +1014,11 @@ fn random_look(rng: &mut impl Rng, kind: BoxKind) -> Look {
 
 /// A held carton in front of the camera plus the hands holding it; `None` when no sampled pose
 /// keeps the box and its hands in view.
-fn random_held(rng: &mut impl Rng, cam: &Camera, worker: Worker) -> Option<(Carton, Vec<Hand>)> {
+/// A carton right in front of the camera with the hands that hold it (`held`), or the same pose
+/// a moment before the grasp: the carton resting and the hands backed off along their pointing
+/// direction until no part of them touches it. `None` when no sampled pose keeps the box and its
+/// hands in view.
+fn random_close(rng: &mut impl Rng, cam: &Camera, worker: Worker, held: bool) -> Option<(Carton, Vec<Hand>)> {
     for _ in 0..20 {
         let kind = pick(rng, &BoxKind::ALL);
         let [bw, bh, bd] = kind.dimensions().map(|d| d * rng.random_range(0.9..1.1));
@@ -846,16 +1035,58 @@ fn random_held(rng: &mut impl Rng, cam: &Camera, worker: Worker) -> Option<(Cart
         if visible_fraction(&solid, cam) < 0.6 {
             continue;
         }
-        let grip = pick(rng, &[Grip::BothSides, Grip::BothSides, Grip::BothBottom, Grip::OneSide(Side::Left), Grip::OneSide(Side::Right), Grip::TopEdge(Side::Left), Grip::TopEdge(Side::Right)]);
+        // Before a grasp the hands come from the sides or from below; an arm reaching over the
+        // top edge would lie across the carton.
+        let grips: &[Grip] = if held {
+            &[
+                Grip::BothSides,
+                Grip::BothSides,
+                Grip::BothBottom,
+                Grip::OneSide(Side::Left),
+                Grip::OneSide(Side::Right),
+                Grip::TopEdge(Side::Left),
+                Grip::TopEdge(Side::Right),
+            ]
+        } else {
+            &[Grip::BothSides, Grip::BothSides, Grip::BothBottom, Grip::OneSide(Side::Left), Grip::OneSide(Side::Right)]
+        };
+        let grip = pick(rng, grips);
         let hw = cam.focal * HAND_WIDTH_M / z * rng.random_range(0.9..1.1);
         let hands = grip_hands(rng, cam, &solid, grip, hw, worker, 0);
         let margin = 0.03 * cam.width.min(cam.height);
         let in_view = |p: Pt| p.x > margin && p.x < cam.width - margin && p.y > margin && p.y < cam.height - margin;
         let outline = solid.silhouette();
-        if hands.iter().all(|hand| in_view(palm_centre(hand)) && hand.hand_touches(&outline, 0.0)) {
-            let carton = Carton { kind, grasp: Grasp::Held(grip), solid, look: random_look(rng, kind) };
-            return Some((carton, hands));
+        if held {
+            if hands.iter().all(|hand| in_view(palm_centre(hand)) && hand.hand_touches(&outline, 0.0)) {
+                let carton = Carton { kind, grasp: Grasp::Held(grip), solid, look: random_look(rng, kind) };
+                return Some((carton, hands));
+            }
+            continue;
         }
+        let mut reaching = Vec::with_capacity(hands.len());
+        for hand in hands {
+            let back = Pt::from_angle(hand.direction);
+            let mut gap = rng.random_range(0.25..0.9) * hw;
+            for _ in 0..10 {
+                let mut moved = hand.clone();
+                moved.role = HandRole::Reaching(0);
+                moved.wrist = hand.wrist.add_scaled(back, -gap);
+                moved.shoulder = hand.shoulder.add_scaled(back, -gap);
+                if !moved.touches(&outline, 0.015 * cam.width) {
+                    let palm = palm_centre(&moved);
+                    if palm.x > 0.0 && palm.x < cam.width && palm.y > 0.0 && palm.y < cam.height {
+                        reaching.push(moved);
+                    }
+                    break;
+                }
+                gap += 0.3 * hw;
+            }
+        }
+        if reaching.is_empty() {
+            continue;
+        }
+        let carton = Carton { kind, grasp: Grasp::Resting(Surface::Floor), solid, look: random_look(rng, kind) };
+        return Some((carton, reaching));
     }
     None
 }
@@ -865,11 +1096,19 @@ fn palm_centre(hand: &Hand) -> Pt {
 }
 
 /// Hands placed so that their palms straddle the carton's outline.
-fn grip_hands(rng: &mut impl Rng, cam: &Camera, solid: &Cuboid, grip: Grip, hw: f32, worker: Worker, index: usize) -> Vec<Hand> {
+fn grip_hands(
+    rng: &mut impl Rng,
+    cam: &Camera,
+    solid: &Cuboid,
+    grip: Grip,
+    hw: f32,
+    worker: Worker,
+    index: usize,
+) -> Vec<Hand> {
     let f = solid.front;
-    let right = f[1].sub(f[0]).unit();
+    let right = f[1].minus(f[0]).unit();
     let roll = right.y.atan2(right.x);
-    let up = f[0].sub(f[3]).unit();
+    let up = f[0].minus(f[3]).unit();
     let faces = solid.visible_faces();
     // A point on the outline's left or right edge at height t (0 = top, 1 = bottom).
     let side_point = |side: Side, t: f32| {
@@ -887,7 +1126,7 @@ fn grip_hands(rng: &mut impl Rng, cam: &Camera, solid: &Cuboid, grip: Grip, hw: 
     };
     let side_grip = |rng: &mut dyn rand::RngCore, side: Side| -> (Pt, f32) {
         let t = rng.random_range(0.4..0.85);
-        let inward = if side == Side::Left { right } else { right.add_scaled(right, -2.0) };
+        let inward = if side == Side::Left { right } else { Pt::new(-right.x, -right.y) };
         let palm = side_point(side, t).add_scaled(inward, rng.random_range(0.0..0.25) * hw);
         let tilt = rng.random_range(0.0..0.6);
         let direction = match side {
@@ -939,10 +1178,21 @@ fn grip_hands(rng: &mut impl Rng, cam: &Camera, solid: &Cuboid, grip: Grip, hw: 
 /// A hand with its arm running off the bottom of the frame; the wrist bends at most ~50 degrees
 /// away from the forearm.
 #[allow(clippy::too_many_arguments)]
-fn make_hand(rng: &mut dyn rand::RngCore, cam: &Camera, side: Side, role: HandRole, wrist: Pt, direction: f32, hw: f32, curl: f32, worker: Worker) -> Hand {
+fn make_hand(
+    rng: &mut dyn rand::RngCore,
+    cam: &Camera,
+    side: Side,
+    role: HandRole,
+    wrist: Pt,
+    direction: f32,
+    hw: f32,
+    curl: f32,
+    worker: Worker,
+) -> Hand {
     let sign = if side == Side::Left { -1.0 } else { 1.0 };
-    let shoulder = Pt::new(wrist.x + sign * cam.width * rng.random_range(0.05..0.3), cam.height * rng.random_range(1.3..1.6));
-    let arm = wrist.sub(shoulder);
+    let shoulder =
+        Pt::new(wrist.x + sign * cam.width * rng.random_range(0.05..0.3), cam.height * rng.random_range(1.3..1.6));
+    let arm = wrist.minus(shoulder);
     let arm_angle = arm.y.atan2(arm.x);
     let mut bend = direction - arm_angle;
     while bend > std::f32::consts::PI {
@@ -969,17 +1219,39 @@ fn overlap_fraction(a: &XyxyPx, b: &XyxyPx) -> f32 {
 }
 
 /// A resting carton is kept when it is mostly in view, big enough to label, not hidden behind
-/// another carton or the bin, and clear of every hand (so hands on a box mean "grasped").
-fn placement_ok(solid: &Cuboid, cam: &Camera, cartons: &[Carton], bin: Option<&Bin>, hands: &[Hand]) -> bool {
+/// another carton, the bin or clutter standing in front of it, and clear of every hand (so hands
+/// on a box mean "grasped").
+fn placement_ok(
+    carton: &Carton,
+    cam: &Camera,
+    cartons: &[Carton],
+    bin: Option<&Bin>,
+    clutter: &[Clutter],
+    hands: &[Hand],
+) -> bool {
+    let solid = &carton.solid;
     let b = solid.bbox();
     let clipped = b.clip(cam.width, cam.height);
-    if visible_fraction(solid, cam) < MIN_VISIBLE_FRACTION + 0.1 || clipped.width() < cam.min_side() || clipped.height() < cam.min_side() {
+    if visible_fraction(solid, cam) < MIN_VISIBLE_FRACTION + 0.1
+        || clipped.width() < cam.min_side()
+        || clipped.height() < cam.min_side()
+    {
         return false;
     }
     if cartons.iter().any(|c| overlap_fraction(&b, &c.solid.bbox()) > 0.3) {
         return false;
     }
     if bin.is_some_and(|bin| overlap_fraction(&b, &bin.solid.bbox()) > 0.2) {
+        return false;
+    }
+    let base = carton.base_row();
+    let covered = |c: &Clutter| {
+        let cb = c.bounds();
+        let inter =
+            XyxyPx { x1: b.x1.max(cb.x1), y1: b.y1.max(cb.y1), x2: b.x2.min(cb.x2), y2: b.y2.min(cb.y2) }.area();
+        c.base_row() > base && inter > 0.1 * b.area()
+    };
+    if clutter.iter().any(covered) {
         return false;
     }
     let outline = solid.silhouette();
@@ -1002,7 +1274,8 @@ fn random_floor_carton(rng: &mut impl Rng, cam: &Camera, floor_top: f32, rack: O
     let k = cam.px_per_m_at(base);
     let z = cam.distance_at(base);
     let (pw, ph) = (bw * k, bh * k);
-    let solid = Cuboid::new(Pt::new(cx, base - ph / 2.0), pw, ph, rng.random_range(-0.04..0.04), cam.vanishing, z / (z + bd));
+    let solid =
+        Cuboid::new(Pt::new(cx, base - ph / 2.0), pw, ph, rng.random_range(-0.04..0.04), cam.vanishing, z / (z + bd));
     Carton { kind, grasp: Grasp::Resting(Surface::Floor), solid, look: random_look(rng, kind) }
 }
 
@@ -1028,7 +1301,9 @@ fn random_bin(rng: &mut impl Rng, cam: &Camera, floor_top: f32, cartons: &[Carto
         let solid = Cuboid::new(Pt::new(cx, base - bh / 2.0), bw, bh, 0.0, cam.vanishing, z / (z + bd));
         let b = solid.bbox();
         let outline = solid.silhouette();
-        if cartons.iter().all(|c| overlap_fraction(&b, &c.solid.bbox()) < 0.2) && !hands.iter().any(|h| h.touches(&outline, 0.0)) {
+        if cartons.iter().all(|c| overlap_fraction(&b, &c.solid.bbox()) < 0.2)
+            && !hands.iter().any(|h| h.touches(&outline, 0.0))
+        {
             return Some(Bin { solid, colour: vary(rng, &PLASTICS, 0.08) });
         }
     }
@@ -1053,13 +1328,17 @@ fn add_free_hands(rng: &mut impl Rng, cam: &Camera, worker: Worker, cartons: &[C
         };
         let hw = cam.focal * HAND_WIDTH_M / rng.random_range(0.5..0.75);
         let curl = rng.random_range(0.55..1.0);
-        let reach_for = (!resting.is_empty() && rng.random_bool(0.7)).then(|| resting[rng.random_range(0..resting.len())]);
+        let reach_for =
+            (!resting.is_empty() && rng.random_bool(0.7)).then(|| resting[rng.random_range(0..resting.len())]);
         let mut placed = None;
         if let Some(target) = reach_for {
             let b = cartons[target].solid.bbox();
-            let goal = Pt::new(rng.random_range(b.x1 + 0.2 * b.width()..b.x2 - 0.2 * b.width() + 0.01), b.y2 - 0.1 * b.height());
+            let goal = Pt::new(
+                rng.random_range(b.x1 + 0.2 * b.width()..b.x2 - 0.2 * b.width() + 0.01),
+                b.y2 - 0.1 * b.height(),
+            );
             let shoulder = Pt::new(if side == Side::Left { 0.15 } else { 0.85 } * cam.width, 1.4 * cam.height);
-            let d = goal.sub(shoulder).unit();
+            let d = goal.minus(shoulder).unit();
             let direction = d.y.atan2(d.x);
             let reach = (1.0 + 0.86 * curl) * hw;
             let mut gap = rng.random_range(0.3..1.2) * hw;
@@ -1075,7 +1354,8 @@ fn add_free_hands(rng: &mut impl Rng, cam: &Camera, worker: Worker, cartons: &[C
             }
         }
         if placed.is_none() {
-            let x = cam.width * if side == Side::Left { rng.random_range(0.08..0.38) } else { rng.random_range(0.62..0.92) };
+            let x = cam.width
+                * if side == Side::Left { rng.random_range(0.08..0.38) } else { rng.random_range(0.62..0.92) };
             let wrist = Pt::new(x, cam.height * rng.random_range(0.88..1.05));
             let direction = -std::f32::consts::FRAC_PI_2 + rng.random_range(-0.5..0.5);
             let hand = make_hand(rng, cam, side, HandRole::Idle, wrist, direction, hw, curl, worker);
@@ -1098,14 +1378,27 @@ fn random_clutter(rng: &mut impl Rng, cam: &Camera, floor_top: f32) -> Vec<Clutt
         let z = cam.distance_at(base);
         let x = cam.width * rng.random_range(-0.1..1.1);
         let item = match rng.random_range(0..5) {
-            0 => Clutter::Pallet(Cuboid::new(Pt::new(x, base - 0.07 * k), 1.2 * k, 0.14 * k, 0.0, cam.vanishing, z / (z + 0.8))),
+            0 => Clutter::Pallet(Cuboid::new(
+                Pt::new(x, base - 0.07 * k),
+                1.2 * k,
+                0.14 * k,
+                0.0,
+                cam.vanishing,
+                z / (z + 0.8),
+            )),
             1 => Clutter::Cone { base: Pt::new(x, base), height: 0.5 * k },
             2 => Clutter::TapeRoll { centre: Pt::new(x, base), radius: 0.05 * k, colour: vary(rng, &TAPES, 0.05) },
             3 => {
                 let (hw, hd) = (0.15 * k, 0.1 * k);
                 let a = rng.random_range(-0.6..0.6);
                 let c = Pt::new(x, base);
-                let quad = [Pt::new(x - hw, base - hd), Pt::new(x + hw, base - hd), Pt::new(x + hw, base), Pt::new(x - hw, base)].map(|p| p.rotate_about(c, a));
+                let quad = [
+                    Pt::new(x - hw, base - hd),
+                    Pt::new(x + hw, base - hd),
+                    Pt::new(x + hw, base),
+                    Pt::new(x - hw, base),
+                ]
+                .map(|p| p.rotate_about(c, a));
                 Clutter::Sheet { quad, colour: pick(rng, &[[236, 236, 232], [200, 210, 220], [240, 235, 200]]) }
             }
             _ => {
@@ -1117,7 +1410,11 @@ fn random_clutter(rng: &mut impl Rng, cam: &Camera, floor_top: f32) -> Vec<Clutt
                     p = p.add_scaled(Pt::from_angle(angle), 0.25 * k);
                     path.push(p);
                 }
-                Clutter::Strap { path, width: (0.03 * k).max(2.0), colour: pick(rng, &[[20, 20, 20], [220, 180, 30], [30, 60, 160]]) }
+                Clutter::Strap {
+                    path,
+                    width: (0.03 * k).max(2.0),
+                    colour: pick(rng, &[[20, 20, 20], [220, 180, 30], [30, 60, 160]]),
+                }
             }
         };
         out.push(item);
@@ -1137,10 +1434,16 @@ fn random_gaze(rng: &mut impl Rng, cam: &Camera, cartons: &[Carton], hands: &[Ha
     };
     let clamp = |p: Pt| Pt::new(p.x.clamp(0.0, cam.width - 1.0), p.y.clamp(0.0, cam.height - 1.0));
     if !cartons.is_empty() && rng.random_bool(P_GAZE_ON_BOX) {
+        // The held carton, else one a hand reaches for, else any.
         let held = cartons.iter().position(|c| c.class() == CLASS_GRASPED);
-        let target = held.unwrap_or_else(|| rng.random_range(0..cartons.len()));
+        let reached = hands.iter().find_map(|h| match h.role {
+            HandRole::Reaching(i) => Some(i),
+            _ => None,
+        });
+        let target = held.or(reached).unwrap_or_else(|| rng.random_range(0..cartons.len()));
         let b = cartons[target].solid.bbox().clip(cam.width, cam.height);
-        let p = Pt::new(b.x1 + b.width() * rng.random_range(0.25..0.75), b.y1 + b.height() * rng.random_range(0.25..0.75));
+        let p =
+            Pt::new(b.x1 + b.width() * rng.random_range(0.25..0.75), b.y1 + b.height() * rng.random_range(0.25..0.75));
         let p = Pt::new(p.x + normal(rng) * jitter_px, p.y + normal(rng) * jitter_px);
         return Gaze { point: clamp(p), intended: Some(target) };
     }

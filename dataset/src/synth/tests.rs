@@ -31,7 +31,12 @@ fn tree(root: &Path) -> BTreeMap<String, Vec<u8>> {
 
 /// data.yaml names its own absolute folder; everything else must match byte for byte.
 fn without_path_line(bytes: &[u8]) -> String {
-    String::from_utf8(bytes.to_vec()).unwrap().lines().filter(|l| !l.starts_with("path:")).collect::<Vec<_>>().join("\n")
+    String::from_utf8(bytes.to_vec())
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with("path:"))
+        .collect::<Vec<_>>()
+        .join("\n")
 }
 
 #[test]
@@ -152,7 +157,10 @@ fn a_sixty_image_run_has_valid_labels_both_classes_and_one_gaze_row_per_image() 
     assert_eq!(summary.gaze_on_box, on_box);
 
     let yaml = std::str::from_utf8(&files["data.yaml"]).unwrap();
-    assert!(yaml.contains("\ntrain: images/train\nval: images/val\nnc: 2\nnames: [box-grasped, box-not-grasped]\n"), "{yaml}");
+    assert!(
+        yaml.contains("\ntrain: images/train\nval: images/val\nnc: 2\nnames: [box-grasped, box-not-grasped]\n"),
+        "{yaml}"
+    );
     assert!(yaml.contains(&format!("path: {}", serde_json::to_string(&out.to_string_lossy()).unwrap())), "{yaml}");
     // Nothing left behind next to the output.
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
@@ -161,7 +169,8 @@ fn a_sixty_image_run_has_valid_labels_both_classes_and_one_gaze_row_per_image() 
 fn mask_of(polys: &[Vec<Pt>], w: u32, h: u32) -> GrayImage {
     let mut m = GrayImage::new(w, h);
     for poly in polys {
-        let mut pts: Vec<Point<i32>> = poly.iter().map(|p| Point::new(p.x.round() as i32, p.y.round() as i32)).collect();
+        let mut pts: Vec<Point<i32>> =
+            poly.iter().map(|p| Point::new(p.x.round() as i32, p.y.round() as i32)).collect();
         pts.dedup();
         if pts.len() >= 3 && pts.first() != pts.last() {
             draw_polygon_mut(&mut m, &pts, Luma([255]));
@@ -192,7 +201,9 @@ fn held_boxes_have_hand_pixels_on_them_and_resting_boxes_have_none() {
                         let palm_and_fingers: Vec<Vec<Pt>> = hand
                             .parts()
                             .into_iter()
-                            .filter(|p| matches!(p.kind, HandPartKind::Palm | HandPartKind::Finger | HandPartKind::Thumb))
+                            .filter(|p| {
+                                matches!(p.kind, HandPartKind::Palm | HandPartKind::Finger | HandPartKind::Thumb)
+                            })
                             .map(|p| p.shape)
                             .collect();
                         let on_box = overlap_pixels(&mask_of(&palm_and_fingers, w, h), &outline);
@@ -269,9 +280,10 @@ fn a_non_empty_output_folder_is_refused_and_left_alone() {
 
 #[test]
 fn settings_out_of_range_are_rejected_by_name() {
-    let cases: [(SynthConfig, &str); 5] = [
+    let cases: [(SynthConfig, &str); 6] = [
         (SynthConfig { images: 0, ..SynthConfig::default() }, "images"),
         (SynthConfig { width: 63, ..SynthConfig::default() }, "image size"),
+        (SynthConfig { height: 20000, ..SynthConfig::default() }, "image size"),
         (SynthConfig { val_fraction: 1.0, ..SynthConfig::default() }, "val fraction"),
         (SynthConfig { val_fraction: f32::NAN, ..SynthConfig::default() }, "val fraction"),
         (SynthConfig { jpeg_quality: 0, ..SynthConfig::default() }, "jpeg quality"),
@@ -284,4 +296,76 @@ fn settings_out_of_range_are_rejected_by_name() {
     }
     assert!(SynthConfig::default().validate().is_ok());
     assert_eq!(SynthConfig { images: 7, val_fraction: 0.2, ..SynthConfig::default() }.val_images(), 1);
+}
+
+#[test]
+fn large_cartons_with_hands_approaching_appear_unheld_so_size_does_not_give_the_class() {
+    let (w, h) = (320, 240);
+    let (mut large_held, mut large_reached) = (0, 0);
+    for i in 0..400 {
+        let scene = Scene::random(&mut image_rng(17, i), w, h);
+        for (ci, c) in scene.cartons.iter().enumerate() {
+            if c.solid.bbox().clip(w as f32, h as f32).width() < 0.25 * w as f32 {
+                continue;
+            }
+            match c.grasp {
+                Grasp::Held(_) => large_held += 1,
+                Grasp::Resting(_) => {
+                    large_reached += usize::from(scene.hands.iter().any(|h| h.role == HandRole::Reaching(ci)))
+                }
+            }
+        }
+    }
+    // P_PRE_GRASP = 0.6 of the unheld frames show a close carton with hands approaching (seed
+    // 17 gives 99 such against 233 held); demand at least one for every four held.
+    assert!(large_reached * 4 > large_held, "{large_reached} large approached cartons vs {large_held} large held");
+}
+
+#[test]
+fn the_painted_held_carton_fills_its_label_box() {
+    let (w, h) = (160u32, 120u32);
+    let mut checked = 0;
+    for i in 0..60 {
+        let mut scene = Scene::random(&mut image_rng(23, i), w, h);
+        let Some(held) = scene.cartons.iter().position(|c| c.class() == CLASS_GRASPED) else { continue };
+        // Noise-free, sharp frames, so that only the carton differs between the two renders.
+        scene.lighting.noise_sigma = 0.0;
+        scene.lighting.motion_blur = None;
+        scene.lighting.defocus = 0;
+        let with = scene.render(&mut image_rng(0, 0));
+        let label = scene.labels()[held].bbox.to_xyxy_px(w as f32, h as f32);
+        let mut without_scene = scene.clone();
+        without_scene.cartons.remove(held);
+        let without = without_scene.render(&mut image_rng(0, 0));
+        let changed: Vec<(u32, u32)> = with
+            .enumerate_pixels()
+            .filter(|(x, y, p)| *p != without.get_pixel(*x, *y))
+            .map(|(x, y, _)| (x, y))
+            .collect();
+        assert!(!changed.is_empty(), "scene {i}: the held carton is not painted");
+        let xs = changed.iter().map(|c| c.0 as f32);
+        let ys = changed.iter().map(|c| c.1 as f32);
+        let painted = crate::XyxyPx {
+            x1: xs.clone().fold(f32::INFINITY, f32::min),
+            y1: ys.clone().fold(f32::INFINITY, f32::min),
+            x2: xs.fold(0.0, f32::max) + 1.0,
+            y2: ys.fold(0.0, f32::max) + 1.0,
+        };
+        // Painted pixels lie inside the label (1 px for rounding of polygon edges) ...
+        let tol = 1.5;
+        assert!(
+            painted.x1 >= label.x1 - tol
+                && painted.y1 >= label.y1 - tol
+                && painted.x2 <= label.x2 + tol
+                && painted.y2 <= label.y2 + tol,
+            "scene {i}: painted {painted:?} outside label {label:?}"
+        );
+        // ... and reach its edges, except where hands cover it.
+        assert!(
+            painted.area() >= 0.8 * label.area(),
+            "scene {i}: painted {painted:?} fills too little of label {label:?}"
+        );
+        checked += 1;
+    }
+    assert!(checked >= 20, "only {checked} scenes with a held carton");
 }
