@@ -211,9 +211,20 @@ pub fn hsv_jitter(img: &mut RgbImage, gains: [f32; 3]) {
     }
     // Per-pixel divisions dominate the conversion; reciprocal tables take them out.
     let recip: [f32; 256] = std::array::from_fn(|d| if d == 0 { 0.0 } else { 1.0 / d as f32 });
+    // Neighbouring pixels often share a colour (flat surfaces, the padding grey), so a small
+    // direct-mapped memo of colour -> jittered colour skips most conversions; results are exact.
+    const MEMO: usize = 4096;
+    let mut memo_key = vec![u32::MAX; MEMO];
+    let mut memo_val = vec![[0u8; 3]; MEMO];
     for px in img.chunks_exact_mut(3) {
-        let [h, s, v] = rgb_to_hsv_with([px[0], px[1], px[2]], &recip);
-        px.copy_from_slice(&hsv_to_rgb([lut_h[h as usize], lut_s[s as usize], lut_v[v as usize]]));
+        let key = (px[0] as u32) << 16 | (px[1] as u32) << 8 | px[2] as u32;
+        let slot = (key.wrapping_mul(0x9E37_79B1) >> 20) as usize & (MEMO - 1);
+        if memo_key[slot] != key {
+            let [h, s, v] = rgb_to_hsv_with([px[0], px[1], px[2]], &recip);
+            memo_key[slot] = key;
+            memo_val[slot] = hsv_to_rgb([lut_h[h as usize], lut_s[s as usize], lut_v[v as usize]]);
+        }
+        px.copy_from_slice(&memo_val[slot]);
     }
 }
 
@@ -319,6 +330,27 @@ mod tests {
         hsv_jitter(&mut img, [1.0, 1.0, 1.0]);
         let max_diff = img.pixels().zip(orig.pixels()).flat_map(|(a, b)| (0..3).map(move |c| (a.0[c] as i32 - b.0[c] as i32).abs())).max();
         assert!(max_diff.unwrap() <= 3);
+    }
+
+    #[test]
+    fn the_colour_memo_gives_the_same_pixels_as_converting_each_one() {
+        // many repeated colours and many distinct ones, so the memo both hits and collides
+        let img = RgbImage::from_fn(97, 61, |x, y| {
+            let k = (x * 7919 + y * 104729) % 5003;
+            if x % 3 == 0 { Rgb([114, 114, 114]) } else { Rgb([(k % 256) as u8, (k / 7 % 256) as u8, (k / 31 % 256) as u8]) }
+        });
+        let gains = [1.01, 0.6, 1.3];
+        let mut fast = img.clone();
+        hsv_jitter(&mut fast, gains);
+        let lut = |x: u8, g: f32, hue: bool| {
+            let v = x as f32 * g;
+            if hue { (v as i32).rem_euclid(180) as u8 } else { v.clamp(0.0, 255.0) as u8 }
+        };
+        for (a, b) in img.pixels().zip(fast.pixels()) {
+            let [h, s, v] = rgb_to_hsv(a.0);
+            let expect = hsv_to_rgb([lut(h, gains[0], true), lut(s, gains[1], false), lut(v, gains[2], false)]);
+            assert_eq!(b.0, expect, "pixel {:?}", a.0);
+        }
     }
 
     #[test]

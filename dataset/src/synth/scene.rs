@@ -554,7 +554,7 @@ pub struct Gaze {
 /// more each frame) by editing a sampled scene before painting it:
 ///
 /// ```
-/// use gazegate_dataset::{CLASS_GRASPED, Grasp, HandRole, Scene, image_rng};
+/// use gazegate_dataset::synth::{CLASS_GRASPED, Grasp, HandRole, Scene, image_rng};
 ///
 /// let mut rng = image_rng(7, 0);
 /// let mut scene = Scene::random(&mut rng, 160, 120);
