@@ -24,6 +24,9 @@ enum Command {
     Dataset(cli::dataset::DatasetCommand),
     /// The main job: run the whole chain on built-in synthetic data and write a report.
     Demo(cli::demo::DemoArgs),
+    /// YOLOv9 networks and checkpoints: layer table, parameters, GFLOPs, load report.
+    #[command(subcommand)]
+    Model(cli::model::ModelCommand),
     /// The project's benchmarks, with min / median / max over repeats.
     Bench(cli::bench::BenchArgs),
 }
@@ -33,6 +36,7 @@ fn main() -> ExitCode {
     let outcome = match cli.command {
         Command::Dataset(cmd) => cli::dataset::run(cmd),
         Command::Demo(args) => cli::demo::run(args),
+        Command::Model(cmd) => cli::model::run(cmd),
         Command::Bench(args) => cli::bench::run(args),
     };
     match outcome {

@@ -3,3 +3,4 @@
 pub mod bench;
 pub mod dataset;
 pub mod demo;
+pub mod model;

@@ -1,0 +1,31 @@
+//! CPU backend throughput of yolov9-t (forward and forward + backward at 320 and 640), printed as
+//! one JSON report on stdout; progress lines go to stderr.
+//!
+//! ```sh
+//! cargo bench -p gazegate-models --features ndarray --bench backends            # full run
+//! cargo bench -p gazegate-models --features ndarray --bench backends -- --quick  # 2 repeats
+//! ```
+
+use gazegate_models::bench::{BenchConfig, Mode, run};
+
+fn main() {
+    let mut config = BenchConfig::default();
+    let args: Vec<String> = std::env::args().collect();
+    if args.iter().any(|a| a == "--quick") {
+        config.repeats = 2;
+    }
+    if let Some(pos) = args.iter().position(|a| a == "--repeats") {
+        config.repeats = args.get(pos + 1).and_then(|s| s.parse().ok()).expect("--repeats N");
+    }
+    let report = run(&config, |m| {
+        let mode = match m.case.mode {
+            Mode::Forward => "forward",
+            Mode::ForwardBackward => "fwd+bwd",
+        };
+        eprintln!(
+            "{:?} {mode} {}x{} batch {}: median {:.1} ms ({:.2} img/s) over {:?}",
+            m.backend, m.case.imgsz, m.case.imgsz, m.case.batch, m.median_ms, m.images_per_s, m.times_ms
+        );
+    });
+    println!("{}", serde_json::to_string_pretty(&report).expect("report is serialisable"));
+}

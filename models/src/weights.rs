@@ -1,0 +1,405 @@
+//! Checkpoints: import of Ultralytics / official PyTorch files and safetensors by state-dict name,
+//! with a report; native save and load.
+//!
+//! Formats read (see `shared/design/checkpoint-reading.md`, verified on the fixtures):
+//! - safetensors with PyTorch state-dict names (`model.0.conv.weight`, …), any float dtype;
+//! - PyTorch `.pt` (zip or legacy pickle) holding a pickled `DetectionModel` under `ema` or
+//!   `model` (Ultralytics and official layouts; FP16 is widened to f32), or a plain state dict.
+//!
+//! Names: the module tree mirrors the PyTorch one, so the only rename is BatchNorm
+//! `weight`/`bias` (PyTorch) ↔ `gamma`/`beta` (Burn), done by burn-store's PyTorch adapters.
+//! BatchNorm `num_batches_tracked` counters have no Burn counterpart and are ignored.
+//!
+//! Native checkpoints are safetensors with exactly these PyTorch names, plus the
+//! [`YoloV9Config`] as JSON in the safetensors metadata under [`CONFIG_METADATA_KEY`].
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fmt;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use burn::prelude::*;
+use burn::store::{BurnToPyTorchAdapter, ModuleSnapshot, ModuleStore, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore, bridge};
+use burn::tensor::DType;
+
+use crate::error::Error;
+use crate::head::HeadFlavour;
+use crate::model::{HEAD_INDEX, Variant, YoloV9, YoloV9Config};
+
+/// Safetensors metadata key holding the model configuration JSON of a native checkpoint.
+pub const CONFIG_METADATA_KEY: &str = "gazegate.model_config";
+
+/// How many keys of each kind an error message lists before "and N more".
+const LIST_LIMIT: usize = 8;
+
+/// The file format a checkpoint was read from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum CheckpointFormat {
+    /// safetensors.
+    Safetensors,
+    /// A `torch.save` file (zip or legacy pickle).
+    Pytorch,
+}
+
+/// A checkpoint read into memory: float tensors by PyTorch state-dict name, as f32.
+#[derive(Debug, Clone)]
+pub struct Checkpoint {
+    /// Where it came from.
+    pub path: PathBuf,
+    /// Its format.
+    pub format: CheckpointFormat,
+    /// For PyTorch files: the top-level entry the state dict was taken from (`ema` or `model`).
+    pub entry: Option<String>,
+    /// Float tensors, f32, by name.
+    pub tensors: BTreeMap<String, TensorData>,
+    /// Non-float entries that are not BatchNorm counters (reported as unused).
+    pub other: BTreeMap<String, Vec<usize>>,
+    /// Number of BatchNorm `num_batches_tracked` counters skipped.
+    pub counters_ignored: usize,
+    /// The model configuration embedded in a native checkpoint.
+    pub config: Option<YoloV9Config>,
+}
+
+/// A key whose shape differs between checkpoint and network.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct ShapeMismatch {
+    /// PyTorch state-dict name.
+    pub key: String,
+    /// Shape in the network.
+    pub expected: Vec<usize>,
+    /// Shape in the checkpoint.
+    pub found: Vec<usize>,
+}
+
+/// What loading a checkpoint did, by PyTorch state-dict name.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct LoadReport {
+    /// Tensors copied into the network.
+    pub applied: Vec<String>,
+    /// Network tensors the checkpoint lacks.
+    pub missing: Vec<String>,
+    /// Checkpoint tensors the network has no place for.
+    pub unused: Vec<String>,
+    /// Keys present in both with different shapes.
+    pub shape_mismatches: Vec<ShapeMismatch>,
+    /// Class-branch tensors left at their fresh initialisation because the class count differs
+    /// (the output bias gets the standard prior).
+    pub reinitialized: Vec<String>,
+    /// BatchNorm `num_batches_tracked` counters skipped.
+    pub counters_ignored: usize,
+    /// Class count of the checkpoint (from the shape of `model.22.cv3.0.2.bias`).
+    pub checkpoint_nc: Option<usize>,
+    /// What the checkpoint's shapes say it is, when recognisable.
+    pub checkpoint_looks_like: Option<String>,
+}
+
+impl LoadReport {
+    /// True when nothing was missing, unused or mismatched.
+    pub fn is_exact(&self) -> bool {
+        self.missing.is_empty() && self.unused.is_empty() && self.shape_mismatches.is_empty()
+    }
+
+    /// One line per problem kind, listing the first keys.
+    pub fn mismatch_summary(&self) -> String {
+        let mut parts = Vec::new();
+        if !self.shape_mismatches.is_empty() {
+            let shown: Vec<String> = self
+                .shape_mismatches
+                .iter()
+                .take(LIST_LIMIT)
+                .map(|m| format!("{} expected {:?} found {:?}", m.key, m.expected, m.found))
+                .collect();
+            parts.push(format!("{} shape mismatches ({}{})", self.shape_mismatches.len(), shown.join("; "), more(self.shape_mismatches.len())));
+        }
+        for (what, keys) in [("missing", &self.missing), ("unused", &self.unused)] {
+            if !keys.is_empty() {
+                let shown: Vec<&str> = keys.iter().take(LIST_LIMIT).map(String::as_str).collect();
+                parts.push(format!("{} {what} keys ({}{})", keys.len(), shown.join(", "), more(keys.len())));
+            }
+        }
+        if let Some(like) = &self.checkpoint_looks_like {
+            parts.push(format!("the checkpoint looks like {like}"));
+        }
+        if parts.is_empty() { "no problems".to_string() } else { parts.join("; ") }
+    }
+}
+
+fn more(n: usize) -> String {
+    if n > LIST_LIMIT { format!(", and {} more", n - LIST_LIMIT) } else { String::new() }
+}
+
+impl fmt::Display for LoadReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "applied {} tensors", self.applied.len())?;
+        writeln!(f, "missing {}", self.missing.len())?;
+        for k in &self.missing {
+            writeln!(f, "  missing {k}")?;
+        }
+        writeln!(f, "unused {}", self.unused.len())?;
+        for k in &self.unused {
+            writeln!(f, "  unused {k}")?;
+        }
+        writeln!(f, "shape mismatches {}", self.shape_mismatches.len())?;
+        for m in &self.shape_mismatches {
+            writeln!(f, "  {} expected {:?} found {:?}", m.key, m.expected, m.found)?;
+        }
+        writeln!(f, "re-initialised (class count changed) {}", self.reinitialized.len())?;
+        for k in &self.reinitialized {
+            writeln!(f, "  {k}")?;
+        }
+        write!(f, "BatchNorm counters ignored {}", self.counters_ignored)
+    }
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
+    move |source| Error::Io { path: path.to_path_buf(), source }
+}
+
+/// The first bytes of a file, to tell formats apart.
+fn sniff(path: &Path) -> Result<(Vec<u8>, u64), Error> {
+    let mut file = std::fs::File::open(path).map_err(io_err(path))?;
+    let len = file.metadata().map_err(io_err(path))?.len();
+    let mut head = vec![0u8; 16.min(len as usize)];
+    file.read_exact(&mut head).map_err(io_err(path))?;
+    Ok((head, len))
+}
+
+/// The safetensors header (JSON after an 8-byte little-endian length), if the file has one.
+fn safetensors_header(path: &Path, head: &[u8], len: u64) -> Result<Option<serde_json::Value>, Error> {
+    if head.len() < 9 {
+        return Ok(None);
+    }
+    let n = u64::from_le_bytes(head[..8].try_into().expect("8 bytes"));
+    if head[8] != b'{' || n > len.saturating_sub(8) || n > 100_000_000 {
+        return Ok(None);
+    }
+    let mut file = std::fs::File::open(path).map_err(io_err(path))?;
+    let mut buf = vec![0u8; 8 + n as usize];
+    file.read_exact(&mut buf).map_err(io_err(path))?;
+    let header = serde_json::from_slice(&buf[8..]).map_err(|e| Error::Unreadable {
+        path: path.to_path_buf(),
+        format: "safetensors",
+        reason: format!("header is not JSON: {e}"),
+    })?;
+    Ok(Some(header))
+}
+
+/// Read a checkpoint file (safetensors or PyTorch), widening floats to f32.
+///
+/// A file that is neither format, or one that is truncated or corrupt, is an error naming the
+/// file and the problem.
+pub fn read_checkpoint(path: impl AsRef<Path>) -> Result<Checkpoint, Error> {
+    let path = path.as_ref();
+    let (head, len) = sniff(path)?;
+    if let Some(header) = safetensors_header(path, &head, len)? {
+        let config = match header.get("__metadata__").and_then(|m| m.get(CONFIG_METADATA_KEY)).and_then(|v| v.as_str()) {
+            Some(json) => Some(serde_json::from_str::<YoloV9Config>(json).map_err(|e| Error::Config { path: path.to_path_buf(), reason: e.to_string() })?),
+            None => None,
+        };
+        let mut store = SafetensorsStore::from_file(path);
+        let unreadable = |reason: String| Error::Unreadable { path: path.to_path_buf(), format: "safetensors", reason };
+        let tensors = store.get_all_tensors().map_err(|e| unreadable(e.to_string()))?;
+        let mut ckpt = convert(path, CheckpointFormat::Safetensors, None, tensors.values(), unreadable)?;
+        ckpt.config = config;
+        return Ok(ckpt);
+    }
+    // torch.save writes a zip archive (PyTorch ≥ 1.6) or a pickle (protocol 2+ starts with 0x80).
+    let is_zip = head.starts_with(b"PK\x03\x04");
+    let is_pickle = head.first() == Some(&0x80);
+    if !is_zip && !is_pickle {
+        let reason = if len == 0 { "the file is empty".to_string() } else { format!("first bytes {:02x?} are neither safetensors, zip nor pickle", &head[..head.len().min(8)]) };
+        return Err(Error::NotACheckpoint { path: path.to_path_buf(), reason });
+    }
+    let unreadable = |reason: String| Error::Unreadable { path: path.to_path_buf(), format: "PyTorch", reason };
+    let mut last_error = String::new();
+    // Training checkpoints keep the averaged weights under `ema`; released ones have `ema = None`
+    // and the (EMA) weights under `model`. A plain state dict has no entry.
+    for entry in [Some("ema"), Some("model"), None] {
+        let mut store = PytorchStore::from_file(path).map_indices_contiguous(false);
+        if let Some(key) = entry {
+            store = store.with_top_level_key(key);
+        }
+        match store.get_all_tensors() {
+            Ok(tensors) if !tensors.is_empty() => {
+                return convert(path, CheckpointFormat::Pytorch, entry.map(str::to_string), tensors.values(), unreadable);
+            }
+            Ok(_) => last_error = format!("no tensors under {}", entry.unwrap_or("the top level")),
+            Err(e) => last_error = e.to_string(),
+        }
+    }
+    Err(unreadable(last_error))
+}
+
+fn is_float(dtype: DType) -> bool {
+    matches!(dtype, DType::F64 | DType::F32 | DType::F16 | DType::BF16 | DType::Flex32)
+}
+
+fn convert<'a>(
+    path: &Path,
+    format: CheckpointFormat,
+    entry: Option<String>,
+    tensors: impl Iterator<Item = &'a burn::store::burn_pack::Tensor>,
+    unreadable: impl Fn(String) -> Error,
+) -> Result<Checkpoint, Error> {
+    let mut ckpt = Checkpoint {
+        path: path.to_path_buf(),
+        format,
+        entry,
+        tensors: BTreeMap::new(),
+        other: BTreeMap::new(),
+        counters_ignored: 0,
+        config: None,
+    };
+    for t in tensors {
+        if t.name.ends_with("num_batches_tracked") {
+            ckpt.counters_ignored += 1;
+        } else if is_float(t.dtype) {
+            let data = bridge::to_data(t).map_err(|e| unreadable(format!("tensor {}: {e}", t.name)))?;
+            ckpt.tensors.insert(t.name.clone(), data.convert::<f32>());
+        } else {
+            ckpt.other.insert(t.name.clone(), t.shape.to_vec());
+        }
+    }
+    Ok(ckpt)
+}
+
+impl Checkpoint {
+    /// Shape of a tensor, if present.
+    pub fn shape(&self, key: &str) -> Option<Vec<usize>> {
+        self.tensors.get(key).map(|d| d.shape().to_vec())
+    }
+
+    /// Class count from the head's class output bias (`model.22.cv3.0.2.bias`).
+    pub fn nc(&self) -> Option<usize> {
+        self.shape(&format!("model.{HEAD_INDEX}.cv3.0.2.bias")).map(|s| s[0])
+    }
+
+    /// What network the tensor shapes describe, when recognisable: variant from the stem and the
+    /// first downsample's width, head flavour from the box tower's grouped conv, nc from the
+    /// class output. `None` for anything else.
+    pub fn infer_config(&self) -> Option<YoloV9Config> {
+        if let Some(config) = &self.config {
+            return Some(config.clone());
+        }
+        let stem = self.shape("model.0.conv.weight")?[0];
+        let down = self.shape("model.3.cv1.conv.weight").map(|s| s[0]);
+        let variant = match (stem, down) {
+            (16, _) => Variant::T,
+            (32, Some(128)) => Variant::S,
+            (32, Some(240)) => Variant::M,
+            (64, _) => Variant::C,
+            _ => return None,
+        };
+        let nc = self.nc()?;
+        let box_mid = self.shape(&format!("model.{HEAD_INDEX}.cv2.0.1.conv.weight"))?;
+        let head = if box_mid[1] * 4 == box_mid[0] { HeadFlavour::DDetect } else { HeadFlavour::Detect };
+        Some(YoloV9Config::new(variant).with_nc(nc).with_head(head))
+    }
+}
+
+/// Describe a configuration for messages: `yolov9t (nc=80, Detect head)`.
+pub fn describe(config: &YoloV9Config) -> String {
+    let head = match config.head {
+        HeadFlavour::Detect => "Ultralytics Detect",
+        HeadFlavour::DDetect => "official DDetect",
+    };
+    format!("{} (nc={}, {head} head)", config.variant, config.nc)
+}
+
+/// The network's tensors by PyTorch name with their shapes (BatchNorm `gamma`/`beta` named
+/// `weight`/`bias`).
+pub fn state_dict_shapes(model: &YoloV9) -> BTreeMap<String, Vec<usize>> {
+    model
+        .collect(None, Some(Box::new(BurnToPyTorchAdapter)), true)
+        .into_iter()
+        .map(|t| (t.name.clone(), t.shape.to_vec()))
+        .collect()
+}
+
+impl YoloV9 {
+    /// Load a checkpoint by name.
+    ///
+    /// Every network tensor must be present with the same shape and every checkpoint tensor
+    /// must have a place, except that when the checkpoint's class count differs from the
+    /// network's, class-branch tensors (`model.22.cv3.*`) whose shapes differ are left at their
+    /// fresh initialisation and the class output bias gets the standard prior. Anything else is
+    /// [`Error::CheckpointMismatch`] with the full report (the network is then unchanged).
+    pub fn load_checkpoint(&mut self, ckpt: &Checkpoint) -> Result<LoadReport, Error> {
+        let expected = state_dict_shapes(self);
+        let checkpoint_nc = ckpt.nc();
+        let nc_changed = checkpoint_nc.is_some_and(|nc| nc != self.nc());
+        let class_branch = format!("model.{HEAD_INDEX}.cv3.");
+        let mut report = LoadReport {
+            counters_ignored: ckpt.counters_ignored,
+            checkpoint_nc,
+            checkpoint_looks_like: ckpt.infer_config().filter(|c| c != self.config()).map(|c| describe(&c)),
+            ..LoadReport::default()
+        };
+        let mut to_apply = Vec::new();
+        for (key, data) in &ckpt.tensors {
+            match expected.get(key) {
+                None => report.unused.push(key.clone()),
+                Some(shape) if shape.as_slice() == &data.shape()[..] => to_apply.push(key.clone()),
+                Some(shape) if nc_changed && key.starts_with(&class_branch) => {
+                    let _ = shape;
+                    report.reinitialized.push(key.clone());
+                }
+                Some(shape) => report.shape_mismatches.push(ShapeMismatch { key: key.clone(), expected: shape.clone(), found: data.shape().to_vec() }),
+            }
+        }
+        report.unused.extend(ckpt.other.keys().cloned());
+        let present: BTreeSet<&String> = ckpt.tensors.keys().collect();
+        report.missing = expected.keys().filter(|k| !present.contains(k)).cloned().collect();
+        if !report.is_exact() {
+            return Err(Error::CheckpointMismatch { path: ckpt.path.clone(), expected: describe(self.config()), report: Box::new(report) });
+        }
+        let tensors = to_apply.iter().map(|k| bridge::from_data(ckpt.tensors[k].clone(), k.clone(), None)).collect();
+        let result = self.apply(tensors, None, Some(Box::new(PyTorchToBurnAdapter)), true);
+        if !result.errors.is_empty() {
+            return Err(Error::Unreadable { path: ckpt.path.clone(), format: "tensor", reason: result.errors.iter().map(|e| e.to_string()).collect::<Vec<_>>().join("; ") });
+        }
+        report.applied = to_apply;
+        if !report.reinitialized.is_empty() {
+            self.head_mut().init_class_bias();
+        }
+        Ok(report)
+    }
+
+    /// Build the network described by a native checkpoint's configuration (or by `config` when
+    /// given) and load the checkpoint into it.
+    pub fn from_checkpoint(ckpt: &Checkpoint, config: Option<YoloV9Config>, device: &Device) -> Result<(YoloV9, LoadReport), Error> {
+        let config = match config.or_else(|| ckpt.infer_config()) {
+            Some(c) => c,
+            None => {
+                return Err(Error::NotACheckpoint { path: ckpt.path.clone(), reason: "its tensors do not describe a YOLOv9 (no model.0.conv.weight / model.22 head); pass the variant explicitly".into() });
+            }
+        };
+        let mut model = config.init(device);
+        let report = model.load_checkpoint(ckpt)?;
+        Ok((model, report))
+    }
+
+    /// Save as a native checkpoint: safetensors with the PyTorch state-dict names (BatchNorm
+    /// `weight`/`bias`, no `num_batches_tracked`) and the configuration as JSON metadata,
+    /// written atomically.
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<(), Error> {
+        let path = path.as_ref();
+        let config = serde_json::to_string(self.config()).map_err(|e| Error::Save { path: path.to_path_buf(), reason: e.to_string() })?;
+        let mut store = SafetensorsStore::from_bytes(None)
+            .with_to_adapter(BurnToPyTorchAdapter)
+            .skip_enum_variants(true)
+            .metadata(CONFIG_METADATA_KEY, config);
+        let save_err = |e: burn::store::SafetensorsStoreError| Error::Save { path: path.to_path_buf(), reason: e.to_string() };
+        self.save_into(&mut store).map_err(save_err)?;
+        let bytes = store.get_bytes().map_err(save_err)?;
+        gazegate_report::write_atomic(path, bytes)?;
+        Ok(())
+    }
+
+    /// Load a native checkpoint written by [`YoloV9::save`] (or any checkpoint whose shapes
+    /// identify the network).
+    pub fn load(path: impl AsRef<Path>, device: &Device) -> Result<(YoloV9, LoadReport), Error> {
+        let ckpt = read_checkpoint(path)?;
+        Self::from_checkpoint(&ckpt, None, device)
+    }
+}

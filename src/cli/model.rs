@@ -1,0 +1,121 @@
+//! `gazegate model`: inspect the YOLOv9 networks and checkpoints.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, bail};
+use gazegate_models::{HeadFlavour, Variant, YoloV9, YoloV9Config, default_device, describe, read_checkpoint};
+
+/// Subcommands of `gazegate model`.
+#[derive(Debug, clap::Subcommand)]
+pub enum ModelCommand {
+    /// Layer table, parameter count and GFLOPs; with --weights, the checkpoint load report.
+    Info(InfoArgs),
+}
+
+/// Head flavour on the command line.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum HeadArg {
+    /// Ultralytics `Detect` (yolov9t.pt, yolov9s.pt).
+    Detect,
+    /// Official `DDetect` (gelan-t.pt, yolov9-t-converted.pt).
+    Ddetect,
+}
+
+/// Arguments of `gazegate model info`.
+#[derive(Debug, clap::Args)]
+pub struct InfoArgs {
+    /// Size variant: t, s, m or c. With --weights and no --variant, the checkpoint's shapes decide.
+    #[arg(long)]
+    variant: Option<Variant>,
+    /// Checkpoint to load (safetensors, or an Ultralytics / official PyTorch .pt).
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    /// Number of classes (default: the checkpoint's, else 80). A value different from the
+    /// checkpoint's loads everything but the class branch.
+    #[arg(long)]
+    nc: Option<usize>,
+    /// Head flavour (default: the checkpoint's, else Ultralytics Detect).
+    #[arg(long, value_enum)]
+    head: Option<HeadArg>,
+    /// Square input size for output shapes and GFLOPs (a multiple of 32).
+    #[arg(long, default_value_t = 640)]
+    imgsz: usize,
+    /// Print the table and report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Run `gazegate model …`.
+pub fn run(cmd: ModelCommand) -> anyhow::Result<ExitCode> {
+    match cmd {
+        ModelCommand::Info(args) => info(args),
+    }
+}
+
+fn info(args: InfoArgs) -> anyhow::Result<ExitCode> {
+    if args.imgsz == 0 || args.imgsz % 32 != 0 {
+        bail!("--imgsz {}: must be a positive multiple of 32 (the largest stride)", args.imgsz);
+    }
+    let device = default_device();
+    let ckpt = match &args.weights {
+        Some(path) => Some(read_checkpoint(path)?),
+        None => None,
+    };
+    let inferred = ckpt.as_ref().and_then(|c| c.infer_config());
+    let variant = args.variant.or(inferred.as_ref().map(|c| c.variant)).unwrap_or(Variant::T);
+    let nc = args.nc.or(inferred.as_ref().map(|c| c.nc)).unwrap_or(80);
+    let head = match args.head {
+        Some(HeadArg::Detect) => HeadFlavour::Detect,
+        Some(HeadArg::Ddetect) => HeadFlavour::DDetect,
+        None => inferred.as_ref().map_or(HeadFlavour::Detect, |c| c.head),
+    };
+    let config = YoloV9Config::new(variant).with_nc(nc).with_head(head);
+    let mut model: YoloV9 = config.init(&device);
+    let report = match (&ckpt, &args.weights) {
+        (Some(c), Some(path)) => Some(model.load_checkpoint(c).with_context(|| format!("loading {}", path.display()))?),
+        _ => None,
+    };
+    let table = model.layer_table(args.imgsz);
+    let params = model.param_count();
+    let gflops: f64 = table.iter().map(|r| r.gflops).sum();
+    if args.json {
+        let json = serde_json::json!({
+            "model": describe(&config),
+            "config": config,
+            "imgsz": args.imgsz,
+            "params": params,
+            "gflops": gflops,
+            "layers": table,
+            "load_report": report,
+        });
+        println!("{}", serde_json::to_string_pretty(&json)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!("{:>4}  {:<12} {:>10}  {:<34} {:>16} {:>8}", "idx", "from", "params", "block", "output", "GFLOPs");
+    for r in &table {
+        let from = r.from.iter().map(i32::to_string).collect::<Vec<_>>().join(",");
+        let out = format!("{}x{}x{}", r.out[0], r.out[1], r.out[2]);
+        println!("{:>4}  {:<12} {:>10}  {:<34} {:>16} {:>8.3}", r.index, from, group(r.params), r.block, out, r.gflops);
+    }
+    println!("{}: {} parameters, {:.2} GFLOPs at {}x{}", describe(&config), group(params), gflops, args.imgsz, args.imgsz);
+    if let (Some(report), Some(c)) = (&report, &ckpt) {
+        let entry = c.entry.as_deref().map(|e| format!(", entry '{e}'")).unwrap_or_default();
+        println!("\nweights {} ({:?}{entry}):", c.path.display(), c.format);
+        println!("{report}");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// 2128720 → "2,128,720".
+fn group(n: usize) -> String {
+    let s = n.to_string();
+    let mut out = String::new();
+    for (i, ch) in s.chars().enumerate() {
+        if i > 0 && (s.len() - i) % 3 == 0 {
+            out.push(',');
+        }
+        out.push(ch);
+    }
+    out
+}
