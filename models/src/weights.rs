@@ -164,24 +164,47 @@ fn sniff(path: &Path) -> Result<(Vec<u8>, u64), Error> {
     Ok((head, len))
 }
 
-/// The safetensors header (JSON after an 8-byte little-endian length), if the file has one.
-fn safetensors_header(path: &Path, head: &[u8], len: u64) -> Result<Option<serde_json::Value>, Error> {
-    if head.len() < 9 {
-        return Ok(None);
+/// Whether the file starts like safetensors: an 8-byte little-endian header length that fits the
+/// file, then a JSON object.
+fn looks_like_safetensors(head: &[u8], len: u64) -> bool {
+    head.len() >= 9 && head[8] == b'{' && u64::from_le_bytes(head[..8].try_into().expect("8 bytes")) <= len - 8
+}
+
+/// Map a safetensors dtype to Burn's; `None` for dtypes no model tensor uses.
+fn safetensors_dtype(dtype: safetensors::Dtype) -> Option<DType> {
+    use safetensors::Dtype as S;
+    Some(match dtype {
+        S::F64 => DType::F64,
+        S::F32 => DType::F32,
+        S::F16 => DType::F16,
+        S::BF16 => DType::BF16,
+        S::I64 => DType::I64,
+        S::I32 => DType::I32,
+        S::U8 => DType::U8,
+        S::BOOL => DType::Bool(burn::tensor::BoolStore::Native),
+        _ => return None,
+    })
+}
+
+fn read_safetensors(path: &Path) -> Result<Checkpoint, Error> {
+    let unreadable = |reason: String| Error::Unreadable { path: path.to_path_buf(), format: "safetensors", reason };
+    let bytes = std::fs::read(path).map_err(io_err(path))?;
+    let (_, metadata) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| unreadable(e.to_string()))?;
+    let config = match metadata.metadata().as_ref().and_then(|m| m.get(CONFIG_METADATA_KEY)) {
+        Some(json) => Some(serde_json::from_str::<YoloV9Config>(json).map_err(|e| Error::Config { path: path.to_path_buf(), reason: e.to_string() })?),
+        None => None,
+    };
+    let file = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| unreadable(e.to_string()))?;
+    let mut ckpt = Checkpoint::empty(path, CheckpointFormat::Safetensors, None);
+    ckpt.config = config;
+    for (name, view) in file.iter() {
+        let dtype = safetensors_dtype(view.dtype());
+        ckpt.add(name, dtype, view.shape(), || {
+            let dtype = dtype.expect("only called for float dtypes");
+            TensorData::try_from_bytes_vec(view.data().to_vec(), view.shape().to_vec(), dtype).map_err(|e| unreadable(format!("tensor {name}: {e}")))
+        })?;
     }
-    let n = u64::from_le_bytes(head[..8].try_into().expect("8 bytes"));
-    if head[8] != b'{' || n > len.saturating_sub(8) || n > 100_000_000 {
-        return Ok(None);
-    }
-    let mut file = std::fs::File::open(path).map_err(io_err(path))?;
-    let mut buf = vec![0u8; 8 + n as usize];
-    file.read_exact(&mut buf).map_err(io_err(path))?;
-    let header = serde_json::from_slice(&buf[8..]).map_err(|e| Error::Unreadable {
-        path: path.to_path_buf(),
-        format: "safetensors",
-        reason: format!("header is not JSON: {e}"),
-    })?;
-    Ok(Some(header))
+    Ok(ckpt)
 }
 
 /// Read a checkpoint file (safetensors or PyTorch), widening floats to f32.
@@ -191,17 +214,8 @@ fn safetensors_header(path: &Path, head: &[u8], len: u64) -> Result<Option<serde
 pub fn read_checkpoint(path: impl AsRef<Path>) -> Result<Checkpoint, Error> {
     let path = path.as_ref();
     let (head, len) = sniff(path)?;
-    if let Some(header) = safetensors_header(path, &head, len)? {
-        let config = match header.get("__metadata__").and_then(|m| m.get(CONFIG_METADATA_KEY)).and_then(|v| v.as_str()) {
-            Some(json) => Some(serde_json::from_str::<YoloV9Config>(json).map_err(|e| Error::Config { path: path.to_path_buf(), reason: e.to_string() })?),
-            None => None,
-        };
-        let mut store = SafetensorsStore::from_file(path);
-        let unreadable = |reason: String| Error::Unreadable { path: path.to_path_buf(), format: "safetensors", reason };
-        let tensors = store.get_all_tensors().map_err(|e| unreadable(e.to_string()))?;
-        let mut ckpt = convert(path, CheckpointFormat::Safetensors, None, tensors.values(), unreadable)?;
-        ckpt.config = config;
-        return Ok(ckpt);
+    if looks_like_safetensors(&head, len) {
+        return read_safetensors(path);
     }
     // torch.save writes a zip archive (PyTorch ≥ 1.6) or a pickle (protocol 2+ starts with 0x80).
     let is_zip = head.starts_with(b"PK\x03\x04");
@@ -241,29 +255,31 @@ fn convert<'a>(
     tensors: impl Iterator<Item = &'a burn::store::burn_pack::Tensor>,
     unreadable: impl Fn(String) -> Error,
 ) -> Result<Checkpoint, Error> {
-    let mut ckpt = Checkpoint {
-        path: path.to_path_buf(),
-        format,
-        entry,
-        tensors: BTreeMap::new(),
-        other: BTreeMap::new(),
-        counters_ignored: 0,
-        config: None,
-    };
+    let mut ckpt = Checkpoint::empty(path, format, entry);
     for t in tensors {
-        if t.name.ends_with("num_batches_tracked") {
-            ckpt.counters_ignored += 1;
-        } else if is_float(t.dtype) {
-            let data = bridge::to_data(t).map_err(|e| unreadable(format!("tensor {}: {e}", t.name)))?;
-            ckpt.tensors.insert(t.name.clone(), data.convert::<f32>());
-        } else {
-            ckpt.other.insert(t.name.clone(), t.shape.to_vec());
-        }
+        ckpt.add(&t.name, Some(t.dtype), &t.shape, || bridge::to_data(t).map_err(|e| unreadable(format!("tensor {}: {e}", t.name))))?;
     }
     Ok(ckpt)
 }
 
 impl Checkpoint {
+    fn empty(path: &Path, format: CheckpointFormat, entry: Option<String>) -> Self {
+        Checkpoint { path: path.to_path_buf(), format, entry, tensors: BTreeMap::new(), other: BTreeMap::new(), counters_ignored: 0, config: None }
+    }
+
+    /// File one entry: BatchNorm counters are counted, floats are read and widened to f32,
+    /// anything else is kept by shape only (it will be reported as unused).
+    fn add(&mut self, name: &str, dtype: Option<DType>, shape: &[usize], read: impl FnOnce() -> Result<TensorData, Error>) -> Result<(), Error> {
+        if name.ends_with("num_batches_tracked") {
+            self.counters_ignored += 1;
+        } else if dtype.is_some_and(is_float) {
+            self.tensors.insert(name.to_string(), read()?.convert::<f32>());
+        } else {
+            self.other.insert(name.to_string(), shape.to_vec());
+        }
+        Ok(())
+    }
+
     /// Shape of a tensor, if present.
     pub fn shape(&self, key: &str) -> Option<Vec<usize>> {
         self.tensors.get(key).map(|d| d.shape().to_vec())
