@@ -308,7 +308,7 @@ pub struct LayerInfo {
     pub block: String,
     /// Trainable-form parameters (BatchNorm running statistics excluded).
     pub params: usize,
-    /// Output channels and spatial size (the head: total anchors as width, 0 channels).
+    /// Output `[channels, height, width]`; for the head `[4 + nc, 1, anchors]` (the decoded output).
     pub out: [usize; 3],
     /// Giga floating-point operations (2 × multiply-accumulates of the convolutions).
     pub gflops: f64,

@@ -32,3 +32,17 @@ fn fused_and_unfused_yolov9t_agree_within_1e_4() {
     assert_eq!(shapes["model.4.cv2.0.m.0.cv1.conv.bias"], [16]);
     assert_eq!(fused_model.param_count(), 2_094_000); // yolov9.md §1.5: fused Ultralytics yolov9t
 }
+
+#[test]
+fn fusing_the_grouped_official_head_keeps_its_outputs() {
+    // gelan-t's DDetect box tower has groups = 4; fresh weights, a 64×64 input.
+    let device = Device::flex();
+    let model = YoloV9Config::gelan_t(80).init(&device).valid();
+    let pixels: Vec<f32> = (0..3 * 64 * 64).map(|i| ((i * 104_729) % 997) as f32 / 996.0).collect();
+    let x = Tensor::<1>::from_floats(pixels.as_slice(), &device).reshape([1, 3, 64, 64]);
+    let unfused = model.forward_all(x.clone());
+    let fused = model.fuse().forward_all(x);
+    for (i, (a, b)) in fused.maps.levels.iter().zip(&unfused.maps.levels).enumerate() {
+        assert_close(&format!("level {i}"), &values(a), &values(b), 1e-4);
+    }
+}

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 use gazegate_models::{HeadFlavour, Variant, YoloV9, YoloV9Config, default_device, describe, read_checkpoint};
 
 /// Subcommands of `gazegate model`.
@@ -73,7 +73,7 @@ fn info(args: InfoArgs) -> anyhow::Result<ExitCode> {
     let config = YoloV9Config::new(variant).with_nc(nc).with_head(head);
     let mut model: YoloV9 = config.init(&device);
     let report = match (&ckpt, &args.weights) {
-        (Some(c), Some(path)) => Some(model.load_checkpoint(c).with_context(|| format!("loading {}", path.display()))?),
+        (Some(c), Some(_)) => Some(model.load_checkpoint(c)?),
         _ => None,
     };
     let table = model.layer_table(args.imgsz);
