@@ -39,7 +39,9 @@ impl Backend {
     pub fn device(self) -> Option<Device> {
         match self {
             Backend::Flex => Some(Device::flex()),
+            // Deprecated in 0.22 in favour of Flex; measured here to show that choice holds.
             #[cfg(feature = "ndarray")]
+            #[allow(deprecated)]
             Backend::NdArray => Some(Device::ndarray()),
             #[cfg(feature = "wgpu")]
             Backend::Wgpu => Some(Device::wgpu(Default::default())),
