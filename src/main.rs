@@ -27,6 +27,9 @@ enum Command {
     /// Questionnaire statistics of a user study: descriptives, Friedman + Kendall's W, Wilcoxon
     /// signed-rank with Holm correction and rank-biserial r, a means plot.
     Study(cli::study::StudyArgs),
+    /// YOLOv9 networks and checkpoints: layer table, parameters, GFLOPs, load report.
+    #[command(subcommand)]
+    Model(cli::model::ModelCommand),
     /// The project's benchmarks, with min / median / max over repeats.
     Bench(cli::bench::BenchArgs),
     /// Run the exoskeleton control loop against a simulated or UDP-connected device.
@@ -45,6 +48,7 @@ fn main() -> ExitCode {
         Command::Dataset(cmd) => cli::dataset::run(cmd),
         Command::Demo(args) => cli::demo::run(args),
         Command::Study(args) => cli::study::run(args),
+        Command::Model(cmd) => cli::model::run(cmd),
         Command::Bench(args) => cli::bench::run(args),
         Command::Control(args) => cli::control::run(args),
         Command::Sim(args) => cli::sim::run(args),

@@ -8,3 +8,4 @@ pub mod dataset;
 pub mod demo;
 pub mod study;
 pub mod sim;
+pub mod model;
