@@ -276,6 +276,8 @@ impl RepNCsp {
 /// One element of RepNCSPELAN4's `cv2` / `cv3` sequentials: index 0 is a [`RepNCsp`], index 1 a
 /// 3×3 [`Conv`]. An enum in a `Vec` keeps the PyTorch `nn.Sequential` indices (`cv2.0.*`,
 /// `cv2.1.*`) as the module paths (the variant name is skipped in paths).
+// A few dozen of these exist per network; boxing would only add indirection.
+#[allow(clippy::large_enum_variant)]
 #[derive(Module, Debug)]
 pub enum ElanStage {
     /// `cv2.0` / `cv3.0`.

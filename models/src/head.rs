@@ -49,6 +49,8 @@ impl HeadFlavour {
 
 /// One element of a head branch's `nn.Sequential`: indices 0 and 1 are [`Conv`] blocks, index 2
 /// the plain output `Conv2d` with bias (`cv2.i.2.weight`, `cv2.i.2.bias`).
+// A few dozen of these exist per network; boxing would only add indirection.
+#[allow(clippy::large_enum_variant)]
 #[derive(Module, Debug)]
 pub enum HeadStage {
     /// `cv*.i.0`, `cv*.i.1`.

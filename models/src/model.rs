@@ -214,6 +214,8 @@ fn make_divisible(c: usize) -> usize {
 }
 
 /// One layer of the network (the PyTorch `nn.Sequential` element `model.N`).
+// A few dozen of these exist per network; boxing would only add indirection.
+#[allow(clippy::large_enum_variant)]
 #[derive(Module, Debug)]
 pub enum Layer {
     /// [`Conv`].
