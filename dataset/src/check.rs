@@ -1,8 +1,6 @@
 //! `gazegate dataset check` and `gazegate dataset stats`: what a dataset holds and what is wrong
 //! with it. Nothing here writes to the dataset.
 
-use std::collections::BTreeMap;
-
 use crate::config::{DataConfig, Split};
 use crate::error::Result;
 use crate::scan::{Problem, Severity, SplitScan, scan_split, verify_images};
@@ -185,10 +183,4 @@ fn text_table(header: &[String], rows: &[Vec<String>]) -> String {
         out.push_str(&line(r));
     }
     out
-}
-
-/// Per-class box counts keyed by name (for JSON and tests).
-pub fn boxes_by_name(report: &CheckReport) -> BTreeMap<String, usize> {
-    let total = report.total();
-    report.names.iter().cloned().zip(total.boxes_per_class).collect()
 }

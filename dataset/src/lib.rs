@@ -39,7 +39,7 @@ pub mod synth;
 use std::path::Path;
 
 pub use boxes::{Label, XywhNorm, XyxyPx};
-pub use check::{CheckReport, ImageCheck, SIZE_BIN_EDGES, SplitSummary, boxes_by_name, check_dataset, size_histogram_text, summary_table};
+pub use check::{CheckReport, ImageCheck, SIZE_BIN_EDGES, SplitSummary, check_dataset, size_histogram_text, summary_table};
 pub use coco::{CategoryMapping, CocoImport, import_coco};
 pub use config::{DataConfig, Split};
 pub use draw::{class_colour, draw_box, grid};
