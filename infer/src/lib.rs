@@ -1,0 +1,14 @@
+//! Detection inference for gazegate.
+//!
+//! SPEC: "Export and inference" (issue 5). Layout follows Ultralytics' split:
+//! - `postprocess`: raw head output `[4 + nc, A]` -> confidence filter, class-aware NMS,
+//!   `max_det`, un-letterbox to original pixels. Pure; shared by every caller (ONNX Runtime,
+//!   the Burn model, the trainer's validation).
+//! - `metrics`: matching, 101-point AP, P / R / F1, confusion matrix. Pure; the one metric code
+//!   used by `gazegate train` and `gazegate eval`.
+//! - `session` / `preprocess`: ONNX Runtime through `ort` (dynamic loading), decode + letterbox.
+#![deny(missing_docs)]
+
+mod error;
+
+pub use error::Error;
