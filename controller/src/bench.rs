@@ -5,15 +5,11 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::controller::Controller;
 use crate::error::Result;
+use crate::experiment::SimSetup;
 use crate::gate::GateSource;
-use crate::params::ControllerParams;
 use crate::plant::Exoskeleton;
-use crate::profile::UserProfile;
 use crate::runner::{Clock, MonotonicClock};
-use crate::safety::SafePlant;
-use crate::sim::{HumanParams, SimPlant, StoopTask};
 
 /// p50 / p99 / max of a set of durations, in microseconds.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -57,19 +53,10 @@ pub struct LoopBenchReport {
 /// Run the loop on the simulated plant against the wall clock for `ticks` periods at the
 /// default parameters and measure (allocation happens before the timed loop only).
 pub fn bench_control_loop(ticks: usize) -> Result<LoopBenchReport> {
-    let params = ControllerParams::default();
-    let profile = UserProfile::default();
-    let task = StoopTask::default();
-    let thresholds = profile.require_thresholds(std::path::Path::new("<built-in profile>"))?;
-    let mut controller = Controller::new(params.clone(), &profile, thresholds);
-    let plant = SimPlant::new(
-        &profile,
-        params.motor.clone(),
-        HumanParams::default(),
-        task.clone(),
-    );
-    let mut plant = SafePlant::new(plant, params.safety.clone());
-    let mut gate = task.gate();
+    let setup = SimSetup::default();
+    let (mut controller, mut plant) = setup.rig()?;
+    let params = &setup.params;
+    let mut gate = setup.task.gate();
     let mut clock = MonotonicClock::default();
     let period = params.dt_s();
     let ticks = ticks.max(2);
@@ -86,7 +73,7 @@ pub fn bench_control_loop(ticks: usize) -> Result<LoopBenchReport> {
         prev = Some(now);
         let started = Instant::now();
         // The simulated task runs on the same timeline, wrapped so long runs keep moving.
-        let t = now % task.events().end_s;
+        let t = now % setup.task.events().end_s;
         let sensors = plant.read(now)?;
         let sample = gate.sample(t);
         let (_tick, command) = controller.update(now, &sensors, &sample, dt);

@@ -101,6 +101,11 @@ impl Controller {
         &self.params
     }
 
+    /// The FSM's trunk-angle thresholds.
+    pub fn thresholds(&self) -> Thresholds {
+        self.fsm.thresholds()
+    }
+
     /// Current FSM state.
     pub fn state(&self) -> State {
         self.fsm.state()

@@ -98,22 +98,30 @@ pub struct SimSetup {
     pub outage: Option<Outage>,
 }
 
+impl SimSetup {
+    /// The validated controller and the simulated user behind the safety layer, ready to run.
+    pub fn rig(&self) -> Result<(Controller, SafePlant<SimPlant>)> {
+        self.params.validate()?;
+        self.profile.validate()?;
+        self.task.validate()?;
+        let thresholds = self
+            .profile
+            .require_thresholds(Path::new("<simulation profile>"))?;
+        let controller = Controller::new(self.params.clone(), &self.profile, thresholds);
+        let plant = SimPlant::new(
+            &self.profile,
+            self.params.motor.clone(),
+            self.human.clone(),
+            self.task.clone(),
+        );
+        Ok((controller, SafePlant::new(plant, self.params.safety.clone())))
+    }
+}
+
 /// Run one condition.
 pub fn simulate(setup: &SimSetup, condition: Condition) -> Result<SimRun> {
-    setup.params.validate()?;
-    setup.profile.validate()?;
-    setup.task.validate()?;
-    let thresholds = setup
-        .profile
-        .require_thresholds(Path::new("<simulation profile>"))?;
-    let mut controller = Controller::new(setup.params.clone(), &setup.profile, thresholds);
-    let plant = SimPlant::new(
-        &setup.profile,
-        setup.params.motor.clone(),
-        setup.human.clone(),
-        setup.task.clone(),
-    );
-    let mut plant = SafePlant::new(plant, setup.params.safety.clone());
+    let (mut controller, mut plant) = setup.rig()?;
+    let thresholds = controller.thresholds();
     let mut gate: Box<dyn GateSource> = match condition {
         Condition::Ec2 => Box::new(NoVision),
         Condition::Ec3 => {
@@ -343,6 +351,7 @@ pub fn write_rows_csv(path: &Path, rows: &[SimRow]) -> Result<()> {
 /// Draw the stooping figure: trunk angle with thresholds and events; tau_w and tau_box; the
 /// assistance of each run.
 pub fn draw_figure(path: &Path, runs: &[SimRun]) -> Result<()> {
+    use gazegate_report::chart::{Axes, DrawResult, legend, legend_line, markers, panel};
     use gazegate_report::plotters::prelude::*;
     let Some(first) = runs.first() else {
         return Err(Error::Inconsistent {
@@ -351,175 +360,113 @@ pub fn draw_figure(path: &Path, runs: &[SimRun]) -> Result<()> {
         });
     };
     let end = first.events.end_s;
-    gazegate_report::render_png(
-        path,
-        1200,
-        1000,
-        |root| -> std::result::Result<(), Box<dyn std::error::Error>> {
-            root.fill(&WHITE)?;
-            let panels = root.split_evenly((3, 1));
-            let font = (gazegate_report::FONT_FAMILY, 18);
-            let colour = |c: Condition| match c {
-                Condition::Ec2 => RGBColor(200, 80, 30),
-                Condition::Ec3 => RGBColor(30, 100, 200),
+    let colour = |c: Condition| match c {
+        Condition::Ec2 => RGBColor(200, 80, 30),
+        Condition::Ec3 => RGBColor(30, 100, 200),
+    };
+    let events = [first.events.grasp_s, first.events.release_s];
+    let max_of = |values: &mut dyn Iterator<Item = f64>| values.fold(0.0, f64::max);
+    gazegate_report::render_png(path, 1200, 1000, |root| -> DrawResult {
+        root.fill(&WHITE)?;
+        let panels = root.split_evenly((3, 1));
+
+        // Panel 1: trunk angle.
+        let max_theta = max_of(&mut first.rows.iter().map(|r| r.tick.theta_rad)) * 1.1 + 0.05;
+        let mut c = panel(
+            &panels[0],
+            &Axes {
+                caption: "Trunk angle (thresholds dashed, grasp / release dotted)",
+                x: 0.0..end,
+                y: -0.1..max_theta,
+                x_desc: "t [s]",
+                y_desc: "theta [rad]",
+            },
+        )?;
+        for run in runs {
+            c.draw_series(LineSeries::new(
+                run.rows.iter().map(|r| (r.tick.t_s, r.tick.theta_rad)),
+                colour(run.condition).stroke_width(2),
+            ))?
+            .label(format!("theta {}", run.condition.name().to_uppercase()))
+            .legend(legend_line(colour(run.condition)));
+        }
+        for (value, name) in [
+            (first.thresholds.theta_stand_rad, "theta_stand"),
+            (first.thresholds.theta_bend_rad, "theta_bend"),
+        ] {
+            c.draw_series(DashedLineSeries::new(
+                [(0.0, value), (end, value)],
+                8,
+                6,
+                BLACK.stroke_width(1),
+            ))?
+            .label(name)
+            .legend(legend_line(BLACK));
+        }
+        markers(&mut c, &events, -0.1..max_theta)?;
+        legend(&mut c)?;
+
+        // Panel 2: gravity torques.
+        let max_g =
+            max_of(&mut first.rows.iter().map(|r| r.tick.tau_w_nm.max(r.tick.tau_box_nm))) * 1.1 + 1.0;
+        let mut c = panel(
+            &panels[1],
+            &Axes {
+                caption: "Gravity torques tau_w and tau_box",
+                x: 0.0..end,
+                y: 0.0..max_g,
+                x_desc: "t [s]",
+                y_desc: "torque [N m]",
+            },
+        )?;
+        let green = RGBColor(20, 140, 60);
+        let purple = RGBColor(140, 40, 160);
+        c.draw_series(LineSeries::new(
+            first.rows.iter().map(|r| (r.tick.t_s, r.tick.tau_w_nm)),
+            green.stroke_width(2),
+        ))?
+        .label("tau_w")
+        .legend(legend_line(green));
+        c.draw_series(LineSeries::new(
+            first
+                .rows
+                .iter()
+                .map(|r| (r.tick.t_s, if r.holding { r.tick.tau_box_nm } else { 0.0 })),
+            purple.stroke_width(2),
+        ))?
+        .label("tau_box (while held)")
+        .legend(legend_line(purple));
+        legend(&mut c)?;
+
+        // Panel 3: assistance.
+        let assistance = || runs.iter().flat_map(|r| r.rows.iter().map(|x| -x.applied_tau_nm));
+        let max_a = max_of(&mut assistance()) * 1.15 + 1.0;
+        let min_a = assistance().fold(0.0, f64::min) * 1.15 - 1.0;
+        let mut c = panel(
+            &panels[2],
+            &Axes {
+                caption: "Assistance (extension torque): EC2 without vision, EC3 with vision",
+                x: 0.0..end,
+                y: min_a..max_a,
+                x_desc: "t [s]",
+                y_desc: "assistance [N m]",
+            },
+        )?;
+        for run in runs {
+            let label = match run.condition {
+                Condition::Ec2 => "EC2 posture-only",
+                Condition::Ec3 => "EC3 vision-gated",
             };
-            let events = [first.events.grasp_s, first.events.release_s];
-
-            // Panel 1: trunk angle.
-            let max_theta = first
-                .rows
-                .iter()
-                .map(|r| r.tick.theta_rad)
-                .fold(0.0, f64::max)
-                * 1.1
-                + 0.05;
-            let mut c = ChartBuilder::on(&panels[0])
-                .caption(
-                    "Trunk angle (thresholds dashed, grasp / release dotted)",
-                    font,
-                )
-                .margin(10)
-                .x_label_area_size(30)
-                .y_label_area_size(60)
-                .build_cartesian_2d(0.0..end, -0.1..max_theta)?;
-            c.configure_mesh()
-                .x_desc("t [s]")
-                .y_desc("theta [rad]")
-                .label_style(font)
-                .draw()?;
-            for run in runs {
-                c.draw_series(LineSeries::new(
-                    run.rows.iter().map(|r| (r.tick.t_s, r.tick.theta_rad)),
-                    colour(run.condition).stroke_width(2),
-                ))?
-                .label(format!("theta {}", run.condition.name().to_uppercase()))
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], colour(run.condition))
-                });
-            }
-            for (value, name) in [
-                (first.thresholds.theta_stand_rad, "theta_stand"),
-                (first.thresholds.theta_bend_rad, "theta_bend"),
-            ] {
-                c.draw_series(DashedLineSeries::new(
-                    [(0.0, value), (end, value)],
-                    8,
-                    6,
-                    BLACK.stroke_width(1),
-                ))?
-                .label(name)
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
-            }
-            for t in events {
-                c.draw_series(DashedLineSeries::new(
-                    [(t, -0.1), (t, max_theta)],
-                    2,
-                    4,
-                    RGBColor(90, 90, 90).stroke_width(1),
-                ))?;
-            }
-            c.configure_series_labels()
-                .border_style(BLACK)
-                .background_style(WHITE.mix(0.8))
-                .label_font(font)
-                .draw()?;
-
-            // Panel 2: gravity torques.
-            let max_g = first
-                .rows
-                .iter()
-                .map(|r| r.tick.tau_w_nm.max(r.tick.tau_box_nm))
-                .fold(0.0, f64::max)
-                * 1.1
-                + 1.0;
-            let mut c = ChartBuilder::on(&panels[1])
-                .caption("Gravity torques tau_w and tau_box", font)
-                .margin(10)
-                .x_label_area_size(30)
-                .y_label_area_size(60)
-                .build_cartesian_2d(0.0..end, 0.0..max_g)?;
-            c.configure_mesh()
-                .x_desc("t [s]")
-                .y_desc("torque [N m]")
-                .label_style(font)
-                .draw()?;
             c.draw_series(LineSeries::new(
-                first.rows.iter().map(|r| (r.tick.t_s, r.tick.tau_w_nm)),
-                RGBColor(20, 140, 60).stroke_width(2),
+                run.rows.iter().map(|r| (r.tick.t_s, -r.applied_tau_nm)),
+                colour(run.condition).stroke_width(2),
             ))?
-            .label("tau_w")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(20, 140, 60)));
-            c.draw_series(LineSeries::new(
-                first
-                    .rows
-                    .iter()
-                    .map(|r| (r.tick.t_s, if r.holding { r.tick.tau_box_nm } else { 0.0 })),
-                RGBColor(140, 40, 160).stroke_width(2),
-            ))?
-            .label("tau_box (while held)")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(140, 40, 160)));
-            c.configure_series_labels()
-                .border_style(BLACK)
-                .background_style(WHITE.mix(0.8))
-                .label_font(font)
-                .draw()?;
-
-            // Panel 3: assistance.
-            let max_a = runs
-                .iter()
-                .flat_map(|r| r.rows.iter().map(|x| -x.applied_tau_nm))
-                .fold(0.0, f64::max)
-                * 1.15
-                + 1.0;
-            let min_a = runs
-                .iter()
-                .flat_map(|r| r.rows.iter().map(|x| -x.applied_tau_nm))
-                .fold(0.0, f64::min)
-                * 1.15
-                - 1.0;
-            let mut c = ChartBuilder::on(&panels[2])
-                .caption(
-                    "Assistance (extension torque): EC2 without vision, EC3 with vision",
-                    font,
-                )
-                .margin(10)
-                .x_label_area_size(30)
-                .y_label_area_size(60)
-                .build_cartesian_2d(0.0..end, min_a..max_a)?;
-            c.configure_mesh()
-                .x_desc("t [s]")
-                .y_desc("assistance [N m]")
-                .label_style(font)
-                .draw()?;
-            for run in runs {
-                let label = match run.condition {
-                    Condition::Ec2 => "EC2 posture-only",
-                    Condition::Ec3 => "EC3 vision-gated",
-                };
-                c.draw_series(LineSeries::new(
-                    run.rows.iter().map(|r| (r.tick.t_s, -r.applied_tau_nm)),
-                    colour(run.condition).stroke_width(2),
-                ))?
-                .label(label)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], colour(run.condition))
-                });
-            }
-            for t in events {
-                c.draw_series(DashedLineSeries::new(
-                    [(t, min_a), (t, max_a)],
-                    2,
-                    4,
-                    RGBColor(90, 90, 90).stroke_width(1),
-                ))?;
-            }
-            c.configure_series_labels()
-                .border_style(BLACK)
-                .background_style(WHITE.mix(0.8))
-                .label_font(font)
-                .draw()?;
-            Ok(())
-        },
-    )?;
+            .label(label)
+            .legend(legend_line(colour(run.condition)));
+        }
+        markers(&mut c, &events, min_a..max_a)?;
+        legend(&mut c)?;
+        Ok(())
+    })?;
     Ok(())
 }

@@ -6,10 +6,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use gazegate_controller::{
-    Controller, ControllerParams, Exoskeleton, GateSource, HumanParams, SafePlant, SimPlant,
-    StoopTask, UserProfile, write_tick_fields,
-};
+use gazegate_controller::{Exoskeleton, GateSource, SimSetup, write_tick_fields};
 
 struct Counting;
 
@@ -42,17 +39,9 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn a_whole_stooping_task_of_ticks_allocates_nothing() {
-    let params = ControllerParams::default();
-    let profile = UserProfile::default();
-    let task = StoopTask::default();
-    let mut controller = Controller::new(params.clone(), &profile, profile.thresholds.unwrap());
-    let plant = SimPlant::new(
-        &profile,
-        params.motor.clone(),
-        HumanParams::default(),
-        task.clone(),
-    );
-    let mut plant = SafePlant::new(plant, params.safety.clone());
+    let setup = SimSetup::default();
+    let (mut controller, mut plant) = setup.rig().unwrap();
+    let (params, task) = (&setup.params, &setup.task);
     let mut gate = task.gate();
     let mut log = csv::Writer::from_writer(std::io::sink());
     let dt = params.dt_s();

@@ -11,27 +11,38 @@ use gazegate_controller::{
     UdpExoskeleton, UserProfile, run_loop, spawn_board,
 };
 
-fn board() -> gazegate_controller::BoardHandle {
-    let profile = UserProfile::default();
-    let plant = SimPlant::new(
-        &profile,
+/// The simulated user the board side drives.
+fn sim_plant() -> SimPlant {
+    SimPlant::new(
+        &UserProfile::default(),
         Default::default(),
         HumanParams::default(),
         StoopTask::default(),
-    );
-    spawn_board(plant, BoardConfig::default()).expect("board binds 127.0.0.1:0")
+    )
+}
+
+fn board() -> gazegate_controller::BoardHandle {
+    spawn_board(sim_plant(), BoardConfig::default()).expect("board binds 127.0.0.1:0")
+}
+
+fn connect(addr: std::net::SocketAddr, reply_timeout_ms: u64, max_missed: u32) -> UdpExoskeleton {
+    UdpExoskeleton::connect(addr, UdpConfig { reply_timeout_ms, max_missed }).unwrap()
 }
 
 fn host(addr: std::net::SocketAddr, max_missed: u32) -> UdpExoskeleton {
     // A generous reply timeout: the test machine is shared and busy.
-    UdpExoskeleton::connect(
-        addr,
-        UdpConfig {
-            reply_timeout_ms: 50,
-            max_missed,
-        },
-    )
-    .unwrap()
+    connect(addr, 50, max_missed)
+}
+
+/// A default controller behind the safety layer on a UDP link, with the scripted task's gate.
+fn control_loop(
+    exo: UdpExoskeleton,
+) -> (SafePlant<UdpExoskeleton>, Controller, gazegate_controller::ScriptedGate) {
+    let params = ControllerParams::default();
+    let profile = UserProfile::default();
+    let plant = SafePlant::new(exo, params.safety.clone());
+    let controller = Controller::new(params, &profile, profile.thresholds.unwrap());
+    (plant, controller, StoopTask::default().gate())
 }
 
 #[test]
@@ -82,19 +93,7 @@ fn no_board_at_all_is_a_timeout_not_a_hang() {
 #[test]
 fn a_silent_board_makes_the_loop_ramp_down_and_the_board_expires_its_command() {
     let board = board();
-    let params = ControllerParams::default();
-    let profile = UserProfile::default();
-    let exo = UdpExoskeleton::connect(
-        board.addr(),
-        UdpConfig {
-            reply_timeout_ms: 5,
-            max_missed: 10,
-        },
-    )
-    .unwrap();
-    let mut plant = SafePlant::new(exo, params.safety.clone());
-    let mut controller = Controller::new(params, &profile, profile.thresholds.unwrap());
-    let mut gate = StoopTask::default().gate();
+    let (mut plant, mut controller, mut gate) = control_loop(connect(board.addr(), 5, 10));
     let mut clock = MonotonicClock::default();
     let faults = board.faults();
     let mut silenced_at = None;
@@ -154,15 +153,8 @@ fn the_loop_waits_for_a_board_that_starts_late() {
         .unwrap();
     let late = std::thread::spawn(move || {
         std::thread::sleep(Duration::from_millis(200));
-        let profile = UserProfile::default();
-        let plant = SimPlant::new(
-            &profile,
-            Default::default(),
-            HumanParams::default(),
-            StoopTask::default(),
-        );
         let board = spawn_board(
-            plant,
+            sim_plant(),
             BoardConfig {
                 bind: addr,
                 ..BoardConfig::default()
@@ -172,19 +164,7 @@ fn the_loop_waits_for_a_board_that_starts_late() {
         std::thread::sleep(Duration::from_millis(900));
         board
     });
-    let params = ControllerParams::default();
-    let profile = UserProfile::default();
-    let exo = UdpExoskeleton::connect(
-        addr,
-        UdpConfig {
-            reply_timeout_ms: 5,
-            max_missed: 40,
-        },
-    )
-    .unwrap();
-    let mut plant = SafePlant::new(exo, params.safety.clone());
-    let mut controller = Controller::new(params, &profile, profile.thresholds.unwrap());
-    let mut gate = StoopTask::default().gate();
+    let (mut plant, mut controller, mut gate) = control_loop(connect(addr, 5, 40));
     let mut ticks = 0u64;
     let mut sink = |_t: &Tick, _a: f64, _s: SafetyState| {
         ticks += 1;

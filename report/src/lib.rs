@@ -9,6 +9,7 @@
 #![deny(missing_docs)]
 
 pub mod bench;
+pub mod chart;
 
 use std::fs::File;
 use std::io::{self, Write};
