@@ -10,6 +10,7 @@
 
 pub mod bench;
 pub mod chart;
+pub mod html;
 
 use std::fs::File;
 use std::io::{self, Write};
