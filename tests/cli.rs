@@ -203,6 +203,28 @@ fn label_files(root: &Path) -> Vec<(std::path::PathBuf, Vec<u8>)> {
 }
 
 #[test]
+fn record_writes_a_recording_timed_like_the_simulated_task() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = gazegate(&["dataset", "record", "--out", "rec", "--imgsz", "96,72", "--fps", "10", "--gaze-hz", "20"], dir.path());
+    assert!(run.status.success(), "{}", stderr(&run));
+    // The controller's default task lasts 9.9 s: 99 frames at 10 fps, 198 gaze samples at 20 Hz.
+    assert!(stdout(&run).contains("wrote 99 frames and 198 gaze samples"), "{}", stdout(&run));
+    assert!(stdout(&run).contains("grasp at 2.60 s, release at 7.30 s"), "{}", stdout(&run));
+    let frames = std::fs::read_to_string(dir.path().join("rec/frames.csv")).unwrap();
+    let held: Vec<f64> = frames
+        .lines()
+        .filter(|l| l.ends_with(",holding"))
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    // 2.6..7.3 s at 10 fps: 47 frames, 48 when the release instant rounds above 7.3.
+    assert!((47..=48).contains(&held.len()), "{held:?}");
+    assert!(held.iter().all(|t| (2.6 - 1e-9..=7.3 + 1e-9).contains(t)), "{held:?}");
+    let again = gazegate(&["dataset", "record", "--out", "rec"], dir.path());
+    assert_eq!(again.status.code(), Some(2));
+    assert!(stderr(&again).contains("not empty"), "{}", stderr(&again));
+}
+
+#[test]
 fn synth_then_check_passes_with_the_per_class_counts_and_a_seed_repeats_exactly() {
     let dir = tempfile::tempdir().unwrap();
     let synth = |out: &str, seed: &str| gazegate(&["dataset", "synth", "--out", out, "--images", "40", "--seed", seed, "--imgsz", "160,120"], dir.path());

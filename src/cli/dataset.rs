@@ -1,4 +1,4 @@
-//! `gazegate dataset ...`: check, stats, synth, import-coco, preview.
+//! `gazegate dataset ...`: check, stats, synth, record, import-coco, preview.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -20,6 +20,9 @@ pub enum DatasetCommand {
     Stats(StatsArgs),
     /// Write synthetic egocentric pick-and-place scenes (YOLO layout plus gaze.csv).
     Synth(SynthArgs),
+    /// Write a synthetic eye-tracker recording of one pick-and-place task (frames at 25 fps, gaze
+    /// at 50 Hz, per-frame ground truth), timed like the controller's simulated stooping task.
+    Record(RecordArgs),
     /// Convert a COCO instances JSON into the YOLO layout.
     ImportCoco(ImportCocoArgs),
     /// A PNG grid of loader output (augmented, boxes and class names drawn).
@@ -64,6 +67,29 @@ pub struct SynthArgs {
     /// Fraction of the images that go to the val split (the last ones).
     #[arg(long, default_value_t = 0.2)]
     pub val_fraction: f32,
+}
+
+/// `gazegate dataset record`.
+#[derive(Debug, Args)]
+pub struct RecordArgs {
+    /// New folder for the recording (must not exist or be empty).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Seed: the same seed gives byte-identical output.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Frame size as `W,H`.
+    #[arg(long, default_value = "320,240", value_parser = parse_size)]
+    pub imgsz: (u32, u32),
+    /// Scene camera rate.
+    #[arg(long, default_value_t = 25.0)]
+    pub fps: f64,
+    /// Gaze sampling rate.
+    #[arg(long, default_value_t = 50.0)]
+    pub gaze_hz: f64,
+    /// How long the wearer fixates the carton before the grasp and after putting it down, s.
+    #[arg(long, default_value_t = 0.8)]
+    pub eye_s: f64,
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -129,6 +155,7 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<ExitCode> {
         DatasetCommand::Check(args) => check(args),
         DatasetCommand::Stats(args) => stats(args),
         DatasetCommand::Synth(args) => synth(args),
+        DatasetCommand::Record(args) => record(args),
         DatasetCommand::ImportCoco(args) => import(args),
         DatasetCommand::Preview(args) => preview(args),
     }
@@ -213,6 +240,33 @@ fn synth(args: SynthArgs) -> anyhow::Result<ExitCode> {
     println!(
         "boxes: {} box-grasped, {} box-not-grasped; gaze on a box in {} images (gaze.csv)",
         summary.boxes_per_class[0], summary.boxes_per_class[1], summary.gaze_on_box
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn record(args: RecordArgs) -> anyhow::Result<ExitCode> {
+    use gazegate_dataset::synth::recording::{RecordingConfig, record};
+    let events = gazegate_controller::StoopTask::default().events();
+    let mut config = RecordingConfig::pick_and_place(events.grasp_s, events.release_s, events.end_s, args.eye_s);
+    config.seed = args.seed;
+    (config.width, config.height) = args.imgsz;
+    config.fps = args.fps;
+    config.gaze_hz = args.gaze_hz;
+    let total = (config.duration_s() * config.fps) as u64;
+    let bar = indicatif::ProgressBar::new(total).with_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {per_sec} {eta}").expect("valid template"),
+    );
+    let summary = record(&config, &args.out, &|done| bar.set_position(done as u64))?;
+    bar.finish_and_clear();
+    println!(
+        "wrote {} frames and {} gaze samples ({} lost) over {:.1} s to {}: grasp at {:.2} s, release at {:.2} s",
+        summary.frames,
+        summary.gaze_samples,
+        summary.gaze_lost,
+        config.duration_s(),
+        args.out.display(),
+        events.grasp_s,
+        events.release_s
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -14,6 +14,7 @@
 
 mod geom;
 mod paint;
+pub mod recording;
 mod scene;
 
 use std::io::Write as _;
@@ -152,6 +153,17 @@ struct Written {
 /// `out` appears complete or not at all and a failed run leaves nothing behind.
 pub fn synthesize(config: &SynthConfig, out: &Path, progress: &(dyn Fn(usize) + Sync)) -> Result<SynthSummary> {
     config.validate()?;
+    write_new_folder(out, "synth", |staging, absolute| write_all(config, staging, absolute, progress))
+}
+
+/// Fill the new (or empty) folder `out` through `write(staging, final_path)`, which writes into a
+/// hidden sibling; on success the sibling is renamed to `out`, so `out` appears complete or not at
+/// all, and a failed run leaves nothing behind.
+pub(crate) fn write_new_folder<T>(
+    out: &Path,
+    tag: &str,
+    write: impl FnOnce(&Path, &Path) -> Result<T>,
+) -> Result<T> {
     if out.exists() {
         if !out.is_dir() {
             return Err(Error::Invalid {
@@ -163,7 +175,7 @@ pub fn synthesize(config: &SynthConfig, out: &Path, progress: &(dyn Fn(usize) + 
             return Err(Error::Invalid {
                 name: "output folder",
                 message: format!(
-                    "{} exists and is not empty; synth only writes into a new or empty folder",
+                    "{} exists and is not empty; {tag} only writes into a new or empty folder",
                     out.display()
                 ),
             });
@@ -173,18 +185,19 @@ pub fn synthesize(config: &SynthConfig, out: &Path, progress: &(dyn Fn(usize) + 
     let absolute = if out.exists() { std::fs::canonicalize(out) } else { std::path::absolute(out) }.map_err(io(out))?;
     let parent = absolute.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("/"));
     std::fs::create_dir_all(&parent).map_err(io(&parent))?;
-    let name = absolute.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "synth".into());
-    let staging = parent.join(format!(".{name}.synth-{}", std::process::id()));
+    let name = absolute.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| tag.into());
+    let staging = parent.join(format!(".{name}.{tag}-{}", std::process::id()));
     if staging.exists() {
         // Our own leftover from a crashed run with the same process id.
         std::fs::remove_dir_all(&staging).map_err(io(&staging))?;
     }
-    let result = write_all(config, &staging, &absolute, progress).and_then(|summary| {
+    std::fs::create_dir_all(&staging).map_err(io(&staging))?;
+    let result = write(&staging, &absolute).and_then(|value| {
         if absolute.exists() {
             std::fs::remove_dir(&absolute).map_err(io(&absolute))?;
         }
         std::fs::rename(&staging, &absolute).map_err(io(&absolute))?;
-        Ok(summary)
+        Ok(value)
     });
     if result.is_err() {
         let _ = std::fs::remove_dir_all(&staging);
@@ -251,10 +264,7 @@ fn write_all(
 
 /// Small top-level files go through the project's atomic writer.
 fn write_report_file(path: &Path, bytes: &[u8]) -> Result<()> {
-    gazegate_report::write_atomic(path, bytes).map_err(|e| match e {
-        gazegate_report::Error::Io { path, source } => Error::Io { path, source },
-        other => Error::Io { path: path.to_path_buf(), source: std::io::Error::other(other.to_string()) },
-    })
+    gazegate_report::write_atomic(path, bytes).map_err(crate::coco::report_err)
 }
 
 /// Render, encode and write image `index` and its label file. These go straight into the staging
