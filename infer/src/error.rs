@@ -13,4 +13,38 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
+    /// A head output whose length does not match its declared shape.
+    #[error("detection head output has {got} values, expected {expected} ((4 + {classes} classes) x {anchors} anchors per image)")]
+    HeadLength {
+        /// Values expected.
+        expected: usize,
+        /// Values given.
+        got: usize,
+        /// Declared class count.
+        classes: usize,
+        /// Declared anchor count.
+        anchors: usize,
+    },
+    /// An output tensor that is not `[N, 4 + nc, A]` with `nc >= 1`.
+    #[error("output of shape {dims:?} is not a detection head [N, 4 + nc, A] with nc >= 1")]
+    NotADetectionHead {
+        /// Its dimensions.
+        dims: Vec<usize>,
+    },
+    /// A batch with a different number of letterboxes than images.
+    #[error("{images} images in the batch but {letterboxes} letterboxes")]
+    LetterboxCount {
+        /// Images in the batch.
+        images: usize,
+        /// Letterboxes given.
+        letterboxes: usize,
+    },
+    /// A threshold outside `[0, 1]`.
+    #[error("{what} threshold {value} is outside [0, 1]")]
+    Threshold {
+        /// Which threshold.
+        what: &'static str,
+        /// Its value.
+        value: f32,
+    },
 }

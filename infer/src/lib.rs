@@ -10,5 +10,7 @@
 #![deny(missing_docs)]
 
 mod error;
+pub mod postprocess;
 
 pub use error::Error;
+pub use postprocess::{Detection, HeadShape, LabelMode, NmsClasses, PostprocessConfig, Postprocessor, iou, postprocess};
