@@ -47,4 +47,14 @@ pub enum Error {
         /// Its value.
         value: f32,
     },
+    /// A class index not below the number of classes.
+    #[error("{what} class {class} is out of range: the model has {classes} classes")]
+    ClassOutOfRange {
+        /// "prediction" or "ground truth".
+        what: &'static str,
+        /// The class index.
+        class: usize,
+        /// Number of classes.
+        classes: usize,
+    },
 }

@@ -10,7 +10,9 @@
 #![deny(missing_docs)]
 
 mod error;
+pub mod metrics;
 pub mod postprocess;
 
 pub use error::Error;
+pub use gazegate_dataset::{Letterbox, XyxyPx};
 pub use postprocess::{Detection, HeadShape, LabelMode, NmsClasses, PostprocessConfig, Postprocessor, iou, postprocess};
