@@ -57,4 +57,7 @@ pub enum Error {
         /// Number of classes.
         classes: usize,
     },
+    /// Writing a report file or plot failed.
+    #[error(transparent)]
+    Report(#[from] gazegate_report::Error),
 }

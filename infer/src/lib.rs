@@ -11,6 +11,7 @@
 
 mod error;
 pub mod metrics;
+pub mod plots;
 pub mod postprocess;
 
 pub use error::Error;

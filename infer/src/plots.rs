@@ -1,0 +1,270 @@
+//! The evaluation plots, drawn like Ultralytics' (`utils/metrics.py`: `plot_pr_curve`,
+//! `plot_mc_curve`, `ConfusionMatrix.plot`) and written as PNG through
+//! [`gazegate_report::render_png`] (atomic, embedded font).
+
+use std::path::{Path, PathBuf};
+
+use gazegate_report::plotters::prelude::*;
+use gazegate_report::plotters::style::text_anchor::{HPos, Pos, VPos};
+use gazegate_report::{FONT_FAMILY, render_png};
+
+use crate::Error;
+use crate::metrics::{ClassCurve, MetricsReport};
+
+/// Per-class line colours (matplotlib's tab10, the look of Ultralytics' plots).
+const COLOURS: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
+/// The thick "all classes" line.
+const MEAN_COLOUR: RGBColor = RGBColor(0, 0, 255);
+
+/// Above this many classes the per-class lines are grey and unlabelled (Ultralytics: 21).
+const MAX_LEGEND_CLASSES: usize = 20;
+
+/// Which curve over confidence to draw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConfidenceCurve {
+    /// F1 over confidence.
+    F1,
+    /// Precision over confidence.
+    Precision,
+    /// Recall over confidence.
+    Recall,
+}
+
+impl ConfidenceCurve {
+    fn label(self) -> &'static str {
+        match self {
+            Self::F1 => "F1",
+            Self::Precision => "Precision",
+            Self::Recall => "Recall",
+        }
+    }
+}
+
+/// Counts or per-true-class fractions in the confusion matrix plot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConfusionScale {
+    /// Raw counts.
+    Counts,
+    /// Each true-class column divided by its sum.
+    Normalized,
+}
+
+type DrawResult = Result<(), Box<dyn std::error::Error>>;
+
+/// Every plot of a report into `dir`, under Ultralytics' file names; returns the files written.
+pub fn write_plots(report: &MetricsReport, dir: &Path) -> Result<Vec<PathBuf>, Error> {
+    let files = [
+        ("PR_curve.png", Plot::Pr),
+        ("F1_curve.png", Plot::Confidence(ConfidenceCurve::F1)),
+        ("P_curve.png", Plot::Confidence(ConfidenceCurve::Precision)),
+        ("R_curve.png", Plot::Confidence(ConfidenceCurve::Recall)),
+        ("confusion_matrix.png", Plot::Confusion(ConfusionScale::Counts)),
+        ("confusion_matrix_normalized.png", Plot::Confusion(ConfusionScale::Normalized)),
+    ];
+    let mut written = Vec::with_capacity(files.len());
+    for (name, plot) in files {
+        let dest = dir.join(name);
+        match plot {
+            Plot::Pr => plot_pr_curve(report, &dest)?,
+            Plot::Confidence(c) => plot_confidence_curve(report, c, &dest)?,
+            Plot::Confusion(s) => plot_confusion_matrix(report, s, &dest)?,
+        }
+        written.push(dest);
+    }
+    Ok(written)
+}
+
+enum Plot {
+    Pr,
+    Confidence(ConfidenceCurve),
+    Confusion(ConfusionScale),
+}
+
+/// Per-class lines plus a thick mean line on the unit square.
+fn line_plot(dest: &Path, title: &str, x_desc: &str, y_desc: &str, grid: &[f64], classes: &[(String, &[f64])], mean: (String, &[f64])) -> Result<(), Error> {
+    render_png(dest, 900, 600, |root| -> DrawResult {
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, (FONT_FAMILY, 20))
+            .margin(16)
+            .x_label_area_size(40)
+            .y_label_area_size(48)
+            .build_cartesian_2d(0.0..1.0f64, 0.0..1.0f64)?;
+        chart.configure_mesh().x_desc(x_desc).y_desc(y_desc).label_style((FONT_FAMILY, 14)).draw()?;
+        let labelled = classes.len() <= MAX_LEGEND_CLASSES;
+        for (i, (name, values)) in classes.iter().enumerate() {
+            let colour = if labelled { COLOURS[i % COLOURS.len()] } else { RGBColor(128, 128, 128) };
+            let series = chart.draw_series(LineSeries::new(grid.iter().copied().zip(values.iter().copied()), colour.stroke_width(1)))?;
+            if labelled {
+                series.label(name.as_str()).legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour.stroke_width(2)));
+            }
+        }
+        chart
+            .draw_series(LineSeries::new(grid.iter().copied().zip(mean.1.iter().copied()), MEAN_COLOUR.stroke_width(3)))?
+            .label(mean.0.as_str())
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], MEAN_COLOUR.stroke_width(3)));
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerLeft)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font((FONT_FAMILY, 14))
+            .draw()?;
+        Ok(())
+    })?;
+    Ok(())
+}
+
+fn named<'a>(report: &MetricsReport, curves: &'a [ClassCurve], label: impl Fn(usize) -> String) -> Vec<(String, &'a [f64])> {
+    curves.iter().enumerate().map(|(i, c)| (format!("{} {}", report.names[c.class], label(i)), c.values.as_slice())).collect()
+}
+
+/// Precision over recall at IoU 0.5, per class (with its AP50) and averaged (with mAP50).
+pub fn plot_pr_curve(report: &MetricsReport, dest: &Path) -> Result<(), Error> {
+    let classes = named(report, &report.curves.precision_at_recall, |i| format!("{:.3}", report.classes[i].ap50));
+    let mean = (format!("all classes {:.3} mAP@0.5", report.mean.map50), report.curves.mean_precision_at_recall.as_slice());
+    line_plot(dest, "Precision-Recall Curve", "Recall", "Precision", &report.curves.grid, &classes, mean)
+}
+
+/// A metric over confidence, per class and averaged; the mean line is the smoothed one for F1
+/// (whose maximum picks the reported confidence) and the plain mean otherwise.
+pub fn plot_confidence_curve(report: &MetricsReport, curve: ConfidenceCurve, dest: &Path) -> Result<(), Error> {
+    let source = match curve {
+        ConfidenceCurve::F1 => &report.curves.f1,
+        ConfidenceCurve::Precision => &report.curves.precision,
+        ConfidenceCurve::Recall => &report.curves.recall,
+    };
+    let mean: Vec<f64> = match curve {
+        ConfidenceCurve::F1 => report.curves.mean_f1_smoothed.clone(),
+        _ => {
+            let n = source.len().max(1) as f64;
+            (0..report.curves.grid.len()).map(|k| source.iter().map(|c| c.values[k]).sum::<f64>() / n).collect()
+        }
+    };
+    let k = (report.best_confidence * (report.curves.grid.len().saturating_sub(1)) as f64).round() as usize;
+    let at_best = mean.get(k).copied().unwrap_or(0.0);
+    let classes = named(report, source, |_| String::new());
+    let label = format!("all classes {at_best:.2} at {:.3}", report.best_confidence);
+    let title = format!("{}-Confidence Curve", curve.label());
+    line_plot(dest, &title, "Confidence", curve.label(), &report.curves.grid, &classes, (label, &mean))
+}
+
+/// matplotlib's "Blues" colour map, from white to dark blue, at `t` in [0, 1].
+fn blues(t: f64) -> RGBColor {
+    let (lo, hi) = ((247.0, 251.0, 255.0), (8.0, 48.0, 107.0));
+    let t = t.clamp(0.0, 1.0);
+    let mix = |a: f64, b: f64| (a + (b - a) * t).round() as u8;
+    RGBColor(mix(lo.0, hi.0), mix(lo.1, hi.1), mix(lo.2, hi.2))
+}
+
+/// The confusion matrix as a heat map: true class along x, predicted class along y, the last
+/// row and column "background".
+pub fn plot_confusion_matrix(report: &MetricsReport, scale: ConfusionScale, dest: &Path) -> Result<(), Error> {
+    let cm = &report.confusion;
+    let n = cm.classes + 1;
+    let values: Vec<Vec<f64>> = match scale {
+        ConfusionScale::Counts => cm.counts.iter().map(|r| r.iter().map(|&v| v as f64).collect()).collect(),
+        ConfusionScale::Normalized => cm.normalized(),
+    };
+    let max = values.iter().flatten().copied().fold(0.0, f64::max);
+    let top = match scale {
+        ConfusionScale::Counts => max.max(1.0),
+        ConfusionScale::Normalized => 1.0,
+    };
+    let labels: Vec<String> = report.names.iter().cloned().chain(std::iter::once("background".to_string())).collect();
+    let side = (120 + 90 * n as u32).clamp(480, 1400);
+    let title = match scale {
+        ConfusionScale::Counts => "Confusion Matrix",
+        ConfusionScale::Normalized => "Confusion Matrix Normalized",
+    };
+    render_png(dest, side + 60, side, |root| -> DrawResult {
+        root.fill(&WHITE)?;
+        let label_area = 24 + 8 * labels.iter().map(|l| l.chars().count()).max().unwrap_or(4).min(20) as u32;
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, (FONT_FAMILY, 20))
+            .margin(16)
+            .x_label_area_size(label_area)
+            .y_label_area_size(label_area)
+            .build_cartesian_2d(0.0..n as f64, 0.0..n as f64)?;
+        chart.configure_mesh().disable_mesh().x_labels(0).y_labels(0).x_desc("True").y_desc("Predicted").label_style((FONT_FAMILY, 14)).draw()?;
+        // Row 0 (first predicted class) at the top, as matplotlib's imshow.
+        let y_of = |row: usize| (n - 1 - row) as f64;
+        chart.draw_series(values.iter().enumerate().flat_map(|(row, r)| {
+            r.iter().enumerate().map(move |(col, &v)| Rectangle::new([(col as f64, y_of(row)), (col as f64 + 1.0, y_of(row) + 1.0)], blues(v / top).filled()))
+        }))?;
+        let cell_font = (FONT_FAMILY, 14);
+        for (row, r) in values.iter().enumerate() {
+            for (col, &v) in r.iter().enumerate() {
+                // Ultralytics leaves cells under 0.005 blank.
+                if (scale == ConfusionScale::Normalized && v < 0.005) || v == 0.0 {
+                    continue;
+                }
+                let text = match scale {
+                    ConfusionScale::Counts => format!("{}", v as u64),
+                    ConfusionScale::Normalized => format!("{v:.2}"),
+                };
+                let colour = if v / top > 0.45 { WHITE } else { BLACK };
+                let style = TextStyle::from(cell_font).color(&colour).pos(Pos::new(HPos::Center, VPos::Center));
+                chart.draw_series(std::iter::once(Text::new(text, (col as f64 + 0.5, y_of(row) + 0.5), style)))?;
+            }
+        }
+        let tick = TextStyle::from((FONT_FAMILY, 13));
+        for (i, l) in labels.iter().enumerate() {
+            let (x, y) = chart.backend_coord(&(i as f64 + 0.5, 0.0));
+            root.draw(&Text::new(l.clone(), (x, y + 6), tick.clone().pos(Pos::new(HPos::Center, VPos::Top))))?;
+            let (x, y) = chart.backend_coord(&(0.0, y_of(i) + 0.5));
+            root.draw(&Text::new(l.clone(), (x - 6, y), tick.clone().pos(Pos::new(HPos::Right, VPos::Center))))?;
+        }
+        Ok(())
+    })?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Detection;
+    use crate::metrics::{DetectionMetrics, GroundTruth};
+    use gazegate_dataset::XyxyPx;
+
+    fn report() -> MetricsReport {
+        let b = |x: f32| XyxyPx { x1: x, y1: 0.0, x2: x + 10.0, y2: 10.0 };
+        let mut m = DetectionMetrics::new(vec!["grasped".into(), "not_grasped".into()]);
+        let preds = [Detection { bbox: b(0.0), score: 0.9, class: 0 }, Detection { bbox: b(50.0), score: 0.6, class: 0 }, Detection { bbox: b(100.0), score: 0.8, class: 1 }];
+        m.add(&preds, &[GroundTruth { bbox: b(0.0), class: 0 }, GroundTruth { bbox: b(50.0), class: 1 }, GroundTruth { bbox: b(100.0), class: 1 }]).unwrap();
+        m.finish()
+    }
+
+    #[test]
+    fn every_plot_is_written_as_a_png_with_the_class_colours() {
+        let dir = tempfile::tempdir().unwrap();
+        let files = write_plots(&report(), dir.path()).unwrap();
+        assert_eq!(files.len(), 6);
+        for f in &files {
+            let img = image::open(f).unwrap_or_else(|e| panic!("{}: {e}", f.display())).to_rgb8();
+            assert!(img.width() >= 480 && img.height() >= 480, "{}", f.display());
+        }
+        // The PR plot draws both class colours and the mean line.
+        let pr = image::open(dir.path().join("PR_curve.png")).unwrap().to_rgb8();
+        for colour in [COLOURS[0], COLOURS[1], MEAN_COLOUR] {
+            let n = pr.pixels().filter(|p| p.0 == [colour.0, colour.1, colour.2]).count();
+            assert!(n > 100, "{colour:?}: {n} px");
+        }
+        // The count matrix has its darkest cell (the maximum count) in full dark blue.
+        let cm = image::open(dir.path().join("confusion_matrix.png")).unwrap().to_rgb8();
+        let dark = blues(1.0);
+        assert!(cm.pixels().filter(|p| p.0 == [dark.0, dark.1, dark.2]).count() > 1000);
+    }
+}
