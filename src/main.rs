@@ -32,6 +32,9 @@ enum Command {
     Model(cli::model::ModelCommand),
     /// The project's benchmarks, with min / median / max over repeats.
     Bench(cli::bench::BenchArgs),
+    /// Score a detector on a labelled split: per-class P, R, F1 at the best-F1 confidence,
+    /// mAP50, mAP50-95, confusion matrix, PR and F1 curves.
+    Eval(cli::eval::EvalArgs),
     /// Run the exoskeleton control loop against a simulated or UDP-connected device.
     Control(cli::control::ControlArgs),
     /// Simulate the stooping task: posture-only (EC2) vs vision-gated (EC3) assistance.
@@ -50,6 +53,7 @@ fn main() -> ExitCode {
         Command::Study(args) => cli::study::run(args),
         Command::Model(cmd) => cli::model::run(cmd),
         Command::Bench(args) => cli::bench::run(args),
+        Command::Eval(args) => cli::eval::run(args),
         Command::Control(args) => cli::control::run(args),
         Command::Sim(args) => cli::sim::run(args),
         Command::Calibrate(args) => cli::calibrate::run(args),

@@ -6,6 +6,7 @@ pub mod calibrate;
 pub mod control;
 pub mod dataset;
 pub mod demo;
+pub mod eval;
 pub mod study;
 pub mod sim;
 pub mod model;

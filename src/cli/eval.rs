@@ -1,0 +1,258 @@
+//! `gazegate eval`: score a detector on a labelled split, as Ultralytics `val` does.
+//!
+//! Loader (validation mode: letterbox only, letterboxes recorded) -> detector -> the shared
+//! post-processing (`gazegate_infer::Postprocessor`, validation thresholds) -> the shared metrics
+//! (`gazegate_infer::metrics::DetectionMetrics`, the same code the trainer's validation calls).
+//! Prints the paper's table (per class P, R, F1 and their macro average at the confidence that
+//! maximizes the mean F1) with mAP50 / mAP50-95, and writes `metrics.json` plus the PNG plots.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail, ensure};
+use burn::prelude::*;
+use gazegate_dataset::{Batch, DataConfig, Letterbox, Loader, LoaderConfig, Mosaic, Split};
+use gazegate_infer::metrics::{ApConvention, DetectionMetrics, MetricsReport, batch_ground_truth};
+use gazegate_infer::{HeadShape, PostprocessConfig, Postprocessor};
+use gazegate_models::{YoloV9, default_device, describe, read_checkpoint};
+use serde::Serialize;
+
+/// AP convention on the command line.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum ConventionArg {
+    /// Ultralytics 8.4: no precision credit beyond the highest recall reached.
+    Current,
+    /// Ultralytics up to 8.3 and the official YOLOv9 repository.
+    Legacy,
+}
+
+/// Arguments of `gazegate eval`.
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// Burn checkpoint: native safetensors (from `gazegate train`) or an Ultralytics / official .pt.
+    #[arg(long)]
+    weights: PathBuf,
+    /// The dataset's data.yaml.
+    #[arg(long)]
+    data: PathBuf,
+    /// Split to score.
+    #[arg(long, default_value = "val")]
+    split: Split,
+    /// Square input size (a multiple of 32).
+    #[arg(long, default_value_t = 640)]
+    imgsz: u32,
+    /// Images per forward pass.
+    #[arg(long, default_value_t = 8)]
+    batch: usize,
+    /// NMS confidence threshold (Ultralytics val: 0.001, so the PR curve reaches low confidence).
+    #[arg(long, default_value_t = 0.001)]
+    conf: f32,
+    /// NMS IoU threshold (Ultralytics val: 0.7).
+    #[arg(long, default_value_t = 0.7)]
+    iou: f32,
+    /// Detections kept per image (Ultralytics: 300).
+    #[arg(long, default_value_t = 300)]
+    max_det: usize,
+    /// How AP treats recall beyond the highest reached.
+    #[arg(long, value_enum, default_value = "current")]
+    ap_convention: ConventionArg,
+    /// Print the full result as JSON instead of the table.
+    #[arg(long)]
+    json: bool,
+    /// Folder for metrics.json and the plots (created; existing files of the same names are replaced).
+    #[arg(long, default_value = "runs/eval")]
+    out: PathBuf,
+}
+
+/// A model that maps a batch of letterboxed images to the detection head output.
+trait Detector {
+    /// What it is, for the report.
+    fn describe(&self) -> String;
+    /// Number of classes it predicts.
+    fn classes(&self) -> usize;
+    /// `[N, 3, H, W]` RGB in [0, 1] -> `[N, 4 + nc, A]` row-major and its per-image shape.
+    fn run(&mut self, images: &[f32], shape: [usize; 4]) -> anyhow::Result<(Vec<f32>, HeadShape)>;
+}
+
+/// The Burn YOLOv9, fused, on the default device.
+struct BurnDetector {
+    model: YoloV9,
+    device: Device,
+    name: String,
+}
+
+impl BurnDetector {
+    fn load(path: &Path) -> anyhow::Result<Self> {
+        let device = default_device();
+        let ckpt = read_checkpoint(path)?;
+        let (model, _report) = YoloV9::from_checkpoint(&ckpt, None, &device)?;
+        let name = format!("{} from {}", describe(model.config()), path.display());
+        // The inference form: BatchNorm folded and RepConvN merged (Ultralytics fuses for val).
+        Ok(Self { model: model.fuse(), device, name })
+    }
+}
+
+impl Detector for BurnDetector {
+    fn describe(&self) -> String {
+        self.name.clone()
+    }
+
+    fn classes(&self) -> usize {
+        self.model.nc()
+    }
+
+    fn run(&mut self, images: &[f32], shape: [usize; 4]) -> anyhow::Result<(Vec<f32>, HeadShape)> {
+        YoloV9::check_input(shape)?;
+        let x = Tensor::<1>::from_floats(images, &self.device).reshape(shape);
+        let y = self.model.valid().forward(x);
+        let (_, head) = HeadShape::from_dims(&y.dims())?;
+        let values = y.into_data().convert::<f32>().try_into_vec::<f32>().map_err(|e| anyhow::anyhow!("model output: {e:?}"))?;
+        Ok((values, head))
+    }
+}
+
+/// Milliseconds per image of each stage, like Ultralytics' speed line.
+#[derive(Debug, Default, Serialize)]
+struct Speed {
+    /// Decoding, letterboxing and batching (waiting on the loader thread).
+    load_ms: f64,
+    /// The forward pass.
+    inference_ms: f64,
+    /// Confidence filter, NMS and un-letterboxing.
+    postprocess_ms: f64,
+}
+
+/// What `--json` prints and `metrics.json` holds.
+#[derive(Debug, Serialize)]
+struct EvalOutput<'a> {
+    model: String,
+    data: &'a Path,
+    split: String,
+    imgsz: u32,
+    postprocess: PostprocessConfig,
+    skipped_images: Vec<String>,
+    speed_ms_per_image: Speed,
+    metrics: &'a MetricsReport,
+}
+
+/// Run `gazegate eval`.
+pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
+    if args.imgsz == 0 || args.imgsz % 32 != 0 {
+        bail!("--imgsz {}: must be a positive multiple of 32 (the largest stride)", args.imgsz);
+    }
+    ensure!(args.batch > 0, "--batch must be at least 1");
+    let post = PostprocessConfig::validation().with_conf(args.conf).with_iou(args.iou);
+    let post = PostprocessConfig { max_det: args.max_det, ..post };
+    let mut postprocessor = Postprocessor::new(post)?;
+
+    let data = DataConfig::load(&args.data)?;
+    let mut detector = BurnDetector::load(&args.weights)?;
+    check_classes(&data, &detector, &args.weights)?;
+
+    let config = LoaderConfig { imgsz: args.imgsz, batch_size: args.batch, shuffle: false, augment: None, ..LoaderConfig::default() };
+    let (loader, skipped) = Loader::from_split(&data, args.split, config)?;
+    for p in &skipped {
+        eprintln!("warning: skipped {}", p);
+    }
+    let convention = match args.ap_convention {
+        ConventionArg::Current => ApConvention::ReachedRecall,
+        ConventionArg::Legacy => ApConvention::Legacy,
+    };
+    let mut metrics = DetectionMetrics::new(data.names.clone()).with_convention(convention);
+
+    let bar = if args.json { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(loader.len() as u64) };
+    bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} images {per_sec} {eta}").expect("valid template"));
+    let (mut load, mut infer, mut postprocess) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);
+    let mut waited = Instant::now();
+    for batch in loader.epoch(0, Mosaic::Off) {
+        let batch = batch?;
+        load += waited.elapsed();
+        let started = Instant::now();
+        let (head, shape) = detector.run(&batch.images, batch.shape)?;
+        infer += started.elapsed();
+        let started = Instant::now();
+        let letterboxes = letterboxes(&batch)?;
+        let detections = postprocessor.run_batch(&head, batch.shape[0], shape, Some(&letterboxes))?;
+        postprocess += started.elapsed();
+        for (i, dets) in detections.iter().enumerate() {
+            metrics.add(dets, &batch_ground_truth(&batch, i)).with_context(|| batch.sources[i].display().to_string())?;
+        }
+        bar.inc(batch.shape[0] as u64);
+        waited = Instant::now();
+    }
+    bar.finish_and_clear();
+    let report = metrics.finish();
+    let per_image = |d: Duration| d.as_secs_f64() * 1000.0 / report.images.max(1) as f64;
+    let output = EvalOutput {
+        model: detector.describe(),
+        data: &args.data,
+        split: args.split.to_string(),
+        imgsz: args.imgsz,
+        postprocess: *postprocessor.config(),
+        skipped_images: skipped.iter().map(|p| p.to_string()).collect(),
+        speed_ms_per_image: Speed { load_ms: per_image(load), inference_ms: per_image(infer), postprocess_ms: per_image(postprocess) },
+        metrics: &report,
+    };
+    let json = serde_json::to_string_pretty(&output)?;
+    gazegate_report::write_atomic(args.out.join("metrics.json"), &json)?;
+    let plots = gazegate_infer::plots::write_plots(&report, &args.out)?;
+    if args.json {
+        println!("{json}");
+    } else {
+        print!("{}", table(&output));
+        println!("wrote {} and {} plots to {}", "metrics.json", plots.len(), args.out.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// A dataset must name exactly the classes the model predicts.
+fn check_classes(data: &DataConfig, detector: &dyn Detector, model_path: &Path) -> anyhow::Result<()> {
+    if data.nc() != detector.classes() {
+        bail!(
+            "{}: the dataset has {} classes ({}) but the model {} predicts {}",
+            data.yaml.display(),
+            data.nc(),
+            data.names.join(", "),
+            model_path.display(),
+            detector.classes()
+        );
+    }
+    Ok(())
+}
+
+/// The batch's letterboxes; the validation loader records one per image.
+fn letterboxes(batch: &Batch) -> anyhow::Result<Vec<Letterbox>> {
+    batch
+        .letterboxes
+        .iter()
+        .zip(&batch.sources)
+        .map(|(lb, src)| lb.with_context(|| format!("{}: the loader gave no letterbox (not a validation batch)", src.display())))
+        .collect()
+}
+
+/// The paper's table plus the mAP columns.
+fn table(out: &EvalOutput<'_>) -> String {
+    use std::fmt::Write;
+    let r = out.metrics;
+    let mut s = String::new();
+    let _ = writeln!(s, "{} on {} ({} split): {} images, {} instances", out.model, out.data.display(), out.split, r.images, r.instances);
+    let _ = writeln!(s, "confidence maximizing the mean F1: {:.3}", r.best_confidence);
+    let width = r.names.iter().map(|n| n.chars().count()).max().unwrap_or(0).max("macro average".len());
+    let _ = writeln!(s, "{:<width$}  {:>7} {:>9}  {:>6} {:>6} {:>6}  {:>6} {:>9}", "class", "images", "instances", "P", "R", "F1", "mAP50", "mAP50-95");
+    for c in &r.classes {
+        let _ = writeln!(
+            s,
+            "{:<width$}  {:>7} {:>9}  {:>6.3} {:>6.3} {:>6.3}  {:>6.3} {:>9.3}",
+            c.name, c.images, c.instances, c.precision, c.recall, c.f1, c.ap50, c.ap50_95
+        );
+    }
+    let m = &r.mean;
+    let _ = writeln!(s, "{:<width$}  {:>7} {:>9}  {:>6.3} {:>6.3} {:>6.3}  {:>6.3} {:>9.3}", "macro average", r.images, r.instances, m.precision, m.recall, m.f1, m.map50, m.map50_95);
+    for &c in &r.classes_without_labels {
+        let _ = writeln!(s, "{:<width$}  no labels in this split: left out of the averages", r.names[c]);
+    }
+    let sp = &out.speed_ms_per_image;
+    let _ = writeln!(s, "speed per image: {:.1} ms loading, {:.1} ms inference, {:.2} ms post-processing", sp.load_ms, sp.inference_ms, sp.postprocess_ms);
+    s
+}

@@ -1,0 +1,88 @@
+//! `gazegate eval` through the binary on a tiny synthetic dataset.
+
+use std::path::{Path, PathBuf};
+
+use gazegate_models::{YoloV9Config, default_device};
+
+use crate::util::{gazegate_in, stderr, stdout};
+
+/// A synthetic dataset of a few small scenes (3 of them in val), and a randomly initialised
+/// 2-class yolov9-t saved as a native checkpoint.
+fn setup(dir: &Path) -> (PathBuf, PathBuf) {
+    let out = gazegate_in(&["dataset", "synth", "--out", "ds", "--images", "6", "--imgsz", "160,120", "--val-fraction", "0.5"], dir);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let weights = dir.join("tiny.safetensors");
+    YoloV9Config::ultralytics_t(2).init(&default_device()).save(&weights).unwrap();
+    (dir.join("ds/data.yaml"), weights)
+}
+
+fn in_unit_interval(v: &serde_json::Value, what: &str) {
+    let x = v.as_f64().unwrap_or_else(|| panic!("{what} is not a number: {v}"));
+    assert!((0.0..=1.0).contains(&x), "{what} = {x}");
+}
+
+#[test]
+fn eval_prints_the_table_and_writes_json_and_plots() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, weights) = setup(dir.path());
+    let args = ["eval", "--weights", weights.to_str().unwrap(), "--data", data.to_str().unwrap(), "--imgsz", "96", "--batch", "2", "--out", "run"];
+    let out = gazegate_in(&args, dir.path());
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    assert!(text.contains("confidence maximizing the mean F1: "), "{text}");
+    let header = text.lines().find(|l| l.starts_with("class")).unwrap_or_else(|| panic!("{text}"));
+    assert_eq!(header.split_whitespace().collect::<Vec<_>>(), ["class", "images", "instances", "P", "R", "F1", "mAP50", "mAP50-95"]);
+    let macro_row = text.lines().find(|l| l.starts_with("macro average")).unwrap_or_else(|| panic!("{text}"));
+    let numbers: Vec<f64> = macro_row["macro average".len()..].split_whitespace().map(|v| v.parse().unwrap()).collect();
+    assert_eq!(numbers.len(), 7, "{macro_row}");
+    assert_eq!(numbers[0], 3.0, "3 val images: {macro_row}");
+    assert!(numbers[2..].iter().all(|v| (0.0..=1.0).contains(v)), "{macro_row}");
+
+    let run = dir.path().join("run");
+    for f in ["metrics.json", "PR_curve.png", "F1_curve.png", "P_curve.png", "R_curve.png", "confusion_matrix.png", "confusion_matrix_normalized.png"] {
+        assert!(run.join(f).is_file(), "{f} missing");
+    }
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("metrics.json")).unwrap()).unwrap();
+    let m = &json["metrics"];
+    assert_eq!(m["images"], 3);
+    assert_eq!(m["names"], serde_json::json!(["box-grasped", "box-not-grasped"]));
+    assert_eq!(json["postprocess"]["conf"].as_f64().map(|c| (c - 0.001).abs() < 1e-6), Some(true));
+    in_unit_interval(&m["best_confidence"], "best_confidence");
+    for key in ["precision", "recall", "f1", "map50", "map50_95"] {
+        in_unit_interval(&m["mean"][key], key);
+    }
+    let classes = m["classes"].as_array().unwrap();
+    assert!(!classes.is_empty());
+    let instances: u64 = classes.iter().map(|c| c["instances"].as_u64().unwrap()).sum();
+    assert_eq!(m["instances"].as_u64(), Some(instances));
+    for c in classes {
+        for key in ["precision", "recall", "f1", "ap50", "ap50_95"] {
+            in_unit_interval(&c[key], key);
+        }
+    }
+    // The confusion matrix counts every GT once: its columns over the true classes sum to the
+    // instances.
+    let counts = m["confusion"]["counts"].as_array().unwrap();
+    assert_eq!(counts.len(), 3);
+    let column_sum: u64 = counts.iter().map(|row| row[0].as_u64().unwrap() + row[1].as_u64().unwrap()).sum();
+    assert_eq!(column_sum, instances);
+
+    // --json prints the same document.
+    let out = gazegate_in(&[&args[..], &["--json"]].concat(), dir.path());
+    assert!(out.status.success(), "{}", stderr(&out));
+    let printed: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(printed["metrics"], json["metrics"]);
+}
+
+#[test]
+fn eval_refuses_a_dataset_whose_classes_disagree_with_the_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, _) = setup(dir.path());
+    // The shared fixture is the 80-class COCO yolov9t.
+    let coco = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/fixtures/yolov9t/yolov9t.safetensors");
+    let out = gazegate_in(&["eval", "--weights", coco.to_str().unwrap(), "--data", data.to_str().unwrap(), "--imgsz", "96", "--out", "run"], dir.path());
+    assert_eq!(out.status.code(), Some(2));
+    let err = stderr(&out);
+    assert!(err.contains("data.yaml: the dataset has 2 classes (box-grasped, box-not-grasped) but the model") && err.contains("predicts 80"), "{err}");
+    assert!(!dir.path().join("run").exists(), "nothing written on bad input");
+}
