@@ -138,7 +138,7 @@ struct EvalOutput<'a> {
 
 /// Run `gazegate eval`.
 pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
-    if args.imgsz == 0 || args.imgsz % 32 != 0 {
+    if args.imgsz == 0 || !args.imgsz.is_multiple_of(32) {
         bail!("--imgsz {}: must be a positive multiple of 32 (the largest stride)", args.imgsz);
     }
     ensure!(args.batch > 0, "--batch must be at least 1");
@@ -201,7 +201,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
         println!("{json}");
     } else {
         print!("{}", table(&output));
-        println!("wrote {} and {} plots to {}", "metrics.json", plots.len(), args.out.display());
+        println!("wrote metrics.json and {} plots to {}", plots.len(), args.out.display());
     }
     Ok(ExitCode::SUCCESS)
 }
