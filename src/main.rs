@@ -40,6 +40,10 @@ enum Command {
     Calibrate(cli::calibrate::CalibrateArgs),
     /// Serve a simulated motor board over UDP on loopback (for `control --device udp://...`).
     BoardSim(cli::board_sim::BoardSimArgs),
+    /// Export a checkpoint as ONNX (fused, opset 17, decoding inside, Ultralytics metadata).
+    Export(cli::export::ExportArgs),
+    /// Detect objects in images with an ONNX model (or a checkpoint): JSON lines, annotated copies.
+    Predict(cli::predict::PredictArgs),
 }
 
 fn main() -> ExitCode {
@@ -54,6 +58,8 @@ fn main() -> ExitCode {
         Command::Sim(args) => cli::sim::run(args),
         Command::Calibrate(args) => cli::calibrate::run(args),
         Command::BoardSim(args) => cli::board_sim::run(args),
+        Command::Export(args) => cli::export::run(args),
+        Command::Predict(args) => cli::predict::run(args),
     };
     match outcome {
         Ok(code) => code,

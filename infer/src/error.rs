@@ -57,6 +57,66 @@ pub enum Error {
         /// Number of classes.
         classes: usize,
     },
+    /// The ONNX Runtime library is not where we look for it.
+    #[error("ONNX Runtime library not found (looked for {}): {hint}", looked.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "))]
+    OnnxRuntimeMissing {
+        /// The paths tried.
+        looked: Vec<std::path::PathBuf>,
+        /// How to provision it.
+        hint: String,
+    },
+    /// Installing the ONNX Runtime wheel failed.
+    #[error("installing ONNX Runtime: {reason}")]
+    OnnxRuntimeInstall {
+        /// Why.
+        reason: String,
+    },
+    /// The ONNX Runtime library could not be loaded or initialised.
+    #[error("ONNX Runtime: {reason}")]
+    OnnxRuntime {
+        /// Why.
+        reason: String,
+    },
+    /// A model file that ONNX Runtime cannot load, or whose input is unusable.
+    #[error("{}: {reason}", path.display())]
+    Model {
+        /// The model file.
+        path: std::path::PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// A model that loads but is not a YOLO detection model (`[N, 3, H, W]` → `[N, 4 + nc, A]`).
+    #[error("{}: not a detection model: {reason}", path.display())]
+    NotADetectionModel {
+        /// The model file.
+        path: std::path::PathBuf,
+        /// What is wrong with its layout.
+        reason: String,
+    },
+    /// Running the model failed.
+    #[error("{}: inference failed: {reason}", path.display())]
+    Inference {
+        /// The model file.
+        path: std::path::PathBuf,
+        /// ONNX Runtime's message.
+        reason: String,
+    },
+    /// An input buffer of the wrong length.
+    #[error("input has {got} values, expected {expected}")]
+    InputSize {
+        /// Values expected.
+        expected: usize,
+        /// Values given.
+        got: usize,
+    },
+    /// An image that cannot be decoded.
+    #[error("{reason}")]
+    Image {
+        /// The image file.
+        path: std::path::PathBuf,
+        /// The decoder's message (it names the file).
+        reason: String,
+    },
     /// Writing a report file or plot failed.
     #[error(transparent)]
     Report(#[from] gazegate_report::Error),

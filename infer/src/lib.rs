@@ -13,7 +13,13 @@ mod error;
 pub mod metrics;
 pub mod plots;
 pub mod postprocess;
+pub mod metadata;
+pub mod preprocess;
+pub mod runtime;
+pub mod session;
 
 pub use error::Error;
 pub use gazegate_dataset::{Letterbox, XyxyPx};
+pub use metadata::ModelMetadata;
+pub use session::{Detector, InputBatch, ModelInfo, Optimization, Provider, SessionConfig, StageTimes};
 pub use postprocess::{Detection, HeadShape, LabelMode, NmsClasses, PostprocessConfig, Postprocessor, iou, postprocess};

@@ -119,6 +119,11 @@ impl Conv {
         }
     }
 
+    /// The activation after the BatchNorm.
+    pub fn activation(&self) -> Activation {
+        self.act
+    }
+
     /// The inference form: BatchNorm folded into the convolution.
     pub fn fuse(self) -> Self {
         match self.bn {

@@ -72,6 +72,12 @@ pub enum Error {
         /// Why.
         reason: String,
     },
+    /// The model cannot be exported as asked (input size, names, serialisation).
+    #[error("ONNX export: {reason}")]
+    Export {
+        /// Why.
+        reason: String,
+    },
     /// Writing an output file failed.
     #[error(transparent)]
     Write(#[from] gazegate_report::Error),

@@ -12,6 +12,8 @@
 //! - [`read_checkpoint`] + [`YoloV9::load_checkpoint`]: safetensors or PyTorch `.pt` (FP16 widened),
 //!   with a [`LoadReport`]; [`YoloV9::save`] / [`YoloV9::load`]: native safetensors + config.
 //! - [`YoloV9::fuse`]: BatchNorm folded, RepConvN merged (inference form).
+//! - [`YoloV9::to_onnx`] ([`export`]): the fused model as an ONNX graph (opset 17, `images` →
+//!   `output0`, decoding inside, Ultralytics metadata).
 //! - [`bench`]: CPU backend throughput measurement.
 //!
 //! ```no_run
@@ -30,6 +32,7 @@
 pub mod bench;
 mod blocks;
 mod error;
+pub mod export;
 pub mod fuse;
 mod head;
 mod model;

@@ -354,6 +354,11 @@ impl YoloV9 {
         self.config.nc
     }
 
+    /// Input layers of each layer (−1 = previous), as in the yaml's `from` column.
+    pub(crate) fn graph(&self) -> &[Vec<i32>] {
+        &self.graph
+    }
+
     /// The detection head.
     pub fn head(&self) -> &Detect {
         match &self.model[HEAD_INDEX] {

@@ -9,3 +9,5 @@ pub mod demo;
 pub mod study;
 pub mod sim;
 pub mod model;
+pub mod export;
+pub mod predict;

@@ -15,9 +15,9 @@ use rand::{Rng, SeedableRng, seq::SliceRandom};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-pub use transform::{Letterbox, PAD_VALUE, PxLabel, ScaleShift};
+pub use transform::{Letterbox, PAD_VALUE, PxLabel, ScaleShift, letterbox_image};
 use transform::{
-    flip_horizontal, grey_canvas, hsv_jitter, place_scaled, resize_long_side, to_norm, to_px, transform_labels,
+    flip_horizontal, grey_canvas, hsv_jitter, letterbox_resized, place_scaled, resize_long_side, to_norm, to_px, transform_labels,
 };
 
 use crate::boxes::Label;
@@ -270,15 +270,9 @@ impl Loader {
     fn letterboxed(&self, index: usize, resizer: &mut Resizer) -> Result<Sample> {
         let s = self.config.imgsz;
         let loaded = self.loaded(index, resizer)?;
-        let (w, h) = loaded.image.dimensions();
-        let fit = Letterbox::fit((w, h), (s, s), false);
-        let m = ScaleShift { s: 1.0, tx: fit.pad_x, ty: fit.pad_y };
-        let mut canvas = grey_canvas(s, s);
-        place_scaled(resizer, &loaded.image, [0, 0, w, h], m, &mut canvas);
+        let (canvas, letterbox) = letterbox_resized(resizer, &loaded.image, loaded.orig, s);
+        let m = ScaleShift { s: 1.0, tx: letterbox.pad_x, ty: letterbox.pad_y };
         let labels = transform_labels(&loaded.labels, m, s, s);
-        // Relative to the original file, for mapping predictions back.
-        let scale = w as f32 / loaded.orig.0 as f32;
-        let letterbox = Letterbox { scale, orig_width: loaded.orig.0, orig_height: loaded.orig.1, ..fit };
         Ok(Sample { image: canvas, labels: to_norm(&labels, s, s), source: self.records[index].image.clone(), letterbox: Some(letterbox) })
     }
 

@@ -163,6 +163,28 @@ pub fn resize_long_side(resizer: &mut Resizer, src: &RgbImage, target: u32) -> R
     out
 }
 
+/// Place an image already resized to long side `s` (by [`resize_long_side`]) into an `s` x `s`
+/// grey canvas, centred; the returned [`Letterbox`] maps from the `orig` image it came from.
+/// The validation loader and inference both use this, so they see identical pixels.
+pub fn letterbox_resized(resizer: &mut Resizer, resized: &RgbImage, orig: (u32, u32), s: u32) -> (RgbImage, Letterbox) {
+    let (w, h) = resized.dimensions();
+    let fit = Letterbox::fit((w, h), (s, s), false);
+    let m = ScaleShift { s: 1.0, tx: fit.pad_x, ty: fit.pad_y };
+    let mut canvas = grey_canvas(s, s);
+    place_scaled(resizer, resized, [0, 0, w, h], m, &mut canvas);
+    // Relative to the original image, for mapping predictions back.
+    let scale = w as f32 / orig.0 as f32;
+    (canvas, Letterbox { scale, orig_width: orig.0, orig_height: orig.1, ..fit })
+}
+
+/// Letterbox a decoded image into `s` x `s` exactly as the validation loader does (Ultralytics
+/// `LetterBox` after `load_image`): bilinear resize to long side `s`, centred on grey 114.
+pub fn letterbox_image(image: &RgbImage, s: u32) -> (RgbImage, Letterbox) {
+    let mut resizer = Resizer::new();
+    let resized = resize_long_side(&mut resizer, image, s);
+    letterbox_resized(&mut resizer, &resized, image.dimensions(), s)
+}
+
 /// A `w` x `h` image filled with the padding grey.
 pub fn grey_canvas(w: u32, h: u32) -> RgbImage {
     RgbImage::from_pixel(w, h, Rgb([PAD_VALUE; 3]))

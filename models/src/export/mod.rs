@@ -1,0 +1,434 @@
+//! ONNX export of the fused YOLOv9: our own graph writer, walking the same module tree that
+//! [`YoloV9::forward`] runs, node for node.
+//!
+//! Why our own writer: Burn's exporter (burn-onnx 0.22) cannot lower `softmax` or a transpose and
+//! loses a dynamic batch axis at any slice (`shared/design/rust-ecosystem.md` §1.7), and it cannot
+//! name the graph's inputs and outputs or write `metadata_props`. The protobuf types come from
+//! `onnx-ir` (see the root `Cargo.toml`); this module decides every node.
+//!
+//! The graph follows Ultralytics' `model.export(format="onnx")` of a fused model
+//! (`shared/design/yolov9.md` §8): opset 17, input `images` `[N, 3, H, W]`, output `output0`
+//! `[N, 4 + nc, A]` with DFL (softmax over the 16 bins, then the fixed 1×1 convolution with
+//! weights 0…15), anchor points, `dist2bbox` and the stride multiply inside the graph; NMS
+//! outside. SiLU is `Sigmoid` + `Mul` (opset 17 has no SiLU). H and W are fixed at export time
+//! (the anchor points are constants); N is fixed or, with [`Batch::Dynamic`], a symbolic `batch`
+//! axis (every `Reshape` copies the batch dimension with a 0, so no `Shape` ops are needed).
+//!
+//! Metadata follows Ultralytics' convention (one `metadata_props` entry per key, the value
+//! Python's `str()` of it: `names` = `{0: 'box-grasped', 1: 'box-not-grasped'}`, `imgsz` =
+//! `[640, 640]`, …), so consumers of Ultralytics' files read ours.
+
+mod graph;
+mod metadata;
+
+use std::path::Path;
+
+use burn::nn::PaddingConfig2d;
+use burn::nn::conv::Conv2d;
+use burn::prelude::*;
+
+pub use metadata::{Metadata, python_names};
+
+use crate::blocks::{ADown, AConv, Activation, Conv, Elan1, ElanStage, RepConvN, RepNBottleneck, RepNCsp, RepNcspElan4, SppElan};
+use crate::error::Error;
+use crate::head::{Detect, HeadStage, REG_MAX, STRIDES};
+use crate::model::{HEAD_INDEX, Layer, YoloV9};
+use graph::{Attr, Graph, Precision as GraphPrecision};
+
+/// The ONNX operator set the graph is written for (what Ultralytics writes for torch 1.13–2.3).
+pub const OPSET: i64 = 17;
+
+/// Batch dimension of the exported input and output.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Batch {
+    /// A fixed batch size.
+    Static(usize),
+    /// A symbolic `batch` axis: any batch size at run time.
+    Dynamic,
+}
+
+/// Number format of weights, input and output.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Precision {
+    /// 32-bit floats (the default; what CPUs run).
+    F32,
+    /// 16-bit floats for weights, input and output (`--half`; for GPU execution providers).
+    F16,
+}
+
+/// What to export.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExportConfig {
+    /// Input height and width in pixels, multiples of 32.
+    pub imgsz: [usize; 2],
+    /// Batch dimension.
+    pub batch: Batch,
+    /// Number format.
+    pub precision: Precision,
+    /// Class names, index = class id; empty means `class0`, `class1`, …
+    pub names: Vec<String>,
+    /// A line for the `description` metadata entry; `None` describes the model.
+    pub description: Option<String>,
+}
+
+impl ExportConfig {
+    /// A square `imgsz` export, batch 1, f32, default names.
+    pub fn new(imgsz: usize) -> Self {
+        Self { imgsz: [imgsz, imgsz], batch: Batch::Static(1), precision: Precision::F32, names: Vec::new(), description: None }
+    }
+
+    /// With a batch dimension.
+    pub fn with_batch(self, batch: Batch) -> Self {
+        Self { batch, ..self }
+    }
+
+    /// With a number format.
+    pub fn with_precision(self, precision: Precision) -> Self {
+        Self { precision, ..self }
+    }
+
+    /// With class names.
+    pub fn with_names(self, names: Vec<String>) -> Self {
+        Self { names, ..self }
+    }
+}
+
+/// The serialised ONNX model.
+#[derive(Debug, Clone)]
+pub struct OnnxModel {
+    /// The `ModelProto` bytes.
+    pub bytes: Vec<u8>,
+    /// What was written into `metadata_props`.
+    pub metadata: Metadata,
+    /// Number of graph nodes.
+    pub nodes: usize,
+    /// Output shape `[N, 4 + nc, A]` (N = 0 for a dynamic batch).
+    pub output_shape: [usize; 3],
+}
+
+impl OnnxModel {
+    /// Write the file atomically.
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<(), Error> {
+        gazegate_report::write_atomic(path.as_ref(), &self.bytes)?;
+        Ok(())
+    }
+}
+
+impl YoloV9 {
+    /// The model as an ONNX graph (fused first: BatchNorms folded, RepConvN merged).
+    ///
+    /// # Errors
+    /// [`Error::Export`] for an input size that is not a positive multiple of 32, or names whose
+    /// count differs from the model's classes.
+    pub fn to_onnx(self, config: &ExportConfig) -> Result<OnnxModel, Error> {
+        let [h, w] = config.imgsz;
+        let bad = |reason: String| Error::Export { reason };
+        if h == 0 || w == 0 || h % 32 != 0 || w % 32 != 0 {
+            return Err(bad(format!("image size {h}x{w}: height and width must be positive multiples of 32 (the largest stride)")));
+        }
+        if let Batch::Static(0) = config.batch {
+            return Err(bad("batch size 0".into()));
+        }
+        let nc = self.nc();
+        if !config.names.is_empty() && config.names.len() != nc {
+            return Err(bad(format!("{} class names given for a model with {nc} classes", config.names.len())));
+        }
+        let model = self.fuse();
+        let names = if config.names.is_empty() { (0..nc).map(|i| format!("class{i}")).collect() } else { config.names.clone() };
+        let metadata = Metadata::new(&model, config, names);
+        let precision = match config.precision {
+            Precision::F32 => GraphPrecision::F32,
+            Precision::F16 => GraphPrecision::F16,
+        };
+        let batch = match config.batch {
+            Batch::Static(n) => Some(n),
+            Batch::Dynamic => None,
+        };
+        let mut g = Graph::new(precision);
+        let images = g.input("images", batch, [3, h, w]);
+        let out = ModelWriter { model: &model, g: &mut g }.write(images, [h, w]);
+        let anchors: usize = STRIDES.iter().map(|s| (h / s) * (w / s)).sum();
+        g.output(&out, "output0", batch, [4 + nc, anchors]);
+        let nodes = g.node_count();
+        let bytes = g.finish(OPSET, &metadata.entries(), "output0")?;
+        Ok(OnnxModel { bytes, metadata, nodes, output_shape: [batch.unwrap_or(0), 4 + nc, anchors] })
+    }
+}
+
+/// Walks the fused module tree, emitting nodes; names follow the state-dict paths.
+struct ModelWriter<'a> {
+    model: &'a YoloV9,
+    g: &'a mut Graph,
+}
+
+impl ModelWriter<'_> {
+    fn write(&mut self, images: String, hw: [usize; 2]) -> String {
+        let mut saved: Vec<Option<String>> = vec![None; self.model.model.len()];
+        let mut x = images;
+        for (i, layer) in self.model.model.iter().enumerate() {
+            let from = &self.model.graph()[i];
+            let fetch = |f: i32, x: &String| if f < 0 { x.clone() } else { saved[f as usize].clone().expect("layer output saved") };
+            let p = format!("model.{i}");
+            x = match layer {
+                Layer::Conv(m) => self.conv(&p, m, x),
+                Layer::AConv(m) => self.aconv(&p, m, x),
+                Layer::ADown(m) => self.adown(&p, m, x),
+                Layer::Elan1(m) => self.elan1(&p, m, x),
+                Layer::RepNcspElan4(m) => self.elan4(&p, m, x),
+                Layer::SppElan(m) => self.sppelan(&p, m, x),
+                Layer::Upsample(_) => self.upsample(&p, x),
+                Layer::Concat(_) => {
+                    let inputs: Vec<String> = from.iter().map(|&f| fetch(f, &x)).collect();
+                    self.g.node("Concat", &format!("{p}.concat"), &inputs, vec![Attr::Int("axis", 1)])
+                }
+                Layer::Detect(d) => {
+                    debug_assert_eq!(i, HEAD_INDEX);
+                    let levels = [fetch(from[0], &x), fetch(from[1], &x), fetch(from[2], &x)];
+                    return self.detect(&p, d, levels, hw);
+                }
+            };
+            saved[i] = Some(x.clone());
+        }
+        unreachable!("the layer table ends with the head")
+    }
+
+    /// A convolution with its (fused) bias.
+    fn conv2d(&mut self, p: &str, conv: &Conv2d, x: String) -> String {
+        let weight = conv.weight.val();
+        let dims = weight.dims();
+        let w = self.g.weight(&format!("{p}.weight"), &dims, tensor_values(weight));
+        let mut inputs = vec![x, w];
+        if let Some(b) = &conv.bias {
+            let b = b.val();
+            inputs.push(self.g.weight(&format!("{p}.bias"), &b.dims(), tensor_values(b)));
+        }
+        let [kh, kw] = conv.kernel_size;
+        let (top, left, bottom, right) = match conv.padding {
+            PaddingConfig2d::Valid => (0, 0, 0, 0),
+            PaddingConfig2d::Explicit(t, l, b, r) => (t, l, b, r),
+            // odd kernels at stride 1, the only `Same` convolutions in these networks
+            PaddingConfig2d::Same => (kh / 2, kw / 2, kh / 2, kw / 2),
+        };
+        let ints = |v: &[usize]| v.iter().map(|&u| u as i64).collect::<Vec<_>>();
+        self.g.node(
+            "Conv",
+            p,
+            &inputs,
+            vec![
+                Attr::Ints("kernel_shape", ints(&[kh, kw])),
+                Attr::Ints("strides", ints(&conv.stride)),
+                Attr::Ints("dilations", ints(&conv.dilation)),
+                Attr::Ints("pads", ints(&[top, left, bottom, right])),
+                Attr::Int("group", conv.groups as i64),
+            ],
+        )
+    }
+
+    fn silu(&mut self, p: &str, x: String) -> String {
+        let s = self.g.node("Sigmoid", &format!("{p}.sigmoid"), std::slice::from_ref(&x), vec![]);
+        self.g.node("Mul", &format!("{p}.silu"), &[x, s], vec![])
+    }
+
+    /// [`Conv`]: the fused convolution, then SiLU or nothing.
+    fn conv(&mut self, p: &str, m: &Conv, x: String) -> String {
+        assert!(m.bn.is_none(), "the exporter runs on the fused model");
+        let y = self.conv2d(&format!("{p}.conv"), &m.conv, x);
+        match m.activation() {
+            Activation::Silu => self.silu(p, y),
+            Activation::Identity => y,
+        }
+    }
+
+    fn repconv(&mut self, p: &str, m: &RepConvN, x: String) -> String {
+        let conv = m.conv.as_ref().expect("the exporter runs on the fused model");
+        let y = self.conv2d(&format!("{p}.conv"), conv, x);
+        self.silu(p, y)
+    }
+
+    fn bottleneck(&mut self, p: &str, m: &RepNBottleneck, x: String) -> String {
+        let a = self.repconv(&format!("{p}.cv1"), &m.cv1, x.clone());
+        let b = self.conv(&format!("{p}.cv2"), &m.cv2, a);
+        self.g.node("Add", &format!("{p}.add"), &[x, b], vec![])
+    }
+
+    fn csp(&mut self, p: &str, m: &RepNCsp, x: String) -> String {
+        let mut a = self.conv(&format!("{p}.cv1"), &m.cv1, x.clone());
+        for (j, b) in m.m.iter().enumerate() {
+            a = self.bottleneck(&format!("{p}.m.{j}"), b, a);
+        }
+        let c = self.conv(&format!("{p}.cv2"), &m.cv2, x);
+        let cat = self.g.node("Concat", &format!("{p}.concat"), &[a, c], vec![Attr::Int("axis", 1)]);
+        self.conv(&format!("{p}.cv3"), &m.cv3, cat)
+    }
+
+    fn stages(&mut self, p: &str, stages: &[ElanStage], x: String) -> String {
+        stages.iter().enumerate().fold(x, |t, (j, s)| match s {
+            ElanStage::Csp(m) => self.csp(&format!("{p}.{j}"), m, t),
+            ElanStage::Conv(m) => self.conv(&format!("{p}.{j}"), m, t),
+        })
+    }
+
+    /// Split along channels into two equal halves (`chunk(2, 1)`).
+    fn halves(&mut self, p: &str, x: String, channels: usize) -> (String, String) {
+        let half = channels as i64 / 2;
+        let sizes = self.g.const_i64(&format!("{p}.split_sizes"), &[2], &[half, half]);
+        let outs = self.g.node_multi("Split", &format!("{p}.split"), &[x, sizes], 2, vec![Attr::Int("axis", 1)]);
+        (outs[0].clone(), outs[1].clone())
+    }
+
+    fn elan4(&mut self, p: &str, m: &RepNcspElan4, x: String) -> String {
+        let y = self.conv(&format!("{p}.cv1"), &m.cv1, x);
+        let (a, b) = self.halves(p, y, m.cv1.conv.weight.dims()[0]);
+        let c = self.stages(&format!("{p}.cv2"), &m.cv2, b.clone());
+        let d = self.stages(&format!("{p}.cv3"), &m.cv3, c.clone());
+        let cat = self.g.node("Concat", &format!("{p}.concat"), &[a, b, c, d], vec![Attr::Int("axis", 1)]);
+        self.conv(&format!("{p}.cv4"), &m.cv4, cat)
+    }
+
+    fn elan1(&mut self, p: &str, m: &Elan1, x: String) -> String {
+        let y = self.conv(&format!("{p}.cv1"), &m.cv1, x);
+        let (a, b) = self.halves(p, y, m.cv1.conv.weight.dims()[0]);
+        let c = self.conv(&format!("{p}.cv2"), &m.cv2, b.clone());
+        let d = self.conv(&format!("{p}.cv3"), &m.cv3, c.clone());
+        let cat = self.g.node("Concat", &format!("{p}.concat"), &[a, b, c, d], vec![Attr::Int("axis", 1)]);
+        self.conv(&format!("{p}.cv4"), &m.cv4, cat)
+    }
+
+    /// `avg_pool2d(x, 2, 1, 0)`: no padding, so `count_include_pad` does not matter.
+    fn smooth(&mut self, p: &str, x: String) -> String {
+        self.g.node(
+            "AveragePool",
+            &format!("{p}.avgpool"),
+            &[x],
+            vec![Attr::Ints("kernel_shape", vec![2, 2]), Attr::Ints("strides", vec![1, 1]), Attr::Ints("pads", vec![0, 0, 0, 0])],
+        )
+    }
+
+    fn max_pool(&mut self, name: &str, x: String, k: i64, s: i64, pad: i64) -> String {
+        self.g.node(
+            "MaxPool",
+            name,
+            &[x],
+            vec![Attr::Ints("kernel_shape", vec![k, k]), Attr::Ints("strides", vec![s, s]), Attr::Ints("pads", vec![pad; 4])],
+        )
+    }
+
+    fn aconv(&mut self, p: &str, m: &AConv, x: String) -> String {
+        let y = self.smooth(p, x);
+        self.conv(&format!("{p}.cv1"), &m.cv1, y)
+    }
+
+    fn adown(&mut self, p: &str, m: &ADown, x: String) -> String {
+        let y = self.smooth(p, x);
+        let channels = 2 * m.cv1.conv.weight.dims()[1];
+        let (x1, x2) = self.halves(p, y, channels);
+        let a = self.conv(&format!("{p}.cv1"), &m.cv1, x1);
+        let pooled = self.max_pool(&format!("{p}.maxpool"), x2, 3, 2, 1);
+        let b = self.conv(&format!("{p}.cv2"), &m.cv2, pooled);
+        self.g.node("Concat", &format!("{p}.concat"), &[a, b], vec![Attr::Int("axis", 1)])
+    }
+
+    fn sppelan(&mut self, p: &str, m: &SppElan, x: String) -> String {
+        let mut ys = vec![self.conv(&format!("{p}.cv1"), &m.cv1, x)];
+        for j in 0..3 {
+            let prev = ys.last().expect("y0").clone();
+            ys.push(self.max_pool(&format!("{p}.m.{j}"), prev, 5, 1, 2));
+        }
+        let cat = self.g.node("Concat", &format!("{p}.concat"), &ys, vec![Attr::Int("axis", 1)]);
+        self.conv(&format!("{p}.cv5"), &m.cv5, cat)
+    }
+
+    /// Nearest ×2: with `asymmetric` coordinates and `floor` rounding, output pixel (y, x) reads
+    /// input (⌊y/2⌋, ⌊x/2⌋), exactly the pixel replication of `upsample_nearest2`.
+    fn upsample(&mut self, p: &str, x: String) -> String {
+        let scales = self.g.const_f32(&format!("{p}.scales"), &[4], &[1.0, 1.0, 2.0, 2.0]);
+        self.g.node(
+            "Resize",
+            &format!("{p}.resize"),
+            &[x, String::new(), scales],
+            vec![
+                Attr::Str("mode", "nearest"),
+                Attr::Str("coordinate_transformation_mode", "asymmetric"),
+                Attr::Str("nearest_mode", "floor"),
+            ],
+        )
+    }
+
+    fn branch(&mut self, p: &str, stages: &[HeadStage], x: String) -> String {
+        stages.iter().enumerate().fold(x, |t, (j, s)| match s {
+            HeadStage::Conv(m) => self.conv(&format!("{p}.{j}"), m, t),
+            HeadStage::Out(c) => self.conv2d(&format!("{p}.{j}"), c, t),
+        })
+    }
+
+    /// The head, as [`Detect::forward_maps`] then [`Detect::decode`].
+    fn detect(&mut self, p: &str, d: &Detect, levels: [String; 3], hw: [usize; 2]) -> String {
+        let nc = d.nc();
+        let no = (4 * REG_MAX + nc) as i64;
+        let flat_shape = self.g.const_i64(&format!("{p}.flat_shape"), &[3], &[0, no, -1]);
+        let mut flat = Vec::with_capacity(3);
+        for (i, x) in levels.into_iter().enumerate() {
+            let bx = self.branch(&format!("{p}.cv2.{i}"), &d.cv2[i], x.clone());
+            let cx = self.branch(&format!("{p}.cv3.{i}"), &d.cv3[i], x);
+            let map = self.g.node("Concat", &format!("{p}.level{i}.concat"), &[bx, cx], vec![Attr::Int("axis", 1)]);
+            flat.push(self.g.node("Reshape", &format!("{p}.level{i}.flatten"), &[map, flat_shape.clone()], vec![]));
+        }
+        let x = self.g.node("Concat", &format!("{p}.levels"), &flat, vec![Attr::Int("axis", 2)]);
+        let sizes = self.g.const_i64(&format!("{p}.box_cls_sizes"), &[2], &[4 * REG_MAX as i64, nc as i64]);
+        let parts = self.g.node_multi("Split", &format!("{p}.box_cls"), &[x, sizes], 2, vec![Attr::Int("axis", 1)]);
+        let (box_logits, cls_logits) = (parts[0].clone(), parts[1].clone());
+
+        // DFL: [N, 64, A] -> [N, 4, 16, A] -> bins first [N, 16, 4, A] -> softmax over bins ->
+        // the fixed 1x1 conv (weights 0..15) -> [N, 1, 4, A] -> [N, 4, A].
+        let dfl = format!("{p}.dfl");
+        let bins_shape = self.g.const_i64(&format!("{dfl}.bins_shape"), &[4], &[0, 4, REG_MAX as i64, -1]);
+        let bins = self.g.node("Reshape", &format!("{dfl}.bins"), &[box_logits, bins_shape], vec![]);
+        let bins = self.g.node("Transpose", &format!("{dfl}.transpose"), &[bins], vec![Attr::Ints("perm", vec![0, 2, 1, 3])]);
+        let probs = self.g.node("Softmax", &format!("{dfl}.softmax"), &[bins], vec![Attr::Int("axis", 1)]);
+        let expect = self.conv2d(&format!("{dfl}.conv"), &d.dfl.conv, probs);
+        let dist_shape = self.g.const_i64(&format!("{dfl}.dist_shape"), &[3], &[0, 4, -1]);
+        let dist = self.g.node("Reshape", &format!("{dfl}.dist"), &[expect, dist_shape], vec![]);
+
+        // dist2bbox with the anchor points of this input size, then the stride multiply.
+        let shapes: Vec<[usize; 2]> = STRIDES.iter().map(|s| [hw[0] / s, hw[1] / s]).collect();
+        let (points, strides) = anchor_values(&shapes);
+        let a = points.len() / 2;
+        let points = self.g.constant(&format!("{p}.anchors"), &[1, 2, a], &points);
+        let strides = self.g.constant(&format!("{p}.strides"), &[1, 1, a], &strides);
+        let two = self.g.const_i64(&format!("{p}.lt_rb_sizes"), &[2], &[2, 2]);
+        let sides = self.g.node_multi("Split", &format!("{p}.lt_rb"), &[dist, two], 2, vec![Attr::Int("axis", 1)]);
+        let x1y1 = self.g.node("Sub", &format!("{p}.x1y1"), &[points.clone(), sides[0].clone()], vec![]);
+        let x2y2 = self.g.node("Add", &format!("{p}.x2y2"), &[points, sides[1].clone()], vec![]);
+        let sum = self.g.node("Add", &format!("{p}.corner_sum"), &[x1y1.clone(), x2y2.clone()], vec![]);
+        let half = self.g.constant(&format!("{p}.two"), &[], &[2.0]);
+        let centre = self.g.node("Div", &format!("{p}.centre"), &[sum, half], vec![]);
+        let size = self.g.node("Sub", &format!("{p}.size"), &[x2y2, x1y1], vec![]);
+        let xywh = self.g.node("Concat", &format!("{p}.xywh_grid"), &[centre, size], vec![Attr::Int("axis", 1)]);
+        let xywh = self.g.node("Mul", &format!("{p}.xywh"), &[xywh, strides], vec![]);
+        let scores = self.g.node("Sigmoid", &format!("{p}.scores"), &[cls_logits], vec![]);
+        self.g.node("Concat", &format!("{p}.output"), &[xywh, scores], vec![Attr::Int("axis", 1)])
+    }
+}
+
+/// Anchor points `[2, A]` (x row then y row, grid units, cell centres) and strides `[A]`, as
+/// [`crate::anchors`] computes them.
+fn anchor_values(shapes: &[[usize; 2]]) -> (Vec<f32>, Vec<f32>) {
+    let mut xs = Vec::new();
+    let mut ys = Vec::new();
+    let mut ss = Vec::new();
+    for (&[h, w], stride) in shapes.iter().zip(STRIDES) {
+        for y in 0..h {
+            for x in 0..w {
+                xs.push(x as f32 + 0.5);
+                ys.push(y as f32 + 0.5);
+                ss.push(stride as f32);
+            }
+        }
+    }
+    xs.extend(ys);
+    (xs, ss)
+}
+
+fn tensor_values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().convert::<f32>().to_vec::<f32>().expect("f32 after convert")
+}

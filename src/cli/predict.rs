@@ -1,0 +1,232 @@
+//! `gazegate predict`: detect objects in images with an ONNX model (ONNX Runtime) or a checkpoint
+//! (the Burn model, for parity checks); one JSON line per image, optionally annotated copies.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, bail};
+use burn::prelude::*;
+use gazegate_infer::preprocess;
+use gazegate_infer::{Detection, Detector, HeadShape, PostprocessConfig, Postprocessor, SessionConfig};
+use gazegate_models::{YoloV9, default_device, read_checkpoint};
+use image::RgbImage;
+use serde_json::json;
+
+/// Arguments of `gazegate predict`.
+#[derive(Debug, clap::Args)]
+pub struct PredictArgs {
+    /// Images, folders (searched recursively) or glob patterns (`'frames/*.jpg'`).
+    #[arg(required = true)]
+    pub sources: Vec<String>,
+    /// ONNX detection model (ours or Ultralytics' YOLOv8/9/11 export).
+    #[arg(long, conflicts_with = "weights", required_unless_present = "weights")]
+    pub model: Option<PathBuf>,
+    /// A checkpoint run by the Burn model instead of ONNX Runtime (same output).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Class names for --weights, comma-separated (ONNX models carry their own).
+    #[arg(long, value_delimiter = ',')]
+    pub names: Vec<String>,
+    /// Confidence threshold.
+    #[arg(long, default_value_t = 0.25)]
+    pub conf: f32,
+    /// NMS IoU threshold.
+    #[arg(long, default_value_t = 0.7)]
+    pub iou: f32,
+    /// At most this many detections per image.
+    #[arg(long, default_value_t = 300)]
+    pub max_det: usize,
+    /// Square input size (default: the ONNX model's; 640 for --weights).
+    #[arg(long)]
+    pub imgsz: Option<u32>,
+    /// Images per inference run (a dynamic-batch model takes them at once).
+    #[arg(long, default_value_t = 1)]
+    pub batch: usize,
+    /// ONNX Runtime threads.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Write annotated copies of the images into this folder.
+    #[arg(long)]
+    pub save: Option<PathBuf>,
+}
+
+/// The two ways to run the detector.
+enum Engine {
+    Onnx(Detector),
+    Burn { model: YoloV9, device: Device, imgsz: u32, names: Vec<String> },
+}
+
+impl Engine {
+    fn class_name(&self, class: usize) -> String {
+        match self {
+            Engine::Onnx(d) => d.info().class_name(class),
+            Engine::Burn { names, .. } => names.get(class).cloned().unwrap_or_else(|| format!("class{class}")),
+        }
+    }
+
+    fn detect(&self, images: &[RgbImage], post: &PostprocessConfig) -> anyhow::Result<Vec<Vec<Detection>>> {
+        match self {
+            Engine::Onnx(d) => Ok(d.detect(images, post)?),
+            Engine::Burn { model, device, imgsz, .. } => {
+                let prepared: Vec<_> = images.iter().map(|i| preprocess::letterbox(i, *imgsz)).collect();
+                let refs: Vec<&RgbImage> = prepared.iter().map(|p| &p.image).collect();
+                let s = *imgsz as usize;
+                let x = Tensor::<4>::from_data(TensorData::new(preprocess::to_nchw(&refs), [refs.len(), 3, s, s]), device);
+                let y = model.forward(x);
+                let [n, rows, anchors] = y.dims();
+                let head = y.into_data().convert::<f32>().to_vec::<f32>().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                let letterboxes: Vec<_> = prepared.iter().map(|p| p.letterbox).collect();
+                let mut post = Postprocessor::new(*post)?;
+                Ok(post.run_batch(&head, n, HeadShape { classes: rows - 4, anchors }, Some(&letterboxes))?)
+            }
+        }
+    }
+}
+
+/// Run `gazegate predict`.
+pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
+    let files = expand_sources(&args.sources)?;
+    if files.is_empty() {
+        bail!("no images found in {}", args.sources.join(" "));
+    }
+    let engine = match (&args.model, &args.weights) {
+        (Some(model), _) => {
+            ensure_onnxruntime()?;
+            let config = SessionConfig { intra_threads: args.threads, ..Default::default() };
+            let detector = Detector::open(model, config)?;
+            if let Some(s) = args.imgsz
+                && s as usize != detector.info().imgsz[0].max(detector.info().imgsz[1])
+            {
+                bail!("--imgsz {s}: {} was exported for {:?}; re-export it for another size", model.display(), detector.info().imgsz);
+            }
+            Engine::Onnx(detector)
+        }
+        (None, Some(weights)) => {
+            let device = default_device();
+            let ckpt = read_checkpoint(weights)?;
+            let (model, _) = YoloV9::from_checkpoint(&ckpt, None, &device)?;
+            let imgsz = args.imgsz.unwrap_or(640);
+            if imgsz == 0 || imgsz % 32 != 0 {
+                bail!("--imgsz {imgsz}: must be a positive multiple of 32");
+            }
+            if !args.names.is_empty() && args.names.len() != model.nc() {
+                bail!("{} names given for a model with {} classes", args.names.len(), model.nc());
+            }
+            Engine::Burn { model: model.fuse(), device, imgsz, names: args.names.clone() }
+        }
+        (None, None) => bail!("give --model M.onnx or --weights W"),
+    };
+    let post = PostprocessConfig { max_det: args.max_det, ..PostprocessConfig::default() }.with_conf(args.conf).with_iou(args.iou);
+    if let Some(dir) = &args.save {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    let mut failed = 0usize;
+    for chunk in files.chunks(args.batch.max(1)) {
+        let mut images = Vec::with_capacity(chunk.len());
+        let mut paths = Vec::with_capacity(chunk.len());
+        for path in chunk {
+            match preprocess::decode(path) {
+                Ok(img) => {
+                    images.push(img);
+                    paths.push(path);
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    failed += 1;
+                }
+            }
+        }
+        if images.is_empty() {
+            continue;
+        }
+        let detections = engine.detect(&images, &post)?;
+        for ((path, img), dets) in paths.iter().zip(&images).zip(&detections) {
+            let line = json!({
+                "file": path.display().to_string(),
+                "width": img.width(),
+                "height": img.height(),
+                "detections": dets.iter().map(|d| json!({
+                    "class": d.class,
+                    "name": engine.class_name(d.class),
+                    "score": d.score,
+                    "box": [d.bbox.x1, d.bbox.y1, d.bbox.x2, d.bbox.y2],
+                })).collect::<Vec<_>>(),
+            });
+            writeln!(out, "{line}")?;
+            if let Some(dir) = &args.save {
+                save_annotated(dir, path, img, dets, &engine)?;
+            }
+        }
+    }
+    out.flush()?;
+    if failed > 0 {
+        eprintln!("{failed} of {} images could not be read", files.len());
+        return Ok(ExitCode::from(1));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Files, folders (recursive, image extensions only, sorted) and glob patterns.
+fn expand_sources(sources: &[String]) -> anyhow::Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    for s in sources {
+        let path = Path::new(s);
+        if path.is_dir() {
+            let mut found: Vec<PathBuf> = walkdir::WalkDir::new(path)
+                .follow_links(true)
+                .into_iter()
+                .filter_map(Result::ok)
+                .filter(|e| e.file_type().is_file() && gazegate_dataset::is_image_path(e.path()))
+                .map(|e| e.into_path())
+                .collect();
+            found.sort();
+            files.extend(found);
+        } else if path.exists() {
+            files.push(path.to_path_buf());
+        } else if s.contains(['*', '?', '[']) {
+            let mut found: Vec<PathBuf> = glob::glob(s).with_context(|| format!("bad glob pattern {s:?}"))?.filter_map(Result::ok).filter(|p| p.is_file()).collect();
+            if found.is_empty() {
+                bail!("{s}: the pattern matches no file");
+            }
+            found.sort();
+            files.extend(found);
+        } else {
+            bail!("{s}: no such file or folder");
+        }
+    }
+    Ok(files)
+}
+
+fn save_annotated(dir: &Path, path: &Path, img: &RgbImage, dets: &[Detection], engine: &Engine) -> anyhow::Result<()> {
+    let mut canvas = img.clone();
+    for d in dets {
+        gazegate_dataset::draw_box(&mut canvas, d.bbox, d.class, &format!("{} {:.2}", engine.class_name(d.class), d.score));
+    }
+    let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "image".into());
+    let dest = dir.join(format!("{name}.jpg"));
+    if std::path::absolute(&dest)? == std::path::absolute(path)? {
+        bail!("--save {}: would overwrite the input {}", dir.display(), path.display());
+    }
+    let mut bytes = Vec::new();
+    canvas.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Jpeg)?;
+    gazegate_report::write_atomic(&dest, bytes)?;
+    Ok(())
+}
+
+/// Make sure the ONNX Runtime library is there: `ORT_DYLIB_PATH` or the project cache, and when
+/// neither, install the pinned PyPI wheel into the cache (as `scripts/onnxruntime` does), so
+/// `predict`, `bench infer` and the demo work on a fresh machine.
+pub fn ensure_onnxruntime() -> anyhow::Result<PathBuf> {
+    use gazegate_infer::runtime;
+    match runtime::locate() {
+        Ok(source) => Ok(source.path().to_path_buf()),
+        Err(e) if std::env::var_os(runtime::DYLIB_ENV).is_some_and(|v| !v.is_empty()) => Err(e.into()),
+        Err(_) => {
+            eprintln!("installing onnxruntime {} from PyPI into {} ...", runtime::ORT_VERSION, runtime::cache_dir().display());
+            Ok(runtime::install()?)
+        }
+    }
+}
