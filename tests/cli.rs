@@ -1,6 +1,7 @@
 //! End-to-end tests through the `gazegate` binary, each in a fresh temporary folder.
 
 mod controller;
+mod infer;
 mod model;
 mod util;
 #[path = "../dataset/tests/support/mod.rs"]

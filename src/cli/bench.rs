@@ -17,6 +17,8 @@ pub enum Area {
     Dataset,
     /// The 1 kHz control loop on the simulated exoskeleton: tick time and period jitter.
     Control,
+    /// ONNX Runtime latency of an exported yolov9-t and end-to-end `predict` per image.
+    Infer,
     /// Everything above.
     All,
 }
@@ -45,6 +47,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     }
     if matches!(args.area, Area::Control | Area::All) {
         results.extend(control(args.repeats.max(1))?);
+    }
+    if matches!(args.area, Area::Infer | Area::All) {
+        results.extend(infer(args.repeats.max(1))?);
     }
     if let Some(path) = &args.json {
         let doc = json!({ "machine": machine, "results": results });
@@ -130,6 +135,25 @@ fn dataset(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
             };
             report(m, &mut out);
         }
+        // Fresh weights pass almost nothing at conf 0.25; the worst case is every anchor a
+        // candidate (conf 0): NMS over all of them, max_det 300.
+        let prepared = preprocess::letterbox(&first, imgsz as u32);
+        let (head, dims) = detector.run_raw(&preprocess::to_nchw(&[&prepared.image]), 1)?;
+        let shape = gazegate_infer::HeadShape { classes: dims[1] - 4, anchors: dims[2] };
+        let mut post_all = gazegate_infer::Postprocessor::new(PostprocessConfig::default().with_conf(0.0))?;
+        let mut worst = Vec::new();
+        for _ in 0..repeats {
+            let t = Instant::now();
+            post_all.run(&head, shape, Some(&prepared.letterbox))?;
+            worst.push(ms(t.elapsed()));
+        }
+        let m = Measurement {
+            name: format!("infer/postprocess-all-anchors/{imgsz}"),
+            unit: "ms/image".into(),
+            spread: Spread::of(&worst),
+            params: params(json!({ "imgsz": imgsz, "anchors": dims[2], "conf": 0.0, "iou": 0.7, "max_det": 300 })),
+        };
+        report(m, &mut out);
     }
     Ok(out)
 }
@@ -160,5 +184,101 @@ fn control(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
         params: params(json!({ "rate_hz": rate, "ticks": 5000, "overrun": "period > 1.5 x nominal" })),
     };
     report(overruns, &mut out);
+    Ok(out)
+}
+
+/// ONNX Runtime latency of our yolov9-t export (2 classes, fresh weights: latency does not depend
+/// on the values) at 320 and 640, batch 1 and 8, on 2 intra-op threads without spinning; then
+/// `predict` end to end per image on synthetic 640x480 JPEG frames, split into decode,
+/// letterbox (+ NCHW), inference and post-processing (confidence filter, NMS, un-letterbox).
+fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
+    use burn::prelude::Device;
+    use gazegate_infer::{Detector, PostprocessConfig, SessionConfig, preprocess};
+    use gazegate_models::YoloV9Config;
+    use gazegate_models::export::{Batch, ExportConfig};
+
+    super::predict::ensure_onnxruntime()?;
+    let threads = 2;
+    let session = SessionConfig { intra_threads: threads, ..Default::default() };
+    let mut out = Vec::new();
+    let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
+    for imgsz in [320usize, 640] {
+        let model = YoloV9Config::ultralytics_t(2).init(&Device::flex());
+        let onnx = model.to_onnx(&ExportConfig::new(imgsz).with_batch(Batch::Dynamic))?;
+        let detector = Detector::from_bytes(&onnx.bytes, std::path::Path::new("yolov9t.onnx"), session)?;
+        for batch in [1usize, 8] {
+            let input = vec![0.5f32; batch * 3 * imgsz * imgsz];
+            detector.run_raw(&input, batch)?; // warm-up: ORT plans memory on the first run
+            let mut per_image = Vec::new();
+            for _ in 0..repeats {
+                let t = Instant::now();
+                detector.run_raw(&input, batch)?;
+                per_image.push(ms(t.elapsed()) / batch as f64);
+            }
+            let m = Measurement {
+                name: format!("infer/ort/{imgsz}/batch{batch}"),
+                unit: "ms/image".into(),
+                spread: Spread::of(&per_image),
+                params: params(json!({ "model": "yolov9t nc=2", "imgsz": imgsz, "batch": batch, "intra_threads": threads, "spinning": false, "optimization": "all", "provider": "cpu", "onnxruntime": gazegate_infer::runtime::ORT_VERSION })),
+            };
+            report(m, &mut out);
+        }
+        // End to end, one image at a time, on synthetic frames.
+        let tmp = tempfile::tempdir()?;
+        let config = SynthConfig { images: 10, seed: 3, width: 640, height: 480, ..Default::default() };
+        synthesize(&config, tmp.path(), &|_| {})?;
+        let mut files: Vec<_> = walkdir::WalkDir::new(tmp.path()).into_iter().filter_map(Result::ok).filter(|e| gazegate_dataset::is_image_path(e.path())).map(|e| e.into_path()).collect();
+        files.sort();
+        let post = PostprocessConfig::default().with_conf(0.25);
+        let (mut decode, mut letterbox, mut infer, mut nms, mut total) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let first = preprocess::decode(&files[0])?;
+        detector.detect(std::slice::from_ref(&first), &post)?; // warm-up
+        for _ in 0..repeats {
+            let (mut d, mut l, mut i, mut p) = (0.0, 0.0, 0.0, 0.0);
+            for f in &files {
+                let t = Instant::now();
+                let img = preprocess::decode(f)?;
+                d += ms(t.elapsed());
+                let (_, times) = detector.detect_timed(std::slice::from_ref(&img), &post)?;
+                l += ms(times.letterbox);
+                i += ms(times.infer);
+                p += ms(times.postprocess);
+            }
+            let n = files.len() as f64;
+            decode.push(d / n);
+            letterbox.push(l / n);
+            infer.push(i / n);
+            nms.push(p / n);
+            total.push((d + l + i + p) / n);
+        }
+        for (stage, values) in [("decode", decode), ("letterbox", letterbox), ("infer", infer), ("postprocess", nms), ("total", total)] {
+            let m = Measurement {
+                name: format!("infer/predict/{imgsz}/{stage}"),
+                unit: "ms/image".into(),
+                spread: Spread::of(&values),
+                params: params(json!({ "model": "yolov9t nc=2", "imgsz": imgsz, "batch": 1, "intra_threads": threads, "images": files.len(), "source": "640x480 jpeg (synth)", "conf": 0.25 })),
+            };
+            report(m, &mut out);
+        }
+        // Fresh weights pass almost nothing at conf 0.25; the worst case is every anchor a
+        // candidate (conf 0): NMS over all of them, max_det 300.
+        let prepared = preprocess::letterbox(&first, imgsz as u32);
+        let (head, dims) = detector.run_raw(&preprocess::to_nchw(&[&prepared.image]), 1)?;
+        let shape = gazegate_infer::HeadShape { classes: dims[1] - 4, anchors: dims[2] };
+        let mut post_all = gazegate_infer::Postprocessor::new(PostprocessConfig::default().with_conf(0.0))?;
+        let mut worst = Vec::new();
+        for _ in 0..repeats {
+            let t = Instant::now();
+            post_all.run(&head, shape, Some(&prepared.letterbox))?;
+            worst.push(ms(t.elapsed()));
+        }
+        let m = Measurement {
+            name: format!("infer/postprocess-all-anchors/{imgsz}"),
+            unit: "ms/image".into(),
+            spread: Spread::of(&worst),
+            params: params(json!({ "imgsz": imgsz, "anchors": dims[2], "conf": 0.0, "iou": 0.7, "max_det": 300 })),
+        };
+        report(m, &mut out);
+    }
     Ok(out)
 }

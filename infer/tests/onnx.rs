@@ -1,0 +1,261 @@
+//! Export → ONNX Runtime parity, the ONNX checker, the shared fixture, and bad model files.
+//!
+//! Needs the ONNX Runtime library: the tests provision it like `scripts/test` does (running
+//! `scripts/onnxruntime`, which installs the pinned PyPI wheel into the project cache) when it is
+//! not there yet.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Once;
+
+use burn::prelude::*;
+use gazegate_infer::{Detector, Error, InputBatch, SessionConfig, runtime};
+use gazegate_models::export::{Batch, ExportConfig};
+use gazegate_models::{YoloV9, read_checkpoint};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn fixture(name: &str) -> PathBuf {
+    repo().join("../shared/fixtures/yolov9t").join(name)
+}
+
+/// Provision ONNX Runtime (and, with `checker`, the onnx Python package) once per test binary.
+fn provision(checker: bool) {
+    static ORT: Once = Once::new();
+    static CHECKER: Once = Once::new();
+    let run = |args: &[&str]| {
+        let status = Command::new(repo().join("scripts/onnxruntime")).args(args).stdout(std::process::Stdio::null()).status().expect("run scripts/onnxruntime");
+        assert!(status.success(), "scripts/onnxruntime {args:?} failed");
+    };
+    ORT.call_once(|| {
+        if runtime::locate().is_err() {
+            run(&[]);
+        }
+    });
+    if checker {
+        CHECKER.call_once(|| run(&["--checker"]));
+    }
+}
+
+fn fixture_model() -> YoloV9 {
+    let ckpt = read_checkpoint(fixture("yolov9t.safetensors")).expect("fixture checkpoint");
+    YoloV9::from_checkpoint(&ckpt, None, &Device::flex()).expect("fixture loads").0
+}
+
+fn burn_forward(model: &YoloV9, input: &[f32], dims: [usize; 4]) -> Vec<f32> {
+    let x = Tensor::<4>::from_data(TensorData::new(input.to_vec(), dims), &Device::flex());
+    model.forward(x).into_data().convert::<f32>().to_vec::<f32>().unwrap()
+}
+
+/// Deterministic pseudo-random pixels in [0, 1] (a 64-bit LCG; no test depends on the values).
+fn pixels(n: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    (0..n)
+        .map(|_| {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        })
+        .collect()
+}
+
+/// Parity norm: the boxes (rows 0–3) within `rel` × the largest box value (pixels), and every
+/// class score within `rel` relative to itself (scores are tiny with these weights, so an
+/// absolute bound would say nothing).
+fn assert_parity(what: &str, ort: &[f32], burn: &[f32], rows: usize, anchors: usize, rel: f32) {
+    assert_eq!(ort.len(), burn.len(), "{what}: lengths");
+    let images = burn.len() / (rows * anchors);
+    let mut worst_box = 0f32;
+    let mut worst_score = 0f32;
+    for i in 0..images {
+        let base = i * rows * anchors;
+        let boxes = base..base + 4 * anchors;
+        let scale = burn[boxes.clone()].iter().fold(0f32, |m, v| m.max(v.abs()));
+        for k in boxes {
+            worst_box = worst_box.max((ort[k] - burn[k]).abs() / scale);
+        }
+        for k in base + 4 * anchors..base + rows * anchors {
+            worst_score = worst_score.max((ort[k] - burn[k]).abs() / burn[k].abs().max(1e-30));
+        }
+    }
+    eprintln!("{what}: worst box error {worst_box:.2e} of the largest box value, worst score error {worst_score:.2e} relative");
+    assert!(worst_box <= rel, "{what}: boxes differ by {worst_box} of their scale");
+    assert!(worst_score <= rel, "{what}: scores differ by {worst_score} relative");
+}
+
+#[test]
+fn a_static_export_runs_in_onnx_runtime_as_the_burn_model_does() {
+    provision(false);
+    let model = fixture_model();
+    let input = pixels(3 * 64 * 64, 1);
+    let expected = burn_forward(&model, &input, [1, 3, 64, 64]);
+    let onnx = fixture_model().to_onnx(&ExportConfig::new(64)).unwrap();
+    assert_eq!(onnx.output_shape, [1, 84, 84]);
+    let det = Detector::from_bytes(&onnx.bytes, Path::new("static.onnx"), SessionConfig::default()).unwrap();
+    assert_eq!(det.info().batch, InputBatch::Fixed(1));
+    assert_eq!((det.info().input.as_str(), det.info().output.as_str()), ("images", "output0"));
+    assert_eq!(det.info().imgsz, [64, 64]);
+    assert_eq!(det.info().classes, 80);
+    let (actual, dims) = det.run_raw(&input, 1).unwrap();
+    assert_eq!(dims, [1, 84, 84]);
+    assert_parity("static 64", &actual, &expected, 84, 84, 1e-4);
+}
+
+#[test]
+fn a_dynamic_batch_export_runs_two_images_as_the_burn_model_does() {
+    provision(false);
+    let model = fixture_model();
+    let input = pixels(2 * 3 * 96 * 96, 2);
+    let expected = burn_forward(&model, &input, [2, 3, 96, 96]);
+    let onnx = fixture_model().to_onnx(&ExportConfig::new(96).with_batch(Batch::Dynamic)).unwrap();
+    let det = Detector::from_bytes(&onnx.bytes, Path::new("dynamic.onnx"), SessionConfig::default()).unwrap();
+    assert_eq!(det.info().batch, InputBatch::Dynamic);
+    let anchors = 12 * 12 + 6 * 6 + 3 * 3;
+    let (actual, dims) = det.run_raw(&input, 2).unwrap();
+    assert_eq!(dims, [2, 84, anchors]);
+    assert_parity("dynamic 96 batch 2", &actual, &expected, 84, anchors, 1e-4);
+    // the second image alone gives its own rows of the batch
+    let (single, _) = det.run_raw(&input[3 * 96 * 96..], 1).unwrap();
+    assert_parity("dynamic 96 batch 1 vs 2", &single, &actual[84 * anchors..], 84, anchors, 1e-5);
+}
+
+#[test]
+fn the_fixture_exported_gives_the_reference_output_in_onnx_runtime() {
+    // Expected numbers: `reference_io.safetensors` (Ultralytics 8.4.190, PyTorch eval mode, the
+    // same weights, its fixed 320x320 input). Tolerances from the fixture README: decoded boxes
+    // within 0.01 px, class scores within 1e-6 absolute; and every value within 1e-4 of the
+    // output's largest absolute value.
+    provision(false);
+    let io = read_checkpoint(fixture("reference_io.safetensors")).unwrap();
+    let input = io.tensors["input"].to_vec::<f32>().unwrap();
+    let expected = io.tensors["output"].to_vec::<f32>().unwrap();
+    let names: Vec<String> = (0..80).map(|i| format!("coco{i}")).collect();
+    let onnx = fixture_model().to_onnx(&ExportConfig::new(320).with_names(names.clone())).unwrap();
+    let det = Detector::from_bytes(&onnx.bytes, Path::new("yolov9t.onnx"), SessionConfig::default()).unwrap();
+    assert_eq!(det.info().metadata.names, names);
+    assert_eq!(det.info().metadata.stride, Some(32));
+    assert_eq!(det.info().metadata.imgsz, Some([320, 320]));
+    assert_eq!(det.info().metadata.task.as_deref(), Some("detect"));
+    let (actual, dims) = det.run_raw(&input, 1).unwrap();
+    assert_eq!(dims, [1, 84, 2100]);
+    let boxes = 4 * 2100;
+    let box_diff = actual[..boxes].iter().zip(&expected[..boxes]).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+    let score_diff = actual[boxes..].iter().zip(&expected[boxes..]).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+    let scale = expected.iter().fold(0f32, |m, v| m.max(v.abs()));
+    eprintln!("fixture: boxes within {box_diff:.2e} px, scores within {score_diff:.2e}, scale {scale}");
+    assert!(box_diff <= 0.01, "boxes differ by {box_diff} px");
+    assert!(score_diff <= 1e-6, "scores differ by {score_diff}");
+    assert!(box_diff.max(score_diff) <= 1e-4 * scale);
+}
+
+/// `python3` if present; otherwise the checker test is skipped with a loud message.
+fn python() -> Option<String> {
+    let py = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
+    Command::new(&py).arg("--version").output().ok().filter(|o| o.status.success()).map(|_| py)
+}
+
+#[test]
+fn exported_files_pass_the_onnx_checker_with_ultralytics_metadata() {
+    let Some(py) = python() else {
+        eprintln!("\n!!!!! SKIPPED: no python3, so onnx.checker cannot run !!!!!\n");
+        return;
+    };
+    provision(true);
+    let cache = runtime::cache_dir();
+    let onnx_pkg = cache.parent().unwrap().parent().unwrap().join("python-onnx/1.23.2");
+    let dir = tempfile::tempdir().unwrap();
+    let names = vec!["box-grasped".to_string(), "box-not-grasped".to_string()];
+    for (file, batch) in [("static.onnx", Batch::Static(1)), ("dynamic.onnx", Batch::Dynamic)] {
+        let model = gazegate_models::YoloV9Config::ultralytics_t(2).init(&Device::flex());
+        let path = dir.path().join(file);
+        model.to_onnx(&ExportConfig::new(64).with_batch(batch).with_names(names.clone())).unwrap().save(&path).unwrap();
+        let script = "import sys, onnx\n\
+m = onnx.load(sys.argv[1])\n\
+onnx.checker.check_model(m, full_check=True)\n\
+md = {p.key: p.value for p in m.metadata_props}\n\
+print(m.opset_import[0].version, [d.dim_param or d.dim_value for d in m.graph.input[0].type.tensor_type.shape.dim], m.graph.output[0].name)\n\
+print(md['names']); print(md['imgsz'], md['stride'], md['task'], md['batch'])\n";
+        let out = Command::new(&py).env("PYTHONPATH", &onnx_pkg).arg("-c").arg(script).arg(&path).output().unwrap();
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        assert!(out.status.success(), "{file}: onnx.checker failed: {}{}", text, String::from_utf8_lossy(&out.stderr));
+        let lines: Vec<&str> = text.lines().collect();
+        let batch_dim = if file == "dynamic.onnx" { "'batch'" } else { "1" };
+        assert_eq!(lines[0], format!("17 [{batch_dim}, 3, 64, 64] output0"), "{text}");
+        assert_eq!(lines[1], "{0: 'box-grasped', 1: 'box-not-grasped'}");
+        assert_eq!(lines[2], "[64, 64] 32 detect 1");
+    }
+}
+
+#[test]
+fn a_corrupt_or_missing_model_file_is_an_error_naming_it() {
+    provision(false);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("broken.onnx");
+    std::fs::write(&path, b"this is not a protobuf model").unwrap();
+    let err = Detector::open(&path, SessionConfig::default()).unwrap_err();
+    assert!(matches!(err, Error::Model { .. }), "{err:?}");
+    assert!(err.to_string().starts_with(&format!("{}: not a loadable ONNX model", path.display())), "{err}");
+    let missing = dir.path().join("missing.onnx");
+    let err = Detector::open(&missing, SessionConfig::default()).unwrap_err();
+    assert!(err.to_string().contains("missing.onnx"), "{err}");
+    // a truncated export
+    let onnx = gazegate_models::YoloV9Config::ultralytics_t(2).init(&Device::flex()).to_onnx(&ExportConfig::new(64)).unwrap();
+    let cut = dir.path().join("cut.onnx");
+    std::fs::write(&cut, &onnx.bytes[..onnx.bytes.len() / 2]).unwrap();
+    let err = Detector::open(&cut, SessionConfig::default()).unwrap_err();
+    assert!(err.to_string().contains("cut.onnx"), "{err}");
+}
+
+#[test]
+fn a_model_whose_output_is_not_a_detection_head_is_refused() {
+    // A test double: images [1, 3, 32, 32] -> GlobalAveragePool -> [1, 3, 1, 1] (a classifier-like
+    // output), written with the same protobuf types the exporter uses.
+    use onnx_ir::{GraphProto, Message, ModelProto, NodeProto, ValueInfoProto};
+    provision(false);
+    fn info(name: &str, dims: &[i64]) -> ValueInfoProto {
+        let mut v = ValueInfoProto::new();
+        v.set_name(name.into());
+        let t = v.type_.mut_or_insert_default().mut_tensor_type();
+        t.set_elem_type(1);
+        let shape = t.shape.mut_or_insert_default();
+        for &d in dims {
+            shape.dim.push(Default::default());
+            shape.dim.last_mut().unwrap().set_dim_value(d);
+        }
+        v
+    }
+    let mut g = GraphProto::new();
+    g.set_name("pool".into());
+    let mut node = NodeProto::new();
+    node.set_op_type("GlobalAveragePool".into());
+    node.input.push("images".into());
+    node.output.push("output0".into());
+    g.node.push(node);
+    g.input.push(info("images", &[1, 3, 32, 32]));
+    g.output.push(info("output0", &[1, 3, 1, 1]));
+    let mut m = ModelProto::new();
+    m.set_ir_version(8);
+    m.opset_import.push(Default::default());
+    m.opset_import[0].set_version(17);
+    m.graph = Some(g).into();
+    let err = Detector::from_bytes(&m.write_to_bytes().unwrap(), Path::new("classifier.onnx"), SessionConfig::default()).unwrap_err();
+    assert!(matches!(err, Error::NotADetectionModel { .. }), "{err:?}");
+    let text = err.to_string();
+    assert!(text.starts_with("classifier.onnx: not a detection model") && text.contains("[N, 4 + nc, A]"), "{text}");
+}
+
+#[test]
+fn an_undecodable_image_is_an_error_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("frame.png");
+    std::fs::write(&path, b"not a png").unwrap();
+    let err = gazegate_infer::preprocess::decode(&path).unwrap_err();
+    assert!(err.to_string().contains("frame.png") && err.to_string().contains("unreadable image"), "{err}");
+}
+
+#[test]
+fn the_detector_can_be_shared_between_threads() {
+    fn shared<T: Send + Sync>() {}
+    shared::<Detector>();
+}

@@ -1,0 +1,93 @@
+//! `gazegate export` and `gazegate predict` end to end on synthetic scenes.
+
+use std::path::Path;
+
+use burn::prelude::*;
+use gazegate_models::YoloV9Config;
+
+use crate::util::{gazegate_in as gazegate, stderr, stdout};
+
+/// A fresh 2-class yolov9-t saved as a native checkpoint (the tests check structure and parity,
+/// not accuracy).
+fn checkpoint(dir: &Path) -> std::path::PathBuf {
+    let model = YoloV9Config::ultralytics_t(2).init(&Device::flex());
+    let path = dir.join("model.safetensors");
+    model.save(&path).unwrap();
+    path
+}
+
+fn lines(text: &str) -> Vec<serde_json::Value> {
+    text.lines().map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}"))).collect()
+}
+
+#[test]
+fn export_then_predict_writes_one_json_line_per_image_with_named_boxes() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let synth = gazegate(&["dataset", "synth", "--out", "scenes", "--images", "5", "--seed", "1", "--imgsz", "160,120"], root);
+    assert!(synth.status.success(), "{}", stderr(&synth));
+    checkpoint(root);
+    let export = gazegate(&["export", "--weights", "model.safetensors", "--imgsz", "96", "--dynamic", "--names", "box-grasped,box-not-grasped", "--out", "model.onnx"], root);
+    assert!(export.status.success(), "{}", stderr(&export));
+    assert!(stdout(&export).contains("output0 [batch, 6, 189]"), "{}", stdout(&export));
+    assert!(stdout(&export).contains("{0: 'box-grasped', 1: 'box-not-grasped'}"), "{}", stdout(&export));
+
+    // conf 0: every anchor is a candidate, so each image has max_det boxes to print
+    let args = ["--conf", "0", "--max-det", "3", "--batch", "2", "--save", "annotated"];
+    let mut onnx_args = vec!["predict", "--model", "model.onnx", "scenes/images/train", "scenes/images/val/*.jpg"];
+    onnx_args.extend(args);
+    let out = gazegate(&onnx_args, root);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let rows = lines(&stdout(&out));
+    assert_eq!(rows.len(), 5, "one line per image: {}", stdout(&out));
+    for row in &rows {
+        assert!(row["file"].as_str().unwrap().ends_with(".jpg"));
+        assert_eq!((row["width"].as_u64(), row["height"].as_u64()), (Some(160), Some(120)));
+        let dets = row["detections"].as_array().unwrap();
+        assert_eq!(dets.len(), 3, "{row}");
+        for d in dets {
+            let name = d["name"].as_str().unwrap();
+            assert!(name == "box-grasped" || name == "box-not-grasped", "{d}");
+            assert_eq!(d["class"].as_u64().unwrap() as usize, if name == "box-grasped" { 0 } else { 1 });
+            let b: Vec<f64> = d["box"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            assert!(b[0] <= b[2] && b[1] <= b[3] && b[0] >= 0.0 && b[2] <= 160.0 && b[3] <= 120.0, "{d}");
+            assert!((0.0..=1.0).contains(&d["score"].as_f64().unwrap()));
+        }
+    }
+    let saved = std::fs::read_dir(root.join("annotated")).unwrap().count();
+    assert_eq!(saved, 5);
+
+    // the Burn model on the same images gives the same detections (parity through the CLI)
+    let mut burn_args = vec!["predict", "--weights", "model.safetensors", "--imgsz", "96", "--names", "box-grasped,box-not-grasped", "scenes/images/train", "scenes/images/val/*.jpg"];
+    burn_args.extend(["--conf", "0", "--max-det", "3"]);
+    let burn = gazegate(&burn_args, root);
+    assert!(burn.status.success(), "{}", stderr(&burn));
+    let burn_rows = lines(&stdout(&burn));
+    for (a, b) in rows.iter().zip(&burn_rows) {
+        assert_eq!(a["file"], b["file"]);
+        for (da, db) in a["detections"].as_array().unwrap().iter().zip(b["detections"].as_array().unwrap()) {
+            assert_eq!(da["class"], db["class"]);
+            let (sa, sb) = (da["score"].as_f64().unwrap(), db["score"].as_f64().unwrap());
+            assert!((sa - sb).abs() <= 1e-4 * sb.abs().max(1e-6), "{da} vs {db}");
+        }
+    }
+}
+
+#[test]
+fn predict_names_an_unreadable_image_and_a_missing_source() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    checkpoint(root);
+    let export = gazegate(&["export", "--weights", "model.safetensors", "--imgsz", "64", "--out", "m.onnx"], root);
+    assert!(export.status.success(), "{}", stderr(&export));
+    std::fs::write(root.join("broken.jpg"), b"no jpeg here").unwrap();
+    let out = gazegate(&["predict", "--model", "m.onnx", "broken.jpg"], root);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert!(stderr(&out).contains("broken.jpg: unreadable image"), "{}", stderr(&out));
+    let missing = gazegate(&["predict", "--model", "m.onnx", "nowhere/*.png"], root);
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(stderr(&missing).contains("nowhere/*.png: the pattern matches no file"), "{}", stderr(&missing));
+    let not_model = gazegate(&["predict", "--model", "broken.jpg", "m.onnx"], root);
+    assert_eq!(not_model.status.code(), Some(2));
+    assert!(stderr(&not_model).contains("broken.jpg: not a loadable ONNX model"), "{}", stderr(&not_model));
+}
