@@ -10,7 +10,7 @@ use std::sync::Once;
 
 use burn::prelude::*;
 use gazegate_infer::{Detector, Error, InputBatch, SessionConfig, runtime};
-use gazegate_models::export::{Batch, ExportConfig};
+use gazegate_models::export::{Batch, ExportConfig, Precision};
 use gazegate_models::{YoloV9, read_checkpoint};
 
 fn repo() -> PathBuf {
@@ -46,7 +46,7 @@ fn fixture_model() -> YoloV9 {
 
 fn burn_forward(model: &YoloV9, input: &[f32], dims: [usize; 4]) -> Vec<f32> {
     let x = Tensor::<4>::from_data(TensorData::new(input.to_vec(), dims), &Device::flex());
-    model.forward(x).into_data().convert::<f32>().to_vec::<f32>().unwrap()
+    model.forward(x).into_data().convert::<f32>().try_to_vec::<f32>().unwrap()
 }
 
 /// Deterministic pseudo-random pixels in [0, 1] (a 64-bit LCG; no test depends on the values).
@@ -60,9 +60,12 @@ fn pixels(n: usize, seed: u64) -> Vec<f32> {
         .collect()
 }
 
-/// Parity norm: the boxes (rows 0–3) within `rel` × the largest box value (pixels), and every
-/// class score within `rel` relative to itself (scores are tiny with these weights, so an
-/// absolute bound would say nothing).
+/// Parity norm: the boxes (rows 0–3) within `rel` × their largest absolute value (pixels); each
+/// class score within `rel` relative to itself or [`SCORE_ABS`] absolute, whichever is larger.
+/// The absolute floor is ONNX Runtime's, not ours: its CPU Sigmoid (MLAS
+/// `MlasComputeLogistic`, a rational approximation) is accurate to about 1e-7 absolute, not
+/// relative, and these weights give scores near 1e-5 (measured: ORT 8.0764e-6 vs Burn 8.1681e-6).
+/// 1e-6 is the fixture README's score tolerance; detection thresholds are 1e-3 and above.
 fn assert_parity(what: &str, ort: &[f32], burn: &[f32], rows: usize, anchors: usize, rel: f32) {
     assert_eq!(ort.len(), burn.len(), "{what}: lengths");
     let images = burn.len() / (rows * anchors);
@@ -76,13 +79,18 @@ fn assert_parity(what: &str, ort: &[f32], burn: &[f32], rows: usize, anchors: us
             worst_box = worst_box.max((ort[k] - burn[k]).abs() / scale);
         }
         for k in base + 4 * anchors..base + rows * anchors {
-            worst_score = worst_score.max((ort[k] - burn[k]).abs() / burn[k].abs().max(1e-30));
+            // the error as a fraction of what the norm allows
+            let allowed = (rel * burn[k].abs()).max(SCORE_ABS);
+            worst_score = worst_score.max((ort[k] - burn[k]).abs() / allowed);
         }
     }
-    eprintln!("{what}: worst box error {worst_box:.2e} of the largest box value, worst score error {worst_score:.2e} relative");
+    eprintln!("{what}: worst box error {worst_box:.2e} of the largest box value; worst score error {worst_score:.2} of max({rel:e} relative, {SCORE_ABS:e})");
     assert!(worst_box <= rel, "{what}: boxes differ by {worst_box} of their scale");
-    assert!(worst_score <= rel, "{what}: scores differ by {worst_score} relative");
+    assert!(worst_score <= 1.0, "{what}: scores differ by {worst_score} of the bound");
 }
+
+/// Absolute floor of the score comparison (see [`assert_parity`]).
+const SCORE_ABS: f32 = 1e-6;
 
 #[test]
 fn a_static_export_runs_in_onnx_runtime_as_the_burn_model_does() {
@@ -128,8 +136,8 @@ fn the_fixture_exported_gives_the_reference_output_in_onnx_runtime() {
     // output's largest absolute value.
     provision(false);
     let io = read_checkpoint(fixture("reference_io.safetensors")).unwrap();
-    let input = io.tensors["input"].to_vec::<f32>().unwrap();
-    let expected = io.tensors["output"].to_vec::<f32>().unwrap();
+    let input = io.tensors["input"].try_to_vec::<f32>().unwrap();
+    let expected = io.tensors["output"].try_to_vec::<f32>().unwrap();
     let names: Vec<String> = (0..80).map(|i| format!("coco{i}")).collect();
     let onnx = fixture_model().to_onnx(&ExportConfig::new(320).with_names(names.clone())).unwrap();
     let det = Detector::from_bytes(&onnx.bytes, Path::new("yolov9t.onnx"), SessionConfig::default()).unwrap();
@@ -166,22 +174,29 @@ fn exported_files_pass_the_onnx_checker_with_ultralytics_metadata() {
     let onnx_pkg = cache.parent().unwrap().parent().unwrap().join("python-onnx/1.23.2");
     let dir = tempfile::tempdir().unwrap();
     let names = vec!["box-grasped".to_string(), "box-not-grasped".to_string()];
-    for (file, batch) in [("static.onnx", Batch::Static(1)), ("dynamic.onnx", Batch::Dynamic)] {
+    for (file, batch, precision) in [
+        ("static.onnx", Batch::Static(1), Precision::F32),
+        ("dynamic.onnx", Batch::Dynamic, Precision::F32),
+        ("half.onnx", Batch::Static(1), Precision::F16),
+    ] {
         let model = gazegate_models::YoloV9Config::ultralytics_t(2).init(&Device::flex());
         let path = dir.path().join(file);
-        model.to_onnx(&ExportConfig::new(64).with_batch(batch).with_names(names.clone())).unwrap().save(&path).unwrap();
+        let config = ExportConfig::new(64).with_batch(batch).with_names(names.clone()).with_precision(precision);
+        model.to_onnx(&config).unwrap().save(&path).unwrap();
         let script = "import sys, onnx\n\
 m = onnx.load(sys.argv[1])\n\
 onnx.checker.check_model(m, full_check=True)\n\
 md = {p.key: p.value for p in m.metadata_props}\n\
-print(m.opset_import[0].version, [d.dim_param or d.dim_value for d in m.graph.input[0].type.tensor_type.shape.dim], m.graph.output[0].name)\n\
+print(m.opset_import[0].version, [d.dim_param or d.dim_value for d in m.graph.input[0].type.tensor_type.shape.dim], m.graph.output[0].name, m.graph.input[0].type.tensor_type.elem_type)\n\
 print(md['names']); print(md['imgsz'], md['stride'], md['task'], md['batch'])\n";
         let out = Command::new(&py).env("PYTHONPATH", &onnx_pkg).arg("-c").arg(script).arg(&path).output().unwrap();
         let text = String::from_utf8_lossy(&out.stdout).into_owned();
         assert!(out.status.success(), "{file}: onnx.checker failed: {}{}", text, String::from_utf8_lossy(&out.stderr));
         let lines: Vec<&str> = text.lines().collect();
         let batch_dim = if file == "dynamic.onnx" { "'batch'" } else { "1" };
-        assert_eq!(lines[0], format!("17 [{batch_dim}, 3, 64, 64] output0"), "{text}");
+        // elem_type 1 = FLOAT, 10 = FLOAT16
+        let elem = if precision == Precision::F16 { 10 } else { 1 };
+        assert_eq!(lines[0], format!("17 [{batch_dim}, 3, 64, 64] output0 {elem}"), "{text}");
         assert_eq!(lines[1], "{0: 'box-grasped', 1: 'box-not-grasped'}");
         assert_eq!(lines[2], "[64, 64] 32 detect 1");
     }
@@ -215,9 +230,9 @@ fn a_model_whose_output_is_not_a_detection_head_is_refused() {
     provision(false);
     fn info(name: &str, dims: &[i64]) -> ValueInfoProto {
         let mut v = ValueInfoProto::new();
-        v.set_name(name.into());
+        v.name = name.into();
         let t = v.type_.mut_or_insert_default().mut_tensor_type();
-        t.set_elem_type(1);
+        t.elem_type = 1;
         let shape = t.shape.mut_or_insert_default();
         for &d in dims {
             shape.dim.push(Default::default());
@@ -226,18 +241,18 @@ fn a_model_whose_output_is_not_a_detection_head_is_refused() {
         v
     }
     let mut g = GraphProto::new();
-    g.set_name("pool".into());
+    g.name = "pool".into();
     let mut node = NodeProto::new();
-    node.set_op_type("GlobalAveragePool".into());
+    node.op_type = "GlobalAveragePool".into();
     node.input.push("images".into());
     node.output.push("output0".into());
     g.node.push(node);
     g.input.push(info("images", &[1, 3, 32, 32]));
     g.output.push(info("output0", &[1, 3, 1, 1]));
     let mut m = ModelProto::new();
-    m.set_ir_version(8);
+    m.ir_version = 8;
     m.opset_import.push(Default::default());
-    m.opset_import[0].set_version(17);
+    m.opset_import[0].version = 17;
     m.graph = Some(g).into();
     let err = Detector::from_bytes(&m.write_to_bytes().unwrap(), Path::new("classifier.onnx"), SessionConfig::default()).unwrap_err();
     assert!(matches!(err, Error::NotADetectionModel { .. }), "{err:?}");

@@ -75,7 +75,7 @@ impl Engine {
                 let x = Tensor::<4>::from_data(TensorData::new(preprocess::to_nchw(&refs), [refs.len(), 3, s, s]), device);
                 let y = model.forward(x);
                 let [n, rows, anchors] = y.dims();
-                let head = y.into_data().convert::<f32>().to_vec::<f32>().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                let head = y.into_data().convert::<f32>().try_to_vec::<f32>().map_err(|e| anyhow::anyhow!("{e:?}"))?;
                 let letterboxes: Vec<_> = prepared.iter().map(|p| p.letterbox).collect();
                 let mut post = Postprocessor::new(*post)?;
                 Ok(post.run_batch(&head, n, HeadShape { classes: rows - 4, anchors }, Some(&letterboxes))?)

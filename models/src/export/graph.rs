@@ -5,7 +5,7 @@
 //! opset ids, string entries) are filled through `Default::default()` and their generated
 //! setters, never named.
 
-use onnx_ir::{AttributeProto, GraphProto, Message, ModelProto, NodeProto, TensorProto, ValueInfoProto, attribute_proto::AttributeType};
+use onnx_ir::{AttributeProto, AttributeType, GraphProto, Message, ModelProto, NodeProto, TensorProto, ValueInfoProto};
 
 use crate::error::Error;
 
@@ -39,7 +39,7 @@ pub(crate) struct Graph {
 impl Graph {
     pub(crate) fn new(precision: Precision) -> Self {
         let mut proto = GraphProto::new();
-        proto.set_name("gazegate-yolov9".into());
+        proto.name = "gazegate-yolov9".into();
         Self { proto, precision }
     }
 
@@ -57,20 +57,19 @@ impl Graph {
     /// A float value info `[batch, dims...]`, batch symbolic when `None`.
     fn value_info(&self, name: &str, batch: Option<usize>, dims: &[usize]) -> ValueInfoProto {
         let mut info = ValueInfoProto::new();
-        info.set_name(name.into());
+        info.name = name.into();
         let tensor = info.type_.mut_or_insert_default().mut_tensor_type();
-        tensor.set_elem_type(self.float_type());
+        tensor.elem_type = self.float_type();
         let shape = tensor.shape.mut_or_insert_default();
-        let mut first = Default::default();
+        shape.dim.push(Default::default());
+        let first = shape.dim.last_mut().expect("just pushed");
         match batch {
-            Some(n) => set_dim_value(&mut first, n as i64),
-            None => set_dim_param(&mut first, "batch"),
+            Some(n) => first.set_dim_value(n as i64),
+            None => first.set_dim_param("batch".into()),
         }
-        shape.dim.push(first);
         for &d in dims {
-            let mut dim = Default::default();
-            set_dim_value(&mut dim, d as i64);
-            shape.dim.push(dim);
+            shape.dim.push(Default::default());
+            shape.dim.last_mut().expect("just pushed").set_dim_value(d as i64);
         }
         info
     }
@@ -85,8 +84,8 @@ impl Graph {
     pub(crate) fn output(&mut self, tensor: &str, name: &str, batch: Option<usize>, dims: [usize; 2]) {
         if tensor != name {
             let mut node = NodeProto::new();
-            node.set_op_type("Identity".into());
-            node.set_name(format!("{name}.identity"));
+            node.op_type = "Identity".into();
+            node.name = format!("{name}.identity");
             node.input.push(tensor.to_string());
             node.output.push(name.to_string());
             self.proto.node.push(node);
@@ -97,14 +96,14 @@ impl Graph {
 
     fn float_tensor(&self, name: &str, dims: &[usize], values: &[f32]) -> TensorProto {
         let mut t = TensorProto::new();
-        t.set_name(name.into());
+        t.name = name.into();
         t.dims = dims.iter().map(|&d| d as i64).collect();
         let bytes: Vec<u8> = match self.precision {
             Precision::F32 => values.iter().flat_map(|v| v.to_le_bytes()).collect(),
             Precision::F16 => values.iter().flat_map(|v| half::f16::from_f32(*v).to_le_bytes()).collect(),
         };
-        t.set_data_type(self.float_type());
-        t.set_raw_data(bytes.into());
+        t.data_type = self.float_type();
+        t.raw_data = bytes.into();
         t
     }
 
@@ -125,10 +124,10 @@ impl Graph {
     /// A float32 constant whatever the precision (Resize scales are always float32).
     pub(crate) fn const_f32(&mut self, name: &str, dims: &[usize], values: &[f32]) -> String {
         let mut t = TensorProto::new();
-        t.set_name(name.into());
+        t.name = name.into();
         t.dims = dims.iter().map(|&d| d as i64).collect();
-        t.set_data_type(FLOAT);
-        t.set_raw_data(values.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>().into());
+        t.data_type = FLOAT;
+        t.raw_data = values.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>().into();
         self.proto.initializer.push(t);
         name.to_string()
     }
@@ -136,10 +135,10 @@ impl Graph {
     /// An int64 constant (shapes, split sizes).
     pub(crate) fn const_i64(&mut self, name: &str, dims: &[usize], values: &[i64]) -> String {
         let mut t = TensorProto::new();
-        t.set_name(name.into());
+        t.name = name.into();
         t.dims = dims.iter().map(|&d| d as i64).collect();
-        t.set_data_type(INT64);
-        t.set_raw_data(values.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>().into());
+        t.data_type = INT64;
+        t.raw_data = values.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>().into();
         self.proto.initializer.push(t);
         name.to_string()
     }
@@ -152,8 +151,8 @@ impl Graph {
     /// A node with `outputs` outputs, named `<name>.out<i>`.
     pub(crate) fn node_multi(&mut self, op: &str, name: &str, inputs: &[String], outputs: usize, attrs: Vec<Attr>) -> Vec<String> {
         let mut node = NodeProto::new();
-        node.set_op_type(op.into());
-        node.set_name(name.into());
+        node.op_type = op.into();
+        node.name = name.into();
         node.input = inputs.to_vec();
         let outs: Vec<String> = match outputs {
             1 => vec![format!("{name}.out")],
@@ -164,19 +163,19 @@ impl Graph {
             let mut a = AttributeProto::new();
             match attr {
                 Attr::Int(key, v) => {
-                    a.set_name(key.into());
-                    a.set_type(AttributeType::INT);
-                    a.set_i(v);
+                    a.name = key.into();
+                    a.type_ = AttributeType::INT.into();
+                    a.i = v;
                 }
                 Attr::Ints(key, v) => {
-                    a.set_name(key.into());
-                    a.set_type(AttributeType::INTS);
+                    a.name = key.into();
+                    a.type_ = AttributeType::INTS.into();
                     a.ints = v;
                 }
                 Attr::Str(key, v) => {
-                    a.set_name(key.into());
-                    a.set_type(AttributeType::STRING);
-                    a.set_s(v.as_bytes().to_vec().into());
+                    a.name = key.into();
+                    a.type_ = AttributeType::STRING.into();
+                    a.s = v.as_bytes().to_vec().into();
                 }
             }
             node.attribute.push(a);
@@ -188,50 +187,21 @@ impl Graph {
     /// The `ModelProto` bytes.
     pub(crate) fn finish(self, opset: i64, metadata: &[(String, String)], doc: &str) -> Result<Vec<u8>, Error> {
         let mut model = ModelProto::new();
-        model.set_ir_version(IR_VERSION);
-        model.set_producer_name("gazegate".into());
-        model.set_producer_version(env!("CARGO_PKG_VERSION").into());
-        model.set_doc_string(format!("YOLOv9 detector, {doc} = [N, 4 + nc, A]: xywh in input pixels, sigmoid class scores"));
-        let mut op = Default::default();
-        set_opset(&mut op, opset);
-        model.opset_import.push(op);
+        model.ir_version = IR_VERSION;
+        model.producer_name = "gazegate".into();
+        model.producer_version = env!("CARGO_PKG_VERSION").into();
+        model.doc_string = format!("YOLOv9 detector, {doc} = [N, 4 + nc, A]: xywh in input pixels, sigmoid class scores");
+        model.opset_import.push(Default::default());
+        let op = model.opset_import.last_mut().expect("just pushed");
+        op.domain = String::new();
+        op.version = opset;
         for (k, v) in metadata {
-            let mut entry = Default::default();
-            set_entry(&mut entry, k, v);
-            model.metadata_props.push(entry);
+            model.metadata_props.push(Default::default());
+            let entry = model.metadata_props.last_mut().expect("just pushed");
+            entry.key = k.clone();
+            entry.value = v.clone();
         }
         model.graph = Some(self.proto).into();
         model.write_to_bytes().map_err(|e| Error::Export { reason: format!("serialising the ONNX model: {e}") })
     }
-}
-
-// The nested message types are not re-exported by name; these helpers take them by inference.
-
-fn set_dim_value<D: DimLike>(d: &mut D, v: i64) {
-    d.set_value(v);
-}
-
-fn set_dim_param<D: DimLike>(d: &mut D, p: &str) {
-    d.set_param(p);
-}
-
-fn set_opset<O: OpsetLike>(o: &mut O, version: i64) {
-    o.set(version);
-}
-
-fn set_entry<E: EntryLike>(e: &mut E, key: &str, value: &str) {
-    e.set(key, value);
-}
-
-trait DimLike {
-    fn set_value(&mut self, v: i64);
-    fn set_param(&mut self, p: &str);
-}
-
-trait OpsetLike {
-    fn set(&mut self, version: i64);
-}
-
-trait EntryLike {
-    fn set(&mut self, key: &str, value: &str);
 }

@@ -430,5 +430,5 @@ fn anchor_values(shapes: &[[usize; 2]]) -> (Vec<f32>, Vec<f32>) {
 }
 
 fn tensor_values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().convert::<f32>().to_vec::<f32>().expect("f32 after convert")
+    t.into_data().convert::<f32>().try_to_vec::<f32>().expect("f32 after convert")
 }
