@@ -2,6 +2,7 @@
 
 mod controller;
 mod eval;
+mod infer;
 mod model;
 mod util;
 #[path = "../dataset/tests/support/mod.rs"]

@@ -10,3 +10,5 @@ pub mod eval;
 pub mod study;
 pub mod sim;
 pub mod model;
+pub mod export;
+pub mod predict;
