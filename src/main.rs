@@ -40,6 +40,8 @@ enum Command {
     Calibrate(cli::calibrate::CalibrateArgs),
     /// Serve a simulated motor board over UDP on loopback (for `control --device udp://...`).
     BoardSim(cli::board_sim::BoardSimArgs),
+    /// Train or fine-tune YOLOv9 (Ultralytics recipe) into runs/train/<name>; resumable.
+    Train(cli::train::TrainArgs),
 }
 
 fn main() -> ExitCode {
@@ -54,6 +56,7 @@ fn main() -> ExitCode {
         Command::Sim(args) => cli::sim::run(args),
         Command::Calibrate(args) => cli::calibrate::run(args),
         Command::BoardSim(args) => cli::board_sim::run(args),
+        Command::Train(args) => cli::train::run(args),
     };
     match outcome {
         Ok(code) => code,

@@ -2,6 +2,7 @@
 
 mod controller;
 mod model;
+mod train;
 mod util;
 #[path = "../dataset/tests/support/mod.rs"]
 mod support;

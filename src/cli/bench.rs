@@ -17,7 +17,9 @@ pub enum Area {
     Dataset,
     /// The 1 kHz control loop on the simulated exoskeleton: tick time and period jitter.
     Control,
-    /// Everything above.
+    /// Training throughput of yolov9-t (batch 8, imgsz 320 and 640): minutes, so not in `all`.
+    Train,
+    /// Dataset and control.
     All,
 }
 
@@ -45,6 +47,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     }
     if matches!(args.area, Area::Control | Area::All) {
         results.extend(control(args.repeats.max(1))?);
+    }
+    if args.area == Area::Train {
+        results.extend(train(args.repeats.max(1))?);
     }
     if let Some(path) = &args.json {
         let doc = json!({ "machine": machine, "results": results });
@@ -160,5 +165,33 @@ fn control(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
         params: params(json!({ "rate_hz": rate, "ticks": 5000, "overrun": "period > 1.5 x nominal" })),
     };
     report(overruns, &mut out);
+    Ok(out)
+}
+
+/// Training images/s of yolov9-t from scratch at batch 8, imgsz 320 and 640: full steps
+/// (forward, assignment and loss, backward, SGD step, EMA update) on mosaic batches of synthetic
+/// 640x480 scenes, 1 untimed step then 2 timed steps per repeat.
+fn train(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
+    let tmp = tempfile::tempdir()?;
+    let data = tmp.path().join("synth");
+    synthesize(&SynthConfig { images: 40, seed: 0, width: 640, height: 480, val_fraction: 0.2, ..Default::default() }, &data, &|_| {})?;
+    let threads = rayon::current_num_threads();
+    let mut out = Vec::new();
+    for imgsz in [320u32, 640] {
+        let mut config = gazegate_train::TrainConfig::new(data.join("data.yaml"));
+        config.imgsz = imgsz;
+        config.batch = 8;
+        config.optimizer = gazegate_train::optim::OptimizerChoice::Sgd;
+        config.workers = threads;
+        let scratch = tmp.path().join(format!("run-{imgsz}"));
+        let rates = gazegate_train::bench::train_throughput(config, &scratch, gazegate_models::default_device(), 1, 2, repeats)?;
+        let m = Measurement {
+            name: format!("train/yolov9-t/{imgsz}"),
+            unit: "images/s".into(),
+            spread: Spread::of(&rates),
+            params: params(json!({ "imgsz": imgsz, "batch": 8, "model": "yolov9-t (Ultralytics Detect head, nc 2)", "backend": "burn flex (CPU)", "threads": threads, "steps_per_repeat": 2, "optimizer": "SGD nesterov" })),
+        };
+        report(m, &mut out);
+    }
     Ok(out)
 }

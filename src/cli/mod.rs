@@ -9,3 +9,4 @@ pub mod demo;
 pub mod study;
 pub mod sim;
 pub mod model;
+pub mod train;

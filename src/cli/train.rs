@@ -1,0 +1,293 @@
+//! `gazegate train`: fine-tune or train YOLOv9 from scratch with the Ultralytics recipe, into a
+//! run folder `runs/train/<name>` (args.json, results.csv/json/png, weights/last|best).
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use burn::prelude::Device;
+use clap::{Args, ValueEnum};
+use gazegate_dataset::Cache;
+use gazegate_models::Variant;
+use gazegate_train::optim::OptimizerChoice;
+use gazegate_train::schedule::Decay;
+use gazegate_train::{BatchProgress, EpochRow, Outcome, Progress, Start, TrainConfig, Trainer, next_run_dir};
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// Where to train.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DeviceArg {
+    /// Burn's Flex CPU backend (SIMD + rayon).
+    Cpu,
+    /// A GPU through wgpu (needs the `wgpu` build feature).
+    Wgpu,
+}
+
+/// Optimizer flag values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum OptimizerArg {
+    /// Ultralytics' rule: AdamW (lr from nc) for short runs, SGD beyond 10 000 iterations.
+    Auto,
+    /// SGD, Nesterov momentum.
+    Sgd,
+    /// AdamW.
+    Adamw,
+}
+
+/// Arguments of `gazegate train`.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// The dataset's data.yaml (not needed with --resume).
+    #[arg(required_unless_present = "resume")]
+    pub data: Option<PathBuf>,
+    /// Start from this checkpoint (safetensors or PyTorch .pt; a different class count
+    /// re-initialises the class branch). Without it: from scratch.
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Variant when training from scratch.
+    #[arg(long, default_value = "t")]
+    pub variant: Variant,
+    /// Expected class count; an error if the dataset disagrees.
+    #[arg(long)]
+    pub nc: Option<usize>,
+    /// Epochs.
+    #[arg(long, default_value_t = 100)]
+    pub epochs: usize,
+    /// Images per batch.
+    #[arg(long, default_value_t = 16)]
+    pub batch: usize,
+    /// Square input size, a multiple of 32.
+    #[arg(long, default_value_t = 640)]
+    pub imgsz: u32,
+    /// Optimizer.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub optimizer: OptimizerArg,
+    /// Initial learning rate (SGD/AdamW; `auto` picks its own).
+    #[arg(long, default_value_t = 0.01)]
+    pub lr0: f64,
+    /// Final learning rate as a fraction of lr0.
+    #[arg(long, default_value_t = 0.01)]
+    pub lrf: f64,
+    /// SGD momentum / AdamW beta1.
+    #[arg(long, default_value_t = 0.937)]
+    pub momentum: f64,
+    /// Weight decay of the conv weights (scaled by batch·accumulate/nbs).
+    #[arg(long, default_value_t = 5e-4)]
+    pub weight_decay: f64,
+    /// Warmup epochs (at least 100 iterations); 0 disables warmup.
+    #[arg(long, default_value_t = 3.0)]
+    pub warmup_epochs: f64,
+    /// Momentum at the start of warmup.
+    #[arg(long, default_value_t = 0.8)]
+    pub warmup_momentum: f64,
+    /// Bias learning rate at the start of warmup.
+    #[arg(long, default_value_t = 0.1)]
+    pub warmup_bias_lr: f64,
+    /// Cosine instead of linear learning-rate decay.
+    #[arg(long)]
+    pub cos_lr: bool,
+    /// Nominal batch size (gradients are accumulated up to it).
+    #[arg(long, default_value_t = 64)]
+    pub nbs: usize,
+    /// Turn mosaic off for the last N epochs.
+    #[arg(long, default_value_t = 10)]
+    pub close_mosaic: usize,
+    /// Mosaic probability.
+    #[arg(long, default_value_t = 1.0)]
+    pub mosaic: f32,
+    /// Freeze the first N layers.
+    #[arg(long, default_value_t = 0)]
+    pub freeze: usize,
+    /// Stop after this many epochs without a better fitness.
+    #[arg(long, default_value_t = 100)]
+    pub patience: usize,
+    /// Seed of weights, shuffling and augmentation.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Loader worker threads (default: available cores, at most 8).
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// Keep decoded images in RAM.
+    #[arg(long)]
+    pub cache: bool,
+    /// Parent folder of run folders.
+    #[arg(long, default_value = "runs/train")]
+    pub project: PathBuf,
+    /// Run name (exp, exp2, … when taken).
+    #[arg(long, default_value = "exp")]
+    pub name: String,
+    /// Continue the run in this folder from weights/last.
+    #[arg(long, conflicts_with_all = ["data", "weights"])]
+    pub resume: Option<PathBuf>,
+    /// Device.
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub device: DeviceArg,
+    /// Print the final summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn device(arg: DeviceArg) -> anyhow::Result<Device> {
+    match arg {
+        DeviceArg::Cpu => Ok(gazegate_models::default_device()),
+        #[cfg(feature = "wgpu")]
+        DeviceArg::Wgpu => Ok(Device::wgpu(Default::default())),
+        #[cfg(not(feature = "wgpu"))]
+        DeviceArg::Wgpu => anyhow::bail!("--device wgpu: this gazegate was built without the `wgpu` feature (cargo build --features wgpu)"),
+    }
+}
+
+fn config(args: &TrainArgs, data: PathBuf) -> TrainConfig {
+    let mut c = TrainConfig::new(data);
+    c.start = match &args.weights {
+        Some(w) => Start::Weights(w.clone()),
+        None => Start::Scratch(args.variant),
+    };
+    c.nc = args.nc;
+    c.epochs = args.epochs;
+    c.batch = args.batch;
+    c.imgsz = args.imgsz;
+    c.optimizer = match args.optimizer {
+        OptimizerArg::Auto => OptimizerChoice::Auto,
+        OptimizerArg::Sgd => OptimizerChoice::Sgd,
+        OptimizerArg::Adamw => OptimizerChoice::AdamW,
+    };
+    c.schedule.lr0 = args.lr0;
+    c.schedule.lrf = args.lrf;
+    c.schedule.momentum = args.momentum;
+    c.schedule.warmup_epochs = args.warmup_epochs;
+    c.schedule.warmup_momentum = args.warmup_momentum;
+    c.schedule.warmup_bias_lr = args.warmup_bias_lr;
+    c.schedule.decay = if args.cos_lr { Decay::Cosine } else { Decay::Linear };
+    c.schedule.nominal_batch = args.nbs.max(1);
+    c.weight_decay = args.weight_decay;
+    c.close_mosaic = args.close_mosaic;
+    c.augment.mosaic = args.mosaic;
+    c.freeze = args.freeze;
+    c.patience = args.patience;
+    c.seed = args.seed;
+    if let Some(w) = args.workers {
+        c.workers = w.max(1);
+    }
+    c.cache = if args.cache { Cache::Ram } else { Cache::None };
+    c
+}
+
+/// Renders training progress: an indicatif bar on a terminal, plain lines otherwise.
+struct Console {
+    bar: Option<ProgressBar>,
+    tty: bool,
+}
+
+impl Console {
+    fn line(&self, text: &str) {
+        match &self.bar {
+            Some(bar) => bar.println(text),
+            None => println!("{text}"),
+        }
+    }
+}
+
+fn loss_text(p: &BatchProgress) -> String {
+    format!(
+        "box {:.4} cls {:.4} dfl {:.4} | {:>3} inst | {:.2} img/s | ETA {:.0}s",
+        p.mean.box_loss,
+        p.mean.cls_loss,
+        p.mean.dfl_loss,
+        p.instances,
+        p.images_per_s,
+        p.eta_s
+    )
+}
+
+impl Progress for Console {
+    fn message(&mut self, text: &str) {
+        self.line(text);
+    }
+
+    fn epoch_start(&mut self, epoch: usize, epochs: usize, batches: usize, first_batch: usize) {
+        if self.tty {
+            let bar = ProgressBar::new(batches as u64).with_style(
+                ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg}").expect("valid template").progress_chars("=> "),
+            );
+            bar.set_prefix(format!("epoch {}/{epochs}", epoch + 1));
+            bar.set_position(first_batch as u64);
+            self.bar = Some(bar);
+        } else {
+            println!("epoch {}/{epochs}: {batches} batches{}", epoch + 1, if first_batch > 0 { format!(", resuming at batch {first_batch}") } else { String::new() });
+        }
+    }
+
+    fn batch(&mut self, p: &BatchProgress) {
+        match &self.bar {
+            Some(bar) => {
+                bar.set_position((p.batch + 1) as u64);
+                bar.set_message(loss_text(p));
+            }
+            None => println!("  epoch {}/{} batch {}/{} {} | loss {:.6}", p.epoch + 1, p.epochs, p.batch + 1, p.batches, loss_text(p), p.total),
+        }
+    }
+
+    fn validating(&mut self, _epoch: usize) {
+        if let Some(bar) = &self.bar {
+            bar.set_message("validating");
+        }
+    }
+
+    fn epoch_end(&mut self, r: &EpochRow) {
+        if let Some(bar) = self.bar.take() {
+            bar.finish_and_clear();
+        }
+        let m = &r.metrics;
+        println!(
+            "epoch {} done: train box {:.4} cls {:.4} dfl {:.4} | val P {:.3} R {:.3} mAP50 {:.3} mAP50-95 {:.3} ({} images, {} instances) | {:.0}s",
+            r.epoch, r.train.box_loss, r.train.cls_loss, r.train.dfl_loss, m.precision, m.recall, m.map50, m.map50_95, m.images, m.instances, r.time
+        );
+    }
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+/// Run `gazegate train`.
+pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
+    let dev = device(args.device)?;
+    let mut console = Console { bar: None, tty: std::io::stderr().is_terminal() && std::io::stdout().is_terminal() };
+    let mut trainer = match &args.resume {
+        Some(dir) => Trainer::resume(dir.clone(), dev, &mut console)?,
+        None => {
+            let data = args.data.clone().expect("clap requires data without --resume");
+            let config = config(&args, data);
+            config.check()?;
+            let dir = next_run_dir(&args.project, &args.name);
+            console.line(&format!("run folder {}", dir.display()));
+            Trainer::new(config, dir, dev, &mut console)?
+        }
+    };
+    let stop = Arc::new(&STOP);
+    // Ctrl-C: finish the current step, save, exit cleanly. A second Ctrl-C exits at once.
+    let _ = ctrlc::set_handler(move || {
+        if stop.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!("\nstopping after this step (Ctrl-C again to quit without saving)");
+    });
+    let summary = trainer.run(&STOP, &mut console)?;
+    if let Some(bar) = console.bar.take() {
+        bar.finish_and_clear();
+    }
+    let dir = summary.dir.display();
+    match summary.outcome {
+        Outcome::Finished => println!("finished {} epochs; results in {dir}", summary.epochs_done),
+        Outcome::EarlyStopped => println!("stopped early after {} epochs (no better fitness for {} epochs); results in {dir}", summary.epochs_done, trainer.config().patience),
+        Outcome::Interrupted => println!("interrupted; state saved, continue with: gazegate train --resume {dir}"),
+    }
+    if let Some((fitness, epoch)) = summary.best {
+        println!("best fitness {fitness:.4} at epoch {epoch}: {dir}/weights/best.safetensors");
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    }
+    Ok(if summary.outcome == Outcome::Interrupted { ExitCode::from(130) } else { ExitCode::SUCCESS })
+}

@@ -1,0 +1,90 @@
+//! `gazegate train` through the binary: a kill -9 in the middle of an epoch, then `--resume`;
+//! bad input named before training.
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+use crate::util::{gazegate_in, stderr, stdout};
+
+/// 16 synthetic 96×72 scenes through `gazegate dataset synth` (12 train, 4 val).
+fn synth(root: &Path) {
+    let out = gazegate_in(&["dataset", "synth", "--out", "data", "--images", "16", "--seed", "3", "--imgsz", "96,72"], root);
+    assert!(out.status.success(), "{}", stderr(&out));
+}
+
+const TINY: [&str; 12] = ["--imgsz", "64", "--batch", "4", "--workers", "1", "--close-mosaic", "1", "--project", "runs", "--name", "r"];
+
+/// Every checkpoint file in `weights/` parses completely (temporary `.name.pid.tmp` files of an
+/// interrupted write are not checkpoints).
+fn checkpoints_are_whole(weights: &Path) -> usize {
+    let mut n = 0;
+    for entry in std::fs::read_dir(weights).unwrap() {
+        let path = entry.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        if name.starts_with('.') {
+            continue;
+        }
+        if name.ends_with(".state.safetensors") {
+            gazegate_train::state::TrainState::load(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+        } else {
+            gazegate_models::read_checkpoint(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+        }
+        n += 1;
+    }
+    n
+}
+
+#[test]
+fn a_kill_9_mid_epoch_then_resume_loses_no_finished_epoch() {
+    let dir = tempfile::tempdir().unwrap();
+    synth(dir.path());
+    let mut args = vec!["train", "data/data.yaml", "--epochs", "3"];
+    args.extend(TINY);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_gazegate")).args(&args).current_dir(dir.path()).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
+    // Wait for the first batch of epoch 2: epoch 1 is finished and saved by then.
+    let mut seen = String::new();
+    for line in BufReader::new(child.stdout.take().unwrap()).lines() {
+        let line = line.unwrap();
+        seen.push_str(&line);
+        seen.push('\n');
+        if line.starts_with("  epoch 2/3 batch 1/3 ") {
+            break;
+        }
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    assert!(seen.contains("epoch 1 done"), "{seen}");
+    let run = dir.path().join("runs/r");
+    assert!(checkpoints_are_whole(&run.join("weights")) >= 4, "last and best, model and state");
+    let csv = std::fs::read_to_string(run.join("results.csv")).unwrap();
+    assert!(csv.lines().nth(1).is_some_and(|l| l.starts_with("1,")), "{csv}");
+
+    let out = gazegate_in(&["train", "--resume", "runs/r"], dir.path());
+    assert!(out.status.success(), "{}\n{}", stdout(&out), stderr(&out));
+    let said = stdout(&out);
+    assert!(said.contains("resuming") && said.contains("at epoch 2"), "{said}");
+    assert!(said.contains("finished 3 epochs"), "{said}");
+    let csv = std::fs::read_to_string(run.join("results.csv")).unwrap();
+    let epochs: Vec<&str> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+    assert_eq!(epochs, ["1", "2", "3"], "{csv}");
+    checkpoints_are_whole(&run.join("weights"));
+}
+
+#[test]
+fn bad_train_input_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    synth(dir.path());
+    let odd = gazegate_in(&["train", "data/data.yaml", "--imgsz", "100"], dir.path());
+    assert_eq!(odd.status.code(), Some(2));
+    assert!(stderr(&odd).contains("imgsz: 100 is not a positive multiple of 32"), "{}", stderr(&odd));
+    let nc = gazegate_in(&["train", "data/data.yaml", "--nc", "3", "--imgsz", "64"], dir.path());
+    assert_eq!(nc.status.code(), Some(2));
+    assert!(stderr(&nc).contains("data.yaml: has 2 classes (box-grasped, box-not-grasped) but --nc is 3"), "{}", stderr(&nc));
+    let resume = gazegate_in(&["train", "--resume", "data"], dir.path());
+    assert_eq!(resume.status.code(), Some(2));
+    assert!(stderr(&resume).contains("not a gazegate train run folder"), "{}", stderr(&resume));
+    let weights = gazegate_in(&["train", "data/data.yaml", "--imgsz", "64", "--weights", "data/data.yaml"], dir.path());
+    assert_eq!(weights.status.code(), Some(2));
+    assert!(stderr(&weights).contains("data.yaml"), "{}", stderr(&weights));
+}

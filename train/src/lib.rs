@@ -1,0 +1,25 @@
+//! Training YOLOv9 in Burn with the Ultralytics recipe (SPEC "Training", issue 4).
+//!
+//! - [`loss`]: task-aligned assignment, CIoU + DFL box loss, BCE on soft targets (yolov9.md §5).
+//! - [`optim`], [`schedule`], [`ema`]: SGD (Nesterov) / AdamW over three parameter groups with
+//!   nominal-batch gradient accumulation, global-norm clipping, warmup then linear or cosine
+//!   decay, and the model EMA (yolov9.md §6).
+//! - [`trainer`]: the loop — per-epoch validation on the EMA weights, results files, atomic
+//!   `last`/`best` checkpoints with the full training state, exact resume, early stopping.
+//!
+//! Libraries never print: progress goes through [`trainer::Progress`].
+#![deny(missing_docs)]
+
+pub mod bench;
+mod error;
+pub mod ema;
+pub mod loss;
+pub mod optim;
+pub mod results;
+pub mod schedule;
+pub mod state;
+pub mod trainer;
+pub mod val;
+
+pub use error::{Error, Result};
+pub use trainer::{BatchLoss, BatchProgress, EpochRow, Outcome, Progress, Silent, Start, Summary, TrainConfig, Trainer, next_run_dir};

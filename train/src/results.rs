@@ -1,0 +1,75 @@
+//! The run's results files, rewritten whole (atomically) after every epoch: `results.csv`
+//! (Ultralytics' columns), `results.json` and `results.png` (loss and metric curves).
+
+use std::path::Path;
+
+use gazegate_report::plotters::prelude::*;
+use gazegate_report::{FONT_FAMILY, render_png, write_atomic};
+
+use crate::error::Result;
+use crate::trainer::EpochRow;
+
+/// Ultralytics' `results.csv` header.
+pub const CSV_HEADER: &str = "epoch,time,train/box_loss,train/cls_loss,train/dfl_loss,metrics/precision(B),metrics/recall(B),metrics/mAP50(B),metrics/mAP50-95(B),val/box_loss,val/cls_loss,val/dfl_loss,lr/pg0,lr/pg1,lr/pg2";
+
+/// The CSV text of the rows.
+pub fn csv(rows: &[EpochRow]) -> String {
+    let mut out = String::from(CSV_HEADER);
+    out.push('\n');
+    for r in rows {
+        let m = &r.metrics;
+        out.push_str(&format!(
+            "{},{:.3},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.6e},{:.6e},{:.6e}\n",
+            r.epoch, r.time, r.train.box_loss, r.train.cls_loss, r.train.dfl_loss, m.precision, m.recall, m.map50, m.map50_95, m.loss.box_loss, m.loss.cls_loss, m.loss.dfl_loss, r.lr[0], r.lr[1], r.lr[2]
+        ));
+    }
+    out
+}
+
+/// Write `results.csv`, `results.json` and `results.png` into the run folder.
+pub fn write(dir: &Path, rows: &[EpochRow]) -> Result<()> {
+    write_atomic(dir.join("results.csv"), csv(rows))?;
+    write_atomic(dir.join("results.json"), serde_json::to_string_pretty(rows).expect("rows serialize"))?;
+    plot(&dir.join("results.png"), rows)?;
+    Ok(())
+}
+
+type Pick = fn(&EpochRow) -> f64;
+
+/// Ten panels as Ultralytics' `results.png`: train losses, P, R on top; val losses, mAPs below.
+fn plot(dest: &Path, rows: &[EpochRow]) -> Result<()> {
+    let panels: [(&str, Pick); 10] = [
+        ("train/box_loss", |r| r.train.box_loss as f64),
+        ("train/cls_loss", |r| r.train.cls_loss as f64),
+        ("train/dfl_loss", |r| r.train.dfl_loss as f64),
+        ("metrics/precision", |r| r.metrics.precision),
+        ("metrics/recall", |r| r.metrics.recall),
+        ("val/box_loss", |r| r.metrics.loss.box_loss as f64),
+        ("val/cls_loss", |r| r.metrics.loss.cls_loss as f64),
+        ("val/dfl_loss", |r| r.metrics.loss.dfl_loss as f64),
+        ("metrics/mAP50", |r| r.metrics.map50),
+        ("metrics/mAP50-95", |r| r.metrics.map50_95),
+    ];
+    render_png(dest, 1500, 600, |root| {
+        root.fill(&WHITE)?;
+        for (area, (title, pick)) in root.split_evenly((2, 5)).iter().zip(panels) {
+            let ys: Vec<f64> = rows.iter().map(pick).filter(|v| v.is_finite()).collect();
+            let (lo, hi) = ys.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+            let (lo, hi) = if lo.is_finite() { (lo, if hi > lo { hi } else { lo + 1.0 }) } else { (0.0, 1.0) };
+            let pad = (hi - lo) * 0.05;
+            let last = rows.last().map_or(1, |r| r.epoch).max(2) as f64;
+            let mut chart = ChartBuilder::on(area)
+                .caption(title, (FONT_FAMILY, 16))
+                .margin(8)
+                .x_label_area_size(24)
+                .y_label_area_size(48)
+                .build_cartesian_2d(1f64..last, (lo - pad)..(hi + pad))?;
+            chart.configure_mesh().label_style((FONT_FAMILY, 11)).x_labels(6).y_labels(5).draw()?;
+            let points: Vec<(f64, f64)> = rows.iter().map(|r| (r.epoch as f64, pick(r))).collect();
+            chart.draw_series(LineSeries::new(points.iter().copied(), BLUE.stroke_width(2)))?;
+            chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, BLUE.filled())))?;
+        }
+        Ok::<_, Box<dyn std::error::Error>>(())
+    })?;
+    Ok(())
+}
