@@ -62,6 +62,21 @@ impl Ema {
         Self { config, updates: 0, tensors: snapshot(model) }
     }
 
+    /// Take saved averages (any order) and their update count; every tensor of the network must
+    /// be present with its shape, else the name of the first that is not.
+    pub fn load(&mut self, saved: Vec<(String, Vec<usize>, Vec<f32>)>, updates: u64) -> Result<(), String> {
+        let mut by_name: std::collections::HashMap<String, (Vec<usize>, Vec<f32>)> = saved.into_iter().map(|(n, s, v)| (n, (s, v))).collect();
+        for (name, shape, values) in &mut self.tensors {
+            match by_name.remove(name.as_str()) {
+                Some((s, v)) if &s == shape => *values = v,
+                Some((s, _)) => return Err(format!("EMA tensor {name} has shape {s:?}, the network {shape:?}")),
+                None => return Err(format!("EMA tensor {name} is missing")),
+            }
+        }
+        self.updates = updates;
+        Ok(())
+    }
+
     /// The decay used by update number `u` (1-based).
     pub fn decay_at(&self, u: u64) -> f64 {
         self.config.decay * (1.0 - (-(u as f64) / self.config.tau).exp())

@@ -374,8 +374,7 @@ impl Trainer {
                     return Err(Error::Resume { dir: dir.clone(), message: format!("the data set now gives {nb} batches per epoch, the run had {}", s.counters.batches_per_epoch) });
                 }
                 optimizer.load_state(s.counters.optimizer_steps, s.optim, &device);
-                ema.tensors = s.ema;
-                ema.updates = s.counters.ema_updates;
+                ema.load(s.ema, s.counters.ema_updates).map_err(|message| Error::Resume { dir: dir.clone(), message })?;
                 let pending = (!s.pending.is_empty()).then(|| grads_from_host(&model, &s.pending, &device));
                 let elapsed = s.counters.rows.last().map_or(0.0, |r| r.time);
                 (s.counters, pending, elapsed)

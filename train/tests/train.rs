@@ -110,10 +110,10 @@ fn resuming_mid_accumulation_gives_the_same_next_losses_as_the_uninterrupted_run
     assert_eq!(summary.outcome, Outcome::Finished);
     let resumed: Vec<_> = part.totals.iter().chain(&rest.totals).copied().collect();
     assert_eq!(resumed.len(), 6);
-    // Tolerance: relative 1e-6 (the same kernels on the same data; observed exact here).
+    // Exact: the same kernels on the same data in the same process give bit-identical losses.
     for (a, b) in full.totals.iter().zip(&resumed) {
         assert_eq!((a.0, a.1), (b.0, b.1));
-        assert!((a.2 - b.2).abs() <= 1e-6 * a.2.abs().max(1.0), "epoch {} batch {}: {} vs {}", a.0, a.1, a.2, b.2);
+        assert!(a.2 == b.2, "epoch {} batch {}: {} vs {}", a.0, a.1, a.2, b.2);
     }
     let rows = |d: &str| std::fs::read_to_string(dir.path().join(d).join("results.csv")).unwrap().lines().count();
     assert_eq!(rows("b"), rows("a"));
