@@ -7,7 +7,7 @@ use std::process::{Command, Stdio};
 
 use crate::util::{gazegate_in, stderr, stdout};
 
-/// 16 synthetic 96×72 scenes through `gazegate dataset synth` (12 train, 4 val).
+/// 16 synthetic 96×72 scenes through `gazegate dataset synth` (13 train, 3 val: 4 batches of 4).
 fn synth(root: &Path) {
     let out = gazegate_in(&["dataset", "synth", "--out", "data", "--images", "16", "--seed", "3", "--imgsz", "96,72"], root);
     assert!(out.status.success(), "{}", stderr(&out));
@@ -48,7 +48,7 @@ fn a_kill_9_mid_epoch_then_resume_loses_no_finished_epoch() {
         let line = line.unwrap();
         seen.push_str(&line);
         seen.push('\n');
-        if line.starts_with("  epoch 2/3 batch 1/3 ") {
+        if line.starts_with("  epoch 2/3 batch 1/") {
             break;
         }
     }

@@ -4,7 +4,6 @@
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use burn::prelude::Device;
@@ -265,10 +264,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
             Trainer::new(config, dir, dev, &mut console)?
         }
     };
-    let stop = Arc::new(&STOP);
     // Ctrl-C: finish the current step, save, exit cleanly. A second Ctrl-C exits at once.
-    let _ = ctrlc::set_handler(move || {
-        if stop.swap(true, Ordering::SeqCst) {
+    let _ = ctrlc::set_handler(|| {
+        if STOP.swap(true, Ordering::SeqCst) {
             std::process::exit(130);
         }
         eprintln!("\nstopping after this step (Ctrl-C again to quit without saving)");
