@@ -88,3 +88,33 @@ fn bad_train_input_is_a_clear_error() {
     assert_eq!(weights.status.code(), Some(2));
     assert!(stderr(&weights).contains("data.yaml"), "{}", stderr(&weights));
 }
+
+#[test]
+fn ctrl_c_finishes_the_step_saves_and_resume_continues_at_the_next_batch() {
+    let dir = tempfile::tempdir().unwrap();
+    synth(dir.path());
+    let mut args = vec!["train", "data/data.yaml", "--epochs", "2"];
+    args.extend(TINY);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_gazegate")).args(&args).current_dir(dir.path()).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
+    let mut reader = BufReader::new(child.stdout.take().unwrap());
+    let mut seen = String::new();
+    let mut line = String::new();
+    while reader.read_line(&mut line).unwrap() > 0 {
+        seen.push_str(&line);
+        if line.starts_with("  epoch 1/2 batch 1/") {
+            let sent = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+            assert!(sent.success());
+        }
+        line.clear();
+    }
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{seen}");
+    assert!(seen.contains("interrupted; state saved"), "{seen}");
+    let state = gazegate_train::state::TrainState::load(&dir.path().join("runs/r/weights/last.state.safetensors")).unwrap();
+    let (epoch, batch) = (state.counters.epoch, state.counters.batch);
+    assert!(epoch == 0 && (1..4).contains(&batch), "saved inside epoch 1 after a finished step: epoch {epoch} batch {batch}");
+    let out = gazegate_in(&["train", "--resume", "runs/r"], dir.path());
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stdout(&out).contains(&format!("resuming runs/r at epoch 1, batch {batch}")), "{}", stdout(&out));
+    assert!(stdout(&out).contains("finished 2 epochs"), "{}", stdout(&out));
+}
