@@ -14,8 +14,8 @@ use gazegate_models::{Variant, YoloV9, YoloV9Config, describe, read_checkpoint};
 use crate::ema::{Ema, EmaConfig, restore, snapshot};
 use crate::error::{Error, Result};
 use crate::loss::{LossConfig, LossParts};
-use crate::optim::{Grads, Optimizer, OptimizerChoice, OptimizerKind, Resolved, StepParams, grads_from_host, grads_to_host, resolve};
-use crate::schedule::{Decay, Schedule, ScheduleConfig};
+use crate::optim::{Grads, Optimizer, OptimizerChoice, OptimizerKind, StepParams, grads_from_host, grads_to_host, resolve};
+use crate::schedule::{Schedule, ScheduleConfig};
 use crate::state::{CheckpointPaths, Counters, STATE_VERSION, TrainState};
 use crate::val::{ValConfig, ValMetrics, validate};
 
@@ -253,6 +253,29 @@ pub struct Trainer {
     elapsed_before: f64,
 }
 
+/// Serialises network construction in this process: Burn's weight initialisation draws from the
+/// device's global generator, so a seeded initialisation is only repeatable while no other
+/// thread initialises a network at the same time (parallel tests, several trainers).
+static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Build a network; with a seed, its fresh weights are a function of the seed alone.
+pub(crate) fn init_model(config: &YoloV9Config, device: &Device, seed: Option<u64>) -> YoloV9 {
+    let _guard = INIT.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    if let Some(seed) = seed {
+        device.seed(seed);
+    }
+    let model = config.init(device);
+    // Parameters initialise lazily on first use: force it now, while the lock is held.
+    struct Touch;
+    impl burn::module::ModuleVisitor for Touch {
+        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+            let _ = param.val();
+        }
+    }
+    model.visit(&mut Touch);
+    model
+}
+
 fn io_err(path: &Path, e: std::io::Error) -> Error {
     Error::State { path: path.to_path_buf(), message: e.to_string() }
 }
@@ -270,11 +293,10 @@ impl Trainer {
             return Err(Error::Dataset { data: config.data.clone(), message: format!("has {nc} classes ({}) but --nc is {want}", data.names.join(", ")) });
         }
         let train_device = device.clone().autodiff();
-        train_device.seed(config.seed);
         let model = match &config.start {
             Start::Scratch(variant) => {
                 let c = YoloV9Config::new(*variant).with_nc(nc);
-                let m = c.init(&train_device);
+                let m = init_model(&c, &train_device, Some(config.seed));
                 progress.message(&format!("from scratch: {} ({} parameters)", describe(&c), m.param_count()));
                 m
             }
@@ -282,7 +304,8 @@ impl Trainer {
                 let ckpt = read_checkpoint(path)?;
                 let base = ckpt.infer_config().ok_or_else(|| Error::Invalid { name: "weights", message: format!("{}: its tensors do not describe a YOLOv9", path.display()) })?;
                 let c = base.clone().with_nc(nc);
-                let mut m = c.init(&train_device);
+                // Seeded: a re-initialised class branch is repeatable too.
+                let mut m = init_model(&c, &train_device, Some(config.seed));
                 let report = m.load_checkpoint(&ckpt)?;
                 let note = if report.reinitialized.is_empty() {
                     String::new()
@@ -327,7 +350,7 @@ impl Trainer {
             return Err(bad(format!("the checkpoint is {} but args.json asks for {}: the state comes from another model", describe(&state.counters.model), describe(&m))));
         }
         let train_device = device.clone().autodiff();
-        let mut model = state.counters.model.init(&train_device);
+        let mut model = init_model(&state.counters.model, &train_device, None);
         let applied = restore(&mut model, &state.model);
         let expected = snapshot(&model).len();
         if applied != expected || state.model.len() != expected {
@@ -591,14 +614,4 @@ impl Trainer {
             dir: self.dir.clone(),
         }
     }
-}
-
-/// Resolve the decay flag.
-pub fn decay(cos_lr: bool) -> Decay {
-    if cos_lr { Decay::Cosine } else { Decay::Linear }
-}
-
-/// For diagnostics: the optimizer a configuration resolves to on a data set of `images`.
-pub fn resolved_optimizer(config: &TrainConfig, nc: usize, images: usize) -> Resolved {
-    resolve(config.optimizer, config.schedule.lr0, config.schedule.momentum, config.schedule.warmup_bias_lr, nc, images, config.batch, config.epochs)
 }
