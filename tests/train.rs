@@ -118,3 +118,20 @@ fn ctrl_c_finishes_the_step_saves_and_resume_continues_at_the_next_batch() {
     assert!(stdout(&out).contains(&format!("resuming runs/r at epoch 1, batch {batch}")), "{}", stdout(&out));
     assert!(stdout(&out).contains("finished 2 epochs"), "{}", stdout(&out));
 }
+
+#[test]
+fn fine_tuning_an_80_class_checkpoint_reinitialises_the_class_branch() {
+    // The fixture is Ultralytics' yolov9t layout with random weights and nc = 80 (it proves
+    // loading, not pretraining); the synthetic set has 2 classes.
+    let dir = tempfile::tempdir().unwrap();
+    synth(dir.path());
+    let weights = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/fixtures/yolov9t/yolov9t.pt");
+    let mut args = vec!["train", "data/data.yaml", "--epochs", "1", "--weights", weights.to_str().unwrap()];
+    args.extend(TINY);
+    let out = gazegate_in(&args, dir.path());
+    assert!(out.status.success(), "{}\n{}", stdout(&out), stderr(&out));
+    let said = stdout(&out);
+    assert!(said.contains("class branch re-initialised") && said.contains("checkpoint nc 80 → data set nc 2"), "{said}");
+    let (model, _) = gazegate_models::YoloV9::load(dir.path().join("runs/r/weights/last.safetensors"), &burn::prelude::Device::flex()).unwrap();
+    assert_eq!(model.nc(), 2);
+}
