@@ -47,6 +47,8 @@ enum Command {
     Export(cli::export::ExportArgs),
     /// Detect objects in images with an ONNX model (or a checkpoint): JSON lines, annotated copies.
     Predict(cli::predict::PredictArgs),
+    /// Train or fine-tune YOLOv9 (Ultralytics recipe) into runs/train/<name>; resumable.
+    Train(cli::train::TrainArgs),
 }
 
 fn main() -> ExitCode {
@@ -64,6 +66,7 @@ fn main() -> ExitCode {
         Command::BoardSim(args) => cli::board_sim::run(args),
         Command::Export(args) => cli::export::run(args),
         Command::Predict(args) => cli::predict::run(args),
+        Command::Train(args) => cli::train::run(args),
     };
     match outcome {
         Ok(code) => code,

@@ -4,6 +4,7 @@ mod controller;
 mod eval;
 mod infer;
 mod model;
+mod train;
 mod util;
 #[path = "../dataset/tests/support/mod.rs"]
 mod support;

@@ -12,3 +12,4 @@ pub mod sim;
 pub mod model;
 pub mod export;
 pub mod predict;
+pub mod train;
