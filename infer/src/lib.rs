@@ -6,7 +6,12 @@
 //!   the Burn model, the trainer's validation).
 //! - `metrics`: matching, 101-point AP, P / R / F1, confusion matrix. Pure; the one metric code
 //!   used by `gazegate train` and `gazegate eval`.
-//! - `session` / `preprocess`: ONNX Runtime through `ort` (dynamic loading), decode + letterbox.
+//! - [`session`]: [`Detector`], an ONNX Runtime session (through `ort`, dynamic loading) for YOLO
+//!   detection models, ours and Ultralytics' (`output0` `[N, 4 + nc, A]`), with their metadata
+//!   ([`metadata`]); `Send + Sync` for the gate service.
+//! - [`preprocess`]: decode (EXIF), letterbox with the loader's own code, RGB, /255, NCHW.
+//! - [`runtime`]: where the ONNX Runtime library comes from (`ORT_DYLIB_PATH`, the project cache
+//!   filled by `scripts/onnxruntime`) and its installation from the PyPI wheel.
 #![deny(missing_docs)]
 
 mod error;
