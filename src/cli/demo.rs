@@ -1,7 +1,10 @@
-//! `gazegate demo`: the main job on built-in synthetic data (SPEC section 8). It runs every stage
-//! that exists so far and says what it is doing while it runs:
-//! synthetic scenes -> check -> stats -> loader preview. Training, evaluation, export, the gate
-//! service and the controller simulation join this chain as they land.
+//! `gazegate demo`: the main job on built-in synthetic data (SPEC section 8), saying what it is
+//! doing while it runs: synthetic scenes -> check -> stats -> loader preview -> a short training
+//! run from scratch -> the paper's evaluation table -> ONNX export -> a synthetic eye-tracker
+//! recording -> the EC2 vs EC3 stooping simulation -> `report/index.html`.
+//!
+//! Each model stage runs the same subcommand a user would type (its command line is printed), so
+//! the demo doubles as a worked example of the CLI.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -74,8 +77,112 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
     write_preview(&loader, &data.names, 16, 0, Mosaic::On, &preview).context("writing the preview")?;
     println!("      wrote {}", preview.display());
 
+    let plan = Plan::new(args.quick);
+    let train_dir = args.out.join("train");
+    stage(5, &format!("training yolov9-t from scratch ({} epochs at {} px)", plan.epochs, plan.imgsz));
+    let data_yaml = data_dir.join("data.yaml");
+    let seed = args.seed.to_string();
+    let (imgsz, epochs) = (plan.imgsz.to_string(), plan.epochs.to_string());
+    let project = args.out.to_string_lossy().into_owned();
+    invoke::<crate::cli::train::TrainArgs>(
+        "train",
+        &[path(&data_yaml), "--epochs", &epochs, "--imgsz", &imgsz, "--batch", "8", "--project", &project, "--name", "train", "--seed", &seed, "--close-mosaic", "1"],
+        crate::cli::train::run,
+    )?;
+    let best = train_dir.join("weights/best.safetensors");
+
+    stage(6, "evaluating on the held-out split (the paper's table)");
+    let eval_dir = args.out.join("eval");
+    invoke::<crate::cli::eval::EvalArgs>(
+        "eval",
+        &["--weights", path(&best), "--data", path(&data_yaml), "--imgsz", &imgsz, "--out", path(&eval_dir)],
+        crate::cli::eval::run,
+    )?;
+
+    stage(7, "exporting the fused model to ONNX");
+    let onnx = args.out.join("model.onnx");
+    invoke::<crate::cli::export::ExportArgs>(
+        "export",
+        &["--weights", path(&best), "--imgsz", &imgsz, "--dynamic", "--names", &gazegate_dataset::SYNTH_NAMES.join(","), "--out", path(&onnx)],
+        crate::cli::export::run,
+    )?;
+
+    stage(8, "recording a synthetic pick-and-place session (frames at 25 fps, gaze at 50 Hz)");
+    let recording = args.out.join("recording");
+    invoke::<crate::cli::dataset::RecordArgs>(
+        "dataset record",
+        &["--out", path(&recording), "--seed", &seed],
+        |a| crate::cli::dataset::run(crate::cli::dataset::DatasetCommand::Record(a)),
+    )?;
+
+    stage(9, "simulating the stooping task: EC2 (posture only) vs EC3 (vision-gated)");
+    let sim_dir = args.out.join("sim");
+    invoke::<crate::cli::sim::SimArgs>("sim", &["--out", path(&sim_dir)], crate::cli::sim::run)?;
+
+    stage(10, "writing the report");
+    let index = write_report(&args.out, &eval_dir, &train_dir, &sim_dir)?;
+    println!("      wrote {}", index.display());
+
     println!("\ndone in {:.1} s; everything is in {}", started.elapsed().as_secs_f64(), args.out.display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// Sizes of the model stages: `--quick` is about two minutes on 2 cores.
+struct Plan {
+    epochs: usize,
+    imgsz: u32,
+}
+
+impl Plan {
+    fn new(quick: bool) -> Self {
+        if quick { Self { epochs: 2, imgsz: 128 } } else { Self { epochs: 8, imgsz: 192 } }
+    }
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().expect("demo paths are UTF-8 (they are built from --out)")
+}
+
+/// Run subcommand `name` with `argv`, exactly as `gazegate <name> <argv>` would, after printing
+/// that command line.
+fn invoke<A: clap::Args>(name: &str, argv: &[&str], run: impl FnOnce(A) -> anyhow::Result<ExitCode>) -> anyhow::Result<()> {
+    println!("      $ gazegate {name} {}", argv.join(" "));
+    let command = A::augment_args(clap::Command::new("gazegate").no_binary_name(true));
+    let matches = command.try_get_matches_from(argv).with_context(|| format!("the demo's `{name}` arguments"))?;
+    let args = A::from_arg_matches(&matches)?;
+    let code = run(args)?;
+    if code != ExitCode::SUCCESS {
+        bail!("`gazegate {name}` failed");
+    }
+    Ok(())
+}
+
+/// `report/index.html`: every table and figure of the run in one self-contained page.
+fn write_report(out: &Path, eval_dir: &Path, train_dir: &Path, sim_dir: &Path) -> anyhow::Result<PathBuf> {
+    use gazegate_report::html::HtmlReport;
+    let mut report = HtmlReport::new("gazegate demo");
+    report.section("Dataset").preformatted(std::fs::read_to_string(out.join("check.txt"))?).figure(&out.join("preview.png"), "Loader output as training sees it")?;
+    let train = report.section("Training");
+    train.preformatted(std::fs::read_to_string(train_dir.join("results.csv"))?);
+    train.figure(&train_dir.join("results.png"), "Losses and metrics per epoch")?;
+    let eval = report.section("Evaluation (held-out split)");
+    let metrics: serde_json::Value = serde_json::from_slice(&std::fs::read(eval_dir.join("metrics.json"))?)?;
+    eval.preformatted(serde_json::to_string_pretty(&metrics["metrics"]["summary"]).unwrap_or_default());
+    for (file, caption) in [
+        ("PR_curve.png", "Precision-recall curve"),
+        ("F1_curve.png", "F1 against confidence"),
+        ("confusion_matrix.png", "Confusion matrix"),
+    ] {
+        eval.figure(&eval_dir.join(file), caption)?;
+    }
+    let sim = report.section("Controller: EC2 vs EC3");
+    sim.preformatted(std::fs::read_to_string(sim_dir.join("metrics.json"))?);
+    sim.figure(&sim_dir.join("stooping.png"), "Trunk angle, gravity torques and assistance")?;
+    let dir = out.join("report");
+    std::fs::create_dir_all(&dir)?;
+    let index = dir.join("index.html");
+    report.write(&index)?;
+    Ok(index)
 }
 
 fn stage(n: usize, what: &str) {
