@@ -135,25 +135,6 @@ fn dataset(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
             };
             report(m, &mut out);
         }
-        // Fresh weights pass almost nothing at conf 0.25; the worst case is every anchor a
-        // candidate (conf 0): NMS over all of them, max_det 300.
-        let prepared = preprocess::letterbox(&first, imgsz as u32);
-        let (head, dims) = detector.run_raw(&preprocess::to_nchw(&[&prepared.image]), 1)?;
-        let shape = gazegate_infer::HeadShape { classes: dims[1] - 4, anchors: dims[2] };
-        let mut post_all = gazegate_infer::Postprocessor::new(PostprocessConfig::default().with_conf(0.0))?;
-        let mut worst = Vec::new();
-        for _ in 0..repeats {
-            let t = Instant::now();
-            post_all.run(&head, shape, Some(&prepared.letterbox))?;
-            worst.push(ms(t.elapsed()));
-        }
-        let m = Measurement {
-            name: format!("infer/postprocess-all-anchors/{imgsz}"),
-            unit: "ms/image".into(),
-            spread: Spread::of(&worst),
-            params: params(json!({ "imgsz": imgsz, "anchors": dims[2], "conf": 0.0, "iou": 0.7, "max_det": 300 })),
-        };
-        report(m, &mut out);
     }
     Ok(out)
 }
