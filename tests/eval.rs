@@ -86,3 +86,68 @@ fn eval_refuses_a_dataset_whose_classes_disagree_with_the_model() {
     assert!(err.contains("data.yaml: the dataset has 2 classes (box-grasped, box-not-grasped) but the model") && err.contains("predicts 80"), "{err}");
     assert!(!dir.path().join("run").exists(), "nothing written on bad input");
 }
+
+#[test]
+fn eval_of_the_onnx_export_matches_eval_of_the_checkpoint() {
+    // The same weights through ONNX Runtime (--model) and through Burn (--weights) must give the
+    // same detections and scores: the exported graph equals the Burn model within 1e-4 relative
+    // (issue 5's bound), so scores are compared at 1e-4 relative and boxes at 0.01 px. A random
+    // model rarely hits a GT box, so the detections (saved with --save-predictions) are the real
+    // check; the metrics must agree too.
+    let dir = tempfile::tempdir().unwrap();
+    let (data, weights) = setup(dir.path());
+    let export = gazegate_in(&["export", "--weights", weights.to_str().unwrap(), "--imgsz", "96", "--dynamic", "--names", "box-grasped,box-not-grasped", "--out", "tiny.onnx"], dir.path());
+    assert!(export.status.success(), "{}", stderr(&export));
+    let common = ["--data", data.to_str().unwrap(), "--batch", "2", "--json", "--save-predictions"];
+    let onnx = gazegate_in(&[&["eval", "--model", "tiny.onnx", "--out", "onnx"][..], &common].concat(), dir.path());
+    assert!(onnx.status.success(), "{}", stderr(&onnx));
+    let burn = gazegate_in(&[&["eval", "--weights", weights.to_str().unwrap(), "--imgsz", "96", "--out", "burn"][..], &common].concat(), dir.path());
+    assert!(burn.status.success(), "{}", stderr(&burn));
+    let (a, b): (serde_json::Value, serde_json::Value) = (serde_json::from_slice(&onnx.stdout).unwrap(), serde_json::from_slice(&burn.stdout).unwrap());
+    assert_eq!(a["imgsz"], 96, "the model's own input size");
+    assert!(a["model"].as_str().unwrap().starts_with("ONNX "), "{}", a["model"]);
+    let (ma, mb) = (&a["metrics"], &b["metrics"]);
+    assert_eq!((&ma["images"], &ma["instances"]), (&mb["images"], &mb["instances"]));
+    assert_eq!(ma["confusion"]["counts"], mb["confusion"]["counts"]);
+    for key in ["precision", "recall", "f1", "map50", "map50_95"] {
+        let (x, y) = (ma["mean"][key].as_f64().unwrap(), mb["mean"][key].as_f64().unwrap());
+        assert!((x - y).abs() <= 1e-6, "{key}: ONNX {x} vs Burn {y}");
+    }
+    let read = |run: &str| -> Vec<serde_json::Value> {
+        std::fs::read_to_string(dir.path().join(run).join("predictions.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+    };
+    let (pa, pb) = (read("onnx"), read("burn"));
+    assert_eq!(pa.len(), 3);
+    let mut compared = 0;
+    for (ia, ib) in pa.iter().zip(&pb) {
+        assert_eq!(ia["file"], ib["file"]);
+        let (da, db) = (ia["detections"].as_array().unwrap(), ib["detections"].as_array().unwrap());
+        // Compare the confident head of each list (the tail may reorder among near-equal scores).
+        for (x, y) in da.iter().zip(db).take(20) {
+            assert_eq!(x["class"], y["class"], "{x} vs {y}");
+            let (sx, sy) = (x["score"].as_f64().unwrap(), y["score"].as_f64().unwrap());
+            assert!((sx - sy).abs() <= 1e-4 * sy.abs(), "{x} vs {y}");
+            for k in ["x1", "y1", "x2", "y2"] {
+                let (bx, by) = (x["bbox"][k].as_f64().unwrap(), y["bbox"][k].as_f64().unwrap());
+                assert!((bx - by).abs() <= 0.01, "{k}: {x} vs {y}");
+            }
+            compared += 1;
+        }
+    }
+    assert!(compared > 0, "the random model predicts something above conf 0.001");
+}
+
+#[test]
+fn eval_refuses_an_onnx_model_whose_class_names_differ_or_whose_size_is_fixed_otherwise() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, weights) = setup(dir.path());
+    let export = gazegate_in(&["export", "--weights", weights.to_str().unwrap(), "--imgsz", "64", "--names", "cat,dog", "--out", "pets.onnx"], dir.path());
+    assert!(export.status.success(), "{}", stderr(&export));
+    let out = gazegate_in(&["eval", "--model", "pets.onnx", "--data", data.to_str().unwrap()], dir.path());
+    assert_eq!(out.status.code(), Some(2));
+    let err = stderr(&out);
+    assert!(err.contains("class names (box-grasped, box-not-grasped) differ from the model pets.onnx's (cat, dog)"), "{err}");
+    let out = gazegate_in(&["eval", "--model", "pets.onnx", "--data", data.to_str().unwrap(), "--imgsz", "128"], dir.path());
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("--imgsz 128: the model pets.onnx was exported for 64x64"), "{}", stderr(&out));
+}

@@ -1,6 +1,7 @@
 //! `gazegate eval`: score a detector on a labelled split, as Ultralytics `val` does.
 //!
-//! Loader (validation mode: letterbox only, letterboxes recorded) -> detector -> the shared
+//! Loader (validation mode: letterbox only, letterboxes recorded) -> detector (the Burn model
+//! with `--weights`, ONNX Runtime with `--model`) -> the shared
 //! post-processing (`gazegate_infer::Postprocessor`, validation thresholds) -> the shared metrics
 //! (`gazegate_infer::metrics::DetectionMetrics`, the same code the trainer's validation calls).
 //! Prints the paper's table (per class P, R, F1 and their macro average at the confidence that
@@ -14,7 +15,7 @@ use anyhow::{Context, bail, ensure};
 use burn::prelude::*;
 use gazegate_dataset::{Batch, DataConfig, Letterbox, Loader, LoaderConfig, Mosaic, Split};
 use gazegate_infer::metrics::{ApConvention, DetectionMetrics, MetricsReport, batch_ground_truth};
-use gazegate_infer::{HeadShape, PostprocessConfig, Postprocessor};
+use gazegate_infer::{Detector, HeadShape, PostprocessConfig, Postprocessor, SessionConfig};
 use gazegate_models::{YoloV9, default_device, describe, read_checkpoint};
 use serde::Serialize;
 
@@ -30,21 +31,28 @@ pub enum ConventionArg {
 /// Arguments of `gazegate eval`.
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
+    /// ONNX detection model run by ONNX Runtime (ours from `gazegate export`, or an Ultralytics
+    /// YOLOv8/9/11 export).
+    #[arg(long, conflicts_with = "weights", required_unless_present = "weights")]
+    model: Option<PathBuf>,
     /// Burn checkpoint: native safetensors (from `gazegate train`) or an Ultralytics / official .pt.
     #[arg(long)]
-    weights: PathBuf,
+    weights: Option<PathBuf>,
     /// The dataset's data.yaml.
     #[arg(long)]
     data: PathBuf,
     /// Split to score.
     #[arg(long, default_value = "val")]
     split: Split,
-    /// Square input size (a multiple of 32).
-    #[arg(long, default_value_t = 640)]
-    imgsz: u32,
+    /// Square input size, a multiple of 32 (default: the ONNX model's; 640 for --weights).
+    #[arg(long)]
+    imgsz: Option<u32>,
     /// Images per forward pass.
     #[arg(long, default_value_t = 8)]
     batch: usize,
+    /// ONNX Runtime threads (--model).
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
     /// NMS confidence threshold (Ultralytics val: 0.001, so the PR curve reaches low confidence).
     #[arg(long, default_value_t = 0.001)]
     conf: f32,
@@ -57,6 +65,9 @@ pub struct EvalArgs {
     /// How AP treats recall beyond the highest reached.
     #[arg(long, value_enum, default_value = "current")]
     ap_convention: ConventionArg,
+    /// Also write every image's detections (original pixels) to predictions.jsonl in --out.
+    #[arg(long)]
+    save_predictions: bool,
     /// Print the full result as JSON instead of the table.
     #[arg(long)]
     json: bool,
@@ -66,11 +77,13 @@ pub struct EvalArgs {
 }
 
 /// A model that maps a batch of letterboxed images to the detection head output.
-trait Detector {
+trait EvalModel {
     /// What it is, for the report.
     fn describe(&self) -> String;
     /// Number of classes it predicts.
     fn classes(&self) -> usize;
+    /// Its class names, when the file carries them.
+    fn names(&self) -> Option<&[String]>;
     /// `[N, 3, H, W]` RGB in [0, 1] -> `[N, 4 + nc, A]` row-major and its per-image shape.
     fn run(&mut self, images: &[f32], shape: [usize; 4]) -> anyhow::Result<(Vec<f32>, HeadShape)>;
 }
@@ -93,13 +106,18 @@ impl BurnDetector {
     }
 }
 
-impl Detector for BurnDetector {
+impl EvalModel for BurnDetector {
     fn describe(&self) -> String {
         self.name.clone()
     }
 
     fn classes(&self) -> usize {
         self.model.nc()
+    }
+
+    fn names(&self) -> Option<&[String]> {
+        // Native checkpoints record the configuration (variant, nc, head), not the names.
+        None
     }
 
     fn run(&mut self, images: &[f32], shape: [usize; 4]) -> anyhow::Result<(Vec<f32>, HeadShape)> {
@@ -110,6 +128,54 @@ impl Detector for BurnDetector {
         let values = y.into_data().convert::<f32>().try_into_vec::<f32>().map_err(|e| anyhow::anyhow!("model output: {e:?}"))?;
         Ok((values, head))
     }
+}
+
+/// An ONNX detection model in ONNX Runtime (the `infer` crate's session).
+struct OnnxDetector {
+    detector: Detector,
+}
+
+impl EvalModel for OnnxDetector {
+    fn describe(&self) -> String {
+        let info = self.detector.info();
+        format!("ONNX {} ({} classes, input {}x{})", info.path.display(), info.classes, info.imgsz[1], info.imgsz[0])
+    }
+
+    fn classes(&self) -> usize {
+        self.detector.info().classes
+    }
+
+    fn names(&self) -> Option<&[String]> {
+        let names = &self.detector.info().metadata.names;
+        (!names.is_empty()).then_some(names.as_slice())
+    }
+
+    fn run(&mut self, images: &[f32], shape: [usize; 4]) -> anyhow::Result<(Vec<f32>, HeadShape)> {
+        let (values, dims) = self.detector.run_raw(images, shape[0])?;
+        let (_, head) = HeadShape::from_dims(&dims)?;
+        Ok((values, head))
+    }
+}
+
+/// Open the model the arguments name; returns it with the square input size to letterbox to.
+fn open_model(args: &EvalArgs) -> anyhow::Result<(Box<dyn EvalModel>, PathBuf, u32)> {
+    if let Some(path) = &args.model {
+        let config = SessionConfig { intra_threads: args.threads.max(1), ..SessionConfig::default() };
+        let detector = Detector::open(path, config)?;
+        let [h, w] = detector.info().imgsz;
+        if h != w {
+            bail!("{}: the model takes {w}x{h} inputs; eval letterboxes to squares only", path.display());
+        }
+        let imgsz = h as u32;
+        if let Some(asked) = args.imgsz
+            && asked != imgsz
+        {
+            bail!("--imgsz {asked}: the model {} was exported for {imgsz}x{imgsz}", path.display());
+        }
+        return Ok((Box::new(OnnxDetector { detector }), path.clone(), imgsz));
+    }
+    let path = args.weights.as_ref().expect("clap requires --model or --weights");
+    Ok((Box::new(BurnDetector::load(path)?), path.clone(), args.imgsz.unwrap_or(640)))
 }
 
 /// Milliseconds per image of each stage, like Ultralytics' speed line.
@@ -138,8 +204,10 @@ struct EvalOutput<'a> {
 
 /// Run `gazegate eval`.
 pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
-    if args.imgsz == 0 || !args.imgsz.is_multiple_of(32) {
-        bail!("--imgsz {}: must be a positive multiple of 32 (the largest stride)", args.imgsz);
+    if let Some(imgsz) = args.imgsz
+        && (imgsz == 0 || !imgsz.is_multiple_of(32))
+    {
+        bail!("--imgsz {imgsz}: must be a positive multiple of 32 (the largest stride)");
     }
     ensure!(args.batch > 0, "--batch must be at least 1");
     let post = PostprocessConfig::validation().with_conf(args.conf).with_iou(args.iou);
@@ -147,10 +215,10 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let mut postprocessor = Postprocessor::new(post)?;
 
     let data = DataConfig::load(&args.data)?;
-    let mut detector = BurnDetector::load(&args.weights)?;
-    check_classes(&data, &detector, &args.weights)?;
+    let (mut detector, model_path, imgsz) = open_model(&args)?;
+    check_classes(&data, detector.as_ref(), &model_path)?;
 
-    let config = LoaderConfig { imgsz: args.imgsz, batch_size: args.batch, shuffle: false, augment: None, ..LoaderConfig::default() };
+    let config = LoaderConfig { imgsz, batch_size: args.batch, shuffle: false, augment: None, ..LoaderConfig::default() };
     let (loader, skipped) = Loader::from_split(&data, args.split, config)?;
     for p in &skipped {
         eprintln!("warning: skipped {}", p);
@@ -164,6 +232,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let bar = if args.json { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(loader.len() as u64) };
     bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} images {per_sec} {eta}").expect("valid template"));
     let (mut load, mut infer, mut postprocess) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);
+    let mut predictions = String::new();
     let mut waited = Instant::now();
     for batch in loader.epoch(0, Mosaic::Off) {
         let batch = batch?;
@@ -177,6 +246,11 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
         postprocess += started.elapsed();
         for (i, dets) in detections.iter().enumerate() {
             metrics.add(dets, &batch_ground_truth(&batch, i)).with_context(|| batch.sources[i].display().to_string())?;
+            if args.save_predictions {
+                let line = serde_json::json!({ "file": batch.sources[i], "detections": dets });
+                predictions.push_str(&line.to_string());
+                predictions.push('\n');
+            }
         }
         bar.inc(batch.shape[0] as u64);
         waited = Instant::now();
@@ -188,7 +262,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
         model: detector.describe(),
         data: &args.data,
         split: args.split.to_string(),
-        imgsz: args.imgsz,
+        imgsz,
         postprocess: *postprocessor.config(),
         skipped_images: skipped.iter().map(|p| p.to_string()).collect(),
         speed_ms_per_image: Speed { load_ms: per_image(load), inference_ms: per_image(infer), postprocess_ms: per_image(postprocess) },
@@ -197,6 +271,9 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let json = serde_json::to_string_pretty(&output)?;
     gazegate_report::write_atomic(args.out.join("metrics.json"), &json)?;
     let plots = gazegate_infer::plots::write_plots(&report, &args.out)?;
+    if args.save_predictions {
+        gazegate_report::write_atomic(args.out.join("predictions.jsonl"), &predictions)?;
+    }
     if args.json {
         println!("{json}");
     } else {
@@ -206,8 +283,9 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// A dataset must name exactly the classes the model predicts.
-fn check_classes(data: &DataConfig, detector: &dyn Detector, model_path: &Path) -> anyhow::Result<()> {
+/// A dataset must name exactly the classes the model predicts (by count, and by name when the
+/// model file carries names).
+fn check_classes(data: &DataConfig, detector: &dyn EvalModel, model_path: &Path) -> anyhow::Result<()> {
     if data.nc() != detector.classes() {
         bail!(
             "{}: the dataset has {} classes ({}) but the model {} predicts {}",
@@ -216,6 +294,17 @@ fn check_classes(data: &DataConfig, detector: &dyn Detector, model_path: &Path) 
             data.names.join(", "),
             model_path.display(),
             detector.classes()
+        );
+    }
+    if let Some(names) = detector.names()
+        && names != data.names.as_slice()
+    {
+        bail!(
+            "{}: the dataset's class names ({}) differ from the model {}'s ({})",
+            data.yaml.display(),
+            data.names.join(", "),
+            model_path.display(),
+            names.join(", ")
         );
     }
     Ok(())
