@@ -1,0 +1,36 @@
+//! The gazegate wire protocol (SPEC "Layout": `api/`; issue 6 items 3-4).
+//!
+//! - [`v1`]: the gRPC service `gazegate.v1.GazeGate` (`Detect`, `CreateSession`, `GetSession`,
+//!   `DeleteSession`, bidirectional `StreamFrames`, server-streaming `SubscribeDecisions`),
+//!   generated at build time from `proto/gazegate/v1/gazegate.proto` by `tonic-prost-build`
+//!   with the descriptors from `protox` (pure Rust: no system `protoc` is needed). Client and
+//!   server stubs are both here: `v1::gaze_gate_client::GazeGateClient` and
+//!   `v1::gaze_gate_server::GazeGateServer`.
+//! - [`json`]: the HTTP JSON request and response types (serde), with OpenAPI schemas behind
+//!   the `openapi` feature.
+//! - [`FILE_DESCRIPTOR_SET`]: the encoded descriptors, for gRPC reflection.
+//!
+//! This crate holds no logic: the controller depends on it alone (never on the inference
+//! stack), so it stays light to compile.
+//!
+//! ```
+//! use gazegate_api::v1::{GazeSample, GazeUnits};
+//! let s = GazeSample { timestamp_s: 0.02, x: 0.5, y: 0.5, units: GazeUnits::Normalized as i32 };
+//! assert_eq!(s.units(), GazeUnits::Normalized);
+//! ```
+#![deny(missing_docs)]
+
+pub mod json;
+
+/// The generated gRPC types of package `gazegate.v1`.
+#[allow(missing_docs, clippy::all)]
+pub mod v1 {
+    tonic::include_proto!("gazegate.v1");
+}
+
+/// The encoded `FileDescriptorSet` of the protocol (for `tonic-reflection`).
+pub const FILE_DESCRIPTOR_SET: &[u8] =
+    include_bytes!(concat!(env!("OUT_DIR"), "/gazegate_descriptor.bin"));
+
+/// The fully qualified gRPC service name, for health checks.
+pub const SERVICE_NAME: &str = "gazegate.v1.GazeGate";
