@@ -1,0 +1,206 @@
+//! The service logic shared by HTTP, WebSocket and gRPC: decode, detect (through the
+//! scheduler), pair gaze, step the gate, publish. Handlers only parse and map.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use image::{ImageFormat, RgbImage};
+
+use crate::config::ServerConfig;
+use crate::detect::{Detect, ModelMeta};
+use crate::error::{Error, Result};
+use crate::gate::{Detection, GateConfig, GazePoint, ResolvedGaze};
+use crate::metrics::{EdgeLabels, Metrics};
+use crate::scheduler::Scheduler;
+use crate::session::{FrameOutcome, Session, SessionSnapshot, Sessions, edge_label};
+use crate::sync::TimedGaze;
+
+/// One frame as it arrives.
+#[derive(Debug, Clone)]
+pub struct FrameInput {
+    /// Frame time, seconds on the glasses' clock.
+    pub timestamp_s: f64,
+    /// Encoded JPEG / PNG.
+    pub image: bytes::Bytes,
+    /// Gaze carried by the frame.
+    pub gaze: Option<GazePoint>,
+}
+
+/// Answer of a plain detection.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detected {
+    /// Detections.
+    pub detections: Vec<Detection>,
+    /// Image size.
+    pub width: u32,
+    /// Image size.
+    pub height: u32,
+    /// Arrival to answer.
+    pub latency_ms: f64,
+}
+
+/// The shared state of a running server.
+#[derive(Debug)]
+pub struct Core {
+    /// Configuration.
+    pub config: ServerConfig,
+    /// Inference queue.
+    pub scheduler: Scheduler,
+    /// Sessions.
+    pub sessions: Sessions,
+    /// Metrics.
+    pub metrics: Arc<Metrics>,
+    ready: AtomicBool,
+    started: Instant,
+}
+
+/// Decode a JPEG or PNG body (any other format is refused).
+pub fn decode_image(bytes: &[u8]) -> Result<RgbImage> {
+    let format = image::guess_format(bytes).map_err(|_| Error::Image("the body is not a JPEG or PNG image".into()))?;
+    if !matches!(format, ImageFormat::Jpeg | ImageFormat::Png) {
+        return Err(Error::Image(format!("the body is a {format:?} image; send JPEG or PNG")));
+    }
+    let im = image::load_from_memory_with_format(bytes, format)
+        .map_err(|e| Error::Image(format!("the {format:?} body cannot be decoded: {e}")))?;
+    Ok(im.into_rgb8())
+}
+
+impl Core {
+    /// Start the scheduler on `detector`.
+    pub fn new(config: ServerConfig, detector: Box<dyn Detect>) -> Result<Arc<Self>> {
+        config.validate()?;
+        let metrics = Arc::new(Metrics::new());
+        let scheduler = Scheduler::start(detector, &config.scheduler, Arc::clone(&metrics))?;
+        let sessions = Sessions::new(config.sessions.clone());
+        Ok(Arc::new(Self { config, scheduler, sessions, metrics, ready: AtomicBool::new(false), started: Instant::now() }))
+    }
+
+    /// The model served.
+    pub fn model(&self) -> &ModelMeta {
+        self.scheduler.meta()
+    }
+
+    /// Whether the model is loaded and warmed.
+    pub fn is_ready(&self) -> bool {
+        self.ready.load(Ordering::Acquire)
+    }
+
+    /// Seconds since the server started.
+    pub fn uptime_s(&self) -> f64 {
+        self.started.elapsed().as_secs_f64()
+    }
+
+    /// Run the detector `warmup_runs` times on a grey frame, then report ready.
+    pub async fn warm_up(&self) -> Result<()> {
+        let s = self.model().imgsz.max(32);
+        for _ in 0..self.config.warmup_runs {
+            let frame = RgbImage::from_pixel(s, s, image::Rgb([114, 114, 114]));
+            self.scheduler.detect(frame, Duration::from_secs(120)).await?;
+        }
+        self.ready.store(true, Ordering::Release);
+        Ok(())
+    }
+
+    fn timeout(&self) -> Duration {
+        Duration::from_millis(self.config.request_timeout_ms)
+    }
+
+    fn count_rejection(&self, e: &Error) {
+        match e {
+            Error::Overloaded { .. } => self.metrics.reject("queue_full"),
+            Error::Timeout { .. } => self.metrics.reject("timeout"),
+            Error::TooManySessions { .. } => self.metrics.reject("too_many_sessions"),
+            _ => {}
+        }
+    }
+
+    /// Decode and detect; returns the image size and the detections.
+    async fn detect_image(&self, image: bytes::Bytes) -> Result<((u32, u32), Vec<Detection>)> {
+        // Decoding takes milliseconds: keep it off the async workers.
+        let decoded = tokio::task::spawn_blocking(move || decode_image(&image))
+            .await
+            .map_err(|e| Error::Image(format!("decoder failed: {e}")))??;
+        let dims = decoded.dimensions();
+        let dets = self.scheduler.detect(decoded, self.timeout()).await.inspect_err(|e| self.count_rejection(e))?;
+        Ok((dims, dets))
+    }
+
+    /// Detections in one image.
+    pub async fn detect(&self, image: bytes::Bytes) -> Result<Detected> {
+        let t0 = Instant::now();
+        let ((width, height), detections) = self.detect_image(image).await?;
+        Ok(Detected { detections, width, height, latency_ms: t0.elapsed().as_secs_f64() * 1e3 })
+    }
+
+    /// A new session.
+    pub fn create_session(&self, config: GateConfig) -> Result<Arc<Session>> {
+        let s = self.sessions.create(config).inspect_err(|e| self.count_rejection(e))?;
+        self.metrics.sessions.set(self.sessions.len() as i64);
+        Ok(s)
+    }
+
+    /// A session's snapshot.
+    pub async fn snapshot(&self, id: &str) -> Result<SessionSnapshot> {
+        let s = self.sessions.get(id)?;
+        let state = s.state.lock().await;
+        Ok(SessionSnapshot::of(&s.id, &state))
+    }
+
+    /// Remove a session.
+    pub fn delete_session(&self, id: &str) -> Result<()> {
+        self.sessions.remove(id)?;
+        self.metrics.sessions.set(self.sessions.len() as i64);
+        Ok(())
+    }
+
+    /// Expire idle sessions.
+    pub fn expire_sessions(&self) -> usize {
+        let n = self.sessions.expire(Instant::now());
+        self.metrics.sessions.set(self.sessions.len() as i64);
+        n
+    }
+
+    /// Add gaze samples to a session's buffer: (accepted, now buffered).
+    pub async fn push_gaze(&self, id: &str, samples: &[TimedGaze]) -> Result<(usize, usize)> {
+        let s = self.sessions.get(id)?;
+        let mut state = s.state.lock().await;
+        let accepted = samples.iter().filter(|g| state.gaze.push(**g)).count();
+        Ok((accepted, state.gaze.len()))
+    }
+
+    /// One frame through detection and the session's gate.
+    pub async fn frame(&self, id: &str, input: FrameInput) -> Result<Arc<FrameOutcome>> {
+        let t0 = Instant::now();
+        if !input.timestamp_s.is_finite() {
+            return Err(Error::Config { name: "timestamp_s", message: format!("{}: must be finite", input.timestamp_s) });
+        }
+        let session = self.sessions.get(id)?;
+        let ((width, height), detections) = self.detect_image(input.image).await?;
+        let mut state = session.state.lock().await;
+        let tolerance = state.gate.config().sync_tolerance_s;
+        let pairing = state.gaze.pair(input.timestamp_s, input.gaze, tolerance);
+        let gaze = ResolvedGaze::resolve(pairing.point(), width, height);
+        let frame_index = state.gate.frames();
+        let step = state.gate.frame(&detections, &gaze);
+        drop(state);
+        self.metrics.frames.inc();
+        if let Some(edge) = step.edge {
+            self.metrics.edges.get_or_create(&EdgeLabels { direction: edge_label(edge).into() }).inc();
+        }
+        let outcome = Arc::new(FrameOutcome {
+            session_id: session.id.clone(),
+            frame_index,
+            timestamp_s: input.timestamp_s,
+            detections,
+            step,
+            gaze_status: gaze.status(),
+            gaze_px: gaze.point(),
+            latency_ms: t0.elapsed().as_secs_f64() * 1e3,
+        });
+        session.publish(Arc::clone(&outcome));
+        session.touch();
+        Ok(outcome)
+    }
+}
+

@@ -1,0 +1,197 @@
+//! The gRPC API (tonic): the `gazegate.v1.GazeGate` service over the same [`Core`] as HTTP,
+//! plus the standard health service (`grpc.health.v1`) and reflection.
+//!
+//! Streams run in a task per call feeding a small bounded channel (tonic's routeguide
+//! pattern), so a client that stops reading applies back-pressure and a dropped client is a
+//! failed send that ends the task.
+
+use std::pin::Pin;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use futures_util::Stream;
+use gazegate_api::v1::gaze_gate_server::GazeGate;
+use gazegate_api::v1::{self, stream_frames_request::Item};
+use tokio::sync::{broadcast, mpsc};
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Request, Response, Status, Streaming};
+
+use crate::convert;
+use crate::core::{Core, FrameInput};
+use crate::error::Error;
+
+/// The service implementation.
+#[derive(Debug, Clone)]
+pub struct GrpcService {
+    core: Arc<Core>,
+}
+
+impl GrpcService {
+    /// Over `core`.
+    pub fn new(core: Arc<Core>) -> Self {
+        Self { core }
+    }
+
+    fn record<T>(&self, method: &str, t0: Instant, r: &Result<T, Status>) {
+        let code = match r {
+            Ok(_) => "OK".to_string(),
+            Err(s) => format!("{:?}", s.code()),
+        };
+        self.core.metrics.request("grpc", method, &code, t0.elapsed().as_secs_f64());
+    }
+}
+
+/// An error as a gRPC status; capacity errors carry a `retry-after` (seconds) metadata entry.
+pub fn status_of(e: Error) -> Status {
+    let msg = e.to_string();
+    let mut s = match e {
+        Error::Config { .. } | Error::ConfigFile { .. } | Error::Image(_) => Status::invalid_argument(msg),
+        Error::UnknownSession(_) => Status::not_found(msg),
+        Error::TooManySessions { .. } | Error::Overloaded { .. } => Status::resource_exhausted(msg),
+        Error::Timeout { .. } => Status::deadline_exceeded(msg),
+        Error::ShuttingDown => Status::unavailable(msg),
+        Error::Detector(_) | Error::Io { .. } => Status::internal(msg),
+    };
+    if matches!(s.code(), tonic::Code::ResourceExhausted | tonic::Code::Unavailable) {
+        s.metadata_mut().insert("retry-after", tonic::metadata::MetadataValue::from_static("1"));
+    }
+    s
+}
+
+type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send>>;
+
+#[tonic::async_trait]
+impl GazeGate for GrpcService {
+    async fn detect(&self, req: Request<v1::DetectRequest>) -> Result<Response<v1::DetectResponse>, Status> {
+        let t0 = Instant::now();
+        let r = async {
+            let d = self.core.detect(req.into_inner().image.into()).await.map_err(status_of)?;
+            Ok(Response::new(v1::DetectResponse {
+                detections: convert::detections_to_proto(&d.detections, &self.core.model().names),
+                image_width: d.width,
+                image_height: d.height,
+                latency_ms: d.latency_ms,
+            }))
+        }
+        .await;
+        self.record("Detect", t0, &r);
+        r
+    }
+
+    async fn create_session(&self, req: Request<v1::CreateSessionRequest>) -> Result<Response<v1::SessionInfo>, Status> {
+        let t0 = Instant::now();
+        let r = async {
+            let params = convert::params_from_proto(req.get_ref().params.as_ref());
+            let config = convert::config_from_json(&self.core.config.gate, &params).map_err(status_of)?;
+            let s = self.core.create_session(config).map_err(status_of)?;
+            let snap = self.core.snapshot(&s.id).await.map_err(status_of)?;
+            Ok(Response::new(convert::snapshot_to_proto(&snap)))
+        }
+        .await;
+        self.record("CreateSession", t0, &r);
+        r
+    }
+
+    async fn get_session(&self, req: Request<v1::GetSessionRequest>) -> Result<Response<v1::SessionInfo>, Status> {
+        let snap = self.core.snapshot(&req.get_ref().session_id).await.map_err(status_of)?;
+        Ok(Response::new(convert::snapshot_to_proto(&snap)))
+    }
+
+    async fn delete_session(&self, req: Request<v1::DeleteSessionRequest>) -> Result<Response<v1::DeleteSessionResponse>, Status> {
+        self.core.delete_session(&req.get_ref().session_id).map_err(status_of)?;
+        Ok(Response::new(v1::DeleteSessionResponse {}))
+    }
+
+    type StreamFramesStream = BoxStream<v1::FrameDecision>;
+
+    async fn stream_frames(&self, req: Request<Streaming<v1::StreamFramesRequest>>) -> Result<Response<Self::StreamFramesStream>, Status> {
+        let mut inbound = req.into_inner();
+        let core = Arc::clone(&self.core);
+        let first = inbound.message().await?.and_then(|m| m.item);
+        let Some(Item::SessionId(id)) = first else {
+            return Err(Status::invalid_argument("the first StreamFrames message must carry session_id"));
+        };
+        core.sessions.get(&id).map_err(status_of)?;
+        let (tx, rx) = mpsc::channel(4);
+        tokio::spawn(async move {
+            loop {
+                let msg = match inbound.message().await {
+                    Ok(Some(m)) => m,
+                    Ok(None) => break,
+                    Err(_) => break,
+                };
+                let answer = match msg.item {
+                    Some(Item::Frame(f)) => {
+                        let gaze = match f.gaze.as_ref().map(convert::gaze_from_proto).transpose() {
+                            Ok(g) => g.map(|g| g.point),
+                            Err(e) => {
+                                let _ = tx.send(Err(status_of(e))).await;
+                                continue;
+                            }
+                        };
+                        let input = FrameInput { timestamp_s: f.timestamp_s, image: f.image.into(), gaze };
+                        let t0 = Instant::now();
+                        let r = core
+                            .frame(&id, input)
+                            .await
+                            .map(|o| convert::outcome_to_proto(&o, &core.model().names))
+                            .map_err(status_of);
+                        let code = r.as_ref().map_or_else(|s| format!("{:?}", s.code()), |_| "OK".into());
+                        core.metrics.request("grpc", "StreamFrames/frame", &code, t0.elapsed().as_secs_f64());
+                        // A frame the server could not take (overload, bad image) is answered
+                        // with an error status, which ends the stream: the client reconnects.
+                        Some(r)
+                    }
+                    Some(Item::Gaze(batch)) => {
+                        let samples: Result<Vec<_>, _> = batch.samples.iter().map(convert::gaze_from_proto).collect();
+                        match samples {
+                            Ok(s) => core.push_gaze(&id, &s).await.err().map(|e| Err(status_of(e))),
+                            Err(e) => Some(Err(status_of(e))),
+                        }
+                    }
+                    Some(Item::SessionId(_)) => Some(Err(Status::invalid_argument("session_id may only come first"))),
+                    None => None,
+                };
+                if let Some(a) = answer {
+                    let stop = a.is_err();
+                    if tx.send(a).await.is_err() || stop {
+                        break;
+                    }
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+
+    type SubscribeDecisionsStream = BoxStream<v1::DecisionEvent>;
+
+    async fn subscribe_decisions(&self, req: Request<v1::SubscribeDecisionsRequest>) -> Result<Response<Self::SubscribeDecisionsStream>, Status> {
+        let session = self.core.sessions.get(&req.get_ref().session_id).map_err(status_of)?;
+        // Hold only the receiver: the stream ends when the session is removed.
+        let mut decisions = session.subscribe();
+        drop(session);
+        let core = Arc::clone(&self.core);
+        let keepalive = Duration::from_millis(core.config.keepalive_ms);
+        let (tx, rx) = mpsc::channel(16);
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(keepalive);
+            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            loop {
+                let event = tokio::select! {
+                    d = decisions.recv() => match d {
+                        Ok(o) => v1::decision_event::Event::Decision(convert::outcome_to_proto(&o, &core.model().names)),
+                        // A slow subscriber skips decisions; the next one is current.
+                        Err(broadcast::error::RecvError::Lagged(_)) => continue,
+                        Err(broadcast::error::RecvError::Closed) => break,
+                    },
+                    _ = tick.tick() => v1::decision_event::Event::KeepAlive(v1::KeepAlive { server_time_s: core.uptime_s() }),
+                };
+                if tx.send(Ok(v1::DecisionEvent { event: Some(event) })).await.is_err() {
+                    break;
+                }
+                tick.reset();
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+}

@@ -1,0 +1,65 @@
+//! The HTTP JSON API and WebSocket stream (axum).
+//!
+//! | route | what |
+//! |---|---|
+//! | `POST /v1/detect` | JPEG/PNG body -> detections |
+//! | `POST /v1/sessions` | gate parameters (JSON, all optional) -> session (201) |
+//! | `GET /v1/sessions/{id}` | parameters and state |
+//! | `DELETE /v1/sessions/{id}` | end it (204) |
+//! | `POST /v1/sessions/{id}/frames?timestamp_s=T[&gaze_x=X&gaze_y=Y&gaze_units=normalized\|pixels]` | JPEG/PNG body -> decision |
+//! | `POST /v1/sessions/{id}/gaze` | `{"samples": [...]}` -> accepted count |
+//! | `GET /v1/models` | model names, imgsz, metadata |
+//! | `GET /v1/sessions/{id}/stream` | WebSocket: text frame header + binary image -> decision |
+//! | `GET /healthz`, `/readyz`, `/metrics`, `/openapi.json` | liveness, readiness (model warmed), Prometheus, OpenAPI |
+//!
+//! The frame's timestamp and gaze may also come as headers `x-timestamp-s`, `x-gaze-x`,
+//! `x-gaze-y`, `x-gaze-units` (the query wins).
+
+mod error;
+mod openapi;
+mod routes;
+mod ws;
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use axum::Router;
+use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
+use axum::middleware::Next;
+use axum::response::Response;
+use axum::routing::{get, post};
+
+pub use error::AppError;
+pub use openapi::ApiDoc;
+
+use crate::core::Core;
+
+/// The router of the HTTP API over `core`.
+pub fn router(core: Arc<Core>) -> Router {
+    let limit = core.config.max_body_bytes;
+    Router::new()
+        .route("/v1/detect", post(routes::detect))
+        .route("/v1/sessions", post(routes::create_session))
+        .route("/v1/sessions/{id}", get(routes::get_session).delete(routes::delete_session))
+        .route("/v1/sessions/{id}/frames", post(routes::post_frame))
+        .route("/v1/sessions/{id}/gaze", post(routes::post_gaze))
+        .route("/v1/sessions/{id}/stream", get(ws::stream))
+        .route("/v1/models", get(routes::models))
+        .route("/healthz", get(routes::healthz))
+        .route("/readyz", get(routes::readyz))
+        .route("/metrics", get(routes::metrics))
+        .route("/openapi.json", get(openapi::serve))
+        .fallback(routes::not_found)
+        .layer(axum::middleware::from_fn_with_state(Arc::clone(&core), track))
+        .layer(DefaultBodyLimit::max(limit))
+        .with_state(core)
+}
+
+/// Request latency by route template and status.
+async fn track(State(core): State<Arc<Core>>, req: Request, next: Next) -> Response {
+    let t0 = Instant::now();
+    let route = req.extensions().get::<MatchedPath>().map_or("unmatched", |m| m.as_str()).to_string();
+    let res = next.run(req).await;
+    core.metrics.request("http", &route, res.status().as_str(), t0.elapsed().as_secs_f64());
+    res
+}

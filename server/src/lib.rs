@@ -1,0 +1,50 @@
+//! The gaze-gate service (SPEC section 5, issue 6): the perception module of the paper as a
+//! service. Glasses stream scene frames and gaze; the detector finds grasped / not-grasped
+//! boxes; the [`Gate`] turns gaze-on-box evidence into the binary signal 1_box; the controller
+//! subscribes to its edges over gRPC.
+//!
+//! - [`gate`]: chi+/chi- hit tests, [`DwellWindow`] sliding means, the hysteresis gate and its
+//!   [`Edge`] events, per-session [`GateConfig`].
+//! - [`sync`]: the per-session [`GazeBuffer`] pairing frames with the nearest gaze sample.
+//! - [`Detect`]: the detector seam (ONNX Runtime in `gazegate serve`).
+//! - [`Scheduler`]: the bounded inference queue with cross-session batching.
+//! - [`Core`]: the logic shared by [`http::router`] (axum: JSON, WebSocket, `/metrics`,
+//!   OpenAPI) and [`grpc::GrpcService`] (tonic, plus health and reflection).
+//! - [`Server`]: binding (loopback by default), warm-up, session expiry, graceful shutdown.
+//!
+//! ```
+//! use gazegate_server::{Edge, Gate, GateConfig, Hits};
+//! let mut gate = Gate::new(GateConfig { n_on: 2, rho_on: 1.0, ..GateConfig::default() }).unwrap();
+//! let grasp = Hits { chi_plus: true, chi_minus: false };
+//! assert_eq!(gate.step(grasp).edge, None);
+//! assert_eq!(gate.step(grasp).edge, Some(Edge::Rising));
+//! ```
+#![deny(missing_docs)]
+
+mod config;
+mod convert;
+mod core;
+mod detect;
+mod error;
+pub mod gate;
+pub mod grpc;
+pub mod http;
+mod metrics;
+mod scheduler;
+mod server;
+mod session;
+pub mod sync;
+
+pub use config::ServerConfig;
+pub use core::{Core, Detected, FrameInput, decode_image};
+pub use detect::{Detect, ModelMeta};
+pub use error::{Error, Result};
+pub use gate::{
+    Detection, DwellWindow, Edge, Gate, GateClasses, GateConfig, GateLevel, GateStep, GazePoint, GazeStatus, GazeUnits, Hits,
+    ResolvedGaze, WindowsAtEdge, hit_test,
+};
+pub use metrics::Metrics;
+pub use scheduler::{Scheduler, SchedulerConfig};
+pub use server::Server;
+pub use session::{FrameOutcome, SessionLimits, SessionSnapshot};
+pub use sync::{GazeBuffer, Pairing, TimedGaze};

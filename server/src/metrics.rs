@@ -1,0 +1,141 @@
+//! Prometheus metrics of one server instance (served as text at `/metrics`).
+//!
+//! Names follow the Prometheus conventions (`_seconds`, `_total`); the set mirrors what Triton
+//! and BentoML expose: request and inference latency histograms, queue depth, batch sizes,
+//! sessions, and, for this service, gate edges and rejections.
+
+use prometheus_client::encoding::EncodeLabelSet;
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::metrics::histogram::{Histogram, exponential_buckets};
+use prometheus_client::registry::Registry;
+
+/// Labels of a request.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, EncodeLabelSet)]
+pub struct RequestLabels {
+    /// `http` or `grpc`.
+    pub api: String,
+    /// The route template or gRPC method.
+    pub route: String,
+    /// HTTP status or gRPC code.
+    pub status: String,
+}
+
+/// Labels of a gate edge.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, EncodeLabelSet)]
+pub struct EdgeLabels {
+    /// `rising` or `falling`.
+    pub direction: String,
+}
+
+/// Labels of a rejection.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, EncodeLabelSet)]
+pub struct RejectLabels {
+    /// `queue_full`, `timeout`, `too_many_sessions`.
+    pub reason: String,
+}
+
+type HistogramFamily<L> = Family<L, Histogram, fn() -> Histogram>;
+
+fn latency_histogram() -> Histogram {
+    // 0.5 ms .. ~2 s.
+    Histogram::new(exponential_buckets(0.0005, 2.0, 13))
+}
+
+/// The metrics of one server.
+#[derive(Debug)]
+pub struct Metrics {
+    registry: Registry,
+    /// Request latency by API, route and status.
+    pub requests: HistogramFamily<RequestLabels>,
+    /// Detector run time per batch.
+    pub inference_seconds: Histogram,
+    /// Frames per detector run.
+    pub batch_size: Histogram,
+    /// Frames waiting for the detector.
+    pub queue_depth: Gauge,
+    /// Live sessions.
+    pub sessions: Gauge,
+    /// Gate edges.
+    pub edges: Family<EdgeLabels, Counter>,
+    /// Rejected requests.
+    pub rejections: Family<RejectLabels, Counter>,
+    /// Frames through the gate.
+    pub frames: Counter,
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Metrics {
+    /// A fresh registry.
+    pub fn new() -> Self {
+        let mut registry = Registry::with_prefix("gazegate");
+        let requests = HistogramFamily::<RequestLabels>::new_with_constructor(latency_histogram as fn() -> Histogram);
+        registry.register("request_duration_seconds", "Request latency, arrival to answer", requests.clone());
+        let inference_seconds = latency_histogram();
+        registry.register("inference_duration_seconds", "Detector run time per batch", inference_seconds.clone());
+        let batch_size = Histogram::new([1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 32.0]);
+        registry.register("inference_batch_size", "Frames per detector run", batch_size.clone());
+        let queue_depth = Gauge::default();
+        registry.register("inference_queue_depth", "Frames waiting for the detector", queue_depth.clone());
+        let sessions = Gauge::default();
+        registry.register("sessions", "Live gate sessions", sessions.clone());
+        let edges = Family::<EdgeLabels, Counter>::default();
+        registry.register("gate_edges", "Gate edges by direction", edges.clone());
+        let rejections = Family::<RejectLabels, Counter>::default();
+        registry.register("rejections", "Requests refused by reason", rejections.clone());
+        let frames = Counter::default();
+        registry.register("frames", "Frames through the gate", frames.clone());
+        Self { registry, requests, inference_seconds, batch_size, queue_depth, sessions, edges, rejections, frames }
+    }
+
+    /// Record one request.
+    pub fn request(&self, api: &str, route: &str, status: &str, seconds: f64) {
+        self.requests
+            .get_or_create(&RequestLabels { api: api.into(), route: route.into(), status: status.into() })
+            .observe(seconds);
+    }
+
+    /// Count a rejection.
+    pub fn reject(&self, reason: &str) {
+        self.rejections.get_or_create(&RejectLabels { reason: reason.into() }).inc();
+    }
+
+    /// The Prometheus text exposition.
+    pub fn render(&self) -> String {
+        let mut out = String::new();
+        // Writing into a String cannot fail.
+        let _ = prometheus_client::encoding::text::encode(&mut out, &self.registry);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_exposition_names_every_metric() {
+        let m = Metrics::new();
+        m.request("http", "/v1/detect", "200", 0.01);
+        m.edges.get_or_create(&EdgeLabels { direction: "rising".into() }).inc();
+        m.batch_size.observe(3.0);
+        let text = m.render();
+        for name in [
+            "gazegate_request_duration_seconds_bucket",
+            "gazegate_inference_duration_seconds",
+            "gazegate_inference_batch_size",
+            "gazegate_inference_queue_depth",
+            "gazegate_sessions",
+            "gazegate_gate_edges_total{direction=\"rising\"} 1",
+            "route=\"/v1/detect\"",
+        ] {
+            assert!(text.contains(name), "{name} missing from\n{text}");
+        }
+    }
+}

@@ -1,0 +1,353 @@
+//! Inference scheduling: a bounded queue in front of the detector, with cross-session batching.
+//!
+//! Requests (frames of any session, or plain detect calls) go into a bounded queue; a single
+//! worker thread owns the detector, takes the first waiting frame, then waits at most
+//! `max_wait` for more (up to `max_batch`) and runs them as one batch, the way Triton's dynamic
+//! batcher and BentoML's adaptive batching do. A full queue is answered at once with
+//! [`Error::Overloaded`] (HTTP 503 / gRPC `RESOURCE_EXHAUSTED` with a retry hint) instead of
+//! growing without bound. A caller that gave up (timed out, disconnected) is skipped before the
+//! batch runs. Shutdown stops admission and drains what is queued.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
+use image::RgbImage;
+use serde::{Deserialize, Serialize};
+use tokio::sync::oneshot;
+
+use crate::detect::{Detect, ModelMeta};
+use crate::error::{Error, Result};
+use crate::gate::Detection;
+use crate::metrics::Metrics;
+
+/// Scheduler parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SchedulerConfig {
+    /// Frames waiting at most; beyond this, requests are rejected. Default 32.
+    pub queue_capacity: usize,
+    /// Frames per detector run at most. Default 8.
+    pub max_batch: usize,
+    /// How long the first frame of a batch waits for company, in milliseconds. Default 2.
+    pub max_wait_ms: f64,
+}
+
+impl Default for SchedulerConfig {
+    fn default() -> Self {
+        Self { queue_capacity: 32, max_batch: 8, max_wait_ms: 2.0 }
+    }
+}
+
+impl SchedulerConfig {
+    /// Check the fields.
+    pub fn validate(&self) -> Result<()> {
+        if self.queue_capacity == 0 {
+            return Err(Error::Config { name: "queue_capacity", message: "must be at least 1".into() });
+        }
+        if self.max_batch == 0 || self.max_batch > 256 {
+            return Err(Error::Config { name: "max_batch", message: format!("{}: must be 1..=256", self.max_batch) });
+        }
+        if !(self.max_wait_ms.is_finite() && (0.0..=1000.0).contains(&self.max_wait_ms)) {
+            return Err(Error::Config { name: "max_wait_ms", message: format!("{}: must be in [0, 1000]", self.max_wait_ms) });
+        }
+        Ok(())
+    }
+}
+
+struct Job {
+    image: RgbImage,
+    reply: oneshot::Sender<Result<Vec<Detection>>>,
+}
+
+/// The queue and its worker.
+pub struct Scheduler {
+    tx: Sender<Job>,
+    capacity: usize,
+    closing: Arc<AtomicBool>,
+    worker: std::sync::Mutex<Option<JoinHandle<()>>>,
+    meta: ModelMeta,
+}
+
+impl std::fmt::Debug for Scheduler {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Scheduler").field("capacity", &self.capacity).field("queued", &self.tx.len()).finish()
+    }
+}
+
+impl Scheduler {
+    /// Start the worker thread that owns `detector`.
+    pub fn start(detector: Box<dyn Detect>, config: &SchedulerConfig, metrics: Arc<Metrics>) -> Result<Self> {
+        config.validate()?;
+        let meta = detector.meta();
+        let (tx, rx) = crossbeam_channel::bounded(config.queue_capacity);
+        let closing = Arc::new(AtomicBool::new(false));
+        let worker = Worker {
+            detector,
+            rx,
+            max_batch: config.max_batch,
+            max_wait: Duration::from_secs_f64(config.max_wait_ms / 1e3),
+            closing: Arc::clone(&closing),
+            metrics,
+        };
+        let handle = std::thread::Builder::new()
+            .name("gazegate-infer".into())
+            .spawn(move || worker.run())
+            .map_err(|source| Error::Io { what: "starting the inference thread".into(), source })?;
+        Ok(Self { tx, capacity: config.queue_capacity, closing, worker: std::sync::Mutex::new(Some(handle)), meta })
+    }
+
+    /// The model served.
+    pub fn meta(&self) -> &ModelMeta {
+        &self.meta
+    }
+
+    /// Frames waiting now.
+    pub fn queued(&self) -> usize {
+        self.tx.len()
+    }
+
+    /// Queue one image; the answer arrives on the returned receiver. Fails at once when the
+    /// queue is full or the scheduler is shutting down.
+    pub fn submit(&self, image: RgbImage) -> Result<oneshot::Receiver<Result<Vec<Detection>>>> {
+        if self.closing.load(Ordering::Acquire) {
+            return Err(Error::ShuttingDown);
+        }
+        let (reply, rx) = oneshot::channel();
+        match self.tx.try_send(Job { image, reply }) {
+            Ok(()) => Ok(rx),
+            Err(TrySendError::Full(_)) => Err(Error::Overloaded { capacity: self.capacity }),
+            Err(TrySendError::Disconnected(_)) => Err(Error::ShuttingDown),
+        }
+    }
+
+    /// Queue one image and wait for its detections, at most `timeout`.
+    pub async fn detect(&self, image: RgbImage, timeout: Duration) -> Result<Vec<Detection>> {
+        let rx = self.submit(image)?;
+        match tokio::time::timeout(timeout, rx).await {
+            Ok(Ok(result)) => result,
+            Ok(Err(_)) => Err(Error::ShuttingDown),
+            Err(_) => Err(Error::Timeout { ms: timeout.as_millis() as u64 }),
+        }
+    }
+
+    /// Stop admitting work, answer everything queued, and stop the worker (blocking).
+    pub fn shutdown(&self) {
+        self.closing.store(true, Ordering::Release);
+        let handle = self.worker.lock().unwrap_or_else(|p| p.into_inner()).take();
+        if let Some(h) = handle {
+            let _ = h.join();
+        }
+    }
+}
+
+impl Drop for Scheduler {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+struct Worker {
+    detector: Box<dyn Detect>,
+    rx: Receiver<Job>,
+    max_batch: usize,
+    max_wait: Duration,
+    closing: Arc<AtomicBool>,
+    metrics: Arc<Metrics>,
+}
+
+impl Worker {
+    fn run(mut self) {
+        let poll = Duration::from_millis(20);
+        loop {
+            let first = match self.rx.recv_timeout(poll) {
+                Ok(job) => job,
+                Err(RecvTimeoutError::Timeout) => {
+                    if self.closing.load(Ordering::Acquire) && self.rx.is_empty() {
+                        return;
+                    }
+                    continue;
+                }
+                Err(RecvTimeoutError::Disconnected) => return,
+            };
+            let mut batch = vec![first];
+            let deadline = Instant::now() + self.max_wait;
+            while batch.len() < self.max_batch {
+                // Take what is already queued without waiting, then wait for the rest.
+                match self.rx.try_recv() {
+                    Ok(job) => {
+                        batch.push(job);
+                        continue;
+                    }
+                    Err(_) if self.max_wait.is_zero() => break,
+                    Err(_) => {}
+                }
+                match self.rx.recv_deadline(deadline) {
+                    Ok(job) => batch.push(job),
+                    Err(_) => break,
+                }
+            }
+            self.metrics.queue_depth.set(self.rx.len() as i64);
+            self.run_batch(batch);
+        }
+    }
+
+    fn run_batch(&mut self, batch: Vec<Job>) {
+        // Callers that stopped waiting are not worth a detector run.
+        let (images, replies): (Vec<RgbImage>, Vec<_>) =
+            batch.into_iter().filter(|j| !j.reply.is_closed()).map(|j| (j.image, j.reply)).unzip();
+        if images.is_empty() {
+            return;
+        }
+        self.metrics.batch_size.observe(images.len() as f64);
+        let t0 = Instant::now();
+        let result = self.detector.detect(&images);
+        self.metrics.inference_seconds.observe(t0.elapsed().as_secs_f64());
+        match result {
+            Ok(per_image) if per_image.len() == replies.len() => {
+                for (reply, dets) in replies.into_iter().zip(per_image) {
+                    let _ = reply.send(Ok(dets));
+                }
+            }
+            Ok(per_image) => {
+                let msg = format!("{} results for a batch of {}", per_image.len(), replies.len());
+                for reply in replies {
+                    let _ = reply.send(Err(Error::Detector(msg.clone())));
+                }
+            }
+            Err(e) => {
+                let msg = e.to_string();
+                for reply in replies {
+                    let _ = reply.send(Err(Error::Detector(msg.clone())));
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use std::sync::Mutex;
+
+    use super::*;
+
+    /// A detector double: one box per image whose class is the image's red value at (0, 0),
+    /// recording the batch sizes it saw, optionally slow.
+    pub(crate) struct FakeDetector {
+        pub batches: Arc<Mutex<Vec<usize>>>,
+        pub delay: Duration,
+    }
+
+    impl FakeDetector {
+        pub(crate) fn new(delay: Duration) -> (Self, Arc<Mutex<Vec<usize>>>) {
+            let batches = Arc::new(Mutex::new(vec![]));
+            (Self { batches: Arc::clone(&batches), delay }, batches)
+        }
+    }
+
+    impl Detect for FakeDetector {
+        fn meta(&self) -> ModelMeta {
+            ModelMeta {
+                name: "fake".into(),
+                imgsz: 64,
+                names: vec!["box-grasped".into(), "box-not-grasped".into()],
+                stride: 32,
+                metadata: Default::default(),
+            }
+        }
+
+        fn detect(&mut self, images: &[RgbImage]) -> Result<Vec<Vec<Detection>>> {
+            self.batches.lock().unwrap().push(images.len());
+            std::thread::sleep(self.delay);
+            Ok(images
+                .iter()
+                .map(|im| {
+                    let class = u32::from(im.get_pixel(0, 0)[0]);
+                    if class > 1 {
+                        return vec![];
+                    }
+                    let (w, h) = (im.width() as f32, im.height() as f32);
+                    vec![Detection { x1: 0.0, y1: 0.0, x2: w / 2.0, y2: h, confidence: 0.9, class_id: class }]
+                })
+                .collect())
+        }
+    }
+
+    pub(crate) fn image(class: u8) -> RgbImage {
+        RgbImage::from_pixel(8, 8, image::Rgb([class, 0, 0]))
+    }
+
+    fn rt() -> tokio::runtime::Runtime {
+        tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap()
+    }
+
+    #[test]
+    fn frames_from_concurrent_callers_share_a_batch() {
+        let (det, batches) = FakeDetector::new(Duration::from_millis(30));
+        let cfg = SchedulerConfig { queue_capacity: 16, max_batch: 4, max_wait_ms: 20.0 };
+        let s = Arc::new(Scheduler::start(Box::new(det), &cfg, Arc::new(Metrics::new())).unwrap());
+        let rt = rt();
+        let results = rt.block_on(async {
+            let calls = (0..8).map(|i| {
+                let s = Arc::clone(&s);
+                tokio::spawn(async move { s.detect(image((i % 2) as u8), Duration::from_secs(5)).await })
+            });
+            futures_util::future::join_all(calls).await
+        });
+        for (i, r) in results.into_iter().enumerate() {
+            let dets = r.unwrap().unwrap();
+            assert_eq!(dets[0].class_id, (i % 2) as u32, "each caller gets its own answer");
+        }
+        let b = batches.lock().unwrap().clone();
+        assert_eq!(b.iter().sum::<usize>(), 8);
+        assert!(b.iter().all(|&n| n <= 4), "max_batch respected: {b:?}");
+        assert!(b.iter().any(|&n| n > 1), "some frames were batched together: {b:?}");
+    }
+
+    #[test]
+    fn a_full_queue_is_rejected_not_grown() {
+        let (det, _) = FakeDetector::new(Duration::from_millis(200));
+        let cfg = SchedulerConfig { queue_capacity: 2, max_batch: 1, max_wait_ms: 0.0 };
+        let s = Scheduler::start(Box::new(det), &cfg, Arc::new(Metrics::new())).unwrap();
+        let mut held = vec![];
+        let mut rejected = 0;
+        for _ in 0..10 {
+            match s.submit(image(0)) {
+                Ok(rx) => held.push(rx),
+                Err(Error::Overloaded { capacity }) => {
+                    assert_eq!(capacity, 2);
+                    rejected += 1;
+                }
+                Err(e) => panic!("{e}"),
+            }
+        }
+        // One job may already be on the worker, plus two queued.
+        assert!(rejected >= 7, "rejected {rejected}");
+        s.shutdown();
+        for rx in held {
+            assert!(rx.blocking_recv().unwrap().is_ok(), "shutdown drained every accepted frame");
+        }
+        assert!(matches!(s.submit(image(0)), Err(Error::ShuttingDown)));
+    }
+
+    #[test]
+    fn a_caller_that_waits_too_long_gets_a_timeout() {
+        let (det, _) = FakeDetector::new(Duration::from_millis(300));
+        let s = Scheduler::start(Box::new(det), &SchedulerConfig::default(), Arc::new(Metrics::new())).unwrap();
+        let r = rt().block_on(s.detect(image(0), Duration::from_millis(20)));
+        assert!(matches!(r, Err(Error::Timeout { ms: 20 })), "{r:?}");
+    }
+
+    #[test]
+    fn bad_scheduler_configs_name_the_field() {
+        for (cfg, name) in [
+            (SchedulerConfig { queue_capacity: 0, ..Default::default() }, "queue_capacity"),
+            (SchedulerConfig { max_batch: 0, ..Default::default() }, "max_batch"),
+            (SchedulerConfig { max_wait_ms: -1.0, ..Default::default() }, "max_wait_ms"),
+        ] {
+            assert!(cfg.validate().unwrap_err().to_string().contains(name));
+        }
+    }
+}

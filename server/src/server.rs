@@ -1,0 +1,150 @@
+//! Running the service: bind HTTP and gRPC (loopback by default), warm the model, expire idle
+//! sessions, and shut down gracefully (stop accepting, let in-flight requests finish within
+//! `drain_timeout_s`, then drain the inference queue).
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+
+use gazegate_api::v1::gaze_gate_server::GazeGateServer;
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+use tokio::task::JoinHandle;
+use tokio_stream::wrappers::TcpListenerStream;
+
+use crate::config::ServerConfig;
+use crate::core::Core;
+use crate::detect::Detect;
+use crate::error::{Error, Result};
+use crate::grpc::GrpcService;
+
+/// A running server.
+#[derive(Debug)]
+pub struct Server {
+    core: Arc<Core>,
+    http_addr: SocketAddr,
+    grpc_addr: SocketAddr,
+    stop: watch::Sender<bool>,
+    tasks: Vec<JoinHandle<()>>,
+    warmup: JoinHandle<Result<()>>,
+}
+
+async fn bind(addr: SocketAddr, what: &str) -> Result<TcpListener> {
+    TcpListener::bind(addr).await.map_err(|source| Error::Io { what: format!("binding the {what} address {addr}"), source })
+}
+
+async fn stopped(mut rx: watch::Receiver<bool>) {
+    let _ = rx.wait_for(|s| *s).await;
+}
+
+impl Server {
+    /// Bind both listeners and start serving; the model warms up in the background
+    /// (`/readyz` and the gRPC health status turn ready when it is done).
+    pub async fn start(config: ServerConfig, detector: Box<dyn Detect>) -> Result<Self> {
+        let http = bind(config.http, "HTTP").await?;
+        let grpc = bind(config.grpc, "gRPC").await?;
+        let http_addr = http.local_addr().map_err(|source| Error::Io { what: "reading the HTTP address".into(), source })?;
+        let grpc_addr = grpc.local_addr().map_err(|source| Error::Io { what: "reading the gRPC address".into(), source })?;
+        let max_message = config.max_body_bytes + (64 << 10);
+        let core = Core::new(config, detector)?;
+        let (stop, stop_rx) = watch::channel(false);
+        let mut tasks = vec![];
+
+        let router = crate::http::router(Arc::clone(&core));
+        let rx = stop_rx.clone();
+        tasks.push(tokio::spawn(async move {
+            let _ = axum::serve(http, router).with_graceful_shutdown(stopped(rx)).await;
+        }));
+
+        let (health, health_service) = tonic_health::server::health_reporter();
+        health.set_not_serving::<GazeGateServer<GrpcService>>().await;
+        let reflection = tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(gazegate_api::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+            .build_v1()
+            .map_err(|e| Error::Config { name: "grpc reflection", message: e.to_string() })?;
+        let service = GazeGateServer::new(GrpcService::new(Arc::clone(&core)))
+            .max_decoding_message_size(max_message)
+            .max_encoding_message_size(max_message);
+        let rx = stop_rx.clone();
+        tasks.push(tokio::spawn(async move {
+            let _ = tonic::transport::Server::builder()
+                .add_service(health_service)
+                .add_service(reflection)
+                .add_service(service)
+                .serve_with_incoming_shutdown(TcpListenerStream::new(grpc), stopped(rx))
+                .await;
+        }));
+
+        // Expire idle sessions a few times per idle period.
+        let reaper_core = Arc::clone(&core);
+        let every = Duration::from_secs_f64((core.config.sessions.idle_s / 4.0).clamp(0.05, 5.0));
+        let rx = stop_rx.clone();
+        tasks.push(tokio::spawn(async move {
+            let mut tick = tokio::time::interval(every);
+            let stop = stopped(rx);
+            tokio::pin!(stop);
+            loop {
+                tokio::select! {
+                    _ = tick.tick() => { reaper_core.expire_sessions(); }
+                    _ = &mut stop => break,
+                }
+            }
+        }));
+
+        let warm_core = Arc::clone(&core);
+        let warmup = tokio::spawn(async move {
+            warm_core.warm_up().await?;
+            health.set_serving::<GazeGateServer<GrpcService>>().await;
+            Ok(())
+        });
+        Ok(Self { core, http_addr, grpc_addr, stop, tasks, warmup })
+    }
+
+    /// The bound HTTP address.
+    pub fn http_addr(&self) -> SocketAddr {
+        self.http_addr
+    }
+
+    /// The bound gRPC address.
+    pub fn grpc_addr(&self) -> SocketAddr {
+        self.grpc_addr
+    }
+
+    /// The shared state.
+    pub fn core(&self) -> &Arc<Core> {
+        &self.core
+    }
+
+    /// Wait until the model is warmed (`/readyz` answers 200).
+    pub async fn ready(&mut self) -> Result<()> {
+        if self.core.is_ready() {
+            return Ok(());
+        }
+        (&mut self.warmup).await.map_err(|e| Error::Detector(format!("warm-up task: {e}")))?
+    }
+
+    /// Graceful shutdown: stop accepting, give in-flight requests and streams up to
+    /// `drain_timeout_s`, end every session, drain the inference queue.
+    pub async fn shutdown(self) {
+        let _ = self.stop.send(true);
+        let drain = Duration::from_secs_f64(self.core.config.drain_timeout_s);
+        // Subscriptions would keep their connections open: ending the sessions ends them.
+        let deadline = tokio::time::Instant::now() + drain;
+        let tasks = self.tasks;
+        let core = Arc::clone(&self.core);
+        let joined = tokio::spawn(async move {
+            for t in tasks {
+                let _ = t.await;
+            }
+        });
+        tokio::pin!(joined);
+        if tokio::time::timeout_at(deadline, &mut joined).await.is_err() {
+            core.sessions.clear();
+            let _ = tokio::time::timeout(Duration::from_secs(1), &mut joined).await;
+        }
+        self.warmup.abort();
+        core.sessions.clear();
+        let _ = tokio::task::spawn_blocking(move || core.scheduler.shutdown()).await;
+    }
+}

@@ -1,0 +1,265 @@
+//! Gate sessions: one per wearer, each with its gate, gaze buffer and decision broadcast.
+//!
+//! The table is bounded ([`SessionLimits::max_sessions`]) and sessions idle for longer than
+//! [`SessionLimits::idle_s`] are expired by [`Sessions::expire`] (the server calls it
+//! periodically), like Triton's `max_sequence_idle_microseconds`.
+
+use std::collections::HashMap;
+use std::hash::{BuildHasher, Hasher};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
+use tokio::sync::broadcast;
+
+use crate::error::{Error, Result};
+use crate::gate::{Detection, Edge, Gate, GateConfig, GateStep, GazeStatus};
+use crate::sync::GazeBuffer;
+
+/// Session-table limits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SessionLimits {
+    /// Live sessions at most. Default 64.
+    pub max_sessions: usize,
+    /// Idle time after which a session is removed, seconds. Default 120.
+    pub idle_s: f64,
+}
+
+impl Default for SessionLimits {
+    fn default() -> Self {
+        Self { max_sessions: 64, idle_s: 120.0 }
+    }
+}
+
+/// One frame's decision, as broadcast to subscribers and answered to the sender.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameOutcome {
+    /// Session id.
+    pub session_id: String,
+    /// 0-based frame index.
+    pub frame_index: u64,
+    /// Frame time, seconds.
+    pub timestamp_s: f64,
+    /// Detections.
+    pub detections: Vec<Detection>,
+    /// The gate step.
+    pub step: GateStep,
+    /// What became of the gaze.
+    pub gaze_status: GazeStatus,
+    /// Gaze used, frame pixels.
+    pub gaze_px: Option<(f64, f64)>,
+    /// Arrival to answer, milliseconds.
+    pub latency_ms: f64,
+}
+
+/// The mutable part of a session (behind an async lock: a session's frames pass the gate one at
+/// a time, in arrival order).
+#[derive(Debug)]
+pub struct SessionState {
+    /// The gate.
+    pub gate: Gate,
+    /// Buffered gaze.
+    pub gaze: GazeBuffer,
+}
+
+/// A live session.
+#[derive(Debug)]
+pub struct Session {
+    /// Id.
+    pub id: String,
+    /// Created at.
+    pub created: Instant,
+    /// Gate and gaze.
+    pub state: tokio::sync::Mutex<SessionState>,
+    last_used: Mutex<Instant>,
+    decisions: broadcast::Sender<Arc<FrameOutcome>>,
+}
+
+impl Session {
+    /// Mark as used now.
+    pub fn touch(&self) {
+        *self.last_used.lock().unwrap_or_else(|p| p.into_inner()) = Instant::now();
+    }
+
+    fn idle_for(&self, now: Instant) -> Duration {
+        now.saturating_duration_since(*self.last_used.lock().unwrap_or_else(|p| p.into_inner()))
+    }
+
+    /// Subscribe to this session's decisions (ends when the session is removed).
+    pub fn subscribe(&self) -> broadcast::Receiver<Arc<FrameOutcome>> {
+        self.decisions.subscribe()
+    }
+
+    /// Publish a decision to subscribers (none listening is fine).
+    pub fn publish(&self, outcome: Arc<FrameOutcome>) {
+        let _ = self.decisions.send(outcome);
+    }
+}
+
+/// A snapshot of a session for `GET`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SessionSnapshot {
+    /// Id.
+    pub id: String,
+    /// Effective parameters.
+    pub config: GateConfig,
+    /// Gate level etc.
+    pub level: crate::gate::GateLevel,
+    /// Frames seen.
+    pub frames: u64,
+    /// Rising, falling edges.
+    pub edges: (u64, u64),
+    /// r_on, r_off.
+    pub ratios: (f64, f64),
+}
+
+impl SessionSnapshot {
+    /// Snapshot of a locked state.
+    pub fn of(id: &str, s: &SessionState) -> Self {
+        Self {
+            id: id.to_string(),
+            config: s.gate.config().clone(),
+            level: s.gate.level(),
+            frames: s.gate.frames(),
+            edges: s.gate.edges(),
+            ratios: s.gate.ratios(),
+        }
+    }
+}
+
+/// The session table.
+#[derive(Debug)]
+pub struct Sessions {
+    table: Mutex<HashMap<String, Arc<Session>>>,
+    limits: SessionLimits,
+    counter: AtomicU64,
+    seed: std::collections::hash_map::RandomState,
+}
+
+impl Sessions {
+    /// An empty table.
+    pub fn new(limits: SessionLimits) -> Self {
+        Self { table: Mutex::new(HashMap::new()), limits, counter: AtomicU64::new(0), seed: Default::default() }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<String, Arc<Session>>> {
+        self.table.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Live sessions.
+    pub fn len(&self) -> usize {
+        self.lock().len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Create a session with `config` (validated).
+    pub fn create(&self, config: GateConfig) -> Result<Arc<Session>> {
+        let gate = Gate::new(config)?;
+        let mut table = self.lock();
+        if table.len() >= self.limits.max_sessions {
+            return Err(Error::TooManySessions { max: self.limits.max_sessions });
+        }
+        // Unguessable enough for a loopback service, unique by the counter.
+        let n = self.counter.fetch_add(1, Ordering::Relaxed);
+        let mut h = self.seed.build_hasher();
+        h.write_u64(n);
+        let id = format!("s{n}-{:012x}", h.finish() & 0xffff_ffff_ffff);
+        let (decisions, _) = broadcast::channel(64);
+        let session = Arc::new(Session {
+            id: id.clone(),
+            created: Instant::now(),
+            state: tokio::sync::Mutex::new(SessionState { gate, gaze: GazeBuffer::default() }),
+            last_used: Mutex::new(Instant::now()),
+            decisions,
+        });
+        table.insert(id, Arc::clone(&session));
+        Ok(session)
+    }
+
+    /// Look a session up and mark it used.
+    pub fn get(&self, id: &str) -> Result<Arc<Session>> {
+        let s = self.lock().get(id).cloned().ok_or_else(|| Error::UnknownSession(id.to_string()))?;
+        s.touch();
+        Ok(s)
+    }
+
+    /// Remove a session (its subscribers' streams end).
+    pub fn remove(&self, id: &str) -> Result<()> {
+        self.lock().remove(id).map(|_| ()).ok_or_else(|| Error::UnknownSession(id.to_string()))
+    }
+
+    /// Remove sessions idle longer than the limit; returns how many.
+    pub fn expire(&self, now: Instant) -> usize {
+        let idle = Duration::from_secs_f64(self.limits.idle_s);
+        let mut table = self.lock();
+        let before = table.len();
+        table.retain(|_, s| s.idle_for(now) <= idle);
+        before - table.len()
+    }
+
+    /// Remove every session.
+    pub fn clear(&self) {
+        self.lock().clear();
+    }
+}
+
+/// Count an edge in the metrics.
+pub(crate) fn edge_label(edge: Edge) -> &'static str {
+    match edge {
+        Edge::Rising => "rising",
+        Edge::Falling => "falling",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_table_is_bounded_and_ids_are_unique() {
+        let s = Sessions::new(SessionLimits { max_sessions: 2, idle_s: 60.0 });
+        let a = s.create(GateConfig::default()).unwrap();
+        let b = s.create(GateConfig::default()).unwrap();
+        assert_ne!(a.id, b.id);
+        assert!(matches!(s.create(GateConfig::default()), Err(Error::TooManySessions { max: 2 })));
+        s.remove(&a.id).unwrap();
+        assert!(s.create(GateConfig::default()).is_ok(), "room again after a delete");
+        assert!(matches!(s.get("nope"), Err(Error::UnknownSession(_))));
+        assert!(matches!(s.remove(&a.id), Err(Error::UnknownSession(_))));
+    }
+
+    #[test]
+    fn idle_sessions_expire_and_used_ones_stay() {
+        let s = Sessions::new(SessionLimits { max_sessions: 8, idle_s: 10.0 });
+        let a = s.create(GateConfig::default()).unwrap();
+        let b = s.create(GateConfig::default()).unwrap();
+        let later = Instant::now() + Duration::from_secs(11);
+        *b.last_used.lock().unwrap() = later; // b was used just now, at `later`
+        assert_eq!(s.expire(later), 1);
+        assert!(s.get(&a.id).is_err(), "a expired");
+        assert!(s.get(&b.id).is_ok());
+    }
+
+    #[test]
+    fn an_invalid_config_creates_nothing() {
+        let s = Sessions::new(SessionLimits::default());
+        assert!(s.create(GateConfig { n_on: 0, ..GateConfig::default() }).is_err());
+        assert!(s.is_empty());
+    }
+
+    #[test]
+    fn a_removed_session_ends_its_subscriptions() {
+        let s = Sessions::new(SessionLimits::default());
+        let a = s.create(GateConfig::default()).unwrap();
+        let mut rx = a.subscribe();
+        s.remove(&a.id).unwrap();
+        drop(a);
+        assert!(matches!(rx.try_recv(), Err(broadcast::error::TryRecvError::Closed)));
+    }
+}
