@@ -520,8 +520,9 @@ mod tests {
             fn $name() {
                 let mut g = gate($n_on, $n_off, $rho_on, $rho_off);
                 let (up, down) = edges_of(&mut g, $seq);
-                assert_eq!(up, $up as Vec<usize>, "rising edges of {}", $seq);
-                assert_eq!(down, $down as Vec<usize>, "falling edges of {}", $seq);
+                let (want_up, want_down): (Vec<usize>, Vec<usize>) = ($up, $down);
+                assert_eq!(up, want_up, "rising edges of {}", $seq);
+                assert_eq!(down, want_down, "falling edges of {}", $seq);
             }
         };
     }

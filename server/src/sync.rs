@@ -157,14 +157,23 @@ mod tests {
         // A 25 fps frame at 0.047 s lies between the samples at 0.04 and 0.06: 0.04 is nearer.
         assert_eq!(b.nearest(0.047, 0.02).map(|s| s.t_s), Some(0.04));
         assert_eq!(b.nearest(0.053, 0.02).map(|s| s.t_s), Some(0.06));
-        assert_eq!(b.nearest(0.05, 0.02).map(|s| s.t_s), Some(0.04), "a tie goes to the earlier sample");
+        // Binary-exact times for the tie: samples at 0.5 and 1.5, frame at 1.0.
+        let mut t = GazeBuffer::default();
+        t.push(at(0.5, 0.0));
+        t.push(at(1.5, 1.0));
+        assert_eq!(t.nearest(1.0, 0.5).map(|s| s.t_s), Some(0.5), "a tie goes to the earlier sample");
     }
 
     #[test]
     fn beyond_the_tolerance_there_is_no_pairing() {
         let b = stream_50hz(10); // samples 0 .. 0.18 s
-        assert_eq!(b.nearest(0.20, 0.02).map(|s| s.t_s), Some(0.18));
+        assert_eq!(b.nearest(0.199, 0.02).map(|s| s.t_s), Some(0.18));
         assert_eq!(b.nearest(0.2001, 0.02), None, "20.1 ms after the last sample");
+        // The tolerance itself is inside (binary-exact times).
+        let mut e = GazeBuffer::default();
+        e.push(at(0.25, 0.0));
+        assert!(e.nearest(0.375, 0.125).is_some());
+        assert!(e.nearest(0.375 + 1e-9, 0.125).is_none());
         assert_eq!(b.nearest(-0.021, 0.02), None, "before the first sample");
         assert_eq!(GazeBuffer::default().nearest(0.0, 1.0), None, "empty buffer");
         assert_eq!(b.pair(0.5, None, 0.02), Pairing::None);
