@@ -44,6 +44,10 @@ enum Command {
     Export(cli::export::ExportArgs),
     /// Detect objects in images with an ONNX model (or a checkpoint): JSON lines, annotated copies.
     Predict(cli::predict::PredictArgs),
+    /// The gaze-gate service: HTTP, WebSocket and gRPC over an ONNX model.
+    Serve(cli::serve::ServeArgs),
+    /// Stream a recorded session (frames + gaze.csv) through the service's gRPC API; gate timeline CSV.
+    Replay(cli::replay::ReplayArgs),
 }
 
 fn main() -> ExitCode {
@@ -60,6 +64,8 @@ fn main() -> ExitCode {
         Command::BoardSim(args) => cli::board_sim::run(args),
         Command::Export(args) => cli::export::run(args),
         Command::Predict(args) => cli::predict::run(args),
+        Command::Serve(args) => cli::serve::run(args),
+        Command::Replay(args) => cli::replay::run(args),
     };
     match outcome {
         Ok(code) => code,

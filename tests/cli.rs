@@ -3,6 +3,7 @@
 mod controller;
 mod infer;
 mod model;
+mod server;
 mod util;
 #[path = "../dataset/tests/support/mod.rs"]
 mod support;

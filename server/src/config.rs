@@ -41,6 +41,8 @@ pub struct ServerConfig {
     pub keepalive_ms: u64,
     /// Detector runs before the server reports ready. Default 2.
     pub warmup_runs: usize,
+    /// Detector post-processing and threads.
+    pub detector: DetectorSettings,
     /// The inference queue.
     pub scheduler: SchedulerConfig,
     /// The session table.
@@ -59,10 +61,43 @@ impl Default for ServerConfig {
             drain_timeout_s: 10.0,
             keepalive_ms: 250,
             warmup_runs: 2,
+            detector: DetectorSettings::default(),
             scheduler: SchedulerConfig::default(),
             sessions: SessionLimits::default(),
             gate: GateConfig::default(),
         }
+    }
+}
+
+/// How the ONNX model is run and its output filtered.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DetectorSettings {
+    /// Confidence threshold. Default 0.25 (Ultralytics predict).
+    pub conf: f32,
+    /// NMS IoU threshold. Default 0.7 (Ultralytics).
+    pub iou: f32,
+    /// Detections per image at most. Default 300 (Ultralytics).
+    pub max_det: usize,
+    /// ONNX Runtime intra-op threads. Default 2 (the reference machine's cores).
+    pub intra_threads: usize,
+}
+
+impl Default for DetectorSettings {
+    fn default() -> Self {
+        Self { conf: 0.25, iou: 0.7, max_det: 300, intra_threads: 2 }
+    }
+}
+
+impl DetectorSettings {
+    /// The post-processing configuration.
+    pub fn postprocess(&self) -> gazegate_infer::PostprocessConfig {
+        gazegate_infer::PostprocessConfig { conf: self.conf, iou: self.iou, max_det: self.max_det, ..Default::default() }
+    }
+
+    /// The ONNX Runtime session configuration.
+    pub fn session(&self) -> gazegate_infer::SessionConfig {
+        gazegate_infer::SessionConfig { intra_threads: self.intra_threads.max(1), ..Default::default() }
     }
 }
 
@@ -80,6 +115,10 @@ impl ServerConfig {
     /// Check every field.
     pub fn validate(&self) -> Result<()> {
         self.scheduler.validate()?;
+        let d = &self.detector;
+        if !(0.0..=1.0).contains(&d.conf) || !(0.0..=1.0).contains(&d.iou) || d.max_det == 0 {
+            return Err(Error::Config { name: "detector", message: format!("conf {} and iou {} must be in [0, 1], max_det {} >= 1", d.conf, d.iou, d.max_det) });
+        }
         self.gate.validate()?;
         if self.sessions.max_sessions == 0 {
             return Err(Error::Config { name: "sessions.max_sessions", message: "must be at least 1".into() });

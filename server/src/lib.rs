@@ -6,7 +6,7 @@
 //! - [`gate`]: chi+/chi- hit tests, [`DwellWindow`] sliding means, the hysteresis gate and its
 //!   [`Edge`] events, per-session [`GateConfig`].
 //! - [`sync`]: the per-session [`GazeBuffer`] pairing frames with the nearest gaze sample.
-//! - [`Detect`]: the detector seam (ONNX Runtime in `gazegate serve`).
+//! - [`Detect`]: the detector seam; [`OrtDetector`] is ONNX Runtime (`gazegate serve`).
 //! - [`Scheduler`]: the bounded inference queue with cross-session batching.
 //! - [`Core`]: the logic shared by [`http::router`] (axum: JSON, WebSocket, `/metrics`,
 //!   OpenAPI) and [`grpc::GrpcService`] (tonic, plus health and reflection).
@@ -30,12 +30,13 @@ pub mod gate;
 pub mod grpc;
 pub mod http;
 mod metrics;
+mod onnx;
 mod scheduler;
 mod server;
 mod session;
 pub mod sync;
 
-pub use config::ServerConfig;
+pub use config::{DetectorSettings, ServerConfig};
 pub use core::{Core, Detected, FrameInput, decode_image};
 pub use detect::{Detect, ModelMeta};
 pub use error::{Error, Result};
@@ -44,6 +45,8 @@ pub use gate::{
     ResolvedGaze, WindowsAtEdge, hit_test,
 };
 pub use metrics::Metrics;
+pub use onnx::OrtDetector;
+pub use gazegate_infer::{PostprocessConfig, SessionConfig};
 pub use scheduler::{Scheduler, SchedulerConfig};
 pub use server::Server;
 pub use session::{FrameOutcome, SessionLimits, SessionSnapshot};

@@ -1,8 +1,8 @@
 //! `gazegate control`: the control loop against a device, logging every tick.
 //!
-//! The gate comes from the scripted task timing for now (`--gate scripted`) or not at all
-//! (`--gate none`, posture-only); the gRPC subscription to the gate service (`--server`,
-//! `--session`) plugs into the same `GateSource` seam once the service exists.
+//! The gate comes from the gaze-gate service (`--server URL --session ID`: a gRPC
+//! `SubscribeDecisions` stream, posture-only while it is down, reconnecting with backoff), from
+//! the scripted task timing (`--gate scripted`), or not at all (`--gate none`, posture-only).
 
 use std::io::{IsTerminal, Write};
 use std::ops::ControlFlow;
@@ -12,8 +12,8 @@ use std::time::Duration;
 
 use anyhow::Context;
 use gazegate_controller::{
-    Clock, Controller, ControllerParams, Exoskeleton, GateSource, HumanParams, MonotonicClock,
-    NoVision, SafePlant, SafetyState, SimClock, SimPlant, StoopTask, TICK_COLUMNS, Tick, UdpConfig,
+    Clock, Controller, ControllerParams, Exoskeleton, GateClient, GateClientConfig, GateSource, HumanParams, MonotonicClock,
+    NoVision, SafePlant, SharedGate, SafetyState, SimClock, SimPlant, StoopTask, TICK_COLUMNS, Tick, UdpConfig,
     UdpExoskeleton, UserProfile, run_loop, write_tick_fields,
 };
 
@@ -44,9 +44,15 @@ pub struct ControlArgs {
     /// Controller parameters JSON.
     #[arg(long)]
     pub params: Option<PathBuf>,
-    /// Gate source.
+    /// Gate source (ignored with `--server`).
     #[arg(long, value_enum, default_value = "scripted")]
     pub gate: GateArg,
+    /// The gaze-gate service's gRPC URL, e.g. `http://127.0.0.1:50051`: follow its decisions.
+    #[arg(long, requires = "session")]
+    pub server: Option<String>,
+    /// With `--server`: the session whose decisions to follow.
+    #[arg(long, requires = "server")]
+    pub session: Option<String>,
     /// With `--gate scripted`: the gate link drops at this time (s), to see the fallback.
     #[arg(long)]
     pub gate_drop_at_s: Option<f64>,
@@ -137,7 +143,22 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
         Box::new(UdpExoskeleton::connect(addr, UdpConfig::default())?)
     };
     let mut plant = SafePlant::new(plant, params.safety.clone());
-    let mut gate: Box<dyn GateSource> = match args.gate {
+    anyhow::ensure!(
+        !(args.fast && args.server.is_some()),
+        "--fast runs on simulated time; --server needs the wall clock"
+    );
+    let wall = MonotonicClock::default();
+    let mut client = None;
+    let mut gate: Box<dyn GateSource> = if let (Some(url), Some(session)) = (&args.server, &args.session) {
+        let (publisher, shared) = SharedGate::new();
+        let mut clock = wall;
+        client = Some(GateClient::spawn(
+            GateClientConfig::new(url.clone(), session.clone()),
+            publisher,
+            move || clock.now_s(),
+        )?);
+        Box::new(shared)
+    } else { match args.gate {
         GateArg::Scripted => match args.gate_drop_at_s {
             Some(at_s) => Box::new(
                 task.gate()
@@ -146,11 +167,11 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
             None => Box::new(task.gate()),
         },
         GateArg::None => Box::new(NoVision),
-    };
+    } };
     let mut clock: Box<dyn Clock> = if args.fast {
         Box::new(SimClock::default())
     } else {
-        Box::new(MonotonicClock::default())
+        Box::new(wall)
     };
 
     let log = match &args.log {
@@ -185,6 +206,17 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
         duration,
         &mut sink,
     )?;
+    let link = client.take().map(|c| {
+        let s = c.stats();
+        let line = format!(
+            "gate service: {} connections, {} drops, {} decisions",
+            s.connects.load(std::sync::atomic::Ordering::Relaxed),
+            s.drops.load(std::sync::atomic::Ordering::Relaxed),
+            s.decisions.load(std::sync::atomic::Ordering::Relaxed)
+        );
+        c.stop();
+        line
+    });
     if let Some(bar) = sink.bar.take() {
         bar.finish_and_clear();
     }
@@ -200,6 +232,9 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
             .map_err(|e| anyhow::anyhow!("writing {}: {}", path.display(), e.error()))?;
         file.commit()?;
         println!("wrote {} ({} ticks)", path.display(), summary.ticks);
+    }
+    if let Some(line) = link {
+        println!("{line}");
     }
     println!(
         "{} ticks, longest period {:.2} ms, {} command errors, safety at the end: {:?}",

@@ -11,3 +11,5 @@ pub mod sim;
 pub mod model;
 pub mod export;
 pub mod predict;
+pub mod serve;
+pub mod replay;

@@ -47,8 +47,28 @@ impl ApiDoc {
     }
 }
 
+/// `GET /openapi.json`.
 pub async fn serve(State(_core): State<Arc<Core>>) -> axum::response::Response {
     use axum::response::IntoResponse;
     let value: serde_json::Value = serde_json::from_str(&ApiDoc::json()).expect("valid JSON");
     Json(value).into_response()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_checked_in_document_is_current() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/openapi.json");
+        let doc = ApiDoc::json();
+        if std::env::var_os("GAZEGATE_UPDATE_OPENAPI").is_some() {
+            std::fs::write(path, &doc).unwrap();
+        }
+        let on_disk = std::fs::read_to_string(path).unwrap_or_default();
+        assert!(on_disk == doc, "server/openapi.json is stale: run GAZEGATE_UPDATE_OPENAPI=1 cargo test -p gazegate-server");
+        for route in ["/v1/detect", "/v1/sessions/{id}/frames", "/readyz"] {
+            assert!(doc.contains(route), "{route}");
+        }
+    }
 }

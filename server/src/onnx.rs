@@ -1,0 +1,61 @@
+//! [`Detect`] for ONNX Runtime: the inference crate's [`Detector`] (letterbox, `session.run`,
+//! confidence filter, class-aware NMS, un-letterbox) with the service's post-processing
+//! settings.
+
+use std::path::Path;
+
+use gazegate_infer::{Detector, PostprocessConfig, SessionConfig};
+use image::RgbImage;
+
+use crate::detect::{Detect, ModelMeta};
+use crate::error::{Error, Result};
+use crate::gate::Detection;
+
+/// An ONNX detection model served through ONNX Runtime.
+#[derive(Debug)]
+pub struct OrtDetector {
+    detector: Detector,
+    post: PostprocessConfig,
+    meta: ModelMeta,
+}
+
+impl OrtDetector {
+    /// Open `path` (our `gazegate export` or an Ultralytics detection export).
+    pub fn open(path: &Path, session: SessionConfig, post: PostprocessConfig) -> Result<Self> {
+        let detector = Detector::open(path, session).map_err(|e| Error::Detector(e.to_string()))?;
+        let info = detector.info();
+        let meta = ModelMeta {
+            name: path.file_stem().map_or_else(|| "model".into(), |s| s.to_string_lossy().into_owned()),
+            imgsz: detector.imgsz(),
+            names: (0..info.classes).map(|c| info.class_name(c)).collect(),
+            stride: info.metadata.stride.unwrap_or(32) as u32,
+            metadata: info.metadata.raw.clone(),
+        };
+        Ok(Self { detector, post, meta })
+    }
+}
+
+impl Detect for OrtDetector {
+    fn meta(&self) -> ModelMeta {
+        self.meta.clone()
+    }
+
+    fn detect(&mut self, images: &[RgbImage]) -> Result<Vec<Vec<Detection>>> {
+        let per_image = self.detector.detect(images, &self.post).map_err(|e| Error::Detector(e.to_string()))?;
+        Ok(per_image
+            .into_iter()
+            .map(|dets| {
+                dets.into_iter()
+                    .map(|d| Detection {
+                        x1: d.bbox.x1,
+                        y1: d.bbox.y1,
+                        x2: d.bbox.x2,
+                        y2: d.bbox.y2,
+                        confidence: d.score,
+                        class_id: d.class as u32,
+                    })
+                    .collect()
+            })
+            .collect())
+    }
+}

@@ -1,0 +1,141 @@
+//! `gazegate serve`: the gaze-gate service (HTTP + WebSocket + gRPC) over an ONNX model.
+//!
+//! Configuration: defaults, then `--config serve.toml`, then environment / flags (a flag wins
+//! over its `GAZEGATE_*` variable, both win over the file).
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use gazegate_server::{OrtDetector, Server, ServerConfig};
+
+/// Arguments of `gazegate serve`.
+#[derive(Debug, clap::Args)]
+pub struct ServeArgs {
+    /// The ONNX detection model (`gazegate export`, or an Ultralytics export).
+    #[arg(long, env = "GAZEGATE_MODEL")]
+    pub model: PathBuf,
+    /// A TOML configuration file (see notes/server-readme.md).
+    #[arg(long, env = "GAZEGATE_CONFIG")]
+    pub config: Option<PathBuf>,
+    /// HTTP / WebSocket address (default 127.0.0.1:8080; port 0 picks a free port).
+    #[arg(long, env = "GAZEGATE_HTTP")]
+    pub http: Option<SocketAddr>,
+    /// gRPC address (default 127.0.0.1:50051).
+    #[arg(long, env = "GAZEGATE_GRPC")]
+    pub grpc: Option<SocketAddr>,
+    /// Detector confidence threshold (default 0.25).
+    #[arg(long, env = "GAZEGATE_CONF")]
+    pub conf: Option<f32>,
+    /// Detections per image at most (default 300).
+    #[arg(long)]
+    pub max_det: Option<usize>,
+    /// Frames per detector run at most (default 8; 1 turns batching off).
+    #[arg(long, env = "GAZEGATE_MAX_BATCH")]
+    pub max_batch: Option<usize>,
+    /// How long a batch waits for more frames, ms (default 2).
+    #[arg(long)]
+    pub max_wait_ms: Option<f64>,
+    /// Inference queue capacity (default 32).
+    #[arg(long)]
+    pub queue: Option<usize>,
+    /// Live sessions at most (default 64).
+    #[arg(long)]
+    pub max_sessions: Option<usize>,
+    /// Idle seconds before a session expires (default 120).
+    #[arg(long)]
+    pub session_idle_s: Option<f64>,
+    /// ONNX Runtime intra-op threads (default 2).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+impl ServeArgs {
+    /// The configuration these arguments describe.
+    pub fn config(&self) -> anyhow::Result<ServerConfig> {
+        let mut c = match &self.config {
+            Some(p) => ServerConfig::load(p)?,
+            None => ServerConfig::default(),
+        };
+        if let Some(a) = self.http {
+            c.http = a;
+        }
+        if let Some(a) = self.grpc {
+            c.grpc = a;
+        }
+        if let Some(v) = self.conf {
+            c.detector.conf = v;
+        }
+        if let Some(v) = self.max_det {
+            c.detector.max_det = v;
+        }
+        if let Some(v) = self.threads {
+            c.detector.intra_threads = v;
+        }
+        if let Some(v) = self.max_batch {
+            c.scheduler.max_batch = v;
+        }
+        if let Some(v) = self.max_wait_ms {
+            c.scheduler.max_wait_ms = v;
+        }
+        if let Some(v) = self.queue {
+            c.scheduler.queue_capacity = v;
+        }
+        if let Some(v) = self.max_sessions {
+            c.sessions.max_sessions = v;
+        }
+        if let Some(v) = self.session_idle_s {
+            c.sessions.idle_s = v;
+        }
+        c.validate()?;
+        Ok(c)
+    }
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(s) => s,
+            Err(_) => {
+                let _ = ctrl_c.await;
+                return;
+            }
+        };
+        tokio::select! {
+            _ = ctrl_c => {}
+            _ = term.recv() => {}
+        }
+    }
+    #[cfg(not(unix))]
+    let _ = ctrl_c.await;
+}
+
+/// Run the service until Ctrl-C / SIGTERM, then drain.
+pub fn run(args: ServeArgs) -> anyhow::Result<ExitCode> {
+    let config = args.config()?;
+    let detector = OrtDetector::open(&args.model, config.detector.session(), config.detector.postprocess())
+        .with_context(|| format!("loading {}", args.model.display()))?;
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting the runtime")?;
+    rt.block_on(async move {
+        let mut server = Server::start(config, Box::new(detector)).await?;
+        let m = server.core().model().clone();
+        println!(
+            "gazegate serve: model {} (imgsz {}, {} classes) http://{} grpc://{}",
+            m.name,
+            m.imgsz,
+            m.names.len(),
+            server.http_addr(),
+            server.grpc_addr()
+        );
+        server.ready().await?;
+        println!("ready");
+        shutdown_signal().await;
+        eprintln!("shutting down: draining in-flight requests");
+        server.shutdown().await;
+        anyhow::Ok(())
+    })?;
+    Ok(ExitCode::SUCCESS)
+}
