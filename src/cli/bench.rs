@@ -19,6 +19,9 @@ pub enum Area {
     Control,
     /// ONNX Runtime latency of an exported yolov9-t and end-to-end `predict` per image.
     Infer,
+    /// The gaze-gate service on loopback: S gRPC frame streams x 25 fps, with and without
+    /// cross-session batching.
+    Serve,
     /// Everything above.
     All,
 }
@@ -50,6 +53,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     }
     if matches!(args.area, Area::Infer | Area::All) {
         results.extend(infer(args.repeats.max(1))?);
+    }
+    if matches!(args.area, Area::Serve | Area::All) {
+        results.extend(serve()?);
     }
     if let Some(path) = &args.json {
         let doc = json!({ "machine": machine, "results": results });
@@ -279,6 +285,134 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
             params: params(json!({ "imgsz": imgsz, "anchors": dims[2], "conf": 0.0, "iou": 0.7, "max_det": 300 })),
         };
         report(m, &mut out);
+    }
+    Ok(out)
+}
+
+/// Nearest-rank percentile of sorted values.
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let rank = ((p / 100.0) * sorted.len() as f64).ceil().max(1.0) as usize;
+    sorted[rank.min(sorted.len()) - 1]
+}
+
+/// What one load run measured.
+struct ServeRun {
+    fps: f64,
+    latencies_ms: Vec<f64>,
+    rejected: usize,
+    mean_batch: f64,
+}
+
+/// `streams` gRPC `StreamFrames` calls, each sending one 640x480 JPEG frame with gaze every
+/// 1/`fps` s for `seconds`, against an in-process server on loopback.
+async fn serve_run(model: &std::path::Path, max_batch: usize, streams: usize, fps: f64, seconds: f64, frame: Vec<u8>) -> anyhow::Result<ServeRun> {
+    use gazegate_api::v1::{self, gaze_gate_client::GazeGateClient, stream_frames_request::Item};
+    let mut config = gazegate_server::ServerConfig::default();
+    config.http = "127.0.0.1:0".parse()?;
+    config.grpc = "127.0.0.1:0".parse()?;
+    config.scheduler.max_batch = max_batch;
+    let detector = gazegate_server::OrtDetector::open(model, config.detector.session(), config.detector.postprocess())?;
+    let mut server = gazegate_server::Server::start(config, Box::new(detector)).await?;
+    server.ready().await?;
+    let url = format!("http://{}", server.grpc_addr());
+    let frames = (fps * seconds).round() as usize;
+    let period = std::time::Duration::from_secs_f64(1.0 / fps);
+    let t0 = Instant::now();
+    let mut tasks = Vec::new();
+    for _ in 0..streams {
+        let (url, frame) = (url.clone(), frame.clone());
+        tasks.push(tokio::spawn(async move {
+            let mut client = GazeGateClient::connect(url).await?;
+            let id = client.create_session(v1::CreateSessionRequest::default()).await?.into_inner().session_id;
+            let (mut latencies, mut rejected, mut sent) = (Vec::new(), 0usize, 0usize);
+            let mut tick = tokio::time::interval(period);
+            while sent < frames {
+                // One StreamFrames call; a refused frame ends it and a new one starts.
+                let (tx, rx) = tokio::sync::mpsc::channel(8);
+                tx.send(v1::StreamFramesRequest { item: Some(Item::SessionId(id.clone())) }).await?;
+                let mut out = client.stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx)).await?.into_inner();
+                let mut pending = std::collections::VecDeque::new();
+                loop {
+                    tokio::select! {
+                        _ = tick.tick(), if sent < frames => {
+                            let t = sent as f64 / fps;
+                            let gaze = Some(v1::GazeSample { timestamp_s: t, x: 0.5, y: 0.5, units: v1::GazeUnits::Normalized as i32 });
+                            pending.push_back(Instant::now());
+                            sent += 1;
+                            if tx.send(v1::StreamFramesRequest { item: Some(Item::Frame(v1::Frame { timestamp_s: t, image: frame.clone(), gaze })) }).await.is_err() {
+                                break;
+                            }
+                        }
+                        d = out.message() => match d {
+                            Ok(Some(_)) => {
+                                if let Some(at) = pending.pop_front() {
+                                    latencies.push(at.elapsed().as_secs_f64() * 1e3);
+                                }
+                                if sent >= frames && pending.is_empty() {
+                                    return anyhow::Ok((latencies, rejected));
+                                }
+                            }
+                            Ok(None) => return anyhow::Ok((latencies, rejected)),
+                            Err(_) => {
+                                rejected += 1;
+                                break;
+                            }
+                        }
+                    }
+                }
+            }
+            anyhow::Ok((latencies, rejected))
+        }));
+    }
+    let (mut latencies, mut rejected) = (Vec::new(), 0);
+    for t in tasks {
+        let (l, r) = t.await??;
+        latencies.extend(l);
+        rejected += r;
+    }
+    let elapsed = t0.elapsed().as_secs_f64();
+    let text = server.core().metrics.render();
+    let read = |name: &str| text.lines().find(|l| l.starts_with(name)).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    let mean_batch = read("gazegate_inference_batch_size_sum") / read("gazegate_inference_batch_size_count");
+    server.shutdown().await;
+    latencies.sort_by(f64::total_cmp);
+    Ok(ServeRun { fps: latencies.len() as f64 / elapsed, latencies_ms: latencies, rejected, mean_batch })
+}
+
+/// The service under load: 4 streams x 25 fps for 4 s at 320 and 640, batching on (max 8) and
+/// off (1).
+fn serve() -> anyhow::Result<Vec<Measurement>> {
+    use burn::prelude::Device;
+    use gazegate_models::YoloV9Config;
+    use gazegate_models::export::{Batch, ExportConfig};
+
+    super::predict::ensure_onnxruntime()?;
+    let tmp = tempfile::tempdir()?;
+    let config = SynthConfig { images: 1, seed: 7, width: 640, height: 480, ..Default::default() };
+    synthesize(&config, &tmp.path().join("scene"), &|_| {})?;
+    let frame_path = walkdir::WalkDir::new(tmp.path().join("scene")).into_iter().filter_map(Result::ok).find(|e| gazegate_dataset::is_image_path(e.path())).map(|e| e.into_path()).ok_or_else(|| anyhow::anyhow!("no synth frame"))?;
+    let frame = std::fs::read(&frame_path)?;
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let (streams, fps, seconds) = (4usize, 25.0, 4.0);
+    let mut out = Vec::new();
+    for imgsz in [320usize, 640] {
+        let model_path = tmp.path().join(format!("yolov9t-{imgsz}.onnx"));
+        YoloV9Config::ultralytics_t(2).init(&Device::flex()).to_onnx(&ExportConfig::new(imgsz).with_batch(Batch::Dynamic))?.save(&model_path)?;
+        for max_batch in [8usize, 1] {
+            let run = rt.block_on(serve_run(&model_path, max_batch, streams, fps, seconds, frame.clone()))?;
+            let p = params(json!({ "imgsz": imgsz, "streams": streams, "target_fps_per_stream": fps, "seconds": seconds, "max_batch": max_batch, "max_wait_ms": 2.0, "frame": "640x480 jpeg", "transport": "grpc StreamFrames, loopback", "rejected": run.rejected, "mean_batch": run.mean_batch, "frames": run.latencies_ms.len() }));
+            for (what, unit, value) in [
+                ("fps", "frames/s", run.fps),
+                ("p50", "ms", percentile(&run.latencies_ms, 50.0)),
+                ("p99", "ms", percentile(&run.latencies_ms, 99.0)),
+            ] {
+                report(Measurement { name: format!("serve/{imgsz}/batch{max_batch}/{what}"), unit: unit.into(), spread: Spread::of(&[value]), params: p.clone() }, &mut out);
+            }
+            println!("  rejected {}, mean batch {:.2}", run.rejected, run.mean_batch);
+        }
     }
     Ok(out)
 }
