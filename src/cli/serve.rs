@@ -93,24 +93,32 @@ impl ServeArgs {
     }
 }
 
-async fn shutdown_signal() {
-    let ctrl_c = tokio::signal::ctrl_c();
+/// Ctrl-C or SIGTERM. The handlers are installed when this is called (before "ready" is
+/// printed), so a signal sent right after cannot be missed.
+fn shutdown_signal() -> impl std::future::Future<Output = ()> {
     #[cfg(unix)]
-    {
-        let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(s) => s,
-            Err(_) => {
-                let _ = ctrl_c.await;
-                return;
+    let term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+    let ctrl_c = tokio::signal::ctrl_c();
+    async move {
+        #[cfg(unix)]
+        {
+            let mut term = term;
+            let sigterm = async {
+                match term.as_mut() {
+                    Some(t) => {
+                        t.recv().await;
+                    }
+                    None => std::future::pending::<()>().await,
+                }
+            };
+            tokio::select! {
+                _ = ctrl_c => {}
+                _ = sigterm => {}
             }
-        };
-        tokio::select! {
-            _ = ctrl_c => {}
-            _ = term.recv() => {}
         }
+        #[cfg(not(unix))]
+        let _ = ctrl_c.await;
     }
-    #[cfg(not(unix))]
-    let _ = ctrl_c.await;
 }
 
 /// Run the service until Ctrl-C / SIGTERM, then drain.
@@ -130,9 +138,10 @@ pub fn run(args: ServeArgs) -> anyhow::Result<ExitCode> {
             server.http_addr(),
             server.grpc_addr()
         );
+        let stop = shutdown_signal();
         server.ready().await?;
         println!("ready");
-        shutdown_signal().await;
+        stop.await;
         eprintln!("shutting down: draining in-flight requests");
         server.shutdown().await;
         anyhow::Ok(())
