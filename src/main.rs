@@ -49,6 +49,10 @@ enum Command {
     Predict(cli::predict::PredictArgs),
     /// Train or fine-tune YOLOv9 (Ultralytics recipe) into runs/train/<name>; resumable.
     Train(cli::train::TrainArgs),
+    /// The gaze-gate service: HTTP, WebSocket and gRPC over an ONNX model.
+    Serve(cli::serve::ServeArgs),
+    /// Stream a recorded session (frames + gaze.csv) through the service's gRPC API; gate timeline CSV.
+    Replay(cli::replay::ReplayArgs),
 }
 
 fn main() -> ExitCode {
@@ -67,6 +71,8 @@ fn main() -> ExitCode {
         Command::Export(args) => cli::export::run(args),
         Command::Predict(args) => cli::predict::run(args),
         Command::Train(args) => cli::train::run(args),
+        Command::Serve(args) => cli::serve::run(args),
+        Command::Replay(args) => cli::replay::run(args),
     };
     match outcome {
         Ok(code) => code,

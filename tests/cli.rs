@@ -5,6 +5,7 @@ mod eval;
 mod infer;
 mod model;
 mod train;
+mod server;
 mod util;
 #[path = "../dataset/tests/support/mod.rs"]
 mod support;

@@ -13,3 +13,5 @@ pub mod model;
 pub mod export;
 pub mod predict;
 pub mod train;
+pub mod serve;
+pub mod replay;
