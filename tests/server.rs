@@ -401,6 +401,77 @@ fn grpc_streams_frames_and_the_controller_client_receives_the_edge_then_falls_ba
 }
 
 #[test]
+fn the_control_loop_follows_the_served_gate_and_falls_back_when_the_server_dies() {
+    use gazegate_controller::{GateClient, GateClientConfig, GateView, MonotonicClock, SafetyState, SharedGate, SimSetup, Tick, run_loop};
+    use std::sync::atomic::Ordering;
+    let rt = runtime();
+    let server = start(&rt, test_config());
+    let (png, _, on, _) = scene(server.http_addr());
+    let grpc = format!("http://{}", server.grpc_addr());
+    let mut client = rt.block_on(GazeGateClient::connect(grpc.clone())).unwrap();
+    let params = v1::GateParams { n_on: Some(3), rho_on: Some(1.0), ..Default::default() };
+    let id = rt.block_on(client.create_session(v1::CreateSessionRequest { params: Some(params) })).unwrap().into_inner().session_id;
+
+    // The controller client and the 1 kHz loop on the simulated exoskeleton share one clock origin.
+    let (publisher, mut gate) = SharedGate::new();
+    let t0 = Instant::now();
+    let mut cfg = GateClientConfig::new(grpc.clone(), id.clone());
+    cfg.backoff_min_s = 0.05;
+    let follower = GateClient::spawn(cfg, publisher, move || t0.elapsed().as_secs_f64()).unwrap();
+    let control = std::thread::spawn(move || {
+        let (mut controller, mut plant) = SimSetup::default().rig().unwrap();
+        let mut clock = MonotonicClock::default();
+        let mut seen: Vec<(f64, GateView, SafetyState)> = Vec::new();
+        let mut sink = |t: &Tick, _applied: f64, s: SafetyState| {
+            seen.push((t.t_s, t.gate, s));
+            std::ops::ControlFlow::Continue(())
+        };
+        let summary = run_loop(&mut controller, &mut plant, &mut gate, &mut clock, 3.0, &mut sink).unwrap();
+        (summary, seen)
+    });
+    let started = Instant::now();
+    while follower.stats().connects.load(Ordering::Relaxed) == 0 {
+        assert!(started.elapsed() < Duration::from_secs(10), "the controller client never subscribed");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+
+    // The wearer fixates a grasped box for 5 frames: the served gate goes on.
+    let mut requests = vec![v1::StreamFramesRequest { item: Some(v1::stream_frames_request::Item::SessionId(id.clone())) }];
+    for i in 0..5 {
+        let gaze = v1::GazeSample { timestamp_s: i as f64 * 0.04, x: on.0 / 96.0, y: on.1 / 72.0, units: v1::GazeUnits::Normalized as i32 };
+        let frame = v1::Frame { timestamp_s: i as f64 * 0.04, image: png.clone(), gaze: Some(gaze) };
+        requests.push(v1::StreamFramesRequest { item: Some(v1::stream_frames_request::Item::Frame(frame)) });
+    }
+    let edges: Vec<i32> = rt.block_on(async {
+        let mut out = client.stream_frames(tokio_stream::iter(requests)).await.unwrap().into_inner();
+        let mut v = vec![];
+        while let Some(d) = out.message().await.unwrap() {
+            v.push(d.edge);
+        }
+        v
+    });
+    assert!(edges.contains(&(v1::Edge::Rising as i32)), "{edges:?}");
+    std::thread::sleep(Duration::from_millis(400));
+    // The server dies mid-run.
+    let killed_at = t0.elapsed().as_secs_f64();
+    rt.block_on(server.shutdown());
+
+    let (summary, seen) = control.join().unwrap();
+    follower.stop();
+    assert!(summary.ticks > 1500, "{} ticks in 3 s", summary.ticks);
+    assert!(seen.iter().any(|(_, g, _)| *g == GateView::On), "the loop saw the served gate on");
+    let last = seen.last().unwrap();
+    assert!(last.0 > killed_at + 0.5, "the loop kept running after the server died");
+    assert_eq!(last.1, GateView::Unavailable, "posture-only after the link dropped");
+    assert!(
+        seen.iter().all(|(_, _, s)| matches!(s, SafetyState::Normal)),
+        "losing the server is a fallback, not a fault: {:?}",
+        seen.iter().find(|(_, _, s)| !matches!(s, SafetyState::Normal))
+    );
+    assert!(matches!(summary.final_safety, SafetyState::Normal));
+}
+
+#[test]
 fn idle_sessions_expire_the_table_is_bounded_and_shutdown_drains() {
     let rt = runtime();
     let mut config = test_config();
