@@ -12,18 +12,7 @@ use crate::Error;
 use crate::metrics::{ClassCurve, MetricsReport};
 
 /// Per-class line colours (matplotlib's tab10, the look of Ultralytics' plots).
-const COLOURS: [RGBColor; 10] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-    RGBColor(188, 189, 34),
-    RGBColor(23, 190, 207),
-];
+const COLOURS: [RGBColor; 10] = gazegate_report::chart::TAB10;
 
 /// The thick "all classes" line.
 const MEAN_COLOUR: RGBColor = RGBColor(0, 0, 255);

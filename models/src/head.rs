@@ -284,7 +284,18 @@ impl Detect {
 /// → points `[1, 2, A]` (x, y in grid units of their level), strides `[1, 1, A]`.
 pub fn anchors(shapes: &[[usize; 2]], device: &Device) -> (Tensor<3>, Tensor<3>) {
     let total: usize = shapes.iter().map(|[h, w]| h * w).sum();
-    let mut xs = Vec::with_capacity(total);
+    let (xs, ss) = anchor_values(shapes);
+    let points = Tensor::<1>::from_floats(xs.as_slice(), device).reshape([1, 2, total]);
+    let strides = Tensor::<1>::from_floats(ss.as_slice(), device).reshape([1, 1, total]);
+    (points, strides)
+}
+
+/// Anchor points `[2, A]` (x row then y row, grid units, cell centres) and strides `[A]` of the
+/// levels `shapes` (`[h, w]` each) as plain values: what [`anchors`] puts in tensors and the ONNX
+/// writer stores as constants.
+pub(crate) fn anchor_values(shapes: &[[usize; 2]]) -> (Vec<f32>, Vec<f32>) {
+    let total: usize = shapes.iter().map(|[h, w]| h * w).sum();
+    let mut xs = Vec::with_capacity(2 * total);
     let mut ys = Vec::with_capacity(total);
     let mut ss = Vec::with_capacity(total);
     for (&[h, w], stride) in shapes.iter().zip(STRIDES) {
@@ -297,7 +308,5 @@ pub fn anchors(shapes: &[[usize; 2]], device: &Device) -> (Tensor<3>, Tensor<3>)
         }
     }
     xs.extend(ys);
-    let points = Tensor::<1>::from_floats(xs.as_slice(), device).reshape([1, 2, total]);
-    let strides = Tensor::<1>::from_floats(ss.as_slice(), device).reshape([1, 1, total]);
-    (points, strides)
+    (xs, ss)
 }

@@ -31,6 +31,20 @@ pub struct Axes<'t> {
     pub y_desc: &'t str,
 }
 
+/// matplotlib's tab10 palette: the look of Ultralytics' and most published plots.
+pub const TAB10: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
 /// The label font of every figure.
 pub fn label_font() -> (&'static str, u32) {
     (crate::FONT_FAMILY, 18)

@@ -11,18 +11,7 @@ use crate::analysis::StudyReport;
 use crate::error::Result;
 
 /// Condition colours in order (matplotlib's tab10, the look of most published bar plots).
-const COLOURS: [RGBColor; 10] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-    RGBColor(188, 189, 34),
-    RGBColor(23, 190, 207),
-];
+const COLOURS: [RGBColor; 10] = gazegate_report::chart::TAB10;
 
 /// Fraction of each item's slot taken by its bars.
 const GROUP_WIDTH: f64 = 0.8;

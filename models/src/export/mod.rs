@@ -31,7 +31,7 @@ pub use metadata::{Metadata, python_names};
 
 use crate::blocks::{ADown, AConv, Activation, Conv, Elan1, ElanStage, RepConvN, RepNBottleneck, RepNCsp, RepNcspElan4, SppElan};
 use crate::error::Error;
-use crate::head::{Detect, HeadStage, REG_MAX, STRIDES};
+use crate::head::{Detect, HeadStage, REG_MAX, STRIDES, anchor_values};
 use crate::model::{HEAD_INDEX, Layer, YoloV9};
 use graph::{Attr, Graph, Precision as GraphPrecision};
 
@@ -410,24 +410,6 @@ impl ModelWriter<'_> {
     }
 }
 
-/// Anchor points `[2, A]` (x row then y row, grid units, cell centres) and strides `[A]`, as
-/// [`crate::anchors`] computes them.
-fn anchor_values(shapes: &[[usize; 2]]) -> (Vec<f32>, Vec<f32>) {
-    let mut xs = Vec::new();
-    let mut ys = Vec::new();
-    let mut ss = Vec::new();
-    for (&[h, w], stride) in shapes.iter().zip(STRIDES) {
-        for y in 0..h {
-            for x in 0..w {
-                xs.push(x as f32 + 0.5);
-                ys.push(y as f32 + 0.5);
-                ss.push(stride as f32);
-            }
-        }
-    }
-    xs.extend(ys);
-    (xs, ss)
-}
 
 fn tensor_values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().convert::<f32>().try_to_vec::<f32>().expect("f32 after convert")
