@@ -4,9 +4,13 @@
 //! ```sh
 //! cargo bench -p gazegate-models --features ndarray --bench backends            # full run
 //! cargo bench -p gazegate-models --features ndarray --bench backends -- --quick  # 2 repeats
+//! cargo bench -p gazegate-models --bench backends -- --train --repeats 5         # fwd+bwd only
 //! ```
+//!
+//! Flags: `--quick` (2 repeats), `--repeats N`, `--train` (only the forward + backward cases),
+//! `--fused-only` / `--plain-only` (one operation path instead of both, alternated).
 
-use gazegate_models::bench::{BenchConfig, Mode, run};
+use gazegate_models::bench::{BenchConfig, Mode, OpsPath, run};
 
 fn main() {
     let mut config = BenchConfig::default();
@@ -17,14 +21,23 @@ fn main() {
     if let Some(pos) = args.iter().position(|a| a == "--repeats") {
         config.repeats = args.get(pos + 1).and_then(|s| s.parse().ok()).expect("--repeats N");
     }
+    if args.iter().any(|a| a == "--train") {
+        config.cases.retain(|c| c.mode == Mode::ForwardBackward);
+    }
+    if args.iter().any(|a| a == "--fused-only") {
+        config.paths = vec![OpsPath::Fused];
+    }
+    if args.iter().any(|a| a == "--plain-only") {
+        config.paths = vec![OpsPath::Plain];
+    }
     let report = run(&config, |m| {
         let mode = match m.case.mode {
             Mode::Forward => "forward",
             Mode::ForwardBackward => "fwd+bwd",
         };
         eprintln!(
-            "{:?} {mode} {}x{} batch {}: median {:.1} ms ({:.2} img/s) over {:?}",
-            m.backend, m.case.imgsz, m.case.imgsz, m.case.batch, m.median_ms, m.images_per_s, m.times_ms
+            "{:?}/{:?} {mode} {}x{} batch {}: median {:.1} ms ({:.2} img/s) over {:?}",
+            m.backend, m.path, m.case.imgsz, m.case.imgsz, m.case.batch, m.median_ms, m.images_per_s, m.times_ms
         );
     });
     println!("{}", serde_json::to_string_pretty(&report).expect("report is serialisable"));

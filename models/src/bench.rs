@@ -1,6 +1,7 @@
 //! CPU backend throughput of YOLOv9: forward (inference, eval BatchNorm) and forward + backward
-//! (training BatchNorm, autodiff), measured per backend with the backends alternating inside each
-//! repeat, so drifting machine load hits them alike. Medians over repeats.
+//! (training BatchNorm, autodiff), measured per backend and per operation path ([`OpsPath`]:
+//! our fused [`crate::ops`] or Burn's plain ones), all alternating inside each repeat, so
+//! drifting machine load hits them alike. Medians over repeats.
 //!
 //! Used by `benches/backends.rs` (JSON to stdout) and reported in `notes/models-readme.md`.
 
@@ -51,6 +52,16 @@ impl Backend {
     }
 }
 
+/// Which training operations a run uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OpsPath {
+    /// [`crate::ops`] where it applies (conv + BN + SiLU as one node, fast SiLU).
+    Fused,
+    /// Burn's own operations only (`crate::ops::set_enabled(false)`).
+    Plain,
+}
+
 /// What is timed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -80,6 +91,9 @@ pub struct BenchConfig {
     pub variant: Variant,
     /// Backends compared.
     pub backends: Vec<Backend>,
+    /// Operation paths compared (each backend runs each path).
+    #[serde(default = "default_paths")]
+    pub paths: Vec<OpsPath>,
     /// Cases.
     pub cases: Vec<Case>,
     /// Timed repeats per case and backend (the median is reported).
@@ -97,6 +111,7 @@ impl Default for BenchConfig {
         BenchConfig {
             variant: Variant::T,
             backends: Backend::available(),
+            paths: default_paths(),
             cases: vec![f(320, 1), f(320, 8), f(640, 1), f(640, 8), b(320, 8), b(640, 2)],
             repeats: 5,
             warmup: 1,
@@ -104,11 +119,18 @@ impl Default for BenchConfig {
     }
 }
 
+fn default_paths() -> Vec<OpsPath> {
+    vec![OpsPath::Fused, OpsPath::Plain]
+}
+
 /// Timings of one case on one backend.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Measurement {
     /// Backend.
     pub backend: Backend,
+    /// Operation path.
+    #[serde(default = "plain_path")]
+    pub path: OpsPath,
     /// Case.
     pub case: Case,
     /// Every timed repeat, milliseconds.
@@ -128,8 +150,12 @@ pub struct BenchReport {
     pub threads: usize,
     /// One entry per case and backend.
     pub measurements: Vec<Measurement>,
-    /// Per case, the backend with the lowest median.
-    pub fastest: Vec<(Case, Backend)>,
+    /// Per case, the backend and path with the lowest median.
+    pub fastest: Vec<(Case, Backend, OpsPath)>,
+}
+
+fn plain_path() -> OpsPath {
+    OpsPath::Plain
 }
 
 fn median(xs: &[f64]) -> f64 {
@@ -142,6 +168,7 @@ fn median(xs: &[f64]) -> f64 {
 /// Per-backend state: the same weights on the inference and the training device.
 struct Runner {
     backend: Backend,
+    path: OpsPath,
     infer: YoloV9,
     train: YoloV9,
     device: Device,
@@ -150,6 +177,7 @@ struct Runner {
 
 impl Runner {
     fn run_once(&self, case: Case) -> f64 {
+        crate::ops::set_enabled(self.path == OpsPath::Fused);
         let start = Instant::now();
         match case.mode {
             Mode::Forward => {
@@ -172,13 +200,15 @@ impl Runner {
 /// Run the benchmark; `progress` sees each measurement as it completes (the library never prints).
 pub fn run(config: &BenchConfig, mut progress: impl FnMut(&Measurement)) -> BenchReport {
     let net = YoloV9Config::new(config.variant);
+    let was_enabled = crate::ops::enabled();
     let runners: Vec<Runner> = config
         .backends
         .iter()
-        .filter_map(|&backend| {
+        .flat_map(|&backend| config.paths.iter().map(move |&path| (backend, path)))
+        .filter_map(|(backend, path)| {
             let device = backend.device()?;
             let train_device = device.clone().autodiff();
-            Some(Runner { backend, infer: net.init(&device).valid(), train: net.init(&train_device), device, train_device })
+            Some(Runner { backend, path, infer: net.init(&device).valid(), train: net.init(&train_device), device, train_device })
         })
         .collect();
     let mut measurements = Vec::new();
@@ -195,19 +225,20 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&Measurement)) -> Benc
                 t.push(runner.run_once(case));
             }
         }
-        let mut best: Option<(f64, Backend)> = None;
+        let mut best: Option<(f64, Backend, OpsPath)> = None;
         for (runner, times_ms) in runners.iter().zip(times) {
             let median_ms = median(&times_ms);
-            let m = Measurement { backend: runner.backend, case, images_per_s: case.batch as f64 / (median_ms / 1e3), median_ms, times_ms };
+            let m = Measurement { backend: runner.backend, path: runner.path, case, images_per_s: case.batch as f64 / (median_ms / 1e3), median_ms, times_ms };
             progress(&m);
-            if best.is_none_or(|(t, _)| median_ms < t) {
-                best = Some((median_ms, runner.backend));
+            if best.is_none_or(|(t, _, _)| median_ms < t) {
+                best = Some((median_ms, runner.backend, runner.path));
             }
             measurements.push(m);
         }
-        if let Some((_, b)) = best {
-            fastest.push((case, b));
+        if let Some((_, b, p)) = best {
+            fastest.push((case, b, p));
         }
     }
+    crate::ops::set_enabled(was_enabled);
     BenchReport { config: config.clone(), threads: std::thread::available_parallelism().map_or(1, |n| n.get()), measurements, fastest }
 }

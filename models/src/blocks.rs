@@ -19,7 +19,7 @@ use burn::tensor::activation::silu;
 use burn::tensor::module::{avg_pool2d, max_pool2d};
 use burn::tensor::ops::{AvgPoolOptions, MaxPoolOptions};
 
-use crate::fuse;
+use crate::{fuse, ops};
 
 /// Activation after a [`Conv`]'s BatchNorm.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -28,6 +28,14 @@ pub enum Activation {
     Silu,
     /// No activation (`act=False`: the two branches inside RepConvN).
     Identity,
+}
+
+/// SiLU through [`ops::silu`] on the training path, Burn's own elsewhere.
+fn fast_silu(x: Tensor<4>) -> Tensor<4> {
+    match ops::enabled().then(|| ops::silu(&x)).flatten() {
+        Some(y) => y,
+        None => silu(x),
+    }
 }
 
 /// Multiply-accumulate count of a convolution (what FLOP counters report as MACs).
@@ -108,6 +116,9 @@ impl Conv {
     /// # Shapes
     /// `[N, c1, H, W]` → `[N, c2, H', W']` with `H' = (H + 2⌊k/2⌋ − k)/s + 1`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        if let Some(y) = self.forward_fused(&x) {
+            return y;
+        }
         let y = self.conv.forward(x);
         let y = match &self.bn {
             Some(bn) => bn.forward(y),
@@ -117,6 +128,35 @@ impl Conv {
             Activation::Silu => silu(y),
             Activation::Identity => y,
         }
+    }
+
+    /// The training path through [`ops::conv_bn_act`] (one graph node, hand-written backward),
+    /// when it applies: fast ops on, BatchNorm present and training on an autodiff device, an
+    /// ungrouped undilated convolution. Updates the running statistics exactly as Burn's
+    /// `BatchNorm::forward_train` does (momentum-weighted, biased batch variance).
+    fn forward_fused(&self, x: &Tensor<4>) -> Option<Tensor<4>> {
+        let bn = self.bn.as_ref()?;
+        let conv = &self.conv;
+        if !ops::enabled() || !x.device().is_autodiff() || !bn.training.is_enabled() || conv.groups != 1 || conv.dilation != [1, 1] || conv.bias.is_some() || conv.stride[0] != conv.stride[1] {
+            return None;
+        }
+        let act = match self.act {
+            Activation::Silu => ops::Act::Silu,
+            Activation::Identity => ops::Act::Identity,
+        };
+        let p = conv.kernel_size[0] / 2;
+        if conv.padding != PaddingConfig2d::Explicit(p, p, p, p) {
+            return None;
+        }
+        let spec = ops::ConvSpec { stride: conv.stride[0], padding: p };
+        let out = ops::conv_bn_act(x, &conv.weight.val(), &bn.gamma.val(), &bn.beta.val(), spec, bn.epsilon, act)?;
+        let device = x.device();
+        let m = bn.momentum;
+        let mean = bn.running_mean.value_sync().to_device(&device).mul_scalar(1.0 - m).add(out.mean.detach().mul_scalar(m));
+        let var = bn.running_var.value_sync().to_device(&device).mul_scalar(1.0 - m).add(out.variance.detach().mul_scalar(m));
+        bn.running_mean.update(mean.detach());
+        bn.running_var.update(var.detach());
+        Some(out.output)
     }
 
     /// The activation after the BatchNorm.
@@ -170,7 +210,7 @@ impl RepConvN {
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         match (&self.conv, &self.conv1, &self.conv2) {
             (Some(conv), _, _) => silu(conv.forward(x)),
-            (None, Some(a), Some(b)) => silu(a.forward(x.clone()) + b.forward(x)),
+            (None, Some(a), Some(b)) => fast_silu(a.forward(x.clone()) + b.forward(x)),
             _ => unreachable!("RepConvN holds either both branches or the fused conv"),
         }
     }

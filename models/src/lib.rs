@@ -15,6 +15,7 @@
 //! - [`YoloV9::to_onnx`] ([`export`]): the fused model as an ONNX graph (opset 17, `images` →
 //!   `output0`, decoding inside, Ultralytics metadata).
 //! - [`bench`]: CPU backend throughput measurement.
+//! - [`ops`]: fused training operations for Flex (conv + BN + SiLU with a hand-written backward).
 //!
 //! ```no_run
 //! use burn::prelude::*;
@@ -36,6 +37,7 @@ pub mod export;
 pub mod fuse;
 mod head;
 mod model;
+pub mod ops;
 mod weights;
 
 pub use blocks::{ADown, AConv, Activation, Conv, ConvConfig, Elan1, ElanStage, RepConvN, RepNBottleneck, RepNCsp, RepNcspElan4, SppElan, upsample_nearest2};

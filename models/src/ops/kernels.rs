@@ -1,0 +1,435 @@
+//! Slice kernels behind [`super::conv_bn_act`] and [`super::silu`]: a vectorisable `exp`, SiLU and
+//! its derivative, per-channel BatchNorm statistics, the fused BatchNorm + activation forward and
+//! backward, and the im2col gather for the convolution's weight gradient.
+//!
+//! Why hand-written: Burn Flex 0.22.1 computes `exp`/`sigmoid` with a scalar, single-threaded
+//! libm loop (15–35× PyTorch, `shared/design/burn-vs-torch-cpu.md`), and training-mode BatchNorm
+//! from generic reductions over swapped copies. Here every loop is branch-free over contiguous
+//! memory so LLVM vectorises it, and the callers split the work per channel across rayon.
+//!
+//! Determinism: sums use a fixed number of lanes and a fixed combine order, and the per-channel
+//! split never depends on the thread count, so results are bit-identical run to run (the
+//! trainer's resume test relies on it).
+
+use rayon::prelude::*;
+
+/// Lanes of the partial sums: enough independent accumulators for 512-bit vectors.
+const LANES: usize = 16;
+
+/// `e^x` for `f32`, good to about 2 ulp on the range where the result is a normal number
+/// (inputs are clamped to `[-87, 88.3]`, so it never returns 0, infinity or a denormal).
+/// Written without branches or libm calls so that loops over it vectorise.
+#[inline(always)]
+pub fn exp(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    // ln 2 split in two so that k·ln2 is exact in the high part (Cody–Waite reduction).
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    // 1.5·2^23: adding it rounds to an integer and leaves that integer in the low mantissa bits.
+    const SHIFTER: f32 = 12_582_912.0;
+    let x = x.clamp(-87.0, 88.3);
+    let t = x * LOG2E + SHIFTER;
+    let k_bits = t.to_bits() as i32 - SHIFTER.to_bits() as i32;
+    let k = t - SHIFTER;
+    let r = (x - k * LN2_HI) - k * LN2_LO; // |r| <= ln2 / 2
+    // Taylor polynomial to degree 7: truncation error < 3e-9 relative on |r| <= 0.347.
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    p * f32::from_bits(((k_bits + 127) << 23) as u32)
+}
+
+/// `1 / (1 + e^-x)`.
+#[inline(always)]
+pub fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + exp(-x))
+}
+
+/// `x · sigmoid(x)`.
+#[inline(always)]
+pub fn silu(x: f32) -> f32 {
+    x * sigmoid(x)
+}
+
+/// `d silu / dx = s · (1 + x · (1 − s))` with `s = sigmoid(x)`.
+#[inline(always)]
+pub fn silu_grad(x: f32) -> f32 {
+    let s = sigmoid(x);
+    s * (1.0 + x * (1.0 - s))
+}
+
+/// Runs `body` compiled for AVX2 when the CPU has it (the default target is SSE2, 4 lanes), else
+/// the portable build of the same code. Both use the same IEEE operations in the same order (no
+/// FMA contraction), so they give identical bits.
+macro_rules! multiversion {
+    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
+        $(#[$m])* $vis fn $name($($arg: $ty),*) {
+            #[inline(always)]
+            fn inner($($arg: $ty),*) $body
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2")]
+                unsafe fn avx2($($arg: $ty),*) { inner($($arg),*) }
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU supports AVX2, checked just above.
+                    return unsafe { avx2($($arg),*) };
+                }
+            }
+            inner($($arg),*)
+        }
+    };
+}
+
+multiversion! {
+    /// `out[i] = silu(x[i])`.
+    pub fn silu_slice(x: &[f32], out: &mut [f32]) {
+        for (o, &v) in out.iter_mut().zip(x) {
+            *o = silu(v);
+        }
+    }
+}
+
+multiversion! {
+    /// `out[i] = grad[i] · silu'(x[i])`.
+    pub fn silu_backward_slice(x: &[f32], grad: &[f32], out: &mut [f32]) {
+        for ((o, &v), &g) in out.iter_mut().zip(x).zip(grad) {
+            *o = g * silu_grad(v);
+        }
+    }
+}
+
+/// Sum of `f(v)` over a slice with [`LANES`] partial sums combined in a fixed order.
+#[inline(always)]
+fn lane_sum(xs: &[f32], f: impl Fn(f32) -> f32) -> f64 {
+    let mut acc = [0f32; LANES];
+    let chunks = xs.chunks_exact(LANES);
+    let tail = chunks.remainder();
+    for c in chunks {
+        for j in 0..LANES {
+            acc[j] += f(c[j]);
+        }
+    }
+    let mut total: f64 = acc.iter().map(|&a| a as f64).sum();
+    for &v in tail {
+        total += f(v) as f64;
+    }
+    total
+}
+
+/// A per-channel view of an NCHW buffer: channel `c` is `n` runs of `hw` values, `channels · hw`
+/// apart.
+#[derive(Debug, Clone, Copy)]
+pub struct Nchw {
+    /// Batch size.
+    pub n: usize,
+    /// Channels.
+    pub c: usize,
+    /// Spatial size `H · W`.
+    pub hw: usize,
+}
+
+impl Nchw {
+    fn runs<'a>(&self, data: &'a [f32], ch: usize) -> impl Iterator<Item = &'a [f32]> + 'a {
+        let (c, hw) = (self.c, self.hw);
+        (0..self.n).map(move |b| &data[(b * c + ch) * hw..][..hw])
+    }
+
+    /// Values per channel (`N · H · W`).
+    pub fn per_channel(&self) -> usize {
+        self.n * self.hw
+    }
+}
+
+/// Batch mean and biased variance of each channel (two passes, so no cancellation), as
+/// BatchNorm's training mode uses them.
+pub fn channel_stats(y: &[f32], shape: Nchw) -> (Vec<f32>, Vec<f32>) {
+    let m = shape.per_channel() as f64;
+    let stats: Vec<(f32, f32)> = (0..shape.c)
+        .into_par_iter()
+        .map(|ch| {
+            let mean = shape.runs(y, ch).map(|r| stats_sum(r)).sum::<f64>() / m;
+            let mean32 = mean as f32;
+            let var = shape.runs(y, ch).map(|r| stats_sq_dev(r, mean32)).sum::<f64>() / m;
+            (mean32, var as f32)
+        })
+        .collect();
+    stats.into_iter().unzip()
+}
+
+fn stats_sum(r: &[f32]) -> f64 {
+    lane_sum(r, |v| v)
+}
+
+fn stats_sq_dev(r: &[f32], mean: f32) -> f64 {
+    lane_sum(r, |v| (v - mean) * (v - mean))
+}
+
+/// The activation fused after the BatchNorm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Act {
+    /// `x · sigmoid(x)`.
+    Silu,
+    /// None.
+    Identity,
+}
+
+/// Per-channel affine form of a training BatchNorm: `b = y · scale + shift`, with
+/// `scale = γ / √(var + ε)` and `shift = β − mean · scale`.
+#[derive(Debug, Clone)]
+pub struct Affine {
+    /// `1 / √(var + ε)` per channel.
+    pub inv_std: Vec<f32>,
+    /// Batch mean per channel.
+    pub mean: Vec<f32>,
+    /// `γ` per channel.
+    pub gamma: Vec<f32>,
+    /// `β` per channel.
+    pub beta: Vec<f32>,
+}
+
+impl Affine {
+    /// From the batch statistics and the BatchNorm parameters.
+    pub fn new(mean: Vec<f32>, var: &[f32], gamma: Vec<f32>, beta: Vec<f32>, eps: f64) -> Self {
+        let inv_std = var.iter().map(|&v| (1.0 / (v as f64 + eps).sqrt()) as f32).collect();
+        Affine { inv_std, mean, gamma, beta }
+    }
+}
+
+multiversion! {
+    fn bn_act_run(y: &[f32], out: &mut [f32], mean: f32, inv_std: f32, gamma: f32, beta: f32, silu_on: bool) {
+        if silu_on {
+            for (o, &v) in out.iter_mut().zip(y) {
+                *o = silu((v - mean) * inv_std * gamma + beta);
+            }
+        } else {
+            for (o, &v) in out.iter_mut().zip(y) {
+                *o = (v - mean) * inv_std * gamma + beta;
+            }
+        }
+    }
+}
+
+/// `out = act(γ · (y − mean) / √(var + ε) + β)`, channel-parallel. `out` has `y`'s length.
+pub fn bn_act_forward(y: &[f32], shape: Nchw, affine: &Affine, act: Act, out: &mut [f32]) {
+    let hw = shape.hw;
+    // Work items are (image, channel) runs, each a contiguous `hw` block, in NCHW order.
+    out.par_chunks_mut(hw).zip(y.par_chunks(hw)).enumerate().for_each(|(i, (o, yr))| {
+        let ch = i % shape.c;
+        bn_act_run(yr, o, affine.mean[ch], affine.inv_std[ch], affine.gamma[ch], affine.beta[ch], act == Act::Silu);
+    });
+}
+
+multiversion! {
+    /// First backward pass over one run: `g = dz · act'(b)` written to `g_out`; returns nothing,
+    /// the sums are taken by the caller from `g_out`.
+    fn bn_act_grad_run(y: &[f32], dz: &[f32], g_out: &mut [f32], mean: f32, inv_std: f32, gamma: f32, beta: f32) {
+        for ((g, &v), &d) in g_out.iter_mut().zip(y).zip(dz) {
+            *g = d * silu_grad((v - mean) * inv_std * gamma + beta);
+        }
+    }
+}
+
+multiversion! {
+    fn bn_dx_run(y: &[f32], g: &mut [f32], mean: f32, inv_std: f32, k: f32, mean_g: f32, mean_gx: f32) {
+        for (gv, &v) in g.iter_mut().zip(y) {
+            let xhat = (v - mean) * inv_std;
+            *gv = k * ((*gv - mean_g) - xhat * mean_gx);
+        }
+    }
+}
+
+/// Gradients of `z = act(BN_train(y))` given `dz`: returns `(dγ, dβ)` and writes `dy` into `dy`
+/// (which may start as anything; it has `y`'s length).
+///
+/// ```text
+/// g   = dz · act'(b),  x̂ = (y − mean)·inv_std
+/// dβ  = Σ g,  dγ = Σ g·x̂
+/// dy  = γ·inv_std · (g − mean(g) − x̂ · mean(g·x̂))
+/// ```
+pub fn bn_act_backward(y: &[f32], dz: &[f32], shape: Nchw, affine: &Affine, act: Act, dy: &mut [f32]) -> (Vec<f32>, Vec<f32>) {
+    let hw = shape.hw;
+    let c = shape.c;
+    // Pass 1 (parallel over runs): g = dz · act'(b).
+    match act {
+        Act::Silu => dy.par_chunks_mut(hw).zip(y.par_chunks(hw)).zip(dz.par_chunks(hw)).enumerate().for_each(|(i, ((g, yr), dr))| {
+            let ch = i % c;
+            bn_act_grad_run(yr, dr, g, affine.mean[ch], affine.inv_std[ch], affine.gamma[ch], affine.beta[ch]);
+        }),
+        Act::Identity => dy.par_chunks_mut(hw).zip(dz.par_chunks(hw)).for_each(|(g, dr)| g.copy_from_slice(dr)),
+    }
+    // Per-channel sums Σg and Σg·x̂ (parallel over channels, fixed order inside).
+    let m = shape.per_channel() as f64;
+    let dy_ro: &[f32] = dy;
+    let sums: Vec<(f64, f64)> = (0..c)
+        .into_par_iter()
+        .map(|ch| {
+            let (mean, inv_std) = (affine.mean[ch], affine.inv_std[ch]);
+            let mut sg = 0f64;
+            let mut sgx = 0f64;
+            for b in 0..shape.n {
+                let off = (b * c + ch) * hw;
+                let g = &dy_ro[off..][..hw];
+                let yr = &y[off..][..hw];
+                sg += lane_sum(g, |v| v);
+                sgx += dot_xhat(g, yr, mean, inv_std);
+            }
+            (sg, sgx)
+        })
+        .collect();
+    // Pass 2: dy from g.
+    dy.par_chunks_mut(hw).zip(y.par_chunks(hw)).enumerate().for_each(|(i, (g, yr))| {
+        let ch = i % c;
+        let (sg, sgx) = sums[ch];
+        let k = affine.gamma[ch] * affine.inv_std[ch];
+        bn_dx_run(yr, g, affine.mean[ch], affine.inv_std[ch], k, (sg / m) as f32, (sgx / m) as f32);
+    });
+    let dgamma = sums.iter().map(|s| s.1 as f32).collect();
+    let dbeta = sums.iter().map(|s| s.0 as f32).collect();
+    (dgamma, dbeta)
+}
+
+/// `Σ g · (y − mean) · inv_std` with lane partial sums.
+fn dot_xhat(g: &[f32], y: &[f32], mean: f32, inv_std: f32) -> f64 {
+    let mut acc = [0f32; LANES];
+    let n = g.len() / LANES * LANES;
+    for (gc, yc) in g[..n].chunks_exact(LANES).zip(y[..n].chunks_exact(LANES)) {
+        for j in 0..LANES {
+            acc[j] += gc[j] * ((yc[j] - mean) * inv_std);
+        }
+    }
+    let mut total: f64 = acc.iter().map(|&a| a as f64).sum();
+    for (gv, yv) in g[n..].iter().zip(&y[n..]) {
+        total += (gv * ((yv - mean) * inv_std)) as f64;
+    }
+    total
+}
+
+/// Geometry of a square-kernel 2-D convolution with symmetric padding.
+#[derive(Debug, Clone, Copy)]
+pub struct ConvGeom {
+    /// Input channels.
+    pub c: usize,
+    /// Input height and width.
+    pub h: usize,
+    /// Input width.
+    pub w: usize,
+    /// Kernel size.
+    pub k: usize,
+    /// Stride.
+    pub s: usize,
+    /// Padding on each side.
+    pub p: usize,
+}
+
+impl ConvGeom {
+    /// Output height and width.
+    pub fn out_hw(&self) -> (usize, usize) {
+        ((self.h + 2 * self.p - self.k) / self.s + 1, (self.w + 2 * self.p - self.k) / self.s + 1)
+    }
+}
+
+/// im2col of one image, transposed: `cols[(ci·k + ky)·k + kx][oy·W' + ox] = x[ci][oy·s − p + ky][ox·s − p + kx]`
+/// (0 outside the image), so the weight gradient is `dY · colsᵀ` in the weight's own
+/// `[c_out, c_in, k, k]` order. Rows are written contiguously, channel-parallel.
+pub fn im2col_t(x: &[f32], g: ConvGeom, cols: &mut [f32]) {
+    let (ho, wo) = g.out_hw();
+    let row = ho * wo;
+    let kk = g.k * g.k;
+    cols.par_chunks_mut(kk * row).enumerate().for_each(|(ci, block)| {
+        let plane = &x[ci * g.h * g.w..][..g.h * g.w];
+        for ky in 0..g.k {
+            for kx in 0..g.k {
+                let dst = &mut block[(ky * g.k + kx) * row..][..row];
+                for oy in 0..ho {
+                    let iy = (oy * g.s + ky) as isize - g.p as isize;
+                    let d = &mut dst[oy * wo..][..wo];
+                    if iy < 0 || iy >= g.h as isize {
+                        d.fill(0.0);
+                        continue;
+                    }
+                    let src = &plane[iy as usize * g.w..][..g.w];
+                    for (ox, v) in d.iter_mut().enumerate() {
+                        let ix = (ox * g.s + kx) as isize - g.p as isize;
+                        *v = if ix >= 0 && ix < g.w as isize { src[ix as usize] } else { 0.0 };
+                    }
+                }
+            }
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rel(a: f64, b: f64) -> f64 {
+        (a - b).abs() / b.abs().max(1e-30)
+    }
+
+    #[test]
+    fn exp_matches_libm_to_a_few_ulp() {
+        let mut worst = 0f64;
+        let mut x = -87.0f32;
+        while x < 88.0 {
+            let got = exp(x) as f64;
+            let want = (x as f64).exp();
+            worst = worst.max(rel(got, want));
+            x += 0.0137;
+        }
+        assert!(worst < 4e-7, "worst relative error {worst}");
+        assert!(exp(-1000.0) > 0.0 && exp(1000.0).is_finite(), "clamped at both ends");
+    }
+
+    #[test]
+    fn silu_and_its_gradient_match_f64() {
+        for i in -4000..4000 {
+            let x = i as f32 * 0.01;
+            let s = 1.0 / (1.0 + (-(x as f64)).exp());
+            let want = x as f64 * s;
+            assert!((silu(x) as f64 - want).abs() <= 1e-6 * want.abs().max(1e-3), "silu({x})");
+            let want_g = s * (1.0 + x as f64 * (1.0 - s));
+            assert!((silu_grad(x) as f64 - want_g).abs() <= 1e-6, "silu'({x})");
+        }
+        let xs: Vec<f32> = (0..1000).map(|i| (i as f32 - 500.0) * 0.03).collect();
+        let mut out = vec![0.0; xs.len()];
+        silu_slice(&xs, &mut out);
+        assert!(xs.iter().zip(&out).all(|(&x, &o)| o == silu(x)), "slice form equals scalar form bit for bit");
+    }
+
+    #[test]
+    fn channel_stats_are_mean_and_biased_variance() {
+        let shape = Nchw { n: 2, c: 3, hw: 37 };
+        let y: Vec<f32> = (0..2 * 3 * 37).map(|i| ((i * 7919) % 101) as f32 * 0.1 - 3.0).collect();
+        let (mean, var) = channel_stats(&y, shape);
+        for ch in 0..3 {
+            let vals: Vec<f64> = (0..2).flat_map(|b| y[(b * 3 + ch) * 37..][..37].iter().map(|&v| v as f64)).collect();
+            let m = vals.iter().sum::<f64>() / vals.len() as f64;
+            let v = vals.iter().map(|x| (x - m).powi(2)).sum::<f64>() / vals.len() as f64;
+            assert!((mean[ch] as f64 - m).abs() < 1e-5 && rel(var[ch] as f64, v) < 1e-5, "channel {ch}");
+        }
+    }
+
+    #[test]
+    fn im2col_gathers_padded_strided_patches() {
+        let g = ConvGeom { c: 2, h: 5, w: 4, k: 3, s: 2, p: 1 };
+        let x: Vec<f32> = (0..2 * 5 * 4).map(|i| i as f32 + 1.0).collect();
+        let (ho, wo) = g.out_hw();
+        assert_eq!((ho, wo), (3, 2));
+        let mut cols = vec![f32::NAN; 2 * 9 * ho * wo];
+        im2col_t(&x, g, &mut cols);
+        for ci in 0..2 {
+            for ky in 0..3 {
+                for kx in 0..3 {
+                    for oy in 0..ho {
+                        for ox in 0..wo {
+                            let (iy, ix) = ((oy * 2 + ky) as isize - 1, (ox * 2 + kx) as isize - 1);
+                            let want = if (0..5).contains(&iy) && (0..4).contains(&ix) { x[ci * 20 + iy as usize * 4 + ix as usize] } else { 0.0 };
+                            assert_eq!(cols[((ci * 3 + ky) * 3 + kx) * ho * wo + oy * wo + ox], want);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}

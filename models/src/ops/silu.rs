@@ -1,0 +1,60 @@
+//! SiLU as one autodiff operation on `Autodiff<Flex>`: vectorised, multi-threaded forward and a
+//! fused backward (`dx = dz · s · (1 + x·(1 − s))`), instead of Burn's `x · sigmoid(x)` (a
+//! scalar single-threaded `exp` loop, a multiply node, and the sigmoid recomputed in the
+//! backward). Used where the activation is not fused into [`super::conv_bn_act`]: after the sum
+//! of RepConvN's two branches.
+
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::FlexTensor;
+use burn::backend::{Autodiff, Flex};
+use burn::prelude::*;
+use rayon::prelude::*;
+
+use super::conv_bn_act::{contiguous, slice};
+use super::kernels;
+
+type Ad = Autodiff<Flex>;
+
+/// Elements per parallel work item: large enough to amortise scheduling, small enough to split
+/// a feature map across both cores.
+const CHUNK: usize = 1 << 14;
+
+/// `x · sigmoid(x)` as one node when `x` lives on `Autodiff<Flex>` in `f32`; `None` otherwise.
+pub fn silu<const D: usize>(x: &Tensor<D>) -> Option<Tensor<D>> {
+    if x.dtype() != burn::tensor::DType::F32 {
+        return None;
+    }
+    let x = x.clone().try_into_primitive::<Ad>().ok()?;
+    let input = contiguous(x.primitive().clone());
+    let shape = input.layout().shape().clone();
+    let xs = slice(&input);
+    let mut z = vec![0f32; xs.len()];
+    z.par_chunks_mut(CHUNK).zip(xs.par_chunks(CHUNK)).for_each(|(o, i)| kernels::silu_slice(i, o));
+    let z = FlexTensor::from_data(TensorData::new(z, shape));
+    let out = match SiluOp.prepare::<NoCheckpointing>([x.node()]).compute_bound().stateful() {
+        OpsKind::Tracked(prep) => prep.finish(input, z),
+        OpsKind::UnTracked(prep) => prep.finish(z),
+    };
+    Some(Tensor::from_primitive::<Ad>(out))
+}
+
+#[derive(Debug)]
+struct SiluOp;
+
+impl Backward<Flex, 1> for SiluOp {
+    type State = FlexTensor;
+
+    fn backward(self, ops: Ops<FlexTensor, 1>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let [node_x] = ops.parents;
+        let dz = contiguous(grads.consume::<Flex>(&ops.node));
+        let Some(node) = node_x else { return };
+        let x = ops.state;
+        let (xs, gs) = (slice(&x), slice(&dz));
+        let mut dx = vec![0f32; xs.len()];
+        dx.par_chunks_mut(CHUNK).zip(xs.par_chunks(CHUNK)).zip(gs.par_chunks(CHUNK)).for_each(|((o, i), g)| kernels::silu_backward_slice(i, g, o));
+        grads.register::<Flex>(node.id, FlexTensor::from_data(TensorData::new(dx, x.layout().shape().clone())));
+    }
+}
