@@ -36,8 +36,8 @@ fn main() {
             Mode::ForwardBackward => "fwd+bwd",
         };
         eprintln!(
-            "{:?}/{:?} {mode} {}x{} batch {}: median {:.1} ms ({:.2} img/s) over {:?}",
-            m.backend, m.path, m.case.imgsz, m.case.imgsz, m.case.batch, m.median_ms, m.images_per_s, m.times_ms
+            "{:?}/{:?} {mode} {}x{} batch {}: median {:.1} ms ({:.2} img/s), CPU {:.0} ms, over {:?}",
+            m.backend, m.path, m.case.imgsz, m.case.imgsz, m.case.batch, m.median_ms, m.images_per_s, m.median_cpu_ms, m.times_ms
         );
     });
     println!("{}", serde_json::to_string_pretty(&report).expect("report is serialisable"));

@@ -139,6 +139,25 @@ pub struct Measurement {
     pub median_ms: f64,
     /// Images per second at the median.
     pub images_per_s: f64,
+    /// Process CPU time (user + system, all threads) of every timed repeat, milliseconds, where
+    /// the OS reports it (Linux). On a shared machine this is steadier than wall time: waiting
+    /// for a core does not count.
+    #[serde(default)]
+    pub cpu_ms: Vec<f64>,
+    /// Median of `cpu_ms` (NaN when not available).
+    #[serde(default)]
+    pub median_cpu_ms: f64,
+}
+
+/// CPU time this process has used so far, milliseconds (`/proc/self/stat` fields 14 and 15).
+fn process_cpu_ms() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // The command name (field 2) may contain spaces; the fields after it follow the last ')'.
+    let rest = stat.rsplit_once(')')?.1;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+    // USER_HZ is 100 on every Linux ABI Rust targets.
+    Some(ticks * 10.0)
 }
 
 /// The whole run.
@@ -176,8 +195,10 @@ struct Runner {
 }
 
 impl Runner {
-    fn run_once(&self, case: Case) -> f64 {
+    /// Wall and CPU milliseconds of one run.
+    fn run_once(&self, case: Case) -> (f64, f64) {
         crate::ops::set_enabled(self.path == OpsPath::Fused);
+        let cpu0 = process_cpu_ms();
         let start = Instant::now();
         match case.mode {
             Mode::Forward => {
@@ -193,7 +214,12 @@ impl Runner {
                 drop(grads);
             }
         }
-        start.elapsed().as_secs_f64() * 1e3
+        let wall = start.elapsed().as_secs_f64() * 1e3;
+        let cpu = match (cpu0, process_cpu_ms()) {
+            (Some(a), Some(b)) => b - a,
+            _ => f64::NAN,
+        };
+        (wall, cpu)
     }
 }
 
@@ -220,15 +246,19 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&Measurement)) -> Benc
             }
         }
         let mut times = vec![Vec::with_capacity(config.repeats); runners.len()];
+        let mut cpu = vec![Vec::with_capacity(config.repeats); runners.len()];
         for _ in 0..config.repeats {
-            for (runner, t) in runners.iter().zip(&mut times) {
-                t.push(runner.run_once(case));
+            for ((runner, t), c) in runners.iter().zip(&mut times).zip(&mut cpu) {
+                let (wall, cpu_ms) = runner.run_once(case);
+                t.push(wall);
+                c.push(cpu_ms);
             }
         }
         let mut best: Option<(f64, Backend, OpsPath)> = None;
-        for (runner, times_ms) in runners.iter().zip(times) {
+        for ((runner, times_ms), cpu_ms) in runners.iter().zip(times).zip(cpu) {
             let median_ms = median(&times_ms);
-            let m = Measurement { backend: runner.backend, path: runner.path, case, images_per_s: case.batch as f64 / (median_ms / 1e3), median_ms, times_ms };
+            let median_cpu_ms = median(&cpu_ms);
+            let m = Measurement { backend: runner.backend, path: runner.path, case, images_per_s: case.batch as f64 / (median_ms / 1e3), median_ms, times_ms, cpu_ms, median_cpu_ms };
             progress(&m);
             if best.is_none_or(|(t, _, _)| median_ms < t) {
                 best = Some((median_ms, runner.backend, runner.path));

@@ -10,9 +10,10 @@
 //! - forward: Flex's native convolution, then one channel-parallel pass for the batch
 //!   statistics and one fused normalise + SiLU pass ([`super::kernels`]);
 //! - backward: one fused pass for `act'` and the BatchNorm gradient (γ, β and the conv output);
-//!   the input gradient through Flex's transposed convolution (as Burn does); the **weight
-//!   gradient as a GEMM**, `dW = Σₙ dYₙ · colsₙᵀ` (for a 1×1 stride-1 conv the columns are the
-//!   input itself, so no im2col).
+//!   the **input gradient** as a GEMM and a vectorised col2im, `dX = col2im(Wᵀ · dY)`, instead
+//!   of Flex's transposed convolution (scalar scatter); the **weight gradient as a GEMM**,
+//!   `dW = Σₙ dYₙ · colsₙᵀ`, instead of Burn's generic fallback. For a 1×1 stride-1 conv the
+//!   columns are the input itself, so both are plain matrix products.
 //!
 //! Saved for the backward: the input, the weight and the conv output (all alive anyway in
 //! Burn's graph) and four per-channel vectors.
@@ -72,7 +73,7 @@ pub fn conv_bn_act(x: &Tensor<4>, weight: &Tensor<4>, gamma: &Tensor<1>, beta: &
 
     let options = ConvOptions::new([spec.stride; 2], [spec.padding; 2], [1, 1], 1);
     let x_in = contiguous(x.primitive().clone());
-    let y = contiguous(Flex::conv2d(x_in.clone(), weight.primitive().clone(), None, options.clone()));
+    let y = contiguous(Flex::conv2d(x_in.clone(), weight.primitive().clone(), None, options));
     let [n, c_out, ho, wo] = dims4(&y);
     let shape = Nchw { n, c: c_out, hw: ho * wo };
     let y_s = slice(&y);
@@ -83,7 +84,7 @@ pub fn conv_bn_act(x: &Tensor<4>, weight: &Tensor<4>, gamma: &Tensor<1>, beta: &
     let z = FlexTensor::from_data(TensorData::new(z, [n, c_out, ho, wo]));
 
     let geom = ConvGeom { c: c_in, h: dims4(&x_in)[2], w: dims4(&x_in)[3], k: kh, s: spec.stride, p: spec.padding };
-    let state = State { x: x_in, weight: weight.primitive().clone(), y, affine, act, geom, options };
+    let state = State { x: x_in, weight: weight.primitive().clone(), y, affine, act, geom };
     let out = match ConvBnActOp.prepare::<NoCheckpointing>([x.node(), weight.node(), gamma.node(), beta.node()]).compute_bound().stateful() {
         OpsKind::Tracked(prep) => prep.finish(state, z),
         OpsKind::UnTracked(prep) => prep.finish(z),
@@ -106,7 +107,6 @@ struct State {
     affine: Affine,
     act: Act,
     geom: ConvGeom,
-    options: ConvOptions<2>,
 }
 
 impl Backward<Flex, 4> for ConvBnActOp {
@@ -132,7 +132,7 @@ impl Backward<Flex, 4> for ConvBnActOp {
             grads.register::<Flex>(node.id, weight_grad(&s.x, &dy, s.geom, c_out));
         }
         if let Some(node) = node_x {
-            grads.register::<Flex>(node.id, Flex::conv2d_x_backward(s.x, s.weight, dy, s.options));
+            grads.register::<Flex>(node.id, input_grad(&s.weight, &dy, s.geom, n, c_out));
         }
     }
 }
@@ -158,6 +158,24 @@ pub(crate) fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: u
     let per_image = Flex::float_matmul(dy, Flex::float_swap_dims(cols, 1, 2));
     let summed = Flex::float_sum_dim(per_image, 0);
     Flex::float_reshape(summed, [c_out, g.c, g.k, g.k].into())
+}
+
+/// `dX = col2im(Wᵀ · dY)`: one GEMM broadcast over the images, then the scatter-add of the
+/// columns back onto the input planes (for a 1×1 stride-1 conv the product is `dX` itself).
+/// Replaces Flex's transposed convolution, whose scatter is a scalar generic loop.
+pub(crate) fn input_grad(weight: &FlexTensor, dy: &FlexTensor, g: ConvGeom, n: usize, c_out: usize) -> FlexTensor {
+    let (ho, wo) = g.out_hw();
+    let ckk = g.c * g.k * g.k;
+    let wt = Flex::float_swap_dims(Flex::float_reshape(weight.clone(), [1, c_out, ckk].into()), 1, 2);
+    let dy = Flex::float_reshape(dy.clone(), [n, c_out, ho * wo].into());
+    let dcols = Flex::float_matmul(wt, dy);
+    if g.k == 1 && g.s == 1 && g.p == 0 {
+        return Flex::float_reshape(dcols, [n, g.c, g.h, g.w].into());
+    }
+    let dcols = contiguous(dcols);
+    let mut dx = vec![0f32; n * g.c * g.h * g.w];
+    kernels::col2im_t(slice(&dcols), g, &mut dx);
+    FlexTensor::from_data(TensorData::new(dx, [n, g.c, g.h, g.w]))
 }
 
 pub(crate) fn contiguous(t: FlexTensor) -> FlexTensor {

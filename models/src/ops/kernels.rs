@@ -349,14 +349,74 @@ pub fn im2col_t(x: &[f32], g: ConvGeom, cols: &mut [f32]) {
                         continue;
                     }
                     let src = &plane[iy as usize * g.w..][..g.w];
-                    for (ox, v) in d.iter_mut().enumerate() {
-                        let ix = (ox * g.s + kx) as isize - g.p as isize;
-                        *v = if ix >= 0 && ix < g.w as isize { src[ix as usize] } else { 0.0 };
+                    let (lo, hi) = valid_cols(g, kx, wo);
+                    d[..lo].fill(0.0);
+                    d[hi..].fill(0.0);
+                    if lo == hi {
+                        continue;
+                    }
+                    let first = lo * g.s + kx - g.p; // ≥ 0 by construction of `lo`
+                    if g.s == 1 {
+                        d[lo..hi].copy_from_slice(&src[first..][..hi - lo]);
+                    } else {
+                        for (v, &x) in d[lo..hi].iter_mut().zip(src[first..].iter().step_by(g.s)) {
+                            *v = x;
+                        }
                     }
                 }
             }
         }
     });
+}
+
+/// The adjoint of [`im2col_t`] over a batch: `dx[b, ci, iy, ix] = Σ cols[b, (ci·k + ky)·k + kx, oy·W' + ox]`
+/// over the patches that read that input pixel. `cols` is `[N, C·k·k, H'·W']`, `dx` is
+/// `[N, C, H, W]` (overwritten). Each (image, channel) plane gathers only its own rows, so the
+/// planes run in parallel without conflicts, in a fixed order.
+pub fn col2im_t(cols: &[f32], g: ConvGeom, dx: &mut [f32]) {
+    let (ho, wo) = g.out_hw();
+    let row = ho * wo;
+    let kk = g.k * g.k;
+    dx.par_chunks_mut(g.h * g.w).enumerate().for_each(|(i, plane)| {
+        let (b, ci) = (i / g.c, i % g.c);
+        plane.fill(0.0);
+        let block = &cols[(b * g.c + ci) * kk * row..][..kk * row];
+        for ky in 0..g.k {
+            for kx in 0..g.k {
+                let (lo, hi) = valid_cols(g, kx, wo);
+                if lo == hi {
+                    continue;
+                }
+                let first = lo * g.s + kx - g.p;
+                let src_rows = &block[(ky * g.k + kx) * row..][..row];
+                for oy in 0..ho {
+                    let iy = (oy * g.s + ky) as isize - g.p as isize;
+                    if iy < 0 || iy >= g.h as isize {
+                        continue;
+                    }
+                    let src = &src_rows[oy * wo..][lo..hi];
+                    let dst = &mut plane[iy as usize * g.w..][..g.w];
+                    if g.s == 1 {
+                        for (d, &v) in dst[first..][..hi - lo].iter_mut().zip(src) {
+                            *d += v;
+                        }
+                    } else {
+                        for (j, &v) in src.iter().enumerate() {
+                            dst[first + j * g.s] += v;
+                        }
+                    }
+                }
+            }
+        }
+    });
+}
+
+/// The output columns `[lo, hi)` whose input column `ox·s + kx − p` lies inside the image.
+fn valid_cols(g: ConvGeom, kx: usize, wo: usize) -> (usize, usize) {
+    // ox·s + kx ≥ p  ⇔  ox ≥ ⌈(p − kx)/s⌉;   ox·s + kx − p < w  ⇔  ox < ⌈(w + p − kx)/s⌉.
+    let lo = g.p.saturating_sub(kx).div_ceil(g.s).min(wo);
+    let hi = (g.w + g.p).saturating_sub(kx).div_ceil(g.s).min(wo).max(lo);
+    (lo, hi)
 }
 
 #[cfg(test)]
@@ -398,6 +458,27 @@ mod tests {
     }
 
     #[test]
+    fn col2im_is_the_adjoint_of_im2col() {
+        // <im2col(x), c> = <x, col2im(c)> for any x and c.
+        for g in [ConvGeom { c: 2, h: 5, w: 4, k: 3, s: 2, p: 1 }, ConvGeom { c: 3, h: 6, w: 5, k: 3, s: 1, p: 1 }, ConvGeom { c: 2, h: 4, w: 4, k: 1, s: 1, p: 0 }] {
+            let (ho, wo) = g.out_hw();
+            let n_x = g.c * g.h * g.w;
+            let n_c = g.c * g.k * g.k * ho * wo;
+            let x: Vec<f32> = (0..2 * n_x).map(|i| ((i * 37) % 11) as f32 - 5.0).collect();
+            let c: Vec<f32> = (0..2 * n_c).map(|i| ((i * 53) % 13) as f32 - 6.0).collect();
+            let mut cols = vec![0f32; 2 * n_c];
+            for b in 0..2 {
+                im2col_t(&x[b * n_x..][..n_x], g, &mut cols[b * n_c..][..n_c]);
+            }
+            let mut back = vec![f32::NAN; 2 * n_x];
+            col2im_t(&c, g, &mut back);
+            let lhs: f64 = cols.iter().zip(&c).map(|(a, b)| (a * b) as f64).sum();
+            let rhs: f64 = x.iter().zip(&back).map(|(a, b)| (a * b) as f64).sum();
+            assert_eq!(lhs, rhs, "{g:?}");
+        }
+    }
+
+    #[test]
     fn channel_stats_are_mean_and_biased_variance() {
         let shape = Nchw { n: 2, c: 3, hw: 37 };
         let y: Vec<f32> = (0..2 * 3 * 37).map(|i| ((i * 7919) % 101) as f32 * 0.1 - 3.0).collect();
@@ -412,20 +493,25 @@ mod tests {
 
     #[test]
     fn im2col_gathers_padded_strided_patches() {
-        let g = ConvGeom { c: 2, h: 5, w: 4, k: 3, s: 2, p: 1 };
-        let x: Vec<f32> = (0..2 * 5 * 4).map(|i| i as f32 + 1.0).collect();
+        for g in [ConvGeom { c: 2, h: 5, w: 4, k: 3, s: 2, p: 1 }, ConvGeom { c: 2, h: 5, w: 4, k: 3, s: 1, p: 1 }, ConvGeom { c: 2, h: 6, w: 7, k: 3, s: 2, p: 1 }, ConvGeom { c: 2, h: 3, w: 3, k: 1, s: 1, p: 0 }] {
+            check_im2col(g);
+        }
+    }
+
+    fn check_im2col(g: ConvGeom) {
+        let x: Vec<f32> = (0..g.c * g.h * g.w).map(|i| i as f32 + 1.0).collect();
         let (ho, wo) = g.out_hw();
-        assert_eq!((ho, wo), (3, 2));
-        let mut cols = vec![f32::NAN; 2 * 9 * ho * wo];
+        let mut cols = vec![f32::NAN; g.c * g.k * g.k * ho * wo];
         im2col_t(&x, g, &mut cols);
-        for ci in 0..2 {
-            for ky in 0..3 {
-                for kx in 0..3 {
+        for ci in 0..g.c {
+            for ky in 0..g.k {
+                for kx in 0..g.k {
                     for oy in 0..ho {
                         for ox in 0..wo {
-                            let (iy, ix) = ((oy * 2 + ky) as isize - 1, (ox * 2 + kx) as isize - 1);
-                            let want = if (0..5).contains(&iy) && (0..4).contains(&ix) { x[ci * 20 + iy as usize * 4 + ix as usize] } else { 0.0 };
-                            assert_eq!(cols[((ci * 3 + ky) * 3 + kx) * ho * wo + oy * wo + ox], want);
+                            let (iy, ix) = ((oy * g.s + ky) as isize - g.p as isize, (ox * g.s + kx) as isize - g.p as isize);
+                            let inside = (0..g.h as isize).contains(&iy) && (0..g.w as isize).contains(&ix);
+                            let want = if inside { x[ci * g.h * g.w + iy as usize * g.w + ix as usize] } else { 0.0 };
+                            assert_eq!(cols[((ci * g.k + ky) * g.k + kx) * ho * wo + oy * wo + ox], want, "{g:?} c{ci} k{ky}{kx} o{oy},{ox}");
                         }
                     }
                 }
