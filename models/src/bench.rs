@@ -149,15 +149,15 @@ pub struct Measurement {
     pub median_cpu_ms: f64,
 }
 
-/// CPU time this process has used so far, milliseconds (`/proc/self/stat` fields 14 and 15).
-fn process_cpu_ms() -> Option<f64> {
-    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
-    // The command name (field 2) may contain spaces; the fields after it follow the last ')'.
-    let rest = stat.rsplit_once(')')?.1;
-    let fields: Vec<&str> = rest.split_whitespace().collect();
-    let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
-    // USER_HZ is 100 on every Linux ABI Rust targets.
-    Some(ticks * 10.0)
+/// CPU time of all this process's threads so far, milliseconds: the sum of the nanosecond
+/// run-time counters in `/proc/self/task/*/schedstat` (Linux), NaN elsewhere.
+fn process_cpu_ms() -> f64 {
+    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else { return f64::NAN };
+    let ns: u64 = tasks
+        .filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("schedstat")).ok())
+        .filter_map(|s| s.split_whitespace().next()?.parse::<u64>().ok())
+        .sum();
+    ns as f64 / 1e6
 }
 
 /// The whole run.
@@ -215,10 +215,7 @@ impl Runner {
             }
         }
         let wall = start.elapsed().as_secs_f64() * 1e3;
-        let cpu = match (cpu0, process_cpu_ms()) {
-            (Some(a), Some(b)) => b - a,
-            _ => f64::NAN,
-        };
+        let cpu = process_cpu_ms() - cpu0;
         (wall, cpu)
     }
 }

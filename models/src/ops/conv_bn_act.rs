@@ -10,8 +10,8 @@
 //! - forward: Flex's native convolution, then one channel-parallel pass for the batch
 //!   statistics and one fused normalise + SiLU pass ([`super::kernels`]);
 //! - backward: one fused pass for `act'` and the BatchNorm gradient (γ, β and the conv output);
-//!   the **input gradient** as a GEMM and a vectorised col2im, `dX = col2im(Wᵀ · dY)`, instead
-//!   of Flex's transposed convolution (scalar scatter); the **weight gradient as a GEMM**,
+//!   the **input gradient** as cache-blocked GEMMs and a vectorised col2im, `dX = col2im(Wᵀ · dY)`,
+//!   instead of Flex's transposed convolution; the **weight gradient as a GEMM**,
 //!   `dW = Σₙ dYₙ · colsₙᵀ`, instead of Burn's generic fallback. For a 1×1 stride-1 conv the
 //!   columns are the input itself, so both are plain matrix products.
 //!
@@ -27,6 +27,7 @@ use burn::backend::ops::{FloatTensorOps, ModuleOps};
 use burn::backend::{Autodiff, Flex};
 use burn::prelude::*;
 use burn::tensor::ops::ConvOptions;
+use rayon::prelude::*;
 
 use super::kernels::{self, Act, Affine, ConvGeom, Nchw};
 
@@ -137,45 +138,136 @@ impl Backward<Flex, 4> for ConvBnActOp {
     }
 }
 
-/// `dW[o, (c·k + ky)·k + kx] = Σₙ Σₚ dY[n, o, p] · cols[n, (c·k + ky)·k + kx, p]`: one batched GEMM
-/// over the images, then a sum over the batch.
-pub(crate) fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -> FlexTensor {
-    let n = dims4(x)[0];
+/// `dW[o, (c·k + ky)·k + kx] = Σₙ Σₚ dY[n, o, p] · cols[n, (c·k + ky)·k + kx, p]`.
+///
+/// Each image runs as its own task (in parallel when there are at least as many images as
+/// threads), building its columns a band of output rows at a time (≈1 MiB, so they stay in
+/// cache) and accumulating `dY_band · cols_bandᵀ` into its own `dW` with one GEMM per band; the
+/// per-image results are then added in image order, so the sum does not depend on the thread
+/// count. A 1×1 stride-1 conv needs no columns: its input is already `cols`.
+pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -> FlexTensor {
+    let x = contiguous(x.clone());
+    let dy = contiguous(dy.clone());
+    let n = dims4(&x)[0];
     let (ho, wo) = g.out_hw();
-    let ckk = g.c * g.k * g.k;
-    let cols = if g.k == 1 && g.s == 1 && g.p == 0 {
-        Flex::float_reshape(x.clone(), [n, g.c, ho * wo].into())
-    } else {
-        let per_image = g.c * g.h * g.w;
-        let xs = slice(x);
-        let mut cols = vec![0f32; n * ckk * ho * wo];
-        for (b, out) in cols.chunks_mut(ckk * ho * wo).enumerate() {
-            kernels::im2col_t(&xs[b * per_image..][..per_image], g, out);
+    let (hwo, ckk) = (ho * wo, g.c * g.k * g.k);
+    let (xs, dys) = (slice(&x), slice(&dy));
+    let x_len = g.c * g.h * g.w;
+    let one_by_one = g.k == 1 && g.s == 1 && g.p == 0;
+    let band = ((1usize << 18) / (ckk * wo).max(1)).clamp(1, ho.max(1));
+    // Few images: let the GEMM itself use the threads instead (it splits the output, never the
+    // sum, so the result is the same either way).
+    let serial = n >= rayon::current_num_threads();
+    let parallelism = if serial { gemm::Parallelism::None } else { gemm::Parallelism::Rayon(0) };
+    let per_image = |b: usize| -> Vec<f32> {
+        let mut dw = vec![0f32; c_out * ckk];
+        let xb = &xs[b * x_len..][..x_len];
+        let dyb = &dys[b * c_out * hwo..][..c_out * hwo];
+        if one_by_one {
+            // rhs = Xᵀ: element (p, c) at c·HW + p.
+            accumulate(&mut dw, dyb, hwo, xb, hwo, 1, c_out, ckk, hwo, false, parallelism);
+        } else {
+            let mut cols = vec![0f32; ckk * band * wo];
+            for oy0 in (0..ho).step_by(band) {
+                let t = band.min(ho - oy0) * wo;
+                kernels::im2col_rows(xb, g, oy0, band.min(ho - oy0), &mut cols[..ckk * t]);
+                // rhs = colsᵀ: element (p, r) at r·t + p.
+                accumulate(&mut dw, &dyb[oy0 * wo..], hwo, &cols, t, 1, c_out, ckk, t, oy0 > 0, parallelism);
+            }
         }
-        FlexTensor::from_data(TensorData::new(cols, [n, ckk, ho * wo]))
+        dw
     };
-    let dy = Flex::float_reshape(dy.clone(), [n, c_out, ho * wo].into());
-    let per_image = Flex::float_matmul(dy, Flex::float_swap_dims(cols, 1, 2));
-    let summed = Flex::float_sum_dim(per_image, 0);
-    Flex::float_reshape(summed, [c_out, g.c, g.k, g.k].into())
+    let partial: Vec<Vec<f32>> = if serial { (0..n).into_par_iter().map(per_image).collect() } else { (0..n).map(per_image).collect() };
+    let mut dw = vec![0f32; c_out * ckk];
+    for p in &partial {
+        for (d, v) in dw.iter_mut().zip(p) {
+            *d += v;
+        }
+    }
+    FlexTensor::from_data(TensorData::new(dw, [c_out, g.c, g.k, g.k]))
 }
 
-/// `dX = col2im(Wᵀ · dY)`: one GEMM broadcast over the images, then the scatter-add of the
-/// columns back onto the input planes (for a 1×1 stride-1 conv the product is `dX` itself).
-/// Replaces Flex's transposed convolution, whose scatter is a scalar generic loop.
-pub(crate) fn input_grad(weight: &FlexTensor, dy: &FlexTensor, g: ConvGeom, n: usize, c_out: usize) -> FlexTensor {
-    let (ho, wo) = g.out_hw();
-    let ckk = g.c * g.k * g.k;
-    let wt = Flex::float_swap_dims(Flex::float_reshape(weight.clone(), [1, c_out, ckk].into()), 1, 2);
-    let dy = Flex::float_reshape(dy.clone(), [n, c_out, ho * wo].into());
-    let dcols = Flex::float_matmul(wt, dy);
-    if g.k == 1 && g.s == 1 && g.p == 0 {
-        return Flex::float_reshape(dcols, [n, g.c, g.h, g.w].into());
+/// `dst[m×n] (+)= lhs[m×k] · rhs[k×n]`, `dst` row-major; `lhs` has row stride `lhs_rs` (unit
+/// column stride); `rhs` has column stride `rhs_cs` and row stride `rhs_rs`.
+#[allow(clippy::too_many_arguments)]
+fn accumulate(dst: &mut [f32], lhs: &[f32], lhs_rs: usize, rhs: &[f32], rhs_cs: usize, rhs_rs: usize, m: usize, n: usize, k: usize, add: bool, parallelism: gemm::Parallelism) {
+    assert!(dst.len() >= m * n && lhs.len() >= (m - 1) * lhs_rs + k && rhs.len() >= (n - 1) * rhs_cs + (k - 1) * rhs_rs + 1, "accumulate: operand too short");
+    // SAFETY: the bounds above cover every element the strides reach; `dst` does not alias the
+    // inputs (it is a fresh buffer).
+    unsafe {
+        gemm::gemm(
+            m, n, k,
+            dst.as_mut_ptr(), 1, n as isize,
+            add,
+            lhs.as_ptr(), 1, lhs_rs as isize,
+            rhs.as_ptr(), rhs_cs as isize, rhs_rs as isize,
+            1.0, 1.0,
+            false, false, false,
+            parallelism,
+        );
     }
-    let dcols = contiguous(dcols);
-    let mut dx = vec![0f32; n * g.c * g.h * g.w];
-    kernels::col2im_t(slice(&dcols), g, &mut dx);
+}
+
+/// `dX = col2im(Wᵀ · dY)`. For a 1×1 stride-1 conv that is one GEMM broadcast over the images.
+/// Otherwise each image runs as its own task (like [`weight_grad`]): a band of output rows at a
+/// time, `dcols_band = Wᵀ · dY_band` into a cache-sized buffer, then scatter-added onto the
+/// image's input gradient. Replaces Flex's transposed convolution (whose scatter is a scalar
+/// generic loop).
+pub fn input_grad(weight: &FlexTensor, dy: &FlexTensor, g: ConvGeom, n: usize, c_out: usize) -> FlexTensor {
+    let (ho, wo) = g.out_hw();
+    let (hwo, ckk) = (ho * wo, g.c * g.k * g.k);
+    if g.k == 1 && g.s == 1 && g.p == 0 {
+        let wt = Flex::float_swap_dims(Flex::float_reshape(weight.clone(), [1, c_out, ckk].into()), 1, 2);
+        let dy = Flex::float_reshape(dy.clone(), [n, c_out, hwo].into());
+        return Flex::float_reshape(Flex::float_matmul(wt, dy), [n, g.c, g.h, g.w].into());
+    }
+    let weight = contiguous(weight.clone());
+    let dy = contiguous(dy.clone());
+    let (ws, dys) = (slice(&weight), slice(&dy));
+    let x_len = g.c * g.h * g.w;
+    let band = ((1usize << 18) / (ckk * wo).max(1)).clamp(1, ho.max(1));
+    let serial = n >= rayon::current_num_threads();
+    let parallelism = if serial { gemm::Parallelism::None } else { gemm::Parallelism::Rayon(0) };
+    let mut dx = vec![0f32; n * x_len];
+    let per_image = |(b, dxb): (usize, &mut [f32])| {
+        let dyb = &dys[b * c_out * hwo..][..c_out * hwo];
+        let mut cols = vec![0f32; ckk * band * wo];
+        for oy0 in (0..ho).step_by(band) {
+            let rows = band.min(ho - oy0);
+            let t = rows * wo;
+            // dst [ckk × t] row-major; lhs = Wᵀ: element (r, o) at o·ckk + r; rhs = dY band:
+            // element (o, p) at o·HW' + oy0·W' + p.
+            gemm_into(&mut cols[..ckk * t], ws, ckk, 1, &dyb[oy0 * wo..], 1, hwo, ckk, t, c_out, parallelism);
+            kernels::col2im_rows(&cols[..ckk * t], g, oy0, rows, dxb);
+        }
+    };
+    if serial {
+        dx.par_chunks_mut(x_len).enumerate().for_each(per_image);
+    } else {
+        dx.chunks_mut(x_len).enumerate().for_each(per_image);
+    }
     FlexTensor::from_data(TensorData::new(dx, [n, g.c, g.h, g.w]))
+}
+
+/// `dst[m×n] = lhs[m×k] · rhs[k×n]`, `dst` row-major, general strides for the operands
+/// (`*_cs` along columns, `*_rs` along rows).
+#[allow(clippy::too_many_arguments)]
+fn gemm_into(dst: &mut [f32], lhs: &[f32], lhs_cs: usize, lhs_rs: usize, rhs: &[f32], rhs_cs: usize, rhs_rs: usize, m: usize, n: usize, k: usize, parallelism: gemm::Parallelism) {
+    let reach = |cs: usize, rs: usize, rows: usize, cols: usize| (rows - 1) * rs + (cols - 1) * cs + 1;
+    assert!(dst.len() >= m * n && lhs.len() >= reach(lhs_cs, lhs_rs, m, k) && rhs.len() >= reach(rhs_cs, rhs_rs, k, n), "gemm_into: operand too short");
+    // SAFETY: the bounds above cover every element the strides reach; `dst` is a separate buffer.
+    unsafe {
+        gemm::gemm(
+            m, n, k,
+            dst.as_mut_ptr(), 1, n as isize,
+            false,
+            lhs.as_ptr(), lhs_cs as isize, lhs_rs as isize,
+            rhs.as_ptr(), rhs_cs as isize, rhs_rs as isize,
+            0.0, 1.0,
+            false, false, false,
+            parallelism,
+        );
+    }
 }
 
 pub(crate) fn contiguous(t: FlexTensor) -> FlexTensor {

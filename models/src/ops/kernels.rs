@@ -369,6 +369,79 @@ pub fn im2col_t(x: &[f32], g: ConvGeom, cols: &mut [f32]) {
     });
 }
 
+/// im2col of output rows `oy0 .. oy0 + rows` of one image, sequential (callers parallelise over
+/// images): `cols[(ci·k + ky)·k + kx][(oy − oy0)·W' + ox]`, the layout of [`im2col_t`] restricted
+/// to a band, so that a band of columns stays in cache for the GEMM that consumes it.
+pub fn im2col_rows(x: &[f32], g: ConvGeom, oy0: usize, rows: usize, cols: &mut [f32]) {
+    let (_, wo) = g.out_hw();
+    let t = rows * wo;
+    for ci in 0..g.c {
+        let plane = &x[ci * g.h * g.w..][..g.h * g.w];
+        for ky in 0..g.k {
+            for kx in 0..g.k {
+                let dst = &mut cols[((ci * g.k + ky) * g.k + kx) * t..][..t];
+                let (lo, hi) = valid_cols(g, kx, wo);
+                for r in 0..rows {
+                    let iy = ((oy0 + r) * g.s + ky) as isize - g.p as isize;
+                    let d = &mut dst[r * wo..][..wo];
+                    if iy < 0 || iy >= g.h as isize || lo == hi {
+                        d.fill(0.0);
+                        continue;
+                    }
+                    let src = &plane[iy as usize * g.w..][..g.w];
+                    d[..lo].fill(0.0);
+                    d[hi..].fill(0.0);
+                    let first = lo * g.s + kx - g.p;
+                    if g.s == 1 {
+                        d[lo..hi].copy_from_slice(&src[first..][..hi - lo]);
+                    } else {
+                        for (v, &x) in d[lo..hi].iter_mut().zip(src[first..].iter().step_by(g.s)) {
+                            *v = x;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The adjoint of [`im2col_rows`]: adds a band of columns (output rows `oy0 .. oy0 + rows`,
+/// layout `[C·k·k, rows·W']`) onto one image's input gradient `dx` (`[C, H, W]`), sequentially.
+pub fn col2im_rows(cols: &[f32], g: ConvGeom, oy0: usize, rows: usize, dx: &mut [f32]) {
+    let (_, wo) = g.out_hw();
+    let t = rows * wo;
+    for ci in 0..g.c {
+        let plane = &mut dx[ci * g.h * g.w..][..g.h * g.w];
+        for ky in 0..g.k {
+            for kx in 0..g.k {
+                let (lo, hi) = valid_cols(g, kx, wo);
+                if lo == hi {
+                    continue;
+                }
+                let first = lo * g.s + kx - g.p;
+                let src_rows = &cols[((ci * g.k + ky) * g.k + kx) * t..][..t];
+                for r in 0..rows {
+                    let iy = ((oy0 + r) * g.s + ky) as isize - g.p as isize;
+                    if iy < 0 || iy >= g.h as isize {
+                        continue;
+                    }
+                    let src = &src_rows[r * wo..][lo..hi];
+                    let dst = &mut plane[iy as usize * g.w..][..g.w];
+                    if g.s == 1 {
+                        for (d, &v) in dst[first..][..hi - lo].iter_mut().zip(src) {
+                            *d += v;
+                        }
+                    } else {
+                        for (j, &v) in src.iter().enumerate() {
+                            dst[first + j * g.s] += v;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// The adjoint of [`im2col_t`] over a batch: `dx[b, ci, iy, ix] = Σ cols[b, (ci·k + ky)·k + kx, oy·W' + ox]`
 /// over the patches that read that input pixel. `cols` is `[N, C·k·k, H'·W']`, `dx` is
 /// `[N, C, H, W]` (overwritten). Each (image, channel) plane gathers only its own rows, so the
@@ -458,6 +531,27 @@ mod tests {
     }
 
     #[test]
+    fn im2col_bands_tile_the_full_im2col() {
+        for g in [ConvGeom { c: 2, h: 7, w: 5, k: 3, s: 1, p: 1 }, ConvGeom { c: 3, h: 9, w: 6, k: 3, s: 2, p: 1 }] {
+            let (ho, wo) = g.out_hw();
+            let x: Vec<f32> = (0..g.c * g.h * g.w).map(|i| i as f32 * 0.5 - 3.0).collect();
+            let ckk = g.c * g.k * g.k;
+            let mut full = vec![0f32; ckk * ho * wo];
+            im2col_t(&x, g, &mut full);
+            for band in [1, 2, ho] {
+                for oy0 in (0..ho).step_by(band) {
+                    let rows = band.min(ho - oy0);
+                    let mut cols = vec![f32::NAN; ckk * rows * wo];
+                    im2col_rows(&x, g, oy0, rows, &mut cols);
+                    for r in 0..ckk {
+                        assert_eq!(&cols[r * rows * wo..][..rows * wo], &full[r * ho * wo + oy0 * wo..][..rows * wo], "{g:?} band {band} row {r}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     fn col2im_is_the_adjoint_of_im2col() {
         // <im2col(x), c> = <x, col2im(c)> for any x and c.
         for g in [ConvGeom { c: 2, h: 5, w: 4, k: 3, s: 2, p: 1 }, ConvGeom { c: 3, h: 6, w: 5, k: 3, s: 1, p: 1 }, ConvGeom { c: 2, h: 4, w: 4, k: 1, s: 1, p: 0 }] {
@@ -475,6 +569,15 @@ mod tests {
             let lhs: f64 = cols.iter().zip(&c).map(|(a, b)| (a * b) as f64).sum();
             let rhs: f64 = x.iter().zip(&back).map(|(a, b)| (a * b) as f64).sum();
             assert_eq!(lhs, rhs, "{g:?}");
+            // The banded form adds up to the same thing, one band at a time.
+            let ckk = g.c * g.k * g.k;
+            let mut banded = vec![0f32; n_x];
+            for oy0 in (0..ho).step_by(2) {
+                let rows = 2.min(ho - oy0);
+                let band: Vec<f32> = (0..ckk).flat_map(|r| c[r * ho * wo + oy0 * wo..][..rows * wo].to_vec()).collect();
+                col2im_rows(&band, g, oy0, rows, &mut banded);
+            }
+            assert_eq!(&banded[..], &back[..n_x], "{g:?} banded");
         }
     }
 
