@@ -1,6 +1,6 @@
 //! Operation-level A/B of [`gazegate_models::ops`] against what it replaces, on yolov9-t-sized
-//! convolutions at batch 8 (Flex, the machine's threads): the input gradient (Flex's transposed
-//! convolution vs `input_grad`), the weight gradient (Burn's generic fallback vs `weight_grad`),
+//! convolutions at batch 8 (Flex, the machine's threads): the convolution (Flex's vs
+//! `conv_forward`), the input gradient (Flex's transposed convolution vs `input_grad`), the weight gradient (Burn's generic fallback vs `weight_grad`),
 //! and a whole Conv block forward + backward (plain Burn vs the fused node). Each pair runs
 //! alternately, medians of wall and process CPU time; one JSON report on stdout.
 //!
@@ -17,7 +17,7 @@ use burn::prelude::*;
 use burn::tensor::Distribution;
 use burn::tensor::ops::ConvOptions;
 use gazegate_models::ConvConfig;
-use gazegate_models::ops::{self, conv_bn_act::{input_grad, weight_grad}, kernels::ConvGeom};
+use gazegate_models::ops::{self, conv_bn_act::{conv_forward, input_grad, weight_grad}, kernels::ConvGeom};
 
 fn cpu_ms() -> f64 {
     // Sum of the per-thread nanosecond run-time counters (Linux).
@@ -67,6 +67,7 @@ fn main() {
         let w = random([c_out, c_in, k, k]);
         let dy = random([n, c_out, ho, wo]);
         let opt = ConvOptions::new([s, s], [p, p], [1, 1], 1);
+        let fwd = ab(repeats, || drop(Flex::conv2d(x.clone(), w.clone(), None, opt.clone())), || drop(conv_forward(&x, &w, g, c_out)));
         let dx = ab(repeats, || drop(Flex::conv2d_x_backward(x.clone(), w.clone(), dy.clone(), opt.clone())), || drop(input_grad(&w, &dy, g, n, c_out)));
         let dw = ab(repeats, || drop(Flex::conv2d_weight_backward(x.clone(), w.clone(), dy.clone(), opt.clone())), || drop(weight_grad(&x, &dy, g, c_out)));
         let device = Device::flex().autodiff();
@@ -79,7 +80,7 @@ fn main() {
         };
         let blk = ab(repeats, || step(false), || step(true));
         let name = format!("{k}x{k} s{s} {c_in}->{c_out} @{h}");
-        for (what, r) in [("input grad", dx), ("weight grad", dw), ("block fwd+bwd", blk)] {
+        for (what, r) in [("conv forward", fwd), ("input grad", dx), ("weight grad", dw), ("block fwd+bwd", blk)] {
             eprintln!("{name:<22} {what:<14} old {:7.1} ms  new {:7.1} ms  ({:4.1}x)   CPU old {:6.0} new {:6.0} ({:4.1}x)", r[0], r[1], r[0] / r[1], r[2], r[3], r[2] / r[3]);
             rows.push(serde_json::json!({"shape": name, "op": what, "old_ms": r[0], "new_ms": r[1], "old_cpu_ms": r[2], "new_cpu_ms": r[3]}));
         }

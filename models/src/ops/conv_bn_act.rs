@@ -7,8 +7,9 @@
 //! a convolution of the batch-swapped input with the output gradient as kernel (30–40% of a
 //! step, `shared/design/burn-vs-torch-cpu.md`). Here:
 //!
-//! - forward: Flex's native convolution, then one channel-parallel pass for the batch
-//!   statistics and one fused normalise + SiLU pass ([`super::kernels`]);
+//! - forward: the convolution as cache-blocked GEMMs ([`conv_forward`]), then one
+//!   channel-parallel pass for the batch statistics and one fused normalise + SiLU pass
+//!   ([`super::kernels`]);
 //! - backward: one fused pass for `act'` and the BatchNorm gradient (γ, β and the conv output);
 //!   the **input gradient** as cache-blocked GEMMs and a vectorised col2im, `dX = col2im(Wᵀ · dY)`,
 //!   instead of Flex's transposed convolution; the **weight gradient as a GEMM**,
@@ -23,10 +24,9 @@ use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
-use burn::backend::ops::{FloatTensorOps, ModuleOps};
+use burn::backend::ops::FloatTensorOps;
 use burn::backend::{Autodiff, Flex};
 use burn::prelude::*;
-use burn::tensor::ops::ConvOptions;
 use rayon::prelude::*;
 
 use super::kernels::{self, Act, Affine, ConvGeom, Nchw};
@@ -72,10 +72,12 @@ pub fn conv_bn_act(x: &Tensor<4>, weight: &Tensor<4>, gamma: &Tensor<1>, beta: &
     let gamma = gamma.clone().try_into_primitive::<Ad>().ok()?;
     let beta = beta.clone().try_into_primitive::<Ad>().ok()?;
 
-    let options = ConvOptions::new([spec.stride; 2], [spec.padding; 2], [1, 1], 1);
     let x_in = contiguous(x.primitive().clone());
-    let y = contiguous(Flex::conv2d(x_in.clone(), weight.primitive().clone(), None, options));
-    let [n, c_out, ho, wo] = dims4(&y);
+    let [_, _, h, w] = dims4(&x_in);
+    let geom = ConvGeom { c: c_in, h, w, k: kh, s: spec.stride, p: spec.padding };
+    let c_out = weight.primitive().layout().shape()[0];
+    let y = conv_forward(&x_in, weight.primitive(), geom, c_out);
+    let [n, _, ho, wo] = dims4(&y);
     let shape = Nchw { n, c: c_out, hw: ho * wo };
     let y_s = slice(&y);
     let (mean, var) = kernels::channel_stats(y_s, shape);
@@ -84,7 +86,6 @@ pub fn conv_bn_act(x: &Tensor<4>, weight: &Tensor<4>, gamma: &Tensor<1>, beta: &
     kernels::bn_act_forward(y_s, shape, &affine, act, &mut z);
     let z = FlexTensor::from_data(TensorData::new(z, [n, c_out, ho, wo]));
 
-    let geom = ConvGeom { c: c_in, h: dims4(&x_in)[2], w: dims4(&x_in)[3], k: kh, s: spec.stride, p: spec.padding };
     let state = State { x: x_in, weight: weight.primitive().clone(), y, affine, act, geom };
     let out = match ConvBnActOp.prepare::<NoCheckpointing>([x.node(), weight.node(), gamma.node(), beta.node()]).compute_bound().stateful() {
         OpsKind::Tracked(prep) => prep.finish(state, z),
@@ -208,6 +209,44 @@ fn accumulate(dst: &mut [f32], lhs: &[f32], lhs_rs: usize, rhs: &[f32], rhs_cs: 
     }
 }
 
+/// `y = W ∗ x` (no bias) as cache-blocked GEMMs, per image in parallel like [`weight_grad`]:
+/// `y[:, band] = W · cols_band` written straight into the output rows (a 1×1 stride-1 conv is
+/// `y = W · x`). Replaces Flex's convolution, which zero-fills and re-tiles its buffers.
+pub fn conv_forward(x: &FlexTensor, weight: &FlexTensor, g: ConvGeom, c_out: usize) -> FlexTensor {
+    let x = contiguous(x.clone());
+    let weight = contiguous(weight.clone());
+    let n = dims4(&x)[0];
+    let (ho, wo) = g.out_hw();
+    let (hwo, ckk) = (ho * wo, g.c * g.k * g.k);
+    let (xs, ws) = (slice(&x), slice(&weight));
+    let x_len = g.c * g.h * g.w;
+    let one_by_one = g.k == 1 && g.s == 1 && g.p == 0;
+    let band = ((1usize << 18) / (ckk * wo).max(1)).clamp(1, ho.max(1));
+    let serial = n >= rayon::current_num_threads();
+    let parallelism = if serial { gemm::Parallelism::None } else { gemm::Parallelism::Rayon(0) };
+    let mut y = vec![0f32; n * c_out * hwo];
+    let per_image = |(b, yb): (usize, &mut [f32])| {
+        let xb = &xs[b * x_len..][..x_len];
+        if one_by_one {
+            gemm_into(yb, hwo, ws, 1, ckk, xb, 1, hwo, c_out, hwo, ckk, parallelism);
+            return;
+        }
+        let mut cols = vec![0f32; ckk * band * wo];
+        for oy0 in (0..ho).step_by(band) {
+            let rows = band.min(ho - oy0);
+            let t = rows * wo;
+            kernels::im2col_rows(xb, g, oy0, rows, &mut cols[..ckk * t]);
+            gemm_into(&mut yb[oy0 * wo..], hwo, ws, 1, ckk, &cols[..ckk * t], 1, t, c_out, t, ckk, parallelism);
+        }
+    };
+    if serial {
+        y.par_chunks_mut(c_out * hwo).enumerate().for_each(per_image);
+    } else {
+        y.chunks_mut(c_out * hwo).enumerate().for_each(per_image);
+    }
+    FlexTensor::from_data(TensorData::new(y, [n, c_out, ho, wo]))
+}
+
 /// `dX = col2im(Wᵀ · dY)`. For a 1×1 stride-1 conv that is one GEMM broadcast over the images.
 /// Otherwise each image runs as its own task (like [`weight_grad`]): a band of output rows at a
 /// time, `dcols_band = Wᵀ · dY_band` into a cache-sized buffer, then scatter-added onto the
@@ -237,7 +276,7 @@ pub fn input_grad(weight: &FlexTensor, dy: &FlexTensor, g: ConvGeom, n: usize, c
             let t = rows * wo;
             // dst [ckk × t] row-major; lhs = Wᵀ: element (r, o) at o·ckk + r; rhs = dY band:
             // element (o, p) at o·HW' + oy0·W' + p.
-            gemm_into(&mut cols[..ckk * t], ws, ckk, 1, &dyb[oy0 * wo..], 1, hwo, ckk, t, c_out, parallelism);
+            gemm_into(&mut cols[..ckk * t], t, ws, ckk, 1, &dyb[oy0 * wo..], 1, hwo, ckk, t, c_out, parallelism);
             kernels::col2im_rows(&cols[..ckk * t], g, oy0, rows, dxb);
         }
     };
@@ -249,17 +288,17 @@ pub fn input_grad(weight: &FlexTensor, dy: &FlexTensor, g: ConvGeom, n: usize, c
     FlexTensor::from_data(TensorData::new(dx, [n, g.c, g.h, g.w]))
 }
 
-/// `dst[m×n] = lhs[m×k] · rhs[k×n]`, `dst` row-major, general strides for the operands
-/// (`*_cs` along columns, `*_rs` along rows).
+/// `dst[m×n] = lhs[m×k] · rhs[k×n]`, `dst` rows `dst_rs` apart (unit column stride), general
+/// strides for the operands (`*_cs` along columns, `*_rs` along rows).
 #[allow(clippy::too_many_arguments)]
-fn gemm_into(dst: &mut [f32], lhs: &[f32], lhs_cs: usize, lhs_rs: usize, rhs: &[f32], rhs_cs: usize, rhs_rs: usize, m: usize, n: usize, k: usize, parallelism: gemm::Parallelism) {
+fn gemm_into(dst: &mut [f32], dst_rs: usize, lhs: &[f32], lhs_cs: usize, lhs_rs: usize, rhs: &[f32], rhs_cs: usize, rhs_rs: usize, m: usize, n: usize, k: usize, parallelism: gemm::Parallelism) {
     let reach = |cs: usize, rs: usize, rows: usize, cols: usize| (rows - 1) * rs + (cols - 1) * cs + 1;
-    assert!(dst.len() >= m * n && lhs.len() >= reach(lhs_cs, lhs_rs, m, k) && rhs.len() >= reach(rhs_cs, rhs_rs, k, n), "gemm_into: operand too short");
+    assert!(dst.len() >= reach(1, dst_rs, m, n) && lhs.len() >= reach(lhs_cs, lhs_rs, m, k) && rhs.len() >= reach(rhs_cs, rhs_rs, k, n), "gemm_into: operand too short");
     // SAFETY: the bounds above cover every element the strides reach; `dst` is a separate buffer.
     unsafe {
         gemm::gemm(
             m, n, k,
-            dst.as_mut_ptr(), 1, n as isize,
+            dst.as_mut_ptr(), 1, dst_rs as isize,
             false,
             lhs.as_ptr(), lhs_cs as isize, lhs_rs as isize,
             rhs.as_ptr(), rhs_cs as isize, rhs_rs as isize,
