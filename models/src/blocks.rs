@@ -458,9 +458,12 @@ impl Elan1 {
 }
 
 /// `avg_pool2d(x, 2, 1, 0, ceil_mode=False, count_include_pad=True)`: the smoothing step of
-/// AConv and ADown (H → H − 1).
+/// AConv and ADown (H → H − 1); through [`ops::avg_pool_2x2_s1`] on the training path.
 fn smooth(x: Tensor<4>) -> Tensor<4> {
-    avg_pool2d(x, AvgPoolOptions::new([2, 2]).with_stride([1, 1]))
+    match ops::enabled().then(|| ops::avg_pool_2x2_s1(&x)).flatten() {
+        Some(y) => y,
+        None => avg_pool2d(x, AvgPoolOptions::new([2, 2]).with_stride([1, 1])),
+    }
 }
 
 /// `AConv(c1, c2)`: 2×2 average pool (stride 1), then a 3×3 stride-2 Conv. The downsample of t/s/m.

@@ -5,6 +5,7 @@
 //! - [`conv_bn_act`]: convolution + training BatchNorm + SiLU (or none) as one node; weight
 //!   gradient as a GEMM.
 //! - [`silu`]: SiLU as one node, vectorised and multi-threaded.
+//! - [`avg_pool_2x2_s1`]: AConv/ADown's 2×2 stride-1 average pool as one node.
 //! - [`kernels`]: the slice loops both use.
 //!
 //! They apply only on the training path (`Autodiff<Flex>`, `f32`, BatchNorm in training mode,
@@ -15,6 +16,7 @@
 pub mod conv_bn_act;
 pub mod kernels;
 pub mod silu;
+pub mod smooth;
 
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicU8, Ordering};
@@ -22,6 +24,7 @@ use std::sync::atomic::{AtomicU8, Ordering};
 pub use conv_bn_act::{ConvBnActOutput, ConvSpec, conv_bn_act};
 pub use kernels::Act;
 pub use silu::silu;
+pub use smooth::avg_pool_2x2_s1;
 
 /// 0 = not decided yet (read the environment), 1 = on, 2 = off.
 static STATE: AtomicU8 = AtomicU8::new(0);
@@ -145,6 +148,21 @@ mod tests {
         let gf = (fast * wts.clone()).sum().backward();
         let gp = (plain * wts).sum().backward();
         close("silu dx", x.grad(&gf).unwrap(), x.grad(&gp).unwrap());
+    }
+
+    #[test]
+    fn smoothing_pool_matches_burn_forward_and_gradient() {
+        use burn::tensor::module::avg_pool2d;
+        use burn::tensor::ops::AvgPoolOptions;
+        let device = Device::flex().autodiff();
+        let x = Tensor::<4>::random([2, 3, 7, 10], Distribution::Normal(0.0, 1.0), &device).require_grad();
+        let wts = Tensor::<4>::random([2, 3, 6, 9], Distribution::Uniform(-1.0, 1.0), &device);
+        let fast = avg_pool_2x2_s1(&x).expect("fast path applies on Autodiff<Flex>");
+        let plain = avg_pool2d(x.clone(), AvgPoolOptions::new([2, 2]).with_stride([1, 1]));
+        close("smooth", fast.clone().detach(), plain.clone().detach());
+        let gf = (fast * wts.clone()).sum().backward();
+        let gp = (plain * wts).sum().backward();
+        close("smooth dx", x.grad(&gf).unwrap(), x.grad(&gp).unwrap());
     }
 
     #[test]

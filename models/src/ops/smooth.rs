@@ -1,0 +1,86 @@
+//! The 2×2 stride-1 average pool of AConv / ADown (`avg_pool2d(x, 2, 1, 0)`, H → H − 1) as one
+//! autodiff operation on `Autodiff<Flex>`: each output row is the mean of two neighbouring input
+//! rows and columns, a branch-free loop that vectorises, planes in parallel; the backward adds a
+//! quarter of each output gradient onto its four inputs. Flex's generic pooling (a 3-D window
+//! loop, forward and backward) was 5–7% of a yolov9-t training step.
+
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::FlexTensor;
+use burn::backend::{Autodiff, Flex};
+use burn::prelude::*;
+use rayon::prelude::*;
+
+use super::conv_bn_act::{contiguous, dims4, slice};
+
+type Ad = Autodiff<Flex>;
+
+/// `avg_pool2d(x, kernel 2, stride 1, no padding)` as one node when `x` lives on
+/// `Autodiff<Flex>` in `f32` and is at least 2×2; `None` otherwise.
+///
+/// # Shapes
+/// `[N, C, H, W]` → `[N, C, H − 1, W − 1]`.
+pub fn avg_pool_2x2_s1(x: &Tensor<4>) -> Option<Tensor<4>> {
+    let [_, _, h, w] = x.dims();
+    if x.dtype() != burn::tensor::DType::F32 || h < 2 || w < 2 {
+        return None;
+    }
+    let x = x.clone().try_into_primitive::<Ad>().ok()?;
+    let input = contiguous(x.primitive().clone());
+    let [n, c, h, w] = dims4(&input);
+    let mut out = vec![0f32; n * c * (h - 1) * (w - 1)];
+    out.par_chunks_mut((h - 1) * (w - 1)).zip(slice(&input).par_chunks(h * w)).for_each(|(o, p)| forward_plane(p, h, w, o));
+    let out = FlexTensor::from_data(TensorData::new(out, [n, c, h - 1, w - 1]));
+    let node = match SmoothOp.prepare::<NoCheckpointing>([x.node()]).compute_bound().stateful() {
+        OpsKind::Tracked(prep) => prep.finish([n, c, h, w], out),
+        OpsKind::UnTracked(prep) => prep.finish(out),
+    };
+    Some(Tensor::from_primitive::<Ad>(node))
+}
+
+/// One plane: `out[y][x] = ((p[y][x] + p[y][x+1]) + (p[y+1][x] + p[y+1][x+1])) · ¼`.
+pub fn forward_plane(p: &[f32], h: usize, w: usize, out: &mut [f32]) {
+    for y in 0..h - 1 {
+        let (r0, r1) = (&p[y * w..][..w], &p[(y + 1) * w..][..w]);
+        let o = &mut out[y * (w - 1)..][..w - 1];
+        for x in 0..w - 1 {
+            o[x] = ((r0[x] + r0[x + 1]) + (r1[x] + r1[x + 1])) * 0.25;
+        }
+    }
+}
+
+/// The adjoint of [`forward_plane`]: `dx` (`h × w`, overwritten) from `g` (`(h−1) × (w−1)`).
+pub fn backward_plane(g: &[f32], h: usize, w: usize, dx: &mut [f32]) {
+    dx.fill(0.0);
+    for y in 0..h - 1 {
+        let gr = &g[y * (w - 1)..][..w - 1];
+        for dy in 0..2 {
+            let row = &mut dx[(y + dy) * w..][..w];
+            for (d, &v) in row[..w - 1].iter_mut().zip(gr) {
+                *d += v * 0.25;
+            }
+            for (d, &v) in row[1..].iter_mut().zip(gr) {
+                *d += v * 0.25;
+            }
+        }
+    }
+}
+
+#[derive(Debug)]
+struct SmoothOp;
+
+impl Backward<Flex, 1> for SmoothOp {
+    type State = [usize; 4];
+
+    fn backward(self, ops: Ops<[usize; 4], 1>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let [node_x] = ops.parents;
+        let g = contiguous(grads.consume::<Flex>(&ops.node));
+        let Some(node) = node_x else { return };
+        let [n, c, h, w] = ops.state;
+        let mut dx = vec![0f32; n * c * h * w];
+        dx.par_chunks_mut(h * w).zip(slice(&g).par_chunks((h - 1) * (w - 1))).for_each(|(d, gp)| backward_plane(gp, h, w, d));
+        grads.register::<Flex>(node.id, FlexTensor::from_data(TensorData::new(dx, [n, c, h, w])));
+    }
+}
