@@ -144,8 +144,8 @@ impl Backward<Flex, 4> for ConvBnActOp {
 /// Each image runs as its own task (in parallel when there are at least as many images as
 /// threads), building its columns a band of output rows at a time (≈1 MiB, so they stay in
 /// cache) and accumulating `dY_band · cols_bandᵀ` into its own `dW` with one GEMM per band; the
-/// per-image results are then added in image order, so the sum does not depend on the thread
-/// count. A 1×1 stride-1 conv needs no columns: its input is already `cols`.
+/// per-image results are then added in image order, so the sum does not depend on how the
+/// images were scheduled. A 1×1 stride-1 conv needs no columns: its input is already `cols`.
 pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -> FlexTensor {
     let x = contiguous(x.clone());
     let dy = contiguous(dy.clone());
@@ -156,8 +156,7 @@ pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -
     let x_len = g.c * g.h * g.w;
     let one_by_one = g.k == 1 && g.s == 1 && g.p == 0;
     let band = ((1usize << 18) / (ckk * wo).max(1)).clamp(1, ho.max(1));
-    // Few images: let the GEMM itself use the threads instead (it splits the output, never the
-    // sum, so the result is the same either way).
+    // Few images: let the GEMM itself use the threads instead.
     let serial = n >= rayon::current_num_threads();
     let parallelism = if serial { gemm::Parallelism::None } else { gemm::Parallelism::Rayon(0) };
     let per_image = |b: usize| -> Vec<f32> {

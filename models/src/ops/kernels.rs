@@ -1,6 +1,6 @@
 //! Slice kernels behind [`super::conv_bn_act`] and [`super::silu`]: a vectorisable `exp`, SiLU and
 //! its derivative, per-channel BatchNorm statistics, the fused BatchNorm + activation forward and
-//! backward, and the im2col gather for the convolution's weight gradient.
+//! backward, and the im2col gather / col2im scatter around the convolution GEMMs.
 //!
 //! Why hand-written: Burn Flex 0.22.1 computes `exp`/`sigmoid` with a scalar, single-threaded
 //! libm loop (15–35× PyTorch, `shared/design/burn-vs-torch-cpu.md`), and training-mode BatchNorm
@@ -8,8 +8,8 @@
 //! memory so LLVM vectorises it, and the callers split the work per channel across rayon.
 //!
 //! Determinism: sums use a fixed number of lanes and a fixed combine order, and the per-channel
-//! split never depends on the thread count, so results are bit-identical run to run (the
-//! trainer's resume test relies on it).
+//! split does not depend on how rayon schedules the work, so results are bit-identical run to
+//! run (the trainer's resume test relies on it).
 
 use rayon::prelude::*;
 
@@ -329,80 +329,66 @@ impl ConvGeom {
     }
 }
 
-/// im2col of one image, transposed: `cols[(ci·k + ky)·k + kx][oy·W' + ox] = x[ci][oy·s − p + ky][ox·s − p + kx]`
-/// (0 outside the image), so the weight gradient is `dY · colsᵀ` in the weight's own
-/// `[c_out, c_in, k, k]` order. Rows are written contiguously, channel-parallel.
-pub fn im2col_t(x: &[f32], g: ConvGeom, cols: &mut [f32]) {
-    let (ho, wo) = g.out_hw();
-    let row = ho * wo;
-    let kk = g.k * g.k;
-    cols.par_chunks_mut(kk * row).enumerate().for_each(|(ci, block)| {
-        let plane = &x[ci * g.h * g.w..][..g.h * g.w];
-        for ky in 0..g.k {
-            for kx in 0..g.k {
-                let dst = &mut block[(ky * g.k + kx) * row..][..row];
-                for oy in 0..ho {
-                    let iy = (oy * g.s + ky) as isize - g.p as isize;
-                    let d = &mut dst[oy * wo..][..wo];
-                    if iy < 0 || iy >= g.h as isize {
-                        d.fill(0.0);
-                        continue;
-                    }
-                    let src = &plane[iy as usize * g.w..][..g.w];
-                    let (lo, hi) = valid_cols(g, kx, wo);
-                    d[..lo].fill(0.0);
-                    d[hi..].fill(0.0);
-                    if lo == hi {
-                        continue;
-                    }
-                    let first = lo * g.s + kx - g.p; // ≥ 0 by construction of `lo`
-                    if g.s == 1 {
-                        d[lo..hi].copy_from_slice(&src[first..][..hi - lo]);
-                    } else {
-                        for (v, &x) in d[lo..hi].iter_mut().zip(src[first..].iter().step_by(g.s)) {
-                            *v = x;
-                        }
-                    }
-                }
-            }
-        }
-    });
+/// One output row of one kernel tap, as im2col and col2im see it.
+struct Segment {
+    /// `(ci·k + ky)·k + kx`: the row of the column matrix.
+    tap: usize,
+    /// Input channel.
+    ci: usize,
+    /// Output row within the band.
+    r: usize,
+    /// The input row it reads, `None` when it lies in the padding.
+    iy: Option<usize>,
+    /// Output columns `[lo, hi)` whose input column lies inside the image…
+    lo: usize,
+    hi: usize,
+    /// …and the input column of output column `lo` (meaningful when `lo < hi`).
+    first: usize,
 }
 
-/// im2col of output rows `oy0 .. oy0 + rows` of one image, sequential (callers parallelise over
-/// images): `cols[(ci·k + ky)·k + kx][(oy − oy0)·W' + ox]`, the layout of [`im2col_t`] restricted
-/// to a band, so that a band of columns stays in cache for the GEMM that consumes it.
-pub fn im2col_rows(x: &[f32], g: ConvGeom, oy0: usize, rows: usize, cols: &mut [f32]) {
+/// Visits every (tap, band row) pair of output rows `oy0 .. oy0 + rows`, in column-matrix order.
+fn for_each_segment(g: ConvGeom, oy0: usize, rows: usize, mut f: impl FnMut(Segment)) {
     let (_, wo) = g.out_hw();
-    let t = rows * wo;
     for ci in 0..g.c {
-        let plane = &x[ci * g.h * g.w..][..g.h * g.w];
         for ky in 0..g.k {
             for kx in 0..g.k {
-                let dst = &mut cols[((ci * g.k + ky) * g.k + kx) * t..][..t];
                 let (lo, hi) = valid_cols(g, kx, wo);
+                let first = if lo < hi { lo * g.s + kx - g.p } else { 0 };
                 for r in 0..rows {
                     let iy = ((oy0 + r) * g.s + ky) as isize - g.p as isize;
-                    let d = &mut dst[r * wo..][..wo];
-                    if iy < 0 || iy >= g.h as isize || lo == hi {
-                        d.fill(0.0);
-                        continue;
-                    }
-                    let src = &plane[iy as usize * g.w..][..g.w];
-                    d[..lo].fill(0.0);
-                    d[hi..].fill(0.0);
-                    let first = lo * g.s + kx - g.p;
-                    if g.s == 1 {
-                        d[lo..hi].copy_from_slice(&src[first..][..hi - lo]);
-                    } else {
-                        for (v, &x) in d[lo..hi].iter_mut().zip(src[first..].iter().step_by(g.s)) {
-                            *v = x;
-                        }
-                    }
+                    let iy = (iy >= 0 && iy < g.h as isize).then_some(iy as usize);
+                    f(Segment { tap: (ci * g.k + ky) * g.k + kx, ci, r, iy, lo, hi, first });
                 }
             }
         }
     }
+}
+
+/// im2col of output rows `oy0 .. oy0 + rows` of one image, transposed and sequential (callers
+/// parallelise over images): `cols[(ci·k + ky)·k + kx][(oy − oy0)·W' + ox] =
+/// x[ci][oy·s − p + ky][ox·s − p + kx]` (0 outside the image), so that the weight gradient is
+/// `dY · colsᵀ` in the weight's own `[c_out, c_in, k, k]` order, and a band of columns stays in
+/// cache for the GEMM that consumes it.
+pub fn im2col_rows(x: &[f32], g: ConvGeom, oy0: usize, rows: usize, cols: &mut [f32]) {
+    let (_, wo) = g.out_hw();
+    let t = rows * wo;
+    for_each_segment(g, oy0, rows, |sg| {
+        let d = &mut cols[sg.tap * t + sg.r * wo..][..wo];
+        let Some(iy) = sg.iy else {
+            d.fill(0.0);
+            return;
+        };
+        d[..sg.lo].fill(0.0);
+        d[sg.hi..].fill(0.0);
+        let src = &x[(sg.ci * g.h + iy) * g.w..][..g.w];
+        if g.s == 1 {
+            d[sg.lo..sg.hi].copy_from_slice(&src[sg.first..][..sg.hi - sg.lo]);
+        } else {
+            for (v, &x) in d[sg.lo..sg.hi].iter_mut().zip(src[sg.first..].iter().step_by(g.s)) {
+                *v = x;
+            }
+        }
+    });
 }
 
 /// The adjoint of [`im2col_rows`]: adds a band of columns (output rows `oy0 .. oy0 + rows`,
@@ -410,75 +396,17 @@ pub fn im2col_rows(x: &[f32], g: ConvGeom, oy0: usize, rows: usize, cols: &mut [
 pub fn col2im_rows(cols: &[f32], g: ConvGeom, oy0: usize, rows: usize, dx: &mut [f32]) {
     let (_, wo) = g.out_hw();
     let t = rows * wo;
-    for ci in 0..g.c {
-        let plane = &mut dx[ci * g.h * g.w..][..g.h * g.w];
-        for ky in 0..g.k {
-            for kx in 0..g.k {
-                let (lo, hi) = valid_cols(g, kx, wo);
-                if lo == hi {
-                    continue;
-                }
-                let first = lo * g.s + kx - g.p;
-                let src_rows = &cols[((ci * g.k + ky) * g.k + kx) * t..][..t];
-                for r in 0..rows {
-                    let iy = ((oy0 + r) * g.s + ky) as isize - g.p as isize;
-                    if iy < 0 || iy >= g.h as isize {
-                        continue;
-                    }
-                    let src = &src_rows[r * wo..][lo..hi];
-                    let dst = &mut plane[iy as usize * g.w..][..g.w];
-                    if g.s == 1 {
-                        for (d, &v) in dst[first..][..hi - lo].iter_mut().zip(src) {
-                            *d += v;
-                        }
-                    } else {
-                        for (j, &v) in src.iter().enumerate() {
-                            dst[first + j * g.s] += v;
-                        }
-                    }
-                }
+    for_each_segment(g, oy0, rows, |sg| {
+        let Some(iy) = sg.iy.filter(|_| sg.lo < sg.hi) else { return };
+        let src = &cols[sg.tap * t + sg.r * wo..][sg.lo..sg.hi];
+        let dst = &mut dx[(sg.ci * g.h + iy) * g.w..][..g.w];
+        if g.s == 1 {
+            for (d, &v) in dst[sg.first..][..src.len()].iter_mut().zip(src) {
+                *d += v;
             }
-        }
-    }
-}
-
-/// The adjoint of [`im2col_t`] over a batch: `dx[b, ci, iy, ix] = Σ cols[b, (ci·k + ky)·k + kx, oy·W' + ox]`
-/// over the patches that read that input pixel. `cols` is `[N, C·k·k, H'·W']`, `dx` is
-/// `[N, C, H, W]` (overwritten). Each (image, channel) plane gathers only its own rows, so the
-/// planes run in parallel without conflicts, in a fixed order.
-pub fn col2im_t(cols: &[f32], g: ConvGeom, dx: &mut [f32]) {
-    let (ho, wo) = g.out_hw();
-    let row = ho * wo;
-    let kk = g.k * g.k;
-    dx.par_chunks_mut(g.h * g.w).enumerate().for_each(|(i, plane)| {
-        let (b, ci) = (i / g.c, i % g.c);
-        plane.fill(0.0);
-        let block = &cols[(b * g.c + ci) * kk * row..][..kk * row];
-        for ky in 0..g.k {
-            for kx in 0..g.k {
-                let (lo, hi) = valid_cols(g, kx, wo);
-                if lo == hi {
-                    continue;
-                }
-                let first = lo * g.s + kx - g.p;
-                let src_rows = &block[(ky * g.k + kx) * row..][..row];
-                for oy in 0..ho {
-                    let iy = (oy * g.s + ky) as isize - g.p as isize;
-                    if iy < 0 || iy >= g.h as isize {
-                        continue;
-                    }
-                    let src = &src_rows[oy * wo..][lo..hi];
-                    let dst = &mut plane[iy as usize * g.w..][..g.w];
-                    if g.s == 1 {
-                        for (d, &v) in dst[first..][..hi - lo].iter_mut().zip(src) {
-                            *d += v;
-                        }
-                    } else {
-                        for (j, &v) in src.iter().enumerate() {
-                            dst[first + j * g.s] += v;
-                        }
-                    }
-                }
+        } else {
+            for (j, &v) in src.iter().enumerate() {
+                dst[sg.first + j * g.s] += v;
             }
         }
     });
@@ -531,53 +459,26 @@ mod tests {
     }
 
     #[test]
-    fn im2col_bands_tile_the_full_im2col() {
-        for g in [ConvGeom { c: 2, h: 7, w: 5, k: 3, s: 1, p: 1 }, ConvGeom { c: 3, h: 9, w: 6, k: 3, s: 2, p: 1 }] {
+    fn col2im_is_the_adjoint_of_im2col_band_by_band() {
+        // <im2col(x), c> = <x, col2im(c)> for any x and c, whatever the band split.
+        for g in [ConvGeom { c: 2, h: 5, w: 4, k: 3, s: 2, p: 1 }, ConvGeom { c: 3, h: 6, w: 5, k: 3, s: 1, p: 1 }, ConvGeom { c: 2, h: 4, w: 4, k: 1, s: 1, p: 0 }] {
             let (ho, wo) = g.out_hw();
-            let x: Vec<f32> = (0..g.c * g.h * g.w).map(|i| i as f32 * 0.5 - 3.0).collect();
             let ckk = g.c * g.k * g.k;
-            let mut full = vec![0f32; ckk * ho * wo];
-            im2col_t(&x, g, &mut full);
+            let x: Vec<f32> = (0..g.c * g.h * g.w).map(|i| ((i * 37) % 11) as f32 - 5.0).collect();
+            let c: Vec<f32> = (0..ckk * ho * wo).map(|i| ((i * 53) % 13) as f32 - 6.0).collect();
             for band in [1, 2, ho] {
+                let (mut lhs, mut back) = (0f64, vec![0f32; x.len()]);
                 for oy0 in (0..ho).step_by(band) {
                     let rows = band.min(ho - oy0);
                     let mut cols = vec![f32::NAN; ckk * rows * wo];
                     im2col_rows(&x, g, oy0, rows, &mut cols);
-                    for r in 0..ckk {
-                        assert_eq!(&cols[r * rows * wo..][..rows * wo], &full[r * ho * wo + oy0 * wo..][..rows * wo], "{g:?} band {band} row {r}");
-                    }
+                    let c_band: Vec<f32> = (0..ckk).flat_map(|r| c[r * ho * wo + oy0 * wo..][..rows * wo].to_vec()).collect();
+                    lhs += cols.iter().zip(&c_band).map(|(a, b)| (a * b) as f64).sum::<f64>();
+                    col2im_rows(&c_band, g, oy0, rows, &mut back);
                 }
+                let rhs: f64 = x.iter().zip(&back).map(|(a, b)| (a * b) as f64).sum();
+                assert_eq!(lhs, rhs, "{g:?} band {band}");
             }
-        }
-    }
-
-    #[test]
-    fn col2im_is_the_adjoint_of_im2col() {
-        // <im2col(x), c> = <x, col2im(c)> for any x and c.
-        for g in [ConvGeom { c: 2, h: 5, w: 4, k: 3, s: 2, p: 1 }, ConvGeom { c: 3, h: 6, w: 5, k: 3, s: 1, p: 1 }, ConvGeom { c: 2, h: 4, w: 4, k: 1, s: 1, p: 0 }] {
-            let (ho, wo) = g.out_hw();
-            let n_x = g.c * g.h * g.w;
-            let n_c = g.c * g.k * g.k * ho * wo;
-            let x: Vec<f32> = (0..2 * n_x).map(|i| ((i * 37) % 11) as f32 - 5.0).collect();
-            let c: Vec<f32> = (0..2 * n_c).map(|i| ((i * 53) % 13) as f32 - 6.0).collect();
-            let mut cols = vec![0f32; 2 * n_c];
-            for b in 0..2 {
-                im2col_t(&x[b * n_x..][..n_x], g, &mut cols[b * n_c..][..n_c]);
-            }
-            let mut back = vec![f32::NAN; 2 * n_x];
-            col2im_t(&c, g, &mut back);
-            let lhs: f64 = cols.iter().zip(&c).map(|(a, b)| (a * b) as f64).sum();
-            let rhs: f64 = x.iter().zip(&back).map(|(a, b)| (a * b) as f64).sum();
-            assert_eq!(lhs, rhs, "{g:?}");
-            // The banded form adds up to the same thing, one band at a time.
-            let ckk = g.c * g.k * g.k;
-            let mut banded = vec![0f32; n_x];
-            for oy0 in (0..ho).step_by(2) {
-                let rows = 2.min(ho - oy0);
-                let band: Vec<f32> = (0..ckk).flat_map(|r| c[r * ho * wo + oy0 * wo..][..rows * wo].to_vec()).collect();
-                col2im_rows(&band, g, oy0, rows, &mut banded);
-            }
-            assert_eq!(&banded[..], &back[..n_x], "{g:?} banded");
         }
     }
 
@@ -605,7 +506,7 @@ mod tests {
         let x: Vec<f32> = (0..g.c * g.h * g.w).map(|i| i as f32 + 1.0).collect();
         let (ho, wo) = g.out_hw();
         let mut cols = vec![f32::NAN; g.c * g.k * g.k * ho * wo];
-        im2col_t(&x, g, &mut cols);
+        im2col_rows(&x, g, 0, ho, &mut cols);
         for ci in 0..g.c {
             for ky in 0..g.k {
                 for kx in 0..g.k {
