@@ -91,3 +91,80 @@ fn predict_names_an_unreadable_image_and_a_missing_source() {
     assert_eq!(not_model.status.code(), Some(2));
     assert!(stderr(&not_model).contains("broken.jpg: not a loadable ONNX model"), "{}", stderr(&not_model));
 }
+
+/// `class x1 y1 x2 y2` in pixels from a YOLO label file of a `w` x `h` image.
+fn label_boxes(path: &Path, w: f64, h: f64) -> Vec<(u64, [f64; 4])> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            let (cx, cy, bw, bh) = (v[1] * w, v[2] * h, v[3] * w, v[4] * h);
+            (v[0] as u64, [cx - bw / 2.0, cy - bh / 2.0, cx + bw / 2.0, cy + bh / 2.0])
+        })
+        .collect()
+}
+
+fn iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
+    let iw = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let ih = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let inter = iw * ih;
+    let area = |r: &[f64; 4]| (r[2] - r[0]) * (r[3] - r[1]);
+    inter / (area(a) + area(b) - inter)
+}
+
+/// The issue's "predict on synthetic scenes finds the drawn boxes after a short training run":
+/// synth -> train -> export -> predict, all through the binary. A few dozen steps from scratch
+/// cannot learn the scenes in general, so this run memorises its few training images (no
+/// mosaic, every image in every batch, AdamW without warmup) and predict is asked about those
+/// same images: the test proves that training, export, ONNX Runtime inference and the
+/// pre/post-processing agree on where the boxes are, not that the model generalises.
+#[test]
+fn predict_finds_the_drawn_boxes_after_a_short_training_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let synth = gazegate(&["dataset", "synth", "--out", "scenes", "--images", IMAGES, "--seed", SEED, "--imgsz", FRAME, "--val-fraction", "0"], root);
+    assert!(synth.status.success(), "{}", stderr(&synth));
+    let mut args = vec!["train", "scenes/data.yaml", "--project", "runs", "--name", "r", "--workers", "1"];
+    args.extend(TRAIN);
+    let train = gazegate(&args, root);
+    assert!(train.status.success(), "{}\n{}", stdout(&train), stderr(&train));
+    let export = gazegate(&["export", "--weights", "runs/r/weights/last.safetensors", "--imgsz", IMGSZ, "--out", "model.onnx"], root);
+    assert!(export.status.success(), "{}", stderr(&export));
+    let out = gazegate(&["predict", "--model", "model.onnx", "scenes/images/train", "--conf", "0.25"], root);
+    assert!(out.status.success(), "{}", stderr(&out));
+
+    let (mut labels, mut found, mut right_class, mut detections, mut false_positives) = (0, 0, 0, 0, 0);
+    for row in lines(&stdout(&out)) {
+        let file = Path::new(row["file"].as_str().unwrap());
+        let (w, h) = (row["width"].as_f64().unwrap(), row["height"].as_f64().unwrap());
+        let label_file = root.join("scenes/labels/train").join(file.file_stem().unwrap()).with_extension("txt");
+        let truth = label_boxes(&label_file, w, h);
+        let dets: Vec<(u64, [f64; 4])> = row["detections"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|d| {
+                let b: Vec<f64> = d["box"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+                (d["class"].as_u64().unwrap(), [b[0], b[1], b[2], b[3]])
+            })
+            .collect();
+        labels += truth.len();
+        detections += dets.len();
+        for (class, b) in &truth {
+            let best = dets.iter().map(|(c, d)| (iou(b, d), c)).max_by(|x, y| x.0.total_cmp(&y.0));
+            if let Some((overlap, c)) = best
+                && overlap >= 0.5
+            {
+                found += 1;
+                right_class += usize::from(c == class);
+            }
+        }
+        false_positives += dets.iter().filter(|(_, d)| truth.iter().all(|(_, b)| iou(b, d) < 0.5)).count();
+    }
+    eprintln!("{labels} drawn boxes: {found} found (IoU >= 0.5), {right_class} with the right class; {detections} detections, {false_positives} false positives");
+    assert!(labels >= 5, "the scenes should hold several boxes, got {labels}");
+    assert!(found * 10 >= labels * 8, "found {found} of {labels} drawn boxes");
+    assert!(false_positives * 5 <= detections, "{false_positives} of {detections} detections match no drawn box");
+}

@@ -2,8 +2,10 @@
 //! onto grey 114 exactly as the validation loader does (the same `gazegate_dataset` code, so
 //! training, validation and inference see identical pixels), RGB, `/255`, NCHW.
 
+use std::cell::RefCell;
 use std::path::Path;
 
+use fast_image_resize::Resizer;
 use gazegate_dataset::Letterbox;
 use image::RgbImage;
 use rayon::prelude::*;
@@ -41,23 +43,27 @@ pub fn letterbox(image: &RgbImage, imgsz: u32) -> Prepared {
 /// `[N, 3, H, W]` floats in `[0, 1]` from letterboxed images of one size (planar RGB).
 pub fn to_nchw(images: &[&RgbImage]) -> Vec<f32> {
     let (w, h) = images.first().map(|i| i.dimensions()).unwrap_or((0, 0));
-    let plane = (w * h) as usize;
-    let mut out = vec![0f32; images.len() * 3 * plane];
-    if plane == 0 {
-        return out;
+    let per_image = 3 * (w * h) as usize;
+    let mut out = vec![0f32; images.len() * per_image];
+    if per_image > 0 {
+        out.par_chunks_mut(per_image).zip(images.par_iter()).for_each(|(dst, img)| gazegate_dataset::planar_into(img, dst));
     }
-    // A table keeps the exact `v / 255` of the loader's collate without a division per value.
-    let unit: [f32; 256] = std::array::from_fn(|v| v as f32 / 255.0);
-    out.par_chunks_mut(3 * plane).zip(images.par_iter()).for_each(|(dst, img)| {
-        let (r, rest) = dst.split_at_mut(plane);
-        let (g, b) = rest.split_at_mut(plane);
-        for (k, px) in img.as_raw().chunks_exact(3).enumerate() {
-            r[k] = unit[px[0] as usize];
-            g[k] = unit[px[1] as usize];
-            b[k] = unit[px[2] as usize];
-        }
-    });
     out
+}
+
+thread_local! {
+    /// One resizer per thread keeps its scratch buffers between images.
+    static RESIZER: RefCell<Resizer> = RefCell::new(Resizer::new());
+}
+
+/// Decoded images straight to the model input: `[N, 3, imgsz, imgsz]` floats and each image's
+/// [`Letterbox`]. The values are exactly `to_nchw` of [`letterbox`] (the loader's pixels), but
+/// the letterboxed canvas is never built and no value is written twice
+/// (`gazegate_dataset::letterbox_planar`).
+pub fn prepare_batch(images: &[RgbImage], imgsz: u32) -> (Vec<f32>, Vec<Letterbox>) {
+    let mut input = Vec::with_capacity(images.len() * 3 * (imgsz as usize).pow(2));
+    let letterboxes = RESIZER.with_borrow_mut(|resizer| images.iter().map(|img| gazegate_dataset::letterbox_planar(resizer, img, imgsz, &mut input)).collect());
+    (input, letterboxes)
 }
 
 #[cfg(test)]
@@ -77,6 +83,16 @@ mod tests {
         assert!((p.letterbox.scale - 0.64).abs() < 1e-6);
         assert_eq!(p.image.get_pixel(5, 2).0, [114, 114, 114]);
         assert_eq!(p.image.get_pixel(32, 32).0, [200, 10, 30]);
+    }
+
+    #[test]
+    fn a_prepared_batch_is_the_letterboxed_images_in_nchw() {
+        let a = RgbImage::from_fn(90, 60, |x, y| Rgb([x as u8, y as u8, (x * y) as u8]));
+        let b = RgbImage::from_fn(40, 70, |x, y| Rgb([(x + y) as u8, 200, x as u8]));
+        let (input, letterboxes) = prepare_batch(&[a.clone(), b.clone()], 64);
+        let (pa, pb) = (letterbox(&a, 64), letterbox(&b, 64));
+        assert_eq!(letterboxes, vec![pa.letterbox, pb.letterbox]);
+        assert_eq!(input, to_nchw(&[&pa.image, &pb.image]));
     }
 
     #[test]

@@ -18,7 +18,7 @@ use ort::value::{TensorRef, ValueType};
 
 use crate::metadata::{ModelMetadata, parse_metadata};
 use crate::postprocess::{Detection, HeadShape, PostprocessConfig, Postprocessor};
-use crate::preprocess::{self, Prepared};
+use crate::preprocess;
 use crate::{Error, runtime};
 
 /// Graph optimisation level (ONNX Runtime's `GraphOptimizationLevel`).
@@ -231,30 +231,26 @@ impl Detector {
     /// [`Detector::detect`] with the time of each stage.
     pub fn detect_timed(&self, images: &[RgbImage], post: &PostprocessConfig) -> Result<(Vec<Vec<Detection>>, StageTimes), Error> {
         let t = Instant::now();
-        let imgsz = self.imgsz();
-        let prepared: Vec<Prepared> = images.iter().map(|img| preprocess::letterbox(img, imgsz)).collect();
-        let (input, letterboxes) = self.batch_input(&prepared)?;
+        let (input, letterboxes) = self.prepare(images)?;
         let letterbox = t.elapsed();
         let t = Instant::now();
-        let (head, dims) = self.run_raw(&input, prepared.len())?;
+        let (head, dims) = self.run_raw(&input, images.len())?;
         let infer = t.elapsed();
         let t = Instant::now();
         let mut post = Postprocessor::new(*post)?;
         let shape = HeadShape { classes: dims[1] - 4, anchors: dims[2] };
-        let detections = post.run_batch(&head, prepared.len(), shape, Some(&letterboxes))?;
+        let detections = post.run_batch(&head, images.len(), shape, Some(&letterboxes))?;
         let postprocess = t.elapsed();
         Ok((detections, StageTimes { letterbox, infer, postprocess }))
     }
 
-    /// NCHW input and letterboxes of prepared images (non-square models take square letterboxes
-    /// only when H == W; otherwise the image must already be H x W).
-    fn batch_input(&self, prepared: &[Prepared]) -> Result<(Vec<f32>, Vec<gazegate_dataset::Letterbox>), Error> {
+    /// The NCHW input and letterboxes of decoded images (only square inputs are letterboxed).
+    pub fn prepare(&self, images: &[RgbImage]) -> Result<(Vec<f32>, Vec<gazegate_dataset::Letterbox>), Error> {
         let [h, w] = self.info.imgsz;
         if h != w {
             return Err(Error::Model { path: self.info.path.clone(), reason: format!("input {h}x{w} is not square; only square inputs are letterboxed") });
         }
-        let refs: Vec<&RgbImage> = prepared.iter().map(|p| &p.image).collect();
-        Ok((preprocess::to_nchw(&refs), prepared.iter().map(|p| p.letterbox).collect()))
+        Ok(preprocess::prepare_batch(images, h as u32))
     }
 }
 

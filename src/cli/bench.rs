@@ -179,10 +179,20 @@ fn control(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
     Ok(out)
 }
 
+/// The 1, 5 and 15 minute load averages (Linux), recorded with each figure: the machine this
+/// runs on is often shared.
+fn load_average() -> serde_json::Value {
+    let text = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    let loads: Vec<f64> = text.split_whitespace().take(3).filter_map(|v| v.parse().ok()).collect();
+    json!(loads)
+}
+
 /// ONNX Runtime latency of our yolov9-t export (2 classes, fresh weights: latency does not depend
 /// on the values) at 320 and 640, batch 1 and 8, on 2 intra-op threads without spinning; then
-/// `predict` end to end per image on synthetic 640x480 JPEG frames, split into decode,
-/// letterbox (+ NCHW), inference and post-processing (confidence filter, NMS, un-letterbox).
+/// `predict` end to end per image on synthetic 640x480 JPEG frames, split into decode (read +
+/// JPEG decode), letterbox (straight into the NCHW input), inference and post-processing
+/// (confidence filter, NMS, un-letterbox), and the pre + post time as a share of the inference
+/// time. The two sizes alternate inside each repeat, so a noisy machine slows both alike.
 fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
     use burn::prelude::Device;
     use gazegate_infer::{Detector, PostprocessConfig, SessionConfig, preprocess};
@@ -192,40 +202,41 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
     super::predict::ensure_onnxruntime()?;
     let threads = 2;
     let session = SessionConfig { intra_threads: threads, ..Default::default() };
-    let mut out = Vec::new();
+    let load_before = load_average();
     let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
-    for imgsz in [320usize, 640] {
+    let tmp = tempfile::tempdir()?;
+    let config = SynthConfig { images: 10, seed: 3, width: 640, height: 480, ..Default::default() };
+    synthesize(&config, tmp.path(), &|_| {})?;
+    let mut files: Vec<_> = walkdir::WalkDir::new(tmp.path()).into_iter().filter_map(Result::ok).filter(|e| gazegate_dataset::is_image_path(e.path())).map(|e| e.into_path()).collect();
+    files.sort();
+    let first = preprocess::decode(&files[0])?;
+    let post = PostprocessConfig::default().with_conf(0.25);
+    let sizes = [320usize, 640];
+    let mut detectors = Vec::new();
+    for imgsz in sizes {
         let model = YoloV9Config::ultralytics_t(2).init(&Device::flex());
         let onnx = model.to_onnx(&ExportConfig::new(imgsz).with_batch(Batch::Dynamic))?;
         let detector = Detector::from_bytes(&onnx.bytes, std::path::Path::new("yolov9t.onnx"), session)?;
+        // warm-up: ORT plans its memory on the first run of each shape
         for batch in [1usize, 8] {
-            let input = vec![0.5f32; batch * 3 * imgsz * imgsz];
-            detector.run_raw(&input, batch)?; // warm-up: ORT plans memory on the first run
-            let mut per_image = Vec::new();
-            for _ in 0..repeats {
+            detector.run_raw(&vec![0.5f32; batch * 3 * imgsz * imgsz], batch)?;
+        }
+        detector.detect(std::slice::from_ref(&first), &post)?;
+        detectors.push(detector);
+    }
+    const STAGES: [&str; 6] = ["decode", "letterbox", "infer", "postprocess", "total", "overhead"];
+    // [size][batch 1, batch 8] ORT ms/image, and [size][stage] end-to-end values, per repeat
+    let mut ort = vec![[Vec::new(), Vec::new()]; sizes.len()];
+    let mut predict = vec![vec![Vec::new(); STAGES.len()]; sizes.len()];
+    for _ in 0..repeats {
+        for (k, (imgsz, detector)) in sizes.iter().zip(&detectors).enumerate() {
+            for (b, batch) in [1usize, 8].into_iter().enumerate() {
+                let input = vec![0.5f32; batch * 3 * imgsz * imgsz];
                 let t = Instant::now();
                 detector.run_raw(&input, batch)?;
-                per_image.push(ms(t.elapsed()) / batch as f64);
+                ort[k][b].push(ms(t.elapsed()) / batch as f64);
             }
-            let m = Measurement {
-                name: format!("infer/ort/{imgsz}/batch{batch}"),
-                unit: "ms/image".into(),
-                spread: Spread::of(&per_image),
-                params: params(json!({ "model": "yolov9t nc=2", "imgsz": imgsz, "batch": batch, "intra_threads": threads, "spinning": false, "optimization": "all", "provider": "cpu", "onnxruntime": gazegate_infer::runtime::ORT_VERSION })),
-            };
-            report(m, &mut out);
-        }
-        // End to end, one image at a time, on synthetic frames.
-        let tmp = tempfile::tempdir()?;
-        let config = SynthConfig { images: 10, seed: 3, width: 640, height: 480, ..Default::default() };
-        synthesize(&config, tmp.path(), &|_| {})?;
-        let mut files: Vec<_> = walkdir::WalkDir::new(tmp.path()).into_iter().filter_map(Result::ok).filter(|e| gazegate_dataset::is_image_path(e.path())).map(|e| e.into_path()).collect();
-        files.sort();
-        let post = PostprocessConfig::default().with_conf(0.25);
-        let (mut decode, mut letterbox, mut infer, mut nms, mut total) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        let first = preprocess::decode(&files[0])?;
-        detector.detect(std::slice::from_ref(&first), &post)?; // warm-up
-        for _ in 0..repeats {
+            // End to end, one image at a time, as `predict` runs them.
             let (mut d, mut l, mut i, mut p) = (0.0, 0.0, 0.0, 0.0);
             for f in &files {
                 let t = Instant::now();
@@ -237,31 +248,45 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
                 p += ms(times.postprocess);
             }
             let n = files.len() as f64;
-            decode.push(d / n);
-            letterbox.push(l / n);
-            infer.push(i / n);
-            nms.push(p / n);
-            total.push((d + l + i + p) / n);
+            let values = [d / n, l / n, i / n, p / n, (d + l + i + p) / n, 100.0 * (d + l + p) / i];
+            for (stage, v) in predict[k].iter_mut().zip(values) {
+                stage.push(v);
+            }
         }
-        for (stage, values) in [("decode", decode), ("letterbox", letterbox), ("infer", infer), ("postprocess", nms), ("total", total)] {
+    }
+    let load_after = load_average();
+    let mut out = Vec::new();
+    for (k, imgsz) in sizes.into_iter().enumerate() {
+        for (b, batch) in [1usize, 8].into_iter().enumerate() {
+            let m = Measurement {
+                name: format!("infer/ort/{imgsz}/batch{batch}"),
+                unit: "ms/image".into(),
+                spread: Spread::of(&ort[k][b]),
+                params: params(json!({ "model": "yolov9t nc=2", "imgsz": imgsz, "batch": batch, "intra_threads": threads, "spinning": false, "optimization": "all", "provider": "cpu", "onnxruntime": gazegate_infer::runtime::ORT_VERSION, "load_average_before": load_before, "load_average_after": load_after })),
+            };
+            report(m, &mut out);
+        }
+        for (stage, values) in STAGES.iter().zip(&predict[k]) {
+            let unit = if *stage == "overhead" { "% of infer" } else { "ms/image" };
             let m = Measurement {
                 name: format!("infer/predict/{imgsz}/{stage}"),
-                unit: "ms/image".into(),
-                spread: Spread::of(&values),
-                params: params(json!({ "model": "yolov9t nc=2", "imgsz": imgsz, "batch": 1, "intra_threads": threads, "images": files.len(), "source": "640x480 jpeg (synth)", "conf": 0.25 })),
+                unit: unit.into(),
+                spread: Spread::of(values),
+                params: params(json!({ "model": "yolov9t nc=2", "imgsz": imgsz, "batch": 1, "intra_threads": threads, "images": files.len(), "source": "640x480 jpeg (synth)", "conf": 0.25, "overhead": "(decode + letterbox + postprocess) / infer", "load_average_before": load_before, "load_average_after": load_after })),
             };
             report(m, &mut out);
         }
         // Fresh weights pass almost nothing at conf 0.25; the worst case is every anchor a
         // candidate (conf 0): NMS over all of them, max_det 300.
-        let prepared = preprocess::letterbox(&first, imgsz as u32);
-        let (head, dims) = detector.run_raw(&preprocess::to_nchw(&[&prepared.image]), 1)?;
+        let detector = &detectors[k];
+        let (input, letterboxes) = detector.prepare(std::slice::from_ref(&first))?;
+        let (head, dims) = detector.run_raw(&input, 1)?;
         let shape = gazegate_infer::HeadShape { classes: dims[1] - 4, anchors: dims[2] };
         let mut post_all = gazegate_infer::Postprocessor::new(PostprocessConfig::default().with_conf(0.0))?;
         let mut worst = Vec::new();
         for _ in 0..repeats {
             let t = Instant::now();
-            post_all.run(&head, shape, Some(&prepared.letterbox))?;
+            post_all.run(&head, shape, Some(&letterboxes[0]))?;
             worst.push(ms(t.elapsed()));
         }
         let m = Measurement {
@@ -272,6 +297,7 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
         };
         report(m, &mut out);
     }
+    println!("load average: {load_before} before, {load_after} after");
     Ok(out)
 }
 

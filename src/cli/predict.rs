@@ -69,14 +69,12 @@ impl Engine {
         match self {
             Engine::Onnx(d) => Ok(d.detect(images, post)?),
             Engine::Burn { model, device, imgsz, .. } => {
-                let prepared: Vec<_> = images.iter().map(|i| preprocess::letterbox(i, *imgsz)).collect();
-                let refs: Vec<&RgbImage> = prepared.iter().map(|p| &p.image).collect();
+                let (input, letterboxes) = preprocess::prepare_batch(images, *imgsz);
                 let s = *imgsz as usize;
-                let x = Tensor::<4>::from_data(TensorData::new(preprocess::to_nchw(&refs), [refs.len(), 3, s, s]), device);
+                let x = Tensor::<4>::from_data(TensorData::new(input, [images.len(), 3, s, s]), device);
                 let y = model.forward(x);
                 let [n, rows, anchors] = y.dims();
                 let head = y.into_data().convert::<f32>().try_to_vec::<f32>().map_err(|e| anyhow::anyhow!("{e:?}"))?;
-                let letterboxes: Vec<_> = prepared.iter().map(|p| p.letterbox).collect();
                 let mut post = Postprocessor::new(*post)?;
                 Ok(post.run_batch(&head, n, HeadShape { classes: rows - 4, anchors }, Some(&letterboxes))?)
             }

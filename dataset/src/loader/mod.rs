@@ -15,7 +15,7 @@ use rand::{Rng, SeedableRng, seq::SliceRandom};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-pub use transform::{Letterbox, PAD_VALUE, PxLabel, ScaleShift, letterbox_image};
+pub use transform::{Letterbox, PAD_VALUE, PxLabel, ScaleShift, letterbox_image, letterbox_planar, planar_into};
 use transform::{
     flip_horizontal, grey_canvas, hsv_jitter, letterbox_resized, place_scaled, resize_long_side, to_norm, to_px, transform_labels,
 };
@@ -365,18 +365,8 @@ impl Loader {
         let (w, h) = samples.first().map(|s| s.image.dimensions()).unwrap_or((0, 0));
         let plane = (w * h) as usize;
         let mut images = vec![0f32; n * 3 * plane];
-        // a table keeps the exact `v / 255` values without a division per channel
-        let unit: [f32; 256] = std::array::from_fn(|v| v as f32 / 255.0);
         if plane > 0 {
-            images.par_chunks_mut(3 * plane).zip(samples.par_iter()).for_each(|(dst, s)| {
-                let (r, rest) = dst.split_at_mut(plane);
-                let (g, b) = rest.split_at_mut(plane);
-                for (k, px) in s.image.chunks_exact(3).enumerate() {
-                    r[k] = unit[px[0] as usize];
-                    g[k] = unit[px[1] as usize];
-                    b[k] = unit[px[2] as usize];
-                }
-            });
+            images.par_chunks_mut(3 * plane).zip(samples.par_iter()).for_each(|(dst, s)| planar_into(&s.image, dst));
         }
         let mut targets = Vec::new();
         let mut sources = Vec::with_capacity(n);

@@ -3,6 +3,8 @@
 //! or perspective, `RandomHSV`, `RandomFlip`). Every geometric step is an axis-aligned scale plus
 //! translation, so boxes map exactly through their corners.
 
+use std::borrow::Cow;
+
 use fast_image_resize::{FilterType, ResizeAlg, ResizeOptions, Resizer, images::CroppedImageMut};
 use image::{Rgb, RgbImage};
 
@@ -150,17 +152,35 @@ pub fn place_scaled(resizer: &mut Resizer, src: &RgbImage, crop: [u32; 4], m: Sc
     resizer.resize(src, &mut view, &options).expect("same pixel type, non-empty crop");
 }
 
+/// The size of an image of `(w, h)` resized so its long side is `target` (Ultralytics
+/// `load_image`), keeping the aspect ratio.
+pub fn long_side_size((w, h): (u32, u32), target: u32) -> (u32, u32) {
+    let r = target as f64 / w.max(h) as f64;
+    (((w as f64 * r).round() as u32).max(1), ((h as f64 * r).round() as u32).max(1))
+}
+
 /// Resize so the long side is `target` (Ultralytics `load_image`), keeping the aspect ratio.
 pub fn resize_long_side(resizer: &mut Resizer, src: &RgbImage, target: u32) -> RgbImage {
-    let r = target as f64 / src.width().max(src.height()) as f64;
-    let (w, h) = (((src.width() as f64 * r).round() as u32).max(1), ((src.height() as f64 * r).round() as u32).max(1));
+    resize_long_side_cow(resizer, src, target).into_owned()
+}
+
+/// [`resize_long_side`] that borrows `src` when it already has the size (no copy).
+pub fn resize_long_side_cow<'a>(resizer: &mut Resizer, src: &'a RgbImage, target: u32) -> Cow<'a, RgbImage> {
+    let (w, h) = long_side_size(src.dimensions(), target);
     if (w, h) == src.dimensions() {
-        return src.clone();
+        return Cow::Borrowed(src);
     }
     let mut out = RgbImage::new(w, h);
     let options = ResizeOptions::new().resize_alg(ResizeAlg::Convolution(FilterType::Bilinear));
     resizer.resize(src, &mut out, &options).expect("same pixel type");
-    out
+    Cow::Owned(out)
+}
+
+/// Where an image resized to long side `s` (`resized` pixels, from an `orig` image) lands in
+/// the `s` x `s` input: centred, never scaled again; the scale is relative to `orig`.
+fn letterbox_of_resized(resized: (u32, u32), orig: (u32, u32), s: u32) -> Letterbox {
+    let fit = Letterbox::fit(resized, (s, s), false);
+    Letterbox { scale: resized.0 as f32 / orig.0 as f32, orig_width: orig.0, orig_height: orig.1, ..fit }
 }
 
 /// Place an image already resized to long side `s` (by [`resize_long_side`]) into an `s` x `s`
@@ -168,21 +188,75 @@ pub fn resize_long_side(resizer: &mut Resizer, src: &RgbImage, target: u32) -> R
 /// The validation loader and inference both use this, so they see identical pixels.
 pub fn letterbox_resized(resizer: &mut Resizer, resized: &RgbImage, orig: (u32, u32), s: u32) -> (RgbImage, Letterbox) {
     let (w, h) = resized.dimensions();
-    let fit = Letterbox::fit((w, h), (s, s), false);
-    let m = ScaleShift { s: 1.0, tx: fit.pad_x, ty: fit.pad_y };
+    let letterbox = letterbox_of_resized((w, h), orig, s);
+    let m = ScaleShift { s: 1.0, tx: letterbox.pad_x, ty: letterbox.pad_y };
     let mut canvas = grey_canvas(s, s);
     place_scaled(resizer, resized, [0, 0, w, h], m, &mut canvas);
-    // Relative to the original image, for mapping predictions back.
-    let scale = w as f32 / orig.0 as f32;
-    (canvas, Letterbox { scale, orig_width: orig.0, orig_height: orig.1, ..fit })
+    (canvas, letterbox)
 }
 
 /// Letterbox a decoded image into `s` x `s` exactly as the validation loader does (Ultralytics
 /// `LetterBox` after `load_image`): bilinear resize to long side `s`, centred on grey 114.
 pub fn letterbox_image(image: &RgbImage, s: u32) -> (RgbImage, Letterbox) {
     let mut resizer = Resizer::new();
-    let resized = resize_long_side(&mut resizer, image, s);
+    let resized = resize_long_side_cow(&mut resizer, image, s);
     letterbox_resized(&mut resizer, &resized, image.dimensions(), s)
+}
+
+/// [`letterbox_image`] straight into a planar `[3, s, s]` float input (`v / 255`, the values
+/// [`planar_into`] gives for `letterbox_image`'s pixels), appended to `out`. The canvas is never
+/// built and every value is written once: the resized pixels are converted row by row and the
+/// padding is a constant run. This is the inference path; a zero-filled buffer (or the canvas)
+/// costs a whole extra pass over the input's memory, as much as the conversion itself.
+pub fn letterbox_planar(resizer: &mut Resizer, image: &RgbImage, s: u32, out: &mut Vec<f32>) -> Letterbox {
+    let side = s as usize;
+    let resized = resize_long_side_cow(resizer, image, s);
+    let letterbox = letterbox_of_resized(resized.dimensions(), image.dimensions(), s);
+    // The same rectangle `place_scaled` copies into: the resized image at the padding offset.
+    let (x0, y0) = (letterbox.pad_x as usize, letterbox.pad_y as usize);
+    let (w, h) = (resized.width() as usize, resized.height() as usize);
+    let unit = unit_table();
+    let pad = unit[PAD_VALUE as usize];
+    out.reserve(3 * side * side);
+    let start = out.len();
+    for c in 0..3 {
+        out.extend(std::iter::repeat_n(pad, y0 * side + x0));
+        for (y, row) in resized.as_raw().chunks_exact(3 * w).enumerate() {
+            if y > 0 {
+                out.extend(std::iter::repeat_n(pad, side - w));
+            }
+            out.extend(row.chunks_exact(3).map(|px| unit[px[c] as usize]));
+        }
+        out.extend(std::iter::repeat_n(pad, side - w - x0 + (side - y0 - h) * side));
+    }
+    debug_assert_eq!(out.len() - start, 3 * side * side);
+    letterbox
+}
+
+/// `v / 255` for every byte: a table gives the exact quotient without a division per value.
+fn unit_table() -> [f32; 256] {
+    std::array::from_fn(|v| v as f32 / 255.0)
+}
+
+/// One row of interleaved RGB into three planes.
+fn planar_row(row: &[u8], r: &mut [f32], g: &mut [f32], b: &mut [f32], unit: &[f32; 256]) {
+    for (((px, r), g), b) in row.chunks_exact(3).zip(r).zip(g).zip(b) {
+        *r = unit[px[0] as usize];
+        *g = unit[px[1] as usize];
+        *b = unit[px[2] as usize];
+    }
+}
+
+/// An RGB image as planar `[3, H, W]` floats `v / 255` (the model's input layout) into `dst`.
+///
+/// # Panics
+/// When `dst` does not hold exactly `3 * W * H` values.
+pub fn planar_into(image: &RgbImage, dst: &mut [f32]) {
+    let plane = image.width() as usize * image.height() as usize;
+    assert_eq!(dst.len(), 3 * plane, "a [3, {}, {}] input holds {} values", image.height(), image.width(), 3 * plane);
+    let (r, rest) = dst.split_at_mut(plane);
+    let (g, b) = rest.split_at_mut(plane);
+    planar_row(image.as_raw(), r, g, b, &unit_table());
 }
 
 /// A `w` x `h` image filled with the padding grey.
@@ -319,6 +393,34 @@ mod tests {
         // no upscaling when asked
         let lb = Letterbox::fit((32, 16), (64, 64), false);
         assert_eq!((lb.scale, lb.new_width, lb.pad_x, lb.pad_y), (1.0, 32, 16.0, 24.0));
+    }
+
+    #[test]
+    fn the_planar_letterbox_is_the_canvas_letterbox_converted() {
+        // Landscape, portrait, odd padding, already the right size, smaller than the input, and
+        // a strip: the inference path must give the loader's pixels exactly.
+        let cases = [(640, 480, 320), (480, 640, 320), (100, 61, 64), (320, 200, 320), (50, 30, 96), (201, 13, 64)];
+        let mut resizer = Resizer::new();
+        for (w, h, s) in cases {
+            let img = RgbImage::from_fn(w, h, |x, y| Rgb([(x * 7 + y) as u8, (y * 5) as u8, (x ^ y) as u8]));
+            let (canvas, expected) = letterbox_image(&img, s);
+            let mut want = vec![0f32; 3 * (s * s) as usize];
+            planar_into(&canvas, &mut want);
+            let mut got = vec![-1.0];
+            let lb = letterbox_planar(&mut resizer, &img, s, &mut got);
+            assert_eq!(got.remove(0), -1.0, "appends after what is there");
+            assert_eq!(lb, expected, "{w}x{h} into {s}");
+            let differ = want.iter().zip(&got).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+            assert_eq!(differ, 0, "{w}x{h} into {s}: {differ} values differ");
+        }
+    }
+
+    #[test]
+    fn planar_values_are_channel_planes_over_255() {
+        let img = RgbImage::from_fn(2, 1, |x, _| if x == 0 { Rgb([255, 0, 51]) } else { Rgb([0, 102, 0]) });
+        let mut v = vec![0f32; 6];
+        planar_into(&img, &mut v);
+        assert_eq!(v, vec![1.0, 0.0, 0.0, 0.4, 0.2, 0.0]);
     }
 
     #[test]
