@@ -114,6 +114,18 @@ fn iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
     inter / (area(a) + area(b) - inter)
 }
 
+/// The short run of the test below: 6 synthetic 160x120 scenes (8 boxes), every image in every
+/// batch, no augmentation that moves pixels (no mosaic, scale, shift or flip), AdamW at 0.003
+/// without warmup and with an optimizer step per batch (nominal batch = batch): 60 steps.
+const IMAGES: &str = "6";
+const SEED: &str = "1";
+const FRAME: &str = "160,120";
+const IMGSZ: &str = "96";
+const TRAIN: [&str; 24] = [
+    "--imgsz", IMGSZ, "--batch", IMAGES, "--epochs", "60", "--optimizer", "adamw", "--lr0", "0.003", "--warmup-epochs", "0", "--nbs", IMAGES,
+    "--mosaic", "0", "--close-mosaic", "0", "--scale", "0", "--translate", "0", "--fliplr", "0",
+];
+
 /// The issue's "predict on synthetic scenes finds the drawn boxes after a short training run":
 /// synth -> train -> export -> predict, all through the binary. A few dozen steps from scratch
 /// cannot learn the scenes in general, so this run memorises its few training images (no
@@ -126,6 +138,10 @@ fn predict_finds_the_drawn_boxes_after_a_short_training_run() {
     let root = dir.path();
     let synth = gazegate(&["dataset", "synth", "--out", "scenes", "--images", IMAGES, "--seed", SEED, "--imgsz", FRAME, "--val-fraction", "0"], root);
     assert!(synth.status.success(), "{}", stderr(&synth));
+    // Validate on the training images too: the run is meant to memorise them.
+    let yaml = root.join("scenes/data.yaml");
+    let text = std::fs::read_to_string(&yaml).unwrap().replace("val: images/val", "val: images/train");
+    std::fs::write(&yaml, text).unwrap();
     let mut args = vec!["train", "scenes/data.yaml", "--project", "runs", "--name", "r", "--workers", "1"];
     args.extend(TRAIN);
     let train = gazegate(&args, root);

@@ -96,6 +96,16 @@ pub struct TrainArgs {
     /// Mosaic probability.
     #[arg(long, default_value_t = 1.0)]
     pub mosaic: f32,
+    /// Random scale range +- (fraction; Ultralytics `scale`). 0 with --mosaic 0 and --fliplr 0
+    /// shows the network each image exactly as validation does (for deliberate overfitting).
+    #[arg(long, default_value_t = 0.5)]
+    pub scale: f32,
+    /// Random translation +- (fraction of the image size; Ultralytics `translate`).
+    #[arg(long, default_value_t = 0.1)]
+    pub translate: f32,
+    /// Left-right flip probability (Ultralytics `fliplr`).
+    #[arg(long, default_value_t = 0.5)]
+    pub fliplr: f32,
     /// Freeze the first N layers.
     #[arg(long, default_value_t = 0)]
     pub freeze: usize,
@@ -164,6 +174,9 @@ fn config(args: &TrainArgs, data: PathBuf) -> TrainConfig {
     c.weight_decay = args.weight_decay;
     c.close_mosaic = args.close_mosaic;
     c.augment.mosaic = args.mosaic;
+    c.augment.scale = args.scale;
+    c.augment.translate = args.translate;
+    c.augment.fliplr = args.fliplr;
     c.freeze = args.freeze;
     c.patience = args.patience;
     c.seed = args.seed;
