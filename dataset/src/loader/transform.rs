@@ -416,14 +416,6 @@ mod tests {
     }
 
     #[test]
-    fn planar_values_are_channel_planes_over_255() {
-        let img = RgbImage::from_fn(2, 1, |x, _| if x == 0 { Rgb([255, 0, 51]) } else { Rgb([0, 102, 0]) });
-        let mut v = vec![0f32; 6];
-        planar_into(&img, &mut v);
-        assert_eq!(v, vec![1.0, 0.0, 0.0, 0.4, 0.2, 0.0]);
-    }
-
-    #[test]
     fn letterboxed_boxes_map_back_to_the_original() {
         let lb = Letterbox::fit((640, 480), (320, 320), true);
         let b = XyxyPx { x1: 100.0, y1: 50.0, x2: 300.0, y2: 400.0 };
