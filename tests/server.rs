@@ -1,163 +1,19 @@
 //! The gaze-gate service end to end: a real server on 127.0.0.1 (port 0) with the real ONNX
-//! Runtime detector on a freshly exported model (a randomly initialised 2-class yolov9-t at
-//! 64 px: the tests check the service, not accuracy), driven over HTTP, gRPC and by the
-//! controller's gRPC client.
-//!
-//! With `conf = 0` every anchor is a candidate, so each frame has `max_det` boxes of both
-//! classes; the tests pick gaze points inside a box of one class and outside every box of the
-//! other, from the detections the service itself returns for the same image.
+//! Runtime detector on a freshly exported model, driven over HTTP, WebSocket and gRPC and by the
+//! controller's gRPC client. The shared set-up is in `support/service.rs`.
 
-use std::collections::HashMap;
-use std::io::{Read, Write};
-use std::net::{SocketAddr, TcpStream};
-use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
+use std::net::TcpStream;
 use std::time::{Duration, Instant};
 
-use burn::prelude::*;
+use futures_util::{SinkExt, StreamExt};
 use gazegate_api::v1::{self, gaze_gate_client::GazeGateClient};
-use gazegate_models::YoloV9Config;
-use gazegate_models::export::{Batch, ExportConfig};
-use gazegate_server::{Detection, Gate, GateConfig, GazePoint, OrtDetector, ResolvedGaze, Server, ServerConfig};
+use tokio_tungstenite::tungstenite::{self, Message};
+
+#[path = "support/service.rs"]
+mod support;
 
 use crate::util::{gazegate_in as gazegate, stderr, stdout};
-
-/// The exported model, once per test binary (kept for the binary's life).
-fn model() -> &'static Path {
-    static MODEL: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
-    &MODEL
-        .get_or_init(|| {
-            let dir = tempfile::tempdir().unwrap();
-            let path = dir.path().join("gate.onnx");
-            let model = YoloV9Config::ultralytics_t(2).init(&Device::flex());
-            let config = ExportConfig::new(64)
-                .with_batch(Batch::Dynamic)
-                .with_names(vec!["box-grasped".into(), "box-not-grasped".into()]);
-            model.to_onnx(&config).unwrap().save(&path).unwrap();
-            (dir, path)
-        })
-        .1
-}
-
-fn test_config() -> ServerConfig {
-    let mut c = ServerConfig::default();
-    c.http = "127.0.0.1:0".parse().unwrap();
-    c.grpc = "127.0.0.1:0".parse().unwrap();
-    c.detector.conf = 0.0;
-    c.detector.max_det = 300;
-    c.detector.intra_threads = 1;
-    // Fresh weights give tiny class scores: let the gate read every box.
-    c.gate.min_confidence = 0.0;
-    c.warmup_runs = 1;
-    c.drain_timeout_s = 2.0;
-    c.keepalive_ms = 100;
-    c
-}
-
-fn runtime() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap()
-}
-
-fn start(rt: &tokio::runtime::Runtime, config: ServerConfig) -> Server {
-    let c = config.detector.clone();
-    let detector = OrtDetector::open(model(), c.session(), c.postprocess()).unwrap();
-    rt.block_on(async {
-        let mut s = Server::start(config, Box::new(detector)).await.unwrap();
-        s.ready().await.unwrap();
-        s
-    })
-}
-
-/// A deterministic textured PNG frame.
-fn frame_png(seed: u32, w: u32, h: u32) -> Vec<u8> {
-    let img = image::RgbImage::from_fn(w, h, |x, y| {
-        let v = (x * 7 + y * 13 + seed * 31) ^ (x * y + seed);
-        image::Rgb([(v % 251) as u8, (v * 3 % 241) as u8, (v * 5 % 239) as u8])
-    });
-    let mut out = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Png).unwrap();
-    out
-}
-
-struct Reply {
-    status: u16,
-    headers: HashMap<String, String>,
-    body: Vec<u8>,
-}
-
-impl Reply {
-    fn json(&self) -> serde_json::Value {
-        serde_json::from_slice(&self.body).unwrap_or_else(|e| panic!("not JSON ({e}): {}", String::from_utf8_lossy(&self.body)))
-    }
-}
-
-/// A minimal HTTP/1.1 client (one request per connection).
-fn http(addr: SocketAddr, method: &str, path: &str, content_type: Option<&str>, body: &[u8]) -> Reply {
-    let mut s = TcpStream::connect(addr).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
-    let mut head = format!("{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: {}\r\n", body.len());
-    if let Some(ct) = content_type {
-        head.push_str(&format!("Content-Type: {ct}\r\n"));
-    }
-    head.push_str("\r\n");
-    s.write_all(head.as_bytes()).unwrap();
-    // The server may answer (413) before reading a large body.
-    let _ = s.write_all(body);
-    let mut raw = Vec::new();
-    s.read_to_end(&mut raw).unwrap();
-    let split = raw.windows(4).position(|w| w == b"\r\n\r\n").expect("HTTP head");
-    let head = String::from_utf8_lossy(&raw[..split]).to_string();
-    let mut lines = head.lines();
-    let status = lines.next().unwrap().split(' ').nth(1).unwrap().parse().unwrap();
-    let headers = lines
-        .filter_map(|l| l.split_once(':'))
-        .map(|(k, v)| (k.trim().to_ascii_lowercase(), v.trim().to_string()))
-        .collect();
-    Reply { status, headers, body: raw[split + 4..].to_vec() }
-}
-
-fn detections_of(v: &serde_json::Value) -> Vec<Detection> {
-    v["detections"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|d| Detection {
-            x1: d["x1"].as_f64().unwrap() as f32,
-            y1: d["y1"].as_f64().unwrap() as f32,
-            x2: d["x2"].as_f64().unwrap() as f32,
-            y2: d["y2"].as_f64().unwrap() as f32,
-            confidence: d["confidence"].as_f64().unwrap() as f32,
-            class_id: d["class_id"].as_u64().unwrap() as u32,
-        })
-        .collect()
-}
-
-/// A pixel inside a box of class `inside` and outside every box of the other class.
-fn point_on(dets: &[Detection], inside: u32, w: u32, h: u32) -> Option<(f64, f64)> {
-    (0..h).step_by(2).flat_map(|y| (0..w).step_by(2).map(move |x| (x as f64 + 0.5, y as f64 + 0.5))).find(|&(x, y)| {
-        dets.iter().any(|d| d.class_id == inside && d.contains(x, y, 0.0)) && !dets.iter().any(|d| d.class_id != inside && d.contains(x, y, 0.0))
-    })
-}
-
-/// A frame and two gaze points on it: one on a grasped box only, and, when the fresh weights
-/// give a not-grasped box apart from the grasped ones, one on that (else `None`).
-fn scene(addr: SocketAddr) -> (Vec<u8>, Vec<Detection>, (f64, f64), Option<(f64, f64)>) {
-    let mut first_on = None;
-    for seed in 0..40 {
-        let png = frame_png(seed, 96, 72);
-        let r = http(addr, "POST", "/v1/detect", Some("image/png"), &png);
-        assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
-        let v = r.json();
-        assert_eq!((v["image_width"].as_u64(), v["image_height"].as_u64()), (Some(96), Some(72)));
-        let dets = detections_of(&v);
-        match (point_on(&dets, 0, 96, 72), point_on(&dets, 1, 96, 72)) {
-            (Some(on), Some(off)) => return (png, dets, on, Some(off)),
-            (Some(on), None) if first_on.is_none() => first_on = Some((png, dets, on, None)),
-            _ => {}
-        }
-    }
-    first_on.expect("no frame gave a grasped box")
-}
+use support::*;
 
 #[test]
 fn http_frames_drive_the_gate_exactly_like_the_library_gate() {
@@ -171,17 +27,12 @@ fn http_frames_drive_the_gate_exactly_like_the_library_gate() {
     assert_eq!(models["models"][0]["imgsz"], 64);
 
     let (png, dets, on, off) = scene(addr);
-    let created = http(addr, "POST", "/v1/sessions", Some("application/json"), br#"{"n_on": 3, "n_off": 2, "rho_on": 1.0, "rho_off": 1.0}"#);
-    assert_eq!(created.status, 201);
-    let id = created.json()["session_id"].as_str().unwrap().to_string();
-    let mut library = Gate::new(GateConfig { n_on: 3, n_off: 2, rho_on: 1.0, rho_off: 1.0, min_confidence: 0.0, ..GateConfig::default() }).unwrap();
+    let id = http_session(addr, r#"{"n_on": 3, "n_off": 2, "rho_on": 1.0, "rho_off": 1.0}"#);
+    let mut library = LibraryGate::new(3, 2, 1.0, 1.0, &dets);
 
     // 4 frames looking at the grasped box, 3 at the not-grasped one, one without gaze.
-    let mut plan: Vec<Option<(f64, f64)>> = vec![Some(on); 4];
-    plan.extend([off; 3]);
-    plan.push(None);
     let mut edges = vec![];
-    for (i, gaze) in plan.iter().enumerate() {
+    for (i, gaze) in gaze_plan(on, off).into_iter().enumerate() {
         let t = i as f64 * 0.04;
         let path = match gaze {
             Some((x, y)) => format!("/v1/sessions/{id}/frames?timestamp_s={t}&gaze_x={x}&gaze_y={y}&gaze_units=pixels"),
@@ -189,27 +40,10 @@ fn http_frames_drive_the_gate_exactly_like_the_library_gate() {
         };
         let r = http(addr, "POST", &path, Some("image/png"), &png);
         assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
-        let d = r.json();
-        let want = library.frame(&dets, &ResolvedGaze::resolve(gaze.map(|(x, y)| GazePoint::pixels(x, y)), 96, 72));
-        assert_eq!(d["chi_plus"], want.hits.chi_plus, "frame {i}: {d}");
-        assert_eq!(d["chi_minus"], want.hits.chi_minus, "frame {i}");
-        assert_eq!(d["r_on"].as_f64().unwrap(), want.r_on, "frame {i}");
-        assert_eq!(d["r_off"].as_f64().unwrap(), want.r_off, "frame {i}");
-        assert_eq!(d["gate"], if want.level == gazegate_server::GateLevel::On { "on" } else { "off" });
-        assert_eq!(d["frame_index"], i);
-        edges.push(d["edge"].as_str().unwrap().to_string());
-        if gaze.is_none() {
-            assert_eq!(d["gaze_status"], "missing");
-        }
+        edges.push(library.check(i, gaze, &r.json()));
     }
-    // Rising at the third grasped frame (index 2); falling at the second not-grasped (index 5)
-    // when the frame has a not-grasped box to look at.
+    assert_eq!(edges, planned_edges(off.is_some()));
     let falls = u64::from(off.is_some());
-    let mut want = vec!["none", "none", "rising", "none", "none", "none", "none", "none"];
-    if off.is_some() {
-        want[5] = "falling";
-    }
-    assert_eq!(edges, want);
     let info = http(addr, "GET", &format!("/v1/sessions/{id}"), None, b"").json();
     assert_eq!((info["frames"].as_u64(), info["rising_edges"].as_u64(), info["falling_edges"].as_u64()), (Some(8), Some(1), Some(falls)));
     let metrics = String::from_utf8(http(addr, "GET", "/metrics", None, b"").body).unwrap();
@@ -221,7 +55,7 @@ fn http_frames_drive_the_gate_exactly_like_the_library_gate() {
     assert_eq!((gone.status, gone.json()["error"].as_str()), (404, Some("unknown_session")));
 
     // Gaze posted separately pairs with the frame nearest in time (20 ms tolerance).
-    let s2 = http(addr, "POST", "/v1/sessions", Some("application/json"), b"{}").json()["session_id"].as_str().unwrap().to_string();
+    let s2 = http_session(addr, "{}");
     let batch = serde_json::json!({"samples": [
         {"timestamp_s": 1.000, "x": on.0 / 96.0, "y": on.1 / 72.0},
         {"timestamp_s": 1.010, "x": null, "y": null},
@@ -242,6 +76,98 @@ fn http_frames_drive_the_gate_exactly_like_the_library_gate() {
     rt.block_on(server.shutdown());
 }
 
+type Socket = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// The next message of the socket, a JSON text.
+async fn next_json(ws: &mut Socket) -> serde_json::Value {
+    let msg = tokio::time::timeout(Duration::from_secs(20), ws.next()).await.expect("an answer in time").unwrap().unwrap();
+    let Message::Text(text) = msg else { panic!("not a text message: {msg:?}") };
+    serde_json::from_str(text.as_str()).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
+}
+
+#[test]
+fn websocket_frames_drive_the_gate_exactly_like_the_library_gate_and_bad_messages_get_json_errors() {
+    let rt = runtime();
+    let server = start(&rt, test_config());
+    let addr = server.http_addr();
+    let (png, dets, on, off) = scene(addr);
+    let id = http_session(addr, r#"{"n_on": 3, "n_off": 2, "rho_on": 1.0, "rho_off": 1.0}"#);
+    let mut library = LibraryGate::new(3, 2, 1.0, 1.0, &dets);
+    let plan = gaze_plan(on, off);
+
+    rt.block_on(async {
+        let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/v1/sessions/{id}/stream")).await.unwrap();
+
+        // Frames in (a header, then the image), decisions out, the same as the library gate's.
+        // The first half of the plan carries pixel gaze in each header; the frames of the
+        // second half take theirs from gaze batches sent on the socket.
+        let mut edges = vec![];
+        for (i, gaze) in plan.iter().enumerate() {
+            let t = i as f64 * 0.04;
+            let header = match (i < 4, gaze) {
+                (true, Some((x, y))) => serde_json::json!({"type": "frame", "timestamp_s": t, "gaze": {"timestamp_s": t, "x": x, "y": y, "units": "pixels"}}),
+                (false, Some((x, y))) => {
+                    let batch = serde_json::json!({"type": "gaze", "samples": [{"timestamp_s": t - 0.005, "x": x / f64::from(SCENE_W), "y": y / f64::from(SCENE_H)}]});
+                    ws.send(Message::Text(batch.to_string().into())).await.unwrap();
+                    serde_json::json!({"type": "frame", "timestamp_s": t})
+                }
+                (_, None) => serde_json::json!({"type": "frame", "timestamp_s": t}),
+            };
+            ws.send(Message::Text(header.to_string().into())).await.unwrap();
+            ws.send(Message::Binary(png.clone().into())).await.unwrap();
+            let d = next_json(&mut ws).await;
+            assert_eq!(d["session_id"], id.as_str());
+            edges.push(library.check(i, *gaze, &d));
+        }
+        assert_eq!(edges, planned_edges(off.is_some()));
+
+        // Bad messages: a JSON error naming the problem each, and the stream stays open.
+        let bad: Vec<(Message, &str, &str)> = vec![
+            (Message::Text("{not json".into()), "bad_json", "text message"),
+            (Message::Text(r#"{"type":"fly","timestamp_s":1}"#.into()), "bad_json", "fly"),
+            (Message::Text(r#"{"type":"frame"}"#.into()), "bad_json", "timestamp_s"),
+            (Message::Binary(png.clone().into()), "no_frame_header", "type"),
+        ];
+        for (msg, kind, names) in bad {
+            let shown = format!("{msg:?}");
+            ws.send(msg).await.unwrap();
+            let e = next_json(&mut ws).await;
+            assert_eq!(e["error"], kind, "{shown}: {e}");
+            assert!(e["message"].as_str().unwrap().contains(names), "{shown}: {e}");
+        }
+        ws.send(Message::Text(r#"{"type":"frame","timestamp_s":9.0}"#.into())).await.unwrap();
+        ws.send(Message::Binary(b"GIF89a not an image".to_vec().into())).await.unwrap();
+        let e = next_json(&mut ws).await;
+        assert_eq!(e["error"], "bad_image", "{e}");
+        assert!(e["message"].as_str().unwrap().contains("JPEG or PNG"), "{e}");
+        // Still serving, and the refused frames did not reach the gate.
+        ws.send(Message::Text(r#"{"type":"frame","timestamp_s":10.0}"#.into())).await.unwrap();
+        ws.send(Message::Binary(png.clone().into())).await.unwrap();
+        let d = next_json(&mut ws).await;
+        assert_eq!((d["frame_index"].as_u64(), d["gaze_status"].as_str()), (Some(plan.len() as u64), Some("missing")), "{d}");
+        ws.close(None).await.unwrap();
+
+        // An unknown session is refused before the upgrade, with a JSON 404.
+        match tokio_tungstenite::connect_async(format!("ws://{addr}/v1/sessions/nope/stream")).await {
+            Err(tungstenite::Error::Http(res)) => {
+                assert_eq!(res.status(), 404);
+                let body: serde_json::Value = serde_json::from_slice(res.body().as_deref().unwrap()).unwrap();
+                assert_eq!(body["error"], "unknown_session", "{body}");
+                assert!(body["message"].as_str().unwrap().contains("nope"), "{body}");
+            }
+            Err(e) => panic!("expected a 404 for an unknown session, got {e}"),
+            Ok(_) => panic!("connected to an unknown session"),
+        }
+    });
+    // A plain GET of the stream route (no upgrade) is a JSON 4xx too.
+    let plain = http(addr, "GET", &format!("/v1/sessions/{id}/stream"), None, b"");
+    assert!((400..500).contains(&plain.status), "{}", plain.status);
+    assert_eq!(plain.json()["error"], "not_a_websocket");
+    let info = http(addr, "GET", &format!("/v1/sessions/{id}"), None, b"").json();
+    assert_eq!(info["frames"].as_u64(), Some(plan.len() as u64 + 1), "{info}");
+    rt.block_on(server.shutdown());
+}
+
 #[test]
 fn bad_requests_get_a_json_4xx_naming_the_problem() {
     let rt = runtime();
@@ -249,30 +175,87 @@ fn bad_requests_get_a_json_4xx_naming_the_problem() {
     config.max_body_bytes = 4096;
     let server = start(&rt, config);
     let addr = server.http_addr();
-    let id = http(addr, "POST", "/v1/sessions", Some("application/json"), b"{}").json()["session_id"].as_str().unwrap().to_string();
+    let id = http_session(addr, "{}");
     let frames = format!("/v1/sessions/{id}/frames?timestamp_s=0");
+    let gaze = format!("/v1/sessions/{id}/gaze");
     let png = frame_png(1, 32, 24);
-    let cases: Vec<(&str, String, Option<&str>, Vec<u8>, u16, &str, &str)> = vec![
-        ("POST", "/v1/sessions".into(), Some("application/json"), b"{not json".to_vec(), 400, "bad_json", ""),
-        ("POST", "/v1/sessions".into(), Some("text/plain"), b"{}".to_vec(), 415, "unsupported_media_type", ""),
-        ("POST", "/v1/sessions".into(), Some("application/json"), br#"{"n_onn": 3}"#.to_vec(), 422, "bad_json", "n_onn"),
-        ("POST", "/v1/sessions".into(), Some("application/json"), br#"{"rho_on": 1.5}"#.to_vec(), 422, "invalid_parameter", "rho_on"),
-        ("POST", frames.clone(), Some("text/plain"), png.clone(), 415, "unsupported_media_type", "image/jpeg"),
-        ("POST", frames.clone(), Some("image/png"), b"GIF89a not an image".to_vec(), 400, "bad_image", "JPEG or PNG"),
-        ("POST", frames.clone(), Some("image/png"), vec![0x89; 10_000], 413, "body_too_large", ""),
-        ("POST", "/v1/sessions/nope/frames?timestamp_s=0".into(), Some("image/png"), png.clone(), 404, "unknown_session", "nope"),
-        ("POST", format!("{frames}&gaze_x=NaN&gaze_y=0.5"), Some("image/png"), png.clone(), 422, "invalid_gaze", "gaze_x"),
-        ("POST", format!("{frames}&gaze_x=0.5"), Some("image/png"), png.clone(), 400, "invalid_gaze", "both"),
-        ("POST", format!("/v1/sessions/{id}/frames"), Some("image/png"), png.clone(), 400, "missing_timestamp", "timestamp_s"),
-        ("POST", format!("{frames}&timestamp_s=x"), Some("image/png"), png.clone(), 400, "bad_query", ""),
-        ("GET", "/v1/nowhere".into(), None, vec![], 404, "not_found", ""),
+    let json = Some("application/json");
+    let image = Some("image/png");
+    let big_json = format!(r#"{{"n_on": 3, "pad": "{}"}}"#, "x".repeat(10_000)).into_bytes();
+    // (method, path, content type, extra headers, body, status, error kind, a word the message must hold)
+    type Case<'a> = (&'a str, String, Option<&'a str>, Vec<(&'a str, &'a str)>, Vec<u8>, u16, &'a str, &'a str);
+    let cases: Vec<Case> = vec![
+        // malformed JSON, wrong fields, out-of-range parameters
+        ("POST", "/v1/sessions".into(), json, vec![], b"{not json".to_vec(), 400, "bad_json", "JSON"),
+        ("POST", "/v1/sessions".into(), json, vec![], br#"{"n_onn": 3}"#.to_vec(), 422, "bad_json", "n_onn"),
+        ("POST", "/v1/sessions".into(), json, vec![], br#"{"rho_on": 1.5}"#.to_vec(), 422, "invalid_parameter", "rho_on"),
+        ("POST", "/v1/sessions".into(), json, vec![], br#"{"n_on": -2}"#.to_vec(), 422, "bad_json", "n_on"),
+        ("POST", gaze.clone(), json, vec![], br#"{"samples": [{"timestamp_s": 1, "x": NaN, "y": 0.5}]}"#.to_vec(), 400, "bad_json", "JSON"),
+        ("POST", gaze.clone(), json, vec![], br#"{"samples": [{"timestamp_s": "now", "x": 0.5, "y": 0.5}]}"#.to_vec(), 422, "bad_json", "timestamp_s"),
+        // wrong content type
+        ("POST", "/v1/sessions".into(), Some("text/plain"), vec![], b"{}".to_vec(), 415, "unsupported_media_type", "application/json"),
+        ("POST", gaze.clone(), None, vec![], b"{}".to_vec(), 415, "unsupported_media_type", "application/json"),
+        ("POST", frames.clone(), Some("text/plain"), vec![], png.clone(), 415, "unsupported_media_type", "image/jpeg"),
+        ("POST", "/v1/detect".into(), Some("application/json"), vec![], png.clone(), 415, "unsupported_media_type", "application/json"),
+        // a body that is not a JPEG / PNG image
+        ("POST", frames.clone(), image, vec![], b"GIF89a not an image".to_vec(), 400, "bad_image", "JPEG or PNG"),
+        ("POST", "/v1/detect".into(), image, vec![], b"hello".to_vec(), 400, "bad_image", "JPEG or PNG"),
+        ("POST", "/v1/detect".into(), image, vec![], png[..png.len() / 2].to_vec(), 400, "bad_image", "Png"),
+        // oversized bodies (limit 4096 bytes)
+        ("POST", frames.clone(), image, vec![], vec![0x89; 10_000], 413, "body_too_large", "limit"),
+        ("POST", "/v1/detect".into(), image, vec![], vec![0x89; 10_000], 413, "body_too_large", "limit"),
+        ("POST", "/v1/sessions".into(), json, vec![], big_json, 413, "body_too_large", "limit"),
+        // unknown session
+        ("POST", "/v1/sessions/nope/frames?timestamp_s=0".into(), image, vec![], png.clone(), 404, "unknown_session", "nope"),
+        ("POST", "/v1/sessions/nope/gaze".into(), json, vec![], br#"{"samples": []}"#.to_vec(), 404, "unknown_session", "nope"),
+        ("GET", "/v1/sessions/nope".into(), None, vec![], vec![], 404, "unknown_session", "nope"),
+        ("DELETE", "/v1/sessions/nope".into(), None, vec![], vec![], 404, "unknown_session", "nope"),
+        // NaN and other bad gaze or time
+        ("POST", format!("{frames}&gaze_x=NaN&gaze_y=0.5"), image, vec![], png.clone(), 422, "invalid_gaze", "gaze_x"),
+        ("POST", format!("{frames}&gaze_x=0.5&gaze_y=inf"), image, vec![], png.clone(), 422, "invalid_gaze", "gaze_y"),
+        ("POST", frames.clone(), image, vec![("x-gaze-x", "NaN"), ("x-gaze-y", "0.5")], png.clone(), 422, "invalid_gaze", "gaze_x"),
+        ("POST", frames.clone(), image, vec![("x-gaze-x", "left"), ("x-gaze-y", "0.5")], png.clone(), 400, "bad_header", "x-gaze-x"),
+        ("POST", frames.clone(), image, vec![("x-gaze-x", "0.5"), ("x-gaze-y", "0.5"), ("x-gaze-units", "degrees")], png.clone(), 400, "bad_header", "x-gaze-units"),
+        ("POST", format!("{frames}&gaze_x=0.5"), image, vec![], png.clone(), 400, "invalid_gaze", "both"),
+        ("POST", format!("{frames}&gaze_x=0.5&gaze_y=0.5&gaze_units=degrees"), image, vec![], png.clone(), 400, "bad_query", "gaze_units"),
+        ("POST", format!("/v1/sessions/{id}/frames"), image, vec![], png.clone(), 400, "missing_timestamp", "timestamp_s"),
+        ("POST", format!("/v1/sessions/{id}/frames?timestamp_s=x"), image, vec![], png.clone(), 400, "bad_query", "timestamp_s"),
+        ("POST", format!("/v1/sessions/{id}/frames?timestamp_s=inf"), image, vec![], png.clone(), 422, "invalid_parameter", "timestamp_s"),
+        // routes and methods
+        ("GET", "/v1/nowhere".into(), None, vec![], vec![], 404, "not_found", "/v1/nowhere"),
+        ("GET", "/v1/detect".into(), None, vec![], vec![], 405, "method_not_allowed", "GET"),
     ];
-    for (method, path, ct, body, status, kind, names) in cases {
-        let r = http(addr, method, &path, ct, &body);
+    for (method, path, ct, headers, body, status, kind, names) in cases {
+        let r = http_with(addr, method, &path, ct, &headers, &body);
         let v = r.json();
-        assert_eq!((r.status, v["error"].as_str().unwrap()), (status, kind), "{method} {path}: {v}");
-        assert!(v["message"].as_str().unwrap().contains(names), "{method} {path}: {v}");
+        assert_eq!((r.status, v["error"].as_str().unwrap()), (status, kind), "{method} {path} {headers:?}: {v}");
+        assert!(v["message"].as_str().unwrap().contains(names), "{method} {path} {headers:?}: the message should name {names:?}: {v}");
     }
+    // None of it reached the gate.
+    assert_eq!(http(addr, "GET", &format!("/v1/sessions/{id}"), None, b"").json()["frames"], 0);
+
+    // gRPC: the same problems as INVALID_ARGUMENT / NOT_FOUND naming them.
+    let url = format!("http://{}", server.grpc_addr());
+    let (mut client, gid) = grpc_session(&rt, &url);
+    let detect = rt.block_on(client.detect(v1::DetectRequest { image: b"hello".to_vec() })).unwrap_err();
+    assert_eq!(detect.code(), tonic::Code::InvalidArgument);
+    assert!(detect.message().contains("JPEG or PNG"), "{detect:?}");
+    let params = v1::GateParams { rho_on: Some(2.0), ..Default::default() };
+    let bad = rt.block_on(client.create_session(v1::CreateSessionRequest { params: Some(params) })).unwrap_err();
+    assert!(bad.code() == tonic::Code::InvalidArgument && bad.message().contains("rho_on"), "{bad:?}");
+    let unknown = rt.block_on(client.stream_frames(tokio_stream::iter([open_stream("nope")]))).unwrap_err();
+    assert!(unknown.code() == tonic::Code::NotFound && unknown.message().contains("nope"), "{unknown:?}");
+    let no_session = rt.block_on(client.stream_frames(tokio_stream::iter([frame_request(0.0, &png, None)]))).unwrap_err();
+    assert!(no_session.code() == tonic::Code::InvalidArgument && no_session.message().contains("session_id"), "{no_session:?}");
+    let mut unitless = frame_request(0.0, &png, Some((0.5, 0.5)));
+    if let Some(v1::stream_frames_request::Item::Frame(f)) = &mut unitless.item {
+        f.gaze.as_mut().unwrap().units = v1::GazeUnits::Unspecified as i32;
+    }
+    let e = rt.block_on(async {
+        let mut out = client.stream_frames(tokio_stream::iter([open_stream(&gid), unitless])).await.unwrap().into_inner();
+        out.message().await.unwrap_err()
+    });
+    assert!(e.code() == tonic::Code::InvalidArgument && e.message().contains("gaze.units"), "{e:?}");
     rt.block_on(server.shutdown());
 }
 
@@ -301,6 +284,57 @@ fn overload_answers_503_and_resource_exhausted_and_every_accepted_frame_is_answe
         assert_eq!(r.json()["error"], "overloaded");
     }
 
+    // More frame streams than the queue holds, in rounds: each of 8 sessions posts 5 frames one
+    // after another. Every frame is answered (a decision or a 503), every accepted one reached
+    // its session's gate in order, and memory stays flat from round to round.
+    let streams = 8;
+    let ids: Vec<String> = (0..streams).map(|_| http_session(addr, "{}")).collect();
+    let mut accepted = vec![0u64; streams];
+    let (mut refused, mut rss) = (0, vec![]);
+    for round in 0..4 {
+        let answers: Vec<Vec<Reply>> = std::thread::scope(|s| {
+            let handles: Vec<_> = ids
+                .iter()
+                .map(|id| {
+                    let png = &png;
+                    s.spawn(move || {
+                        (0..5)
+                            .map(|k| {
+                                let path = format!("/v1/sessions/{id}/frames?timestamp_s={}&gaze_x=0.5&gaze_y=0.5", round * 5 + k);
+                                http(addr, "POST", &path, Some("image/png"), png)
+                            })
+                            .collect()
+                    })
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        for (stream, replies) in answers.iter().enumerate() {
+            for r in replies {
+                match r.status {
+                    200 => {
+                        assert_eq!(r.json()["frame_index"], accepted[stream], "stream {stream}: accepted frames reach the gate in order");
+                        accepted[stream] += 1;
+                    }
+                    503 => {
+                        assert_eq!((r.json()["error"].as_str(), r.headers.get("retry-after").map(String::as_str)), (Some("overloaded"), Some("1")));
+                        refused += 1;
+                    }
+                    other => panic!("stream {stream}: status {other}: {}", String::from_utf8_lossy(&r.body)),
+                }
+            }
+        }
+        rss.push(rss_bytes());
+    }
+    let total: u64 = accepted.iter().sum();
+    assert_eq!(total + refused, (4 * 5 * streams) as u64);
+    assert!(total > 0 && refused > 0, "accepted {total}, refused {refused}");
+    for (id, n) in ids.iter().zip(&accepted) {
+        assert_eq!(http(addr, "GET", &format!("/v1/sessions/{id}"), None, b"").json()["frames"], *n, "{id}: no accepted frame lost");
+    }
+    let growth = rss.last().unwrap().saturating_sub(rss[0]);
+    assert!(growth < 32 << 20, "resident memory grew {} MiB over 3 overloaded rounds: {rss:?}", growth >> 20);
+
     let grpc = format!("http://{}", server.grpc_addr());
     let codes: Vec<Result<usize, tonic::Code>> = rt.block_on(async {
         let client = GazeGateClient::connect(grpc).await.unwrap();
@@ -317,29 +351,21 @@ fn overload_answers_503_and_resource_exhausted_and_every_accepted_frame_is_answe
     assert_eq!(http(addr, "GET", "/readyz", None, b"").status, 200);
     let metrics = String::from_utf8(http(addr, "GET", "/metrics", None, b"").body).unwrap();
     assert!(metrics.contains("gazegate_rejections_total{reason=\"queue_full\"}"), "{metrics}");
+    assert!(metrics.contains("gazegate_inference_queue_depth 0"), "the queue drained: {metrics}");
     rt.block_on(server.shutdown());
 }
 
 #[test]
 fn grpc_streams_frames_and_the_controller_client_receives_the_edge_then_falls_back() {
-    use gazegate_controller::{GateClient, GateClientConfig, GateLevel, GateSource, LinkState, SharedGate};
+    use gazegate_controller::{GateLevel, GateSource, LinkState, SharedGate};
     let rt = runtime();
     let server = start(&rt, test_config());
     let (png, _, on, _) = scene(server.http_addr());
     let grpc = format!("http://{}", server.grpc_addr());
-
-    let mut client = rt.block_on(GazeGateClient::connect(grpc.clone())).unwrap();
-    let params = v1::GateParams { n_on: Some(3), rho_on: Some(1.0), ..Default::default() };
-    let session = rt.block_on(client.create_session(v1::CreateSessionRequest { params: Some(params) })).unwrap().into_inner();
-    assert_eq!(session.params.as_ref().unwrap().n_on, Some(3));
-    let id = session.session_id.clone();
+    let (mut client, id) = grpc_session(&rt, &grpc);
 
     // The controller follows the session.
-    let (publisher, mut gate) = SharedGate::new();
-    let t0 = Instant::now();
-    let mut cfg = GateClientConfig::new(grpc.clone(), id.clone());
-    cfg.backoff_min_s = 0.05;
-    let follower = GateClient::spawn(cfg, publisher, move || t0.elapsed().as_secs_f64()).unwrap();
+    let (follower, mut gate, _) = follow(&grpc, &id);
     let wait_for = |gate: &mut SharedGate, what: &str, f: &dyn Fn(&gazegate_controller::GateSample) -> bool| {
         let start = Instant::now();
         loop {
@@ -354,23 +380,13 @@ fn grpc_streams_frames_and_the_controller_client_receives_the_edge_then_falls_ba
     wait_for(&mut gate, "the subscription", &|s| s.link == LinkState::Up);
 
     // Gaze as a separate batch (normalized, 50 Hz), frames at 25 fps without their own gaze.
-    let mut requests = vec![v1::StreamFramesRequest { item: Some(v1::stream_frames_request::Item::SessionId(id.clone())) }];
+    let mut requests = vec![open_stream(&id)];
     let samples = (0..10)
         .map(|k| v1::GazeSample { timestamp_s: k as f64 * 0.02, x: on.0 / 96.0, y: on.1 / 72.0, units: v1::GazeUnits::Normalized as i32 })
         .collect();
     requests.push(v1::StreamFramesRequest { item: Some(v1::stream_frames_request::Item::Gaze(v1::GazeBatch { samples })) });
-    for i in 0..5 {
-        let frame = v1::Frame { timestamp_s: i as f64 * 0.04, image: png.clone(), gaze: None };
-        requests.push(v1::StreamFramesRequest { item: Some(v1::stream_frames_request::Item::Frame(frame)) });
-    }
-    let decisions: Vec<v1::FrameDecision> = rt.block_on(async {
-        let mut out = client.stream_frames(tokio_stream::iter(requests)).await.unwrap().into_inner();
-        let mut v = vec![];
-        while let Some(d) = out.message().await.unwrap() {
-            v.push(d);
-        }
-        v
-    });
+    requests.extend((0..5).map(|i| frame_request(i as f64 * 0.04, &png, None)));
+    let decisions = stream_decisions(&rt, &mut client, requests);
     assert_eq!(decisions.len(), 5);
     let edges: Vec<i32> = decisions.iter().map(|d| d.edge).collect();
     assert_eq!(edges, [0, 0, v1::Edge::Rising as i32, 0, 0], "{decisions:?}");
@@ -402,22 +418,16 @@ fn grpc_streams_frames_and_the_controller_client_receives_the_edge_then_falls_ba
 
 #[test]
 fn the_control_loop_follows_the_served_gate_and_falls_back_when_the_server_dies() {
-    use gazegate_controller::{GateClient, GateClientConfig, GateView, MonotonicClock, SafetyState, SharedGate, SimSetup, Tick, run_loop};
+    use gazegate_controller::{GateView, MonotonicClock, SafetyState, SimSetup, Tick, run_loop};
     use std::sync::atomic::Ordering;
     let rt = runtime();
     let server = start(&rt, test_config());
     let (png, _, on, _) = scene(server.http_addr());
     let grpc = format!("http://{}", server.grpc_addr());
-    let mut client = rt.block_on(GazeGateClient::connect(grpc.clone())).unwrap();
-    let params = v1::GateParams { n_on: Some(3), rho_on: Some(1.0), ..Default::default() };
-    let id = rt.block_on(client.create_session(v1::CreateSessionRequest { params: Some(params) })).unwrap().into_inner().session_id;
+    let (mut client, id) = grpc_session(&rt, &grpc);
 
     // The controller client and the 1 kHz loop on the simulated exoskeleton share one clock origin.
-    let (publisher, mut gate) = SharedGate::new();
-    let t0 = Instant::now();
-    let mut cfg = GateClientConfig::new(grpc.clone(), id.clone());
-    cfg.backoff_min_s = 0.05;
-    let follower = GateClient::spawn(cfg, publisher, move || t0.elapsed().as_secs_f64()).unwrap();
+    let (follower, mut gate, t0) = follow(&grpc, &id);
     let control = std::thread::spawn(move || {
         let (mut controller, mut plant) = SimSetup::default().rig().unwrap();
         let mut clock = MonotonicClock::default();
@@ -436,20 +446,10 @@ fn the_control_loop_follows_the_served_gate_and_falls_back_when_the_server_dies(
     }
 
     // The wearer fixates a grasped box for 5 frames: the served gate goes on.
-    let mut requests = vec![v1::StreamFramesRequest { item: Some(v1::stream_frames_request::Item::SessionId(id.clone())) }];
-    for i in 0..5 {
-        let gaze = v1::GazeSample { timestamp_s: i as f64 * 0.04, x: on.0 / 96.0, y: on.1 / 72.0, units: v1::GazeUnits::Normalized as i32 };
-        let frame = v1::Frame { timestamp_s: i as f64 * 0.04, image: png.clone(), gaze: Some(gaze) };
-        requests.push(v1::StreamFramesRequest { item: Some(v1::stream_frames_request::Item::Frame(frame)) });
-    }
-    let edges: Vec<i32> = rt.block_on(async {
-        let mut out = client.stream_frames(tokio_stream::iter(requests)).await.unwrap().into_inner();
-        let mut v = vec![];
-        while let Some(d) = out.message().await.unwrap() {
-            v.push(d.edge);
-        }
-        v
-    });
+    let mut requests = vec![open_stream(&id)];
+    let gaze = (on.0 / f64::from(SCENE_W), on.1 / f64::from(SCENE_H));
+    requests.extend((0..5).map(|i| frame_request(i as f64 * 0.04, &png, Some(gaze))));
+    let edges: Vec<i32> = stream_decisions(&rt, &mut client, requests).iter().map(|d| d.edge).collect();
     assert!(edges.contains(&(v1::Edge::Rising as i32)), "{edges:?}");
     std::thread::sleep(Duration::from_millis(400));
     // The server dies mid-run.
@@ -481,7 +481,7 @@ fn idle_sessions_expire_the_table_is_bounded_and_shutdown_drains() {
     config.scheduler.max_wait_ms = 300.0;
     let server = start(&rt, config);
     let addr = server.http_addr();
-    let a = http(addr, "POST", "/v1/sessions", Some("application/json"), b"{}").json()["session_id"].as_str().unwrap().to_string();
+    let a = http_session(addr, "{}");
     assert_eq!(http(addr, "POST", "/v1/sessions", Some("application/json"), b"{}").status, 201);
     let full = http(addr, "POST", "/v1/sessions", Some("application/json"), b"{}");
     assert_eq!((full.status, full.json()["error"].as_str()), (503, Some("too_many_sessions")));

@@ -8,6 +8,8 @@
 //!   `v1::gaze_gate_server::GazeGateServer`.
 //! - [`json`]: the HTTP JSON request and response types (serde), with OpenAPI schemas behind
 //!   the `openapi` feature.
+//! - `From` conversions both ways between the JSON and proto forms of [`json::Detection`] and
+//!   [`json::GateParams`], which have the same fields.
 //! - [`FILE_DESCRIPTOR_SET`]: the encoded descriptors, for gRPC reflection.
 //!
 //! This crate holds no logic: the controller depends on it alone (never on the inference
@@ -21,6 +23,7 @@
 #![deny(missing_docs)]
 
 pub mod json;
+mod mirror;
 
 /// The generated gRPC types of package `gazegate.v1`.
 #[allow(missing_docs, clippy::all)]

@@ -1,5 +1,7 @@
 //! Conversions between the service's types and the wire types of `gazegate-api` (JSON and
-//! protobuf). Enum values map one to one; class names come from the model.
+//! protobuf). Enum values map one to one; class names come from the model. Messages whose JSON
+//! and proto forms have the same fields (detections, gate parameters) are converted to JSON here
+//! and to proto through `gazegate-api`'s `From` between the two, so each has one conversion.
 
 use gazegate_api::{json, v1};
 
@@ -8,8 +10,8 @@ use crate::gate::{Detection, Edge, GateConfig, GateLevel, GazePoint, GazeStatus,
 use crate::session::{FrameOutcome, SessionSnapshot};
 use crate::sync::TimedGaze;
 
-fn class_name(names: &[String], id: u32) -> String {
-    names.get(id as usize).cloned().unwrap_or_else(|| format!("class{id}"))
+fn class_name(names: &[String], id: usize) -> String {
+    names.get(id).cloned().unwrap_or_else(|| format!("class{id}"))
 }
 
 /// Session parameters: `base` with the fields `p` sets.
@@ -53,33 +55,6 @@ pub fn config_to_json(c: &GateConfig) -> json::GateParams {
     }
 }
 
-/// Proto parameters to JSON parameters (same fields).
-pub fn params_from_proto(p: Option<&v1::GateParams>) -> json::GateParams {
-    let Some(p) = p else { return json::GateParams::default() };
-    json::GateParams {
-        n_on: p.n_on,
-        n_off: p.n_off,
-        rho_on: p.rho_on,
-        rho_off: p.rho_off,
-        margin_px: p.margin_px,
-        sync_tolerance_ms: p.sync_tolerance_ms,
-        min_confidence: p.min_confidence,
-    }
-}
-
-/// JSON parameters to proto.
-pub fn params_to_proto(p: &json::GateParams) -> v1::GateParams {
-    v1::GateParams {
-        n_on: p.n_on,
-        n_off: p.n_off,
-        rho_on: p.rho_on,
-        rho_off: p.rho_off,
-        margin_px: p.margin_px,
-        sync_tolerance_ms: p.sync_tolerance_ms,
-        min_confidence: p.min_confidence,
-    }
-}
-
 /// A JSON gaze sample (null coordinates: missing, kept as NaN for the gate to report).
 pub fn gaze_from_json(s: &json::GazeSample) -> TimedGaze {
     let units = match s.units {
@@ -105,30 +80,20 @@ pub fn gaze_from_proto(s: &v1::GazeSample) -> Result<TimedGaze> {
 pub fn detections_to_json(dets: &[Detection], names: &[String]) -> Vec<json::Detection> {
     dets.iter()
         .map(|d| json::Detection {
-            x1: d.x1,
-            y1: d.y1,
-            x2: d.x2,
-            y2: d.y2,
-            confidence: d.confidence,
-            class_id: d.class_id,
-            class_name: class_name(names, d.class_id),
+            x1: d.bbox.x1,
+            y1: d.bbox.y1,
+            x2: d.bbox.x2,
+            y2: d.bbox.y2,
+            confidence: d.score,
+            class_id: d.class as u32,
+            class_name: class_name(names, d.class),
         })
         .collect()
 }
 
-/// Detections as proto.
+/// Detections as proto (through their JSON form: the same fields).
 pub fn detections_to_proto(dets: &[Detection], names: &[String]) -> Vec<v1::Detection> {
-    dets.iter()
-        .map(|d| v1::Detection {
-            x1: d.x1,
-            y1: d.y1,
-            x2: d.x2,
-            y2: d.y2,
-            confidence: d.confidence,
-            class_id: d.class_id,
-            class_name: class_name(names, d.class_id),
-        })
-        .collect()
+    detections_to_json(dets, names).into_iter().map(v1::Detection::from).collect()
 }
 
 fn level_json(l: GateLevel) -> json::GateLevel {
@@ -228,7 +193,7 @@ pub fn snapshot_to_json(s: &SessionSnapshot) -> json::SessionInfo {
 pub fn snapshot_to_proto(s: &SessionSnapshot) -> v1::SessionInfo {
     v1::SessionInfo {
         session_id: s.id.clone(),
-        params: Some(params_to_proto(&config_to_json(&s.config))),
+        params: Some(config_to_json(&s.config).into()),
         gate: level_proto(s.level) as i32,
         frames: s.frames,
         rising_edges: s.edges.0,

@@ -23,32 +23,16 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
-/// One detected box in frame pixels (corners), with its class and confidence.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Detection {
-    /// Left edge.
-    pub x1: f32,
-    /// Top edge.
-    pub y1: f32,
-    /// Right edge.
-    pub x2: f32,
-    /// Bottom edge.
-    pub y2: f32,
-    /// Class score in [0, 1].
-    pub confidence: f32,
-    /// Class index in the model's names.
-    pub class_id: u32,
-}
+/// One detected box: the inference crate's type (corners in frame pixels, score, class index),
+/// so the detector's answer reaches the gate unconverted. The gate needs no ONNX Runtime for it:
+/// `gazegate-infer` loads the runtime only when a detector session is opened.
+pub use gazegate_infer::{Detection, XyxyPx};
 
-impl Detection {
-    /// Whether `(x, y)` lies inside the box grown by `margin` pixels on every side (edges count
-    /// as inside).
-    pub fn contains(&self, x: f64, y: f64, margin: f64) -> bool {
-        x >= f64::from(self.x1) - margin
-            && x <= f64::from(self.x2) + margin
-            && y >= f64::from(self.y1) - margin
-            && y <= f64::from(self.y2) + margin
-    }
+/// Whether `(x, y)` lies inside `d`'s box grown by `margin` pixels on every side (edges count as
+/// inside).
+pub fn contains(d: &Detection, x: f64, y: f64, margin: f64) -> bool {
+    let b = &d.bbox;
+    x >= f64::from(b.x1) - margin && x <= f64::from(b.x2) + margin && y >= f64::from(b.y1) - margin && y <= f64::from(b.y2) + margin
 }
 
 /// The gate's output: the binary signal 1_box of the paper.
@@ -222,7 +206,7 @@ pub fn hit_test(
     let hit = |class: u32| {
         detections
             .iter()
-            .any(|d| d.class_id == class && d.confidence >= min_confidence && d.contains(x, y, margin_px))
+            .any(|d| d.class == class as usize && d.score >= min_confidence && contains(d, x, y, margin_px))
     };
     Hits { chi_plus: hit(classes.grasped), chi_minus: hit(classes.not_grasped) }
 }
@@ -482,8 +466,8 @@ mod tests {
     const GRASPED: u32 = 0;
     const NOT_GRASPED: u32 = 1;
 
-    fn det(class_id: u32, x1: f32, y1: f32, x2: f32, y2: f32) -> Detection {
-        Detection { x1, y1, x2, y2, confidence: 0.9, class_id }
+    fn det(class: u32, x1: f32, y1: f32, x2: f32, y2: f32) -> Detection {
+        Detection { bbox: XyxyPx { x1, y1, x2, y2 }, score: 0.9, class: class as usize }
     }
 
     fn hits(p: bool, m: bool) -> Hits {
@@ -644,11 +628,11 @@ mod tests {
         assert!(hit_test(&[d], &just_outside, c, 5.0, 0.0).chi_plus);
         let on_edge = ResolvedGaze::resolve(Some(GazePoint::pixels(200.0, 100.0)), 640, 480);
         assert!(hit_test(&[d], &on_edge, c, 0.0, 0.0).chi_plus, "edges are inside");
-        let weak = Detection { confidence: 0.2, ..d };
+        let weak = Detection { score: 0.2, ..d };
         let inside = ResolvedGaze::resolve(Some(GazePoint::pixels(150.0, 150.0)), 640, 480);
         assert!(!hit_test(&[weak], &inside, c, 0.0, 0.25).chi_plus);
         assert!(hit_test(&[weak], &inside, c, 0.0, 0.2).chi_plus);
-        let other = Detection { class_id: 7, ..d };
+        let other = Detection { class: 7, ..d };
         assert_eq!(hit_test(&[other], &inside, c, 0.0, 0.0), hits(false, false), "other classes are ignored");
     }
 

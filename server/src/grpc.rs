@@ -81,7 +81,7 @@ impl GazeGate for GrpcService {
     async fn create_session(&self, req: Request<v1::CreateSessionRequest>) -> Result<Response<v1::SessionInfo>, Status> {
         let t0 = Instant::now();
         let r = async {
-            let params = convert::params_from_proto(req.get_ref().params.as_ref());
+            let params = req.into_inner().params.map(Into::into).unwrap_or_default();
             let config = convert::config_from_json(&self.core.config.gate, &params).map_err(status_of)?;
             let s = self.core.create_session(config).map_err(status_of)?;
             let snap = self.core.snapshot(&s.id).await.map_err(status_of)?;

@@ -1,6 +1,6 @@
 //! [`Detect`] for ONNX Runtime: the inference crate's [`Detector`] (letterbox, `session.run`,
 //! confidence filter, class-aware NMS, un-letterbox) with the service's post-processing
-//! settings.
+//! settings. Its detections are the gate's (the same type), so they pass through unconverted.
 
 use std::path::Path;
 
@@ -41,21 +41,6 @@ impl Detect for OrtDetector {
     }
 
     fn detect(&mut self, images: &[RgbImage]) -> Result<Vec<Vec<Detection>>> {
-        let per_image = self.detector.detect(images, &self.post).map_err(|e| Error::Detector(e.to_string()))?;
-        Ok(per_image
-            .into_iter()
-            .map(|dets| {
-                dets.into_iter()
-                    .map(|d| Detection {
-                        x1: d.bbox.x1,
-                        y1: d.bbox.y1,
-                        x2: d.bbox.x2,
-                        y2: d.bbox.y2,
-                        confidence: d.score,
-                        class_id: d.class as u32,
-                    })
-                    .collect()
-            })
-            .collect())
+        self.detector.detect(images, &self.post).map_err(|e| Error::Detector(e.to_string()))
     }
 }

@@ -232,6 +232,7 @@ pub(crate) mod tests {
     use std::sync::Mutex;
 
     use super::*;
+    use crate::gate::XyxyPx;
 
     /// A detector double: one box per image whose class is the image's red value at (0, 0),
     /// recording the batch sizes it saw, optionally slow.
@@ -264,12 +265,12 @@ pub(crate) mod tests {
             Ok(images
                 .iter()
                 .map(|im| {
-                    let class = u32::from(im.get_pixel(0, 0)[0]);
+                    let class = usize::from(im.get_pixel(0, 0)[0]);
                     if class > 1 {
                         return vec![];
                     }
                     let (w, h) = (im.width() as f32, im.height() as f32);
-                    vec![Detection { x1: 0.0, y1: 0.0, x2: w / 2.0, y2: h, confidence: 0.9, class_id: class }]
+                    vec![Detection { bbox: XyxyPx { x1: 0.0, y1: 0.0, x2: w / 2.0, y2: h }, score: 0.9, class }]
                 })
                 .collect())
         }
@@ -298,7 +299,7 @@ pub(crate) mod tests {
         });
         for (i, r) in results.into_iter().enumerate() {
             let dets = r.unwrap().unwrap();
-            assert_eq!(dets[0].class_id, (i % 2) as u32, "each caller gets its own answer");
+            assert_eq!(dets[0].class, i % 2, "each caller gets its own answer");
         }
         let b = batches.lock().unwrap().clone();
         assert_eq!(b.iter().sum::<usize>(), 8);

@@ -21,8 +21,8 @@ pub enum Area {
     Infer,
     /// Training throughput of yolov9-t (batch 8, imgsz 320 and 640): minutes, so not in `all`.
     Train,
-    /// The gaze-gate service on loopback: S gRPC frame streams x 25 fps, with and without
-    /// cross-session batching.
+    /// The gaze-gate service on loopback: S frame streams x F fps over gRPC and HTTP, with and
+    /// without cross-session batching (see the `serve:` options).
     Serve,
     /// Dataset, control, infer and serve.
     All,
@@ -40,6 +40,9 @@ pub struct BenchArgs {
     /// Repeats per figure.
     #[arg(long, default_value_t = 5)]
     pub repeats: usize,
+    /// Settings of the serve benchmark.
+    #[command(flatten)]
+    pub serve: ServeBenchArgs,
 }
 
 /// Run benchmarks.
@@ -60,7 +63,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         results.extend(train(args.repeats.max(1))?);
     }
     if matches!(args.area, Area::Serve | Area::All) {
-        results.extend(serve()?);
+        results.extend(serve(args.repeats.max(1), &args.serve)?);
     }
     if let Some(path) = &args.json {
         let doc = json!({ "machine": machine, "results": results });
@@ -312,18 +315,224 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[rank.min(sorted.len()) - 1]
 }
 
+/// Which transport `bench serve` drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Transport {
+    /// gRPC `StreamFrames`, one call per stream.
+    Grpc,
+    /// HTTP `POST /v1/sessions/{id}/frames`, one keep-alive connection per stream.
+    Http,
+    /// Both, alternated within each repeat.
+    Both,
+}
+
+impl Transport {
+    fn list(self) -> Vec<Transport> {
+        match self {
+            Self::Both => vec![Self::Grpc, Self::Http],
+            t => vec![t],
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Self::Grpc => "grpc",
+            Self::Http => "http",
+            Self::Both => "both",
+        }
+    }
+}
+
+/// Settings of `gazegate bench serve`.
+#[derive(Debug, Clone, Args)]
+pub struct ServeBenchArgs {
+    /// serve: the transport the load generator drives.
+    #[arg(long, value_enum, default_value = "both")]
+    pub transport: Transport,
+    /// serve: numbers of concurrent streams to offer (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
+    pub streams: Vec<usize>,
+    /// serve: frames per second each stream sends.
+    #[arg(long, default_value_t = 25.0)]
+    pub fps: f64,
+    /// serve: seconds each stream sends for.
+    #[arg(long, default_value_t = 4.0)]
+    pub seconds: f64,
+    /// serve: model input sizes (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "320,640")]
+    pub imgsz: Vec<usize>,
+}
+
+/// One offered load: `streams` sessions, each sending one frame with carried gaze every
+/// 1/`fps` s for `seconds`.
+#[derive(Debug, Clone)]
+struct Load {
+    streams: usize,
+    fps: f64,
+    seconds: f64,
+    frame: bytes::Bytes,
+}
+
+impl Load {
+    fn frames(&self) -> usize {
+        (self.fps * self.seconds).round() as usize
+    }
+
+    /// When frame `k` of a stream is due, from the start of the run.
+    fn due(&self, k: usize) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(k as f64 / self.fps)
+    }
+}
+
+/// What one stream saw: latency of each answered frame (from the time it was due, so a
+/// client-side backlog counts), frames refused (503 / RESOURCE_EXHAUSTED), time of its last answer.
+#[derive(Debug, Default)]
+struct StreamResult {
+    latencies_ms: Vec<f64>,
+    refused: usize,
+    last_answer_s: f64,
+}
+
+/// Frames of one gRPC `StreamFrames` stream; a refused frame ends the call (the service's
+/// contract) and a new call carries on with the next frame.
+async fn grpc_stream(url: String, load: Load, t0: tokio::time::Instant) -> anyhow::Result<StreamResult> {
+    use gazegate_api::v1::{self, gaze_gate_client::GazeGateClient, stream_frames_request::Item};
+    let mut client = GazeGateClient::connect(url).await?;
+    let id = client.create_session(v1::CreateSessionRequest::default()).await?.into_inner().session_id;
+    let mut r = StreamResult::default();
+    let frames = load.frames();
+    let mut next = 0;
+    while next < frames {
+        let (tx, rx) = tokio::sync::mpsc::channel(8);
+        tx.send(v1::StreamFramesRequest { item: Some(Item::SessionId(id.clone())) }).await?;
+        let mut out = client.stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx)).await?.into_inner();
+        let (sender_load, first) = (load.clone(), next);
+        // Frames are sent on schedule by their own task, so a slow answer delays no send.
+        let sender = tokio::spawn(async move {
+            for k in first..frames {
+                tokio::time::sleep_until(t0 + sender_load.due(k)).await;
+                let t = k as f64 / sender_load.fps;
+                let gaze = Some(v1::GazeSample { timestamp_s: t, x: 0.5, y: 0.5, units: v1::GazeUnits::Normalized as i32 });
+                let frame = v1::Frame { timestamp_s: t, image: sender_load.frame.to_vec(), gaze };
+                if tx.send(v1::StreamFramesRequest { item: Some(Item::Frame(frame)) }).await.is_err() {
+                    break;
+                }
+            }
+        });
+        loop {
+            match out.message().await {
+                Ok(Some(d)) => {
+                    let k = (d.timestamp_s * load.fps).round() as usize;
+                    let now = t0.elapsed();
+                    r.latencies_ms.push((now.as_secs_f64() - load.due(k).as_secs_f64()) * 1e3);
+                    r.last_answer_s = now.as_secs_f64();
+                    next = k + 1;
+                    if next >= frames {
+                        break;
+                    }
+                }
+                Ok(None) => break,
+                Err(s) if s.code() == tonic::Code::ResourceExhausted => {
+                    // The refused frame is the one after the last answered.
+                    r.refused += 1;
+                    next += 1;
+                    break;
+                }
+                Err(s) => anyhow::bail!("gRPC stream: {s}"),
+            }
+        }
+        sender.abort();
+    }
+    Ok(r)
+}
+
+/// Frames of one HTTP stream: `POST /v1/sessions/{id}/frames` in order over one keep-alive
+/// connection (HTTP/1.1: one request in flight), each sent when due or as soon as the
+/// previous one is answered.
+async fn http_stream(addr: std::net::SocketAddr, load: Load, t0: tokio::time::Instant) -> anyhow::Result<StreamResult> {
+    use http_body_util::{BodyExt, Full};
+    use hyper_util::client::legacy::Client;
+    use hyper_util::rt::TokioExecutor;
+    let client: Client<_, Full<bytes::Bytes>> = Client::builder(TokioExecutor::new()).build_http();
+    let post = |path: String, content_type: &'static str, body: bytes::Bytes| {
+        let req = hyper::Request::post(format!("http://{addr}{path}")).header("content-type", content_type).body(Full::new(body));
+        let client = client.clone();
+        async move {
+            let res = client.request(req?).await?;
+            let status = res.status().as_u16();
+            let body = res.into_body().collect().await?.to_bytes();
+            anyhow::Ok((status, body))
+        }
+    };
+    let (status, body) = post("/v1/sessions".into(), "application/json", bytes::Bytes::from_static(b"{}")).await?;
+    anyhow::ensure!(status == 201, "POST /v1/sessions: {status} {}", String::from_utf8_lossy(&body));
+    let id = serde_json::from_slice::<serde_json::Value>(&body)?["session_id"].as_str().unwrap_or_default().to_string();
+    let mut r = StreamResult::default();
+    for k in 0..load.frames() {
+        tokio::time::sleep_until(t0 + load.due(k)).await;
+        let path = format!("/v1/sessions/{id}/frames?timestamp_s={}&gaze_x=0.5&gaze_y=0.5", k as f64 / load.fps);
+        let (status, body) = post(path, "image/jpeg", load.frame.clone()).await?;
+        match status {
+            200 => {
+                let now = t0.elapsed().as_secs_f64();
+                r.latencies_ms.push((now - load.due(k).as_secs_f64()) * 1e3);
+                r.last_answer_s = now;
+            }
+            503 => r.refused += 1,
+            _ => anyhow::bail!("POST frames: {status} {}", String::from_utf8_lossy(&body)),
+        }
+    }
+    Ok(r)
+}
+
 /// What one load run measured.
 struct ServeRun {
     fps: f64,
     latencies_ms: Vec<f64>,
-    rejected: usize,
+    refused: usize,
     mean_batch: f64,
+    load_1m: f64,
 }
 
-/// `streams` gRPC `StreamFrames` calls, each sending one 640x480 JPEG frame with gaze every
-/// 1/`fps` s for `seconds`, against an in-process server on loopback.
-async fn serve_run(model: &std::path::Path, max_batch: usize, streams: usize, fps: f64, seconds: f64, frame: Vec<u8>) -> anyhow::Result<ServeRun> {
-    use gazegate_api::v1::{self, gaze_gate_client::GazeGateClient, stream_frames_request::Item};
+/// The 1-minute load average (Linux `/proc/loadavg`; NaN elsewhere).
+fn load_average() -> f64 {
+    std::fs::read_to_string("/proc/loadavg").ok().and_then(|s| s.split_whitespace().next()?.parse().ok()).unwrap_or(f64::NAN)
+}
+
+/// The sum and count of the server's batch-size histogram.
+fn batch_totals(server: &gazegate_server::Server) -> (f64, f64) {
+    let text = server.core().metrics.render();
+    let read = |name: &str| text.lines().find(|l| l.starts_with(name)).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    (read("gazegate_inference_batch_size_sum"), read("gazegate_inference_batch_size_count"))
+}
+
+/// Drive `server` with `load` over `transport`.
+async fn serve_run(server: &gazegate_server::Server, transport: Transport, load: &Load) -> anyhow::Result<ServeRun> {
+    let (sum0, count0) = batch_totals(server);
+    let t0 = tokio::time::Instant::now() + std::time::Duration::from_millis(200);
+    let tasks: Vec<_> = (0..load.streams)
+        .map(|_| match transport {
+            Transport::Http => tokio::spawn(http_stream(server.http_addr(), load.clone(), t0)),
+            _ => tokio::spawn(grpc_stream(format!("http://{}", server.grpc_addr()), load.clone(), t0)),
+        })
+        .collect();
+    let (mut latencies, mut refused, mut end) = (Vec::new(), 0, 0.0f64);
+    for t in tasks {
+        let r = t.await??;
+        latencies.extend(r.latencies_ms);
+        refused += r.refused;
+        end = end.max(r.last_answer_s);
+    }
+    let (sum1, count1) = batch_totals(server);
+    latencies.sort_by(f64::total_cmp);
+    // Achieved rate: answered frames over the time until the last answer (at least the
+    // offered duration, so a run that keeps up reports the offered rate).
+    let fps = latencies.len() as f64 / end.max(load.seconds);
+    Ok(ServeRun { fps, latencies_ms: latencies, refused, mean_batch: (sum1 - sum0) / (count1 - count0), load_1m: load_average() })
+}
+
+/// A server on loopback over `model` with cross-session batching up to `max_batch` (2 ms wait).
+async fn start_server(model: &std::path::Path, max_batch: usize) -> anyhow::Result<gazegate_server::Server> {
     let mut config = gazegate_server::ServerConfig::default();
     config.http = "127.0.0.1:0".parse()?;
     config.grpc = "127.0.0.1:0".parse()?;
@@ -331,102 +540,86 @@ async fn serve_run(model: &std::path::Path, max_batch: usize, streams: usize, fp
     let detector = gazegate_server::OrtDetector::open(model, config.detector.session(), config.detector.postprocess())?;
     let mut server = gazegate_server::Server::start(config, Box::new(detector)).await?;
     server.ready().await?;
-    let url = format!("http://{}", server.grpc_addr());
-    let frames = (fps * seconds).round() as usize;
-    let period = std::time::Duration::from_secs_f64(1.0 / fps);
-    let t0 = Instant::now();
-    let mut tasks = Vec::new();
-    for _ in 0..streams {
-        let (url, frame) = (url.clone(), frame.clone());
-        tasks.push(tokio::spawn(async move {
-            let mut client = GazeGateClient::connect(url).await?;
-            let id = client.create_session(v1::CreateSessionRequest::default()).await?.into_inner().session_id;
-            let (mut latencies, mut rejected, mut sent) = (Vec::new(), 0usize, 0usize);
-            let mut tick = tokio::time::interval(period);
-            while sent < frames {
-                // One StreamFrames call; a refused frame ends it and a new one starts.
-                let (tx, rx) = tokio::sync::mpsc::channel(8);
-                tx.send(v1::StreamFramesRequest { item: Some(Item::SessionId(id.clone())) }).await?;
-                let mut out = client.stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx)).await?.into_inner();
-                let mut pending = std::collections::VecDeque::new();
-                loop {
-                    tokio::select! {
-                        _ = tick.tick(), if sent < frames => {
-                            let t = sent as f64 / fps;
-                            let gaze = Some(v1::GazeSample { timestamp_s: t, x: 0.5, y: 0.5, units: v1::GazeUnits::Normalized as i32 });
-                            pending.push_back(Instant::now());
-                            sent += 1;
-                            if tx.send(v1::StreamFramesRequest { item: Some(Item::Frame(v1::Frame { timestamp_s: t, image: frame.clone(), gaze })) }).await.is_err() {
-                                break;
-                            }
-                        }
-                        d = out.message() => match d {
-                            Ok(Some(_)) => {
-                                if let Some(at) = pending.pop_front() {
-                                    latencies.push(at.elapsed().as_secs_f64() * 1e3);
-                                }
-                                if sent >= frames && pending.is_empty() {
-                                    return anyhow::Ok((latencies, rejected));
-                                }
-                            }
-                            Ok(None) => return anyhow::Ok((latencies, rejected)),
-                            Err(_) => {
-                                rejected += 1;
-                                break;
-                            }
-                        }
-                    }
-                }
-            }
-            anyhow::Ok((latencies, rejected))
-        }));
-    }
-    let (mut latencies, mut rejected) = (Vec::new(), 0);
-    for t in tasks {
-        let (l, r) = t.await??;
-        latencies.extend(l);
-        rejected += r;
-    }
-    let elapsed = t0.elapsed().as_secs_f64();
-    let text = server.core().metrics.render();
-    let read = |name: &str| text.lines().find(|l| l.starts_with(name)).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
-    let mean_batch = read("gazegate_inference_batch_size_sum") / read("gazegate_inference_batch_size_count");
-    server.shutdown().await;
-    latencies.sort_by(f64::total_cmp);
-    Ok(ServeRun { fps: latencies.len() as f64 / elapsed, latencies_ms: latencies, rejected, mean_batch })
+    Ok(server)
 }
 
-/// The service under load: 4 streams x 25 fps for 4 s at 320 and 640, batching on (max 8) and
-/// off (1).
-fn serve() -> anyhow::Result<Vec<Measurement>> {
+/// The service under load at each model size: for each number of streams, transport and
+/// repeat, one run against a server with cross-session batching (max 8) and one against a
+/// server without (max 1), alternated (the order flips every repeat) so that the machine's
+/// changing load falls on both alike. Figures: achieved frames/s, p50 / p99 latency, and the
+/// batching gain (frames/s with batching over without, paired per repeat).
+fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measurement>> {
     use burn::prelude::Device;
     use gazegate_models::YoloV9Config;
     use gazegate_models::export::{Batch, ExportConfig};
 
+    anyhow::ensure!(args.fps.is_finite() && args.fps > 0.0 && args.seconds.is_finite() && args.seconds > 0.0, "--fps and --seconds must be > 0");
+    anyhow::ensure!(!args.streams.is_empty() && !args.streams.contains(&0), "--streams: give positive numbers, e.g. 1,2,4");
     super::predict::ensure_onnxruntime()?;
     let tmp = tempfile::tempdir()?;
     let config = SynthConfig { images: 1, seed: 7, width: 640, height: 480, ..Default::default() };
     synthesize(&config, &tmp.path().join("scene"), &|_| {})?;
     let frame_path = walkdir::WalkDir::new(tmp.path().join("scene")).into_iter().filter_map(Result::ok).find(|e| gazegate_dataset::is_image_path(e.path())).map(|e| e.into_path()).ok_or_else(|| anyhow::anyhow!("no synth frame"))?;
-    let frame = std::fs::read(&frame_path)?;
+    let frame = bytes::Bytes::from(std::fs::read(&frame_path)?);
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
-    let (streams, fps, seconds) = (4usize, 25.0, 4.0);
+    let batches = [8usize, 1];
     let mut out = Vec::new();
-    for imgsz in [320usize, 640] {
+    for &imgsz in &args.imgsz {
         let model_path = tmp.path().join(format!("yolov9t-{imgsz}.onnx"));
         YoloV9Config::ultralytics_t(2).init(&Device::flex()).to_onnx(&ExportConfig::new(imgsz).with_batch(Batch::Dynamic))?.save(&model_path)?;
-        for max_batch in [8usize, 1] {
-            let run = rt.block_on(serve_run(&model_path, max_batch, streams, fps, seconds, frame.clone()))?;
-            let p = params(json!({ "imgsz": imgsz, "streams": streams, "target_fps_per_stream": fps, "seconds": seconds, "max_batch": max_batch, "max_wait_ms": 2.0, "frame": "640x480 jpeg", "transport": "grpc StreamFrames, loopback", "rejected": run.rejected, "mean_batch": run.mean_batch, "frames": run.latencies_ms.len() }));
-            for (what, unit, value) in [
-                ("fps", "frames/s", run.fps),
-                ("p50", "ms", percentile(&run.latencies_ms, 50.0)),
-                ("p99", "ms", percentile(&run.latencies_ms, 99.0)),
-            ] {
-                report(Measurement { name: format!("serve/{imgsz}/batch{max_batch}/{what}"), unit: unit.into(), spread: Spread::of(&[value]), params: p.clone() }, &mut out);
+        let servers = rt.block_on(async {
+            let mut v = Vec::new();
+            for b in batches {
+                v.push(start_server(&model_path, b).await?);
             }
-            println!("  rejected {}, mean batch {:.2}", run.rejected, run.mean_batch);
+            anyhow::Ok(v)
+        })?;
+        for &streams in &args.streams {
+            let load = Load { streams, fps: args.fps, seconds: args.seconds, frame: frame.clone() };
+            for transport in args.transport.list() {
+                // runs[b][repeat]
+                let mut runs: Vec<Vec<ServeRun>> = batches.iter().map(|_| Vec::new()).collect();
+                for rep in 0..repeats {
+                    let order: Vec<usize> = if rep % 2 == 0 { vec![0, 1] } else { vec![1, 0] };
+                    for b in order {
+                        let run = rt.block_on(serve_run(&servers[b], transport, &load))?;
+                        runs[b].push(run);
+                    }
+                }
+                for (b, max_batch) in batches.iter().enumerate() {
+                    let rs = &runs[b];
+                    let fps: Vec<f64> = rs.iter().map(|r| r.fps).collect();
+                    let p50: Vec<f64> = rs.iter().map(|r| percentile(&r.latencies_ms, 50.0)).collect();
+                    let p99: Vec<f64> = rs.iter().map(|r| percentile(&r.latencies_ms, 99.0)).collect();
+                    let offered = streams as f64 * args.fps;
+                    let refused: usize = rs.iter().map(|r| r.refused).sum();
+                    let (fps_m, p99_m) = (Spread::of(&fps).median, Spread::of(&p99).median);
+                    // Sustained: the offered rate is answered (within 5%), nothing refused.
+                    let sustained = fps_m >= 0.95 * offered && refused == 0;
+                    let p = params(json!({
+                        "imgsz": imgsz, "streams": streams, "fps_per_stream": args.fps, "offered_fps": offered, "seconds": args.seconds,
+                        "transport": transport.name(), "max_batch": max_batch, "max_wait_ms": 2.0, "intra_threads": 2, "spinning": false,
+                        "frame": "640x480 jpeg (synth)", "refused": refused, "frames_answered": rs.iter().map(|r| r.latencies_ms.len()).sum::<usize>(),
+                        "mean_batch": Spread::of(&rs.iter().map(|r| r.mean_batch).collect::<Vec<_>>()).median,
+                        "sustained": sustained, "target_met": sustained && p99_m < 40.0,
+                        "load_avg_1m": rs.iter().map(|r| r.load_1m).collect::<Vec<_>>(),
+                    }));
+                    let base = format!("serve/{imgsz}/{}/s{streams}/batch{max_batch}", transport.name());
+                    for (what, unit, values) in [("fps", "frames/s", fps), ("p50", "ms", p50), ("p99", "ms", p99)] {
+                        report(Measurement { name: format!("{base}/{what}"), unit: unit.into(), spread: Spread::of(&values), params: p.clone() }, &mut out);
+                    }
+                    println!("  refused {refused}, mean batch {:.2}, sustained {sustained}, load {:.1}", p["mean_batch"].as_f64().unwrap_or(f64::NAN), rs.last().map_or(f64::NAN, |r| r.load_1m));
+                }
+                let gain: Vec<f64> = runs[0].iter().zip(&runs[1]).map(|(on, off)| on.fps / off.fps).collect();
+                let p = params(json!({ "imgsz": imgsz, "streams": streams, "transport": transport.name(), "what": "achieved frames/s with max_batch 8 over max_batch 1, paired per repeat" }));
+                report(Measurement { name: format!("serve/{imgsz}/{}/s{streams}/batching-gain", transport.name()), unit: "x".into(), spread: Spread::of(&gain), params: p }, &mut out);
+            }
         }
+        rt.block_on(async {
+            for s in servers {
+                s.shutdown().await;
+            }
+        });
     }
     Ok(out)
 }

@@ -50,6 +50,7 @@ pub fn router(core: Arc<Core>) -> Router {
         .route("/metrics", get(routes::metrics))
         .route("/openapi.json", get(openapi::serve))
         .fallback(routes::not_found)
+        .method_not_allowed_fallback(routes::method_not_allowed)
         .layer(axum::middleware::from_fn_with_state(Arc::clone(&core), track))
         .layer(DefaultBodyLimit::max(limit))
         .with_state(core)

@@ -252,7 +252,12 @@ pub async fn metrics(State(core): State<Arc<Core>>) -> impl IntoResponse {
     ([(header::CONTENT_TYPE, "application/openmetrics-text; version=1.0.0; charset=utf-8")], core.metrics.render())
 }
 
-/// Unknown routes get a JSON 404 too.
-pub async fn not_found() -> AppError {
-    AppError::new(StatusCode::NOT_FOUND, "not_found", "no such route")
+/// Unknown routes get a JSON 404 too, naming what was asked for.
+pub async fn not_found(method: axum::http::Method, uri: axum::http::Uri) -> AppError {
+    AppError::new(StatusCode::NOT_FOUND, "not_found", format!("no route {method} {}", uri.path()))
+}
+
+/// A known route asked with the wrong method: a JSON 405.
+pub async fn method_not_allowed(method: axum::http::Method, uri: axum::http::Uri) -> AppError {
+    AppError::new(StatusCode::METHOD_NOT_ALLOWED, "method_not_allowed", format!("{} does not take {method}", uri.path()))
 }

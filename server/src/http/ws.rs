@@ -7,6 +7,7 @@
 
 use std::sync::Arc;
 
+use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Path, State};
 use axum::response::Response;
@@ -17,9 +18,15 @@ use crate::convert;
 use crate::core::{Core, FrameInput};
 use crate::gate::GazePoint;
 
-/// Upgrade, after checking the session exists (an unknown one is a JSON 404).
-pub async fn stream(State(core): State<Arc<Core>>, Path(id): Path<String>, ws: WebSocketUpgrade) -> Result<Response, AppError> {
+/// Upgrade, after checking the session exists (an unknown one is a JSON 404, a plain GET a
+/// JSON 400).
+pub async fn stream(
+    State(core): State<Arc<Core>>,
+    Path(id): Path<String>,
+    ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
+) -> Result<Response, AppError> {
     core.sessions.get(&id)?;
+    let ws = ws.map_err(|r| AppError::new(r.status(), "not_a_websocket", format!("/v1/sessions/{id}/stream: {}", r.body_text())))?;
     let limit = core.config.max_body_bytes;
     Ok(ws.max_message_size(limit).on_upgrade(move |socket| run(socket, core, id)))
 }
