@@ -384,105 +384,129 @@ impl Load {
     }
 }
 
-/// What one stream saw: latency of each answered frame (from the time it was due, so a
-/// client-side backlog counts), frames refused (503 / RESOURCE_EXHAUSTED), time of its last answer.
+/// What one stream saw: the latency of each answered frame (send to answer), frames refused
+/// (503 / RESOURCE_EXHAUSTED) and frames dropped unsent because they were already a period late.
 #[derive(Debug, Default)]
 struct StreamResult {
     latencies_ms: Vec<f64>,
     refused: usize,
-    last_answer_s: f64,
+    dropped: usize,
 }
 
-/// Frames of one gRPC `StreamFrames` stream; a refused frame ends the call (the service's
-/// contract) and a new call carries on with the next frame.
-async fn grpc_stream(url: String, load: Load, t0: tokio::time::Instant) -> anyhow::Result<StreamResult> {
-    use gazegate_api::v1::{self, gaze_gate_client::GazeGateClient, stream_frames_request::Item};
-    let mut client = GazeGateClient::connect(url).await?;
-    let id = client.create_session(v1::CreateSessionRequest::default()).await?.into_inner().session_id;
-    let mut r = StreamResult::default();
-    let frames = load.frames();
-    let mut next = 0;
-    while next < frames {
-        let (tx, rx) = tokio::sync::mpsc::channel(8);
-        tx.send(v1::StreamFramesRequest { item: Some(Item::SessionId(id.clone())) }).await?;
-        let mut out = client.stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx)).await?.into_inner();
-        let (sender_load, first) = (load.clone(), next);
-        // Frames are sent on schedule by their own task, so a slow answer delays no send.
-        let sender = tokio::spawn(async move {
-            for k in first..frames {
-                tokio::time::sleep_until(t0 + sender_load.due(k)).await;
-                let t = k as f64 / sender_load.fps;
-                let gaze = Some(v1::GazeSample { timestamp_s: t, x: 0.5, y: 0.5, units: v1::GazeUnits::Normalized as i32 });
-                let frame = v1::Frame { timestamp_s: t, image: sender_load.frame.to_vec(), gaze };
-                if tx.send(v1::StreamFramesRequest { item: Some(Item::Frame(frame)) }).await.is_err() {
-                    break;
-                }
-            }
-        });
-        loop {
-            match out.message().await {
-                Ok(Some(d)) => {
-                    let k = (d.timestamp_s * load.fps).round() as usize;
-                    let now = t0.elapsed();
-                    r.latencies_ms.push((now.as_secs_f64() - load.due(k).as_secs_f64()) * 1e3);
-                    r.last_answer_s = now.as_secs_f64();
-                    next = k + 1;
-                    if next >= frames {
-                        break;
-                    }
-                }
-                Ok(None) => break,
-                Err(s) if s.code() == tonic::Code::ResourceExhausted => {
-                    // The refused frame is the one after the last answered.
-                    r.refused += 1;
-                    next += 1;
-                    break;
-                }
-                Err(s) => anyhow::bail!("gRPC stream: {s}"),
-            }
-        }
-        sender.abort();
-    }
-    Ok(r)
+/// The service's answer to one frame.
+enum Answer {
+    Decision,
+    Refused,
 }
 
-/// Frames of one HTTP stream: `POST /v1/sessions/{id}/frames` in order over one keep-alive
-/// connection (HTTP/1.1: one request in flight), each sent when due or as soon as the
-/// previous one is answered.
-async fn http_stream(addr: std::net::SocketAddr, load: Load, t0: tokio::time::Instant) -> anyhow::Result<StreamResult> {
-    use http_body_util::{BodyExt, Full};
-    use hyper_util::client::legacy::Client;
-    use hyper_util::rt::TokioExecutor;
-    let client: Client<_, Full<bytes::Bytes>> = Client::builder(TokioExecutor::new()).build_http();
-    let post = |path: String, content_type: &'static str, body: bytes::Bytes| {
-        let req = hyper::Request::post(format!("http://{addr}{path}")).header("content-type", content_type).body(Full::new(body));
-        let client = client.clone();
-        async move {
-            let res = client.request(req?).await?;
-            let status = res.status().as_u16();
-            let body = res.into_body().collect().await?.to_bytes();
-            anyhow::Ok((status, body))
-        }
-    };
-    let (status, body) = post("/v1/sessions".into(), "application/json", bytes::Bytes::from_static(b"{}")).await?;
-    anyhow::ensure!(status == 201, "POST /v1/sessions: {status} {}", String::from_utf8_lossy(&body));
-    let id = serde_json::from_slice::<serde_json::Value>(&body)?["session_id"].as_str().unwrap_or_default().to_string();
+/// One stream's way to the service.
+trait FrameSink {
+    /// Send the frame of time `t` (s, gaze at the centre) and wait for its answer.
+    fn send(&mut self, t: f64) -> impl std::future::Future<Output = anyhow::Result<Answer>> + Send;
+}
+
+/// Pace one stream like a live scene camera: frame k is due at `t0 + k / fps`; one frame is
+/// in flight at a time (the service takes a session's frames in order anyway), and a frame
+/// that is more than a period late when the previous answer arrives is dropped, not queued,
+/// so an overloaded run shows as a lower achieved rate rather than a growing backlog.
+async fn pace(load: Load, t0: tokio::time::Instant, mut sink: impl FrameSink) -> anyhow::Result<StreamResult> {
+    let period = std::time::Duration::from_secs_f64(1.0 / load.fps);
     let mut r = StreamResult::default();
     for k in 0..load.frames() {
-        tokio::time::sleep_until(t0 + load.due(k)).await;
-        let path = format!("/v1/sessions/{id}/frames?timestamp_s={}&gaze_x=0.5&gaze_y=0.5", k as f64 / load.fps);
-        let (status, body) = post(path, "image/jpeg", load.frame.clone()).await?;
-        match status {
-            200 => {
-                let now = t0.elapsed().as_secs_f64();
-                r.latencies_ms.push((now - load.due(k).as_secs_f64()) * 1e3);
-                r.last_answer_s = now;
-            }
-            503 => r.refused += 1,
-            _ => anyhow::bail!("POST frames: {status} {}", String::from_utf8_lossy(&body)),
+        let due = t0 + load.due(k);
+        if tokio::time::Instant::now() > due + period {
+            r.dropped += 1;
+            continue;
+        }
+        tokio::time::sleep_until(due).await;
+        let sent = tokio::time::Instant::now();
+        match sink.send(k as f64 / load.fps).await? {
+            Answer::Decision => r.latencies_ms.push(sent.elapsed().as_secs_f64() * 1e3),
+            Answer::Refused => r.refused += 1,
         }
     }
     Ok(r)
+}
+
+/// A gRPC `StreamFrames` call per stream; a refused frame ends the call (the service's
+/// contract) and the next frame opens a new one.
+struct GrpcSink {
+    client: gazegate_api::v1::gaze_gate_client::GazeGateClient<tonic::transport::Channel>,
+    id: String,
+    frame: bytes::Bytes,
+    call: Option<(tokio::sync::mpsc::Sender<gazegate_api::v1::StreamFramesRequest>, tonic::Streaming<gazegate_api::v1::FrameDecision>)>,
+}
+
+impl GrpcSink {
+    async fn connect(url: String, frame: bytes::Bytes) -> anyhow::Result<Self> {
+        use gazegate_api::v1::{CreateSessionRequest, gaze_gate_client::GazeGateClient};
+        let mut client = GazeGateClient::connect(url).await?;
+        let id = client.create_session(CreateSessionRequest::default()).await?.into_inner().session_id;
+        Ok(Self { client, id, frame, call: None })
+    }
+}
+
+impl FrameSink for GrpcSink {
+    async fn send(&mut self, t: f64) -> anyhow::Result<Answer> {
+        use gazegate_api::v1::{self, stream_frames_request::Item};
+        if self.call.is_none() {
+            let (tx, rx) = tokio::sync::mpsc::channel(2);
+            tx.send(v1::StreamFramesRequest { item: Some(Item::SessionId(self.id.clone())) }).await?;
+            let out = self.client.stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx)).await?.into_inner();
+            self.call = Some((tx, out));
+        }
+        let Some((tx, out)) = self.call.as_mut() else { unreachable!("opened above") };
+        let gaze = Some(v1::GazeSample { timestamp_s: t, x: 0.5, y: 0.5, units: v1::GazeUnits::Normalized as i32 });
+        let frame = v1::Frame { timestamp_s: t, image: self.frame.to_vec(), gaze };
+        tx.send(v1::StreamFramesRequest { item: Some(Item::Frame(frame)) }).await?;
+        match out.message().await {
+            Ok(Some(_)) => Ok(Answer::Decision),
+            Err(s) if s.code() == tonic::Code::ResourceExhausted => {
+                self.call = None;
+                Ok(Answer::Refused)
+            }
+            Ok(None) => anyhow::bail!("gRPC stream ended early"),
+            Err(s) => anyhow::bail!("gRPC stream: {s}"),
+        }
+    }
+}
+
+/// `POST /v1/sessions/{id}/frames` over one keep-alive HTTP/1.1 connection per stream.
+struct HttpSink {
+    client: hyper_util::client::legacy::Client<hyper_util::client::legacy::connect::HttpConnector, http_body_util::Full<bytes::Bytes>>,
+    base: String,
+    id: String,
+    frame: bytes::Bytes,
+}
+
+impl HttpSink {
+    async fn post(&self, path: &str, content_type: &str, body: bytes::Bytes) -> anyhow::Result<(u16, bytes::Bytes)> {
+        use http_body_util::BodyExt;
+        let req = hyper::Request::post(format!("{}{path}", self.base)).header("content-type", content_type).body(http_body_util::Full::new(body))?;
+        let res = self.client.request(req).await?;
+        let status = res.status().as_u16();
+        Ok((status, res.into_body().collect().await?.to_bytes()))
+    }
+
+    async fn connect(addr: std::net::SocketAddr, frame: bytes::Bytes) -> anyhow::Result<Self> {
+        let client = hyper_util::client::legacy::Client::builder(hyper_util::rt::TokioExecutor::new()).build_http();
+        let mut sink = Self { client, base: format!("http://{addr}"), id: String::new(), frame };
+        let (status, body) = sink.post("/v1/sessions", "application/json", bytes::Bytes::from_static(b"{}")).await?;
+        anyhow::ensure!(status == 201, "POST /v1/sessions: {status} {}", String::from_utf8_lossy(&body));
+        sink.id = serde_json::from_slice::<serde_json::Value>(&body)?["session_id"].as_str().unwrap_or_default().to_string();
+        Ok(sink)
+    }
+}
+
+impl FrameSink for HttpSink {
+    async fn send(&mut self, t: f64) -> anyhow::Result<Answer> {
+        let path = format!("/v1/sessions/{}/frames?timestamp_s={t}&gaze_x=0.5&gaze_y=0.5", self.id);
+        match self.post(&path, "image/jpeg", self.frame.clone()).await? {
+            (200, _) => Ok(Answer::Decision),
+            (503, _) => Ok(Answer::Refused),
+            (status, body) => anyhow::bail!("POST frames: {status} {}", String::from_utf8_lossy(&body)),
+        }
+    }
 }
 
 /// What one load run measured.
@@ -490,6 +514,7 @@ struct ServeRun {
     fps: f64,
     latencies_ms: Vec<f64>,
     refused: usize,
+    dropped: usize,
     mean_batch: f64,
     load_1m: f64,
 }
@@ -509,26 +534,39 @@ fn batch_totals(server: &gazegate_server::Server) -> (f64, f64) {
 /// Drive `server` with `load` over `transport`.
 async fn serve_run(server: &gazegate_server::Server, transport: Transport, load: &Load) -> anyhow::Result<ServeRun> {
     let (sum0, count0) = batch_totals(server);
-    let t0 = tokio::time::Instant::now() + std::time::Duration::from_millis(200);
-    let tasks: Vec<_> = (0..load.streams)
-        .map(|_| match transport {
-            Transport::Http => tokio::spawn(http_stream(server.http_addr(), load.clone(), t0)),
-            _ => tokio::spawn(grpc_stream(format!("http://{}", server.grpc_addr()), load.clone(), t0)),
+    // Connect and create the sessions first; the clock starts once every stream is ready.
+    let mut sinks = Vec::new();
+    for _ in 0..load.streams {
+        sinks.push(match transport {
+            Transport::Http => Sink::Http(HttpSink::connect(server.http_addr(), load.frame.clone()).await?),
+            _ => Sink::Grpc(GrpcSink::connect(format!("http://{}", server.grpc_addr()), load.frame.clone()).await?),
+        });
+    }
+    let t0 = tokio::time::Instant::now() + std::time::Duration::from_millis(50);
+    let tasks: Vec<_> = sinks
+        .into_iter()
+        .map(|sink| match sink {
+            Sink::Http(s) => tokio::spawn(pace(load.clone(), t0, s)),
+            Sink::Grpc(s) => tokio::spawn(pace(load.clone(), t0, s)),
         })
         .collect();
-    let (mut latencies, mut refused, mut end) = (Vec::new(), 0, 0.0f64);
+    let (mut latencies, mut refused, mut dropped) = (Vec::new(), 0, 0);
     for t in tasks {
         let r = t.await??;
         latencies.extend(r.latencies_ms);
         refused += r.refused;
-        end = end.max(r.last_answer_s);
+        dropped += r.dropped;
     }
     let (sum1, count1) = batch_totals(server);
     latencies.sort_by(f64::total_cmp);
-    // Achieved rate: answered frames over the time until the last answer (at least the
-    // offered duration, so a run that keeps up reports the offered rate).
-    let fps = latencies.len() as f64 / end.max(load.seconds);
-    Ok(ServeRun { fps, latencies_ms: latencies, refused, mean_batch: (sum1 - sum0) / (count1 - count0), load_1m: load_average() })
+    let fps = latencies.len() as f64 / load.seconds;
+    Ok(ServeRun { fps, latencies_ms: latencies, refused, dropped, mean_batch: (sum1 - sum0) / (count1 - count0), load_1m: load_average() })
+}
+
+/// A connected stream of either transport.
+enum Sink {
+    Grpc(GrpcSink),
+    Http(HttpSink),
 }
 
 /// A server on loopback over `model` with cross-session batching up to `max_batch` (2 ms wait).
@@ -593,13 +631,14 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
                     let p99: Vec<f64> = rs.iter().map(|r| percentile(&r.latencies_ms, 99.0)).collect();
                     let offered = streams as f64 * args.fps;
                     let refused: usize = rs.iter().map(|r| r.refused).sum();
+                    let dropped: usize = rs.iter().map(|r| r.dropped).sum();
                     let (fps_m, p99_m) = (Spread::of(&fps).median, Spread::of(&p99).median);
                     // Sustained: the offered rate is answered (within 5%), nothing refused.
-                    let sustained = fps_m >= 0.95 * offered && refused == 0;
+                    let sustained = fps_m >= 0.95 * offered && refused == 0 && dropped == 0;
                     let p = params(json!({
                         "imgsz": imgsz, "streams": streams, "fps_per_stream": args.fps, "offered_fps": offered, "seconds": args.seconds,
                         "transport": transport.name(), "max_batch": max_batch, "max_wait_ms": 2.0, "intra_threads": 2, "spinning": false,
-                        "frame": "640x480 jpeg (synth)", "refused": refused, "frames_answered": rs.iter().map(|r| r.latencies_ms.len()).sum::<usize>(),
+                        "frame": "640x480 jpeg (synth)", "refused": refused, "dropped_late": dropped, "frames_answered": rs.iter().map(|r| r.latencies_ms.len()).sum::<usize>(),
                         "mean_batch": Spread::of(&rs.iter().map(|r| r.mean_batch).collect::<Vec<_>>()).median,
                         "sustained": sustained, "target_met": sustained && p99_m < 40.0,
                         "load_avg_1m": rs.iter().map(|r| r.load_1m).collect::<Vec<_>>(),
@@ -608,7 +647,7 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
                     for (what, unit, values) in [("fps", "frames/s", fps), ("p50", "ms", p50), ("p99", "ms", p99)] {
                         report(Measurement { name: format!("{base}/{what}"), unit: unit.into(), spread: Spread::of(&values), params: p.clone() }, &mut out);
                     }
-                    println!("  refused {refused}, mean batch {:.2}, sustained {sustained}, load {:.1}", p["mean_batch"].as_f64().unwrap_or(f64::NAN), rs.last().map_or(f64::NAN, |r| r.load_1m));
+                    println!("  refused {refused}, dropped late {dropped}, mean batch {:.2}, sustained {sustained}, load {:.1}", p["mean_batch"].as_f64().unwrap_or(f64::NAN), rs.last().map_or(f64::NAN, |r| r.load_1m));
                 }
                 let gain: Vec<f64> = runs[0].iter().zip(&runs[1]).map(|(on, off)| on.fps / off.fps).collect();
                 let p = params(json!({ "imgsz": imgsz, "streams": streams, "transport": transport.name(), "what": "achieved frames/s with max_batch 8 over max_batch 1, paired per repeat" }));
