@@ -2,7 +2,7 @@
 //! Runtime detector on a freshly exported model, driven over HTTP, WebSocket and gRPC and by the
 //! controller's gRPC client. The shared set-up is in `support/service.rs`.
 
-use std::net::TcpStream;
+use std::net::{SocketAddr, TcpStream};
 use std::time::{Duration, Instant};
 
 use futures_util::{SinkExt, StreamExt};
@@ -287,16 +287,18 @@ fn overload_answers_503_and_resource_exhausted_and_every_accepted_frame_is_answe
     // More frame streams than the queue holds, in rounds: each of 8 sessions posts 5 frames one
     // after another. Every frame is answered (a decision or a 503), every accepted one reached
     // its session's gate in order, and memory stays flat from round to round.
+    // Frames of 320x240 (225 KiB decoded): holding on to refused or answered ones would show.
+    let storm = frame_png(4, 320, 240);
     let streams = 8;
     let ids: Vec<String> = (0..streams).map(|_| http_session(addr, "{}")).collect();
     let mut accepted = vec![0u64; streams];
     let (mut refused, mut rss) = (0, vec![]);
-    for round in 0..4 {
+    for round in 0..6 {
         let answers: Vec<Vec<Reply>> = std::thread::scope(|s| {
             let handles: Vec<_> = ids
                 .iter()
                 .map(|id| {
-                    let png = &png;
+                    let png = &storm;
                     s.spawn(move || {
                         (0..5)
                             .map(|k| {
@@ -327,13 +329,15 @@ fn overload_answers_503_and_resource_exhausted_and_every_accepted_frame_is_answe
         rss.push(rss_bytes());
     }
     let total: u64 = accepted.iter().sum();
-    assert_eq!(total + refused, (4 * 5 * streams) as u64);
+    assert_eq!(total + refused, (6 * 5 * streams) as u64);
     assert!(total > 0 && refused > 0, "accepted {total}, refused {refused}");
     for (id, n) in ids.iter().zip(&accepted) {
         assert_eq!(http(addr, "GET", &format!("/v1/sessions/{id}"), None, b"").json()["frames"], *n, "{id}: no accepted frame lost");
     }
-    let growth = rss.last().unwrap().saturating_sub(rss[0]);
-    assert!(growth < 32 << 20, "resident memory grew {} MiB over 3 overloaded rounds: {rss:?}", growth >> 20);
+    // From the second round on: the first one also grows ONNX Runtime's arena for the batch
+    // shapes it meets for the first time.
+    let growth = rss.last().unwrap().saturating_sub(rss[1]);
+    assert!(growth < 32 << 20, "resident memory grew {} MiB over {} overloaded rounds: {rss:?}", growth >> 20, rss.len() - 2);
 
     let grpc = format!("http://{}", server.grpc_addr());
     let codes: Vec<Result<usize, tonic::Code>> = rt.block_on(async {
