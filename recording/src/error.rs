@@ -1,0 +1,81 @@
+//! What can go wrong reading a recording, always with the file (and line) it concerns.
+
+use std::path::PathBuf;
+
+/// A recording could not be read.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A file system operation failed.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The operating system's reason.
+        source: std::io::Error,
+    },
+    /// The folder holds none of the files that mark a known layout.
+    #[error("{}: not a recording folder: found none of {}", dir.display(), looked_for.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "))]
+    NotARecording {
+        /// The folder.
+        dir: PathBuf,
+        /// The marker files looked for, in detection order.
+        looked_for: Vec<PathBuf>,
+    },
+    /// A data file has a bad line (1-based; a CSV header is line 1).
+    #[error("{}:{line}: {message}", path.display())]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The line.
+        line: usize,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// A file is wrong as a whole (no rows, a missing part, counts that disagree).
+    #[error("{}: {message}", path.display())]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// An image could not be decoded or encoded.
+    #[error("{}: {message}", path.display())]
+    Image {
+        /// The image file.
+        path: PathBuf,
+        /// The decoder's reason.
+        message: String,
+    },
+    /// The recording's scene is a video and this build cannot decode video.
+    #[error(
+        "{}: the scene is a video and this gazegate was built without video support; rebuild with `--features video` (needs FFmpeg's libavcodec-dev, libavformat-dev, libavutil-dev, libswscale-dev, libclang-dev and pkg-config)",
+        path.display()
+    )]
+    VideoSupport {
+        /// The video file.
+        path: PathBuf,
+    },
+    /// FFmpeg failed on a video.
+    #[error("{}: {message}", path.display())]
+    Video {
+        /// The video file.
+        path: PathBuf,
+        /// FFmpeg's reason.
+        message: String,
+    },
+}
+
+/// Shorthand for this crate's results.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// A closure mapping an I/O error on `path` to [`Error::Io`].
+pub(crate) fn io(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
+    move |source| Error::Io { path: path.to_path_buf(), source }
+}
+
+/// A [`Error::Parse`] at `path:line`.
+pub(crate) fn parse(path: &std::path::Path, line: usize, message: impl Into<String>) -> Error {
+    Error::Parse { path: path.to_path_buf(), line, message: message.into() }
+}

@@ -1,0 +1,186 @@
+//! A Tobii Pro Glasses 3 recording folder (domain.md 1.1-1.2; glassesTools' `tobii_G3.py`,
+//! g3pylib's `recording.py`):
+//! - `recording.g3`: JSON naming the scene video (`scenecamera.file`, default `scenevideo.mp4`)
+//!   and the gaze file (`gaze.file`, default `gazedata.gz`), with the scene camera's
+//!   `camera-calibration.resolution` [w, h];
+//! - `gazedata.gz`: gzip'd JSON lines, one sample each: `{"type":"gaze","timestamp":s,
+//!   "data":{"gaze2d":[x,y],...}}`, `gaze2d` normalised to the scene frame, origin top-left. An
+//!   empty `data` object is a missing sample; lines of another `type` are skipped (glassesTools
+//!   does the same); a sample without `gaze2d` (eye data only) is missing too;
+//! - the scene video, whose presentation timestamps are on the gaze clock (glassesTools applies
+//!   no offset).
+
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result, io, parse};
+use crate::{FrameSource, GazeSample, GazeUnits, Layout, Recording};
+
+/// The marker file.
+pub const RECORDING_G3: &str = "recording.g3";
+
+/// Read a Glasses 3 folder (the video is opened only when frames are asked for).
+pub fn read(dir: &Path) -> Result<Recording> {
+    let meta_path = dir.join(RECORDING_G3);
+    let bytes = std::fs::read(&meta_path).map_err(io(&meta_path))?;
+    let meta: serde_json::Value =
+        serde_json::from_slice(&bytes).map_err(|e| parse(&meta_path, e.line(), format!("not JSON: {e}")))?;
+    if !meta.is_object() {
+        return Err(parse(&meta_path, 1, "is not a JSON object"));
+    }
+    let file = |section: &str, default: &str| -> Result<PathBuf> {
+        match &meta[section]["file"] {
+            serde_json::Value::Null => Ok(dir.join(default)),
+            serde_json::Value::String(s) if !s.is_empty() => Ok(dir.join(s)),
+            other => Err(Error::Invalid { path: meta_path.clone(), message: format!("`{section}.file` is {other}, not a file name") }),
+        }
+    };
+    let (video, gaze_path) = (file("scenecamera", "scenevideo.mp4")?, file("gaze", "gazedata.gz")?);
+    let resolution = &meta["scenecamera"]["camera-calibration"]["resolution"];
+    let dim = |i: usize| resolution[i].as_u64().and_then(|d| u32::try_from(d).ok());
+    let scene_size = dim(0).zip(dim(1));
+    std::fs::metadata(&video).map_err(io(&video))?;
+    let gaze = read_gazedata(&gaze_path)?;
+    Ok(Recording {
+        dir: dir.to_path_buf(),
+        layout: Layout::TobiiGlasses3,
+        units: GazeUnits::Normalized,
+        gaze,
+        scene_size,
+        frames: FrameSource::Video { path: video, times: None },
+    })
+}
+
+/// Read `gazedata.gz` (gzip'd JSON lines) into time-ordered samples.
+pub fn read_gazedata(path: &Path) -> Result<Vec<GazeSample>> {
+    let file = std::fs::File::open(path).map_err(io(path))?;
+    let reader = std::io::BufReader::new(flate2::read::MultiGzDecoder::new(std::io::BufReader::new(file)));
+    let mut samples = Vec::new();
+    for (i, line) in reader.lines().enumerate() {
+        let n = i + 1;
+        let line = line.map_err(|e| parse(path, n, format!("cannot read (is it gzip'd JSON lines?): {e}")))?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        if let Some(s) = parse_line(&line).map_err(|m| parse(path, n, m))? {
+            samples.push(s);
+        }
+    }
+    crate::sort_by_time(&mut samples);
+    Ok(samples)
+}
+
+/// One `gazedata` line: `Ok(None)` for a line of another type.
+fn parse_line(line: &str) -> std::result::Result<Option<GazeSample>, String> {
+    let v: serde_json::Value = serde_json::from_str(line).map_err(|e| format!("not JSON: {e}"))?;
+    if !v.is_object() {
+        return Err("not a JSON object".into());
+    }
+    match v.get("type") {
+        Some(serde_json::Value::String(t)) if t != "gaze" => return Ok(None),
+        Some(serde_json::Value::String(_)) | None => {}
+        Some(other) => return Err(format!("`type` is {other}, not a string")),
+    }
+    let t_s = match v.get("timestamp").and_then(serde_json::Value::as_f64) {
+        Some(t) if t.is_finite() => t,
+        _ => return Err("no numeric `timestamp`".into()),
+    };
+    let data = v.get("data").and_then(serde_json::Value::as_object).ok_or("no `data` object")?;
+    let point = match data.get("gaze2d") {
+        // Empty `data` is Tobii's missing sample; eye data without a scene point is one too.
+        None | Some(serde_json::Value::Null) => None,
+        Some(g) => {
+            let xy = g.as_array().filter(|a| a.len() == 2).and_then(|a| Some((a[0].as_f64()?, a[1].as_f64()?)));
+            match xy {
+                Some(p) => Some(p),
+                None => return Err(format!("`data.gaze2d` is {g}, not [x, y]")),
+            }
+        }
+    };
+    Ok(Some(GazeSample { t_s, point }))
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use std::io::Write;
+
+    use super::*;
+
+    /// `recording.g3`, `gazedata.gz` with `lines`, and a placeholder `scenevideo.mp4`.
+    pub(crate) fn write_tobii_files(dir: &Path, lines: &[&str]) {
+        std::fs::write(
+            dir.join(RECORDING_G3),
+            r#"{"name":"t","duration":1.0,"scenecamera":{"file":"scenevideo.mp4","camera-calibration":{"resolution":[1920,1080]}},"gaze":{"file":"gazedata.gz"}}"#,
+        )
+        .unwrap();
+        let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+        for l in lines {
+            writeln!(gz, "{l}").unwrap();
+        }
+        std::fs::write(dir.join("gazedata.gz"), gz.finish().unwrap()).unwrap();
+        std::fs::write(dir.join("scenevideo.mp4"), b"").unwrap();
+    }
+
+    #[test]
+    fn samples_missing_ones_and_other_types_are_read_as_tobii_writes_them() {
+        let dir = tempfile::tempdir().unwrap();
+        write_tobii_files(
+            dir.path(),
+            &[
+                r#"{"type":"gaze","timestamp":0.04,"data":{"gaze2d":[0.5,0.25],"gaze3d":[1,2,3],"eyeleft":{},"eyeright":{"pupildiameter":3.1}}}"#,
+                r#"{"type":"gaze","timestamp":0.02,"data":{}}"#,
+                r#"{"type":"syncport","timestamp":0.03,"data":{"direction":"in","value":1}}"#,
+                "",
+                r#"{"type":"gaze","timestamp":0.06,"data":{"eyeleft":{"pupildiameter":3.0}}}"#,
+            ],
+        );
+        let r = crate::open(dir.path()).unwrap();
+        assert_eq!(r.layout, Layout::TobiiGlasses3);
+        assert_eq!(r.scene_size, Some((1920, 1080)));
+        assert_eq!(
+            r.gaze,
+            [
+                GazeSample { t_s: 0.02, point: None },
+                GazeSample { t_s: 0.04, point: Some((0.5, 0.25)) },
+                GazeSample { t_s: 0.06, point: None },
+            ]
+        );
+        assert_eq!(r.video(), Some(dir.path().join("scenevideo.mp4").as_path()));
+        assert_eq!(r.frame_name(3), "scenevideo.mp4#3");
+    }
+
+    #[test]
+    fn malformed_lines_are_named_by_file_and_line() {
+        let cases = [
+            (r#"{"type":"gaze","timestamp":0.1,"data":{"gaze2d":[0.5]}}"#, "`data.gaze2d` is [0.5], not [x, y]"),
+            (r#"{"type":"gaze","data":{}}"#, "no numeric `timestamp`"),
+            (r#"{"type":"gaze","timestamp":0.1}"#, "no `data` object"),
+            (r#"{"type":"gaze","timestamp":0.1,"data":{"gaze2d":[0.5,"a"]}}"#, "not [x, y]"),
+            (r#"{"type":"gaze","timestamp":0.1,"da"#, "not JSON"),
+            ("[1, 2]", "not a JSON object"),
+        ];
+        for (bad, want) in cases {
+            let dir = tempfile::tempdir().unwrap();
+            write_tobii_files(dir.path(), &[r#"{"type":"gaze","timestamp":0.0,"data":{}}"#, bad]);
+            let err = crate::open(dir.path()).unwrap_err().to_string();
+            assert!(err.contains("gazedata.gz:2: ") && err.contains(want), "{bad}: {err}");
+        }
+    }
+
+    #[test]
+    fn a_broken_recording_g3_or_a_missing_file_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        write_tobii_files(dir.path(), &[]);
+        std::fs::write(dir.path().join(RECORDING_G3), "{\n\"name\": }").unwrap();
+        let err = crate::open(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("recording.g3:2: not JSON"), "{err}");
+        write_tobii_files(dir.path(), &[]);
+        std::fs::remove_file(dir.path().join("scenevideo.mp4")).unwrap();
+        let err = crate::open(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("scenevideo.mp4"), "{err}");
+        write_tobii_files(dir.path(), &[]);
+        std::fs::write(dir.path().join("gazedata.gz"), b"plain text, not gzip\n").unwrap();
+        let err = crate::open(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("gazedata.gz:1: cannot read"), "{err}");
+    }
+}
