@@ -51,7 +51,8 @@ enum Command {
     Train(cli::train::TrainArgs),
     /// The gaze-gate service: HTTP, WebSocket and gRPC over an ONNX model.
     Serve(cli::serve::ServeArgs),
-    /// Stream a recorded session (frames + gaze.csv) through the service's gRPC API; gate timeline CSV.
+    /// Stream a recording (Tobii Glasses 3, Pupil Labs, dataset record/synth) through the service's
+    /// gRPC API at its own rates; gate timeline CSV and PNG, optional annotated frames or video.
     Replay(cli::replay::ReplayArgs),
 }
 

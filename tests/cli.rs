@@ -6,6 +6,7 @@ mod infer;
 mod model;
 mod train;
 mod server;
+mod replay;
 mod util;
 #[path = "../dataset/tests/support/mod.rs"]
 mod support;

@@ -23,7 +23,7 @@ use gazegate_server::{Detection, Gate, GateConfig, GazePoint, OrtDetector, Resol
 use crate::util::{gazegate_in as gazegate, stderr, stdout};
 
 /// The exported model, once per test binary (kept for the binary's life).
-fn model() -> &'static Path {
+pub(crate) fn model() -> &'static Path {
     static MODEL: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
     &MODEL
         .get_or_init(|| {
@@ -39,7 +39,7 @@ fn model() -> &'static Path {
         .1
 }
 
-fn test_config() -> ServerConfig {
+pub(crate) fn test_config() -> ServerConfig {
     let mut c = ServerConfig::default();
     c.http = "127.0.0.1:0".parse().unwrap();
     c.grpc = "127.0.0.1:0".parse().unwrap();
@@ -54,11 +54,11 @@ fn test_config() -> ServerConfig {
     c
 }
 
-fn runtime() -> tokio::runtime::Runtime {
+pub(crate) fn runtime() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap()
 }
 
-fn start(rt: &tokio::runtime::Runtime, config: ServerConfig) -> Server {
+pub(crate) fn start(rt: &tokio::runtime::Runtime, config: ServerConfig) -> Server {
     let c = config.detector.clone();
     let detector = OrtDetector::open(model(), c.session(), c.postprocess()).unwrap();
     rt.block_on(async {

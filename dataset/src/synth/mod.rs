@@ -302,7 +302,7 @@ fn write_one(config: &SynthConfig, staging: &Path, index: usize, split: &str) ->
 }
 
 /// JPEG with 4:2:0 chroma subsampling, as camera JPEGs are, at `quality`.
-pub(crate) fn encode_jpeg(img: &image::RgbImage, quality: u8) -> std::result::Result<Vec<u8>, String> {
+pub fn encode_jpeg(img: &image::RgbImage, quality: u8) -> std::result::Result<Vec<u8>, String> {
     let (w, h) = (u16::try_from(img.width()), u16::try_from(img.height()));
     let (Ok(w), Ok(h)) = (w, h) else {
         return Err(format!("{}x{} is larger than JPEG allows (65535)", img.width(), img.height()));

@@ -1,0 +1,217 @@
+//! A recording streamed through the service's gRPC `StreamFrames`: frames at the recording's
+//! own times, gaze samples at theirs as gaze batches, one decision per frame back.
+//!
+//! The service pairs each frame with the buffered gaze sample nearest in time within its sync
+//! tolerance (`server/src/sync.rs`). So that the pairing can see the sample just after a frame,
+//! each sample is sent `lead` seconds early (the session's tolerance): by the time frame `t`
+//! goes out, every sample up to `t + tolerance` is in the buffer, exactly as if the glasses'
+//! gaze stream ran that much ahead of their video. Samples due at the same moment travel in one
+//! batch; with `fast`, all samples due before a frame go in one batch and nothing waits.
+
+use std::time::Duration;
+
+use anyhow::Context;
+use gazegate_api::v1::{self, gaze_gate_client::GazeGateClient, stream_frames_request::Item};
+use gazegate_recording::{FrameSource, GazeUnits, Layout, Recording};
+use tokio::sync::mpsc;
+use tokio::time::Instant;
+
+/// How to stream.
+#[derive(Debug, Clone, Default)]
+pub struct StreamOptions {
+    /// Send as fast as the service answers instead of at the recording's rate.
+    pub fast: bool,
+    /// Gate parameters for the session (unset fields take the server's defaults).
+    pub params: v1::GateParams,
+}
+
+/// One frame's row of the timeline.
+#[derive(Debug, Clone)]
+pub struct TimelineRow {
+    /// The frame's image file relative to the recording, or `VIDEO#index`.
+    pub source: String,
+    /// The service's decision (frame index, time, detections, chi+/-, r_on/r_off, gate, edge,
+    /// gaze status and point, latency).
+    pub decision: v1::FrameDecision,
+}
+
+/// What a replay produced.
+#[derive(Debug, Clone)]
+pub struct Timeline {
+    /// The recording's layout.
+    pub layout: Layout,
+    /// The session's effective gate parameters (server defaults filled in).
+    pub params: v1::GateParams,
+    /// One row per frame, in order.
+    pub rows: Vec<TimelineRow>,
+    /// Gaze samples sent, and how many of them were missing (sent as NaN).
+    pub gaze_sent: (usize, usize),
+}
+
+impl Timeline {
+    /// Rising and falling edges.
+    pub fn edges(&self) -> (usize, usize) {
+        let count = |e: v1::Edge| self.rows.iter().filter(|r| r.decision.edge() == e).count();
+        (count(v1::Edge::Rising), count(v1::Edge::Falling))
+    }
+
+    /// Frames per gaze status: valid, missing (no sample in tolerance), invalid (a missing
+    /// sample was nearest), out of frame.
+    pub fn gaze_statuses(&self) -> [usize; 4] {
+        use v1::GazeStatus as S;
+        let count = |s: S| self.rows.iter().filter(|r| r.decision.gaze_status() == s).count();
+        [count(S::Valid), count(S::Missing), count(S::Invalid), count(S::OutOfFrame)]
+    }
+
+    /// Mean service latency, milliseconds.
+    pub fn mean_latency_ms(&self) -> f64 {
+        self.rows.iter().map(|r| r.decision.latency_ms).sum::<f64>() / self.rows.len().max(1) as f64
+    }
+}
+
+/// Stream `recording` to the service at `server` (a gRPC URL) and collect its decisions; builds
+/// its own runtime, so call it from outside one (else use [`stream_async`]).
+pub fn stream(recording: &Recording, server: &str, options: &StreamOptions) -> anyhow::Result<Timeline> {
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    rt.block_on(stream_async(recording, server, options))
+}
+
+/// What the sender sent.
+#[derive(Debug, Default)]
+struct Sent {
+    frames: usize,
+    gaze: usize,
+    missing: usize,
+}
+
+/// One frame ready to send.
+struct Outgoing {
+    t_s: f64,
+    image: Vec<u8>,
+}
+
+/// [`stream`] inside a running tokio runtime.
+pub async fn stream_async(recording: &Recording, server: &str, options: &StreamOptions) -> anyhow::Result<Timeline> {
+    // Fail on an undecodable video before connecting (and before a session exists).
+    let frames = match &recording.frames {
+        FrameSource::Images(_) => None,
+        FrameSource::Video { .. } => Some(recording.frames()?),
+    };
+    let mut client = GazeGateClient::connect(server.to_string()).await.with_context(|| format!("connecting to {server}"))?;
+    let session = client.create_session(v1::CreateSessionRequest { params: Some(options.params.clone()) }).await?.into_inner();
+    let params = session.params.clone().unwrap_or_default();
+    let lead_s = params.sync_tolerance_ms.unwrap_or(20.0).max(0.0) / 1000.0;
+
+    // Frames are read (and decoded and JPEG-encoded, for video) on their own thread, a few ahead.
+    let (frame_tx, mut frame_rx) = mpsc::channel::<anyhow::Result<Outgoing>>(4);
+    let producer = {
+        let source = recording.frames.clone();
+        std::thread::spawn(move || produce(source, frames, &frame_tx))
+    };
+
+    let (tx, rx) = mpsc::channel(8);
+    tx.send(v1::StreamFramesRequest { item: Some(Item::SessionId(session.session_id.clone())) }).await?;
+    let gaze = recording.gaze.clone();
+    let units = match recording.units {
+        GazeUnits::Normalized => v1::GazeUnits::Normalized,
+        GazeUnits::Pixels => v1::GazeUnits::Pixels,
+    } as i32;
+    let fast = options.fast;
+    let sender = tokio::spawn(async move {
+        let mut next_gaze = 0;
+        let mut clock: Option<(Instant, f64)> = None;
+        let mut sent = Sent::default();
+        while let Some(frame) = frame_rx.recv().await {
+            let frame = frame?;
+            // The wall clock starts with the first frame, `lead` before it.
+            let (wall0, rec0) = *clock.get_or_insert((Instant::now(), frame.t_s - lead_s));
+            let at = |t: f64| wall0 + Duration::from_secs_f64((t - rec0).max(0.0));
+            while next_gaze < gaze.len() && gaze[next_gaze].t_s - lead_s <= frame.t_s {
+                if !fast {
+                    tokio::time::sleep_until(at(gaze[next_gaze].t_s - lead_s)).await;
+                }
+                // Everything due by now (fast: by the frame) goes in this batch.
+                let due = if fast { frame.t_s } else { rec0 + wall0.elapsed().as_secs_f64() };
+                let mut samples = Vec::new();
+                loop {
+                    let g = gaze[next_gaze];
+                    // A missing sample goes as NaN: the protocol's "no gaze here".
+                    let (x, y) = g.point.unwrap_or((f64::NAN, f64::NAN));
+                    sent.missing += usize::from(g.point.is_none());
+                    samples.push(v1::GazeSample { timestamp_s: g.t_s, x, y, units });
+                    next_gaze += 1;
+                    if next_gaze == gaze.len() || gaze[next_gaze].t_s - lead_s > due.min(frame.t_s) {
+                        break;
+                    }
+                }
+                sent.gaze += samples.len();
+                if tx.send(v1::StreamFramesRequest { item: Some(Item::Gaze(v1::GazeBatch { samples })) }).await.is_err() {
+                    return anyhow::Ok(sent);
+                }
+            }
+            if !fast {
+                tokio::time::sleep_until(at(frame.t_s)).await;
+            }
+            let item = Item::Frame(v1::Frame { timestamp_s: frame.t_s, image: frame.image, gaze: None });
+            if tx.send(v1::StreamFramesRequest { item: Some(item) }).await.is_err() {
+                break;
+            }
+            sent.frames += 1;
+        }
+        anyhow::Ok(sent)
+    });
+
+    let mut out = client.stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx)).await?.into_inner();
+    let mut rows = Vec::with_capacity(recording.frame_count().unwrap_or(0));
+    let received = loop {
+        match out.message().await {
+            Ok(Some(d)) => rows.push(TimelineRow { source: recording.frame_name(d.frame_index as usize), decision: d }),
+            Ok(None) => break Ok(()),
+            Err(e) => break Err(anyhow::Error::new(e).context(format!("the service refused frame {}", rows.len()))),
+        }
+    };
+    // A reading error (bad frame, broken video) is the root cause of an early end: report it first.
+    let sent = sender.await?;
+    let produced = producer.join().map_err(|_| anyhow::anyhow!("the frame reader panicked"))?;
+    let _ = client.delete_session(v1::DeleteSessionRequest { session_id: session.session_id }).await;
+    produced?;
+    let sent = sent?;
+    received?;
+    anyhow::ensure!(sent.frames > 0, "{}: no frames were replayed", recording.dir.display());
+    anyhow::ensure!(rows.len() == sent.frames, "{} decisions for {} frames sent", rows.len(), sent.frames);
+    Ok(Timeline { layout: recording.layout, params, rows, gaze_sent: (sent.gaze, sent.missing) })
+}
+
+/// Read frames into `tx`: image files as they are, video frames decoded and JPEG-encoded.
+fn produce(
+    source: FrameSource,
+    decoded: Option<gazegate_recording::Frames>,
+    tx: &mpsc::Sender<anyhow::Result<Outgoing>>,
+) -> anyhow::Result<()> {
+    let mut send = |item: anyhow::Result<Outgoing>| tx.blocking_send(item).is_ok();
+    match (source, decoded) {
+        (FrameSource::Images(list), _) => {
+            for (t_s, path) in list {
+                let image = std::fs::read(&path).with_context(|| format!("{}: cannot read", path.display()));
+                let failed = image.is_err();
+                if !send(image.map(|image| Outgoing { t_s, image })) || failed {
+                    break;
+                }
+            }
+        }
+        (FrameSource::Video { .. }, Some(frames)) => {
+            for frame in frames {
+                let item = frame.map_err(anyhow::Error::new).and_then(|f| {
+                    let image = gazegate_dataset::synth::encode_jpeg(&f.image, 90).map_err(|m| anyhow::anyhow!("frame {}: {m}", f.index))?;
+                    Ok(Outgoing { t_s: f.t_s, image })
+                });
+                let failed = item.is_err();
+                if !send(item) || failed {
+                    break;
+                }
+            }
+        }
+        (FrameSource::Video { path, .. }, None) => anyhow::bail!("{}: frames were not opened", path.display()),
+    }
+    Ok(())
+}
