@@ -15,7 +15,7 @@ use std::process::ExitCode;
 use anyhow::{Context, bail};
 use gazegate_api::v1;
 
-pub use stream::{StreamOptions, Timeline, TimelineRow, stream, stream_async};
+pub use stream::{StreamOptions, stream};
 
 /// Arguments of `gazegate replay`.
 #[derive(Debug, clap::Args)]
@@ -118,7 +118,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     };
     let timeline = stream(&recording, &args.server, &StreamOptions { fast: args.fast, params })?;
     timeline::write_csv(&timeline, &args.out)?;
-    let title = format!("{} ({})", recording.dir.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned()), recording.layout.name());
+    let title = format!("{} ({})", recording.dir.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned()), timeline.layout.name());
     timeline::write_png(&timeline, &title, &plot)?;
 
     let (rising, falling) = timeline.edges();

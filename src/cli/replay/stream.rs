@@ -92,11 +92,9 @@ struct Outgoing {
 
 /// [`stream`] inside a running tokio runtime.
 pub async fn stream_async(recording: &Recording, server: &str, options: &StreamOptions) -> anyhow::Result<Timeline> {
-    // Fail on an undecodable video before connecting (and before a session exists).
-    let frames = match &recording.frames {
-        FrameSource::Images(_) => None,
-        FrameSource::Video { .. } => Some(recording.frames()?),
-    };
+    // Fail on an unopenable video (or a build without video) before a session exists; the
+    // reader thread opens it again (FFmpeg's scaler may not move between threads).
+    drop(recording.frames()?);
     let mut client = GazeGateClient::connect(server.to_string()).await.with_context(|| format!("connecting to {server}"))?;
     let session = client.create_session(v1::CreateSessionRequest { params: Some(options.params.clone()) }).await?.into_inner();
     let params = session.params.clone().unwrap_or_default();
@@ -105,8 +103,8 @@ pub async fn stream_async(recording: &Recording, server: &str, options: &StreamO
     // Frames are read (and decoded and JPEG-encoded, for video) on their own thread, a few ahead.
     let (frame_tx, mut frame_rx) = mpsc::channel::<anyhow::Result<Outgoing>>(4);
     let producer = {
-        let source = recording.frames.clone();
-        std::thread::spawn(move || produce(source, frames, &frame_tx))
+        let recording = recording.clone();
+        std::thread::spawn(move || produce(&recording, &frame_tx))
     };
 
     let (tx, rx) = mpsc::channel(8);
@@ -183,35 +181,31 @@ pub async fn stream_async(recording: &Recording, server: &str, options: &StreamO
 }
 
 /// Read frames into `tx`: image files as they are, video frames decoded and JPEG-encoded.
-fn produce(
-    source: FrameSource,
-    decoded: Option<gazegate_recording::Frames>,
-    tx: &mpsc::Sender<anyhow::Result<Outgoing>>,
-) -> anyhow::Result<()> {
-    let mut send = |item: anyhow::Result<Outgoing>| tx.blocking_send(item).is_ok();
-    match (source, decoded) {
-        (FrameSource::Images(list), _) => {
+fn produce(recording: &Recording, tx: &mpsc::Sender<anyhow::Result<Outgoing>>) -> anyhow::Result<()> {
+    let send = |item: anyhow::Result<Outgoing>| {
+        let failed = item.is_err();
+        tx.blocking_send(item).is_ok() && !failed
+    };
+    match &recording.frames {
+        FrameSource::Images(list) => {
             for (t_s, path) in list {
-                let image = std::fs::read(&path).with_context(|| format!("{}: cannot read", path.display()));
-                let failed = image.is_err();
-                if !send(image.map(|image| Outgoing { t_s, image })) || failed {
+                let image = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()));
+                if !send(image.map(|image| Outgoing { t_s: *t_s, image })) {
                     break;
                 }
             }
         }
-        (FrameSource::Video { .. }, Some(frames)) => {
-            for frame in frames {
+        FrameSource::Video { .. } => {
+            for frame in recording.frames()? {
                 let item = frame.map_err(anyhow::Error::new).and_then(|f| {
                     let image = gazegate_dataset::synth::encode_jpeg(&f.image, 90).map_err(|m| anyhow::anyhow!("frame {}: {m}", f.index))?;
                     Ok(Outgoing { t_s: f.t_s, image })
                 });
-                let failed = item.is_err();
-                if !send(item) || failed {
+                if !send(item) {
                     break;
                 }
             }
         }
-        (FrameSource::Video { path, .. }, None) => anyhow::bail!("{}: frames were not opened", path.display()),
     }
     Ok(())
 }

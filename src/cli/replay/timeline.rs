@@ -86,8 +86,8 @@ pub fn write_png(timeline: &Timeline, title: &str, dest: &Path) -> anyhow::Resul
         };
         let lost = |d: &v1::FrameDecision| d.gaze_status() != v1::GazeStatus::Valid;
         for (points, colour, label) in [
-            (hits(&|d| d.chi_plus, 1.0), green, "chi+"),
-            (hits(&|d| d.chi_minus, 0.5), orange, "chi-"),
+            (hits(&|d: &v1::FrameDecision| d.chi_plus, 1.0), green, "chi+"),
+            (hits(&|d: &v1::FrameDecision| d.chi_minus, 0.5), orange, "chi-"),
             (hits(&lost, 0.0), grey, "no valid gaze"),
         ] {
             c.draw_series(points.into_iter().map(|xy| Circle::new(xy, 3, colour.filled())))?
@@ -98,7 +98,8 @@ pub fn write_png(timeline: &Timeline, title: &str, dest: &Path) -> anyhow::Resul
 
         let caption = "Dwell ratios r_on (mean chi+ over N_on) and r_off (mean chi- over N_off), thresholds dashed";
         let mut c = panel(&panels[1], &Axes { caption, x: x.clone(), y: 0.0..1.05, x_desc: "t [s]", y_desc: "ratio" })?;
-        for (value, colour, label) in [(|d: &v1::FrameDecision| d.r_on, green, "r_on"), (|d: &v1::FrameDecision| d.r_off, orange, "r_off")] {
+        let ratios: [(fn(&v1::FrameDecision) -> f64, _, _); 2] = [(|d| d.r_on, green, "r_on"), (|d| d.r_off, orange, "r_off")];
+        for (value, colour, label) in ratios {
             c.draw_series(LineSeries::new(rows.iter().map(|r| (t(r), value(&r.decision))), colour.stroke_width(2)))?
                 .label(label)
                 .legend(legend_line(colour));
