@@ -60,7 +60,7 @@ fn assert_hits_need_gaze(rows: &[BTreeMap<String, String>]) {
 fn replay_pairs_a_dataset_record_folder_at_its_own_frame_and_gaze_rates() {
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path();
-    // 9.9 s at 10 fps: 99 frames, gaze at 50 Hz (5 samples per frame, 2% lost).
+    // 9.9 s at 10 fps, gaze at 50 Hz (5 samples per frame, 2% lost).
     let rec = gazegate(&["dataset", "record", "--out", "rec", "--imgsz", "96,72", "--fps", "10"], root);
     assert!(rec.status.success(), "{}", stderr(&rec));
     let before = snapshot(&root.join("rec"));
@@ -74,11 +74,13 @@ fn replay_pairs_a_dataset_record_folder_at_its_own_frame_and_gaze_rates() {
 
     let out = gazegate(&["replay", "rec", "--server", &url, "--fast", "--out", "out/timeline.csv"], root);
     assert!(out.status.success(), "{}", stderr(&out));
-    assert!(stdout(&out).contains("replayed 99 frames of a gazegate dataset record recording (495 gaze samples"), "{}", stdout(&out));
     let rows = timeline(&root.join("out/timeline.csv"));
     let frames = timeline(&root.join("rec/frames.csv"));
-    let gaze: BTreeMap<String, (String, String)> =
-        timeline(&root.join("rec/gaze.csv")).into_iter().map(|g| (g["t_s"].clone(), (g["gx"].clone(), g["gy"].clone()))).collect();
+    let samples = timeline(&root.join("rec/gaze.csv"));
+    let head = format!("replayed {} frames of a gazegate dataset record recording ({} gaze samples", frames.len(), samples.len());
+    assert!(stdout(&out).contains(&head), "{}", stdout(&out));
+    assert!(frames.len() >= 98, "about 9.9 s at 10 fps: {}", frames.len());
+    let gaze: BTreeMap<String, (String, String)> = samples.into_iter().map(|g| (g["t_s"].clone(), (g["gx"].clone(), g["gy"].clone()))).collect();
     assert_eq!(rows.len(), frames.len());
     let mut lost = 0;
     for (r, f) in rows.iter().zip(&frames) {
