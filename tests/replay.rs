@@ -77,7 +77,10 @@ fn replay_pairs_a_dataset_record_folder_at_its_own_frame_and_gaze_rates() {
     let rows = timeline(&root.join("out/timeline.csv"));
     let frames = timeline(&root.join("rec/frames.csv"));
     let samples = timeline(&root.join("rec/gaze.csv"));
-    let head = format!("replayed {} frames of a gazegate dataset record recording ({} gaze samples", frames.len(), samples.len());
+    // Samples up to the last frame's pairing horizon (20 ms tolerance) are sent, later ones not.
+    let last = num(frames.last().unwrap(), "t_s");
+    let sent = samples.iter().filter(|g| num(g, "t_s") <= last + 0.021).count();
+    let head = format!("replayed {} frames of a gazegate dataset record recording ({sent} gaze samples sent", frames.len());
     assert!(stdout(&out).contains(&head), "{}", stdout(&out));
     assert!(frames.len() >= 98, "about 9.9 s at 10 fps: {}", frames.len());
     let gaze: BTreeMap<String, (String, String)> = samples.into_iter().map(|g| (g["t_s"].clone(), (g["gx"].clone(), g["gy"].clone()))).collect();
@@ -211,11 +214,12 @@ mod video {
         let rt = runtime();
         let server = start(&rt, test_config());
         let url = format!("http://{}", server.grpc_addr());
-        // At the recording's own rate (2.6 s), with annotated frames and video.
+        // At the recording's own rate (2.6 s), with annotated frames and video. The last sample
+        // (3 ms past the last frame's pairing horizon) is not needed and not sent.
         let args = ["replay", "20261215T100000Z", "--server", &url, "--out", "t.csv", "--annotate", "ann", "--video", "ann.mp4"];
         let out = gazegate(&args, root);
         assert!(out.status.success(), "{}", stderr(&out));
-        assert!(stdout(&out).contains("replayed 64 frames of a Tobii Pro Glasses 3 recording (119 gaze samples, 4 of them missing)"), "{}", stdout(&out));
+        assert!(stdout(&out).contains("replayed 64 frames of a Tobii Pro Glasses 3 recording (118 gaze samples sent, 4 of them missing)"), "{}", stdout(&out));
         let rows = timeline(&root.join("t.csv"));
         assert_eq!(rows.len(), FRAMES);
         for (i, r) in rows.iter().enumerate() {
@@ -296,7 +300,7 @@ mod video {
         let url = format!("http://{}", server.grpc_addr());
         let out = gazegate(&["replay", "replay-test-9b2d7c31", "--server", &url, "--fast", "--out", "p.csv", "--plot", "fig/p.png"], root);
         assert!(out.status.success(), "{}", stderr(&out));
-        assert!(stdout(&out).contains("replayed 64 frames of a Pupil Labs (Cloud / Neon export) recording (130 gaze samples, 9 of them missing)"), "{}", stdout(&out));
+        assert!(stdout(&out).contains("replayed 64 frames of a Pupil Labs (Cloud / Neon export) recording (130 gaze samples sent, 9 of them missing)"), "{}", stdout(&out));
         let rows = timeline(&root.join("p.csv"));
         assert_eq!(rows.len(), FRAMES);
         for (i, r) in rows.iter().enumerate() {

@@ -124,7 +124,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     let (rising, falling) = timeline.edges();
     let [valid, missing, invalid, out_of_frame] = timeline.gaze_statuses();
     println!(
-        "replayed {} frames of a {} recording ({} gaze samples, {} of them missing): {rising} rising, {falling} falling edges; gaze per frame: {valid} valid, {missing} without a sample within the tolerance, {invalid} lost, {out_of_frame} out of frame; mean latency {:.1} ms",
+        "replayed {} frames of a {} recording ({} gaze samples sent, {} of them missing): {rising} rising, {falling} falling edges; gaze per frame: {valid} valid, {missing} without a sample within the tolerance, {invalid} lost, {out_of_frame} out of frame; mean latency {:.1} ms",
         timeline.rows.len(),
         recording.layout.name(),
         timeline.gaze_sent.0,

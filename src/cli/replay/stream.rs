@@ -3,7 +3,7 @@
 //!
 //! The service pairs each frame with the buffered gaze sample nearest in time within its sync
 //! tolerance (`server/src/sync.rs`). So that the pairing can see the sample just after a frame,
-//! each sample is sent `lead` seconds early (the session's tolerance): by the time frame `t`
+//! each sample is sent `lead` seconds early (the session's tolerance + 2 ms): by the time frame `t`
 //! goes out, every sample up to `t + tolerance` is in the buffer, exactly as if the glasses'
 //! gaze stream ran that much ahead of their video. Samples due at the same moment travel in one
 //! batch; with `fast`, all samples due before a frame go in one batch and nothing waits.
@@ -98,7 +98,8 @@ pub async fn stream_async(recording: &Recording, server: &str, options: &StreamO
     let mut client = GazeGateClient::connect(server.to_string()).await.with_context(|| format!("connecting to {server}"))?;
     let session = client.create_session(v1::CreateSessionRequest { params: Some(options.params.clone()) }).await?.into_inner();
     let params = session.params.clone().unwrap_or_default();
-    let lead_s = params.sync_tolerance_ms.unwrap_or(20.0).max(0.0) / 1000.0;
+    // The tolerance plus 2 ms, so a sample exactly at the tolerance is in the buffer too.
+    let lead_s = params.sync_tolerance_ms.unwrap_or(20.0).max(0.0) / 1000.0 + 0.002;
 
     // Frames are read (and decoded and JPEG-encoded, for video) on their own thread, a few ahead.
     let (frame_tx, mut frame_rx) = mpsc::channel::<anyhow::Result<Outgoing>>(4);
