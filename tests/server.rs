@@ -10,7 +10,7 @@ use gazegate_api::v1::{self, gaze_gate_client::GazeGateClient};
 use tokio_tungstenite::tungstenite::{self, Message};
 
 #[path = "support/service.rs"]
-mod support;
+pub(crate) mod support;
 
 use crate::util::{gazegate_in as gazegate, stderr, stdout};
 use support::*;
