@@ -165,14 +165,14 @@ pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -
         let dyb = &dys[b * c_out * hwo..][..c_out * hwo];
         if one_by_one {
             // rhs = Xᵀ: element (p, c) at c·HW + p.
-            accumulate(&mut dw, dyb, hwo, xb, hwo, 1, c_out, ckk, hwo, false, parallelism);
+            gemm_into(&mut dw, ckk, dyb, 1, hwo, xb, hwo, 1, c_out, ckk, hwo, false, parallelism);
         } else {
             let mut cols = vec![0f32; ckk * band * wo];
             for oy0 in (0..ho).step_by(band) {
                 let t = band.min(ho - oy0) * wo;
                 kernels::im2col_rows(xb, g, oy0, band.min(ho - oy0), &mut cols[..ckk * t]);
                 // rhs = colsᵀ: element (p, r) at r·t + p.
-                accumulate(&mut dw, &dyb[oy0 * wo..], hwo, &cols, t, 1, c_out, ckk, t, oy0 > 0, parallelism);
+                gemm_into(&mut dw, ckk, &dyb[oy0 * wo..], 1, hwo, &cols, t, 1, c_out, ckk, t, oy0 > 0, parallelism);
             }
         }
         dw
@@ -185,27 +185,6 @@ pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -
         }
     }
     FlexTensor::from_data(TensorData::new(dw, [c_out, g.c, g.k, g.k]))
-}
-
-/// `dst[m×n] (+)= lhs[m×k] · rhs[k×n]`, `dst` row-major; `lhs` has row stride `lhs_rs` (unit
-/// column stride); `rhs` has column stride `rhs_cs` and row stride `rhs_rs`.
-#[allow(clippy::too_many_arguments)]
-fn accumulate(dst: &mut [f32], lhs: &[f32], lhs_rs: usize, rhs: &[f32], rhs_cs: usize, rhs_rs: usize, m: usize, n: usize, k: usize, add: bool, parallelism: gemm::Parallelism) {
-    assert!(dst.len() >= m * n && lhs.len() >= (m - 1) * lhs_rs + k && rhs.len() >= (n - 1) * rhs_cs + (k - 1) * rhs_rs + 1, "accumulate: operand too short");
-    // SAFETY: the bounds above cover every element the strides reach; `dst` does not alias the
-    // inputs (it is a fresh buffer).
-    unsafe {
-        gemm::gemm(
-            m, n, k,
-            dst.as_mut_ptr(), 1, n as isize,
-            add,
-            lhs.as_ptr(), 1, lhs_rs as isize,
-            rhs.as_ptr(), rhs_cs as isize, rhs_rs as isize,
-            1.0, 1.0,
-            false, false, false,
-            parallelism,
-        );
-    }
 }
 
 /// `y = W ∗ x` (no bias) as cache-blocked GEMMs, per image in parallel like [`weight_grad`]:
@@ -227,7 +206,7 @@ pub fn conv_forward(x: &FlexTensor, weight: &FlexTensor, g: ConvGeom, c_out: usi
     let per_image = |(b, yb): (usize, &mut [f32])| {
         let xb = &xs[b * x_len..][..x_len];
         if one_by_one {
-            gemm_into(yb, hwo, ws, 1, ckk, xb, 1, hwo, c_out, hwo, ckk, parallelism);
+            gemm_into(yb, hwo, ws, 1, ckk, xb, 1, hwo, c_out, hwo, ckk, false, parallelism);
             return;
         }
         let mut cols = vec![0f32; ckk * band * wo];
@@ -235,7 +214,7 @@ pub fn conv_forward(x: &FlexTensor, weight: &FlexTensor, g: ConvGeom, c_out: usi
             let rows = band.min(ho - oy0);
             let t = rows * wo;
             kernels::im2col_rows(xb, g, oy0, rows, &mut cols[..ckk * t]);
-            gemm_into(&mut yb[oy0 * wo..], hwo, ws, 1, ckk, &cols[..ckk * t], 1, t, c_out, t, ckk, parallelism);
+            gemm_into(&mut yb[oy0 * wo..], hwo, ws, 1, ckk, &cols[..ckk * t], 1, t, c_out, t, ckk, false, parallelism);
         }
     };
     if serial {
@@ -275,7 +254,7 @@ pub fn input_grad(weight: &FlexTensor, dy: &FlexTensor, g: ConvGeom, n: usize, c
             let t = rows * wo;
             // dst [ckk × t] row-major; lhs = Wᵀ: element (r, o) at o·ckk + r; rhs = dY band:
             // element (o, p) at o·HW' + oy0·W' + p.
-            gemm_into(&mut cols[..ckk * t], t, ws, ckk, 1, &dyb[oy0 * wo..], 1, hwo, ckk, t, c_out, parallelism);
+            gemm_into(&mut cols[..ckk * t], t, ws, ckk, 1, &dyb[oy0 * wo..], 1, hwo, ckk, t, c_out, false, parallelism);
             kernels::col2im_rows(&cols[..ckk * t], g, oy0, rows, dxb);
         }
     };
@@ -287,10 +266,10 @@ pub fn input_grad(weight: &FlexTensor, dy: &FlexTensor, g: ConvGeom, n: usize, c
     FlexTensor::from_data(TensorData::new(dx, [n, g.c, g.h, g.w]))
 }
 
-/// `dst[m×n] = lhs[m×k] · rhs[k×n]`, `dst` rows `dst_rs` apart (unit column stride), general
-/// strides for the operands (`*_cs` along columns, `*_rs` along rows).
+/// `dst[m×n] = lhs[m×k] · rhs[k×n]` (`+=` when `add`), `dst` rows `dst_rs` apart (unit column
+/// stride), general strides for the operands (`*_cs` along columns, `*_rs` along rows).
 #[allow(clippy::too_many_arguments)]
-fn gemm_into(dst: &mut [f32], dst_rs: usize, lhs: &[f32], lhs_cs: usize, lhs_rs: usize, rhs: &[f32], rhs_cs: usize, rhs_rs: usize, m: usize, n: usize, k: usize, parallelism: gemm::Parallelism) {
+fn gemm_into(dst: &mut [f32], dst_rs: usize, lhs: &[f32], lhs_cs: usize, lhs_rs: usize, rhs: &[f32], rhs_cs: usize, rhs_rs: usize, m: usize, n: usize, k: usize, add: bool, parallelism: gemm::Parallelism) {
     let reach = |cs: usize, rs: usize, rows: usize, cols: usize| (rows - 1) * rs + (cols - 1) * cs + 1;
     assert!(dst.len() >= reach(1, dst_rs, m, n) && lhs.len() >= reach(lhs_cs, lhs_rs, m, k) && rhs.len() >= reach(rhs_cs, rhs_rs, k, n), "gemm_into: operand too short");
     // SAFETY: the bounds above cover every element the strides reach; `dst` is a separate buffer.
@@ -298,10 +277,10 @@ fn gemm_into(dst: &mut [f32], dst_rs: usize, lhs: &[f32], lhs_cs: usize, lhs_rs:
         gemm::gemm(
             m, n, k,
             dst.as_mut_ptr(), 1, dst_rs as isize,
-            false,
+            add,
             lhs.as_ptr(), lhs_cs as isize, lhs_rs as isize,
             rhs.as_ptr(), rhs_cs as isize, rhs_rs as isize,
-            0.0, 1.0,
+            1.0, 1.0,
             false, false, false,
             parallelism,
         );

@@ -148,7 +148,7 @@ pub fn channel_stats(y: &[f32], shape: Nchw) -> (Vec<f32>, Vec<f32>) {
     let stats: Vec<(f32, f32)> = (0..shape.c)
         .into_par_iter()
         .map(|ch| {
-            let mean = shape.runs(y, ch).map(|r| stats_sum(r)).sum::<f64>() / m;
+            let mean = shape.runs(y, ch).map(stats_sum).sum::<f64>() / m;
             let mean32 = mean as f32;
             let var = shape.runs(y, ch).map(|r| stats_sq_dev(r, mean32)).sum::<f64>() / m;
             (mean32, var as f32)
