@@ -15,6 +15,7 @@ use crate::gate::{GateSource, NoVision, Outage};
 use crate::params::ControllerParams;
 use crate::plant::Exoskeleton;
 use crate::profile::{Thresholds, UserProfile};
+use crate::runner::{Clock, SimClock};
 use crate::safety::SafePlant;
 use crate::sim::{HumanParams, SimPlant, StoopTask, TaskEvents};
 
@@ -118,10 +119,9 @@ impl SimSetup {
     }
 }
 
-/// Run one condition.
+/// Run one condition on simulated time: no gate for EC2, the task's scripted gate (with the
+/// setup's outage, if any) for EC3.
 pub fn simulate(setup: &SimSetup, condition: Condition) -> Result<SimRun> {
-    let (mut controller, mut plant) = setup.rig()?;
-    let thresholds = controller.thresholds();
     let mut gate: Box<dyn GateSource> = match condition {
         Condition::Ec2 => Box::new(NoVision),
         Condition::Ec3 => {
@@ -132,19 +132,32 @@ pub fn simulate(setup: &SimSetup, condition: Condition) -> Result<SimRun> {
             })
         }
     };
+    simulate_with(setup, condition, gate.as_mut(), &mut SimClock::default())
+}
+
+/// Run one condition with a given gate source on a given clock. The clock's origin is the
+/// task's start: tick `k` runs at `k * dt` on it. With [`SimClock`] this is [`simulate`]; with a
+/// wall clock and a [`SharedGate`](crate::SharedGate) fed by the gate service, it is EC3 live
+/// (`gazegate demo` streams a recording through the service while this runs).
+pub fn simulate_with(setup: &SimSetup, condition: Condition, gate: &mut dyn GateSource, clock: &mut dyn Clock) -> Result<SimRun> {
+    let (mut controller, mut plant) = setup.rig()?;
+    let thresholds = controller.thresholds();
     let events = setup.task.events();
     let mut rows = Vec::with_capacity((events.end_s * setup.params.loop_rate_hz) as usize + 16);
-    // The same steps as `runner::run_loop` with a simulated clock, done here because each row
-    // also records the simulator's hidden state (the user's residual torque).
+    // The same steps as `runner::run_loop`, done here because each row also records the
+    // simulator's hidden state (the user's residual torque).
     let dt = setup.params.dt_s();
     let mut prev_t: Option<f64> = None;
     let mut k = 0u64;
     loop {
-        let t = k as f64 * dt;
-        if t >= events.end_s - 1e-9 {
+        // `k * dt` rather than a running sum, so simulated runs land on exact tick times.
+        let due = k as f64 * dt;
+        if due >= events.end_s - 1e-9 {
             break;
         }
         k += 1;
+        clock.sleep_until(due);
+        let t = clock.now_s();
         let step_dt = prev_t.map_or(dt, |p| t - p);
         prev_t = Some(t);
         let sensors = plant.read(t)?;

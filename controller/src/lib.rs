@@ -57,7 +57,7 @@ pub use calibrate::{Calibration, CalibrationRule, calibrate, calibrate_log};
 pub use controller::{Controller, Tick};
 pub use error::{Error, PlantError, Result};
 pub use experiment::{
-    Condition, SimMetrics, SimRow, SimRun, SimSetup, TICK_COLUMNS, draw_figure, simulate,
+    Condition, SimMetrics, SimRow, SimRun, SimSetup, TICK_COLUMNS, draw_figure, simulate, simulate_with,
     write_outputs, write_rows_csv, write_tick_fields,
 };
 pub use fsm::{Activation, Fsm, FsmInput, GateView, State, Transition, Trigger};

@@ -54,6 +54,14 @@ impl Default for MonotonicClock {
     }
 }
 
+impl MonotonicClock {
+    /// A clock whose zero is `origin`, so other parts of a run (a replay sending frames at their
+    /// recording times) can share its timeline.
+    pub fn from_origin(origin: Instant) -> Self {
+        Self { origin }
+    }
+}
+
 /// The stretch of each wait spent spinning instead of sleeping.
 const SPIN: Duration = Duration::from_micros(150);
 

@@ -1,7 +1,9 @@
 //! `gazegate demo`: the main job on built-in synthetic data (SPEC section 8), saying what it is
 //! doing while it runs: synthetic scenes -> check -> stats -> loader preview -> a short training
 //! run from scratch -> the paper's evaluation table -> ONNX export -> a synthetic eye-tracker
-//! recording -> the EC2 vs EC3 stooping simulation -> `report/index.html`.
+//! recording -> the gate service on loopback, the recording streamed through its gRPC API and the
+//! controller's client following its decisions (EC3 live) -> the EC2 vs EC3 stooping comparison
+//! -> `report/index.html`.
 //!
 //! Each model stage runs the same subcommand a user would type (its command line is printed), so
 //! the demo doubles as a worked example of the CLI.
@@ -16,6 +18,8 @@ use gazegate_dataset::{
     size_histogram_text, summary_table, synthesize, write_preview,
 };
 use indicatif::{ProgressBar, ProgressStyle};
+
+mod live;
 
 /// Marks a folder as the demo's own, so a rerun may replace it (and nothing else).
 const MARKER: &str = ".gazegate-demo";
@@ -115,16 +119,60 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
         |a| crate::cli::dataset::run(crate::cli::dataset::DatasetCommand::Record(a)),
     )?;
 
-    stage(9, "simulating the stooping task: EC2 (posture only) vs EC3 (vision-gated)");
+    stage(9, "the gate service on loopback: the recording streamed through gRPC, the controller following its decisions");
+    let live_dir = args.out.join("live");
+    live_stage(&onnx, &recording, &live_dir)?;
+
+    stage(10, "simulating the stooping task: EC2 (posture only) vs EC3 with the scripted gate, for reference");
     let sim_dir = args.out.join("sim");
     invoke::<crate::cli::sim::SimArgs>("sim", &["--out", path(&sim_dir)], crate::cli::sim::run)?;
 
-    stage(10, "writing the report");
-    let index = write_report(&args.out, &eval_dir, &train_dir, &sim_dir)?;
+    stage(11, "writing the report");
+    let index = write_report(&args.out, &eval_dir, &train_dir, &live_dir, &sim_dir)?;
     println!("      wrote {}", index.display());
 
     println!("\ndone in {:.1} s; everything is in {}", started.elapsed().as_secs_f64(), args.out.display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// Stage 9: EC3 live against the served gate, EC2 simulated beside it, both written to `dir`
+/// (`timeline.csv` / `.png`, `sim_ec2.csv`, `sim_ec3.csv`, `stooping.png`, `metrics.json`).
+fn live_stage(onnx: &Path, recording: &Path, dir: &Path) -> anyhow::Result<()> {
+    use gazegate_controller::{Condition, SimSetup, simulate, write_outputs};
+    let setup = SimSetup::default();
+    println!("      one session, {} s of frames at 25 fps and gaze at 50 Hz, the 1 kHz loop on the wall clock", setup.task.events().end_s);
+    let live = live::run(onnx, recording, &setup)?;
+    std::fs::create_dir_all(dir)?;
+    crate::cli::replay::timeline::write_csv(&live.timeline, &dir.join("timeline.csv"))?;
+    crate::cli::replay::timeline::write_png(&live.timeline, "the demo recording through the service", &dir.join("timeline.png"))?;
+    let ec2 = simulate(&setup, Condition::Ec2)?;
+    write_outputs(dir, &[ec2.clone(), live.run.clone()])?;
+    let (rising, falling) = live.timeline.edges();
+    let metrics = serde_json::json!({
+        "service": {
+            "grpc": live.grpc.to_string(),
+            "frames": live.timeline.rows.len(),
+            "gaze_samples_sent": live.timeline.gaze_sent.0,
+            "rising_edges": rising,
+            "falling_edges": falling,
+            "frames_gate_on": live.timeline.rows.iter().filter(|r| r.decision.gate() == gazegate_api::v1::GateLevel::On).count(),
+            "mean_latency_ms": live.timeline.mean_latency_ms(),
+            "decisions_heard_by_controller": live.decisions_heard,
+        },
+        "ec2": ec2.metrics,
+        "ec3_live": live.run.metrics,
+    });
+    gazegate_report::write_atomic(dir.join("metrics.json"), serde_json::to_string_pretty(&metrics)? + "\n")?;
+    let lag = |r: &gazegate_controller::SimRun| r.metrics.grasp_to_assistance_lag_s.map_or("never".to_string(), |l| format!("{l:.3} s"));
+    println!(
+        "      service: {} frames, {rising} rising / {falling} falling edges, mean latency {:.1} ms; controller heard {} decisions",
+        live.timeline.rows.len(),
+        live.timeline.mean_latency_ms(),
+        live.decisions_heard
+    );
+    println!("      grasp -> assistance lag: EC2 {}, EC3 (served gate) {}", lag(&ec2), lag(&live.run));
+    println!("      wrote {}", dir.display());
+    Ok(())
 }
 
 /// Sizes of the model stages: `--quick` is about two minutes on 2 cores.
@@ -158,7 +206,7 @@ fn invoke<A: clap::Args>(name: &str, argv: &[&str], run: impl FnOnce(A) -> anyho
 }
 
 /// `report/index.html`: every table and figure of the run in one self-contained page.
-fn write_report(out: &Path, eval_dir: &Path, train_dir: &Path, sim_dir: &Path) -> anyhow::Result<PathBuf> {
+fn write_report(out: &Path, eval_dir: &Path, train_dir: &Path, live_dir: &Path, sim_dir: &Path) -> anyhow::Result<PathBuf> {
     use gazegate_report::html::HtmlReport;
     let mut report = HtmlReport::new("gazegate demo");
     report.section("Dataset").preformatted(std::fs::read_to_string(out.join("check.txt"))?).figure(&out.join("preview.png"), "Loader output as training sees it")?;
@@ -175,7 +223,11 @@ fn write_report(out: &Path, eval_dir: &Path, train_dir: &Path, sim_dir: &Path) -
     ] {
         eval.figure(&eval_dir.join(file), caption)?;
     }
-    let sim = report.section("Controller: EC2 vs EC3");
+    let live = report.section("Live: the gate service and the controller's client (EC2 vs EC3 with the served gate)");
+    live.preformatted(std::fs::read_to_string(live_dir.join("metrics.json"))?);
+    live.figure(&live_dir.join("timeline.png"), "Gate timeline of the streamed recording: gaze hits, r_on, r_off, gate")?;
+    live.figure(&live_dir.join("stooping.png"), "EC2 (simulated) against EC3 driven live by the service's decisions")?;
+    let sim = report.section("Controller: EC2 vs EC3 with the scripted gate (reference)");
     sim.preformatted(std::fs::read_to_string(sim_dir.join("metrics.json"))?);
     sim.figure(&sim_dir.join("stooping.png"), "Trunk angle, gravity torques and assistance")?;
     let dir = out.join("report");

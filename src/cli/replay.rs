@@ -116,7 +116,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         sync_tolerance_ms: args.sync_tolerance_ms,
         ..Default::default()
     };
-    let timeline = stream(&recording, &args.server, &StreamOptions { fast: args.fast, params })?;
+    let timeline = stream(&recording, &args.server, &StreamOptions { fast: args.fast, params, ..Default::default() })?;
     timeline::write_csv(&timeline, &args.out)?;
     let title = format!("{} ({})", recording.dir.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned()), timeline.layout.name());
     timeline::write_png(&timeline, &title, &plot)?;

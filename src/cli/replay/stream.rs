@@ -23,6 +23,12 @@ pub struct StreamOptions {
     pub fast: bool,
     /// Gate parameters for the session (unset fields take the server's defaults).
     pub params: v1::GateParams,
+    /// Stream into this session, already created (so a subscriber such as the controller's
+    /// client can follow it from the first frame), instead of creating one; it is left open.
+    pub session: Option<v1::SessionInfo>,
+    /// The wall-clock instant of recording time 0, shared with whoever else runs on the
+    /// recording's timeline (default: the first frame goes out at once).
+    pub origin: Option<std::time::Instant>,
 }
 
 /// One frame's row of the timeline.
@@ -96,7 +102,11 @@ pub async fn stream_async(recording: &Recording, server: &str, options: &StreamO
     // reader thread opens it again (FFmpeg's scaler may not move between threads).
     drop(recording.frames()?);
     let mut client = GazeGateClient::connect(server.to_string()).await.with_context(|| format!("connecting to {server}"))?;
-    let session = client.create_session(v1::CreateSessionRequest { params: Some(options.params.clone()) }).await?.into_inner();
+    let own_session = options.session.is_none();
+    let session = match &options.session {
+        Some(session) => session.clone(),
+        None => client.create_session(v1::CreateSessionRequest { params: Some(options.params.clone()) }).await?.into_inner(),
+    };
     let params = session.params.clone().unwrap_or_default();
     // The tolerance plus 2 ms, so a sample exactly at the tolerance is in the buffer too.
     let lead_s = params.sync_tolerance_ms.unwrap_or(20.0).max(0.0) / 1000.0 + 0.002;
@@ -116,14 +126,18 @@ pub async fn stream_async(recording: &Recording, server: &str, options: &StreamO
         GazeUnits::Pixels => v1::GazeUnits::Pixels,
     } as i32;
     let fast = options.fast;
+    let origin = options.origin.map(Instant::from_std);
     let sender = tokio::spawn(async move {
         let mut next_gaze = 0;
         let mut clock: Option<(Instant, f64)> = None;
         let mut sent = Sent::default();
         while let Some(frame) = frame_rx.recv().await {
             let frame = frame?;
-            // The wall clock starts with the first frame, `lead` before it.
-            let (wall0, rec0) = *clock.get_or_insert((Instant::now(), frame.t_s - lead_s));
+            // The wall clock starts at the given origin, else with the first frame, `lead` before it.
+            let (wall0, rec0) = *clock.get_or_insert(match origin {
+                Some(origin) => (origin, 0.0),
+                None => (Instant::now(), frame.t_s - lead_s),
+            });
             let at = |t: f64| wall0 + Duration::from_secs_f64((t - rec0).max(0.0));
             while next_gaze < gaze.len() && gaze[next_gaze].t_s - lead_s <= frame.t_s {
                 if !fast {
@@ -172,7 +186,9 @@ pub async fn stream_async(recording: &Recording, server: &str, options: &StreamO
     // A reading error (bad frame, broken video) is the root cause of an early end: report it first.
     let sent = sender.await?;
     let produced = producer.join().map_err(|_| anyhow::anyhow!("the frame reader panicked"))?;
-    let _ = client.delete_session(v1::DeleteSessionRequest { session_id: session.session_id }).await;
+    if own_session {
+        let _ = client.delete_session(v1::DeleteSessionRequest { session_id: session.session_id }).await;
+    }
     produced?;
     let sent = sent?;
     received?;
