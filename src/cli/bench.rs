@@ -182,12 +182,12 @@ fn control(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
     Ok(out)
 }
 
-/// The 1, 5 and 15 minute load averages (Linux), recorded with each figure: the machine this
-/// runs on is often shared.
-fn load_average() -> serde_json::Value {
+/// The 1, 5 and 15 minute load averages (Linux `/proc/loadavg`; NaN elsewhere), recorded with
+/// each figure: the machine this runs on is often shared.
+fn load_averages() -> [f64; 3] {
     let text = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
-    let loads: Vec<f64> = text.split_whitespace().take(3).filter_map(|v| v.parse().ok()).collect();
-    json!(loads)
+    let mut fields = text.split_whitespace().map(|v| v.parse().unwrap_or(f64::NAN));
+    std::array::from_fn(|_| fields.next().unwrap_or(f64::NAN))
 }
 
 /// ONNX Runtime latency of our yolov9-t export (2 classes, fresh weights: latency does not depend
@@ -205,7 +205,7 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
     super::predict::ensure_onnxruntime()?;
     let threads = 2;
     let session = SessionConfig { intra_threads: threads, ..Default::default() };
-    let load_before = load_average();
+    let load_before = json!(load_averages());
     let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
     let tmp = tempfile::tempdir()?;
     let config = SynthConfig { images: 10, seed: 3, width: 640, height: 480, ..Default::default() };
@@ -257,7 +257,7 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
             }
         }
     }
-    let load_after = load_average();
+    let load_after = json!(load_averages());
     let mut out = Vec::new();
     for (k, imgsz) in sizes.into_iter().enumerate() {
         for (b, batch) in [1usize, 8].into_iter().enumerate() {
@@ -545,11 +545,6 @@ struct ServeRun {
     load_1m: f64,
 }
 
-/// The 1-minute load average (Linux `/proc/loadavg`; NaN elsewhere).
-fn load_average() -> f64 {
-    std::fs::read_to_string("/proc/loadavg").ok().and_then(|s| s.split_whitespace().next()?.parse().ok()).unwrap_or(f64::NAN)
-}
-
 /// The sum and count of the server's batch-size histogram.
 fn batch_totals(server: &gazegate_server::Server) -> (f64, f64) {
     let text = server.core().metrics.render();
@@ -586,7 +581,7 @@ async fn serve_run(server: &gazegate_server::Server, transport: Transport, load:
     let (sum1, count1) = batch_totals(server);
     latencies.sort_by(f64::total_cmp);
     let fps = latencies.len() as f64 / load.seconds;
-    Ok(ServeRun { fps, latencies_ms: latencies, refused, dropped, mean_batch: (sum1 - sum0) / (count1 - count0), load_1m: load_average() })
+    Ok(ServeRun { fps, latencies_ms: latencies, refused, dropped, mean_batch: (sum1 - sum0) / (count1 - count0), load_1m: load_averages()[0] })
 }
 
 /// A connected stream of either transport.

@@ -30,6 +30,7 @@ pub struct Live {
 
 /// Run the live stage on `model` (ONNX) and the recording folder `recording`.
 pub fn run(model: &Path, recording: &Path, setup: &SimSetup) -> anyhow::Result<Live> {
+    crate::cli::predict::ensure_onnxruntime()?;
     let recording = gazegate_recording::open(recording)?;
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     let mut config = gazegate_server::ServerConfig::default();
