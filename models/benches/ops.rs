@@ -17,19 +17,8 @@ use burn::prelude::*;
 use burn::tensor::Distribution;
 use burn::tensor::ops::ConvOptions;
 use gazegate_models::ConvConfig;
+use gazegate_models::bench::{median, process_cpu_ms as cpu_ms};
 use gazegate_models::ops::{self, conv_bn_act::{conv_forward, input_grad, weight_grad}, kernels::ConvGeom};
-
-fn cpu_ms() -> f64 {
-    // Sum of the per-thread nanosecond run-time counters (Linux).
-    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else { return f64::NAN };
-    let ns: u64 = tasks.filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("schedstat")).ok()).filter_map(|s| s.split_whitespace().next()?.parse::<u64>().ok()).sum();
-    ns as f64 / 1e6
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
 
 /// Runs `a` and `b` alternately `repeats` times after one warm-up each; returns
 /// (wall a, wall b, cpu a, cpu b) medians in ms.
@@ -45,7 +34,7 @@ fn ab(repeats: usize, mut a: impl FnMut(), mut b: impl FnMut()) -> [f64; 4] {
             t[2 + i].push(cpu_ms() - c0);
         }
     }
-    t.map(median)
+    t.map(|v| median(&v))
 }
 
 fn random(shape: [usize; 4]) -> FlexTensor {

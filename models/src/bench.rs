@@ -151,7 +151,7 @@ pub struct Measurement {
 
 /// CPU time of all this process's threads so far, milliseconds: the sum of the nanosecond
 /// run-time counters in `/proc/self/task/*/schedstat` (Linux), NaN elsewhere.
-fn process_cpu_ms() -> f64 {
+pub fn process_cpu_ms() -> f64 {
     let Ok(tasks) = std::fs::read_dir("/proc/self/task") else { return f64::NAN };
     let ns: u64 = tasks
         .filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("schedstat")).ok())
@@ -177,7 +177,8 @@ fn plain_path() -> OpsPath {
     OpsPath::Plain
 }
 
-fn median(xs: &[f64]) -> f64 {
+/// Median (the mean of the middle two for an even count; NaN when empty).
+pub fn median(xs: &[f64]) -> f64 {
     let mut v = xs.to_vec();
     v.sort_by(f64::total_cmp);
     let n = v.len();
