@@ -145,8 +145,9 @@ fn live_stage(onnx: &Path, recording: &Path, dir: &Path) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir)?;
     crate::cli::replay::timeline::write_csv(&live.timeline, &dir.join("timeline.csv"))?;
     crate::cli::replay::timeline::write_png(&live.timeline, "the demo recording through the service", &dir.join("timeline.png"))?;
-    let ec2 = simulate(&setup, Condition::Ec2)?;
-    write_outputs(dir, &[ec2.clone(), live.run.clone()])?;
+    let runs = [simulate(&setup, Condition::Ec2)?, live.run];
+    write_outputs(dir, &runs)?;
+    let [ec2, ec3] = &runs;
     let (rising, falling) = live.timeline.edges();
     let metrics = serde_json::json!({
         "service": {
@@ -160,7 +161,7 @@ fn live_stage(onnx: &Path, recording: &Path, dir: &Path) -> anyhow::Result<()> {
             "decisions_heard_by_controller": live.decisions_heard,
         },
         "ec2": ec2.metrics,
-        "ec3_live": live.run.metrics,
+        "ec3_live": ec3.metrics,
     });
     gazegate_report::write_atomic(dir.join("metrics.json"), serde_json::to_string_pretty(&metrics)? + "\n")?;
     let lag = |r: &gazegate_controller::SimRun| r.metrics.grasp_to_assistance_lag_s.map_or("never".to_string(), |l| format!("{l:.3} s"));
@@ -170,7 +171,7 @@ fn live_stage(onnx: &Path, recording: &Path, dir: &Path) -> anyhow::Result<()> {
         live.timeline.mean_latency_ms(),
         live.decisions_heard
     );
-    println!("      grasp -> assistance lag: EC2 {}, EC3 (served gate) {}", lag(&ec2), lag(&live.run));
+    println!("      grasp -> assistance lag: EC2 {}, EC3 (served gate) {}", lag(ec2), lag(ec3));
     println!("      wrote {}", dir.display());
     Ok(())
 }
