@@ -23,6 +23,7 @@ use burn::store::{BurnToPyTorchAdapter, ModuleSnapshot, ModuleStore, PyTorchToBu
 use burn::tensor::DType;
 
 use crate::error::Error;
+use crate::export::Precision;
 use crate::head::HeadFlavour;
 use crate::model::{HEAD_INDEX, Variant, YoloV9, YoloV9Config};
 
@@ -399,6 +400,13 @@ impl YoloV9 {
     /// `weight`/`bias`, no `num_batches_tracked`) and the configuration as JSON metadata,
     /// written atomically.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<(), Error> {
+        self.save_as(path, Precision::F32)
+    }
+
+    /// [`YoloV9::save`] with the float tensors stored in `precision`. F16 halves the file (the
+    /// pretrained checkpoint the binary ships is one); loading casts back to f32, so a
+    /// half-precision checkpoint differs from its source only by f16 rounding.
+    pub fn save_as(&self, path: impl AsRef<Path>, precision: Precision) -> Result<(), Error> {
         let path = path.as_ref();
         let config = serde_json::to_string(self.config()).map_err(|e| Error::Save { path: path.to_path_buf(), reason: e.to_string() })?;
         let mut store = SafetensorsStore::from_bytes(None)
@@ -408,6 +416,10 @@ impl YoloV9 {
         let save_err = |e: burn::store::SafetensorsStoreError| Error::Save { path: path.to_path_buf(), reason: e.to_string() };
         self.save_into(&mut store).map_err(save_err)?;
         let bytes = store.get_bytes().map_err(save_err)?;
+        let bytes = match precision {
+            Precision::F32 => bytes,
+            Precision::F16 => to_half(&bytes).map_err(|e| Error::Save { path: path.to_path_buf(), reason: e.to_string() })?,
+        };
         gazegate_report::write_atomic(path, bytes)?;
         Ok(())
     }
@@ -418,4 +430,25 @@ impl YoloV9 {
         let ckpt = read_checkpoint(path)?;
         Self::from_checkpoint(&ckpt, None, device)
     }
+}
+
+/// The same safetensors file with every f32 tensor rounded to f16 (metadata kept).
+fn to_half(bytes: &[u8]) -> Result<Vec<u8>, safetensors::SafeTensorError> {
+    use safetensors::{Dtype, SafeTensors, tensor::TensorView};
+    let (_, header) = SafeTensors::read_metadata(bytes)?;
+    let file = SafeTensors::deserialize(bytes)?;
+    let converted: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = file
+        .tensors()
+        .into_iter()
+        .map(|(name, view)| {
+            let data = match view.dtype() {
+                Dtype::F32 => view.data().chunks_exact(4).flat_map(|b| half::f16::from_f32(f32::from_le_bytes([b[0], b[1], b[2], b[3]])).to_le_bytes()).collect(),
+                _ => view.data().to_vec(),
+            };
+            let dtype = if view.dtype() == Dtype::F32 { Dtype::F16 } else { view.dtype() };
+            (name, dtype, view.shape().to_vec(), data)
+        })
+        .collect();
+    let views = converted.iter().map(|(name, dtype, shape, data)| TensorView::new(*dtype, shape.clone(), data).map(|v| (name.as_str(), v))).collect::<Result<Vec<_>, _>>()?;
+    safetensors::serialize(views, header.metadata().clone())
 }

@@ -123,6 +123,37 @@ fn native_save_and_load_round_trip_names_values_and_config() {
     assert_eq!(values(&again.head().dfl.conv.weight.val()), (0..16).map(|k| k as f32).collect::<Vec<_>>());
 }
 
+/// The fixture `.pt` holds f16 values (Ultralytics saves half precision), so a half-precision
+/// native save must give back exactly those values, in half the bytes of an f32 save.
+#[test]
+fn a_half_precision_save_keeps_f16_values_exactly_in_half_the_bytes() {
+    use gazegate_models::export::Precision;
+    let device = Device::flex();
+    let ckpt = read_checkpoint(fixture("yolov9t.pt")).expect("fixture");
+    let mut model = YoloV9Config::ultralytics_t(80).init(&device);
+    model.load_checkpoint(&ckpt).expect("load");
+    let dir = tempfile::tempdir().unwrap();
+    let (full, half) = (dir.path().join("f32.safetensors"), dir.path().join("f16.safetensors"));
+    model.save(&full).expect("save f32");
+    model.save_as(&half, Precision::F16).expect("save f16");
+
+    let bytes = std::fs::read(&half).unwrap();
+    let file = safetensors::SafeTensors::deserialize(&bytes).expect("valid safetensors");
+    assert!(file.tensors().iter().all(|(_, v)| v.dtype() == safetensors::Dtype::F16), "every tensor stored as f16");
+    let full_bytes = std::fs::read(&full).unwrap();
+    let data_len = |f: &safetensors::SafeTensors| f.tensors().iter().map(|(_, v)| v.data().len()).sum::<usize>();
+    let f32_data = data_len(&safetensors::SafeTensors::deserialize(&full_bytes).unwrap());
+    assert_eq!(data_len(&file) * 2, f32_data, "tensor data halves");
+
+    let saved = read_checkpoint(&half).expect("read half");
+    assert_eq!(saved.config, Some(YoloV9Config::ultralytics_t(80)));
+    for (key, data) in &ckpt.tensors {
+        assert_eq!(saved.tensors[key].clone().convert::<f32>().try_to_vec::<f32>().unwrap(), data.try_to_vec::<f32>().unwrap(), "{key}");
+    }
+    let (_, report) = YoloV9::load(&half, &device).expect("load half");
+    assert!(report.is_exact());
+}
+
 #[test]
 fn truncated_checkpoints_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::bail;
+use gazegate_models::export::Precision;
 use gazegate_models::{HeadFlavour, Variant, YoloV9, YoloV9Config, default_device, describe, read_checkpoint};
 
 /// Subcommands of `gazegate model`.
@@ -11,6 +12,9 @@ use gazegate_models::{HeadFlavour, Variant, YoloV9, YoloV9Config, default_device
 pub enum ModelCommand {
     /// Layer table, parameter count and GFLOPs; with --weights, the checkpoint load report.
     Info(InfoArgs),
+    /// Rewrite any checkpoint the model can import as a native safetensors checkpoint (same
+    /// names, the configuration as metadata), optionally in half precision.
+    Convert(ConvertArgs),
 }
 
 /// Head flavour on the command line.
@@ -46,10 +50,25 @@ pub struct InfoArgs {
     json: bool,
 }
 
+/// Arguments of `gazegate model convert`.
+#[derive(Debug, clap::Args)]
+pub struct ConvertArgs {
+    /// Checkpoint to read (safetensors, or an Ultralytics / official PyTorch .pt).
+    #[arg(long)]
+    weights: PathBuf,
+    /// Native checkpoint to write (atomically).
+    #[arg(long)]
+    out: PathBuf,
+    /// Store the float tensors as f16 (half the size; loading casts back to f32).
+    #[arg(long)]
+    half: bool,
+}
+
 /// Run `gazegate model …`.
 pub fn run(cmd: ModelCommand) -> anyhow::Result<ExitCode> {
     match cmd {
         ModelCommand::Info(args) => info(args),
+        ModelCommand::Convert(args) => convert(args),
     }
 }
 
@@ -104,6 +123,19 @@ fn info(args: InfoArgs) -> anyhow::Result<ExitCode> {
         println!("\nweights {} ({:?}{entry}):", c.path.display(), c.format);
         println!("{report}");
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn convert(args: ConvertArgs) -> anyhow::Result<ExitCode> {
+    let ckpt = read_checkpoint(&args.weights)?;
+    let (model, report) = YoloV9::from_checkpoint(&ckpt, None, &default_device())?;
+    if !report.is_exact() {
+        bail!("{}: not every tensor maps onto {}: {}", args.weights.display(), describe(model.config()), report.mismatch_summary());
+    }
+    let precision = if args.half { Precision::F16 } else { Precision::F32 };
+    model.save_as(&args.out, precision)?;
+    let bytes = std::fs::metadata(&args.out)?.len();
+    println!("wrote {} ({}, {} parameters, {precision:?}, {:.1} MB)", args.out.display(), describe(model.config()), group(model.param_count()), bytes as f64 / 1e6);
     Ok(ExitCode::SUCCESS)
 }
 
