@@ -19,6 +19,7 @@
 
 use std::path::Path;
 
+use gazegate_report::bench::{median, percentile};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
@@ -71,22 +72,6 @@ pub struct Calibration {
     pub stand_plateaus: usize,
     /// Bent plateaus found.
     pub bend_plateaus: usize,
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    let pos = q * (sorted.len() - 1) as f64;
-    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
-    sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
 }
 
 /// Calibrate from samples `(t_s, theta_rad)` with increasing times; `source` names the input
@@ -176,8 +161,8 @@ pub fn calibrate(
     }
     // 5.
     let (n_stand, n_bend) = (stand.len(), bend.len());
-    let theta_s = median(&mut stand);
-    let theta_b = median(&mut bend);
+    let theta_s = median(&stand);
+    let theta_b = median(&bend);
     let range = theta_b - theta_s;
     if range < rule.min_range_rad {
         return Err(fail(format!(

@@ -177,13 +177,7 @@ fn plain_path() -> OpsPath {
     OpsPath::Plain
 }
 
-/// Median (the mean of the middle two for an even count; NaN when empty).
-pub fn median(xs: &[f64]) -> f64 {
-    let mut v = xs.to_vec();
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n == 0 { f64::NAN } else if n % 2 == 1 { v[n / 2] } else { (v[n / 2 - 1] + v[n / 2]) / 2.0 }
-}
+pub use gazegate_report::bench::median;
 
 /// Per-backend state: the same weights on the inference and the training device.
 struct Runner {

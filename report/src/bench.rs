@@ -21,14 +21,26 @@ impl Spread {
     pub fn of(samples: &[f64]) -> Self {
         let mut v = samples.to_vec();
         v.sort_by(f64::total_cmp);
-        let n = v.len();
-        let median = match n {
-            0 => f64::NAN,
-            _ if n % 2 == 1 => v[n / 2],
-            _ => (v[n / 2 - 1] + v[n / 2]) / 2.0,
-        };
-        Self { n, min: v.first().copied().unwrap_or(f64::NAN), median, max: v.last().copied().unwrap_or(f64::NAN) }
+        Self { n: v.len(), min: v.first().copied().unwrap_or(f64::NAN), median: percentile(&v, 0.5), max: v.last().copied().unwrap_or(f64::NAN) }
     }
+}
+
+/// Median of unsorted samples (the mean of the middle two for an even count; NaN when empty).
+pub fn median(samples: &[f64]) -> f64 {
+    let mut v = samples.to_vec();
+    v.sort_by(f64::total_cmp);
+    percentile(&v, 0.5)
+}
+
+/// The `q`-quantile (`0 <= q <= 1`) of sorted samples, interpolating linearly between the two
+/// nearest ranks (NumPy's default, so q = 0.5 is the median); NaN when empty.
+pub fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let pos = q.clamp(0.0, 1.0) * (sorted.len() - 1) as f64;
+    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+    sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
 }
 
 /// One benchmark figure.

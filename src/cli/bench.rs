@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use clap::{Args, ValueEnum};
 use gazegate_dataset::{AugmentConfig, Cache, DataConfig, Loader, LoaderConfig, Mosaic, Split, SynthConfig, synthesize};
-use gazegate_report::bench::{Machine, Measurement, Spread};
+use gazegate_report::bench::{Machine, Measurement, Spread, percentile};
 use serde_json::json;
 
 /// Which benchmarks to run.
@@ -332,15 +332,6 @@ fn train(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
     Ok(out)
 }
 
-/// Nearest-rank percentile of sorted values.
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let rank = ((p / 100.0) * sorted.len() as f64).ceil().max(1.0) as usize;
-    sorted[rank.min(sorted.len()) - 1]
-}
-
 /// Which transport `bench serve` drives.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Transport {
@@ -648,8 +639,8 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
                 for (b, max_batch) in batches.iter().enumerate() {
                     let rs = &runs[b];
                     let fps: Vec<f64> = rs.iter().map(|r| r.fps).collect();
-                    let p50: Vec<f64> = rs.iter().map(|r| percentile(&r.latencies_ms, 50.0)).collect();
-                    let p99: Vec<f64> = rs.iter().map(|r| percentile(&r.latencies_ms, 99.0)).collect();
+                    let p50: Vec<f64> = rs.iter().map(|r| percentile(&r.latencies_ms, 0.50)).collect();
+                    let p99: Vec<f64> = rs.iter().map(|r| percentile(&r.latencies_ms, 0.99)).collect();
                     let offered = streams as f64 * args.fps;
                     let refused: usize = rs.iter().map(|r| r.refused).sum();
                     let dropped: usize = rs.iter().map(|r| r.dropped).sum();
