@@ -157,7 +157,10 @@ impl AssignerConfig {
             candidates[j].binary_search_by_key(&a, |c| c.anchor).ok().map(|k| &candidates[j][k])
         };
         // One box per anchor: an anchor claimed by several boxes goes to the box with the largest
-        // overlap among all boxes containing it (`select_highest_overlaps`, first on ties).
+        // overlap over all boxes, 0 outside a box (`select_highest_overlaps`: argmax, first on
+        // ties). When every claimant's overlap is 0 (CIoU clamped), that is box 0 even if the
+        // anchor lies outside it; the pair then has alignment 0 and a target score of 0, as in
+        // Ultralytics.
         let mut assigned: Vec<(usize, usize)> = Vec::with_capacity(claims.len());
         for (&a, owners) in &claims {
             let j = if owners.len() == 1 {
@@ -177,17 +180,15 @@ impl AssignerConfig {
         // Normalisation: per box, the largest alignment and overlap over its positive anchors.
         let mut max_align = vec![0f32; gts.len()];
         let mut max_overlap = vec![0f32; gts.len()];
+        let align_overlap = |j: usize, a: usize| overlap_of(j, a).map_or((0.0, 0.0), |c| (c.align, c.overlap));
         for &(a, j) in &assigned {
-            let c = overlap_of(j, a).expect("an assigned anchor lies inside its box");
-            max_align[j] = max_align[j].max(c.align);
-            max_overlap[j] = max_overlap[j].max(c.overlap);
+            let (align, overlap) = align_overlap(j, a);
+            max_align[j] = max_align[j].max(align);
+            max_overlap[j] = max_overlap[j].max(overlap);
         }
         let positives = assigned
             .into_iter()
-            .map(|(a, j)| {
-                let c = overlap_of(j, a).expect("an assigned anchor lies inside its box");
-                Positive { anchor: a, gt: j, score: c.align * max_overlap[j] / (max_align[j] + self.eps) }
-            })
+            .map(|(a, j)| Positive { anchor: a, gt: j, score: align_overlap(j, a).0 * max_overlap[j] / (max_align[j] + self.eps) })
             .collect();
         Assignment { positives }
     }
@@ -255,6 +256,28 @@ mod tests {
         assert_eq!((out.positives[0].anchor, out.positives[0].gt), (1, 0));
         // Its target is A's best overlap: t · u_max / t_max = u = 0.446752.
         assert!((out.positives[0].score - 0.446752).abs() < 1e-4, "{}", out.positives[0].score);
+    }
+
+    /// Found by a from-scratch run (epoch 11 of 40 panicked here): two boxes claim the same
+    /// anchors, every prediction is so far off that all overlaps clamp to 0, and the argmax over
+    /// all boxes picks box 0, which does not contain them. Ultralytics assigns them to box 0 with
+    /// a target score of 0; so must we, without panicking.
+    #[test]
+    fn a_shared_anchor_with_zero_overlap_everywhere_goes_to_box_0_with_score_0() {
+        let anchors = row(6);
+        let cfg = AssignerConfig { topk: 2, ..Default::default() };
+        // Box 0 holds anchors 0-1; boxes 1 and 2 both hold anchors 3-4. Every anchor predicts a
+        // sliver far from all boxes, so every CIoU is negative and clamps to 0.
+        let gts = [
+            GtBox { class: 0, xyxy: [0.0, 0.0, 2.0, 1.0] },
+            GtBox { class: 0, xyxy: [3.0, 0.0, 5.0, 1.0] },
+            GtBox { class: 0, xyxy: [2.9, 0.0, 5.1, 1.0] },
+        ];
+        let boxes = [[50.0, 50.0, 50.1, 50.1]; 6];
+        let out = cfg.assign(Predictions { scores: &[0.5; 6], nc: 1, boxes: &boxes, anchors: &anchors }, &gts);
+        let got: Vec<(usize, usize)> = out.positives.iter().map(|p| (p.anchor, p.gt)).collect();
+        assert_eq!(got, [(0, 0), (1, 0), (3, 0), (4, 0)]);
+        assert!(out.positives.iter().all(|p| p.score == 0.0), "{:?}", out.positives);
     }
 
     #[test]
