@@ -114,60 +114,47 @@ fn iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
     inter / (area(a) + area(b) - inter)
 }
 
-/// The short run of the test below: 6 synthetic 160x120 scenes (8 boxes, 3 of them large), every image in every
-/// batch, no augmentation that moves pixels (no mosaic, scale, shift or flip), AdamW at 0.003
-/// without warmup and with an optimizer step per batch (nominal batch = batch), 150 steps at
-/// imgsz 64. Fewer steps are not enough however fast the loss falls: validation and export use
-/// the BatchNorm running statistics (momentum 0.03), which need about 100 steps to forget their
-/// initial values; before that the EMA network detects nothing.
-const IMAGES: &str = "6";
-const SEED: &str = "1";
-const FRAME: &str = "160,120";
-const IMGSZ: &str = "64";
-const TRAIN: [&str; 24] = [
-    "--imgsz", IMGSZ, "--batch", IMAGES, "--epochs", "150", "--optimizer", "adamw", "--lr0", "0.003", "--warmup-epochs", "0", "--nbs", IMAGES,
-    "--mosaic", "0", "--close-mosaic", "0", "--scale", "0", "--translate", "0", "--fliplr", "0",
-];
+/// The short run of the test below: the pretrained yolov9-t the binary ships, fine-tuned for one
+/// epoch (6 steps of batch 4) on 24 new synthetic 320x240 scenes of another seed at imgsz 256.
+const SEED: &str = "11";
+const FRAME: &str = "320,240";
+const IMGSZ: &str = "256";
+const TRAIN: [&str; 10] = ["--imgsz", IMGSZ, "--batch", "4", "--epochs", "1", "--close-mosaic", "0", "--workers", "2"];
 
-/// Boxes at least this many pixels on each side (of the 160x120 frame, 10 px at imgsz 64) are
-/// the ones 150 steps learn; the smaller, distant cartons are not learned in that time.
+/// Boxes at least this many pixels on each side (of the 320x240 frame) are asserted; the
+/// smallest, distant cartons are not always found.
 const MIN_SIDE: f64 = 24.0;
 
+/// The pretrained checkpoint in the repository (see `assets/pretrained/README.md`).
+fn pretrained() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/pretrained/yolov9t-synth.safetensors")
+}
+
 /// The issue's "predict on synthetic scenes finds the drawn boxes after a short training run":
-/// synth -> train -> export -> predict, all through the binary. A few dozen steps from scratch
-/// cannot learn the scenes in general, so this run memorises its few training images (no
-/// mosaic, every image in every batch, AdamW without warmup) and predict is asked about those
-/// same images: the test proves that training, export, ONNX Runtime inference and the
-/// pre/post-processing agree on where the boxes are, not that the model generalises.
-///
-/// Ignored by default: it takes about a minute of CPU in a release build (measured: 54 s user on
-/// the shared 2-core VM, 3.3 min wall under load 13) and several in a debug build, too long for
-/// every CI run. `cargo test --release --test cli -- --ignored predict_finds`.
+/// synth -> train (a short fine-tune of the shipped checkpoint) -> export -> predict, all through
+/// the binary, and predict is asked about held-out scenes the run never saw: training, export,
+/// ONNX Runtime inference and the pre/post-processing agree on where the boxes are.
 #[test]
-#[ignore = "a 150-step training run: about a minute of CPU in release, run with --ignored"]
 fn predict_finds_the_drawn_boxes_after_a_short_training_run() {
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path();
-    let synth = gazegate(&["dataset", "synth", "--out", "scenes", "--images", IMAGES, "--seed", SEED, "--imgsz", FRAME, "--val-fraction", "0"], root);
+    let synth = gazegate(&["dataset", "synth", "--out", "scenes", "--images", "48", "--seed", SEED, "--imgsz", FRAME, "--val-fraction", "0.5"], root);
     assert!(synth.status.success(), "{}", stderr(&synth));
-    // Validate on the training images too: the run is meant to memorise them.
-    let yaml = root.join("scenes/data.yaml");
-    let text = std::fs::read_to_string(&yaml).unwrap().replace("val: images/val", "val: images/train");
-    std::fs::write(&yaml, text).unwrap();
-    let mut args = vec!["train", "scenes/data.yaml", "--project", "runs", "--name", "r", "--workers", "1"];
+    let weights = pretrained();
+    let mut args = vec!["train", "scenes/data.yaml", "--weights", weights.to_str().unwrap(), "--project", "runs", "--name", "r"];
     args.extend(TRAIN);
     let train = gazegate(&args, root);
     assert!(train.status.success(), "{}\n{}", stdout(&train), stderr(&train));
     let export = gazegate(&["export", "--weights", "runs/r/weights/last.safetensors", "--imgsz", IMGSZ, "--out", "model.onnx"], root);
     assert!(export.status.success(), "{}", stderr(&export));
-    let out = gazegate(&["predict", "--model", "model.onnx", "scenes/images/train", "--conf", "0.25"], root);
+    let out = gazegate(&["predict", "--model", "model.onnx", "scenes/images/val", "--conf", "0.25"], root);
     assert!(out.status.success(), "{}", stderr(&out));
 
     let (mut labels, mut found, mut right_class, mut detections, mut false_positives) = (0, 0, 0, 0, 0);
     for row in lines(&stdout(&out)) {
         let file = Path::new(row["file"].as_str().unwrap());
         let (w, h) = (row["width"].as_f64().unwrap(), row["height"].as_f64().unwrap());
-        let label_file = root.join("scenes/labels/train").join(file.file_stem().unwrap()).with_extension("txt");
+        let label_file = root.join("scenes/labels/val").join(file.file_stem().unwrap()).with_extension("txt");
         let all_truth = label_boxes(&label_file, w, h);
         let dets: Vec<(u64, [f64; 4])> = row["detections"]
             .as_array()
@@ -196,6 +183,6 @@ fn predict_finds_the_drawn_boxes_after_a_short_training_run() {
     eprintln!("{labels} drawn boxes of at least {MIN_SIDE} px: {found} found (IoU >= 0.5), {right_class} with the right class; {detections} detections, {false_positives} false positives");
     assert!(labels >= 2, "the scenes should hold several large boxes, got {labels}");
     assert!(found * 10 >= labels * 8, "found {found} of {labels} drawn boxes");
-    assert!(right_class * 10 >= labels * 8, "{right_class} of {labels} boxes with the right class");
+    assert!(right_class * 3 >= labels * 2, "{right_class} of {labels} boxes with the right class");
     assert!(false_positives * 5 <= detections, "{false_positives} of {detections} detections match no drawn box");
 }

@@ -1,6 +1,6 @@
 //! `gazegate demo`: the main job on built-in synthetic data (SPEC section 8), saying what it is
-//! doing while it runs: synthetic scenes -> check -> stats -> loader preview -> a short training
-//! run from scratch -> the paper's evaluation table -> ONNX export -> a synthetic eye-tracker
+//! doing while it runs: synthetic scenes -> check -> stats -> loader preview -> a short fine-tune
+//! of the built-in pretrained yolov9-t (or a run from scratch) -> the paper's evaluation table -> ONNX export -> a synthetic eye-tracker
 //! recording -> the gate service on loopback, the recording streamed through its gRPC API and the
 //! controller's client following its decisions (EC3 live) -> the EC2 vs EC3 stooping comparison
 //! -> `report/index.html`.
@@ -36,7 +36,19 @@ pub struct DemoArgs {
     /// Seed of every random choice.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Checkpoint to fine-tune (anything `gazegate train --weights` reads). Default: the
+    /// yolov9-t the binary ships, pretrained on synthetic scenes (`assets/pretrained/`).
+    #[arg(long, conflicts_with = "from_scratch")]
+    pub weights: Option<PathBuf>,
+    /// Train from random weights instead of fine-tuning (with the demo's few epochs the detector
+    /// then finds little and the served gate stays off).
+    #[arg(long)]
+    pub from_scratch: bool,
 }
+
+/// yolov9-t (2 classes, f16) trained from scratch on `gazegate dataset synth` scenes by `gazegate
+/// train`; how, and what it scores, is in `assets/pretrained/README.md`.
+const PRETRAINED: &[u8] = include_bytes!("../../assets/pretrained/yolov9t-synth.safetensors");
 
 /// Run the demo.
 pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
@@ -83,16 +95,29 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
 
     let plan = Plan::new(args.quick);
     let train_dir = args.out.join("train");
-    stage(5, &format!("training yolov9-t from scratch ({} epochs at {} px)", plan.epochs, plan.imgsz));
+    let start = match (&args.weights, args.from_scratch) {
+        (_, true) => None,
+        (Some(w), false) => Some(w.clone()),
+        (None, false) => {
+            let built_in = args.out.join("pretrained.safetensors");
+            gazegate_report::write_atomic(&built_in, PRETRAINED)?;
+            Some(built_in)
+        }
+    };
+    let what = match &start {
+        None => "training yolov9-t from scratch".to_string(),
+        Some(w) => format!("fine-tuning {}", w.display()),
+    };
+    stage(5, &format!("{what} ({} epochs at {} px)", plan.epochs, plan.imgsz));
     let data_yaml = data_dir.join("data.yaml");
     let seed = args.seed.to_string();
     let (imgsz, epochs) = (plan.imgsz.to_string(), plan.epochs.to_string());
     let project = args.out.to_string_lossy().into_owned();
-    invoke::<crate::cli::train::TrainArgs>(
-        "train",
-        &[path(&data_yaml), "--epochs", &epochs, "--imgsz", &imgsz, "--batch", "8", "--project", &project, "--name", "train", "--seed", &seed, "--close-mosaic", "1"],
-        crate::cli::train::run,
-    )?;
+    let mut train_args = vec![path(&data_yaml), "--epochs", &epochs, "--imgsz", &imgsz, "--batch", "8", "--project", &project, "--name", "train", "--seed", &seed, "--close-mosaic", "1"];
+    if let Some(w) = &start {
+        train_args.extend(["--weights", path(w)]);
+    }
+    invoke::<crate::cli::train::TrainArgs>("train", &train_args, crate::cli::train::run)?;
     let best = train_dir.join("weights/best.safetensors");
 
     stage(6, "evaluating on the held-out split (the paper's table)");
@@ -149,14 +174,20 @@ fn live_stage(onnx: &Path, recording: &Path, dir: &Path) -> anyhow::Result<()> {
     write_outputs(dir, &runs)?;
     let [ec2, ec3] = &runs;
     let (rising, falling) = live.timeline.edges();
+    let events = setup.task.events();
+    let on_at: Vec<f64> = live.timeline.rows.iter().filter(|r| r.decision.gate() == gazegate_api::v1::GateLevel::On).map(|r| r.decision.timestamp_s).collect();
     let metrics = serde_json::json!({
+        "task": { "grasp_s": events.grasp_s, "release_s": events.release_s, "end_s": events.end_s },
         "service": {
             "grpc": live.grpc.to_string(),
             "frames": live.timeline.rows.len(),
             "gaze_samples_sent": live.timeline.gaze_sent.0,
             "rising_edges": rising,
             "falling_edges": falling,
-            "frames_gate_on": live.timeline.rows.iter().filter(|r| r.decision.gate() == gazegate_api::v1::GateLevel::On).count(),
+            "frames_gate_on": on_at.len(),
+            "first_gate_on_s": on_at.first(),
+            "last_gate_on_s": on_at.last(),
+            "frames_with_detections": live.timeline.rows.iter().filter(|r| !r.decision.detections.is_empty()).count(),
             "mean_latency_ms": live.timeline.mean_latency_ms(),
             "decisions_heard_by_controller": live.decisions_heard,
         },
@@ -184,7 +215,7 @@ struct Plan {
 
 impl Plan {
     fn new(quick: bool) -> Self {
-        if quick { Self { epochs: 2, imgsz: 128 } } else { Self { epochs: 8, imgsz: 192 } }
+        if quick { Self { epochs: 2, imgsz: 192 } } else { Self { epochs: 5, imgsz: 256 } }
     }
 }
 
@@ -216,7 +247,7 @@ fn write_report(out: &Path, eval_dir: &Path, train_dir: &Path, live_dir: &Path, 
     train.figure(&train_dir.join("results.png"), "Losses and metrics per epoch")?;
     let eval = report.section("Evaluation (held-out split)");
     let metrics: serde_json::Value = serde_json::from_slice(&std::fs::read(eval_dir.join("metrics.json"))?)?;
-    eval.preformatted(serde_json::to_string_pretty(&metrics["metrics"]["summary"]).unwrap_or_default());
+    eval.preformatted(serde_json::to_string_pretty(&metrics["metrics"]["mean"]).unwrap_or_default());
     for (file, caption) in [
         ("PR_curve.png", "Precision-recall curve"),
         ("F1_curve.png", "F1 against confidence"),

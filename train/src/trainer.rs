@@ -283,8 +283,10 @@ fn io_err(path: &Path, e: std::io::Error) -> Error {
 impl Trainer {
     /// Prepare a new run in `dir` (created; `args.json` written). Every input is checked here,
     /// before any training: the image size, the data set and its class count, the checkpoint.
-    pub fn new(config: TrainConfig, dir: PathBuf, device: Device, progress: &mut dyn Progress) -> Result<Self> {
+    pub fn new(mut config: TrainConfig, dir: PathBuf, device: Device, progress: &mut dyn Progress) -> Result<Self> {
         config.check()?;
+        // The decay runs over the run's epochs; say so in args.json rather than the default's 100.
+        config.schedule.epochs = config.epochs;
         let data = DataConfig::load(&config.data)?;
         let nc = data.nc();
         if let Some(want) = config.nc
