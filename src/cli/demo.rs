@@ -1,9 +1,9 @@
 //! `gazegate demo`: the main job on built-in synthetic data (SPEC section 8), saying what it is
 //! doing while it runs: synthetic scenes -> check -> stats -> loader preview -> a short fine-tune
-//! of the built-in pretrained yolov9-t (or a run from scratch) -> the paper's evaluation table -> ONNX export -> a synthetic eye-tracker
-//! recording -> the gate service on loopback, the recording streamed through its gRPC API and the
-//! controller's client following its decisions (EC3 live) -> the EC2 vs EC3 stooping comparison
-//! -> `report/index.html`.
+//! of the built-in pretrained yolov9-t (or a run from scratch) -> the paper's evaluation table ->
+//! ONNX export -> a synthetic eye-tracker recording -> the gate service on loopback, the
+//! recording streamed through its gRPC API and the controller's client following its decisions
+//! (EC3 live) -> the EC2 vs EC3 stooping comparison -> `report/index.html`.
 //!
 //! Each model stage runs the same subcommand a user would type (its command line is printed), so
 //! the demo doubles as a worked example of the CLI.
@@ -207,7 +207,7 @@ fn live_stage(onnx: &Path, recording: &Path, dir: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Sizes of the model stages: `--quick` is about two minutes on 2 cores.
+/// Sizes of the model stages: on 2 cores `--quick` takes about a minute, the full run about 8.
 struct Plan {
     epochs: usize,
     imgsz: u32,
