@@ -154,11 +154,9 @@ pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -
     let (hwo, ckk) = (ho * wo, g.c * g.k * g.k);
     let (xs, dys) = (slice(&x), slice(&dy));
     let x_len = g.c * g.h * g.w;
-    let one_by_one = g.k == 1 && g.s == 1 && g.p == 0;
-    let band = ((1usize << 18) / (ckk * wo).max(1)).clamp(1, ho.max(1));
-    // Few images: let the GEMM itself use the threads instead.
-    let serial = n >= rayon::current_num_threads();
-    let parallelism = if serial { gemm::Parallelism::None } else { gemm::Parallelism::Rayon(0) };
+    let one_by_one = g.is_pointwise();
+    let band = g.band_rows();
+    let (images_in_parallel, parallelism) = image_parallelism(n);
     let per_image = |b: usize| -> Vec<f32> {
         let mut dw = vec![0f32; c_out * ckk];
         let xb = &xs[b * x_len..][..x_len];
@@ -177,7 +175,7 @@ pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -
         }
         dw
     };
-    let partial: Vec<Vec<f32>> = if serial { (0..n).into_par_iter().map(per_image).collect() } else { (0..n).map(per_image).collect() };
+    let partial: Vec<Vec<f32>> = if images_in_parallel { (0..n).into_par_iter().map(per_image).collect() } else { (0..n).map(per_image).collect() };
     let mut dw = vec![0f32; c_out * ckk];
     for p in &partial {
         for (d, v) in dw.iter_mut().zip(p) {
@@ -198,10 +196,9 @@ pub fn conv_forward(x: &FlexTensor, weight: &FlexTensor, g: ConvGeom, c_out: usi
     let (hwo, ckk) = (ho * wo, g.c * g.k * g.k);
     let (xs, ws) = (slice(&x), slice(&weight));
     let x_len = g.c * g.h * g.w;
-    let one_by_one = g.k == 1 && g.s == 1 && g.p == 0;
-    let band = ((1usize << 18) / (ckk * wo).max(1)).clamp(1, ho.max(1));
-    let serial = n >= rayon::current_num_threads();
-    let parallelism = if serial { gemm::Parallelism::None } else { gemm::Parallelism::Rayon(0) };
+    let one_by_one = g.is_pointwise();
+    let band = g.band_rows();
+    let (images_in_parallel, parallelism) = image_parallelism(n);
     let mut y = vec![0f32; n * c_out * hwo];
     let per_image = |(b, yb): (usize, &mut [f32])| {
         let xb = &xs[b * x_len..][..x_len];
@@ -217,7 +214,7 @@ pub fn conv_forward(x: &FlexTensor, weight: &FlexTensor, g: ConvGeom, c_out: usi
             gemm_into(&mut yb[oy0 * wo..], hwo, ws, 1, ckk, &cols[..ckk * t], 1, t, c_out, t, ckk, false, parallelism);
         }
     };
-    if serial {
+    if images_in_parallel {
         y.par_chunks_mut(c_out * hwo).enumerate().for_each(per_image);
     } else {
         y.chunks_mut(c_out * hwo).enumerate().for_each(per_image);
@@ -233,7 +230,7 @@ pub fn conv_forward(x: &FlexTensor, weight: &FlexTensor, g: ConvGeom, c_out: usi
 pub fn input_grad(weight: &FlexTensor, dy: &FlexTensor, g: ConvGeom, n: usize, c_out: usize) -> FlexTensor {
     let (ho, wo) = g.out_hw();
     let (hwo, ckk) = (ho * wo, g.c * g.k * g.k);
-    if g.k == 1 && g.s == 1 && g.p == 0 {
+    if g.is_pointwise() {
         let wt = Flex::float_swap_dims(Flex::float_reshape(weight.clone(), [1, c_out, ckk].into()), 1, 2);
         let dy = Flex::float_reshape(dy.clone(), [n, c_out, hwo].into());
         return Flex::float_reshape(Flex::float_matmul(wt, dy), [n, g.c, g.h, g.w].into());
@@ -242,9 +239,8 @@ pub fn input_grad(weight: &FlexTensor, dy: &FlexTensor, g: ConvGeom, n: usize, c
     let dy = contiguous(dy.clone());
     let (ws, dys) = (slice(&weight), slice(&dy));
     let x_len = g.c * g.h * g.w;
-    let band = ((1usize << 18) / (ckk * wo).max(1)).clamp(1, ho.max(1));
-    let serial = n >= rayon::current_num_threads();
-    let parallelism = if serial { gemm::Parallelism::None } else { gemm::Parallelism::Rayon(0) };
+    let band = g.band_rows();
+    let (images_in_parallel, parallelism) = image_parallelism(n);
     let mut dx = vec![0f32; n * x_len];
     let per_image = |(b, dxb): (usize, &mut [f32])| {
         let dyb = &dys[b * c_out * hwo..][..c_out * hwo];
@@ -258,12 +254,20 @@ pub fn input_grad(weight: &FlexTensor, dy: &FlexTensor, g: ConvGeom, n: usize, c
             kernels::col2im_rows(&cols[..ckk * t], g, oy0, rows, dxb);
         }
     };
-    if serial {
+    if images_in_parallel {
         dx.par_chunks_mut(x_len).enumerate().for_each(per_image);
     } else {
         dx.chunks_mut(x_len).enumerate().for_each(per_image);
     }
     FlexTensor::from_data(TensorData::new(dx, [n, g.c, g.h, g.w]))
+}
+
+/// How a batch of `n` images uses the threads: with at least as many images as threads, one
+/// image per task and each GEMM single-threaded; with fewer, the images in turn and the GEMM
+/// itself multi-threaded.
+fn image_parallelism(n: usize) -> (bool, gemm::Parallelism) {
+    let images_in_parallel = n >= rayon::current_num_threads();
+    (images_in_parallel, if images_in_parallel { gemm::Parallelism::None } else { gemm::Parallelism::Rayon(0) })
 }
 
 /// `dst[m×n] = lhs[m×k] · rhs[k×n]` (`+=` when `add`), `dst` rows `dst_rs` apart (unit column

@@ -327,6 +327,18 @@ impl ConvGeom {
     pub fn out_hw(&self) -> (usize, usize) {
         ((self.h + 2 * self.p - self.k) / self.s + 1, (self.w + 2 * self.p - self.k) / self.s + 1)
     }
+
+    /// A 1×1 stride-1 unpadded conv, whose input already is its column matrix (no im2col).
+    pub fn is_pointwise(&self) -> bool {
+        self.k == 1 && self.s == 1 && self.p == 0
+    }
+
+    /// Output rows per im2col band: about 1 MiB of f32 columns, so a band's columns stay in
+    /// cache between building them and the GEMM that reads them.
+    pub fn band_rows(&self) -> usize {
+        let (ho, wo) = self.out_hw();
+        ((1usize << 18) / (self.c * self.k * self.k * wo).max(1)).clamp(1, ho.max(1))
+    }
 }
 
 /// One output row of one kernel tap, as im2col and col2im see it.
