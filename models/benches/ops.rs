@@ -17,8 +17,9 @@ use burn::prelude::*;
 use burn::tensor::Distribution;
 use burn::tensor::ops::ConvOptions;
 use gazegate_models::ConvConfig;
-use gazegate_models::bench::{median, process_cpu_ms as cpu_ms};
+use gazegate_models::bench::process_cpu_ms as cpu_ms;
 use gazegate_models::ops::{self, conv_bn_act::{conv_forward, input_grad, weight_grad}, kernels::ConvGeom};
+use gazegate_report::bench::median;
 
 /// Runs `a` and `b` alternately `repeats` times after one warm-up each; returns
 /// (wall a, wall b, cpu a, cpu b) medians in ms.

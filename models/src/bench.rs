@@ -8,6 +8,7 @@
 use std::time::Instant;
 
 use burn::prelude::*;
+use gazegate_report::bench::median;
 
 use crate::model::{Variant, YoloV9, YoloV9Config};
 
@@ -176,8 +177,6 @@ pub struct BenchReport {
 fn plain_path() -> OpsPath {
     OpsPath::Plain
 }
-
-pub use gazegate_report::bench::median;
 
 /// Per-backend state: the same weights on the inference and the training device.
 struct Runner {

@@ -441,11 +441,10 @@ fn to_half(bytes: &[u8]) -> Result<Vec<u8>, safetensors::SafeTensorError> {
         .tensors()
         .into_iter()
         .map(|(name, view)| {
-            let data = match view.dtype() {
-                Dtype::F32 => view.data().chunks_exact(4).flat_map(|b| half::f16::from_f32(f32::from_le_bytes([b[0], b[1], b[2], b[3]])).to_le_bytes()).collect(),
-                _ => view.data().to_vec(),
+            let (dtype, data) = match view.dtype() {
+                Dtype::F32 => (Dtype::F16, view.data().chunks_exact(4).flat_map(|b| half::f16::from_f32(f32::from_le_bytes([b[0], b[1], b[2], b[3]])).to_le_bytes()).collect()),
+                other => (other, view.data().to_vec()),
             };
-            let dtype = if view.dtype() == Dtype::F32 { Dtype::F16 } else { view.dtype() };
             (name, dtype, view.shape().to_vec(), data)
         })
         .collect();
