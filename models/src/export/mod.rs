@@ -378,14 +378,17 @@ impl ModelWriter<'_> {
         let parts = self.g.node_multi("Split", &format!("{p}.box_cls"), &[x, sizes], 2, vec![Attr::Int("axis", 1)]);
         let (box_logits, cls_logits) = (parts[0].clone(), parts[1].clone());
 
-        // DFL: [N, 64, A] -> [N, 4, 16, A] -> bins first [N, 16, 4, A] -> softmax over bins ->
-        // the fixed 1x1 conv (weights 0..15) -> [N, 1, 4, A] -> [N, 4, A].
+        // DFL: [N, 64, A] -> [N, 4, 16, A] -> bins last [N, 4, A, 16] -> softmax over the bins
+        // -> MatMul with the projection's 16 weights -> [N, 4, A, 1] -> [N, 4, A]. The softmax
+        // runs over the last axis because ONNX Runtime's softmax over any other axis transposes
+        // internally: over axis 1 it was 8% of the whole model at 320 (README "Export").
         let dfl = format!("{p}.dfl");
         let bins_shape = self.g.const_i64(&format!("{dfl}.bins_shape"), &[4], &[0, 4, REG_MAX as i64, -1]);
         let bins = self.g.node("Reshape", &format!("{dfl}.bins"), &[box_logits, bins_shape], vec![]);
-        let bins = self.g.node("Transpose", &format!("{dfl}.transpose"), &[bins], vec![Attr::Ints("perm", vec![0, 2, 1, 3])]);
-        let probs = self.g.node("Softmax", &format!("{dfl}.softmax"), &[bins], vec![Attr::Int("axis", 1)]);
-        let expect = self.conv2d(&format!("{dfl}.conv"), &d.dfl.conv, probs);
+        let bins = self.g.node("Transpose", &format!("{dfl}.transpose"), &[bins], vec![Attr::Ints("perm", vec![0, 1, 3, 2])]);
+        let probs = self.g.node("Softmax", &format!("{dfl}.softmax"), &[bins], vec![Attr::Int("axis", 3)]);
+        let projection = self.g.weight(&format!("{dfl}.projection"), &[REG_MAX, 1], tensor_values(d.dfl.conv.weight.val()));
+        let expect = self.g.node("MatMul", &format!("{dfl}.expect"), &[probs, projection], vec![]);
         let dist_shape = self.g.const_i64(&format!("{dfl}.dist_shape"), &[3], &[0, 4, -1]);
         let dist = self.g.node("Reshape", &format!("{dfl}.dist"), &[expect, dist_shape], vec![]);
 
