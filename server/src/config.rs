@@ -4,6 +4,9 @@
 //! http = "127.0.0.1:8080"
 //! grpc = "127.0.0.1:50051"
 //! request_timeout_ms = 2000
+//! [detector]
+//! instances = 2
+//! intra_threads = 1
 //! [scheduler]
 //! max_batch = 8
 //! max_wait_ms = 2.0
@@ -79,13 +82,18 @@ pub struct DetectorSettings {
     pub iou: f32,
     /// Detections per image at most. Default 300 (Ultralytics).
     pub max_det: usize,
-    /// ONNX Runtime intra-op threads. Default 2 (the reference machine's cores).
+    /// Copies of the model, each with its own ONNX Runtime session and worker thread, taking
+    /// batches from the one queue (Triton's `instance_group`). Default 2: on the reference
+    /// machine's 2 cores, two single-threaded instances answer about 1.35x the frames of one
+    /// instance with 2 threads (README, "Serving throughput").
+    pub instances: usize,
+    /// ONNX Runtime intra-op threads per instance. Default 1 (one core per instance).
     pub intra_threads: usize,
 }
 
 impl Default for DetectorSettings {
     fn default() -> Self {
-        Self { conf: 0.25, iou: 0.7, max_det: 300, intra_threads: 2 }
+        Self { conf: 0.25, iou: 0.7, max_det: 300, instances: 2, intra_threads: 1 }
     }
 }
 
@@ -118,6 +126,9 @@ impl ServerConfig {
         let d = &self.detector;
         if !(0.0..=1.0).contains(&d.conf) || !(0.0..=1.0).contains(&d.iou) || d.max_det == 0 {
             return Err(Error::Config { name: "detector", message: format!("conf {} and iou {} must be in [0, 1], max_det {} >= 1", d.conf, d.iou, d.max_det) });
+        }
+        if !(1..=64).contains(&d.instances) {
+            return Err(Error::Config { name: "detector.instances", message: format!("{}: must be 1..=64", d.instances) });
         }
         self.gate.validate()?;
         if self.sessions.max_sessions == 0 {

@@ -67,11 +67,11 @@ pub fn decode_image(bytes: &[u8]) -> Result<RgbImage> {
 }
 
 impl Core {
-    /// Start the scheduler on `detector`.
-    pub fn new(config: ServerConfig, detector: Box<dyn Detect>) -> Result<Arc<Self>> {
+    /// Start the scheduler on `instances` (copies of one model, each on its own thread).
+    pub fn new(config: ServerConfig, instances: Vec<Box<dyn Detect>>) -> Result<Arc<Self>> {
         config.validate()?;
         let metrics = Arc::new(Metrics::new());
-        let scheduler = Scheduler::start(detector, &config.scheduler, Arc::clone(&metrics))?;
+        let scheduler = Scheduler::start(instances, &config.scheduler, config.warmup_runs, Arc::clone(&metrics))?;
         let sessions = Sessions::new(config.sessions.clone());
         Ok(Arc::new(Self { config, scheduler, sessions, metrics, ready: AtomicBool::new(false), started: Instant::now() }))
     }
@@ -91,13 +91,9 @@ impl Core {
         self.started.elapsed().as_secs_f64()
     }
 
-    /// Run the detector `warmup_runs` times on a grey frame, then report ready.
+    /// Wait for every model instance to run its `warmup_runs` grey frames, then report ready.
     pub async fn warm_up(&self) -> Result<()> {
-        let s = self.model().imgsz.max(32);
-        for _ in 0..self.config.warmup_runs {
-            let frame = RgbImage::from_pixel(s, s, image::Rgb([114, 114, 114]));
-            self.scheduler.detect(frame, Duration::from_secs(120)).await?;
-        }
+        self.scheduler.warmed().await?;
         self.ready.store(true, Ordering::Release);
         Ok(())
     }

@@ -7,6 +7,7 @@ use std::path::Path;
 use gazegate_infer::{Detector, PostprocessConfig, SessionConfig};
 use image::RgbImage;
 
+use crate::config::DetectorSettings;
 use crate::detect::{Detect, ModelMeta};
 use crate::error::{Error, Result};
 use crate::gate::Detection;
@@ -32,6 +33,14 @@ impl OrtDetector {
             metadata: info.metadata.raw.clone(),
         };
         Ok(Self { detector, post, meta })
+    }
+
+    /// `settings.instances` copies of `path`, each its own session with
+    /// `settings.intra_threads` threads: what [`Server::start`](crate::Server::start) serves.
+    pub fn instances(path: &Path, settings: &DetectorSettings) -> Result<Vec<Box<dyn Detect>>> {
+        (0..settings.instances.max(1))
+            .map(|_| Self::open(path, settings.session(), settings.postprocess()).map(|d| Box::new(d) as Box<dyn Detect>))
+            .collect()
     }
 }
 

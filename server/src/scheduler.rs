@@ -1,9 +1,11 @@
 //! Inference scheduling: a bounded queue in front of the detector, with cross-session batching.
 //!
-//! Requests (frames of any session, or plain detect calls) go into a bounded queue; a single
-//! worker thread owns the detector, takes the first waiting frame, then waits at most
-//! `max_wait` for more (up to `max_batch`) and runs them as one batch, the way Triton's dynamic
-//! batcher and BentoML's adaptive batching do. A full queue is answered at once with
+//! Requests (frames of any session, or plain detect calls) go into a bounded queue. Each model
+//! instance (Triton's instance group: one detector, one worker thread) takes the first waiting
+//! frame, then waits at most `max_wait` for more (up to `max_batch`) and runs them as one batch,
+//! the way Triton's dynamic batcher and BentoML's adaptive batching do. Several instances run
+//! batches side by side; on a small CPU two single-threaded instances answer more frames than
+//! one instance with two intra-op threads (README, "Serving throughput"). A full queue is answered at once with
 //! [`Error::Overloaded`] (HTTP 503 / gRPC `RESOURCE_EXHAUSTED` with a retry hint) instead of
 //! growing without bound. A caller that gave up (timed out, disconnected) is skipped before the
 //! batch runs. Shutdown stops admission and drains what is queued.
@@ -62,41 +64,88 @@ struct Job {
     reply: oneshot::Sender<Result<Vec<Detection>>>,
 }
 
-/// The queue and its worker.
+/// The queue and its workers, one per model instance.
 pub struct Scheduler {
     tx: Sender<Job>,
     capacity: usize,
     closing: Arc<AtomicBool>,
-    worker: std::sync::Mutex<Option<JoinHandle<()>>>,
+    workers: std::sync::Mutex<Vec<JoinHandle<()>>>,
+    warm: std::sync::Mutex<Vec<oneshot::Receiver<Result<()>>>>,
     meta: ModelMeta,
 }
 
 impl std::fmt::Debug for Scheduler {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Scheduler").field("capacity", &self.capacity).field("queued", &self.tx.len()).finish()
+        f.debug_struct("Scheduler").field("capacity", &self.capacity).field("queued", &self.tx.len()).field("instances", &self.instances()).finish()
     }
 }
 
 impl Scheduler {
-    /// Start the worker thread that owns `detector`.
-    pub fn start(detector: Box<dyn Detect>, config: &SchedulerConfig, metrics: Arc<Metrics>) -> Result<Self> {
+    /// Start one worker thread per detector in `instances` (copies of one model), all fed
+    /// from the same queue. Each first runs its detector `warmup_runs` times on a grey frame
+    /// (see [`Scheduler::warmed`]), so that every instance, not just the first free one, has
+    /// paid ONNX Runtime's first-run costs before the service reports ready.
+    pub fn start(instances: Vec<Box<dyn Detect>>, config: &SchedulerConfig, warmup_runs: usize, metrics: Arc<Metrics>) -> Result<Self> {
         config.validate()?;
-        let meta = detector.meta();
+        let meta = match instances.first() {
+            Some(d) => d.meta(),
+            None => return Err(Error::Config { name: "detector.instances", message: "no model instance to serve".into() }),
+        };
         let (tx, rx) = crossbeam_channel::bounded(config.queue_capacity);
         let closing = Arc::new(AtomicBool::new(false));
-        let worker = Worker {
-            detector,
-            rx,
-            max_batch: config.max_batch,
-            max_wait: Duration::from_secs_f64(config.max_wait_ms / 1e3),
-            closing: Arc::clone(&closing),
-            metrics,
-        };
-        let handle = std::thread::Builder::new()
-            .name("gazegate-infer".into())
-            .spawn(move || worker.run())
-            .map_err(|source| Error::Io { what: "starting the inference thread".into(), source })?;
-        Ok(Self { tx, capacity: config.queue_capacity, closing, worker: std::sync::Mutex::new(Some(handle)), meta })
+        let mut workers = Vec::with_capacity(instances.len());
+        let mut warm = Vec::with_capacity(instances.len());
+        for (i, detector) in instances.into_iter().enumerate() {
+            let (warmed, warm_rx) = oneshot::channel();
+            warm.push(warm_rx);
+            let worker = Worker {
+                detector,
+                rx: rx.clone(),
+                max_batch: config.max_batch,
+                max_wait: Duration::from_secs_f64(config.max_wait_ms / 1e3),
+                closing: Arc::clone(&closing),
+                metrics: Arc::clone(&metrics),
+            };
+            let handle = std::thread::Builder::new()
+                .name(format!("gazegate-infer-{i}"))
+                .spawn(move || worker.run(warmup_runs, warmed))
+                .map_err(|source| Error::Io { what: "starting an inference thread".into(), source });
+            match handle {
+                Ok(h) => workers.push(h),
+                Err(e) => {
+                    // Let the workers already started finish rather than leak them.
+                    closing.store(true, Ordering::Release);
+                    drop(tx);
+                    for h in workers {
+                        let _ = h.join();
+                    }
+                    return Err(e);
+                }
+            }
+        }
+        Ok(Self {
+            tx,
+            capacity: config.queue_capacity,
+            closing,
+            workers: std::sync::Mutex::new(workers),
+            warm: std::sync::Mutex::new(warm),
+            meta,
+        })
+    }
+
+    /// Wait until every instance has finished its warm-up runs; the first failure is returned.
+    /// Later calls return at once.
+    pub async fn warmed(&self) -> Result<()> {
+        let pending = std::mem::take(&mut *self.warm.lock().unwrap_or_else(|p| p.into_inner()));
+        for rx in pending {
+            rx.await.map_err(|_| Error::ShuttingDown)??;
+        }
+        Ok(())
+    }
+
+    /// Model instances serving the queue (0 after shutdown).
+    pub fn instances(&self) -> usize {
+        self.workers.lock().unwrap_or_else(|p| p.into_inner()).len()
     }
 
     /// The model served.
@@ -133,11 +182,11 @@ impl Scheduler {
         }
     }
 
-    /// Stop admitting work, answer everything queued, and stop the worker (blocking).
+    /// Stop admitting work, answer everything queued, and stop the workers (blocking).
     pub fn shutdown(&self) {
         self.closing.store(true, Ordering::Release);
-        let handle = self.worker.lock().unwrap_or_else(|p| p.into_inner()).take();
-        if let Some(h) = handle {
+        let handles = std::mem::take(&mut *self.workers.lock().unwrap_or_else(|p| p.into_inner()));
+        for h in handles {
             let _ = h.join();
         }
     }
@@ -159,7 +208,11 @@ struct Worker {
 }
 
 impl Worker {
-    fn run(mut self) {
+    fn run(mut self, warmup_runs: usize, warmed: oneshot::Sender<Result<()>>) {
+        let s = self.detector.meta().imgsz.max(32);
+        let grey = vec![RgbImage::from_pixel(s, s, image::Rgb([114, 114, 114]))];
+        let warm = (0..warmup_runs).try_for_each(|_| self.detector.detect(&grey).map(drop));
+        let _ = warmed.send(warm);
         let poll = Duration::from_millis(20);
         loop {
             let first = match self.rx.recv_timeout(poll) {
@@ -230,21 +283,26 @@ impl Worker {
 #[cfg(test)]
 pub(crate) mod tests {
     use std::sync::Mutex;
+    use std::sync::atomic::AtomicUsize;
 
     use super::*;
     use crate::gate::XyxyPx;
 
     /// A detector double: one box per image whose class is the image's red value at (0, 0),
-    /// recording the batch sizes it saw, optionally slow.
+    /// recording the batch sizes it saw and how many of its clones ran at once, optionally slow.
+    #[derive(Clone)]
     pub(crate) struct FakeDetector {
         pub batches: Arc<Mutex<Vec<usize>>>,
         pub delay: Duration,
+        running: Arc<AtomicUsize>,
+        peak: Arc<AtomicUsize>,
     }
 
     impl FakeDetector {
         pub(crate) fn new(delay: Duration) -> (Self, Arc<Mutex<Vec<usize>>>) {
             let batches = Arc::new(Mutex::new(vec![]));
-            (Self { batches: Arc::clone(&batches), delay }, batches)
+            let zero = || Arc::new(AtomicUsize::new(0));
+            (Self { batches: Arc::clone(&batches), delay, running: zero(), peak: zero() }, batches)
         }
     }
 
@@ -261,7 +319,10 @@ pub(crate) mod tests {
 
         fn detect(&mut self, images: &[RgbImage]) -> Result<Vec<Vec<Detection>>> {
             self.batches.lock().unwrap().push(images.len());
+            let now = self.running.fetch_add(1, Ordering::SeqCst) + 1;
+            self.peak.fetch_max(now, Ordering::SeqCst);
             std::thread::sleep(self.delay);
+            self.running.fetch_sub(1, Ordering::SeqCst);
             Ok(images
                 .iter()
                 .map(|im| {
@@ -288,7 +349,7 @@ pub(crate) mod tests {
     fn frames_from_concurrent_callers_share_a_batch() {
         let (det, batches) = FakeDetector::new(Duration::from_millis(30));
         let cfg = SchedulerConfig { queue_capacity: 16, max_batch: 4, max_wait_ms: 20.0 };
-        let s = Arc::new(Scheduler::start(Box::new(det), &cfg, Arc::new(Metrics::new())).unwrap());
+        let s = Arc::new(Scheduler::start(vec![Box::new(det)], &cfg, 0, Arc::new(Metrics::new())).unwrap());
         let rt = rt();
         let results = rt.block_on(async {
             let calls = (0..8).map(|i| {
@@ -308,10 +369,33 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn instances_run_batches_side_by_side_and_all_drain() {
+        let (det, batches) = FakeDetector::new(Duration::from_millis(50));
+        let cfg = SchedulerConfig { queue_capacity: 16, max_batch: 1, max_wait_ms: 0.0 };
+        let s = Scheduler::start(vec![Box::new(det.clone()), Box::new(det.clone())], &cfg, 2, Arc::new(Metrics::new())).unwrap();
+        assert_eq!(s.instances(), 2);
+        rt().block_on(s.warmed()).unwrap();
+        assert_eq!(batches.lock().unwrap().clone(), vec![1; 4], "each instance ran its own two warm-up frames");
+        batches.lock().unwrap().clear();
+        det.peak.store(0, Ordering::SeqCst);
+        let held: Vec<_> = (0..6).map(|i| s.submit(image((i % 2) as u8)).unwrap()).collect();
+        s.shutdown();
+        assert_eq!(s.instances(), 0);
+        for (i, rx) in held.into_iter().enumerate() {
+            assert_eq!(rx.blocking_recv().unwrap().unwrap()[0].class, i % 2, "every accepted frame answered, its own answer");
+        }
+        assert_eq!(batches.lock().unwrap().len(), 6, "batches of one, as configured");
+        // Six 50 ms jobs on two idle instances: the second must have started while the first slept.
+        assert_eq!(det.peak.load(Ordering::SeqCst), 2, "both instances ran at once");
+        let none = Scheduler::start(vec![], &cfg, 0, Arc::new(Metrics::new())).unwrap_err().to_string();
+        assert!(none.contains("instances"), "{none}");
+    }
+
+    #[test]
     fn a_full_queue_is_rejected_not_grown() {
         let (det, _) = FakeDetector::new(Duration::from_millis(200));
         let cfg = SchedulerConfig { queue_capacity: 2, max_batch: 1, max_wait_ms: 0.0 };
-        let s = Scheduler::start(Box::new(det), &cfg, Arc::new(Metrics::new())).unwrap();
+        let s = Scheduler::start(vec![Box::new(det)], &cfg, 0, Arc::new(Metrics::new())).unwrap();
         let mut held = vec![];
         let mut rejected = 0;
         for _ in 0..10 {
@@ -336,7 +420,7 @@ pub(crate) mod tests {
     #[test]
     fn a_caller_that_waits_too_long_gets_a_timeout() {
         let (det, _) = FakeDetector::new(Duration::from_millis(300));
-        let s = Scheduler::start(Box::new(det), &SchedulerConfig::default(), Arc::new(Metrics::new())).unwrap();
+        let s = Scheduler::start(vec![Box::new(det)], &SchedulerConfig::default(), 0, Arc::new(Metrics::new())).unwrap();
         let r = rt().block_on(s.detect(image(0), Duration::from_millis(20)));
         assert!(matches!(r, Err(Error::Timeout { ms: 20 })), "{r:?}");
     }

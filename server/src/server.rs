@@ -39,14 +39,15 @@ async fn stopped(mut rx: watch::Receiver<bool>) {
 
 impl Server {
     /// Bind both listeners and start serving; the model warms up in the background
-    /// (`/readyz` and the gRPC health status turn ready when it is done).
-    pub async fn start(config: ServerConfig, detector: Box<dyn Detect>) -> Result<Self> {
+    /// (`/readyz` and the gRPC health status turn ready when it is done). `instances` are the
+    /// model's copies (see [`OrtDetector::instances`](crate::OrtDetector::instances)).
+    pub async fn start(config: ServerConfig, instances: Vec<Box<dyn Detect>>) -> Result<Self> {
         let http = bind(config.http, "HTTP").await?;
         let grpc = bind(config.grpc, "gRPC").await?;
         let http_addr = http.local_addr().map_err(|source| Error::Io { what: "reading the HTTP address".into(), source })?;
         let grpc_addr = grpc.local_addr().map_err(|source| Error::Io { what: "reading the gRPC address".into(), source })?;
         let max_message = config.max_body_bytes + (64 << 10);
-        let core = Core::new(config, detector)?;
+        let core = Core::new(config, instances)?;
         let (stop, stop_rx) = watch::channel(false);
         let mut tasks = vec![];
 

@@ -581,23 +581,48 @@ enum Sink {
     Http(HttpSink),
 }
 
-/// A server on loopback over `model` with cross-session batching up to `max_batch` (2 ms wait).
-async fn start_server(model: &std::path::Path, max_batch: usize) -> anyhow::Result<gazegate_server::Server> {
+/// How a benchmarked server runs its model: copies of it (each its own ONNX Runtime session and
+/// thread), intra-op threads per copy, and the largest cross-session batch.
+#[derive(Debug, Clone, Copy)]
+struct Layout {
+    instances: usize,
+    threads: usize,
+    max_batch: usize,
+}
+
+impl Layout {
+    fn name(&self) -> String {
+        format!("{}x{}t-batch{}", self.instances, self.threads, self.max_batch)
+    }
+}
+
+/// The layouts compared: the default (2 single-threaded instances, batching up to 8), the same
+/// without batching, and one instance owning both threads (the layout before instances).
+const LAYOUTS: [Layout; 3] = [
+    Layout { instances: 2, threads: 1, max_batch: 8 },
+    Layout { instances: 2, threads: 1, max_batch: 1 },
+    Layout { instances: 1, threads: 2, max_batch: 8 },
+];
+
+/// A server on loopback over `model` laid out as `layout` (2 ms batch wait).
+async fn start_server(model: &std::path::Path, layout: Layout) -> anyhow::Result<gazegate_server::Server> {
     let mut config = gazegate_server::ServerConfig::default();
     config.http = "127.0.0.1:0".parse()?;
     config.grpc = "127.0.0.1:0".parse()?;
-    config.scheduler.max_batch = max_batch;
-    let detector = gazegate_server::OrtDetector::open(model, config.detector.session(), config.detector.postprocess())?;
-    let mut server = gazegate_server::Server::start(config, Box::new(detector)).await?;
+    config.scheduler.max_batch = layout.max_batch;
+    config.detector.instances = layout.instances;
+    config.detector.intra_threads = layout.threads;
+    let instances = gazegate_server::OrtDetector::instances(model, &config.detector)?;
+    let mut server = gazegate_server::Server::start(config, instances).await?;
     server.ready().await?;
     Ok(server)
 }
 
 /// The service under load at each model size: for each number of streams, transport and
-/// repeat, one run against a server with cross-session batching (max 8) and one against a
-/// server without (max 1), alternated (the order flips every repeat) so that the machine's
-/// changing load falls on both alike. Figures: achieved frames/s, p50 / p99 latency, and the
-/// batching gain (frames/s with batching over without, paired per repeat).
+/// repeat, one run against a server of each [`LAYOUTS`] entry, in an order that rotates every
+/// repeat so that the machine's changing load falls on all alike. Figures: achieved frames/s,
+/// p50 / p99 latency, the batching gain (frames/s with batching over without) and the
+/// instances gain (two single-threaded instances over one with two threads), paired per repeat.
 fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measurement>> {
     use burn::prelude::Device;
     use gazegate_models::YoloV9Config;
@@ -612,32 +637,31 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
     let frame_path = walkdir::WalkDir::new(tmp.path().join("scene")).into_iter().filter_map(Result::ok).find(|e| gazegate_dataset::is_image_path(e.path())).map(|e| e.into_path()).ok_or_else(|| anyhow::anyhow!("no synth frame"))?;
     let frame = bytes::Bytes::from(std::fs::read(&frame_path)?);
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
-    let batches = [8usize, 1];
     let mut out = Vec::new();
     for &imgsz in &args.imgsz {
         let model_path = tmp.path().join(format!("yolov9t-{imgsz}.onnx"));
         YoloV9Config::ultralytics_t(2).init(&Device::flex()).to_onnx(&ExportConfig::new(imgsz).with_batch(Batch::Dynamic))?.save(&model_path)?;
         let servers = rt.block_on(async {
             let mut v = Vec::new();
-            for b in batches {
-                v.push(start_server(&model_path, b).await?);
+            for layout in LAYOUTS {
+                v.push(start_server(&model_path, layout).await?);
             }
             anyhow::Ok(v)
         })?;
         for &streams in &args.streams {
             let load = Load { streams, fps: args.fps, seconds: args.seconds, frame: frame.clone() };
             for transport in args.transport.list() {
-                // runs[b][repeat]
-                let mut runs: Vec<Vec<ServeRun>> = batches.iter().map(|_| Vec::new()).collect();
+                // runs[layout][repeat]
+                let mut runs: Vec<Vec<ServeRun>> = LAYOUTS.iter().map(|_| Vec::new()).collect();
                 for rep in 0..repeats {
-                    let order: Vec<usize> = if rep % 2 == 0 { vec![0, 1] } else { vec![1, 0] };
-                    for b in order {
-                        let run = rt.block_on(serve_run(&servers[b], transport, &load))?;
-                        runs[b].push(run);
+                    for k in 0..LAYOUTS.len() {
+                        let l = (k + rep) % LAYOUTS.len();
+                        let run = rt.block_on(serve_run(&servers[l], transport, &load))?;
+                        runs[l].push(run);
                     }
                 }
-                for (b, max_batch) in batches.iter().enumerate() {
-                    let rs = &runs[b];
+                for (l, layout) in LAYOUTS.iter().enumerate() {
+                    let rs = &runs[l];
                     let fps: Vec<f64> = rs.iter().map(|r| r.fps).collect();
                     let p50: Vec<f64> = rs.iter().map(|r| percentile(&r.latencies_ms, 0.50)).collect();
                     let p99: Vec<f64> = rs.iter().map(|r| percentile(&r.latencies_ms, 0.99)).collect();
@@ -649,21 +673,24 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
                     let sustained = fps_m >= 0.95 * offered && refused == 0 && dropped == 0;
                     let p = params(json!({
                         "imgsz": imgsz, "streams": streams, "fps_per_stream": args.fps, "offered_fps": offered, "seconds": args.seconds,
-                        "transport": transport.name(), "max_batch": max_batch, "max_wait_ms": 2.0, "intra_threads": 2, "spinning": false,
+                        "transport": transport.name(), "instances": layout.instances, "intra_threads": layout.threads,
+                        "max_batch": layout.max_batch, "max_wait_ms": 2.0, "spinning": false,
                         "frame": "640x480 jpeg (synth)", "refused": refused, "dropped_late": dropped, "frames_answered": rs.iter().map(|r| r.latencies_ms.len()).sum::<usize>(),
                         "mean_batch": Spread::of(&rs.iter().map(|r| r.mean_batch).collect::<Vec<_>>()).median,
                         "sustained": sustained, "target_met": sustained && p99_m < 40.0,
                         "load_avg_1m": rs.iter().map(|r| r.load_1m).collect::<Vec<_>>(),
                     }));
-                    let base = format!("serve/{imgsz}/{}/s{streams}/batch{max_batch}", transport.name());
+                    let base = format!("serve/{imgsz}/{}/s{streams}/{}", transport.name(), layout.name());
                     for (what, unit, values) in [("fps", "frames/s", fps), ("p50", "ms", p50), ("p99", "ms", p99)] {
                         report(Measurement { name: format!("{base}/{what}"), unit: unit.into(), spread: Spread::of(&values), params: p.clone() }, &mut out);
                     }
                     println!("  refused {refused}, dropped late {dropped}, mean batch {:.2}, sustained {sustained}, load {:.1}", p["mean_batch"].as_f64().unwrap_or(f64::NAN), rs.last().map_or(f64::NAN, |r| r.load_1m));
                 }
-                let gain: Vec<f64> = runs[0].iter().zip(&runs[1]).map(|(on, off)| on.fps / off.fps).collect();
-                let p = params(json!({ "imgsz": imgsz, "streams": streams, "transport": transport.name(), "what": "achieved frames/s with max_batch 8 over max_batch 1, paired per repeat" }));
-                report(Measurement { name: format!("serve/{imgsz}/{}/s{streams}/batching-gain", transport.name()), unit: "x".into(), spread: Spread::of(&gain), params: p }, &mut out);
+                let gain = |a: usize, b: usize| -> Vec<f64> { runs[a].iter().zip(&runs[b]).map(|(x, y)| x.fps / y.fps).collect() };
+                for (what, a, b) in [("batching-gain", 0, 1), ("instances-gain", 0, 2)] {
+                    let p = params(json!({ "imgsz": imgsz, "streams": streams, "transport": transport.name(), "what": format!("achieved frames/s of {} over {}, paired per repeat", LAYOUTS[a].name(), LAYOUTS[b].name()) }));
+                    report(Measurement { name: format!("serve/{imgsz}/{}/s{streams}/{what}", transport.name()), unit: "x".into(), spread: Spread::of(&gain(a, b)), params: p }, &mut out);
+                }
             }
         }
         rt.block_on(async {

@@ -46,7 +46,10 @@ pub struct ServeArgs {
     /// Idle seconds before a session expires (default 120).
     #[arg(long)]
     pub session_idle_s: Option<f64>,
-    /// ONNX Runtime intra-op threads (default 2).
+    /// Model instances, each an ONNX Runtime session on its own thread (default 2).
+    #[arg(long, env = "GAZEGATE_INSTANCES")]
+    pub instances: Option<usize>,
+    /// ONNX Runtime intra-op threads per instance (default 1).
     #[arg(long)]
     pub threads: Option<usize>,
 }
@@ -69,6 +72,9 @@ impl ServeArgs {
         }
         if let Some(v) = self.max_det {
             c.detector.max_det = v;
+        }
+        if let Some(v) = self.instances {
+            c.detector.instances = v;
         }
         if let Some(v) = self.threads {
             c.detector.intra_threads = v;
@@ -124,11 +130,10 @@ fn shutdown_signal() -> impl std::future::Future<Output = ()> {
 /// Run the service until Ctrl-C / SIGTERM, then drain.
 pub fn run(args: ServeArgs) -> anyhow::Result<ExitCode> {
     let config = args.config()?;
-    let detector = OrtDetector::open(&args.model, config.detector.session(), config.detector.postprocess())
-        .with_context(|| format!("loading {}", args.model.display()))?;
+    let instances = OrtDetector::instances(&args.model, &config.detector).with_context(|| format!("loading {}", args.model.display()))?;
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting the runtime")?;
     rt.block_on(async move {
-        let mut server = Server::start(config, Box::new(detector)).await?;
+        let mut server = Server::start(config, instances).await?;
         let m = server.core().model().clone();
         println!(
             "gazegate serve: model {} (imgsz {}, {} classes) http://{} grpc://{}",

@@ -68,10 +68,9 @@ pub fn runtime() -> tokio::runtime::Runtime {
 
 /// The real server on [`model`], started and warmed.
 pub fn start(rt: &tokio::runtime::Runtime, config: ServerConfig) -> Server {
-    let c = config.detector.clone();
-    let detector = OrtDetector::open(model(), c.session(), c.postprocess()).unwrap();
+    let instances = OrtDetector::instances(model(), &config.detector).unwrap();
     rt.block_on(async {
-        let mut s = Server::start(config, Box::new(detector)).await.unwrap();
+        let mut s = Server::start(config, instances).await.unwrap();
         s.ready().await.unwrap();
         s
     })

@@ -37,9 +37,8 @@ pub fn run(model: &Path, recording: &Path, setup: &SimSetup) -> anyhow::Result<L
     // Ephemeral loopback ports: the demo must not collide with a service the user runs.
     config.http = "127.0.0.1:0".parse()?;
     config.grpc = "127.0.0.1:0".parse()?;
-    let detector = gazegate_server::OrtDetector::open(model, config.detector.session(), config.detector.postprocess())
-        .with_context(|| format!("loading {}", model.display()))?;
-    let mut server = rt.block_on(gazegate_server::Server::start(config, Box::new(detector)))?;
+    let instances = gazegate_server::OrtDetector::instances(model, &config.detector).with_context(|| format!("loading {}", model.display()))?;
+    let mut server = rt.block_on(gazegate_server::Server::start(config, instances))?;
     let grpc = server.grpc_addr();
     let result = rt.block_on(server.ready()).map_err(anyhow::Error::new).and_then(|()| {
         let url = format!("http://{grpc}");
