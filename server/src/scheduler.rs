@@ -5,13 +5,15 @@
 //! frame, then waits at most `max_wait` for more (up to `max_batch`) and runs them as one batch,
 //! the way Triton's dynamic batcher and BentoML's adaptive batching do. Several instances run
 //! batches side by side; on a small CPU two single-threaded instances answer more frames than
-//! one instance with two intra-op threads (README, "Serving throughput"). A full queue is answered at once with
+//! one instance with two intra-op threads (README, "Serving throughput"). While some instance
+//! is idle, a batch takes only its share of the queue and does not wait, so frames are spread
+//! over the instances before they are batched. A full queue is answered at once with
 //! [`Error::Overloaded`] (HTTP 503 / gRPC `RESOURCE_EXHAUSTED` with a retry hint) instead of
 //! growing without bound. A caller that gave up (timed out, disconnected) is skipped before the
 //! batch runs. Shutdown stops admission and drains what is queued.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -93,6 +95,7 @@ impl Scheduler {
         };
         let (tx, rx) = crossbeam_channel::bounded(config.queue_capacity);
         let closing = Arc::new(AtomicBool::new(false));
+        let idle = Arc::new(AtomicUsize::new(0));
         let mut workers = Vec::with_capacity(instances.len());
         let mut warm = Vec::with_capacity(instances.len());
         for (i, detector) in instances.into_iter().enumerate() {
@@ -101,6 +104,7 @@ impl Scheduler {
             let worker = Worker {
                 detector,
                 rx: rx.clone(),
+                idle: Arc::clone(&idle),
                 max_batch: config.max_batch,
                 max_wait: Duration::from_secs_f64(config.max_wait_ms / 1e3),
                 closing: Arc::clone(&closing),
@@ -201,6 +205,8 @@ impl Drop for Scheduler {
 struct Worker {
     detector: Box<dyn Detect>,
     rx: Receiver<Job>,
+    /// Instances waiting for a first frame.
+    idle: Arc<AtomicUsize>,
     max_batch: usize,
     max_wait: Duration,
     closing: Arc<AtomicBool>,
@@ -215,7 +221,10 @@ impl Worker {
         let _ = warmed.send(warm);
         let poll = Duration::from_millis(20);
         loop {
-            let first = match self.rx.recv_timeout(poll) {
+            self.idle.fetch_add(1, Ordering::AcqRel);
+            let received = self.rx.recv_timeout(poll);
+            let others_idle = self.idle.fetch_sub(1, Ordering::AcqRel) - 1;
+            let first = match received {
                 Ok(job) => job,
                 Err(RecvTimeoutError::Timeout) => {
                     if self.closing.load(Ordering::Acquire) && self.rx.is_empty() {
@@ -225,16 +234,24 @@ impl Worker {
                 }
                 Err(RecvTimeoutError::Disconnected) => return,
             };
+            // While other instances are idle, a batch takes only its share of what is queued and
+            // does not wait for company: the idle instances run the rest side by side, and the
+            // next frame to arrive. Batching waits only when every instance is busy.
+            let (limit, wait) = if others_idle == 0 {
+                (self.max_batch, self.max_wait)
+            } else {
+                (self.max_batch.min((1 + self.rx.len()).div_ceil(1 + others_idle)), Duration::ZERO)
+            };
             let mut batch = vec![first];
-            let deadline = Instant::now() + self.max_wait;
-            while batch.len() < self.max_batch {
+            let deadline = Instant::now() + wait;
+            while batch.len() < limit {
                 // Take what is already queued without waiting, then wait for the rest.
                 match self.rx.try_recv() {
                     Ok(job) => {
                         batch.push(job);
                         continue;
                     }
-                    Err(_) if self.max_wait.is_zero() => break,
+                    Err(_) if wait.is_zero() => break,
                     Err(_) => {}
                 }
                 match self.rx.recv_deadline(deadline) {
@@ -283,7 +300,6 @@ impl Worker {
 #[cfg(test)]
 pub(crate) mod tests {
     use std::sync::Mutex;
-    use std::sync::atomic::AtomicUsize;
 
     use super::*;
     use crate::gate::XyxyPx;
@@ -371,7 +387,8 @@ pub(crate) mod tests {
     #[test]
     fn instances_run_batches_side_by_side_and_all_drain() {
         let (det, batches) = FakeDetector::new(Duration::from_millis(50));
-        let cfg = SchedulerConfig { queue_capacity: 16, max_batch: 1, max_wait_ms: 0.0 };
+        // A long batch wait: one instance alone would gather all six frames into one batch.
+        let cfg = SchedulerConfig { queue_capacity: 16, max_batch: 8, max_wait_ms: 20.0 };
         let s = Scheduler::start(vec![Box::new(det.clone()), Box::new(det.clone())], &cfg, 2, Arc::new(Metrics::new())).unwrap();
         assert_eq!(s.instances(), 2);
         rt().block_on(s.warmed()).unwrap();
@@ -384,9 +401,9 @@ pub(crate) mod tests {
         for (i, rx) in held.into_iter().enumerate() {
             assert_eq!(rx.blocking_recv().unwrap().unwrap()[0].class, i % 2, "every accepted frame answered, its own answer");
         }
-        assert_eq!(batches.lock().unwrap().len(), 6, "batches of one, as configured");
-        // Six 50 ms jobs on two idle instances: the second must have started while the first slept.
-        assert_eq!(det.peak.load(Ordering::SeqCst), 2, "both instances ran at once");
+        assert_eq!(batches.lock().unwrap().iter().sum::<usize>(), 6);
+        // With the other instance idle, the first batch neither waits nor takes everything.
+        assert_eq!(det.peak.load(Ordering::SeqCst), 2, "both instances ran at once: {:?}", batches.lock().unwrap());
         let none = Scheduler::start(vec![], &cfg, 0, Arc::new(Metrics::new())).unwrap_err().to_string();
         assert!(none.contains("instances"), "{none}");
     }
