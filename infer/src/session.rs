@@ -148,21 +148,7 @@ impl Detector {
 
     /// Open a model from its bytes (`path` names it in errors and in [`ModelInfo`]).
     pub fn from_bytes(bytes: &[u8], path: &Path, config: SessionConfig) -> Result<Self, Error> {
-        let env = runtime::environment()?;
-        let err = ort_err(path);
-        let level = match config.optimization {
-            Optimization::Disable => GraphOptimizationLevel::Disable,
-            Optimization::Basic => GraphOptimizationLevel::Level1,
-            Optimization::Extended => GraphOptimizationLevel::Level2,
-            Optimization::All => GraphOptimizationLevel::Level3,
-        };
-        let builder = Session::builder(env).map_err(|e| err(e.to_string()))?;
-        let builder = builder.with_optimization_level(level).map_err(|e| err(e.to_string()))?;
-        let builder = builder.with_intra_threads(config.intra_threads.max(1)).map_err(|e| err(e.to_string()))?;
-        let builder = builder.with_intra_op_spinning(config.spinning).map_err(|e| err(e.to_string()))?;
-        let builder = builder.with_inter_op_spinning(false).map_err(|e| err(e.to_string()))?;
-        let mut builder = register_provider(builder, config.provider).map_err(|e| err(e))?;
-        let session = builder.commit_from_memory(bytes).map_err(|e| err(format!("not a loadable ONNX model: {e}")))?;
+        let session = build(bytes, path, config)?;
         let info = inspect(&session, path)?;
         Ok(Self { session: Mutex::new(session), info })
     }
@@ -252,6 +238,25 @@ impl Detector {
         }
         Ok(preprocess::prepare_batch(images, h as u32))
     }
+}
+
+/// An ONNX Runtime session over model `bytes` with `config` (`path` names it in errors).
+pub(crate) fn build(bytes: &[u8], path: &Path, config: SessionConfig) -> Result<Session, Error> {
+    let env = runtime::environment()?;
+    let err = ort_err(path);
+    let level = match config.optimization {
+        Optimization::Disable => GraphOptimizationLevel::Disable,
+        Optimization::Basic => GraphOptimizationLevel::Level1,
+        Optimization::Extended => GraphOptimizationLevel::Level2,
+        Optimization::All => GraphOptimizationLevel::Level3,
+    };
+    let builder = Session::builder(env).map_err(|e| err(e.to_string()))?;
+    let builder = builder.with_optimization_level(level).map_err(|e| err(e.to_string()))?;
+    let builder = builder.with_intra_threads(config.intra_threads.max(1)).map_err(|e| err(e.to_string()))?;
+    let builder = builder.with_intra_op_spinning(config.spinning).map_err(|e| err(e.to_string()))?;
+    let builder = builder.with_inter_op_spinning(false).map_err(|e| err(e.to_string()))?;
+    let mut builder = register_provider(builder, config.provider).map_err(|e| err(e))?;
+    builder.commit_from_memory(bytes).map_err(|e| err(format!("not a loadable ONNX model: {e}")))
 }
 
 fn register_provider(builder: ort::session::builder::SessionBuilder, provider: Provider) -> Result<ort::session::builder::SessionBuilder, String> {

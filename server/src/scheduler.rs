@@ -6,10 +6,10 @@
 //! the way Triton's dynamic batcher and BentoML's adaptive batching do. Several instances run
 //! batches side by side; on a small CPU two single-threaded instances answer more frames than
 //! one instance with two intra-op threads (README, "Serving throughput"). While some instance
-//! is idle, a batch takes only its share of the queue and does not wait, so frames are spread
-//! over the instances before they are batched. A full queue is answered at once with
-//! [`Error::Overloaded`] (HTTP 503 / gRPC `RESOURCE_EXHAUSTED` with a retry hint) instead of
-//! growing without bound. A caller that gave up (timed out, disconnected) is skipped before the
+//! is idle, a batch takes only its share of the queue, so frames are spread over the instances
+//! before they are batched; and only a lone instance waits `max_wait` for company. A full queue
+//! is answered at once with [`Error::Overloaded`] (HTTP 503 / gRPC `RESOURCE_EXHAUSTED` with a
+//! retry hint) instead of growing without bound. A caller that gave up (timed out, disconnected) is skipped before the
 //! batch runs. Shutdown stops admission and drains what is queued.
 
 use std::sync::Arc;
@@ -35,7 +35,8 @@ pub struct SchedulerConfig {
     pub queue_capacity: usize,
     /// Frames per detector run at most. Default 8.
     pub max_batch: usize,
-    /// How long the first frame of a batch waits for company, in milliseconds. Default 2.
+    /// How long the first frame of a batch waits for company, in milliseconds, when the model
+    /// has a single instance (several instances take only what is queued). Default 2.
     pub max_wait_ms: f64,
 }
 
@@ -96,6 +97,7 @@ impl Scheduler {
         let (tx, rx) = crossbeam_channel::bounded(config.queue_capacity);
         let closing = Arc::new(AtomicBool::new(false));
         let idle = Arc::new(AtomicUsize::new(0));
+        let solo = instances.len() == 1;
         let mut workers = Vec::with_capacity(instances.len());
         let mut warm = Vec::with_capacity(instances.len());
         for (i, detector) in instances.into_iter().enumerate() {
@@ -105,6 +107,7 @@ impl Scheduler {
                 detector,
                 rx: rx.clone(),
                 idle: Arc::clone(&idle),
+                solo,
                 max_batch: config.max_batch,
                 max_wait: Duration::from_secs_f64(config.max_wait_ms / 1e3),
                 closing: Arc::clone(&closing),
@@ -207,6 +210,8 @@ struct Worker {
     rx: Receiver<Job>,
     /// Instances waiting for a first frame.
     idle: Arc<AtomicUsize>,
+    /// Whether this is the only instance.
+    solo: bool,
     max_batch: usize,
     max_wait: Duration,
     closing: Arc<AtomicBool>,
@@ -234,14 +239,12 @@ impl Worker {
                 }
                 Err(RecvTimeoutError::Disconnected) => return,
             };
-            // While other instances are idle, a batch takes only its share of what is queued and
-            // does not wait for company: the idle instances run the rest side by side, and the
-            // next frame to arrive. Batching waits only when every instance is busy.
-            let (limit, wait) = if others_idle == 0 {
-                (self.max_batch, self.max_wait)
-            } else {
-                (self.max_batch.min((1 + self.rx.len()).div_ceil(1 + others_idle)), Duration::ZERO)
-            };
+            // While other instances are idle, a batch takes only its share of what is queued:
+            // they run the rest side by side. Only a lone instance waits for company; with
+            // several, an instance that waited would leave its core idle while frames queue for
+            // it (README "Serving throughput"), so batches form from frames already queued.
+            let limit = if others_idle == 0 { self.max_batch } else { self.max_batch.min((1 + self.rx.len()).div_ceil(1 + others_idle)) };
+            let wait = if self.solo { self.max_wait } else { Duration::ZERO };
             let mut batch = vec![first];
             let deadline = Instant::now() + wait;
             while batch.len() < limit {

@@ -10,6 +10,7 @@ use gazegate_api::v1::gaze_gate_server::GazeGateServer;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
+use tokio_stream::StreamExt;
 use tokio_stream::wrappers::TcpListenerStream;
 
 use crate::config::ServerConfig;
@@ -54,6 +55,11 @@ impl Server {
         let router = crate::http::router(Arc::clone(&core));
         let rx = stop_rx.clone();
         tasks.push(tokio::spawn(async move {
+            // Small request/answer exchanges: Nagle's algorithm would hold a frame's last
+            // segment for the peer's delayed ACK (up to 40 ms on Linux).
+            let http = axum::serve::ListenerExt::tap_io(http, |tcp| {
+                let _ = tcp.set_nodelay(true);
+            });
             let _ = axum::serve(http, router).with_graceful_shutdown(stopped(rx)).await;
         }));
 
@@ -73,7 +79,10 @@ impl Server {
                 .add_service(health_service)
                 .add_service(reflection)
                 .add_service(service)
-                .serve_with_incoming_shutdown(TcpListenerStream::new(grpc), stopped(rx))
+                // tonic's own TCP_NODELAY default does not apply to a given listener.
+                .serve_with_incoming_shutdown(TcpListenerStream::new(grpc).map(|conn| conn.inspect(|tcp| {
+                    let _ = tcp.set_nodelay(true);
+                })), stopped(rx))
                 .await;
         }));
 

@@ -343,6 +343,25 @@ pub enum Transport {
     Both,
 }
 
+/// When the streams of `bench serve` send their frames relative to each other.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Phase {
+    /// Spread evenly over a frame period (stream i starts i/S of a period late): independent
+    /// cameras, and the constant request rate of Triton's perf_analyzer.
+    Staggered,
+    /// All at the same instants: every period opens with a burst of S frames (the worst case).
+    Aligned,
+}
+
+impl Phase {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Staggered => "staggered",
+            Self::Aligned => "aligned",
+        }
+    }
+}
+
 impl Transport {
     fn list(self) -> Vec<Transport> {
         match self {
@@ -369,6 +388,12 @@ pub struct ServeBenchArgs {
     /// serve: numbers of concurrent streams to offer (comma-separated).
     #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
     pub streams: Vec<usize>,
+    /// serve: how the streams' frames are phased against each other.
+    #[arg(long, value_enum, default_value = "staggered")]
+    pub phase: Phase,
+    /// serve: how long a batch waits for more frames, ms (default: the server's default).
+    #[arg(long)]
+    pub max_wait_ms: Option<f64>,
     /// serve: frames per second each stream sends.
     #[arg(long, default_value_t = 25.0)]
     pub fps: f64,
@@ -385,6 +410,7 @@ pub struct ServeBenchArgs {
 #[derive(Debug, Clone)]
 struct Load {
     streams: usize,
+    phase: Phase,
     fps: f64,
     seconds: f64,
     frame: bytes::Bytes,
@@ -506,7 +532,10 @@ impl HttpSink {
     }
 
     async fn connect(addr: std::net::SocketAddr, frame: bytes::Bytes) -> anyhow::Result<Self> {
-        let client = hyper_util::client::legacy::Client::builder(hyper_util::rt::TokioExecutor::new()).build_http();
+        // TCP_NODELAY, as curl and reqwest set it: a frame is small writes that Nagle would delay.
+        let mut connector = hyper_util::client::legacy::connect::HttpConnector::new();
+        connector.set_nodelay(true);
+        let client = hyper_util::client::legacy::Client::builder(hyper_util::rt::TokioExecutor::new()).build(connector);
         let mut sink = Self { client, base: format!("http://{addr}"), id: String::new(), frame };
         let (status, body) = sink.post("/v1/sessions", "application/json", bytes::Bytes::from_static(b"{}")).await?;
         anyhow::ensure!(status == 201, "POST /v1/sessions: {status} {}", String::from_utf8_lossy(&body));
@@ -557,9 +586,16 @@ async fn serve_run(server: &gazegate_server::Server, transport: Transport, load:
     let t0 = tokio::time::Instant::now() + std::time::Duration::from_millis(50);
     let tasks: Vec<_> = sinks
         .into_iter()
-        .map(|sink| match sink {
-            Sink::Http(s) => tokio::spawn(pace(load.clone(), t0, s)),
-            Sink::Grpc(s) => tokio::spawn(pace(load.clone(), t0, s)),
+        .enumerate()
+        .map(|(i, sink)| {
+            let start = match load.phase {
+                Phase::Staggered => t0 + std::time::Duration::from_secs_f64(i as f64 / (load.streams as f64 * load.fps)),
+                Phase::Aligned => t0,
+            };
+            match sink {
+                Sink::Http(s) => tokio::spawn(pace(load.clone(), start, s)),
+                Sink::Grpc(s) => tokio::spawn(pace(load.clone(), start, s)),
+            }
         })
         .collect();
     let (mut latencies, mut refused, mut dropped) = (Vec::new(), 0, 0);
@@ -582,31 +618,43 @@ enum Sink {
 }
 
 /// How a benchmarked server runs its model: copies of it (each its own ONNX Runtime session and
-/// thread), intra-op threads per copy, and the largest cross-session batch.
+/// thread), intra-op threads per copy, the largest cross-session batch, and the model's number
+/// format (float32, or the `export --int8` quantization).
 #[derive(Debug, Clone, Copy)]
 struct Layout {
     instances: usize,
     threads: usize,
     max_batch: usize,
+    int8: bool,
 }
 
 impl Layout {
     fn name(&self) -> String {
-        format!("{}x{}t-batch{}", self.instances, self.threads, self.max_batch)
+        format!("{}{}x{}t-batch{}", if self.int8 { "int8-" } else { "" }, self.instances, self.threads, self.max_batch)
     }
 }
 
 /// The layouts compared: the default (2 single-threaded instances, batching up to 8), the same
-/// without batching, and one instance owning both threads (the layout before instances).
-const LAYOUTS: [Layout; 3] = [
-    Layout { instances: 2, threads: 1, max_batch: 8 },
-    Layout { instances: 2, threads: 1, max_batch: 1 },
-    Layout { instances: 1, threads: 2, max_batch: 8 },
+/// without batching, one instance owning both threads (the layout before instances), and the
+/// first two again on the INT8 model.
+const LAYOUTS: [Layout; 5] = [
+    Layout { instances: 2, threads: 1, max_batch: 8, int8: false },
+    Layout { instances: 2, threads: 1, max_batch: 1, int8: false },
+    Layout { instances: 1, threads: 2, max_batch: 8, int8: false },
+    Layout { instances: 2, threads: 1, max_batch: 8, int8: true },
+    Layout { instances: 2, threads: 1, max_batch: 1, int8: true },
 ];
 
-/// A server on loopback over `model` laid out as `layout` (2 ms batch wait).
-async fn start_server(model: &std::path::Path, layout: Layout) -> anyhow::Result<gazegate_server::Server> {
+/// Paired ratios reported per load: (name, numerator layout, denominator layout).
+const GAINS: [(&str, usize, usize); 4] =
+    [("batching-gain", 0, 1), ("instances-gain", 0, 2), ("int8-gain", 3, 0), ("int8-batching-gain", 3, 4)];
+
+/// A server on loopback over `model` laid out as `layout` (the default batch wait unless given).
+async fn start_server(model: &std::path::Path, layout: Layout, max_wait_ms: Option<f64>) -> anyhow::Result<gazegate_server::Server> {
     let mut config = gazegate_server::ServerConfig::default();
+    if let Some(ms) = max_wait_ms {
+        config.scheduler.max_wait_ms = ms;
+    }
     config.http = "127.0.0.1:0".parse()?;
     config.grpc = "127.0.0.1:0".parse()?;
     config.scheduler.max_batch = layout.max_batch;
@@ -618,15 +666,15 @@ async fn start_server(model: &std::path::Path, layout: Layout) -> anyhow::Result
     Ok(server)
 }
 
-/// The service under load at each model size: for each number of streams, transport and
+/// The service under load at each model size, serving the shipped pretrained yolov9-t (float32,
+/// and INT8 calibrated on 16 other synthetic scenes): for each number of streams, transport and
 /// repeat, one run against a server of each [`LAYOUTS`] entry, in an order that rotates every
 /// repeat so that the machine's changing load falls on all alike. Figures: achieved frames/s,
-/// p50 / p99 latency, the batching gain (frames/s with batching over without) and the
-/// instances gain (two single-threaded instances over one with two threads), paired per repeat.
+/// p50 / p99 latency, and the [`GAINS`] ratios of frames/s, paired per repeat.
 fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measurement>> {
     use burn::prelude::Device;
-    use gazegate_models::YoloV9Config;
     use gazegate_models::export::{Batch, ExportConfig};
+    use gazegate_models::{YoloV9, read_checkpoint};
 
     anyhow::ensure!(args.fps.is_finite() && args.fps > 0.0 && args.seconds.is_finite() && args.seconds > 0.0, "--fps and --seconds must be > 0");
     anyhow::ensure!(!args.streams.is_empty() && !args.streams.contains(&0), "--streams: give positive numbers, e.g. 1,2,4");
@@ -636,20 +684,33 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
     synthesize(&config, &tmp.path().join("scene"), &|_| {})?;
     let frame_path = walkdir::WalkDir::new(tmp.path().join("scene")).into_iter().filter_map(Result::ok).find(|e| gazegate_dataset::is_image_path(e.path())).map(|e| e.into_path()).ok_or_else(|| anyhow::anyhow!("no synth frame"))?;
     let frame = bytes::Bytes::from(std::fs::read(&frame_path)?);
+    let weights = tmp.path().join("pretrained.safetensors");
+    gazegate_report::write_atomic(&weights, super::demo::PRETRAINED)?;
+    let checkpoint = read_checkpoint(&weights)?;
+    let calib_config = SynthConfig { images: 16, seed: 8, width: 640, height: 480, ..Default::default() };
+    synthesize(&calib_config, &tmp.path().join("calib"), &|_| {})?;
+    let calibration = gazegate_dataset::image_files(&[tmp.path().join("calib")])?
+        .iter()
+        .map(|p| gazegate_infer::preprocess::decode(p))
+        .collect::<Result<Vec<_>, _>>()?;
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     let mut out = Vec::new();
     for &imgsz in &args.imgsz {
-        let model_path = tmp.path().join(format!("yolov9t-{imgsz}.onnx"));
-        YoloV9Config::ultralytics_t(2).init(&Device::flex()).to_onnx(&ExportConfig::new(imgsz).with_batch(Batch::Dynamic))?.save(&model_path)?;
+        let fp32 = tmp.path().join(format!("yolov9t-{imgsz}.onnx"));
+        let int8 = tmp.path().join(format!("yolov9t-{imgsz}-int8.onnx"));
+        let onnx = YoloV9::from_checkpoint(&checkpoint, None, &Device::flex())?.0.to_onnx(&ExportConfig::new(imgsz).with_batch(Batch::Dynamic))?;
+        onnx.save(&fp32)?;
+        let session = gazegate_infer::SessionConfig { intra_threads: 2, ..Default::default() };
+        gazegate_report::write_atomic(&int8, gazegate_infer::quantize::quantize(&onnx.bytes, &int8, &calibration, session)?.0)?;
         let servers = rt.block_on(async {
             let mut v = Vec::new();
             for layout in LAYOUTS {
-                v.push(start_server(&model_path, layout).await?);
+                v.push(start_server(if layout.int8 { &int8 } else { &fp32 }, layout, args.max_wait_ms).await?);
             }
             anyhow::Ok(v)
         })?;
         for &streams in &args.streams {
-            let load = Load { streams, fps: args.fps, seconds: args.seconds, frame: frame.clone() };
+            let load = Load { streams, phase: args.phase, fps: args.fps, seconds: args.seconds, frame: frame.clone() };
             for transport in args.transport.list() {
                 // runs[layout][repeat]
                 let mut runs: Vec<Vec<ServeRun>> = LAYOUTS.iter().map(|_| Vec::new()).collect();
@@ -672,9 +733,10 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
                     // Sustained: the offered rate is answered (within 5%), nothing refused.
                     let sustained = fps_m >= 0.95 * offered && refused == 0 && dropped == 0;
                     let p = params(json!({
-                        "imgsz": imgsz, "streams": streams, "fps_per_stream": args.fps, "offered_fps": offered, "seconds": args.seconds,
-                        "transport": transport.name(), "instances": layout.instances, "intra_threads": layout.threads,
-                        "max_batch": layout.max_batch, "max_wait_ms": 2.0, "spinning": false,
+                        "imgsz": imgsz, "streams": streams, "phase": args.phase.name(), "fps_per_stream": args.fps, "offered_fps": offered, "seconds": args.seconds,
+                        "transport": transport.name(), "model": if layout.int8 { "pretrained yolov9t int8" } else { "pretrained yolov9t fp32" },
+                        "instances": layout.instances, "intra_threads": layout.threads,
+                        "max_batch": layout.max_batch, "max_wait_ms": args.max_wait_ms.unwrap_or(gazegate_server::SchedulerConfig::default().max_wait_ms), "spinning": false,
                         "frame": "640x480 jpeg (synth)", "refused": refused, "dropped_late": dropped, "frames_answered": rs.iter().map(|r| r.latencies_ms.len()).sum::<usize>(),
                         "mean_batch": Spread::of(&rs.iter().map(|r| r.mean_batch).collect::<Vec<_>>()).median,
                         "sustained": sustained, "target_met": sustained && p99_m < 40.0,
@@ -687,7 +749,7 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
                     println!("  refused {refused}, dropped late {dropped}, mean batch {:.2}, sustained {sustained}, load {:.1}", p["mean_batch"].as_f64().unwrap_or(f64::NAN), rs.last().map_or(f64::NAN, |r| r.load_1m));
                 }
                 let gain = |a: usize, b: usize| -> Vec<f64> { runs[a].iter().zip(&runs[b]).map(|(x, y)| x.fps / y.fps).collect() };
-                for (what, a, b) in [("batching-gain", 0, 1), ("instances-gain", 0, 2)] {
+                for (what, a, b) in GAINS {
                     let p = params(json!({ "imgsz": imgsz, "streams": streams, "transport": transport.name(), "what": format!("achieved frames/s of {} over {}, paired per repeat", LAYOUTS[a].name(), LAYOUTS[b].name()) }));
                     report(Measurement { name: format!("serve/{imgsz}/{}/s{streams}/{what}", transport.name()), unit: "x".into(), spread: Spread::of(&gain(a, b)), params: p }, &mut out);
                 }

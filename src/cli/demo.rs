@@ -48,7 +48,7 @@ pub struct DemoArgs {
 
 /// yolov9-t (2 classes, f16) trained from scratch on `gazegate dataset synth` scenes by `gazegate
 /// train`; how, and what it scores, is in `assets/pretrained/README.md`.
-const PRETRAINED: &[u8] = include_bytes!("../../assets/pretrained/yolov9t-synth.safetensors");
+pub(crate) const PRETRAINED: &[u8] = include_bytes!("../../assets/pretrained/yolov9t-synth.safetensors");
 
 /// Run the demo.
 pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {

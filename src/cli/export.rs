@@ -29,32 +29,68 @@ pub struct ExportArgs {
     /// Class names, comma-separated, in class order (default class0, class1, ...).
     #[arg(long, value_delimiter = ',')]
     pub names: Vec<String>,
-    /// Output file (default: the weights path with the extension .onnx).
+    /// Output file (default: the weights path with the extension .onnx, or -int8.onnx).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// INT8 post-training quantization (QDQ: int8 weights, uint8 activations) for CPUs;
+    /// activation ranges are calibrated through ONNX Runtime on images of --data.
+    #[arg(long, requires = "data", conflicts_with = "half")]
+    pub int8: bool,
+    /// The dataset whose images calibrate --int8 (its train split; its names when --names is not given).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Calibration images at most, spread evenly over the split (Ultralytics' int8 export uses
+    /// a dataloader's worth).
+    #[arg(long, default_value_t = 64)]
+    pub calib_images: usize,
 }
 
 /// Run `gazegate export`.
 pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
-    let out = args.out.clone().unwrap_or_else(|| args.weights.with_extension("onnx"));
+    let default_out = if args.int8 { format!("{}-int8.onnx", args.weights.with_extension("").display()) } else { args.weights.with_extension("onnx").display().to_string() };
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from(default_out));
     if out == args.weights {
         anyhow::bail!("--out {} is the weights file itself; choose another name", out.display());
     }
     let ckpt = read_checkpoint(&args.weights)?;
     let (model, _report) = YoloV9::from_checkpoint(&ckpt, None, &default_device())?;
     let what = describe(model.config());
+    let data = args.data.as_ref().map(gazegate_dataset::DataConfig::load).transpose()?;
+    let names = match (&data, args.names.is_empty()) {
+        (Some(d), true) => d.names.clone(),
+        _ => args.names.iter().map(|n| n.trim().to_string()).collect(),
+    };
     let config = ExportConfig::new(args.imgsz)
         .with_batch(if args.dynamic { Batch::Dynamic } else { Batch::Static(args.batch) })
         .with_precision(if args.half { Precision::F16 } else { Precision::F32 })
-        .with_names(args.names.iter().map(|n| n.trim().to_string()).collect());
+        .with_names(names);
     let onnx = model.to_onnx(&config).with_context(|| format!("exporting {}", args.weights.display()))?;
-    onnx.save(&out)?;
+    let mut size = onnx.bytes.len();
+    match &data {
+        Some(data) if args.int8 => {
+            let images = calibration_images(data, args.calib_images)?;
+            super::predict::ensure_onnxruntime()?;
+            let session = gazegate_infer::SessionConfig { intra_threads: 2, ..Default::default() };
+            let (bytes, report) = gazegate_infer::quantize::quantize(&onnx.bytes, &out, &images, session)?;
+            gazegate_report::write_atomic(&out, &bytes)?;
+            size = bytes.len();
+            println!(
+                "int8: {} activations and {} convolutions quantized ({} tail nodes kept float), calibrated on {} images of {}",
+                report.activations,
+                report.convs,
+                report.float_tail,
+                report.calibration_images,
+                data.yaml.display()
+            );
+        }
+        _ => onnx.save(&out)?,
+    }
     let [n, rows, anchors] = onnx.output_shape;
     let batch = if n == 0 { "batch".to_string() } else { n.to_string() };
     println!(
         "{what} -> {} ({:.1} MiB, {} nodes, opset {}): images [{batch}, 3, {}, {}] -> output0 [{batch}, {rows}, {anchors}]",
         out.display(),
-        onnx.bytes.len() as f64 / (1024.0 * 1024.0),
+        size as f64 / (1024.0 * 1024.0),
         onnx.nodes,
         gazegate_models::export::OPSET,
         args.imgsz,
@@ -62,4 +98,22 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
     );
     println!("names: {}", gazegate_models::export::python_names(&onnx.metadata.names));
     Ok(ExitCode::SUCCESS)
+}
+
+/// Up to `n` decoded images spread evenly over the train split of `data` (the validation split
+/// when there is no train image): calibrating on the split the metrics are not taken on.
+fn calibration_images(data: &gazegate_dataset::DataConfig, n: usize) -> anyhow::Result<Vec<image::RgbImage>> {
+    use gazegate_dataset::Split;
+    anyhow::ensure!(n > 0, "--calib-images must be at least 1");
+    let mut files = Vec::new();
+    for split in [Split::Train, Split::Val] {
+        files = gazegate_dataset::image_files(data.split(split).unwrap_or_default())?;
+        if !files.is_empty() {
+            break;
+        }
+    }
+    anyhow::ensure!(!files.is_empty(), "{}: no images in its train or val split to calibrate --int8 on", data.yaml.display());
+    let step = (files.len() as f64 / n as f64).max(1.0);
+    let picked: Vec<_> = (0..n.min(files.len())).map(|i| &files[(i as f64 * step) as usize]).collect();
+    picked.into_iter().map(|p| gazegate_infer::preprocess::decode(p).map_err(anyhow::Error::from)).collect()
 }

@@ -1,0 +1,372 @@
+//! Post-training static INT8 quantization of an ONNX detection model, in the QDQ format that
+//! ONNX Runtime fuses into integer kernels (`QLinearConv`, `QLinearMul`, ...).
+//!
+//! What is quantized, following ONNX Runtime's own `quantize_static` defaults (QDQ, per-channel
+//! weights, uint8 activations, MinMax calibration):
+//! - every activation of the network's trunk: the image input and the outputs of the ops in
+//!   [`QUANTIZED_OPS`], one `QuantizeLinear` / `DequantizeLinear` pair each, uint8 with a zero
+//!   point, scale and zero point from the minimum and maximum seen over the calibration images;
+//! - the weights of each convolution whose input and output are both quantized: int8,
+//!   symmetric, one scale per output channel; its bias int32 at the scale input x weight.
+//!
+//! What stays float: the decoding tail, found by walking back from the output through every op
+//! that is not a biased convolution. Those ops mix quantities of unlike range (box distances in
+//! pixels next to class probabilities in `[0, 1]`, concatenated into one tensor), which one
+//! uint8 scale cannot carry: quantizing them zeroed every score in a trial run. The walk stops at
+//! the head's last (biased) convolutions, whose inputs are quantized and outputs kept float. A
+//! convolution without bias on the way (Ultralytics' DFL projection) is part of the tail.
+
+use std::collections::{HashMap, HashSet};
+use std::path::Path;
+
+use image::RgbImage;
+use onnx_ir::{GraphProto, Message, ModelProto, NodeProto, TensorProto, ValueInfoProto};
+use ort::value::TensorRef;
+
+use crate::session::{self, SessionConfig};
+use crate::{Error, Optimization, preprocess};
+
+/// Ops whose outputs are quantized when they lie in the trunk: those ONNX Runtime has integer
+/// (QLinear* or int8 data-movement) kernels for.
+pub const QUANTIZED_OPS: [&str; 11] =
+    ["Conv", "Sigmoid", "Mul", "Add", "Concat", "MaxPool", "AveragePool", "Resize", "Split", "Relu", "LeakyRelu"];
+
+/// `TensorProto.DataType` values (onnx.proto).
+const FLOAT: i32 = 1;
+const UINT8: i32 = 2;
+const INT8: i32 = 3;
+const INT32: i32 = 6;
+
+/// What [`quantize`] did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QuantizeReport {
+    /// Activations given a quantize / dequantize pair.
+    pub activations: usize,
+    /// Convolutions with int8 weights.
+    pub convs: usize,
+    /// Nodes of the float decoding tail.
+    pub float_tail: usize,
+    /// Images the ranges were measured on.
+    pub calibration_images: usize,
+}
+
+/// An activation's uint8 quantization: real = scale x (q - zero_point).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Affine {
+    scale: f32,
+    zero_point: u8,
+}
+
+impl Affine {
+    /// ONNX Runtime's `compute_scale_zp` for uint8: the range widened to include 0, so that 0
+    /// (padding) is exact.
+    fn of_range(min: f32, max: f32) -> Self {
+        let (lo, hi) = (min.min(0.0), max.max(0.0));
+        if hi - lo <= f32::EPSILON {
+            return Self { scale: 1.0, zero_point: 0 };
+        }
+        let scale = (hi - lo) / 255.0;
+        Self { scale, zero_point: (-lo / scale).round().clamp(0.0, 255.0) as u8 }
+    }
+}
+
+/// Per-output-channel symmetric int8 weights: (values, one scale per channel).
+fn quantize_weights(values: &[f32], channels: usize) -> (Vec<i8>, Vec<f32>) {
+    let per = values.len() / channels.max(1);
+    let mut q = Vec::with_capacity(values.len());
+    let mut scales = Vec::with_capacity(channels);
+    for c in values.chunks(per.max(1)) {
+        let absmax = c.iter().fold(0f32, |m, v| m.max(v.abs()));
+        let s = if absmax > 0.0 { absmax / 127.0 } else { 1.0 };
+        scales.push(s);
+        q.extend(c.iter().map(|v| (v / s).round().clamp(-127.0, 127.0) as i8));
+    }
+    (q, scales)
+}
+
+fn tensor(name: &str, dims: &[i64], data_type: i32, raw: Vec<u8>) -> TensorProto {
+    let mut t = TensorProto::new();
+    t.name = name.into();
+    t.dims = dims.to_vec();
+    t.data_type = data_type;
+    t.raw_data = raw.into();
+    t
+}
+
+fn f32s(name: &str, dims: &[i64], v: &[f32]) -> TensorProto {
+    tensor(name, dims, FLOAT, v.iter().flat_map(|x| x.to_le_bytes()).collect())
+}
+
+/// The float values of an initializer (raw little-endian or `float_data`).
+fn float_values(t: &TensorProto) -> Option<Vec<f32>> {
+    if t.data_type != FLOAT {
+        return None;
+    }
+    if !t.raw_data.is_empty() {
+        return Some(t.raw_data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect());
+    }
+    Some(t.float_data.clone())
+}
+
+fn node(op: &str, name: &str, inputs: &[&str], output: &str, axis: Option<i64>) -> NodeProto {
+    let mut n = NodeProto::new();
+    n.op_type = op.into();
+    n.name = name.into();
+    n.input = inputs.iter().map(|s| s.to_string()).collect();
+    n.output = vec![output.to_string()];
+    if let Some(axis) = axis {
+        let mut a = onnx_ir::AttributeProto::new();
+        a.name = "axis".into();
+        a.type_ = onnx_ir::AttributeType::INT.into();
+        a.i = axis;
+        n.attribute.push(a);
+    }
+    n
+}
+
+/// The graph's structure: which node makes each tensor, and the names of initializers.
+struct Structure {
+    producer: HashMap<String, usize>,
+    initializers: HashSet<String>,
+}
+
+impl Structure {
+    fn of(g: &GraphProto) -> Self {
+        let mut producer = HashMap::new();
+        for (i, n) in g.node.iter().enumerate() {
+            for o in &n.output {
+                producer.insert(o.clone(), i);
+            }
+        }
+        Self { producer, initializers: g.initializer.iter().map(|t| t.name.clone()).collect() }
+    }
+
+    /// Nodes of the decoding tail, and the biased convolutions where the walk stopped.
+    fn tail(&self, g: &GraphProto, output: &str) -> (HashSet<usize>, HashSet<usize>) {
+        let (mut tail, mut heads) = (HashSet::new(), HashSet::new());
+        let mut stack: Vec<usize> = self.producer.get(output).copied().into_iter().collect();
+        while let Some(i) = stack.pop() {
+            let n = &g.node[i];
+            if n.op_type == "Conv" && n.input.len() >= 3 && !n.input[2].is_empty() {
+                heads.insert(i);
+                continue;
+            }
+            if !tail.insert(i) {
+                continue;
+            }
+            for input in &n.input {
+                if let Some(&p) = self.producer.get(input) {
+                    stack.push(p);
+                }
+            }
+        }
+        (tail, heads)
+    }
+}
+
+/// Widen `name`'s running (min, max) by `values` (non-finite values are ignored).
+fn widen(ranges: &mut HashMap<String, (f32, f32)>, name: &str, values: &[f32]) {
+    let e = ranges.entry(name.to_string()).or_insert((f32::INFINITY, f32::NEG_INFINITY));
+    for &v in values.iter().filter(|v| v.is_finite()) {
+        e.0 = e.0.min(v);
+        e.1 = e.1.max(v);
+    }
+}
+
+/// The model with every tensor in `tensors` also a graph output (float, shape unstated), so
+/// that one run reports their values.
+fn with_outputs(model: &ModelProto, tensors: &[String]) -> Result<Vec<u8>, String> {
+    let mut m = model.clone();
+    let g = m.graph.mut_or_insert_default();
+    for t in tensors {
+        let mut info = ValueInfoProto::new();
+        info.name = t.clone();
+        info.type_.mut_or_insert_default().mut_tensor_type().elem_type = FLOAT;
+        g.output.push(info);
+    }
+    m.write_to_bytes().map_err(|e| e.to_string())
+}
+
+/// Quantize the float32 ONNX detection model `bytes` (`path` names it in errors), measuring
+/// activation ranges on `calibration` (decoded images, letterboxed to the model's input as
+/// every caller does). Returns the new model's bytes.
+///
+/// # Errors
+/// [`Error::Model`] for bytes that are not an ONNX model, a model that is not float32 with one
+/// square image input, or no calibration images; ONNX Runtime's errors while calibrating.
+pub fn quantize(bytes: &[u8], path: &Path, calibration: &[RgbImage], config: SessionConfig) -> Result<(Vec<u8>, QuantizeReport), Error> {
+    let bad = |reason: String| Error::Model { path: path.to_path_buf(), reason };
+    if calibration.is_empty() {
+        return Err(bad("no calibration images".into()));
+    }
+    let mut model = ModelProto::parse_from_bytes(bytes).map_err(|e| bad(format!("not an ONNX model: {e}")))?;
+    let g = model.graph.as_ref().ok_or_else(|| bad("the model has no graph".into()))?;
+    let s = Structure::of(g);
+    let image_input = g
+        .input
+        .iter()
+        .find(|i| !s.initializers.contains(&i.name))
+        .ok_or_else(|| bad("no image input".into()))?;
+    let input_type = image_input.type_.tensor_type().elem_type;
+    if input_type != FLOAT {
+        return Err(bad(format!("input {} is of ONNX type {input_type}, not float32: quantize a float32 export (without --half)", image_input.name)));
+    }
+    let input_name = image_input.name.clone();
+    let output = g.output.first().ok_or_else(|| bad("no outputs".into()))?.name.clone();
+    let (tail, heads) = s.tail(g, &output);
+
+    // The activations to quantize, in graph order.
+    let mut activations = vec![input_name.clone()];
+    for (i, n) in g.node.iter().enumerate() {
+        if !tail.contains(&i) && !heads.contains(&i) && QUANTIZED_OPS.contains(&n.op_type.as_str()) {
+            activations.extend(n.output.iter().filter(|o| !o.is_empty()).cloned());
+        }
+    }
+
+    // Calibration: one run per image through the model with every activation as an output.
+    let probe = with_outputs(&model, &activations[1..]).map_err(|e| bad(format!("building the calibration model: {e}")))?;
+    let calib_config = SessionConfig { optimization: Optimization::Basic, ..config };
+    let mut session = session::build(&probe, path, calib_config)?;
+    let dims = image_input.type_.tensor_type().shape.dim.iter().map(|d| d.dim_value()).collect::<Vec<_>>();
+    let imgsz = match dims[..] {
+        [_, 3, h, w] if h > 0 && h == w => h as u32,
+        _ => return Err(bad(format!("input {input_name} has shape {dims:?}; quantizing needs a square [N, 3, S, S] input"))),
+    };
+    let batch = dims[0].max(1) as usize;
+    let mut ranges: HashMap<String, (f32, f32)> = HashMap::new();
+    for chunk in calibration.chunks(batch) {
+        let mut images = chunk.to_vec();
+        // A fixed batch larger than what is left: repeat the last image.
+        while images.len() < batch {
+            images.push(images[images.len() - 1].clone());
+        }
+        let (input, _) = preprocess::prepare_batch(&images, imgsz);
+        widen(&mut ranges, &input_name, &input);
+        let shape = [batch as i64, 3, imgsz as i64, imgsz as i64];
+        let run_err = |e: ort::Error| Error::Inference { path: path.to_path_buf(), reason: format!("calibration run: {e}") };
+        let t = TensorRef::from_array_view((shape, &input[..])).map_err(run_err)?;
+        let outputs = session.run(ort::inputs![input_name.as_str() => t]).map_err(run_err)?;
+        for name in &activations[1..] {
+            let (_, values) = outputs[name.as_str()].try_extract_tensor::<f32>().map_err(run_err)?;
+            widen(&mut ranges, name, values);
+        }
+    }
+    let affine: HashMap<String, Affine> = ranges.into_iter().map(|(k, (lo, hi))| (k, Affine::of_range(lo, hi))).collect();
+
+    // The rewrite: a Q/DQ pair after each activation's producer; consumers read the DQ output.
+    let g = model.graph.mut_or_insert_default();
+    let renamed: HashMap<String, String> = activations.iter().map(|a| (a.clone(), format!("{a}.dq"))).collect();
+    let init_index: HashMap<String, usize> = g.initializer.iter().enumerate().map(|(i, t)| (t.name.clone(), i)).collect();
+    let mut uses: HashMap<String, usize> = HashMap::new();
+    for n in &g.node {
+        for i in &n.input {
+            *uses.entry(i.clone()).or_default() += 1;
+        }
+    }
+    let mut new_init: Vec<TensorProto> = Vec::new();
+    let mut dropped: HashSet<String> = HashSet::new();
+    let mut nodes: Vec<NodeProto> = Vec::with_capacity(g.node.len() * 3);
+    let qdq = |name: &str, a: Affine, new_init: &mut Vec<TensorProto>, nodes: &mut Vec<NodeProto>| {
+        let (s, z) = (format!("{name}.scale"), format!("{name}.zero_point"));
+        new_init.push(f32s(&s, &[], &[a.scale]));
+        new_init.push(tensor(&z, &[], UINT8, vec![a.zero_point]));
+        let q = format!("{name}.q");
+        nodes.push(node("QuantizeLinear", &format!("{name}.quantize"), &[name, &s, &z], &q, None));
+        nodes.push(node("DequantizeLinear", &format!("{name}.dequantize"), &[&q, &s, &z], &format!("{name}.dq"), None));
+    };
+    qdq(&input_name, affine[&input_name], &mut new_init, &mut nodes);
+    let mut convs = 0;
+    let old_nodes = std::mem::take(&mut g.node);
+    for mut n in old_nodes {
+        let quantized_out = n.output.first().is_some_and(|o| affine.contains_key(o));
+        if n.op_type == "Conv" && quantized_out && n.input.len() >= 2 {
+            let x_scale = affine.get(&n.input[0]).map(|a| a.scale);
+            let w_name = n.input[1].clone();
+            let w = init_index.get(&w_name).map(|&k| &g.initializer[k]);
+            if let (Some(x_scale), Some(w)) = (x_scale, w)
+                && uses.get(&w_name) == Some(&1)
+                && let Some(values) = float_values(w)
+            {
+                let channels = w.dims.first().copied().unwrap_or(1).max(1) as usize;
+                let (q, scales) = quantize_weights(&values, channels);
+                let c = channels as i64;
+                let (wq, ws, wz, wdq) = (format!("{w_name}.int8"), format!("{w_name}.scale"), format!("{w_name}.zero_point"), format!("{w_name}.dq"));
+                new_init.push(tensor(&wq, &w.dims, INT8, q.iter().map(|v| *v as u8).collect()));
+                new_init.push(f32s(&ws, &[c], &scales));
+                new_init.push(tensor(&wz, &[c], INT8, vec![0; channels]));
+                nodes.push(node("DequantizeLinear", &format!("{w_name}.dequantize"), &[&wq, &ws, &wz], &wdq, Some(0)));
+                dropped.insert(w_name.clone());
+                n.input[1] = wdq;
+                if let Some(b_name) = n.input.get(2).filter(|b| !b.is_empty()).cloned()
+                    && uses.get(&b_name) == Some(&1)
+                    && let Some(b) = init_index.get(&b_name).map(|&k| &g.initializer[k])
+                    && let Some(bias) = float_values(b)
+                    && bias.len() == channels
+                {
+                    let bs: Vec<f32> = scales.iter().map(|s| s * x_scale).collect();
+                    let bq: Vec<u8> = bias.iter().zip(&bs).flat_map(|(v, s)| ((v / s).round() as i32).to_le_bytes()).collect();
+                    let (bqn, bsn, bzn, bdq) = (format!("{b_name}.int32"), format!("{b_name}.scale"), format!("{b_name}.zero_point"), format!("{b_name}.dq"));
+                    new_init.push(tensor(&bqn, &[c], INT32, bq));
+                    new_init.push(f32s(&bsn, &[c], &bs));
+                    new_init.push(tensor(&bzn, &[c], INT32, vec![0; 4 * channels]));
+                    nodes.push(node("DequantizeLinear", &format!("{b_name}.dequantize"), &[&bqn, &bsn, &bzn], &bdq, Some(0)));
+                    dropped.insert(b_name);
+                    n.input[2] = bdq;
+                }
+                convs += 1;
+            }
+        }
+        for input in n.input.iter_mut() {
+            if let Some(r) = renamed.get(input.as_str()) {
+                *input = r.clone();
+            }
+        }
+        let outs: Vec<String> = n.output.iter().filter(|o| affine.contains_key(*o)).cloned().collect();
+        nodes.push(n);
+        for o in outs {
+            qdq(&o, affine[&o], &mut new_init, &mut nodes);
+        }
+    }
+    g.node = nodes;
+    g.initializer.retain(|t| !dropped.contains(&t.name));
+    g.initializer.extend(new_init);
+    let report = QuantizeReport { activations: activations.len(), convs, float_tail: tail.len() + heads.len(), calibration_images: calibration.len() };
+    model.metadata_props.push(Default::default());
+    let entry = model.metadata_props.last_mut().expect("just pushed");
+    entry.key = "quantization".into();
+    entry.value = format!(
+        "int8 static QDQ (gazegate): uint8 per-tensor activations (min/max over {} images), int8 per-channel weights; {} activations, {} convs; decoding tail float",
+        report.calibration_images, report.activations, report.convs
+    );
+    let out = model.write_to_bytes().map_err(|e| bad(format!("writing the quantized model: {e}")))?;
+    Ok((out, report))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ranges_include_zero_and_map_it_exactly() {
+        let a = Affine::of_range(0.0, 1.0);
+        assert_eq!(a.zero_point, 0);
+        assert!((a.scale - 1.0 / 255.0).abs() < 1e-9);
+        let b = Affine::of_range(-0.3, 5.1);
+        assert!((b.scale * 255.0 - 5.4).abs() < 1e-5);
+        assert_eq!(b.zero_point, (0.3f32 / b.scale).round() as u8);
+        // a positive-only range still starts at 0 (SiLU outputs, the image)
+        assert_eq!(Affine::of_range(2.0, 4.0).zero_point, 0);
+        assert_eq!(Affine::of_range(0.0, 0.0), Affine { scale: 1.0, zero_point: 0 }, "an all-zero tensor keeps a usable scale");
+    }
+
+    #[test]
+    fn weights_are_symmetric_per_output_channel() {
+        // two channels of three values: absmax 2.54 and 0.127
+        let (q, s) = quantize_weights(&[2.54, -1.27, 0.0, 0.127, 0.0635, -0.127], 2);
+        assert_eq!(s.len(), 2);
+        assert!((s[0] - 0.02).abs() < 1e-7 && (s[1] - 0.001).abs() < 1e-8, "{s:?}");
+        assert_eq!(q, vec![127, -64, 0, 127, 64, -127]);
+        let (q0, s0) = quantize_weights(&[0.0, 0.0], 1);
+        assert_eq!((q0, s0), (vec![0, 0], vec![1.0]), "an all-zero channel keeps a usable scale");
+    }
+}
