@@ -5,6 +5,7 @@ mod demo;
 mod eval;
 mod infer;
 mod model;
+mod quantize;
 mod train;
 mod server;
 mod replay;

@@ -263,8 +263,9 @@ fn bad_requests_get_a_json_4xx_naming_the_problem() {
 fn overload_answers_503_and_resource_exhausted_and_every_accepted_frame_is_answered() {
     let rt = runtime();
     let mut config = test_config();
-    // The first frame of a batch waits 150 ms for a second one; meanwhile the queue (1) is
-    // full and everything else is refused at once.
+    // One instance, whose first frame of a batch waits 150 ms for a second one; meanwhile the
+    // queue (1) is full and everything else is refused at once.
+    config.detector.instances = 1;
     config.scheduler.queue_capacity = 1;
     config.scheduler.max_batch = 4;
     config.scheduler.max_wait_ms = 150.0;
@@ -481,6 +482,7 @@ fn idle_sessions_expire_the_table_is_bounded_and_shutdown_drains() {
     let mut config = test_config();
     config.sessions.idle_s = 0.2;
     config.sessions.max_sessions = 2;
+    config.detector.instances = 1;
     config.scheduler.max_batch = 2;
     config.scheduler.max_wait_ms = 300.0;
     let server = start(&rt, config);

@@ -10,6 +10,7 @@
 //!   detection models, ours and Ultralytics' (`output0` `[N, 4 + nc, A]`), with their metadata
 //!   ([`metadata`]); `Send + Sync` for the gate service.
 //! - [`preprocess`]: decode (EXIF), letterbox with the loader's own code, RGB, /255, NCHW.
+//! - [`prefetch`]: [`prefetch::DecodeAhead`], decoding the next images on a thread of its own.
 //! - [`quantize`]: post-training static INT8 quantization (QDQ) calibrated through ONNX Runtime.
 //! - [`runtime`]: where the ONNX Runtime library comes from (`ORT_DYLIB_PATH`, the project cache
 //!   filled by `scripts/onnxruntime`) and its installation from the PyPI wheel.
@@ -20,6 +21,7 @@ pub mod metrics;
 pub mod plots;
 pub mod postprocess;
 pub mod metadata;
+pub mod prefetch;
 pub mod preprocess;
 pub mod quantize;
 pub mod runtime;

@@ -219,15 +219,33 @@ impl Detector {
         let t = Instant::now();
         let (input, letterboxes) = self.prepare(images)?;
         let letterbox = t.elapsed();
+        let (detections, infer, postprocess) = self.run_prepared(&input, &letterboxes, post)?;
+        Ok((detections, StageTimes { letterbox, infer, postprocess }))
+    }
+
+    /// Detect objects in images already prepared: `input` is [`Detector::prepare`]'s (or
+    /// [`preprocess::prepare_batch`]'s at [`Detector::imgsz`]) NCHW values of
+    /// `letterboxes.len()` images.
+    pub fn detect_prepared(&self, input: &[f32], letterboxes: &[gazegate_dataset::Letterbox], post: &PostprocessConfig) -> Result<Vec<Vec<Detection>>, Error> {
+        Ok(self.run_prepared(input, letterboxes, post)?.0)
+    }
+
+    /// [`Detector::detect_prepared`] with the time of its stages (`letterbox` is zero).
+    pub fn detect_prepared_timed(&self, input: &[f32], letterboxes: &[gazegate_dataset::Letterbox], post: &PostprocessConfig) -> Result<(Vec<Vec<Detection>>, StageTimes), Error> {
+        let (detections, infer, postprocess) = self.run_prepared(input, letterboxes, post)?;
+        Ok((detections, StageTimes { letterbox: Duration::ZERO, infer, postprocess }))
+    }
+
+    fn run_prepared(&self, input: &[f32], letterboxes: &[gazegate_dataset::Letterbox], post: &PostprocessConfig) -> Result<(Vec<Vec<Detection>>, Duration, Duration), Error> {
+        let n = letterboxes.len();
         let t = Instant::now();
-        let (head, dims) = self.run_raw(&input, images.len())?;
+        let (head, dims) = self.run_raw(input, n)?;
         let infer = t.elapsed();
         let t = Instant::now();
         let mut post = Postprocessor::new(*post)?;
         let shape = HeadShape { classes: dims[1] - 4, anchors: dims[2] };
-        let detections = post.run_batch(&head, images.len(), shape, Some(&letterboxes))?;
-        let postprocess = t.elapsed();
-        Ok((detections, StageTimes { letterbox, infer, postprocess }))
+        let detections = post.run_batch(&head, n, shape, Some(letterboxes))?;
+        Ok((detections, infer, t.elapsed()))
     }
 
     /// The NCHW input and letterboxes of decoded images (only square inputs are letterboxed).

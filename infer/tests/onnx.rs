@@ -200,6 +200,51 @@ print(md['names']); print(md['imgsz'], md['stride'], md['task'], md['batch'])\n"
         assert_eq!(lines[1], "{0: 'box-grasped', 1: 'box-not-grasped'}");
         assert_eq!(lines[2], "[64, 64] 32 detect 1");
     }
+
+    // The INT8 rewrite of the dynamic export is a valid model too: QDQ pairs, int8 weights,
+    // the decoding tail float, and the metadata carried over with a note of the quantization.
+    let float = std::fs::read(dir.path().join("dynamic.onnx")).unwrap();
+    let images: Vec<image::RgbImage> = (0..3u64)
+        .map(|seed| {
+            let v = pixels(80 * 60 * 3, seed);
+            image::RgbImage::from_fn(80, 60, |x, y| {
+                let i = 3 * (y * 80 + x) as usize;
+                image::Rgb([(v[i] * 255.0) as u8, (v[i + 1] * 255.0) as u8, (v[i + 2] * 255.0) as u8])
+            })
+        })
+        .collect();
+    let path = dir.path().join("int8.onnx");
+    let config = SessionConfig { intra_threads: 1, ..SessionConfig::default() };
+    let (bytes, report) = gazegate_infer::quantize::quantize(&float, &path, &images, config).unwrap();
+    std::fs::write(&path, &bytes).unwrap();
+    assert_eq!(report.calibration_images, 3);
+    // The last conv of each box and class branch at 3 levels keeps a float output, with the
+    // decoding after them.
+    assert!(report.convs > 100 && report.float_tail > 6, "{report:?}");
+    let script = "import sys, onnx, collections\n\
+m = onnx.load(sys.argv[1])\n\
+onnx.checker.check_model(m, full_check=True)\n\
+ops = collections.Counter(n.op_type for n in m.graph.node)\n\
+md = {p.key: p.value for p in m.metadata_props}\n\
+int8 = sum(1 for t in m.graph.initializer if t.data_type == 3)\n\
+print(ops['QuantizeLinear'], ops['DequantizeLinear'], int8, md['names'], 'quantization' in md)\n";
+    let out = Command::new(&py).env("PYTHONPATH", &onnx_pkg).arg("-c").arg(script).arg(&path).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(out.status.success(), "int8: onnx.checker failed: {}{}", text, String::from_utf8_lossy(&out.stderr));
+    let f: Vec<&str> = text.split_whitespace().collect();
+    let (q, dq, int8): (usize, usize, usize) = (f[0].parse().unwrap(), f[1].parse().unwrap(), f[2].parse().unwrap());
+    assert_eq!(q, report.activations, "one QuantizeLinear per activation: {text}");
+    // A DequantizeLinear per activation, per conv weight and per conv bias (every fused conv
+    // has one); int8 initializers: each weight and its zero points.
+    assert_eq!(dq, q + 2 * report.convs, "{text}");
+    assert_eq!(int8, 2 * report.convs, "{text}");
+    assert!(text.trim_end().ends_with("True") && text.contains("box-grasped"), "{text}");
+    // ONNX Runtime loads and runs it; an fp16 export is refused with the reason.
+    let det = Detector::open(&path, config).unwrap();
+    assert_eq!(det.detect(&images, &gazegate_infer::PostprocessConfig::default()).unwrap().len(), 3);
+    let half = std::fs::read(dir.path().join("half.onnx")).unwrap();
+    let e = gazegate_infer::quantize::quantize(&half, &dir.path().join("half.onnx"), &images, config).unwrap_err().to_string();
+    assert!(e.contains("half.onnx") && e.contains("float32"), "{e}");
 }
 
 #[test]

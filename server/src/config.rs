@@ -8,7 +8,7 @@
 //! instances = 2
 //! intra_threads = 1
 //! [scheduler]
-//! max_batch = 8
+//! max_batch = 1
 //! max_wait_ms = 2.0
 //! [sessions]
 //! max_sessions = 64

@@ -33,7 +33,9 @@ use crate::metrics::Metrics;
 pub struct SchedulerConfig {
     /// Frames waiting at most; beyond this, requests are rejected. Default 32.
     pub queue_capacity: usize,
-    /// Frames per detector run at most. Default 8.
+    /// Frames per detector run at most. Default 1: on CPU instances a batch costs nearly its
+    /// frames' sum and its frames wait for each other (README "Serving throughput"); a GPU, or
+    /// one instance with many threads, gains from 8.
     pub max_batch: usize,
     /// How long the first frame of a batch waits for company, in milliseconds, when the model
     /// has a single instance (several instances take only what is queued). Default 2.
@@ -42,7 +44,7 @@ pub struct SchedulerConfig {
 
 impl Default for SchedulerConfig {
     fn default() -> Self {
-        Self { queue_capacity: 32, max_batch: 8, max_wait_ms: 2.0 }
+        Self { queue_capacity: 32, max_batch: 1, max_wait_ms: 2.0 }
     }
 }
 

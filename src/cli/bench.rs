@@ -195,7 +195,9 @@ fn load_averages() -> [f64; 3] {
 /// `predict` end to end per image on synthetic 640x480 JPEG frames, split into decode (read +
 /// JPEG decode), letterbox (straight into the NCHW input), inference and post-processing
 /// (confidence filter, NMS, un-letterbox), and the pre + post time as a share of the inference
-/// time. The two sizes alternate inside each repeat, so a noisy machine slows both alike.
+/// time; then the same images as `predict` runs them, decoding and letterboxing ahead on a
+/// second thread, with the wall time it adds to that pass's inference time. The two sizes alternate inside
+/// each repeat, so a noisy machine slows both alike.
 fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
     use burn::prelude::Device;
     use gazegate_infer::{Detector, PostprocessConfig, SessionConfig, preprocess};
@@ -208,7 +210,7 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
     let load_before = json!(load_averages());
     let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
     let tmp = tempfile::tempdir()?;
-    let config = SynthConfig { images: 10, seed: 3, width: 640, height: 480, ..Default::default() };
+    let config = SynthConfig { images: 30, seed: 3, width: 640, height: 480, ..Default::default() };
     synthesize(&config, tmp.path(), &|_| {})?;
     let mut files: Vec<_> = walkdir::WalkDir::new(tmp.path()).into_iter().filter_map(Result::ok).filter(|e| gazegate_dataset::is_image_path(e.path())).map(|e| e.into_path()).collect();
     files.sort();
@@ -227,7 +229,7 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
         detector.detect(std::slice::from_ref(&first), &post)?;
         detectors.push(detector);
     }
-    const STAGES: [&str; 6] = ["decode", "letterbox", "infer", "postprocess", "total", "overhead"];
+    const STAGES: [&str; 9] = ["decode", "letterbox", "infer", "postprocess", "total", "overhead", "pipelined", "pipelined-infer", "pipelined-overhead"];
     // [size][batch 1, batch 8] ORT ms/image, and [size][stage] end-to-end values, per repeat
     let mut ort = vec![[Vec::new(), Vec::new()]; sizes.len()];
     let mut predict = vec![vec![Vec::new(); STAGES.len()]; sizes.len()];
@@ -250,8 +252,19 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
                 i += ms(times.infer);
                 p += ms(times.postprocess);
             }
+            // As `predict` runs them: decoding and letterboxing ahead on a thread of their own.
+            // The overhead is the wall time beyond this pass's own inference time; that the
+            // reading thread does not slow the model shows as `pipelined-infer` against `infer`.
+            let t = Instant::now();
+            let mut pi = 0.0;
+            for d in gazegate_infer::prefetch::DecodeAhead::letterboxed(files.clone(), 2, *imgsz as u32) {
+                d.image?;
+                let (input, letterbox) = d.input.ok_or_else(|| anyhow::anyhow!("{}: not prepared", d.path.display()))?;
+                pi += ms(detector.detect_prepared_timed(&input, std::slice::from_ref(&letterbox), &post)?.1.infer);
+            }
+            let wall = ms(t.elapsed());
             let n = files.len() as f64;
-            let values = [d / n, l / n, i / n, p / n, (d + l + i + p) / n, 100.0 * (d + l + p) / i];
+            let values = [d / n, l / n, i / n, p / n, (d + l + i + p) / n, 100.0 * (d + l + p) / i, wall / n, pi / n, 100.0 * (wall - pi) / pi];
             for (stage, v) in predict[k].iter_mut().zip(values) {
                 stage.push(v);
             }
@@ -270,12 +283,12 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
             report(m, &mut out);
         }
         for (stage, values) in STAGES.iter().zip(&predict[k]) {
-            let unit = if *stage == "overhead" { "% of infer" } else { "ms/image" };
+            let unit = if stage.ends_with("overhead") { "% of infer" } else { "ms/image" };
             let m = Measurement {
                 name: format!("infer/predict/{imgsz}/{stage}"),
                 unit: unit.into(),
                 spread: Spread::of(values),
-                params: params(json!({ "model": "yolov9t nc=2", "imgsz": imgsz, "batch": 1, "intra_threads": threads, "images": files.len(), "source": "640x480 jpeg (synth)", "conf": 0.25, "overhead": "(decode + letterbox + postprocess) / infer", "load_average_before": load_before, "load_average_after": load_after })),
+                params: params(json!({ "model": "yolov9t nc=2", "imgsz": imgsz, "batch": 1, "intra_threads": threads, "images": files.len(), "source": "640x480 jpeg (synth)", "conf": 0.25, "overhead": "(decode + letterbox + postprocess) / infer", "pipelined_overhead": "(wall time, reading ahead on a second thread - that pass's infer time) / that infer time", "load_average_before": load_before, "load_average_after": load_after })),
             };
             report(m, &mut out);
         }

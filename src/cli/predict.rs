@@ -7,8 +7,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, bail};
 use burn::prelude::*;
-use gazegate_infer::preprocess;
-use gazegate_infer::{Detection, Detector, HeadShape, PostprocessConfig, Postprocessor, SessionConfig};
+use gazegate_infer::{Detection, Detector, HeadShape, Letterbox, PostprocessConfig, Postprocessor, SessionConfig};
 use gazegate_models::{YoloV9, default_device, read_checkpoint};
 use image::RgbImage;
 use serde_json::json;
@@ -65,18 +64,26 @@ impl Engine {
         }
     }
 
-    fn detect(&self, images: &[RgbImage], post: &PostprocessConfig) -> anyhow::Result<Vec<Vec<Detection>>> {
+    /// Square input size the images are letterboxed to.
+    fn imgsz(&self) -> u32 {
         match self {
-            Engine::Onnx(d) => Ok(d.detect(images, post)?),
+            Engine::Onnx(d) => d.imgsz(),
+            Engine::Burn { imgsz, .. } => *imgsz,
+        }
+    }
+
+    /// Detections for `letterboxes.len()` images prepared at [`Engine::imgsz`] (NCHW `input`).
+    fn detect_prepared(&self, input: Vec<f32>, letterboxes: &[Letterbox], post: &PostprocessConfig) -> anyhow::Result<Vec<Vec<Detection>>> {
+        match self {
+            Engine::Onnx(d) => Ok(d.detect_prepared(&input, letterboxes, post)?),
             Engine::Burn { model, device, imgsz, .. } => {
-                let (input, letterboxes) = preprocess::prepare_batch(images, *imgsz);
                 let s = *imgsz as usize;
-                let x = Tensor::<4>::from_data(TensorData::new(input, [images.len(), 3, s, s]), device);
+                let x = Tensor::<4>::from_data(TensorData::new(input, [letterboxes.len(), 3, s, s]), device);
                 let y = model.forward(x);
                 let [n, rows, anchors] = y.dims();
                 let head = y.into_data().convert::<f32>().try_to_vec::<f32>().map_err(|e| anyhow::anyhow!("{e:?}"))?;
                 let mut post = Postprocessor::new(*post)?;
-                Ok(post.run_batch(&head, n, HeadShape { classes: rows - 4, anchors }, Some(&letterboxes))?)
+                Ok(post.run_batch(&head, n, HeadShape { classes: rows - 4, anchors }, Some(letterboxes))?)
             }
         }
     }
@@ -93,6 +100,10 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
             ensure_onnxruntime()?;
             let config = SessionConfig { intra_threads: args.threads, ..Default::default() };
             let detector = Detector::open(model, config)?;
+            let [h, w] = detector.info().imgsz;
+            if h != w {
+                bail!("{}: input {h}x{w} is not square; only square inputs are letterboxed", model.display());
+            }
             if let Some(s) = args.imgsz
                 && s as usize != detector.info().imgsz[0].max(detector.info().imgsz[1])
             {
@@ -122,25 +133,36 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     let mut failed = 0usize;
-    for chunk in files.chunks(args.batch.max(1)) {
-        let mut images = Vec::with_capacity(chunk.len());
-        let mut paths = Vec::with_capacity(chunk.len());
-        for path in chunk {
-            match preprocess::decode(path) {
-                Ok(img) => {
+    // Decoding and letterboxing run a batch or two ahead on their own thread, overlapping
+    // inference.
+    let batch = args.batch.max(1);
+    let mut decoded = gazegate_infer::prefetch::DecodeAhead::letterboxed(files.clone(), 2 * batch, engine.imgsz());
+    loop {
+        let (mut images, mut paths, mut input, mut letterboxes) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut taken = 0;
+        for d in decoded.by_ref().take(batch) {
+            taken += 1;
+            match (d.image, d.input) {
+                (Ok(img), Some((values, letterbox))) => {
                     images.push(img);
-                    paths.push(path);
+                    paths.push(d.path);
+                    input.extend_from_slice(&values);
+                    letterboxes.push(letterbox);
                 }
-                Err(e) => {
+                (Err(e), _) => {
                     eprintln!("error: {e}");
                     failed += 1;
                 }
+                (Ok(_), None) => unreachable!("a letterboxed DecodeAhead prepares every image it decodes"),
             }
+        }
+        if taken == 0 {
+            break;
         }
         if images.is_empty() {
             continue;
         }
-        let detections = engine.detect(&images, &post)?;
+        let detections = engine.detect_prepared(input, &letterboxes, &post)?;
         for ((path, img), dets) in paths.iter().zip(&images).zip(&detections) {
             let line = json!({
                 "file": path.display().to_string(),

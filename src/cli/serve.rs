@@ -31,10 +31,11 @@ pub struct ServeArgs {
     /// Detections per image at most (default 300).
     #[arg(long)]
     pub max_det: Option<usize>,
-    /// Frames per detector run at most (default 8; 1 turns batching off).
+    /// Frames per detector run at most (default 1, no batching: best on CPU instances; try 8 on
+    /// a GPU or with --instances 1).
     #[arg(long, env = "GAZEGATE_MAX_BATCH")]
     pub max_batch: Option<usize>,
-    /// How long a batch waits for more frames, ms (default 2).
+    /// How long a lone instance's batch waits for more frames, ms (default 2).
     #[arg(long)]
     pub max_wait_ms: Option<f64>,
     /// Inference queue capacity (default 32).
