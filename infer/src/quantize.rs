@@ -187,6 +187,100 @@ fn with_outputs(model: &ModelProto, tensors: &[String]) -> Result<Vec<u8>, Strin
     m.write_to_bytes().map_err(|e| e.to_string())
 }
 
+/// Ranges of `activations` (the image input first) over `calibration`: one run per image, or
+/// per fixed batch, of `model` with every activation as an output.
+struct Calibration<'a> {
+    path: &'a Path,
+    input: &'a str,
+    imgsz: u32,
+    batch: usize,
+}
+
+impl Calibration<'_> {
+    fn run(&self, model: &ModelProto, activations: &[String], images: &[RgbImage], config: SessionConfig) -> Result<HashMap<String, Affine>, Error> {
+        let probe = with_outputs(model, &activations[1..])
+            .map_err(|e| Error::Model { path: self.path.to_path_buf(), reason: format!("building the calibration model: {e}") })?;
+        let mut session = session::build(&probe, self.path, SessionConfig { optimization: Optimization::Basic, ..config })?;
+        let run_err = |e: ort::Error| Error::Inference { path: self.path.to_path_buf(), reason: format!("calibration run: {e}") };
+        let mut ranges: HashMap<String, (f32, f32)> = HashMap::new();
+        for chunk in images.chunks(self.batch) {
+            let mut batch = chunk.to_vec();
+            // A fixed batch larger than what is left: repeat the last image.
+            while batch.len() < self.batch {
+                batch.push(batch[batch.len() - 1].clone());
+            }
+            let (input, _) = preprocess::prepare_batch(&batch, self.imgsz);
+            widen(&mut ranges, self.input, &input);
+            let shape = [self.batch as i64, 3, i64::from(self.imgsz), i64::from(self.imgsz)];
+            let t = TensorRef::from_array_view((shape, &input[..])).map_err(run_err)?;
+            let outputs = session.run(ort::inputs![self.input => t]).map_err(run_err)?;
+            for name in &activations[1..] {
+                let (_, values) = outputs[name.as_str()].try_extract_tensor::<f32>().map_err(run_err)?;
+                widen(&mut ranges, name, values);
+            }
+        }
+        Ok(ranges.into_iter().map(|(k, (lo, hi))| (k, Affine::of_range(lo, hi))).collect())
+    }
+}
+
+/// The nodes and initializers of the rewritten graph, built in graph order.
+#[derive(Default)]
+struct Rewrite {
+    nodes: Vec<NodeProto>,
+    initializers: Vec<TensorProto>,
+    /// Float initializers replaced by quantized ones.
+    replaced: HashSet<String>,
+}
+
+impl Rewrite {
+    /// `name` through QuantizeLinear then DequantizeLinear, read by its consumers as `<name>.dq`.
+    fn qdq(&mut self, name: &str, a: Affine) {
+        let (s, z, q) = (format!("{name}.scale"), format!("{name}.zero_point"), format!("{name}.q"));
+        self.initializers.push(f32s(&s, &[], &[a.scale]));
+        self.initializers.push(tensor(&z, &[], UINT8, vec![a.zero_point]));
+        self.nodes.push(node("QuantizeLinear", &format!("{name}.quantize"), &[name, &s, &z], &q, None));
+        self.nodes.push(node("DequantizeLinear", &format!("{name}.dequantize"), &[&q, &s, &z], &format!("{name}.dq"), None));
+    }
+
+    /// The float initializer `name` replaced by `stored` (its quantized values) with one scale
+    /// and zero point per output channel (axis 0), read through a DequantizeLinear as
+    /// `<name>.dq`.
+    fn dequantized(&mut self, name: &str, stored: TensorProto, scales: &[f32], zero_point: TensorProto) -> String {
+        let s = format!("{name}.scale");
+        let dq = format!("{name}.dq");
+        let inputs = [stored.name.clone(), s.clone(), zero_point.name.clone()];
+        self.initializers.extend([stored, f32s(&s, &[scales.len() as i64], scales), zero_point]);
+        self.nodes.push(node("DequantizeLinear", &format!("{name}.dequantize"), &inputs.each_ref().map(String::as_str), &dq, Some(0)));
+        self.replaced.insert(name.to_string());
+        dq
+    }
+
+    /// Int8 weights and an int32 bias for convolution `n`, whose input has scale `x_scale`;
+    /// false (the conv left as it is) when its weight is not a float initializer of its own.
+    fn conv(&mut self, n: &mut NodeProto, x_scale: f32, initializers: &HashMap<&str, &TensorProto>, uses: &HashMap<String, usize>) -> bool {
+        let own = |name: &str| uses.get(name) == Some(&1);
+        let Some((w, values)) = initializers.get(n.input[1].as_str()).filter(|_| own(&n.input[1])).and_then(|w| Some((*w, float_values(w)?))) else {
+            return false;
+        };
+        let channels = w.dims.first().copied().unwrap_or(1).max(1) as usize;
+        let (q, scales) = quantize_weights(&values, channels);
+        let c = channels as i64;
+        let w_name = n.input[1].clone();
+        let stored = tensor(&format!("{w_name}.int8"), &w.dims, INT8, q.iter().map(|v| *v as u8).collect());
+        n.input[1] = self.dequantized(&w_name, stored, &scales, tensor(&format!("{w_name}.zero_point"), &[c], INT8, vec![0; channels]));
+        let bias = n.input.get(2).filter(|b| !b.is_empty() && own(b)).and_then(|b| float_values(initializers.get(b.as_str())?));
+        if let Some(bias) = bias.filter(|b| b.len() == channels) {
+            // The integer kernel adds the bias to the int32 accumulator, at scale x * w.
+            let bs: Vec<f32> = scales.iter().map(|s| s * x_scale).collect();
+            let bytes = bias.iter().zip(&bs).flat_map(|(v, s)| ((v / s).round() as i32).to_le_bytes()).collect();
+            let b_name = n.input[2].clone();
+            let stored = tensor(&format!("{b_name}.int32"), &[c], INT32, bytes);
+            n.input[2] = self.dequantized(&b_name, stored, &bs, tensor(&format!("{b_name}.zero_point"), &[c], INT32, vec![0; 4 * channels]));
+        }
+        true
+    }
+}
+
 /// Quantize the float32 ONNX detection model `bytes` (`path` names it in errors), measuring
 /// activation ranges on `calibration` (decoded images, letterboxed to the model's input as
 /// every caller does). Returns the new model's bytes.
@@ -202,16 +296,17 @@ pub fn quantize(bytes: &[u8], path: &Path, calibration: &[RgbImage], config: Ses
     let mut model = ModelProto::parse_from_bytes(bytes).map_err(|e| bad(format!("not an ONNX model: {e}")))?;
     let g = model.graph.as_ref().ok_or_else(|| bad("the model has no graph".into()))?;
     let s = Structure::of(g);
-    let image_input = g
-        .input
-        .iter()
-        .find(|i| !s.initializers.contains(&i.name))
-        .ok_or_else(|| bad("no image input".into()))?;
+    let image_input = g.input.iter().find(|i| !s.initializers.contains(&i.name)).ok_or_else(|| bad("no image input".into()))?;
     let input_type = image_input.type_.tensor_type().elem_type;
     if input_type != FLOAT {
         return Err(bad(format!("input {} is of ONNX type {input_type}, not float32: quantize a float32 export (without --half)", image_input.name)));
     }
     let input_name = image_input.name.clone();
+    let dims = image_input.type_.tensor_type().shape.dim.iter().map(|d| d.dim_value()).collect::<Vec<_>>();
+    let imgsz = match dims[..] {
+        [_, 3, h, w] if h > 0 && h == w => h as u32,
+        _ => return Err(bad(format!("input {input_name} has shape {dims:?}; quantizing needs a square [N, 3, S, S] input"))),
+    };
     let output = g.output.first().ok_or_else(|| bad("no outputs".into()))?.name.clone();
     let (tail, heads) = s.tail(g, &output);
 
@@ -222,114 +317,41 @@ pub fn quantize(bytes: &[u8], path: &Path, calibration: &[RgbImage], config: Ses
             activations.extend(n.output.iter().filter(|o| !o.is_empty()).cloned());
         }
     }
-
-    // Calibration: one run per image through the model with every activation as an output.
-    let probe = with_outputs(&model, &activations[1..]).map_err(|e| bad(format!("building the calibration model: {e}")))?;
-    let calib_config = SessionConfig { optimization: Optimization::Basic, ..config };
-    let mut session = session::build(&probe, path, calib_config)?;
-    let dims = image_input.type_.tensor_type().shape.dim.iter().map(|d| d.dim_value()).collect::<Vec<_>>();
-    let imgsz = match dims[..] {
-        [_, 3, h, w] if h > 0 && h == w => h as u32,
-        _ => return Err(bad(format!("input {input_name} has shape {dims:?}; quantizing needs a square [N, 3, S, S] input"))),
-    };
-    let batch = dims[0].max(1) as usize;
-    let mut ranges: HashMap<String, (f32, f32)> = HashMap::new();
-    for chunk in calibration.chunks(batch) {
-        let mut images = chunk.to_vec();
-        // A fixed batch larger than what is left: repeat the last image.
-        while images.len() < batch {
-            images.push(images[images.len() - 1].clone());
-        }
-        let (input, _) = preprocess::prepare_batch(&images, imgsz);
-        widen(&mut ranges, &input_name, &input);
-        let shape = [batch as i64, 3, imgsz as i64, imgsz as i64];
-        let run_err = |e: ort::Error| Error::Inference { path: path.to_path_buf(), reason: format!("calibration run: {e}") };
-        let t = TensorRef::from_array_view((shape, &input[..])).map_err(run_err)?;
-        let outputs = session.run(ort::inputs![input_name.as_str() => t]).map_err(run_err)?;
-        for name in &activations[1..] {
-            let (_, values) = outputs[name.as_str()].try_extract_tensor::<f32>().map_err(run_err)?;
-            widen(&mut ranges, name, values);
-        }
-    }
-    let affine: HashMap<String, Affine> = ranges.into_iter().map(|(k, (lo, hi))| (k, Affine::of_range(lo, hi))).collect();
+    let calib = Calibration { path, input: &input_name, imgsz, batch: dims[0].max(1) as usize };
+    let affine = calib.run(&model, &activations, calibration, config)?;
 
     // The rewrite: a Q/DQ pair after each activation's producer; consumers read the DQ output.
     let g = model.graph.mut_or_insert_default();
-    let renamed: HashMap<String, String> = activations.iter().map(|a| (a.clone(), format!("{a}.dq"))).collect();
-    let init_index: HashMap<String, usize> = g.initializer.iter().enumerate().map(|(i, t)| (t.name.clone(), i)).collect();
     let mut uses: HashMap<String, usize> = HashMap::new();
-    for n in &g.node {
-        for i in &n.input {
-            *uses.entry(i.clone()).or_default() += 1;
-        }
+    for i in g.node.iter().flat_map(|n| &n.input) {
+        *uses.entry(i.clone()).or_default() += 1;
     }
-    let mut new_init: Vec<TensorProto> = Vec::new();
-    let mut dropped: HashSet<String> = HashSet::new();
-    let mut nodes: Vec<NodeProto> = Vec::with_capacity(g.node.len() * 3);
-    let qdq = |name: &str, a: Affine, new_init: &mut Vec<TensorProto>, nodes: &mut Vec<NodeProto>| {
-        let (s, z) = (format!("{name}.scale"), format!("{name}.zero_point"));
-        new_init.push(f32s(&s, &[], &[a.scale]));
-        new_init.push(tensor(&z, &[], UINT8, vec![a.zero_point]));
-        let q = format!("{name}.q");
-        nodes.push(node("QuantizeLinear", &format!("{name}.quantize"), &[name, &s, &z], &q, None));
-        nodes.push(node("DequantizeLinear", &format!("{name}.dequantize"), &[&q, &s, &z], &format!("{name}.dq"), None));
-    };
-    qdq(&input_name, affine[&input_name], &mut new_init, &mut nodes);
-    let mut convs = 0;
     let old_nodes = std::mem::take(&mut g.node);
+    let initializers: HashMap<&str, &TensorProto> = g.initializer.iter().map(|t| (t.name.as_str(), t)).collect();
+    let mut out = Rewrite::default();
+    out.qdq(&input_name, affine[&input_name]);
+    let mut convs = 0;
     for mut n in old_nodes {
         let quantized_out = n.output.first().is_some_and(|o| affine.contains_key(o));
-        if n.op_type == "Conv" && quantized_out && n.input.len() >= 2 {
-            let x_scale = affine.get(&n.input[0]).map(|a| a.scale);
-            let w_name = n.input[1].clone();
-            let w = init_index.get(&w_name).map(|&k| &g.initializer[k]);
-            if let (Some(x_scale), Some(w)) = (x_scale, w)
-                && uses.get(&w_name) == Some(&1)
-                && let Some(values) = float_values(w)
-            {
-                let channels = w.dims.first().copied().unwrap_or(1).max(1) as usize;
-                let (q, scales) = quantize_weights(&values, channels);
-                let c = channels as i64;
-                let (wq, ws, wz, wdq) = (format!("{w_name}.int8"), format!("{w_name}.scale"), format!("{w_name}.zero_point"), format!("{w_name}.dq"));
-                new_init.push(tensor(&wq, &w.dims, INT8, q.iter().map(|v| *v as u8).collect()));
-                new_init.push(f32s(&ws, &[c], &scales));
-                new_init.push(tensor(&wz, &[c], INT8, vec![0; channels]));
-                nodes.push(node("DequantizeLinear", &format!("{w_name}.dequantize"), &[&wq, &ws, &wz], &wdq, Some(0)));
-                dropped.insert(w_name.clone());
-                n.input[1] = wdq;
-                if let Some(b_name) = n.input.get(2).filter(|b| !b.is_empty()).cloned()
-                    && uses.get(&b_name) == Some(&1)
-                    && let Some(b) = init_index.get(&b_name).map(|&k| &g.initializer[k])
-                    && let Some(bias) = float_values(b)
-                    && bias.len() == channels
-                {
-                    let bs: Vec<f32> = scales.iter().map(|s| s * x_scale).collect();
-                    let bq: Vec<u8> = bias.iter().zip(&bs).flat_map(|(v, s)| ((v / s).round() as i32).to_le_bytes()).collect();
-                    let (bqn, bsn, bzn, bdq) = (format!("{b_name}.int32"), format!("{b_name}.scale"), format!("{b_name}.zero_point"), format!("{b_name}.dq"));
-                    new_init.push(tensor(&bqn, &[c], INT32, bq));
-                    new_init.push(f32s(&bsn, &[c], &bs));
-                    new_init.push(tensor(&bzn, &[c], INT32, vec![0; 4 * channels]));
-                    nodes.push(node("DequantizeLinear", &format!("{b_name}.dequantize"), &[&bqn, &bsn, &bzn], &bdq, Some(0)));
-                    dropped.insert(b_name);
-                    n.input[2] = bdq;
-                }
-                convs += 1;
-            }
+        if n.op_type == "Conv" && quantized_out && n.input.len() >= 2
+            && let Some(x) = affine.get(&n.input[0])
+            && out.conv(&mut n, x.scale, &initializers, &uses)
+        {
+            convs += 1;
         }
-        for input in n.input.iter_mut() {
-            if let Some(r) = renamed.get(input.as_str()) {
-                *input = r.clone();
-            }
+        for input in n.input.iter_mut().filter(|i| affine.contains_key(i.as_str())) {
+            *input = format!("{input}.dq");
         }
-        let outs: Vec<String> = n.output.iter().filter(|o| affine.contains_key(*o)).cloned().collect();
-        nodes.push(n);
-        for o in outs {
-            qdq(&o, affine[&o], &mut new_init, &mut nodes);
+        let quantized: Vec<String> = n.output.iter().filter(|o| affine.contains_key(*o)).cloned().collect();
+        out.nodes.push(n);
+        for o in quantized {
+            out.qdq(&o, affine[&o]);
         }
     }
-    g.node = nodes;
-    g.initializer.retain(|t| !dropped.contains(&t.name));
-    g.initializer.extend(new_init);
+    drop(initializers);
+    g.node = out.nodes;
+    g.initializer.retain(|t| !out.replaced.contains(&t.name));
+    g.initializer.extend(out.initializers);
     let report = QuantizeReport { activations: activations.len(), convs, float_tail: tail.len() + heads.len(), calibration_images: calibration.len() };
     model.metadata_props.push(Default::default());
     let entry = model.metadata_props.last_mut().expect("just pushed");
@@ -338,8 +360,8 @@ pub fn quantize(bytes: &[u8], path: &Path, calibration: &[RgbImage], config: Ses
         "int8 static QDQ (gazegate): uint8 per-tensor activations (min/max over {} images), int8 per-channel weights; {} activations, {} convs; decoding tail float",
         report.calibration_images, report.activations, report.convs
     );
-    let out = model.write_to_bytes().map_err(|e| bad(format!("writing the quantized model: {e}")))?;
-    Ok((out, report))
+    let bytes = model.write_to_bytes().map_err(|e| bad(format!("writing the quantized model: {e}")))?;
+    Ok((bytes, report))
 }
 
 #[cfg(test)]

@@ -273,7 +273,7 @@ pub(crate) fn build(bytes: &[u8], path: &Path, config: SessionConfig) -> Result<
     let builder = builder.with_intra_threads(config.intra_threads.max(1)).map_err(|e| err(e.to_string()))?;
     let builder = builder.with_intra_op_spinning(config.spinning).map_err(|e| err(e.to_string()))?;
     let builder = builder.with_inter_op_spinning(false).map_err(|e| err(e.to_string()))?;
-    let mut builder = register_provider(builder, config.provider).map_err(|e| err(e))?;
+    let mut builder = register_provider(builder, config.provider).map_err(&err)?;
     builder.commit_from_memory(bytes).map_err(|e| err(format!("not a loadable ONNX model: {e}")))
 }
 
@@ -311,7 +311,7 @@ fn inspect(session: &Session, path: &Path) -> Result<ModelInfo, Error> {
     let [_, rows, anchors] = out_dims[..] else {
         return Err(not_det(format!("output {} has shape {out_dims:?}, expected a detection head [N, 4 + nc, A]", output.name())));
     };
-    if rows >= 0 && rows <= 4 {
+    if (0..=4).contains(&rows) {
         return Err(not_det(format!("output {} has {rows} rows, expected 4 box rows plus at least one class", output.name())));
     }
     let md = session.metadata().map_err(|e| Error::Model { path: path.to_path_buf(), reason: format!("reading metadata: {e}") })?;
