@@ -5,12 +5,13 @@
 //! frame, then waits at most `max_wait` for more (up to `max_batch`) and runs them as one batch,
 //! the way Triton's dynamic batcher and BentoML's adaptive batching do. Several instances run
 //! batches side by side; on a small CPU two single-threaded instances answer more frames than
-//! one instance with two intra-op threads (README, "Serving throughput"). While some instance
+//! one instance with two intra-op threads (README, "Scheduling and limits"). While some instance
 //! is idle, a batch takes only its share of the queue, so frames are spread over the instances
 //! before they are batched; and only a lone instance waits `max_wait` for company. A full queue
 //! is answered at once with [`Error::Overloaded`] (HTTP 503 / gRPC `RESOURCE_EXHAUSTED` with a
-//! retry hint) instead of growing without bound. A caller that gave up (timed out, disconnected) is skipped before the
-//! batch runs. Shutdown stops admission and drains what is queued.
+//! retry hint) instead of growing without bound. A caller that gave up (timed out,
+//! disconnected) is skipped before the batch runs. Shutdown stops admission and drains what is
+//! queued.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -34,7 +35,7 @@ pub struct SchedulerConfig {
     /// Frames waiting at most; beyond this, requests are rejected. Default 32.
     pub queue_capacity: usize,
     /// Frames per detector run at most. Default 1: on CPU instances a batch costs nearly its
-    /// frames' sum and its frames wait for each other (README "Serving throughput"); a GPU, or
+    /// frames' sum and its frames wait for each other (README "Scheduling and limits"); a GPU, or
     /// one instance with many threads, gains from 8.
     pub max_batch: usize,
     /// How long the first frame of a batch waits for company, in milliseconds, when the model
@@ -244,7 +245,7 @@ impl Worker {
             // While other instances are idle, a batch takes only its share of what is queued:
             // they run the rest side by side. Only a lone instance waits for company; with
             // several, an instance that waited would leave its core idle while frames queue for
-            // it (README "Serving throughput"), so batches form from frames already queued.
+            // it (README "Scheduling and limits"), so batches form from frames already queued.
             let limit = if others_idle == 0 { self.max_batch } else { self.max_batch.min((1 + self.rx.len()).div_ceil(1 + others_idle)) };
             let wait = if self.solo { self.max_wait } else { Duration::ZERO };
             let mut batch = vec![first];
