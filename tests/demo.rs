@@ -46,3 +46,16 @@ fn demo_quick_finds_the_boxes_switches_the_gate_during_the_grasp_and_ec3_beats_e
     let report = std::fs::read_to_string(out.join("report/index.html")).unwrap();
     assert!(report.matches("data:image/png;base64,").count() >= 6, "the report should embed its figures");
 }
+
+#[test]
+fn demo_refuses_an_unreadable_checkpoint_before_doing_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("junk.safetensors"), b"not a checkpoint").unwrap();
+    for w in ["missing.safetensors", "junk.safetensors"] {
+        let out = crate::util::gazegate_in(&["demo", "--quick", "--weights", w, "--out", "d"], dir.path());
+        assert!(!out.status.success(), "{w}");
+        let e = stderr(&out);
+        assert!(e.contains(w), "{w}: {e}");
+        assert!(!dir.path().join("d").exists(), "{w}: nothing made before the check");
+    }
+}

@@ -53,6 +53,10 @@ pub(crate) const PRETRAINED: &[u8] = include_bytes!("../../assets/pretrained/yol
 /// Run the demo.
 pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
     let started = Instant::now();
+    if let Some(w) = &args.weights {
+        // A bad checkpoint should fail now, not after minutes of synthesis at the training stage.
+        gazegate_models::read_checkpoint(w).with_context(|| format!("--weights {}", w.display()))?;
+    }
     prepare_out(&args.out)?;
     let images = if args.quick { 150 } else { 600 };
     let data_dir = args.out.join("data");
