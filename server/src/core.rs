@@ -55,12 +55,18 @@ pub struct Core {
     started: Instant,
 }
 
-/// Decode a JPEG or PNG body (any other format is refused).
-pub fn decode_image(bytes: &[u8]) -> Result<RgbImage> {
+/// The format of a body, which must be JPEG or PNG (from its first bytes).
+fn image_format(bytes: &[u8]) -> Result<ImageFormat> {
     let format = image::guess_format(bytes).map_err(|_| Error::Image("the body is not a JPEG or PNG image".into()))?;
     if !matches!(format, ImageFormat::Jpeg | ImageFormat::Png) {
         return Err(Error::Image(format!("the body is a {format:?} image; send JPEG or PNG")));
     }
+    Ok(format)
+}
+
+/// Decode a JPEG or PNG body (any other format is refused).
+pub fn decode_image(bytes: &[u8]) -> Result<RgbImage> {
+    let format = image_format(bytes)?;
     let im = image::load_from_memory_with_format(bytes, format)
         .map_err(|e| Error::Image(format!("the {format:?} body cannot be decoded: {e}")))?;
     Ok(im.into_rgb8())
@@ -113,13 +119,10 @@ impl Core {
 
     /// Decode and detect; returns the image size and the detections.
     async fn detect_image(&self, image: bytes::Bytes) -> Result<((u32, u32), Vec<Detection>)> {
-        // Decoding takes milliseconds: keep it off the async workers.
-        let decoded = tokio::task::spawn_blocking(move || decode_image(&image))
-            .await
-            .map_err(|e| Error::Image(format!("decoder failed: {e}")))??;
-        let dims = decoded.dimensions();
-        let dets = self.scheduler.detect(decoded, self.timeout()).await.inspect_err(|e| self.count_rejection(e))?;
-        Ok((dims, dets))
+        // Cheap checks here, so that a body that is no image never takes a queue slot; the
+        // instance that runs it decodes it (milliseconds, off the async workers).
+        image_format(&image)?;
+        self.scheduler.detect_encoded(image, self.timeout()).await.inspect_err(|e| self.count_rejection(e))
     }
 
     /// Detections in one image.

@@ -65,9 +65,19 @@ impl SchedulerConfig {
     }
 }
 
+/// What a job carries: a decoded image, or an encoded one the instance decodes itself (on its
+/// own core, between its inferences, rather than on yet another thread competing for the cores).
+enum Frame {
+    Decoded(RgbImage),
+    Encoded(bytes::Bytes),
+}
+
+/// The image size and its detections.
+type Answer = Result<((u32, u32), Vec<Detection>)>;
+
 struct Job {
-    image: RgbImage,
-    reply: oneshot::Sender<Result<Vec<Detection>>>,
+    frame: Frame,
+    reply: oneshot::Sender<Answer>,
 }
 
 /// The queue and its workers, one per model instance.
@@ -170,26 +180,36 @@ impl Scheduler {
 
     /// Queue one image; the answer arrives on the returned receiver. Fails at once when the
     /// queue is full or the scheduler is shutting down.
-    pub fn submit(&self, image: RgbImage) -> Result<oneshot::Receiver<Result<Vec<Detection>>>> {
+    fn submit(&self, frame: Frame) -> Result<oneshot::Receiver<Answer>> {
         if self.closing.load(Ordering::Acquire) {
             return Err(Error::ShuttingDown);
         }
         let (reply, rx) = oneshot::channel();
-        match self.tx.try_send(Job { image, reply }) {
+        match self.tx.try_send(Job { frame, reply }) {
             Ok(()) => Ok(rx),
             Err(TrySendError::Full(_)) => Err(Error::Overloaded { capacity: self.capacity }),
             Err(TrySendError::Disconnected(_)) => Err(Error::ShuttingDown),
         }
     }
 
-    /// Queue one image and wait for its detections, at most `timeout`.
-    pub async fn detect(&self, image: RgbImage, timeout: Duration) -> Result<Vec<Detection>> {
-        let rx = self.submit(image)?;
+    async fn wait(rx: oneshot::Receiver<Answer>, timeout: Duration) -> Answer {
         match tokio::time::timeout(timeout, rx).await {
             Ok(Ok(result)) => result,
             Ok(Err(_)) => Err(Error::ShuttingDown),
             Err(_) => Err(Error::Timeout { ms: timeout.as_millis() as u64 }),
         }
+    }
+
+    /// Queue one image and wait for its detections, at most `timeout`.
+    pub async fn detect(&self, image: RgbImage, timeout: Duration) -> Result<Vec<Detection>> {
+        Ok(Self::wait(self.submit(Frame::Decoded(image))?, timeout).await?.1)
+    }
+
+    /// Queue one JPEG or PNG (decoded by the instance that runs it) and wait, at most
+    /// `timeout`, for its size and detections. A body that does not decode is
+    /// [`Error::Image`].
+    pub async fn detect_encoded(&self, image: bytes::Bytes, timeout: Duration) -> Answer {
+        Self::wait(self.submit(Frame::Encoded(image))?, timeout).await
     }
 
     /// Stop admitting work, answer everything queued, and stop the workers (blocking).
@@ -271,9 +291,22 @@ impl Worker {
     }
 
     fn run_batch(&mut self, batch: Vec<Job>) {
-        // Callers that stopped waiting are not worth a detector run.
-        let (images, replies): (Vec<RgbImage>, Vec<_>) =
-            batch.into_iter().filter(|j| !j.reply.is_closed()).map(|j| (j.image, j.reply)).unzip();
+        // Callers that stopped waiting are not worth a detector run; bodies that do not decode
+        // are answered at once.
+        let (mut images, mut replies) = (Vec::with_capacity(batch.len()), Vec::with_capacity(batch.len()));
+        for job in batch.into_iter().filter(|j| !j.reply.is_closed()) {
+            match job.frame {
+                Frame::Decoded(image) => images.push(image),
+                Frame::Encoded(bytes) => match crate::core::decode_image(&bytes) {
+                    Ok(image) => images.push(image),
+                    Err(e) => {
+                        let _ = job.reply.send(Err(e));
+                        continue;
+                    }
+                },
+            }
+            replies.push(job.reply);
+        }
         if images.is_empty() {
             return;
         }
@@ -283,8 +316,8 @@ impl Worker {
         self.metrics.inference_seconds.observe(t0.elapsed().as_secs_f64());
         match result {
             Ok(per_image) if per_image.len() == replies.len() => {
-                for (reply, dets) in replies.into_iter().zip(per_image) {
-                    let _ = reply.send(Ok(dets));
+                for ((reply, dets), image) in replies.into_iter().zip(per_image).zip(&images) {
+                    let _ = reply.send(Ok((image.dimensions(), dets)));
                 }
             }
             Ok(per_image) => {
@@ -401,11 +434,11 @@ pub(crate) mod tests {
         assert_eq!(batches.lock().unwrap().clone(), vec![1; 4], "each instance ran its own two warm-up frames");
         batches.lock().unwrap().clear();
         det.peak.store(0, Ordering::SeqCst);
-        let held: Vec<_> = (0..6).map(|i| s.submit(image((i % 2) as u8)).unwrap()).collect();
+        let held: Vec<_> = (0..6).map(|i| s.submit(Frame::Decoded(image((i % 2) as u8))).unwrap()).collect();
         s.shutdown();
         assert_eq!(s.instances(), 0);
         for (i, rx) in held.into_iter().enumerate() {
-            assert_eq!(rx.blocking_recv().unwrap().unwrap()[0].class, i % 2, "every accepted frame answered, its own answer");
+            assert_eq!(rx.blocking_recv().unwrap().unwrap().1[0].class, i % 2, "every accepted frame answered, its own answer");
         }
         assert_eq!(batches.lock().unwrap().iter().sum::<usize>(), 6);
         // With the other instance idle, the first batch neither waits nor takes everything.
@@ -422,7 +455,7 @@ pub(crate) mod tests {
         let mut held = vec![];
         let mut rejected = 0;
         for _ in 0..10 {
-            match s.submit(image(0)) {
+            match s.submit(Frame::Decoded(image(0))) {
                 Ok(rx) => held.push(rx),
                 Err(Error::Overloaded { capacity }) => {
                     assert_eq!(capacity, 2);
@@ -437,7 +470,7 @@ pub(crate) mod tests {
         for rx in held {
             assert!(rx.blocking_recv().unwrap().is_ok(), "shutdown drained every accepted frame");
         }
-        assert!(matches!(s.submit(image(0)), Err(Error::ShuttingDown)));
+        assert!(matches!(s.submit(Frame::Decoded(image(0))), Err(Error::ShuttingDown)));
     }
 
     #[test]
