@@ -29,13 +29,16 @@ pub const SCENE_H: u32 = 72;
 
 /// The exported model, once per test binary (kept for the binary's life): a randomly initialised
 /// 2-class yolov9-t at 64 px with a dynamic batch (the tests check the service, not accuracy).
+/// The seed is fixed: unseeded, about one draw in many gave no frame of [`scene`] a grasped box.
 pub fn model() -> &'static Path {
     static MODEL: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
     &MODEL
         .get_or_init(|| {
             let dir = tempfile::tempdir().unwrap();
             let path = dir.path().join("gate.onnx");
-            let model = YoloV9Config::ultralytics_t(2).init(&Device::flex());
+            let device = Device::flex();
+            device.seed(1);
+            let model = YoloV9Config::ultralytics_t(2).init(&device);
             let config = ExportConfig::new(64)
                 .with_batch(Batch::Dynamic)
                 .with_names(vec!["box-grasped".into(), "box-not-grasped".into()]);
