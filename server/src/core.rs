@@ -56,7 +56,7 @@ pub struct Core {
 }
 
 /// The format of a body, which must be JPEG or PNG (from its first bytes).
-fn image_format(bytes: &[u8]) -> Result<ImageFormat> {
+pub(crate) fn image_format(bytes: &[u8]) -> Result<ImageFormat> {
     let format = image::guess_format(bytes).map_err(|_| Error::Image("the body is not a JPEG or PNG image".into()))?;
     if !matches!(format, ImageFormat::Jpeg | ImageFormat::Png) {
         return Err(Error::Image(format!("the body is a {format:?} image; send JPEG or PNG")));
@@ -66,7 +66,11 @@ fn image_format(bytes: &[u8]) -> Result<ImageFormat> {
 
 /// Decode a JPEG or PNG body (any other format is refused).
 pub fn decode_image(bytes: &[u8]) -> Result<RgbImage> {
-    let format = image_format(bytes)?;
+    decode_as(bytes, image_format(bytes)?)
+}
+
+/// Decode a body of a known format.
+pub(crate) fn decode_as(bytes: &[u8], format: ImageFormat) -> Result<RgbImage> {
     let im = image::load_from_memory_with_format(bytes, format)
         .map_err(|e| Error::Image(format!("the {format:?} body cannot be decoded: {e}")))?;
     Ok(im.into_rgb8())
@@ -117,12 +121,10 @@ impl Core {
         }
     }
 
-    /// Decode and detect; returns the image size and the detections.
+    /// Decode and detect (the instance that runs the frame decodes it, off the async workers);
+    /// returns the image size and the detections.
     async fn detect_image(&self, image: bytes::Bytes) -> Result<((u32, u32), Vec<Detection>)> {
-        // Cheap checks here, so that a body that is no image never takes a queue slot; the
-        // instance that runs it decodes it (milliseconds, off the async workers).
-        image_format(&image)?;
-        self.scheduler.detect_encoded(image, self.timeout()).await.inspect_err(|e| self.count_rejection(e))
+        self.scheduler.detect(image, self.timeout()).await.inspect_err(|e| self.count_rejection(e))
     }
 
     /// Detections in one image.

@@ -19,10 +19,11 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
-use image::RgbImage;
+use image::{ImageFormat, RgbImage};
 use serde::{Deserialize, Serialize};
 use tokio::sync::oneshot;
 
+use crate::core::{decode_as, image_format};
 use crate::detect::{Detect, ModelMeta};
 use crate::error::{Error, Result};
 use crate::gate::Detection;
@@ -65,18 +66,14 @@ impl SchedulerConfig {
     }
 }
 
-/// What a job carries: a decoded image, or an encoded one the instance decodes itself (on its
-/// own core, between its inferences, rather than on yet another thread competing for the cores).
-enum Frame {
-    Decoded(RgbImage),
-    Encoded(bytes::Bytes),
-}
-
 /// The image size and its detections.
 type Answer = Result<((u32, u32), Vec<Detection>)>;
 
+/// An encoded frame, which the instance that runs it decodes: on its own core, between its
+/// inferences, rather than on yet another thread competing for the cores.
 struct Job {
-    frame: Frame,
+    image: bytes::Bytes,
+    format: ImageFormat,
     reply: oneshot::Sender<Answer>,
 }
 
@@ -178,38 +175,31 @@ impl Scheduler {
         self.tx.len()
     }
 
-    /// Queue one image; the answer arrives on the returned receiver. Fails at once when the
-    /// queue is full or the scheduler is shutting down.
-    fn submit(&self, frame: Frame) -> Result<oneshot::Receiver<Answer>> {
+    /// Queue one JPEG or PNG; the answer arrives on the returned receiver. Fails at once when
+    /// the body is not JPEG or PNG (so it never takes a queue slot), the queue is full, or the
+    /// scheduler is shutting down.
+    fn submit(&self, image: bytes::Bytes) -> Result<oneshot::Receiver<Answer>> {
+        let format = image_format(&image)?;
         if self.closing.load(Ordering::Acquire) {
             return Err(Error::ShuttingDown);
         }
         let (reply, rx) = oneshot::channel();
-        match self.tx.try_send(Job { frame, reply }) {
+        match self.tx.try_send(Job { image, format, reply }) {
             Ok(()) => Ok(rx),
             Err(TrySendError::Full(_)) => Err(Error::Overloaded { capacity: self.capacity }),
             Err(TrySendError::Disconnected(_)) => Err(Error::ShuttingDown),
         }
     }
 
-    async fn wait(rx: oneshot::Receiver<Answer>, timeout: Duration) -> Answer {
+    /// Queue one JPEG or PNG and wait, at most `timeout`, for its size and detections. A body
+    /// that is not JPEG or PNG, or does not decode, is [`Error::Image`].
+    pub async fn detect(&self, image: bytes::Bytes, timeout: Duration) -> Answer {
+        let rx = self.submit(image)?;
         match tokio::time::timeout(timeout, rx).await {
             Ok(Ok(result)) => result,
             Ok(Err(_)) => Err(Error::ShuttingDown),
             Err(_) => Err(Error::Timeout { ms: timeout.as_millis() as u64 }),
         }
-    }
-
-    /// Queue one image and wait for its detections, at most `timeout`.
-    pub async fn detect(&self, image: RgbImage, timeout: Duration) -> Result<Vec<Detection>> {
-        Ok(Self::wait(self.submit(Frame::Decoded(image))?, timeout).await?.1)
-    }
-
-    /// Queue one JPEG or PNG (decoded by the instance that runs it) and wait, at most
-    /// `timeout`, for its size and detections. A body that does not decode is
-    /// [`Error::Image`].
-    pub async fn detect_encoded(&self, image: bytes::Bytes, timeout: Duration) -> Answer {
-        Self::wait(self.submit(Frame::Encoded(image))?, timeout).await
     }
 
     /// Stop admitting work, answer everything queued, and stop the workers (blocking).
@@ -295,17 +285,15 @@ impl Worker {
         // are answered at once.
         let (mut images, mut replies) = (Vec::with_capacity(batch.len()), Vec::with_capacity(batch.len()));
         for job in batch.into_iter().filter(|j| !j.reply.is_closed()) {
-            match job.frame {
-                Frame::Decoded(image) => images.push(image),
-                Frame::Encoded(bytes) => match crate::core::decode_image(&bytes) {
-                    Ok(image) => images.push(image),
-                    Err(e) => {
-                        let _ = job.reply.send(Err(e));
-                        continue;
-                    }
-                },
+            match decode_as(&job.image, job.format) {
+                Ok(image) => {
+                    images.push(image);
+                    replies.push(job.reply);
+                }
+                Err(e) => {
+                    let _ = job.reply.send(Err(e));
+                }
             }
-            replies.push(job.reply);
         }
         if images.is_empty() {
             return;
@@ -392,8 +380,11 @@ pub(crate) mod tests {
         }
     }
 
-    pub(crate) fn image(class: u8) -> RgbImage {
-        RgbImage::from_pixel(8, 8, image::Rgb([class, 0, 0]))
+    /// An 8x8 PNG whose red value is `class`.
+    pub(crate) fn image(class: u8) -> bytes::Bytes {
+        let mut png = Vec::new();
+        RgbImage::from_pixel(8, 8, image::Rgb([class, 0, 0])).write_to(&mut std::io::Cursor::new(&mut png), ImageFormat::Png).unwrap();
+        png.into()
     }
 
     fn rt() -> tokio::runtime::Runtime {
@@ -414,8 +405,8 @@ pub(crate) mod tests {
             futures_util::future::join_all(calls).await
         });
         for (i, r) in results.into_iter().enumerate() {
-            let dets = r.unwrap().unwrap();
-            assert_eq!(dets[0].class, i % 2, "each caller gets its own answer");
+            let ((w, h), dets) = r.unwrap().unwrap();
+            assert_eq!((w, h, dets[0].class), (8, 8, i % 2), "each caller gets its own answer");
         }
         let b = batches.lock().unwrap().clone();
         assert_eq!(b.iter().sum::<usize>(), 8);
@@ -434,7 +425,7 @@ pub(crate) mod tests {
         assert_eq!(batches.lock().unwrap().clone(), vec![1; 4], "each instance ran its own two warm-up frames");
         batches.lock().unwrap().clear();
         det.peak.store(0, Ordering::SeqCst);
-        let held: Vec<_> = (0..6).map(|i| s.submit(Frame::Decoded(image((i % 2) as u8))).unwrap()).collect();
+        let held: Vec<_> = (0..6).map(|i| s.submit(image((i % 2) as u8)).unwrap()).collect();
         s.shutdown();
         assert_eq!(s.instances(), 0);
         for (i, rx) in held.into_iter().enumerate() {
@@ -455,7 +446,7 @@ pub(crate) mod tests {
         let mut held = vec![];
         let mut rejected = 0;
         for _ in 0..10 {
-            match s.submit(Frame::Decoded(image(0))) {
+            match s.submit(image(0)) {
                 Ok(rx) => held.push(rx),
                 Err(Error::Overloaded { capacity }) => {
                     assert_eq!(capacity, 2);
@@ -470,7 +461,7 @@ pub(crate) mod tests {
         for rx in held {
             assert!(rx.blocking_recv().unwrap().is_ok(), "shutdown drained every accepted frame");
         }
-        assert!(matches!(s.submit(Frame::Decoded(image(0))), Err(Error::ShuttingDown)));
+        assert!(matches!(s.submit(image(0)), Err(Error::ShuttingDown)));
     }
 
     #[test]
