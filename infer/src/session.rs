@@ -250,11 +250,17 @@ impl Detector {
 
     /// The NCHW input and letterboxes of decoded images (only square inputs are letterboxed).
     pub fn prepare(&self, images: &[RgbImage]) -> Result<(Vec<f32>, Vec<gazegate_dataset::Letterbox>), Error> {
+        Ok(preprocess::prepare_batch(images, self.square_imgsz()?))
+    }
+
+    /// The side of the square input images are letterboxed to; [`Error::Model`] for a
+    /// non-square input.
+    pub fn square_imgsz(&self) -> Result<u32, Error> {
         let [h, w] = self.info.imgsz;
         if h != w {
             return Err(Error::Model { path: self.info.path.clone(), reason: format!("input {h}x{w} is not square; only square inputs are letterboxed") });
         }
-        Ok(preprocess::prepare_batch(images, h as u32))
+        Ok(h as u32)
     }
 }
 

@@ -100,12 +100,9 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
             ensure_onnxruntime()?;
             let config = SessionConfig { intra_threads: args.threads, ..Default::default() };
             let detector = Detector::open(model, config)?;
-            let [h, w] = detector.info().imgsz;
-            if h != w {
-                bail!("{}: input {h}x{w} is not square; only square inputs are letterboxed", model.display());
-            }
+            let side = detector.square_imgsz()?;
             if let Some(s) = args.imgsz
-                && s as usize != detector.info().imgsz[0].max(detector.info().imgsz[1])
+                && s != side
             {
                 bail!("--imgsz {s}: {} was exported for {:?}; re-export it for another size", model.display(), detector.info().imgsz);
             }
@@ -136,7 +133,8 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
     // Decoding and letterboxing run a batch or two ahead on their own thread, overlapping
     // inference.
     let batch = args.batch.max(1);
-    let mut decoded = gazegate_infer::prefetch::DecodeAhead::letterboxed(files.clone(), 2 * batch, engine.imgsz());
+    let total = files.len();
+    let mut decoded = gazegate_infer::prefetch::DecodeAhead::letterboxed(files, 2 * batch, engine.imgsz());
     loop {
         let (mut images, mut paths, mut input, mut letterboxes) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut taken = 0;
@@ -183,7 +181,7 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
     }
     out.flush()?;
     if failed > 0 {
-        eprintln!("{failed} of {} images could not be read", files.len());
+        eprintln!("{failed} of {total} images could not be read");
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
