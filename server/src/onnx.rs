@@ -23,7 +23,13 @@ pub struct OrtDetector {
 impl OrtDetector {
     /// Open `path` (our `gazegate export` or an Ultralytics detection export).
     pub fn open(path: &Path, session: SessionConfig, post: PostprocessConfig) -> Result<Self> {
-        let detector = Detector::open(path, session).map_err(|e| Error::Detector(e.to_string()))?;
+        let bytes = read(path)?;
+        Self::from_bytes(&bytes, path, session, post)
+    }
+
+    /// A model from its `bytes` (`path` names it).
+    fn from_bytes(bytes: &[u8], path: &Path, session: SessionConfig, post: PostprocessConfig) -> Result<Self> {
+        let detector = Detector::from_bytes(bytes, path, session).map_err(|e| Error::Detector(e.to_string()))?;
         let info = detector.info();
         let meta = ModelMeta {
             name: path.file_stem().map_or_else(|| "model".into(), |s| s.to_string_lossy().into_owned()),
@@ -38,10 +44,17 @@ impl OrtDetector {
     /// `settings.instances` copies of `path`, each its own session with
     /// `settings.intra_threads` threads: what [`Server::start`](crate::Server::start) serves.
     pub fn instances(path: &Path, settings: &DetectorSettings) -> Result<Vec<Box<dyn Detect>>> {
+        // One read of the file for all the sessions.
+        let bytes = read(path)?;
         (0..settings.instances.max(1))
-            .map(|_| Self::open(path, settings.session(), settings.postprocess()).map(|d| Box::new(d) as Box<dyn Detect>))
+            .map(|_| Self::from_bytes(&bytes, path, settings.session(), settings.postprocess()).map(|d| Box::new(d) as Box<dyn Detect>))
             .collect()
     }
+}
+
+/// The model file's bytes; a failure reads as [`Detector::open`]'s would.
+fn read(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|source| Error::Detector(gazegate_infer::Error::Io { path: path.to_path_buf(), source }.to_string()))
 }
 
 impl Detect for OrtDetector {
