@@ -196,8 +196,8 @@ fn load_averages() -> [f64; 3] {
 /// JPEG decode), letterbox (straight into the NCHW input), inference and post-processing
 /// (confidence filter, NMS, un-letterbox), and the pre + post time as a share of the inference
 /// time; then the same images as `predict` runs them, decoding and letterboxing ahead on a
-/// second thread, with the wall time it adds to that pass's inference time. The two sizes alternate inside
-/// each repeat, so a noisy machine slows both alike.
+/// second thread, with the wall time it adds to that pass's inference time. The two sizes
+/// alternate inside each repeat, so a noisy machine slows both alike.
 fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
     use burn::prelude::Device;
     use gazegate_infer::{Detector, PostprocessConfig, SessionConfig, preprocess};
@@ -647,9 +647,9 @@ impl Layout {
     }
 }
 
-/// The layouts compared: the default (2 single-threaded instances, batching up to 8), the same
-/// without batching, one instance owning both threads (the layout before instances), and the
-/// first two again on the INT8 model.
+/// The layouts compared: 2 single-threaded instances batching up to 8, the same without
+/// batching (the server's default), one instance owning both threads (the layout before
+/// instances), and the first two again on the INT8 model.
 const LAYOUTS: [Layout; 5] = [
     Layout { instances: 2, threads: 1, max_batch: 8, int8: false },
     Layout { instances: 2, threads: 1, max_batch: 1, int8: false },
