@@ -212,8 +212,12 @@ pub struct FrameDecision {
 pub struct ModelInfo {
     /// Model name (file stem).
     pub name: String,
-    /// Square input size.
+    /// Input size: the long side (the side of a square input).
     pub imgsz: u32,
+    /// Input width in pixels (frames are letterboxed to `input_width` x `input_height`).
+    pub input_width: u32,
+    /// Input height in pixels.
+    pub input_height: u32,
     /// Class names by id.
     pub names: Vec<String>,
     /// Largest stride.

@@ -47,7 +47,7 @@ pub use error::{Error, Result};
 pub use imageio::{decode_rgb, load_rgb};
 pub use labels::{LineFault, ParsedLabels, format_labels, parse_labels};
 pub use layout::{IMAGE_EXTENSIONS, image_files, is_image_path, label_path};
-pub use loader::{AugmentConfig, Batch, Cache, EpochBatches, Letterbox, Loader, LoaderConfig, Mosaic, PAD_VALUE, Sample, Skipped, letterbox_image, letterbox_planar, planar_into};
+pub use loader::{AugmentConfig, Batch, Cache, EpochBatches, Letterbox, Loader, LoaderConfig, Mosaic, PAD_VALUE, Sample, Skipped, fit_size, letterbox_image, letterbox_planar, planar_into};
 pub use preview::{annotate_sample, write_preview};
 pub use scan::{ImageRecord, Problem, ProblemKind, Severity, SplitScan, scan_split, verify_images};
 

@@ -34,12 +34,12 @@ fn decode_all(frames: &[(std::path::PathBuf, Vec<u8>)]) -> Vec<RgbImage> {
 }
 
 fn canvas(image: &RgbImage, imgsz: u32) -> Vec<f32> {
-    let p = preprocess::letterbox(image, imgsz);
+    let p = preprocess::letterbox(image, (imgsz, imgsz));
     preprocess::to_nchw(&[&p.image])
 }
 
 fn planar(image: &RgbImage, imgsz: u32) -> Vec<f32> {
-    preprocess::prepare_batch(std::slice::from_ref(image), imgsz).0
+    preprocess::prepare_batch(std::slice::from_ref(image), (imgsz, imgsz)).0
 }
 
 fn load_average() -> String {

@@ -20,7 +20,7 @@ pub struct Decoded {
     pub path: PathBuf,
     /// The decoded image, or why it could not be read.
     pub image: Result<RgbImage, Error>,
-    /// With [`DecodeAhead::letterboxed`]: the model input `[3, S, S]`
+    /// With [`DecodeAhead::letterboxed`]: the model input `[3, H, W]`
     /// ([`preprocess::prepare_batch`] of the one image) and its letterbox.
     pub input: Option<(Vec<f32>, Letterbox)>,
 }
@@ -45,12 +45,13 @@ impl DecodeAhead {
         Self::start(files, depth, None)
     }
 
-    /// As [`DecodeAhead::new`], each image also letterboxed into the `imgsz` model input.
-    pub fn letterboxed(files: Vec<PathBuf>, depth: usize, imgsz: u32) -> Self {
-        Self::start(files, depth, Some(imgsz))
+    /// As [`DecodeAhead::new`], each image also letterboxed into a model input of `size`
+    /// (`(w, h)`, [`Detector::input_size`](crate::Detector::input_size)).
+    pub fn letterboxed(files: Vec<PathBuf>, depth: usize, size: (u32, u32)) -> Self {
+        Self::start(files, depth, Some(size))
     }
 
-    fn start(files: Vec<PathBuf>, depth: usize, imgsz: Option<u32>) -> Self {
+    fn start(files: Vec<PathBuf>, depth: usize, size: Option<(u32, u32)>) -> Self {
         let (tx, rx) = mpsc::sync_channel(depth.max(1));
         let worker = std::thread::Builder::new()
             .name("gazegate-decode".into())
@@ -58,7 +59,7 @@ impl DecodeAhead {
                 idle_priority();
                 for path in files {
                     let image = preprocess::decode(&path);
-                    let input = match (&image, imgsz) {
+                    let input = match (&image, size) {
                         (Ok(img), Some(s)) => {
                             let (input, mut boxes) = preprocess::prepare_batch(std::slice::from_ref(img), s);
                             boxes.pop().map(|b| (input, b))
@@ -130,10 +131,10 @@ mod tests {
         let e = got[2].image.as_ref().unwrap_err().to_string();
         assert!(e.contains("broken.jpg"), "{e}");
         // Letterboxed: exactly the caller's own pre-processing of each image.
-        for d in DecodeAhead::letterboxed(files.clone(), 2, 32) {
+        for d in DecodeAhead::letterboxed(files.clone(), 2, (32, 32)) {
             match (&d.image, &d.input) {
                 (Ok(img), Some((input, letterbox))) => {
-                    let (want, boxes) = preprocess::prepare_batch(std::slice::from_ref(img), 32);
+                    let (want, boxes) = preprocess::prepare_batch(std::slice::from_ref(img), (32, 32));
                     assert_eq!((input, letterbox), (&want, &boxes[0]));
                 }
                 (Err(_), None) => assert_eq!(d.path, broken),

@@ -15,7 +15,7 @@ use crate::Error;
 /// One image ready for the model.
 #[derive(Debug, Clone)]
 pub struct Prepared {
-    /// `imgsz` x `imgsz` letterboxed RGB.
+    /// The letterboxed RGB, the model input's size.
     pub image: RgbImage,
     /// How the original maps into it (for un-letterboxing the boxes).
     pub letterbox: Letterbox,
@@ -34,9 +34,10 @@ pub fn decode_bytes(bytes: &[u8], path: &Path) -> Result<RgbImage, Error> {
     gazegate_dataset::decode_rgb(bytes, path).map_err(|e| Error::Image { path: path.to_path_buf(), reason: e.to_string() })
 }
 
-/// Letterbox into `imgsz` x `imgsz` (Ultralytics `LetterBox` with `auto=False`, as in val).
-pub fn letterbox(image: &RgbImage, imgsz: u32) -> Prepared {
-    let (image, letterbox) = gazegate_dataset::letterbox_image(image, imgsz);
+/// Letterbox into a `size` (`(w, h)`) input (Ultralytics `LetterBox` with `auto=False`, as in
+/// val).
+pub fn letterbox(image: &RgbImage, size: (u32, u32)) -> Prepared {
+    let (image, letterbox) = gazegate_dataset::letterbox_image(image, size);
     Prepared { image, letterbox }
 }
 
@@ -56,13 +57,13 @@ thread_local! {
     static RESIZER: RefCell<Resizer> = RefCell::new(Resizer::new());
 }
 
-/// Decoded images straight to the model input: `[N, 3, imgsz, imgsz]` floats and each image's
-/// [`Letterbox`]. The values are exactly `to_nchw` of [`letterbox`] (the loader's pixels), but
+/// Decoded images straight to the model input of `size` (`(w, h)`): `[N, 3, h, w]` floats and
+/// each image's [`Letterbox`]. The values are exactly `to_nchw` of [`letterbox`] (the loader's pixels), but
 /// the letterboxed canvas is never built and no value is written twice
 /// (`gazegate_dataset::letterbox_planar`).
-pub fn prepare_batch(images: &[RgbImage], imgsz: u32) -> (Vec<f32>, Vec<Letterbox>) {
-    let mut input = Vec::with_capacity(images.len() * 3 * (imgsz as usize).pow(2));
-    let letterboxes = RESIZER.with_borrow_mut(|resizer| images.iter().map(|img| gazegate_dataset::letterbox_planar(resizer, img, imgsz, &mut input)).collect());
+pub fn prepare_batch(images: &[RgbImage], size: (u32, u32)) -> (Vec<f32>, Vec<Letterbox>) {
+    let mut input = Vec::with_capacity(images.len() * 3 * size.0 as usize * size.1 as usize);
+    let letterboxes = RESIZER.with_borrow_mut(|resizer| images.iter().map(|img| gazegate_dataset::letterbox_planar(resizer, img, size, &mut input)).collect());
     (input, letterboxes)
 }
 
@@ -76,7 +77,7 @@ mod tests {
         // 100x50 into 64: scale 0.64 -> 64x32, padded 16 rows top and bottom (Ultralytics'
         // round(dh -+ 0.1) split of 32 rows).
         let img = RgbImage::from_pixel(100, 50, Rgb([200, 10, 30]));
-        let p = letterbox(&img, 64);
+        let p = letterbox(&img, (64, 64));
         assert_eq!(p.image.dimensions(), (64, 64));
         assert_eq!(p.letterbox.pad_y, 16.0);
         assert_eq!(p.letterbox.pad_x, 0.0);
@@ -89,10 +90,13 @@ mod tests {
     fn a_prepared_batch_is_the_letterboxed_images_in_nchw() {
         let a = RgbImage::from_fn(90, 60, |x, y| Rgb([x as u8, y as u8, (x * y) as u8]));
         let b = RgbImage::from_fn(40, 70, |x, y| Rgb([(x + y) as u8, 200, x as u8]));
-        let (input, letterboxes) = prepare_batch(&[a.clone(), b.clone()], 64);
-        let (pa, pb) = (letterbox(&a, 64), letterbox(&b, 64));
-        assert_eq!(letterboxes, vec![pa.letterbox, pb.letterbox]);
-        assert_eq!(input, to_nchw(&[&pa.image, &pb.image]));
+        for size in [(64, 64), (64, 48)] {
+            let (input, letterboxes) = prepare_batch(&[a.clone(), b.clone()], size);
+            let (pa, pb) = (letterbox(&a, size), letterbox(&b, size));
+            assert_eq!(pa.image.dimensions(), size);
+            assert_eq!(letterboxes, vec![pa.letterbox, pb.letterbox]);
+            assert_eq!(input, to_nchw(&[&pa.image, &pb.image]));
+        }
     }
 
     #[test]

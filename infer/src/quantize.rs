@@ -192,7 +192,8 @@ fn with_outputs(model: &ModelProto, tensors: &[String]) -> Result<Vec<u8>, Strin
 struct Calibration<'a> {
     path: &'a Path,
     input: &'a str,
-    imgsz: u32,
+    /// The input's `(w, h)`.
+    size: (u32, u32),
     batch: usize,
 }
 
@@ -209,9 +210,9 @@ impl Calibration<'_> {
             while batch.len() < self.batch {
                 batch.push(batch[batch.len() - 1].clone());
             }
-            let (input, _) = preprocess::prepare_batch(&batch, self.imgsz);
+            let (input, _) = preprocess::prepare_batch(&batch, self.size);
             widen(&mut ranges, self.input, &input);
-            let shape = [self.batch as i64, 3, i64::from(self.imgsz), i64::from(self.imgsz)];
+            let shape = [self.batch as i64, 3, i64::from(self.size.1), i64::from(self.size.0)];
             let t = TensorRef::from_array_view((shape, &input[..])).map_err(run_err)?;
             let outputs = session.run(ort::inputs![self.input => t]).map_err(run_err)?;
             for name in &activations[1..] {
@@ -287,7 +288,7 @@ impl Rewrite {
 ///
 /// # Errors
 /// [`Error::Model`] for bytes that are not an ONNX model, a model that is not float32 with one
-/// square image input, or no calibration images; ONNX Runtime's errors while calibrating.
+/// `[N, 3, H, W]` image input of fixed H and W, or no calibration images; ONNX Runtime's errors while calibrating.
 pub fn quantize(bytes: &[u8], path: &Path, calibration: &[RgbImage], config: SessionConfig) -> Result<(Vec<u8>, QuantizeReport), Error> {
     let bad = |reason: String| Error::Model { path: path.to_path_buf(), reason };
     if calibration.is_empty() {
@@ -303,9 +304,9 @@ pub fn quantize(bytes: &[u8], path: &Path, calibration: &[RgbImage], config: Ses
     }
     let input_name = image_input.name.clone();
     let dims = image_input.type_.tensor_type().shape.dim.iter().map(|d| d.dim_value()).collect::<Vec<_>>();
-    let imgsz = match dims[..] {
-        [_, 3, h, w] if h > 0 && h == w => h as u32,
-        _ => return Err(bad(format!("input {input_name} has shape {dims:?}; quantizing needs a square [N, 3, S, S] input"))),
+    let size = match dims[..] {
+        [_, 3, h, w] if h > 0 && w > 0 => (w as u32, h as u32),
+        _ => return Err(bad(format!("input {input_name} has shape {dims:?}; quantizing needs an [N, 3, H, W] input of fixed H and W"))),
     };
     let output = g.output.first().ok_or_else(|| bad("no outputs".into()))?.name.clone();
     let (tail, heads) = s.tail(g, &output);
@@ -317,7 +318,7 @@ pub fn quantize(bytes: &[u8], path: &Path, calibration: &[RgbImage], config: Ses
             activations.extend(n.output.iter().filter(|o| !o.is_empty()).cloned());
         }
     }
-    let calib = Calibration { path, input: &input_name, imgsz, batch: dims[0].max(1) as usize };
+    let calib = Calibration { path, input: &input_name, size, batch: dims[0].max(1) as usize };
     let affine = calib.run(&model, &activations, calibration, config)?;
 
     // The rewrite: a Q/DQ pair after each activation's producer; consumers read the DQ output.

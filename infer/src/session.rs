@@ -158,9 +158,18 @@ impl Detector {
         &self.info
     }
 
-    /// Square input size used for letterboxing (the larger of height and width).
+    /// The input's long side (its `imgsz` when square).
     pub fn imgsz(&self) -> u32 {
         self.info.imgsz[0].max(self.info.imgsz[1]) as u32
+    }
+
+    /// The input's `(width, height)`, what images are letterboxed to. A rectangular input
+    /// (`export --imgsz H,W`, Ultralytics' `imgsz=(h, w)`) fitted to the camera's aspect ratio
+    /// runs fewer pixels than the square one: 320x256 is 0.8 of 320x320, for the same 320x240
+    /// of a 4:3 frame.
+    pub fn input_size(&self) -> (u32, u32) {
+        let [h, w] = self.info.imgsz;
+        (w as u32, h as u32)
     }
 
     /// Run the graph on `n` images already in NCHW `[n, 3, H, W]`; returns the raw head
@@ -217,14 +226,14 @@ impl Detector {
     /// [`Detector::detect`] with the time of each stage.
     pub fn detect_timed(&self, images: &[RgbImage], post: &PostprocessConfig) -> Result<(Vec<Vec<Detection>>, StageTimes), Error> {
         let t = Instant::now();
-        let (input, letterboxes) = self.prepare(images)?;
+        let (input, letterboxes) = self.prepare(images);
         let letterbox = t.elapsed();
         let (detections, infer, postprocess) = self.run_prepared(&input, &letterboxes, post)?;
         Ok((detections, StageTimes { letterbox, infer, postprocess }))
     }
 
     /// Detect objects in images already prepared: `input` is [`Detector::prepare`]'s (or
-    /// [`preprocess::prepare_batch`]'s at [`Detector::imgsz`]) NCHW values of
+    /// [`preprocess::prepare_batch`]'s at [`Detector::input_size`]) NCHW values of
     /// `letterboxes.len()` images.
     pub fn detect_prepared(&self, input: &[f32], letterboxes: &[gazegate_dataset::Letterbox], post: &PostprocessConfig) -> Result<Vec<Vec<Detection>>, Error> {
         Ok(self.run_prepared(input, letterboxes, post)?.0)
@@ -248,19 +257,9 @@ impl Detector {
         Ok((detections, infer, t.elapsed()))
     }
 
-    /// The NCHW input and letterboxes of decoded images (only square inputs are letterboxed).
-    pub fn prepare(&self, images: &[RgbImage]) -> Result<(Vec<f32>, Vec<gazegate_dataset::Letterbox>), Error> {
-        Ok(preprocess::prepare_batch(images, self.square_imgsz()?))
-    }
-
-    /// The side of the square input images are letterboxed to; [`Error::Model`] for a
-    /// non-square input.
-    pub fn square_imgsz(&self) -> Result<u32, Error> {
-        let [h, w] = self.info.imgsz;
-        if h != w {
-            return Err(Error::Model { path: self.info.path.clone(), reason: format!("input {h}x{w} is not square; only square inputs are letterboxed") });
-        }
-        Ok(h as u32)
+    /// The NCHW input and letterboxes of decoded images, letterboxed to [`Detector::input_size`].
+    pub fn prepare(&self, images: &[RgbImage]) -> (Vec<f32>, Vec<gazegate_dataset::Letterbox>) {
+        preprocess::prepare_batch(images, self.input_size())
     }
 }
 

@@ -129,6 +129,44 @@ fn a_dynamic_batch_export_runs_two_images_as_the_burn_model_does() {
 }
 
 #[test]
+fn a_rectangular_export_letterboxes_frames_to_its_own_shape() {
+    // `export --imgsz 64,96` (H, W): the graph runs a 64x96 input as the Burn model does, frames
+    // are letterboxed to that rectangle (a 160x100 frame scales by 0.6 to 96x60, 2 grey rows
+    // above and below), and it quantizes and runs as int8 at that shape.
+    provision(false);
+    let model = fixture_model();
+    let onnx = fixture_model().to_onnx(&ExportConfig::new(96).with_imgsz([64, 96])).unwrap();
+    let anchors = 8 * 12 + 4 * 6 + 2 * 3;
+    assert_eq!(onnx.output_shape, [1, 84, anchors]);
+    let det = Detector::from_bytes(&onnx.bytes, Path::new("rect.onnx"), SessionConfig::default()).unwrap();
+    assert_eq!((det.info().imgsz, det.input_size(), det.imgsz()), ([64, 96], (96, 64), 96));
+    assert_eq!(det.info().metadata.imgsz, Some([64, 96]));
+    let frame = image::RgbImage::from_fn(160, 100, |x, y| image::Rgb([(x * 3) as u8, (y * 5) as u8, (x ^ y) as u8]));
+    let (input, letterboxes) = det.prepare(std::slice::from_ref(&frame));
+    let want = gazegate_infer::preprocess::letterbox(&frame, (96, 64));
+    assert_eq!(want.image.dimensions(), (96, 64));
+    assert_eq!(input, gazegate_infer::preprocess::to_nchw(&[&want.image]));
+    assert_eq!((letterboxes[0].scale, letterboxes[0].pad_x, letterboxes[0].pad_y), (0.6, 0.0, 2.0));
+    let expected = burn_forward(&model, &input, [1, 3, 64, 96]);
+    let (actual, dims) = det.run_raw(&input, 1).unwrap();
+    assert_eq!(dims, [1, 84, anchors]);
+    assert_parity("rect 64x96", &actual, &expected, 84, anchors, 1e-4);
+    // Detections come back in the frame's own pixels.
+    let post = gazegate_infer::PostprocessConfig::default().with_conf(0.01);
+    for d in &det.detect(std::slice::from_ref(&frame), &post).unwrap()[0] {
+        assert!(d.bbox.x1 >= 0.0 && d.bbox.y1 >= 0.0 && d.bbox.x2 <= 160.0 && d.bbox.y2 <= 100.0, "{d:?}");
+    }
+    let config = SessionConfig { intra_threads: 1, ..SessionConfig::default() };
+    let path = Path::new("rect-int8.onnx");
+    let (bytes, report) = gazegate_infer::quantize::quantize(&onnx.bytes, path, &[frame.clone(), frame.clone()], config).unwrap();
+    assert_eq!(report.calibration_images, 2);
+    let int8 = Detector::from_bytes(&bytes, path, config).unwrap();
+    assert_eq!(int8.input_size(), (96, 64));
+    let (q, _) = int8.run_raw(&input, 1).unwrap();
+    assert_eq!(q.len(), actual.len());
+}
+
+#[test]
 fn the_fixture_exported_gives_the_reference_output_in_onnx_runtime() {
     // Expected numbers: `reference_io.safetensors` (Ultralytics 8.4.190, PyTorch eval mode, the
     // same weights, its fixed 320x320 input). Tolerances from the fixture README: decoded boxes

@@ -16,8 +16,10 @@ use crate::gate::Detection;
 pub struct ModelMeta {
     /// Name (file stem of the model).
     pub name: String,
-    /// Square input size.
+    /// Input size: the long side (the side of a square input).
     pub imgsz: u32,
+    /// Input `(width, height)`: what frames are letterboxed to.
+    pub input_size: (u32, u32),
     /// Class names by id.
     pub names: Vec<String>,
     /// Largest stride.

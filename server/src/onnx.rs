@@ -34,6 +34,7 @@ impl OrtDetector {
         let meta = ModelMeta {
             name: path.file_stem().map_or_else(|| "model".into(), |s| s.to_string_lossy().into_owned()),
             imgsz: detector.imgsz(),
+            input_size: detector.input_size(),
             names: (0..info.classes).map(|c| info.class_name(c)).collect(),
             stride: info.metadata.stride.unwrap_or(32) as u32,
             metadata: info.metadata.raw.clone(),

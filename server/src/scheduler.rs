@@ -233,8 +233,8 @@ struct Worker {
 
 impl Worker {
     fn run(mut self, warmup_runs: usize, warmed: oneshot::Sender<Result<()>>) {
-        let s = self.detector.meta().imgsz.max(32);
-        let grey = vec![RgbImage::from_pixel(s, s, image::Rgb([114, 114, 114]))];
+        let (w, h) = self.detector.meta().input_size;
+        let grey = vec![RgbImage::from_pixel(w.max(32), h.max(32), image::Rgb([114, 114, 114]))];
         let warm = (0..warmup_runs).try_for_each(|_| self.detector.detect(&grey).map(drop));
         let _ = warmed.send(warm);
         let poll = Duration::from_millis(20);
@@ -354,6 +354,7 @@ pub(crate) mod tests {
             ModelMeta {
                 name: "fake".into(),
                 imgsz: 64,
+                input_size: (64, 64),
                 names: vec!["box-grasped".into(), "box-not-grasped".into()],
                 stride: 32,
                 metadata: Default::default(),

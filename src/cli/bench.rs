@@ -1,6 +1,7 @@
 //! `gazegate bench [area]`: the project's benchmarks in one place. Each prints what it measured,
 //! on which machine, with min / median / max over repeats, and can write JSON.
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -257,7 +258,7 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
             // reading thread does not slow the model shows as `pipelined-infer` against `infer`.
             let t = Instant::now();
             let mut pi = 0.0;
-            for d in gazegate_infer::prefetch::DecodeAhead::letterboxed(files.clone(), 2, *imgsz as u32) {
+            for d in gazegate_infer::prefetch::DecodeAhead::letterboxed(files.clone(), 2, detector.input_size()) {
                 d.image?;
                 let (input, letterbox) = d.input.ok_or_else(|| anyhow::anyhow!("{}: not prepared", d.path.display()))?;
                 pi += ms(detector.detect_prepared_timed(&input, std::slice::from_ref(&letterbox), &post)?.1.infer);
@@ -295,7 +296,7 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
         // Fresh weights pass almost nothing at conf 0.25; the worst case is every anchor a
         // candidate (conf 0): NMS over all of them, max_det 300.
         let detector = &detectors[k];
-        let (input, letterboxes) = detector.prepare(std::slice::from_ref(&first))?;
+        let (input, letterboxes) = detector.prepare(std::slice::from_ref(&first));
         let (head, dims) = detector.run_raw(&input, 1)?;
         let shape = gazegate_infer::HeadShape { classes: dims[1] - 4, anchors: dims[2] };
         let mut post_all = gazegate_infer::Postprocessor::new(PostprocessConfig::default().with_conf(0.0))?;
@@ -631,36 +632,50 @@ enum Sink {
 }
 
 /// How a benchmarked server runs its model: copies of it (each its own ONNX Runtime session and
-/// thread), intra-op threads per copy, the largest cross-session batch, and the model's number
-/// format (float32, or the `export --int8` quantization).
+/// thread), intra-op threads per copy, the largest cross-session batch, the model's number
+/// format (float32, or the `export --int8` quantization), and its input: square `imgsz`, or
+/// `rect`, the rectangle that fits the frames (`export --imgsz H,W`; 256x320 for 4:3 at 320).
 #[derive(Debug, Clone, Copy)]
 struct Layout {
     instances: usize,
     threads: usize,
     max_batch: usize,
     int8: bool,
+    rect: bool,
 }
 
 impl Layout {
     fn name(&self) -> String {
-        format!("{}{}x{}t-batch{}", if self.int8 { "int8-" } else { "" }, self.instances, self.threads, self.max_batch)
+        format!("{}{}x{}t-batch{}{}", if self.int8 { "int8-" } else { "" }, self.instances, self.threads, self.max_batch, if self.rect { "-rect" } else { "" })
+    }
+
+    /// The model input `[h, w]` at `imgsz` for frames of `frame` (`(w, h)`): the square, or the
+    /// fitted frame with each side rounded up to the stride (Ultralytics' minimal letterbox).
+    fn input(&self, imgsz: usize, frame: (u32, u32)) -> [usize; 2] {
+        if !self.rect {
+            return [imgsz, imgsz];
+        }
+        let (w, h) = gazegate_dataset::fit_size(frame, (imgsz as u32, imgsz as u32));
+        [(h as usize).div_ceil(32) * 32, (w as usize).div_ceil(32) * 32]
     }
 }
 
 /// The layouts compared: 2 single-threaded instances batching up to 8, the same without
 /// batching (the server's default), one instance owning both threads (the layout before
-/// instances), and the first two again on the INT8 model.
-const LAYOUTS: [Layout; 5] = [
-    Layout { instances: 2, threads: 1, max_batch: 8, int8: false },
-    Layout { instances: 2, threads: 1, max_batch: 1, int8: false },
-    Layout { instances: 1, threads: 2, max_batch: 8, int8: false },
-    Layout { instances: 2, threads: 1, max_batch: 8, int8: true },
-    Layout { instances: 2, threads: 1, max_batch: 1, int8: true },
+/// instances), the first two again on the INT8 model, and the INT8 default on the input
+/// fitted to the frames.
+const LAYOUTS: [Layout; 6] = [
+    Layout { instances: 2, threads: 1, max_batch: 8, int8: false, rect: false },
+    Layout { instances: 2, threads: 1, max_batch: 1, int8: false, rect: false },
+    Layout { instances: 1, threads: 2, max_batch: 8, int8: false, rect: false },
+    Layout { instances: 2, threads: 1, max_batch: 8, int8: true, rect: false },
+    Layout { instances: 2, threads: 1, max_batch: 1, int8: true, rect: false },
+    Layout { instances: 2, threads: 1, max_batch: 1, int8: true, rect: true },
 ];
 
 /// Paired ratios reported per load: (name, numerator layout, denominator layout).
-const GAINS: [(&str, usize, usize); 4] =
-    [("batching-gain", 0, 1), ("instances-gain", 0, 2), ("int8-gain", 3, 0), ("int8-batching-gain", 3, 4)];
+const GAINS: [(&str, usize, usize); 5] =
+    [("batching-gain", 0, 1), ("instances-gain", 0, 2), ("int8-gain", 3, 0), ("int8-batching-gain", 3, 4), ("rect-gain", 5, 4)];
 
 /// A server on loopback over `model` laid out as `layout` (the default batch wait unless given).
 async fn start_server(model: &std::path::Path, layout: Layout, max_wait_ms: Option<f64>) -> anyhow::Result<gazegate_server::Server> {
@@ -697,6 +712,7 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
     synthesize(&config, &tmp.path().join("scene"), &|_| {})?;
     let frame_path = walkdir::WalkDir::new(tmp.path().join("scene")).into_iter().filter_map(Result::ok).find(|e| gazegate_dataset::is_image_path(e.path())).map(|e| e.into_path()).ok_or_else(|| anyhow::anyhow!("no synth frame"))?;
     let frame = bytes::Bytes::from(std::fs::read(&frame_path)?);
+    let frame_size = image::image_dimensions(&frame_path)?;
     let weights = tmp.path().join("pretrained.safetensors");
     gazegate_report::write_atomic(&weights, super::demo::PRETRAINED)?;
     let checkpoint = read_checkpoint(&weights)?;
@@ -709,16 +725,27 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     let mut out = Vec::new();
     for &imgsz in &args.imgsz {
-        let fp32 = tmp.path().join(format!("yolov9t-{imgsz}.onnx"));
-        let int8 = tmp.path().join(format!("yolov9t-{imgsz}-int8.onnx"));
-        let onnx = YoloV9::from_checkpoint(&checkpoint, None, &Device::flex())?.0.to_onnx(&ExportConfig::new(imgsz).with_batch(Batch::Dynamic))?;
-        onnx.save(&fp32)?;
-        let session = gazegate_infer::SessionConfig { intra_threads: 2, ..Default::default() };
-        gazegate_report::write_atomic(&int8, gazegate_infer::quantize::quantize(&onnx.bytes, &int8, &calibration, session)?.0)?;
+        // Each (input, number format) a layout needs, exported once.
+        let mut models: BTreeMap<([usize; 2], bool), std::path::PathBuf> = BTreeMap::new();
+        for layout in LAYOUTS {
+            let input = layout.input(imgsz, frame_size);
+            if models.contains_key(&(input, layout.int8)) {
+                continue;
+            }
+            let [h, w] = input;
+            let fp32 = tmp.path().join(format!("yolov9t-{h}x{w}.onnx"));
+            let onnx = YoloV9::from_checkpoint(&checkpoint, None, &Device::flex())?.0.to_onnx(&ExportConfig::new(imgsz).with_imgsz(input).with_batch(Batch::Dynamic))?;
+            onnx.save(&fp32)?;
+            let int8 = tmp.path().join(format!("yolov9t-{h}x{w}-int8.onnx"));
+            let session = gazegate_infer::SessionConfig { intra_threads: 2, ..Default::default() };
+            gazegate_report::write_atomic(&int8, gazegate_infer::quantize::quantize(&onnx.bytes, &int8, &calibration, session)?.0)?;
+            models.insert((input, false), fp32);
+            models.insert((input, true), int8);
+        }
         let servers = rt.block_on(async {
             let mut v = Vec::new();
             for layout in LAYOUTS {
-                v.push(start_server(if layout.int8 { &int8 } else { &fp32 }, layout, args.max_wait_ms).await?);
+                v.push(start_server(&models[&(layout.input(imgsz, frame_size), layout.int8)], layout, args.max_wait_ms).await?);
             }
             anyhow::Ok(v)
         })?;
@@ -748,6 +775,7 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
                     let p = params(json!({
                         "imgsz": imgsz, "streams": streams, "phase": args.phase.name(), "fps_per_stream": args.fps, "offered_fps": offered, "seconds": args.seconds,
                         "transport": transport.name(), "model": if layout.int8 { "pretrained yolov9t int8" } else { "pretrained yolov9t fp32" },
+                        "input_hw": layout.input(imgsz, frame_size),
                         "instances": layout.instances, "intra_threads": layout.threads,
                         "max_batch": layout.max_batch, "max_wait_ms": args.max_wait_ms.unwrap_or(gazegate_server::SchedulerConfig::default().max_wait_ms), "spinning": false,
                         "frame": "640x480 jpeg (synth)", "refused": refused, "dropped_late": dropped, "frames_answered": rs.iter().map(|r| r.latencies_ms.len()).sum::<usize>(),

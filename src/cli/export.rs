@@ -14,9 +14,10 @@ pub struct ExportArgs {
     /// Checkpoint (native safetensors, or an Ultralytics / official PyTorch .pt or safetensors).
     #[arg(long)]
     pub weights: PathBuf,
-    /// Square input size in pixels, a multiple of 32.
-    #[arg(long, default_value_t = 640)]
-    pub imgsz: usize,
+    /// Input size in pixels, multiples of 32: one value for a square input, or H,W for a
+    /// rectangle (Ultralytics' `imgsz=(h, w)`; 256,320 fits 4:3 frames at 320, 192,320 16:9).
+    #[arg(long, value_delimiter = ',', num_args = 1, default_value = "640")]
+    pub imgsz: Vec<usize>,
     /// A symbolic batch axis (any batch size at run time) instead of a fixed one.
     #[arg(long)]
     pub dynamic: bool,
@@ -52,6 +53,11 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
     if out == args.weights {
         anyhow::bail!("--out {} is the weights file itself; choose another name", out.display());
     }
+    let imgsz = match args.imgsz[..] {
+        [s] => [s, s],
+        [h, w] => [h, w],
+        _ => anyhow::bail!("--imgsz {:?}: give one size (square) or two, H,W", args.imgsz),
+    };
     let ckpt = read_checkpoint(&args.weights)?;
     let (model, _report) = YoloV9::from_checkpoint(&ckpt, None, &default_device())?;
     let what = describe(model.config());
@@ -60,7 +66,8 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
         (Some(d), true) => d.names.clone(),
         _ => args.names.iter().map(|n| n.trim().to_string()).collect(),
     };
-    let config = ExportConfig::new(args.imgsz)
+    let config = ExportConfig::new(imgsz[0])
+        .with_imgsz(imgsz)
         .with_batch(if args.dynamic { Batch::Dynamic } else { Batch::Static(args.batch) })
         .with_precision(if args.half { Precision::F16 } else { Precision::F32 })
         .with_names(names);
@@ -93,8 +100,8 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
         size as f64 / (1024.0 * 1024.0),
         onnx.nodes,
         gazegate_models::export::OPSET,
-        args.imgsz,
-        args.imgsz
+        imgsz[0],
+        imgsz[1]
     );
     println!("names: {}", gazegate_models::export::python_names(&onnx.metadata.names));
     Ok(ExitCode::SUCCESS)

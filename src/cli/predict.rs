@@ -64,15 +64,15 @@ impl Engine {
         }
     }
 
-    /// Square input size the images are letterboxed to.
-    fn imgsz(&self) -> u32 {
+    /// The `(w, h)` input the images are letterboxed to.
+    fn input_size(&self) -> (u32, u32) {
         match self {
-            Engine::Onnx(d) => d.imgsz(),
-            Engine::Burn { imgsz, .. } => *imgsz,
+            Engine::Onnx(d) => d.input_size(),
+            Engine::Burn { imgsz, .. } => (*imgsz, *imgsz),
         }
     }
 
-    /// Detections for `letterboxes.len()` images prepared at [`Engine::imgsz`] (NCHW `input`).
+    /// Detections for `letterboxes.len()` images prepared at [`Engine::input_size`] (NCHW `input`).
     fn detect_prepared(&self, input: Vec<f32>, letterboxes: &[Letterbox], post: &PostprocessConfig) -> anyhow::Result<Vec<Vec<Detection>>> {
         match self {
             Engine::Onnx(d) => Ok(d.detect_prepared(&input, letterboxes, post)?),
@@ -100,9 +100,8 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
             ensure_onnxruntime()?;
             let config = SessionConfig { intra_threads: args.threads, ..Default::default() };
             let detector = Detector::open(model, config)?;
-            let side = detector.square_imgsz()?;
             if let Some(s) = args.imgsz
-                && s != side
+                && s != detector.imgsz()
             {
                 bail!("--imgsz {s}: {} was exported for {:?}; re-export it for another size", model.display(), detector.info().imgsz);
             }
@@ -134,7 +133,7 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
     // inference.
     let batch = args.batch.max(1);
     let total = files.len();
-    let mut decoded = gazegate_infer::prefetch::DecodeAhead::letterboxed(files, 2 * batch, engine.imgsz());
+    let mut decoded = gazegate_infer::prefetch::DecodeAhead::letterboxed(files, 2 * batch, engine.input_size());
     loop {
         let (mut images, mut paths, mut input, mut letterboxes) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut taken = 0;

@@ -15,7 +15,7 @@ use rand::{Rng, SeedableRng, seq::SliceRandom};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-pub use transform::{Letterbox, PAD_VALUE, PxLabel, ScaleShift, letterbox_image, letterbox_planar, planar_into};
+pub use transform::{Letterbox, PAD_VALUE, PxLabel, ScaleShift, fit_size, letterbox_image, letterbox_planar, planar_into};
 use transform::{
     flip_horizontal, grey_canvas, hsv_jitter, letterbox_resized, place_scaled, resize_long_side, to_norm, to_px, transform_labels,
 };
@@ -270,7 +270,7 @@ impl Loader {
     fn letterboxed(&self, index: usize, resizer: &mut Resizer) -> Result<Sample> {
         let s = self.config.imgsz;
         let loaded = self.loaded(index, resizer)?;
-        let (canvas, letterbox) = letterbox_resized(resizer, &loaded.image, loaded.orig, s);
+        let (canvas, letterbox) = letterbox_resized(resizer, &loaded.image, loaded.orig, (s, s));
         let m = ScaleShift { s: 1.0, tx: letterbox.pad_x, ty: letterbox.pad_y };
         let labels = transform_labels(&loaded.labels, m, s, s);
         Ok(Sample { image: canvas, labels: to_norm(&labels, s, s), source: self.records[index].image.clone(), letterbox: Some(letterbox) })

@@ -152,21 +152,23 @@ pub fn place_scaled(resizer: &mut Resizer, src: &RgbImage, crop: [u32; 4], m: Sc
     resizer.resize(src, &mut view, &options).expect("same pixel type, non-empty crop");
 }
 
-/// The size of an image of `(w, h)` resized so its long side is `target` (Ultralytics
-/// `load_image`), keeping the aspect ratio.
-pub fn long_side_size((w, h): (u32, u32), target: u32) -> (u32, u32) {
-    let r = target as f64 / w.max(h) as f64;
+/// The size of an image of `(w, h)` scaled to fit inside `(tw, th)` (Ultralytics `LetterBox`'s
+/// `r = min(th / h, tw / w)`), keeping the aspect ratio. For a square target this is the long
+/// side resize of Ultralytics `load_image`.
+pub fn fit_size((w, h): (u32, u32), (tw, th): (u32, u32)) -> (u32, u32) {
+    let r = (tw as f64 / w as f64).min(th as f64 / h as f64);
     (((w as f64 * r).round() as u32).max(1), ((h as f64 * r).round() as u32).max(1))
 }
 
 /// Resize so the long side is `target` (Ultralytics `load_image`), keeping the aspect ratio.
 pub fn resize_long_side(resizer: &mut Resizer, src: &RgbImage, target: u32) -> RgbImage {
-    resize_long_side_cow(resizer, src, target).into_owned()
+    resize_fit_cow(resizer, src, (target, target)).into_owned()
 }
 
-/// [`resize_long_side`] that borrows `src` when it already has the size (no copy).
-pub fn resize_long_side_cow<'a>(resizer: &mut Resizer, src: &'a RgbImage, target: u32) -> Cow<'a, RgbImage> {
-    let (w, h) = long_side_size(src.dimensions(), target);
+/// Resize to fit inside `target` (`(w, h)`, [`fit_size`]), borrowing `src` when it already has
+/// the size (no copy).
+pub fn resize_fit_cow<'a>(resizer: &mut Resizer, src: &'a RgbImage, target: (u32, u32)) -> Cow<'a, RgbImage> {
+    let (w, h) = fit_size(src.dimensions(), target);
     if (w, h) == src.dimensions() {
         return Cow::Borrowed(src);
     }
@@ -176,60 +178,63 @@ pub fn resize_long_side_cow<'a>(resizer: &mut Resizer, src: &'a RgbImage, target
     Cow::Owned(out)
 }
 
-/// Where an image resized to long side `s` (`resized` pixels, from an `orig` image) lands in
-/// the `s` x `s` input: centred, never scaled again; the scale is relative to `orig`.
-fn letterbox_of_resized(resized: (u32, u32), orig: (u32, u32), s: u32) -> Letterbox {
-    let fit = Letterbox::fit(resized, (s, s), false);
+/// Where an image already resized to fit `target` (`resized` pixels, from an `orig` image)
+/// lands in the `target` input (`(w, h)`): centred, never scaled again; the scale is relative
+/// to `orig`.
+fn letterbox_of_resized(resized: (u32, u32), orig: (u32, u32), target: (u32, u32)) -> Letterbox {
+    let fit = Letterbox::fit(resized, target, false);
     Letterbox { scale: resized.0 as f32 / orig.0 as f32, orig_width: orig.0, orig_height: orig.1, ..fit }
 }
 
-/// Place an image already resized to long side `s` (by [`resize_long_side`]) into an `s` x `s`
-/// grey canvas, centred; the returned [`Letterbox`] maps from the `orig` image it came from.
-/// The validation loader and inference both use this, so they see identical pixels.
-pub fn letterbox_resized(resizer: &mut Resizer, resized: &RgbImage, orig: (u32, u32), s: u32) -> (RgbImage, Letterbox) {
+/// Place an image already resized to fit `target` (by [`resize_long_side`] for a square one)
+/// into a grey canvas of `target` (`(w, h)`), centred; the returned [`Letterbox`] maps from the
+/// `orig` image it came from. The validation loader and inference both use this, so they see
+/// identical pixels.
+pub fn letterbox_resized(resizer: &mut Resizer, resized: &RgbImage, orig: (u32, u32), target: (u32, u32)) -> (RgbImage, Letterbox) {
     let (w, h) = resized.dimensions();
-    let letterbox = letterbox_of_resized((w, h), orig, s);
+    let letterbox = letterbox_of_resized((w, h), orig, target);
     let m = ScaleShift { s: 1.0, tx: letterbox.pad_x, ty: letterbox.pad_y };
-    let mut canvas = grey_canvas(s, s);
+    let mut canvas = grey_canvas(target.0, target.1);
     place_scaled(resizer, resized, [0, 0, w, h], m, &mut canvas);
     (canvas, letterbox)
 }
 
-/// Letterbox a decoded image into `s` x `s` exactly as the validation loader does (Ultralytics
-/// `LetterBox` after `load_image`): bilinear resize to long side `s`, centred on grey 114.
-pub fn letterbox_image(image: &RgbImage, s: u32) -> (RgbImage, Letterbox) {
+/// Letterbox a decoded image into a `target` (`(w, h)`) input exactly as the validation loader
+/// does for a square one (Ultralytics `LetterBox` after `load_image`): bilinear resize to fit,
+/// centred on grey 114. A rectangular target is Ultralytics' `imgsz=(h, w)`.
+pub fn letterbox_image(image: &RgbImage, target: (u32, u32)) -> (RgbImage, Letterbox) {
     let mut resizer = Resizer::new();
-    let resized = resize_long_side_cow(&mut resizer, image, s);
-    letterbox_resized(&mut resizer, &resized, image.dimensions(), s)
+    let resized = resize_fit_cow(&mut resizer, image, target);
+    letterbox_resized(&mut resizer, &resized, image.dimensions(), target)
 }
 
-/// [`letterbox_image`] straight into a planar `[3, s, s]` float input (`v / 255`, the values
+/// [`letterbox_image`] straight into a planar `[3, th, tw]` float input (`v / 255`, the values
 /// [`planar_into`] gives for `letterbox_image`'s pixels), appended to `out`. The canvas is never
 /// built and every value is written once: the resized pixels are converted row by row and the
 /// padding is a constant run. This is the inference path; a zero-filled buffer (or the canvas)
 /// costs a whole extra pass over the input's memory, as much as the conversion itself.
-pub fn letterbox_planar(resizer: &mut Resizer, image: &RgbImage, s: u32, out: &mut Vec<f32>) -> Letterbox {
-    let side = s as usize;
-    let resized = resize_long_side_cow(resizer, image, s);
-    let letterbox = letterbox_of_resized(resized.dimensions(), image.dimensions(), s);
+pub fn letterbox_planar(resizer: &mut Resizer, image: &RgbImage, target: (u32, u32), out: &mut Vec<f32>) -> Letterbox {
+    let (tw, th) = (target.0 as usize, target.1 as usize);
+    let resized = resize_fit_cow(resizer, image, target);
+    let letterbox = letterbox_of_resized(resized.dimensions(), image.dimensions(), target);
     // The same rectangle `place_scaled` copies into: the resized image at the padding offset.
     let (x0, y0) = (letterbox.pad_x as usize, letterbox.pad_y as usize);
     let (w, h) = (resized.width() as usize, resized.height() as usize);
     let unit = unit_table();
     let pad = unit[PAD_VALUE as usize];
-    out.reserve(3 * side * side);
+    out.reserve(3 * tw * th);
     let start = out.len();
     for c in 0..3 {
-        out.extend(std::iter::repeat_n(pad, y0 * side + x0));
+        out.extend(std::iter::repeat_n(pad, y0 * tw + x0));
         for (y, row) in resized.as_raw().chunks_exact(3 * w).enumerate() {
             if y > 0 {
-                out.extend(std::iter::repeat_n(pad, side - w));
+                out.extend(std::iter::repeat_n(pad, tw - w));
             }
             out.extend(row.chunks_exact(3).map(|px| unit[px[c] as usize]));
         }
-        out.extend(std::iter::repeat_n(pad, side - w - x0 + (side - y0 - h) * side));
+        out.extend(std::iter::repeat_n(pad, tw - w - x0 + (th - y0 - h) * tw));
     }
-    debug_assert_eq!(out.len() - start, 3 * side * side);
+    debug_assert_eq!(out.len() - start, 3 * tw * th);
     letterbox
 }
 
@@ -399,20 +404,36 @@ mod tests {
     fn the_planar_letterbox_is_the_canvas_letterbox_converted() {
         // Landscape, portrait, odd padding, already the right size, smaller than the input, and
         // a strip: the inference path must give the loader's pixels exactly.
-        let cases = [(640, 480, 320), (480, 640, 320), (100, 61, 64), (320, 200, 320), (50, 30, 96), (201, 13, 64)];
+        // Rectangular inputs too: a 4:3 frame into 320x256 (pads 8 rows each side), a portrait
+        // one into a landscape input (pads the columns), a strip into a tall input.
+        let cases = [
+            (640, 480, (320, 320)),
+            (480, 640, (320, 320)),
+            (100, 61, (64, 64)),
+            (320, 200, (320, 320)),
+            (50, 30, (96, 96)),
+            (201, 13, (64, 64)),
+            (640, 480, (320, 256)),
+            (480, 640, (320, 256)),
+            (201, 13, (32, 96)),
+        ];
         let mut resizer = Resizer::new();
-        for (w, h, s) in cases {
+        for (w, h, (tw, th)) in cases {
             let img = RgbImage::from_fn(w, h, |x, y| Rgb([(x * 7 + y) as u8, (y * 5) as u8, (x ^ y) as u8]));
-            let (canvas, expected) = letterbox_image(&img, s);
-            let mut want = vec![0f32; 3 * (s * s) as usize];
+            let (canvas, expected) = letterbox_image(&img, (tw, th));
+            assert_eq!(canvas.dimensions(), (tw, th));
+            let mut want = vec![0f32; 3 * (tw * th) as usize];
             planar_into(&canvas, &mut want);
             let mut got = vec![-1.0];
-            let lb = letterbox_planar(&mut resizer, &img, s, &mut got);
+            let lb = letterbox_planar(&mut resizer, &img, (tw, th), &mut got);
             assert_eq!(got.remove(0), -1.0, "appends after what is there");
-            assert_eq!(lb, expected, "{w}x{h} into {s}");
+            assert_eq!(lb, expected, "{w}x{h} into {tw}x{th}");
             let differ = want.iter().zip(&got).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
-            assert_eq!(differ, 0, "{w}x{h} into {s}: {differ} values differ");
+            assert_eq!(differ, 0, "{w}x{h} into {tw}x{th}: {differ} values differ");
         }
+        // 640x480 into 320x256 is Ultralytics' LetterBox((256, 320)): scale 0.5, 8 rows above.
+        let lb = letterbox_planar(&mut resizer, &RgbImage::new(640, 480), (320, 256), &mut Vec::new());
+        assert_eq!((lb.scale, lb.new_width, lb.new_height, lb.pad_x, lb.pad_y), (0.5, 320, 240, 0.0, 8.0));
     }
 
     #[test]

@@ -77,6 +77,12 @@ impl ExportConfig {
         Self { imgsz: [imgsz, imgsz], batch: Batch::Static(1), precision: Precision::F32, names: Vec::new(), description: None }
     }
 
+    /// With an input of `[height, width]` (Ultralytics' `imgsz=(h, w)`): a rectangle that fits
+    /// the camera's aspect ratio letterboxes its frames with less padding, fewer pixels to run.
+    pub fn with_imgsz(self, imgsz: [usize; 2]) -> Self {
+        Self { imgsz, ..self }
+    }
+
     /// With a batch dimension.
     pub fn with_batch(self, batch: Batch) -> Self {
         Self { batch, ..self }

@@ -223,6 +223,8 @@ pub async fn models(State(core): State<Arc<Core>>) -> Json<json::ModelList> {
         models: vec![json::ModelInfo {
             name: m.name.clone(),
             imgsz: m.imgsz,
+            input_width: m.input_size.0,
+            input_height: m.input_size.1,
             names: m.names.clone(),
             stride: m.stride,
             metadata: m.metadata.clone(),
