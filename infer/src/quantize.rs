@@ -7,7 +7,8 @@
 //!   [`QUANTIZED_OPS`], one `QuantizeLinear` / `DequantizeLinear` pair each, uint8 with a zero
 //!   point, scale and zero point from the minimum and maximum seen over the calibration images;
 //! - the weights of each convolution whose input and output are both quantized: int8,
-//!   symmetric, one scale per output channel; its bias int32 at the scale input x weight.
+//!   symmetric, one scale per output channel, in 7 bits ([`WEIGHT_QMAX`], `quantize_static`'s
+//!   `reduce_range`); its bias int32 at the scale input x weight.
 //!
 //! What stays float: the decoding tail, found by walking back from the output through every op
 //! that is not a biased convolution. Those ops mix quantities of unlike range (box distances in
@@ -30,6 +31,15 @@ use crate::{Error, Optimization, preprocess};
 /// (QLinear* or int8 data-movement) kernels for.
 pub const QUANTIZED_OPS: [&str; 11] =
     ["Conv", "Sigmoid", "Mul", "Add", "Concat", "MaxPool", "AveragePool", "Resize", "Split", "Relu", "LeakyRelu"];
+
+/// The largest weight magnitude, 64: 7-bit weights (ONNX Runtime's `reduce_range`). On x86
+/// CPUs without VNNI, ONNX Runtime's uint8 x int8 kernels add pairs of products in 16 bits
+/// (`vpmaddubsw`), which saturate when 2 x 255 x |w| exceeds 32767; with |w| <= 64 no pair can.
+/// With full 8-bit weights the shipped checkpoint's mAP50 fell from 0.959 (float32) to 0.902 on
+/// an AVX2-only AMD EPYC, and 7 bits gave 0.961 (the `tests/quantize.rs` scenes, 2026-12-16);
+/// VNNI CPUs, which add in 32 bits, run either alike. A file must give the same answers on
+/// whatever machine serves it, so every export uses 7 bits.
+pub const WEIGHT_QMAX: f32 = 64.0;
 
 /// `TensorProto.DataType` values (onnx.proto).
 const FLOAT: i32 = 1;
@@ -70,16 +80,17 @@ impl Affine {
     }
 }
 
-/// Per-output-channel symmetric int8 weights: (values, one scale per channel).
+/// Per-output-channel symmetric int8 weights within [`WEIGHT_QMAX`]: (values, one scale per
+/// channel).
 fn quantize_weights(values: &[f32], channels: usize) -> (Vec<i8>, Vec<f32>) {
     let per = values.len() / channels.max(1);
     let mut q = Vec::with_capacity(values.len());
     let mut scales = Vec::with_capacity(channels);
     for c in values.chunks(per.max(1)) {
         let absmax = c.iter().fold(0f32, |m, v| m.max(v.abs()));
-        let s = if absmax > 0.0 { absmax / 127.0 } else { 1.0 };
+        let s = if absmax > 0.0 { absmax / WEIGHT_QMAX } else { 1.0 };
         scales.push(s);
-        q.extend(c.iter().map(|v| (v / s).round().clamp(-127.0, 127.0) as i8));
+        q.extend(c.iter().map(|v| (v / s).round().clamp(-WEIGHT_QMAX, WEIGHT_QMAX) as i8));
     }
     (q, scales)
 }
@@ -384,11 +395,13 @@ mod tests {
 
     #[test]
     fn weights_are_symmetric_per_output_channel() {
-        // two channels of three values: absmax 2.54 and 0.127
-        let (q, s) = quantize_weights(&[2.54, -1.27, 0.0, 0.127, 0.0635, -0.127], 2);
+        // two channels of three values: absmax 2.56 and 0.128, at 7 bits
+        let (q, s) = quantize_weights(&[2.56, -1.28, 0.0, 0.128, 0.064, -0.128], 2);
         assert_eq!(s.len(), 2);
-        assert!((s[0] - 0.02).abs() < 1e-7 && (s[1] - 0.001).abs() < 1e-8, "{s:?}");
-        assert_eq!(q, vec![127, -64, 0, 127, 64, -127]);
+        assert!((s[0] - 0.04).abs() < 1e-7 && (s[1] - 0.002).abs() < 1e-8, "{s:?}");
+        assert_eq!(q, vec![64, -32, 0, 64, 32, -64]);
+        // No pair of uint8 x weight products overflows a 16-bit sum (the non-VNNI kernels').
+        assert!(2 * 255 * i32::from(q.iter().map(|v| v.unsigned_abs()).max().unwrap()) <= i32::from(i16::MAX));
         let (q0, s0) = quantize_weights(&[0.0, 0.0], 1);
         assert_eq!((q0, s0), (vec![0, 0], vec![1.0]), "an all-zero channel keeps a usable scale");
     }
