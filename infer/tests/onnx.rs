@@ -259,13 +259,15 @@ print(md['names']); print(md['imgsz'], md['stride'], md['task'], md['batch'])\n"
     // The last conv of each box and class branch at 3 levels keeps a float output, with the
     // decoding after them.
     assert!(report.convs > 100 && report.float_tail > 6, "{report:?}");
+    // The 5 ADown smoothing pools run as depthwise int8 convolutions.
+    assert_eq!(report.pools, 5, "{report:?}");
     let script = "import sys, onnx, collections\n\
 m = onnx.load(sys.argv[1])\n\
 onnx.checker.check_model(m, full_check=True)\n\
 ops = collections.Counter(n.op_type for n in m.graph.node)\n\
 md = {p.key: p.value for p in m.metadata_props}\n\
 int8 = sum(1 for t in m.graph.initializer if t.data_type == 3)\n\
-print(ops['QuantizeLinear'], ops['DequantizeLinear'], int8, md['names'], 'quantization' in md)\n";
+print(ops['QuantizeLinear'], ops['DequantizeLinear'], int8, ops['AveragePool'], md['names'], 'quantization' in md)\n";
     let out = Command::new(&py).env("PYTHONPATH", &onnx_pkg).arg("-c").arg(script).arg(&path).output().unwrap();
     let text = String::from_utf8_lossy(&out.stdout).into_owned();
     assert!(out.status.success(), "int8: onnx.checker failed: {}{}", text, String::from_utf8_lossy(&out.stderr));
@@ -273,9 +275,11 @@ print(ops['QuantizeLinear'], ops['DequantizeLinear'], int8, md['names'], 'quanti
     let (q, dq, int8): (usize, usize, usize) = (f[0].parse().unwrap(), f[1].parse().unwrap(), f[2].parse().unwrap());
     assert_eq!(q, report.activations, "one QuantizeLinear per activation: {text}");
     // A DequantizeLinear per activation, per conv weight and per conv bias (every fused conv
-    // has one); int8 initializers: each weight and its zero points.
-    assert_eq!(dq, q + 2 * report.convs, "{text}");
-    assert_eq!(int8, 2 * report.convs, "{text}");
+    // has one), and per pool's depthwise weight; int8 initializers: each weight and its zero
+    // points. No average pool is left.
+    assert_eq!(dq, q + 2 * report.convs + report.pools, "{text}");
+    assert_eq!(int8, 2 * (report.convs + report.pools), "{text}");
+    assert_eq!(f[3], "0", "{text}");
     assert!(text.trim_end().ends_with("True") && text.contains("box-grasped"), "{text}");
     // ONNX Runtime loads and runs it; an fp16 export is refused with the reason.
     let det = Detector::open(&path, config).unwrap();

@@ -82,9 +82,10 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
             gazegate_report::write_atomic(&out, &bytes)?;
             size = bytes.len();
             println!(
-                "int8: {} activations and {} convolutions quantized ({} tail nodes kept float), calibrated on {} images of {}",
+                "int8: {} activations and {} convolutions quantized, {} average pools as depthwise convolutions ({} tail nodes kept float), calibrated on {} images of {}",
                 report.activations,
                 report.convs,
+                report.pools,
                 report.float_tail,
                 report.calibration_images,
                 data.yaml.display()
