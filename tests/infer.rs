@@ -149,9 +149,27 @@ fn predict_finds_the_drawn_boxes_after_a_short_training_run() {
     assert!(export.status.success(), "{}", stderr(&export));
     let out = gazegate(&["predict", "--model", "model.onnx", "scenes/images/val", "--conf", "0.25"], root);
     assert!(out.status.success(), "{}", stderr(&out));
+    let m = match_drawn_boxes(root, &stdout(&out), MIN_SIDE);
+    assert!(m.found * 10 >= m.labels * 8, "found {} of {} drawn boxes", m.found, m.labels);
+    assert!(m.right_class * 3 >= m.labels * 2, "{} of {} boxes with the right class", m.right_class, m.labels);
+}
 
+/// How `predict`'s detections match the drawn boxes.
+struct Matches {
+    /// Drawn boxes of at least the asked size.
+    labels: usize,
+    /// Of those, found by a detection with IoU >= 0.5.
+    found: usize,
+    /// Found with the right class.
+    right_class: usize,
+}
+
+/// `predict`'s JSON lines `text` against the val labels of `root/scenes`, the boxes of at least
+/// `min_side` px asserted: there are several, and at most a fifth of the detections match no
+/// drawn box (of any size).
+fn match_drawn_boxes(root: &Path, text: &str, min_side: f64) -> Matches {
     let (mut labels, mut found, mut right_class, mut detections, mut false_positives) = (0, 0, 0, 0, 0);
-    for row in lines(&stdout(&out)) {
+    for row in lines(text) {
         let file = Path::new(row["file"].as_str().unwrap());
         let (w, h) = (row["width"].as_f64().unwrap(), row["height"].as_f64().unwrap());
         let label_file = root.join("scenes/labels/val").join(file.file_stem().unwrap()).with_extension("txt");
@@ -165,7 +183,7 @@ fn predict_finds_the_drawn_boxes_after_a_short_training_run() {
                 (d["class"].as_u64().unwrap(), [b[0], b[1], b[2], b[3]])
             })
             .collect();
-        let truth: Vec<_> = all_truth.iter().filter(|(_, b)| b[2] - b[0] >= MIN_SIDE && b[3] - b[1] >= MIN_SIDE).cloned().collect();
+        let truth: Vec<_> = all_truth.iter().filter(|(_, b)| b[2] - b[0] >= min_side && b[3] - b[1] >= min_side).cloned().collect();
         labels += truth.len();
         detections += dets.len();
         for (class, b) in &truth {
@@ -180,9 +198,53 @@ fn predict_finds_the_drawn_boxes_after_a_short_training_run() {
         // a detection of a small (unasserted) carton is not a false positive either
         false_positives += dets.iter().filter(|(_, d)| all_truth.iter().all(|(_, b)| iou(b, d) < 0.5)).count();
     }
-    eprintln!("{labels} drawn boxes of at least {MIN_SIDE} px: {found} found (IoU >= 0.5), {right_class} with the right class; {detections} detections, {false_positives} false positives");
+    eprintln!("{labels} drawn boxes of at least {min_side} px: {found} found (IoU >= 0.5), {right_class} with the right class; {detections} detections, {false_positives} false positives");
     assert!(labels >= 2, "the scenes should hold several large boxes, got {labels}");
-    assert!(found * 10 >= labels * 8, "found {found} of {labels} drawn boxes");
-    assert!(right_class * 3 >= labels * 2, "{right_class} of {labels} boxes with the right class");
     assert!(false_positives * 5 <= detections, "{false_positives} of {detections} detections match no drawn box");
+    Matches { labels, found, right_class }
+}
+
+/// `export --imgsz H,W --int8`: the shipped checkpoint exported for 4:3 frames at 320 (a 256x320
+/// input, 0.8 of the square's pixels) and quantized still finds the boxes of held-out 640x480
+/// scenes, and the boxes come back in the frames' own pixels.
+#[test]
+fn a_rectangular_int8_export_finds_the_boxes_of_4_3_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let synth = gazegate(&["dataset", "synth", "--out", "scenes", "--images", "24", "--seed", "31", "--imgsz", "640,480", "--val-fraction", "0.5"], root);
+    assert!(synth.status.success(), "{}", stderr(&synth));
+    let weights = pretrained();
+    let w = weights.to_str().unwrap();
+    let export = gazegate(&["export", "--weights", w, "--imgsz", "256,320", "--int8", "--data", "scenes/data.yaml", "--calib-images", "8", "--out", "rect.onnx"], root);
+    assert!(export.status.success(), "{}", stderr(&export));
+    assert!(stdout(&export).contains("images [1, 3, 256, 320]") && stdout(&export).contains("5 average pools"), "{}", stdout(&export));
+    let out = gazegate(&["predict", "--model", "rect.onnx", "scenes/images/val", "--conf", "0.25"], root);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(lines(&stdout(&out)).iter().all(|r| r["width"] == 640 && r["height"] == 480), "{}", stdout(&out));
+    // The frames are twice the size of the test above's, so are the boxes. How well the classes
+    // come out is the mAP's to say (below).
+    let m = match_drawn_boxes(root, &stdout(&out), 2.0 * MIN_SIDE);
+    assert!(m.found * 10 >= m.labels * 8, "found {} of {} drawn boxes", m.found, m.labels);
+    // `eval` takes the rectangle's window of its square letterbox: the same mAP50 as the
+    // float32 square export within 0.1 (12 held-out scenes; measured 0.80 against 0.84).
+    let square = gazegate(&["export", "--weights", w, "--imgsz", "320", "--names", "box-grasped,box-not-grasped", "--out", "square.onnx"], root);
+    assert!(square.status.success(), "{}", stderr(&square));
+    let map50 = |model: &str| {
+        let out = gazegate(&["eval", "--model", model, "--data", "scenes/data.yaml", "--json", "--out", &format!("eval-{model}")], root);
+        assert!(out.status.success(), "eval {model}: {}", stderr(&out));
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()["metrics"]["mean"]["map50"].as_f64().unwrap()
+    };
+    let (rect, square) = (map50("rect.onnx"), map50("square.onnx"));
+    eprintln!("mAP50: int8 256x320 {rect:.3}, float32 320x320 {square:.3}");
+    assert!(square > 0.6 && rect >= square - 0.1, "int8 256x320 mAP50 {rect} against float32 320x320 {square}");
+    // Portrait frames do not fit a landscape input: eval says so instead of cutting them.
+    let portrait = gazegate(&["dataset", "synth", "--out", "tall", "--images", "4", "--seed", "32", "--imgsz", "480,640", "--val-fraction", "0.5"], root);
+    assert!(portrait.status.success(), "{}", stderr(&portrait));
+    let tall = gazegate(&["eval", "--model", "rect.onnx", "--data", "tall/data.yaml", "--out", "eval-tall"], root);
+    assert!(!tall.status.success() && stderr(&tall).contains("does not fit the model's 320x256 input"), "{}", stderr(&tall));
+
+    let bad = gazegate(&["export", "--weights", w, "--imgsz", "256,320,3", "--out", "x.onnx"], root);
+    assert!(!bad.status.success() && stderr(&bad).contains("--imgsz") && !root.join("x.onnx").exists(), "{}", stderr(&bad));
+    let odd = gazegate(&["export", "--weights", w, "--imgsz", "250,320", "--out", "y.onnx"], root);
+    assert!(!odd.status.success() && stderr(&odd).contains("250x320") && !root.join("y.onnx").exists(), "{}", stderr(&odd));
 }

@@ -151,26 +151,58 @@ impl EvalModel for OnnxDetector {
     }
 
     fn run(&mut self, images: &[f32], shape: [usize; 4]) -> anyhow::Result<(Vec<f32>, HeadShape)> {
-        let (values, dims) = self.detector.run_raw(images, shape[0])?;
+        let [n, _, s, _] = shape;
+        let [h, w] = self.detector.info().imgsz;
+        if (h, w) == (s, s) {
+            let (values, dims) = self.detector.run_raw(images, n)?;
+            return Ok((values, HeadShape::from_dims(&dims)?.1));
+        }
+        // A rectangular model (`export --imgsz H,W`): the loader letterboxes into s x s with s
+        // the long side, and the centred H x W window of that square is exactly the rectangle's
+        // own letterbox, the same picture with the same rounding of the padding, shifted by a
+        // whole number of pixels, whenever the picture lies inside the window. The boxes come
+        // back shifted by the window's offset into the square's coordinates.
+        let (oy, ox) = ((s - h) / 2, (s - w) / 2);
+        let pad = f32::from(gazegate_dataset::PAD_VALUE) / 255.0;
+        let mut window = Vec::with_capacity(n * 3 * h * w);
+        for (i, image) in images.chunks_exact(3 * s * s).enumerate() {
+            for plane in image.chunks_exact(s * s) {
+                let outside = plane.chunks_exact(s).enumerate().any(|(y, row)| {
+                    let (inside_rows, (left, rest)) = (oy..oy + h, row.split_at(ox));
+                    (!inside_rows.contains(&y) && row.iter().any(|&v| v != pad)) || left.iter().chain(&rest[w..]).any(|&v| v != pad)
+                });
+                if outside {
+                    bail!(
+                        "image {i} of the batch does not fit the model's {w}x{h} input (its letterbox in {s}x{s} reaches outside the centred {w}x{h}); evaluate on frames of the aspect ratio the model was exported for"
+                    );
+                }
+                for row in plane.chunks_exact(s).skip(oy).take(h) {
+                    window.extend_from_slice(&row[ox..ox + w]);
+                }
+            }
+        }
+        let (mut values, dims) = self.detector.run_raw(&window, n)?;
         let (_, head) = HeadShape::from_dims(&dims)?;
+        for image in values.chunks_exact_mut((4 + head.classes) * head.anchors) {
+            image[..head.anchors].iter_mut().for_each(|cx| *cx += ox as f32);
+            image[head.anchors..2 * head.anchors].iter_mut().for_each(|cy| *cy += oy as f32);
+        }
         Ok((values, head))
     }
 }
 
-/// Open the model the arguments name; returns it with the square input size to letterbox to.
+/// Open the model the arguments name; returns it with the square input size to letterbox to
+/// (a rectangular ONNX model's long side: [`OnnxDetector::run`] takes its window of the square).
 fn open_model(args: &EvalArgs) -> anyhow::Result<(Box<dyn EvalModel>, PathBuf, u32)> {
     if let Some(path) = &args.model {
         let config = SessionConfig { intra_threads: args.threads.max(1), ..SessionConfig::default() };
         let detector = Detector::open(path, config)?;
-        let [h, w] = detector.info().imgsz;
-        if h != w {
-            bail!("{}: the model takes {w}x{h} inputs; eval letterboxes to squares only", path.display());
-        }
-        let imgsz = h as u32;
+        let imgsz = detector.imgsz();
         if let Some(asked) = args.imgsz
             && asked != imgsz
         {
-            bail!("--imgsz {asked}: the model {} was exported for {imgsz}x{imgsz}", path.display());
+            let [h, w] = detector.info().imgsz;
+            bail!("--imgsz {asked}: the model {} was exported for {w}x{h}", path.display());
         }
         return Ok((Box::new(OnnxDetector { detector }), path.clone(), imgsz));
     }
