@@ -25,6 +25,7 @@ fn http_frames_drive_the_gate_exactly_like_the_library_gate() {
     let models = http(addr, "GET", "/v1/models", None, b"").json();
     assert_eq!(models["models"][0]["names"], serde_json::json!(["box-grasped", "box-not-grasped"]));
     assert_eq!(models["models"][0]["imgsz"], 64);
+    assert_eq!((&models["models"][0]["input_width"], &models["models"][0]["input_height"]), (&serde_json::json!(64), &serde_json::json!(64)));
 
     let (png, dets, on, off) = scene(addr);
     let id = http_session(addr, r#"{"n_on": 3, "n_off": 2, "rho_on": 1.0, "rho_off": 1.0}"#);

@@ -212,9 +212,16 @@ struct Calibration<'a> {
     batch: usize,
 }
 
+/// What calibration measured of each activation.
+struct Measured {
+    /// Its uint8 quantization.
+    affine: HashMap<String, Affine>,
+    /// Its channels (dimension 1).
+    channels: HashMap<String, i64>,
+}
+
 impl Calibration<'_> {
-    /// Each activation's quantization, and its channels (dimension 1).
-    fn run(&self, model: &ModelProto, activations: &[String], images: &[RgbImage], config: SessionConfig) -> Result<(HashMap<String, Affine>, HashMap<String, i64>), Error> {
+    fn run(&self, model: &ModelProto, activations: &[String], images: &[RgbImage], config: SessionConfig) -> Result<Measured, Error> {
         let probe = with_outputs(model, &activations[1..])
             .map_err(|e| Error::Model { path: self.path.to_path_buf(), reason: format!("building the calibration model: {e}") })?;
         let mut session = session::build(&probe, self.path, SessionConfig { optimization: Optimization::Basic, ..config })?;
@@ -240,7 +247,7 @@ impl Calibration<'_> {
                 }
             }
         }
-        Ok((ranges.into_iter().map(|(k, (lo, hi))| (k, Affine::of_range(lo, hi))).collect(), channels))
+        Ok(Measured { affine: ranges.into_iter().map(|(k, (lo, hi))| (k, Affine::of_range(lo, hi))).collect(), channels })
     }
 }
 
@@ -383,7 +390,7 @@ pub fn quantize(bytes: &[u8], path: &Path, calibration: &[RgbImage], config: Ses
         }
     }
     let calib = Calibration { path, input: &input_name, size, batch: dims[0].max(1) as usize };
-    let (affine, channels) = calib.run(&model, &activations, calibration, config)?;
+    let Measured { affine, channels } = calib.run(&model, &activations, calibration, config)?;
 
     // The rewrite: a Q/DQ pair after each activation's producer; consumers read the DQ output.
     let g = model.graph.mut_or_insert_default();
