@@ -5,7 +5,7 @@ use std::path::Path;
 use burn::prelude::*;
 use gazegate_models::YoloV9Config;
 
-use crate::util::{gazegate_in as gazegate, stderr, stdout};
+use crate::util::{gazegate_in as gazegate, map50, pretrained, stderr, stdout};
 
 /// A fresh 2-class yolov9-t saved as a native checkpoint (the tests check structure and parity,
 /// not accuracy).
@@ -125,11 +125,6 @@ const TRAIN: [&str; 10] = ["--imgsz", IMGSZ, "--batch", "4", "--epochs", "1", "-
 /// smallest, distant cartons are not always found.
 const MIN_SIDE: f64 = 24.0;
 
-/// The pretrained checkpoint in the repository (see `assets/pretrained/README.md`).
-fn pretrained() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/pretrained/yolov9t-synth.safetensors")
-}
-
 /// The issue's "predict on synthetic scenes finds the drawn boxes after a short training run":
 /// synth -> train (a short fine-tune of the shipped checkpoint) -> export -> predict, all through
 /// the binary, and predict is asked about held-out scenes the run never saw: training, export,
@@ -229,12 +224,7 @@ fn a_rectangular_int8_export_finds_the_boxes_of_4_3_frames() {
     // float32 square export within 0.1 (12 held-out scenes; measured 0.80 against 0.84).
     let square = gazegate(&["export", "--weights", w, "--imgsz", "320", "--names", "box-grasped,box-not-grasped", "--out", "square.onnx"], root);
     assert!(square.status.success(), "{}", stderr(&square));
-    let map50 = |model: &str| {
-        let out = gazegate(&["eval", "--model", model, "--data", "scenes/data.yaml", "--json", "--out", &format!("eval-{model}")], root);
-        assert!(out.status.success(), "eval {model}: {}", stderr(&out));
-        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()["metrics"]["mean"]["map50"].as_f64().unwrap()
-    };
-    let (rect, square) = (map50("rect.onnx"), map50("square.onnx"));
+    let (rect, square) = (map50("rect.onnx", "scenes/data.yaml", "eval-rect", root), map50("square.onnx", "scenes/data.yaml", "eval-square", root));
     eprintln!("mAP50: int8 256x320 {rect:.3}, float32 320x320 {square:.3}");
     assert!(square > 0.6 && rect >= square - 0.1, "int8 256x320 mAP50 {rect} against float32 320x320 {square}");
     // Portrait frames do not fit a landscape input: eval says so instead of cutting them.

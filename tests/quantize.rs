@@ -1,21 +1,7 @@
 //! `gazegate export --int8`: the shipped checkpoint quantized with calibration on synthetic
 //! scenes keeps its accuracy on held-out scenes, and the bad uses are refused.
 
-use std::path::Path;
-
-use crate::util::{gazegate_in, stderr, stdout};
-
-fn pretrained() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/pretrained/yolov9t-synth.safetensors")
-}
-
-/// mAP50 of `model` on the val split of `data`, through `gazegate eval --json`.
-fn map50(model: &str, data: &str, dir: &Path) -> f64 {
-    let out = gazegate_in(&["eval", "--model", model, "--data", data, "--json", "--out", "eval"], dir);
-    assert!(out.status.success(), "eval {model}: {}", stderr(&out));
-    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    json["metrics"]["mean"]["map50"].as_f64().unwrap()
-}
+use crate::util::{gazegate_in, map50, pretrained, stderr, stdout};
 
 #[test]
 fn an_int8_export_keeps_the_float_models_accuracy_at_a_third_of_the_size() {
@@ -37,7 +23,7 @@ fn an_int8_export_keeps_the_float_models_accuracy_at_a_third_of_the_size() {
     let (fp32, int8) = (std::fs::metadata(root.join("fp32.onnx")).unwrap().len(), std::fs::metadata(root.join("int8.onnx")).unwrap().len());
     assert!((int8 as f64) < 0.45 * fp32 as f64, "int8 weights: {int8} bytes against {fp32}");
 
-    let (a, b) = (map50("fp32.onnx", "ds/data.yaml", root), map50("int8.onnx", "ds/data.yaml", root));
+    let (a, b) = (map50("fp32.onnx", "ds/data.yaml", "eval-fp32", root), map50("int8.onnx", "ds/data.yaml", "eval-int8", root));
     assert!(a > 0.6, "the float model scores mAP50 {a} on held-out scenes");
     // 30 held-out scenes: 0.05 is about one box of the ~50 changing rank.
     assert!(b >= a - 0.05, "int8 mAP50 {b} against float {a}");

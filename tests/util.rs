@@ -27,3 +27,16 @@ pub fn stdout(o: &Output) -> String {
 pub fn stderr(o: &Output) -> String {
     text(&o.stderr)
 }
+
+/// mAP50 of `model` on the val split of `data`, through `gazegate eval --json` (plots into `out`).
+pub fn map50(model: &str, data: &str, out: &str, dir: &Path) -> f64 {
+    let o = gazegate_in(&["eval", "--model", model, "--data", data, "--json", "--out", out], dir);
+    assert!(o.status.success(), "eval {model}: {}", stderr(&o));
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    json["metrics"]["mean"]["map50"].as_f64().unwrap()
+}
+
+/// The pretrained checkpoint in the repository (see `assets/pretrained/README.md`).
+pub fn pretrained() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/pretrained/yolov9t-synth.safetensors")
+}
