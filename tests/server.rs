@@ -522,7 +522,7 @@ fn serve_runs_from_the_cli_and_control_falls_back_without_a_server() {
     let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
     let mut line = String::new();
     std::io::BufRead::read_line(&mut out, &mut line).unwrap();
-    assert!(line.contains("model gate (imgsz 64, 2 classes)"), "{line}");
+    assert!(line.contains("model gate (input 64x64, 2 classes)"), "{line}");
     let http_addr: SocketAddr = line.split("http://").nth(1).unwrap().split_whitespace().next().unwrap().parse().unwrap();
     let mut ready = String::new();
     std::io::BufRead::read_line(&mut out, &mut ready).unwrap();

@@ -137,9 +137,10 @@ pub fn run(args: ServeArgs) -> anyhow::Result<ExitCode> {
         let mut server = Server::start(config, instances).await?;
         let m = server.core().model().clone();
         println!(
-            "gazegate serve: model {} (imgsz {}, {} classes) http://{} grpc://{}",
+            "gazegate serve: model {} (input {}x{}, {} classes) http://{} grpc://{}",
             m.name,
-            m.imgsz,
+            m.input_size.0,
+            m.input_size.1,
             m.names.len(),
             server.http_addr(),
             server.grpc_addr()
