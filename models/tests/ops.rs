@@ -66,10 +66,12 @@ fn fused_training_step_matches_burns_plain_operations() {
     let device = Device::flex().autodiff();
     // Seeded (`GAZEGATE_OPS_SEED` tries another draw). Unseeded, the draw decided the result:
     // on the AMD EPYC of 2026-12-16 one CI run failed with an input-gradient difference of
-    // 5.9e-3, and seeds 1-8 gave 5e-4 to 1.3e-2 (2 of 8 over the bound). For seed 8 the plain
-    // path itself moves by 2.1e-3 under the (1 + 1e-6) input probe, so conditioning explains it;
-    // for seed 5 (1.3e-2) the probe moves it by only 2.9e-4, which it does not explain: open in
-    // the notes. Seed 1 is a middling draw (8.5e-4 / 1.0e-3), not the best one.
+    // 5.9e-3, and seeds 1-8 gave 5e-4 to 1.3e-2 (2 of 8 over the bound). The error is Burn's
+    // plain float32 path's, not the fused one's: against the same step in float64 (the model
+    // cast to F64, a one-off check), seed 5's input gradient is off by 6.1e-4 fused and 1.27e-2
+    // plain, and seed 1's by 2.1e-4 fused and 7.5e-4 plain (layer-0 weight gradient alike). So
+    // the bound holds the fused path to the plain one, the less accurate of the two; seed 1 is
+    // a middling draw (8.5e-4 / 1.0e-3 apart), not the best one.
     device.seed(std::env::var("GAZEGATE_OPS_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(1));
     let config = YoloV9Config::ultralytics_t(3);
     let plain_model = config.init(&device);
