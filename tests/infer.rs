@@ -231,7 +231,7 @@ fn a_rectangular_int8_export_finds_the_boxes_of_4_3_frames() {
     let portrait = gazegate(&["dataset", "synth", "--out", "tall", "--images", "4", "--seed", "32", "--imgsz", "480,640", "--val-fraction", "0.5"], root);
     assert!(portrait.status.success(), "{}", stderr(&portrait));
     let tall = gazegate(&["eval", "--model", "rect.onnx", "--data", "tall/data.yaml", "--out", "eval-tall"], root);
-    assert!(!tall.status.success() && stderr(&tall).contains("does not fit the model's 320x256 input"), "{}", stderr(&tall));
+    assert!(!tall.status.success() && stderr(&tall).contains("does not fit the model's 320x256 input") && stderr(&tall).contains("tall/images/val/"), "{}", stderr(&tall));
 
     let bad = gazegate(&["export", "--weights", w, "--imgsz", "256,320,3", "--out", "x.onnx"], root);
     assert!(!bad.status.success() && stderr(&bad).contains("--imgsz") && !root.join("x.onnx").exists(), "{}", stderr(&bad));

@@ -86,6 +86,29 @@ trait EvalModel {
     fn names(&self) -> Option<&[String]>;
     /// `[N, 3, H, W]` RGB in [0, 1] -> `[N, 4 + nc, A]` row-major and its per-image shape.
     fn run(&mut self, images: &[f32], shape: [usize; 4]) -> anyhow::Result<(Vec<f32>, HeadShape)>;
+    /// The `[h, w]` window of the loader's square input it runs on, when its input is a
+    /// rectangle (an `export --imgsz H,W` model); `None` runs the whole square.
+    fn window(&self) -> Option<[usize; 2]> {
+        None
+    }
+}
+
+/// Whether each image's picture lies inside the centred `[h, w]` window of the `s` x `s`
+/// letterboxed input (then the window is exactly that rectangle's own letterbox).
+fn check_fits_window(letterboxes: &[Letterbox], sources: &[PathBuf], s: usize, [h, w]: [usize; 2]) -> anyhow::Result<()> {
+    let (oy, ox) = (((s - h) / 2) as f32, ((s - w) / 2) as f32);
+    for (lb, src) in letterboxes.iter().zip(sources) {
+        let inside = lb.pad_x >= ox && lb.pad_x + lb.new_width as f32 <= ox + w as f32 && lb.pad_y >= oy && lb.pad_y + lb.new_height as f32 <= oy + h as f32;
+        if !inside {
+            bail!(
+                "{}: a {}x{} image does not fit the model's {w}x{h} input (its letterbox in {s}x{s} reaches outside the centred {w}x{h}); evaluate on frames of the aspect ratio the model was exported for",
+                src.display(),
+                lb.orig_width,
+                lb.orig_height
+            );
+        }
+    }
+    Ok(())
 }
 
 /// The Burn YOLOv9, fused, on the default device.
@@ -152,33 +175,21 @@ impl EvalModel for OnnxDetector {
 
     fn run(&mut self, images: &[f32], shape: [usize; 4]) -> anyhow::Result<(Vec<f32>, HeadShape)> {
         let [n, _, s, _] = shape;
-        let [h, w] = self.detector.info().imgsz;
-        if (h, w) == (s, s) {
+        let Some([h, w]) = self.window() else {
             let (values, dims) = self.detector.run_raw(images, n)?;
             return Ok((values, HeadShape::from_dims(&dims)?.1));
-        }
+        };
         // A rectangular model (`export --imgsz H,W`): the loader letterboxes into s x s with s
         // the long side, and the centred H x W window of that square is exactly the rectangle's
         // own letterbox, the same picture with the same rounding of the padding, shifted by a
-        // whole number of pixels, whenever the picture lies inside the window. The boxes come
-        // back shifted by the window's offset into the square's coordinates.
+        // whole number of pixels, whenever the picture lies inside the window (the caller
+        // checks it, [`check_fits_window`]). The boxes come back shifted by the window's offset
+        // into the square's coordinates.
         let (oy, ox) = ((s - h) / 2, (s - w) / 2);
-        let pad = f32::from(gazegate_dataset::PAD_VALUE) / 255.0;
         let mut window = Vec::with_capacity(n * 3 * h * w);
-        for (i, image) in images.chunks_exact(3 * s * s).enumerate() {
-            for plane in image.chunks_exact(s * s) {
-                let outside = plane.chunks_exact(s).enumerate().any(|(y, row)| {
-                    let (inside_rows, (left, rest)) = (oy..oy + h, row.split_at(ox));
-                    (!inside_rows.contains(&y) && row.iter().any(|&v| v != pad)) || left.iter().chain(&rest[w..]).any(|&v| v != pad)
-                });
-                if outside {
-                    bail!(
-                        "image {i} of the batch does not fit the model's {w}x{h} input (its letterbox in {s}x{s} reaches outside the centred {w}x{h}); evaluate on frames of the aspect ratio the model was exported for"
-                    );
-                }
-                for row in plane.chunks_exact(s).skip(oy).take(h) {
-                    window.extend_from_slice(&row[ox..ox + w]);
-                }
+        for plane in images.chunks_exact(s * s) {
+            for row in plane.chunks_exact(s).skip(oy).take(h) {
+                window.extend_from_slice(&row[ox..ox + w]);
             }
         }
         let (mut values, dims) = self.detector.run_raw(&window, n)?;
@@ -188,6 +199,11 @@ impl EvalModel for OnnxDetector {
             image[head.anchors..2 * head.anchors].iter_mut().for_each(|cy| *cy += oy as f32);
         }
         Ok((values, head))
+    }
+
+    fn window(&self) -> Option<[usize; 2]> {
+        let [h, w] = self.detector.info().imgsz;
+        (h != w).then_some([h, w])
     }
 }
 
@@ -269,11 +285,14 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     for batch in loader.epoch(0, Mosaic::Off) {
         let batch = batch?;
         load += waited.elapsed();
+        let letterboxes = letterboxes(&batch)?;
+        if let Some(window) = detector.window() {
+            check_fits_window(&letterboxes, &batch.sources, batch.shape[2], window)?;
+        }
         let started = Instant::now();
         let (head, shape) = detector.run(&batch.images, batch.shape)?;
         infer += started.elapsed();
         let started = Instant::now();
-        let letterboxes = letterboxes(&batch)?;
         let detections = postprocessor.run_batch(&head, batch.shape[0], shape, Some(&letterboxes))?;
         postprocess += started.elapsed();
         for (i, dets) in detections.iter().enumerate() {
