@@ -79,7 +79,7 @@ fn eval_refuses_a_dataset_whose_classes_disagree_with_the_model() {
     let dir = tempfile::tempdir().unwrap();
     let (data, _) = setup(dir.path());
     // The shared fixture is the 80-class COCO yolov9t.
-    let coco = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/fixtures/yolov9t/yolov9t.safetensors");
+    let coco = crate::util::fixture("yolov9t.safetensors");
     let out = gazegate_in(&["eval", "--weights", coco.to_str().unwrap(), "--data", data.to_str().unwrap(), "--imgsz", "96", "--out", "run"], dir.path());
     assert_eq!(out.status.code(), Some(2));
     let err = stderr(&out);

@@ -1,12 +1,6 @@
 //! `gazegate model info`.
 
-use std::path::PathBuf;
-
-use crate::util::gazegate;
-
-fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/fixtures/yolov9t").join(name)
-}
+use crate::util::{fixture, gazegate};
 
 #[test]
 fn model_info_prints_the_yolov9s_parameter_count() {

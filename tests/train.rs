@@ -125,7 +125,7 @@ fn fine_tuning_an_80_class_checkpoint_reinitialises_the_class_branch() {
     // loading, not pretraining); the synthetic set has 2 classes.
     let dir = tempfile::tempdir().unwrap();
     synth(dir.path());
-    let weights = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/fixtures/yolov9t/yolov9t.pt");
+    let weights = crate::util::fixture("yolov9t.pt");
     let mut args = vec!["train", "data/data.yaml", "--epochs", "1", "--weights", weights.to_str().unwrap()];
     args.extend(TINY);
     let out = gazegate_in(&args, dir.path());

@@ -40,3 +40,8 @@ pub fn map50(model: &str, data: &str, out: &str, dir: &Path) -> f64 {
 pub fn pretrained() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/pretrained/yolov9t-synth.safetensors")
 }
+
+/// A file of the Ultralytics yolov9t fixture (`tests/fixtures/yolov9t`, see its README).
+pub fn fixture(name: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/yolov9t").join(name)
+}

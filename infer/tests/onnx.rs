@@ -18,7 +18,7 @@ fn repo() -> PathBuf {
 }
 
 fn fixture(name: &str) -> PathBuf {
-    repo().join("../shared/fixtures/yolov9t").join(name)
+    repo().join("tests/fixtures/yolov9t").join(name)
 }
 
 /// Provision ONNX Runtime (and, with `checker`, the onnx Python package) once per test binary.

@@ -1,6 +1,6 @@
 //! Parity with the reference Ultralytics model on the shared fixture.
 //!
-//! Expected numbers: `shared/fixtures/yolov9t/reference_io.safetensors`, computed by Ultralytics
+//! Expected numbers: `tests/fixtures/yolov9t/reference_io.safetensors`, computed by Ultralytics
 //! 8.4.190 (PyTorch, eval mode) from the same weights on its fixed 320×320 input (fixture
 //! README). Tolerance: every compared tensor within 1e-4 of its maximum absolute value (float32
 //! re-implementation; the bound), and, as the README suggests, decoded boxes within

@@ -5,10 +5,10 @@ use std::path::PathBuf;
 
 use burn::prelude::*;
 
-/// `<workspace root>/../shared/fixtures/yolov9t`: the Ultralytics 8.4.190 yolov9t fixture
+/// `tests/fixtures/yolov9t` of the workspace: the Ultralytics 8.4.190 yolov9t fixture
 /// (see its README: random BatchNorm statistics, seed 7, nc = 80).
 pub fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/yolov9t").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/yolov9t").join(name)
 }
 
 /// Values of a tensor as f32.
