@@ -1,20 +1,24 @@
-//! Variable admittance (SPEC 6):
+//! Variable admittance (SPEC 6, the paper's rule):
 //!
 //! ```text
-//! M theta_d'' + C theta_d' + K (theta_d - theta_ref) = tau_meas + tau_ass
-//! soft: K = 0,      C = C_soft
-//! hard: K = K_hard, C = 2 zeta sqrt(M K_hard)
+//! M theta_d'' + C(t) theta_d' + K(t) (theta_d - theta_ref) = tau_meas + tau_ass
+//! Soft: K = 0,      C = C_soft                 the user idle or moving slowly (backdrivable)
+//! Hard: K = K_hard, C = 2 zeta sqrt(M K_hard)  the user starts a faster motion
+//! C(t) = max(C_soft, 2 zeta sqrt(M K(t)))      through the ramp
 //! ```
-//! - **Mode rule** (the SPEC names the modes, ramps and hold but not the switching condition;
-//!   this is ours): the user standing or bending still (|theta'| <= omega_step) gets the hard
-//!   mode, which holds the posture; moving faster than omega_step returns to soft, but only
-//!   after T_hold in hard mode, so a short pause or a reversal does not chatter.
-//! - **Ramps**: K moves to its new value with smoothstep over T_K from its value at the switch;
-//!   C follows K linearly, `C = C_soft + (K / K_hard) (C_hard - C_soft)`, so both arrive
-//!   together and C is C_soft at K = 0 and C_hard at K = K_hard.
-//! - **Reference**: theta_ref is set to theta_d on entering hard mode; while |theta'| >
-//!   omega_step it steps by delta_theta in the direction of motion whenever theta_d has got a
-//!   whole step ahead of it, so the spring never pulls back by more than K delta_theta.
+//! - **Mode rule**: |theta'| > omega_th (0.2 rad/s) switches Soft -> Hard in that tick. Hard
+//!   -> Soft needs the user slow for a whole T_hold, so a pause mid-lift or a reversal through
+//!   zero speed does not drop the stiffness and bring it straight back.
+//! - **Ramps**: K moves to its new value with smoothstep over T_K from its value at the
+//!   switch; C follows K through the damping-ratio rule, floored at C_soft, so the damping
+//!   ratio is zeta whenever the spring dominates and the device never feels lighter than in
+//!   Soft mode (a linear C blend would give zeta > 1 early in the ramp and no physical ratio).
+//! - **Lead step**: while |theta'| > omega_th the reference sits one step delta_theta (0.07
+//!   rad) *ahead* of theta_d in the direction of motion. A new step is taken at the end of the
+//!   tick in which theta_d catches up with theta_ref (or the motion reverses), measured from
+//!   theta_d, so the lead stays within (0, delta_theta] and the spring torque
+//!   `K (theta_ref - theta_d)` always has the sign of the motion: one step per delta_theta
+//!   travelled, at most one per tick. When slow, theta_ref follows theta_d (the spring rests).
 //! - **Integration**: backward (implicit) Euler on the damping and spring terms,
 //!   `omega' = (omega + dt/M (F - K (theta - theta_ref))) / (1 + dt C/M + dt^2 K/M)`,
 //!   `theta' = theta + dt omega'`, which is stable for every dt > 0, M > 0, C, K >= 0.
@@ -27,16 +31,16 @@ use crate::ramp::Ramp;
 /// Admittance mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum Mode {
-    /// K = 0, light damping: the device follows the user.
+    /// K = 0, C = C_soft: the user is idle or slow and the device is backdrivable.
     Soft,
-    /// K = K_hard, critical-ish damping: the device holds theta_ref.
+    /// K = K_hard, C = 2 zeta sqrt(M K): the user moves fast and the leading spring helps.
     Hard,
 }
 
 /// One tick's input, torques in the joint frame (flexion positive).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AdmittanceInput {
-    /// Measured trunk speed (selects the mode and the reference steps).
+    /// Measured trunk speed (selects the mode and the lead steps).
     pub omega_rad_s: f64,
     /// Human-on-device torque estimated from motor current.
     pub tau_meas_nm: f64,
@@ -69,7 +73,8 @@ pub struct Admittance {
     omega_d: f64,
     theta_ref: f64,
     mode: Mode,
-    time_in_mode_s: f64,
+    /// How long |theta'| has stayed at or below omega_th (the Hard -> Soft hold).
+    slow_for_s: f64,
     k: Ramp,
 }
 
@@ -81,7 +86,7 @@ impl Admittance {
             omega_d: 0.0,
             theta_ref: theta_rad,
             mode: Mode::Soft,
-            time_in_mode_s: 0.0,
+            slow_for_s: 0.0,
             k: Ramp::new(p.t_k_s, 0.0),
             p,
         }
@@ -99,54 +104,24 @@ impl Admittance {
 
     /// Advance one tick of `dt_s`.
     pub fn update(&mut self, input: AdmittanceInput, dt_s: f64) -> AdmittanceOutput {
-        let p = &self.p;
-        let moving = input.omega_rad_s.abs() > p.omega_step_rad_s;
-        self.time_in_mode_s += dt_s;
-        let next = match self.mode {
-            Mode::Soft if !moving => Some(Mode::Hard),
-            Mode::Hard if moving && self.time_in_mode_s >= p.t_hold_s => Some(Mode::Soft),
-            _ => None,
-        };
-        if let Some(mode) = next {
-            self.mode = mode;
-            self.time_in_mode_s = 0.0;
-            self.k.retarget();
-            if mode == Mode::Hard {
-                self.theta_ref = self.theta_d;
-            }
-        }
+        let moving = input.omega_rad_s.abs() > self.p.omega_step_rad_s;
+        self.switch_mode(moving, dt_s);
         let k_target = match self.mode {
             Mode::Soft => 0.0,
-            Mode::Hard => p.k_hard_nm_per_rad,
+            Mode::Hard => self.p.k_hard_nm_per_rad,
         };
         let k = self.k.update(k_target, dt_s).max(0.0);
-        let c_hard = p.c_hard_nm_s_per_rad();
-        let share = if p.k_hard_nm_per_rad > 0.0 {
-            k / p.k_hard_nm_per_rad
-        } else {
-            0.0
-        };
-        let c = p.c_soft_nm_s_per_rad + share * (c_hard - p.c_soft_nm_s_per_rad);
+        let c = self.p.damping_nm_s_per_rad(k);
 
-        if moving {
-            let dir = input.omega_rad_s.signum();
-            if (self.theta_d - self.theta_ref) * dir >= p.delta_theta_ref_rad {
-                self.theta_ref += dir * p.delta_theta_ref_rad;
-            }
-        }
-        if self.mode == Mode::Soft && self.k.is_settled() {
-            // K = 0: the reference has no effect; keep it with theta_d so hard mode starts
-            // without a pull.
-            self.theta_ref = self.theta_d;
-        }
-
-        let m = p.m_kg_m2;
+        let m = self.p.m_kg_m2;
         let force = input.tau_meas_nm + input.tau_ass_nm;
         let force = if force.is_finite() { force } else { 0.0 };
         let spring = k * (self.theta_d - self.theta_ref);
         self.omega_d = (self.omega_d + dt_s / m * (force - spring))
             / (1.0 + dt_s * c / m + dt_s * dt_s * k / m);
         self.theta_d += dt_s * self.omega_d;
+        // After the step, so the next tick's spring sees a reference strictly ahead.
+        self.lead(moving, input.omega_rad_s);
         AdmittanceOutput {
             theta_d_rad: self.theta_d,
             omega_d_rad_s: self.omega_d,
@@ -156,78 +131,172 @@ impl Admittance {
             theta_ref_rad: self.theta_ref,
         }
     }
+
+    /// Soft -> Hard at once on a fast motion; Hard -> Soft after T_hold of slow motion.
+    fn switch_mode(&mut self, moving: bool, dt_s: f64) {
+        self.slow_for_s = if moving { 0.0 } else { self.slow_for_s + dt_s };
+        let next = match self.mode {
+            Mode::Soft if moving => Some(Mode::Hard),
+            Mode::Hard if !moving && self.slow_for_s >= self.p.t_hold_s => Some(Mode::Soft),
+            _ => None,
+        };
+        if let Some(mode) = next {
+            self.mode = mode;
+            self.k.retarget();
+        }
+    }
+
+    /// The lead update step: theta_ref one step ahead of theta_d while moving, with it when
+    /// slow.
+    fn lead(&mut self, moving: bool, omega: f64) {
+        if !moving {
+            self.theta_ref = self.theta_d;
+            return;
+        }
+        let dir = omega.signum();
+        if (self.theta_ref - self.theta_d) * dir <= 0.0 {
+            self.theta_ref = self.theta_d + dir * self.p.delta_theta_ref_rad;
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ramp::smoothstep;
+
+    const DT: f64 = 0.001;
+
+    fn tick(adm: &mut Admittance, omega: f64, force: f64) -> AdmittanceOutput {
+        adm.update(
+            AdmittanceInput {
+                omega_rad_s: omega,
+                tau_meas_nm: force,
+                tau_ass_nm: 0.0,
+            },
+            DT,
+        )
+    }
 
     fn run(adm: &mut Admittance, omega: f64, force: f64, ticks: usize) -> AdmittanceOutput {
         let mut out = None;
         for _ in 0..ticks {
-            out = Some(adm.update(
-                AdmittanceInput {
-                    omega_rad_s: omega,
-                    tau_meas_nm: force,
-                    tau_ass_nm: 0.0,
-                },
-                0.001,
-            ));
+            out = Some(tick(adm, omega, force));
         }
         out.unwrap()
     }
 
     #[test]
-    fn soft_mode_is_a_damper_reaching_force_over_c() {
+    fn an_idle_or_slow_user_stays_soft_a_pure_damper_reaching_force_over_c() {
         let p = AdmittanceParams::default();
-        let mut adm = Admittance::new(p, 0.0);
-        // Moving: stays soft. Terminal speed of M w' + C w = F is F / C = 10 / 5 = 2 rad/s.
-        let out = run(&mut adm, 1.0, 10.0, 3000);
-        assert_eq!(out.mode, Mode::Soft);
-        assert_eq!(out.k_nm_per_rad, 0.0);
-        assert!((out.omega_d_rad_s - 2.0).abs() < 1e-3, "{out:?}");
+        let mut adm = Admittance::new(p.clone(), 0.0);
+        // Slow (0.15 rad/s < 0.2) for 3 s: soft all the way. Terminal speed of M w' + C w = F is
+        // F / C = 10 / 5 = 2 rad/s.
+        for _ in 0..3000 {
+            let out = tick(&mut adm, 0.15, 10.0);
+            assert_eq!(out.mode, Mode::Soft);
+            assert_eq!(out.k_nm_per_rad, 0.0);
+            assert_eq!(out.c_nm_s_per_rad, p.c_soft_nm_s_per_rad);
+            assert_eq!(out.theta_ref_rad, out.theta_d_rad, "the spring rests when slow");
+        }
+        assert!((adm.omega_d - 2.0).abs() < 1e-3, "{}", adm.omega_d);
     }
 
     #[test]
-    fn hard_mode_ramps_k_over_t_k_and_settles_at_force_over_k() {
-        let p = AdmittanceParams::default();
-        let mut adm = Admittance::new(p.clone(), 0.0);
-        let half = run(&mut adm, 0.0, 4.0, 200);
-        assert_eq!(half.mode, Mode::Hard);
-        // smoothstep(0.5) = 0.5 of K_hard at T_K / 2.
-        assert!((half.k_nm_per_rad - 20.0).abs() < 0.3, "{half:?}");
-        let out = run(&mut adm, 0.0, 4.0, 5000);
-        assert!((out.k_nm_per_rad - 40.0).abs() < 1e-12);
-        assert!((out.c_nm_s_per_rad - p.c_hard_nm_s_per_rad()).abs() < 1e-12);
-        // Static deflection F / K = 4 / 40 = 0.1 rad from the reference.
-        assert!(
-            (out.theta_d_rad - out.theta_ref_rad - 0.1).abs() < 1e-6,
-            "{out:?}"
-        );
+    fn a_fast_start_goes_hard_within_one_tick() {
+        let mut adm = Admittance::new(AdmittanceParams::default(), 0.0);
+        run(&mut adm, 0.0, 0.0, 100);
+        assert_eq!(adm.mode(), Mode::Soft);
+        let out = tick(&mut adm, 0.21, 0.0);
+        assert_eq!(out.mode, Mode::Hard, "the first fast tick switches");
     }
 
     #[test]
-    fn hold_time_keeps_hard_mode_and_the_reference_steps_with_the_motion() {
+    fn hard_holds_for_t_hold_after_the_motion_slows_then_returns_to_soft() {
         let p = AdmittanceParams::default();
         let mut adm = Admittance::new(p.clone(), 0.0);
-        run(&mut adm, 0.0, 0.0, 10);
+        run(&mut adm, 0.5, 0.0, 50);
         assert_eq!(adm.mode(), Mode::Hard);
-        // Push while moving, for less than T_hold: still hard, and theta_ref ratchets along.
-        let out = run(&mut adm, 0.5, 30.0, 400);
-        assert_eq!(out.mode, Mode::Hard);
-        assert!(out.theta_d_rad > 0.2, "{out:?}");
-        let lag = out.theta_d_rad - out.theta_ref_rad;
-        assert!(
-            (0.0..p.delta_theta_ref_rad + 1e-9).contains(&lag),
-            "spring stretch {lag}"
-        );
-        let steps = out.theta_ref_rad / p.delta_theta_ref_rad;
-        assert!(
-            (steps - steps.round()).abs() < 1e-9,
-            "theta_ref moves in whole steps: {steps}"
-        );
-        let out = run(&mut adm, 0.5, 30.0, 200);
-        assert_eq!(out.mode, Mode::Soft, "after T_hold, motion returns to soft");
+        let hold_ticks = (p.t_hold_s / DT).round() as usize;
+        // A short pause (half of T_hold) and fast again: never soft.
+        for _ in 0..hold_ticks / 2 {
+            assert_eq!(tick(&mut adm, 0.0, 0.0).mode, Mode::Hard);
+        }
+        run(&mut adm, -0.5, 0.0, 10);
+        // Slow: Hard for T_hold less one tick, Soft from the tick that completes it.
+        for _ in 0..hold_ticks - 1 {
+            assert_eq!(tick(&mut adm, 0.1, 0.0).mode, Mode::Hard);
+        }
+        assert_eq!(tick(&mut adm, 0.1, 0.0).mode, Mode::Soft);
+    }
+
+    #[test]
+    fn k_follows_the_smoothstep_over_t_k_and_c_the_damping_ratio_rule_through_the_ramp() {
+        let p = AdmittanceParams::default();
+        let mut adm = Admittance::new(p.clone(), 0.0);
+        let ramp_ticks = (p.t_k_s / DT).round() as usize;
+        let mut worst_k: f64 = 0.0;
+        let mut worst_c: f64 = 0.0;
+        for i in 1..=ramp_ticks + 100 {
+            let out = tick(&mut adm, 0.5, 0.0);
+            let k = p.k_hard_nm_per_rad * smoothstep(i as f64 * DT / p.t_k_s);
+            let c = (2.0 * p.zeta_hard * (p.m_kg_m2 * k).sqrt()).max(p.c_soft_nm_s_per_rad);
+            worst_k = worst_k.max((out.k_nm_per_rad - k).abs());
+            worst_c = worst_c.max((out.c_nm_s_per_rad - c).abs());
+        }
+        assert!(worst_k < 1e-9 && worst_c < 1e-9, "K off by {worst_k}, C off by {worst_c}");
+        assert_eq!(adm.k.output(), p.k_hard_nm_per_rad);
+        // The floor matters early in the ramp (2 zeta sqrt(M K) < C_soft below K = 15.4) and
+        // not at K_hard (C_hard = 8.05 > C_soft).
+        assert_eq!(p.damping_nm_s_per_rad(1.0), p.c_soft_nm_s_per_rad);
+        assert!((p.c_hard_nm_s_per_rad() - 1.8 * 20f64.sqrt()).abs() < 1e-12);
+        // And back down: Soft after T_hold, then K falls along the same smoothstep.
+        let hold_ticks = (p.t_hold_s / DT).round() as usize;
+        run(&mut adm, 0.0, 0.0, hold_ticks);
+        assert_eq!(adm.mode(), Mode::Soft);
+        let half = run(&mut adm, 0.0, 0.0, ramp_ticks / 2);
+        assert!((half.k_nm_per_rad - 0.5 * p.k_hard_nm_per_rad).abs() < 0.2, "{half:?}");
+    }
+
+    #[test]
+    fn during_a_steady_bend_the_reference_leads_and_the_spring_pushes_with_the_motion() {
+        let p = AdmittanceParams::default();
+        for dir in [1.0, -1.0] {
+            let mut adm = Admittance::new(p.clone(), 0.5);
+            // The user drives the device at a steady 0.6 rad/s with a constant push.
+            let mut steps = 0;
+            let mut last_ref = adm.theta_ref;
+            for i in 0..1500 {
+                let out = tick(&mut adm, 0.6 * dir, 6.0 * dir);
+                let lead = (out.theta_ref_rad - out.theta_d_rad) * dir;
+                assert!(
+                    lead > 0.0 && lead <= p.delta_theta_ref_rad + 1e-12,
+                    "tick {i}: lead {lead}"
+                );
+                let spring = out.k_nm_per_rad * (out.theta_ref_rad - out.theta_d_rad);
+                assert!(spring * dir >= 0.0, "tick {i}: spring {spring} against the motion");
+                if out.theta_ref_rad != last_ref {
+                    steps += 1;
+                    last_ref = out.theta_ref_rad;
+                }
+            }
+            assert!(adm.theta_d * dir > 0.5 * dir + 0.5, "the device moved: {}", adm.theta_d);
+            // One step per delta_theta travelled, not one per tick.
+            let travelled = (adm.theta_d - 0.5).abs();
+            assert!(
+                (steps as f64 - travelled / p.delta_theta_ref_rad).abs() <= 2.0,
+                "{steps} steps over {travelled} rad"
+            );
+        }
+    }
+
+    #[test]
+    fn a_reversal_moves_the_lead_to_the_new_direction_in_one_tick() {
+        let mut adm = Admittance::new(AdmittanceParams::default(), 0.0);
+        run(&mut adm, 0.5, 5.0, 300);
+        assert!(adm.theta_ref > adm.theta_d);
+        let out = tick(&mut adm, -0.5, -5.0);
+        assert!(out.theta_ref_rad < out.theta_d_rad, "{out:?}");
     }
 
     #[test]
@@ -237,27 +306,16 @@ mod tests {
             ..AdmittanceParams::default()
         };
         let mut adm = Admittance::new(p, 0.0);
-        let mut out = adm.update(
-            AdmittanceInput {
-                omega_rad_s: 0.0,
-                tau_meas_nm: 1.0,
-                tau_ass_nm: 0.0,
-            },
-            0.5,
-        );
+        let input = AdmittanceInput {
+            omega_rad_s: 0.5,
+            tau_meas_nm: 1.0,
+            tau_ass_nm: 0.0,
+        };
+        let mut out = adm.update(input, 0.5);
         for _ in 0..100 {
-            out = adm.update(
-                AdmittanceInput {
-                    omega_rad_s: 0.0,
-                    tau_meas_nm: 1.0,
-                    tau_ass_nm: 0.0,
-                },
-                0.5,
-            );
+            out = adm.update(input, 0.5);
         }
-        assert!(
-            out.theta_d_rad.is_finite() && out.theta_d_rad.abs() < 1.0,
-            "{out:?}"
-        );
+        assert!(out.theta_d_rad.is_finite(), "{out:?}");
+        assert!(out.omega_d_rad_s.abs() < 10.0, "{out:?}");
     }
 }

@@ -9,10 +9,11 @@
 //! 4. At least `min_cycles` [2] plateaus of each kind are required.
 //! 5. theta_s = median of the standing plateaus' medians; theta_b likewise for bent ones;
 //!    the range R = theta_b - theta_s must be at least `min_range_rad` [0.3 rad].
-//! 6. `theta_stand = theta_s + stand_fraction R` [0.2], `theta_bend = theta_s + bend_fraction R`
-//!    [0.4]: the stand threshold sits just above the user's own upright posture (with margin
-//!    for sway), the bend threshold well before the bottom so bending is caught early, and the
-//!    gap between them is the FSM's hysteresis.
+//! 6. The paper's thresholds: theta_stand is the upright angle and theta_bend the angle at the
+//!    end of the bend, each moved inwards by a small crossing margin `margin_deg` [3 deg]:
+//!    `theta_stand = theta_s + margin`, `theta_bend = theta_b - margin`. Without the margin a
+//!    user who stands (or bends) exactly as far as during calibration would cross the
+//!    threshold only half the time; 3 deg covers the sway of quiet standing (about 1-2 deg).
 //!
 //! Medians of plateau medians make one long or noisy cycle, or a stray spike, count no more
 //! than any other.
@@ -39,10 +40,9 @@ pub struct CalibrationRule {
     pub min_cycles: usize,
     /// Smallest acceptable bend range.
     pub min_range_rad: f64,
-    /// theta_stand at this fraction of the range above the standing plateau.
-    pub stand_fraction: f64,
-    /// theta_bend at this fraction of the range above the standing plateau.
-    pub bend_fraction: f64,
+    /// Crossing margin: theta_stand this far above the standing plateau, theta_bend this far
+    /// below the bent one (degrees).
+    pub margin_deg: f64,
 }
 
 impl Default for CalibrationRule {
@@ -53,8 +53,7 @@ impl Default for CalibrationRule {
             min_dwell_s: 0.3,
             min_cycles: 2,
             min_range_rad: 0.3,
-            stand_fraction: 0.2,
-            bend_fraction: 0.4,
+            margin_deg: 3.0,
         }
     }
 }
@@ -170,9 +169,10 @@ pub fn calibrate(
             rule.min_range_rad
         )));
     }
+    let margin = rule.margin_deg.to_radians();
     let thresholds = Thresholds {
-        theta_stand_rad: theta_s + rule.stand_fraction * range,
-        theta_bend_rad: theta_s + rule.bend_fraction * range,
+        theta_stand_rad: theta_s + margin,
+        theta_bend_rad: theta_b - margin,
     };
     thresholds.validate()?;
     Ok(Calibration {
@@ -271,7 +271,7 @@ mod tests {
     }
 
     #[test]
-    fn thresholds_sit_at_the_rules_fractions_of_the_plateaus() {
+    fn thresholds_sit_a_small_margin_inside_the_plateaus() {
         let c = calibrate(
             &cycles(3, 0.05, 1.2),
             &CalibrationRule::default(),
@@ -280,9 +280,9 @@ mod tests {
         .unwrap();
         assert!((c.stand_plateau_rad - 0.05).abs() < 0.01, "{c:?}");
         assert!((c.bend_plateau_rad - 1.2).abs() < 0.01, "{c:?}");
-        // 0.05 + 0.2 * 1.15 = 0.28; 0.05 + 0.4 * 1.15 = 0.51 (the default profile's values).
-        assert!((c.thresholds.theta_stand_rad - 0.28).abs() < 0.01);
-        assert!((c.thresholds.theta_bend_rad - 0.51).abs() < 0.01);
+        // 0.05 + 3 deg = 0.102; 1.2 - 3 deg = 1.148 (the default profile's values).
+        assert!((c.thresholds.theta_stand_rad - 0.102).abs() < 0.01, "{c:?}");
+        assert!((c.thresholds.theta_bend_rad - 1.148).abs() < 0.01, "{c:?}");
         assert!(c.stand_plateaus >= 3 && c.bend_plateaus >= 3);
     }
 
@@ -291,7 +291,7 @@ mod tests {
         let mut s = cycles(3, 0.05, 1.2);
         s[300].1 = 2.4;
         let c = calibrate(&s, &CalibrationRule::default(), Path::new("test")).unwrap();
-        assert!((c.thresholds.theta_bend_rad - 0.51).abs() < 0.01, "{c:?}");
+        assert!((c.thresholds.theta_bend_rad - 1.148).abs() < 0.01, "{c:?}");
     }
 
     #[test]

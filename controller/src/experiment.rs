@@ -10,8 +10,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::controller::{Controller, Tick};
 use crate::error::{Error, Result};
-use crate::fsm::State;
 use crate::gate::{GateSource, NoVision, Outage};
+use crate::metrics::{MetricSample, SimMetrics, sim_metrics};
 use crate::params::ControllerParams;
 use crate::plant::Exoskeleton;
 use crate::profile::{Thresholds, UserProfile};
@@ -45,28 +45,27 @@ pub struct SimRow {
     pub tick: Tick,
     /// Torque the safety wrapper sent.
     pub applied_tau_nm: f64,
-    /// The user's residual torque (extension positive).
+    /// The user's lumbar (muscle) torque (extension positive).
     pub human_torque_nm: f64,
+    /// The trunk angle the user intended (the task's script).
+    pub intended_theta_rad: f64,
     /// Whether the box is in the hands.
     pub holding: bool,
 }
 
-/// The numbers of one run.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct SimMetrics {
-    /// From the grasp to the FSM entering state 2 (the lift assistance starts ramping in);
-    /// `None` if it never does.
-    pub grasp_to_assistance_lag_s: Option<f64>,
-    /// Total time in state 1 (bend to pick).
-    pub time_in_state1_s: f64,
-    /// Largest applied assistance (extension).
-    pub peak_assistance_nm: f64,
-    /// Mean applied assistance over the task.
-    pub mean_assistance_nm: f64,
-    /// RMS of the user's residual torque over the task.
-    pub residual_rms_nm: f64,
-    /// RMS of the user's residual torque from grasp to upright (the lift).
-    pub lift_residual_rms_nm: f64,
+impl SimRow {
+    /// What this row contributes to the run's metrics.
+    pub fn metric_sample(&self) -> MetricSample {
+        MetricSample {
+            t_s: self.tick.t_s,
+            state: self.tick.state,
+            alpha_b: self.tick.alpha_b,
+            applied_tau_nm: self.applied_tau_nm,
+            user_nm: self.human_torque_nm,
+            theta_rad: self.tick.theta_rad,
+            intended_theta_rad: self.intended_theta_rad,
+        }
+    }
 }
 
 /// A whole simulated run.
@@ -105,6 +104,7 @@ impl SimSetup {
         self.params.validate()?;
         self.profile.validate()?;
         self.task.validate()?;
+        self.human.validate()?;
         let thresholds = self
             .profile
             .require_thresholds(Path::new("<simulation profile>"))?;
@@ -168,10 +168,12 @@ pub fn simulate_with(setup: &SimSetup, condition: Condition, gate: &mut dyn Gate
             tick,
             applied_tau_nm: plant.applied_torque_nm(),
             human_torque_nm: plant.inner().human_torque_nm(),
+            intended_theta_rad: plant.inner().intended_theta_rad(t),
             holding: plant.inner().holding_box(),
         });
     }
-    let metrics = metrics(&rows, &events, dt);
+    let samples: Vec<MetricSample> = rows.iter().map(SimRow::metric_sample).collect();
+    let metrics = sim_metrics(&samples, &events, dt);
     Ok(SimRun {
         condition,
         events,
@@ -179,37 +181,6 @@ pub fn simulate_with(setup: &SimSetup, condition: Condition, gate: &mut dyn Gate
         rows,
         metrics,
     })
-}
-
-fn rms(values: impl Iterator<Item = f64>) -> f64 {
-    let (mut sum, mut n) = (0.0, 0usize);
-    for v in values {
-        sum += v * v;
-        n += 1;
-    }
-    if n == 0 { 0.0 } else { (sum / n as f64).sqrt() }
-}
-
-fn metrics(rows: &[SimRow], e: &TaskEvents, dt: f64) -> SimMetrics {
-    let onset = rows
-        .iter()
-        .find(|r| r.tick.t_s >= e.grasp_s && r.tick.state == State::StandWithBox);
-    let assistance = |r: &SimRow| -r.applied_tau_nm;
-    SimMetrics {
-        grasp_to_assistance_lag_s: onset.map(|r| r.tick.t_s - e.grasp_s),
-        time_in_state1_s: rows
-            .iter()
-            .filter(|r| r.tick.state == State::BendToPick)
-            .count() as f64
-            * dt,
-        peak_assistance_nm: rows.iter().map(assistance).fold(0.0, f64::max),
-        mean_assistance_nm: rows.iter().map(assistance).sum::<f64>() / rows.len().max(1) as f64,
-        residual_rms_nm: rms(rows.iter().map(|r| r.human_torque_nm)),
-        lift_residual_rms_nm: rms(rows
-            .iter()
-            .filter(|r| r.tick.t_s >= e.grasp_s && r.tick.t_s < e.lift_end_s)
-            .map(|r| r.human_torque_nm)),
-    }
 }
 
 /// Write `sim_<condition>.csv` for each run and `stooping.png` with all runs; returns the
@@ -228,7 +199,7 @@ pub fn write_outputs(dir: &Path, runs: &[SimRun]) -> Result<Vec<PathBuf>> {
 }
 
 /// The column names of the tick CSV (`control --log`); simulated runs append
-/// `human_torque_nm` and `holding`.
+/// `human_torque_nm`, `intended_theta_rad` and `holding`.
 pub const TICK_COLUMNS: [&str; 20] = [
     "t_s",
     "theta_rad",
@@ -341,12 +312,14 @@ pub fn write_rows_csv(path: &Path, rows: &[SimRow]) -> Result<()> {
             source: std::io::Error::other(e),
         };
         let mut header: Vec<&str> = TICK_COLUMNS.to_vec();
-        header.extend(["human_torque_nm", "holding"]);
+        header.extend(["human_torque_nm", "intended_theta_rad", "holding"]);
         w.write_record(&header).map_err(csv_err)?;
         for r in rows {
             write_tick_fields(&mut w, &r.tick, r.applied_tau_nm).map_err(csv_err)?;
             let mut buf = NumBuf::new();
             buf.set(r.human_torque_nm);
+            w.write_field(buf.as_bytes()).map_err(csv_err)?;
+            buf.set(r.intended_theta_rad);
             w.write_field(buf.as_bytes()).map_err(csv_err)?;
             w.write_field(if r.holding { "1" } else { "0" })
                 .map_err(csv_err)?;

@@ -40,6 +40,7 @@ mod error;
 mod experiment;
 mod fsm;
 mod gate;
+mod metrics;
 mod params;
 mod plant;
 mod profile;
@@ -47,6 +48,7 @@ mod ramp;
 mod runner;
 mod safety;
 mod sim;
+mod sweep;
 mod udp;
 
 pub use admittance::{Admittance, AdmittanceInput, AdmittanceOutput, Mode};
@@ -57,9 +59,10 @@ pub use calibrate::{Calibration, CalibrationRule, calibrate, calibrate_log};
 pub use controller::{Controller, Tick};
 pub use error::{Error, PlantError, Result};
 pub use experiment::{
-    Condition, SimMetrics, SimRow, SimRun, SimSetup, TICK_COLUMNS, draw_figure, simulate, simulate_with,
+    Condition, SimRow, SimRun, SimSetup, TICK_COLUMNS, draw_figure, simulate, simulate_with,
     write_outputs, write_rows_csv, write_tick_fields,
 };
+pub use metrics::{METRIC_COLUMNS, MetricSample, SimMetrics, metric_row, sim_metrics};
 pub use fsm::{Activation, Fsm, FsmInput, GateView, State, Transition, Trigger};
 pub use gate::{
     GateDecision, GateLevel, GatePublisher, GateSample, GateSource, GateWatchdog, LinkState,
@@ -78,6 +81,7 @@ pub use runner::{
 };
 pub use safety::{EStopHandle, Fault, SafePlant, SafetyState};
 pub use sim::{HumanParams, SimPlant, StoopTask, TaskEvents};
+pub use sweep::{GateSweep, LossyGate, SweepPoint, SweepReport, sweep_gate};
 pub use udp::{
     BoardConfig, BoardFaults, BoardHandle, UdpConfig, UdpExoskeleton, spawn_board, wire,
 };

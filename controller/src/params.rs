@@ -72,13 +72,14 @@ pub struct AdmittanceParams {
     pub zeta_hard: f64,
     /// T_K: smoothstep duration of the K (and C) change between modes (SPEC 6: 0.4 s).
     pub t_k_s: f64,
-    /// T_hold: minimum time in hard mode before returning to soft. The SPEC names it without a
-    /// value; 0.5 s is our choice (longer than T_K so a ramp always completes).
+    /// T_hold: how long the user must stay slow before Hard returns to Soft. The paper names it
+    /// without a value; 0.5 s is our choice (longer than T_K so a ramp always completes).
     pub t_hold_s: f64,
-    /// delta_theta: step of theta_ref in the direction of motion (SPEC 6: 0.07 rad).
+    /// delta_theta: the lead update step, theta_ref ahead of theta_d in the direction of
+    /// motion (SPEC 6: 0.07 rad).
     pub delta_theta_ref_rad: f64,
-    /// Speed above which the user counts as moving: theta_ref steps, and soft mode may resume
-    /// (SPEC 6: 0.2 rad/s).
+    /// omega_th: above this speed the user counts as moving fast: Soft -> Hard, and the
+    /// reference leads (SPEC 6: 0.2 rad/s).
     pub omega_step_rad_s: f64,
 }
 
@@ -98,9 +99,15 @@ impl Default for AdmittanceParams {
 }
 
 impl AdmittanceParams {
-    /// C_hard = 2 zeta sqrt(M K) (the ros2_controllers damping-ratio rule, domain.md 3.1).
+    /// C_hard = 2 zeta sqrt(M K_hard) (the ros2_controllers damping-ratio rule, domain.md 3.1).
     pub fn c_hard_nm_s_per_rad(&self) -> f64 {
-        2.0 * self.zeta_hard * (self.m_kg_m2 * self.k_hard_nm_per_rad).sqrt()
+        self.damping_nm_s_per_rad(self.k_hard_nm_per_rad)
+    }
+
+    /// C(K) = max(C_soft, 2 zeta sqrt(M K)): the damping at stiffness K, during a ramp too.
+    pub fn damping_nm_s_per_rad(&self, k_nm_per_rad: f64) -> f64 {
+        let critical = 2.0 * self.zeta_hard * (self.m_kg_m2 * k_nm_per_rad.max(0.0)).sqrt();
+        critical.max(self.c_soft_nm_s_per_rad)
     }
 }
 

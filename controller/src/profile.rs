@@ -102,8 +102,8 @@ impl Default for UserProfile {
             l_b_m: default_l_b_m(),
             l_w_m: None,
             thresholds: Some(Thresholds {
-                theta_stand_rad: 0.28,
-                theta_bend_rad: 0.51,
+                theta_stand_rad: 0.102,
+                theta_bend_rad: 1.148,
             }),
         }
     }

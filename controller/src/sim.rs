@@ -1,19 +1,23 @@
-//! A simulated user wearing the device: a rigid trunk about the hip, driven by muscle torque
-//! that follows a scripted stooping task (SPEC 6: bend, grasp, lift, stand, bend, place,
-//! release, stand), plus synthetic gate timing.
+//! A simulated user wearing the device: a rigid trunk about the hip with its own dynamics,
+//! driven by a torque-limited, delayed controller that tracks an intended stooping movement
+//! (SPEC 6: bend, grasp, lift, stand, bend, place, release, stand), plus synthetic gate timing.
 //!
 //! ```text
-//! J theta'' = tau_w(theta) + h tau_box(theta) - tau_muscle + tau_device - b_p theta'
-//! J         = 1.25 m_w l_w^2 + h m_b (l_int^2 + l_b^2)        (h = 1 while the box is held)
-//! tau_device = k_t N eta i - friction(theta')                  (the same drive model as the estimator)
-//! tau_muscle = tau_w + h tau_box - J theta_s'' - b_p theta_s'
-//!              + kp_h (theta - theta_s) + kd_h (theta' - theta_s') + lowpass(tau_device)
+//! J theta'' = tau_w(theta) + h tau_box(theta) - P(theta, theta') - tau_m + tau_device
+//! J         = 1.25 m_w l_w^2 + h m_b (l_int^2 + l_b^2)       (h = 1 while the box is held)
+//! P         = k_p (exp(r_p (theta - theta_slack)) - 1)^+ + b_p theta'   (passive tissue)
+//! tau_device = k_t N eta i - friction(theta')                 (the same drive model as the estimator)
+//! tau_m     = sat[-F_flex, F_ext]( ff(t) + kp_h e + kd_h e' + (kp_h / T_a) int e )
+//! ff(t)     = tau_w(theta_s) + h tau_box(theta_s) - P(theta_s, theta_s') - J theta_s''
+//! e         = theta(t - d) - theta_s(t - d)                   (what the user senses, d late)
 //! ```
-//! theta_s(t) is the task script (minimum-jerk moves between postures). The user feeds forward
-//! their own gravity load (and the box's once it is grasped), corrects errors with a PD, and
-//! relaxes by the device torque they feel with a short lag (`adapt_s`): what remains,
-//! tau_muscle, is the user's residual torque. The factor 1.25 spreads the trunk's mass
-//! beyond a point at the sternum.
+//! theta_s(t) is the intended movement (minimum-jerk moves between postures). The user's
+//! feed-forward knows their own body and the box they hold, but not the device: assistance
+//! (or resistance) first shows up as a tracking error that the delayed feedback corrects and
+//! the integral term learns away over T_a. So the device's torque, its timing and its
+//! stiffness all change the motion, the posture crossings the FSM sees and the muscle torque
+//! tau_m (the user's lumbar effort, extension positive). Parameters and their sources are on
+//! [`HumanParams`].
 //!
 //! The board's current loop is ideal: `i = tau_cmd / (k_t N eta)`, saturated at
 //! `max_current_a`; a position command is tracked by a board-side PD.
@@ -187,18 +191,39 @@ impl StoopTask {
     }
 }
 
-/// The simulated user's motor control.
+/// The simulated user's body and motor control. Not paper numbers (the paper measures real
+/// users); each is a round value of the order the literature reports, chosen so that the
+/// unassisted user tracks the task within a few degrees.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct HumanParams {
-    /// Trunk stiffness of the user's tracking (muscle co-contraction and reflexes).
+    /// kp_h: stiffness of the user's tracking (co-contraction and reflexes; intrinsic plus
+    /// reflexive trunk stiffness is of the order of hundreds of N m/rad, e.g. Cholewicki et al.
+    /// 2000, J. Biomech. 33(11)).
     pub kp_nm_per_rad: f64,
-    /// Trunk damping of the user's tracking.
+    /// kd_h: damping of the user's tracking.
     pub kd_nm_s_per_rad: f64,
-    /// Passive tissue damping at the hip.
-    pub passive_damping_nm_s_per_rad: f64,
-    /// Time constant with which the user relaxes by the device torque they feel.
+    /// d: sensory-motor delay of the feedback (long-latency trunk reflexes answer in about
+    /// 40-60 ms, e.g. Radebold et al. 2000, Spine 25(8)).
+    pub feedback_delay_s: f64,
+    /// T_a: time constant with which the user learns away a persistent error (e.g. the
+    /// device's help) by adapting their own torque.
     pub adapt_s: f64,
+    /// F_ext: largest extension torque of the trunk muscles (isometric trunk extension
+    /// strength of healthy adults is roughly 200-300 N m).
+    pub max_extension_nm: f64,
+    /// F_flex: largest flexion torque (trunk flexion strength is roughly half of extension).
+    pub max_flexion_nm: f64,
+    /// k_p: scale of the passive tissue's extension torque (ligaments, fascia, discs).
+    pub passive_nm: f64,
+    /// r_p: its exponential rate per radian of flexion beyond the slack angle.
+    pub passive_rate_per_rad: f64,
+    /// theta_slack: flexion at which the passive tissue starts to carry load. With k_p = 2,
+    /// r_p = 2.5 and 0.2 rad, P reaches 22 N m at 1.2 rad, the tens of N m passive lumbar
+    /// moment measured near full flexion (Adams & Dolan 1991, J. Biomech. 24(2)).
+    pub passive_slack_rad: f64,
+    /// b_p: passive tissue damping at the hip.
+    pub passive_damping_nm_s_per_rad: f64,
     /// Board current limit.
     pub max_current_a: f64,
     /// Board position servo stiffness (position commands).
@@ -212,12 +237,71 @@ impl Default for HumanParams {
         Self {
             kp_nm_per_rad: 400.0,
             kd_nm_s_per_rad: 40.0,
+            feedback_delay_s: 0.04,
+            adapt_s: 0.3,
+            max_extension_nm: 250.0,
+            max_flexion_nm: 120.0,
+            passive_nm: 2.0,
+            passive_rate_per_rad: 2.5,
+            passive_slack_rad: 0.2,
             passive_damping_nm_s_per_rad: 2.0,
-            adapt_s: 0.15,
             max_current_a: 30.0,
             board_kp_nm_per_rad: 300.0,
             board_kd_nm_s_per_rad: 20.0,
         }
+    }
+}
+
+impl HumanParams {
+    /// P(theta, omega): the passive tissue's extension torque.
+    pub fn passive_nm(&self, theta_rad: f64, omega_rad_s: f64) -> f64 {
+        let stretch = (theta_rad - self.passive_slack_rad).max(0.0);
+        self.passive_nm * (self.passive_rate_per_rad * stretch).exp_m1()
+            + self.passive_damping_nm_s_per_rad * omega_rad_s
+    }
+
+    /// Check the values.
+    pub fn validate(&self) -> crate::error::Result<()> {
+        use crate::params::check;
+        check("human.kp_nm_per_rad", self.kp_nm_per_rad, 0.0, 1e4)?;
+        check("human.kd_nm_s_per_rad", self.kd_nm_s_per_rad, 0.0, 1e3)?;
+        check("human.feedback_delay_s", self.feedback_delay_s, 0.0, MAX_DELAY_S)?;
+        check("human.adapt_s", self.adapt_s, 0.01, 60.0)?;
+        check("human.max_extension_nm", self.max_extension_nm, 1.0, 1e3)?;
+        check("human.max_flexion_nm", self.max_flexion_nm, 0.0, 1e3)?;
+        check("human.passive_nm", self.passive_nm, 0.0, 100.0)?;
+        check("human.passive_rate_per_rad", self.passive_rate_per_rad, 0.0, 20.0)?;
+        check("human.passive_slack_rad", self.passive_slack_rad, -1.0, 2.0)?;
+        check("human.passive_damping_nm_s_per_rad", self.passive_damping_nm_s_per_rad, 0.0, 100.0)?;
+        check("human.max_current_a", self.max_current_a, 0.0, 1e3)?;
+        Ok(())
+    }
+}
+
+/// Longest feedback delay the plant keeps history for.
+const MAX_DELAY_S: f64 = 0.5;
+
+/// The user's sensed past: (theta, omega) per physics sub-step, oldest overwritten.
+#[derive(Debug, Clone)]
+struct DelayLine {
+    samples: Vec<(f64, f64)>,
+    next: usize,
+}
+
+impl DelayLine {
+    fn new(delay_s: f64, initial: (f64, f64)) -> Self {
+        let len = ((delay_s / SUBSTEP_S).round() as usize).max(1);
+        Self {
+            samples: vec![initial; len],
+            next: 0,
+        }
+    }
+
+    /// Store the present and return the sample `len` sub-steps old.
+    fn push(&mut self, now: (f64, f64)) -> (f64, f64) {
+        let old = std::mem::replace(&mut self.samples[self.next], now);
+        self.next = (self.next + 1) % self.samples.len();
+        old
     }
 }
 
@@ -233,7 +317,9 @@ pub struct SimPlant {
     omega: f64,
     command: Command,
     current_a: f64,
-    felt_device_nm: f64,
+    sensed: DelayLine,
+    /// The integral term of the user's torque (what they have learned away).
+    adapted_nm: f64,
     muscle_nm: f64,
     estop: EStop,
 }
@@ -257,20 +343,26 @@ impl SimPlant {
             omega: 0.0,
             command: Command::Disable,
             current_a: 0.0,
-            felt_device_nm: 0.0,
+            sensed: DelayLine::new(human.feedback_delay_s, (theta, 0.0)),
+            adapted_nm: 0.0,
             muscle_nm: 0.0,
             estop: EStop::Released,
             task,
             human,
             motor,
         };
-        plant.muscle_nm = plant.body.torques(theta).tau_w_nm;
+        plant.muscle_nm = plant.feed_forward_nm(0.0);
         plant
     }
 
-    /// The user's residual (muscle) torque at the last step, extension positive.
+    /// The user's lumbar (muscle) torque at the last step, extension positive.
     pub fn human_torque_nm(&self) -> f64 {
         self.muscle_nm
+    }
+
+    /// The movement the user intends at `t_s`: the task's script angle.
+    pub fn intended_theta_rad(&self, t_s: f64) -> f64 {
+        self.task.script(t_s).0
     }
 
     /// Whether the user holds the box now.
@@ -298,7 +390,20 @@ impl SimPlant {
         1.25 * b.m_w_kg * b.l_w_m * b.l_w_m + box_part
     }
 
-    fn step(&mut self, dt: f64) {
+    /// Gravity of the trunk, and of the box while it is held, at `theta`.
+    fn gravity_nm(&self, theta: f64, holding: bool) -> f64 {
+        let g = self.body.torques(theta);
+        g.tau_w_nm + if holding { g.tau_box_nm } else { 0.0 }
+    }
+
+    /// ff(t): the torque that would play the script exactly on the user's own body.
+    fn feed_forward_nm(&self, t_s: f64) -> f64 {
+        let holding = self.task.holding(t_s);
+        let (ts, ws, acc_s) = self.task.script(t_s);
+        self.gravity_nm(ts, holding) - self.human.passive_nm(ts, ws) - self.inertia(holding) * acc_s
+    }
+
+    fn device_nm(&mut self) -> f64 {
         let h = &self.human;
         let tau_cmd = match self.command {
             Command::Disable => 0.0,
@@ -312,19 +417,34 @@ impl SimPlant {
             }
         };
         self.current_a = (tau_cmd / self.motor.nm_per_a()).clamp(-h.max_current_a, h.max_current_a);
-        let device = self.motor.nm_per_a() * self.current_a - self.motor.friction_nm(self.omega);
+        self.motor.nm_per_a() * self.current_a - self.motor.friction_nm(self.omega)
+    }
+
+    /// tau_m: delayed PD on the sensed error plus the learned integral, within the muscles'
+    /// strength (the integral stops while saturated, so it does not wind up).
+    fn muscle_torque_nm(&mut self, dt: f64) -> f64 {
+        let h = self.human.clone();
+        let (theta_d, omega_d) = self.sensed.push((self.theta, self.omega));
+        let (ts, ws, _) = self.task.script(self.t_s - h.feedback_delay_s);
+        let (e, e_dot) = (theta_d - ts, omega_d - ws);
+        let wanted = self.feed_forward_nm(self.t_s) + h.kp_nm_per_rad * e + h.kd_nm_s_per_rad * e_dot;
+        let (lo, hi) = (-h.max_flexion_nm, h.max_extension_nm);
+        let total = wanted + self.adapted_nm;
+        if (total < hi || e < 0.0) && (total > lo || e > 0.0) {
+            self.adapted_nm += h.kp_nm_per_rad / h.adapt_s * e * dt;
+        }
+        (wanted + self.adapted_nm).clamp(lo, hi)
+    }
+
+    fn step(&mut self, dt: f64) {
+        let device = self.device_nm();
+        self.muscle_nm = self.muscle_torque_nm(dt);
         let holding = self.task.holding(self.t_s);
-        let g = self.body.torques(self.theta);
-        let load = g.tau_w_nm + if holding { g.tau_box_nm } else { 0.0 };
-        let j = self.inertia(holding);
-        let (ts, ws, acc_s) = self.task.script(self.t_s);
-        self.felt_device_nm += (device - self.felt_device_nm) * (dt / h.adapt_s).min(1.0);
-        let b = h.passive_damping_nm_s_per_rad;
-        self.muscle_nm = load - j * acc_s - b * ws
-            + h.kp_nm_per_rad * (self.theta - ts)
-            + h.kd_nm_s_per_rad * (self.omega - ws)
-            + self.felt_device_nm;
-        let acc = (load - self.muscle_nm + device - b * self.omega) / j;
+        let acc = (self.gravity_nm(self.theta, holding)
+            - self.human.passive_nm(self.theta, self.omega)
+            - self.muscle_nm
+            + device)
+            / self.inertia(holding);
         // Semi-implicit Euler.
         self.omega += acc * dt;
         self.theta += self.omega * dt;
@@ -421,7 +541,7 @@ mod tests {
             worst = worst.max((s.theta_rad - task.script(t).0).abs());
         }
         assert!(worst < 0.05, "tracking error {worst} rad");
-        // Bent at 1.2 rad with the box, standing still: muscle = tau_w + tau_box (no device).
+        // Bent at 1.2 rad with the box, still: muscle = tau_w + tau_box - passive (no device).
         let mut plant = SimPlant::new(
             &profile,
             MotorParams::default(),
@@ -430,11 +550,117 @@ mod tests {
         );
         plant.read(e.grasp_s + 0.3).unwrap();
         let b = Biomechanics::from_profile(&profile).torques(1.2);
-        let expected = b.tau_w_nm + b.tau_box_nm;
+        let expected = b.tau_w_nm + b.tau_box_nm - HumanParams::default().passive_nm(1.2, 0.0);
         assert!(
             (plant.human_torque_nm() - expected).abs() < 2.0,
             "{} vs {expected}",
             plant.human_torque_nm()
         );
+    }
+
+    #[test]
+    fn the_passive_tissue_is_slack_upright_and_carries_tens_of_nm_near_full_flexion() {
+        let h = HumanParams::default();
+        assert_eq!(h.passive_nm(0.1, 0.0), 0.0);
+        let bent = h.passive_nm(1.2, 0.0);
+        assert!((bent - 2.0 * (2.5f64.exp() - 1.0)).abs() < 1e-9 && bent > 20.0, "{bent}");
+    }
+
+    /// Run the task with a constant device torque from `from_s` on; returns (theta at 2.0 s,
+    /// muscle torque at 2.0 s, muscle torque at 2.55 s, still bent before the grasp).
+    fn constant_help(tau_nm: f64, from_s: f64) -> (f64, f64, f64) {
+        let mut plant = SimPlant::new(
+            &UserProfile::default(),
+            MotorParams::default(),
+            HumanParams::default(),
+            StoopTask::default(),
+        );
+        let mut t = 0.0;
+        let mut out = (0.0, 0.0, 0.0);
+        while t < 2.55 {
+            t += 0.001;
+            if t >= from_s {
+                plant.command(Command::Torque { tau_nm }, t).unwrap();
+            }
+            let s = plant.read(t).unwrap();
+            if (t - 2.0).abs() < 5e-4 {
+                out.0 = s.theta_rad;
+                out.1 = plant.human_torque_nm();
+            }
+        }
+        out.2 = plant.human_torque_nm();
+        out
+    }
+
+    #[test]
+    fn the_device_changes_the_motion_first_and_the_users_effort_as_they_adapt() {
+        // Bent and still at the box from 2.2 s (stand 1 s + move 1.2 s). Without help, and
+        // with 30 N m of extension switched on at 2.0 s, the last 0.2 s of the bend.
+        let (theta_free, _, muscle_free) = constant_help(0.0, 10.0);
+        let (theta_helped, muscle_at_switch, muscle_helped) = constant_help(-30.0, 2.0);
+        let mut plant = SimPlant::new(
+            &UserProfile::default(),
+            MotorParams::default(),
+            HumanParams::default(),
+            StoopTask::default(),
+        );
+        plant.read(2.0).unwrap();
+        let before = plant.human_torque_nm();
+        assert!((muscle_at_switch - before).abs() < 1.0, "nothing felt before the switch");
+        assert!((theta_free - theta_helped).abs() < 1e-3, "the same motion before the switch");
+        // The help pushes the trunk up against the intention, then the user relaxes by it.
+        let mut plant = SimPlant::new(
+            &UserProfile::default(),
+            MotorParams::default(),
+            HumanParams::default(),
+            StoopTask::default(),
+        );
+        let mut t = 0.0;
+        let mut worst_free: f64 = 0.0;
+        let mut worst_helped: f64 = 0.0;
+        while t < 2.55 {
+            t += 0.001;
+            if t >= 2.0 {
+                plant.command(Command::Torque { tau_nm: -30.0 }, t).unwrap();
+            }
+            let s = plant.read(t).unwrap();
+            let err = plant.intended_theta_rad(t) - s.theta_rad;
+            if t >= 2.0 {
+                worst_helped = worst_helped.max(err);
+            } else {
+                worst_free = worst_free.max(err.abs());
+            }
+        }
+        assert!(worst_helped > 3.0 * worst_free.max(1e-3), "help {worst_helped} vs {worst_free}");
+        assert!(
+            muscle_free - muscle_helped > 20.0,
+            "effort with help {muscle_helped} vs without {muscle_free}"
+        );
+    }
+
+    #[test]
+    fn the_users_torque_never_exceeds_their_strength() {
+        let human = HumanParams {
+            max_extension_nm: 60.0,
+            ..HumanParams::default()
+        };
+        let mut plant = SimPlant::new(
+            &UserProfile::default(),
+            MotorParams::default(),
+            human,
+            StoopTask::default(),
+        );
+        let e = StoopTask::default().events();
+        let mut t = 0.0;
+        let mut peak: f64 = 0.0;
+        while t < e.lift_end_s {
+            t += 0.001;
+            plant.read(t).unwrap();
+            peak = peak.max(plant.human_torque_nm());
+        }
+        assert!(peak <= 60.0 + 1e-9, "{peak}");
+        // Too weak to lift the box: the trunk stays far below upright.
+        let s = plant.read(e.lift_end_s).unwrap();
+        assert!(s.theta_rad > 0.5, "{}", s.theta_rad);
     }
 }

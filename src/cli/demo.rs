@@ -17,6 +17,7 @@ use gazegate_dataset::{
     AugmentConfig, DataConfig, ImageCheck, Loader, LoaderConfig, Mosaic, Split, SynthConfig, check_dataset,
     size_histogram_text, summary_table, synthesize, write_preview,
 };
+use gazegate_controller::METRIC_COLUMNS;
 use indicatif::{ProgressBar, ProgressStyle};
 
 mod live;
@@ -152,9 +153,9 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
     let live_dir = args.out.join("live");
     live_stage(&onnx, &recording, &live_dir)?;
 
-    stage(10, "simulating the stooping task: EC2 (posture only) vs EC3 with the scripted gate, for reference");
+    stage(10, "simulating the stooping task: EC2 (posture only) vs EC3 with the scripted gate, swept over gate latency and dropout");
     let sim_dir = args.out.join("sim");
-    invoke::<crate::cli::sim::SimArgs>("sim", &["--out", path(&sim_dir)], crate::cli::sim::run)?;
+    invoke::<crate::cli::sim::SimArgs>("sim", &["--out", path(&sim_dir), "--sweep"], crate::cli::sim::run)?;
 
     stage(11, "writing the report");
     let index = write_report(&args.out, &eval_dir, &train_dir, &live_dir, &sim_dir)?;
@@ -207,6 +208,11 @@ fn live_stage(onnx: &Path, recording: &Path, dir: &Path) -> anyhow::Result<()> {
         live.decisions_heard
     );
     println!("      grasp -> assistance lag: EC2 {}, EC3 (served gate) {}", lag(ec2), lag(ec3));
+    let m = &ec3.metrics;
+    println!(
+        "      EC3 (served gate): premature box assistance {} times, {:.3} s; late release {:.3} s; lift user torque peak {:.1} N m (EC2 {:.1})",
+        m.premature_assistance_count, m.premature_assistance_s, m.late_release_s, m.lift_peak_user_nm, ec2.metrics.lift_peak_user_nm
+    );
     println!("      wrote {}", dir.display());
     Ok(())
 }
@@ -260,17 +266,36 @@ fn write_report(out: &Path, eval_dir: &Path, train_dir: &Path, live_dir: &Path, 
         eval.figure(&eval_dir.join(file), caption)?;
     }
     let live = report.section("Live: the gate service and the controller's client (EC2 vs EC3 with the served gate)");
-    live.preformatted(std::fs::read_to_string(live_dir.join("metrics.json"))?);
+    let live_metrics: serde_json::Value = serde_json::from_slice(&std::fs::read(live_dir.join("metrics.json"))?)?;
+    live.table(&METRIC_COLUMNS, controller_rows(&live_metrics, &[("EC2 (simulated)", "ec2"), ("EC3 (served gate)", "ec3_live")])?);
+    live.preformatted(serde_json::to_string_pretty(&live_metrics["service"]).unwrap_or_default());
     live.figure(&live_dir.join("timeline.png"), "Gate timeline of the streamed recording: gaze hits, r_on, r_off, gate")?;
     live.figure(&live_dir.join("stooping.png"), "EC2 (simulated) against EC3 driven live by the service's decisions")?;
     let sim = report.section("Controller: EC2 vs EC3 with the scripted gate (reference)");
-    sim.preformatted(std::fs::read_to_string(sim_dir.join("metrics.json"))?);
+    let sim_metrics: serde_json::Value = serde_json::from_slice(&std::fs::read(sim_dir.join("metrics.json"))?)?;
+    sim.table(&METRIC_COLUMNS, controller_rows(&sim_metrics, &[("EC2", "ec2"), ("EC3", "ec3")])?);
+    let sweep: gazegate_controller::SweepReport = serde_json::from_slice(&std::fs::read(sim_dir.join("sweep.json"))?)?;
+    let (header, rows) = sweep.table();
+    let header: Vec<&str> = header.iter().map(String::as_str).collect();
+    sim.paragraph("EC3 with the scripted gate at each latency and fraction of lost decisions:");
+    sim.table(&header, rows);
+    sim.paragraph(sweep.break_even_lines().join("; "));
     sim.figure(&sim_dir.join("stooping.png"), "Trunk angle, gravity torques and assistance")?;
     let dir = out.join("report");
     std::fs::create_dir_all(&dir)?;
     let index = dir.join("index.html");
     report.write(&index)?;
     Ok(index)
+}
+
+/// The controller table's rows for the runs named `(label, key)` in a `metrics.json`.
+fn controller_rows(metrics: &serde_json::Value, runs: &[(&str, &str)]) -> anyhow::Result<Vec<Vec<String>>> {
+    runs.iter()
+        .map(|(label, key)| {
+            let m: gazegate_controller::SimMetrics = serde_json::from_value(metrics[key].clone()).with_context(|| format!("metrics.json: {key}"))?;
+            Ok(gazegate_controller::metric_row(label, &m))
+        })
+        .collect()
 }
 
 fn stage(n: usize, what: &str) {

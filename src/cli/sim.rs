@@ -4,8 +4,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
+use gazegate_report::table::{TableStyle, render_table};
 use gazegate_controller::{
-    Condition, ControllerParams, SimRun, SimSetup, UserProfile, simulate, write_outputs,
+    Condition, ControllerParams, GateSweep, METRIC_COLUMNS, SimMetrics, SimRun, SimSetup,
+    SweepReport, UserProfile, metric_row, simulate, sweep_gate, write_outputs,
 };
 
 /// Which condition(s) to simulate.
@@ -40,6 +42,9 @@ pub struct SimArgs {
     /// EC3 only: the gate link drops at this time (s), showing the posture-only fallback.
     #[arg(long)]
     pub gate_drop_at_s: Option<f64>,
+    /// Also sweep the scripted gate over latencies and decision dropouts (`sweep.json`).
+    #[arg(long)]
+    pub sweep: bool,
 }
 
 /// Run the simulation, write the outputs and print the numbers.
@@ -89,27 +94,43 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
     .with_context(|| "writing metrics")?;
     written.push(metrics_path);
 
-    println!(
-        "condition  lag grasp->assist [s]  time in state 1 [s]  peak / mean assistance [N m]  residual RMS [N m] (lift)"
-    );
-    for r in &runs {
-        let m = &r.metrics;
-        let lag = m
-            .grasp_to_assistance_lag_s
-            .map_or("never".to_string(), |l| format!("{l:.3}"));
-        println!(
-            "{:<9}  {:>21}  {:>19.3}  {:>14.1} / {:<11.1}  {:>9.1} ({:.1})",
-            r.condition.name().to_uppercase(),
-            lag,
-            m.time_in_state1_s,
-            m.peak_assistance_nm,
-            m.mean_assistance_nm,
-            m.residual_rms_nm,
-            m.lift_residual_rms_nm
-        );
+    print_metrics(&runs);
+    if args.sweep {
+        let report = sweep_gate(&setup, &GateSweep::default())?;
+        let path = args.out.join("sweep.json");
+        gazegate_report::write_atomic(&path, serde_json::to_string_pretty(&report)? + "\n")
+            .with_context(|| "writing the sweep")?;
+        written.push(path);
+        print_sweep(&report);
     }
     for path in written {
         println!("wrote {}", path.display());
     }
     Ok(ExitCode::SUCCESS)
+}
+
+fn lag(m: &SimMetrics) -> String {
+    m.grasp_to_assistance_lag_s.map_or("never".to_string(), |l| format!("{l:.3}"))
+}
+
+/// One line per condition: timing first (late, early, too long), then what the user felt.
+fn print_metrics(runs: &[SimRun]) {
+    let rows: Vec<Vec<String>> =
+        runs.iter().map(|r| metric_row(&r.condition.name().to_uppercase(), &r.metrics)).collect();
+    let header: Vec<String> = METRIC_COLUMNS.iter().map(|c| c.to_string()).collect();
+    print!("{}", render_table(&header, &rows, TableStyle::Text));
+}
+
+/// The sweep's table, and where EC3 stops beating EC2 at each dropout.
+fn print_sweep(report: &SweepReport) {
+    println!(
+        "gate sweep: EC3 with the scripted gate at each latency and decision dropout (EC2: lag {} s, lift user peak {:.1} N m)",
+        lag(&report.ec2),
+        report.ec2.lift_peak_user_nm
+    );
+    let (header, rows) = report.table();
+    print!("{}", render_table(&header, &rows, TableStyle::Text));
+    for line in report.break_even_lines() {
+        println!("{line}");
+    }
 }

@@ -197,36 +197,12 @@ fn p_value(p: f64) -> String {
 }
 
 fn table(header: Vec<String>, rows: Vec<Vec<String>>, style: Style) -> String {
-    let mut out = String::new();
-    match style {
-        Style::Text => {
-            let widths: Vec<usize> = (0..header.len())
-                .map(|c| {
-                    std::iter::once(&header)
-                        .chain(&rows)
-                        .map(|r| r[c].chars().count())
-                        .max()
-                        .unwrap_or(0)
-                })
-                .collect();
-            for row in std::iter::once(&header).chain(&rows) {
-                let cells: Vec<String> = row
-                    .iter()
-                    .zip(&widths)
-                    .map(|(cell, w)| format!("{cell:<w$}"))
-                    .collect();
-                let _ = writeln!(out, "{}", cells.join("  ").trim_end());
-            }
-        }
-        Style::Markdown => {
-            let _ = writeln!(out, "| {} |", header.join(" | "));
-            let _ = writeln!(out, "|{}", "---|".repeat(header.len()));
-            for row in &rows {
-                let _ = writeln!(out, "| {} |", row.join(" | "));
-            }
-        }
-    }
-    out
+    use gazegate_report::table::{TableStyle, render_table};
+    let style = match style {
+        Style::Text => TableStyle::Text,
+        Style::Markdown => TableStyle::Markdown,
+    };
+    render_table(&header, &rows, style)
 }
 
 #[cfg(test)]

@@ -192,7 +192,7 @@ fn scene_for(activity: Activity, config: &RecordingConfig, index: usize) -> Scen
         let gazed = scene.gaze_box().map(|i| scene.cartons[i].class());
         let ok = match activity {
             Activity::LookingAround => !held && gazed.is_none() && !scene.cartons.is_empty(),
-            Activity::EyeingCarton => !held && gazed == Some(CLASS_NOT_GRASPED),
+            Activity::EyeingCarton => !held && gazed == Some(CLASS_NOT_GRASPED) && eyed_within_reach(&scene),
             Activity::Holding => gazed == Some(CLASS_GRASPED),
         };
         if ok {
@@ -200,6 +200,17 @@ fn scene_for(activity: Activity, config: &RecordingConfig, index: usize) -> Scen
         }
     }
     unreachable!("the scene generator shows each activity in well over 1 of 10000 draws")
+}
+
+/// A carton about to be picked or just put down is within arm's reach, so it fills a fair part
+/// of the wearer's view: its box's shorter side is at least a tenth of the frame's height (a far
+/// carton of a few pixels is a different task, and no detector can tell its class).
+fn eyed_within_reach(scene: &Scene) -> bool {
+    let (w, h) = (scene.width as f32, scene.height as f32);
+    scene.gaze_box().is_some_and(|i| {
+        let b = scene.cartons[i].solid.bbox().clip(w, h);
+        (b.x2 - b.x1).min(b.y2 - b.y1) >= 0.1 * h
+    })
 }
 
 /// Gaussian jitter by Box-Muller from two uniforms.
