@@ -352,9 +352,9 @@ pub fn draw_figure(path: &Path, runs: &[SimRun]) -> Result<()> {
     };
     let events = [first.events.grasp_s, first.events.release_s];
     let max_of = |values: &mut dyn Iterator<Item = f64>| values.fold(0.0, f64::max);
-    gazegate_report::render_png(path, 1200, 1000, |root| -> DrawResult {
+    gazegate_report::render_png(path, 1200, 1300, |root| -> DrawResult {
         root.fill(&WHITE)?;
-        let panels = root.split_evenly((3, 1));
+        let panels = root.split_evenly((4, 1));
 
         // Panel 1: trunk angle.
         let max_theta = max_of(&mut first.rows.iter().map(|r| r.tick.theta_rad)) * 1.1 + 0.05;
@@ -451,6 +451,31 @@ pub fn draw_figure(path: &Path, runs: &[SimRun]) -> Result<()> {
             .legend(legend_line(colour(run.condition)));
         }
         markers(&mut c, &events, min_a..max_a)?;
+        legend(&mut c)?;
+
+        // Panel 4: what the user's back muscles do (the simulated user responds to the device).
+        let users = || runs.iter().flat_map(|r| r.rows.iter().map(|x| x.human_torque_nm));
+        let max_u = max_of(&mut users()) * 1.1 + 1.0;
+        let min_u = users().fold(0.0, f64::min) * 1.1 - 1.0;
+        let mut c = panel(
+            &panels[3],
+            &Axes {
+                caption: "User lumbar torque (extension): lower while lifting means the assistance helped",
+                x: 0.0..end,
+                y: min_u..max_u,
+                x_desc: "t [s]",
+                y_desc: "user torque [N m]",
+            },
+        )?;
+        for run in runs {
+            c.draw_series(LineSeries::new(
+                run.rows.iter().map(|r| (r.tick.t_s, r.human_torque_nm)),
+                colour(run.condition).stroke_width(2),
+            ))?
+            .label(format!("user {}", run.condition.name().to_uppercase()))
+            .legend(legend_line(colour(run.condition)));
+        }
+        markers(&mut c, &events, min_u..max_u)?;
         legend(&mut c)?;
         Ok(())
     })?;

@@ -235,10 +235,10 @@ pub struct HumanParams {
 impl Default for HumanParams {
     fn default() -> Self {
         Self {
-            kp_nm_per_rad: 400.0,
-            kd_nm_s_per_rad: 40.0,
+            kp_nm_per_rad: 600.0,
+            kd_nm_s_per_rad: 60.0,
             feedback_delay_s: 0.04,
-            adapt_s: 0.3,
+            adapt_s: 1.0,
             max_extension_nm: 250.0,
             max_flexion_nm: 120.0,
             passive_nm: 2.0,

@@ -130,9 +130,11 @@ fn a_wrong_stiffness_changes_the_motion_and_the_users_effort() {
     let mut stiff = setup.clone();
     stiff.params.admittance.k_hard_nm_per_rad = 400.0;
     let stiff = simulate(&stiff, Condition::Ec3).unwrap().metrics;
+    // Ten times the paper's K: the leading spring shoves the trunk off the intended path and
+    // the user works harder to lift against it.
     assert!(
-        (stiff.tracking_max_rad - normal.tracking_max_rad).abs() > 0.005
-            && (stiff.task_rms_user_nm - normal.task_rms_user_nm).abs() > 0.5,
+        stiff.tracking_max_rad > normal.tracking_max_rad + 0.01
+            && stiff.lift_rms_user_nm > normal.lift_rms_user_nm + 2.0,
         "K 400: {stiff:?}\nK 40: {normal:?}"
     );
 }
