@@ -11,7 +11,11 @@
 //! ```
 //!
 //! Missing, NaN or out-of-frame gaze counts as chi+ = chi- = 0 and is reported in
-//! [`GazeStatus`]. Two decisions the paper leaves open are made explicit here:
+//! [`GazeStatus`]. Three decisions the paper leaves open are made explicit here:
+//! - [`BothClasses`]: a gaze inside boxes of both classes (one carton reported as both, which
+//!   class-aware NMS keeps) gives one class, never both: by default the most confident box under
+//!   the gaze decides. Otherwise chi+ and chi- are both 1 and the gate rises on r_on, then falls
+//!   on r_off while the user only looks at the carton.
 //! - Before a window has seen N frames the missing frames count as 0 (the mean always divides by
 //!   N), so the gate never switches on from a single lucky frame at the start.
 //! - [`WindowsAtEdge`]: by default both windows restart at an edge. Otherwise evidence from just
@@ -184,7 +188,7 @@ impl GateClasses {
     }
 }
 
-/// chi+ and chi- of one frame.
+/// chi+ and chi- of one frame ([`hit_test`] never sets both).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Hits {
     /// Gaze in a Grasped box.
@@ -193,22 +197,70 @@ pub struct Hits {
     pub chi_minus: bool,
 }
 
-/// The hit tests: `chi+` / `chi-` of a frame's detections under its gaze. Detections below
-/// `min_confidence` are ignored; unusable gaze gives no hit.
-pub fn hit_test(
-    detections: &[Detection],
-    gaze: &ResolvedGaze,
-    classes: GateClasses,
-    margin_px: f64,
-    min_confidence: f32,
-) -> Hits {
-    let Some((x, y)) = gaze.point() else { return Hits { chi_plus: false, chi_minus: false } };
-    let hit = |class: u32| {
-        detections
-            .iter()
-            .any(|d| d.class == class as usize && d.score >= min_confidence && contains(d, x, y, margin_px))
+impl Hits {
+    /// No box under the gaze.
+    pub const NONE: Self = Self { chi_plus: false, chi_minus: false };
+}
+
+/// The rule for a gaze inside boxes of both classes (SPEC section 5: the gate states one, so
+/// chi+ and chi- are never both 1).
+///
+/// TOML: `both_classes = "most_confident"` or `both_classes = { suppress_iou = 0.5 }`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BothClasses {
+    /// The most confident box under the gaze decides the frame's class (the default).
+    #[default]
+    MostConfident,
+    /// Class-agnostic suppression first: a box is dropped when a more confident box of the
+    /// other class overlaps it by at least this IoU (anywhere in the frame, so a box the gaze
+    /// only grazes is still outvoted by its twin); then the most confident box left under the
+    /// gaze decides.
+    SuppressIou(f32),
+}
+
+/// The class a detection counts for, if the gate reads it at all.
+fn class_of(d: &Detection, classes: GateClasses) -> Option<GateLevel> {
+    match u32::try_from(d.class).ok()? {
+        c if c == classes.grasped => Some(GateLevel::On),
+        c if c == classes.not_grasped => Some(GateLevel::Off),
+        _ => None,
+    }
+}
+
+/// Whether `a` outranks `b`: a higher score, and on a tie Not-Grasped, so that ambiguous
+/// evidence never switches the box torque on.
+fn outranks(a: (&Detection, GateLevel), b: (&Detection, GateLevel)) -> bool {
+    a.0.score > b.0.score || (a.0.score == b.0.score && a.1 == GateLevel::Off && b.1 == GateLevel::On)
+}
+
+/// The hit tests: `chi+` / `chi-` of a frame's detections under its gaze, at most one of them
+/// (`config.both_classes` decides between the classes). Detections below
+/// `config.min_confidence` and of other classes are ignored; unusable gaze gives no hit.
+pub fn hit_test(detections: &[Detection], gaze: &ResolvedGaze, config: &GateConfig) -> Hits {
+    let Some((x, y)) = gaze.point() else { return Hits::NONE };
+    let read: Vec<(&Detection, GateLevel)> = detections
+        .iter()
+        .filter(|d| d.score >= config.min_confidence)
+        .filter_map(|d| Some((d, class_of(d, config.classes)?)))
+        .collect();
+    let suppressed = |a: (&Detection, GateLevel)| match config.both_classes {
+        BothClasses::MostConfident => false,
+        BothClasses::SuppressIou(t) => {
+            read.iter().any(|&b| b.1 != a.1 && outranks(b, a) && gazegate_infer::iou(&a.0.bbox, &b.0.bbox) >= t)
+        }
     };
-    Hits { chi_plus: hit(classes.grasped), chi_minus: hit(classes.not_grasped) }
+    let decider = read
+        .iter()
+        .copied()
+        .filter(|&(d, _)| contains(d, x, y, config.margin_px))
+        .filter(|&a| !suppressed(a))
+        .reduce(|best, a| if outranks(a, best) { a } else { best });
+    match decider.map(|(_, class)| class) {
+        Some(GateLevel::On) => Hits { chi_plus: true, chi_minus: false },
+        Some(GateLevel::Off) => Hits { chi_plus: false, chi_minus: true },
+        None => Hits::NONE,
+    }
 }
 
 /// A sliding mean of a binary signal over the last `n` frames (frames not yet seen count 0).
@@ -299,6 +351,8 @@ pub struct GateConfig {
     pub classes: GateClasses,
     /// Windows at an edge.
     pub windows_at_edge: WindowsAtEdge,
+    /// A gaze inside boxes of both classes. Default: the most confident box decides.
+    pub both_classes: BothClasses,
 }
 
 impl Default for GateConfig {
@@ -313,6 +367,7 @@ impl Default for GateConfig {
             sync_tolerance_s: 0.020,
             classes: GateClasses::default(),
             windows_at_edge: WindowsAtEdge::Restart,
+            both_classes: BothClasses::MostConfident,
         }
     }
 }
@@ -346,6 +401,12 @@ impl GateConfig {
         }
         if self.classes.grasped == self.classes.not_grasped {
             return bad("classes", format!("grasped and not_grasped are both class {}", self.classes.grasped));
+        }
+        if let BothClasses::SuppressIou(t) = self.both_classes {
+            // IoU 0 would let any box of the other class, however far, suppress.
+            if !(t > 0.0 && t <= 1.0) {
+                return bad("both_classes", format!("suppress_iou {t}: must be in (0, 1]"));
+            }
         }
         Ok(())
     }
@@ -420,8 +481,7 @@ impl Gate {
 
     /// One frame: hit tests on `detections` under `gaze`, then [`Gate::step`].
     pub fn frame(&mut self, detections: &[Detection], gaze: &ResolvedGaze) -> GateStep {
-        let c = &self.config;
-        let hits = hit_test(detections, gaze, c.classes, c.margin_px, c.min_confidence);
+        let hits = hit_test(detections, gaze, &self.config);
         self.step(hits)
     }
 
@@ -468,6 +528,11 @@ mod tests {
 
     fn det(class: u32, x1: f32, y1: f32, x2: f32, y2: f32) -> Detection {
         Detection { bbox: XyxyPx { x1, y1, x2, y2 }, score: 0.9, class: class as usize }
+    }
+
+    /// The default rule with this margin and confidence floor.
+    fn reading(margin_px: f64, min_confidence: f32) -> GateConfig {
+        GateConfig { margin_px, min_confidence, ..GateConfig::default() }
     }
 
     fn hits(p: bool, m: bool) -> Hits {
@@ -611,7 +676,7 @@ mod tests {
         for (gaze, status) in cases {
             let r = ResolvedGaze::resolve(gaze, 640, 480);
             assert_eq!(r.status(), status, "{gaze:?}");
-            let h = hit_test(&dets, &r, GateClasses::default(), 1000.0, 0.0);
+            let h = hit_test(&dets, &r, &reading(1000.0, 0.0));
             assert!(!h.chi_plus && !h.chi_minus, "{gaze:?} must not hit even a frame-sized box");
         }
         let ok = ResolvedGaze::resolve(Some(GazePoint::normalized(0.5, 0.25)), 640, 480);
@@ -622,18 +687,132 @@ mod tests {
     fn the_margin_grows_boxes_and_low_confidence_boxes_are_ignored() {
         let d = det(GRASPED, 100.0, 100.0, 200.0, 200.0);
         let just_outside = ResolvedGaze::resolve(Some(GazePoint::pixels(205.0, 150.0)), 640, 480);
-        let c = GateClasses::default();
-        assert!(!hit_test(&[d], &just_outside, c, 0.0, 0.0).chi_plus);
-        assert!(!hit_test(&[d], &just_outside, c, 4.9, 0.0).chi_plus);
-        assert!(hit_test(&[d], &just_outside, c, 5.0, 0.0).chi_plus);
+        assert!(!hit_test(&[d], &just_outside, &reading(0.0, 0.0)).chi_plus);
+        assert!(!hit_test(&[d], &just_outside, &reading(4.9, 0.0)).chi_plus);
+        assert!(hit_test(&[d], &just_outside, &reading(5.0, 0.0)).chi_plus);
         let on_edge = ResolvedGaze::resolve(Some(GazePoint::pixels(200.0, 100.0)), 640, 480);
-        assert!(hit_test(&[d], &on_edge, c, 0.0, 0.0).chi_plus, "edges are inside");
+        assert!(hit_test(&[d], &on_edge, &reading(0.0, 0.0)).chi_plus, "edges are inside");
         let weak = Detection { score: 0.2, ..d };
         let inside = ResolvedGaze::resolve(Some(GazePoint::pixels(150.0, 150.0)), 640, 480);
-        assert!(!hit_test(&[weak], &inside, c, 0.0, 0.25).chi_plus);
-        assert!(hit_test(&[weak], &inside, c, 0.0, 0.2).chi_plus);
+        assert!(!hit_test(&[weak], &inside, &reading(0.0, 0.25)).chi_plus);
+        assert!(hit_test(&[weak], &inside, &reading(0.0, 0.2)).chi_plus);
         let other = Detection { class: 7, ..d };
-        assert_eq!(hit_test(&[other], &inside, c, 0.0, 0.0), hits(false, false), "other classes are ignored");
+        assert_eq!(hit_test(&[other], &inside, &reading(0.0, 0.0)), hits(false, false), "other classes are ignored");
+    }
+
+    fn scored(class: u32, score: f32, x1: f32, y1: f32, x2: f32, y2: f32) -> Detection {
+        Detection { score, ..det(class, x1, y1, x2, y2) }
+    }
+
+    fn pixel(x: f64, y: f64) -> ResolvedGaze {
+        ResolvedGaze::resolve(Some(GazePoint::pixels(x, y)), 640, 480)
+    }
+
+    /// The reading without a rule: chi+ and chi- each from any box of its class.
+    fn literal_hits(dets: &[Detection], gaze: &ResolvedGaze) -> Hits {
+        let (x, y) = gaze.point().unwrap();
+        let hit = |class: u32| dets.iter().any(|d| d.class == class as usize && contains(d, x, y, 0.0));
+        hits(hit(GRASPED), hit(NOT_GRASPED))
+    }
+
+    #[test]
+    fn one_carton_reported_as_both_classes_does_not_flicker_before_the_grasp() {
+        // The full demo's flicker: while the wearer eyes a resting carton, the detector reports it
+        // as not-grasped and, overlapping, as grasped (class-aware NMS keeps one box per class),
+        // and the gaze lies inside both. At the grasp the grasped box becomes the confident one.
+        let eyed = [scored(NOT_GRASPED, 0.7, 100.0, 200.0, 200.0, 300.0), scored(GRASPED, 0.4, 104.0, 196.0, 206.0, 302.0)];
+        let held = [scored(NOT_GRASPED, 0.35, 100.0, 200.0, 200.0, 300.0), scored(GRASPED, 0.8, 104.0, 196.0, 206.0, 302.0)];
+        let gaze = pixel(150.0, 250.0);
+        let frames: Vec<&[Detection]> = std::iter::repeat_n(&eyed[..], 20).chain(std::iter::repeat_n(&held[..], 20)).collect();
+
+        // Without a rule (default windows): chi+ and chi- are both 1, the gate rises on r_on and
+        // falls on r_off before the grasp at frame 20.
+        let mut literal = Gate::new(GateConfig::default()).unwrap();
+        let seq: String = frames.iter().map(|d| if literal_hits(d, &gaze) == hits(true, true) { 'b' } else { '?' }).collect();
+        assert!(seq.chars().all(|c| c == 'b'), "{seq}");
+        let (up, down) = edges_of(&mut literal, &seq);
+        assert!(up.contains(&4) && down.iter().any(|&i| i < 20), "the flicker: up {up:?} down {down:?}");
+
+        // With the rule: chi- while eyed, chi+ once held, one rising edge at the fifth held frame.
+        let mut g = Gate::new(GateConfig::default()).unwrap();
+        let steps: Vec<GateStep> = frames.iter().map(|d| g.frame(d, &gaze)).collect();
+        assert!(steps[..20].iter().all(|s| s.hits == hits(false, true) && s.level == GateLevel::Off));
+        assert!(steps[20..].iter().all(|s| s.hits == hits(true, false)));
+        let edges: Vec<(usize, Edge)> = steps.iter().enumerate().filter_map(|(i, s)| Some((i, s.edge?))).collect();
+        assert_eq!(edges, [(24, Edge::Rising)]);
+    }
+
+    #[test]
+    fn the_most_confident_box_under_the_gaze_decides() {
+        let most = reading(0.0, 0.25);
+        let inside_both = pixel(150.0, 250.0);
+        let pair = |g: f32, n: f32| [scored(GRASPED, g, 100.0, 200.0, 200.0, 300.0), scored(NOT_GRASPED, n, 100.0, 200.0, 200.0, 300.0)];
+        assert_eq!(hit_test(&pair(0.8, 0.5), &inside_both, &most), hits(true, false));
+        assert_eq!(hit_test(&pair(0.5, 0.8), &inside_both, &most), hits(false, true));
+        assert_eq!(hit_test(&pair(0.6, 0.6), &inside_both, &most), hits(false, true), "a tie never switches assistance on");
+        // A box below min_confidence is not read, so it neither decides nor outvotes.
+        assert_eq!(hit_test(&pair(0.3, 0.2), &inside_both, &most), hits(true, false));
+        // Only boxes under the gaze count: a confident twin the gaze misses does not outvote.
+        let twins = [scored(GRASPED, 0.4, 100.0, 200.0, 200.0, 300.0), scored(NOT_GRASPED, 0.9, 110.0, 200.0, 200.0, 300.0)];
+        assert_eq!(hit_test(&twins, &pixel(105.0, 250.0), &most), hits(true, false));
+        assert_eq!(hit_test(&twins, &pixel(150.0, 250.0), &most), hits(false, true));
+        // Boxes of one class only: the paper's reading.
+        let two_grasped = [scored(GRASPED, 0.3, 0.0, 0.0, 300.0, 300.0), scored(GRASPED, 0.9, 100.0, 100.0, 200.0, 200.0)];
+        assert_eq!(hit_test(&two_grasped, &pixel(250.0, 250.0), &most), hits(true, false));
+    }
+
+    #[test]
+    fn suppression_drops_a_box_outvoted_by_an_overlapping_box_of_the_other_class() {
+        // IoU of the twins: 9000 / 10000 = 0.9.
+        let twins = [scored(GRASPED, 0.4, 100.0, 200.0, 200.0, 300.0), scored(NOT_GRASPED, 0.9, 110.0, 200.0, 200.0, 300.0)];
+        let grazed = pixel(105.0, 250.0);
+        let suppress = |t: f32| GateConfig { both_classes: BothClasses::SuppressIou(t), ..reading(0.0, 0.25) };
+        assert_eq!(hit_test(&twins, &grazed, &suppress(0.5)), Hits::NONE, "the grasped twin is suppressed");
+        assert_eq!(hit_test(&twins, &grazed, &suppress(0.95)), hits(true, false), "overlap below the IoU: kept");
+        assert_eq!(hit_test(&twins, &pixel(150.0, 250.0), &suppress(0.5)), hits(false, true));
+        // Suppression is across the two classes only: boxes of one class are NMS's business.
+        let same = [scored(GRASPED, 0.4, 100.0, 200.0, 200.0, 300.0), scored(GRASPED, 0.9, 110.0, 200.0, 200.0, 300.0)];
+        assert_eq!(hit_test(&same, &grazed, &suppress(0.5)), hits(true, false));
+        // Left apart by suppression (IoU below it), the most confident box under the gaze decides.
+        let apart = [scored(GRASPED, 0.8, 100.0, 200.0, 200.0, 300.0), scored(NOT_GRASPED, 0.5, 150.0, 200.0, 250.0, 300.0)];
+        assert_eq!(hit_test(&apart, &pixel(175.0, 250.0), &suppress(0.5)), hits(true, false));
+    }
+
+    #[test]
+    fn the_rule_reads_from_toml_and_a_bad_iou_names_the_field() {
+        let c: GateConfig = toml::from_str("both_classes = \"most_confident\"").unwrap();
+        assert_eq!(c.both_classes, BothClasses::MostConfident);
+        let c: GateConfig = toml::from_str("both_classes = { suppress_iou = 0.5 }").unwrap();
+        assert_eq!(c.both_classes, BothClasses::SuppressIou(0.5));
+        assert_eq!(GateConfig::default().both_classes, BothClasses::MostConfident);
+        assert!(toml::from_str::<GateConfig>("both_classes = \"both\"").unwrap_err().to_string().contains("both_classes"));
+        for t in [0.0, -0.1, 1.5, f32::NAN] {
+            let e = GateConfig { both_classes: BothClasses::SuppressIou(t), ..GateConfig::default() }.validate().unwrap_err();
+            assert!(e.to_string().contains("both_classes"), "{e}");
+        }
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn chi_plus_and_chi_minus_are_never_both_one(
+            boxes in proptest::collection::vec((0u32..3, 0.0f32..1.0, 0.0f32..60.0, 0.0f32..60.0, 1.0f32..40.0, 1.0f32..40.0), 0..8),
+            gx in 0.0f64..100.0,
+            gy in 0.0f64..100.0,
+            iou in 0.05f32..1.0,
+            suppress in proptest::bool::ANY,
+        ) {
+            let dets: Vec<Detection> = boxes.iter().map(|&(c, s, x, y, w, h)| scored(c, s, x, y, x + w, y + h)).collect();
+            let both_classes = if suppress { BothClasses::SuppressIou(iou) } else { BothClasses::MostConfident };
+            let config = GateConfig { both_classes, ..reading(0.0, 0.25) };
+            let gaze = pixel(gx, gy);
+            let h = hit_test(&dets, &gaze, &config);
+            proptest::prop_assert!(!(h.chi_plus && h.chi_minus), "{h:?} for {dets:?}");
+            if !suppress {
+                // Some read box under the gaze: exactly one class is reported.
+                let any = dets.iter().any(|d| d.class < 2 && d.score >= 0.25 && contains(d, gx, gy, 0.0));
+                proptest::prop_assert_eq!(h.chi_plus || h.chi_minus, any);
+            }
+        }
     }
 
     #[test]
@@ -652,7 +831,7 @@ mod tests {
 
     #[test]
     fn bad_configs_name_the_field() {
-        let cases: [(GateConfig, &str); 7] = [
+        let cases: [(GateConfig, &str); 8] = [
             (GateConfig { n_on: 0, ..GateConfig::default() }, "n_on"),
             (GateConfig { n_off: 5000, ..GateConfig::default() }, "n_off"),
             (GateConfig { rho_on: 0.0, ..GateConfig::default() }, "rho_on"),
@@ -660,6 +839,7 @@ mod tests {
             (GateConfig { margin_px: -1.0, ..GateConfig::default() }, "margin_px"),
             (GateConfig { sync_tolerance_s: 2.0, ..GateConfig::default() }, "sync_tolerance_s"),
             (GateConfig { classes: GateClasses { grasped: 1, not_grasped: 1 }, ..GateConfig::default() }, "classes"),
+            (GateConfig { both_classes: BothClasses::SuppressIou(0.0), ..GateConfig::default() }, "both_classes"),
         ];
         for (cfg, field) in cases {
             let e = Gate::new(cfg).unwrap_err().to_string();

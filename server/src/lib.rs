@@ -3,8 +3,8 @@
 //! boxes; the [`Gate`] turns gaze-on-box evidence into the binary signal 1_box; the controller
 //! subscribes to its edges over gRPC.
 //!
-//! - [`gate`]: chi+/chi- hit tests, [`DwellWindow`] sliding means, the hysteresis gate and its
-//!   [`Edge`] events, per-session [`GateConfig`].
+//! - [`gate`]: chi+/chi- hit tests (one class per frame: [`BothClasses`]), [`DwellWindow`]
+//!   sliding means, the hysteresis gate and its [`Edge`] events, per-session [`GateConfig`].
 //! - [`sync`]: the per-session [`GazeBuffer`] pairing frames with the nearest gaze sample.
 //! - [`Detect`]: the detector seam; [`OrtDetector`] is ONNX Runtime (`gazegate serve`).
 //! - [`Scheduler`]: the bounded inference queue with cross-session batching.
@@ -41,7 +41,7 @@ pub use core::{Core, Detected, FrameInput, decode_image};
 pub use detect::{Detect, ModelMeta};
 pub use error::{Error, Result};
 pub use gate::{
-    Detection, DwellWindow, Edge, Gate, GateClasses, GateConfig, GateLevel, GateStep, GazePoint, GazeStatus, GazeUnits, Hits,
+    BothClasses, Detection, DwellWindow, Edge, Gate, GateClasses, GateConfig, GateLevel, GateStep, GazePoint, GazeStatus, GazeUnits, Hits,
     ResolvedGaze, WindowsAtEdge, hit_test,
 };
 pub use metrics::Metrics;
