@@ -478,6 +478,88 @@ fn the_control_loop_follows_the_served_gate_and_falls_back_when_the_server_dies(
 }
 
 #[test]
+fn the_controller_drops_the_box_term_when_frames_stop_though_keep_alives_go_on() {
+    use gazegate_controller::{GateLevel, GateSource, GateView, LinkState, MonotonicClock, SafetyState, SimSetup, State, Tick, run_loop};
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let rt = runtime();
+    let server = start(&rt, test_config()); // keep-alives every 100 ms
+    let (png, _, on, _) = scene(server.http_addr());
+    let grpc = format!("http://{}", server.grpc_addr());
+    let (mut client, id) = grpc_session(&rt, &grpc);
+    let setup = SimSetup::default();
+    let max_age = setup.params.safety.gate_max_age_s;
+
+    // The 1 kHz loop on the simulated wearer, on the client's clock; it says when the wearer
+    // bends to pick, which is when the glasses' frames show the grasp.
+    let (follower, mut gate, t0) = follow(&grpc, &id);
+    let bending = Arc::new(AtomicBool::new(false));
+    let bending_in_loop = Arc::clone(&bending);
+    let control = std::thread::spawn(move || {
+        let (mut controller, mut plant) = setup.rig().unwrap();
+        let mut clock = MonotonicClock::from_origin(t0);
+        let mut seen: Vec<(f64, GateView, f64, SafetyState)> = Vec::new();
+        let mut sink = |t: &Tick, _applied: f64, s: SafetyState| {
+            if t.state == State::BendToPick {
+                bending_in_loop.store(true, Ordering::Relaxed);
+            }
+            seen.push((t.t_s, t.gate, t.alpha_b, s));
+            std::ops::ControlFlow::Continue(())
+        };
+        run_loop(&mut controller, &mut plant, &mut gate, &mut clock, 5.0, &mut sink).unwrap();
+        (seen, gate)
+    });
+    let started = Instant::now();
+    while !bending.load(Ordering::Relaxed) {
+        assert!(started.elapsed() < Duration::from_secs(10), "the simulated wearer never bent to pick");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+
+    // 15 frames at 25 fps on the grasped box, then the glasses send nothing more, but their
+    // stream stays open, and so does the controller's subscription.
+    let gaze = (on.0 / f64::from(SCENE_W), on.1 / f64::from(SCENE_H));
+    let (tx, rx) = tokio::sync::mpsc::channel(4);
+    let (last_frame_s, open_stream_rx, tx) = rt.block_on(async move {
+        tx.send(open_stream(&id)).await.unwrap();
+        let mut out = client.stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx)).await.unwrap().into_inner();
+        let mut last = 0.0;
+        for i in 0..15 {
+            tx.send(frame_request(i as f64 * 0.04, &png, Some(gaze))).await.unwrap();
+            let d = out.message().await.unwrap().unwrap();
+            assert!(d.chi_plus, "frame {i}: {d:?}");
+            last = t0.elapsed().as_secs_f64();
+            tokio::time::sleep(Duration::from_millis(40)).await;
+        }
+        (last, out, tx)
+    });
+    let keep_alives_then = follower.stats().keep_alives.load(Ordering::Relaxed);
+
+    let (seen, mut gate) = control.join().unwrap();
+    let end = seen.last().unwrap().0;
+    assert!(end > last_frame_s + max_age + 1.0, "the loop ran on after the frames stopped");
+    assert!(
+        seen.iter().any(|&(t, g, alpha_b, _)| t < last_frame_s && g == GateView::On && alpha_b == 1.0),
+        "the box term was on while frames came"
+    );
+    // Fallback within 100 ms of the last frame plus gate_max_age_s, and for good.
+    let bound = last_frame_s + max_age + 0.1;
+    let late = seen.iter().find(|&&(t, g, alpha_b, _)| t > bound && (g != GateView::Unavailable || alpha_b != 0.0));
+    assert!(late.is_none(), "box term still on {:.3} s after the last frame: {late:?}", late.map_or(0.0, |l| l.0 - last_frame_s));
+    assert!(seen.iter().all(|(_, _, _, s)| matches!(s, SafetyState::Normal)), "stale vision is a fallback, not a fault");
+    // All the while the link stayed up and kept alive, restating the On it can no longer vouch for.
+    let heard = follower.stats().keep_alives.load(Ordering::Relaxed) - keep_alives_then;
+    assert!(heard >= 5, "only {heard} keep-alives after the frames stopped");
+    assert_eq!(follower.stats().drops.load(Ordering::Relaxed), 0);
+    let s = gate.sample(end);
+    assert_eq!(s.link, LinkState::Up);
+    assert_eq!(s.latest.map(|d| d.level), Some(GateLevel::On), "{s:?}");
+    assert!(end - s.latest.unwrap().at_s > max_age + 0.5, "the restated On is dated by its frame: {s:?}");
+    drop((open_stream_rx, tx));
+    follower.stop();
+    rt.block_on(server.shutdown());
+}
+
+#[test]
 fn idle_sessions_expire_the_table_is_bounded_and_shutdown_drains() {
     let rt = runtime();
     let mut config = test_config();

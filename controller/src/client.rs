@@ -3,10 +3,16 @@
 //! through a [`GatePublisher`] (the [`crate::SharedGate`] seam).
 //!
 //! It runs on its own thread with a small single-threaded tokio runtime, so the control loop
-//! never waits on the network. Every decision is published with its arrival time on the
-//! controller's clock, every keep-alive refreshes the link; when the stream ends or fails the
-//! link goes down at once (the watchdog then falls back to posture-only assistance, the
-//! paper's EC2) and the client reconnects with exponential backoff.
+//! never waits on the network. Freshness comes from frames, not from the link (SPEC section 6):
+//! every decision is published dated by its arrival on the controller's clock, and every
+//! keep-alive restates the session's last decision dated by its arrival less the age the
+//! server measured when sending it (no clock sync needed; the transit time, sub-millisecond on
+//! loopback, is the error). So when frames stop while the stream stays open, the decision ages
+//! and the watchdog falls back to posture-only assistance (the paper's EC2) `gate_max_age_s`
+//! after the last frame; keep-alives cannot hold it on. When the stream ends or fails the link
+//! goes down at once and the decision is forgotten; the client reconnects with exponential
+//! backoff, and the new stream's first keep-alive says how old the session's last decision is,
+//! so a stale On is not revived.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -59,6 +65,8 @@ pub struct GateClientStats {
     pub drops: AtomicU64,
     /// Decisions received.
     pub decisions: AtomicU64,
+    /// Keep-alives received.
+    pub keep_alives: AtomicU64,
 }
 
 /// A running subscription thread; dropping it stops the thread.
@@ -139,12 +147,20 @@ impl Drop for GateClient {
     }
 }
 
-fn level_of(d: &v1::FrameDecision) -> Option<GateLevel> {
-    match d.gate() {
+fn level_of(level: v1::GateLevel) -> Option<GateLevel> {
+    match level {
         v1::GateLevel::On => Some(GateLevel::On),
         v1::GateLevel::Off => Some(GateLevel::Off),
         v1::GateLevel::Unspecified => None,
     }
+}
+
+/// The decision a keep-alive arriving at `arrival_s` restates, dated on the controller clock:
+/// `None` before the session's first frame, or when the age is not a finite, non-negative
+/// number (such a keep-alive proves nothing about the frames).
+fn restated(k: &v1::KeepAlive, arrival_s: f64) -> Option<(GateLevel, f64)> {
+    let age = k.last_decision_age_s.filter(|a| a.is_finite() && *a >= 0.0)?;
+    Some((level_of(k.last_gate())?, arrival_s - age))
 }
 
 async fn follow(
@@ -174,7 +190,7 @@ async fn follow(
         };
         if let Some(mut stream) = stream {
             stats.connects.fetch_add(1, Ordering::Relaxed);
-            publisher.heard(now_s());
+            publisher.connected();
             backoff = config.backoff_min_s;
             loop {
                 let msg = tokio::select! {
@@ -182,15 +198,22 @@ async fn follow(
                     _ = stop.wait_for(|s| *s) => break,
                 };
                 match msg {
+                    // Nothing but a decision or a restated one dates the gate: a message without
+                    // a usable level leaves the held decision to age.
                     Ok(Some(ev)) => match ev.event {
-                        Some(Event::Decision(d)) => match level_of(&d) {
-                            Some(level) => {
+                        Some(Event::Decision(d)) => {
+                            if let Some(level) = level_of(d.gate()) {
                                 stats.decisions.fetch_add(1, Ordering::Relaxed);
                                 publisher.decision(level, now_s());
                             }
-                            None => publisher.heard(now_s()),
-                        },
-                        Some(Event::KeepAlive(_)) | None => publisher.heard(now_s()),
+                        }
+                        Some(Event::KeepAlive(k)) => {
+                            stats.keep_alives.fetch_add(1, Ordering::Relaxed);
+                            if let Some((level, at_s)) = restated(&k, now_s()) {
+                                publisher.decision(level, at_s);
+                            }
+                        }
+                        None => {}
                     },
                     Ok(None) | Err(_) => break,
                 }
@@ -214,7 +237,47 @@ async fn follow(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::gate::{GateSource, LinkState, SharedGate};
+    use crate::fsm::GateView;
+    use crate::gate::{GateSource, GateWatchdog, LinkState, SharedGate};
+
+    fn keep_alive(age_s: Option<f64>, level: v1::GateLevel) -> v1::KeepAlive {
+        v1::KeepAlive {
+            server_time_s: 0.0,
+            last_decision_age_s: age_s,
+            last_gate: level as i32,
+        }
+    }
+
+    #[test]
+    fn a_keep_alive_restates_the_last_decision_dated_by_its_age() {
+        let k = keep_alive(Some(0.25), v1::GateLevel::On);
+        assert_eq!(restated(&k, 10.0), Some((GateLevel::On, 9.75)));
+        let off = keep_alive(Some(0.0), v1::GateLevel::Off);
+        assert_eq!(restated(&off, 3.0), Some((GateLevel::Off, 3.0)));
+        assert_eq!(restated(&keep_alive(None, v1::GateLevel::Unspecified), 1.0), None, "no frame yet");
+        for bad in [-0.1, f64::NAN, f64::INFINITY] {
+            assert_eq!(restated(&keep_alive(Some(bad), v1::GateLevel::On), 1.0), None, "{bad}");
+        }
+        assert_eq!(restated(&keep_alive(Some(0.1), v1::GateLevel::Unspecified), 1.0), None);
+    }
+
+    #[test]
+    fn keep_alives_never_make_an_old_decision_fresh() {
+        // Frames stop at 1.0 s with the gate On; the stream stays open and a keep-alive arrives
+        // every 0.1 s, each with the age the server measures for that last decision.
+        let (publisher, mut gate) = SharedGate::new();
+        let w = GateWatchdog::new(0.3);
+        publisher.connected();
+        publisher.decision(GateLevel::On, 1.0);
+        for k in 0..20 {
+            let arrival = 1.05 + 0.1 * f64::from(k);
+            let (level, at_s) =
+                restated(&keep_alive(Some(arrival - 1.0), v1::GateLevel::On), arrival).unwrap();
+            publisher.decision(level, at_s);
+            let want = if arrival < 1.3 { GateView::On } else { GateView::Unavailable };
+            assert_eq!(w.view(&gate.sample(arrival), arrival), want, "at {arrival} s");
+        }
+    }
 
     #[test]
     fn a_bad_url_is_refused_with_its_text() {

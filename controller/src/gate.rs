@@ -1,23 +1,29 @@
 //! The seam between the gaze-gate service and the control loop.
 //!
-//! A [`GateSource`] answers, at any tick, "what is the latest gate decision, when did I last
-//! hear from the service, and is the link up?" ([`GateSample`]). The [`GateWatchdog`] turns
-//! that into what the FSM sees ([`GateView`]): the decision while it is fresh, otherwise
-//! `Unavailable`, which means posture-only assistance (the paper's EC2) and no box term.
+//! A [`GateSource`] answers, at any tick, "what is the latest gate decision, how old is its
+//! evidence (the frame it was made from), and is the link up?" ([`GateSample`]). The
+//! [`GateWatchdog`] turns that into what the FSM sees ([`GateView`]): the decision while its
+//! evidence is younger than `safety.gate_max_age_s` (SPEC section 6: the age of the last
+//! decision, not of the link), otherwise `Unavailable`, which means posture-only assistance (the
+//! paper's EC2) and no box term.
 //!
 //! Implementations:
 //! - [`ScriptedGate`]: decisions from a timeline (the simulator's synthetic gaze/gate timing),
 //!   with optional outages for tests.
 //! - [`NoVision`]: no gate at all (EC2).
 //! - [`SharedGate`] + [`GatePublisher`]: a thread-safe slot. A network client (the gRPC
-//!   `SubscribeDecisions` stream of issue 6) owns the publisher on its own thread or task and
-//!   calls [`GatePublisher::decision`] for every decision, [`GatePublisher::heard`] for every
-//!   other message (keep-alives), and [`GatePublisher::link_down`] when the stream ends or
-//!   errors, so a dropped stream maps onto "link down" at once, and a silent one goes stale
-//!   after `safety.gate_max_age_s`. The loop reads the slot without blocking.
+//!   `SubscribeDecisions` stream, [`crate::GateClient`]) owns the publisher on its own thread
+//!   or task and calls [`GatePublisher::connected`] when a stream starts (link up, no decision
+//!   yet), [`GatePublisher::decision`] for every decision and for every keep-alive that
+//!   restates the last one with its age, and [`GatePublisher::link_down`] when the stream ends
+//!   or errors. A dropped stream is "link down" at once and forgets its decision, so a
+//!   reconnect cannot revive it; frames that stop while the stream stays open go stale
+//!   `gate_max_age_s` after the last one, however many keep-alives arrive. The loop reads the
+//!   slot without blocking.
 //!
-//! Times are seconds on the controller's clock: a network client stamps messages with their
-//! arrival time on that clock (the service's own timestamps are not comparable to it). With
+//! Times are seconds on the controller's clock: a network client dates a decision by its
+//! arrival, and a keep-alive's restated decision by its arrival less the age the server
+//! measured (the service's own timestamps are not comparable to the controller's clock). With
 //! the wall clock, give the client a copy of the loop's [`crate::MonotonicClock`] (it is
 //! `Copy` and shares its origin).
 
@@ -39,18 +45,19 @@ pub enum GateLevel {
 /// Whether the connection to the gate service is up.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum LinkState {
-    /// Connected (messages may still stop arriving: see `last_heard_s`).
+    /// Connected (frames may still stop: see [`GateDecision::at_s`]).
     Up,
     /// Disconnected, never connected, or no vision in this condition.
     Down,
 }
 
-/// One decision and when it arrived.
+/// One decision and the time of its evidence.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct GateDecision {
     /// The decision.
     pub level: GateLevel,
-    /// Arrival time on the controller clock.
+    /// When the gate made it (from its last frame), on the controller clock: what the
+    /// watchdog judges.
     pub at_s: f64,
 }
 
@@ -59,18 +66,15 @@ pub struct GateDecision {
 pub struct GateSample {
     /// Link state.
     pub link: LinkState,
-    /// The latest decision, if any arrived.
+    /// The latest decision of the current link, if any.
     pub latest: Option<GateDecision>,
-    /// Arrival of the latest message of any kind (decision or keep-alive).
-    pub last_heard_s: Option<f64>,
 }
 
 impl GateSample {
-    /// No link, nothing heard.
+    /// No link, no decision.
     pub const DOWN: Self = Self {
         link: LinkState::Down,
         latest: None,
-        last_heard_s: None,
     };
 }
 
@@ -141,7 +145,7 @@ impl ScriptedGate {
 
 impl GateSource for ScriptedGate {
     fn sample(&mut self, now_s: f64) -> GateSample {
-        let (link, heard_until) = match self.outage {
+        let (link, frames_until) = match self.outage {
             Some(Outage::Dropped { at_s }) if now_s >= at_s => {
                 return GateSample {
                     link: LinkState::Down,
@@ -151,22 +155,17 @@ impl GateSource for ScriptedGate {
             Some(Outage::Silent { at_s }) if now_s >= at_s => (LinkState::Up, at_s - 1e-9),
             _ => (LinkState::Up, now_s),
         };
-        if heard_until < 0.0 {
-            return GateSample {
-                link,
-                latest: None,
-                last_heard_s: None,
-            };
+        if frames_until < 0.0 {
+            return GateSample { link, latest: None };
         }
-        // The latest decision is the one of the last frame at or before `heard_until`.
-        let at_s = (heard_until / self.period_s).floor() * self.period_s;
+        // The latest decision is the one of the last frame at or before `frames_until`.
+        let at_s = (frames_until / self.period_s).floor() * self.period_s;
         GateSample {
             link,
             latest: Some(GateDecision {
                 level: self.level_at(at_s),
                 at_s,
             }),
-            last_heard_s: Some(at_s),
         }
     }
 }
@@ -184,28 +183,31 @@ impl GatePublisher {
         f(&mut guard);
     }
 
-    /// A decision arrived at `at_s`: the link is up.
+    /// A stream started: the link is up, with no decision until this stream brings one.
+    pub fn connected(&self) {
+        self.with(|s| {
+            *s = GateSample {
+                link: LinkState::Up,
+                latest: None,
+            }
+        });
+    }
+
+    /// The session's latest decision, made at `at_s` (its evidence time): the link is up. A
+    /// keep-alive that restates an older one passes its older time, never the arrival.
     pub fn decision(&self, level: GateLevel, at_s: f64) {
         self.with(|s| {
             *s = GateSample {
                 link: LinkState::Up,
                 latest: Some(GateDecision { level, at_s }),
-                last_heard_s: Some(at_s),
             };
         });
     }
 
-    /// Another message (keep-alive) arrived at `at_s`: the link is up, the decision stands.
-    pub fn heard(&self, at_s: f64) {
-        self.with(|s| {
-            s.link = LinkState::Up;
-            s.last_heard_s = Some(at_s);
-        });
-    }
-
-    /// The stream ended or failed.
+    /// The stream ended or failed: link down, and its decision is forgotten, so that a
+    /// reconnect starts from what the new stream says.
     pub fn link_down(&self) {
-        self.with(|s| s.link = LinkState::Down);
+        self.with(|s| *s = GateSample::DOWN);
     }
 }
 
@@ -245,25 +247,23 @@ impl GateSource for SharedGate {
     }
 }
 
-/// Turns a [`GateSample`] into a [`GateView`]: stale or down means `Unavailable`.
+/// Turns a [`GateSample`] into a [`GateView`]: stale evidence or a down link means
+/// `Unavailable`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GateWatchdog {
     max_age_s: f64,
 }
 
 impl GateWatchdog {
-    /// Decisions older than `max_age_s` (since the last message heard) are stale.
+    /// Decisions whose evidence is older than `max_age_s` are stale.
     pub fn new(max_age_s: f64) -> Self {
         Self { max_age_s }
     }
 
-    /// The view at `now_s`.
+    /// The view at `now_s`: only the decision's own time counts, never the link's traffic.
     pub fn view(&self, sample: &GateSample, now_s: f64) -> GateView {
-        let fresh = sample
-            .last_heard_s
-            .is_some_and(|t| now_s - t <= self.max_age_s);
-        match (sample.link, sample.latest, fresh) {
-            (LinkState::Up, Some(d), true) => match d.level {
+        match (sample.link, sample.latest) {
+            (LinkState::Up, Some(d)) if now_s - d.at_s <= self.max_age_s => match d.level {
                 GateLevel::On => GateView::On,
                 GateLevel::Off => GateView::Off,
             },
@@ -276,18 +276,22 @@ impl GateWatchdog {
 mod tests {
     use super::*;
 
-    #[test]
-    fn the_watchdog_passes_fresh_decisions_and_drops_stale_or_down_ones() {
-        let w = GateWatchdog::new(0.3);
-        let on = GateSample {
+    fn on_at(at_s: f64) -> GateSample {
+        GateSample {
             link: LinkState::Up,
             latest: Some(GateDecision {
                 level: GateLevel::On,
-                at_s: 1.0,
+                at_s,
             }),
-            last_heard_s: Some(1.0),
-        };
+        }
+    }
+
+    #[test]
+    fn the_watchdog_passes_fresh_decisions_and_drops_stale_or_down_ones() {
+        let w = GateWatchdog::new(0.3);
+        let on = on_at(1.0);
         assert_eq!(w.view(&on, 1.2), GateView::On);
+        assert_eq!(w.view(&on, 1.3), GateView::On, "exactly max_age old is still fresh");
         assert_eq!(w.view(&on, 1.31), GateView::Unavailable, "stale");
         assert_eq!(
             w.view(
@@ -300,16 +304,26 @@ mod tests {
             GateView::Unavailable,
             "down"
         );
-        let kept_alive = GateSample {
-            last_heard_s: Some(5.0),
-            ..on
-        };
-        assert_eq!(
-            w.view(&kept_alive, 5.1),
-            GateView::On,
-            "keep-alives keep an old decision fresh"
-        );
         assert_eq!(w.view(&GateSample::DOWN, 0.0), GateView::Unavailable);
+    }
+
+    #[test]
+    fn a_reconnect_does_not_revive_a_stale_on() {
+        let (publisher, mut gate) = SharedGate::new();
+        let w = GateWatchdog::new(0.3);
+        publisher.decision(GateLevel::On, 1.0);
+        publisher.link_down();
+        publisher.connected();
+        let s = gate.sample(1.1);
+        assert_eq!(s.link, LinkState::Up);
+        assert_eq!(s.latest, None, "the old stream's decision is forgotten");
+        assert_eq!(w.view(&s, 1.1), GateView::Unavailable);
+        // The new stream's first keep-alive restates that On, 4 s old: still stale.
+        publisher.decision(GateLevel::On, 5.0 - 4.0);
+        assert_eq!(w.view(&gate.sample(5.0), 5.0), GateView::Unavailable);
+        // A fresh frame's decision counts again.
+        publisher.decision(GateLevel::On, 5.1);
+        assert_eq!(w.view(&gate.sample(5.2), 5.2), GateView::On);
     }
 
     #[test]
@@ -331,18 +345,18 @@ mod tests {
         let (publisher, mut gate) = SharedGate::new();
         let w = GateWatchdog::new(0.3);
         assert_eq!(w.view(&gate.sample(0.0), 0.0), GateView::Unavailable);
-        std::thread::spawn(move || {
-            publisher.decision(GateLevel::On, 1.0);
-            publisher.heard(1.5);
-            publisher.link_down();
-        })
-        .join()
-        .unwrap();
-        let s = gate.sample(1.6);
-        assert_eq!(s.last_heard_s, Some(1.5));
+        let p = publisher.clone();
+        std::thread::spawn(move || p.decision(GateLevel::On, 1.0))
+            .join()
+            .unwrap();
+        let s = gate.sample(1.1);
         assert_eq!(s.latest.map(|d| d.level), Some(GateLevel::On));
+        assert_eq!(w.view(&s, 1.1), GateView::On);
+        std::thread::spawn(move || publisher.link_down())
+            .join()
+            .unwrap();
         assert_eq!(
-            w.view(&s, 1.6),
+            w.view(&gate.sample(1.1), 1.1),
             GateView::Unavailable,
             "link down wins over a fresh decision"
         );

@@ -194,7 +194,8 @@ pub struct SafetyParams {
     pub sensor_max_abs_current_a: f64,
     /// Duration of the smoothstep ramp to zero torque after a fault.
     pub ramp_down_s: f64,
-    /// A gate decision not refreshed for longer than this is stale: posture-only (EC2).
+    /// A gate decision whose evidence (its frame) is older than this is stale: posture-only
+    /// (EC2). Keep-alives do not refresh it.
     pub gate_max_age_s: f64,
 }
 

@@ -103,7 +103,7 @@ fn level_json(l: GateLevel) -> json::GateLevel {
     }
 }
 
-fn level_proto(l: GateLevel) -> v1::GateLevel {
+pub(crate) fn level_proto(l: GateLevel) -> v1::GateLevel {
     match l {
         GateLevel::On => v1::GateLevel::On,
         GateLevel::Off => v1::GateLevel::Off,

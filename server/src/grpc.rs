@@ -19,6 +19,7 @@ use tonic::{Request, Response, Status, Streaming};
 use crate::convert;
 use crate::core::{Core, FrameInput};
 use crate::error::Error;
+use crate::session::LastDecision;
 
 /// The service implementation.
 #[derive(Debug, Clone)]
@@ -56,6 +57,17 @@ pub fn status_of(e: Error) -> Status {
         s.metadata_mut().insert("retry-after", tonic::metadata::MetadataValue::from_static("1"));
     }
     s
+}
+
+/// A keep-alive restating the session's last decision and its age now (SPEC section 6: the
+/// controller judges the age of the last frame, not of the link).
+fn keep_alive(server_time_s: f64, last: &LastDecision) -> v1::KeepAlive {
+    let last = last.age_at(Instant::now());
+    v1::KeepAlive {
+        server_time_s,
+        last_decision_age_s: last.map(|(_, age)| age.as_secs_f64()),
+        last_gate: last.map_or(v1::GateLevel::Unspecified, |(level, _)| convert::level_proto(level)) as i32,
+    }
 }
 
 type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send>>;
@@ -167,8 +179,10 @@ impl GazeGate for GrpcService {
 
     async fn subscribe_decisions(&self, req: Request<v1::SubscribeDecisionsRequest>) -> Result<Response<Self::SubscribeDecisionsStream>, Status> {
         let session = self.core.sessions.get(&req.get_ref().session_id).map_err(status_of)?;
-        // Hold only the receiver: the stream ends when the session is removed.
+        // Hold only the receiver and the last-decision record: the stream ends when the
+        // session is removed.
         let mut decisions = session.subscribe();
+        let last = session.last_decision();
         drop(session);
         let core = Arc::clone(&self.core);
         let keepalive = Duration::from_millis(core.config.keepalive_ms);
@@ -184,7 +198,8 @@ impl GazeGate for GrpcService {
                         Err(broadcast::error::RecvError::Lagged(_)) => continue,
                         Err(broadcast::error::RecvError::Closed) => break,
                     },
-                    _ = tick.tick() => v1::decision_event::Event::KeepAlive(v1::KeepAlive { server_time_s: core.uptime_s() }),
+                    // The first tick is at once: a new subscriber learns the last decision's age.
+                    _ = tick.tick() => v1::decision_event::Event::KeepAlive(keep_alive(core.uptime_s(), &last)),
                 };
                 if tx.send(Ok(v1::DecisionEvent { event: Some(event) })).await.is_err() {
                     break;

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use tokio::sync::broadcast;
 
 use crate::error::{Error, Result};
-use crate::gate::{Detection, Edge, Gate, GateConfig, GateStep, GazeStatus};
+use crate::gate::{Detection, Edge, Gate, GateConfig, GateLevel, GateStep, GazeStatus};
 use crate::sync::GazeBuffer;
 
 /// Session-table limits.
@@ -64,6 +64,24 @@ pub struct SessionState {
     pub gaze: GazeBuffer,
 }
 
+/// When a session's gate last decided (its last frame), and the level: what the decision
+/// subscriptions' keep-alives restate, so a subscriber judges the age of the evidence rather
+/// than of the link. Shared apart from the session, which a subscription must not keep alive.
+#[derive(Debug, Default)]
+pub struct LastDecision(Mutex<Option<(Instant, GateLevel)>>);
+
+impl LastDecision {
+    fn record(&self, level: GateLevel, at: Instant) {
+        *self.0.lock().unwrap_or_else(|p| p.into_inner()) = Some((at, level));
+    }
+
+    /// The last decision's level and its age at `now`; `None` before the first frame.
+    pub fn age_at(&self, now: Instant) -> Option<(GateLevel, Duration)> {
+        let last = *self.0.lock().unwrap_or_else(|p| p.into_inner());
+        last.map(|(at, level)| (level, now.saturating_duration_since(at)))
+    }
+}
+
 /// A live session.
 #[derive(Debug)]
 pub struct Session {
@@ -75,6 +93,7 @@ pub struct Session {
     pub state: tokio::sync::Mutex<SessionState>,
     last_used: Mutex<Instant>,
     decisions: broadcast::Sender<Arc<FrameOutcome>>,
+    last_decision: Arc<LastDecision>,
 }
 
 impl Session {
@@ -92,8 +111,15 @@ impl Session {
         self.decisions.subscribe()
     }
 
-    /// Publish a decision to subscribers (none listening is fine).
+    /// The record of the last decision, for keep-alives (holding it keeps nothing else alive).
+    pub fn last_decision(&self) -> Arc<LastDecision> {
+        Arc::clone(&self.last_decision)
+    }
+
+    /// Publish a decision to subscribers (none listening is fine). It is recorded first, so a
+    /// keep-alive never restates an older decision than one already sent.
     pub fn publish(&self, outcome: Arc<FrameOutcome>) {
+        self.last_decision.record(outcome.step.level, Instant::now());
         let _ = self.decisions.send(outcome);
     }
 }
@@ -177,6 +203,7 @@ impl Sessions {
             state: tokio::sync::Mutex::new(SessionState { gate, gaze: GazeBuffer::default() }),
             last_used: Mutex::new(Instant::now()),
             decisions,
+            last_decision: Arc::default(),
         });
         table.insert(id, Arc::clone(&session));
         Ok(session)
@@ -251,6 +278,31 @@ mod tests {
         let s = Sessions::new(SessionLimits::default());
         assert!(s.create(GateConfig { n_on: 0, ..GateConfig::default() }).is_err());
         assert!(s.is_empty());
+    }
+
+    #[test]
+    fn the_last_decision_is_recorded_with_its_level_and_ages() {
+        let s = Sessions::new(SessionLimits::default());
+        let a = s.create(GateConfig::default()).unwrap();
+        let last = a.last_decision();
+        assert_eq!(last.age_at(Instant::now()), None, "no frame yet");
+        let mut state = a.state.try_lock().unwrap();
+        let step = state.gate.step(crate::gate::Hits::NONE);
+        drop(state);
+        let outcome = FrameOutcome {
+            session_id: a.id.clone(),
+            frame_index: 0,
+            timestamp_s: 0.0,
+            detections: vec![],
+            step: GateStep { level: GateLevel::On, ..step },
+            gaze_status: GazeStatus::Missing,
+            gaze_px: None,
+            latency_ms: 0.0,
+        };
+        a.publish(Arc::new(outcome));
+        let (level, age) = last.age_at(Instant::now() + Duration::from_secs(3)).unwrap();
+        assert_eq!(level, GateLevel::On);
+        assert!(age >= Duration::from_secs(3) && age < Duration::from_secs(4), "{age:?}");
     }
 
     #[test]
