@@ -519,6 +519,7 @@ fn the_controller_drops_the_box_term_when_frames_stop_though_keep_alives_go_on()
     // stream stays open, and so does the controller's subscription.
     let gaze = (on.0 / f64::from(SCENE_W), on.1 / f64::from(SCENE_H));
     let (tx, rx) = tokio::sync::mpsc::channel(4);
+    let session_id = id.clone();
     let (last_frame_s, open_stream_rx, tx) = rt.block_on(async move {
         tx.send(open_stream(&id)).await.unwrap();
         let mut out = client.stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx)).await.unwrap().into_inner();
@@ -554,6 +555,16 @@ fn the_controller_drops_the_box_term_when_frames_stop_though_keep_alives_go_on()
     assert_eq!(s.link, LinkState::Up);
     assert_eq!(s.latest.map(|d| d.level), Some(GateLevel::On), "{s:?}");
     assert!(end - s.latest.unwrap().at_s > max_age + 0.5, "the restated On is dated by its frame: {s:?}");
+    // A new subscriber hears at once how old the session's last decision is.
+    let (first, now_s) = rt.block_on(async {
+        let mut c = GazeGateClient::connect(grpc.clone()).await.unwrap();
+        let mut sub = c.subscribe_decisions(v1::SubscribeDecisionsRequest { session_id }).await.unwrap().into_inner();
+        (sub.message().await.unwrap().unwrap(), t0.elapsed().as_secs_f64())
+    });
+    let Some(v1::decision_event::Event::KeepAlive(k)) = first.event else { panic!("not a keep-alive: {first:?}") };
+    assert_eq!(k.last_gate(), v1::GateLevel::On, "{k:?}");
+    let age = k.last_decision_age_s.expect("an age after frames");
+    assert!((age - (now_s - last_frame_s)).abs() < 0.1, "age {age} s, {} s since the last frame", now_s - last_frame_s);
     drop((open_stream_rx, tx));
     follower.stop();
     rt.block_on(server.shutdown());

@@ -159,7 +159,9 @@ fn level_of(level: v1::GateLevel) -> Option<GateLevel> {
 /// `None` before the session's first frame, or when the age is not a finite, non-negative
 /// number (such a keep-alive proves nothing about the frames).
 fn restated(k: &v1::KeepAlive, arrival_s: f64) -> Option<(GateLevel, f64)> {
-    let age = k.last_decision_age_s.filter(|a| a.is_finite() && *a >= 0.0)?;
+    let age = k
+        .last_decision_age_s
+        .filter(|a| a.is_finite() && *a >= 0.0)?;
     Some((level_of(k.last_gate())?, arrival_s - age))
 }
 
@@ -254,11 +256,22 @@ mod tests {
         assert_eq!(restated(&k, 10.0), Some((GateLevel::On, 9.75)));
         let off = keep_alive(Some(0.0), v1::GateLevel::Off);
         assert_eq!(restated(&off, 3.0), Some((GateLevel::Off, 3.0)));
-        assert_eq!(restated(&keep_alive(None, v1::GateLevel::Unspecified), 1.0), None, "no frame yet");
+        assert_eq!(
+            restated(&keep_alive(None, v1::GateLevel::Unspecified), 1.0),
+            None,
+            "no frame yet"
+        );
         for bad in [-0.1, f64::NAN, f64::INFINITY] {
-            assert_eq!(restated(&keep_alive(Some(bad), v1::GateLevel::On), 1.0), None, "{bad}");
+            assert_eq!(
+                restated(&keep_alive(Some(bad), v1::GateLevel::On), 1.0),
+                None,
+                "{bad}"
+            );
         }
-        assert_eq!(restated(&keep_alive(Some(0.1), v1::GateLevel::Unspecified), 1.0), None);
+        assert_eq!(
+            restated(&keep_alive(Some(0.1), v1::GateLevel::Unspecified), 1.0),
+            None
+        );
     }
 
     #[test]
@@ -274,8 +287,16 @@ mod tests {
             let (level, at_s) =
                 restated(&keep_alive(Some(arrival - 1.0), v1::GateLevel::On), arrival).unwrap();
             publisher.decision(level, at_s);
-            let want = if arrival < 1.3 { GateView::On } else { GateView::Unavailable };
-            assert_eq!(w.view(&gate.sample(arrival), arrival), want, "at {arrival} s");
+            let want = if arrival < 1.3 {
+                GateView::On
+            } else {
+                GateView::Unavailable
+            };
+            assert_eq!(
+                w.view(&gate.sample(arrival), arrival),
+                want,
+                "at {arrival} s"
+            );
         }
     }
 
