@@ -219,19 +219,26 @@ pub enum BothClasses {
     SuppressIou(f32),
 }
 
+/// The two classes the gate reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum BoxClass {
+    Grasped,
+    NotGrasped,
+}
+
 /// The class a detection counts for, if the gate reads it at all.
-fn class_of(d: &Detection, classes: GateClasses) -> Option<GateLevel> {
+fn class_of(d: &Detection, classes: GateClasses) -> Option<BoxClass> {
     match u32::try_from(d.class).ok()? {
-        c if c == classes.grasped => Some(GateLevel::On),
-        c if c == classes.not_grasped => Some(GateLevel::Off),
+        c if c == classes.grasped => Some(BoxClass::Grasped),
+        c if c == classes.not_grasped => Some(BoxClass::NotGrasped),
         _ => None,
     }
 }
 
 /// Whether `a` outranks `b`: a higher score, and on a tie Not-Grasped, so that ambiguous
 /// evidence never switches the box torque on.
-fn outranks(a: (&Detection, GateLevel), b: (&Detection, GateLevel)) -> bool {
-    a.0.score > b.0.score || (a.0.score == b.0.score && a.1 == GateLevel::Off && b.1 == GateLevel::On)
+fn outranks(a: (&Detection, BoxClass), b: (&Detection, BoxClass)) -> bool {
+    a.0.score > b.0.score || (a.0.score == b.0.score && a.1 == BoxClass::NotGrasped && b.1 == BoxClass::Grasped)
 }
 
 /// The hit tests: `chi+` / `chi-` of a frame's detections under its gaze, at most one of them
@@ -239,12 +246,12 @@ fn outranks(a: (&Detection, GateLevel), b: (&Detection, GateLevel)) -> bool {
 /// `config.min_confidence` and of other classes are ignored; unusable gaze gives no hit.
 pub fn hit_test(detections: &[Detection], gaze: &ResolvedGaze, config: &GateConfig) -> Hits {
     let Some((x, y)) = gaze.point() else { return Hits::NONE };
-    let read: Vec<(&Detection, GateLevel)> = detections
+    let read: Vec<(&Detection, BoxClass)> = detections
         .iter()
         .filter(|d| d.score >= config.min_confidence)
         .filter_map(|d| Some((d, class_of(d, config.classes)?)))
         .collect();
-    let suppressed = |a: (&Detection, GateLevel)| match config.both_classes {
+    let suppressed = |a: (&Detection, BoxClass)| match config.both_classes {
         BothClasses::MostConfident => false,
         BothClasses::SuppressIou(t) => {
             read.iter().any(|&b| b.1 != a.1 && outranks(b, a) && gazegate_infer::iou(&a.0.bbox, &b.0.bbox) >= t)
@@ -257,8 +264,8 @@ pub fn hit_test(detections: &[Detection], gaze: &ResolvedGaze, config: &GateConf
         .filter(|&a| !suppressed(a))
         .reduce(|best, a| if outranks(a, best) { a } else { best });
     match decider.map(|(_, class)| class) {
-        Some(GateLevel::On) => Hits { chi_plus: true, chi_minus: false },
-        Some(GateLevel::Off) => Hits { chi_plus: false, chi_minus: true },
+        Some(BoxClass::Grasped) => Hits { chi_plus: true, chi_minus: false },
+        Some(BoxClass::NotGrasped) => Hits { chi_plus: false, chi_minus: true },
         None => Hits::NONE,
     }
 }
