@@ -288,15 +288,16 @@ mod tests {
 
     #[test]
     fn the_watchdog_passes_fresh_decisions_and_drops_stale_or_down_ones() {
-        let w = GateWatchdog::new(0.3);
+        // Binary fractions, so "exactly max_age old" is exact in floating point.
+        let w = GateWatchdog::new(0.25);
         let on = on_at(1.0);
-        assert_eq!(w.view(&on, 1.2), GateView::On);
+        assert_eq!(w.view(&on, 1.125), GateView::On);
         assert_eq!(
-            w.view(&on, 1.3),
+            w.view(&on, 1.25),
             GateView::On,
             "exactly max_age old is still fresh"
         );
-        assert_eq!(w.view(&on, 1.31), GateView::Unavailable, "stale");
+        assert_eq!(w.view(&on, 1.26), GateView::Unavailable, "stale");
         assert_eq!(
             w.view(
                 &GateSample {
