@@ -33,6 +33,7 @@
 mod admittance;
 mod bench;
 mod biomech;
+mod board;
 mod calibrate;
 mod client;
 mod controller;
@@ -78,6 +79,5 @@ pub use runner::{
 };
 pub use safety::{EStopHandle, Fault, SafePlant, SafetyState};
 pub use sim::{HumanParams, SimPlant, StoopTask, TaskEvents};
-pub use udp::{
-    BoardConfig, BoardFaults, BoardHandle, UdpConfig, UdpExoskeleton, spawn_board, wire,
-};
+pub use board::{BoardConfig, BoardFaults, BoardHandle, spawn_board};
+pub use udp::{UdpConfig, UdpExoskeleton, wire};
