@@ -1,5 +1,8 @@
 //! The board side of the UDP protocol: a simulated motor board serving any [`Exoskeleton`] on
 //! loopback, for tests and demos. The format and the exchange are documented on [`wire`].
+//!
+//! The board trusts one host at a time and only its fresh packets (see [`HostLink`]): a CRC
+//! proves a datagram intact, not that it is new or from the controller.
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Arc;
@@ -21,6 +24,9 @@ pub struct BoardConfig {
     pub bind: SocketAddr,
     /// A command older than this disables the motor.
     pub command_timeout_ms: u64,
+    /// A host not heard for this long is released and the next sender becomes the host (a
+    /// restarted controller reconnects); longer than `command_timeout_ms`, so the motor is off.
+    pub host_release_ms: u64,
 }
 
 impl Default for BoardConfig {
@@ -28,6 +34,7 @@ impl Default for BoardConfig {
         Self {
             bind: SocketAddr::from(([127, 0, 0, 1], 0)),
             command_timeout_ms: 100,
+            host_release_ms: 1000,
         }
     }
 }
@@ -41,14 +48,103 @@ pub struct BoardFaults {
     pub corrupt_crc: AtomicBool,
 }
 
+/// Why the board refused a well-formed datagram.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refusal {
+    /// Not from the connected host.
+    Foreign,
+    /// A sequence number not after the host's last one: a replay or a reordered packet.
+    Stale,
+    /// A command value that is NaN or infinite.
+    NotFinite,
+}
+
+/// Packets the board refused, by reason (wire-level rejects are not counted here).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct BoardRefusals {
+    /// From an address other than the connected host.
+    pub foreign: u64,
+    /// Replayed or out-of-order sequence numbers.
+    pub stale: u64,
+    /// Commands with a non-finite value.
+    pub not_finite: u64,
+}
+
+/// Whether `seq` comes after `last` in serial-number arithmetic (RFC 1982 on u32): the
+/// counter may wrap, and anything up to 2^31 ahead is newer.
+pub fn seq_is_after(seq: u32, last: u32) -> bool {
+    let ahead = seq.wrapping_sub(last);
+    ahead != 0 && ahead < 1 << 31
+}
+
+/// The connected host: the first sender heard, until it falls silent for the release time.
+#[derive(Debug, Clone)]
+pub struct HostLink {
+    release: Duration,
+    host: Option<(SocketAddr, u32, Instant)>,
+}
+
+impl HostLink {
+    /// No host yet; a host silent for `release` is let go.
+    pub fn new(release: Duration) -> Self {
+        Self {
+            release,
+            host: None,
+        }
+    }
+
+    /// The connected host's address.
+    pub fn host(&self) -> Option<SocketAddr> {
+        self.host.map(|(addr, ..)| addr)
+    }
+
+    /// Admit a datagram with `seq` from `from` at `now`, or say why not. Only admitted
+    /// packets keep the host connected.
+    pub fn admit(&mut self, from: SocketAddr, seq: u32, now: Instant) -> Result<(), Refusal> {
+        if let Some((_, _, heard)) = self.host
+            && now.duration_since(heard) > self.release
+        {
+            self.host = None;
+        }
+        match self.host {
+            Some((addr, _, _)) if addr != from => Err(Refusal::Foreign),
+            Some((_, last, _)) if !seq_is_after(seq, last) => Err(Refusal::Stale),
+            _ => {
+                self.host = Some((from, seq, now));
+                Ok(())
+            }
+        }
+    }
+}
+
+/// Counters shared between the board thread and its handle.
+#[derive(Debug, Default)]
+struct Counters {
+    received: AtomicU64,
+    expirations: AtomicU64,
+    foreign: AtomicU64,
+    stale: AtomicU64,
+    not_finite: AtomicU64,
+}
+
+impl Counters {
+    fn refused(&self, why: Refusal) {
+        let counter = match why {
+            Refusal::Foreign => &self.foreign,
+            Refusal::Stale => &self.stale,
+            Refusal::NotFinite => &self.not_finite,
+        };
+        counter.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
 /// A running board simulator thread.
 #[derive(Debug)]
 pub struct BoardHandle {
     addr: SocketAddr,
     stop: Arc<AtomicBool>,
     faults: Arc<BoardFaults>,
-    received: Arc<AtomicU64>,
-    expirations: Arc<AtomicU64>,
+    counters: Arc<Counters>,
     thread: Option<JoinHandle<()>>,
 }
 
@@ -61,13 +157,22 @@ impl BoardHandle {
     pub fn faults(&self) -> Arc<BoardFaults> {
         Arc::clone(&self.faults)
     }
-    /// Valid packets received.
+    /// Packets accepted (valid, fresh, from the host).
     pub fn received(&self) -> u64 {
-        self.received.load(Ordering::SeqCst)
+        self.counters.received.load(Ordering::SeqCst)
     }
     /// Times a command expired and the motor was disabled.
     pub fn expirations(&self) -> u64 {
-        self.expirations.load(Ordering::SeqCst)
+        self.counters.expirations.load(Ordering::SeqCst)
+    }
+    /// Well-formed packets refused so far, by reason.
+    pub fn refusals(&self) -> BoardRefusals {
+        let c = &self.counters;
+        BoardRefusals {
+            foreign: c.foreign.load(Ordering::SeqCst),
+            stale: c.stale.load(Ordering::SeqCst),
+            not_finite: c.not_finite.load(Ordering::SeqCst),
+        }
     }
     /// Whether the thread is still running.
     pub fn is_running(&self) -> bool {
@@ -91,17 +196,119 @@ impl Drop for BoardHandle {
     }
 }
 
+/// The board thread's state: the plant, the host link and the command expiry.
+struct Board<P> {
+    plant: P,
+    socket: UdpSocket,
+    link: HostLink,
+    timeout: Duration,
+    faults: Arc<BoardFaults>,
+    counters: Arc<Counters>,
+    origin: Option<Instant>,
+    last_command: Option<Instant>,
+    expired: bool,
+    seq: u32,
+}
+
+impl<P: Exoskeleton> Board<P> {
+    fn plant_time(&self, now: Instant) -> f64 {
+        self.origin.map_or(0.0, |o| now.duration_since(o).as_secs_f64())
+    }
+
+    /// Disable the motor once the last accepted command is older than the timeout.
+    fn expire(&mut self, now: Instant) {
+        if let Some(at) = self.last_command
+            && !self.expired
+            && now.duration_since(at) > self.timeout
+        {
+            self.expired = true;
+            self.counters.expirations.fetch_add(1, Ordering::SeqCst);
+            let _ = self.plant.command(Command::Disable, self.plant_time(now));
+        }
+    }
+
+    /// Apply an admitted packet; the seq to echo, or `None` when there is nothing to answer.
+    fn apply(&mut self, packet: Packet, now: Instant) -> Option<u32> {
+        let t = self.plant_time(now);
+        match packet {
+            Packet::Command { seq, command } => {
+                if !command.is_finite() {
+                    self.counters.refused(Refusal::NotFinite);
+                    return None;
+                }
+                self.last_command = Some(now);
+                self.expired = false;
+                let _ = self.plant.command(command, t);
+                Some(seq)
+            }
+            Packet::Heartbeat { seq } => Some(seq),
+            Packet::State { .. } => None,
+        }
+    }
+
+    fn answer(&mut self, echo: u32, to: SocketAddr, now: Instant) {
+        if self.faults.silent.load(Ordering::SeqCst) {
+            return;
+        }
+        let Ok(sensors) = self.plant.read(self.plant_time(now)) else {
+            return;
+        };
+        self.seq = self.seq.wrapping_add(1);
+        let mut out = [0u8; wire::MAX_LEN];
+        let state = Packet::State {
+            seq: self.seq,
+            echo,
+            sensors,
+            expired: self.expired,
+        };
+        let len = wire::encode(&state, &mut out);
+        if self.faults.corrupt_crc.load(Ordering::SeqCst) {
+            out[len - 1] ^= 0xFF;
+        }
+        let _ = self.socket.send_to(&out[..len], to);
+    }
+
+    fn serve(&mut self, stop: &AtomicBool) {
+        let mut buf = [0u8; 64];
+        while !stop.load(Ordering::SeqCst) {
+            let got = self.socket.recv_from(&mut buf);
+            let now = Instant::now();
+            self.expire(now);
+            let Ok((n, from)) = got else { continue };
+            let Ok(packet) = wire::decode(&buf[..n]) else {
+                continue;
+            };
+            let seq = match packet {
+                Packet::Command { seq, .. } | Packet::Heartbeat { seq } => seq,
+                Packet::State { .. } => continue,
+            };
+            if let Err(why) = self.link.admit(from, seq, now) {
+                self.counters.refused(why);
+                continue;
+            }
+            self.counters.received.fetch_add(1, Ordering::SeqCst);
+            self.origin.get_or_insert(now);
+            if let Some(echo) = self.apply(packet, now) {
+                self.answer(echo, from, now);
+            }
+        }
+    }
+}
+
 /// Start a board simulator thread serving `plant` (its time starts at the first packet).
 pub fn spawn_board<P: Exoskeleton + Send + 'static>(
-    mut plant: P,
+    plant: P,
     config: BoardConfig,
 ) -> Result<BoardHandle, PlantError> {
-    let addr_text = config.bind.to_string();
+    let bad = |message: &str| PlantError::BadDevice {
+        device: config.bind.to_string(),
+        message: message.into(),
+    };
     if !config.bind.ip().is_loopback() {
-        return Err(PlantError::BadDevice {
-            device: addr_text,
-            message: "the board simulator binds loopback only".into(),
-        });
+        return Err(bad("the board simulator binds loopback only"));
+    }
+    if config.host_release_ms <= config.command_timeout_ms {
+        return Err(bad("host_release_ms must exceed command_timeout_ms (the motor is off before another host may connect)"));
     }
     let io = |source| PlantError::Io {
         addr: config.bind.to_string(),
@@ -114,80 +321,63 @@ pub fn spawn_board<P: Exoskeleton + Send + 'static>(
     let addr = socket.local_addr().map_err(io)?;
     let stop = Arc::new(AtomicBool::new(false));
     let faults = Arc::new(BoardFaults::default());
-    let received = Arc::new(AtomicU64::new(0));
-    let expirations = Arc::new(AtomicU64::new(0));
-    let (stop2, faults2, received2, expirations2) = (
-        stop.clone(),
-        faults.clone(),
-        received.clone(),
-        expirations.clone(),
-    );
-    let timeout = Duration::from_millis(config.command_timeout_ms);
+    let counters = Arc::new(Counters::default());
+    let mut board = Board {
+        plant,
+        socket,
+        link: HostLink::new(Duration::from_millis(config.host_release_ms)),
+        timeout: Duration::from_millis(config.command_timeout_ms),
+        faults: faults.clone(),
+        counters: counters.clone(),
+        origin: None,
+        last_command: None,
+        expired: false,
+        seq: 0,
+    };
+    let stop2 = stop.clone();
     let thread = std::thread::Builder::new()
         .name("board-sim".into())
-        .spawn(move || {
-            let mut origin: Option<Instant> = None;
-            let mut last_command: Option<Instant> = None;
-            let mut expired = false;
-            let mut seq = 0u32;
-            let mut buf = [0u8; 64];
-            while !stop2.load(Ordering::SeqCst) {
-                let got = socket.recv_from(&mut buf);
-                let now = Instant::now();
-                if let Some(at) = last_command
-                    && !expired
-                    && now.duration_since(at) > timeout
-                {
-                    expired = true;
-                    expirations2.fetch_add(1, Ordering::SeqCst);
-                    let t = origin.map_or(0.0, |o| now.duration_since(o).as_secs_f64());
-                    let _ = plant.command(Command::Disable, t);
-                }
-                let Ok((n, from)) = got else { continue };
-                let Ok(packet) = wire::decode(&buf[..n]) else {
-                    continue;
-                };
-                received2.fetch_add(1, Ordering::SeqCst);
-                let origin = *origin.get_or_insert(now);
-                let t = now.duration_since(origin).as_secs_f64();
-                let echo = match packet {
-                    Packet::Command { seq, command } => {
-                        last_command = Some(now);
-                        expired = false;
-                        let _ = plant.command(command, t);
-                        seq
-                    }
-                    Packet::Heartbeat { seq } => seq,
-                    Packet::State { .. } => continue,
-                };
-                if faults2.silent.load(Ordering::SeqCst) {
-                    continue;
-                }
-                let Ok(sensors) = plant.read(t) else { continue };
-                seq = seq.wrapping_add(1);
-                let mut out = [0u8; wire::MAX_LEN];
-                let len = wire::encode(
-                    &Packet::State {
-                        seq,
-                        echo,
-                        sensors,
-                        expired,
-                    },
-                    &mut out,
-                );
-                if faults2.corrupt_crc.load(Ordering::SeqCst) {
-                    out[len - 1] ^= 0xFF;
-                }
-                let _ = socket.send_to(&out[..len], from);
-            }
-        })
+        .spawn(move || board.serve(&stop2))
         .map_err(io)?;
     Ok(BoardHandle {
         addr,
         stop,
         faults,
-        received,
-        expirations,
+        counters,
         thread: Some(thread),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sequence_numbers_compare_across_the_wrap() {
+        assert!(seq_is_after(2, 1));
+        assert!(seq_is_after(0, u32::MAX), "the counter wrapped");
+        assert!(seq_is_after(5, u32::MAX - 5));
+        assert!(!seq_is_after(1, 1), "a replay is not after itself");
+        assert!(!seq_is_after(1, 2));
+        assert!(!seq_is_after(u32::MAX, 0), "just before the wrap is older");
+        assert!(!seq_is_after(1 << 31, 0), "half the ring away is ambiguous: refused");
+    }
+
+    #[test]
+    fn the_first_sender_becomes_the_host_and_keeps_it_while_it_talks() {
+        let (a, b): (SocketAddr, SocketAddr) =
+            ("127.0.0.1:1000".parse().unwrap(), "127.0.0.1:2000".parse().unwrap());
+        let mut link = HostLink::new(Duration::from_millis(1000));
+        let t = Instant::now();
+        assert_eq!(link.admit(a, 10, t), Ok(()));
+        assert_eq!(link.admit(b, 11, t), Err(Refusal::Foreign));
+        assert_eq!(link.admit(a, 10, t), Err(Refusal::Stale), "replayed");
+        assert_eq!(link.admit(a, 9, t), Err(Refusal::Stale), "reordered");
+        assert_eq!(link.admit(a, 12, t + Duration::from_millis(900)), Ok(()));
+        // The refused sender never kept the host alive: 1.1 s after a's last packet b may connect.
+        let later = t + Duration::from_millis(2001);
+        assert_eq!(link.admit(b, 1, later), Ok(()));
+        assert_eq!(link.host(), Some(b));
+        assert_eq!(link.admit(a, 13, later), Err(Refusal::Foreign));
+    }
 }

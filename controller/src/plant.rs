@@ -60,6 +60,18 @@ impl Command {
             Command::Position { .. } => None,
         }
     }
+
+    /// Whether every value in the command is finite (NaN or infinity is never a command).
+    pub fn is_finite(&self) -> bool {
+        match *self {
+            Command::Disable => true,
+            Command::Torque { tau_nm } => tau_nm.is_finite(),
+            Command::Position {
+                theta_rad,
+                omega_rad_s,
+            } => theta_rad.is_finite() && omega_rad_s.is_finite(),
+        }
+    }
 }
 
 /// An exoskeleton joint: read the sensors, command torque or position.

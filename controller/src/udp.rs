@@ -35,7 +35,12 @@ pub mod wire {
     //! ```
     //!
     //! # Exchange
-    //! The board answers every valid Command and Heartbeat with a State echoing its seq. The
+    //! The board serves one host: the first sender it hears, until that host has been silent
+    //! for `host_release_ms`. It accepts from it only packets whose seq comes after the last
+    //! accepted one (serial-number arithmetic, RFC 1982, so the counter may wrap) and only
+    //! commands with finite values; anything else, a replay or another socket's packet, is
+    //! refused without an answer and counted. It answers every accepted Command and Heartbeat
+    //! with a State echoing its seq. The
     //! host's `Exoskeleton::read` sends a Heartbeat and waits up to `reply_timeout_ms` for the
     //! State that echoes it, skipping older States and packets that fail the magic, version, length
     //! or CRC check (counted); `Exoskeleton::command` sends a Command without waiting. A read

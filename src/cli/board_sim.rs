@@ -23,6 +23,10 @@ pub struct BoardSimArgs {
     /// A command older than this many milliseconds disables the motor.
     #[arg(long, default_value_t = 100)]
     pub command_timeout_ms: u64,
+    /// A host silent for this many milliseconds is released: the next sender becomes the host
+    /// (must exceed `--command-timeout-ms`).
+    #[arg(long, default_value_t = 1000)]
+    pub host_release_ms: u64,
 }
 
 /// Serve until the duration ends.
@@ -40,6 +44,7 @@ pub fn run(args: BoardSimArgs) -> anyhow::Result<ExitCode> {
     let config = BoardConfig {
         bind: ([127, 0, 0, 1], args.port).into(),
         command_timeout_ms: args.command_timeout_ms,
+        host_release_ms: args.host_release_ms,
     };
     let board = spawn_board(plant, config)?;
     println!(
@@ -51,10 +56,14 @@ pub fn run(args: BoardSimArgs) -> anyhow::Result<ExitCode> {
     while board.is_running() && limit.is_none_or(|l| started.elapsed() < l) {
         std::thread::sleep(Duration::from_millis(50));
     }
+    let refused = board.refusals();
     println!(
-        "received {} packets, {} command expirations",
+        "accepted {} packets, {} command expirations; refused {} from another sender, {} replayed or out of order, {} non-finite",
         board.received(),
-        board.expirations()
+        board.expirations(),
+        refused.foreign,
+        refused.stale,
+        refused.not_finite
     );
     board.stop();
     Ok(ExitCode::SUCCESS)
