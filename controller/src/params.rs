@@ -178,8 +178,10 @@ pub struct SafetyParams {
     /// Largest |torque| ever commanded.
     pub max_torque_nm: f64,
     /// Largest |d torque / dt| ever commanded (a faulted ramp-down obeys it too; only the
-    /// e-stop cuts torque at once).
+    /// e-stop cuts torque at once), applied per tick: a stalled loop does not earn a bigger step.
     pub max_torque_rate_nm_per_s: f64,
+    /// Largest speed of a position target (and its feed-forward), applied per tick likewise.
+    pub max_position_rate_rad_per_s: f64,
     /// Operating range of the trunk angle: beyond it, torque that pushes further out is refused.
     pub theta_min_rad: f64,
     /// See `theta_min_rad`.
@@ -203,6 +205,9 @@ impl Default for SafetyParams {
         Self {
             max_torque_nm: 50.0,
             max_torque_rate_nm_per_s: 500.0,
+            // Our choice: position control is for slow positioning (1 mrad per tick at 1 kHz),
+            // well under the trunk speeds of a lift.
+            max_position_rate_rad_per_s: 1.0,
             theta_min_rad: -0.35,
             theta_max_rad: 1.75,
             sensor_theta_min_rad: -1.0,
@@ -305,6 +310,12 @@ impl ControllerParams {
             s.max_torque_rate_nm_per_s,
             1.0,
             1e6,
+        )?;
+        check(
+            "safety.max_position_rate_rad_per_s",
+            s.max_position_rate_rad_per_s,
+            1e-3,
+            100.0,
         )?;
         check("safety.theta_min_rad", s.theta_min_rad, -3.2, 3.2)?;
         check("safety.theta_max_rad", s.theta_max_rad, -3.2, 3.2)?;

@@ -2,8 +2,12 @@
 //!
 //! [`SafePlant`] sits between the controller and the plant:
 //! - **Torque limit**: `|tau| <= max_torque_nm`.
-//! - **Torque-rate limit**: `|tau_k - tau_{k-1}| <= max_torque_rate_nm_per_s * dt` for every
-//!   torque it sends, the fault ramp-down included.
+//! - **Torque-rate limit**: `|tau_k - tau_{k-1}| <= max_torque_rate_nm_per_s * min(dt, tick)`
+//!   for every torque it sends, the fault ramp-down included: a limit per tick, so a loop that
+//!   stalls and resumes moves the torque by one tick's worth, not by the stall's worth.
+//! - **Position-step limit**: a position target moves at most `max_position_rate_rad_per_s *
+//!   min(dt, tick)` per tick from the last target (from the measured angle when position
+//!   control begins), and its speed feed-forward is clamped to the same rate.
 //! - **Angle limits**: beyond `[theta_min_rad, theta_max_rad]` a torque that pushes further out
 //!   becomes zero (rate-limited); position targets are clamped into the range.
 //! - **Sensor faults**: a non-finite or implausible angle, speed or current, a non-finite
@@ -119,9 +123,14 @@ pub struct SafePlant<P> {
     estop: EStopHandle,
     state: SafetyState,
     last_tau_nm: f64,
+    last_position_rad: Option<f64>,
     last_command_s: Option<f64>,
     last_good: Option<Sensors>,
+    tick_s: f64,
 }
+
+/// The loop period the limits assume unless told otherwise: the paper's 1 kHz.
+pub const DEFAULT_TICK_S: f64 = 1e-3;
 
 impl<P: Exoskeleton> SafePlant<P> {
     /// Wrap `inner` with `limits`.
@@ -132,9 +141,18 @@ impl<P: Exoskeleton> SafePlant<P> {
             estop: EStopHandle::default(),
             state: SafetyState::Normal,
             last_tau_nm: 0.0,
+            last_position_rad: None,
             last_command_s: None,
             last_good: None,
+            tick_s: DEFAULT_TICK_S,
         }
+    }
+
+    /// The loop's nominal period (default [`DEFAULT_TICK_S`]): the most time one command may
+    /// count for the rate limits, however long ago the previous one was.
+    pub fn with_tick_s(mut self, tick_s: f64) -> Self {
+        self.tick_s = tick_s;
+        self
     }
 
     /// The software e-stop of this wrapper.
@@ -238,9 +256,27 @@ impl<P: Exoskeleton> SafePlant<P> {
     }
 
     fn rate_limited(&self, target_nm: f64, dt_s: f64) -> f64 {
-        let step = self.limits.max_torque_rate_nm_per_s * dt_s;
+        let step = self.limits.max_torque_rate_nm_per_s * dt_s.min(self.tick_s);
         let max = self.limits.max_torque_nm;
         (self.last_tau_nm + (target_nm - self.last_tau_nm).clamp(-step, step)).clamp(-max, max)
+    }
+
+    /// A position target clamped into the angle range and stepped from the last one.
+    fn position_limited(&self, theta_rad: f64, omega_rad_s: f64, dt_s: f64) -> Command {
+        let l = &self.limits;
+        let target = theta_rad.clamp(l.theta_min_rad, l.theta_max_rad);
+        let rate = l.max_position_rate_rad_per_s;
+        let step = rate * dt_s.min(self.tick_s);
+        let from = self
+            .last_position_rad
+            .or(self.last_good.map(|s| s.theta_rad))
+            .unwrap_or(target);
+        // The range wins over the step: a target outside it comes back at once.
+        let stepped = from + (target - from).clamp(-step, step);
+        Command::Position {
+            theta_rad: stepped.clamp(l.theta_min_rad, l.theta_max_rad),
+            omega_rad_s: omega_rad_s.clamp(-rate, rate),
+        }
     }
 }
 
@@ -276,15 +312,7 @@ impl<P: Exoskeleton> Exoskeleton for SafePlant<P> {
         if self.estop.is_pressed() {
             self.latch(Fault::EStop);
         }
-        let finite = match command {
-            Command::Disable => true,
-            Command::Torque { tau_nm } => tau_nm.is_finite(),
-            Command::Position {
-                theta_rad,
-                omega_rad_s,
-            } => theta_rad.is_finite() && omega_rad_s.is_finite(),
-        };
-        if !finite {
+        if !command.is_finite() {
             self.latch(Fault::CommandNotFinite);
         }
         let out = match self.state {
@@ -332,12 +360,12 @@ impl<P: Exoskeleton> Exoskeleton for SafePlant<P> {
                 Command::Position {
                     theta_rad,
                     omega_rad_s,
-                } => Command::Position {
-                    theta_rad: theta_rad
-                        .clamp(self.limits.theta_min_rad, self.limits.theta_max_rad),
-                    omega_rad_s,
-                },
+                } => self.position_limited(theta_rad, omega_rad_s, dt),
             },
+        };
+        self.last_position_rad = match out {
+            Command::Position { theta_rad, .. } => Some(theta_rad),
+            _ => None,
         };
         self.inner.command(out, now_s)
     }
@@ -422,6 +450,57 @@ mod tests {
                 .unwrap();
         }
         assert_eq!(p.applied_torque_nm(), -50.0, "clamped to max_torque_nm");
+    }
+
+    #[test]
+    fn a_stalled_loop_that_resumes_moves_the_torque_by_one_tick_only() {
+        let (mut p, t) = steady(-10.0);
+        // 200 ms without a command: the limit is per tick, 500 N m/s * 1 ms = 0.5 N m.
+        p.command(Command::Torque { tau_nm: -50.0 }, t + 0.2).unwrap();
+        assert_eq!(p.applied_torque_nm(), -10.5);
+        // A stalled ramp-down cannot jump to zero either.
+        p.inner_mut().reading = Some(Ok(ok(f64::NAN)));
+        p.read(t + 0.2).unwrap();
+        p.command(Command::Torque { tau_nm: -50.0 }, t + 0.6).unwrap();
+        assert!((p.applied_torque_nm() + 10.0).abs() < 1e-9, "{}", p.applied_torque_nm());
+    }
+
+    #[test]
+    fn position_targets_step_at_most_one_tick_of_the_position_rate() {
+        let mut p = SafePlant::new(
+            Bench {
+                reading: Some(Ok(ok(0.5))),
+                sent: vec![],
+            },
+            SafetyParams::default(),
+        );
+        p.read(0.0).unwrap();
+        let far = Command::Position {
+            theta_rad: 1.5,
+            omega_rad_s: 8.0,
+        };
+        // The first target starts from the measured angle (no time has passed: no step).
+        p.command(far, 0.0).unwrap();
+        assert_eq!(
+            p.inner().sent[0],
+            Command::Position {
+                theta_rad: 0.5,
+                omega_rad_s: 1.0
+            }
+        );
+        // 1 rad/s * 1 ms per tick, also after a 200 ms stall.
+        p.command(far, 0.001).unwrap();
+        p.command(far, 0.201).unwrap();
+        let theta = |c: &Command| match *c {
+            Command::Position { theta_rad, .. } => theta_rad,
+            _ => panic!("position command expected, got {c:?}"),
+        };
+        assert!((theta(&p.inner().sent[1]) - 0.501).abs() < 1e-12);
+        assert!((theta(&p.inner().sent[2]) - 0.502).abs() < 1e-12);
+        // A torque command in between restarts the next position target from the measured angle.
+        p.command(Command::Torque { tau_nm: 0.0 }, 0.202).unwrap();
+        p.command(far, 0.203).unwrap();
+        assert!((theta(&p.inner().sent[4]) - 0.501).abs() < 1e-12);
     }
 
     macro_rules! sensor_fault {
