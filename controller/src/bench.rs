@@ -1,7 +1,8 @@
 //! Control-loop timing: how long one tick takes and how steady the period is at the loop rate
-//! on this machine (a benchmark, never a test assertion).
+//! on this machine, without and with the real-time switches (a benchmark, never a test
+//! assertion).
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
@@ -9,6 +10,7 @@ use crate::error::Result;
 use crate::experiment::SimSetup;
 use crate::gate::GateSource;
 use crate::plant::Exoskeleton;
+use crate::realtime::{RealTime, RealTimeReport};
 use crate::runner::{Clock, MonotonicClock};
 
 /// p50 / p99 / max of a set of durations, in microseconds.
@@ -34,13 +36,9 @@ impl Spread {
     }
 }
 
-/// The benchmark's result.
+/// The timing of one run of the loop.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct LoopBenchReport {
-    /// Loop rate asked for.
-    pub rate_hz: f64,
-    /// Ticks measured.
-    pub ticks: usize,
+pub struct LoopTiming {
     /// Time of one tick's work: plant read (simulator physics included), gate sample,
     /// controller update, safety-wrapped command.
     pub tick_time: Spread,
@@ -50,16 +48,59 @@ pub struct LoopBenchReport {
     pub overruns: usize,
 }
 
+/// The benchmark's result: the same loop as an ordinary process and with the real-time switches.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LoopBenchReport {
+    /// Loop rate asked for.
+    pub rate_hz: f64,
+    /// Ticks measured per run.
+    pub ticks: usize,
+    /// `RealTime::default()`: normal scheduler, sleep then spin the last 150 us.
+    pub plain: LoopTiming,
+    /// The switches asked for.
+    pub realtime_config: RealTime,
+    /// What the OS granted of them.
+    pub realtime_granted: RealTimeReport,
+    /// The same loop with them.
+    pub realtime: LoopTiming,
+}
+
 /// Run the loop on the simulated plant against the wall clock for `ticks` periods at the
-/// default parameters and measure (allocation happens before the timed loop only).
-pub fn bench_control_loop(ticks: usize) -> Result<LoopBenchReport> {
+/// default parameters, first as an ordinary process, then with `realtime` applied, each on a
+/// thread of its own (allocation happens before the timed loop only).
+pub fn bench_control_loop(ticks: usize, realtime: &RealTime) -> Result<LoopBenchReport> {
+    let ticks = ticks.max(2);
+    let run = |rt: RealTime| {
+        std::thread::scope(|s| {
+            s.spawn(move || {
+                let granted = rt.apply();
+                let timing = time_loop(ticks, Duration::from_micros(rt.spin_us.into()));
+                granted.unlock_memory();
+                timing.map(|t| (t, granted))
+            })
+            .join()
+            .expect("the benchmark thread does not panic")
+        })
+    };
+    let (plain, _) = run(RealTime::default())?;
+    let (timed, granted) = run(realtime.clone())?;
+    Ok(LoopBenchReport {
+        rate_hz: SimSetup::default().params.loop_rate_hz,
+        ticks,
+        plain,
+        realtime_config: realtime.clone(),
+        realtime_granted: granted,
+        realtime: timed,
+    })
+}
+
+fn time_loop(ticks: usize, spin: Duration) -> Result<LoopTiming> {
     let setup = SimSetup::default();
     let (mut controller, mut plant) = setup.rig()?;
     let params = &setup.params;
     let mut gate = setup.task.gate();
-    let mut clock = MonotonicClock::default();
+    let mut clock = MonotonicClock::default().with_spin(spin);
     let period = params.dt_s();
-    let ticks = ticks.max(2);
     let mut work = vec![0.0; ticks];
     let mut periods = vec![0.0; ticks - 1];
     let mut next = clock.now_s();
@@ -84,9 +125,7 @@ pub fn bench_control_loop(ticks: usize) -> Result<LoopBenchReport> {
     }
     let overruns = periods.iter().filter(|&&p| p > 1.5 * period).count();
     let mut jitter: Vec<f64> = periods.iter().map(|p| (p - period).abs() * 1e6).collect();
-    Ok(LoopBenchReport {
-        rate_hz: params.loop_rate_hz,
-        ticks,
+    Ok(LoopTiming {
         tick_time: Spread::of(&mut work),
         period_jitter: Spread::of(&mut jitter),
         overruns,

@@ -45,13 +45,14 @@ mod params;
 mod plant;
 mod profile;
 mod ramp;
+mod realtime;
 mod runner;
 mod safety;
 mod sim;
 mod udp;
 
 pub use admittance::{Admittance, AdmittanceInput, AdmittanceOutput, Mode};
-pub use bench::{LoopBenchReport, bench_control_loop};
+pub use bench::{LoopBenchReport, LoopTiming, Spread, bench_control_loop};
 pub use biomech::{Biomechanics, G_M_PER_S2, GravityTorques};
 pub use client::{GateClient, GateClientConfig, GateClientStats};
 pub use calibrate::{Calibration, CalibrationRule, calibrate, calibrate_log};
@@ -74,10 +75,13 @@ pub use profile::{
     HIP_HEIGHT_FRACTION, STERNUM_HEIGHT_FRACTION, Thresholds, UPPER_BODY_MASS_FRACTION, UserProfile,
 };
 pub use ramp::{Ramp, smoothstep};
+pub use realtime::{FifoPriority, Outcome, RealTime, RealTimeReport};
 pub use runner::{
-    Clock, MonotonicClock, RunSummary, START_TIMEOUT_S, SimClock, TickSink, run_loop,
+    Clock, DEFAULT_SPIN_US, MonotonicClock, RunSummary, START_TIMEOUT_S, SimClock, TickSink, run_loop,
 };
 pub use safety::{EStopHandle, Fault, SafePlant, SafetyState};
 pub use sim::{HumanParams, SimPlant, StoopTask, TaskEvents};
-pub use board::{BoardConfig, BoardFaults, BoardHandle, spawn_board};
+pub use board::{
+    BoardConfig, BoardFaults, BoardHandle, BoardRefusals, HostLink, Refusal, seq_is_after, spawn_board,
+};
 pub use udp::{UdpConfig, UdpExoskeleton, wire};

@@ -154,32 +154,47 @@ fn dataset(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
     Ok(out)
 }
 
-/// Tick work time and period jitter of the control loop at 1 kHz (5000 ticks per repeat); the
-/// figures are per-repeat percentiles, spread over repeats.
+/// Tick work time and period jitter of the control loop at 1 kHz (5000 ticks per run), as an
+/// ordinary process (`plain`) and with every real-time switch (`realtime`, what the OS refused
+/// is printed); the figures are per-run percentiles, spread over repeats.
 fn control(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
+    let realtime = gazegate_controller::RealTime::full();
     let mut runs = Vec::new();
     for _ in 0..repeats {
-        runs.push(gazegate_controller::bench_control_loop(5000)?);
+        runs.push(gazegate_controller::bench_control_loop(5000, &realtime)?);
+    }
+    for line in runs[0].realtime_granted.lines() {
+        println!("control/realtime: {line}");
     }
     let rate = runs[0].rate_hz;
-    let figure = |name: &str, pick: &dyn Fn(&gazegate_controller::LoopBenchReport) -> f64| Measurement {
-        name: name.to_string(),
-        unit: "us".into(),
-        spread: Spread::of(&runs.iter().map(pick).collect::<Vec<_>>()),
-        params: params(json!({ "rate_hz": rate, "ticks": 5000, "plant": "simulator + safety wrapper" })),
-    };
+    let load = load_averages();
     let mut out = Vec::new();
-    report(figure("control/tick/p50", &|r| r.tick_time.p50_us), &mut out);
-    report(figure("control/tick/p99", &|r| r.tick_time.p99_us), &mut out);
-    report(figure("control/jitter/p50", &|r| r.period_jitter.p50_us), &mut out);
-    report(figure("control/jitter/p99", &|r| r.period_jitter.p99_us), &mut out);
-    let overruns = Measurement {
-        name: "control/overruns".into(),
-        unit: "% of periods".into(),
-        spread: Spread::of(&runs.iter().map(|r| 100.0 * r.overruns as f64 / r.ticks as f64).collect::<Vec<_>>()),
-        params: params(json!({ "rate_hz": rate, "ticks": 5000, "overrun": "period > 1.5 x nominal" })),
-    };
-    report(overruns, &mut out);
+    type Pick = fn(&gazegate_controller::LoopTiming) -> f64;
+    let figures: [(&str, &str, Pick); 5] = [
+        ("tick/p50", "us", |t| t.tick_time.p50_us),
+        ("tick/p99", "us", |t| t.tick_time.p99_us),
+        ("jitter/p50", "us", |t| t.period_jitter.p50_us),
+        ("jitter/p99", "us", |t| t.period_jitter.p99_us),
+        // 5000 ticks make 4999 periods.
+        ("overruns", "% of periods", |t| 100.0 * t.overruns as f64 / 4999.0),
+    ];
+    for mode in ["plain", "realtime"] {
+        let timing = |r: &gazegate_controller::LoopBenchReport| if mode == "plain" { r.plain } else { r.realtime };
+        for (name, unit, pick) in figures {
+            let m = Measurement {
+                name: format!("control/{mode}/{name}"),
+                unit: unit.into(),
+                spread: Spread::of(&runs.iter().map(|r| pick(&timing(r))).collect::<Vec<_>>()),
+                params: params(json!({
+                    "rate_hz": rate, "ticks": 5000, "plant": "simulator + safety wrapper",
+                    "overrun": "period > 1.5 x nominal", "load_avg": load,
+                    "realtime": if mode == "plain" { json!(gazegate_controller::RealTime::default()) } else { json!(realtime) },
+                    "granted": if mode == "plain" { json!(null) } else { json!(runs[0].realtime_granted) },
+                })),
+            };
+            report(m, &mut out);
+        }
+    }
     Ok(out)
 }
 

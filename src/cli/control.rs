@@ -13,7 +13,7 @@ use std::time::Duration;
 use anyhow::Context;
 use gazegate_controller::{
     Clock, Controller, ControllerParams, Exoskeleton, GateClient, GateClientConfig, GateSource, HumanParams, MonotonicClock,
-    NoVision, SafePlant, SharedGate, SafetyState, SimClock, SimPlant, StoopTask, TICK_COLUMNS, Tick, UdpConfig,
+    NoVision, RealTime, SafePlant, SharedGate, SafetyState, SimClock, SimPlant, StoopTask, TICK_COLUMNS, Tick, UdpConfig,
     UdpExoskeleton, UserProfile, run_loop, write_tick_fields,
 };
 
@@ -59,6 +59,11 @@ pub struct ControlArgs {
     /// With `--device sim`: simulated time, as fast as the CPU allows.
     #[arg(long)]
     pub fast: bool,
+    /// Run the loop as a real-time thread: locked memory, SCHED_FIFO priority 80, pinned to
+    /// the last CPU, 1 ns timer slack, a 50 us spin; what the OS refuses is printed and the loop
+    /// runs without it.
+    #[arg(long, conflicts_with = "fast")]
+    pub realtime: bool,
 }
 
 /// Writes the tick CSV and shows the live status.
@@ -142,7 +147,7 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
         let addr = UdpExoskeleton::parse_url(&args.device)?;
         Box::new(UdpExoskeleton::connect(addr, UdpConfig::default())?)
     };
-    let mut plant = SafePlant::new(plant, params.safety.clone());
+    let mut plant = SafePlant::new(plant, params.safety.clone()).with_tick_s(params.dt_s());
     anyhow::ensure!(
         !(args.fast && args.server.is_some()),
         "--fast runs on simulated time; --server needs the wall clock"
@@ -168,10 +173,11 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
         },
         GateArg::None => Box::new(NoVision),
     } };
+    let realtime = if args.realtime { RealTime::full() } else { RealTime::default() };
     let mut clock: Box<dyn Clock> = if args.fast {
         Box::new(SimClock::default())
     } else {
-        Box::new(wall)
+        Box::new(wall.with_spin(Duration::from_micros(realtime.spin_us.into())))
     };
 
     let log = match &args.log {
@@ -198,6 +204,14 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
         last_status_s: f64::NEG_INFINITY,
     };
     let mut controller = Controller::new(params, &profile, thresholds);
+    // Last, on this thread: the threads started above (gate client, status bar) stay ordinary.
+    let granted = args.realtime.then(|| {
+        let granted = realtime.apply();
+        for line in granted.lines() {
+            eprintln!("realtime: {line}");
+        }
+        granted
+    });
     let summary = run_loop(
         &mut controller,
         &mut plant,
@@ -206,6 +220,9 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
         duration,
         &mut sink,
     )?;
+    if let Some(granted) = granted {
+        granted.unlock_memory();
+    }
     let link = client.take().map(|c| {
         let s = c.stats();
         let line = format!(
@@ -237,9 +254,12 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
         println!("{line}");
     }
     println!(
-        "{} ticks, longest period {:.2} ms, {} command errors, safety at the end: {:?}",
+        "{} ticks, longest period {:.2} ms, {} overruns ({} ticks skipped, {} stale commands withheld), {} command errors, safety at the end: {:?}",
         summary.ticks,
         summary.max_period_s * 1e3,
+        summary.overruns,
+        summary.skipped_ticks,
+        summary.stale_commands,
         summary.command_errors,
         summary.final_safety
     );
