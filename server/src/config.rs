@@ -10,8 +10,14 @@
 //! [scheduler]
 //! max_batch = 1
 //! max_wait_ms = 2.0
+//! max_image_pixels = 16777216
+//! [http_limits]
+//! header_timeout_ms = 10000
+//! [grpc_limits]
+//! first_message_timeout_ms = 5000
 //! [sessions]
 //! max_sessions = 64
+//! max_subscribers = 8
 //! [gate]
 //! n_on = 8
 //! ```
@@ -23,6 +29,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::gate::GateConfig;
+use crate::limits::{GrpcLimits, HttpLimits, count_in, millis_in, seconds_in};
 use crate::scheduler::SchedulerConfig;
 use crate::session::SessionLimits;
 
@@ -44,6 +51,13 @@ pub struct ServerConfig {
     pub keepalive_ms: u64,
     /// Detector runs before the server reports ready. Default 2.
     pub warmup_runs: usize,
+    /// Pixels a frame may declare at most (width x height, read from its header before any
+    /// decoding): a small PNG can declare 23000 x 23000. Default 4096 x 4096, well above 4K video.
+    pub max_image_pixels: u64,
+    /// HTTP connection limits and timeouts.
+    pub http_limits: HttpLimits,
+    /// gRPC connection limits and timeouts.
+    pub grpc_limits: GrpcLimits,
     /// Detector post-processing and threads.
     pub detector: DetectorSettings,
     /// The inference queue.
@@ -64,6 +78,9 @@ impl Default for ServerConfig {
             drain_timeout_s: 10.0,
             keepalive_ms: 250,
             warmup_runs: 2,
+            max_image_pixels: 4096 * 4096,
+            http_limits: HttpLimits::default(),
+            grpc_limits: GrpcLimits::default(),
             detector: DetectorSettings::default(),
             scheduler: SchedulerConfig::default(),
             sessions: SessionLimits::default(),
@@ -131,24 +148,22 @@ impl ServerConfig {
             return Err(Error::Config { name: "detector.instances", message: format!("{}: must be 1..=64", d.instances) });
         }
         self.gate.validate()?;
-        if self.sessions.max_sessions == 0 {
-            return Err(Error::Config { name: "sessions.max_sessions", message: "must be at least 1".into() });
-        }
-        if !(self.sessions.idle_s.is_finite() && self.sessions.idle_s > 0.0) {
-            return Err(Error::Config { name: "sessions.idle_s", message: format!("{}: must be > 0", self.sessions.idle_s) });
-        }
-        if self.request_timeout_ms == 0 {
-            return Err(Error::Config { name: "request_timeout_ms", message: "must be > 0".into() });
-        }
+        let s = &self.sessions;
+        count_in("sessions.max_sessions", s.max_sessions, 1..=100_000)?;
+        count_in("sessions.max_subscribers", s.max_subscribers, 1..=1024)?;
+        count_in("sessions.max_gaze_per_request", s.max_gaze_per_request, 1..=1_000_000)?;
+        // A week at most: the reaper and `Duration::from_secs_f64` take it as it is.
+        seconds_in("sessions.idle_s", s.idle_s, 0.01..=604_800.0)?;
+        millis_in("request_timeout_ms", self.request_timeout_ms, 1..=600_000)?;
         if self.max_body_bytes < 1024 {
             return Err(Error::Config { name: "max_body_bytes", message: format!("{}: must be at least 1024", self.max_body_bytes) });
         }
-        if !(self.drain_timeout_s.is_finite() && self.drain_timeout_s >= 0.0) {
-            return Err(Error::Config { name: "drain_timeout_s", message: format!("{}: must be >= 0", self.drain_timeout_s) });
+        seconds_in("drain_timeout_s", self.drain_timeout_s, 0.0..=3600.0)?;
+        millis_in("keepalive_ms", self.keepalive_ms, 1..=60_000)?;
+        if !(1..=1 << 28).contains(&self.max_image_pixels) {
+            return Err(Error::Config { name: "max_image_pixels", message: format!("{}: must be 1..={}", self.max_image_pixels, 1u64 << 28) });
         }
-        if self.keepalive_ms == 0 {
-            return Err(Error::Config { name: "keepalive_ms", message: "must be > 0".into() });
-        }
+        crate::limits::validate(&self.http_limits, &self.grpc_limits)?;
         Ok(())
     }
 }
@@ -175,5 +190,51 @@ mod tests {
         std::fs::write(&p, "[gate]\nrho_on = 2.0\n").unwrap();
         assert!(ServerConfig::load(&p).unwrap_err().to_string().contains("rho_on"));
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn every_duration_is_range_checked_at_load_naming_its_key() {
+        // Each of these passed the old validation and panicked later in `Duration::from_secs_f64`
+        // (the reaper, shutdown) or overflowed a deadline.
+        let dir = tempfile_dir("durations");
+        let p = dir.join("serve.toml");
+        for (toml, key) in [
+            ("[sessions]\nidle_s = 1e20\n", "sessions.idle_s"),
+            ("[sessions]\nidle_s = nan\n", "sessions.idle_s"),
+            ("[sessions]\nidle_s = 0.0\n", "sessions.idle_s"),
+            ("drain_timeout_s = 1e20\n", "drain_timeout_s"),
+            ("drain_timeout_s = -1.0\n", "drain_timeout_s"),
+            ("drain_timeout_s = inf\n", "drain_timeout_s"),
+            ("request_timeout_ms = 9999999999999\n", "request_timeout_ms"),
+            ("request_timeout_ms = 0\n", "request_timeout_ms"),
+            ("keepalive_ms = 0\n", "keepalive_ms"),
+            ("[scheduler]\nmax_wait_ms = 1e20\n", "max_wait_ms"),
+            ("[http_limits]\nheader_timeout_ms = 0\n", "http_limits.header_timeout_ms"),
+            ("[http_limits]\nbody_timeout_ms = 99999999999\n", "http_limits.body_timeout_ms"),
+            ("[grpc_limits]\ntimeout_ms = 0\n", "grpc_limits.timeout_ms"),
+            ("[grpc_limits]\nkeepalive_interval_ms = 1\n", "grpc_limits.keepalive_interval_ms"),
+            ("[grpc_limits]\nkeepalive_timeout_ms = 99999999999\n", "grpc_limits.keepalive_timeout_ms"),
+            ("[grpc_limits]\nfirst_message_timeout_ms = 0\n", "grpc_limits.first_message_timeout_ms"),
+            ("[http_limits]\nmax_connections = 0\n", "http_limits.max_connections"),
+            ("[grpc_limits]\nmax_concurrent_streams = 0\n", "grpc_limits.max_concurrent_streams"),
+            ("[sessions]\nmax_subscribers = 0\n", "sessions.max_subscribers"),
+            ("[sessions]\nmax_gaze_per_request = 0\n", "sessions.max_gaze_per_request"),
+            ("max_image_pixels = 0\n", "max_image_pixels"),
+        ] {
+            std::fs::write(&p, toml).unwrap();
+            let e = ServerConfig::load(&p).expect_err(toml).to_string();
+            assert!(e.contains(key), "{toml:?}: {e}");
+        }
+        // The defaults and the edges of the ranges load.
+        std::fs::write(&p, "drain_timeout_s = 0.0\n[sessions]\nidle_s = 604800.0\n").unwrap();
+        ServerConfig::load(&p).unwrap();
+        ServerConfig::default().validate().unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    fn tempfile_dir(name: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("gazegate-config-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
     }
 }

@@ -5,16 +5,17 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use image::{ImageFormat, RgbImage};
+use image::RgbImage;
 
 use crate::config::ServerConfig;
+use crate::decode::CheckedImage;
 use crate::detect::{Detect, ModelMeta};
 use crate::error::{Error, Result};
 use crate::gate::{Detection, GateConfig, GazePoint, ResolvedGaze};
 use crate::metrics::{EdgeLabels, Metrics};
 use crate::scheduler::Scheduler;
 use crate::session::{FrameOutcome, Session, SessionSnapshot, Sessions, edge_label};
-use crate::sync::TimedGaze;
+use crate::sync::{GazeBatch, TimedGaze};
 
 /// One frame as it arrives.
 #[derive(Debug, Clone)]
@@ -55,25 +56,11 @@ pub struct Core {
     started: Instant,
 }
 
-/// The format of a body, which must be JPEG or PNG (from its first bytes).
-pub(crate) fn image_format(bytes: &[u8]) -> Result<ImageFormat> {
-    let format = image::guess_format(bytes).map_err(|_| Error::Image("the body is not a JPEG or PNG image".into()))?;
-    if !matches!(format, ImageFormat::Jpeg | ImageFormat::Png) {
-        return Err(Error::Image(format!("the body is a {format:?} image; send JPEG or PNG")));
-    }
-    Ok(format)
-}
-
-/// Decode a JPEG or PNG body (any other format is refused).
+/// Decode a JPEG or PNG body (any other format is refused, as is one declaring more than
+/// the default `max_image_pixels`).
 pub fn decode_image(bytes: &[u8]) -> Result<RgbImage> {
-    decode_as(bytes, image_format(bytes)?)
-}
-
-/// Decode a body of a known format.
-pub(crate) fn decode_as(bytes: &[u8], format: ImageFormat) -> Result<RgbImage> {
-    let im = image::load_from_memory_with_format(bytes, format)
-        .map_err(|e| Error::Image(format!("the {format:?} body cannot be decoded: {e}")))?;
-    Ok(im.into_rgb8())
+    let max = ServerConfig::default().max_image_pixels;
+    crate::decode::decode_as(bytes, crate::decode::image_format(bytes)?, max)
 }
 
 impl Core {
@@ -117,6 +104,9 @@ impl Core {
             Error::Overloaded { .. } => self.metrics.reject("queue_full"),
             Error::Timeout { .. } => self.metrics.reject("timeout"),
             Error::TooManySessions { .. } => self.metrics.reject("too_many_sessions"),
+            Error::ImageTooLarge { .. } => self.metrics.reject("image_too_large"),
+            Error::TooManySamples { .. } => self.metrics.reject("too_many_samples"),
+            Error::TooManySubscribers { .. } => self.metrics.reject("too_many_subscribers"),
             _ => {}
         }
     }
@@ -124,6 +114,8 @@ impl Core {
     /// Decode and detect (the instance that runs the frame decodes it, off the async workers);
     /// returns the image size and the detections.
     async fn detect_image(&self, image: bytes::Bytes) -> Result<((u32, u32), Vec<Detection>)> {
+        // The header is read here, so a frame too large to decode never takes a queue slot.
+        let image = CheckedImage::new(image, self.config.max_image_pixels).inspect_err(|e| self.count_rejection(e))?;
         self.scheduler.detect(image, self.timeout()).await.inspect_err(|e| self.count_rejection(e))
     }
 
@@ -162,12 +154,26 @@ impl Core {
         n
     }
 
-    /// Add gaze samples to a session's buffer: (accepted, now buffered).
+    /// Add gaze samples to a session's buffer: (accepted, now buffered). At most
+    /// `sessions.max_gaze_per_request` per call; sorted before the session is locked, then
+    /// merged in one pass under the lock.
     pub async fn push_gaze(&self, id: &str, samples: &[TimedGaze]) -> Result<(usize, usize)> {
+        let max = self.config.sessions.max_gaze_per_request;
+        if samples.len() > max {
+            let e = Error::TooManySamples { count: samples.len(), max };
+            self.count_rejection(&e);
+            return Err(e);
+        }
         let s = self.sessions.get(id)?;
+        let batch = GazeBatch::new(samples);
         let mut state = s.state.lock().await;
-        let accepted = samples.iter().filter(|g| state.gaze.push(**g)).count();
-        Ok((accepted, state.gaze.len()))
+        state.gaze.merge(&batch);
+        Ok((batch.len(), state.gaze.len()))
+    }
+
+    /// Subscribe to a session's decisions, at most `sessions.max_subscribers` at once.
+    pub fn subscribe(&self, id: &str) -> Result<tokio::sync::broadcast::Receiver<Arc<FrameOutcome>>> {
+        self.sessions.get(id)?.subscribe(self.config.sessions.max_subscribers).inspect_err(|e| self.count_rejection(e))
     }
 
     /// One frame through detection and the session's gate.

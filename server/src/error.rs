@@ -28,6 +28,38 @@ pub enum Error {
     /// An image could not be decoded.
     #[error("image: {0}")]
     Image(String),
+    /// A frame declares more pixels than the server decodes (read from its header, before any
+    /// decoding).
+    #[error("image_too_large: the {format} image declares {width} x {height} = {pixels} pixels, more than max_image_pixels = {max}", pixels = u64::from(*width) * u64::from(*height))]
+    ImageTooLarge {
+        /// `PNG` or `JPEG`.
+        format: &'static str,
+        /// Declared width.
+        width: u32,
+        /// Declared height.
+        height: u32,
+        /// The limit, pixels.
+        max: u64,
+    },
+    /// A gaze batch holds more samples than one request may carry.
+    #[error("too_many_samples: {count} gaze samples in one request, more than max_gaze_per_request = {max}")]
+    TooManySamples {
+        /// Samples sent.
+        count: usize,
+        /// The limit.
+        max: usize,
+    },
+    /// A session already has as many decision subscribers as it may.
+    #[error("session {session:?} already has {max} subscribers (sessions.max_subscribers)")]
+    TooManySubscribers {
+        /// The session.
+        session: String,
+        /// The limit.
+        max: usize,
+    },
+    /// A frame's decoding, letterboxing or inference panicked; the instance lives on.
+    #[error("internal: {0} panicked (the frame was dropped; the model instance serves on)")]
+    Panicked(String),
     /// No such session.
     #[error("unknown session {0:?}")]
     UnknownSession(String),

@@ -45,12 +45,13 @@ impl GrpcService {
 pub fn status_of(e: Error) -> Status {
     let msg = e.to_string();
     let mut s = match e {
-        Error::Config { .. } | Error::ConfigFile { .. } | Error::Image(_) => Status::invalid_argument(msg),
+        Error::Config { .. } | Error::ConfigFile { .. } | Error::Image(_) | Error::ImageTooLarge { .. } => Status::invalid_argument(msg),
+        Error::TooManySamples { .. } => Status::out_of_range(msg),
         Error::UnknownSession(_) => Status::not_found(msg),
-        Error::TooManySessions { .. } | Error::Overloaded { .. } => Status::resource_exhausted(msg),
+        Error::TooManySessions { .. } | Error::TooManySubscribers { .. } | Error::Overloaded { .. } => Status::resource_exhausted(msg),
         Error::Timeout { .. } => Status::deadline_exceeded(msg),
         Error::ShuttingDown => Status::unavailable(msg),
-        Error::Detector(_) | Error::Io { .. } => Status::internal(msg),
+        Error::Detector(_) | Error::Panicked(_) | Error::Io { .. } => Status::internal(msg),
     };
     if matches!(s.code(), tonic::Code::ResourceExhausted | tonic::Code::Unavailable) {
         s.metadata_mut().insert("retry-after", tonic::metadata::MetadataValue::from_static("1"));
@@ -107,7 +108,12 @@ impl GazeGate for GrpcService {
     async fn stream_frames(&self, req: Request<Streaming<v1::StreamFramesRequest>>) -> Result<Response<Self::StreamFramesStream>, Status> {
         let mut inbound = req.into_inner();
         let core = Arc::clone(&self.core);
-        let first = inbound.message().await?.and_then(|m| m.item);
+        // An opened stream that never names its session would hold its task and connection.
+        let wait = Duration::from_millis(core.config.grpc_limits.first_message_timeout_ms);
+        let first = tokio::time::timeout(wait, inbound.message()).await.map_err(|_| {
+            Status::deadline_exceeded(format!("no first StreamFrames message within grpc_limits.first_message_timeout_ms = {} ms", wait.as_millis()))
+        })??;
+        let first = first.and_then(|m| m.item);
         let Some(Item::SessionId(id)) = first else {
             return Err(Status::invalid_argument("the first StreamFrames message must carry session_id"));
         };
@@ -166,10 +172,8 @@ impl GazeGate for GrpcService {
     type SubscribeDecisionsStream = BoxStream<v1::DecisionEvent>;
 
     async fn subscribe_decisions(&self, req: Request<v1::SubscribeDecisionsRequest>) -> Result<Response<Self::SubscribeDecisionsStream>, Status> {
-        let session = self.core.sessions.get(&req.get_ref().session_id).map_err(status_of)?;
         // Hold only the receiver: the stream ends when the session is removed.
-        let mut decisions = session.subscribe();
-        drop(session);
+        let mut decisions = self.core.subscribe(&req.get_ref().session_id).map_err(status_of)?;
         let core = Arc::clone(&self.core);
         let keepalive = Duration::from_millis(core.config.keepalive_ms);
         let (tx, rx) = mpsc::channel(16);

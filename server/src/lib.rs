@@ -24,11 +24,14 @@
 mod config;
 mod convert;
 mod core;
+mod decode;
 mod detect;
 mod error;
 pub mod gate;
 pub mod grpc;
 pub mod http;
+mod limits;
+mod listen;
 mod metrics;
 mod onnx;
 mod scheduler;
@@ -38,16 +41,18 @@ pub mod sync;
 
 pub use config::{DetectorSettings, ServerConfig};
 pub use core::{Core, Detected, FrameInput, decode_image};
+pub use decode::CheckedImage;
 pub use detect::{Detect, ModelMeta};
 pub use error::{Error, Result};
 pub use gate::{
     Detection, DwellWindow, Edge, Gate, GateClasses, GateConfig, GateLevel, GateStep, GazePoint, GazeStatus, GazeUnits, Hits,
     ResolvedGaze, WindowsAtEdge, hit_test,
 };
+pub use limits::{GrpcLimits, HttpLimits};
 pub use metrics::Metrics;
 pub use onnx::OrtDetector;
 pub use gazegate_infer::{PostprocessConfig, SessionConfig};
 pub use scheduler::{Scheduler, SchedulerConfig};
 pub use server::Server;
 pub use session::{FrameOutcome, SessionLimits, SessionSnapshot};
-pub use sync::{GazeBuffer, Pairing, TimedGaze};
+pub use sync::{GazeBatch, GazeBuffer, Pairing, TimedGaze};

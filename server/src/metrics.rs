@@ -63,6 +63,12 @@ pub struct Metrics {
     pub rejections: Family<RejectLabels, Counter>,
     /// Frames through the gate.
     pub frames: Counter,
+    /// Frames whose decoding or inference panicked (each answered 500, the instance lived).
+    pub panics: Counter,
+    /// Worker loops restarted after a panic outside a frame.
+    pub instance_restarts: Counter,
+    /// Model instances serving the queue.
+    pub instances_live: Gauge,
 }
 
 impl Default for Metrics {
@@ -91,7 +97,13 @@ impl Metrics {
         registry.register("rejections", "Requests refused by reason", rejections.clone());
         let frames = Counter::default();
         registry.register("frames", "Frames through the gate", frames.clone());
-        Self { registry, requests, inference_seconds, batch_size, queue_depth, sessions, edges, rejections, frames }
+        let panics = Counter::default();
+        registry.register("panics", "Frames whose decoding or inference panicked", panics.clone());
+        let instance_restarts = Counter::default();
+        registry.register("instance_restarts", "Model instance loops restarted after a panic", instance_restarts.clone());
+        let instances_live = Gauge::default();
+        registry.register("instances_live", "Model instances serving the queue", instances_live.clone());
+        Self { registry, requests, inference_seconds, batch_size, queue_depth, sessions, edges, rejections, frames, panics, instance_restarts, instances_live }
     }
 
     /// Record one request.

@@ -12,18 +12,24 @@
 //! retry hint) instead of growing without bound. A caller that gave up (timed out,
 //! disconnected) is skipped before the batch runs. Shutdown stops admission and drains what is
 //! queued.
+//!
+//! A panic in a frame's decoding, letterboxing or inference is caught per job: that frame is
+//! answered [`Error::Panicked`] (HTTP 500 `internal`) and the instance serves on; a panic in the
+//! worker's own loop restarts the loop on the same detector. [`Scheduler::instances`] counts the
+//! live instances (`/readyz`, gRPC health).
 
+use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
-use image::{ImageFormat, RgbImage};
+use image::RgbImage;
 use serde::{Deserialize, Serialize};
 use tokio::sync::oneshot;
 
-use crate::core::{decode_as, image_format};
+use crate::decode::CheckedImage;
 use crate::detect::{Detect, ModelMeta};
 use crate::error::{Error, Result};
 use crate::gate::Detection;
@@ -72,8 +78,7 @@ type Answer = Result<((u32, u32), Vec<Detection>)>;
 /// An encoded frame, which the instance that runs it decodes: on its own core, between its
 /// inferences, rather than on yet another thread competing for the cores.
 struct Job {
-    image: bytes::Bytes,
-    format: ImageFormat,
+    image: CheckedImage,
     reply: oneshot::Sender<Answer>,
 }
 
@@ -82,6 +87,9 @@ pub struct Scheduler {
     tx: Sender<Job>,
     capacity: usize,
     closing: Arc<AtomicBool>,
+    /// Instances whose worker thread is running.
+    live: Arc<AtomicUsize>,
+    started: usize,
     workers: std::sync::Mutex<Vec<JoinHandle<()>>>,
     warm: std::sync::Mutex<Vec<oneshot::Receiver<Result<()>>>>,
     meta: ModelMeta,
@@ -107,7 +115,9 @@ impl Scheduler {
         let (tx, rx) = crossbeam_channel::bounded(config.queue_capacity);
         let closing = Arc::new(AtomicBool::new(false));
         let idle = Arc::new(AtomicUsize::new(0));
+        let live = Arc::new(AtomicUsize::new(0));
         let solo = instances.len() == 1;
+        let started = instances.len();
         let mut workers = Vec::with_capacity(instances.len());
         let mut warm = Vec::with_capacity(instances.len());
         for (i, detector) in instances.into_iter().enumerate() {
@@ -122,6 +132,7 @@ impl Scheduler {
                 max_wait: Duration::from_secs_f64(config.max_wait_ms / 1e3),
                 closing: Arc::clone(&closing),
                 metrics: Arc::clone(&metrics),
+                _live: Live::count(&live),
             };
             let handle = std::thread::Builder::new()
                 .name(format!("gazegate-infer-{i}"))
@@ -144,6 +155,8 @@ impl Scheduler {
             tx,
             capacity: config.queue_capacity,
             closing,
+            live,
+            started,
             workers: std::sync::Mutex::new(workers),
             warm: std::sync::Mutex::new(warm),
             meta,
@@ -160,9 +173,14 @@ impl Scheduler {
         Ok(())
     }
 
-    /// Model instances serving the queue (0 after shutdown).
+    /// Model instances serving the queue now (0 after shutdown).
     pub fn instances(&self) -> usize {
-        self.workers.lock().unwrap_or_else(|p| p.into_inner()).len()
+        self.live.load(Ordering::Acquire)
+    }
+
+    /// Model instances started.
+    pub fn instances_started(&self) -> usize {
+        self.started
     }
 
     /// The model served.
@@ -175,25 +193,23 @@ impl Scheduler {
         self.tx.len()
     }
 
-    /// Queue one JPEG or PNG; the answer arrives on the returned receiver. Fails at once when
-    /// the body is not JPEG or PNG (so it never takes a queue slot), the queue is full, or the
-    /// scheduler is shutting down.
-    fn submit(&self, image: bytes::Bytes) -> Result<oneshot::Receiver<Answer>> {
-        let format = image_format(&image)?;
+    /// Queue one checked frame; the answer arrives on the returned receiver. Fails at once when
+    /// the queue is full or the scheduler is shutting down.
+    fn submit(&self, image: CheckedImage) -> Result<oneshot::Receiver<Answer>> {
         if self.closing.load(Ordering::Acquire) {
             return Err(Error::ShuttingDown);
         }
         let (reply, rx) = oneshot::channel();
-        match self.tx.try_send(Job { image, format, reply }) {
+        match self.tx.try_send(Job { image, reply }) {
             Ok(()) => Ok(rx),
             Err(TrySendError::Full(_)) => Err(Error::Overloaded { capacity: self.capacity }),
             Err(TrySendError::Disconnected(_)) => Err(Error::ShuttingDown),
         }
     }
 
-    /// Queue one JPEG or PNG and wait, at most `timeout`, for its size and detections. A body
-    /// that is not JPEG or PNG, or does not decode, is [`Error::Image`].
-    pub async fn detect(&self, image: bytes::Bytes, timeout: Duration) -> Answer {
+    /// Queue one checked frame and wait, at most `timeout`, for its size and detections. A body
+    /// that does not decode is [`Error::Image`].
+    pub async fn detect(&self, image: CheckedImage, timeout: Duration) -> Answer {
         let rx = self.submit(image)?;
         match tokio::time::timeout(timeout, rx).await {
             Ok(Ok(result)) => result,
@@ -229,14 +245,49 @@ struct Worker {
     max_wait: Duration,
     closing: Arc<AtomicBool>,
     metrics: Arc<Metrics>,
+    _live: Live,
+}
+
+/// One live instance in the count while its worker runs (dropped on return and on unwinding).
+struct Live(Arc<AtomicUsize>);
+
+impl Live {
+    fn count(live: &Arc<AtomicUsize>) -> Self {
+        live.fetch_add(1, Ordering::AcqRel);
+        Self(Arc::clone(live))
+    }
+}
+
+impl Drop for Live {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::AcqRel);
+    }
+}
+
+/// Run `f`, turning a panic into [`Error::Panicked`] naming `what` and the panic's message.
+fn contain<T>(what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+    catch_unwind(AssertUnwindSafe(f)).unwrap_or_else(|payload| {
+        let message = payload.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| payload.downcast_ref::<String>().cloned());
+        Err(Error::Panicked(format!("{what} ({})", message.unwrap_or_else(|| "no message".into()))))
+    })
 }
 
 impl Worker {
     fn run(mut self, warmup_runs: usize, warmed: oneshot::Sender<Result<()>>) {
         let (w, h) = self.detector.meta().input_size;
         let grey = vec![RgbImage::from_pixel(w.max(32), h.max(32), image::Rgb([114, 114, 114]))];
-        let warm = (0..warmup_runs).try_for_each(|_| self.detector.detect(&grey).map(drop));
+        let warm = (0..warmup_runs).try_for_each(|_| contain("warm-up inference", || self.detector.detect(&grey)).map(drop));
         let _ = warmed.send(warm);
+        // Jobs contain their own panics; one anywhere else in the loop restarts it on the same
+        // detector rather than losing the instance.
+        while catch_unwind(AssertUnwindSafe(|| self.serve())).is_err() {
+            self.metrics.instance_restarts.inc();
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    /// Take batches from the queue until shutdown.
+    fn serve(&mut self) {
         let poll = Duration::from_millis(20);
         loop {
             self.idle.fetch_add(1, Ordering::AcqRel);
@@ -285,12 +336,13 @@ impl Worker {
         // are answered at once.
         let (mut images, mut replies) = (Vec::with_capacity(batch.len()), Vec::with_capacity(batch.len()));
         for job in batch.into_iter().filter(|j| !j.reply.is_closed()) {
-            match decode_as(&job.image, job.format) {
+            match contain("decoding", || job.image.decode()) {
                 Ok(image) => {
                     images.push(image);
                     replies.push(job.reply);
                 }
                 Err(e) => {
+                    self.count_panic(&e);
                     let _ = job.reply.send(Err(e));
                 }
             }
@@ -300,27 +352,50 @@ impl Worker {
         }
         self.metrics.batch_size.observe(images.len() as f64);
         let t0 = Instant::now();
-        let result = self.detector.detect(&images);
+        let result = contain("inference", || self.detector.detect(&images));
         self.metrics.inference_seconds.observe(t0.elapsed().as_secs_f64());
-        match result {
-            Ok(per_image) if per_image.len() == replies.len() => {
-                for ((reply, dets), image) in replies.into_iter().zip(per_image).zip(&images) {
-                    let _ = reply.send(Ok((image.dimensions(), dets)));
-                }
+        self.count_panic_of(&result);
+        if matches!(result, Err(Error::Panicked(_))) && images.len() > 1 {
+            // Find the frame that panicked: alone, the others are answered as usual.
+            for (image, reply) in images.into_iter().zip(replies) {
+                let alone = contain("inference", || self.detector.detect(std::slice::from_ref(&image)));
+                self.count_panic_of(&alone);
+                answer(vec![reply], &[image], alone);
             }
-            Ok(per_image) => {
-                let msg = format!("{} results for a batch of {}", per_image.len(), replies.len());
-                for reply in replies {
-                    let _ = reply.send(Err(Error::Detector(msg.clone())));
-                }
-            }
-            Err(e) => {
-                let msg = e.to_string();
-                for reply in replies {
-                    let _ = reply.send(Err(Error::Detector(msg.clone())));
-                }
-            }
+            return;
         }
+        answer(replies, &images, result);
+    }
+
+    fn count_panic(&self, e: &Error) {
+        if matches!(e, Error::Panicked(_)) {
+            self.metrics.panics.inc();
+        }
+    }
+
+    fn count_panic_of<T>(&self, r: &Result<T>) {
+        if let Err(e) = r {
+            self.count_panic(e);
+        }
+    }
+}
+
+/// Send each frame of a batch its detections, or every frame the batch's error.
+fn answer(replies: Vec<oneshot::Sender<Answer>>, images: &[RgbImage], result: Result<Vec<Vec<Detection>>>) {
+    let (panicked, msg) = match result {
+        Ok(per_image) if per_image.len() == replies.len() => {
+            for ((reply, dets), image) in replies.into_iter().zip(per_image).zip(images) {
+                let _ = reply.send(Ok((image.dimensions(), dets)));
+            }
+            return;
+        }
+        Ok(per_image) => (false, format!("{} results for a batch of {}", per_image.len(), replies.len())),
+        Err(Error::Panicked(msg)) => (true, msg),
+        Err(e) => (false, e.to_string()),
+    };
+    for reply in replies {
+        let e = if panicked { Error::Panicked(msg.clone()) } else { Error::Detector(msg.clone()) };
+        let _ = reply.send(Err(e));
     }
 }
 
@@ -333,6 +408,7 @@ pub(crate) mod tests {
 
     /// A detector double: one box per image whose class is the image's red value at (0, 0),
     /// recording the batch sizes it saw and how many of its clones ran at once, optionally slow.
+    /// A batch holding a frame of red [`MARKED`] panics, the way a bug in letterboxing would.
     #[derive(Clone)]
     pub(crate) struct FakeDetector {
         pub batches: Arc<Mutex<Vec<usize>>>,
@@ -363,6 +439,9 @@ pub(crate) mod tests {
 
         fn detect(&mut self, images: &[RgbImage]) -> Result<Vec<Vec<Detection>>> {
             self.batches.lock().unwrap().push(images.len());
+            if images.iter().any(|im| im.get_pixel(0, 0)[0] == MARKED) {
+                panic!("marked frame");
+            }
             let now = self.running.fetch_add(1, Ordering::SeqCst) + 1;
             self.peak.fetch_max(now, Ordering::SeqCst);
             std::thread::sleep(self.delay);
@@ -381,11 +460,14 @@ pub(crate) mod tests {
         }
     }
 
+    /// The red value of a frame [`FakeDetector`] panics on.
+    pub(crate) const MARKED: u8 = 255;
+
     /// An 8x8 PNG whose red value is `class`.
-    pub(crate) fn image(class: u8) -> bytes::Bytes {
+    pub(crate) fn image(class: u8) -> CheckedImage {
         let mut png = Vec::new();
-        RgbImage::from_pixel(8, 8, image::Rgb([class, 0, 0])).write_to(&mut std::io::Cursor::new(&mut png), ImageFormat::Png).unwrap();
-        png.into()
+        RgbImage::from_pixel(8, 8, image::Rgb([class, 0, 0])).write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).unwrap();
+        CheckedImage::new(png.into(), 64).unwrap()
     }
 
     fn rt() -> tokio::runtime::Runtime {
@@ -471,6 +553,35 @@ pub(crate) mod tests {
         let s = Scheduler::start(vec![Box::new(det)], &SchedulerConfig::default(), 0, Arc::new(Metrics::new())).unwrap();
         let r = rt().block_on(s.detect(image(0), Duration::from_millis(20)));
         assert!(matches!(r, Err(Error::Timeout { ms: 20 })), "{r:?}");
+    }
+
+    #[test]
+    fn a_panicking_frame_gets_internal_and_the_instance_serves_on() {
+        let (det, batches) = FakeDetector::new(Duration::from_millis(5));
+        // A long batch wait, so the marked frame also shares batches with good ones.
+        let cfg = SchedulerConfig { queue_capacity: 16, max_batch: 4, max_wait_ms: 30.0 };
+        let metrics = Arc::new(Metrics::new());
+        let s = Arc::new(Scheduler::start(vec![Box::new(det)], &cfg, 0, Arc::clone(&metrics)).unwrap());
+        let rt = rt();
+        for round in 0..3 {
+            let results = rt.block_on(async {
+                let calls = [0, MARKED, 1].map(|red| {
+                    let s = Arc::clone(&s);
+                    tokio::spawn(async move { s.detect(image(red), Duration::from_secs(5)).await })
+                });
+                futures_util::future::join_all(calls).await
+            });
+            let r: Vec<_> = results.into_iter().map(|r| r.unwrap()).collect();
+            assert!(matches!(&r[1], Err(Error::Panicked(m)) if m.contains("inference") && m.contains("marked frame")), "round {round}: {:?}", r[1]);
+            assert_eq!(r[0].as_ref().unwrap().1[0].class, 0, "round {round}: a good frame in the same batch is answered");
+            assert_eq!(r[2].as_ref().unwrap().1[0].class, 1, "round {round}");
+            assert_eq!(s.instances(), 1, "round {round}: the instance lives");
+        }
+        assert!(batches.lock().unwrap().iter().any(|&n| n > 1), "the marked frame shared a batch: {:?}", batches.lock().unwrap());
+        assert!(metrics.panics.get() >= 3, "{}", metrics.panics.get());
+        assert_eq!(metrics.instance_restarts.get(), 0, "contained per job, not by restarting the loop");
+        s.shutdown();
+        assert_eq!(s.instances(), 0);
     }
 
     #[test]

@@ -10,8 +10,6 @@ use gazegate_api::v1::gaze_gate_server::GazeGateServer;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
-use tokio_stream::StreamExt;
-use tokio_stream::wrappers::TcpListenerStream;
 
 use crate::config::ServerConfig;
 use crate::core::Core;
@@ -38,6 +36,30 @@ async fn stopped(mut rx: watch::Receiver<bool>) {
     let _ = rx.wait_for(|s| *s).await;
 }
 
+/// Keep the gRPC health status in step with readiness: SERVING once warmed while some model
+/// instance lives, NOT_SERVING otherwise (the count itself is in `/readyz` and `/metrics`).
+async fn report_health(core: Arc<Core>, health: tonic_health::server::HealthReporter, stop: watch::Receiver<bool>) {
+    let mut tick = tokio::time::interval(Duration::from_millis(100));
+    let mut serving = false;
+    let halt = stopped(stop);
+    tokio::pin!(halt);
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {}
+            _ = &mut halt => break,
+        }
+        let now = core.is_ready() && core.scheduler.instances() > 0;
+        if now != serving {
+            serving = now;
+            if now {
+                health.set_serving::<GazeGateServer<GrpcService>>().await;
+            } else {
+                health.set_not_serving::<GazeGateServer<GrpcService>>().await;
+            }
+        }
+    }
+}
+
 impl Server {
     /// Bind both listeners and start serving; the model warms up in the background
     /// (`/readyz` and the gRPC health status turn ready when it is done). `instances` are the
@@ -53,15 +75,7 @@ impl Server {
         let mut tasks = vec![];
 
         let router = crate::http::router(Arc::clone(&core));
-        let rx = stop_rx.clone();
-        tasks.push(tokio::spawn(async move {
-            // Small request/answer exchanges: Nagle's algorithm would hold a frame's last
-            // segment for the peer's delayed ACK (up to 40 ms on Linux).
-            let http = axum::serve::ListenerExt::tap_io(http, |tcp| {
-                let _ = tcp.set_nodelay(true);
-            });
-            let _ = axum::serve(http, router).with_graceful_shutdown(stopped(rx)).await;
-        }));
+        tasks.push(tokio::spawn(crate::listen::serve_http(http, router, core.config.http_limits.clone(), stop_rx.clone())));
 
         let (health, health_service) = tonic_health::server::health_reporter();
         health.set_not_serving::<GazeGateServer<GrpcService>>().await;
@@ -74,15 +88,19 @@ impl Server {
             .max_decoding_message_size(max_message)
             .max_encoding_message_size(max_message);
         let rx = stop_rx.clone();
+        let limits = core.config.grpc_limits.clone();
+        let ms = Duration::from_millis;
         tasks.push(tokio::spawn(async move {
             let _ = tonic::transport::Server::builder()
+                .timeout(ms(limits.timeout_ms))
+                .concurrency_limit_per_connection(limits.concurrency_per_connection)
+                .max_concurrent_streams(limits.max_concurrent_streams)
+                .http2_keepalive_interval(Some(ms(limits.keepalive_interval_ms)))
+                .http2_keepalive_timeout(Some(ms(limits.keepalive_timeout_ms)))
                 .add_service(health_service)
                 .add_service(reflection)
                 .add_service(service)
-                // tonic's own TCP_NODELAY default does not apply to a given listener.
-                .serve_with_incoming_shutdown(TcpListenerStream::new(grpc).map(|conn| conn.inspect(|tcp| {
-                    let _ = tcp.set_nodelay(true);
-                })), stopped(rx))
+                .serve_with_incoming_shutdown(crate::listen::capped(grpc, limits.max_connections), stopped(rx))
                 .await;
         }));
 
@@ -103,8 +121,10 @@ impl Server {
         }));
 
         let warm_core = Arc::clone(&core);
+        tasks.push(tokio::spawn(report_health(Arc::clone(&core), health.clone(), stop_rx.clone())));
         let warmup = tokio::spawn(async move {
             warm_core.warm_up().await?;
+            // At once, so that health says SERVING when `ready` returns.
             health.set_serving::<GazeGateServer<GrpcService>>().await;
             Ok(())
         });

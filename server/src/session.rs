@@ -25,11 +25,16 @@ pub struct SessionLimits {
     pub max_sessions: usize,
     /// Idle time after which a session is removed, seconds. Default 120.
     pub idle_s: f64,
+    /// `SubscribeDecisions` streams per session at most (the controller needs one, a logger
+    /// or a dashboard another). Default 8.
+    pub max_subscribers: usize,
+    /// Gaze samples per request at most (a 200 Hz tracker sends 10,000 in 50 s). Default 10000.
+    pub max_gaze_per_request: usize,
 }
 
 impl Default for SessionLimits {
     fn default() -> Self {
-        Self { max_sessions: 64, idle_s: 120.0 }
+        Self { max_sessions: 64, idle_s: 120.0, max_subscribers: 8, max_gaze_per_request: 10_000 }
     }
 }
 
@@ -75,6 +80,8 @@ pub struct Session {
     pub state: tokio::sync::Mutex<SessionState>,
     last_used: Mutex<Instant>,
     decisions: broadcast::Sender<Arc<FrameOutcome>>,
+    /// Held while counting and adding a subscriber, so concurrent subscribers cannot pass the cap.
+    subscribing: Mutex<()>,
 }
 
 impl Session {
@@ -87,9 +94,14 @@ impl Session {
         now.saturating_duration_since(*self.last_used.lock().unwrap_or_else(|p| p.into_inner()))
     }
 
-    /// Subscribe to this session's decisions (ends when the session is removed).
-    pub fn subscribe(&self) -> broadcast::Receiver<Arc<FrameOutcome>> {
-        self.decisions.subscribe()
+    /// Subscribe to this session's decisions (ends when the session is removed), unless it
+    /// already has `max` subscribers. A subscriber counts until its receiver is dropped.
+    pub fn subscribe(&self, max: usize) -> Result<broadcast::Receiver<Arc<FrameOutcome>>> {
+        let _one_at_a_time = self.subscribing.lock().unwrap_or_else(|p| p.into_inner());
+        if self.decisions.receiver_count() >= max {
+            return Err(Error::TooManySubscribers { session: self.id.clone(), max });
+        }
+        Ok(self.decisions.subscribe())
     }
 
     /// Publish a decision to subscribers (none listening is fine).
@@ -177,6 +189,7 @@ impl Sessions {
             state: tokio::sync::Mutex::new(SessionState { gate, gaze: GazeBuffer::default() }),
             last_used: Mutex::new(Instant::now()),
             decisions,
+            subscribing: Mutex::new(()),
         });
         table.insert(id, Arc::clone(&session));
         Ok(session)
@@ -223,7 +236,7 @@ mod tests {
 
     #[test]
     fn the_table_is_bounded_and_ids_are_unique() {
-        let s = Sessions::new(SessionLimits { max_sessions: 2, idle_s: 60.0 });
+        let s = Sessions::new(SessionLimits { max_sessions: 2, idle_s: 60.0, ..Default::default() });
         let a = s.create(GateConfig::default()).unwrap();
         let b = s.create(GateConfig::default()).unwrap();
         assert_ne!(a.id, b.id);
@@ -236,7 +249,7 @@ mod tests {
 
     #[test]
     fn idle_sessions_expire_and_used_ones_stay() {
-        let s = Sessions::new(SessionLimits { max_sessions: 8, idle_s: 10.0 });
+        let s = Sessions::new(SessionLimits { max_sessions: 8, idle_s: 10.0, ..Default::default() });
         let a = s.create(GateConfig::default()).unwrap();
         let b = s.create(GateConfig::default()).unwrap();
         let later = Instant::now() + Duration::from_secs(11);
@@ -257,9 +270,21 @@ mod tests {
     fn a_removed_session_ends_its_subscriptions() {
         let s = Sessions::new(SessionLimits::default());
         let a = s.create(GateConfig::default()).unwrap();
-        let mut rx = a.subscribe();
+        let mut rx = a.subscribe(1).unwrap();
         s.remove(&a.id).unwrap();
         drop(a);
         assert!(matches!(rx.try_recv(), Err(broadcast::error::TryRecvError::Closed)));
+    }
+
+    #[test]
+    fn subscribers_are_capped_per_session_and_a_dropped_one_frees_its_place() {
+        let s = Sessions::new(SessionLimits::default());
+        let a = s.create(GateConfig::default()).unwrap();
+        let held: Vec<_> = (0..3).map(|_| a.subscribe(3).unwrap()).collect();
+        let e = a.subscribe(3).unwrap_err();
+        assert!(matches!(&e, Error::TooManySubscribers { max: 3, .. }), "{e}");
+        assert!(e.to_string().contains(&a.id), "{e}");
+        drop(held.into_iter().next());
+        assert!(a.subscribe(3).is_ok(), "room again once a subscriber is gone");
     }
 }

@@ -48,6 +48,38 @@ impl Pairing {
     }
 }
 
+/// One request's gaze samples, ready to merge: time-ordered, samples without a finite time
+/// dropped, one per timestamp (the last sent). Built before the session is locked.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct GazeBatch(Vec<TimedGaze>);
+
+impl GazeBatch {
+    /// Order `samples` for [`GazeBuffer::merge`].
+    pub fn new(samples: &[TimedGaze]) -> Self {
+        let mut v: Vec<_> = samples.iter().copied().filter(|s| s.t_s.is_finite()).collect();
+        // Stable: of samples at one time, the last sent ends last, and is the one kept.
+        v.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+        let mut out: Vec<TimedGaze> = Vec::with_capacity(v.len());
+        for s in v {
+            match out.last_mut() {
+                Some(last) if last.t_s == s.t_s => *last = s,
+                _ => out.push(s),
+            }
+        }
+        Self(out)
+    }
+
+    /// Samples with a finite time (distinct times).
+    pub fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    /// Whether it holds none.
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+}
+
 /// A bounded, time-ordered buffer of gaze samples.
 #[derive(Debug, Clone)]
 pub struct GazeBuffer {
@@ -101,6 +133,39 @@ impl GazeBuffer {
             self.samples.pop_front();
         }
         true
+    }
+
+    /// Merge a whole batch in one pass (what a request's samples go through: a batch of n
+    /// inserted one by one into the middle would cost n shifts of the buffer each). Ends as
+    /// [`GazeBuffer::push`] of each sample in order would: a batch sample at the time of a held
+    /// one replaces it, then the horizon and the count are applied.
+    pub fn merge(&mut self, batch: &GazeBatch) {
+        let incoming = &batch.0;
+        let Some(first) = incoming.first() else { return };
+        if self.samples.back().is_none_or(|s| s.t_s < first.t_s) {
+            self.samples.extend(incoming.iter().copied());
+        } else {
+            let held = std::mem::take(&mut self.samples);
+            let mut merged = VecDeque::with_capacity(held.len() + incoming.len());
+            let (mut a, mut b) = (held.into_iter().peekable(), incoming.iter().copied().peekable());
+            loop {
+                let next = match (a.peek(), b.peek()) {
+                    (Some(h), Some(n)) if h.t_s < n.t_s => a.next(),
+                    (Some(h), Some(n)) if h.t_s == n.t_s => {
+                        a.next();
+                        b.next()
+                    }
+                    (Some(_), Some(_)) | (None, Some(_)) => b.next(),
+                    (Some(_), None) => a.next(),
+                    (None, None) => break,
+                };
+                merged.extend(next);
+            }
+            self.samples = merged;
+        }
+        let newest = self.samples.back().map_or(f64::NEG_INFINITY, |s| s.t_s);
+        let keep_from = self.samples.partition_point(|s| s.t_s < newest - self.horizon_s).max(self.samples.len().saturating_sub(self.capacity));
+        self.samples.drain(..keep_from);
     }
 
     /// The sample nearest to `t_s` within `tolerance_s` (ties: the earlier sample).
@@ -222,5 +287,32 @@ mod tests {
             small.push(at(i as f64, 0.0));
         }
         assert_eq!(small.len(), 4);
+    }
+
+    #[test]
+    fn a_merged_batch_ends_as_pushing_each_sample_would() {
+        // Out of order, duplicates (within the batch and with held samples), a NaN time, spread
+        // beyond the horizon and the count: the merge must equal one push per sample.
+        let held: Vec<_> = (0..30).map(|i| at(i as f64 * 0.05, i as f64)).collect();
+        let mut batch: Vec<_> = (0..400).map(|i| at(((i * 37) % 200) as f64 * 0.013, 1000.0 + i as f64)).collect();
+        batch.push(at(f64::NAN, 0.0));
+        batch.push(at(0.5, -1.0));
+        for (capacity, horizon) in [(1000, 2.0), (50, 100.0), (1000, 0.3)] {
+            let (mut one_by_one, mut merged) = (GazeBuffer::new(capacity, horizon), GazeBuffer::new(capacity, horizon));
+            for &g in &held {
+                one_by_one.push(g);
+                merged.push(g);
+            }
+            let accepted = batch.iter().filter(|&&g| one_by_one.push(g)).count();
+            let b = GazeBatch::new(&batch);
+            merged.merge(&b);
+            assert_eq!(merged.samples, one_by_one.samples, "capacity {capacity}, horizon {horizon}");
+            assert_eq!(accepted, batch.len() - 1, "every sample with a time is accepted");
+            assert!(b.len() < accepted, "duplicates collapse in the batch: {}", b.len());
+        }
+        // The common case, a batch newer than everything held, appends.
+        let mut b = stream_50hz(5);
+        b.merge(&GazeBatch::new(&[at(0.2, 9.0), at(0.3, 9.0)]));
+        assert_eq!(b.len(), 7);
     }
 }

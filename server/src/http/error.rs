@@ -40,12 +40,15 @@ impl From<Error> for AppError {
         match e {
             Error::Config { .. } | Error::ConfigFile { .. } => Self::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_parameter", message),
             Error::Image(_) => Self::new(StatusCode::BAD_REQUEST, "bad_image", message),
+            Error::ImageTooLarge { .. } => Self::new(StatusCode::PAYLOAD_TOO_LARGE, "image_too_large", message),
+            Error::TooManySamples { .. } => Self::new(StatusCode::PAYLOAD_TOO_LARGE, "too_many_samples", message),
+            Error::TooManySubscribers { .. } => Self::new(StatusCode::SERVICE_UNAVAILABLE, "too_many_subscribers", message).retry(5),
             Error::UnknownSession(_) => Self::new(StatusCode::NOT_FOUND, "unknown_session", message),
             Error::TooManySessions { .. } => Self::new(StatusCode::SERVICE_UNAVAILABLE, "too_many_sessions", message).retry(5),
             Error::Overloaded { .. } => Self::new(StatusCode::SERVICE_UNAVAILABLE, "overloaded", message).retry(1),
             Error::Timeout { .. } => Self::new(StatusCode::GATEWAY_TIMEOUT, "timeout", message),
             Error::ShuttingDown => Self::new(StatusCode::SERVICE_UNAVAILABLE, "shutting_down", message).retry(1),
-            Error::Detector(_) | Error::Io { .. } => Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", message),
+            Error::Detector(_) | Error::Panicked(_) | Error::Io { .. } => Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", message),
         }
     }
 }

@@ -24,9 +24,11 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use axum::Router;
+use axum::body::Body;
 use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
+use axum::http::StatusCode;
 use axum::middleware::Next;
-use axum::response::Response;
+use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 
 pub use error::AppError;
@@ -51,6 +53,7 @@ pub fn router(core: Arc<Core>) -> Router {
         .route("/openapi.json", get(openapi::serve))
         .fallback(routes::not_found)
         .method_not_allowed_fallback(routes::method_not_allowed)
+        .layer(axum::middleware::from_fn_with_state(Arc::clone(&core), read_body))
         .layer(axum::middleware::from_fn_with_state(Arc::clone(&core), track))
         .layer(DefaultBodyLimit::max(limit))
         .with_state(core)
@@ -63,4 +66,30 @@ async fn track(State(core): State<Arc<Core>>, req: Request, next: Next) -> Respo
     let res = next.run(req).await;
     core.metrics.request("http", &route, res.status().as_str(), t0.elapsed().as_secs_f64());
     res
+}
+
+/// Read the whole body within `http_limits.body_timeout_ms` and `max_body_bytes` before the
+/// handler runs: a client that sends its body a byte at a time gets 408 instead of holding a
+/// connection and a handler for ever.
+async fn read_body(State(core): State<Arc<Core>>, req: Request, next: Next) -> Response {
+    let (parts, body) = req.into_parts();
+    let limits = &core.config.http_limits;
+    let bytes = match tokio::time::timeout(limits.body_timeout(), axum::body::to_bytes(body, core.config.max_body_bytes)).await {
+        Ok(Ok(bytes)) => bytes,
+        Ok(Err(e)) => return body_error(e, core.config.max_body_bytes).into_response(),
+        Err(_) => {
+            let message = format!("the request body did not arrive within http_limits.body_timeout_ms = {} ms", limits.body_timeout_ms);
+            return AppError::new(StatusCode::REQUEST_TIMEOUT, "body_timeout", message).into_response();
+        }
+    };
+    next.run(Request::from_parts(parts, Body::from(bytes))).await
+}
+
+/// A body that could not be read: too large (413), or cut off (400).
+fn body_error(e: axum::Error, limit: usize) -> AppError {
+    let source = e.into_inner();
+    if source.downcast_ref::<http_body_util::LengthLimitError>().is_some() {
+        return AppError::new(StatusCode::PAYLOAD_TOO_LARGE, "body_too_large", format!("the request body exceeds the length limit max_body_bytes = {limit} bytes"));
+    }
+    AppError::new(StatusCode::BAD_REQUEST, "bad_body", format!("the request body could not be read: {source}"))
 }

@@ -40,7 +40,7 @@ fn require_image(headers: &HeaderMap) -> Res<()> {
     responses(
         (status = 200, description = "Detections", body = json::DetectResponse),
         (status = 400, description = "Not a JPEG / PNG image", body = json::ErrorBody),
-        (status = 413, description = "Body too large", body = json::ErrorBody),
+        (status = 413, description = "Body too large, or the image declares more than max_image_pixels", body = json::ErrorBody),
         (status = 415, description = "Wrong content type", body = json::ErrorBody),
         (status = 503, description = "Overloaded (Retry-After)", body = json::ErrorBody),
     ))]
@@ -179,7 +179,7 @@ fn frame_input(q: FrameQuery, headers: &HeaderMap, image: Bytes) -> Res<FrameInp
         (status = 200, description = "The gate's decision", body = json::FrameDecision),
         (status = 400, description = "Bad image, timestamp or gaze", body = json::ErrorBody),
         (status = 404, description = "Unknown session", body = json::ErrorBody),
-        (status = 413, description = "Body too large", body = json::ErrorBody),
+        (status = 413, description = "Body too large, or the image declares more than max_image_pixels", body = json::ErrorBody),
         (status = 415, description = "Wrong content type", body = json::ErrorBody),
         (status = 422, description = "NaN gaze or timestamp", body = json::ErrorBody),
         (status = 503, description = "Overloaded (Retry-After)", body = json::ErrorBody),
@@ -207,6 +207,7 @@ pub async fn post_frame(
         (status = 200, description = "Accepted", body = json::GazeAccepted),
         (status = 400, description = "Malformed JSON", body = json::ErrorBody),
         (status = 404, description = "Unknown session", body = json::ErrorBody),
+        (status = 413, description = "More samples than max_gaze_per_request", body = json::ErrorBody),
     ))]
 pub async fn post_gaze(State(core): State<Arc<Core>>, Path(id): Path<String>, body: Result<Json<json::GazeBatch>, JsonRejection>) -> Res<Json<json::GazeAccepted>> {
     let Json(batch) = body?;
@@ -238,19 +239,28 @@ pub async fn healthz() -> &'static str {
     "ok\n"
 }
 
-/// Readiness: the model is loaded and warmed.
+/// Readiness: the model is loaded and warmed, and some instance of it is serving; the body
+/// says how many (`ready: 2 of 2 model instances live`).
 #[utoipa::path(get, path = "/readyz", tag = "ops", responses(
-    (status = 200, description = "Ready"),
-    (status = 503, description = "Warming up", body = json::ErrorBody),
+    (status = 200, description = "Ready, with the live instance count"),
+    (status = 503, description = "Warming up, or no model instance live", body = json::ErrorBody),
 ))]
-pub async fn readyz(State(core): State<Arc<Core>>) -> Res<&'static str> {
-    if core.is_ready() { Ok("ready\n") } else { Err(AppError::new(StatusCode::SERVICE_UNAVAILABLE, "not_ready", "the model is warming up")) }
+pub async fn readyz(State(core): State<Arc<Core>>) -> Res<String> {
+    let (live, started) = (core.scheduler.instances(), core.scheduler.instances_started());
+    if !core.is_ready() {
+        return Err(AppError::new(StatusCode::SERVICE_UNAVAILABLE, "not_ready", "the model is warming up"));
+    }
+    if live == 0 {
+        return Err(AppError::new(StatusCode::SERVICE_UNAVAILABLE, "no_instances", format!("0 of {started} model instances live")));
+    }
+    Ok(format!("ready: {live} of {started} model instances live\n"))
 }
 
 /// Prometheus text exposition.
 #[utoipa::path(get, path = "/metrics", tag = "ops", responses((status = 200, description = "Prometheus text", content_type = "text/plain")))]
 pub async fn metrics(State(core): State<Arc<Core>>) -> impl IntoResponse {
     core.metrics.queue_depth.set(core.scheduler.queued() as i64);
+    core.metrics.instances_live.set(core.scheduler.instances() as i64);
     ([(header::CONTENT_TYPE, "application/openmetrics-text; version=1.0.0; charset=utf-8")], core.metrics.render())
 }
 

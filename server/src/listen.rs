@@ -1,0 +1,128 @@
+//! Accepting connections within limits: at most `max_connections` open per listener (further
+//! clients wait in the kernel's listen backlog), and for HTTP, hyper's header read timeout, so a
+//! slow-loris client that sends its headers a byte at a time is dropped instead of holding a
+//! connection for ever. axum's own `serve` sets no timer, so the HTTP accept loop is here.
+
+use std::io;
+use std::pin::Pin;
+use std::sync::Arc;
+use std::task::{Context, Poll};
+use std::time::Duration;
+
+use futures_util::Stream;
+use hyper_util::rt::{TokioIo, TokioTimer};
+use hyper_util::service::TowerToHyperService;
+use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::{OwnedSemaphorePermit, Semaphore, watch};
+
+use crate::limits::HttpLimits;
+
+/// How long the accept loop pauses after a failed accept (out of file descriptors: retrying at
+/// once would spin).
+const ACCEPT_BACKOFF: Duration = Duration::from_millis(20);
+
+async fn stopped(mut rx: watch::Receiver<bool>) {
+    let _ = rx.wait_for(|s| *s).await;
+}
+
+/// The next connection, once one of `permits` is free; the permit travels with it.
+async fn accept(listener: &TcpListener, permits: &Arc<Semaphore>) -> (TcpStream, OwnedSemaphorePermit) {
+    let permit = Arc::clone(permits).acquire_owned().await.expect("the semaphore is never closed");
+    loop {
+        match listener.accept().await {
+            Ok((tcp, _)) => {
+                // Small request/answer exchanges: Nagle's algorithm would hold a frame's last
+                // segment for the peer's delayed ACK (up to 40 ms on Linux).
+                let _ = tcp.set_nodelay(true);
+                return (tcp, permit);
+            }
+            Err(_) => tokio::time::sleep(ACCEPT_BACKOFF).await,
+        }
+    }
+}
+
+/// Serve `router` on `listener` until `stop`, then let open connections finish their requests.
+pub(crate) async fn serve_http(listener: TcpListener, router: axum::Router, limits: HttpLimits, stop: watch::Receiver<bool>) {
+    let permits = Arc::new(Semaphore::new(limits.max_connections));
+    let mut http = hyper::server::conn::http1::Builder::new();
+    http.timer(TokioTimer::new()).header_read_timeout(limits.header_timeout());
+    let halt = stopped(stop.clone());
+    tokio::pin!(halt);
+    loop {
+        let (tcp, permit) = tokio::select! {
+            c = accept(&listener, &permits) => c,
+            _ = &mut halt => break,
+        };
+        let conn = http.serve_connection(TokioIo::new(tcp), TowerToHyperService::new(router.clone())).with_upgrades();
+        let stop = stop.clone();
+        tokio::spawn(async move {
+            let _permit = permit;
+            tokio::pin!(conn);
+            tokio::select! {
+                _ = conn.as_mut() => {}
+                _ = stopped(stop) => {
+                    conn.as_mut().graceful_shutdown();
+                    let _ = conn.await;
+                }
+            }
+        });
+    }
+    drop(listener);
+    // Every permit back: every connection has closed (an upgraded WebSocket returns its permit
+    // at the upgrade, and its session's end closes it).
+    let _ = permits.acquire_many(limits.max_connections as u32).await;
+}
+
+/// A gRPC connection holding its place under the listener's cap until it closes.
+#[derive(Debug)]
+pub(crate) struct Capped {
+    tcp: TcpStream,
+    _permit: OwnedSemaphorePermit,
+}
+
+/// The connections of `listener`, at most `max` open at once, for tonic's
+/// `serve_with_incoming_shutdown`.
+pub(crate) fn capped(listener: TcpListener, max: usize) -> impl Stream<Item = io::Result<Capped>> {
+    let permits = Arc::new(Semaphore::new(max));
+    futures_util::stream::unfold((listener, permits), |(listener, permits)| async move {
+        let (tcp, permit) = accept(&listener, &permits).await;
+        Some((Ok(Capped { tcp, _permit: permit }), (listener, permits)))
+    })
+}
+
+impl tonic::transport::server::Connected for Capped {
+    type ConnectInfo = <TcpStream as tonic::transport::server::Connected>::ConnectInfo;
+
+    fn connect_info(&self) -> Self::ConnectInfo {
+        self.tcp.connect_info()
+    }
+}
+
+impl AsyncRead for Capped {
+    fn poll_read(mut self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &mut ReadBuf<'_>) -> Poll<io::Result<()>> {
+        Pin::new(&mut self.tcp).poll_read(cx, buf)
+    }
+}
+
+impl AsyncWrite for Capped {
+    fn poll_write(mut self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &[u8]) -> Poll<io::Result<usize>> {
+        Pin::new(&mut self.tcp).poll_write(cx, buf)
+    }
+
+    fn poll_write_vectored(mut self: Pin<&mut Self>, cx: &mut Context<'_>, bufs: &[io::IoSlice<'_>]) -> Poll<io::Result<usize>> {
+        Pin::new(&mut self.tcp).poll_write_vectored(cx, bufs)
+    }
+
+    fn is_write_vectored(&self) -> bool {
+        self.tcp.is_write_vectored()
+    }
+
+    fn poll_flush(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        Pin::new(&mut self.tcp).poll_flush(cx)
+    }
+
+    fn poll_shutdown(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        Pin::new(&mut self.tcp).poll_shutdown(cx)
+    }
+}
