@@ -8,6 +8,7 @@ mod model;
 mod quantize;
 mod train;
 mod server;
+mod server_hardening;
 mod replay;
 mod util;
 #[path = "../dataset/tests/support/mod.rs"]

@@ -1,0 +1,368 @@
+//! The gaze-gate service under hostile input, slow clients and faults (issue 19, README
+//! "Hardening"): each test provokes the attack or fault on a real server on 127.0.0.1 and checks
+//! the answer. The real ONNX Runtime detector serves everything but the panic test, whose
+//! detector panics on purpose (the scheduler's containment is what it tests).
+
+use std::io::{Cursor, Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::time::{Duration, Instant};
+
+use futures_util::{SinkExt, StreamExt};
+use gazegate_api::v1;
+use gazegate_server::{Detect, Detection, ModelMeta, Server, ServerConfig};
+use tokio_tungstenite::tungstenite::Message;
+
+use crate::server::support::*;
+
+/// A PNG that declares `width` x `height` 8-bit RGB pixels but carries only its first `rows`
+/// rows, all black, deflated: a few tens of KB whose decoding would allocate width * height * 3
+/// bytes before finding that the data ends.
+fn png_bomb(width: u32, height: u32, rows: usize) -> Vec<u8> {
+    fn chunk(png: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
+        let mut crc = flate2::Crc::new();
+        crc.update(kind);
+        crc.update(data);
+        png.extend((data.len() as u32).to_be_bytes());
+        png.extend(kind);
+        png.extend(data);
+        png.extend(crc.sum().to_be_bytes());
+    }
+    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+    let mut ihdr = [width.to_be_bytes(), height.to_be_bytes()].concat();
+    ihdr.extend([8, 2, 0, 0, 0]); // 8 bits, RGB, deflate, adaptive filtering, not interlaced
+    chunk(&mut png, b"IHDR", &ihdr);
+    let row = vec![0u8; 1 + 3 * width as usize]; // filter type 0, then the pixels
+    let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::best());
+    for _ in 0..rows {
+        z.write_all(&row).unwrap();
+    }
+    chunk(&mut png, b"IDAT", &z.finish().unwrap());
+    chunk(&mut png, b"IEND", &[]);
+    png
+}
+
+/// `VmRSS` and `VmHWM` (peak resident) of this process, bytes. nextest runs each test in its own
+/// process, and the server runs inside it.
+fn memory() -> (u64, u64) {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap();
+    let kb = |key: &str| -> u64 {
+        let line = status.lines().find(|l| l.starts_with(key)).unwrap_or_else(|| panic!("{key} in /proc/self/status"));
+        line.split_whitespace().nth(1).unwrap().parse::<u64>().unwrap() * 1024
+    };
+    (kb("VmRSS:"), kb("VmHWM:"))
+}
+
+#[test]
+fn a_decompression_bomb_is_refused_from_its_header_on_every_transport_and_memory_stays_flat() {
+    let bomb = png_bomb(23_000, 23_000, 960);
+    assert!((30_000..100_000).contains(&bomb.len()), "a ~65 KB bomb: {} bytes", bomb.len());
+    let declared = image::ImageReader::new(Cursor::new(&bomb)).with_guessed_format().unwrap().into_dimensions().unwrap();
+    assert_eq!(declared, (23_000, 23_000), "a well-formed header declaring 1.6 GB of RGB");
+
+    let rt = runtime();
+    let server = start(&rt, test_config());
+    let addr = server.http_addr();
+    let id = http_session(addr, "{}");
+    let (rss_before, peak_before) = memory();
+
+    // Eight at once over HTTP, half of them as session frames.
+    let replies: Vec<Reply> = std::thread::scope(|s| {
+        let frames = format!("/v1/sessions/{id}/frames?timestamp_s=0");
+        let handles: Vec<_> = (0..8)
+            .map(|i| {
+                let path = if i % 2 == 0 { "/v1/detect".to_string() } else { frames.clone() };
+                let bomb = &bomb;
+                s.spawn(move || http(addr, "POST", &path, Some("image/png"), bomb))
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    for r in &replies {
+        let v = r.json();
+        assert_eq!((r.status, v["error"].as_str()), (413, Some("image_too_large")), "{v}");
+        let message = v["message"].as_str().unwrap();
+        assert!(message.contains("23000 x 23000") && message.contains("max_image_pixels"), "{message}");
+    }
+
+    // WebSocket and gRPC: the same refusal.
+    rt.block_on(async {
+        let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/v1/sessions/{id}/stream")).await.unwrap();
+        ws.send(Message::Text(r#"{"type":"frame","timestamp_s":0.0}"#.into())).await.unwrap();
+        ws.send(Message::Binary(bomb.clone().into())).await.unwrap();
+        let msg = tokio::time::timeout(Duration::from_secs(20), ws.next()).await.expect("an answer in time").unwrap().unwrap();
+        let v: serde_json::Value = serde_json::from_str(msg.to_text().unwrap()).unwrap();
+        assert_eq!(v["error"], "image_too_large", "{v}");
+        assert!(v["message"].as_str().unwrap().contains("23000 x 23000"), "{v}");
+    });
+    let url = format!("http://{}", server.grpc_addr());
+    let (mut client, gid) = grpc_session(&rt, &url);
+    let detect = rt.block_on(client.detect(v1::DetectRequest { image: bomb.clone() })).unwrap_err();
+    assert!(detect.code() == tonic::Code::InvalidArgument && detect.message().contains("image_too_large"), "{detect:?}");
+    let e = rt.block_on(async {
+        let mut out = client.stream_frames(tokio_stream::iter([open_stream(&gid), frame_request(0.0, &bomb, None)])).await.unwrap().into_inner();
+        out.message().await.unwrap_err()
+    });
+    assert!(e.code() == tonic::Code::InvalidArgument && e.message().contains("23000 x 23000"), "{e:?}");
+
+    // One decoded bomb alone would have added 1.6 GB at its peak.
+    let (rss_after, peak_after) = memory();
+    let mb = |b: u64| b as f64 / 1e6;
+    assert!(peak_after < peak_before + 100_000_000, "peak resident memory grew from {:.0} to {:.0} MB", mb(peak_before), mb(peak_after));
+    assert!(rss_after < rss_before + 100_000_000, "resident memory grew from {:.0} to {:.0} MB", mb(rss_before), mb(rss_after));
+    let metrics = String::from_utf8(http(addr, "GET", "/metrics", None, b"").body).unwrap();
+    assert!(metrics.contains("gazegate_rejections_total{reason=\"image_too_large\"} 11"), "{metrics}");
+    // A normal frame still goes through.
+    assert_eq!(http(addr, "POST", "/v1/detect", Some("image/png"), &frame_png(1, 64, 48)).status, 200);
+    rt.block_on(server.shutdown());
+}
+
+/// Read until the server closes the socket (EOF or reset) or `limit` passes: whether it closed.
+fn closed_within(s: &mut TcpStream, limit: Duration) -> bool {
+    s.set_read_timeout(Some(limit)).unwrap();
+    let mut buf = [0u8; 512];
+    loop {
+        match s.read(&mut buf) {
+            Ok(0) => return true,
+            Ok(_) => continue,
+            Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => return false,
+            Err(_) => return true,
+        }
+    }
+}
+
+#[test]
+fn a_slow_loris_neither_stops_healthz_nor_keeps_its_sockets_past_the_header_timeout() {
+    let rt = runtime();
+    let mut config = test_config();
+    config.http_limits.header_timeout_ms = 600;
+    let server = start(&rt, config);
+    let addr = server.http_addr();
+    let sockets = 300;
+    // Each client sends an endless header a byte every 50 ms, until the server closes on it.
+    let loris: Vec<_> = (0..sockets)
+        .map(|_| {
+            rt.spawn(async move {
+                use tokio::io::{AsyncReadExt, AsyncWriteExt};
+                let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+                let header = b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Slow: ";
+                let started = Instant::now();
+                let mut sent = 0usize;
+                let mut buf = [0u8; 256];
+                // Bounded: 5 s, far past the 0.6 s timeout.
+                while started.elapsed() < Duration::from_secs(5) {
+                    let byte = header.get(sent).copied().unwrap_or(b'a');
+                    if s.write_all(&[byte]).await.is_err() {
+                        return Some(sent);
+                    }
+                    sent += 1;
+                    if let Ok(read) = tokio::time::timeout(Duration::from_millis(50), s.read(&mut buf)).await {
+                        // EOF or reset: closed by the server; bytes would be an answer.
+                        return match read {
+                            Ok(0) | Err(_) => Some(sent),
+                            Ok(_) => None,
+                        };
+                    }
+                }
+                None
+            })
+        })
+        .collect();
+    // Meanwhile /healthz answers, again and again.
+    for _ in 0..10 {
+        let r = http(addr, "GET", "/healthz", None, b"");
+        assert_eq!((r.status, r.body.as_slice()), (200, b"ok\n".as_slice()));
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let sent: Vec<Option<usize>> = rt.block_on(futures_util::future::join_all(loris)).into_iter().map(|r| r.unwrap()).collect();
+    let closed = sent.iter().flatten().count();
+    assert_eq!(closed, sockets, "every slow-loris socket closed by the server: {sent:?}");
+    assert!(sent.iter().flatten().all(|&n| n >= 3), "each sent a few header bytes first: {sent:?}");
+
+    // A body sent too slowly: 408 naming the limit, instead of a handler waiting for ever.
+    let mut config = test_config();
+    config.http_limits.body_timeout_ms = 300;
+    let slow_body = start(&rt, config);
+    let mut s = TcpStream::connect(slow_body.http_addr()).unwrap();
+    s.write_all(b"POST /v1/detect HTTP/1.1\r\nHost: x\r\nContent-Type: image/png\r\nContent-Length: 1000\r\n\r\n\x89PNG").unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let mut answer = vec![0u8; 4096];
+    let n = s.read(&mut answer).unwrap();
+    let answer = String::from_utf8_lossy(&answer[..n]);
+    assert!(answer.starts_with("HTTP/1.1 408") && answer.contains("body_timeout") && answer.contains("body_timeout_ms"), "{answer}");
+    rt.block_on(slow_body.shutdown());
+    rt.block_on(server.shutdown());
+}
+
+#[test]
+fn connections_past_the_cap_wait_until_one_closes() {
+    let rt = runtime();
+    let mut config = test_config();
+    config.http_limits.max_connections = 4;
+    config.http_limits.header_timeout_ms = 500;
+    let server = start(&rt, config);
+    let addr = server.http_addr();
+    // Four idle connections fill the cap...
+    let mut idle: Vec<TcpStream> = (0..4).map(|_| TcpStream::connect(addr).unwrap()).collect();
+    // ...so a fifth client is answered only after the header timeout has closed one of them:
+    // the server closes it before accepting the fifth, which it does before answering, so by
+    // the time the answer is read, the close has reached the idle socket (loopback).
+    let r = http(addr, "GET", "/healthz", None, b"");
+    assert_eq!(r.status, 200);
+    let already_closed = |s: &mut TcpStream| {
+        s.set_nonblocking(true).unwrap();
+        let r = s.read(&mut [0u8; 16]);
+        s.set_nonblocking(false).unwrap();
+        match r {
+            Ok(n) => n == 0,
+            Err(e) => e.kind() != std::io::ErrorKind::WouldBlock,
+        }
+    };
+    let closed = idle.iter_mut().filter(|s| already_closed(s)).count();
+    assert!(closed >= 1, "the fifth client waited for a free place");
+    // The rest are closed by the header timeout too.
+    for s in &mut idle {
+        assert!(closed_within(s, Duration::from_secs(10)), "an idle connection outlived the header timeout");
+    }
+    rt.block_on(server.shutdown());
+}
+
+#[test]
+fn an_idle_stream_frames_times_out_and_subscribers_are_capped_per_session() {
+    let rt = runtime();
+    let mut config = test_config();
+    config.grpc_limits.first_message_timeout_ms = 300;
+    config.sessions.max_subscribers = 2;
+    let server = start(&rt, config);
+    let url = format!("http://{}", server.grpc_addr());
+    let (mut client, id) = grpc_session(&rt, &url);
+
+    // A stream opened and never written to.
+    let idle = rt.block_on(async {
+        let never = futures_util::stream::pending::<v1::StreamFramesRequest>();
+        tokio::time::timeout(Duration::from_secs(10), client.stream_frames(never)).await.expect("closed by the server")
+    });
+    let e = idle.unwrap_err();
+    assert!(e.code() == tonic::Code::DeadlineExceeded && e.message().contains("first_message_timeout_ms"), "{e:?}");
+
+    // Two subscribers are allowed, the third is refused; when one leaves there is room again.
+    let subscribe = |client: &mut gazegate_api::v1::gaze_gate_client::GazeGateClient<tonic::transport::Channel>| {
+        rt.block_on(client.subscribe_decisions(v1::SubscribeDecisionsRequest { session_id: id.clone() })).map(|r| r.into_inner())
+    };
+    let first = subscribe(&mut client).unwrap();
+    let _second = subscribe(&mut client).unwrap();
+    let third = subscribe(&mut client).unwrap_err();
+    assert!(third.code() == tonic::Code::ResourceExhausted && third.message().contains("max_subscribers"), "{third:?}");
+    drop(first);
+    // The server sees the subscriber gone at its next keep-alive (100 ms here).
+    let again = (0..100).find_map(|_| {
+        std::thread::sleep(Duration::from_millis(50));
+        subscribe(&mut client).ok()
+    });
+    assert!(again.is_some(), "a freed place is taken again");
+    rt.block_on(server.shutdown());
+}
+
+#[test]
+fn a_gaze_flood_is_refused_with_the_count_and_the_cap() {
+    let rt = runtime();
+    let server = start(&rt, test_config());
+    let addr = server.http_addr();
+    let id = http_session(addr, "{}");
+    let batch = |n: usize| {
+        let samples: Vec<_> = (0..n).map(|i| serde_json::json!({"timestamp_s": i as f64 / 256.0, "x": 0.5, "y": 0.5})).collect();
+        serde_json::json!({ "samples": samples }).to_string()
+    };
+    let path = format!("/v1/sessions/{id}/gaze");
+    let r = http(addr, "POST", &path, Some("application/json"), batch(10_001).as_bytes());
+    let v = r.json();
+    assert_eq!((r.status, v["error"].as_str()), (413, Some("too_many_samples")), "{v}");
+    assert!(v["message"].as_str().unwrap().contains("10001") && v["message"].as_str().unwrap().contains("10000"), "{v}");
+    let ok = http(addr, "POST", &path, Some("application/json"), batch(10_000).as_bytes());
+    assert_eq!((ok.status, ok.json()["accepted"].as_u64()), (200, Some(10_000)));
+    // The buffer keeps its 2 s horizon: 513 samples at 256 Hz (binary-exact times).
+    assert_eq!(ok.json()["buffered"], 513);
+
+    let url = format!("http://{}", server.grpc_addr());
+    let (mut client, gid) = grpc_session(&rt, &url);
+    let samples = (0..10_001).map(|i| v1::GazeSample { timestamp_s: i as f64 * 0.005, x: 0.5, y: 0.5, units: v1::GazeUnits::Normalized as i32 }).collect();
+    let flood = v1::StreamFramesRequest { item: Some(v1::stream_frames_request::Item::Gaze(v1::GazeBatch { samples })) };
+    let e = rt.block_on(async {
+        let mut out = client.stream_frames(tokio_stream::iter([open_stream(&gid), flood])).await.unwrap().into_inner();
+        out.message().await.unwrap_err()
+    });
+    assert!(e.code() == tonic::Code::OutOfRange && e.message().contains("10001"), "{e:?}");
+    rt.block_on(server.shutdown());
+}
+
+/// A detector that panics on frames whose first pixel is pure red (as a bug in letterboxing or
+/// in a model runtime would), and finds nothing elsewhere.
+struct PanicsOnRed;
+
+impl Detect for PanicsOnRed {
+    fn meta(&self) -> ModelMeta {
+        let names = vec!["box-grasped".into(), "box-not-grasped".into()];
+        ModelMeta { name: "panics-on-red".into(), imgsz: 64, input_size: (64, 64), names, stride: 32, metadata: Default::default() }
+    }
+
+    fn detect(&mut self, images: &[image::RgbImage]) -> gazegate_server::Result<Vec<Vec<Detection>>> {
+        if images.iter().any(|im| im.get_pixel(0, 0).0 == [255, 0, 0]) {
+            panic!("a marked frame");
+        }
+        Ok(vec![vec![]; images.len()])
+    }
+}
+
+fn png_of(color: [u8; 3]) -> Vec<u8> {
+    let mut out = Vec::new();
+    image::RgbImage::from_pixel(32, 24, image::Rgb(color)).write_to(&mut Cursor::new(&mut out), image::ImageFormat::Png).unwrap();
+    out
+}
+
+#[test]
+fn a_panicking_frame_gets_500_and_every_instance_lives() {
+    let rt = runtime();
+    let config: ServerConfig = test_config();
+    let mut server = rt.block_on(Server::start(config, vec![Box::new(PanicsOnRed), Box::new(PanicsOnRed)])).unwrap();
+    rt.block_on(server.ready()).unwrap();
+    let addr: SocketAddr = server.http_addr();
+    let (marked, plain) = (png_of([255, 0, 0]), png_of([0, 90, 0]));
+    // More marked frames than instances: without containment each would take one down.
+    for i in 0..5 {
+        let r = http(addr, "POST", "/v1/detect", Some("image/png"), &marked);
+        let v = r.json();
+        assert_eq!((r.status, v["error"].as_str()), (500, Some("internal")), "marked frame {i}: {v}");
+        assert!(v["message"].as_str().unwrap().contains("panicked"), "{v}");
+        let ok = http(addr, "POST", "/v1/detect", Some("image/png"), &plain);
+        assert_eq!(ok.status, 200, "after marked frame {i}");
+    }
+    let ready = http(addr, "GET", "/readyz", None, b"");
+    assert_eq!((ready.status, String::from_utf8_lossy(&ready.body).trim()), (200, "ready: 2 of 2 model instances live"));
+    let url = format!("http://{}", server.grpc_addr());
+    rt.block_on(async {
+        let channel = tonic::transport::Endpoint::from_shared(url).unwrap().connect().await.unwrap();
+        let mut client = gazegate_api::v1::gaze_gate_client::GazeGateClient::new(channel.clone());
+        let e = client.detect(v1::DetectRequest { image: marked.clone() }).await.unwrap_err();
+        assert!(e.code() == tonic::Code::Internal && e.message().contains("panicked"), "{e:?}");
+        let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+        let h = health.check(tonic_health::pb::HealthCheckRequest { service: gazegate_api::SERVICE_NAME.into() }).await.unwrap();
+        assert_eq!(h.into_inner().status(), tonic_health::pb::health_check_response::ServingStatus::Serving);
+    });
+    let metrics = String::from_utf8(http(addr, "GET", "/metrics", None, b"").body).unwrap();
+    for line in ["gazegate_panics_total 6", "gazegate_instances_live 2", "gazegate_instance_restarts_total 0"] {
+        assert!(metrics.contains(line), "{line} not in\n{metrics}");
+    }
+    rt.block_on(server.shutdown());
+}
+
+#[test]
+fn serve_refuses_a_duration_that_would_panic_later_naming_its_key() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("serve.toml"), "drain_timeout_s = 1e20\n").unwrap();
+    // Refused before the model is read (there is none here).
+    for (args, key) in [(["--session-idle-s", "1e20"], "sessions.idle_s"), (["--config", "serve.toml"], "drain_timeout_s")] {
+        let out = crate::util::gazegate_in(&[&["serve", "--model", "missing.onnx"][..], &args[..]].concat(), dir.path());
+        let err = crate::util::stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(err.contains(key) && err.contains("100000000000000000000 s: must be a duration"), "{err}");
+    }
+}
