@@ -366,3 +366,79 @@ fn serve_refuses_a_duration_that_would_panic_later_naming_its_key() {
         assert!(err.contains(key) && err.contains("100000000000000000000 s: must be a duration"), "{err}");
     }
 }
+
+#[test]
+fn with_a_token_every_transport_refuses_callers_without_it() {
+    let token = "5f0c1e9a7b3d42e8a61c";
+    let rt = runtime();
+    let mut config = test_config();
+    config.token = Some(gazegate_server::Token::new(token).unwrap());
+    let server = start(&rt, config);
+    let addr = server.http_addr();
+    let bearer = format!("Bearer {token}");
+    let with = [("Authorization", bearer.as_str())];
+
+    // HTTP: 401 without the token or with another, the probes open.
+    for headers in [vec![], vec![("Authorization", "Bearer 5f0c1e9a7b3d42e8a61d")], vec![("Authorization", token)]] {
+        for (method, path) in [("POST", "/v1/sessions"), ("GET", "/v1/models"), ("GET", "/metrics"), ("POST", "/v1/detect")] {
+            let r = http_with(addr, method, path, Some("application/json"), &headers, b"{}");
+            assert_eq!((r.status, r.json()["error"].as_str()), (401, Some("unauthorized")), "{method} {path} {headers:?}");
+            assert_eq!(r.headers.get("www-authenticate").map(String::as_str), Some("Bearer"));
+        }
+    }
+    for path in ["/healthz", "/readyz"] {
+        assert_eq!(http(addr, "GET", path, None, b"").status, 200, "{path} stays open for probes");
+    }
+    let created = http_with(addr, "POST", "/v1/sessions", Some("application/json"), &with, b"{}");
+    assert_eq!(created.status, 201);
+    let id = created.json()["session_id"].as_str().unwrap().to_string();
+
+    // WebSocket: the upgrade needs it too.
+    rt.block_on(async {
+        use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+        let url = format!("ws://{addr}/v1/sessions/{id}/stream");
+        let refused = tokio_tungstenite::connect_async(url.clone()).await.unwrap_err();
+        assert!(matches!(&refused, tokio_tungstenite::tungstenite::Error::Http(r) if r.status() == 401), "{refused:?}");
+        let mut req = url.into_client_request().unwrap();
+        req.headers_mut().insert("authorization", bearer.parse().unwrap());
+        let (mut ws, _) = tokio_tungstenite::connect_async(req).await.unwrap();
+        ws.send(Message::Text(r#"{"type":"frame","timestamp_s":0.0}"#.into())).await.unwrap();
+        ws.send(Message::Binary(frame_png(1, 32, 24).into())).await.unwrap();
+        let msg = tokio::time::timeout(Duration::from_secs(20), ws.next()).await.unwrap().unwrap().unwrap();
+        let v: serde_json::Value = serde_json::from_str(msg.to_text().unwrap()).unwrap();
+        assert_eq!(v["session_id"], id.as_str(), "{v}");
+    });
+
+    // gRPC: UNAUTHENTICATED without the metadata; health stays open.
+    rt.block_on(async {
+        let channel = tonic::transport::Endpoint::from_shared(format!("http://{}", server.grpc_addr())).unwrap().connect().await.unwrap();
+        let mut client = gazegate_api::v1::gaze_gate_client::GazeGateClient::new(channel.clone());
+        let e = client.get_session(v1::GetSessionRequest { session_id: id.clone() }).await.unwrap_err();
+        assert_eq!(e.code(), tonic::Code::Unauthenticated, "{e:?}");
+        let mut req = tonic::Request::new(v1::GetSessionRequest { session_id: id.clone() });
+        req.metadata_mut().insert("authorization", bearer.parse().unwrap());
+        assert_eq!(client.get_session(req).await.unwrap().into_inner().session_id, id);
+        let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+        assert!(health.check(tonic_health::pb::HealthCheckRequest { service: gazegate_api::SERVICE_NAME.into() }).await.is_ok());
+    });
+    rt.block_on(server.shutdown());
+}
+
+#[test]
+fn serve_refuses_a_non_loopback_address_without_a_token_unless_insecure() {
+    let dir = tempfile::tempdir().unwrap();
+    let serve = |extra: &[&str]| crate::util::gazegate_in(&[&["serve", "--model", "missing.onnx", "--http", "0.0.0.0:0"][..], extra].concat(), dir.path());
+    let open = serve(&[]);
+    assert_eq!(open.status.code(), Some(2));
+    assert!(crate::util::stderr(&open).contains("0.0.0.0:0 is not a loopback address"), "{}", crate::util::stderr(&open));
+    // With --insecure, or a token, it gets as far as the model (missing here).
+    std::fs::write(dir.path().join("token"), "5f0c1e9a7b3d42e8a61c\n").unwrap();
+    std::fs::write(dir.path().join("short"), "abc\n").unwrap();
+    for extra in [&["--insecure"][..], &["--token-file", "token"][..]] {
+        let out = serve(extra);
+        let err = crate::util::stderr(&out);
+        assert!(out.status.code() == Some(2) && err.contains("missing.onnx") && !err.contains("loopback"), "{extra:?}: {err}");
+    }
+    let short = serve(&["--token-file", "short"]);
+    assert!(crate::util::stderr(&short).contains("short: invalid token: must be at least 16"), "{}", crate::util::stderr(&short));
+}

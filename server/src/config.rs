@@ -27,6 +27,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::auth::Token;
 use crate::error::{Error, Result};
 use crate::gate::GateConfig;
 use crate::limits::{GrpcLimits, HttpLimits, count_in, millis_in, seconds_in};
@@ -58,6 +59,13 @@ pub struct ServerConfig {
     pub http_limits: HttpLimits,
     /// gRPC connection limits and timeouts.
     pub grpc_limits: GrpcLimits,
+    /// The bearer token clients must send (none: no authentication). Never read from the TOML
+    /// file, so a config file can be shared: `gazegate serve --token-file` or `GAZEGATE_TOKEN`.
+    #[serde(skip)]
+    pub token: Option<Token>,
+    /// Serve a non-loopback address without a token (`--insecure`; only on the command line).
+    #[serde(skip)]
+    pub insecure: bool,
     /// Detector post-processing and threads.
     pub detector: DetectorSettings,
     /// The inference queue.
@@ -81,6 +89,8 @@ impl Default for ServerConfig {
             max_image_pixels: 4096 * 4096,
             http_limits: HttpLimits::default(),
             grpc_limits: GrpcLimits::default(),
+            token: None,
+            insecure: false,
             detector: DetectorSettings::default(),
             scheduler: SchedulerConfig::default(),
             sessions: SessionLimits::default(),
@@ -133,12 +143,31 @@ impl ServerConfig {
             .map_err(|e| Error::ConfigFile { path: path.to_path_buf(), message: e.to_string() })?;
         let config: Self =
             toml::from_str(&text).map_err(|e| Error::ConfigFile { path: path.to_path_buf(), message: e.to_string() })?;
-        config.validate()?;
+        config.validate_values()?;
         Ok(config)
     }
 
-    /// Check every field.
+    /// Check every field, and that a non-loopback address has a token or `insecure`.
     pub fn validate(&self) -> Result<()> {
+        self.validate_values()?;
+        self.check_exposure()
+    }
+
+    /// Anyone who can reach the port can read, feed or delete any session: off loopback, that
+    /// takes a token, or an explicit `insecure`.
+    fn check_exposure(&self) -> Result<()> {
+        let exposed = [("http", self.http), ("grpc", self.grpc)].into_iter().find(|(_, a)| !a.ip().is_loopback());
+        match exposed {
+            Some((name, addr)) if self.token.is_none() && !self.insecure => Err(Error::Config {
+                name,
+                message: format!("{addr} is not a loopback address: give a token (--token-file or GAZEGATE_TOKEN), or pass --insecure to serve it unauthenticated"),
+            }),
+            _ => Ok(()),
+        }
+    }
+
+    /// Check every field's range (the file alone: a token may still come from the command line).
+    fn validate_values(&self) -> Result<()> {
         self.scheduler.validate()?;
         let d = &self.detector;
         if !(0.0..=1.0).contains(&d.conf) || !(0.0..=1.0).contains(&d.iou) || d.max_det == 0 {
@@ -236,5 +265,17 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("gazegate-config-{name}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         dir
+    }
+
+    #[test]
+    fn a_non_loopback_address_needs_a_token_or_insecure() {
+        let open = ServerConfig { http: "0.0.0.0:8080".parse().unwrap(), ..Default::default() };
+        let e = open.validate().unwrap_err().to_string();
+        assert!(e.contains("http") && e.contains("0.0.0.0:8080") && e.contains("--insecure"), "{e}");
+        let grpc = ServerConfig { grpc: "192.0.2.1:50051".parse().unwrap(), ..Default::default() };
+        assert!(grpc.validate().unwrap_err().to_string().contains("grpc"));
+        ServerConfig { token: Some(Token::new("0123456789abcdef").unwrap()), ..open.clone() }.validate().unwrap();
+        ServerConfig { insecure: true, ..open }.validate().unwrap();
+        ServerConfig::default().validate().unwrap();
     }
 }

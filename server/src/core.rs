@@ -165,6 +165,7 @@ impl Core {
             return Err(e);
         }
         let s = self.sessions.get(id)?;
+        s.touch();
         let batch = GazeBatch::new(samples);
         let mut state = s.state.lock().await;
         state.gaze.merge(&batch);
@@ -183,6 +184,7 @@ impl Core {
             return Err(Error::Config { name: "timestamp_s", message: format!("{}: must be finite", input.timestamp_s) });
         }
         let session = self.sessions.get(id)?;
+        session.touch();
         let ((width, height), detections) = self.detect_image(input.image).await?;
         let mut state = session.state.lock().await;
         let tolerance = state.gate.config().sync_tolerance_s;

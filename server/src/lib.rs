@@ -21,6 +21,7 @@
 //! ```
 #![deny(missing_docs)]
 
+mod auth;
 mod config;
 mod convert;
 mod core;
@@ -39,6 +40,7 @@ mod server;
 mod session;
 pub mod sync;
 
+pub use auth::{GrpcAuth, Token};
 pub use config::{DetectorSettings, ServerConfig};
 pub use core::{Core, Detected, FrameInput, decode_image};
 pub use decode::CheckedImage;

@@ -87,6 +87,7 @@ impl Server {
         let service = GazeGateServer::new(GrpcService::new(Arc::clone(&core)))
             .max_decoding_message_size(max_message)
             .max_encoding_message_size(max_message);
+        let service = tonic::service::interceptor::InterceptedService::new(service, crate::auth::GrpcAuth::new(core.config.token.clone()));
         let rx = stop_rx.clone();
         let limits = core.config.grpc_limits.clone();
         let ms = Duration::from_millis;

@@ -5,8 +5,6 @@
 //! periodically), like Triton's `max_sequence_idle_microseconds`.
 
 use std::collections::HashMap;
-use std::hash::{BuildHasher, Hasher};
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -146,14 +144,12 @@ impl SessionSnapshot {
 pub struct Sessions {
     table: Mutex<HashMap<String, Arc<Session>>>,
     limits: SessionLimits,
-    counter: AtomicU64,
-    seed: std::collections::hash_map::RandomState,
 }
 
 impl Sessions {
     /// An empty table.
     pub fn new(limits: SessionLimits) -> Self {
-        Self { table: Mutex::new(HashMap::new()), limits, counter: AtomicU64::new(0), seed: Default::default() }
+        Self { table: Mutex::new(HashMap::new()), limits }
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<String, Arc<Session>>> {
@@ -177,11 +173,14 @@ impl Sessions {
         if table.len() >= self.limits.max_sessions {
             return Err(Error::TooManySessions { max: self.limits.max_sessions });
         }
-        // Unguessable enough for a loopback service, unique by the counter.
-        let n = self.counter.fetch_add(1, Ordering::Relaxed);
-        let mut h = self.seed.build_hasher();
-        h.write_u64(n);
-        let id = format!("s{n}-{:012x}", h.finish() & 0xffff_ffff_ffff);
+        // 128 random bits from the OS-seeded CSPRNG: an id is a capability, so it must not be
+        // guessable from another (no counter). A collision is as likely as guessing one.
+        let id = loop {
+            let id = format!("{:032x}", rand::random::<u128>());
+            if !table.contains_key(&id) {
+                break id;
+            }
+        };
         let (decisions, _) = broadcast::channel(64);
         let session = Arc::new(Session {
             id: id.clone(),
@@ -195,11 +194,10 @@ impl Sessions {
         Ok(session)
     }
 
-    /// Look a session up and mark it used.
+    /// Look a session up. Reading does not mark it used (only frames and gaze do, through
+    /// [`Session::touch`]): polling a session must not keep it from expiring.
     pub fn get(&self, id: &str) -> Result<Arc<Session>> {
-        let s = self.lock().get(id).cloned().ok_or_else(|| Error::UnknownSession(id.to_string()))?;
-        s.touch();
-        Ok(s)
+        self.lock().get(id).cloned().ok_or_else(|| Error::UnknownSession(id.to_string()))
     }
 
     /// Remove a session (its subscribers' streams end).
@@ -257,6 +255,27 @@ mod tests {
         assert_eq!(s.expire(later), 1);
         assert!(s.get(&a.id).is_err(), "a expired");
         assert!(s.get(&b.id).is_ok());
+    }
+
+    #[test]
+    fn reading_a_session_does_not_extend_its_life_and_ids_are_128_random_bits() {
+        let s = Sessions::new(SessionLimits { max_sessions: 8, idle_s: 10.0, ..Default::default() });
+        let a = s.create(GateConfig::default()).unwrap();
+        let b = s.create(GateConfig::default()).unwrap();
+        let later = Instant::now() + Duration::from_secs(11);
+        for _ in 0..3 {
+            s.get(&a.id).unwrap(); // a GET, a subscription, a stream opened without frames
+        }
+        *b.last_used.lock().unwrap() = later; // b was fed a frame at `later`
+        assert_eq!(s.expire(later), 1);
+        assert!(s.get(&a.id).is_err(), "only read, so a expired");
+        for id in [&a.id, &b.id] {
+            assert!(id.len() == 32 && id.chars().all(|c| c.is_ascii_hexdigit()), "{id}");
+        }
+        // No shared prefix or counter: ids of consecutive sessions differ in about half their bits.
+        let bits = |id: &str| u128::from_str_radix(id, 16).unwrap();
+        let differing = (bits(&a.id) ^ bits(&b.id)).count_ones();
+        assert!((24..=104).contains(&differing), "{} and {} differ in {differing} bits", a.id, b.id);
     }
 
     #[test]

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use gazegate_server::{OrtDetector, Server, ServerConfig};
+use gazegate_server::{OrtDetector, Server, ServerConfig, Token};
 
 /// Arguments of `gazegate serve`.
 #[derive(Debug, clap::Args)]
@@ -53,6 +53,14 @@ pub struct ServeArgs {
     /// ONNX Runtime intra-op threads per instance (default 1).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// A file holding the bearer token clients must send (`Authorization: Bearer TOKEN`); the
+    /// token may also come in GAZEGATE_TOKEN. Without one, anyone who can reach the ports can
+    /// use every session.
+    #[arg(long, env = "GAZEGATE_TOKEN_FILE")]
+    pub token_file: Option<PathBuf>,
+    /// Serve a non-loopback address without a token (refused otherwise).
+    #[arg(long)]
+    pub insecure: bool,
 }
 
 impl ServeArgs {
@@ -95,6 +103,12 @@ impl ServeArgs {
         if let Some(v) = self.session_idle_s {
             c.sessions.idle_s = v;
         }
+        c.token = match (&self.token_file, std::env::var("GAZEGATE_TOKEN")) {
+            (Some(path), _) => Some(Token::from_file(path)?),
+            (None, Ok(text)) => Some(Token::new(&text).context("GAZEGATE_TOKEN")?),
+            (None, Err(_)) => None,
+        };
+        c.insecure = self.insecure;
         c.validate()?;
         Ok(c)
     }

@@ -54,6 +54,8 @@ pub fn router(core: Arc<Core>) -> Router {
         .fallback(routes::not_found)
         .method_not_allowed_fallback(routes::method_not_allowed)
         .layer(axum::middleware::from_fn_with_state(Arc::clone(&core), read_body))
+        // Outside `read_body`: a caller without the token has no body read.
+        .layer(axum::middleware::from_fn_with_state(Arc::clone(&core), crate::auth::require_token))
         .layer(axum::middleware::from_fn_with_state(Arc::clone(&core), track))
         .layer(DefaultBodyLimit::max(limit))
         .with_state(core)
