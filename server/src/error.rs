@@ -30,7 +30,7 @@ pub enum Error {
     Image(String),
     /// A frame declares more pixels than the server decodes (read from its header, before any
     /// decoding).
-    #[error("image_too_large: the {format} image declares {width} x {height} = {pixels} pixels, more than max_image_pixels = {max}", pixels = u64::from(*width) * u64::from(*height))]
+    #[error("image_too_large: the {format} image declares {width} x {height} = {pixels} pixels, more than max_image_pixels = {max}", pixels = pixels(.width, .height))]
     ImageTooLarge {
         /// `PNG` or `JPEG`.
         format: &'static str,
@@ -92,6 +92,10 @@ pub enum Error {
         /// The cause.
         source: std::io::Error,
     },
+}
+
+fn pixels(width: &u32, height: &u32) -> u64 {
+    u64::from(*width) * u64::from(*height)
 }
 
 /// Result with [`Error`].

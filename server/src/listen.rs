@@ -95,7 +95,7 @@ impl tonic::transport::server::Connected for Capped {
     type ConnectInfo = <TcpStream as tonic::transport::server::Connected>::ConnectInfo;
 
     fn connect_info(&self) -> Self::ConnectInfo {
-        self.tcp.connect_info()
+        tonic::transport::server::Connected::connect_info(&self.tcp)
     }
 }
 
