@@ -217,7 +217,7 @@ fn connections_past_the_cap_wait_until_one_closes() {
             Err(e) => e.kind() != std::io::ErrorKind::WouldBlock,
         }
     };
-    let closed = idle.iter_mut().filter(|s| already_closed(s)).count();
+    let closed = idle.iter_mut().map(|s| already_closed(s)).filter(|&c| c).count();
     assert!(closed >= 1, "the fifth client waited for a free place");
     // The rest are closed by the header timeout too.
     for s in &mut idle {
@@ -322,7 +322,8 @@ fn png_of(color: [u8; 3]) -> Vec<u8> {
 fn a_panicking_frame_gets_500_and_every_instance_lives() {
     let rt = runtime();
     let config: ServerConfig = test_config();
-    let mut server = rt.block_on(Server::start(config, vec![Box::new(PanicsOnRed), Box::new(PanicsOnRed)])).unwrap();
+    let instances: Vec<Box<dyn Detect>> = vec![Box::new(PanicsOnRed), Box::new(PanicsOnRed)];
+    let mut server = rt.block_on(Server::start(config, instances)).unwrap();
     rt.block_on(server.ready()).unwrap();
     let addr: SocketAddr = server.http_addr();
     let (marked, plain) = (png_of([255, 0, 0]), png_of([0, 90, 0]));
