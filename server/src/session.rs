@@ -5,8 +5,6 @@
 //! periodically), like Triton's `max_sequence_idle_microseconds`.
 
 use std::collections::HashMap;
-use std::hash::{BuildHasher, Hasher};
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -25,11 +23,16 @@ pub struct SessionLimits {
     pub max_sessions: usize,
     /// Idle time after which a session is removed, seconds. Default 120.
     pub idle_s: f64,
+    /// `SubscribeDecisions` streams per session at most (the controller needs one, a logger
+    /// or a dashboard another). Default 8.
+    pub max_subscribers: usize,
+    /// Gaze samples per request at most (a 200 Hz tracker sends 10,000 in 50 s). Default 10000.
+    pub max_gaze_per_request: usize,
 }
 
 impl Default for SessionLimits {
     fn default() -> Self {
-        Self { max_sessions: 64, idle_s: 120.0 }
+        Self { max_sessions: 64, idle_s: 120.0, max_subscribers: 8, max_gaze_per_request: 10_000 }
     }
 }
 
@@ -94,6 +97,8 @@ pub struct Session {
     last_used: Mutex<Instant>,
     decisions: broadcast::Sender<Arc<FrameOutcome>>,
     last_decision: Arc<LastDecision>,
+    /// Held while counting and adding a subscriber, so concurrent subscribers cannot pass the cap.
+    subscribing: Mutex<()>,
 }
 
 impl Session {
@@ -106,9 +111,14 @@ impl Session {
         now.saturating_duration_since(*self.last_used.lock().unwrap_or_else(|p| p.into_inner()))
     }
 
-    /// Subscribe to this session's decisions (ends when the session is removed).
-    pub fn subscribe(&self) -> broadcast::Receiver<Arc<FrameOutcome>> {
-        self.decisions.subscribe()
+    /// Subscribe to this session's decisions (ends when the session is removed), unless it
+    /// already has `max` subscribers. A subscriber counts until its receiver is dropped.
+    pub fn subscribe(&self, max: usize) -> Result<broadcast::Receiver<Arc<FrameOutcome>>> {
+        let _one_at_a_time = self.subscribing.lock().unwrap_or_else(|p| p.into_inner());
+        if self.decisions.receiver_count() >= max {
+            return Err(Error::TooManySubscribers { session: self.id.clone(), max });
+        }
+        Ok(self.decisions.subscribe())
     }
 
     /// The record of the last decision, for keep-alives (holding it keeps nothing else alive).
@@ -160,14 +170,12 @@ impl SessionSnapshot {
 pub struct Sessions {
     table: Mutex<HashMap<String, Arc<Session>>>,
     limits: SessionLimits,
-    counter: AtomicU64,
-    seed: std::collections::hash_map::RandomState,
 }
 
 impl Sessions {
     /// An empty table.
     pub fn new(limits: SessionLimits) -> Self {
-        Self { table: Mutex::new(HashMap::new()), limits, counter: AtomicU64::new(0), seed: Default::default() }
+        Self { table: Mutex::new(HashMap::new()), limits }
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<String, Arc<Session>>> {
@@ -191,11 +199,14 @@ impl Sessions {
         if table.len() >= self.limits.max_sessions {
             return Err(Error::TooManySessions { max: self.limits.max_sessions });
         }
-        // Unguessable enough for a loopback service, unique by the counter.
-        let n = self.counter.fetch_add(1, Ordering::Relaxed);
-        let mut h = self.seed.build_hasher();
-        h.write_u64(n);
-        let id = format!("s{n}-{:012x}", h.finish() & 0xffff_ffff_ffff);
+        // 128 random bits from the OS-seeded CSPRNG: an id is a capability, so it must not be
+        // guessable from another (no counter). A collision is as likely as guessing one.
+        let id = loop {
+            let id = format!("{:032x}", rand::random::<u128>());
+            if !table.contains_key(&id) {
+                break id;
+            }
+        };
         let (decisions, _) = broadcast::channel(64);
         let session = Arc::new(Session {
             id: id.clone(),
@@ -204,16 +215,16 @@ impl Sessions {
             last_used: Mutex::new(Instant::now()),
             decisions,
             last_decision: Arc::default(),
+            subscribing: Mutex::new(()),
         });
         table.insert(id, Arc::clone(&session));
         Ok(session)
     }
 
-    /// Look a session up and mark it used.
+    /// Look a session up. Reading does not mark it used (only frames and gaze do, through
+    /// [`Session::touch`]): polling a session must not keep it from expiring.
     pub fn get(&self, id: &str) -> Result<Arc<Session>> {
-        let s = self.lock().get(id).cloned().ok_or_else(|| Error::UnknownSession(id.to_string()))?;
-        s.touch();
-        Ok(s)
+        self.lock().get(id).cloned().ok_or_else(|| Error::UnknownSession(id.to_string()))
     }
 
     /// Remove a session (its subscribers' streams end).
@@ -250,7 +261,7 @@ mod tests {
 
     #[test]
     fn the_table_is_bounded_and_ids_are_unique() {
-        let s = Sessions::new(SessionLimits { max_sessions: 2, idle_s: 60.0 });
+        let s = Sessions::new(SessionLimits { max_sessions: 2, idle_s: 60.0, ..Default::default() });
         let a = s.create(GateConfig::default()).unwrap();
         let b = s.create(GateConfig::default()).unwrap();
         assert_ne!(a.id, b.id);
@@ -263,7 +274,7 @@ mod tests {
 
     #[test]
     fn idle_sessions_expire_and_used_ones_stay() {
-        let s = Sessions::new(SessionLimits { max_sessions: 8, idle_s: 10.0 });
+        let s = Sessions::new(SessionLimits { max_sessions: 8, idle_s: 10.0, ..Default::default() });
         let a = s.create(GateConfig::default()).unwrap();
         let b = s.create(GateConfig::default()).unwrap();
         let later = Instant::now() + Duration::from_secs(11);
@@ -271,6 +282,27 @@ mod tests {
         assert_eq!(s.expire(later), 1);
         assert!(s.get(&a.id).is_err(), "a expired");
         assert!(s.get(&b.id).is_ok());
+    }
+
+    #[test]
+    fn reading_a_session_does_not_extend_its_life_and_ids_are_128_random_bits() {
+        let s = Sessions::new(SessionLimits { max_sessions: 8, idle_s: 10.0, ..Default::default() });
+        let a = s.create(GateConfig::default()).unwrap();
+        let b = s.create(GateConfig::default()).unwrap();
+        let later = Instant::now() + Duration::from_secs(11);
+        for _ in 0..3 {
+            s.get(&a.id).unwrap(); // a GET, a subscription, a stream opened without frames
+        }
+        *b.last_used.lock().unwrap() = later; // b was fed a frame at `later`
+        assert_eq!(s.expire(later), 1);
+        assert!(s.get(&a.id).is_err(), "only read, so a expired");
+        for id in [&a.id, &b.id] {
+            assert!(id.len() == 32 && id.chars().all(|c| c.is_ascii_hexdigit()), "{id}");
+        }
+        // No shared prefix or counter: ids of consecutive sessions differ in about half their bits.
+        let bits = |id: &str| u128::from_str_radix(id, 16).unwrap();
+        let differing = (bits(&a.id) ^ bits(&b.id)).count_ones();
+        assert!((24..=104).contains(&differing), "{} and {} differ in {differing} bits", a.id, b.id);
     }
 
     #[test]
@@ -309,9 +341,21 @@ mod tests {
     fn a_removed_session_ends_its_subscriptions() {
         let s = Sessions::new(SessionLimits::default());
         let a = s.create(GateConfig::default()).unwrap();
-        let mut rx = a.subscribe();
+        let mut rx = a.subscribe(1).unwrap();
         s.remove(&a.id).unwrap();
         drop(a);
         assert!(matches!(rx.try_recv(), Err(broadcast::error::TryRecvError::Closed)));
+    }
+
+    #[test]
+    fn subscribers_are_capped_per_session_and_a_dropped_one_frees_its_place() {
+        let s = Sessions::new(SessionLimits::default());
+        let a = s.create(GateConfig::default()).unwrap();
+        let held: Vec<_> = (0..3).map(|_| a.subscribe(3).unwrap()).collect();
+        let e = a.subscribe(3).unwrap_err();
+        assert!(matches!(&e, Error::TooManySubscribers { max: 3, .. }), "{e}");
+        assert!(e.to_string().contains(&a.id), "{e}");
+        drop(held.into_iter().next());
+        assert!(a.subscribe(3).is_ok(), "room again once a subscriber is gone");
     }
 }
