@@ -7,13 +7,18 @@
 //! - `train`, `val` (or `validation`), `test`: a folder, a `.txt` list of image paths, or a list of
 //!   either, relative to the root. A missing `../x` is retried as `x`, which is how Ultralytics
 //!   accepts Roboflow exports (`train: ../train/images` next to `data.yaml`).
-//! - `names`: a list or a `{index: name}` map; `nc` optional but must agree.
+//! - `names`: a list or a `{index: name}` map; `nc` optional but must agree. At most
+//!   [`MAX_CLASSES`] classes: `nc: 100000000000` alone would otherwise name that many.
 
 use std::path::{Path, PathBuf};
 
 use serde_norway::Value;
 
 use crate::error::{Error, Result, io};
+
+/// The most classes a `data.yaml` may declare. Detection heads have tens to a few thousand
+/// (LVIS: 1203); the cap keeps a hostile `nc` from allocating without bound.
+pub const MAX_CLASSES: usize = 10_000;
 
 /// The splits a dataset may have.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
@@ -152,17 +157,22 @@ fn scalar_str(v: &Value) -> Option<String> {
 fn parse_names(yaml: &Path, names: Option<&Value>, nc: Option<&Value>) -> Result<Vec<String>> {
     let nc = match nc {
         None => None,
-        Some(v) => Some(
-            v.as_u64()
-                .filter(|&n| n > 0)
-                .ok_or_else(|| key_err(yaml, "nc", "expected a positive whole number"))? as usize,
-        ),
+        Some(v) => {
+            let n = v.as_u64().filter(|&n| n > 0).ok_or_else(|| key_err(yaml, "nc", "expected a positive whole number"))?;
+            if n > MAX_CLASSES as u64 {
+                return Err(key_err(yaml, "nc", format!("nc is {n}; at most {MAX_CLASSES} classes are supported")));
+            }
+            Some(n as usize)
+        }
     };
+    let too_many = |n: usize| key_err(yaml, "names", format!("{n} classes; at most {MAX_CLASSES} are supported"));
     let names = match names {
         None => match nc {
             Some(n) => (0..n).map(|i| format!("class{i}")).collect(),
             None => return Err(key_err(yaml, "names", "missing (give `names`, or at least `nc`)")),
         },
+        Some(Value::Sequence(items)) if items.len() > MAX_CLASSES => return Err(too_many(items.len())),
+        Some(Value::Mapping(map)) if map.len() > MAX_CLASSES => return Err(too_many(map.len())),
         Some(Value::Sequence(items)) => items
             .iter()
             .enumerate()
@@ -271,6 +281,30 @@ mod tests {
             let msg = parse(text).unwrap_err().to_string();
             assert!(msg.contains(needle) && msg.contains("data.yaml"), "{text:?} gave {msg:?}");
         }
+    }
+
+    #[test]
+    fn class_counts_past_the_cap_are_refused_before_anything_is_allocated() {
+        // Regression: `nc: 100000000000` without names built that many class names.
+        let msg = parse("train: t\nval: v\nnc: 100000000000\n").unwrap_err().to_string();
+        assert!(msg.contains("data.yaml: key `nc`: nc is 100000000000; at most 10000 classes"), "{msg}");
+        let many = format!("train: t\nval: v\nnames: [{}]\n", vec!["x"; MAX_CLASSES + 1].join(", "));
+        let msg = parse(&many).unwrap_err().to_string();
+        assert!(msg.contains("key `names`: 10001 classes; at most 10000"), "{msg}");
+        assert_eq!(parse(&format!("train: t\nval: v\nnc: {MAX_CLASSES}\n")).unwrap().nc(), MAX_CLASSES);
+    }
+
+    #[test]
+    fn a_yaml_alias_bomb_is_refused() {
+        let mut text = String::from("a: &a [x, x, x, x, x, x, x, x, x, x]\n");
+        for level in 1..12 {
+            let prev = (b'a' + level - 1) as char;
+            let this = (b'a' + level) as char;
+            text.push_str(&format!("{this}: &{this} [{}]\n", vec![format!("*{prev}"); 10].join(", ")));
+        }
+        text.push_str("train: t\nval: v\nnames: [x]\n");
+        let msg = parse(&text).unwrap_err().to_string();
+        assert!(msg.contains("data.yaml: not valid YAML") && msg.contains("repetition limit"), "{msg}");
     }
 
     #[test]

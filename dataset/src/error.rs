@@ -48,6 +48,19 @@ pub enum Error {
         /// The codec's reason.
         message: String,
     },
+    /// A file names a path outside the folder it must stay in (absolute, `..`, or through a
+    /// symbolic link).
+    #[error("{}: names `{named}`, which {reason} {}", file.display(), folder.display())]
+    OutsideFolder {
+        /// The file that names the path.
+        file: PathBuf,
+        /// The path as the file gives it.
+        named: String,
+        /// The folder it must stay in.
+        folder: PathBuf,
+        /// How it leaves the folder (ends in "outside" or similar, followed by the folder).
+        reason: &'static str,
+    },
     /// A data set (or one split of it) holds no usable image.
     #[error("{what}: no usable images")]
     NoImages {

@@ -2,6 +2,9 @@
 //! numbers is a polygon `class x1 y1 x2 y2 ...` and stands for its bounding box (as Ultralytics
 //! reads segmentation labels in a detection task).
 
+use std::collections::HashMap;
+use std::collections::hash_map::Entry;
+
 use crate::boxes::{Label, XywhNorm};
 
 /// Why a label line is rejected.
@@ -84,23 +87,33 @@ impl ParsedLabels {
 /// Parse the text of a label file for a dataset of `nc` classes.
 pub fn parse_labels(text: &str, nc: usize) -> ParsedLabels {
     let mut out = ParsedLabels::default();
+    // Box -> its first line: a hash lookup per line, where a scan of the earlier boxes made a
+    // file of n boxes cost n^2 comparisons.
+    let mut first_line_of: HashMap<(usize, [u32; 4]), usize> = HashMap::new();
     for (i, line) in text.lines().enumerate() {
         let line_no = i + 1;
         if line.trim().is_empty() {
             continue;
         }
         match parse_line(line, nc) {
-            Ok(label) => {
-                let dup = out.labels.iter().find(|(_, l)| *l == label).map(|(n, _)| *n);
-                match dup {
-                    Some(first_line) => out.faults.push((line_no, LineFault::Duplicate { first_line })),
-                    None => out.labels.push((line_no, label)),
+            Ok(label) => match first_line_of.entry(identity(&label)) {
+                Entry::Occupied(first) => out.faults.push((line_no, LineFault::Duplicate { first_line: *first.get() })),
+                Entry::Vacant(slot) => {
+                    slot.insert(line_no);
+                    out.labels.push((line_no, label));
                 }
-            }
+            },
             Err(fault) => out.faults.push((line_no, fault)),
         }
     }
     out
+}
+
+/// A key equal for boxes that compare equal: coordinates are finite, and `+ 0.0` turns -0 into 0.
+fn identity(label: &Label) -> (usize, [u32; 4]) {
+    let b = label.bbox;
+    let bits = |v: f32| (v + 0.0).to_bits();
+    (label.class, [bits(b.cx), bits(b.cy), bits(b.w), bits(b.h)])
 }
 
 fn parse_line(line: &str, nc: usize) -> Result<Label, LineFault> {
@@ -195,6 +208,22 @@ mod tests {
         let parsed = parse_labels("0 0.5 0.5 0.1 0.1\n\n1 0.2 0.2 0.1 0.1\n0 0.5 0.5 0.1 0.1\n", 2);
         assert_eq!(parsed.labels.len(), 2);
         assert_eq!(parsed.faults, vec![(4, LineFault::Duplicate { first_line: 1 })]);
+    }
+
+    #[test]
+    fn duplicates_are_found_among_many_boxes_in_one_pass() {
+        // 100 000 distinct boxes, then the first again: pairwise comparison took n^2 / 2 steps
+        // (minutes); a hash lookup per line is what keeps this test quick.
+        let mut text = String::new();
+        for k in 0..100_000 {
+            let (cx, cy) = (0.1 + (k % 1000) as f64 * 0.0005, 0.1 + (k / 1000) as f64 * 0.005);
+            text.push_str(&format!("{} {cx:.6} {cy:.6} 0.01 0.01\n", k % 2));
+        }
+        text.push_str("0 0.100000 0.100000 0.01 0.01\n-0 0.1 0.1 0.01 0.01\n");
+        let parsed = parse_labels(&text, 2);
+        assert_eq!(parsed.labels.len(), 100_000);
+        let dup = LineFault::Duplicate { first_line: 1 };
+        assert_eq!(parsed.faults, vec![(100_001, dup.clone()), (100_002, dup)], "-0 is the same class as 0");
     }
 
     #[test]
