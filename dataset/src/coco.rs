@@ -154,8 +154,8 @@ fn image_sizes(json: &Path, images: &[CocoImage]) -> Result<BTreeMap<u64, (f64, 
     let mut sizes = BTreeMap::new();
     for img in images {
         let (w, h) = (img.width, img.height);
-        // f32 is what the boxes are clipped in; past its range the size becomes infinite.
-        let usable = |v: f64| v > 0.0 && v <= f32::MAX as f64;
+        // At least a pixel; and f32 is what boxes are clipped in, past its range a size is infinite.
+        let usable = |v: f64| (1.0..=f32::MAX as f64).contains(&v);
         if !(usable(w) && usable(h)) {
             return Err(image_err(json, img, format!("size {w} x {h} is not a positive image size")));
         }
@@ -231,7 +231,7 @@ mod tests {
     #[test]
     fn a_negative_or_zero_image_size_is_refused_not_a_panic() {
         // Regression: `"width": -1` made the box clip `clamp(0, -1)`, which panics.
-        for (w, h) in [("-1", "480"), ("640", "0"), ("1e300", "480")] {
+        for (w, h) in [("-1", "480"), ("640", "0"), ("640", "1e-300"), ("1e300", "480")] {
             let (dir, err) = import(&format!(r#"[{{"id": 1, "file_name": "a.jpg", "width": {w}, "height": {h}}}]"#));
             let err = err.unwrap_err().to_string();
             assert!(err.contains("instances.json: image 1 (`a.jpg`): size") && err.contains("not a positive image size"), "{err}");

@@ -32,6 +32,40 @@ pub enum Error {
         /// What is wrong with it.
         message: String,
     },
+    /// A file names a path outside the recording folder (absolute, `..`, or through a symbolic
+    /// link); `line` for a CSV row.
+    #[error("{}{}: names `{named}`, which {reason} {}", file.display(), line.map_or_else(String::new, |l| format!(":{l}")), folder.display())]
+    OutsideFolder {
+        /// The file that names the path.
+        file: PathBuf,
+        /// Its line, for a CSV.
+        line: Option<usize>,
+        /// The path as the file gives it.
+        named: String,
+        /// The recording folder.
+        folder: PathBuf,
+        /// How it leaves the folder (a phrase that reads before the folder).
+        reason: &'static str,
+    },
+    /// A line is longer than a reader accepts (a file without line breaks, or not the format).
+    #[error("{}:{line}: line longer than {limit} bytes", path.display())]
+    LineTooLong {
+        /// The file.
+        path: PathBuf,
+        /// The line.
+        line: usize,
+        /// The longest line accepted.
+        limit: usize,
+    },
+    /// A compressed file decompresses to more than a reader accepts (a gzip bomb, or far longer
+    /// than any recording).
+    #[error("{}: decompresses to more than {limit} bytes; refused", path.display())]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// The most bytes accepted.
+        limit: u64,
+    },
     /// A file is wrong as a whole (no rows, a missing part, counts that disagree).
     #[error("{}: {message}", path.display())]
     Invalid {

@@ -18,6 +18,7 @@
 #![deny(missing_docs)]
 
 mod error;
+mod inside;
 pub mod pupil;
 pub mod record;
 pub mod synth;

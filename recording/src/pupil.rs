@@ -89,13 +89,18 @@ fn read_world(path: &Path) -> Result<(Vec<f64>, Clock)> {
         (raw_ns.iter().map(|&t| ns_to_s(t, t0)).collect(), Clock::Nanos(t0))
     } else {
         let t0 = raw_s[0];
+        // Times only increase, so the last is the furthest from the first.
+        if raw_s.last().is_some_and(|&t| !(t - t0).is_finite()) {
+            return Err(Error::Invalid { path: path.to_path_buf(), message: format!("frame times span more than f64 holds, from {t0}") });
+        }
         (raw_s.iter().map(|&t| t - t0).collect(), Clock::Seconds(t0))
     })
 }
 
-/// Nanoseconds since `t0` as seconds, exact in integers first (Unix ns exceed f64's 53 bits).
+/// Nanoseconds since `t0` as seconds, exact in integers first (Unix ns exceed f64's 53 bits),
+/// and in i128: two i64 timestamps can be further apart than i64 holds.
 fn ns_to_s(t: i64, t0: i64) -> f64 {
-    (t - t0) as f64 * 1e-9
+    (i128::from(t) - i128::from(t0)) as f64 * 1e-9
 }
 
 fn read_cloud_gaze(path: &Path, t0: i64) -> Result<Vec<GazeSample>> {
@@ -137,7 +142,12 @@ fn read_player_gaze(path: &Path, t0: f64) -> Result<Vec<GazeSample>> {
             (Some(x), Some(y)) if confident => Some((x, 1.0 - y)),
             _ => None,
         };
-        gaze.push(GazeSample { t_s: row.f64(ct)? - t0, point });
+        let t_s = row.f64(ct)? - t0;
+        // Two finite times can still be more than f64's range apart.
+        if !t_s.is_finite() {
+            return Err(row.error(format!("`gaze_timestamp` is too far from the first frame's ({t0})")));
+        }
+        gaze.push(GazeSample { t_s, point });
     }
     crate::sort_by_time(&mut gaze);
     Ok(gaze)
@@ -224,6 +234,16 @@ mod tests {
         assert_eq!(r.gaze[0].point, Some((0.25, 0.75)));
         assert!((r.gaze[0].t_s - 0.01).abs() < 1e-9);
         assert_eq!(r.gaze[1].point, None, "confidence 0.3");
+    }
+
+    #[test]
+    fn timestamps_further_apart_than_i64_holds_do_not_overflow() {
+        // Regression: `t - t0` in i64 overflowed (a panic in debug builds, a wrapped time in release).
+        let dir = tempfile::tempdir().unwrap();
+        cloud(dir.path(), &format!("{CLOUD_HEADER}s,r,{},1,2,1,,,0,0\n", i64::MIN));
+        std::fs::write(dir.path().join(WORLD_TIMESTAMPS), format!("timestamp [ns]\n{}\n", i64::MAX)).unwrap();
+        let r = crate::open(dir.path()).unwrap();
+        assert_eq!(r.gaze[0].t_s, -(u64::MAX as f64) * 1e-9);
     }
 
     #[test]

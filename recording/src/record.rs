@@ -30,7 +30,7 @@ pub fn read(dir: &Path) -> Result<Recording> {
         if file.is_empty() {
             return Err(row.error("`file` is empty"));
         }
-        frames.push((t_s, dir.join(file)));
+        frames.push((t_s, crate::inside::named_inside(dir, file, &frames_path, Some(row.line()))?));
     }
     if frames.is_empty() {
         return Err(Error::Invalid { path: frames_path, message: "no frames".into() });
@@ -114,5 +114,17 @@ mod tests {
         assert!(e.contains("frames.csv:3: frame time 0.05 is before"), "{e}");
         let d = folder("frame,t_s,file,phase\n0,inf,a.jpg,x\n", "t_s,gx,gy\n");
         assert!(read(d.path()).unwrap_err().to_string().contains("frames.csv:2:"));
+    }
+
+    #[test]
+    fn frame_files_outside_the_recording_folder_are_refused() {
+        for name in ["/etc/passwd", "../x.jpg", "frames/../../x.jpg"] {
+            let d = folder(&format!("frame,t_s,file,phase\n0,0.0,a.jpg,x\n1,0.04,{name},x\n"), "t_s,gx,gy\n");
+            let err = read(d.path()).unwrap_err();
+            assert!(matches!(err, Error::OutsideFolder { line: Some(3), .. }), "{err}");
+            let msg = err.to_string();
+            let file = d.path().join(FRAMES_CSV).display().to_string();
+            assert!(msg.starts_with(&format!("{file}:3: names `{name}`, which ")), "{msg}");
+        }
     }
 }

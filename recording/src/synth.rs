@@ -39,7 +39,7 @@ pub fn read(dir: &Path, fps: f64) -> Result<Recording> {
             (Some(x), Some(y)) => Some((x, y)),
             _ => None,
         };
-        frames.push((t_s, dir.join(file)));
+        frames.push((t_s, crate::inside::named_inside(dir, file, &path, Some(row.line()))?));
         gaze.push(GazeSample { t_s, point });
     }
     if frames.is_empty() {
@@ -77,5 +77,13 @@ mod tests {
         std::fs::write(dir.path().join(GAZE_CSV), "image,x,y\n").unwrap();
         let err = read(dir.path(), 25.0).unwrap_err().to_string();
         assert!(err.contains("gaze.csv:1: no `gx` column"), "{err}");
+    }
+
+    #[test]
+    fn an_image_outside_the_folder_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join(GAZE_CSV), "image,gx,gy\na.jpg,0.5,0.5\n../b.jpg,0.5,0.5\n").unwrap();
+        let err = read(dir.path(), 25.0).unwrap_err().to_string();
+        assert!(err.ends_with(&format!("gaze.csv:3: names `../b.jpg`, which climbs out (`..`) of {}", dir.path().display())), "{err}");
     }
 }

@@ -73,6 +73,11 @@ impl Row {
         parse(&self.path, self.line, message)
     }
 
+    /// This row's line.
+    pub(crate) fn line(&self) -> usize {
+        self.line
+    }
+
     /// Field `c`, trimmed ("" when the row is short).
     pub(crate) fn str(&self, c: usize) -> &str {
         self.record.get(c).unwrap_or("").trim()

@@ -10,7 +10,7 @@
 //! - the scene video, whose presentation timestamps are on the gaze clock (glassesTools applies
 //!   no offset).
 
-use std::io::BufRead;
+use std::io::{BufRead, Read};
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result, io, parse};
@@ -31,7 +31,7 @@ pub fn read(dir: &Path) -> Result<Recording> {
     let file = |section: &str, default: &str| -> Result<PathBuf> {
         match &meta[section]["file"] {
             serde_json::Value::Null => Ok(dir.join(default)),
-            serde_json::Value::String(s) if !s.is_empty() => Ok(dir.join(s)),
+            serde_json::Value::String(s) if !s.is_empty() => crate::inside::named_inside(dir, s, &meta_path, None),
             other => Err(Error::Invalid { path: meta_path.clone(), message: format!("`{section}.file` is {other}, not a file name") }),
         }
     };
@@ -51,18 +51,61 @@ pub fn read(dir: &Path) -> Result<Recording> {
     })
 }
 
-/// Read `gazedata.gz` (gzip'd JSON lines) into time-ordered samples.
+/// How much of a `gazedata.gz` is read: its bytes are untrusted, and gzip turns a few kilobytes
+/// into gigabytes, or into one line without end.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GazedataLimits {
+    /// The longest line, in bytes (a Glasses 3 sample is about 400).
+    pub line_bytes: usize,
+    /// All lines together, decompressed.
+    pub total_bytes: u64,
+}
+
+impl Default for GazedataLimits {
+    /// 64 KiB a line; 4 GiB in all (ten hours at 100 Hz is about 1.5 GB).
+    fn default() -> Self {
+        Self { line_bytes: 64 << 10, total_bytes: 4 << 30 }
+    }
+}
+
+/// Read `gazedata.gz` (gzip'd JSON lines) into time-ordered samples, within the default
+/// [`GazedataLimits`].
 pub fn read_gazedata(path: &Path) -> Result<Vec<GazeSample>> {
+    read_gazedata_with(path, GazedataLimits::default())
+}
+
+/// [`read_gazedata`] within `limits`: a longer line is [`Error::LineTooLong`], more data
+/// [`Error::TooLarge`], each found before more than the limit is held in memory.
+pub fn read_gazedata_with(path: &Path, limits: GazedataLimits) -> Result<Vec<GazeSample>> {
     let file = std::fs::File::open(path).map_err(io(path))?;
-    let reader = std::io::BufReader::new(flate2::read::MultiGzDecoder::new(std::io::BufReader::new(file)));
-    let mut samples = Vec::new();
-    for (i, line) in reader.lines().enumerate() {
-        let n = i + 1;
-        let line = line.map_err(|e| parse(path, n, format!("cannot read (is it gzip'd JSON lines?): {e}")))?;
-        if line.trim().is_empty() {
+    let decoded = flate2::read::MultiGzDecoder::new(std::io::BufReader::new(file));
+    // One byte past the limit tells "exactly the limit" from "more".
+    let mut reader = std::io::BufReader::new(decoded.take(limits.total_bytes.saturating_add(1)));
+    let (mut samples, mut line, mut total) = (Vec::new(), Vec::new(), 0u64);
+    for n in 1.. {
+        line.clear();
+        let cap = (limits.line_bytes as u64).saturating_add(1);
+        let read = (&mut reader)
+            .take(cap)
+            .read_until(b'\n', &mut line)
+            .map_err(|e| parse(path, n, format!("cannot read (is it gzip'd JSON lines?): {e}")))?;
+        if read == 0 {
+            break;
+        }
+        total += read as u64;
+        if total > limits.total_bytes {
+            return Err(Error::TooLarge { path: path.to_path_buf(), limit: limits.total_bytes });
+        }
+        let text = line.strip_suffix(b"\n").unwrap_or(&line);
+        let text = text.strip_suffix(b"\r").unwrap_or(text);
+        if text.len() > limits.line_bytes {
+            return Err(Error::LineTooLong { path: path.to_path_buf(), line: n, limit: limits.line_bytes });
+        }
+        let text = std::str::from_utf8(text).map_err(|e| parse(path, n, format!("not UTF-8 text: {e}")))?;
+        if text.trim().is_empty() {
             continue;
         }
-        if let Some(s) = parse_line(&line).map_err(|m| parse(path, n, m))? {
+        if let Some(s) = parse_line(text).map_err(|m| parse(path, n, m))? {
             samples.push(s);
         }
     }
@@ -165,6 +208,60 @@ pub(crate) mod tests {
             let err = crate::open(dir.path()).unwrap_err().to_string();
             assert!(err.contains("gazedata.gz:2: ") && err.contains(want), "{bad}: {err}");
         }
+    }
+
+    #[test]
+    fn files_named_outside_the_recording_folder_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        write_tobii_files(dir.path(), &[]);
+        for (section, name) in [("scenecamera", "/etc/passwd"), ("gaze", "../gazedata.gz"), ("gaze", "a/../../b.gz")] {
+            let meta = format!(r#"{{"{section}":{{"file":"{name}"}}}}"#);
+            std::fs::write(dir.path().join(RECORDING_G3), meta).unwrap();
+            let err = crate::open(dir.path()).unwrap_err();
+            assert!(matches!(err, Error::OutsideFolder { .. }), "{err}");
+            let msg = err.to_string();
+            let file = dir.path().join(RECORDING_G3).display().to_string();
+            assert!(msg.starts_with(&format!("{file}: names `{name}`, which ")), "{msg}");
+            assert!(msg.ends_with(&dir.path().display().to_string()), "{msg}");
+        }
+    }
+
+    /// `gazedata.gz` of `bytes`, gzip'd.
+    fn gzip(dir: &Path, bytes: &[u8]) -> PathBuf {
+        let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());
+        gz.write_all(bytes).unwrap();
+        let path = dir.join("gazedata.gz");
+        std::fs::write(&path, gz.finish().unwrap()).unwrap();
+        path
+    }
+
+    #[test]
+    fn a_line_without_end_stops_at_the_line_limit() {
+        // Regression: a line without end was read whole before being parsed: 16 MiB here, from
+        // 16 KiB of gzip, and as much as memory holds from a slightly larger file.
+        let dir = tempfile::tempdir().unwrap();
+        let path = gzip(dir.path(), &vec![b'['; 16 << 20]);
+        assert!(std::fs::metadata(&path).unwrap().len() < 64 << 10);
+        let err = read_gazedata(&path).unwrap_err();
+        assert!(matches!(err, Error::LineTooLong { line: 1, limit: 65536, .. }), "{err}");
+        assert_eq!(err.to_string(), format!("{}:1: line longer than 65536 bytes", path.display()));
+    }
+
+    #[test]
+    fn a_gzip_bomb_stops_at_the_size_limit() {
+        // Regression: the decompressed size had no bound. Blank lines pass the line limit;
+        // only the total stops them. (A small total keeps the test quick; the default is 4 GiB.)
+        let dir = tempfile::tempdir().unwrap();
+        let path = gzip(dir.path(), &vec![b'\n'; 8 << 20]);
+        let limits = GazedataLimits { total_bytes: 1 << 20, ..GazedataLimits::default() };
+        let err = read_gazedata_with(&path, limits).unwrap_err();
+        assert!(matches!(err, Error::TooLarge { limit: 1048576, .. }), "{err}");
+        assert!(err.to_string().ends_with("gazedata.gz: decompresses to more than 1048576 bytes; refused"), "{err}");
+        let path = gzip(dir.path(), &[b'\n'; 1000]);
+        let exact = GazedataLimits { total_bytes: 1000, line_bytes: 0 };
+        assert_eq!(read_gazedata_with(&path, exact).unwrap(), [], "exactly the limit is accepted");
+        let under = GazedataLimits { total_bytes: 999, line_bytes: 0 };
+        assert!(matches!(read_gazedata_with(&path, under), Err(Error::TooLarge { .. })));
     }
 
     #[test]

@@ -23,6 +23,28 @@ fn init() {
     });
 }
 
+/// The demuxers a scene video may be read with: MP4 / QuickTime (Tobii, Pupil Labs, and what
+/// [`VideoWriter`] writes) and Matroska / WebM. FFmpeg would otherwise run whichever of its
+/// hundreds of demuxers claims the bytes, playlists and `concat` lists that open other files
+/// among them.
+pub const DEMUXERS: &str = "mov,mp4,m4a,3gp,3g2,mj2,matroska,webm";
+
+/// Open `path` with only [`DEMUXERS`] allowed and only local files (FFmpeg's own
+/// `format_whitelist` and `protocol_whitelist`, checked before a demuxer reads the header).
+fn open_scene_container(path: &Path) -> Result<ff::format::context::Input> {
+    let mut options = ff::Dictionary::new();
+    options.set("format_whitelist", DEMUXERS);
+    options.set("protocol_whitelist", "file");
+    let input = ff::format::input_with_dictionary(path, options)
+        .map_err(video_err(path, "cannot open as a scene video (an MP4, MOV, MKV or WebM file)"))?;
+    let name = input.format().name().to_string();
+    // FFmpeg enforces the list; the check makes the rule visible here too.
+    if !name.split(',').all(|n| DEMUXERS.split(',').any(|d| d == n)) {
+        return Err(Error::Video { path: path.to_path_buf(), message: format!("container `{name}` is not a scene video format") });
+    }
+    Ok(input)
+}
+
 fn video_err(path: &Path, what: &str) -> impl FnOnce(ff::Error) -> Error + use<> {
     let (path, what) = (path.to_path_buf(), what.to_string());
     move |e| Error::Video { path, message: format!("{what}: {e}") }
@@ -59,7 +81,7 @@ impl VideoReader {
         if let Err(e) = std::fs::metadata(path) {
             return Err(Error::Io { path: path.to_path_buf(), source: e });
         }
-        let input = ff::format::input(path).map_err(video_err(path, "cannot open as a video"))?;
+        let input = open_scene_container(path)?;
         let stream = input
             .streams()
             .best(ff::media::Type::Video)
@@ -376,6 +398,25 @@ mod tests {
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
         std::fs::write(&path, b"not a video at all").unwrap();
         let err = VideoReader::open(&path).err().unwrap().to_string();
-        assert!(err.contains("a.mp4: cannot open as a video"), "{err}");
+        assert!(err.contains("a.mp4: cannot open as a scene video"), "{err}");
+    }
+
+    #[test]
+    fn containers_outside_the_allow_list_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        // A 2x2 YUV4MPEG stream, which FFmpeg's y4m demuxer reads whatever the file is called,
+        // and a concat list that names a file elsewhere.
+        let y4m = dir.path().join("scene.mp4");
+        let mut bytes = b"YUV4MPEG2 W2 H2 F25:1 Ip A1:1 C420jpeg\nFRAME\n".to_vec();
+        bytes.extend_from_slice(&[128; 6]);
+        std::fs::write(&y4m, &bytes).unwrap();
+        init();
+        assert_eq!(ff::format::input(&y4m).unwrap().format().name(), "yuv4mpegpipe", "FFmpeg alone opens it");
+        let concat = dir.path().join("world.mp4");
+        std::fs::write(&concat, format!("ffconcat version 1.0\nfile '{}'\n", y4m.display())).unwrap();
+        for path in [&y4m, &concat] {
+            let err = VideoReader::open(path).err().expect("refused").to_string();
+            assert!(err.starts_with(&format!("{}: cannot open as a scene video", path.display())), "{err}");
+        }
     }
 }
