@@ -108,7 +108,8 @@ impl Answers {
             path: path.clone(),
             source,
         })?;
-        let line_of = |position: &csv::Position| line_at(&bytes, position.byte() as usize);
+        let lines = Lines::new(&bytes);
+        let line_of = |position: &csv::Position| lines.line_at(position.byte() as usize);
         let mut csv = csv::ReaderBuilder::new()
             .trim(csv::Trim::All)
             .comment(Some(b'#'))
@@ -145,19 +146,31 @@ impl Answers {
     }
 }
 
-/// 1-based line of the record that starts at or after `byte`: the reader's record position
-/// points before any comment or blank lines it skipped on the way to the record.
-fn line_at(bytes: &[u8], mut byte: usize) -> u64 {
-    while byte < bytes.len() && matches!(bytes[byte], b'#' | b'\n' | b'\r') {
-        match bytes[byte..].iter().position(|&b| b == b'\n') {
-            Some(newline) => byte += newline + 1,
-            None => break,
-        }
+/// Line numbers of byte offsets, from the offsets of every newline, found once (counting the
+/// newlines before each record instead made a file of n lines cost n^2 / 2 steps).
+struct Lines<'a> {
+    bytes: &'a [u8],
+    newlines: Vec<usize>,
+}
+
+impl<'a> Lines<'a> {
+    fn new(bytes: &'a [u8]) -> Self {
+        let newlines = bytes.iter().enumerate().filter(|&(_, &b)| b == b'\n').map(|(i, _)| i).collect();
+        Self { bytes, newlines }
     }
-    1 + bytes[..byte.min(bytes.len())]
-        .iter()
-        .filter(|&&b| b == b'\n')
-        .count() as u64
+
+    /// 1-based line of the record that starts at or after `byte`: the reader's record position
+    /// points before any comment or blank lines it skipped on the way to the record.
+    fn line_at(&self, mut byte: usize) -> u64 {
+        let bytes = self.bytes;
+        while byte < bytes.len() && matches!(bytes[byte], b'#' | b'\n' | b'\r') {
+            match bytes[byte..].iter().position(|&b| b == b'\n') {
+                Some(newline) => byte += newline + 1,
+                None => break,
+            }
+        }
+        1 + self.newlines.partition_point(|&n| n < byte) as u64
+    }
 }
 
 /// Where the columns are, per layout.
@@ -215,10 +228,9 @@ impl Columns {
                 if let Some((i, _)) = items.iter().find(|(_, name)| name.is_empty()) {
                     return Err(format!("column {} has no name", i + 1));
                 }
-                for (j, (_, name)) in items.iter().enumerate() {
-                    if items[..j].iter().any(|(_, other)| other == name) {
-                        return Err(format!("item column `{name}` appears twice"));
-                    }
+                let mut seen = std::collections::HashSet::new();
+                if let Some((_, name)) = items.iter().find(|(_, name)| !seen.insert(name)) {
+                    return Err(format!("item column `{name}` appears twice"));
                 }
                 Ok(Columns::Wide { subject, condition, items })
             }
@@ -258,6 +270,11 @@ impl Names {
         self.names.len() - 1
     }
 }
+
+/// The most missing-answer and unbalanced-subject problems listed; more are counted.
+const LISTED: usize = 1000;
+/// The most conditions an unbalanced-subject problem names; more are counted.
+const NAMED: usize = 20;
 
 struct Builder {
     layout: Layout,
@@ -412,50 +429,22 @@ impl Builder {
     }
 
     fn finish(mut self, path: PathBuf) -> Result<Answers> {
-        let (n_subjects, n_conditions, n_items) = (
-            self.subjects.names.len(),
-            self.conditions.names.len(),
-            self.items.names.len(),
-        );
-        // An item is asked in a condition when anyone answered it there (even with a bad score).
-        let mut asked = vec![vec![false; n_items]; n_conditions];
+        let n_items = self.items.names.len();
+        // Per condition, the items asked there (anyone answered, even with a bad score). Lists,
+        // not a conditions x items table: a file of n rows can name n of each.
+        let mut asked = vec![Vec::new(); self.conditions.names.len()];
         for (&(_, c, i), &(_, value)) in &self.cells {
             if !matches!(value, Value::Blank) {
-                asked[c][i] = true;
+                asked[c].push(i);
             }
         }
-        let mut balance = Vec::new();
-        for s in 0..n_subjects {
-            let missing: Vec<String> = (0..n_conditions)
-                .filter(|&c| !self.rows.contains_key(&(s, c)))
-                .map(|c| self.conditions.names[c].clone())
-                .collect();
-            if !missing.is_empty() {
-                let subject = self.subjects.names[s].clone();
-                balance.push(Located {
-                    line: None,
-                    problem: Problem::Unbalanced { subject, missing },
-                });
-                continue;
-            }
-            for (c, asked_in_c) in asked.iter().enumerate() {
-                for i in (0..n_items).filter(|&i| asked_in_c[i]) {
-                    let line = match self.cells.get(&(s, c, i)) {
-                        Some((_, Value::Score(_) | Value::Invalid)) => continue,
-                        Some(&(line, Value::Blank)) => Some(line),
-                        None => None,
-                    };
-                    let problem = Problem::MissingAnswer {
-                        subject: self.subjects.names[s].clone(),
-                        condition: self.conditions.names[c].clone(),
-                        item: self.items.names[i].clone(),
-                    };
-                    balance.push(Located { line, problem });
-                }
-            }
+        for items in &mut asked {
+            items.sort_unstable();
+            items.dedup();
         }
+        let balance = self.balance(&asked);
         self.problems.extend(balance);
-        if n_subjects == 0 && self.problems.is_empty() {
+        if self.subjects.names.is_empty() && self.problems.is_empty() {
             self.problems.push(Located {
                 line: None,
                 problem: Problem::NoAnswers,
@@ -469,16 +458,22 @@ impl Builder {
                 problems: self.problems,
             });
         }
-        let items = (0..n_items)
-            .filter_map(|i| {
-                let conditions: Vec<usize> = (0..n_conditions).filter(|&c| asked[c][i]).collect();
-                if conditions.is_empty() {
-                    return None; // a wide column nobody answered: not part of the questionnaire
-                }
+        let mut conditions_of = vec![Vec::new(); n_items];
+        for (c, items) in asked.iter().enumerate() {
+            for &i in items {
+                conditions_of[i].push(c);
+            }
+        }
+        let items = conditions_of
+            .into_iter()
+            .enumerate()
+            // A wide column nobody answered is not part of the questionnaire.
+            .filter(|(_, conditions)| !conditions.is_empty())
+            .map(|(i, conditions)| {
                 let scores = conditions
                     .iter()
                     .map(|&c| {
-                        (0..n_subjects)
+                        (0..self.subjects.names.len())
                             .map(|s| match self.cells[&(s, c, i)].1 {
                                 Value::Score(score) => score,
                                 Value::Blank | Value::Invalid => unreachable!("checked above"),
@@ -486,11 +481,11 @@ impl Builder {
                             .collect()
                     })
                     .collect();
-                Some(Item {
+                Item {
                     name: self.items.names[i].clone(),
                     conditions,
                     scores,
-                })
+                }
             })
             .collect();
         Ok(Answers {
@@ -500,6 +495,72 @@ impl Builder {
             conditions: self.conditions.names,
             items,
         })
+    }
+
+    /// Subjects lacking whole conditions, and answers missing where others answered. A file can
+    /// lack far more answers than it holds (n subjects x n items from n rows), so at most
+    /// [`LISTED`] problems are listed and the rest counted, each found in time linear in the file.
+    fn balance(&self, asked: &[Vec<usize>]) -> Vec<Located> {
+        let n_subjects = self.subjects.names.len();
+        let n_conditions = self.conditions.names.len();
+        let mut present = vec![0usize; n_subjects];
+        for &(s, _) in self.rows.keys() {
+            present[s] += 1;
+        }
+        let mut answered = vec![0usize; n_subjects];
+        for (&(s, _, _), &(_, value)) in &self.cells {
+            if !matches!(value, Value::Blank) {
+                answered[s] += 1;
+            }
+        }
+        let total_asked: usize = asked.iter().map(Vec::len).sum();
+        let (mut listed, mut unlisted) = (Vec::new(), 0usize);
+        for s in 0..n_subjects {
+            let subject = || self.subjects.names[s].clone();
+            if present[s] < n_conditions {
+                if listed.len() == LISTED {
+                    unlisted += 1;
+                    continue;
+                }
+                // Stops after NAMED: the walk passes at most that many plus the subject's rows.
+                let lacking = (0..n_conditions).filter(|&c| !self.rows.contains_key(&(s, c)));
+                let missing = lacking.take(NAMED).map(|c| self.conditions.names[c].clone()).collect();
+                let more = (n_conditions - present[s]).saturating_sub(NAMED);
+                listed.push(Located {
+                    line: None,
+                    problem: Problem::Unbalanced { subject: subject(), missing, more },
+                });
+                continue;
+            }
+            let room = LISTED - listed.len();
+            let missing = total_asked - answered[s];
+            unlisted += missing.saturating_sub(room);
+            // Likewise: the walk passes the subject's answers and at most `room` gaps.
+            let gaps = asked
+                .iter()
+                .enumerate()
+                .flat_map(|(c, items)| items.iter().map(move |&i| (c, i)))
+                .filter_map(|(c, i)| match self.cells.get(&(s, c, i)) {
+                    Some((_, Value::Score(_) | Value::Invalid)) => None,
+                    Some(&(line, Value::Blank)) => Some((Some(line), c, i)),
+                    None => Some((None, c, i)),
+                });
+            for (line, c, i) in gaps.take(missing.min(room)) {
+                let problem = Problem::MissingAnswer {
+                    subject: subject(),
+                    condition: self.conditions.names[c].clone(),
+                    item: self.items.names[i].clone(),
+                };
+                listed.push(Located { line, problem });
+            }
+        }
+        if unlisted > 0 {
+            listed.push(Located {
+                line: None,
+                problem: Problem::Unlisted { count: unlisted },
+            });
+        }
+        listed
     }
 }
 
@@ -675,7 +736,8 @@ s2,EC3,2,NA
                 None,
                 Problem::Unbalanced {
                     subject: "s2".into(),
-                    missing: vec!["EC3".into()]
+                    missing: vec!["EC3".into()],
+                    more: 0
                 }
             )]
         );
@@ -744,6 +806,57 @@ s2,EC3,2,NA
         );
         assert!(message.contains("\n  answers.csv:4: score 5 of subject s1, condition EC3, item Q1 is outside the scale 1..4"), "{message}");
         assert!(message.contains("\n  answers.csv: missing answer: subject s2 has no score for item Q2 in condition EC2"), "{message}");
+    }
+
+    // The next four tests are large enough that the quadratic paths they guard against took
+    // minutes or exhausted memory; each checks the answer, not the time.
+
+    #[test]
+    fn line_numbers_of_a_long_file_come_from_one_pass() {
+        let mut csv = String::from("subject,condition,item,score\n");
+        for k in 0..25_000 {
+            csv.push_str(&format!("s{k},A,Q1,3\ns{k},B,Q1,2\n"));
+        }
+        csv.push_str("s0,C,Q1,x\n");
+        let found = problems(&csv);
+        assert_eq!(found[0].0, Some(50_002));
+        assert!(matches!(&found[0].1, Problem::NotANumber { value, .. } if value == "x"));
+    }
+
+    #[test]
+    fn unbalanced_subjects_past_the_listing_limit_are_counted() {
+        // Every row a new subject, condition and item: 20 000 x 20 000 pairs to fill.
+        let mut csv = String::from("subject,condition,item,score\n");
+        for k in 0..20_000 {
+            csv.push_str(&format!("s{k},C{k},Q{k},3\n"));
+        }
+        let found = problems(&csv);
+        assert_eq!(found.len(), LISTED + 1);
+        assert!(
+            matches!(&found[0].1, Problem::Unbalanced { subject, missing, more } if subject == "s0" && missing.len() == NAMED && missing[0] == "C1" && *more == 19_999 - NAMED)
+        );
+        assert_eq!(found[LISTED], (None, Problem::Unlisted { count: 19_000 }));
+        let message = read(&csv).unwrap_err().to_string();
+        assert!(message.starts_with("answers.csv: 20000 problems in the answers"), "{}", &message[..80]);
+    }
+
+    #[test]
+    fn missing_answers_past_the_listing_limit_are_counted() {
+        let mut csv = String::from("subject,condition,item,score\ns2,A,Q0,1\n");
+        for k in 0..100_000 {
+            csv.push_str(&format!("s1,A,Q{k},3\n"));
+        }
+        let found = problems(&csv);
+        assert_eq!(found.len(), LISTED + 1);
+        assert!(matches!(&found[0].1, Problem::MissingAnswer { subject, item, .. } if subject == "s2" && item == "Q1"));
+        assert_eq!(found[LISTED], (None, Problem::Unlisted { count: 99_999 - LISTED }));
+    }
+
+    #[test]
+    fn a_repeated_column_among_many_is_found_in_one_pass() {
+        let columns: Vec<String> = (0..50_000).map(|k| format!("Q{k}")).collect();
+        let csv = format!("subject,condition,{},Q0\n", columns.join(","));
+        assert!(header_error(&csv).contains("item column `Q0` appears twice"));
     }
 
     #[test]

@@ -164,8 +164,15 @@ pub enum Problem {
     Unbalanced {
         /// The subject.
         subject: String,
-        /// The conditions this subject lacks.
+        /// The conditions this subject lacks (the first 20).
         missing: Vec<String>,
+        /// How many more it lacks.
+        more: usize,
+    },
+    /// More missing answers or unbalanced subjects than are listed.
+    Unlisted {
+        /// How many are not listed.
+        count: usize,
     },
 }
 
@@ -225,10 +232,15 @@ impl fmt::Display for Problem {
                 f,
                 "missing answer: subject {subject} has no score for item {item} in condition {condition}, which other subjects answered"
             ),
-            Problem::Unbalanced { subject, missing } => write!(
+            Problem::Unbalanced { subject, missing, more } => write!(
                 f,
-                "unbalanced subjects: subject {subject} has no answers in condition(s) {} (every subject must take every condition)",
-                missing.join(", ")
+                "unbalanced subjects: subject {subject} has no answers in condition(s) {}{} (every subject must take every condition)",
+                missing.join(", "),
+                if *more > 0 { format!(" and {more} more") } else { String::new() }
+            ),
+            Problem::Unlisted { count } => write!(
+                f,
+                "and {count} more missing answers or unbalanced subjects, not listed"
             ),
         }
     }
@@ -242,7 +254,14 @@ struct Problems<'a> {
 
 impl fmt::Display for Problems<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let count = self.problems.len();
+        let count: usize = self
+            .problems
+            .iter()
+            .map(|p| match p.problem {
+                Problem::Unlisted { count } => count,
+                _ => 1,
+            })
+            .sum();
         write!(
             f,
             "{}: {count} problem{} in the answers",
