@@ -62,9 +62,9 @@ pub struct GazedataLimits {
 }
 
 impl Default for GazedataLimits {
-    /// 64 KiB a line; 4 GiB in all (ten hours at 100 Hz is about 1.5 GB).
+    /// 64 KiB a line; 1 GiB in all (at about 350 bytes a sample, nine hours at 100 Hz).
     fn default() -> Self {
-        Self { line_bytes: 64 << 10, total_bytes: 4 << 30 }
+        Self { line_bytes: 64 << 10, total_bytes: 1 << 30 }
     }
 }
 
@@ -250,7 +250,7 @@ pub(crate) mod tests {
     #[test]
     fn a_gzip_bomb_stops_at_the_size_limit() {
         // Regression: the decompressed size had no bound. Blank lines pass the line limit;
-        // only the total stops them. (A small total keeps the test quick; the default is 4 GiB.)
+        // only the total stops them. (A small total keeps the test quick; the default is 1 GiB.)
         let dir = tempfile::tempdir().unwrap();
         let path = gzip(dir.path(), &vec![b'\n'; 8 << 20]);
         let limits = GazedataLimits { total_bytes: 1 << 20, ..GazedataLimits::default() };
