@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use gazegate_dataset::{DataConfig, ImageCheck, MAX_CLASSES, Split, check_dataset, import_coco, parse_labels};
+use gazegate_dataset::{DataConfig, ImageCheck, LineFault, MAX_CLASSES, ProblemKind, Split, check_dataset, import_coco, parse_labels};
 use gazegate_fuzz::{mutated, mutated_json, noise};
 use proptest::prelude::*;
 
@@ -92,7 +92,9 @@ fn coco_holds(json: &[u8]) -> Result<(), TestCaseError> {
             prop_assert_eq!(data.nc(), done.categories.len());
             let report = check_dataset(&data, ImageCheck::Skip).unwrap();
             prop_assert_eq!(report.errors(), 0, "{:?}", report.problems);
-            prop_assert_eq!(report.splits[0].boxes, done.boxes);
+            // A repeated COCO annotation is written as it is; check warns of it and counts it once.
+            let repeats = report.problems.iter().filter(|p| matches!(&p.kind, ProblemKind::Label { fault: LineFault::Duplicate { .. } })).count();
+            prop_assert_eq!(report.splits[0].boxes + repeats, done.boxes);
         }
         Err(e) => prop_assert!(e.to_string().contains(&dir.path().display().to_string()), "{e}"),
     }
