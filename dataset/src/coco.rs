@@ -172,7 +172,7 @@ fn image_sources(json: &Path, images_dir: &Path, images: &[CocoImage]) -> Result
     let mut taken = std::collections::HashSet::new();
     let mut out = Vec::with_capacity(images.len());
     for img in images {
-        let src = crate::inside::join_inside(images_dir, &img.file_name).map_err(|reason| Error::OutsideFolder {
+        let src = gazegate_report::paths::join_inside(images_dir, &img.file_name).map_err(|reason| Error::OutsideFolder {
             file: json.to_path_buf(),
             named: img.file_name.clone(),
             folder: images_dir.to_path_buf(),

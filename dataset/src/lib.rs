@@ -29,7 +29,6 @@ mod config;
 mod draw;
 mod error;
 mod imageio;
-mod inside;
 mod labels;
 mod layout;
 mod loader;

@@ -11,6 +11,7 @@
 pub mod bench;
 pub mod chart;
 pub mod html;
+pub mod paths;
 pub mod table;
 
 use std::fs::File;

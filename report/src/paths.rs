@@ -5,7 +5,7 @@ use std::path::{Component, Path, PathBuf};
 
 /// `dir` joined with `name`, or why `name` leads outside `dir` (a phrase that reads before the
 /// folder: "climbs out (`..`) of").
-pub(crate) fn join_inside(dir: &Path, name: &str) -> Result<PathBuf, &'static str> {
+pub fn join_inside(dir: &Path, name: &str) -> Result<PathBuf, &'static str> {
     let rel = Path::new(name);
     let mut plain = false;
     for c in rel.components() {
