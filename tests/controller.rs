@@ -66,11 +66,11 @@ fn calibrate_stores_thresholds_in_the_profile_and_leaves_the_log_alone() {
     assert!(run.status.success(), "{}", text(&run.stderr));
     let p: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&profile).unwrap()).unwrap();
-    // Plateaus 0.1 and 1.1 rad: 0.1 + 0.2 * 1.0 = 0.3 and 0.1 + 0.4 * 1.0 = 0.5 (the rule's fractions).
+    // Plateaus 0.1 and 1.1 rad, each threshold 3 degrees (0.0524 rad) inside its plateau.
     let stand = p["thresholds"]["theta_stand_rad"].as_f64().unwrap();
     let bend = p["thresholds"]["theta_bend_rad"].as_f64().unwrap();
     assert!(
-        (stand - 0.3).abs() < 0.01 && (bend - 0.5).abs() < 0.01,
+        (stand - 0.1524).abs() < 0.01 && (bend - 1.0476).abs() < 0.01,
         "{p}"
     );
     assert_eq!(p["body_mass_kg"].as_f64(), Some(70.0));
