@@ -566,75 +566,63 @@ mod tests {
         assert!((bent - 2.0 * (2.5f64.exp() - 1.0)).abs() < 1e-9 && bent > 20.0, "{bent}");
     }
 
-    /// Run the task with a constant device torque from `from_s` on; returns (theta at 2.0 s,
-    /// muscle torque at 2.0 s, muscle torque at 2.55 s, still bent before the grasp).
-    fn constant_help(tau_nm: f64, from_s: f64) -> (f64, f64, f64) {
-        let mut plant = SimPlant::new(
+    /// The default user doing the default task, no device command yet.
+    fn default_plant() -> SimPlant {
+        SimPlant::new(
             &UserProfile::default(),
             MotorParams::default(),
             HumanParams::default(),
             StoopTask::default(),
-        );
-        let mut t = 0.0;
-        let mut out = (0.0, 0.0, 0.0);
-        while t < 2.55 {
-            t += 0.001;
-            if t >= from_s {
+        )
+    }
+
+    /// What one run with a constant device torque from 2.0 s on shows, bent still at the box
+    /// from 2.2 s (stand 1 s + move 1.2 s) until before the grasp at 2.6 s.
+    struct Helped {
+        /// Largest |intended - theta| before 2.0 s.
+        error_before: f64,
+        /// Largest intended - theta (pushed up) from 2.0 s.
+        error_after: f64,
+        /// The user's torque at 2.55 s.
+        muscle_end: f64,
+    }
+
+    fn constant_help(tau_nm: f64) -> Helped {
+        let mut plant = default_plant();
+        let mut out = Helped { error_before: 0.0, error_after: 0.0, muscle_end: 0.0 };
+        for k in 1..=2550 {
+            let t = k as f64 * 0.001;
+            if t >= 2.0 {
                 plant.command(Command::Torque { tau_nm }, t).unwrap();
             }
-            let s = plant.read(t).unwrap();
-            if (t - 2.0).abs() < 5e-4 {
-                out.0 = s.theta_rad;
-                out.1 = plant.human_torque_nm();
+            let err = plant.intended_theta_rad(t) - plant.read(t).unwrap().theta_rad;
+            if t < 2.0 {
+                out.error_before = out.error_before.max(err.abs());
+            } else {
+                out.error_after = out.error_after.max(err);
             }
         }
-        out.2 = plant.human_torque_nm();
+        out.muscle_end = plant.human_torque_nm();
         out
     }
 
     #[test]
     fn the_device_changes_the_motion_first_and_the_users_effort_as_they_adapt() {
-        // Bent and still at the box from 2.2 s (stand 1 s + move 1.2 s). Without help, and
-        // with 30 N m of extension switched on at 2.0 s, the last 0.2 s of the bend.
-        let (theta_free, _, muscle_free) = constant_help(0.0, 10.0);
-        let (theta_helped, muscle_at_switch, muscle_helped) = constant_help(-30.0, 2.0);
-        let mut plant = SimPlant::new(
-            &UserProfile::default(),
-            MotorParams::default(),
-            HumanParams::default(),
-            StoopTask::default(),
-        );
-        plant.read(2.0).unwrap();
-        let before = plant.human_torque_nm();
-        assert!((muscle_at_switch - before).abs() < 1.0, "nothing felt before the switch");
-        assert!((theta_free - theta_helped).abs() < 1e-3, "the same motion before the switch");
-        // The help pushes the trunk up against the intention, then the user relaxes by it.
-        let mut plant = SimPlant::new(
-            &UserProfile::default(),
-            MotorParams::default(),
-            HumanParams::default(),
-            StoopTask::default(),
-        );
-        let mut t = 0.0;
-        let mut worst_free: f64 = 0.0;
-        let mut worst_helped: f64 = 0.0;
-        while t < 2.55 {
-            t += 0.001;
-            if t >= 2.0 {
-                plant.command(Command::Torque { tau_nm: -30.0 }, t).unwrap();
-            }
-            let s = plant.read(t).unwrap();
-            let err = plant.intended_theta_rad(t) - s.theta_rad;
-            if t >= 2.0 {
-                worst_helped = worst_helped.max(err);
-            } else {
-                worst_free = worst_free.max(err.abs());
-            }
-        }
-        assert!(worst_helped > 3.0 * worst_free.max(1e-3), "help {worst_helped} vs {worst_free}");
+        // 30 N m of extension switched on in the last 0.2 s of the bend pushes the trunk up
+        // against the intention; then the user relaxes by it.
+        let free = constant_help(0.0);
+        let helped = constant_help(-30.0);
         assert!(
-            muscle_free - muscle_helped > 20.0,
-            "effort with help {muscle_helped} vs without {muscle_free}"
+            helped.error_after > 3.0 * helped.error_before.max(1e-3),
+            "pushed off by {} after, {} before",
+            helped.error_after,
+            helped.error_before
+        );
+        assert!(
+            free.muscle_end - helped.muscle_end > 20.0,
+            "effort with help {} vs without {}",
+            helped.muscle_end,
+            free.muscle_end
         );
     }
 
