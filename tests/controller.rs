@@ -130,19 +130,41 @@ fn control_on_the_simulated_device_logs_every_tick() {
 
 #[test]
 fn control_realtime_reports_each_switch_and_the_overruns() {
-    let run = gazegate(&["control", "--device", "sim", "--duration-s", "0.3", "--realtime"]);
+    let run = gazegate(&[
+        "control",
+        "--device",
+        "sim",
+        "--duration-s",
+        "0.3",
+        "--realtime",
+    ]);
     assert!(run.status.success(), "{}", text(&run.stderr));
     let stderr = text(&run.stderr);
     // Granted or refused depends on the machine; either way each switch is reported.
-    for switch in ["memory lock: ", "SCHED_FIFO: ", "CPU pinning: ", "1 ns timer slack: "] {
+    for switch in [
+        "memory lock: ",
+        "SCHED_FIFO: ",
+        "CPU pinning: ",
+        "1 ns timer slack: ",
+    ] {
         assert!(
-            stderr.lines().any(|l| l.starts_with(&format!("realtime: {switch}"))),
+            stderr
+                .lines()
+                .any(|l| l.starts_with(&format!("realtime: {switch}"))),
             "{switch} not reported: {stderr}"
         );
     }
-    assert!(text(&run.stdout).contains(" overruns ("), "{}", text(&run.stdout));
+    assert!(
+        text(&run.stdout).contains(" overruns ("),
+        "{}",
+        text(&run.stdout)
+    );
     let fast = gazegate(&["control", "--device", "sim", "--fast", "--realtime"]);
-    assert_eq!(fast.status.code(), Some(2), "simulated time has no real-time thread");
+    assert_eq!(
+        fast.status.code(),
+        Some(2),
+        "simulated time has no real-time thread"
+    );
 }
 
 #[test]

@@ -18,11 +18,21 @@ use crate::util::{gazegate_in as gazegate, stderr, stdout};
 fn timeline(path: &Path) -> Vec<BTreeMap<String, String>> {
     let mut r = csv::Reader::from_path(path).unwrap();
     let headers = r.headers().unwrap().clone();
-    r.records().map(|rec| headers.iter().zip(rec.unwrap().iter()).map(|(h, v)| (h.to_string(), v.to_string())).collect()).collect()
+    r.records()
+        .map(|rec| {
+            headers
+                .iter()
+                .zip(rec.unwrap().iter())
+                .map(|(h, v)| (h.to_string(), v.to_string()))
+                .collect()
+        })
+        .collect()
 }
 
 fn num(row: &BTreeMap<String, String>, col: &str) -> f64 {
-    row[col].parse().unwrap_or_else(|_| panic!("{col} = {:?} in {row:?}", row[col]))
+    row[col]
+        .parse()
+        .unwrap_or_else(|_| panic!("{col} = {:?} in {row:?}", row[col]))
 }
 
 /// Names, sizes and modification times of every file under `dir`.
@@ -33,7 +43,11 @@ fn snapshot(dir: &Path) -> Vec<(String, u64, std::time::SystemTime)> {
         .filter(|e| e.file_type().is_file())
         .map(|e| {
             let m = e.metadata().unwrap();
-            (e.path().display().to_string(), m.len(), m.modified().unwrap())
+            (
+                e.path().display().to_string(),
+                m.len(),
+                m.modified().unwrap(),
+            )
         })
         .collect();
     v.sort();
@@ -52,7 +66,11 @@ fn assert_hits_need_gaze(rows: &[BTreeMap<String, String>]) {
         if r["chi_plus"] == "1" || r["chi_minus"] == "1" {
             assert_eq!(r["gaze_status"], "valid", "{r:?}");
         }
-        assert_eq!(r["gaze_x_px"].is_empty(), r["gaze_status"] != "valid", "{r:?}");
+        assert_eq!(
+            r["gaze_x_px"].is_empty(),
+            r["gaze_status"] != "valid",
+            "{r:?}"
+        );
     }
 }
 
@@ -61,49 +79,111 @@ fn replay_pairs_a_dataset_record_folder_at_its_own_frame_and_gaze_rates() {
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path();
     // 9.9 s at 10 fps, gaze at 50 Hz (5 samples per frame, 2% lost).
-    let rec = gazegate(&["dataset", "record", "--out", "rec", "--imgsz", "96,72", "--fps", "10"], root);
+    let rec = gazegate(
+        &[
+            "dataset", "record", "--out", "rec", "--imgsz", "96,72", "--fps", "10",
+        ],
+        root,
+    );
     assert!(rec.status.success(), "{}", stderr(&rec));
     let before = snapshot(&root.join("rec"));
     let rt = runtime();
     let server = start(&rt, test_config());
     let url = format!("http://{}", server.grpc_addr());
 
-    let inside = gazegate(&["replay", "rec", "--server", &url, "--fast", "--out", "rec/timeline.csv"], root);
+    let inside = gazegate(
+        &[
+            "replay",
+            "rec",
+            "--server",
+            &url,
+            "--fast",
+            "--out",
+            "rec/timeline.csv",
+        ],
+        root,
+    );
     assert_eq!(inside.status.code(), Some(2));
-    assert!(stderr(&inside).contains("inside the recording folder"), "{}", stderr(&inside));
+    assert!(
+        stderr(&inside).contains("inside the recording folder"),
+        "{}",
+        stderr(&inside)
+    );
 
-    let out = gazegate(&["replay", "rec", "--server", &url, "--fast", "--out", "out/timeline.csv"], root);
+    let out = gazegate(
+        &[
+            "replay",
+            "rec",
+            "--server",
+            &url,
+            "--fast",
+            "--out",
+            "out/timeline.csv",
+        ],
+        root,
+    );
     assert!(out.status.success(), "{}", stderr(&out));
     let rows = timeline(&root.join("out/timeline.csv"));
     let frames = timeline(&root.join("rec/frames.csv"));
     let samples = timeline(&root.join("rec/gaze.csv"));
     // Samples up to the last frame's pairing horizon (20 ms tolerance) are sent, later ones not.
     let last = num(frames.last().unwrap(), "t_s");
-    let sent = samples.iter().filter(|g| num(g, "t_s") <= last + 0.021).count();
-    let head = format!("replayed {} frames of a gazegate dataset record recording ({sent} gaze samples sent", frames.len());
+    let sent = samples
+        .iter()
+        .filter(|g| num(g, "t_s") <= last + 0.021)
+        .count();
+    let head = format!(
+        "replayed {} frames of a gazegate dataset record recording ({sent} gaze samples sent",
+        frames.len()
+    );
     assert!(stdout(&out).contains(&head), "{}", stdout(&out));
-    assert!(frames.len() >= 98, "about 9.9 s at 10 fps: {}", frames.len());
-    let gaze: BTreeMap<String, (String, String)> = samples.into_iter().map(|g| (g["t_s"].clone(), (g["gx"].clone(), g["gy"].clone()))).collect();
+    assert!(
+        frames.len() >= 98,
+        "about 9.9 s at 10 fps: {}",
+        frames.len()
+    );
+    let gaze: BTreeMap<String, (String, String)> = samples
+        .into_iter()
+        .map(|g| (g["t_s"].clone(), (g["gx"].clone(), g["gy"].clone())))
+        .collect();
     assert_eq!(rows.len(), frames.len());
     let mut lost = 0;
     for (r, f) in rows.iter().zip(&frames) {
         assert_eq!(r["frame"], f["frame"]);
         assert_eq!(r["image"], f["file"]);
-        assert!((num(r, "timestamp_s") - num(f, "t_s")).abs() < 1e-4, "{r:?} {f:?}");
+        assert!(
+            (num(r, "timestamp_s") - num(f, "t_s")).abs() < 1e-4,
+            "{r:?} {f:?}"
+        );
         // Frame k at k/10 s has a sample at the very same time: the nearest, whatever it holds.
         let (gx, _) = &gaze[&f["t_s"]];
         if gx.is_empty() {
             lost += 1;
-            assert_eq!(r["gaze_status"], "invalid", "a lost sample stays lost: {r:?}");
+            assert_eq!(
+                r["gaze_status"], "invalid",
+                "a lost sample stays lost: {r:?}"
+            );
         } else {
             assert_eq!(r["gaze_status"], "valid", "{r:?}");
-            assert!((num(r, "gaze_x_px") - gx.parse::<f64>().unwrap() * 96.0).abs() < 0.006, "{r:?} gx {gx}");
+            assert!(
+                (num(r, "gaze_x_px") - gx.parse::<f64>().unwrap() * 96.0).abs() < 0.006,
+                "{r:?} gx {gx}"
+            );
         }
     }
-    assert_eq!(rows.iter().filter(|r| r["gaze_status"] == "invalid").count(), lost);
+    assert_eq!(
+        rows.iter()
+            .filter(|r| r["gaze_status"] == "invalid")
+            .count(),
+        lost
+    );
     assert_hits_need_gaze(&rows);
     assert_figure(&root.join("out/timeline.png"));
-    assert_eq!(snapshot(&root.join("rec")), before, "the recording is never written into");
+    assert_eq!(
+        snapshot(&root.join("rec")),
+        before,
+        "the recording is never written into"
+    );
     rt.block_on(server.shutdown());
 }
 
@@ -173,7 +253,11 @@ mod video {
             "events": {"file": "eventdata.gz"},
             "imu": {"file": "imudata.gz"}
         });
-        std::fs::write(dir.join("recording.g3"), serde_json::to_vec_pretty(&g3).unwrap()).unwrap();
+        std::fs::write(
+            dir.join("recording.g3"),
+            serde_json::to_vec_pretty(&g3).unwrap(),
+        )
+        .unwrap();
         std::fs::write(dir.join("meta/participant"), r#"{"name":"test"}"#).unwrap();
         let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
         for j in 0..2 * FRAMES {
@@ -194,7 +278,9 @@ mod video {
             writeln!(gz, "{line}").unwrap();
         }
         std::fs::write(dir.join("gazedata.gz"), gz.finish().unwrap()).unwrap();
-        let empty = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default()).finish().unwrap();
+        let empty = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default())
+            .finish()
+            .unwrap();
         std::fs::write(dir.join("eventdata.gz"), &empty).unwrap();
         std::fs::write(dir.join("imudata.gz"), &empty).unwrap();
         encode(&dir.join("scenevideo.mp4"), 25.0, VideoCodec::H264);
@@ -216,7 +302,18 @@ mod video {
         let url = format!("http://{}", server.grpc_addr());
         // At the recording's own rate (2.6 s), with annotated frames and video. The last sample
         // (3 ms past the last frame's pairing horizon) is not needed and not sent.
-        let args = ["replay", "20261215T100000Z", "--server", &url, "--out", "t.csv", "--annotate", "ann", "--video", "ann.mp4"];
+        let args = [
+            "replay",
+            "20261215T100000Z",
+            "--server",
+            &url,
+            "--out",
+            "t.csv",
+            "--annotate",
+            "ann",
+            "--video",
+            "ann.mp4",
+        ];
         let out = gazegate(&args, root);
         assert!(out.status.success(), "{}", stderr(&out));
         assert!(stdout(&out).contains("replayed 64 frames of a Tobii Pro Glasses 3 recording (118 gaze samples sent, 4 of them missing)"), "{}", stdout(&out));
@@ -224,7 +321,10 @@ mod video {
         assert_eq!(rows.len(), FRAMES);
         for (i, r) in rows.iter().enumerate() {
             assert_eq!(r["image"], format!("scenevideo.mp4#{i}"));
-            assert!((num(r, "timestamp_s") - i as f64 * 0.04).abs() < 1e-3, "frame times from the video: {r:?}");
+            assert!(
+                (num(r, "timestamp_s") - i as f64 * 0.04).abs() < 1e-3,
+                "frame times from the video: {r:?}"
+            );
             let want = match i {
                 10..=13 => "invalid",
                 20..=23 => "missing",
@@ -233,7 +333,10 @@ mod video {
             assert_eq!(r["gaze_status"], want, "frame {i}: {r:?}");
             if want == "valid" {
                 // The sample 5 ms after the frame, not the one 15 ms before it.
-                assert!((num(r, "gaze_x_px") - tobii_x(2 * i) * W as f64).abs() < 0.006, "frame {i}: {r:?}");
+                assert!(
+                    (num(r, "gaze_x_px") - tobii_x(2 * i) * W as f64).abs() < 0.006,
+                    "frame {i}: {r:?}"
+                );
                 assert!((num(r, "gaze_y_px") - 60.0).abs() < 0.006);
             }
         }
@@ -241,13 +344,26 @@ mod video {
         assert_figure(&root.join("t.png"));
         let annotated: Vec<_> = std::fs::read_dir(root.join("ann")).unwrap().collect();
         assert_eq!(annotated.len(), FRAMES);
-        let frame = image::open(root.join("ann/frame_000005.jpg")).unwrap().to_rgb8();
+        let frame = image::open(root.join("ann/frame_000005.jpg"))
+            .unwrap()
+            .to_rgb8();
         assert_eq!(frame.dimensions(), (W, H));
         assert_ne!(frame, scene(5), "drawn on");
-        let video: Vec<_> = VideoReader::open(&root.join("ann.mp4")).unwrap().map(Result::unwrap).collect();
+        let video: Vec<_> = VideoReader::open(&root.join("ann.mp4"))
+            .unwrap()
+            .map(Result::unwrap)
+            .collect();
         assert_eq!(video.len(), FRAMES);
-        assert!((video[63].t_s - 63.0 * 0.04).abs() < 2e-3, "{}", video[63].t_s);
-        assert_eq!(snapshot(&rec), before, "the recording is never written into");
+        assert!(
+            (video[63].t_s - 63.0 * 0.04).abs() < 2e-3,
+            "{}",
+            video[63].t_s
+        );
+        assert_eq!(
+            snapshot(&rec),
+            before,
+            "the recording is never written into"
+        );
         rt.block_on(server.shutdown());
     }
 
@@ -261,7 +377,10 @@ mod video {
         let ns = |t: f64| T0_NS + (t * 1e9).round() as i64;
         let mut world = String::from("section id,recording id,timestamp [ns]\n");
         for i in 0..FRAMES {
-            world.push_str(&format!("4c9e1f0a-sec,9b2d7c31-rec,{}\n", ns(i as f64 / 30.0)));
+            world.push_str(&format!(
+                "4c9e1f0a-sec,9b2d7c31-rec,{}\n",
+                ns(i as f64 / 30.0)
+            ));
         }
         std::fs::write(dir.join("world_timestamps.csv"), world).unwrap();
         let mut gaze = String::from(
@@ -271,8 +390,16 @@ mod video {
             let t = 0.004 + j as f64 / 60.0;
             let blink = if (20..=26).contains(&j) { "3" } else { "" };
             let worn = if j == 60 || j == 62 { "0.0" } else { "1.0" };
-            let fixation = if j % 10 < 6 { (j / 10 + 1).to_string() } else { String::new() };
-            gaze.push_str(&format!("4c9e1f0a-sec,9b2d7c31-rec,{},{},44.25,{worn},{fixation},{blink},-1.5,2.0\n", ns(t), pupil_x(j)));
+            let fixation = if j % 10 < 6 {
+                (j / 10 + 1).to_string()
+            } else {
+                String::new()
+            };
+            gaze.push_str(&format!(
+                "4c9e1f0a-sec,9b2d7c31-rec,{},{},44.25,{worn},{fixation},{blink},-1.5,2.0\n",
+                ns(t),
+                pupil_x(j)
+            ));
         }
         std::fs::write(dir.join("gaze.csv"), gaze).unwrap();
         std::fs::write(
@@ -281,7 +408,11 @@ mod video {
         )
         .unwrap();
         std::fs::write(dir.join("events.csv"), format!("recording id,timestamp [ns],name,type\n9b2d7c31-rec,{T0_NS},recording.begin,recording\n")).unwrap();
-        encode(&dir.join(format!("4c9e1f0a_{T0_NS}-{}.mp4", T0_NS + 2_133_333_333)), 30.0, VideoCodec::Mpeg4);
+        encode(
+            &dir.join(format!("4c9e1f0a_{T0_NS}-{}.mp4", T0_NS + 2_133_333_333)),
+            30.0,
+            VideoCodec::Mpeg4,
+        );
     }
 
     fn pupil_x(j: i64) -> f64 {
@@ -298,23 +429,50 @@ mod video {
         let rt = runtime();
         let server = start(&rt, test_config());
         let url = format!("http://{}", server.grpc_addr());
-        let out = gazegate(&["replay", "replay-test-9b2d7c31", "--server", &url, "--fast", "--out", "p.csv", "--plot", "fig/p.png"], root);
+        let out = gazegate(
+            &[
+                "replay",
+                "replay-test-9b2d7c31",
+                "--server",
+                &url,
+                "--fast",
+                "--out",
+                "p.csv",
+                "--plot",
+                "fig/p.png",
+            ],
+            root,
+        );
         assert!(out.status.success(), "{}", stderr(&out));
         assert!(stdout(&out).contains("replayed 64 frames of a Pupil Labs (Cloud / Neon export) recording (130 gaze samples sent, 9 of them missing)"), "{}", stdout(&out));
         let rows = timeline(&root.join("p.csv"));
         assert_eq!(rows.len(), FRAMES);
         for (i, r) in rows.iter().enumerate() {
-            assert!((num(r, "timestamp_s") - i as f64 / 30.0).abs() < 1e-4, "times from world_timestamps.csv: {r:?}");
-            let want = if (10..=13).contains(&i) || i == 30 || i == 31 { "invalid" } else { "valid" };
+            assert!(
+                (num(r, "timestamp_s") - i as f64 / 30.0).abs() < 1e-4,
+                "times from world_timestamps.csv: {r:?}"
+            );
+            let want = if (10..=13).contains(&i) || i == 30 || i == 31 {
+                "invalid"
+            } else {
+                "valid"
+            };
             assert_eq!(r["gaze_status"], want, "frame {i}: {r:?}");
             if want == "valid" {
-                assert!((num(r, "gaze_x_px") - pupil_x(2 * i as i64)).abs() < 0.006, "pixels as recorded, frame {i}: {r:?}");
+                assert!(
+                    (num(r, "gaze_x_px") - pupil_x(2 * i as i64)).abs() < 0.006,
+                    "pixels as recorded, frame {i}: {r:?}"
+                );
                 assert!((num(r, "gaze_y_px") - 44.25).abs() < 0.006);
             }
         }
         assert_hits_need_gaze(&rows);
         assert_figure(&root.join("fig/p.png"));
-        assert_eq!(snapshot(&rec), before, "the recording is never written into");
+        assert_eq!(
+            snapshot(&rec),
+            before,
+            "the recording is never written into"
+        );
         rt.block_on(server.shutdown());
     }
 }

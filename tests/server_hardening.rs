@@ -46,8 +46,16 @@ fn png_bomb(width: u32, height: u32, rows: usize) -> Vec<u8> {
 fn memory() -> (u64, u64) {
     let status = std::fs::read_to_string("/proc/self/status").unwrap();
     let kb = |key: &str| -> u64 {
-        let line = status.lines().find(|l| l.starts_with(key)).unwrap_or_else(|| panic!("{key} in /proc/self/status"));
-        line.split_whitespace().nth(1).unwrap().parse::<u64>().unwrap() * 1024
+        let line = status
+            .lines()
+            .find(|l| l.starts_with(key))
+            .unwrap_or_else(|| panic!("{key} in /proc/self/status"));
+        line.split_whitespace()
+            .nth(1)
+            .unwrap()
+            .parse::<u64>()
+            .unwrap()
+            * 1024
     };
     (kb("VmRSS:"), kb("VmHWM:"))
 }
@@ -55,9 +63,21 @@ fn memory() -> (u64, u64) {
 #[test]
 fn a_decompression_bomb_is_refused_from_its_header_on_every_transport_and_memory_stays_flat() {
     let bomb = png_bomb(23_000, 23_000, 960);
-    assert!((30_000..100_000).contains(&bomb.len()), "a ~65 KB bomb: {} bytes", bomb.len());
-    let declared = image::ImageReader::new(Cursor::new(&bomb)).with_guessed_format().unwrap().into_dimensions().unwrap();
-    assert_eq!(declared, (23_000, 23_000), "a well-formed header declaring 1.6 GB of RGB");
+    assert!(
+        (30_000..100_000).contains(&bomb.len()),
+        "a ~65 KB bomb: {} bytes",
+        bomb.len()
+    );
+    let declared = image::ImageReader::new(Cursor::new(&bomb))
+        .with_guessed_format()
+        .unwrap()
+        .into_dimensions()
+        .unwrap();
+    assert_eq!(
+        declared,
+        (23_000, 23_000),
+        "a well-formed header declaring 1.6 GB of RGB"
+    );
 
     let rt = runtime();
     let server = start(&rt, test_config());
@@ -70,7 +90,11 @@ fn a_decompression_bomb_is_refused_from_its_header_on_every_transport_and_memory
         let frames = format!("/v1/sessions/{id}/frames?timestamp_s=0");
         let handles: Vec<_> = (0..8)
             .map(|i| {
-                let path = if i % 2 == 0 { "/v1/detect".to_string() } else { frames.clone() };
+                let path = if i % 2 == 0 {
+                    "/v1/detect".to_string()
+                } else {
+                    frames.clone()
+                };
                 let bomb = &bomb;
                 s.spawn(move || http(addr, "POST", &path, Some("image/png"), bomb))
             })
@@ -79,40 +103,102 @@ fn a_decompression_bomb_is_refused_from_its_header_on_every_transport_and_memory
     });
     for r in &replies {
         let v = r.json();
-        assert_eq!((r.status, v["error"].as_str()), (413, Some("image_too_large")), "{v}");
+        assert_eq!(
+            (r.status, v["error"].as_str()),
+            (413, Some("image_too_large")),
+            "{v}"
+        );
         let message = v["message"].as_str().unwrap();
-        assert!(message.contains("23000 x 23000") && message.contains("max_image_pixels"), "{message}");
+        assert!(
+            message.contains("23000 x 23000") && message.contains("max_image_pixels"),
+            "{message}"
+        );
     }
 
     // WebSocket and gRPC: the same refusal.
     rt.block_on(async {
-        let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/v1/sessions/{id}/stream")).await.unwrap();
-        ws.send(Message::Text(r#"{"type":"frame","timestamp_s":0.0}"#.into())).await.unwrap();
+        let (mut ws, _) =
+            tokio_tungstenite::connect_async(format!("ws://{addr}/v1/sessions/{id}/stream"))
+                .await
+                .unwrap();
+        ws.send(Message::Text(
+            r#"{"type":"frame","timestamp_s":0.0}"#.into(),
+        ))
+        .await
+        .unwrap();
         ws.send(Message::Binary(bomb.clone().into())).await.unwrap();
-        let msg = tokio::time::timeout(Duration::from_secs(20), ws.next()).await.expect("an answer in time").unwrap().unwrap();
+        let msg = tokio::time::timeout(Duration::from_secs(20), ws.next())
+            .await
+            .expect("an answer in time")
+            .unwrap()
+            .unwrap();
         let v: serde_json::Value = serde_json::from_str(msg.to_text().unwrap()).unwrap();
         assert_eq!(v["error"], "image_too_large", "{v}");
-        assert!(v["message"].as_str().unwrap().contains("23000 x 23000"), "{v}");
+        assert!(
+            v["message"].as_str().unwrap().contains("23000 x 23000"),
+            "{v}"
+        );
     });
     let url = format!("http://{}", server.grpc_addr());
     let (mut client, gid) = grpc_session(&rt, &url);
-    let detect = rt.block_on(client.detect(v1::DetectRequest { image: bomb.clone() })).unwrap_err();
-    assert!(detect.code() == tonic::Code::InvalidArgument && detect.message().contains("image_too_large"), "{detect:?}");
+    let detect = rt
+        .block_on(client.detect(v1::DetectRequest {
+            image: bomb.clone(),
+        }))
+        .unwrap_err();
+    assert!(
+        detect.code() == tonic::Code::InvalidArgument
+            && detect.message().contains("image_too_large"),
+        "{detect:?}"
+    );
     let e = rt.block_on(async {
-        let mut out = client.stream_frames(tokio_stream::iter([open_stream(&gid), frame_request(0.0, &bomb, None)])).await.unwrap().into_inner();
+        let mut out = client
+            .stream_frames(tokio_stream::iter([
+                open_stream(&gid),
+                frame_request(0.0, &bomb, None),
+            ]))
+            .await
+            .unwrap()
+            .into_inner();
         out.message().await.unwrap_err()
     });
-    assert!(e.code() == tonic::Code::InvalidArgument && e.message().contains("23000 x 23000"), "{e:?}");
+    assert!(
+        e.code() == tonic::Code::InvalidArgument && e.message().contains("23000 x 23000"),
+        "{e:?}"
+    );
 
     // One decoded bomb alone would have added 1.6 GB at its peak.
     let (rss_after, peak_after) = memory();
     let mb = |b: u64| b as f64 / 1e6;
-    assert!(peak_after < peak_before + 100_000_000, "peak resident memory grew from {:.0} to {:.0} MB", mb(peak_before), mb(peak_after));
-    assert!(rss_after < rss_before + 100_000_000, "resident memory grew from {:.0} to {:.0} MB", mb(rss_before), mb(rss_after));
+    assert!(
+        peak_after < peak_before + 100_000_000,
+        "peak resident memory grew from {:.0} to {:.0} MB",
+        mb(peak_before),
+        mb(peak_after)
+    );
+    assert!(
+        rss_after < rss_before + 100_000_000,
+        "resident memory grew from {:.0} to {:.0} MB",
+        mb(rss_before),
+        mb(rss_after)
+    );
     let metrics = String::from_utf8(http(addr, "GET", "/metrics", None, b"").body).unwrap();
-    assert!(metrics.contains("gazegate_rejections_total{reason=\"image_too_large\"} 11"), "{metrics}");
+    assert!(
+        metrics.contains("gazegate_rejections_total{reason=\"image_too_large\"} 11"),
+        "{metrics}"
+    );
     // A normal frame still goes through.
-    assert_eq!(http(addr, "POST", "/v1/detect", Some("image/png"), &frame_png(1, 64, 48)).status, 200);
+    assert_eq!(
+        http(
+            addr,
+            "POST",
+            "/v1/detect",
+            Some("image/png"),
+            &frame_png(1, 64, 48)
+        )
+        .status,
+        200
+    );
     rt.block_on(server.shutdown());
 }
 
@@ -124,7 +210,14 @@ fn closed_within(s: &mut TcpStream, limit: Duration) -> bool {
         match s.read(&mut buf) {
             Ok(0) => return true,
             Ok(_) => continue,
-            Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => return false,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                return false;
+            }
             Err(_) => return true,
         }
     }
@@ -155,7 +248,9 @@ fn a_slow_loris_neither_stops_healthz_nor_keeps_its_sockets_past_the_header_time
                         return Some(sent);
                     }
                     sent += 1;
-                    if let Ok(read) = tokio::time::timeout(Duration::from_millis(50), s.read(&mut buf)).await {
+                    if let Ok(read) =
+                        tokio::time::timeout(Duration::from_millis(50), s.read(&mut buf)).await
+                    {
                         // EOF or reset: closed by the server; bytes would be an answer.
                         return match read {
                             Ok(0) | Err(_) => Some(sent),
@@ -173,10 +268,20 @@ fn a_slow_loris_neither_stops_healthz_nor_keeps_its_sockets_past_the_header_time
         assert_eq!((r.status, r.body.as_slice()), (200, b"ok\n".as_slice()));
         std::thread::sleep(Duration::from_millis(50));
     }
-    let sent: Vec<Option<usize>> = rt.block_on(futures_util::future::join_all(loris)).into_iter().map(|r| r.unwrap()).collect();
+    let sent: Vec<Option<usize>> = rt
+        .block_on(futures_util::future::join_all(loris))
+        .into_iter()
+        .map(|r| r.unwrap())
+        .collect();
     let closed = sent.iter().flatten().count();
-    assert_eq!(closed, sockets, "every slow-loris socket closed by the server: {sent:?}");
-    assert!(sent.iter().flatten().all(|&n| n >= 3), "each sent a few header bytes first: {sent:?}");
+    assert_eq!(
+        closed, sockets,
+        "every slow-loris socket closed by the server: {sent:?}"
+    );
+    assert!(
+        sent.iter().flatten().all(|&n| n >= 3),
+        "each sent a few header bytes first: {sent:?}"
+    );
 
     // A body sent too slowly: 408 naming the limit, instead of a handler waiting for ever.
     let mut config = test_config();
@@ -188,7 +293,12 @@ fn a_slow_loris_neither_stops_healthz_nor_keeps_its_sockets_past_the_header_time
     let mut answer = vec![0u8; 4096];
     let n = s.read(&mut answer).unwrap();
     let answer = String::from_utf8_lossy(&answer[..n]);
-    assert!(answer.starts_with("HTTP/1.1 408") && answer.contains("body_timeout") && answer.contains("body_timeout_ms"), "{answer}");
+    assert!(
+        answer.starts_with("HTTP/1.1 408")
+            && answer.contains("body_timeout")
+            && answer.contains("body_timeout_ms"),
+        "{answer}"
+    );
     rt.block_on(slow_body.shutdown());
     rt.block_on(server.shutdown());
 }
@@ -217,11 +327,18 @@ fn connections_past_the_cap_wait_until_one_closes() {
             Err(e) => e.kind() != std::io::ErrorKind::WouldBlock,
         }
     };
-    let closed = idle.iter_mut().map(|s| already_closed(s)).filter(|&c| c).count();
+    let closed = idle
+        .iter_mut()
+        .map(|s| already_closed(s))
+        .filter(|&c| c)
+        .count();
     assert!(closed >= 1, "the fifth client waited for a free place");
     // The rest are closed by the header timeout too.
     for s in &mut idle {
-        assert!(closed_within(s, Duration::from_secs(10)), "an idle connection outlived the header timeout");
+        assert!(
+            closed_within(s, Duration::from_secs(10)),
+            "an idle connection outlived the header timeout"
+        );
     }
     rt.block_on(server.shutdown());
 }
@@ -239,19 +356,34 @@ fn an_idle_stream_frames_times_out_and_subscribers_are_capped_per_session() {
     // A stream opened and never written to.
     let idle = rt.block_on(async {
         let never = futures_util::stream::pending::<v1::StreamFramesRequest>();
-        tokio::time::timeout(Duration::from_secs(10), client.stream_frames(never)).await.expect("closed by the server")
+        tokio::time::timeout(Duration::from_secs(10), client.stream_frames(never))
+            .await
+            .expect("closed by the server")
     });
     let e = idle.unwrap_err();
-    assert!(e.code() == tonic::Code::DeadlineExceeded && e.message().contains("first_message_timeout_ms"), "{e:?}");
+    assert!(
+        e.code() == tonic::Code::DeadlineExceeded
+            && e.message().contains("first_message_timeout_ms"),
+        "{e:?}"
+    );
 
     // Two subscribers are allowed, the third is refused; when one leaves there is room again.
-    let subscribe = |client: &mut gazegate_api::v1::gaze_gate_client::GazeGateClient<tonic::transport::Channel>| {
-        rt.block_on(client.subscribe_decisions(v1::SubscribeDecisionsRequest { session_id: id.clone() })).map(|r| r.into_inner())
+    let subscribe = |client: &mut gazegate_api::v1::gaze_gate_client::GazeGateClient<
+        tonic::transport::Channel,
+    >| {
+        rt.block_on(client.subscribe_decisions(v1::SubscribeDecisionsRequest {
+            session_id: id.clone(),
+        }))
+        .map(|r| r.into_inner())
     };
     let first = subscribe(&mut client).unwrap();
     let _second = subscribe(&mut client).unwrap();
     let third = subscribe(&mut client).unwrap_err();
-    assert!(third.code() == tonic::Code::ResourceExhausted && third.message().contains("max_subscribers"), "{third:?}");
+    assert!(
+        third.code() == tonic::Code::ResourceExhausted
+            && third.message().contains("max_subscribers"),
+        "{third:?}"
+    );
     drop(first);
     // The server sees the subscriber gone at its next keep-alive (100 ms here).
     let again = (0..100).find_map(|_| {
@@ -269,28 +401,71 @@ fn a_gaze_flood_is_refused_with_the_count_and_the_cap() {
     let addr = server.http_addr();
     let id = http_session(addr, "{}");
     let batch = |n: usize| {
-        let samples: Vec<_> = (0..n).map(|i| serde_json::json!({"timestamp_s": i as f64 / 256.0, "x": 0.5, "y": 0.5})).collect();
+        let samples: Vec<_> = (0..n)
+            .map(|i| serde_json::json!({"timestamp_s": i as f64 / 256.0, "x": 0.5, "y": 0.5}))
+            .collect();
         serde_json::json!({ "samples": samples }).to_string()
     };
     let path = format!("/v1/sessions/{id}/gaze");
-    let r = http(addr, "POST", &path, Some("application/json"), batch(10_001).as_bytes());
+    let r = http(
+        addr,
+        "POST",
+        &path,
+        Some("application/json"),
+        batch(10_001).as_bytes(),
+    );
     let v = r.json();
-    assert_eq!((r.status, v["error"].as_str()), (413, Some("too_many_samples")), "{v}");
-    assert!(v["message"].as_str().unwrap().contains("10001") && v["message"].as_str().unwrap().contains("10000"), "{v}");
-    let ok = http(addr, "POST", &path, Some("application/json"), batch(10_000).as_bytes());
-    assert_eq!((ok.status, ok.json()["accepted"].as_u64()), (200, Some(10_000)));
+    assert_eq!(
+        (r.status, v["error"].as_str()),
+        (413, Some("too_many_samples")),
+        "{v}"
+    );
+    assert!(
+        v["message"].as_str().unwrap().contains("10001")
+            && v["message"].as_str().unwrap().contains("10000"),
+        "{v}"
+    );
+    let ok = http(
+        addr,
+        "POST",
+        &path,
+        Some("application/json"),
+        batch(10_000).as_bytes(),
+    );
+    assert_eq!(
+        (ok.status, ok.json()["accepted"].as_u64()),
+        (200, Some(10_000))
+    );
     // The buffer keeps its 2 s horizon: 513 samples at 256 Hz (binary-exact times).
     assert_eq!(ok.json()["buffered"], 513);
 
     let url = format!("http://{}", server.grpc_addr());
     let (mut client, gid) = grpc_session(&rt, &url);
-    let samples = (0..10_001).map(|i| v1::GazeSample { timestamp_s: i as f64 * 0.005, x: 0.5, y: 0.5, units: v1::GazeUnits::Normalized as i32 }).collect();
-    let flood = v1::StreamFramesRequest { item: Some(v1::stream_frames_request::Item::Gaze(v1::GazeBatch { samples })) };
+    let samples = (0..10_001)
+        .map(|i| v1::GazeSample {
+            timestamp_s: i as f64 * 0.005,
+            x: 0.5,
+            y: 0.5,
+            units: v1::GazeUnits::Normalized as i32,
+        })
+        .collect();
+    let flood = v1::StreamFramesRequest {
+        item: Some(v1::stream_frames_request::Item::Gaze(v1::GazeBatch {
+            samples,
+        })),
+    };
     let e = rt.block_on(async {
-        let mut out = client.stream_frames(tokio_stream::iter([open_stream(&gid), flood])).await.unwrap().into_inner();
+        let mut out = client
+            .stream_frames(tokio_stream::iter([open_stream(&gid), flood]))
+            .await
+            .unwrap()
+            .into_inner();
         out.message().await.unwrap_err()
     });
-    assert!(e.code() == tonic::Code::OutOfRange && e.message().contains("10001"), "{e:?}");
+    assert!(
+        e.code() == tonic::Code::OutOfRange && e.message().contains("10001"),
+        "{e:?}"
+    );
     rt.block_on(server.shutdown());
 }
 
@@ -301,10 +476,20 @@ struct PanicsOnRed;
 impl Detect for PanicsOnRed {
     fn meta(&self) -> ModelMeta {
         let names = vec!["box-grasped".into(), "box-not-grasped".into()];
-        ModelMeta { name: "panics-on-red".into(), imgsz: 64, input_size: (64, 64), names, stride: 32, metadata: Default::default() }
+        ModelMeta {
+            name: "panics-on-red".into(),
+            imgsz: 64,
+            input_size: (64, 64),
+            names,
+            stride: 32,
+            metadata: Default::default(),
+        }
     }
 
-    fn detect(&mut self, images: &[image::RgbImage]) -> gazegate_server::Result<Vec<Vec<Detection>>> {
+    fn detect(
+        &mut self,
+        images: &[image::RgbImage],
+    ) -> gazegate_server::Result<Vec<Vec<Detection>>> {
         if images.iter().any(|im| im.get_pixel(0, 0).0 == [255, 0, 0]) {
             panic!("a marked frame");
         }
@@ -314,7 +499,9 @@ impl Detect for PanicsOnRed {
 
 fn png_of(color: [u8; 3]) -> Vec<u8> {
     let mut out = Vec::new();
-    image::RgbImage::from_pixel(32, 24, image::Rgb(color)).write_to(&mut Cursor::new(&mut out), image::ImageFormat::Png).unwrap();
+    image::RgbImage::from_pixel(32, 24, image::Rgb(color))
+        .write_to(&mut Cursor::new(&mut out), image::ImageFormat::Png)
+        .unwrap();
     out
 }
 
@@ -331,25 +518,56 @@ fn a_panicking_frame_gets_500_and_every_instance_lives() {
     for i in 0..5 {
         let r = http(addr, "POST", "/v1/detect", Some("image/png"), &marked);
         let v = r.json();
-        assert_eq!((r.status, v["error"].as_str()), (500, Some("internal")), "marked frame {i}: {v}");
+        assert_eq!(
+            (r.status, v["error"].as_str()),
+            (500, Some("internal")),
+            "marked frame {i}: {v}"
+        );
         assert!(v["message"].as_str().unwrap().contains("panicked"), "{v}");
         let ok = http(addr, "POST", "/v1/detect", Some("image/png"), &plain);
         assert_eq!(ok.status, 200, "after marked frame {i}");
     }
     let ready = http(addr, "GET", "/readyz", None, b"");
-    assert_eq!((ready.status, String::from_utf8_lossy(&ready.body).trim()), (200, "ready: 2 of 2 model instances live"));
+    assert_eq!(
+        (ready.status, String::from_utf8_lossy(&ready.body).trim()),
+        (200, "ready: 2 of 2 model instances live")
+    );
     let url = format!("http://{}", server.grpc_addr());
     rt.block_on(async {
-        let channel = tonic::transport::Endpoint::from_shared(url).unwrap().connect().await.unwrap();
+        let channel = tonic::transport::Endpoint::from_shared(url)
+            .unwrap()
+            .connect()
+            .await
+            .unwrap();
         let mut client = gazegate_api::v1::gaze_gate_client::GazeGateClient::new(channel.clone());
-        let e = client.detect(v1::DetectRequest { image: marked.clone() }).await.unwrap_err();
-        assert!(e.code() == tonic::Code::Internal && e.message().contains("panicked"), "{e:?}");
+        let e = client
+            .detect(v1::DetectRequest {
+                image: marked.clone(),
+            })
+            .await
+            .unwrap_err();
+        assert!(
+            e.code() == tonic::Code::Internal && e.message().contains("panicked"),
+            "{e:?}"
+        );
         let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
-        let h = health.check(tonic_health::pb::HealthCheckRequest { service: gazegate_api::SERVICE_NAME.into() }).await.unwrap();
-        assert_eq!(h.into_inner().status(), tonic_health::pb::health_check_response::ServingStatus::Serving);
+        let h = health
+            .check(tonic_health::pb::HealthCheckRequest {
+                service: gazegate_api::SERVICE_NAME.into(),
+            })
+            .await
+            .unwrap();
+        assert_eq!(
+            h.into_inner().status(),
+            tonic_health::pb::health_check_response::ServingStatus::Serving
+        );
     });
     let metrics = String::from_utf8(http(addr, "GET", "/metrics", None, b"").body).unwrap();
-    for line in ["gazegate_panics_total 6", "gazegate_instances_live 2", "gazegate_instance_restarts_total 0"] {
+    for line in [
+        "gazegate_panics_total 6",
+        "gazegate_instances_live 2",
+        "gazegate_instance_restarts_total 0",
+    ] {
         assert!(metrics.contains(line), "{line} not in\n{metrics}");
     }
     rt.block_on(server.shutdown());
@@ -360,11 +578,20 @@ fn serve_refuses_a_duration_that_would_panic_later_naming_its_key() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("serve.toml"), "drain_timeout_s = 1e20\n").unwrap();
     // Refused before the model is read (there is none here).
-    for (args, key) in [(["--session-idle-s", "1e20"], "sessions.idle_s"), (["--config", "serve.toml"], "drain_timeout_s")] {
-        let out = crate::util::gazegate_in(&[&["serve", "--model", "missing.onnx"][..], &args[..]].concat(), dir.path());
+    for (args, key) in [
+        (["--session-idle-s", "1e20"], "sessions.idle_s"),
+        (["--config", "serve.toml"], "drain_timeout_s"),
+    ] {
+        let out = crate::util::gazegate_in(
+            &[&["serve", "--model", "missing.onnx"][..], &args[..]].concat(),
+            dir.path(),
+        );
         let err = crate::util::stderr(&out);
         assert_eq!(out.status.code(), Some(2), "{err}");
-        assert!(err.contains(key) && err.contains("100000000000000000000 s: must be a duration"), "{err}");
+        assert!(
+            err.contains(key) && err.contains("100000000000000000000 s: must be a duration"),
+            "{err}"
+        );
     }
 }
 
@@ -380,17 +607,51 @@ fn with_a_token_every_transport_refuses_callers_without_it() {
     let with = [("Authorization", bearer.as_str())];
 
     // HTTP: 401 without the token or with another, the probes open.
-    for headers in [vec![], vec![("Authorization", "Bearer 5f0c1e9a7b3d42e8a61d")], vec![("Authorization", token)]] {
-        for (method, path) in [("POST", "/v1/sessions"), ("GET", "/v1/models"), ("GET", "/metrics"), ("POST", "/v1/detect")] {
-            let r = http_with(addr, method, path, Some("application/json"), &headers, b"{}");
-            assert_eq!((r.status, r.json()["error"].as_str()), (401, Some("unauthorized")), "{method} {path} {headers:?}");
-            assert_eq!(r.headers.get("www-authenticate").map(String::as_str), Some("Bearer"));
+    for headers in [
+        vec![],
+        vec![("Authorization", "Bearer 5f0c1e9a7b3d42e8a61d")],
+        vec![("Authorization", token)],
+    ] {
+        for (method, path) in [
+            ("POST", "/v1/sessions"),
+            ("GET", "/v1/models"),
+            ("GET", "/metrics"),
+            ("POST", "/v1/detect"),
+        ] {
+            let r = http_with(
+                addr,
+                method,
+                path,
+                Some("application/json"),
+                &headers,
+                b"{}",
+            );
+            assert_eq!(
+                (r.status, r.json()["error"].as_str()),
+                (401, Some("unauthorized")),
+                "{method} {path} {headers:?}"
+            );
+            assert_eq!(
+                r.headers.get("www-authenticate").map(String::as_str),
+                Some("Bearer")
+            );
         }
     }
     for path in ["/healthz", "/readyz"] {
-        assert_eq!(http(addr, "GET", path, None, b"").status, 200, "{path} stays open for probes");
+        assert_eq!(
+            http(addr, "GET", path, None, b"").status,
+            200,
+            "{path} stays open for probes"
+        );
     }
-    let created = http_with(addr, "POST", "/v1/sessions", Some("application/json"), &with, b"{}");
+    let created = http_with(
+        addr,
+        "POST",
+        "/v1/sessions",
+        Some("application/json"),
+        &with,
+        b"{}",
+    );
     assert_eq!(created.status, 201);
     let id = created.json()["session_id"].as_str().unwrap().to_string();
 
@@ -398,29 +659,73 @@ fn with_a_token_every_transport_refuses_callers_without_it() {
     rt.block_on(async {
         use tokio_tungstenite::tungstenite::client::IntoClientRequest;
         let url = format!("ws://{addr}/v1/sessions/{id}/stream");
-        let refused = tokio_tungstenite::connect_async(url.clone()).await.unwrap_err();
-        assert!(matches!(&refused, tokio_tungstenite::tungstenite::Error::Http(r) if r.status() == 401), "{refused:?}");
+        let refused = tokio_tungstenite::connect_async(url.clone())
+            .await
+            .unwrap_err();
+        assert!(
+            matches!(&refused, tokio_tungstenite::tungstenite::Error::Http(r) if r.status() == 401),
+            "{refused:?}"
+        );
         let mut req = url.into_client_request().unwrap();
-        req.headers_mut().insert("authorization", bearer.parse().unwrap());
+        req.headers_mut()
+            .insert("authorization", bearer.parse().unwrap());
         let (mut ws, _) = tokio_tungstenite::connect_async(req).await.unwrap();
-        ws.send(Message::Text(r#"{"type":"frame","timestamp_s":0.0}"#.into())).await.unwrap();
-        ws.send(Message::Binary(frame_png(1, 32, 24).into())).await.unwrap();
-        let msg = tokio::time::timeout(Duration::from_secs(20), ws.next()).await.unwrap().unwrap().unwrap();
+        ws.send(Message::Text(
+            r#"{"type":"frame","timestamp_s":0.0}"#.into(),
+        ))
+        .await
+        .unwrap();
+        ws.send(Message::Binary(frame_png(1, 32, 24).into()))
+            .await
+            .unwrap();
+        let msg = tokio::time::timeout(Duration::from_secs(20), ws.next())
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap();
         let v: serde_json::Value = serde_json::from_str(msg.to_text().unwrap()).unwrap();
         assert_eq!(v["session_id"], id.as_str(), "{v}");
     });
 
     // gRPC: UNAUTHENTICATED without the metadata; health stays open.
     rt.block_on(async {
-        let channel = tonic::transport::Endpoint::from_shared(format!("http://{}", server.grpc_addr())).unwrap().connect().await.unwrap();
+        let channel =
+            tonic::transport::Endpoint::from_shared(format!("http://{}", server.grpc_addr()))
+                .unwrap()
+                .connect()
+                .await
+                .unwrap();
         let mut client = gazegate_api::v1::gaze_gate_client::GazeGateClient::new(channel.clone());
-        let e = client.get_session(v1::GetSessionRequest { session_id: id.clone() }).await.unwrap_err();
+        let e = client
+            .get_session(v1::GetSessionRequest {
+                session_id: id.clone(),
+            })
+            .await
+            .unwrap_err();
         assert_eq!(e.code(), tonic::Code::Unauthenticated, "{e:?}");
-        let mut req = tonic::Request::new(v1::GetSessionRequest { session_id: id.clone() });
-        req.metadata_mut().insert("authorization", bearer.parse().unwrap());
-        assert_eq!(client.get_session(req).await.unwrap().into_inner().session_id, id);
+        let mut req = tonic::Request::new(v1::GetSessionRequest {
+            session_id: id.clone(),
+        });
+        req.metadata_mut()
+            .insert("authorization", bearer.parse().unwrap());
+        assert_eq!(
+            client
+                .get_session(req)
+                .await
+                .unwrap()
+                .into_inner()
+                .session_id,
+            id
+        );
         let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
-        assert!(health.check(tonic_health::pb::HealthCheckRequest { service: gazegate_api::SERVICE_NAME.into() }).await.is_ok());
+        assert!(
+            health
+                .check(tonic_health::pb::HealthCheckRequest {
+                    service: gazegate_api::SERVICE_NAME.into()
+                })
+                .await
+                .is_ok()
+        );
     });
     rt.block_on(server.shutdown());
 }
@@ -428,18 +733,40 @@ fn with_a_token_every_transport_refuses_callers_without_it() {
 #[test]
 fn serve_refuses_a_non_loopback_address_without_a_token_unless_insecure() {
     let dir = tempfile::tempdir().unwrap();
-    let serve = |extra: &[&str]| crate::util::gazegate_in(&[&["serve", "--model", "missing.onnx", "--http", "0.0.0.0:0"][..], extra].concat(), dir.path());
+    let serve = |extra: &[&str]| {
+        crate::util::gazegate_in(
+            &[
+                &["serve", "--model", "missing.onnx", "--http", "0.0.0.0:0"][..],
+                extra,
+            ]
+            .concat(),
+            dir.path(),
+        )
+    };
     let open = serve(&[]);
     assert_eq!(open.status.code(), Some(2));
-    assert!(crate::util::stderr(&open).contains("0.0.0.0:0 is not a loopback address"), "{}", crate::util::stderr(&open));
+    assert!(
+        crate::util::stderr(&open).contains("0.0.0.0:0 is not a loopback address"),
+        "{}",
+        crate::util::stderr(&open)
+    );
     // With --insecure, or a token, it gets as far as the model (missing here).
     std::fs::write(dir.path().join("token"), "5f0c1e9a7b3d42e8a61c\n").unwrap();
     std::fs::write(dir.path().join("short"), "abc\n").unwrap();
     for extra in [&["--insecure"][..], &["--token-file", "token"][..]] {
         let out = serve(extra);
         let err = crate::util::stderr(&out);
-        assert!(out.status.code() == Some(2) && err.contains("missing.onnx") && !err.contains("loopback"), "{extra:?}: {err}");
+        assert!(
+            out.status.code() == Some(2)
+                && err.contains("missing.onnx")
+                && !err.contains("loopback"),
+            "{extra:?}: {err}"
+        );
     }
     let short = serve(&["--token-file", "short"]);
-    assert!(crate::util::stderr(&short).contains("short: invalid token: must be at least 16"), "{}", crate::util::stderr(&short));
+    assert!(
+        crate::util::stderr(&short).contains("short: invalid token: must be at least 16"),
+        "{}",
+        crate::util::stderr(&short)
+    );
 }

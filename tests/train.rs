@@ -9,11 +9,30 @@ use crate::util::{gazegate_in, stderr, stdout};
 
 /// 16 synthetic 96×72 scenes through `gazegate dataset synth` (13 train, 3 val: 4 batches of 4).
 fn synth(root: &Path) {
-    let out = gazegate_in(&["dataset", "synth", "--out", "data", "--images", "16", "--seed", "3", "--imgsz", "96,72"], root);
+    let out = gazegate_in(
+        &[
+            "dataset", "synth", "--out", "data", "--images", "16", "--seed", "3", "--imgsz",
+            "96,72",
+        ],
+        root,
+    );
     assert!(out.status.success(), "{}", stderr(&out));
 }
 
-const TINY: [&str; 12] = ["--imgsz", "64", "--batch", "4", "--workers", "1", "--close-mosaic", "1", "--project", "runs", "--name", "r"];
+const TINY: [&str; 12] = [
+    "--imgsz",
+    "64",
+    "--batch",
+    "4",
+    "--workers",
+    "1",
+    "--close-mosaic",
+    "1",
+    "--project",
+    "runs",
+    "--name",
+    "r",
+];
 
 /// Every checkpoint file in `weights/` parses completely (temporary `.name.pid.tmp` files of an
 /// interrupted write are not checkpoints).
@@ -26,7 +45,8 @@ fn checkpoints_are_whole(weights: &Path) -> usize {
             continue;
         }
         if name.ends_with(".state.safetensors") {
-            gazegate_train::state::TrainState::load(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+            gazegate_train::state::TrainState::load(&path)
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
         } else {
             gazegate_models::read_checkpoint(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
         }
@@ -41,7 +61,13 @@ fn a_kill_9_mid_epoch_then_resume_loses_no_finished_epoch() {
     synth(dir.path());
     let mut args = vec!["train", "data/data.yaml", "--epochs", "3"];
     args.extend(TINY);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_gazegate")).args(&args).current_dir(dir.path()).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_gazegate"))
+        .args(&args)
+        .current_dir(dir.path())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
     // Wait for the first batch of epoch 2: epoch 1 is finished and saved by then.
     let mut seen = String::new();
     for line in BufReader::new(child.stdout.take().unwrap()).lines() {
@@ -56,17 +82,30 @@ fn a_kill_9_mid_epoch_then_resume_loses_no_finished_epoch() {
     child.wait().unwrap();
     assert!(seen.contains("epoch 1 done"), "{seen}");
     let run = dir.path().join("runs/r");
-    assert!(checkpoints_are_whole(&run.join("weights")) >= 4, "last and best, model and state");
+    assert!(
+        checkpoints_are_whole(&run.join("weights")) >= 4,
+        "last and best, model and state"
+    );
     let csv = std::fs::read_to_string(run.join("results.csv")).unwrap();
-    assert!(csv.lines().nth(1).is_some_and(|l| l.starts_with("1,")), "{csv}");
+    assert!(
+        csv.lines().nth(1).is_some_and(|l| l.starts_with("1,")),
+        "{csv}"
+    );
 
     let out = gazegate_in(&["train", "--resume", "runs/r"], dir.path());
     assert!(out.status.success(), "{}\n{}", stdout(&out), stderr(&out));
     let said = stdout(&out);
-    assert!(said.contains("resuming") && said.contains("at epoch 2"), "{said}");
+    assert!(
+        said.contains("resuming") && said.contains("at epoch 2"),
+        "{said}"
+    );
     assert!(said.contains("finished 3 epochs"), "{said}");
     let csv = std::fs::read_to_string(run.join("results.csv")).unwrap();
-    let epochs: Vec<&str> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+    let epochs: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
     assert_eq!(epochs, ["1", "2", "3"], "{csv}");
     checkpoints_are_whole(&run.join("weights"));
 }
@@ -77,16 +116,46 @@ fn bad_train_input_is_a_clear_error() {
     synth(dir.path());
     let odd = gazegate_in(&["train", "data/data.yaml", "--imgsz", "100"], dir.path());
     assert_eq!(odd.status.code(), Some(2));
-    assert!(stderr(&odd).contains("imgsz: 100 is not a positive multiple of 32"), "{}", stderr(&odd));
-    let nc = gazegate_in(&["train", "data/data.yaml", "--nc", "3", "--imgsz", "64"], dir.path());
+    assert!(
+        stderr(&odd).contains("imgsz: 100 is not a positive multiple of 32"),
+        "{}",
+        stderr(&odd)
+    );
+    let nc = gazegate_in(
+        &["train", "data/data.yaml", "--nc", "3", "--imgsz", "64"],
+        dir.path(),
+    );
     assert_eq!(nc.status.code(), Some(2));
-    assert!(stderr(&nc).contains("data.yaml: has 2 classes (box-grasped, box-not-grasped) but --nc is 3"), "{}", stderr(&nc));
+    assert!(
+        stderr(&nc)
+            .contains("data.yaml: has 2 classes (box-grasped, box-not-grasped) but --nc is 3"),
+        "{}",
+        stderr(&nc)
+    );
     let resume = gazegate_in(&["train", "--resume", "data"], dir.path());
     assert_eq!(resume.status.code(), Some(2));
-    assert!(stderr(&resume).contains("not a gazegate train run folder"), "{}", stderr(&resume));
-    let weights = gazegate_in(&["train", "data/data.yaml", "--imgsz", "64", "--weights", "data/data.yaml"], dir.path());
+    assert!(
+        stderr(&resume).contains("not a gazegate train run folder"),
+        "{}",
+        stderr(&resume)
+    );
+    let weights = gazegate_in(
+        &[
+            "train",
+            "data/data.yaml",
+            "--imgsz",
+            "64",
+            "--weights",
+            "data/data.yaml",
+        ],
+        dir.path(),
+    );
     assert_eq!(weights.status.code(), Some(2));
-    assert!(stderr(&weights).contains("data.yaml"), "{}", stderr(&weights));
+    assert!(
+        stderr(&weights).contains("data.yaml"),
+        "{}",
+        stderr(&weights)
+    );
 }
 
 #[test]
@@ -95,14 +164,23 @@ fn ctrl_c_finishes_the_step_saves_and_resume_continues_at_the_next_batch() {
     synth(dir.path());
     let mut args = vec!["train", "data/data.yaml", "--epochs", "2"];
     args.extend(TINY);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_gazegate")).args(&args).current_dir(dir.path()).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_gazegate"))
+        .args(&args)
+        .current_dir(dir.path())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
     let mut reader = BufReader::new(child.stdout.take().unwrap());
     let mut seen = String::new();
     let mut line = String::new();
     while reader.read_line(&mut line).unwrap() > 0 {
         seen.push_str(&line);
         if line.starts_with("  epoch 1/2 batch 1/") {
-            let sent = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+            let sent = Command::new("kill")
+                .args(["-INT", &child.id().to_string()])
+                .status()
+                .unwrap();
             assert!(sent.success());
         }
         line.clear();
@@ -110,13 +188,27 @@ fn ctrl_c_finishes_the_step_saves_and_resume_continues_at_the_next_batch() {
     let status = child.wait().unwrap();
     assert_eq!(status.code(), Some(130), "{seen}");
     assert!(seen.contains("interrupted; state saved"), "{seen}");
-    let state = gazegate_train::state::TrainState::load(&dir.path().join("runs/r/weights/last.state.safetensors")).unwrap();
+    let state = gazegate_train::state::TrainState::load(
+        &dir.path().join("runs/r/weights/last.state.safetensors"),
+    )
+    .unwrap();
     let (epoch, batch) = (state.counters.epoch, state.counters.batch);
-    assert!(epoch == 0 && (1..4).contains(&batch), "saved inside epoch 1 after a finished step: epoch {epoch} batch {batch}");
+    assert!(
+        epoch == 0 && (1..4).contains(&batch),
+        "saved inside epoch 1 after a finished step: epoch {epoch} batch {batch}"
+    );
     let out = gazegate_in(&["train", "--resume", "runs/r"], dir.path());
     assert!(out.status.success(), "{}", stderr(&out));
-    assert!(stdout(&out).contains(&format!("resuming runs/r at epoch 1, batch {batch}")), "{}", stdout(&out));
-    assert!(stdout(&out).contains("finished 2 epochs"), "{}", stdout(&out));
+    assert!(
+        stdout(&out).contains(&format!("resuming runs/r at epoch 1, batch {batch}")),
+        "{}",
+        stdout(&out)
+    );
+    assert!(
+        stdout(&out).contains("finished 2 epochs"),
+        "{}",
+        stdout(&out)
+    );
 }
 
 #[test]
@@ -126,12 +218,27 @@ fn fine_tuning_an_80_class_checkpoint_reinitialises_the_class_branch() {
     let dir = tempfile::tempdir().unwrap();
     synth(dir.path());
     let weights = crate::util::fixture("yolov9t.pt");
-    let mut args = vec!["train", "data/data.yaml", "--epochs", "1", "--weights", weights.to_str().unwrap()];
+    let mut args = vec![
+        "train",
+        "data/data.yaml",
+        "--epochs",
+        "1",
+        "--weights",
+        weights.to_str().unwrap(),
+    ];
     args.extend(TINY);
     let out = gazegate_in(&args, dir.path());
     assert!(out.status.success(), "{}\n{}", stdout(&out), stderr(&out));
     let said = stdout(&out);
-    assert!(said.contains("class branch re-initialised") && said.contains("checkpoint nc 80 → data set nc 2"), "{said}");
-    let (model, _) = gazegate_models::YoloV9::load(dir.path().join("runs/r/weights/last.safetensors"), &burn::prelude::Device::flex()).unwrap();
+    assert!(
+        said.contains("class branch re-initialised")
+            && said.contains("checkpoint nc 80 → data set nc 2"),
+        "{said}"
+    );
+    let (model, _) = gazegate_models::YoloV9::load(
+        dir.path().join("runs/r/weights/last.safetensors"),
+        &burn::prelude::Device::flex(),
+    )
+    .unwrap();
     assert_eq!(model.nc(), 2);
 }

@@ -5,12 +5,19 @@ use std::process::{Command, Output};
 
 /// Run `gazegate ARGS` in the current directory.
 pub fn gazegate(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gazegate")).args(args).output().expect("run gazegate")
+    Command::new(env!("CARGO_BIN_EXE_gazegate"))
+        .args(args)
+        .output()
+        .expect("run gazegate")
 }
 
 /// Run `gazegate ARGS` in `cwd`.
 pub fn gazegate_in(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gazegate")).args(args).current_dir(cwd).output().expect("run gazegate")
+    Command::new(env!("CARGO_BIN_EXE_gazegate"))
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("run gazegate")
 }
 
 /// Bytes as text, lossily.
@@ -30,7 +37,12 @@ pub fn stderr(o: &Output) -> String {
 
 /// mAP50 of `model` on the val split of `data`, through `gazegate eval --json` (plots into `out`).
 pub fn map50(model: &str, data: &str, out: &str, dir: &Path) -> f64 {
-    let o = gazegate_in(&["eval", "--model", model, "--data", data, "--json", "--out", out], dir);
+    let o = gazegate_in(
+        &[
+            "eval", "--model", model, "--data", data, "--json", "--out", out,
+        ],
+        dir,
+    );
     assert!(o.status.success(), "eval {model}: {}", stderr(&o));
     let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     json["metrics"]["mean"]["map50"].as_f64().unwrap()
@@ -43,5 +55,7 @@ pub fn pretrained() -> std::path::PathBuf {
 
 /// A file of the Ultralytics yolov9t fixture (`tests/fixtures/yolov9t`, see its README).
 pub fn fixture(name: &str) -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/yolov9t").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/yolov9t")
+        .join(name)
 }

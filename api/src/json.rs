@@ -273,14 +273,26 @@ mod tests {
     fn stream_messages_are_tagged_by_type() {
         let m: StreamMessage =
             serde_json::from_str(r#"{"type":"frame","timestamp_s":1.5}"#).unwrap();
-        assert_eq!(m, StreamMessage::Frame { timestamp_s: 1.5, gaze: None });
+        assert_eq!(
+            m,
+            StreamMessage::Frame {
+                timestamp_s: 1.5,
+                gaze: None
+            }
+        );
         let g: StreamMessage = serde_json::from_str(
             r#"{"type":"gaze","samples":[{"timestamp_s":1.0,"x":null,"y":0.5}]}"#,
         )
         .unwrap();
-        let StreamMessage::Gaze { samples } = g else { panic!("not gaze") };
+        let StreamMessage::Gaze { samples } = g else {
+            panic!("not gaze")
+        };
         assert_eq!(samples[0].x, None);
-        assert_eq!(samples[0].units, GazeUnits::Normalized, "units default to normalized");
+        assert_eq!(
+            samples[0].units,
+            GazeUnits::Normalized,
+            "units default to normalized"
+        );
     }
 
     #[test]

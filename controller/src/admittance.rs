@@ -197,7 +197,10 @@ mod tests {
             assert_eq!(out.mode, Mode::Soft);
             assert_eq!(out.k_nm_per_rad, 0.0);
             assert_eq!(out.c_nm_s_per_rad, p.c_soft_nm_s_per_rad);
-            assert_eq!(out.theta_ref_rad, out.theta_d_rad, "the spring rests when slow");
+            assert_eq!(
+                out.theta_ref_rad, out.theta_d_rad,
+                "the spring rests when slow"
+            );
         }
         assert!((adm.omega_d - 2.0).abs() < 1e-3, "{}", adm.omega_d);
     }
@@ -244,7 +247,10 @@ mod tests {
             worst_k = worst_k.max((out.k_nm_per_rad - k).abs());
             worst_c = worst_c.max((out.c_nm_s_per_rad - c).abs());
         }
-        assert!(worst_k < 1e-9 && worst_c < 1e-9, "K off by {worst_k}, C off by {worst_c}");
+        assert!(
+            worst_k < 1e-9 && worst_c < 1e-9,
+            "K off by {worst_k}, C off by {worst_c}"
+        );
         assert_eq!(adm.k.output(), p.k_hard_nm_per_rad);
         // The floor matters early in the ramp (2 zeta sqrt(M K) < C_soft below K = 15.4) and
         // not at K_hard (C_hard = 8.05 > C_soft).
@@ -255,7 +261,10 @@ mod tests {
         run(&mut adm, 0.0, 0.0, hold_ticks);
         assert_eq!(adm.mode(), Mode::Soft);
         let half = run(&mut adm, 0.0, 0.0, ramp_ticks / 2);
-        assert!((half.k_nm_per_rad - 0.5 * p.k_hard_nm_per_rad).abs() < 0.2, "{half:?}");
+        assert!(
+            (half.k_nm_per_rad - 0.5 * p.k_hard_nm_per_rad).abs() < 0.2,
+            "{half:?}"
+        );
     }
 
     #[test]
@@ -274,13 +283,20 @@ mod tests {
                     "tick {i}: lead {lead}"
                 );
                 let spring = out.k_nm_per_rad * (out.theta_ref_rad - out.theta_d_rad);
-                assert!(spring * dir >= 0.0, "tick {i}: spring {spring} against the motion");
+                assert!(
+                    spring * dir >= 0.0,
+                    "tick {i}: spring {spring} against the motion"
+                );
                 if out.theta_ref_rad != last_ref {
                     steps += 1;
                     last_ref = out.theta_ref_rad;
                 }
             }
-            assert!(adm.theta_d * dir > 0.5 * dir + 0.5, "the device moved: {}", adm.theta_d);
+            assert!(
+                adm.theta_d * dir > 0.5 * dir + 0.5,
+                "the device moved: {}",
+                adm.theta_d
+            );
             // One step per delta_theta travelled, not one per tick.
             let travelled = (adm.theta_d - 0.5).abs();
             assert!(

@@ -212,7 +212,8 @@ struct Board<P> {
 
 impl<P: Exoskeleton> Board<P> {
     fn plant_time(&self, now: Instant) -> f64 {
-        self.origin.map_or(0.0, |o| now.duration_since(o).as_secs_f64())
+        self.origin
+            .map_or(0.0, |o| now.duration_since(o).as_secs_f64())
     }
 
     /// Disable the motor once the last accepted command is older than the timeout.
@@ -308,7 +309,9 @@ pub fn spawn_board<P: Exoskeleton + Send + 'static>(
         return Err(bad("the board simulator binds loopback only"));
     }
     if config.host_release_ms <= config.command_timeout_ms {
-        return Err(bad("host_release_ms must exceed command_timeout_ms (the motor is off before another host may connect)"));
+        return Err(bad(
+            "host_release_ms must exceed command_timeout_ms (the motor is off before another host may connect)",
+        ));
     }
     let io = |source| PlantError::Io {
         addr: config.bind.to_string(),
@@ -360,13 +363,18 @@ mod tests {
         assert!(!seq_is_after(1, 1), "a replay is not after itself");
         assert!(!seq_is_after(1, 2));
         assert!(!seq_is_after(u32::MAX, 0), "just before the wrap is older");
-        assert!(!seq_is_after(1 << 31, 0), "half the ring away is ambiguous: refused");
+        assert!(
+            !seq_is_after(1 << 31, 0),
+            "half the ring away is ambiguous: refused"
+        );
     }
 
     #[test]
     fn the_first_sender_becomes_the_host_and_keeps_it_while_it_talks() {
-        let (a, b): (SocketAddr, SocketAddr) =
-            ("127.0.0.1:1000".parse().unwrap(), "127.0.0.1:2000".parse().unwrap());
+        let (a, b): (SocketAddr, SocketAddr) = (
+            "127.0.0.1:1000".parse().unwrap(),
+            "127.0.0.1:2000".parse().unwrap(),
+        );
         let mut link = HostLink::new(Duration::from_millis(1000));
         let t = Instant::now();
         assert_eq!(link.admit(a, 10, t), Ok(()));

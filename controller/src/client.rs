@@ -103,14 +103,24 @@ impl GateClient {
         let thread = std::thread::Builder::new()
             .name("gazegate-gate-client".into())
             .spawn(move || {
-                let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+                let rt = match tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                {
                     Ok(rt) => rt,
                     Err(_) => {
                         publisher.link_down();
                         return;
                     }
                 };
-                rt.block_on(follow(endpoint, config, publisher, &mut now_s, stop_rx, thread_stats));
+                rt.block_on(follow(
+                    endpoint,
+                    config,
+                    publisher,
+                    &mut now_s,
+                    stop_rx,
+                    thread_stats,
+                ));
             })
             .map_err(|e| Error::Inconsistent {
                 what: "gate client thread",

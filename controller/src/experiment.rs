@@ -115,7 +115,10 @@ impl SimSetup {
             self.human.clone(),
             self.task.clone(),
         );
-        Ok((controller, SafePlant::new(plant, self.params.safety.clone())))
+        Ok((
+            controller,
+            SafePlant::new(plant, self.params.safety.clone()),
+        ))
     }
 }
 
@@ -139,7 +142,12 @@ pub fn simulate(setup: &SimSetup, condition: Condition) -> Result<SimRun> {
 /// task's start: tick `k` runs at `k * dt` on it. With [`SimClock`] this is [`simulate`]; with a
 /// wall clock and a [`SharedGate`](crate::SharedGate) fed by the gate service, it is EC3 live
 /// (`gazegate demo` streams a recording through the service while this runs).
-pub fn simulate_with(setup: &SimSetup, condition: Condition, gate: &mut dyn GateSource, clock: &mut dyn Clock) -> Result<SimRun> {
+pub fn simulate_with(
+    setup: &SimSetup,
+    condition: Condition,
+    gate: &mut dyn GateSource,
+    clock: &mut dyn Clock,
+) -> Result<SimRun> {
     let (mut controller, mut plant) = setup.rig()?;
     let thresholds = controller.thresholds();
     let events = setup.task.events();
@@ -393,8 +401,13 @@ pub fn draw_figure(path: &Path, runs: &[SimRun]) -> Result<()> {
         legend(&mut c)?;
 
         // Panel 2: gravity torques.
-        let max_g =
-            max_of(&mut first.rows.iter().map(|r| r.tick.tau_w_nm.max(r.tick.tau_box_nm))) * 1.1 + 1.0;
+        let max_g = max_of(
+            &mut first
+                .rows
+                .iter()
+                .map(|r| r.tick.tau_w_nm.max(r.tick.tau_box_nm)),
+        ) * 1.1
+            + 1.0;
         let mut c = panel(
             &panels[1],
             &Axes {
@@ -425,7 +438,10 @@ pub fn draw_figure(path: &Path, runs: &[SimRun]) -> Result<()> {
         legend(&mut c)?;
 
         // Panel 3: assistance.
-        let assistance = || runs.iter().flat_map(|r| r.rows.iter().map(|x| -x.applied_tau_nm));
+        let assistance = || {
+            runs.iter()
+                .flat_map(|r| r.rows.iter().map(|x| -x.applied_tau_nm))
+        };
         let max_a = max_of(&mut assistance()) * 1.15 + 1.0;
         let min_a = assistance().fold(0.0, f64::min) * 1.15 - 1.0;
         let mut c = panel(
@@ -454,7 +470,10 @@ pub fn draw_figure(path: &Path, runs: &[SimRun]) -> Result<()> {
         legend(&mut c)?;
 
         // Panel 4: what the user's back muscles do (the simulated user responds to the device).
-        let users = || runs.iter().flat_map(|r| r.rows.iter().map(|x| x.human_torque_nm));
+        let users = || {
+            runs.iter()
+                .flat_map(|r| r.rows.iter().map(|x| x.human_torque_nm))
+        };
         let max_u = max_of(&mut users()) * 1.1 + 1.0;
         let min_u = users().fold(0.0, f64::min) * 1.1 - 1.0;
         let mut c = panel(

@@ -56,20 +56,24 @@ mod udp;
 pub use admittance::{Admittance, AdmittanceInput, AdmittanceOutput, Mode};
 pub use bench::{LoopBenchReport, LoopTiming, Spread, bench_control_loop};
 pub use biomech::{Biomechanics, G_M_PER_S2, GravityTorques};
-pub use client::{GateClient, GateClientConfig, GateClientStats};
+pub use board::{
+    BoardConfig, BoardFaults, BoardHandle, BoardRefusals, HostLink, Refusal, seq_is_after,
+    spawn_board,
+};
 pub use calibrate::{Calibration, CalibrationRule, calibrate, calibrate_log};
+pub use client::{GateClient, GateClientConfig, GateClientStats};
 pub use controller::{Controller, Tick};
 pub use error::{Error, PlantError, Result};
 pub use experiment::{
     Condition, SimRow, SimRun, SimSetup, TICK_COLUMNS, draw_figure, simulate, simulate_with,
     write_outputs, write_rows_csv, write_tick_fields,
 };
-pub use metrics::{METRIC_COLUMNS, MetricSample, SimMetrics, metric_row, sim_metrics};
 pub use fsm::{Activation, Fsm, FsmInput, GateView, State, Transition, Trigger};
 pub use gate::{
     GateDecision, GateLevel, GatePublisher, GateSample, GateSource, GateWatchdog, LinkState,
     NoVision, Outage, ScriptedGate, SharedGate,
 };
+pub use metrics::{METRIC_COLUMNS, MetricSample, SimMetrics, metric_row, sim_metrics};
 pub use params::{
     AdmittanceParams, AssistanceParams, ControllerParams, MotorParams, SafetyParams, TrackingParams,
 };
@@ -80,12 +84,10 @@ pub use profile::{
 pub use ramp::{Ramp, smoothstep};
 pub use realtime::{FifoPriority, Outcome, RealTime, RealTimeReport};
 pub use runner::{
-    Clock, DEFAULT_SPIN_US, MonotonicClock, RunSummary, START_TIMEOUT_S, SimClock, TickSink, run_loop,
+    Clock, DEFAULT_SPIN_US, MonotonicClock, RunSummary, START_TIMEOUT_S, SimClock, TickSink,
+    run_loop,
 };
 pub use safety::{EStopHandle, Fault, SafePlant, SafetyState};
 pub use sim::{HumanParams, SimPlant, StoopTask, TaskEvents};
 pub use sweep::{GateSweep, LossyGate, SweepPoint, SweepReport, sweep_gate};
-pub use board::{
-    BoardConfig, BoardFaults, BoardHandle, BoardRefusals, HostLink, Refusal, seq_is_after, spawn_board,
-};
 pub use udp::{UdpConfig, UdpExoskeleton, wire};

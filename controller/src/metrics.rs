@@ -100,8 +100,13 @@ pub fn sim_metrics(samples: &[MetricSample], e: &TaskEvents, dt: f64) -> SimMetr
         .enumerate()
         .filter(|(i, s)| box_on(s) && (*i == 0 || !box_on(before[i - 1])))
         .count();
-    let seconds = |f: &dyn Fn(&MetricSample) -> bool| samples.iter().filter(|s| f(s)).count() as f64 * dt;
-    let lift = || samples.iter().filter(|s| s.t_s >= e.grasp_s && s.t_s < e.lift_end_s);
+    let seconds =
+        |f: &dyn Fn(&MetricSample) -> bool| samples.iter().filter(|s| f(s)).count() as f64 * dt;
+    let lift = || {
+        samples
+            .iter()
+            .filter(|s| s.t_s >= e.grasp_s && s.t_s < e.lift_end_s)
+    };
     let error = || samples.iter().map(|s| s.theta_rad - s.intended_theta_rad);
     let assistance = || samples.iter().map(|s| -s.applied_tau_nm);
     SimMetrics {
@@ -143,14 +148,19 @@ pub const METRIC_COLUMNS: [&str; 10] = [
 pub fn metric_row(condition: &str, m: &SimMetrics) -> Vec<String> {
     vec![
         condition.to_string(),
-        m.grasp_to_assistance_lag_s.map_or("never".into(), |l| format!("{l:.3}")),
+        m.grasp_to_assistance_lag_s
+            .map_or("never".into(), |l| format!("{l:.3}")),
         m.premature_assistance_count.to_string(),
         format!("{:.3}", m.premature_assistance_s),
         format!("{:.3}", m.late_release_s),
         format!("{:.3}", m.time_in_state1_s),
         format!("{:.1}", m.lift_peak_user_nm),
         format!("{:.1}", m.lift_rms_user_nm),
-        format!("{:.2} / {:.2}", m.tracking_rms_rad.to_degrees(), m.tracking_max_rad.to_degrees()),
+        format!(
+            "{:.2} / {:.2}",
+            m.tracking_rms_rad.to_degrees(),
+            m.tracking_max_rad.to_degrees()
+        ),
         format!("{:.2}", m.max_torque_step_nm),
     ]
 }
@@ -195,7 +205,10 @@ mod tests {
     #[test]
     fn assistance_after_the_grasp_is_a_positive_lag_and_nothing_premature() {
         let m = sim_metrics(&run(1.25, 2.0), &EVENTS, 0.01);
-        assert!((m.grasp_to_assistance_lag_s.unwrap() - 0.25).abs() < 1e-9, "{m:?}");
+        assert!(
+            (m.grasp_to_assistance_lag_s.unwrap() - 0.25).abs() < 1e-9,
+            "{m:?}"
+        );
         assert_eq!(m.premature_assistance_count, 0);
         assert_eq!(m.premature_assistance_s, 0.0);
         assert_eq!(m.late_release_s, 0.0);
@@ -205,7 +218,10 @@ mod tests {
     #[test]
     fn assistance_before_the_grasp_is_premature_and_a_negative_lag_not_zero() {
         let m = sim_metrics(&run(0.6, 2.0), &EVENTS, 0.01);
-        assert!((m.grasp_to_assistance_lag_s.unwrap() + 0.4).abs() < 1e-9, "{m:?}");
+        assert!(
+            (m.grasp_to_assistance_lag_s.unwrap() + 0.4).abs() < 1e-9,
+            "{m:?}"
+        );
         assert_eq!(m.premature_assistance_count, 1);
         assert!((m.premature_assistance_s - 0.4).abs() < 1e-9, "{m:?}");
     }

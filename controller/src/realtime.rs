@@ -102,7 +102,9 @@ impl RealTime {
             fifo: ask(self.fifo_priority.is_some(), &|| {
                 os::fifo(self.fifo_priority.expect("asked").get())
             }),
-            pin: ask(self.pin_cpu.is_some(), &|| os::pin(self.pin_cpu.expect("asked"))),
+            pin: ask(self.pin_cpu.is_some(), &|| {
+                os::pin(self.pin_cpu.expect("asked"))
+            }),
             tight_timer: ask(self.tight_timer, &os::tight_timer),
         }
     }
@@ -194,7 +196,8 @@ mod os {
             sched_priority: priority.into(),
         };
         // SAFETY: the calling thread and a valid sched_param.
-        let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
+        let rc =
+            unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
         if rc == 0 {
             Ok(())
         } else {
@@ -221,7 +224,9 @@ mod os {
     pub fn pin(cpu: usize) -> Result<(), String> {
         let allowed = allowed_cpus();
         if !allowed.contains(&cpu) {
-            return Err(format!("CPU {cpu} is not one this process may use: {allowed:?}"));
+            return Err(format!(
+                "CPU {cpu} is not one this process may use: {allowed:?}"
+            ));
         }
         // SAFETY: as in allowed_cpus; the set holds one CPU below CPU_SETSIZE.
         let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };

@@ -283,7 +283,12 @@ mod tests {
         let task = StoopTask::default();
         let clock = SharedClock::default();
         let commands = Rc::new(RefCell::new(Vec::new()));
-        let sim = SimPlant::new(&profile, params.motor.clone(), HumanParams::default(), task.clone());
+        let sim = SimPlant::new(
+            &profile,
+            params.motor.clone(),
+            HumanParams::default(),
+            task.clone(),
+        );
         let stalling = Stalling {
             sim,
             clock: clock.clone(),
@@ -317,13 +322,19 @@ mod tests {
         assert!((48..=50).contains(&summary.skipped_ticks), "{summary:?}");
         let dt = params.dt_s();
         for (age, command) in commands.borrow().iter() {
-            assert!(*age <= dt + 1e-12, "{command:?} applied {age} s after its reading");
+            assert!(
+                *age <= dt + 1e-12,
+                "{command:?} applied {age} s after its reading"
+            );
         }
         // And the torque the wrapper sent never jumped over the stall.
         let step = params.safety.max_torque_rate_nm_per_s * dt;
         for w in applied.windows(2) {
             assert!((w[1] - w[0]).abs() <= step + 1e-9, "{} -> {}", w[0], w[1]);
         }
-        assert!(applied.iter().any(|t| t.abs() > 1.0), "the run assisted at all");
+        assert!(
+            applied.iter().any(|t| t.abs() > 1.0),
+            "the run assisted at all"
+        );
     }
 }

@@ -456,13 +456,19 @@ mod tests {
     fn a_stalled_loop_that_resumes_moves_the_torque_by_one_tick_only() {
         let (mut p, t) = steady(-10.0);
         // 200 ms without a command: the limit is per tick, 500 N m/s * 1 ms = 0.5 N m.
-        p.command(Command::Torque { tau_nm: -50.0 }, t + 0.2).unwrap();
+        p.command(Command::Torque { tau_nm: -50.0 }, t + 0.2)
+            .unwrap();
         assert_eq!(p.applied_torque_nm(), -10.5);
         // A stalled ramp-down cannot jump to zero either.
         p.inner_mut().reading = Some(Ok(ok(f64::NAN)));
         p.read(t + 0.2).unwrap();
-        p.command(Command::Torque { tau_nm: -50.0 }, t + 0.6).unwrap();
-        assert!((p.applied_torque_nm() + 10.0).abs() < 1e-9, "{}", p.applied_torque_nm());
+        p.command(Command::Torque { tau_nm: -50.0 }, t + 0.6)
+            .unwrap();
+        assert!(
+            (p.applied_torque_nm() + 10.0).abs() < 1e-9,
+            "{}",
+            p.applied_torque_nm()
+        );
     }
 
     #[test]

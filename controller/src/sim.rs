@@ -265,14 +265,29 @@ impl HumanParams {
         use crate::params::check;
         check("human.kp_nm_per_rad", self.kp_nm_per_rad, 0.0, 1e4)?;
         check("human.kd_nm_s_per_rad", self.kd_nm_s_per_rad, 0.0, 1e3)?;
-        check("human.feedback_delay_s", self.feedback_delay_s, 0.0, MAX_DELAY_S)?;
+        check(
+            "human.feedback_delay_s",
+            self.feedback_delay_s,
+            0.0,
+            MAX_DELAY_S,
+        )?;
         check("human.adapt_s", self.adapt_s, 0.01, 60.0)?;
         check("human.max_extension_nm", self.max_extension_nm, 1.0, 1e3)?;
         check("human.max_flexion_nm", self.max_flexion_nm, 0.0, 1e3)?;
         check("human.passive_nm", self.passive_nm, 0.0, 100.0)?;
-        check("human.passive_rate_per_rad", self.passive_rate_per_rad, 0.0, 20.0)?;
+        check(
+            "human.passive_rate_per_rad",
+            self.passive_rate_per_rad,
+            0.0,
+            20.0,
+        )?;
         check("human.passive_slack_rad", self.passive_slack_rad, -1.0, 2.0)?;
-        check("human.passive_damping_nm_s_per_rad", self.passive_damping_nm_s_per_rad, 0.0, 100.0)?;
+        check(
+            "human.passive_damping_nm_s_per_rad",
+            self.passive_damping_nm_s_per_rad,
+            0.0,
+            100.0,
+        )?;
         check("human.max_current_a", self.max_current_a, 0.0, 1e3)?;
         Ok(())
     }
@@ -427,7 +442,8 @@ impl SimPlant {
         let (theta_d, omega_d) = self.sensed.push((self.theta, self.omega));
         let (ts, ws, _) = self.task.script(self.t_s - h.feedback_delay_s);
         let (e, e_dot) = (theta_d - ts, omega_d - ws);
-        let wanted = self.feed_forward_nm(self.t_s) + h.kp_nm_per_rad * e + h.kd_nm_s_per_rad * e_dot;
+        let wanted =
+            self.feed_forward_nm(self.t_s) + h.kp_nm_per_rad * e + h.kd_nm_s_per_rad * e_dot;
         let (lo, hi) = (-h.max_flexion_nm, h.max_extension_nm);
         let total = wanted + self.adapted_nm;
         if (total < hi || e < 0.0) && (total > lo || e > 0.0) {
@@ -563,7 +579,10 @@ mod tests {
         let h = HumanParams::default();
         assert_eq!(h.passive_nm(0.1, 0.0), 0.0);
         let bent = h.passive_nm(1.2, 0.0);
-        assert!((bent - 2.0 * (2.5f64.exp() - 1.0)).abs() < 1e-9 && bent > 20.0, "{bent}");
+        assert!(
+            (bent - 2.0 * (2.5f64.exp() - 1.0)).abs() < 1e-9 && bent > 20.0,
+            "{bent}"
+        );
     }
 
     /// The default user doing the default task, no device command yet.
@@ -589,7 +608,11 @@ mod tests {
 
     fn constant_help(tau_nm: f64) -> Helped {
         let mut plant = default_plant();
-        let mut out = Helped { error_before: 0.0, error_after: 0.0, muscle_end: 0.0 };
+        let mut out = Helped {
+            error_before: 0.0,
+            error_after: 0.0,
+            muscle_end: 0.0,
+        };
         for k in 1..=2550 {
             let t = k as f64 * 0.001;
             if t >= 2.0 {

@@ -136,7 +136,9 @@ impl SweepReport {
             .dropouts
             .iter()
             .map(|&d| match self.break_even_latency_s(d) {
-                Some(l) => format!("dropout {d:.2}: EC3 stops beating EC2 at a gate latency of {l:.2} s"),
+                Some(l) => {
+                    format!("dropout {d:.2}: EC3 stops beating EC2 at a gate latency of {l:.2} s")
+                }
                 None => format!("dropout {d:.2}: EC3 beats EC2 at every swept latency"),
             })
             .collect()
@@ -160,7 +162,8 @@ pub fn sweep_gate(setup: &SimSetup, sweep: &GateSweep) -> Result<SweepReport> {
             point.task.gate_off_latency_s = latency_s;
             let gate: ScriptedGate = point.task.gate();
             let mut gate = LossyGate::new(gate, dropout, sweep.seed);
-            let ec3 = simulate_with(&point, Condition::Ec3, &mut gate, &mut SimClock::default())?.metrics;
+            let ec3 =
+                simulate_with(&point, Condition::Ec3, &mut gate, &mut SimClock::default())?.metrics;
             points.push(SweepPoint {
                 latency_s,
                 dropout,

@@ -53,7 +53,9 @@ impl Sender {
         let mut buf = [0u8; 64];
         let deadline = Instant::now() + Duration::from_millis(50);
         while Instant::now() < deadline {
-            let Ok(n) = self.0.recv(&mut buf) else { return None };
+            let Ok(n) = self.0.recv(&mut buf) else {
+                return None;
+            };
             if let Ok(Packet::State {
                 echo,
                 sensors,
@@ -107,13 +109,20 @@ fn a_datagram_from_a_second_socket_is_refused() {
     assert!(host.state(1).is_some(), "the first sender becomes the host");
     let intruder = Sender::to(board.addr());
     intruder.command(1000, Command::Torque { tau_nm: 50.0 });
-    assert!(intruder.state(1001).is_none(), "no answer to a foreign sender");
+    assert!(
+        intruder.state(1001).is_none(),
+        "no answer to a foreign sender"
+    );
     assert_eq!(board.refusals().foreign, 2);
     std::thread::sleep(Duration::from_millis(150));
     let (sensors, _) = host.state(2).expect("the host is still served");
     // 50 N m would draw 50 / 4.5 = 11 A; an applied command would also have expired by now.
     assert!(sensors.current_a.abs() < 1e-3, "{sensors:?}");
-    assert_eq!(board.expirations(), 0, "the foreign command was never applied");
+    assert_eq!(
+        board.expirations(),
+        0,
+        "the foreign command was never applied"
+    );
 }
 
 #[test]
@@ -160,7 +169,10 @@ fn a_silent_host_is_released_and_the_next_sender_connects() {
     assert!(first.state(7).is_some());
     assert!(second.state(1).is_none());
     std::thread::sleep(Duration::from_millis(250));
-    assert!(second.state(1).is_some(), "a restarted controller reconnects");
+    assert!(
+        second.state(1).is_some(),
+        "a restarted controller reconnects"
+    );
     assert!(first.state(8).is_none(), "and the old one is now foreign");
     assert!(
         spawn_board(

@@ -68,10 +68,23 @@ fn ec3_assists_at_the_grasp_and_shortens_state_1() {
     );
     // Less effort for the user while lifting, no box term before the grasp, and the box term
     // off within the gate's own off-latency (plus a frame) after the release.
-    assert!(ec3.metrics.lift_rms_user_nm < ec2.metrics.lift_rms_user_nm - 5.0, "{:?} {:?}", ec3.metrics, ec2.metrics);
-    assert!(ec3.metrics.lift_peak_user_nm < ec2.metrics.lift_peak_user_nm, "{:?}", ec3.metrics);
+    assert!(
+        ec3.metrics.lift_rms_user_nm < ec2.metrics.lift_rms_user_nm - 5.0,
+        "{:?} {:?}",
+        ec3.metrics,
+        ec2.metrics
+    );
+    assert!(
+        ec3.metrics.lift_peak_user_nm < ec2.metrics.lift_peak_user_nm,
+        "{:?}",
+        ec3.metrics
+    );
     assert_eq!(ec3.metrics.premature_assistance_count, 0);
-    assert!(ec3.metrics.late_release_s <= setup.task.gate_off_latency_s + 0.041, "{:?}", ec3.metrics);
+    assert!(
+        ec3.metrics.late_release_s <= setup.task.gate_off_latency_s + 0.041,
+        "{:?}",
+        ec3.metrics
+    );
     // The user feels the device: the two conditions do not move alike.
     let apart = ec2
         .rows
@@ -79,7 +92,10 @@ fn ec3_assists_at_the_grasp_and_shortens_state_1() {
         .zip(&ec3.rows)
         .map(|(a, b)| (a.tick.theta_rad - b.tick.theta_rad).abs())
         .fold(0.0, f64::max);
-    assert!(apart > 0.01, "EC2 and EC3 trunk angles differ by at most {apart} rad");
+    assert!(
+        apart > 0.01,
+        "EC2 and EC3 trunk angles differ by at most {apart} rad"
+    );
     // EC2 never uses the box term.
     assert!(ec2.rows.iter().all(|r| r.tick.alpha_b == 0.0));
     assert!(
@@ -95,7 +111,8 @@ fn ec3_assists_at_the_grasp_and_shortens_state_1() {
     let csv = std::fs::read_to_string(dir.path().join("sim_ec3.csv")).unwrap();
     let header = csv.lines().next().unwrap();
     assert!(
-        header.starts_with("t_s,theta_rad") && header.ends_with("human_torque_nm,intended_theta_rad,holding"),
+        header.starts_with("t_s,theta_rad")
+            && header.ends_with("human_torque_nm,intended_theta_rad,holding"),
         "{header}"
     );
     let cols = header.split(',').count();
@@ -113,13 +130,19 @@ fn a_gate_that_rises_before_the_grasp_is_reported_as_premature_with_a_negative_l
     let setup = SimSetup::default();
     let e = setup.task.events();
     // The gaze lingers on the box and the gate rises 0.6 s before the hands close on it.
-    let early = ec3_with_gate(&setup, ScriptedGate::new(vec![(e.grasp_s - 0.6, e.release_s + 0.25)], 0.04));
+    let early = ec3_with_gate(
+        &setup,
+        ScriptedGate::new(vec![(e.grasp_s - 0.6, e.release_s + 0.25)], 0.04),
+    );
     let m = early.metrics;
     assert_eq!(m.premature_assistance_count, 1, "{m:?}");
     assert!((m.premature_assistance_s - 0.6).abs() < 0.05, "{m:?}");
     assert!(m.grasp_to_assistance_lag_s.unwrap() < -0.5, "{m:?}");
     // A gate that stays on 2 s after the release: late release, seen as such.
-    let late = ec3_with_gate(&setup, ScriptedGate::new(vec![(e.grasp_s + 0.25, e.release_s + 2.0)], 0.04));
+    let late = ec3_with_gate(
+        &setup,
+        ScriptedGate::new(vec![(e.grasp_s + 0.25, e.release_s + 2.0)], 0.04),
+    );
     assert!(late.metrics.late_release_s > 0.9, "{:?}", late.metrics);
 }
 
@@ -152,16 +175,30 @@ fn the_latency_sweep_finds_where_vision_stops_beating_posture() {
     for p in &report.points {
         eprintln!(
             "latency {:.2} dropout {:.1}: lag {:?} lift peak {:.1} (EC2 {:.1}) beats {}",
-            p.latency_s, p.dropout, p.ec3.grasp_to_assistance_lag_s, p.ec3.lift_peak_user_nm, report.ec2.lift_peak_user_nm, p.beats_ec2
+            p.latency_s,
+            p.dropout,
+            p.ec3.grasp_to_assistance_lag_s,
+            p.ec3.lift_peak_user_nm,
+            report.ec2.lift_peak_user_nm,
+            p.beats_ec2
         );
     }
-    let at = |l: f64, d: f64| report.points.iter().find(|p| p.latency_s == l && p.dropout == d).unwrap();
+    let at = |l: f64, d: f64| {
+        report
+            .points
+            .iter()
+            .find(|p| p.latency_s == l && p.dropout == d)
+            .unwrap()
+    };
     assert!(at(0.1, 0.0).beats_ec2 && at(0.5, 0.0).beats_ec2);
     // Later than posture alone can tell, the gate adds nothing: EC3 falls back to EC2's lag.
     assert!(2.0 > ec2_lag);
     let late = at(2.0, 0.0);
     assert!(!late.beats_ec2, "{late:?}");
-    assert!((late.ec3.grasp_to_assistance_lag_s.unwrap() - ec2_lag).abs() < 0.05, "{late:?}");
+    assert!(
+        (late.ec3.grasp_to_assistance_lag_s.unwrap() - ec2_lag).abs() < 0.05,
+        "{late:?}"
+    );
     let even = report.break_even_latency_s(0.0).unwrap();
     assert!(even > 0.5 && even <= 2.0, "{even}");
     // Losing 90 % of the decisions makes the gate stale (posture-only) most of the time.

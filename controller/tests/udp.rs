@@ -26,7 +26,14 @@ fn board() -> gazegate_controller::BoardHandle {
 }
 
 fn connect(addr: std::net::SocketAddr, reply_timeout_ms: u64, max_missed: u32) -> UdpExoskeleton {
-    UdpExoskeleton::connect(addr, UdpConfig { reply_timeout_ms, max_missed }).unwrap()
+    UdpExoskeleton::connect(
+        addr,
+        UdpConfig {
+            reply_timeout_ms,
+            max_missed,
+        },
+    )
+    .unwrap()
 }
 
 fn host(addr: std::net::SocketAddr, max_missed: u32) -> UdpExoskeleton {
@@ -37,7 +44,11 @@ fn host(addr: std::net::SocketAddr, max_missed: u32) -> UdpExoskeleton {
 /// A default controller behind the safety layer on a UDP link, with the scripted task's gate.
 fn control_loop(
     exo: UdpExoskeleton,
-) -> (SafePlant<UdpExoskeleton>, Controller, gazegate_controller::ScriptedGate) {
+) -> (
+    SafePlant<UdpExoskeleton>,
+    Controller,
+    gazegate_controller::ScriptedGate,
+) {
     let params = ControllerParams::default();
     let profile = UserProfile::default();
     let plant = SafePlant::new(exo, params.safety.clone());

@@ -18,19 +18,34 @@ fn packet() -> impl Strategy<Value = Packet> {
     let command = prop_oneof![
         Just(Command::Disable),
         value().prop_map(|tau_nm| Command::Torque { tau_nm }),
-        (value(), value()).prop_map(|(theta_rad, omega_rad_s)| Command::Position { theta_rad, omega_rad_s }),
+        (value(), value()).prop_map(|(theta_rad, omega_rad_s)| Command::Position {
+            theta_rad,
+            omega_rad_s
+        }),
     ];
-    let sensors = (value(), value(), value(), any::<bool>()).prop_map(|(theta_rad, omega_rad_s, current_a, pressed)| Sensors {
-        theta_rad,
-        omega_rad_s,
-        current_a,
-        estop: if pressed { EStop::Pressed } else { EStop::Released },
-    });
+    let sensors = (value(), value(), value(), any::<bool>()).prop_map(
+        |(theta_rad, omega_rad_s, current_a, pressed)| Sensors {
+            theta_rad,
+            omega_rad_s,
+            current_a,
+            estop: if pressed {
+                EStop::Pressed
+            } else {
+                EStop::Released
+            },
+        },
+    );
     prop_oneof![
         (any::<u32>(), command).prop_map(|(seq, command)| Packet::Command { seq, command }),
         any::<u32>().prop_map(|seq| Packet::Heartbeat { seq }),
-        (any::<u32>(), any::<u32>(), sensors, any::<bool>())
-            .prop_map(|(seq, echo, sensors, expired)| Packet::State { seq, echo, sensors, expired }),
+        (any::<u32>(), any::<u32>(), sensors, any::<bool>()).prop_map(
+            |(seq, echo, sensors, expired)| Packet::State {
+                seq,
+                echo,
+                sensors,
+                expired
+            }
+        ),
     ]
 }
 

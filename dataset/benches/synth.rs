@@ -11,7 +11,10 @@ use gazegate_dataset::synth::image_rng;
 use gazegate_dataset::{Scene, SynthConfig, synthesize};
 
 fn main() {
-    let images: usize = std::env::var("SYNTH_BENCH_IMAGES").ok().and_then(|v| v.parse().ok()).unwrap_or(400);
+    let images: usize = std::env::var("SYNTH_BENCH_IMAGES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(400);
     println!("rayon threads: {}", rayon::current_num_threads());
     for (width, height) in [(320u32, 240u32), (640, 480)] {
         // One thread: where the time goes.
@@ -24,7 +27,13 @@ fn main() {
         }
         let render = n as f64 / t.elapsed().as_secs_f64();
         let dir = tempfile::tempdir().expect("temp dir");
-        let config = SynthConfig { images, seed: 1, width, height, ..SynthConfig::default() };
+        let config = SynthConfig {
+            images,
+            seed: 1,
+            width,
+            height,
+            ..SynthConfig::default()
+        };
         let t = Instant::now();
         let summary = synthesize(&config, &dir.path().join("out"), &|_| {}).expect("synthesize");
         let whole = images as f64 / t.elapsed().as_secs_f64();

@@ -80,7 +80,10 @@ impl XyxyPx {
 
     /// Whether the point lies inside the box grown by `margin` pixels on every side.
     pub fn contains(&self, x: f32, y: f32, margin: f32) -> bool {
-        x >= self.x1 - margin && x <= self.x2 + margin && y >= self.y1 - margin && y <= self.y2 + margin
+        x >= self.x1 - margin
+            && x <= self.x2 + margin
+            && y >= self.y1 - margin
+            && y <= self.y2 + margin
     }
 }
 
@@ -99,16 +102,43 @@ mod tests {
 
     #[test]
     fn normalised_and_pixel_boxes_round_trip() {
-        let b = XywhNorm { cx: 0.5, cy: 0.25, w: 0.2, h: 0.1 };
+        let b = XywhNorm {
+            cx: 0.5,
+            cy: 0.25,
+            w: 0.2,
+            h: 0.1,
+        };
         let px = b.to_xyxy_px(640.0, 480.0);
-        assert_eq!(px, XyxyPx { x1: 256.0, y1: 96.0, x2: 384.0, y2: 144.0 });
+        assert_eq!(
+            px,
+            XyxyPx {
+                x1: 256.0,
+                y1: 96.0,
+                x2: 384.0,
+                y2: 144.0
+            }
+        );
         let back = px.to_xywh_norm(640.0, 480.0);
         assert!((back.cx - b.cx).abs() < 1e-6 && (back.h - b.h).abs() < 1e-6);
     }
 
     #[test]
     fn clipping_keeps_boxes_inside_the_image() {
-        let b = XyxyPx { x1: -5.0, y1: 10.0, x2: 700.0, y2: 20.0 }.clip(640.0, 480.0);
-        assert_eq!(b, XyxyPx { x1: 0.0, y1: 10.0, x2: 640.0, y2: 20.0 });
+        let b = XyxyPx {
+            x1: -5.0,
+            y1: 10.0,
+            x2: 700.0,
+            y2: 20.0,
+        }
+        .clip(640.0, 480.0);
+        assert_eq!(
+            b,
+            XyxyPx {
+                x1: 0.0,
+                y1: 10.0,
+                x2: 640.0,
+                y2: 20.0
+            }
+        );
     }
 }

@@ -55,12 +55,18 @@ pub struct CheckReport {
 impl CheckReport {
     /// Number of problems that are errors.
     pub fn errors(&self) -> usize {
-        self.problems.iter().filter(|p| p.severity == Severity::Error).count()
+        self.problems
+            .iter()
+            .filter(|p| p.severity == Severity::Error)
+            .count()
     }
 
     /// Number of problems that are warnings.
     pub fn warnings(&self) -> usize {
-        self.problems.iter().filter(|p| p.severity == Severity::Warning).count()
+        self.problems
+            .iter()
+            .filter(|p| p.severity == Severity::Warning)
+            .count()
     }
 
     /// All splits added up.
@@ -72,8 +78,14 @@ impl CheckReport {
             t.usable_images += s.usable_images;
             t.background_images += s.background_images;
             t.boxes += s.boxes;
-            t.boxes_per_class.iter_mut().zip(&s.boxes_per_class).for_each(|(a, b)| *a += b);
-            t.size_histogram.iter_mut().zip(&s.size_histogram).for_each(|(a, b)| *a += b);
+            t.boxes_per_class
+                .iter_mut()
+                .zip(&s.boxes_per_class)
+                .for_each(|(a, b)| *a += b);
+            t.size_histogram
+                .iter_mut()
+                .zip(&s.size_histogram)
+                .for_each(|(a, b)| *a += b);
         }
         t
     }
@@ -93,7 +105,9 @@ pub fn check_dataset(config: &DataConfig, images: ImageCheck) -> Result<CheckRep
     let mut splits = Vec::new();
     let mut problems = Vec::new();
     for split in Split::ALL {
-        let Some(scan) = scan_split(config, split)? else { continue };
+        let Some(scan) = scan_split(config, split)? else {
+            continue;
+        };
         let image_problems = match images {
             ImageCheck::Decode => verify_images(&scan.records),
             ImageCheck::Skip => Vec::new(),
@@ -104,12 +118,20 @@ pub fn check_dataset(config: &DataConfig, images: ImageCheck) -> Result<CheckRep
     }
     problems.sort_by(|a, b| (&a.path, a.line).cmp(&(&b.path, b.line)));
     problems.dedup();
-    Ok(CheckReport { names: config.names.clone(), splits, problems })
+    Ok(CheckReport {
+        names: config.names.clone(),
+        splits,
+        problems,
+    })
 }
 
 fn summarize(scan: &SplitScan, image_problems: &[Problem], nc: usize) -> SplitSummary {
-    let bad_images: std::collections::BTreeSet<_> = image_problems.iter().map(|p| p.path.as_path()).collect();
-    let mut s = SplitSummary { images: scan.records.len(), ..SplitSummary::empty(scan.split, nc) };
+    let bad_images: std::collections::BTreeSet<_> =
+        image_problems.iter().map(|p| p.path.as_path()).collect();
+    let mut s = SplitSummary {
+        images: scan.records.len(),
+        ..SplitSummary::empty(scan.split, nc)
+    };
     for r in &scan.records {
         if !r.has_label_errors && !bad_images.contains(r.image.as_path()) {
             s.usable_images += 1;
@@ -121,7 +143,10 @@ fn summarize(scan: &SplitScan, image_problems: &[Problem], nc: usize) -> SplitSu
             s.boxes += 1;
             s.boxes_per_class[l.class] += 1;
             let size = (l.bbox.w * l.bbox.h).sqrt();
-            let bin = SIZE_BIN_EDGES.windows(2).position(|e| size >= e[0] && size < e[1]).unwrap_or(SIZE_BIN_EDGES.len() - 2);
+            let bin = SIZE_BIN_EDGES
+                .windows(2)
+                .position(|e| size >= e[0] && size < e[1])
+                .unwrap_or(SIZE_BIN_EDGES.len() - 2);
             s.size_histogram[bin] += 1;
         }
     }
@@ -131,15 +156,28 @@ fn summarize(scan: &SplitScan, image_problems: &[Problem], nc: usize) -> SplitSu
 /// A text table of the per-class, per-split counts (the paper's summary: images, boxes, grasped,
 /// not grasped).
 pub fn summary_table(report: &CheckReport) -> String {
-    let mut rows: Vec<(String, SplitSummary)> =
-        report.splits.iter().map(|s| (s.split.to_string(), s.clone())).collect();
+    let mut rows: Vec<(String, SplitSummary)> = report
+        .splits
+        .iter()
+        .map(|s| (s.split.to_string(), s.clone()))
+        .collect();
     rows.push(("all".into(), report.total()));
-    let mut header = vec!["split".to_string(), "images".into(), "background".into(), "boxes".into()];
+    let mut header = vec![
+        "split".to_string(),
+        "images".into(),
+        "background".into(),
+        "boxes".into(),
+    ];
     header.extend(report.names.iter().cloned());
     let body: Vec<Vec<String>> = rows
         .iter()
         .map(|(name, s)| {
-            let mut r = vec![name.clone(), s.images.to_string(), s.background_images.to_string(), s.boxes.to_string()];
+            let mut r = vec![
+                name.clone(),
+                s.images.to_string(),
+                s.background_images.to_string(),
+                s.boxes.to_string(),
+            ];
             r.extend(s.boxes_per_class.iter().map(|n| n.to_string()));
             r
         })
@@ -150,12 +188,21 @@ pub fn summary_table(report: &CheckReport) -> String {
 /// A text histogram of box sizes over all splits.
 pub fn size_histogram_text(report: &CheckReport) -> String {
     let total = report.total();
-    let max = total.size_histogram.iter().copied().max().unwrap_or(0).max(1);
+    let max = total
+        .size_histogram
+        .iter()
+        .copied()
+        .max()
+        .unwrap_or(0)
+        .max(1);
     let mut out = String::from("box size sqrt(w*h), normalised\n");
     for (i, n) in total.size_histogram.iter().enumerate() {
         let bar = "#".repeat((n * 40).div_ceil(max));
         let hi = SIZE_BIN_EDGES[i + 1].min(1.0);
-        out.push_str(&format!("  {:.2}-{:.2} {:>7} {bar}\n", SIZE_BIN_EDGES[i], hi, n));
+        out.push_str(&format!(
+            "  {:.2}-{:.2} {:>7} {bar}\n",
+            SIZE_BIN_EDGES[i], hi, n
+        ));
     }
     out
 }
@@ -164,7 +211,13 @@ pub fn size_histogram_text(report: &CheckReport) -> String {
 fn text_table(header: &[String], rows: &[Vec<String>]) -> String {
     let cols = header.len();
     let widths: Vec<usize> = (0..cols)
-        .map(|c| rows.iter().map(|r| r[c].len()).chain([header[c].len()]).max().unwrap_or(0))
+        .map(|c| {
+            rows.iter()
+                .map(|r| r[c].len())
+                .chain([header[c].len()])
+                .max()
+                .unwrap_or(0)
+        })
         .collect();
     let line = |cells: &[String]| {
         let mut s = String::new();

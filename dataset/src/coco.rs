@@ -81,7 +81,11 @@ pub fn import_coco(json: &Path, images_dir: &Path, out: &Path, split: Split) -> 
     let text = std::fs::read_to_string(json).map_err(io(json))?;
     let coco: CocoFile = serde_json::from_str(&text).map_err(|e| Error::Json {
         path: json.to_path_buf(),
-        message: format!("not a COCO instances file: {e} (line {}, column {})", e.line(), e.column()),
+        message: format!(
+            "not a COCO instances file: {e} (line {}, column {})",
+            e.line(),
+            e.column()
+        ),
     })?;
 
     let mut cats: Vec<&CocoCategory> = coco.categories.iter().collect();
@@ -89,15 +93,28 @@ pub fn import_coco(json: &Path, images_dir: &Path, out: &Path, split: Split) -> 
     let categories: Vec<CategoryMapping> = cats
         .iter()
         .enumerate()
-        .map(|(class, c)| CategoryMapping { coco_id: c.id, class, name: c.name.clone() })
+        .map(|(class, c)| CategoryMapping {
+            coco_id: c.id,
+            class,
+            name: c.name.clone(),
+        })
         .collect();
     let class_of: BTreeMap<u64, usize> = categories.iter().map(|m| (m.coco_id, m.class)).collect();
     if class_of.len() != categories.len() {
-        return Err(Error::Json { path: json.to_path_buf(), message: "two categories share one id".into() });
+        return Err(Error::Json {
+            path: json.to_path_buf(),
+            message: "two categories share one id".into(),
+        });
     }
     if categories.is_empty() || categories.len() > MAX_CLASSES {
-        let message = format!("{} categories; a data set needs 1 to {MAX_CLASSES}", categories.len());
-        return Err(Error::Json { path: json.to_path_buf(), message });
+        let message = format!(
+            "{} categories; a data set needs 1 to {MAX_CLASSES}",
+            categories.len()
+        );
+        return Err(Error::Json {
+            path: json.to_path_buf(),
+            message,
+        });
     }
 
     let mut per_image: BTreeMap<u64, Vec<Label>> = BTreeMap::new();
@@ -105,22 +122,38 @@ pub fn import_coco(json: &Path, images_dir: &Path, out: &Path, split: Split) -> 
     let sources = image_sources(json, images_dir, &coco.images)?;
     let (mut boxes, mut skipped_crowd, mut skipped_empty) = (0, 0, 0);
     for (n, a) in coco.annotations.iter().enumerate() {
-        let bad = |message: String| Error::Json { path: json.to_path_buf(), message: format!("annotation {n}: {message}") };
+        let bad = |message: String| Error::Json {
+            path: json.to_path_buf(),
+            message: format!("annotation {n}: {message}"),
+        };
         if a.iscrowd != 0 {
             skipped_crowd += 1;
             continue;
         }
-        let class = *class_of.get(&a.category_id).ok_or_else(|| bad(format!("unknown category_id {}", a.category_id)))?;
-        let &(w, h) = sizes.get(&a.image_id).ok_or_else(|| bad(format!("unknown image_id {}", a.image_id)))?;
+        let class = *class_of
+            .get(&a.category_id)
+            .ok_or_else(|| bad(format!("unknown category_id {}", a.category_id)))?;
+        let &(w, h) = sizes
+            .get(&a.image_id)
+            .ok_or_else(|| bad(format!("unknown image_id {}", a.image_id)))?;
         let [x, y, bw, bh] = a.bbox;
-        let px = XyxyPx { x1: x as f32, y1: y as f32, x2: (x + bw) as f32, y2: (y + bh) as f32 }.clip(w as f32, h as f32);
+        let px = XyxyPx {
+            x1: x as f32,
+            y1: y as f32,
+            x2: (x + bw) as f32,
+            y2: (y + bh) as f32,
+        }
+        .clip(w as f32, h as f32);
         let bbox = px.to_xywh_norm(w as f32, h as f32);
         // Below 1e-6 the label file's 6 decimals would write a zero-area box.
         if px.area() <= 0.0 || bbox.w < 1e-6 || bbox.h < 1e-6 {
             skipped_empty += 1;
             continue;
         }
-        per_image.entry(a.image_id).or_default().push(Label { class, bbox });
+        per_image
+            .entry(a.image_id)
+            .or_default()
+            .push(Label { class, bbox });
         boxes += 1;
     }
 
@@ -145,7 +178,14 @@ pub fn import_coco(json: &Path, images_dir: &Path, out: &Path, split: Split) -> 
     crate::write_data_yaml(&data_yaml, out, &rel, &rel, &names)?;
     let map = serde_json::to_string_pretty(&categories).expect("mappings serialize");
     gazegate_report::write_atomic(out.join("category_map.json"), map).map_err(report_err)?;
-    Ok(CocoImport { data_yaml, images: coco.images.len(), boxes, skipped_crowd, skipped_empty, categories })
+    Ok(CocoImport {
+        data_yaml,
+        images: coco.images.len(),
+        boxes,
+        skipped_crowd,
+        skipped_empty,
+        categories,
+    })
 }
 
 /// Each image's size, refused unless positive: a clip to a negative width would panic, and a
@@ -157,7 +197,11 @@ fn image_sizes(json: &Path, images: &[CocoImage]) -> Result<BTreeMap<u64, (f64, 
         // At least a pixel; and f32 is what boxes are clipped in, past its range a size is infinite.
         let usable = |v: f64| (1.0..=f32::MAX as f64).contains(&v);
         if !(usable(w) && usable(h)) {
-            return Err(image_err(json, img, format!("size {w} x {h} is not a positive image size")));
+            return Err(image_err(
+                json,
+                img,
+                format!("size {w} x {h} is not a positive image size"),
+            ));
         }
         if sizes.insert(img.id, (w, h)).is_some() {
             return Err(image_err(json, img, "another image has the same id".into()));
@@ -168,21 +212,32 @@ fn image_sizes(json: &Path, images: &[CocoImage]) -> Result<BTreeMap<u64, (f64, 
 
 /// Each image's source file under `images_dir` and its flat name in the output, refusing a
 /// `file_name` that leads outside `images_dir` and two images that would land on one file.
-fn image_sources(json: &Path, images_dir: &Path, images: &[CocoImage]) -> Result<Vec<(PathBuf, String)>> {
+fn image_sources(
+    json: &Path,
+    images_dir: &Path,
+    images: &[CocoImage],
+) -> Result<Vec<(PathBuf, String)>> {
     let mut taken = std::collections::HashSet::new();
     let mut out = Vec::with_capacity(images.len());
     for img in images {
-        let src = gazegate_report::paths::join_inside(images_dir, &img.file_name).map_err(|reason| Error::OutsideFolder {
-            file: json.to_path_buf(),
-            named: img.file_name.clone(),
-            folder: images_dir.to_path_buf(),
-            reason,
-        })?;
+        let src =
+            gazegate_report::paths::join_inside(images_dir, &img.file_name).map_err(|reason| {
+                Error::OutsideFolder {
+                    file: json.to_path_buf(),
+                    named: img.file_name.clone(),
+                    folder: images_dir.to_path_buf(),
+                    reason,
+                }
+            })?;
         // Keep sub-folders of file_name flat but unique.
         let flat = img.file_name.replace(['/', '\\'], "_");
         let label = Path::new(&flat).with_extension("txt");
         if !taken.insert(label.clone()) {
-            return Err(image_err(json, img, format!("another image's label file is also `{}`", label.display())));
+            return Err(image_err(
+                json,
+                img,
+                format!("another image's label file is also `{}`", label.display()),
+            ));
         }
         out.push((src, flat));
     }
@@ -190,13 +245,19 @@ fn image_sources(json: &Path, images_dir: &Path, images: &[CocoImage]) -> Result
 }
 
 fn image_err(json: &Path, img: &CocoImage, message: String) -> Error {
-    Error::Json { path: json.to_path_buf(), message: format!("image {} (`{}`): {message}", img.id, img.file_name) }
+    Error::Json {
+        path: json.to_path_buf(),
+        message: format!("image {} (`{}`): {message}", img.id, img.file_name),
+    }
 }
 
 pub(crate) fn report_err(e: gazegate_report::Error) -> Error {
     match e {
         gazegate_report::Error::Io { path, source } => Error::Io { path, source },
-        other => Error::Invalid { name: "output", message: other.to_string() },
+        other => Error::Invalid {
+            name: "output",
+            message: other.to_string(),
+        },
     }
 }
 
@@ -221,7 +282,8 @@ mod tests {
 
     #[test]
     fn a_valid_file_converts() {
-        let (dir, done) = import(r#"[{"id": 1, "file_name": "a.jpg", "width": 640, "height": 480}]"#);
+        let (dir, done) =
+            import(r#"[{"id": 1, "file_name": "a.jpg", "width": 640, "height": 480}]"#);
         let done = done.unwrap();
         assert_eq!((done.images, done.boxes), (1, 1));
         let label = std::fs::read_to_string(dir.path().join("out/labels/train/a.txt")).unwrap();
@@ -231,23 +293,48 @@ mod tests {
     #[test]
     fn a_negative_or_zero_image_size_is_refused_not_a_panic() {
         // Regression: `"width": -1` made the box clip `clamp(0, -1)`, which panics.
-        for (w, h) in [("-1", "480"), ("640", "0"), ("640", "1e-300"), ("1e300", "480")] {
-            let (dir, err) = import(&format!(r#"[{{"id": 1, "file_name": "a.jpg", "width": {w}, "height": {h}}}]"#));
+        for (w, h) in [
+            ("-1", "480"),
+            ("640", "0"),
+            ("640", "1e-300"),
+            ("1e300", "480"),
+        ] {
+            let (dir, err) = import(&format!(
+                r#"[{{"id": 1, "file_name": "a.jpg", "width": {w}, "height": {h}}}]"#
+            ));
             let err = err.unwrap_err().to_string();
-            assert!(err.contains("instances.json: image 1 (`a.jpg`): size") && err.contains("not a positive image size"), "{err}");
-            assert!(!dir.path().join("out").exists(), "a refused file leaves no output folder");
+            assert!(
+                err.contains("instances.json: image 1 (`a.jpg`): size")
+                    && err.contains("not a positive image size"),
+                "{err}"
+            );
+            assert!(
+                !dir.path().join("out").exists(),
+                "a refused file leaves no output folder"
+            );
         }
     }
 
     #[test]
     fn a_file_name_outside_the_image_folder_is_refused() {
         for name in ["../instances.json", "/etc/passwd", "sub/../../x.jpg", ""] {
-            let (dir, err) = import(&format!(r#"[{{"id": 1, "file_name": "{name}", "width": 640, "height": 480}}]"#));
+            let (dir, err) = import(&format!(
+                r#"[{{"id": 1, "file_name": "{name}", "width": 640, "height": 480}}]"#
+            ));
             let err = err.unwrap_err();
             assert!(matches!(err, Error::OutsideFolder { .. }), "{name}: {err}");
             let msg = err.to_string();
-            assert!(msg.starts_with(&format!("{}: names `{name}`, which ", dir.path().join("instances.json").display())), "{msg}");
-            assert!(msg.ends_with(&dir.path().join("src").display().to_string()), "{msg}");
+            assert!(
+                msg.starts_with(&format!(
+                    "{}: names `{name}`, which ",
+                    dir.path().join("instances.json").display()
+                )),
+                "{msg}"
+            );
+            assert!(
+                msg.ends_with(&dir.path().join("src").display().to_string()),
+                "{msg}"
+            );
             assert!(!dir.path().join("out").exists());
         }
     }
@@ -258,6 +345,9 @@ mod tests {
             r#"[{"id": 1, "file_name": "a.jpg", "width": 640, "height": 480}, {"id": 2, "file_name": "a.png", "width": 640, "height": 480}]"#,
         );
         let err = err.unwrap_err().to_string();
-        assert!(err.contains("image 2 (`a.png`): another image's label file is also `a.txt`"), "{err}");
+        assert!(
+            err.contains("image 2 (`a.png`): another image's label file is also `a.txt`"),
+            "{err}"
+        );
     }
 }

@@ -60,7 +60,10 @@ impl std::str::FromStr for Split {
             "train" => Ok(Split::Train),
             "val" | "validation" => Ok(Split::Val),
             "test" => Ok(Split::Test),
-            other => Err(Error::Invalid { name: "split", message: format!("`{other}` is not train, val or test") }),
+            other => Err(Error::Invalid {
+                name: "split",
+                message: format!("`{other}` is not train, val or test"),
+            }),
         }
     }
 }
@@ -88,17 +91,29 @@ impl DataConfig {
 
     /// Parse YAML text as if it had been read from `yaml`.
     pub fn parse(text: &str, yaml: &Path) -> Result<Self> {
-        let doc: Value = serde_norway::from_str(text)
-            .map_err(|e| Error::Yaml { path: yaml.to_path_buf(), message: e.to_string() })?;
-        let map = doc.as_mapping().ok_or_else(|| key_err(yaml, "(top level)", "expected a mapping of keys"))?;
-        let get = |k: &str| map.get(Value::String(k.to_string())).filter(|v| !v.is_null());
+        let doc: Value = serde_norway::from_str(text).map_err(|e| Error::Yaml {
+            path: yaml.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let map = doc
+            .as_mapping()
+            .ok_or_else(|| key_err(yaml, "(top level)", "expected a mapping of keys"))?;
+        let get = |k: &str| {
+            map.get(Value::String(k.to_string()))
+                .filter(|v| !v.is_null())
+        };
 
-        let yaml_dir = yaml.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let yaml_dir = yaml
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
         let yaml_dir = std::path::absolute(yaml_dir).map_err(io(yaml_dir))?;
         let root = match get("path") {
             None => yaml_dir.clone(),
             Some(v) => {
-                let p = PathBuf::from(scalar_str(v).ok_or_else(|| key_err(yaml, "path", "expected a folder path"))?);
+                let p = PathBuf::from(
+                    scalar_str(v).ok_or_else(|| key_err(yaml, "path", "expected a folder path"))?,
+                );
                 if p.is_absolute() { p } else { yaml_dir.join(p) }
             }
         };
@@ -116,24 +131,41 @@ impl DataConfig {
             let entries: Vec<String> = match value {
                 Value::Sequence(items) => items
                     .iter()
-                    .map(|v| scalar_str(v).ok_or_else(|| key_err(yaml, split.key(), "list items must be paths")))
+                    .map(|v| {
+                        scalar_str(v)
+                            .ok_or_else(|| key_err(yaml, split.key(), "list items must be paths"))
+                    })
                     .collect::<Result<_>>()?,
-                v => vec![scalar_str(v).ok_or_else(|| key_err(yaml, split.key(), "expected a path or a list of paths"))?],
+                v => vec![scalar_str(v).ok_or_else(|| {
+                    key_err(yaml, split.key(), "expected a path or a list of paths")
+                })?],
             };
             let sources = entries.iter().map(|e| resolve_source(&root, e)).collect();
             splits.push((split, sources));
         }
         for required in [Split::Train, Split::Val] {
             if !splits.iter().any(|(s, _)| *s == required) {
-                return Err(key_err(yaml, required.key(), "missing (every dataset needs train and val)"));
+                return Err(key_err(
+                    yaml,
+                    required.key(),
+                    "missing (every dataset needs train and val)",
+                ));
             }
         }
-        Ok(Self { yaml: yaml.to_path_buf(), root, names, splits })
+        Ok(Self {
+            yaml: yaml.to_path_buf(),
+            root,
+            names,
+            splits,
+        })
     }
 
     /// The sources of one split, if the YAML names it.
     pub fn split(&self, split: Split) -> Option<&[PathBuf]> {
-        self.splits.iter().find(|(s, _)| *s == split).map(|(_, v)| v.as_slice())
+        self.splits
+            .iter()
+            .find(|(s, _)| *s == split)
+            .map(|(_, v)| v.as_slice())
     }
 
     /// Number of classes.
@@ -143,7 +175,11 @@ impl DataConfig {
 }
 
 fn key_err(yaml: &Path, key: &str, message: impl Into<String>) -> Error {
-    Error::Key { path: yaml.to_path_buf(), key: key.to_string(), message: message.into() }
+    Error::Key {
+        path: yaml.to_path_buf(),
+        key: key.to_string(),
+        message: message.into(),
+    }
 }
 
 fn scalar_str(v: &Value) -> Option<String> {
@@ -158,25 +194,49 @@ fn parse_names(yaml: &Path, names: Option<&Value>, nc: Option<&Value>) -> Result
     let nc = match nc {
         None => None,
         Some(v) => {
-            let n = v.as_u64().filter(|&n| n > 0).ok_or_else(|| key_err(yaml, "nc", "expected a positive whole number"))?;
+            let n = v
+                .as_u64()
+                .filter(|&n| n > 0)
+                .ok_or_else(|| key_err(yaml, "nc", "expected a positive whole number"))?;
             if n > MAX_CLASSES as u64 {
-                return Err(key_err(yaml, "nc", format!("nc is {n}; at most {MAX_CLASSES} classes are supported")));
+                return Err(key_err(
+                    yaml,
+                    "nc",
+                    format!("nc is {n}; at most {MAX_CLASSES} classes are supported"),
+                ));
             }
             Some(n as usize)
         }
     };
-    let too_many = |n: usize| key_err(yaml, "names", format!("{n} classes; at most {MAX_CLASSES} are supported"));
+    let too_many = |n: usize| {
+        key_err(
+            yaml,
+            "names",
+            format!("{n} classes; at most {MAX_CLASSES} are supported"),
+        )
+    };
     let names = match names {
         None => match nc {
             Some(n) => (0..n).map(|i| format!("class{i}")).collect(),
-            None => return Err(key_err(yaml, "names", "missing (give `names`, or at least `nc`)")),
+            None => {
+                return Err(key_err(
+                    yaml,
+                    "names",
+                    "missing (give `names`, or at least `nc`)",
+                ));
+            }
         },
-        Some(Value::Sequence(items)) if items.len() > MAX_CLASSES => return Err(too_many(items.len())),
+        Some(Value::Sequence(items)) if items.len() > MAX_CLASSES => {
+            return Err(too_many(items.len()));
+        }
         Some(Value::Mapping(map)) if map.len() > MAX_CLASSES => return Err(too_many(map.len())),
         Some(Value::Sequence(items)) => items
             .iter()
             .enumerate()
-            .map(|(i, v)| scalar_str(v).ok_or_else(|| key_err(yaml, "names", format!("entry {i} is not a name"))))
+            .map(|(i, v)| {
+                scalar_str(v)
+                    .ok_or_else(|| key_err(yaml, "names", format!("entry {i} is not a name")))
+            })
             .collect::<Result<Vec<_>>>()?,
         Some(Value::Mapping(map)) => {
             let mut pairs = Vec::with_capacity(map.len());
@@ -184,25 +244,45 @@ fn parse_names(yaml: &Path, names: Option<&Value>, nc: Option<&Value>) -> Result
                 let index = k
                     .as_u64()
                     .or_else(|| k.as_str().and_then(|s| s.trim().parse().ok()))
-                    .ok_or_else(|| key_err(yaml, "names", format!("map key {k:?} is not a class index")))?;
-                let name = scalar_str(v).ok_or_else(|| key_err(yaml, "names", format!("class {index} has no name")))?;
+                    .ok_or_else(|| {
+                        key_err(yaml, "names", format!("map key {k:?} is not a class index"))
+                    })?;
+                let name = scalar_str(v)
+                    .ok_or_else(|| key_err(yaml, "names", format!("class {index} has no name")))?;
                 pairs.push((index as usize, name));
             }
             pairs.sort_by_key(|(i, _)| *i);
             for (expected, (got, _)) in pairs.iter().enumerate() {
                 if *got != expected {
-                    return Err(key_err(yaml, "names", format!("class indices must run 0..{} without gaps; {expected} is missing", pairs.len())));
+                    return Err(key_err(
+                        yaml,
+                        "names",
+                        format!(
+                            "class indices must run 0..{} without gaps; {expected} is missing",
+                            pairs.len()
+                        ),
+                    ));
                 }
             }
             pairs.into_iter().map(|(_, n)| n).collect()
         }
-        Some(_) => return Err(key_err(yaml, "names", "expected a list or an {index: name} map")),
+        Some(_) => {
+            return Err(key_err(
+                yaml,
+                "names",
+                "expected a list or an {index: name} map",
+            ));
+        }
     };
     if names.is_empty() {
         return Err(key_err(yaml, "names", "no classes"));
     }
     if let Some(n) = nc.filter(|&n| n != names.len()) {
-        return Err(key_err(yaml, "nc", format!("nc is {n} but `names` has {} entries", names.len())));
+        return Err(key_err(
+            yaml,
+            "nc",
+            format!("nc is {n} but `names` has {} entries", names.len()),
+        ));
     }
     Ok(names)
 }
@@ -249,19 +329,29 @@ mod tests {
 
     #[test]
     fn names_may_be_a_list_or_an_index_map() {
-        let a = parse("train: images/train\nval: images/val\nnames: [box-grasped, box-not-grasped]\n").unwrap();
+        let a =
+            parse("train: images/train\nval: images/val\nnames: [box-grasped, box-not-grasped]\n")
+                .unwrap();
         let b = parse("train: images/train\nval: images/val\nnames:\n  0: box-grasped\n  1: box-not-grasped\nnc: 2\n").unwrap();
         assert_eq!(a.names, b.names);
         assert_eq!(a.root, PathBuf::from("/data/set"));
-        assert_eq!(a.split(Split::Train).unwrap(), [PathBuf::from("/data/set/images/train")]);
+        assert_eq!(
+            a.split(Split::Train).unwrap(),
+            [PathBuf::from("/data/set/images/train")]
+        );
     }
 
     #[test]
     fn a_relative_root_is_taken_from_the_yaml_folder_and_lists_are_allowed() {
-        let c = parse("path: ../root\ntrain: [a/images, b/images]\nvalidation: list.txt\nnames: [x]\n").unwrap();
+        let c =
+            parse("path: ../root\ntrain: [a/images, b/images]\nvalidation: list.txt\nnames: [x]\n")
+                .unwrap();
         assert_eq!(c.root, PathBuf::from("/data/root"));
         assert_eq!(c.split(Split::Train).unwrap().len(), 2);
-        assert_eq!(c.split(Split::Val).unwrap(), [PathBuf::from("/data/root/list.txt")]);
+        assert_eq!(
+            c.split(Split::Val).unwrap(),
+            [PathBuf::from("/data/root/list.txt")]
+        );
         assert!(c.split(Split::Test).is_none());
     }
 
@@ -279,19 +369,38 @@ mod tests {
         ];
         for (text, needle) in cases {
             let msg = parse(text).unwrap_err().to_string();
-            assert!(msg.contains(needle) && msg.contains("data.yaml"), "{text:?} gave {msg:?}");
+            assert!(
+                msg.contains(needle) && msg.contains("data.yaml"),
+                "{text:?} gave {msg:?}"
+            );
         }
     }
 
     #[test]
     fn class_counts_past_the_cap_are_refused_before_anything_is_allocated() {
         // Regression: `nc: 100000000000` without names built that many class names.
-        let msg = parse("train: t\nval: v\nnc: 100000000000\n").unwrap_err().to_string();
-        assert!(msg.contains("data.yaml: key `nc`: nc is 100000000000; at most 10000 classes"), "{msg}");
-        let many = format!("train: t\nval: v\nnames: [{}]\n", vec!["x"; MAX_CLASSES + 1].join(", "));
+        let msg = parse("train: t\nval: v\nnc: 100000000000\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("data.yaml: key `nc`: nc is 100000000000; at most 10000 classes"),
+            "{msg}"
+        );
+        let many = format!(
+            "train: t\nval: v\nnames: [{}]\n",
+            vec!["x"; MAX_CLASSES + 1].join(", ")
+        );
         let msg = parse(&many).unwrap_err().to_string();
-        assert!(msg.contains("key `names`: 10001 classes; at most 10000"), "{msg}");
-        assert_eq!(parse(&format!("train: t\nval: v\nnc: {MAX_CLASSES}\n")).unwrap().nc(), MAX_CLASSES);
+        assert!(
+            msg.contains("key `names`: 10001 classes; at most 10000"),
+            "{msg}"
+        );
+        assert_eq!(
+            parse(&format!("train: t\nval: v\nnc: {MAX_CLASSES}\n"))
+                .unwrap()
+                .nc(),
+            MAX_CLASSES
+        );
     }
 
     #[test]
@@ -300,11 +409,17 @@ mod tests {
         for level in 1..12 {
             let prev = (b'a' + level - 1) as char;
             let this = (b'a' + level) as char;
-            text.push_str(&format!("{this}: &{this} [{}]\n", vec![format!("*{prev}"); 10].join(", ")));
+            text.push_str(&format!(
+                "{this}: &{this} [{}]\n",
+                vec![format!("*{prev}"); 10].join(", ")
+            ));
         }
         text.push_str("train: t\nval: v\nnames: [x]\n");
         let msg = parse(&text).unwrap_err().to_string();
-        assert!(msg.contains("data.yaml: not valid YAML") && msg.contains("repetition limit"), "{msg}");
+        assert!(
+            msg.contains("data.yaml: not valid YAML") && msg.contains("repetition limit"),
+            "{msg}"
+        );
     }
 
     #[test]

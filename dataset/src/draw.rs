@@ -29,7 +29,10 @@ pub fn draw_box(img: &mut RgbImage, bbox: XyxyPx, class: usize, caption: &str) {
     let b = bbox.clip(w - 1.0, h - 1.0);
     for inset in 0..2 {
         let (x, y) = (b.x1 as i32 + inset, b.y1 as i32 + inset);
-        let (bw, bh) = ((b.width() as i32 - 2 * inset).max(1), (b.height() as i32 - 2 * inset).max(1));
+        let (bw, bh) = (
+            (b.width() as i32 - 2 * inset).max(1),
+            (b.height() as i32 - 2 * inset).max(1),
+        );
         draw_hollow_rect_mut(img, Rect::at(x, y).of_size(bw as u32, bh as u32), colour);
     }
     if caption.is_empty() {
@@ -37,7 +40,11 @@ pub fn draw_box(img: &mut RgbImage, bbox: XyxyPx, class: usize, caption: &str) {
     }
     let scale = (h / 40.0).clamp(10.0, 18.0);
     let (tw, th) = text_size(scale, &font, caption);
-    let ty = if b.y1 as i32 - th as i32 - 2 >= 0 { b.y1 as i32 - th as i32 - 2 } else { b.y1 as i32 + 2 };
+    let ty = if b.y1 as i32 - th as i32 - 2 >= 0 {
+        b.y1 as i32 - th as i32 - 2
+    } else {
+        b.y1 as i32 + 2
+    };
     let tx = (b.x1 as i32).min(img.width() as i32 - tw as i32 - 2).max(0);
     draw_filled_rect_mut(img, Rect::at(tx, ty).of_size(tw + 2, th + 2), colour);
     draw_text_mut(img, Rgb([255, 255, 255]), tx + 1, ty, scale, &font, caption);

@@ -17,20 +17,34 @@ pub fn load_rgb(path: &Path) -> Result<RgbImage> {
 
 /// Decode image bytes (named by `path` in errors) to RGB with EXIF orientation applied.
 pub fn decode_rgb(bytes: &[u8], path: &Path) -> Result<RgbImage> {
-    let err = |message: String| Error::Image { path: path.to_path_buf(), message };
+    let err = |message: String| Error::Image {
+        path: path.to_path_buf(),
+        message,
+    };
     let reader = ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| err(format!("unreadable image: {e}")))?;
-    let format = reader.format().ok_or_else(|| err("unreadable image: unknown format".into()))?;
+    let format = reader
+        .format()
+        .ok_or_else(|| err("unreadable image: unknown format".into()))?;
     if format == image::ImageFormat::Jpeg && !jpeg_is_complete(bytes) {
         return Err(err("truncated JPEG (no end-of-image marker)".into()));
     }
-    let mut decoder = reader.into_decoder().map_err(|e| err(format!("unreadable image: {e}")))?;
-    let orientation = decoder.orientation().unwrap_or(image::metadata::Orientation::NoTransforms);
-    let mut img = DynamicImage::from_decoder(decoder).map_err(|e| err(format!("corrupt image: {e}")))?;
+    let mut decoder = reader
+        .into_decoder()
+        .map_err(|e| err(format!("unreadable image: {e}")))?;
+    let orientation = decoder
+        .orientation()
+        .unwrap_or(image::metadata::Orientation::NoTransforms);
+    let mut img =
+        DynamicImage::from_decoder(decoder).map_err(|e| err(format!("corrupt image: {e}")))?;
     img.apply_orientation(orientation);
     if img.width() < 10 || img.height() < 10 {
-        return Err(err(format!("image is {}x{} pixels, smaller than 10x10", img.width(), img.height())));
+        return Err(err(format!(
+            "image is {}x{} pixels, smaller than 10x10",
+            img.width(),
+            img.height()
+        )));
     }
     Ok(img.into_rgb8())
 }
@@ -48,7 +62,11 @@ mod tests {
     fn jpeg(w: u32, h: u32) -> Vec<u8> {
         let img = RgbImage::from_fn(w, h, |x, y| image::Rgb([(x * 8) as u8, (y * 8) as u8, 128]));
         let mut out = Vec::new();
-        img.write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Jpeg).unwrap();
+        img.write_to(
+            &mut std::io::Cursor::new(&mut out),
+            image::ImageFormat::Jpeg,
+        )
+        .unwrap();
         out
     }
 
@@ -61,13 +79,17 @@ mod tests {
     #[test]
     fn a_truncated_jpeg_is_rejected_by_name() {
         let bytes = jpeg(32, 16);
-        let err = decode_rgb(&bytes[..bytes.len() / 2], Path::new("half.jpg")).unwrap_err().to_string();
+        let err = decode_rgb(&bytes[..bytes.len() / 2], Path::new("half.jpg"))
+            .unwrap_err()
+            .to_string();
         assert!(err.starts_with("half.jpg: truncated JPEG"), "{err}");
     }
 
     #[test]
     fn text_is_not_an_image() {
-        let err = decode_rgb(b"hello", Path::new("x.png")).unwrap_err().to_string();
+        let err = decode_rgb(b"hello", Path::new("x.png"))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("x.png: unreadable image"), "{err}");
     }
 
@@ -76,7 +98,10 @@ mod tests {
         // A 32x16 JPEG with an APP1 Exif segment saying "rotate 90 CW" (orientation 6) must come out
         // 16x32. The segment is built by hand: TIFF header, one IFD entry 0x0112 SHORT = 6.
         let plain = jpeg(32, 16);
-        let mut tiff = vec![b'M', b'M', 0, 42, 0, 0, 0, 8, 0, 1, 0x01, 0x12, 0, 3, 0, 0, 0, 1, 0, 6, 0, 0, 0, 0, 0, 0];
+        let mut tiff = vec![
+            b'M', b'M', 0, 42, 0, 0, 0, 8, 0, 1, 0x01, 0x12, 0, 3, 0, 0, 0, 1, 0, 6, 0, 0, 0, 0, 0,
+            0,
+        ];
         let mut app1 = b"Exif\0\0".to_vec();
         app1.append(&mut tiff);
         let len = (app1.len() + 2) as u16;

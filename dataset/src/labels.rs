@@ -56,14 +56,27 @@ impl std::fmt::Display for LineFault {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             LineFault::FieldCount { found } => {
-                write!(f, "wrong field count: {found} fields (expected `class cx cy w h`, or a polygon)")
+                write!(
+                    f,
+                    "wrong field count: {found} fields (expected `class cx cy w h`, or a polygon)"
+                )
             }
-            LineFault::NotNumeric { field, text } => write!(f, "field {field} is not a number: `{text}`"),
-            LineFault::ClassNotInteger { text } => write!(f, "class `{text}` is not a whole number"),
-            LineFault::ClassOutOfRange { class, nc } => write!(f, "class {class} out of range (nc = {nc})"),
-            LineFault::OutOfRange { field, value } => write!(f, "field {field} = {value} outside [0, 1]"),
+            LineFault::NotNumeric { field, text } => {
+                write!(f, "field {field} is not a number: `{text}`")
+            }
+            LineFault::ClassNotInteger { text } => {
+                write!(f, "class `{text}` is not a whole number")
+            }
+            LineFault::ClassOutOfRange { class, nc } => {
+                write!(f, "class {class} out of range (nc = {nc})")
+            }
+            LineFault::OutOfRange { field, value } => {
+                write!(f, "field {field} = {value} outside [0, 1]")
+            }
             LineFault::ZeroArea => write!(f, "zero-area box"),
-            LineFault::Duplicate { first_line } => write!(f, "duplicate box (same as line {first_line})"),
+            LineFault::Duplicate { first_line } => {
+                write!(f, "duplicate box (same as line {first_line})")
+            }
         }
     }
 }
@@ -97,7 +110,12 @@ pub fn parse_labels(text: &str, nc: usize) -> ParsedLabels {
         }
         match parse_line(line, nc) {
             Ok(label) => match first_line_of.entry(identity(&label)) {
-                Entry::Occupied(first) => out.faults.push((line_no, LineFault::Duplicate { first_line: *first.get() })),
+                Entry::Occupied(first) => out.faults.push((
+                    line_no,
+                    LineFault::Duplicate {
+                        first_line: *first.get(),
+                    },
+                )),
                 Entry::Vacant(slot) => {
                     slot.insert(line_no);
                     out.labels.push((line_no, label));
@@ -124,24 +142,48 @@ fn parse_line(line: &str, nc: usize) -> Result<Label, LineFault> {
     }
     let mut values = Vec::with_capacity(n);
     for (i, text) in fields.iter().enumerate() {
-        let v: f64 = text.parse().map_err(|_| LineFault::NotNumeric { field: i + 1, text: text.to_string() })?;
+        let v: f64 = text.parse().map_err(|_| LineFault::NotNumeric {
+            field: i + 1,
+            text: text.to_string(),
+        })?;
         if !v.is_finite() {
-            return Err(LineFault::NotNumeric { field: i + 1, text: text.to_string() });
+            return Err(LineFault::NotNumeric {
+                field: i + 1,
+                text: text.to_string(),
+            });
         }
         values.push(v);
     }
     let class = values[0];
     if class.fract() != 0.0 {
-        return Err(LineFault::ClassNotInteger { text: fields[0].to_string() });
+        return Err(LineFault::ClassNotInteger {
+            text: fields[0].to_string(),
+        });
     }
     if class < 0.0 || class as usize >= nc {
-        return Err(LineFault::ClassOutOfRange { class: class as i64, nc });
+        return Err(LineFault::ClassOutOfRange {
+            class: class as i64,
+            nc,
+        });
     }
-    if let Some((i, &v)) = values.iter().enumerate().skip(1).find(|(_, v)| !(0.0..=1.0).contains(*v)) {
-        return Err(LineFault::OutOfRange { field: i + 1, value: v });
+    if let Some((i, &v)) = values
+        .iter()
+        .enumerate()
+        .skip(1)
+        .find(|(_, v)| !(0.0..=1.0).contains(*v))
+    {
+        return Err(LineFault::OutOfRange {
+            field: i + 1,
+            value: v,
+        });
     }
     let bbox = if n == 5 {
-        XywhNorm { cx: values[1] as f32, cy: values[2] as f32, w: values[3] as f32, h: values[4] as f32 }
+        XywhNorm {
+            cx: values[1] as f32,
+            cy: values[2] as f32,
+            w: values[3] as f32,
+            h: values[4] as f32,
+        }
     } else {
         let xs = values[1..].iter().step_by(2);
         let ys = values[2..].iter().step_by(2);
@@ -158,13 +200,25 @@ fn parse_line(line: &str, nc: usize) -> Result<Label, LineFault> {
         return Err(LineFault::ZeroArea);
     }
     // A box may not reach past the image either (cx +- w/2 outside [0, 1] beyond rounding).
-    let (x1, x2, y1, y2) = (bbox.cx - bbox.w / 2.0, bbox.cx + bbox.w / 2.0, bbox.cy - bbox.h / 2.0, bbox.cy + bbox.h / 2.0);
+    let (x1, x2, y1, y2) = (
+        bbox.cx - bbox.w / 2.0,
+        bbox.cx + bbox.w / 2.0,
+        bbox.cy - bbox.h / 2.0,
+        bbox.cy + bbox.h / 2.0,
+    );
     const SLACK: f32 = 1e-3;
     if x1 < -SLACK || y1 < -SLACK || x2 > 1.0 + SLACK || y2 > 1.0 + SLACK {
-        let (field, value) = if x1 < -SLACK || x2 > 1.0 + SLACK { (4, bbox.w as f64) } else { (5, bbox.h as f64) };
+        let (field, value) = if x1 < -SLACK || x2 > 1.0 + SLACK {
+            (4, bbox.w as f64)
+        } else {
+            (5, bbox.h as f64)
+        };
         return Err(LineFault::OutOfRange { field, value });
     }
-    Ok(Label { class: class as usize, bbox })
+    Ok(Label {
+        class: class as usize,
+        bbox,
+    })
 }
 
 /// Format labels as a YOLO label file (6 decimals, as Ultralytics' converters write).
@@ -172,7 +226,10 @@ pub fn format_labels(labels: &[Label]) -> String {
     let mut s = String::new();
     for l in labels {
         let b = l.bbox;
-        s.push_str(&format!("{} {:.6} {:.6} {:.6} {:.6}\n", l.class, b.cx, b.cy, b.w, b.h));
+        s.push_str(&format!(
+            "{} {:.6} {:.6} {:.6} {:.6}\n",
+            l.class, b.cx, b.cy, b.w, b.h
+        ));
     }
     s
 }
@@ -192,22 +249,80 @@ mod tests {
         };
     }
 
-    fault!(four_fields_are_a_wrong_field_count, "0 0.5 0.5 0.1", LineFault::FieldCount { found: 4 });
-    fault!(six_fields_are_a_wrong_field_count, "0 0.5 0.5 0.1 0.1 0.2", LineFault::FieldCount { found: 6 });
-    fault!(a_word_is_not_numeric, "0 0.5 abc 0.1 0.1", LineFault::NotNumeric { field: 3, text: "abc".into() });
-    fault!(nan_is_not_numeric, "0 0.5 nan 0.1 0.1", LineFault::NotNumeric { field: 3, text: "nan".into() });
-    fault!(a_fractional_class_is_rejected, "0.5 0.5 0.5 0.1 0.1", LineFault::ClassNotInteger { text: "0.5".into() });
-    fault!(class_two_is_out_of_range_for_two_classes, "2 0.5 0.5 0.1 0.1", LineFault::ClassOutOfRange { class: 2, nc: 2 });
-    fault!(a_negative_class_is_out_of_range, "-1 0.5 0.5 0.1 0.1", LineFault::ClassOutOfRange { class: -1, nc: 2 });
-    fault!(a_centre_above_one_is_out_of_range, "0 1.2 0.5 0.1 0.1", LineFault::OutOfRange { field: 2, value: 1.2 });
-    fault!(a_box_past_the_edge_is_out_of_range, "0 0.95 0.5 0.2 0.1", LineFault::OutOfRange { field: 4, value: 0.2f32 as f64 });
-    fault!(zero_width_is_zero_area, "1 0.5 0.5 0 0.1", LineFault::ZeroArea);
+    fault!(
+        four_fields_are_a_wrong_field_count,
+        "0 0.5 0.5 0.1",
+        LineFault::FieldCount { found: 4 }
+    );
+    fault!(
+        six_fields_are_a_wrong_field_count,
+        "0 0.5 0.5 0.1 0.1 0.2",
+        LineFault::FieldCount { found: 6 }
+    );
+    fault!(
+        a_word_is_not_numeric,
+        "0 0.5 abc 0.1 0.1",
+        LineFault::NotNumeric {
+            field: 3,
+            text: "abc".into()
+        }
+    );
+    fault!(
+        nan_is_not_numeric,
+        "0 0.5 nan 0.1 0.1",
+        LineFault::NotNumeric {
+            field: 3,
+            text: "nan".into()
+        }
+    );
+    fault!(
+        a_fractional_class_is_rejected,
+        "0.5 0.5 0.5 0.1 0.1",
+        LineFault::ClassNotInteger { text: "0.5".into() }
+    );
+    fault!(
+        class_two_is_out_of_range_for_two_classes,
+        "2 0.5 0.5 0.1 0.1",
+        LineFault::ClassOutOfRange { class: 2, nc: 2 }
+    );
+    fault!(
+        a_negative_class_is_out_of_range,
+        "-1 0.5 0.5 0.1 0.1",
+        LineFault::ClassOutOfRange { class: -1, nc: 2 }
+    );
+    fault!(
+        a_centre_above_one_is_out_of_range,
+        "0 1.2 0.5 0.1 0.1",
+        LineFault::OutOfRange {
+            field: 2,
+            value: 1.2
+        }
+    );
+    fault!(
+        a_box_past_the_edge_is_out_of_range,
+        "0 0.95 0.5 0.2 0.1",
+        LineFault::OutOfRange {
+            field: 4,
+            value: 0.2f32 as f64
+        }
+    );
+    fault!(
+        zero_width_is_zero_area,
+        "1 0.5 0.5 0 0.1",
+        LineFault::ZeroArea
+    );
 
     #[test]
     fn a_repeated_box_is_a_duplicate_of_its_first_line() {
-        let parsed = parse_labels("0 0.5 0.5 0.1 0.1\n\n1 0.2 0.2 0.1 0.1\n0 0.5 0.5 0.1 0.1\n", 2);
+        let parsed = parse_labels(
+            "0 0.5 0.5 0.1 0.1\n\n1 0.2 0.2 0.1 0.1\n0 0.5 0.5 0.1 0.1\n",
+            2,
+        );
         assert_eq!(parsed.labels.len(), 2);
-        assert_eq!(parsed.faults, vec![(4, LineFault::Duplicate { first_line: 1 })]);
+        assert_eq!(
+            parsed.faults,
+            vec![(4, LineFault::Duplicate { first_line: 1 })]
+        );
     }
 
     #[test]
@@ -216,14 +331,21 @@ mod tests {
         // (minutes); a hash lookup per line is what keeps this test quick.
         let mut text = String::new();
         for k in 0..100_000 {
-            let (cx, cy) = (0.1 + (k % 1000) as f64 * 0.0005, 0.1 + (k / 1000) as f64 * 0.005);
+            let (cx, cy) = (
+                0.1 + (k % 1000) as f64 * 0.0005,
+                0.1 + (k / 1000) as f64 * 0.005,
+            );
             text.push_str(&format!("{} {cx:.6} {cy:.6} 0.01 0.01\n", k % 2));
         }
         text.push_str("0 0.100000 0.100000 0.01 0.01\n-0 0.1 0.1 0.01 0.01\n");
         let parsed = parse_labels(&text, 2);
         assert_eq!(parsed.labels.len(), 100_000);
         let dup = LineFault::Duplicate { first_line: 1 };
-        assert_eq!(parsed.faults, vec![(100_001, dup.clone()), (100_002, dup)], "-0 is the same class as 0");
+        assert_eq!(
+            parsed.faults,
+            vec![(100_001, dup.clone()), (100_002, dup)],
+            "-0 is the same class as 0"
+        );
     }
 
     #[test]
@@ -237,7 +359,15 @@ mod tests {
 
     #[test]
     fn formatted_labels_parse_back() {
-        let labels = vec![Label { class: 1, bbox: XywhNorm { cx: 0.25, cy: 0.5, w: 0.125, h: 0.0625 } }];
+        let labels = vec![Label {
+            class: 1,
+            bbox: XywhNorm {
+                cx: 0.25,
+                cy: 0.5,
+                w: 0.125,
+                h: 0.0625,
+            },
+        }];
         let parsed = parse_labels(&format_labels(&labels), 2);
         assert_eq!(parsed.boxes(), labels);
     }

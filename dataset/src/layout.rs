@@ -25,7 +25,10 @@ pub fn image_files(sources: &[PathBuf]) -> Result<Vec<PathBuf>> {
             for entry in walkdir::WalkDir::new(source).follow_links(true) {
                 let entry = entry.map_err(|e| {
                     let path = e.path().unwrap_or(source).to_path_buf();
-                    Error::Io { path, source: e.into() }
+                    Error::Io {
+                        path,
+                        source: e.into(),
+                    }
                 })?;
                 if entry.file_type().is_file() && is_image_path(entry.path()) {
                     files.push(entry.into_path());
@@ -36,7 +39,11 @@ pub fn image_files(sources: &[PathBuf]) -> Result<Vec<PathBuf>> {
             let parent = source.parent().unwrap_or(Path::new("."));
             for line in text.lines().map(str::trim).filter(|l| !l.is_empty()) {
                 let p = Path::new(line);
-                let p = if p.is_absolute() { p.to_path_buf() } else { normalize(&parent.join(p)) };
+                let p = if p.is_absolute() {
+                    p.to_path_buf()
+                } else {
+                    normalize(&parent.join(p))
+                };
                 if is_image_path(&p) {
                     files.push(p);
                 }
@@ -44,12 +51,18 @@ pub fn image_files(sources: &[PathBuf]) -> Result<Vec<PathBuf>> {
         } else if source.exists() {
             return Err(Error::Invalid {
                 name: "split source",
-                message: format!("{}: neither a folder nor a .txt list of images", source.display()),
+                message: format!(
+                    "{}: neither a folder nor a .txt list of images",
+                    source.display()
+                ),
             });
         } else {
             return Err(Error::Io {
                 path: source.clone(),
-                source: std::io::Error::new(std::io::ErrorKind::NotFound, "split source does not exist"),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::NotFound,
+                    "split source does not exist",
+                ),
             });
         }
     }
@@ -62,7 +75,11 @@ pub fn image_files(sources: &[PathBuf]) -> Result<Vec<PathBuf>> {
 /// `.txt`. An image path without an `images` segment keeps its folder.
 pub fn label_path(image: &Path) -> PathBuf {
     let mut parts: Vec<_> = image.iter().map(|p| p.to_os_string()).collect();
-    if let Some(pos) = parts.iter().take(parts.len().saturating_sub(1)).rposition(|p| p == "images") {
+    if let Some(pos) = parts
+        .iter()
+        .take(parts.len().saturating_sub(1))
+        .rposition(|p| p == "images")
+    {
         parts[pos] = "labels".into();
     }
     let mut out: PathBuf = parts.into_iter().collect();
@@ -76,7 +93,12 @@ pub fn label_dirs(sources: &[PathBuf]) -> Vec<PathBuf> {
     sources
         .iter()
         .filter(|s| s.is_dir())
-        .map(|s| label_path(&s.join("x.jpg")).parent().map(Path::to_path_buf).unwrap_or_default())
+        .map(|s| {
+            label_path(&s.join("x.jpg"))
+                .parent()
+                .map(Path::to_path_buf)
+                .unwrap_or_default()
+        })
         .filter(|d| d.is_dir())
         .collect()
 }
@@ -87,11 +109,23 @@ mod tests {
 
     #[test]
     fn the_last_images_segment_becomes_labels() {
-        assert_eq!(label_path(Path::new("/d/images/train/a.b.jpg")), PathBuf::from("/d/labels/train/a.b.txt"));
-        assert_eq!(label_path(Path::new("/images/d/images/x.PNG")), PathBuf::from("/images/d/labels/x.txt"));
-        assert_eq!(label_path(Path::new("/d/train/x.jpg")), PathBuf::from("/d/train/x.txt"));
+        assert_eq!(
+            label_path(Path::new("/d/images/train/a.b.jpg")),
+            PathBuf::from("/d/labels/train/a.b.txt")
+        );
+        assert_eq!(
+            label_path(Path::new("/images/d/images/x.PNG")),
+            PathBuf::from("/images/d/labels/x.txt")
+        );
+        assert_eq!(
+            label_path(Path::new("/d/train/x.jpg")),
+            PathBuf::from("/d/train/x.txt")
+        );
         // a file called `images.jpg` is not a folder segment
-        assert_eq!(label_path(Path::new("/d/images.jpg")), PathBuf::from("/d/images.txt"));
+        assert_eq!(
+            label_path(Path::new("/d/images.jpg")),
+            PathBuf::from("/d/images.txt")
+        );
     }
 
     #[test]

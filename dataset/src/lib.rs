@@ -39,7 +39,10 @@ pub mod synth;
 use std::path::Path;
 
 pub use boxes::{Label, XywhNorm, XyxyPx};
-pub use check::{CheckReport, ImageCheck, SIZE_BIN_EDGES, SplitSummary, check_dataset, size_histogram_text, summary_table};
+pub use check::{
+    CheckReport, ImageCheck, SIZE_BIN_EDGES, SplitSummary, check_dataset, size_histogram_text,
+    summary_table,
+};
 pub use coco::{CategoryMapping, CocoImport, import_coco};
 pub use config::{DataConfig, MAX_CLASSES, Split};
 pub use draw::{class_colour, draw_box, grid};
@@ -47,7 +50,10 @@ pub use error::{Error, Result};
 pub use imageio::{decode_rgb, load_rgb};
 pub use labels::{LineFault, ParsedLabels, format_labels, parse_labels};
 pub use layout::{IMAGE_EXTENSIONS, image_files, is_image_path, label_path};
-pub use loader::{AugmentConfig, Batch, Cache, EpochBatches, Letterbox, Loader, LoaderConfig, Mosaic, PAD_VALUE, Sample, Skipped, fit_size, letterbox_image, letterbox_planar, planar_into};
+pub use loader::{
+    AugmentConfig, Batch, Cache, EpochBatches, Letterbox, Loader, LoaderConfig, Mosaic, PAD_VALUE,
+    Sample, Skipped, fit_size, letterbox_image, letterbox_planar, planar_into,
+};
 pub use preview::{annotate_sample, write_preview};
 pub use scan::{ImageRecord, Problem, ProblemKind, Severity, SplitScan, scan_split, verify_images};
 
@@ -59,7 +65,10 @@ pub fn ensure_empty_dir(dir: &Path) -> Result<()> {
         if entries.next().is_some() {
             return Err(Error::Invalid {
                 name: "output folder",
-                message: format!("{} exists and is not empty; choose a new folder", dir.display()),
+                message: format!(
+                    "{} exists and is not empty; choose a new folder",
+                    dir.display()
+                ),
             });
         }
     }
@@ -68,7 +77,13 @@ pub fn ensure_empty_dir(dir: &Path) -> Result<()> {
 
 /// Write a `data.yaml` (atomically) in the form Ultralytics writes: absolute `path`, split folders
 /// relative to it, `nc` and `names` as a list.
-pub fn write_data_yaml(dest: &Path, root: &Path, train: &str, val: &str, names: &[String]) -> Result<()> {
+pub fn write_data_yaml(
+    dest: &Path,
+    root: &Path,
+    train: &str,
+    val: &str,
+    names: &[String],
+) -> Result<()> {
     #[derive(serde::Serialize)]
     struct DataYaml<'a> {
         path: String,
@@ -78,8 +93,19 @@ pub fn write_data_yaml(dest: &Path, root: &Path, train: &str, val: &str, names: 
         names: &'a [String],
     }
     let root = std::path::absolute(root).map_err(error::io(root))?;
-    let doc = DataYaml { path: root.display().to_string(), train, val, nc: names.len(), names };
-    let text = serde_norway::to_string(&doc).map_err(|e| Error::Yaml { path: dest.to_path_buf(), message: e.to_string() })?;
+    let doc = DataYaml {
+        path: root.display().to_string(),
+        train,
+        val,
+        nc: names.len(),
+        names,
+    };
+    let text = serde_norway::to_string(&doc).map_err(|e| Error::Yaml {
+        path: dest.to_path_buf(),
+        message: e.to_string(),
+    })?;
     gazegate_report::write_atomic(dest, text).map_err(coco::report_err)
 }
-pub use synth::{CLASS_GRASPED, CLASS_NOT_GRASPED, SYNTH_NAMES, Scene, SynthConfig, SynthSummary, synthesize};
+pub use synth::{
+    CLASS_GRASPED, CLASS_NOT_GRASPED, SYNTH_NAMES, Scene, SynthConfig, SynthSummary, synthesize,
+};

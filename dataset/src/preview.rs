@@ -21,17 +21,31 @@ pub fn annotate_sample(sample: &Sample, names: &[String]) -> image::RgbImage {
 }
 
 /// Write a PNG grid of the first `count` samples of `epoch` (atomically).
-pub fn write_preview(loader: &Loader, names: &[String], count: usize, epoch: u64, mosaic: Mosaic, out: &Path) -> Result<usize> {
+pub fn write_preview(
+    loader: &Loader,
+    names: &[String],
+    count: usize,
+    epoch: u64,
+    mosaic: Mosaic,
+    out: &Path,
+) -> Result<usize> {
     let count = count.min(loader.len()).max(1);
     let samples: Vec<image::RgbImage> = (0..count)
-        .map(|p| loader.sample(epoch, p, mosaic).map(|s| annotate_sample(&s, names)))
+        .map(|p| {
+            loader
+                .sample(epoch, p, mosaic)
+                .map(|s| annotate_sample(&s, names))
+        })
         .collect::<Result<_>>()?;
     let cols = (count as f64).sqrt().ceil() as usize;
     let picture = grid(&samples, cols);
     let mut png = Vec::new();
     picture
         .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .map_err(|e| crate::Error::Image { path: out.to_path_buf(), message: e.to_string() })?;
+        .map_err(|e| crate::Error::Image {
+            path: out.to_path_buf(),
+            message: e.to_string(),
+        })?;
     gazegate_report::write_atomic(out, png).map_err(report_err)?;
     Ok(count)
 }

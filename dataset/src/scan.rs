@@ -73,7 +73,9 @@ impl std::fmt::Display for Problem {
         };
         match &self.kind {
             ProblemKind::Image { reason } => write!(f, ": {level}: {reason}"),
-            ProblemKind::UnreadableLabel { reason } => write!(f, ": {level}: unreadable label file: {reason}"),
+            ProblemKind::UnreadableLabel { reason } => {
+                write!(f, ": {level}: unreadable label file: {reason}")
+            }
             ProblemKind::Label { fault } => write!(f, ": {level}: {fault}"),
             ProblemKind::LabelWithoutImage => write!(f, ": {level}: label file without an image"),
         }
@@ -113,7 +115,9 @@ pub struct SplitScan {
 
 /// List a split's images and read their labels.
 pub fn scan_split(config: &DataConfig, split: Split) -> Result<Option<SplitScan>> {
-    let Some(sources) = config.split(split) else { return Ok(None) };
+    let Some(sources) = config.split(split) else {
+        return Ok(None);
+    };
     let images = image_files(sources)?;
     let nc = config.nc();
     let parsed: Vec<(ImageRecord, Vec<Problem>)> = images
@@ -153,7 +157,15 @@ pub fn scan_split(config: &DataConfig, split: Split) -> Result<Option<SplitScan>
                     }
                 },
             }
-            (ImageRecord { image: image.clone(), label_file, labels, has_label_errors }, problems)
+            (
+                ImageRecord {
+                    image: image.clone(),
+                    label_file,
+                    labels,
+                    has_label_errors,
+                },
+                problems,
+            )
         })
         .collect();
 
@@ -164,11 +176,20 @@ pub fn scan_split(config: &DataConfig, split: Split) -> Result<Option<SplitScan>
         problems.extend(p);
     }
     problems.extend(orphan_labels(sources, &records));
-    Ok(Some(SplitScan { split, records, problems }))
+    Ok(Some(SplitScan {
+        split,
+        records,
+        problems,
+    }))
 }
 
 fn unreadable(path: &Path, reason: String) -> Problem {
-    Problem { path: path.to_path_buf(), line: None, severity: Severity::Error, kind: ProblemKind::UnreadableLabel { reason } }
+    Problem {
+        path: path.to_path_buf(),
+        line: None,
+        severity: Severity::Error,
+        kind: ProblemKind::UnreadableLabel { reason },
+    }
 }
 
 /// Label files in the split's label folders that belong to no image.
@@ -176,7 +197,10 @@ fn orphan_labels(sources: &[PathBuf], records: &[ImageRecord]) -> Vec<Problem> {
     let known: BTreeSet<&Path> = records.iter().map(|r| r.label_file.as_path()).collect();
     let mut out = Vec::new();
     for dir in label_dirs(sources) {
-        for entry in walkdir::WalkDir::new(&dir).into_iter().filter_map(|e| e.ok()) {
+        for entry in walkdir::WalkDir::new(&dir)
+            .into_iter()
+            .filter_map(|e| e.ok())
+        {
             let path = entry.path();
             if entry.file_type().is_file()
                 && path.extension().is_some_and(|e| e == "txt")
@@ -206,7 +230,9 @@ pub fn verify_images(records: &[ImageRecord]) -> Vec<Problem> {
                 path: r.image.clone(),
                 line: None,
                 severity: Severity::Error,
-                kind: ProblemKind::Image { reason: image_reason(&e) },
+                kind: ProblemKind::Image {
+                    reason: image_reason(&e),
+                },
             }),
         })
         .collect()

@@ -5,11 +5,15 @@
 
 use std::path::Path;
 
-use gazegate_dataset::{DataConfig, ImageCheck, LineFault, MAX_CLASSES, ProblemKind, Split, check_dataset, import_coco, parse_labels};
+use gazegate_dataset::{
+    DataConfig, ImageCheck, LineFault, MAX_CLASSES, ProblemKind, Split, check_dataset, import_coco,
+    parse_labels,
+};
 use gazegate_fuzz::{mutated, mutated_json, noise};
 use proptest::prelude::*;
 
-const LABELS: &str = "0 0.5 0.5 0.2 0.3\n1 0.25 0.75 0.1 0.1\n\n1 0.1 0.2 0.5 0.2 0.5 0.6 0.1 0.6\n";
+const LABELS: &str =
+    "0 0.5 0.5 0.2 0.3\n1 0.25 0.75 0.1 0.1\n\n1 0.1 0.2 0.5 0.2 0.5 0.6 0.1 0.6\n";
 
 const YAML_LIST: &str = "path: .\ntrain: images/train\nval: [images/val, list.txt]\nnc: 2\nnames: [box-grasped, box-not-grasped]\n";
 const YAML_MAP: &str = "train: ../train/images\nvalidation: images/val\ntest: images/test\nnames:\n  0: a\n  1: 'b c'\n";
@@ -37,7 +41,10 @@ fn labels_hold(text: &str, nc: usize) -> Result<(), TestCaseError> {
     for (_, l) in &parsed.labels {
         let b = l.bbox;
         prop_assert!(l.class < nc, "class {} of {nc}", l.class);
-        prop_assert!(b.w > 0.0 && b.h > 0.0 && (0.0..=1.0).contains(&b.cx) && (0.0..=1.0).contains(&b.cy), "{b:?}");
+        prop_assert!(
+            b.w > 0.0 && b.h > 0.0 && (0.0..=1.0).contains(&b.cx) && (0.0..=1.0).contains(&b.cy),
+            "{b:?}"
+        );
     }
     Ok(())
 }
@@ -67,8 +74,16 @@ fn label_file_holds(bytes: &[u8]) -> Result<(), TestCaseError> {
     }
     std::fs::write(root.join("images/train/a.jpg"), b"not decoded by stats").unwrap();
     std::fs::write(root.join("labels/train/a.txt"), bytes).unwrap();
-    std::fs::write(root.join("data.yaml"), "train: images/train\nval: images/val\nnames: [x, y]\n").unwrap();
-    let report = check_dataset(&DataConfig::load(root.join("data.yaml")).unwrap(), ImageCheck::Skip).unwrap();
+    std::fs::write(
+        root.join("data.yaml"),
+        "train: images/train\nval: images/val\nnames: [x, y]\n",
+    )
+    .unwrap();
+    let report = check_dataset(
+        &DataConfig::load(root.join("data.yaml")).unwrap(),
+        ImageCheck::Skip,
+    )
+    .unwrap();
     for p in &report.problems {
         prop_assert_eq!(&p.path, &root.join("labels/train/a.txt"));
     }
@@ -81,7 +96,11 @@ fn label_file_holds(bytes: &[u8]) -> Result<(), TestCaseError> {
 /// checks without errors; a refusal names a file of the case; the sources are never changed.
 fn coco_holds(json: &[u8]) -> Result<(), TestCaseError> {
     let dir = tempfile::tempdir().unwrap();
-    let (src, out, path) = (dir.path().join("src"), dir.path().join("out"), dir.path().join("instances.json"));
+    let (src, out, path) = (
+        dir.path().join("src"),
+        dir.path().join("out"),
+        dir.path().join("instances.json"),
+    );
     std::fs::create_dir_all(src.join("sub")).unwrap();
     std::fs::write(src.join("a.jpg"), b"image a").unwrap();
     std::fs::write(src.join("sub/b.jpg"), b"image b").unwrap();
@@ -93,10 +112,24 @@ fn coco_holds(json: &[u8]) -> Result<(), TestCaseError> {
             let report = check_dataset(&data, ImageCheck::Skip).unwrap();
             prop_assert_eq!(report.errors(), 0, "{:?}", report.problems);
             // A repeated COCO annotation is written as it is; check warns of it and counts it once.
-            let repeats = report.problems.iter().filter(|p| matches!(&p.kind, ProblemKind::Label { fault: LineFault::Duplicate { .. } })).count();
+            let repeats = report
+                .problems
+                .iter()
+                .filter(|p| {
+                    matches!(
+                        &p.kind,
+                        ProblemKind::Label {
+                            fault: LineFault::Duplicate { .. }
+                        }
+                    )
+                })
+                .count();
             prop_assert_eq!(report.splits[0].boxes + repeats, done.boxes);
         }
-        Err(e) => prop_assert!(e.to_string().contains(&dir.path().display().to_string()), "{e}"),
+        Err(e) => prop_assert!(
+            e.to_string().contains(&dir.path().display().to_string()),
+            "{e}"
+        ),
     }
     prop_assert_eq!(std::fs::read(src.join("a.jpg")).unwrap(), b"image a");
     prop_assert_eq!(std::fs::read(src.join("sub/b.jpg")).unwrap(), b"image b");
@@ -155,6 +188,12 @@ fn the_valid_inputs_pass_unmutated() {
     std::fs::write(src.join("a.jpg"), b"a").unwrap();
     std::fs::write(src.join("sub/b.jpg"), b"b").unwrap();
     std::fs::write(dir.path().join("c.json"), coco_json().to_string()).unwrap();
-    let done = import_coco(&dir.path().join("c.json"), &src, &dir.path().join("out"), Split::Val).unwrap();
+    let done = import_coco(
+        &dir.path().join("c.json"),
+        &src,
+        &dir.path().join("out"),
+        Split::Val,
+    )
+    .unwrap();
     assert_eq!((done.images, done.boxes, done.skipped_crowd), (2, 2, 1));
 }

@@ -6,9 +6,23 @@ mod support;
 use gazegate_dataset::{AugmentConfig, DataConfig, Loader, LoaderConfig, Mosaic, Sample, Split};
 use support::{RED, clean_dataset};
 
-fn loader(yaml: &std::path::Path, split: Split, augment: Option<AugmentConfig>, workers: usize, seed: u64) -> Loader {
+fn loader(
+    yaml: &std::path::Path,
+    split: Split,
+    augment: Option<AugmentConfig>,
+    workers: usize,
+    seed: u64,
+) -> Loader {
     let data = DataConfig::load(yaml).unwrap();
-    let config = LoaderConfig { imgsz: 128, batch_size: 4, seed, workers, prefetch: 2, augment, ..Default::default() };
+    let config = LoaderConfig {
+        imgsz: 128,
+        batch_size: 4,
+        seed,
+        workers,
+        prefetch: 2,
+        augment,
+        ..Default::default()
+    };
     Loader::from_split(&data, split, config).unwrap().0
 }
 
@@ -19,28 +33,53 @@ fn is_red(p: &image::Rgb<u8>) -> bool {
 /// Every labelled box is (almost) all red inside, and almost no red lies outside the boxes.
 fn assert_boxes_cover_objects(sample: &Sample, what: &str) {
     let (w, h) = (sample.image.width() as f32, sample.image.height() as f32);
-    let boxes: Vec<_> = sample.labels.iter().map(|l| l.bbox.to_xyxy_px(w, h)).collect();
+    let boxes: Vec<_> = sample
+        .labels
+        .iter()
+        .map(|l| l.bbox.to_xyxy_px(w, h))
+        .collect();
     for b in &boxes {
         // shrink by a pixel: bilinear resampling blends the edge pixels
-        let (x1, y1, x2, y2) = (b.x1.ceil() as u32 + 1, b.y1.ceil() as u32 + 1, b.x2.floor() as u32 - 1, b.y2.floor() as u32 - 1);
+        let (x1, y1, x2, y2) = (
+            b.x1.ceil() as u32 + 1,
+            b.y1.ceil() as u32 + 1,
+            b.x2.floor() as u32 - 1,
+            b.y2.floor() as u32 - 1,
+        );
         if x2 <= x1 || y2 <= y1 {
             continue;
         }
         let total = ((x2 - x1) * (y2 - y1)) as f32;
-        let red = (y1..y2).flat_map(|y| (x1..x2).map(move |x| (x, y))).filter(|&(x, y)| is_red(sample.image.get_pixel(x, y))).count();
-        assert!(red as f32 / total > 0.9, "{what}: box {b:?} is only {red}/{total} red");
+        let red = (y1..y2)
+            .flat_map(|y| (x1..x2).map(move |x| (x, y)))
+            .filter(|&(x, y)| is_red(sample.image.get_pixel(x, y)))
+            .count();
+        assert!(
+            red as f32 / total > 0.9,
+            "{what}: box {b:?} is only {red}/{total} red"
+        );
     }
     let outside = sample
         .image
         .enumerate_pixels()
-        .filter(|(x, y, p)| is_red(p) && !boxes.iter().any(|b| b.contains(*x as f32, *y as f32, 2.0)))
+        .filter(|(x, y, p)| {
+            is_red(p) && !boxes.iter().any(|b| b.contains(*x as f32, *y as f32, 2.0))
+        })
         .count();
     let all_red = sample.image.pixels().filter(|p| is_red(p)).count().max(1);
-    assert!(outside * 50 < all_red.max(50), "{what}: {outside} of {all_red} red pixels have no box");
+    assert!(
+        outside * 50 < all_red.max(50),
+        "{what}: {outside} of {all_red} red pixels have no box"
+    );
 }
 
 fn no_colour_jitter() -> AugmentConfig {
-    AugmentConfig { hsv_h: 0.0, hsv_s: 0.0, hsv_v: 0.0, ..Default::default() }
+    AugmentConfig {
+        hsv_h: 0.0,
+        hsv_s: 0.0,
+        hsv_v: 0.0,
+        ..Default::default()
+    }
 }
 
 #[test]
@@ -50,13 +89,23 @@ fn validation_samples_letterbox_boxes_exactly() {
     let l = loader(&yaml, Split::Val, None, 1, 0);
     for p in 0..l.len() {
         let s = l.sample(0, p, Mosaic::On).unwrap();
-        let lb = s.letterbox.expect("validation samples carry their letterbox");
+        let lb = s
+            .letterbox
+            .expect("validation samples carry their letterbox");
         // direct computation: the label file's pixel box through scale + pad
         let record = l.records().iter().find(|r| r.image == s.source).unwrap();
         for (orig, got) in record.labels.iter().zip(&s.labels) {
-            let expect = lb.forward(orig.bbox.to_xyxy_px(lb.orig_width as f32, lb.orig_height as f32));
+            let expect = lb.forward(
+                orig.bbox
+                    .to_xyxy_px(lb.orig_width as f32, lb.orig_height as f32),
+            );
             let got = got.bbox.to_xyxy_px(128.0, 128.0);
-            for (e, g) in [(expect.x1, got.x1), (expect.y1, got.y1), (expect.x2, got.x2), (expect.y2, got.y2)] {
+            for (e, g) in [
+                (expect.x1, got.x1),
+                (expect.y1, got.y1),
+                (expect.x2, got.x2),
+                (expect.y2, got.y2),
+            ] {
                 assert!((e - g).abs() < 0.05, "{expect:?} vs {got:?}");
             }
         }
@@ -81,23 +130,52 @@ fn augmented_boxes_stay_on_their_objects() {
         }
     }
     // 36 samples of 1.5 boxes each on average: a mosaic holds several images' boxes
-    assert!(mosaic_boxes > 60 && single_boxes > 30, "{mosaic_boxes} mosaic / {single_boxes} single boxes");
+    assert!(
+        mosaic_boxes > 60 && single_boxes > 30,
+        "{mosaic_boxes} mosaic / {single_boxes} single boxes"
+    );
 }
 
 #[test]
 fn a_flip_mirrors_the_labels_of_the_unflipped_sample() {
     let dir = tempfile::tempdir().unwrap();
     let yaml = clean_dataset(dir.path(), 4);
-    let base = AugmentConfig { scale: 0.0, translate: 0.0, mosaic: 0.0, ..no_colour_jitter() };
-    let plain = loader(&yaml, Split::Train, Some(AugmentConfig { fliplr: 0.0, ..base.clone() }), 1, 9);
-    let flipped = loader(&yaml, Split::Train, Some(AugmentConfig { fliplr: 1.0, ..base }), 1, 9);
+    let base = AugmentConfig {
+        scale: 0.0,
+        translate: 0.0,
+        mosaic: 0.0,
+        ..no_colour_jitter()
+    };
+    let plain = loader(
+        &yaml,
+        Split::Train,
+        Some(AugmentConfig {
+            fliplr: 0.0,
+            ..base.clone()
+        }),
+        1,
+        9,
+    );
+    let flipped = loader(
+        &yaml,
+        Split::Train,
+        Some(AugmentConfig {
+            fliplr: 1.0,
+            ..base
+        }),
+        1,
+        9,
+    );
     for p in 0..plain.len() {
         let a = plain.sample(0, p, Mosaic::Off).unwrap();
         let b = flipped.sample(0, p, Mosaic::Off).unwrap();
         assert_eq!(a.source, b.source);
         assert_eq!(a.labels.len(), b.labels.len());
         for (la, lb) in a.labels.iter().zip(&b.labels) {
-            assert!((la.bbox.cx - (1.0 - lb.bbox.cx)).abs() < 1e-5 && (la.bbox.cy - lb.bbox.cy).abs() < 1e-5);
+            assert!(
+                (la.bbox.cx - (1.0 - lb.bbox.cx)).abs() < 1e-5
+                    && (la.bbox.cy - lb.bbox.cy).abs() < 1e-5
+            );
             assert_eq!(la.class, lb.class);
         }
         assert_eq!(a.image.get_pixel(0, 64), b.image.get_pixel(127, 64));
@@ -108,7 +186,11 @@ fn a_flip_mirrors_the_labels_of_the_unflipped_sample() {
 fn labels_never_leave_the_unit_square_under_strong_augmentation() {
     let dir = tempfile::tempdir().unwrap();
     let yaml = clean_dataset(dir.path(), 10);
-    let strong = AugmentConfig { scale: 0.9, translate: 0.4, ..Default::default() };
+    let strong = AugmentConfig {
+        scale: 0.9,
+        translate: 0.4,
+        ..Default::default()
+    };
     let l = loader(&yaml, Split::Train, Some(strong), 2, 1);
     let mut boxes = 0;
     for epoch in 0..4 {
@@ -137,7 +219,10 @@ fn batches_are_identical_for_a_seed_whatever_the_thread_count() {
     let b: Vec<_> = two.epoch(1, Mosaic::On).map(Result::unwrap).collect();
     let c: Vec<_> = other.epoch(1, Mosaic::On).map(Result::unwrap).collect();
     assert_eq!(a.len(), 3, "10 images in batches of 4");
-    assert_eq!([a[0].shape, a[2].shape], [[4, 3, 128, 128], [2, 3, 128, 128]]);
+    assert_eq!(
+        [a[0].shape, a[2].shape],
+        [[4, 3, 128, 128], [2, 3, 128, 128]]
+    );
     for (x, y) in a.iter().zip(&b) {
         assert_eq!(x.images, y.images);
         assert_eq!(x.targets, y.targets);
@@ -145,7 +230,10 @@ fn batches_are_identical_for_a_seed_whatever_the_thread_count() {
     }
     assert_ne!(a[0].images, c[0].images, "another seed gives other batches");
     // Resuming in the middle of an epoch gives the same remaining batches.
-    let resumed: Vec<_> = two.epoch_from(1, 1, Mosaic::On).map(Result::unwrap).collect();
+    let resumed: Vec<_> = two
+        .epoch_from(1, 1, Mosaic::On)
+        .map(Result::unwrap)
+        .collect();
     assert_eq!(resumed.len(), 2);
     assert_eq!(resumed[0].images, a[1].images);
     // Every image of the epoch appears once.
@@ -164,7 +252,11 @@ fn images_come_out_as_rgb_in_unit_range_nchw() {
     let plane = 128 * 128;
     // centre pixel of the first sample: background blue or red object, never padding grey
     let idx = 64 * 128 + 64;
-    let rgb = [batch.images[idx], batch.images[plane + idx], batch.images[2 * plane + idx]];
+    let rgb = [
+        batch.images[idx],
+        batch.images[plane + idx],
+        batch.images[2 * plane + idx],
+    ];
     assert!(batch.images.iter().all(|v| (0.0..=1.0).contains(v)));
     let expect_bg = support::BACKGROUND.map(|c| c as f32 / 255.0);
     let expect_red = RED.map(|c| c as f32 / 255.0);
@@ -178,12 +270,28 @@ fn images_come_out_as_rgb_in_unit_range_nchw() {
 fn a_broken_image_is_reported_and_skipped() {
     let dir = tempfile::tempdir().unwrap();
     let yaml = clean_dataset(dir.path(), 4);
-    std::fs::write(dir.path().join("images/train/broken.jpg"), b"\xFF\xD8\xFF\xE0 not really").unwrap();
+    std::fs::write(
+        dir.path().join("images/train/broken.jpg"),
+        b"\xFF\xD8\xFF\xE0 not really",
+    )
+    .unwrap();
     let data = DataConfig::load(&yaml).unwrap();
-    let (l, skipped) = Loader::from_split(&data, Split::Train, LoaderConfig { imgsz: 64, ..Default::default() }).unwrap();
+    let (l, skipped) = Loader::from_split(
+        &data,
+        Split::Train,
+        LoaderConfig {
+            imgsz: 64,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!(l.len(), 4);
     assert_eq!(skipped.len(), 1);
-    assert!(skipped[0].to_string().contains("broken.jpg"), "{}", skipped[0]);
+    assert!(
+        skipped[0].to_string().contains("broken.jpg"),
+        "{}",
+        skipped[0]
+    );
 }
 
 #[test]
@@ -194,8 +302,13 @@ fn a_split_without_usable_images_is_an_error_that_says_so() {
     std::fs::create_dir_all(dir.path().join("images/val")).unwrap();
     std::fs::write(dir.path().join("images/train/x.png"), b"garbage").unwrap();
     let data = DataConfig::load(&yaml).unwrap();
-    let err = Loader::from_split(&data, Split::Train, LoaderConfig::default()).unwrap_err().to_string();
-    assert!(err.contains("no usable images") && err.contains("train"), "{err}");
+    let err = Loader::from_split(&data, Split::Train, LoaderConfig::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("no usable images") && err.contains("train"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -203,6 +316,18 @@ fn an_image_size_that_is_not_a_multiple_of_32_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let yaml = clean_dataset(dir.path(), 2);
     let data = DataConfig::load(&yaml).unwrap();
-    let err = Loader::from_split(&data, Split::Train, LoaderConfig { imgsz: 100, ..Default::default() }).unwrap_err();
-    assert!(err.to_string().contains("imgsz: 100 is not a positive multiple of 32"), "{err}");
+    let err = Loader::from_split(
+        &data,
+        Split::Train,
+        LoaderConfig {
+            imgsz: 100,
+            ..Default::default()
+        },
+    )
+    .unwrap_err();
+    assert!(
+        err.to_string()
+            .contains("imgsz: 100 is not a positive multiple of 32"),
+        "{err}"
+    );
 }

@@ -55,8 +55,10 @@ pub fn apply(text: &str, sep: char, edits: &[Edit]) -> String {
 }
 
 fn apply_one(text: &str, sep: char, edit: &Edit) -> String {
-    let mut lines: Vec<Vec<String>> =
-        text.split('\n').map(|l| l.split(sep).map(String::from).collect()).collect();
+    let mut lines: Vec<Vec<String>> = text
+        .split('\n')
+        .map(|l| l.split(sep).map(String::from).collect())
+        .collect();
     let n = lines.len();
     let field = |line: &[String], f: usize| f % line.len().max(1);
     match edit {
@@ -94,7 +96,11 @@ fn apply_one(text: &str, sep: char, edit: &Edit) -> String {
         Edit::Truncate(at) => return text[..boundary(text, *at)].to_string(),
     }
     let sep = sep.to_string();
-    lines.iter().map(|l| l.join(&sep)).collect::<Vec<_>>().join("\n")
+    lines
+        .iter()
+        .map(|l| l.join(&sep))
+        .collect::<Vec<_>>()
+        .join("\n")
 }
 
 /// A char boundary of `text` chosen by `at`.
@@ -113,13 +119,32 @@ mod tests {
     #[test]
     fn edits_change_the_field_or_line_they_name() {
         let t = "a,b,c\nd,e,f";
-        assert_eq!(apply(t, ',', &[Edit::Replace(1, 4, "X".into())]), "a,b,c\nd,X,f");
+        assert_eq!(
+            apply(t, ',', &[Edit::Replace(1, 4, "X".into())]),
+            "a,b,c\nd,X,f"
+        );
         assert_eq!(apply(t, ',', &[Edit::Remove(0, 0)]), "b,c\nd,e,f");
-        assert_eq!(apply(t, ',', &[Edit::Insert(0, 1, "X".into())]), "a,X,b,c\nd,e,f");
-        assert_eq!(apply(t, ',', &[Edit::CopyLine(1, 0)]), "d,e,f\na,b,c\nd,e,f");
+        assert_eq!(
+            apply(t, ',', &[Edit::Insert(0, 1, "X".into())]),
+            "a,X,b,c\nd,e,f"
+        );
+        assert_eq!(
+            apply(t, ',', &[Edit::CopyLine(1, 0)]),
+            "d,e,f\na,b,c\nd,e,f"
+        );
         assert_eq!(apply(t, ',', &[Edit::DropLine(2)]), "d,e,f");
-        assert_eq!(apply(t, ',', &[Edit::RepeatLine(0, 2)]), "a,b,c\na,b,c\na,b,c\nd,e,f");
-        assert_eq!(apply("aé", ',', &[Edit::Truncate(2)]), "a", "cut on a char boundary");
-        assert_eq!(apply(t, ',', &[Edit::Splice(1, "!".into())]), "a!,b,c\nd,e,f");
+        assert_eq!(
+            apply(t, ',', &[Edit::RepeatLine(0, 2)]),
+            "a,b,c\na,b,c\na,b,c\nd,e,f"
+        );
+        assert_eq!(
+            apply("aé", ',', &[Edit::Truncate(2)]),
+            "a",
+            "cut on a char boundary"
+        );
+        assert_eq!(
+            apply(t, ',', &[Edit::Splice(1, "!".into())]),
+            "a!,b,c\nd,e,f"
+        );
     }
 }

@@ -58,14 +58,20 @@ fn change() -> impl Strategy<Value = (Vec<usize>, Change)> {
 /// text-level [`crate::Edit`] (fields split at `,`).
 pub fn mutated_json(valid: Value) -> impl Strategy<Value = String> {
     let text_edits = prop::collection::vec(crate::edit::edit(), 0..2);
-    (prop::collection::vec(change(), 1..5), text_edits, 0u8..4).prop_map(move |(changes, edits, p)| {
-        let mut v = valid.clone();
-        for (path, c) in &changes {
-            apply(&mut v, path, c);
-        }
-        let text = v.to_string();
-        if p == 0 { crate::apply(&text, ',', &edits) } else { text }
-    })
+    (prop::collection::vec(change(), 1..5), text_edits, 0u8..4).prop_map(
+        move |(changes, edits, p)| {
+            let mut v = valid.clone();
+            for (path, c) in &changes {
+                apply(&mut v, path, c);
+            }
+            let text = v.to_string();
+            if p == 0 {
+                crate::apply(&text, ',', &edits)
+            } else {
+                text
+            }
+        },
+    )
 }
 
 /// Walk `path` down from `root` and change the node reached (the root itself is only ever

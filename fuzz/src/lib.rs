@@ -22,24 +22,86 @@ pub const CI_CASES: u32 = 256;
 
 /// Cases per property: `GAZEGATE_FUZZ_CASES` when set to a number, else [`CI_CASES`].
 pub fn cases() -> u32 {
-    std::env::var("GAZEGATE_FUZZ_CASES").ok().and_then(|v| v.trim().parse().ok()).unwrap_or(CI_CASES)
+    std::env::var("GAZEGATE_FUZZ_CASES")
+        .ok()
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or(CI_CASES)
 }
 
 /// The proptest configuration of a fuzz property: [`cases`] cases and no regression files
 /// written into the source tree (a failure prints its minimal input; it becomes a unit test).
 pub fn config() -> Config {
-    Config { cases: cases(), failure_persistence: None, ..Config::default() }
+    Config {
+        cases: cases(),
+        failure_persistence: None,
+        ..Config::default()
+    }
 }
 
 /// Field values that have broken parsers: signs, overflow, NaN and infinities, empty text,
 /// separators and quotes, BOM and NUL, traversal paths, YAML and JSON syntax.
 pub const HOSTILE: &[&str] = &[
-    "", " ", "\t", "-1", "0", "-0", "1", "0.5", "1.0000001", "1e308", "-1e308", "1e309", "1e-320",
-    "NaN", "nan", "-nan", "inf", "-inf", "infinity", "9223372036854775807", "9223372036854775808",
-    "-9223372036854775808", "-9223372036854775809", "18446744073709551615", "18446744073709551616",
-    "100000000000", "4294967296", "0x1F", "+1", "1_000", "1,5", "\"", "\"\"", "'", "#", ",", ";",
-    "\r", "\r\n", "\u{feff}", "\u{0}", "é", "../../../etc/passwd", "/etc/passwd", "..", ".", "~",
-    "*a", "&a", "!!binary", "{", "[", "}", "]", "null", "true", "[]", "{}", ":", "- x", "NA",
+    "",
+    " ",
+    "\t",
+    "-1",
+    "0",
+    "-0",
+    "1",
+    "0.5",
+    "1.0000001",
+    "1e308",
+    "-1e308",
+    "1e309",
+    "1e-320",
+    "NaN",
+    "nan",
+    "-nan",
+    "inf",
+    "-inf",
+    "infinity",
+    "9223372036854775807",
+    "9223372036854775808",
+    "-9223372036854775808",
+    "-9223372036854775809",
+    "18446744073709551615",
+    "18446744073709551616",
+    "100000000000",
+    "4294967296",
+    "0x1F",
+    "+1",
+    "1_000",
+    "1,5",
+    "\"",
+    "\"\"",
+    "'",
+    "#",
+    ",",
+    ";",
+    "\r",
+    "\r\n",
+    "\u{feff}",
+    "\u{0}",
+    "é",
+    "../../../etc/passwd",
+    "/etc/passwd",
+    "..",
+    ".",
+    "~",
+    "*a",
+    "&a",
+    "!!binary",
+    "{",
+    "[",
+    "}",
+    "]",
+    "null",
+    "true",
+    "[]",
+    "{}",
+    ":",
+    "- x",
+    "NA",
 ];
 
 /// One hostile field: from [`HOSTILE`], any integer or float (NaN and infinities included),

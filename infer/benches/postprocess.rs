@@ -50,7 +50,13 @@ fn head(imgsz: usize, nc: usize, objects: usize, seed: u64) -> (Vec<f32>, HeadSh
             data[(4 + class) * anchors + a] = 0.3 + 0.6 * rng.unit();
         }
     }
-    (data, HeadShape { classes: nc, anchors })
+    (
+        data,
+        HeadShape {
+            classes: nc,
+            anchors,
+        },
+    )
 }
 
 fn main() {
@@ -59,16 +65,21 @@ fn main() {
     let calls = 200;
     for imgsz in [320usize, 640] {
         let (data, shape) = head(imgsz, 2, 10, imgsz as u64);
-        for (name, config) in [("predict", PostprocessConfig::default()), ("validation", PostprocessConfig::validation())] {
+        for (name, config) in [
+            ("predict", PostprocessConfig::default()),
+            ("validation", PostprocessConfig::validation()),
+        ] {
             let mut p = Postprocessor::new(config).expect("valid thresholds");
             let mut out = Vec::new();
-            p.run_into(&data, shape, None, &mut out).expect("shape matches");
+            p.run_into(&data, shape, None, &mut out)
+                .expect("shape matches");
             let kept = out.len();
             let samples: Vec<f64> = (0..repeats)
                 .map(|_| {
                     let t = Instant::now();
                     for _ in 0..calls {
-                        p.run_into(&data, shape, None, &mut out).expect("shape matches");
+                        p.run_into(&data, shape, None, &mut out)
+                            .expect("shape matches");
                     }
                     t.elapsed().as_secs_f64() * 1e6 / calls as f64
                 })

@@ -14,7 +14,9 @@ pub enum Error {
         source: std::io::Error,
     },
     /// A head output whose length does not match its declared shape.
-    #[error("detection head output has {got} values, expected {expected} ((4 + {classes} classes) x {anchors} anchors per image)")]
+    #[error(
+        "detection head output has {got} values, expected {expected} ((4 + {classes} classes) x {anchors} anchors per image)"
+    )]
     HeadLength {
         /// Values expected.
         expected: usize,

@@ -17,10 +17,10 @@
 #![deny(missing_docs)]
 
 mod error;
+pub mod metadata;
 pub mod metrics;
 pub mod plots;
 pub mod postprocess;
-pub mod metadata;
 pub mod prefetch;
 pub mod preprocess;
 pub mod quantize;
@@ -30,5 +30,9 @@ pub mod session;
 pub use error::Error;
 pub use gazegate_dataset::{Letterbox, XyxyPx};
 pub use metadata::ModelMetadata;
-pub use session::{Detector, InputBatch, ModelInfo, Optimization, Provider, SessionConfig, StageTimes};
-pub use postprocess::{Detection, HeadShape, LabelMode, NmsClasses, PostprocessConfig, Postprocessor, iou, postprocess};
+pub use postprocess::{
+    Detection, HeadShape, LabelMode, NmsClasses, PostprocessConfig, Postprocessor, iou, postprocess,
+};
+pub use session::{
+    Detector, InputBatch, ModelInfo, Optimization, Provider, SessionConfig, StageTimes,
+};

@@ -29,7 +29,10 @@ pub struct ModelMetadata {
 /// Parse the entries; an entry that is present but malformed is an error naming it.
 pub fn parse_metadata(props: &[(String, String)]) -> Result<ModelMetadata, String> {
     let raw: BTreeMap<String, String> = props.iter().cloned().collect();
-    let mut md = ModelMetadata { raw: raw.clone(), ..Default::default() };
+    let mut md = ModelMetadata {
+        raw: raw.clone(),
+        ..Default::default()
+    };
     if let Some(v) = raw.get("names") {
         md.names = parse_names(v).map_err(|e| format!("metadata names {v:?}: {e}"))?;
     }
@@ -52,12 +55,20 @@ fn parse_int(v: &str) -> Result<usize, String> {
     let v = v.trim();
     // Older exporters wrote the stride as a float ("32.0").
     let v = v.strip_suffix(".0").unwrap_or(v);
-    v.parse().map_err(|_| "not a non-negative integer".to_string())
+    v.parse()
+        .map_err(|_| "not a non-negative integer".to_string())
 }
 
 fn parse_imgsz(v: &str) -> Result<[usize; 2], String> {
-    let inner = v.trim().trim_start_matches(['[', '(']).trim_end_matches([']', ')']);
-    let parts: Vec<usize> = inner.split(',').filter(|s| !s.trim().is_empty()).map(parse_int).collect::<Result<_, _>>()?;
+    let inner = v
+        .trim()
+        .trim_start_matches(['[', '('])
+        .trim_end_matches([']', ')']);
+    let parts: Vec<usize> = inner
+        .split(',')
+        .filter(|s| !s.trim().is_empty())
+        .map(parse_int)
+        .collect::<Result<_, _>>()?;
     match parts[..] {
         [s] => Ok([s, s]),
         [h, w] => Ok([h, w]),
@@ -77,7 +88,10 @@ fn unquote(s: &str) -> String {
 /// `{0: 'a', 1: "b's"}` → `["a", "b's"]`; indices must be 0..n without gaps.
 fn parse_names(v: &str) -> Result<Vec<String>, String> {
     let s = v.trim();
-    let body = s.strip_prefix('{').and_then(|r| r.strip_suffix('}')).ok_or("expected a {index: 'name'} dict")?;
+    let body = s
+        .strip_prefix('{')
+        .and_then(|r| r.strip_suffix('}'))
+        .ok_or("expected a {index: 'name'} dict")?;
     let mut chars = body.chars().peekable();
     let mut names: BTreeMap<usize, String> = BTreeMap::new();
     loop {
@@ -98,11 +112,17 @@ fn parse_names(v: &str) -> Result<Vec<String>, String> {
         if chars.next() != Some(':') {
             return Err("missing ':' after an index".into());
         }
-        let index: usize = key.trim().parse().map_err(|_| format!("index {:?} is not an integer", key.trim()))?;
+        let index: usize = key
+            .trim()
+            .parse()
+            .map_err(|_| format!("index {:?} is not an integer", key.trim()))?;
         while chars.peek().is_some_and(|c| c.is_whitespace()) {
             chars.next();
         }
-        let quote = chars.next().filter(|c| *c == '\'' || *c == '"').ok_or("a name is not a quoted string")?;
+        let quote = chars
+            .next()
+            .filter(|c| *c == '\'' || *c == '"')
+            .ok_or("a name is not a quoted string")?;
         let mut name = String::new();
         loop {
             match chars.next() {
@@ -132,7 +152,10 @@ mod tests {
     use super::*;
 
     fn props(pairs: &[(&str, &str)]) -> Vec<(String, String)> {
-        pairs.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect()
+        pairs
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect()
     }
 
     #[test]
@@ -156,7 +179,10 @@ mod tests {
     #[test]
     fn malformed_names_are_named() {
         let err = parse_metadata(&props(&[("names", "{0: 'a', 2: 'b'}")])).unwrap_err();
-        assert!(err.contains("metadata names") && err.contains("0..2"), "{err}");
+        assert!(
+            err.contains("metadata names") && err.contains("0..2"),
+            "{err}"
+        );
         let err = parse_metadata(&props(&[("names", "['a', 'b']")])).unwrap_err();
         assert!(err.contains("dict"), "{err}");
     }

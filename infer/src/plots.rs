@@ -59,8 +59,14 @@ pub fn write_plots(report: &MetricsReport, dir: &Path) -> Result<Vec<PathBuf>, E
         ("F1_curve.png", Plot::Confidence(ConfidenceCurve::F1)),
         ("P_curve.png", Plot::Confidence(ConfidenceCurve::Precision)),
         ("R_curve.png", Plot::Confidence(ConfidenceCurve::Recall)),
-        ("confusion_matrix.png", Plot::Confusion(ConfusionScale::Counts)),
-        ("confusion_matrix_normalized.png", Plot::Confusion(ConfusionScale::Normalized)),
+        (
+            "confusion_matrix.png",
+            Plot::Confusion(ConfusionScale::Counts),
+        ),
+        (
+            "confusion_matrix_normalized.png",
+            Plot::Confusion(ConfusionScale::Normalized),
+        ),
     ];
     let mut written = Vec::with_capacity(files.len());
     for (name, plot) in files {
@@ -82,7 +88,15 @@ enum Plot {
 }
 
 /// Per-class lines plus a thick mean line on the unit square.
-fn line_plot(dest: &Path, title: &str, x_desc: &str, y_desc: &str, grid: &[f64], classes: &[(String, &[f64])], mean: (String, &[f64])) -> Result<(), Error> {
+fn line_plot(
+    dest: &Path,
+    title: &str,
+    x_desc: &str,
+    y_desc: &str,
+    grid: &[f64],
+    classes: &[(String, &[f64])],
+    mean: (String, &[f64]),
+) -> Result<(), Error> {
     render_png(dest, 900, 600, |root| -> DrawResult {
         root.fill(&WHITE)?;
         let mut chart = ChartBuilder::on(root)
@@ -91,17 +105,34 @@ fn line_plot(dest: &Path, title: &str, x_desc: &str, y_desc: &str, grid: &[f64],
             .x_label_area_size(40)
             .y_label_area_size(48)
             .build_cartesian_2d(0.0..1.0f64, 0.0..1.0f64)?;
-        chart.configure_mesh().x_desc(x_desc).y_desc(y_desc).label_style((FONT_FAMILY, 14)).draw()?;
+        chart
+            .configure_mesh()
+            .x_desc(x_desc)
+            .y_desc(y_desc)
+            .label_style((FONT_FAMILY, 14))
+            .draw()?;
         let labelled = classes.len() <= MAX_LEGEND_CLASSES;
         for (i, (name, values)) in classes.iter().enumerate() {
-            let colour = if labelled { COLOURS[i % COLOURS.len()] } else { RGBColor(128, 128, 128) };
-            let series = chart.draw_series(LineSeries::new(grid.iter().copied().zip(values.iter().copied()), colour.stroke_width(1)))?;
+            let colour = if labelled {
+                COLOURS[i % COLOURS.len()]
+            } else {
+                RGBColor(128, 128, 128)
+            };
+            let series = chart.draw_series(LineSeries::new(
+                grid.iter().copied().zip(values.iter().copied()),
+                colour.stroke_width(1),
+            ))?;
             if labelled {
-                series.label(name.as_str()).legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour.stroke_width(2)));
+                series.label(name.as_str()).legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 16, y)], colour.stroke_width(2))
+                });
             }
         }
         chart
-            .draw_series(LineSeries::new(grid.iter().copied().zip(mean.1.iter().copied()), MEAN_COLOUR.stroke_width(3)))?
+            .draw_series(LineSeries::new(
+                grid.iter().copied().zip(mean.1.iter().copied()),
+                MEAN_COLOUR.stroke_width(3),
+            ))?
             .label(mean.0.as_str())
             .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], MEAN_COLOUR.stroke_width(3)));
         chart
@@ -116,20 +147,50 @@ fn line_plot(dest: &Path, title: &str, x_desc: &str, y_desc: &str, grid: &[f64],
     Ok(())
 }
 
-fn named<'a>(report: &MetricsReport, curves: &'a [ClassCurve], label: impl Fn(usize) -> String) -> Vec<(String, &'a [f64])> {
-    curves.iter().enumerate().map(|(i, c)| (format!("{} {}", report.names[c.class], label(i)), c.values.as_slice())).collect()
+fn named<'a>(
+    report: &MetricsReport,
+    curves: &'a [ClassCurve],
+    label: impl Fn(usize) -> String,
+) -> Vec<(String, &'a [f64])> {
+    curves
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            (
+                format!("{} {}", report.names[c.class], label(i)),
+                c.values.as_slice(),
+            )
+        })
+        .collect()
 }
 
 /// Precision over recall at IoU 0.5, per class (with its AP50) and averaged (with mAP50).
 pub fn plot_pr_curve(report: &MetricsReport, dest: &Path) -> Result<(), Error> {
-    let classes = named(report, &report.curves.precision_at_recall, |i| format!("{:.3}", report.classes[i].ap50));
-    let mean = (format!("all classes {:.3} mAP@0.5", report.mean.map50), report.curves.mean_precision_at_recall.as_slice());
-    line_plot(dest, "Precision-Recall Curve", "Recall", "Precision", &report.curves.grid, &classes, mean)
+    let classes = named(report, &report.curves.precision_at_recall, |i| {
+        format!("{:.3}", report.classes[i].ap50)
+    });
+    let mean = (
+        format!("all classes {:.3} mAP@0.5", report.mean.map50),
+        report.curves.mean_precision_at_recall.as_slice(),
+    );
+    line_plot(
+        dest,
+        "Precision-Recall Curve",
+        "Recall",
+        "Precision",
+        &report.curves.grid,
+        &classes,
+        mean,
+    )
 }
 
 /// A metric over confidence, per class and averaged; the mean line is the smoothed one for F1
 /// (whose maximum picks the reported confidence) and the plain mean otherwise.
-pub fn plot_confidence_curve(report: &MetricsReport, curve: ConfidenceCurve, dest: &Path) -> Result<(), Error> {
+pub fn plot_confidence_curve(
+    report: &MetricsReport,
+    curve: ConfidenceCurve,
+    dest: &Path,
+) -> Result<(), Error> {
     let source = match curve {
         ConfidenceCurve::F1 => &report.curves.f1,
         ConfidenceCurve::Precision => &report.curves.precision,
@@ -139,15 +200,26 @@ pub fn plot_confidence_curve(report: &MetricsReport, curve: ConfidenceCurve, des
         ConfidenceCurve::F1 => report.curves.mean_f1_smoothed.clone(),
         _ => {
             let n = source.len().max(1) as f64;
-            (0..report.curves.grid.len()).map(|k| source.iter().map(|c| c.values[k]).sum::<f64>() / n).collect()
+            (0..report.curves.grid.len())
+                .map(|k| source.iter().map(|c| c.values[k]).sum::<f64>() / n)
+                .collect()
         }
     };
-    let k = (report.best_confidence * (report.curves.grid.len().saturating_sub(1)) as f64).round() as usize;
+    let k = (report.best_confidence * (report.curves.grid.len().saturating_sub(1)) as f64).round()
+        as usize;
     let at_best = mean.get(k).copied().unwrap_or(0.0);
     let classes = named(report, source, |_| String::new());
     let label = format!("all classes {at_best:.2} at {:.3}", report.best_confidence);
     let title = format!("{}-Confidence Curve", curve.label());
-    line_plot(dest, &title, "Confidence", curve.label(), &report.curves.grid, &classes, (label, &mean))
+    line_plot(
+        dest,
+        &title,
+        "Confidence",
+        curve.label(),
+        &report.curves.grid,
+        &classes,
+        (label, &mean),
+    )
 }
 
 /// matplotlib's "Blues" colour map, from white to dark blue, at `t` in [0, 1].
@@ -160,11 +232,19 @@ fn blues(t: f64) -> RGBColor {
 
 /// The confusion matrix as a heat map: true class along x, predicted class along y, the last
 /// row and column "background".
-pub fn plot_confusion_matrix(report: &MetricsReport, scale: ConfusionScale, dest: &Path) -> Result<(), Error> {
+pub fn plot_confusion_matrix(
+    report: &MetricsReport,
+    scale: ConfusionScale,
+    dest: &Path,
+) -> Result<(), Error> {
     let cm = &report.confusion;
     let n = cm.classes + 1;
     let values: Vec<Vec<f64>> = match scale {
-        ConfusionScale::Counts => cm.counts.iter().map(|r| r.iter().map(|&v| v as f64).collect()).collect(),
+        ConfusionScale::Counts => cm
+            .counts
+            .iter()
+            .map(|r| r.iter().map(|&v| v as f64).collect())
+            .collect(),
         ConfusionScale::Normalized => cm.normalized(),
     };
     let max = values.iter().flatten().copied().fold(0.0, f64::max);
@@ -172,7 +252,12 @@ pub fn plot_confusion_matrix(report: &MetricsReport, scale: ConfusionScale, dest
         ConfusionScale::Counts => max.max(1.0),
         ConfusionScale::Normalized => 1.0,
     };
-    let labels: Vec<String> = report.names.iter().cloned().chain(std::iter::once("background".to_string())).collect();
+    let labels: Vec<String> = report
+        .names
+        .iter()
+        .cloned()
+        .chain(std::iter::once("background".to_string()))
+        .collect();
     let side = (120 + 90 * n as u32).clamp(480, 1400);
     let title = match scale {
         ConfusionScale::Counts => "Confusion Matrix",
@@ -180,18 +265,37 @@ pub fn plot_confusion_matrix(report: &MetricsReport, scale: ConfusionScale, dest
     };
     render_png(dest, side + 60, side, |root| -> DrawResult {
         root.fill(&WHITE)?;
-        let label_area = 24 + 8 * labels.iter().map(|l| l.chars().count()).max().unwrap_or(4).min(20) as u32;
+        let label_area = 24
+            + 8 * labels
+                .iter()
+                .map(|l| l.chars().count())
+                .max()
+                .unwrap_or(4)
+                .min(20) as u32;
         let mut chart = ChartBuilder::on(root)
             .caption(title, (FONT_FAMILY, 20))
             .margin(16)
             .x_label_area_size(label_area)
             .y_label_area_size(label_area)
             .build_cartesian_2d(0.0..n as f64, 0.0..n as f64)?;
-        chart.configure_mesh().disable_mesh().x_labels(0).y_labels(0).x_desc("True").y_desc("Predicted").label_style((FONT_FAMILY, 14)).draw()?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_labels(0)
+            .y_labels(0)
+            .x_desc("True")
+            .y_desc("Predicted")
+            .label_style((FONT_FAMILY, 14))
+            .draw()?;
         // Row 0 (first predicted class) at the top, as matplotlib's imshow.
         let y_of = |row: usize| (n - 1 - row) as f64;
         chart.draw_series(values.iter().enumerate().flat_map(|(row, r)| {
-            r.iter().enumerate().map(move |(col, &v)| Rectangle::new([(col as f64, y_of(row)), (col as f64 + 1.0, y_of(row) + 1.0)], blues(v / top).filled()))
+            r.iter().enumerate().map(move |(col, &v)| {
+                Rectangle::new(
+                    [(col as f64, y_of(row)), (col as f64 + 1.0, y_of(row) + 1.0)],
+                    blues(v / top).filled(),
+                )
+            })
         }))?;
         let cell_font = (FONT_FAMILY, 14);
         for (row, r) in values.iter().enumerate() {
@@ -205,16 +309,30 @@ pub fn plot_confusion_matrix(report: &MetricsReport, scale: ConfusionScale, dest
                     ConfusionScale::Normalized => format!("{v:.2}"),
                 };
                 let colour = if v / top > 0.45 { WHITE } else { BLACK };
-                let style = TextStyle::from(cell_font).color(&colour).pos(Pos::new(HPos::Center, VPos::Center));
-                chart.draw_series(std::iter::once(Text::new(text, (col as f64 + 0.5, y_of(row) + 0.5), style)))?;
+                let style = TextStyle::from(cell_font)
+                    .color(&colour)
+                    .pos(Pos::new(HPos::Center, VPos::Center));
+                chart.draw_series(std::iter::once(Text::new(
+                    text,
+                    (col as f64 + 0.5, y_of(row) + 0.5),
+                    style,
+                )))?;
             }
         }
         let tick = TextStyle::from((FONT_FAMILY, 13));
         for (i, l) in labels.iter().enumerate() {
             let (x, y) = chart.backend_coord(&(i as f64 + 0.5, 0.0));
-            root.draw(&Text::new(l.clone(), (x, y + 6), tick.clone().pos(Pos::new(HPos::Center, VPos::Top))))?;
+            root.draw(&Text::new(
+                l.clone(),
+                (x, y + 6),
+                tick.clone().pos(Pos::new(HPos::Center, VPos::Top)),
+            ))?;
             let (x, y) = chart.backend_coord(&(0.0, y_of(i) + 0.5));
-            root.draw(&Text::new(l.clone(), (x - 6, y), tick.clone().pos(Pos::new(HPos::Right, VPos::Center))))?;
+            root.draw(&Text::new(
+                l.clone(),
+                (x - 6, y),
+                tick.clone().pos(Pos::new(HPos::Right, VPos::Center)),
+            ))?;
         }
         Ok(())
     })?;
@@ -229,10 +347,48 @@ mod tests {
     use gazegate_dataset::XyxyPx;
 
     fn report() -> MetricsReport {
-        let b = |x: f32| XyxyPx { x1: x, y1: 0.0, x2: x + 10.0, y2: 10.0 };
+        let b = |x: f32| XyxyPx {
+            x1: x,
+            y1: 0.0,
+            x2: x + 10.0,
+            y2: 10.0,
+        };
         let mut m = DetectionMetrics::new(vec!["grasped".into(), "not_grasped".into()]);
-        let preds = [Detection { bbox: b(0.0), score: 0.9, class: 0 }, Detection { bbox: b(50.0), score: 0.6, class: 0 }, Detection { bbox: b(100.0), score: 0.8, class: 1 }];
-        m.add(&preds, &[GroundTruth { bbox: b(0.0), class: 0 }, GroundTruth { bbox: b(50.0), class: 1 }, GroundTruth { bbox: b(100.0), class: 1 }]).unwrap();
+        let preds = [
+            Detection {
+                bbox: b(0.0),
+                score: 0.9,
+                class: 0,
+            },
+            Detection {
+                bbox: b(50.0),
+                score: 0.6,
+                class: 0,
+            },
+            Detection {
+                bbox: b(100.0),
+                score: 0.8,
+                class: 1,
+            },
+        ];
+        m.add(
+            &preds,
+            &[
+                GroundTruth {
+                    bbox: b(0.0),
+                    class: 0,
+                },
+                GroundTruth {
+                    bbox: b(50.0),
+                    class: 1,
+                },
+                GroundTruth {
+                    bbox: b(100.0),
+                    class: 1,
+                },
+            ],
+        )
+        .unwrap();
         m.finish()
     }
 
@@ -242,18 +398,32 @@ mod tests {
         let files = write_plots(&report(), dir.path()).unwrap();
         assert_eq!(files.len(), 6);
         for f in &files {
-            let img = image::open(f).unwrap_or_else(|e| panic!("{}: {e}", f.display())).to_rgb8();
+            let img = image::open(f)
+                .unwrap_or_else(|e| panic!("{}: {e}", f.display()))
+                .to_rgb8();
             assert!(img.width() >= 480 && img.height() >= 480, "{}", f.display());
         }
         // The PR plot draws both class colours and the mean line.
-        let pr = image::open(dir.path().join("PR_curve.png")).unwrap().to_rgb8();
+        let pr = image::open(dir.path().join("PR_curve.png"))
+            .unwrap()
+            .to_rgb8();
         for colour in [COLOURS[0], COLOURS[1], MEAN_COLOUR] {
-            let n = pr.pixels().filter(|p| p.0 == [colour.0, colour.1, colour.2]).count();
+            let n = pr
+                .pixels()
+                .filter(|p| p.0 == [colour.0, colour.1, colour.2])
+                .count();
             assert!(n > 100, "{colour:?}: {n} px");
         }
         // The count matrix has its darkest cell (the maximum count) in full dark blue.
-        let cm = image::open(dir.path().join("confusion_matrix.png")).unwrap().to_rgb8();
+        let cm = image::open(dir.path().join("confusion_matrix.png"))
+            .unwrap()
+            .to_rgb8();
         let dark = blues(1.0);
-        assert!(cm.pixels().filter(|p| p.0 == [dark.0, dark.1, dark.2]).count() > 1000);
+        assert!(
+            cm.pixels()
+                .filter(|p| p.0 == [dark.0, dark.1, dark.2])
+                .count()
+                > 1000
+        );
     }
 }

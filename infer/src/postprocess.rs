@@ -73,7 +73,14 @@ impl Default for PostprocessConfig {
     /// `predictor.py`, `iou: 0.7`, `max_det: 300`; `max_nms = 30000` in `non_max_suppression`),
     /// best class per anchor, class-aware NMS.
     fn default() -> Self {
-        Self { conf: 0.25, iou: 0.7, max_det: 300, max_nms: 30_000, labels: LabelMode::BestClass, classes: NmsClasses::PerClass }
+        Self {
+            conf: 0.25,
+            iou: 0.7,
+            max_det: 300,
+            max_nms: 30_000,
+            labels: LabelMode::BestClass,
+            classes: NmsClasses::PerClass,
+        }
     }
 }
 
@@ -81,7 +88,11 @@ impl PostprocessConfig {
     /// Ultralytics val settings (`DetectionValidator`: `conf` unset -> 0.001, `iou: 0.7`,
     /// `max_det: 300`, `multi_label=True`), used for mAP.
     pub fn validation() -> Self {
-        Self { conf: 0.001, labels: LabelMode::MultiLabel, ..Self::default() }
+        Self {
+            conf: 0.001,
+            labels: LabelMode::MultiLabel,
+            ..Self::default()
+        }
     }
 
     /// With another confidence threshold.
@@ -141,8 +152,16 @@ impl HeadShape {
     /// not a detection head (wrong rank, or fewer than 5 rows).
     pub fn from_dims(dims: &[usize]) -> Result<(usize, Self), Error> {
         match *dims {
-            [n, rows, anchors] if rows > 4 => Ok((n, Self { classes: rows - 4, anchors })),
-            _ => Err(Error::NotADetectionHead { dims: dims.to_vec() }),
+            [n, rows, anchors] if rows > 4 => Ok((
+                n,
+                Self {
+                    classes: rows - 4,
+                    anchors,
+                },
+            )),
+            _ => Err(Error::NotADetectionHead {
+                dims: dims.to_vec(),
+            }),
         }
     }
 }
@@ -179,7 +198,10 @@ impl Postprocessor {
     /// A post-processor with the given thresholds.
     pub fn new(config: PostprocessConfig) -> Result<Self, Error> {
         config.check()?;
-        Ok(Self { config, ..Self::default() })
+        Ok(Self {
+            config,
+            ..Self::default()
+        })
     }
 
     /// Its thresholds.
@@ -195,16 +217,32 @@ impl Postprocessor {
     ///
     /// # Errors
     /// [`Error::HeadLength`] when `head.len()` is not `(4 + nc) * A`.
-    pub fn run(&mut self, head: &[f32], shape: HeadShape, letterbox: Option<&Letterbox>) -> Result<Vec<Detection>, Error> {
+    pub fn run(
+        &mut self,
+        head: &[f32],
+        shape: HeadShape,
+        letterbox: Option<&Letterbox>,
+    ) -> Result<Vec<Detection>, Error> {
         let mut out = Vec::new();
         self.run_into(head, shape, letterbox, &mut out)?;
         Ok(out)
     }
 
     /// As [`Self::run`], writing into `out` (cleared first) so a caller can reuse its buffer.
-    pub fn run_into(&mut self, head: &[f32], shape: HeadShape, letterbox: Option<&Letterbox>, out: &mut Vec<Detection>) -> Result<(), Error> {
+    pub fn run_into(
+        &mut self,
+        head: &[f32],
+        shape: HeadShape,
+        letterbox: Option<&Letterbox>,
+        out: &mut Vec<Detection>,
+    ) -> Result<(), Error> {
         if head.len() != shape.len() {
-            return Err(Error::HeadLength { expected: shape.len(), got: head.len(), classes: shape.classes, anchors: shape.anchors });
+            return Err(Error::HeadLength {
+                expected: shape.len(),
+                got: head.len(),
+                classes: shape.classes,
+                anchors: shape.anchors,
+            });
         }
         out.clear();
         let a = shape.anchors;
@@ -220,7 +258,12 @@ impl Postprocessor {
                 self.best_class.clear();
                 self.best_class.resize(a, 0);
                 for (c, row) in class_rows().enumerate() {
-                    for ((best, class), &s) in self.best_score.iter_mut().zip(self.best_class.iter_mut()).zip(row) {
+                    for ((best, class), &s) in self
+                        .best_score
+                        .iter_mut()
+                        .zip(self.best_class.iter_mut())
+                        .zip(row)
+                    {
                         if s > *best {
                             *best = s;
                             *class = c as u32;
@@ -234,24 +277,36 @@ impl Postprocessor {
                         .zip(&self.best_class)
                         .enumerate()
                         .filter(|&(_, (&s, _))| s > conf)
-                        .map(|(i, (&score, &class))| Candidate { score, anchor: i as u32, class }),
+                        .map(|(i, (&score, &class))| Candidate {
+                            score,
+                            anchor: i as u32,
+                            class,
+                        }),
                 );
             }
             LabelMode::MultiLabel => {
                 for (c, row) in class_rows().enumerate() {
-                    self.candidates.extend(
-                        row.iter()
-                            .enumerate()
-                            .filter(|&(_, &s)| s > conf)
-                            .map(|(i, &score)| Candidate { score, anchor: i as u32, class: c as u32 }),
-                    );
+                    self.candidates
+                        .extend(row.iter().enumerate().filter(|&(_, &s)| s > conf).map(
+                            |(i, &score)| Candidate {
+                                score,
+                                anchor: i as u32,
+                                class: c as u32,
+                            },
+                        ));
                 }
             }
         }
         // Highest score first; ties by anchor then class so results never depend on the sort.
-        let order = |x: &Candidate, y: &Candidate| y.score.total_cmp(&x.score).then(x.anchor.cmp(&y.anchor)).then(x.class.cmp(&y.class));
+        let order = |x: &Candidate, y: &Candidate| {
+            y.score
+                .total_cmp(&x.score)
+                .then(x.anchor.cmp(&y.anchor))
+                .then(x.class.cmp(&y.class))
+        };
         if self.candidates.len() > self.config.max_nms {
-            self.candidates.select_nth_unstable_by(self.config.max_nms, order);
+            self.candidates
+                .select_nth_unstable_by(self.config.max_nms, order);
             self.candidates.truncate(self.config.max_nms);
         }
         self.candidates.sort_unstable_by(order);
@@ -259,7 +314,12 @@ impl Postprocessor {
         // Greedy NMS: a candidate survives unless it overlaps an already kept box (of its class)
         // by more than the threshold. Kept boxes come out in score order, so stopping at
         // `max_det` equals torchvision's NMS followed by `[:max_det]`.
-        let (cx, cy, w, h) = (&head[..a], &head[a..2 * a], &head[2 * a..3 * a], &head[3 * a..4 * a]);
+        let (cx, cy, w, h) = (
+            &head[..a],
+            &head[a..2 * a],
+            &head[2 * a..3 * a],
+            &head[3 * a..4 * a],
+        );
         let iou_thres = self.config.iou;
         let agnostic = self.config.classes == NmsClasses::Agnostic;
         self.kept.clear();
@@ -269,15 +329,30 @@ impl Postprocessor {
             }
             let i = cand.anchor as usize;
             let (hw, hh) = (w[i] / 2.0, h[i] / 2.0);
-            let bbox = XyxyPx { x1: cx[i] - hw, y1: cy[i] - hh, x2: cx[i] + hw, y2: cy[i] + hh };
+            let bbox = XyxyPx {
+                x1: cx[i] - hw,
+                y1: cy[i] - hh,
+                x2: cx[i] + hw,
+                y2: cy[i] + hh,
+            };
             let class = cand.class as usize;
-            let suppressed = self.kept.iter().any(|k| (agnostic || k.class == class) && iou(&k.bbox, &bbox) > iou_thres);
+            let suppressed = self
+                .kept
+                .iter()
+                .any(|k| (agnostic || k.class == class) && iou(&k.bbox, &bbox) > iou_thres);
             if !suppressed {
-                self.kept.push(Detection { bbox, score: cand.score, class });
+                self.kept.push(Detection {
+                    bbox,
+                    score: cand.score,
+                    class,
+                });
             }
         }
         out.extend(self.kept.iter().map(|d| match letterbox {
-            Some(lb) => Detection { bbox: lb.inverse(d.bbox), ..*d },
+            Some(lb) => Detection {
+                bbox: lb.inverse(d.bbox),
+                ..*d
+            },
             None => *d,
         }));
         Ok(())
@@ -289,15 +364,29 @@ impl Postprocessor {
     /// # Errors
     /// [`Error::HeadLength`] when `head.len()` is not `N * (4 + nc) * A`;
     /// [`Error::LetterboxCount`] when `letterboxes` does not hold `N` entries.
-    pub fn run_batch(&mut self, head: &[f32], images: usize, shape: HeadShape, letterboxes: Option<&[Letterbox]>) -> Result<Vec<Vec<Detection>>, Error> {
+    pub fn run_batch(
+        &mut self,
+        head: &[f32],
+        images: usize,
+        shape: HeadShape,
+        letterboxes: Option<&[Letterbox]>,
+    ) -> Result<Vec<Vec<Detection>>, Error> {
         let per = shape.len();
         if head.len() != images * per {
-            return Err(Error::HeadLength { expected: images * per, got: head.len(), classes: shape.classes, anchors: shape.anchors });
+            return Err(Error::HeadLength {
+                expected: images * per,
+                got: head.len(),
+                classes: shape.classes,
+                anchors: shape.anchors,
+            });
         }
         if let Some(lbs) = letterboxes
             && lbs.len() != images
         {
-            return Err(Error::LetterboxCount { images, letterboxes: lbs.len() });
+            return Err(Error::LetterboxCount {
+                images,
+                letterboxes: lbs.len(),
+            });
         }
         (0..images)
             .map(|n| {
@@ -309,7 +398,12 @@ impl Postprocessor {
 }
 
 /// One image's detections with a throw-away [`Postprocessor`]; see [`Postprocessor::run`].
-pub fn postprocess(head: &[f32], shape: HeadShape, config: PostprocessConfig, letterbox: Option<&Letterbox>) -> Result<Vec<Detection>, Error> {
+pub fn postprocess(
+    head: &[f32],
+    shape: HeadShape,
+    config: PostprocessConfig,
+    letterbox: Option<&Letterbox>,
+) -> Result<Vec<Detection>, Error> {
     Postprocessor::new(config)?.run(head, shape, letterbox)
 }
 
@@ -331,7 +425,13 @@ mod tests {
                 data[(4 + c) * a + i] = v;
             }
         }
-        (data, HeadShape { classes: nc, anchors: a })
+        (
+            data,
+            HeadShape {
+                classes: nc,
+                anchors: a,
+            },
+        )
     }
 
     fn classes_and_scores(d: &[Detection]) -> Vec<(usize, f32)> {
@@ -341,34 +441,68 @@ mod tests {
     #[test]
     fn overlapping_boxes_of_the_same_class_keep_only_the_best() {
         // Two 10x10 boxes shifted by 1 px: IoU = 90 / 110 = 0.818 > 0.7. A far box survives.
-        let (h, s) = head(&[(10.0, 10.0, 10.0, 10.0, &[0.8, 0.0]), (11.0, 10.0, 10.0, 10.0, &[0.9, 0.0]), (50.0, 50.0, 10.0, 10.0, &[0.5, 0.0])]);
+        let (h, s) = head(&[
+            (10.0, 10.0, 10.0, 10.0, &[0.8, 0.0]),
+            (11.0, 10.0, 10.0, 10.0, &[0.9, 0.0]),
+            (50.0, 50.0, 10.0, 10.0, &[0.5, 0.0]),
+        ]);
         let d = postprocess(&h, s, PostprocessConfig::default(), None).unwrap();
         assert_eq!(classes_and_scores(&d), vec![(0, 0.9), (0, 0.5)]);
-        assert_eq!(d[0].bbox, XyxyPx { x1: 6.0, y1: 5.0, x2: 16.0, y2: 15.0 });
+        assert_eq!(
+            d[0].bbox,
+            XyxyPx {
+                x1: 6.0,
+                y1: 5.0,
+                x2: 16.0,
+                y2: 15.0
+            }
+        );
     }
 
     #[test]
     fn overlapping_boxes_of_different_classes_both_survive_unless_agnostic() {
-        let (h, s) = head(&[(10.0, 10.0, 10.0, 10.0, &[0.8, 0.1]), (11.0, 10.0, 10.0, 10.0, &[0.1, 0.9])]);
+        let (h, s) = head(&[
+            (10.0, 10.0, 10.0, 10.0, &[0.8, 0.1]),
+            (11.0, 10.0, 10.0, 10.0, &[0.1, 0.9]),
+        ]);
         let aware = postprocess(&h, s, PostprocessConfig::default(), None).unwrap();
         assert_eq!(classes_and_scores(&aware), vec![(1, 0.9), (0, 0.8)]);
-        let agnostic = PostprocessConfig { classes: NmsClasses::Agnostic, ..Default::default() };
-        assert_eq!(classes_and_scores(&postprocess(&h, s, agnostic, None).unwrap()), vec![(1, 0.9)]);
+        let agnostic = PostprocessConfig {
+            classes: NmsClasses::Agnostic,
+            ..Default::default()
+        };
+        assert_eq!(
+            classes_and_scores(&postprocess(&h, s, agnostic, None).unwrap()),
+            vec![(1, 0.9)]
+        );
     }
 
     #[test]
     fn iou_exactly_at_the_threshold_does_not_suppress() {
         // 10x10 boxes shifted by 5 px: IoU = 50 / 150 = 1/3 (minus the 1e-7 epsilon).
-        let (h, s) = head(&[(10.0, 10.0, 10.0, 10.0, &[0.9]), (15.0, 10.0, 10.0, 10.0, &[0.8])]);
-        let at = PostprocessConfig { iou: 1.0 / 3.0, ..Default::default() };
+        let (h, s) = head(&[
+            (10.0, 10.0, 10.0, 10.0, &[0.9]),
+            (15.0, 10.0, 10.0, 10.0, &[0.8]),
+        ]);
+        let at = PostprocessConfig {
+            iou: 1.0 / 3.0,
+            ..Default::default()
+        };
         assert_eq!(postprocess(&h, s, at, None).unwrap().len(), 2);
-        let below = PostprocessConfig { iou: 0.33, ..Default::default() };
+        let below = PostprocessConfig {
+            iou: 0.33,
+            ..Default::default()
+        };
         assert_eq!(postprocess(&h, s, below, None).unwrap().len(), 1);
     }
 
     #[test]
     fn confidence_filter_is_strict_and_drops_nan() {
-        let (h, s) = head(&[(10.0, 10.0, 4.0, 4.0, &[0.25]), (30.0, 10.0, 4.0, 4.0, &[0.2501]), (50.0, 10.0, 4.0, 4.0, &[f32::NAN])]);
+        let (h, s) = head(&[
+            (10.0, 10.0, 4.0, 4.0, &[0.25]),
+            (30.0, 10.0, 4.0, 4.0, &[0.2501]),
+            (50.0, 10.0, 4.0, 4.0, &[f32::NAN]),
+        ]);
         let d = postprocess(&h, s, PostprocessConfig::default(), None).unwrap();
         assert_eq!(classes_and_scores(&d), vec![(0, 0.2501)]);
     }
@@ -376,19 +510,48 @@ mod tests {
     #[test]
     fn max_det_keeps_the_highest_scores() {
         // Five disjoint boxes, scores 0.5..0.9; keep the top 3.
-        let rows: Vec<(f32, f32, f32, f32, &[f32])> =
-            [0.5f32, 0.9, 0.7, 0.6, 0.8].iter().enumerate().map(|(i, s)| (i as f32 * 20.0 + 5.0, 5.0, 4.0, 4.0, std::slice::from_ref(s))).collect();
+        let rows: Vec<(f32, f32, f32, f32, &[f32])> = [0.5f32, 0.9, 0.7, 0.6, 0.8]
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                (
+                    i as f32 * 20.0 + 5.0,
+                    5.0,
+                    4.0,
+                    4.0,
+                    std::slice::from_ref(s),
+                )
+            })
+            .collect();
         let (h, s) = head(&rows);
-        let cfg = PostprocessConfig { max_det: 3, ..Default::default() };
-        assert_eq!(classes_and_scores(&postprocess(&h, s, cfg, None).unwrap()), vec![(0, 0.9), (0, 0.8), (0, 0.7)]);
-        let cfg = PostprocessConfig { max_nms: 2, ..Default::default() };
-        assert_eq!(classes_and_scores(&postprocess(&h, s, cfg, None).unwrap()), vec![(0, 0.9), (0, 0.8)]);
+        let cfg = PostprocessConfig {
+            max_det: 3,
+            ..Default::default()
+        };
+        assert_eq!(
+            classes_and_scores(&postprocess(&h, s, cfg, None).unwrap()),
+            vec![(0, 0.9), (0, 0.8), (0, 0.7)]
+        );
+        let cfg = PostprocessConfig {
+            max_nms: 2,
+            ..Default::default()
+        };
+        assert_eq!(
+            classes_and_scores(&postprocess(&h, s, cfg, None).unwrap()),
+            vec![(0, 0.9), (0, 0.8)]
+        );
     }
 
     #[test]
     fn multi_label_proposes_every_class_above_the_threshold() {
         let (h, s) = head(&[(10.0, 10.0, 10.0, 10.0, &[0.6, 0.3, 0.0005])]);
-        let best = postprocess(&h, s, PostprocessConfig::validation().with_labels(LabelMode::BestClass), None).unwrap();
+        let best = postprocess(
+            &h,
+            s,
+            PostprocessConfig::validation().with_labels(LabelMode::BestClass),
+            None,
+        )
+        .unwrap();
         assert_eq!(classes_and_scores(&best), vec![(0, 0.6)]);
         let multi = postprocess(&h, s, PostprocessConfig::validation(), None).unwrap();
         assert_eq!(classes_and_scores(&multi), vec![(0, 0.6), (1, 0.3)]);
@@ -399,53 +562,134 @@ mod tests {
         // A 200x100 image into 64x64: scale 0.32, resized 64x32, padding 16 on top.
         let lb = Letterbox::fit((200, 100), (64, 64), true);
         assert_eq!((lb.scale, lb.pad_x, lb.pad_y), (0.32, 0.0, 16.0));
-        let orig = XyxyPx { x1: 50.0, y1: 25.0, x2: 150.0, y2: 75.0 };
+        let orig = XyxyPx {
+            x1: 50.0,
+            y1: 25.0,
+            x2: 150.0,
+            y2: 75.0,
+        };
         let input = lb.forward(orig);
-        let (cx, cy, w, h) = ((input.x1 + input.x2) / 2.0, (input.y1 + input.y2) / 2.0, input.x2 - input.x1, input.y2 - input.y1);
+        let (cx, cy, w, h) = (
+            (input.x1 + input.x2) / 2.0,
+            (input.y1 + input.y2) / 2.0,
+            input.x2 - input.x1,
+            input.y2 - input.y1,
+        );
         // A second box spills over the top padding into negative original y: clipped to 0.
         let (head_data, s) = head(&[(cx, cy, w, h, &[0.9]), (10.0, 16.0, 8.0, 8.0, &[0.8])]);
         let d = postprocess(&head_data, s, PostprocessConfig::default(), Some(&lb)).unwrap();
         let close = |a: f32, b: f32| (a - b).abs() < 1e-3;
         let b = d[0].bbox;
-        assert!(close(b.x1, 50.0) && close(b.y1, 25.0) && close(b.x2, 150.0) && close(b.y2, 75.0), "{b:?}");
+        assert!(
+            close(b.x1, 50.0) && close(b.y1, 25.0) && close(b.x2, 150.0) && close(b.y2, 75.0),
+            "{b:?}"
+        );
         // (10 - 4) / 0.32 = 18.75, (16 - 4 - 16) / 0.32 < 0 -> 0, (14) / 0.32 = 43.75, 4 / 0.32 = 12.5
         let b = d[1].bbox;
-        assert!(close(b.x1, 18.75) && b.y1 == 0.0 && close(b.x2, 43.75) && close(b.y2, 12.5), "{b:?}");
+        assert!(
+            close(b.x1, 18.75) && b.y1 == 0.0 && close(b.x2, 43.75) && close(b.y2, 12.5),
+            "{b:?}"
+        );
     }
 
     #[test]
     fn batches_are_processed_per_image() {
-        let (h1, s) = head(&[(10.0, 10.0, 4.0, 4.0, &[0.9, 0.0]), (30.0, 10.0, 4.0, 4.0, &[0.0, 0.1])]);
-        let (h2, _) = head(&[(10.0, 10.0, 4.0, 4.0, &[0.0, 0.3]), (30.0, 10.0, 4.0, 4.0, &[0.0, 0.7])]);
+        let (h1, s) = head(&[
+            (10.0, 10.0, 4.0, 4.0, &[0.9, 0.0]),
+            (30.0, 10.0, 4.0, 4.0, &[0.0, 0.1]),
+        ]);
+        let (h2, _) = head(&[
+            (10.0, 10.0, 4.0, 4.0, &[0.0, 0.3]),
+            (30.0, 10.0, 4.0, 4.0, &[0.0, 0.7]),
+        ]);
         let both: Vec<f32> = h1.iter().chain(&h2).copied().collect();
         let mut p = Postprocessor::new(PostprocessConfig::default()).unwrap();
         let out = p.run_batch(&both, 2, s, None).unwrap();
         assert_eq!(classes_and_scores(&out[0]), vec![(0, 0.9)]);
         assert_eq!(classes_and_scores(&out[1]), vec![(1, 0.7), (1, 0.3)]);
-        assert!(matches!(p.run_batch(&both, 3, s, None), Err(Error::HeadLength { .. })));
+        assert!(matches!(
+            p.run_batch(&both, 3, s, None),
+            Err(Error::HeadLength { .. })
+        ));
         let lb = Letterbox::fit((64, 64), (64, 64), true);
-        assert!(matches!(p.run_batch(&both, 2, s, Some(&[lb])), Err(Error::LetterboxCount { images: 2, letterboxes: 1 })));
+        assert!(matches!(
+            p.run_batch(&both, 2, s, Some(&[lb])),
+            Err(Error::LetterboxCount {
+                images: 2,
+                letterboxes: 1
+            })
+        ));
     }
 
     #[test]
     fn shapes_that_are_not_a_detection_head_are_refused() {
-        assert_eq!(HeadShape::from_dims(&[2, 6, 8400]).unwrap(), (2, HeadShape { classes: 2, anchors: 8400 }));
-        assert!(matches!(HeadShape::from_dims(&[1, 4, 8400]), Err(Error::NotADetectionHead { .. })));
-        assert!(matches!(HeadShape::from_dims(&[6, 8400]), Err(Error::NotADetectionHead { .. })));
-        let err = postprocess(&[0.0; 5], HeadShape { classes: 2, anchors: 1 }, PostprocessConfig::default(), None).unwrap_err();
+        assert_eq!(
+            HeadShape::from_dims(&[2, 6, 8400]).unwrap(),
+            (
+                2,
+                HeadShape {
+                    classes: 2,
+                    anchors: 8400
+                }
+            )
+        );
+        assert!(matches!(
+            HeadShape::from_dims(&[1, 4, 8400]),
+            Err(Error::NotADetectionHead { .. })
+        ));
+        assert!(matches!(
+            HeadShape::from_dims(&[6, 8400]),
+            Err(Error::NotADetectionHead { .. })
+        ));
+        let err = postprocess(
+            &[0.0; 5],
+            HeadShape {
+                classes: 2,
+                anchors: 1,
+            },
+            PostprocessConfig::default(),
+            None,
+        )
+        .unwrap_err();
         assert!(err.to_string().contains("6"), "{err}");
-        assert!(Postprocessor::new(PostprocessConfig { conf: 1.5, ..Default::default() }).is_err());
+        assert!(
+            Postprocessor::new(PostprocessConfig {
+                conf: 1.5,
+                ..Default::default()
+            })
+            .is_err()
+        );
     }
 
     #[test]
     fn iou_of_known_boxes() {
-        let a = XyxyPx { x1: 0.0, y1: 0.0, x2: 10.0, y2: 10.0 };
-        let b = XyxyPx { x1: 5.0, y1: 0.0, x2: 15.0, y2: 10.0 };
+        let a = XyxyPx {
+            x1: 0.0,
+            y1: 0.0,
+            x2: 10.0,
+            y2: 10.0,
+        };
+        let b = XyxyPx {
+            x1: 5.0,
+            y1: 0.0,
+            x2: 15.0,
+            y2: 10.0,
+        };
         assert!((iou(&a, &b) - 1.0 / 3.0).abs() < 1e-6);
         assert!((iou(&a, &a) - 1.0).abs() < 1e-6);
-        let far = XyxyPx { x1: 20.0, y1: 20.0, x2: 30.0, y2: 30.0 };
+        let far = XyxyPx {
+            x1: 20.0,
+            y1: 20.0,
+            x2: 30.0,
+            y2: 30.0,
+        };
         assert_eq!(iou(&a, &far), 0.0);
-        let empty = XyxyPx { x1: 1.0, y1: 1.0, x2: 1.0, y2: 1.0 };
+        let empty = XyxyPx {
+            x1: 1.0,
+            y1: 1.0,
+            x2: 1.0,
+            y2: 1.0,
+        };
         assert_eq!(iou(&empty, &empty), 0.0);
     }
 }

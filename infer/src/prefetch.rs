@@ -61,7 +61,8 @@ impl DecodeAhead {
                     let image = preprocess::decode(&path);
                     let input = match (&image, size) {
                         (Ok(img), Some(s)) => {
-                            let (input, mut boxes) = preprocess::prepare_batch(std::slice::from_ref(img), s);
+                            let (input, mut boxes) =
+                                preprocess::prepare_batch(std::slice::from_ref(img), s);
                             boxes.pop().map(|b| (input, b))
                         }
                         _ => None,
@@ -72,7 +73,10 @@ impl DecodeAhead {
                 }
             })
             .ok();
-        Self { rx: Some(rx), worker }
+        Self {
+            rx: Some(rx),
+            worker,
+        }
     }
 }
 
@@ -117,14 +121,19 @@ mod tests {
         let mut files = Vec::new();
         for i in 0..5u8 {
             let p = dir.path().join(format!("{i}.png"));
-            RgbImage::from_pixel(12 + u32::from(i), 11, image::Rgb([i, 0, 0])).save(&p).unwrap();
+            RgbImage::from_pixel(12 + u32::from(i), 11, image::Rgb([i, 0, 0]))
+                .save(&p)
+                .unwrap();
             files.push(p);
         }
         let broken = dir.path().join("broken.jpg");
         std::fs::write(&broken, b"not a jpeg").unwrap();
         files.insert(2, broken.clone());
         let got: Vec<_> = DecodeAhead::new(files.clone(), 2).collect();
-        assert_eq!(got.iter().map(|d| d.path.clone()).collect::<Vec<_>>(), files);
+        assert_eq!(
+            got.iter().map(|d| d.path.clone()).collect::<Vec<_>>(),
+            files
+        );
         assert_eq!(got[0].image.as_ref().unwrap().width(), 12);
         assert_eq!(got[5].image.as_ref().unwrap().width(), 16);
         assert!(got.iter().all(|d| d.input.is_none()));
@@ -134,11 +143,15 @@ mod tests {
         for d in DecodeAhead::letterboxed(files.clone(), 2, (32, 32)) {
             match (&d.image, &d.input) {
                 (Ok(img), Some((input, letterbox))) => {
-                    let (want, boxes) = preprocess::prepare_batch(std::slice::from_ref(img), (32, 32));
+                    let (want, boxes) =
+                        preprocess::prepare_batch(std::slice::from_ref(img), (32, 32));
                     assert_eq!((input, letterbox), (&want, &boxes[0]));
                 }
                 (Err(_), None) => assert_eq!(d.path, broken),
-                _ => panic!("{}: an image without its input or the reverse", d.path.display()),
+                _ => panic!(
+                    "{}: an image without its input or the reverse",
+                    d.path.display()
+                ),
             }
         }
         // Taking one and dropping the rest must not hang.

@@ -26,12 +26,18 @@ pub struct Prepared {
 /// # Errors
 /// [`Error::Image`] naming the file.
 pub fn decode(path: &Path) -> Result<RgbImage, Error> {
-    gazegate_dataset::load_rgb(path).map_err(|e| Error::Image { path: path.to_path_buf(), reason: e.to_string() })
+    gazegate_dataset::load_rgb(path).map_err(|e| Error::Image {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })
 }
 
 /// Decode image bytes, naming `path` in errors.
 pub fn decode_bytes(bytes: &[u8], path: &Path) -> Result<RgbImage, Error> {
-    gazegate_dataset::decode_rgb(bytes, path).map_err(|e| Error::Image { path: path.to_path_buf(), reason: e.to_string() })
+    gazegate_dataset::decode_rgb(bytes, path).map_err(|e| Error::Image {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })
 }
 
 /// Letterbox into a `size` (`(w, h)`) input (Ultralytics `LetterBox` with `auto=False`, as in
@@ -47,7 +53,9 @@ pub fn to_nchw(images: &[&RgbImage]) -> Vec<f32> {
     let per_image = 3 * (w * h) as usize;
     let mut out = vec![0f32; images.len() * per_image];
     if per_image > 0 {
-        out.par_chunks_mut(per_image).zip(images.par_iter()).for_each(|(dst, img)| gazegate_dataset::planar_into(img, dst));
+        out.par_chunks_mut(per_image)
+            .zip(images.par_iter())
+            .for_each(|(dst, img)| gazegate_dataset::planar_into(img, dst));
     }
     out
 }
@@ -63,7 +71,12 @@ thread_local! {
 /// (`gazegate_dataset::letterbox_planar`).
 pub fn prepare_batch(images: &[RgbImage], size: (u32, u32)) -> (Vec<f32>, Vec<Letterbox>) {
     let mut input = Vec::with_capacity(images.len() * 3 * size.0 as usize * size.1 as usize);
-    let letterboxes = RESIZER.with_borrow_mut(|resizer| images.iter().map(|img| gazegate_dataset::letterbox_planar(resizer, img, size, &mut input)).collect());
+    let letterboxes = RESIZER.with_borrow_mut(|resizer| {
+        images
+            .iter()
+            .map(|img| gazegate_dataset::letterbox_planar(resizer, img, size, &mut input))
+            .collect()
+    });
     (input, letterboxes)
 }
 
@@ -101,7 +114,13 @@ mod tests {
 
     #[test]
     fn nchw_is_planar_rgb_over_255() {
-        let img = RgbImage::from_fn(2, 1, |x, _| if x == 0 { Rgb([255, 0, 51]) } else { Rgb([0, 102, 0]) });
+        let img = RgbImage::from_fn(2, 1, |x, _| {
+            if x == 0 {
+                Rgb([255, 0, 51])
+            } else {
+                Rgb([0, 102, 0])
+            }
+        });
         let v = to_nchw(&[&img]);
         assert_eq!(v, vec![1.0, 0.0, 0.0, 0.4, 0.2, 0.0]);
     }

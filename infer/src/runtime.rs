@@ -28,7 +28,9 @@ pub fn cache_dir() -> PathBuf {
     let base = std::env::var_os("GAZEGATE_CACHE")
         .map(PathBuf::from)
         .or_else(|| std::env::var_os("XDG_CACHE_HOME").map(|d| PathBuf::from(d).join("gazegate")))
-        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache").join("gazegate")))
+        .or_else(|| {
+            std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache").join("gazegate"))
+        })
         .unwrap_or_else(|| PathBuf::from(".cache/gazegate"));
     base.join("onnxruntime").join(ORT_VERSION)
 }
@@ -73,7 +75,10 @@ pub fn locate() -> Result<LibrarySource, Error> {
         if p.is_file() {
             return Ok(LibrarySource::Environment(p));
         }
-        return Err(Error::OnnxRuntimeMissing { looked: vec![p], hint: format!("{DYLIB_ENV} names a file that does not exist") });
+        return Err(Error::OnnxRuntimeMissing {
+            looked: vec![p],
+            hint: format!("{DYLIB_ENV} names a file that does not exist"),
+        });
     }
     let cached = library_in(&cache_dir());
     if cached.is_file() {
@@ -81,7 +86,9 @@ pub fn locate() -> Result<LibrarySource, Error> {
     }
     Err(Error::OnnxRuntimeMissing {
         looked: vec![cached],
-        hint: format!("run scripts/onnxruntime (installs the onnxruntime {ORT_VERSION} wheel from PyPI into that folder) or set {DYLIB_ENV} to a libonnxruntime {ORT_VERSION} or newer"),
+        hint: format!(
+            "run scripts/onnxruntime (installs the onnxruntime {ORT_VERSION} wheel from PyPI into that folder) or set {DYLIB_ENV} to a libonnxruntime {ORT_VERSION} or newer"
+        ),
     })
 }
 
@@ -96,13 +103,29 @@ pub fn install() -> Result<PathBuf, Error> {
     }
     let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
     let status = std::process::Command::new(&python)
-        .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", "--no-deps", "--only-binary=:all:", "--target"])
+        .args([
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--disable-pip-version-check",
+            "--no-deps",
+            "--only-binary=:all:",
+            "--target",
+        ])
         .arg(&dir)
         .arg(format!("onnxruntime=={ORT_VERSION}"))
         .status()
-        .map_err(|e| Error::OnnxRuntimeInstall { reason: format!("cannot run {python}: {e}") })?;
+        .map_err(|e| Error::OnnxRuntimeInstall {
+            reason: format!("cannot run {python}: {e}"),
+        })?;
     if !status.success() || !lib.is_file() {
-        return Err(Error::OnnxRuntimeInstall { reason: format!("{python} -m pip install onnxruntime=={ORT_VERSION} into {} failed ({status})", dir.display()) });
+        return Err(Error::OnnxRuntimeInstall {
+            reason: format!(
+                "{python} -m pip install onnxruntime=={ORT_VERSION} into {} failed ({status})",
+                dir.display()
+            ),
+        });
     }
     Ok(lib)
 }
@@ -113,8 +136,14 @@ static ENVIRONMENT: OnceLock<Result<ort::environment::Environment, String>> = On
 pub(crate) fn environment() -> Result<&'static ort::environment::Environment, Error> {
     let env = ENVIRONMENT.get_or_init(|| {
         let source = locate().map_err(|e| e.to_string())?;
-        let builder = ort::init_from(source.path()).map_err(|e| format!("{}: {e}", source.path().display()))?;
-        builder.with_name("gazegate").build().map_err(|e| format!("creating the ONNX Runtime environment: {e}"))
+        let builder = ort::init_from(source.path())
+            .map_err(|e| format!("{}: {e}", source.path().display()))?;
+        builder
+            .with_name("gazegate")
+            .build()
+            .map_err(|e| format!("creating the ONNX Runtime environment: {e}"))
     });
-    env.as_ref().map_err(|reason| Error::OnnxRuntime { reason: reason.clone() })
+    env.as_ref().map_err(|reason| Error::OnnxRuntime {
+        reason: reason.clone(),
+    })
 }

@@ -65,7 +65,12 @@ pub struct SessionConfig {
 
 impl Default for SessionConfig {
     fn default() -> Self {
-        Self { intra_threads: 2, spinning: false, optimization: Optimization::All, provider: Provider::Cpu }
+        Self {
+            intra_threads: 2,
+            spinning: false,
+            optimization: Optimization::All,
+            provider: Provider::Cpu,
+        }
     }
 }
 
@@ -102,7 +107,11 @@ pub struct ModelInfo {
 impl ModelInfo {
     /// The name of a class (`class<i>` when the model has no names).
     pub fn class_name(&self, class: usize) -> String {
-        self.metadata.names.get(class).cloned().unwrap_or_else(|| format!("class{class}"))
+        self.metadata
+            .names
+            .get(class)
+            .cloned()
+            .unwrap_or_else(|| format!("class{class}"))
     }
 }
 
@@ -125,12 +134,17 @@ pub struct Detector {
 
 impl std::fmt::Debug for Detector {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Detector").field("info", &self.info).finish_non_exhaustive()
+        f.debug_struct("Detector")
+            .field("info", &self.info)
+            .finish_non_exhaustive()
     }
 }
 
 fn ort_err(path: &Path) -> impl Fn(String) -> Error + '_ {
-    move |reason| Error::Model { path: path.to_path_buf(), reason }
+    move |reason| Error::Model {
+        path: path.to_path_buf(),
+        reason,
+    }
 }
 
 impl Detector {
@@ -142,7 +156,10 @@ impl Detector {
     /// [`Error::NotADetectionModel`] when its output is not `[N, 4 + nc, A]`.
     pub fn open(path: impl AsRef<Path>, config: SessionConfig) -> Result<Self, Error> {
         let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+        let bytes = std::fs::read(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Self::from_bytes(&bytes, path, config)
     }
 
@@ -150,7 +167,10 @@ impl Detector {
     pub fn from_bytes(bytes: &[u8], path: &Path, config: SessionConfig) -> Result<Self, Error> {
         let session = build(bytes, path, config)?;
         let info = inspect(&session, path)?;
-        Ok(Self { session: Mutex::new(session), info })
+        Ok(Self {
+            session: Mutex::new(session),
+            info,
+        })
     }
 
     /// What the model takes and gives.
@@ -179,7 +199,10 @@ impl Detector {
         let [h, w] = self.info.imgsz;
         let per_image = 3 * h * w;
         if input.len() != n * per_image {
-            return Err(Error::InputSize { expected: n * per_image, got: input.len() });
+            return Err(Error::InputSize {
+                expected: n * per_image,
+                got: input.len(),
+            });
         }
         let chunk = match self.info.batch {
             InputBatch::Fixed(b) => b,
@@ -202,15 +225,28 @@ impl Detector {
                 slice
             };
             let shape = [chunk as i64, 3, h as i64, w as i64];
-            let tensor = TensorRef::from_array_view((shape, data)).map_err(|e| Error::Inference { path: self.info.path.clone(), reason: e.to_string() })?;
+            let tensor =
+                TensorRef::from_array_view((shape, data)).map_err(|e| Error::Inference {
+                    path: self.info.path.clone(),
+                    reason: e.to_string(),
+                })?;
             let outputs = session
                 .run(ort::inputs![self.info.input.as_str() => tensor])
-                .map_err(|e| Error::Inference { path: self.info.path.clone(), reason: e.to_string() })?;
+                .map_err(|e| Error::Inference {
+                    path: self.info.path.clone(),
+                    reason: e.to_string(),
+                })?;
             let (shape, values) = outputs[self.info.output.as_str()]
                 .try_extract_tensor::<f32>()
-                .map_err(|e| Error::Inference { path: self.info.path.clone(), reason: e.to_string() })?;
+                .map_err(|e| Error::Inference {
+                    path: self.info.path.clone(),
+                    reason: e.to_string(),
+                })?;
             let d: Vec<usize> = shape.iter().map(|&v| v.max(0) as usize).collect();
-            let (_, head) = HeadShape::from_dims(&d).map_err(|_| Error::NotADetectionModel { path: self.info.path.clone(), reason: format!("output {:?} at run time", d) })?;
+            let (_, head) = HeadShape::from_dims(&d).map_err(|_| Error::NotADetectionModel {
+                path: self.info.path.clone(),
+                reason: format!("output {:?} at run time", d),
+            })?;
             out.extend_from_slice(&values[..take * head.len()]);
             dims = [0, 4 + head.classes, head.anchors];
         }
@@ -219,40 +255,80 @@ impl Detector {
     }
 
     /// Detect objects in decoded images; boxes in each image's own pixels.
-    pub fn detect(&self, images: &[RgbImage], post: &PostprocessConfig) -> Result<Vec<Vec<Detection>>, Error> {
+    pub fn detect(
+        &self,
+        images: &[RgbImage],
+        post: &PostprocessConfig,
+    ) -> Result<Vec<Vec<Detection>>, Error> {
         Ok(self.detect_timed(images, post)?.0)
     }
 
     /// [`Detector::detect`] with the time of each stage.
-    pub fn detect_timed(&self, images: &[RgbImage], post: &PostprocessConfig) -> Result<(Vec<Vec<Detection>>, StageTimes), Error> {
+    pub fn detect_timed(
+        &self,
+        images: &[RgbImage],
+        post: &PostprocessConfig,
+    ) -> Result<(Vec<Vec<Detection>>, StageTimes), Error> {
         let t = Instant::now();
         let (input, letterboxes) = self.prepare(images);
         let letterbox = t.elapsed();
         let (detections, infer, postprocess) = self.run_prepared(&input, &letterboxes, post)?;
-        Ok((detections, StageTimes { letterbox, infer, postprocess }))
+        Ok((
+            detections,
+            StageTimes {
+                letterbox,
+                infer,
+                postprocess,
+            },
+        ))
     }
 
     /// Detect objects in images already prepared: `input` is [`Detector::prepare`]'s (or
     /// [`preprocess::prepare_batch`]'s at [`Detector::input_size`]) NCHW values of
     /// `letterboxes.len()` images.
-    pub fn detect_prepared(&self, input: &[f32], letterboxes: &[gazegate_dataset::Letterbox], post: &PostprocessConfig) -> Result<Vec<Vec<Detection>>, Error> {
+    pub fn detect_prepared(
+        &self,
+        input: &[f32],
+        letterboxes: &[gazegate_dataset::Letterbox],
+        post: &PostprocessConfig,
+    ) -> Result<Vec<Vec<Detection>>, Error> {
         Ok(self.run_prepared(input, letterboxes, post)?.0)
     }
 
     /// [`Detector::detect_prepared`] with the time of its stages (`letterbox` is zero).
-    pub fn detect_prepared_timed(&self, input: &[f32], letterboxes: &[gazegate_dataset::Letterbox], post: &PostprocessConfig) -> Result<(Vec<Vec<Detection>>, StageTimes), Error> {
+    pub fn detect_prepared_timed(
+        &self,
+        input: &[f32],
+        letterboxes: &[gazegate_dataset::Letterbox],
+        post: &PostprocessConfig,
+    ) -> Result<(Vec<Vec<Detection>>, StageTimes), Error> {
         let (detections, infer, postprocess) = self.run_prepared(input, letterboxes, post)?;
-        Ok((detections, StageTimes { letterbox: Duration::ZERO, infer, postprocess }))
+        Ok((
+            detections,
+            StageTimes {
+                letterbox: Duration::ZERO,
+                infer,
+                postprocess,
+            },
+        ))
     }
 
-    fn run_prepared(&self, input: &[f32], letterboxes: &[gazegate_dataset::Letterbox], post: &PostprocessConfig) -> Result<(Vec<Vec<Detection>>, Duration, Duration), Error> {
+    fn run_prepared(
+        &self,
+        input: &[f32],
+        letterboxes: &[gazegate_dataset::Letterbox],
+        post: &PostprocessConfig,
+    ) -> Result<(Vec<Vec<Detection>>, Duration, Duration), Error> {
         let n = letterboxes.len();
         let t = Instant::now();
         let (head, dims) = self.run_raw(input, n)?;
         let infer = t.elapsed();
         let t = Instant::now();
         let mut post = Postprocessor::new(*post)?;
-        let shape = HeadShape { classes: dims[1] - 4, anchors: dims[2] };
+        let shape = HeadShape {
+            classes: dims[1] - 4,
+            anchors: dims[2],
+        };
         let detections = post.run_batch(&head, n, shape, Some(letterboxes))?;
         Ok((detections, infer, t.elapsed()))
     }
@@ -274,15 +350,28 @@ pub(crate) fn build(bytes: &[u8], path: &Path, config: SessionConfig) -> Result<
         Optimization::All => GraphOptimizationLevel::Level3,
     };
     let builder = Session::builder(env).map_err(|e| err(e.to_string()))?;
-    let builder = builder.with_optimization_level(level).map_err(|e| err(e.to_string()))?;
-    let builder = builder.with_intra_threads(config.intra_threads.max(1)).map_err(|e| err(e.to_string()))?;
-    let builder = builder.with_intra_op_spinning(config.spinning).map_err(|e| err(e.to_string()))?;
-    let builder = builder.with_inter_op_spinning(false).map_err(|e| err(e.to_string()))?;
+    let builder = builder
+        .with_optimization_level(level)
+        .map_err(|e| err(e.to_string()))?;
+    let builder = builder
+        .with_intra_threads(config.intra_threads.max(1))
+        .map_err(|e| err(e.to_string()))?;
+    let builder = builder
+        .with_intra_op_spinning(config.spinning)
+        .map_err(|e| err(e.to_string()))?;
+    let builder = builder
+        .with_inter_op_spinning(false)
+        .map_err(|e| err(e.to_string()))?;
     let mut builder = register_provider(builder, config.provider).map_err(&err)?;
-    builder.commit_from_memory(bytes).map_err(|e| err(format!("not a loadable ONNX model: {e}")))
+    builder
+        .commit_from_memory(bytes)
+        .map_err(|e| err(format!("not a loadable ONNX model: {e}")))
 }
 
-fn register_provider(builder: ort::session::builder::SessionBuilder, provider: Provider) -> Result<ort::session::builder::SessionBuilder, String> {
+fn register_provider(
+    builder: ort::session::builder::SessionBuilder,
+    provider: Provider,
+) -> Result<ort::session::builder::SessionBuilder, String> {
     match provider {
         Provider::Cpu => Ok(builder),
         #[cfg(feature = "cuda")]
@@ -291,35 +380,61 @@ fn register_provider(builder: ort::session::builder::SessionBuilder, provider: P
             .map_err(|e| format!("registering CUDA: {e}")),
         #[cfg(feature = "tensorrt")]
         Provider::TensorRt => builder
-            .with_execution_providers([ort::ep::TensorRT::default().build().error_on_failure(), ort::ep::CUDA::default().build()])
+            .with_execution_providers([
+                ort::ep::TensorRT::default().build().error_on_failure(),
+                ort::ep::CUDA::default().build(),
+            ])
             .map_err(|e| format!("registering TensorRT: {e}")),
     }
 }
 
 /// Read input/output layout and metadata, refusing anything that is not a YOLO detector.
 fn inspect(session: &Session, path: &Path) -> Result<ModelInfo, Error> {
-    let not_det = |reason: String| Error::NotADetectionModel { path: path.to_path_buf(), reason };
+    let not_det = |reason: String| Error::NotADetectionModel {
+        path: path.to_path_buf(),
+        reason,
+    };
     let [input] = session.inputs() else {
-        return Err(not_det(format!("{} inputs, expected one image input", session.inputs().len())));
+        return Err(not_det(format!(
+            "{} inputs, expected one image input",
+            session.inputs().len()
+        )));
     };
     let Some(output) = session.outputs().first() else {
         return Err(not_det("no outputs".into()));
     };
-    let in_dims = tensor_dims(input.dtype()).ok_or_else(|| not_det(format!("input {} is not a float tensor", input.name())))?;
+    let in_dims = tensor_dims(input.dtype())
+        .ok_or_else(|| not_det(format!("input {} is not a float tensor", input.name())))?;
     let [b, c, h, w] = in_dims[..] else {
-        return Err(not_det(format!("input {} has shape {in_dims:?}, expected [N, 3, H, W]", input.name())));
+        return Err(not_det(format!(
+            "input {} has shape {in_dims:?}, expected [N, 3, H, W]",
+            input.name()
+        )));
     };
     if c != 3 {
-        return Err(not_det(format!("input {} has {c} channels, expected 3", input.name())));
+        return Err(not_det(format!(
+            "input {} has {c} channels, expected 3",
+            input.name()
+        )));
     }
-    let out_dims = tensor_dims(output.dtype()).ok_or_else(|| not_det(format!("output {} is not a float tensor", output.name())))?;
+    let out_dims = tensor_dims(output.dtype())
+        .ok_or_else(|| not_det(format!("output {} is not a float tensor", output.name())))?;
     let [_, rows, anchors] = out_dims[..] else {
-        return Err(not_det(format!("output {} has shape {out_dims:?}, expected a detection head [N, 4 + nc, A]", output.name())));
+        return Err(not_det(format!(
+            "output {} has shape {out_dims:?}, expected a detection head [N, 4 + nc, A]",
+            output.name()
+        )));
     };
     if (0..=4).contains(&rows) {
-        return Err(not_det(format!("output {} has {rows} rows, expected 4 box rows plus at least one class", output.name())));
+        return Err(not_det(format!(
+            "output {} has {rows} rows, expected 4 box rows plus at least one class",
+            output.name()
+        )));
     }
-    let md = session.metadata().map_err(|e| Error::Model { path: path.to_path_buf(), reason: format!("reading metadata: {e}") })?;
+    let md = session.metadata().map_err(|e| Error::Model {
+        path: path.to_path_buf(),
+        reason: format!("reading metadata: {e}"),
+    })?;
     let mut props = Vec::new();
     if let Ok(keys) = md.custom_keys() {
         for k in keys {
@@ -328,7 +443,10 @@ fn inspect(session: &Session, path: &Path) -> Result<ModelInfo, Error> {
             }
         }
     }
-    let metadata = parse_metadata(&props).map_err(|reason| Error::Model { path: path.to_path_buf(), reason })?;
+    let metadata = parse_metadata(&props).map_err(|reason| Error::Model {
+        path: path.to_path_buf(),
+        reason,
+    })?;
     if let Some(task) = &metadata.task
         && task != "detect"
     {
@@ -337,19 +455,37 @@ fn inspect(session: &Session, path: &Path) -> Result<ModelInfo, Error> {
     let imgsz = match (h, w, metadata.imgsz) {
         (h, w, _) if h > 0 && w > 0 => [h as usize, w as usize],
         (_, _, Some(sz)) => sz,
-        _ => return Err(not_det("the input height and width are dynamic and the metadata has no imgsz".into())),
+        _ => {
+            return Err(not_det(
+                "the input height and width are dynamic and the metadata has no imgsz".into(),
+            ));
+        }
     };
-    let classes = if rows > 4 { rows as usize - 4 } else if !metadata.names.is_empty() { metadata.names.len() } else {
-        return Err(not_det("the number of output rows is dynamic and the metadata has no names".into()));
+    let classes = if rows > 4 {
+        rows as usize - 4
+    } else if !metadata.names.is_empty() {
+        metadata.names.len()
+    } else {
+        return Err(not_det(
+            "the number of output rows is dynamic and the metadata has no names".into(),
+        ));
     };
     if !metadata.names.is_empty() && metadata.names.len() != classes {
-        return Err(not_det(format!("{} output rows mean {classes} classes, but the metadata names {}", rows, metadata.names.len())));
+        return Err(not_det(format!(
+            "{} output rows mean {classes} classes, but the metadata names {}",
+            rows,
+            metadata.names.len()
+        )));
     }
     Ok(ModelInfo {
         path: path.to_path_buf(),
         input: input.name().to_string(),
         output: output.name().to_string(),
-        batch: if b > 0 { InputBatch::Fixed(b as usize) } else { InputBatch::Dynamic },
+        batch: if b > 0 {
+            InputBatch::Fixed(b as usize)
+        } else {
+            InputBatch::Dynamic
+        },
         imgsz,
         classes,
         anchors: (anchors > 0).then_some(anchors as usize),
@@ -360,7 +496,11 @@ fn inspect(session: &Session, path: &Path) -> Result<ModelInfo, Error> {
 /// Dimensions of a float32 tensor outlet (−1 for dynamic axes); `None` for anything else.
 fn tensor_dims(t: &ValueType) -> Option<Vec<i64>> {
     match t {
-        ValueType::Tensor { ty: ort::value::TensorElementType::Float32, shape, .. } => Some(shape.to_vec()),
+        ValueType::Tensor {
+            ty: ort::value::TensorElementType::Float32,
+            shape,
+            ..
+        } => Some(shape.to_vec()),
         _ => None,
     }
 }

@@ -19,7 +19,10 @@ fn main() {
         config.repeats = 2;
     }
     if let Some(pos) = args.iter().position(|a| a == "--repeats") {
-        config.repeats = args.get(pos + 1).and_then(|s| s.parse().ok()).expect("--repeats N");
+        config.repeats = args
+            .get(pos + 1)
+            .and_then(|s| s.parse().ok())
+            .expect("--repeats N");
     }
     if args.iter().any(|a| a == "--train") {
         config.cases.retain(|c| c.mode == Mode::ForwardBackward);
@@ -37,8 +40,19 @@ fn main() {
         };
         eprintln!(
             "{:?}/{:?} {mode} {}x{} batch {}: median {:.1} ms ({:.2} img/s), CPU {:.0} ms, over {:?}",
-            m.backend, m.path, m.case.imgsz, m.case.imgsz, m.case.batch, m.median_ms, m.images_per_s, m.median_cpu_ms, m.times_ms
+            m.backend,
+            m.path,
+            m.case.imgsz,
+            m.case.imgsz,
+            m.case.batch,
+            m.median_ms,
+            m.images_per_s,
+            m.median_cpu_ms,
+            m.times_ms
         );
     });
-    println!("{}", serde_json::to_string_pretty(&report).expect("report is serialisable"));
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&report).expect("report is serialisable")
+    );
 }

@@ -18,7 +18,11 @@ use burn::tensor::Distribution;
 use burn::tensor::ops::ConvOptions;
 use gazegate_models::ConvConfig;
 use gazegate_models::bench::process_cpu_ms as cpu_ms;
-use gazegate_models::ops::{self, conv_bn_act::{conv_forward, input_grad, weight_grad}, kernels::ConvGeom};
+use gazegate_models::ops::{
+    self,
+    conv_bn_act::{conv_forward, input_grad, weight_grad},
+    kernels::ConvGeom,
+};
 use gazegate_report::bench::median;
 
 /// Runs `a` and `b` alternately `repeats` times after one warm-up each; returns
@@ -39,30 +43,80 @@ fn ab(repeats: usize, mut a: impl FnMut(), mut b: impl FnMut()) -> [f64; 4] {
 }
 
 fn random(shape: [usize; 4]) -> FlexTensor {
-    Tensor::<4>::random(shape, Distribution::Normal(0.0, 1.0), &Device::flex()).try_into_primitive::<Flex>().expect("flex tensor")
+    Tensor::<4>::random(shape, Distribution::Normal(0.0, 1.0), &Device::flex())
+        .try_into_primitive::<Flex>()
+        .expect("flex tensor")
 }
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let repeats = args.iter().position(|a| a == "--repeats").and_then(|i| args.get(i + 1)).and_then(|s| s.parse().ok()).unwrap_or(9);
+    let repeats = args
+        .iter()
+        .position(|a| a == "--repeats")
+        .and_then(|i| args.get(i + 1))
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(9);
     let n = 8;
     // (c_in, c_out, k, s, h): the conv shapes that dominate yolov9-t at 320.
-    let shapes = [(32, 32, 3, 1, 80), (64, 64, 3, 1, 40), (64, 96, 3, 2, 40), (128, 64, 1, 1, 40), (16, 32, 3, 2, 160)];
+    let shapes = [
+        (32, 32, 3, 1, 80),
+        (64, 64, 3, 1, 40),
+        (64, 96, 3, 2, 40),
+        (128, 64, 1, 1, 40),
+        (16, 32, 3, 2, 160),
+    ];
     let mut rows = Vec::new();
     for (c_in, c_out, k, s, h) in shapes {
         let p = k / 2;
-        let g = ConvGeom { c: c_in, h, w: h, k, s, p };
+        let g = ConvGeom {
+            c: c_in,
+            h,
+            w: h,
+            k,
+            s,
+            p,
+        };
         let (ho, wo) = g.out_hw();
         let x = random([n, c_in, h, h]);
         let w = random([c_out, c_in, k, k]);
         let dy = random([n, c_out, ho, wo]);
         let opt = ConvOptions::new([s, s], [p, p], [1, 1], 1);
-        let fwd = ab(repeats, || drop(Flex::conv2d(x.clone(), w.clone(), None, opt.clone())), || drop(conv_forward(&x, &w, g, c_out)));
-        let dx = ab(repeats, || drop(Flex::conv2d_x_backward(x.clone(), w.clone(), dy.clone(), opt.clone())), || drop(input_grad(&w, &dy, g, n, c_out)));
-        let dw = ab(repeats, || drop(Flex::conv2d_weight_backward(x.clone(), w.clone(), dy.clone(), opt.clone())), || drop(weight_grad(&x, &dy, g, c_out)));
+        let fwd = ab(
+            repeats,
+            || drop(Flex::conv2d(x.clone(), w.clone(), None, opt.clone())),
+            || drop(conv_forward(&x, &w, g, c_out)),
+        );
+        let dx = ab(
+            repeats,
+            || {
+                drop(Flex::conv2d_x_backward(
+                    x.clone(),
+                    w.clone(),
+                    dy.clone(),
+                    opt.clone(),
+                ))
+            },
+            || drop(input_grad(&w, &dy, g, n, c_out)),
+        );
+        let dw = ab(
+            repeats,
+            || {
+                drop(Flex::conv2d_weight_backward(
+                    x.clone(),
+                    w.clone(),
+                    dy.clone(),
+                    opt.clone(),
+                ))
+            },
+            || drop(weight_grad(&x, &dy, g, c_out)),
+        );
         let device = Device::flex().autodiff();
-        let block = ConvConfig::new(c_in, c_out).with_k(k).with_s(s).init(&device);
-        let xt = Tensor::<4>::random([n, c_in, h, h], Distribution::Normal(0.0, 1.0), &device).require_grad();
+        let block = ConvConfig::new(c_in, c_out)
+            .with_k(k)
+            .with_s(s)
+            .init(&device);
+        let xt = Tensor::<4>::random([n, c_in, h, h], Distribution::Normal(0.0, 1.0), &device)
+            .require_grad();
         let step = |fused: bool| {
             ops::set_enabled(fused);
             let grads = block.forward(xt.clone()).sum().backward();
@@ -70,11 +124,30 @@ fn main() {
         };
         let blk = ab(repeats, || step(false), || step(true));
         let name = format!("{k}x{k} s{s} {c_in}->{c_out} @{h}");
-        for (what, r) in [("conv forward", fwd), ("input grad", dx), ("weight grad", dw), ("block fwd+bwd", blk)] {
-            eprintln!("{name:<22} {what:<14} old {:7.1} ms  new {:7.1} ms  ({:4.1}x)   CPU old {:6.0} new {:6.0} ({:4.1}x)", r[0], r[1], r[0] / r[1], r[2], r[3], r[2] / r[3]);
+        for (what, r) in [
+            ("conv forward", fwd),
+            ("input grad", dx),
+            ("weight grad", dw),
+            ("block fwd+bwd", blk),
+        ] {
+            eprintln!(
+                "{name:<22} {what:<14} old {:7.1} ms  new {:7.1} ms  ({:4.1}x)   CPU old {:6.0} new {:6.0} ({:4.1}x)",
+                r[0],
+                r[1],
+                r[0] / r[1],
+                r[2],
+                r[3],
+                r[2] / r[3]
+            );
             rows.push(serde_json::json!({"shape": name, "op": what, "old_ms": r[0], "new_ms": r[1], "old_cpu_ms": r[2], "new_cpu_ms": r[3]}));
         }
     }
     let threads = std::thread::available_parallelism().map_or(1, |v| v.get());
-    println!("{}", serde_json::to_string_pretty(&serde_json::json!({"batch": n, "repeats": repeats, "threads": threads, "rows": rows})).expect("json"));
+    println!(
+        "{}",
+        serde_json::to_string_pretty(
+            &serde_json::json!({"batch": n, "repeats": repeats, "threads": threads, "rows": rows})
+        )
+        .expect("json")
+    );
 }

@@ -107,13 +107,28 @@ impl Default for BenchConfig {
     /// yolov9-t; forward at 320 and 640 with batch 1 and 8; forward + backward at 320 with batch 8
     /// and at 640 with batch 2 (batch 8 at 640 takes tens of seconds per step on 2 cores).
     fn default() -> Self {
-        let f = |imgsz, batch| Case { mode: Mode::Forward, imgsz, batch };
-        let b = |imgsz, batch| Case { mode: Mode::ForwardBackward, imgsz, batch };
+        let f = |imgsz, batch| Case {
+            mode: Mode::Forward,
+            imgsz,
+            batch,
+        };
+        let b = |imgsz, batch| Case {
+            mode: Mode::ForwardBackward,
+            imgsz,
+            batch,
+        };
         BenchConfig {
             variant: Variant::T,
             backends: Backend::available(),
             paths: default_paths(),
-            cases: vec![f(320, 1), f(320, 8), f(640, 1), f(640, 8), b(320, 8), b(640, 2)],
+            cases: vec![
+                f(320, 1),
+                f(320, 8),
+                f(640, 1),
+                f(640, 8),
+                b(320, 8),
+                b(640, 2),
+            ],
             repeats: 5,
             warmup: 1,
         }
@@ -153,7 +168,9 @@ pub struct Measurement {
 /// CPU time of all this process's threads so far, milliseconds: the sum of the nanosecond
 /// run-time counters in `/proc/self/task/*/schedstat` (Linux), NaN elsewhere.
 pub fn process_cpu_ms() -> f64 {
-    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else { return f64::NAN };
+    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else {
+        return f64::NAN;
+    };
     let ns: u64 = tasks
         .filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("schedstat")).ok())
         .filter_map(|s| s.split_whitespace().next()?.parse::<u64>().ok())
@@ -196,14 +213,22 @@ impl Runner {
         let start = Instant::now();
         match case.mode {
             Mode::Forward => {
-                let x = Tensor::<4>::ones([case.batch, 3, case.imgsz, case.imgsz], &self.device) * 0.5;
+                let x =
+                    Tensor::<4>::ones([case.batch, 3, case.imgsz, case.imgsz], &self.device) * 0.5;
                 let y = self.infer.forward(x);
                 let _ = y.sum().into_data();
             }
             Mode::ForwardBackward => {
-                let x = Tensor::<4>::ones([case.batch, 3, case.imgsz, case.imgsz], &self.train_device) * 0.5;
+                let x =
+                    Tensor::<4>::ones([case.batch, 3, case.imgsz, case.imgsz], &self.train_device)
+                        * 0.5;
                 let maps = self.train.forward_train(x);
-                let loss = maps.levels.into_iter().map(|m| m.sum()).reduce(|a, b| a + b).expect("three levels");
+                let loss = maps
+                    .levels
+                    .into_iter()
+                    .map(|m| m.sum())
+                    .reduce(|a, b| a + b)
+                    .expect("three levels");
                 let grads = loss.backward();
                 drop(grads);
             }
@@ -225,7 +250,14 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&Measurement)) -> Benc
         .filter_map(|(backend, path)| {
             let device = backend.device()?;
             let train_device = device.clone().autodiff();
-            Some(Runner { backend, path, infer: net.init(&device).valid(), train: net.init(&train_device), device, train_device })
+            Some(Runner {
+                backend,
+                path,
+                infer: net.init(&device).valid(),
+                train: net.init(&train_device),
+                device,
+                train_device,
+            })
         })
         .collect();
     let mut measurements = Vec::new();
@@ -249,7 +281,16 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&Measurement)) -> Benc
         for ((runner, times_ms), cpu_ms) in runners.iter().zip(times).zip(cpu) {
             let median_ms = median(&times_ms);
             let median_cpu_ms = median(&cpu_ms);
-            let m = Measurement { backend: runner.backend, path: runner.path, case, images_per_s: case.batch as f64 / (median_ms / 1e3), median_ms, times_ms, cpu_ms, median_cpu_ms };
+            let m = Measurement {
+                backend: runner.backend,
+                path: runner.path,
+                case,
+                images_per_s: case.batch as f64 / (median_ms / 1e3),
+                median_ms,
+                times_ms,
+                cpu_ms,
+                median_cpu_ms,
+            };
             progress(&m);
             if best.is_none_or(|(t, _, _)| median_ms < t) {
                 best = Some((median_ms, runner.backend, runner.path));
@@ -261,5 +302,10 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&Measurement)) -> Benc
         }
     }
     crate::ops::set_enabled(was_enabled);
-    BenchReport { config: config.clone(), threads: std::thread::available_parallelism().map_or(1, |n| n.get()), measurements, fastest }
+    BenchReport {
+        config: config.clone(),
+        threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        measurements,
+        fastest,
+    }
 }

@@ -92,7 +92,11 @@ impl ConvConfig {
             .with_epsilon(self.bn_eps)
             .with_momentum(self.bn_momentum)
             .init(device);
-        Conv { conv, bn: Some(bn), act: self.act }
+        Conv {
+            conv,
+            bn: Some(bn),
+            act: self.act,
+        }
     }
 }
 
@@ -137,7 +141,14 @@ impl Conv {
     fn forward_fused(&self, x: &Tensor<4>) -> Option<Tensor<4>> {
         let bn = self.bn.as_ref()?;
         let conv = &self.conv;
-        if !ops::enabled() || !x.device().is_autodiff() || !bn.training.is_enabled() || conv.groups != 1 || conv.dilation != [1, 1] || conv.bias.is_some() || conv.stride[0] != conv.stride[1] {
+        if !ops::enabled()
+            || !x.device().is_autodiff()
+            || !bn.training.is_enabled()
+            || conv.groups != 1
+            || conv.dilation != [1, 1]
+            || conv.bias.is_some()
+            || conv.stride[0] != conv.stride[1]
+        {
             return None;
         }
         let act = match self.act {
@@ -148,12 +159,33 @@ impl Conv {
         if conv.padding != PaddingConfig2d::Explicit(p, p, p, p) {
             return None;
         }
-        let spec = ops::ConvSpec { stride: conv.stride[0], padding: p };
-        let out = ops::conv_bn_act(x, &conv.weight.val(), &bn.gamma.val(), &bn.beta.val(), spec, bn.epsilon, act)?;
+        let spec = ops::ConvSpec {
+            stride: conv.stride[0],
+            padding: p,
+        };
+        let out = ops::conv_bn_act(
+            x,
+            &conv.weight.val(),
+            &bn.gamma.val(),
+            &bn.beta.val(),
+            spec,
+            bn.epsilon,
+            act,
+        )?;
         let device = x.device();
         let m = bn.momentum;
-        let mean = bn.running_mean.value_sync().to_device(&device).mul_scalar(1.0 - m).add(out.mean.detach().mul_scalar(m));
-        let var = bn.running_var.value_sync().to_device(&device).mul_scalar(1.0 - m).add(out.variance.detach().mul_scalar(m));
+        let mean = bn
+            .running_mean
+            .value_sync()
+            .to_device(&device)
+            .mul_scalar(1.0 - m)
+            .add(out.mean.detach().mul_scalar(m));
+        let var = bn
+            .running_var
+            .value_sync()
+            .to_device(&device)
+            .mul_scalar(1.0 - m)
+            .add(out.variance.detach().mul_scalar(m));
         bn.running_mean.update(mean.detach());
         bn.running_var.update(var.detach());
         Some(out.output)
@@ -168,7 +200,11 @@ impl Conv {
     pub fn fuse(self) -> Self {
         match self.bn {
             None => self,
-            Some(bn) => Conv { conv: fuse::fold_batch_norm(self.conv, &bn), bn: None, act: self.act },
+            Some(bn) => Conv {
+                conv: fuse::fold_batch_norm(self.conv, &bn),
+                bn: None,
+                act: self.act,
+            },
         }
     }
 
@@ -197,8 +233,17 @@ pub struct RepConvN {
 impl RepConvN {
     /// Build `RepConvN(c1, c2, k=3, s=1, p=1)`.
     pub fn new(c1: usize, c2: usize, device: &Device) -> Self {
-        let branch = |k| ConvConfig::new(c1, c2).with_k(k).with_act(Activation::Identity).init(device);
-        RepConvN { conv1: Some(branch(3)), conv2: Some(branch(1)), conv: None }
+        let branch = |k| {
+            ConvConfig::new(c1, c2)
+                .with_k(k)
+                .with_act(Activation::Identity)
+                .init(device)
+        };
+        RepConvN {
+            conv1: Some(branch(3)),
+            conv2: Some(branch(1)),
+            conv: None,
+        }
     }
 
     /// ```text
@@ -220,9 +265,17 @@ impl RepConvN {
         match (self.conv1, self.conv2) {
             (Some(a), Some(b)) => {
                 let merged = fuse::merge_rep_branches(a.fuse().conv, b.fuse().conv);
-                RepConvN { conv1: None, conv2: None, conv: Some(merged) }
+                RepConvN {
+                    conv1: None,
+                    conv2: None,
+                    conv: Some(merged),
+                }
             }
-            (conv1, conv2) => RepConvN { conv1, conv2, conv: self.conv },
+            (conv1, conv2) => RepConvN {
+                conv1,
+                conv2,
+                conv: self.conv,
+            },
         }
     }
 
@@ -248,7 +301,10 @@ pub struct RepNBottleneck {
 impl RepNBottleneck {
     /// Build the bottleneck on `c` channels (residual always on, since c1 == c2).
     pub fn new(c: usize, device: &Device) -> Self {
-        RepNBottleneck { cv1: RepConvN::new(c, c, device), cv2: ConvConfig::new(c, c).with_k(3).init(device) }
+        RepNBottleneck {
+            cv1: RepConvN::new(c, c, device),
+            cv2: ConvConfig::new(c, c).with_k(3).init(device),
+        }
     }
 
     /// ```text
@@ -261,7 +317,10 @@ impl RepNBottleneck {
     }
 
     pub(crate) fn fuse(self) -> Self {
-        RepNBottleneck { cv1: self.cv1.fuse(), cv2: self.cv2.fuse() }
+        RepNBottleneck {
+            cv1: self.cv1.fuse(),
+            cv2: self.cv2.fuse(),
+        }
     }
 
     pub(crate) fn macs(&self, hw: [usize; 2]) -> u64 {
@@ -300,8 +359,12 @@ impl RepNCsp {
     /// # Shapes
     /// `[N, c1, H, W]` → `[N, c2, H, W]`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let a = self.m.iter().fold(self.cv1.forward(x.clone()), |y, b| b.forward(y));
-        self.cv3.forward(Tensor::cat(vec![a, self.cv2.forward(x)], 1))
+        let a = self
+            .m
+            .iter()
+            .fold(self.cv1.forward(x.clone()), |y, b| b.forward(y));
+        self.cv3
+            .forward(Tensor::cat(vec![a, self.cv2.forward(x)], 1))
     }
 
     pub(crate) fn fuse(self) -> Self {
@@ -314,7 +377,10 @@ impl RepNCsp {
     }
 
     pub(crate) fn macs(&self, hw: [usize; 2]) -> u64 {
-        self.cv1.macs(hw) + self.cv2.macs(hw) + self.cv3.macs(hw) + self.m.iter().map(|b| b.macs(hw)).sum::<u64>()
+        self.cv1.macs(hw)
+            + self.cv2.macs(hw)
+            + self.cv3.macs(hw)
+            + self.m.iter().map(|b| b.macs(hw)).sum::<u64>()
     }
 }
 
@@ -355,7 +421,10 @@ impl ElanStage {
 }
 
 fn elan_stage(c_in: usize, c: usize, n: usize, device: &Device) -> Vec<ElanStage> {
-    vec![ElanStage::Csp(RepNCsp::new(c_in, c, n, device)), ElanStage::Conv(ConvConfig::new(c, c).with_k(3).init(device))]
+    vec![
+        ElanStage::Csp(RepNCsp::new(c_in, c, n, device)),
+        ElanStage::Conv(ConvConfig::new(c, c).with_k(3).init(device)),
+    ]
 }
 
 /// `RepNCSPELAN4(c1, c2, c3, c4, n)`: GELAN block with RepNCSP stages.
@@ -406,7 +475,12 @@ impl RepNcspElan4 {
 
     pub(crate) fn macs(&self, hw: [usize; 2]) -> u64 {
         self.cv1.macs(hw)
-            + self.cv2.iter().chain(&self.cv3).map(|s| s.macs(hw)).sum::<u64>()
+            + self
+                .cv2
+                .iter()
+                .chain(&self.cv3)
+                .map(|s| s.macs(hw))
+                .sum::<u64>()
             + self.cv4.macs(hw)
     }
 }
@@ -449,7 +523,12 @@ impl Elan1 {
     }
 
     pub(crate) fn fuse(self) -> Self {
-        Elan1 { cv1: self.cv1.fuse(), cv2: self.cv2.fuse(), cv3: self.cv3.fuse(), cv4: self.cv4.fuse() }
+        Elan1 {
+            cv1: self.cv1.fuse(),
+            cv2: self.cv2.fuse(),
+            cv3: self.cv3.fuse(),
+            cv4: self.cv4.fuse(),
+        }
     }
 
     pub(crate) fn macs(&self, hw: [usize; 2]) -> u64 {
@@ -476,7 +555,9 @@ pub struct AConv {
 impl AConv {
     /// Build `AConv(c1, c2)`.
     pub fn new(c1: usize, c2: usize, device: &Device) -> Self {
-        AConv { cv1: ConvConfig::new(c1, c2).with_k(3).with_s(2).init(device) }
+        AConv {
+            cv1: ConvConfig::new(c1, c2).with_k(3).with_s(2).init(device),
+        }
     }
 
     /// ```text
@@ -489,7 +570,9 @@ impl AConv {
     }
 
     pub(crate) fn fuse(self) -> Self {
-        AConv { cv1: self.cv1.fuse() }
+        AConv {
+            cv1: self.cv1.fuse(),
+        }
     }
 
     pub(crate) fn out_hw(&self, hw: [usize; 2]) -> [usize; 2] {
@@ -515,7 +598,10 @@ impl ADown {
     /// Build `ADown(c1, c2)`.
     pub fn new(c1: usize, c2: usize, device: &Device) -> Self {
         ADown {
-            cv1: ConvConfig::new(c1 / 2, c2 / 2).with_k(3).with_s(2).init(device),
+            cv1: ConvConfig::new(c1 / 2, c2 / 2)
+                .with_k(3)
+                .with_s(2)
+                .init(device),
             cv2: ConvConfig::new(c1 / 2, c2 / 2).init(device),
         }
     }
@@ -529,12 +615,20 @@ impl ADown {
         let mut halves = smooth(x).chunk(2, 1);
         let x2 = halves.pop().expect("two halves");
         let x1 = halves.pop().expect("two halves");
-        let x2 = max_pool2d(x2, MaxPoolOptions::new([3, 3]).with_stride([2, 2]).with_padding([1, 1]));
+        let x2 = max_pool2d(
+            x2,
+            MaxPoolOptions::new([3, 3])
+                .with_stride([2, 2])
+                .with_padding([1, 1]),
+        );
         Tensor::cat(vec![self.cv1.forward(x1), self.cv2.forward(x2)], 1)
     }
 
     pub(crate) fn fuse(self) -> Self {
-        ADown { cv1: self.cv1.fuse(), cv2: self.cv2.fuse() }
+        ADown {
+            cv1: self.cv1.fuse(),
+            cv2: self.cv2.fuse(),
+        }
     }
 
     pub(crate) fn out_hw(&self, hw: [usize; 2]) -> [usize; 2] {
@@ -559,7 +653,10 @@ pub struct SppElan {
 impl SppElan {
     /// Build `SPPELAN(c1, c2, c3)` (pool kernel 5).
     pub fn new(c1: usize, c2: usize, c3: usize, device: &Device) -> Self {
-        SppElan { cv1: ConvConfig::new(c1, c3).init(device), cv5: ConvConfig::new(4 * c3, c2).init(device) }
+        SppElan {
+            cv1: ConvConfig::new(c1, c3).init(device),
+            cv5: ConvConfig::new(4 * c3, c2).init(device),
+        }
     }
 
     /// ```text
@@ -568,7 +665,9 @@ impl SppElan {
     /// # Shapes
     /// `[N, c1, H, W]` → `[N, c2, H, W]`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let pool = MaxPoolOptions::new([5, 5]).with_stride([1, 1]).with_padding([2, 2]);
+        let pool = MaxPoolOptions::new([5, 5])
+            .with_stride([1, 1])
+            .with_padding([2, 2]);
         let mut ys = vec![self.cv1.forward(x)];
         for _ in 0..3 {
             let next = max_pool2d(ys.last().expect("y0").clone(), pool.clone());
@@ -578,7 +677,10 @@ impl SppElan {
     }
 
     pub(crate) fn fuse(self) -> Self {
-        SppElan { cv1: self.cv1.fuse(), cv5: self.cv5.fuse() }
+        SppElan {
+            cv1: self.cv1.fuse(),
+            cv5: self.cv5.fuse(),
+        }
     }
 
     pub(crate) fn macs(&self, hw: [usize; 2]) -> u64 {
@@ -592,5 +694,7 @@ impl SppElan {
 /// `[N, C, H, W]` → `[N, C, 2H, 2W]`.
 pub fn upsample_nearest2(x: Tensor<4>) -> Tensor<4> {
     let [n, c, h, w] = x.dims();
-    x.reshape([n, c, h, 1, w, 1]).expand([n, c, h, 2, w, 2]).reshape([n, c, 2 * h, 2 * w])
+    x.reshape([n, c, h, 1, w, 1])
+        .expand([n, c, h, 2, w, 2])
+        .reshape([n, c, 2 * h, 2 * w])
 }

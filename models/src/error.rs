@@ -51,7 +51,9 @@ pub enum Error {
         name: String,
     },
     /// An input tensor of the wrong shape.
-    #[error("input shape {found:?}: expected [B, 3, H, W] with B ≥ 1 and H, W positive multiples of 32")]
+    #[error(
+        "input shape {found:?}: expected [B, 3, H, W] with B ≥ 1 and H, W positive multiples of 32"
+    )]
     InputShape {
         /// The shape given.
         found: Vec<usize>,

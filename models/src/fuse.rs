@@ -29,7 +29,11 @@ pub fn fold_batch_norm(conv: Conv2d, bn: &BatchNorm) -> Conv2d {
     let mean = bn.running_mean.value();
     let var = bn.running_var.value();
     let scale = gamma / (var + bn.epsilon).sqrt();
-    let bias = conv.bias.as_ref().map(|b| b.val()).unwrap_or_else(|| Tensor::zeros([c_out], &device));
+    let bias = conv
+        .bias
+        .as_ref()
+        .map(|b| b.val())
+        .unwrap_or_else(|| Tensor::zeros([c_out], &device));
     let new_weight = weight * scale.clone().reshape([c_out, 1, 1, 1]);
     let new_bias = beta + scale * (bias - mean);
     Conv2d {
@@ -54,5 +58,9 @@ pub fn merge_rep_branches(k3: Conv2d, k1: Conv2d) -> Conv2d {
         (Some(a), Some(b)) => a.val() + b.val(),
         _ => panic!("merge_rep_branches expects both branches folded (with bias)"),
     };
-    Conv2d { weight: Param::from_tensor(weight), bias: Some(Param::from_tensor(bias)), ..k3 }
+    Conv2d {
+        weight: Param::from_tensor(weight),
+        bias: Some(Param::from_tensor(bias)),
+        ..k3
+    }
 }

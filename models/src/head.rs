@@ -82,11 +82,27 @@ impl HeadStage {
     }
 }
 
-fn branch(c_in: usize, width: usize, groups: usize, c_out: usize, device: &Device) -> Vec<HeadStage> {
+fn branch(
+    c_in: usize,
+    width: usize,
+    groups: usize,
+    c_out: usize,
+    device: &Device,
+) -> Vec<HeadStage> {
     vec![
         HeadStage::Conv(ConvConfig::new(c_in, width).with_k(3).init(device)),
-        HeadStage::Conv(ConvConfig::new(width, width).with_k(3).with_g(groups).init(device)),
-        HeadStage::Out(Conv2dConfig::new([width, c_out], [1, 1]).with_groups(groups).with_padding(PaddingConfig2d::Valid).init(device)),
+        HeadStage::Conv(
+            ConvConfig::new(width, width)
+                .with_k(3)
+                .with_g(groups)
+                .init(device),
+        ),
+        HeadStage::Out(
+            Conv2dConfig::new([width, c_out], [1, 1])
+                .with_groups(groups)
+                .with_padding(PaddingConfig2d::Valid)
+                .init(device),
+        ),
     ]
 }
 
@@ -101,7 +117,9 @@ pub struct Dfl {
 
 impl Dfl {
     fn new(device: &Device) -> Self {
-        let mut conv = Conv2dConfig::new([REG_MAX, 1], [1, 1]).with_bias(false).init(device);
+        let mut conv = Conv2dConfig::new([REG_MAX, 1], [1, 1])
+            .with_bias(false)
+            .init(device);
         let bins: Vec<f32> = (0..REG_MAX).map(|k| k as f32).collect();
         let weight = Tensor::<1>::from_floats(bins.as_slice(), device).reshape([1, REG_MAX, 1, 1]);
         conv.weight = Param::from_tensor(weight).set_require_grad(false);
@@ -157,7 +175,10 @@ impl Detect {
     pub fn new(flavour: HeadFlavour, ch: [usize; 3], nc: usize, device: &Device) -> Self {
         let (c2, c3, groups) = flavour.widths(ch[0], nc);
         let mut head = Detect {
-            cv2: ch.iter().map(|&x| branch(x, c2, groups, 4 * REG_MAX, device)).collect(),
+            cv2: ch
+                .iter()
+                .map(|&x| branch(x, c2, groups, 4 * REG_MAX, device))
+                .collect(),
             cv3: ch.iter().map(|&x| branch(x, c3, 1, nc, device)).collect(),
             dfl: Dfl::new(device),
             nc,
@@ -242,10 +263,14 @@ impl Detect {
         let mut parts = x.split_with_sizes(vec![4 * REG_MAX, self.nc], 1);
         let cls_logits = parts.pop().expect("class part");
         let box_logits = parts.pop().expect("box part");
-        let shapes: Vec<[usize; 2]> = maps.levels.iter().map(|m| {
-            let [_, _, h, w] = m.dims();
-            [h, w]
-        }).collect();
+        let shapes: Vec<[usize; 2]> = maps
+            .levels
+            .iter()
+            .map(|m| {
+                let [_, _, h, w] = m.dims();
+                [h, w]
+            })
+            .collect();
         let (points, strides) = anchors(&shapes, &device);
         let dist = self.dfl.forward(box_logits.clone());
         let mut sides = dist.chunk(2, 1);
@@ -257,13 +282,25 @@ impl Detect {
         let size = x2y2 - x1y1;
         let xywh = Tensor::cat(vec![centre, size], 1) * strides;
         let output = Tensor::cat(vec![xywh, sigmoid(cls_logits.clone())], 1);
-        Decoded { output, box_logits, cls_logits }
+        Decoded {
+            output,
+            box_logits,
+            cls_logits,
+        }
     }
 
     pub(crate) fn fuse(self) -> Self {
         Detect {
-            cv2: self.cv2.into_iter().map(|v| v.into_iter().map(HeadStage::fuse).collect()).collect(),
-            cv3: self.cv3.into_iter().map(|v| v.into_iter().map(HeadStage::fuse).collect()).collect(),
+            cv2: self
+                .cv2
+                .into_iter()
+                .map(|v| v.into_iter().map(HeadStage::fuse).collect())
+                .collect(),
+            cv3: self
+                .cv3
+                .into_iter()
+                .map(|v| v.into_iter().map(HeadStage::fuse).collect())
+                .collect(),
             ..self
         }
     }

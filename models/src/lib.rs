@@ -40,11 +40,20 @@ mod model;
 pub mod ops;
 mod weights;
 
-pub use blocks::{ADown, AConv, Activation, Conv, ConvConfig, Elan1, ElanStage, RepConvN, RepNBottleneck, RepNCsp, RepNcspElan4, SppElan, upsample_nearest2};
+pub use blocks::{
+    AConv, ADown, Activation, Conv, ConvConfig, Elan1, ElanStage, RepConvN, RepNBottleneck,
+    RepNCsp, RepNcspElan4, SppElan, upsample_nearest2,
+};
 pub use error::Error;
 pub use head::{Decoded, Detect, Dfl, HeadFlavour, HeadMaps, HeadStage, REG_MAX, STRIDES, anchors};
-pub use model::{HEAD_INDEX, LAYERS, Layer, LayerInfo, Outputs, Spec, Variant, YoloV9, YoloV9Config, count_params};
-pub use weights::{CONFIG_METADATA_KEY, Checkpoint, CheckpointFormat, LoadReport, ShapeMismatch, describe, read_checkpoint, state_dict_shapes};
+pub use model::{
+    HEAD_INDEX, LAYERS, Layer, LayerInfo, Outputs, Spec, Variant, YoloV9, YoloV9Config,
+    count_params,
+};
+pub use weights::{
+    CONFIG_METADATA_KEY, Checkpoint, CheckpointFormat, LoadReport, ShapeMismatch, describe,
+    read_checkpoint, state_dict_shapes,
+};
 
 /// The default device for this crate's CPU work: Flex (SIMD + rayon), measured fastest of the
 /// CPU backends that build here (see `benches/backends.rs` and `notes/models-readme.md`).

@@ -11,7 +11,9 @@ use burn::module::Module;
 use burn::prelude::*;
 use burn::store::ModuleSnapshot;
 
-use crate::blocks::{ADown, AConv, Conv, ConvConfig, Elan1, RepNcspElan4, SppElan, upsample_nearest2};
+use crate::blocks::{
+    AConv, ADown, Conv, ConvConfig, Elan1, RepNcspElan4, SppElan, upsample_nearest2,
+};
 use crate::error::Error;
 use crate::head::{Decoded, Detect, HeadFlavour, HeadMaps};
 
@@ -55,7 +57,9 @@ impl std::str::FromStr for Variant {
         Variant::ALL
             .into_iter()
             .find(|v| v.letter() == s.trim_start_matches("yolov9").trim_start_matches('-'))
-            .ok_or_else(|| Error::UnknownVariant { name: s.to_string() })
+            .ok_or_else(|| Error::UnknownVariant {
+                name: s.to_string(),
+            })
     }
 }
 
@@ -104,7 +108,10 @@ impl std::fmt::Display for Spec {
     }
 }
 
-use Spec::{ADown as AD, AConv as AC, Concat as Cat, Conv as Cv, Detect as Det, Elan1 as E1, RepNcspElan4 as R4, SppElan as Spp, Upsample as Up};
+use Spec::{
+    AConv as AC, ADown as AD, Concat as Cat, Conv as Cv, Detect as Det, Elan1 as E1,
+    RepNcspElan4 as R4, SppElan as Spp, Upsample as Up,
+};
 
 /// The layer table: `from` (−1 = previous layer) and the block of each variant, columns t, s, m, c.
 /// Sources: ultralytics 8.4.190 `cfg/models/v9/yolov9{t,s,m,c}.yaml` (read from the wheel; the
@@ -162,7 +169,9 @@ impl YoloV9Config {
 
     /// Official `gelan-t.yaml` (= `yolov9-t-converted`) with `nc` classes: same table rows, `DDetect`.
     pub fn gelan_t(nc: usize) -> Self {
-        Self::new(Variant::T).with_nc(nc).with_head(HeadFlavour::DDetect)
+        Self::new(Variant::T)
+            .with_nc(nc)
+            .with_head(HeadFlavour::DDetect)
     }
 
     /// Build the network with fresh (PyTorch-default) weights and the head's bias priors.
@@ -172,22 +181,40 @@ impl YoloV9Config {
         let mut model = Vec::with_capacity(LAYERS.len());
         let mut graph = Vec::with_capacity(LAYERS.len());
         for (i, (from, specs)) in LAYERS.iter().enumerate() {
-            let input = |f: i32| if f < 0 { if i == 0 { 3 } else { ch[i - 1] } } else { ch[f as usize] };
+            let input = |f: i32| {
+                if f < 0 {
+                    if i == 0 { 3 } else { ch[i - 1] }
+                } else {
+                    ch[f as usize]
+                }
+            };
             let c1 = input(from[0]);
             let (layer, c_out) = match specs[col] {
                 Spec::Conv(c2, k, s) => {
                     let c2 = make_divisible(c2);
-                    (Layer::Conv(ConvConfig::new(c1, c2).with_k(k).with_s(s).init(device)), c2)
+                    (
+                        Layer::Conv(ConvConfig::new(c1, c2).with_k(k).with_s(s).init(device)),
+                        c2,
+                    )
                 }
-                Spec::AConv(c2) => (Layer::AConv(AConv::new(c1, make_divisible(c2), device)), make_divisible(c2)),
-                Spec::ADown(c2) => (Layer::ADown(ADown::new(c1, make_divisible(c2), device)), make_divisible(c2)),
+                Spec::AConv(c2) => (
+                    Layer::AConv(AConv::new(c1, make_divisible(c2), device)),
+                    make_divisible(c2),
+                ),
+                Spec::ADown(c2) => (
+                    Layer::ADown(ADown::new(c1, make_divisible(c2), device)),
+                    make_divisible(c2),
+                ),
                 Spec::Elan1(c2, c3, c4) => {
                     let c2 = make_divisible(c2);
                     (Layer::Elan1(Elan1::new(c1, c2, c3, c4, device)), c2)
                 }
                 Spec::RepNcspElan4(c2, c3, c4, n) => {
                     let c2 = make_divisible(c2);
-                    (Layer::RepNcspElan4(RepNcspElan4::new(c1, c2, c3, c4, n, device)), c2)
+                    (
+                        Layer::RepNcspElan4(RepNcspElan4::new(c1, c2, c3, c4, n, device)),
+                        c2,
+                    )
                 }
                 Spec::SppElan(c2, c3) => {
                     let c2 = make_divisible(c2);
@@ -197,14 +224,21 @@ impl YoloV9Config {
                 Spec::Concat => (Layer::Concat(1), from.iter().map(|&f| input(f)).sum()),
                 Spec::Detect => {
                     let levels = [input(from[0]), input(from[1]), input(from[2])];
-                    (Layer::Detect(Detect::new(self.head, levels, self.nc, device)), 0)
+                    (
+                        Layer::Detect(Detect::new(self.head, levels, self.nc, device)),
+                        0,
+                    )
                 }
             };
             ch.push(c_out);
             model.push(layer);
             graph.push(from.to_vec());
         }
-        YoloV9 { model, graph, config: self.clone() }
+        YoloV9 {
+            model,
+            graph,
+            config: self.clone(),
+        }
     }
 }
 
@@ -384,7 +418,9 @@ impl YoloV9 {
     pub fn check_input(dims: [usize; 4]) -> Result<(), Error> {
         let [b, c, h, w] = dims;
         if b == 0 || c != 3 || h == 0 || w == 0 || h % 32 != 0 || w % 32 != 0 {
-            return Err(Error::InputShape { found: dims.to_vec() });
+            return Err(Error::InputShape {
+                found: dims.to_vec(),
+            });
         }
         Ok(())
     }
@@ -405,7 +441,11 @@ impl YoloV9 {
         let neck = self.forward_neck(x);
         let maps = self.head().forward_maps(neck.clone());
         let decoded = self.head().decode(&maps);
-        Outputs { neck, maps, decoded }
+        Outputs {
+            neck,
+            maps,
+            decoded,
+        }
     }
 
     /// The raw per-level head maps (what the training loss consumes).
@@ -436,12 +476,20 @@ impl YoloV9 {
         let mut x = x;
         for (i, layer) in self.model.iter().enumerate() {
             let from = &self.graph[i];
-            let fetch = |f: i32, x: &Tensor<4>| if f < 0 { x.clone() } else { saved[f as usize].clone().expect("saved output") };
+            let fetch = |f: i32, x: &Tensor<4>| {
+                if f < 0 {
+                    x.clone()
+                } else {
+                    saved[f as usize].clone().expect("saved output")
+                }
+            };
             match layer {
                 Layer::Detect(_) => {
                     return [fetch(from[0], &x), fetch(from[1], &x), fetch(from[2], &x)];
                 }
-                Layer::Concat(dim) => x = Tensor::cat(from.iter().map(|&f| fetch(f, &x)).collect(), *dim),
+                Layer::Concat(dim) => {
+                    x = Tensor::cat(from.iter().map(|&f| fetch(f, &x)).collect(), *dim)
+                }
                 other => x = other.forward(x),
             }
             if needed[i] {
@@ -454,7 +502,10 @@ impl YoloV9 {
     /// The inference form: every BatchNorm folded, every RepConvN merged. Parameter names become
     /// those of a fused Ultralytics model (`conv.weight` + `conv.bias`).
     pub fn fuse(self) -> Self {
-        YoloV9 { model: self.model.into_iter().map(Layer::fuse).collect(), ..self }
+        YoloV9 {
+            model: self.model.into_iter().map(Layer::fuse).collect(),
+            ..self
+        }
     }
 
     /// The layer table for an `imgsz × imgsz` input: parameters, output shape and GFLOPs per layer.
@@ -465,7 +516,13 @@ impl YoloV9 {
         let mut rows = Vec::with_capacity(self.model.len());
         for (i, layer) in self.model.iter().enumerate() {
             let from = &self.graph[i];
-            let src = |f: i32| if f < 0 { i.checked_sub(1) } else { Some(f as usize) };
+            let src = |f: i32| {
+                if f < 0 {
+                    i.checked_sub(1)
+                } else {
+                    Some(f as usize)
+                }
+            };
             let in_hw = src(from[0]).map_or([imgsz, imgsz], |j| hw[j]);
             let in_ch = src(from[0]).map_or(3, |j| ch[j]);
             let (out_hw, out_ch, macs) = match layer {
@@ -474,12 +531,21 @@ impl YoloV9 {
                     let anchors = hws.iter().map(|[h, w]| h * w).sum();
                     ([1, anchors], 4 + d.nc(), d.macs(hws))
                 }
-                Layer::Concat(_) => (in_hw, from.iter().map(|&f| src(f).map_or(3, |j| ch[j])).sum(), 0),
+                Layer::Concat(_) => (
+                    in_hw,
+                    from.iter().map(|&f| src(f).map_or(3, |j| ch[j])).sum(),
+                    0,
+                ),
                 other => {
                     let out = other.out_hw(in_hw);
                     let c = match LAYERS[i].1[col] {
                         Spec::Upsample => in_ch,
-                        Spec::Conv(c2, ..) | Spec::AConv(c2) | Spec::ADown(c2) | Spec::Elan1(c2, ..) | Spec::RepNcspElan4(c2, ..) | Spec::SppElan(c2, _) => make_divisible(c2),
+                        Spec::Conv(c2, ..)
+                        | Spec::AConv(c2)
+                        | Spec::ADown(c2)
+                        | Spec::Elan1(c2, ..)
+                        | Spec::RepNcspElan4(c2, ..)
+                        | Spec::SppElan(c2, _) => make_divisible(c2),
                         _ => in_ch,
                     };
                     (out, c, other.macs(in_hw))

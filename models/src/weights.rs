@@ -19,7 +19,10 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use burn::prelude::*;
-use burn::store::{BurnToPyTorchAdapter, ModuleSnapshot, ModuleStore, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore, bridge};
+use burn::store::{
+    BurnToPyTorchAdapter, ModuleSnapshot, ModuleStore, PyTorchToBurnAdapter, PytorchStore,
+    SafetensorsStore, bridge,
+};
 use burn::tensor::DType;
 
 use crate::error::Error;
@@ -110,23 +113,41 @@ impl LoadReport {
                 .take(LIST_LIMIT)
                 .map(|m| format!("{} expected {:?} found {:?}", m.key, m.expected, m.found))
                 .collect();
-            parts.push(format!("{} shape mismatches ({}{})", self.shape_mismatches.len(), shown.join("; "), more(self.shape_mismatches.len())));
+            parts.push(format!(
+                "{} shape mismatches ({}{})",
+                self.shape_mismatches.len(),
+                shown.join("; "),
+                more(self.shape_mismatches.len())
+            ));
         }
         for (what, keys) in [("missing", &self.missing), ("unused", &self.unused)] {
             if !keys.is_empty() {
                 let shown: Vec<&str> = keys.iter().take(LIST_LIMIT).map(String::as_str).collect();
-                parts.push(format!("{} {what} keys ({}{})", keys.len(), shown.join(", "), more(keys.len())));
+                parts.push(format!(
+                    "{} {what} keys ({}{})",
+                    keys.len(),
+                    shown.join(", "),
+                    more(keys.len())
+                ));
             }
         }
         if let Some(like) = &self.checkpoint_looks_like {
             parts.push(format!("the checkpoint looks like {like}"));
         }
-        if parts.is_empty() { "no problems".to_string() } else { parts.join("; ") }
+        if parts.is_empty() {
+            "no problems".to_string()
+        } else {
+            parts.join("; ")
+        }
     }
 }
 
 fn more(n: usize) -> String {
-    if n > LIST_LIMIT { format!(", and {} more", n - LIST_LIMIT) } else { String::new() }
+    if n > LIST_LIMIT {
+        format!(", and {} more", n - LIST_LIMIT)
+    } else {
+        String::new()
+    }
 }
 
 impl fmt::Display for LoadReport {
@@ -142,9 +163,17 @@ impl fmt::Display for LoadReport {
         }
         writeln!(f, "shape mismatches {}", self.shape_mismatches.len())?;
         for m in &self.shape_mismatches {
-            writeln!(f, "  {} expected {:?} found {:?}", m.key, m.expected, m.found)?;
+            writeln!(
+                f,
+                "  {} expected {:?} found {:?}",
+                m.key, m.expected, m.found
+            )?;
         }
-        writeln!(f, "re-initialised (class count changed) {}", self.reinitialized.len())?;
+        writeln!(
+            f,
+            "re-initialised (class count changed) {}",
+            self.reinitialized.len()
+        )?;
         for k in &self.reinitialized {
             writeln!(f, "  {k}")?;
         }
@@ -153,7 +182,10 @@ impl fmt::Display for LoadReport {
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
-    move |source| Error::Io { path: path.to_path_buf(), source }
+    move |source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 /// The first bytes of a file, to tell formats apart.
@@ -168,7 +200,9 @@ fn sniff(path: &Path) -> Result<(Vec<u8>, u64), Error> {
 /// Whether the file starts like safetensors: an 8-byte little-endian header length that fits the
 /// file, then a JSON object.
 fn looks_like_safetensors(head: &[u8], len: u64) -> bool {
-    head.len() >= 9 && head[8] == b'{' && u64::from_le_bytes(head[..8].try_into().expect("8 bytes")) <= len - 8
+    head.len() >= 9
+        && head[8] == b'{'
+        && u64::from_le_bytes(head[..8].try_into().expect("8 bytes")) <= len - 8
 }
 
 /// Map a safetensors dtype to Burn's; `None` for dtypes no model tensor uses.
@@ -188,21 +222,39 @@ fn safetensors_dtype(dtype: safetensors::Dtype) -> Option<DType> {
 }
 
 fn read_safetensors(path: &Path) -> Result<Checkpoint, Error> {
-    let unreadable = |reason: String| Error::Unreadable { path: path.to_path_buf(), format: "safetensors", reason };
+    let unreadable = |reason: String| Error::Unreadable {
+        path: path.to_path_buf(),
+        format: "safetensors",
+        reason,
+    };
     let bytes = std::fs::read(path).map_err(io_err(path))?;
-    let (_, metadata) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| unreadable(e.to_string()))?;
-    let config = match metadata.metadata().as_ref().and_then(|m| m.get(CONFIG_METADATA_KEY)) {
-        Some(json) => Some(serde_json::from_str::<YoloV9Config>(json).map_err(|e| Error::Config { path: path.to_path_buf(), reason: e.to_string() })?),
+    let (_, metadata) =
+        safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| unreadable(e.to_string()))?;
+    let config = match metadata
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get(CONFIG_METADATA_KEY))
+    {
+        Some(json) => {
+            Some(
+                serde_json::from_str::<YoloV9Config>(json).map_err(|e| Error::Config {
+                    path: path.to_path_buf(),
+                    reason: e.to_string(),
+                })?,
+            )
+        }
         None => None,
     };
-    let file = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| unreadable(e.to_string()))?;
+    let file =
+        safetensors::SafeTensors::deserialize(&bytes).map_err(|e| unreadable(e.to_string()))?;
     let mut ckpt = Checkpoint::empty(path, CheckpointFormat::Safetensors, None);
     ckpt.config = config;
     for (name, view) in file.iter() {
         let dtype = safetensors_dtype(view.dtype());
         ckpt.add(name, dtype, view.shape(), || {
             let dtype = dtype.expect("only called for float dtypes");
-            TensorData::try_from_bytes_vec(view.data().to_vec(), view.shape().to_vec(), dtype).map_err(|e| unreadable(format!("tensor {name}: {e}")))
+            TensorData::try_from_bytes_vec(view.data().to_vec(), view.shape().to_vec(), dtype)
+                .map_err(|e| unreadable(format!("tensor {name}: {e}")))
         })?;
     }
     Ok(ckpt)
@@ -222,10 +274,24 @@ pub fn read_checkpoint(path: impl AsRef<Path>) -> Result<Checkpoint, Error> {
     let is_zip = head.starts_with(b"PK\x03\x04");
     let is_pickle = head.first() == Some(&0x80);
     if !is_zip && !is_pickle {
-        let reason = if len == 0 { "the file is empty".to_string() } else { format!("first bytes {:02x?} are neither safetensors, zip nor pickle", &head[..head.len().min(8)]) };
-        return Err(Error::NotACheckpoint { path: path.to_path_buf(), reason });
+        let reason = if len == 0 {
+            "the file is empty".to_string()
+        } else {
+            format!(
+                "first bytes {:02x?} are neither safetensors, zip nor pickle",
+                &head[..head.len().min(8)]
+            )
+        };
+        return Err(Error::NotACheckpoint {
+            path: path.to_path_buf(),
+            reason,
+        });
     }
-    let unreadable = |reason: String| Error::Unreadable { path: path.to_path_buf(), format: "PyTorch", reason };
+    let unreadable = |reason: String| Error::Unreadable {
+        path: path.to_path_buf(),
+        format: "PyTorch",
+        reason,
+    };
     let mut last_error = String::new();
     // Training checkpoints keep the averaged weights under `ema`; released ones have `ema = None`
     // and the (EMA) weights under `model`. A plain state dict has no entry.
@@ -236,7 +302,13 @@ pub fn read_checkpoint(path: impl AsRef<Path>) -> Result<Checkpoint, Error> {
         }
         match store.get_all_tensors() {
             Ok(tensors) if !tensors.is_empty() => {
-                return convert(path, CheckpointFormat::Pytorch, entry.map(str::to_string), tensors.values(), unreadable);
+                return convert(
+                    path,
+                    CheckpointFormat::Pytorch,
+                    entry.map(str::to_string),
+                    tensors.values(),
+                    unreadable,
+                );
             }
             Ok(_) => last_error = format!("no tensors under {}", entry.unwrap_or("the top level")),
             Err(e) => last_error = e.to_string(),
@@ -246,7 +318,10 @@ pub fn read_checkpoint(path: impl AsRef<Path>) -> Result<Checkpoint, Error> {
 }
 
 fn is_float(dtype: DType) -> bool {
-    matches!(dtype, DType::F64 | DType::F32 | DType::F16 | DType::BF16 | DType::Flex32)
+    matches!(
+        dtype,
+        DType::F64 | DType::F32 | DType::F16 | DType::BF16 | DType::Flex32
+    )
 }
 
 fn convert<'a>(
@@ -258,23 +333,40 @@ fn convert<'a>(
 ) -> Result<Checkpoint, Error> {
     let mut ckpt = Checkpoint::empty(path, format, entry);
     for t in tensors {
-        ckpt.add(&t.name, Some(t.dtype), &t.shape, || bridge::to_data(t).map_err(|e| unreadable(format!("tensor {}: {e}", t.name))))?;
+        ckpt.add(&t.name, Some(t.dtype), &t.shape, || {
+            bridge::to_data(t).map_err(|e| unreadable(format!("tensor {}: {e}", t.name)))
+        })?;
     }
     Ok(ckpt)
 }
 
 impl Checkpoint {
     fn empty(path: &Path, format: CheckpointFormat, entry: Option<String>) -> Self {
-        Checkpoint { path: path.to_path_buf(), format, entry, tensors: BTreeMap::new(), other: BTreeMap::new(), counters_ignored: 0, config: None }
+        Checkpoint {
+            path: path.to_path_buf(),
+            format,
+            entry,
+            tensors: BTreeMap::new(),
+            other: BTreeMap::new(),
+            counters_ignored: 0,
+            config: None,
+        }
     }
 
     /// File one entry: BatchNorm counters are counted, floats are read and widened to f32,
     /// anything else is kept by shape only (it will be reported as unused).
-    fn add(&mut self, name: &str, dtype: Option<DType>, shape: &[usize], read: impl FnOnce() -> Result<TensorData, Error>) -> Result<(), Error> {
+    fn add(
+        &mut self,
+        name: &str,
+        dtype: Option<DType>,
+        shape: &[usize],
+        read: impl FnOnce() -> Result<TensorData, Error>,
+    ) -> Result<(), Error> {
         if name.ends_with("num_batches_tracked") {
             self.counters_ignored += 1;
         } else if dtype.is_some_and(is_float) {
-            self.tensors.insert(name.to_string(), read()?.convert::<f32>());
+            self.tensors
+                .insert(name.to_string(), read()?.convert::<f32>());
         } else {
             self.other.insert(name.to_string(), shape.to_vec());
         }
@@ -288,7 +380,8 @@ impl Checkpoint {
 
     /// Class count from the head's class output bias (`model.22.cv3.0.2.bias`).
     pub fn nc(&self) -> Option<usize> {
-        self.shape(&format!("model.{HEAD_INDEX}.cv3.0.2.bias")).map(|s| s[0])
+        self.shape(&format!("model.{HEAD_INDEX}.cv3.0.2.bias"))
+            .map(|s| s[0])
     }
 
     /// What network the tensor shapes describe, when recognisable: variant from the stem and the
@@ -309,7 +402,11 @@ impl Checkpoint {
         };
         let nc = self.nc()?;
         let box_mid = self.shape(&format!("model.{HEAD_INDEX}.cv2.0.1.conv.weight"))?;
-        let head = if box_mid[1] * 4 == box_mid[0] { HeadFlavour::DDetect } else { HeadFlavour::Detect };
+        let head = if box_mid[1] * 4 == box_mid[0] {
+            HeadFlavour::DDetect
+        } else {
+            HeadFlavour::Detect
+        };
         Some(YoloV9Config::new(variant).with_nc(nc).with_head(head))
     }
 }
@@ -349,7 +446,10 @@ impl YoloV9 {
         let mut report = LoadReport {
             counters_ignored: ckpt.counters_ignored,
             checkpoint_nc,
-            checkpoint_looks_like: ckpt.infer_config().filter(|c| c != self.config()).map(|c| describe(&c)),
+            checkpoint_looks_like: ckpt
+                .infer_config()
+                .filter(|c| c != self.config())
+                .map(|c| describe(&c)),
             ..LoadReport::default()
         };
         let mut to_apply = Vec::new();
@@ -361,19 +461,43 @@ impl YoloV9 {
                     let _ = shape;
                     report.reinitialized.push(key.clone());
                 }
-                Some(shape) => report.shape_mismatches.push(ShapeMismatch { key: key.clone(), expected: shape.clone(), found: data.shape().to_vec() }),
+                Some(shape) => report.shape_mismatches.push(ShapeMismatch {
+                    key: key.clone(),
+                    expected: shape.clone(),
+                    found: data.shape().to_vec(),
+                }),
             }
         }
         report.unused.extend(ckpt.other.keys().cloned());
         let present: BTreeSet<&String> = ckpt.tensors.keys().collect();
-        report.missing = expected.keys().filter(|k| !present.contains(k)).cloned().collect();
+        report.missing = expected
+            .keys()
+            .filter(|k| !present.contains(k))
+            .cloned()
+            .collect();
         if !report.is_exact() {
-            return Err(Error::CheckpointMismatch { path: ckpt.path.clone(), expected: describe(self.config()), report: Box::new(report) });
+            return Err(Error::CheckpointMismatch {
+                path: ckpt.path.clone(),
+                expected: describe(self.config()),
+                report: Box::new(report),
+            });
         }
-        let tensors = to_apply.iter().map(|k| bridge::from_data(ckpt.tensors[k].clone(), k.clone(), None)).collect();
+        let tensors = to_apply
+            .iter()
+            .map(|k| bridge::from_data(ckpt.tensors[k].clone(), k.clone(), None))
+            .collect();
         let result = self.apply(tensors, None, Some(Box::new(PyTorchToBurnAdapter)), true);
         if !result.errors.is_empty() {
-            return Err(Error::Unreadable { path: ckpt.path.clone(), format: "tensor", reason: result.errors.iter().map(|e| e.to_string()).collect::<Vec<_>>().join("; ") });
+            return Err(Error::Unreadable {
+                path: ckpt.path.clone(),
+                format: "tensor",
+                reason: result
+                    .errors
+                    .iter()
+                    .map(|e| e.to_string())
+                    .collect::<Vec<_>>()
+                    .join("; "),
+            });
         }
         report.applied = to_apply;
         if !report.reinitialized.is_empty() {
@@ -384,7 +508,11 @@ impl YoloV9 {
 
     /// Build the network described by a native checkpoint's configuration (or by `config` when
     /// given) and load the checkpoint into it.
-    pub fn from_checkpoint(ckpt: &Checkpoint, config: Option<YoloV9Config>, device: &Device) -> Result<(YoloV9, LoadReport), Error> {
+    pub fn from_checkpoint(
+        ckpt: &Checkpoint,
+        config: Option<YoloV9Config>,
+        device: &Device,
+    ) -> Result<(YoloV9, LoadReport), Error> {
         let config = match config.or_else(|| ckpt.infer_config()) {
             Some(c) => c,
             None => {
@@ -408,17 +536,26 @@ impl YoloV9 {
     /// half-precision checkpoint differs from its source only by f16 rounding.
     pub fn save_as(&self, path: impl AsRef<Path>, precision: Precision) -> Result<(), Error> {
         let path = path.as_ref();
-        let config = serde_json::to_string(self.config()).map_err(|e| Error::Save { path: path.to_path_buf(), reason: e.to_string() })?;
+        let config = serde_json::to_string(self.config()).map_err(|e| Error::Save {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })?;
         let mut store = SafetensorsStore::from_bytes(None)
             .with_to_adapter(BurnToPyTorchAdapter)
             .skip_enum_variants(true)
             .metadata(CONFIG_METADATA_KEY, config);
-        let save_err = |e: burn::store::SafetensorsStoreError| Error::Save { path: path.to_path_buf(), reason: e.to_string() };
+        let save_err = |e: burn::store::SafetensorsStoreError| Error::Save {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        };
         self.save_into(&mut store).map_err(save_err)?;
         let bytes = store.get_bytes().map_err(save_err)?;
         let bytes = match precision {
             Precision::F32 => bytes,
-            Precision::F16 => to_half(&bytes).map_err(|e| Error::Save { path: path.to_path_buf(), reason: e.to_string() })?,
+            Precision::F16 => to_half(&bytes).map_err(|e| Error::Save {
+                path: path.to_path_buf(),
+                reason: e.to_string(),
+            })?,
         };
         gazegate_report::write_atomic(path, bytes)?;
         Ok(())
@@ -442,12 +579,26 @@ fn to_half(bytes: &[u8]) -> Result<Vec<u8>, safetensors::SafeTensorError> {
         .into_iter()
         .map(|(name, view)| {
             let (dtype, data) = match view.dtype() {
-                Dtype::F32 => (Dtype::F16, view.data().chunks_exact(4).flat_map(|b| half::f16::from_f32(f32::from_le_bytes([b[0], b[1], b[2], b[3]])).to_le_bytes()).collect()),
+                Dtype::F32 => (
+                    Dtype::F16,
+                    view.data()
+                        .chunks_exact(4)
+                        .flat_map(|b| {
+                            half::f16::from_f32(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                                .to_le_bytes()
+                        })
+                        .collect(),
+                ),
                 other => (other, view.data().to_vec()),
             };
             (name, dtype, view.shape().to_vec(), data)
         })
         .collect();
-    let views = converted.iter().map(|(name, dtype, shape, data)| TensorView::new(*dtype, shape.clone(), data).map(|v| (name.as_str(), v))).collect::<Result<Vec<_>, _>>()?;
+    let views = converted
+        .iter()
+        .map(|(name, dtype, shape, data)| {
+            TensorView::new(*dtype, shape.clone(), data).map(|v| (name.as_str(), v))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     safetensors::serialize(views, header.metadata().clone())
 }

@@ -25,9 +25,19 @@ const TOLERANCE: f32 = 3e-3;
 fn assert_close(name: &str, got: &[f32], want: &[f32]) {
     assert_eq!(got.len(), want.len(), "{name}: length");
     let scale = want.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-12);
-    let worst = got.iter().zip(want).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
-    eprintln!("{name}: max |diff| {worst:.3e}, relative {:.3e}", worst / scale);
-    assert!(worst <= TOLERANCE * scale, "{name}: max |diff| {worst} vs largest magnitude {scale}");
+    let worst = got
+        .iter()
+        .zip(want)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0f32, f32::max);
+    eprintln!(
+        "{name}: max |diff| {worst:.3e}, relative {:.3e}",
+        worst / scale
+    );
+    assert!(
+        worst <= TOLERANCE * scale,
+        "{name}: max |diff| {worst} vs largest magnitude {scale}"
+    );
 }
 
 struct Step {
@@ -41,21 +51,36 @@ struct Step {
 /// A fixed weight per output element, so the loss gradient is not uniform.
 fn loss_weights(dims: [usize; 4], device: &Device) -> Tensor<4> {
     let n: usize = dims.iter().product();
-    let w: Vec<f32> = (0..n).map(|i| ((i * 7919) % 2001) as f32 / 1000.0 - 1.0).collect();
+    let w: Vec<f32> = (0..n)
+        .map(|i| ((i * 7919) % 2001) as f32 / 1000.0 - 1.0)
+        .collect();
     Tensor::from_data(TensorData::new(w, dims), device)
 }
 
 fn step(model: &YoloV9, x: &Tensor<4>, fused: bool) -> Step {
     ops::set_enabled(fused);
     let maps = model.forward_train(x.clone()).levels;
-    let loss = maps.iter().map(|m| (m.clone() * loss_weights(m.dims(), &x.device())).sum()).reduce(|a, b| a + b).expect("three levels");
+    let loss = maps
+        .iter()
+        .map(|m| (m.clone() * loss_weights(m.dims(), &x.device())).sum())
+        .reduce(|a, b| a + b)
+        .expect("three levels");
     let grads = loss.backward();
-    let Layer::Conv(first) = &model.model[0] else { panic!("layer 0 of yolov9-t is a Conv") };
+    let Layer::Conv(first) = &model.model[0] else {
+        panic!("layer 0 of yolov9-t is a Conv")
+    };
     let bn = first.bn.as_ref().expect("unfused model has BatchNorm");
     Step {
         maps: maps.into_iter().map(|m| values(m.detach())).collect(),
         dx: values(x.grad(&grads).expect("input gradient")),
-        dw0: values(first.conv.weight.val().grad(&grads).expect("layer-0 weight gradient")),
+        dw0: values(
+            first
+                .conv
+                .weight
+                .val()
+                .grad(&grads)
+                .expect("layer-0 weight gradient"),
+        ),
         running_mean0: values(bn.running_mean.value_sync()),
         running_var0: values(bn.running_var.value_sync()),
     }
@@ -72,11 +97,19 @@ fn fused_training_step_matches_burns_plain_operations() {
     // plain, and seed 1's by 2.1e-4 fused and 7.5e-4 plain (layer-0 weight gradient alike). So
     // the bound holds the fused path to the plain one, the less accurate of the two; seed 1 is
     // a middling draw (8.5e-4 / 1.0e-3 apart), not the best one.
-    device.seed(std::env::var("GAZEGATE_OPS_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(1));
+    device.seed(
+        std::env::var("GAZEGATE_OPS_SEED")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(1),
+    );
     let config = YoloV9Config::ultralytics_t(3);
     let plain_model = config.init(&device);
-    let fused_model = config.init(&device).load_record(plain_model.clone().into_record());
-    let x = Tensor::<4>::random([2, 3, 128, 128], Distribution::Uniform(0.0, 1.0), &device).require_grad();
+    let fused_model = config
+        .init(&device)
+        .load_record(plain_model.clone().into_record());
+    let x = Tensor::<4>::random([2, 3, 128, 128], Distribution::Uniform(0.0, 1.0), &device)
+        .require_grad();
 
     let fused = step(&fused_model, &x, true);
     let plain = step(&plain_model, &x, false);
@@ -87,6 +120,14 @@ fn fused_training_step_matches_burns_plain_operations() {
     }
     assert_close("input gradient", &fused.dx, &plain.dx);
     assert_close("layer-0 weight gradient", &fused.dw0, &plain.dw0);
-    assert_close("layer-0 running mean", &fused.running_mean0, &plain.running_mean0);
-    assert_close("layer-0 running variance", &fused.running_var0, &plain.running_var0);
+    assert_close(
+        "layer-0 running mean",
+        &fused.running_mean0,
+        &plain.running_mean0,
+    );
+    assert_close(
+        "layer-0 running variance",
+        &fused.running_var0,
+        &plain.running_var0,
+    );
 }

@@ -31,6 +31,8 @@ param_count! {
 #[test]
 fn fusing_gelan_t_leaves_2_407_632_parameters() {
     // yolov9.md §1.2: fused gelan-t = 2,407,632 (WongKinYiu/yolov9#505).
-    let model = YoloV9Config::new(Variant::T).with_head(HeadFlavour::DDetect).init(&Device::flex());
+    let model = YoloV9Config::new(Variant::T)
+        .with_head(HeadFlavour::DDetect)
+        .init(&Device::flex());
     assert_eq!(model.fuse().param_count(), 2_407_632);
 }

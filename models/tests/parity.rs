@@ -15,9 +15,13 @@ use gazegate_models::{CheckpointFormat, Error, YoloV9, YoloV9Config, read_checkp
 const REL: f32 = 1e-4;
 
 fn reference(name: &str) -> (Vec<f32>, Vec<usize>) {
-    let io = read_checkpoint(fixture("reference_io.safetensors")).expect("reference_io.safetensors");
+    let io =
+        read_checkpoint(fixture("reference_io.safetensors")).expect("reference_io.safetensors");
     let data = &io.tensors[name];
-    (data.try_to_vec::<f32>().expect("f32"), data.shape().to_vec())
+    (
+        data.try_to_vec::<f32>().expect("f32"),
+        data.shape().to_vec(),
+    )
 }
 
 /// Load `file`, run one forward at 320 and compare every output with the reference.
@@ -43,9 +47,19 @@ fn check_parity(file: &str, format: CheckpointFormat) {
         assert_close(name, &values(t), &expected, REL);
     }
     let (box_ref, _) = reference("box_logits");
-    assert_close("box_logits", &values(&out.decoded.box_logits), &box_ref, REL);
+    assert_close(
+        "box_logits",
+        &values(&out.decoded.box_logits),
+        &box_ref,
+        REL,
+    );
     let (cls_ref, _) = reference("cls_logits");
-    assert_close("cls_logits", &values(&out.decoded.cls_logits), &cls_ref, REL);
+    assert_close(
+        "cls_logits",
+        &values(&out.decoded.cls_logits),
+        &cls_ref,
+        REL,
+    );
 
     let (expected, shape) = reference("output");
     assert_eq!(out.decoded.output.dims().to_vec(), shape, "output shape");

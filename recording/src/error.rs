@@ -106,10 +106,17 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 /// A closure mapping an I/O error on `path` to [`Error::Io`].
 pub(crate) fn io(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
-    move |source| Error::Io { path: path.to_path_buf(), source }
+    move |source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 /// A [`Error::Parse`] at `path:line`.
 pub(crate) fn parse(path: &std::path::Path, line: usize, message: impl Into<String>) -> Error {
-    Error::Parse { path: path.to_path_buf(), line, message: message.into() }
+    Error::Parse {
+        path: path.to_path_buf(),
+        line,
+        message: message.into(),
+    }
 }

@@ -9,7 +9,12 @@ use gazegate_report::paths::join_inside;
 use crate::error::{Error, Result};
 
 /// [`join_inside`], a refusal reported as [`Error::OutsideFolder`] of `file` (at `line`).
-pub(crate) fn named_inside(dir: &Path, name: &str, file: &Path, line: Option<usize>) -> Result<PathBuf> {
+pub(crate) fn named_inside(
+    dir: &Path,
+    name: &str,
+    file: &Path,
+    line: Option<usize>,
+) -> Result<PathBuf> {
     join_inside(dir, name).map_err(|reason| Error::OutsideFolder {
         file: file.to_path_buf(),
         line,

@@ -139,7 +139,12 @@ impl Default for OpenOptions {
 }
 
 /// Marker files in detection order, with the layout reader each selects.
-const MARKERS: [&str; 4] = [tobii::RECORDING_G3, pupil::WORLD_TIMESTAMPS, record::FRAMES_CSV, synth::GAZE_CSV];
+const MARKERS: [&str; 4] = [
+    tobii::RECORDING_G3,
+    pupil::WORLD_TIMESTAMPS,
+    record::FRAMES_CSV,
+    synth::GAZE_CSV,
+];
 
 /// Detect a folder's layout and read it (defaults of [`OpenOptions`]).
 pub fn open(dir: impl AsRef<Path>) -> Result<Recording> {
@@ -159,7 +164,10 @@ pub fn open_with(dir: impl AsRef<Path>, options: &OpenOptions) -> Result<Recordi
     } else if has(synth::GAZE_CSV) {
         synth::read(dir, options.untimed_fps)
     } else {
-        Err(Error::NotARecording { dir: dir.to_path_buf(), looked_for: MARKERS.iter().map(|m| dir.join(m)).collect() })
+        Err(Error::NotARecording {
+            dir: dir.to_path_buf(),
+            looked_for: MARKERS.iter().map(|m| dir.join(m)).collect(),
+        })
     }
 }
 
@@ -168,7 +176,10 @@ impl Recording {
     pub fn frame_count(&self) -> Option<usize> {
         match &self.frames {
             FrameSource::Images(v) => Some(v.len()),
-            FrameSource::Video { times: Some((t, _)), .. } => Some(t.len()),
+            FrameSource::Video {
+                times: Some((t, _)),
+                ..
+            } => Some(t.len()),
             FrameSource::Video { times: None, .. } => None,
         }
     }
@@ -188,7 +199,11 @@ impl Recording {
                 p.strip_prefix(&self.dir).unwrap_or(p).display().to_string()
             }),
             FrameSource::Video { path, .. } => {
-                format!("{}#{index}", path.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned()))
+                format!(
+                    "{}#{index}",
+                    path.file_name()
+                        .map_or_else(String::new, |n| n.to_string_lossy().into_owned())
+                )
             }
         }
     }
@@ -197,7 +212,10 @@ impl Recording {
     /// this build has no `video` feature.
     pub fn frames(&self) -> Result<Frames> {
         let inner = match &self.frames {
-            FrameSource::Images(v) => FramesInner::Images { list: v.clone(), next: 0 },
+            FrameSource::Images(v) => FramesInner::Images {
+                list: v.clone(),
+                next: 0,
+            },
             FrameSource::Video { path, times } => video_frames(path, times.clone())?,
         };
         Ok(Frames { inner })
@@ -206,12 +224,18 @@ impl Recording {
 
 #[cfg(feature = "video")]
 fn video_frames(path: &Path, times: Option<(Vec<f64>, PathBuf)>) -> Result<FramesInner> {
-    Ok(FramesInner::Video { reader: Box::new(video::VideoReader::open(path)?), times, next: 0 })
+    Ok(FramesInner::Video {
+        reader: Box::new(video::VideoReader::open(path)?),
+        times,
+        next: 0,
+    })
 }
 
 #[cfg(not(feature = "video"))]
 fn video_frames(path: &Path, _times: Option<(Vec<f64>, PathBuf)>) -> Result<FramesInner> {
-    Err(Error::VideoSupport { path: path.to_path_buf() })
+    Err(Error::VideoSupport {
+        path: path.to_path_buf(),
+    })
 }
 
 /// The frames of a recording, in order ([`Recording::frames`]).
@@ -241,10 +265,19 @@ impl Iterator for Frames {
                 let (t_s, path) = list.get(*next)?.clone();
                 let index = *next;
                 *next += 1;
-                Some(load_image(&path).map(|image| Frame { index, t_s, image, file: Some(path) }))
+                Some(load_image(&path).map(|image| Frame {
+                    index,
+                    t_s,
+                    image,
+                    file: Some(path),
+                }))
             }
             #[cfg(feature = "video")]
-            FramesInner::Video { reader, times, next } => {
+            FramesInner::Video {
+                reader,
+                times,
+                next,
+            } => {
                 let decoded = match reader.next()? {
                     Ok(d) => d,
                     Err(e) => return Some(Err(e)),
@@ -258,12 +291,21 @@ impl Iterator for Frames {
                         None => {
                             return Some(Err(Error::Invalid {
                                 path: reader.path().to_path_buf(),
-                                message: format!("has more frames than {} has rows ({})", file.display(), t.len()),
+                                message: format!(
+                                    "has more frames than {} has rows ({})",
+                                    file.display(),
+                                    t.len()
+                                ),
                             }));
                         }
                     },
                 };
-                Some(Ok(Frame { index, t_s, image: decoded.image, file: None }))
+                Some(Ok(Frame {
+                    index,
+                    t_s,
+                    image: decoded.image,
+                    file: None,
+                }))
             }
         }
     }
@@ -273,7 +315,10 @@ fn load_image(path: &Path) -> Result<image::RgbImage> {
     let bytes = std::fs::read(path).map_err(error::io(path))?;
     image::load_from_memory(&bytes)
         .map(|i| i.to_rgb8())
-        .map_err(|e| Error::Image { path: path.to_path_buf(), message: e.to_string() })
+        .map_err(|e| Error::Image {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
 }
 
 /// Sort samples by time, keeping file order for equal times (a stable sort).
@@ -290,7 +335,10 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let err = open(dir.path()).unwrap_err().to_string();
         for m in MARKERS {
-            assert!(err.contains(&dir.path().join(m).display().to_string()), "{err}");
+            assert!(
+                err.contains(&dir.path().join(m).display().to_string()),
+                "{err}"
+            );
         }
         let err = open(dir.path().join("nowhere")).unwrap_err().to_string();
         assert!(err.contains("nowhere/gaze.csv"), "{err}");
@@ -300,10 +348,16 @@ mod tests {
     #[test]
     fn without_the_feature_a_video_recording_says_how_to_build() {
         let dir = tempfile::tempdir().unwrap();
-        tobii::tests::write_tobii_files(dir.path(), &[r#"{"type":"gaze","timestamp":0.0,"data":{}}"#]);
+        tobii::tests::write_tobii_files(
+            dir.path(),
+            &[r#"{"type":"gaze","timestamp":0.0,"data":{}}"#],
+        );
         let rec = open(dir.path()).unwrap();
         assert_eq!(rec.layout, Layout::TobiiGlasses3);
         let err = rec.frames().err().unwrap().to_string();
-        assert!(err.contains("--features video") && err.contains("scenevideo.mp4"), "{err}");
+        assert!(
+            err.contains("--features video") && err.contains("scenevideo.mp4"),
+            "{err}"
+        );
     }
 }

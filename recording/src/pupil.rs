@@ -41,11 +41,19 @@ pub fn read(dir: &Path) -> Result<Recording> {
     let (layout, units, gaze) = match clock {
         Clock::Nanos(t0) => {
             let path = dir.join("gaze.csv");
-            (Layout::PupilCloud, GazeUnits::Pixels, read_cloud_gaze(&path, t0)?)
+            (
+                Layout::PupilCloud,
+                GazeUnits::Pixels,
+                read_cloud_gaze(&path, t0)?,
+            )
         }
         Clock::Seconds(t0) => {
             let path = dir.join("gaze_positions.csv");
-            (Layout::PupilPlayer, GazeUnits::Normalized, read_player_gaze(&path, t0)?)
+            (
+                Layout::PupilPlayer,
+                GazeUnits::Normalized,
+                read_player_gaze(&path, t0)?,
+            )
         }
     };
     Ok(Recording {
@@ -54,7 +62,10 @@ pub fn read(dir: &Path) -> Result<Recording> {
         units,
         gaze,
         scene_size: None,
-        frames: FrameSource::Video { path: scene_video(dir)?, times: Some((times, world)) },
+        frames: FrameSource::Video {
+            path: scene_video(dir)?,
+            times: Some((times, world)),
+        },
     })
 }
 
@@ -62,7 +73,13 @@ pub fn read(dir: &Path) -> Result<Recording> {
 fn read_world(path: &Path) -> Result<(Vec<f64>, Clock)> {
     let table = Table::open(path)?;
     let nanos = table.has(NS);
-    let c = if nanos { table.column(NS)? } else { table.optional_column(SECONDS).map_or_else(|| table.column(NS), Ok)? };
+    let c = if nanos {
+        table.column(NS)?
+    } else {
+        table
+            .optional_column(SECONDS)
+            .map_or_else(|| table.column(NS), Ok)?
+    };
     let mut raw_ns = Vec::new();
     let mut raw_s = Vec::new();
     for row in table.rows() {
@@ -82,16 +99,25 @@ fn read_world(path: &Path) -> Result<(Vec<f64>, Clock)> {
         }
     }
     if raw_ns.is_empty() && raw_s.is_empty() {
-        return Err(Error::Invalid { path: path.to_path_buf(), message: "no frames".into() });
+        return Err(Error::Invalid {
+            path: path.to_path_buf(),
+            message: "no frames".into(),
+        });
     }
     Ok(if nanos {
         let t0 = raw_ns[0];
-        (raw_ns.iter().map(|&t| ns_to_s(t, t0)).collect(), Clock::Nanos(t0))
+        (
+            raw_ns.iter().map(|&t| ns_to_s(t, t0)).collect(),
+            Clock::Nanos(t0),
+        )
     } else {
         let t0 = raw_s[0];
         // Times only increase, so the last is the furthest from the first.
         if raw_s.last().is_some_and(|&t| !(t - t0).is_finite()) {
-            return Err(Error::Invalid { path: path.to_path_buf(), message: format!("frame times span more than f64 holds, from {t0}") });
+            return Err(Error::Invalid {
+                path: path.to_path_buf(),
+                message: format!("frame times span more than f64 holds, from {t0}"),
+            });
         }
         (raw_s.iter().map(|&t| t - t0).collect(), Clock::Seconds(t0))
     })
@@ -105,8 +131,15 @@ fn ns_to_s(t: i64, t0: i64) -> f64 {
 
 fn read_cloud_gaze(path: &Path, t0: i64) -> Result<Vec<GazeSample>> {
     let table = Table::open(path)?;
-    let (ct, cx, cy) = (table.column(NS)?, table.column("gaze x [px]")?, table.column("gaze y [px]")?);
-    let (worn, blink) = (table.optional_column("worn"), table.optional_column("blink id"));
+    let (ct, cx, cy) = (
+        table.column(NS)?,
+        table.column("gaze x [px]")?,
+        table.column("gaze y [px]")?,
+    );
+    let (worn, blink) = (
+        table.optional_column("worn"),
+        table.optional_column("blink id"),
+    );
     let mut gaze = Vec::new();
     for row in table.rows() {
         let row = row?;
@@ -128,7 +161,11 @@ fn read_cloud_gaze(path: &Path, t0: i64) -> Result<Vec<GazeSample>> {
 
 fn read_player_gaze(path: &Path, t0: f64) -> Result<Vec<GazeSample>> {
     let table = Table::open(path)?;
-    let (ct, cx, cy) = (table.column("gaze_timestamp")?, table.column("norm_pos_x")?, table.column("norm_pos_y")?);
+    let (ct, cx, cy) = (
+        table.column("gaze_timestamp")?,
+        table.column("norm_pos_x")?,
+        table.column("norm_pos_y")?,
+    );
     let conf = table.optional_column("confidence");
     let mut gaze = Vec::new();
     for row in table.rows() {
@@ -145,7 +182,9 @@ fn read_player_gaze(path: &Path, t0: f64) -> Result<Vec<GazeSample>> {
         let t_s = row.f64(ct)? - t0;
         // Two finite times can still be more than f64's range apart.
         if !t_s.is_finite() {
-            return Err(row.error(format!("`gaze_timestamp` is too far from the first frame's ({t0})")));
+            return Err(row.error(format!(
+                "`gaze_timestamp` is too far from the first frame's ({t0})"
+            )));
         }
         gaze.push(GazeSample { t_s, point });
     }
@@ -167,12 +206,23 @@ fn scene_video(dir: &Path) -> Result<PathBuf> {
     videos.sort();
     match videos.len() {
         1 => Ok(videos.remove(0)),
-        0 => Err(Error::Invalid { path: dir.to_path_buf(), message: "no scene video (*.mp4) beside world_timestamps.csv".into() }),
+        0 => Err(Error::Invalid {
+            path: dir.to_path_buf(),
+            message: "no scene video (*.mp4) beside world_timestamps.csv".into(),
+        }),
         _ => Err(Error::Invalid {
             path: dir.to_path_buf(),
             message: format!(
                 "several scene videos, which is the scene? {}",
-                videos.iter().map(|p| p.file_name().unwrap_or_default().to_string_lossy().into_owned()).collect::<Vec<_>>().join(", ")
+                videos
+                    .iter()
+                    .map(|p| p
+                        .file_name()
+                        .unwrap_or_default()
+                        .to_string_lossy()
+                        .into_owned())
+                    .collect::<Vec<_>>()
+                    .join(", ")
             ),
         }),
     }
@@ -185,7 +235,10 @@ mod tests {
     const T0: i64 = 1_700_000_000_123_456_789;
 
     fn cloud(dir: &Path, gaze: &str) {
-        let world = format!("section id,recording id,timestamp [ns]\ns,r,{T0}\ns,r,{}\n", T0 + 33_333_333);
+        let world = format!(
+            "section id,recording id,timestamp [ns]\ns,r,{T0}\ns,r,{}\n",
+            T0 + 33_333_333
+        );
         std::fs::write(dir.join(WORLD_TIMESTAMPS), world).unwrap();
         std::fs::write(dir.join("gaze.csv"), gaze).unwrap();
         std::fs::write(dir.join("abcd1234_0-1000.mp4"), b"").unwrap();
@@ -207,20 +260,41 @@ mod tests {
         let r = crate::open(dir.path()).unwrap();
         assert_eq!(r.layout, Layout::PupilCloud);
         assert_eq!(r.units, GazeUnits::Pixels);
-        let FrameSource::Video { path, times: Some((t, _)) } = &r.frames else { panic!("{:?}", r.frames) };
+        let FrameSource::Video {
+            path,
+            times: Some((t, _)),
+        } = &r.frames
+        else {
+            panic!("{:?}", r.frames)
+        };
         assert!(path.ends_with("abcd1234_0-1000.mp4"));
         assert_eq!(t[0], 0.0);
-        assert!((t[1] - 0.033_333_333).abs() < 1e-12, "nanosecond precision kept: {}", t[1]);
+        assert!(
+            (t[1] - 0.033_333_333).abs() < 1e-12,
+            "nanosecond precision kept: {}",
+            t[1]
+        );
         let pts: Vec<Option<(f64, f64)>> = r.gaze.iter().map(|g| g.point).collect();
-        assert_eq!(pts, [Some((800.5, 600.25)), None, None, Some((803.0, 603.0))], "blink id 7 and worn 0 are missing");
-        assert!((r.gaze[0].t_s + 0.005).abs() < 1e-12, "before the first frame: negative");
+        assert_eq!(
+            pts,
+            [Some((800.5, 600.25)), None, None, Some((803.0, 603.0))],
+            "blink id 7 and worn 0 are missing"
+        );
+        assert!(
+            (r.gaze[0].t_s + 0.005).abs() < 1e-12,
+            "before the first frame: negative"
+        );
         assert_eq!(r.frame_count(), Some(2));
     }
 
     #[test]
     fn a_player_export_flips_y_and_drops_low_confidence() {
         let dir = tempfile::tempdir().unwrap();
-        std::fs::write(dir.path().join(WORLD_TIMESTAMPS), "# timestamps [seconds],pts\n100.5,0\n100.54,1024\n").unwrap();
+        std::fs::write(
+            dir.path().join(WORLD_TIMESTAMPS),
+            "# timestamps [seconds],pts\n100.5,0\n100.54,1024\n",
+        )
+        .unwrap();
         std::fs::write(
             dir.path().join("gaze_positions.csv"),
             "gaze_timestamp,world_index,confidence,norm_pos_x,norm_pos_y\n100.51,0,0.99,0.25,0.25\n100.53,1,0.3,0.5,0.5\n",
@@ -240,8 +314,15 @@ mod tests {
     fn timestamps_further_apart_than_i64_holds_do_not_overflow() {
         // Regression: `t - t0` in i64 overflowed (a panic in debug builds, a wrapped time in release).
         let dir = tempfile::tempdir().unwrap();
-        cloud(dir.path(), &format!("{CLOUD_HEADER}s,r,{},1,2,1,,,0,0\n", i64::MIN));
-        std::fs::write(dir.path().join(WORLD_TIMESTAMPS), format!("timestamp [ns]\n{}\n", i64::MAX)).unwrap();
+        cloud(
+            dir.path(),
+            &format!("{CLOUD_HEADER}s,r,{},1,2,1,,,0,0\n", i64::MIN),
+        );
+        std::fs::write(
+            dir.path().join(WORLD_TIMESTAMPS),
+            format!("timestamp [ns]\n{}\n", i64::MAX),
+        )
+        .unwrap();
         let r = crate::open(dir.path()).unwrap();
         assert_eq!(r.gaze[0].t_s, -(u64::MAX as f64) * 1e-9);
     }
@@ -249,18 +330,34 @@ mod tests {
     #[test]
     fn malformed_lines_and_missing_parts_are_named() {
         let dir = tempfile::tempdir().unwrap();
-        cloud(dir.path(), &format!("{CLOUD_HEADER}s,r,{T0},1,2,1,,,0,0\ns,r,12.5,1,2,1,,,0,0\n"));
+        cloud(
+            dir.path(),
+            &format!("{CLOUD_HEADER}s,r,{T0},1,2,1,,,0,0\ns,r,12.5,1,2,1,,,0,0\n"),
+        );
         let e = crate::open(dir.path()).unwrap_err().to_string();
-        assert!(e.ends_with("gaze.csv:3: `timestamp [ns]` \"12.5\" is not an integer"), "{e}");
+        assert!(
+            e.ends_with("gaze.csv:3: `timestamp [ns]` \"12.5\" is not an integer"),
+            "{e}"
+        );
         cloud(dir.path(), "timestamp [ns],x,y\n");
         let e = crate::open(dir.path()).unwrap_err().to_string();
         assert!(e.contains("gaze.csv:1: no `gaze x [px]` column"), "{e}");
         cloud(dir.path(), CLOUD_HEADER);
         std::fs::write(dir.path().join("second.mp4"), b"").unwrap();
         let e = crate::open(dir.path()).unwrap_err().to_string();
-        assert!(e.contains("several scene videos") && e.contains("second.mp4"), "{e}");
-        std::fs::write(dir.path().join(WORLD_TIMESTAMPS), format!("timestamp [ns]\n{T0}\n{}\n", T0 - 1)).unwrap();
+        assert!(
+            e.contains("several scene videos") && e.contains("second.mp4"),
+            "{e}"
+        );
+        std::fs::write(
+            dir.path().join(WORLD_TIMESTAMPS),
+            format!("timestamp [ns]\n{T0}\n{}\n", T0 - 1),
+        )
+        .unwrap();
         let e = crate::open(dir.path()).unwrap_err().to_string();
-        assert!(e.ends_with("world_timestamps.csv:3: frame time goes backwards"), "{e}");
+        assert!(
+            e.ends_with("world_timestamps.csv:3: frame time goes backwards"),
+            "{e}"
+        );
     }
 }

@@ -23,17 +23,25 @@ pub fn read(dir: &Path) -> Result<Recording> {
         let row = row?;
         let t_s = row.f64(ct)?;
         if t_s < last {
-            return Err(row.error(format!("frame time {t_s} is before the previous frame's ({last})")));
+            return Err(row.error(format!(
+                "frame time {t_s} is before the previous frame's ({last})"
+            )));
         }
         last = t_s;
         let file = row.str(cf);
         if file.is_empty() {
             return Err(row.error("`file` is empty"));
         }
-        frames.push((t_s, crate::inside::named_inside(dir, file, &frames_path, Some(row.line()))?));
+        frames.push((
+            t_s,
+            crate::inside::named_inside(dir, file, &frames_path, Some(row.line()))?,
+        ));
     }
     if frames.is_empty() {
-        return Err(Error::Invalid { path: frames_path, message: "no frames".into() });
+        return Err(Error::Invalid {
+            path: frames_path,
+            message: "no frames".into(),
+        });
     }
     let gaze = read_gaze(&dir.join(crate::synth::GAZE_CSV))?;
     Ok(Recording {
@@ -49,7 +57,11 @@ pub fn read(dir: &Path) -> Result<Recording> {
 /// `t_s,gx,gy` rows; empty coordinates are a lost sample.
 fn read_gaze(path: &Path) -> Result<Vec<GazeSample>> {
     let table = Table::open(path)?;
-    let (ct, cx, cy) = (table.column("t_s")?, table.column("gx")?, table.column("gy")?);
+    let (ct, cx, cy) = (
+        table.column("t_s")?,
+        table.column("gx")?,
+        table.column("gy")?,
+    );
     let mut gaze = Vec::new();
     for row in table.rows() {
         let row = row?;
@@ -58,7 +70,10 @@ fn read_gaze(path: &Path) -> Result<Vec<GazeSample>> {
             (None, None) => None,
             _ => return Err(row.error("one of `gx`, `gy` is empty: both or neither")),
         };
-        gaze.push(GazeSample { t_s: row.f64(ct)?, point });
+        gaze.push(GazeSample {
+            t_s: row.f64(ct)?,
+            point,
+        });
     }
     crate::sort_by_time(&mut gaze);
     Ok(gaze)
@@ -67,8 +82,11 @@ fn read_gaze(path: &Path) -> Result<Vec<GazeSample>> {
 /// `config.width` x `config.height` of `recording.json`; a missing file is no error (it is
 /// only informative), a malformed one is.
 fn scene_size(path: &Path) -> Result<Option<(u32, u32)>> {
-    let Ok(bytes) = std::fs::read(path) else { return Ok(None) };
-    let v: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| crate::error::parse(path, e.line(), format!("not JSON: {e}")))?;
+    let Ok(bytes) = std::fs::read(path) else {
+        return Ok(None);
+    };
+    let v: serde_json::Value = serde_json::from_slice(&bytes)
+        .map_err(|e| crate::error::parse(path, e.line(), format!("not JSON: {e}")))?;
     let dim = |k: &str| v["config"][k].as_u64().and_then(|d| u32::try_from(d).ok());
     Ok(dim("width").zip(dim("height")))
 }
@@ -90,41 +108,80 @@ mod tests {
             "frame,t_s,file,phase\n0,0.000000,frames/frame_000000.jpg,holding\n1,0.040000,frames/frame_000001.jpg,holding\n",
             "t_s,gx,gy\n0.020000,0.5,0.5\n0.000000,0.25,0.75\n0.040000,,\n",
         );
-        std::fs::write(dir.path().join("recording.json"), r#"{"config":{"width":320,"height":240}}"#).unwrap();
+        std::fs::write(
+            dir.path().join("recording.json"),
+            r#"{"config":{"width":320,"height":240}}"#,
+        )
+        .unwrap();
         let r = crate::open(dir.path()).unwrap();
         assert_eq!(r.layout, Layout::DatasetRecord);
         assert_eq!(r.scene_size, Some((320, 240)));
-        let FrameSource::Images(f) = &r.frames else { panic!() };
+        let FrameSource::Images(f) = &r.frames else {
+            panic!()
+        };
         assert_eq!(f.iter().map(|(t, _)| *t).collect::<Vec<_>>(), [0.0, 0.04]);
-        assert_eq!(r.gaze.iter().map(|g| g.t_s).collect::<Vec<_>>(), [0.0, 0.02, 0.04], "sorted by time");
+        assert_eq!(
+            r.gaze.iter().map(|g| g.t_s).collect::<Vec<_>>(),
+            [0.0, 0.02, 0.04],
+            "sorted by time"
+        );
         assert_eq!(r.gaze[2].point, None);
         assert_eq!(r.frame_name(1), "frames/frame_000001.jpg");
     }
 
     #[test]
     fn malformed_lines_are_named_by_file_and_line() {
-        let d = folder("frame,t_s,file,phase\n0,0.0,a.jpg,x\n1,soon,b.jpg,x\n", "t_s,gx,gy\n");
+        let d = folder(
+            "frame,t_s,file,phase\n0,0.0,a.jpg,x\n1,soon,b.jpg,x\n",
+            "t_s,gx,gy\n",
+        );
         let e = read(d.path()).unwrap_err().to_string();
-        assert!(e.ends_with("frames.csv:3: `t_s` \"soon\" is not a finite number"), "{e}");
-        let d = folder("frame,t_s,file,phase\n0,0.0,a.jpg,x\n", "t_s,gx,gy\n0.0,0.5,0.5\n0.02,0.5,\n");
+        assert!(
+            e.ends_with("frames.csv:3: `t_s` \"soon\" is not a finite number"),
+            "{e}"
+        );
+        let d = folder(
+            "frame,t_s,file,phase\n0,0.0,a.jpg,x\n",
+            "t_s,gx,gy\n0.0,0.5,0.5\n0.02,0.5,\n",
+        );
         let e = read(d.path()).unwrap_err().to_string();
-        assert!(e.ends_with("gaze.csv:3: one of `gx`, `gy` is empty: both or neither"), "{e}");
-        let d = folder("frame,t_s,file,phase\n0,0.1,a.jpg,x\n1,0.05,b.jpg,x\n", "t_s,gx,gy\n");
+        assert!(
+            e.ends_with("gaze.csv:3: one of `gx`, `gy` is empty: both or neither"),
+            "{e}"
+        );
+        let d = folder(
+            "frame,t_s,file,phase\n0,0.1,a.jpg,x\n1,0.05,b.jpg,x\n",
+            "t_s,gx,gy\n",
+        );
         let e = read(d.path()).unwrap_err().to_string();
         assert!(e.contains("frames.csv:3: frame time 0.05 is before"), "{e}");
         let d = folder("frame,t_s,file,phase\n0,inf,a.jpg,x\n", "t_s,gx,gy\n");
-        assert!(read(d.path()).unwrap_err().to_string().contains("frames.csv:2:"));
+        assert!(
+            read(d.path())
+                .unwrap_err()
+                .to_string()
+                .contains("frames.csv:2:")
+        );
     }
 
     #[test]
     fn frame_files_outside_the_recording_folder_are_refused() {
         for name in ["/etc/passwd", "../x.jpg", "frames/../../x.jpg"] {
-            let d = folder(&format!("frame,t_s,file,phase\n0,0.0,a.jpg,x\n1,0.04,{name},x\n"), "t_s,gx,gy\n");
+            let d = folder(
+                &format!("frame,t_s,file,phase\n0,0.0,a.jpg,x\n1,0.04,{name},x\n"),
+                "t_s,gx,gy\n",
+            );
             let err = read(d.path()).unwrap_err();
-            assert!(matches!(err, Error::OutsideFolder { line: Some(3), .. }), "{err}");
+            assert!(
+                matches!(err, Error::OutsideFolder { line: Some(3), .. }),
+                "{err}"
+            );
             let msg = err.to_string();
             let file = d.path().join(FRAMES_CSV).display().to_string();
-            assert!(msg.starts_with(&format!("{file}:3: names `{name}`, which ")), "{msg}");
+            assert!(
+                msg.starts_with(&format!("{file}:3: names `{name}`, which ")),
+                "{msg}"
+            );
         }
     }
 }

@@ -17,9 +17,16 @@ impl Table {
         let file = std::fs::File::open(path).map_err(crate::error::io(path))?;
         // Flexible: a short row is reported by field, with its line, not as a CSV error.
         let mut reader = csv::ReaderBuilder::new().flexible(true).from_reader(file);
-        let headers = reader.headers().map_err(|e| parse(path, 1, format!("bad header: {e}")))?.clone();
+        let headers = reader
+            .headers()
+            .map_err(|e| parse(path, 1, format!("bad header: {e}")))?
+            .clone();
         let headers = headers.iter().map(str::trim).collect();
-        Ok(Self { path: path.to_path_buf(), headers, reader })
+        Ok(Self {
+            path: path.to_path_buf(),
+            headers,
+            reader,
+        })
     }
 
     /// Whether the header has `name`.
@@ -35,7 +42,11 @@ impl Table {
     pub(crate) fn column(&self, name: &str) -> Result<usize> {
         self.find(name).ok_or_else(|| {
             let have: Vec<&str> = self.headers.iter().collect();
-            parse(&self.path, 1, format!("no `{name}` column (the header has: {})", have.join(", ")))
+            parse(
+                &self.path,
+                1,
+                format!("no `{name}` column (the header has: {})", have.join(", ")),
+            )
         })
     }
 
@@ -46,7 +57,11 @@ impl Table {
 
     /// Every data row, with its line number.
     pub(crate) fn rows(self) -> impl Iterator<Item = Result<Row>> {
-        let Self { path, headers, reader } = self;
+        let Self {
+            path,
+            headers,
+            reader,
+        } = self;
         let names: Vec<String> = headers.iter().map(str::to_string).collect();
         reader.into_records().map(move |r| {
             let record = r.map_err(|e| {
@@ -54,7 +69,12 @@ impl Table {
                 parse(&path, line, format!("bad CSV row: {e}"))
             })?;
             let line = record.position().map_or(0, |p| p.line() as usize);
-            Ok(Row { path: path.clone(), line, record, names: names.clone() })
+            Ok(Row {
+                path: path.clone(),
+                line,
+                record,
+                names: names.clone(),
+            })
         })
     }
 }
@@ -89,7 +109,8 @@ impl Row {
 
     /// Field `c` as a finite number; empty or non-numeric is an error.
     pub(crate) fn f64(&self, c: usize) -> Result<f64> {
-        self.opt_f64(c)?.ok_or_else(|| self.error(format!("`{}` is empty", self.name(c))))
+        self.opt_f64(c)?
+            .ok_or_else(|| self.error(format!("`{}` is empty", self.name(c))))
     }
 
     /// Field `c` as a number, `None` when empty or NaN (a lost sample); text or infinity is an
@@ -108,6 +129,7 @@ impl Row {
     /// Field `c` as an integer (Pupil Labs' nanosecond timestamps need all 64 bits).
     pub(crate) fn i64(&self, c: usize) -> Result<i64> {
         let t = self.str(c);
-        t.parse::<i64>().map_err(|_| self.error(format!("`{}` {t:?} is not an integer", self.name(c))))
+        t.parse::<i64>()
+            .map_err(|_| self.error(format!("`{}` {t:?} is not an integer", self.name(c))))
     }
 }

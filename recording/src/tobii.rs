@@ -23,19 +23,27 @@ pub const RECORDING_G3: &str = "recording.g3";
 pub fn read(dir: &Path) -> Result<Recording> {
     let meta_path = dir.join(RECORDING_G3);
     let bytes = std::fs::read(&meta_path).map_err(io(&meta_path))?;
-    let meta: serde_json::Value =
-        serde_json::from_slice(&bytes).map_err(|e| parse(&meta_path, e.line(), format!("not JSON: {e}")))?;
+    let meta: serde_json::Value = serde_json::from_slice(&bytes)
+        .map_err(|e| parse(&meta_path, e.line(), format!("not JSON: {e}")))?;
     if !meta.is_object() {
         return Err(parse(&meta_path, 1, "is not a JSON object"));
     }
     let file = |section: &str, default: &str| -> Result<PathBuf> {
         match &meta[section]["file"] {
             serde_json::Value::Null => Ok(dir.join(default)),
-            serde_json::Value::String(s) if !s.is_empty() => crate::inside::named_inside(dir, s, &meta_path, None),
-            other => Err(Error::Invalid { path: meta_path.clone(), message: format!("`{section}.file` is {other}, not a file name") }),
+            serde_json::Value::String(s) if !s.is_empty() => {
+                crate::inside::named_inside(dir, s, &meta_path, None)
+            }
+            other => Err(Error::Invalid {
+                path: meta_path.clone(),
+                message: format!("`{section}.file` is {other}, not a file name"),
+            }),
         }
     };
-    let (video, gaze_path) = (file("scenecamera", "scenevideo.mp4")?, file("gaze", "gazedata.gz")?);
+    let (video, gaze_path) = (
+        file("scenecamera", "scenevideo.mp4")?,
+        file("gaze", "gazedata.gz")?,
+    );
     let resolution = &meta["scenecamera"]["camera-calibration"]["resolution"];
     let dim = |i: usize| resolution[i].as_u64().and_then(|d| u32::try_from(d).ok());
     let scene_size = dim(0).zip(dim(1));
@@ -47,7 +55,10 @@ pub fn read(dir: &Path) -> Result<Recording> {
         units: GazeUnits::Normalized,
         gaze,
         scene_size,
-        frames: FrameSource::Video { path: video, times: None },
+        frames: FrameSource::Video {
+            path: video,
+            times: None,
+        },
     })
 }
 
@@ -64,7 +75,10 @@ pub struct GazedataLimits {
 impl Default for GazedataLimits {
     /// 64 KiB a line; 1 GiB in all (at about 350 bytes a sample, nine hours at 100 Hz).
     fn default() -> Self {
-        Self { line_bytes: 64 << 10, total_bytes: 1 << 30 }
+        Self {
+            line_bytes: 64 << 10,
+            total_bytes: 1 << 30,
+        }
     }
 }
 
@@ -88,20 +102,34 @@ pub fn read_gazedata_with(path: &Path, limits: GazedataLimits) -> Result<Vec<Gaz
         let read = (&mut reader)
             .take(cap)
             .read_until(b'\n', &mut line)
-            .map_err(|e| parse(path, n, format!("cannot read (is it gzip'd JSON lines?): {e}")))?;
+            .map_err(|e| {
+                parse(
+                    path,
+                    n,
+                    format!("cannot read (is it gzip'd JSON lines?): {e}"),
+                )
+            })?;
         if read == 0 {
             break;
         }
         total += read as u64;
         if total > limits.total_bytes {
-            return Err(Error::TooLarge { path: path.to_path_buf(), limit: limits.total_bytes });
+            return Err(Error::TooLarge {
+                path: path.to_path_buf(),
+                limit: limits.total_bytes,
+            });
         }
         let text = line.strip_suffix(b"\n").unwrap_or(&line);
         let text = text.strip_suffix(b"\r").unwrap_or(text);
         if text.len() > limits.line_bytes {
-            return Err(Error::LineTooLong { path: path.to_path_buf(), line: n, limit: limits.line_bytes });
+            return Err(Error::LineTooLong {
+                path: path.to_path_buf(),
+                line: n,
+                limit: limits.line_bytes,
+            });
         }
-        let text = std::str::from_utf8(text).map_err(|e| parse(path, n, format!("not UTF-8 text: {e}")))?;
+        let text = std::str::from_utf8(text)
+            .map_err(|e| parse(path, n, format!("not UTF-8 text: {e}")))?;
         if text.trim().is_empty() {
             continue;
         }
@@ -128,12 +156,18 @@ fn parse_line(line: &str) -> std::result::Result<Option<GazeSample>, String> {
         Some(t) if t.is_finite() => t,
         _ => return Err("no numeric `timestamp`".into()),
     };
-    let data = v.get("data").and_then(serde_json::Value::as_object).ok_or("no `data` object")?;
+    let data = v
+        .get("data")
+        .and_then(serde_json::Value::as_object)
+        .ok_or("no `data` object")?;
     let point = match data.get("gaze2d") {
         // Empty `data` is Tobii's missing sample; eye data without a scene point is one too.
         None | Some(serde_json::Value::Null) => None,
         Some(g) => {
-            let xy = g.as_array().filter(|a| a.len() == 2).and_then(|a| Some((a[0].as_f64()?, a[1].as_f64()?)));
+            let xy = g
+                .as_array()
+                .filter(|a| a.len() == 2)
+                .and_then(|a| Some((a[0].as_f64()?, a[1].as_f64()?)));
             match xy {
                 Some(p) => Some(p),
                 None => return Err(format!("`data.gaze2d` is {g}, not [x, y]")),
@@ -183,9 +217,18 @@ pub(crate) mod tests {
         assert_eq!(
             r.gaze,
             [
-                GazeSample { t_s: 0.02, point: None },
-                GazeSample { t_s: 0.04, point: Some((0.5, 0.25)) },
-                GazeSample { t_s: 0.06, point: None },
+                GazeSample {
+                    t_s: 0.02,
+                    point: None
+                },
+                GazeSample {
+                    t_s: 0.04,
+                    point: Some((0.5, 0.25))
+                },
+                GazeSample {
+                    t_s: 0.06,
+                    point: None
+                },
             ]
         );
         assert_eq!(r.video(), Some(dir.path().join("scenevideo.mp4").as_path()));
@@ -195,18 +238,30 @@ pub(crate) mod tests {
     #[test]
     fn malformed_lines_are_named_by_file_and_line() {
         let cases = [
-            (r#"{"type":"gaze","timestamp":0.1,"data":{"gaze2d":[0.5]}}"#, "`data.gaze2d` is [0.5], not [x, y]"),
+            (
+                r#"{"type":"gaze","timestamp":0.1,"data":{"gaze2d":[0.5]}}"#,
+                "`data.gaze2d` is [0.5], not [x, y]",
+            ),
             (r#"{"type":"gaze","data":{}}"#, "no numeric `timestamp`"),
             (r#"{"type":"gaze","timestamp":0.1}"#, "no `data` object"),
-            (r#"{"type":"gaze","timestamp":0.1,"data":{"gaze2d":[0.5,"a"]}}"#, "not [x, y]"),
+            (
+                r#"{"type":"gaze","timestamp":0.1,"data":{"gaze2d":[0.5,"a"]}}"#,
+                "not [x, y]",
+            ),
             (r#"{"type":"gaze","timestamp":0.1,"da"#, "not JSON"),
             ("[1, 2]", "not a JSON object"),
         ];
         for (bad, want) in cases {
             let dir = tempfile::tempdir().unwrap();
-            write_tobii_files(dir.path(), &[r#"{"type":"gaze","timestamp":0.0,"data":{}}"#, bad]);
+            write_tobii_files(
+                dir.path(),
+                &[r#"{"type":"gaze","timestamp":0.0,"data":{}}"#, bad],
+            );
             let err = crate::open(dir.path()).unwrap_err().to_string();
-            assert!(err.contains("gazedata.gz:2: ") && err.contains(want), "{bad}: {err}");
+            assert!(
+                err.contains("gazedata.gz:2: ") && err.contains(want),
+                "{bad}: {err}"
+            );
         }
     }
 
@@ -214,14 +269,21 @@ pub(crate) mod tests {
     fn files_named_outside_the_recording_folder_are_refused() {
         let dir = tempfile::tempdir().unwrap();
         write_tobii_files(dir.path(), &[]);
-        for (section, name) in [("scenecamera", "/etc/passwd"), ("gaze", "../gazedata.gz"), ("gaze", "a/../../b.gz")] {
+        for (section, name) in [
+            ("scenecamera", "/etc/passwd"),
+            ("gaze", "../gazedata.gz"),
+            ("gaze", "a/../../b.gz"),
+        ] {
             let meta = format!(r#"{{"{section}":{{"file":"{name}"}}}}"#);
             std::fs::write(dir.path().join(RECORDING_G3), meta).unwrap();
             let err = crate::open(dir.path()).unwrap_err();
             assert!(matches!(err, Error::OutsideFolder { .. }), "{err}");
             let msg = err.to_string();
             let file = dir.path().join(RECORDING_G3).display().to_string();
-            assert!(msg.starts_with(&format!("{file}: names `{name}`, which ")), "{msg}");
+            assert!(
+                msg.starts_with(&format!("{file}: names `{name}`, which ")),
+                "{msg}"
+            );
             assert!(msg.ends_with(&dir.path().display().to_string()), "{msg}");
         }
     }
@@ -243,8 +305,21 @@ pub(crate) mod tests {
         let path = gzip(dir.path(), &vec![b'['; 16 << 20]);
         assert!(std::fs::metadata(&path).unwrap().len() < 64 << 10);
         let err = read_gazedata(&path).unwrap_err();
-        assert!(matches!(err, Error::LineTooLong { line: 1, limit: 65536, .. }), "{err}");
-        assert_eq!(err.to_string(), format!("{}:1: line longer than 65536 bytes", path.display()));
+        assert!(
+            matches!(
+                err,
+                Error::LineTooLong {
+                    line: 1,
+                    limit: 65536,
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        assert_eq!(
+            err.to_string(),
+            format!("{}:1: line longer than 65536 bytes", path.display())
+        );
     }
 
     #[test]
@@ -253,15 +328,38 @@ pub(crate) mod tests {
         // only the total stops them. (A small total keeps the test quick; the default is 1 GiB.)
         let dir = tempfile::tempdir().unwrap();
         let path = gzip(dir.path(), &vec![b'\n'; 8 << 20]);
-        let limits = GazedataLimits { total_bytes: 1 << 20, ..GazedataLimits::default() };
+        let limits = GazedataLimits {
+            total_bytes: 1 << 20,
+            ..GazedataLimits::default()
+        };
         let err = read_gazedata_with(&path, limits).unwrap_err();
-        assert!(matches!(err, Error::TooLarge { limit: 1048576, .. }), "{err}");
-        assert!(err.to_string().ends_with("gazedata.gz: decompresses to more than 1048576 bytes; refused"), "{err}");
+        assert!(
+            matches!(err, Error::TooLarge { limit: 1048576, .. }),
+            "{err}"
+        );
+        assert!(
+            err.to_string()
+                .ends_with("gazedata.gz: decompresses to more than 1048576 bytes; refused"),
+            "{err}"
+        );
         let path = gzip(dir.path(), &[b'\n'; 1000]);
-        let exact = GazedataLimits { total_bytes: 1000, line_bytes: 0 };
-        assert_eq!(read_gazedata_with(&path, exact).unwrap(), [], "exactly the limit is accepted");
-        let under = GazedataLimits { total_bytes: 999, line_bytes: 0 };
-        assert!(matches!(read_gazedata_with(&path, under), Err(Error::TooLarge { .. })));
+        let exact = GazedataLimits {
+            total_bytes: 1000,
+            line_bytes: 0,
+        };
+        assert_eq!(
+            read_gazedata_with(&path, exact).unwrap(),
+            [],
+            "exactly the limit is accepted"
+        );
+        let under = GazedataLimits {
+            total_bytes: 999,
+            line_bytes: 0,
+        };
+        assert!(matches!(
+            read_gazedata_with(&path, under),
+            Err(Error::TooLarge { .. })
+        ));
     }
 
     #[test]

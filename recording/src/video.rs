@@ -7,9 +7,9 @@ use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 
-use ffmpeg_next as ff;
 use ff::format::Pixel;
 use ff::software::scaling;
+use ffmpeg_next as ff;
 use image::RgbImage;
 
 use crate::error::{Error, Result};
@@ -35,19 +35,27 @@ fn open_scene_container(path: &Path) -> Result<ff::format::context::Input> {
     let mut options = ff::Dictionary::new();
     options.set("format_whitelist", DEMUXERS);
     options.set("protocol_whitelist", "file");
-    let input = ff::format::input_with_dictionary(path, options)
-        .map_err(video_err(path, "cannot open as a scene video (an MP4, MOV, MKV or WebM file)"))?;
+    let input = ff::format::input_with_dictionary(path, options).map_err(video_err(
+        path,
+        "cannot open as a scene video (an MP4, MOV, MKV or WebM file)",
+    ))?;
     let name = input.format().name().to_string();
     // FFmpeg enforces the list; the check makes the rule visible here too.
     if !name.split(',').all(|n| DEMUXERS.split(',').any(|d| d == n)) {
-        return Err(Error::Video { path: path.to_path_buf(), message: format!("container `{name}` is not a scene video format") });
+        return Err(Error::Video {
+            path: path.to_path_buf(),
+            message: format!("container `{name}` is not a scene video format"),
+        });
     }
     Ok(input)
 }
 
 fn video_err(path: &Path, what: &str) -> impl FnOnce(ff::Error) -> Error + use<> {
     let (path, what) = (path.to_path_buf(), what.to_string());
-    move |e| Error::Video { path, message: format!("{what}: {e}") }
+    move |e| Error::Video {
+        path,
+        message: format!("{what}: {e}"),
+    }
 }
 
 /// One decoded frame.
@@ -79,19 +87,33 @@ impl VideoReader {
     pub fn open(path: &Path) -> Result<Self> {
         init();
         if let Err(e) = std::fs::metadata(path) {
-            return Err(Error::Io { path: path.to_path_buf(), source: e });
+            return Err(Error::Io {
+                path: path.to_path_buf(),
+                source: e,
+            });
         }
         let input = open_scene_container(path)?;
         let stream = input
             .streams()
             .best(ff::media::Type::Video)
-            .ok_or_else(|| Error::Video { path: path.to_path_buf(), message: "has no video stream".into() })?;
+            .ok_or_else(|| Error::Video {
+                path: path.to_path_buf(),
+                message: "has no video stream".into(),
+            })?;
         let index = stream.index();
         let time_base = f64::from(stream.time_base());
         let rate = f64::from(stream.avg_frame_rate());
-        let frame_period = if rate.is_finite() && rate > 0.0 { 1.0 / rate } else { 0.04 };
-        let context = ff::codec::context::Context::from_parameters(stream.parameters()).map_err(video_err(path, "codec parameters"))?;
-        let decoder = context.decoder().video().map_err(video_err(path, "no decoder for its codec"))?;
+        let frame_period = if rate.is_finite() && rate > 0.0 {
+            1.0 / rate
+        } else {
+            0.04
+        };
+        let context = ff::codec::context::Context::from_parameters(stream.parameters())
+            .map_err(video_err(path, "codec parameters"))?;
+        let decoder = context
+            .decoder()
+            .video()
+            .map_err(video_err(path, "no decoder for its codec"))?;
         Ok(Self {
             path: path.to_path_buf(),
             input,
@@ -116,13 +138,23 @@ impl VideoReader {
     fn to_rgb(&mut self, frame: &ff::frame::Video) -> Result<RgbImage> {
         let key = (frame.format(), frame.width(), frame.height());
         if self.scaler.as_ref().is_none_or(|(_, k)| *k != key) {
-            let s = scaling::Context::get(key.0, key.1, key.2, Pixel::RGB24, key.1, key.2, scaling::Flags::BILINEAR)
-                .map_err(video_err(&self.path, "pixel format conversion"))?;
+            let s = scaling::Context::get(
+                key.0,
+                key.1,
+                key.2,
+                Pixel::RGB24,
+                key.1,
+                key.2,
+                scaling::Flags::BILINEAR,
+            )
+            .map_err(video_err(&self.path, "pixel format conversion"))?;
             self.scaler = Some((s, key));
         }
         let (scaler, _) = self.scaler.as_mut().expect("scaler just built");
         let mut rgb = ff::frame::Video::empty();
-        scaler.run(frame, &mut rgb).map_err(video_err(&self.path, "pixel format conversion"))?;
+        scaler
+            .run(frame, &mut rgb)
+            .map_err(video_err(&self.path, "pixel format conversion"))?;
         let (w, h) = (rgb.width() as usize, rgb.height() as usize);
         let stride = rgb.stride(0);
         let data = rgb.data(0);
@@ -154,22 +186,35 @@ impl VideoReader {
                         return Ok(None);
                     }
                 }
-                Err(e) => return Err(video_err(&self.path, &format!("decoding after frame {}", self.decoded))(e)),
+                Err(e) => {
+                    return Err(video_err(
+                        &self.path,
+                        &format!("decoding after frame {}", self.decoded),
+                    )(e));
+                }
             }
             let mut packet = ff::Packet::empty();
             match packet.read(&mut self.input) {
                 Ok(()) => {
                     if packet.stream() == self.stream {
-                        self.decoder
-                            .send_packet(&packet)
-                            .map_err(video_err(&self.path, &format!("decoding after frame {}", self.decoded)))?;
+                        self.decoder.send_packet(&packet).map_err(video_err(
+                            &self.path,
+                            &format!("decoding after frame {}", self.decoded),
+                        ))?;
                     }
                 }
                 Err(ff::Error::Eof) => {
-                    self.decoder.send_eof().map_err(video_err(&self.path, "flushing the decoder"))?;
+                    self.decoder
+                        .send_eof()
+                        .map_err(video_err(&self.path, "flushing the decoder"))?;
                     self.draining = true;
                 }
-                Err(e) => return Err(video_err(&self.path, &format!("reading after frame {}", self.decoded))(e)),
+                Err(e) => {
+                    return Err(video_err(
+                        &self.path,
+                        &format!("reading after frame {}", self.decoded),
+                    )(e));
+                }
             }
         }
     }
@@ -230,26 +275,47 @@ const TIME_BASE: ff::Rational = ff::Rational(1, 1000);
 impl VideoWriter {
     /// Start an MP4 of `width` x `height` RGB frames (odd sizes are scaled to the even size
     /// 4:2:0 needs) at a nominal `fps`.
-    pub fn create(dest: &Path, width: u32, height: u32, fps: f64, codec: VideoCodec) -> Result<Self> {
+    pub fn create(
+        dest: &Path,
+        width: u32,
+        height: u32,
+        fps: f64,
+        codec: VideoCodec,
+    ) -> Result<Self> {
         init();
-        let err = |m: String| Error::Video { path: dest.to_path_buf(), message: m };
+        let err = |m: String| Error::Video {
+            path: dest.to_path_buf(),
+            message: m,
+        };
         if width < 2 || height < 2 || !(fps.is_finite() && fps > 0.0) {
-            return Err(err(format!("cannot encode {width}x{height} frames at {fps} fps")));
+            return Err(err(format!(
+                "cannot encode {width}x{height} frames at {fps} fps"
+            )));
         }
         if let Some(parent) = dest.parent().filter(|p| !p.as_os_str().is_empty()) {
             std::fs::create_dir_all(parent).map_err(crate::error::io(parent))?;
         }
-        let name = dest.file_name().map_or_else(|| "video".into(), |n| n.to_string_lossy().into_owned());
+        let name = dest
+            .file_name()
+            .map_or_else(|| "video".into(), |n| n.to_string_lossy().into_owned());
         let tmp = dest.with_file_name(format!(".{name}.partial-{}.mp4", std::process::id()));
         let found = match codec {
             VideoCodec::Mpeg4 => ff::encoder::find(ff::codec::Id::MPEG4),
-            VideoCodec::H264 => ff::encoder::find_by_name("libx264").or_else(|| ff::encoder::find(ff::codec::Id::H264)),
+            VideoCodec::H264 => ff::encoder::find_by_name("libx264")
+                .or_else(|| ff::encoder::find(ff::codec::Id::H264)),
         };
         let found = found.ok_or_else(|| err(format!("this FFmpeg has no {codec:?} encoder")))?;
-        let mut output = ff::format::output_as(&tmp, "mp4").map_err(video_err(dest, "cannot create"))?;
-        let global_header = output.format().flags().contains(ff::format::Flags::GLOBAL_HEADER);
+        let mut output =
+            ff::format::output_as(&tmp, "mp4").map_err(video_err(dest, "cannot create"))?;
+        let global_header = output
+            .format()
+            .flags()
+            .contains(ff::format::Flags::GLOBAL_HEADER);
         let (w, h) = (width & !1, height & !1);
-        let mut enc = ff::codec::context::Context::new_with_codec(found).encoder().video().map_err(video_err(dest, "encoder"))?;
+        let mut enc = ff::codec::context::Context::new_with_codec(found)
+            .encoder()
+            .video()
+            .map_err(video_err(dest, "encoder"))?;
         enc.set_width(w);
         enc.set_height(h);
         enc.set_format(Pixel::YUV420P);
@@ -265,18 +331,35 @@ impl VideoWriter {
         if codec == VideoCodec::H264 {
             options.set("preset", "veryfast");
         }
-        let encoder = enc.open_with(options).map_err(video_err(dest, "opening the encoder"))?;
+        let encoder = enc
+            .open_with(options)
+            .map_err(video_err(dest, "opening the encoder"))?;
         let stream = {
-            let mut ost = output.add_stream(found).map_err(video_err(dest, "adding the stream"))?;
+            let mut ost = output
+                .add_stream(found)
+                .map_err(video_err(dest, "adding the stream"))?;
             ost.set_parameters(&encoder);
             ost.set_time_base(TIME_BASE);
             ost.set_avg_frame_rate(rate);
             ost.index()
         };
-        output.write_header().map_err(video_err(dest, "writing the header"))?;
-        let stream_tb = output.stream(stream).expect("stream just added").time_base();
-        let scaler = scaling::Context::get(Pixel::RGB24, width, height, Pixel::YUV420P, w, h, scaling::Flags::BILINEAR)
-            .map_err(video_err(dest, "pixel format conversion"))?;
+        output
+            .write_header()
+            .map_err(video_err(dest, "writing the header"))?;
+        let stream_tb = output
+            .stream(stream)
+            .expect("stream just added")
+            .time_base();
+        let scaler = scaling::Context::get(
+            Pixel::RGB24,
+            width,
+            height,
+            Pixel::YUV420P,
+            w,
+            h,
+            scaling::Flags::BILINEAR,
+        )
+        .map_err(video_err(dest, "pixel format conversion"))?;
         Ok(Self {
             dest: dest.to_path_buf(),
             tmp,
@@ -297,7 +380,11 @@ impl VideoWriter {
         if image.dimensions() != self.size {
             return Err(Error::Video {
                 path: self.dest.clone(),
-                message: format!("frame of {:?} in a video of {:?}", image.dimensions(), self.size),
+                message: format!(
+                    "frame of {:?} in a video of {:?}",
+                    image.dimensions(),
+                    self.size
+                ),
             });
         }
         let pts = (t_s * 1000.0).round() as i64;
@@ -315,9 +402,13 @@ impl VideoWriter {
             data[y * stride..y * stride + row].copy_from_slice(src);
         }
         let mut yuv = ff::frame::Video::empty();
-        self.scaler.run(&rgb, &mut yuv).map_err(video_err(&self.dest, "pixel format conversion"))?;
+        self.scaler
+            .run(&rgb, &mut yuv)
+            .map_err(video_err(&self.dest, "pixel format conversion"))?;
         yuv.set_pts(Some(pts));
-        self.encoder.send_frame(&yuv).map_err(video_err(&self.dest, "encoding"))?;
+        self.encoder
+            .send_frame(&yuv)
+            .map_err(video_err(&self.dest, "encoding"))?;
         self.drain()
     }
 
@@ -326,16 +417,22 @@ impl VideoWriter {
         while self.encoder.receive_packet(&mut packet).is_ok() {
             packet.set_stream(self.stream);
             packet.rescale_ts(self.encoder_tb, self.stream_tb);
-            packet.write_interleaved(&mut self.output).map_err(video_err(&self.dest, "writing"))?;
+            packet
+                .write_interleaved(&mut self.output)
+                .map_err(video_err(&self.dest, "writing"))?;
         }
         Ok(())
     }
 
     /// Flush the encoder, write the MP4 index and move the file into place.
     pub fn finish(mut self) -> Result<()> {
-        self.encoder.send_eof().map_err(video_err(&self.dest, "flushing the encoder"))?;
+        self.encoder
+            .send_eof()
+            .map_err(video_err(&self.dest, "flushing the encoder"))?;
         self.drain()?;
-        self.output.write_trailer().map_err(video_err(&self.dest, "writing the index"))?;
+        self.output
+            .write_trailer()
+            .map_err(video_err(&self.dest, "writing the index"))?;
         std::fs::rename(&self.tmp, &self.dest).map_err(crate::error::io(&self.dest))?;
         self.finished = true;
         Ok(())
@@ -359,7 +456,11 @@ mod tests {
         // A bright square moving right on a dark background: decodable colours at known places.
         RgbImage::from_fn(w, h, |x, y| {
             let inside = x >= 8 + 2 * i && x < 40 + 2 * i && y >= 20 && y < 60;
-            if inside { image::Rgb([230, 40, 40]) } else { image::Rgb([20, 30, 40]) }
+            if inside {
+                image::Rgb([230, 40, 40])
+            } else {
+                image::Rgb([20, 30, 40])
+            }
         })
     }
 
@@ -373,17 +474,30 @@ mod tests {
                 w.write(&pattern(i, 160, 120), i as f64 * 0.04).unwrap();
             }
             w.finish().unwrap();
-            let frames: Vec<DecodedFrame> = VideoReader::open(&path).unwrap().map(Result::unwrap).collect();
+            let frames: Vec<DecodedFrame> = VideoReader::open(&path)
+                .unwrap()
+                .map(Result::unwrap)
+                .collect();
             assert_eq!(frames.len(), 12, "{codec:?}");
             for (i, f) in frames.iter().enumerate() {
-                assert!((f.t_s - i as f64 * 0.04).abs() < 1e-3, "{codec:?} frame {i} at {}", f.t_s);
+                assert!(
+                    (f.t_s - i as f64 * 0.04).abs() < 1e-3,
+                    "{codec:?} frame {i} at {}",
+                    f.t_s
+                );
                 assert_eq!(f.image.dimensions(), (160, 120));
                 let inside = f.image.get_pixel(24 + 2 * i as u32, 40);
                 let outside = f.image.get_pixel(150, 110);
-                assert!(inside[0] > 150 && outside[0] < 80, "{codec:?} frame {i}: {inside:?} {outside:?}");
+                assert!(
+                    inside[0] > 150 && outside[0] < 80,
+                    "{codec:?} frame {i}: {inside:?} {outside:?}"
+                );
             }
         }
-        let names: Vec<String> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        let names: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
         assert_eq!(names.len(), 2, "no temporary files left: {names:?}");
     }
 
@@ -411,12 +525,23 @@ mod tests {
         bytes.extend_from_slice(&[128; 6]);
         std::fs::write(&y4m, &bytes).unwrap();
         init();
-        assert_eq!(ff::format::input(&y4m).unwrap().format().name(), "yuv4mpegpipe", "FFmpeg alone opens it");
+        assert_eq!(
+            ff::format::input(&y4m).unwrap().format().name(),
+            "yuv4mpegpipe",
+            "FFmpeg alone opens it"
+        );
         let concat = dir.path().join("world.mp4");
-        std::fs::write(&concat, format!("ffconcat version 1.0\nfile '{}'\n", y4m.display())).unwrap();
+        std::fs::write(
+            &concat,
+            format!("ffconcat version 1.0\nfile '{}'\n", y4m.display()),
+        )
+        .unwrap();
         for path in [&y4m, &concat] {
             let err = VideoReader::open(path).err().expect("refused").to_string();
-            assert!(err.starts_with(&format!("{}: cannot open as a scene video", path.display())), "{err}");
+            assert!(
+                err.starts_with(&format!("{}: cannot open as a scene video", path.display())),
+                "{err}"
+            );
         }
     }
 }

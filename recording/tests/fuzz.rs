@@ -17,7 +17,8 @@ const GAZEDATA: [&str; 3] = [
     r#"{"type":"gaze","timestamp":0.02,"data":{}}"#,
     r#"{"type":"syncport","timestamp":0.03,"data":{"direction":"in","value":1}}"#,
 ];
-const CLOUD_WORLD: &str = "section id,recording id,timestamp [ns]\ns,r,1700000000123456789\ns,r,1700000000156790122\n";
+const CLOUD_WORLD: &str =
+    "section id,recording id,timestamp [ns]\ns,r,1700000000123456789\ns,r,1700000000156790122\n";
 const CLOUD_GAZE: &str = "section id,recording id,timestamp [ns],gaze x [px],gaze y [px],worn,fixation id,blink id\ns,r,1700000000118456789,800.5,600.25,1.0,1,\ns,r,1700000000128456789,801,601,1.0,,7\ns,r,1700000000133456789,802,602,0.0,,\n";
 const PLAYER_WORLD: &str = "# timestamps [seconds],pts\n100.5,0\n100.54,1024\n";
 const PLAYER_GAZE: &str = "gaze_timestamp,world_index,confidence,norm_pos_x,norm_pos_y\n100.51,0,0.99,0.25,0.25\n100.53,1,0.3,0.5,0.5\n";
@@ -49,11 +50,15 @@ fn json(valid: &'static str) -> impl Strategy<Value = Vec<u8>> {
 /// gzip'd, or (one time in eight) left raw.
 fn gazedata() -> impl Strategy<Value = Vec<u8>> {
     let valid = GAZEDATA.join("\n");
-    let one_line = (0usize..3, mutated_json(serde_json::from_str(GAZEDATA[0]).unwrap())).prop_map(|(i, line)| {
-        let mut lines = GAZEDATA.map(String::from);
-        lines[i] = line;
-        lines.join("\n")
-    });
+    let one_line = (
+        0usize..3,
+        mutated_json(serde_json::from_str(GAZEDATA[0]).unwrap()),
+    )
+        .prop_map(|(i, line)| {
+            let mut lines = GAZEDATA.map(String::from);
+            lines[i] = line;
+            lines.join("\n")
+        });
     let text = prop_oneof![3 => one_line.prop_map(String::into_bytes), 2 => mutated(valid, ',').prop_map(String::into_bytes), 1 => noise(512)];
     (text, 0u8..8).prop_map(|(bytes, raw)| {
         if raw == 0 {
@@ -79,18 +84,29 @@ fn recording_holds(files: &[(&str, &[u8])]) -> Result<(), TestCaseError> {
             }
             for g in &r.gaze {
                 prop_assert!(g.t_s.is_finite(), "{g:?}");
-                prop_assert!(g.point.is_none_or(|(x, y)| x.is_finite() && y.is_finite()), "{g:?}");
+                prop_assert!(
+                    g.point.is_none_or(|(x, y)| x.is_finite() && y.is_finite()),
+                    "{g:?}"
+                );
             }
             match &r.frames {
                 FrameSource::Images(frames) => {
                     for (t, path) in frames {
                         prop_assert!(t.is_finite());
-                        prop_assert!(inside(root, path), "{} outside {}", path.display(), root.display());
+                        prop_assert!(
+                            inside(root, path),
+                            "{} outside {}",
+                            path.display(),
+                            root.display()
+                        );
                     }
                     // Decoding: the frame files are missing or not images; each error names one.
                     for frame in r.frames().unwrap().take(2) {
                         if let Err(e) = frame {
-                            prop_assert!(e.to_string().contains(&root.display().to_string()), "{e}");
+                            prop_assert!(
+                                e.to_string().contains(&root.display().to_string()),
+                                "{e}"
+                            );
                         }
                     }
                 }
@@ -148,10 +164,26 @@ fn the_valid_recordings_open_unmutated() {
         gz.finish().unwrap()
     };
     let layouts: [&[(&str, &[u8])]; 5] = [
-        &[("recording.g3", TOBII_G3.as_bytes()), ("gazedata.gz", &gz), ("scenevideo.mp4", b"")],
-        &[("world_timestamps.csv", CLOUD_WORLD.as_bytes()), ("gaze.csv", CLOUD_GAZE.as_bytes()), ("a.mp4", b"")],
-        &[("world_timestamps.csv", PLAYER_WORLD.as_bytes()), ("gaze_positions.csv", PLAYER_GAZE.as_bytes()), ("world.mp4", b"")],
-        &[("frames.csv", RECORD_FRAMES.as_bytes()), ("gaze.csv", RECORD_GAZE.as_bytes()), ("recording.json", RECORD_JSON.as_bytes())],
+        &[
+            ("recording.g3", TOBII_G3.as_bytes()),
+            ("gazedata.gz", &gz),
+            ("scenevideo.mp4", b""),
+        ],
+        &[
+            ("world_timestamps.csv", CLOUD_WORLD.as_bytes()),
+            ("gaze.csv", CLOUD_GAZE.as_bytes()),
+            ("a.mp4", b""),
+        ],
+        &[
+            ("world_timestamps.csv", PLAYER_WORLD.as_bytes()),
+            ("gaze_positions.csv", PLAYER_GAZE.as_bytes()),
+            ("world.mp4", b""),
+        ],
+        &[
+            ("frames.csv", RECORD_FRAMES.as_bytes()),
+            ("gaze.csv", RECORD_GAZE.as_bytes()),
+            ("recording.json", RECORD_JSON.as_bytes()),
+        ],
         &[("gaze.csv", SYNTH_GAZE.as_bytes())],
     ];
     for files in layouts {

@@ -21,7 +21,12 @@ impl Spread {
     pub fn of(samples: &[f64]) -> Self {
         let mut v = samples.to_vec();
         v.sort_by(f64::total_cmp);
-        Self { n: v.len(), min: v.first().copied().unwrap_or(f64::NAN), median: percentile(&v, 0.5), max: v.last().copied().unwrap_or(f64::NAN) }
+        Self {
+            n: v.len(),
+            min: v.first().copied().unwrap_or(f64::NAN),
+            median: percentile(&v, 0.5),
+            max: v.last().copied().unwrap_or(f64::NAN),
+        }
     }
 }
 
@@ -60,7 +65,11 @@ pub struct Measurement {
 impl std::fmt::Display for Measurement {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let s = self.spread;
-        write!(f, "{:<32} median {:>10.2} {}  (min {:.2}, max {:.2}, n = {})", self.name, s.median, self.unit, s.min, s.max, s.n)
+        write!(
+            f,
+            "{:<32} median {:>10.2} {}  (min {:.2}, max {:.2}, n = {})",
+            self.name, s.median, self.unit, s.min, s.max, s.n
+        )
     }
 }
 
@@ -83,7 +92,11 @@ impl Machine {
         let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
         let cpu = cpuinfo
             .lines()
-            .find_map(|l| l.strip_prefix("model name").and_then(|r| r.split(':').nth(1)).map(|s| s.trim().to_string()))
+            .find_map(|l| {
+                l.strip_prefix("model name")
+                    .and_then(|r| r.split(':').nth(1))
+                    .map(|s| s.trim().to_string())
+            })
             .unwrap_or_else(|| std::env::consts::ARCH.to_string());
         let meminfo = std::fs::read_to_string("/proc/meminfo").unwrap_or_default();
         let memory_gib = meminfo
@@ -94,7 +107,9 @@ impl Machine {
             .unwrap_or(0.0);
         Self {
             cpu,
-            cores: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+            cores: std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1),
             memory_gib,
             os: std::env::consts::OS.to_string(),
         }
@@ -103,7 +118,11 @@ impl Machine {
 
 impl std::fmt::Display for Machine {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{} ({} cores, {} GiB, {})", self.cpu, self.cores, self.memory_gib, self.os)
+        write!(
+            f,
+            "{} ({} cores, {} GiB, {})",
+            self.cpu, self.cores, self.memory_gib, self.os
+        )
     }
 }
 

@@ -11,7 +11,8 @@ use plotters::prelude::*;
 pub type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 
 /// A chart with `f64` axes on an [`Area`].
-pub type Chart<'c, 'a> = ChartContext<'c, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+pub type Chart<'c, 'a> =
+    ChartContext<'c, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 /// What a drawing step can fail with; `render_png` turns it into [`crate::Error::Draw`].
 pub type DrawResult<T = ()> = std::result::Result<T, Box<dyn std::error::Error>>;

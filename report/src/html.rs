@@ -61,8 +61,14 @@ impl Section {
 
     /// Add a PNG file as a figure (read now, embedded in the page).
     pub fn figure(&mut self, png: &Path, caption: impl Into<String>) -> Result<&mut Self> {
-        let bytes = std::fs::read(png).map_err(|source| Error::Io { path: png.to_path_buf(), source })?;
-        self.blocks.push(Block::Figure { caption: caption.into(), png: bytes });
+        let bytes = std::fs::read(png).map_err(|source| Error::Io {
+            path: png.to_path_buf(),
+            source,
+        })?;
+        self.blocks.push(Block::Figure {
+            caption: caption.into(),
+            png: bytes,
+        });
         Ok(self)
     }
 }
@@ -79,12 +85,18 @@ pub struct HtmlReport {
 impl HtmlReport {
     /// An empty report.
     pub fn new(title: impl Into<String>) -> Self {
-        Self { title: title.into(), sections: Vec::new() }
+        Self {
+            title: title.into(),
+            sections: Vec::new(),
+        }
     }
 
     /// Start a new section and return it for filling.
     pub fn section(&mut self, heading: impl Into<String>) -> &mut Section {
-        self.sections.push(Section { heading: heading.into(), blocks: Vec::new() });
+        self.sections.push(Section {
+            heading: heading.into(),
+            blocks: Vec::new(),
+        });
         self.sections.last_mut().expect("just pushed")
     }
 
@@ -93,10 +105,15 @@ impl HtmlReport {
         let mut out = String::new();
         let title = escape(&self.title);
         out.push_str("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n");
-        out.push_str(&format!("<title>{title}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n"));
+        out.push_str(&format!(
+            "<title>{title}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n"
+        ));
         out.push_str(&format!("<h1>{title}</h1>\n"));
         for section in &self.sections {
-            out.push_str(&format!("<section>\n<h2>{}</h2>\n", escape(&section.heading)));
+            out.push_str(&format!(
+                "<section>\n<h2>{}</h2>\n",
+                escape(&section.heading)
+            ));
             for block in &section.blocks {
                 render_block(&mut out, block);
             }
@@ -175,24 +192,45 @@ mod tests {
         report
             .section("Eval")
             .paragraph("P & R")
-            .table(&["class", "P"], vec![vec!["box-grasped".into(), "0.91".into()]])
+            .table(
+                &["class", "P"],
+                vec![vec!["box-grasped".into(), "0.91".into()]],
+            )
             .figure(&png, "PR curve")
             .unwrap();
         let html = report.render();
         assert!(html.contains("<h1>Demo &lt;run&gt;</h1>"));
         assert!(html.contains("<p>P &amp; R</p>"));
         assert!(html.contains("<td>box-grasped</td><td>0.91</td>"));
-        let b64 = html.split("base64,").nth(1).unwrap().split('"').next().unwrap();
-        let decoded = base64::engine::general_purpose::STANDARD.decode(b64).unwrap();
-        assert_eq!(decoded, std::fs::read(&png).unwrap(), "the PNG is embedded byte for byte");
+        let b64 = html
+            .split("base64,")
+            .nth(1)
+            .unwrap()
+            .split('"')
+            .next()
+            .unwrap();
+        let decoded = base64::engine::general_purpose::STANDARD
+            .decode(b64)
+            .unwrap();
+        assert_eq!(
+            decoded,
+            std::fs::read(&png).unwrap(),
+            "the PNG is embedded byte for byte"
+        );
         report.write(dir.path().join("index.html")).unwrap();
-        assert_eq!(std::fs::read_to_string(dir.path().join("index.html")).unwrap(), html);
+        assert_eq!(
+            std::fs::read_to_string(dir.path().join("index.html")).unwrap(),
+            html
+        );
     }
 
     #[test]
     fn a_missing_figure_names_the_file() {
         let mut report = HtmlReport::new("x");
-        let err = report.section("s").figure(Path::new("/nonexistent/fig.png"), "c").unwrap_err();
+        let err = report
+            .section("s")
+            .figure(Path::new("/nonexistent/fig.png"), "c")
+            .unwrap_err();
         assert!(err.to_string().contains("/nonexistent/fig.png"), "{err}");
     }
 }

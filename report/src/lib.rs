@@ -59,33 +59,58 @@ impl AtomicFile {
     /// Start writing `dest` (parent folders are created).
     pub fn create(dest: impl AsRef<Path>) -> Result<Self> {
         let dest = dest.as_ref().to_path_buf();
-        let io_err = |source| Error::Io { path: dest.clone(), source };
+        let io_err = |source| Error::Io {
+            path: dest.clone(),
+            source,
+        };
         if let Some(parent) = dest.parent().filter(|p| !p.as_os_str().is_empty()) {
             std::fs::create_dir_all(parent).map_err(io_err)?;
         }
-        let name = dest.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let name = dest
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
         // The pid keeps two processes writing the same destination from sharing a temp file.
         let tmp = dest.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
-        let file = File::create(&tmp).map_err(|source| Error::Io { path: tmp.clone(), source })?;
-        Ok(Self { file: Some(file), tmp, dest })
+        let file = File::create(&tmp).map_err(|source| Error::Io {
+            path: tmp.clone(),
+            source,
+        })?;
+        Ok(Self {
+            file: Some(file),
+            tmp,
+            dest,
+        })
     }
 
     /// Flush to disk and move into place.
     pub fn commit(mut self) -> Result<()> {
         let file = self.file.take().expect("file present until commit");
-        file.sync_all().map_err(|source| Error::Io { path: self.tmp.clone(), source })?;
+        file.sync_all().map_err(|source| Error::Io {
+            path: self.tmp.clone(),
+            source,
+        })?;
         drop(file);
-        std::fs::rename(&self.tmp, &self.dest).map_err(|source| Error::Io { path: self.dest.clone(), source })
+        std::fs::rename(&self.tmp, &self.dest).map_err(|source| Error::Io {
+            path: self.dest.clone(),
+            source,
+        })
     }
 }
 
 impl Write for AtomicFile {
     fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
-        self.file.as_mut().expect("file present until commit").write(buf)
+        self.file
+            .as_mut()
+            .expect("file present until commit")
+            .write(buf)
     }
 
     fn flush(&mut self) -> io::Result<()> {
-        self.file.as_mut().expect("file present until commit").flush()
+        self.file
+            .as_mut()
+            .expect("file present until commit")
+            .flush()
     }
 }
 
@@ -101,13 +126,17 @@ impl Drop for AtomicFile {
 pub fn write_atomic(dest: impl AsRef<Path>, bytes: impl AsRef<[u8]>) -> Result<()> {
     let dest = dest.as_ref();
     let mut file = AtomicFile::create(dest)?;
-    file.write_all(bytes.as_ref()).map_err(|source| Error::Io { path: dest.to_path_buf(), source })?;
+    file.write_all(bytes.as_ref()).map_err(|source| Error::Io {
+        path: dest.to_path_buf(),
+        source,
+    })?;
     file.commit()
 }
 
 /// The embedded sans-serif font, for text drawn on images with `imageproc`/`ab_glyph`.
 pub fn font() -> ab_glyph::FontRef<'static> {
-    ab_glyph::FontRef::try_from_slice(dejavu::sans::regular()).expect("the embedded DejaVu Sans font parses")
+    ab_glyph::FontRef::try_from_slice(dejavu::sans::regular())
+        .expect("the embedded DejaVu Sans font parses")
 }
 
 /// Font family name to use in plotters text styles (`("sans-serif", 16)`).
@@ -130,10 +159,8 @@ fn register_fonts() {
 }
 
 /// The drawing area handed to a [`render_png`] closure.
-pub type Canvas<'a> = plotters::drawing::DrawingArea<
-    plotters::backend::BitMapBackend<'a>,
-    plotters::coord::Shift,
->;
+pub type Canvas<'a> =
+    plotters::drawing::DrawingArea<plotters::backend::BitMapBackend<'a>, plotters::coord::Shift>;
 
 /// Draw a `width` x `height` picture with plotters and write it to `dest` as PNG, atomically.
 ///
@@ -150,7 +177,10 @@ pub fn render_png<E: std::fmt::Display>(
     {
         let backend = plotters::backend::BitMapBackend::with_buffer(&mut rgb, (width, height));
         let root: Canvas<'_> = plotters::drawing::IntoDrawingArea::into_drawing_area(backend);
-        let draw_err = |message: String| Error::Draw { path: dest.to_path_buf(), message };
+        let draw_err = |message: String| Error::Draw {
+            path: dest.to_path_buf(),
+            message,
+        };
         draw(&root).map_err(|e| draw_err(e.to_string()))?;
         root.present().map_err(|e| draw_err(e.to_string()))?;
     }
@@ -158,7 +188,10 @@ pub fn render_png<E: std::fmt::Display>(
     let mut png = Vec::new();
     image
         .write_to(&mut io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .map_err(|e| Error::Draw { path: dest.to_path_buf(), message: e.to_string() })?;
+        .map_err(|e| Error::Draw {
+            path: dest.to_path_buf(),
+            message: e.to_string(),
+        })?;
     write_atomic(dest, png)
 }
 
@@ -178,7 +211,11 @@ mod tests {
             // dropped without commit, as when a job is interrupted
         }
         assert_eq!(std::fs::read_to_string(&dest).unwrap(), "old");
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "temp file removed");
+        assert_eq!(
+            std::fs::read_dir(dir.path()).unwrap().count(),
+            1,
+            "temp file removed"
+        );
         write_atomic(&dest, "new").unwrap();
         assert_eq!(std::fs::read_to_string(&dest).unwrap(), "new");
     }
@@ -195,13 +232,23 @@ mod tests {
                 .y_label_area_size(30)
                 .build_cartesian_2d(0f32..10f32, 0f32..1f32)?;
             chart.configure_mesh().draw()?;
-            chart.draw_series(LineSeries::new((0..10).map(|i| (i as f32, 1.0 / (1.0 + i as f32))), &RED))?;
+            chart.draw_series(LineSeries::new(
+                (0..10).map(|i| (i as f32, 1.0 / (1.0 + i as f32))),
+                &RED,
+            ))?;
             Ok::<_, Box<dyn std::error::Error>>(())
         })
         .unwrap();
         let img = image::open(&dest).unwrap().to_rgb8();
         assert_eq!(img.dimensions(), (320, 200));
-        assert!(img.pixels().any(|p| p.0 == [255, 0, 0]), "the red series is drawn");
-        assert!(img.pixels().any(|p| p.0[0] < 100 && p.0[1] < 100 && p.0[2] < 100), "dark text/axes drawn");
+        assert!(
+            img.pixels().any(|p| p.0 == [255, 0, 0]),
+            "the red series is drawn"
+        );
+        assert!(
+            img.pixels()
+                .any(|p| p.0[0] < 100 && p.0[1] < 100 && p.0[2] < 100),
+            "dark text/axes drawn"
+        );
     }
 }

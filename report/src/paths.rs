@@ -13,7 +13,9 @@ pub fn join_inside(dir: &Path, name: &str) -> Result<PathBuf, &'static str> {
             Component::Normal(_) => plain = true,
             Component::CurDir => {}
             Component::ParentDir => return Err("climbs out (`..`) of"),
-            Component::RootDir | Component::Prefix(_) => return Err("is an absolute path, not a file in"),
+            Component::RootDir | Component::Prefix(_) => {
+                return Err("is an absolute path, not a file in");
+            }
         }
     }
     if !plain {
@@ -37,10 +39,22 @@ mod tests {
     #[test]
     fn plain_relative_names_stay_and_the_rest_are_refused() {
         let dir = tempfile::tempdir().unwrap();
-        assert_eq!(join_inside(dir.path(), "a/./b.jpg").unwrap(), dir.path().join("a/./b.jpg"));
-        assert_eq!(join_inside(dir.path(), "../x.jpg"), Err("climbs out (`..`) of"));
-        assert_eq!(join_inside(dir.path(), "a/../../x.jpg"), Err("climbs out (`..`) of"));
-        assert_eq!(join_inside(dir.path(), "/etc/passwd"), Err("is an absolute path, not a file in"));
+        assert_eq!(
+            join_inside(dir.path(), "a/./b.jpg").unwrap(),
+            dir.path().join("a/./b.jpg")
+        );
+        assert_eq!(
+            join_inside(dir.path(), "../x.jpg"),
+            Err("climbs out (`..`) of")
+        );
+        assert_eq!(
+            join_inside(dir.path(), "a/../../x.jpg"),
+            Err("climbs out (`..`) of")
+        );
+        assert_eq!(
+            join_inside(dir.path(), "/etc/passwd"),
+            Err("is an absolute path, not a file in")
+        );
         assert_eq!(join_inside(dir.path(), ""), Err("names no file in"));
         assert_eq!(join_inside(dir.path(), "./"), Err("names no file in"));
     }
@@ -55,7 +69,13 @@ mod tests {
         std::fs::create_dir(dir.path().join("sub")).unwrap();
         std::fs::write(dir.path().join("sub/in.jpg"), b"x").unwrap();
         std::os::unix::fs::symlink(dir.path().join("sub"), dir.path().join("alias")).unwrap();
-        assert_eq!(join_inside(dir.path(), "out/secret.jpg"), Err("leads through a symbolic link out of"));
-        assert!(join_inside(dir.path(), "alias/in.jpg").is_ok(), "a link that stays inside is fine");
+        assert_eq!(
+            join_inside(dir.path(), "out/secret.jpg"),
+            Err("leads through a symbolic link out of")
+        );
+        assert!(
+            join_inside(dir.path(), "alias/in.jpg").is_ok(),
+            "a link that stays inside is fine"
+        );
     }
 }

@@ -26,8 +26,11 @@ pub fn render_table(header: &[String], rows: &[Vec<String>], style: TableStyle) 
                 })
                 .collect();
             for row in std::iter::once(header).chain(rows.iter().map(Vec::as_slice)) {
-                let cells: Vec<String> =
-                    row.iter().zip(&widths).map(|(cell, w)| format!("{cell:<w$}")).collect();
+                let cells: Vec<String> = row
+                    .iter()
+                    .zip(&widths)
+                    .map(|(cell, w)| format!("{cell:<w$}"))
+                    .collect();
                 let _ = writeln!(out, "{}", cells.join("  ").trim_end());
             }
         }

@@ -41,16 +41,28 @@ impl Token {
     pub fn new(text: &str) -> Result<Self> {
         let t = text.trim();
         if t.len() < Self::MIN_LEN || !t.bytes().all(|b| b.is_ascii_graphic()) {
-            let message = format!("must be at least {} visible ASCII characters without spaces (e.g. `openssl rand -hex 16`)", Self::MIN_LEN);
-            return Err(Error::Config { name: "token", message });
+            let message = format!(
+                "must be at least {} visible ASCII characters without spaces (e.g. `openssl rand -hex 16`)",
+                Self::MIN_LEN
+            );
+            return Err(Error::Config {
+                name: "token",
+                message,
+            });
         }
         Ok(Self(t.to_string()))
     }
 
     /// The token held in `path`.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::ConfigFile { path: path.to_path_buf(), message: e.to_string() })?;
-        Self::new(&text).map_err(|e| Error::ConfigFile { path: path.to_path_buf(), message: e.to_string() })
+        let text = std::fs::read_to_string(path).map_err(|e| Error::ConfigFile {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        Self::new(&text).map_err(|e| Error::ConfigFile {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
     }
 
     /// Whether `given` is this token (in time independent of where they differ).
@@ -60,7 +72,9 @@ impl Token {
 
     /// Whether an `authorization` value carries this token as `Bearer TOKEN`.
     fn authorizes(&self, value: Option<&[u8]>) -> bool {
-        let given = value.and_then(|v| std::str::from_utf8(v).ok()).and_then(|v| v.strip_prefix("Bearer "));
+        let given = value
+            .and_then(|v| std::str::from_utf8(v).ok())
+            .and_then(|v| v.strip_prefix("Bearer "));
         given.is_some_and(|t| self.matches(t.trim()))
     }
 }
@@ -70,11 +84,23 @@ const OPEN_ROUTES: [&str; 2] = ["/healthz", "/readyz"];
 
 /// The HTTP middleware: 401 `unauthorized` (with `WWW-Authenticate: Bearer`) unless the request
 /// carries the token, when the server has one.
-pub(crate) async fn require_token(State(core): State<Arc<Core>>, req: Request, next: Next) -> Response {
+pub(crate) async fn require_token(
+    State(core): State<Arc<Core>>,
+    req: Request,
+    next: Next,
+) -> Response {
     match &core.config.token {
-        Some(token) if !OPEN_ROUTES.contains(&req.uri().path()) && !bearer_ok(token, req.headers()) => {
-            let mut res = AppError::new(StatusCode::UNAUTHORIZED, "unauthorized", "this server needs `Authorization: Bearer TOKEN`").into_response();
-            res.headers_mut().insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+        Some(token)
+            if !OPEN_ROUTES.contains(&req.uri().path()) && !bearer_ok(token, req.headers()) =>
+        {
+            let mut res = AppError::new(
+                StatusCode::UNAUTHORIZED,
+                "unauthorized",
+                "this server needs `Authorization: Bearer TOKEN`",
+            )
+            .into_response();
+            res.headers_mut()
+                .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
             res
         }
         _ => next.run(req).await,
@@ -82,7 +108,11 @@ pub(crate) async fn require_token(State(core): State<Arc<Core>>, req: Request, n
 }
 
 fn bearer_ok(token: &Token, headers: &HeaderMap) -> bool {
-    token.authorizes(headers.get(header::AUTHORIZATION).map(HeaderValue::as_bytes))
+    token.authorizes(
+        headers
+            .get(header::AUTHORIZATION)
+            .map(HeaderValue::as_bytes),
+    )
 }
 
 /// The gRPC interceptor: `UNAUTHENTICATED` unless the call carries the token, when there is one.
@@ -99,8 +129,12 @@ impl GrpcAuth {
 impl tonic::service::Interceptor for GrpcAuth {
     fn call(&mut self, req: tonic::Request<()>) -> Result<tonic::Request<()>, tonic::Status> {
         match &self.0 {
-            Some(token) if !token.authorizes(req.metadata().get("authorization").map(|v| v.as_bytes())) => {
-                Err(tonic::Status::unauthenticated("this server needs the metadata `authorization: Bearer TOKEN`"))
+            Some(token)
+                if !token.authorizes(req.metadata().get("authorization").map(|v| v.as_bytes())) =>
+            {
+                Err(tonic::Status::unauthenticated(
+                    "this server needs the metadata `authorization: Bearer TOKEN`",
+                ))
             }
             _ => Ok(req),
         }
@@ -114,11 +148,22 @@ mod tests {
     #[test]
     fn a_token_must_be_long_and_header_safe_and_matches_only_itself() {
         for bad in ["short", "", "sixteen chars ok", "0123456789abcde\u{e9}"] {
-            assert!(Token::new(bad).unwrap_err().to_string().contains("at least 16"), "{bad:?}");
+            assert!(
+                Token::new(bad)
+                    .unwrap_err()
+                    .to_string()
+                    .contains("at least 16"),
+                "{bad:?}"
+            );
         }
         let t = Token::new("  0123456789abcdef\n").unwrap();
         assert!(t.matches("0123456789abcdef"));
-        for wrong in ["0123456789abcdeF", "0123456789abcde", "0123456789abcdef0", ""] {
+        for wrong in [
+            "0123456789abcdeF",
+            "0123456789abcde",
+            "0123456789abcdef0",
+            "",
+        ] {
             assert!(!t.matches(wrong), "{wrong:?}");
         }
         assert!(t.authorizes(Some(b"Bearer 0123456789abcdef")));

@@ -120,29 +120,47 @@ pub struct DetectorSettings {
 
 impl Default for DetectorSettings {
     fn default() -> Self {
-        Self { conf: 0.25, iou: 0.7, max_det: 300, instances: 2, intra_threads: 1 }
+        Self {
+            conf: 0.25,
+            iou: 0.7,
+            max_det: 300,
+            instances: 2,
+            intra_threads: 1,
+        }
     }
 }
 
 impl DetectorSettings {
     /// The post-processing configuration.
     pub fn postprocess(&self) -> gazegate_infer::PostprocessConfig {
-        gazegate_infer::PostprocessConfig { conf: self.conf, iou: self.iou, max_det: self.max_det, ..Default::default() }
+        gazegate_infer::PostprocessConfig {
+            conf: self.conf,
+            iou: self.iou,
+            max_det: self.max_det,
+            ..Default::default()
+        }
     }
 
     /// The ONNX Runtime session configuration.
     pub fn session(&self) -> gazegate_infer::SessionConfig {
-        gazegate_infer::SessionConfig { intra_threads: self.intra_threads.max(1), ..Default::default() }
+        gazegate_infer::SessionConfig {
+            intra_threads: self.intra_threads.max(1),
+            ..Default::default()
+        }
     }
 }
 
 impl ServerConfig {
     /// Read a TOML file (missing keys take the defaults).
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| Error::ConfigFile { path: path.to_path_buf(), message: e.to_string() })?;
-        let config: Self =
-            toml::from_str(&text).map_err(|e| Error::ConfigFile { path: path.to_path_buf(), message: e.to_string() })?;
+        let text = std::fs::read_to_string(path).map_err(|e| Error::ConfigFile {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let config: Self = toml::from_str(&text).map_err(|e| Error::ConfigFile {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
         config.validate_values()?;
         Ok(config)
     }
@@ -156,11 +174,15 @@ impl ServerConfig {
     /// Anyone who can reach the port can read, feed or delete any session: off loopback, that
     /// takes a token, or an explicit `insecure`.
     fn check_exposure(&self) -> Result<()> {
-        let exposed = [("http", self.http), ("grpc", self.grpc)].into_iter().find(|(_, a)| !a.ip().is_loopback());
+        let exposed = [("http", self.http), ("grpc", self.grpc)]
+            .into_iter()
+            .find(|(_, a)| !a.ip().is_loopback());
         match exposed {
             Some((name, addr)) if self.token.is_none() && !self.insecure => Err(Error::Config {
                 name,
-                message: format!("{addr} is not a loopback address: give a token (--token-file or GAZEGATE_TOKEN), or pass --insecure to serve it unauthenticated"),
+                message: format!(
+                    "{addr} is not a loopback address: give a token (--token-file or GAZEGATE_TOKEN), or pass --insecure to serve it unauthenticated"
+                ),
             }),
             _ => Ok(()),
         }
@@ -171,26 +193,45 @@ impl ServerConfig {
         self.scheduler.validate()?;
         let d = &self.detector;
         if !(0.0..=1.0).contains(&d.conf) || !(0.0..=1.0).contains(&d.iou) || d.max_det == 0 {
-            return Err(Error::Config { name: "detector", message: format!("conf {} and iou {} must be in [0, 1], max_det {} >= 1", d.conf, d.iou, d.max_det) });
+            return Err(Error::Config {
+                name: "detector",
+                message: format!(
+                    "conf {} and iou {} must be in [0, 1], max_det {} >= 1",
+                    d.conf, d.iou, d.max_det
+                ),
+            });
         }
         if !(1..=64).contains(&d.instances) {
-            return Err(Error::Config { name: "detector.instances", message: format!("{}: must be 1..=64", d.instances) });
+            return Err(Error::Config {
+                name: "detector.instances",
+                message: format!("{}: must be 1..=64", d.instances),
+            });
         }
         self.gate.validate()?;
         let s = &self.sessions;
         count_in("sessions.max_sessions", s.max_sessions, 1..=100_000)?;
         count_in("sessions.max_subscribers", s.max_subscribers, 1..=1024)?;
-        count_in("sessions.max_gaze_per_request", s.max_gaze_per_request, 1..=1_000_000)?;
+        count_in(
+            "sessions.max_gaze_per_request",
+            s.max_gaze_per_request,
+            1..=1_000_000,
+        )?;
         // A week at most: the reaper and `Duration::from_secs_f64` take it as it is.
         seconds_in("sessions.idle_s", s.idle_s, 0.01..=604_800.0)?;
         millis_in("request_timeout_ms", self.request_timeout_ms, 1..=600_000)?;
         if self.max_body_bytes < 1024 {
-            return Err(Error::Config { name: "max_body_bytes", message: format!("{}: must be at least 1024", self.max_body_bytes) });
+            return Err(Error::Config {
+                name: "max_body_bytes",
+                message: format!("{}: must be at least 1024", self.max_body_bytes),
+            });
         }
         seconds_in("drain_timeout_s", self.drain_timeout_s, 0.0..=3600.0)?;
         millis_in("keepalive_ms", self.keepalive_ms, 1..=60_000)?;
         if !(1..=1 << 28).contains(&self.max_image_pixels) {
-            return Err(Error::Config { name: "max_image_pixels", message: format!("{}: must be 1..={}", self.max_image_pixels, 1u64 << 28) });
+            return Err(Error::Config {
+                name: "max_image_pixels",
+                message: format!("{}: must be 1..={}", self.max_image_pixels, 1u64 << 28),
+            });
         }
         crate::limits::validate(&self.http_limits, &self.grpc_limits)?;
         Ok(())
@@ -206,18 +247,30 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("gazegate-config-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("serve.toml");
-        std::fs::write(&p, "http = \"127.0.0.1:9000\"\n[scheduler]\nmax_batch = 4\n[gate]\nn_on = 5\n").unwrap();
+        std::fs::write(
+            &p,
+            "http = \"127.0.0.1:9000\"\n[scheduler]\nmax_batch = 4\n[gate]\nn_on = 5\n",
+        )
+        .unwrap();
         let c = ServerConfig::load(&p).unwrap();
         assert_eq!(c.http.port(), 9000);
         assert_eq!(c.scheduler.max_batch, 4);
-        assert_eq!(c.scheduler.queue_capacity, SchedulerConfig::default().queue_capacity);
+        assert_eq!(
+            c.scheduler.queue_capacity,
+            SchedulerConfig::default().queue_capacity
+        );
         assert_eq!(c.gate.n_on, 5);
         assert!(c.grpc.ip().is_loopback(), "loopback by default");
         std::fs::write(&p, "[gate]\nn_onn = 5\n").unwrap();
         let e = ServerConfig::load(&p).unwrap_err().to_string();
         assert!(e.contains("serve.toml") && e.contains("n_onn"), "{e}");
         std::fs::write(&p, "[gate]\nrho_on = 2.0\n").unwrap();
-        assert!(ServerConfig::load(&p).unwrap_err().to_string().contains("rho_on"));
+        assert!(
+            ServerConfig::load(&p)
+                .unwrap_err()
+                .to_string()
+                .contains("rho_on")
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -238,16 +291,43 @@ mod tests {
             ("request_timeout_ms = 0\n", "request_timeout_ms"),
             ("keepalive_ms = 0\n", "keepalive_ms"),
             ("[scheduler]\nmax_wait_ms = 1e20\n", "max_wait_ms"),
-            ("[http_limits]\nheader_timeout_ms = 0\n", "http_limits.header_timeout_ms"),
-            ("[http_limits]\nbody_timeout_ms = 99999999999\n", "http_limits.body_timeout_ms"),
+            (
+                "[http_limits]\nheader_timeout_ms = 0\n",
+                "http_limits.header_timeout_ms",
+            ),
+            (
+                "[http_limits]\nbody_timeout_ms = 99999999999\n",
+                "http_limits.body_timeout_ms",
+            ),
             ("[grpc_limits]\ntimeout_ms = 0\n", "grpc_limits.timeout_ms"),
-            ("[grpc_limits]\nkeepalive_interval_ms = 1\n", "grpc_limits.keepalive_interval_ms"),
-            ("[grpc_limits]\nkeepalive_timeout_ms = 99999999999\n", "grpc_limits.keepalive_timeout_ms"),
-            ("[grpc_limits]\nfirst_message_timeout_ms = 0\n", "grpc_limits.first_message_timeout_ms"),
-            ("[http_limits]\nmax_connections = 0\n", "http_limits.max_connections"),
-            ("[grpc_limits]\nmax_concurrent_streams = 0\n", "grpc_limits.max_concurrent_streams"),
-            ("[sessions]\nmax_subscribers = 0\n", "sessions.max_subscribers"),
-            ("[sessions]\nmax_gaze_per_request = 0\n", "sessions.max_gaze_per_request"),
+            (
+                "[grpc_limits]\nkeepalive_interval_ms = 1\n",
+                "grpc_limits.keepalive_interval_ms",
+            ),
+            (
+                "[grpc_limits]\nkeepalive_timeout_ms = 99999999999\n",
+                "grpc_limits.keepalive_timeout_ms",
+            ),
+            (
+                "[grpc_limits]\nfirst_message_timeout_ms = 0\n",
+                "grpc_limits.first_message_timeout_ms",
+            ),
+            (
+                "[http_limits]\nmax_connections = 0\n",
+                "http_limits.max_connections",
+            ),
+            (
+                "[grpc_limits]\nmax_concurrent_streams = 0\n",
+                "grpc_limits.max_concurrent_streams",
+            ),
+            (
+                "[sessions]\nmax_subscribers = 0\n",
+                "sessions.max_subscribers",
+            ),
+            (
+                "[sessions]\nmax_gaze_per_request = 0\n",
+                "sessions.max_gaze_per_request",
+            ),
             ("max_image_pixels = 0\n", "max_image_pixels"),
         ] {
             std::fs::write(&p, toml).unwrap();
@@ -262,20 +342,40 @@ mod tests {
     }
 
     fn tempfile_dir(name: &str) -> std::path::PathBuf {
-        let dir = std::env::temp_dir().join(format!("gazegate-config-{name}-{}", std::process::id()));
+        let dir =
+            std::env::temp_dir().join(format!("gazegate-config-{name}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         dir
     }
 
     #[test]
     fn a_non_loopback_address_needs_a_token_or_insecure() {
-        let open = ServerConfig { http: "0.0.0.0:8080".parse().unwrap(), ..Default::default() };
+        let open = ServerConfig {
+            http: "0.0.0.0:8080".parse().unwrap(),
+            ..Default::default()
+        };
         let e = open.validate().unwrap_err().to_string();
-        assert!(e.contains("http") && e.contains("0.0.0.0:8080") && e.contains("--insecure"), "{e}");
-        let grpc = ServerConfig { grpc: "192.0.2.1:50051".parse().unwrap(), ..Default::default() };
+        assert!(
+            e.contains("http") && e.contains("0.0.0.0:8080") && e.contains("--insecure"),
+            "{e}"
+        );
+        let grpc = ServerConfig {
+            grpc: "192.0.2.1:50051".parse().unwrap(),
+            ..Default::default()
+        };
         assert!(grpc.validate().unwrap_err().to_string().contains("grpc"));
-        ServerConfig { token: Some(Token::new("0123456789abcdef").unwrap()), ..open.clone() }.validate().unwrap();
-        ServerConfig { insecure: true, ..open }.validate().unwrap();
+        ServerConfig {
+            token: Some(Token::new("0123456789abcdef").unwrap()),
+            ..open.clone()
+        }
+        .validate()
+        .unwrap();
+        ServerConfig {
+            insecure: true,
+            ..open
+        }
+        .validate()
+        .unwrap();
         ServerConfig::default().validate().unwrap();
     }
 }

@@ -11,7 +11,10 @@ use crate::session::{FrameOutcome, SessionSnapshot};
 use crate::sync::TimedGaze;
 
 fn class_name(names: &[String], id: usize) -> String {
-    names.get(id).cloned().unwrap_or_else(|| format!("class{id}"))
+    names
+        .get(id)
+        .cloned()
+        .unwrap_or_else(|| format!("class{id}"))
 }
 
 /// Session parameters: `base` with the fields `p` sets.
@@ -61,7 +64,14 @@ pub fn gaze_from_json(s: &json::GazeSample) -> TimedGaze {
         json::GazeUnits::Normalized => GazeUnits::Normalized,
         json::GazeUnits::Pixels => GazeUnits::Pixels,
     };
-    TimedGaze { t_s: s.timestamp_s, point: GazePoint { x: s.x.unwrap_or(f64::NAN), y: s.y.unwrap_or(f64::NAN), units } }
+    TimedGaze {
+        t_s: s.timestamp_s,
+        point: GazePoint {
+            x: s.x.unwrap_or(f64::NAN),
+            y: s.y.unwrap_or(f64::NAN),
+            units,
+        },
+    }
 }
 
 /// A proto gaze sample; unspecified units are an error naming the field.
@@ -70,10 +80,20 @@ pub fn gaze_from_proto(s: &v1::GazeSample) -> Result<TimedGaze> {
         v1::GazeUnits::Normalized => GazeUnits::Normalized,
         v1::GazeUnits::Pixels => GazeUnits::Pixels,
         v1::GazeUnits::Unspecified => {
-            return Err(Error::Config { name: "gaze.units", message: "unspecified: use NORMALIZED or PIXELS".into() });
+            return Err(Error::Config {
+                name: "gaze.units",
+                message: "unspecified: use NORMALIZED or PIXELS".into(),
+            });
         }
     };
-    Ok(TimedGaze { t_s: s.timestamp_s, point: GazePoint { x: s.x, y: s.y, units } })
+    Ok(TimedGaze {
+        t_s: s.timestamp_s,
+        point: GazePoint {
+            x: s.x,
+            y: s.y,
+            units,
+        },
+    })
 }
 
 /// Detections as JSON.
@@ -93,7 +113,10 @@ pub fn detections_to_json(dets: &[Detection], names: &[String]) -> Vec<json::Det
 
 /// Detections as proto (through their JSON form: the same fields).
 pub fn detections_to_proto(dets: &[Detection], names: &[String]) -> Vec<v1::Detection> {
-    detections_to_json(dets, names).into_iter().map(v1::Detection::from).collect()
+    detections_to_json(dets, names)
+        .into_iter()
+        .map(v1::Detection::from)
+        .collect()
 }
 
 fn level_json(l: GateLevel) -> json::GateLevel {

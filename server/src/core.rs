@@ -68,9 +68,21 @@ impl Core {
     pub fn new(config: ServerConfig, instances: Vec<Box<dyn Detect>>) -> Result<Arc<Self>> {
         config.validate()?;
         let metrics = Arc::new(Metrics::new());
-        let scheduler = Scheduler::start(instances, &config.scheduler, config.warmup_runs, Arc::clone(&metrics))?;
+        let scheduler = Scheduler::start(
+            instances,
+            &config.scheduler,
+            config.warmup_runs,
+            Arc::clone(&metrics),
+        )?;
         let sessions = Sessions::new(config.sessions.clone());
-        Ok(Arc::new(Self { config, scheduler, sessions, metrics, ready: AtomicBool::new(false), started: Instant::now() }))
+        Ok(Arc::new(Self {
+            config,
+            scheduler,
+            sessions,
+            metrics,
+            ready: AtomicBool::new(false),
+            started: Instant::now(),
+        }))
     }
 
     /// The model served.
@@ -115,20 +127,32 @@ impl Core {
     /// returns the image size and the detections.
     async fn detect_image(&self, image: bytes::Bytes) -> Result<((u32, u32), Vec<Detection>)> {
         // The header is read here, so a frame too large to decode never takes a queue slot.
-        let image = CheckedImage::new(image, self.config.max_image_pixels).inspect_err(|e| self.count_rejection(e))?;
-        self.scheduler.detect(image, self.timeout()).await.inspect_err(|e| self.count_rejection(e))
+        let image = CheckedImage::new(image, self.config.max_image_pixels)
+            .inspect_err(|e| self.count_rejection(e))?;
+        self.scheduler
+            .detect(image, self.timeout())
+            .await
+            .inspect_err(|e| self.count_rejection(e))
     }
 
     /// Detections in one image.
     pub async fn detect(&self, image: bytes::Bytes) -> Result<Detected> {
         let t0 = Instant::now();
         let ((width, height), detections) = self.detect_image(image).await?;
-        Ok(Detected { detections, width, height, latency_ms: t0.elapsed().as_secs_f64() * 1e3 })
+        Ok(Detected {
+            detections,
+            width,
+            height,
+            latency_ms: t0.elapsed().as_secs_f64() * 1e3,
+        })
     }
 
     /// A new session.
     pub fn create_session(&self, config: GateConfig) -> Result<Arc<Session>> {
-        let s = self.sessions.create(config).inspect_err(|e| self.count_rejection(e))?;
+        let s = self
+            .sessions
+            .create(config)
+            .inspect_err(|e| self.count_rejection(e))?;
         self.metrics.sessions.set(self.sessions.len() as i64);
         Ok(s)
     }
@@ -160,7 +184,10 @@ impl Core {
     pub async fn push_gaze(&self, id: &str, samples: &[TimedGaze]) -> Result<(usize, usize)> {
         let max = self.config.sessions.max_gaze_per_request;
         if samples.len() > max {
-            let e = Error::TooManySamples { count: samples.len(), max };
+            let e = Error::TooManySamples {
+                count: samples.len(),
+                max,
+            };
             self.count_rejection(&e);
             return Err(e);
         }
@@ -173,15 +200,24 @@ impl Core {
     }
 
     /// Subscribe to a session's decisions, at most `sessions.max_subscribers` at once.
-    pub fn subscribe(&self, id: &str) -> Result<tokio::sync::broadcast::Receiver<Arc<FrameOutcome>>> {
-        self.sessions.get(id)?.subscribe(self.config.sessions.max_subscribers).inspect_err(|e| self.count_rejection(e))
+    pub fn subscribe(
+        &self,
+        id: &str,
+    ) -> Result<tokio::sync::broadcast::Receiver<Arc<FrameOutcome>>> {
+        self.sessions
+            .get(id)?
+            .subscribe(self.config.sessions.max_subscribers)
+            .inspect_err(|e| self.count_rejection(e))
     }
 
     /// One frame through detection and the session's gate.
     pub async fn frame(&self, id: &str, input: FrameInput) -> Result<Arc<FrameOutcome>> {
         let t0 = Instant::now();
         if !input.timestamp_s.is_finite() {
-            return Err(Error::Config { name: "timestamp_s", message: format!("{}: must be finite", input.timestamp_s) });
+            return Err(Error::Config {
+                name: "timestamp_s",
+                message: format!("{}: must be finite", input.timestamp_s),
+            });
         }
         let session = self.sessions.get(id)?;
         session.touch();
@@ -195,7 +231,12 @@ impl Core {
         drop(state);
         self.metrics.frames.inc();
         if let Some(edge) = step.edge {
-            self.metrics.edges.get_or_create(&EdgeLabels { direction: edge_label(edge).into() }).inc();
+            self.metrics
+                .edges
+                .get_or_create(&EdgeLabels {
+                    direction: edge_label(edge).into(),
+                })
+                .inc();
         }
         let outcome = Arc::new(FrameOutcome {
             session_id: session.id.clone(),
@@ -212,4 +253,3 @@ impl Core {
         Ok(outcome)
     }
 }
-

@@ -10,9 +10,12 @@ use crate::error::{Error, Result};
 
 /// The format of a body, which must be JPEG or PNG (from its first bytes).
 pub(crate) fn image_format(bytes: &[u8]) -> Result<ImageFormat> {
-    let format = image::guess_format(bytes).map_err(|_| Error::Image("the body is not a JPEG or PNG image".into()))?;
+    let format = image::guess_format(bytes)
+        .map_err(|_| Error::Image("the body is not a JPEG or PNG image".into()))?;
     if !matches!(format, ImageFormat::Jpeg | ImageFormat::Png) {
-        return Err(Error::Image(format!("the body is a {format:?} image; send JPEG or PNG")));
+        return Err(Error::Image(format!(
+            "the body is a {format:?} image; send JPEG or PNG"
+        )));
     }
     Ok(format)
 }
@@ -38,8 +41,17 @@ pub(crate) fn check_size(bytes: &[u8], format: ImageFormat, max_pixels: u64) -> 
         .into_dimensions()
         .map_err(|e| Error::Image(format!("the {format:?} header cannot be read: {e}")))?;
     if u64::from(width) * u64::from(height) > max_pixels {
-        let format = if format == ImageFormat::Png { "PNG" } else { "JPEG" };
-        return Err(Error::ImageTooLarge { format, width, height, max: max_pixels });
+        let format = if format == ImageFormat::Png {
+            "PNG"
+        } else {
+            "JPEG"
+        };
+        return Err(Error::ImageTooLarge {
+            format,
+            width,
+            height,
+            max: max_pixels,
+        });
     }
     Ok((width, height))
 }
@@ -59,7 +71,12 @@ impl CheckedImage {
     pub fn new(bytes: bytes::Bytes, max_pixels: u64) -> Result<Self> {
         let format = image_format(&bytes)?;
         let size = check_size(&bytes, format, max_pixels)?;
-        Ok(Self { bytes, format, size, max_pixels })
+        Ok(Self {
+            bytes,
+            format,
+            size,
+            max_pixels,
+        })
     }
 
     /// The size its header declares.
@@ -88,20 +105,54 @@ mod tests {
 
     fn png(w: u32, h: u32) -> Vec<u8> {
         let mut out = Vec::new();
-        RgbImage::new(w, h).write_to(&mut Cursor::new(&mut out), ImageFormat::Png).unwrap();
+        RgbImage::new(w, h)
+            .write_to(&mut Cursor::new(&mut out), ImageFormat::Png)
+            .unwrap();
         out
     }
 
     #[test]
     fn frames_over_the_pixel_cap_are_refused_from_their_header_naming_the_size() {
         let small = png(40, 30);
-        assert_eq!(decode_as(&small, ImageFormat::Png, 1200).unwrap().dimensions(), (40, 30), "exactly at the cap decodes");
+        assert_eq!(
+            decode_as(&small, ImageFormat::Png, 1200)
+                .unwrap()
+                .dimensions(),
+            (40, 30),
+            "exactly at the cap decodes"
+        );
         let e = decode_as(&small, ImageFormat::Png, 1199).unwrap_err();
-        assert!(matches!(e, Error::ImageTooLarge { width: 40, height: 30, max: 1199, .. }), "{e}");
-        assert!(e.to_string().contains("40 x 30 = 1200 pixels") && e.to_string().contains("max_image_pixels"), "{e}");
+        assert!(
+            matches!(
+                e,
+                Error::ImageTooLarge {
+                    width: 40,
+                    height: 30,
+                    max: 1199,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(
+            e.to_string().contains("40 x 30 = 1200 pixels")
+                && e.to_string().contains("max_image_pixels"),
+            "{e}"
+        );
         let mut jpeg = Vec::new();
-        RgbImage::new(64, 64).write_to(&mut Cursor::new(&mut jpeg), ImageFormat::Jpeg).unwrap();
-        assert!(matches!(check_size(&jpeg, ImageFormat::Jpeg, 4095), Err(Error::ImageTooLarge { format: "JPEG", .. })));
-        assert!(matches!(check_size(&small[..20], ImageFormat::Png, 1200), Err(Error::Image(_))), "a cut header is a bad image");
+        RgbImage::new(64, 64)
+            .write_to(&mut Cursor::new(&mut jpeg), ImageFormat::Jpeg)
+            .unwrap();
+        assert!(matches!(
+            check_size(&jpeg, ImageFormat::Jpeg, 4095),
+            Err(Error::ImageTooLarge { format: "JPEG", .. })
+        ));
+        assert!(
+            matches!(
+                check_size(&small[..20], ImageFormat::Png, 1200),
+                Err(Error::Image(_))
+            ),
+            "a cut header is a bad image"
+        );
     }
 }

@@ -42,7 +42,9 @@ pub enum Error {
         max: u64,
     },
     /// A gaze batch holds more samples than one request may carry.
-    #[error("too_many_samples: {count} gaze samples in one request, more than max_gaze_per_request = {max}")]
+    #[error(
+        "too_many_samples: {count} gaze samples in one request, more than max_gaze_per_request = {max}"
+    )]
     TooManySamples {
         /// Samples sent.
         count: usize,

@@ -36,7 +36,10 @@ pub use gazegate_infer::{Detection, XyxyPx};
 /// inside).
 pub fn contains(d: &Detection, x: f64, y: f64, margin: f64) -> bool {
     let b = &d.bbox;
-    x >= f64::from(b.x1) - margin && x <= f64::from(b.x2) + margin && y >= f64::from(b.y1) - margin && y <= f64::from(b.y2) + margin
+    x >= f64::from(b.x1) - margin
+        && x <= f64::from(b.x2) + margin
+        && y >= f64::from(b.y1) - margin
+        && y <= f64::from(b.y2) + margin
 }
 
 /// The gate's output: the binary signal 1_box of the paper.
@@ -82,16 +85,28 @@ pub struct GazePoint {
 
 impl GazePoint {
     /// A missing sample (Tobii's empty `data`, Pupil's `worn = 0` or blink).
-    pub const MISSING: Self = Self { x: f64::NAN, y: f64::NAN, units: GazeUnits::Pixels };
+    pub const MISSING: Self = Self {
+        x: f64::NAN,
+        y: f64::NAN,
+        units: GazeUnits::Pixels,
+    };
 
     /// A normalized point.
     pub fn normalized(x: f64, y: f64) -> Self {
-        Self { x, y, units: GazeUnits::Normalized }
+        Self {
+            x,
+            y,
+            units: GazeUnits::Normalized,
+        }
     }
 
     /// A point in pixels.
     pub fn pixels(x: f64, y: f64) -> Self {
-        Self { x, y, units: GazeUnits::Pixels }
+        Self {
+            x,
+            y,
+            units: GazeUnits::Pixels,
+        }
     }
 }
 
@@ -127,7 +142,9 @@ impl ResolvedGaze {
     /// Resolve `gaze` (or its absence) against a `width` x `height` frame. The frame spans
     /// `[0, width] x [0, height]` pixels (`[0, 1]^2` normalized), edges included.
     pub fn resolve(gaze: Option<GazePoint>, width: u32, height: u32) -> Self {
-        let Some(g) = gaze else { return Self::Unusable(GazeStatus::Missing) };
+        let Some(g) = gaze else {
+            return Self::Unusable(GazeStatus::Missing);
+        };
         if !(g.x.is_finite() && g.y.is_finite()) {
             return Self::Unusable(GazeStatus::Invalid);
         }
@@ -172,7 +189,10 @@ pub struct GateClasses {
 impl Default for GateClasses {
     /// The order of `gazegate dataset synth` (`box-grasped`, `box-not-grasped`).
     fn default() -> Self {
-        Self { grasped: 0, not_grasped: 1 }
+        Self {
+            grasped: 0,
+            not_grasped: 1,
+        }
     }
 }
 
@@ -181,10 +201,20 @@ impl GateClasses {
     /// `box-not-grasped`, `not_grasped`) is Not-Grasped, another containing "grasp" is Grasped.
     /// `None` when either is not found.
     pub fn from_names<S: AsRef<str>>(names: &[S]) -> Option<Self> {
-        let lower: Vec<String> = names.iter().map(|n| n.as_ref().to_ascii_lowercase()).collect();
-        let not = lower.iter().position(|n| n.contains("grasp") && n.contains("not"))?;
-        let yes = lower.iter().position(|n| n.contains("grasp") && !n.contains("not"))?;
-        Some(Self { grasped: u32::try_from(yes).ok()?, not_grasped: u32::try_from(not).ok()? })
+        let lower: Vec<String> = names
+            .iter()
+            .map(|n| n.as_ref().to_ascii_lowercase())
+            .collect();
+        let not = lower
+            .iter()
+            .position(|n| n.contains("grasp") && n.contains("not"))?;
+        let yes = lower
+            .iter()
+            .position(|n| n.contains("grasp") && !n.contains("not"))?;
+        Some(Self {
+            grasped: u32::try_from(yes).ok()?,
+            not_grasped: u32::try_from(not).ok()?,
+        })
     }
 }
 
@@ -199,7 +229,10 @@ pub struct Hits {
 
 impl Hits {
     /// No box under the gaze.
-    pub const NONE: Self = Self { chi_plus: false, chi_minus: false };
+    pub const NONE: Self = Self {
+        chi_plus: false,
+        chi_minus: false,
+    };
 }
 
 /// The rule for a gaze inside boxes of both classes (SPEC section 5: the gate states one, so
@@ -238,14 +271,17 @@ fn class_of(d: &Detection, classes: GateClasses) -> Option<BoxClass> {
 /// Whether `a` outranks `b`: a higher score, and on a tie Not-Grasped, so that ambiguous
 /// evidence never switches the box torque on.
 fn outranks(a: (&Detection, BoxClass), b: (&Detection, BoxClass)) -> bool {
-    a.0.score > b.0.score || (a.0.score == b.0.score && a.1 == BoxClass::NotGrasped && b.1 == BoxClass::Grasped)
+    a.0.score > b.0.score
+        || (a.0.score == b.0.score && a.1 == BoxClass::NotGrasped && b.1 == BoxClass::Grasped)
 }
 
 /// The hit tests: `chi+` / `chi-` of a frame's detections under its gaze, at most one of them
 /// (`config.both_classes` decides between the classes). Detections below
 /// `config.min_confidence` and of other classes are ignored; unusable gaze gives no hit.
 pub fn hit_test(detections: &[Detection], gaze: &ResolvedGaze, config: &GateConfig) -> Hits {
-    let Some((x, y)) = gaze.point() else { return Hits::NONE };
+    let Some((x, y)) = gaze.point() else {
+        return Hits::NONE;
+    };
     let read: Vec<(&Detection, BoxClass)> = detections
         .iter()
         .filter(|d| d.score >= config.min_confidence)
@@ -253,9 +289,9 @@ pub fn hit_test(detections: &[Detection], gaze: &ResolvedGaze, config: &GateConf
         .collect();
     let suppressed = |a: (&Detection, BoxClass)| match config.both_classes {
         BothClasses::MostConfident => false,
-        BothClasses::SuppressIou(t) => {
-            read.iter().any(|&b| b.1 != a.1 && outranks(b, a) && gazegate_infer::iou(&a.0.bbox, &b.0.bbox) >= t)
-        }
+        BothClasses::SuppressIou(t) => read.iter().any(|&b| {
+            b.1 != a.1 && outranks(b, a) && gazegate_infer::iou(&a.0.bbox, &b.0.bbox) >= t
+        }),
     };
     let decider = read
         .iter()
@@ -264,8 +300,14 @@ pub fn hit_test(detections: &[Detection], gaze: &ResolvedGaze, config: &GateConf
         .filter(|&a| !suppressed(a))
         .reduce(|best, a| if outranks(a, best) { a } else { best });
     match decider.map(|(_, class)| class) {
-        Some(BoxClass::Grasped) => Hits { chi_plus: true, chi_minus: false },
-        Some(BoxClass::NotGrasped) => Hits { chi_plus: false, chi_minus: true },
+        Some(BoxClass::Grasped) => Hits {
+            chi_plus: true,
+            chi_minus: false,
+        },
+        Some(BoxClass::NotGrasped) => Hits {
+            chi_plus: false,
+            chi_minus: true,
+        },
         None => Hits::NONE,
     }
 }
@@ -285,7 +327,11 @@ impl DwellWindow {
     /// If `n` is 0 ([`GateConfig::validate`] rejects that first).
     pub fn new(n: usize) -> Self {
         assert!(n > 0, "a dwell window needs at least one frame");
-        Self { ring: vec![false; n], next: 0, ones: 0 }
+        Self {
+            ring: vec![false; n],
+            next: 0,
+            ones: 0,
+        }
     }
 
     /// Push the next frame's value, dropping the oldest; returns the new mean.
@@ -388,7 +434,10 @@ impl GateConfig {
         let bad = |name: &'static str, message: String| Err(Error::Config { name, message });
         for (name, n) in [("n_on", self.n_on), ("n_off", self.n_off)] {
             if n == 0 || n > Self::MAX_WINDOW {
-                return bad(name, format!("{n} frames: must be 1..={}", Self::MAX_WINDOW));
+                return bad(
+                    name,
+                    format!("{n} frames: must be 1..={}", Self::MAX_WINDOW),
+                );
             }
         }
         for (name, rho) in [("rho_on", self.rho_on), ("rho_off", self.rho_off)] {
@@ -398,21 +447,42 @@ impl GateConfig {
             }
         }
         if !(self.margin_px.is_finite() && self.margin_px >= 0.0) {
-            return bad("margin_px", format!("{}: must be finite and >= 0", self.margin_px));
+            return bad(
+                "margin_px",
+                format!("{}: must be finite and >= 0", self.margin_px),
+            );
         }
         if !(0.0..=1.0).contains(&self.min_confidence) {
-            return bad("min_confidence", format!("{}: must be in [0, 1]", self.min_confidence));
+            return bad(
+                "min_confidence",
+                format!("{}: must be in [0, 1]", self.min_confidence),
+            );
         }
-        if !(self.sync_tolerance_s.is_finite() && self.sync_tolerance_s >= 0.0 && self.sync_tolerance_s <= 1.0) {
-            return bad("sync_tolerance_s", format!("{}: must be in [0, 1] s", self.sync_tolerance_s));
+        if !(self.sync_tolerance_s.is_finite()
+            && self.sync_tolerance_s >= 0.0
+            && self.sync_tolerance_s <= 1.0)
+        {
+            return bad(
+                "sync_tolerance_s",
+                format!("{}: must be in [0, 1] s", self.sync_tolerance_s),
+            );
         }
         if self.classes.grasped == self.classes.not_grasped {
-            return bad("classes", format!("grasped and not_grasped are both class {}", self.classes.grasped));
+            return bad(
+                "classes",
+                format!(
+                    "grasped and not_grasped are both class {}",
+                    self.classes.grasped
+                ),
+            );
         }
         if let BothClasses::SuppressIou(t) = self.both_classes {
             // IoU 0 would let any box of the other class, however far, suppress.
             if !(t > 0.0 && t <= 1.0) {
-                return bad("both_classes", format!("suppress_iou {t}: must be in (0, 1]"));
+                return bad(
+                    "both_classes",
+                    format!("suppress_iou {t}: must be in (0, 1]"),
+                );
             }
         }
         Ok(())
@@ -522,7 +592,13 @@ impl Gate {
         if edge.is_none() {
             (r_on, r_off) = (self.on.mean(), self.off.mean());
         }
-        GateStep { hits, r_on, r_off, level: self.level, edge }
+        GateStep {
+            hits,
+            r_on,
+            r_off,
+            level: self.level,
+            edge,
+        }
     }
 }
 
@@ -534,20 +610,38 @@ mod tests {
     const NOT_GRASPED: u32 = 1;
 
     fn det(class: u32, x1: f32, y1: f32, x2: f32, y2: f32) -> Detection {
-        Detection { bbox: XyxyPx { x1, y1, x2, y2 }, score: 0.9, class: class as usize }
+        Detection {
+            bbox: XyxyPx { x1, y1, x2, y2 },
+            score: 0.9,
+            class: class as usize,
+        }
     }
 
     /// The default rule with this margin and confidence floor.
     fn reading(margin_px: f64, min_confidence: f32) -> GateConfig {
-        GateConfig { margin_px, min_confidence, ..GateConfig::default() }
+        GateConfig {
+            margin_px,
+            min_confidence,
+            ..GateConfig::default()
+        }
     }
 
     fn hits(p: bool, m: bool) -> Hits {
-        Hits { chi_plus: p, chi_minus: m }
+        Hits {
+            chi_plus: p,
+            chi_minus: m,
+        }
     }
 
     fn gate(n_on: usize, n_off: usize, rho_on: f64, rho_off: f64) -> Gate {
-        Gate::new(GateConfig { n_on, n_off, rho_on, rho_off, ..GateConfig::default() }).unwrap()
+        Gate::new(GateConfig {
+            n_on,
+            n_off,
+            rho_on,
+            rho_off,
+            ..GateConfig::default()
+        })
+        .unwrap()
     }
 
     /// Feeds a sequence written as characters ('+' chi+, '-' chi-, '.' neither, 'b' both) and
@@ -584,15 +678,69 @@ mod tests {
     }
 
     // Expected indices worked by hand: the on-window of N frames needs ceil(rho * N) hits.
-    edge_case!(rises_at_the_third_hit_for_n3_rho1, (3, 3, 1.0, 1.0), "..+++..", vec![4], vec![]);
-    edge_case!(rises_when_two_of_four_for_rho_half, (4, 4, 0.5, 0.5), "+.+...", vec![2], vec![]);
-    edge_case!(a_single_frame_never_switches_a_longer_window, (5, 5, 0.6, 0.6), "+....+....", vec![], vec![]);
-    edge_case!(falls_after_off_window_fills_since_the_rise, (2, 3, 1.0, 1.0), "++--+---", vec![1], vec![7]);
-    edge_case!(asymmetric_windows_fall_sooner_than_they_rise, (6, 2, 1.0, 1.0), "++++++--", vec![5], vec![7]);
-    edge_case!(chi_minus_while_off_does_nothing, (3, 3, 1.0, 1.0), "------", vec![], vec![]);
-    edge_case!(chi_plus_while_on_does_not_fall, (2, 2, 1.0, 1.0), "++++++", vec![1], vec![]);
-    edge_case!(rises_again_after_a_fall, (2, 2, 1.0, 1.0), "++--++", vec![1, 5], vec![3]);
-    edge_case!(both_hits_raise_then_lower, (2, 2, 1.0, 1.0), "bbbb", vec![1], vec![3]);
+    edge_case!(
+        rises_at_the_third_hit_for_n3_rho1,
+        (3, 3, 1.0, 1.0),
+        "..+++..",
+        vec![4],
+        vec![]
+    );
+    edge_case!(
+        rises_when_two_of_four_for_rho_half,
+        (4, 4, 0.5, 0.5),
+        "+.+...",
+        vec![2],
+        vec![]
+    );
+    edge_case!(
+        a_single_frame_never_switches_a_longer_window,
+        (5, 5, 0.6, 0.6),
+        "+....+....",
+        vec![],
+        vec![]
+    );
+    edge_case!(
+        falls_after_off_window_fills_since_the_rise,
+        (2, 3, 1.0, 1.0),
+        "++--+---",
+        vec![1],
+        vec![7]
+    );
+    edge_case!(
+        asymmetric_windows_fall_sooner_than_they_rise,
+        (6, 2, 1.0, 1.0),
+        "++++++--",
+        vec![5],
+        vec![7]
+    );
+    edge_case!(
+        chi_minus_while_off_does_nothing,
+        (3, 3, 1.0, 1.0),
+        "------",
+        vec![],
+        vec![]
+    );
+    edge_case!(
+        chi_plus_while_on_does_not_fall,
+        (2, 2, 1.0, 1.0),
+        "++++++",
+        vec![1],
+        vec![]
+    );
+    edge_case!(
+        rises_again_after_a_fall,
+        (2, 2, 1.0, 1.0),
+        "++--++",
+        vec![1, 5],
+        vec![3]
+    );
+    edge_case!(
+        both_hits_raise_then_lower,
+        (2, 2, 1.0, 1.0),
+        "bbbb",
+        vec![1],
+        vec![3]
+    );
 
     #[test]
     fn the_gate_starts_off_with_zero_ratios() {
@@ -620,10 +768,20 @@ mod tests {
     fn literal_windows_let_old_chi_minus_undo_a_rise_and_restart_does_not() {
         // Look at a not-grasped box for 10 frames, then grasp it (chi+ for 10 frames).
         let seq = format!("{}{}", "-".repeat(10), "+".repeat(10));
-        let cfg = GateConfig { n_on: 3, n_off: 6, rho_on: 1.0, rho_off: 0.3, ..GateConfig::default() };
+        let cfg = GateConfig {
+            n_on: 3,
+            n_off: 6,
+            rho_on: 1.0,
+            rho_off: 0.3,
+            ..GateConfig::default()
+        };
         let mut restart = Gate::new(cfg.clone()).unwrap();
         assert_eq!(edges_of(&mut restart, &seq), (vec![12], vec![]));
-        let mut keep = Gate::new(GateConfig { windows_at_edge: WindowsAtEdge::Keep, ..cfg }).unwrap();
+        let mut keep = Gate::new(GateConfig {
+            windows_at_edge: WindowsAtEdge::Keep,
+            ..cfg
+        })
+        .unwrap();
         // Rises at 12 (chi+ at 10-12). At 13 the off-window (frames 8-13) still holds the chi- of
         // frames 8 and 9 -> r_off = 2/6 >= 0.3 -> falls, then rises again at 14: the flicker the
         // restart prevents.
@@ -647,7 +805,14 @@ mod tests {
         // A 640x480 frame with a not-grasped box on the left and the same box, once grasped,
         // on the right; gaze goes (a) outside boxes, (b) on the not-grasped box, (c) on the
         // grasped box -> gate on, (d) the box is put down (not-grasped again) -> off.
-        let mut g = Gate::new(GateConfig { n_on: 4, n_off: 4, rho_on: 0.75, rho_off: 0.75, ..GateConfig::default() }).unwrap();
+        let mut g = Gate::new(GateConfig {
+            n_on: 4,
+            n_off: 4,
+            rho_on: 0.75,
+            rho_off: 0.75,
+            ..GateConfig::default()
+        })
+        .unwrap();
         let resting = [det(NOT_GRASPED, 100.0, 200.0, 200.0, 300.0)];
         let held = [det(GRASPED, 100.0, 200.0, 200.0, 300.0)];
         let on_box = ResolvedGaze::resolve(Some(GazePoint::pixels(150.0, 250.0)), 640, 480);
@@ -656,15 +821,24 @@ mod tests {
             (0..n).map(|_| g.frame(dets, gaze)).collect::<Vec<_>>()
         };
         let a = run(&resting, &away, 5);
-        assert!(a.iter().all(|s| s.level == GateLevel::Off && !s.hits.chi_plus && !s.hits.chi_minus));
+        assert!(
+            a.iter()
+                .all(|s| s.level == GateLevel::Off && !s.hits.chi_plus && !s.hits.chi_minus)
+        );
         let b = run(&resting, &on_box, 5);
-        assert!(b.iter().all(|s| s.level == GateLevel::Off && s.hits.chi_minus));
+        assert!(
+            b.iter()
+                .all(|s| s.level == GateLevel::Off && s.hits.chi_minus)
+        );
         let c = run(&held, &on_box, 5);
         // 3 of 4 chi+ reach rho_on = 0.75 at the third grasped frame.
         assert_eq!(c.iter().position(|s| s.edge == Some(Edge::Rising)), Some(2));
         assert_eq!(c.last().unwrap().level, GateLevel::On);
         let d = run(&resting, &on_box, 5);
-        assert_eq!(d.iter().position(|s| s.edge == Some(Edge::Falling)), Some(2));
+        assert_eq!(
+            d.iter().position(|s| s.edge == Some(Edge::Falling)),
+            Some(2)
+        );
         assert_eq!(d.last().unwrap().level, GateLevel::Off);
     }
 
@@ -674,9 +848,18 @@ mod tests {
         let cases = [
             (None, GazeStatus::Missing),
             (Some(GazePoint::MISSING), GazeStatus::Invalid),
-            (Some(GazePoint::normalized(f64::NAN, 0.5)), GazeStatus::Invalid),
-            (Some(GazePoint::pixels(f64::INFINITY, 1.0)), GazeStatus::Invalid),
-            (Some(GazePoint::normalized(1.02, 0.5)), GazeStatus::OutOfFrame),
+            (
+                Some(GazePoint::normalized(f64::NAN, 0.5)),
+                GazeStatus::Invalid,
+            ),
+            (
+                Some(GazePoint::pixels(f64::INFINITY, 1.0)),
+                GazeStatus::Invalid,
+            ),
+            (
+                Some(GazePoint::normalized(1.02, 0.5)),
+                GazeStatus::OutOfFrame,
+            ),
             (Some(GazePoint::pixels(-1.0, 10.0)), GazeStatus::OutOfFrame),
             (Some(GazePoint::pixels(10.0, 481.0)), GazeStatus::OutOfFrame),
         ];
@@ -684,10 +867,19 @@ mod tests {
             let r = ResolvedGaze::resolve(gaze, 640, 480);
             assert_eq!(r.status(), status, "{gaze:?}");
             let h = hit_test(&dets, &r, &reading(1000.0, 0.0));
-            assert!(!h.chi_plus && !h.chi_minus, "{gaze:?} must not hit even a frame-sized box");
+            assert!(
+                !h.chi_plus && !h.chi_minus,
+                "{gaze:?} must not hit even a frame-sized box"
+            );
         }
         let ok = ResolvedGaze::resolve(Some(GazePoint::normalized(0.5, 0.25)), 640, 480);
-        assert_eq!(ok, ResolvedGaze::Valid { x_px: 320.0, y_px: 120.0 });
+        assert_eq!(
+            ok,
+            ResolvedGaze::Valid {
+                x_px: 320.0,
+                y_px: 120.0
+            }
+        );
     }
 
     #[test]
@@ -698,17 +890,27 @@ mod tests {
         assert!(!hit_test(&[d], &just_outside, &reading(4.9, 0.0)).chi_plus);
         assert!(hit_test(&[d], &just_outside, &reading(5.0, 0.0)).chi_plus);
         let on_edge = ResolvedGaze::resolve(Some(GazePoint::pixels(200.0, 100.0)), 640, 480);
-        assert!(hit_test(&[d], &on_edge, &reading(0.0, 0.0)).chi_plus, "edges are inside");
+        assert!(
+            hit_test(&[d], &on_edge, &reading(0.0, 0.0)).chi_plus,
+            "edges are inside"
+        );
         let weak = Detection { score: 0.2, ..d };
         let inside = ResolvedGaze::resolve(Some(GazePoint::pixels(150.0, 150.0)), 640, 480);
         assert!(!hit_test(&[weak], &inside, &reading(0.0, 0.25)).chi_plus);
         assert!(hit_test(&[weak], &inside, &reading(0.0, 0.2)).chi_plus);
         let other = Detection { class: 7, ..d };
-        assert_eq!(hit_test(&[other], &inside, &reading(0.0, 0.0)), hits(false, false), "other classes are ignored");
+        assert_eq!(
+            hit_test(&[other], &inside, &reading(0.0, 0.0)),
+            hits(false, false),
+            "other classes are ignored"
+        );
     }
 
     fn scored(class: u32, score: f32, x1: f32, y1: f32, x2: f32, y2: f32) -> Detection {
-        Detection { score, ..det(class, x1, y1, x2, y2) }
+        Detection {
+            score,
+            ..det(class, x1, y1, x2, y2)
+        }
     }
 
     fn pixel(x: f64, y: f64) -> ResolvedGaze {
@@ -718,7 +920,10 @@ mod tests {
     /// The reading without a rule: chi+ and chi- each from any box of its class.
     fn literal_hits(dets: &[Detection], gaze: &ResolvedGaze) -> Hits {
         let (x, y) = gaze.point().unwrap();
-        let hit = |class: u32| dets.iter().any(|d| d.class == class as usize && contains(d, x, y, 0.0));
+        let hit = |class: u32| {
+            dets.iter()
+                .any(|d| d.class == class as usize && contains(d, x, y, 0.0))
+        };
         hits(hit(GRASPED), hit(NOT_GRASPED))
     }
 
@@ -727,25 +932,53 @@ mod tests {
         // The full demo's flicker: while the wearer eyes a resting carton, the detector reports it
         // as not-grasped and, overlapping, as grasped (class-aware NMS keeps one box per class),
         // and the gaze lies inside both. At the grasp the grasped box becomes the confident one.
-        let eyed = [scored(NOT_GRASPED, 0.7, 100.0, 200.0, 200.0, 300.0), scored(GRASPED, 0.4, 104.0, 196.0, 206.0, 302.0)];
-        let held = [scored(NOT_GRASPED, 0.35, 100.0, 200.0, 200.0, 300.0), scored(GRASPED, 0.8, 104.0, 196.0, 206.0, 302.0)];
+        let eyed = [
+            scored(NOT_GRASPED, 0.7, 100.0, 200.0, 200.0, 300.0),
+            scored(GRASPED, 0.4, 104.0, 196.0, 206.0, 302.0),
+        ];
+        let held = [
+            scored(NOT_GRASPED, 0.35, 100.0, 200.0, 200.0, 300.0),
+            scored(GRASPED, 0.8, 104.0, 196.0, 206.0, 302.0),
+        ];
         let gaze = pixel(150.0, 250.0);
-        let frames: Vec<&[Detection]> = std::iter::repeat_n(&eyed[..], 20).chain(std::iter::repeat_n(&held[..], 20)).collect();
+        let frames: Vec<&[Detection]> = std::iter::repeat_n(&eyed[..], 20)
+            .chain(std::iter::repeat_n(&held[..], 20))
+            .collect();
 
         // Without a rule (default windows): chi+ and chi- are both 1, the gate rises on r_on and
         // falls on r_off before the grasp at frame 20.
         let mut literal = Gate::new(GateConfig::default()).unwrap();
-        let seq: String = frames.iter().map(|d| if literal_hits(d, &gaze) == hits(true, true) { 'b' } else { '?' }).collect();
+        let seq: String = frames
+            .iter()
+            .map(|d| {
+                if literal_hits(d, &gaze) == hits(true, true) {
+                    'b'
+                } else {
+                    '?'
+                }
+            })
+            .collect();
         assert!(seq.chars().all(|c| c == 'b'), "{seq}");
         let (up, down) = edges_of(&mut literal, &seq);
-        assert!(up.contains(&4) && down.iter().any(|&i| i < 20), "the flicker: up {up:?} down {down:?}");
+        assert!(
+            up.contains(&4) && down.iter().any(|&i| i < 20),
+            "the flicker: up {up:?} down {down:?}"
+        );
 
         // With the rule: chi- while eyed, chi+ once held, one rising edge at the fifth held frame.
         let mut g = Gate::new(GateConfig::default()).unwrap();
         let steps: Vec<GateStep> = frames.iter().map(|d| g.frame(d, &gaze)).collect();
-        assert!(steps[..20].iter().all(|s| s.hits == hits(false, true) && s.level == GateLevel::Off));
+        assert!(
+            steps[..20]
+                .iter()
+                .all(|s| s.hits == hits(false, true) && s.level == GateLevel::Off)
+        );
         assert!(steps[20..].iter().all(|s| s.hits == hits(true, false)));
-        let edges: Vec<(usize, Edge)> = steps.iter().enumerate().filter_map(|(i, s)| Some((i, s.edge?))).collect();
+        let edges: Vec<(usize, Edge)> = steps
+            .iter()
+            .enumerate()
+            .filter_map(|(i, s)| Some((i, s.edge?)))
+            .collect();
         assert_eq!(edges, [(24, Edge::Rising)]);
     }
 
@@ -753,36 +986,95 @@ mod tests {
     fn the_most_confident_box_under_the_gaze_decides() {
         let most = reading(0.0, 0.25);
         let inside_both = pixel(150.0, 250.0);
-        let pair = |g: f32, n: f32| [scored(GRASPED, g, 100.0, 200.0, 200.0, 300.0), scored(NOT_GRASPED, n, 100.0, 200.0, 200.0, 300.0)];
-        assert_eq!(hit_test(&pair(0.8, 0.5), &inside_both, &most), hits(true, false));
-        assert_eq!(hit_test(&pair(0.5, 0.8), &inside_both, &most), hits(false, true));
-        assert_eq!(hit_test(&pair(0.6, 0.6), &inside_both, &most), hits(false, true), "a tie never switches assistance on");
+        let pair = |g: f32, n: f32| {
+            [
+                scored(GRASPED, g, 100.0, 200.0, 200.0, 300.0),
+                scored(NOT_GRASPED, n, 100.0, 200.0, 200.0, 300.0),
+            ]
+        };
+        assert_eq!(
+            hit_test(&pair(0.8, 0.5), &inside_both, &most),
+            hits(true, false)
+        );
+        assert_eq!(
+            hit_test(&pair(0.5, 0.8), &inside_both, &most),
+            hits(false, true)
+        );
+        assert_eq!(
+            hit_test(&pair(0.6, 0.6), &inside_both, &most),
+            hits(false, true),
+            "a tie never switches assistance on"
+        );
         // A box below min_confidence is not read, so it neither decides nor outvotes.
-        assert_eq!(hit_test(&pair(0.3, 0.2), &inside_both, &most), hits(true, false));
+        assert_eq!(
+            hit_test(&pair(0.3, 0.2), &inside_both, &most),
+            hits(true, false)
+        );
         // Only boxes under the gaze count: a confident twin the gaze misses does not outvote.
-        let twins = [scored(GRASPED, 0.4, 100.0, 200.0, 200.0, 300.0), scored(NOT_GRASPED, 0.9, 110.0, 200.0, 200.0, 300.0)];
-        assert_eq!(hit_test(&twins, &pixel(105.0, 250.0), &most), hits(true, false));
-        assert_eq!(hit_test(&twins, &pixel(150.0, 250.0), &most), hits(false, true));
+        let twins = [
+            scored(GRASPED, 0.4, 100.0, 200.0, 200.0, 300.0),
+            scored(NOT_GRASPED, 0.9, 110.0, 200.0, 200.0, 300.0),
+        ];
+        assert_eq!(
+            hit_test(&twins, &pixel(105.0, 250.0), &most),
+            hits(true, false)
+        );
+        assert_eq!(
+            hit_test(&twins, &pixel(150.0, 250.0), &most),
+            hits(false, true)
+        );
         // Boxes of one class only: the paper's reading.
-        let two_grasped = [scored(GRASPED, 0.3, 0.0, 0.0, 300.0, 300.0), scored(GRASPED, 0.9, 100.0, 100.0, 200.0, 200.0)];
-        assert_eq!(hit_test(&two_grasped, &pixel(250.0, 250.0), &most), hits(true, false));
+        let two_grasped = [
+            scored(GRASPED, 0.3, 0.0, 0.0, 300.0, 300.0),
+            scored(GRASPED, 0.9, 100.0, 100.0, 200.0, 200.0),
+        ];
+        assert_eq!(
+            hit_test(&two_grasped, &pixel(250.0, 250.0), &most),
+            hits(true, false)
+        );
     }
 
     #[test]
     fn suppression_drops_a_box_outvoted_by_an_overlapping_box_of_the_other_class() {
         // IoU of the twins: 9000 / 10000 = 0.9.
-        let twins = [scored(GRASPED, 0.4, 100.0, 200.0, 200.0, 300.0), scored(NOT_GRASPED, 0.9, 110.0, 200.0, 200.0, 300.0)];
+        let twins = [
+            scored(GRASPED, 0.4, 100.0, 200.0, 200.0, 300.0),
+            scored(NOT_GRASPED, 0.9, 110.0, 200.0, 200.0, 300.0),
+        ];
         let grazed = pixel(105.0, 250.0);
-        let suppress = |t: f32| GateConfig { both_classes: BothClasses::SuppressIou(t), ..reading(0.0, 0.25) };
-        assert_eq!(hit_test(&twins, &grazed, &suppress(0.5)), Hits::NONE, "the grasped twin is suppressed");
-        assert_eq!(hit_test(&twins, &grazed, &suppress(0.95)), hits(true, false), "overlap below the IoU: kept");
-        assert_eq!(hit_test(&twins, &pixel(150.0, 250.0), &suppress(0.5)), hits(false, true));
+        let suppress = |t: f32| GateConfig {
+            both_classes: BothClasses::SuppressIou(t),
+            ..reading(0.0, 0.25)
+        };
+        assert_eq!(
+            hit_test(&twins, &grazed, &suppress(0.5)),
+            Hits::NONE,
+            "the grasped twin is suppressed"
+        );
+        assert_eq!(
+            hit_test(&twins, &grazed, &suppress(0.95)),
+            hits(true, false),
+            "overlap below the IoU: kept"
+        );
+        assert_eq!(
+            hit_test(&twins, &pixel(150.0, 250.0), &suppress(0.5)),
+            hits(false, true)
+        );
         // Suppression is across the two classes only: boxes of one class are NMS's business.
-        let same = [scored(GRASPED, 0.4, 100.0, 200.0, 200.0, 300.0), scored(GRASPED, 0.9, 110.0, 200.0, 200.0, 300.0)];
+        let same = [
+            scored(GRASPED, 0.4, 100.0, 200.0, 200.0, 300.0),
+            scored(GRASPED, 0.9, 110.0, 200.0, 200.0, 300.0),
+        ];
         assert_eq!(hit_test(&same, &grazed, &suppress(0.5)), hits(true, false));
         // Left apart by suppression (IoU below it), the most confident box under the gaze decides.
-        let apart = [scored(GRASPED, 0.8, 100.0, 200.0, 200.0, 300.0), scored(NOT_GRASPED, 0.5, 150.0, 200.0, 250.0, 300.0)];
-        assert_eq!(hit_test(&apart, &pixel(175.0, 250.0), &suppress(0.5)), hits(true, false));
+        let apart = [
+            scored(GRASPED, 0.8, 100.0, 200.0, 200.0, 300.0),
+            scored(NOT_GRASPED, 0.5, 150.0, 200.0, 250.0, 300.0),
+        ];
+        assert_eq!(
+            hit_test(&apart, &pixel(175.0, 250.0), &suppress(0.5)),
+            hits(true, false)
+        );
     }
 
     #[test]
@@ -791,10 +1083,23 @@ mod tests {
         assert_eq!(c.both_classes, BothClasses::MostConfident);
         let c: GateConfig = toml::from_str("both_classes = { suppress_iou = 0.5 }").unwrap();
         assert_eq!(c.both_classes, BothClasses::SuppressIou(0.5));
-        assert_eq!(GateConfig::default().both_classes, BothClasses::MostConfident);
-        assert!(toml::from_str::<GateConfig>("both_classes = \"both\"").unwrap_err().to_string().contains("both_classes"));
+        assert_eq!(
+            GateConfig::default().both_classes,
+            BothClasses::MostConfident
+        );
+        assert!(
+            toml::from_str::<GateConfig>("both_classes = \"both\"")
+                .unwrap_err()
+                .to_string()
+                .contains("both_classes")
+        );
         for t in [0.0, -0.1, 1.5, f32::NAN] {
-            let e = GateConfig { both_classes: BothClasses::SuppressIou(t), ..GateConfig::default() }.validate().unwrap_err();
+            let e = GateConfig {
+                both_classes: BothClasses::SuppressIou(t),
+                ..GateConfig::default()
+            }
+            .validate()
+            .unwrap_err();
             assert!(e.to_string().contains("both_classes"), "{e}");
         }
     }
@@ -839,14 +1144,65 @@ mod tests {
     #[test]
     fn bad_configs_name_the_field() {
         let cases: [(GateConfig, &str); 8] = [
-            (GateConfig { n_on: 0, ..GateConfig::default() }, "n_on"),
-            (GateConfig { n_off: 5000, ..GateConfig::default() }, "n_off"),
-            (GateConfig { rho_on: 0.0, ..GateConfig::default() }, "rho_on"),
-            (GateConfig { rho_off: f64::NAN, ..GateConfig::default() }, "rho_off"),
-            (GateConfig { margin_px: -1.0, ..GateConfig::default() }, "margin_px"),
-            (GateConfig { sync_tolerance_s: 2.0, ..GateConfig::default() }, "sync_tolerance_s"),
-            (GateConfig { classes: GateClasses { grasped: 1, not_grasped: 1 }, ..GateConfig::default() }, "classes"),
-            (GateConfig { both_classes: BothClasses::SuppressIou(0.0), ..GateConfig::default() }, "both_classes"),
+            (
+                GateConfig {
+                    n_on: 0,
+                    ..GateConfig::default()
+                },
+                "n_on",
+            ),
+            (
+                GateConfig {
+                    n_off: 5000,
+                    ..GateConfig::default()
+                },
+                "n_off",
+            ),
+            (
+                GateConfig {
+                    rho_on: 0.0,
+                    ..GateConfig::default()
+                },
+                "rho_on",
+            ),
+            (
+                GateConfig {
+                    rho_off: f64::NAN,
+                    ..GateConfig::default()
+                },
+                "rho_off",
+            ),
+            (
+                GateConfig {
+                    margin_px: -1.0,
+                    ..GateConfig::default()
+                },
+                "margin_px",
+            ),
+            (
+                GateConfig {
+                    sync_tolerance_s: 2.0,
+                    ..GateConfig::default()
+                },
+                "sync_tolerance_s",
+            ),
+            (
+                GateConfig {
+                    classes: GateClasses {
+                        grasped: 1,
+                        not_grasped: 1,
+                    },
+                    ..GateConfig::default()
+                },
+                "classes",
+            ),
+            (
+                GateConfig {
+                    both_classes: BothClasses::SuppressIou(0.0),
+                    ..GateConfig::default()
+                },
+                "both_classes",
+            ),
         ];
         for (cfg, field) in cases {
             let e = Gate::new(cfg).unwrap_err().to_string();
@@ -857,8 +1213,20 @@ mod tests {
 
     #[test]
     fn classes_are_found_by_name() {
-        assert_eq!(GateClasses::from_names(&["box-grasped", "box-not-grasped"]), Some(GateClasses { grasped: 0, not_grasped: 1 }));
-        assert_eq!(GateClasses::from_names(&["Not_Grasped", "person", "Grasped"]), Some(GateClasses { grasped: 2, not_grasped: 0 }));
+        assert_eq!(
+            GateClasses::from_names(&["box-grasped", "box-not-grasped"]),
+            Some(GateClasses {
+                grasped: 0,
+                not_grasped: 1
+            })
+        );
+        assert_eq!(
+            GateClasses::from_names(&["Not_Grasped", "person", "Grasped"]),
+            Some(GateClasses {
+                grasped: 2,
+                not_grasped: 0
+            })
+        );
         assert_eq!(GateClasses::from_names(&["cat", "dog"]), None);
     }
 }

@@ -38,7 +38,9 @@ impl GrpcService {
             Ok(_) => "OK".to_string(),
             Err(s) => format!("{:?}", s.code()),
         };
-        self.core.metrics.request("grpc", method, &code, t0.elapsed().as_secs_f64());
+        self.core
+            .metrics
+            .request("grpc", method, &code, t0.elapsed().as_secs_f64());
     }
 }
 
@@ -46,16 +48,27 @@ impl GrpcService {
 pub fn status_of(e: Error) -> Status {
     let msg = e.to_string();
     let mut s = match e {
-        Error::Config { .. } | Error::ConfigFile { .. } | Error::Image(_) | Error::ImageTooLarge { .. } => Status::invalid_argument(msg),
+        Error::Config { .. }
+        | Error::ConfigFile { .. }
+        | Error::Image(_)
+        | Error::ImageTooLarge { .. } => Status::invalid_argument(msg),
         Error::TooManySamples { .. } => Status::out_of_range(msg),
         Error::UnknownSession(_) => Status::not_found(msg),
-        Error::TooManySessions { .. } | Error::TooManySubscribers { .. } | Error::Overloaded { .. } => Status::resource_exhausted(msg),
+        Error::TooManySessions { .. }
+        | Error::TooManySubscribers { .. }
+        | Error::Overloaded { .. } => Status::resource_exhausted(msg),
         Error::Timeout { .. } => Status::deadline_exceeded(msg),
         Error::ShuttingDown => Status::unavailable(msg),
         Error::Detector(_) | Error::Panicked(_) | Error::Io { .. } => Status::internal(msg),
     };
-    if matches!(s.code(), tonic::Code::ResourceExhausted | tonic::Code::Unavailable) {
-        s.metadata_mut().insert("retry-after", tonic::metadata::MetadataValue::from_static("1"));
+    if matches!(
+        s.code(),
+        tonic::Code::ResourceExhausted | tonic::Code::Unavailable
+    ) {
+        s.metadata_mut().insert(
+            "retry-after",
+            tonic::metadata::MetadataValue::from_static("1"),
+        );
     }
     s
 }
@@ -67,7 +80,9 @@ fn keep_alive(server_time_s: f64, last: &LastDecision) -> v1::KeepAlive {
     v1::KeepAlive {
         server_time_s,
         last_decision_age_s: last.map(|(_, age)| age.as_secs_f64()),
-        last_gate: last.map_or(v1::GateLevel::Unspecified, |(level, _)| convert::level_proto(level)) as i32,
+        last_gate: last.map_or(v1::GateLevel::Unspecified, |(level, _)| {
+            convert::level_proto(level)
+        }) as i32,
     }
 }
 
@@ -75,10 +90,17 @@ type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send>>;
 
 #[tonic::async_trait]
 impl GazeGate for GrpcService {
-    async fn detect(&self, req: Request<v1::DetectRequest>) -> Result<Response<v1::DetectResponse>, Status> {
+    async fn detect(
+        &self,
+        req: Request<v1::DetectRequest>,
+    ) -> Result<Response<v1::DetectResponse>, Status> {
         let t0 = Instant::now();
         let r = async {
-            let d = self.core.detect(req.into_inner().image.into()).await.map_err(status_of)?;
+            let d = self
+                .core
+                .detect(req.into_inner().image.into())
+                .await
+                .map_err(status_of)?;
             Ok(Response::new(v1::DetectResponse {
                 detections: convert::detections_to_proto(&d.detections, &self.core.model().names),
                 image_width: d.width,
@@ -91,11 +113,15 @@ impl GazeGate for GrpcService {
         r
     }
 
-    async fn create_session(&self, req: Request<v1::CreateSessionRequest>) -> Result<Response<v1::SessionInfo>, Status> {
+    async fn create_session(
+        &self,
+        req: Request<v1::CreateSessionRequest>,
+    ) -> Result<Response<v1::SessionInfo>, Status> {
         let t0 = Instant::now();
         let r = async {
             let params = req.into_inner().params.map(Into::into).unwrap_or_default();
-            let config = convert::config_from_json(&self.core.config.gate, &params).map_err(status_of)?;
+            let config =
+                convert::config_from_json(&self.core.config.gate, &params).map_err(status_of)?;
             let s = self.core.create_session(config).map_err(status_of)?;
             let snap = self.core.snapshot(&s.id).await.map_err(status_of)?;
             Ok(Response::new(convert::snapshot_to_proto(&snap)))
@@ -105,19 +131,34 @@ impl GazeGate for GrpcService {
         r
     }
 
-    async fn get_session(&self, req: Request<v1::GetSessionRequest>) -> Result<Response<v1::SessionInfo>, Status> {
-        let snap = self.core.snapshot(&req.get_ref().session_id).await.map_err(status_of)?;
+    async fn get_session(
+        &self,
+        req: Request<v1::GetSessionRequest>,
+    ) -> Result<Response<v1::SessionInfo>, Status> {
+        let snap = self
+            .core
+            .snapshot(&req.get_ref().session_id)
+            .await
+            .map_err(status_of)?;
         Ok(Response::new(convert::snapshot_to_proto(&snap)))
     }
 
-    async fn delete_session(&self, req: Request<v1::DeleteSessionRequest>) -> Result<Response<v1::DeleteSessionResponse>, Status> {
-        self.core.delete_session(&req.get_ref().session_id).map_err(status_of)?;
+    async fn delete_session(
+        &self,
+        req: Request<v1::DeleteSessionRequest>,
+    ) -> Result<Response<v1::DeleteSessionResponse>, Status> {
+        self.core
+            .delete_session(&req.get_ref().session_id)
+            .map_err(status_of)?;
         Ok(Response::new(v1::DeleteSessionResponse {}))
     }
 
     type StreamFramesStream = BoxStream<v1::FrameDecision>;
 
-    async fn stream_frames(&self, req: Request<Streaming<v1::StreamFramesRequest>>) -> Result<Response<Self::StreamFramesStream>, Status> {
+    async fn stream_frames(
+        &self,
+        req: Request<Streaming<v1::StreamFramesRequest>>,
+    ) -> Result<Response<Self::StreamFramesStream>, Status> {
         let mut inbound = req.into_inner();
         let core = Arc::clone(&self.core);
         // An opened stream that never names its session would hold its task and connection.
@@ -127,7 +168,9 @@ impl GazeGate for GrpcService {
         })??;
         let first = first.and_then(|m| m.item);
         let Some(Item::SessionId(id)) = first else {
-            return Err(Status::invalid_argument("the first StreamFrames message must carry session_id"));
+            return Err(Status::invalid_argument(
+                "the first StreamFrames message must carry session_id",
+            ));
         };
         core.sessions.get(&id).map_err(status_of)?;
         let (tx, rx) = mpsc::channel(4);
@@ -147,27 +190,45 @@ impl GazeGate for GrpcService {
                                 continue;
                             }
                         };
-                        let input = FrameInput { timestamp_s: f.timestamp_s, image: f.image.into(), gaze };
+                        let input = FrameInput {
+                            timestamp_s: f.timestamp_s,
+                            image: f.image.into(),
+                            gaze,
+                        };
                         let t0 = Instant::now();
                         let r = core
                             .frame(&id, input)
                             .await
                             .map(|o| convert::outcome_to_proto(&o, &core.model().names))
                             .map_err(status_of);
-                        let code = r.as_ref().map_or_else(|s| format!("{:?}", s.code()), |_| "OK".into());
-                        core.metrics.request("grpc", "StreamFrames/frame", &code, t0.elapsed().as_secs_f64());
+                        let code = r
+                            .as_ref()
+                            .map_or_else(|s| format!("{:?}", s.code()), |_| "OK".into());
+                        core.metrics.request(
+                            "grpc",
+                            "StreamFrames/frame",
+                            &code,
+                            t0.elapsed().as_secs_f64(),
+                        );
                         // A frame the server could not take (overload, bad image) is answered
                         // with an error status, which ends the stream: the client reconnects.
                         Some(r)
                     }
                     Some(Item::Gaze(batch)) => {
-                        let samples: Result<Vec<_>, _> = batch.samples.iter().map(convert::gaze_from_proto).collect();
+                        let samples: Result<Vec<_>, _> =
+                            batch.samples.iter().map(convert::gaze_from_proto).collect();
                         match samples {
-                            Ok(s) => core.push_gaze(&id, &s).await.err().map(|e| Err(status_of(e))),
+                            Ok(s) => core
+                                .push_gaze(&id, &s)
+                                .await
+                                .err()
+                                .map(|e| Err(status_of(e))),
                             Err(e) => Some(Err(status_of(e))),
                         }
                     }
-                    Some(Item::SessionId(_)) => Some(Err(Status::invalid_argument("session_id may only come first"))),
+                    Some(Item::SessionId(_)) => Some(Err(Status::invalid_argument(
+                        "session_id may only come first",
+                    ))),
                     None => None,
                 };
                 if let Some(a) = answer {
@@ -183,12 +244,20 @@ impl GazeGate for GrpcService {
 
     type SubscribeDecisionsStream = BoxStream<v1::DecisionEvent>;
 
-    async fn subscribe_decisions(&self, req: Request<v1::SubscribeDecisionsRequest>) -> Result<Response<Self::SubscribeDecisionsStream>, Status> {
+    async fn subscribe_decisions(
+        &self,
+        req: Request<v1::SubscribeDecisionsRequest>,
+    ) -> Result<Response<Self::SubscribeDecisionsStream>, Status> {
         // Hold only the receiver and the last-decision record: the stream ends when the
         // session is removed.
         let id = &req.get_ref().session_id;
         let mut decisions = self.core.subscribe(id).map_err(status_of)?;
-        let last = self.core.sessions.get(id).map_err(status_of)?.last_decision();
+        let last = self
+            .core
+            .sessions
+            .get(id)
+            .map_err(status_of)?
+            .last_decision();
         let core = Arc::clone(&self.core);
         let keepalive = Duration::from_millis(core.config.keepalive_ms);
         let (tx, rx) = mpsc::channel(16);
@@ -206,7 +275,11 @@ impl GazeGate for GrpcService {
                     // The first tick is at once: a new subscriber learns the last decision's age.
                     _ = tick.tick() => v1::decision_event::Event::KeepAlive(keep_alive(core.uptime_s(), &last)),
                 };
-                if tx.send(Ok(v1::DecisionEvent { event: Some(event) })).await.is_err() {
+                if tx
+                    .send(Ok(v1::DecisionEvent { event: Some(event) }))
+                    .await
+                    .is_err()
+                {
                     break;
                 }
                 tick.reset();

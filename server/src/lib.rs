@@ -47,13 +47,13 @@ pub use decode::CheckedImage;
 pub use detect::{Detect, ModelMeta};
 pub use error::{Error, Result};
 pub use gate::{
-    BothClasses, Detection, DwellWindow, Edge, Gate, GateClasses, GateConfig, GateLevel, GateStep, GazePoint, GazeStatus, GazeUnits, Hits,
-    ResolvedGaze, WindowsAtEdge, hit_test,
+    BothClasses, Detection, DwellWindow, Edge, Gate, GateClasses, GateConfig, GateLevel, GateStep,
+    GazePoint, GazeStatus, GazeUnits, Hits, ResolvedGaze, WindowsAtEdge, hit_test,
 };
+pub use gazegate_infer::{PostprocessConfig, SessionConfig};
 pub use limits::{GrpcLimits, HttpLimits};
 pub use metrics::Metrics;
 pub use onnx::OrtDetector;
-pub use gazegate_infer::{PostprocessConfig, SessionConfig};
 pub use scheduler::{Scheduler, SchedulerConfig};
 pub use server::Server;
 pub use session::{FrameOutcome, SessionLimits, SessionSnapshot};

@@ -24,7 +24,11 @@ pub struct HttpLimits {
 
 impl Default for HttpLimits {
     fn default() -> Self {
-        Self { max_connections: 512, header_timeout_ms: 10_000, body_timeout_ms: 10_000 }
+        Self {
+            max_connections: 512,
+            header_timeout_ms: 10_000,
+            body_timeout_ms: 10_000,
+        }
     }
 }
 
@@ -40,9 +44,21 @@ impl HttpLimits {
     }
 
     fn validate(&self) -> Result<()> {
-        count_in("http_limits.max_connections", self.max_connections, 1..=65_536)?;
-        millis_in("http_limits.header_timeout_ms", self.header_timeout_ms, 1..=600_000)?;
-        millis_in("http_limits.body_timeout_ms", self.body_timeout_ms, 1..=600_000)
+        count_in(
+            "http_limits.max_connections",
+            self.max_connections,
+            1..=65_536,
+        )?;
+        millis_in(
+            "http_limits.header_timeout_ms",
+            self.header_timeout_ms,
+            1..=600_000,
+        )?;
+        millis_in(
+            "http_limits.body_timeout_ms",
+            self.body_timeout_ms,
+            1..=600_000,
+        )
     }
 }
 
@@ -84,13 +100,37 @@ impl Default for GrpcLimits {
 
 impl GrpcLimits {
     fn validate(&self) -> Result<()> {
-        count_in("grpc_limits.max_connections", self.max_connections, 1..=65_536)?;
+        count_in(
+            "grpc_limits.max_connections",
+            self.max_connections,
+            1..=65_536,
+        )?;
         millis_in("grpc_limits.timeout_ms", self.timeout_ms, 1..=3_600_000)?;
-        count_in("grpc_limits.concurrency_per_connection", self.concurrency_per_connection, 1..=10_000)?;
-        count_in("grpc_limits.max_concurrent_streams", self.max_concurrent_streams as usize, 1..=10_000)?;
-        millis_in("grpc_limits.keepalive_interval_ms", self.keepalive_interval_ms, 10..=3_600_000)?;
-        millis_in("grpc_limits.keepalive_timeout_ms", self.keepalive_timeout_ms, 10..=600_000)?;
-        millis_in("grpc_limits.first_message_timeout_ms", self.first_message_timeout_ms, 1..=600_000)
+        count_in(
+            "grpc_limits.concurrency_per_connection",
+            self.concurrency_per_connection,
+            1..=10_000,
+        )?;
+        count_in(
+            "grpc_limits.max_concurrent_streams",
+            self.max_concurrent_streams as usize,
+            1..=10_000,
+        )?;
+        millis_in(
+            "grpc_limits.keepalive_interval_ms",
+            self.keepalive_interval_ms,
+            10..=3_600_000,
+        )?;
+        millis_in(
+            "grpc_limits.keepalive_timeout_ms",
+            self.keepalive_timeout_ms,
+            10..=600_000,
+        )?;
+        millis_in(
+            "grpc_limits.first_message_timeout_ms",
+            self.first_message_timeout_ms,
+            1..=600_000,
+        )
     }
 }
 
@@ -101,11 +141,18 @@ pub(crate) fn validate(http: &HttpLimits, grpc: &GrpcLimits) -> Result<()> {
 }
 
 /// A count key must lie in `range`.
-pub(crate) fn count_in(name: &'static str, value: usize, range: RangeInclusive<usize>) -> Result<()> {
+pub(crate) fn count_in(
+    name: &'static str,
+    value: usize,
+    range: RangeInclusive<usize>,
+) -> Result<()> {
     if range.contains(&value) {
         return Ok(());
     }
-    Err(Error::Config { name, message: format!("{value}: must be {}..={}", range.start(), range.end()) })
+    Err(Error::Config {
+        name,
+        message: format!("{value}: must be {}..={}", range.start(), range.end()),
+    })
 }
 
 /// A duration in milliseconds must lie in `range`.
@@ -113,7 +160,10 @@ pub(crate) fn millis_in(name: &'static str, value: u64, range: RangeInclusive<u6
     if range.contains(&value) {
         return Ok(());
     }
-    Err(Error::Config { name, message: format!("{value} ms: must be {}..={} ms", range.start(), range.end()) })
+    Err(Error::Config {
+        name,
+        message: format!("{value} ms: must be {}..={} ms", range.start(), range.end()),
+    })
 }
 
 /// A duration in seconds must be finite and lie in `range`: `Duration::from_secs_f64` panics on
@@ -122,5 +172,12 @@ pub(crate) fn seconds_in(name: &'static str, value: f64, range: RangeInclusive<f
     if value.is_finite() && range.contains(&value) {
         return Ok(());
     }
-    Err(Error::Config { name, message: format!("{value} s: must be a duration in [{}, {}] s", range.start(), range.end()) })
+    Err(Error::Config {
+        name,
+        message: format!(
+            "{value} s: must be a duration in [{}, {}] s",
+            range.start(),
+            range.end()
+        ),
+    })
 }

@@ -27,8 +27,14 @@ async fn stopped(mut rx: watch::Receiver<bool>) {
 }
 
 /// The next connection, once one of `permits` is free; the permit travels with it.
-async fn accept(listener: &TcpListener, permits: &Arc<Semaphore>) -> (TcpStream, OwnedSemaphorePermit) {
-    let permit = Arc::clone(permits).acquire_owned().await.expect("the semaphore is never closed");
+async fn accept(
+    listener: &TcpListener,
+    permits: &Arc<Semaphore>,
+) -> (TcpStream, OwnedSemaphorePermit) {
+    let permit = Arc::clone(permits)
+        .acquire_owned()
+        .await
+        .expect("the semaphore is never closed");
     loop {
         match listener.accept().await {
             Ok((tcp, _)) => {
@@ -43,10 +49,16 @@ async fn accept(listener: &TcpListener, permits: &Arc<Semaphore>) -> (TcpStream,
 }
 
 /// Serve `router` on `listener` until `stop`, then let open connections finish their requests.
-pub(crate) async fn serve_http(listener: TcpListener, router: axum::Router, limits: HttpLimits, stop: watch::Receiver<bool>) {
+pub(crate) async fn serve_http(
+    listener: TcpListener,
+    router: axum::Router,
+    limits: HttpLimits,
+    stop: watch::Receiver<bool>,
+) {
     let permits = Arc::new(Semaphore::new(limits.max_connections));
     let mut http = hyper::server::conn::http1::Builder::new();
-    http.timer(TokioTimer::new()).header_read_timeout(limits.header_timeout());
+    http.timer(TokioTimer::new())
+        .header_read_timeout(limits.header_timeout());
     let halt = stopped(stop.clone());
     tokio::pin!(halt);
     loop {
@@ -54,7 +66,9 @@ pub(crate) async fn serve_http(listener: TcpListener, router: axum::Router, limi
             c = accept(&listener, &permits) => c,
             _ = &mut halt => break,
         };
-        let conn = http.serve_connection(TokioIo::new(tcp), TowerToHyperService::new(router.clone())).with_upgrades();
+        let conn = http
+            .serve_connection(TokioIo::new(tcp), TowerToHyperService::new(router.clone()))
+            .with_upgrades();
         let stop = stop.clone();
         tokio::spawn(async move {
             let _permit = permit;
@@ -87,7 +101,13 @@ pub(crate) fn capped(listener: TcpListener, max: usize) -> impl Stream<Item = io
     let permits = Arc::new(Semaphore::new(max));
     futures_util::stream::unfold((listener, permits), |(listener, permits)| async move {
         let (tcp, permit) = accept(&listener, &permits).await;
-        Some((Ok(Capped { tcp, _permit: permit }), (listener, permits)))
+        Some((
+            Ok(Capped {
+                tcp,
+                _permit: permit,
+            }),
+            (listener, permits),
+        ))
     })
 }
 
@@ -100,17 +120,29 @@ impl tonic::transport::server::Connected for Capped {
 }
 
 impl AsyncRead for Capped {
-    fn poll_read(mut self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &mut ReadBuf<'_>) -> Poll<io::Result<()>> {
+    fn poll_read(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &mut ReadBuf<'_>,
+    ) -> Poll<io::Result<()>> {
         Pin::new(&mut self.tcp).poll_read(cx, buf)
     }
 }
 
 impl AsyncWrite for Capped {
-    fn poll_write(mut self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &[u8]) -> Poll<io::Result<usize>> {
+    fn poll_write(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &[u8],
+    ) -> Poll<io::Result<usize>> {
         Pin::new(&mut self.tcp).poll_write(cx, buf)
     }
 
-    fn poll_write_vectored(mut self: Pin<&mut Self>, cx: &mut Context<'_>, bufs: &[io::IoSlice<'_>]) -> Poll<io::Result<usize>> {
+    fn poll_write_vectored(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        bufs: &[io::IoSlice<'_>],
+    ) -> Poll<io::Result<usize>> {
         Pin::new(&mut self.tcp).poll_write_vectored(cx, bufs)
     }
 

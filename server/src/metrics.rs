@@ -81,41 +81,96 @@ impl Metrics {
     /// A fresh registry.
     pub fn new() -> Self {
         let mut registry = Registry::with_prefix("gazegate");
-        let requests = HistogramFamily::<RequestLabels>::new_with_constructor(latency_histogram as fn() -> Histogram);
-        registry.register("request_duration_seconds", "Request latency, arrival to answer", requests.clone());
+        let requests = HistogramFamily::<RequestLabels>::new_with_constructor(
+            latency_histogram as fn() -> Histogram,
+        );
+        registry.register(
+            "request_duration_seconds",
+            "Request latency, arrival to answer",
+            requests.clone(),
+        );
         let inference_seconds = latency_histogram();
-        registry.register("inference_duration_seconds", "Detector run time per batch", inference_seconds.clone());
+        registry.register(
+            "inference_duration_seconds",
+            "Detector run time per batch",
+            inference_seconds.clone(),
+        );
         let batch_size = Histogram::new([1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 32.0]);
-        registry.register("inference_batch_size", "Frames per detector run", batch_size.clone());
+        registry.register(
+            "inference_batch_size",
+            "Frames per detector run",
+            batch_size.clone(),
+        );
         let queue_depth = Gauge::default();
-        registry.register("inference_queue_depth", "Frames waiting for the detector", queue_depth.clone());
+        registry.register(
+            "inference_queue_depth",
+            "Frames waiting for the detector",
+            queue_depth.clone(),
+        );
         let sessions = Gauge::default();
         registry.register("sessions", "Live gate sessions", sessions.clone());
         let edges = Family::<EdgeLabels, Counter>::default();
         registry.register("gate_edges", "Gate edges by direction", edges.clone());
         let rejections = Family::<RejectLabels, Counter>::default();
-        registry.register("rejections", "Requests refused by reason", rejections.clone());
+        registry.register(
+            "rejections",
+            "Requests refused by reason",
+            rejections.clone(),
+        );
         let frames = Counter::default();
         registry.register("frames", "Frames through the gate", frames.clone());
         let panics = Counter::default();
-        registry.register("panics", "Frames whose decoding or inference panicked", panics.clone());
+        registry.register(
+            "panics",
+            "Frames whose decoding or inference panicked",
+            panics.clone(),
+        );
         let instance_restarts = Counter::default();
-        registry.register("instance_restarts", "Model instance loops restarted after a panic", instance_restarts.clone());
+        registry.register(
+            "instance_restarts",
+            "Model instance loops restarted after a panic",
+            instance_restarts.clone(),
+        );
         let instances_live = Gauge::default();
-        registry.register("instances_live", "Model instances serving the queue", instances_live.clone());
-        Self { registry, requests, inference_seconds, batch_size, queue_depth, sessions, edges, rejections, frames, panics, instance_restarts, instances_live }
+        registry.register(
+            "instances_live",
+            "Model instances serving the queue",
+            instances_live.clone(),
+        );
+        Self {
+            registry,
+            requests,
+            inference_seconds,
+            batch_size,
+            queue_depth,
+            sessions,
+            edges,
+            rejections,
+            frames,
+            panics,
+            instance_restarts,
+            instances_live,
+        }
     }
 
     /// Record one request.
     pub fn request(&self, api: &str, route: &str, status: &str, seconds: f64) {
         self.requests
-            .get_or_create(&RequestLabels { api: api.into(), route: route.into(), status: status.into() })
+            .get_or_create(&RequestLabels {
+                api: api.into(),
+                route: route.into(),
+                status: status.into(),
+            })
             .observe(seconds);
     }
 
     /// Count a rejection.
     pub fn reject(&self, reason: &str) {
-        self.rejections.get_or_create(&RejectLabels { reason: reason.into() }).inc();
+        self.rejections
+            .get_or_create(&RejectLabels {
+                reason: reason.into(),
+            })
+            .inc();
     }
 
     /// The Prometheus text exposition.
@@ -135,7 +190,11 @@ mod tests {
     fn the_exposition_names_every_metric() {
         let m = Metrics::new();
         m.request("http", "/v1/detect", "200", 0.01);
-        m.edges.get_or_create(&EdgeLabels { direction: "rising".into() }).inc();
+        m.edges
+            .get_or_create(&EdgeLabels {
+                direction: "rising".into(),
+            })
+            .inc();
         m.batch_size.observe(3.0);
         let text = m.render();
         for name in [

@@ -28,18 +28,30 @@ impl OrtDetector {
     }
 
     /// A model from its `bytes` (`path` names it).
-    fn from_bytes(bytes: &[u8], path: &Path, session: SessionConfig, post: PostprocessConfig) -> Result<Self> {
-        let detector = Detector::from_bytes(bytes, path, session).map_err(|e| Error::Detector(e.to_string()))?;
+    fn from_bytes(
+        bytes: &[u8],
+        path: &Path,
+        session: SessionConfig,
+        post: PostprocessConfig,
+    ) -> Result<Self> {
+        let detector = Detector::from_bytes(bytes, path, session)
+            .map_err(|e| Error::Detector(e.to_string()))?;
         let info = detector.info();
         let meta = ModelMeta {
-            name: path.file_stem().map_or_else(|| "model".into(), |s| s.to_string_lossy().into_owned()),
+            name: path
+                .file_stem()
+                .map_or_else(|| "model".into(), |s| s.to_string_lossy().into_owned()),
             imgsz: detector.imgsz(),
             input_size: detector.input_size(),
             names: (0..info.classes).map(|c| info.class_name(c)).collect(),
             stride: info.metadata.stride.unwrap_or(32) as u32,
             metadata: info.metadata.raw.clone(),
         };
-        Ok(Self { detector, post, meta })
+        Ok(Self {
+            detector,
+            post,
+            meta,
+        })
     }
 
     /// `settings.instances` copies of `path`, each its own session with
@@ -48,14 +60,25 @@ impl OrtDetector {
         // One read of the file for all the sessions.
         let bytes = read(path)?;
         (0..settings.instances.max(1))
-            .map(|_| Self::from_bytes(&bytes, path, settings.session(), settings.postprocess()).map(|d| Box::new(d) as Box<dyn Detect>))
+            .map(|_| {
+                Self::from_bytes(&bytes, path, settings.session(), settings.postprocess())
+                    .map(|d| Box::new(d) as Box<dyn Detect>)
+            })
             .collect()
     }
 }
 
 /// The model file's bytes; a failure reads as [`Detector::open`]'s would.
 fn read(path: &Path) -> Result<Vec<u8>> {
-    std::fs::read(path).map_err(|source| Error::Detector(gazegate_infer::Error::Io { path: path.to_path_buf(), source }.to_string()))
+    std::fs::read(path).map_err(|source| {
+        Error::Detector(
+            gazegate_infer::Error::Io {
+                path: path.to_path_buf(),
+                source,
+            }
+            .to_string(),
+        )
+    })
 }
 
 impl Detect for OrtDetector {
@@ -64,6 +87,8 @@ impl Detect for OrtDetector {
     }
 
     fn detect(&mut self, images: &[RgbImage]) -> Result<Vec<Vec<Detection>>> {
-        self.detector.detect(images, &self.post).map_err(|e| Error::Detector(e.to_string()))
+        self.detector
+            .detect(images, &self.post)
+            .map_err(|e| Error::Detector(e.to_string()))
     }
 }

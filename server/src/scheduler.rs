@@ -52,7 +52,11 @@ pub struct SchedulerConfig {
 
 impl Default for SchedulerConfig {
     fn default() -> Self {
-        Self { queue_capacity: 32, max_batch: 1, max_wait_ms: 2.0 }
+        Self {
+            queue_capacity: 32,
+            max_batch: 1,
+            max_wait_ms: 2.0,
+        }
     }
 }
 
@@ -60,13 +64,22 @@ impl SchedulerConfig {
     /// Check the fields.
     pub fn validate(&self) -> Result<()> {
         if self.queue_capacity == 0 {
-            return Err(Error::Config { name: "queue_capacity", message: "must be at least 1".into() });
+            return Err(Error::Config {
+                name: "queue_capacity",
+                message: "must be at least 1".into(),
+            });
         }
         if self.max_batch == 0 || self.max_batch > 256 {
-            return Err(Error::Config { name: "max_batch", message: format!("{}: must be 1..=256", self.max_batch) });
+            return Err(Error::Config {
+                name: "max_batch",
+                message: format!("{}: must be 1..=256", self.max_batch),
+            });
         }
         if !(self.max_wait_ms.is_finite() && (0.0..=1000.0).contains(&self.max_wait_ms)) {
-            return Err(Error::Config { name: "max_wait_ms", message: format!("{}: must be in [0, 1000]", self.max_wait_ms) });
+            return Err(Error::Config {
+                name: "max_wait_ms",
+                message: format!("{}: must be in [0, 1000]", self.max_wait_ms),
+            });
         }
         Ok(())
     }
@@ -97,7 +110,11 @@ pub struct Scheduler {
 
 impl std::fmt::Debug for Scheduler {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Scheduler").field("capacity", &self.capacity).field("queued", &self.tx.len()).field("instances", &self.instances()).finish()
+        f.debug_struct("Scheduler")
+            .field("capacity", &self.capacity)
+            .field("queued", &self.tx.len())
+            .field("instances", &self.instances())
+            .finish()
     }
 }
 
@@ -106,11 +123,21 @@ impl Scheduler {
     /// from the same queue. Each first runs its detector `warmup_runs` times on a grey frame
     /// (see [`Scheduler::warmed`]), so that every instance, not just the first free one, has
     /// paid ONNX Runtime's first-run costs before the service reports ready.
-    pub fn start(instances: Vec<Box<dyn Detect>>, config: &SchedulerConfig, warmup_runs: usize, metrics: Arc<Metrics>) -> Result<Self> {
+    pub fn start(
+        instances: Vec<Box<dyn Detect>>,
+        config: &SchedulerConfig,
+        warmup_runs: usize,
+        metrics: Arc<Metrics>,
+    ) -> Result<Self> {
         config.validate()?;
         let meta = match instances.first() {
             Some(d) => d.meta(),
-            None => return Err(Error::Config { name: "detector.instances", message: "no model instance to serve".into() }),
+            None => {
+                return Err(Error::Config {
+                    name: "detector.instances",
+                    message: "no model instance to serve".into(),
+                });
+            }
         };
         let (tx, rx) = crossbeam_channel::bounded(config.queue_capacity);
         let closing = Arc::new(AtomicBool::new(false));
@@ -137,7 +164,10 @@ impl Scheduler {
             let handle = std::thread::Builder::new()
                 .name(format!("gazegate-infer-{i}"))
                 .spawn(move || worker.run(warmup_runs, warmed))
-                .map_err(|source| Error::Io { what: "starting an inference thread".into(), source });
+                .map_err(|source| Error::Io {
+                    what: "starting an inference thread".into(),
+                    source,
+                });
             match handle {
                 Ok(h) => workers.push(h),
                 Err(e) => {
@@ -202,7 +232,9 @@ impl Scheduler {
         let (reply, rx) = oneshot::channel();
         match self.tx.try_send(Job { image, reply }) {
             Ok(()) => Ok(rx),
-            Err(TrySendError::Full(_)) => Err(Error::Overloaded { capacity: self.capacity }),
+            Err(TrySendError::Full(_)) => Err(Error::Overloaded {
+                capacity: self.capacity,
+            }),
             Err(TrySendError::Disconnected(_)) => Err(Error::ShuttingDown),
         }
     }
@@ -214,7 +246,9 @@ impl Scheduler {
         match tokio::time::timeout(timeout, rx).await {
             Ok(Ok(result)) => result,
             Ok(Err(_)) => Err(Error::ShuttingDown),
-            Err(_) => Err(Error::Timeout { ms: timeout.as_millis() as u64 }),
+            Err(_) => Err(Error::Timeout {
+                ms: timeout.as_millis() as u64,
+            }),
         }
     }
 
@@ -267,16 +301,28 @@ impl Drop for Live {
 /// Run `f`, turning a panic into [`Error::Panicked`] naming `what` and the panic's message.
 fn contain<T>(what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
     catch_unwind(AssertUnwindSafe(f)).unwrap_or_else(|payload| {
-        let message = payload.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| payload.downcast_ref::<String>().cloned());
-        Err(Error::Panicked(format!("{what} ({})", message.unwrap_or_else(|| "no message".into()))))
+        let message = payload
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| payload.downcast_ref::<String>().cloned());
+        Err(Error::Panicked(format!(
+            "{what} ({})",
+            message.unwrap_or_else(|| "no message".into())
+        )))
     })
 }
 
 impl Worker {
     fn run(mut self, warmup_runs: usize, warmed: oneshot::Sender<Result<()>>) {
         let (w, h) = self.detector.meta().input_size;
-        let grey = vec![RgbImage::from_pixel(w.max(32), h.max(32), image::Rgb([114, 114, 114]))];
-        let warm = (0..warmup_runs).try_for_each(|_| contain("warm-up inference", || self.detector.detect(&grey)).map(drop));
+        let grey = vec![RgbImage::from_pixel(
+            w.max(32),
+            h.max(32),
+            image::Rgb([114, 114, 114]),
+        )];
+        let warm = (0..warmup_runs).try_for_each(|_| {
+            contain("warm-up inference", || self.detector.detect(&grey)).map(drop)
+        });
         let _ = warmed.send(warm);
         // Jobs contain their own panics; one anywhere else in the loop restarts it on the same
         // detector rather than losing the instance.
@@ -307,8 +353,17 @@ impl Worker {
             // they run the rest side by side. Only a lone instance waits for company; with
             // several, an instance that waited would leave its core idle while frames queue for
             // it (README "Scheduling and limits"), so batches form from frames already queued.
-            let limit = if others_idle == 0 { self.max_batch } else { self.max_batch.min((1 + self.rx.len()).div_ceil(1 + others_idle)) };
-            let wait = if self.solo { self.max_wait } else { Duration::ZERO };
+            let limit = if others_idle == 0 {
+                self.max_batch
+            } else {
+                self.max_batch
+                    .min((1 + self.rx.len()).div_ceil(1 + others_idle))
+            };
+            let wait = if self.solo {
+                self.max_wait
+            } else {
+                Duration::ZERO
+            };
             let mut batch = vec![first];
             let deadline = Instant::now() + wait;
             while batch.len() < limit {
@@ -334,7 +389,10 @@ impl Worker {
     fn run_batch(&mut self, batch: Vec<Job>) {
         // Callers that stopped waiting are not worth a detector run; bodies that do not decode
         // are answered at once.
-        let (mut images, mut replies) = (Vec::with_capacity(batch.len()), Vec::with_capacity(batch.len()));
+        let (mut images, mut replies) = (
+            Vec::with_capacity(batch.len()),
+            Vec::with_capacity(batch.len()),
+        );
         for job in batch.into_iter().filter(|j| !j.reply.is_closed()) {
             match contain("decoding", || job.image.decode()) {
                 Ok(image) => {
@@ -353,12 +411,16 @@ impl Worker {
         self.metrics.batch_size.observe(images.len() as f64);
         let t0 = Instant::now();
         let result = contain("inference", || self.detector.detect(&images));
-        self.metrics.inference_seconds.observe(t0.elapsed().as_secs_f64());
+        self.metrics
+            .inference_seconds
+            .observe(t0.elapsed().as_secs_f64());
         self.count_panic_of(&result);
         if matches!(result, Err(Error::Panicked(_))) && images.len() > 1 {
             // Find the frame that panicked: alone, the others are answered as usual.
             for (image, reply) in images.into_iter().zip(replies) {
-                let alone = contain("inference", || self.detector.detect(std::slice::from_ref(&image)));
+                let alone = contain("inference", || {
+                    self.detector.detect(std::slice::from_ref(&image))
+                });
                 self.count_panic_of(&alone);
                 answer(vec![reply], &[image], alone);
             }
@@ -381,7 +443,11 @@ impl Worker {
 }
 
 /// Send each frame of a batch its detections, or every frame the batch's error.
-fn answer(replies: Vec<oneshot::Sender<Answer>>, images: &[RgbImage], result: Result<Vec<Vec<Detection>>>) {
+fn answer(
+    replies: Vec<oneshot::Sender<Answer>>,
+    images: &[RgbImage],
+    result: Result<Vec<Vec<Detection>>>,
+) {
     let (panicked, msg) = match result {
         Ok(per_image) if per_image.len() == replies.len() => {
             for ((reply, dets), image) in replies.into_iter().zip(per_image).zip(images) {
@@ -389,12 +455,23 @@ fn answer(replies: Vec<oneshot::Sender<Answer>>, images: &[RgbImage], result: Re
             }
             return;
         }
-        Ok(per_image) => (false, format!("{} results for a batch of {}", per_image.len(), replies.len())),
+        Ok(per_image) => (
+            false,
+            format!(
+                "{} results for a batch of {}",
+                per_image.len(),
+                replies.len()
+            ),
+        ),
         Err(Error::Panicked(msg)) => (true, msg),
         Err(e) => (false, e.to_string()),
     };
     for reply in replies {
-        let e = if panicked { Error::Panicked(msg.clone()) } else { Error::Detector(msg.clone()) };
+        let e = if panicked {
+            Error::Panicked(msg.clone())
+        } else {
+            Error::Detector(msg.clone())
+        };
         let _ = reply.send(Err(e));
     }
 }
@@ -421,7 +498,15 @@ pub(crate) mod tests {
         pub(crate) fn new(delay: Duration) -> (Self, Arc<Mutex<Vec<usize>>>) {
             let batches = Arc::new(Mutex::new(vec![]));
             let zero = || Arc::new(AtomicUsize::new(0));
-            (Self { batches: Arc::clone(&batches), delay, running: zero(), peak: zero() }, batches)
+            (
+                Self {
+                    batches: Arc::clone(&batches),
+                    delay,
+                    running: zero(),
+                    peak: zero(),
+                },
+                batches,
+            )
         }
     }
 
@@ -454,7 +539,16 @@ pub(crate) mod tests {
                         return vec![];
                     }
                     let (w, h) = (im.width() as f32, im.height() as f32);
-                    vec![Detection { bbox: XyxyPx { x1: 0.0, y1: 0.0, x2: w / 2.0, y2: h }, score: 0.9, class }]
+                    vec![Detection {
+                        bbox: XyxyPx {
+                            x1: 0.0,
+                            y1: 0.0,
+                            x2: w / 2.0,
+                            y2: h,
+                        },
+                        score: 0.9,
+                        class,
+                    }]
                 })
                 .collect())
         }
@@ -466,65 +560,117 @@ pub(crate) mod tests {
     /// An 8x8 PNG whose red value is `class`.
     pub(crate) fn image(class: u8) -> CheckedImage {
         let mut png = Vec::new();
-        RgbImage::from_pixel(8, 8, image::Rgb([class, 0, 0])).write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).unwrap();
+        RgbImage::from_pixel(8, 8, image::Rgb([class, 0, 0]))
+            .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+            .unwrap();
         CheckedImage::new(png.into(), 64).unwrap()
     }
 
     fn rt() -> tokio::runtime::Runtime {
-        tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap()
+        tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()
+            .unwrap()
     }
 
     #[test]
     fn frames_from_concurrent_callers_share_a_batch() {
         let (det, batches) = FakeDetector::new(Duration::from_millis(30));
-        let cfg = SchedulerConfig { queue_capacity: 16, max_batch: 4, max_wait_ms: 20.0 };
-        let s = Arc::new(Scheduler::start(vec![Box::new(det)], &cfg, 0, Arc::new(Metrics::new())).unwrap());
+        let cfg = SchedulerConfig {
+            queue_capacity: 16,
+            max_batch: 4,
+            max_wait_ms: 20.0,
+        };
+        let s = Arc::new(
+            Scheduler::start(vec![Box::new(det)], &cfg, 0, Arc::new(Metrics::new())).unwrap(),
+        );
         let rt = rt();
         let results = rt.block_on(async {
             let calls = (0..8).map(|i| {
                 let s = Arc::clone(&s);
-                tokio::spawn(async move { s.detect(image((i % 2) as u8), Duration::from_secs(5)).await })
+                tokio::spawn(
+                    async move { s.detect(image((i % 2) as u8), Duration::from_secs(5)).await },
+                )
             });
             futures_util::future::join_all(calls).await
         });
         for (i, r) in results.into_iter().enumerate() {
             let ((w, h), dets) = r.unwrap().unwrap();
-            assert_eq!((w, h, dets[0].class), (8, 8, i % 2), "each caller gets its own answer");
+            assert_eq!(
+                (w, h, dets[0].class),
+                (8, 8, i % 2),
+                "each caller gets its own answer"
+            );
         }
         let b = batches.lock().unwrap().clone();
         assert_eq!(b.iter().sum::<usize>(), 8);
         assert!(b.iter().all(|&n| n <= 4), "max_batch respected: {b:?}");
-        assert!(b.iter().any(|&n| n > 1), "some frames were batched together: {b:?}");
+        assert!(
+            b.iter().any(|&n| n > 1),
+            "some frames were batched together: {b:?}"
+        );
     }
 
     #[test]
     fn instances_run_batches_side_by_side_and_all_drain() {
         let (det, batches) = FakeDetector::new(Duration::from_millis(50));
         // A long batch wait: one instance alone would gather all six frames into one batch.
-        let cfg = SchedulerConfig { queue_capacity: 16, max_batch: 8, max_wait_ms: 20.0 };
-        let s = Scheduler::start(vec![Box::new(det.clone()), Box::new(det.clone())], &cfg, 2, Arc::new(Metrics::new())).unwrap();
+        let cfg = SchedulerConfig {
+            queue_capacity: 16,
+            max_batch: 8,
+            max_wait_ms: 20.0,
+        };
+        let s = Scheduler::start(
+            vec![Box::new(det.clone()), Box::new(det.clone())],
+            &cfg,
+            2,
+            Arc::new(Metrics::new()),
+        )
+        .unwrap();
         assert_eq!(s.instances(), 2);
         rt().block_on(s.warmed()).unwrap();
-        assert_eq!(batches.lock().unwrap().clone(), vec![1; 4], "each instance ran its own two warm-up frames");
+        assert_eq!(
+            batches.lock().unwrap().clone(),
+            vec![1; 4],
+            "each instance ran its own two warm-up frames"
+        );
         batches.lock().unwrap().clear();
         det.peak.store(0, Ordering::SeqCst);
-        let held: Vec<_> = (0..6).map(|i| s.submit(image((i % 2) as u8)).unwrap()).collect();
+        let held: Vec<_> = (0..6)
+            .map(|i| s.submit(image((i % 2) as u8)).unwrap())
+            .collect();
         s.shutdown();
         assert_eq!(s.instances(), 0);
         for (i, rx) in held.into_iter().enumerate() {
-            assert_eq!(rx.blocking_recv().unwrap().unwrap().1[0].class, i % 2, "every accepted frame answered, its own answer");
+            assert_eq!(
+                rx.blocking_recv().unwrap().unwrap().1[0].class,
+                i % 2,
+                "every accepted frame answered, its own answer"
+            );
         }
         assert_eq!(batches.lock().unwrap().iter().sum::<usize>(), 6);
         // With the other instance idle, the first batch neither waits nor takes everything.
-        assert_eq!(det.peak.load(Ordering::SeqCst), 2, "both instances ran at once: {:?}", batches.lock().unwrap());
-        let none = Scheduler::start(vec![], &cfg, 0, Arc::new(Metrics::new())).unwrap_err().to_string();
+        assert_eq!(
+            det.peak.load(Ordering::SeqCst),
+            2,
+            "both instances ran at once: {:?}",
+            batches.lock().unwrap()
+        );
+        let none = Scheduler::start(vec![], &cfg, 0, Arc::new(Metrics::new()))
+            .unwrap_err()
+            .to_string();
         assert!(none.contains("instances"), "{none}");
     }
 
     #[test]
     fn a_full_queue_is_rejected_not_grown() {
         let (det, _) = FakeDetector::new(Duration::from_millis(200));
-        let cfg = SchedulerConfig { queue_capacity: 2, max_batch: 1, max_wait_ms: 0.0 };
+        let cfg = SchedulerConfig {
+            queue_capacity: 2,
+            max_batch: 1,
+            max_wait_ms: 0.0,
+        };
         let s = Scheduler::start(vec![Box::new(det)], &cfg, 0, Arc::new(Metrics::new())).unwrap();
         let mut held = vec![];
         let mut rejected = 0;
@@ -542,7 +688,10 @@ pub(crate) mod tests {
         assert!(rejected >= 7, "rejected {rejected}");
         s.shutdown();
         for rx in held {
-            assert!(rx.blocking_recv().unwrap().is_ok(), "shutdown drained every accepted frame");
+            assert!(
+                rx.blocking_recv().unwrap().is_ok(),
+                "shutdown drained every accepted frame"
+            );
         }
         assert!(matches!(s.submit(image(0)), Err(Error::ShuttingDown)));
     }
@@ -550,7 +699,13 @@ pub(crate) mod tests {
     #[test]
     fn a_caller_that_waits_too_long_gets_a_timeout() {
         let (det, _) = FakeDetector::new(Duration::from_millis(300));
-        let s = Scheduler::start(vec![Box::new(det)], &SchedulerConfig::default(), 0, Arc::new(Metrics::new())).unwrap();
+        let s = Scheduler::start(
+            vec![Box::new(det)],
+            &SchedulerConfig::default(),
+            0,
+            Arc::new(Metrics::new()),
+        )
+        .unwrap();
         let r = rt().block_on(s.detect(image(0), Duration::from_millis(20)));
         assert!(matches!(r, Err(Error::Timeout { ms: 20 })), "{r:?}");
     }
@@ -559,9 +714,14 @@ pub(crate) mod tests {
     fn a_panicking_frame_gets_internal_and_the_instance_serves_on() {
         let (det, batches) = FakeDetector::new(Duration::from_millis(5));
         // A long batch wait, so the marked frame also shares batches with good ones.
-        let cfg = SchedulerConfig { queue_capacity: 16, max_batch: 4, max_wait_ms: 30.0 };
+        let cfg = SchedulerConfig {
+            queue_capacity: 16,
+            max_batch: 4,
+            max_wait_ms: 30.0,
+        };
         let metrics = Arc::new(Metrics::new());
-        let s = Arc::new(Scheduler::start(vec![Box::new(det)], &cfg, 0, Arc::clone(&metrics)).unwrap());
+        let s =
+            Arc::new(Scheduler::start(vec![Box::new(det)], &cfg, 0, Arc::clone(&metrics)).unwrap());
         let rt = rt();
         for round in 0..3 {
             let results = rt.block_on(async {
@@ -572,14 +732,30 @@ pub(crate) mod tests {
                 futures_util::future::join_all(calls).await
             });
             let r: Vec<_> = results.into_iter().map(|r| r.unwrap()).collect();
-            assert!(matches!(&r[1], Err(Error::Panicked(m)) if m.contains("inference") && m.contains("marked frame")), "round {round}: {:?}", r[1]);
-            assert_eq!(r[0].as_ref().unwrap().1[0].class, 0, "round {round}: a good frame in the same batch is answered");
+            assert!(
+                matches!(&r[1], Err(Error::Panicked(m)) if m.contains("inference") && m.contains("marked frame")),
+                "round {round}: {:?}",
+                r[1]
+            );
+            assert_eq!(
+                r[0].as_ref().unwrap().1[0].class,
+                0,
+                "round {round}: a good frame in the same batch is answered"
+            );
             assert_eq!(r[2].as_ref().unwrap().1[0].class, 1, "round {round}");
             assert_eq!(s.instances(), 1, "round {round}: the instance lives");
         }
-        assert!(batches.lock().unwrap().iter().any(|&n| n > 1), "the marked frame shared a batch: {:?}", batches.lock().unwrap());
+        assert!(
+            batches.lock().unwrap().iter().any(|&n| n > 1),
+            "the marked frame shared a batch: {:?}",
+            batches.lock().unwrap()
+        );
         assert!(metrics.panics.get() >= 3, "{}", metrics.panics.get());
-        assert_eq!(metrics.instance_restarts.get(), 0, "contained per job, not by restarting the loop");
+        assert_eq!(
+            metrics.instance_restarts.get(),
+            0,
+            "contained per job, not by restarting the loop"
+        );
         s.shutdown();
         assert_eq!(s.instances(), 0);
     }
@@ -587,9 +763,27 @@ pub(crate) mod tests {
     #[test]
     fn bad_scheduler_configs_name_the_field() {
         for (cfg, name) in [
-            (SchedulerConfig { queue_capacity: 0, ..Default::default() }, "queue_capacity"),
-            (SchedulerConfig { max_batch: 0, ..Default::default() }, "max_batch"),
-            (SchedulerConfig { max_wait_ms: -1.0, ..Default::default() }, "max_wait_ms"),
+            (
+                SchedulerConfig {
+                    queue_capacity: 0,
+                    ..Default::default()
+                },
+                "queue_capacity",
+            ),
+            (
+                SchedulerConfig {
+                    max_batch: 0,
+                    ..Default::default()
+                },
+                "max_batch",
+            ),
+            (
+                SchedulerConfig {
+                    max_wait_ms: -1.0,
+                    ..Default::default()
+                },
+                "max_wait_ms",
+            ),
         ] {
             assert!(cfg.validate().unwrap_err().to_string().contains(name));
         }

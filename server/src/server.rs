@@ -29,7 +29,10 @@ pub struct Server {
 }
 
 async fn bind(addr: SocketAddr, what: &str) -> Result<TcpListener> {
-    TcpListener::bind(addr).await.map_err(|source| Error::Io { what: format!("binding the {what} address {addr}"), source })
+    TcpListener::bind(addr).await.map_err(|source| Error::Io {
+        what: format!("binding the {what} address {addr}"),
+        source,
+    })
 }
 
 async fn stopped(mut rx: watch::Receiver<bool>) {
@@ -38,7 +41,11 @@ async fn stopped(mut rx: watch::Receiver<bool>) {
 
 /// Keep the gRPC health status in step with readiness: SERVING once warmed while some model
 /// instance lives, NOT_SERVING otherwise (the count itself is in `/readyz` and `/metrics`).
-async fn report_health(core: Arc<Core>, health: tonic_health::server::HealthReporter, stop: watch::Receiver<bool>) {
+async fn report_health(
+    core: Arc<Core>,
+    health: tonic_health::server::HealthReporter,
+    stop: watch::Receiver<bool>,
+) {
     let mut tick = tokio::time::interval(Duration::from_millis(100));
     let mut serving = false;
     let halt = stopped(stop);
@@ -54,7 +61,9 @@ async fn report_health(core: Arc<Core>, health: tonic_health::server::HealthRepo
             if now {
                 health.set_serving::<GazeGateServer<GrpcService>>().await;
             } else {
-                health.set_not_serving::<GazeGateServer<GrpcService>>().await;
+                health
+                    .set_not_serving::<GazeGateServer<GrpcService>>()
+                    .await;
             }
         }
     }
@@ -67,27 +76,46 @@ impl Server {
     pub async fn start(config: ServerConfig, instances: Vec<Box<dyn Detect>>) -> Result<Self> {
         let http = bind(config.http, "HTTP").await?;
         let grpc = bind(config.grpc, "gRPC").await?;
-        let http_addr = http.local_addr().map_err(|source| Error::Io { what: "reading the HTTP address".into(), source })?;
-        let grpc_addr = grpc.local_addr().map_err(|source| Error::Io { what: "reading the gRPC address".into(), source })?;
+        let http_addr = http.local_addr().map_err(|source| Error::Io {
+            what: "reading the HTTP address".into(),
+            source,
+        })?;
+        let grpc_addr = grpc.local_addr().map_err(|source| Error::Io {
+            what: "reading the gRPC address".into(),
+            source,
+        })?;
         let max_message = config.max_body_bytes + (64 << 10);
         let core = Core::new(config, instances)?;
         let (stop, stop_rx) = watch::channel(false);
         let mut tasks = vec![];
 
         let router = crate::http::router(Arc::clone(&core));
-        tasks.push(tokio::spawn(crate::listen::serve_http(http, router, core.config.http_limits.clone(), stop_rx.clone())));
+        tasks.push(tokio::spawn(crate::listen::serve_http(
+            http,
+            router,
+            core.config.http_limits.clone(),
+            stop_rx.clone(),
+        )));
 
         let (health, health_service) = tonic_health::server::health_reporter();
-        health.set_not_serving::<GazeGateServer<GrpcService>>().await;
+        health
+            .set_not_serving::<GazeGateServer<GrpcService>>()
+            .await;
         let reflection = tonic_reflection::server::Builder::configure()
             .register_encoded_file_descriptor_set(gazegate_api::FILE_DESCRIPTOR_SET)
             .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
             .build_v1()
-            .map_err(|e| Error::Config { name: "grpc reflection", message: e.to_string() })?;
+            .map_err(|e| Error::Config {
+                name: "grpc reflection",
+                message: e.to_string(),
+            })?;
         let service = GazeGateServer::new(GrpcService::new(Arc::clone(&core)))
             .max_decoding_message_size(max_message)
             .max_encoding_message_size(max_message);
-        let service = tonic::service::interceptor::InterceptedService::new(service, crate::auth::GrpcAuth::new(core.config.token.clone()));
+        let service = tonic::service::interceptor::InterceptedService::new(
+            service,
+            crate::auth::GrpcAuth::new(core.config.token.clone()),
+        );
         let rx = stop_rx.clone();
         let limits = core.config.grpc_limits.clone();
         let ms = Duration::from_millis;
@@ -101,7 +129,10 @@ impl Server {
                 .add_service(health_service)
                 .add_service(reflection)
                 .add_service(service)
-                .serve_with_incoming_shutdown(crate::listen::capped(grpc, limits.max_connections), stopped(rx))
+                .serve_with_incoming_shutdown(
+                    crate::listen::capped(grpc, limits.max_connections),
+                    stopped(rx),
+                )
                 .await;
         }));
 
@@ -122,14 +153,25 @@ impl Server {
         }));
 
         let warm_core = Arc::clone(&core);
-        tasks.push(tokio::spawn(report_health(Arc::clone(&core), health.clone(), stop_rx.clone())));
+        tasks.push(tokio::spawn(report_health(
+            Arc::clone(&core),
+            health.clone(),
+            stop_rx.clone(),
+        )));
         let warmup = tokio::spawn(async move {
             warm_core.warm_up().await?;
             // At once, so that health says SERVING when `ready` returns.
             health.set_serving::<GazeGateServer<GrpcService>>().await;
             Ok(())
         });
-        Ok(Self { core, http_addr, grpc_addr, stop, tasks, warmup })
+        Ok(Self {
+            core,
+            http_addr,
+            grpc_addr,
+            stop,
+            tasks,
+            warmup,
+        })
     }
 
     /// The bound HTTP address.
@@ -152,7 +194,9 @@ impl Server {
         if self.core.is_ready() {
             return Ok(());
         }
-        (&mut self.warmup).await.map_err(|e| Error::Detector(format!("warm-up task: {e}")))?
+        (&mut self.warmup)
+            .await
+            .map_err(|e| Error::Detector(format!("warm-up task: {e}")))?
     }
 
     /// Graceful shutdown: stop accepting, give in-flight requests and streams up to
@@ -170,7 +214,10 @@ impl Server {
             }
         });
         tokio::pin!(joined);
-        if tokio::time::timeout_at(deadline, &mut joined).await.is_err() {
+        if tokio::time::timeout_at(deadline, &mut joined)
+            .await
+            .is_err()
+        {
             core.sessions.clear();
             let _ = tokio::time::timeout(Duration::from_secs(1), &mut joined).await;
         }

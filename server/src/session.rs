@@ -32,7 +32,12 @@ pub struct SessionLimits {
 
 impl Default for SessionLimits {
     fn default() -> Self {
-        Self { max_sessions: 64, idle_s: 120.0, max_subscribers: 8, max_gaze_per_request: 10_000 }
+        Self {
+            max_sessions: 64,
+            idle_s: 120.0,
+            max_subscribers: 8,
+            max_gaze_per_request: 10_000,
+        }
     }
 }
 
@@ -116,7 +121,10 @@ impl Session {
     pub fn subscribe(&self, max: usize) -> Result<broadcast::Receiver<Arc<FrameOutcome>>> {
         let _one_at_a_time = self.subscribing.lock().unwrap_or_else(|p| p.into_inner());
         if self.decisions.receiver_count() >= max {
-            return Err(Error::TooManySubscribers { session: self.id.clone(), max });
+            return Err(Error::TooManySubscribers {
+                session: self.id.clone(),
+                max,
+            });
         }
         Ok(self.decisions.subscribe())
     }
@@ -129,7 +137,8 @@ impl Session {
     /// Publish a decision to subscribers (none listening is fine). It is recorded first, so a
     /// keep-alive never restates an older decision than one already sent.
     pub fn publish(&self, outcome: Arc<FrameOutcome>) {
-        self.last_decision.record(outcome.step.level, Instant::now());
+        self.last_decision
+            .record(outcome.step.level, Instant::now());
         let _ = self.decisions.send(outcome);
     }
 }
@@ -175,7 +184,10 @@ pub struct Sessions {
 impl Sessions {
     /// An empty table.
     pub fn new(limits: SessionLimits) -> Self {
-        Self { table: Mutex::new(HashMap::new()), limits }
+        Self {
+            table: Mutex::new(HashMap::new()),
+            limits,
+        }
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<String, Arc<Session>>> {
@@ -197,7 +209,9 @@ impl Sessions {
         let gate = Gate::new(config)?;
         let mut table = self.lock();
         if table.len() >= self.limits.max_sessions {
-            return Err(Error::TooManySessions { max: self.limits.max_sessions });
+            return Err(Error::TooManySessions {
+                max: self.limits.max_sessions,
+            });
         }
         // 128 random bits from the OS-seeded CSPRNG: an id is a capability, so it must not be
         // guessable from another (no counter). A collision is as likely as guessing one.
@@ -211,7 +225,10 @@ impl Sessions {
         let session = Arc::new(Session {
             id: id.clone(),
             created: Instant::now(),
-            state: tokio::sync::Mutex::new(SessionState { gate, gaze: GazeBuffer::default() }),
+            state: tokio::sync::Mutex::new(SessionState {
+                gate,
+                gaze: GazeBuffer::default(),
+            }),
             last_used: Mutex::new(Instant::now()),
             decisions,
             last_decision: Arc::default(),
@@ -224,12 +241,18 @@ impl Sessions {
     /// Look a session up. Reading does not mark it used (only frames and gaze do, through
     /// [`Session::touch`]): polling a session must not keep it from expiring.
     pub fn get(&self, id: &str) -> Result<Arc<Session>> {
-        self.lock().get(id).cloned().ok_or_else(|| Error::UnknownSession(id.to_string()))
+        self.lock()
+            .get(id)
+            .cloned()
+            .ok_or_else(|| Error::UnknownSession(id.to_string()))
     }
 
     /// Remove a session (its subscribers' streams end).
     pub fn remove(&self, id: &str) -> Result<()> {
-        self.lock().remove(id).map(|_| ()).ok_or_else(|| Error::UnknownSession(id.to_string()))
+        self.lock()
+            .remove(id)
+            .map(|_| ())
+            .ok_or_else(|| Error::UnknownSession(id.to_string()))
     }
 
     /// Remove sessions idle longer than the limit; returns how many.
@@ -261,20 +284,34 @@ mod tests {
 
     #[test]
     fn the_table_is_bounded_and_ids_are_unique() {
-        let s = Sessions::new(SessionLimits { max_sessions: 2, idle_s: 60.0, ..Default::default() });
+        let s = Sessions::new(SessionLimits {
+            max_sessions: 2,
+            idle_s: 60.0,
+            ..Default::default()
+        });
         let a = s.create(GateConfig::default()).unwrap();
         let b = s.create(GateConfig::default()).unwrap();
         assert_ne!(a.id, b.id);
-        assert!(matches!(s.create(GateConfig::default()), Err(Error::TooManySessions { max: 2 })));
+        assert!(matches!(
+            s.create(GateConfig::default()),
+            Err(Error::TooManySessions { max: 2 })
+        ));
         s.remove(&a.id).unwrap();
-        assert!(s.create(GateConfig::default()).is_ok(), "room again after a delete");
+        assert!(
+            s.create(GateConfig::default()).is_ok(),
+            "room again after a delete"
+        );
         assert!(matches!(s.get("nope"), Err(Error::UnknownSession(_))));
         assert!(matches!(s.remove(&a.id), Err(Error::UnknownSession(_))));
     }
 
     #[test]
     fn idle_sessions_expire_and_used_ones_stay() {
-        let s = Sessions::new(SessionLimits { max_sessions: 8, idle_s: 10.0, ..Default::default() });
+        let s = Sessions::new(SessionLimits {
+            max_sessions: 8,
+            idle_s: 10.0,
+            ..Default::default()
+        });
         let a = s.create(GateConfig::default()).unwrap();
         let b = s.create(GateConfig::default()).unwrap();
         let later = Instant::now() + Duration::from_secs(11);
@@ -286,7 +323,11 @@ mod tests {
 
     #[test]
     fn reading_a_session_does_not_extend_its_life_and_ids_are_128_random_bits() {
-        let s = Sessions::new(SessionLimits { max_sessions: 8, idle_s: 10.0, ..Default::default() });
+        let s = Sessions::new(SessionLimits {
+            max_sessions: 8,
+            idle_s: 10.0,
+            ..Default::default()
+        });
         let a = s.create(GateConfig::default()).unwrap();
         let b = s.create(GateConfig::default()).unwrap();
         let later = Instant::now() + Duration::from_secs(11);
@@ -297,18 +338,32 @@ mod tests {
         assert_eq!(s.expire(later), 1);
         assert!(s.get(&a.id).is_err(), "only read, so a expired");
         for id in [&a.id, &b.id] {
-            assert!(id.len() == 32 && id.chars().all(|c| c.is_ascii_hexdigit()), "{id}");
+            assert!(
+                id.len() == 32 && id.chars().all(|c| c.is_ascii_hexdigit()),
+                "{id}"
+            );
         }
         // No shared prefix or counter: ids of consecutive sessions differ in about half their bits.
         let bits = |id: &str| u128::from_str_radix(id, 16).unwrap();
         let differing = (bits(&a.id) ^ bits(&b.id)).count_ones();
-        assert!((24..=104).contains(&differing), "{} and {} differ in {differing} bits", a.id, b.id);
+        assert!(
+            (24..=104).contains(&differing),
+            "{} and {} differ in {differing} bits",
+            a.id,
+            b.id
+        );
     }
 
     #[test]
     fn an_invalid_config_creates_nothing() {
         let s = Sessions::new(SessionLimits::default());
-        assert!(s.create(GateConfig { n_on: 0, ..GateConfig::default() }).is_err());
+        assert!(
+            s.create(GateConfig {
+                n_on: 0,
+                ..GateConfig::default()
+            })
+            .is_err()
+        );
         assert!(s.is_empty());
     }
 
@@ -326,15 +381,23 @@ mod tests {
             frame_index: 0,
             timestamp_s: 0.0,
             detections: vec![],
-            step: GateStep { level: GateLevel::On, ..step },
+            step: GateStep {
+                level: GateLevel::On,
+                ..step
+            },
             gaze_status: GazeStatus::Missing,
             gaze_px: None,
             latency_ms: 0.0,
         };
         a.publish(Arc::new(outcome));
-        let (level, age) = last.age_at(Instant::now() + Duration::from_secs(3)).unwrap();
+        let (level, age) = last
+            .age_at(Instant::now() + Duration::from_secs(3))
+            .unwrap();
         assert_eq!(level, GateLevel::On);
-        assert!(age >= Duration::from_secs(3) && age < Duration::from_secs(4), "{age:?}");
+        assert!(
+            age >= Duration::from_secs(3) && age < Duration::from_secs(4),
+            "{age:?}"
+        );
     }
 
     #[test]
@@ -344,7 +407,10 @@ mod tests {
         let mut rx = a.subscribe(1).unwrap();
         s.remove(&a.id).unwrap();
         drop(a);
-        assert!(matches!(rx.try_recv(), Err(broadcast::error::TryRecvError::Closed)));
+        assert!(matches!(
+            rx.try_recv(),
+            Err(broadcast::error::TryRecvError::Closed)
+        ));
     }
 
     #[test]
@@ -353,9 +419,15 @@ mod tests {
         let a = s.create(GateConfig::default()).unwrap();
         let held: Vec<_> = (0..3).map(|_| a.subscribe(3).unwrap()).collect();
         let e = a.subscribe(3).unwrap_err();
-        assert!(matches!(&e, Error::TooManySubscribers { max: 3, .. }), "{e}");
+        assert!(
+            matches!(&e, Error::TooManySubscribers { max: 3, .. }),
+            "{e}"
+        );
         assert!(e.to_string().contains(&a.id), "{e}");
         drop(held.into_iter().next());
-        assert!(a.subscribe(3).is_ok(), "room again once a subscriber is gone");
+        assert!(
+            a.subscribe(3).is_ok(),
+            "room again once a subscriber is gone"
+        );
     }
 }

@@ -56,7 +56,11 @@ pub struct GazeBatch(Vec<TimedGaze>);
 impl GazeBatch {
     /// Order `samples` for [`GazeBuffer::merge`].
     pub fn new(samples: &[TimedGaze]) -> Self {
-        let mut v: Vec<_> = samples.iter().copied().filter(|s| s.t_s.is_finite()).collect();
+        let mut v: Vec<_> = samples
+            .iter()
+            .copied()
+            .filter(|s| s.t_s.is_finite())
+            .collect();
         // Stable: of samples at one time, the last sent ends last, and is the one kept.
         v.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
         let mut out: Vec<TimedGaze> = Vec::with_capacity(v.len());
@@ -98,7 +102,11 @@ impl Default for GazeBuffer {
 impl GazeBuffer {
     /// A buffer of at most `capacity` samples reaching `horizon_s` behind the newest.
     pub fn new(capacity: usize, horizon_s: f64) -> Self {
-        Self { samples: VecDeque::with_capacity(capacity.min(1024)), capacity: capacity.max(1), horizon_s }
+        Self {
+            samples: VecDeque::with_capacity(capacity.min(1024)),
+            capacity: capacity.max(1),
+            horizon_s,
+        }
     }
 
     /// How far back samples are kept.
@@ -129,7 +137,12 @@ impl GazeBuffer {
             _ => self.samples.insert(at, sample),
         }
         let newest = self.samples.back().map_or(sample.t_s, |s| s.t_s);
-        while self.samples.front().is_some_and(|s| s.t_s < newest - self.horizon_s) || self.samples.len() > self.capacity {
+        while self
+            .samples
+            .front()
+            .is_some_and(|s| s.t_s < newest - self.horizon_s)
+            || self.samples.len() > self.capacity
+        {
             self.samples.pop_front();
         }
         true
@@ -141,13 +154,18 @@ impl GazeBuffer {
     /// one replaces it, then the horizon and the count are applied.
     pub fn merge(&mut self, batch: &GazeBatch) {
         let incoming = &batch.0;
-        let Some(first) = incoming.first() else { return };
+        let Some(first) = incoming.first() else {
+            return;
+        };
         if self.samples.back().is_none_or(|s| s.t_s < first.t_s) {
             self.samples.extend(incoming.iter().copied());
         } else {
             let held = std::mem::take(&mut self.samples);
             let mut merged = VecDeque::with_capacity(held.len() + incoming.len());
-            let (mut a, mut b) = (held.into_iter().peekable(), incoming.iter().copied().peekable());
+            let (mut a, mut b) = (
+                held.into_iter().peekable(),
+                incoming.iter().copied().peekable(),
+            );
             loop {
                 let next = match (a.peek(), b.peek()) {
                     (Some(h), Some(n)) if h.t_s < n.t_s => a.next(),
@@ -164,7 +182,10 @@ impl GazeBuffer {
             self.samples = merged;
         }
         let newest = self.samples.back().map_or(f64::NEG_INFINITY, |s| s.t_s);
-        let keep_from = self.samples.partition_point(|s| s.t_s < newest - self.horizon_s).max(self.samples.len().saturating_sub(self.capacity));
+        let keep_from = self
+            .samples
+            .partition_point(|s| s.t_s < newest - self.horizon_s)
+            .max(self.samples.len().saturating_sub(self.capacity));
         self.samples.drain(..keep_from);
     }
 
@@ -193,7 +214,10 @@ impl GazeBuffer {
             return Pairing::Carried(p);
         }
         match self.nearest(t_s, tolerance_s) {
-            Some(s) => Pairing::Nearest { point: s.point, dt_s: s.t_s - t_s },
+            Some(s) => Pairing::Nearest {
+                point: s.point,
+                dt_s: s.t_s - t_s,
+            },
             None => Pairing::None,
         }
     }
@@ -204,7 +228,10 @@ mod tests {
     use super::*;
 
     fn at(t_s: f64, x: f64) -> TimedGaze {
-        TimedGaze { t_s, point: GazePoint::normalized(x, 0.5) }
+        TimedGaze {
+            t_s,
+            point: GazePoint::normalized(x, 0.5),
+        }
     }
 
     /// A 50 Hz stream starting at 0.
@@ -226,21 +253,33 @@ mod tests {
         let mut t = GazeBuffer::default();
         t.push(at(0.5, 0.0));
         t.push(at(1.5, 1.0));
-        assert_eq!(t.nearest(1.0, 0.5).map(|s| s.t_s), Some(0.5), "a tie goes to the earlier sample");
+        assert_eq!(
+            t.nearest(1.0, 0.5).map(|s| s.t_s),
+            Some(0.5),
+            "a tie goes to the earlier sample"
+        );
     }
 
     #[test]
     fn beyond_the_tolerance_there_is_no_pairing() {
         let b = stream_50hz(10); // samples 0 .. 0.18 s
         assert_eq!(b.nearest(0.199, 0.02).map(|s| s.t_s), Some(0.18));
-        assert_eq!(b.nearest(0.2001, 0.02), None, "20.1 ms after the last sample");
+        assert_eq!(
+            b.nearest(0.2001, 0.02),
+            None,
+            "20.1 ms after the last sample"
+        );
         // The tolerance itself is inside (binary-exact times).
         let mut e = GazeBuffer::default();
         e.push(at(0.25, 0.0));
         assert!(e.nearest(0.375, 0.125).is_some());
         assert!(e.nearest(0.375 + 1e-9, 0.125).is_none());
         assert_eq!(b.nearest(-0.021, 0.02), None, "before the first sample");
-        assert_eq!(GazeBuffer::default().nearest(0.0, 1.0), None, "empty buffer");
+        assert_eq!(
+            GazeBuffer::default().nearest(0.0, 1.0),
+            None,
+            "empty buffer"
+        );
         assert_eq!(b.pair(0.5, None, 0.02), Pairing::None);
     }
 
@@ -249,7 +288,9 @@ mod tests {
         let b = stream_50hz(10);
         let own = GazePoint::pixels(1.0, 2.0);
         assert_eq!(b.pair(0.04, Some(own), 0.02), Pairing::Carried(own));
-        let Pairing::Nearest { point, dt_s } = b.pair(0.041, None, 0.02) else { panic!() };
+        let Pairing::Nearest { point, dt_s } = b.pair(0.041, None, 0.02) else {
+            panic!()
+        };
         assert_eq!(point.x, 2.0);
         assert!((dt_s + 0.001).abs() < 1e-12);
     }
@@ -262,14 +303,20 @@ mod tests {
         }
         assert_eq!(b.len(), 3, "the duplicate replaced its twin");
         assert_eq!(b.nearest(0.019, 0.005).map(|s| s.t_s), Some(0.02));
-        assert!(!b.push(at(f64::NAN, 0.0)), "a sample without a time is dropped");
+        assert!(
+            !b.push(at(f64::NAN, 0.0)),
+            "a sample without a time is dropped"
+        );
         assert_eq!(b.len(), 3);
     }
 
     #[test]
     fn a_missing_sample_pairs_and_stays_missing() {
         let mut b = GazeBuffer::default();
-        b.push(TimedGaze { t_s: 1.0, point: GazePoint::MISSING });
+        b.push(TimedGaze {
+            t_s: 1.0,
+            point: GazePoint::MISSING,
+        });
         let p = b.pair(1.0, None, 0.02).point().unwrap();
         assert!(p.x.is_nan(), "the gate sees it and reports it as invalid");
     }
@@ -294,11 +341,16 @@ mod tests {
         // Out of order, duplicates (within the batch and with held samples), a NaN time, spread
         // beyond the horizon and the count: the merge must equal one push per sample.
         let held: Vec<_> = (0..30).map(|i| at(i as f64 * 0.05, i as f64)).collect();
-        let mut batch: Vec<_> = (0..400).map(|i| at(((i * 37) % 200) as f64 * 0.013, 1000.0 + i as f64)).collect();
+        let mut batch: Vec<_> = (0..400)
+            .map(|i| at(((i * 37) % 200) as f64 * 0.013, 1000.0 + i as f64))
+            .collect();
         batch.push(at(f64::NAN, 0.0));
         batch.push(at(0.5, -1.0));
         for (capacity, horizon) in [(1000, 2.0), (50, 100.0), (1000, 0.3)] {
-            let (mut one_by_one, mut merged) = (GazeBuffer::new(capacity, horizon), GazeBuffer::new(capacity, horizon));
+            let (mut one_by_one, mut merged) = (
+                GazeBuffer::new(capacity, horizon),
+                GazeBuffer::new(capacity, horizon),
+            );
             for &g in &held {
                 one_by_one.push(g);
                 merged.push(g);
@@ -306,9 +358,20 @@ mod tests {
             let accepted = batch.iter().filter(|&&g| one_by_one.push(g)).count();
             let b = GazeBatch::new(&batch);
             merged.merge(&b);
-            assert_eq!(merged.samples, one_by_one.samples, "capacity {capacity}, horizon {horizon}");
-            assert_eq!(accepted, batch.len() - 1, "every sample with a time is accepted");
-            assert!(b.len() < accepted, "duplicates collapse in the batch: {}", b.len());
+            assert_eq!(
+                merged.samples, one_by_one.samples,
+                "capacity {capacity}, horizon {horizon}"
+            );
+            assert_eq!(
+                accepted,
+                batch.len() - 1,
+                "every sample with a time is accepted"
+            );
+            assert!(
+                b.len() < accepted,
+                "duplicates collapse in the batch: {}",
+                b.len()
+            );
         }
         // The common case, a batch newer than everything held, appends.
         let mut b = stream_50hz(5);

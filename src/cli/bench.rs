@@ -7,7 +7,9 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::{Args, ValueEnum};
-use gazegate_dataset::{AugmentConfig, Cache, DataConfig, Loader, LoaderConfig, Mosaic, Split, SynthConfig, synthesize};
+use gazegate_dataset::{
+    AugmentConfig, Cache, DataConfig, Loader, LoaderConfig, Mosaic, Split, SynthConfig, synthesize,
+};
 use gazegate_report::bench::{Machine, Measurement, Spread, percentile};
 use serde_json::json;
 
@@ -92,7 +94,13 @@ fn dataset(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
         let mut rates = Vec::new();
         for r in 0..repeats {
             let dir = tmp.path().join(format!("synth-{w}-{r}"));
-            let config = SynthConfig { images: n, seed: r as u64, width: w, height: h, ..Default::default() };
+            let config = SynthConfig {
+                images: n,
+                seed: r as u64,
+                width: w,
+                height: h,
+                ..Default::default()
+            };
             let t = Instant::now();
             synthesize(&config, &dir, &|_| {})?;
             rates.push(n as f64 / t.elapsed().as_secs_f64());
@@ -109,7 +117,11 @@ fn dataset(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
         report(m, &mut out);
     }
     // The loader reads the 640x480 scenes written above.
-    let data = DataConfig::load(tmp.path().join(format!("synth-640-{}", repeats - 1)).join("data.yaml"))?;
+    let data = DataConfig::load(
+        tmp.path()
+            .join(format!("synth-640-{}", repeats - 1))
+            .join("data.yaml"),
+    )?;
     for imgsz in [320u32, 640] {
         for cache in [Cache::None, Cache::Ram] {
             let config = LoaderConfig {
@@ -146,7 +158,9 @@ fn dataset(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
                 name: format!("loader/mosaic/{imgsz}/cache-{cache_name}"),
                 unit: "images/s".into(),
                 spread: Spread::of(&rates),
-                params: params(json!({ "imgsz": imgsz, "batch": 8, "workers": threads, "images": loader.len(), "source": "640x480 jpeg", "cache": cache_name })),
+                params: params(
+                    json!({ "imgsz": imgsz, "batch": 8, "workers": threads, "images": loader.len(), "source": "640x480 jpeg", "cache": cache_name }),
+                ),
             };
             report(m, &mut out);
         }
@@ -176,10 +190,14 @@ fn control(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
         ("jitter/p50", "us", |t| t.period_jitter.p50_us),
         ("jitter/p99", "us", |t| t.period_jitter.p99_us),
         // 5000 ticks make 4999 periods.
-        ("overruns", "% of periods", |t| 100.0 * t.overruns as f64 / 4999.0),
+        ("overruns", "% of periods", |t| {
+            100.0 * t.overruns as f64 / 4999.0
+        }),
     ];
     for mode in ["plain", "realtime"] {
-        let timing = |r: &gazegate_controller::LoopBenchReport| if mode == "plain" { r.plain } else { r.realtime };
+        let timing = |r: &gazegate_controller::LoopBenchReport| {
+            if mode == "plain" { r.plain } else { r.realtime }
+        };
         for (name, unit, pick) in figures {
             let m = Measurement {
                 name: format!("control/{mode}/{name}"),
@@ -202,7 +220,9 @@ fn control(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
 /// each figure: the machine this runs on is often shared.
 fn load_averages() -> [f64; 3] {
     let text = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
-    let mut fields = text.split_whitespace().map(|v| v.parse().unwrap_or(f64::NAN));
+    let mut fields = text
+        .split_whitespace()
+        .map(|v| v.parse().unwrap_or(f64::NAN));
     std::array::from_fn(|_| fields.next().unwrap_or(f64::NAN))
 }
 
@@ -222,13 +242,27 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
 
     super::predict::ensure_onnxruntime()?;
     let threads = 2;
-    let session = SessionConfig { intra_threads: threads, ..Default::default() };
+    let session = SessionConfig {
+        intra_threads: threads,
+        ..Default::default()
+    };
     let load_before = json!(load_averages());
     let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
     let tmp = tempfile::tempdir()?;
-    let config = SynthConfig { images: 30, seed: 3, width: 640, height: 480, ..Default::default() };
+    let config = SynthConfig {
+        images: 30,
+        seed: 3,
+        width: 640,
+        height: 480,
+        ..Default::default()
+    };
     synthesize(&config, tmp.path(), &|_| {})?;
-    let mut files: Vec<_> = walkdir::WalkDir::new(tmp.path()).into_iter().filter_map(Result::ok).filter(|e| gazegate_dataset::is_image_path(e.path())).map(|e| e.into_path()).collect();
+    let mut files: Vec<_> = walkdir::WalkDir::new(tmp.path())
+        .into_iter()
+        .filter_map(Result::ok)
+        .filter(|e| gazegate_dataset::is_image_path(e.path()))
+        .map(|e| e.into_path())
+        .collect();
     files.sort();
     let first = preprocess::decode(&files[0])?;
     let post = PostprocessConfig::default().with_conf(0.25);
@@ -237,7 +271,8 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
     for imgsz in sizes {
         let model = YoloV9Config::ultralytics_t(2).init(&Device::flex());
         let onnx = model.to_onnx(&ExportConfig::new(imgsz).with_batch(Batch::Dynamic))?;
-        let detector = Detector::from_bytes(&onnx.bytes, std::path::Path::new("yolov9t.onnx"), session)?;
+        let detector =
+            Detector::from_bytes(&onnx.bytes, std::path::Path::new("yolov9t.onnx"), session)?;
         // warm-up: ORT plans its memory on the first run of each shape
         for batch in [1usize, 8] {
             detector.run_raw(&vec![0.5f32; batch * 3 * imgsz * imgsz], batch)?;
@@ -245,7 +280,17 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
         detector.detect(std::slice::from_ref(&first), &post)?;
         detectors.push(detector);
     }
-    const STAGES: [&str; 9] = ["decode", "letterbox", "infer", "postprocess", "total", "overhead", "pipelined", "pipelined-infer", "pipelined-overhead"];
+    const STAGES: [&str; 9] = [
+        "decode",
+        "letterbox",
+        "infer",
+        "postprocess",
+        "total",
+        "overhead",
+        "pipelined",
+        "pipelined-infer",
+        "pipelined-overhead",
+    ];
     // [size][batch 1, batch 8] ORT ms/image, and [size][stage] end-to-end values, per repeat
     let mut ort = vec![[Vec::new(), Vec::new()]; sizes.len()];
     let mut predict = vec![vec![Vec::new(); STAGES.len()]; sizes.len()];
@@ -273,14 +318,33 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
             // reading thread does not slow the model shows as `pipelined-infer` against `infer`.
             let t = Instant::now();
             let mut pi = 0.0;
-            for d in gazegate_infer::prefetch::DecodeAhead::letterboxed(files.clone(), 2, detector.input_size()) {
+            for d in gazegate_infer::prefetch::DecodeAhead::letterboxed(
+                files.clone(),
+                2,
+                detector.input_size(),
+            ) {
                 d.image?;
-                let (input, letterbox) = d.input.ok_or_else(|| anyhow::anyhow!("{}: not prepared", d.path.display()))?;
-                pi += ms(detector.detect_prepared_timed(&input, std::slice::from_ref(&letterbox), &post)?.1.infer);
+                let (input, letterbox) = d
+                    .input
+                    .ok_or_else(|| anyhow::anyhow!("{}: not prepared", d.path.display()))?;
+                pi += ms(detector
+                    .detect_prepared_timed(&input, std::slice::from_ref(&letterbox), &post)?
+                    .1
+                    .infer);
             }
             let wall = ms(t.elapsed());
             let n = files.len() as f64;
-            let values = [d / n, l / n, i / n, p / n, (d + l + i + p) / n, 100.0 * (d + l + p) / i, wall / n, pi / n, 100.0 * (wall - pi) / pi];
+            let values = [
+                d / n,
+                l / n,
+                i / n,
+                p / n,
+                (d + l + i + p) / n,
+                100.0 * (d + l + p) / i,
+                wall / n,
+                pi / n,
+                100.0 * (wall - pi) / pi,
+            ];
             for (stage, v) in predict[k].iter_mut().zip(values) {
                 stage.push(v);
             }
@@ -294,17 +358,25 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
                 name: format!("infer/ort/{imgsz}/batch{batch}"),
                 unit: "ms/image".into(),
                 spread: Spread::of(&ort[k][b]),
-                params: params(json!({ "model": "yolov9t nc=2", "imgsz": imgsz, "batch": batch, "intra_threads": threads, "spinning": false, "optimization": "all", "provider": "cpu", "onnxruntime": gazegate_infer::runtime::ORT_VERSION, "load_average_before": load_before, "load_average_after": load_after })),
+                params: params(
+                    json!({ "model": "yolov9t nc=2", "imgsz": imgsz, "batch": batch, "intra_threads": threads, "spinning": false, "optimization": "all", "provider": "cpu", "onnxruntime": gazegate_infer::runtime::ORT_VERSION, "load_average_before": load_before, "load_average_after": load_after }),
+                ),
             };
             report(m, &mut out);
         }
         for (stage, values) in STAGES.iter().zip(&predict[k]) {
-            let unit = if stage.ends_with("overhead") { "% of infer" } else { "ms/image" };
+            let unit = if stage.ends_with("overhead") {
+                "% of infer"
+            } else {
+                "ms/image"
+            };
             let m = Measurement {
                 name: format!("infer/predict/{imgsz}/{stage}"),
                 unit: unit.into(),
                 spread: Spread::of(values),
-                params: params(json!({ "model": "yolov9t nc=2", "imgsz": imgsz, "batch": 1, "intra_threads": threads, "images": files.len(), "source": "640x480 jpeg (synth)", "conf": 0.25, "overhead": "(decode + letterbox + postprocess) / infer", "pipelined_overhead": "(wall time, reading ahead on a second thread - that pass's infer time) / that infer time", "load_average_before": load_before, "load_average_after": load_after })),
+                params: params(
+                    json!({ "model": "yolov9t nc=2", "imgsz": imgsz, "batch": 1, "intra_threads": threads, "images": files.len(), "source": "640x480 jpeg (synth)", "conf": 0.25, "overhead": "(decode + letterbox + postprocess) / infer", "pipelined_overhead": "(wall time, reading ahead on a second thread - that pass's infer time) / that infer time", "load_average_before": load_before, "load_average_after": load_after }),
+                ),
             };
             report(m, &mut out);
         }
@@ -313,8 +385,12 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
         let detector = &detectors[k];
         let (input, letterboxes) = detector.prepare(std::slice::from_ref(&first));
         let (head, dims) = detector.run_raw(&input, 1)?;
-        let shape = gazegate_infer::HeadShape { classes: dims[1] - 4, anchors: dims[2] };
-        let mut post_all = gazegate_infer::Postprocessor::new(PostprocessConfig::default().with_conf(0.0))?;
+        let shape = gazegate_infer::HeadShape {
+            classes: dims[1] - 4,
+            anchors: dims[2],
+        };
+        let mut post_all =
+            gazegate_infer::Postprocessor::new(PostprocessConfig::default().with_conf(0.0))?;
         let mut worst = Vec::new();
         for _ in 0..repeats {
             let t = Instant::now();
@@ -325,7 +401,9 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
             name: format!("infer/postprocess-all-anchors/{imgsz}"),
             unit: "ms/image".into(),
             spread: Spread::of(&worst),
-            params: params(json!({ "imgsz": imgsz, "anchors": dims[2], "conf": 0.0, "iou": 0.7, "max_det": 300 })),
+            params: params(
+                json!({ "imgsz": imgsz, "anchors": dims[2], "conf": 0.0, "iou": 0.7, "max_det": 300 }),
+            ),
         };
         report(m, &mut out);
     }
@@ -339,7 +417,18 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
 fn train(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
     let tmp = tempfile::tempdir()?;
     let data = tmp.path().join("synth");
-    synthesize(&SynthConfig { images: 40, seed: 0, width: 640, height: 480, val_fraction: 0.2, ..Default::default() }, &data, &|_| {})?;
+    synthesize(
+        &SynthConfig {
+            images: 40,
+            seed: 0,
+            width: 640,
+            height: 480,
+            val_fraction: 0.2,
+            ..Default::default()
+        },
+        &data,
+        &|_| {},
+    )?;
     let threads = rayon::current_num_threads();
     let mut out = Vec::new();
     for imgsz in [320u32, 640] {
@@ -349,12 +438,21 @@ fn train(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
         config.optimizer = gazegate_train::optim::OptimizerChoice::Sgd;
         config.workers = threads;
         let scratch = tmp.path().join(format!("run-{imgsz}"));
-        let rates = gazegate_train::bench::train_throughput(config, &scratch, gazegate_models::default_device(), 1, 2, repeats)?;
+        let rates = gazegate_train::bench::train_throughput(
+            config,
+            &scratch,
+            gazegate_models::default_device(),
+            1,
+            2,
+            repeats,
+        )?;
         let m = Measurement {
             name: format!("train/yolov9-t/{imgsz}"),
             unit: "images/s".into(),
             spread: Spread::of(&rates),
-            params: params(json!({ "imgsz": imgsz, "batch": 8, "model": "yolov9-t (Ultralytics Detect head, nc 2)", "backend": "burn flex (CPU)", "threads": threads, "steps_per_repeat": 2, "optimizer": "SGD nesterov" })),
+            params: params(
+                json!({ "imgsz": imgsz, "batch": 8, "model": "yolov9-t (Ultralytics Detect head, nc 2)", "backend": "burn flex (CPU)", "threads": threads, "steps_per_repeat": 2, "optimizer": "SGD nesterov" }),
+            ),
         };
         report(m, &mut out);
     }
@@ -481,7 +579,11 @@ trait FrameSink {
 /// in flight at a time (the service takes a session's frames in order anyway), and a frame
 /// that is more than a period late when the previous answer arrives is dropped, not queued,
 /// so an overloaded run shows as a lower achieved rate rather than a growing backlog.
-async fn pace(load: Load, t0: tokio::time::Instant, mut sink: impl FrameSink) -> anyhow::Result<StreamResult> {
+async fn pace(
+    load: Load,
+    t0: tokio::time::Instant,
+    mut sink: impl FrameSink,
+) -> anyhow::Result<StreamResult> {
     let period = std::time::Duration::from_secs_f64(1.0 / load.fps);
     let mut r = StreamResult::default();
     for k in 0..load.frames() {
@@ -506,15 +608,27 @@ struct GrpcSink {
     client: gazegate_api::v1::gaze_gate_client::GazeGateClient<tonic::transport::Channel>,
     id: String,
     frame: bytes::Bytes,
-    call: Option<(tokio::sync::mpsc::Sender<gazegate_api::v1::StreamFramesRequest>, tonic::Streaming<gazegate_api::v1::FrameDecision>)>,
+    call: Option<(
+        tokio::sync::mpsc::Sender<gazegate_api::v1::StreamFramesRequest>,
+        tonic::Streaming<gazegate_api::v1::FrameDecision>,
+    )>,
 }
 
 impl GrpcSink {
     async fn connect(url: String, frame: bytes::Bytes) -> anyhow::Result<Self> {
         use gazegate_api::v1::{CreateSessionRequest, gaze_gate_client::GazeGateClient};
         let mut client = GazeGateClient::connect(url).await?;
-        let id = client.create_session(CreateSessionRequest::default()).await?.into_inner().session_id;
-        Ok(Self { client, id, frame, call: None })
+        let id = client
+            .create_session(CreateSessionRequest::default())
+            .await?
+            .into_inner()
+            .session_id;
+        Ok(Self {
+            client,
+            id,
+            frame,
+            call: None,
+        })
     }
 }
 
@@ -523,14 +637,35 @@ impl FrameSink for GrpcSink {
         use gazegate_api::v1::{self, stream_frames_request::Item};
         if self.call.is_none() {
             let (tx, rx) = tokio::sync::mpsc::channel(2);
-            tx.send(v1::StreamFramesRequest { item: Some(Item::SessionId(self.id.clone())) }).await?;
-            let out = self.client.stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx)).await?.into_inner();
+            tx.send(v1::StreamFramesRequest {
+                item: Some(Item::SessionId(self.id.clone())),
+            })
+            .await?;
+            let out = self
+                .client
+                .stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx))
+                .await?
+                .into_inner();
             self.call = Some((tx, out));
         }
-        let Some((tx, out)) = self.call.as_mut() else { unreachable!("opened above") };
-        let gaze = Some(v1::GazeSample { timestamp_s: t, x: 0.5, y: 0.5, units: v1::GazeUnits::Normalized as i32 });
-        let frame = v1::Frame { timestamp_s: t, image: self.frame.to_vec(), gaze };
-        tx.send(v1::StreamFramesRequest { item: Some(Item::Frame(frame)) }).await?;
+        let Some((tx, out)) = self.call.as_mut() else {
+            unreachable!("opened above")
+        };
+        let gaze = Some(v1::GazeSample {
+            timestamp_s: t,
+            x: 0.5,
+            y: 0.5,
+            units: v1::GazeUnits::Normalized as i32,
+        });
+        let frame = v1::Frame {
+            timestamp_s: t,
+            image: self.frame.to_vec(),
+            gaze,
+        };
+        tx.send(v1::StreamFramesRequest {
+            item: Some(Item::Frame(frame)),
+        })
+        .await?;
         match out.message().await {
             Ok(Some(_)) => Ok(Answer::Decision),
             Err(s) if s.code() == tonic::Code::ResourceExhausted => {
@@ -545,16 +680,26 @@ impl FrameSink for GrpcSink {
 
 /// `POST /v1/sessions/{id}/frames` over one keep-alive HTTP/1.1 connection per stream.
 struct HttpSink {
-    client: hyper_util::client::legacy::Client<hyper_util::client::legacy::connect::HttpConnector, http_body_util::Full<bytes::Bytes>>,
+    client: hyper_util::client::legacy::Client<
+        hyper_util::client::legacy::connect::HttpConnector,
+        http_body_util::Full<bytes::Bytes>,
+    >,
     base: String,
     id: String,
     frame: bytes::Bytes,
 }
 
 impl HttpSink {
-    async fn post(&self, path: &str, content_type: &str, body: bytes::Bytes) -> anyhow::Result<(u16, bytes::Bytes)> {
+    async fn post(
+        &self,
+        path: &str,
+        content_type: &str,
+        body: bytes::Bytes,
+    ) -> anyhow::Result<(u16, bytes::Bytes)> {
         use http_body_util::BodyExt;
-        let req = hyper::Request::post(format!("{}{path}", self.base)).header("content-type", content_type).body(http_body_util::Full::new(body))?;
+        let req = hyper::Request::post(format!("{}{path}", self.base))
+            .header("content-type", content_type)
+            .body(http_body_util::Full::new(body))?;
         let res = self.client.request(req).await?;
         let status = res.status().as_u16();
         Ok((status, res.into_body().collect().await?.to_bytes()))
@@ -564,22 +709,47 @@ impl HttpSink {
         // TCP_NODELAY, as curl and reqwest set it: a frame is small writes that Nagle would delay.
         let mut connector = hyper_util::client::legacy::connect::HttpConnector::new();
         connector.set_nodelay(true);
-        let client = hyper_util::client::legacy::Client::builder(hyper_util::rt::TokioExecutor::new()).build(connector);
-        let mut sink = Self { client, base: format!("http://{addr}"), id: String::new(), frame };
-        let (status, body) = sink.post("/v1/sessions", "application/json", bytes::Bytes::from_static(b"{}")).await?;
-        anyhow::ensure!(status == 201, "POST /v1/sessions: {status} {}", String::from_utf8_lossy(&body));
-        sink.id = serde_json::from_slice::<serde_json::Value>(&body)?["session_id"].as_str().unwrap_or_default().to_string();
+        let client =
+            hyper_util::client::legacy::Client::builder(hyper_util::rt::TokioExecutor::new())
+                .build(connector);
+        let mut sink = Self {
+            client,
+            base: format!("http://{addr}"),
+            id: String::new(),
+            frame,
+        };
+        let (status, body) = sink
+            .post(
+                "/v1/sessions",
+                "application/json",
+                bytes::Bytes::from_static(b"{}"),
+            )
+            .await?;
+        anyhow::ensure!(
+            status == 201,
+            "POST /v1/sessions: {status} {}",
+            String::from_utf8_lossy(&body)
+        );
+        sink.id = serde_json::from_slice::<serde_json::Value>(&body)?["session_id"]
+            .as_str()
+            .unwrap_or_default()
+            .to_string();
         Ok(sink)
     }
 }
 
 impl FrameSink for HttpSink {
     async fn send(&mut self, t: f64) -> anyhow::Result<Answer> {
-        let path = format!("/v1/sessions/{}/frames?timestamp_s={t}&gaze_x=0.5&gaze_y=0.5", self.id);
+        let path = format!(
+            "/v1/sessions/{}/frames?timestamp_s={t}&gaze_x=0.5&gaze_y=0.5",
+            self.id
+        );
         match self.post(&path, "image/jpeg", self.frame.clone()).await? {
             (200, _) => Ok(Answer::Decision),
             (503, _) => Ok(Answer::Refused),
-            (status, body) => anyhow::bail!("POST frames: {status} {}", String::from_utf8_lossy(&body)),
+            (status, body) => {
+                anyhow::bail!("POST frames: {status} {}", String::from_utf8_lossy(&body))
+            }
         }
     }
 }
@@ -597,19 +767,37 @@ struct ServeRun {
 /// The sum and count of the server's batch-size histogram.
 fn batch_totals(server: &gazegate_server::Server) -> (f64, f64) {
     let text = server.core().metrics.render();
-    let read = |name: &str| text.lines().find(|l| l.starts_with(name)).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
-    (read("gazegate_inference_batch_size_sum"), read("gazegate_inference_batch_size_count"))
+    let read = |name: &str| {
+        text.lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse::<f64>().ok())
+            .unwrap_or(f64::NAN)
+    };
+    (
+        read("gazegate_inference_batch_size_sum"),
+        read("gazegate_inference_batch_size_count"),
+    )
 }
 
 /// Drive `server` with `load` over `transport`.
-async fn serve_run(server: &gazegate_server::Server, transport: Transport, load: &Load) -> anyhow::Result<ServeRun> {
+async fn serve_run(
+    server: &gazegate_server::Server,
+    transport: Transport,
+    load: &Load,
+) -> anyhow::Result<ServeRun> {
     let (sum0, count0) = batch_totals(server);
     // Connect and create the sessions first; the clock starts once every stream is ready.
     let mut sinks = Vec::new();
     for _ in 0..load.streams {
         sinks.push(match transport {
-            Transport::Http => Sink::Http(HttpSink::connect(server.http_addr(), load.frame.clone()).await?),
-            _ => Sink::Grpc(GrpcSink::connect(format!("http://{}", server.grpc_addr()), load.frame.clone()).await?),
+            Transport::Http => {
+                Sink::Http(HttpSink::connect(server.http_addr(), load.frame.clone()).await?)
+            }
+            _ => Sink::Grpc(
+                GrpcSink::connect(format!("http://{}", server.grpc_addr()), load.frame.clone())
+                    .await?,
+            ),
         });
     }
     let t0 = tokio::time::Instant::now() + std::time::Duration::from_millis(50);
@@ -618,7 +806,11 @@ async fn serve_run(server: &gazegate_server::Server, transport: Transport, load:
         .enumerate()
         .map(|(i, sink)| {
             let start = match load.phase {
-                Phase::Staggered => t0 + std::time::Duration::from_secs_f64(i as f64 / (load.streams as f64 * load.fps)),
+                Phase::Staggered => {
+                    t0 + std::time::Duration::from_secs_f64(
+                        i as f64 / (load.streams as f64 * load.fps),
+                    )
+                }
                 Phase::Aligned => t0,
             };
             match sink {
@@ -637,7 +829,14 @@ async fn serve_run(server: &gazegate_server::Server, transport: Transport, load:
     let (sum1, count1) = batch_totals(server);
     latencies.sort_by(f64::total_cmp);
     let fps = latencies.len() as f64 / load.seconds;
-    Ok(ServeRun { fps, latencies_ms: latencies, refused, dropped, mean_batch: (sum1 - sum0) / (count1 - count0), load_1m: load_averages()[0] })
+    Ok(ServeRun {
+        fps,
+        latencies_ms: latencies,
+        refused,
+        dropped,
+        mean_batch: (sum1 - sum0) / (count1 - count0),
+        load_1m: load_averages()[0],
+    })
 }
 
 /// A connected stream of either transport.
@@ -661,7 +860,14 @@ struct Layout {
 
 impl Layout {
     fn name(&self) -> String {
-        format!("{}{}x{}t-batch{}{}", if self.int8 { "int8-" } else { "" }, self.instances, self.threads, self.max_batch, if self.rect { "-rect" } else { "" })
+        format!(
+            "{}{}x{}t-batch{}{}",
+            if self.int8 { "int8-" } else { "" },
+            self.instances,
+            self.threads,
+            self.max_batch,
+            if self.rect { "-rect" } else { "" }
+        )
     }
 
     /// The model input `[h, w]` at `imgsz` for frames of `frame` (`(w, h)`): the square, or the
@@ -671,7 +877,10 @@ impl Layout {
             return [imgsz, imgsz];
         }
         let (w, h) = gazegate_dataset::fit_size(frame, (imgsz as u32, imgsz as u32));
-        [(h as usize).div_ceil(32) * 32, (w as usize).div_ceil(32) * 32]
+        [
+            (h as usize).div_ceil(32) * 32,
+            (w as usize).div_ceil(32) * 32,
+        ]
     }
 }
 
@@ -680,20 +889,65 @@ impl Layout {
 /// instances), the first two again on the INT8 model, and the INT8 default on the input
 /// fitted to the frames.
 const LAYOUTS: [Layout; 6] = [
-    Layout { instances: 2, threads: 1, max_batch: 8, int8: false, rect: false },
-    Layout { instances: 2, threads: 1, max_batch: 1, int8: false, rect: false },
-    Layout { instances: 1, threads: 2, max_batch: 8, int8: false, rect: false },
-    Layout { instances: 2, threads: 1, max_batch: 8, int8: true, rect: false },
-    Layout { instances: 2, threads: 1, max_batch: 1, int8: true, rect: false },
-    Layout { instances: 2, threads: 1, max_batch: 1, int8: true, rect: true },
+    Layout {
+        instances: 2,
+        threads: 1,
+        max_batch: 8,
+        int8: false,
+        rect: false,
+    },
+    Layout {
+        instances: 2,
+        threads: 1,
+        max_batch: 1,
+        int8: false,
+        rect: false,
+    },
+    Layout {
+        instances: 1,
+        threads: 2,
+        max_batch: 8,
+        int8: false,
+        rect: false,
+    },
+    Layout {
+        instances: 2,
+        threads: 1,
+        max_batch: 8,
+        int8: true,
+        rect: false,
+    },
+    Layout {
+        instances: 2,
+        threads: 1,
+        max_batch: 1,
+        int8: true,
+        rect: false,
+    },
+    Layout {
+        instances: 2,
+        threads: 1,
+        max_batch: 1,
+        int8: true,
+        rect: true,
+    },
 ];
 
 /// Paired ratios reported per load: (name, numerator layout, denominator layout).
-const GAINS: [(&str, usize, usize); 5] =
-    [("batching-gain", 0, 1), ("instances-gain", 0, 2), ("int8-gain", 3, 0), ("int8-batching-gain", 3, 4), ("rect-gain", 5, 4)];
+const GAINS: [(&str, usize, usize); 5] = [
+    ("batching-gain", 0, 1),
+    ("instances-gain", 0, 2),
+    ("int8-gain", 3, 0),
+    ("int8-batching-gain", 3, 4),
+    ("rect-gain", 5, 4),
+];
 
 /// A server on loopback over `model` laid out as `layout` (the default batch wait unless given).
-async fn start_server(model: &std::path::Path, layout: Layout, max_wait_ms: Option<f64>) -> anyhow::Result<gazegate_server::Server> {
+async fn start_server(
+    model: &std::path::Path,
+    layout: Layout,
+    max_wait_ms: Option<f64>,
+) -> anyhow::Result<gazegate_server::Server> {
     let mut config = gazegate_server::ServerConfig::default();
     if let Some(ms) = max_wait_ms {
         config.scheduler.max_wait_ms = ms;
@@ -719,25 +973,51 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
     use gazegate_models::export::{Batch, ExportConfig};
     use gazegate_models::{YoloV9, read_checkpoint};
 
-    anyhow::ensure!(args.fps.is_finite() && args.fps > 0.0 && args.seconds.is_finite() && args.seconds > 0.0, "--fps and --seconds must be > 0");
-    anyhow::ensure!(!args.streams.is_empty() && !args.streams.contains(&0), "--streams: give positive numbers, e.g. 1,2,4");
+    anyhow::ensure!(
+        args.fps.is_finite() && args.fps > 0.0 && args.seconds.is_finite() && args.seconds > 0.0,
+        "--fps and --seconds must be > 0"
+    );
+    anyhow::ensure!(
+        !args.streams.is_empty() && !args.streams.contains(&0),
+        "--streams: give positive numbers, e.g. 1,2,4"
+    );
     super::predict::ensure_onnxruntime()?;
     let tmp = tempfile::tempdir()?;
-    let config = SynthConfig { images: 1, seed: 7, width: 640, height: 480, ..Default::default() };
+    let config = SynthConfig {
+        images: 1,
+        seed: 7,
+        width: 640,
+        height: 480,
+        ..Default::default()
+    };
     synthesize(&config, &tmp.path().join("scene"), &|_| {})?;
-    let frame_path = walkdir::WalkDir::new(tmp.path().join("scene")).into_iter().filter_map(Result::ok).find(|e| gazegate_dataset::is_image_path(e.path())).map(|e| e.into_path()).ok_or_else(|| anyhow::anyhow!("no synth frame"))?;
+    let frame_path = walkdir::WalkDir::new(tmp.path().join("scene"))
+        .into_iter()
+        .filter_map(Result::ok)
+        .find(|e| gazegate_dataset::is_image_path(e.path()))
+        .map(|e| e.into_path())
+        .ok_or_else(|| anyhow::anyhow!("no synth frame"))?;
     let frame = bytes::Bytes::from(std::fs::read(&frame_path)?);
     let frame_size = image::image_dimensions(&frame_path)?;
     let weights = tmp.path().join("pretrained.safetensors");
     gazegate_report::write_atomic(&weights, super::demo::PRETRAINED)?;
     let checkpoint = read_checkpoint(&weights)?;
-    let calib_config = SynthConfig { images: 16, seed: 8, width: 640, height: 480, ..Default::default() };
+    let calib_config = SynthConfig {
+        images: 16,
+        seed: 8,
+        width: 640,
+        height: 480,
+        ..Default::default()
+    };
     synthesize(&calib_config, &tmp.path().join("calib"), &|_| {})?;
     let calibration = gazegate_dataset::image_files(&[tmp.path().join("calib")])?
         .iter()
         .map(|p| gazegate_infer::preprocess::decode(p))
         .collect::<Result<Vec<_>, _>>()?;
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
     let mut out = Vec::new();
     for &imgsz in &args.imgsz {
         // Each (input, number format) a layout needs, exported once.
@@ -749,23 +1029,48 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
             }
             let [h, w] = input;
             let fp32 = tmp.path().join(format!("yolov9t-{h}x{w}.onnx"));
-            let onnx = YoloV9::from_checkpoint(&checkpoint, None, &Device::flex())?.0.to_onnx(&ExportConfig::new(imgsz).with_imgsz(input).with_batch(Batch::Dynamic))?;
+            let onnx = YoloV9::from_checkpoint(&checkpoint, None, &Device::flex())?
+                .0
+                .to_onnx(
+                    &ExportConfig::new(imgsz)
+                        .with_imgsz(input)
+                        .with_batch(Batch::Dynamic),
+                )?;
             onnx.save(&fp32)?;
             let int8 = tmp.path().join(format!("yolov9t-{h}x{w}-int8.onnx"));
-            let session = gazegate_infer::SessionConfig { intra_threads: 2, ..Default::default() };
-            gazegate_report::write_atomic(&int8, gazegate_infer::quantize::quantize(&onnx.bytes, &int8, &calibration, session)?.0)?;
+            let session = gazegate_infer::SessionConfig {
+                intra_threads: 2,
+                ..Default::default()
+            };
+            gazegate_report::write_atomic(
+                &int8,
+                gazegate_infer::quantize::quantize(&onnx.bytes, &int8, &calibration, session)?.0,
+            )?;
             models.insert((input, false), fp32);
             models.insert((input, true), int8);
         }
         let servers = rt.block_on(async {
             let mut v = Vec::new();
             for layout in LAYOUTS {
-                v.push(start_server(&models[&(layout.input(imgsz, frame_size), layout.int8)], layout, args.max_wait_ms).await?);
+                v.push(
+                    start_server(
+                        &models[&(layout.input(imgsz, frame_size), layout.int8)],
+                        layout,
+                        args.max_wait_ms,
+                    )
+                    .await?,
+                );
             }
             anyhow::Ok(v)
         })?;
         for &streams in &args.streams {
-            let load = Load { streams, phase: args.phase, fps: args.fps, seconds: args.seconds, frame: frame.clone() };
+            let load = Load {
+                streams,
+                phase: args.phase,
+                fps: args.fps,
+                seconds: args.seconds,
+                frame: frame.clone(),
+            };
             for transport in args.transport.list() {
                 // runs[layout][repeat]
                 let mut runs: Vec<Vec<ServeRun>> = LAYOUTS.iter().map(|_| Vec::new()).collect();
@@ -779,8 +1084,14 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
                 for (l, layout) in LAYOUTS.iter().enumerate() {
                     let rs = &runs[l];
                     let fps: Vec<f64> = rs.iter().map(|r| r.fps).collect();
-                    let p50: Vec<f64> = rs.iter().map(|r| percentile(&r.latencies_ms, 0.50)).collect();
-                    let p99: Vec<f64> = rs.iter().map(|r| percentile(&r.latencies_ms, 0.99)).collect();
+                    let p50: Vec<f64> = rs
+                        .iter()
+                        .map(|r| percentile(&r.latencies_ms, 0.50))
+                        .collect();
+                    let p99: Vec<f64> = rs
+                        .iter()
+                        .map(|r| percentile(&r.latencies_ms, 0.99))
+                        .collect();
                     let offered = streams as f64 * args.fps;
                     let refused: usize = rs.iter().map(|r| r.refused).sum();
                     let dropped: usize = rs.iter().map(|r| r.dropped).sum();
@@ -798,16 +1109,52 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
                         "sustained": sustained, "target_met": sustained && p99_m < 40.0,
                         "load_avg_1m": rs.iter().map(|r| r.load_1m).collect::<Vec<_>>(),
                     }));
-                    let base = format!("serve/{imgsz}/{}/s{streams}/{}", transport.name(), layout.name());
-                    for (what, unit, values) in [("fps", "frames/s", fps), ("p50", "ms", p50), ("p99", "ms", p99)] {
-                        report(Measurement { name: format!("{base}/{what}"), unit: unit.into(), spread: Spread::of(&values), params: p.clone() }, &mut out);
+                    let base = format!(
+                        "serve/{imgsz}/{}/s{streams}/{}",
+                        transport.name(),
+                        layout.name()
+                    );
+                    for (what, unit, values) in [
+                        ("fps", "frames/s", fps),
+                        ("p50", "ms", p50),
+                        ("p99", "ms", p99),
+                    ] {
+                        report(
+                            Measurement {
+                                name: format!("{base}/{what}"),
+                                unit: unit.into(),
+                                spread: Spread::of(&values),
+                                params: p.clone(),
+                            },
+                            &mut out,
+                        );
                     }
-                    println!("  refused {refused}, dropped late {dropped}, mean batch {:.2}, sustained {sustained}, load {:.1}", p["mean_batch"].as_f64().unwrap_or(f64::NAN), rs.last().map_or(f64::NAN, |r| r.load_1m));
+                    println!(
+                        "  refused {refused}, dropped late {dropped}, mean batch {:.2}, sustained {sustained}, load {:.1}",
+                        p["mean_batch"].as_f64().unwrap_or(f64::NAN),
+                        rs.last().map_or(f64::NAN, |r| r.load_1m)
+                    );
                 }
-                let gain = |a: usize, b: usize| -> Vec<f64> { runs[a].iter().zip(&runs[b]).map(|(x, y)| x.fps / y.fps).collect() };
+                let gain = |a: usize, b: usize| -> Vec<f64> {
+                    runs[a]
+                        .iter()
+                        .zip(&runs[b])
+                        .map(|(x, y)| x.fps / y.fps)
+                        .collect()
+                };
                 for (what, a, b) in GAINS {
-                    let p = params(json!({ "imgsz": imgsz, "streams": streams, "transport": transport.name(), "what": format!("achieved frames/s of {} over {}, paired per repeat", LAYOUTS[a].name(), LAYOUTS[b].name()) }));
-                    report(Measurement { name: format!("serve/{imgsz}/{}/s{streams}/{what}", transport.name()), unit: "x".into(), spread: Spread::of(&gain(a, b)), params: p }, &mut out);
+                    let p = params(
+                        json!({ "imgsz": imgsz, "streams": streams, "transport": transport.name(), "what": format!("achieved frames/s of {} over {}, paired per repeat", LAYOUTS[a].name(), LAYOUTS[b].name()) }),
+                    );
+                    report(
+                        Measurement {
+                            name: format!("serve/{imgsz}/{}/s{streams}/{what}", transport.name()),
+                            unit: "x".into(),
+                            spread: Spread::of(&gain(a, b)),
+                            params: p,
+                        },
+                        &mut out,
+                    );
                 }
             }
         }

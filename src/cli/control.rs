@@ -12,9 +12,10 @@ use std::time::Duration;
 
 use anyhow::Context;
 use gazegate_controller::{
-    Clock, Controller, ControllerParams, Exoskeleton, GateClient, GateClientConfig, GateSource, HumanParams, MonotonicClock,
-    NoVision, RealTime, SafePlant, SharedGate, SafetyState, SimClock, SimPlant, StoopTask, TICK_COLUMNS, Tick, UdpConfig,
-    UdpExoskeleton, UserProfile, run_loop, write_tick_fields,
+    Clock, Controller, ControllerParams, Exoskeleton, GateClient, GateClientConfig, GateSource,
+    HumanParams, MonotonicClock, NoVision, RealTime, SafePlant, SafetyState, SharedGate, SimClock,
+    SimPlant, StoopTask, TICK_COLUMNS, Tick, UdpConfig, UdpExoskeleton, UserProfile, run_loop,
+    write_tick_fields,
 };
 
 /// Where the gate decisions come from.
@@ -154,26 +155,33 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
     );
     let wall = MonotonicClock::default();
     let mut client = None;
-    let mut gate: Box<dyn GateSource> = if let (Some(url), Some(session)) = (&args.server, &args.session) {
-        let (publisher, shared) = SharedGate::new();
-        let mut clock = wall;
-        client = Some(GateClient::spawn(
-            GateClientConfig::new(url.clone(), session.clone()),
-            publisher,
-            move || clock.now_s(),
-        )?);
-        Box::new(shared)
-    } else { match args.gate {
-        GateArg::Scripted => match args.gate_drop_at_s {
-            Some(at_s) => Box::new(
-                task.gate()
-                    .with_outage(gazegate_controller::Outage::Dropped { at_s }),
-            ),
-            None => Box::new(task.gate()),
-        },
-        GateArg::None => Box::new(NoVision),
-    } };
-    let realtime = if args.realtime { RealTime::full() } else { RealTime::default() };
+    let mut gate: Box<dyn GateSource> =
+        if let (Some(url), Some(session)) = (&args.server, &args.session) {
+            let (publisher, shared) = SharedGate::new();
+            let mut clock = wall;
+            client = Some(GateClient::spawn(
+                GateClientConfig::new(url.clone(), session.clone()),
+                publisher,
+                move || clock.now_s(),
+            )?);
+            Box::new(shared)
+        } else {
+            match args.gate {
+                GateArg::Scripted => match args.gate_drop_at_s {
+                    Some(at_s) => Box::new(
+                        task.gate()
+                            .with_outage(gazegate_controller::Outage::Dropped { at_s }),
+                    ),
+                    None => Box::new(task.gate()),
+                },
+                GateArg::None => Box::new(NoVision),
+            }
+        };
+    let realtime = if args.realtime {
+        RealTime::full()
+    } else {
+        RealTime::default()
+    };
     let mut clock: Box<dyn Clock> = if args.fast {
         Box::new(SimClock::default())
     } else {

@@ -6,8 +6,9 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use gazegate_dataset::{
-    AugmentConfig, CheckReport, DataConfig, ImageCheck, Loader, LoaderConfig, Mosaic, Split, SynthConfig, check_dataset,
-    import_coco, size_histogram_text, summary_table, synthesize, write_preview,
+    AugmentConfig, CheckReport, DataConfig, ImageCheck, Loader, LoaderConfig, Mosaic, Split,
+    SynthConfig, check_dataset, import_coco, size_histogram_text, summary_table, synthesize,
+    write_preview,
 };
 
 /// Dataset subcommands.
@@ -99,7 +100,11 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
             (Ok(w), Ok(h)) => Ok((w, h)),
             _ => Err(format!("`{s}` is not W,H in pixels")),
         },
-        [one] => one.trim().parse().map(|v| (v, v)).map_err(|_| format!("`{s}` is not W,H in pixels")),
+        [one] => one
+            .trim()
+            .parse()
+            .map(|v| (v, v))
+            .map_err(|_| format!("`{s}` is not W,H in pixels")),
         _ => Err(format!("`{s}` is not W,H in pixels")),
     }
 }
@@ -169,7 +174,11 @@ fn check(args: CheckArgs) -> anyhow::Result<ExitCode> {
     } else {
         print!("{}", check_text(&report));
     }
-    Ok(if report.errors() > 0 { ExitCode::from(1) } else { ExitCode::SUCCESS })
+    Ok(if report.errors() > 0 {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 /// The human form of a check report: every problem, the counts, the verdict.
@@ -205,10 +214,19 @@ fn stats(args: StatsArgs) -> anyhow::Result<ExitCode> {
             total: gazegate_dataset::SplitSummary,
             size_bin_edges: &'a [f32],
         }
-        let stats = Stats { names: &report.names, splits: &report.splits, total: report.total(), size_bin_edges: &gazegate_dataset::SIZE_BIN_EDGES };
+        let stats = Stats {
+            names: &report.names,
+            splits: &report.splits,
+            total: report.total(),
+            size_bin_edges: &gazegate_dataset::SIZE_BIN_EDGES,
+        };
         println!("{}", serde_json::to_string_pretty(&stats)?);
     } else {
-        print!("{}\n{}", summary_table(&report), size_histogram_text(&report));
+        print!(
+            "{}\n{}",
+            summary_table(&report),
+            size_histogram_text(&report)
+        );
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -223,7 +241,8 @@ fn synth(args: SynthArgs) -> anyhow::Result<ExitCode> {
         ..Default::default()
     };
     let bar = indicatif::ProgressBar::new(args.images as u64).with_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} images {per_sec} {eta}").expect("valid template"),
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} images {per_sec} {eta}")
+            .expect("valid template"),
     );
     let started = std::time::Instant::now();
     let summary = synthesize(&config, &args.out, &|done| bar.set_position(done as u64))?;
@@ -247,14 +266,16 @@ fn synth(args: SynthArgs) -> anyhow::Result<ExitCode> {
 fn record(args: RecordArgs) -> anyhow::Result<ExitCode> {
     use gazegate_dataset::synth::recording::{RecordingConfig, record};
     let events = gazegate_controller::StoopTask::default().events();
-    let mut config = RecordingConfig::pick_and_place(events.grasp_s, events.release_s, events.end_s, args.eye_s);
+    let mut config =
+        RecordingConfig::pick_and_place(events.grasp_s, events.release_s, events.end_s, args.eye_s);
     config.seed = args.seed;
     (config.width, config.height) = args.imgsz;
     config.fps = args.fps;
     config.gaze_hz = args.gaze_hz;
     let total = (config.duration_s() * config.fps) as u64;
     let bar = indicatif::ProgressBar::new(total).with_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {per_sec} {eta}").expect("valid template"),
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {per_sec} {eta}")
+            .expect("valid template"),
     );
     let summary = record(&config, &args.out, &|done| bar.set_position(done as u64))?;
     bar.finish_and_clear();
@@ -283,9 +304,16 @@ fn import(args: ImportCocoArgs) -> anyhow::Result<ExitCode> {
         done.skipped_empty
     );
     for c in &done.categories {
-        println!("  COCO category {} -> class {} ({})", c.coco_id, c.class, c.name);
+        println!(
+            "  COCO category {} -> class {} ({})",
+            c.coco_id, c.class, c.name
+        );
     }
-    println!("wrote {} and {}", done.data_yaml.display(), args.out.join("category_map.json").display());
+    println!(
+        "wrote {} and {}",
+        done.data_yaml.display(),
+        args.out.join("category_map.json").display()
+    );
     Ok(ExitCode::SUCCESS)
 }
 
@@ -303,9 +331,18 @@ fn preview(args: PreviewArgs) -> anyhow::Result<ExitCode> {
     for p in &skipped {
         eprintln!("skipped: {p}");
     }
-    let mosaic = if args.no_mosaic { Mosaic::Off } else { Mosaic::On };
+    let mosaic = if args.no_mosaic {
+        Mosaic::Off
+    } else {
+        Mosaic::On
+    };
     let n = write_preview(&loader, &data.names, args.count, 0, mosaic, &args.out)
         .with_context(|| format!("writing the preview {}", args.out.display()))?;
-    println!("wrote {} ({n} samples at {}x{})", args.out.display(), args.imgsz, args.imgsz);
+    println!(
+        "wrote {} ({n} samples at {}x{})",
+        args.out.display(),
+        args.imgsz,
+        args.imgsz
+    );
     Ok(ExitCode::SUCCESS)
 }

@@ -13,11 +13,11 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
-use gazegate_dataset::{
-    AugmentConfig, DataConfig, ImageCheck, Loader, LoaderConfig, Mosaic, Split, SynthConfig, check_dataset,
-    size_histogram_text, summary_table, synthesize, write_preview,
-};
 use gazegate_controller::METRIC_COLUMNS;
+use gazegate_dataset::{
+    AugmentConfig, DataConfig, ImageCheck, Loader, LoaderConfig, Mosaic, Split, SynthConfig,
+    check_dataset, size_histogram_text, summary_table, synthesize, write_preview,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 
 mod live;
@@ -49,14 +49,16 @@ pub struct DemoArgs {
 
 /// yolov9-t (2 classes, f16) trained from scratch on `gazegate dataset synth` scenes by `gazegate
 /// train`; how, and what it scores, is in `assets/pretrained/README.md`.
-pub(crate) const PRETRAINED: &[u8] = include_bytes!("../../assets/pretrained/yolov9t-synth.safetensors");
+pub(crate) const PRETRAINED: &[u8] =
+    include_bytes!("../../assets/pretrained/yolov9t-synth.safetensors");
 
 /// Run the demo.
 pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
     let started = Instant::now();
     if let Some(w) = &args.weights {
         // A bad checkpoint should fail now, not after minutes of synthesis at the training stage.
-        gazegate_models::read_checkpoint(w).with_context(|| format!("--weights {}", w.display()))?;
+        gazegate_models::read_checkpoint(w)
+            .with_context(|| format!("--weights {}", w.display()))?;
     }
     prepare_out(&args.out)?;
     let images = if args.quick { 150 } else { 600 };
@@ -64,38 +66,70 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
 
     stage(1, "synthesizing egocentric pick-and-place scenes");
     let bar = ProgressBar::new(images as u64).with_style(
-        ProgressStyle::with_template("      {bar:40} {pos}/{len} images {per_sec}").expect("valid template"),
+        ProgressStyle::with_template("      {bar:40} {pos}/{len} images {per_sec}")
+            .expect("valid template"),
     );
     let synth = synthesize(
-        &SynthConfig { images, seed: args.seed, width: 640, height: 480, ..Default::default() },
+        &SynthConfig {
+            images,
+            seed: args.seed,
+            width: 640,
+            height: 480,
+            ..Default::default()
+        },
         &data_dir,
         &|done| bar.set_position(done as u64),
     )?;
     bar.finish_and_clear();
     println!(
         "      {} images ({} train, {} val), {} grasped and {} not-grasped boxes, gaze on a box in {} frames",
-        synth.images, synth.train_images, synth.val_images, synth.boxes_per_class[0], synth.boxes_per_class[1], synth.gaze_on_box
+        synth.images,
+        synth.train_images,
+        synth.val_images,
+        synth.boxes_per_class[0],
+        synth.boxes_per_class[1],
+        synth.gaze_on_box
     );
 
-    stage(2, "checking the dataset (every image decoded, every label line parsed)");
+    stage(
+        2,
+        "checking the dataset (every image decoded, every label line parsed)",
+    );
     let data = DataConfig::load(data_dir.join("data.yaml"))?;
     let report = check_dataset(&data, ImageCheck::Decode)?;
     let check_text = crate::cli::dataset::check_text(&report);
     gazegate_report::write_atomic(args.out.join("check.txt"), &check_text)?;
     print_indented(&summary_table(&report));
-    println!("      {} errors, {} warnings", report.errors(), report.warnings());
+    println!(
+        "      {} errors, {} warnings",
+        report.errors(),
+        report.warnings()
+    );
     if report.errors() > 0 {
-        bail!("the synthetic dataset has errors: see {}", args.out.join("check.txt").display());
+        bail!(
+            "the synthetic dataset has errors: see {}",
+            args.out.join("check.txt").display()
+        );
     }
 
     stage(3, "dataset statistics");
     print_indented(&size_histogram_text(&report));
 
-    stage(4, "loader preview (mosaic + affine + HSV + flip, as training sees it)");
-    let config = LoaderConfig { imgsz: 320, batch_size: 16, seed: args.seed, augment: Some(AugmentConfig::default()), ..Default::default() };
+    stage(
+        4,
+        "loader preview (mosaic + affine + HSV + flip, as training sees it)",
+    );
+    let config = LoaderConfig {
+        imgsz: 320,
+        batch_size: 16,
+        seed: args.seed,
+        augment: Some(AugmentConfig::default()),
+        ..Default::default()
+    };
     let (loader, _) = Loader::from_split(&data, Split::Train, config)?;
     let preview = args.out.join("preview.png");
-    write_preview(&loader, &data.names, 16, 0, Mosaic::On, &preview).context("writing the preview")?;
+    write_preview(&loader, &data.names, 16, 0, Mosaic::On, &preview)
+        .context("writing the preview")?;
     println!("      wrote {}", preview.display());
 
     let plan = Plan::new(args.quick);
@@ -113,12 +147,31 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
         None => "training yolov9-t from scratch".to_string(),
         Some(w) => format!("fine-tuning {}", w.display()),
     };
-    stage(5, &format!("{what} ({} epochs at {} px)", plan.epochs, plan.imgsz));
+    stage(
+        5,
+        &format!("{what} ({} epochs at {} px)", plan.epochs, plan.imgsz),
+    );
     let data_yaml = data_dir.join("data.yaml");
     let seed = args.seed.to_string();
     let (imgsz, epochs) = (plan.imgsz.to_string(), plan.epochs.to_string());
     let project = args.out.to_string_lossy().into_owned();
-    let mut train_args = vec![path(&data_yaml), "--epochs", &epochs, "--imgsz", &imgsz, "--batch", "8", "--project", &project, "--name", "train", "--seed", &seed, "--close-mosaic", "1"];
+    let mut train_args = vec![
+        path(&data_yaml),
+        "--epochs",
+        &epochs,
+        "--imgsz",
+        &imgsz,
+        "--batch",
+        "8",
+        "--project",
+        &project,
+        "--name",
+        "train",
+        "--seed",
+        &seed,
+        "--close-mosaic",
+        "1",
+    ];
     if let Some(w) = &start {
         train_args.extend(["--weights", path(w)]);
     }
@@ -129,7 +182,16 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
     let eval_dir = args.out.join("eval");
     invoke::<crate::cli::eval::EvalArgs>(
         "eval",
-        &["--weights", path(&best), "--data", path(&data_yaml), "--imgsz", &imgsz, "--out", path(&eval_dir)],
+        &[
+            "--weights",
+            path(&best),
+            "--data",
+            path(&data_yaml),
+            "--imgsz",
+            &imgsz,
+            "--out",
+            path(&eval_dir),
+        ],
         crate::cli::eval::run,
     )?;
 
@@ -137,11 +199,24 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
     let onnx = args.out.join("model.onnx");
     invoke::<crate::cli::export::ExportArgs>(
         "export",
-        &["--weights", path(&best), "--imgsz", &imgsz, "--dynamic", "--names", &gazegate_dataset::SYNTH_NAMES.join(","), "--out", path(&onnx)],
+        &[
+            "--weights",
+            path(&best),
+            "--imgsz",
+            &imgsz,
+            "--dynamic",
+            "--names",
+            &gazegate_dataset::SYNTH_NAMES.join(","),
+            "--out",
+            path(&onnx),
+        ],
         crate::cli::export::run,
     )?;
 
-    stage(8, "recording a synthetic pick-and-place session (frames at 25 fps, gaze at 50 Hz)");
+    stage(
+        8,
+        "recording a synthetic pick-and-place session (frames at 25 fps, gaze at 50 Hz)",
+    );
     let recording = args.out.join("recording");
     invoke::<crate::cli::dataset::RecordArgs>(
         "dataset record",
@@ -149,19 +224,33 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
         |a| crate::cli::dataset::run(crate::cli::dataset::DatasetCommand::Record(a)),
     )?;
 
-    stage(9, "the gate service on loopback: the recording streamed through gRPC, the controller following its decisions");
+    stage(
+        9,
+        "the gate service on loopback: the recording streamed through gRPC, the controller following its decisions",
+    );
     let live_dir = args.out.join("live");
     live_stage(&onnx, &recording, &live_dir)?;
 
-    stage(10, "simulating the stooping task: EC2 (posture only) vs EC3 with the scripted gate, swept over gate latency and dropout");
+    stage(
+        10,
+        "simulating the stooping task: EC2 (posture only) vs EC3 with the scripted gate, swept over gate latency and dropout",
+    );
     let sim_dir = args.out.join("sim");
-    invoke::<crate::cli::sim::SimArgs>("sim", &["--out", path(&sim_dir), "--sweep"], crate::cli::sim::run)?;
+    invoke::<crate::cli::sim::SimArgs>(
+        "sim",
+        &["--out", path(&sim_dir), "--sweep"],
+        crate::cli::sim::run,
+    )?;
 
     stage(11, "writing the report");
     let index = write_report(&args.out, &eval_dir, &train_dir, &live_dir, &sim_dir)?;
     println!("      wrote {}", index.display());
 
-    println!("\ndone in {:.1} s; everything is in {}", started.elapsed().as_secs_f64(), args.out.display());
+    println!(
+        "\ndone in {:.1} s; everything is in {}",
+        started.elapsed().as_secs_f64(),
+        args.out.display()
+    );
     Ok(ExitCode::SUCCESS)
 }
 
@@ -170,17 +259,30 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
 fn live_stage(onnx: &Path, recording: &Path, dir: &Path) -> anyhow::Result<()> {
     use gazegate_controller::{Condition, SimSetup, simulate, write_outputs};
     let setup = SimSetup::default();
-    println!("      one session, {} s of frames at 25 fps and gaze at 50 Hz, the 1 kHz loop on the wall clock", setup.task.events().end_s);
+    println!(
+        "      one session, {} s of frames at 25 fps and gaze at 50 Hz, the 1 kHz loop on the wall clock",
+        setup.task.events().end_s
+    );
     let live = live::run(onnx, recording, &setup)?;
     std::fs::create_dir_all(dir)?;
     crate::cli::replay::timeline::write_csv(&live.timeline, &dir.join("timeline.csv"))?;
-    crate::cli::replay::timeline::write_png(&live.timeline, "the demo recording through the service", &dir.join("timeline.png"))?;
+    crate::cli::replay::timeline::write_png(
+        &live.timeline,
+        "the demo recording through the service",
+        &dir.join("timeline.png"),
+    )?;
     let runs = [simulate(&setup, Condition::Ec2)?, live.run];
     write_outputs(dir, &runs)?;
     let [ec2, ec3] = &runs;
     let (rising, falling) = live.timeline.edges();
     let events = setup.task.events();
-    let on_at: Vec<f64> = live.timeline.rows.iter().filter(|r| r.decision.gate() == gazegate_api::v1::GateLevel::On).map(|r| r.decision.timestamp_s).collect();
+    let on_at: Vec<f64> = live
+        .timeline
+        .rows
+        .iter()
+        .filter(|r| r.decision.gate() == gazegate_api::v1::GateLevel::On)
+        .map(|r| r.decision.timestamp_s)
+        .collect();
     let metrics = serde_json::json!({
         "task": { "grasp_s": events.grasp_s, "release_s": events.release_s, "end_s": events.end_s },
         "service": {
@@ -199,19 +301,34 @@ fn live_stage(onnx: &Path, recording: &Path, dir: &Path) -> anyhow::Result<()> {
         "ec2": ec2.metrics,
         "ec3_live": ec3.metrics,
     });
-    gazegate_report::write_atomic(dir.join("metrics.json"), serde_json::to_string_pretty(&metrics)? + "\n")?;
-    let lag = |r: &gazegate_controller::SimRun| r.metrics.grasp_to_assistance_lag_s.map_or("never".to_string(), |l| format!("{l:.3} s"));
+    gazegate_report::write_atomic(
+        dir.join("metrics.json"),
+        serde_json::to_string_pretty(&metrics)? + "\n",
+    )?;
+    let lag = |r: &gazegate_controller::SimRun| {
+        r.metrics
+            .grasp_to_assistance_lag_s
+            .map_or("never".to_string(), |l| format!("{l:.3} s"))
+    };
     println!(
         "      service: {} frames, {rising} rising / {falling} falling edges, mean latency {:.1} ms; controller heard {} decisions",
         live.timeline.rows.len(),
         live.timeline.mean_latency_ms(),
         live.decisions_heard
     );
-    println!("      grasp -> assistance lag: EC2 {}, EC3 (served gate) {}", lag(ec2), lag(ec3));
+    println!(
+        "      grasp -> assistance lag: EC2 {}, EC3 (served gate) {}",
+        lag(ec2),
+        lag(ec3)
+    );
     let m = &ec3.metrics;
     println!(
         "      EC3 (served gate): premature box assistance {} times, {:.3} s; late release {:.3} s; lift user torque peak {:.1} N m (EC2 {:.1})",
-        m.premature_assistance_count, m.premature_assistance_s, m.late_release_s, m.lift_peak_user_nm, ec2.metrics.lift_peak_user_nm
+        m.premature_assistance_count,
+        m.premature_assistance_s,
+        m.late_release_s,
+        m.lift_peak_user_nm,
+        ec2.metrics.lift_peak_user_nm
     );
     println!("      wrote {}", dir.display());
     Ok(())
@@ -225,20 +342,37 @@ struct Plan {
 
 impl Plan {
     fn new(quick: bool) -> Self {
-        if quick { Self { epochs: 2, imgsz: 192 } } else { Self { epochs: 5, imgsz: 256 } }
+        if quick {
+            Self {
+                epochs: 2,
+                imgsz: 192,
+            }
+        } else {
+            Self {
+                epochs: 5,
+                imgsz: 256,
+            }
+        }
     }
 }
 
 fn path(p: &Path) -> &str {
-    p.to_str().expect("demo paths are UTF-8 (they are built from --out)")
+    p.to_str()
+        .expect("demo paths are UTF-8 (they are built from --out)")
 }
 
 /// Run subcommand `name` with `argv`, exactly as `gazegate <name> <argv>` would, after printing
 /// that command line.
-fn invoke<A: clap::Args>(name: &str, argv: &[&str], run: impl FnOnce(A) -> anyhow::Result<ExitCode>) -> anyhow::Result<()> {
+fn invoke<A: clap::Args>(
+    name: &str,
+    argv: &[&str],
+    run: impl FnOnce(A) -> anyhow::Result<ExitCode>,
+) -> anyhow::Result<()> {
     println!("      $ gazegate {name} {}", argv.join(" "));
     let command = A::augment_args(clap::Command::new("gazegate").no_binary_name(true));
-    let matches = command.try_get_matches_from(argv).with_context(|| format!("the demo's `{name}` arguments"))?;
+    let matches = command
+        .try_get_matches_from(argv)
+        .with_context(|| format!("the demo's `{name}` arguments"))?;
     let args = A::from_arg_matches(&matches)?;
     let code = run(args)?;
     if code != ExitCode::SUCCESS {
@@ -248,16 +382,34 @@ fn invoke<A: clap::Args>(name: &str, argv: &[&str], run: impl FnOnce(A) -> anyho
 }
 
 /// `report/index.html`: every table and figure of the run in one self-contained page.
-fn write_report(out: &Path, eval_dir: &Path, train_dir: &Path, live_dir: &Path, sim_dir: &Path) -> anyhow::Result<PathBuf> {
+fn write_report(
+    out: &Path,
+    eval_dir: &Path,
+    train_dir: &Path,
+    live_dir: &Path,
+    sim_dir: &Path,
+) -> anyhow::Result<PathBuf> {
     use gazegate_report::html::HtmlReport;
     let mut report = HtmlReport::new("gazegate demo");
-    report.section("Dataset").preformatted(std::fs::read_to_string(out.join("check.txt"))?).figure(&out.join("preview.png"), "Loader output as training sees it")?;
+    report
+        .section("Dataset")
+        .preformatted(std::fs::read_to_string(out.join("check.txt"))?)
+        .figure(
+            &out.join("preview.png"),
+            "Loader output as training sees it",
+        )?;
     let train = report.section("Training");
     train.preformatted(std::fs::read_to_string(train_dir.join("results.csv"))?);
-    train.figure(&train_dir.join("results.png"), "Losses and metrics per epoch")?;
+    train.figure(
+        &train_dir.join("results.png"),
+        "Losses and metrics per epoch",
+    )?;
     let eval = report.section("Evaluation (held-out split)");
-    let metrics: serde_json::Value = serde_json::from_slice(&std::fs::read(eval_dir.join("metrics.json"))?)?;
-    eval.preformatted(serde_json::to_string_pretty(&metrics["metrics"]["mean"]).unwrap_or_default());
+    let metrics: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(eval_dir.join("metrics.json"))?)?;
+    eval.preformatted(
+        serde_json::to_string_pretty(&metrics["metrics"]["mean"]).unwrap_or_default(),
+    );
     for (file, caption) in [
         ("PR_curve.png", "Precision-recall curve"),
         ("F1_curve.png", "F1 against confidence"),
@@ -265,22 +417,48 @@ fn write_report(out: &Path, eval_dir: &Path, train_dir: &Path, live_dir: &Path, 
     ] {
         eval.figure(&eval_dir.join(file), caption)?;
     }
-    let live = report.section("Live: the gate service and the controller's client (EC2 vs EC3 with the served gate)");
-    let live_metrics: serde_json::Value = serde_json::from_slice(&std::fs::read(live_dir.join("metrics.json"))?)?;
-    live.table(&METRIC_COLUMNS, controller_rows(&live_metrics, &[("EC2 (simulated)", "ec2"), ("EC3 (served gate)", "ec3_live")])?);
+    let live = report.section(
+        "Live: the gate service and the controller's client (EC2 vs EC3 with the served gate)",
+    );
+    let live_metrics: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(live_dir.join("metrics.json"))?)?;
+    live.table(
+        &METRIC_COLUMNS,
+        controller_rows(
+            &live_metrics,
+            &[
+                ("EC2 (simulated)", "ec2"),
+                ("EC3 (served gate)", "ec3_live"),
+            ],
+        )?,
+    );
     live.preformatted(serde_json::to_string_pretty(&live_metrics["service"]).unwrap_or_default());
-    live.figure(&live_dir.join("timeline.png"), "Gate timeline of the streamed recording: gaze hits, r_on, r_off, gate")?;
-    live.figure(&live_dir.join("stooping.png"), "EC2 (simulated) against EC3 driven live by the service's decisions")?;
+    live.figure(
+        &live_dir.join("timeline.png"),
+        "Gate timeline of the streamed recording: gaze hits, r_on, r_off, gate",
+    )?;
+    live.figure(
+        &live_dir.join("stooping.png"),
+        "EC2 (simulated) against EC3 driven live by the service's decisions",
+    )?;
     let sim = report.section("Controller: EC2 vs EC3 with the scripted gate (reference)");
-    let sim_metrics: serde_json::Value = serde_json::from_slice(&std::fs::read(sim_dir.join("metrics.json"))?)?;
-    sim.table(&METRIC_COLUMNS, controller_rows(&sim_metrics, &[("EC2", "ec2"), ("EC3", "ec3")])?);
-    let sweep: gazegate_controller::SweepReport = serde_json::from_slice(&std::fs::read(sim_dir.join("sweep.json"))?)?;
+    let sim_metrics: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(sim_dir.join("metrics.json"))?)?;
+    sim.table(
+        &METRIC_COLUMNS,
+        controller_rows(&sim_metrics, &[("EC2", "ec2"), ("EC3", "ec3")])?,
+    );
+    let sweep: gazegate_controller::SweepReport =
+        serde_json::from_slice(&std::fs::read(sim_dir.join("sweep.json"))?)?;
     let (header, rows) = sweep.table();
     let header: Vec<&str> = header.iter().map(String::as_str).collect();
     sim.paragraph("EC3 with the scripted gate at each latency and fraction of lost decisions:");
     sim.table(&header, rows);
     sim.paragraph(sweep.break_even_lines().join("; "));
-    sim.figure(&sim_dir.join("stooping.png"), "Trunk angle, gravity torques and assistance")?;
+    sim.figure(
+        &sim_dir.join("stooping.png"),
+        "Trunk angle, gravity torques and assistance",
+    )?;
     let dir = out.join("report");
     std::fs::create_dir_all(&dir)?;
     let index = dir.join("index.html");
@@ -289,10 +467,15 @@ fn write_report(out: &Path, eval_dir: &Path, train_dir: &Path, live_dir: &Path, 
 }
 
 /// The controller table's rows for the runs named `(label, key)` in a `metrics.json`.
-fn controller_rows(metrics: &serde_json::Value, runs: &[(&str, &str)]) -> anyhow::Result<Vec<Vec<String>>> {
+fn controller_rows(
+    metrics: &serde_json::Value,
+    runs: &[(&str, &str)],
+) -> anyhow::Result<Vec<Vec<String>>> {
     runs.iter()
         .map(|(label, key)| {
-            let m: gazegate_controller::SimMetrics = serde_json::from_value(metrics[key].clone()).with_context(|| format!("metrics.json: {key}"))?;
+            let m: gazegate_controller::SimMetrics =
+                serde_json::from_value(metrics[key].clone())
+                    .with_context(|| format!("metrics.json: {key}"))?;
             Ok(gazegate_controller::metric_row(label, &m))
         })
         .collect()
@@ -313,11 +496,18 @@ fn prepare_out(out: &Path) -> anyhow::Result<()> {
     if out.exists() {
         let foreign = std::fs::read_dir(out)?.next().is_some() && !out.join(MARKER).exists();
         if foreign {
-            bail!("{} exists and was not written by the demo; choose another --out", out.display());
+            bail!(
+                "{} exists and was not written by the demo; choose another --out",
+                out.display()
+            );
         }
-        std::fs::remove_dir_all(out).with_context(|| format!("clearing the previous demo output {}", out.display()))?;
+        std::fs::remove_dir_all(out)
+            .with_context(|| format!("clearing the previous demo output {}", out.display()))?;
     }
     std::fs::create_dir_all(out)?;
-    std::fs::write(out.join(MARKER), "written by `gazegate demo`; the next run replaces this folder\n")?;
+    std::fs::write(
+        out.join(MARKER),
+        "written by `gazegate demo`; the next run replaces this folder\n",
+    )?;
     Ok(())
 }

@@ -95,10 +95,18 @@ trait EvalModel {
 
 /// Whether each image's picture lies inside the centred `[h, w]` window of the `s` x `s`
 /// letterboxed input (then the window is exactly that rectangle's own letterbox).
-fn check_fits_window(letterboxes: &[Letterbox], sources: &[PathBuf], s: usize, [h, w]: [usize; 2]) -> anyhow::Result<()> {
+fn check_fits_window(
+    letterboxes: &[Letterbox],
+    sources: &[PathBuf],
+    s: usize,
+    [h, w]: [usize; 2],
+) -> anyhow::Result<()> {
     let (oy, ox) = (((s - h) / 2) as f32, ((s - w) / 2) as f32);
     for (lb, src) in letterboxes.iter().zip(sources) {
-        let inside = lb.pad_x >= ox && lb.pad_x + lb.new_width as f32 <= ox + w as f32 && lb.pad_y >= oy && lb.pad_y + lb.new_height as f32 <= oy + h as f32;
+        let inside = lb.pad_x >= ox
+            && lb.pad_x + lb.new_width as f32 <= ox + w as f32
+            && lb.pad_y >= oy
+            && lb.pad_y + lb.new_height as f32 <= oy + h as f32;
         if !inside {
             bail!(
                 "{}: a {}x{} image does not fit the model's {w}x{h} input (its letterbox in {s}x{s} reaches outside the centred {w}x{h}); evaluate on frames of the aspect ratio the model was exported for",
@@ -125,7 +133,11 @@ impl BurnDetector {
         let (model, _report) = YoloV9::from_checkpoint(&ckpt, None, &device)?;
         let name = format!("{} from {}", describe(model.config()), path.display());
         // The inference form: BatchNorm folded and RepConvN merged (Ultralytics fuses for val).
-        Ok(Self { model: model.fuse(), device, name })
+        Ok(Self {
+            model: model.fuse(),
+            device,
+            name,
+        })
     }
 }
 
@@ -148,7 +160,11 @@ impl EvalModel for BurnDetector {
         let x = Tensor::<1>::from_floats(images, &self.device).reshape(shape);
         let y = self.model.valid().forward(x);
         let (_, head) = HeadShape::from_dims(&y.dims())?;
-        let values = y.into_data().convert::<f32>().try_into_vec::<f32>().map_err(|e| anyhow::anyhow!("model output: {e:?}"))?;
+        let values = y
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .map_err(|e| anyhow::anyhow!("model output: {e:?}"))?;
         Ok((values, head))
     }
 }
@@ -161,7 +177,13 @@ struct OnnxDetector {
 impl EvalModel for OnnxDetector {
     fn describe(&self) -> String {
         let info = self.detector.info();
-        format!("ONNX {} ({} classes, input {}x{})", info.path.display(), info.classes, info.imgsz[1], info.imgsz[0])
+        format!(
+            "ONNX {} ({} classes, input {}x{})",
+            info.path.display(),
+            info.classes,
+            info.imgsz[1],
+            info.imgsz[0]
+        )
     }
 
     fn classes(&self) -> usize {
@@ -195,8 +217,12 @@ impl EvalModel for OnnxDetector {
         let (mut values, dims) = self.detector.run_raw(&window, n)?;
         let (_, head) = HeadShape::from_dims(&dims)?;
         for image in values.chunks_exact_mut((4 + head.classes) * head.anchors) {
-            image[..head.anchors].iter_mut().for_each(|cx| *cx += ox as f32);
-            image[head.anchors..2 * head.anchors].iter_mut().for_each(|cy| *cy += oy as f32);
+            image[..head.anchors]
+                .iter_mut()
+                .for_each(|cx| *cx += ox as f32);
+            image[head.anchors..2 * head.anchors]
+                .iter_mut()
+                .for_each(|cy| *cy += oy as f32);
         }
         Ok((values, head))
     }
@@ -211,19 +237,32 @@ impl EvalModel for OnnxDetector {
 /// (a rectangular ONNX model's long side: [`OnnxDetector::run`] takes its window of the square).
 fn open_model(args: &EvalArgs) -> anyhow::Result<(Box<dyn EvalModel>, PathBuf, u32)> {
     if let Some(path) = &args.model {
-        let config = SessionConfig { intra_threads: args.threads.max(1), ..SessionConfig::default() };
+        let config = SessionConfig {
+            intra_threads: args.threads.max(1),
+            ..SessionConfig::default()
+        };
         let detector = Detector::open(path, config)?;
         let imgsz = detector.imgsz();
         if let Some(asked) = args.imgsz
             && asked != imgsz
         {
             let [h, w] = detector.info().imgsz;
-            bail!("--imgsz {asked}: the model {} was exported for {w}x{h}", path.display());
+            bail!(
+                "--imgsz {asked}: the model {} was exported for {w}x{h}",
+                path.display()
+            );
         }
         return Ok((Box::new(OnnxDetector { detector }), path.clone(), imgsz));
     }
-    let path = args.weights.as_ref().expect("clap requires --model or --weights");
-    Ok((Box::new(BurnDetector::load(path)?), path.clone(), args.imgsz.unwrap_or(640)))
+    let path = args
+        .weights
+        .as_ref()
+        .expect("clap requires --model or --weights");
+    Ok((
+        Box::new(BurnDetector::load(path)?),
+        path.clone(),
+        args.imgsz.unwrap_or(640),
+    ))
 }
 
 /// Milliseconds per image of each stage, like Ultralytics' speed line.
@@ -258,15 +297,26 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
         bail!("--imgsz {imgsz}: must be a positive multiple of 32 (the largest stride)");
     }
     ensure!(args.batch > 0, "--batch must be at least 1");
-    let post = PostprocessConfig::validation().with_conf(args.conf).with_iou(args.iou);
-    let post = PostprocessConfig { max_det: args.max_det, ..post };
+    let post = PostprocessConfig::validation()
+        .with_conf(args.conf)
+        .with_iou(args.iou);
+    let post = PostprocessConfig {
+        max_det: args.max_det,
+        ..post
+    };
     let mut postprocessor = Postprocessor::new(post)?;
 
     let data = DataConfig::load(&args.data)?;
     let (mut detector, model_path, imgsz) = open_model(&args)?;
     check_classes(&data, detector.as_ref(), &model_path)?;
 
-    let config = LoaderConfig { imgsz, batch_size: args.batch, shuffle: false, augment: None, ..LoaderConfig::default() };
+    let config = LoaderConfig {
+        imgsz,
+        batch_size: args.batch,
+        shuffle: false,
+        augment: None,
+        ..LoaderConfig::default()
+    };
     let (loader, skipped) = Loader::from_split(&data, args.split, config)?;
     for p in &skipped {
         eprintln!("warning: skipped {}", p);
@@ -277,8 +327,15 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     };
     let mut metrics = DetectionMetrics::new(data.names.clone()).with_convention(convention);
 
-    let bar = if args.json { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(loader.len() as u64) };
-    bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} images {per_sec} {eta}").expect("valid template"));
+    let bar = if args.json {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(loader.len() as u64)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} images {per_sec} {eta}")
+            .expect("valid template"),
+    );
     let (mut load, mut infer, mut postprocess) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);
     let mut predictions = String::new();
     let mut waited = Instant::now();
@@ -293,10 +350,13 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
         let (head, shape) = detector.run(&batch.images, batch.shape)?;
         infer += started.elapsed();
         let started = Instant::now();
-        let detections = postprocessor.run_batch(&head, batch.shape[0], shape, Some(&letterboxes))?;
+        let detections =
+            postprocessor.run_batch(&head, batch.shape[0], shape, Some(&letterboxes))?;
         postprocess += started.elapsed();
         for (i, dets) in detections.iter().enumerate() {
-            metrics.add(dets, &batch_ground_truth(&batch, i)).with_context(|| batch.sources[i].display().to_string())?;
+            metrics
+                .add(dets, &batch_ground_truth(&batch, i))
+                .with_context(|| batch.sources[i].display().to_string())?;
             if args.save_predictions {
                 let line = serde_json::json!({ "file": batch.sources[i], "detections": dets });
                 predictions.push_str(&line.to_string());
@@ -316,7 +376,11 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
         imgsz,
         postprocess: *postprocessor.config(),
         skipped_images: skipped.iter().map(|p| p.to_string()).collect(),
-        speed_ms_per_image: Speed { load_ms: per_image(load), inference_ms: per_image(infer), postprocess_ms: per_image(postprocess) },
+        speed_ms_per_image: Speed {
+            load_ms: per_image(load),
+            inference_ms: per_image(infer),
+            postprocess_ms: per_image(postprocess),
+        },
         metrics: &report,
     };
     let json = serde_json::to_string_pretty(&output)?;
@@ -329,14 +393,22 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
         println!("{json}");
     } else {
         print!("{}", table(&output));
-        println!("wrote metrics.json and {} plots to {}", plots.len(), args.out.display());
+        println!(
+            "wrote metrics.json and {} plots to {}",
+            plots.len(),
+            args.out.display()
+        );
     }
     Ok(ExitCode::SUCCESS)
 }
 
 /// A dataset must name exactly the classes the model predicts (by count, and by name when the
 /// model file carries names).
-fn check_classes(data: &DataConfig, detector: &dyn EvalModel, model_path: &Path) -> anyhow::Result<()> {
+fn check_classes(
+    data: &DataConfig,
+    detector: &dyn EvalModel,
+    model_path: &Path,
+) -> anyhow::Result<()> {
     if data.nc() != detector.classes() {
         bail!(
             "{}: the dataset has {} classes ({}) but the model {} predicts {}",
@@ -367,7 +439,14 @@ fn letterboxes(batch: &Batch) -> anyhow::Result<Vec<Letterbox>> {
         .letterboxes
         .iter()
         .zip(&batch.sources)
-        .map(|(lb, src)| lb.with_context(|| format!("{}: the loader gave no letterbox (not a validation batch)", src.display())))
+        .map(|(lb, src)| {
+            lb.with_context(|| {
+                format!(
+                    "{}: the loader gave no letterbox (not a validation batch)",
+                    src.display()
+                )
+            })
+        })
         .collect()
 }
 
@@ -376,10 +455,32 @@ fn table(out: &EvalOutput<'_>) -> String {
     use std::fmt::Write;
     let r = out.metrics;
     let mut s = String::new();
-    let _ = writeln!(s, "{} on {} ({} split): {} images, {} instances", out.model, out.data.display(), out.split, r.images, r.instances);
-    let _ = writeln!(s, "confidence maximizing the mean F1: {:.3}", r.best_confidence);
-    let width = r.names.iter().map(|n| n.chars().count()).max().unwrap_or(0).max("macro average".len());
-    let _ = writeln!(s, "{:<width$}  {:>7} {:>9}  {:>6} {:>6} {:>6}  {:>6} {:>9}", "class", "images", "instances", "P", "R", "F1", "mAP50", "mAP50-95");
+    let _ = writeln!(
+        s,
+        "{} on {} ({} split): {} images, {} instances",
+        out.model,
+        out.data.display(),
+        out.split,
+        r.images,
+        r.instances
+    );
+    let _ = writeln!(
+        s,
+        "confidence maximizing the mean F1: {:.3}",
+        r.best_confidence
+    );
+    let width = r
+        .names
+        .iter()
+        .map(|n| n.chars().count())
+        .max()
+        .unwrap_or(0)
+        .max("macro average".len());
+    let _ = writeln!(
+        s,
+        "{:<width$}  {:>7} {:>9}  {:>6} {:>6} {:>6}  {:>6} {:>9}",
+        "class", "images", "instances", "P", "R", "F1", "mAP50", "mAP50-95"
+    );
     for c in &r.classes {
         let _ = writeln!(
             s,
@@ -388,11 +489,23 @@ fn table(out: &EvalOutput<'_>) -> String {
         );
     }
     let m = &r.mean;
-    let _ = writeln!(s, "{:<width$}  {:>7} {:>9}  {:>6.3} {:>6.3} {:>6.3}  {:>6.3} {:>9.3}", "macro average", r.images, r.instances, m.precision, m.recall, m.f1, m.map50, m.map50_95);
+    let _ = writeln!(
+        s,
+        "{:<width$}  {:>7} {:>9}  {:>6.3} {:>6.3} {:>6.3}  {:>6.3} {:>9.3}",
+        "macro average", r.images, r.instances, m.precision, m.recall, m.f1, m.map50, m.map50_95
+    );
     for &c in &r.classes_without_labels {
-        let _ = writeln!(s, "{:<width$}  no labels in this split: left out of the averages", r.names[c]);
+        let _ = writeln!(
+            s,
+            "{:<width$}  no labels in this split: left out of the averages",
+            r.names[c]
+        );
     }
     let sp = &out.speed_ms_per_image;
-    let _ = writeln!(s, "speed per image: {:.1} ms loading, {:.1} ms inference, {:.2} ms post-processing", sp.load_ms, sp.inference_ms, sp.postprocess_ms);
+    let _ = writeln!(
+        s,
+        "speed per image: {:.1} ms loading, {:.1} ms inference, {:.2} ms post-processing",
+        sp.load_ms, sp.inference_ms, sp.postprocess_ms
+    );
     s
 }

@@ -48,37 +48,68 @@ pub struct ExportArgs {
 
 /// Run `gazegate export`.
 pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
-    let default_out = if args.int8 { format!("{}-int8.onnx", args.weights.with_extension("").display()) } else { args.weights.with_extension("onnx").display().to_string() };
-    let out = args.out.clone().unwrap_or_else(|| PathBuf::from(default_out));
+    let default_out = if args.int8 {
+        format!("{}-int8.onnx", args.weights.with_extension("").display())
+    } else {
+        args.weights.with_extension("onnx").display().to_string()
+    };
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(default_out));
     if out == args.weights {
-        anyhow::bail!("--out {} is the weights file itself; choose another name", out.display());
+        anyhow::bail!(
+            "--out {} is the weights file itself; choose another name",
+            out.display()
+        );
     }
     let imgsz = match args.imgsz[..] {
         [s] => [s, s],
         [h, w] => [h, w],
-        _ => anyhow::bail!("--imgsz {:?}: give one size (square) or two, H,W", args.imgsz),
+        _ => anyhow::bail!(
+            "--imgsz {:?}: give one size (square) or two, H,W",
+            args.imgsz
+        ),
     };
     let ckpt = read_checkpoint(&args.weights)?;
     let (model, _report) = YoloV9::from_checkpoint(&ckpt, None, &default_device())?;
     let what = describe(model.config());
-    let data = args.data.as_ref().map(gazegate_dataset::DataConfig::load).transpose()?;
+    let data = args
+        .data
+        .as_ref()
+        .map(gazegate_dataset::DataConfig::load)
+        .transpose()?;
     let names = match (&data, args.names.is_empty()) {
         (Some(d), true) => d.names.clone(),
         _ => args.names.iter().map(|n| n.trim().to_string()).collect(),
     };
     let config = ExportConfig::new(imgsz[0])
         .with_imgsz(imgsz)
-        .with_batch(if args.dynamic { Batch::Dynamic } else { Batch::Static(args.batch) })
-        .with_precision(if args.half { Precision::F16 } else { Precision::F32 })
+        .with_batch(if args.dynamic {
+            Batch::Dynamic
+        } else {
+            Batch::Static(args.batch)
+        })
+        .with_precision(if args.half {
+            Precision::F16
+        } else {
+            Precision::F32
+        })
         .with_names(names);
-    let onnx = model.to_onnx(&config).with_context(|| format!("exporting {}", args.weights.display()))?;
+    let onnx = model
+        .to_onnx(&config)
+        .with_context(|| format!("exporting {}", args.weights.display()))?;
     let mut size = onnx.bytes.len();
     match &data {
         Some(data) if args.int8 => {
             let images = calibration_images(data, args.calib_images)?;
             super::predict::ensure_onnxruntime()?;
-            let session = gazegate_infer::SessionConfig { intra_threads: 2, ..Default::default() };
-            let (bytes, report) = gazegate_infer::quantize::quantize(&onnx.bytes, &out, &images, session)?;
+            let session = gazegate_infer::SessionConfig {
+                intra_threads: 2,
+                ..Default::default()
+            };
+            let (bytes, report) =
+                gazegate_infer::quantize::quantize(&onnx.bytes, &out, &images, session)?;
             gazegate_report::write_atomic(&out, &bytes)?;
             size = bytes.len();
             println!(
@@ -94,7 +125,11 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
         _ => onnx.save(&out)?,
     }
     let [n, rows, anchors] = onnx.output_shape;
-    let batch = if n == 0 { "batch".to_string() } else { n.to_string() };
+    let batch = if n == 0 {
+        "batch".to_string()
+    } else {
+        n.to_string()
+    };
     println!(
         "{what} -> {} ({:.1} MiB, {} nodes, opset {}): images [{batch}, 3, {}, {}] -> output0 [{batch}, {rows}, {anchors}]",
         out.display(),
@@ -104,13 +139,19 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
         imgsz[0],
         imgsz[1]
     );
-    println!("names: {}", gazegate_models::export::python_names(&onnx.metadata.names));
+    println!(
+        "names: {}",
+        gazegate_models::export::python_names(&onnx.metadata.names)
+    );
     Ok(ExitCode::SUCCESS)
 }
 
 /// Up to `n` decoded images spread evenly over the train split of `data` (the validation split
 /// when there is no train image): calibrating on the split the metrics are not taken on.
-fn calibration_images(data: &gazegate_dataset::DataConfig, n: usize) -> anyhow::Result<Vec<image::RgbImage>> {
+fn calibration_images(
+    data: &gazegate_dataset::DataConfig,
+    n: usize,
+) -> anyhow::Result<Vec<image::RgbImage>> {
     use gazegate_dataset::Split;
     anyhow::ensure!(n > 0, "--calib-images must be at least 1");
     let mut files = Vec::new();
@@ -120,8 +161,17 @@ fn calibration_images(data: &gazegate_dataset::DataConfig, n: usize) -> anyhow::
             break;
         }
     }
-    anyhow::ensure!(!files.is_empty(), "{}: no images in its train or val split to calibrate --int8 on", data.yaml.display());
+    anyhow::ensure!(
+        !files.is_empty(),
+        "{}: no images in its train or val split to calibrate --int8 on",
+        data.yaml.display()
+    );
     let step = (files.len() as f64 / n as f64).max(1.0);
-    let picked: Vec<_> = (0..n.min(files.len())).map(|i| &files[(i as f64 * step) as usize]).collect();
-    picked.into_iter().map(|p| gazegate_infer::preprocess::decode(p).map_err(anyhow::Error::from)).collect()
+    let picked: Vec<_> = (0..n.min(files.len()))
+        .map(|i| &files[(i as f64 * step) as usize])
+        .collect();
+    picked
+        .into_iter()
+        .map(|p| gazegate_infer::preprocess::decode(p).map_err(anyhow::Error::from))
+        .collect()
 }

@@ -5,7 +5,9 @@ use std::process::ExitCode;
 
 use anyhow::bail;
 use gazegate_models::export::Precision;
-use gazegate_models::{HeadFlavour, Variant, YoloV9, YoloV9Config, default_device, describe, read_checkpoint};
+use gazegate_models::{
+    HeadFlavour, Variant, YoloV9, YoloV9Config, default_device, describe, read_checkpoint,
+};
 
 /// Subcommands of `gazegate model`.
 #[derive(Debug, clap::Subcommand)]
@@ -74,7 +76,10 @@ pub fn run(cmd: ModelCommand) -> anyhow::Result<ExitCode> {
 
 fn info(args: InfoArgs) -> anyhow::Result<ExitCode> {
     if args.imgsz == 0 || args.imgsz % 32 != 0 {
-        bail!("--imgsz {}: must be a positive multiple of 32 (the largest stride)", args.imgsz);
+        bail!(
+            "--imgsz {}: must be a positive multiple of 32 (the largest stride)",
+            args.imgsz
+        );
     }
     let device = default_device();
     let ckpt = match &args.weights {
@@ -82,7 +87,10 @@ fn info(args: InfoArgs) -> anyhow::Result<ExitCode> {
         None => None,
     };
     let inferred = ckpt.as_ref().and_then(|c| c.infer_config());
-    let variant = args.variant.or(inferred.as_ref().map(|c| c.variant)).unwrap_or(Variant::T);
+    let variant = args
+        .variant
+        .or(inferred.as_ref().map(|c| c.variant))
+        .unwrap_or(Variant::T);
     let nc = args.nc.or(inferred.as_ref().map(|c| c.nc)).unwrap_or(80);
     let head = match args.head {
         Some(HeadArg::Detect) => HeadFlavour::Detect,
@@ -111,15 +119,42 @@ fn info(args: InfoArgs) -> anyhow::Result<ExitCode> {
         println!("{}", serde_json::to_string_pretty(&json)?);
         return Ok(ExitCode::SUCCESS);
     }
-    println!("{:>4}  {:<12} {:>10}  {:<34} {:>16} {:>8}", "idx", "from", "params", "block", "output", "GFLOPs");
+    println!(
+        "{:>4}  {:<12} {:>10}  {:<34} {:>16} {:>8}",
+        "idx", "from", "params", "block", "output", "GFLOPs"
+    );
     for r in &table {
-        let from = r.from.iter().map(i32::to_string).collect::<Vec<_>>().join(",");
+        let from = r
+            .from
+            .iter()
+            .map(i32::to_string)
+            .collect::<Vec<_>>()
+            .join(",");
         let out = format!("{}x{}x{}", r.out[0], r.out[1], r.out[2]);
-        println!("{:>4}  {:<12} {:>10}  {:<34} {:>16} {:>8.3}", r.index, from, group(r.params), r.block, out, r.gflops);
+        println!(
+            "{:>4}  {:<12} {:>10}  {:<34} {:>16} {:>8.3}",
+            r.index,
+            from,
+            group(r.params),
+            r.block,
+            out,
+            r.gflops
+        );
     }
-    println!("{}: {} parameters, {:.2} GFLOPs at {}x{}", describe(&config), group(params), gflops, args.imgsz, args.imgsz);
+    println!(
+        "{}: {} parameters, {:.2} GFLOPs at {}x{}",
+        describe(&config),
+        group(params),
+        gflops,
+        args.imgsz,
+        args.imgsz
+    );
     if let (Some(report), Some(c)) = (&report, &ckpt) {
-        let entry = c.entry.as_deref().map(|e| format!(", entry '{e}'")).unwrap_or_default();
+        let entry = c
+            .entry
+            .as_deref()
+            .map(|e| format!(", entry '{e}'"))
+            .unwrap_or_default();
         println!("\nweights {} ({:?}{entry}):", c.path.display(), c.format);
         println!("{report}");
     }
@@ -130,12 +165,27 @@ fn convert(args: ConvertArgs) -> anyhow::Result<ExitCode> {
     let ckpt = read_checkpoint(&args.weights)?;
     let (model, report) = YoloV9::from_checkpoint(&ckpt, None, &default_device())?;
     if !report.is_exact() {
-        bail!("{}: not every tensor maps onto {}: {}", args.weights.display(), describe(model.config()), report.mismatch_summary());
+        bail!(
+            "{}: not every tensor maps onto {}: {}",
+            args.weights.display(),
+            describe(model.config()),
+            report.mismatch_summary()
+        );
     }
-    let precision = if args.half { Precision::F16 } else { Precision::F32 };
+    let precision = if args.half {
+        Precision::F16
+    } else {
+        Precision::F32
+    };
     model.save_as(&args.out, precision)?;
     let bytes = std::fs::metadata(&args.out)?.len();
-    println!("wrote {} ({}, {} parameters, {precision:?}, {:.1} MB)", args.out.display(), describe(model.config()), group(model.param_count()), bytes as f64 / 1e6);
+    println!(
+        "wrote {} ({}, {} parameters, {precision:?}, {:.1} MB)",
+        args.out.display(),
+        describe(model.config()),
+        group(model.param_count()),
+        bytes as f64 / 1e6
+    );
     Ok(ExitCode::SUCCESS)
 }
 

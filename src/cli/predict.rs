@@ -7,7 +7,9 @@ use std::process::ExitCode;
 
 use anyhow::{Context, bail};
 use burn::prelude::*;
-use gazegate_infer::{Detection, Detector, HeadShape, Letterbox, PostprocessConfig, Postprocessor, SessionConfig};
+use gazegate_infer::{
+    Detection, Detector, HeadShape, Letterbox, PostprocessConfig, Postprocessor, SessionConfig,
+};
 use gazegate_models::{YoloV9, default_device, read_checkpoint};
 use image::RgbImage;
 use serde_json::json;
@@ -53,14 +55,22 @@ pub struct PredictArgs {
 /// The two ways to run the detector.
 enum Engine {
     Onnx(Detector),
-    Burn { model: YoloV9, device: Device, imgsz: u32, names: Vec<String> },
+    Burn {
+        model: YoloV9,
+        device: Device,
+        imgsz: u32,
+        names: Vec<String>,
+    },
 }
 
 impl Engine {
     fn class_name(&self, class: usize) -> String {
         match self {
             Engine::Onnx(d) => d.info().class_name(class),
-            Engine::Burn { names, .. } => names.get(class).cloned().unwrap_or_else(|| format!("class{class}")),
+            Engine::Burn { names, .. } => names
+                .get(class)
+                .cloned()
+                .unwrap_or_else(|| format!("class{class}")),
         }
     }
 
@@ -73,17 +83,42 @@ impl Engine {
     }
 
     /// Detections for `letterboxes.len()` images prepared at [`Engine::input_size`] (NCHW `input`).
-    fn detect_prepared(&self, input: Vec<f32>, letterboxes: &[Letterbox], post: &PostprocessConfig) -> anyhow::Result<Vec<Vec<Detection>>> {
+    fn detect_prepared(
+        &self,
+        input: Vec<f32>,
+        letterboxes: &[Letterbox],
+        post: &PostprocessConfig,
+    ) -> anyhow::Result<Vec<Vec<Detection>>> {
         match self {
             Engine::Onnx(d) => Ok(d.detect_prepared(&input, letterboxes, post)?),
-            Engine::Burn { model, device, imgsz, .. } => {
+            Engine::Burn {
+                model,
+                device,
+                imgsz,
+                ..
+            } => {
                 let s = *imgsz as usize;
-                let x = Tensor::<4>::from_data(TensorData::new(input, [letterboxes.len(), 3, s, s]), device);
+                let x = Tensor::<4>::from_data(
+                    TensorData::new(input, [letterboxes.len(), 3, s, s]),
+                    device,
+                );
                 let y = model.forward(x);
                 let [n, rows, anchors] = y.dims();
-                let head = y.into_data().convert::<f32>().try_to_vec::<f32>().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                let head = y
+                    .into_data()
+                    .convert::<f32>()
+                    .try_to_vec::<f32>()
+                    .map_err(|e| anyhow::anyhow!("{e:?}"))?;
                 let mut post = Postprocessor::new(*post)?;
-                Ok(post.run_batch(&head, n, HeadShape { classes: rows - 4, anchors }, Some(letterboxes))?)
+                Ok(post.run_batch(
+                    &head,
+                    n,
+                    HeadShape {
+                        classes: rows - 4,
+                        anchors,
+                    },
+                    Some(letterboxes),
+                )?)
             }
         }
     }
@@ -98,12 +133,19 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
     let engine = match (&args.model, &args.weights) {
         (Some(model), _) => {
             ensure_onnxruntime()?;
-            let config = SessionConfig { intra_threads: args.threads, ..Default::default() };
+            let config = SessionConfig {
+                intra_threads: args.threads,
+                ..Default::default()
+            };
             let detector = Detector::open(model, config)?;
             if let Some(s) = args.imgsz
                 && s != detector.imgsz()
             {
-                bail!("--imgsz {s}: {} was exported for {:?}; re-export it for another size", model.display(), detector.info().imgsz);
+                bail!(
+                    "--imgsz {s}: {} was exported for {:?}; re-export it for another size",
+                    model.display(),
+                    detector.info().imgsz
+                );
             }
             Engine::Onnx(detector)
         }
@@ -116,13 +158,27 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
                 bail!("--imgsz {imgsz}: must be a positive multiple of 32");
             }
             if !args.names.is_empty() && args.names.len() != model.nc() {
-                bail!("{} names given for a model with {} classes", args.names.len(), model.nc());
+                bail!(
+                    "{} names given for a model with {} classes",
+                    args.names.len(),
+                    model.nc()
+                );
             }
-            Engine::Burn { model: model.fuse(), device, imgsz, names: args.names.clone() }
+            Engine::Burn {
+                model: model.fuse(),
+                device,
+                imgsz,
+                names: args.names.clone(),
+            }
         }
         (None, None) => bail!("give --model M.onnx or --weights W"),
     };
-    let post = PostprocessConfig { max_det: args.max_det, ..PostprocessConfig::default() }.with_conf(args.conf).with_iou(args.iou);
+    let post = PostprocessConfig {
+        max_det: args.max_det,
+        ..PostprocessConfig::default()
+    }
+    .with_conf(args.conf)
+    .with_iou(args.iou);
     if let Some(dir) = &args.save {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -133,9 +189,11 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
     // inference.
     let batch = args.batch.max(1);
     let total = files.len();
-    let mut decoded = gazegate_infer::prefetch::DecodeAhead::letterboxed(files, 2 * batch, engine.input_size());
+    let mut decoded =
+        gazegate_infer::prefetch::DecodeAhead::letterboxed(files, 2 * batch, engine.input_size());
     loop {
-        let (mut images, mut paths, mut input, mut letterboxes) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut images, mut paths, mut input, mut letterboxes) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut taken = 0;
         for d in decoded.by_ref().take(batch) {
             taken += 1;
@@ -150,7 +208,9 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
                     eprintln!("error: {e}");
                     failed += 1;
                 }
-                (Ok(_), None) => unreachable!("a letterboxed DecodeAhead prepares every image it decodes"),
+                (Ok(_), None) => {
+                    unreachable!("a letterboxed DecodeAhead prepares every image it decodes")
+                }
             }
         }
         if taken == 0 {
@@ -204,7 +264,11 @@ fn expand_sources(sources: &[String]) -> anyhow::Result<Vec<PathBuf>> {
         } else if path.exists() {
             files.push(path.to_path_buf());
         } else if s.contains(['*', '?', '[']) {
-            let mut found: Vec<PathBuf> = glob::glob(s).with_context(|| format!("bad glob pattern {s:?}"))?.filter_map(Result::ok).filter(|p| p.is_file()).collect();
+            let mut found: Vec<PathBuf> = glob::glob(s)
+                .with_context(|| format!("bad glob pattern {s:?}"))?
+                .filter_map(Result::ok)
+                .filter(|p| p.is_file())
+                .collect();
             if found.is_empty() {
                 bail!("{s}: the pattern matches no file");
             }
@@ -217,18 +281,39 @@ fn expand_sources(sources: &[String]) -> anyhow::Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-fn save_annotated(dir: &Path, path: &Path, img: &RgbImage, dets: &[Detection], engine: &Engine) -> anyhow::Result<()> {
+fn save_annotated(
+    dir: &Path,
+    path: &Path,
+    img: &RgbImage,
+    dets: &[Detection],
+    engine: &Engine,
+) -> anyhow::Result<()> {
     let mut canvas = img.clone();
     for d in dets {
-        gazegate_dataset::draw_box(&mut canvas, d.bbox, d.class, &format!("{} {:.2}", engine.class_name(d.class), d.score));
+        gazegate_dataset::draw_box(
+            &mut canvas,
+            d.bbox,
+            d.class,
+            &format!("{} {:.2}", engine.class_name(d.class), d.score),
+        );
     }
-    let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "image".into());
+    let name = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "image".into());
     let dest = dir.join(format!("{name}.jpg"));
     if std::path::absolute(&dest)? == std::path::absolute(path)? {
-        bail!("--save {}: would overwrite the input {}", dir.display(), path.display());
+        bail!(
+            "--save {}: would overwrite the input {}",
+            dir.display(),
+            path.display()
+        );
     }
     let mut bytes = Vec::new();
-    canvas.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Jpeg)?;
+    canvas.write_to(
+        &mut std::io::Cursor::new(&mut bytes),
+        image::ImageFormat::Jpeg,
+    )?;
     gazegate_report::write_atomic(&dest, bytes)?;
     Ok(())
 }
@@ -240,9 +325,15 @@ pub fn ensure_onnxruntime() -> anyhow::Result<PathBuf> {
     use gazegate_infer::runtime;
     match runtime::locate() {
         Ok(source) => Ok(source.path().to_path_buf()),
-        Err(e) if std::env::var_os(runtime::DYLIB_ENV).is_some_and(|v| !v.is_empty()) => Err(e.into()),
+        Err(e) if std::env::var_os(runtime::DYLIB_ENV).is_some_and(|v| !v.is_empty()) => {
+            Err(e.into())
+        }
         Err(_) => {
-            eprintln!("installing onnxruntime {} from PyPI into {} ...", runtime::ORT_VERSION, runtime::cache_dir().display());
+            eprintln!(
+                "installing onnxruntime {} from PyPI into {} ...",
+                runtime::ORT_VERSION,
+                runtime::cache_dir().display()
+            );
             Ok(runtime::install()?)
         }
     }

@@ -67,8 +67,14 @@ pub struct ReplayArgs {
 
 /// Refuse an output inside the recording folder (the recording is the user's source data).
 fn outside(recording: &Path, out: &Path, what: &str) -> anyhow::Result<()> {
-    let rec = recording.canonicalize().with_context(|| format!("{}: cannot read", recording.display()))?;
-    let absolute = if out.is_absolute() { out.to_path_buf() } else { std::env::current_dir()?.join(out) };
+    let rec = recording
+        .canonicalize()
+        .with_context(|| format!("{}: cannot read", recording.display()))?;
+    let absolute = if out.is_absolute() {
+        out.to_path_buf()
+    } else {
+        std::env::current_dir()?.join(out)
+    };
     // The nearest existing ancestor, resolved, then the rest of the path as given.
     let mut existing = absolute.as_path();
     let mut rest = Vec::new();
@@ -81,20 +87,35 @@ fn outside(recording: &Path, out: &Path, what: &str) -> anyhow::Result<()> {
             _ => break,
         }
     }
-    let mut resolved = existing.canonicalize().unwrap_or_else(|_| existing.to_path_buf());
+    let mut resolved = existing
+        .canonicalize()
+        .unwrap_or_else(|_| existing.to_path_buf());
     resolved.extend(rest.iter().rev());
     if resolved.starts_with(&rec) {
-        bail!("{what} {} lies inside the recording folder {}; recordings are never written into, choose another place", out.display(), recording.display());
+        bail!(
+            "{what} {} lies inside the recording folder {}; recordings are never written into, choose another place",
+            out.display(),
+            recording.display()
+        );
     }
     Ok(())
 }
 
 /// Run the replay.
 pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
-    anyhow::ensure!(args.fps.is_finite() && args.fps > 0.0, "--fps {} must be positive", args.fps);
-    let options = gazegate_recording::OpenOptions { untimed_fps: args.fps };
+    anyhow::ensure!(
+        args.fps.is_finite() && args.fps > 0.0,
+        "--fps {} must be positive",
+        args.fps
+    );
+    let options = gazegate_recording::OpenOptions {
+        untimed_fps: args.fps,
+    };
     let recording = gazegate_recording::open_with(&args.recording, &options)?;
-    let plot = args.plot.clone().unwrap_or_else(|| args.out.with_extension("png"));
+    let plot = args
+        .plot
+        .clone()
+        .unwrap_or_else(|| args.out.with_extension("png"));
     outside(&args.recording, &args.out, "--out")?;
     outside(&args.recording, &plot, "--plot")?;
     for (flag, path) in [("--annotate", &args.annotate), ("--video", &args.video)] {
@@ -104,7 +125,10 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     }
     #[cfg(not(feature = "video"))]
     if let Some(v) = &args.video {
-        bail!("{}: writing an annotated video needs a gazegate built with `--features video`", v.display());
+        bail!(
+            "{}: writing an annotated video needs a gazegate built with `--features video`",
+            v.display()
+        );
     }
 
     let params = v1::GateParams {
@@ -116,9 +140,24 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         sync_tolerance_ms: args.sync_tolerance_ms,
         ..Default::default()
     };
-    let timeline = stream(&recording, &args.server, &StreamOptions { fast: args.fast, params, ..Default::default() })?;
+    let timeline = stream(
+        &recording,
+        &args.server,
+        &StreamOptions {
+            fast: args.fast,
+            params,
+            ..Default::default()
+        },
+    )?;
     timeline::write_csv(&timeline, &args.out)?;
-    let title = format!("{} ({})", recording.dir.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned()), timeline.layout.name());
+    let title = format!(
+        "{} ({})",
+        recording
+            .dir
+            .file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+        timeline.layout.name()
+    );
     timeline::write_png(&timeline, &title, &plot)?;
 
     let (rising, falling) = timeline.edges();
@@ -133,7 +172,10 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     );
     println!("wrote {} and {}", args.out.display(), plot.display());
     if args.annotate.is_some() || args.video.is_some() {
-        let outputs = annotate::Outputs { frames_dir: args.annotate.as_deref(), video: args.video.as_deref() };
+        let outputs = annotate::Outputs {
+            frames_dir: args.annotate.as_deref(),
+            video: args.video.as_deref(),
+        };
         let n = annotate::annotate(&recording, &timeline, &outputs)?;
         for p in [&args.annotate, &args.video].into_iter().flatten() {
             println!("wrote {n} annotated frames to {}", p.display());

@@ -145,8 +145,12 @@ fn shutdown_signal() -> impl std::future::Future<Output = ()> {
 /// Run the service until Ctrl-C / SIGTERM, then drain.
 pub fn run(args: ServeArgs) -> anyhow::Result<ExitCode> {
     let config = args.config()?;
-    let instances = OrtDetector::instances(&args.model, &config.detector).with_context(|| format!("loading {}", args.model.display()))?;
-    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting the runtime")?;
+    let instances = OrtDetector::instances(&args.model, &config.detector)
+        .with_context(|| format!("loading {}", args.model.display()))?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the runtime")?;
     rt.block_on(async move {
         let mut server = Server::start(config, instances).await?;
         let m = server.core().model().clone();

@@ -4,11 +4,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use gazegate_report::table::{TableStyle, render_table};
 use gazegate_controller::{
     Condition, ControllerParams, GateSweep, METRIC_COLUMNS, SimMetrics, SimRun, SimSetup,
     SweepReport, UserProfile, metric_row, simulate, sweep_gate, write_outputs,
 };
+use gazegate_report::table::{TableStyle, render_table};
 
 /// Which condition(s) to simulate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -110,13 +110,16 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn lag(m: &SimMetrics) -> String {
-    m.grasp_to_assistance_lag_s.map_or("never".to_string(), |l| format!("{l:.3}"))
+    m.grasp_to_assistance_lag_s
+        .map_or("never".to_string(), |l| format!("{l:.3}"))
 }
 
 /// One line per condition: timing first (late, early, too long), then what the user felt.
 fn print_metrics(runs: &[SimRun]) {
-    let rows: Vec<Vec<String>> =
-        runs.iter().map(|r| metric_row(&r.condition.name().to_uppercase(), &r.metrics)).collect();
+    let rows: Vec<Vec<String>> = runs
+        .iter()
+        .map(|r| metric_row(&r.condition.name().to_uppercase(), &r.metrics))
+        .collect();
     let header: Vec<String> = METRIC_COLUMNS.iter().map(|c| c.to_string()).collect();
     print!("{}", render_table(&header, &rows, TableStyle::Text));
 }

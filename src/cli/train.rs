@@ -12,7 +12,9 @@ use gazegate_dataset::Cache;
 use gazegate_models::Variant;
 use gazegate_train::optim::OptimizerChoice;
 use gazegate_train::schedule::Decay;
-use gazegate_train::{BatchProgress, EpochRow, Outcome, Progress, Start, TrainConfig, Trainer, next_run_dir};
+use gazegate_train::{
+    BatchProgress, EpochRow, Outcome, Progress, Start, TrainConfig, Trainer, next_run_dir,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// Where to train.
@@ -144,7 +146,9 @@ fn device(arg: DeviceArg) -> anyhow::Result<Device> {
         #[cfg(feature = "wgpu")]
         DeviceArg::Wgpu => Ok(Device::wgpu(Default::default())),
         #[cfg(not(feature = "wgpu"))]
-        DeviceArg::Wgpu => anyhow::bail!("--device wgpu: this gazegate was built without the `wgpu` feature (cargo build --features wgpu)"),
+        DeviceArg::Wgpu => anyhow::bail!(
+            "--device wgpu: this gazegate was built without the `wgpu` feature (cargo build --features wgpu)"
+        ),
     }
 }
 
@@ -169,7 +173,11 @@ fn config(args: &TrainArgs, data: PathBuf) -> TrainConfig {
     c.schedule.warmup_epochs = args.warmup_epochs;
     c.schedule.warmup_momentum = args.warmup_momentum;
     c.schedule.warmup_bias_lr = args.warmup_bias_lr;
-    c.schedule.decay = if args.cos_lr { Decay::Cosine } else { Decay::Linear };
+    c.schedule.decay = if args.cos_lr {
+        Decay::Cosine
+    } else {
+        Decay::Linear
+    };
     c.schedule.nominal_batch = args.nbs.max(1);
     c.weight_decay = args.weight_decay;
     c.close_mosaic = args.close_mosaic;
@@ -205,12 +213,7 @@ impl Console {
 fn loss_text(p: &BatchProgress) -> String {
     format!(
         "box {:.4} cls {:.4} dfl {:.4} | {:>3} inst | {:.2} img/s | ETA {:.0}s",
-        p.mean.box_loss,
-        p.mean.cls_loss,
-        p.mean.dfl_loss,
-        p.instances,
-        p.images_per_s,
-        p.eta_s
+        p.mean.box_loss, p.mean.cls_loss, p.mean.dfl_loss, p.instances, p.images_per_s, p.eta_s
     )
 }
 
@@ -222,13 +225,23 @@ impl Progress for Console {
     fn epoch_start(&mut self, epoch: usize, epochs: usize, batches: usize, first_batch: usize) {
         if self.tty {
             let bar = ProgressBar::new(batches as u64).with_style(
-                ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg}").expect("valid template").progress_chars("=> "),
+                ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg}")
+                    .expect("valid template")
+                    .progress_chars("=> "),
             );
             bar.set_prefix(format!("epoch {}/{epochs}", epoch + 1));
             bar.set_position(first_batch as u64);
             self.bar = Some(bar);
         } else {
-            println!("epoch {}/{epochs}: {batches} batches{}", epoch + 1, if first_batch > 0 { format!(", resuming at batch {first_batch}") } else { String::new() });
+            println!(
+                "epoch {}/{epochs}: {batches} batches{}",
+                epoch + 1,
+                if first_batch > 0 {
+                    format!(", resuming at batch {first_batch}")
+                } else {
+                    String::new()
+                }
+            );
         }
     }
 
@@ -238,7 +251,15 @@ impl Progress for Console {
                 bar.set_position((p.batch + 1) as u64);
                 bar.set_message(loss_text(p));
             }
-            None => println!("  epoch {}/{} batch {}/{} {} | loss {:.6}", p.epoch + 1, p.epochs, p.batch + 1, p.batches, loss_text(p), p.total),
+            None => println!(
+                "  epoch {}/{} batch {}/{} {} | loss {:.6}",
+                p.epoch + 1,
+                p.epochs,
+                p.batch + 1,
+                p.batches,
+                loss_text(p),
+                p.total
+            ),
         }
     }
 
@@ -255,7 +276,17 @@ impl Progress for Console {
         let m = &r.metrics;
         println!(
             "epoch {} done: train box {:.4} cls {:.4} dfl {:.4} | val P {:.3} R {:.3} mAP50 {:.3} mAP50-95 {:.3} ({} images, {} instances) | {:.0}s",
-            r.epoch, r.train.box_loss, r.train.cls_loss, r.train.dfl_loss, m.precision, m.recall, m.map50, m.map50_95, m.images, m.instances, r.time
+            r.epoch,
+            r.train.box_loss,
+            r.train.cls_loss,
+            r.train.dfl_loss,
+            m.precision,
+            m.recall,
+            m.map50,
+            m.map50_95,
+            m.images,
+            m.instances,
+            r.time
         );
     }
 }
@@ -265,11 +296,17 @@ static STOP: AtomicBool = AtomicBool::new(false);
 /// Run `gazegate train`.
 pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     let dev = device(args.device)?;
-    let mut console = Console { bar: None, tty: std::io::stderr().is_terminal() && std::io::stdout().is_terminal() };
+    let mut console = Console {
+        bar: None,
+        tty: std::io::stderr().is_terminal() && std::io::stdout().is_terminal(),
+    };
     let mut trainer = match &args.resume {
         Some(dir) => Trainer::resume(dir.clone(), dev, &mut console)?,
         None => {
-            let data = args.data.clone().expect("clap requires data without --resume");
+            let data = args
+                .data
+                .clone()
+                .expect("clap requires data without --resume");
             let config = config(&args, data);
             config.check()?;
             let dir = next_run_dir(&args.project, &args.name);
@@ -291,8 +328,14 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     let dir = summary.dir.display();
     match summary.outcome {
         Outcome::Finished => println!("finished {} epochs; results in {dir}", summary.epochs_done),
-        Outcome::EarlyStopped => println!("stopped early after {} epochs (no better fitness for {} epochs); results in {dir}", summary.epochs_done, trainer.config().patience),
-        Outcome::Interrupted => println!("interrupted; state saved, continue with: gazegate train --resume {dir}"),
+        Outcome::EarlyStopped => println!(
+            "stopped early after {} epochs (no better fitness for {} epochs); results in {dir}",
+            summary.epochs_done,
+            trainer.config().patience
+        ),
+        Outcome::Interrupted => {
+            println!("interrupted; state saved, continue with: gazegate train --resume {dir}")
+        }
     }
     if let Some((fitness, epoch)) = summary.best {
         println!("best fitness {fitness:.4} at epoch {epoch}: {dir}/weights/best.safetensors");
@@ -300,5 +343,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     }
-    Ok(if summary.outcome == Outcome::Interrupted { ExitCode::from(130) } else { ExitCode::SUCCESS })
+    Ok(if summary.outcome == Outcome::Interrupted {
+        ExitCode::from(130)
+    } else {
+        ExitCode::SUCCESS
+    })
 }

@@ -155,7 +155,12 @@ struct Lines<'a> {
 
 impl<'a> Lines<'a> {
     fn new(bytes: &'a [u8]) -> Self {
-        let newlines = bytes.iter().enumerate().filter(|&(_, &b)| b == b'\n').map(|(i, _)| i).collect();
+        let newlines = bytes
+            .iter()
+            .enumerate()
+            .filter(|&(_, &b)| b == b'\n')
+            .map(|(i, _)| i)
+            .collect();
         Self { bytes, newlines }
     }
 
@@ -524,11 +529,18 @@ impl Builder {
                 }
                 // Stops after NAMED: the walk passes at most that many plus the subject's rows.
                 let lacking = (0..n_conditions).filter(|&c| !self.rows.contains_key(&(s, c)));
-                let missing = lacking.take(NAMED).map(|c| self.conditions.names[c].clone()).collect();
+                let missing = lacking
+                    .take(NAMED)
+                    .map(|c| self.conditions.names[c].clone())
+                    .collect();
                 let more = (n_conditions - present[s]).saturating_sub(NAMED);
                 listed.push(Located {
                     line: None,
-                    problem: Problem::Unbalanced { subject: subject(), missing, more },
+                    problem: Problem::Unbalanced {
+                        subject: subject(),
+                        missing,
+                        more,
+                    },
                 });
                 continue;
             }
@@ -837,7 +849,11 @@ s2,EC3,2,NA
         );
         assert_eq!(found[LISTED], (None, Problem::Unlisted { count: 19_000 }));
         let message = read(&csv).unwrap_err().to_string();
-        assert!(message.starts_with("answers.csv: 20000 problems in the answers"), "{}", &message[..80]);
+        assert!(
+            message.starts_with("answers.csv: 20000 problems in the answers"),
+            "{}",
+            &message[..80]
+        );
     }
 
     #[test]
@@ -848,8 +864,18 @@ s2,EC3,2,NA
         }
         let found = problems(&csv);
         assert_eq!(found.len(), LISTED + 1);
-        assert!(matches!(&found[0].1, Problem::MissingAnswer { subject, item, .. } if subject == "s2" && item == "Q1"));
-        assert_eq!(found[LISTED], (None, Problem::Unlisted { count: 99_999 - LISTED }));
+        assert!(
+            matches!(&found[0].1, Problem::MissingAnswer { subject, item, .. } if subject == "s2" && item == "Q1")
+        );
+        assert_eq!(
+            found[LISTED],
+            (
+                None,
+                Problem::Unlisted {
+                    count: 99_999 - LISTED
+                }
+            )
+        );
     }
 
     #[test]

@@ -232,11 +232,19 @@ impl fmt::Display for Problem {
                 f,
                 "missing answer: subject {subject} has no score for item {item} in condition {condition}, which other subjects answered"
             ),
-            Problem::Unbalanced { subject, missing, more } => write!(
+            Problem::Unbalanced {
+                subject,
+                missing,
+                more,
+            } => write!(
                 f,
                 "unbalanced subjects: subject {subject} has no answers in condition(s) {}{} (every subject must take every condition)",
                 missing.join(", "),
-                if *more > 0 { format!(" and {more} more") } else { String::new() }
+                if *more > 0 {
+                    format!(" and {more} more")
+                } else {
+                    String::new()
+                }
             ),
             Problem::Unlisted { count } => write!(
                 f,

@@ -5,7 +5,9 @@
 //! the long run (README, "Hardening: parsers").
 
 use gazegate_fuzz::{mutated, noise};
-use gazegate_study::{Answers, Error, Scale, Style, WilcoxonConfig, analyze, example_answers_csv, render};
+use gazegate_study::{
+    Answers, Error, Scale, Style, WilcoxonConfig, analyze, example_answers_csv, render,
+};
 use proptest::prelude::*;
 
 const LONG: &str = "subject,condition,item,score\ns1,EC2,Q1,3\ns1,EC2,Q2,2\ns1,EC3,Q1,4\ns2,EC2,Q1,1\ns2,EC2,Q2,4\ns2,EC3,Q1,2\n";
@@ -35,7 +37,11 @@ fn answers_hold(bytes: &[u8]) -> Result<(), TestCaseError> {
             prop_assert_eq!(path.to_str(), Some("answers.csv"));
             prop_assert!(!problems.is_empty());
             for p in problems {
-                prop_assert!(p.line.is_none_or(|l| (1..=lines).contains(&l)), "line {:?} of {lines}", p.line);
+                prop_assert!(
+                    p.line.is_none_or(|l| (1..=lines).contains(&l)),
+                    "line {:?} of {lines}",
+                    p.line
+                );
             }
         }
         Err(e) => prop_assert!(e.to_string().starts_with("answers.csv"), "{e}"),
@@ -64,7 +70,8 @@ proptest! {
 #[test]
 fn the_valid_answers_analyse_unmutated() {
     for csv in [WIDE.to_string(), example_answers_csv(7)] {
-        let answers = Answers::from_reader("answers.csv", csv.as_bytes(), Scale::default()).unwrap();
+        let answers =
+            Answers::from_reader("answers.csv", csv.as_bytes(), Scale::default()).unwrap();
         analyze(&answers, &WilcoxonConfig::default()).unwrap();
     }
     // Two subjects are too few for a test, but they read.

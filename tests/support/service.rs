@@ -19,7 +19,10 @@ use gazegate_controller::{GateClient, GateClientConfig, SharedGate};
 use gazegate_models::YoloV9Config;
 use gazegate_models::export::{Batch, ExportConfig};
 use gazegate_server::gate::{XyxyPx, contains};
-use gazegate_server::{Detection, Gate, GateConfig, GateLevel, GazePoint, OrtDetector, ResolvedGaze, Server, ServerConfig};
+use gazegate_server::{
+    Detection, Gate, GateConfig, GateLevel, GazePoint, OrtDetector, ResolvedGaze, Server,
+    ServerConfig,
+};
 use tonic::transport::Channel;
 
 /// The frame size [`scene`] uses.
@@ -66,7 +69,11 @@ pub fn test_config() -> ServerConfig {
 
 /// A 2-worker runtime (the reference machine's cores).
 pub fn runtime() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap()
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap()
 }
 
 /// The real server on [`model`], started and warmed.
@@ -86,7 +93,8 @@ pub fn frame_png(seed: u32, w: u32, h: u32) -> Vec<u8> {
         image::Rgb([(v % 251) as u8, (v * 3 % 241) as u8, (v * 5 % 239) as u8])
     });
     let mut out = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Png).unwrap();
+    img.write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Png)
+        .unwrap();
     out
 }
 
@@ -100,20 +108,37 @@ pub struct Reply {
 impl Reply {
     /// The body as JSON (panics with the body when it is not).
     pub fn json(&self) -> serde_json::Value {
-        serde_json::from_slice(&self.body).unwrap_or_else(|e| panic!("not JSON ({e}): {}", String::from_utf8_lossy(&self.body)))
+        serde_json::from_slice(&self.body)
+            .unwrap_or_else(|e| panic!("not JSON ({e}): {}", String::from_utf8_lossy(&self.body)))
     }
 }
 
 /// A minimal HTTP/1.1 client (one request per connection).
-pub fn http(addr: SocketAddr, method: &str, path: &str, content_type: Option<&str>, body: &[u8]) -> Reply {
+pub fn http(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    content_type: Option<&str>,
+    body: &[u8],
+) -> Reply {
     http_with(addr, method, path, content_type, &[], body)
 }
 
 /// [`http`] with extra request headers.
-pub fn http_with(addr: SocketAddr, method: &str, path: &str, content_type: Option<&str>, extra: &[(&str, &str)], body: &[u8]) -> Reply {
+pub fn http_with(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    content_type: Option<&str>,
+    extra: &[(&str, &str)],
+    body: &[u8],
+) -> Reply {
     let mut s = TcpStream::connect(addr).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
-    let mut head = format!("{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: {}\r\n", body.len());
+    let mut head = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: {}\r\n",
+        body.len()
+    );
     if let Some(ct) = content_type {
         head.push_str(&format!("Content-Type: {ct}\r\n"));
     }
@@ -126,21 +151,46 @@ pub fn http_with(addr: SocketAddr, method: &str, path: &str, content_type: Optio
     let _ = s.write_all(body);
     let mut raw = Vec::new();
     s.read_to_end(&mut raw).unwrap();
-    let split = raw.windows(4).position(|w| w == b"\r\n\r\n").expect("HTTP head");
+    let split = raw
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .expect("HTTP head");
     let head = String::from_utf8_lossy(&raw[..split]).to_string();
     let mut lines = head.lines();
-    let status = lines.next().unwrap().split(' ').nth(1).unwrap().parse().unwrap();
+    let status = lines
+        .next()
+        .unwrap()
+        .split(' ')
+        .nth(1)
+        .unwrap()
+        .parse()
+        .unwrap();
     let headers = lines
         .filter_map(|l| l.split_once(':'))
         .map(|(k, v)| (k.trim().to_ascii_lowercase(), v.trim().to_string()))
         .collect();
-    Reply { status, headers, body: raw[split + 4..].to_vec() }
+    Reply {
+        status,
+        headers,
+        body: raw[split + 4..].to_vec(),
+    }
 }
 
 /// A new session over HTTP with these gate parameters (JSON); its id.
 pub fn http_session(addr: SocketAddr, params: &str) -> String {
-    let created = http(addr, "POST", "/v1/sessions", Some("application/json"), params.as_bytes());
-    assert_eq!(created.status, 201, "{}", String::from_utf8_lossy(&created.body));
+    let created = http(
+        addr,
+        "POST",
+        "/v1/sessions",
+        Some("application/json"),
+        params.as_bytes(),
+    );
+    assert_eq!(
+        created.status,
+        201,
+        "{}",
+        String::from_utf8_lossy(&created.body)
+    );
     created.json()["session_id"].as_str().unwrap().to_string()
 }
 
@@ -152,7 +202,12 @@ pub fn detections_of(v: &serde_json::Value) -> Vec<Detection> {
         .unwrap()
         .iter()
         .map(|d| Detection {
-            bbox: XyxyPx { x1: f(d, "x1"), y1: f(d, "y1"), x2: f(d, "x2"), y2: f(d, "y2") },
+            bbox: XyxyPx {
+                x1: f(d, "x1"),
+                y1: f(d, "y1"),
+                x2: f(d, "x2"),
+                y2: f(d, "y2"),
+            },
             score: f(d, "confidence"),
             class: d["class_id"].as_u64().unwrap() as usize,
         })
@@ -161,9 +216,20 @@ pub fn detections_of(v: &serde_json::Value) -> Vec<Detection> {
 
 /// A pixel inside a box of class `inside` and outside every box of the other class.
 pub fn point_on(dets: &[Detection], inside: usize, w: u32, h: u32) -> Option<(f64, f64)> {
-    (0..h).step_by(2).flat_map(|y| (0..w).step_by(2).map(move |x| (x as f64 + 0.5, y as f64 + 0.5))).find(|&(x, y)| {
-        dets.iter().any(|d| d.class == inside && contains(d, x, y, 0.0)) && !dets.iter().any(|d| d.class != inside && contains(d, x, y, 0.0))
-    })
+    (0..h)
+        .step_by(2)
+        .flat_map(|y| {
+            (0..w)
+                .step_by(2)
+                .map(move |x| (x as f64 + 0.5, y as f64 + 0.5))
+        })
+        .find(|&(x, y)| {
+            dets.iter()
+                .any(|d| d.class == inside && contains(d, x, y, 0.0))
+                && !dets
+                    .iter()
+                    .any(|d| d.class != inside && contains(d, x, y, 0.0))
+        })
 }
 
 /// A [`SCENE_W`] x [`SCENE_H`] frame, its detections (from `POST /v1/detect`) and two gaze points
@@ -177,7 +243,10 @@ pub fn scene(addr: SocketAddr) -> (Vec<u8>, Vec<Detection>, (f64, f64), Option<(
         let r = http(addr, "POST", "/v1/detect", Some("image/png"), &png);
         assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
         let v = r.json();
-        assert_eq!((v["image_width"].as_u64(), v["image_height"].as_u64()), (Some(u64::from(w)), Some(u64::from(h))));
+        assert_eq!(
+            (v["image_width"].as_u64(), v["image_height"].as_u64()),
+            (Some(u64::from(w)), Some(u64::from(h)))
+        );
         let dets = detections_of(&v);
         match (point_on(&dets, 0, w, h), point_on(&dets, 1, w, h)) {
             (Some(on), Some(off)) => return (png, dets, on, Some(off)),
@@ -197,20 +266,39 @@ pub struct LibraryGate {
 impl LibraryGate {
     /// A gate with these windows and thresholds over the scene's detections (every box read).
     pub fn new(n_on: usize, n_off: usize, rho_on: f64, rho_off: f64, dets: &[Detection]) -> Self {
-        let config = GateConfig { n_on, n_off, rho_on, rho_off, min_confidence: 0.0, ..GateConfig::default() };
-        Self { gate: Gate::new(config).unwrap(), dets: dets.to_vec() }
+        let config = GateConfig {
+            n_on,
+            n_off,
+            rho_on,
+            rho_off,
+            min_confidence: 0.0,
+            ..GateConfig::default()
+        };
+        Self {
+            gate: Gate::new(config).unwrap(),
+            dets: dets.to_vec(),
+        }
     }
 
     /// Feed the next frame (gaze in scene pixels, or none) and check the served JSON decision
     /// `d` against it field by field; returns the served edge.
     pub fn check(&mut self, i: usize, gaze: Option<(f64, f64)>, d: &serde_json::Value) -> String {
-        let resolved = ResolvedGaze::resolve(gaze.map(|(x, y)| GazePoint::pixels(x, y)), SCENE_W, SCENE_H);
+        let resolved =
+            ResolvedGaze::resolve(gaze.map(|(x, y)| GazePoint::pixels(x, y)), SCENE_W, SCENE_H);
         let want = self.gate.frame(&self.dets, &resolved);
         assert_eq!(d["chi_plus"], want.hits.chi_plus, "frame {i}: {d}");
         assert_eq!(d["chi_minus"], want.hits.chi_minus, "frame {i}: {d}");
         assert_eq!(d["r_on"].as_f64().unwrap(), want.r_on, "frame {i}: {d}");
         assert_eq!(d["r_off"].as_f64().unwrap(), want.r_off, "frame {i}: {d}");
-        assert_eq!(d["gate"], if want.level == GateLevel::On { "on" } else { "off" }, "frame {i}: {d}");
+        assert_eq!(
+            d["gate"],
+            if want.level == GateLevel::On {
+                "on"
+            } else {
+                "off"
+            },
+            "frame {i}: {d}"
+        );
         assert_eq!(d["frame_index"], i, "frame {i}: {d}");
         if gaze.is_none() {
             assert_eq!(d["gaze_status"], "missing", "frame {i}: {d}");
@@ -223,7 +311,9 @@ impl LibraryGate {
 /// not-grasped one, one without gaze" at N_on 3, N_off 2, rho 1: rising at the third grasped
 /// frame (index 2); falling at the second not-grasped one (index 5) when there is one.
 pub fn planned_edges(has_off: bool) -> Vec<&'static str> {
-    let mut want = vec!["none", "none", "rising", "none", "none", "none", "none", "none"];
+    let mut want = vec![
+        "none", "none", "rising", "none", "none", "none", "none", "none",
+    ];
     if has_off {
         want[5] = "falling";
     }
@@ -240,28 +330,60 @@ pub fn gaze_plan(on: (f64, f64), off: Option<(f64, f64)>) -> Vec<Option<(f64, f6
 
 /// A gRPC client and a new session with `n_on` 3, `rho_on` 1 (its id).
 pub fn grpc_session(rt: &tokio::runtime::Runtime, url: &str) -> (GazeGateClient<Channel>, String) {
-    let mut client = rt.block_on(GazeGateClient::connect(url.to_string())).unwrap();
-    let params = v1::GateParams { n_on: Some(3), rho_on: Some(1.0), ..Default::default() };
-    let session = rt.block_on(client.create_session(v1::CreateSessionRequest { params: Some(params) })).unwrap().into_inner();
+    let mut client = rt
+        .block_on(GazeGateClient::connect(url.to_string()))
+        .unwrap();
+    let params = v1::GateParams {
+        n_on: Some(3),
+        rho_on: Some(1.0),
+        ..Default::default()
+    };
+    let session = rt
+        .block_on(client.create_session(v1::CreateSessionRequest {
+            params: Some(params),
+        }))
+        .unwrap()
+        .into_inner();
     assert_eq!(session.params.as_ref().unwrap().n_on, Some(3));
     (client, session.session_id)
 }
 
 /// The first `StreamFrames` message: the session.
 pub fn open_stream(id: &str) -> v1::StreamFramesRequest {
-    v1::StreamFramesRequest { item: Some(Item::SessionId(id.to_string())) }
+    v1::StreamFramesRequest {
+        item: Some(Item::SessionId(id.to_string())),
+    }
 }
 
 /// A `StreamFrames` frame at `t` (s), optionally with its own normalized gaze.
 pub fn frame_request(t: f64, image: &[u8], gaze: Option<(f64, f64)>) -> v1::StreamFramesRequest {
-    let gaze = gaze.map(|(x, y)| v1::GazeSample { timestamp_s: t, x, y, units: v1::GazeUnits::Normalized as i32 });
-    v1::StreamFramesRequest { item: Some(Item::Frame(v1::Frame { timestamp_s: t, image: image.to_vec(), gaze })) }
+    let gaze = gaze.map(|(x, y)| v1::GazeSample {
+        timestamp_s: t,
+        x,
+        y,
+        units: v1::GazeUnits::Normalized as i32,
+    });
+    v1::StreamFramesRequest {
+        item: Some(Item::Frame(v1::Frame {
+            timestamp_s: t,
+            image: image.to_vec(),
+            gaze,
+        })),
+    }
 }
 
 /// Send `requests` in one `StreamFrames` call and collect every decision until the stream ends.
-pub fn stream_decisions(rt: &tokio::runtime::Runtime, client: &mut GazeGateClient<Channel>, requests: Vec<v1::StreamFramesRequest>) -> Vec<v1::FrameDecision> {
+pub fn stream_decisions(
+    rt: &tokio::runtime::Runtime,
+    client: &mut GazeGateClient<Channel>,
+    requests: Vec<v1::StreamFramesRequest>,
+) -> Vec<v1::FrameDecision> {
     rt.block_on(async {
-        let mut out = client.stream_frames(tokio_stream::iter(requests)).await.unwrap().into_inner();
+        let mut out = client
+            .stream_frames(tokio_stream::iter(requests))
+            .await
+            .unwrap()
+            .into_inner();
         let mut v = vec![];
         while let Some(d) = out.message().await.unwrap() {
             v.push(d);

@@ -13,13 +13,23 @@ use crate::trainer::{Silent, TrainConfig, Trainer};
 
 /// Images per second of `steps` training steps after `warmup` untimed ones, once per repeat.
 /// The run folder is created under `scratch`.
-pub fn train_throughput(config: TrainConfig, scratch: &Path, device: Device, warmup: usize, steps: usize, repeats: usize) -> Result<Vec<f64>> {
+pub fn train_throughput(
+    config: TrainConfig,
+    scratch: &Path,
+    device: Device,
+    warmup: usize,
+    steps: usize,
+    repeats: usize,
+) -> Result<Vec<f64>> {
     let mut trainer = Trainer::new(config, scratch.join("bench-run"), device, &mut Silent)?;
     let loader = trainer.train_loader().clone();
     let nb = loader.batches_per_epoch();
     // Batches prepared up front: the figure is the training step, not the loader.
     let needed = (warmup + steps).min(nb);
-    let batches: Vec<_> = loader.epoch(0, Mosaic::On).take(needed).collect::<std::result::Result<_, _>>()?;
+    let batches: Vec<_> = loader
+        .epoch(0, Mosaic::On)
+        .take(needed)
+        .collect::<std::result::Result<_, _>>()?;
     let mut rates = Vec::with_capacity(repeats);
     let mut b = 0usize;
     for r in 0..repeats {

@@ -23,7 +23,10 @@ pub struct EmaConfig {
 
 impl Default for EmaConfig {
     fn default() -> Self {
-        Self { decay: 0.9999, tau: 2000.0 }
+        Self {
+            decay: 0.9999,
+            tau: 2000.0,
+        }
     }
 }
 
@@ -44,32 +47,63 @@ pub fn snapshot<M: ModuleSnapshot>(module: &M) -> Vec<(String, Vec<usize>, Vec<f
         .collect(None, None, false)
         .iter()
         .map(|t| {
-            let data = bridge::to_data(t).expect("module tensors are readable").convert::<f32>();
-            (t.name.clone(), data.shape().to_vec(), data.try_into_vec::<f32>().expect("f32"))
+            let data = bridge::to_data(t)
+                .expect("module tensors are readable")
+                .convert::<f32>();
+            (
+                t.name.clone(),
+                data.shape().to_vec(),
+                data.try_into_vec::<f32>().expect("f32"),
+            )
         })
         .collect()
 }
 
 /// Overwrite a module's tensors with host values taken by [`snapshot`].
-pub fn restore<M: ModuleSnapshot>(module: &mut M, tensors: &[(String, Vec<usize>, Vec<f32>)]) -> usize {
-    let packs = tensors.iter().map(|(name, shape, values)| bridge::from_data(TensorData::new(values.clone(), shape.clone()), name.clone(), None)).collect();
+pub fn restore<M: ModuleSnapshot>(
+    module: &mut M,
+    tensors: &[(String, Vec<usize>, Vec<f32>)],
+) -> usize {
+    let packs = tensors
+        .iter()
+        .map(|(name, shape, values)| {
+            bridge::from_data(
+                TensorData::new(values.clone(), shape.clone()),
+                name.clone(),
+                None,
+            )
+        })
+        .collect();
     module.apply(packs, None, None, false).applied.len()
 }
 
 impl Ema {
     /// Start from the model's current state with 0 updates.
     pub fn new(model: &YoloV9, config: EmaConfig) -> Self {
-        Self { config, updates: 0, tensors: snapshot(model) }
+        Self {
+            config,
+            updates: 0,
+            tensors: snapshot(model),
+        }
     }
 
     /// Take saved averages (any order) and their update count; every tensor of the network must
     /// be present with its shape, else the name of the first that is not.
-    pub fn load(&mut self, saved: Vec<(String, Vec<usize>, Vec<f32>)>, updates: u64) -> Result<(), String> {
-        let mut by_name: std::collections::HashMap<String, (Vec<usize>, Vec<f32>)> = saved.into_iter().map(|(n, s, v)| (n, (s, v))).collect();
+    pub fn load(
+        &mut self,
+        saved: Vec<(String, Vec<usize>, Vec<f32>)>,
+        updates: u64,
+    ) -> Result<(), String> {
+        let mut by_name: std::collections::HashMap<String, (Vec<usize>, Vec<f32>)> =
+            saved.into_iter().map(|(n, s, v)| (n, (s, v))).collect();
         for (name, shape, values) in &mut self.tensors {
             match by_name.remove(name.as_str()) {
                 Some((s, v)) if &s == shape => *values = v,
-                Some((s, _)) => return Err(format!("EMA tensor {name} has shape {s:?}, the network {shape:?}")),
+                Some((s, _)) => {
+                    return Err(format!(
+                        "EMA tensor {name} has shape {s:?}, the network {shape:?}"
+                    ));
+                }
                 None => return Err(format!("EMA tensor {name} is missing")),
             }
         }
@@ -122,7 +156,11 @@ mod tests {
         let got = ema.tensors[0].2[0];
         assert!((got - (d * a0 + (1.0 - d) * b0)).abs() < 1e-6);
         // running statistics are averaged too
-        assert!(ema.tensors.iter().any(|(n, _, _)| n.ends_with("running_var")));
+        assert!(
+            ema.tensors
+                .iter()
+                .any(|(n, _, _)| n.ends_with("running_var"))
+        );
         // materialised network holds the averaged values
         let m = ema.model(a.config(), &device);
         assert_eq!(snapshot(&m)[0].2[0], got);

@@ -51,7 +51,9 @@ pub enum Error {
     #[error(transparent)]
     Report(#[from] gazegate_report::Error),
     /// The loss became NaN or infinite.
-    #[error("the loss is not finite at epoch {epoch}, batch {batch} (box {box_loss}, cls {cls_loss}, dfl {dfl_loss}); lower --lr0 or check the labels")]
+    #[error(
+        "the loss is not finite at epoch {epoch}, batch {batch} (box {box_loss}, cls {cls_loss}, dfl {dfl_loss}); lower --lr0 or check the labels"
+    )]
     NonFinite {
         /// Epoch (0-based).
         epoch: usize,

@@ -11,8 +11,8 @@
 #![deny(missing_docs)]
 
 pub mod bench;
-mod error;
 pub mod ema;
+mod error;
 pub mod loss;
 pub mod optim;
 pub mod results;
@@ -22,4 +22,7 @@ pub mod trainer;
 pub mod val;
 
 pub use error::{Error, Result};
-pub use trainer::{BatchLoss, BatchProgress, EpochRow, Outcome, Progress, Silent, Start, Summary, TrainConfig, Trainer, next_run_dir};
+pub use trainer::{
+    BatchLoss, BatchProgress, EpochRow, Outcome, Progress, Silent, Start, Summary, TrainConfig,
+    Trainer, next_run_dir,
+};

@@ -46,7 +46,10 @@ impl Grads {
                 }
             }
         }
-        let mut t = Take { grads: &mut grads, map: HashMap::new() };
+        let mut t = Take {
+            grads: &mut grads,
+            map: HashMap::new(),
+        };
         module.visit(&mut t);
         Self { map: t.map }
     }
@@ -113,17 +116,46 @@ pub struct Resolved {
 /// iterations, counted as `ceil(images / max(batch, 64)) · epochs`; otherwise AdamW with
 /// `lr = round(0.002 · 5 / (4 + nc), 6)` and momentum 0.9. Either way the warmup bias lr is 0.
 /// Explicit choices keep `lr0`, `momentum` and `warmup_bias_lr` as given.
-pub fn resolve(choice: OptimizerChoice, lr0: f64, momentum: f64, warmup_bias_lr: f64, nc: usize, images: usize, batch: usize, epochs: usize) -> Resolved {
+pub fn resolve(
+    choice: OptimizerChoice,
+    lr0: f64,
+    momentum: f64,
+    warmup_bias_lr: f64,
+    nc: usize,
+    images: usize,
+    batch: usize,
+    epochs: usize,
+) -> Resolved {
     match choice {
-        OptimizerChoice::Sgd => Resolved { kind: OptimizerKind::Sgd, lr0, momentum, warmup_bias_lr },
-        OptimizerChoice::AdamW => Resolved { kind: OptimizerKind::AdamW, lr0, momentum, warmup_bias_lr },
+        OptimizerChoice::Sgd => Resolved {
+            kind: OptimizerKind::Sgd,
+            lr0,
+            momentum,
+            warmup_bias_lr,
+        },
+        OptimizerChoice::AdamW => Resolved {
+            kind: OptimizerKind::AdamW,
+            lr0,
+            momentum,
+            warmup_bias_lr,
+        },
         OptimizerChoice::Auto => {
             let iterations = images.div_ceil(batch.max(64)) * epochs;
             if iterations > 10_000 {
-                Resolved { kind: OptimizerKind::Sgd, lr0: 0.01, momentum: 0.9, warmup_bias_lr: 0.0 }
+                Resolved {
+                    kind: OptimizerKind::Sgd,
+                    lr0: 0.01,
+                    momentum: 0.9,
+                    warmup_bias_lr: 0.0,
+                }
             } else {
                 let lr = (0.002 * 5.0 / (4.0 + nc as f64) * 1e6).round() / 1e6;
-                Resolved { kind: OptimizerKind::AdamW, lr0: lr, momentum: 0.9, warmup_bias_lr: 0.0 }
+                Resolved {
+                    kind: OptimizerKind::AdamW,
+                    lr0: lr,
+                    momentum: 0.9,
+                    warmup_bias_lr: 0.0,
+                }
             }
         }
     }
@@ -154,7 +186,11 @@ impl Group {
 /// Whether a parameter path lies in the first `freeze` layers (`model.<i>.…`, i < freeze).
 pub fn is_frozen(path: &str, freeze: usize) -> bool {
     let mut parts = path.split('.');
-    parts.next() == Some("model") && parts.next().and_then(|i| i.parse::<usize>().ok()).is_some_and(|i| i < freeze)
+    parts.next() == Some("model")
+        && parts
+            .next()
+            .and_then(|i| i.parse::<usize>().ok())
+            .is_some_and(|i| i < freeze)
 }
 
 /// Per-step settings handed to [`Optimizer::step`].
@@ -206,18 +242,52 @@ pub struct StepReport {
 
 impl Optimizer {
     /// A fresh optimizer.
-    pub fn new(kind: OptimizerKind, weight_decay: f64, beta1: f64, freeze: usize, max_grad_norm: f64) -> Self {
-        Self { kind, weight_decay, beta1, freeze, max_grad_norm, steps: 0, slots: BTreeMap::new() }
+    pub fn new(
+        kind: OptimizerKind,
+        weight_decay: f64,
+        beta1: f64,
+        freeze: usize,
+        max_grad_norm: f64,
+    ) -> Self {
+        Self {
+            kind,
+            weight_decay,
+            beta1,
+            freeze,
+            max_grad_norm,
+            steps: 0,
+            slots: BTreeMap::new(),
+        }
     }
 
     /// Apply one update to `module` from accumulated `grads`.
-    pub fn step<M: Module>(&mut self, module: M, grads: Grads, params: StepParams) -> (M, StepReport) {
-        let mut norm = NormVisitor { grads: &grads, path: Vec::new(), freeze: self.freeze, sum: None };
+    pub fn step<M: Module>(
+        &mut self,
+        module: M,
+        grads: Grads,
+        params: StepParams,
+    ) -> (M, StepReport) {
+        let mut norm = NormVisitor {
+            grads: &grads,
+            path: Vec::new(),
+            freeze: self.freeze,
+            sum: None,
+        };
         module.visit(&mut norm);
-        let grad_norm = norm.sum.map(|s| s.into_scalar::<f32>().sqrt()).unwrap_or(0.0);
+        let grad_norm = norm
+            .sum
+            .map(|s| s.into_scalar::<f32>().sqrt())
+            .unwrap_or(0.0);
         let clip = (self.max_grad_norm / (grad_norm as f64 + 1e-6)).min(1.0);
         self.steps += 1;
-        let mut mapper = UpdateMapper { optim: self, grads, path: Vec::new(), params, clip, updated: 0 };
+        let mut mapper = UpdateMapper {
+            optim: self,
+            grads,
+            path: Vec::new(),
+            params,
+            clip,
+            updated: 0,
+        };
         let module = module.map(&mut mapper);
         let updated = mapper.updated;
         (module, StepReport { grad_norm, updated })
@@ -225,7 +295,13 @@ impl Optimizer {
 
     /// The state as named host tensors (`<path>.m`, `<path>.v`) plus the step count.
     pub fn state(&self) -> Vec<(String, Vec<f32>)> {
-        let host = |t: &Tensor<1>| t.clone().into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 state");
+        let host = |t: &Tensor<1>| {
+            t.clone()
+                .into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .expect("f32 state")
+        };
         let mut out = Vec::new();
         for (path, slot) in &self.slots {
             out.push((format!("{path}.m"), host(&slot.m)));
@@ -262,24 +338,40 @@ impl Optimizer {
             Group::Bias => params.bias_lr,
             _ => params.weight_lr,
         };
-        let decay = if group == Group::Weight { self.weight_decay } else { 0.0 };
+        let decay = if group == Group::Weight {
+            self.weight_decay
+        } else {
+            0.0
+        };
         match self.kind {
             OptimizerKind::Sgd => {
                 let mu = params.momentum;
-                let d = if decay > 0.0 { g + p.clone() * decay } else { g };
+                let d = if decay > 0.0 {
+                    g + p.clone() * decay
+                } else {
+                    g
+                };
                 let buf = match self.slots.remove(path) {
                     Some(slot) => slot.m * mu + d.clone(),
                     None => d.clone(),
                 };
                 let step = d + buf.clone() * mu;
-                self.slots.insert(path.to_string(), Slot { m: buf, v: None });
+                self.slots
+                    .insert(path.to_string(), Slot { m: buf, v: None });
                 p - step * lr
             }
             OptimizerKind::AdamW => {
                 let (b1, b2, eps) = (self.beta1, 0.999f64, 1e-8f64);
-                let p = if decay > 0.0 { p.clone() * (1.0 - lr * decay) } else { p };
+                let p = if decay > 0.0 {
+                    p.clone() * (1.0 - lr * decay)
+                } else {
+                    p
+                };
                 let (m, v) = match self.slots.remove(path) {
-                    Some(Slot { m, v: Some(v) }) => (m * b1 + g.clone() * (1.0 - b1), v * b2 + g.square() * (1.0 - b2)),
+                    Some(Slot { m, v: Some(v) }) => (
+                        m * b1 + g.clone() * (1.0 - b1),
+                        v * b2 + g.square() * (1.0 - b2),
+                    ),
                     _ => (g.clone() * (1.0 - b1), g.square() * (1.0 - b2)),
                 };
                 let t = self.steps as i32;
@@ -353,10 +445,17 @@ impl ModuleMapper for UpdateMapper<'_> {
         let require_grad = tensor.is_require_grad();
         let dims = tensor.dims();
         let n: usize = dims.iter().product();
-        let inner = if tensor.device().is_autodiff() { tensor.inner() } else { tensor };
+        let inner = if tensor.device().is_autodiff() {
+            tensor.inner()
+        } else {
+            tensor
+        };
         let g = grad;
         let g = if self.clip < 1.0 { g * self.clip } else { g };
-        let updated = self.optim.update(&path, inner.reshape([n]), g, self.params).reshape(dims);
+        let updated = self
+            .optim
+            .update(&path, inner.reshape([n]), g, self.params)
+            .reshape(dims);
         self.updated += 1;
         let mut out = Tensor::from_inner(updated);
         if require_grad {
@@ -370,16 +469,35 @@ impl ModuleMapper for UpdateMapper<'_> {
 pub fn grads_to_host<M: Module>(module: &M, grads: &Grads) -> Vec<(String, Vec<f32>)> {
     parameter_paths(module)
         .into_iter()
-        .filter_map(|(id, path)| grads.map.get(&id).map(|g| (path, g.clone().into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 grads"))))
+        .filter_map(|(id, path)| {
+            grads.map.get(&id).map(|g| {
+                (
+                    path,
+                    g.clone()
+                        .into_data()
+                        .convert::<f32>()
+                        .try_into_vec::<f32>()
+                        .expect("f32 grads"),
+                )
+            })
+        })
         .collect()
 }
 
 /// Gradients from named host arrays written by [`grads_to_host`], on `device` (inner).
-pub fn grads_from_host<M: Module>(module: &M, tensors: &[(String, Vec<f32>)], device: &Device) -> Grads {
+pub fn grads_from_host<M: Module>(
+    module: &M,
+    tensors: &[(String, Vec<f32>)],
+    device: &Device,
+) -> Grads {
     let by_path: HashMap<&str, &Vec<f32>> = tensors.iter().map(|(p, v)| (p.as_str(), v)).collect();
     let map = parameter_paths(module)
         .into_iter()
-        .filter_map(|(id, path)| by_path.get(path.as_str()).map(|v| (id, Tensor::<1>::from_floats(v.as_slice(), device))))
+        .filter_map(|(id, path)| {
+            by_path
+                .get(path.as_str())
+                .map(|v| (id, Tensor::<1>::from_floats(v.as_slice(), device)))
+        })
         .collect();
     Grads { map }
 }
@@ -402,7 +520,10 @@ pub fn parameter_paths<M: Module>(module: &M) -> Vec<(ParamId, String)> {
             self.out.push((param.id, self.path.join(".")));
         }
     }
-    let mut v = Paths { path: Vec::new(), out: Vec::new() };
+    let mut v = Paths {
+        path: Vec::new(),
+        out: Vec::new(),
+    };
     module.visit(&mut v);
     v.out
 }
@@ -423,11 +544,18 @@ mod tests {
         let mut conv = Conv2dConfig::new([1, 1], [1, 1]).init(device);
         conv.weight = Param::from_tensor(Tensor::<4>::from_floats([[[[2.0]]]], device));
         conv.bias = Some(Param::from_tensor(Tensor::<1>::from_floats([0.5], device)));
-        Tiny { conv, bn: BatchNormConfig::new(1).init(device) }
+        Tiny {
+            conv,
+            bn: BatchNormConfig::new(1).init(device),
+        }
     }
 
     fn value<const D: usize>(t: &Param<Tensor<D>>) -> f32 {
-        t.val().into_data().convert::<f32>().try_into_vec::<f32>().unwrap()[0]
+        t.val()
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .unwrap()[0]
     }
 
     /// Gradients of `sum(conv(x) · k)` for a 1×1 input x = 1: dW = k, db = k.
@@ -440,13 +568,33 @@ mod tests {
     #[test]
     fn groups_follow_the_parameter_names() {
         let device = Device::flex();
-        let paths: Vec<String> = parameter_paths(&tiny(&device)).into_iter().map(|(_, p)| p).collect();
+        let paths: Vec<String> = parameter_paths(&tiny(&device))
+            .into_iter()
+            .map(|(_, p)| p)
+            .collect();
         // BatchNorm running statistics are visited too (they never get a gradient, so the
         // optimizer leaves them alone; the EMA averages them).
-        assert_eq!(paths, ["conv.weight", "conv.bias", "bn.gamma", "bn.beta", "bn.running_mean", "bn.running_var"]);
+        assert_eq!(
+            paths,
+            [
+                "conv.weight",
+                "conv.bias",
+                "bn.gamma",
+                "bn.beta",
+                "bn.running_mean",
+                "bn.running_var"
+            ]
+        );
         let groups: Vec<Group> = paths[..4].iter().map(|p| Group::of(p)).collect();
-        assert_eq!(groups, [Group::Weight, Group::Bias, Group::NormWeight, Group::Bias]);
-        assert!(is_frozen("model.3.cv1.conv.weight", 4) && !is_frozen("model.4.cv1.conv.weight", 4) && !is_frozen("model.10.x", 2));
+        assert_eq!(
+            groups,
+            [Group::Weight, Group::Bias, Group::NormWeight, Group::Bias]
+        );
+        assert!(
+            is_frozen("model.3.cv1.conv.weight", 4)
+                && !is_frozen("model.4.cv1.conv.weight", 4)
+                && !is_frozen("model.10.x", 2)
+        );
     }
 
     #[test]
@@ -454,7 +602,11 @@ mod tests {
         let device = Device::flex().autodiff();
         let mut model = tiny(&device);
         let mut opt = Optimizer::new(OptimizerKind::Sgd, 0.1, 0.937, 0, 10.0);
-        let params = StepParams { bias_lr: 0.5, weight_lr: 0.1, momentum: 0.9 };
+        let params = StepParams {
+            bias_lr: 0.5,
+            weight_lr: 0.1,
+            momentum: 0.9,
+        };
         // Step 1, weight: d = g + λp = 1 + 0.1·2 = 1.2; b = 1.2; d + μb = 1.2 + 1.08 = 2.28;
         // p = 2 − 0.1·2.28 = 1.772. Bias (no decay, lr 0.5): d = 1, b = 1, step 1.9 → 0.5 − 0.95 = −0.45.
         let g = grads_of(&model, 1.0, &device);
@@ -465,7 +617,11 @@ mod tests {
         // d + μb = 1.1772 + 2.03148 = 3.20868; p = 1.772 − 0.320868 = 1.451132.
         let g = grads_of(&model, 1.0, &device);
         model = opt.step(model, g, params).0;
-        assert!((value(&model.conv.weight) - 1.451132).abs() < 1e-5, "{}", value(&model.conv.weight));
+        assert!(
+            (value(&model.conv.weight) - 1.451132).abs() < 1e-5,
+            "{}",
+            value(&model.conv.weight)
+        );
         // BatchNorm parameters got no gradient and are unchanged.
         assert_eq!(value(&model.bn.gamma), 1.0);
     }
@@ -478,8 +634,20 @@ mod tests {
         // step (plain SGD, momentum 0, lr 1) moves W by 30·0.23570 = 7.0711.
         let mut opt = Optimizer::new(OptimizerKind::Sgd, 0.0, 0.0, 0, 10.0);
         let g = grads_of(&model, 30.0, &device);
-        let (model, report) = opt.step(model, g, StepParams { bias_lr: 1.0, weight_lr: 1.0, momentum: 0.0 });
-        assert!((report.grad_norm - 42.426407).abs() < 1e-3, "{}", report.grad_norm);
+        let (model, report) = opt.step(
+            model,
+            g,
+            StepParams {
+                bias_lr: 1.0,
+                weight_lr: 1.0,
+                momentum: 0.0,
+            },
+        );
+        assert!(
+            (report.grad_norm - 42.426407).abs() < 1e-3,
+            "{}",
+            report.grad_norm
+        );
         assert!((value(&model.conv.weight) - (2.0 - 7.071068)).abs() < 1e-4);
     }
 
@@ -490,8 +658,20 @@ mod tests {
         let mut opt = Optimizer::new(OptimizerKind::AdamW, 0.01, 0.9, 0, 10.0);
         let g = grads_of(&model, 1.0, &device);
         // Step 1: p = 2·(1 − 0.1·0.01) = 1.998; m̂ = g, v̂ = g² → step ≈ lr·1 = 0.1 → 1.898.
-        let (model, _) = opt.step(model, g, StepParams { bias_lr: 0.1, weight_lr: 0.1, momentum: 0.9 });
-        assert!((value(&model.conv.weight) - 1.898).abs() < 1e-5, "{}", value(&model.conv.weight));
+        let (model, _) = opt.step(
+            model,
+            g,
+            StepParams {
+                bias_lr: 0.1,
+                weight_lr: 0.1,
+                momentum: 0.9,
+            },
+        );
+        assert!(
+            (value(&model.conv.weight) - 1.898).abs() < 1e-5,
+            "{}",
+            value(&model.conv.weight)
+        );
     }
 
     #[test]

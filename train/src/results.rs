@@ -29,7 +29,10 @@ pub fn csv(rows: &[EpochRow]) -> String {
 /// Write `results.csv`, `results.json` and `results.png` into the run folder.
 pub fn write(dir: &Path, rows: &[EpochRow]) -> Result<()> {
     write_atomic(dir.join("results.csv"), csv(rows))?;
-    write_atomic(dir.join("results.json"), serde_json::to_string_pretty(rows).expect("rows serialize"))?;
+    write_atomic(
+        dir.join("results.json"),
+        serde_json::to_string_pretty(rows).expect("rows serialize"),
+    )?;
     plot(&dir.join("results.png"), rows)?;
     Ok(())
 }
@@ -54,8 +57,16 @@ fn plot(dest: &Path, rows: &[EpochRow]) -> Result<()> {
         root.fill(&WHITE)?;
         for (area, (title, pick)) in root.split_evenly((2, 5)).iter().zip(panels) {
             let ys: Vec<f64> = rows.iter().map(pick).filter(|v| v.is_finite()).collect();
-            let (lo, hi) = ys.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
-            let (lo, hi) = if lo.is_finite() { (lo, if hi > lo { hi } else { lo + 1.0 }) } else { (0.0, 1.0) };
+            let (lo, hi) = ys
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                    (a.min(v), b.max(v))
+                });
+            let (lo, hi) = if lo.is_finite() {
+                (lo, if hi > lo { hi } else { lo + 1.0 })
+            } else {
+                (0.0, 1.0)
+            };
             let pad = (hi - lo) * 0.05;
             let last = rows.last().map_or(1, |r| r.epoch).max(2) as f64;
             let mut chart = ChartBuilder::on(area)
@@ -64,9 +75,17 @@ fn plot(dest: &Path, rows: &[EpochRow]) -> Result<()> {
                 .x_label_area_size(24)
                 .y_label_area_size(48)
                 .build_cartesian_2d(1f64..last, (lo - pad)..(hi + pad))?;
-            chart.configure_mesh().label_style((FONT_FAMILY, 11)).x_labels(6).y_labels(5).draw()?;
+            chart
+                .configure_mesh()
+                .label_style((FONT_FAMILY, 11))
+                .x_labels(6)
+                .y_labels(5)
+                .draw()?;
             let points: Vec<(f64, f64)> = rows.iter().map(|r| (r.epoch as f64, pick(r))).collect();
-            chart.draw_series(LineSeries::new(points.iter().copied(), BLUE.stroke_width(2)))?;
+            chart.draw_series(LineSeries::new(
+                points.iter().copied(),
+                BLUE.stroke_width(2),
+            ))?;
             chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, BLUE.filled())))?;
         }
         Ok::<_, Box<dyn std::error::Error>>(())

@@ -89,10 +89,16 @@ pub struct Schedule {
 impl Schedule {
     /// The decay factor `lf(epoch)`.
     pub fn lf(&self, epoch: usize) -> f64 {
-        let (e, n, lrf) = (epoch as f64, self.config.epochs.max(1) as f64, self.config.lrf);
+        let (e, n, lrf) = (
+            epoch as f64,
+            self.config.epochs.max(1) as f64,
+            self.config.lrf,
+        );
         match self.config.decay {
             Decay::Linear => (1.0 - e / n) * (1.0 - lrf) + lrf,
-            Decay::Cosine => ((1.0 - (e * std::f64::consts::PI / n).cos()) / 2.0) * (lrf - 1.0) + 1.0,
+            Decay::Cosine => {
+                ((1.0 - (e * std::f64::consts::PI / n).cos()) / 2.0) * (lrf - 1.0) + 1.0
+            }
         }
     }
 
@@ -103,8 +109,10 @@ impl Schedule {
 
     /// Warmup iterations `nw`, or `None` without warmup.
     pub fn warmup_iters(&self) -> Option<usize> {
-        (self.config.warmup_epochs > 0.0)
-            .then(|| ((self.config.warmup_epochs * self.batches_per_epoch as f64).round() as usize).max(self.config.min_warmup_iters))
+        (self.config.warmup_epochs > 0.0).then(|| {
+            ((self.config.warmup_epochs * self.batches_per_epoch as f64).round() as usize)
+                .max(self.config.min_warmup_iters)
+        })
     }
 
     /// Settings for global iteration `ni` (batches since the start) in `epoch`.
@@ -120,10 +128,20 @@ impl Schedule {
                     weight_lr: lerp(0.0, target),
                     momentum: lerp(self.config.warmup_momentum, self.config.momentum),
                     // np.interp(...).round(): round half to even, as numpy does
-                    accumulate: (lerp(1.0, self.config.nominal_batch as f64 / self.batch_size as f64).round_ties_even() as usize).max(1),
+                    accumulate: (lerp(
+                        1.0,
+                        self.config.nominal_batch as f64 / self.batch_size as f64,
+                    )
+                    .round_ties_even() as usize)
+                        .max(1),
                 }
             }
-            _ => StepSettings { bias_lr: target, weight_lr: target, momentum: self.config.momentum, accumulate },
+            _ => StepSettings {
+                bias_lr: target,
+                weight_lr: target,
+                momentum: self.config.momentum,
+                accumulate,
+            },
         }
     }
 }
@@ -133,14 +151,26 @@ mod tests {
     use super::*;
 
     fn schedule(decay: Decay) -> Schedule {
-        Schedule { config: ScheduleConfig { epochs: 10, decay, ..Default::default() }, batches_per_epoch: 20, batch_size: 16 }
+        Schedule {
+            config: ScheduleConfig {
+                epochs: 10,
+                decay,
+                ..Default::default()
+            },
+            batches_per_epoch: 20,
+            batch_size: 16,
+        }
     }
 
     #[test]
     fn decay_runs_from_one_to_lrf() {
         let lin = schedule(Decay::Linear);
         // (1 − 5/10)·0.99 + 0.01 = 0.505
-        assert!((lin.lf(0) - 1.0).abs() < 1e-12 && (lin.lf(5) - 0.505).abs() < 1e-12 && (lin.lf(10) - 0.01).abs() < 1e-12);
+        assert!(
+            (lin.lf(0) - 1.0).abs() < 1e-12
+                && (lin.lf(5) - 0.505).abs() < 1e-12
+                && (lin.lf(10) - 0.01).abs() < 1e-12
+        );
         let cos = schedule(Decay::Cosine);
         // ((1 − cos(π/2))/2)·(0.01 − 1) + 1 = 0.505 at the midpoint too; lf(2.5 of 10) differs.
         assert!((cos.lf(5) - 0.505).abs() < 1e-12 && (cos.lf(10) - 0.01).abs() < 1e-12);
@@ -154,11 +184,22 @@ mod tests {
         // 3 × 20 = 60 < 100 → nw = 100.
         assert_eq!(s.warmup_iters(), Some(100));
         let start = s.at(0, 0);
-        assert_eq!((start.bias_lr, start.weight_lr, start.momentum, start.accumulate), (0.1, 0.0, 0.8, 1));
+        assert_eq!(
+            (
+                start.bias_lr,
+                start.weight_lr,
+                start.momentum,
+                start.accumulate
+            ),
+            (0.1, 0.0, 0.8, 1)
+        );
         // Halfway (ni = 50, epoch 2: lf = 0.802): bias 0.1 + (0.00802 − 0.1)/2 = 0.05401,
         // weights 0.00401, momentum 0.8685, accumulate round(1 + (4 − 1)/2) = round(2.5) = 2.
         let mid = s.at(2, 50);
-        assert!((mid.bias_lr - 0.05401).abs() < 1e-9 && (mid.weight_lr - 0.00401).abs() < 1e-9, "{mid:?}");
+        assert!(
+            (mid.bias_lr - 0.05401).abs() < 1e-9 && (mid.weight_lr - 0.00401).abs() < 1e-9,
+            "{mid:?}"
+        );
         assert!((mid.momentum - 0.8685).abs() < 1e-12);
         assert_eq!(mid.accumulate, 2);
         // After warmup: lr0·lf, momentum 0.937, accumulate 64/16 = 4.

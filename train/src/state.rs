@@ -80,7 +80,10 @@ fn bytes(values: &[f32]) -> Vec<u8> {
 impl TrainState {
     /// Serialize and write atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
-        let err = |message: String| Error::State { path: path.to_path_buf(), message };
+        let err = |message: String| Error::State {
+            path: path.to_path_buf(),
+            message,
+        };
         let mut owned: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
         for (prefix, named) in [("model", &self.model), ("ema", &self.ema)] {
             for (name, shape, values) in named {
@@ -89,14 +92,25 @@ impl TrainState {
         }
         for (prefix, flat) in [("optim", &self.optim), ("pending", &self.pending)] {
             for (name, values) in flat {
-                owned.push((format!("{prefix}/{name}"), vec![values.len()], bytes(values)));
+                owned.push((
+                    format!("{prefix}/{name}"),
+                    vec![values.len()],
+                    bytes(values),
+                ));
             }
         }
         let views: Vec<(String, TensorView<'_>)> = owned
             .iter()
-            .map(|(n, s, b)| TensorView::new(Dtype::F32, s.clone(), b).map(|v| (n.clone(), v)).map_err(|e| err(e.to_string())))
+            .map(|(n, s, b)| {
+                TensorView::new(Dtype::F32, s.clone(), b)
+                    .map(|v| (n.clone(), v))
+                    .map_err(|e| err(e.to_string()))
+            })
             .collect::<Result<_>>()?;
-        let meta = HashMap::from([(STATE_KEY.to_string(), serde_json::to_string(&self.counters).map_err(|e| err(e.to_string()))?)]);
+        let meta = HashMap::from([(
+            STATE_KEY.to_string(),
+            serde_json::to_string(&self.counters).map_err(|e| err(e.to_string()))?,
+        )]);
         let data = safetensors::serialize(views, Some(meta)).map_err(|e| err(e.to_string()))?;
         gazegate_report::write_atomic(path, data)?;
         Ok(())
@@ -104,28 +118,49 @@ impl TrainState {
 
     /// Read a state file.
     pub fn load(path: &Path) -> Result<Self> {
-        let err = |message: String| Error::State { path: path.to_path_buf(), message };
+        let err = |message: String| Error::State {
+            path: path.to_path_buf(),
+            message,
+        };
         let data = std::fs::read(path).map_err(|e| err(e.to_string()))?;
-        let (_, meta) = SafeTensors::read_metadata(&data).map_err(|e| err(format!("not a training state: {e}")))?;
+        let (_, meta) = SafeTensors::read_metadata(&data)
+            .map_err(|e| err(format!("not a training state: {e}")))?;
         let text = meta
             .metadata()
             .as_ref()
             .and_then(|m| m.get(STATE_KEY))
             .ok_or_else(|| err(format!("no `{STATE_KEY}` metadata: not a gazegate training state (a plain model checkpoint?)")))?;
-        let counters: Counters = serde_json::from_str(text).map_err(|e| err(format!("bad training-state metadata: {e}")))?;
+        let counters: Counters = serde_json::from_str(text)
+            .map_err(|e| err(format!("bad training-state metadata: {e}")))?;
         if counters.version != STATE_VERSION {
-            return Err(err(format!("state version {} (this build reads {STATE_VERSION})", counters.version)));
+            return Err(err(format!(
+                "state version {} (this build reads {STATE_VERSION})",
+                counters.version
+            )));
         }
         let st = SafeTensors::deserialize(&data).map_err(|e| err(e.to_string()))?;
-        let mut state = TrainState { counters, model: Vec::new(), ema: Vec::new(), optim: Vec::new(), pending: Vec::new() };
+        let mut state = TrainState {
+            counters,
+            model: Vec::new(),
+            ema: Vec::new(),
+            optim: Vec::new(),
+            pending: Vec::new(),
+        };
         let mut entries: Vec<(String, TensorView<'_>)> = st.tensors();
         // Deterministic order: by name within each kind (restore matches by name anyway).
         entries.sort_by(|a, b| a.0.cmp(&b.0));
         for (name, view) in entries {
             if view.dtype() != Dtype::F32 {
-                return Err(err(format!("tensor {name} is {:?}, expected F32", view.dtype())));
+                return Err(err(format!(
+                    "tensor {name} is {:?}, expected F32",
+                    view.dtype()
+                )));
             }
-            let values: Vec<f32> = view.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+            let values: Vec<f32> = view
+                .data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
             let shape = view.shape().to_vec();
             match name.split_once('/') {
                 Some(("model", n)) => state.model.push((n.to_string(), shape, values)),
@@ -152,6 +187,9 @@ impl CheckpointPaths {
     /// `weights/<name>.safetensors` and `weights/<name>.state.safetensors`.
     pub fn new(run: &Path, name: &str) -> Self {
         let dir = run.join("weights");
-        Self { model: dir.join(format!("{name}.safetensors")), state: dir.join(format!("{name}.state.safetensors")) }
+        Self {
+            model: dir.join(format!("{name}.safetensors")),
+            state: dir.join(format!("{name}.state.safetensors")),
+        }
     }
 }

@@ -8,13 +8,18 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use burn::prelude::*;
-use gazegate_dataset::{AugmentConfig, Batch, Cache, DataConfig, Loader, LoaderConfig, Mosaic, Split};
+use gazegate_dataset::{
+    AugmentConfig, Batch, Cache, DataConfig, Loader, LoaderConfig, Mosaic, Split,
+};
 use gazegate_models::{Variant, YoloV9, YoloV9Config, describe, read_checkpoint};
 
 use crate::ema::{Ema, EmaConfig, restore, snapshot};
 use crate::error::{Error, Result};
 use crate::loss::{LossConfig, LossParts};
-use crate::optim::{Grads, Optimizer, OptimizerChoice, OptimizerKind, StepParams, grads_from_host, grads_to_host, resolve};
+use crate::optim::{
+    Grads, Optimizer, OptimizerChoice, OptimizerKind, StepParams, grads_from_host, grads_to_host,
+    resolve,
+};
 use crate::schedule::{Schedule, ScheduleConfig};
 use crate::state::{CheckpointPaths, Counters, STATE_VERSION, TrainState};
 use crate::val::{ValConfig, ValMetrics, validate};
@@ -94,7 +99,10 @@ impl TrainConfig {
             freeze: 0,
             patience: 100,
             seed: 0,
-            workers: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2).min(8),
+            workers: std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(2)
+                .min(8),
             augment: AugmentConfig::default(),
             cache: Cache::None,
             loss: LossConfig::default(),
@@ -107,7 +115,13 @@ impl TrainConfig {
     pub fn check(&self) -> Result<()> {
         let invalid = |name, message: String| Err(Error::Invalid { name, message });
         if self.imgsz < 32 || self.imgsz % 32 != 0 {
-            return invalid("imgsz", format!("{} is not a positive multiple of 32 (the largest stride)", self.imgsz));
+            return invalid(
+                "imgsz",
+                format!(
+                    "{} is not a positive multiple of 32 (the largest stride)",
+                    self.imgsz
+                ),
+            );
         }
         if self.batch == 0 {
             return invalid("batch", "must be at least 1".into());
@@ -119,7 +133,14 @@ impl TrainConfig {
             return invalid("lr0", format!("{} must be positive", self.schedule.lr0));
         }
         if self.freeze > gazegate_models::HEAD_INDEX {
-            return invalid("freeze", format!("{} would freeze the head (at most {} layers)", self.freeze, gazegate_models::HEAD_INDEX));
+            return invalid(
+                "freeze",
+                format!(
+                    "{} would freeze the head (at most {} layers)",
+                    self.freeze,
+                    gazegate_models::HEAD_INDEX
+                ),
+            );
         }
         Ok(())
     }
@@ -212,7 +233,8 @@ pub trait Progress {
     /// Something worth telling (model built, checkpoint loaded, optimizer chosen …).
     fn message(&mut self, _text: &str) {}
     /// An epoch starts (at `first_batch` when resuming inside it).
-    fn epoch_start(&mut self, _epoch: usize, _epochs: usize, _batches: usize, _first_batch: usize) {}
+    fn epoch_start(&mut self, _epoch: usize, _epochs: usize, _batches: usize, _first_batch: usize) {
+    }
     /// A batch finished.
     fn batch(&mut self, _p: &BatchProgress) {}
     /// Validation runs.
@@ -232,7 +254,10 @@ pub fn next_run_dir(project: &Path, name: &str) -> PathBuf {
     if !first.exists() {
         return first;
     }
-    (2..).map(|i| project.join(format!("{name}{i}"))).find(|p| !p.exists()).expect("an unused name")
+    (2..)
+        .map(|i| project.join(format!("{name}{i}")))
+        .find(|p| !p.exists())
+        .expect("an unused name")
 }
 
 /// The training run: model, optimizer, EMA, loaders and counters.
@@ -277,13 +302,21 @@ pub(crate) fn init_model(config: &YoloV9Config, device: &Device, seed: Option<u6
 }
 
 fn io_err(path: &Path, e: std::io::Error) -> Error {
-    Error::State { path: path.to_path_buf(), message: e.to_string() }
+    Error::State {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
 }
 
 impl Trainer {
     /// Prepare a new run in `dir` (created; `args.json` written). Every input is checked here,
     /// before any training: the image size, the data set and its class count, the checkpoint.
-    pub fn new(mut config: TrainConfig, dir: PathBuf, device: Device, progress: &mut dyn Progress) -> Result<Self> {
+    pub fn new(
+        mut config: TrainConfig,
+        dir: PathBuf,
+        device: Device,
+        progress: &mut dyn Progress,
+    ) -> Result<Self> {
         config.check()?;
         // The decay runs over the run's epochs; say so in args.json rather than the default's 100.
         config.schedule.epochs = config.epochs;
@@ -292,19 +325,32 @@ impl Trainer {
         if let Some(want) = config.nc
             && want != nc
         {
-            return Err(Error::Dataset { data: config.data.clone(), message: format!("has {nc} classes ({}) but --nc is {want}", data.names.join(", ")) });
+            return Err(Error::Dataset {
+                data: config.data.clone(),
+                message: format!(
+                    "has {nc} classes ({}) but --nc is {want}",
+                    data.names.join(", ")
+                ),
+            });
         }
         let train_device = device.clone().autodiff();
         let model = match &config.start {
             Start::Scratch(variant) => {
                 let c = YoloV9Config::new(*variant).with_nc(nc);
                 let m = init_model(&c, &train_device, Some(config.seed));
-                progress.message(&format!("from scratch: {} ({} parameters)", describe(&c), m.param_count()));
+                progress.message(&format!(
+                    "from scratch: {} ({} parameters)",
+                    describe(&c),
+                    m.param_count()
+                ));
                 m
             }
             Start::Weights(path) => {
                 let ckpt = read_checkpoint(path)?;
-                let base = ckpt.infer_config().ok_or_else(|| Error::Invalid { name: "weights", message: format!("{}: its tensors do not describe a YOLOv9", path.display()) })?;
+                let base = ckpt.infer_config().ok_or_else(|| Error::Invalid {
+                    name: "weights",
+                    message: format!("{}: its tensors do not describe a YOLOv9", path.display()),
+                })?;
                 let c = base.clone().with_nc(nc);
                 // Seeded: a re-initialised class branch is repeatable too.
                 let mut m = init_model(&c, &train_device, Some(config.seed));
@@ -312,30 +358,59 @@ impl Trainer {
                 let note = if report.reinitialized.is_empty() {
                     String::new()
                 } else {
-                    format!("; class branch re-initialised ({} tensors: checkpoint nc {} → data set nc {nc})", report.reinitialized.len(), base.nc)
+                    format!(
+                        "; class branch re-initialised ({} tensors: checkpoint nc {} → data set nc {nc})",
+                        report.reinitialized.len(),
+                        base.nc
+                    )
                 };
-                progress.message(&format!("weights {}: {} tensors loaded into {}{note}", path.display(), report.applied.len(), describe(&c)));
+                progress.message(&format!(
+                    "weights {}: {} tensors loaded into {}{note}",
+                    path.display(),
+                    report.applied.len(),
+                    describe(&c)
+                ));
                 m
             }
         };
         std::fs::create_dir_all(dir.join("weights")).map_err(|e| io_err(&dir, e))?;
         let args = serde_json::to_string_pretty(&config).expect("config serializes");
         gazegate_report::write_atomic(dir.join("args.json"), args)?;
-        Self::assemble(config, dir, device, train_device, data, model, None, progress)
+        Self::assemble(
+            config,
+            dir,
+            device,
+            train_device,
+            data,
+            model,
+            None,
+            progress,
+        )
     }
 
     /// Continue the run in `dir` from `weights/last.state.safetensors`, exactly where it
     /// stopped. The folder's `args.json` gives the configuration; the state must describe the
     /// same network and data set size.
     pub fn resume(dir: PathBuf, device: Device, progress: &mut dyn Progress) -> Result<Self> {
-        let bad = |message: String| Error::Resume { dir: dir.clone(), message };
+        let bad = |message: String| Error::Resume {
+            dir: dir.clone(),
+            message,
+        };
         let args_path = dir.join("args.json");
-        let text = std::fs::read_to_string(&args_path).map_err(|e| bad(format!("no readable args.json ({e}): not a gazegate train run folder")))?;
-        let config: TrainConfig = serde_json::from_str(&text).map_err(|e| bad(format!("args.json: {e}")))?;
+        let text = std::fs::read_to_string(&args_path).map_err(|e| {
+            bad(format!(
+                "no readable args.json ({e}): not a gazegate train run folder"
+            ))
+        })?;
+        let config: TrainConfig =
+            serde_json::from_str(&text).map_err(|e| bad(format!("args.json: {e}")))?;
         config.check()?;
         let paths = CheckpointPaths::new(&dir, "last");
         if !paths.state.exists() {
-            return Err(bad(format!("{} is missing: the run never finished an epoch or was not started by gazegate train", paths.state.display())));
+            return Err(bad(format!(
+                "{} is missing: the run never finished an epoch or was not started by gazegate train",
+                paths.state.display()
+            )));
         }
         let state = TrainState::load(&paths.state)?;
         let data = DataConfig::load(&config.data)?;
@@ -344,26 +419,62 @@ impl Trainer {
             Start::Weights(_) => None,
         };
         if state.counters.model.nc != data.nc() {
-            return Err(bad(format!("the checkpoint has {} classes but {} has {}", state.counters.model.nc, config.data.display(), data.nc())));
+            return Err(bad(format!(
+                "the checkpoint has {} classes but {} has {}",
+                state.counters.model.nc,
+                config.data.display(),
+                data.nc()
+            )));
         }
         if let Some(m) = expected_model
             && m != state.counters.model
         {
-            return Err(bad(format!("the checkpoint is {} but args.json asks for {}: the state comes from another model", describe(&state.counters.model), describe(&m))));
+            return Err(bad(format!(
+                "the checkpoint is {} but args.json asks for {}: the state comes from another model",
+                describe(&state.counters.model),
+                describe(&m)
+            )));
         }
         let train_device = device.clone().autodiff();
         let mut model = init_model(&state.counters.model, &train_device, None);
         let applied = restore(&mut model, &state.model);
         let expected = snapshot(&model).len();
         if applied != expected || state.model.len() != expected {
-            return Err(bad(format!("the checkpoint holds {} tensors of which {applied} fit {} ({expected} expected): it comes from another model", state.model.len(), describe(&state.counters.model))));
+            return Err(bad(format!(
+                "the checkpoint holds {} tensors of which {applied} fit {} ({expected} expected): it comes from another model",
+                state.model.len(),
+                describe(&state.counters.model)
+            )));
         }
-        progress.message(&format!("resuming {} at epoch {}, batch {}", dir.display(), state.counters.epoch + 1, state.counters.batch));
-        Self::assemble(config, dir, device, train_device, data, model, Some(state), progress)
+        progress.message(&format!(
+            "resuming {} at epoch {}, batch {}",
+            dir.display(),
+            state.counters.epoch + 1,
+            state.counters.batch
+        ));
+        Self::assemble(
+            config,
+            dir,
+            device,
+            train_device,
+            data,
+            model,
+            Some(state),
+            progress,
+        )
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn assemble(config: TrainConfig, dir: PathBuf, device: Device, train_device: Device, data: DataConfig, model: YoloV9, state: Option<TrainState>, progress: &mut dyn Progress) -> Result<Self> {
+    fn assemble(
+        config: TrainConfig,
+        dir: PathBuf,
+        device: Device,
+        train_device: Device,
+        data: DataConfig,
+        model: YoloV9,
+        state: Option<TrainState>,
+        progress: &mut dyn Progress,
+    ) -> Result<Self> {
         let loader_config = |augment: Option<AugmentConfig>, shuffle: bool| LoaderConfig {
             imgsz: config.imgsz,
             batch_size: config.batch,
@@ -374,33 +485,72 @@ impl Trainer {
             augment,
             cache: config.cache,
         };
-        let (train_loader, skipped) = Loader::from_split(&data, Split::Train, loader_config(Some(config.augment.clone()), true))?;
+        let (train_loader, skipped) = Loader::from_split(
+            &data,
+            Split::Train,
+            loader_config(Some(config.augment.clone()), true),
+        )?;
         if !skipped.is_empty() {
-            progress.message(&format!("train: {} images skipped (run `gazegate dataset check`)", skipped.len()));
+            progress.message(&format!(
+                "train: {} images skipped (run `gazegate dataset check`)",
+                skipped.len()
+            ));
         }
         let (val_loader, _) = Loader::from_split(&data, Split::Val, loader_config(None, false))?;
         let nb = train_loader.batches_per_epoch();
         let resolved = match &state {
             Some(s) => s.counters.optimizer,
-            None => resolve(config.optimizer, config.schedule.lr0, config.schedule.momentum, config.schedule.warmup_bias_lr, data.nc(), train_loader.len(), config.batch, config.epochs),
+            None => resolve(
+                config.optimizer,
+                config.schedule.lr0,
+                config.schedule.momentum,
+                config.schedule.warmup_bias_lr,
+                data.nc(),
+                train_loader.len(),
+                config.batch,
+                config.epochs,
+            ),
         };
         let schedule = Schedule {
-            config: ScheduleConfig { lr0: resolved.lr0, warmup_bias_lr: resolved.warmup_bias_lr, epochs: config.epochs, ..config.schedule },
+            config: ScheduleConfig {
+                lr0: resolved.lr0,
+                warmup_bias_lr: resolved.warmup_bias_lr,
+                epochs: config.epochs,
+                ..config.schedule
+            },
             batches_per_epoch: nb,
             batch_size: config.batch,
         };
         let accumulate_n = schedule.nominal_accumulate();
-        let weight_decay = config.weight_decay * (config.batch * accumulate_n) as f64 / config.schedule.nominal_batch as f64;
-        let mut optimizer = Optimizer::new(resolved.kind, weight_decay, resolved.momentum, config.freeze, config.max_grad_norm);
+        let weight_decay = config.weight_decay * (config.batch * accumulate_n) as f64
+            / config.schedule.nominal_batch as f64;
+        let mut optimizer = Optimizer::new(
+            resolved.kind,
+            weight_decay,
+            resolved.momentum,
+            config.freeze,
+            config.max_grad_norm,
+        );
         let mut ema = Ema::new(&model, config.ema);
         let (counters, pending, elapsed_before) = match state {
             Some(s) => {
                 if s.counters.batches_per_epoch != nb {
-                    return Err(Error::Resume { dir: dir.clone(), message: format!("the data set now gives {nb} batches per epoch, the run had {}", s.counters.batches_per_epoch) });
+                    return Err(Error::Resume {
+                        dir: dir.clone(),
+                        message: format!(
+                            "the data set now gives {nb} batches per epoch, the run had {}",
+                            s.counters.batches_per_epoch
+                        ),
+                    });
                 }
                 optimizer.load_state(s.counters.optimizer_steps, s.optim, &device);
-                ema.load(s.ema, s.counters.ema_updates).map_err(|message| Error::Resume { dir: dir.clone(), message })?;
-                let pending = (!s.pending.is_empty()).then(|| grads_from_host(&model, &s.pending, &device));
+                ema.load(s.ema, s.counters.ema_updates)
+                    .map_err(|message| Error::Resume {
+                        dir: dir.clone(),
+                        message,
+                    })?;
+                let pending =
+                    (!s.pending.is_empty()).then(|| grads_from_host(&model, &s.pending, &device));
                 let elapsed = s.counters.rows.last().map_or(0.0, |r| r.time);
                 (s.counters, pending, elapsed)
             }
@@ -433,7 +583,22 @@ impl Trainer {
             }
         };
         let names = data.names.clone();
-        Ok(Self { config, dir, device, train_device, names, model, ema, optimizer, pending, schedule, train_loader, val_loader, counters, elapsed_before })
+        Ok(Self {
+            config,
+            dir,
+            device,
+            train_device,
+            names,
+            model,
+            ema,
+            optimizer,
+            pending,
+            schedule,
+            train_loader,
+            val_loader,
+            counters,
+            elapsed_before,
+        })
     }
 
     /// The run folder.
@@ -457,7 +622,10 @@ impl Trainer {
     }
 
     fn batch_tensor(&self, batch: &Batch) -> Tensor<4> {
-        Tensor::<4>::from_data(TensorData::new(batch.images.clone(), batch.shape), &self.train_device)
+        Tensor::<4>::from_data(
+            TensorData::new(batch.images.clone(), batch.shape),
+            &self.train_device,
+        )
     }
 
     fn state(&self) -> TrainState {
@@ -466,7 +634,11 @@ impl Trainer {
             model: snapshot(&self.model),
             ema: self.ema.tensors.clone(),
             optim: self.optimizer.state(),
-            pending: self.pending.as_ref().map(|g| grads_to_host(&self.model, g)).unwrap_or_default(),
+            pending: self
+                .pending
+                .as_ref()
+                .map(|g| grads_to_host(&self.model, g))
+                .unwrap_or_default(),
         }
     }
 
@@ -474,7 +646,9 @@ impl Trainer {
         let paths = CheckpointPaths::new(&self.dir, name);
         // The state first: `--resume` reads only it, so it is complete whenever it exists.
         self.state().save(&paths.state)?;
-        self.ema.model(self.model.config(), &self.device).save(&paths.model)?;
+        self.ema
+            .model(self.model.config(), &self.device)
+            .save(&paths.model)?;
         Ok(())
     }
 
@@ -486,12 +660,20 @@ impl Trainer {
         let epochs = self.config.epochs;
         while self.counters.epoch < epochs {
             let epoch = self.counters.epoch;
-            let mosaic = if epoch + self.config.close_mosaic >= epochs { Mosaic::Off } else { Mosaic::On };
+            let mosaic = if epoch + self.config.close_mosaic >= epochs {
+                Mosaic::Off
+            } else {
+                Mosaic::On
+            };
             let first = self.counters.batch;
             progress.epoch_start(epoch, epochs, nb, first);
             let epoch_started = Instant::now();
             let mut images_seen = 0usize;
-            for (offset, batch) in self.train_loader.epoch_from(epoch as u64, first, mosaic).enumerate() {
+            for (offset, batch) in self
+                .train_loader
+                .epoch_from(epoch as u64, first, mosaic)
+                .enumerate()
+            {
                 let batch = batch?;
                 let b = first + offset;
                 let step = self.train_batch(&batch, epoch, b)?;
@@ -504,7 +686,10 @@ impl Trainer {
                 self.counters.batch = b + 1;
                 images_seen += batch.shape[0];
                 let rate = images_seen as f64 / epoch_started.elapsed().as_secs_f64().max(1e-9);
-                let left = (self.train_loader.len().saturating_sub((b + 1) * self.config.batch)) as f64;
+                let left = (self
+                    .train_loader
+                    .len()
+                    .saturating_sub((b + 1) * self.config.batch)) as f64;
                 progress.batch(&BatchProgress {
                     epoch,
                     epochs,
@@ -525,8 +710,16 @@ impl Trainer {
             // Epoch end: validate the EMA weights, record, save.
             progress.validating(epoch);
             let ema_model = self.ema.model(self.model.config(), &self.device);
-            let metrics = validate(&ema_model, &self.val_loader, &self.names, &self.config.loss, &self.config.val)?;
-            let last = self.schedule.at(epoch, (nb * (epoch + 1)).saturating_sub(1));
+            let metrics = validate(
+                &ema_model,
+                &self.val_loader,
+                &self.names,
+                &self.config.loss,
+                &self.config.val,
+            )?;
+            let last = self
+                .schedule
+                .at(epoch, (nb * (epoch + 1)).saturating_sub(1));
             let fitness = 0.1 * metrics.map50 + 0.9 * metrics.map50_95;
             let row = EpochRow {
                 epoch: epoch + 1,
@@ -554,7 +747,9 @@ impl Trainer {
             }
             crate::results::write(&self.dir, &self.counters.rows)?;
             progress.epoch_end(&row);
-            if self.counters.epochs_without_improvement >= self.config.patience && self.counters.epoch < epochs {
+            if self.counters.epochs_without_improvement >= self.config.patience
+                && self.counters.epoch < epochs
+            {
                 return Ok(self.summary(Outcome::EarlyStopped));
             }
             if stop.load(Ordering::SeqCst) && self.counters.epoch < epochs {
@@ -574,9 +769,21 @@ impl Trainer {
         let out = self.config.loss.compute(&maps, &batch.targets, input_hw);
         let p = out.parts;
         if !(p.box_loss.is_finite() && p.cls_loss.is_finite() && p.dfl_loss.is_finite()) {
-            return Err(Error::NonFinite { epoch, batch: b, box_loss: p.box_loss, cls_loss: p.cls_loss, dfl_loss: p.dfl_loss });
+            return Err(Error::NonFinite {
+                epoch,
+                batch: b,
+                box_loss: p.box_loss,
+                cls_loss: p.cls_loss,
+                dfl_loss: p.dfl_loss,
+            });
         }
-        let total = out.total.clone().into_data().convert::<f32>().try_into_vec::<f32>().expect("f32")[0];
+        let total = out
+            .total
+            .clone()
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .expect("f32")[0];
         let grads = Grads::from_backward(out.total.backward(), &self.model);
         self.pending = Some(match self.pending.take() {
             Some(acc) => acc.add(grads),
@@ -585,7 +792,11 @@ impl Trainer {
         if ni as i64 - self.counters.last_opt_step >= settings.accumulate as i64 {
             let grads = self.pending.take().expect("just accumulated");
             let model = self.model.clone();
-            let params = StepParams { bias_lr: settings.bias_lr, weight_lr: settings.weight_lr, momentum: settings.momentum };
+            let params = StepParams {
+                bias_lr: settings.bias_lr,
+                weight_lr: settings.weight_lr,
+                momentum: settings.momentum,
+            };
             let (model, _) = self.optimizer.step(model, grads, params);
             self.model = model;
             self.ema.update(&self.model);
@@ -593,7 +804,12 @@ impl Trainer {
             self.counters.optimizer_steps = self.optimizer.steps;
             self.counters.ema_updates = self.ema.updates;
         }
-        Ok(BatchLoss { total, parts: p, instances: out.instances, positives: out.positives })
+        Ok(BatchLoss {
+            total,
+            parts: p,
+            instances: out.instances,
+            positives: out.positives,
+        })
     }
 
     /// The training loader (for benchmarks driving [`Trainer::train_batch`] directly).
@@ -604,7 +820,11 @@ impl Trainer {
     fn mean_loss(&self) -> LossParts {
         let n = self.counters.epoch_loss_batches.max(1) as f32;
         let s = self.counters.epoch_loss_sum;
-        LossParts { box_loss: s.box_loss / n, cls_loss: s.cls_loss / n, dfl_loss: s.dfl_loss / n }
+        LossParts {
+            box_loss: s.box_loss / n,
+            cls_loss: s.cls_loss / n,
+            dfl_loss: s.dfl_loss / n,
+        }
     }
 
     fn summary(&self, outcome: Outcome) -> Summary {

@@ -25,7 +25,11 @@ pub struct ValConfig {
 
 impl Default for ValConfig {
     fn default() -> Self {
-        Self { conf: 0.001, iou: 0.7, max_det: 300 }
+        Self {
+            conf: 0.001,
+            iou: 0.7,
+            max_det: 300,
+        }
     }
 }
 
@@ -50,9 +54,24 @@ pub struct ValMetrics {
 
 /// Validate `model` (on an inference device) over every batch of `loader` (a validation loader:
 /// no augmentation, letterboxes recorded).
-pub fn validate(model: &YoloV9, loader: &Loader, names: &[String], loss: &LossConfig, config: &ValConfig) -> Result<ValMetrics> {
-    let device = model.devices().into_iter().next().unwrap_or_else(gazegate_models::default_device);
-    let mut post = Postprocessor::new(PostprocessConfig { max_det: config.max_det, ..PostprocessConfig::validation().with_conf(config.conf).with_iou(config.iou) })?;
+pub fn validate(
+    model: &YoloV9,
+    loader: &Loader,
+    names: &[String],
+    loss: &LossConfig,
+    config: &ValConfig,
+) -> Result<ValMetrics> {
+    let device = model
+        .devices()
+        .into_iter()
+        .next()
+        .unwrap_or_else(gazegate_models::default_device);
+    let mut post = Postprocessor::new(PostprocessConfig {
+        max_det: config.max_det,
+        ..PostprocessConfig::validation()
+            .with_conf(config.conf)
+            .with_iou(config.iou)
+    })?;
     let mut metrics = DetectionMetrics::new(names.to_vec());
     let mut sum = LossParts::default();
     let mut batches = 0usize;
@@ -60,13 +79,21 @@ pub fn validate(model: &YoloV9, loader: &Loader, names: &[String], loss: &LossCo
         let batch = batch?;
         let x = Tensor::<4>::from_data(TensorData::new(batch.images.clone(), batch.shape), &device);
         let out = model.forward_all(x);
-        let l = loss.compute(&out.maps, &batch.targets, [batch.shape[2], batch.shape[3]]).parts;
+        let l = loss
+            .compute(&out.maps, &batch.targets, [batch.shape[2], batch.shape[3]])
+            .parts;
         sum.box_loss += l.box_loss;
         sum.cls_loss += l.cls_loss;
         sum.dfl_loss += l.dfl_loss;
         batches += 1;
         let dims = out.decoded.output.dims();
-        let head = out.decoded.output.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 output");
+        let head = out
+            .decoded
+            .output
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .expect("f32 output");
         let (n, shape) = HeadShape::from_dims(&dims)?;
         let letterboxes: Option<Vec<Letterbox>> = batch.letterboxes.iter().copied().collect();
         let detections = post.run_batch(&head, n, shape, letterboxes.as_deref())?;
@@ -81,7 +108,11 @@ pub fn validate(model: &YoloV9, loader: &Loader, names: &[String], loss: &LossCo
         recall: report.mean.recall,
         map50: report.mean.map50,
         map50_95: report.mean.map50_95,
-        loss: LossParts { box_loss: sum.box_loss / k, cls_loss: sum.cls_loss / k, dfl_loss: sum.dfl_loss / k },
+        loss: LossParts {
+            box_loss: sum.box_loss / k,
+            cls_loss: sum.cls_loss / k,
+            dfl_loss: sum.dfl_loss / k,
+        },
         images: report.images,
         instances: report.instances,
     })

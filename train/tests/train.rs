@@ -7,12 +7,21 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use burn::prelude::Device;
 use gazegate_dataset::{AugmentConfig, SynthConfig, synthesize};
 use gazegate_train::optim::OptimizerChoice;
-use gazegate_train::{BatchProgress, Error, Outcome, Progress, Silent, Start, TrainConfig, Trainer};
+use gazegate_train::{
+    BatchProgress, Error, Outcome, Progress, Silent, Start, TrainConfig, Trainer,
+};
 
 /// 16 synthetic 96×72 scenes, 12 train / 4 val.
 fn tiny_data(root: &Path) -> PathBuf {
     let out = root.join("synth");
-    let config = SynthConfig { images: 16, seed: 3, width: 96, height: 72, val_fraction: 0.25, jpeg_quality: 90 };
+    let config = SynthConfig {
+        images: 16,
+        seed: 3,
+        width: 96,
+        height: 72,
+        val_fraction: 0.25,
+        jpeg_quality: 90,
+    };
     synthesize(&config, &out, &|_| {}).unwrap();
     out.join("data.yaml")
 }
@@ -47,7 +56,12 @@ impl Progress for Recorder<'_> {
 }
 
 fn recorder(stop: &AtomicBool, stop_after: Option<usize>) -> Recorder<'_> {
-    Recorder { totals: Vec::new(), positives: 0, stop_after, stop }
+    Recorder {
+        totals: Vec::new(),
+        positives: 0,
+        stop_after,
+        stop,
+    }
 }
 
 #[test]
@@ -62,26 +76,44 @@ fn training_reduces_the_loss_and_the_assigner_finds_positives() {
     config.schedule.warmup_epochs = 0.0;
     config.schedule.nominal_batch = 4;
     config.close_mosaic = 8;
-    config.augment = AugmentConfig { scale: 0.1, translate: 0.05, ..AugmentConfig::default() };
+    config.augment = AugmentConfig {
+        scale: 0.1,
+        translate: 0.05,
+        ..AugmentConfig::default()
+    };
     let stop = AtomicBool::new(false);
     let mut rec = recorder(&stop, None);
-    let mut trainer = Trainer::new(config, dir.path().join("run"), Device::flex(), &mut Silent).unwrap();
+    let mut trainer =
+        Trainer::new(config, dir.path().join("run"), Device::flex(), &mut Silent).unwrap();
     let summary = trainer.run(&stop, &mut rec).unwrap();
     assert_eq!(summary.outcome, Outcome::Finished);
     assert_eq!(rec.totals.len(), 24);
     assert!(rec.positives > 0, "the assigner found no positive anchor");
     let mean = |s: &[(usize, usize, f32)]| s.iter().map(|t| t.2).sum::<f32>() / s.len() as f32;
     let (first, last) = (mean(&rec.totals[..3]), mean(&rec.totals[21..]));
-    assert!(last < 0.8 * first, "loss did not fall: first epoch {first}, last epoch {last}");
+    assert!(
+        last < 0.8 * first,
+        "loss did not fall: first epoch {first}, last epoch {last}"
+    );
     // The run folder has what Ultralytics' has.
     let run = dir.path().join("run");
-    for f in ["args.json", "results.csv", "results.json", "results.png", "weights/last.safetensors", "weights/last.state.safetensors", "weights/best.safetensors"] {
+    for f in [
+        "args.json",
+        "results.csv",
+        "results.json",
+        "results.png",
+        "weights/last.safetensors",
+        "weights/last.state.safetensors",
+        "weights/best.safetensors",
+    ] {
         assert!(run.join(f).is_file(), "{f} missing");
     }
     let csv = std::fs::read_to_string(run.join("results.csv")).unwrap();
     assert_eq!(csv.lines().count(), 9, "header + 8 epochs:\n{csv}");
     // The EMA checkpoint is an ordinary model checkpoint.
-    let (model, report) = gazegate_models::YoloV9::load(run.join("weights/best.safetensors"), &Device::flex()).unwrap();
+    let (model, report) =
+        gazegate_models::YoloV9::load(run.join("weights/best.safetensors"), &Device::flex())
+            .unwrap();
     assert!(report.is_exact() && model.nc() == 2);
 }
 
@@ -97,25 +129,56 @@ fn resuming_mid_accumulation_gives_the_same_next_losses_as_the_uninterrupted_run
     config.schedule.nominal_batch = 8;
     let stop = AtomicBool::new(false);
     let mut full = recorder(&stop, None);
-    Trainer::new(config.clone(), dir.path().join("a"), Device::flex(), &mut Silent).unwrap().run(&stop, &mut full).unwrap();
+    Trainer::new(
+        config.clone(),
+        dir.path().join("a"),
+        Device::flex(),
+        &mut Silent,
+    )
+    .unwrap()
+    .run(&stop, &mut full)
+    .unwrap();
     assert_eq!(full.totals.len(), 6);
 
     // Run b stops after 1 batch (mid-accumulation) and is resumed from its folder.
     let mut part = recorder(&stop, Some(1));
-    let out = Trainer::new(config.clone(), dir.path().join("b"), Device::flex(), &mut Silent).unwrap().run(&stop, &mut part).unwrap();
+    let out = Trainer::new(
+        config.clone(),
+        dir.path().join("b"),
+        Device::flex(),
+        &mut Silent,
+    )
+    .unwrap()
+    .run(&stop, &mut part)
+    .unwrap();
     assert_eq!(out.outcome, Outcome::Interrupted);
     stop.store(false, Ordering::SeqCst);
     let mut rest = recorder(&stop, None);
-    let summary = Trainer::resume(dir.path().join("b"), Device::flex(), &mut Silent).unwrap().run(&stop, &mut rest).unwrap();
+    let summary = Trainer::resume(dir.path().join("b"), Device::flex(), &mut Silent)
+        .unwrap()
+        .run(&stop, &mut rest)
+        .unwrap();
     assert_eq!(summary.outcome, Outcome::Finished);
     let resumed: Vec<_> = part.totals.iter().chain(&rest.totals).copied().collect();
     assert_eq!(resumed.len(), 6);
     // Exact: the same kernels on the same data in the same process give bit-identical losses.
     for (a, b) in full.totals.iter().zip(&resumed) {
         assert_eq!((a.0, a.1), (b.0, b.1));
-        assert!(a.2 == b.2, "epoch {} batch {}: {} vs {}", a.0, a.1, a.2, b.2);
+        assert!(
+            a.2 == b.2,
+            "epoch {} batch {}: {} vs {}",
+            a.0,
+            a.1,
+            a.2,
+            b.2
+        );
     }
-    let rows = |d: &str| std::fs::read_to_string(dir.path().join(d).join("results.csv")).unwrap().lines().count();
+    let rows = |d: &str| {
+        std::fs::read_to_string(dir.path().join(d).join("results.csv"))
+            .unwrap()
+            .lines()
+            .count()
+    };
     assert_eq!(rows("b"), rows("a"));
 }
 
@@ -125,28 +188,57 @@ fn bad_input_is_refused_before_training() {
     let data = tiny_data(dir.path());
     let mut odd = tiny_config(data.clone(), 1);
     odd.imgsz = 100;
-    let e = Trainer::new(odd, dir.path().join("x"), Device::flex(), &mut Silent).err().unwrap();
+    let e = Trainer::new(odd, dir.path().join("x"), Device::flex(), &mut Silent)
+        .err()
+        .unwrap();
     assert!(matches!(e, Error::Invalid { name: "imgsz", .. }), "{e}");
-    assert!(e.to_string().contains("100 is not a positive multiple of 32"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("100 is not a positive multiple of 32"),
+        "{e}"
+    );
 
     let mut nc = tiny_config(data.clone(), 1);
     nc.nc = Some(5);
-    let e = Trainer::new(nc, dir.path().join("y"), Device::flex(), &mut Silent).err().unwrap();
-    assert!(e.to_string().contains("has 2 classes") && e.to_string().contains("--nc is 5"), "{e}");
-    assert!(!dir.path().join("y").exists(), "nothing written before the checks pass");
+    let e = Trainer::new(nc, dir.path().join("y"), Device::flex(), &mut Silent)
+        .err()
+        .unwrap();
+    assert!(
+        e.to_string().contains("has 2 classes") && e.to_string().contains("--nc is 5"),
+        "{e}"
+    );
+    assert!(
+        !dir.path().join("y").exists(),
+        "nothing written before the checks pass"
+    );
 
-    let e = Trainer::resume(dir.path().join("nowhere"), Device::flex(), &mut Silent).err().unwrap();
-    assert!(e.to_string().contains("not a gazegate train run folder"), "{e}");
+    let e = Trainer::resume(dir.path().join("nowhere"), Device::flex(), &mut Silent)
+        .err()
+        .unwrap();
+    assert!(
+        e.to_string().contains("not a gazegate train run folder"),
+        "{e}"
+    );
 
     // A run folder whose state comes from another model: train one epoch of yolov9-t, then
     // point its args.json at yolov9-s.
     let stop = AtomicBool::new(false);
     let run = dir.path().join("t");
-    Trainer::new(tiny_config(data, 2), run.clone(), Device::flex(), &mut Silent).unwrap().run(&stop, &mut recorder(&stop, Some(3))).unwrap();
+    Trainer::new(
+        tiny_config(data, 2),
+        run.clone(),
+        Device::flex(),
+        &mut Silent,
+    )
+    .unwrap()
+    .run(&stop, &mut recorder(&stop, Some(3)))
+    .unwrap();
     let args = std::fs::read_to_string(run.join("args.json")).unwrap();
     let mut v: serde_json::Value = serde_json::from_str(&args).unwrap();
     v["start"] = serde_json::to_value(Start::Scratch(gazegate_models::Variant::S)).unwrap();
     std::fs::write(run.join("args.json"), v.to_string()).unwrap();
-    let e = Trainer::resume(run, Device::flex(), &mut Silent).err().unwrap();
+    let e = Trainer::resume(run, Device::flex(), &mut Silent)
+        .err()
+        .unwrap();
     assert!(e.to_string().contains("another model"), "{e}");
 }

@@ -15,9 +15,13 @@ use rand::{Rng, SeedableRng, seq::SliceRandom};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-pub use transform::{Letterbox, PAD_VALUE, PxLabel, ScaleShift, fit_size, letterbox_image, letterbox_planar, planar_into};
+pub use transform::{
+    Letterbox, PAD_VALUE, PxLabel, ScaleShift, fit_size, letterbox_image, letterbox_planar,
+    planar_into,
+};
 use transform::{
-    flip_horizontal, grey_canvas, hsv_jitter, letterbox_resized, place_scaled, resize_long_side, to_norm, to_px, transform_labels,
+    flip_horizontal, grey_canvas, hsv_jitter, letterbox_resized, place_scaled, resize_long_side,
+    to_norm, to_px, transform_labels,
 };
 
 use crate::boxes::Label;
@@ -47,7 +51,15 @@ pub struct AugmentConfig {
 
 impl Default for AugmentConfig {
     fn default() -> Self {
-        Self { hsv_h: 0.015, hsv_s: 0.7, hsv_v: 0.4, fliplr: 0.5, scale: 0.5, translate: 0.1, mosaic: 1.0 }
+        Self {
+            hsv_h: 0.015,
+            hsv_s: 0.7,
+            hsv_v: 0.4,
+            fliplr: 0.5,
+            scale: 0.5,
+            translate: 0.1,
+            mosaic: 1.0,
+        }
     }
 }
 
@@ -99,7 +111,9 @@ impl Default for LoaderConfig {
             batch_size: 16,
             shuffle: true,
             seed: 0,
-            workers: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2),
+            workers: std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(2),
             prefetch: 2,
             augment: Some(AugmentConfig::default()),
             cache: Cache::None,
@@ -153,7 +167,10 @@ pub struct Loader {
 
 impl std::fmt::Debug for Loader {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Loader").field("images", &self.records.len()).field("config", &self.config).finish()
+        f.debug_struct("Loader")
+            .field("images", &self.records.len())
+            .field("config", &self.config)
+            .finish()
     }
 }
 
@@ -163,17 +180,36 @@ pub type Skipped = Vec<Problem>;
 impl Loader {
     /// A loader over one split of a dataset. Images that cannot be decoded or whose labels have
     /// errors are left out and returned; a split with no usable image is an error.
-    pub fn from_split(data: &DataConfig, split: Split, config: LoaderConfig) -> Result<(Self, Skipped)> {
-        let scan = scan_split(data, split)?
-            .ok_or_else(|| Error::NoImages { what: format!("{}: split `{split}` is not defined", data.yaml.display()) })?;
-        let mut skipped: Skipped = scan.problems.into_iter().filter(|p| p.severity == Severity::Error).collect();
-        let labelled: Vec<ImageRecord> = scan.records.into_iter().filter(|r| !r.has_label_errors).collect();
+    pub fn from_split(
+        data: &DataConfig,
+        split: Split,
+        config: LoaderConfig,
+    ) -> Result<(Self, Skipped)> {
+        let scan = scan_split(data, split)?.ok_or_else(|| Error::NoImages {
+            what: format!("{}: split `{split}` is not defined", data.yaml.display()),
+        })?;
+        let mut skipped: Skipped = scan
+            .problems
+            .into_iter()
+            .filter(|p| p.severity == Severity::Error)
+            .collect();
+        let labelled: Vec<ImageRecord> = scan
+            .records
+            .into_iter()
+            .filter(|r| !r.has_label_errors)
+            .collect();
         let bad_images = verify_images(&labelled);
-        let bad: std::collections::BTreeSet<_> = bad_images.iter().map(|p| p.path.clone()).collect();
+        let bad: std::collections::BTreeSet<_> =
+            bad_images.iter().map(|p| p.path.clone()).collect();
         skipped.extend(bad_images);
-        let records: Vec<ImageRecord> = labelled.into_iter().filter(|r| !bad.contains(&r.image)).collect();
+        let records: Vec<ImageRecord> = labelled
+            .into_iter()
+            .filter(|r| !bad.contains(&r.image))
+            .collect();
         if records.is_empty() {
-            return Err(Error::NoImages { what: format!("{}: split `{split}`", data.yaml.display()) });
+            return Err(Error::NoImages {
+                what: format!("{}: split `{split}`", data.yaml.display()),
+            });
         }
         Ok((Self::new(records, config)?, skipped))
     }
@@ -181,21 +217,37 @@ impl Loader {
     /// A loader over the given images.
     pub fn new(records: Vec<ImageRecord>, config: LoaderConfig) -> Result<Self> {
         if config.imgsz == 0 || config.imgsz % 32 != 0 {
-            return Err(Error::Invalid { name: "imgsz", message: format!("{} is not a positive multiple of 32", config.imgsz) });
+            return Err(Error::Invalid {
+                name: "imgsz",
+                message: format!("{} is not a positive multiple of 32", config.imgsz),
+            });
         }
         if config.batch_size == 0 {
-            return Err(Error::Invalid { name: "batch size", message: "must be at least 1".into() });
+            return Err(Error::Invalid {
+                name: "batch size",
+                message: "must be at least 1".into(),
+            });
         }
         if records.is_empty() {
-            return Err(Error::NoImages { what: "loader".into() });
+            return Err(Error::NoImages {
+                what: "loader".into(),
+            });
         }
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(config.workers.max(1))
             .thread_name(|i| format!("gazegate-loader-{i}"))
             .build()
-            .map_err(|e| Error::Invalid { name: "workers", message: e.to_string() })?;
+            .map_err(|e| Error::Invalid {
+                name: "workers",
+                message: e.to_string(),
+            })?;
         let cache = (0..records.len()).map(|_| OnceLock::new()).collect();
-        Ok(Self { records: Arc::new(records), cache: Arc::new(cache), config: Arc::new(config), pool: Arc::new(pool) })
+        Ok(Self {
+            records: Arc::new(records),
+            cache: Arc::new(cache),
+            config: Arc::new(config),
+            pool: Arc::new(pool),
+        })
     }
 
     /// Number of images.
@@ -227,7 +279,11 @@ impl Loader {
     pub fn epoch_order(&self, epoch: u64) -> Vec<usize> {
         let mut order: Vec<usize> = (0..self.records.len()).collect();
         if self.config.shuffle {
-            order.shuffle(&mut ChaCha8Rng::seed_from_u64(mix(self.config.seed, epoch, u64::MAX)));
+            order.shuffle(&mut ChaCha8Rng::seed_from_u64(mix(
+                self.config.seed,
+                epoch,
+                u64::MAX,
+            )));
         }
         order
     }
@@ -238,16 +294,25 @@ impl Loader {
         self.sample_at(order[position], epoch, position, mosaic)
     }
 
-    fn sample_at(&self, index: usize, epoch: u64, position: usize, mosaic: Mosaic) -> Result<Sample> {
+    fn sample_at(
+        &self,
+        index: usize,
+        epoch: u64,
+        position: usize,
+        mosaic: Mosaic,
+    ) -> Result<Sample> {
         let mut rng = ChaCha8Rng::seed_from_u64(mix(self.config.seed, epoch, position as u64));
         let mut resizer = Resizer::new();
         let s = self.config.imgsz;
         let Some(aug) = &self.config.augment else {
             return self.letterboxed(index, &mut resizer);
         };
-        let use_mosaic = mosaic == Mosaic::On && aug.mosaic > 0.0 && rng.random::<f32>() < aug.mosaic;
+        let use_mosaic =
+            mosaic == Mosaic::On && aug.mosaic > 0.0 && rng.random::<f32>() < aug.mosaic;
         let (mut image, mut labels) = if use_mosaic {
-            let others: Vec<usize> = (0..3).map(|_| rng.random_range(0..self.records.len())).collect();
+            let others: Vec<usize> = (0..3)
+                .map(|_| rng.random_range(0..self.records.len()))
+                .collect();
             self.mosaic(index, &others, aug, &mut rng, &mut resizer)?
         } else {
             self.affine_single(index, aug, &mut rng, &mut resizer)?
@@ -263,7 +328,12 @@ impl Loader {
         if rng.random::<f32>() < aug.fliplr {
             flip_horizontal(&mut image, &mut labels);
         }
-        Ok(Sample { image, labels: to_norm(&labels, s, s), source: self.records[index].image.clone(), letterbox: None })
+        Ok(Sample {
+            image,
+            labels: to_norm(&labels, s, s),
+            source: self.records[index].image.clone(),
+            letterbox: None,
+        })
     }
 
     /// Validation: the whole image letterboxed into `imgsz` x `imgsz`.
@@ -271,13 +341,28 @@ impl Loader {
         let s = self.config.imgsz;
         let loaded = self.loaded(index, resizer)?;
         let (canvas, letterbox) = letterbox_resized(resizer, &loaded.image, loaded.orig, (s, s));
-        let m = ScaleShift { s: 1.0, tx: letterbox.pad_x, ty: letterbox.pad_y };
+        let m = ScaleShift {
+            s: 1.0,
+            tx: letterbox.pad_x,
+            ty: letterbox.pad_y,
+        };
         let labels = transform_labels(&loaded.labels, m, s, s);
-        Ok(Sample { image: canvas, labels: to_norm(&labels, s, s), source: self.records[index].image.clone(), letterbox: Some(letterbox) })
+        Ok(Sample {
+            image: canvas,
+            labels: to_norm(&labels, s, s),
+            source: self.records[index].image.clone(),
+            letterbox: Some(letterbox),
+        })
     }
 
     /// One image, letterboxed then scaled and shifted at random (the non-mosaic training path).
-    fn affine_single(&self, index: usize, aug: &AugmentConfig, rng: &mut ChaCha8Rng, resizer: &mut Resizer) -> Result<(image::RgbImage, Vec<PxLabel>)> {
+    fn affine_single(
+        &self,
+        index: usize,
+        aug: &AugmentConfig,
+        rng: &mut ChaCha8Rng,
+        resizer: &mut Resizer,
+    ) -> Result<(image::RgbImage, Vec<PxLabel>)> {
         let s = self.config.imgsz as f32;
         let loaded = self.loaded(index, resizer)?;
         let (w, h) = loaded.image.dimensions();
@@ -285,28 +370,58 @@ impl Loader {
         // The letterboxed image has its centre at s/2; the affine scales about that centre and
         // moves it to a random point near the middle of the output.
         let (sc, tx, ty) = random_affine(aug, rng, s);
-        let m = ScaleShift { s: sc * fit.scale, tx: sc * (fit.pad_x - s / 2.0) + tx, ty: sc * (fit.pad_y - s / 2.0) + ty };
-        let pre = ScaleShift { s: fit.scale, tx: fit.pad_x, ty: fit.pad_y };
-        let labels: Vec<PxLabel> = transform_labels(&loaded.labels, pre, self.config.imgsz, self.config.imgsz);
-        let post = ScaleShift { s: sc, tx: tx - sc * s / 2.0, ty: ty - sc * s / 2.0 };
+        let m = ScaleShift {
+            s: sc * fit.scale,
+            tx: sc * (fit.pad_x - s / 2.0) + tx,
+            ty: sc * (fit.pad_y - s / 2.0) + ty,
+        };
+        let pre = ScaleShift {
+            s: fit.scale,
+            tx: fit.pad_x,
+            ty: fit.pad_y,
+        };
+        let labels: Vec<PxLabel> =
+            transform_labels(&loaded.labels, pre, self.config.imgsz, self.config.imgsz);
+        let post = ScaleShift {
+            s: sc,
+            tx: tx - sc * s / 2.0,
+            ty: ty - sc * s / 2.0,
+        };
         let mut out = grey_canvas(self.config.imgsz, self.config.imgsz);
         place_scaled(resizer, &loaded.image, [0, 0, w, h], m, &mut out);
-        Ok((out, transform_labels(&labels, post, self.config.imgsz, self.config.imgsz)))
+        Ok((
+            out,
+            transform_labels(&labels, post, self.config.imgsz, self.config.imgsz),
+        ))
     }
 
     /// Ultralytics `Mosaic._mosaic4` followed by `RandomPerspective` with a border of -s/2: four
     /// images around a random centre of a 2s x 2s canvas, scaled and shifted into s x s.
-    fn mosaic(&self, index: usize, others: &[usize], aug: &AugmentConfig, rng: &mut ChaCha8Rng, resizer: &mut Resizer) -> Result<(image::RgbImage, Vec<PxLabel>)> {
+    fn mosaic(
+        &self,
+        index: usize,
+        others: &[usize],
+        aug: &AugmentConfig,
+        rng: &mut ChaCha8Rng,
+        resizer: &mut Resizer,
+    ) -> Result<(image::RgbImage, Vec<PxLabel>)> {
         let s = self.config.imgsz as i64;
         let sf = s as f32;
         let xc = rng.random_range(s as f32 / 2.0..1.5 * s as f32) as i64;
         let yc = rng.random_range(s as f32 / 2.0..1.5 * s as f32) as i64;
         let (sc, tx, ty) = random_affine(aug, rng, sf);
         // canvas -> output: out = sc * (p - s) + (tx, ty), the canvas centre being (s, s).
-        let to_out = |padw: f32, padh: f32| ScaleShift { s: sc, tx: sc * (padw - sf) + tx, ty: sc * (padh - sf) + ty };
+        let to_out = |padw: f32, padh: f32| ScaleShift {
+            s: sc,
+            tx: sc * (padw - sf) + tx,
+            ty: sc * (padh - sf) + ty,
+        };
         let mut out = grey_canvas(s as u32, s as u32);
         let mut labels = Vec::new();
-        for (i, idx) in std::iter::once(index).chain(others.iter().copied()).enumerate() {
+        for (i, idx) in std::iter::once(index)
+            .chain(others.iter().copied())
+            .enumerate()
+        {
             let loaded = self.loaded(idx, resizer)?;
             let (w, h) = (loaded.image.width() as i64, loaded.image.height() as i64);
             let (a, b) = match i {
@@ -333,8 +448,22 @@ impl Loader {
                 place_scaled(resizer, &loaded.image, crop, to_out(padw, padh), &mut out);
             }
             // Labels: shifted onto the canvas and clipped to it (as the mosaic does), then mapped.
-            let on_canvas = transform_labels(&loaded.labels, ScaleShift { s: 1.0, tx: padw, ty: padh }, 2 * s as u32, 2 * s as u32);
-            labels.extend(transform_labels(&on_canvas, to_out(0.0, 0.0), s as u32, s as u32));
+            let on_canvas = transform_labels(
+                &loaded.labels,
+                ScaleShift {
+                    s: 1.0,
+                    tx: padw,
+                    ty: padh,
+                },
+                2 * s as u32,
+                2 * s as u32,
+            );
+            labels.extend(transform_labels(
+                &on_canvas,
+                to_out(0.0, 0.0),
+                s as u32,
+                s as u32,
+            ));
         }
         Ok((out, labels))
     }
@@ -351,7 +480,11 @@ impl Loader {
         let orig = original.dimensions();
         let image = resize_long_side(resizer, &original, self.config.imgsz);
         let labels = to_px(&record.labels, image.width(), image.height());
-        let loaded = Arc::new(Loaded { image, labels, orig });
+        let loaded = Arc::new(Loaded {
+            image,
+            labels,
+            orig,
+        });
         if self.config.cache == Cache::Ram {
             let _ = self.cache[index].set(loaded.clone());
         }
@@ -362,23 +495,42 @@ impl Loader {
     /// pool: at 640 it costs as much as the augmentation).
     pub fn collate(samples: Vec<Sample>) -> Batch {
         let n = samples.len();
-        let (w, h) = samples.first().map(|s| s.image.dimensions()).unwrap_or((0, 0));
+        let (w, h) = samples
+            .first()
+            .map(|s| s.image.dimensions())
+            .unwrap_or((0, 0));
         let plane = (w * h) as usize;
         let mut images = vec![0f32; n * 3 * plane];
         if plane > 0 {
-            images.par_chunks_mut(3 * plane).zip(samples.par_iter()).for_each(|(dst, s)| planar_into(&s.image, dst));
+            images
+                .par_chunks_mut(3 * plane)
+                .zip(samples.par_iter())
+                .for_each(|(dst, s)| planar_into(&s.image, dst));
         }
         let mut targets = Vec::new();
         let mut sources = Vec::with_capacity(n);
         let mut letterboxes = Vec::with_capacity(n);
         for (i, s) in samples.into_iter().enumerate() {
             for l in &s.labels {
-                targets.push([i as f32, l.class as f32, l.bbox.cx, l.bbox.cy, l.bbox.w, l.bbox.h]);
+                targets.push([
+                    i as f32,
+                    l.class as f32,
+                    l.bbox.cx,
+                    l.bbox.cy,
+                    l.bbox.w,
+                    l.bbox.h,
+                ]);
             }
             sources.push(s.source);
             letterboxes.push(s.letterbox);
         }
-        Batch { images, shape: [n, 3, h as usize, w as usize], targets, sources, letterboxes }
+        Batch {
+            images,
+            shape: [n, 3, h as usize, w as usize],
+            targets,
+            sources,
+            letterboxes,
+        }
     }
 
     /// Batch `b` of `epoch`, built on the worker threads.
@@ -387,11 +539,20 @@ impl Loader {
         self.batch_from_order(&order, epoch, b, mosaic)
     }
 
-    fn batch_from_order(&self, order: &[usize], epoch: u64, b: usize, mosaic: Mosaic) -> Result<Batch> {
+    fn batch_from_order(
+        &self,
+        order: &[usize],
+        epoch: u64,
+        b: usize,
+        mosaic: Mosaic,
+    ) -> Result<Batch> {
         let bs = self.config.batch_size;
         let positions: Vec<usize> = (b * bs..((b + 1) * bs).min(order.len())).collect();
         self.pool.install(|| {
-            let samples = positions.par_iter().map(|&p| self.sample_at(order[p], epoch, p, mosaic)).collect::<Result<Vec<_>>>()?;
+            let samples = positions
+                .par_iter()
+                .map(|&p| self.sample_at(order[p], epoch, p, mosaic))
+                .collect::<Result<Vec<_>>>()?;
             Ok(Self::collate(samples))
         })
     }
@@ -420,7 +581,11 @@ impl Loader {
                 }
             })
             .expect("spawn the loader thread");
-        EpochBatches { rx, _producer: producer, remaining: total.saturating_sub(first) }
+        EpochBatches {
+            rx,
+            _producer: producer,
+            remaining: total.saturating_sub(first),
+        }
     }
 }
 
@@ -452,7 +617,9 @@ impl Iterator for EpochBatches {
 /// `U(0.5 -+ translate) * s` (Ultralytics `RandomPerspective` with rotation, shear and
 /// perspective at 0).
 fn random_affine(aug: &AugmentConfig, rng: &mut ChaCha8Rng, s: f32) -> (f32, f32, f32) {
-    let sc = rng.random_range(1.0 - aug.scale..=1.0 + aug.scale).max(1e-3);
+    let sc = rng
+        .random_range(1.0 - aug.scale..=1.0 + aug.scale)
+        .max(1e-3);
     let tx = rng.random_range(0.5 - aug.translate..=0.5 + aug.translate) * s;
     let ty = rng.random_range(0.5 - aug.translate..=0.5 + aug.translate) * s;
     (sc, tx, ty)
@@ -461,7 +628,9 @@ fn random_affine(aug: &AugmentConfig, rng: &mut ChaCha8Rng, s: f32) -> (f32, f32
 /// SplitMix64-style mixing of the seed with an epoch and a position, so neighbouring samples get
 /// unrelated streams.
 fn mix(seed: u64, epoch: u64, position: u64) -> u64 {
-    let mut z = seed ^ epoch.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ position.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    let mut z = seed
+        ^ epoch.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ position.wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)

@@ -24,7 +24,13 @@ pub struct PxLabel {
 
 /// Pixel labels of an image of `w` x `h` from normalised ones.
 pub fn to_px(labels: &[Label], w: u32, h: u32) -> Vec<PxLabel> {
-    labels.iter().map(|l| PxLabel { class: l.class, bbox: l.bbox.to_xyxy_px(w as f32, h as f32) }).collect()
+    labels
+        .iter()
+        .map(|l| PxLabel {
+            class: l.class,
+            bbox: l.bbox.to_xyxy_px(w as f32, h as f32),
+        })
+        .collect()
 }
 
 /// Normalised labels of an image of `w` x `h`, clipped to [0, 1] (the loader's output contract).
@@ -32,8 +38,14 @@ pub fn to_norm(labels: &[PxLabel], w: u32, h: u32) -> Vec<Label> {
     labels
         .iter()
         .map(|l| {
-            let b = l.bbox.clip(w as f32, h as f32).to_xywh_norm(w as f32, h as f32);
-            Label { class: l.class, bbox: b }
+            let b = l
+                .bbox
+                .clip(w as f32, h as f32)
+                .to_xywh_norm(w as f32, h as f32);
+            Label {
+                class: l.class,
+                bbox: b,
+            }
         })
         .collect()
 }
@@ -119,13 +131,24 @@ pub struct ScaleShift {
 impl ScaleShift {
     /// Apply to a box.
     pub fn apply(&self, b: XyxyPx) -> XyxyPx {
-        XyxyPx { x1: b.x1 * self.s + self.tx, y1: b.y1 * self.s + self.ty, x2: b.x2 * self.s + self.tx, y2: b.y2 * self.s + self.ty }
+        XyxyPx {
+            x1: b.x1 * self.s + self.tx,
+            y1: b.y1 * self.s + self.ty,
+            x2: b.x2 * self.s + self.tx,
+            y2: b.y2 * self.s + self.ty,
+        }
     }
 }
 
 /// Draw the `crop` region (source pixels `[x0, x1) x [y0, y1)`) of `src` into `dst`, mapped by `m`;
 /// the parts that fall outside `dst` are dropped, and `dst` keeps its pixels elsewhere.
-pub fn place_scaled(resizer: &mut Resizer, src: &RgbImage, crop: [u32; 4], m: ScaleShift, dst: &mut RgbImage) {
+pub fn place_scaled(
+    resizer: &mut Resizer,
+    src: &RgbImage,
+    crop: [u32; 4],
+    m: ScaleShift,
+    dst: &mut RgbImage,
+) {
     let [cx0, cy0, cx1, cy1] = crop.map(|v| v as f32);
     let (dw, dh) = (dst.width() as f32, dst.height() as f32);
     // Output rectangle, rounded to whole pixels and clipped to the destination.
@@ -144,12 +167,20 @@ pub fn place_scaled(resizer: &mut Resizer, src: &RgbImage, crop: [u32; 4], m: Sc
     if sx1 - sx0 <= 0.0 || sy1 - sy0 <= 0.0 {
         return;
     }
-    let (ox0, oy0, ow, oh) = (ox0 as u32, oy0 as u32, (ox1 - ox0) as u32, (oy1 - oy0) as u32);
-    let mut view = CroppedImageMut::new(dst, ox0, oy0, ow, oh).expect("rectangle clipped to the destination");
+    let (ox0, oy0, ow, oh) = (
+        ox0 as u32,
+        oy0 as u32,
+        (ox1 - ox0) as u32,
+        (oy1 - oy0) as u32,
+    );
+    let mut view =
+        CroppedImageMut::new(dst, ox0, oy0, ow, oh).expect("rectangle clipped to the destination");
     let options = ResizeOptions::new()
         .resize_alg(ResizeAlg::Convolution(FilterType::Bilinear))
         .crop(sx0, sy0, sx1 - sx0, sy1 - sy0);
-    resizer.resize(src, &mut view, &options).expect("same pixel type, non-empty crop");
+    resizer
+        .resize(src, &mut view, &options)
+        .expect("same pixel type, non-empty crop");
 }
 
 /// The size of an image of `(w, h)` scaled to fit inside `(tw, th)` (Ultralytics `LetterBox`'s
@@ -157,7 +188,10 @@ pub fn place_scaled(resizer: &mut Resizer, src: &RgbImage, crop: [u32; 4], m: Sc
 /// side resize of Ultralytics `load_image`.
 pub fn fit_size((w, h): (u32, u32), (tw, th): (u32, u32)) -> (u32, u32) {
     let r = (tw as f64 / w as f64).min(th as f64 / h as f64);
-    (((w as f64 * r).round() as u32).max(1), ((h as f64 * r).round() as u32).max(1))
+    (
+        ((w as f64 * r).round() as u32).max(1),
+        ((h as f64 * r).round() as u32).max(1),
+    )
 }
 
 /// Resize so the long side is `target` (Ultralytics `load_image`), keeping the aspect ratio.
@@ -167,14 +201,20 @@ pub fn resize_long_side(resizer: &mut Resizer, src: &RgbImage, target: u32) -> R
 
 /// Resize to fit inside `target` (`(w, h)`, [`fit_size`]), borrowing `src` when it already has
 /// the size (no copy).
-pub fn resize_fit_cow<'a>(resizer: &mut Resizer, src: &'a RgbImage, target: (u32, u32)) -> Cow<'a, RgbImage> {
+pub fn resize_fit_cow<'a>(
+    resizer: &mut Resizer,
+    src: &'a RgbImage,
+    target: (u32, u32),
+) -> Cow<'a, RgbImage> {
     let (w, h) = fit_size(src.dimensions(), target);
     if (w, h) == src.dimensions() {
         return Cow::Borrowed(src);
     }
     let mut out = RgbImage::new(w, h);
     let options = ResizeOptions::new().resize_alg(ResizeAlg::Convolution(FilterType::Bilinear));
-    resizer.resize(src, &mut out, &options).expect("same pixel type");
+    resizer
+        .resize(src, &mut out, &options)
+        .expect("same pixel type");
     Cow::Owned(out)
 }
 
@@ -183,17 +223,31 @@ pub fn resize_fit_cow<'a>(resizer: &mut Resizer, src: &'a RgbImage, target: (u32
 /// to `orig`.
 fn letterbox_of_resized(resized: (u32, u32), orig: (u32, u32), target: (u32, u32)) -> Letterbox {
     let fit = Letterbox::fit(resized, target, false);
-    Letterbox { scale: resized.0 as f32 / orig.0 as f32, orig_width: orig.0, orig_height: orig.1, ..fit }
+    Letterbox {
+        scale: resized.0 as f32 / orig.0 as f32,
+        orig_width: orig.0,
+        orig_height: orig.1,
+        ..fit
+    }
 }
 
 /// Place an image already resized to fit `target` (by [`resize_long_side`] for a square one)
 /// into a grey canvas of `target` (`(w, h)`), centred; the returned [`Letterbox`] maps from the
 /// `orig` image it came from. The validation loader and inference both use this, so they see
 /// identical pixels.
-pub fn letterbox_resized(resizer: &mut Resizer, resized: &RgbImage, orig: (u32, u32), target: (u32, u32)) -> (RgbImage, Letterbox) {
+pub fn letterbox_resized(
+    resizer: &mut Resizer,
+    resized: &RgbImage,
+    orig: (u32, u32),
+    target: (u32, u32),
+) -> (RgbImage, Letterbox) {
     let (w, h) = resized.dimensions();
     let letterbox = letterbox_of_resized((w, h), orig, target);
-    let m = ScaleShift { s: 1.0, tx: letterbox.pad_x, ty: letterbox.pad_y };
+    let m = ScaleShift {
+        s: 1.0,
+        tx: letterbox.pad_x,
+        ty: letterbox.pad_y,
+    };
     let mut canvas = grey_canvas(target.0, target.1);
     place_scaled(resizer, resized, [0, 0, w, h], m, &mut canvas);
     (canvas, letterbox)
@@ -213,7 +267,12 @@ pub fn letterbox_image(image: &RgbImage, target: (u32, u32)) -> (RgbImage, Lette
 /// built and every value is written once: the resized pixels are converted row by row and the
 /// padding is a constant run. This is the inference path; a zero-filled buffer (or the canvas)
 /// costs a whole extra pass over the input's memory, as much as the conversion itself.
-pub fn letterbox_planar(resizer: &mut Resizer, image: &RgbImage, target: (u32, u32), out: &mut Vec<f32>) -> Letterbox {
+pub fn letterbox_planar(
+    resizer: &mut Resizer,
+    image: &RgbImage,
+    target: (u32, u32),
+    out: &mut Vec<f32>,
+) -> Letterbox {
     let (tw, th) = (target.0 as usize, target.1 as usize);
     let resized = resize_fit_cow(resizer, image, target);
     let letterbox = letterbox_of_resized(resized.dimensions(), image.dimensions(), target);
@@ -258,7 +317,14 @@ fn planar_row(row: &[u8], r: &mut [f32], g: &mut [f32], b: &mut [f32], unit: &[f
 /// When `dst` does not hold exactly `3 * W * H` values.
 pub fn planar_into(image: &RgbImage, dst: &mut [f32]) {
     let plane = image.width() as usize * image.height() as usize;
-    assert_eq!(dst.len(), 3 * plane, "a [3, {}, {}] input holds {} values", image.height(), image.width(), 3 * plane);
+    assert_eq!(
+        dst.len(),
+        3 * plane,
+        "a [3, {}, {}] input holds {} values",
+        image.height(),
+        image.width(),
+        3 * plane
+    );
     let (r, rest) = dst.split_at_mut(plane);
     let (g, b) = rest.split_at_mut(plane);
     planar_row(image.as_raw(), r, g, b, &unit_table());
@@ -283,7 +349,10 @@ pub fn transform_labels(labels: &[PxLabel], m: ScaleShift, w: u32, h: u32) -> Ve
             let eps = 1e-16;
             let aspect = (w2 / (h2 + eps)).max(h2 / (w2 + eps));
             let keep = w2 > 2.0 && h2 > 2.0 && w2 * h2 / (w1 * h1 + eps) > 0.1 && aspect < 100.0;
-            keep.then_some(PxLabel { class: l.class, bbox: clipped })
+            keep.then_some(PxLabel {
+                class: l.class,
+                bbox: clipped,
+            })
         })
         .collect()
 }
@@ -294,7 +363,12 @@ pub fn flip_horizontal(img: &mut RgbImage, labels: &mut [PxLabel]) {
     let w = img.width() as f32;
     for l in labels {
         let b = l.bbox;
-        l.bbox = XyxyPx { x1: w - b.x2, y1: b.y1, x2: w - b.x1, y2: b.y2 };
+        l.bbox = XyxyPx {
+            x1: w - b.x2,
+            y1: b.y1,
+            x2: w - b.x1,
+            y2: b.y2,
+        };
     }
 }
 
@@ -391,13 +465,19 @@ mod tests {
     fn letterbox_matches_ultralytics_rounding() {
         // 640x480 into 320x320: r = 0.5, 320x240, 40 px of padding top and bottom.
         let lb = Letterbox::fit((640, 480), (320, 320), true);
-        assert_eq!((lb.new_width, lb.new_height, lb.pad_x, lb.pad_y), (320, 240, 0.0, 40.0));
+        assert_eq!(
+            (lb.new_width, lb.new_height, lb.pad_x, lb.pad_y),
+            (320, 240, 0.0, 40.0)
+        );
         // odd padding: 100x61 into 64x64 -> r = 0.64, 64x39, dh = 12.5 -> top 12, bottom 13
         let lb = Letterbox::fit((100, 61), (64, 64), true);
         assert_eq!((lb.new_width, lb.new_height, lb.pad_y), (64, 39, 12.0));
         // no upscaling when asked
         let lb = Letterbox::fit((32, 16), (64, 64), false);
-        assert_eq!((lb.scale, lb.new_width, lb.pad_x, lb.pad_y), (1.0, 32, 16.0, 24.0));
+        assert_eq!(
+            (lb.scale, lb.new_width, lb.pad_x, lb.pad_y),
+            (1.0, 32, 16.0, 24.0)
+        );
     }
 
     #[test]
@@ -419,7 +499,9 @@ mod tests {
         ];
         let mut resizer = Resizer::new();
         for (w, h, (tw, th)) in cases {
-            let img = RgbImage::from_fn(w, h, |x, y| Rgb([(x * 7 + y) as u8, (y * 5) as u8, (x ^ y) as u8]));
+            let img = RgbImage::from_fn(w, h, |x, y| {
+                Rgb([(x * 7 + y) as u8, (y * 5) as u8, (x ^ y) as u8])
+            });
             let (canvas, expected) = letterbox_image(&img, (tw, th));
             assert_eq!(canvas.dimensions(), (tw, th));
             let mut want = vec![0f32; 3 * (tw * th) as usize];
@@ -428,30 +510,65 @@ mod tests {
             let lb = letterbox_planar(&mut resizer, &img, (tw, th), &mut got);
             assert_eq!(got.remove(0), -1.0, "appends after what is there");
             assert_eq!(lb, expected, "{w}x{h} into {tw}x{th}");
-            let differ = want.iter().zip(&got).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+            let differ = want
+                .iter()
+                .zip(&got)
+                .filter(|(a, b)| a.to_bits() != b.to_bits())
+                .count();
             assert_eq!(differ, 0, "{w}x{h} into {tw}x{th}: {differ} values differ");
         }
         // 640x480 into 320x256 is Ultralytics' LetterBox((256, 320)): scale 0.5, 8 rows above.
-        let lb = letterbox_planar(&mut resizer, &RgbImage::new(640, 480), (320, 256), &mut Vec::new());
-        assert_eq!((lb.scale, lb.new_width, lb.new_height, lb.pad_x, lb.pad_y), (0.5, 320, 240, 0.0, 8.0));
+        let lb = letterbox_planar(
+            &mut resizer,
+            &RgbImage::new(640, 480),
+            (320, 256),
+            &mut Vec::new(),
+        );
+        assert_eq!(
+            (lb.scale, lb.new_width, lb.new_height, lb.pad_x, lb.pad_y),
+            (0.5, 320, 240, 0.0, 8.0)
+        );
     }
 
     #[test]
     fn letterboxed_boxes_map_back_to_the_original() {
         let lb = Letterbox::fit((640, 480), (320, 320), true);
-        let b = XyxyPx { x1: 100.0, y1: 50.0, x2: 300.0, y2: 400.0 };
+        let b = XyxyPx {
+            x1: 100.0,
+            y1: 50.0,
+            x2: 300.0,
+            y2: 400.0,
+        };
         let f = lb.forward(b);
-        assert_eq!(f, XyxyPx { x1: 50.0, y1: 65.0, x2: 150.0, y2: 240.0 });
+        assert_eq!(
+            f,
+            XyxyPx {
+                x1: 50.0,
+                y1: 65.0,
+                x2: 150.0,
+                y2: 240.0
+            }
+        );
         let back = lb.inverse(f);
         assert!((back.x1 - b.x1).abs() < 1e-4 && (back.y2 - b.y2).abs() < 1e-4);
     }
 
     #[test]
     fn hsv_round_trip_is_close() {
-        for rgb in [[0u8, 0, 0], [255, 255, 255], [200, 30, 40], [10, 200, 90], [30, 60, 250], [128, 128, 0]] {
+        for rgb in [
+            [0u8, 0, 0],
+            [255, 255, 255],
+            [200, 30, 40],
+            [10, 200, 90],
+            [30, 60, 250],
+            [128, 128, 0],
+        ] {
             let back = hsv_to_rgb(rgb_to_hsv(rgb));
             for c in 0..3 {
-                assert!((back[c] as i32 - rgb[c] as i32).abs() <= 3, "{rgb:?} -> {back:?}");
+                assert!(
+                    (back[c] as i32 - rgb[c] as i32).abs() <= 3,
+                    "{rgb:?} -> {back:?}"
+                );
             }
         }
         // OpenCV reference points: pure red (0, 255, 255), pure green (60, 255, 255), blue (120, ...)
@@ -465,7 +582,11 @@ mod tests {
         let mut img = RgbImage::from_fn(16, 16, |x, y| Rgb([(x * 16) as u8, (y * 16) as u8, 77]));
         let orig = img.clone();
         hsv_jitter(&mut img, [1.0, 1.0, 1.0]);
-        let max_diff = img.pixels().zip(orig.pixels()).flat_map(|(a, b)| (0..3).map(move |c| (a.0[c] as i32 - b.0[c] as i32).abs())).max();
+        let max_diff = img
+            .pixels()
+            .zip(orig.pixels())
+            .flat_map(|(a, b)| (0..3).map(move |c| (a.0[c] as i32 - b.0[c] as i32).abs()))
+            .max();
         assert!(max_diff.unwrap() <= 3);
     }
 
@@ -474,18 +595,30 @@ mod tests {
         // many repeated colours and many distinct ones, so the memo both hits and collides
         let img = RgbImage::from_fn(97, 61, |x, y| {
             let k = (x * 7919 + y * 104729) % 5003;
-            if x % 3 == 0 { Rgb([114, 114, 114]) } else { Rgb([(k % 256) as u8, (k / 7 % 256) as u8, (k / 31 % 256) as u8]) }
+            if x % 3 == 0 {
+                Rgb([114, 114, 114])
+            } else {
+                Rgb([(k % 256) as u8, (k / 7 % 256) as u8, (k / 31 % 256) as u8])
+            }
         });
         let gains = [1.01, 0.6, 1.3];
         let mut fast = img.clone();
         hsv_jitter(&mut fast, gains);
         let lut = |x: u8, g: f32, hue: bool| {
             let v = x as f32 * g;
-            if hue { (v as i32).rem_euclid(180) as u8 } else { v.clamp(0.0, 255.0) as u8 }
+            if hue {
+                (v as i32).rem_euclid(180) as u8
+            } else {
+                v.clamp(0.0, 255.0) as u8
+            }
         };
         for (a, b) in img.pixels().zip(fast.pixels()) {
             let [h, s, v] = rgb_to_hsv(a.0);
-            let expect = hsv_to_rgb([lut(h, gains[0], true), lut(s, gains[1], false), lut(v, gains[2], false)]);
+            let expect = hsv_to_rgb([
+                lut(h, gains[0], true),
+                lut(s, gains[1], false),
+                lut(v, gains[2], false),
+            ]);
             assert_eq!(b.0, expect, "pixel {:?}", a.0);
         }
     }
@@ -494,25 +627,85 @@ mod tests {
     fn flipping_mirrors_boxes() {
         let mut img = RgbImage::new(100, 50);
         img.put_pixel(10, 5, Rgb([255, 0, 0]));
-        let mut labels = vec![PxLabel { class: 1, bbox: XyxyPx { x1: 10.0, y1: 5.0, x2: 30.0, y2: 25.0 } }];
+        let mut labels = vec![PxLabel {
+            class: 1,
+            bbox: XyxyPx {
+                x1: 10.0,
+                y1: 5.0,
+                x2: 30.0,
+                y2: 25.0,
+            },
+        }];
         flip_horizontal(&mut img, &mut labels);
         assert_eq!(img.get_pixel(89, 5).0, [255, 0, 0]);
-        assert_eq!(labels[0].bbox, XyxyPx { x1: 70.0, y1: 5.0, x2: 90.0, y2: 25.0 });
+        assert_eq!(
+            labels[0].bbox,
+            XyxyPx {
+                x1: 70.0,
+                y1: 5.0,
+                x2: 90.0,
+                y2: 25.0
+            }
+        );
     }
 
     #[test]
     fn boxes_that_leave_the_image_are_dropped_and_the_rest_clipped() {
         let labels = vec![
-            PxLabel { class: 0, bbox: XyxyPx { x1: 10.0, y1: 10.0, x2: 50.0, y2: 50.0 } },
-            PxLabel { class: 1, bbox: XyxyPx { x1: 90.0, y1: 10.0, x2: 130.0, y2: 50.0 } },
-            PxLabel { class: 1, bbox: XyxyPx { x1: 300.0, y1: 10.0, x2: 340.0, y2: 50.0 } },
+            PxLabel {
+                class: 0,
+                bbox: XyxyPx {
+                    x1: 10.0,
+                    y1: 10.0,
+                    x2: 50.0,
+                    y2: 50.0,
+                },
+            },
+            PxLabel {
+                class: 1,
+                bbox: XyxyPx {
+                    x1: 90.0,
+                    y1: 10.0,
+                    x2: 130.0,
+                    y2: 50.0,
+                },
+            },
+            PxLabel {
+                class: 1,
+                bbox: XyxyPx {
+                    x1: 300.0,
+                    y1: 10.0,
+                    x2: 340.0,
+                    y2: 50.0,
+                },
+            },
         ];
-        let m = ScaleShift { s: 1.0, tx: 0.0, ty: 0.0 };
+        let m = ScaleShift {
+            s: 1.0,
+            tx: 0.0,
+            ty: 0.0,
+        };
         let out = transform_labels(&labels, m, 100, 100);
         assert_eq!(out.len(), 2);
-        assert_eq!(out[1].bbox, XyxyPx { x1: 90.0, y1: 10.0, x2: 100.0, y2: 50.0 });
+        assert_eq!(
+            out[1].bbox,
+            XyxyPx {
+                x1: 90.0,
+                y1: 10.0,
+                x2: 100.0,
+                y2: 50.0
+            }
+        );
         // 25% of the area left: kept; a sliver of 4% is dropped
-        let sliver = vec![PxLabel { class: 0, bbox: XyxyPx { x1: 98.0, y1: 0.0, x2: 148.0, y2: 50.0 } }];
+        let sliver = vec![PxLabel {
+            class: 0,
+            bbox: XyxyPx {
+                x1: 98.0,
+                y1: 0.0,
+                x2: 148.0,
+                y2: 50.0,
+            },
+        }];
         assert!(transform_labels(&sliver, m, 100, 100).is_empty());
     }
 
@@ -520,14 +713,28 @@ mod tests {
     fn placing_a_scaled_crop_puts_pixels_where_the_map_says() {
         let mut resizer = Resizer::new();
         // a 20x20 source with a white 10x10 square at (5, 5)
-        let src = RgbImage::from_fn(20, 20, |x, y| if (5..15).contains(&x) && (5..15).contains(&y) { Rgb([255; 3]) } else { Rgb([0; 3]) });
+        let src = RgbImage::from_fn(20, 20, |x, y| {
+            if (5..15).contains(&x) && (5..15).contains(&y) {
+                Rgb([255; 3])
+            } else {
+                Rgb([0; 3])
+            }
+        });
         let mut dst = grey_canvas(64, 64);
-        let m = ScaleShift { s: 2.0, tx: 10.0, ty: 4.0 };
+        let m = ScaleShift {
+            s: 2.0,
+            tx: 10.0,
+            ty: 4.0,
+        };
         place_scaled(&mut resizer, &src, [0, 0, 20, 20], m, &mut dst);
         // square maps to [20, 40) x [14, 34)
         assert_eq!(dst.get_pixel(30, 24).0, [255; 3]);
         assert_eq!(dst.get_pixel(12, 8).0, [0; 3]);
-        assert_eq!(dst.get_pixel(5, 5).0, [PAD_VALUE; 3], "outside the placed image stays grey");
+        assert_eq!(
+            dst.get_pixel(5, 5).0,
+            [PAD_VALUE; 3],
+            "outside the placed image stays grey"
+        );
         assert_eq!(dst.get_pixel(55, 50).0, [PAD_VALUE; 3]);
     }
 }

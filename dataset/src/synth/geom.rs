@@ -30,7 +30,10 @@ impl Pt {
 
     /// Linear interpolation towards `other`.
     pub fn lerp(self, other: Pt, t: f32) -> Pt {
-        Pt::new(self.x + (other.x - self.x) * t, self.y + (other.y - self.y) * t)
+        Pt::new(
+            self.x + (other.x - self.x) * t,
+            self.y + (other.y - self.y) * t,
+        )
     }
 
     /// The vector rotated a quarter turn (clockwise on screen).
@@ -51,7 +54,11 @@ impl Pt {
     /// Unit vector in the same direction (the zero vector stays zero).
     pub fn unit(self) -> Pt {
         let n = self.norm();
-        if n > 0.0 { Pt::new(self.x / n, self.y / n) } else { self }
+        if n > 0.0 {
+            Pt::new(self.x / n, self.y / n)
+        } else {
+            self
+        }
     }
 
     fn dot(self, other: Pt) -> f32 {
@@ -79,7 +86,12 @@ pub fn signed_area2(poly: &[Pt]) -> f32 {
 
 /// Axis-aligned bounds of some points.
 pub fn bounds(points: impl IntoIterator<Item = Pt>) -> XyxyPx {
-    let mut b = XyxyPx { x1: f32::INFINITY, y1: f32::INFINITY, x2: f32::NEG_INFINITY, y2: f32::NEG_INFINITY };
+    let mut b = XyxyPx {
+        x1: f32::INFINITY,
+        y1: f32::INFINITY,
+        x2: f32::NEG_INFINITY,
+        y2: f32::NEG_INFINITY,
+    };
     for p in points {
         b.x1 = b.x1.min(p.x);
         b.y1 = b.y1.min(p.y);
@@ -110,10 +122,11 @@ pub fn convex_overlap(a: &[Pt], b: &[Pt], margin: f32) -> bool {
 }
 
 fn project(poly: &[Pt], axis: Pt) -> (f32, f32) {
-    poly.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
-        let d = p.dot(axis);
-        (lo.min(d), hi.max(d))
-    })
+    poly.iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
+            let d = p.dot(axis);
+            (lo.min(d), hi.max(d))
+        })
 }
 
 /// Convex hull (monotone chain), clockwise on screen.
@@ -128,10 +141,15 @@ pub fn convex_hull(points: &[Pt]) -> Vec<Pt> {
     let mut hull: Vec<Pt> = Vec::with_capacity(pts.len() * 2);
     for pass in 0..2 {
         let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &Pt>> =
-            if pass == 0 { Box::new(pts.iter()) } else { Box::new(pts.iter().rev()) };
+        let iter: Box<dyn Iterator<Item = &Pt>> = if pass == 0 {
+            Box::new(pts.iter())
+        } else {
+            Box::new(pts.iter().rev())
+        };
         for &p in iter {
-            while hull.len() >= start + 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0 {
+            while hull.len() >= start + 2
+                && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
+            {
                 hull.pop();
             }
             hull.push(p);
@@ -200,7 +218,14 @@ impl Cuboid {
     /// A cuboid whose front face is `width` x `height` pixels centred at `centre`, rolled by
     /// `roll` radians; the back face is the front face scaled by `depth_scale` (= z / (z + depth)
     /// for a front face at distance z) towards `vanishing`.
-    pub fn new(centre: Pt, width: f32, height: f32, roll: f32, vanishing: Pt, depth_scale: f32) -> Cuboid {
+    pub fn new(
+        centre: Pt,
+        width: f32,
+        height: f32,
+        roll: f32,
+        vanishing: Pt,
+        depth_scale: f32,
+    ) -> Cuboid {
         let (hw, hh) = (width / 2.0, height / 2.0);
         let front = [
             Pt::new(centre.x - hw, centre.y - hh),
@@ -210,7 +235,10 @@ impl Cuboid {
         ];
         let back = front.map(|p| vanishing.lerp(p, depth_scale));
         let rot = |p: Pt| p.rotate_about(centre, roll);
-        Cuboid { front: front.map(rot), back: back.map(rot) }
+        Cuboid {
+            front: front.map(rot),
+            back: back.map(rot),
+        }
     }
 
     /// All eight corners.
@@ -264,7 +292,12 @@ pub fn quad_point(q: &[Pt; 4], u: f32, v: f32) -> Pt {
 
 /// The sub-quad `[u0, u1] x [v0, v1]` of a face.
 pub fn sub_quad(q: &[Pt; 4], u0: f32, v0: f32, u1: f32, v1: f32) -> [Pt; 4] {
-    [quad_point(q, u0, v0), quad_point(q, u1, v0), quad_point(q, u1, v1), quad_point(q, u0, v1)]
+    [
+        quad_point(q, u0, v0),
+        quad_point(q, u1, v0),
+        quad_point(q, u1, v1),
+        quad_point(q, u0, v1),
+    ]
 }
 
 #[cfg(test)]
@@ -273,7 +306,14 @@ mod tests {
 
     #[test]
     fn a_cuboid_below_and_left_of_the_vanishing_point_shows_its_top_and_right_faces() {
-        let c = Cuboid::new(Pt::new(100.0, 300.0), 80.0, 60.0, 0.0, Pt::new(320.0, 0.0), 0.8);
+        let c = Cuboid::new(
+            Pt::new(100.0, 300.0),
+            80.0,
+            60.0,
+            0.0,
+            Pt::new(320.0, 0.0),
+            0.8,
+        );
         assert_eq!(c.visible_faces(), vec![Face::Top, Face::Right, Face::Front]);
         let b = c.bbox();
         // Front: x 60..140, y 270..330. Back corners = vp + (front - vp) * 0.8, so the back top
@@ -283,7 +323,14 @@ mod tests {
 
     #[test]
     fn overlapping_and_separated_squares_are_told_apart() {
-        let sq = |x: f32| vec![Pt::new(x, 0.0), Pt::new(x + 10.0, 0.0), Pt::new(x + 10.0, 10.0), Pt::new(x, 10.0)];
+        let sq = |x: f32| {
+            vec![
+                Pt::new(x, 0.0),
+                Pt::new(x + 10.0, 0.0),
+                Pt::new(x + 10.0, 10.0),
+                Pt::new(x, 10.0),
+            ]
+        };
         assert!(convex_overlap(&sq(0.0), &sq(5.0), 0.0));
         assert!(!convex_overlap(&sq(0.0), &sq(12.0), 0.0));
         assert!(convex_overlap(&sq(0.0), &sq(12.0), 3.0));
@@ -291,7 +338,13 @@ mod tests {
 
     #[test]
     fn the_hull_of_a_square_and_its_centre_is_the_square() {
-        let pts = [Pt::new(0.0, 0.0), Pt::new(4.0, 0.0), Pt::new(2.0, 2.0), Pt::new(4.0, 4.0), Pt::new(0.0, 4.0)];
+        let pts = [
+            Pt::new(0.0, 0.0),
+            Pt::new(4.0, 0.0),
+            Pt::new(2.0, 2.0),
+            Pt::new(4.0, 4.0),
+            Pt::new(0.0, 4.0),
+        ];
         assert_eq!(convex_hull(&pts).len(), 4);
     }
 }

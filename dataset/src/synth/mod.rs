@@ -27,9 +27,9 @@ use rayon::prelude::*;
 
 pub use geom::{Cuboid, Face, Pt};
 pub use scene::{
-    Backdrop, Bin, BlurDirection, BoxKind, CLASS_GRASPED, CLASS_NOT_GRASPED, Carton, Clutter, Decal, DecalKind, Gaze,
-    Grasp, Grip, Hand, HandPart, HandPartKind, HandRole, Lighting, Look, MIN_VISIBLE_FRACTION, MotionBlur, Rack, Rgb,
-    Scene, Side, Surface, Tape, Worker,
+    Backdrop, Bin, BlurDirection, BoxKind, CLASS_GRASPED, CLASS_NOT_GRASPED, Carton, Clutter,
+    Decal, DecalKind, Gaze, Grasp, Grip, Hand, HandPart, HandPartKind, HandRole, Lighting, Look,
+    MIN_VISIBLE_FRACTION, MotionBlur, Rack, Rgb, Scene, Side, Surface, Tape, Worker,
 };
 
 use crate::error::io;
@@ -59,7 +59,14 @@ pub struct SynthConfig {
 impl Default for SynthConfig {
     /// 200 images of 640x480 (the detector's usual input), seed 0, 20% validation, JPEG quality 90.
     fn default() -> Self {
-        SynthConfig { images: 200, seed: 0, width: 640, height: 480, val_fraction: 0.2, jpeg_quality: 90 }
+        SynthConfig {
+            images: 200,
+            seed: 0,
+            width: 640,
+            height: 480,
+            val_fraction: 0.2,
+            jpeg_quality: 90,
+        }
     }
 }
 
@@ -73,20 +80,32 @@ impl SynthConfig {
         if self.width < 64 || self.height < 64 {
             return invalid(
                 "image size",
-                format!("{}x{} is too small; width and height must be at least 64", self.width, self.height),
+                format!(
+                    "{}x{} is too small; width and height must be at least 64",
+                    self.width, self.height
+                ),
             );
         }
         if self.width > 16384 || self.height > 16384 {
             return invalid(
                 "image size",
-                format!("{}x{} is too large; width and height must be at most 16384", self.width, self.height),
+                format!(
+                    "{}x{} is too large; width and height must be at most 16384",
+                    self.width, self.height
+                ),
             );
         }
         if !(0.0..1.0).contains(&self.val_fraction) {
-            return invalid("val fraction", format!("{} is outside [0, 1)", self.val_fraction));
+            return invalid(
+                "val fraction",
+                format!("{} is outside [0, 1)", self.val_fraction),
+            );
         }
         if !(1..=100).contains(&self.jpeg_quality) {
-            return invalid("jpeg quality", format!("{} is outside 1..=100", self.jpeg_quality));
+            return invalid(
+                "jpeg quality",
+                format!("{} is outside 1..=100", self.jpeg_quality),
+            );
         }
         Ok(())
     }
@@ -131,7 +150,10 @@ fn label_text(labels: &[Label]) -> String {
     let mut out = String::with_capacity(labels.len() * 40);
     for l in labels {
         let b = l.bbox;
-        out.push_str(&format!("{} {:.6} {:.6} {:.6} {:.6}\n", l.class, b.cx, b.cy, b.w, b.h));
+        out.push_str(&format!(
+            "{} {:.6} {:.6} {:.6} {:.6}\n",
+            l.class, b.cx, b.cy, b.w, b.h
+        ));
     }
     out
 }
@@ -151,9 +173,15 @@ struct Written {
 ///
 /// Everything is written into a hidden sibling folder first and renamed to `out` at the end, so
 /// `out` appears complete or not at all and a failed run leaves nothing behind.
-pub fn synthesize(config: &SynthConfig, out: &Path, progress: &(dyn Fn(usize) + Sync)) -> Result<SynthSummary> {
+pub fn synthesize(
+    config: &SynthConfig,
+    out: &Path,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<SynthSummary> {
     config.validate()?;
-    write_new_folder(out, "synth", |staging, absolute| write_all(config, staging, absolute, progress))
+    write_new_folder(out, "synth", |staging, absolute| {
+        write_all(config, staging, absolute, progress)
+    })
 }
 
 /// Fill the new (or empty) folder `out` through `write(staging, final_path)`, which writes into a
@@ -182,10 +210,21 @@ pub(crate) fn write_new_folder<T>(
         }
     }
     // An existing (empty) folder may be named `.` or through links: resolve it to its real name.
-    let absolute = if out.exists() { std::fs::canonicalize(out) } else { std::path::absolute(out) }.map_err(io(out))?;
-    let parent = absolute.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("/"));
+    let absolute = if out.exists() {
+        std::fs::canonicalize(out)
+    } else {
+        std::path::absolute(out)
+    }
+    .map_err(io(out))?;
+    let parent = absolute
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("/"));
     std::fs::create_dir_all(&parent).map_err(io(&parent))?;
-    let name = absolute.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| tag.into());
+    let name = absolute
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| tag.into());
     let staging = parent.join(format!(".{name}.{tag}-{}", std::process::id()));
     if staging.exists() {
         // Our own leftover from a crashed run with the same process id.
@@ -279,8 +318,10 @@ fn write_one(config: &SynthConfig, staging: &Path, index: usize, split: &str) ->
     let stem = stem(index);
     let image_rel = format!("images/{split}/{stem}.jpg");
     let image_path = staging.join(&image_rel);
-    let jpeg =
-        encode_jpeg(&img, config.jpeg_quality).map_err(|message| Error::Image { path: image_path.clone(), message })?;
+    let jpeg = encode_jpeg(&img, config.jpeg_quality).map_err(|message| Error::Image {
+        path: image_path.clone(),
+        message,
+    })?;
     let mut file = std::fs::File::create(&image_path).map_err(io(&image_path))?;
     file.write_all(&jpeg).map_err(io(&image_path))?;
     let label_path = staging.join(format!("labels/{split}/{stem}.txt"));
@@ -298,19 +339,30 @@ fn write_one(config: &SynthConfig, staging: &Path, index: usize, split: &str) ->
     for l in &labels {
         classes[l.class] += 1;
     }
-    Ok(Written { classes, gaze_row, gaze_on_box: gaze_box.is_some(), background: labels.is_empty() })
+    Ok(Written {
+        classes,
+        gaze_row,
+        gaze_on_box: gaze_box.is_some(),
+        background: labels.is_empty(),
+    })
 }
 
 /// JPEG with 4:2:0 chroma subsampling, as camera JPEGs are, at `quality`.
 pub fn encode_jpeg(img: &image::RgbImage, quality: u8) -> std::result::Result<Vec<u8>, String> {
     let (w, h) = (u16::try_from(img.width()), u16::try_from(img.height()));
     let (Ok(w), Ok(h)) = (w, h) else {
-        return Err(format!("{}x{} is larger than JPEG allows (65535)", img.width(), img.height()));
+        return Err(format!(
+            "{}x{} is larger than JPEG allows (65535)",
+            img.width(),
+            img.height()
+        ));
     };
     let mut out = Vec::with_capacity(img.as_raw().len() / 8);
     let mut encoder = jpeg_encoder::Encoder::new(&mut out, quality);
     encoder.set_sampling_factor(jpeg_encoder::SamplingFactor::R_4_2_0);
-    encoder.encode(img.as_raw(), w, h, jpeg_encoder::ColorType::Rgb).map_err(|e| e.to_string())?;
+    encoder
+        .encode(img.as_raw(), w, h, jpeg_encoder::ColorType::Rgb)
+        .map_err(|e| e.to_string())?;
     Ok(out)
 }
 

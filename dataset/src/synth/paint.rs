@@ -3,13 +3,16 @@
 //! per-pixel loop here is a single sweep over the buffer; nothing is drawn per pixel by hand.
 
 use image::{Rgb as Px, RgbImage};
-use imageproc::drawing::{Canvas, draw_hollow_polygon_mut, draw_line_segment_mut, draw_polygon_mut};
+use imageproc::drawing::{
+    Canvas, draw_hollow_polygon_mut, draw_line_segment_mut, draw_polygon_mut,
+};
 use imageproc::point::Point;
 use rand::Rng;
 
 use super::geom::{Cuboid, Face, Pt, capsule, ellipse, quad_point, sub_quad};
 use super::scene::{
-    BlurDirection, Carton, Clutter, Decal, DecalKind, Grasp, Hand, HandPartKind, HandRole, Rgb, Scene, Surface, Tape,
+    BlurDirection, Carton, Clutter, Decal, DecalKind, Grasp, Hand, HandPartKind, HandRole, Rgb,
+    Scene, Surface, Tape,
 };
 
 /// A canvas that darkens what is under a polygon (shadows) instead of covering it.
@@ -48,7 +51,10 @@ fn to_points(poly: &[Pt]) -> Vec<Point<i32>> {
         if !p.x.is_finite() || !p.y.is_finite() {
             return Vec::new();
         }
-        let q = Point::new(p.x.round().clamp(-1e6, 1e6) as i32, p.y.round().clamp(-1e6, 1e6) as i32);
+        let q = Point::new(
+            p.x.round().clamp(-1e6, 1e6) as i32,
+            p.y.round().clamp(-1e6, 1e6) as i32,
+        );
         if out.last() != Some(&q) {
             out.push(q);
         }
@@ -74,7 +80,14 @@ fn outline(img: &mut RgbImage, poly: &[Pt], colour: Rgb) {
 }
 
 fn darken(img: &mut RgbImage, poly: &[Pt], k: f32) {
-    fill(&mut Darken { img, k: (k.clamp(0.0, 1.0) * 256.0) as u32 }, poly, [0, 0, 0]);
+    fill(
+        &mut Darken {
+            img,
+            k: (k.clamp(0.0, 1.0) * 256.0) as u32,
+        },
+        poly,
+        [0, 0, 0],
+    );
 }
 
 /// A polygon given in face-local `(u, v)` coordinates, mapped onto the face.
@@ -88,7 +101,11 @@ pub(super) fn render(scene: &Scene, rng: &mut impl Rng) -> RgbImage {
     let light = scene.lighting.light_from;
     paint_backdrop(&mut img, scene);
 
-    for carton in scene.cartons.iter().filter(|c| c.grasp == Grasp::Resting(Surface::Shelf)) {
+    for carton in scene
+        .cartons
+        .iter()
+        .filter(|c| c.grasp == Grasp::Resting(Surface::Shelf))
+    {
         paint_carton(&mut img, carton, light);
     }
 
@@ -99,7 +116,12 @@ pub(super) fn render(scene: &Scene, rng: &mut impl Rng) -> RgbImage {
         Carton(&'a Carton),
     }
     let mut items: Vec<(f32, Item)> = Vec::new();
-    items.extend(scene.clutter.iter().map(|c| (c.base_row(), Item::Clutter(c))));
+    items.extend(
+        scene
+            .clutter
+            .iter()
+            .map(|c| (c.base_row(), Item::Clutter(c))),
+    );
     if let Some(bin) = &scene.bin {
         items.push((bin.solid.front[2].y, Item::Bin));
     }
@@ -126,7 +148,11 @@ pub(super) fn render(scene: &Scene, rng: &mut impl Rng) -> RgbImage {
         }
     }
 
-    for carton in scene.cartons.iter().filter(|c| matches!(c.grasp, Grasp::Held(_))) {
+    for carton in scene
+        .cartons
+        .iter()
+        .filter(|c| matches!(c.grasp, Grasp::Held(_)))
+    {
         paint_carton(&mut img, carton, light);
     }
     for hand in &scene.hands {
@@ -246,7 +272,12 @@ fn paint_carton(img: &mut RgbImage, carton: &Carton, light: f32) {
         if face == Face::Top && flaps {
             // The gap where the top flaps meet.
             let (a, b) = (quad_point(&q, 0.5, 0.0), quad_point(&q, 0.5, 1.0));
-            draw_line_segment_mut(img, (a.x, a.y), (b.x, b.y), Px(shade(carton.look.board, k * 0.6)));
+            draw_line_segment_mut(
+                img,
+                (a.x, a.y),
+                (b.x, b.y),
+                Px(shade(carton.look.board, k * 0.6)),
+            );
         }
         paint_tape(img, &q, face, carton.look.tape, k);
         for decal in carton.look.decals.iter().filter(|d| d.face == face) {
@@ -254,7 +285,11 @@ fn paint_carton(img: &mut RgbImage, carton: &Carton, light: f32) {
         }
     }
     for &face in &faces {
-        outline(img, &solid.face(face), shade(carton.look.board, face_light(face, light) * 0.72));
+        outline(
+            img,
+            &solid.face(face),
+            shade(carton.look.board, face_light(face, light) * 0.72),
+        );
     }
 }
 
@@ -271,7 +306,9 @@ fn paint_tape(img: &mut RgbImage, q: &[Pt; 4], face: Face, tape: Tape, k: f32) {
             }
             if let Tape::HTape { .. } = tape {
                 match face {
-                    Face::Top => strips.extend([[0.0, 0.0, 1.0, width], [0.0, 1.0 - width, 1.0, 1.0]]),
+                    Face::Top => {
+                        strips.extend([[0.0, 0.0, 1.0, width], [0.0, 1.0 - width, 1.0, 1.0]])
+                    }
                     Face::Front | Face::Left | Face::Right => strips.push([0.0, 0.0, 1.0, 0.12]),
                     _ => {}
                 }
@@ -294,7 +331,9 @@ fn paint_tape(img: &mut RgbImage, q: &[Pt; 4], face: Face, tape: Tape, k: f32) {
 }
 
 /// Bar widths of the printed barcode (alternating bar, space), in narrow-bar units.
-const BARCODE: [u8; 22] = [2, 1, 1, 1, 3, 1, 1, 2, 2, 1, 1, 3, 1, 1, 2, 2, 3, 1, 1, 1, 2, 1];
+const BARCODE: [u8; 22] = [
+    2, 1, 1, 1, 3, 1, 1, 2, 2, 1, 1, 3, 1, 1, 2, 2, 3, 1, 1, 1, 2, 1,
+];
 
 fn paint_barcode(img: &mut RgbImage, q: &[Pt; 4], rect: [f32; 4], k: f32) {
     let [u0, v0, u1, v1] = rect;
@@ -306,7 +345,11 @@ fn paint_barcode(img: &mut RgbImage, q: &[Pt; 4], rect: [f32; 4], k: f32) {
     for (i, &b) in BARCODE.iter().enumerate() {
         let width = b as f32 * unit;
         if i % 2 == 0 {
-            fill(img, &sub_quad(q, u, v0 + pad_v, u + width, v1 - pad_v), shade([20, 20, 22], k));
+            fill(
+                img,
+                &sub_quad(q, u, v0 + pad_v, u + width, v1 - pad_v),
+                shade([20, 20, 22], k),
+            );
         }
         u += width;
     }
@@ -332,9 +375,15 @@ fn paint_decal(img: &mut RgbImage, q: &[Pt; 4], decal: &Decal, board: Rgb, k: f3
         DecalKind::Barcode => paint_barcode(img, q, decal.rect, k),
         DecalKind::Arrows(colour) => {
             for centre in [0.3, 0.7] {
-                let arrow = [(centre - 0.06, 0.45), (centre + 0.06, 0.45), (centre + 0.06, 0.8), (centre - 0.06, 0.8)]
+                let arrow = [
+                    (centre - 0.06, 0.45),
+                    (centre + 0.06, 0.45),
+                    (centre + 0.06, 0.8),
+                    (centre - 0.06, 0.8),
+                ]
+                .map(|(u, v)| at(u, v));
+                let head = [(centre - 0.16, 0.5), (centre, 0.0), (centre + 0.16, 0.5)]
                     .map(|(u, v)| at(u, v));
-                let head = [(centre - 0.16, 0.5), (centre, 0.0), (centre + 0.16, 0.5)].map(|(u, v)| at(u, v));
                 fill(img, &on_face(q, &arrow), shade(*colour, k));
                 fill(img, &on_face(q, &head), shade(*colour, k));
             }
@@ -344,8 +393,10 @@ fn paint_decal(img: &mut RgbImage, q: &[Pt; 4], decal: &Decal, board: Rgb, k: f3
         DecalKind::Text(text, colour) => paint_text(img, q, decal.rect, text, shade(*colour, k)),
         DecalKind::Print { band, logo } => {
             fill(img, &sub_quad(q, u0, v0, u1, v1), shade(*band, k));
-            let circle: Vec<(f32, f32)> =
-                ellipse(Pt::new(0.25, 0.5), 0.12, 0.3, 0.0, 14).iter().map(|p| at(p.x, p.y)).collect();
+            let circle: Vec<(f32, f32)> = ellipse(Pt::new(0.25, 0.5), 0.12, 0.3, 0.0, 14)
+                .iter()
+                .map(|p| at(p.x, p.y))
+                .collect();
             fill(img, &on_face(q, &circle), shade(*logo, k));
             let (a0, b0) = at(0.45, 0.4);
             let (a1, b1) = at(0.9, 0.6);
@@ -353,8 +404,10 @@ fn paint_decal(img: &mut RgbImage, q: &[Pt; 4], decal: &Decal, board: Rgb, k: f3
         }
         DecalKind::HandHole => {
             let (a, b) = (at(0.0, 0.5), at(1.0, 0.5));
-            let slot: Vec<(f32, f32)> =
-                capsule(Pt::new(a.0, a.1), Pt::new(b.0, b.1), dv, dv).iter().map(|p| (p.x, p.y)).collect();
+            let slot: Vec<(f32, f32)> = capsule(Pt::new(a.0, a.1), Pt::new(b.0, b.1), dv, dv)
+                .iter()
+                .map(|p| (p.x, p.y))
+                .collect();
             fill(img, &on_face(q, &slot), shade(board, k * 0.22));
         }
     }
@@ -369,11 +422,17 @@ fn paint_text(img: &mut RgbImage, q: &[Pt; 4], rect: [f32; 4], text: &str, colou
     // Too small to print legibly: a smudge reads better than noise.
     let px = (quad_point(q, u0 + cell_u, v0).minus(quad_point(q, u0, v0))).norm();
     if px < 0.6 {
-        fill(img, &sub_quad(q, u0, v0 + 0.3 * (v1 - v0), u1, v1 - 0.3 * (v1 - v0)), shade(colour, 1.2));
+        fill(
+            img,
+            &sub_quad(q, u0, v0 + 0.3 * (v1 - v0), u1, v1 - 0.3 * (v1 - v0)),
+            shade(colour, 1.2),
+        );
         return;
     }
     for (ci, ch) in text.chars().enumerate() {
-        let Some(glyph) = font8x8::BASIC_FONTS.get(ch) else { continue };
+        let Some(glyph) = font8x8::BASIC_FONTS.get(ch) else {
+            continue;
+        };
         for (row, bits) in glyph.iter().enumerate() {
             let mut col = 0;
             while col < 8 {
@@ -402,11 +461,23 @@ fn paint_bin(img: &mut RgbImage, solid: &Cuboid, colour: Rgb, light: f32) {
         match face {
             Face::Top => {
                 // Rim, then the dark inside with the lit inner back wall.
-                fill(img, &sub_quad(&q, 0.06, 0.08, 0.94, 0.92), shade(colour, 0.35));
-                fill(img, &sub_quad(&q, 0.06, 0.08, 0.94, 0.4), shade(colour, 0.62));
+                fill(
+                    img,
+                    &sub_quad(&q, 0.06, 0.08, 0.94, 0.92),
+                    shade(colour, 0.35),
+                );
+                fill(
+                    img,
+                    &sub_quad(&q, 0.06, 0.08, 0.94, 0.4),
+                    shade(colour, 0.62),
+                );
             }
             Face::Front => {
-                fill(img, &sub_quad(&q, 0.36, 0.1, 0.64, 0.22), shade(colour, 0.2));
+                fill(
+                    img,
+                    &sub_quad(&q, 0.36, 0.1, 0.64, 0.22),
+                    shade(colour, 0.2),
+                );
                 for u in [0.15, 0.3, 0.7, 0.85] {
                     let (a, b) = (quad_point(&q, u, 0.3), quad_point(&q, u, 0.95));
                     draw_line_segment_mut(img, (a.x, a.y), (b.x, b.y), Px(shade(colour, k * 0.75)));
@@ -436,7 +507,11 @@ fn paint_clutter(img: &mut RgbImage, clutter: &Clutter, light: f32) {
                     Face::Top => {
                         for i in 1..7 {
                             let u = i as f32 / 7.0;
-                            fill(img, &sub_quad(&q, u - 0.02, 0.0, u + 0.02, 1.0), shade(wood, 0.35));
+                            fill(
+                                img,
+                                &sub_quad(&q, u - 0.02, 0.0, u + 0.02, 1.0),
+                                shade(wood, 0.35),
+                            );
                         }
                     }
                     _ => {}
@@ -455,18 +530,43 @@ fn paint_clutter(img: &mut RgbImage, clutter: &Clutter, light: f32) {
                 ],
                 [30, 30, 30],
             );
-            let at = |t: f32, s: f32| Pt::new(b.x + s * 0.25 * h * (1.0 - t), b.y - 0.06 * h - t * 0.94 * h);
-            fill(img, &[at(0.0, -1.0), at(0.0, 1.0), at(1.0, 0.2), at(1.0, -0.2)], [240, 96, 24]);
-            fill(img, &[at(0.4, -1.0), at(0.4, 1.0), at(0.58, 1.0), at(0.58, -1.0)], [236, 236, 230]);
+            let at = |t: f32, s: f32| {
+                Pt::new(
+                    b.x + s * 0.25 * h * (1.0 - t),
+                    b.y - 0.06 * h - t * 0.94 * h,
+                )
+            };
+            fill(
+                img,
+                &[at(0.0, -1.0), at(0.0, 1.0), at(1.0, 0.2), at(1.0, -0.2)],
+                [240, 96, 24],
+            );
+            fill(
+                img,
+                &[at(0.4, -1.0), at(0.4, 1.0), at(0.58, 1.0), at(0.58, -1.0)],
+                [236, 236, 230],
+            );
         }
-        Clutter::TapeRoll { centre, radius, colour } => {
+        Clutter::TapeRoll {
+            centre,
+            radius,
+            colour,
+        } => {
             let r = *radius;
             fill(img, &ellipse(*centre, r, 0.5 * r, 0.0, 16), *colour);
-            fill(img, &ellipse(*centre, 0.7 * r, 0.35 * r, 0.0, 14), [176, 140, 100]);
+            fill(
+                img,
+                &ellipse(*centre, 0.7 * r, 0.35 * r, 0.0, 14),
+                [176, 140, 100],
+            );
             darken(img, &ellipse(*centre, 0.55 * r, 0.27 * r, 0.0, 12), 0.6);
         }
         Clutter::Sheet { quad, colour } => fill(img, quad, *colour),
-        Clutter::Strap { path, width, colour } => {
+        Clutter::Strap {
+            path,
+            width,
+            colour,
+        } => {
             for pair in path.windows(2) {
                 fill(img, &capsule(pair[0], pair[1], *width, *width), *colour);
             }
@@ -484,10 +584,17 @@ fn paint_hand(img: &mut RgbImage, hand: &Hand, light: f32) {
         HandRole::Idle => (Pt::new(0.0, 0.0), 1.0),
     };
     if strength < 1.0 {
-        for part in
-            parts.iter().filter(|p| matches!(p.kind, HandPartKind::Palm | HandPartKind::Finger | HandPartKind::Thumb))
-        {
-            let moved: Vec<Pt> = part.shape.iter().map(|p| p.add_scaled(offset, 1.0)).collect();
+        for part in parts.iter().filter(|p| {
+            matches!(
+                p.kind,
+                HandPartKind::Palm | HandPartKind::Finger | HandPartKind::Thumb
+            )
+        }) {
+            let moved: Vec<Pt> = part
+                .shape
+                .iter()
+                .map(|p| p.add_scaled(offset, 1.0))
+                .collect();
             darken(img, &moved, strength);
         }
     }
@@ -505,7 +612,15 @@ fn paint_hand(img: &mut RgbImage, hand: &Hand, light: f32) {
             let r = 0.06 * hw;
             let nail = ellipse(nail_centre, r * 1.3, r, d.y.atan2(d.x), 8);
             let c = part.colour;
-            fill(img, &nail, [c[0].saturating_add(28), c[1].saturating_add(22), c[2].saturating_add(22)]);
+            fill(
+                img,
+                &nail,
+                [
+                    c[0].saturating_add(28),
+                    c[1].saturating_add(22),
+                    c[2].saturating_add(22),
+                ],
+            );
         }
     }
 }
@@ -568,7 +683,10 @@ fn line_blur(img: &mut RgbImage, direction: BlurDirection, len: usize) {
             for c in 0..3 {
                 buf[i + c] = ((sum[c] * inv + (1 << 15)) >> 16).min(255) as u8;
             }
-            let (add, sub) = (at(k as isize + after as isize + 1), at(k as isize - before as isize));
+            let (add, sub) = (
+                at(k as isize + after as isize + 1),
+                at(k as isize - before as isize),
+            );
             for c in 0..3 {
                 sum[c] = sum[c] + add[c] as u32 - sub[c] as u32;
             }
@@ -585,7 +703,10 @@ fn row_blur(img: &mut RgbImage, len: usize) {
     // pixel in front and `len - before` copies of its last behind.
     let mut ext = vec![0u8; (w + len) * 3];
     for row in img.as_mut().chunks_exact_mut(w * 3) {
-        let (first, last) = ([row[0], row[1], row[2]], [row[w * 3 - 3], row[w * 3 - 2], row[w * 3 - 1]]);
+        let (first, last) = (
+            [row[0], row[1], row[2]],
+            [row[w * 3 - 3], row[w * 3 - 2], row[w * 3 - 1]],
+        );
         for k in 0..w + len {
             let px = if k < before {
                 first
@@ -632,7 +753,10 @@ fn column_blur(img: &mut RgbImage, len: usize) {
         for (o, &s) in buf[y * stride..(y + 1) * stride].iter_mut().zip(&sums) {
             *o = ((s * inv + (1 << 15)) >> 16).min(255) as u8;
         }
-        let (add, sub) = (row((y + after + 1) as isize), row(y as isize - before as isize));
+        let (add, sub) = (
+            row((y + after + 1) as isize),
+            row(y as isize - before as isize),
+        );
         for ((s, &a), &b) in sums.iter_mut().zip(add).zip(sub) {
             *s = *s + a as u32 - b as u32;
         }
@@ -649,8 +773,8 @@ fn expose(img: &mut RgbImage, l: &super::scene::Lighting, rng: &mut impl Rng) {
     let col: Vec<u32> = (0..w * 3)
         .map(|i| {
             let nx = ((i / 3) as f32 + 0.5) / w as f32 * 2.0 - 1.0;
-            ((1.0 + l.gradient.x * nx) * (1.0 - l.vignette * 0.5 * nx * nx) * l.tint[i % 3] * 256.0).clamp(0.0, 1024.0)
-                as u32
+            ((1.0 + l.gradient.x * nx) * (1.0 - l.vignette * 0.5 * nx * nx) * l.tint[i % 3] * 256.0)
+                .clamp(0.0, 1024.0) as u32
         })
         .collect();
     // Logistic quantiles scaled to standard deviation sigma: s = sigma * sqrt(3) / pi.
@@ -664,8 +788,9 @@ fn expose(img: &mut RgbImage, l: &super::scene::Lighting, rng: &mut impl Rng) {
     let buf: &mut [u8] = img.as_mut();
     for y in 0..h {
         let ny = (y as f32 + 0.5) / h as f32 * 2.0 - 1.0;
-        let row = (l.exposure * (1.0 + l.gradient.y * ny) * (1.0 - l.vignette * 0.5 * ny * ny) * 256.0)
-            .clamp(0.0, 1024.0) as u32;
+        let row =
+            (l.exposure * (1.0 + l.gradient.y * ny) * (1.0 - l.vignette * 0.5 * ny * ny) * 256.0)
+                .clamp(0.0, 1024.0) as u32;
         for (g, &c) in gains.iter_mut().zip(&col) {
             *g = (row * c) >> 8;
         }
@@ -694,10 +819,12 @@ mod tests {
             for x in 0..w {
                 // Walk back to the start of this pixel's line to know where it ends.
                 let (mut k0, mut k1) = (0i64, 0i64);
-                while (0..w).contains(&(x - (k0 + 1) * dx)) && (0..h).contains(&(y - (k0 + 1) * dy)) {
+                while (0..w).contains(&(x - (k0 + 1) * dx)) && (0..h).contains(&(y - (k0 + 1) * dy))
+                {
                     k0 += 1;
                 }
-                while (0..w).contains(&(x + (k1 + 1) * dx)) && (0..h).contains(&(y + (k1 + 1) * dy)) {
+                while (0..w).contains(&(x + (k1 + 1) * dx)) && (0..h).contains(&(y + (k1 + 1) * dy))
+                {
                     k1 += 1;
                 }
                 let mut sum = [0u32; 3];
@@ -709,7 +836,11 @@ mod tests {
                     }
                 }
                 let inv = (1u32 << 16) / len as u32;
-                out.put_pixel(x as u32, y as u32, Px(sum.map(|s| ((s * inv + (1 << 15)) >> 16).min(255) as u8)));
+                out.put_pixel(
+                    x as u32,
+                    y as u32,
+                    Px(sum.map(|s| ((s * inv + (1 << 15)) >> 16).min(255) as u8)),
+                );
             }
         }
         out
@@ -717,8 +848,13 @@ mod tests {
 
     #[test]
     fn line_blur_equals_a_direct_windowed_mean_in_every_direction() {
-        let img =
-            RgbImage::from_fn(13, 9, |x, y| Px([(x * 19 + y * 7) as u8, (x * x + 3 * y) as u8, ((x ^ y) * 17) as u8]));
+        let img = RgbImage::from_fn(13, 9, |x, y| {
+            Px([
+                (x * 19 + y * 7) as u8,
+                (x * x + 3 * y) as u8,
+                ((x ^ y) * 17) as u8,
+            ])
+        });
         let cases = [
             (BlurDirection::Horizontal, (1, 0)),
             (BlurDirection::Vertical, (0, 1)),
@@ -729,7 +865,11 @@ mod tests {
             for len in [2, 3, 6] {
                 let mut got = img.clone();
                 line_blur(&mut got, direction, len);
-                assert_eq!(got, direct_blur(&img, step, len), "{direction:?}, length {len}");
+                assert_eq!(
+                    got,
+                    direct_blur(&img, step, len),
+                    "{direction:?}, length {len}"
+                );
             }
         }
     }
@@ -747,7 +887,15 @@ mod tests {
             motion_blur: None,
             defocus: 0,
         };
-        expose(&mut img, &lighting, &mut rand_chacha::ChaCha8Rng::seed_from_u64(0));
-        assert!(img.pixels().all(|p| p.0 == [50, 25, 100]), "{:?}", img.get_pixel(0, 0));
+        expose(
+            &mut img,
+            &lighting,
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(0),
+        );
+        assert!(
+            img.pixels().all(|p| p.0 == [50, 25, 100]),
+            "{:?}",
+            img.get_pixel(0, 0)
+        );
     }
 }

@@ -81,7 +81,11 @@ impl RecordingConfig {
         let mut phases = Vec::new();
         let mut push = |start_s: f64, end_s: f64, activity| {
             if end_s > start_s {
-                phases.push(Phase { start_s, end_s, activity });
+                phases.push(Phase {
+                    start_s,
+                    end_s,
+                    activity,
+                });
             }
         };
         push(0.0, eye_start, Activity::LookingAround);
@@ -117,12 +121,23 @@ impl RecordingConfig {
     }
 
     fn validate(&self) -> Result<()> {
-        let invalid = |message: String| Err(Error::Invalid { name: "recording", message });
+        let invalid = |message: String| {
+            Err(Error::Invalid {
+                name: "recording",
+                message,
+            })
+        };
         if self.width < 64 || self.height < 64 {
-            return invalid(format!("frames of {}x{} are smaller than 64x64", self.width, self.height));
+            return invalid(format!(
+                "frames of {}x{} are smaller than 64x64",
+                self.width, self.height
+            ));
         }
         if !(self.fps > 0.0 && self.gaze_hz > 0.0) {
-            return invalid(format!("fps {} and gaze_hz {} must be positive", self.fps, self.gaze_hz));
+            return invalid(format!(
+                "fps {} and gaze_hz {} must be positive",
+                self.fps, self.gaze_hz
+            ));
         }
         if !(0.0..1.0).contains(&self.gaze_loss) {
             return invalid(format!("gaze_loss {} is not in [0, 1)", self.gaze_loss));
@@ -133,7 +148,10 @@ impl RecordingConfig {
         let mut t = 0.0;
         for (i, p) in self.phases.iter().enumerate() {
             if (p.start_s - t).abs() > 1e-9 || p.end_s <= p.start_s {
-                return invalid(format!("phase {i} spans {}..{} s; phases must be contiguous from 0", p.start_s, p.end_s));
+                return invalid(format!(
+                    "phase {i} spans {}..{} s; phases must be contiguous from 0",
+                    p.start_s, p.end_s
+                ));
             }
             t = p.end_s;
         }
@@ -192,7 +210,9 @@ fn scene_for(activity: Activity, config: &RecordingConfig, index: usize) -> Scen
         let gazed = scene.gaze_box().map(|i| scene.cartons[i].class());
         let ok = match activity {
             Activity::LookingAround => !held && gazed.is_none() && !scene.cartons.is_empty(),
-            Activity::EyeingCarton => !held && gazed == Some(CLASS_NOT_GRASPED) && eyed_within_reach(&scene),
+            Activity::EyeingCarton => {
+                !held && gazed == Some(CLASS_NOT_GRASPED) && eyed_within_reach(&scene)
+            }
             Activity::Holding => gazed == Some(CLASS_GRASPED),
         };
         if ok {
@@ -224,17 +244,37 @@ fn jitter(rng: &mut impl Rng, sigma: f32) -> (f32, f32) {
 
 /// Write the recording into the new (or empty) folder `out`; it appears complete or not at all.
 /// `progress` gets the number of frames written so far.
-pub fn record(config: &RecordingConfig, out: &Path, progress: &dyn Fn(usize)) -> Result<RecordingSummary> {
+pub fn record(
+    config: &RecordingConfig,
+    out: &Path,
+    progress: &dyn Fn(usize),
+) -> Result<RecordingSummary> {
     config.validate()?;
-    write_new_folder(out, "recording", |staging, _| write_recording(config, staging, progress))
+    write_new_folder(out, "recording", |staging, _| {
+        write_recording(config, staging, progress)
+    })
 }
 
-fn write_recording(config: &RecordingConfig, staging: &Path, progress: &dyn Fn(usize)) -> Result<RecordingSummary> {
+fn write_recording(
+    config: &RecordingConfig,
+    staging: &Path,
+    progress: &dyn Fn(usize),
+) -> Result<RecordingSummary> {
     let frames_dir = staging.join("frames");
     std::fs::create_dir_all(&frames_dir).map_err(io(&frames_dir))?;
-    let scenes: Vec<Scene> =
-        config.phases.iter().enumerate().map(|(i, p)| scene_for(p.activity, config, i)).collect();
-    let phase_index = |t: f64| config.phases.iter().position(|p| t < p.end_s).unwrap_or(config.phases.len() - 1);
+    let scenes: Vec<Scene> = config
+        .phases
+        .iter()
+        .enumerate()
+        .map(|(i, p)| scene_for(p.activity, config, i))
+        .collect();
+    let phase_index = |t: f64| {
+        config
+            .phases
+            .iter()
+            .position(|p| t < p.end_s)
+            .unwrap_or(config.phases.len() - 1)
+    };
     let duration = config.duration_s();
     let (w, h) = (config.width as f32, config.height as f32);
 
@@ -256,10 +296,18 @@ fn write_recording(config: &RecordingConfig, staging: &Path, progress: &dyn Fn(u
         let img = scene.render(&mut rng);
         let file = format!("frames/frame_{frame:06}.jpg");
         let path = staging.join(&file);
-        let jpeg = encode_jpeg(&img, config.jpeg_quality).map_err(|message| Error::Image { path: path.clone(), message })?;
-        std::fs::File::create(&path).and_then(|mut f| f.write_all(&jpeg)).map_err(io(&path))?;
+        let jpeg = encode_jpeg(&img, config.jpeg_quality).map_err(|message| Error::Image {
+            path: path.clone(),
+            message,
+        })?;
+        std::fs::File::create(&path)
+            .and_then(|mut f| f.write_all(&jpeg))
+            .map_err(io(&path))?;
         let activity = config.phases[phase].activity;
-        frames_csv.push_str(&format!("{frame},{t:.6},{file},{}\n", activity_name(activity)));
+        frames_csv.push_str(&format!(
+            "{frame},{t:.6},{file},{}\n",
+            activity_name(activity)
+        ));
         let gazed = scene.gaze_box();
         for (i, carton) in scene.cartons.iter().enumerate() {
             let b = carton.solid.bbox().clip(w, h);
@@ -303,7 +351,11 @@ fn write_recording(config: &RecordingConfig, staging: &Path, progress: &dyn Fn(u
     write_report_file(&staging.join("frames.csv"), frames_csv.as_bytes())?;
     write_report_file(&staging.join("truth.csv"), truth_csv.as_bytes())?;
     write_report_file(&staging.join("gaze.csv"), gaze_csv.as_bytes())?;
-    let manifest = serde_json::to_vec_pretty(&Manifest { config, summary: &summary }).expect("manifest serialises");
+    let manifest = serde_json::to_vec_pretty(&Manifest {
+        config,
+        summary: &summary,
+    })
+    .expect("manifest serialises");
     write_report_file(&staging.join("recording.json"), &manifest)?;
     Ok(summary)
 }
@@ -333,7 +385,16 @@ mod tests {
         let c = RecordingConfig::pick_and_place(3.0, 6.0, 9.0, 0.8);
         let kinds: Vec<Activity> = c.phases.iter().map(|p| p.activity).collect();
         use Activity::*;
-        assert_eq!(kinds, [LookingAround, EyeingCarton, Holding, EyeingCarton, LookingAround]);
+        assert_eq!(
+            kinds,
+            [
+                LookingAround,
+                EyeingCarton,
+                Holding,
+                EyeingCarton,
+                LookingAround
+            ]
+        );
         assert_eq!(c.activity_at(2.5), EyeingCarton);
         assert_eq!(c.activity_at(3.0), Holding);
         assert_eq!(c.activity_at(6.5), EyeingCarton);
@@ -356,7 +417,11 @@ mod tests {
         assert_eq!(s.frames_gazing_not_grasped, 20);
         let frames = std::fs::read_to_string(out.join("frames.csv")).unwrap();
         assert_eq!(frames.lines().count(), 76);
-        assert!(frames.lines().nth(26).unwrap().ends_with(",holding"), "{}", frames.lines().nth(26).unwrap());
+        assert!(
+            frames.lines().nth(26).unwrap().ends_with(",holding"),
+            "{}",
+            frames.lines().nth(26).unwrap()
+        );
         let img = image::open(out.join("frames/frame_000030.jpg")).unwrap();
         assert_eq!((img.width(), img.height()), (96, 72));
         let truth = std::fs::read_to_string(out.join("truth.csv")).unwrap();
@@ -371,7 +436,10 @@ mod tests {
         assert_eq!(lost, s.gaze_lost);
         for line in gaze.lines().skip(1).filter(|l| !l.ends_with(",,")) {
             let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
-            assert!((0.0..=1.0).contains(&v[1]) && (0.0..=1.0).contains(&v[2]), "{line}");
+            assert!(
+                (0.0..=1.0).contains(&v[1]) && (0.0..=1.0).contains(&v[2]),
+                "{line}"
+            );
         }
         let manifest: serde_json::Value =
             serde_json::from_slice(&std::fs::read(out.join("recording.json")).unwrap()).unwrap();
@@ -385,7 +453,11 @@ mod tests {
         record(&c, &dir.path().join("a"), &|_| {}).unwrap();
         record(&c, &dir.path().join("b"), &|_| {}).unwrap();
         for f in ["gaze.csv", "truth.csv", "frames/frame_000040.jpg"] {
-            assert_eq!(std::fs::read(dir.path().join("a").join(f)).unwrap(), std::fs::read(dir.path().join("b").join(f)).unwrap(), "{f}");
+            assert_eq!(
+                std::fs::read(dir.path().join("a").join(f)).unwrap(),
+                std::fs::read(dir.path().join("b").join(f)).unwrap(),
+                "{f}"
+            );
         }
     }
 

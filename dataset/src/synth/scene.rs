@@ -206,7 +206,11 @@ impl Carton {
 
     /// Row of the carton's lowest front corner (where it stands), for painting far to near.
     pub fn base_row(&self) -> f32 {
-        self.solid.front.iter().map(|p| p.y).fold(f32::NEG_INFINITY, f32::max)
+        self.solid
+            .front
+            .iter()
+            .map(|p| p.y)
+            .fold(f32::NEG_INFINITY, f32::max)
     }
 }
 
@@ -296,7 +300,11 @@ impl Hand {
             Side::Left => 1.0,
             Side::Right => -1.0,
         };
-        let at = |along: f32, across: f32| self.wrist.add_scaled(d, along * hw).add_scaled(n, across * hw);
+        let at = |along: f32, across: f32| {
+            self.wrist
+                .add_scaled(d, along * hw)
+                .add_scaled(n, across * hw)
+        };
         let skin = self.worker.skin;
         let hand_colour = self.worker.glove.unwrap_or(skin);
         let mut parts = Vec::with_capacity(10);
@@ -311,7 +319,11 @@ impl Hand {
                 colour: shade(skin, 0.92),
             });
         }
-        let sleeve_start = if bare > 0.0 { elbow_side } else { self.wrist.add_scaled(arm_dir, -0.25 * hw) };
+        let sleeve_start = if bare > 0.0 {
+            elbow_side
+        } else {
+            self.wrist.add_scaled(arm_dir, -0.25 * hw)
+        };
         parts.push(HandPart {
             kind: HandPartKind::Sleeve,
             shape: capsule(sleeve_start, self.shoulder, 1.0 * hw, 1.5 * hw),
@@ -339,7 +351,11 @@ impl Hand {
             at(0.25, 0.47),
             at(0.0, 0.37),
         ];
-        parts.push(HandPart { kind: HandPartKind::Palm, shape: palm, colour: hand_colour });
+        parts.push(HandPart {
+            kind: HandPartKind::Palm,
+            shape: palm,
+            colour: hand_colour,
+        });
         let thumb_base = at(0.25, 0.4 * thumb_side);
         let thumb_dir = Pt::from_angle(self.direction + 0.55 * thumb_side);
         let thumb_tip = thumb_base.add_scaled(thumb_dir, 0.55 * hw * (0.6 + 0.4 * self.curl));
@@ -349,7 +365,12 @@ impl Hand {
             colour: shade(hand_colour, 0.95),
         });
         // Index (thumb side) to little finger: offset across the knuckles, length, width.
-        let fingers = [(0.35, 0.78, 0.25), (0.12, 0.88, 0.26), (-0.12, 0.82, 0.25), (-0.35, 0.64, 0.22)];
+        let fingers = [
+            (0.35, 0.78, 0.25),
+            (0.12, 0.88, 0.26),
+            (-0.12, 0.82, 0.25),
+            (-0.35, 0.64, 0.22),
+        ];
         for (i, (across, len, w)) in fingers.into_iter().enumerate() {
             let base = at(0.93, across * thumb_side);
             let splay = (i as f32 - 1.5) * -0.035 * thumb_side;
@@ -365,14 +386,21 @@ impl Hand {
 
     /// Whether any part of this hand overlaps `outline` (convex), grown by `margin` pixels.
     pub fn touches(&self, outline: &[Pt], margin: f32) -> bool {
-        self.parts().iter().any(|p| convex_overlap(&p.shape, outline, margin))
+        self.parts()
+            .iter()
+            .any(|p| convex_overlap(&p.shape, outline, margin))
     }
 
     /// Whether the hand proper (palm, thumb, fingers; not the arm) overlaps `outline`.
     pub fn hand_touches(&self, outline: &[Pt], margin: f32) -> bool {
         self.parts()
             .iter()
-            .filter(|p| matches!(p.kind, HandPartKind::Palm | HandPartKind::Thumb | HandPartKind::Finger))
+            .filter(|p| {
+                matches!(
+                    p.kind,
+                    HandPartKind::Palm | HandPartKind::Thumb | HandPartKind::Finger
+                )
+            })
             .any(|p| convex_overlap(&p.shape, outline, margin))
     }
 }
@@ -430,9 +458,12 @@ impl Clutter {
     pub fn bounds(&self) -> XyxyPx {
         match self {
             Clutter::Pallet(c) => c.bbox(),
-            Clutter::Cone { base, height } => {
-                XyxyPx { x1: base.x - 0.38 * height, y1: base.y - height, x2: base.x + 0.38 * height, y2: base.y }
-            }
+            Clutter::Cone { base, height } => XyxyPx {
+                x1: base.x - 0.38 * height,
+                y1: base.y - height,
+                x2: base.x + 0.38 * height,
+                y2: base.y,
+            },
             Clutter::TapeRoll { centre, radius, .. } => XyxyPx {
                 x1: centre.x - radius,
                 y1: centre.y - 0.5 * radius,
@@ -442,7 +473,12 @@ impl Clutter {
             Clutter::Sheet { quad, .. } => bounds(quad.iter().copied()),
             Clutter::Strap { path, width, .. } => {
                 let b = bounds(path.iter().copied());
-                XyxyPx { x1: b.x1 - width, y1: b.y1 - width, x2: b.x2 + width, y2: b.y2 + width }
+                XyxyPx {
+                    x1: b.x1 - width,
+                    y1: b.y1 - width,
+                    x2: b.x2 + width,
+                    y2: b.y2 + width,
+                }
             }
         }
     }
@@ -646,7 +682,9 @@ fn jitter(rng: &mut impl Rng, c: Rgb, amount: f32) -> Rgb {
     let k = 1.0 + rng.random_range(-amount..amount);
     let mut out = shade(c, k);
     for v in &mut out {
-        *v = (*v as f32 + rng.random_range(-6.0..6.0f32)).round().clamp(0.0, 255.0) as u8;
+        *v = (*v as f32 + rng.random_range(-6.0..6.0f32))
+            .round()
+            .clamp(0.0, 255.0) as u8;
     }
     out
 }
@@ -661,7 +699,13 @@ fn pick<T: Copy>(rng: &mut impl Rng, items: &[T]) -> T {
     items[rng.random_range(0..items.len())]
 }
 
-const KRAFT: [Rgb; 5] = [[184, 139, 94], [198, 156, 109], [166, 124, 82], [205, 170, 125], [150, 108, 70]];
+const KRAFT: [Rgb; 5] = [
+    [184, 139, 94],
+    [198, 156, 109],
+    [166, 124, 82],
+    [205, 170, 125],
+    [150, 108, 70],
+];
 const SKIN: [Rgb; 8] = [
     [241, 204, 178],
     [224, 172, 140],
@@ -682,12 +726,49 @@ const SLEEVES: [Rgb; 8] = [
     [230, 120, 20],
     [210, 220, 40],
 ];
-const GLOVES: [Rgb; 5] = [[200, 200, 196], [60, 70, 150], [230, 200, 40], [70, 70, 74], [220, 110, 40]];
-const TAPES: [Rgb; 4] = [[196, 160, 112], [150, 110, 70], [222, 214, 196], [160, 150, 130]];
-const PLASTICS: [Rgb; 6] = [[40, 90, 170], [80, 84, 90], [190, 40, 36], [50, 140, 70], [230, 180, 30], [30, 30, 34]];
-const FLOORS: [Rgb; 5] = [[150, 150, 146], [120, 122, 120], [110, 130, 118], [172, 168, 160], [140, 128, 112]];
-const WALLS: [Rgb; 5] = [[214, 214, 206], [190, 196, 200], [222, 212, 190], [160, 172, 180], [200, 190, 180]];
-const PRINTS: [Rgb; 6] = [[30, 80, 160], [190, 30, 40], [30, 130, 70], [240, 240, 236], [240, 150, 20], [20, 20, 24]];
+const GLOVES: [Rgb; 5] = [
+    [200, 200, 196],
+    [60, 70, 150],
+    [230, 200, 40],
+    [70, 70, 74],
+    [220, 110, 40],
+];
+const TAPES: [Rgb; 4] = [
+    [196, 160, 112],
+    [150, 110, 70],
+    [222, 214, 196],
+    [160, 150, 130],
+];
+const PLASTICS: [Rgb; 6] = [
+    [40, 90, 170],
+    [80, 84, 90],
+    [190, 40, 36],
+    [50, 140, 70],
+    [230, 180, 30],
+    [30, 30, 34],
+];
+const FLOORS: [Rgb; 5] = [
+    [150, 150, 146],
+    [120, 122, 120],
+    [110, 130, 118],
+    [172, 168, 160],
+    [140, 128, 112],
+];
+const WALLS: [Rgb; 5] = [
+    [214, 214, 206],
+    [190, 196, 200],
+    [222, 212, 190],
+    [160, 172, 180],
+    [200, 190, 180],
+];
+const PRINTS: [Rgb; 6] = [
+    [30, 80, 160],
+    [190, 30, 40],
+    [30, 130, 70],
+    [240, 240, 236],
+    [240, 150, 20],
+    [20, 20, 24],
+];
 const WORDS: [&str; 6] = ["KITCHEN", "BOOKS", "OFFICE", "TOOLS", "PARTS", "DISHES"];
 
 impl Scene {
@@ -697,9 +778,20 @@ impl Scene {
         let focal = 0.8 * w * rng.random_range(0.9..1.1);
         // Looking down at the floor (horizon above the frame) or ahead at a wall and rack.
         let looking_down = rng.random_bool(0.5);
-        let horizon = if looking_down { h * rng.random_range(-0.9..-0.1) } else { h * rng.random_range(0.08..0.35) };
+        let horizon = if looking_down {
+            h * rng.random_range(-0.9..-0.1)
+        } else {
+            h * rng.random_range(0.08..0.35)
+        };
         let vanishing = Pt::new(w * (0.5 + rng.random_range(-0.12..0.12)), horizon);
-        let cam = Camera { focal, eye: 1.6 * rng.random_range(0.92..1.08), horizon, vanishing, width: w, height: h };
+        let cam = Camera {
+            focal,
+            eye: 1.6 * rng.random_range(0.92..1.08),
+            horizon,
+            vanishing,
+            width: w,
+            height: h,
+        };
 
         let backdrop = random_backdrop(rng, &cam, looking_down);
         let floor_top = backdrop.wall.map_or(0.0, |(_, row)| row).max(0.0);
@@ -708,7 +800,11 @@ impl Scene {
             skin: vary(rng, &SKIN, 0.05),
             glove: rng.random_bool(0.3).then(|| vary(rng, &GLOVES, 0.08)),
             sleeve: vary(rng, &SLEEVES, 0.1),
-            bare_forearm: if rng.random_bool(0.4) { rng.random_range(0.8..2.5) } else { 0.0 },
+            bare_forearm: if rng.random_bool(0.4) {
+                rng.random_range(0.8..2.5)
+            } else {
+                0.0
+            },
         };
 
         let mut cartons: Vec<Carton> = Vec::new();
@@ -732,23 +828,44 @@ impl Scene {
         let resting = if background {
             0
         } else if cartons.is_empty() {
-            pick(rng, &[1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 2, 2, 2, 2, 2, 2, 3, 3, 4])
+            pick(
+                rng,
+                &[1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 2, 2, 2, 2, 2, 2, 3, 3, 4],
+            )
         } else {
-            pick(rng, &[0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 2, 2, 2, 2, 3])
+            pick(
+                rng,
+                &[0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 2, 2, 2, 2, 3],
+            )
         };
         let mut bin = None;
         if rng.random_bool(0.35) {
             bin = random_bin(rng, &cam, floor_top, &cartons, &hands);
         }
         let clutter = random_clutter(rng, &cam, floor_top);
-        let shelf_slots = backdrop.rack.as_ref().map(|r| r.beams.clone()).unwrap_or_default();
+        let shelf_slots = backdrop
+            .rack
+            .as_ref()
+            .map(|r| r.beams.clone())
+            .unwrap_or_default();
         let mut attempts = 0;
-        while cartons.iter().filter(|c| c.class() == CLASS_NOT_GRASPED).count() < resting && attempts < 40 {
+        while cartons
+            .iter()
+            .filter(|c| c.class() == CLASS_NOT_GRASPED)
+            .count()
+            < resting
+            && attempts < 40
+        {
             attempts += 1;
             let on_shelf = !shelf_slots.is_empty() && rng.random_bool(0.35);
             let candidate = if on_shelf {
                 let beam = shelf_slots[rng.random_range(0..shelf_slots.len())];
-                random_shelf_carton(rng, &cam, &beam, backdrop.rack.as_ref().expect("slots come from the rack"))
+                random_shelf_carton(
+                    rng,
+                    &cam,
+                    &beam,
+                    backdrop.rack.as_ref().expect("slots come from the rack"),
+                )
             } else {
                 random_floor_carton(rng, &cam, floor_top, backdrop.rack.as_ref())
             };
@@ -762,7 +879,18 @@ impl Scene {
 
         add_free_hands(rng, &cam, worker, &cartons, &mut hands);
         let gaze = random_gaze(rng, &cam, &cartons, &hands);
-        Scene { width, height, vanishing, backdrop, clutter, bin, cartons, hands, lighting, gaze }
+        Scene {
+            width,
+            height,
+            vanishing,
+            backdrop,
+            clutter,
+            bin,
+            cartons,
+            hands,
+            lighting,
+            gaze,
+        }
     }
 
     /// One YOLO label per carton, in [`Scene::cartons`] order: class and the bounding box of the
@@ -771,7 +899,10 @@ impl Scene {
         let (w, h) = (self.width as f32, self.height as f32);
         self.cartons
             .iter()
-            .map(|c| Label { class: c.class(), bbox: c.solid.bbox().clip(w, h).to_xywh_norm(w, h) })
+            .map(|c| Label {
+                class: c.class(),
+                bbox: c.solid.bbox().clip(w, h).to_xywh_norm(w, h),
+            })
             .collect()
     }
 
@@ -779,7 +910,11 @@ impl Scene {
     /// else the first box that does.
     pub fn gaze_box(&self) -> Option<usize> {
         let (w, h) = (self.width as f32, self.height as f32);
-        let boxes: Vec<XyxyPx> = self.cartons.iter().map(|c| c.solid.bbox().clip(w, h)).collect();
+        let boxes: Vec<XyxyPx> = self
+            .cartons
+            .iter()
+            .map(|c| c.solid.bbox().clip(w, h))
+            .collect();
         let p = self.gaze.point;
         if let Some(i) = self.gaze.intended
             && boxes.get(i).is_some_and(|b| b.contains(p.x, p.y, 0.0))
@@ -820,7 +955,15 @@ fn random_backdrop(rng: &mut impl Rng, cam: &Camera, looking_down: bool) -> Back
         let far_t = 0.55;
         let a = Pt::new(near.x - half, near.y);
         let b = Pt::new(near.x + half, near.y);
-        markings.push(([cam.vanishing.lerp(a, far_t), cam.vanishing.lerp(b, far_t), b, a], colour));
+        markings.push((
+            [
+                cam.vanishing.lerp(a, far_t),
+                cam.vanishing.lerp(b, far_t),
+                b,
+                a,
+            ],
+            colour,
+        ));
     }
     let floor_top = wall.map_or(0.0, |(_, row)| row).max(0.0);
     let mut stains = Vec::new();
@@ -831,8 +974,10 @@ fn random_backdrop(rng: &mut impl Rng, cam: &Camera, looking_down: bool) -> Back
             cam.width * rng.random_range(0.0..1.0),
             rng.random_range((floor_top + ry).min(cam.height)..cam.height + ry),
         );
-        stains
-            .push((super::geom::ellipse(centre, rx, ry, rng.random_range(-0.2..0.2), 14), rng.random_range(0.9..0.97)));
+        stains.push((
+            super::geom::ellipse(centre, rx, ry, rng.random_range(-0.2..0.2), 14),
+            rng.random_range(0.9..0.97),
+        ));
     }
     let mut wall_features = Vec::new();
     if let Some((wall_colour, row)) = wall {
@@ -841,17 +986,47 @@ fn random_backdrop(rng: &mut impl Rng, cam: &Camera, looking_down: bool) -> Back
             let x = cam.width * rng.random_range(-0.1..1.0);
             let (w, h, bottom, colour) = match rng.random_range(0..3) {
                 // A door reaching the floor.
-                0 => (0.9 * k, 2.1 * k, row, pick(rng, &[[70, 90, 120], [120, 120, 124], [150, 60, 40]])),
+                0 => (
+                    0.9 * k,
+                    2.1 * k,
+                    row,
+                    pick(rng, &[[70, 90, 120], [120, 120, 124], [150, 60, 40]]),
+                ),
                 // A window high on the wall.
                 1 => (1.2 * k, 0.8 * k, row - 1.2 * k, [206, 222, 236]),
                 // A safety sign.
-                _ => (0.3 * k, 0.3 * k, row - 1.5 * k, pick(rng, &[[30, 140, 70], [200, 30, 30], [230, 190, 30]])),
+                _ => (
+                    0.3 * k,
+                    0.3 * k,
+                    row - 1.5 * k,
+                    pick(rng, &[[30, 140, 70], [200, 30, 30], [230, 190, 30]]),
+                ),
             };
-            let quad = [Pt::new(x, bottom - h), Pt::new(x + w, bottom - h), Pt::new(x + w, bottom), Pt::new(x, bottom)];
-            wall_features.push((quad, if colour == wall_colour { shade(colour, 0.8) } else { colour }));
+            let quad = [
+                Pt::new(x, bottom - h),
+                Pt::new(x + w, bottom - h),
+                Pt::new(x + w, bottom),
+                Pt::new(x, bottom),
+            ];
+            wall_features.push((
+                quad,
+                if colour == wall_colour {
+                    shade(colour, 0.8)
+                } else {
+                    colour
+                },
+            ));
         }
     }
-    Backdrop { floor_near, floor_far, wall, markings, rack, stains, wall_features }
+    Backdrop {
+        floor_near,
+        floor_far,
+        wall,
+        markings,
+        rack,
+        stains,
+        wall_features,
+    }
 }
 
 fn random_rack(rng: &mut impl Rng, cam: &Camera, dist: f32) -> Rack {
@@ -930,7 +1105,12 @@ fn random_look(rng: &mut impl Rng, kind: BoxKind) -> Look {
         let v0 = rng.random_range(0.12..0.4);
         Decal {
             face: Face::Front,
-            rect: [u0, v0, u0 + rng.random_range(0.3..0.45), v0 + rng.random_range(0.3..0.45)],
+            rect: [
+                u0,
+                v0,
+                u0 + rng.random_range(0.3..0.45),
+                v0 + rng.random_range(0.3..0.45),
+            ],
             kind: DecalKind::ShippingLabel,
         }
     };
@@ -940,15 +1120,45 @@ fn random_look(rng: &mut impl Rng, kind: BoxKind) -> Look {
                 decals.push(label_on_front(rng));
             }
             if rng.random_bool(0.5) {
-                decals.push(Decal { face: Face::Top, rect: [0.6, 0.15, 0.9, 0.55], kind: DecalKind::Barcode });
+                decals.push(Decal {
+                    face: Face::Top,
+                    rect: [0.6, 0.15, 0.9, 0.55],
+                    kind: DecalKind::Barcode,
+                });
             }
-            (kraft, Tape::Seam { colour: tape_colour, width: tape_w })
+            (
+                kraft,
+                Tape::Seam {
+                    colour: tape_colour,
+                    width: tape_w,
+                },
+            )
         }
-        BoxKind::Cube => (kraft, Tape::HTape { colour: tape_colour, width: tape_w }),
+        BoxKind::Cube => (
+            kraft,
+            Tape::HTape {
+                colour: tape_colour,
+                width: tape_w,
+            },
+        ),
         BoxKind::Mailer => {
-            decals.push(Decal { face: Face::Top, rect: [0.1, 0.2, 0.5, 0.75], kind: DecalKind::ShippingLabel });
-            let board = if rng.random_bool(0.5) { jitter(rng, [232, 232, 228], 0.04) } else { kraft };
-            (board, Tape::Band { colour: tape_colour, width: 0.12 })
+            decals.push(Decal {
+                face: Face::Top,
+                rect: [0.1, 0.2, 0.5, 0.75],
+                kind: DecalKind::ShippingLabel,
+            });
+            let board = if rng.random_bool(0.5) {
+                jitter(rng, [232, 232, 228], 0.04)
+            } else {
+                kraft
+            };
+            (
+                board,
+                Tape::Band {
+                    colour: tape_colour,
+                    width: 0.12,
+                },
+            )
         }
         BoxKind::Tall => {
             decals.push(Decal {
@@ -967,13 +1177,27 @@ fn random_look(rng: &mut impl Rng, kind: BoxKind) -> Look {
                 kind: DecalKind::Arrows([30, 30, 30]),
             });
             if rng.random_bool(0.5) {
-                decals.push(Decal { face: Face::Front, rect: [0.2, 0.55, 0.8, 0.8], kind: DecalKind::Barcode });
+                decals.push(Decal {
+                    face: Face::Front,
+                    rect: [0.2, 0.55, 0.8, 0.8],
+                    kind: DecalKind::Barcode,
+                });
             }
-            (kraft, Tape::Seam { colour: tape_colour, width: tape_w })
+            (
+                kraft,
+                Tape::Seam {
+                    colour: tape_colour,
+                    width: tape_w,
+                },
+            )
         }
         BoxKind::Moving => {
             for face in [Face::Left, Face::Right, Face::Front] {
-                decals.push(Decal { face, rect: [0.38, 0.14, 0.62, 0.24], kind: DecalKind::HandHole });
+                decals.push(Decal {
+                    face,
+                    rect: [0.38, 0.14, 0.62, 0.24],
+                    kind: DecalKind::HandHole,
+                });
             }
             let word = pick(rng, &WORDS);
             decals.push(Decal {
@@ -981,7 +1205,13 @@ fn random_look(rng: &mut impl Rng, kind: BoxKind) -> Look {
                 rect: [0.15, 0.45, 0.85, 0.65],
                 kind: DecalKind::Text(word, [25, 25, 30]),
             });
-            (shade(kraft, 1.06), Tape::Seam { colour: tape_colour, width: tape_w })
+            (
+                shade(kraft, 1.06),
+                Tape::Seam {
+                    colour: tape_colour,
+                    width: tape_w,
+                },
+            )
         }
         BoxKind::Retail => {
             let band = pick(rng, &PRINTS);
@@ -991,14 +1221,36 @@ fn random_look(rng: &mut impl Rng, kind: BoxKind) -> Look {
                 rect: [0.0, 0.25, 1.0, 0.75],
                 kind: DecalKind::Print { band, logo },
             });
-            decals.push(Decal { face: Face::Top, rect: [0.0, 0.3, 1.0, 0.7], kind: DecalKind::Print { band, logo } });
-            decals.push(Decal { face: Face::Right, rect: [0.55, 0.6, 0.9, 0.9], kind: DecalKind::Barcode });
-            let board = if rng.random_bool(0.6) { jitter(rng, [236, 236, 232], 0.03) } else { kraft };
+            decals.push(Decal {
+                face: Face::Top,
+                rect: [0.0, 0.3, 1.0, 0.7],
+                kind: DecalKind::Print { band, logo },
+            });
+            decals.push(Decal {
+                face: Face::Right,
+                rect: [0.55, 0.6, 0.9, 0.9],
+                kind: DecalKind::Barcode,
+            });
+            let board = if rng.random_bool(0.6) {
+                jitter(rng, [236, 236, 232], 0.03)
+            } else {
+                kraft
+            };
             (board, Tape::None)
         }
         BoxKind::Parcel => {
-            decals.push(Decal { face: Face::Front, rect: [0.55, 0.15, 0.8, 0.85], kind: DecalKind::ShippingLabel });
-            (kraft, Tape::Band { colour: tape_colour, width: 0.1 })
+            decals.push(Decal {
+                face: Face::Front,
+                rect: [0.55, 0.15, 0.8, 0.85],
+                kind: DecalKind::ShippingLabel,
+            });
+            (
+                kraft,
+                Tape::Band {
+                    colour: tape_colour,
+                    width: 0.1,
+                },
+            )
         }
         BoxKind::Fragile => {
             decals.push(Decal {
@@ -1006,10 +1258,20 @@ fn random_look(rng: &mut impl Rng, kind: BoxKind) -> Look {
                 rect: [0.1, 0.6, 0.9, 0.8],
                 kind: DecalKind::Text("FRAGILE", [200, 30, 30]),
             });
-            (kraft, Tape::Seam { colour: [205, 40, 36], width: 0.18 })
+            (
+                kraft,
+                Tape::Seam {
+                    colour: [205, 40, 36],
+                    width: 0.18,
+                },
+            )
         }
     };
-    Look { board, tape, decals }
+    Look {
+        board,
+        tape,
+        decals,
+    }
 }
 
 /// A held carton in front of the camera plus the hands holding it; `None` when no sampled pose
@@ -1018,13 +1280,20 @@ fn random_look(rng: &mut impl Rng, kind: BoxKind) -> Look {
 /// a moment before the grasp: the carton resting and the hands backed off along their pointing
 /// direction until no part of them touches it. `None` when no sampled pose keeps the box and its
 /// hands in view.
-fn random_close(rng: &mut impl Rng, cam: &Camera, worker: Worker, held: bool) -> Option<(Carton, Vec<Hand>)> {
+fn random_close(
+    rng: &mut impl Rng,
+    cam: &Camera,
+    worker: Worker,
+    held: bool,
+) -> Option<(Carton, Vec<Hand>)> {
     for _ in 0..20 {
         let kind = pick(rng, &BoxKind::ALL);
         let [bw, bh, bd] = kind.dimensions().map(|d| d * rng.random_range(0.9..1.1));
         // Held at 0.45-0.8 m from the eye, but never wider than 75% of the view.
         let mut z: f32 = rng.random_range(0.45..0.8);
-        z = z.max(cam.focal * bw / (0.75 * cam.width)).max(cam.focal * bh / (0.8 * cam.height));
+        z = z
+            .max(cam.focal * bw / (0.75 * cam.width))
+            .max(cam.focal * bh / (0.8 * cam.height));
         let (pw, ph) = (cam.focal * bw / z, cam.focal * bh / z);
         let cx = cam.width * rng.random_range(0.35..0.65);
         // Held below eye level: the top face is in view.
@@ -1048,17 +1317,33 @@ fn random_close(rng: &mut impl Rng, cam: &Camera, worker: Worker, held: bool) ->
                 Grip::TopEdge(Side::Right),
             ]
         } else {
-            &[Grip::BothSides, Grip::BothSides, Grip::BothBottom, Grip::OneSide(Side::Left), Grip::OneSide(Side::Right)]
+            &[
+                Grip::BothSides,
+                Grip::BothSides,
+                Grip::BothBottom,
+                Grip::OneSide(Side::Left),
+                Grip::OneSide(Side::Right),
+            ]
         };
         let grip = pick(rng, grips);
         let hw = cam.focal * HAND_WIDTH_M / z * rng.random_range(0.9..1.1);
         let hands = grip_hands(rng, cam, &solid, grip, hw, worker, 0);
         let margin = 0.03 * cam.width.min(cam.height);
-        let in_view = |p: Pt| p.x > margin && p.x < cam.width - margin && p.y > margin && p.y < cam.height - margin;
+        let in_view = |p: Pt| {
+            p.x > margin && p.x < cam.width - margin && p.y > margin && p.y < cam.height - margin
+        };
         let outline = solid.silhouette();
         if held {
-            if hands.iter().all(|hand| in_view(palm_centre(hand)) && hand.hand_touches(&outline, 0.0)) {
-                let carton = Carton { kind, grasp: Grasp::Held(grip), solid, look: random_look(rng, kind) };
+            if hands
+                .iter()
+                .all(|hand| in_view(palm_centre(hand)) && hand.hand_touches(&outline, 0.0))
+            {
+                let carton = Carton {
+                    kind,
+                    grasp: Grasp::Held(grip),
+                    solid,
+                    look: random_look(rng, kind),
+                };
                 return Some((carton, hands));
             }
             continue;
@@ -1085,14 +1370,20 @@ fn random_close(rng: &mut impl Rng, cam: &Camera, worker: Worker, held: bool) ->
         if reaching.is_empty() {
             continue;
         }
-        let carton = Carton { kind, grasp: Grasp::Resting(Surface::Floor), solid, look: random_look(rng, kind) };
+        let carton = Carton {
+            kind,
+            grasp: Grasp::Resting(Surface::Floor),
+            solid,
+            look: random_look(rng, kind),
+        };
         return Some((carton, reaching));
     }
     None
 }
 
 fn palm_centre(hand: &Hand) -> Pt {
-    hand.wrist.add_scaled(Pt::from_angle(hand.direction), 0.5 * hand.width)
+    hand.wrist
+        .add_scaled(Pt::from_angle(hand.direction), 0.5 * hand.width)
 }
 
 /// Hands placed so that their palms straddle the carton's outline.
@@ -1116,17 +1407,39 @@ fn grip_hands(
             Side::Left => (f[0].lerp(f[3], t), solid.back[0].lerp(solid.back[3], t)),
             Side::Right => (f[1].lerp(f[2], t), solid.back[1].lerp(solid.back[2], t)),
         };
-        let face = if side == Side::Left { Face::Left } else { Face::Right };
-        if faces.contains(&face) { front.lerp(back, 0.6) } else { front }
+        let face = if side == Side::Left {
+            Face::Left
+        } else {
+            Face::Right
+        };
+        if faces.contains(&face) {
+            front.lerp(back, 0.6)
+        } else {
+            front
+        }
     };
     let place = |rng: &mut dyn rand::RngCore, side: Side, palm: Pt, direction: f32, curl: f32| {
         let d = Pt::from_angle(direction);
         let wrist = palm.add_scaled(d, -0.5 * hw);
-        make_hand(rng, cam, side, HandRole::Holding(index), wrist, direction, hw, curl, worker)
+        make_hand(
+            rng,
+            cam,
+            side,
+            HandRole::Holding(index),
+            wrist,
+            direction,
+            hw,
+            curl,
+            worker,
+        )
     };
     let side_grip = |rng: &mut dyn rand::RngCore, side: Side| -> (Pt, f32) {
         let t = rng.random_range(0.4..0.85);
-        let inward = if side == Side::Left { right } else { Pt::new(-right.x, -right.y) };
+        let inward = if side == Side::Left {
+            right
+        } else {
+            Pt::new(-right.x, -right.y)
+        };
         let palm = side_point(side, t).add_scaled(inward, rng.random_range(0.0..0.25) * hw);
         let tilt = rng.random_range(0.0..0.6);
         let direction = match side {
@@ -1151,11 +1464,16 @@ fn grip_hands(
             vec![place(rng, side, palm, dir, curl)]
         }
         Grip::BothBottom => {
-            let spots = [(Side::Left, rng.random_range(0.1..0.3)), (Side::Right, rng.random_range(0.7..0.9))];
+            let spots = [
+                (Side::Left, rng.random_range(0.1..0.3)),
+                (Side::Right, rng.random_range(0.7..0.9)),
+            ];
             spots
                 .into_iter()
                 .map(|(side, u)| {
-                    let palm = f[3].lerp(f[2], u).add_scaled(up, rng.random_range(0.05..0.3) * hw);
+                    let palm = f[3]
+                        .lerp(f[2], u)
+                        .add_scaled(up, rng.random_range(0.05..0.3) * hw);
                     let dir = roll - half_pi + rng.random_range(-0.35..0.35);
                     let curl = rng.random_range(0.6..1.0);
                     place(rng, side, palm, dir, curl)
@@ -1167,7 +1485,9 @@ fn grip_hands(
                 Side::Left => rng.random_range(0.2..0.5),
                 Side::Right => rng.random_range(0.5..0.8),
             };
-            let palm = f[0].lerp(f[1], u).add_scaled(up, rng.random_range(-0.2..0.15) * hw);
+            let palm = f[0]
+                .lerp(f[1], u)
+                .add_scaled(up, rng.random_range(-0.2..0.15) * hw);
             let dir = roll - half_pi + rng.random_range(-0.3..0.3);
             let curl = rng.random_range(0.5..0.9);
             vec![place(rng, side, palm, dir, curl)]
@@ -1190,8 +1510,10 @@ fn make_hand(
     worker: Worker,
 ) -> Hand {
     let sign = if side == Side::Left { -1.0 } else { 1.0 };
-    let shoulder =
-        Pt::new(wrist.x + sign * cam.width * rng.random_range(0.05..0.3), cam.height * rng.random_range(1.3..1.6));
+    let shoulder = Pt::new(
+        wrist.x + sign * cam.width * rng.random_range(0.05..0.3),
+        cam.height * rng.random_range(1.3..1.6),
+    );
     let arm = wrist.minus(shoulder);
     let arm_angle = arm.y.atan2(arm.x);
     let mut bend = direction - arm_angle;
@@ -1203,17 +1525,36 @@ fn make_hand(
     }
     let max_bend = 0.9;
     let direction = arm_angle + bend.clamp(-max_bend, max_bend);
-    Hand { side, role, wrist, direction, width: hw, shoulder, curl, worker }
+    Hand {
+        side,
+        role,
+        wrist,
+        direction,
+        width: hw,
+        shoulder,
+        curl,
+        worker,
+    }
 }
 
 fn visible_fraction(solid: &Cuboid, cam: &Camera) -> f32 {
     let b = solid.bbox();
     let area = b.area();
-    if area <= 0.0 { 0.0 } else { b.clip(cam.width, cam.height).area() / area }
+    if area <= 0.0 {
+        0.0
+    } else {
+        b.clip(cam.width, cam.height).area() / area
+    }
 }
 
 fn overlap_fraction(a: &XyxyPx, b: &XyxyPx) -> f32 {
-    let inter = XyxyPx { x1: a.x1.max(b.x1), y1: a.y1.max(b.y1), x2: a.x2.min(b.x2), y2: a.y2.min(b.y2) }.area();
+    let inter = XyxyPx {
+        x1: a.x1.max(b.x1),
+        y1: a.y1.max(b.y1),
+        x2: a.x2.min(b.x2),
+        y2: a.y2.min(b.y2),
+    }
+    .area();
     let small = a.area().min(b.area());
     if small <= 0.0 { 1.0 } else { inter / small }
 }
@@ -1238,7 +1579,10 @@ fn placement_ok(
     {
         return false;
     }
-    if cartons.iter().any(|c| overlap_fraction(&b, &c.solid.bbox()) > 0.3) {
+    if cartons
+        .iter()
+        .any(|c| overlap_fraction(&b, &c.solid.bbox()) > 0.3)
+    {
         return false;
     }
     if bin.is_some_and(|bin| overlap_fraction(&b, &bin.solid.bbox()) > 0.2) {
@@ -1247,8 +1591,13 @@ fn placement_ok(
     let base = carton.base_row();
     let covered = |c: &Clutter| {
         let cb = c.bounds();
-        let inter =
-            XyxyPx { x1: b.x1.max(cb.x1), y1: b.y1.max(cb.y1), x2: b.x2.min(cb.x2), y2: b.y2.min(cb.y2) }.area();
+        let inter = XyxyPx {
+            x1: b.x1.max(cb.x1),
+            y1: b.y1.max(cb.y1),
+            x2: b.x2.min(cb.x2),
+            y2: b.y2.min(cb.y2),
+        }
+        .area();
         c.base_row() > base && inter > 0.1 * b.area()
     };
     if clutter.iter().any(covered) {
@@ -1259,7 +1608,12 @@ fn placement_ok(
     !hands.iter().any(|h| h.touches(&outline, margin))
 }
 
-fn random_floor_carton(rng: &mut impl Rng, cam: &Camera, floor_top: f32, rack: Option<&Rack>) -> Carton {
+fn random_floor_carton(
+    rng: &mut impl Rng,
+    cam: &Camera,
+    floor_top: f32,
+    rack: Option<&Rack>,
+) -> Carton {
     let kind = pick(rng, &BoxKind::ALL);
     let [bw, bh, bd] = kind.dimensions().map(|d| d * rng.random_range(0.9..1.1));
     let mut lowest = floor_top + 0.03 * cam.height;
@@ -1274,9 +1628,20 @@ fn random_floor_carton(rng: &mut impl Rng, cam: &Camera, floor_top: f32, rack: O
     let k = cam.px_per_m_at(base);
     let z = cam.distance_at(base);
     let (pw, ph) = (bw * k, bh * k);
-    let solid =
-        Cuboid::new(Pt::new(cx, base - ph / 2.0), pw, ph, rng.random_range(-0.04..0.04), cam.vanishing, z / (z + bd));
-    Carton { kind, grasp: Grasp::Resting(Surface::Floor), solid, look: random_look(rng, kind) }
+    let solid = Cuboid::new(
+        Pt::new(cx, base - ph / 2.0),
+        pw,
+        ph,
+        rng.random_range(-0.04..0.04),
+        cam.vanishing,
+        z / (z + bd),
+    );
+    Carton {
+        kind,
+        grasp: Grasp::Resting(Surface::Floor),
+        solid,
+        look: random_look(rng, kind),
+    }
 }
 
 fn random_shelf_carton(rng: &mut impl Rng, cam: &Camera, beam: &[Pt; 4], rack: &Rack) -> Carton {
@@ -1286,32 +1651,70 @@ fn random_shelf_carton(rng: &mut impl Rng, cam: &Camera, beam: &[Pt; 4], rack: &
     let k = cam.focal / dist;
     let (pw, ph) = (bw * k, bh * k);
     let top = beam[0].y;
-    let cx = rng.random_range(beam[0].x + pw / 2.0..(beam[1].x - pw / 2.0).max(beam[0].x + pw / 2.0 + 1.0));
-    let solid = Cuboid::new(Pt::new(cx, top - ph / 2.0), pw, ph, 0.0, cam.vanishing, dist / (dist + bd));
-    Carton { kind, grasp: Grasp::Resting(Surface::Shelf), solid, look: random_look(rng, kind) }
+    let cx = rng
+        .random_range(beam[0].x + pw / 2.0..(beam[1].x - pw / 2.0).max(beam[0].x + pw / 2.0 + 1.0));
+    let solid = Cuboid::new(
+        Pt::new(cx, top - ph / 2.0),
+        pw,
+        ph,
+        0.0,
+        cam.vanishing,
+        dist / (dist + bd),
+    );
+    Carton {
+        kind,
+        grasp: Grasp::Resting(Surface::Shelf),
+        solid,
+        look: random_look(rng, kind),
+    }
 }
 
-fn random_bin(rng: &mut impl Rng, cam: &Camera, floor_top: f32, cartons: &[Carton], hands: &[Hand]) -> Option<Bin> {
+fn random_bin(
+    rng: &mut impl Rng,
+    cam: &Camera,
+    floor_top: f32,
+    cartons: &[Carton],
+    hands: &[Hand],
+) -> Option<Bin> {
     for _ in 0..6 {
-        let base = rng.random_range((floor_top + 0.1 * cam.height).min(cam.height)..cam.height * 1.1);
+        let base =
+            rng.random_range((floor_top + 0.1 * cam.height).min(cam.height)..cam.height * 1.1);
         let k = cam.px_per_m_at(base);
         let z = cam.distance_at(base);
         let (bw, bh, bd) = (0.6 * k, 0.32 * k, 0.4);
         let cx = cam.width * rng.random_range(0.0..1.0);
-        let solid = Cuboid::new(Pt::new(cx, base - bh / 2.0), bw, bh, 0.0, cam.vanishing, z / (z + bd));
+        let solid = Cuboid::new(
+            Pt::new(cx, base - bh / 2.0),
+            bw,
+            bh,
+            0.0,
+            cam.vanishing,
+            z / (z + bd),
+        );
         let b = solid.bbox();
         let outline = solid.silhouette();
-        if cartons.iter().all(|c| overlap_fraction(&b, &c.solid.bbox()) < 0.2)
+        if cartons
+            .iter()
+            .all(|c| overlap_fraction(&b, &c.solid.bbox()) < 0.2)
             && !hands.iter().any(|h| h.touches(&outline, 0.0))
         {
-            return Some(Bin { solid, colour: vary(rng, &PLASTICS, 0.08) });
+            return Some(Bin {
+                solid,
+                colour: vary(rng, &PLASTICS, 0.08),
+            });
         }
     }
     None
 }
 
 /// Hands that hold nothing: reaching for a carton (stopping short of it) or idle at the bottom.
-fn add_free_hands(rng: &mut impl Rng, cam: &Camera, worker: Worker, cartons: &[Carton], hands: &mut Vec<Hand>) {
+fn add_free_hands(
+    rng: &mut impl Rng,
+    cam: &Camera,
+    worker: Worker,
+    cartons: &[Carton],
+    hands: &mut Vec<Hand>,
+) {
     let wanted = match hands.len() {
         2 => 0,
         1 => usize::from(rng.random_bool(0.7)),
@@ -1319,7 +1722,9 @@ fn add_free_hands(rng: &mut impl Rng, cam: &Camera, worker: Worker, cartons: &[C
     };
     let outlines: Vec<Vec<Pt>> = cartons.iter().map(|c| c.solid.silhouette()).collect();
     let clear = |hand: &Hand| outlines.iter().all(|o| !hand.touches(o, 0.015 * cam.width));
-    let resting: Vec<usize> = (0..cartons.len()).filter(|&i| cartons[i].class() == CLASS_NOT_GRASPED).collect();
+    let resting: Vec<usize> = (0..cartons.len())
+        .filter(|&i| cartons[i].class() == CLASS_NOT_GRASPED)
+        .collect();
     for _ in 0..wanted {
         let side = match hands.first().map(|h| h.side) {
             Some(Side::Left) => Side::Right,
@@ -1328,8 +1733,8 @@ fn add_free_hands(rng: &mut impl Rng, cam: &Camera, worker: Worker, cartons: &[C
         };
         let hw = cam.focal * HAND_WIDTH_M / rng.random_range(0.5..0.75);
         let curl = rng.random_range(0.55..1.0);
-        let reach_for =
-            (!resting.is_empty() && rng.random_bool(0.7)).then(|| resting[rng.random_range(0..resting.len())]);
+        let reach_for = (!resting.is_empty() && rng.random_bool(0.7))
+            .then(|| resting[rng.random_range(0..resting.len())]);
         let mut placed = None;
         if let Some(target) = reach_for {
             let b = cartons[target].solid.bbox();
@@ -1337,14 +1742,27 @@ fn add_free_hands(rng: &mut impl Rng, cam: &Camera, worker: Worker, cartons: &[C
                 rng.random_range(b.x1 + 0.2 * b.width()..b.x2 - 0.2 * b.width() + 0.01),
                 b.y2 - 0.1 * b.height(),
             );
-            let shoulder = Pt::new(if side == Side::Left { 0.15 } else { 0.85 } * cam.width, 1.4 * cam.height);
+            let shoulder = Pt::new(
+                if side == Side::Left { 0.15 } else { 0.85 } * cam.width,
+                1.4 * cam.height,
+            );
             let d = goal.minus(shoulder).unit();
             let direction = d.y.atan2(d.x);
             let reach = (1.0 + 0.86 * curl) * hw;
             let mut gap = rng.random_range(0.3..1.2) * hw;
             for _ in 0..6 {
                 let wrist = goal.add_scaled(d, -(reach + gap + 0.1 * b.height()));
-                let hand = make_hand(rng, cam, side, HandRole::Reaching(target), wrist, direction, hw, curl, worker);
+                let hand = make_hand(
+                    rng,
+                    cam,
+                    side,
+                    HandRole::Reaching(target),
+                    wrist,
+                    direction,
+                    hw,
+                    curl,
+                    worker,
+                );
                 let palm = palm_centre(&hand);
                 if clear(&hand) && palm.y < cam.height && palm.x > 0.0 && palm.x < cam.width {
                     placed = Some(hand);
@@ -1355,10 +1773,24 @@ fn add_free_hands(rng: &mut impl Rng, cam: &Camera, worker: Worker, cartons: &[C
         }
         if placed.is_none() {
             let x = cam.width
-                * if side == Side::Left { rng.random_range(0.08..0.38) } else { rng.random_range(0.62..0.92) };
+                * if side == Side::Left {
+                    rng.random_range(0.08..0.38)
+                } else {
+                    rng.random_range(0.62..0.92)
+                };
             let wrist = Pt::new(x, cam.height * rng.random_range(0.88..1.05));
             let direction = -std::f32::consts::FRAC_PI_2 + rng.random_range(-0.5..0.5);
-            let hand = make_hand(rng, cam, side, HandRole::Idle, wrist, direction, hw, curl, worker);
+            let hand = make_hand(
+                rng,
+                cam,
+                side,
+                HandRole::Idle,
+                wrist,
+                direction,
+                hw,
+                curl,
+                worker,
+            );
             if clear(&hand) {
                 placed = Some(hand);
             }
@@ -1373,7 +1805,8 @@ fn random_clutter(rng: &mut impl Rng, cam: &Camera, floor_top: f32) -> Vec<Clutt
     let count = pick(rng, &[0, 1, 1, 2, 2, 3, 4, 5]);
     let mut out = Vec::with_capacity(count);
     for _ in 0..count {
-        let base = rng.random_range((floor_top + 0.02 * cam.height).min(cam.height)..cam.height * 1.1);
+        let base =
+            rng.random_range((floor_top + 0.02 * cam.height).min(cam.height)..cam.height * 1.1);
         let k = cam.px_per_m_at(base);
         let z = cam.distance_at(base);
         let x = cam.width * rng.random_range(-0.1..1.1);
@@ -1386,8 +1819,15 @@ fn random_clutter(rng: &mut impl Rng, cam: &Camera, floor_top: f32) -> Vec<Clutt
                 cam.vanishing,
                 z / (z + 0.8),
             )),
-            1 => Clutter::Cone { base: Pt::new(x, base), height: 0.5 * k },
-            2 => Clutter::TapeRoll { centre: Pt::new(x, base), radius: 0.05 * k, colour: vary(rng, &TAPES, 0.05) },
+            1 => Clutter::Cone {
+                base: Pt::new(x, base),
+                height: 0.5 * k,
+            },
+            2 => Clutter::TapeRoll {
+                centre: Pt::new(x, base),
+                radius: 0.05 * k,
+                colour: vary(rng, &TAPES, 0.05),
+            },
             3 => {
                 let (hw, hd) = (0.15 * k, 0.1 * k);
                 let a = rng.random_range(-0.6..0.6);
@@ -1399,7 +1839,10 @@ fn random_clutter(rng: &mut impl Rng, cam: &Camera, floor_top: f32) -> Vec<Clutt
                     Pt::new(x - hw, base),
                 ]
                 .map(|p| p.rotate_about(c, a));
-                Clutter::Sheet { quad, colour: pick(rng, &[[236, 236, 232], [200, 210, 220], [240, 235, 200]]) }
+                Clutter::Sheet {
+                    quad,
+                    colour: pick(rng, &[[236, 236, 232], [200, 210, 220], [240, 235, 200]]),
+                }
             }
             _ => {
                 let mut p = Pt::new(x, base);
@@ -1432,7 +1875,12 @@ fn random_gaze(rng: &mut impl Rng, cam: &Camera, cartons: &[Carton], hands: &[Ha
         let u2: f32 = rng.random_range(0.0..1.0);
         (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
     };
-    let clamp = |p: Pt| Pt::new(p.x.clamp(0.0, cam.width - 1.0), p.y.clamp(0.0, cam.height - 1.0));
+    let clamp = |p: Pt| {
+        Pt::new(
+            p.x.clamp(0.0, cam.width - 1.0),
+            p.y.clamp(0.0, cam.height - 1.0),
+        )
+    };
     if !cartons.is_empty() && rng.random_bool(P_GAZE_ON_BOX) {
         // The held carton, else one a hand reaches for, else any.
         let held = cartons.iter().position(|c| c.class() == CLASS_GRASPED);
@@ -1440,12 +1888,19 @@ fn random_gaze(rng: &mut impl Rng, cam: &Camera, cartons: &[Carton], hands: &[Ha
             HandRole::Reaching(i) => Some(i),
             _ => None,
         });
-        let target = held.or(reached).unwrap_or_else(|| rng.random_range(0..cartons.len()));
+        let target = held
+            .or(reached)
+            .unwrap_or_else(|| rng.random_range(0..cartons.len()));
         let b = cartons[target].solid.bbox().clip(cam.width, cam.height);
-        let p =
-            Pt::new(b.x1 + b.width() * rng.random_range(0.25..0.75), b.y1 + b.height() * rng.random_range(0.25..0.75));
+        let p = Pt::new(
+            b.x1 + b.width() * rng.random_range(0.25..0.75),
+            b.y1 + b.height() * rng.random_range(0.25..0.75),
+        );
         let p = Pt::new(p.x + normal(rng) * jitter_px, p.y + normal(rng) * jitter_px);
-        return Gaze { point: clamp(p), intended: Some(target) };
+        return Gaze {
+            point: clamp(p),
+            intended: Some(target),
+        };
     }
     // Elsewhere: at a hand, or at a spot on the floor or wall away from every carton.
     let boxes: Vec<XyxyPx> = cartons.iter().map(|c| c.solid.bbox()).collect();
@@ -1453,12 +1908,21 @@ fn random_gaze(rng: &mut impl Rng, cam: &Camera, cartons: &[Carton], hands: &[Ha
     for _ in 0..10 {
         p = match hands.first() {
             Some(h) if rng.random_bool(0.25) => palm_centre(h),
-            _ => Pt::new(rng.random_range(0.0..cam.width), rng.random_range(0.0..cam.height)),
+            _ => Pt::new(
+                rng.random_range(0.0..cam.width),
+                rng.random_range(0.0..cam.height),
+            ),
         };
-        p = clamp(Pt::new(p.x + normal(rng) * jitter_px, p.y + normal(rng) * jitter_px));
+        p = clamp(Pt::new(
+            p.x + normal(rng) * jitter_px,
+            p.y + normal(rng) * jitter_px,
+        ));
         if !boxes.iter().any(|b| b.contains(p.x, p.y, 0.02 * cam.width)) {
             break;
         }
     }
-    Gaze { point: p, intended: None }
+    Gaze {
+        point: p,
+        intended: None,
+    }
 }

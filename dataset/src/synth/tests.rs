@@ -11,7 +11,14 @@ use super::*;
 
 /// Small frames keep each test to a second or two in a debug build.
 fn small(images: usize, seed: u64) -> SynthConfig {
-    SynthConfig { images, seed, width: 160, height: 120, val_fraction: 0.2, jpeg_quality: 90 }
+    SynthConfig {
+        images,
+        seed,
+        width: 160,
+        height: 120,
+        val_fraction: 0.2,
+        jpeg_quality: 90,
+    }
 }
 
 fn no_progress(_: usize) {}
@@ -22,7 +29,12 @@ fn tree(root: &Path) -> BTreeMap<String, Vec<u8>> {
     for entry in walkdir::WalkDir::new(root) {
         let entry = entry.unwrap();
         if entry.file_type().is_file() {
-            let rel = entry.path().strip_prefix(root).unwrap().to_string_lossy().into_owned();
+            let rel = entry
+                .path()
+                .strip_prefix(root)
+                .unwrap()
+                .to_string_lossy()
+                .into_owned();
             out.insert(rel, std::fs::read(entry.path()).unwrap());
         }
     }
@@ -43,11 +55,19 @@ fn without_path_line(bytes: &[u8]) -> String {
 fn the_same_seed_gives_byte_identical_output_on_one_thread_and_many() {
     let dirs = [tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap()];
     let config = small(24, 7);
-    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-    let a = one.install(|| synthesize(&config, &dirs[0].path().join("out"), &no_progress)).unwrap();
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let a = one
+        .install(|| synthesize(&config, &dirs[0].path().join("out"), &no_progress))
+        .unwrap();
     let b = synthesize(&config, &dirs[1].path().join("out"), &no_progress).unwrap();
     assert_eq!(a, b);
-    let (ta, tb) = (tree(&dirs[0].path().join("out")), tree(&dirs[1].path().join("out")));
+    let (ta, tb) = (
+        tree(&dirs[0].path().join("out")),
+        tree(&dirs[1].path().join("out")),
+    );
     assert_eq!(ta.keys().collect::<Vec<_>>(), tb.keys().collect::<Vec<_>>());
     // 24 images + 24 label files + gaze.csv + data.yaml.
     assert_eq!(ta.len(), 50);
@@ -65,9 +85,15 @@ fn a_different_seed_gives_different_scenes() {
     let dirs = [tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap()];
     synthesize(&small(6, 1), &dirs[0].path().join("o"), &no_progress).unwrap();
     synthesize(&small(6, 2), &dirs[1].path().join("o"), &no_progress).unwrap();
-    let (ta, tb) = (tree(&dirs[0].path().join("o")), tree(&dirs[1].path().join("o")));
+    let (ta, tb) = (
+        tree(&dirs[0].path().join("o")),
+        tree(&dirs[1].path().join("o")),
+    );
     assert_ne!(ta["gaze.csv"], tb["gaze.csv"]);
-    let differing = ta.iter().filter(|(k, v)| k.ends_with(".jpg") && tb[*k] != **v).count();
+    let differing = ta
+        .iter()
+        .filter(|(k, v)| k.ends_with(".jpg") && tb[*k] != **v)
+        .count();
     assert_eq!(differing, 6);
 }
 
@@ -81,16 +107,37 @@ fn parse_labels(name: &str, text: &str) -> Vec<usize> {
         let class: usize = fields[0].parse().unwrap();
         assert!(class < 2, "{name}:{}: class {class}", i + 1);
         for f in &fields[1..] {
-            assert_eq!(f.split('.').nth(1).map(str::len), Some(6), "{name}:{}: {f} not 6 decimals", i + 1);
+            assert_eq!(
+                f.split('.').nth(1).map(str::len),
+                Some(6),
+                "{name}:{}: {f} not 6 decimals",
+                i + 1
+            );
         }
         let v: Vec<f64> = fields[1..].iter().map(|f| f.parse().unwrap()).collect();
-        assert!(v.iter().all(|x| (0.0..=1.0).contains(x)), "{name}:{}: {line}", i + 1);
+        assert!(
+            v.iter().all(|x| (0.0..=1.0).contains(x)),
+            "{name}:{}: {line}",
+            i + 1
+        );
         assert!(v[2] > 0.0 && v[3] > 0.0, "{name}:{}: zero-area box", i + 1);
         // Corners inside the image, within the rounding of 6 decimals.
         let eps = 2e-6;
-        assert!(v[0] - v[2] / 2.0 >= -eps && v[0] + v[2] / 2.0 <= 1.0 + eps, "{name}:{}: {line}", i + 1);
-        assert!(v[1] - v[3] / 2.0 >= -eps && v[1] + v[3] / 2.0 <= 1.0 + eps, "{name}:{}: {line}", i + 1);
-        assert!(seen.insert(fields[1..].join(" ")), "{name}:{}: duplicate box", i + 1);
+        assert!(
+            v[0] - v[2] / 2.0 >= -eps && v[0] + v[2] / 2.0 <= 1.0 + eps,
+            "{name}:{}: {line}",
+            i + 1
+        );
+        assert!(
+            v[1] - v[3] / 2.0 >= -eps && v[1] + v[3] / 2.0 <= 1.0 + eps,
+            "{name}:{}: {line}",
+            i + 1
+        );
+        assert!(
+            seen.insert(fields[1..].join(" ")),
+            "{name}:{}: duplicate box",
+            i + 1
+        );
         classes.push(class);
     }
     classes
@@ -131,7 +178,10 @@ fn a_sixty_image_run_has_valid_labels_both_classes_and_one_gaze_row_per_image() 
             lines_per_image.insert(image, classes.len());
         }
     }
-    assert!(per_class[0] > 0 && per_class[1] > 0, "classes {per_class:?}");
+    assert!(
+        per_class[0] > 0 && per_class[1] > 0,
+        "classes {per_class:?}"
+    );
     assert_eq!(summary.boxes_per_class, per_class);
     assert_eq!(summary.background_images, backgrounds);
 
@@ -146,7 +196,10 @@ fn a_sixty_image_run_has_valid_labels_both_classes_and_one_gaze_row_per_image() 
         assert_eq!(f.len(), 4, "{row}");
         let lines = lines_per_image[f[0]];
         let (gx, gy): (f32, f32) = (f[1].parse().unwrap(), f[2].parse().unwrap());
-        assert!((0.0..=1.0).contains(&gx) && (0.0..=1.0).contains(&gy), "{row}");
+        assert!(
+            (0.0..=1.0).contains(&gx) && (0.0..=1.0).contains(&gy),
+            "{row}"
+        );
         if !f[3].is_empty() {
             let b: usize = f[3].parse().unwrap();
             assert!(b < lines, "{row}: box {b} of {lines}");
@@ -158,10 +211,18 @@ fn a_sixty_image_run_has_valid_labels_both_classes_and_one_gaze_row_per_image() 
 
     let yaml = std::str::from_utf8(&files["data.yaml"]).unwrap();
     assert!(
-        yaml.contains("\ntrain: images/train\nval: images/val\nnc: 2\nnames: [box-grasped, box-not-grasped]\n"),
+        yaml.contains(
+            "\ntrain: images/train\nval: images/val\nnc: 2\nnames: [box-grasped, box-not-grasped]\n"
+        ),
         "{yaml}"
     );
-    assert!(yaml.contains(&format!("path: {}", serde_json::to_string(&out.to_string_lossy()).unwrap())), "{yaml}");
+    assert!(
+        yaml.contains(&format!(
+            "path: {}",
+            serde_json::to_string(&out.to_string_lossy()).unwrap()
+        )),
+        "{yaml}"
+    );
     // Nothing left behind next to the output.
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
 }
@@ -169,8 +230,10 @@ fn a_sixty_image_run_has_valid_labels_both_classes_and_one_gaze_row_per_image() 
 fn mask_of(polys: &[Vec<Pt>], w: u32, h: u32) -> GrayImage {
     let mut m = GrayImage::new(w, h);
     for poly in polys {
-        let mut pts: Vec<Point<i32>> =
-            poly.iter().map(|p| Point::new(p.x.round() as i32, p.y.round() as i32)).collect();
+        let mut pts: Vec<Point<i32>> = poly
+            .iter()
+            .map(|p| Point::new(p.x.round() as i32, p.y.round() as i32))
+            .collect();
         pts.dedup();
         if pts.len() >= 3 && pts.first() != pts.last() {
             draw_polygon_mut(&mut m, &pts, Luma([255]));
@@ -180,7 +243,10 @@ fn mask_of(polys: &[Vec<Pt>], w: u32, h: u32) -> GrayImage {
 }
 
 fn overlap_pixels(a: &GrayImage, b: &GrayImage) -> usize {
-    a.pixels().zip(b.pixels()).filter(|(p, q)| p[0] > 0 && q[0] > 0).count()
+    a.pixels()
+        .zip(b.pixels())
+        .filter(|(p, q)| p[0] > 0 && q[0] > 0)
+        .count()
 }
 
 #[test]
@@ -195,25 +261,41 @@ fn held_boxes_have_hand_pixels_on_them_and_resting_boxes_have_none() {
             match carton.grasp {
                 Grasp::Held(_) => {
                     held += 1;
-                    let holders: Vec<&&Hand> = hands.iter().filter(|h| h.role == HandRole::Holding(ci)).collect();
-                    assert!(!holders.is_empty(), "scene {i}: held carton without a holding hand");
+                    let holders: Vec<&&Hand> = hands
+                        .iter()
+                        .filter(|h| h.role == HandRole::Holding(ci))
+                        .collect();
+                    assert!(
+                        !holders.is_empty(),
+                        "scene {i}: held carton without a holding hand"
+                    );
                     for hand in holders {
                         let palm_and_fingers: Vec<Vec<Pt>> = hand
                             .parts()
                             .into_iter()
                             .filter(|p| {
-                                matches!(p.kind, HandPartKind::Palm | HandPartKind::Finger | HandPartKind::Thumb)
+                                matches!(
+                                    p.kind,
+                                    HandPartKind::Palm | HandPartKind::Finger | HandPartKind::Thumb
+                                )
                             })
                             .map(|p| p.shape)
                             .collect();
                         let on_box = overlap_pixels(&mask_of(&palm_and_fingers, w, h), &outline);
-                        assert!(on_box > 10, "scene {i}: holding hand covers only {on_box} px of the box");
+                        assert!(
+                            on_box > 10,
+                            "scene {i}: holding hand covers only {on_box} px of the box"
+                        );
                     }
                 }
                 Grasp::Resting(_) => {
                     resting += 1;
                     reached += usize::from(hands.iter().any(|h| h.role == HandRole::Reaching(ci)));
-                    let all_parts: Vec<Vec<Pt>> = hands.iter().flat_map(|h| h.parts()).map(|p| p.shape).collect();
+                    let all_parts: Vec<Vec<Pt>> = hands
+                        .iter()
+                        .flat_map(|h| h.parts())
+                        .map(|p| p.shape)
+                        .collect();
                     let touching = overlap_pixels(&mask_of(&all_parts, w, h), &outline);
                     assert_eq!(touching, 0, "scene {i}: a hand touches resting carton {ci}");
                 }
@@ -222,7 +304,10 @@ fn held_boxes_have_hand_pixels_on_them_and_resting_boxes_have_none() {
     }
     assert!(held > 40 && resting > 80, "held {held}, resting {resting}");
     // Hands near but not on boxes must be common, or "hand present" alone would give the class.
-    assert!(reached * 10 > resting, "only {reached} of {resting} resting cartons have a hand reaching for them");
+    assert!(
+        reached * 10 > resting,
+        "only {reached} of {resting} resting cartons have a hand reaching for them"
+    );
 }
 
 #[test]
@@ -251,11 +336,23 @@ fn class_balance_backgrounds_kinds_and_gaze_follow_the_design() {
     // Design targets (not measurements): about 1 grasped : 2 not grasped (the paper's 622 : 1360),
     // a few percent background frames, gaze on a box about 70% of the time.
     let ratio = per_class[1] as f64 / per_class[0] as f64;
-    assert!((1.5..3.0).contains(&ratio), "not-grasped / grasped = {ratio:.2} ({per_class:?})");
-    assert!((4..=40).contains(&backgrounds), "{backgrounds} background frames of {n}");
+    assert!(
+        (1.5..3.0).contains(&ratio),
+        "not-grasped / grasped = {ratio:.2} ({per_class:?})"
+    );
+    assert!(
+        (4..=40).contains(&backgrounds),
+        "{backgrounds} background frames of {n}"
+    );
     let on_box = gaze_on_box as f64 / n as f64;
-    assert!((0.55..0.85).contains(&on_box), "gaze on a box in {on_box:.2} of frames");
-    assert!(gaze_on_held * 2 > frames_with_held, "gaze on the held box in {gaze_on_held} of {frames_with_held}");
+    assert!(
+        (0.55..0.85).contains(&on_box),
+        "gaze on a box in {on_box:.2} of frames"
+    );
+    assert!(
+        gaze_on_held * 2 > frames_with_held,
+        "gaze on the held box in {gaze_on_held} of {frames_with_held}"
+    );
     assert_eq!(kinds.len(), BoxKind::ALL.len(), "kinds seen: {kinds:?}");
 }
 
@@ -265,7 +362,16 @@ fn a_non_empty_output_folder_is_refused_and_left_alone() {
     let keep = dir.path().join("mine.txt");
     std::fs::write(&keep, "user data").unwrap();
     let err = synthesize(&small(2, 0), dir.path(), &no_progress).unwrap_err();
-    assert!(matches!(err, Error::Invalid { name: "output folder", .. }), "{err}");
+    assert!(
+        matches!(
+            err,
+            Error::Invalid {
+                name: "output folder",
+                ..
+            }
+        ),
+        "{err}"
+    );
     assert!(err.to_string().contains("not empty"), "{err}");
     assert_eq!(std::fs::read_to_string(&keep).unwrap(), "user data");
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
@@ -281,12 +387,48 @@ fn a_non_empty_output_folder_is_refused_and_left_alone() {
 #[test]
 fn settings_out_of_range_are_rejected_by_name() {
     let cases: [(SynthConfig, &str); 6] = [
-        (SynthConfig { images: 0, ..SynthConfig::default() }, "images"),
-        (SynthConfig { width: 63, ..SynthConfig::default() }, "image size"),
-        (SynthConfig { height: 20000, ..SynthConfig::default() }, "image size"),
-        (SynthConfig { val_fraction: 1.0, ..SynthConfig::default() }, "val fraction"),
-        (SynthConfig { val_fraction: f32::NAN, ..SynthConfig::default() }, "val fraction"),
-        (SynthConfig { jpeg_quality: 0, ..SynthConfig::default() }, "jpeg quality"),
+        (
+            SynthConfig {
+                images: 0,
+                ..SynthConfig::default()
+            },
+            "images",
+        ),
+        (
+            SynthConfig {
+                width: 63,
+                ..SynthConfig::default()
+            },
+            "image size",
+        ),
+        (
+            SynthConfig {
+                height: 20000,
+                ..SynthConfig::default()
+            },
+            "image size",
+        ),
+        (
+            SynthConfig {
+                val_fraction: 1.0,
+                ..SynthConfig::default()
+            },
+            "val fraction",
+        ),
+        (
+            SynthConfig {
+                val_fraction: f32::NAN,
+                ..SynthConfig::default()
+            },
+            "val fraction",
+        ),
+        (
+            SynthConfig {
+                jpeg_quality: 0,
+                ..SynthConfig::default()
+            },
+            "jpeg quality",
+        ),
     ];
     for (config, expected) in cases {
         match config.validate() {
@@ -295,7 +437,15 @@ fn settings_out_of_range_are_rejected_by_name() {
         }
     }
     assert!(SynthConfig::default().validate().is_ok());
-    assert_eq!(SynthConfig { images: 7, val_fraction: 0.2, ..SynthConfig::default() }.val_images(), 1);
+    assert_eq!(
+        SynthConfig {
+            images: 7,
+            val_fraction: 0.2,
+            ..SynthConfig::default()
+        }
+        .val_images(),
+        1
+    );
 }
 
 #[test]
@@ -311,14 +461,18 @@ fn large_cartons_with_hands_approaching_appear_unheld_so_size_does_not_give_the_
             match c.grasp {
                 Grasp::Held(_) => large_held += 1,
                 Grasp::Resting(_) => {
-                    large_reached += usize::from(scene.hands.iter().any(|h| h.role == HandRole::Reaching(ci)))
+                    large_reached +=
+                        usize::from(scene.hands.iter().any(|h| h.role == HandRole::Reaching(ci)))
                 }
             }
         }
     }
     // P_PRE_GRASP = 0.6 of the unheld frames show a close carton with hands approaching (seed
     // 17 gives 99 such against 233 held); demand at least one for every four held.
-    assert!(large_reached * 4 > large_held, "{large_reached} large approached cartons vs {large_held} large held");
+    assert!(
+        large_reached * 4 > large_held,
+        "{large_reached} large approached cartons vs {large_held} large held"
+    );
 }
 
 #[test]
@@ -327,7 +481,13 @@ fn the_painted_held_carton_fills_its_label_box() {
     let mut checked = 0;
     for i in 0..60 {
         let mut scene = Scene::random(&mut image_rng(23, i), w, h);
-        let Some(held) = scene.cartons.iter().position(|c| c.class() == CLASS_GRASPED) else { continue };
+        let Some(held) = scene
+            .cartons
+            .iter()
+            .position(|c| c.class() == CLASS_GRASPED)
+        else {
+            continue;
+        };
         // Noise-free, sharp frames, so that only the carton differs between the two renders.
         scene.lighting.noise_sigma = 0.0;
         scene.lighting.motion_blur = None;
@@ -342,7 +502,10 @@ fn the_painted_held_carton_fills_its_label_box() {
             .filter(|(x, y, p)| *p != without.get_pixel(*x, *y))
             .map(|(x, y, _)| (x, y))
             .collect();
-        assert!(!changed.is_empty(), "scene {i}: the held carton is not painted");
+        assert!(
+            !changed.is_empty(),
+            "scene {i}: the held carton is not painted"
+        );
         let xs = changed.iter().map(|c| c.0 as f32);
         let ys = changed.iter().map(|c| c.1 as f32);
         let painted = crate::XyxyPx {

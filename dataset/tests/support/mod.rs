@@ -14,7 +14,9 @@ pub const BACKGROUND: [u8; 3] = [40, 90, 160];
 /// An image of `w` x `h` with a red rectangle per pixel box `[x1, y1, x2, y2]`.
 pub fn scene(w: u32, h: u32, boxes: &[[u32; 4]]) -> RgbImage {
     RgbImage::from_fn(w, h, |x, y| {
-        let inside = boxes.iter().any(|b| x >= b[0] && x < b[2] && y >= b[1] && y < b[3]);
+        let inside = boxes
+            .iter()
+            .any(|b| x >= b[0] && x < b[2] && y >= b[1] && y < b[3]);
         Rgb(if inside { RED } else { BACKGROUND })
     })
 }
@@ -23,19 +25,42 @@ pub fn scene(w: u32, h: u32, boxes: &[[u32; 4]]) -> RgbImage {
 pub fn label_line(class: usize, b: [u32; 4], w: u32, h: u32) -> String {
     let (w, h) = (w as f32, h as f32);
     let (x1, y1, x2, y2) = (b[0] as f32, b[1] as f32, b[2] as f32, b[3] as f32);
-    format!("{class} {:.6} {:.6} {:.6} {:.6}", (x1 + x2) / 2.0 / w, (y1 + y2) / 2.0 / h, (x2 - x1) / w, (y2 - y1) / h)
+    format!(
+        "{class} {:.6} {:.6} {:.6} {:.6}",
+        (x1 + x2) / 2.0 / w,
+        (y1 + y2) / 2.0 / h,
+        (x2 - x1) / w,
+        (y2 - y1) / h
+    )
 }
 
 /// Write `data.yaml` with the given names and `images/{train,val}` splits.
 pub fn write_yaml(root: &Path, names: &[&str]) -> PathBuf {
     let yaml = root.join("data.yaml");
-    let names = names.iter().map(|n| format!("'{n}'")).collect::<Vec<_>>().join(", ");
-    std::fs::write(&yaml, format!("path: {}\ntrain: images/train\nval: images/val\nnames: [{names}]\n", root.display())).unwrap();
+    let names = names
+        .iter()
+        .map(|n| format!("'{n}'"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    std::fs::write(
+        &yaml,
+        format!(
+            "path: {}\ntrain: images/train\nval: images/val\nnames: [{names}]\n",
+            root.display()
+        ),
+    )
+    .unwrap();
     yaml
 }
 
 /// Save an image (PNG keeps colours exact) and its label file under `root/{images,labels}/split`.
-pub fn add_image(root: &Path, split: &str, stem: &str, img: &RgbImage, labels: Option<&str>) -> PathBuf {
+pub fn add_image(
+    root: &Path,
+    split: &str,
+    stem: &str,
+    img: &RgbImage,
+    labels: Option<&str>,
+) -> PathBuf {
     let images = root.join("images").join(split);
     let label_dir = root.join("labels").join(split);
     std::fs::create_dir_all(&images).unwrap();
@@ -61,8 +86,18 @@ pub fn clean_dataset(root: &Path, n: usize) -> PathBuf {
             if i % 2 == 0 {
                 boxes.push([w - 26, h - 30, w - 6, h - 6]);
             }
-            let text: Vec<String> = boxes.iter().enumerate().map(|(k, b)| label_line((i + k) % 2, *b, w, h)).collect();
-            add_image(root, split, &format!("{split}_{i:03}"), &scene(w, h, &boxes), Some(&(text.join("\n") + "\n")));
+            let text: Vec<String> = boxes
+                .iter()
+                .enumerate()
+                .map(|(k, b)| label_line((i + k) % 2, *b, w, h))
+                .collect();
+            add_image(
+                root,
+                split,
+                &format!("{split}_{i:03}"),
+                &scene(w, h, &boxes),
+                Some(&(text.join("\n") + "\n")),
+            );
         }
     }
     yaml

@@ -74,7 +74,11 @@ pub enum ApConvention {
 /// ```
 ///
 /// Returns the AP and the envelope curve `(mrec, mpre)`.
-pub fn compute_ap(recall: &[f64], precision: &[f64], convention: ApConvention) -> (f64, Vec<f64>, Vec<f64>) {
+pub fn compute_ap(
+    recall: &[f64],
+    precision: &[f64],
+    convention: ApConvention,
+) -> (f64, Vec<f64>, Vec<f64>) {
     let mut mrec = Vec::with_capacity(recall.len() + 3);
     mrec.push(0.0);
     mrec.extend_from_slice(recall);
@@ -91,8 +95,15 @@ pub fn compute_ap(recall: &[f64], precision: &[f64], convention: ApConvention) -
         mpre[i] = mpre[i].max(mpre[i + 1]);
     }
     let x = linspace01(AP_RECALL_POINTS);
-    let y: Vec<f64> = x.iter().map(|&r| interp(r, &mrec, &mpre, mpre[0], mpre[mpre.len() - 1])).collect();
-    let ap = x.windows(2).zip(y.windows(2)).map(|(xs, ys)| (xs[1] - xs[0]) * (ys[0] + ys[1]) / 2.0).sum();
+    let y: Vec<f64> = x
+        .iter()
+        .map(|&r| interp(r, &mrec, &mpre, mpre[0], mpre[mpre.len() - 1]))
+        .collect();
+    let ap = x
+        .windows(2)
+        .zip(y.windows(2))
+        .map(|(xs, ys)| (xs[1] - xs[0]) * (ys[0] + ys[1]) / 2.0)
+        .sum();
     (ap, mrec, mpre)
 }
 
@@ -108,7 +119,9 @@ pub fn smooth(y: &[f64], fraction: f64) -> Vec<f64> {
     let taps = ((y.len() as f64 * fraction * 2.0).round_ties_even() as usize) / 2 + 1;
     let half = taps / 2;
     let at = |i: isize| y[i.clamp(0, y.len() as isize - 1) as usize];
-    (0..y.len() as isize).map(|i| (i - half as isize..=i + half as isize).map(at).sum::<f64>() / taps as f64).collect()
+    (0..y.len() as isize)
+        .map(|i| (i - half as isize..=i + half as isize).map(at).sum::<f64>() / taps as f64)
+        .collect()
 }
 
 /// One scored prediction of the whole data set.
@@ -142,7 +155,11 @@ pub(crate) struct ApPerClass {
 
 /// Ultralytics `ap_per_class`: `predictions` of the whole data set and the GT instance count of
 /// every class (`instances[c]`).
-pub(crate) fn ap_per_class(predictions: &mut [Scored], instances: &[usize], convention: ApConvention) -> ApPerClass {
+pub(crate) fn ap_per_class(
+    predictions: &mut [Scored],
+    instances: &[usize],
+    convention: ApConvention,
+) -> ApPerClass {
     // Highest confidence first; a stable sort keeps data-set order among ties.
     predictions.sort_by(|a, b| b.score.total_cmp(&a.score));
     let grid = linspace01(CURVE_POINTS);
@@ -178,7 +195,10 @@ pub(crate) fn ap_per_class(predictions: &mut [Scored], instances: &[usize], conv
             out.precision_at_recall.push(vec![0.0; CURVE_POINTS]);
             continue;
         }
-        let (last_r, last_p) = (recall[0][recall[0].len() - 1], precision[0][precision[0].len() - 1]);
+        let (last_r, last_p) = (
+            recall[0][recall[0].len() - 1],
+            precision[0][precision[0].len() - 1],
+        );
         for (k, &x) in grid.iter().enumerate() {
             out.recall[ci][k] = interp(-x, &neg_conf, &recall[0], 0.0, last_r);
             out.precision[ci][k] = interp(-x, &neg_conf, &precision[0], 1.0, last_p);
@@ -188,7 +208,11 @@ pub(crate) fn ap_per_class(predictions: &mut [Scored], instances: &[usize], conv
             out.ap[ci][t] = ap;
             if t == 0 {
                 let (l, r) = (mpre[0], mpre[mpre.len() - 1]);
-                out.precision_at_recall.push(grid.iter().map(|&x| interp(x, &mrec, &mpre, l, r)).collect());
+                out.precision_at_recall.push(
+                    grid.iter()
+                        .map(|&x| interp(x, &mrec, &mpre, l, r))
+                        .collect(),
+                );
             }
         }
     }
@@ -196,13 +220,23 @@ pub(crate) fn ap_per_class(predictions: &mut [Scored], instances: &[usize], conv
         .precision
         .iter()
         .zip(&out.recall)
-        .map(|(p, r)| p.iter().zip(r).map(|(&p, &r)| 2.0 * p * r / (p + r + EPS)).collect())
+        .map(|(p, r)| {
+            p.iter()
+                .zip(r)
+                .map(|(&p, &r)| 2.0 * p * r / (p + r + EPS))
+                .collect()
+        })
         .collect();
     if !out.classes.is_empty() {
-        let mean_f1: Vec<f64> = (0..CURVE_POINTS).map(|k| out.f1.iter().map(|f| f[k]).sum::<f64>() / out.f1.len() as f64).collect();
+        let mean_f1: Vec<f64> = (0..CURVE_POINTS)
+            .map(|k| out.f1.iter().map(|f| f[k]).sum::<f64>() / out.f1.len() as f64)
+            .collect();
         let smoothed = smooth(&mean_f1, F1_SMOOTHING_FRACTION);
         // First maximum, as numpy's argmax.
-        out.best = smoothed.iter().enumerate().fold(0, |best, (k, &v)| if v > smoothed[best] { k } else { best });
+        out.best = smoothed
+            .iter()
+            .enumerate()
+            .fold(0, |best, (k, &v)| if v > smoothed[best] { k } else { best });
     }
     out
 }
@@ -220,7 +254,10 @@ mod tests {
         // np.interp([-1, 0, 0.5, 1, 1.5, 2, 3], [0, 1, 1, 2], [0, 10, 20, 30], left=-5, right=99)
         //   -> [-5, 0, 5, 20, 25, 30, 99]
         let (xp, fp) = ([0.0, 1.0, 1.0, 2.0], [0.0, 10.0, 20.0, 30.0]);
-        let got: Vec<f64> = [-1.0, 0.0, 0.5, 1.0, 1.5, 2.0, 3.0].iter().map(|&x| interp(x, &xp, &fp, -5.0, 99.0)).collect();
+        let got: Vec<f64> = [-1.0, 0.0, 0.5, 1.0, 1.5, 2.0, 3.0]
+            .iter()
+            .map(|&x| interp(x, &xp, &fp, -5.0, 99.0))
+            .collect();
         assert_eq!(got, vec![-5.0, 0.0, 5.0, 20.0, 25.0, 30.0, 99.0]);
     }
 
@@ -271,11 +308,20 @@ mod tests {
         y[500] = 101.0;
         let s = smooth(&y, 0.1);
         assert_eq!(s.len(), 1000);
-        assert!(close(s[450], 1.0, 1e-12) && close(s[550], 1.0, 1e-12) && s[449] == 0.0 && s[551] == 0.0);
+        assert!(
+            close(s[450], 1.0, 1e-12)
+                && close(s[550], 1.0, 1e-12)
+                && s[449] == 0.0
+                && s[551] == 0.0
+        );
         // Ends padded with the edge value: a constant stays constant, and a step at the start
         // averages the padding: s[0] = (50 * y[0] + y[0..=50]) / 101 with y = 1 at index 0 only
         // -> 51 / 101.
-        assert!(smooth(&[3.0; 1000], 0.1).iter().all(|&v| close(v, 3.0, 1e-12)));
+        assert!(
+            smooth(&[3.0; 1000], 0.1)
+                .iter()
+                .all(|&v| close(v, 3.0, 1e-12))
+        );
         let mut step = vec![0.0; 1000];
         step[0] = 1.0;
         assert!(close(smooth(&step, 0.1)[0], 51.0 / 101.0, 1e-12));

@@ -19,7 +19,10 @@ pub struct ConfusionConfig {
 
 impl Default for ConfusionConfig {
     fn default() -> Self {
-        Self { conf: 0.25, iou: 0.45 }
+        Self {
+            conf: 0.25,
+            iou: 0.45,
+        }
     }
 }
 
@@ -38,7 +41,11 @@ pub struct ConfusionMatrix {
 impl ConfusionMatrix {
     /// An empty matrix over `classes` classes.
     pub fn new(classes: usize, config: ConfusionConfig) -> Self {
-        Self { config, classes, counts: vec![vec![0; classes + 1]; classes + 1] }
+        Self {
+            config,
+            classes,
+            counts: vec![vec![0; classes + 1]; classes + 1],
+        }
     }
 
     /// Add one image. Class indices must be below `classes` (checked by the caller).
@@ -50,7 +57,10 @@ impl ConfusionMatrix {
     /// pair counts at `[predicted class][background]`.
     pub fn add(&mut self, predictions: &[Detection], truth: &[GroundTruth]) {
         let bg = self.classes;
-        let preds: Vec<&Detection> = predictions.iter().filter(|p| p.score > self.config.conf).collect();
+        let preds: Vec<&Detection> = predictions
+            .iter()
+            .filter(|p| p.score > self.config.conf)
+            .collect();
         let mut pairs: Vec<(usize, usize, f32)> = Vec::new();
         for (g, t) in truth.iter().enumerate() {
             for (p, d) in preds.iter().enumerate() {
@@ -90,8 +100,18 @@ impl ConfusionMatrix {
     /// The matrix normalised per true class (each column sums to 1), as Ultralytics plots it.
     pub fn normalized(&self) -> Vec<Vec<f64>> {
         let n = self.classes + 1;
-        let col: Vec<f64> = (0..n).map(|t| self.counts.iter().map(|row| row[t] as f64).sum()).collect();
-        self.counts.iter().map(|row| row.iter().zip(&col).map(|(&v, &s)| v as f64 / (s + 1e-9)).collect()).collect()
+        let col: Vec<f64> = (0..n)
+            .map(|t| self.counts.iter().map(|row| row[t] as f64).sum())
+            .collect();
+        self.counts
+            .iter()
+            .map(|row| {
+                row.iter()
+                    .zip(&col)
+                    .map(|(&v, &s)| v as f64 / (s + 1e-9))
+                    .collect()
+            })
+            .collect()
     }
 }
 
@@ -101,39 +121,96 @@ mod tests {
     use gazegate_dataset::XyxyPx;
 
     fn b(x: f32) -> XyxyPx {
-        XyxyPx { x1: x, y1: 0.0, x2: x + 10.0, y2: 10.0 }
+        XyxyPx {
+            x1: x,
+            y1: 0.0,
+            x2: x + 10.0,
+            y2: 10.0,
+        }
     }
 
     #[test]
     fn matches_wrong_classes_misses_and_false_positives_land_in_their_cells() {
         let mut m = ConfusionMatrix::new(2, ConfusionConfig::default());
         let truth = [
-            GroundTruth { bbox: b(0.0), class: 0 },   // found as class 0
-            GroundTruth { bbox: b(100.0), class: 1 }, // found as class 0 (wrong class)
-            GroundTruth { bbox: b(200.0), class: 1 }, // missed
+            GroundTruth {
+                bbox: b(0.0),
+                class: 0,
+            }, // found as class 0
+            GroundTruth {
+                bbox: b(100.0),
+                class: 1,
+            }, // found as class 0 (wrong class)
+            GroundTruth {
+                bbox: b(200.0),
+                class: 1,
+            }, // missed
         ];
         let preds = [
-            Detection { bbox: b(1.0), score: 0.9, class: 0 },
-            Detection { bbox: b(100.0), score: 0.8, class: 0 },
-            Detection { bbox: b(300.0), score: 0.7, class: 1 }, // on nothing
-            Detection { bbox: b(200.0), score: 0.2, class: 1 }, // below conf 0.25: ignored
+            Detection {
+                bbox: b(1.0),
+                score: 0.9,
+                class: 0,
+            },
+            Detection {
+                bbox: b(100.0),
+                score: 0.8,
+                class: 0,
+            },
+            Detection {
+                bbox: b(300.0),
+                score: 0.7,
+                class: 1,
+            }, // on nothing
+            Detection {
+                bbox: b(200.0),
+                score: 0.2,
+                class: 1,
+            }, // below conf 0.25: ignored
         ];
         m.add(&preds, &truth);
         // rows predicted (0, 1, bg), columns true (0, 1, bg)
         assert_eq!(m.counts, vec![vec![1, 1, 0], vec![0, 0, 1], vec![0, 1, 0]]);
         let n = m.normalized();
-        assert!((n[0][1] - 0.5).abs() < 1e-6 && (n[2][1] - 0.5).abs() < 1e-6 && (n[0][0] - 1.0).abs() < 1e-6);
+        assert!(
+            (n[0][1] - 0.5).abs() < 1e-6
+                && (n[2][1] - 0.5).abs() < 1e-6
+                && (n[0][0] - 1.0).abs() < 1e-6
+        );
     }
 
     #[test]
     fn a_duplicate_is_a_false_positive_and_an_image_without_truth_only_adds_false_positives() {
         let mut m = ConfusionMatrix::new(1, ConfusionConfig::default());
-        let preds = [Detection { bbox: b(0.0), score: 0.9, class: 0 }, Detection { bbox: b(1.0), score: 0.8, class: 0 }];
-        m.add(&preds, &[GroundTruth { bbox: b(0.0), class: 0 }]);
+        let preds = [
+            Detection {
+                bbox: b(0.0),
+                score: 0.9,
+                class: 0,
+            },
+            Detection {
+                bbox: b(1.0),
+                score: 0.8,
+                class: 0,
+            },
+        ];
+        m.add(
+            &preds,
+            &[GroundTruth {
+                bbox: b(0.0),
+                class: 0,
+            }],
+        );
         assert_eq!(m.counts, vec![vec![1, 1], vec![0, 0]]);
         m.add(&preds, &[]);
         assert_eq!(m.counts, vec![vec![1, 3], vec![0, 0]]);
-        m.add(&[], &[GroundTruth { bbox: b(0.0), class: 0 }]);
+        m.add(
+            &[],
+            &[GroundTruth {
+                bbox: b(0.0),
+                class: 0,
+            }],
+        );
         assert_eq!(m.counts, vec![vec![1, 3], vec![1, 0]]);
     }
 }

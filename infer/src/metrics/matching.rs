@@ -55,14 +55,29 @@ pub fn match_predictions(predictions: &[Detection], truth: &[GroundTruth]) -> Ve
     // class-match mask; every threshold is >= 0.5, so those never match).
     let ious: Vec<f32> = predictions
         .iter()
-        .flat_map(|p| truth.iter().map(move |g| if g.class == p.class { iou(&g.bbox, &p.bbox) } else { 0.0 }))
+        .flat_map(|p| {
+            truth.iter().map(move |g| {
+                if g.class == p.class {
+                    iou(&g.bbox, &p.bbox)
+                } else {
+                    0.0
+                }
+            })
+        })
         .collect();
     let n_gt = truth.len();
     // Best GT of each prediction (highest IoU, lower index on ties). A prediction's best pair is
     // the same at every threshold it passes, so compute it once.
     let best: Vec<(usize, f32)> = ious
         .chunks_exact(n_gt)
-        .map(|row| row.iter().enumerate().fold((0, f32::NEG_INFINITY), |acc, (g, &v)| if v > acc.1 { (g, v) } else { acc }))
+        .map(|row| {
+            row.iter()
+                .enumerate()
+                .fold(
+                    (0, f32::NEG_INFINITY),
+                    |acc, (g, &v)| if v > acc.1 { (g, v) } else { acc },
+                )
+        })
         .collect();
     let mut claimed = vec![false; n_gt];
     for (t, &thr) in IOU_THRESHOLDS.iter().enumerate() {
@@ -83,7 +98,12 @@ mod tests {
     use super::*;
 
     fn square(x: f32, size: f32) -> XyxyPx {
-        XyxyPx { x1: x, y1: 0.0, x2: x + size, y2: size }
+        XyxyPx {
+            x1: x,
+            y1: 0.0,
+            x2: x + size,
+            y2: size,
+        }
     }
 
     fn det(bbox: XyxyPx, score: f32, class: usize) -> Detection {
@@ -96,21 +116,39 @@ mod tests {
 
     #[test]
     fn a_perfect_prediction_is_correct_at_every_threshold() {
-        let g = [GroundTruth { bbox: square(0.0, 10.0), class: 0 }];
-        assert_eq!(bits(&match_predictions(&[det(square(0.0, 10.0), 0.9, 0)], &g)), vec![0b11_1111_1111]);
+        let g = [GroundTruth {
+            bbox: square(0.0, 10.0),
+            class: 0,
+        }];
+        assert_eq!(
+            bits(&match_predictions(&[det(square(0.0, 10.0), 0.9, 0)], &g)),
+            vec![0b11_1111_1111]
+        );
     }
 
     #[test]
     fn a_wrong_class_is_never_correct() {
-        let g = [GroundTruth { bbox: square(0.0, 10.0), class: 0 }];
-        assert_eq!(bits(&match_predictions(&[det(square(0.0, 10.0), 0.9, 1)], &g)), vec![0]);
+        let g = [GroundTruth {
+            bbox: square(0.0, 10.0),
+            class: 0,
+        }];
+        assert_eq!(
+            bits(&match_predictions(&[det(square(0.0, 10.0), 0.9, 1)], &g)),
+            vec![0]
+        );
     }
 
     #[test]
     fn a_shifted_box_is_correct_up_to_its_iou() {
         // 10x10 box shifted by 2 px: IoU = 80 / 120 = 0.667 -> thresholds 0.50, 0.55, 0.60, 0.65.
-        let g = [GroundTruth { bbox: square(0.0, 10.0), class: 0 }];
-        assert_eq!(bits(&match_predictions(&[det(square(2.0, 10.0), 0.9, 0)], &g)), vec![0b1111]);
+        let g = [GroundTruth {
+            bbox: square(0.0, 10.0),
+            class: 0,
+        }];
+        assert_eq!(
+            bits(&match_predictions(&[det(square(2.0, 10.0), 0.9, 0)], &g)),
+            vec![0b1111]
+        );
     }
 
     #[test]
@@ -118,10 +156,19 @@ mod tests {
         // Both predictions overlap the GT with IoU 0.667 (shift 2) and 0.818 (shift 1). After
         // each prediction keeps its best GT, the GT keeps the earliest prediction (the more
         // confident), even though the later one has the higher IoU: Ultralytics' rule.
-        let g = [GroundTruth { bbox: square(0.0, 10.0), class: 0 }];
-        let p = [det(square(2.0, 10.0), 0.9, 0), det(square(1.0, 10.0), 0.8, 0)];
+        let g = [GroundTruth {
+            bbox: square(0.0, 10.0),
+            class: 0,
+        }];
+        let p = [
+            det(square(2.0, 10.0), 0.9, 0),
+            det(square(1.0, 10.0), 0.8, 0),
+        ];
         // Thresholds 0.50-0.65: prediction 0 wins; 0.70-0.80: only prediction 1 passes.
-        assert_eq!(bits(&match_predictions(&p, &g)), vec![0b0000_1111, 0b0111_0000]);
+        assert_eq!(
+            bits(&match_predictions(&p, &g)),
+            vec![0b0000_1111, 0b0111_0000]
+        );
     }
 
     #[test]
@@ -129,8 +176,20 @@ mod tests {
         // GTs at x = 0 and x = 6 (10x10). Prediction A at x = 1: IoU 90/110 = 0.818 with GT0,
         // 50/150 = 0.333 with GT1. Prediction B at x = 4: 60/140 = 0.429 with GT0, 80/120 = 0.667
         // with GT1. A -> GT0 at 0.50..0.80 (7 thresholds); B -> GT1 at 0.50..0.65 (4).
-        let g = [GroundTruth { bbox: square(0.0, 10.0), class: 0 }, GroundTruth { bbox: square(6.0, 10.0), class: 0 }];
-        let p = [det(square(1.0, 10.0), 0.5, 0), det(square(4.0, 10.0), 0.9, 0)];
+        let g = [
+            GroundTruth {
+                bbox: square(0.0, 10.0),
+                class: 0,
+            },
+            GroundTruth {
+                bbox: square(6.0, 10.0),
+                class: 0,
+            },
+        ];
+        let p = [
+            det(square(1.0, 10.0), 0.5, 0),
+            det(square(4.0, 10.0), 0.9, 0),
+        ];
         assert_eq!(bits(&match_predictions(&p, &g)), vec![0b111_1111, 0b1111]);
     }
 
@@ -140,8 +199,20 @@ mod tests {
         // x = 1: 90/110 = 0.818 with GT0, 80/120 = 0.667 with GT1. Both prefer GT0; P0 (earlier)
         // keeps it and P1 is a false positive everywhere, although GT1 would match it at 0.50-0.65:
         // Ultralytics keeps only each prediction's best pair before the per-GT step.
-        let g = [GroundTruth { bbox: square(0.0, 10.0), class: 0 }, GroundTruth { bbox: square(3.0, 10.0), class: 0 }];
-        let p = [det(square(0.0, 10.0), 0.9, 0), det(square(1.0, 10.0), 0.8, 0)];
+        let g = [
+            GroundTruth {
+                bbox: square(0.0, 10.0),
+                class: 0,
+            },
+            GroundTruth {
+                bbox: square(3.0, 10.0),
+                class: 0,
+            },
+        ];
+        let p = [
+            det(square(0.0, 10.0), 0.9, 0),
+            det(square(1.0, 10.0), 0.8, 0),
+        ];
         assert_eq!(bits(&match_predictions(&p, &g)), vec![0b11_1111_1111, 0]);
     }
 
@@ -149,6 +220,15 @@ mod tests {
     fn nothing_to_match_gives_no_true_positives() {
         let p = [det(square(0.0, 10.0), 0.9, 0)];
         assert_eq!(bits(&match_predictions(&p, &[])), vec![0]);
-        assert!(match_predictions(&[], &[GroundTruth { bbox: square(0.0, 10.0), class: 0 }]).is_empty());
+        assert!(
+            match_predictions(
+                &[],
+                &[GroundTruth {
+                    bbox: square(0.0, 10.0),
+                    class: 0
+                }]
+            )
+            .is_empty()
+        );
     }
 }

@@ -29,7 +29,10 @@ mod matching;
 use gazegate_dataset::{Batch, Letterbox, XywhNorm};
 use serde::{Deserialize, Serialize};
 
-pub use ap::{AP_RECALL_POINTS, ApConvention, CURVE_POINTS, F1_SMOOTHING_FRACTION, compute_ap, interp, linspace01, smooth};
+pub use ap::{
+    AP_RECALL_POINTS, ApConvention, CURVE_POINTS, F1_SMOOTHING_FRACTION, compute_ap, interp,
+    linspace01, smooth,
+};
 pub use confusion::{ConfusionConfig, ConfusionMatrix};
 pub use matching::{GroundTruth, IOU_THRESHOLDS, TruePositives, match_predictions};
 
@@ -90,18 +93,33 @@ impl DetectionMetrics {
     /// accumulator is left unchanged.
     pub fn add(&mut self, predictions: &[Detection], truth: &[GroundTruth]) -> Result<(), Error> {
         let nc = self.names.len();
-        let bad = predictions.iter().map(|p| (p.class, "prediction")).chain(truth.iter().map(|g| (g.class, "ground truth"))).find(|&(c, _)| c >= nc);
+        let bad = predictions
+            .iter()
+            .map(|p| (p.class, "prediction"))
+            .chain(truth.iter().map(|g| (g.class, "ground truth")))
+            .find(|&(c, _)| c >= nc);
         if let Some((class, what)) = bad {
-            return Err(Error::ClassOutOfRange { what, class, classes: nc });
+            return Err(Error::ClassOutOfRange {
+                what,
+                class,
+                classes: nc,
+            });
         }
         self.order.clear();
         self.order.extend(0..predictions.len());
         // Stable: equal scores keep their given order.
-        self.order.sort_by(|&a, &b| predictions[b].score.total_cmp(&predictions[a].score));
+        self.order
+            .sort_by(|&a, &b| predictions[b].score.total_cmp(&predictions[a].score));
         self.sorted.clear();
-        self.sorted.extend(self.order.iter().map(|&i| predictions[i]));
+        self.sorted
+            .extend(self.order.iter().map(|&i| predictions[i]));
         let tp = match_predictions(&self.sorted, truth);
-        self.scored.extend(self.sorted.iter().zip(tp).map(|(p, tp)| ap::Scored { score: p.score, class: p.class, tp }));
+        self.scored
+            .extend(self.sorted.iter().zip(tp).map(|(p, tp)| ap::Scored {
+                score: p.score,
+                class: p.class,
+                tp,
+            }));
         let mut seen = vec![false; nc];
         for g in truth {
             self.instances[g.class] += 1;
@@ -147,7 +165,13 @@ impl DetectionMetrics {
                 }
             })
             .collect();
-        let mean_of = |f: fn(&ClassMetrics) -> f64| if classes.is_empty() { 0.0 } else { classes.iter().map(f).sum::<f64>() / classes.len() as f64 };
+        let mean_of = |f: fn(&ClassMetrics) -> f64| {
+            if classes.is_empty() {
+                0.0
+            } else {
+                classes.iter().map(f).sum::<f64>() / classes.len() as f64
+            }
+        };
         let mean = MeanMetrics {
             precision: mean_of(|c| c.precision),
             recall: mean_of(|c| c.recall),
@@ -156,16 +180,44 @@ impl DetectionMetrics {
             map50_95: mean_of(|c| c.ap50_95),
             fitness: 0.0,
         };
-        let mean = MeanMetrics { fitness: 0.1 * mean.map50 + 0.9 * mean.map50_95, ..mean };
-        let per_class_curve = |v: &Vec<Vec<f64>>| r.classes.iter().zip(v).map(|(&c, y)| ClassCurve { class: c, values: y.clone() }).collect();
-        let mean_curve = |v: &Vec<Vec<f64>>| (0..CURVE_POINTS).map(|k| if v.is_empty() { 0.0 } else { v.iter().map(|y| y[k]).sum::<f64>() / v.len() as f64 }).collect::<Vec<f64>>();
+        let mean = MeanMetrics {
+            fitness: 0.1 * mean.map50 + 0.9 * mean.map50_95,
+            ..mean
+        };
+        let per_class_curve = |v: &Vec<Vec<f64>>| {
+            r.classes
+                .iter()
+                .zip(v)
+                .map(|(&c, y)| ClassCurve {
+                    class: c,
+                    values: y.clone(),
+                })
+                .collect()
+        };
+        let mean_curve = |v: &Vec<Vec<f64>>| {
+            (0..CURVE_POINTS)
+                .map(|k| {
+                    if v.is_empty() {
+                        0.0
+                    } else {
+                        v.iter().map(|y| y[k]).sum::<f64>() / v.len() as f64
+                    }
+                })
+                .collect::<Vec<f64>>()
+        };
         MetricsReport {
             images: self.images,
             instances: self.instances.iter().sum(),
             convention: self.convention,
             names: self.names.clone(),
-            classes_without_labels: (0..self.names.len()).filter(|&c| self.instances[c] == 0).collect(),
-            best_confidence: if r.classes.is_empty() { 0.0 } else { grid[best] },
+            classes_without_labels: (0..self.names.len())
+                .filter(|&c| self.instances[c] == 0)
+                .collect(),
+            best_confidence: if r.classes.is_empty() {
+                0.0
+            } else {
+                grid[best]
+            },
             mean,
             classes,
             confusion: self.confusion.clone(),
@@ -295,8 +347,17 @@ pub fn batch_ground_truth(batch: &Batch, index: usize) -> Vec<GroundTruth> {
         .iter()
         .filter(|t| t[0] as usize == index)
         .map(|t| {
-            let input = XywhNorm { cx: t[2], cy: t[3], w: t[4], h: t[5] }.to_xyxy_px(w as f32, h as f32);
-            GroundTruth { bbox: lb.map_or(input, |lb| lb.inverse(input)), class: t[1] as usize }
+            let input = XywhNorm {
+                cx: t[2],
+                cy: t[3],
+                w: t[4],
+                h: t[5],
+            }
+            .to_xyxy_px(w as f32, h as f32);
+            GroundTruth {
+                bbox: lb.map_or(input, |lb| lb.inverse(input)),
+                class: t[1] as usize,
+            }
         })
         .collect()
 }

@@ -8,11 +8,20 @@ use gazegate_dataset::XyxyPx;
 const TOL: f64 = 1e-9;
 
 fn b(x: f32) -> XyxyPx {
-    XyxyPx { x1: x, y1: 0.0, x2: x + 10.0, y2: 10.0 }
+    XyxyPx {
+        x1: x,
+        y1: 0.0,
+        x2: x + 10.0,
+        y2: 10.0,
+    }
 }
 
 fn det(x: f32, score: f32, class: usize) -> Detection {
-    Detection { bbox: b(x), score, class }
+    Detection {
+        bbox: b(x),
+        score,
+        class,
+    }
 }
 
 fn gt(x: f32, class: usize) -> GroundTruth {
@@ -29,7 +38,13 @@ fn close(a: f64, b: f64) -> bool {
 
 macro_rules! assert_close {
     ($a:expr, $b:expr) => {
-        assert!(close($a, $b), "{} = {} but expected {}", stringify!($a), $a, $b)
+        assert!(
+            close($a, $b),
+            "{} = {} but expected {}",
+            stringify!($a),
+            $a,
+            $b
+        )
     };
 }
 
@@ -44,7 +59,11 @@ fn perfect_detections_score_one_except_ap_which_is_0_995() {
     // for every confidence up to 0.625, so the smoothed mean F1 is flat there and its first
     // maximum is index 0 (confidence 0). AP = 0.995 (see `ap::tests`).
     let mut m = DetectionMetrics::new(names(2));
-    m.add(&[det(0.0, 0.875, 0), det(50.0, 0.75, 1)], &[gt(0.0, 0), gt(50.0, 1)]).unwrap();
+    m.add(
+        &[det(0.0, 0.875, 0), det(50.0, 0.75, 1)],
+        &[gt(0.0, 0), gt(50.0, 1)],
+    )
+    .unwrap();
     m.add(&[det(0.0, 0.625, 0)], &[gt(0.0, 0)]).unwrap();
     let r = m.finish();
     assert_eq!((r.images, r.instances), (2, 3));
@@ -54,12 +73,25 @@ fn perfect_detections_score_one_except_ap_which_is_0_995() {
         assert!(c.ap.iter().all(|&ap| close(ap, 0.995)), "{:?}", c.ap);
         assert_eq!(c.false_positives, 0);
     }
-    assert_eq!((r.classes[0].images, r.classes[0].instances, r.classes[0].true_positives), (2, 2, 2));
-    assert_eq!((r.mean.precision, r.mean.recall, r.mean.f1), (1.0, 1.0, 1.0));
+    assert_eq!(
+        (
+            r.classes[0].images,
+            r.classes[0].instances,
+            r.classes[0].true_positives
+        ),
+        (2, 2, 2)
+    );
+    assert_eq!(
+        (r.mean.precision, r.mean.recall, r.mean.f1),
+        (1.0, 1.0, 1.0)
+    );
     assert_close!(r.mean.map50, 0.995);
     assert_close!(r.mean.map50_95, 0.995);
     assert_close!(r.mean.fitness, 0.995);
-    assert_eq!(r.confusion.counts, vec![vec![2, 0, 0], vec![0, 1, 0], vec![0, 0, 0]]);
+    assert_eq!(
+        r.confusion.counts,
+        vec![vec![2, 0, 0], vec![0, 1, 0], vec![0, 0, 0]]
+    );
 }
 
 #[test]
@@ -67,7 +99,8 @@ fn a_missed_box_halves_recall() {
     // 2 GT, 1 exact prediction: R = 0.5, P = 1, F1 = 2 * 0.5 / 1.5 = 2/3. AP at every IoU:
     // 0.495 (8.4 convention), 0.75 (legacy), see `ap::tests`.
     let mut m = DetectionMetrics::new(names(1));
-    m.add(&[det(0.0, 0.875, 0)], &[gt(0.0, 0), gt(50.0, 0)]).unwrap();
+    m.add(&[det(0.0, 0.875, 0)], &[gt(0.0, 0), gt(50.0, 0)])
+        .unwrap();
     let r = m.finish();
     let c = &r.classes[0];
     assert_eq!((c.precision, c.recall), (1.0, 0.5));
@@ -89,7 +122,8 @@ fn a_duplicate_is_a_false_positive_and_moves_the_best_confidence() {
     // a 0 at centre 825 (index 875 = conf 0.8759 > 0.875), so the smoothed maximum is at 824:
     // conf 824/999; there P = 0.5 + 0.5 * (conf - 0.625) / 0.25, R = 1, F1 = 2P / (1 + P).
     let mut m = DetectionMetrics::new(names(1));
-    m.add(&[det(1.0, 0.625, 0), det(0.0, 0.875, 0)], &[gt(0.0, 0)]).unwrap();
+    m.add(&[det(1.0, 0.625, 0), det(0.0, 0.875, 0)], &[gt(0.0, 0)])
+        .unwrap();
     let r = m.finish();
     let best = conf_at(824);
     assert_close!(r.best_confidence, best);
@@ -115,10 +149,16 @@ fn a_wrong_class_scores_zero_and_the_class_without_labels_is_left_out() {
     assert_eq!(r.classes.len(), 1);
     assert_eq!(r.classes_without_labels, vec![1]);
     let c = &r.classes[0];
-    assert_eq!((c.class, c.precision, c.recall, c.f1, c.ap50, c.ap50_95), (0, 0.0, 0.0, 0.0, 0.0, 0.0));
+    assert_eq!(
+        (c.class, c.precision, c.recall, c.f1, c.ap50, c.ap50_95),
+        (0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    );
     assert_eq!((r.mean.map50, r.mean.f1), (0.0, 0.0));
     // predicted class 1, true class 0
-    assert_eq!(r.confusion.counts, vec![vec![0, 0, 0], vec![1, 0, 0], vec![0, 0, 0]]);
+    assert_eq!(
+        r.confusion.counts,
+        vec![vec![0, 0, 0], vec![1, 0, 0], vec![0, 0, 0]]
+    );
 }
 
 #[test]
@@ -133,16 +173,25 @@ fn crowded_boxes_are_scored_per_iou_threshold() {
     // - IoU 0.85-0.95 (3): no TP -> 0.
     // AP50-95 = (4 * 0.995 + 3 * 0.2475) / 10 = 0.47225; legacy (3.98 + 3 * 0.375) / 10 = 0.5105.
     let mut m = DetectionMetrics::new(names(1));
-    m.add(&[det(1.0, 0.5, 0), det(4.0, 0.875, 0)], &[gt(0.0, 0), gt(6.0, 0)]).unwrap();
+    m.add(
+        &[det(1.0, 0.5, 0), det(4.0, 0.875, 0)],
+        &[gt(0.0, 0), gt(6.0, 0)],
+    )
+    .unwrap();
     let r = m.finish();
     let ap = r.classes[0].ap;
-    let expected = [0.995, 0.995, 0.995, 0.995, 0.2475, 0.2475, 0.2475, 0.0, 0.0, 0.0];
+    let expected = [
+        0.995, 0.995, 0.995, 0.995, 0.2475, 0.2475, 0.2475, 0.0, 0.0, 0.0,
+    ];
     assert!(ap.iter().zip(expected).all(|(&a, e)| close(a, e)), "{ap:?}");
     assert_close!(r.mean.map50, 0.995);
     assert_close!(r.mean.map50_95, 0.47225);
     assert_close!(r.mean.fitness, 0.1 * 0.995 + 0.9 * 0.47225);
     // Both TP at IoU 0.5 with F1 = 1 for conf <= 0.5: best confidence 0, P = R = 1.
-    assert_eq!((r.best_confidence, r.mean.precision, r.mean.recall), (0.0, 1.0, 1.0));
+    assert_eq!(
+        (r.best_confidence, r.mean.precision, r.mean.recall),
+        (0.0, 1.0, 1.0)
+    );
     let legacy = m.with_convention(ApConvention::Legacy).finish();
     assert_close!(legacy.mean.map50_95, 0.5105);
 }
@@ -174,15 +223,30 @@ fn no_predictions_at_all_score_zero_without_nan() {
     m.add(&[], &[]).unwrap();
     let r = m.finish();
     assert_eq!((r.images, r.instances, r.classes.len()), (2, 2, 1));
-    assert_eq!((r.mean.precision, r.mean.recall, r.mean.f1, r.mean.map50, r.mean.map50_95), (0.0, 0.0, 0.0, 0.0, 0.0));
-    assert_eq!(r.confusion.counts, vec![vec![0, 0, 0], vec![0, 0, 0], vec![2, 0, 0]]);
+    assert_eq!(
+        (
+            r.mean.precision,
+            r.mean.recall,
+            r.mean.f1,
+            r.mean.map50,
+            r.mean.map50_95
+        ),
+        (0.0, 0.0, 0.0, 0.0, 0.0)
+    );
+    assert_eq!(
+        r.confusion.counts,
+        vec![vec![0, 0, 0], vec![0, 0, 0], vec![2, 0, 0]]
+    );
     assert!(r.curves.f1[0].values.iter().all(|v| *v == 0.0));
 }
 
 #[test]
 fn an_empty_data_set_gives_zeros_and_serializes() {
     let r = DetectionMetrics::new(names(2)).finish();
-    assert_eq!((r.images, r.best_confidence, r.mean.map50_95), (0, 0.0, 0.0));
+    assert_eq!(
+        (r.images, r.best_confidence, r.mean.map50_95),
+        (0, 0.0, 0.0)
+    );
     assert!(r.classes.is_empty() && r.curves.mean_f1_smoothed.iter().all(|v| v.is_finite()));
     let json = serde_json::to_value(&r).unwrap();
     assert_eq!(json["names"][1], "class1");
@@ -192,9 +256,18 @@ fn an_empty_data_set_gives_zeros_and_serializes() {
 #[test]
 fn curves_have_the_grid_length_and_stay_in_the_unit_interval() {
     let mut m = DetectionMetrics::new(names(2));
-    m.add(&[det(0.0, 0.9, 0), det(2.0, 0.4, 0), det(40.0, 0.3, 1)], &[gt(0.0, 0), gt(40.0, 1), gt(80.0, 1)]).unwrap();
+    m.add(
+        &[det(0.0, 0.9, 0), det(2.0, 0.4, 0), det(40.0, 0.3, 1)],
+        &[gt(0.0, 0), gt(40.0, 1), gt(80.0, 1)],
+    )
+    .unwrap();
     let r = m.finish();
-    let curves = [&r.curves.precision, &r.curves.recall, &r.curves.f1, &r.curves.precision_at_recall];
+    let curves = [
+        &r.curves.precision,
+        &r.curves.recall,
+        &r.curves.f1,
+        &r.curves.precision_at_recall,
+    ];
     for set in curves {
         assert_eq!(set.len(), 2);
         for c in set {
@@ -233,5 +306,11 @@ fn batch_ground_truth_maps_targets_back_through_the_letterbox() {
     assert_eq!(g.len(), 1);
     assert_eq!(g[0].class, 1);
     let bb = g[0].bbox;
-    assert!((bb.x1 - 50.0).abs() < 1e-3 && (bb.y1 - 25.0).abs() < 1e-3 && (bb.x2 - 150.0).abs() < 1e-3 && (bb.y2 - 75.0).abs() < 1e-3, "{bb:?}");
+    assert!(
+        (bb.x1 - 50.0).abs() < 1e-3
+            && (bb.y1 - 25.0).abs() < 1e-3
+            && (bb.x2 - 150.0).abs() < 1e-3
+            && (bb.y2 - 75.0).abs() < 1e-3,
+        "{bb:?}"
+    );
 }

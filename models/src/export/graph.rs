@@ -5,7 +5,10 @@
 //! opset ids, string entries) are filled through `Default::default()` and their generated
 //! setters, never named.
 
-use onnx_ir::{AttributeProto, AttributeType, GraphProto, Message, ModelProto, NodeProto, TensorProto, ValueInfoProto};
+use onnx_ir::{
+    AttributeProto, AttributeType, GraphProto, Message, ModelProto, NodeProto, TensorProto,
+    ValueInfoProto,
+};
 
 use crate::error::Error;
 
@@ -69,7 +72,11 @@ impl Graph {
         }
         for &d in dims {
             shape.dim.push(Default::default());
-            shape.dim.last_mut().expect("just pushed").set_dim_value(d as i64);
+            shape
+                .dim
+                .last_mut()
+                .expect("just pushed")
+                .set_dim_value(d as i64);
         }
         info
     }
@@ -81,7 +88,13 @@ impl Graph {
     }
 
     /// Declare `tensor` a graph output named `name` (an Identity when the names differ).
-    pub(crate) fn output(&mut self, tensor: &str, name: &str, batch: Option<usize>, dims: [usize; 2]) {
+    pub(crate) fn output(
+        &mut self,
+        tensor: &str,
+        name: &str,
+        batch: Option<usize>,
+        dims: [usize; 2],
+    ) {
         if tensor != name {
             let mut node = NodeProto::new();
             node.op_type = "Identity".into();
@@ -100,7 +113,10 @@ impl Graph {
         t.dims = dims.iter().map(|&d| d as i64).collect();
         let bytes: Vec<u8> = match self.precision {
             Precision::F32 => values.iter().flat_map(|v| v.to_le_bytes()).collect(),
-            Precision::F16 => values.iter().flat_map(|v| half::f16::from_f32(*v).to_le_bytes()).collect(),
+            Precision::F16 => values
+                .iter()
+                .flat_map(|v| half::f16::from_f32(*v).to_le_bytes())
+                .collect(),
         };
         t.data_type = self.float_type();
         t.raw_data = bytes.into();
@@ -127,7 +143,11 @@ impl Graph {
         t.name = name.into();
         t.dims = dims.iter().map(|&d| d as i64).collect();
         t.data_type = FLOAT;
-        t.raw_data = values.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>().into();
+        t.raw_data = values
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect::<Vec<u8>>()
+            .into();
         self.proto.initializer.push(t);
         name.to_string()
     }
@@ -138,18 +158,35 @@ impl Graph {
         t.name = name.into();
         t.dims = dims.iter().map(|&d| d as i64).collect();
         t.data_type = INT64;
-        t.raw_data = values.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>().into();
+        t.raw_data = values
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect::<Vec<u8>>()
+            .into();
         self.proto.initializer.push(t);
         name.to_string()
     }
 
     /// A node with one output, named `<name>.out`.
-    pub(crate) fn node(&mut self, op: &str, name: &str, inputs: &[String], attrs: Vec<Attr>) -> String {
+    pub(crate) fn node(
+        &mut self,
+        op: &str,
+        name: &str,
+        inputs: &[String],
+        attrs: Vec<Attr>,
+    ) -> String {
         self.node_multi(op, name, inputs, 1, attrs).remove(0)
     }
 
     /// A node with `outputs` outputs, named `<name>.out<i>`.
-    pub(crate) fn node_multi(&mut self, op: &str, name: &str, inputs: &[String], outputs: usize, attrs: Vec<Attr>) -> Vec<String> {
+    pub(crate) fn node_multi(
+        &mut self,
+        op: &str,
+        name: &str,
+        inputs: &[String],
+        outputs: usize,
+        attrs: Vec<Attr>,
+    ) -> Vec<String> {
         let mut node = NodeProto::new();
         node.op_type = op.into();
         node.name = name.into();
@@ -185,12 +222,19 @@ impl Graph {
     }
 
     /// The `ModelProto` bytes.
-    pub(crate) fn finish(self, opset: i64, metadata: &[(String, String)], doc: &str) -> Result<Vec<u8>, Error> {
+    pub(crate) fn finish(
+        self,
+        opset: i64,
+        metadata: &[(String, String)],
+        doc: &str,
+    ) -> Result<Vec<u8>, Error> {
         let mut model = ModelProto::new();
         model.ir_version = IR_VERSION;
         model.producer_name = "gazegate".into();
         model.producer_version = env!("CARGO_PKG_VERSION").into();
-        model.doc_string = format!("YOLOv9 detector, {doc} = [N, 4 + nc, A]: xywh in input pixels, sigmoid class scores");
+        model.doc_string = format!(
+            "YOLOv9 detector, {doc} = [N, 4 + nc, A]: xywh in input pixels, sigmoid class scores"
+        );
         model.opset_import.push(Default::default());
         let op = model.opset_import.last_mut().expect("just pushed");
         op.domain = String::new();
@@ -202,6 +246,8 @@ impl Graph {
             entry.value = v.clone();
         }
         model.graph = Some(self.proto).into();
-        model.write_to_bytes().map_err(|e| Error::Export { reason: format!("serialising the ONNX model: {e}") })
+        model.write_to_bytes().map_err(|e| Error::Export {
+            reason: format!("serialising the ONNX model: {e}"),
+        })
     }
 }

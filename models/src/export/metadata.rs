@@ -36,11 +36,16 @@ pub struct Metadata {
 
 impl Metadata {
     pub(crate) fn new(model: &YoloV9, config: &ExportConfig, names: Vec<String>) -> Self {
-        let description = config.description.clone().unwrap_or_else(|| format!("gazegate {}", describe(model.config())));
+        let description = config
+            .description
+            .clone()
+            .unwrap_or_else(|| format!("gazegate {}", describe(model.config())));
         Self {
             description,
             author: "gazegate".into(),
-            date: chrono::Local::now().format("%Y-%m-%dT%H:%M:%S%.6f").to_string(),
+            date: chrono::Local::now()
+                .format("%Y-%m-%dT%H:%M:%S%.6f")
+                .to_string(),
             version: env!("CARGO_PKG_VERSION").into(),
             license: "MIT OR Apache-2.0".into(),
             stride: STRIDES[STRIDES.len() - 1],
@@ -76,14 +81,22 @@ impl Metadata {
 
 /// `str(dict)` of `{index: name}`: `{0: 'box-grasped', 1: 'box-not-grasped'}`.
 pub fn python_names(names: &[String]) -> String {
-    let items: Vec<String> = names.iter().enumerate().map(|(i, n)| format!("{i}: {}", python_str(n))).collect();
+    let items: Vec<String> = names
+        .iter()
+        .enumerate()
+        .map(|(i, n)| format!("{i}: {}", python_str(n)))
+        .collect();
     format!("{{{}}}", items.join(", "))
 }
 
 /// Python's `repr(str)`: single quotes unless the text holds a single quote and no double quote;
 /// backslashes, the chosen quote and control characters escaped.
 fn python_str(s: &str) -> String {
-    let quote = if s.contains('\'') && !s.contains('"') { '"' } else { '\'' };
+    let quote = if s.contains('\'') && !s.contains('"') {
+        '"'
+    } else {
+        '\''
+    };
     let mut out = String::with_capacity(s.len() + 2);
     out.push(quote);
     for c in s.chars() {
@@ -96,7 +109,9 @@ fn python_str(s: &str) -> String {
                 out.push('\\');
                 out.push(c);
             }
-            c if (c as u32) < 0x20 || c as u32 == 0x7f => out.push_str(&format!("\\x{:02x}", c as u32)),
+            c if (c as u32) < 0x20 || c as u32 == 0x7f => {
+                out.push_str(&format!("\\x{:02x}", c as u32))
+            }
             c => out.push(c),
         }
     }
@@ -113,7 +128,10 @@ mod tests {
         // Expected strings: what Python prints for str({0: 'box-grasped', 1: 'box-not-grasped'})
         // and for names holding quotes and backslashes.
         let names = vec!["box-grasped".to_string(), "box-not-grasped".to_string()];
-        assert_eq!(python_names(&names), "{0: 'box-grasped', 1: 'box-not-grasped'}");
+        assert_eq!(
+            python_names(&names),
+            "{0: 'box-grasped', 1: 'box-not-grasped'}"
+        );
         assert_eq!(python_str("it's"), "\"it's\"");
         assert_eq!(python_str("a'b\"c"), "'a\\'b\"c'");
         assert_eq!(python_str("back\\slash"), "'back\\\\slash'");

@@ -29,7 +29,10 @@ use burn::prelude::*;
 
 pub use metadata::{Metadata, python_names};
 
-use crate::blocks::{ADown, AConv, Activation, Conv, Elan1, ElanStage, RepConvN, RepNBottleneck, RepNCsp, RepNcspElan4, SppElan};
+use crate::blocks::{
+    AConv, ADown, Activation, Conv, Elan1, ElanStage, RepConvN, RepNBottleneck, RepNCsp,
+    RepNcspElan4, SppElan,
+};
 use crate::error::Error;
 use crate::head::{Detect, HeadStage, REG_MAX, STRIDES, anchor_values};
 use crate::model::{HEAD_INDEX, Layer, YoloV9};
@@ -74,7 +77,13 @@ pub struct ExportConfig {
 impl ExportConfig {
     /// A square `imgsz` export, batch 1, f32, default names.
     pub fn new(imgsz: usize) -> Self {
-        Self { imgsz: [imgsz, imgsz], batch: Batch::Static(1), precision: Precision::F32, names: Vec::new(), description: None }
+        Self {
+            imgsz: [imgsz, imgsz],
+            batch: Batch::Static(1),
+            precision: Precision::F32,
+            names: Vec::new(),
+            description: None,
+        }
     }
 
     /// With an input of `[height, width]` (Ultralytics' `imgsz=(h, w)`): a rectangle that fits
@@ -130,17 +139,26 @@ impl YoloV9 {
         let [h, w] = config.imgsz;
         let bad = |reason: String| Error::Export { reason };
         if h == 0 || w == 0 || h % 32 != 0 || w % 32 != 0 {
-            return Err(bad(format!("image size {h}x{w}: height and width must be positive multiples of 32 (the largest stride)")));
+            return Err(bad(format!(
+                "image size {h}x{w}: height and width must be positive multiples of 32 (the largest stride)"
+            )));
         }
         if let Batch::Static(0) = config.batch {
             return Err(bad("batch size 0".into()));
         }
         let nc = self.nc();
         if !config.names.is_empty() && config.names.len() != nc {
-            return Err(bad(format!("{} class names given for a model with {nc} classes", config.names.len())));
+            return Err(bad(format!(
+                "{} class names given for a model with {nc} classes",
+                config.names.len()
+            )));
         }
         let model = self.fuse();
-        let names = if config.names.is_empty() { (0..nc).map(|i| format!("class{i}")).collect() } else { config.names.clone() };
+        let names = if config.names.is_empty() {
+            (0..nc).map(|i| format!("class{i}")).collect()
+        } else {
+            config.names.clone()
+        };
         let metadata = Metadata::new(&model, config, names);
         let precision = match config.precision {
             Precision::F32 => GraphPrecision::F32,
@@ -152,12 +170,21 @@ impl YoloV9 {
         };
         let mut g = Graph::new(precision);
         let images = g.input("images", batch, [3, h, w]);
-        let out = ModelWriter { model: &model, g: &mut g }.write(images, [h, w]);
+        let out = ModelWriter {
+            model: &model,
+            g: &mut g,
+        }
+        .write(images, [h, w]);
         let anchors: usize = STRIDES.iter().map(|s| (h / s) * (w / s)).sum();
         g.output(&out, "output0", batch, [4 + nc, anchors]);
         let nodes = g.node_count();
         let bytes = g.finish(OPSET, &metadata.entries(), "output0")?;
-        Ok(OnnxModel { bytes, metadata, nodes, output_shape: [batch.unwrap_or(0), 4 + nc, anchors] })
+        Ok(OnnxModel {
+            bytes,
+            metadata,
+            nodes,
+            output_shape: [batch.unwrap_or(0), 4 + nc, anchors],
+        })
     }
 }
 
@@ -173,7 +200,13 @@ impl ModelWriter<'_> {
         let mut x = images;
         for (i, layer) in self.model.model.iter().enumerate() {
             let from = &self.model.graph()[i];
-            let fetch = |f: i32, x: &String| if f < 0 { x.clone() } else { saved[f as usize].clone().expect("layer output saved") };
+            let fetch = |f: i32, x: &String| {
+                if f < 0 {
+                    x.clone()
+                } else {
+                    saved[f as usize].clone().expect("layer output saved")
+                }
+            };
             let p = format!("model.{i}");
             x = match layer {
                 Layer::Conv(m) => self.conv(&p, m, x),
@@ -185,7 +218,12 @@ impl ModelWriter<'_> {
                 Layer::Upsample(_) => self.upsample(&p, x),
                 Layer::Concat(_) => {
                     let inputs: Vec<String> = from.iter().map(|&f| fetch(f, &x)).collect();
-                    self.g.node("Concat", &format!("{p}.concat"), &inputs, vec![Attr::Int("axis", 1)])
+                    self.g.node(
+                        "Concat",
+                        &format!("{p}.concat"),
+                        &inputs,
+                        vec![Attr::Int("axis", 1)],
+                    )
                 }
                 Layer::Detect(d) => {
                     debug_assert_eq!(i, HEAD_INDEX);
@@ -202,11 +240,16 @@ impl ModelWriter<'_> {
     fn conv2d(&mut self, p: &str, conv: &Conv2d, x: String) -> String {
         let weight = conv.weight.val();
         let dims = weight.dims();
-        let w = self.g.weight(&format!("{p}.weight"), &dims, tensor_values(weight));
+        let w = self
+            .g
+            .weight(&format!("{p}.weight"), &dims, tensor_values(weight));
         let mut inputs = vec![x, w];
         if let Some(b) = &conv.bias {
             let b = b.val();
-            inputs.push(self.g.weight(&format!("{p}.bias"), &b.dims(), tensor_values(b)));
+            inputs.push(
+                self.g
+                    .weight(&format!("{p}.bias"), &b.dims(), tensor_values(b)),
+            );
         }
         let [kh, kw] = conv.kernel_size;
         let (top, left, bottom, right) = match conv.padding {
@@ -231,7 +274,12 @@ impl ModelWriter<'_> {
     }
 
     fn silu(&mut self, p: &str, x: String) -> String {
-        let s = self.g.node("Sigmoid", &format!("{p}.sigmoid"), std::slice::from_ref(&x), vec![]);
+        let s = self.g.node(
+            "Sigmoid",
+            &format!("{p}.sigmoid"),
+            std::slice::from_ref(&x),
+            vec![],
+        );
         self.g.node("Mul", &format!("{p}.silu"), &[x, s], vec![])
     }
 
@@ -246,7 +294,10 @@ impl ModelWriter<'_> {
     }
 
     fn repconv(&mut self, p: &str, m: &RepConvN, x: String) -> String {
-        let conv = m.conv.as_ref().expect("the exporter runs on the fused model");
+        let conv = m
+            .conv
+            .as_ref()
+            .expect("the exporter runs on the fused model");
         let y = self.conv2d(&format!("{p}.conv"), conv, x);
         self.silu(p, y)
     }
@@ -263,7 +314,12 @@ impl ModelWriter<'_> {
             a = self.bottleneck(&format!("{p}.m.{j}"), b, a);
         }
         let c = self.conv(&format!("{p}.cv2"), &m.cv2, x);
-        let cat = self.g.node("Concat", &format!("{p}.concat"), &[a, c], vec![Attr::Int("axis", 1)]);
+        let cat = self.g.node(
+            "Concat",
+            &format!("{p}.concat"),
+            &[a, c],
+            vec![Attr::Int("axis", 1)],
+        );
         self.conv(&format!("{p}.cv3"), &m.cv3, cat)
     }
 
@@ -277,8 +333,16 @@ impl ModelWriter<'_> {
     /// Split along channels into two equal halves (`chunk(2, 1)`).
     fn halves(&mut self, p: &str, x: String, channels: usize) -> (String, String) {
         let half = channels as i64 / 2;
-        let sizes = self.g.const_i64(&format!("{p}.split_sizes"), &[2], &[half, half]);
-        let outs = self.g.node_multi("Split", &format!("{p}.split"), &[x, sizes], 2, vec![Attr::Int("axis", 1)]);
+        let sizes = self
+            .g
+            .const_i64(&format!("{p}.split_sizes"), &[2], &[half, half]);
+        let outs = self.g.node_multi(
+            "Split",
+            &format!("{p}.split"),
+            &[x, sizes],
+            2,
+            vec![Attr::Int("axis", 1)],
+        );
         (outs[0].clone(), outs[1].clone())
     }
 
@@ -287,7 +351,12 @@ impl ModelWriter<'_> {
         let (a, b) = self.halves(p, y, m.cv1.conv.weight.dims()[0]);
         let c = self.stages(&format!("{p}.cv2"), &m.cv2, b.clone());
         let d = self.stages(&format!("{p}.cv3"), &m.cv3, c.clone());
-        let cat = self.g.node("Concat", &format!("{p}.concat"), &[a, b, c, d], vec![Attr::Int("axis", 1)]);
+        let cat = self.g.node(
+            "Concat",
+            &format!("{p}.concat"),
+            &[a, b, c, d],
+            vec![Attr::Int("axis", 1)],
+        );
         self.conv(&format!("{p}.cv4"), &m.cv4, cat)
     }
 
@@ -296,7 +365,12 @@ impl ModelWriter<'_> {
         let (a, b) = self.halves(p, y, m.cv1.conv.weight.dims()[0]);
         let c = self.conv(&format!("{p}.cv2"), &m.cv2, b.clone());
         let d = self.conv(&format!("{p}.cv3"), &m.cv3, c.clone());
-        let cat = self.g.node("Concat", &format!("{p}.concat"), &[a, b, c, d], vec![Attr::Int("axis", 1)]);
+        let cat = self.g.node(
+            "Concat",
+            &format!("{p}.concat"),
+            &[a, b, c, d],
+            vec![Attr::Int("axis", 1)],
+        );
         self.conv(&format!("{p}.cv4"), &m.cv4, cat)
     }
 
@@ -306,7 +380,11 @@ impl ModelWriter<'_> {
             "AveragePool",
             &format!("{p}.avgpool"),
             &[x],
-            vec![Attr::Ints("kernel_shape", vec![2, 2]), Attr::Ints("strides", vec![1, 1]), Attr::Ints("pads", vec![0, 0, 0, 0])],
+            vec![
+                Attr::Ints("kernel_shape", vec![2, 2]),
+                Attr::Ints("strides", vec![1, 1]),
+                Attr::Ints("pads", vec![0, 0, 0, 0]),
+            ],
         )
     }
 
@@ -315,7 +393,11 @@ impl ModelWriter<'_> {
             "MaxPool",
             name,
             &[x],
-            vec![Attr::Ints("kernel_shape", vec![k, k]), Attr::Ints("strides", vec![s, s]), Attr::Ints("pads", vec![pad; 4])],
+            vec![
+                Attr::Ints("kernel_shape", vec![k, k]),
+                Attr::Ints("strides", vec![s, s]),
+                Attr::Ints("pads", vec![pad; 4]),
+            ],
         )
     }
 
@@ -331,7 +413,12 @@ impl ModelWriter<'_> {
         let a = self.conv(&format!("{p}.cv1"), &m.cv1, x1);
         let pooled = self.max_pool(&format!("{p}.maxpool"), x2, 3, 2, 1);
         let b = self.conv(&format!("{p}.cv2"), &m.cv2, pooled);
-        self.g.node("Concat", &format!("{p}.concat"), &[a, b], vec![Attr::Int("axis", 1)])
+        self.g.node(
+            "Concat",
+            &format!("{p}.concat"),
+            &[a, b],
+            vec![Attr::Int("axis", 1)],
+        )
     }
 
     fn sppelan(&mut self, p: &str, m: &SppElan, x: String) -> String {
@@ -340,14 +427,21 @@ impl ModelWriter<'_> {
             let prev = ys.last().expect("y0").clone();
             ys.push(self.max_pool(&format!("{p}.m.{j}"), prev, 5, 1, 2));
         }
-        let cat = self.g.node("Concat", &format!("{p}.concat"), &ys, vec![Attr::Int("axis", 1)]);
+        let cat = self.g.node(
+            "Concat",
+            &format!("{p}.concat"),
+            &ys,
+            vec![Attr::Int("axis", 1)],
+        );
         self.conv(&format!("{p}.cv5"), &m.cv5, cat)
     }
 
     /// Nearest ×2: with `asymmetric` coordinates and `floor` rounding, output pixel (y, x) reads
     /// input (⌊y/2⌋, ⌊x/2⌋), exactly the pixel replication of `upsample_nearest2`.
     fn upsample(&mut self, p: &str, x: String) -> String {
-        let scales = self.g.const_f32(&format!("{p}.scales"), &[4], &[1.0, 1.0, 2.0, 2.0]);
+        let scales = self
+            .g
+            .const_f32(&format!("{p}.scales"), &[4], &[1.0, 1.0, 2.0, 2.0]);
         self.g.node(
             "Resize",
             &format!("{p}.resize"),
@@ -371,17 +465,44 @@ impl ModelWriter<'_> {
     fn detect(&mut self, p: &str, d: &Detect, levels: [String; 3], hw: [usize; 2]) -> String {
         let nc = d.nc();
         let no = (4 * REG_MAX + nc) as i64;
-        let flat_shape = self.g.const_i64(&format!("{p}.flat_shape"), &[3], &[0, no, -1]);
+        let flat_shape = self
+            .g
+            .const_i64(&format!("{p}.flat_shape"), &[3], &[0, no, -1]);
         let mut flat = Vec::with_capacity(3);
         for (i, x) in levels.into_iter().enumerate() {
             let bx = self.branch(&format!("{p}.cv2.{i}"), &d.cv2[i], x.clone());
             let cx = self.branch(&format!("{p}.cv3.{i}"), &d.cv3[i], x);
-            let map = self.g.node("Concat", &format!("{p}.level{i}.concat"), &[bx, cx], vec![Attr::Int("axis", 1)]);
-            flat.push(self.g.node("Reshape", &format!("{p}.level{i}.flatten"), &[map, flat_shape.clone()], vec![]));
+            let map = self.g.node(
+                "Concat",
+                &format!("{p}.level{i}.concat"),
+                &[bx, cx],
+                vec![Attr::Int("axis", 1)],
+            );
+            flat.push(self.g.node(
+                "Reshape",
+                &format!("{p}.level{i}.flatten"),
+                &[map, flat_shape.clone()],
+                vec![],
+            ));
         }
-        let x = self.g.node("Concat", &format!("{p}.levels"), &flat, vec![Attr::Int("axis", 2)]);
-        let sizes = self.g.const_i64(&format!("{p}.box_cls_sizes"), &[2], &[4 * REG_MAX as i64, nc as i64]);
-        let parts = self.g.node_multi("Split", &format!("{p}.box_cls"), &[x, sizes], 2, vec![Attr::Int("axis", 1)]);
+        let x = self.g.node(
+            "Concat",
+            &format!("{p}.levels"),
+            &flat,
+            vec![Attr::Int("axis", 2)],
+        );
+        let sizes = self.g.const_i64(
+            &format!("{p}.box_cls_sizes"),
+            &[2],
+            &[4 * REG_MAX as i64, nc as i64],
+        );
+        let parts = self.g.node_multi(
+            "Split",
+            &format!("{p}.box_cls"),
+            &[x, sizes],
+            2,
+            vec![Attr::Int("axis", 1)],
+        );
         let (box_logits, cls_logits) = (parts[0].clone(), parts[1].clone());
 
         // DFL: [N, 64, A] -> [N, 4, 16, A] -> bins last [N, 4, A, 16] -> softmax over the bins
@@ -389,37 +510,117 @@ impl ModelWriter<'_> {
         // runs over the last axis because ONNX Runtime's softmax over any other axis transposes
         // internally: over axis 1 it was 8% of the whole model at 320 (README "Export").
         let dfl = format!("{p}.dfl");
-        let bins_shape = self.g.const_i64(&format!("{dfl}.bins_shape"), &[4], &[0, 4, REG_MAX as i64, -1]);
-        let bins = self.g.node("Reshape", &format!("{dfl}.bins"), &[box_logits, bins_shape], vec![]);
-        let bins = self.g.node("Transpose", &format!("{dfl}.transpose"), &[bins], vec![Attr::Ints("perm", vec![0, 1, 3, 2])]);
-        let probs = self.g.node("Softmax", &format!("{dfl}.softmax"), &[bins], vec![Attr::Int("axis", 3)]);
-        let projection = self.g.weight(&format!("{dfl}.projection"), &[REG_MAX, 1], tensor_values(d.dfl.conv.weight.val()));
-        let expect = self.g.node("MatMul", &format!("{dfl}.expect"), &[probs, projection], vec![]);
-        let dist_shape = self.g.const_i64(&format!("{dfl}.dist_shape"), &[3], &[0, 4, -1]);
-        let dist = self.g.node("Reshape", &format!("{dfl}.dist"), &[expect, dist_shape], vec![]);
+        let bins_shape = self.g.const_i64(
+            &format!("{dfl}.bins_shape"),
+            &[4],
+            &[0, 4, REG_MAX as i64, -1],
+        );
+        let bins = self.g.node(
+            "Reshape",
+            &format!("{dfl}.bins"),
+            &[box_logits, bins_shape],
+            vec![],
+        );
+        let bins = self.g.node(
+            "Transpose",
+            &format!("{dfl}.transpose"),
+            &[bins],
+            vec![Attr::Ints("perm", vec![0, 1, 3, 2])],
+        );
+        let probs = self.g.node(
+            "Softmax",
+            &format!("{dfl}.softmax"),
+            &[bins],
+            vec![Attr::Int("axis", 3)],
+        );
+        let projection = self.g.weight(
+            &format!("{dfl}.projection"),
+            &[REG_MAX, 1],
+            tensor_values(d.dfl.conv.weight.val()),
+        );
+        let expect = self.g.node(
+            "MatMul",
+            &format!("{dfl}.expect"),
+            &[probs, projection],
+            vec![],
+        );
+        let dist_shape = self
+            .g
+            .const_i64(&format!("{dfl}.dist_shape"), &[3], &[0, 4, -1]);
+        let dist = self.g.node(
+            "Reshape",
+            &format!("{dfl}.dist"),
+            &[expect, dist_shape],
+            vec![],
+        );
 
         // dist2bbox with the anchor points of this input size, then the stride multiply.
         let shapes: Vec<[usize; 2]> = STRIDES.iter().map(|s| [hw[0] / s, hw[1] / s]).collect();
         let (points, strides) = anchor_values(&shapes);
         let a = points.len() / 2;
-        let points = self.g.constant(&format!("{p}.anchors"), &[1, 2, a], &points);
-        let strides = self.g.constant(&format!("{p}.strides"), &[1, 1, a], &strides);
+        let points = self
+            .g
+            .constant(&format!("{p}.anchors"), &[1, 2, a], &points);
+        let strides = self
+            .g
+            .constant(&format!("{p}.strides"), &[1, 1, a], &strides);
         let two = self.g.const_i64(&format!("{p}.lt_rb_sizes"), &[2], &[2, 2]);
-        let sides = self.g.node_multi("Split", &format!("{p}.lt_rb"), &[dist, two], 2, vec![Attr::Int("axis", 1)]);
-        let x1y1 = self.g.node("Sub", &format!("{p}.x1y1"), &[points.clone(), sides[0].clone()], vec![]);
-        let x2y2 = self.g.node("Add", &format!("{p}.x2y2"), &[points, sides[1].clone()], vec![]);
-        let sum = self.g.node("Add", &format!("{p}.corner_sum"), &[x1y1.clone(), x2y2.clone()], vec![]);
+        let sides = self.g.node_multi(
+            "Split",
+            &format!("{p}.lt_rb"),
+            &[dist, two],
+            2,
+            vec![Attr::Int("axis", 1)],
+        );
+        let x1y1 = self.g.node(
+            "Sub",
+            &format!("{p}.x1y1"),
+            &[points.clone(), sides[0].clone()],
+            vec![],
+        );
+        let x2y2 = self.g.node(
+            "Add",
+            &format!("{p}.x2y2"),
+            &[points, sides[1].clone()],
+            vec![],
+        );
+        let sum = self.g.node(
+            "Add",
+            &format!("{p}.corner_sum"),
+            &[x1y1.clone(), x2y2.clone()],
+            vec![],
+        );
         let half = self.g.constant(&format!("{p}.two"), &[], &[2.0]);
-        let centre = self.g.node("Div", &format!("{p}.centre"), &[sum, half], vec![]);
-        let size = self.g.node("Sub", &format!("{p}.size"), &[x2y2, x1y1], vec![]);
-        let xywh = self.g.node("Concat", &format!("{p}.xywh_grid"), &[centre, size], vec![Attr::Int("axis", 1)]);
-        let xywh = self.g.node("Mul", &format!("{p}.xywh"), &[xywh, strides], vec![]);
-        let scores = self.g.node("Sigmoid", &format!("{p}.scores"), &[cls_logits], vec![]);
-        self.g.node("Concat", &format!("{p}.output"), &[xywh, scores], vec![Attr::Int("axis", 1)])
+        let centre = self
+            .g
+            .node("Div", &format!("{p}.centre"), &[sum, half], vec![]);
+        let size = self
+            .g
+            .node("Sub", &format!("{p}.size"), &[x2y2, x1y1], vec![]);
+        let xywh = self.g.node(
+            "Concat",
+            &format!("{p}.xywh_grid"),
+            &[centre, size],
+            vec![Attr::Int("axis", 1)],
+        );
+        let xywh = self
+            .g
+            .node("Mul", &format!("{p}.xywh"), &[xywh, strides], vec![]);
+        let scores = self
+            .g
+            .node("Sigmoid", &format!("{p}.scores"), &[cls_logits], vec![]);
+        self.g.node(
+            "Concat",
+            &format!("{p}.output"),
+            &[xywh, scores],
+            vec![Attr::Int("axis", 1)],
+        )
     }
 }
 
-
 fn tensor_values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().convert::<f32>().try_to_vec::<f32>().expect("f32 after convert")
+    t.into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .expect("f32 after convert")
 }

@@ -57,7 +57,15 @@ pub struct ConvSpec {
 /// `act(BN_train(conv(x, weight)))` as one graph node, when the tensors live on `Autodiff<Flex>`
 /// (without gradient checkpointing) in `f32` and the convolution is ungrouped. Otherwise returns
 /// `None` and the caller takes the plain Burn path.
-pub fn conv_bn_act(x: &Tensor<4>, weight: &Tensor<4>, gamma: &Tensor<1>, beta: &Tensor<1>, spec: ConvSpec, epsilon: f64, act: Act) -> Option<ConvBnActOutput> {
+pub fn conv_bn_act(
+    x: &Tensor<4>,
+    weight: &Tensor<4>,
+    gamma: &Tensor<1>,
+    beta: &Tensor<1>,
+    spec: ConvSpec,
+    epsilon: f64,
+    act: Act,
+) -> Option<ConvBnActOutput> {
     let device = x.device();
     if x.dtype() != burn::tensor::DType::F32 || weight.dtype() != burn::tensor::DType::F32 {
         return None;
@@ -74,20 +82,48 @@ pub fn conv_bn_act(x: &Tensor<4>, weight: &Tensor<4>, gamma: &Tensor<1>, beta: &
 
     let x_in = contiguous(x.primitive().clone());
     let [_, _, h, w] = dims4(&x_in);
-    let geom = ConvGeom { c: c_in, h, w, k: kh, s: spec.stride, p: spec.padding };
+    let geom = ConvGeom {
+        c: c_in,
+        h,
+        w,
+        k: kh,
+        s: spec.stride,
+        p: spec.padding,
+    };
     let c_out = weight.primitive().layout().shape()[0];
     let y = conv_forward(&x_in, weight.primitive(), geom, c_out);
     let [n, _, ho, wo] = dims4(&y);
-    let shape = Nchw { n, c: c_out, hw: ho * wo };
+    let shape = Nchw {
+        n,
+        c: c_out,
+        hw: ho * wo,
+    };
     let y_s = slice(&y);
     let (mean, var) = kernels::channel_stats(y_s, shape);
-    let affine = Affine::new(mean.clone(), &var, to_vec(gamma.primitive()), to_vec(beta.primitive()), epsilon);
+    let affine = Affine::new(
+        mean.clone(),
+        &var,
+        to_vec(gamma.primitive()),
+        to_vec(beta.primitive()),
+        epsilon,
+    );
     let mut z = vec![0f32; y_s.len()];
     kernels::bn_act_forward(y_s, shape, &affine, act, &mut z);
     let z = FlexTensor::from_data(TensorData::new(z, [n, c_out, ho, wo]));
 
-    let state = State { x: x_in, weight: weight.primitive().clone(), y, affine, act, geom };
-    let out = match ConvBnActOp.prepare::<NoCheckpointing>([x.node(), weight.node(), gamma.node(), beta.node()]).compute_bound().stateful() {
+    let state = State {
+        x: x_in,
+        weight: weight.primitive().clone(),
+        y,
+        affine,
+        act,
+        geom,
+    };
+    let out = match ConvBnActOp
+        .prepare::<NoCheckpointing>([x.node(), weight.node(), gamma.node(), beta.node()])
+        .compute_bound()
+        .stateful()
+    {
         OpsKind::Tracked(prep) => prep.finish(state, z),
         OpsKind::UnTracked(prep) => prep.finish(z),
     };
@@ -119,16 +155,27 @@ impl Backward<Flex, 4> for ConvBnActOp {
         let dz = contiguous(grads.consume::<Flex>(&ops.node));
         let s = ops.state;
         let [n, c_out, ho, wo] = dims4(&s.y);
-        let shape = Nchw { n, c: c_out, hw: ho * wo };
+        let shape = Nchw {
+            n,
+            c: c_out,
+            hw: ho * wo,
+        };
         let mut dy = vec![0f32; shape.n * shape.c * shape.hw];
-        let (dgamma, dbeta) = kernels::bn_act_backward(slice(&s.y), slice(&dz), shape, &s.affine, s.act, &mut dy);
+        let (dgamma, dbeta) =
+            kernels::bn_act_backward(slice(&s.y), slice(&dz), shape, &s.affine, s.act, &mut dy);
         drop(dz);
         let dy = FlexTensor::from_data(TensorData::new(dy, [n, c_out, ho, wo]));
         if let Some(node) = node_gamma {
-            grads.register::<Flex>(node.id, FlexTensor::from_data(TensorData::new(dgamma, [c_out])));
+            grads.register::<Flex>(
+                node.id,
+                FlexTensor::from_data(TensorData::new(dgamma, [c_out])),
+            );
         }
         if let Some(node) = node_beta {
-            grads.register::<Flex>(node.id, FlexTensor::from_data(TensorData::new(dbeta, [c_out])));
+            grads.register::<Flex>(
+                node.id,
+                FlexTensor::from_data(TensorData::new(dbeta, [c_out])),
+            );
         }
         if let Some(node) = node_w {
             grads.register::<Flex>(node.id, weight_grad(&s.x, &dy, s.geom, c_out));
@@ -163,19 +210,51 @@ pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -
         let dyb = &dys[b * c_out * hwo..][..c_out * hwo];
         if one_by_one {
             // rhs = Xᵀ: element (p, c) at c·HW + p.
-            gemm_into(&mut dw, ckk, dyb, 1, hwo, xb, hwo, 1, c_out, ckk, hwo, false, parallelism);
+            gemm_into(
+                &mut dw,
+                ckk,
+                dyb,
+                1,
+                hwo,
+                xb,
+                hwo,
+                1,
+                c_out,
+                ckk,
+                hwo,
+                false,
+                parallelism,
+            );
         } else {
             let mut cols = vec![0f32; ckk * band * wo];
             for oy0 in (0..ho).step_by(band) {
                 let t = band.min(ho - oy0) * wo;
                 kernels::im2col_rows(xb, g, oy0, band.min(ho - oy0), &mut cols[..ckk * t]);
                 // rhs = colsᵀ: element (p, r) at r·t + p.
-                gemm_into(&mut dw, ckk, &dyb[oy0 * wo..], 1, hwo, &cols, t, 1, c_out, ckk, t, oy0 > 0, parallelism);
+                gemm_into(
+                    &mut dw,
+                    ckk,
+                    &dyb[oy0 * wo..],
+                    1,
+                    hwo,
+                    &cols,
+                    t,
+                    1,
+                    c_out,
+                    ckk,
+                    t,
+                    oy0 > 0,
+                    parallelism,
+                );
             }
         }
         dw
     };
-    let partial: Vec<Vec<f32>> = if images_in_parallel { (0..n).into_par_iter().map(per_image).collect() } else { (0..n).map(per_image).collect() };
+    let partial: Vec<Vec<f32>> = if images_in_parallel {
+        (0..n).into_par_iter().map(per_image).collect()
+    } else {
+        (0..n).map(per_image).collect()
+    };
     let mut dw = vec![0f32; c_out * ckk];
     for p in &partial {
         for (d, v) in dw.iter_mut().zip(p) {
@@ -203,7 +282,21 @@ pub fn conv_forward(x: &FlexTensor, weight: &FlexTensor, g: ConvGeom, c_out: usi
     let per_image = |(b, yb): (usize, &mut [f32])| {
         let xb = &xs[b * x_len..][..x_len];
         if one_by_one {
-            gemm_into(yb, hwo, ws, 1, ckk, xb, 1, hwo, c_out, hwo, ckk, false, parallelism);
+            gemm_into(
+                yb,
+                hwo,
+                ws,
+                1,
+                ckk,
+                xb,
+                1,
+                hwo,
+                c_out,
+                hwo,
+                ckk,
+                false,
+                parallelism,
+            );
             return;
         }
         let mut cols = vec![0f32; ckk * band * wo];
@@ -211,11 +304,27 @@ pub fn conv_forward(x: &FlexTensor, weight: &FlexTensor, g: ConvGeom, c_out: usi
             let rows = band.min(ho - oy0);
             let t = rows * wo;
             kernels::im2col_rows(xb, g, oy0, rows, &mut cols[..ckk * t]);
-            gemm_into(&mut yb[oy0 * wo..], hwo, ws, 1, ckk, &cols[..ckk * t], 1, t, c_out, t, ckk, false, parallelism);
+            gemm_into(
+                &mut yb[oy0 * wo..],
+                hwo,
+                ws,
+                1,
+                ckk,
+                &cols[..ckk * t],
+                1,
+                t,
+                c_out,
+                t,
+                ckk,
+                false,
+                parallelism,
+            );
         }
     };
     if images_in_parallel {
-        y.par_chunks_mut(c_out * hwo).enumerate().for_each(per_image);
+        y.par_chunks_mut(c_out * hwo)
+            .enumerate()
+            .for_each(per_image);
     } else {
         y.chunks_mut(c_out * hwo).enumerate().for_each(per_image);
     }
@@ -227,11 +336,21 @@ pub fn conv_forward(x: &FlexTensor, weight: &FlexTensor, g: ConvGeom, c_out: usi
 /// time, `dcols_band = Wᵀ · dY_band` into a cache-sized buffer, then scatter-added onto the
 /// image's input gradient. Replaces Flex's transposed convolution (whose scatter is a scalar
 /// generic loop).
-pub fn input_grad(weight: &FlexTensor, dy: &FlexTensor, g: ConvGeom, n: usize, c_out: usize) -> FlexTensor {
+pub fn input_grad(
+    weight: &FlexTensor,
+    dy: &FlexTensor,
+    g: ConvGeom,
+    n: usize,
+    c_out: usize,
+) -> FlexTensor {
     let (ho, wo) = g.out_hw();
     let (hwo, ckk) = (ho * wo, g.c * g.k * g.k);
     if g.is_pointwise() {
-        let wt = Flex::float_swap_dims(Flex::float_reshape(weight.clone(), [1, c_out, ckk].into()), 1, 2);
+        let wt = Flex::float_swap_dims(
+            Flex::float_reshape(weight.clone(), [1, c_out, ckk].into()),
+            1,
+            2,
+        );
         let dy = Flex::float_reshape(dy.clone(), [n, c_out, hwo].into());
         return Flex::float_reshape(Flex::float_matmul(wt, dy), [n, g.c, g.h, g.w].into());
     }
@@ -250,7 +369,21 @@ pub fn input_grad(weight: &FlexTensor, dy: &FlexTensor, g: ConvGeom, n: usize, c
             let t = rows * wo;
             // dst [ckk × t] row-major; lhs = Wᵀ: element (r, o) at o·ckk + r; rhs = dY band:
             // element (o, p) at o·HW' + oy0·W' + p.
-            gemm_into(&mut cols[..ckk * t], t, ws, ckk, 1, &dyb[oy0 * wo..], 1, hwo, ckk, t, c_out, false, parallelism);
+            gemm_into(
+                &mut cols[..ckk * t],
+                t,
+                ws,
+                ckk,
+                1,
+                &dyb[oy0 * wo..],
+                1,
+                hwo,
+                ckk,
+                t,
+                c_out,
+                false,
+                parallelism,
+            );
             kernels::col2im_rows(&cols[..ckk * t], g, oy0, rows, dxb);
         }
     };
@@ -267,32 +400,74 @@ pub fn input_grad(weight: &FlexTensor, dy: &FlexTensor, g: ConvGeom, n: usize, c
 /// itself multi-threaded.
 fn image_parallelism(n: usize) -> (bool, gemm::Parallelism) {
     let images_in_parallel = n >= rayon::current_num_threads();
-    (images_in_parallel, if images_in_parallel { gemm::Parallelism::None } else { gemm::Parallelism::Rayon(0) })
+    (
+        images_in_parallel,
+        if images_in_parallel {
+            gemm::Parallelism::None
+        } else {
+            gemm::Parallelism::Rayon(0)
+        },
+    )
 }
 
 /// `dst[m×n] = lhs[m×k] · rhs[k×n]` (`+=` when `add`), `dst` rows `dst_rs` apart (unit column
 /// stride), general strides for the operands (`*_cs` along columns, `*_rs` along rows).
 #[allow(clippy::too_many_arguments)]
-fn gemm_into(dst: &mut [f32], dst_rs: usize, lhs: &[f32], lhs_cs: usize, lhs_rs: usize, rhs: &[f32], rhs_cs: usize, rhs_rs: usize, m: usize, n: usize, k: usize, add: bool, parallelism: gemm::Parallelism) {
-    let reach = |cs: usize, rs: usize, rows: usize, cols: usize| (rows - 1) * rs + (cols - 1) * cs + 1;
-    assert!(dst.len() >= reach(1, dst_rs, m, n) && lhs.len() >= reach(lhs_cs, lhs_rs, m, k) && rhs.len() >= reach(rhs_cs, rhs_rs, k, n), "gemm_into: operand too short");
+fn gemm_into(
+    dst: &mut [f32],
+    dst_rs: usize,
+    lhs: &[f32],
+    lhs_cs: usize,
+    lhs_rs: usize,
+    rhs: &[f32],
+    rhs_cs: usize,
+    rhs_rs: usize,
+    m: usize,
+    n: usize,
+    k: usize,
+    add: bool,
+    parallelism: gemm::Parallelism,
+) {
+    let reach =
+        |cs: usize, rs: usize, rows: usize, cols: usize| (rows - 1) * rs + (cols - 1) * cs + 1;
+    assert!(
+        dst.len() >= reach(1, dst_rs, m, n)
+            && lhs.len() >= reach(lhs_cs, lhs_rs, m, k)
+            && rhs.len() >= reach(rhs_cs, rhs_rs, k, n),
+        "gemm_into: operand too short"
+    );
     // SAFETY: the bounds above cover every element the strides reach; `dst` is a separate buffer.
     unsafe {
         gemm::gemm(
-            m, n, k,
-            dst.as_mut_ptr(), 1, dst_rs as isize,
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            dst_rs as isize,
             add,
-            lhs.as_ptr(), lhs_cs as isize, lhs_rs as isize,
-            rhs.as_ptr(), rhs_cs as isize, rhs_rs as isize,
-            1.0, 1.0,
-            false, false, false,
+            lhs.as_ptr(),
+            lhs_cs as isize,
+            lhs_rs as isize,
+            rhs.as_ptr(),
+            rhs_cs as isize,
+            rhs_rs as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
             parallelism,
         );
     }
 }
 
 pub(crate) fn contiguous(t: FlexTensor) -> FlexTensor {
-    if t.as_slice::<f32>().is_some() { t } else { t.to_contiguous() }
+    if t.as_slice::<f32>().is_some() {
+        t
+    } else {
+        t.to_contiguous()
+    }
 }
 
 pub(crate) fn slice(t: &FlexTensor) -> &[f32] {
@@ -300,7 +475,10 @@ pub(crate) fn slice(t: &FlexTensor) -> &[f32] {
 }
 
 fn to_vec(t: &FlexTensor) -> Vec<f32> {
-    contiguous(t.clone()).as_slice::<f32>().expect("contiguous f32 tensor").to_vec()
+    contiguous(t.clone())
+        .as_slice::<f32>()
+        .expect("contiguous f32 tensor")
+        .to_vec()
 }
 
 pub(crate) fn dims4(t: &FlexTensor) -> [usize; 4] {

@@ -36,7 +36,9 @@ pub fn exp(x: f32) -> f32 {
     let p = 1.0
         + r * (1.0
             + r * (0.5
-                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+                + r * (1.0 / 6.0
+                    + r * (1.0 / 24.0
+                        + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
     p * f32::from_bits(((k_bits + 127) << 23) as u32)
 }
 
@@ -150,7 +152,11 @@ pub fn channel_stats(y: &[f32], shape: Nchw) -> (Vec<f32>, Vec<f32>) {
         .map(|ch| {
             let mean = shape.runs(y, ch).map(stats_sum).sum::<f64>() / m;
             let mean32 = mean as f32;
-            let var = shape.runs(y, ch).map(|r| stats_sq_dev(r, mean32)).sum::<f64>() / m;
+            let var = shape
+                .runs(y, ch)
+                .map(|r| stats_sq_dev(r, mean32))
+                .sum::<f64>()
+                / m;
             (mean32, var as f32)
         })
         .collect();
@@ -191,8 +197,16 @@ pub struct Affine {
 impl Affine {
     /// From the batch statistics and the BatchNorm parameters.
     pub fn new(mean: Vec<f32>, var: &[f32], gamma: Vec<f32>, beta: Vec<f32>, eps: f64) -> Self {
-        let inv_std = var.iter().map(|&v| (1.0 / (v as f64 + eps).sqrt()) as f32).collect();
-        Affine { inv_std, mean, gamma, beta }
+        let inv_std = var
+            .iter()
+            .map(|&v| (1.0 / (v as f64 + eps).sqrt()) as f32)
+            .collect();
+        Affine {
+            inv_std,
+            mean,
+            gamma,
+            beta,
+        }
     }
 }
 
@@ -214,10 +228,21 @@ multiversion! {
 pub fn bn_act_forward(y: &[f32], shape: Nchw, affine: &Affine, act: Act, out: &mut [f32]) {
     let hw = shape.hw;
     // Work items are (image, channel) runs, each a contiguous `hw` block, in NCHW order.
-    out.par_chunks_mut(hw).zip(y.par_chunks(hw)).enumerate().for_each(|(i, (o, yr))| {
-        let ch = i % shape.c;
-        bn_act_run(yr, o, affine.mean[ch], affine.inv_std[ch], affine.gamma[ch], affine.beta[ch], act == Act::Silu);
-    });
+    out.par_chunks_mut(hw)
+        .zip(y.par_chunks(hw))
+        .enumerate()
+        .for_each(|(i, (o, yr))| {
+            let ch = i % shape.c;
+            bn_act_run(
+                yr,
+                o,
+                affine.mean[ch],
+                affine.inv_std[ch],
+                affine.gamma[ch],
+                affine.beta[ch],
+                act == Act::Silu,
+            );
+        });
 }
 
 multiversion! {
@@ -247,16 +272,39 @@ multiversion! {
 /// dβ  = Σ g,  dγ = Σ g·x̂
 /// dy  = γ·inv_std · (g − mean(g) − x̂ · mean(g·x̂))
 /// ```
-pub fn bn_act_backward(y: &[f32], dz: &[f32], shape: Nchw, affine: &Affine, act: Act, dy: &mut [f32]) -> (Vec<f32>, Vec<f32>) {
+pub fn bn_act_backward(
+    y: &[f32],
+    dz: &[f32],
+    shape: Nchw,
+    affine: &Affine,
+    act: Act,
+    dy: &mut [f32],
+) -> (Vec<f32>, Vec<f32>) {
     let hw = shape.hw;
     let c = shape.c;
     // Pass 1 (parallel over runs): g = dz · act'(b).
     match act {
-        Act::Silu => dy.par_chunks_mut(hw).zip(y.par_chunks(hw)).zip(dz.par_chunks(hw)).enumerate().for_each(|(i, ((g, yr), dr))| {
-            let ch = i % c;
-            bn_act_grad_run(yr, dr, g, affine.mean[ch], affine.inv_std[ch], affine.gamma[ch], affine.beta[ch]);
-        }),
-        Act::Identity => dy.par_chunks_mut(hw).zip(dz.par_chunks(hw)).for_each(|(g, dr)| g.copy_from_slice(dr)),
+        Act::Silu => dy
+            .par_chunks_mut(hw)
+            .zip(y.par_chunks(hw))
+            .zip(dz.par_chunks(hw))
+            .enumerate()
+            .for_each(|(i, ((g, yr), dr))| {
+                let ch = i % c;
+                bn_act_grad_run(
+                    yr,
+                    dr,
+                    g,
+                    affine.mean[ch],
+                    affine.inv_std[ch],
+                    affine.gamma[ch],
+                    affine.beta[ch],
+                );
+            }),
+        Act::Identity => dy
+            .par_chunks_mut(hw)
+            .zip(dz.par_chunks(hw))
+            .for_each(|(g, dr)| g.copy_from_slice(dr)),
     }
     // Per-channel sums Σg and Σg·x̂ (parallel over channels, fixed order inside).
     let m = shape.per_channel() as f64;
@@ -278,12 +326,23 @@ pub fn bn_act_backward(y: &[f32], dz: &[f32], shape: Nchw, affine: &Affine, act:
         })
         .collect();
     // Pass 2: dy from g.
-    dy.par_chunks_mut(hw).zip(y.par_chunks(hw)).enumerate().for_each(|(i, (g, yr))| {
-        let ch = i % c;
-        let (sg, sgx) = sums[ch];
-        let k = affine.gamma[ch] * affine.inv_std[ch];
-        bn_dx_run(yr, g, affine.mean[ch], affine.inv_std[ch], k, (sg / m) as f32, (sgx / m) as f32);
-    });
+    dy.par_chunks_mut(hw)
+        .zip(y.par_chunks(hw))
+        .enumerate()
+        .for_each(|(i, (g, yr))| {
+            let ch = i % c;
+            let (sg, sgx) = sums[ch];
+            let k = affine.gamma[ch] * affine.inv_std[ch];
+            bn_dx_run(
+                yr,
+                g,
+                affine.mean[ch],
+                affine.inv_std[ch],
+                k,
+                (sg / m) as f32,
+                (sgx / m) as f32,
+            );
+        });
     let dgamma = sums.iter().map(|s| s.1 as f32).collect();
     let dbeta = sums.iter().map(|s| s.0 as f32).collect();
     (dgamma, dbeta)
@@ -325,7 +384,10 @@ pub struct ConvGeom {
 impl ConvGeom {
     /// Output height and width.
     pub fn out_hw(&self) -> (usize, usize) {
-        ((self.h + 2 * self.p - self.k) / self.s + 1, (self.w + 2 * self.p - self.k) / self.s + 1)
+        (
+            (self.h + 2 * self.p - self.k) / self.s + 1,
+            (self.w + 2 * self.p - self.k) / self.s + 1,
+        )
     }
 
     /// A 1×1 stride-1 unpadded conv, whose input already is its column matrix (no im2col).
@@ -369,7 +431,15 @@ fn for_each_segment(g: ConvGeom, oy0: usize, rows: usize, mut f: impl FnMut(Segm
                 for r in 0..rows {
                     let iy = ((oy0 + r) * g.s + ky) as isize - g.p as isize;
                     let iy = (iy >= 0 && iy < g.h as isize).then_some(iy as usize);
-                    f(Segment { tap: (ci * g.k + ky) * g.k + kx, ci, r, iy, lo, hi, first });
+                    f(Segment {
+                        tap: (ci * g.k + ky) * g.k + kx,
+                        ci,
+                        r,
+                        iy,
+                        lo,
+                        hi,
+                        first,
+                    });
                 }
             }
         }
@@ -396,7 +466,10 @@ pub fn im2col_rows(x: &[f32], g: ConvGeom, oy0: usize, rows: usize, cols: &mut [
         if g.s == 1 {
             d[sg.lo..sg.hi].copy_from_slice(&src[sg.first..][..sg.hi - sg.lo]);
         } else {
-            for (v, &x) in d[sg.lo..sg.hi].iter_mut().zip(src[sg.first..].iter().step_by(g.s)) {
+            for (v, &x) in d[sg.lo..sg.hi]
+                .iter_mut()
+                .zip(src[sg.first..].iter().step_by(g.s))
+            {
                 *v = x;
             }
         }
@@ -409,7 +482,9 @@ pub fn col2im_rows(cols: &[f32], g: ConvGeom, oy0: usize, rows: usize, dx: &mut 
     let (_, wo) = g.out_hw();
     let t = rows * wo;
     for_each_segment(g, oy0, rows, |sg| {
-        let Some(iy) = sg.iy.filter(|_| sg.lo < sg.hi) else { return };
+        let Some(iy) = sg.iy.filter(|_| sg.lo < sg.hi) else {
+            return;
+        };
         let src = &cols[sg.tap * t + sg.r * wo..][sg.lo..sg.hi];
         let dst = &mut dx[(sg.ci * g.h + iy) * g.w..][..g.w];
         if g.s == 1 {
@@ -451,7 +526,10 @@ mod tests {
             x += 0.0137;
         }
         assert!(worst < 4e-7, "worst relative error {worst}");
-        assert!(exp(-1000.0) > 0.0 && exp(1000.0).is_finite(), "clamped at both ends");
+        assert!(
+            exp(-1000.0) > 0.0 && exp(1000.0).is_finite(),
+            "clamped at both ends"
+        );
     }
 
     #[test]
@@ -460,32 +538,73 @@ mod tests {
             let x = i as f32 * 0.01;
             let s = 1.0 / (1.0 + (-(x as f64)).exp());
             let want = x as f64 * s;
-            assert!((silu(x) as f64 - want).abs() <= 1e-6 * want.abs().max(1e-3), "silu({x})");
+            assert!(
+                (silu(x) as f64 - want).abs() <= 1e-6 * want.abs().max(1e-3),
+                "silu({x})"
+            );
             let want_g = s * (1.0 + x as f64 * (1.0 - s));
             assert!((silu_grad(x) as f64 - want_g).abs() <= 1e-6, "silu'({x})");
         }
         let xs: Vec<f32> = (0..1000).map(|i| (i as f32 - 500.0) * 0.03).collect();
         let mut out = vec![0.0; xs.len()];
         silu_slice(&xs, &mut out);
-        assert!(xs.iter().zip(&out).all(|(&x, &o)| o == silu(x)), "slice form equals scalar form bit for bit");
+        assert!(
+            xs.iter().zip(&out).all(|(&x, &o)| o == silu(x)),
+            "slice form equals scalar form bit for bit"
+        );
     }
 
     #[test]
     fn col2im_is_the_adjoint_of_im2col_band_by_band() {
         // <im2col(x), c> = <x, col2im(c)> for any x and c, whatever the band split.
-        for g in [ConvGeom { c: 2, h: 5, w: 4, k: 3, s: 2, p: 1 }, ConvGeom { c: 3, h: 6, w: 5, k: 3, s: 1, p: 1 }, ConvGeom { c: 2, h: 4, w: 4, k: 1, s: 1, p: 0 }] {
+        for g in [
+            ConvGeom {
+                c: 2,
+                h: 5,
+                w: 4,
+                k: 3,
+                s: 2,
+                p: 1,
+            },
+            ConvGeom {
+                c: 3,
+                h: 6,
+                w: 5,
+                k: 3,
+                s: 1,
+                p: 1,
+            },
+            ConvGeom {
+                c: 2,
+                h: 4,
+                w: 4,
+                k: 1,
+                s: 1,
+                p: 0,
+            },
+        ] {
             let (ho, wo) = g.out_hw();
             let ckk = g.c * g.k * g.k;
-            let x: Vec<f32> = (0..g.c * g.h * g.w).map(|i| ((i * 37) % 11) as f32 - 5.0).collect();
-            let c: Vec<f32> = (0..ckk * ho * wo).map(|i| ((i * 53) % 13) as f32 - 6.0).collect();
+            let x: Vec<f32> = (0..g.c * g.h * g.w)
+                .map(|i| ((i * 37) % 11) as f32 - 5.0)
+                .collect();
+            let c: Vec<f32> = (0..ckk * ho * wo)
+                .map(|i| ((i * 53) % 13) as f32 - 6.0)
+                .collect();
             for band in [1, 2, ho] {
                 let (mut lhs, mut back) = (0f64, vec![0f32; x.len()]);
                 for oy0 in (0..ho).step_by(band) {
                     let rows = band.min(ho - oy0);
                     let mut cols = vec![f32::NAN; ckk * rows * wo];
                     im2col_rows(&x, g, oy0, rows, &mut cols);
-                    let c_band: Vec<f32> = (0..ckk).flat_map(|r| c[r * ho * wo + oy0 * wo..][..rows * wo].to_vec()).collect();
-                    lhs += cols.iter().zip(&c_band).map(|(a, b)| (a * b) as f64).sum::<f64>();
+                    let c_band: Vec<f32> = (0..ckk)
+                        .flat_map(|r| c[r * ho * wo + oy0 * wo..][..rows * wo].to_vec())
+                        .collect();
+                    lhs += cols
+                        .iter()
+                        .zip(&c_band)
+                        .map(|(a, b)| (a * b) as f64)
+                        .sum::<f64>();
                     col2im_rows(&c_band, g, oy0, rows, &mut back);
                 }
                 let rhs: f64 = x.iter().zip(&back).map(|(a, b)| (a * b) as f64).sum();
@@ -497,19 +616,59 @@ mod tests {
     #[test]
     fn channel_stats_are_mean_and_biased_variance() {
         let shape = Nchw { n: 2, c: 3, hw: 37 };
-        let y: Vec<f32> = (0..2 * 3 * 37).map(|i| ((i * 7919) % 101) as f32 * 0.1 - 3.0).collect();
+        let y: Vec<f32> = (0..2 * 3 * 37)
+            .map(|i| ((i * 7919) % 101) as f32 * 0.1 - 3.0)
+            .collect();
         let (mean, var) = channel_stats(&y, shape);
         for ch in 0..3 {
-            let vals: Vec<f64> = (0..2).flat_map(|b| y[(b * 3 + ch) * 37..][..37].iter().map(|&v| v as f64)).collect();
+            let vals: Vec<f64> = (0..2)
+                .flat_map(|b| y[(b * 3 + ch) * 37..][..37].iter().map(|&v| v as f64))
+                .collect();
             let m = vals.iter().sum::<f64>() / vals.len() as f64;
             let v = vals.iter().map(|x| (x - m).powi(2)).sum::<f64>() / vals.len() as f64;
-            assert!((mean[ch] as f64 - m).abs() < 1e-5 && rel(var[ch] as f64, v) < 1e-5, "channel {ch}");
+            assert!(
+                (mean[ch] as f64 - m).abs() < 1e-5 && rel(var[ch] as f64, v) < 1e-5,
+                "channel {ch}"
+            );
         }
     }
 
     #[test]
     fn im2col_gathers_padded_strided_patches() {
-        for g in [ConvGeom { c: 2, h: 5, w: 4, k: 3, s: 2, p: 1 }, ConvGeom { c: 2, h: 5, w: 4, k: 3, s: 1, p: 1 }, ConvGeom { c: 2, h: 6, w: 7, k: 3, s: 2, p: 1 }, ConvGeom { c: 2, h: 3, w: 3, k: 1, s: 1, p: 0 }] {
+        for g in [
+            ConvGeom {
+                c: 2,
+                h: 5,
+                w: 4,
+                k: 3,
+                s: 2,
+                p: 1,
+            },
+            ConvGeom {
+                c: 2,
+                h: 5,
+                w: 4,
+                k: 3,
+                s: 1,
+                p: 1,
+            },
+            ConvGeom {
+                c: 2,
+                h: 6,
+                w: 7,
+                k: 3,
+                s: 2,
+                p: 1,
+            },
+            ConvGeom {
+                c: 2,
+                h: 3,
+                w: 3,
+                k: 1,
+                s: 1,
+                p: 0,
+            },
+        ] {
             check_im2col(g);
         }
     }
@@ -524,10 +683,22 @@ mod tests {
                 for kx in 0..g.k {
                     for oy in 0..ho {
                         for ox in 0..wo {
-                            let (iy, ix) = ((oy * g.s + ky) as isize - g.p as isize, (ox * g.s + kx) as isize - g.p as isize);
-                            let inside = (0..g.h as isize).contains(&iy) && (0..g.w as isize).contains(&ix);
-                            let want = if inside { x[ci * g.h * g.w + iy as usize * g.w + ix as usize] } else { 0.0 };
-                            assert_eq!(cols[((ci * g.k + ky) * g.k + kx) * ho * wo + oy * wo + ox], want, "{g:?} c{ci} k{ky}{kx} o{oy},{ox}");
+                            let (iy, ix) = (
+                                (oy * g.s + ky) as isize - g.p as isize,
+                                (ox * g.s + kx) as isize - g.p as isize,
+                            );
+                            let inside =
+                                (0..g.h as isize).contains(&iy) && (0..g.w as isize).contains(&ix);
+                            let want = if inside {
+                                x[ci * g.h * g.w + iy as usize * g.w + ix as usize]
+                            } else {
+                                0.0
+                            };
+                            assert_eq!(
+                                cols[((ci * g.k + ky) * g.k + kx) * ho * wo + oy * wo + ox],
+                                want,
+                                "{g:?} c{ci} k{ky}{kx} o{oy},{ox}"
+                            );
                         }
                     }
                 }

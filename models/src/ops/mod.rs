@@ -36,7 +36,9 @@ pub fn enabled() -> bool {
     match STATE.load(Ordering::Relaxed) {
         1 => true,
         2 => false,
-        _ => *FROM_ENV.get_or_init(|| std::env::var("GAZEGATE_PLAIN_OPS").map_or(true, |v| v == "0")),
+        _ => {
+            *FROM_ENV.get_or_init(|| std::env::var("GAZEGATE_PLAIN_OPS").map_or(true, |v| v == "0"))
+        }
     }
 }
 
@@ -64,8 +66,15 @@ mod tests {
         let w: Vec<f32> = want.into_data().try_to_vec().expect("f32");
         assert_eq!(g.len(), w.len(), "{name}: length");
         let scale = w.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-6);
-        let worst = g.iter().zip(&w).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
-        assert!(worst <= 1e-4 * scale, "{name}: max |diff| {worst} vs scale {scale}");
+        let worst = g
+            .iter()
+            .zip(&w)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0f32, f32::max);
+        assert!(
+            worst <= 1e-4 * scale,
+            "{name}: max |diff| {worst} vs scale {scale}"
+        );
     }
 
     fn as4(t: Tensor<1>) -> Tensor<4> {
@@ -75,7 +84,15 @@ mod tests {
 
     /// Runs `act(BN(conv(x)))` both ways with the same weights and a loss that weighs every
     /// output differently, then compares outputs, batch statistics and the gradients of x, W, γ, β.
-    fn check_block(c_in: usize, c_out: usize, k: usize, s: usize, hw: [usize; 2], act: Act, strided_input: bool) {
+    fn check_block(
+        c_in: usize,
+        c_out: usize,
+        k: usize,
+        s: usize,
+        hw: [usize; 2],
+        act: Act,
+        strided_input: bool,
+    ) {
         let device = Device::flex().autodiff();
         let p = k / 2;
         let conv = Conv2dConfig::new([c_in, c_out], [k, k])
@@ -84,31 +101,76 @@ mod tests {
             .with_bias(false)
             .init(&device);
         let mut bn = BatchNormConfig::new(c_out).with_epsilon(1e-3).init(&device);
-        bn.gamma = Param::from_tensor(Tensor::random([c_out], Distribution::Uniform(0.5, 1.5), &device));
-        bn.beta = Param::from_tensor(Tensor::random([c_out], Distribution::Uniform(-0.5, 0.5), &device));
-        let base = Tensor::<4>::random([3, if strided_input { 2 * c_in } else { c_in }, hw[0], hw[1]], Distribution::Normal(0.0, 1.0), &device);
+        bn.gamma = Param::from_tensor(Tensor::random(
+            [c_out],
+            Distribution::Uniform(0.5, 1.5),
+            &device,
+        ));
+        bn.beta = Param::from_tensor(Tensor::random(
+            [c_out],
+            Distribution::Uniform(-0.5, 0.5),
+            &device,
+        ));
+        let base = Tensor::<4>::random(
+            [3, if strided_input { 2 * c_in } else { c_in }, hw[0], hw[1]],
+            Distribution::Normal(0.0, 1.0),
+            &device,
+        );
         let x_full = base.require_grad();
         // A channel slice of a bigger map is a non-contiguous view, as after `chunk`.
         // Each path gets its own view, so the two graphs share only leaves.
-        let view = || if strided_input { x_full.clone().narrow(1, c_in, c_in) } else { x_full.clone() };
+        let view = || {
+            if strided_input {
+                x_full.clone().narrow(1, c_in, c_in)
+            } else {
+                x_full.clone()
+            }
+        };
 
-        let fast = conv_bn_act(&view(), &conv.weight.val(), &bn.gamma.val(), &bn.beta.val(), ConvSpec { stride: s, padding: p }, 1e-3, act).expect("fast path applies on Autodiff<Flex>");
+        let fast = conv_bn_act(
+            &view(),
+            &conv.weight.val(),
+            &bn.gamma.val(),
+            &bn.beta.val(),
+            ConvSpec {
+                stride: s,
+                padding: p,
+            },
+            1e-3,
+            act,
+        )
+        .expect("fast path applies on Autodiff<Flex>");
         let out_dims = fast.output.dims();
         let wts = Tensor::<4>::random(out_dims, Distribution::Uniform(-1.0, 1.0), &device);
 
         let y = conv.forward(view());
-        let plain_bn = burn::tensor::module::batch_norm_train(y, bn.gamma.val(), bn.beta.val(), 1e-3);
+        let plain_bn =
+            burn::tensor::module::batch_norm_train(y, bn.gamma.val(), bn.beta.val(), 1e-3);
         let plain = match act {
             Act::Silu => activation::silu(plain_bn.output),
             Act::Identity => plain_bn.output,
         };
         close("mean", as4(fast.mean.clone()), as4(plain_bn.mean.detach()));
-        close("variance", as4(fast.variance.clone()), as4(plain_bn.variance.detach()));
+        close(
+            "variance",
+            as4(fast.variance.clone()),
+            as4(plain_bn.variance.detach()),
+        );
 
         let g_fast = (fast.output.clone() * wts.clone()).sum().backward();
-        let fast_grads = (x_full.grad(&g_fast).unwrap(), conv.weight.val().grad(&g_fast).unwrap(), bn.gamma.val().grad(&g_fast).unwrap(), bn.beta.val().grad(&g_fast).unwrap());
+        let fast_grads = (
+            x_full.grad(&g_fast).unwrap(),
+            conv.weight.val().grad(&g_fast).unwrap(),
+            bn.gamma.val().grad(&g_fast).unwrap(),
+            bn.beta.val().grad(&g_fast).unwrap(),
+        );
         let g_plain = (plain.clone() * wts).sum().backward();
-        let plain_grads = (x_full.grad(&g_plain).unwrap(), conv.weight.val().grad(&g_plain).unwrap(), bn.gamma.val().grad(&g_plain).unwrap(), bn.beta.val().grad(&g_plain).unwrap());
+        let plain_grads = (
+            x_full.grad(&g_plain).unwrap(),
+            conv.weight.val().grad(&g_plain).unwrap(),
+            bn.gamma.val().grad(&g_plain).unwrap(),
+            bn.beta.val().grad(&g_plain).unwrap(),
+        );
 
         close("output", fast.output.detach(), plain.detach());
         close("dx", fast_grads.0, plain_grads.0);
@@ -140,7 +202,8 @@ mod tests {
     #[test]
     fn silu_matches_burn_forward_and_gradient() {
         let device = Device::flex().autodiff();
-        let x = (Tensor::<4>::random([2, 3, 7, 9], Distribution::Normal(0.0, 3.0), &device)).require_grad();
+        let x = (Tensor::<4>::random([2, 3, 7, 9], Distribution::Normal(0.0, 3.0), &device))
+            .require_grad();
         let wts = Tensor::<4>::random([2, 3, 7, 9], Distribution::Uniform(-1.0, 1.0), &device);
         let fast = silu(&x).expect("fast path applies on Autodiff<Flex>");
         let plain = activation::silu(x.clone());
@@ -155,7 +218,8 @@ mod tests {
         use burn::tensor::module::avg_pool2d;
         use burn::tensor::ops::AvgPoolOptions;
         let device = Device::flex().autodiff();
-        let x = Tensor::<4>::random([2, 3, 7, 10], Distribution::Normal(0.0, 1.0), &device).require_grad();
+        let x = Tensor::<4>::random([2, 3, 7, 10], Distribution::Normal(0.0, 1.0), &device)
+            .require_grad();
         let wts = Tensor::<4>::random([2, 3, 6, 9], Distribution::Uniform(-1.0, 1.0), &device);
         let fast = avg_pool_2x2_s1(&x).expect("fast path applies on Autodiff<Flex>");
         let plain = avg_pool2d(x.clone(), AvgPoolOptions::new([2, 2]).with_stride([1, 1]));
@@ -172,6 +236,20 @@ mod tests {
         assert!(silu(&x).is_none(), "no autodiff graph: Burn's own op");
         let w = Tensor::<4>::ones([3, 2, 1, 1], &device);
         let g = Tensor::<1>::ones([3], &device);
-        assert!(conv_bn_act(&x, &w, &g, &g, ConvSpec { stride: 1, padding: 0 }, 1e-3, Act::Silu).is_none());
+        assert!(
+            conv_bn_act(
+                &x,
+                &w,
+                &g,
+                &g,
+                ConvSpec {
+                    stride: 1,
+                    padding: 0
+                },
+                1e-3,
+                Act::Silu
+            )
+            .is_none()
+        );
     }
 }

@@ -32,9 +32,15 @@ pub fn silu<const D: usize>(x: &Tensor<D>) -> Option<Tensor<D>> {
     let shape = input.layout().shape().clone();
     let xs = slice(&input);
     let mut z = vec![0f32; xs.len()];
-    z.par_chunks_mut(CHUNK).zip(xs.par_chunks(CHUNK)).for_each(|(o, i)| kernels::silu_slice(i, o));
+    z.par_chunks_mut(CHUNK)
+        .zip(xs.par_chunks(CHUNK))
+        .for_each(|(o, i)| kernels::silu_slice(i, o));
     let z = FlexTensor::from_data(TensorData::new(z, shape));
-    let out = match SiluOp.prepare::<NoCheckpointing>([x.node()]).compute_bound().stateful() {
+    let out = match SiluOp
+        .prepare::<NoCheckpointing>([x.node()])
+        .compute_bound()
+        .stateful()
+    {
         OpsKind::Tracked(prep) => prep.finish(input, z),
         OpsKind::UnTracked(prep) => prep.finish(z),
     };
@@ -47,14 +53,25 @@ struct SiluOp;
 impl Backward<Flex, 1> for SiluOp {
     type State = FlexTensor;
 
-    fn backward(self, ops: Ops<FlexTensor, 1>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+    fn backward(
+        self,
+        ops: Ops<FlexTensor, 1>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
         let [node_x] = ops.parents;
         let dz = contiguous(grads.consume::<Flex>(&ops.node));
         let Some(node) = node_x else { return };
         let x = ops.state;
         let (xs, gs) = (slice(&x), slice(&dz));
         let mut dx = vec![0f32; xs.len()];
-        dx.par_chunks_mut(CHUNK).zip(xs.par_chunks(CHUNK)).zip(gs.par_chunks(CHUNK)).for_each(|((o, i), g)| kernels::silu_backward_slice(i, g, o));
-        grads.register::<Flex>(node.id, FlexTensor::from_data(TensorData::new(dx, x.layout().shape().clone())));
+        dx.par_chunks_mut(CHUNK)
+            .zip(xs.par_chunks(CHUNK))
+            .zip(gs.par_chunks(CHUNK))
+            .for_each(|((o, i), g)| kernels::silu_backward_slice(i, g, o));
+        grads.register::<Flex>(
+            node.id,
+            FlexTensor::from_data(TensorData::new(dx, x.layout().shape().clone())),
+        );
     }
 }

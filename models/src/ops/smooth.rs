@@ -31,9 +31,15 @@ pub fn avg_pool_2x2_s1(x: &Tensor<4>) -> Option<Tensor<4>> {
     let input = contiguous(x.primitive().clone());
     let [n, c, h, w] = dims4(&input);
     let mut out = vec![0f32; n * c * (h - 1) * (w - 1)];
-    out.par_chunks_mut((h - 1) * (w - 1)).zip(slice(&input).par_chunks(h * w)).for_each(|(o, p)| forward_plane(p, h, w, o));
+    out.par_chunks_mut((h - 1) * (w - 1))
+        .zip(slice(&input).par_chunks(h * w))
+        .for_each(|(o, p)| forward_plane(p, h, w, o));
     let out = FlexTensor::from_data(TensorData::new(out, [n, c, h - 1, w - 1]));
-    let node = match SmoothOp.prepare::<NoCheckpointing>([x.node()]).compute_bound().stateful() {
+    let node = match SmoothOp
+        .prepare::<NoCheckpointing>([x.node()])
+        .compute_bound()
+        .stateful()
+    {
         OpsKind::Tracked(prep) => prep.finish([n, c, h, w], out),
         OpsKind::UnTracked(prep) => prep.finish(out),
     };
@@ -74,13 +80,23 @@ struct SmoothOp;
 impl Backward<Flex, 1> for SmoothOp {
     type State = [usize; 4];
 
-    fn backward(self, ops: Ops<[usize; 4], 1>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+    fn backward(
+        self,
+        ops: Ops<[usize; 4], 1>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
         let [node_x] = ops.parents;
         let g = contiguous(grads.consume::<Flex>(&ops.node));
         let Some(node) = node_x else { return };
         let [n, c, h, w] = ops.state;
         let mut dx = vec![0f32; n * c * h * w];
-        dx.par_chunks_mut(h * w).zip(slice(&g).par_chunks((h - 1) * (w - 1))).for_each(|(d, gp)| backward_plane(gp, h, w, d));
-        grads.register::<Flex>(node.id, FlexTensor::from_data(TensorData::new(dx, [n, c, h, w])));
+        dx.par_chunks_mut(h * w)
+            .zip(slice(&g).par_chunks((h - 1) * (w - 1)))
+            .for_each(|(d, gp)| backward_plane(gp, h, w, d));
+        grads.register::<Flex>(
+            node.id,
+            FlexTensor::from_data(TensorData::new(dx, [n, c, h, w])),
+        );
     }
 }

@@ -25,7 +25,12 @@ pub struct AppError {
 impl AppError {
     /// A new error.
     pub fn new(status: StatusCode, kind: &'static str, message: impl Into<String>) -> Self {
-        Self { status, kind, message: message.into(), retry_after_s: None }
+        Self {
+            status,
+            kind,
+            message: message.into(),
+            retry_after_s: None,
+        }
     }
 
     fn retry(mut self, s: u64) -> Self {
@@ -38,17 +43,43 @@ impl From<Error> for AppError {
     fn from(e: Error) -> Self {
         let message = e.to_string();
         match e {
-            Error::Config { .. } | Error::ConfigFile { .. } => Self::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_parameter", message),
+            Error::Config { .. } | Error::ConfigFile { .. } => Self::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "invalid_parameter",
+                message,
+            ),
             Error::Image(_) => Self::new(StatusCode::BAD_REQUEST, "bad_image", message),
-            Error::ImageTooLarge { .. } => Self::new(StatusCode::PAYLOAD_TOO_LARGE, "image_too_large", message),
-            Error::TooManySamples { .. } => Self::new(StatusCode::PAYLOAD_TOO_LARGE, "too_many_samples", message),
-            Error::TooManySubscribers { .. } => Self::new(StatusCode::SERVICE_UNAVAILABLE, "too_many_subscribers", message).retry(5),
-            Error::UnknownSession(_) => Self::new(StatusCode::NOT_FOUND, "unknown_session", message),
-            Error::TooManySessions { .. } => Self::new(StatusCode::SERVICE_UNAVAILABLE, "too_many_sessions", message).retry(5),
-            Error::Overloaded { .. } => Self::new(StatusCode::SERVICE_UNAVAILABLE, "overloaded", message).retry(1),
+            Error::ImageTooLarge { .. } => {
+                Self::new(StatusCode::PAYLOAD_TOO_LARGE, "image_too_large", message)
+            }
+            Error::TooManySamples { .. } => {
+                Self::new(StatusCode::PAYLOAD_TOO_LARGE, "too_many_samples", message)
+            }
+            Error::TooManySubscribers { .. } => Self::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                "too_many_subscribers",
+                message,
+            )
+            .retry(5),
+            Error::UnknownSession(_) => {
+                Self::new(StatusCode::NOT_FOUND, "unknown_session", message)
+            }
+            Error::TooManySessions { .. } => Self::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                "too_many_sessions",
+                message,
+            )
+            .retry(5),
+            Error::Overloaded { .. } => {
+                Self::new(StatusCode::SERVICE_UNAVAILABLE, "overloaded", message).retry(1)
+            }
             Error::Timeout { .. } => Self::new(StatusCode::GATEWAY_TIMEOUT, "timeout", message),
-            Error::ShuttingDown => Self::new(StatusCode::SERVICE_UNAVAILABLE, "shutting_down", message).retry(1),
-            Error::Detector(_) | Error::Panicked(_) | Error::Io { .. } => Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", message),
+            Error::ShuttingDown => {
+                Self::new(StatusCode::SERVICE_UNAVAILABLE, "shutting_down", message).retry(1)
+            }
+            Error::Detector(_) | Error::Panicked(_) | Error::Io { .. } => {
+                Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", message)
+            }
         }
     }
 }
@@ -66,7 +97,11 @@ impl From<JsonRejection> for AppError {
 
 impl From<BytesRejection> for AppError {
     fn from(r: BytesRejection) -> Self {
-        let kind = if r.status() == StatusCode::PAYLOAD_TOO_LARGE { "body_too_large" } else { "bad_body" };
+        let kind = if r.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            "body_too_large"
+        } else {
+            "bad_body"
+        };
         Self::new(r.status(), kind, r.body_text())
     }
 }
@@ -79,10 +114,14 @@ impl From<QueryRejection> for AppError {
 
 impl IntoResponse for AppError {
     fn into_response(self) -> Response {
-        let body = ErrorBody { error: self.kind.to_string(), message: self.message };
+        let body = ErrorBody {
+            error: self.kind.to_string(),
+            message: self.message,
+        };
         let mut res = (self.status, axum::Json(body)).into_response();
         if let Some(s) = self.retry_after_s {
-            res.headers_mut().insert(header::RETRY_AFTER, HeaderValue::from(s));
+            res.headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from(s));
         }
         res
     }

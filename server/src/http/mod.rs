@@ -42,7 +42,10 @@ pub fn router(core: Arc<Core>) -> Router {
     Router::new()
         .route("/v1/detect", post(routes::detect))
         .route("/v1/sessions", post(routes::create_session))
-        .route("/v1/sessions/{id}", get(routes::get_session).delete(routes::delete_session))
+        .route(
+            "/v1/sessions/{id}",
+            get(routes::get_session).delete(routes::delete_session),
+        )
         .route("/v1/sessions/{id}/frames", post(routes::post_frame))
         .route("/v1/sessions/{id}/gaze", post(routes::post_gaze))
         .route("/v1/sessions/{id}/stream", get(ws::stream))
@@ -53,10 +56,19 @@ pub fn router(core: Arc<Core>) -> Router {
         .route("/openapi.json", get(openapi::serve))
         .fallback(routes::not_found)
         .method_not_allowed_fallback(routes::method_not_allowed)
-        .layer(axum::middleware::from_fn_with_state(Arc::clone(&core), read_body))
+        .layer(axum::middleware::from_fn_with_state(
+            Arc::clone(&core),
+            read_body,
+        ))
         // Outside `read_body`: a caller without the token has no body read.
-        .layer(axum::middleware::from_fn_with_state(Arc::clone(&core), crate::auth::require_token))
-        .layer(axum::middleware::from_fn_with_state(Arc::clone(&core), track))
+        .layer(axum::middleware::from_fn_with_state(
+            Arc::clone(&core),
+            crate::auth::require_token,
+        ))
+        .layer(axum::middleware::from_fn_with_state(
+            Arc::clone(&core),
+            track,
+        ))
         .layer(DefaultBodyLimit::max(limit))
         .with_state(core)
 }
@@ -64,9 +76,18 @@ pub fn router(core: Arc<Core>) -> Router {
 /// Request latency by route template and status.
 async fn track(State(core): State<Arc<Core>>, req: Request, next: Next) -> Response {
     let t0 = Instant::now();
-    let route = req.extensions().get::<MatchedPath>().map_or("unmatched", |m| m.as_str()).to_string();
+    let route = req
+        .extensions()
+        .get::<MatchedPath>()
+        .map_or("unmatched", |m| m.as_str())
+        .to_string();
     let res = next.run(req).await;
-    core.metrics.request("http", &route, res.status().as_str(), t0.elapsed().as_secs_f64());
+    core.metrics.request(
+        "http",
+        &route,
+        res.status().as_str(),
+        t0.elapsed().as_secs_f64(),
+    );
     res
 }
 
@@ -76,22 +97,43 @@ async fn track(State(core): State<Arc<Core>>, req: Request, next: Next) -> Respo
 async fn read_body(State(core): State<Arc<Core>>, req: Request, next: Next) -> Response {
     let (parts, body) = req.into_parts();
     let limits = &core.config.http_limits;
-    let bytes = match tokio::time::timeout(limits.body_timeout(), axum::body::to_bytes(body, core.config.max_body_bytes)).await {
+    let bytes = match tokio::time::timeout(
+        limits.body_timeout(),
+        axum::body::to_bytes(body, core.config.max_body_bytes),
+    )
+    .await
+    {
         Ok(Ok(bytes)) => bytes,
         Ok(Err(e)) => return body_error(e, core.config.max_body_bytes).into_response(),
         Err(_) => {
-            let message = format!("the request body did not arrive within http_limits.body_timeout_ms = {} ms", limits.body_timeout_ms);
-            return AppError::new(StatusCode::REQUEST_TIMEOUT, "body_timeout", message).into_response();
+            let message = format!(
+                "the request body did not arrive within http_limits.body_timeout_ms = {} ms",
+                limits.body_timeout_ms
+            );
+            return AppError::new(StatusCode::REQUEST_TIMEOUT, "body_timeout", message)
+                .into_response();
         }
     };
-    next.run(Request::from_parts(parts, Body::from(bytes))).await
+    next.run(Request::from_parts(parts, Body::from(bytes)))
+        .await
 }
 
 /// A body that could not be read: too large (413), or cut off (400).
 fn body_error(e: axum::Error, limit: usize) -> AppError {
     let source = e.into_inner();
-    if source.downcast_ref::<http_body_util::LengthLimitError>().is_some() {
-        return AppError::new(StatusCode::PAYLOAD_TOO_LARGE, "body_too_large", format!("the request body exceeds the length limit max_body_bytes = {limit} bytes"));
+    if source
+        .downcast_ref::<http_body_util::LengthLimitError>()
+        .is_some()
+    {
+        return AppError::new(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            "body_too_large",
+            format!("the request body exceeds the length limit max_body_bytes = {limit} bytes"),
+        );
     }
-    AppError::new(StatusCode::BAD_REQUEST, "bad_body", format!("the request body could not be read: {source}"))
+    AppError::new(
+        StatusCode::BAD_REQUEST,
+        "bad_body",
+        format!("the request body could not be read: {source}"),
+    )
 }

@@ -18,7 +18,10 @@ pub struct ImageBody(#[allow(dead_code)] Vec<u8>);
 /// The API description.
 #[derive(OpenApi)]
 #[openapi(
-    info(title = "gazegate", description = "The gaze-gate service: detections + gaze -> gate decisions (SPEC section 5)"),
+    info(
+        title = "gazegate",
+        description = "The gaze-gate service: detections + gaze -> gate decisions (SPEC section 5)"
+    ),
     paths(
         super::routes::detect,
         super::routes::create_session,
@@ -43,7 +46,9 @@ impl ApiDoc {
         doc.info.version = "v1".into();
         doc.info.license = None;
         doc.info.contact = None;
-        doc.to_pretty_json().expect("the OpenAPI document serializes") + "\n"
+        doc.to_pretty_json()
+            .expect("the OpenAPI document serializes")
+            + "\n"
     }
 }
 
@@ -66,7 +71,10 @@ mod tests {
             std::fs::write(path, &doc).unwrap();
         }
         let on_disk = std::fs::read_to_string(path).unwrap_or_default();
-        assert!(on_disk == doc, "server/openapi.json is stale: run GAZEGATE_UPDATE_OPENAPI=1 cargo test -p gazegate-server");
+        assert!(
+            on_disk == doc,
+            "server/openapi.json is stale: run GAZEGATE_UPDATE_OPENAPI=1 cargo test -p gazegate-server"
+        );
         for route in ["/v1/detect", "/v1/sessions/{id}/frames", "/readyz"] {
             assert!(doc.contains(route), "{route}");
         }

@@ -21,9 +21,21 @@ type Res<T> = Result<T, AppError>;
 
 /// Refuse bodies that do not say they are images (a missing type is accepted).
 fn require_image(headers: &HeaderMap) -> Res<()> {
-    let Some(ct) = headers.get(header::CONTENT_TYPE) else { return Ok(()) };
-    let ct = ct.to_str().unwrap_or("").split(';').next().unwrap_or("").trim().to_ascii_lowercase();
-    if matches!(ct.as_str(), "image/jpeg" | "image/png" | "application/octet-stream") {
+    let Some(ct) = headers.get(header::CONTENT_TYPE) else {
+        return Ok(());
+    };
+    let ct = ct
+        .to_str()
+        .unwrap_or("")
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .trim()
+        .to_ascii_lowercase();
+    if matches!(
+        ct.as_str(),
+        "image/jpeg" | "image/png" | "application/octet-stream"
+    ) {
         Ok(())
     } else {
         Err(AppError::new(
@@ -44,7 +56,11 @@ fn require_image(headers: &HeaderMap) -> Res<()> {
         (status = 415, description = "Wrong content type", body = json::ErrorBody),
         (status = 503, description = "Overloaded (Retry-After)", body = json::ErrorBody),
     ))]
-pub async fn detect(State(core): State<Arc<Core>>, headers: HeaderMap, body: Result<Bytes, BytesRejection>) -> Res<Json<json::DetectResponse>> {
+pub async fn detect(
+    State(core): State<Arc<Core>>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Res<Json<json::DetectResponse>> {
     require_image(&headers)?;
     let d = core.detect(body?).await?;
     Ok(Json(json::DetectResponse {
@@ -64,7 +80,10 @@ pub async fn detect(State(core): State<Arc<Core>>, headers: HeaderMap, body: Res
         (status = 422, description = "A parameter out of range", body = json::ErrorBody),
         (status = 503, description = "Too many sessions (Retry-After)", body = json::ErrorBody),
     ))]
-pub async fn create_session(State(core): State<Arc<Core>>, body: Result<Json<json::GateParams>, JsonRejection>) -> Res<impl IntoResponse> {
+pub async fn create_session(
+    State(core): State<Arc<Core>>,
+    body: Result<Json<json::GateParams>, JsonRejection>,
+) -> Res<impl IntoResponse> {
     let Json(params) = body?;
     let config = convert::config_from_json(&core.config.gate, &params)?;
     let s = core.create_session(config)?;
@@ -79,7 +98,10 @@ pub async fn create_session(State(core): State<Arc<Core>>, body: Result<Json<jso
         (status = 200, description = "The session", body = json::SessionInfo),
         (status = 404, description = "Unknown session", body = json::ErrorBody),
     ))]
-pub async fn get_session(State(core): State<Arc<Core>>, Path(id): Path<String>) -> Res<Json<json::SessionInfo>> {
+pub async fn get_session(
+    State(core): State<Arc<Core>>,
+    Path(id): Path<String>,
+) -> Res<Json<json::SessionInfo>> {
     Ok(Json(convert::snapshot_to_json(&core.snapshot(&id).await?)))
 }
 
@@ -90,7 +112,10 @@ pub async fn get_session(State(core): State<Arc<Core>>, Path(id): Path<String>) 
         (status = 204, description = "Deleted"),
         (status = 404, description = "Unknown session", body = json::ErrorBody),
     ))]
-pub async fn delete_session(State(core): State<Arc<Core>>, Path(id): Path<String>) -> Res<StatusCode> {
+pub async fn delete_session(
+    State(core): State<Arc<Core>>,
+    Path(id): Path<String>,
+) -> Res<StatusCode> {
     core.delete_session(&id)?;
     Ok(StatusCode::NO_CONTENT)
 }
@@ -110,23 +135,36 @@ pub struct FrameQuery {
 }
 
 fn header_f64(headers: &HeaderMap, name: &'static str) -> Res<Option<f64>> {
-    let Some(v) = headers.get(name) else { return Ok(None) };
+    let Some(v) = headers.get(name) else {
+        return Ok(None);
+    };
     let text = v.to_str().unwrap_or("");
-    text.trim()
-        .parse::<f64>()
-        .map(Some)
-        .map_err(|_| AppError::new(StatusCode::BAD_REQUEST, "bad_header", format!("header {name}: {text:?} is not a number")))
+    text.trim().parse::<f64>().map(Some).map_err(|_| {
+        AppError::new(
+            StatusCode::BAD_REQUEST,
+            "bad_header",
+            format!("header {name}: {text:?} is not a number"),
+        )
+    })
 }
 
 fn frame_input(q: FrameQuery, headers: &HeaderMap, image: Bytes) -> Res<FrameInput> {
     let timestamp_s = match q.timestamp_s {
         Some(t) => t,
         None => header_f64(headers, "x-timestamp-s")?.ok_or_else(|| {
-            AppError::new(StatusCode::BAD_REQUEST, "missing_timestamp", "timestamp_s: give the frame time in the query or header x-timestamp-s")
+            AppError::new(
+                StatusCode::BAD_REQUEST,
+                "missing_timestamp",
+                "timestamp_s: give the frame time in the query or header x-timestamp-s",
+            )
         })?,
     };
     if !timestamp_s.is_finite() {
-        return Err(AppError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_parameter", format!("timestamp_s: {timestamp_s} is not a time")));
+        return Err(AppError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_parameter",
+            format!("timestamp_s: {timestamp_s} is not a time"),
+        ));
     }
     let gx = match q.gaze_x {
         Some(x) => Some(x),
@@ -138,12 +176,19 @@ fn frame_input(q: FrameQuery, headers: &HeaderMap, image: Bytes) -> Res<FrameInp
     };
     let units = match q.gaze_units {
         Some(u) => u,
-        None => match headers.get("x-gaze-units").map(|v| v.to_str().unwrap_or("")) {
+        None => match headers
+            .get("x-gaze-units")
+            .map(|v| v.to_str().unwrap_or(""))
+        {
             None => json::GazeUnits::Normalized,
             Some("normalized") => json::GazeUnits::Normalized,
             Some("pixels") => json::GazeUnits::Pixels,
             Some(other) => {
-                return Err(AppError::new(StatusCode::BAD_REQUEST, "bad_header", format!("header x-gaze-units: {other:?} is not normalized or pixels")));
+                return Err(AppError::new(
+                    StatusCode::BAD_REQUEST,
+                    "bad_header",
+                    format!("header x-gaze-units: {other:?} is not normalized or pixels"),
+                ));
             }
         },
     };
@@ -156,7 +201,9 @@ fn frame_input(q: FrameQuery, headers: &HeaderMap, image: Bytes) -> Res<FrameInp
                     return Err(AppError::new(
                         StatusCode::UNPROCESSABLE_ENTITY,
                         "invalid_gaze",
-                        format!("{name}: {v} is not a gaze coordinate (omit gaze_x and gaze_y for a missing sample)"),
+                        format!(
+                            "{name}: {v} is not a gaze coordinate (omit gaze_x and gaze_y for a missing sample)"
+                        ),
                     ));
                 }
             }
@@ -166,9 +213,19 @@ fn frame_input(q: FrameQuery, headers: &HeaderMap, image: Bytes) -> Res<FrameInp
             };
             Some(GazePoint { x, y, units })
         }
-        _ => return Err(AppError::new(StatusCode::BAD_REQUEST, "invalid_gaze", "gaze_x and gaze_y: give both or neither")),
+        _ => {
+            return Err(AppError::new(
+                StatusCode::BAD_REQUEST,
+                "invalid_gaze",
+                "gaze_x and gaze_y: give both or neither",
+            ));
+        }
     };
-    Ok(FrameInput { timestamp_s, image, gaze })
+    Ok(FrameInput {
+        timestamp_s,
+        image,
+        gaze,
+    })
 }
 
 /// One frame through the session's gate.
@@ -196,7 +253,10 @@ pub async fn post_frame(
     require_image(&headers)?;
     let input = frame_input(q, &headers, body?)?;
     let outcome = core.frame(&id, input).await?;
-    Ok(Json(convert::outcome_to_json(&outcome, &core.model().names)))
+    Ok(Json(convert::outcome_to_json(
+        &outcome,
+        &core.model().names,
+    )))
 }
 
 /// Gaze samples for the session's buffer.
@@ -209,7 +269,11 @@ pub async fn post_frame(
         (status = 404, description = "Unknown session", body = json::ErrorBody),
         (status = 413, description = "More samples than max_gaze_per_request", body = json::ErrorBody),
     ))]
-pub async fn post_gaze(State(core): State<Arc<Core>>, Path(id): Path<String>, body: Result<Json<json::GazeBatch>, JsonRejection>) -> Res<Json<json::GazeAccepted>> {
+pub async fn post_gaze(
+    State(core): State<Arc<Core>>,
+    Path(id): Path<String>,
+    body: Result<Json<json::GazeBatch>, JsonRejection>,
+) -> Res<Json<json::GazeAccepted>> {
     let Json(batch) = body?;
     let samples: Vec<_> = batch.samples.iter().map(convert::gaze_from_json).collect();
     let (accepted, buffered) = core.push_gaze(&id, &samples).await?;
@@ -246,12 +310,23 @@ pub async fn healthz() -> &'static str {
     (status = 503, description = "Warming up, or no model instance live", body = json::ErrorBody),
 ))]
 pub async fn readyz(State(core): State<Arc<Core>>) -> Res<String> {
-    let (live, started) = (core.scheduler.instances(), core.scheduler.instances_started());
+    let (live, started) = (
+        core.scheduler.instances(),
+        core.scheduler.instances_started(),
+    );
     if !core.is_ready() {
-        return Err(AppError::new(StatusCode::SERVICE_UNAVAILABLE, "not_ready", "the model is warming up"));
+        return Err(AppError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "not_ready",
+            "the model is warming up",
+        ));
     }
     if live == 0 {
-        return Err(AppError::new(StatusCode::SERVICE_UNAVAILABLE, "no_instances", format!("0 of {started} model instances live")));
+        return Err(AppError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "no_instances",
+            format!("0 of {started} model instances live"),
+        ));
     }
     Ok(format!("ready: {live} of {started} model instances live\n"))
 }
@@ -260,16 +335,32 @@ pub async fn readyz(State(core): State<Arc<Core>>) -> Res<String> {
 #[utoipa::path(get, path = "/metrics", tag = "ops", responses((status = 200, description = "Prometheus text", content_type = "text/plain")))]
 pub async fn metrics(State(core): State<Arc<Core>>) -> impl IntoResponse {
     core.metrics.queue_depth.set(core.scheduler.queued() as i64);
-    core.metrics.instances_live.set(core.scheduler.instances() as i64);
-    ([(header::CONTENT_TYPE, "application/openmetrics-text; version=1.0.0; charset=utf-8")], core.metrics.render())
+    core.metrics
+        .instances_live
+        .set(core.scheduler.instances() as i64);
+    (
+        [(
+            header::CONTENT_TYPE,
+            "application/openmetrics-text; version=1.0.0; charset=utf-8",
+        )],
+        core.metrics.render(),
+    )
 }
 
 /// Unknown routes get a JSON 404 too, naming what was asked for.
 pub async fn not_found(method: axum::http::Method, uri: axum::http::Uri) -> AppError {
-    AppError::new(StatusCode::NOT_FOUND, "not_found", format!("no route {method} {}", uri.path()))
+    AppError::new(
+        StatusCode::NOT_FOUND,
+        "not_found",
+        format!("no route {method} {}", uri.path()),
+    )
 }
 
 /// A known route asked with the wrong method: a JSON 405.
 pub async fn method_not_allowed(method: axum::http::Method, uri: axum::http::Uri) -> AppError {
-    AppError::new(StatusCode::METHOD_NOT_ALLOWED, "method_not_allowed", format!("{} does not take {method}", uri.path()))
+    AppError::new(
+        StatusCode::METHOD_NOT_ALLOWED,
+        "method_not_allowed",
+        format!("{} does not take {method}", uri.path()),
+    )
 }

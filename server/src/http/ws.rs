@@ -26,13 +26,24 @@ pub async fn stream(
     ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
 ) -> Result<Response, AppError> {
     core.sessions.get(&id)?;
-    let ws = ws.map_err(|r| AppError::new(r.status(), "not_a_websocket", format!("/v1/sessions/{id}/stream: {}", r.body_text())))?;
+    let ws = ws.map_err(|r| {
+        AppError::new(
+            r.status(),
+            "not_a_websocket",
+            format!("/v1/sessions/{id}/stream: {}", r.body_text()),
+        )
+    })?;
     let limit = core.config.max_body_bytes;
-    Ok(ws.max_message_size(limit).on_upgrade(move |socket| run(socket, core, id)))
+    Ok(ws
+        .max_message_size(limit)
+        .on_upgrade(move |socket| run(socket, core, id)))
 }
 
 fn error_text(kind: &str, message: String) -> Message {
-    let body = json::ErrorBody { error: kind.to_string(), message };
+    let body = json::ErrorBody {
+        error: kind.to_string(),
+        message,
+    };
     Message::Text(serde_json::to_string(&body).unwrap_or_default().into())
 }
 
@@ -42,7 +53,10 @@ async fn run(mut socket: WebSocket, core: Arc<Core>, id: String) {
         let reply = match msg {
             Message::Text(text) => match serde_json::from_str::<StreamMessage>(&text) {
                 Ok(StreamMessage::Frame { timestamp_s, gaze }) => {
-                    pending = Some((timestamp_s, gaze.as_ref().map(|g| convert::gaze_from_json(g).point)));
+                    pending = Some((
+                        timestamp_s,
+                        gaze.as_ref().map(|g| convert::gaze_from_json(g).point),
+                    ));
                     None
                 }
                 Ok(StreamMessage::Gaze { samples }) => {
@@ -55,11 +69,26 @@ async fn run(mut socket: WebSocket, core: Arc<Core>, id: String) {
                 Err(e) => Some(error_text("bad_json", format!("text message: {e}"))),
             },
             Message::Binary(image) => match pending.take() {
-                None => Some(error_text("no_frame_header", "a binary image must follow a {\"type\":\"frame\"} text message".into())),
-                Some((timestamp_s, gaze)) => match core.frame(&id, FrameInput { timestamp_s, image, gaze }).await {
+                None => Some(error_text(
+                    "no_frame_header",
+                    "a binary image must follow a {\"type\":\"frame\"} text message".into(),
+                )),
+                Some((timestamp_s, gaze)) => match core
+                    .frame(
+                        &id,
+                        FrameInput {
+                            timestamp_s,
+                            image,
+                            gaze,
+                        },
+                    )
+                    .await
+                {
                     Ok(o) => {
                         let d = convert::outcome_to_json(&o, &core.model().names);
-                        Some(Message::Text(serde_json::to_string(&d).unwrap_or_default().into()))
+                        Some(Message::Text(
+                            serde_json::to_string(&d).unwrap_or_default().into(),
+                        ))
                     }
                     Err(e) => Some(error_from(e)),
                 },

@@ -12,7 +12,10 @@ use std::time::Instant;
 
 use anyhow::Context;
 use gazegate_api::v1::{self, gaze_gate_client::GazeGateClient};
-use gazegate_controller::{Clock, Condition, GateClient, GateClientConfig, MonotonicClock, SharedGate, SimRun, SimSetup, simulate_with};
+use gazegate_controller::{
+    Clock, Condition, GateClient, GateClientConfig, MonotonicClock, SharedGate, SimRun, SimSetup,
+    simulate_with,
+};
 
 use crate::cli::replay::stream::{StreamOptions, Timeline, stream_async};
 
@@ -32,39 +35,68 @@ pub struct Live {
 pub fn run(model: &Path, recording: &Path, setup: &SimSetup) -> anyhow::Result<Live> {
     crate::cli::predict::ensure_onnxruntime()?;
     let recording = gazegate_recording::open(recording)?;
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
     let mut config = gazegate_server::ServerConfig::default();
     // Ephemeral loopback ports: the demo must not collide with a service the user runs.
     config.http = "127.0.0.1:0".parse()?;
     config.grpc = "127.0.0.1:0".parse()?;
-    let instances = gazegate_server::OrtDetector::instances(model, &config.detector).with_context(|| format!("loading {}", model.display()))?;
+    let instances = gazegate_server::OrtDetector::instances(model, &config.detector)
+        .with_context(|| format!("loading {}", model.display()))?;
     let mut server = rt.block_on(gazegate_server::Server::start(config, instances))?;
     let grpc = server.grpc_addr();
-    let result = rt.block_on(server.ready()).map_err(anyhow::Error::new).and_then(|()| {
-        let url = format!("http://{grpc}");
-        let session = rt.block_on(async {
-            let mut client = GazeGateClient::connect(url.clone()).await?;
-            anyhow::Ok(client.create_session(v1::CreateSessionRequest::default()).await?.into_inner())
-        })?;
-        let origin = Instant::now();
-        let clock = MonotonicClock::from_origin(origin);
-        let (publisher, mut gate) = SharedGate::new();
-        let mut client_clock = clock;
-        let client = GateClient::spawn(GateClientConfig::new(url.clone(), session.session_id.clone()), publisher, move || client_clock.now_s())?;
-        let control = {
-            let setup = setup.clone();
-            std::thread::Builder::new().name("gazegate-demo-control".into()).spawn(move || {
-                let mut clock = clock;
-                simulate_with(&setup, Condition::Ec3, &mut gate, &mut clock)
-            })?
-        };
-        let options = StreamOptions { session: Some(session), origin: Some(origin), ..Default::default() };
-        let timeline = rt.block_on(stream_async(&recording, &url, &options));
-        let run = control.join().map_err(|_| anyhow::anyhow!("the control loop panicked"))?;
-        let decisions_heard = client.stats().decisions.load(Ordering::Relaxed);
-        client.stop();
-        Ok(Live { run: run?, timeline: timeline?, decisions_heard, grpc })
-    });
+    let result = rt
+        .block_on(server.ready())
+        .map_err(anyhow::Error::new)
+        .and_then(|()| {
+            let url = format!("http://{grpc}");
+            let session = rt.block_on(async {
+                let mut client = GazeGateClient::connect(url.clone()).await?;
+                anyhow::Ok(
+                    client
+                        .create_session(v1::CreateSessionRequest::default())
+                        .await?
+                        .into_inner(),
+                )
+            })?;
+            let origin = Instant::now();
+            let clock = MonotonicClock::from_origin(origin);
+            let (publisher, mut gate) = SharedGate::new();
+            let mut client_clock = clock;
+            let client = GateClient::spawn(
+                GateClientConfig::new(url.clone(), session.session_id.clone()),
+                publisher,
+                move || client_clock.now_s(),
+            )?;
+            let control = {
+                let setup = setup.clone();
+                std::thread::Builder::new()
+                    .name("gazegate-demo-control".into())
+                    .spawn(move || {
+                        let mut clock = clock;
+                        simulate_with(&setup, Condition::Ec3, &mut gate, &mut clock)
+                    })?
+            };
+            let options = StreamOptions {
+                session: Some(session),
+                origin: Some(origin),
+                ..Default::default()
+            };
+            let timeline = rt.block_on(stream_async(&recording, &url, &options));
+            let run = control
+                .join()
+                .map_err(|_| anyhow::anyhow!("the control loop panicked"))?;
+            let decisions_heard = client.stats().decisions.load(Ordering::Relaxed);
+            client.stop();
+            Ok(Live {
+                run: run?,
+                timeline: timeline?,
+                decisions_heard,
+                grpc,
+            })
+        });
     rt.block_on(server.shutdown());
     result
 }

@@ -9,7 +9,9 @@ use gazegate_api::v1;
 use gazegate_dataset::{XyxyPx, draw_box};
 use gazegate_recording::Recording;
 use image::{Rgb, RgbImage};
-use imageproc::drawing::{draw_filled_rect_mut, draw_hollow_circle_mut, draw_line_segment_mut, draw_text_mut, text_size};
+use imageproc::drawing::{
+    draw_filled_rect_mut, draw_hollow_circle_mut, draw_line_segment_mut, draw_text_mut, text_size,
+};
 use imageproc::rect::Rect;
 
 use super::stream::Timeline;
@@ -24,13 +26,20 @@ pub struct Outputs<'a> {
 }
 
 /// Decode the recording once more and write the annotated frames; returns how many.
-pub fn annotate(recording: &Recording, timeline: &Timeline, out: &Outputs<'_>) -> anyhow::Result<usize> {
+pub fn annotate(
+    recording: &Recording,
+    timeline: &Timeline,
+    out: &Outputs<'_>,
+) -> anyhow::Result<usize> {
     if let Some(dir) = out.frames_dir {
         gazegate_dataset::ensure_empty_dir(dir)?;
     }
     #[cfg(not(feature = "video"))]
     if let Some(v) = out.video {
-        anyhow::bail!("{}: writing an annotated video needs a gazegate built with `--features video`", v.display());
+        anyhow::bail!(
+            "{}: writing an annotated video needs a gazegate built with `--features video`",
+            v.display()
+        );
     }
     #[cfg(feature = "video")]
     let mut writer: Option<gazegate_recording::video::VideoWriter> = None;
@@ -41,7 +50,8 @@ pub fn annotate(recording: &Recording, timeline: &Timeline, out: &Outputs<'_>) -
         let mut img = frame.image;
         draw(&mut img, &row.decision, min_confidence);
         if let Some(dir) = out.frames_dir {
-            let jpeg = gazegate_dataset::synth::encode_jpeg(&img, 90).map_err(|m| anyhow::anyhow!("frame {}: {m}", frame.index))?;
+            let jpeg = gazegate_dataset::synth::encode_jpeg(&img, 90)
+                .map_err(|m| anyhow::anyhow!("frame {}: {m}", frame.index))?;
             gazegate_report::write_atomic(dir.join(format!("frame_{:06}.jpg", frame.index)), jpeg)?;
         }
         #[cfg(feature = "video")]
@@ -49,9 +59,18 @@ pub fn annotate(recording: &Recording, timeline: &Timeline, out: &Outputs<'_>) -
             if writer.is_none() {
                 let fps = nominal_fps(timeline);
                 let (w, h) = img.dimensions();
-                writer = Some(gazegate_recording::video::VideoWriter::create(path, w, h, fps, gazegate_recording::video::VideoCodec::Mpeg4)?);
+                writer = Some(gazegate_recording::video::VideoWriter::create(
+                    path,
+                    w,
+                    h,
+                    fps,
+                    gazegate_recording::video::VideoCodec::Mpeg4,
+                )?);
             }
-            writer.as_mut().expect("just created").write(&img, frame.t_s - timeline.rows[0].decision.timestamp_s)?;
+            writer
+                .as_mut()
+                .expect("just created")
+                .write(&img, frame.t_s - timeline.rows[0].decision.timestamp_s)?;
         }
         written += 1;
     }
@@ -65,16 +84,35 @@ pub fn annotate(recording: &Recording, timeline: &Timeline, out: &Outputs<'_>) -
 /// Frames per second from the median frame interval (25 when there is one frame).
 #[cfg(feature = "video")]
 fn nominal_fps(timeline: &Timeline) -> f64 {
-    let mut dt: Vec<f64> = timeline.rows.windows(2).map(|w| w[1].decision.timestamp_s - w[0].decision.timestamp_s).filter(|d| *d > 0.0).collect();
+    let mut dt: Vec<f64> = timeline
+        .rows
+        .windows(2)
+        .map(|w| w[1].decision.timestamp_s - w[0].decision.timestamp_s)
+        .filter(|d| *d > 0.0)
+        .collect();
     dt.sort_by(f64::total_cmp);
     dt.get(dt.len() / 2).map_or(25.0, |d| 1.0 / d)
 }
 
 /// Draw one decision onto its frame.
 fn draw(img: &mut RgbImage, d: &v1::FrameDecision, min_confidence: f32) {
-    for det in d.detections.iter().filter(|det| det.confidence >= min_confidence) {
-        let b = XyxyPx { x1: det.x1, y1: det.y1, x2: det.x2, y2: det.y2 };
-        draw_box(img, b, det.class_id as usize, &format!("{} {:.2}", det.class_name, det.confidence));
+    for det in d
+        .detections
+        .iter()
+        .filter(|det| det.confidence >= min_confidence)
+    {
+        let b = XyxyPx {
+            x1: det.x1,
+            y1: det.y1,
+            x2: det.x2,
+            y2: det.y2,
+        };
+        draw_box(
+            img,
+            b,
+            det.class_id as usize,
+            &format!("{} {:.2}", det.class_name, det.confidence),
+        );
     }
     let h = img.height() as f32;
     if let (Some(x), Some(y)) = (d.gaze_x_px, d.gaze_y_px) {
@@ -93,16 +131,31 @@ fn draw(img: &mut RgbImage, d: &v1::FrameDecision, min_confidence: f32) {
         draw_line_segment_mut(img, (cx - 2.0 * r, cy), (cx + 2.0 * r, cy), colour);
         draw_line_segment_mut(img, (cx, cy - 2.0 * r), (cx, cy + 2.0 * r), colour);
     }
-    let gate = if d.gate() == v1::GateLevel::On { "ON" } else { "off" };
+    let gate = if d.gate() == v1::GateLevel::On {
+        "ON"
+    } else {
+        "off"
+    };
     let gaze = match d.gaze_status() {
         v1::GazeStatus::Valid => "",
         other => super::timeline::status_name(other),
     };
-    let text = format!("t {:.2} s  r_on {:.2}  r_off {:.2}  gate {gate}  {gaze}", d.timestamp_s, d.r_on, d.r_off);
+    let text = format!(
+        "t {:.2} s  r_on {:.2}  r_off {:.2}  gate {gate}  {gaze}",
+        d.timestamp_s, d.r_on, d.r_off
+    );
     let font = gazegate_report::font();
     let scale = (h / 24.0).clamp(10.0, 28.0);
     let (tw, th) = text_size(scale, &font, &text);
-    let background = if d.gate() == v1::GateLevel::On { Rgb([20, 120, 40]) } else { Rgb([30, 30, 30]) };
-    draw_filled_rect_mut(img, Rect::at(0, 0).of_size((tw + 6).min(img.width()), th + 6), background);
+    let background = if d.gate() == v1::GateLevel::On {
+        Rgb([20, 120, 40])
+    } else {
+        Rgb([30, 30, 30])
+    };
+    draw_filled_rect_mut(
+        img,
+        Rect::at(0, 0).of_size((tw + 6).min(img.width()), th + 6),
+        background,
+    );
     draw_text_mut(img, Rgb([255, 255, 255]), 3, 2, scale, &font, &text);
 }

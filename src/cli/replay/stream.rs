@@ -65,8 +65,18 @@ impl Timeline {
     /// sample was nearest), out of frame.
     pub fn gaze_statuses(&self) -> [usize; 4] {
         use v1::GazeStatus as S;
-        let count = |s: S| self.rows.iter().filter(|r| r.decision.gaze_status() == s).count();
-        [count(S::Valid), count(S::Missing), count(S::Invalid), count(S::OutOfFrame)]
+        let count = |s: S| {
+            self.rows
+                .iter()
+                .filter(|r| r.decision.gaze_status() == s)
+                .count()
+        };
+        [
+            count(S::Valid),
+            count(S::Missing),
+            count(S::Invalid),
+            count(S::OutOfFrame),
+        ]
     }
 
     /// Mean service latency, milliseconds.
@@ -77,8 +87,15 @@ impl Timeline {
 
 /// Stream `recording` to the service at `server` (a gRPC URL) and collect its decisions; builds
 /// its own runtime, so call it from outside one (else use [`stream_async`]).
-pub fn stream(recording: &Recording, server: &str, options: &StreamOptions) -> anyhow::Result<Timeline> {
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+pub fn stream(
+    recording: &Recording,
+    server: &str,
+    options: &StreamOptions,
+) -> anyhow::Result<Timeline> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
     rt.block_on(stream_async(recording, server, options))
 }
 
@@ -97,15 +114,26 @@ struct Outgoing {
 }
 
 /// [`stream`] inside a running tokio runtime.
-pub async fn stream_async(recording: &Recording, server: &str, options: &StreamOptions) -> anyhow::Result<Timeline> {
+pub async fn stream_async(
+    recording: &Recording,
+    server: &str,
+    options: &StreamOptions,
+) -> anyhow::Result<Timeline> {
     // Fail on an unopenable video (or a build without video) before a session exists; the
     // reader thread opens it again (FFmpeg's scaler may not move between threads).
     drop(recording.frames()?);
-    let mut client = GazeGateClient::connect(server.to_string()).await.with_context(|| format!("connecting to {server}"))?;
+    let mut client = GazeGateClient::connect(server.to_string())
+        .await
+        .with_context(|| format!("connecting to {server}"))?;
     let own_session = options.session.is_none();
     let session = match &options.session {
         Some(session) => session.clone(),
-        None => client.create_session(v1::CreateSessionRequest { params: Some(options.params.clone()) }).await?.into_inner(),
+        None => client
+            .create_session(v1::CreateSessionRequest {
+                params: Some(options.params.clone()),
+            })
+            .await?
+            .into_inner(),
     };
     let params = session.params.clone().unwrap_or_default();
     // The tolerance plus 2 ms, so a sample exactly at the tolerance is in the buffer too.
@@ -119,7 +147,10 @@ pub async fn stream_async(recording: &Recording, server: &str, options: &StreamO
     };
 
     let (tx, rx) = mpsc::channel(8);
-    tx.send(v1::StreamFramesRequest { item: Some(Item::SessionId(session.session_id.clone())) }).await?;
+    tx.send(v1::StreamFramesRequest {
+        item: Some(Item::SessionId(session.session_id.clone())),
+    })
+    .await?;
     let gaze = recording.gaze.clone();
     let units = match recording.units {
         GazeUnits::Normalized => v1::GazeUnits::Normalized,
@@ -144,29 +175,53 @@ pub async fn stream_async(recording: &Recording, server: &str, options: &StreamO
                     tokio::time::sleep_until(at(gaze[next_gaze].t_s - lead_s)).await;
                 }
                 // Everything due by now (fast: by the frame) goes in this batch.
-                let due = if fast { frame.t_s } else { rec0 + wall0.elapsed().as_secs_f64() };
+                let due = if fast {
+                    frame.t_s
+                } else {
+                    rec0 + wall0.elapsed().as_secs_f64()
+                };
                 let mut samples = Vec::new();
                 loop {
                     let g = gaze[next_gaze];
                     // A missing sample goes as NaN: the protocol's "no gaze here".
                     let (x, y) = g.point.unwrap_or((f64::NAN, f64::NAN));
                     sent.missing += usize::from(g.point.is_none());
-                    samples.push(v1::GazeSample { timestamp_s: g.t_s, x, y, units });
+                    samples.push(v1::GazeSample {
+                        timestamp_s: g.t_s,
+                        x,
+                        y,
+                        units,
+                    });
                     next_gaze += 1;
-                    if next_gaze == gaze.len() || gaze[next_gaze].t_s - lead_s > due.min(frame.t_s) {
+                    if next_gaze == gaze.len() || gaze[next_gaze].t_s - lead_s > due.min(frame.t_s)
+                    {
                         break;
                     }
                 }
                 sent.gaze += samples.len();
-                if tx.send(v1::StreamFramesRequest { item: Some(Item::Gaze(v1::GazeBatch { samples })) }).await.is_err() {
+                if tx
+                    .send(v1::StreamFramesRequest {
+                        item: Some(Item::Gaze(v1::GazeBatch { samples })),
+                    })
+                    .await
+                    .is_err()
+                {
                     return anyhow::Ok(sent);
                 }
             }
             if !fast {
                 tokio::time::sleep_until(at(frame.t_s)).await;
             }
-            let item = Item::Frame(v1::Frame { timestamp_s: frame.t_s, image: frame.image, gaze: None });
-            if tx.send(v1::StreamFramesRequest { item: Some(item) }).await.is_err() {
+            let item = Item::Frame(v1::Frame {
+                timestamp_s: frame.t_s,
+                image: frame.image,
+                gaze: None,
+            });
+            if tx
+                .send(v1::StreamFramesRequest { item: Some(item) })
+                .await
+                .is_err()
+            {
                 break;
             }
             sent.frames += 1;
@@ -174,31 +229,63 @@ pub async fn stream_async(recording: &Recording, server: &str, options: &StreamO
         anyhow::Ok(sent)
     });
 
-    let mut out = client.stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx)).await?.into_inner();
+    let mut out = client
+        .stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await?
+        .into_inner();
     let mut rows = Vec::with_capacity(recording.frame_count().unwrap_or(0));
     let received = loop {
         match out.message().await {
-            Ok(Some(d)) => rows.push(TimelineRow { source: recording.frame_name(d.frame_index as usize), decision: d }),
+            Ok(Some(d)) => rows.push(TimelineRow {
+                source: recording.frame_name(d.frame_index as usize),
+                decision: d,
+            }),
             Ok(None) => break Ok(()),
-            Err(e) => break Err(anyhow::Error::new(e).context(format!("the service refused frame {}", rows.len()))),
+            Err(e) => {
+                break Err(anyhow::Error::new(e)
+                    .context(format!("the service refused frame {}", rows.len())));
+            }
         }
     };
     // A reading error (bad frame, broken video) is the root cause of an early end: report it first.
     let sent = sender.await?;
-    let produced = producer.join().map_err(|_| anyhow::anyhow!("the frame reader panicked"))?;
+    let produced = producer
+        .join()
+        .map_err(|_| anyhow::anyhow!("the frame reader panicked"))?;
     if own_session {
-        let _ = client.delete_session(v1::DeleteSessionRequest { session_id: session.session_id }).await;
+        let _ = client
+            .delete_session(v1::DeleteSessionRequest {
+                session_id: session.session_id,
+            })
+            .await;
     }
     produced?;
     let sent = sent?;
     received?;
-    anyhow::ensure!(sent.frames > 0, "{}: no frames were replayed", recording.dir.display());
-    anyhow::ensure!(rows.len() == sent.frames, "{} decisions for {} frames sent", rows.len(), sent.frames);
-    Ok(Timeline { layout: recording.layout, params, rows, gaze_sent: (sent.gaze, sent.missing) })
+    anyhow::ensure!(
+        sent.frames > 0,
+        "{}: no frames were replayed",
+        recording.dir.display()
+    );
+    anyhow::ensure!(
+        rows.len() == sent.frames,
+        "{} decisions for {} frames sent",
+        rows.len(),
+        sent.frames
+    );
+    Ok(Timeline {
+        layout: recording.layout,
+        params,
+        rows,
+        gaze_sent: (sent.gaze, sent.missing),
+    })
 }
 
 /// Read frames into `tx`: image files as they are, video frames decoded and JPEG-encoded.
-fn produce(recording: &Recording, tx: &mpsc::Sender<anyhow::Result<Outgoing>>) -> anyhow::Result<()> {
+fn produce(
+    recording: &Recording,
+    tx: &mpsc::Sender<anyhow::Result<Outgoing>>,
+) -> anyhow::Result<()> {
     let send = |item: anyhow::Result<Outgoing>| {
         let failed = item.is_err();
         tx.blocking_send(item).is_ok() && !failed
@@ -206,7 +293,8 @@ fn produce(recording: &Recording, tx: &mpsc::Sender<anyhow::Result<Outgoing>>) -
     match &recording.frames {
         FrameSource::Images(list) => {
             for (t_s, path) in list {
-                let image = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()));
+                let image =
+                    std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()));
                 if !send(image.map(|image| Outgoing { t_s: *t_s, image })) {
                     break;
                 }
@@ -215,7 +303,8 @@ fn produce(recording: &Recording, tx: &mpsc::Sender<anyhow::Result<Outgoing>>) -
         FrameSource::Video { .. } => {
             for frame in recording.frames()? {
                 let item = frame.map_err(anyhow::Error::new).and_then(|f| {
-                    let image = gazegate_dataset::synth::encode_jpeg(&f.image, 90).map_err(|m| anyhow::anyhow!("frame {}: {m}", f.index))?;
+                    let image = gazegate_dataset::synth::encode_jpeg(&f.image, 90)
+                        .map_err(|m| anyhow::anyhow!("frame {}: {m}", f.index))?;
                     Ok(Outgoing { t_s: f.t_s, image })
                 });
                 if !send(item) {

@@ -10,8 +10,21 @@ use gazegate_report::plotters::prelude::*;
 use super::stream::Timeline;
 
 /// The CSV header (kept from the first replay version; tools read it by name).
-pub const COLUMNS: [&str; 13] =
-    ["frame", "timestamp_s", "image", "gaze_x_px", "gaze_y_px", "gaze_status", "chi_plus", "chi_minus", "r_on", "r_off", "gate", "edge", "latency_ms"];
+pub const COLUMNS: [&str; 13] = [
+    "frame",
+    "timestamp_s",
+    "image",
+    "gaze_x_px",
+    "gaze_y_px",
+    "gaze_status",
+    "chi_plus",
+    "chi_minus",
+    "r_on",
+    "r_off",
+    "gate",
+    "edge",
+    "latency_ms",
+];
 
 /// The `gaze_status` column's word.
 pub fn status_name(s: v1::GazeStatus) -> &'static str {
@@ -57,8 +70,13 @@ pub fn write_csv(timeline: &Timeline, dest: &Path) -> anyhow::Result<()> {
             format!("{:.2}", d.latency_ms),
         ])?;
     }
-    let buffered = w.into_inner().map_err(|e| anyhow::anyhow!("writing {}: {}", dest.display(), e.error()))?;
-    buffered.into_inner().map_err(|e| anyhow::anyhow!("writing {}: {}", dest.display(), e.error()))?.commit()?;
+    let buffered = w
+        .into_inner()
+        .map_err(|e| anyhow::anyhow!("writing {}: {}", dest.display(), e.error()))?;
+    buffered
+        .into_inner()
+        .map_err(|e| anyhow::anyhow!("writing {}: {}", dest.display(), e.error()))?
+        .commit()?;
     Ok(())
 }
 
@@ -70,7 +88,12 @@ pub fn write_png(timeline: &Timeline, title: &str, dest: &Path) -> anyhow::Resul
     let t1 = rows.last().map_or(1.0, t).max(t0 + 1e-3);
     let x = t0..t1;
     let (green, orange, grey, blue) = (TAB10[2], TAB10[1], TAB10[7], TAB10[0]);
-    let edges = |e: v1::Edge| rows.iter().filter(|r| r.decision.edge() == e).map(t).collect::<Vec<f64>>();
+    let edges = |e: v1::Edge| {
+        rows.iter()
+            .filter(|r| r.decision.edge() == e)
+            .map(t)
+            .collect::<Vec<f64>>()
+    };
     let (rising, falling) = (edges(v1::Edge::Rising), edges(v1::Edge::Falling));
     let mut all_edges = rising.clone();
     all_edges.extend(&falling);
@@ -79,42 +102,99 @@ pub fn write_png(timeline: &Timeline, title: &str, dest: &Path) -> anyhow::Resul
         root.fill(&WHITE)?;
         let panels = root.split_evenly((3, 1));
 
-        let caption = format!("{title}: gaze hits per frame (chi+ on a grasped box, chi- on a not-grasped one)");
-        let mut c = panel(&panels[0], &Axes { caption: &caption, x: x.clone(), y: -0.3..1.3, x_desc: "t [s]", y_desc: "hit" })?;
+        let caption = format!(
+            "{title}: gaze hits per frame (chi+ on a grasped box, chi- on a not-grasped one)"
+        );
+        let mut c = panel(
+            &panels[0],
+            &Axes {
+                caption: &caption,
+                x: x.clone(),
+                y: -0.3..1.3,
+                x_desc: "t [s]",
+                y_desc: "hit",
+            },
+        )?;
         let hits = |pick: &dyn Fn(&v1::FrameDecision) -> bool, y: f64| {
-            rows.iter().filter(|r| pick(&r.decision)).map(move |r| (t(r), y)).collect::<Vec<_>>()
+            rows.iter()
+                .filter(|r| pick(&r.decision))
+                .map(move |r| (t(r), y))
+                .collect::<Vec<_>>()
         };
         let lost = |d: &v1::FrameDecision| d.gaze_status() != v1::GazeStatus::Valid;
         for (points, colour, label) in [
-            (hits(&|d: &v1::FrameDecision| d.chi_plus, 1.0), green, "chi+"),
-            (hits(&|d: &v1::FrameDecision| d.chi_minus, 0.5), orange, "chi-"),
+            (
+                hits(&|d: &v1::FrameDecision| d.chi_plus, 1.0),
+                green,
+                "chi+",
+            ),
+            (
+                hits(&|d: &v1::FrameDecision| d.chi_minus, 0.5),
+                orange,
+                "chi-",
+            ),
             (hits(&lost, 0.0), grey, "no valid gaze"),
         ] {
-            c.draw_series(points.into_iter().map(|xy| Circle::new(xy, 3, colour.filled())))?
-                .label(label)
-                .legend(move |(x, y)| Circle::new((x + 10, y), 4, colour.filled()));
+            c.draw_series(
+                points
+                    .into_iter()
+                    .map(|xy| Circle::new(xy, 3, colour.filled())),
+            )?
+            .label(label)
+            .legend(move |(x, y)| Circle::new((x + 10, y), 4, colour.filled()));
         }
         legend(&mut c)?;
 
         let caption = "Dwell ratios r_on (mean chi+ over N_on) and r_off (mean chi- over N_off), thresholds dashed";
-        let mut c = panel(&panels[1], &Axes { caption, x: x.clone(), y: 0.0..1.05, x_desc: "t [s]", y_desc: "ratio" })?;
-        let ratios: [(fn(&v1::FrameDecision) -> f64, _, _); 2] = [(|d| d.r_on, green, "r_on"), (|d| d.r_off, orange, "r_off")];
+        let mut c = panel(
+            &panels[1],
+            &Axes {
+                caption,
+                x: x.clone(),
+                y: 0.0..1.05,
+                x_desc: "t [s]",
+                y_desc: "ratio",
+            },
+        )?;
+        let ratios: [(fn(&v1::FrameDecision) -> f64, _, _); 2] =
+            [(|d| d.r_on, green, "r_on"), (|d| d.r_off, orange, "r_off")];
         for (value, colour, label) in ratios {
-            c.draw_series(LineSeries::new(rows.iter().map(|r| (t(r), value(&r.decision))), colour.stroke_width(2)))?
-                .label(label)
-                .legend(legend_line(colour));
+            c.draw_series(LineSeries::new(
+                rows.iter().map(|r| (t(r), value(&r.decision))),
+                colour.stroke_width(2),
+            ))?
+            .label(label)
+            .legend(legend_line(colour));
         }
         for (rho, colour, label) in [(p.rho_on, green, "rho_on"), (p.rho_off, orange, "rho_off")] {
             if let Some(rho) = rho {
-                c.draw_series(DashedLineSeries::new([(x.start, rho), (x.end, rho)], 8, 6, colour.stroke_width(1)))?
-                    .label(format!("{label} = {rho}"))
-                    .legend(legend_line(colour));
+                c.draw_series(DashedLineSeries::new(
+                    [(x.start, rho), (x.end, rho)],
+                    8,
+                    6,
+                    colour.stroke_width(1),
+                ))?
+                .label(format!("{label} = {rho}"))
+                .legend(legend_line(colour));
             }
         }
         legend(&mut c)?;
 
-        let caption = format!("Gate (1_box): {} rising, {} falling edges (dashed)", rising.len(), falling.len());
-        let mut c = panel(&panels[2], &Axes { caption: &caption, x: x.clone(), y: -0.1..1.2, x_desc: "t [s]", y_desc: "gate" })?;
+        let caption = format!(
+            "Gate (1_box): {} rising, {} falling edges (dashed)",
+            rising.len(),
+            falling.len()
+        );
+        let mut c = panel(
+            &panels[2],
+            &Axes {
+                caption: &caption,
+                x: x.clone(),
+                y: -0.1..1.2,
+                x_desc: "t [s]",
+                y_desc: "gate",
+            },
+        )?;
         // A step line: each level holds until the next frame.
         let mut steps = Vec::with_capacity(rows.len() * 2);
         for (i, r) in rows.iter().enumerate() {
@@ -124,7 +204,9 @@ pub fn write_png(timeline: &Timeline, title: &str, dest: &Path) -> anyhow::Resul
                 steps.push((t(next), level));
             }
         }
-        c.draw_series(LineSeries::new(steps, blue.stroke_width(2)))?.label("gate").legend(legend_line(blue));
+        c.draw_series(LineSeries::new(steps, blue.stroke_width(2)))?
+            .label("gate")
+            .legend(legend_line(blue));
         markers(&mut c, &all_edges, -0.1..1.2)?;
         legend(&mut c)?;
         Ok(())

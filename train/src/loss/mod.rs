@@ -34,7 +34,12 @@ pub struct LossConfig {
 
 impl Default for LossConfig {
     fn default() -> Self {
-        Self { box_gain: 7.5, cls_gain: 0.5, dfl_gain: 1.5, assigner: AssignerConfig::default() }
+        Self {
+            box_gain: 7.5,
+            cls_gain: 0.5,
+            dfl_gain: 1.5,
+            assigner: AssignerConfig::default(),
+        }
     }
 }
 
@@ -89,7 +94,8 @@ pub fn ciou_tensor(b1: Tensor<2>, b2: Tensor<2>) -> Tensor<1> {
     let ch = y2a.clone().max_pair(y2b.clone()) - y1a.clone().min_pair(y1b.clone());
     let c2 = cw.square() + ch.square() + EPS;
     let rho2 = ((x1b + x2b - x1a - x2a).square() + (y1b + y2b - y1a - y2a).square()) / 4.0;
-    let v = ((w2 / h2).atan() - (w1 / h1).atan()).square() * (4.0 / (std::f32::consts::PI * std::f32::consts::PI));
+    let v = ((w2 / h2).atan() - (w1 / h1).atan()).square()
+        * (4.0 / (std::f32::consts::PI * std::f32::consts::PI));
     let alpha = (v.clone() / (v.clone() - iou.clone() + (1.0 + EPS))).detach();
     iou - (rho2 / c2 + v * alpha)
 }
@@ -115,7 +121,11 @@ pub fn dfl_loss(logits: Tensor<3>, targets: &[[f32; 4]]) -> Tensor<1> {
         }
     }
     let w = Tensor::<3>::from_data(TensorData::new(weights, [n, sides, bins]), &device);
-    (log_softmax(logits, 2) * w).sum_dim(2).neg().mean_dim(1).reshape([n])
+    (log_softmax(logits, 2) * w)
+        .sum_dim(2)
+        .neg()
+        .mean_dim(1)
+        .reshape([n])
 }
 
 impl LossConfig {
@@ -126,13 +136,27 @@ impl LossConfig {
     ///
     /// # Shapes
     /// `maps.levels[i] = [B, 4·16 + nc, H/s, W/s]`.
-    pub fn compute(&self, maps: &HeadMaps, targets: &[[f32; 6]], input_hw: [usize; 2]) -> LossOutput {
+    pub fn compute(
+        &self,
+        maps: &HeadMaps,
+        targets: &[[f32; 6]],
+        input_hw: [usize; 2],
+    ) -> LossOutput {
         let first = &maps.levels[0];
         let [b, no, _, _] = first.dims();
         let nc = no - 4 * REG_MAX;
         let device = first.device();
-        let shapes: Vec<[usize; 2]> = maps.levels.iter().map(|m| [m.dims()[2], m.dims()[3]]).collect();
-        let flat: Vec<Tensor<3>> = maps.levels.iter().zip(&shapes).map(|(m, &[h, w])| m.clone().reshape([b, no, h * w])).collect();
+        let shapes: Vec<[usize; 2]> = maps
+            .levels
+            .iter()
+            .map(|m| [m.dims()[2], m.dims()[3]])
+            .collect();
+        let flat: Vec<Tensor<3>> = maps
+            .levels
+            .iter()
+            .zip(&shapes)
+            .map(|(m, &[h, w])| m.clone().reshape([b, no, h * w]))
+            .collect();
         let x = Tensor::cat(flat, 2);
         let a = x.dims()[2];
         let mut parts = x.split_with_sizes(vec![4 * REG_MAX, nc], 1);
@@ -141,29 +165,60 @@ impl LossConfig {
 
         // Predicted boxes (grid units of their level): expectation over the 16 bins, dist2bbox.
         let (points, strides) = anchors(&shapes, &device);
-        let bins = Tensor::<1>::from_floats((0..REG_MAX).map(|k| k as f32).collect::<Vec<_>>().as_slice(), &device).reshape([1, 1, REG_MAX, 1]);
-        let dist = (softmax(box_logits.clone().reshape([b, 4, REG_MAX, a]), 2) * bins).sum_dim(2).reshape([b, 4, a]);
+        let bins = Tensor::<1>::from_floats(
+            (0..REG_MAX)
+                .map(|k| k as f32)
+                .collect::<Vec<_>>()
+                .as_slice(),
+            &device,
+        )
+        .reshape([1, 1, REG_MAX, 1]);
+        let dist = (softmax(box_logits.clone().reshape([b, 4, REG_MAX, a]), 2) * bins)
+            .sum_dim(2)
+            .reshape([b, 4, a]);
         let mut sides = dist.chunk(2, 1);
         let rb = sides.pop().expect("rb");
         let lt = sides.pop().expect("lt");
         let pred_xyxy = Tensor::cat(vec![points.clone() - lt, points.clone() + rb], 1); // [B, 4, A]
 
         // Host copies for the assigner (pixels).
-        let host = |t: Tensor<3>| t.detach().into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 data");
+        let host = |t: Tensor<3>| {
+            t.detach()
+                .into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .expect("f32 data")
+        };
         let pred_host = host(pred_xyxy.clone());
         let score_host = host(sigmoid(cls_logits.clone()));
         let point_host = host(points);
         let stride_host = host(strides);
-        let anchor_grid: Vec<[f32; 2]> = (0..a).map(|i| [point_host[i], point_host[a + i]]).collect();
-        let anchor_px: Vec<[f32; 2]> = (0..a).map(|i| [anchor_grid[i][0] * stride_host[i], anchor_grid[i][1] * stride_host[i]]).collect();
+        let anchor_grid: Vec<[f32; 2]> =
+            (0..a).map(|i| [point_host[i], point_host[a + i]]).collect();
+        let anchor_px: Vec<[f32; 2]> = (0..a)
+            .map(|i| {
+                [
+                    anchor_grid[i][0] * stride_host[i],
+                    anchor_grid[i][1] * stride_host[i],
+                ]
+            })
+            .collect();
 
         let [ih, iw] = input_hw;
         let mut gts: Vec<Vec<GtBox>> = vec![Vec::new(); b];
         for t in targets {
             let (img, class) = (t[0] as usize, t[1] as usize);
-            let (cx, cy, w, h) = (t[2] * iw as f32, t[3] * ih as f32, t[4] * iw as f32, t[5] * ih as f32);
+            let (cx, cy, w, h) = (
+                t[2] * iw as f32,
+                t[3] * ih as f32,
+                t[4] * iw as f32,
+                t[5] * ih as f32,
+            );
             if img < b && class < nc {
-                gts[img].push(GtBox { class, xyxy: [cx - w / 2.0, cy - h / 2.0, cx + w / 2.0, cy + h / 2.0] });
+                gts[img].push(GtBox {
+                    class,
+                    xyxy: [cx - w / 2.0, cy - h / 2.0, cx + w / 2.0, cy + h / 2.0],
+                });
             }
         }
         let instances = gts.iter().map(Vec::len).sum();
@@ -178,11 +233,24 @@ impl LossConfig {
             let pred_px: Vec<[f32; 4]> = (0..a)
                 .map(|i| {
                     let s = stride_host[i];
-                    [pb[i] * s, pb[a + i] * s, pb[2 * a + i] * s, pb[3 * a + i] * s]
+                    [
+                        pb[i] * s,
+                        pb[a + i] * s,
+                        pb[2 * a + i] * s,
+                        pb[3 * a + i] * s,
+                    ]
                 })
                 .collect();
             let scores = &score_host[img * nc * a..(img + 1) * nc * a];
-            let assignment = self.assigner.assign(Predictions { scores, nc, boxes: &pred_px, anchors: &anchor_px }, boxes);
+            let assignment = self.assigner.assign(
+                Predictions {
+                    scores,
+                    nc,
+                    boxes: &pred_px,
+                    anchors: &anchor_px,
+                },
+                boxes,
+            );
             for p in assignment.positives {
                 let g = boxes[p.gt];
                 target_scores[img * nc * a + g.class * a + p.anchor] = p.score;
@@ -192,7 +260,10 @@ impl LossConfig {
                 fg_index.push((img * a + p.anchor) as i64);
                 fg_box.extend_from_slice(&t);
                 fg_weight.push(p.score);
-                fg_dist.push([ax - t[0], ay - t[1], t[2] - ax, t[3] - ay].map(|d| d.clamp(0.0, DFL_TARGET_MAX)));
+                fg_dist.push(
+                    [ax - t[0], ay - t[1], t[2] - ax, t[3] - ay]
+                        .map(|d| d.clamp(0.0, DFL_TARGET_MAX)),
+                );
             }
         }
         let score_sum = target_scores.iter().sum::<f32>().max(1.0);
@@ -204,19 +275,46 @@ impl LossConfig {
             let idx = Tensor::<1, Int>::from_data(TensorData::new(fg_index, [positives]), &device);
             let weight = Tensor::<1>::from_data(TensorData::new(fg_weight, [positives]), &device);
             let target = Tensor::<2>::from_data(TensorData::new(fg_box, [positives, 4]), &device);
-            let pred = pred_xyxy.swap_dims(1, 2).reshape([b * a, 4]).select(0, idx.clone());
+            let pred = pred_xyxy
+                .swap_dims(1, 2)
+                .reshape([b * a, 4])
+                .select(0, idx.clone());
             let iou = ciou_tensor(pred, target);
             let box_loss = ((iou.neg() + 1.0) * weight.clone()).sum() / score_sum;
-            let logits = box_logits.swap_dims(1, 2).reshape([b * a, 4 * REG_MAX]).select(0, idx).reshape([positives, 4, REG_MAX]);
+            let logits = box_logits
+                .swap_dims(1, 2)
+                .reshape([b * a, 4 * REG_MAX])
+                .select(0, idx)
+                .reshape([positives, 4, REG_MAX]);
             let dfl = (dfl_loss(logits, &fg_dist) * weight).sum() / score_sum;
             (box_loss, dfl)
         } else {
-            (Tensor::<1>::zeros([1], &device), Tensor::<1>::zeros([1], &device))
+            (
+                Tensor::<1>::zeros([1], &device),
+                Tensor::<1>::zeros([1], &device),
+            )
         };
-        let scalar = |t: &Tensor<1>| t.clone().detach().into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 data")[0];
-        let parts = LossParts { box_loss: scalar(&box_loss), cls_loss: scalar(&cls), dfl_loss: scalar(&dfl) };
-        let total = (box_loss * self.box_gain + cls * self.cls_gain + dfl * self.dfl_gain) * b as f32;
-        LossOutput { total, parts, positives, instances }
+        let scalar = |t: &Tensor<1>| {
+            t.clone()
+                .detach()
+                .into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .expect("f32 data")[0]
+        };
+        let parts = LossParts {
+            box_loss: scalar(&box_loss),
+            cls_loss: scalar(&cls),
+            dfl_loss: scalar(&dfl),
+        };
+        let total =
+            (box_loss * self.box_gain + cls * self.cls_gain + dfl * self.dfl_gain) * b as f32;
+        LossOutput {
+            total,
+            parts,
+            positives,
+            instances,
+        }
     }
 }
 
@@ -229,7 +327,10 @@ mod tests {
     }
 
     fn values(t: Tensor<1>) -> Vec<f32> {
-        t.into_data().convert::<f32>().try_into_vec::<f32>().unwrap()
+        t.into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .unwrap()
     }
 
     #[test]
@@ -248,14 +349,24 @@ mod tests {
     #[test]
     fn ciou_tensor_agrees_with_the_host_ciou_and_is_differentiable() {
         let device = dev().autodiff();
-        let pred = Tensor::<2>::from_floats([[0.0, 0.0, 2.0, 2.0], [0.0, 0.0, 4.0, 2.0]], &device).require_grad();
-        let target = Tensor::<2>::from_floats([[1.0, 0.0, 3.0, 2.0], [0.0, 0.0, 2.0, 2.0]], &device);
+        let pred = Tensor::<2>::from_floats([[0.0, 0.0, 2.0, 2.0], [0.0, 0.0, 4.0, 2.0]], &device)
+            .require_grad();
+        let target =
+            Tensor::<2>::from_floats([[1.0, 0.0, 3.0, 2.0], [0.0, 0.0, 2.0, 2.0]], &device);
         let c = ciou_tensor(pred.clone(), target);
         let got = values(c.clone().inner());
         // 1/3 − 1/13 = 0.256410 and 0.446752 (hand values in assigner::tests).
-        assert!((got[0] - 0.256410).abs() < 1e-5 && (got[1] - 0.446752).abs() < 1e-4, "{got:?}");
+        assert!(
+            (got[0] - 0.256410).abs() < 1e-5 && (got[1] - 0.446752).abs() < 1e-4,
+            "{got:?}"
+        );
         let grads = c.sum().backward();
-        let g = pred.grad(&grads).unwrap().into_data().try_into_vec::<f32>().unwrap();
+        let g = pred
+            .grad(&grads)
+            .unwrap()
+            .into_data()
+            .try_into_vec::<f32>()
+            .unwrap();
         // Moving box 0 right (x1, x2 += δ) towards its target raises CIoU: d/dx1 + d/dx2 > 0.
         assert!(g[0] + g[2] > 0.0, "{g:?}");
     }
@@ -286,10 +397,19 @@ mod tests {
         let nc = 2;
         // 64×64 input: levels 8×8, 4×4, 2×2 (84 anchors). Zero maps: uniform DFL (each side 7.5
         // grid units), class logits 0 (σ = 0.5).
-        let maps = HeadMaps { levels: [8, 4, 2].iter().map(|&s| Tensor::<4>::zeros([1, 64 + nc, s, s], &device)).collect() };
+        let maps = HeadMaps {
+            levels: [8, 4, 2]
+                .iter()
+                .map(|&s| Tensor::<4>::zeros([1, 64 + nc, s, s], &device))
+                .collect(),
+        };
         let empty = LossConfig::default().compute(&maps, &[], [64, 64]);
         // No targets: L_cls = 84·2·ln 2 / max(0, 1) = 116.4487; box and dfl 0; total 0.5 · that.
-        assert!((empty.parts.cls_loss - 168.0 * std::f32::consts::LN_2).abs() < 1e-2, "{:?}", empty.parts);
+        assert!(
+            (empty.parts.cls_loss - 168.0 * std::f32::consts::LN_2).abs() < 1e-2,
+            "{:?}",
+            empty.parts
+        );
         assert_eq!(empty.positives, 0);
         assert_eq!((empty.parts.box_loss, empty.parts.dfl_loss), (0.0, 0.0));
         let total = values(empty.total)[0];
@@ -298,7 +418,11 @@ mod tests {
         // One box covering the middle of the image: the assigner finds positives (at most 10),
         // the box loss is finite and positive.
         let out = LossConfig::default().compute(&maps, &[[0.0, 1.0, 0.5, 0.5, 0.6, 0.6]], [64, 64]);
-        assert!(out.positives > 0 && out.positives <= 10, "{}", out.positives);
+        assert!(
+            out.positives > 0 && out.positives <= 10,
+            "{}",
+            out.positives
+        );
         assert_eq!(out.instances, 1);
         assert!(out.parts.box_loss > 0.0 && out.parts.box_loss.is_finite());
         assert!(out.parts.dfl_loss > 0.0 && out.parts.dfl_loss.is_finite());
