@@ -68,18 +68,24 @@ fn a_kill_9_mid_epoch_then_resume_loses_no_finished_epoch() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    // Wait for the first batch of epoch 2: epoch 1 is finished and saved by then.
+    // Wait for epoch 2 to start: epoch 1 is finished and saved by then.
     let mut seen = String::new();
     for line in BufReader::new(child.stdout.take().unwrap()).lines() {
         let line = line.unwrap();
         seen.push_str(&line);
         seen.push('\n');
-        if line.starts_with("  epoch 2/3 batch 1/") {
+        if line.starts_with("epoch 2/3:") {
             break;
         }
     }
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
+    // A kill during a checkpoint write leaves the killed run's temporary file behind.
+    let stale = dir.path().join(format!(
+        "runs/r/weights/.last.safetensors.{}.tmp",
+        child.id()
+    ));
+    std::fs::write(&stale, b"half a checkpoint").unwrap();
     assert!(seen.contains("epoch 1 done"), "{seen}");
     let run = dir.path().join("runs/r");
     assert!(
@@ -108,6 +114,10 @@ fn a_kill_9_mid_epoch_then_resume_loses_no_finished_epoch() {
         .collect();
     assert_eq!(epochs, ["1", "2", "3"], "{csv}");
     checkpoints_are_whole(&run.join("weights"));
+    assert!(
+        !stale.exists(),
+        "the resumed run swept the killed run's temporary file"
+    );
 }
 
 #[test]
@@ -156,13 +166,34 @@ fn bad_train_input_is_a_clear_error() {
         "{}",
         stderr(&weights)
     );
+    // A missing data file: named, and no run folder announced or made.
+    let missing = gazegate_in(&["train", "nope/data.yaml", "--imgsz", "64"], dir.path());
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(
+        stderr(&missing).contains("nope/data.yaml"),
+        "{}",
+        stderr(&missing)
+    );
+    assert!(
+        !stdout(&missing).contains("run folder"),
+        "{}",
+        stdout(&missing)
+    );
+    assert!(!dir.path().join("runs").exists());
 }
 
 #[test]
 fn ctrl_c_finishes_the_step_saves_and_resume_continues_at_the_next_batch() {
     let dir = tempfile::tempdir().unwrap();
     synth(dir.path());
-    let mut args = vec!["train", "data/data.yaml", "--epochs", "2"];
+    let mut args = vec![
+        "train",
+        "data/data.yaml",
+        "--epochs",
+        "2",
+        "--log-every-s",
+        "0",
+    ];
     args.extend(TINY);
     let mut child = Command::new(env!("CARGO_BIN_EXE_gazegate"))
         .args(&args)
@@ -241,4 +272,48 @@ fn fine_tuning_an_80_class_checkpoint_reinitialises_the_class_branch() {
     )
     .unwrap();
     assert_eq!(model.nc(), 2);
+
+    // The trained checkpoint knows its classes and size: `export` without --names / --imgsz
+    // takes them, and `eval` of the export on the same data.yaml agrees on the names.
+    let best = dir.path().join("runs/r/weights/best.safetensors");
+    let meta = gazegate_models::read_checkpoint(&best)
+        .unwrap()
+        .meta
+        .unwrap();
+    assert_eq!(
+        (meta.names.as_slice(), meta.imgsz),
+        (
+            &["box-grasped".to_string(), "box-not-grasped".to_string()][..],
+            64
+        )
+    );
+    let export = gazegate_in(
+        &[
+            "export",
+            "--weights",
+            best.to_str().unwrap(),
+            "--out",
+            "best.onnx",
+        ],
+        dir.path(),
+    );
+    assert!(export.status.success(), "{}", stderr(&export));
+    let said = stdout(&export);
+    assert!(
+        said.contains("images [1, 3, 64, 64]")
+            && said.contains("names: {0: 'box-grasped', 1: 'box-not-grasped'}"),
+        "{said}"
+    );
+    let eval = gazegate_in(
+        &[
+            "eval",
+            "--model",
+            "best.onnx",
+            "--data",
+            "data/data.yaml",
+            "--json",
+        ],
+        dir.path(),
+    );
+    assert!(eval.status.success(), "{}", stderr(&eval));
 }

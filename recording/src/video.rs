@@ -433,7 +433,17 @@ impl VideoWriter {
         self.output
             .write_trailer()
             .map_err(video_err(&self.dest, "writing the index"))?;
+        // Whole on disk before the rename, and the rename on disk after it (as AtomicFile does).
+        std::fs::File::open(&self.tmp)
+            .and_then(|f| f.sync_all())
+            .map_err(crate::error::io(&self.tmp))?;
         std::fs::rename(&self.tmp, &self.dest).map_err(crate::error::io(&self.dest))?;
+        let folder = self
+            .dest
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(std::path::Path::new("."));
+        gazegate_report::sync_folder(folder).map_err(crate::error::io(folder))?;
         self.finished = true;
         Ok(())
     }

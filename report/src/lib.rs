@@ -8,17 +8,18 @@
 //! - [`bench`]: benchmark figures (min / median / max) and the machine they came from.
 #![deny(missing_docs)]
 
+mod atomic;
 pub mod bench;
 pub mod chart;
 pub mod html;
 pub mod paths;
 pub mod table;
 
-use std::fs::File;
-use std::io::{self, Write};
+use std::io;
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 
+pub use atomic::{AtomicFile, sync_folder, write_atomic};
 pub use plotters;
 
 /// What went wrong while writing an output, with the file it concerns.
@@ -45,93 +46,6 @@ pub enum Error {
 
 /// Shorthand for this crate's results.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
-
-/// A file being written under a temporary name next to its destination; [`AtomicFile::commit`]
-/// flushes it to disk and renames it into place. Dropped without commit, the temporary file is
-/// removed and the destination is untouched.
-pub struct AtomicFile {
-    file: Option<File>,
-    tmp: PathBuf,
-    dest: PathBuf,
-}
-
-impl AtomicFile {
-    /// Start writing `dest` (parent folders are created).
-    pub fn create(dest: impl AsRef<Path>) -> Result<Self> {
-        let dest = dest.as_ref().to_path_buf();
-        let io_err = |source| Error::Io {
-            path: dest.clone(),
-            source,
-        };
-        if let Some(parent) = dest.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(io_err)?;
-        }
-        let name = dest
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        // The pid keeps two processes writing the same destination from sharing a temp file.
-        let tmp = dest.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
-        let file = File::create(&tmp).map_err(|source| Error::Io {
-            path: tmp.clone(),
-            source,
-        })?;
-        Ok(Self {
-            file: Some(file),
-            tmp,
-            dest,
-        })
-    }
-
-    /// Flush to disk and move into place.
-    pub fn commit(mut self) -> Result<()> {
-        let file = self.file.take().expect("file present until commit");
-        file.sync_all().map_err(|source| Error::Io {
-            path: self.tmp.clone(),
-            source,
-        })?;
-        drop(file);
-        std::fs::rename(&self.tmp, &self.dest).map_err(|source| Error::Io {
-            path: self.dest.clone(),
-            source,
-        })
-    }
-}
-
-impl Write for AtomicFile {
-    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
-        self.file
-            .as_mut()
-            .expect("file present until commit")
-            .write(buf)
-    }
-
-    fn flush(&mut self) -> io::Result<()> {
-        self.file
-            .as_mut()
-            .expect("file present until commit")
-            .flush()
-    }
-}
-
-impl Drop for AtomicFile {
-    fn drop(&mut self) {
-        if self.file.take().is_some() {
-            let _ = std::fs::remove_file(&self.tmp);
-        }
-    }
-}
-
-/// Write `bytes` to `dest` atomically.
-pub fn write_atomic(dest: impl AsRef<Path>, bytes: impl AsRef<[u8]>) -> Result<()> {
-    let dest = dest.as_ref();
-    let mut file = AtomicFile::create(dest)?;
-    file.write_all(bytes.as_ref()).map_err(|source| Error::Io {
-        path: dest.to_path_buf(),
-        source,
-    })?;
-    file.commit()
-}
 
 /// The embedded sans-serif font, for text drawn on images with `imageproc`/`ab_glyph`.
 pub fn font() -> ab_glyph::FontRef<'static> {
@@ -199,26 +113,6 @@ pub fn render_png<E: std::fmt::Display>(
 mod tests {
     use super::*;
     use plotters::prelude::*;
-
-    #[test]
-    fn an_uncommitted_atomic_file_leaves_the_old_content() {
-        let dir = tempfile::tempdir().unwrap();
-        let dest = dir.path().join("a.txt");
-        write_atomic(&dest, "old").unwrap();
-        {
-            let mut f = AtomicFile::create(&dest).unwrap();
-            f.write_all(b"new, half written").unwrap();
-            // dropped without commit, as when a job is interrupted
-        }
-        assert_eq!(std::fs::read_to_string(&dest).unwrap(), "old");
-        assert_eq!(
-            std::fs::read_dir(dir.path()).unwrap().count(),
-            1,
-            "temp file removed"
-        );
-        write_atomic(&dest, "new").unwrap();
-        assert_eq!(std::fs::read_to_string(&dest).unwrap(), "new");
-    }
 
     #[test]
     fn a_line_chart_with_text_renders_to_png() {

@@ -236,6 +236,7 @@ pub(crate) fn write_new_folder<T>(
             std::fs::remove_dir(&absolute).map_err(io(&absolute))?;
         }
         std::fs::rename(&staging, &absolute).map_err(io(&absolute))?;
+        gazegate_report::sync_folder(&parent).map_err(io(&parent))?;
         Ok(value)
     });
     if result.is_err() {
