@@ -20,6 +20,9 @@
 //! max_subscribers = 8
 //! [gate]
 //! n_on = 8
+//! [tls]
+//! cert = "server.crt"
+//! key = "server.key"
 //! ```
 
 use std::net::SocketAddr;
@@ -33,6 +36,7 @@ use crate::gate::GateConfig;
 use crate::limits::{GrpcLimits, HttpLimits, count_in, millis_in, seconds_in};
 use crate::scheduler::SchedulerConfig;
 use crate::session::SessionLimits;
+use crate::tls::TlsFiles;
 
 /// Everything `gazegate serve` can be told.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -66,6 +70,8 @@ pub struct ServerConfig {
     /// Serve a non-loopback address without a token (`--insecure`; only on the command line).
     #[serde(skip)]
     pub insecure: bool,
+    /// TLS on both listeners (none: plain TCP, fine on loopback).
+    pub tls: Option<TlsFiles>,
     /// Detector post-processing and threads.
     pub detector: DetectorSettings,
     /// The inference queue.
@@ -91,6 +97,7 @@ impl Default for ServerConfig {
             grpc_limits: GrpcLimits::default(),
             token: None,
             insecure: false,
+            tls: None,
             detector: DetectorSettings::default(),
             scheduler: SchedulerConfig::default(),
             sessions: SessionLimits::default(),
@@ -165,10 +172,14 @@ impl ServerConfig {
         Ok(config)
     }
 
-    /// Check every field, and that a non-loopback address has a token or `insecure`.
+    /// Check every field, that a non-loopback address has a token or `insecure`, and that the
+    /// TLS files (if any) hold a certificate and its key.
     pub fn validate(&self) -> Result<()> {
         self.validate_values()?;
-        self.check_exposure()
+        self.check_exposure()?;
+        self.tls
+            .as_ref()
+            .map_or(Ok(()), |t| t.acceptors().map(drop))
     }
 
     /// Anyone who can reach the port can read, feed or delete any session: off loopback, that
@@ -234,7 +245,7 @@ impl ServerConfig {
             });
         }
         crate::limits::validate(&self.http_limits, &self.grpc_limits)?;
-        Ok(())
+        self.tls.as_ref().map_or(Ok(()), TlsFiles::validate)
     }
 }
 

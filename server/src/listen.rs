@@ -2,6 +2,7 @@
 //! clients wait in the kernel's listen backlog), and for HTTP, hyper's header read timeout, so a
 //! slow-loris client that sends its headers a byte at a time is dropped instead of holding a
 //! connection for ever. axum's own `serve` sets no timer, so the HTTP accept loop is here.
+//! With TLS, each connection's handshake runs in its own task ([`crate::tls`]).
 
 use std::io;
 use std::pin::Pin;
@@ -17,6 +18,7 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{OwnedSemaphorePermit, Semaphore, watch};
 
 use crate::limits::HttpLimits;
+use crate::tls::{Conn, Handshake};
 
 /// How long the accept loop pauses after a failed accept (out of file descriptors: retrying at
 /// once would spin).
@@ -53,6 +55,7 @@ pub(crate) async fn serve_http(
     listener: TcpListener,
     router: axum::Router,
     limits: HttpLimits,
+    tls: Option<Handshake>,
     stop: watch::Receiver<bool>,
 ) {
     let permits = Arc::new(Semaphore::new(limits.max_connections));
@@ -66,12 +69,15 @@ pub(crate) async fn serve_http(
             c = accept(&listener, &permits) => c,
             _ = &mut halt => break,
         };
-        let conn = http
-            .serve_connection(TokioIo::new(tcp), TowerToHyperService::new(router.clone()))
-            .with_upgrades();
-        let stop = stop.clone();
+        let (http, router, tls, stop) = (http.clone(), router.clone(), tls.clone(), stop.clone());
         tokio::spawn(async move {
             let _permit = permit;
+            let Ok(io) = secure(tcp, tls.as_ref()).await else {
+                return;
+            };
+            let conn = http
+                .serve_connection(TokioIo::new(io), TowerToHyperService::new(router))
+                .with_upgrades();
             tokio::pin!(conn);
             tokio::select! {
                 _ = conn.as_mut() => {}
@@ -88,34 +94,57 @@ pub(crate) async fn serve_http(
     let _ = permits.acquire_many(limits.max_connections as u32).await;
 }
 
+/// The connection as plain TCP, or after its TLS handshake.
+async fn secure(tcp: TcpStream, tls: Option<&Handshake>) -> io::Result<Conn> {
+    match tls {
+        Some(h) => h.accept(tcp).await,
+        None => Ok(Conn::Plain(tcp)),
+    }
+}
+
 /// A gRPC connection holding its place under the listener's cap until it closes.
 #[derive(Debug)]
 pub(crate) struct Capped {
-    tcp: TcpStream,
+    conn: Conn,
     _permit: OwnedSemaphorePermit,
 }
 
-/// The connections of `listener`, at most `max` open at once, for tonic's
-/// `serve_with_incoming_shutdown`.
-pub(crate) fn capped(listener: TcpListener, max: usize) -> impl Stream<Item = io::Result<Capped>> {
+/// The connections of `listener`, at most `max` open at once (handshaking ones included), for
+/// tonic's `serve_with_incoming_shutdown`. Accepting stops when tonic drops the stream.
+pub(crate) fn capped(
+    listener: TcpListener,
+    max: usize,
+    tls: Option<Handshake>,
+) -> impl Stream<Item = io::Result<Capped>> {
     let permits = Arc::new(Semaphore::new(max));
-    futures_util::stream::unfold((listener, permits), |(listener, permits)| async move {
-        let (tcp, permit) = accept(&listener, &permits).await;
-        Some((
-            Ok(Capped {
-                tcp,
-                _permit: permit,
-            }),
-            (listener, permits),
-        ))
-    })
+    let (tx, rx) = tokio::sync::mpsc::channel::<io::Result<Capped>>(16);
+    tokio::spawn(async move {
+        loop {
+            let (tcp, permit) = tokio::select! {
+                c = accept(&listener, &permits) => c,
+                _ = tx.closed() => break,
+            };
+            let (tx, tls) = (tx.clone(), tls.clone());
+            tokio::spawn(async move {
+                if let Ok(conn) = secure(tcp, tls.as_ref()).await {
+                    let _ = tx
+                        .send(Ok(Capped {
+                            conn,
+                            _permit: permit,
+                        }))
+                        .await;
+                }
+            });
+        }
+    });
+    tokio_stream::wrappers::ReceiverStream::new(rx)
 }
 
 impl tonic::transport::server::Connected for Capped {
     type ConnectInfo = <TcpStream as tonic::transport::server::Connected>::ConnectInfo;
 
     fn connect_info(&self) -> Self::ConnectInfo {
-        tonic::transport::server::Connected::connect_info(&self.tcp)
+        tonic::transport::server::Connected::connect_info(self.conn.tcp())
     }
 }
 
@@ -125,7 +154,7 @@ impl AsyncRead for Capped {
         cx: &mut Context<'_>,
         buf: &mut ReadBuf<'_>,
     ) -> Poll<io::Result<()>> {
-        Pin::new(&mut self.tcp).poll_read(cx, buf)
+        Pin::new(&mut self.conn).poll_read(cx, buf)
     }
 }
 
@@ -135,7 +164,7 @@ impl AsyncWrite for Capped {
         cx: &mut Context<'_>,
         buf: &[u8],
     ) -> Poll<io::Result<usize>> {
-        Pin::new(&mut self.tcp).poll_write(cx, buf)
+        Pin::new(&mut self.conn).poll_write(cx, buf)
     }
 
     fn poll_write_vectored(
@@ -143,18 +172,18 @@ impl AsyncWrite for Capped {
         cx: &mut Context<'_>,
         bufs: &[io::IoSlice<'_>],
     ) -> Poll<io::Result<usize>> {
-        Pin::new(&mut self.tcp).poll_write_vectored(cx, bufs)
+        Pin::new(&mut self.conn).poll_write_vectored(cx, bufs)
     }
 
     fn is_write_vectored(&self) -> bool {
-        self.tcp.is_write_vectored()
+        self.conn.is_write_vectored()
     }
 
     fn poll_flush(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
-        Pin::new(&mut self.tcp).poll_flush(cx)
+        Pin::new(&mut self.conn).poll_flush(cx)
     }
 
     fn poll_shutdown(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
-        Pin::new(&mut self.tcp).poll_shutdown(cx)
+        Pin::new(&mut self.conn).poll_shutdown(cx)
     }
 }

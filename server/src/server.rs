@@ -85,6 +85,7 @@ impl Server {
             source,
         })?;
         let max_message = config.max_body_bytes + (64 << 10);
+        let tls = config.tls.as_ref().map(|t| t.acceptors()).transpose()?;
         let core = Core::new(config, instances)?;
         let (stop, stop_rx) = watch::channel(false);
         let mut tasks = vec![];
@@ -94,6 +95,7 @@ impl Server {
             http,
             router,
             core.config.http_limits.clone(),
+            tls.as_ref().map(|t| t.http.clone()),
             stop_rx.clone(),
         )));
 
@@ -101,14 +103,25 @@ impl Server {
         health
             .set_not_serving::<GazeGateServer<GrpcService>>()
             .await;
-        let reflection = tonic_reflection::server::Builder::configure()
-            .register_encoded_file_descriptor_set(gazegate_api::FILE_DESCRIPTOR_SET)
-            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-            .build_v1()
-            .map_err(|e| Error::Config {
-                name: "grpc reflection",
-                message: e.to_string(),
-            })?;
+        // Reflection in both versions: grpcurl and tonic ask for v1; grpcio's Python client,
+        // Postman, Evans and older grpcurl builds ask for v1alpha.
+        let reflection = || {
+            // Each lists both reflection services, as both are served.
+            tonic_reflection::server::Builder::configure()
+                .include_reflection_service(false)
+                .register_encoded_file_descriptor_set(tonic_reflection::pb::v1::FILE_DESCRIPTOR_SET)
+                .register_encoded_file_descriptor_set(
+                    tonic_reflection::pb::v1alpha::FILE_DESCRIPTOR_SET,
+                )
+                .register_encoded_file_descriptor_set(gazegate_api::FILE_DESCRIPTOR_SET)
+                .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        };
+        let reflection_err = |e: tonic_reflection::server::Error| Error::Config {
+            name: "grpc reflection",
+            message: e.to_string(),
+        };
+        let reflection_v1 = reflection().build_v1().map_err(reflection_err)?;
+        let reflection_v1alpha = reflection().build_v1alpha().map_err(reflection_err)?;
         let service = GazeGateServer::new(GrpcService::new(Arc::clone(&core)))
             .max_decoding_message_size(max_message)
             .max_encoding_message_size(max_message);
@@ -118,6 +131,7 @@ impl Server {
         );
         let rx = stop_rx.clone();
         let limits = core.config.grpc_limits.clone();
+        let grpc_tls = tls.map(|t| t.grpc);
         let ms = Duration::from_millis;
         tasks.push(tokio::spawn(async move {
             let _ = tonic::transport::Server::builder()
@@ -127,10 +141,11 @@ impl Server {
                 .http2_keepalive_interval(Some(ms(limits.keepalive_interval_ms)))
                 .http2_keepalive_timeout(Some(ms(limits.keepalive_timeout_ms)))
                 .add_service(health_service)
-                .add_service(reflection)
+                .add_service(reflection_v1)
+                .add_service(reflection_v1alpha)
                 .add_service(service)
                 .serve_with_incoming_shutdown(
-                    crate::listen::capped(grpc, limits.max_connections),
+                    crate::listen::capped(grpc, limits.max_connections, grpc_tls),
                     stopped(rx),
                 )
                 .await;

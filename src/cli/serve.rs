@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use gazegate_server::{OrtDetector, Server, ServerConfig, Token};
+use gazegate_server::{OrtDetector, Server, ServerConfig, TlsFiles, Token};
 
 /// Arguments of `gazegate serve`.
 #[derive(Debug, clap::Args)]
@@ -61,6 +61,12 @@ pub struct ServeArgs {
     /// Serve a non-loopback address without a token (refused otherwise).
     #[arg(long)]
     pub insecure: bool,
+    /// Serve TLS on both ports with this PEM certificate chain (with --tls-key).
+    #[arg(long, requires = "tls_key", value_name = "FILE")]
+    pub tls_cert: Option<PathBuf>,
+    /// The PEM private key of --tls-cert.
+    #[arg(long, requires = "tls_cert", value_name = "FILE")]
+    pub tls_key: Option<PathBuf>,
 }
 
 impl ServeArgs {
@@ -109,6 +115,12 @@ impl ServeArgs {
             (None, Err(_)) => None,
         };
         c.insecure = self.insecure;
+        if let (Some(cert), Some(key)) = (&self.tls_cert, &self.tls_key) {
+            let handshake = c.tls.as_ref().map(|t| t.handshake_timeout_ms);
+            let mut tls = TlsFiles::new(cert, key);
+            tls.handshake_timeout_ms = handshake.unwrap_or(tls.handshake_timeout_ms);
+            c.tls = Some(tls);
+        }
         c.validate()?;
         Ok(c)
     }
@@ -151,11 +163,16 @@ pub fn run(args: ServeArgs) -> anyhow::Result<ExitCode> {
         .enable_all()
         .build()
         .context("starting the runtime")?;
+    let (http, grpc) = if config.tls.is_some() {
+        ("https", "grpcs")
+    } else {
+        ("http", "grpc")
+    };
     rt.block_on(async move {
         let mut server = Server::start(config, instances).await?;
         let m = server.core().model().clone();
         println!(
-            "gazegate serve: model {} (input {}x{}, {} classes) http://{} grpc://{}",
+            "gazegate serve: model {} (input {}x{}, {} classes) {http}://{} {grpc}://{}",
             m.name,
             m.input_size.0,
             m.input_size.1,
