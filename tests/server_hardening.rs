@@ -770,3 +770,231 @@ fn serve_refuses_a_non_loopback_address_without_a_token_unless_insecure() {
         crate::util::stderr(&short)
     );
 }
+
+/// The test CA and the server certificate it signed for localhost (tests/fixtures/tls).
+fn tls_fixture(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/tls")
+        .join(name)
+}
+
+/// A TLS client connection to `addr` offering `alpn`, trusting `ca` only.
+async fn tls_connect(
+    addr: SocketAddr,
+    ca: &std::path::Path,
+    alpn: &[u8],
+) -> std::io::Result<tokio_rustls::client::TlsStream<tokio::net::TcpStream>> {
+    use tokio_rustls::rustls::{
+        self, pki_types::CertificateDer, pki_types::ServerName, pki_types::pem::PemObject,
+    };
+    let mut roots = rustls::RootCertStore::empty();
+    roots
+        .add(CertificateDer::from_pem_file(ca).unwrap())
+        .unwrap();
+    #[allow(deprecated)] // ring's provider, as the server's (see server/src/tls.rs)
+    let provider = std::sync::Arc::new(rustls::crypto::ring::default_provider());
+    let mut config = rustls::ClientConfig::builder_with_provider(provider)
+        .with_safe_default_protocol_versions()
+        .unwrap()
+        .with_root_certificates(roots)
+        .with_no_client_auth();
+    config.alpn_protocols = vec![alpn.to_vec()];
+    let tcp = tokio::net::TcpStream::connect(addr).await?;
+    let name = ServerName::try_from("localhost").unwrap();
+    tokio_rustls::TlsConnector::from(std::sync::Arc::new(config))
+        .connect(name, tcp)
+        .await
+}
+
+#[test]
+fn with_tls_both_transports_serve_only_over_a_verified_handshake_and_a_stalled_one_is_dropped() {
+    let rt = runtime();
+    let mut config = test_config();
+    let mut tls =
+        gazegate_server::TlsFiles::new(tls_fixture("localhost.crt"), tls_fixture("localhost.key"));
+    tls.handshake_timeout_ms = 300;
+    config.tls = Some(tls);
+    let server = start(&rt, config);
+    let (http_addr, grpc_addr) = (server.http_addr(), server.grpc_addr());
+    let ca = tls_fixture("ca.crt");
+
+    rt.block_on(async {
+        // HTTPS: a client that trusts the test CA gets /healthz; ALPN said http/1.1.
+        let tls = tls_connect(http_addr, &ca, b"http/1.1").await.unwrap();
+        assert_eq!(tls.get_ref().1.alpn_protocol(), Some(&b"http/1.1"[..]));
+        let (mut send, conn) =
+            hyper::client::conn::http1::handshake(hyper_util::rt::TokioIo::new(tls))
+                .await
+                .unwrap();
+        tokio::spawn(conn);
+        let req = hyper::Request::get("/healthz")
+            .header("host", "localhost")
+            .body(http_body_util::Empty::<bytes::Bytes>::new())
+            .unwrap();
+        assert_eq!(send.send_request(req).await.unwrap().status(), 200);
+
+        // A client that trusts another CA (its own server certificate) refuses the handshake.
+        let wrong_ca = tls_fixture("localhost.crt");
+        let refused = tls_connect(http_addr, &wrong_ca, b"http/1.1")
+            .await
+            .unwrap_err();
+        assert!(refused.to_string().contains("certificate"), "{refused}");
+
+        // gRPC over TLS with ALPN h2: health and a gazegate call.
+        let channel = tonic::transport::Endpoint::from_static("http://localhost")
+            .connect_with_connector(tower::service_fn(move |_: tonic::transport::Uri| {
+                let ca = tls_fixture("ca.crt");
+                async move {
+                    tls_connect(grpc_addr, &ca, b"h2")
+                        .await
+                        .map(hyper_util::rt::TokioIo::new)
+                }
+            }))
+            .await
+            .unwrap();
+        let mut health = tonic_health::pb::health_client::HealthClient::new(channel.clone());
+        assert!(
+            health
+                .check(tonic_health::pb::HealthCheckRequest {
+                    service: gazegate_api::SERVICE_NAME.into()
+                })
+                .await
+                .is_ok()
+        );
+        let mut client = v1::gaze_gate_client::GazeGateClient::new(channel);
+        let created = client
+            .create_session(v1::CreateSessionRequest::default())
+            .await
+            .unwrap()
+            .into_inner();
+        assert!(!created.session_id.is_empty());
+    });
+
+    // Plain HTTP to the TLS port gets no HTTP answer.
+    let mut plain = TcpStream::connect(http_addr).unwrap();
+    plain
+        .write_all(b"GET /healthz HTTP/1.1\r\nHost: localhost\r\n\r\n")
+        .unwrap();
+    plain
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
+    let mut answer = Vec::new();
+    let _ = plain.read_to_end(&mut answer);
+    assert!(
+        !answer.starts_with(b"HTTP/1.1 200"),
+        "{}",
+        String::from_utf8_lossy(&answer)
+    );
+
+    // A client that connects and never says hello is closed at the handshake deadline, on both.
+    for addr in [http_addr, grpc_addr] {
+        let mut silent = TcpStream::connect(addr).unwrap();
+        assert!(
+            closed_within(&mut silent, Duration::from_secs(5)),
+            "{addr}: a stalled handshake was not dropped"
+        );
+    }
+    rt.block_on(server.shutdown());
+}
+
+#[test]
+fn serve_names_a_bad_tls_file_and_wants_both_halves() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("junk.pem"), "not a certificate\n").unwrap();
+    let serve = |extra: &[&str]| {
+        crate::util::gazegate_in(
+            &[&["serve", "--model", "missing.onnx"][..], extra].concat(),
+            dir.path(),
+        )
+    };
+    let half = serve(&["--tls-cert", "junk.pem"]);
+    assert_eq!(half.status.code(), Some(2));
+    assert!(
+        crate::util::stderr(&half).contains("--tls-key"),
+        "{}",
+        crate::util::stderr(&half)
+    );
+    let key = tls_fixture("localhost.key");
+    let junk = serve(&["--tls-cert", "junk.pem", "--tls-key", key.to_str().unwrap()]);
+    let err = crate::util::stderr(&junk);
+    assert!(
+        junk.status.code() == Some(2)
+            && err.contains("junk.pem")
+            && err.contains("no PEM certificate"),
+        "{err}"
+    );
+    // A certificate with a key that is not its own.
+    let other_key = dir.path().join("other.key");
+    std::fs::write(&other_key, "-----BEGIN PRIVATE KEY-----\nMIGHAgEAMBMGByqGSM49AgEGCCqGSM49AwEHBG0wawIBAQQgK0xbIVcOcTxeQBkq\n-----END PRIVATE KEY-----\n").unwrap();
+    let cert = tls_fixture("localhost.crt");
+    let mismatched = serve(&[
+        "--tls-cert",
+        cert.to_str().unwrap(),
+        "--tls-key",
+        "other.key",
+    ]);
+    let err = crate::util::stderr(&mismatched);
+    assert!(
+        mismatched.status.code() == Some(2) && err.contains("other.key"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_short_soak_answers_every_frame_keeps_memory_flat_and_leaves_no_session_or_stream() {
+    // The README's soak is 1e5 frames at 320 (`gazegate bench soak`); this one is 2,000 at 64.
+    let dir = tempfile::tempdir().unwrap();
+    let out = crate::util::gazegate_in(
+        &[
+            "bench",
+            "soak",
+            "--soak-frames",
+            "2000",
+            "--soak-imgsz",
+            "64",
+            "--json",
+            "soak.json",
+        ],
+        dir.path(),
+    );
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        crate::util::stdout(&out),
+        crate::util::stderr(&out)
+    );
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("soak.json")).unwrap())
+            .unwrap();
+    let r = &doc["results"][0]["params"]["report"];
+    assert_eq!(r["frames"], 2000, "{r}");
+    for transport in ["http", "grpc"] {
+        let c = &r[transport];
+        assert_eq!(
+            c["failed"], 0,
+            "{transport}: a request was not answered: {r}"
+        );
+        let answered = ["decisions", "refused", "timed_out"]
+            .iter()
+            .map(|k| c[k].as_u64().unwrap())
+            .sum::<u64>();
+        assert_eq!(answered, 1000, "{transport}: {r}");
+        assert!(c["decisions"].as_u64().unwrap() > 0, "{r}");
+    }
+    assert_eq!(
+        r["live_during"]["sessions"],
+        r["live_before"]["sessions"].as_f64().unwrap() + 4.0,
+        "{r}"
+    );
+    assert_eq!(
+        r["live_during"]["streams"], 4.0,
+        "one subscriber per session: {r}"
+    );
+    assert_eq!(
+        r["live_after"], r["live_before"],
+        "sessions or stream tasks outlived their clients: {r}"
+    );
+    assert!(r["settled_s"].as_f64().is_some(), "{r}");
+    assert!(r["memory"]["samples"].as_u64().unwrap() >= 10, "{r}");
+    assert_eq!(doc["results"][0]["params"]["passed"], true, "{r}");
+}

@@ -174,7 +174,9 @@ impl GazeGate for GrpcService {
         };
         core.sessions.get(&id).map_err(status_of)?;
         let (tx, rx) = mpsc::channel(4);
+        let open = core.metrics.stream_open("grpc_stream_frames");
         tokio::spawn(async move {
+            let _open = open;
             loop {
                 let msg = match inbound.message().await {
                     Ok(Some(m)) => m,
@@ -261,7 +263,9 @@ impl GazeGate for GrpcService {
         let core = Arc::clone(&self.core);
         let keepalive = Duration::from_millis(core.config.keepalive_ms);
         let (tx, rx) = mpsc::channel(16);
+        let open = core.metrics.stream_open("grpc_subscribe");
         tokio::spawn(async move {
+            let _open = open;
             let mut tick = tokio::time::interval(keepalive);
             tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
             loop {

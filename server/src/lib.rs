@@ -10,7 +10,10 @@
 //! - [`Scheduler`]: the bounded inference queue with cross-session batching.
 //! - [`Core`]: the logic shared by [`http::router`] (axum: JSON, WebSocket, `/metrics`,
 //!   OpenAPI) and [`grpc::GrpcService`] (tonic, plus health and reflection).
-//! - [`Server`]: binding (loopback by default), warm-up, session expiry, graceful shutdown.
+//! - [`Server`]: binding (loopback by default), warm-up, session expiry, graceful shutdown,
+//!   optional TLS.
+//! - [`loadgen`]: a client-side load generator over both transports (`gazegate bench serve`), and
+//!   [`soak`]: the long run that checks memory, answers and leaks under overload.
 //!
 //! ```
 //! use gazegate_server::{Edge, Gate, GateConfig, Hits};
@@ -33,15 +36,19 @@ pub mod grpc;
 pub mod http;
 mod limits;
 mod listen;
+pub mod loadgen;
 mod metrics;
 mod onnx;
 mod scheduler;
 mod server;
 mod session;
+pub mod soak;
 pub mod sync;
+mod tls;
 
 pub use auth::{GrpcAuth, Token};
 pub use config::{DetectorSettings, ServerConfig};
+pub use convert::detections_to_json;
 pub use core::{Core, Detected, FrameInput, decode_image};
 pub use decode::CheckedImage;
 pub use detect::{Detect, ModelMeta};
@@ -58,3 +65,4 @@ pub use scheduler::{Scheduler, SchedulerConfig};
 pub use server::Server;
 pub use session::{FrameOutcome, SessionLimits, SessionSnapshot};
 pub use sync::{GazeBatch, GazeBuffer, Pairing, TimedGaze};
+pub use tls::TlsFiles;

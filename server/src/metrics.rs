@@ -36,7 +36,25 @@ pub struct RejectLabels {
     pub reason: String,
 }
 
+/// Labels of an open stream.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, EncodeLabelSet)]
+pub struct StreamLabels {
+    /// `grpc_stream_frames`, `grpc_subscribe` or `websocket`.
+    pub kind: String,
+}
+
 type HistogramFamily<L> = Family<L, Histogram, fn() -> Histogram>;
+
+/// One open stream's place in [`Metrics::streams`], given back when the stream's task ends
+/// (however it ends), so a leaked task shows as a gauge that does not fall.
+#[derive(Debug)]
+pub struct StreamGuard(Gauge);
+
+impl Drop for StreamGuard {
+    fn drop(&mut self) {
+        self.0.dec();
+    }
+}
 
 fn latency_histogram() -> Histogram {
     // 0.5 ms .. ~2 s.
@@ -69,6 +87,8 @@ pub struct Metrics {
     pub instance_restarts: Counter,
     /// Model instances serving the queue.
     pub instances_live: Gauge,
+    /// Open streams (each a task on the server) by kind.
+    pub streams: Family<StreamLabels, Gauge>,
 }
 
 impl Default for Metrics {
@@ -137,6 +157,15 @@ impl Metrics {
             "Model instances serving the queue",
             instances_live.clone(),
         );
+        let streams = Family::<StreamLabels, Gauge>::default();
+        registry.register(
+            "streams",
+            "Open streams (server tasks) by kind",
+            streams.clone(),
+        );
+        for kind in ["grpc_stream_frames", "grpc_subscribe", "websocket"] {
+            let _ = streams.get_or_create(&StreamLabels { kind: kind.into() });
+        }
         Self {
             registry,
             requests,
@@ -150,6 +179,7 @@ impl Metrics {
             panics,
             instance_restarts,
             instances_live,
+            streams,
         }
     }
 
@@ -171,6 +201,16 @@ impl Metrics {
                 reason: reason.into(),
             })
             .inc();
+    }
+
+    /// Count a stream of `kind` open until the guard is dropped.
+    pub fn stream_open(&self, kind: &str) -> StreamGuard {
+        let g = self
+            .streams
+            .get_or_create(&StreamLabels { kind: kind.into() })
+            .clone();
+        g.inc();
+        StreamGuard(g)
     }
 
     /// The Prometheus text exposition.
@@ -203,10 +243,28 @@ mod tests {
             "gazegate_inference_batch_size",
             "gazegate_inference_queue_depth",
             "gazegate_sessions",
+            "gazegate_streams{kind=\"websocket\"} 0",
             "gazegate_gate_edges_total{direction=\"rising\"} 1",
             "route=\"/v1/detect\"",
         ] {
             assert!(text.contains(name), "{name} missing from\n{text}");
         }
+    }
+
+    #[test]
+    fn a_stream_counts_until_its_guard_drops() {
+        let m = Metrics::new();
+        let a = m.stream_open("grpc_subscribe");
+        let b = m.stream_open("grpc_subscribe");
+        assert!(
+            m.render()
+                .contains("gazegate_streams{kind=\"grpc_subscribe\"} 2")
+        );
+        drop(a);
+        drop(b);
+        assert!(
+            m.render()
+                .contains("gazegate_streams{kind=\"grpc_subscribe\"} 0")
+        );
     }
 }

@@ -11,6 +11,7 @@ use gazegate_dataset::{
     AugmentConfig, Cache, DataConfig, Loader, LoaderConfig, Mosaic, Split, SynthConfig, synthesize,
 };
 use gazegate_report::bench::{Machine, Measurement, Spread, percentile};
+use gazegate_server::loadgen::{self, Pacing, Sink, pace};
 use serde_json::json;
 
 /// Which benchmarks to run.
@@ -27,6 +28,9 @@ pub enum Area {
     /// The gaze-gate service on loopback: S frame streams x F fps over gRPC and HTTP, with and
     /// without cross-session batching (see the `serve:` options).
     Serve,
+    /// The service soaked at the overload point: `--soak-frames` frames (default 1e5) over HTTP
+    /// and gRPC to a `gazegate serve` process, its memory sampled: minutes, so not in `all`.
+    Soak,
     /// Dataset, control, infer and serve.
     All,
 }
@@ -46,6 +50,20 @@ pub struct BenchArgs {
     /// Settings of the serve benchmark.
     #[command(flatten)]
     pub serve: ServeBenchArgs,
+    /// Settings of the soak.
+    #[command(flatten)]
+    pub soak: SoakBenchArgs,
+}
+
+/// Settings of `gazegate bench soak`.
+#[derive(Debug, Clone, Args)]
+pub struct SoakBenchArgs {
+    /// soak: frames in all (4 sessions, 2 connections each, half HTTP, half gRPC).
+    #[arg(long, default_value_t = 100_000)]
+    pub soak_frames: usize,
+    /// soak: the model's input size.
+    #[arg(long, default_value_t = 320)]
+    pub soak_imgsz: usize,
 }
 
 /// Run benchmarks.
@@ -67,6 +85,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     }
     if matches!(args.area, Area::Serve | Area::All) {
         results.extend(serve(args.repeats.max(1), &args.serve)?);
+    }
+    if args.area == Area::Soak {
+        results.extend(soak(&args.soak)?);
     }
     if let Some(path) = &args.json {
         let doc = json!({ "machine": machine, "results": results });
@@ -461,7 +482,7 @@ fn train(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
 
 /// Which transport `bench serve` drives.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Transport {
+pub enum Transports {
     /// gRPC `StreamFrames`, one call per stream.
     Grpc,
     /// HTTP `POST /v1/sessions/{id}/frames`, one keep-alive connection per stream.
@@ -489,19 +510,12 @@ impl Phase {
     }
 }
 
-impl Transport {
-    fn list(self) -> Vec<Transport> {
+impl Transports {
+    fn list(self) -> Vec<loadgen::Transport> {
         match self {
-            Self::Both => vec![Self::Grpc, Self::Http],
-            t => vec![t],
-        }
-    }
-
-    fn name(self) -> &'static str {
-        match self {
-            Self::Grpc => "grpc",
-            Self::Http => "http",
-            Self::Both => "both",
+            Self::Both => vec![loadgen::Transport::Grpc, loadgen::Transport::Http],
+            Self::Grpc => vec![loadgen::Transport::Grpc],
+            Self::Http => vec![loadgen::Transport::Http],
         }
     }
 }
@@ -511,7 +525,7 @@ impl Transport {
 pub struct ServeBenchArgs {
     /// serve: the transport the load generator drives.
     #[arg(long, value_enum, default_value = "both")]
-    pub transport: Transport,
+    pub transport: Transports,
     /// serve: numbers of concurrent streams to offer (comma-separated).
     #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
     pub streams: Vec<usize>,
@@ -544,212 +558,10 @@ struct Load {
 }
 
 impl Load {
-    fn frames(&self) -> usize {
-        (self.fps * self.seconds).round() as usize
-    }
-
-    /// When frame `k` of a stream is due, from the start of the run.
-    fn due(&self, k: usize) -> std::time::Duration {
-        std::time::Duration::from_secs_f64(k as f64 / self.fps)
-    }
-}
-
-/// What one stream saw: the latency of each answered frame (send to answer), frames refused
-/// (503 / RESOURCE_EXHAUSTED) and frames dropped unsent because they were already a period late.
-#[derive(Debug, Default)]
-struct StreamResult {
-    latencies_ms: Vec<f64>,
-    refused: usize,
-    dropped: usize,
-}
-
-/// The service's answer to one frame.
-enum Answer {
-    Decision,
-    Refused,
-}
-
-/// One stream's way to the service.
-trait FrameSink {
-    /// Send the frame of time `t` (s, gaze at the centre) and wait for its answer.
-    fn send(&mut self, t: f64) -> impl std::future::Future<Output = anyhow::Result<Answer>> + Send;
-}
-
-/// Pace one stream like a live scene camera: frame k is due at `t0 + k / fps`; one frame is
-/// in flight at a time (the service takes a session's frames in order anyway), and a frame
-/// that is more than a period late when the previous answer arrives is dropped, not queued,
-/// so an overloaded run shows as a lower achieved rate rather than a growing backlog.
-async fn pace(
-    load: Load,
-    t0: tokio::time::Instant,
-    mut sink: impl FrameSink,
-) -> anyhow::Result<StreamResult> {
-    let period = std::time::Duration::from_secs_f64(1.0 / load.fps);
-    let mut r = StreamResult::default();
-    for k in 0..load.frames() {
-        let due = t0 + load.due(k);
-        if tokio::time::Instant::now() > due + period {
-            r.dropped += 1;
-            continue;
-        }
-        tokio::time::sleep_until(due).await;
-        let sent = tokio::time::Instant::now();
-        match sink.send(k as f64 / load.fps).await? {
-            Answer::Decision => r.latencies_ms.push(sent.elapsed().as_secs_f64() * 1e3),
-            Answer::Refused => r.refused += 1,
-        }
-    }
-    Ok(r)
-}
-
-/// A gRPC `StreamFrames` call per stream; a refused frame ends the call (the service's
-/// contract) and the next frame opens a new one.
-struct GrpcSink {
-    client: gazegate_api::v1::gaze_gate_client::GazeGateClient<tonic::transport::Channel>,
-    id: String,
-    frame: bytes::Bytes,
-    call: Option<(
-        tokio::sync::mpsc::Sender<gazegate_api::v1::StreamFramesRequest>,
-        tonic::Streaming<gazegate_api::v1::FrameDecision>,
-    )>,
-}
-
-impl GrpcSink {
-    async fn connect(url: String, frame: bytes::Bytes) -> anyhow::Result<Self> {
-        use gazegate_api::v1::{CreateSessionRequest, gaze_gate_client::GazeGateClient};
-        let mut client = GazeGateClient::connect(url).await?;
-        let id = client
-            .create_session(CreateSessionRequest::default())
-            .await?
-            .into_inner()
-            .session_id;
-        Ok(Self {
-            client,
-            id,
-            frame,
-            call: None,
-        })
-    }
-}
-
-impl FrameSink for GrpcSink {
-    async fn send(&mut self, t: f64) -> anyhow::Result<Answer> {
-        use gazegate_api::v1::{self, stream_frames_request::Item};
-        if self.call.is_none() {
-            let (tx, rx) = tokio::sync::mpsc::channel(2);
-            tx.send(v1::StreamFramesRequest {
-                item: Some(Item::SessionId(self.id.clone())),
-            })
-            .await?;
-            let out = self
-                .client
-                .stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx))
-                .await?
-                .into_inner();
-            self.call = Some((tx, out));
-        }
-        let Some((tx, out)) = self.call.as_mut() else {
-            unreachable!("opened above")
-        };
-        let gaze = Some(v1::GazeSample {
-            timestamp_s: t,
-            x: 0.5,
-            y: 0.5,
-            units: v1::GazeUnits::Normalized as i32,
-        });
-        let frame = v1::Frame {
-            timestamp_s: t,
-            image: self.frame.to_vec(),
-            gaze,
-        };
-        tx.send(v1::StreamFramesRequest {
-            item: Some(Item::Frame(frame)),
-        })
-        .await?;
-        match out.message().await {
-            Ok(Some(_)) => Ok(Answer::Decision),
-            Err(s) if s.code() == tonic::Code::ResourceExhausted => {
-                self.call = None;
-                Ok(Answer::Refused)
-            }
-            Ok(None) => anyhow::bail!("gRPC stream ended early"),
-            Err(s) => anyhow::bail!("gRPC stream: {s}"),
-        }
-    }
-}
-
-/// `POST /v1/sessions/{id}/frames` over one keep-alive HTTP/1.1 connection per stream.
-struct HttpSink {
-    client: hyper_util::client::legacy::Client<
-        hyper_util::client::legacy::connect::HttpConnector,
-        http_body_util::Full<bytes::Bytes>,
-    >,
-    base: String,
-    id: String,
-    frame: bytes::Bytes,
-}
-
-impl HttpSink {
-    async fn post(
-        &self,
-        path: &str,
-        content_type: &str,
-        body: bytes::Bytes,
-    ) -> anyhow::Result<(u16, bytes::Bytes)> {
-        use http_body_util::BodyExt;
-        let req = hyper::Request::post(format!("{}{path}", self.base))
-            .header("content-type", content_type)
-            .body(http_body_util::Full::new(body))?;
-        let res = self.client.request(req).await?;
-        let status = res.status().as_u16();
-        Ok((status, res.into_body().collect().await?.to_bytes()))
-    }
-
-    async fn connect(addr: std::net::SocketAddr, frame: bytes::Bytes) -> anyhow::Result<Self> {
-        // TCP_NODELAY, as curl and reqwest set it: a frame is small writes that Nagle would delay.
-        let mut connector = hyper_util::client::legacy::connect::HttpConnector::new();
-        connector.set_nodelay(true);
-        let client =
-            hyper_util::client::legacy::Client::builder(hyper_util::rt::TokioExecutor::new())
-                .build(connector);
-        let mut sink = Self {
-            client,
-            base: format!("http://{addr}"),
-            id: String::new(),
-            frame,
-        };
-        let (status, body) = sink
-            .post(
-                "/v1/sessions",
-                "application/json",
-                bytes::Bytes::from_static(b"{}"),
-            )
-            .await?;
-        anyhow::ensure!(
-            status == 201,
-            "POST /v1/sessions: {status} {}",
-            String::from_utf8_lossy(&body)
-        );
-        sink.id = serde_json::from_slice::<serde_json::Value>(&body)?["session_id"]
-            .as_str()
-            .unwrap_or_default()
-            .to_string();
-        Ok(sink)
-    }
-}
-
-impl FrameSink for HttpSink {
-    async fn send(&mut self, t: f64) -> anyhow::Result<Answer> {
-        let path = format!(
-            "/v1/sessions/{}/frames?timestamp_s={t}&gaze_x=0.5&gaze_y=0.5",
-            self.id
-        );
-        match self.post(&path, "image/jpeg", self.frame.clone()).await? {
-            (200, _) => Ok(Answer::Decision),
-            (503, _) => Ok(Answer::Refused),
-            (status, body) => {
-                anyhow::bail!("POST frames: {status} {}", String::from_utf8_lossy(&body))
-            }
+    fn pacing(&self) -> Pacing {
+        Pacing {
+            fps: self.fps,
+            frames: (self.fps * self.seconds).round() as usize,
         }
     }
 }
@@ -783,22 +595,22 @@ fn batch_totals(server: &gazegate_server::Server) -> (f64, f64) {
 /// Drive `server` with `load` over `transport`.
 async fn serve_run(
     server: &gazegate_server::Server,
-    transport: Transport,
+    transport: loadgen::Transport,
     load: &Load,
 ) -> anyhow::Result<ServeRun> {
     let (sum0, count0) = batch_totals(server);
     // Connect and create the sessions first; the clock starts once every stream is ready.
     let mut sinks = Vec::new();
     for _ in 0..load.streams {
-        sinks.push(match transport {
-            Transport::Http => {
-                Sink::Http(HttpSink::connect(server.http_addr(), load.frame.clone()).await?)
-            }
-            _ => Sink::Grpc(
-                GrpcSink::connect(format!("http://{}", server.grpc_addr()), load.frame.clone())
-                    .await?,
-            ),
-        });
+        sinks.push(
+            Sink::connect(
+                transport,
+                server.http_addr(),
+                server.grpc_addr(),
+                load.frame.clone(),
+            )
+            .await?,
+        );
     }
     let t0 = tokio::time::Instant::now() + std::time::Duration::from_millis(50);
     let tasks: Vec<_> = sinks
@@ -813,10 +625,7 @@ async fn serve_run(
                 }
                 Phase::Aligned => t0,
             };
-            match sink {
-                Sink::Http(s) => tokio::spawn(pace(load.clone(), start, s)),
-                Sink::Grpc(s) => tokio::spawn(pace(load.clone(), start, s)),
-            }
+            tokio::spawn(pace(load.pacing(), start, sink))
         })
         .collect();
     let (mut latencies, mut refused, mut dropped) = (Vec::new(), 0, 0);
@@ -837,12 +646,6 @@ async fn serve_run(
         mean_batch: (sum1 - sum0) / (count1 - count0),
         load_1m: load_averages()[0],
     })
-}
-
-/// A connected stream of either transport.
-enum Sink {
-    Grpc(GrpcSink),
-    Http(HttpSink),
 }
 
 /// How a benchmarked server runs its model: copies of it (each its own ONNX Runtime session and
@@ -969,10 +772,6 @@ async fn start_server(
 /// repeat so that the machine's changing load falls on all alike. Figures: achieved frames/s,
 /// p50 / p99 latency, and the [`GAINS`] ratios of frames/s, paired per repeat.
 fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measurement>> {
-    use burn::prelude::Device;
-    use gazegate_models::export::{Batch, ExportConfig};
-    use gazegate_models::{YoloV9, read_checkpoint};
-
     anyhow::ensure!(
         args.fps.is_finite() && args.fps > 0.0 && args.seconds.is_finite() && args.seconds > 0.0,
         "--fps and --seconds must be > 0"
@@ -999,9 +798,6 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
         .ok_or_else(|| anyhow::anyhow!("no synth frame"))?;
     let frame = bytes::Bytes::from(std::fs::read(&frame_path)?);
     let frame_size = image::image_dimensions(&frame_path)?;
-    let weights = tmp.path().join("pretrained.safetensors");
-    gazegate_report::write_atomic(&weights, super::demo::PRETRAINED)?;
-    let checkpoint = read_checkpoint(&weights)?;
     let calib_config = SynthConfig {
         images: 16,
         seed: 8,
@@ -1029,14 +825,7 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
             }
             let [h, w] = input;
             let fp32 = tmp.path().join(format!("yolov9t-{h}x{w}.onnx"));
-            let onnx = YoloV9::from_checkpoint(&checkpoint, None, &Device::flex())?
-                .0
-                .to_onnx(
-                    &ExportConfig::new(imgsz)
-                        .with_imgsz(input)
-                        .with_batch(Batch::Dynamic),
-                )?;
-            onnx.save(&fp32)?;
+            let onnx = export_pretrained(&fp32, imgsz, input)?;
             let int8 = tmp.path().join(format!("yolov9t-{h}x{w}-int8.onnx"));
             let session = gazegate_infer::SessionConfig {
                 intra_threads: 2,
@@ -1164,5 +953,178 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
             }
         });
     }
+    Ok(out)
+}
+
+/// The pretrained yolov9-t exported to ONNX at `imgsz` with input `hw`, dynamic batch, at `dest`.
+fn export_pretrained(
+    dest: &std::path::Path,
+    imgsz: usize,
+    hw: [usize; 2],
+) -> anyhow::Result<gazegate_models::export::OnnxModel> {
+    use burn::prelude::Device;
+    use gazegate_models::export::{Batch, ExportConfig};
+    let weights = dest.with_extension("safetensors");
+    gazegate_report::write_atomic(&weights, super::demo::PRETRAINED)?;
+    let checkpoint = gazegate_models::read_checkpoint(&weights)?;
+    let model = gazegate_models::YoloV9::from_checkpoint(&checkpoint, None, &Device::flex())?.0;
+    let onnx = model.to_onnx(
+        &ExportConfig::new(imgsz)
+            .with_imgsz(hw)
+            .with_batch(Batch::Dynamic),
+    )?;
+    onnx.save(dest)?;
+    Ok(onnx)
+}
+
+/// `gazegate serve` as a child process on loopback ports of its own: its addresses once ready.
+fn spawn_serve(
+    model: &std::path::Path,
+    extra: &[&str],
+) -> anyhow::Result<(std::process::Child, gazegate_server::soak::Target)> {
+    use std::io::BufRead;
+    let mut child = std::process::Command::new(std::env::current_exe()?)
+        .args([
+            "serve",
+            "--http",
+            "127.0.0.1:0",
+            "--grpc",
+            "127.0.0.1:0",
+            "--model",
+        ])
+        .arg(model)
+        .args(extra)
+        .stdout(std::process::Stdio::piped())
+        .spawn()?;
+    let stdout = child
+        .stdout
+        .take()
+        .ok_or_else(|| anyhow::anyhow!("no stdout of gazegate serve"))?;
+    let mut addrs = None;
+    let mut lines = std::io::BufReader::new(stdout).lines();
+    for line in lines.by_ref() {
+        let line = line?;
+        let after = |scheme: &str| {
+            line.split_whitespace()
+                .find_map(|w| w.strip_prefix(scheme))
+                .and_then(|a| a.parse::<std::net::SocketAddr>().ok())
+        };
+        if let (Some(http), Some(grpc)) = (after("http://"), after("grpc://")) {
+            addrs = Some((http, grpc));
+        }
+        if line == "ready" {
+            break;
+        }
+    }
+    // Keep reading what it prints, so that it never writes into a closed pipe.
+    std::thread::spawn(move || lines.for_each(drop));
+    let Some((http, grpc)) = addrs else {
+        let _ = child.kill();
+        anyhow::bail!("gazegate serve exited before it was ready");
+    };
+    let pid = child.id();
+    Ok((child, gazegate_server::soak::Target { http, grpc, pid }))
+}
+
+/// The soak (issue 19): a `gazegate serve` process with a short queue (4) and session idle time
+/// (2 s), 4 sessions fed by 2 connections each as fast as they are answered, memory sampled
+/// every 100 ms; then the clients go and the sessions and streams must follow.
+fn soak(args: &SoakBenchArgs) -> anyhow::Result<Vec<Measurement>> {
+    use gazegate_server::soak::{self, GROWTH_BOUND_MIB, SoakPlan};
+    anyhow::ensure!(
+        args.soak_frames >= 8,
+        "--soak-frames: at least 8 (one per connection)"
+    );
+    super::predict::ensure_onnxruntime()?;
+    let tmp = tempfile::tempdir()?;
+    let scene = SynthConfig {
+        images: 1,
+        seed: 7,
+        width: 320,
+        height: 240,
+        ..Default::default()
+    };
+    synthesize(&scene, &tmp.path().join("scene"), &|_| {})?;
+    let frame_path = gazegate_dataset::image_files(&[tmp.path().join("scene")])?
+        .into_iter()
+        .next()
+        .ok_or_else(|| anyhow::anyhow!("no synth frame"))?;
+    let frame = bytes::Bytes::from(std::fs::read(&frame_path)?);
+    let model = tmp.path().join("yolov9t.onnx");
+    export_pretrained(&model, args.soak_imgsz, [args.soak_imgsz, args.soak_imgsz])?;
+    let idle_s = 2.0;
+    let (mut child, target) = spawn_serve(
+        &model,
+        &["--queue", "4", "--session-idle-s", &idle_s.to_string()],
+    )?;
+    let plan = SoakPlan {
+        frames: args.soak_frames,
+        sessions: 4,
+        in_flight: 2,
+        frame,
+        sample_every: std::time::Duration::from_millis(100),
+        settle: std::time::Duration::from_secs_f64(idle_s * 4.0 + 5.0),
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let result = rt.block_on(soak::run(&plan, target));
+    let _ = child.kill();
+    let _ = child.wait();
+    let r = result?;
+    let m = &r.memory;
+    println!(
+        "soak: {} frames in {:.0} s ({:.0} answers/s); http {:?}; grpc {:?}; subscribers saw {} decisions",
+        r.frames,
+        r.seconds,
+        r.answers_per_s(),
+        r.http,
+        r.grpc,
+        r.subscriber_decisions
+    );
+    println!(
+        "  resident memory MiB: start {:.0}, first tenth {:.0}, last tenth {:.0} (growth {:+.1}, bound {GROWTH_BOUND_MIB}), max {:.0}, after {:.0}; flat {}",
+        m.start_mib,
+        m.first_tenth_mib,
+        m.last_tenth_mib,
+        m.growth_mib(),
+        m.max_mib,
+        m.end_mib,
+        m.flat()
+    );
+    println!(
+        "  live sessions / streams: before {:?}, during {:?}, after {:?} (settled in {:?} s); first error {:?}; passed {}",
+        r.live_before,
+        r.live_during,
+        r.live_after,
+        r.settled_s,
+        r.first_error,
+        r.passed()
+    );
+    let mut p = params(
+        json!({ "imgsz": args.soak_imgsz, "frame": "320x240 jpeg (synth)", "queue_capacity": 4, "session_idle_s": idle_s, "sessions": plan.sessions, "connections_per_session": plan.in_flight, "growth_bound_mib": GROWTH_BOUND_MIB, "passed": r.passed() }),
+    );
+    p.insert("report".into(), serde_json::to_value(&r)?);
+    let mut out = Vec::new();
+    let one = |v: f64| Spread::of(&[v]);
+    report(
+        Measurement {
+            name: "soak/answers_per_s".into(),
+            unit: "answers/s".into(),
+            spread: one(r.answers_per_s()),
+            params: p.clone(),
+        },
+        &mut out,
+    );
+    report(
+        Measurement {
+            name: "soak/rss_growth".into(),
+            unit: "MiB".into(),
+            spread: one(m.growth_mib()),
+            params: p,
+        },
+        &mut out,
+    );
     Ok(out)
 }
