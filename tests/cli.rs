@@ -191,6 +191,37 @@ fn snapshot(root: &Path) -> Vec<(std::path::PathBuf, u64, std::time::SystemTime)
 }
 
 #[test]
+fn a_dataset_folder_stands_for_its_data_yaml() {
+    let dir = tempfile::tempdir().unwrap();
+    let yaml = broken_dataset(dir.path());
+    let by_file = gazegate(
+        &["dataset", "check", "--json", yaml.to_str().unwrap()],
+        dir.path(),
+    );
+    let by_folder = gazegate(
+        &["dataset", "check", "--json", dir.path().to_str().unwrap()],
+        dir.path(),
+    );
+    assert_eq!(by_folder.status.code(), Some(1), "{}", stderr(&by_folder));
+    assert_eq!(
+        by_folder.stdout, by_file.stdout,
+        "the folder's data.yaml is the one checked"
+    );
+    let empty = tempfile::tempdir().unwrap();
+    let none = gazegate(
+        &["dataset", "check", empty.path().to_str().unwrap()],
+        dir.path(),
+    );
+    assert_eq!(none.status.code(), Some(2));
+    assert!(
+        stderr(&none).contains("a folder without a data.yaml")
+            && !stderr(&none).contains("Is a directory"),
+        "{}",
+        stderr(&none)
+    );
+}
+
+#[test]
 fn a_malformed_data_yaml_names_the_key_and_the_file() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(

@@ -93,11 +93,150 @@ fn demo_quick_finds_the_boxes_switches_the_gate_during_the_grasp_and_ec3_beats_e
         "{sweep}"
     );
 
+    // The report reads like one: the numbers of metrics.json in formatted tables (the summary's
+    // detector table first), figures with their sizes, raw files linked rather than pasted.
     let report = std::fs::read_to_string(out.join("report/index.html")).unwrap();
     assert!(
         report.matches("data:image/png;base64,").count() >= 6,
         "the report should embed its figures"
     );
+    assert!(
+        report.matches("<img ").count() == report.matches(" width=\"").count(),
+        "every figure states its size"
+    );
+    let summary = report.split("<h2>Dataset</h2>").next().unwrap();
+    assert!(
+        summary.contains("<h2>Summary</h2>") && summary.contains(&format!("<td>{map50:.3}</td>")),
+        "the summary holds the held-out mAP50 {map50:.3}"
+    );
+    let late_cell = format!("<td>{late:.3}</td>");
+    assert!(
+        summary.contains(&late_cell),
+        "the summary holds the late release {late:.3} s"
+    );
+    for raw in ["grasp_to_assistance_lag_s", "\"map50\"", "train/box_loss"] {
+        assert!(
+            !report.contains(raw),
+            "raw data pasted into the report: {raw}"
+        );
+    }
+    for link in [
+        "../eval/metrics.json",
+        "../train/results.csv",
+        "../live/timeline.csv",
+        "../sim/sweep.json",
+    ] {
+        assert!(
+            report.contains(&format!("href=\"{link}\"")) && out.join("report").join(link).is_file(),
+            "{link}"
+        );
+    }
+    rendered_in_chromium(&out.join("report/index.html"), &format!("{map50:.3}"));
+}
+
+/// Chromium's headless shell, which `scripts/test` installs.
+fn chromium() -> Option<std::path::PathBuf> {
+    let path = std::env::var_os("PATH")?;
+    [
+        "chromium-headless-shell",
+        "chromium",
+        "chromium-browser",
+        "google-chrome",
+    ]
+    .iter()
+    .flat_map(|name| std::env::split_paths(&path).map(move |dir| dir.join(name)))
+    .find(|p| p.is_file())
+}
+
+/// Open the report in a real browser: no script or console error, every figure decoded at the
+/// size the page states, the tables hold `expected`; a screenshot is kept in the target folder.
+fn rendered_in_chromium(index: &std::path::Path, expected: &str) {
+    let Some(chrome) = chromium() else {
+        eprintln!(
+            "\n!!!!! SKIPPED: no Chromium (scripts/test installs chromium-headless-shell), the report was not rendered !!!!!\n"
+        );
+        return;
+    };
+    // A copy of the page with a probe that reports what the browser made of it.
+    let probe = r#"<script>
+window.__errors = [];
+window.addEventListener('error', e => window.__errors.push(String(e.message || e.type)), true);
+const origError = console.error; console.error = (...a) => { window.__errors.push(a.join(' ')); origError(...a); };
+window.addEventListener('load', () => {
+  const imgs = [...document.images];
+  const bad = imgs.filter(i => !i.complete || i.naturalWidth === 0 || i.naturalWidth != i.getAttribute('width') || i.naturalHeight != i.getAttribute('height'));
+  const cells = [...document.querySelectorAll('td')].map(t => t.textContent);
+  const out = document.createElement('pre'); out.id = 'probe';
+  out.textContent = 'PROBE images=' + imgs.length + ' bad=' + bad.length + ' errors=' + window.__errors.length + ' cells=' + cells.length + ' tables=' + document.querySelectorAll('table').length + ' [' + window.__errors.join('|') + '] CELLS ' + cells.join(';');
+  document.body.appendChild(out);
+});
+</script>"#;
+    let html =
+        std::fs::read_to_string(index)
+            .unwrap()
+            .replacen("<head>", &format!("<head>\n{probe}"), 1);
+    let probed = index.with_file_name("probed.html");
+    std::fs::write(&probed, html).unwrap();
+    let artefacts = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"));
+    let shot = artefacts.join("demo-report.png");
+    let run = |extra: &[&str]| {
+        std::process::Command::new(&chrome)
+            .args([
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--hide-scrollbars",
+                "--allow-file-access-from-files",
+                "--virtual-time-budget=10000",
+                "--window-size=1280,6000",
+            ])
+            .args(extra)
+            .arg(format!("file://{}", probed.display()))
+            .output()
+            .unwrap()
+    };
+    let dom = run(&["--dump-dom"]);
+    let text = String::from_utf8_lossy(&dom.stdout).into_owned();
+    // The probe's own source holds the words too: take its output element.
+    let line = text
+        .lines()
+        .find_map(|l| l.split("<pre id=\"probe\">").nth(1))
+        .unwrap_or_else(|| {
+            panic!(
+                "the probe did not run: {}",
+                String::from_utf8_lossy(&dom.stderr)
+            )
+        });
+    let field = |k: &str| {
+        line.split(&format!("{k}="))
+            .nth(1)
+            .and_then(|v| v.split(' ').next())
+            .and_then(|v| v.parse::<usize>().ok())
+            .unwrap()
+    };
+    assert!(
+        field("images") >= 6 && field("bad") == 0,
+        "figures not decoded at their stated size: {line}"
+    );
+    assert_eq!(field("errors"), 0, "script or console errors: {line}");
+    assert!(field("tables") >= 6, "{line}");
+    assert!(
+        line.split("CELLS ")
+            .nth(1)
+            .unwrap()
+            .split(';')
+            .any(|c| c == expected),
+        "no cell holds {expected}: {line}"
+    );
+    let screenshot = run(&[&format!("--screenshot={}", shot.display())]);
+    assert!(
+        shot.is_file(),
+        "no screenshot: {}",
+        String::from_utf8_lossy(&screenshot.stderr)
+    );
+    let (w, h) = image::image_dimensions(&shot).unwrap();
+    assert!(w >= 1000 && h >= 1000, "{w}x{h}");
+    eprintln!("the rendered report: {}", shot.display());
 }
 
 #[test]

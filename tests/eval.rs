@@ -289,14 +289,18 @@ fn eval_of_the_onnx_export_matches_eval_of_the_checkpoint() {
         );
         // Compare the confident head of each list (the tail may reorder among near-equal scores).
         for (x, y) in da.iter().zip(db).take(20) {
-            assert_eq!(x["class"], y["class"], "{x} vs {y}");
-            let (sx, sy) = (x["score"].as_f64().unwrap(), y["score"].as_f64().unwrap());
+            assert_eq!(
+                (&x["class_id"], &x["class_name"]),
+                (&y["class_id"], &y["class_name"]),
+                "{x} vs {y}"
+            );
+            let (sx, sy) = (
+                x["confidence"].as_f64().unwrap(),
+                y["confidence"].as_f64().unwrap(),
+            );
             assert!((sx - sy).abs() <= 1e-4 * sy.abs(), "{x} vs {y}");
             for k in ["x1", "y1", "x2", "y2"] {
-                let (bx, by) = (
-                    x["bbox"][k].as_f64().unwrap(),
-                    y["bbox"][k].as_f64().unwrap(),
-                );
+                let (bx, by) = (x[k].as_f64().unwrap(), y[k].as_f64().unwrap());
                 assert!((bx - by).abs() <= 0.01, "{k}: {x} vs {y}");
             }
             compared += 1;
@@ -357,5 +361,122 @@ fn eval_refuses_an_onnx_model_whose_class_names_differ_or_whose_size_is_fixed_ot
         stderr(&out).contains("--imgsz 128: the model pets.onnx was exported for 64x64"),
         "{}",
         stderr(&out)
+    );
+}
+
+/// `scripts/pycocotools`' install folder (the test command provisions it).
+fn pycocotools() -> Option<PathBuf> {
+    let out = std::process::Command::new(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/pycocotools"),
+    )
+    .output()
+    .ok()?;
+    out.status
+        .success()
+        .then(|| PathBuf::from(String::from_utf8_lossy(&out.stdout).trim()))
+}
+
+#[test]
+fn coco_json_from_eval_scores_the_same_in_pycocotools() {
+    let Some(coco) = pycocotools() else {
+        eprintln!(
+            "\n!!!!! SKIPPED: scripts/pycocotools could not install pycocotools (no python3 or no PyPI) !!!!!\n"
+        );
+        return;
+    };
+    // The pretrained detector on scenes it has not seen: a mAP well away from 0 and 1.
+    let dir = tempfile::tempdir().unwrap();
+    let out = gazegate_in(
+        &[
+            "dataset",
+            "synth",
+            "--out",
+            "ds",
+            "--images",
+            "80",
+            "--seed",
+            "11",
+            "--imgsz",
+            "320,240",
+            "--val-fraction",
+            "0.5",
+        ],
+        dir.path(),
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let weights = crate::util::pretrained();
+    // COCOeval keeps 100 detections per image.
+    let eval = gazegate_in(
+        &[
+            "eval",
+            "--weights",
+            weights.to_str().unwrap(),
+            "--data",
+            "ds/data.yaml",
+            "--imgsz",
+            "256",
+            "--max-det",
+            "100",
+            "--save-json",
+            "--json",
+            "--out",
+            "ev",
+        ],
+        dir.path(),
+    );
+    assert!(eval.status.success(), "{}", stderr(&eval));
+    let ours: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    let (map50, map) = (
+        ours["metrics"]["mean"]["map50"].as_f64().unwrap(),
+        ours["metrics"]["mean"]["map50_95"].as_f64().unwrap(),
+    );
+    let script = "import sys\n\
+from pycocotools.coco import COCO\n\
+from pycocotools.cocoeval import COCOeval\n\
+gt = COCO(sys.argv[1]); dt = gt.loadRes(sys.argv[2])\n\
+e = COCOeval(gt, dt, 'bbox'); e.evaluate(); e.accumulate(); e.summarize()\n\
+print('STATS', e.stats[0], e.stats[1])\n";
+    let py = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
+    let run = std::process::Command::new(py)
+        .env("PYTHONPATH", &coco)
+        .arg("-c")
+        .arg(script)
+        .arg(dir.path().join("ev/instances.json"))
+        .arg(dir.path().join("ev/predictions.coco.json"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&run.stdout).into_owned();
+    assert!(
+        run.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let stats: Vec<f64> = text
+        .lines()
+        .find_map(|l| l.strip_prefix("STATS "))
+        .unwrap()
+        .split_whitespace()
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert!(
+        map > 0.1 && map50 > 0.2,
+        "a detector that finds something: mAP50 {map50} mAP50-95 {map}"
+    );
+    // COCOeval matches greedily by score and averages precision at 101 recall steps; gazegate
+    // follows Ultralytics (IoU-ordered matching, the interpolated curve's area). On this set they
+    // differ by 0.0035 (mAP50-95) on 2026-12-17: the files are read right, the conventions differ.
+    eprintln!(
+        "mAP50-95: gazegate {map:.4}, pycocotools {:.4}; mAP50: gazegate {map50:.4}, pycocotools {:.4}",
+        stats[0], stats[1]
+    );
+    assert!(
+        (stats[0] - map).abs() <= 0.005,
+        "mAP50-95: gazegate {map:.4}, pycocotools {:.4}",
+        stats[0]
+    );
+    assert!(
+        (stats[1] - map50).abs() <= 0.005,
+        "mAP50: gazegate {map50:.4}, pycocotools {:.4}",
+        stats[1]
     );
 }

@@ -94,23 +94,21 @@ fn export_then_predict_writes_one_json_line_per_image_with_named_boxes() {
         let dets = row["detections"].as_array().unwrap();
         assert_eq!(dets.len(), 3, "{row}");
         for d in dets {
-            let name = d["name"].as_str().unwrap();
+            let name = d["class_name"].as_str().unwrap();
             assert!(name == "box-grasped" || name == "box-not-grasped", "{d}");
             assert_eq!(
-                d["class"].as_u64().unwrap() as usize,
+                d["class_id"].as_u64().unwrap() as usize,
                 if name == "box-grasped" { 0 } else { 1 }
             );
-            let b: Vec<f64> = d["box"]
-                .as_array()
-                .unwrap()
+            let b: Vec<f64> = ["x1", "y1", "x2", "y2"]
                 .iter()
-                .map(|v| v.as_f64().unwrap())
+                .map(|k| d[k].as_f64().unwrap())
                 .collect();
             assert!(
                 b[0] <= b[2] && b[1] <= b[3] && b[0] >= 0.0 && b[2] <= 160.0 && b[3] <= 120.0,
                 "{d}"
             );
-            assert!((0.0..=1.0).contains(&d["score"].as_f64().unwrap()));
+            assert!((0.0..=1.0).contains(&d["confidence"].as_f64().unwrap()));
         }
     }
     let saved = std::fs::read_dir(root.join("annotated")).unwrap().count();
@@ -140,8 +138,11 @@ fn export_then_predict_writes_one_json_line_per_image_with_named_boxes() {
             .iter()
             .zip(b["detections"].as_array().unwrap())
         {
-            assert_eq!(da["class"], db["class"]);
-            let (sa, sb) = (da["score"].as_f64().unwrap(), db["score"].as_f64().unwrap());
+            assert_eq!(da["class_id"], db["class_id"]);
+            let (sa, sb) = (
+                da["confidence"].as_f64().unwrap(),
+                db["confidence"].as_f64().unwrap(),
+            );
             assert!((sa - sb).abs() <= 1e-4 * sb.abs().max(1e-6), "{da} vs {db}");
         }
     }
@@ -353,13 +354,11 @@ fn match_drawn_boxes(root: &Path, text: &str, min_side: f64) -> Matches {
             .unwrap()
             .iter()
             .map(|d| {
-                let b: Vec<f64> = d["box"]
-                    .as_array()
-                    .unwrap()
+                let b: Vec<f64> = ["x1", "y1", "x2", "y2"]
                     .iter()
-                    .map(|v| v.as_f64().unwrap())
+                    .map(|k| d[k].as_f64().unwrap())
                     .collect();
-                (d["class"].as_u64().unwrap(), [b[0], b[1], b[2], b[3]])
+                (d["class_id"].as_u64().unwrap(), [b[0], b[1], b[2], b[3]])
             })
             .collect();
         let truth: Vec<_> = all_truth

@@ -185,7 +185,9 @@ fn websocket_frames_drive_the_gate_exactly_like_the_library_gate_and_bad_message
         for (i, gaze) in plan.iter().enumerate() {
             let t = i as f64 * 0.04;
             let header = match (i < 4, gaze) {
-                (true, Some((x, y))) => serde_json::json!({"type": "frame", "timestamp_s": t, "gaze": {"timestamp_s": t, "x": x, "y": y, "units": "pixels"}}),
+                // A carried gaze gives its own time, or takes the frame's.
+                (true, Some((x, y))) if i % 2 == 0 => serde_json::json!({"type": "frame", "timestamp_s": t, "gaze": {"timestamp_s": t, "x": x, "y": y, "units": "pixels"}}),
+                (true, Some((x, y))) => serde_json::json!({"type": "frame", "timestamp_s": t, "gaze": {"x": x, "y": y, "units": "pixels"}}),
                 (false, Some((x, y))) => {
                     let batch = serde_json::json!({"type": "gaze", "samples": [{"timestamp_s": t - 0.005, "x": x / f64::from(SCENE_W), "y": y / f64::from(SCENE_H)}]});
                     ws.send(Message::Text(batch.to_string().into())).await.unwrap();
@@ -206,6 +208,9 @@ fn websocket_frames_drive_the_gate_exactly_like_the_library_gate_and_bad_message
             (Message::Text("{not json".into()), "bad_json", "text message"),
             (Message::Text(r#"{"type":"fly","timestamp_s":1}"#.into()), "bad_json", "fly"),
             (Message::Text(r#"{"type":"frame"}"#.into()), "bad_json", "timestamp_s"),
+            // Errors name the field's path.
+            (Message::Text(r#"{"type":"frame","timestamp_s":1,"gaze":{"timestamp_s":"soon","x":1,"y":2}}"#.into()), "bad_json", "gaze.timestamp_s: invalid type"),
+            (Message::Text(r#"{"type":"gaze","samples":[{"timestamp_s":1,"x":0.5,"y":0.5},{"timestamp_s":1,"x":"left","y":0.5}]}"#.into()), "bad_json", "samples[1].x"),
             (Message::Binary(png.clone().into()), "no_frame_header", "type"),
         ];
         for (msg, kind, names) in bad {
@@ -243,6 +248,28 @@ fn websocket_frames_drive_the_gate_exactly_like_the_library_gate_and_bad_message
     let plain = http(addr, "GET", &format!("/v1/sessions/{id}/stream"), None, b"");
     assert!((400..500).contains(&plain.status), "{}", plain.status);
     assert_eq!(plain.json()["error"], "not_a_websocket");
+    // The HTTP routes name the field's path the same way.
+    let bad = http(
+        addr,
+        "POST",
+        &format!("/v1/sessions/{id}/gaze"),
+        Some("application/json"),
+        br#"{"samples":[{"timestamp_s":1,"x":"left","y":0.5}]}"#,
+    );
+    assert!(
+        (400..500).contains(&bad.status) && bad.json()["error"] == "bad_json",
+        "{} {}",
+        bad.status,
+        bad.json()
+    );
+    assert!(
+        bad.json()["message"]
+            .as_str()
+            .unwrap()
+            .contains("samples[0].x"),
+        "{}",
+        bad.json()
+    );
     let info = http(addr, "GET", &format!("/v1/sessions/{id}"), None, b"").json();
     assert_eq!(
         info["frames"].as_u64(),
@@ -929,31 +956,76 @@ fn grpc_streams_frames_and_the_controller_client_receives_the_edge_then_falls_ba
             h.into_inner().status(),
             tonic_health::pb::health_check_response::ServingStatus::Serving
         );
-        use tonic_reflection::pb::v1::{
-            ServerReflectionRequest, server_reflection_client::ServerReflectionClient,
-            server_reflection_request::MessageRequest, server_reflection_response::MessageResponse,
+        // Reflection answers clients of both versions (v1: grpcurl, tonic; v1alpha: grpcio,
+        // Postman, Evans), listing the same services.
+        let v1_names = {
+            use tonic_reflection::pb::v1::{
+                ServerReflectionRequest, server_reflection_client::ServerReflectionClient,
+                server_reflection_request::MessageRequest,
+                server_reflection_response::MessageResponse,
+            };
+            let mut refl = ServerReflectionClient::new(channel.clone());
+            let req = ServerReflectionRequest {
+                host: String::new(),
+                message_request: Some(MessageRequest::ListServices(String::new())),
+            };
+            let mut resp = refl
+                .server_reflection_info(tokio_stream::iter([req]))
+                .await
+                .unwrap()
+                .into_inner();
+            let Some(MessageResponse::ListServicesResponse(list)) =
+                resp.message().await.unwrap().unwrap().message_response
+            else {
+                panic!("no list")
+            };
+            list.service
+                .into_iter()
+                .map(|s| s.name)
+                .collect::<Vec<String>>()
         };
-        let mut refl = ServerReflectionClient::new(channel);
-        let req = ServerReflectionRequest {
-            host: String::new(),
-            message_request: Some(MessageRequest::ListServices(String::new())),
+        let v1alpha_names = {
+            use tonic_reflection::pb::v1alpha::{
+                ServerReflectionRequest, server_reflection_client::ServerReflectionClient,
+                server_reflection_request::MessageRequest,
+                server_reflection_response::MessageResponse,
+            };
+            let mut refl = ServerReflectionClient::new(channel);
+            let req = ServerReflectionRequest {
+                host: String::new(),
+                message_request: Some(MessageRequest::ListServices(String::new())),
+            };
+            let mut resp = refl
+                .server_reflection_info(tokio_stream::iter([req]))
+                .await
+                .unwrap()
+                .into_inner();
+            let Some(MessageResponse::ListServicesResponse(list)) =
+                resp.message().await.unwrap().unwrap().message_response
+            else {
+                panic!("no list")
+            };
+            list.service
+                .into_iter()
+                .map(|s| s.name)
+                .collect::<Vec<String>>()
         };
-        let mut resp = refl
-            .server_reflection_info(tokio_stream::iter([req]))
-            .await
-            .unwrap()
-            .into_inner();
-        let Some(MessageResponse::ListServicesResponse(list)) =
-            resp.message().await.unwrap().unwrap().message_response
-        else {
-            panic!("no list")
-        };
-        let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
-        assert!(
-            names.contains(&gazegate_api::SERVICE_NAME.to_string())
-                && names.iter().any(|n| n == "grpc.health.v1.Health"),
-            "{names:?}"
-        );
+        for names in [&v1_names, &v1alpha_names] {
+            assert!(
+                names.contains(&gazegate_api::SERVICE_NAME.to_string())
+                    && names.iter().any(|n| n == "grpc.health.v1.Health"),
+                "{names:?}"
+            );
+            assert!(
+                names
+                    .iter()
+                    .any(|n| n == "grpc.reflection.v1.ServerReflection")
+                    && names
+                        .iter()
+                        .any(|n| n == "grpc.reflection.v1alpha.ServerReflection"),
+                "{names:?}"
+            );
+        }
     });
 
     // The server goes away: the controller's link drops (posture-only), no fault.

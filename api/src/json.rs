@@ -241,18 +241,48 @@ pub struct ModelList {
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum StreamMessage {
     /// The next binary message is this frame's JPEG/PNG image.
-    Frame {
-        /// Frame time, seconds.
-        timestamp_s: f64,
-        /// Gaze carried by the frame.
-        #[serde(default)]
-        gaze: Option<GazeSample>,
-    },
+    Frame(FrameHeader),
     /// Samples for the session's gaze buffer.
-    Gaze {
-        /// The samples.
-        samples: Vec<GazeSample>,
-    },
+    Gaze(GazeBatch),
+}
+
+/// The text half of a frame on the WebSocket (`"type": "frame"`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+pub struct FrameHeader {
+    /// Frame time, seconds.
+    pub timestamp_s: f64,
+    /// Gaze carried by the frame.
+    #[serde(default)]
+    pub gaze: Option<FrameGaze>,
+}
+
+/// A gaze point carried by a frame: at the frame's time unless it gives its own.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+pub struct FrameGaze {
+    /// Sample time, seconds (default: the frame's `timestamp_s`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub timestamp_s: Option<f64>,
+    /// Horizontal position (null: missing).
+    pub x: Option<f64>,
+    /// Vertical position (null: missing).
+    pub y: Option<f64>,
+    /// Units of `x` and `y`.
+    #[serde(default)]
+    pub units: GazeUnits,
+}
+
+impl FrameGaze {
+    /// The sample, timed at `frame_s` unless it has its own time.
+    pub fn at(&self, frame_s: f64) -> GazeSample {
+        GazeSample {
+            timestamp_s: self.timestamp_s.unwrap_or(frame_s),
+            x: self.x,
+            y: self.y,
+            units: self.units,
+        }
+    }
 }
 
 /// Every error answer: a status code plus this body.
@@ -275,16 +305,16 @@ mod tests {
             serde_json::from_str(r#"{"type":"frame","timestamp_s":1.5}"#).unwrap();
         assert_eq!(
             m,
-            StreamMessage::Frame {
+            StreamMessage::Frame(FrameHeader {
                 timestamp_s: 1.5,
                 gaze: None
-            }
+            })
         );
         let g: StreamMessage = serde_json::from_str(
             r#"{"type":"gaze","samples":[{"timestamp_s":1.0,"x":null,"y":0.5}]}"#,
         )
         .unwrap();
-        let StreamMessage::Gaze { samples } = g else {
+        let StreamMessage::Gaze(GazeBatch { samples }) = g else {
             panic!("not gaze")
         };
         assert_eq!(samples[0].x, None);
@@ -293,6 +323,25 @@ mod tests {
             GazeUnits::Normalized,
             "units default to normalized"
         );
+    }
+
+    #[test]
+    fn a_frames_gaze_takes_the_frames_time_unless_it_has_its_own() {
+        let m: StreamMessage =
+            serde_json::from_str(r#"{"type":"frame","timestamp_s":2.0,"gaze":{"x":0.4,"y":0.6}}"#)
+                .unwrap();
+        let StreamMessage::Frame(f) = m else {
+            panic!("not a frame")
+        };
+        assert_eq!(f.gaze.as_ref().unwrap().at(f.timestamp_s).timestamp_s, 2.0);
+        let own = FrameGaze {
+            timestamp_s: Some(1.98),
+            x: Some(0.4),
+            y: Some(0.6),
+            units: GazeUnits::Pixels,
+        };
+        assert_eq!(own.at(2.0).timestamp_s, 1.98);
+        assert_eq!(own.at(2.0).units, GazeUnits::Pixels);
     }
 
     #[test]

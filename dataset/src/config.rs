@@ -82,9 +82,24 @@ pub struct DataConfig {
 }
 
 impl DataConfig {
-    /// Read and resolve a `data.yaml`.
+    /// Read and resolve a `data.yaml`, or the `data.yaml` in a dataset's folder.
     pub fn load(yaml: impl AsRef<Path>) -> Result<Self> {
         let yaml = yaml.as_ref();
+        // A dataset's folder stands for its data.yaml (as Ultralytics' `--data DIR`).
+        let in_folder;
+        let yaml = if yaml.is_dir() {
+            in_folder = yaml.join("data.yaml");
+            if !in_folder.is_file() {
+                let why = std::io::Error::new(
+                    std::io::ErrorKind::NotFound,
+                    "a folder without a data.yaml: name the dataset's YAML file",
+                );
+                return Err(io(yaml)(why));
+            }
+            in_folder.as_path()
+        } else {
+            yaml
+        };
         let text = std::fs::read_to_string(yaml).map_err(io(yaml))?;
         Self::parse(&text, yaml)
     }

@@ -12,10 +12,12 @@
 //! - [`preprocess`]: decode (EXIF), letterbox with the loader's own code, RGB, /255, NCHW.
 //! - [`prefetch`]: [`prefetch::DecodeAhead`], decoding the next images on a thread of its own.
 //! - [`quantize`]: post-training static INT8 quantization (QDQ) calibrated through ONNX Runtime.
+//! - [`coco`]: an evaluation's ground truth and detections as COCO instances / results JSON.
 //! - [`runtime`]: where the ONNX Runtime library comes from (`ORT_DYLIB_PATH`, the project cache
 //!   filled by `scripts/onnxruntime`) and its installation from the PyPI wheel.
 #![deny(missing_docs)]
 
+pub mod coco;
 mod error;
 pub mod metadata;
 pub mod metrics;

@@ -102,8 +102,8 @@ fn line_plot(
         let mut chart = ChartBuilder::on(root)
             .caption(title, (FONT_FAMILY, 20))
             .margin(16)
-            .x_label_area_size(40)
-            .y_label_area_size(48)
+            .x_label_area_size(gazegate_report::chart::x_label_area(14))
+            .y_label_area_size(gazegate_report::chart::y_label_area(14, 3))
             .build_cartesian_2d(0.0..1.0f64, 0.0..1.0f64)?;
         chart
             .configure_mesh()

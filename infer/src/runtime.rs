@@ -103,12 +103,14 @@ pub fn install() -> Result<PathBuf, Error> {
     }
     let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
     let status = std::process::Command::new(&python)
+        // No root-user warning: the install goes into our cache folder, not the system.
         .args([
             "-m",
             "pip",
             "install",
             "--quiet",
             "--disable-pip-version-check",
+            "--root-user-action=ignore",
             "--no-deps",
             "--only-binary=:all:",
             "--target",

@@ -51,8 +51,8 @@ pub use model::{
     count_params,
 };
 pub use weights::{
-    CONFIG_METADATA_KEY, Checkpoint, CheckpointFormat, LoadReport, ShapeMismatch, describe,
-    read_checkpoint, state_dict_shapes,
+    CONFIG_METADATA_KEY, Checkpoint, CheckpointFormat, CheckpointMeta, IMGSZ_METADATA_KEY,
+    LoadReport, NAMES_METADATA_KEY, ShapeMismatch, describe, read_checkpoint, state_dict_shapes,
 };
 
 /// The default device for this crate's CPU work: Flex (SIMD + rayon), measured fastest of the

@@ -11,7 +11,9 @@
 //! BatchNorm `num_batches_tracked` counters have no Burn counterpart and are ignored.
 //!
 //! Native checkpoints are safetensors with exactly these PyTorch names, plus the
-//! [`YoloV9Config`] as JSON in the safetensors metadata under [`CONFIG_METADATA_KEY`].
+//! [`YoloV9Config`] as JSON in the safetensors metadata under [`CONFIG_METADATA_KEY`] and, for a
+//! trained one, its class names and training size ([`CheckpointMeta`], as Ultralytics'
+//! checkpoints carry `names` and `imgsz`).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
@@ -32,6 +34,23 @@ use crate::model::{HEAD_INDEX, Variant, YoloV9, YoloV9Config};
 
 /// Safetensors metadata key holding the model configuration JSON of a native checkpoint.
 pub const CONFIG_METADATA_KEY: &str = "gazegate.model_config";
+
+/// Safetensors metadata key holding a trained checkpoint's class names (a JSON list).
+pub const NAMES_METADATA_KEY: &str = "gazegate.names";
+
+/// Safetensors metadata key holding the image size it was trained at.
+pub const IMGSZ_METADATA_KEY: &str = "gazegate.imgsz";
+
+/// What a trained checkpoint knows besides its weights: the dataset's class names in class
+/// order and the square size it was trained at. `export`, `predict`, `eval` take them as
+/// defaults.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct CheckpointMeta {
+    /// Class names by id.
+    pub names: Vec<String>,
+    /// Training image size.
+    pub imgsz: u32,
+}
 
 /// How many keys of each kind an error message lists before "and N more".
 const LIST_LIMIT: usize = 8;
@@ -62,6 +81,8 @@ pub struct Checkpoint {
     pub counters_ignored: usize,
     /// The model configuration embedded in a native checkpoint.
     pub config: Option<YoloV9Config>,
+    /// The class names and training size of a checkpoint `gazegate train` wrote.
+    pub meta: Option<CheckpointMeta>,
 }
 
 /// A key whose shape differs between checkpoint and network.
@@ -245,10 +266,12 @@ fn read_safetensors(path: &Path) -> Result<Checkpoint, Error> {
         }
         None => None,
     };
+    let meta = read_meta(path, metadata.metadata().as_ref())?;
     let file =
         safetensors::SafeTensors::deserialize(&bytes).map_err(|e| unreadable(e.to_string()))?;
     let mut ckpt = Checkpoint::empty(path, CheckpointFormat::Safetensors, None);
     ckpt.config = config;
+    ckpt.meta = meta;
     for (name, view) in file.iter() {
         let dtype = safetensors_dtype(view.dtype());
         ckpt.add(name, dtype, view.shape(), || {
@@ -258,6 +281,31 @@ fn read_safetensors(path: &Path) -> Result<Checkpoint, Error> {
         })?;
     }
     Ok(ckpt)
+}
+
+/// The names and size a trained checkpoint carries (both or neither), a malformed entry an
+/// error naming the file.
+fn read_meta(
+    path: &Path,
+    metadata: Option<&std::collections::HashMap<String, String>>,
+) -> Result<Option<CheckpointMeta>, Error> {
+    let bad = |reason: String| Error::Config {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let (Some(names), Some(imgsz)) = (
+        metadata.and_then(|m| m.get(NAMES_METADATA_KEY)),
+        metadata.and_then(|m| m.get(IMGSZ_METADATA_KEY)),
+    ) else {
+        return Ok(None);
+    };
+    let names: Vec<String> =
+        serde_json::from_str(names).map_err(|e| bad(format!("{NAMES_METADATA_KEY}: {e}")))?;
+    let imgsz: u32 = imgsz
+        .trim()
+        .parse()
+        .map_err(|e| bad(format!("{IMGSZ_METADATA_KEY} `{imgsz}`: {e}")))?;
+    Ok(Some(CheckpointMeta { names, imgsz }))
 }
 
 /// Read a checkpoint file (safetensors or PyTorch), widening floats to f32.
@@ -350,6 +398,7 @@ impl Checkpoint {
             other: BTreeMap::new(),
             counters_ignored: 0,
             config: None,
+            meta: None,
         }
     }
 
@@ -535,15 +584,48 @@ impl YoloV9 {
     /// pretrained checkpoint the binary ships is one); loading casts back to f32, so a
     /// half-precision checkpoint differs from its source only by f16 rounding.
     pub fn save_as(&self, path: impl AsRef<Path>, precision: Precision) -> Result<(), Error> {
-        let path = path.as_ref();
-        let config = serde_json::to_string(self.config()).map_err(|e| Error::Save {
+        self.write_checkpoint(path.as_ref(), precision, None)
+    }
+
+    /// [`YoloV9::save_as`] with the class names and training size (what `gazegate train`
+    /// writes).
+    pub fn save_with_meta(
+        &self,
+        path: impl AsRef<Path>,
+        precision: Precision,
+        meta: &CheckpointMeta,
+    ) -> Result<(), Error> {
+        self.write_checkpoint(path.as_ref(), precision, Some(meta))
+    }
+
+    fn write_checkpoint(
+        &self,
+        path: &Path,
+        precision: Precision,
+        meta: Option<&CheckpointMeta>,
+    ) -> Result<(), Error> {
+        let save_error = |reason: String| Error::Save {
             path: path.to_path_buf(),
-            reason: e.to_string(),
-        })?;
+            reason,
+        };
+        let config = serde_json::to_string(self.config()).map_err(|e| save_error(e.to_string()))?;
         let mut store = SafetensorsStore::from_bytes(None)
             .with_to_adapter(BurnToPyTorchAdapter)
             .skip_enum_variants(true)
             .metadata(CONFIG_METADATA_KEY, config);
+        if let Some(m) = meta {
+            if m.names.len() != self.config().nc {
+                return Err(save_error(format!(
+                    "{} class names for a model with {} classes",
+                    m.names.len(),
+                    self.config().nc
+                )));
+            }
+            let names = serde_json::to_string(&m.names).map_err(|e| save_error(e.to_string()))?;
+            store = store
+                .metadata(NAMES_METADATA_KEY, names)
+                .metadata(IMGSZ_METADATA_KEY, m.imgsz.to_string());
+        }
         let save_err = |e: burn::store::SafetensorsStoreError| Error::Save {
             path: path.to_path_buf(),
             reason: e.to_string(),

@@ -51,14 +51,27 @@ pub fn label_font() -> (&'static str, u32) {
     (crate::FONT_FAMILY, 18)
 }
 
+/// Height of an x label area that keeps the axis description clear of the tick labels, for
+/// labels of `font_px`: plotters draws the ticks' text a few pixels below the axis and the
+/// description at the area's bottom edge, so the area holds two lines and the gaps.
+pub fn x_label_area(font_px: u32) -> u32 {
+    2 * font_px + 16
+}
+
+/// Width of a y label area for tick labels up to `tick_chars` characters of `font_px` beside a
+/// rotated description (a digit is about 0.6 em wide).
+pub fn y_label_area(font_px: u32, tick_chars: u32) -> u32 {
+    font_px + (tick_chars * font_px * 6).div_ceil(10) + 18
+}
+
 /// A panel with caption, margins, mesh and axis descriptions drawn.
 pub fn panel<'c, 'a>(area: &'c Area<'a>, axes: &Axes<'_>) -> DrawResult<Chart<'c, 'a>> {
     let font = label_font();
     let mut chart = ChartBuilder::on(area)
         .caption(axes.caption, font)
         .margin(10)
-        .x_label_area_size(30)
-        .y_label_area_size(60)
+        .x_label_area_size(x_label_area(font.1))
+        .y_label_area_size(y_label_area(font.1, 5))
         .build_cartesian_2d(axes.x.clone(), axes.y.clone())?;
     chart
         .configure_mesh()
@@ -96,4 +109,76 @@ pub fn markers<'c, 'a: 'c>(chart: &mut Chart<'c, 'a>, xs: &[f64], y: Range<f64>)
 /// A legend entry sample: a short line in `colour`.
 pub fn legend_line(colour: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
     move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Runs of consecutive indices in `0..n` for which `ink(i)` holds.
+    fn bands(n: u32, ink: impl Fn(u32) -> bool) -> Vec<(u32, u32)> {
+        let mut out: Vec<(u32, u32)> = Vec::new();
+        for i in 0..n {
+            if ink(i) {
+                match out.last_mut() {
+                    Some(b) if b.1 + 1 == i => b.1 = i,
+                    _ => out.push((i, i)),
+                }
+            }
+        }
+        out
+    }
+
+    /// The replay timeline's (3 panels) and the simulator's (4) layouts at their sizes: below the plot, the
+    /// tick labels and the axis title are separate bands of ink (a title drawn over the ticks
+    /// makes one band); left of it, the same for the y tick labels and the rotated title.
+    #[test]
+    fn axis_titles_are_clear_of_the_tick_labels() {
+        for (w, h, rows) in [(1200u32, 900u32, 3usize), (1200, 1300, 4)] {
+            let dir = tempfile::tempdir().unwrap();
+            let dest = dir.path().join("p.png");
+            let ranges = std::cell::RefCell::new(Vec::new());
+            crate::render_png(&dest, w, h, |root| -> DrawResult {
+                root.fill(&WHITE)?;
+                for area in root.split_evenly((rows, 1)) {
+                    let axes = Axes {
+                        caption: "gate",
+                        x: 0.0..9.9,
+                        y: -0.3..1.3,
+                        x_desc: "t [s]",
+                        y_desc: "ratio",
+                    };
+                    let c = panel(&area, &axes)?;
+                    ranges
+                        .borrow_mut()
+                        .push(c.plotting_area().get_pixel_range());
+                }
+                Ok(())
+            })
+            .unwrap();
+            let img = image::open(&dest).unwrap().to_luma8();
+            let dark = |x: u32, y: u32| x < w && y < h && img.get_pixel(x, y)[0] < 128;
+            for (xr, yr) in ranges.into_inner() {
+                let (x0, x1) = (xr.start.max(0) as u32, xr.end as u32);
+                let (y0, y1) = (yr.start.max(0) as u32, yr.end as u32);
+                // Below the axis line (2 px) down to the area's end: the x label area.
+                let below = y1 + 2;
+                let x_bands = bands(x_label_area(label_font().1) - 2, |i| {
+                    (x0..x1).any(|x| dark(x, below + i))
+                });
+                assert!(
+                    x_bands.len() >= 2,
+                    "{w}x{h}: x tick labels and title overlap: ink rows {x_bands:?}"
+                );
+                let left = x0.saturating_sub(y_label_area(label_font().1, 5));
+                let y_bands = bands(x0.saturating_sub(2) - left, |i| {
+                    (y0..y1).any(|y| dark(left + i, y))
+                });
+                assert!(
+                    y_bands.len() >= 2,
+                    "{w}x{h}: y tick labels and title overlap: ink columns {y_bands:?}"
+                );
+            }
+        }
+    }
 }

@@ -27,7 +27,12 @@ pub enum Block {
         caption: String,
         /// The encoded PNG.
         png: Vec<u8>,
+        /// Its size in pixels, from the PNG header (the page states it, so it lays out before
+        /// the image decodes).
+        size: (u32, u32),
     },
+    /// Links to files beside the report (the raw data behind a section), as `(label, href)`.
+    Links(Vec<(String, String)>),
 }
 
 /// A titled group of blocks.
@@ -65,11 +70,30 @@ impl Section {
             path: png.to_path_buf(),
             source,
         })?;
+        let size =
+            image::ImageReader::with_format(std::io::Cursor::new(&bytes), image::ImageFormat::Png)
+                .into_dimensions()
+                .map_err(|e| Error::Draw {
+                    path: png.to_path_buf(),
+                    message: format!("not a PNG: {e}"),
+                })?;
         self.blocks.push(Block::Figure {
             caption: caption.into(),
             png: bytes,
+            size,
         });
         Ok(self)
+    }
+
+    /// Add links to files (relative `href`s resolve from the report's folder).
+    pub fn links(&mut self, links: &[(&str, &str)]) -> &mut Self {
+        self.blocks.push(Block::Links(
+            links
+                .iter()
+                .map(|(l, h)| (l.to_string(), h.to_string()))
+                .collect(),
+        ));
+        self
     }
 }
 
@@ -148,11 +172,25 @@ fn render_block(out: &mut String, block: &Block) {
             }
             out.push_str("</table>\n");
         }
-        Block::Figure { caption, png } => {
+        Block::Figure {
+            caption,
+            png,
+            size: (w, h),
+        } => {
             let data = base64::engine::general_purpose::STANDARD.encode(png);
             let caption = escape(caption);
             out.push_str(&format!(
-                "<figure><img alt=\"{caption}\" src=\"data:image/png;base64,{data}\"><figcaption>{caption}</figcaption></figure>\n"
+                "<figure><img alt=\"{caption}\" width=\"{w}\" height=\"{h}\" src=\"data:image/png;base64,{data}\"><figcaption>{caption}</figcaption></figure>\n"
+            ));
+        }
+        Block::Links(links) => {
+            let items: Vec<String> = links
+                .iter()
+                .map(|(label, href)| format!("<a href=\"{}\">{}</a>", escape(href), escape(label)))
+                .collect();
+            out.push_str(&format!(
+                "<p class=\"files\">Files: {}</p>\n",
+                items.join(", ")
             ));
         }
     }
@@ -160,7 +198,8 @@ fn render_block(out: &mut String, block: &Block) {
 
 const STYLE: &str = "body{font-family:sans-serif;max-width:1250px;margin:2em auto;padding:0 1em;color:#222}\
 table{border-collapse:collapse;margin:1em 0}th,td{border:1px solid #bbb;padding:.3em .7em;text-align:right}\
-th{background:#eee}td:first-child,th:first-child{text-align:left}img{max-width:100%}\
+th{background:#eee}td:first-child,th:first-child{text-align:left}img{max-width:100%;height:auto}\
+p.files{font-size:.9em;color:#555}\
 figure{margin:1em 0}figcaption{color:#555;font-size:.9em}pre{background:#f6f6f6;padding:.7em;overflow-x:auto}";
 
 /// Text as HTML character data or a quoted attribute value.
@@ -202,6 +241,10 @@ mod tests {
         assert!(html.contains("<h1>Demo &lt;run&gt;</h1>"));
         assert!(html.contains("<p>P &amp; R</p>"));
         assert!(html.contains("<td>box-grasped</td><td>0.91</td>"));
+        assert!(
+            html.contains("width=\"40\" height=\"30\""),
+            "the figure states its size"
+        );
         let b64 = html
             .split("base64,")
             .nth(1)
@@ -222,6 +265,16 @@ mod tests {
             std::fs::read_to_string(dir.path().join("index.html")).unwrap(),
             html
         );
+    }
+
+    #[test]
+    fn links_are_escaped_anchors() {
+        let mut report = HtmlReport::new("x");
+        report
+            .section("s")
+            .links(&[("metrics.json", "../eval/metrics.json"), ("a&b", "x\"y")]);
+        let html = report.render();
+        assert!(html.contains("<a href=\"../eval/metrics.json\">metrics.json</a>, <a href=\"x&quot;y\">a&amp;b</a>"), "{html}");
     }
 
     #[test]

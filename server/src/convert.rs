@@ -96,7 +96,9 @@ pub fn gaze_from_proto(s: &v1::GazeSample) -> Result<TimedGaze> {
     })
 }
 
-/// Detections as JSON.
+/// Detections in the one schema every tool writes (the service's wire type: corners in pixels
+/// of the original image, `confidence`, `class_id`, `class_name`; `predict` and
+/// `eval --save-predictions` too); a class without a name is `class{id}`.
 pub fn detections_to_json(dets: &[Detection], names: &[String]) -> Vec<json::Detection> {
     dets.iter()
         .map(|d| json::Detection {

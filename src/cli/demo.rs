@@ -13,7 +13,6 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
-use gazegate_controller::METRIC_COLUMNS;
 use gazegate_dataset::{
     AugmentConfig, DataConfig, ImageCheck, Loader, LoaderConfig, Mosaic, Split, SynthConfig,
     check_dataset, size_histogram_text, summary_table, synthesize, write_preview,
@@ -21,6 +20,7 @@ use gazegate_dataset::{
 use indicatif::{ProgressBar, ProgressStyle};
 
 mod live;
+mod report;
 
 /// Marks a folder as the demo's own, so a rerun may replace it (and nothing else).
 const MARKER: &str = ".gazegate-demo";
@@ -243,7 +243,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
     )?;
 
     stage(11, "writing the report");
-    let index = write_report(&args.out, &eval_dir, &train_dir, &live_dir, &sim_dir)?;
+    let index = report::write(&args.out, &eval_dir, &train_dir, &live_dir, &sim_dir)?;
     println!("      wrote {}", index.display());
 
     println!(
@@ -379,106 +379,6 @@ fn invoke<A: clap::Args>(
         bail!("`gazegate {name}` failed");
     }
     Ok(())
-}
-
-/// `report/index.html`: every table and figure of the run in one self-contained page.
-fn write_report(
-    out: &Path,
-    eval_dir: &Path,
-    train_dir: &Path,
-    live_dir: &Path,
-    sim_dir: &Path,
-) -> anyhow::Result<PathBuf> {
-    use gazegate_report::html::HtmlReport;
-    let mut report = HtmlReport::new("gazegate demo");
-    report
-        .section("Dataset")
-        .preformatted(std::fs::read_to_string(out.join("check.txt"))?)
-        .figure(
-            &out.join("preview.png"),
-            "Loader output as training sees it",
-        )?;
-    let train = report.section("Training");
-    train.preformatted(std::fs::read_to_string(train_dir.join("results.csv"))?);
-    train.figure(
-        &train_dir.join("results.png"),
-        "Losses and metrics per epoch",
-    )?;
-    let eval = report.section("Evaluation (held-out split)");
-    let metrics: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(eval_dir.join("metrics.json"))?)?;
-    eval.preformatted(
-        serde_json::to_string_pretty(&metrics["metrics"]["mean"]).unwrap_or_default(),
-    );
-    for (file, caption) in [
-        ("PR_curve.png", "Precision-recall curve"),
-        ("F1_curve.png", "F1 against confidence"),
-        ("confusion_matrix.png", "Confusion matrix"),
-    ] {
-        eval.figure(&eval_dir.join(file), caption)?;
-    }
-    let live = report.section(
-        "Live: the gate service and the controller's client (EC2 vs EC3 with the served gate)",
-    );
-    let live_metrics: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(live_dir.join("metrics.json"))?)?;
-    live.table(
-        &METRIC_COLUMNS,
-        controller_rows(
-            &live_metrics,
-            &[
-                ("EC2 (simulated)", "ec2"),
-                ("EC3 (served gate)", "ec3_live"),
-            ],
-        )?,
-    );
-    live.preformatted(serde_json::to_string_pretty(&live_metrics["service"]).unwrap_or_default());
-    live.figure(
-        &live_dir.join("timeline.png"),
-        "Gate timeline of the streamed recording: gaze hits, r_on, r_off, gate",
-    )?;
-    live.figure(
-        &live_dir.join("stooping.png"),
-        "EC2 (simulated) against EC3 driven live by the service's decisions",
-    )?;
-    let sim = report.section("Controller: EC2 vs EC3 with the scripted gate (reference)");
-    let sim_metrics: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(sim_dir.join("metrics.json"))?)?;
-    sim.table(
-        &METRIC_COLUMNS,
-        controller_rows(&sim_metrics, &[("EC2", "ec2"), ("EC3", "ec3")])?,
-    );
-    let sweep: gazegate_controller::SweepReport =
-        serde_json::from_slice(&std::fs::read(sim_dir.join("sweep.json"))?)?;
-    let (header, rows) = sweep.table();
-    let header: Vec<&str> = header.iter().map(String::as_str).collect();
-    sim.paragraph("EC3 with the scripted gate at each latency and fraction of lost decisions:");
-    sim.table(&header, rows);
-    sim.paragraph(sweep.break_even_lines().join("; "));
-    sim.figure(
-        &sim_dir.join("stooping.png"),
-        "Trunk angle, gravity torques and assistance",
-    )?;
-    let dir = out.join("report");
-    std::fs::create_dir_all(&dir)?;
-    let index = dir.join("index.html");
-    report.write(&index)?;
-    Ok(index)
-}
-
-/// The controller table's rows for the runs named `(label, key)` in a `metrics.json`.
-fn controller_rows(
-    metrics: &serde_json::Value,
-    runs: &[(&str, &str)],
-) -> anyhow::Result<Vec<Vec<String>>> {
-    runs.iter()
-        .map(|(label, key)| {
-            let m: gazegate_controller::SimMetrics =
-                serde_json::from_value(metrics[key].clone())
-                    .with_context(|| format!("metrics.json: {key}"))?;
-            Ok(gazegate_controller::metric_row(label, &m))
-        })
-        .collect()
 }
 
 fn stage(n: usize, what: &str) {

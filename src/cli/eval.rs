@@ -44,7 +44,8 @@ pub struct EvalArgs {
     /// Split to score.
     #[arg(long, default_value = "val")]
     split: Split,
-    /// Square input size, a multiple of 32 (default: the ONNX model's; 640 for --weights).
+    /// Square input size, a multiple of 32 (default: the ONNX model's; for --weights the size it
+    /// was trained at, else 640).
     #[arg(long)]
     imgsz: Option<u32>,
     /// Images per forward pass.
@@ -68,6 +69,11 @@ pub struct EvalArgs {
     /// Also write every image's detections (original pixels) to predictions.jsonl in --out.
     #[arg(long)]
     save_predictions: bool,
+    /// Also write COCO JSON in --out: the split's ground truth (instances.json) and the
+    /// detections (predictions.coco.json: `[x, y, w, h]`, `image_id`, `category_id`, `score`),
+    /// for pycocotools, CVAT or Label Studio.
+    #[arg(long)]
+    save_json: bool,
     /// Print the full result as JSON instead of the table.
     #[arg(long)]
     json: bool,
@@ -124,6 +130,8 @@ struct BurnDetector {
     model: YoloV9,
     device: Device,
     name: String,
+    names: Option<Vec<String>>,
+    trained_imgsz: Option<u32>,
 }
 
 impl BurnDetector {
@@ -133,10 +141,15 @@ impl BurnDetector {
         let (model, _report) = YoloV9::from_checkpoint(&ckpt, None, &device)?;
         let name = format!("{} from {}", describe(model.config()), path.display());
         // The inference form: BatchNorm folded and RepConvN merged (Ultralytics fuses for val).
+        let (names, trained_imgsz) = ckpt
+            .meta
+            .map_or((None, None), |m| (Some(m.names), Some(m.imgsz)));
         Ok(Self {
             model: model.fuse(),
             device,
             name,
+            names,
+            trained_imgsz,
         })
     }
 }
@@ -151,8 +164,8 @@ impl EvalModel for BurnDetector {
     }
 
     fn names(&self) -> Option<&[String]> {
-        // Native checkpoints record the configuration (variant, nc, head), not the names.
-        None
+        // Those `gazegate train` wrote; imported checkpoints carry none.
+        self.names.as_deref()
     }
 
     fn run(&mut self, images: &[f32], shape: [usize; 4]) -> anyhow::Result<(Vec<f32>, HeadShape)> {
@@ -258,11 +271,9 @@ fn open_model(args: &EvalArgs) -> anyhow::Result<(Box<dyn EvalModel>, PathBuf, u
         .weights
         .as_ref()
         .expect("clap requires --model or --weights");
-    Ok((
-        Box::new(BurnDetector::load(path)?),
-        path.clone(),
-        args.imgsz.unwrap_or(640),
-    ))
+    let detector = BurnDetector::load(path)?;
+    let imgsz = args.imgsz.or(detector.trained_imgsz).unwrap_or(640);
+    Ok((Box::new(detector), path.clone(), imgsz))
 }
 
 /// Milliseconds per image of each stage, like Ultralytics' speed line.
@@ -338,6 +349,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     );
     let (mut load, mut infer, mut postprocess) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);
     let mut predictions = String::new();
+    let mut coco = gazegate_infer::coco::CocoExport::new(&data.names);
     let mut waited = Instant::now();
     for batch in loader.epoch(0, Mosaic::Off) {
         let batch = batch?;
@@ -357,8 +369,23 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
             metrics
                 .add(dets, &batch_ground_truth(&batch, i))
                 .with_context(|| batch.sources[i].display().to_string())?;
+            if args.save_json {
+                let size = batch
+                    .letterboxes
+                    .get(i)
+                    .and_then(Option::as_ref)
+                    .map_or((batch.shape[3] as u32, batch.shape[2] as u32), |l| {
+                        (l.orig_width, l.orig_height)
+                    });
+                coco.add(
+                    &batch.sources[i].display().to_string(),
+                    size,
+                    &batch_ground_truth(&batch, i),
+                    dets,
+                );
+            }
             if args.save_predictions {
-                let line = serde_json::json!({ "file": batch.sources[i], "detections": dets });
+                let line = serde_json::json!({ "file": batch.sources[i], "detections": gazegate_server::detections_to_json(dets, &data.names) });
                 predictions.push_str(&line.to_string());
                 predictions.push('\n');
             }
@@ -385,6 +412,16 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     };
     let json = serde_json::to_string_pretty(&output)?;
     gazegate_report::write_atomic(args.out.join("metrics.json"), &json)?;
+    if args.save_json {
+        gazegate_report::write_atomic(
+            args.out.join("instances.json"),
+            serde_json::to_string(&coco.instances_json())?,
+        )?;
+        gazegate_report::write_atomic(
+            args.out.join("predictions.coco.json"),
+            serde_json::to_string(coco.results())?,
+        )?;
+    }
     let plots = gazegate_infer::plots::write_plots(&report, &args.out)?;
     if args.save_predictions {
         gazegate_report::write_atomic(args.out.join("predictions.jsonl"), &predictions)?;

@@ -16,7 +16,8 @@ pub struct ExportArgs {
     pub weights: PathBuf,
     /// Input size in pixels, multiples of 32: one value for a square input, or H,W for a
     /// rectangle (Ultralytics' `imgsz=(h, w)`; 256,320 fits 4:3 frames at 320, 192,320 16:9).
-    #[arg(long, value_delimiter = ',', num_args = 1, default_value = "640")]
+    /// Default: the size the checkpoint was trained at, else 640.
+    #[arg(long, value_delimiter = ',', num_args = 1)]
     pub imgsz: Vec<usize>,
     /// A symbolic batch axis (any batch size at run time) instead of a fixed one.
     #[arg(long)]
@@ -27,7 +28,8 @@ pub struct ExportArgs {
     /// FP16 weights, input and output (for GPU execution providers; CPUs run FP32 faster).
     #[arg(long)]
     pub half: bool,
-    /// Class names, comma-separated, in class order (default class0, class1, ...).
+    /// Class names, comma-separated, in class order (default: those of --data, else the
+    /// checkpoint's own from training, else class0, class1, ...).
     #[arg(long, value_delimiter = ',')]
     pub names: Vec<String>,
     /// Output file (default: the weights path with the extension .onnx, or -int8.onnx).
@@ -63,7 +65,10 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
             out.display()
         );
     }
+    let ckpt = read_checkpoint(&args.weights)?;
+    let trained = ckpt.meta.clone();
     let imgsz = match args.imgsz[..] {
+        [] => [trained.as_ref().map_or(640, |m| m.imgsz as usize); 2],
         [s] => [s, s],
         [h, w] => [h, w],
         _ => anyhow::bail!(
@@ -71,7 +76,6 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
             args.imgsz
         ),
     };
-    let ckpt = read_checkpoint(&args.weights)?;
     let (model, _report) = YoloV9::from_checkpoint(&ckpt, None, &default_device())?;
     let what = describe(model.config());
     let data = args
@@ -79,9 +83,11 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
         .as_ref()
         .map(gazegate_dataset::DataConfig::load)
         .transpose()?;
-    let names = match (&data, args.names.is_empty()) {
-        (Some(d), true) => d.names.clone(),
-        _ => args.names.iter().map(|n| n.trim().to_string()).collect(),
+    let names = match (&data, trained, args.names.is_empty()) {
+        (_, _, false) => args.names.iter().map(|n| n.trim().to_string()).collect(),
+        (Some(d), _, true) => d.names.clone(),
+        (None, Some(m), true) => m.names,
+        (None, None, true) => vec![],
     };
     let config = ExportConfig::new(imgsz[0])
         .with_imgsz(imgsz)

@@ -177,7 +177,11 @@ fn convert(args: ConvertArgs) -> anyhow::Result<ExitCode> {
     } else {
         Precision::F32
     };
-    model.save_as(&args.out, precision)?;
+    // A trained checkpoint's names and size travel with it.
+    match &ckpt.meta {
+        Some(meta) => model.save_with_meta(&args.out, precision, meta)?,
+        None => model.save_as(&args.out, precision)?,
+    }
     let bytes = std::fs::metadata(&args.out)?.len();
     println!(
         "wrote {} ({}, {} parameters, {precision:?}, {:.1} MB)",

@@ -26,7 +26,8 @@ pub struct PredictArgs {
     /// A checkpoint run by the Burn model instead of ONNX Runtime (same output).
     #[arg(long)]
     pub weights: Option<PathBuf>,
-    /// Class names for --weights, comma-separated (ONNX models carry their own).
+    /// Class names for --weights, comma-separated (default: the checkpoint's from training;
+    /// ONNX models carry their own).
     #[arg(long, value_delimiter = ',')]
     pub names: Vec<String>,
     /// Confidence threshold.
@@ -71,6 +72,14 @@ impl Engine {
                 .get(class)
                 .cloned()
                 .unwrap_or_else(|| format!("class{class}")),
+        }
+    }
+
+    /// The class names the model carries (or was given).
+    fn names(&self) -> &[String] {
+        match self {
+            Engine::Onnx(d) => &d.info().metadata.names,
+            Engine::Burn { names, .. } => names,
         }
     }
 
@@ -153,7 +162,11 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
             let device = default_device();
             let ckpt = read_checkpoint(weights)?;
             let (model, _) = YoloV9::from_checkpoint(&ckpt, None, &device)?;
-            let imgsz = args.imgsz.unwrap_or(640);
+            // A trained checkpoint knows its size and names; the flags override them.
+            let imgsz = args
+                .imgsz
+                .or(ckpt.meta.as_ref().map(|m| m.imgsz))
+                .unwrap_or(640);
             if imgsz == 0 || imgsz % 32 != 0 {
                 bail!("--imgsz {imgsz}: must be a positive multiple of 32");
             }
@@ -164,11 +177,16 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
                     model.nc()
                 );
             }
+            let names = if args.names.is_empty() {
+                ckpt.meta.map(|m| m.names).unwrap_or_default()
+            } else {
+                args.names.clone()
+            };
             Engine::Burn {
                 model: model.fuse(),
                 device,
                 imgsz,
-                names: args.names.clone(),
+                names,
             }
         }
         (None, None) => bail!("give --model M.onnx or --weights W"),
@@ -225,12 +243,7 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
                 "file": path.display().to_string(),
                 "width": img.width(),
                 "height": img.height(),
-                "detections": dets.iter().map(|d| json!({
-                    "class": d.class,
-                    "name": engine.class_name(d.class),
-                    "score": d.score,
-                    "box": [d.bbox.x1, d.bbox.y1, d.bbox.x2, d.bbox.y2],
-                })).collect::<Vec<_>>(),
+                "detections": gazegate_server::detections_to_json(dets, engine.names()),
             });
             writeln!(out, "{line}")?;
             if let Some(dir) = &args.save {

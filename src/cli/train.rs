@@ -138,6 +138,11 @@ pub struct TrainArgs {
     /// Print the final summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Off a terminal (a log, CI, `nohup`), print a progress line within an epoch at most this
+    /// often, seconds (0: every batch); each epoch's start and result are always printed. On a
+    /// terminal a progress bar shows every batch.
+    #[arg(long, default_value_t = 30.0)]
+    pub log_every_s: f64,
 }
 
 fn device(arg: DeviceArg) -> anyhow::Result<Device> {
@@ -195,10 +200,14 @@ fn config(args: &TrainArgs, data: PathBuf) -> TrainConfig {
     c
 }
 
-/// Renders training progress: an indicatif bar on a terminal, plain lines otherwise.
+/// Renders training progress: an indicatif bar on a terminal; otherwise plain lines, one per
+/// epoch plus one every `every` within it (as Ultralytics does off a terminal), so a log holds
+/// a few lines per epoch rather than one per batch.
 struct Console {
     bar: Option<ProgressBar>,
     tty: bool,
+    every: std::time::Duration,
+    last_line: std::time::Instant,
 }
 
 impl Console {
@@ -242,6 +251,7 @@ impl Progress for Console {
                     String::new()
                 }
             );
+            self.last_line = std::time::Instant::now();
         }
     }
 
@@ -251,15 +261,19 @@ impl Progress for Console {
                 bar.set_position((p.batch + 1) as u64);
                 bar.set_message(loss_text(p));
             }
-            None => println!(
-                "  epoch {}/{} batch {}/{} {} | loss {:.6}",
-                p.epoch + 1,
-                p.epochs,
-                p.batch + 1,
-                p.batches,
-                loss_text(p),
-                p.total
-            ),
+            None if self.last_line.elapsed() >= self.every => {
+                println!(
+                    "  epoch {}/{} batch {}/{} {} | loss {:.6}",
+                    p.epoch + 1,
+                    p.epochs,
+                    p.batch + 1,
+                    p.batches,
+                    loss_text(p),
+                    p.total
+                );
+                self.last_line = std::time::Instant::now();
+            }
+            None => {}
         }
     }
 
@@ -296,9 +310,16 @@ static STOP: AtomicBool = AtomicBool::new(false);
 /// Run `gazegate train`.
 pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     let dev = device(args.device)?;
+    anyhow::ensure!(
+        args.log_every_s.is_finite() && (0.0..=86_400.0).contains(&args.log_every_s),
+        "--log-every-s {}: give seconds in [0, 86400]",
+        args.log_every_s
+    );
     let mut console = Console {
         bar: None,
         tty: std::io::stderr().is_terminal() && std::io::stdout().is_terminal(),
+        every: std::time::Duration::from_secs_f64(args.log_every_s),
+        last_line: std::time::Instant::now(),
     };
     let mut trainer = match &args.resume {
         Some(dir) => Trainer::resume(dir.clone(), dev, &mut console)?,
@@ -310,8 +331,10 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
             let config = config(&args, data);
             config.check()?;
             let dir = next_run_dir(&args.project, &args.name);
+            // Named once it exists: a bad data file fails first, and no folder is made.
+            let trainer = Trainer::new(config, dir.clone(), dev, &mut console)?;
             console.line(&format!("run folder {}", dir.display()));
-            Trainer::new(config, dir, dev, &mut console)?
+            trainer
         }
     };
     // Ctrl-C: finish the current step, save, exit cleanly. A second Ctrl-C exits at once.

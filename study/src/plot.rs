@@ -34,7 +34,7 @@ pub fn plot_means(report: &StudyReport, dest: impl AsRef<Path>) -> Result<()> {
             .caption("Questionnaire answers: mean ± SD", (FONT_FAMILY, 20))
             .margin(12)
             .x_label_area_size(36)
-            .y_label_area_size(48)
+            .y_label_area_size(gazegate_report::chart::y_label_area(14, 4))
             .build_cartesian_2d(x_range, bottom..top + 0.15 * (top - bottom))?;
         chart
             .configure_mesh()

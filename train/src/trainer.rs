@@ -11,7 +11,8 @@ use burn::prelude::*;
 use gazegate_dataset::{
     AugmentConfig, Batch, Cache, DataConfig, Loader, LoaderConfig, Mosaic, Split,
 };
-use gazegate_models::{Variant, YoloV9, YoloV9Config, describe, read_checkpoint};
+use gazegate_models::export::Precision;
+use gazegate_models::{CheckpointMeta, Variant, YoloV9, YoloV9Config, describe, read_checkpoint};
 
 use crate::ema::{Ema, EmaConfig, restore, snapshot};
 use crate::error::{Error, Result};
@@ -646,9 +647,15 @@ impl Trainer {
         let paths = CheckpointPaths::new(&self.dir, name);
         // The state first: `--resume` reads only it, so it is complete whenever it exists.
         self.state().save(&paths.state)?;
+        // The weights carry the dataset's names and the training size: `export`, `predict`
+        // and `eval` read them (as Ultralytics' `names` and `imgsz`).
+        let meta = CheckpointMeta {
+            names: self.names.clone(),
+            imgsz: self.config.imgsz,
+        };
         self.ema
             .model(self.model.config(), &self.device)
-            .save(&paths.model)?;
+            .save_with_meta(&paths.model, Precision::F32, &meta)?;
         Ok(())
     }
 

@@ -39,6 +39,29 @@ pub async fn stream(
         .on_upgrade(move |socket| run(socket, core, id)))
 }
 
+/// A text message, a bad one's error naming the field's path (`gaze.timestamp_s`) as the HTTP
+/// routes' errors do. The tag is read first: inside an internally tagged enum serde would lose
+/// the path.
+fn parse_text(text: &str) -> Result<StreamMessage, String> {
+    let value: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| format!("text message: {e}"))?;
+    let at = |e: serde_path_to_error::Error<serde_json::Error>| {
+        format!("text message: {}: {}", e.path(), e.inner())
+    };
+    match value.get("type").and_then(serde_json::Value::as_str) {
+        Some("frame") => serde_path_to_error::deserialize(&value)
+            .map(StreamMessage::Frame)
+            .map_err(at),
+        Some("gaze") => serde_path_to_error::deserialize(&value)
+            .map(StreamMessage::Gaze)
+            .map_err(at),
+        Some(other) => Err(format!(
+            "text message: type: `{other}` is neither `frame` nor `gaze`"
+        )),
+        None => Err("text message: type: missing or not a string (`frame` or `gaze`)".into()),
+    }
+}
+
 fn error_text(kind: &str, message: String) -> Message {
     let body = json::ErrorBody {
         error: kind.to_string(),
@@ -48,25 +71,28 @@ fn error_text(kind: &str, message: String) -> Message {
 }
 
 async fn run(mut socket: WebSocket, core: Arc<Core>, id: String) {
+    let _open = core.metrics.stream_open("websocket");
     let mut pending: Option<(f64, Option<GazePoint>)> = None;
     while let Some(Ok(msg)) = socket.recv().await {
         let reply = match msg {
-            Message::Text(text) => match serde_json::from_str::<StreamMessage>(&text) {
-                Ok(StreamMessage::Frame { timestamp_s, gaze }) => {
+            Message::Text(text) => match parse_text(&text) {
+                Ok(StreamMessage::Frame(f)) => {
                     pending = Some((
-                        timestamp_s,
-                        gaze.as_ref().map(|g| convert::gaze_from_json(g).point),
+                        f.timestamp_s,
+                        f.gaze
+                            .as_ref()
+                            .map(|g| convert::gaze_from_json(&g.at(f.timestamp_s)).point),
                     ));
                     None
                 }
-                Ok(StreamMessage::Gaze { samples }) => {
+                Ok(StreamMessage::Gaze(json::GazeBatch { samples })) => {
                     let samples: Vec<_> = samples.iter().map(convert::gaze_from_json).collect();
                     match core.push_gaze(&id, &samples).await {
                         Ok(_) => None,
                         Err(e) => Some(error_from(e)),
                     }
                 }
-                Err(e) => Some(error_text("bad_json", format!("text message: {e}"))),
+                Err(message) => Some(error_text("bad_json", message)),
             },
             Message::Binary(image) => match pending.take() {
                 None => Some(error_text(
