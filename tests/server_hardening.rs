@@ -968,19 +968,25 @@ fn a_short_soak_answers_every_frame_keeps_memory_flat_and_leaves_no_session_or_s
             .unwrap();
     let r = &doc["results"][0]["params"]["report"];
     assert_eq!(r["frames"], 2000, "{r}");
+    // Both transports ran, and every frame of the one budget was answered.
+    let mut answered = 0;
     for transport in ["http", "grpc"] {
         let c = &r[transport];
         assert_eq!(
             c["failed"], 0,
             "{transport}: a request was not answered: {r}"
         );
-        let answered = ["decisions", "refused", "timed_out"]
+        let n = ["decisions", "refused", "timed_out"]
             .iter()
             .map(|k| c[k].as_u64().unwrap())
             .sum::<u64>();
-        assert_eq!(answered, 1000, "{transport}: {r}");
-        assert!(c["decisions"].as_u64().unwrap() > 0, "{r}");
+        assert!(
+            n > 0 && c["decisions"].as_u64().unwrap() > 0,
+            "{transport}: {r}"
+        );
+        answered += n;
     }
+    assert_eq!(answered, 2000, "{r}");
     assert_eq!(
         r["live_during"]["sessions"],
         r["live_before"]["sessions"].as_f64().unwrap() + 4.0,

@@ -487,17 +487,26 @@ impl FloodCount {
     }
 }
 
-/// Send `frames` frames back to back, each as soon as the previous one is answered (frame k
-/// stamped `k / 25` s). A failed request is counted and the stream goes on (the next frame
-/// opens a new connection or call), so one fault does not hide the rest of the run.
+/// Send frames back to back, each as soon as the previous one is answered (frame k stamped
+/// `k / 25` s), while `budget` (shared by every flooding stream) lasts: all streams run until
+/// the run's frames are spent, so the load stays at the overload point to the end. A failed
+/// request is counted and the stream goes on (the next frame opens a new connection or call),
+/// so one fault does not hide the rest of the run.
 pub async fn flood(
     mut sink: Sink,
-    frames: usize,
+    budget: &std::sync::atomic::AtomicUsize,
     first_error: &std::sync::Mutex<Option<String>>,
 ) -> FloodCount {
+    use std::sync::atomic::Ordering;
     let mut c = FloodCount::default();
-    for k in 0..frames {
-        match sink.send(k as f64 / 25.0).await {
+    let mut k = 0usize;
+    while budget
+        .fetch_update(Ordering::Relaxed, Ordering::Relaxed, |n| n.checked_sub(1))
+        .is_ok()
+    {
+        let t = k as f64 / 25.0;
+        k += 1;
+        match sink.send(t).await {
             Ok(Answer::Decision) => c.decisions += 1,
             Ok(Answer::Refused) => c.refused += 1,
             Ok(Answer::TimedOut) => c.timed_out += 1,

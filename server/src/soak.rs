@@ -246,7 +246,8 @@ pub async fn run(plan: &SoakPlan, target: Target) -> Result<SoakReport, LoadErro
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     let sampler = tokio::spawn(sample_memory(target.pid, plan.sample_every, stop_rx));
 
-    let per_feed = plan.frames / (clients.len() * plan.in_flight.max(1));
+    // One budget for every stream: they all flood until the run's frames are spent.
+    let budget = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(plan.frames));
     let first_error = std::sync::Arc::new(Mutex::new(None));
     let t0 = Instant::now();
     let mut feeds = Vec::new();
@@ -260,9 +261,10 @@ pub async fn run(plan: &SoakPlan, target: Target) -> Result<SoakReport, LoadErro
         ));
         for sink in c.feeds {
             let errors = std::sync::Arc::clone(&first_error);
+            let budget = std::sync::Arc::clone(&budget);
             feeds.push((
                 c.transport,
-                tokio::spawn(async move { flood(sink, per_feed, &errors).await }),
+                tokio::spawn(async move { flood(sink, &budget, &errors).await }),
             ));
         }
         let (mut sub, seen) = (c.subscriber, std::sync::Arc::clone(&decisions_seen));
@@ -279,10 +281,9 @@ pub async fn run(plan: &SoakPlan, target: Target) -> Result<SoakReport, LoadErro
     }
     let (mut http, mut grpc) = (FloodCount::default(), FloodCount::default());
     for (transport, task) in feeds {
-        let count = task.await.unwrap_or(FloodCount {
-            failed: per_feed,
-            ..Default::default()
-        });
+        // A flooding task does not panic; were one to, its frames would go uncounted and the
+        // report's total would show it.
+        let count = task.await.unwrap_or_default();
         match transport {
             Transport::Http => http.add(count),
             Transport::Grpc => grpc.add(count),
@@ -323,7 +324,7 @@ pub async fn run(plan: &SoakPlan, target: Target) -> Result<SoakReport, LoadErro
         .unwrap_or_else(std::sync::PoisonError::into_inner)
         .clone();
     Ok(SoakReport {
-        frames: per_feed * ids.len() * plan.in_flight.max(1),
+        frames: plan.frames,
         seconds,
         http,
         grpc,
