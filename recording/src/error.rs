@@ -66,6 +66,14 @@ pub enum Error {
         /// The most bytes accepted.
         limit: u64,
     },
+    /// A file holds more samples than any recording (a small file of very short lines).
+    #[error("{}: more than {limit} gaze samples; refused", path.display())]
+    TooManySamples {
+        /// The file.
+        path: PathBuf,
+        /// The most samples accepted.
+        limit: usize,
+    },
     /// A file is wrong as a whole (no rows, a missing part, counts that disagree).
     #[error("{}: {message}", path.display())]
     Invalid {

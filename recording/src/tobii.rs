@@ -70,14 +70,19 @@ pub struct GazedataLimits {
     pub line_bytes: usize,
     /// All lines together, decompressed.
     pub total_bytes: u64,
+    /// Gaze samples at most: the byte limit alone let 1 GiB of 26-byte lines become 40 million
+    /// samples, and the recording built from them grew past 20 GB (found by the long fuzz run).
+    pub samples: usize,
 }
 
 impl Default for GazedataLimits {
-    /// 64 KiB a line; 1 GiB in all (at about 350 bytes a sample, nine hours at 100 Hz).
+    /// 64 KiB a line; 1 GiB in all (at about 350 bytes a sample, nine hours at 100 Hz); four
+    /// million samples (eleven hours at 100 Hz).
     fn default() -> Self {
         Self {
             line_bytes: 64 << 10,
             total_bytes: 1 << 30,
+            samples: 4_000_000,
         }
     }
 }
@@ -134,6 +139,12 @@ pub fn read_gazedata_with(path: &Path, limits: GazedataLimits) -> Result<Vec<Gaz
             continue;
         }
         if let Some(s) = parse_line(text).map_err(|m| parse(path, n, m))? {
+            if samples.len() == limits.samples {
+                return Err(Error::TooManySamples {
+                    path: path.to_path_buf(),
+                    limit: limits.samples,
+                });
+            }
             samples.push(s);
         }
     }
@@ -346,6 +357,7 @@ pub(crate) mod tests {
         let exact = GazedataLimits {
             total_bytes: 1000,
             line_bytes: 0,
+            ..GazedataLimits::default()
         };
         assert_eq!(
             read_gazedata_with(&path, exact).unwrap(),
@@ -355,11 +367,39 @@ pub(crate) mod tests {
         let under = GazedataLimits {
             total_bytes: 999,
             line_bytes: 0,
+            ..GazedataLimits::default()
         };
         assert!(matches!(
             read_gazedata_with(&path, under),
             Err(Error::TooLarge { .. })
         ));
+    }
+
+    #[test]
+    fn samples_past_the_cap_are_refused() {
+        // Regression: short lines within the byte limit could be tens of millions of samples.
+        let dir = tempfile::tempdir().unwrap();
+        let line = b"{\"timestamp\":0.5,\"data\":{}}\n";
+        let path = gzip(dir.path(), &line.repeat(11));
+        let limits = GazedataLimits {
+            samples: 10,
+            ..GazedataLimits::default()
+        };
+        let err = read_gazedata_with(&path, limits).unwrap_err();
+        assert!(
+            err.to_string()
+                .ends_with("gazedata.gz: more than 10 gaze samples; refused"),
+            "{err}"
+        );
+        let limits = GazedataLimits {
+            samples: 11,
+            ..GazedataLimits::default()
+        };
+        assert_eq!(
+            read_gazedata_with(&path, limits).unwrap().len(),
+            11,
+            "exactly the cap is accepted"
+        );
     }
 
     #[test]
