@@ -213,7 +213,7 @@ struct Clients {
 }
 
 async fn connect(plan: &SoakPlan, target: Target, i: usize) -> Result<Clients, LoadError> {
-    let transport = if i % 2 == 0 {
+    let transport = if i.is_multiple_of(2) {
         Transport::Http
     } else {
         Transport::Grpc
@@ -301,7 +301,7 @@ pub async fn run(plan: &SoakPlan, target: Target) -> Result<SoakReport, LoadErro
     let subscriber_decisions = decisions_seen.load(std::sync::atomic::Ordering::Relaxed);
     let gone = Instant::now();
     for (k, (_, id)) in ids.iter().enumerate() {
-        if k % 2 == 0 {
+        if k.is_multiple_of(2) {
             let _ = crate::loadgen::http_delete(target.http, &format!("/v1/sessions/{id}")).await;
         }
     }

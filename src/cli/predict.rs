@@ -167,7 +167,7 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
                 .imgsz
                 .or(ckpt.meta.as_ref().map(|m| m.imgsz))
                 .unwrap_or(640);
-            if imgsz == 0 || imgsz % 32 != 0 {
+            if imgsz == 0 || !imgsz.is_multiple_of(32) {
                 bail!("--imgsz {imgsz}: must be a positive multiple of 32");
             }
             if !args.names.is_empty() && args.names.len() != model.nc() {
