@@ -479,4 +479,41 @@ print('STATS', e.stats[0], e.stats[1])\n";
         "mAP50: gazegate {map50:.4}, pycocotools {:.4}",
         stats[1]
     );
+    // With COCO's own convention (its matching and 101-step mean) the numbers agree.
+    let coco_eval = gazegate_in(
+        &[
+            "eval",
+            "--weights",
+            weights.to_str().unwrap(),
+            "--data",
+            "ds/data.yaml",
+            "--imgsz",
+            "256",
+            "--max-det",
+            "100",
+            "--ap-convention",
+            "coco",
+            "--json",
+            "--out",
+            "ev-coco",
+        ],
+        dir.path(),
+    );
+    assert!(coco_eval.status.success(), "{}", stderr(&coco_eval));
+    let ours: serde_json::Value = serde_json::from_slice(&coco_eval.stdout).unwrap();
+    let (map50, map) = (
+        ours["metrics"]["mean"]["map50"].as_f64().unwrap(),
+        ours["metrics"]["mean"]["map50_95"].as_f64().unwrap(),
+    );
+    eprintln!("--ap-convention coco: mAP50-95 {map:.4}, mAP50 {map50:.4}");
+    assert!(
+        (stats[0] - map).abs() <= 0.002,
+        "coco convention mAP50-95: gazegate {map:.4}, pycocotools {:.4}",
+        stats[0]
+    );
+    assert!(
+        (stats[1] - map50).abs() <= 0.002,
+        "coco convention mAP50: gazegate {map50:.4}, pycocotools {:.4}",
+        stats[1]
+    );
 }

@@ -26,6 +26,8 @@ pub enum ConventionArg {
     Current,
     /// Ultralytics up to 8.3 and the official YOLOv9 repository.
     Legacy,
+    /// pycocotools' COCOeval: its matching and its 101-step mean precision.
+    Coco,
 }
 
 /// Arguments of `gazegate eval`.
@@ -335,6 +337,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let convention = match args.ap_convention {
         ConventionArg::Current => ApConvention::ReachedRecall,
         ConventionArg::Legacy => ApConvention::Legacy,
+        ConventionArg::Coco => ApConvention::Coco,
     };
     let mut metrics = DetectionMetrics::new(data.names.clone()).with_convention(convention);
 

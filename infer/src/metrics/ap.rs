@@ -61,6 +61,10 @@ pub enum ApConvention {
     /// interpolation ramps linearly from the last point to `(1, 0)`, crediting recall never
     /// reached. Gives higher AP (by about 0.004 mAP50 / 0.012 mAP50-95 on a real set).
     Legacy,
+    /// pycocotools' `COCOeval`: COCO's matching ([`super::match_predictions_coco`]) and AP as
+    /// the mean of the precision envelope at 101 recall steps (each the envelope at the first
+    /// detection whose recall reaches the step, 0 past the highest recall).
+    Coco,
 }
 
 /// AP from one class's recall and precision at each detection (highest confidence first):
@@ -79,6 +83,9 @@ pub fn compute_ap(
     precision: &[f64],
     convention: ApConvention,
 ) -> (f64, Vec<f64>, Vec<f64>) {
+    if convention == ApConvention::Coco {
+        return coco_ap(recall, precision);
+    }
     let mut mrec = Vec::with_capacity(recall.len() + 3);
     mrec.push(0.0);
     mrec.extend_from_slice(recall);
@@ -105,6 +112,23 @@ pub fn compute_ap(
         .map(|(xs, ys)| (xs[1] - xs[0]) * (ys[0] + ys[1]) / 2.0)
         .sum();
     (ap, mrec, mpre)
+}
+
+/// `COCOeval.accumulate`'s AP of one class: the envelope of the precision, then its mean at the
+/// recall steps 0, 0.01, ..., 1, each read at the first detection whose recall reaches it
+/// (`searchsorted(recall, step, 'left')`), 0 where none does.
+fn coco_ap(recall: &[f64], precision: &[f64]) -> (f64, Vec<f64>, Vec<f64>) {
+    let mut envelope = precision.to_vec();
+    for i in (0..envelope.len().saturating_sub(1)).rev() {
+        envelope[i] = envelope[i].max(envelope[i + 1]);
+    }
+    let steps = linspace01(AP_RECALL_POINTS);
+    let sum: f64 = steps
+        .iter()
+        .map(|&r| recall.partition_point(|&x| x < r))
+        .map(|i| envelope.get(i).copied().unwrap_or(0.0))
+        .sum();
+    (sum / steps.len() as f64, recall.to_vec(), envelope)
 }
 
 /// Ultralytics `smooth(y, f)`: a box filter of `round(len * f * 2) // 2 + 1` taps, the ends

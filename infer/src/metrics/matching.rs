@@ -93,9 +93,64 @@ pub fn match_predictions(predictions: &[Detection], truth: &[GroundTruth]) -> Ve
     correct
 }
 
+/// [`match_predictions`] as pycocotools' `COCOeval.evaluateImg` matches: predictions in the
+/// given order (highest confidence first); at each threshold a prediction takes the free ground
+/// truth of its class with the highest IoU at or above the threshold (the first on ties), so a
+/// prediction whose best ground truth is taken falls back to the next best.
+pub fn match_predictions_coco(
+    predictions: &[Detection],
+    truth: &[GroundTruth],
+) -> Vec<TruePositives> {
+    let mut correct = vec![TruePositives::default(); predictions.len()];
+    let mut claimed = vec![false; truth.len()];
+    for (t, &thr) in IOU_THRESHOLDS.iter().enumerate() {
+        claimed.fill(false);
+        for (p, pred) in predictions.iter().enumerate() {
+            let mut best: Option<(usize, f32)> = None;
+            for (g, gt) in truth.iter().enumerate() {
+                if claimed[g] || gt.class != pred.class {
+                    continue;
+                }
+                let v = iou(&gt.bbox, &pred.bbox);
+                if v >= thr && best.is_none_or(|(_, b)| v > b) {
+                    best = Some((g, v));
+                }
+            }
+            if let Some((g, _)) = best {
+                claimed[g] = true;
+                correct[p].set(t);
+            }
+        }
+    }
+    correct
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn coco_matching_falls_back_to_the_next_best_free_ground_truth() {
+        // Two predictions whose best box is the same ground truth; the second overlaps another
+        // ground truth enough: Ultralytics' rule leaves it unmatched, COCO's matches it there.
+        let g = [
+            GroundTruth {
+                bbox: square(0.0, 10.0),
+                class: 0,
+            },
+            GroundTruth {
+                bbox: square(3.0, 10.0),
+                class: 0,
+            },
+        ];
+        let p = [
+            det(square(0.0, 10.0), 0.9, 0),
+            det(square(1.0, 10.0), 0.8, 0),
+        ];
+        let at_50 = |tp: &[TruePositives]| tp.iter().map(|t| t.0 & 1).collect::<Vec<_>>();
+        assert_eq!(at_50(&match_predictions(&p, &g)), [1, 0]);
+        assert_eq!(at_50(&match_predictions_coco(&p, &g)), [1, 1]);
+    }
 
     fn square(x: f32, size: f32) -> XyxyPx {
         XyxyPx {

@@ -34,7 +34,9 @@ pub use ap::{
     linspace01, smooth,
 };
 pub use confusion::{ConfusionConfig, ConfusionMatrix};
-pub use matching::{GroundTruth, IOU_THRESHOLDS, TruePositives, match_predictions};
+pub use matching::{
+    GroundTruth, IOU_THRESHOLDS, TruePositives, match_predictions, match_predictions_coco,
+};
 
 use crate::{Detection, Error};
 
@@ -113,7 +115,11 @@ impl DetectionMetrics {
         self.sorted.clear();
         self.sorted
             .extend(self.order.iter().map(|&i| predictions[i]));
-        let tp = match_predictions(&self.sorted, truth);
+        let tp = if self.convention == ApConvention::Coco {
+            match_predictions_coco(&self.sorted, truth)
+        } else {
+            match_predictions(&self.sorted, truth)
+        };
         self.scored
             .extend(self.sorted.iter().zip(tp).map(|(p, tp)| ap::Scored {
                 score: p.score,
