@@ -405,31 +405,34 @@ fn coco_json_from_eval_scores_the_same_in_pycocotools() {
     );
     assert!(out.status.success(), "{}", stderr(&out));
     let weights = crate::util::pretrained();
-    // COCOeval keeps 100 detections per image.
-    let eval = gazegate_in(
-        &[
-            "eval",
-            "--weights",
-            weights.to_str().unwrap(),
-            "--data",
-            "ds/data.yaml",
-            "--imgsz",
-            "256",
-            "--max-det",
-            "100",
-            "--save-json",
-            "--json",
-            "--out",
-            "ev",
-        ],
-        dir.path(),
-    );
-    assert!(eval.status.success(), "{}", stderr(&eval));
-    let ours: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
-    let (map50, map) = (
-        ours["metrics"]["mean"]["map50"].as_f64().unwrap(),
-        ours["metrics"]["mean"]["map50_95"].as_f64().unwrap(),
-    );
+    // The shipped checkpoint's mean mAP50 and mAP50-95, with COCOeval's 100 detections per image.
+    let eval = |extra: &[&str]| {
+        let args = [
+            &[
+                "eval",
+                "--weights",
+                weights.to_str().unwrap(),
+                "--data",
+                "ds/data.yaml",
+                "--imgsz",
+                "256",
+                "--max-det",
+                "100",
+                "--json",
+            ][..],
+            extra,
+        ]
+        .concat();
+        let out = gazegate_in(&args, dir.path());
+        assert!(out.status.success(), "{}", stderr(&out));
+        let ours: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let mean = &ours["metrics"]["mean"];
+        (
+            mean["map50"].as_f64().unwrap(),
+            mean["map50_95"].as_f64().unwrap(),
+        )
+    };
+    let (map50, map) = eval(&["--save-json", "--out", "ev"]);
     let script = "import sys\n\
 from pycocotools.coco import COCO\n\
 from pycocotools.cocoeval import COCOeval\n\
@@ -480,31 +483,7 @@ print('STATS', e.stats[0], e.stats[1])\n";
         stats[1]
     );
     // With COCO's own convention (its matching and 101-step mean) the numbers agree.
-    let coco_eval = gazegate_in(
-        &[
-            "eval",
-            "--weights",
-            weights.to_str().unwrap(),
-            "--data",
-            "ds/data.yaml",
-            "--imgsz",
-            "256",
-            "--max-det",
-            "100",
-            "--ap-convention",
-            "coco",
-            "--json",
-            "--out",
-            "ev-coco",
-        ],
-        dir.path(),
-    );
-    assert!(coco_eval.status.success(), "{}", stderr(&coco_eval));
-    let ours: serde_json::Value = serde_json::from_slice(&coco_eval.stdout).unwrap();
-    let (map50, map) = (
-        ours["metrics"]["mean"]["map50"].as_f64().unwrap(),
-        ours["metrics"]["mean"]["map50_95"].as_f64().unwrap(),
-    );
+    let (map50, map) = eval(&["--ap-convention", "coco", "--out", "ev-coco"]);
     eprintln!("--ap-convention coco: mAP50-95 {map:.4}, mAP50 {map50:.4}");
     assert!(
         (stats[0] - map).abs() <= 0.002,

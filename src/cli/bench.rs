@@ -782,22 +782,7 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
     );
     super::predict::ensure_onnxruntime()?;
     let tmp = tempfile::tempdir()?;
-    let config = SynthConfig {
-        images: 1,
-        seed: 7,
-        width: 640,
-        height: 480,
-        ..Default::default()
-    };
-    synthesize(&config, &tmp.path().join("scene"), &|_| {})?;
-    let frame_path = walkdir::WalkDir::new(tmp.path().join("scene"))
-        .into_iter()
-        .filter_map(Result::ok)
-        .find(|e| gazegate_dataset::is_image_path(e.path()))
-        .map(|e| e.into_path())
-        .ok_or_else(|| anyhow::anyhow!("no synth frame"))?;
-    let frame = bytes::Bytes::from(std::fs::read(&frame_path)?);
-    let frame_size = image::image_dimensions(&frame_path)?;
+    let (frame, frame_size) = synth_frame(tmp.path(), 640, 480)?;
     let calib_config = SynthConfig {
         images: 16,
         seed: 8,
@@ -956,6 +941,32 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
     Ok(out)
 }
 
+/// One synthetic `width` x `height` scene (seed 7) written under `dir`: its JPEG bytes and size,
+/// the frame every benchmark stream sends.
+fn synth_frame(
+    dir: &std::path::Path,
+    width: u32,
+    height: u32,
+) -> anyhow::Result<(bytes::Bytes, (u32, u32))> {
+    let config = SynthConfig {
+        images: 1,
+        seed: 7,
+        width,
+        height,
+        ..Default::default()
+    };
+    let scene = dir.join(format!("scene-{width}x{height}"));
+    synthesize(&config, &scene, &|_| {})?;
+    let path = gazegate_dataset::image_files(&[scene])?
+        .into_iter()
+        .next()
+        .ok_or_else(|| anyhow::anyhow!("no synth frame"))?;
+    Ok((
+        bytes::Bytes::from(std::fs::read(&path)?),
+        image::image_dimensions(&path)?,
+    ))
+}
+
 /// The pretrained yolov9-t exported to ONNX at `imgsz` with input `hw`, dynamic batch, at `dest`.
 fn export_pretrained(
     dest: &std::path::Path,
@@ -1037,19 +1048,7 @@ fn soak(args: &SoakBenchArgs) -> anyhow::Result<Vec<Measurement>> {
     );
     super::predict::ensure_onnxruntime()?;
     let tmp = tempfile::tempdir()?;
-    let scene = SynthConfig {
-        images: 1,
-        seed: 7,
-        width: 320,
-        height: 240,
-        ..Default::default()
-    };
-    synthesize(&scene, &tmp.path().join("scene"), &|_| {})?;
-    let frame_path = gazegate_dataset::image_files(&[tmp.path().join("scene")])?
-        .into_iter()
-        .next()
-        .ok_or_else(|| anyhow::anyhow!("no synth frame"))?;
-    let frame = bytes::Bytes::from(std::fs::read(&frame_path)?);
+    let (frame, _) = synth_frame(tmp.path(), 320, 240)?;
     let model = tmp.path().join("yolov9t.onnx");
     export_pretrained(&model, args.soak_imgsz, [args.soak_imgsz, args.soak_imgsz])?;
     let idle_s = 2.0;

@@ -129,29 +129,6 @@ pub fn match_predictions_coco(
 mod tests {
     use super::*;
 
-    #[test]
-    fn coco_matching_falls_back_to_the_next_best_free_ground_truth() {
-        // Two predictions whose best box is the same ground truth; the second overlaps another
-        // ground truth enough: Ultralytics' rule leaves it unmatched, COCO's matches it there.
-        let g = [
-            GroundTruth {
-                bbox: square(0.0, 10.0),
-                class: 0,
-            },
-            GroundTruth {
-                bbox: square(3.0, 10.0),
-                class: 0,
-            },
-        ];
-        let p = [
-            det(square(0.0, 10.0), 0.9, 0),
-            det(square(1.0, 10.0), 0.8, 0),
-        ];
-        let at_50 = |tp: &[TruePositives]| tp.iter().map(|t| t.0 & 1).collect::<Vec<_>>();
-        assert_eq!(at_50(&match_predictions(&p, &g)), [1, 0]);
-        assert_eq!(at_50(&match_predictions_coco(&p, &g)), [1, 1]);
-    }
-
     fn square(x: f32, size: f32) -> XyxyPx {
         XyxyPx {
             x1: x,
@@ -249,7 +226,7 @@ mod tests {
     }
 
     #[test]
-    fn a_prediction_whose_best_ground_truth_is_taken_does_not_fall_back() {
+    fn a_prediction_whose_best_ground_truth_is_taken_falls_back_only_under_coco() {
         // GTs at x = 0 and x = 3. P0 at x = 0: IoU 1.0 with GT0, 70/130 = 0.538 with GT1. P1 at
         // x = 1: 90/110 = 0.818 with GT0, 80/120 = 0.667 with GT1. Both prefer GT0; P0 (earlier)
         // keeps it and P1 is a false positive everywhere, although GT1 would match it at 0.50-0.65:
@@ -269,6 +246,11 @@ mod tests {
             det(square(1.0, 10.0), 0.8, 0),
         ];
         assert_eq!(bits(&match_predictions(&p, &g)), vec![0b11_1111_1111, 0]);
+        // COCOeval's rule lets P1 fall back to the free GT1 at the thresholds 0.50-0.65.
+        assert_eq!(
+            bits(&match_predictions_coco(&p, &g)),
+            vec![0b11_1111_1111, 0b1111]
+        );
     }
 
     #[test]
