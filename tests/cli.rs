@@ -1,5 +1,6 @@
 //! End-to-end tests through the `gazegate` binary, each in a fresh temporary folder.
 
+mod architecture;
 mod controller;
 mod demo;
 mod eval;
@@ -354,7 +355,8 @@ fn a_coco_import_reads_back_with_the_right_boxes() {
     );
     assert_eq!(snapshot(&src), before, "the COCO source is left untouched");
     let labels = std::fs::read_to_string(dir.path().join("yolo/labels/train/imgs_a.txt")).unwrap();
-    // id 7 -> class 1: x 20..60 of 200, y 10..50 of 100; id 3 -> class 0, clipped to x 150..200, y 50..100
+    // id 7 -> class 1: x 20..60 of 200, y 10..50 of 100; id 3 -> class 0, clipped to x 150..200, y
+    // 50..100
     assert_eq!(
         labels,
         "1 0.200000 0.300000 0.200000 0.400000\n0 0.875000 0.750000 0.250000 0.500000\n"

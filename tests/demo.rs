@@ -80,7 +80,7 @@ fn demo_quick_finds_the_boxes_switches_the_gate_during_the_grasp_and_ec3_beats_e
     );
     // The quick demo's 2-epoch detector reads the carton just put down as still grasped, so the
     // gate stays on after the release (issue 18 asks for under 1 s; not met yet, see the
-    // README). The posture rule still ends the box term once the user stands up again.
+    // docs/demo.md). The posture rule still ends the box term once the user stands up again.
     let late = served["late_release_s"].as_f64().unwrap();
     assert!(
         late < 2.0,

@@ -293,7 +293,8 @@ fn bad_requests_get_a_json_4xx_naming_the_problem() {
     let json = Some("application/json");
     let image = Some("image/png");
     let big_json = format!(r#"{{"n_on": 3, "pad": "{}"}}"#, "x".repeat(10_000)).into_bytes();
-    // (method, path, content type, extra headers, body, status, error kind, a word the message must hold)
+    // (method, path, content type, extra headers, body, status, error kind, a word the message must
+    // hold)
     type Case<'a> = (
         &'a str,
         String,

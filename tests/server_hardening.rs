@@ -1,4 +1,4 @@
-//! The gaze-gate service under hostile input, slow clients and faults (issue 19, README
+//! The gaze-gate service under hostile input, slow clients and faults (issue 19, docs/hardening.md
 //! "Hardening"): each test provokes the attack or fault on a real server on 127.0.0.1 and checks
 //! the answer. The real ONNX Runtime detector serves everything but the panic test, whose
 //! detector panics on purpose (the scheduler's containment is what it tests).
@@ -327,11 +327,7 @@ fn connections_past_the_cap_wait_until_one_closes() {
             Err(e) => e.kind() != std::io::ErrorKind::WouldBlock,
         }
     };
-    let closed = idle
-        .iter_mut()
-        .map(|s| already_closed(s))
-        .filter(|&c| c)
-        .count();
+    let closed = idle.iter_mut().map(already_closed).filter(|&c| c).count();
     assert!(closed >= 1, "the fifth client waited for a free place");
     // The rest are closed by the header timeout too.
     for s in &mut idle {
@@ -942,7 +938,8 @@ fn serve_names_a_bad_tls_file_and_wants_both_halves() {
 
 #[test]
 fn a_short_soak_answers_every_frame_keeps_memory_flat_and_leaves_no_session_or_stream() {
-    // The README's soak is 1e5 frames at 320 (`gazegate bench soak`); this one is 2,000 at 64.
+    // docs/hardening.md's soak is 1e5 frames at 320 (`gazegate bench soak`); this one is 2,000 at
+    // 64.
     let dir = tempfile::tempdir().unwrap();
     let out = crate::util::gazegate_in(
         &[

@@ -27,31 +27,26 @@
 //! assert!(lag < setup.params.assistance.t_tau_s);
 //! ```
 //!
-//! The UDP wire format is documented on the [`wire`] module and in `notes/controller-readme.md`.
+//! The UDP wire format is documented on the [`wire`] module and in `docs/controller.md`.
 #![deny(missing_docs)]
 
-mod admittance;
-mod bench;
-mod biomech;
-mod board;
-mod calibrate;
-mod client;
-mod controller;
+// Grouped by concern: the control law, the plant side (simulator, UDP board and its
+// simulator), the gate seam, the 1 kHz loop, the per-user profile, and the EC2 / EC3 experiment.
+mod control;
 mod error;
 mod experiment;
-mod fsm;
 mod gate;
-mod metrics;
-mod params;
 mod plant;
-mod profile;
-mod ramp;
-mod realtime;
-mod runner;
-mod safety;
-mod sim;
-mod sweep;
-mod udp;
+mod rt;
+mod user;
+
+// Each module keeps its short crate path (`crate::fsm`, `crate::sim`, ...) inside the crate.
+use control::{admittance, biomech, controller, fsm, params, ramp, safety};
+use experiment::{metrics, sweep};
+use gate::client;
+use plant::{board, sim, udp};
+use rt::{bench, realtime, runner};
+use user::{calibrate, profile};
 
 pub use admittance::{Admittance, AdmittanceInput, AdmittanceOutput, Mode};
 pub use bench::{LoopBenchReport, LoopTiming, Spread, bench_control_loop};

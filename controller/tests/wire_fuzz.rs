@@ -2,7 +2,7 @@
 //! simulator run on every datagram): arbitrary datagrams, and valid packets with bits flipped,
 //! bytes rewritten (CRC fixed up, so the checks after it are reached), cut or padded. Nothing may
 //! panic; a damaged packet is rejected, an intact one decodes to what was sent.
-//! `GAZEGATE_FUZZ_CASES=10000` for the long run (README, "Hardening: parsers").
+//! `GAZEGATE_FUZZ_CASES=10000` for the long run (docs/hardening.md, "Hardening: parsers").
 
 use gazegate_controller::wire::{self, CRC_LEN, HEADER_LEN, MAX_LEN, Packet, Reject};
 use gazegate_controller::{Command, EStop, Sensors};

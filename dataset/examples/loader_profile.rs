@@ -1,4 +1,5 @@
-//! Where a mosaic sample's time goes (run with `cargo run --release -p gazegate-dataset --example loader_profile -- DATA.yaml`).
+//! Where a mosaic sample's time goes (run with `cargo run --release -p gazegate-dataset --example
+//! loader_profile -- DATA.yaml`).
 use gazegate_dataset::{AugmentConfig, Cache, DataConfig, Loader, LoaderConfig, Mosaic, Split};
 use std::time::Instant;
 fn main() {

@@ -194,7 +194,8 @@ fn image_sizes(json: &Path, images: &[CocoImage]) -> Result<BTreeMap<u64, (f64, 
     let mut sizes = BTreeMap::new();
     for img in images {
         let (w, h) = (img.width, img.height);
-        // At least a pixel; and f32 is what boxes are clipped in, past its range a size is infinite.
+        // At least a pixel; and f32 is what boxes are clipped in, past its range a size is
+        // infinite.
         let usable = |v: f64| (1.0..=f32::MAX as f64).contains(&v);
         if !(usable(w) && usable(h)) {
             return Err(image_err(

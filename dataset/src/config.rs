@@ -304,12 +304,12 @@ fn parse_names(yaml: &Path, names: Option<&Value>, nc: Option<&Value>) -> Result
 
 fn resolve_source(root: &Path, entry: &str) -> PathBuf {
     let direct = normalize(&root.join(entry));
-    if !direct.exists() {
-        if let Some(stripped) = entry.strip_prefix("../") {
-            let retry = normalize(&root.join(stripped));
-            if retry.exists() {
-                return retry;
-            }
+    if !direct.exists()
+        && let Some(stripped) = entry.strip_prefix("../")
+    {
+        let retry = normalize(&root.join(stripped));
+        if retry.exists() {
+            return retry;
         }
     }
     direct

@@ -95,8 +95,8 @@ mod tests {
 
     #[test]
     fn exif_orientation_rotates_the_pixels() {
-        // A 32x16 JPEG with an APP1 Exif segment saying "rotate 90 CW" (orientation 6) must come out
-        // 16x32. The segment is built by hand: TIFF header, one IFD entry 0x0112 SHORT = 6.
+        // A 32x16 JPEG with an APP1 Exif segment saying "rotate 90 CW" (orientation 6) must come
+        // out 16x32. The segment is built by hand: TIFF header, one IFD entry 0x0112 SHORT = 6.
         let plain = jpeg(32, 16);
         let mut tiff = vec![
             b'M', b'M', 0, 42, 0, 0, 0, 8, 0, 1, 0x01, 0x12, 0, 3, 0, 0, 0, 1, 0, 6, 0, 0, 0, 0, 0,

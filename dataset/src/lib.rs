@@ -5,7 +5,7 @@
 //! - [`check_dataset`] lists every problem with `file:line: reason` and counts images and boxes per
 //!   class and split (`check` decodes every image, `stats` does not).
 //! - [`import_coco`] converts a COCO instances JSON into the YOLO layout.
-//! - the synthetic scene generator writes egocentric pick-and-place frames with gaze points.
+//! - the synthetic scene generator lives in its own crate, `gazegate-synth`.
 //! - [`Loader`] letterboxes, augments (HSV, flip, affine, mosaic) and batches images on worker
 //!   threads, identically for identical seeds whatever the thread count.
 //!
@@ -34,7 +34,6 @@ mod layout;
 mod loader;
 mod preview;
 mod scan;
-pub mod synth;
 
 use std::path::Path;
 
@@ -106,6 +105,3 @@ pub fn write_data_yaml(
     })?;
     gazegate_report::write_atomic(dest, text).map_err(coco::report_err)
 }
-pub use synth::{
-    CLASS_GRASPED, CLASS_NOT_GRASPED, SYNTH_NAMES, Scene, SynthConfig, SynthSummary, synthesize,
-};

@@ -1,7 +1,8 @@
 //! Fuzzing of the dataset parsers through the entry points the CLI uses (`parse_labels` inside
-//! `dataset check` / `stats`, `DataConfig::load`, `import_coco`): arbitrary bytes and mutations
-//! of valid files. Every outcome must be a value or an error naming the file; a panic fails the
-//! property. `GAZEGATE_FUZZ_CASES=10000` for the long run (README, "Hardening: parsers").
+//! `dataset check` / `stats`, `DataConfig::load`, `import_coco`): arbitrary bytes and mutations of
+//! valid files. Every outcome must be a value or an error naming the file; a panic fails the
+//! property. `GAZEGATE_FUZZ_CASES=10000` for the long run (docs/hardening.md, "Hardening:
+//! parsers").
 
 use std::path::Path;
 
@@ -177,7 +178,8 @@ proptest! {
 
 #[test]
 fn the_valid_inputs_pass_unmutated() {
-    // The mutations start from inputs that parse: otherwise every case would stop at the first check.
+    // The mutations start from inputs that parse: otherwise every case would stop at the first
+    // check.
     assert_eq!(parse_labels(LABELS, 2).labels.len(), 3);
     for yaml in [YAML_LIST, YAML_MAP] {
         DataConfig::parse(yaml, Path::new("/d/data.yaml")).unwrap();

@@ -10,9 +10,9 @@
 
 use std::time::Instant;
 
-use gazegate_dataset::{SynthConfig, synthesize};
 use gazegate_infer::preprocess;
 use gazegate_report::bench::{Machine, Spread};
+use gazegate_synth::{SynthConfig, synthesize};
 use image::RgbImage;
 
 /// The frames as JPEG bytes, with their file names.

@@ -1,8 +1,8 @@
-//! Pre-processing ahead of the model: a background thread decodes (and letterboxes) the next
-//! images while the caller runs the detector on the current ones, so that JPEG decoding (about
-//! 1.7 ms per 640x480 frame) and the letterbox (about 1 ms) overlap inference instead of adding
-//! to it: together they were 15 % of the model's time at 320 on two cores. The thread runs at
-//! idle priority, in the gaps ONNX Runtime's intra-op threads leave (README, "Measured").
+//! Pre-processing ahead of the model: a background thread decodes (and letterboxes) the next images
+//! while the caller runs the detector on the current ones, so that JPEG decoding (about 1.7 ms per
+//! 640x480 frame) and the letterbox (about 1 ms) overlap inference instead of adding to it:
+//! together they were 15 % of the model's time at 320 on two cores. The thread runs at idle
+//! priority, in the gaps ONNX Runtime's intra-op threads leave (docs/inference.md, "Measured").
 
 use std::path::PathBuf;
 use std::sync::mpsc;

@@ -65,9 +65,9 @@ thread_local! {
     static RESIZER: RefCell<Resizer> = RefCell::new(Resizer::new());
 }
 
-/// Decoded images straight to the model input of `size` (`(w, h)`): `[N, 3, h, w]` floats and
-/// each image's [`Letterbox`]. The values are exactly `to_nchw` of [`letterbox`] (the loader's pixels), but
-/// the letterboxed canvas is never built and no value is written twice
+/// Decoded images straight to the model input of `size` (`(w, h)`): `[N, 3, h, w]` floats and each
+/// image's [`Letterbox`]. The values are exactly `to_nchw` of [`letterbox`] (the loader's pixels),
+/// but the letterboxed canvas is never built and no value is written twice
 /// (`gazegate_dataset::letterbox_planar`).
 pub fn prepare_batch(images: &[RgbImage], size: (u32, u32)) -> (Vec<f32>, Vec<Letterbox>) {
     let mut input = Vec::with_capacity(images.len() * 3 * size.0 as usize * size.1 as usize);

@@ -542,8 +542,9 @@ impl Rewrite {
 /// every caller does). Returns the new model's bytes.
 ///
 /// # Errors
-/// [`Error::Model`] for bytes that are not an ONNX model, a model that is not float32 with one
-/// `[N, 3, H, W]` image input of fixed H and W, or no calibration images; ONNX Runtime's errors while calibrating.
+/// [`Error::Model`] for bytes that are not an ONNX model, a model that is not float32 with one `[N,
+/// 3, H, W]` image input of fixed H and W, or no calibration images; ONNX Runtime's errors while
+/// calibrating.
 pub fn quantize(
     bytes: &[u8],
     path: &Path,

@@ -1,8 +1,9 @@
 //! Operation-level A/B of [`gazegate_models::ops`] against what it replaces, on yolov9-t-sized
 //! convolutions at batch 8 (Flex, the machine's threads): the convolution (Flex's vs
-//! `conv_forward`), the input gradient (Flex's transposed convolution vs `input_grad`), the weight gradient (Burn's generic fallback vs `weight_grad`),
-//! and a whole Conv block forward + backward (plain Burn vs the fused node). Each pair runs
-//! alternately, medians of wall and process CPU time; one JSON report on stdout.
+//! `conv_forward`), the input gradient (Flex's transposed convolution vs `input_grad`), the weight
+//! gradient (Burn's generic fallback vs `weight_grad`), and a whole Conv block forward + backward
+//! (plain Burn vs the fused node). Each pair runs alternately, medians of wall and process CPU
+//! time; one JSON report on stdout.
 //!
 //! ```sh
 //! RAYON_NUM_THREADS=2 cargo bench -p gazegate-models --bench ops -- --repeats 15

@@ -230,9 +230,19 @@ pub struct RepConvN {
     pub conv: Option<Conv2d>,
 }
 
-impl RepConvN {
+/// Configuration of [`RepConvN`]; [`RepConvNConfig::init`] builds it.
+#[derive(Config, Debug)]
+pub struct RepConvNConfig {
+    /// Input channels.
+    pub c1: usize,
+    /// Output channels.
+    pub c2: usize,
+}
+
+impl RepConvNConfig {
     /// Build `RepConvN(c1, c2, k=3, s=1, p=1)`.
-    pub fn new(c1: usize, c2: usize, device: &Device) -> Self {
+    pub fn init(&self, device: &Device) -> RepConvN {
+        let &Self { c1, c2 } = self;
         let branch = |k| {
             ConvConfig::new(c1, c2)
                 .with_k(k)
@@ -245,7 +255,9 @@ impl RepConvN {
             conv: None,
         }
     }
+}
 
+impl RepConvN {
     /// ```text
     /// y = SiLU(BN1(W3 ∗ x) + BN2(W1 ∗ x))        (unfused)
     /// y = SiLU(W ∗ x + b)                          (fused)
@@ -298,15 +310,25 @@ pub struct RepNBottleneck {
     pub cv2: Conv,
 }
 
-impl RepNBottleneck {
+/// Configuration of [`RepNBottleneck`]; [`RepNBottleneckConfig::init`] builds it.
+#[derive(Config, Debug)]
+pub struct RepNBottleneckConfig {
+    /// Channels in and out.
+    pub c: usize,
+}
+
+impl RepNBottleneckConfig {
     /// Build the bottleneck on `c` channels (residual always on, since c1 == c2).
-    pub fn new(c: usize, device: &Device) -> Self {
+    pub fn init(&self, device: &Device) -> RepNBottleneck {
+        let &Self { c } = self;
         RepNBottleneck {
-            cv1: RepConvN::new(c, c, device),
+            cv1: RepConvNConfig::new(c, c).init(device),
             cv2: ConvConfig::new(c, c).with_k(3).init(device),
         }
     }
+}
 
+impl RepNBottleneck {
     /// ```text
     /// y = x + cv2(cv1(x))
     /// ```
@@ -341,18 +363,34 @@ pub struct RepNCsp {
     pub m: Vec<RepNBottleneck>,
 }
 
-impl RepNCsp {
+/// Configuration of [`RepNCsp`]; [`RepNCspConfig::init`] builds it.
+#[derive(Config, Debug)]
+pub struct RepNCspConfig {
+    /// Input channels.
+    pub c1: usize,
+    /// Output channels.
+    pub c2: usize,
+    /// RepNBottlenecks in each RepNCSP.
+    pub n: usize,
+}
+
+impl RepNCspConfig {
     /// Build `RepNCSP(c1, c2, n)`.
-    pub fn new(c1: usize, c2: usize, n: usize, device: &Device) -> Self {
+    pub fn init(&self, device: &Device) -> RepNCsp {
+        let &Self { c1, c2, n } = self;
         let h = c2 / 2;
         RepNCsp {
             cv1: ConvConfig::new(c1, h).init(device),
             cv2: ConvConfig::new(c1, h).init(device),
             cv3: ConvConfig::new(2 * h, c2).init(device),
-            m: (0..n).map(|_| RepNBottleneck::new(h, device)).collect(),
+            m: (0..n)
+                .map(|_| RepNBottleneckConfig::new(h).init(device))
+                .collect(),
         }
     }
+}
 
+impl RepNCsp {
     /// ```text
     /// y = cv3(cat[m_n(…m_1(cv1(x))), cv2(x)])
     /// ```
@@ -422,7 +460,7 @@ impl ElanStage {
 
 fn elan_stage(c_in: usize, c: usize, n: usize, device: &Device) -> Vec<ElanStage> {
     vec![
-        ElanStage::Csp(RepNCsp::new(c_in, c, n, device)),
+        ElanStage::Csp(RepNCspConfig::new(c_in, c, n).init(device)),
         ElanStage::Conv(ConvConfig::new(c, c).with_k(3).init(device)),
     ]
 }
@@ -440,9 +478,25 @@ pub struct RepNcspElan4 {
     pub cv4: Conv,
 }
 
-impl RepNcspElan4 {
+/// Configuration of [`RepNcspElan4`]; [`RepNcspElan4Config::init`] builds it.
+#[derive(Config, Debug)]
+pub struct RepNcspElan4Config {
+    /// Input channels.
+    pub c1: usize,
+    /// Output channels.
+    pub c2: usize,
+    /// Hidden channels (`c3` of the PyTorch signature).
+    pub c3: usize,
+    /// Channels of each ELAN stage (`c4`).
+    pub c4: usize,
+    /// RepNBottlenecks in each RepNCSP.
+    pub n: usize,
+}
+
+impl RepNcspElan4Config {
     /// Build `RepNCSPELAN4(c1, c2, c3, c4, n)`.
-    pub fn new(c1: usize, c2: usize, c3: usize, c4: usize, n: usize, device: &Device) -> Self {
+    pub fn init(&self, device: &Device) -> RepNcspElan4 {
+        let &Self { c1, c2, c3, c4, n } = self;
         RepNcspElan4 {
             cv1: ConvConfig::new(c1, c3).init(device),
             cv2: elan_stage(c3 / 2, c4, n, device),
@@ -450,7 +504,9 @@ impl RepNcspElan4 {
             cv4: ConvConfig::new(c3 + 2 * c4, c2).init(device),
         }
     }
+}
 
+impl RepNcspElan4 {
     /// ```text
     /// a, b = split(cv1(x));  c = cv2(b);  d = cv3(c);  y = cv4(cat[a, b, c, d])
     /// ```
@@ -498,9 +554,23 @@ pub struct Elan1 {
     pub cv4: Conv,
 }
 
-impl Elan1 {
+/// Configuration of [`Elan1`]; [`Elan1Config::init`] builds it.
+#[derive(Config, Debug)]
+pub struct Elan1Config {
+    /// Input channels.
+    pub c1: usize,
+    /// Output channels.
+    pub c2: usize,
+    /// Hidden channels (`c3` of the PyTorch signature).
+    pub c3: usize,
+    /// Channels of each ELAN stage (`c4`).
+    pub c4: usize,
+}
+
+impl Elan1Config {
     /// Build `ELAN1(c1, c2, c3, c4)`.
-    pub fn new(c1: usize, c2: usize, c3: usize, c4: usize, device: &Device) -> Self {
+    pub fn init(&self, device: &Device) -> Elan1 {
+        let &Self { c1, c2, c3, c4 } = self;
         Elan1 {
             cv1: ConvConfig::new(c1, c3).init(device),
             cv2: ConvConfig::new(c3 / 2, c4).with_k(3).init(device),
@@ -508,7 +578,9 @@ impl Elan1 {
             cv4: ConvConfig::new(c3 + 2 * c4, c2).init(device),
         }
     }
+}
 
+impl Elan1 {
     /// ```text
     /// a, b = split(cv1(x));  c = cv2(b);  d = cv3(c);  y = cv4(cat[a, b, c, d])
     /// ```
@@ -552,14 +624,26 @@ pub struct AConv {
     pub cv1: Conv,
 }
 
-impl AConv {
+/// Configuration of [`AConv`]; [`AConvConfig::init`] builds it.
+#[derive(Config, Debug)]
+pub struct AConvConfig {
+    /// Input channels.
+    pub c1: usize,
+    /// Output channels.
+    pub c2: usize,
+}
+
+impl AConvConfig {
     /// Build `AConv(c1, c2)`.
-    pub fn new(c1: usize, c2: usize, device: &Device) -> Self {
+    pub fn init(&self, device: &Device) -> AConv {
+        let &Self { c1, c2 } = self;
         AConv {
             cv1: ConvConfig::new(c1, c2).with_k(3).with_s(2).init(device),
         }
     }
+}
 
+impl AConv {
     /// ```text
     /// y = cv1(avgpool_{2×2, s1}(x))
     /// ```
@@ -594,9 +678,19 @@ pub struct ADown {
     pub cv2: Conv,
 }
 
-impl ADown {
+/// Configuration of [`ADown`]; [`ADownConfig::init`] builds it.
+#[derive(Config, Debug)]
+pub struct ADownConfig {
+    /// Input channels.
+    pub c1: usize,
+    /// Output channels.
+    pub c2: usize,
+}
+
+impl ADownConfig {
     /// Build `ADown(c1, c2)`.
-    pub fn new(c1: usize, c2: usize, device: &Device) -> Self {
+    pub fn init(&self, device: &Device) -> ADown {
+        let &Self { c1, c2 } = self;
         ADown {
             cv1: ConvConfig::new(c1 / 2, c2 / 2)
                 .with_k(3)
@@ -605,7 +699,9 @@ impl ADown {
             cv2: ConvConfig::new(c1 / 2, c2 / 2).init(device),
         }
     }
+}
 
+impl ADown {
     /// ```text
     /// x1, x2 = split(avgpool_{2×2, s1}(x));  y = cat[cv1(x1), cv2(maxpool_{3×3, s2, p1}(x2))]
     /// ```
@@ -650,15 +746,29 @@ pub struct SppElan {
     pub cv5: Conv,
 }
 
-impl SppElan {
+/// Configuration of [`SppElan`]; [`SppElanConfig::init`] builds it.
+#[derive(Config, Debug)]
+pub struct SppElanConfig {
+    /// Input channels.
+    pub c1: usize,
+    /// Output channels.
+    pub c2: usize,
+    /// Hidden channels (`c3` of the PyTorch signature).
+    pub c3: usize,
+}
+
+impl SppElanConfig {
     /// Build `SPPELAN(c1, c2, c3)` (pool kernel 5).
-    pub fn new(c1: usize, c2: usize, c3: usize, device: &Device) -> Self {
+    pub fn init(&self, device: &Device) -> SppElan {
+        let &Self { c1, c2, c3 } = self;
         SppElan {
             cv1: ConvConfig::new(c1, c3).init(device),
             cv5: ConvConfig::new(4 * c3, c2).init(device),
         }
     }
+}
 
+impl SppElan {
     /// ```text
     /// y0 = cv1(x);  y_{i+1} = maxpool_{5×5, s1, p2}(y_i);  y = cv5(cat[y0, y1, y2, y3])
     /// ```

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use crate::weights::LoadReport;
+use crate::load_report::LoadReport;
 
 /// What went wrong building, loading, saving or running a model.
 #[derive(Debug, thiserror::Error)]

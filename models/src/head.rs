@@ -5,6 +5,7 @@
 //! `yolov9*.yaml`) and the official `models/yolo.py::DDetect`; `ultralytics/utils/tal.py`
 //! (`make_anchors`, `dist2bbox`); `shared/design/yolov9.md` §3.
 
+use burn::config::Config;
 use burn::module::Param;
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
@@ -116,6 +117,7 @@ pub struct Dfl {
 }
 
 impl Dfl {
+    /// Build the block.
     fn new(device: &Device) -> Self {
         let mut conv = Conv2dConfig::new([REG_MAX, 1], [1, 1])
             .with_bias(false)
@@ -170,9 +172,21 @@ pub struct Decoded {
     pub cls_logits: Tensor<3>,
 }
 
-impl Detect {
+/// Configuration of [`Detect`]; [`DetectConfig::init`] builds it.
+#[derive(Config, Debug)]
+pub struct DetectConfig {
+    /// Ultralytics `Detect` or the official `DDetect`.
+    pub flavour: HeadFlavour,
+    /// Input channels of P3, P4, P5.
+    pub ch: [usize; 3],
+    /// Classes.
+    pub nc: usize,
+}
+
+impl DetectConfig {
     /// Build the head for input channels `ch` (P3, P4, P5) and `nc` classes.
-    pub fn new(flavour: HeadFlavour, ch: [usize; 3], nc: usize, device: &Device) -> Self {
+    pub fn init(&self, device: &Device) -> Detect {
+        let &Self { flavour, ch, nc } = self;
         let (c2, c3, groups) = flavour.widths(ch[0], nc);
         let mut head = Detect {
             cv2: ch
@@ -187,7 +201,9 @@ impl Detect {
         head.init_class_bias();
         head
     }
+}
 
+impl Detect {
     /// Number of classes.
     pub fn nc(&self) -> usize {
         self.nc

@@ -36,16 +36,21 @@ mod error;
 pub mod export;
 pub mod fuse;
 mod head;
+mod load_report;
 mod model;
 pub mod ops;
+mod precision;
 mod weights;
 
 pub use blocks::{
-    AConv, ADown, Activation, Conv, ConvConfig, Elan1, ElanStage, RepConvN, RepNBottleneck,
-    RepNCsp, RepNcspElan4, SppElan, upsample_nearest2,
+    AConv, AConvConfig, ADown, ADownConfig, Activation, Conv, ConvConfig, Elan1, Elan1Config,
+    ElanStage, RepConvN, RepConvNConfig, RepNBottleneck, RepNBottleneckConfig, RepNCsp,
+    RepNCspConfig, RepNcspElan4, RepNcspElan4Config, SppElan, SppElanConfig, upsample_nearest2,
 };
 pub use error::Error;
-pub use head::{Decoded, Detect, Dfl, HeadFlavour, HeadMaps, HeadStage, REG_MAX, STRIDES, anchors};
+pub use head::{
+    Decoded, Detect, DetectConfig, Dfl, HeadFlavour, HeadMaps, HeadStage, REG_MAX, STRIDES, anchors,
+};
 pub use model::{
     HEAD_INDEX, LAYERS, Layer, LayerInfo, Outputs, Spec, Variant, YoloV9, YoloV9Config,
     count_params,

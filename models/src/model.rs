@@ -1,8 +1,8 @@
 //! The YOLOv9 detector, built from one layer table for every size variant.
 //!
 //! Paper: arXiv 2402.13616. Rows are the Ultralytics layer lists
-//! `ultralytics/cfg/models/v9/yolov9{t,s,m,c}.yaml` (8.2.103 … 8.4.190), which for t and s equal the
-//! official `WongKinYiu/yolov9 models/detect/gelan-{t,s}.yaml` backbone and neck; only the head
+//! `ultralytics/cfg/models/v9/yolov9{t,s,m,c}.yaml` (8.2.103 … 8.4.190), which for t and s equal
+//! the official `WongKinYiu/yolov9 models/detect/gelan-{t,s}.yaml` backbone and neck; only the head
 //! differs ([`HeadFlavour`]). All four variants share one topology (same `from` indices, head at
 //! layer 22), so the table has one `from` column and one block column per variant.
 
@@ -12,10 +12,11 @@ use burn::prelude::*;
 use burn::store::ModuleSnapshot;
 
 use crate::blocks::{
-    AConv, ADown, Conv, ConvConfig, Elan1, RepNcspElan4, SppElan, upsample_nearest2,
+    AConv, AConvConfig, ADown, ADownConfig, Conv, ConvConfig, Elan1, Elan1Config, RepNcspElan4,
+    RepNcspElan4Config, SppElan, SppElanConfig, upsample_nearest2,
 };
 use crate::error::Error;
-use crate::head::{Decoded, Detect, HeadFlavour, HeadMaps};
+use crate::head::{Decoded, Detect, DetectConfig, HeadFlavour, HeadMaps};
 
 /// The size variants.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -167,7 +168,8 @@ impl YoloV9Config {
         Self::new(Variant::T).with_nc(nc)
     }
 
-    /// Official `gelan-t.yaml` (= `yolov9-t-converted`) with `nc` classes: same table rows, `DDetect`.
+    /// Official `gelan-t.yaml` (= `yolov9-t-converted`) with `nc` classes: same table rows,
+    /// `DDetect`.
     pub fn gelan_t(nc: usize) -> Self {
         Self::new(Variant::T)
             .with_nc(nc)
@@ -198,34 +200,42 @@ impl YoloV9Config {
                     )
                 }
                 Spec::AConv(c2) => (
-                    Layer::AConv(AConv::new(c1, make_divisible(c2), device)),
+                    Layer::AConv(AConvConfig::new(c1, make_divisible(c2)).init(device)),
                     make_divisible(c2),
                 ),
                 Spec::ADown(c2) => (
-                    Layer::ADown(ADown::new(c1, make_divisible(c2), device)),
+                    Layer::ADown(ADownConfig::new(c1, make_divisible(c2)).init(device)),
                     make_divisible(c2),
                 ),
                 Spec::Elan1(c2, c3, c4) => {
                     let c2 = make_divisible(c2);
-                    (Layer::Elan1(Elan1::new(c1, c2, c3, c4, device)), c2)
+                    (
+                        Layer::Elan1(Elan1Config::new(c1, c2, c3, c4).init(device)),
+                        c2,
+                    )
                 }
                 Spec::RepNcspElan4(c2, c3, c4, n) => {
                     let c2 = make_divisible(c2);
                     (
-                        Layer::RepNcspElan4(RepNcspElan4::new(c1, c2, c3, c4, n, device)),
+                        Layer::RepNcspElan4(
+                            RepNcspElan4Config::new(c1, c2, c3, c4, n).init(device),
+                        ),
                         c2,
                     )
                 }
                 Spec::SppElan(c2, c3) => {
                     let c2 = make_divisible(c2);
-                    (Layer::SppElan(SppElan::new(c1, c2, c3, device)), c2)
+                    (
+                        Layer::SppElan(SppElanConfig::new(c1, c2, c3).init(device)),
+                        c2,
+                    )
                 }
                 Spec::Upsample => (Layer::Upsample(2), c1),
                 Spec::Concat => (Layer::Concat(1), from.iter().map(|&f| input(f)).sum()),
                 Spec::Detect => {
                     let levels = [input(from[0]), input(from[1]), input(from[2])];
                     (
-                        Layer::Detect(Detect::new(self.head, levels, self.nc, device)),
+                        Layer::Detect(DetectConfig::new(self.head, levels, self.nc).init(device)),
                         0,
                     )
                 }
@@ -344,7 +354,8 @@ pub struct LayerInfo {
     pub block: String,
     /// Trainable-form parameters (BatchNorm running statistics excluded).
     pub params: usize,
-    /// Output `[channels, height, width]`; for the head `[4 + nc, 1, anchors]` (the decoded output).
+    /// Output `[channels, height, width]`; for the head `[4 + nc, 1, anchors]` (the decoded
+    /// output).
     pub out: [usize; 3],
     /// Giga floating-point operations (2 × multiply-accumulates of the convolutions).
     pub gflops: f64,
@@ -431,8 +442,8 @@ impl YoloV9 {
     /// P3, P4, P5 = backbone+neck(x);  maps_i = cat[box_i, cls_i];  decoded = decode(maps)
     /// ```
     /// # Shapes
-    /// `x = [B, 3, H, W]`, RGB in [0, 1] → neck `[B, c, H/8, W/8]` …, maps `[B, 64 + nc, H/s, W/s]`,
-    /// decoded output `[B, 4 + nc, A]`.
+    /// `x = [B, 3, H, W]`, RGB in [0, 1] → neck `[B, c, H/8, W/8]` …, maps `[B, 64 + nc, H/s,
+    /// W/s]`, decoded output `[B, 4 + nc, A]`.
     ///
     /// # Panics
     /// If `x` is not `[B, 3, H, W]` with H, W multiples of 32 (use [`YoloV9::check_input`] first

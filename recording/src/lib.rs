@@ -18,6 +18,7 @@
 #![deny(missing_docs)]
 
 mod error;
+pub mod format;
 mod inside;
 pub mod pupil;
 pub mod record;

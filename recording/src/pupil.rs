@@ -312,7 +312,8 @@ mod tests {
 
     #[test]
     fn timestamps_further_apart_than_i64_holds_do_not_overflow() {
-        // Regression: `t - t0` in i64 overflowed (a panic in debug builds, a wrapped time in release).
+        // Regression: `t - t0` in i64 overflowed (a panic in debug builds, a wrapped time in
+        // release).
         let dir = tempfile::tempdir().unwrap();
         cloud(
             dir.path(),

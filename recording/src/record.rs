@@ -9,8 +9,7 @@ use crate::error::{Error, Result};
 use crate::table::Table;
 use crate::{FrameSource, GazeSample, GazeUnits, Layout, Recording};
 
-/// The marker file: frames and their times.
-pub const FRAMES_CSV: &str = "frames.csv";
+pub use crate::format::FRAMES_CSV;
 
 /// Read a `dataset record` folder.
 pub fn read(dir: &Path) -> Result<Recording> {
@@ -43,7 +42,7 @@ pub fn read(dir: &Path) -> Result<Recording> {
             message: "no frames".into(),
         });
     }
-    let gaze = read_gaze(&dir.join(crate::synth::GAZE_CSV))?;
+    let gaze = read_gaze(&dir.join(crate::format::GAZE_CSV))?;
     Ok(Recording {
         dir: dir.to_path_buf(),
         layout: Layout::DatasetRecord,

@@ -9,8 +9,7 @@ use crate::error::{Error, Result};
 use crate::table::Table;
 use crate::{FrameSource, GazeSample, GazeUnits, Layout, Recording};
 
-/// The marker (and only data) file.
-pub const GAZE_CSV: &str = "gaze.csv";
+pub use crate::format::GAZE_CSV;
 
 /// Read a synth folder with frames at `fps`.
 pub fn read(dir: &Path, fps: f64) -> Result<Recording> {
@@ -27,7 +26,7 @@ pub fn read(dir: &Path, fps: f64) -> Result<Recording> {
             path,
             message: format!(
                 "has timed gaze (`t_s`) but the folder has no {}",
-                crate::record::FRAMES_CSV
+                crate::format::FRAMES_CSV
             ),
         });
     }

@@ -135,7 +135,7 @@ impl VideoReader {
     }
 
     /// Convert a decoded frame to RGB, (re)building the scaler when format or size change.
-    fn to_rgb(&mut self, frame: &ff::frame::Video) -> Result<RgbImage> {
+    fn rgb_of(&mut self, frame: &ff::frame::Video) -> Result<RgbImage> {
         let key = (frame.format(), frame.width(), frame.height());
         if self.scaler.as_ref().is_none_or(|(_, k)| *k != key) {
             let s = scaling::Context::get(
@@ -177,7 +177,7 @@ impl VideoReader {
                         None => self.decoded as f64 * self.frame_period,
                     };
                     self.decoded += 1;
-                    let image = self.to_rgb(&frame)?;
+                    let image = self.rgb_of(&frame)?;
                     return Ok(Some(DecodedFrame { t_s, image }));
                 }
                 Err(ff::Error::Eof) => return Ok(None),
@@ -465,7 +465,7 @@ mod tests {
     fn pattern(i: u32, w: u32, h: u32) -> RgbImage {
         // A bright square moving right on a dark background: decodable colours at known places.
         RgbImage::from_fn(w, h, |x, y| {
-            let inside = x >= 8 + 2 * i && x < 40 + 2 * i && y >= 20 && y < 60;
+            let inside = (8 + 2 * i..40 + 2 * i).contains(&x) && (20..60).contains(&y);
             if inside {
                 image::Rgb([230, 40, 40])
             } else {

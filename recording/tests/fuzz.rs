@@ -1,8 +1,9 @@
 //! Fuzzing of the recording readers through `gazegate_recording::open`, the entry point of
-//! `gazegate replay` and the live demo: each layout's files as arbitrary bytes and as mutations
-//! of valid ones. Every outcome must be a recording whose times are finite and sorted and whose
-//! frame files lie inside the folder, or an error naming a file of the folder; a panic fails the
-//! property. `GAZEGATE_FUZZ_CASES=10000` for the long run (README, "Hardening: parsers").
+//! `gazegate replay` and the live demo: each layout's files as arbitrary bytes and as mutations of
+//! valid ones. Every outcome must be a recording whose times are finite and sorted and whose frame
+//! files lie inside the folder, or an error naming a file of the folder; a panic fails the
+//! property. `GAZEGATE_FUZZ_CASES=10000` for the long run (docs/hardening.md, "Hardening:
+//! parsers").
 
 use std::io::Write;
 use std::path::{Component, Path};

@@ -1,7 +1,9 @@
 //! Benchmark results in one shape for every area (`gazegate bench ...`): what was measured, on
 //! which machine, with min / median / max over repeats.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+
+pub use crate::stats::{median, percentile};
 
 /// Summary of repeated measurements.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -30,24 +32,6 @@ impl Spread {
     }
 }
 
-/// Median of unsorted samples (the mean of the middle two for an even count; NaN when empty).
-pub fn median(samples: &[f64]) -> f64 {
-    let mut v = samples.to_vec();
-    v.sort_by(f64::total_cmp);
-    percentile(&v, 0.5)
-}
-
-/// The `q`-quantile (`0 <= q <= 1`) of sorted samples, interpolating linearly between the two
-/// nearest ranks (NumPy's default, so q = 0.5 is the median); NaN when empty.
-pub fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let pos = q.clamp(0.0, 1.0) * (sorted.len() - 1) as f64;
-    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
-    sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
-}
-
 /// One benchmark figure.
 #[derive(Debug, Clone, Serialize)]
 pub struct Measurement {
@@ -74,7 +58,7 @@ impl std::fmt::Display for Measurement {
 }
 
 /// The machine a figure came from.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Machine {
     /// CPU model name.
     pub cpu: String,

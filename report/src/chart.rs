@@ -129,9 +129,9 @@ mod tests {
         out
     }
 
-    /// The replay timeline's (3 panels) and the simulator's (4) layouts at their sizes: below the plot, the
-    /// tick labels and the axis title are separate bands of ink (a title drawn over the ticks
-    /// makes one band); left of it, the same for the y tick labels and the rotated title.
+    /// The replay timeline's (3 panels) and the simulator's (4) layouts at their sizes: below the
+    /// plot, the tick labels and the axis title are separate bands of ink (a title drawn over the
+    /// ticks makes one band); left of it, the same for the y tick labels and the rotated title.
     #[test]
     fn axis_titles_are_clear_of_the_tick_labels() {
         for (w, h, rows) in [(1200u32, 900u32, 3usize), (1200, 1300, 4)] {

@@ -6,6 +6,8 @@
 //!   `image` crate, using an embedded DejaVu Sans font (no system font libraries needed).
 //! - [`font`]: the same font for text drawn onto images (annotated predictions, previews).
 //! - [`bench`]: benchmark figures (min / median / max) and the machine they came from.
+//! - [`stats`]: median and percentiles (NumPy's linear interpolation).
+//! - [`results`]: `docs/results.md`, every benchmark figure rendered from their JSON files.
 #![deny(missing_docs)]
 
 mod atomic;
@@ -13,6 +15,8 @@ pub mod bench;
 pub mod chart;
 pub mod html;
 pub mod paths;
+pub mod results;
+pub mod stats;
 pub mod table;
 
 use std::io;

@@ -24,10 +24,10 @@ pub fn join_inside(dir: &Path, name: &str) -> Result<PathBuf, &'static str> {
     let joined = dir.join(rel);
     // A link inside the folder may still lead out of it; a file that is not there yet is
     // reported by whoever opens it.
-    if let (Ok(real), Ok(root)) = (joined.canonicalize(), dir.canonicalize()) {
-        if !real.starts_with(&root) {
-            return Err("leads through a symbolic link out of");
-        }
+    if let (Ok(real), Ok(root)) = (joined.canonicalize(), dir.canonicalize())
+        && !real.starts_with(&root)
+    {
+        return Err("leads through a symbolic link out of");
     }
     Ok(joined)
 }

@@ -1,20 +1,14 @@
 //! Who may touch a session: an optional bearer token, checked on every HTTP route but the
 //! probes (`/healthz`, `/readyz`), on the WebSocket upgrade, and on every `gazegate.v1` gRPC
 //! call (health and reflection stay open for probes and tools). Clients send
-//! `Authorization: Bearer TOKEN` (gRPC: the `authorization` metadata entry).
+//! `Authorization: Bearer TOKEN` (gRPC: the `authorization` metadata entry). The HTTP middleware
+//! lives with the routes (`http::auth`).
 
 use std::path::Path;
-use std::sync::Arc;
 
-use axum::extract::{Request, State};
-use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
-use axum::middleware::Next;
-use axum::response::{IntoResponse, Response};
 use subtle::ConstantTimeEq;
 
-use crate::core::Core;
 use crate::error::{Error, Result};
-use crate::http::AppError;
 
 /// A shared secret of at least [`Token::MIN_LEN`] visible ASCII characters (it travels in a
 /// header). Compared in constant time; never printed.
@@ -71,48 +65,12 @@ impl Token {
     }
 
     /// Whether an `authorization` value carries this token as `Bearer TOKEN`.
-    fn authorizes(&self, value: Option<&[u8]>) -> bool {
+    pub(crate) fn authorizes(&self, value: Option<&[u8]>) -> bool {
         let given = value
             .and_then(|v| std::str::from_utf8(v).ok())
             .and_then(|v| v.strip_prefix("Bearer "));
         given.is_some_and(|t| self.matches(t.trim()))
     }
-}
-
-/// The routes open without a token: liveness and readiness probes.
-const OPEN_ROUTES: [&str; 2] = ["/healthz", "/readyz"];
-
-/// The HTTP middleware: 401 `unauthorized` (with `WWW-Authenticate: Bearer`) unless the request
-/// carries the token, when the server has one.
-pub(crate) async fn require_token(
-    State(core): State<Arc<Core>>,
-    req: Request,
-    next: Next,
-) -> Response {
-    match &core.config.token {
-        Some(token)
-            if !OPEN_ROUTES.contains(&req.uri().path()) && !bearer_ok(token, req.headers()) =>
-        {
-            let mut res = AppError::new(
-                StatusCode::UNAUTHORIZED,
-                "unauthorized",
-                "this server needs `Authorization: Bearer TOKEN`",
-            )
-            .into_response();
-            res.headers_mut()
-                .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
-            res
-        }
-        _ => next.run(req).await,
-    }
-}
-
-fn bearer_ok(token: &Token, headers: &HeaderMap) -> bool {
-    token.authorizes(
-        headers
-            .get(header::AUTHORIZATION)
-            .map(HeaderValue::as_bytes),
-    )
 }
 
 /// The gRPC interceptor: `UNAUTHENTICATED` unless the call carries the token, when there is one.

@@ -119,7 +119,7 @@ pub struct DetectorSettings {
     /// Copies of the model, each with its own ONNX Runtime session and worker thread, taking
     /// batches from the one queue (Triton's `instance_group`). Default 2: on the reference
     /// machine's 2 cores, two single-threaded instances answer about 1.35x the frames of one
-    /// instance with 2 threads (README, "Scheduling and limits").
+    /// instance with 2 threads (docs/service.md, "Scheduling and limits").
     pub instances: usize,
     /// ONNX Runtime intra-op threads per instance. Default 1 (one core per instance).
     pub intra_threads: usize,

@@ -4,14 +4,13 @@
 //! instance (Triton's instance group: one detector, one worker thread) takes the first waiting
 //! frame, then waits at most `max_wait` for more (up to `max_batch`) and runs them as one batch,
 //! the way Triton's dynamic batcher and BentoML's adaptive batching do. Several instances run
-//! batches side by side; on a small CPU two single-threaded instances answer more frames than
-//! one instance with two intra-op threads (README, "Scheduling and limits"). While some instance
-//! is idle, a batch takes only its share of the queue, so frames are spread over the instances
-//! before they are batched; and only a lone instance waits `max_wait` for company. A full queue
-//! is answered at once with [`Error::Overloaded`] (HTTP 503 / gRPC `RESOURCE_EXHAUSTED` with a
-//! retry hint) instead of growing without bound. A caller that gave up (timed out,
-//! disconnected) is skipped before the batch runs. Shutdown stops admission and drains what is
-//! queued.
+//! batches side by side; on a small CPU two single-threaded instances answer more frames than one
+//! instance with two intra-op threads (docs/service.md, "Scheduling and limits"). While some
+//! instance is idle, a batch takes only its share of the queue, so frames are spread over the
+//! instances before they are batched; and only a lone instance waits `max_wait` for company. A full
+//! queue is answered at once with [`Error::Overloaded`] (HTTP 503 / gRPC `RESOURCE_EXHAUSTED` with
+//! a retry hint) instead of growing without bound. A caller that gave up (timed out, disconnected)
+//! is skipped before the batch runs. Shutdown stops admission and drains what is queued.
 //!
 //! A panic in a frame's decoding, letterboxing or inference is caught per job: that frame is
 //! answered [`Error::Panicked`] (HTTP 500 `internal`) and the instance serves on; a panic in the
@@ -42,8 +41,8 @@ pub struct SchedulerConfig {
     /// Frames waiting at most; beyond this, requests are rejected. Default 32.
     pub queue_capacity: usize,
     /// Frames per detector run at most. Default 1: on CPU instances a batch costs nearly its
-    /// frames' sum and its frames wait for each other (README "Scheduling and limits"); a GPU, or
-    /// one instance with many threads, gains from 8.
+    /// frames' sum and its frames wait for each other (docs/service.md, "Scheduling and limits"); a
+    /// GPU, or one instance with many threads, gains from 8.
     pub max_batch: usize,
     /// How long the first frame of a batch waits for company, in milliseconds, when the model
     /// has a single instance (several instances take only what is queued). Default 2.
@@ -349,10 +348,11 @@ impl Worker {
                 }
                 Err(RecvTimeoutError::Disconnected) => return,
             };
-            // While other instances are idle, a batch takes only its share of what is queued:
-            // they run the rest side by side. Only a lone instance waits for company; with
-            // several, an instance that waited would leave its core idle while frames queue for
-            // it (README "Scheduling and limits"), so batches form from frames already queued.
+            // While other instances are idle, a batch takes only its share of what is queued: they
+            // run the rest side by side. Only a lone instance waits for company; with several, an
+            // instance that waited would leave its core idle while frames queue for it
+            // (docs/service.md, "Scheduling and limits"), so batches form from frames already
+            // queued.
             let limit = if others_idle == 0 {
                 self.max_batch
             } else {

@@ -1,8 +1,8 @@
 //! Fuzzing the HTTP side's parsing of untrusted requests (issue 19, item 7): query strings, the
-//! headers the routes read (`x-timestamp-s`, `x-gaze-*`, `content-type`, `authorization`), paths and
-//! JSON bodies, sent to the real router in process (`tower::ServiceExt::oneshot`, no sockets).
-//! Every answer must be a success or a 4xx with a JSON error body (503 only for overload), never
-//! a panic, a 500 or a hang. The detector finds nothing: the parsing is what is under test.
+//! headers the routes read (`x-timestamp-s`, `x-gaze-*`, `content-type`, `authorization`), paths
+//! and JSON bodies, sent to the real router in process (`tower::ServiceExt::oneshot`, no sockets).
+//! Every answer must be a success or a 4xx with a JSON error body (503 only for overload), never a
+//! panic, a 500 or a hang. The detector finds nothing: the parsing is what is under test.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -66,9 +66,11 @@ fn fixture() -> &'static Fixture {
             .enable_all()
             .build()
             .unwrap();
-        let mut config = ServerConfig::default();
-        config.token = Some(Token::new(TOKEN).unwrap());
-        config.warmup_runs = 1;
+        let mut config = ServerConfig {
+            token: Some(Token::new(TOKEN).unwrap()),
+            warmup_runs: 1,
+            ..Default::default()
+        };
         config.sessions.max_sessions = 100_000;
         let core = Core::new(config, vec![Box::new(FindsNothing)]).unwrap();
         rt.block_on(core.warm_up()).unwrap();

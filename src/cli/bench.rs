@@ -7,11 +7,10 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::{Args, ValueEnum};
-use gazegate_dataset::{
-    AugmentConfig, Cache, DataConfig, Loader, LoaderConfig, Mosaic, Split, SynthConfig, synthesize,
-};
+use gazegate_dataset::{AugmentConfig, Cache, DataConfig, Loader, LoaderConfig, Mosaic, Split};
 use gazegate_report::bench::{Machine, Measurement, Spread, percentile};
 use gazegate_server::loadgen::{self, Pacing, Sink, pace};
+use gazegate_synth::{SynthConfig, synthesize};
 use serde_json::json;
 
 /// Which benchmarks to run.

@@ -7,9 +7,9 @@ use anyhow::Context;
 use clap::{Args, Subcommand};
 use gazegate_dataset::{
     AugmentConfig, CheckReport, DataConfig, ImageCheck, Loader, LoaderConfig, Mosaic, Split,
-    SynthConfig, check_dataset, import_coco, size_histogram_text, summary_table, synthesize,
-    write_preview,
+    check_dataset, import_coco, size_histogram_text, summary_table, write_preview,
 };
+use gazegate_synth::{SynthConfig, synthesize};
 
 /// Dataset subcommands.
 #[derive(Debug, Subcommand)]
@@ -264,7 +264,7 @@ fn synth(args: SynthArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn record(args: RecordArgs) -> anyhow::Result<ExitCode> {
-    use gazegate_dataset::synth::recording::{RecordingConfig, record};
+    use gazegate_synth::recording::{RecordingConfig, record};
     let events = gazegate_controller::StoopTask::default().events();
     let mut config =
         RecordingConfig::pick_and_place(events.grasp_s, events.release_s, events.end_s, args.eye_s);

@@ -14,9 +14,10 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use gazegate_dataset::{
-    AugmentConfig, DataConfig, ImageCheck, Loader, LoaderConfig, Mosaic, Split, SynthConfig,
-    check_dataset, size_histogram_text, summary_table, synthesize, write_preview,
+    AugmentConfig, DataConfig, ImageCheck, Loader, LoaderConfig, Mosaic, Split, check_dataset,
+    size_histogram_text, summary_table, write_preview,
 };
+use gazegate_synth::{SynthConfig, synthesize};
 use indicatif::{ProgressBar, ProgressStyle};
 
 mod live;
@@ -28,7 +29,8 @@ const MARKER: &str = ".gazegate-demo";
 /// Arguments of `gazegate demo`.
 #[derive(Debug, clap::Args)]
 pub struct DemoArgs {
-    /// Folder for everything the demo writes (replaced on a rerun; a foreign non-empty folder is refused).
+    /// Folder for everything the demo writes (replaced on a rerun; a foreign non-empty folder is
+    /// refused).
     #[arg(long, default_value = "demo-out")]
     pub out: PathBuf,
     /// A smaller, faster run.
@@ -206,7 +208,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
             &imgsz,
             "--dynamic",
             "--names",
-            &gazegate_dataset::SYNTH_NAMES.join(","),
+            &gazegate_synth::SYNTH_NAMES.join(","),
             "--out",
             path(&onnx),
         ],

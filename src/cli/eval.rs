@@ -37,7 +37,8 @@ pub struct EvalArgs {
     /// YOLOv8/9/11 export).
     #[arg(long, conflicts_with = "weights", required_unless_present = "weights")]
     model: Option<PathBuf>,
-    /// Burn checkpoint: native safetensors (from `gazegate train`) or an Ultralytics / official .pt.
+    /// Burn checkpoint: native safetensors (from `gazegate train`) or an Ultralytics / official
+    /// .pt.
     #[arg(long)]
     weights: Option<PathBuf>,
     /// The dataset's data.yaml.
@@ -79,7 +80,8 @@ pub struct EvalArgs {
     /// Print the full result as JSON instead of the table.
     #[arg(long)]
     json: bool,
-    /// Folder for metrics.json and the plots (created; existing files of the same names are replaced).
+    /// Folder for metrics.json and the plots (created; existing files of the same names are
+    /// replaced).
     #[arg(long, default_value = "runs/eval")]
     out: PathBuf,
 }

@@ -39,7 +39,8 @@ pub struct ExportArgs {
     /// activation ranges are calibrated through ONNX Runtime on images of --data.
     #[arg(long, requires = "data", conflicts_with = "half")]
     pub int8: bool,
-    /// The dataset whose images calibrate --int8 (its train split; its names when --names is not given).
+    /// The dataset whose images calibrate --int8 (its train split; its names when --names is not
+    /// given).
     #[arg(long)]
     pub data: Option<PathBuf>,
     /// Calibration images at most, spread evenly over the split (Ultralytics' int8 export uses

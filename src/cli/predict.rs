@@ -53,7 +53,8 @@ pub struct PredictArgs {
     pub save: Option<PathBuf>,
 }
 
-/// The two ways to run the detector.
+/// The two ways to run the detector (one of them per run, so the size difference is moot).
+#[allow(clippy::large_enum_variant)]
 enum Engine {
     Onnx(Detector),
     Burn {

@@ -16,7 +16,7 @@ pub struct ServeArgs {
     /// The ONNX detection model (`gazegate export`, or an Ultralytics export).
     #[arg(long, env = "GAZEGATE_MODEL")]
     pub model: PathBuf,
-    /// A TOML configuration file (README: "Scheduling and limits").
+    /// A TOML configuration file (docs/service.md: "Scheduling and limits").
     #[arg(long, env = "GAZEGATE_CONFIG")]
     pub config: Option<PathBuf>,
     /// HTTP / WebSocket address (default 127.0.0.1:8080; port 0 picks a free port).

@@ -215,7 +215,8 @@ mod tests {
         assert!((q1.friedman.chi2 - 20.130434782608702).abs() < TOL);
         // d = second - first: stats.wilcoxon(L[:, b], L[:, a]) for (a, b) in (0,1), (0,2), (1,2):
         //   statistic 4.0, 0.0, 0.0; pvalue 0.012613437305241742, 0.001166712612090172, 0.003892417122778628
-        // multipletests(ps, method='holm')[1] -> [0.012613437305241742, 0.003500137836270516, 0.007784834245557256]
+        // multipletests(ps, method='holm')[1] -> [0.012613437305241742, 0.003500137836270516,
+        // 0.007784834245557256]
         let want = [
             (
                 "EC1",
@@ -254,8 +255,9 @@ mod tests {
     #[test]
     fn two_condition_items_are_holm_corrected_across_items() {
         let report = analyze(&paper_shaped(), &WilcoxonConfig::default()).unwrap();
-        // stats.wilcoxon(EC3, EC2) per item -> (5.0, 0.0050430226038068), (8.0, 0.021504800226331257);
-        // multipletests(p, method='holm')[1] -> [0.0100860452076136, 0.021504800226331257]
+        // stats.wilcoxon(EC3, EC2) per item -> (5.0, 0.0050430226038068), (8.0,
+        // 0.021504800226331257); multipletests(p, method='holm')[1] -> [0.0100860452076136,
+        // 0.021504800226331257]
         let want = [
             ("Q2", 5.0, 0.0050430226038068, 0.0100860452076136),
             ("Q3", 8.0, 0.021504800226331257, 0.021504800226331257),
@@ -290,7 +292,8 @@ mod tests {
 
     #[test]
     fn the_json_report_round_trips_with_null_for_undefined_statistics() {
-        // Every subject gives Q3 the same score in EC2 and EC3: no non-zero difference, r undefined.
+        // Every subject gives Q3 the same score in EC2 and EC3: no non-zero difference, r
+        // undefined.
         let mut answers = paper_shaped();
         answers.items[2].scores[1] = answers.items[2].scores[0].clone();
         let report = analyze(&answers, &WilcoxonConfig::default()).unwrap();

@@ -141,16 +141,24 @@ mod tests {
 
     #[test]
     fn chi2_p_and_w_agree_with_scipy_and_pingouin() {
-        // chi2 and p: SciPy 1.17.1; W: pingouin 0.7.0 (computed from its own formula, not from chi2).
+        // chi2 and p: SciPy 1.17.1; W: pingouin 0.7.0 (computed from its own formula, not from
+        // chi2).
         #[rustfmt::skip]
         let cases: [(&[&[f64]], f64, f64, f64); 4] = [
-            // stats.friedmanchisquare(*np.array(DOC).T) -> (5.636363636363634, 0.05971441573218535); pg.friedman(long DOC, dv, within, subject)['W'] -> 0.9393939393939394
+            // stats.friedmanchisquare(*np.array(DOC).T) -> (5.636363636363634,
+            // 0.05971441573218535); pg.friedman(long DOC, dv, within, subject)['W'] ->
+            // 0.9393939393939394
             (DOC, 5.636363636363634, 0.05971441573218535, 0.9393939393939394),
-            // stats.friedmanchisquare(*np.array(LIKERT15).T) -> (20.130434782608702, 4.2533549591100746e-05); pg.friedman(long LIKERT15, dv, within, subject)['W'] -> 0.6710144927536232
+            // stats.friedmanchisquare(*np.array(LIKERT15).T) -> (20.130434782608702,
+            // 4.2533549591100746e-05); pg.friedman(long LIKERT15, dv, within, subject)['W'] ->
+            // 0.6710144927536232
             (LIKERT15, 20.130434782608702, 4.2533549591100746e-05, 0.6710144927536232),
-            // stats.friedmanchisquare(*np.array(UNTIED8X4).T) -> (15.599999999999994, 0.001369489922868725); pg.friedman(long UNTIED8X4, dv, within, subject)['W'] -> 0.65
+            // stats.friedmanchisquare(*np.array(UNTIED8X4).T) -> (15.599999999999994,
+            // 0.001369489922868725); pg.friedman(long UNTIED8X4, dv, within, subject)['W'] -> 0.65
             (UNTIED8X4, 15.599999999999994, 0.001369489922868725, 0.65),
-            // stats.friedmanchisquare(*np.array(TIEDROWS).T) -> (2.599999999999989, 0.2725317930340141); pg.friedman(long TIEDROWS, dv, within, subject)['W'] -> 0.21666666666666667
+            // stats.friedmanchisquare(*np.array(TIEDROWS).T) -> (2.599999999999989,
+            // 0.2725317930340141); pg.friedman(long TIEDROWS, dv, within, subject)['W'] ->
+            // 0.21666666666666667
             (TIEDROWS, 2.599999999999989, 0.2725317930340141, 0.21666666666666667),
         ];
         for (scores, chi2, p, w) in cases {

@@ -26,9 +26,10 @@ mod tests {
     #[test]
     fn adjusted_p_values_agree_with_statsmodels() {
         // from statsmodels.stats.multitest import multipletests (statsmodels 0.15.0):
-        // multipletests([0.5, 0.003, 0.32, 0.054, 0.0003], method='holm')[1] -> [0.64, 0.012, 0.64, 0.162, 0.0014999999999999998]
-        // multipletests([0.01, 0.04, 0.03, 0.005, 0.04, 0.2, 0.9], method='holm')[1] -> [0.06, 0.16, 0.15, 0.035, 0.16, 0.4, 0.9]
-        // multipletests([0.3], method='holm')[1] -> [0.3]
+        // multipletests([0.5, 0.003, 0.32, 0.054, 0.0003], method='holm')[1] -> [0.64, 0.012, 0.64,
+        // 0.162, 0.0014999999999999998] multipletests([0.01, 0.04, 0.03, 0.005, 0.04, 0.2, 0.9],
+        // method='holm')[1] -> [0.06, 0.16, 0.15, 0.035, 0.16, 0.4, 0.9] multipletests([0.3],
+        // method='holm')[1] -> [0.3]
         let cases: [(&[f64], &[f64]); 3] = [
             (
                 &[0.5, 0.003, 0.32, 0.054, 0.0003],

@@ -369,8 +369,8 @@ fn permutation_p(flippable: &[f64], observed: f64, alternative: Alternative) -> 
 mod tests {
     use super::*;
 
-    // The data sets, as named in the SciPy lines below (`import numpy as np; from scipy import stats`,
-    // SciPy 1.17.1). PINGOUIN is pingouin's `wilcoxon` docstring example (one zero, ties);
+    // The data sets, as named in the SciPy lines below (`import numpy as np; from scipy import
+    // stats`, SciPy 1.17.1). PINGOUIN is pingouin's `wilcoxon` docstring example (one zero, ties);
     // LIKERT15 / LIKERT10 are 4-point answers with ties and zero differences (15 pairs: auto picks
     // the normal approximation; 10: the permutation test); UNTIED has neither (auto: exact); HALF
     // has ties that make R- = 6.5; ZEROS has only zero differences.
@@ -412,135 +412,200 @@ mod tests {
 
     #[rustfmt::skip]
     const SCIPY: &[Case] = &[
-        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='wilcox', method='auto', alternative='two-sided', correction=False)
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='wilcox', method='auto',
+        // alternative='two-sided', correction=False)
         (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Wilcox, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 20.5, 0.2880859375, None),
-        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='wilcox', method='exact', alternative='two-sided', correction=False)
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='wilcox', method='exact',
+        // alternative='two-sided', correction=False)
         (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 20.5, 0.3203125, None),
-        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='wilcox', method='asymptotic', alternative='two-sided', correction=False)
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='wilcox', method='asymptotic',
+        // alternative='two-sided', correction=False)
         (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 20.5, 0.2661660677806492, Some(-1.1119350720038137)),
-        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='wilcox', method='asymptotic', alternative='two-sided', correction=True)
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='wilcox', method='asymptotic',
+        // alternative='two-sided', correction=True)
         (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::TwoSided, Continuity::Corrected, 20.5, 0.2857652190231508, Some(-1.0674576691236612)),
-        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='pratt', method='auto', alternative='two-sided', correction=False)
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='pratt', method='auto',
+        // alternative='two-sided', correction=False)
         (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Pratt, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 24.5, 0.2919921875, None),
-        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='pratt', method='exact', alternative='two-sided', correction=False)
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='pratt', method='exact',
+        // alternative='two-sided', correction=False)
         (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Pratt, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 24.5, 0.30126953125, None),
-        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='pratt', method='asymptotic', alternative='two-sided', correction=False)
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='pratt', method='asymptotic',
+        // alternative='two-sided', correction=False)
         (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Pratt, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 24.5, 0.2715414171175814, Some(-1.099519766201732)),
-        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='pratt', method='asymptotic', alternative='two-sided', correction=True)
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='pratt', method='asymptotic',
+        // alternative='two-sided', correction=True)
         (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Pratt, PMethod::Approx, Alternative::TwoSided, Continuity::Corrected, 24.5, 0.2890303323787631, Some(-1.0602512031230986)),
-        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='zsplit', method='auto', alternative='two-sided', correction=False)
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='zsplit', method='auto',
+        // alternative='two-sided', correction=False)
         (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Zsplit, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 25.0, 0.2919921875, None),
-        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='zsplit', method='exact', alternative='two-sided', correction=False)
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='zsplit', method='exact',
+        // alternative='two-sided', correction=False)
         (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Zsplit, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 25.0, 0.30126953125, None),
-        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='zsplit', method='asymptotic', alternative='two-sided', correction=False)
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='zsplit', method='asymptotic',
+        // alternative='two-sided', correction=False)
         (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Zsplit, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 25.0, 0.27191072157985785, Some(-1.0986730046081306)),
-        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='zsplit', method='asymptotic', alternative='two-sided', correction=True)
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='zsplit', method='asymptotic',
+        // alternative='two-sided', correction=True)
         (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Zsplit, PMethod::Approx, Alternative::TwoSided, Continuity::Corrected, 25.0, 0.28940186128033996, Some(-1.059434683014983)),
-        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='wilcox', method='auto', alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='wilcox', method='auto',
+        // alternative='two-sided', correction=False)
         (LIKERT15_X, LIKERT15_Y, ZeroMethod::Wilcox, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 5.0, 0.0050430226038068, None),
-        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='wilcox', method='exact', alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='wilcox', method='exact',
+        // alternative='two-sided', correction=False)
         (LIKERT15_X, LIKERT15_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 5.0, 0.0048828125, None),
-        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='wilcox', method='asymptotic', alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='wilcox', method='asymptotic',
+        // alternative='two-sided', correction=False)
         (LIKERT15_X, LIKERT15_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 5.0, 0.0050430226038068, Some(-2.8042727360638966)),
-        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='wilcox', method='asymptotic', alternative='two-sided', correction=True)
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='wilcox', method='asymptotic',
+        // alternative='two-sided', correction=True)
         (LIKERT15_X, LIKERT15_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::TwoSided, Continuity::Corrected, 5.0, 0.005726690059161635, Some(-2.7630334311217806)),
-        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='pratt', method='auto', alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='pratt', method='auto',
+        // alternative='two-sided', correction=False)
         (LIKERT15_X, LIKERT15_Y, ZeroMethod::Pratt, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 8.0, 0.004073271852818231, None),
-        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='pratt', method='exact', alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='pratt', method='exact',
+        // alternative='two-sided', correction=False)
         (LIKERT15_X, LIKERT15_Y, ZeroMethod::Pratt, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 8.0, 0.0067138671875, None),
-        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='pratt', method='asymptotic', alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='pratt', method='asymptotic',
+        // alternative='two-sided', correction=False)
         (LIKERT15_X, LIKERT15_Y, ZeroMethod::Pratt, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 8.0, 0.004073271852818231, Some(-2.8724308706266912)),
-        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='pratt', method='asymptotic', alternative='two-sided', correction=True)
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='pratt', method='asymptotic',
+        // alternative='two-sided', correction=True)
         (LIKERT15_X, LIKERT15_Y, ZeroMethod::Pratt, PMethod::Approx, Alternative::TwoSided, Continuity::Corrected, 8.0, 0.004467419741564609, Some(-2.843120351538664)),
-        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='zsplit', method='auto', alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='zsplit', method='auto',
+        // alternative='two-sided', correction=False)
         (LIKERT15_X, LIKERT15_Y, ZeroMethod::Zsplit, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 11.0, 0.00426672482217613, None),
-        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='zsplit', method='exact', alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='zsplit', method='exact',
+        // alternative='two-sided', correction=False)
         (LIKERT15_X, LIKERT15_Y, ZeroMethod::Zsplit, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 11.0, 0.00335693359375, None),
-        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='zsplit', method='asymptotic', alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='zsplit', method='asymptotic',
+        // alternative='two-sided', correction=False)
         (LIKERT15_X, LIKERT15_Y, ZeroMethod::Zsplit, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 11.0, 0.00426672482217613, Some(-2.857738033247041)),
-        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='zsplit', method='asymptotic', alternative='two-sided', correction=True)
+        // stats.wilcoxon(LIKERT15_X, LIKERT15_Y, zero_method='zsplit', method='asymptotic',
+        // alternative='two-sided', correction=True)
         (LIKERT15_X, LIKERT15_Y, ZeroMethod::Zsplit, PMethod::Approx, Alternative::TwoSided, Continuity::Corrected, 11.0, 0.0046755387604389236, Some(-2.828577441071051)),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method='auto', alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method='auto',
+        // alternative='two-sided', correction=False)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Wilcox, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 5.0, 0.0859375, None),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method='exact', alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method='exact',
+        // alternative='two-sided', correction=False)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 5.0, 0.078125, None),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method='asymptotic', alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method='asymptotic',
+        // alternative='two-sided', correction=False)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 5.0, 0.061944721613965525, Some(-1.866691212406119)),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method='asymptotic', alternative='two-sided', correction=True)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method='asymptotic',
+        // alternative='two-sided', correction=True)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::TwoSided, Continuity::Corrected, 5.0, 0.07267036753477313, Some(-1.7948953965443453)),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method='auto', alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method='auto',
+        // alternative='two-sided', correction=False)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Pratt, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 9.0, 0.1171875, None),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method='exact', alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method='exact',
+        // alternative='two-sided', correction=False)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Pratt, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 9.0, 0.130859375, None),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method='asymptotic', alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method='asymptotic',
+        // alternative='two-sided', correction=False)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Pratt, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 9.0, 0.0771318411853022, Some(-1.7675758326941238)),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method='asymptotic', alternative='two-sided', correction=True)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method='asymptotic',
+        // alternative='two-sided', correction=True)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Pratt, PMethod::Approx, Alternative::TwoSided, Continuity::Corrected, 9.0, 0.08623741992548661, Some(-1.71558830820312)),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method='auto', alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method='auto',
+        // alternative='two-sided', correction=False)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Zsplit, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 10.5, 0.1171875, None),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method='exact', alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method='exact',
+        // alternative='two-sided', correction=False)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Zsplit, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 10.5, 0.10546875, None),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method='asymptotic', alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method='asymptotic',
+        // alternative='two-sided', correction=False)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Zsplit, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 10.5, 0.07893074314203741, Some(-1.7569241237179263)),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method='asymptotic', alternative='two-sided', correction=True)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method='asymptotic',
+        // alternative='two-sided', correction=True)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Zsplit, PMethod::Approx, Alternative::TwoSided, Continuity::Corrected, 10.5, 0.08814782989570828, Some(-1.7052498847850461)),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method=stats.PermutationMethod(), alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox',
+        // method=stats.PermutationMethod(), alternative='two-sided', correction=False)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Wilcox, PMethod::Permutation, Alternative::TwoSided, Continuity::Uncorrected, 5.0, 0.0859375, None),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method=stats.PermutationMethod(), alternative='greater', correction=False)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox',
+        // method=stats.PermutationMethod(), alternative='greater', correction=False)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Wilcox, PMethod::Permutation, Alternative::Greater, Continuity::Uncorrected, 31.0, 0.04296875, None),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method='asymptotic', alternative='less', correction=True)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='wilcox', method='asymptotic',
+        // alternative='less', correction=True)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::Less, Continuity::Corrected, 31.0, 0.9737180840560228, Some(1.9384870282678928)),
-        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='wilcox', method=stats.PermutationMethod(), alternative='two-sided', correction=False)
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='wilcox',
+        // method=stats.PermutationMethod(), alternative='two-sided', correction=False)
         (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Wilcox, PMethod::Permutation, Alternative::TwoSided, Continuity::Uncorrected, 20.5, 0.2880859375, None),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method=stats.PermutationMethod(), alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt',
+        // method=stats.PermutationMethod(), alternative='two-sided', correction=False)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Pratt, PMethod::Permutation, Alternative::TwoSided, Continuity::Uncorrected, 9.0, 0.1171875, None),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method=stats.PermutationMethod(), alternative='greater', correction=False)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt',
+        // method=stats.PermutationMethod(), alternative='greater', correction=False)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Pratt, PMethod::Permutation, Alternative::Greater, Continuity::Uncorrected, 43.0, 0.05859375, None),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method='asymptotic', alternative='less', correction=True)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='pratt', method='asymptotic',
+        // alternative='less', correction=True)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Pratt, PMethod::Approx, Alternative::Less, Continuity::Corrected, 43.0, 0.9655872369276144, Some(1.8195633571851275)),
-        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='pratt', method=stats.PermutationMethod(), alternative='two-sided', correction=False)
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='pratt',
+        // method=stats.PermutationMethod(), alternative='two-sided', correction=False)
         (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Pratt, PMethod::Permutation, Alternative::TwoSided, Continuity::Uncorrected, 24.5, 0.2919921875, None),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method=stats.PermutationMethod(), alternative='two-sided', correction=False)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit',
+        // method=stats.PermutationMethod(), alternative='two-sided', correction=False)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Zsplit, PMethod::Permutation, Alternative::TwoSided, Continuity::Uncorrected, 10.5, 0.1171875, None),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method=stats.PermutationMethod(), alternative='greater', correction=False)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit',
+        // method=stats.PermutationMethod(), alternative='greater', correction=False)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Zsplit, PMethod::Permutation, Alternative::Greater, Continuity::Uncorrected, 44.5, 0.05859375, None),
-        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method='asymptotic', alternative='less', correction=True)
+        // stats.wilcoxon(LIKERT10_X, LIKERT10_Y, zero_method='zsplit', method='asymptotic',
+        // alternative='less', correction=True)
         (LIKERT10_X, LIKERT10_Y, ZeroMethod::Zsplit, PMethod::Approx, Alternative::Less, Continuity::Corrected, 44.5, 0.9647432884709594, Some(1.8085983626508064)),
-        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='zsplit', method=stats.PermutationMethod(), alternative='two-sided', correction=False)
+        // stats.wilcoxon(PINGOUIN_X, PINGOUIN_Y, zero_method='zsplit',
+        // method=stats.PermutationMethod(), alternative='two-sided', correction=False)
         (PINGOUIN_X, PINGOUIN_Y, ZeroMethod::Zsplit, PMethod::Permutation, Alternative::TwoSided, Continuity::Uncorrected, 25.0, 0.2919921875, None),
-        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method='auto', alternative='two-sided', correction=False)
+        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method='auto',
+        // alternative='two-sided', correction=False)
         (UNTIED_X, UNTIED_Y, ZeroMethod::Wilcox, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 9.0, 0.12890625, None),
-        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method='exact', alternative='two-sided', correction=False)
+        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method='exact',
+        // alternative='two-sided', correction=False)
         (UNTIED_X, UNTIED_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 9.0, 0.12890625, None),
-        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method='asymptotic', alternative='two-sided', correction=False)
+        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method='asymptotic',
+        // alternative='two-sided', correction=False)
         (UNTIED_X, UNTIED_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 9.0, 0.10974463874701328, Some(-1.5993419699495492)),
-        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method=stats.PermutationMethod(), alternative='two-sided', correction=False)
+        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox',
+        // method=stats.PermutationMethod(), alternative='two-sided', correction=False)
         (UNTIED_X, UNTIED_Y, ZeroMethod::Wilcox, PMethod::Permutation, Alternative::TwoSided, Continuity::Uncorrected, 9.0, 0.12890625, None),
-        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method='exact', alternative='less', correction=False)
+        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method='exact',
+        // alternative='less', correction=False)
         (UNTIED_X, UNTIED_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::Less, Continuity::Uncorrected, 36.0, 0.951171875, None),
-        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method='exact', alternative='greater', correction=False)
+        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method='exact',
+        // alternative='greater', correction=False)
         (UNTIED_X, UNTIED_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::Greater, Continuity::Uncorrected, 36.0, 0.064453125, None),
-        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method='asymptotic', alternative='greater', correction=True)
+        // stats.wilcoxon(UNTIED_X, UNTIED_Y, zero_method='wilcox', method='asymptotic',
+        // alternative='greater', correction=True)
         (UNTIED_X, UNTIED_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::Greater, Continuity::Corrected, 36.0, 0.061767126876284745, Some(1.54010708217364)),
-        // stats.wilcoxon(HALF_X, HALF_Y, zero_method='wilcox', method='auto', alternative='two-sided', correction=False)
+        // stats.wilcoxon(HALF_X, HALF_Y, zero_method='wilcox', method='auto',
+        // alternative='two-sided', correction=False)
         (HALF_X, HALF_Y, ZeroMethod::Wilcox, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 6.5, 0.1328125, None),
-        // stats.wilcoxon(HALF_X, HALF_Y, zero_method='wilcox', method='exact', alternative='two-sided', correction=False)
+        // stats.wilcoxon(HALF_X, HALF_Y, zero_method='wilcox', method='exact',
+        // alternative='two-sided', correction=False)
         (HALF_X, HALF_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 6.5, 0.1484375, None),
-        // stats.wilcoxon(HALF_X, HALF_Y, zero_method='wilcox', method='asymptotic', alternative='two-sided', correction=False)
+        // stats.wilcoxon(HALF_X, HALF_Y, zero_method='wilcox', method='asymptotic',
+        // alternative='two-sided', correction=False)
         (HALF_X, HALF_Y, ZeroMethod::Wilcox, PMethod::Approx, Alternative::TwoSided, Continuity::Uncorrected, 6.5, 0.1051719513086604, Some(-1.620280893455598)),
-        // stats.wilcoxon(HALF_X, HALF_Y, zero_method='wilcox', method=stats.PermutationMethod(), alternative='two-sided', correction=False)
+        // stats.wilcoxon(HALF_X, HALF_Y, zero_method='wilcox', method=stats.PermutationMethod(),
+        // alternative='two-sided', correction=False)
         (HALF_X, HALF_Y, ZeroMethod::Wilcox, PMethod::Permutation, Alternative::TwoSided, Continuity::Uncorrected, 6.5, 0.1328125, None),
-        // stats.wilcoxon(HALF_X, HALF_Y, zero_method='wilcox', method='exact', alternative='less', correction=False)
+        // stats.wilcoxon(HALF_X, HALF_Y, zero_method='wilcox', method='exact', alternative='less',
+        // correction=False)
         (HALF_X, HALF_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::Less, Continuity::Uncorrected, 29.5, 0.9609375, None),
-        // stats.wilcoxon(HALF_X, HALF_Y, zero_method='wilcox', method='exact', alternative='greater', correction=False)
+        // stats.wilcoxon(HALF_X, HALF_Y, zero_method='wilcox', method='exact',
+        // alternative='greater', correction=False)
         (HALF_X, HALF_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::Greater, Continuity::Uncorrected, 29.5, 0.07421875, None),
-        // stats.wilcoxon(ZEROS_X, ZEROS_Y, zero_method='wilcox', method='auto', alternative='two-sided', correction=False)
+        // stats.wilcoxon(ZEROS_X, ZEROS_Y, zero_method='wilcox', method='auto',
+        // alternative='two-sided', correction=False)
         (ZEROS_X, ZEROS_Y, ZeroMethod::Wilcox, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 0.0, 1.0, None),
-        // stats.wilcoxon(ZEROS_X, ZEROS_Y, zero_method='pratt', method='auto', alternative='two-sided', correction=False)
+        // stats.wilcoxon(ZEROS_X, ZEROS_Y, zero_method='pratt', method='auto',
+        // alternative='two-sided', correction=False)
         (ZEROS_X, ZEROS_Y, ZeroMethod::Pratt, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 0.0, 1.0, None),
-        // stats.wilcoxon(ZEROS_X, ZEROS_Y, zero_method='zsplit', method='auto', alternative='two-sided', correction=False)
+        // stats.wilcoxon(ZEROS_X, ZEROS_Y, zero_method='zsplit', method='auto',
+        // alternative='two-sided', correction=False)
         (ZEROS_X, ZEROS_Y, ZeroMethod::Zsplit, PMethod::Auto, Alternative::TwoSided, Continuity::Uncorrected, 7.5, 1.0, None),
-        // stats.wilcoxon(ZEROS_X, ZEROS_Y, zero_method='wilcox', method='exact', alternative='two-sided', correction=False)
+        // stats.wilcoxon(ZEROS_X, ZEROS_Y, zero_method='wilcox', method='exact',
+        // alternative='two-sided', correction=False)
         (ZEROS_X, ZEROS_Y, ZeroMethod::Wilcox, PMethod::Exact, Alternative::TwoSided, Continuity::Uncorrected, 0.0, 1.0, None),
     ];
 

@@ -2,7 +2,7 @@
 //! (`Answers::from_reader`, `analyze`, `render`): arbitrary bytes and mutations of valid answer
 //! files in both layouts. Every outcome must be a report or an error naming the file, with every
 //! line it cites inside the file; a panic fails the property. `GAZEGATE_FUZZ_CASES=10000` for
-//! the long run (README, "Hardening: parsers").
+//! the long run (docs/hardening.md, "Hardening: parsers").
 
 use gazegate_fuzz::{mutated, noise};
 use gazegate_study::{

@@ -1,4 +1,4 @@
-//! Synthetic scene generator throughput: `cargo bench -p gazegate-dataset --bench synth`.
+//! Synthetic scene generator throughput: `cargo bench -p gazegate-synth --bench synth`.
 //!
 //! Prints images per second for whole runs of `synthesize` (sample, render, JPEG encode, write)
 //! at 320x240 and 640x480 on the global rayon pool, plus the single-thread render-only rate
@@ -7,8 +7,7 @@
 
 use std::time::Instant;
 
-use gazegate_dataset::synth::image_rng;
-use gazegate_dataset::{Scene, SynthConfig, synthesize};
+use gazegate_synth::{Scene, SynthConfig, image_rng, synthesize};
 
 fn main() {
     let images: usize = std::env::var("SYNTH_BENCH_IMAGES")

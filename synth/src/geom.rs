@@ -1,7 +1,7 @@
 //! Plane geometry for scene building: points, convex polygons, the separating-axis overlap test
 //! that keeps hands off boxes they do not hold, and the one-point-perspective cuboid.
 
-use crate::XyxyPx;
+use gazegate_dataset::XyxyPx;
 
 /// A point in image pixels (x right, y down).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]

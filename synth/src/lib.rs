@@ -11,10 +11,15 @@
 //! gives its boxes; [`synthesize`] writes a whole data set. Image `i` depends only on
 //! `(seed, i)` (its own ChaCha8 stream, see [`image_rng`]), so output is byte-identical whatever
 //! the number of threads.
+#![deny(missing_docs)]
 
+mod camera;
 mod geom;
+mod hands;
 mod paint;
+mod palette;
 pub mod recording;
+mod sampling;
 mod scene;
 
 use std::io::Write as _;
@@ -32,8 +37,25 @@ pub use scene::{
     MIN_VISIBLE_FRACTION, MotionBlur, Rack, Rgb, Scene, Side, Surface, Tape, Worker,
 };
 
-use crate::error::io;
-use crate::{Error, Label, Result};
+pub use gazegate_dataset::{Error, Label, Result};
+use gazegate_recording::format::{GAZE_CSV, SYNTH_GAZE_HEADER};
+
+/// The dataset crate's I/O error for `path`.
+pub(crate) fn io(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> Error {
+    let path = path.into();
+    move |source| Error::Io { path, source }
+}
+
+/// A report-crate write error as the dataset crate's error.
+pub(crate) fn report_err(e: gazegate_report::Error) -> Error {
+    match e {
+        gazegate_report::Error::Io { path, source } => Error::Io { path, source },
+        other => Error::Invalid {
+            name: "output",
+            message: other.to_string(),
+        },
+    }
+}
 
 /// Class names of the data sets this module writes, in class-index order.
 pub const SYNTH_NAMES: [&str; 2] = ["box-grasped", "box-not-grasped"];
@@ -270,7 +292,7 @@ fn write_all(
         })
         .collect::<Result<_>>()?;
 
-    let mut csv = String::from("image,gx,gy,box\n");
+    let mut csv = format!("{SYNTH_GAZE_HEADER}\n");
     let mut summary = SynthSummary {
         images: config.images,
         train_images: first_val,
@@ -286,7 +308,7 @@ fn write_all(
         summary.boxes_per_class[0] += w.classes[0];
         summary.boxes_per_class[1] += w.classes[1];
     }
-    write_report_file(&staging.join("gaze.csv"), csv.as_bytes())?;
+    write_report_file(&staging.join(GAZE_CSV), csv.as_bytes())?;
     let yaml = format!(
         "# Synthetic egocentric pick-and-place scenes: gazegate dataset synth, seed {}, {} images of {}x{}.\n\
          path: {}\ntrain: images/train\nval: images/val\nnc: 2\nnames: [{}]\n",
@@ -304,7 +326,7 @@ fn write_all(
 
 /// Small top-level files go through the project's atomic writer.
 fn write_report_file(path: &Path, bytes: &[u8]) -> Result<()> {
-    gazegate_report::write_atomic(path, bytes).map_err(crate::coco::report_err)
+    gazegate_report::write_atomic(path, bytes).map_err(report_err)
 }
 
 /// Render, encode and write image `index` and its label file. These go straight into the staging

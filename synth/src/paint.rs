@@ -10,6 +10,7 @@ use imageproc::point::Point;
 use rand::Rng;
 
 use super::geom::{Cuboid, Face, Pt, capsule, ellipse, quad_point, sub_quad};
+use super::palette::shade;
 use super::scene::{
     BlurDirection, Carton, Clutter, Decal, DecalKind, Grasp, Hand, HandPartKind, HandRole, Rgb,
     Scene, Surface, Tape,
@@ -39,10 +40,6 @@ impl Canvas for Darken<'_> {
             *c = ((*c as u32 * self.k) >> 8) as u8;
         }
     }
-}
-
-fn shade(c: Rgb, k: f32) -> Rgb {
-    c.map(|v| (v as f32 * k).round().clamp(0.0, 255.0) as u8)
 }
 
 fn to_points(poly: &[Pt]) -> Vec<Point<i32>> {
@@ -93,6 +90,14 @@ fn darken(img: &mut RgbImage, poly: &[Pt], k: f32) {
 /// A polygon given in face-local `(u, v)` coordinates, mapped onto the face.
 fn on_face(q: &[Pt; 4], uv: &[(f32, f32)]) -> Vec<Pt> {
     uv.iter().map(|&(u, v)| quad_point(q, u, v)).collect()
+}
+
+impl Scene {
+    /// Draw the scene; `rng` supplies sensor noise only. (Here, beside the painter, so the scene
+    /// model does not depend on how it is drawn.)
+    pub fn render(&self, rng: &mut impl Rng) -> RgbImage {
+        render(self, rng)
+    }
 }
 
 /// Draw the scene (see the module docs); `rng` supplies sensor noise.

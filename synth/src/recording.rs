@@ -21,8 +21,10 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::{Scene, encode_jpeg, image_rng, write_new_folder, write_report_file};
-use crate::error::io;
-use crate::{CLASS_GRASPED, CLASS_NOT_GRASPED, Error, Result};
+use crate::{CLASS_GRASPED, CLASS_NOT_GRASPED, Error, Result, io};
+use gazegate_recording::format::{
+    FRAMES_CSV, FRAMES_HEADER, GAZE_CSV, GAZE_HEADER, RECORDING_JSON, TRUTH_CSV, TRUTH_HEADER,
+};
 
 /// What the wearer is doing during a stretch of the recording.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -285,8 +287,8 @@ fn write_recording(
         frames_gazing_grasped: 0,
         frames_gazing_not_grasped: 0,
     };
-    let mut frames_csv = String::from("frame,t_s,file,phase\n");
-    let mut truth_csv = String::from("frame,class,x1,y1,x2,y2,gazed\n");
+    let mut frames_csv = format!("{FRAMES_HEADER}\n");
+    let mut truth_csv = format!("{TRUTH_HEADER}\n");
     let frame_count = (duration * config.fps).floor() as usize;
     for frame in 0..frame_count {
         let t = frame as f64 / config.fps;
@@ -330,7 +332,7 @@ fn write_recording(
         progress(summary.frames);
     }
 
-    let mut gaze_csv = String::from("t_s,gx,gy\n");
+    let mut gaze_csv = format!("{GAZE_HEADER}\n");
     let mut rng = image_rng(config.seed ^ 0x6761_7a65, 0);
     let samples = (duration * config.gaze_hz).floor() as usize;
     for k in 0..samples {
@@ -348,15 +350,15 @@ fn write_recording(
         gaze_csv.push_str(&format!("{t:.6},{gx:.6},{gy:.6}\n"));
     }
 
-    write_report_file(&staging.join("frames.csv"), frames_csv.as_bytes())?;
-    write_report_file(&staging.join("truth.csv"), truth_csv.as_bytes())?;
-    write_report_file(&staging.join("gaze.csv"), gaze_csv.as_bytes())?;
+    write_report_file(&staging.join(FRAMES_CSV), frames_csv.as_bytes())?;
+    write_report_file(&staging.join(TRUTH_CSV), truth_csv.as_bytes())?;
+    write_report_file(&staging.join(GAZE_CSV), gaze_csv.as_bytes())?;
     let manifest = serde_json::to_vec_pretty(&Manifest {
         config,
         summary: &summary,
     })
     .expect("manifest serialises");
-    write_report_file(&staging.join("recording.json"), &manifest)?;
+    write_report_file(&staging.join(RECORDING_JSON), &manifest)?;
     Ok(summary)
 }
 

@@ -508,7 +508,7 @@ fn the_painted_held_carton_fills_its_label_box() {
         );
         let xs = changed.iter().map(|c| c.0 as f32);
         let ys = changed.iter().map(|c| c.1 as f32);
-        let painted = crate::XyxyPx {
+        let painted = gazegate_dataset::XyxyPx {
             x1: xs.clone().fold(f32::INFINITY, f32::min),
             y1: ys.clone().fold(f32::INFINITY, f32::min),
             x2: xs.fold(0.0, f32::max) + 1.0,

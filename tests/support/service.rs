@@ -53,9 +53,11 @@ pub fn model() -> &'static Path {
 
 /// Loopback on free ports, every box a candidate, one ORT thread, quick warm-up and drain.
 pub fn test_config() -> ServerConfig {
-    let mut c = ServerConfig::default();
-    c.http = "127.0.0.1:0".parse().unwrap();
-    c.grpc = "127.0.0.1:0".parse().unwrap();
+    let mut c = ServerConfig {
+        http: "127.0.0.1:0".parse().unwrap(),
+        grpc: "127.0.0.1:0".parse().unwrap(),
+        ..Default::default()
+    };
     c.detector.conf = 0.0;
     c.detector.max_det = 300;
     c.detector.intra_threads = 1;
@@ -232,10 +234,13 @@ pub fn point_on(dets: &[Detection], inside: usize, w: u32, h: u32) -> Option<(f6
         })
 }
 
+/// A test scene: the frame, its detections, a gaze on a grasped box, and one on a not-grasped box.
+pub type Scene = (Vec<u8>, Vec<Detection>, (f64, f64), Option<(f64, f64)>);
+
 /// A [`SCENE_W`] x [`SCENE_H`] frame, its detections (from `POST /v1/detect`) and two gaze points
 /// on it in pixels: one on a grasped box only, and, when the fresh weights give a not-grasped
 /// box apart from the grasped ones, one on that (else `None`).
-pub fn scene(addr: SocketAddr) -> (Vec<u8>, Vec<Detection>, (f64, f64), Option<(f64, f64)>) {
+pub fn scene(addr: SocketAddr) -> Scene {
     let (w, h) = (SCENE_W, SCENE_H);
     let mut first_on = None;
     for seed in 0..40 {

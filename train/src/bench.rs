@@ -33,9 +33,9 @@ pub fn train_throughput(
     let mut rates = Vec::with_capacity(repeats);
     let mut b = 0usize;
     for r in 0..repeats {
-        for i in 0..warmup.min(batches.len()) {
+        for batch in batches.iter().take(warmup) {
             if r == 0 {
-                trainer.train_batch(&batches[i], 0, b)?;
+                trainer.train_batch(batch, 0, b)?;
                 b += 1;
             }
         }

@@ -131,7 +131,7 @@ impl Ema {
 
     /// A network with the averaged weights, on `device` (inference device for validation).
     pub fn model(&self, config: &YoloV9Config, device: &Device) -> YoloV9 {
-        let mut model = crate::trainer::init_model(config, device, None);
+        let mut model = crate::init::init_model(config, device, None);
         restore(&mut model, &self.tensors);
         model
     }

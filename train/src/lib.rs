@@ -13,6 +13,7 @@
 pub mod bench;
 pub mod ema;
 mod error;
+mod init;
 pub mod loss;
 pub mod optim;
 pub mod results;
@@ -22,7 +23,8 @@ pub mod trainer;
 pub mod val;
 
 pub use error::{Error, Result};
+pub use results::EpochRow;
 pub use trainer::{
-    BatchLoss, BatchProgress, EpochRow, Outcome, Progress, Silent, Start, Summary, TrainConfig,
-    Trainer, next_run_dir,
+    BatchLoss, BatchProgress, Outcome, Progress, Silent, Start, Summary, TrainConfig, Trainer,
+    next_run_dir,
 };

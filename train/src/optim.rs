@@ -55,7 +55,7 @@ impl Grads {
     }
 
     /// Add another set parameter by parameter (gradient accumulation).
-    pub fn add(mut self, other: Grads) -> Self {
+    pub fn accumulate(mut self, other: Grads) -> Self {
         for (id, g) in other.map {
             let sum = match self.map.remove(&id) {
                 Some(a) => a + g,
@@ -116,6 +116,8 @@ pub struct Resolved {
 /// iterations, counted as `ceil(images / max(batch, 64)) · epochs`; otherwise AdamW with
 /// `lr = round(0.002 · 5 / (4 + nc), 6)` and momentum 0.9. Either way the warmup bias lr is 0.
 /// Explicit choices keep `lr0`, `momentum` and `warmup_bias_lr` as given.
+// The inputs of Ultralytics' `build_optimizer`, one for one, so the rule reads as theirs does.
+#[allow(clippy::too_many_arguments)]
 pub fn resolve(
     choice: OptimizerChoice,
     lr0: f64,
@@ -607,8 +609,8 @@ mod tests {
             weight_lr: 0.1,
             momentum: 0.9,
         };
-        // Step 1, weight: d = g + λp = 1 + 0.1·2 = 1.2; b = 1.2; d + μb = 1.2 + 1.08 = 2.28;
-        // p = 2 − 0.1·2.28 = 1.772. Bias (no decay, lr 0.5): d = 1, b = 1, step 1.9 → 0.5 − 0.95 = −0.45.
+        // Step 1, weight: d = g + λp = 1 + 0.1·2 = 1.2; b = 1.2; d + μb = 1.2 + 1.08 = 2.28; p = 2
+        // − 0.1·2.28 = 1.772. Bias (no decay, lr 0.5): d = 1, b = 1, step 1.9 → 0.5 − 0.95 = −0.45.
         let g = grads_of(&model, 1.0, &device);
         model = opt.step(model, g, params).0;
         assert!((value(&model.conv.weight) - 1.772).abs() < 1e-6);

@@ -7,7 +7,25 @@ use gazegate_report::plotters::prelude::*;
 use gazegate_report::{FONT_FAMILY, render_png, write_atomic};
 
 use crate::error::Result;
-use crate::trainer::EpochRow;
+use crate::loss::LossParts;
+use crate::val::ValMetrics;
+
+/// One finished epoch (a `results.csv` row).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EpochRow {
+    /// Epoch, 1-based.
+    pub epoch: usize,
+    /// Seconds since the run started (training time, summed over resumes).
+    pub time: f64,
+    /// Mean training loss parts.
+    pub train: LossParts,
+    /// Validation metrics (EMA weights).
+    pub metrics: ValMetrics,
+    /// Learning rates at the end of the epoch: bias group, then the two weight groups.
+    pub lr: [f64; 3],
+    /// 0.1 · mAP50 + 0.9 · mAP50-95.
+    pub fitness: f64,
+}
 
 /// Ultralytics' `results.csv` header.
 pub const CSV_HEADER: &str = "epoch,time,train/box_loss,train/cls_loss,train/dfl_loss,metrics/precision(B),metrics/recall(B),metrics/mAP50(B),metrics/mAP50-95(B),val/box_loss,val/cls_loss,val/dfl_loss,lr/pg0,lr/pg1,lr/pg2";

@@ -52,7 +52,7 @@ pub struct Counters {
     /// Finished epochs in a row without a better fitness.
     pub epochs_without_improvement: usize,
     /// One row per finished epoch.
-    pub rows: Vec<crate::trainer::EpochRow>,
+    pub rows: Vec<crate::results::EpochRow>,
 }
 
 /// Named tensors of one kind.

@@ -16,14 +16,16 @@ use gazegate_models::{CheckpointMeta, Variant, YoloV9, YoloV9Config, describe, r
 
 use crate::ema::{Ema, EmaConfig, restore, snapshot};
 use crate::error::{Error, Result};
+use crate::init::init_model;
 use crate::loss::{LossConfig, LossParts};
 use crate::optim::{
     Grads, Optimizer, OptimizerChoice, OptimizerKind, StepParams, grads_from_host, grads_to_host,
     resolve,
 };
+use crate::results::EpochRow;
 use crate::schedule::{Schedule, ScheduleConfig};
 use crate::state::{CheckpointPaths, Counters, STATE_VERSION, TrainState};
-use crate::val::{ValConfig, ValMetrics, validate};
+use crate::val::{ValConfig, validate};
 
 /// Where the starting weights come from.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -115,7 +117,7 @@ impl TrainConfig {
     /// Reject settings that cannot train.
     pub fn check(&self) -> Result<()> {
         let invalid = |name, message: String| Err(Error::Invalid { name, message });
-        if self.imgsz < 32 || self.imgsz % 32 != 0 {
+        if self.imgsz < 32 || !self.imgsz.is_multiple_of(32) {
             return invalid(
                 "imgsz",
                 format!(
@@ -130,7 +132,7 @@ impl TrainConfig {
         if self.epochs == 0 {
             return invalid("epochs", "must be at least 1".into());
         }
-        if !(self.schedule.lr0 > 0.0) {
+        if self.schedule.lr0.is_nan() || self.schedule.lr0 <= 0.0 {
             return invalid("lr0", format!("{} must be positive", self.schedule.lr0));
         }
         if self.freeze > gazegate_models::HEAD_INDEX {
@@ -145,23 +147,6 @@ impl TrainConfig {
         }
         Ok(())
     }
-}
-
-/// One finished epoch (a `results.csv` row).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct EpochRow {
-    /// Epoch, 1-based.
-    pub epoch: usize,
-    /// Seconds since the run started (training time, summed over resumes).
-    pub time: f64,
-    /// Mean training loss parts.
-    pub train: LossParts,
-    /// Validation metrics (EMA weights).
-    pub metrics: ValMetrics,
-    /// Learning rates at the end of the epoch: bias group, then the two weight groups.
-    pub lr: [f64; 3],
-    /// 0.1 · mAP50 + 0.9 · mAP50-95.
-    pub fitness: f64,
 }
 
 /// Progress of one batch.
@@ -279,27 +264,15 @@ pub struct Trainer {
     elapsed_before: f64,
 }
 
-/// Serialises network construction in this process: Burn's weight initialisation draws from the
-/// device's global generator, so a seeded initialisation is only repeatable while no other
-/// thread initialises a network at the same time (parallel tests, several trainers).
-static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-/// Build a network; with a seed, its fresh weights are a function of the seed alone.
-pub(crate) fn init_model(config: &YoloV9Config, device: &Device, seed: Option<u64>) -> YoloV9 {
-    let _guard = INIT.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-    if let Some(seed) = seed {
-        device.seed(seed);
-    }
-    let model = config.init(device);
-    // Parameters initialise lazily on first use: force it now, while the lock is held.
-    struct Touch;
-    impl burn::module::ModuleVisitor for Touch {
-        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
-            let _ = param.val();
-        }
-    }
-    model.visit(&mut Touch);
-    model
+/// What `Trainer::new` and `Trainer::resume` gather before the trainer is assembled.
+struct Parts {
+    config: TrainConfig,
+    dir: PathBuf,
+    device: Device,
+    train_device: Device,
+    data: DataConfig,
+    model: YoloV9,
+    state: Option<TrainState>,
 }
 
 fn io_err(path: &Path, e: std::io::Error) -> Error {
@@ -377,16 +350,16 @@ impl Trainer {
         std::fs::create_dir_all(dir.join("weights")).map_err(|e| io_err(&dir, e))?;
         let args = serde_json::to_string_pretty(&config).expect("config serializes");
         gazegate_report::write_atomic(dir.join("args.json"), args)?;
-        Self::assemble(
+        let parts = Parts {
             config,
             dir,
             device,
             train_device,
             data,
             model,
-            None,
-            progress,
-        )
+            state: None,
+        };
+        Self::assemble(parts, progress)
     }
 
     /// Continue the run in `dir` from `weights/last.state.safetensors`, exactly where it
@@ -453,29 +426,29 @@ impl Trainer {
             state.counters.epoch + 1,
             state.counters.batch
         ));
-        Self::assemble(
+        let parts = Parts {
             config,
             dir,
             device,
             train_device,
             data,
             model,
-            Some(state),
-            progress,
-        )
+            state: Some(state),
+        };
+        Self::assemble(parts, progress)
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn assemble(
-        config: TrainConfig,
-        dir: PathBuf,
-        device: Device,
-        train_device: Device,
-        data: DataConfig,
-        model: YoloV9,
-        state: Option<TrainState>,
-        progress: &mut dyn Progress,
-    ) -> Result<Self> {
+    /// The loaders, optimizer, schedule and EMA around `parts` (fresh, or as `state` left them).
+    fn assemble(parts: Parts, progress: &mut dyn Progress) -> Result<Self> {
+        let Parts {
+            config,
+            dir,
+            device,
+            train_device,
+            data,
+            model,
+            state,
+        } = parts;
         let loader_config = |augment: Option<AugmentConfig>, shuffle: bool| LoaderConfig {
             imgsz: config.imgsz,
             batch_size: config.batch,
@@ -663,107 +636,131 @@ impl Trainer {
     /// batch; the state is then saved and the run can be resumed).
     pub fn run(&mut self, stop: &AtomicBool, progress: &mut dyn Progress) -> Result<Summary> {
         let started = Instant::now();
-        let nb = self.counters.batches_per_epoch;
         let epochs = self.config.epochs;
         while self.counters.epoch < epochs {
             let epoch = self.counters.epoch;
-            let mosaic = if epoch + self.config.close_mosaic >= epochs {
-                Mosaic::Off
-            } else {
-                Mosaic::On
-            };
-            let first = self.counters.batch;
-            progress.epoch_start(epoch, epochs, nb, first);
-            let epoch_started = Instant::now();
-            let mut images_seen = 0usize;
-            for (offset, batch) in self
-                .train_loader
-                .epoch_from(epoch as u64, first, mosaic)
-                .enumerate()
-            {
-                let batch = batch?;
-                let b = first + offset;
-                let step = self.train_batch(&batch, epoch, b)?;
-                let p = step.parts;
-                let sum = &mut self.counters.epoch_loss_sum;
-                sum.box_loss += p.box_loss;
-                sum.cls_loss += p.cls_loss;
-                sum.dfl_loss += p.dfl_loss;
-                self.counters.epoch_loss_batches += 1;
-                self.counters.batch = b + 1;
-                images_seen += batch.shape[0];
-                let rate = images_seen as f64 / epoch_started.elapsed().as_secs_f64().max(1e-9);
-                let left = (self
-                    .train_loader
-                    .len()
-                    .saturating_sub((b + 1) * self.config.batch)) as f64;
-                progress.batch(&BatchProgress {
-                    epoch,
-                    epochs,
-                    batch: b,
-                    batches: nb,
-                    mean: self.mean_loss(),
-                    total: step.total,
-                    instances: step.instances,
-                    positives: step.positives,
-                    images_per_s: rate,
-                    eta_s: left / rate.max(1e-9),
-                });
-                if stop.load(Ordering::SeqCst) && b + 1 < nb {
-                    self.save("last")?;
-                    return Ok(self.summary(Outcome::Interrupted));
-                }
+            if self.train_epoch(epoch, stop, progress)? {
+                return Ok(self.summary(Outcome::Interrupted));
             }
-            // Epoch end: validate the EMA weights, record, save.
             progress.validating(epoch);
-            let ema_model = self.ema.model(self.model.config(), &self.device);
-            let metrics = validate(
-                &ema_model,
-                &self.val_loader,
-                &self.names,
-                &self.config.loss,
-                &self.config.val,
-            )?;
-            let last = self
-                .schedule
-                .at(epoch, (nb * (epoch + 1)).saturating_sub(1));
-            let fitness = 0.1 * metrics.map50 + 0.9 * metrics.map50_95;
-            let row = EpochRow {
-                epoch: epoch + 1,
-                time: self.elapsed_before + started.elapsed().as_secs_f64(),
-                train: self.mean_loss(),
-                metrics,
-                lr: [last.bias_lr, last.weight_lr, last.weight_lr],
-                fitness,
-            };
-            let improved = self.counters.best_fitness.is_none_or(|(f, _)| fitness > f);
-            if improved {
-                self.counters.best_fitness = Some((fitness, epoch + 1));
-                self.counters.epochs_without_improvement = 0;
-            } else {
-                self.counters.epochs_without_improvement += 1;
-            }
-            self.counters.rows.push(row);
-            self.counters.epoch = epoch + 1;
-            self.counters.batch = 0;
-            self.counters.epoch_loss_sum = LossParts::default();
-            self.counters.epoch_loss_batches = 0;
-            self.save("last")?;
-            if improved {
-                self.save("best")?;
-            }
-            crate::results::write(&self.dir, &self.counters.rows)?;
+            let (row, improved) = self.score_epoch(epoch, started)?;
+            self.checkpoint_epoch(row, improved)?;
             progress.epoch_end(&row);
-            if self.counters.epochs_without_improvement >= self.config.patience
-                && self.counters.epoch < epochs
-            {
+            let more = self.counters.epoch < epochs;
+            if more && self.counters.epochs_without_improvement >= self.config.patience {
                 return Ok(self.summary(Outcome::EarlyStopped));
             }
-            if stop.load(Ordering::SeqCst) && self.counters.epoch < epochs {
+            if more && stop.load(Ordering::SeqCst) {
                 return Ok(self.summary(Outcome::Interrupted));
             }
         }
         Ok(self.summary(Outcome::Finished))
+    }
+
+    /// The batches of `epoch` from where the counters stand; true when `stop` ended it early
+    /// (after `last` was saved mid-epoch).
+    fn train_epoch(
+        &mut self,
+        epoch: usize,
+        stop: &AtomicBool,
+        progress: &mut dyn Progress,
+    ) -> Result<bool> {
+        let (nb, epochs) = (self.counters.batches_per_epoch, self.config.epochs);
+        let mosaic = if epoch + self.config.close_mosaic >= epochs {
+            Mosaic::Off
+        } else {
+            Mosaic::On
+        };
+        let first = self.counters.batch;
+        progress.epoch_start(epoch, epochs, nb, first);
+        let epoch_started = Instant::now();
+        let mut images_seen = 0usize;
+        let batches = self.train_loader.epoch_from(epoch as u64, first, mosaic);
+        for (offset, batch) in batches.enumerate() {
+            let batch = batch?;
+            let b = first + offset;
+            let step = self.train_batch(&batch, epoch, b)?;
+            self.count_batch(step.parts, b);
+            images_seen += batch.shape[0];
+            let rate = images_seen as f64 / epoch_started.elapsed().as_secs_f64().max(1e-9);
+            let left = (self.train_loader.len()).saturating_sub((b + 1) * self.config.batch);
+            progress.batch(&BatchProgress {
+                epoch,
+                epochs,
+                batch: b,
+                batches: nb,
+                mean: self.mean_loss(),
+                total: step.total,
+                instances: step.instances,
+                positives: step.positives,
+                images_per_s: rate,
+                eta_s: left as f64 / rate.max(1e-9),
+            });
+            if stop.load(Ordering::SeqCst) && b + 1 < nb {
+                self.save("last")?;
+                return Ok(true);
+            }
+        }
+        Ok(false)
+    }
+
+    /// Add batch `b`'s loss parts to the epoch's running sums.
+    fn count_batch(&mut self, p: LossParts, b: usize) {
+        let sum = &mut self.counters.epoch_loss_sum;
+        sum.box_loss += p.box_loss;
+        sum.cls_loss += p.cls_loss;
+        sum.dfl_loss += p.dfl_loss;
+        self.counters.epoch_loss_batches += 1;
+        self.counters.batch = b + 1;
+    }
+
+    /// Validate the EMA weights after `epoch`: its `results.csv` row, and whether its fitness
+    /// (0.1 mAP50 + 0.9 mAP50-95) is the best so far (the early-stopping counters follow).
+    fn score_epoch(&mut self, epoch: usize, started: Instant) -> Result<(EpochRow, bool)> {
+        let nb = self.counters.batches_per_epoch;
+        let ema_model = self.ema.model(self.model.config(), &self.device);
+        let metrics = validate(
+            &ema_model,
+            &self.val_loader,
+            &self.names,
+            &self.config.loss,
+            &self.config.val,
+        )?;
+        let last = self
+            .schedule
+            .at(epoch, (nb * (epoch + 1)).saturating_sub(1));
+        let fitness = 0.1 * metrics.map50 + 0.9 * metrics.map50_95;
+        let row = EpochRow {
+            epoch: epoch + 1,
+            time: self.elapsed_before + started.elapsed().as_secs_f64(),
+            train: self.mean_loss(),
+            metrics,
+            lr: [last.bias_lr, last.weight_lr, last.weight_lr],
+            fitness,
+        };
+        let improved = self.counters.best_fitness.is_none_or(|(f, _)| fitness > f);
+        if improved {
+            self.counters.best_fitness = Some((fitness, epoch + 1));
+            self.counters.epochs_without_improvement = 0;
+        } else {
+            self.counters.epochs_without_improvement += 1;
+        }
+        Ok((row, improved))
+    }
+
+    /// Record the finished epoch and write `last` (and `best` when it improved) and the results
+    /// files, so a crash from here on resumes at the next epoch.
+    fn checkpoint_epoch(&mut self, row: EpochRow, improved: bool) -> Result<()> {
+        self.counters.rows.push(row);
+        self.counters.epoch = row.epoch;
+        self.counters.batch = 0;
+        self.counters.epoch_loss_sum = LossParts::default();
+        self.counters.epoch_loss_batches = 0;
+        self.save("last")?;
+        if improved {
+            self.save("best")?;
+        }
+        crate::results::write(&self.dir, &self.counters.rows)
     }
 
     /// One training batch of `epoch` at position `b`: forward, loss, backward, accumulate, and
@@ -793,7 +790,7 @@ impl Trainer {
             .expect("f32")[0];
         let grads = Grads::from_backward(out.total.backward(), &self.model);
         self.pending = Some(match self.pending.take() {
-            Some(acc) => acc.add(grads),
+            Some(acc) => acc.accumulate(grads),
             None => grads,
         });
         if ni as i64 - self.counters.last_opt_step >= settings.accumulate as i64 {

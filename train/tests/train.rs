@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use burn::prelude::Device;
-use gazegate_dataset::{AugmentConfig, SynthConfig, synthesize};
+use gazegate_dataset::AugmentConfig;
+use gazegate_synth::{SynthConfig, synthesize};
 use gazegate_train::optim::OptimizerChoice;
 use gazegate_train::{
     BatchProgress, Error, Outcome, Progress, Silent, Start, TrainConfig, Trainer,

@@ -3,6 +3,9 @@
 //! and the figure (trunk angle with thresholds, tau_w and tau_box, assistance with and without
 //! vision) as PNG plus the ticks as CSV.
 
+pub(crate) mod metrics;
+pub(crate) mod sweep;
+
 use std::io::Write;
 use std::path::{Path, PathBuf};
 

@@ -27,6 +27,8 @@
 //! the wall clock, give the client a copy of the loop's [`crate::MonotonicClock`] (it is
 //! `Copy` and shares its origin).
 
+pub(crate) mod client;
+
 use std::sync::{Arc, Mutex};
 
 use serde::{Deserialize, Serialize};

@@ -4,6 +4,11 @@
 //! the same joint frame (positive flexes), so assistance against gravity is negative. Time is
 //! passed in by the caller (injected clock); a plant never reads a clock itself.
 
+pub(crate) mod board;
+pub(crate) mod sim;
+pub(crate) mod udp;
+pub mod wire;
+
 use serde::{Deserialize, Serialize};
 
 use crate::error::PlantError;

@@ -20,7 +20,7 @@
 
 use std::path::Path;
 
-use gazegate_report::bench::{median, percentile};
+use gazegate_report::stats::{median, percentile};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};

@@ -216,7 +216,7 @@ impl Loader {
 
     /// A loader over the given images.
     pub fn new(records: Vec<ImageRecord>, config: LoaderConfig) -> Result<Self> {
-        if config.imgsz == 0 || config.imgsz % 32 != 0 {
+        if config.imgsz == 0 || !config.imgsz.is_multiple_of(32) {
             return Err(Error::Invalid {
                 name: "imgsz",
                 message: format!("{} is not a positive multiple of 32", config.imgsz),
@@ -470,10 +470,10 @@ impl Loader {
 
     /// The image decoded and resized so its long side is `imgsz`, from the cache when enabled.
     fn loaded(&self, index: usize, resizer: &mut Resizer) -> Result<Arc<Loaded>> {
-        if self.config.cache == Cache::Ram {
-            if let Some(hit) = self.cache[index].get() {
-                return Ok(hit.clone());
-            }
+        if self.config.cache == Cache::Ram
+            && let Some(hit) = self.cache[index].get()
+        {
+            return Ok(hit.clone());
         }
         let record = &self.records[index];
         let original = crate::imageio::load_rgb(&record.image)?;

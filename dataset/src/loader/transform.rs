@@ -571,7 +571,8 @@ mod tests {
                 );
             }
         }
-        // OpenCV reference points: pure red (0, 255, 255), pure green (60, 255, 255), blue (120, ...)
+        // OpenCV reference points: pure red (0, 255, 255), pure green (60, 255, 255), blue (120,
+        // ...)
         assert_eq!(rgb_to_hsv([255, 0, 0]), [0, 255, 255]);
         assert_eq!(rgb_to_hsv([0, 255, 0]), [60, 255, 255]);
         assert_eq!(rgb_to_hsv([0, 0, 255]), [120, 255, 255]);

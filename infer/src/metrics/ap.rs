@@ -314,10 +314,10 @@ mod tests {
 
     #[test]
     fn ap_uses_the_precision_envelope() {
-        // Detections FP then TP with 1 GT: recall [0, 1], precision [0, 0.5]. Legacy: mrec
-        // [0, 0, 1, 1], mpre [1, 0, 0.5, 0] -> envelope [1, 0.5, 0.5, 0]; interp at r = 0 is the last
-        // of the repeated 0s -> 0.5, at r = 1 the last of the 1s -> 0.
-        // trapz = 0.5 * 0.99 + (0.5 + 0) / 2 * 0.01 = 0.4975 (same with ReachedRecall: r_max = 1).
+        // Detections FP then TP with 1 GT: recall [0, 1], precision [0, 0.5]. Legacy: mrec [0, 0,
+        // 1, 1], mpre [1, 0, 0.5, 0] -> envelope [1, 0.5, 0.5, 0]; interp at r = 0 is the last of
+        // the repeated 0s -> 0.5, at r = 1 the last of the 1s -> 0. trapz = 0.5 * 0.99 + (0.5 + 0)
+        // / 2 * 0.01 = 0.4975 (same with ReachedRecall: r_max = 1).
         for c in [ReachedRecall, Legacy] {
             let (ap, _, _) = compute_ap(&[0.0, 1.0], &[0.0, 0.5], c);
             assert!(close(ap, 0.4975, 1e-12), "{c:?}: {ap}");

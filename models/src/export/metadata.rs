@@ -1,8 +1,8 @@
 //! `metadata_props` in Ultralytics' convention: one entry per key, each value Python's `str()` of
 //! the value (`exporter.py`: `description, author, date, version, license, docs, stride, task,
-//! batch, imgsz, names`; we have no `docs` URL and leave it out, plus `channels` and `end2end` in 8.4), so that Ultralytics' own
-//! `AutoBackend` and other consumers of their files (which `ast.literal_eval` the values) read
-//! ours. `shared/design/yolov9.md` §8.2.
+//! batch, imgsz, names`; we have no `docs` URL and leave it out, plus `channels` and `end2end` in
+//! 8.4), so that Ultralytics' own `AutoBackend` and other consumers of their files (which
+//! `ast.literal_eval` the values) read ours. `shared/design/yolov9.md` §8.2.
 
 use super::{Batch, ExportConfig};
 use crate::head::STRIDES;

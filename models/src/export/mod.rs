@@ -50,14 +50,7 @@ pub enum Batch {
     Dynamic,
 }
 
-/// Number format of weights, input and output.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Precision {
-    /// 32-bit floats (the default; what CPUs run).
-    F32,
-    /// 16-bit floats for weights, input and output (`--half`; for GPU execution providers).
-    F16,
-}
+pub use crate::precision::Precision;
 
 /// What to export.
 #[derive(Debug, Clone, PartialEq)]
@@ -508,7 +501,8 @@ impl ModelWriter<'_> {
         // DFL: [N, 64, A] -> [N, 4, 16, A] -> bins last [N, 4, A, 16] -> softmax over the bins
         // -> MatMul with the projection's 16 weights -> [N, 4, A, 1] -> [N, 4, A]. The softmax
         // runs over the last axis because ONNX Runtime's softmax over any other axis transposes
-        // internally: over axis 1 it was 8% of the whole model at 320 (README "Export").
+        // internally: over axis 1 it was 8% of the whole model at 320 (docs/inference.md,
+        // "Export").
         let dfl = format!("{p}.dfl");
         let bins_shape = self.g.const_i64(
             &format!("{dfl}.bins_shape"),

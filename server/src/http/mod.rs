@@ -15,6 +15,7 @@
 //! The frame's timestamp and gaze may also come as headers `x-timestamp-s`, `x-gaze-x`,
 //! `x-gaze-y`, `x-gaze-units` (the query wins).
 
+mod auth;
 mod error;
 mod openapi;
 mod routes;
@@ -63,7 +64,7 @@ pub fn router(core: Arc<Core>) -> Router {
         // Outside `read_body`: a caller without the token has no body read.
         .layer(axum::middleware::from_fn_with_state(
             Arc::clone(&core),
-            crate::auth::require_token,
+            auth::require_token,
         ))
         .layer(axum::middleware::from_fn_with_state(
             Arc::clone(&core),

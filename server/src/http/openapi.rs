@@ -6,14 +6,9 @@ use std::sync::Arc;
 use axum::Json;
 use axum::extract::State;
 use gazegate_api::json;
-use utoipa::{OpenApi, ToSchema};
+use utoipa::OpenApi;
 
 use crate::core::Core;
-
-/// A binary image body.
-#[derive(ToSchema)]
-#[schema(value_type = String, format = Binary)]
-pub struct ImageBody(#[allow(dead_code)] Vec<u8>);
 
 /// The API description.
 #[derive(OpenApi)]
@@ -34,7 +29,7 @@ pub struct ImageBody(#[allow(dead_code)] Vec<u8>);
         super::routes::readyz,
         super::routes::metrics,
     ),
-    components(schemas(json::StreamMessage, ImageBody))
+    components(schemas(json::StreamMessage, super::routes::ImageBody))
 )]
 pub struct ApiDoc;
 

@@ -10,12 +10,17 @@ use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::IntoResponse;
 use gazegate_api::json;
 use serde::Deserialize;
-use utoipa::IntoParams;
+use utoipa::{IntoParams, ToSchema};
 
 use super::AppError;
 use crate::convert;
 use crate::core::{Core, FrameInput};
 use crate::gate::{GazePoint, GazeUnits};
+
+/// A binary image body.
+#[derive(ToSchema)]
+#[schema(value_type = String, format = Binary)]
+pub struct ImageBody(#[allow(dead_code)] Vec<u8>);
 
 type Res<T> = Result<T, AppError>;
 
@@ -48,7 +53,7 @@ fn require_image(headers: &HeaderMap) -> Res<()> {
 
 /// Detections in one image.
 #[utoipa::path(post, path = "/v1/detect", tag = "detect",
-    request_body(content = super::openapi::ImageBody, content_type = "image/jpeg", description = "A JPEG or PNG image"),
+    request_body(content = ImageBody, content_type = "image/jpeg", description = "A JPEG or PNG image"),
     responses(
         (status = 200, description = "Detections", body = json::DetectResponse),
         (status = 400, description = "Not a JPEG / PNG image", body = json::ErrorBody),
@@ -231,7 +236,7 @@ fn frame_input(q: FrameQuery, headers: &HeaderMap, image: Bytes) -> Res<FrameInp
 /// One frame through the session's gate.
 #[utoipa::path(post, path = "/v1/sessions/{id}/frames", tag = "sessions",
     params(("id" = String, Path, description = "Session id"), FrameQuery),
-    request_body(content = super::openapi::ImageBody, content_type = "image/jpeg", description = "The scene frame, JPEG or PNG"),
+    request_body(content = ImageBody, content_type = "image/jpeg", description = "The scene frame, JPEG or PNG"),
     responses(
         (status = 200, description = "The gate's decision", body = json::FrameDecision),
         (status = 400, description = "Bad image, timestamp or gaze", body = json::ErrorBody),

@@ -39,10 +39,12 @@ pub fn run(model: &Path, recording: &Path, setup: &SimSetup) -> anyhow::Result<L
         .worker_threads(2)
         .enable_all()
         .build()?;
-    let mut config = gazegate_server::ServerConfig::default();
     // Ephemeral loopback ports: the demo must not collide with a service the user runs.
-    config.http = "127.0.0.1:0".parse()?;
-    config.grpc = "127.0.0.1:0".parse()?;
+    let config = gazegate_server::ServerConfig {
+        http: "127.0.0.1:0".parse()?,
+        grpc: "127.0.0.1:0".parse()?,
+        ..Default::default()
+    };
     let instances = gazegate_server::OrtDetector::instances(model, &config.detector)
         .with_context(|| format!("loading {}", model.display()))?;
     let mut server = rt.block_on(gazegate_server::Server::start(config, instances))?;

@@ -50,7 +50,7 @@ pub fn annotate(
         let mut img = frame.image;
         draw(&mut img, &row.decision, min_confidence);
         if let Some(dir) = out.frames_dir {
-            let jpeg = gazegate_dataset::synth::encode_jpeg(&img, 90)
+            let jpeg = gazegate_synth::encode_jpeg(&img, 90)
                 .map_err(|m| anyhow::anyhow!("frame {}: {m}", frame.index))?;
             gazegate_report::write_atomic(dir.join(format!("frame_{:06}.jpg", frame.index)), jpeg)?;
         }
@@ -117,9 +117,9 @@ fn draw(img: &mut RgbImage, d: &v1::FrameDecision, min_confidence: f32) {
     let h = img.height() as f32;
     if let (Some(x), Some(y)) = (d.gaze_x_px, d.gaze_y_px) {
         let colour = if d.chi_plus {
-            gazegate_dataset::class_colour(gazegate_dataset::CLASS_GRASPED)
+            gazegate_dataset::class_colour(gazegate_synth::CLASS_GRASPED)
         } else if d.chi_minus {
-            gazegate_dataset::class_colour(gazegate_dataset::CLASS_NOT_GRASPED)
+            gazegate_dataset::class_colour(gazegate_synth::CLASS_NOT_GRASPED)
         } else {
             Rgb([255, 255, 255])
         };

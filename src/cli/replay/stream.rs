@@ -130,12 +130,12 @@ pub async fn stream_async(
         Some(session) => session.clone(),
         None => client
             .create_session(v1::CreateSessionRequest {
-                params: Some(options.params.clone()),
+                params: Some(options.params),
             })
             .await?
             .into_inner(),
     };
-    let params = session.params.clone().unwrap_or_default();
+    let params = session.params.unwrap_or_default();
     // The tolerance plus 2 ms, so a sample exactly at the tolerance is in the buffer too.
     let lead_s = params.sync_tolerance_ms.unwrap_or(20.0).max(0.0) / 1000.0 + 0.002;
 
@@ -164,7 +164,8 @@ pub async fn stream_async(
         let mut sent = Sent::default();
         while let Some(frame) = frame_rx.recv().await {
             let frame = frame?;
-            // The wall clock starts at the given origin, else with the first frame, `lead` before it.
+            // The wall clock starts at the given origin, else with the first frame, `lead` before
+            // it.
             let (wall0, rec0) = *clock.get_or_insert(match origin {
                 Some(origin) => (origin, 0.0),
                 None => (Instant::now(), frame.t_s - lead_s),
@@ -303,7 +304,7 @@ fn produce(
         FrameSource::Video { .. } => {
             for frame in recording.frames()? {
                 let item = frame.map_err(anyhow::Error::new).and_then(|f| {
-                    let image = gazegate_dataset::synth::encode_jpeg(&f.image, 90)
+                    let image = gazegate_synth::encode_jpeg(&f.image, 90)
                         .map_err(|m| anyhow::anyhow!("frame {}: {m}", f.index))?;
                     Ok(Outgoing { t_s: f.t_s, image })
                 });

@@ -156,7 +156,8 @@ pub fn write_png(timeline: &Timeline, title: &str, dest: &Path) -> anyhow::Resul
                 y_desc: "ratio",
             },
         )?;
-        let ratios: [(fn(&v1::FrameDecision) -> f64, _, _); 2] =
+        type Ratio = fn(&v1::FrameDecision) -> f64;
+        let ratios: [(Ratio, _, _); 2] =
             [(|d| d.r_on, green, "r_on"), (|d| d.r_off, orange, "r_off")];
         for (value, colour, label) in ratios {
             c.draw_series(LineSeries::new(

@@ -340,7 +340,7 @@ mod tests {
         let got = values(bce_with_logits(x, t));
         // −t·ln σ(x) − (1−t)·ln(1−σ(x)): x=0 → ln 2 = 0.693147; x=2,t=1 → ln(1+e^−2) = 0.126928;
         // x=−3,t=0 → ln(1+e^−3) = 0.048587; x=100,t=0 → 100; x=−100,t=1 → 100.
-        let want = [0.693147, 0.126928, 0.048587, 100.0, 100.0];
+        let want = [std::f32::consts::LN_2, 0.126928, 0.048587, 100.0, 100.0];
         for (g, w) in got.iter().zip(want) {
             assert!((g - w).abs() < 1e-4, "{got:?}");
         }
