@@ -17,6 +17,7 @@
 //!   filled by `scripts/onnxruntime`) and its installation from the PyPI wheel.
 #![deny(missing_docs)]
 
+pub mod bench;
 pub mod coco;
 mod error;
 pub mod metadata;

@@ -542,3 +542,46 @@ fn the_detector_can_be_shared_between_threads() {
     fn shared<T: Send + Sync>() {}
     shared::<Detector>();
 }
+
+#[test]
+fn the_inference_benchmark_times_every_size_and_stage_and_refuses_no_images() {
+    use gazegate_infer::bench::{BenchModel, infer_bench};
+    provision(false);
+    let onnx = fixture_model()
+        .to_onnx(&ExportConfig::new(64).with_batch(Batch::Dynamic))
+        .unwrap();
+    let models = [BenchModel {
+        imgsz: 64,
+        onnx: onnx.bytes,
+    }];
+    let dir = tempfile::tempdir().unwrap();
+    let config = gazegate_synth::SynthConfig {
+        images: 2,
+        width: 96,
+        height: 64,
+        val_fraction: 0.0,
+        ..Default::default()
+    };
+    gazegate_synth::synthesize(&config, dir.path(), &|_| {}).unwrap();
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir.path().join("images/train"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    let bench = infer_bench(&models, &files, 2, 1).unwrap();
+    let names: Vec<&str> = bench.measurements.iter().map(|m| m.name.as_str()).collect();
+    for want in [
+        "infer/ort/64/batch1",
+        "infer/ort/64/batch8",
+        "infer/predict/64/infer",
+        "infer/predict/64/overhead",
+        "infer/postprocess-all-anchors/64",
+    ] {
+        assert!(names.contains(&want), "{want} missing from {names:?}");
+    }
+    let batch1 = &bench.measurements[0];
+    assert_eq!(batch1.spread.n, 2);
+    assert!(batch1.spread.median > 0.0 && batch1.spread.median.is_finite());
+    let err = infer_bench(&models, &[], 1, 1).unwrap_err().to_string();
+    assert!(err.contains("at least one image"), "{err}");
+}

@@ -32,6 +32,16 @@ impl Spread {
     }
 }
 
+/// The 1, 5 and 15 minute load averages (Linux `/proc/loadavg`; NaN elsewhere), recorded with
+/// each figure: the machine this runs on is often shared.
+pub fn load_averages() -> [f64; 3] {
+    let text = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    let mut fields = text
+        .split_whitespace()
+        .map(|v| v.parse().unwrap_or(f64::NAN));
+    std::array::from_fn(|_| fields.next().unwrap_or(f64::NAN))
+}
+
 /// One benchmark figure.
 #[derive(Debug, Clone, Serialize)]
 pub struct Measurement {

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use clap::{Args, ValueEnum};
 use gazegate_dataset::{AugmentConfig, Cache, DataConfig, Loader, LoaderConfig, Mosaic, Split};
-use gazegate_report::bench::{Machine, Measurement, Spread, percentile};
+use gazegate_report::bench::{Machine, Measurement, Spread, load_averages, percentile};
 use gazegate_server::loadgen::{self, Pacing, Sink, pace};
 use gazegate_synth::{SynthConfig, synthesize};
 use serde_json::json;
@@ -236,38 +236,15 @@ fn control(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
     Ok(out)
 }
 
-/// The 1, 5 and 15 minute load averages (Linux `/proc/loadavg`; NaN elsewhere), recorded with
-/// each figure: the machine this runs on is often shared.
-fn load_averages() -> [f64; 3] {
-    let text = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
-    let mut fields = text
-        .split_whitespace()
-        .map(|v| v.parse().unwrap_or(f64::NAN));
-    std::array::from_fn(|_| fields.next().unwrap_or(f64::NAN))
-}
-
-/// ONNX Runtime latency of our yolov9-t export (2 classes, fresh weights: latency does not depend
-/// on the values) at 320 and 640, batch 1 and 8, on 2 intra-op threads without spinning; then
-/// `predict` end to end per image on synthetic 640x480 JPEG frames, split into decode (read +
-/// JPEG decode), letterbox (straight into the NCHW input), inference and post-processing
-/// (confidence filter, NMS, un-letterbox), and the pre + post time as a share of the inference
-/// time; then the same images as `predict` runs them, decoding and letterboxing ahead on a
-/// second thread, with the wall time it adds to that pass's inference time. The two sizes
-/// alternate inside each repeat, so a noisy machine slows both alike.
+/// `gazegate bench infer` (`gazegate_infer::bench`): a yolov9-t export (2 classes, fresh
+/// weights) at 320 and 640 over 30 synthetic 640x480 JPEG frames, 2 intra-op threads.
 fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
     use burn::prelude::Device;
-    use gazegate_infer::{Detector, PostprocessConfig, SessionConfig, preprocess};
+    use gazegate_infer::bench::{BenchModel, infer_bench};
     use gazegate_models::YoloV9Config;
     use gazegate_models::export::{Batch, ExportConfig};
 
     super::predict::ensure_onnxruntime()?;
-    let threads = 2;
-    let session = SessionConfig {
-        intra_threads: threads,
-        ..Default::default()
-    };
-    let load_before = json!(load_averages());
-    let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
     let tmp = tempfile::tempdir()?;
     let config = SynthConfig {
         images: 30,
@@ -284,151 +261,24 @@ fn infer(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
         .map(|e| e.into_path())
         .collect();
     files.sort();
-    let first = preprocess::decode(&files[0])?;
-    let post = PostprocessConfig::default().with_conf(0.25);
-    let sizes = [320usize, 640];
-    let mut detectors = Vec::new();
-    for imgsz in sizes {
+    let mut models = Vec::new();
+    for imgsz in [320usize, 640] {
         let model = YoloV9Config::ultralytics_t(2).init(&Device::flex());
         let onnx = model.to_onnx(&ExportConfig::new(imgsz).with_batch(Batch::Dynamic))?;
-        let detector =
-            Detector::from_bytes(&onnx.bytes, std::path::Path::new("yolov9t.onnx"), session)?;
-        // warm-up: ORT plans its memory on the first run of each shape
-        for batch in [1usize, 8] {
-            detector.run_raw(&vec![0.5f32; batch * 3 * imgsz * imgsz], batch)?;
-        }
-        detector.detect(std::slice::from_ref(&first), &post)?;
-        detectors.push(detector);
+        models.push(BenchModel {
+            imgsz,
+            onnx: onnx.bytes,
+        });
     }
-    const STAGES: [&str; 9] = [
-        "decode",
-        "letterbox",
-        "infer",
-        "postprocess",
-        "total",
-        "overhead",
-        "pipelined",
-        "pipelined-infer",
-        "pipelined-overhead",
-    ];
-    // [size][batch 1, batch 8] ORT ms/image, and [size][stage] end-to-end values, per repeat
-    let mut ort = vec![[Vec::new(), Vec::new()]; sizes.len()];
-    let mut predict = vec![vec![Vec::new(); STAGES.len()]; sizes.len()];
-    for _ in 0..repeats {
-        for (k, (imgsz, detector)) in sizes.iter().zip(&detectors).enumerate() {
-            for (b, batch) in [1usize, 8].into_iter().enumerate() {
-                let input = vec![0.5f32; batch * 3 * imgsz * imgsz];
-                let t = Instant::now();
-                detector.run_raw(&input, batch)?;
-                ort[k][b].push(ms(t.elapsed()) / batch as f64);
-            }
-            // End to end, one image at a time, as `predict` runs them.
-            let (mut d, mut l, mut i, mut p) = (0.0, 0.0, 0.0, 0.0);
-            for f in &files {
-                let t = Instant::now();
-                let img = preprocess::decode(f)?;
-                d += ms(t.elapsed());
-                let (_, times) = detector.detect_timed(std::slice::from_ref(&img), &post)?;
-                l += ms(times.letterbox);
-                i += ms(times.infer);
-                p += ms(times.postprocess);
-            }
-            // As `predict` runs them: decoding and letterboxing ahead on a thread of their own.
-            // The overhead is the wall time beyond this pass's own inference time; that the
-            // reading thread does not slow the model shows as `pipelined-infer` against `infer`.
-            let t = Instant::now();
-            let mut pi = 0.0;
-            for d in gazegate_infer::prefetch::DecodeAhead::letterboxed(
-                files.clone(),
-                2,
-                detector.input_size(),
-            ) {
-                d.image?;
-                let (input, letterbox) = d
-                    .input
-                    .ok_or_else(|| anyhow::anyhow!("{}: not prepared", d.path.display()))?;
-                pi += ms(detector
-                    .detect_prepared_timed(&input, std::slice::from_ref(&letterbox), &post)?
-                    .1
-                    .infer);
-            }
-            let wall = ms(t.elapsed());
-            let n = files.len() as f64;
-            let values = [
-                d / n,
-                l / n,
-                i / n,
-                p / n,
-                (d + l + i + p) / n,
-                100.0 * (d + l + p) / i,
-                wall / n,
-                pi / n,
-                100.0 * (wall - pi) / pi,
-            ];
-            for (stage, v) in predict[k].iter_mut().zip(values) {
-                stage.push(v);
-            }
-        }
+    let bench = infer_bench(&models, &files, repeats, 2)?;
+    for m in &bench.measurements {
+        println!("{m}");
     }
-    let load_after = json!(load_averages());
-    let mut out = Vec::new();
-    for (k, imgsz) in sizes.into_iter().enumerate() {
-        for (b, batch) in [1usize, 8].into_iter().enumerate() {
-            let m = Measurement {
-                name: format!("infer/ort/{imgsz}/batch{batch}"),
-                unit: "ms/image".into(),
-                spread: Spread::of(&ort[k][b]),
-                params: params(
-                    json!({ "model": "yolov9t nc=2", "imgsz": imgsz, "batch": batch, "intra_threads": threads, "spinning": false, "optimization": "all", "provider": "cpu", "onnxruntime": gazegate_infer::runtime::ORT_VERSION, "load_average_before": load_before, "load_average_after": load_after }),
-                ),
-            };
-            report(m, &mut out);
-        }
-        for (stage, values) in STAGES.iter().zip(&predict[k]) {
-            let unit = if stage.ends_with("overhead") {
-                "% of infer"
-            } else {
-                "ms/image"
-            };
-            let m = Measurement {
-                name: format!("infer/predict/{imgsz}/{stage}"),
-                unit: unit.into(),
-                spread: Spread::of(values),
-                params: params(
-                    json!({ "model": "yolov9t nc=2", "imgsz": imgsz, "batch": 1, "intra_threads": threads, "images": files.len(), "source": "640x480 jpeg (synth)", "conf": 0.25, "overhead": "(decode + letterbox + postprocess) / infer", "pipelined_overhead": "(wall time, reading ahead on a second thread - that pass's infer time) / that infer time", "load_average_before": load_before, "load_average_after": load_after }),
-                ),
-            };
-            report(m, &mut out);
-        }
-        // Fresh weights pass almost nothing at conf 0.25; the worst case is every anchor a
-        // candidate (conf 0): NMS over all of them, max_det 300.
-        let detector = &detectors[k];
-        let (input, letterboxes) = detector.prepare(std::slice::from_ref(&first));
-        let (head, dims) = detector.run_raw(&input, 1)?;
-        let shape = gazegate_infer::HeadShape {
-            classes: dims[1] - 4,
-            anchors: dims[2],
-        };
-        let mut post_all =
-            gazegate_infer::Postprocessor::new(PostprocessConfig::default().with_conf(0.0))?;
-        let mut worst = Vec::new();
-        for _ in 0..repeats {
-            let t = Instant::now();
-            post_all.run(&head, shape, Some(&letterboxes[0]))?;
-            worst.push(ms(t.elapsed()));
-        }
-        let m = Measurement {
-            name: format!("infer/postprocess-all-anchors/{imgsz}"),
-            unit: "ms/image".into(),
-            spread: Spread::of(&worst),
-            params: params(
-                json!({ "imgsz": imgsz, "anchors": dims[2], "conf": 0.0, "iou": 0.7, "max_det": 300 }),
-            ),
-        };
-        report(m, &mut out);
-    }
-    println!("load average: {load_before} before, {load_after} after");
-    Ok(out)
+    println!(
+        "load average: {:?} before, {:?} after",
+        bench.load_before, bench.load_after
+    );
+    Ok(bench.measurements)
 }
 
 /// Training images/s of yolov9-t from scratch at batch 8, imgsz 320 and 640: full steps
