@@ -169,7 +169,7 @@ pub fn import_coco(json: &Path, images_dir: &Path, out: &Path, split: Split) -> 
         std::fs::copy(src, &dest).map_err(io(src))?;
         let labels = per_image.get(&img.id).map(Vec::as_slice).unwrap_or(&[]);
         let label_file = labels_out.join(Path::new(&flat).with_extension("txt"));
-        gazegate_report::write_atomic(&label_file, format_labels(labels)).map_err(report_err)?;
+        gazegate_report::write_atomic(&label_file, format_labels(labels)).map_err(Error::from)?;
     }
 
     let names: Vec<String> = categories.iter().map(|c| c.name.clone()).collect();
@@ -177,7 +177,7 @@ pub fn import_coco(json: &Path, images_dir: &Path, out: &Path, split: Split) -> 
     let data_yaml = out.join("data.yaml");
     crate::write_data_yaml(&data_yaml, out, &rel, &rel, &names)?;
     let map = serde_json::to_string_pretty(&categories).expect("mappings serialize");
-    gazegate_report::write_atomic(out.join("category_map.json"), map).map_err(report_err)?;
+    gazegate_report::write_atomic(out.join("category_map.json"), map).map_err(Error::from)?;
     Ok(CocoImport {
         data_yaml,
         images: coco.images.len(),
@@ -249,16 +249,6 @@ fn image_err(json: &Path, img: &CocoImage, message: String) -> Error {
     Error::Json {
         path: json.to_path_buf(),
         message: format!("image {} (`{}`): {message}", img.id, img.file_name),
-    }
-}
-
-pub(crate) fn report_err(e: gazegate_report::Error) -> Error {
-    match e {
-        gazegate_report::Error::Io { path, source } => Error::Io { path, source },
-        other => Error::Invalid {
-            name: "output",
-            message: other.to_string(),
-        },
     }
 }
 

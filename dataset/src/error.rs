@@ -80,8 +80,21 @@ pub enum Error {
 /// Shorthand for this crate's results.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
-/// Attach a path to an I/O error.
-pub(crate) fn io(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> Error {
+/// Attach a path to an I/O error (`.map_err(io(path))`).
+pub fn io(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> Error {
     let path = path.into();
     move |source| Error::Io { path, source }
+}
+
+/// A failed report-crate write: its I/O error keeps its path, anything else names the output.
+impl From<gazegate_report::Error> for Error {
+    fn from(e: gazegate_report::Error) -> Self {
+        match e {
+            gazegate_report::Error::Io { path, source } => Error::Io { path, source },
+            other => Error::Invalid {
+                name: "output",
+                message: other.to_string(),
+            },
+        }
+    }
 }

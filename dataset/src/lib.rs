@@ -45,7 +45,7 @@ pub use check::{
 pub use coco::{CategoryMapping, CocoImport, import_coco};
 pub use config::{DataConfig, MAX_CLASSES, Split};
 pub use draw::{class_colour, draw_box, grid};
-pub use error::{Error, Result};
+pub use error::{Error, Result, io as io_error};
 pub use imageio::{decode_rgb, load_rgb};
 pub use labels::{LineFault, ParsedLabels, format_labels, parse_labels};
 pub use layout::{IMAGE_EXTENSIONS, image_files, is_image_path, label_path};
@@ -103,5 +103,5 @@ pub fn write_data_yaml(
         path: dest.to_path_buf(),
         message: e.to_string(),
     })?;
-    gazegate_report::write_atomic(dest, text).map_err(coco::report_err)
+    gazegate_report::write_atomic(dest, text).map_err(Error::from)
 }

@@ -4,9 +4,8 @@
 use std::path::Path;
 
 use crate::boxes::Label;
-use crate::coco::report_err;
 use crate::draw::{draw_box, grid};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::loader::{Loader, Mosaic, Sample};
 
 /// Draw a sample's labels onto a copy of its image.
@@ -42,10 +41,10 @@ pub fn write_preview(
     let mut png = Vec::new();
     picture
         .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .map_err(|e| crate::Error::Image {
+        .map_err(|e| Error::Image {
             path: out.to_path_buf(),
             message: e.to_string(),
         })?;
-    gazegate_report::write_atomic(out, png).map_err(report_err)?;
+    gazegate_report::write_atomic(out, png).map_err(Error::from)?;
     Ok(count)
 }

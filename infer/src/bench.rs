@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use gazegate_report::bench::{Measurement, Spread, load_averages};
+use gazegate_report::bench::{Measurement, Spread, load_averages, params};
 use serde_json::json;
 
 use crate::{Detector, Error, PostprocessConfig, SessionConfig, preprocess};
@@ -28,10 +28,6 @@ pub struct InferBench {
     pub load_before: [f64; 3],
     /// `/proc/loadavg` after the last.
     pub load_after: [f64; 3],
-}
-
-fn params(pairs: serde_json::Value) -> serde_json::Map<String, serde_json::Value> {
-    pairs.as_object().cloned().unwrap_or_default()
 }
 
 /// ONNX Runtime latency of each model at batch 1 and 8, on 2 intra-op threads without spinning; then

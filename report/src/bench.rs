@@ -42,6 +42,11 @@ pub fn load_averages() -> [f64; 3] {
     std::array::from_fn(|_| fields.next().unwrap_or(f64::NAN))
 }
 
+/// A figure's settings from a `json!({..})` object (anything else gives none).
+pub fn params(pairs: serde_json::Value) -> serde_json::Map<String, serde_json::Value> {
+    pairs.as_object().cloned().unwrap_or_default()
+}
+
 /// One benchmark figure.
 #[derive(Debug, Clone, Serialize)]
 pub struct Measurement {

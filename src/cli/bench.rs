@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use clap::{Args, ValueEnum};
 use gazegate_dataset::{AugmentConfig, Cache, DataConfig, Loader, LoaderConfig, Mosaic, Split};
-use gazegate_report::bench::{Machine, Measurement, Spread, load_averages, percentile};
+use gazegate_report::bench::{Machine, Measurement, Spread, load_averages, params, percentile};
 use gazegate_server::loadgen::{self, Pacing, Sink, pace};
 use gazegate_synth::{SynthConfig, synthesize};
 use serde_json::json;
@@ -94,10 +94,6 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         println!("wrote {}", path.display());
     }
     Ok(ExitCode::SUCCESS)
-}
-
-fn params(pairs: serde_json::Value) -> serde_json::Map<String, serde_json::Value> {
-    pairs.as_object().cloned().unwrap_or_default()
 }
 
 fn report(m: Measurement, out: &mut Vec<Measurement>) {

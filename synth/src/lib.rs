@@ -37,25 +37,9 @@ pub use scene::{
     MIN_VISIBLE_FRACTION, MotionBlur, Rack, Rgb, Scene, Side, Surface, Tape, Worker,
 };
 
+pub(crate) use gazegate_dataset::io_error as io;
 pub use gazegate_dataset::{Error, Label, Result};
 use gazegate_recording::format::{GAZE_CSV, SYNTH_GAZE_HEADER};
-
-/// The dataset crate's I/O error for `path`.
-pub(crate) fn io(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> Error {
-    let path = path.into();
-    move |source| Error::Io { path, source }
-}
-
-/// A report-crate write error as the dataset crate's error.
-pub(crate) fn report_err(e: gazegate_report::Error) -> Error {
-    match e {
-        gazegate_report::Error::Io { path, source } => Error::Io { path, source },
-        other => Error::Invalid {
-            name: "output",
-            message: other.to_string(),
-        },
-    }
-}
 
 /// Class names of the data sets this module writes, in class-index order.
 pub const SYNTH_NAMES: [&str; 2] = ["box-grasped", "box-not-grasped"];
@@ -326,7 +310,7 @@ fn write_all(
 
 /// Small top-level files go through the project's atomic writer.
 fn write_report_file(path: &Path, bytes: &[u8]) -> Result<()> {
-    gazegate_report::write_atomic(path, bytes).map_err(report_err)
+    gazegate_report::write_atomic(path, bytes).map_err(Error::from)
 }
 
 /// Render, encode and write image `index` and its label file. These go straight into the staging
