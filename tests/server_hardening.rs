@@ -477,15 +477,25 @@ impl Detect for PanicsOnRed {
             imgsz: 64,
             input_size: (64, 64),
             names,
+            named: true,
             stride: 32,
             metadata: Default::default(),
         }
     }
 
+    fn head(
+        &mut self,
+        _: &[f32],
+        _: usize,
+    ) -> Result<(Vec<f32>, gazegate_infer::HeadShape), gazegate_infer::Error> {
+        unreachable!("the double answers whole frames (detect)")
+    }
+
     fn detect(
         &mut self,
         images: &[image::RgbImage],
-    ) -> gazegate_server::Result<Vec<Vec<Detection>>> {
+        _: &gazegate_server::PostprocessConfig,
+    ) -> Result<Vec<Vec<Detection>>, gazegate_infer::Error> {
         if images.iter().any(|im| im.get_pixel(0, 0).0 == [255, 0, 0]) {
             panic!("a marked frame");
         }

@@ -42,14 +42,14 @@ mod user;
 
 // Each module keeps its short crate path (`crate::fsm`, `crate::sim`, ...) inside the crate.
 use control::{admittance, biomech, controller, fsm, params, ramp, safety};
-use experiment::{metrics, sweep};
+use experiment::{metrics, study, sweep};
 use gate::client;
 use plant::{board, sim, udp};
 use rt::{bench, realtime, runner};
 use user::{calibrate, profile};
 
 pub use admittance::{Admittance, AdmittanceInput, AdmittanceOutput, Mode};
-pub use bench::{LoopBenchReport, LoopTiming, Spread, bench_control_loop};
+pub use bench::{LoopBenchReport, LoopTiming, Spread, bench_control_loop, control_figures};
 pub use biomech::{Biomechanics, G_M_PER_S2, GravityTorques};
 pub use board::{
     BoardConfig, BoardFaults, BoardHandle, BoardRefusals, HostLink, Refusal, seq_is_after,
@@ -84,5 +84,6 @@ pub use runner::{
 };
 pub use safety::{EStopHandle, Fault, SafePlant, SafetyState};
 pub use sim::{HumanParams, SimPlant, StoopTask, TaskEvents};
+pub use study::{Study, run_study};
 pub use sweep::{GateSweep, LossyGate, SweepPoint, SweepReport, sweep_gate};
 pub use udp::{UdpConfig, UdpExoskeleton, wire};

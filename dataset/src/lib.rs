@@ -56,6 +56,11 @@ pub use loader::{
 pub use preview::{annotate_sample, write_preview};
 pub use scan::{ImageRecord, Problem, ProblemKind, Severity, SplitScan, scan_split, verify_images};
 
+/// Class index of a carton held in one or two hands (`names[0]` of gazegate's datasets).
+pub const CLASS_GRASPED: usize = 0;
+/// Class index of every other carton (`names[1]`).
+pub const CLASS_NOT_GRASPED: usize = 1;
+
 /// Refuse to write into a folder that already holds something: a user's data is never
 /// overwritten. A missing folder is created.
 pub fn ensure_empty_dir(dir: &Path) -> Result<()> {

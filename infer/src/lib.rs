@@ -6,6 +6,8 @@
 //!   the Burn model, the trainer's validation).
 //! - `metrics`: matching, 101-point AP, P / R / F1, confusion matrix. Pure; the one metric code
 //!   used by `gazegate train` and `gazegate eval`.
+//! - [`detect`]: [`Detect`], the one detector trait (ONNX Runtime here, Burn in `train`, the
+//!   service's scheduler and `eval` / `predict` take it).
 //! - [`session`]: [`Detector`], an ONNX Runtime session (through `ort`, dynamic loading) for YOLO
 //!   detection models, ours and Ultralytics' (`output0` `[N, 4 + nc, A]`), with their metadata
 //!   ([`metadata`]); `Send + Sync` for the gate service.
@@ -19,6 +21,7 @@
 
 pub mod bench;
 pub mod coco;
+pub mod detect;
 mod error;
 pub mod metadata;
 pub mod metrics;
@@ -30,6 +33,7 @@ pub mod quantize;
 pub mod runtime;
 pub mod session;
 
+pub use detect::{Detect, ModelMeta};
 pub use error::Error;
 pub use gazegate_dataset::{Letterbox, XyxyPx};
 pub use metadata::ModelMetadata;

@@ -16,6 +16,7 @@ use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::value::{TensorRef, ValueType};
 
+use crate::detect::{Detect, ModelMeta};
 use crate::metadata::{ModelMetadata, parse_metadata};
 use crate::postprocess::{Detection, HeadShape, PostprocessConfig, Postprocessor};
 use crate::preprocess;
@@ -336,6 +337,62 @@ impl Detector {
     /// The NCHW input and letterboxes of decoded images, letterboxed to [`Detector::input_size`].
     pub fn prepare(&self, images: &[RgbImage]) -> (Vec<f32>, Vec<gazegate_dataset::Letterbox>) {
         preprocess::prepare_batch(images, self.input_size())
+    }
+
+    /// What the model says about itself, as the [`Detect`] trait reports it.
+    pub fn meta(&self) -> ModelMeta {
+        let info = &self.info;
+        ModelMeta {
+            name: info
+                .path
+                .file_stem()
+                .map_or_else(|| "model".into(), |s| s.to_string_lossy().into_owned()),
+            imgsz: self.imgsz(),
+            input_size: self.input_size(),
+            names: (0..info.classes).map(|c| info.class_name(c)).collect(),
+            named: !info.metadata.names.is_empty(),
+            stride: info.metadata.stride.unwrap_or(32) as u32,
+            metadata: info.metadata.raw.clone(),
+        }
+    }
+}
+
+impl Detect for Detector {
+    fn meta(&self) -> ModelMeta {
+        Detector::meta(self)
+    }
+
+    fn describe(&self) -> String {
+        let info = &self.info;
+        format!(
+            "ONNX {} ({} classes, input {}x{})",
+            info.path.display(),
+            info.classes,
+            info.imgsz[1],
+            info.imgsz[0]
+        )
+    }
+
+    fn head(&mut self, input: &[f32], n: usize) -> Result<(Vec<f32>, HeadShape), Error> {
+        let (values, dims) = self.run_raw(input, n)?;
+        Ok((values, HeadShape::from_dims(&dims)?.1))
+    }
+
+    fn detect_prepared(
+        &mut self,
+        input: &[f32],
+        letterboxes: &[gazegate_dataset::Letterbox],
+        post: &PostprocessConfig,
+    ) -> Result<Vec<Vec<Detection>>, Error> {
+        Detector::detect_prepared(self, input, letterboxes, post)
+    }
+
+    fn detect(
+        &mut self,
+        images: &[RgbImage],
+        post: &PostprocessConfig,
+    ) -> Result<Vec<Vec<Detection>>, Error> {
+        Detector::detect(self, images, post)
     }
 }
 

@@ -20,6 +20,7 @@
 mod error;
 pub mod format;
 mod inside;
+mod jpeg;
 pub mod pupil;
 pub mod record;
 pub mod synth;
@@ -31,6 +32,7 @@ pub mod video;
 use std::path::{Path, PathBuf};
 
 pub use error::{Error, Result};
+pub use jpeg::encode_jpeg;
 
 /// How a recording expresses gaze points.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -9,13 +9,13 @@ use image::RgbImage;
 
 use crate::config::ServerConfig;
 use crate::decode::CheckedImage;
-use crate::detect::{Detect, ModelMeta};
 use crate::error::{Error, Result};
 use crate::gate::{Detection, GateConfig, GazePoint, ResolvedGaze};
 use crate::metrics::{EdgeLabels, Metrics};
 use crate::scheduler::Scheduler;
 use crate::session::{FrameOutcome, Session, SessionSnapshot, Sessions, edge_label};
 use crate::sync::{GazeBatch, TimedGaze};
+use gazegate_infer::{Detect, ModelMeta};
 
 /// One frame as it arrives.
 #[derive(Debug, Clone)]
@@ -70,6 +70,7 @@ impl Core {
         let metrics = Arc::new(Metrics::new());
         let scheduler = Scheduler::start(
             instances,
+            config.detector.postprocess(),
             &config.scheduler,
             config.warmup_runs,
             Arc::clone(&metrics),

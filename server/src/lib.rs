@@ -6,13 +6,15 @@
 //! - [`gate`]: chi+/chi- hit tests (one class per frame: [`BothClasses`]), [`DwellWindow`]
 //!   sliding means, the hysteresis gate and its [`Edge`] events, per-session [`GateConfig`].
 //! - [`sync`]: the per-session [`GazeBuffer`] pairing frames with the nearest gaze sample.
-//! - [`Detect`]: the detector seam; [`OrtDetector`] is ONNX Runtime (`gazegate serve`).
+//! - [`Detect`]: the detector seam (the inference crate's one trait); [`onnx_instances`] opens
+//!   the ONNX Runtime copies `gazegate serve` runs.
 //! - [`Scheduler`]: the bounded inference queue with cross-session batching.
 //! - [`Core`]: the logic shared by [`http::router`] (axum: JSON, WebSocket, `/metrics`,
 //!   OpenAPI) and [`grpc::GrpcService`] (tonic, plus health and reflection).
 //! - [`Server`]: binding (loopback by default), warm-up, session expiry, graceful shutdown,
 //!   optional TLS.
-//! - [`loadgen`]: a client-side load generator over both transports (`gazegate bench serve`), and
+//! - [`loadgen`]: a client-side load generator over both transports, [`bench`]: `gazegate bench
+//!   serve`'s sweep of server layouts and loads, and
 //!   [`soak`]: the long run that checks memory, answers and leaks under overload.
 //!
 //! ```
@@ -25,11 +27,11 @@
 #![deny(missing_docs)]
 
 mod auth;
+pub mod bench;
 mod config;
 mod convert;
 mod core;
 mod decode;
-mod detect;
 mod error;
 pub mod gate;
 pub mod grpc;
@@ -51,16 +53,15 @@ pub use config::{DetectorSettings, ServerConfig};
 pub use convert::detections_to_json;
 pub use core::{Core, Detected, FrameInput, decode_image};
 pub use decode::CheckedImage;
-pub use detect::{Detect, ModelMeta};
 pub use error::{Error, Result};
 pub use gate::{
     BothClasses, Detection, DwellWindow, Edge, Gate, GateClasses, GateConfig, GateLevel, GateStep,
     GazePoint, GazeStatus, GazeUnits, Hits, ResolvedGaze, WindowsAtEdge, hit_test,
 };
-pub use gazegate_infer::{PostprocessConfig, SessionConfig};
+pub use gazegate_infer::{Detect, ModelMeta, PostprocessConfig, SessionConfig};
 pub use limits::{GrpcLimits, HttpLimits};
 pub use metrics::Metrics;
-pub use onnx::OrtDetector;
+pub use onnx::onnx_instances;
 pub use scheduler::{Scheduler, SchedulerConfig};
 pub use server::Server;
 pub use session::{FrameOutcome, SessionLimits, SessionSnapshot};

@@ -29,10 +29,10 @@ use serde::{Deserialize, Serialize};
 use tokio::sync::oneshot;
 
 use crate::decode::CheckedImage;
-use crate::detect::{Detect, ModelMeta};
 use crate::error::{Error, Result};
 use crate::gate::Detection;
 use crate::metrics::Metrics;
+use gazegate_infer::{Detect, ModelMeta, PostprocessConfig};
 
 /// Scheduler parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -124,6 +124,7 @@ impl Scheduler {
     /// paid ONNX Runtime's first-run costs before the service reports ready.
     pub fn start(
         instances: Vec<Box<dyn Detect>>,
+        post: PostprocessConfig,
         config: &SchedulerConfig,
         warmup_runs: usize,
         metrics: Arc<Metrics>,
@@ -151,6 +152,7 @@ impl Scheduler {
             warm.push(warm_rx);
             let worker = Worker {
                 detector,
+                post,
                 rx: rx.clone(),
                 idle: Arc::clone(&idle),
                 solo,
@@ -162,7 +164,7 @@ impl Scheduler {
             };
             let handle = std::thread::Builder::new()
                 .name(format!("gazegate-infer-{i}"))
-                .spawn(move || worker.run(warmup_runs, warmed))
+                .spawn(move || worker.work(warmup_runs, warmed))
                 .map_err(|source| Error::Io {
                     what: "starting an inference thread".into(),
                     source,
@@ -269,6 +271,8 @@ impl Drop for Scheduler {
 
 struct Worker {
     detector: Box<dyn Detect>,
+    /// The service's confidence, NMS and `max_det` settings.
+    post: PostprocessConfig,
     rx: Receiver<Job>,
     /// Instances waiting for a first frame.
     idle: Arc<AtomicUsize>,
@@ -312,16 +316,22 @@ fn contain<T>(what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
 }
 
 impl Worker {
-    fn run(mut self, warmup_runs: usize, warmed: oneshot::Sender<Result<()>>) {
+    /// One detector run with the service's post-processing.
+    fn run(&mut self, images: &[RgbImage]) -> Result<Vec<Vec<Detection>>> {
+        self.detector
+            .detect(images, &self.post)
+            .map_err(|e| Error::Detector(e.to_string()))
+    }
+
+    fn work(mut self, warmup_runs: usize, warmed: oneshot::Sender<Result<()>>) {
         let (w, h) = self.detector.meta().input_size;
         let grey = vec![RgbImage::from_pixel(
             w.max(32),
             h.max(32),
             image::Rgb([114, 114, 114]),
         )];
-        let warm = (0..warmup_runs).try_for_each(|_| {
-            contain("warm-up inference", || self.detector.detect(&grey)).map(drop)
-        });
+        let warm = (0..warmup_runs)
+            .try_for_each(|_| contain("warm-up inference", || self.run(&grey)).map(drop));
         let _ = warmed.send(warm);
         // Jobs contain their own panics; one anywhere else in the loop restarts it on the same
         // detector rather than losing the instance.
@@ -410,7 +420,7 @@ impl Worker {
         }
         self.metrics.batch_size.observe(images.len() as f64);
         let t0 = Instant::now();
-        let result = contain("inference", || self.detector.detect(&images));
+        let result = contain("inference", || self.run(&images));
         self.metrics
             .inference_seconds
             .observe(t0.elapsed().as_secs_f64());
@@ -418,9 +428,7 @@ impl Worker {
         if matches!(result, Err(Error::Panicked(_))) && images.len() > 1 {
             // Find the frame that panicked: alone, the others are answered as usual.
             for (image, reply) in images.into_iter().zip(replies) {
-                let alone = contain("inference", || {
-                    self.detector.detect(std::slice::from_ref(&image))
-                });
+                let alone = contain("inference", || self.run(std::slice::from_ref(&image)));
                 self.count_panic_of(&alone);
                 answer(vec![reply], &[image], alone);
             }
@@ -517,12 +525,26 @@ pub(crate) mod tests {
                 imgsz: 64,
                 input_size: (64, 64),
                 names: vec!["box-grasped".into(), "box-not-grasped".into()],
+                named: true,
                 stride: 32,
                 metadata: Default::default(),
             }
         }
 
-        fn detect(&mut self, images: &[RgbImage]) -> Result<Vec<Vec<Detection>>> {
+        fn head(
+            &mut self,
+            _: &[f32],
+            _: usize,
+        ) -> std::result::Result<(Vec<f32>, gazegate_infer::HeadShape), gazegate_infer::Error>
+        {
+            unreachable!("the double answers whole frames (detect)")
+        }
+
+        fn detect(
+            &mut self,
+            images: &[RgbImage],
+            _: &PostprocessConfig,
+        ) -> std::result::Result<Vec<Vec<Detection>>, gazegate_infer::Error> {
             self.batches.lock().unwrap().push(images.len());
             if images.iter().any(|im| im.get_pixel(0, 0)[0] == MARKED) {
                 panic!("marked frame");
@@ -554,6 +576,11 @@ pub(crate) mod tests {
         }
     }
 
+    /// The service's default post-processing.
+    pub(crate) fn post() -> PostprocessConfig {
+        crate::DetectorSettings::default().postprocess()
+    }
+
     /// The red value of a frame [`FakeDetector`] panics on.
     pub(crate) const MARKED: u8 = 255;
 
@@ -583,7 +610,14 @@ pub(crate) mod tests {
             max_wait_ms: 20.0,
         };
         let s = Arc::new(
-            Scheduler::start(vec![Box::new(det)], &cfg, 0, Arc::new(Metrics::new())).unwrap(),
+            Scheduler::start(
+                vec![Box::new(det)],
+                post(),
+                &cfg,
+                0,
+                Arc::new(Metrics::new()),
+            )
+            .unwrap(),
         );
         let rt = rt();
         let results = rt.block_on(async {
@@ -623,6 +657,7 @@ pub(crate) mod tests {
         };
         let s = Scheduler::start(
             vec![Box::new(det.clone()), Box::new(det.clone())],
+            post(),
             &cfg,
             2,
             Arc::new(Metrics::new()),
@@ -657,7 +692,7 @@ pub(crate) mod tests {
             "both instances ran at once: {:?}",
             batches.lock().unwrap()
         );
-        let none = Scheduler::start(vec![], &cfg, 0, Arc::new(Metrics::new()))
+        let none = Scheduler::start(vec![], post(), &cfg, 0, Arc::new(Metrics::new()))
             .unwrap_err()
             .to_string();
         assert!(none.contains("instances"), "{none}");
@@ -671,7 +706,14 @@ pub(crate) mod tests {
             max_batch: 1,
             max_wait_ms: 0.0,
         };
-        let s = Scheduler::start(vec![Box::new(det)], &cfg, 0, Arc::new(Metrics::new())).unwrap();
+        let s = Scheduler::start(
+            vec![Box::new(det)],
+            post(),
+            &cfg,
+            0,
+            Arc::new(Metrics::new()),
+        )
+        .unwrap();
         let mut held = vec![];
         let mut rejected = 0;
         for _ in 0..10 {
@@ -701,6 +743,7 @@ pub(crate) mod tests {
         let (det, _) = FakeDetector::new(Duration::from_millis(300));
         let s = Scheduler::start(
             vec![Box::new(det)],
+            post(),
             &SchedulerConfig::default(),
             0,
             Arc::new(Metrics::new()),
@@ -720,8 +763,9 @@ pub(crate) mod tests {
             max_wait_ms: 30.0,
         };
         let metrics = Arc::new(Metrics::new());
-        let s =
-            Arc::new(Scheduler::start(vec![Box::new(det)], &cfg, 0, Arc::clone(&metrics)).unwrap());
+        let s = Arc::new(
+            Scheduler::start(vec![Box::new(det)], post(), &cfg, 0, Arc::clone(&metrics)).unwrap(),
+        );
         let rt = rt();
         for round in 0..3 {
             let results = rt.block_on(async {

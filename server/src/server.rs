@@ -13,9 +13,9 @@ use tokio::task::JoinHandle;
 
 use crate::config::ServerConfig;
 use crate::core::Core;
-use crate::detect::Detect;
 use crate::error::{Error, Result};
 use crate::grpc::GrpcService;
+use gazegate_infer::Detect;
 
 /// A running server.
 #[derive(Debug)]
@@ -72,7 +72,7 @@ async fn report_health(
 impl Server {
     /// Bind both listeners and start serving; the model warms up in the background
     /// (`/readyz` and the gRPC health status turn ready when it is done). `instances` are the
-    /// model's copies (see [`OrtDetector::instances`](crate::OrtDetector::instances)).
+    /// model's copies (see [`onnx_instances`](crate::onnx_instances)).
     pub async fn start(config: ServerConfig, instances: Vec<Box<dyn Detect>>) -> Result<Self> {
         let http = bind(config.http, "HTTP").await?;
         let grpc = bind(config.grpc, "gRPC").await?;

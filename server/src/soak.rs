@@ -390,3 +390,82 @@ mod tests {
         assert!(m > 1.0 && m < 1e6, "{m}");
     }
 }
+
+/// `gazegate serve` (the binary `exe`) as a child process on loopback ports of its own, serving
+/// `model` with the `extra` flags: the child and its addresses, once it printed `ready`.
+pub fn spawn_serve(
+    exe: &std::path::Path,
+    model: &std::path::Path,
+    extra: &[&str],
+) -> std::io::Result<(std::process::Child, Target)> {
+    use std::io::BufRead;
+    let mut child = std::process::Command::new(exe)
+        .args([
+            "serve",
+            "--http",
+            "127.0.0.1:0",
+            "--grpc",
+            "127.0.0.1:0",
+            "--model",
+        ])
+        .arg(model)
+        .args(extra)
+        .stdout(std::process::Stdio::piped())
+        .spawn()?;
+    let stdout = child.stdout.take().expect("stdout is piped");
+    let mut addrs = None;
+    let mut lines = std::io::BufReader::new(stdout).lines();
+    for line in lines.by_ref() {
+        let line = line?;
+        let after = |scheme: &str| {
+            line.split_whitespace()
+                .find_map(|w| w.strip_prefix(scheme))
+                .and_then(|a| a.parse::<SocketAddr>().ok())
+        };
+        if let (Some(http), Some(grpc)) = (after("http://"), after("grpc://")) {
+            addrs = Some((http, grpc));
+        }
+        if line == "ready" {
+            break;
+        }
+    }
+    // Keep reading what it prints, so that it never writes into a closed pipe.
+    std::thread::spawn(move || lines.for_each(drop));
+    let Some((http, grpc)) = addrs else {
+        let _ = child.kill();
+        return Err(std::io::Error::other(
+            "gazegate serve exited before it was ready",
+        ));
+    };
+    let pid = child.id();
+    Ok((child, Target { http, grpc, pid }))
+}
+
+impl SoakReport {
+    /// The soak's two figures (answers/s and resident-memory growth), the whole report in their
+    /// parameters beside `settings` (what the caller ran: model size, queue, idle time).
+    pub fn measurements(
+        &self,
+        plan: &SoakPlan,
+        settings: serde_json::Value,
+    ) -> Vec<gazegate_report::bench::Measurement> {
+        use gazegate_report::bench::{Measurement, Spread, params};
+        let mut p = params(settings);
+        p.insert("sessions".into(), plan.sessions.into());
+        p.insert("connections_per_session".into(), plan.in_flight.into());
+        p.insert("growth_bound_mib".into(), GROWTH_BOUND_MIB.into());
+        p.insert("passed".into(), self.passed().into());
+        let report = serde_json::to_value(self).unwrap_or(serde_json::Value::Null);
+        p.insert("report".into(), report);
+        let one = |name: &str, unit: &str, v: f64| Measurement {
+            name: name.into(),
+            unit: unit.into(),
+            spread: Spread::of(&[v]),
+            params: p.clone(),
+        };
+        vec![
+            one("soak/answers_per_s", "answers/s", self.answers_per_s()),
+            one("soak/rss_growth", "MiB", self.memory.growth_mib()),
+        ]
+    }
+}

@@ -37,15 +37,25 @@ impl Detect for FindsNothing {
             imgsz: 64,
             input_size: (64, 64),
             names,
+            named: true,
             stride: 32,
             metadata: Default::default(),
         }
     }
 
+    fn head(
+        &mut self,
+        _: &[f32],
+        _: usize,
+    ) -> Result<(Vec<f32>, gazegate_infer::HeadShape), gazegate_infer::Error> {
+        unreachable!("the double answers whole frames (detect)")
+    }
+
     fn detect(
         &mut self,
         images: &[image::RgbImage],
-    ) -> gazegate_server::Result<Vec<Vec<Detection>>> {
+        _: &gazegate_server::PostprocessConfig,
+    ) -> Result<Vec<Vec<Detection>>, gazegate_infer::Error> {
         Ok(vec![vec![]; images.len()])
     }
 }

@@ -264,32 +264,52 @@ fn synth(args: SynthArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn record(args: RecordArgs) -> anyhow::Result<ExitCode> {
-    use gazegate_synth::recording::{RecordingConfig, record};
-    let events = gazegate_controller::StoopTask::default().events();
-    let mut config =
-        RecordingConfig::pick_and_place(events.grasp_s, events.release_s, events.end_s, args.eye_s);
+    let mut config = stoop_recording(args.eye_s);
     config.seed = args.seed;
     (config.width, config.height) = args.imgsz;
     config.fps = args.fps;
     config.gaze_hz = args.gaze_hz;
+    record_with(&config, &args.out)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// A pick-and-place recording on the simulator's stooping task's timeline (grasp, release and
+/// end at the task's times), eyeing the carton `eye_s` before the grasp and after the release.
+pub(crate) fn stoop_recording(eye_s: f64) -> gazegate_synth::recording::RecordingConfig {
+    let events = gazegate_controller::StoopTask::default().events();
+    gazegate_synth::recording::RecordingConfig::pick_and_place(
+        events.grasp_s,
+        events.release_s,
+        events.end_s,
+        eye_s,
+    )
+}
+
+/// Record `config` into `out` with a progress bar, and say what was written.
+pub(crate) fn record_with(
+    config: &gazegate_synth::recording::RecordingConfig,
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
     let total = (config.duration_s() * config.fps) as u64;
     let bar = indicatif::ProgressBar::new(total).with_style(
         indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {per_sec} {eta}")
             .expect("valid template"),
     );
-    let summary = record(&config, &args.out, &|done| bar.set_position(done as u64))?;
+    let summary =
+        gazegate_synth::recording::record(config, out, &|done| bar.set_position(done as u64))?;
     bar.finish_and_clear();
+    let events = gazegate_controller::StoopTask::default().events();
     println!(
         "wrote {} frames and {} gaze samples ({} lost) over {:.1} s to {}: grasp at {:.2} s, release at {:.2} s",
         summary.frames,
         summary.gaze_samples,
         summary.gaze_lost,
         config.duration_s(),
-        args.out.display(),
+        out.display(),
         events.grasp_s,
         events.release_s
     );
-    Ok(ExitCode::SUCCESS)
+    Ok(())
 }
 
 fn import(args: ImportCocoArgs) -> anyhow::Result<ExitCode> {

@@ -154,77 +154,29 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
         &format!("{what} ({} epochs at {} px)", plan.epochs, plan.imgsz),
     );
     let data_yaml = data_dir.join("data.yaml");
-    let seed = args.seed.to_string();
-    let (imgsz, epochs) = (plan.imgsz.to_string(), plan.epochs.to_string());
-    let project = args.out.to_string_lossy().into_owned();
-    let mut train_args = vec![
-        path(&data_yaml),
-        "--epochs",
-        &epochs,
-        "--imgsz",
-        &imgsz,
-        "--batch",
-        "8",
-        "--project",
-        &project,
-        "--name",
-        "train",
-        "--seed",
-        &seed,
-        "--close-mosaic",
-        "1",
-    ];
-    if let Some(w) = &start {
-        train_args.extend(["--weights", path(w)]);
-    }
-    invoke::<crate::cli::train::TrainArgs>("train", &train_args, crate::cli::train::run)?;
-    let best = train_dir.join("weights/best.safetensors");
+    let best = train_stage(&data_yaml, start.as_deref(), &plan, args.seed, &train_dir)?;
 
     stage(6, "evaluating on the held-out split (the paper's table)");
     let eval_dir = args.out.join("eval");
-    invoke::<crate::cli::eval::EvalArgs>(
-        "eval",
-        &[
-            "--weights",
-            path(&best),
-            "--data",
-            path(&data_yaml),
-            "--imgsz",
-            &imgsz,
-            "--out",
-            path(&eval_dir),
-        ],
-        crate::cli::eval::run,
-    )?;
+    eval_stage(&best, &data_yaml, plan.imgsz, &eval_dir)?;
 
     stage(7, "exporting the fused model to ONNX");
     let onnx = args.out.join("model.onnx");
-    invoke::<crate::cli::export::ExportArgs>(
-        "export",
-        &[
-            "--weights",
-            path(&best),
-            "--imgsz",
-            &imgsz,
-            "--dynamic",
-            "--names",
-            &gazegate_synth::SYNTH_NAMES.join(","),
-            "--out",
-            path(&onnx),
-        ],
-        crate::cli::export::run,
-    )?;
+    export_stage(&best, plan.imgsz, &onnx)?;
 
     stage(
         8,
         "recording a synthetic pick-and-place session (frames at 25 fps, gaze at 50 Hz)",
     );
     let recording = args.out.join("recording");
-    invoke::<crate::cli::dataset::RecordArgs>(
+    let seed = args.seed.to_string();
+    command(
         "dataset record",
         &["--out", path(&recording), "--seed", &seed],
-        |a| crate::cli::dataset::run(crate::cli::dataset::DatasetCommand::Record(a)),
-    )?;
+    );
+    let mut config = crate::cli::dataset::stoop_recording(0.8);
+    config.seed = args.seed;
+    crate::cli::dataset::record_with(&config, &recording)?;
 
     stage(
         9,
@@ -238,11 +190,20 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
         "simulating the stooping task: EC2 (posture only) vs EC3 with the scripted gate, swept over gate latency and dropout",
     );
     let sim_dir = args.out.join("sim");
-    invoke::<crate::cli::sim::SimArgs>(
-        "sim",
-        &["--out", path(&sim_dir), "--sweep"],
-        crate::cli::sim::run,
+    command("sim", &["--out", path(&sim_dir), "--sweep"]);
+    let study = gazegate_controller::run_study(
+        &gazegate_controller::SimSetup::default(),
+        &[
+            gazegate_controller::Condition::Ec2,
+            gazegate_controller::Condition::Ec3,
+        ],
+        Some(&gazegate_controller::GateSweep::default()),
+        &sim_dir,
     )?;
+    crate::cli::sim::print_metrics(&study.runs);
+    if let Some(sweep) = &study.sweep {
+        crate::cli::sim::print_sweep(sweep);
+    }
 
     stage(11, "writing the report");
     let index = report::write(&args.out, &eval_dir, &train_dir, &live_dir, &sim_dir)?;
@@ -267,8 +228,8 @@ fn live_stage(onnx: &Path, recording: &Path, dir: &Path) -> anyhow::Result<()> {
     );
     let live = live::run(onnx, recording, &setup)?;
     std::fs::create_dir_all(dir)?;
-    crate::cli::replay::timeline::write_csv(&live.timeline, &dir.join("timeline.csv"))?;
-    crate::cli::replay::timeline::write_png(
+    gazegate_replay::timeline::write_csv(&live.timeline, &dir.join("timeline.csv"))?;
+    gazegate_replay::timeline::write_png(
         &live.timeline,
         "the demo recording through the service",
         &dir.join("timeline.png"),
@@ -363,23 +324,121 @@ fn path(p: &Path) -> &str {
         .expect("demo paths are UTF-8 (they are built from --out)")
 }
 
-/// Run subcommand `name` with `argv`, exactly as `gazegate <name> <argv>` would, after printing
-/// that command line.
-fn invoke<A: clap::Args>(
-    name: &str,
-    argv: &[&str],
-    run: impl FnOnce(A) -> anyhow::Result<ExitCode>,
-) -> anyhow::Result<()> {
+/// Print the command line a user would type for a stage (the demo runs the same library calls).
+fn command(name: &str, argv: &[&str]) {
     println!("      $ gazegate {name} {}", argv.join(" "));
-    let command = A::augment_args(clap::Command::new("gazegate").no_binary_name(true));
-    let matches = command
-        .try_get_matches_from(argv)
-        .with_context(|| format!("the demo's `{name}` arguments"))?;
-    let args = A::from_arg_matches(&matches)?;
-    let code = run(args)?;
-    if code != ExitCode::SUCCESS {
-        bail!("`gazegate {name}` failed");
+}
+
+/// Stage 5: `gazegate train` from `start` (none: from scratch) into `dir`; returns the best
+/// checkpoint.
+fn train_stage(
+    data_yaml: &Path,
+    start: Option<&Path>,
+    plan: &Plan,
+    seed: u64,
+    dir: &Path,
+) -> anyhow::Result<PathBuf> {
+    use gazegate_train::{Start, TrainConfig, Trainer};
+    let (imgsz, epochs, seed_text) = (
+        plan.imgsz.to_string(),
+        plan.epochs.to_string(),
+        seed.to_string(),
+    );
+    let project = dir.parent().unwrap_or(Path::new("."));
+    let mut argv = vec![
+        path(data_yaml),
+        "--epochs",
+        &epochs,
+        "--imgsz",
+        &imgsz,
+        "--batch",
+        "8",
+        "--project",
+        path(project),
+        "--name",
+        "train",
+        "--seed",
+        &seed_text,
+        "--close-mosaic",
+        "1",
+    ];
+    if let Some(w) = start {
+        argv.extend(["--weights", path(w)]);
     }
+    command("train", &argv);
+    let mut config = TrainConfig::new(data_yaml);
+    config.start = start.map_or(Start::Scratch(gazegate_models::Variant::T), |w| {
+        Start::Weights(w.to_path_buf())
+    });
+    (config.epochs, config.imgsz, config.batch) = (plan.epochs, plan.imgsz, 8);
+    (config.seed, config.close_mosaic) = (seed, 1);
+    config.check()?;
+    let mut console = crate::cli::train::Console::new(30.0);
+    let device = gazegate_models::default_device();
+    let mut trainer = Trainer::new(config, dir.to_path_buf(), device, &mut console)?;
+    crate::cli::train::run_trainer(&mut trainer, &mut console)?;
+    Ok(dir.join("weights/best.safetensors"))
+}
+
+/// Stage 6: `gazegate eval` of `best` on the validation split, into `dir`.
+fn eval_stage(best: &Path, data_yaml: &Path, imgsz: u32, dir: &Path) -> anyhow::Result<()> {
+    use gazegate_train::eval::{EvalOptions, evaluate};
+    let imgsz_text = imgsz.to_string();
+    command(
+        "eval",
+        &[
+            "--weights",
+            path(best),
+            "--data",
+            path(data_yaml),
+            "--imgsz",
+            &imgsz_text,
+            "--out",
+            path(dir),
+        ],
+    );
+    let mut detector = gazegate_train::BurnDetector::load(best, Some(imgsz), &[])?;
+    let options = EvalOptions::validation(Split::Val, imgsz);
+    let evaluation = evaluate(&mut detector, best, data_yaml, &options, &mut |_, _| {})?;
+    let plots = evaluation.write(dir)?;
+    print!("{}", crate::cli::eval::table(&evaluation.report));
+    println!(
+        "wrote metrics.json and {} plots to {}",
+        plots.len(),
+        dir.display()
+    );
+    Ok(())
+}
+
+/// Stage 7: `gazegate export` of `best` at `imgsz` (dynamic batch, the dataset's names) to `onnx`.
+fn export_stage(best: &Path, imgsz: u32, onnx: &Path) -> anyhow::Result<()> {
+    use gazegate_models::export::{Batch, ExportConfig};
+    let names = gazegate_synth::SYNTH_NAMES.map(String::from);
+    let (imgsz_text, names_text) = (imgsz.to_string(), names.join(","));
+    command(
+        "export",
+        &[
+            "--weights",
+            path(best),
+            "--imgsz",
+            &imgsz_text,
+            "--dynamic",
+            "--names",
+            &names_text,
+            "--out",
+            path(onnx),
+        ],
+    );
+    let checkpoint = gazegate_models::read_checkpoint(best)?;
+    let device = gazegate_models::default_device();
+    let (model, _) = gazegate_models::YoloV9::from_checkpoint(&checkpoint, None, &device)?;
+    let config = ExportConfig::new(imgsz as usize)
+        .with_batch(Batch::Dynamic)
+        .with_names(names.to_vec());
+    let what = gazegate_models::describe(model.config());
+    let exported = model.to_onnx(&config)?;
+    exported.save(onnx)?;
+    crate::cli::export::print_summary(&what, onnx, exported.bytes.len(), &exported);
     Ok(())
 }
 

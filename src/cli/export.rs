@@ -131,26 +131,35 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
         }
         _ => onnx.save(&out)?,
     }
+    print_summary(&what, &out, size, &onnx);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// What was exported, in one line, and its class names.
+pub(crate) fn print_summary(
+    what: &str,
+    out: &std::path::Path,
+    size: usize,
+    onnx: &gazegate_models::export::OnnxModel,
+) {
     let [n, rows, anchors] = onnx.output_shape;
     let batch = if n == 0 {
         "batch".to_string()
     } else {
         n.to_string()
     };
+    let [h, w] = onnx.metadata.imgsz;
     println!(
-        "{what} -> {} ({:.1} MiB, {} nodes, opset {}): images [{batch}, 3, {}, {}] -> output0 [{batch}, {rows}, {anchors}]",
+        "{what} -> {} ({:.1} MiB, {} nodes, opset {}): images [{batch}, 3, {h}, {w}] -> output0 [{batch}, {rows}, {anchors}]",
         out.display(),
         size as f64 / (1024.0 * 1024.0),
         onnx.nodes,
         gazegate_models::export::OPSET,
-        imgsz[0],
-        imgsz[1]
     );
     println!(
         "names: {}",
         gazegate_models::export::python_names(&onnx.metadata.names)
     );
-    Ok(ExitCode::SUCCESS)
 }
 
 /// Up to `n` decoded images spread evenly over the train split of `data` (the validation split

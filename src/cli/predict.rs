@@ -6,11 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
-use burn::prelude::*;
-use gazegate_infer::{
-    Detection, Detector, HeadShape, Letterbox, PostprocessConfig, Postprocessor, SessionConfig,
-};
-use gazegate_models::{YoloV9, default_device, read_checkpoint};
+use gazegate_infer::{Detect, Detection, Detector, PostprocessConfig, SessionConfig};
+use gazegate_train::BurnDetector;
 use image::RgbImage;
 use serde_json::json;
 
@@ -53,94 +50,13 @@ pub struct PredictArgs {
     pub save: Option<PathBuf>,
 }
 
-/// The two ways to run the detector (one of them per run, so the size difference is moot).
-#[allow(clippy::large_enum_variant)]
-enum Engine {
-    Onnx(Detector),
-    Burn {
-        model: YoloV9,
-        device: Device,
-        imgsz: u32,
-        names: Vec<String>,
-    },
-}
-
-impl Engine {
-    fn class_name(&self, class: usize) -> String {
-        match self {
-            Engine::Onnx(d) => d.info().class_name(class),
-            Engine::Burn { names, .. } => names
-                .get(class)
-                .cloned()
-                .unwrap_or_else(|| format!("class{class}")),
-        }
-    }
-
-    /// The class names the model carries (or was given).
-    fn names(&self) -> &[String] {
-        match self {
-            Engine::Onnx(d) => &d.info().metadata.names,
-            Engine::Burn { names, .. } => names,
-        }
-    }
-
-    /// The `(w, h)` input the images are letterboxed to.
-    fn input_size(&self) -> (u32, u32) {
-        match self {
-            Engine::Onnx(d) => d.input_size(),
-            Engine::Burn { imgsz, .. } => (*imgsz, *imgsz),
-        }
-    }
-
-    /// Detections for `letterboxes.len()` images prepared at [`Engine::input_size`] (NCHW `input`).
-    fn detect_prepared(
-        &self,
-        input: Vec<f32>,
-        letterboxes: &[Letterbox],
-        post: &PostprocessConfig,
-    ) -> anyhow::Result<Vec<Vec<Detection>>> {
-        match self {
-            Engine::Onnx(d) => Ok(d.detect_prepared(&input, letterboxes, post)?),
-            Engine::Burn {
-                model,
-                device,
-                imgsz,
-                ..
-            } => {
-                let s = *imgsz as usize;
-                let x = Tensor::<4>::from_data(
-                    TensorData::new(input, [letterboxes.len(), 3, s, s]),
-                    device,
-                );
-                let y = model.forward(x);
-                let [n, rows, anchors] = y.dims();
-                let head = y
-                    .into_data()
-                    .convert::<f32>()
-                    .try_to_vec::<f32>()
-                    .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-                let mut post = Postprocessor::new(*post)?;
-                Ok(post.run_batch(
-                    &head,
-                    n,
-                    HeadShape {
-                        classes: rows - 4,
-                        anchors,
-                    },
-                    Some(letterboxes),
-                )?)
-            }
-        }
-    }
-}
-
 /// Run `gazegate predict`.
 pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
     let files = expand_sources(&args.sources)?;
     if files.is_empty() {
         bail!("no images found in {}", args.sources.join(" "));
     }
-    let engine = match (&args.model, &args.weights) {
+    let mut engine: Box<dyn Detect> = match (&args.model, &args.weights) {
         (Some(model), _) => {
             ensure_onnxruntime()?;
             let config = SessionConfig {
@@ -157,41 +73,13 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
                     detector.info().imgsz
                 );
             }
-            Engine::Onnx(detector)
+            Box::new(detector)
         }
-        (None, Some(weights)) => {
-            let device = default_device();
-            let ckpt = read_checkpoint(weights)?;
-            let (model, _) = YoloV9::from_checkpoint(&ckpt, None, &device)?;
-            // A trained checkpoint knows its size and names; the flags override them.
-            let imgsz = args
-                .imgsz
-                .or(ckpt.meta.as_ref().map(|m| m.imgsz))
-                .unwrap_or(640);
-            if imgsz == 0 || !imgsz.is_multiple_of(32) {
-                bail!("--imgsz {imgsz}: must be a positive multiple of 32");
-            }
-            if !args.names.is_empty() && args.names.len() != model.nc() {
-                bail!(
-                    "{} names given for a model with {} classes",
-                    args.names.len(),
-                    model.nc()
-                );
-            }
-            let names = if args.names.is_empty() {
-                ckpt.meta.map(|m| m.names).unwrap_or_default()
-            } else {
-                args.names.clone()
-            };
-            Engine::Burn {
-                model: model.fuse(),
-                device,
-                imgsz,
-                names,
-            }
-        }
+        // A trained checkpoint knows its size and names; the flags override them.
+        (None, Some(weights)) => Box::new(BurnDetector::load(weights, args.imgsz, &args.names)?),
         (None, None) => bail!("give --model M.onnx or --weights W"),
     };
+    let meta = engine.meta();
     let post = PostprocessConfig {
         max_det: args.max_det,
         ..PostprocessConfig::default()
@@ -209,7 +97,7 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
     let batch = args.batch.max(1);
     let total = files.len();
     let mut decoded =
-        gazegate_infer::prefetch::DecodeAhead::letterboxed(files, 2 * batch, engine.input_size());
+        gazegate_infer::prefetch::DecodeAhead::letterboxed(files, 2 * batch, meta.input_size);
     loop {
         let (mut images, mut paths, mut input, mut letterboxes) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -238,17 +126,17 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
         if images.is_empty() {
             continue;
         }
-        let detections = engine.detect_prepared(input, &letterboxes, &post)?;
+        let detections = engine.detect_prepared(&input, &letterboxes, &post)?;
         for ((path, img), dets) in paths.iter().zip(&images).zip(&detections) {
             let line = json!({
                 "file": path.display().to_string(),
                 "width": img.width(),
                 "height": img.height(),
-                "detections": gazegate_server::detections_to_json(dets, engine.names()),
+                "detections": gazegate_server::detections_to_json(dets, &meta.names),
             });
             writeln!(out, "{line}")?;
             if let Some(dir) = &args.save {
-                save_annotated(dir, path, img, dets, &engine)?;
+                save_annotated(dir, path, img, dets, &meta.names)?;
             }
         }
     }
@@ -300,7 +188,7 @@ fn save_annotated(
     path: &Path,
     img: &RgbImage,
     dets: &[Detection],
-    engine: &Engine,
+    names: &[String],
 ) -> anyhow::Result<()> {
     let mut canvas = img.clone();
     for d in dets {
@@ -308,7 +196,7 @@ fn save_annotated(
             &mut canvas,
             d.bbox,
             d.class,
-            &format!("{} {:.2}", engine.class_name(d.class), d.score),
+            &format!("{} {:.2}", names[d.class], d.score),
         );
     }
     let name = path

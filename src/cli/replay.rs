@@ -5,17 +5,11 @@
 //!
 //! The recording folder is only read: every output must lie outside it.
 
-pub mod annotate;
-pub mod stream;
-pub mod timeline;
-
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{Context, bail};
 use gazegate_api::v1;
-
-pub use stream::{StreamOptions, stream};
+use gazegate_replay::{StreamOptions, annotate, check_outside, stream, timeline};
 
 /// Arguments of `gazegate replay`.
 #[derive(Debug, clap::Args)]
@@ -65,42 +59,6 @@ pub struct ReplayArgs {
     pub sync_tolerance_ms: Option<f64>,
 }
 
-/// Refuse an output inside the recording folder (the recording is the user's source data).
-fn outside(recording: &Path, out: &Path, what: &str) -> anyhow::Result<()> {
-    let rec = recording
-        .canonicalize()
-        .with_context(|| format!("{}: cannot read", recording.display()))?;
-    let absolute = if out.is_absolute() {
-        out.to_path_buf()
-    } else {
-        std::env::current_dir()?.join(out)
-    };
-    // The nearest existing ancestor, resolved, then the rest of the path as given.
-    let mut existing = absolute.as_path();
-    let mut rest = Vec::new();
-    while !existing.exists() {
-        match (existing.parent(), existing.file_name()) {
-            (Some(p), Some(name)) => {
-                rest.push(name.to_owned());
-                existing = p;
-            }
-            _ => break,
-        }
-    }
-    let mut resolved = existing
-        .canonicalize()
-        .unwrap_or_else(|_| existing.to_path_buf());
-    resolved.extend(rest.iter().rev());
-    if resolved.starts_with(&rec) {
-        bail!(
-            "{what} {} lies inside the recording folder {}; recordings are never written into, choose another place",
-            out.display(),
-            recording.display()
-        );
-    }
-    Ok(())
-}
-
 /// Run the replay.
 pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(
@@ -116,19 +74,16 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         .plot
         .clone()
         .unwrap_or_else(|| args.out.with_extension("png"));
-    outside(&args.recording, &args.out, "--out")?;
-    outside(&args.recording, &plot, "--plot")?;
+    check_outside(&args.recording, &args.out, "--out")?;
+    check_outside(&args.recording, &plot, "--plot")?;
     for (flag, path) in [("--annotate", &args.annotate), ("--video", &args.video)] {
         if let Some(p) = path {
-            outside(&args.recording, p, flag)?;
+            check_outside(&args.recording, p, flag)?;
         }
     }
     #[cfg(not(feature = "video"))]
     if let Some(v) = &args.video {
-        bail!(
-            "{}: writing an annotated video needs a gazegate built with `--features video`",
-            v.display()
-        );
+        return Err(gazegate_replay::Error::NoVideo { path: v.clone() }.into());
     }
 
     let params = v1::GateParams {

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use gazegate_server::{OrtDetector, Server, ServerConfig, TlsFiles, Token};
+use gazegate_server::{Server, ServerConfig, TlsFiles, Token, onnx_instances};
 
 /// Arguments of `gazegate serve`.
 #[derive(Debug, clap::Args)]
@@ -157,7 +157,7 @@ fn shutdown_signal() -> impl std::future::Future<Output = ()> {
 /// Run the service until Ctrl-C / SIGTERM, then drain.
 pub fn run(args: ServeArgs) -> anyhow::Result<ExitCode> {
     let config = args.config()?;
-    let instances = OrtDetector::instances(&args.model, &config.detector)
+    let instances = onnx_instances(&args.model, &config.detector)
         .with_context(|| format!("loading {}", args.model.display()))?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()

@@ -3,10 +3,9 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::Context;
 use gazegate_controller::{
     Condition, ControllerParams, GateSweep, METRIC_COLUMNS, SimMetrics, SimRun, SimSetup,
-    SweepReport, UserProfile, metric_row, simulate, sweep_gate, write_outputs,
+    SweepReport, UserProfile, metric_row, run_study,
 };
 use gazegate_report::table::{TableStyle, render_table};
 
@@ -72,37 +71,13 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
         ConditionArg::Ec3 => &[Condition::Ec3],
         ConditionArg::Both => &[Condition::Ec2, Condition::Ec3],
     };
-    let runs: Vec<SimRun> = conditions
-        .iter()
-        .map(|&c| simulate(&setup, c))
-        .collect::<Result<_, _>>()?;
-    let mut written = write_outputs(&args.out, &runs)?;
-    let metrics: serde_json::Map<String, serde_json::Value> = runs
-        .iter()
-        .map(|r| {
-            (
-                r.condition.name().to_string(),
-                serde_json::to_value(r.metrics).expect("metrics serialize"),
-            )
-        })
-        .collect();
-    let metrics_path = args.out.join("metrics.json");
-    gazegate_report::write_atomic(
-        &metrics_path,
-        serde_json::to_string_pretty(&metrics)? + "\n",
-    )
-    .with_context(|| "writing metrics")?;
-    written.push(metrics_path);
-
-    print_metrics(&runs);
-    if args.sweep {
-        let report = sweep_gate(&setup, &GateSweep::default())?;
-        let path = args.out.join("sweep.json");
-        gazegate_report::write_atomic(&path, serde_json::to_string_pretty(&report)? + "\n")
-            .with_context(|| "writing the sweep")?;
-        written.push(path);
-        print_sweep(&report);
+    let sweep = args.sweep.then(GateSweep::default);
+    let study = run_study(&setup, conditions, sweep.as_ref(), &args.out)?;
+    print_metrics(&study.runs);
+    if let Some(report) = &study.sweep {
+        print_sweep(report);
     }
+    let written = study.written;
     for path in written {
         println!("wrote {}", path.display());
     }
@@ -115,7 +90,7 @@ fn lag(m: &SimMetrics) -> String {
 }
 
 /// One line per condition: timing first (late, early, too long), then what the user felt.
-fn print_metrics(runs: &[SimRun]) {
+pub(crate) fn print_metrics(runs: &[SimRun]) {
     let rows: Vec<Vec<String>> = runs
         .iter()
         .map(|r| metric_row(&r.condition.name().to_uppercase(), &r.metrics))
@@ -125,7 +100,7 @@ fn print_metrics(runs: &[SimRun]) {
 }
 
 /// The sweep's table, and where EC3 stops beating EC2 at each dropout.
-fn print_sweep(report: &SweepReport) {
+pub(crate) fn print_sweep(report: &SweepReport) {
     println!(
         "gate sweep: EC3 with the scripted gate at each latency and decision dropout (EC2: lag {} s, lift user peak {:.1} N m)",
         lag(&report.ec2),

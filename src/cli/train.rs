@@ -13,7 +13,7 @@ use gazegate_models::Variant;
 use gazegate_train::optim::OptimizerChoice;
 use gazegate_train::schedule::Decay;
 use gazegate_train::{
-    BatchProgress, EpochRow, Outcome, Progress, Start, TrainConfig, Trainer, next_run_dir,
+    BatchProgress, EpochRow, Outcome, Progress, Start, Summary, TrainConfig, Trainer, next_run_dir,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -203,7 +203,7 @@ fn config(args: &TrainArgs, data: PathBuf) -> TrainConfig {
 /// Renders training progress: an indicatif bar on a terminal; otherwise plain lines, one per
 /// epoch plus one every `every` within it (as Ultralytics does off a terminal), so a log holds
 /// a few lines per epoch rather than one per batch.
-struct Console {
+pub(crate) struct Console {
     bar: Option<ProgressBar>,
     tty: bool,
     every: std::time::Duration,
@@ -211,6 +211,16 @@ struct Console {
 }
 
 impl Console {
+    /// A console that writes a plain line every `log_every_s` off a terminal.
+    pub(crate) fn new(log_every_s: f64) -> Self {
+        Self {
+            bar: None,
+            tty: std::io::stderr().is_terminal() && std::io::stdout().is_terminal(),
+            every: std::time::Duration::from_secs_f64(log_every_s),
+            last_line: std::time::Instant::now(),
+        }
+    }
+
     fn line(&self, text: &str) {
         match &self.bar {
             Some(bar) => bar.println(text),
@@ -315,12 +325,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         "--log-every-s {}: give seconds in [0, 86400]",
         args.log_every_s
     );
-    let mut console = Console {
-        bar: None,
-        tty: std::io::stderr().is_terminal() && std::io::stdout().is_terminal(),
-        every: std::time::Duration::from_secs_f64(args.log_every_s),
-        last_line: std::time::Instant::now(),
-    };
+    let mut console = Console::new(args.log_every_s);
     let mut trainer = match &args.resume {
         Some(dir) => Trainer::resume(dir.clone(), dev, &mut console)?,
         None => {
@@ -337,14 +342,27 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
             trainer
         }
     };
-    // Ctrl-C: finish the current step, save, exit cleanly. A second Ctrl-C exits at once.
+    let summary = run_trainer(&mut trainer, &mut console)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    }
+    Ok(if summary.outcome == Outcome::Interrupted {
+        ExitCode::from(130)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+/// Train to the end (Ctrl-C: finish the current step, save, exit cleanly; a second Ctrl-C exits
+/// at once) and say how it ended.
+pub(crate) fn run_trainer(trainer: &mut Trainer, console: &mut Console) -> anyhow::Result<Summary> {
     let _ = ctrlc::set_handler(|| {
         if STOP.swap(true, Ordering::SeqCst) {
             std::process::exit(130);
         }
         eprintln!("\nstopping after this step (Ctrl-C again to quit without saving)");
     });
-    let summary = trainer.run(&STOP, &mut console)?;
+    let summary = trainer.run(&STOP, console)?;
     if let Some(bar) = console.bar.take() {
         bar.finish_and_clear();
     }
@@ -363,12 +381,5 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     if let Some((fitness, epoch)) = summary.best {
         println!("best fitness {fitness:.4} at epoch {epoch}: {dir}/weights/best.safetensors");
     }
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
-    }
-    Ok(if summary.outcome == Outcome::Interrupted {
-        ExitCode::from(130)
-    } else {
-        ExitCode::SUCCESS
-    })
+    Ok(summary)
 }

@@ -13,6 +13,7 @@
 //! the number of threads.
 #![deny(missing_docs)]
 
+pub mod bench;
 mod camera;
 mod geom;
 mod hands;
@@ -39,6 +40,7 @@ pub use scene::{
 
 pub(crate) use gazegate_dataset::io_error as io;
 pub use gazegate_dataset::{Error, Label, Result};
+use gazegate_recording::encode_jpeg;
 use gazegate_recording::format::{GAZE_CSV, SYNTH_GAZE_HEADER};
 
 /// Class names of the data sets this module writes, in class-index order.
@@ -352,25 +354,6 @@ fn write_one(config: &SynthConfig, staging: &Path, index: usize, split: &str) ->
         gaze_on_box: gaze_box.is_some(),
         background: labels.is_empty(),
     })
-}
-
-/// JPEG with 4:2:0 chroma subsampling, as camera JPEGs are, at `quality`.
-pub fn encode_jpeg(img: &image::RgbImage, quality: u8) -> std::result::Result<Vec<u8>, String> {
-    let (w, h) = (u16::try_from(img.width()), u16::try_from(img.height()));
-    let (Ok(w), Ok(h)) = (w, h) else {
-        return Err(format!(
-            "{}x{} is larger than JPEG allows (65535)",
-            img.width(),
-            img.height()
-        ));
-    };
-    let mut out = Vec::with_capacity(img.as_raw().len() / 8);
-    let mut encoder = jpeg_encoder::Encoder::new(&mut out, quality);
-    encoder.set_sampling_factor(jpeg_encoder::SamplingFactor::R_4_2_0);
-    encoder
-        .encode(img.as_raw(), w, h, jpeg_encoder::ColorType::Rgb)
-        .map_err(|e| e.to_string())?;
-    Ok(out)
 }
 
 #[cfg(test)]

@@ -13,10 +13,7 @@ use gazegate_dataset::{Label, XyxyPx};
 /// An sRGB colour.
 pub type Rgb = [u8; 3];
 
-/// Class index of a carton held in one or two hands (`names[0]`).
-pub const CLASS_GRASPED: usize = 0;
-/// Class index of every other carton (`names[1]`).
-pub const CLASS_NOT_GRASPED: usize = 1;
+pub use gazegate_dataset::{CLASS_GRASPED, CLASS_NOT_GRASPED};
 
 /// A labelled box must keep at least this fraction of its outline's area inside the frame.
 pub const MIN_VISIBLE_FRACTION: f32 = 0.4;

@@ -20,8 +20,8 @@ use gazegate_models::YoloV9Config;
 use gazegate_models::export::{Batch, ExportConfig};
 use gazegate_server::gate::{XyxyPx, contains};
 use gazegate_server::{
-    Detection, Gate, GateConfig, GateLevel, GazePoint, OrtDetector, ResolvedGaze, Server,
-    ServerConfig,
+    Detection, Gate, GateConfig, GateLevel, GazePoint, ResolvedGaze, Server, ServerConfig,
+    onnx_instances,
 };
 use tonic::transport::Channel;
 
@@ -80,7 +80,7 @@ pub fn runtime() -> tokio::runtime::Runtime {
 
 /// The real server on [`model`], started and warmed.
 pub fn start(rt: &tokio::runtime::Runtime, config: ServerConfig) -> Server {
-    let instances = OrtDetector::instances(model(), &config.detector).unwrap();
+    let instances = onnx_instances(model(), &config.detector).unwrap();
     rt.block_on(async {
         let mut s = Server::start(config, instances).await.unwrap();
         s.ready().await.unwrap();

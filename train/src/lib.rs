@@ -7,12 +7,17 @@
 //! - [`trainer`]: the loop — per-epoch validation on the EMA weights, results files, atomic
 //!   `last`/`best` checkpoints with the full training state, exact resume, early stopping.
 //!
+//! - [`BurnDetector`]: the Burn model behind the one detector trait (`gazegate_infer::Detect`),
+//!   for `eval --weights` and `predict --weights`; [`eval`]: Ultralytics' `val` over a split.
+//!
 //! Libraries never print: progress goes through [`trainer::Progress`].
 #![deny(missing_docs)]
 
 pub mod bench;
+mod detector;
 pub mod ema;
 mod error;
+pub mod eval;
 mod init;
 pub mod loss;
 pub mod optim;
@@ -22,6 +27,7 @@ pub mod state;
 pub mod trainer;
 pub mod val;
 
+pub use detector::BurnDetector;
 pub use error::{Error, Result};
 pub use results::EpochRow;
 pub use trainer::{

@@ -4,6 +4,7 @@
 //! vision) as PNG plus the ticks as CSV.
 
 pub(crate) mod metrics;
+pub(crate) mod study;
 pub(crate) mod sweep;
 
 use std::io::Write;

@@ -131,3 +131,56 @@ fn time_loop(ticks: usize, spin: Duration) -> Result<LoopTiming> {
         overruns,
     })
 }
+
+/// `gazegate bench control`'s figures from `runs` (one report per repeat, each of `ticks`
+/// ticks): tick time and period jitter percentiles and the overrun share, as a plain process
+/// and with the real-time switches, spread over the repeats.
+pub fn control_figures(runs: &[LoopBenchReport]) -> Vec<gazegate_report::bench::Measurement> {
+    use gazegate_report::bench::{Measurement, Spread, load_averages, params};
+    use serde_json::json;
+    type Pick = fn(&LoopTiming) -> f64;
+    let Some(first) = runs.first() else {
+        return Vec::new();
+    };
+    let periods = first.ticks.saturating_sub(1).max(1) as f64;
+    let figures: [(&str, &str, Pick); 4] = [
+        ("tick/p50", "us", |t| t.tick_time.p50_us),
+        ("tick/p99", "us", |t| t.tick_time.p99_us),
+        ("jitter/p50", "us", |t| t.period_jitter.p50_us),
+        ("jitter/p99", "us", |t| t.period_jitter.p99_us),
+    ];
+    let load = load_averages();
+    let mut out = Vec::new();
+    for mode in ["plain", "realtime"] {
+        let timing = |r: &LoopBenchReport| if mode == "plain" { r.plain } else { r.realtime };
+        let (realtime, granted) = if mode == "plain" {
+            (json!(RealTime::default()), json!(null))
+        } else {
+            (json!(first.realtime_config), json!(first.realtime_granted))
+        };
+        let p = params(json!({
+            "rate_hz": first.rate_hz, "ticks": first.ticks, "plant": "simulator + safety wrapper",
+            "overrun": "period > 1.5 x nominal", "load_avg": load,
+            "realtime": realtime, "granted": granted,
+        }));
+        let figure = |name: &str, unit: &str, values: Vec<f64>| Measurement {
+            name: format!("control/{mode}/{name}"),
+            unit: unit.into(),
+            spread: Spread::of(&values),
+            params: p.clone(),
+        };
+        for (name, unit, pick) in figures {
+            out.push(figure(
+                name,
+                unit,
+                runs.iter().map(|r| pick(&timing(r))).collect(),
+            ));
+        }
+        let overruns = runs
+            .iter()
+            .map(|r| 100.0 * timing(r).overruns as f64 / periods)
+            .collect();
+        out.push(figure("overruns", "% of periods", overruns));
+    }
+    out
+}

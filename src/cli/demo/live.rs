@@ -1,6 +1,6 @@
 //! The demo's live stage (SPEC section 8): the gate service started in-process on loopback with
 //! the exported model, the synthetic recording streamed through its gRPC API at its own frame
-//! and gaze rates (the glasses' side, `replay::stream`), and the controller's client subscribed
+//! and gaze rates (the glasses' side, `gazegate_replay::stream`), and the controller's client subscribed
 //! to the same session's decisions, driving EC3 on the simulated exoskeleton on the wall clock.
 //!
 //! The recording and the control loop share one clock whose zero is the recording's time 0, so
@@ -17,7 +17,7 @@ use gazegate_controller::{
     simulate_with,
 };
 
-use crate::cli::replay::stream::{StreamOptions, Timeline, stream_async};
+use gazegate_replay::{StreamOptions, Timeline, stream_async};
 
 /// What the live stage produced.
 pub struct Live {
@@ -45,7 +45,7 @@ pub fn run(model: &Path, recording: &Path, setup: &SimSetup) -> anyhow::Result<L
         grpc: "127.0.0.1:0".parse()?,
         ..Default::default()
     };
-    let instances = gazegate_server::OrtDetector::instances(model, &config.detector)
+    let instances = gazegate_server::onnx_instances(model, &config.detector)
         .with_context(|| format!("loading {}", model.display()))?;
     let mut server = rt.block_on(gazegate_server::Server::start(config, instances))?;
     let grpc = server.grpc_addr();

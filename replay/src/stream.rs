@@ -10,11 +10,12 @@
 
 use std::time::Duration;
 
-use anyhow::Context;
 use gazegate_api::v1::{self, gaze_gate_client::GazeGateClient, stream_frames_request::Item};
 use gazegate_recording::{FrameSource, GazeUnits, Layout, Recording};
 use tokio::sync::mpsc;
 use tokio::time::Instant;
+
+use crate::error::{Error, Result};
 
 /// How to stream.
 #[derive(Debug, Clone, Default)]
@@ -87,15 +88,12 @@ impl Timeline {
 
 /// Stream `recording` to the service at `server` (a gRPC URL) and collect its decisions; builds
 /// its own runtime, so call it from outside one (else use [`stream_async`]).
-pub fn stream(
-    recording: &Recording,
-    server: &str,
-    options: &StreamOptions,
-) -> anyhow::Result<Timeline> {
+pub fn stream(recording: &Recording, server: &str, options: &StreamOptions) -> Result<Timeline> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
-        .build()?;
+        .build()
+        .map_err(|e| Error::Stream(format!("starting the replay's runtime: {e}")))?;
     rt.block_on(stream_async(recording, server, options))
 }
 
@@ -118,13 +116,16 @@ pub async fn stream_async(
     recording: &Recording,
     server: &str,
     options: &StreamOptions,
-) -> anyhow::Result<Timeline> {
+) -> Result<Timeline> {
     // Fail on an unopenable video (or a build without video) before a session exists; the
     // reader thread opens it again (FFmpeg's scaler may not move between threads).
     drop(recording.frames()?);
     let mut client = GazeGateClient::connect(server.to_string())
         .await
-        .with_context(|| format!("connecting to {server}"))?;
+        .map_err(|source| Error::Connect {
+            url: server.to_string(),
+            source,
+        })?;
     let own_session = options.session.is_none();
     let session = match &options.session {
         Some(session) => session.clone(),
@@ -132,7 +133,8 @@ pub async fn stream_async(
             .create_session(v1::CreateSessionRequest {
                 params: Some(options.params),
             })
-            .await?
+            .await
+            .map_err(|s| Error::rpc("creating a session", &s))?
             .into_inner(),
     };
     let params = session.params.unwrap_or_default();
@@ -140,7 +142,7 @@ pub async fn stream_async(
     let lead_s = params.sync_tolerance_ms.unwrap_or(20.0).max(0.0) / 1000.0 + 0.002;
 
     // Frames are read (and decoded and JPEG-encoded, for video) on their own thread, a few ahead.
-    let (frame_tx, mut frame_rx) = mpsc::channel::<anyhow::Result<Outgoing>>(4);
+    let (frame_tx, mut frame_rx) = mpsc::channel::<Result<Outgoing>>(4);
     let producer = {
         let recording = recording.clone();
         std::thread::spawn(move || produce(&recording, &frame_tx))
@@ -150,7 +152,8 @@ pub async fn stream_async(
     tx.send(v1::StreamFramesRequest {
         item: Some(Item::SessionId(session.session_id.clone())),
     })
-    .await?;
+    .await
+    .map_err(|_| closed())?;
     let gaze = recording.gaze.clone();
     let units = match recording.units {
         GazeUnits::Normalized => v1::GazeUnits::Normalized,
@@ -207,7 +210,7 @@ pub async fn stream_async(
                     .await
                     .is_err()
                 {
-                    return anyhow::Ok(sent);
+                    return Ok(sent);
                 }
             }
             if !fast {
@@ -227,12 +230,13 @@ pub async fn stream_async(
             }
             sent.frames += 1;
         }
-        anyhow::Ok(sent)
+        Ok::<_, Error>(sent)
     });
 
     let mut out = client
         .stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx))
-        .await?
+        .await
+        .map_err(|s| Error::rpc("opening the frame stream", &s))?
         .into_inner();
     let mut rows = Vec::with_capacity(recording.frame_count().unwrap_or(0));
     let received = loop {
@@ -243,16 +247,20 @@ pub async fn stream_async(
             }),
             Ok(None) => break Ok(()),
             Err(e) => {
-                break Err(anyhow::Error::new(e)
-                    .context(format!("the service refused frame {}", rows.len())));
+                break Err(Error::rpc(
+                    format!("the service refused frame {}", rows.len()),
+                    &e,
+                ));
             }
         }
     };
     // A reading error (bad frame, broken video) is the root cause of an early end: report it first.
-    let sent = sender.await?;
+    let sent = sender
+        .await
+        .map_err(|e| Error::Stream(format!("the frame sender failed: {e}")))?;
     let produced = producer
         .join()
-        .map_err(|_| anyhow::anyhow!("the frame reader panicked"))?;
+        .map_err(|_| Error::Stream("the frame reader panicked".into()))?;
     if own_session {
         let _ = client
             .delete_session(v1::DeleteSessionRequest {
@@ -263,17 +271,16 @@ pub async fn stream_async(
     produced?;
     let sent = sent?;
     received?;
-    anyhow::ensure!(
-        sent.frames > 0,
-        "{}: no frames were replayed",
-        recording.dir.display()
-    );
-    anyhow::ensure!(
-        rows.len() == sent.frames,
-        "{} decisions for {} frames sent",
-        rows.len(),
-        sent.frames
-    );
+    if sent.frames == 0 {
+        let dir = recording.dir.display();
+        return Err(Error::Stream(format!("{dir}: no frames were replayed")));
+    }
+    if rows.len() != sent.frames {
+        let (got, sent) = (rows.len(), sent.frames);
+        return Err(Error::Stream(format!(
+            "{got} decisions for {sent} frames sent"
+        )));
+    }
     Ok(Timeline {
         layout: recording.layout,
         params,
@@ -282,20 +289,24 @@ pub async fn stream_async(
     })
 }
 
+/// The request stream's receiver is gone (the call ended).
+fn closed() -> Error {
+    Error::Stream("the service closed the frame stream".into())
+}
+
 /// Read frames into `tx`: image files as they are, video frames decoded and JPEG-encoded.
-fn produce(
-    recording: &Recording,
-    tx: &mpsc::Sender<anyhow::Result<Outgoing>>,
-) -> anyhow::Result<()> {
-    let send = |item: anyhow::Result<Outgoing>| {
+fn produce(recording: &Recording, tx: &mpsc::Sender<Result<Outgoing>>) -> Result<()> {
+    let send = |item: Result<Outgoing>| {
         let failed = item.is_err();
         tx.blocking_send(item).is_ok() && !failed
     };
     match &recording.frames {
         FrameSource::Images(list) => {
             for (t_s, path) in list {
-                let image =
-                    std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()));
+                let image = std::fs::read(path).map_err(|source| Error::Io {
+                    path: path.clone(),
+                    source,
+                });
                 if !send(image.map(|image| Outgoing { t_s: *t_s, image })) {
                     break;
                 }
@@ -303,9 +314,14 @@ fn produce(
         }
         FrameSource::Video { .. } => {
             for frame in recording.frames()? {
-                let item = frame.map_err(anyhow::Error::new).and_then(|f| {
-                    let image = gazegate_synth::encode_jpeg(&f.image, 90)
-                        .map_err(|m| anyhow::anyhow!("frame {}: {m}", f.index))?;
+                let item = frame.map_err(Error::from).and_then(|f| {
+                    let image =
+                        gazegate_recording::encode_jpeg(&f.image, 90).map_err(|message| {
+                            Error::Frame {
+                                index: f.index,
+                                message,
+                            }
+                        })?;
                     Ok(Outgoing { t_s: f.t_s, image })
                 });
                 if !send(item) {

@@ -14,7 +14,8 @@ use imageproc::drawing::{
 };
 use imageproc::rect::Rect;
 
-use super::stream::Timeline;
+use crate::error::{Error, Result};
+use crate::stream::Timeline;
 
 /// Where the annotated frames go.
 #[derive(Debug, Clone, Default)]
@@ -26,20 +27,15 @@ pub struct Outputs<'a> {
 }
 
 /// Decode the recording once more and write the annotated frames; returns how many.
-pub fn annotate(
-    recording: &Recording,
-    timeline: &Timeline,
-    out: &Outputs<'_>,
-) -> anyhow::Result<usize> {
+pub fn annotate(recording: &Recording, timeline: &Timeline, out: &Outputs<'_>) -> Result<usize> {
     if let Some(dir) = out.frames_dir {
         gazegate_dataset::ensure_empty_dir(dir)?;
     }
     #[cfg(not(feature = "video"))]
     if let Some(v) = out.video {
-        anyhow::bail!(
-            "{}: writing an annotated video needs a gazegate built with `--features video`",
-            v.display()
-        );
+        return Err(Error::NoVideo {
+            path: v.to_path_buf(),
+        });
     }
     #[cfg(feature = "video")]
     let mut writer: Option<gazegate_recording::video::VideoWriter> = None;
@@ -50,8 +46,11 @@ pub fn annotate(
         let mut img = frame.image;
         draw(&mut img, &row.decision, min_confidence);
         if let Some(dir) = out.frames_dir {
-            let jpeg = gazegate_synth::encode_jpeg(&img, 90)
-                .map_err(|m| anyhow::anyhow!("frame {}: {m}", frame.index))?;
+            let jpeg =
+                gazegate_recording::encode_jpeg(&img, 90).map_err(|message| Error::Frame {
+                    index: frame.index,
+                    message,
+                })?;
             gazegate_report::write_atomic(dir.join(format!("frame_{:06}.jpg", frame.index)), jpeg)?;
         }
         #[cfg(feature = "video")]
@@ -117,9 +116,9 @@ fn draw(img: &mut RgbImage, d: &v1::FrameDecision, min_confidence: f32) {
     let h = img.height() as f32;
     if let (Some(x), Some(y)) = (d.gaze_x_px, d.gaze_y_px) {
         let colour = if d.chi_plus {
-            gazegate_dataset::class_colour(gazegate_synth::CLASS_GRASPED)
+            gazegate_dataset::class_colour(gazegate_dataset::CLASS_GRASPED)
         } else if d.chi_minus {
-            gazegate_dataset::class_colour(gazegate_synth::CLASS_NOT_GRASPED)
+            gazegate_dataset::class_colour(gazegate_dataset::CLASS_NOT_GRASPED)
         } else {
             Rgb([255, 255, 255])
         };

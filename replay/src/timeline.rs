@@ -7,7 +7,8 @@ use gazegate_api::v1;
 use gazegate_report::chart::{Axes, DrawResult, TAB10, legend, legend_line, markers, panel};
 use gazegate_report::plotters::prelude::*;
 
-use super::stream::Timeline;
+use crate::error::{Error, Result};
+use crate::stream::{Timeline, TimelineRow};
 
 /// The CSV header (kept from the first replay version; tools read it by name).
 pub const COLUMNS: [&str; 13] = [
@@ -47,10 +48,11 @@ pub fn edge_name(e: v1::Edge) -> &'static str {
 }
 
 /// Write the timeline CSV atomically.
-pub fn write_csv(timeline: &Timeline, dest: &Path) -> anyhow::Result<()> {
+pub fn write_csv(timeline: &Timeline, dest: &Path) -> Result<()> {
+    let failed = |message: String| Error::Stream(format!("writing {}: {message}", dest.display()));
     let file = gazegate_report::AtomicFile::create(dest)?;
     let mut w = csv::Writer::from_writer(std::io::BufWriter::new(file));
-    w.write_record(COLUMNS)?;
+    w.write_record(COLUMNS).map_err(|e| failed(e.to_string()))?;
     for row in &timeline.rows {
         let d = &row.decision;
         let opt = |v: Option<f64>| v.map(|v| format!("{v:.2}")).unwrap_or_default();
@@ -68,22 +70,21 @@ pub fn write_csv(timeline: &Timeline, dest: &Path) -> anyhow::Result<()> {
             u8::from(d.gate() == v1::GateLevel::On).to_string(),
             edge_name(d.edge()).to_string(),
             format!("{:.2}", d.latency_ms),
-        ])?;
+        ])
+        .map_err(|e| failed(e.to_string()))?;
     }
-    let buffered = w
-        .into_inner()
-        .map_err(|e| anyhow::anyhow!("writing {}: {}", dest.display(), e.error()))?;
+    let buffered = w.into_inner().map_err(|e| failed(e.error().to_string()))?;
     buffered
         .into_inner()
-        .map_err(|e| anyhow::anyhow!("writing {}: {}", dest.display(), e.error()))?
+        .map_err(|e| failed(e.error().to_string()))?
         .commit()?;
     Ok(())
 }
 
 /// Draw the timeline figure (1200 x 900 PNG, written atomically).
-pub fn write_png(timeline: &Timeline, title: &str, dest: &Path) -> anyhow::Result<()> {
+pub fn write_png(timeline: &Timeline, title: &str, dest: &Path) -> Result<()> {
     let rows = &timeline.rows;
-    let t = |r: &super::stream::TimelineRow| r.decision.timestamp_s;
+    let t = |r: &TimelineRow| r.decision.timestamp_s;
     let t0 = rows.first().map_or(0.0, t);
     let t1 = rows.last().map_or(1.0, t).max(t0 + 1e-3);
     let x = t0..t1;
