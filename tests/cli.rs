@@ -14,6 +14,7 @@ mod server_hardening;
 mod support;
 mod train;
 mod util;
+mod workflow;
 
 use std::path::Path;
 

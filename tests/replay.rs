@@ -188,7 +188,7 @@ fn replay_pairs_a_dataset_record_folder_at_its_own_frame_and_gaze_rates() {
 }
 
 #[cfg(feature = "video")]
-mod video {
+pub(crate) mod video {
     use std::io::Write;
 
     use gazegate_recording::video::{VideoCodec, VideoReader, VideoWriter};
@@ -196,7 +196,7 @@ mod video {
 
     use super::*;
 
-    const FRAMES: usize = 64;
+    pub(crate) const FRAMES: usize = 64;
     const W: u32 = 160;
     const H: u32 = 120;
 
@@ -225,7 +225,7 @@ mod video {
     /// half-frame, so frame i's nearest sample is j = 2i, 5 ms *after* it. Samples 20, 22, 24,
     /// 26 (frames 10-13) are Tobii's empty `data` (missing); samples 39-47 are absent (frames
     /// 20-23 have no sample within 20 ms).
-    fn tobii_folder(dir: &Path) {
+    pub(crate) fn tobii_folder(dir: &Path) {
         std::fs::create_dir_all(dir.join("meta")).unwrap();
         let g3 = serde_json::json!({
             "uuid": "2f6a3c55-9f7e-4c1e-8a57-2c1d5e1f0a11",

@@ -3,7 +3,8 @@
 
 use crate::config::{DataConfig, Split};
 use crate::error::Result;
-use crate::scan::{Problem, Severity, SplitScan, scan_split, verify_images};
+use crate::scan::{Problem, ProblemKind, Severity, SplitScan, scan_split, verify_images};
+use crate::split::recordings_on_both_sides;
 
 /// Counts for one split.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -104,10 +105,19 @@ pub enum ImageCheck {
 pub fn check_dataset(config: &DataConfig, images: ImageCheck) -> Result<CheckReport> {
     let mut splits = Vec::new();
     let mut problems = Vec::new();
+    let mut sides: [Vec<std::path::PathBuf>; 2] = Default::default();
     for split in Split::ALL {
         let Some(scan) = scan_split(config, split)? else {
             continue;
         };
+        let side = match split {
+            Split::Train => Some(0),
+            Split::Val => Some(1),
+            _ => None,
+        };
+        if let Some(side) = side {
+            sides[side].extend(scan.records.iter().map(|r| r.image.clone()));
+        }
         let image_problems = match images {
             ImageCheck::Decode => verify_images(&scan.records),
             ImageCheck::Skip => Vec::new(),
@@ -115,6 +125,18 @@ pub fn check_dataset(config: &DataConfig, images: ImageCheck) -> Result<CheckRep
         splits.push(summarize(&scan, &image_problems, config.nc()));
         problems.extend(scan.problems);
         problems.extend(image_problems);
+    }
+    for (recording, train, val) in recordings_on_both_sides(&sides[0], &sides[1]) {
+        problems.push(Problem {
+            path: config.yaml.clone(),
+            line: None,
+            severity: Severity::Warning,
+            kind: ProblemKind::RecordingOnBothSides {
+                recording,
+                train,
+                val,
+            },
+        });
     }
     problems.sort_by(|a, b| (&a.path, a.line).cmp(&(&b.path, b.line)));
     problems.dedup();

@@ -67,6 +67,16 @@ pub enum Error {
         /// Which data set or split.
         what: String,
     },
+    /// A label line that cannot be carried over (merge).
+    #[error("{}:{line}: {message}", path.display())]
+    Label {
+        /// The label file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
     /// A setting is out of its range.
     #[error("invalid {name}: {message}")]
     Invalid {

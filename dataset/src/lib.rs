@@ -4,7 +4,8 @@
 //!   and label paths exactly as Ultralytics does ([`image_files`], [`label_path`]).
 //! - [`check_dataset`] lists every problem with `file:line: reason` and counts images and boxes per
 //!   class and split (`check` decodes every image, `stats` does not).
-//! - [`import_coco`] converts a COCO instances JSON into the YOLO layout.
+//! - [`import_coco`] converts a COCO instances JSON into the YOLO layout; [`split_dataset`] splits
+//!   by recording, [`merge_datasets`] merges datasets with class-name mapping.
 //! - the synthetic scene generator lives in its own crate, `gazegate-synth`.
 //! - [`Loader`] letterboxes, augments (HSV, flip, affine, mosaic) and batches images on worker
 //!   threads, identically for identical seeds whatever the thread count.
@@ -32,8 +33,10 @@ mod imageio;
 mod labels;
 mod layout;
 mod loader;
+mod merge;
 mod preview;
 mod scan;
+mod split;
 
 use std::path::Path;
 
@@ -53,8 +56,13 @@ pub use loader::{
     AugmentConfig, Batch, Cache, EpochBatches, Letterbox, Loader, LoaderConfig, Mosaic, PAD_VALUE,
     Sample, Skipped, fit_size, letterbox_image, letterbox_planar, planar_into,
 };
+pub use merge::{MergeConfig, MergeOutcome, merge_datasets};
 pub use preview::{annotate_sample, write_preview};
 pub use scan::{ImageRecord, Problem, ProblemKind, Severity, SplitScan, scan_split, verify_images};
+pub use split::{
+    FRAME_TIME_SEPARATOR, SPLIT_YAML, SplitBy, SplitConfig, SplitOutcome, recording_of,
+    recordings_on_both_sides, split_dataset,
+};
 
 /// Class index of a carton held in one or two hands (`names[0]` of gazegate's datasets).
 pub const CLASS_GRASPED: usize = 0;

@@ -45,6 +45,16 @@ pub enum ProblemKind {
     },
     /// A label file with no image beside it.
     LabelWithoutImage,
+    /// Frames of one recording in both train and val (they are near-duplicates: the validation
+    /// scores would flatter the model; `dataset split --by recording` keeps them apart).
+    RecordingOnBothSides {
+        /// The recording's name (from the frame names).
+        recording: String,
+        /// Its frames in train.
+        train: usize,
+        /// Its frames in val.
+        val: usize,
+    },
 }
 
 /// One problem, located.
@@ -78,6 +88,14 @@ impl std::fmt::Display for Problem {
             }
             ProblemKind::Label { fault } => write!(f, ": {level}: {fault}"),
             ProblemKind::LabelWithoutImage => write!(f, ": {level}: label file without an image"),
+            ProblemKind::RecordingOnBothSides {
+                recording,
+                train,
+                val,
+            } => write!(
+                f,
+                ": {level}: recording {recording} has {train} frames in train and {val} in val; neighbouring frames are near-duplicates, so split with `gazegate dataset split --by recording`"
+            ),
         }
     }
 }

@@ -24,6 +24,9 @@ struct Annotation {
     bbox: [f64; 4],
     area: f64,
     iscrowd: u8,
+    /// The confidence of a predicted annotation (pre-labels); none for ground truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    score: Option<f64>,
 }
 
 /// One detection of a COCO results file.
@@ -108,6 +111,7 @@ impl CocoExport {
                 bbox,
                 area: bbox[2] * bbox[3],
                 iscrowd: 0,
+                score: None,
             });
         }
         for d in detections {
@@ -116,6 +120,26 @@ impl CocoExport {
                 category_id: d.class as u64 + 1,
                 bbox: xywh(&d.bbox),
                 score: f64::from(d.score),
+            });
+        }
+    }
+
+    /// Add one image with `detections` as its annotations (with their scores): pre-labels for
+    /// CVAT or Label Studio, which import COCO instances files.
+    pub fn add_predicted(&mut self, file_name: &str, size: (u32, u32), detections: &[Detection]) {
+        self.add(file_name, size, &[], &[]);
+        let image_id = self.images.len() as u64;
+        for d in detections {
+            let bbox = xywh(&d.bbox);
+            let id = self.annotations.len() as u64 + 1;
+            self.annotations.push(Annotation {
+                id,
+                image_id,
+                category_id: d.class as u64 + 1,
+                bbox,
+                area: bbox[2] * bbox[3],
+                iscrowd: 0,
+                score: Some(f64::from(d.score)),
             });
         }
     }

@@ -82,6 +82,23 @@ pub enum Error {
         /// What is wrong.
         message: String,
     },
+    /// An output would be written inside the recording folder.
+    #[error(
+        "{what} {} lies inside the recording folder {}; recordings are never written into, choose another place",
+        out.display(),
+        recording.display()
+    )]
+    InsideRecording {
+        /// The flag that named it.
+        what: String,
+        /// The output.
+        out: PathBuf,
+        /// The recording folder.
+        recording: PathBuf,
+    },
+    /// An output could not be written.
+    #[error(transparent)]
+    Report(#[from] gazegate_report::Error),
     /// An image could not be decoded or encoded.
     #[error("{}: {message}", path.display())]
     Image {

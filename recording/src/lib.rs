@@ -14,13 +14,17 @@
 //! Gaze is read whole (a sample is a few bytes; an hour at 100 Hz is 360 000 of them); frames are
 //! decoded one at a time by [`Recording::frames`], so an hour of 1080p video is never in memory.
 //! Video needs the `video` feature (FFmpeg); without it a video recording is refused with
-//! [`Error::VideoSupport`]. Nothing here writes into a recording.
+//! [`Error::VideoSupport`]. Nothing here writes into a recording: [`extract`] samples its frames
+//! into a new dataset folder for labelling, and [`check_outside`] refuses an output inside it.
 #![deny(missing_docs)]
 
 mod error;
+pub mod extract;
 pub mod format;
 mod inside;
 mod jpeg;
+mod outside;
+pub mod pairing;
 pub mod pupil;
 pub mod record;
 pub mod synth;
@@ -33,6 +37,7 @@ use std::path::{Path, PathBuf};
 
 pub use error::{Error, Result};
 pub use jpeg::encode_jpeg;
+pub use outside::check_outside;
 
 /// How a recording expresses gaze points.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

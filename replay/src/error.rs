@@ -54,20 +54,6 @@ pub enum Error {
     /// The stream ended other than as it should.
     #[error("{0}")]
     Stream(String),
-    /// An output would be written inside the recording folder.
-    #[error(
-        "{what} {} lies inside the recording folder {}; recordings are never written into, choose another place",
-        out.display(),
-        recording.display()
-    )]
-    InsideRecording {
-        /// The flag that named it.
-        what: String,
-        /// The output.
-        out: PathBuf,
-        /// The recording folder.
-        recording: PathBuf,
-    },
     /// An annotated video was asked of a build without FFmpeg.
     #[error(
         "{}: writing an annotated video needs a gazegate built with `--features video`",

@@ -11,6 +11,8 @@
 
 use std::collections::VecDeque;
 
+use gazegate_recording::pairing::nearest_index;
+
 use crate::gate::GazePoint;
 
 /// One timestamped gaze sample (coordinates NaN for a missing sample).
@@ -189,23 +191,11 @@ impl GazeBuffer {
         self.samples.drain(..keep_from);
     }
 
-    /// The sample nearest to `t_s` within `tolerance_s` (ties: the earlier sample).
+    /// The sample nearest to `t_s` within `tolerance_s` (ties: the earlier sample; the rule
+    /// `dataset extract` pairs with too).
     pub fn nearest(&self, t_s: f64, tolerance_s: f64) -> Option<TimedGaze> {
-        let at = self.samples.partition_point(|s| s.t_s < t_s);
-        let before = at.checked_sub(1).and_then(|i| self.samples.get(i));
-        let after = self.samples.get(at);
-        let best = match (before, after) {
-            (Some(b), Some(a)) => {
-                if (t_s - b.t_s) <= (a.t_s - t_s) {
-                    b
-                } else {
-                    a
-                }
-            }
-            (Some(s), None) | (None, Some(s)) => s,
-            (None, None) => return None,
-        };
-        ((best.t_s - t_s).abs() <= tolerance_s).then_some(*best)
+        let samples = &self.samples;
+        nearest_index(samples.len(), |i| samples[i].t_s, t_s, tolerance_s).map(|i| samples[i])
     }
 
     /// Pair a frame at `t_s`: its own gaze if it carries one, else the nearest sample.

@@ -1,4 +1,7 @@
-//! `gazegate dataset ...`: check, stats, synth, record, import-coco, preview.
+//! `gazegate dataset ...`: check, stats, synth, record, import-coco, preview, and (in `own`)
+//! extract, split, merge.
+
+mod own;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -28,6 +31,13 @@ pub enum DatasetCommand {
     ImportCoco(ImportCocoArgs),
     /// A PNG grid of loader output (augmented, boxes and class names drawn).
     Preview(PreviewArgs),
+    /// Sample a recording's frames (Tobii, Pupil Labs, `dataset record`) into a YOLO layout to
+    /// label, with each frame's gaze; file names carry the recording and the frame time.
+    Extract(own::ExtractArgs),
+    /// A train / val split that keeps every frame of one recording (or folder) on one side.
+    Split(own::SplitArgs),
+    /// Merge datasets into a new one, classes matched by name (`--map OLD=NEW` to rename).
+    Merge(own::MergeArgs),
 }
 
 /// `gazegate dataset check`.
@@ -163,6 +173,9 @@ pub fn run(cmd: DatasetCommand) -> anyhow::Result<ExitCode> {
         DatasetCommand::Record(args) => record(args),
         DatasetCommand::ImportCoco(args) => import(args),
         DatasetCommand::Preview(args) => preview(args),
+        DatasetCommand::Extract(args) => own::run_extract(args),
+        DatasetCommand::Split(args) => own::run_split(args),
+        DatasetCommand::Merge(args) => own::run_merge(args),
     }
 }
 

@@ -1,20 +1,25 @@
-//! `gazegate predict`: detect objects in images with an ONNX model (ONNX Runtime) or a checkpoint
-//! (the Burn model, for parity checks); one JSON line per image, optionally annotated copies.
+//! `gazegate predict`: detect objects in images, recordings or videos with an ONNX model (ONNX
+//! Runtime) or a checkpoint (the Burn model, for parity checks); one JSON line per image, and
+//! on request annotated copies, YOLO label files and a COCO file (pre-labels for review).
+
+mod outputs;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
-use gazegate_infer::{Detect, Detection, Detector, PostprocessConfig, SessionConfig};
+use gazegate_infer::{Detect, Detector, PostprocessConfig, SessionConfig};
 use gazegate_train::BurnDetector;
 use image::RgbImage;
-use serde_json::json;
+use outputs::Outputs;
 
 /// Arguments of `gazegate predict`.
 #[derive(Debug, clap::Args)]
 pub struct PredictArgs {
-    /// Images, folders (searched recursively) or glob patterns (`'frames/*.jpg'`).
+    /// Images, folders (searched recursively), glob patterns (`'frames/*.jpg'`), recording
+    /// folders (Tobii Glasses 3, Pupil Labs, `dataset record`) or video files (`--features
+    /// video`); a frame is named `<recording>__t<seconds>` as `dataset extract` names it.
     #[arg(required = true)]
     pub sources: Vec<String>,
     /// ONNX detection model (ours or Ultralytics' YOLOv8/9/11 export).
@@ -48,12 +53,24 @@ pub struct PredictArgs {
     /// Write annotated copies of the images into this folder.
     #[arg(long)]
     pub save: Option<PathBuf>,
+    /// Write YOLO label files (`class cx cy w h`, normalised; Ultralytics' `save_txt`) into this
+    /// folder, one `<image stem>.txt` per image, for review in CVAT or Label Studio. An existing
+    /// label file is never overwritten.
+    #[arg(long)]
+    pub save_txt: Option<PathBuf>,
+    /// With --save-txt: each line ends with the confidence (Ultralytics' `save_conf`).
+    #[arg(long, requires = "save_txt")]
+    pub save_conf: bool,
+    /// Write the detections as a COCO instances file (images, annotations with `score`,
+    /// categories), which CVAT and Label Studio import as pre-labels.
+    #[arg(long)]
+    pub save_json: Option<PathBuf>,
 }
 
 /// Run `gazegate predict`.
 pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
-    let files = expand_sources(&args.sources)?;
-    if files.is_empty() {
+    let (files, frame_sources) = expand_sources(&args.sources)?;
+    if files.is_empty() && frame_sources.is_empty() {
         bail!("no images found in {}", args.sources.join(" "));
     }
     let mut engine: Box<dyn Detect> = match (&args.model, &args.weights) {
@@ -86,18 +103,44 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
     }
     .with_conf(args.conf)
     .with_iou(args.iou);
-    if let Some(dir) = &args.save {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
+    let mut outputs = Outputs::new(&args, &meta.names)?;
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
-    let mut failed = 0usize;
-    // Decoding and letterboxing run a batch or two ahead on their own thread, overlapping
-    // inference.
     let batch = args.batch.max(1);
     let total = files.len();
-    let mut decoded =
-        gazegate_infer::prefetch::DecodeAhead::letterboxed(files, 2 * batch, meta.input_size);
+    let failed = predict_files(engine.as_mut(), files, batch, &post, &mut outputs, &mut out)?;
+    for source in &frame_sources {
+        predict_frames(
+            engine.as_mut(),
+            source,
+            batch,
+            &post,
+            &mut outputs,
+            &mut out,
+        )?;
+    }
+    outputs.finish()?;
+    out.flush()?;
+    if failed > 0 {
+        eprintln!("{failed} of {total} images could not be read");
+        return Ok(ExitCode::from(1));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Image files, decoded and letterboxed a batch or two ahead on their own thread (overlapping
+/// inference); returns how many could not be read.
+fn predict_files(
+    engine: &mut dyn Detect,
+    files: Vec<PathBuf>,
+    batch: usize,
+    post: &PostprocessConfig,
+    outputs: &mut Outputs,
+    out: &mut impl Write,
+) -> anyhow::Result<usize> {
+    let mut failed = 0;
+    let size = engine.meta().input_size;
+    let mut decoded = gazegate_infer::prefetch::DecodeAhead::letterboxed(files, 2 * batch, size);
     loop {
         let (mut images, mut paths, mut input, mut letterboxes) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -121,38 +164,120 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
             }
         }
         if taken == 0 {
-            break;
+            return Ok(failed);
         }
         if images.is_empty() {
             continue;
         }
-        let detections = engine.detect_prepared(&input, &letterboxes, &post)?;
+        let detections = engine.detect_prepared(&input, &letterboxes, post)?;
         for ((path, img), dets) in paths.iter().zip(&images).zip(&detections) {
-            let line = json!({
-                "file": path.display().to_string(),
-                "width": img.width(),
-                "height": img.height(),
-                "detections": gazegate_server::detections_to_json(dets, &meta.names),
-            });
-            writeln!(out, "{line}")?;
-            if let Some(dir) = &args.save {
-                save_annotated(dir, path, img, dets, &meta.names)?;
-            }
+            let name = path.display().to_string();
+            outputs.emit(out, &name, Some(path), img, dets)?;
         }
     }
-    out.flush()?;
-    if failed > 0 {
-        eprintln!("{failed} of {total} images could not be read");
-        return Ok(ExitCode::from(1));
-    }
-    Ok(ExitCode::SUCCESS)
 }
 
-/// Files, folders (recursive, image extensions only, sorted) and glob patterns.
-fn expand_sources(sources: &[String]) -> anyhow::Result<Vec<PathBuf>> {
+/// A recording's (or a video's) frames in order, in batches, each named as `dataset extract`
+/// names it.
+fn predict_frames(
+    engine: &mut dyn Detect,
+    source: &FrameSource,
+    batch: usize,
+    post: &PostprocessConfig,
+    outputs: &mut Outputs,
+    out: &mut impl Write,
+) -> anyhow::Result<()> {
+    let (name, frames): (
+        String,
+        Box<dyn Iterator<Item = gazegate_recording::Result<(f64, RgbImage)>>>,
+    ) = match source {
+        FrameSource::Recording(r) => (
+            gazegate_recording::extract::recording_name(r),
+            Box::new(r.frames()?.map(|f| f.map(|f| (f.t_s, f.image)))),
+        ),
+        FrameSource::Video(path) => (video_name(path), video_frames(path)?),
+    };
+    let mut frames = frames.peekable();
+    while frames.peek().is_some() {
+        let chunk: Vec<(f64, RgbImage)> = frames.by_ref().take(batch).collect::<Result<_, _>>()?;
+        let images: Vec<RgbImage> = chunk.iter().map(|(_, img)| img.clone()).collect();
+        let detections = engine.detect(&images, post)?;
+        for ((t_s, img), dets) in chunk.iter().zip(&detections) {
+            let frame = format!("{name}{}{t_s:08.3}", gazegate_dataset::FRAME_TIME_SEPARATOR);
+            outputs.emit(out, &frame, None, img, dets)?;
+        }
+    }
+    Ok(())
+}
+
+/// A video file's name for its frames: its stem, made file-safe.
+fn video_name(path: &Path) -> String {
+    path.file_stem()
+        .map_or_else(|| "video".into(), |s| s.to_string_lossy().into_owned())
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || "-_.".contains(c) {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+#[cfg(feature = "video")]
+fn video_frames(
+    path: &Path,
+) -> anyhow::Result<Box<dyn Iterator<Item = gazegate_recording::Result<(f64, RgbImage)>>>> {
+    let reader = gazegate_recording::video::VideoReader::open(path)?;
+    Ok(Box::new(reader.map(|f| f.map(|f| (f.t_s, f.image)))))
+}
+
+#[cfg(not(feature = "video"))]
+fn video_frames(
+    path: &Path,
+) -> anyhow::Result<Box<dyn Iterator<Item = gazegate_recording::Result<(f64, RgbImage)>>>> {
+    Err(gazegate_recording::Error::VideoSupport {
+        path: path.to_path_buf(),
+    }
+    .into())
+}
+
+/// A source of decoded frames rather than image files.
+enum FrameSource {
+    /// A recording folder (not a `dataset synth` folder, which is an image folder).
+    Recording(gazegate_recording::Recording),
+    /// A video file.
+    Video(PathBuf),
+}
+
+/// Video files by extension.
+const VIDEO_EXTENSIONS: [&str; 5] = ["mp4", "mkv", "avi", "mov", "webm"];
+
+/// Files, folders (recursive, image extensions only, sorted), glob patterns, and the recordings
+/// and videos among them.
+fn expand_sources(sources: &[String]) -> anyhow::Result<(Vec<PathBuf>, Vec<FrameSource>)> {
+    use gazegate_recording::Layout;
     let mut files = Vec::new();
+    let mut frames = Vec::new();
     for s in sources {
         let path = Path::new(s);
+        let is_video = path.is_file()
+            && path
+                .extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| VIDEO_EXTENSIONS.iter().any(|v| v.eq_ignore_ascii_case(e)));
+        if is_video {
+            frames.push(FrameSource::Video(path.to_path_buf()));
+            continue;
+        }
+        if path.is_dir()
+            && let Ok(r) = gazegate_recording::open(path)
+            && r.layout != Layout::DatasetSynth
+        {
+            frames.push(FrameSource::Recording(r));
+            continue;
+        }
         if path.is_dir() {
             let mut found: Vec<PathBuf> = walkdir::WalkDir::new(path)
                 .follow_links(true)
@@ -180,44 +305,7 @@ fn expand_sources(sources: &[String]) -> anyhow::Result<Vec<PathBuf>> {
             bail!("{s}: no such file or folder");
         }
     }
-    Ok(files)
-}
-
-fn save_annotated(
-    dir: &Path,
-    path: &Path,
-    img: &RgbImage,
-    dets: &[Detection],
-    names: &[String],
-) -> anyhow::Result<()> {
-    let mut canvas = img.clone();
-    for d in dets {
-        gazegate_dataset::draw_box(
-            &mut canvas,
-            d.bbox,
-            d.class,
-            &format!("{} {:.2}", names[d.class], d.score),
-        );
-    }
-    let name = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "image".into());
-    let dest = dir.join(format!("{name}.jpg"));
-    if std::path::absolute(&dest)? == std::path::absolute(path)? {
-        bail!(
-            "--save {}: would overwrite the input {}",
-            dir.display(),
-            path.display()
-        );
-    }
-    let mut bytes = Vec::new();
-    canvas.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Jpeg,
-    )?;
-    gazegate_report::write_atomic(&dest, bytes)?;
-    Ok(())
+    Ok((files, frames))
 }
 
 /// Make sure the ONNX Runtime library is there: `ORT_DYLIB_PATH` or the project cache, and when
