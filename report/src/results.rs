@@ -102,7 +102,7 @@ fn section(out: &mut String, file: &str, bench: &BenchFile) {
 }
 
 /// The Markdown page for every `*.json` file in `folder`, in file-name order: a table per file
-/// in the benchmark shape, a line for each file in another shape.
+/// in the benchmark shape, then the files in shapes of their own, their record lists as tables.
 pub fn results_markdown(folder: &Path) -> Result<String, ResultsError> {
     let read = |path: &Path, source| ResultsError::Read {
         path: path.to_path_buf(),
@@ -130,21 +130,89 @@ pub fn results_markdown(folder: &Path) -> Result<String, ResultsError> {
                 path: path.clone(),
                 source,
             })?;
-        match serde_json::from_value::<BenchFile>(value) {
+        match serde_json::from_value::<BenchFile>(value.clone()) {
             Ok(bench) => section(&mut out, &name, &bench),
-            Err(_) => other.push(name.into_owned()),
+            Err(_) => other.push((name.into_owned(), value)),
         }
     }
-    if !other.is_empty() {
-        out.push_str(
-            "## Files in their own shape\n\nWritten by `cargo bench` of the models crate \
-             (backends, fused ops); read them as they are:\n\n",
-        );
-        for name in other {
-            let _ = writeln!(out, "- [{name}]({name})");
-        }
+    for (name, value) in other {
+        own_shape_section(&mut out, &name, &value);
     }
     Ok(out)
+}
+
+/// A file in a shape of its own (`cargo bench` of the models crate): a table for each list of
+/// records in it, its scalar fields (and those of records inside, as `outer.inner`) as columns.
+fn own_shape_section(out: &mut String, file: &str, value: &serde_json::Value) {
+    let _ = writeln!(out, "## [{file}]({file})\n");
+    let mut tables = Vec::new();
+    record_lists(value, "", &mut tables);
+    if tables.is_empty() {
+        let _ = writeln!(out, "No list of records in it; read it as it is.\n");
+    }
+    for (path, rows) in tables {
+        let mut header: Vec<String> = Vec::new();
+        let flat: Vec<Vec<(String, String)>> = rows.iter().map(flatten).collect();
+        for (k, _) in flat.iter().flatten() {
+            if !header.contains(k) {
+                header.push(k.clone());
+            }
+        }
+        let cells: Vec<Vec<String>> = flat
+            .iter()
+            .map(|r| {
+                let get = |k: &String| r.iter().find(|(c, _)| c == k).map(|(_, v)| v.clone());
+                header.iter().map(|k| get(k).unwrap_or_default()).collect()
+            })
+            .collect();
+        let _ = writeln!(out, "`{path}`:\n");
+        out.push_str(&render_table(&header, &cells, TableStyle::Markdown));
+        out.push('\n');
+    }
+}
+
+/// Every array of objects in `value`, with its JSON path.
+fn record_lists<'v>(
+    value: &'v serde_json::Value,
+    path: &str,
+    found: &mut Vec<(String, &'v [serde_json::Value])>,
+) {
+    match value {
+        serde_json::Value::Array(items)
+            if !items.is_empty() && items.iter().all(|v| v.is_object()) =>
+        {
+            found.push((path.trim_start_matches('.').to_string(), items));
+        }
+        serde_json::Value::Object(map) => {
+            for (k, v) in map {
+                record_lists(v, &format!("{path}.{k}"), found);
+            }
+        }
+        _ => {}
+    }
+}
+
+/// A record's scalar fields, and those of the records inside it as `outer.inner`.
+fn flatten(record: &serde_json::Value) -> Vec<(String, String)> {
+    let scalar = |v: &serde_json::Value| match v {
+        serde_json::Value::String(s) => Some(s.clone()),
+        serde_json::Value::Number(n) if n.is_f64() => Some(number(n.as_f64())),
+        serde_json::Value::Number(n) => Some(n.to_string()),
+        serde_json::Value::Bool(b) => Some(b.to_string()),
+        _ => None,
+    };
+    let mut out = Vec::new();
+    for (k, v) in record.as_object().into_iter().flatten() {
+        match v {
+            serde_json::Value::Object(inner) => out.extend(
+                inner
+                    .iter()
+                    .filter_map(|(ik, iv)| scalar(iv).map(|s| (format!("{k}.{ik}"), s))),
+            ),
+            v => out.extend(scalar(v).map(|s| (k.clone(), s))),
+        }
+    }
+    out
 }
 
 #[cfg(test)]
@@ -167,13 +235,16 @@ mod tests {
     }
 
     #[test]
-    fn a_figure_renders_its_median_and_scalar_settings_and_other_shapes_are_listed() {
+    fn a_figure_renders_its_median_and_scalar_settings_and_other_shapes_their_record_tables() {
         let dir = tempfile::tempdir().unwrap();
         let bench = r#"{"machine": {"cpu": "Test CPU", "cores": 2, "memory_gib": 4.0, "os": "linux"},
             "results": [{"name": "x/y", "unit": "ms", "n": 3, "min": 1.0, "median": 2.5, "max": null,
                          "params": {"imgsz": 320, "nested": {"a": 1}, "long": "aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa"}}]}"#;
         std::fs::write(dir.path().join("a.json"), bench).unwrap();
         std::fs::write(dir.path().join("b.json"), r#"{"rows": []}"#).unwrap();
+        let own = r#"{"batch": 8, "runs": [{"op": "conv", "ms": 2.0, "case": {"imgsz": 64}, "times": [1, 2]},
+                                          {"op": "silu", "ms": 0.25}]}"#;
+        std::fs::write(dir.path().join("d.json"), own).unwrap();
         let page = results_markdown(dir.path()).unwrap();
         assert!(
             page.contains("Measured on Test CPU (2 cores, 4 GiB, linux)."),
@@ -183,7 +254,15 @@ mod tests {
             page.contains("| `x/y` | 2.500 | 1.000 | - | 3 | ms | imgsz=320 |"),
             "{page}"
         );
-        assert!(page.contains("- [b.json](b.json)"), "{page}");
+        assert!(
+            page.contains("## [b.json](b.json)\n\nNo list of records"),
+            "{page}"
+        );
+        // A record list becomes a table: its scalar and inner fields (in key order), lists left out.
+        assert!(page.contains("| case.imgsz | ms | op |"), "{page}");
+        assert!(page.contains("| 64 | 2.000 | conv |"), "{page}");
+        assert!(page.contains("|  | 0.250 | silu |"), "{page}");
+        assert!(!page.contains("times"), "{page}");
         std::fs::write(dir.path().join("c.json"), "{not json").unwrap();
         let err = results_markdown(dir.path()).unwrap_err().to_string();
         assert!(err.contains("c.json: not JSON"), "{err}");

@@ -354,43 +354,6 @@ fn summarize(samples: &mut [f64], start_mib: f64, end_mib: f64) -> Memory {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn live_counts_come_from_the_exposition() {
-        let text = "# HELP gazegate_sessions Live gate sessions\ngazegate_sessions 3\ngazegate_streams{kind=\"grpc_subscribe\"} 2\ngazegate_streams{kind=\"websocket\"} 1\ngazegate_sessions_created_total 9\n";
-        assert_eq!(
-            live_from_metrics(text),
-            Live {
-                sessions: 3.0,
-                streams: 3.0
-            }
-        );
-    }
-
-    #[test]
-    fn a_growing_memory_is_not_flat() {
-        let mut rising: Vec<f64> = (0..100).map(|i| 100.0 + i as f64).collect();
-        let m = summarize(&mut rising, 90.0, 200.0);
-        assert!(m.growth_mib() > GROWTH_BOUND_MIB && !m.flat(), "{m:?}");
-        let mut level: Vec<f64> = (0..100).map(|i| 100.0 + (i % 7) as f64).collect();
-        assert!(summarize(&mut level, 90.0, 100.0).flat());
-        assert!(
-            !summarize(&mut [100.0; 5], 90.0, 100.0).flat(),
-            "too few samples say nothing"
-        );
-    }
-
-    #[test]
-    #[cfg(target_os = "linux")]
-    fn resident_memory_of_this_process_reads() {
-        let m = resident_mib(std::process::id()).unwrap();
-        assert!(m > 1.0 && m < 1e6, "{m}");
-    }
-}
-
 /// `gazegate serve` (the binary `exe`) as a child process on loopback ports of its own, serving
 /// `model` with the `extra` flags: the child and its addresses, once it printed `ready`.
 pub fn spawn_serve(
@@ -467,5 +430,42 @@ impl SoakReport {
             one("soak/answers_per_s", "answers/s", self.answers_per_s()),
             one("soak/rss_growth", "MiB", self.memory.growth_mib()),
         ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn live_counts_come_from_the_exposition() {
+        let text = "# HELP gazegate_sessions Live gate sessions\ngazegate_sessions 3\ngazegate_streams{kind=\"grpc_subscribe\"} 2\ngazegate_streams{kind=\"websocket\"} 1\ngazegate_sessions_created_total 9\n";
+        assert_eq!(
+            live_from_metrics(text),
+            Live {
+                sessions: 3.0,
+                streams: 3.0
+            }
+        );
+    }
+
+    #[test]
+    fn a_growing_memory_is_not_flat() {
+        let mut rising: Vec<f64> = (0..100).map(|i| 100.0 + i as f64).collect();
+        let m = summarize(&mut rising, 90.0, 200.0);
+        assert!(m.growth_mib() > GROWTH_BOUND_MIB && !m.flat(), "{m:?}");
+        let mut level: Vec<f64> = (0..100).map(|i| 100.0 + (i % 7) as f64).collect();
+        assert!(summarize(&mut level, 90.0, 100.0).flat());
+        assert!(
+            !summarize(&mut [100.0; 5], 90.0, 100.0).flat(),
+            "too few samples say nothing"
+        );
+    }
+
+    #[test]
+    #[cfg(target_os = "linux")]
+    fn resident_memory_of_this_process_reads() {
+        let m = resident_mib(std::process::id()).unwrap();
+        assert!(m > 1.0 && m < 1e6, "{m}");
     }
 }

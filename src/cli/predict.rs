@@ -187,10 +187,7 @@ fn predict_frames(
     outputs: &mut Outputs,
     out: &mut impl Write,
 ) -> anyhow::Result<()> {
-    let (name, frames): (
-        String,
-        Box<dyn Iterator<Item = gazegate_recording::Result<(f64, RgbImage)>>>,
-    ) = match source {
+    let (name, frames): (String, TimedFrames) = match source {
         FrameSource::Recording(r) => (
             gazegate_recording::extract::recording_name(r),
             Box::new(r.frames()?.map(|f| f.map(|f| (f.t_s, f.image)))),
@@ -226,22 +223,21 @@ fn video_name(path: &Path) -> String {
 }
 
 #[cfg(feature = "video")]
-fn video_frames(
-    path: &Path,
-) -> anyhow::Result<Box<dyn Iterator<Item = gazegate_recording::Result<(f64, RgbImage)>>>> {
+fn video_frames(path: &Path) -> anyhow::Result<TimedFrames> {
     let reader = gazegate_recording::video::VideoReader::open(path)?;
     Ok(Box::new(reader.map(|f| f.map(|f| (f.t_s, f.image)))))
 }
 
 #[cfg(not(feature = "video"))]
-fn video_frames(
-    path: &Path,
-) -> anyhow::Result<Box<dyn Iterator<Item = gazegate_recording::Result<(f64, RgbImage)>>>> {
+fn video_frames(path: &Path) -> anyhow::Result<TimedFrames> {
     Err(gazegate_recording::Error::VideoSupport {
         path: path.to_path_buf(),
     }
     .into())
 }
+
+/// Timed frames in order.
+type TimedFrames = Box<dyn Iterator<Item = gazegate_recording::Result<(f64, RgbImage)>>>;
 
 /// A source of decoded frames rather than image files.
 enum FrameSource {
