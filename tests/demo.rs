@@ -78,12 +78,10 @@ fn demo_quick_finds_the_boxes_switches_the_gate_during_the_grasp_and_ec3_beats_e
         Some(0.0),
         "{served}"
     );
-    // The quick demo's 2-epoch detector reads the carton just put down as still grasped, so the
-    // gate stays on after the release (issue 18 asks for under 1 s; not met yet, see the
-    // docs/demo.md). The posture rule still ends the box term once the user stands up again.
+    // Nor late: the gate falls soon after the carton is put down (issue 18: under 1 s).
     let late = served["late_release_s"].as_f64().unwrap();
     assert!(
-        late < 2.0,
+        late < 1.0,
         "box assistance still on {late} s after the release: {served}"
     );
     // The reference sweep ran and found where vision stops paying.

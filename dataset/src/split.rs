@@ -119,8 +119,8 @@ pub fn split_dataset(data: &Path, config: &SplitConfig) -> Result<SplitOutcome> 
     write_split(&data, &train, &val, config)
 }
 
-/// Shuffle the groups with the seed and fill val, group by group, up to its share of the
-/// images; each side keeps at least one group.
+/// Shuffle the groups with the seed and give val each group that brings it nearer its share of
+/// the images; each side keeps at least one group.
 fn assign(
     groups: BTreeMap<String, Vec<PathBuf>>,
     config: &SplitConfig,
@@ -133,7 +133,10 @@ fn assign(
     let groups = order.len();
     for (i, group) in order.into_iter().enumerate() {
         let last_for_train = train.is_empty() && i + 1 == groups;
-        if (val.is_empty() || in_val < target) && !last_for_train {
+        // Take a group when it brings val nearer its share than leaving it out would.
+        let with = in_val + group.len();
+        let nearer = with <= target || (in_val < target && with - target < target - in_val);
+        if (val.is_empty() || nearer) && !last_for_train {
             in_val += group.len();
             val.push(group);
         } else {
@@ -249,8 +252,19 @@ mod tests {
             by: SplitBy::Recording,
             seed: 3,
         };
-        let (train, val) = assign(groups, &config);
+        let (train, val) = assign(groups.clone(), &config);
         assert_eq!((train.len(), val.len()), (4, 1));
+        // 0.34 of 50 images is 17: a second group of 10 would overshoot by more than it fills.
+        let config = SplitConfig {
+            val: 0.34,
+            ..config
+        };
+        let (train, val) = assign(groups, &config);
+        assert_eq!(
+            (train.len(), val.len()),
+            (3, 2),
+            "20 images is nearer 17 than 10 is"
+        );
         let (t, v): (Vec<_>, Vec<_>) = (train.concat(), val.concat());
         assert!(recordings_on_both_sides(&t, &v).is_empty());
     }

@@ -359,8 +359,6 @@ fn train_stage(
         "train",
         "--seed",
         &seed_text,
-        "--close-mosaic",
-        "1",
     ];
     if let Some(w) = start {
         argv.extend(["--weights", path(w)]);
@@ -371,7 +369,10 @@ fn train_stage(
         Start::Weights(w.to_path_buf())
     });
     (config.epochs, config.imgsz, config.batch) = (plan.epochs, plan.imgsz, 8);
-    (config.seed, config.close_mosaic) = (seed, 1);
+    // Ultralytics' default close_mosaic (10) leaves a fine-tune this short without mosaic: whole
+    // frames, as the glasses see them. With mosaic in its first epoch the 2-epoch fine-tune read
+    // the carton just put down as still grasped and the served gate stayed on after the release.
+    config.seed = seed;
     config.check()?;
     let mut console = crate::cli::train::Console::new(30.0);
     let device = gazegate_models::default_device();
