@@ -27,6 +27,10 @@ pub enum Area {
     /// The service soaked at the overload point: `--soak-frames` frames (default 1e5) over HTTP
     /// and gRPC to a `gazegate serve` process, its memory sampled: minutes, so not in `all`.
     Soak,
+    /// How fast fine-tuning converges on 50 labelled frames of a scene style the shipped
+    /// checkpoint has not seen (`dataset synth --randomize`), from it and from scratch: mAP50
+    /// after 1, 3 and 10 epochs. Minutes, so not in `all`.
+    Finetune,
     /// Dataset, control, infer and serve.
     All,
 }
@@ -84,6 +88,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     }
     if args.area == Area::Soak {
         results.extend(soak(&args.soak)?);
+    }
+    if args.area == Area::Finetune {
+        results.extend(finetune()?);
     }
     if let Some(path) = &args.json {
         let doc = json!({ "machine": machine, "results": results });
@@ -217,6 +224,62 @@ fn train(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
             ),
         };
         report(m, &mut out);
+    }
+    Ok(out)
+}
+
+/// The epochs `bench finetune` reports.
+const FINETUNE_EPOCHS: [usize; 3] = [1, 3, 10];
+
+/// `gazegate bench finetune` (`gazegate_train::bench::convergence`): 50 training and 100
+/// validation frames of randomised scenes (`dataset synth --randomize`, seed 21, 320x240),
+/// yolov9-t at 320, batch 8, 10 epochs with the fine-tuning recipe's defaults, once from the
+/// shipped checkpoint and once from random weights.
+fn finetune() -> anyhow::Result<Vec<Measurement>> {
+    use gazegate_train::{Start, TrainConfig};
+    let tmp = tempfile::tempdir()?;
+    let data = tmp.path().join("unseen");
+    let config = SynthConfig {
+        images: 150,
+        seed: 21,
+        width: 320,
+        height: 240,
+        val_fraction: 2.0 / 3.0,
+        randomize: true,
+        ..Default::default()
+    };
+    synthesize(&config, &data, &|_| {})?;
+    let shipped = tmp.path().join("shipped.safetensors");
+    gazegate_report::write_atomic(&shipped, super::demo::PRETRAINED)?;
+    let mut train = TrainConfig::new(data.join("data.yaml"));
+    (train.epochs, train.imgsz, train.batch) = (*FINETUNE_EPOCHS.last().unwrap(), 320, 8);
+    train.workers = rayon::current_num_threads();
+    let starts = [
+        ("shipped".to_string(), Start::Weights(shipped)),
+        (
+            "scratch".to_string(),
+            Start::Scratch(gazegate_models::Variant::T),
+        ),
+    ];
+    let device = gazegate_models::default_device();
+    let runs = gazegate_train::bench::convergence(&train, &starts, tmp.path(), &device)?;
+    let mut out = Vec::new();
+    for (start, map50) in runs {
+        for epoch in FINETUNE_EPOCHS {
+            let value = map50.get(epoch - 1).copied().unwrap_or(f64::NAN);
+            let p = params(json!({
+                "start": start, "epoch": epoch, "train_frames": 50, "val_frames": 100,
+                "style": "dataset synth --randomize (unseen by the shipped checkpoint)",
+                "imgsz": 320, "batch": 8, "model": "yolov9-t",
+            }));
+            let m = Measurement {
+                name: format!("finetune/{start}/epoch{epoch}/map50"),
+                unit: "mAP50".into(),
+                spread: Spread::of(&[value]),
+                params: p,
+            };
+            report(m, &mut out);
+        }
     }
     Ok(out)
 }

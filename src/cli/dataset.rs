@@ -78,6 +78,10 @@ pub struct SynthArgs {
     /// Fraction of the images that go to the val split (the last ones).
     #[arg(long, default_value_t = 0.2)]
     pub val_fraction: f32,
+    /// Domain randomisation: the same scenes restyled (lighting, white balance, noise, blur,
+    /// JPEG quality, boards, tapes, skin tones, gloves) far beyond the renderer's own range.
+    #[arg(long)]
+    pub randomize: bool,
 }
 
 /// `gazegate dataset record`.
@@ -251,6 +255,7 @@ fn synth(args: SynthArgs) -> anyhow::Result<ExitCode> {
         width: args.imgsz.0,
         height: args.imgsz.1,
         val_fraction: args.val_fraction,
+        randomize: args.randomize,
         ..Default::default()
     };
     let bar = indicatif::ProgressBar::new(args.images as u64).with_style(

@@ -19,6 +19,7 @@ mod geom;
 mod hands;
 mod paint;
 mod palette;
+pub mod randomize;
 pub mod recording;
 mod sampling;
 mod scene;
@@ -60,8 +61,12 @@ pub struct SynthConfig {
     /// Fraction of images in the validation split, in [0, 1): the last
     /// `round(images * val_fraction)` indices.
     pub val_fraction: f32,
-    /// JPEG quality, 1 to 100.
+    /// JPEG quality, 1 to 100 (with `randomize`, each image draws its own from 35 to 95).
     pub jpeg_quality: u8,
+    /// Domain randomisation ([`randomize`]): the same scenes restyled (lighting, white balance,
+    /// noise, blur, JPEG quality, boards, tapes, skin and gloves) far beyond the renderer's own
+    /// range.
+    pub randomize: bool,
 }
 
 impl Default for SynthConfig {
@@ -74,6 +79,7 @@ impl Default for SynthConfig {
             height: 480,
             val_fraction: 0.2,
             jpeg_quality: 90,
+            randomize: false,
         }
     }
 }
@@ -321,13 +327,20 @@ fn write_report_file(path: &Path, bytes: &[u8]) -> Result<()> {
 /// below its rendering speed.
 fn write_one(config: &SynthConfig, staging: &Path, index: usize, split: &str) -> Result<Written> {
     let mut rng = image_rng(config.seed, index);
-    let scene = Scene::random(&mut rng, config.width, config.height);
-    let img = scene.render(&mut rng);
+    let mut scene = Scene::random(&mut rng, config.width, config.height);
+    let restyle = config
+        .randomize
+        .then(|| randomize::randomize(&mut scene, &mut randomize::restyle_rng(config.seed, index)));
+    let mut img = scene.render(&mut rng);
+    if let Some(r) = restyle {
+        randomize::apply_gamma(&mut img, r.gamma);
+    }
+    let quality = restyle.map_or(config.jpeg_quality, |r| r.jpeg_quality);
     let labels = scene.labels();
     let stem = stem(index);
     let image_rel = format!("images/{split}/{stem}.jpg");
     let image_path = staging.join(&image_rel);
-    let jpeg = encode_jpeg(&img, config.jpeg_quality).map_err(|message| Error::Image {
+    let jpeg = encode_jpeg(&img, quality).map_err(|message| Error::Image {
         path: image_path.clone(),
         message,
     })?;

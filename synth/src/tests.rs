@@ -18,6 +18,7 @@ fn small(images: usize, seed: u64) -> SynthConfig {
         height: 120,
         val_fraction: 0.2,
         jpeg_quality: 90,
+        randomize: false,
     }
 }
 
@@ -49,6 +50,56 @@ fn without_path_line(bytes: &[u8]) -> String {
         .filter(|l| !l.starts_with("path:"))
         .collect::<Vec<_>>()
         .join("\n")
+}
+
+#[test]
+fn randomize_restyles_the_same_scenes_keeps_their_labels_and_is_still_deterministic() {
+    let dirs = [
+        tempfile::tempdir().unwrap(),
+        tempfile::tempdir().unwrap(),
+        tempfile::tempdir().unwrap(),
+    ];
+    let plain = small(12, 5);
+    let wide = SynthConfig {
+        randomize: true,
+        ..plain.clone()
+    };
+    let out = |i: usize| dirs[i].path().join("out");
+    synthesize(&plain, &out(0), &no_progress).unwrap();
+    synthesize(&wide, &out(1), &no_progress).unwrap();
+    synthesize(&wide, &out(2), &no_progress).unwrap();
+    let (a, b, c) = (tree(&out(0)), tree(&out(1)), tree(&out(2)));
+    let (mut changed, mut quality) = (0, std::collections::BTreeSet::new());
+    for (name, bytes) in &a {
+        if name.ends_with(".txt") || name == "gaze.csv" {
+            assert!(
+                bytes == &b[name],
+                "{name}: the scene's labels and gaze stay"
+            );
+        }
+        if name.ends_with(".jpg") {
+            changed += usize::from(bytes != &b[name]);
+            let (pa, pb) = (
+                image::load_from_memory(bytes).unwrap(),
+                image::load_from_memory(&b[name]).unwrap(),
+            );
+            assert_eq!((pa.width(), pa.height()), (pb.width(), pb.height()));
+            quality.insert(b[name].len() / 1000);
+        }
+    }
+    for (name, bytes) in &b {
+        if name != "data.yaml" {
+            assert!(
+                bytes == &c[name],
+                "{name}: the same seed restyles the same way"
+            );
+        }
+    }
+    assert_eq!(changed, 12, "every image is restyled");
+    assert!(
+        quality.len() > 3,
+        "sizes vary with the drawn JPEG quality: {quality:?}"
+    );
 }
 
 #[test]

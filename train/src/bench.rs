@@ -51,3 +51,34 @@ pub fn train_throughput(
     }
     Ok(rates)
 }
+
+/// The held-out mAP50 of each epoch of a training run (its validation on the EMA weights).
+struct EpochMap50(Vec<f64>);
+
+impl crate::trainer::Progress for EpochMap50 {
+    fn epoch_end(&mut self, row: &crate::EpochRow) {
+        self.0.push(row.metrics.map50);
+    }
+}
+
+/// How fast fine-tuning converges: `config` (its data, epochs and recipe) trained once from
+/// each of `starts`, each run in its own folder under `scratch`; returns per start its name and
+/// the validation mAP50 after every epoch.
+pub fn convergence(
+    config: &TrainConfig,
+    starts: &[(String, crate::trainer::Start)],
+    scratch: &Path,
+    device: &Device,
+) -> Result<Vec<(String, Vec<f64>)>> {
+    let mut out = Vec::new();
+    for (name, start) in starts {
+        let mut run = config.clone();
+        run.start = start.clone();
+        let mut rows = EpochMap50(Vec::new());
+        let dir = scratch.join(format!("run-{}", out.len()));
+        let mut trainer = Trainer::new(run, dir, device.clone(), &mut rows)?;
+        trainer.run(&std::sync::atomic::AtomicBool::new(false), &mut rows)?;
+        out.push((name.clone(), rows.0));
+    }
+    Ok(out)
+}

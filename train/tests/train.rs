@@ -22,6 +22,7 @@ fn tiny_data(root: &Path) -> PathBuf {
         height: 72,
         val_fraction: 0.25,
         jpeg_quality: 90,
+        randomize: false,
     };
     synthesize(&config, &out, &|_| {}).unwrap();
     out.join("data.yaml")
@@ -242,4 +243,34 @@ fn bad_input_is_refused_before_training() {
         .err()
         .unwrap();
     assert!(e.to_string().contains("another model"), "{e}");
+}
+
+#[test]
+fn the_convergence_benchmark_scores_every_epoch_of_every_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = tiny_data(dir.path());
+    let config = tiny_config(data, 2);
+    let starts = [
+        (
+            "scratch-t".to_string(),
+            Start::Scratch(gazegate_models::Variant::T),
+        ),
+        (
+            "scratch-t-again".to_string(),
+            Start::Scratch(gazegate_models::Variant::T),
+        ),
+    ];
+    let device = gazegate_models::default_device();
+    let runs = gazegate_train::bench::convergence(&config, &starts, dir.path(), &device).unwrap();
+    let names: Vec<&str> = runs.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names, ["scratch-t", "scratch-t-again"]);
+    for (name, map50) in &runs {
+        assert_eq!(map50.len(), 2, "{name}: one mAP50 per epoch");
+        assert!(
+            map50.iter().all(|m| (0.0..=1.0).contains(m)),
+            "{name}: {map50:?}"
+        );
+    }
+    // Each start trains in a folder of its own.
+    assert!(dir.path().join("run-0").is_dir() && dir.path().join("run-1").is_dir());
 }
