@@ -583,3 +583,126 @@ fn a_rectangular_int8_export_finds_the_boxes_of_4_3_frames() {
         stderr(&odd)
     );
 }
+
+/// The `dims: [ ... ]` of the tensor `name` in a Triton `config.pbtxt`, and its data type.
+fn pbtxt_tensor(text: &str, name: &str) -> (Vec<usize>, String) {
+    let line = text
+        .lines()
+        .find(|l| l.contains(&format!("name: \"{name}\"")))
+        .unwrap_or_else(|| panic!("no tensor {name} in {text}"));
+    let dims = line
+        .split("dims: [")
+        .nth(1)
+        .unwrap()
+        .split(']')
+        .next()
+        .unwrap();
+    let dims = dims.split(',').map(|d| d.trim().parse().unwrap()).collect();
+    let data_type = line
+        .split("data_type: ")
+        .nth(1)
+        .unwrap()
+        .split_whitespace()
+        .next()
+        .unwrap();
+    (dims, data_type.to_string())
+}
+
+fn pbtxt_value(text: &str, key: &str) -> String {
+    let line = text
+        .lines()
+        .find(|l| l.starts_with(key))
+        .unwrap_or_else(|| panic!("no {key}: {text}"));
+    line[key.len()..].trim().trim_matches('"').to_string()
+}
+
+#[test]
+fn a_triton_repository_is_written_whose_config_agrees_with_the_exported_graph() {
+    use gazegate_infer::{Detector, session::InputBatch};
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let weights = pretrained();
+    let weights = weights.to_str().unwrap();
+    for (name, batch_args) in [
+        ("dynamic", vec!["--dynamic"]),
+        ("fixed", vec!["--batch", "2"]),
+    ] {
+        let mut args = vec![
+            "export",
+            "--weights",
+            weights,
+            "--imgsz",
+            "96,128",
+            "--names",
+            "box-grasped,box-not-grasped",
+        ];
+        args.extend(&batch_args);
+        args.extend(["--out", "m.onnx", "--triton", "repo", "--triton-name", name]);
+        let out = gazegate(&args, root);
+        assert!(out.status.success(), "{}", stderr(&out));
+        let model_dir = root.join("repo").join(name);
+        let config = std::fs::read_to_string(model_dir.join("config.pbtxt")).unwrap();
+        // The repository's model is the exported file, byte for byte.
+        let onnx = model_dir.join("1/model.onnx");
+        assert_eq!(
+            std::fs::read(&onnx).unwrap(),
+            std::fs::read(root.join("m.onnx")).unwrap()
+        );
+        // ONNX Runtime's reading of the graph against what the config tells Triton.
+        let detector = Detector::open(&onnx, Default::default()).unwrap();
+        let info = detector.info();
+        assert_eq!(pbtxt_value(&config, "name:"), name);
+        assert_eq!(pbtxt_value(&config, "platform:"), "onnxruntime_onnx");
+        let (input, in_type) = pbtxt_tensor(&config, &info.input);
+        let (output, out_type) = pbtxt_tensor(&config, &info.output);
+        assert_eq!(
+            (in_type.as_str(), out_type.as_str()),
+            ("TYPE_FP32", "TYPE_FP32")
+        );
+        let [h, w] = info.imgsz;
+        let anchors = info.anchors.unwrap();
+        let max_batch: usize = pbtxt_value(&config, "max_batch_size:").parse().unwrap();
+        match info.batch {
+            InputBatch::Dynamic => {
+                assert_eq!(max_batch, 8, "{config}");
+                assert_eq!(input, [3, h, w]);
+                assert_eq!(output, [4 + info.classes, anchors]);
+                assert!(config.contains("dynamic_batching"), "{config}");
+            }
+            InputBatch::Fixed(n) => {
+                assert_eq!((name, n, max_batch), ("fixed", 2, 0), "{config}");
+                assert_eq!(input, [n, 3, h, w]);
+                assert_eq!(output, [n, 4 + info.classes, anchors]);
+                assert!(!config.contains("dynamic_batching"), "{config}");
+            }
+        }
+        assert!(
+            config.contains("string_value: \"box-grasped,box-not-grasped\""),
+            "{config}"
+        );
+        assert_eq!((h, w), (96, 128));
+    }
+    // A second model of the same name is refused; the first stays.
+    let again = gazegate(
+        &[
+            "export",
+            "--weights",
+            weights,
+            "--imgsz",
+            "64",
+            "--out",
+            "n.onnx",
+            "--triton",
+            "repo",
+            "--triton-name",
+            "fixed",
+        ],
+        root,
+    );
+    assert_eq!(again.status.code(), Some(2), "{}", stdout(&again));
+    assert!(
+        stderr(&again).contains("already holds a model `fixed`"),
+        "{}",
+        stderr(&again)
+    );
+}

@@ -47,6 +47,13 @@ pub struct ExportArgs {
     /// a dataloader's worth).
     #[arg(long, default_value_t = 64)]
     pub calib_images: usize,
+    /// Also write a Triton Inference Server model repository here: `DIR/<name>/config.pbtxt`
+    /// (from the exported graph) and `DIR/<name>/1/model.onnx` (see docs/deploy.md).
+    #[arg(long, conflicts_with = "int8")]
+    pub triton: Option<PathBuf>,
+    /// The model's name in the Triton repository.
+    #[arg(long, default_value = "gazegate")]
+    pub triton_name: String,
 }
 
 /// Run `gazegate export`.
@@ -130,6 +137,11 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
             );
         }
         _ => onnx.save(&out)?,
+    }
+    if let Some(repo) = &args.triton {
+        let config = gazegate_models::export::triton::TritonConfig::new(&args.triton_name);
+        let dir = gazegate_models::export::triton::write_triton_repo(repo, &onnx, &config)?;
+        println!("triton: {}", dir.join("config.pbtxt").display());
     }
     print_summary(&what, &out, size, &onnx);
     Ok(ExitCode::SUCCESS)

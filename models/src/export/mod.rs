@@ -20,6 +20,7 @@
 
 mod graph;
 mod metadata;
+pub mod triton;
 
 use std::path::Path;
 
@@ -112,6 +113,8 @@ pub struct OnnxModel {
     pub nodes: usize,
     /// Output shape `[N, 4 + nc, A]` (N = 0 for a dynamic batch).
     pub output_shape: [usize; 3],
+    /// The number format of its input, weights and output.
+    pub precision: Precision,
 }
 
 impl OnnxModel {
@@ -177,6 +180,7 @@ impl YoloV9 {
             metadata,
             nodes,
             output_shape: [batch.unwrap_or(0), 4 + nc, anchors],
+            precision: config.precision,
         })
     }
 }
