@@ -64,8 +64,8 @@ pub struct SynthConfig {
     /// JPEG quality, 1 to 100 (with `randomize`, each image draws its own from 35 to 95).
     pub jpeg_quality: u8,
     /// Domain randomisation ([`randomize`]): the same scenes restyled (lighting, white balance,
-    /// noise, blur, JPEG quality, boards, tapes, skin and gloves) far beyond the renderer's own
-    /// range.
+    /// noise, blur, JPEG quality, boards, tapes, skin and gloves, a roll of the head) far beyond
+    /// the renderer's own range.
     pub randomize: bool,
 }
 
@@ -332,11 +332,26 @@ fn write_one(config: &SynthConfig, staging: &Path, index: usize, split: &str) ->
         .randomize
         .then(|| randomize::randomize(&mut scene, &mut randomize::restyle_rng(config.seed, index)));
     let mut img = scene.render(&mut rng);
+    let quality = restyle.map_or(config.jpeg_quality, |r| r.jpeg_quality);
+    let mut labels: Vec<Option<Label>> = scene.labels().into_iter().map(Some).collect();
+    let mut g = scene.gaze.point;
     if let Some(r) = restyle {
         randomize::apply_gamma(&mut img, r.gamma);
+        if r.roll_deg != 0.0 {
+            let turn = randomize::roll(config.width, config.height, r.roll_deg);
+            img = randomize::roll_image(&img, turn);
+            let plain: Vec<Label> = labels.iter().flatten().copied().collect();
+            labels = randomize::roll_labels(&plain, turn, config.width, config.height);
+            let (x, y) = turn * (g.x, g.y);
+            g = geom::Pt::new(x, y);
+        }
     }
-    let quality = restyle.map_or(config.jpeg_quality, |r| r.jpeg_quality);
-    let labels = scene.labels();
+    // The gaze's box, by its index among the labels that are left.
+    let gaze_box = scene
+        .gaze_box()
+        .filter(|&i| labels.get(i).is_some_and(Option::is_some))
+        .map(|i| labels[..i].iter().flatten().count());
+    let labels: Vec<Label> = labels.into_iter().flatten().collect();
     let stem = stem(index);
     let image_rel = format!("images/{split}/{stem}.jpg");
     let image_path = staging.join(&image_rel);
@@ -349,8 +364,6 @@ fn write_one(config: &SynthConfig, staging: &Path, index: usize, split: &str) ->
     let label_path = staging.join(format!("labels/{split}/{stem}.txt"));
     std::fs::write(&label_path, label_text(&labels)).map_err(io(&label_path))?;
 
-    let gaze_box = scene.gaze_box();
-    let g = scene.gaze.point;
     let gaze_row = format!(
         "{image_rel},{:.6},{:.6},{}\n",
         (g.x / config.width as f32).clamp(0.0, 1.0),

@@ -2,11 +2,15 @@
 //! renderer's own variety, so a detector pretrained on them meets footage that looks unlike any
 //! one renderer. A scene's geometry and labels are kept; what changes is how it looks: lighting
 //! (exposure, white balance, gradient, vignette), the camera (sensor noise, motion and defocus
-//! blur, JPEG quality, gamma), the board and tape of every carton, skin tones and gloves.
+//! blur, JPEG quality, gamma, a roll of the head), the board and tape of every carton, skin tones
+//! and gloves. A roll turns the labels and the gaze with the picture.
 //!
 //! It draws from its own random stream, so `--randomize` restyles exactly the scenes the same
 //! seed gives without it, and a seed still gives byte-identical output.
 
+use gazegate_dataset::{Label, XyxyPx};
+use image::RgbImage;
+use imageproc::geometric_transformations::{Border, Interpolation, Projection, warp};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
@@ -60,6 +64,8 @@ pub struct Restyle {
     pub jpeg_quality: u8,
     /// Gamma applied to the rendered image (1 = none).
     pub gamma: f32,
+    /// The head's roll, degrees clockwise (0 in half the frames, else up to ±8).
+    pub roll_deg: f32,
 }
 
 /// The random stream of image `index`'s restyling (apart from the scene's own).
@@ -121,7 +127,62 @@ pub fn randomize(scene: &mut Scene, rng: &mut impl Rng) -> Restyle {
     Restyle {
         jpeg_quality: rng.random_range(35..=95),
         gamma: rng.random_range(0.7..1.4),
+        roll_deg: if rng.random_bool(0.5) {
+            rng.random_range(-8.0..8.0)
+        } else {
+            0.0
+        },
     }
+}
+
+/// The roll of `deg` degrees about the frame's centre, zoomed just enough that the turned
+/// picture still fills the frame (no empty corners, as a real camera has none).
+pub fn roll(width: u32, height: u32, deg: f32) -> Projection {
+    let (w, h) = (width as f32, height as f32);
+    let t = deg.to_radians();
+    let zoom = t.cos().abs() + t.sin().abs() * (w / h).max(h / w);
+    Projection::translate(w / 2.0, h / 2.0)
+        * Projection::rotate(t)
+        * Projection::scale(zoom, zoom)
+        * Projection::translate(-w / 2.0, -h / 2.0)
+}
+
+/// `img` turned by `projection`.
+pub fn roll_image(img: &RgbImage, projection: Projection) -> RgbImage {
+    warp(img, projection, Interpolation::Bilinear, Border::Replicate)
+}
+
+/// The labels turned with the picture: each box the bounds of its turned corners, clipped to the
+/// frame. A box that leaves the frame (or keeps under 2 px a side) is `None`, so indices into the
+/// labels stay valid.
+pub fn roll_labels(
+    labels: &[Label],
+    projection: Projection,
+    width: u32,
+    height: u32,
+) -> Vec<Option<Label>> {
+    let (w, h) = (width as f32, height as f32);
+    labels
+        .iter()
+        .map(|l| {
+            let b = l.bbox.to_xyxy_px(w, h);
+            let corners =
+                [(b.x1, b.y1), (b.x2, b.y1), (b.x1, b.y2), (b.x2, b.y2)].map(|c| projection * c);
+            let xs = corners.map(|c| c.0);
+            let ys = corners.map(|c| c.1);
+            let turned = XyxyPx {
+                x1: xs.iter().copied().fold(f32::INFINITY, f32::min),
+                y1: ys.iter().copied().fold(f32::INFINITY, f32::min),
+                x2: xs.iter().copied().fold(f32::NEG_INFINITY, f32::max),
+                y2: ys.iter().copied().fold(f32::NEG_INFINITY, f32::max),
+            }
+            .clip(w, h);
+            (turned.width() >= 2.0 && turned.height() >= 2.0).then(|| Label {
+                class: l.class,
+                bbox: turned.to_xywh_norm(w, h),
+            })
+        })
+        .collect()
 }
 
 /// Apply `gamma` to every channel of `img`.

@@ -53,7 +53,7 @@ fn without_path_line(bytes: &[u8]) -> String {
 }
 
 #[test]
-fn randomize_restyles_the_same_scenes_keeps_their_labels_and_is_still_deterministic() {
+fn randomize_restyles_the_same_scenes_turns_labels_with_a_roll_and_is_still_deterministic() {
     let dirs = [
         tempfile::tempdir().unwrap(),
         tempfile::tempdir().unwrap(),
@@ -69,13 +69,24 @@ fn randomize_restyles_the_same_scenes_keeps_their_labels_and_is_still_determinis
     synthesize(&wide, &out(1), &no_progress).unwrap();
     synthesize(&wide, &out(2), &no_progress).unwrap();
     let (a, b, c) = (tree(&out(0)), tree(&out(1)), tree(&out(2)));
-    let (mut changed, mut quality) = (0, std::collections::BTreeSet::new());
+    let (mut changed, mut quality, mut turned) = (0, std::collections::BTreeSet::new(), 0);
     for (name, bytes) in &a {
-        if name.ends_with(".txt") || name == "gaze.csv" {
-            assert!(
-                bytes == &b[name],
-                "{name}: the scene's labels and gaze stay"
+        if name.ends_with(".txt") && bytes != &b[name] {
+            // A rolled frame's boxes turn with it: the same classes or fewer, still in the frame.
+            turned += 1;
+            let (before, after) = (
+                std::str::from_utf8(bytes).unwrap(),
+                std::str::from_utf8(&b[name]).unwrap(),
             );
+            assert!(after.lines().count() <= before.lines().count(), "{name}");
+            for line in after.lines() {
+                let v: Vec<f32> = line
+                    .split(' ')
+                    .skip(1)
+                    .map(|x| x.parse().unwrap())
+                    .collect();
+                assert!(v.iter().all(|x| (0.0..=1.0).contains(x)), "{name}: {line}");
+            }
         }
         if name.ends_with(".jpg") {
             changed += usize::from(bytes != &b[name]);
@@ -87,6 +98,10 @@ fn randomize_restyles_the_same_scenes_keeps_their_labels_and_is_still_determinis
             quality.insert(b[name].len() / 1000);
         }
     }
+    assert!(
+        turned > 0 && turned < 12,
+        "some frames rolled, some not: {turned} of 12"
+    );
     for (name, bytes) in &b {
         if name != "data.yaml" {
             assert!(
