@@ -98,9 +98,36 @@ fn a_kill_9_mid_epoch_then_resume_loses_no_finished_epoch() {
         "{csv}"
     );
 
-    let out = gazegate_in(&["train", "--resume", "runs/r"], dir.path());
+    let out = gazegate_in(&["train", "--resume", "runs/r", "--profile"], dir.path());
     assert!(out.status.success(), "{}\n{}", stdout(&out), stderr(&out));
     let said = stdout(&out);
+    // --profile: where the resumed epochs' time went, every phase with a share.
+    for phase in [
+        "loader wait",
+        "forward",
+        "assignment + loss",
+        "backward",
+        "optimizer",
+        "EMA",
+        "validation",
+    ] {
+        let line = said
+            .lines()
+            .find(|l| l.starts_with(phase))
+            .unwrap_or_else(|| panic!("{phase}: {said}"));
+        assert!(line.ends_with('%'), "{line}");
+    }
+    let forward: f64 = said
+        .lines()
+        .find(|l| l.starts_with("forward"))
+        .unwrap()
+        .split_whitespace()
+        .nth(1)
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(forward > 0.0, "{said}");
+    assert!(said.contains(" batches)"), "{said}");
     assert!(
         said.contains("resuming") && said.contains("at epoch 2"),
         "{said}"

@@ -143,6 +143,10 @@ pub struct TrainArgs {
     /// terminal a progress bar shows every batch.
     #[arg(long, default_value_t = 30.0)]
     pub log_every_s: f64,
+    /// At the end, print where the time went: loader wait, forward, assignment + loss,
+    /// backward, optimizer, EMA and validation (the trainer's own spans).
+    #[arg(long)]
+    pub profile: bool,
 }
 
 fn device(arg: DeviceArg) -> anyhow::Result<Device> {
@@ -343,6 +347,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         }
     };
     let summary = run_trainer(&mut trainer, &mut console)?;
+    if args.profile {
+        print!("{}", trainer.step_times().table());
+    }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     }

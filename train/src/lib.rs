@@ -21,6 +21,7 @@ pub mod eval;
 mod init;
 pub mod loss;
 pub mod optim;
+pub mod profile;
 pub mod results;
 pub mod schedule;
 pub mod state;

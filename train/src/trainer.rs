@@ -22,6 +22,7 @@ use crate::optim::{
     Grads, Optimizer, OptimizerChoice, OptimizerKind, StepParams, grads_from_host, grads_to_host,
     resolve,
 };
+use crate::profile::StepTimes;
 use crate::results::EpochRow;
 use crate::schedule::{Schedule, ScheduleConfig};
 use crate::state::{CheckpointPaths, Counters, STATE_VERSION, TrainState};
@@ -262,6 +263,7 @@ pub struct Trainer {
     val_loader: Loader,
     counters: Counters,
     elapsed_before: f64,
+    profile: StepTimes,
 }
 
 /// What `Trainer::new` and `Trainer::resume` gather before the trainer is assembled.
@@ -572,6 +574,7 @@ impl Trainer {
             val_loader,
             counters,
             elapsed_before,
+            profile: StepTimes::default(),
         })
     }
 
@@ -676,8 +679,10 @@ impl Trainer {
         let epoch_started = Instant::now();
         let mut images_seen = 0usize;
         let batches = self.train_loader.epoch_from(epoch as u64, first, mosaic);
+        let mut waited = Instant::now();
         for (offset, batch) in batches.enumerate() {
             let batch = batch?;
+            self.profile.loader_s += waited.elapsed().as_secs_f64();
             let b = first + offset;
             let step = self.train_batch(&batch, epoch, b)?;
             self.count_batch(step.parts, b);
@@ -700,6 +705,7 @@ impl Trainer {
                 self.save("last")?;
                 return Ok(true);
             }
+            waited = Instant::now();
         }
         Ok(false)
     }
@@ -718,6 +724,7 @@ impl Trainer {
     /// (0.1 mAP50 + 0.9 mAP50-95) is the best so far (the early-stopping counters follow).
     fn score_epoch(&mut self, epoch: usize, started: Instant) -> Result<(EpochRow, bool)> {
         let nb = self.counters.batches_per_epoch;
+        let t = Instant::now();
         let ema_model = self.ema.model(self.model.config(), &self.device);
         let metrics = validate(
             &ema_model,
@@ -726,6 +733,7 @@ impl Trainer {
             &self.config.loss,
             &self.config.val,
         )?;
+        self.profile.validation_s += t.elapsed().as_secs_f64();
         let last = self
             .schedule
             .at(epoch, (nb * (epoch + 1)).saturating_sub(1));
@@ -769,7 +777,10 @@ impl Trainer {
         let ni = b + self.counters.batches_per_epoch * epoch;
         let settings = self.schedule.at(epoch, ni);
         let input_hw = [batch.shape[2], batch.shape[3]];
+        let t = Instant::now();
         let maps = self.model.forward_train(self.batch_tensor(batch));
+        self.profile.forward_s += t.elapsed().as_secs_f64();
+        let t = Instant::now();
         let out = self.config.loss.compute(&maps, &batch.targets, input_hw);
         let p = out.parts;
         if !(p.box_loss.is_finite() && p.cls_loss.is_finite() && p.dfl_loss.is_finite()) {
@@ -788,11 +799,15 @@ impl Trainer {
             .convert::<f32>()
             .try_into_vec::<f32>()
             .expect("f32")[0];
+        self.profile.loss_s += t.elapsed().as_secs_f64();
+        let t = Instant::now();
         let grads = Grads::from_backward(out.total.backward(), &self.model);
         self.pending = Some(match self.pending.take() {
             Some(acc) => acc.accumulate(grads),
             None => grads,
         });
+        self.profile.backward_s += t.elapsed().as_secs_f64();
+        self.profile.batches += 1;
         if ni as i64 - self.counters.last_opt_step >= settings.accumulate as i64 {
             let grads = self.pending.take().expect("just accumulated");
             let model = self.model.clone();
@@ -801,9 +816,13 @@ impl Trainer {
                 weight_lr: settings.weight_lr,
                 momentum: settings.momentum,
             };
+            let t = Instant::now();
             let (model, _) = self.optimizer.step(model, grads, params);
             self.model = model;
+            self.profile.optimizer_s += t.elapsed().as_secs_f64();
+            let t = Instant::now();
             self.ema.update(&self.model);
+            self.profile.ema_s += t.elapsed().as_secs_f64();
             self.counters.last_opt_step = ni as i64;
             self.counters.optimizer_steps = self.optimizer.steps;
             self.counters.ema_updates = self.ema.updates;
@@ -814,6 +833,11 @@ impl Trainer {
             instances: out.instances,
             positives: out.positives,
         })
+    }
+
+    /// Where this run's time went so far, phase by phase (`train --profile`).
+    pub fn step_times(&self) -> StepTimes {
+        self.profile
     }
 
     /// The training loader (for benchmarks driving [`Trainer::train_batch`] directly).

@@ -1,0 +1,91 @@
+//! Where a training run's time goes (`gazegate train --profile`): the trainer's own wall-clock
+//! spans around each phase of a step, the loader wait and the validation. Reading the loss
+//! total back after the loss is computed is the sync point that makes the spans honest.
+
+use std::fmt::Write as _;
+
+/// Seconds spent in each phase, summed over the run so far.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct StepTimes {
+    /// Waiting for the loader's next batch.
+    pub loader_s: f64,
+    /// The network's forward pass in training mode.
+    pub forward_s: f64,
+    /// Task-aligned assignment and the loss (and reading its total back).
+    pub loss_s: f64,
+    /// The backward pass and the gradient accumulation.
+    pub backward_s: f64,
+    /// The optimizer step (on accumulation boundaries).
+    pub optimizer_s: f64,
+    /// The EMA update (with the optimizer step).
+    pub ema_s: f64,
+    /// Validation at the end of each epoch.
+    pub validation_s: f64,
+    /// Batches trained.
+    pub batches: usize,
+}
+
+impl StepTimes {
+    /// Each phase: its name and seconds.
+    pub fn phases(&self) -> [(&'static str, f64); 7] {
+        [
+            ("loader wait", self.loader_s),
+            ("forward", self.forward_s),
+            ("assignment + loss", self.loss_s),
+            ("backward", self.backward_s),
+            ("optimizer", self.optimizer_s),
+            ("EMA", self.ema_s),
+            ("validation", self.validation_s),
+        ]
+    }
+
+    /// A text table: seconds, milliseconds per batch and share of the total for each phase.
+    pub fn table(&self) -> String {
+        let total: f64 = self.phases().iter().map(|(_, s)| s).sum();
+        let per = |s: f64| 1e3 * s / self.batches.max(1) as f64;
+        let mut out = format!(
+            "{:<18} {:>9} {:>12} {:>6}\n",
+            "phase", "total s", "ms / batch", "share"
+        );
+        for (name, s) in self.phases() {
+            let share = 100.0 * s / total.max(1e-12);
+            let _ = writeln!(out, "{name:<18} {s:>9.2} {:>12.1} {share:>5.1}%", per(s));
+        }
+        let _ = writeln!(
+            out,
+            "{:<18} {total:>9.2} {:>12.1} ({} batches)",
+            "all",
+            per(total),
+            self.batches
+        );
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_table_gives_each_phase_its_share_and_time_per_batch() {
+        let t = StepTimes {
+            loader_s: 1.0,
+            forward_s: 3.0,
+            loss_s: 1.0,
+            backward_s: 4.0,
+            optimizer_s: 0.5,
+            ema_s: 0.5,
+            validation_s: 0.0,
+            batches: 10,
+        };
+        let table = t.table();
+        assert!(
+            table.contains("forward                 3.00        300.0  30.0%"),
+            "{table}"
+        );
+        assert!(
+            table.contains("all                    10.00       1000.0 (10 batches)"),
+            "{table}"
+        );
+    }
+}
