@@ -154,14 +154,19 @@ fn write_split(
     config: &SplitConfig,
 ) -> Result<SplitOutcome> {
     let yaml = data.root.join(SPLIT_YAML);
-    if yaml.exists() {
+    let ours = yaml.exists() && {
         let text = std::fs::read_to_string(&yaml).map_err(io(&yaml))?;
-        if !text.starts_with(MARKER) {
+        text.starts_with(MARKER)
+    };
+    // Only a split's own files are replaced: a user's lists or YAML of these names are not.
+    for name in [SPLIT_YAML, "train.txt", "val.txt"] {
+        let path = data.root.join(name);
+        if path.exists() && !ours {
             return Err(Error::Invalid {
                 name: "split",
                 message: format!(
                     "{} exists and was not written by `dataset split`; move it away first",
-                    yaml.display()
+                    path.display()
                 ),
             });
         }
@@ -293,5 +298,47 @@ mod tests {
             recordings_on_both_sides(&train, &val),
             vec![("a".into(), 4, 2)]
         );
+    }
+
+    #[test]
+    fn a_split_replaces_its_own_files_only() {
+        let tmp = tempfile::tempdir().unwrap();
+        let root = tmp.path();
+        std::fs::create_dir_all(root.join("images")).unwrap();
+        for r in ["a", "b", "c"] {
+            for t in 0..3 {
+                let img = image::RgbImage::from_pixel(8, 8, image::Rgb([t, 0, 0]));
+                img.save(root.join(format!("images/{r}__t{t}.000.jpg")))
+                    .unwrap();
+            }
+        }
+        let names = vec!["x".to_string()];
+        crate::write_data_yaml(&root.join("data.yaml"), root, "images", "images", &names).unwrap();
+        let config = SplitConfig {
+            val: 0.34,
+            by: SplitBy::Recording,
+            seed: 1,
+        };
+        std::fs::write(root.join("train.txt"), "mine\n").unwrap();
+        let e = split_dataset(&root.join("data.yaml"), &config)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("train.txt exists and was not written by `dataset split`"),
+            "{e}"
+        );
+        assert_eq!(
+            std::fs::read_to_string(root.join("train.txt")).unwrap(),
+            "mine\n"
+        );
+        std::fs::remove_file(root.join("train.txt")).unwrap();
+        let first = split_dataset(&root.join("data.yaml"), &config).unwrap();
+        assert_eq!((first.train, first.val), ((6, 2), (3, 1)));
+        // A rerun (another seed) replaces the split's own files.
+        let again =
+            split_dataset(&root.join("data.yaml"), &SplitConfig { seed: 2, ..config }).unwrap();
+        assert_eq!(again.val.0 + again.train.0, 9);
+        let data = DataConfig::load(&again.yaml).unwrap();
+        assert_eq!(data.names, names);
     }
 }
