@@ -12,22 +12,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use crate::server::support::{runtime, start, test_config};
-use crate::util::{gazegate_in as gazegate, stderr, stdout};
-
-/// The timeline CSV as rows of column -> value.
-fn timeline(path: &Path) -> Vec<BTreeMap<String, String>> {
-    let mut r = csv::Reader::from_path(path).unwrap();
-    let headers = r.headers().unwrap().clone();
-    r.records()
-        .map(|rec| {
-            headers
-                .iter()
-                .zip(rec.unwrap().iter())
-                .map(|(h, v)| (h.to_string(), v.to_string()))
-                .collect()
-        })
-        .collect()
-}
+use crate::util::{csv_rows as timeline, gazegate_in as gazegate, stderr, stdout};
 
 fn num(row: &BTreeMap<String, String>, col: &str) -> f64 {
     row[col]

@@ -9,7 +9,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use crate::util::{gazegate_in as gazegate, pretrained, stderr, stdout};
+use crate::util::{csv_rows, gazegate_in as gazegate, pretrained, stderr, stdout};
 
 fn run(args: &[&str], dir: &Path) -> String {
     let out = gazegate(args, dir);
@@ -20,20 +20,6 @@ fn run(args: &[&str], dir: &Path) -> String {
         stderr(&out)
     );
     stdout(&out)
-}
-
-fn csv_rows(path: &Path) -> Vec<BTreeMap<String, String>> {
-    let mut r = csv::Reader::from_path(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let header = r.headers().unwrap().clone();
-    r.records()
-        .map(|rec| {
-            header
-                .iter()
-                .zip(rec.unwrap().iter())
-                .map(|(h, v)| (h.into(), v.into()))
-                .collect()
-        })
-        .collect()
 }
 
 fn files(dir: &Path) -> Vec<String> {
@@ -242,18 +228,13 @@ fn a_recording_becomes_a_dataset_a_fine_tuned_model_and_a_served_gate() {
         files(&root.join("merged/images/train")).len(),
         2 * per_recording
     );
-    let said = run(
-        &[
-            "dataset",
-            "split",
-            "merged",
-            "--val",
-            "0.5",
-            "--by",
-            "recording",
-        ],
-        root,
-    );
+    let split = |by: &str| {
+        run(
+            &["dataset", "split", "merged", "--val", "0.5", "--by", by],
+            root,
+        )
+    };
+    let said = split("recording");
     assert!(
         said.contains(&format!("train: {per_recording} images (1 groups)")),
         "{said}"
@@ -273,30 +254,14 @@ fn a_recording_becomes_a_dataset_a_fine_tuned_model_and_a_served_gate() {
     let check = run(&["dataset", "check", "merged/split.yaml"], root);
     assert!(!check.contains("in train and"), "{check}");
     // The same dataset split frame by frame: check sees the leak.
-    run(
-        &[
-            "dataset", "split", "merged", "--val", "0.5", "--by", "image",
-        ],
-        root,
-    );
+    split("image");
     let leaky = gazegate(&["dataset", "check", "merged/split.yaml"], root);
     assert!(
         stdout(&leaky).contains("frames in train and"),
         "{}",
         stdout(&leaky)
     );
-    run(
-        &[
-            "dataset",
-            "split",
-            "merged",
-            "--val",
-            "0.5",
-            "--by",
-            "recording",
-        ],
-        root,
-    );
+    split("recording");
 
     // Fine-tune, score, export.
     let weights = pretrained();

@@ -96,6 +96,18 @@ pub fn write_data_yaml(
     val: &str,
     names: &[String],
 ) -> Result<()> {
+    let text = data_yaml_text(dest, root, train, val, names)?;
+    gazegate_report::write_atomic(dest, text).map_err(Error::from)
+}
+
+/// The text [`write_data_yaml`] writes to `dest`.
+pub fn data_yaml_text(
+    dest: &Path,
+    root: &Path,
+    train: &str,
+    val: &str,
+    names: &[String],
+) -> Result<String> {
     #[derive(serde::Serialize)]
     struct DataYaml<'a> {
         path: String,
@@ -112,9 +124,8 @@ pub fn write_data_yaml(
         nc: names.len(),
         names,
     };
-    let text = serde_norway::to_string(&doc).map_err(|e| Error::Yaml {
+    serde_norway::to_string(&doc).map_err(|e| Error::Yaml {
         path: dest.to_path_buf(),
         message: e.to_string(),
-    })?;
-    gazegate_report::write_atomic(dest, text).map_err(Error::from)
+    })
 }

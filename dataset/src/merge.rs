@@ -7,7 +7,7 @@
 //! still finds their recordings) unless two inputs share a name, which then gets its input's
 //! number in front; `sources.csv` traces every image back to its source.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use crate::config::{DataConfig, Split};
@@ -77,12 +77,12 @@ pub fn merge_datasets(
 /// Copy every input's images into `out` with their labels renumbered; returns the images per
 /// split and how many were renamed.
 fn fill(datasets: &[DataConfig], maps: &[Vec<usize>], out: &Path) -> Result<([usize; 3], usize)> {
-    let mut taken: BTreeMap<(Split, String), usize> = BTreeMap::new();
+    let mut taken: BTreeSet<(Split, String)> = BTreeSet::new();
     let (mut images, mut renamed, mut sources) = ([0usize; 3], 0, String::from("image,source\n"));
     for (k, (data, map)) in datasets.iter().zip(maps).enumerate() {
         // An image listed by several splits (extract's data.yaml names `images` for both) goes
         // to the first of them only.
-        let mut placed = std::collections::BTreeSet::new();
+        let mut placed = BTreeSet::new();
         for (s, split) in Split::ALL.into_iter().enumerate() {
             let Some(split_sources) = data.split(split) else {
                 continue;
@@ -94,14 +94,13 @@ fn fill(datasets: &[DataConfig], maps: &[Vec<usize>], out: &Path) -> Result<([us
                     continue;
                 }
                 let name = file_name(&image);
-                let name = match taken.get(&(split, name.clone())) {
-                    Some(_) => {
-                        renamed += 1;
-                        format!("{k}-{name}")
-                    }
-                    None => name,
+                let name = if taken.contains(&(split, name.clone())) {
+                    renamed += 1;
+                    format!("{k}-{name}")
+                } else {
+                    name
                 };
-                taken.insert((split, name.clone()), k);
+                taken.insert((split, name.clone()));
                 let dest = dir.join(&name);
                 copy_image(&image, &dest)?;
                 write_labels(&image, &label_path(&dest), data.nc(), map)?;

@@ -185,11 +185,7 @@ fn write_split(
         lines.sort();
         lines.join("\n") + "\n"
     };
-    for (name, groups) in [("train.txt", train), ("val.txt", val)] {
-        gazegate_report::write_atomic(data.root.join(name), list(groups))?;
-    }
-    crate::write_data_yaml(&yaml, &data.root, "train.txt", "val.txt", &data.names)?;
-    let text = std::fs::read_to_string(&yaml).map_err(io(&yaml))?;
+    let text = crate::data_yaml_text(&yaml, &data.root, "train.txt", "val.txt", &data.names)?;
     let by = match config.by {
         SplitBy::Image => "image",
         SplitBy::Recording => "recording",
@@ -201,7 +197,12 @@ fn write_split(
         config.seed,
         data.yaml.display()
     );
+    // The marked YAML first: should the lists then fail to be written, a rerun still knows
+    // them for a split's own and replaces them.
     gazegate_report::write_atomic(&yaml, header + &text)?;
+    for (name, groups) in [("train.txt", train), ("val.txt", val)] {
+        gazegate_report::write_atomic(data.root.join(name), list(groups))?;
+    }
     let count = |groups: &[Vec<PathBuf>]| (groups.iter().map(Vec::len).sum(), groups.len());
     Ok(SplitOutcome {
         yaml,

@@ -102,17 +102,7 @@ impl CocoExport {
             height,
         });
         for t in truth {
-            let bbox = xywh(&t.bbox);
-            let id = self.annotations.len() as u64 + 1;
-            self.annotations.push(Annotation {
-                id,
-                image_id,
-                category_id: t.class as u64 + 1,
-                bbox,
-                area: bbox[2] * bbox[3],
-                iscrowd: 0,
-                score: None,
-            });
+            self.annotate(image_id, t.class, &t.bbox, None);
         }
         for d in detections {
             self.results.push(CocoResult {
@@ -130,18 +120,22 @@ impl CocoExport {
         self.add(file_name, size, &[], &[]);
         let image_id = self.images.len() as u64;
         for d in detections {
-            let bbox = xywh(&d.bbox);
-            let id = self.annotations.len() as u64 + 1;
-            self.annotations.push(Annotation {
-                id,
-                image_id,
-                category_id: d.class as u64 + 1,
-                bbox,
-                area: bbox[2] * bbox[3],
-                iscrowd: 0,
-                score: Some(f64::from(d.score)),
-            });
+            self.annotate(image_id, d.class, &d.bbox, Some(f64::from(d.score)));
         }
+    }
+
+    /// One annotation of image `image_id` (ids count from 1; category = class + 1).
+    fn annotate(&mut self, image_id: u64, class: usize, bbox: &crate::XyxyPx, score: Option<f64>) {
+        let bbox = xywh(bbox);
+        self.annotations.push(Annotation {
+            id: self.annotations.len() as u64 + 1,
+            image_id,
+            category_id: class as u64 + 1,
+            bbox,
+            area: bbox[2] * bbox[3],
+            iscrowd: 0,
+            score,
+        });
     }
 
     /// The instances file: images, ground-truth annotations, categories.

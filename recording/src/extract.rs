@@ -13,6 +13,10 @@ pub const EXTRACT_GAZE_CSV: &str = "gaze.csv";
 /// Its header: image, frame time, gaze point in pixels (empty when none), gaze status.
 pub const EXTRACT_GAZE_HEADER: &str = "image,t_s,gaze_x_px,gaze_y_px,gaze_status";
 
+/// Between the recording's name and the frame's time in an image's name; `dataset split --by
+/// recording` reads it back (`gazegate_dataset::FRAME_TIME_SEPARATOR`, the same string).
+pub const FRAME_TIME_SEPARATOR: &str = "__t";
+
 /// Which frames to keep.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExtractOptions {
@@ -86,6 +90,11 @@ pub fn recording_name(recording: &Recording) -> String {
         .unwrap_or_else(|_| recording.dir.clone())
         .file_name()
         .map_or_else(|| "recording".into(), |n| n.to_string_lossy().into_owned());
+    file_safe(&name)
+}
+
+/// `name` with every character but ASCII letters, digits, `-`, `_` and `.` replaced by `_`.
+pub fn file_safe(name: &str) -> String {
     name.chars()
         .map(|c| {
             if c.is_ascii_alphanumeric() || "-_.".contains(c) {
@@ -126,14 +135,15 @@ pub fn extract(
             summary.without_gaze += 1;
             continue;
         }
-        let thumb = thumbnail(&frame.image);
-        if let (Some(min), Some(last)) = (options.min_difference, &last_kept)
-            && mean_difference(&thumb, last) < min
+        // The thumbnail only when near-duplicates are skipped.
+        let thumb = options.min_difference.map(|_| thumbnail(&frame.image));
+        if let (Some(min), Some(last), Some(thumb)) = (options.min_difference, &last_kept, &thumb)
+            && mean_difference(thumb, last) < min
         {
             summary.duplicates += 1;
             continue;
         }
-        let file = format!("{name}__t{:08.3}.jpg", frame.t_s);
+        let file = format!("{name}{FRAME_TIME_SEPARATOR}{:08.3}.jpg", frame.t_s);
         let dest = out.join("images").join(&file);
         let jpeg =
             encode_jpeg(&frame.image, options.jpeg_quality).map_err(|message| Error::Image {
@@ -144,7 +154,7 @@ pub fn extract(
         gaze_csv.push_str(&gaze_row(&file, frame.t_s, gaze));
         summary.images.push(dest);
         summary.extracted += 1;
-        last_kept = Some(thumb);
+        last_kept = thumb;
         if options.every_s > 0.0 {
             let slot = ((frame.t_s - origin) / options.every_s + 1e-9).floor();
             next_due = origin + (slot + 1.0) * options.every_s;

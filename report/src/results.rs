@@ -130,7 +130,7 @@ pub fn results_markdown(folder: &Path) -> Result<String, ResultsError> {
                 path: path.clone(),
                 source,
             })?;
-        match serde_json::from_value::<BenchFile>(value.clone()) {
+        match BenchFile::deserialize(&value) {
             Ok(bench) => section(&mut out, &name, &bench),
             Err(_) => other.push((name.into_owned(), value)),
         }

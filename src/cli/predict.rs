@@ -197,9 +197,9 @@ fn predict_frames(
     let mut frames = frames.peekable();
     while frames.peek().is_some() {
         let chunk: Vec<(f64, RgbImage)> = frames.by_ref().take(batch).collect::<Result<_, _>>()?;
-        let images: Vec<RgbImage> = chunk.iter().map(|(_, img)| img.clone()).collect();
+        let (times, images): (Vec<f64>, Vec<RgbImage>) = chunk.into_iter().unzip();
         let detections = engine.detect(&images, post)?;
-        for ((t_s, img), dets) in chunk.iter().zip(&detections) {
+        for ((t_s, img), dets) in times.iter().zip(&images).zip(&detections) {
             let frame = format!("{name}{}{t_s:08.3}", gazegate_dataset::FRAME_TIME_SEPARATOR);
             outputs.emit(out, &frame, None, img, dets)?;
         }
@@ -209,17 +209,10 @@ fn predict_frames(
 
 /// A video file's name for its frames: its stem, made file-safe.
 fn video_name(path: &Path) -> String {
-    path.file_stem()
-        .map_or_else(|| "video".into(), |s| s.to_string_lossy().into_owned())
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || "-_.".contains(c) {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect()
+    let stem = path
+        .file_stem()
+        .map_or_else(|| "video".into(), |s| s.to_string_lossy().into_owned());
+    gazegate_recording::extract::file_safe(&stem)
 }
 
 #[cfg(feature = "video")]
