@@ -11,5 +11,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         prost::Message::encode_to_vec(&fds),
     )?;
     tonic_prost_build::configure().compile_fds(fds)?;
+    // The Open Inference Protocol, for the remote detector: a client only.
+    let oip = protox::compile(["inference/open_inference.proto"], ["proto"])?;
+    tonic_prost_build::configure()
+        .build_server(false)
+        .compile_fds(oip)?;
     Ok(())
 }

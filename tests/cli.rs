@@ -7,6 +7,7 @@ mod eval;
 mod infer;
 mod model;
 mod quantize;
+mod remote;
 mod replay;
 mod server;
 mod server_hardening;

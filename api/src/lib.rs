@@ -6,6 +6,8 @@
 //!   with the descriptors from `protox` (pure Rust: no system `protoc` is needed). Client and
 //!   server stubs are both here: `v1::gaze_gate_client::GazeGateClient` and
 //!   `v1::gaze_gate_server::GazeGateServer`.
+//! - [`inference`]: the client of the Open Inference Protocol (KServe v2), from
+//!   `proto/inference/open_inference.proto`, for a detector served by Triton, KServe or MLServer.
 //! - [`json`]: the HTTP JSON request and response types (serde), with OpenAPI schemas behind
 //!   the `openapi` feature.
 //! - `From` conversions both ways between the JSON and proto forms of [`json::Detection`] and
@@ -29,6 +31,13 @@ mod mirror;
 #[allow(missing_docs, clippy::all)]
 pub mod v1 {
     tonic::include_proto!("gazegate.v1");
+}
+
+/// The Open Inference Protocol (KServe v2) client of package `inference`, which Triton, KServe
+/// and MLServer serve: `inference::grpc_inference_service_client::GrpcInferenceServiceClient`.
+#[allow(missing_docs, clippy::all)]
+pub mod inference {
+    tonic::include_proto!("inference");
 }
 
 /// The encoded `FileDescriptorSet` of the protocol (for `tonic-reflection`).

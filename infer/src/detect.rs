@@ -53,10 +53,22 @@ impl ModelMeta {
     }
 }
 
+/// Whether a detector that runs elsewhere (a remote inference server) can take frames now.
+pub trait Readiness: Send + Sync {
+    /// `Ok` when it can, else why not.
+    fn check(&self) -> Result<(), String>;
+}
+
 /// A batch object detector.
 pub trait Detect: Send + 'static {
     /// The model's description.
     fn meta(&self) -> ModelMeta;
+
+    /// The readiness of the server a remote detector calls; `None` for a model in this process,
+    /// ready once loaded. Copies of one remote model share one.
+    fn readiness(&self) -> Option<std::sync::Arc<dyn Readiness>> {
+        None
+    }
 
     /// One line saying what runs, for reports.
     fn describe(&self) -> String {

@@ -122,4 +122,20 @@ pub enum Error {
     /// Writing a report file or plot failed.
     #[error(transparent)]
     Report(#[from] gazegate_report::Error),
+    /// A detector served elsewhere could not be reached, or failed the call.
+    #[error("{endpoint}: unavailable: {reason}")]
+    Unavailable {
+        /// The server (`oip://HOST:PORT`).
+        endpoint: String,
+        /// What happened.
+        reason: String,
+    },
+    /// A detector served elsewhere did not answer in time.
+    #[error("{endpoint}: no answer within {timeout_ms} ms")]
+    DeadlineExceeded {
+        /// The server.
+        endpoint: String,
+        /// The deadline, milliseconds.
+        timeout_ms: u64,
+    },
 }

@@ -33,7 +33,7 @@ pub mod quantize;
 pub mod runtime;
 pub mod session;
 
-pub use detect::{Detect, ModelMeta};
+pub use detect::{Detect, ModelMeta, Readiness};
 pub use error::Error;
 pub use gazegate_dataset::{Letterbox, XyxyPx};
 pub use metadata::ModelMetadata;

@@ -7,6 +7,9 @@
 //! [detector]
 //! instances = 2
 //! intra_threads = 1
+//! [detector.remote]            # optional: the model on an Open Inference Protocol server
+//! url = "oip://127.0.0.1:8001"
+//! model_name = "gazegate"
 //! [scheduler]
 //! max_batch = 1
 //! max_wait_ms = 2.0
@@ -34,6 +37,7 @@ use crate::auth::Token;
 use crate::error::{Error, Result};
 use crate::gate::GateConfig;
 use crate::limits::{GrpcLimits, HttpLimits, count_in, millis_in, seconds_in};
+use crate::oip::RemoteModel;
 use crate::scheduler::SchedulerConfig;
 use crate::session::SessionLimits;
 use crate::tls::TlsFiles;
@@ -123,6 +127,10 @@ pub struct DetectorSettings {
     pub instances: usize,
     /// ONNX Runtime intra-op threads per instance. Default 1 (one core per instance).
     pub intra_threads: usize,
+    /// Run the model on an Open Inference Protocol server instead of in process
+    /// (`[detector.remote]`, `serve --detector oip://HOST:PORT`); `instances` is then the number
+    /// of calls kept in flight. Default none.
+    pub remote: Option<RemoteModel>,
 }
 
 impl Default for DetectorSettings {
@@ -133,6 +141,7 @@ impl Default for DetectorSettings {
             max_det: 300,
             instances: 2,
             intra_threads: 1,
+            remote: None,
         }
     }
 }
@@ -217,6 +226,19 @@ impl ServerConfig {
                 name: "detector.instances",
                 message: format!("{}: must be 1..=64", d.instances),
             });
+        }
+        if let Some(r) = &d.remote {
+            r.authority().map_err(|message| Error::Config {
+                name: "detector.remote.url",
+                message,
+            })?;
+            millis_in("detector.remote.timeout_ms", r.timeout_ms, 1..=600_000)?;
+            if r.model_name.is_empty() {
+                return Err(Error::Config {
+                    name: "detector.remote.model_name",
+                    message: "the model's name on the inference server is empty".into(),
+                });
+            }
         }
         self.gate.validate()?;
         let s = &self.sessions;

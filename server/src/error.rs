@@ -25,6 +25,12 @@ pub enum Error {
     /// The detector failed.
     #[error("detector: {0}")]
     Detector(String),
+    /// The remote inference server the detector calls is unreachable or failed the call.
+    #[error("{0}")]
+    DetectorUnavailable(String),
+    /// The remote inference server did not answer in time.
+    #[error("{0}")]
+    DetectorTimeout(String),
     /// An image could not be decoded.
     #[error("image: {0}")]
     Image(String),
@@ -102,3 +108,27 @@ fn pixels(width: &u32, height: &u32) -> u64 {
 
 /// Result with [`Error`].
 pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    /// A detector's error as the service reports it: a remote server's outage or deadline keeps
+    /// its kind (503 / 504), anything else is the detector's own failure (500).
+    pub fn from_detector(e: gazegate_infer::Error) -> Self {
+        match e {
+            gazegate_infer::Error::Unavailable { .. } => Self::DetectorUnavailable(e.to_string()),
+            gazegate_infer::Error::DeadlineExceeded { .. } => Self::DetectorTimeout(e.to_string()),
+            e => Self::Detector(e.to_string()),
+        }
+    }
+
+    /// A copy of a detector error for each frame of the batch it failed (`None` for another
+    /// kind of error).
+    pub(crate) fn detector_copy(&self) -> Option<Self> {
+        match self {
+            Self::Detector(m) => Some(Self::Detector(m.clone())),
+            Self::DetectorUnavailable(m) => Some(Self::DetectorUnavailable(m.clone())),
+            Self::DetectorTimeout(m) => Some(Self::DetectorTimeout(m.clone())),
+            Self::Panicked(m) => Some(Self::Panicked(m.clone())),
+            _ => None,
+        }
+    }
+}

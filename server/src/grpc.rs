@@ -59,6 +59,8 @@ pub fn status_of(e: Error) -> Status {
         | Error::Overloaded { .. } => Status::resource_exhausted(msg),
         Error::Timeout { .. } => Status::deadline_exceeded(msg),
         Error::ShuttingDown => Status::unavailable(msg),
+        Error::DetectorUnavailable(_) => Status::unavailable(msg),
+        Error::DetectorTimeout(_) => Status::deadline_exceeded(msg),
         Error::Detector(_) | Error::Panicked(_) | Error::Io { .. } => Status::internal(msg),
     };
     if matches!(

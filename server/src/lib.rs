@@ -40,6 +40,7 @@ mod limits;
 mod listen;
 pub mod loadgen;
 mod metrics;
+mod oip;
 mod onnx;
 mod scheduler;
 mod server;
@@ -61,6 +62,7 @@ pub use gate::{
 pub use gazegate_infer::{Detect, ModelMeta, PostprocessConfig, SessionConfig};
 pub use limits::{GrpcLimits, HttpLimits};
 pub use metrics::Metrics;
+pub use oip::{OipDetector, RemoteModel, oip_instances};
 pub use onnx::onnx_instances;
 pub use scheduler::{Scheduler, SchedulerConfig};
 pub use server::Server;

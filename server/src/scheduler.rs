@@ -32,7 +32,7 @@ use crate::decode::CheckedImage;
 use crate::error::{Error, Result};
 use crate::gate::Detection;
 use crate::metrics::Metrics;
-use gazegate_infer::{Detect, ModelMeta, PostprocessConfig};
+use gazegate_infer::{Detect, ModelMeta, PostprocessConfig, Readiness};
 
 /// Scheduler parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -105,6 +105,7 @@ pub struct Scheduler {
     workers: std::sync::Mutex<Vec<JoinHandle<()>>>,
     warm: std::sync::Mutex<Vec<oneshot::Receiver<Result<()>>>>,
     meta: ModelMeta,
+    remote: Option<Arc<dyn Readiness>>,
 }
 
 impl std::fmt::Debug for Scheduler {
@@ -130,8 +131,8 @@ impl Scheduler {
         metrics: Arc<Metrics>,
     ) -> Result<Self> {
         config.validate()?;
-        let meta = match instances.first() {
-            Some(d) => d.meta(),
+        let (meta, remote) = match instances.first() {
+            Some(d) => (d.meta(), d.readiness()),
             None => {
                 return Err(Error::Config {
                     name: "detector.instances",
@@ -191,7 +192,13 @@ impl Scheduler {
             workers: std::sync::Mutex::new(workers),
             warm: std::sync::Mutex::new(warm),
             meta,
+            remote,
         })
+    }
+
+    /// `Ok` unless the detector runs on a remote server that cannot take frames now (why not).
+    pub fn remote_ready(&self) -> std::result::Result<(), String> {
+        self.remote.as_ref().map_or(Ok(()), |r| r.check())
     }
 
     /// Wait until every instance has finished its warm-up runs; the first failure is returned.
@@ -320,7 +327,7 @@ impl Worker {
     fn run(&mut self, images: &[RgbImage]) -> Result<Vec<Vec<Detection>>> {
         self.detector
             .detect(images, &self.post)
-            .map_err(|e| Error::Detector(e.to_string()))
+            .map_err(Error::from_detector)
     }
 
     fn work(mut self, warmup_runs: usize, warmed: oneshot::Sender<Result<()>>) {
@@ -456,31 +463,25 @@ fn answer(
     images: &[RgbImage],
     result: Result<Vec<Vec<Detection>>>,
 ) {
-    let (panicked, msg) = match result {
+    let e = match result {
         Ok(per_image) if per_image.len() == replies.len() => {
             for ((reply, dets), image) in replies.into_iter().zip(per_image).zip(images) {
                 let _ = reply.send(Ok((image.dimensions(), dets)));
             }
             return;
         }
-        Ok(per_image) => (
-            false,
-            format!(
-                "{} results for a batch of {}",
-                per_image.len(),
-                replies.len()
-            ),
-        ),
-        Err(Error::Panicked(msg)) => (true, msg),
-        Err(e) => (false, e.to_string()),
+        Ok(per_image) => Error::Detector(format!(
+            "{} results for a batch of {}",
+            per_image.len(),
+            replies.len()
+        )),
+        Err(e) => e,
     };
     for reply in replies {
-        let e = if panicked {
-            Error::Panicked(msg.clone())
-        } else {
-            Error::Detector(msg.clone())
-        };
-        let _ = reply.send(Err(e));
+        let copy = e
+            .detector_copy()
+            .unwrap_or_else(|| Error::Detector(e.to_string()));
+        let _ = reply.send(Err(copy));
     }
 }
 

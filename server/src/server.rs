@@ -40,7 +40,7 @@ async fn stopped(mut rx: watch::Receiver<bool>) {
 }
 
 /// Keep the gRPC health status in step with readiness: SERVING once warmed while some model
-/// instance lives, NOT_SERVING otherwise (the count itself is in `/readyz` and `/metrics`).
+/// instance lives (and a remote detector's server is ready), NOT_SERVING otherwise (the count itself is in `/readyz` and `/metrics`).
 async fn report_health(
     core: Arc<Core>,
     health: tonic_health::server::HealthReporter,
@@ -55,7 +55,9 @@ async fn report_health(
             _ = tick.tick() => {}
             _ = &mut halt => break,
         }
-        let now = core.is_ready() && core.scheduler.instances() > 0;
+        let now = core.is_ready()
+            && core.scheduler.instances() > 0
+            && core.scheduler.remote_ready().is_ok();
         if now != serving {
             serving = now;
             if now {

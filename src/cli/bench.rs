@@ -28,7 +28,7 @@ pub enum Area {
     /// and gRPC to a `gazegate serve` process, its memory sampled: minutes, so not in `all`.
     Soak,
     /// How fast fine-tuning converges on 50 labelled frames of a scene style the shipped
-    /// checkpoint has not seen (`dataset synth --randomize`), from it and from scratch: mAP50
+    /// checkpoint has not seen (`dataset synth --randomize held-out`), from it and from scratch: mAP50
     /// after 1, 3 and 10 epochs. Minutes, so not in `all`.
     Finetune,
     /// Dataset, control, infer and serve.
@@ -232,7 +232,7 @@ fn train(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
 const FINETUNE_EPOCHS: [usize; 3] = [1, 3, 10];
 
 /// `gazegate bench finetune` (`gazegate_train::bench::convergence`): 50 training and 100
-/// validation frames of randomised scenes (`dataset synth --randomize`, seed 21, 320x240),
+/// validation frames of held-out randomised scenes (`dataset synth --randomize held-out`, seed 21, 320x240),
 /// yolov9-t at 320, batch 8, 10 epochs with the fine-tuning recipe's defaults, once from the
 /// shipped checkpoint and once from random weights.
 fn finetune() -> anyhow::Result<Vec<Measurement>> {
@@ -245,7 +245,7 @@ fn finetune() -> anyhow::Result<Vec<Measurement>> {
         width: 320,
         height: 240,
         val_fraction: 2.0 / 3.0,
-        randomize: true,
+        randomize: Some(gazegate_synth::randomize::Style::HeldOut),
         ..Default::default()
     };
     synthesize(&config, &data, &|_| {})?;
@@ -269,7 +269,7 @@ fn finetune() -> anyhow::Result<Vec<Measurement>> {
             let value = map50.get(epoch - 1).copied().unwrap_or(f64::NAN);
             let p = params(json!({
                 "start": start, "epoch": epoch, "train_frames": 50, "val_frames": 100,
-                "style": "dataset synth --randomize (unseen by the shipped checkpoint)",
+                "style": "dataset synth --randomize held-out (unseen by the shipped checkpoint)",
                 "imgsz": 320, "batch": 8, "model": "yolov9-t",
             }));
             let m = Measurement {

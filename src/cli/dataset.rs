@@ -78,10 +78,30 @@ pub struct SynthArgs {
     /// Fraction of the images that go to the val split (the last ones).
     #[arg(long, default_value_t = 0.2)]
     pub val_fraction: f32,
-    /// Domain randomisation: the same scenes restyled (lighting, white balance, noise, blur,
-    /// JPEG quality, boards, tapes, skin tones, gloves) far beyond the renderer's own range.
-    #[arg(long)]
-    pub randomize: bool,
+    /// Domain randomisation: the same scene draws restyled (lighting, white balance, noise,
+    /// blur, JPEG quality, boards, tapes, skin tones, gloves, camera height, a turn of the head)
+    /// far beyond the renderer's own range. `held-out` draws other colours under a stronger
+    /// colour cast, a look the wide style never shows (for transfer benchmarks).
+    #[arg(long, value_name = "STYLE", num_args = 0..=1, default_missing_value = "wide")]
+    pub randomize: Option<RandomStyle>,
+}
+
+/// The styles of `dataset synth --randomize`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RandomStyle {
+    /// The pretraining style.
+    Wide,
+    /// Colours and casts the wide style never shows.
+    HeldOut,
+}
+
+impl From<RandomStyle> for gazegate_synth::randomize::Style {
+    fn from(style: RandomStyle) -> Self {
+        match style {
+            RandomStyle::Wide => Self::Wide,
+            RandomStyle::HeldOut => Self::HeldOut,
+        }
+    }
 }
 
 /// `gazegate dataset record`.
@@ -255,7 +275,7 @@ fn synth(args: SynthArgs) -> anyhow::Result<ExitCode> {
         width: args.imgsz.0,
         height: args.imgsz.1,
         val_fraction: args.val_fraction,
-        randomize: args.randomize,
+        randomize: args.randomize.map(Into::into),
         ..Default::default()
     };
     let bar = indicatif::ProgressBar::new(args.images as u64).with_style(

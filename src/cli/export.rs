@@ -54,6 +54,14 @@ pub struct ExportArgs {
     /// The model's name in the Triton repository.
     #[arg(long, default_value = "gazegate")]
     pub triton_name: String,
+    /// Also write a Seldon MLServer model folder here: `DIR/<name>/model-settings.json` (its
+    /// tensors from the exported graph), `model.onnx` and the ONNX Runtime runtime it names
+    /// (see docs/deploy.md).
+    #[arg(long, conflicts_with = "int8")]
+    pub mlserver: Option<PathBuf>,
+    /// The model's name in the MLServer folder.
+    #[arg(long, default_value = "gazegate")]
+    pub mlserver_name: String,
 }
 
 /// Run `gazegate export`.
@@ -142,6 +150,14 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
         let config = gazegate_models::export::triton::TritonConfig::new(&args.triton_name);
         let dir = gazegate_models::export::triton::write_triton_repo(repo, &onnx, &config)?;
         println!("triton: {}", dir.join("config.pbtxt").display());
+    }
+    if let Some(repo) = &args.mlserver {
+        let dir = gazegate_models::export::mlserver::write_mlserver_repo(
+            repo,
+            &onnx,
+            &args.mlserver_name,
+        )?;
+        println!("mlserver: {}", dir.join("model-settings.json").display());
     }
     print_summary(&what, &out, size, &onnx);
     Ok(ExitCode::SUCCESS)

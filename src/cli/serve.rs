@@ -1,4 +1,5 @@
-//! `gazegate serve`: the gaze-gate service (HTTP + WebSocket + gRPC) over an ONNX model.
+//! `gazegate serve`: the gaze-gate service (HTTP + WebSocket + gRPC) over an ONNX model, run in
+//! process or on an Open Inference Protocol server (`--detector oip://HOST:PORT`).
 //!
 //! Configuration: defaults, then `--config serve.toml`, then environment / flags (a flag wins
 //! over its `GAZEGATE_*` variable, both win over the file).
@@ -8,14 +9,36 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use gazegate_server::{Server, ServerConfig, TlsFiles, Token, onnx_instances};
+use gazegate_server::{
+    RemoteModel, Server, ServerConfig, TlsFiles, Token, oip_instances, onnx_instances,
+};
 
 /// Arguments of `gazegate serve`.
 #[derive(Debug, clap::Args)]
 pub struct ServeArgs {
-    /// The ONNX detection model (`gazegate export`, or an Ultralytics export).
+    /// The ONNX detection model (`gazegate export`, or an Ultralytics export). With --detector,
+    /// the same export the inference server runs: its metadata (input size, class names) is
+    /// checked against the server's.
     #[arg(long, env = "GAZEGATE_MODEL")]
     pub model: PathBuf,
+    /// Run the model on an Open Inference Protocol server (Triton, KServe, MLServer) at
+    /// `oip://HOST:PORT` instead of in process (needs --model-name).
+    #[arg(
+        long,
+        env = "GAZEGATE_DETECTOR",
+        value_name = "oip://HOST:PORT",
+        requires = "model_name"
+    )]
+    pub detector: Option<String>,
+    /// The model's name on the --detector server.
+    #[arg(long, requires = "detector")]
+    pub model_name: Option<String>,
+    /// The model's version on the --detector server (default: the server's choice).
+    #[arg(long, requires = "detector")]
+    pub model_version: Option<String>,
+    /// Longest wait for one --detector call, ms (default 1000; a late answer is a 504).
+    #[arg(long, requires = "detector")]
+    pub detector_timeout_ms: Option<u64>,
     /// A TOML configuration file (docs/service.md: "Scheduling and limits").
     #[arg(long, env = "GAZEGATE_CONFIG")]
     pub config: Option<PathBuf>,
@@ -109,6 +132,18 @@ impl ServeArgs {
         if let Some(v) = self.session_idle_s {
             c.sessions.idle_s = v;
         }
+        if let (Some(url), Some(name)) = (&self.detector, &self.model_name) {
+            let file_timeout = c.detector.remote.as_ref().map(|r| r.timeout_ms);
+            c.detector.remote = Some(RemoteModel {
+                url: url.clone(),
+                model_name: name.clone(),
+                model_version: self.model_version.clone().unwrap_or_default(),
+                timeout_ms: self
+                    .detector_timeout_ms
+                    .or(file_timeout)
+                    .unwrap_or(RemoteModel::DEFAULT_TIMEOUT_MS),
+            });
+        }
         c.token = match (&self.token_file, std::env::var("GAZEGATE_TOKEN")) {
             (Some(path), _) => Some(Token::from_file(path)?),
             (None, Ok(text)) => Some(Token::new(&text).context("GAZEGATE_TOKEN")?),
@@ -154,11 +189,27 @@ fn shutdown_signal() -> impl std::future::Future<Output = ()> {
     }
 }
 
+/// The model's copies: ONNX Runtime sessions, or calls to the remote server.
+async fn detector_instances(
+    model: &std::path::Path,
+    config: &ServerConfig,
+) -> anyhow::Result<Vec<Box<dyn gazegate_server::Detect>>> {
+    let d = &config.detector;
+    let loading = || format!("loading {}", model.display());
+    match &d.remote {
+        None => onnx_instances(model, d).with_context(loading),
+        Some(remote) => {
+            let local = gazegate_infer::Detector::open(model, d.session())
+                .with_context(loading)?
+                .meta();
+            Ok(oip_instances(remote, local, d.instances).await?)
+        }
+    }
+}
+
 /// Run the service until Ctrl-C / SIGTERM, then drain.
 pub fn run(args: ServeArgs) -> anyhow::Result<ExitCode> {
     let config = args.config()?;
-    let instances = onnx_instances(&args.model, &config.detector)
-        .with_context(|| format!("loading {}", args.model.display()))?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -169,6 +220,7 @@ pub fn run(args: ServeArgs) -> anyhow::Result<ExitCode> {
         ("http", "grpc")
     };
     rt.block_on(async move {
+        let instances = detector_instances(&args.model, &config).await?;
         let mut server = Server::start(config, instances).await?;
         let m = server.core().model().clone();
         println!(

@@ -63,10 +63,10 @@ pub struct SynthConfig {
     pub val_fraction: f32,
     /// JPEG quality, 1 to 100 (with `randomize`, each image draws its own from 35 to 95).
     pub jpeg_quality: u8,
-    /// Domain randomisation ([`randomize`]): the same scenes restyled (lighting, white balance,
-    /// noise, blur, JPEG quality, boards, tapes, skin and gloves, a roll of the head) far beyond
-    /// the renderer's own range.
-    pub randomize: bool,
+    /// Domain randomisation ([`randomize`]) in a style: the same scene draws restyled (lighting,
+    /// white balance, noise, blur, JPEG quality, boards, tapes, skin and gloves, the camera's
+    /// height and a turn of the head) far beyond the renderer's own range; `None` for none.
+    pub randomize: Option<randomize::Style>,
 }
 
 impl Default for SynthConfig {
@@ -79,7 +79,7 @@ impl Default for SynthConfig {
             height: 480,
             val_fraction: 0.2,
             jpeg_quality: 90,
-            randomize: false,
+            randomize: None,
         }
     }
 }
@@ -327,21 +327,27 @@ fn write_report_file(path: &Path, bytes: &[u8]) -> Result<()> {
 /// below its rendering speed.
 fn write_one(config: &SynthConfig, staging: &Path, index: usize, split: &str) -> Result<Written> {
     let mut rng = image_rng(config.seed, index);
-    let mut scene = Scene::random(&mut rng, config.width, config.height);
-    let restyle = config
-        .randomize
-        .then(|| randomize::randomize(&mut scene, &mut randomize::restyle_rng(config.seed, index)));
+    let (scene, restyle) = match config.randomize {
+        None => (Scene::random(&mut rng, config.width, config.height), None),
+        Some(style) => {
+            let mut restyle_rng = randomize::restyle_rng(config.seed, index);
+            let eye = randomize::eye_height(&mut restyle_rng);
+            let mut scene =
+                Scene::random_seen_from(&mut rng, config.width, config.height, Some(eye));
+            let restyle = randomize::randomize(&mut scene, style, &mut restyle_rng);
+            (scene, Some(restyle))
+        }
+    };
     let mut img = scene.render(&mut rng);
     let quality = restyle.map_or(config.jpeg_quality, |r| r.jpeg_quality);
     let mut labels: Vec<Option<Label>> = scene.labels().into_iter().map(Some).collect();
     let mut g = scene.gaze.point;
     if let Some(r) = restyle {
         randomize::apply_gamma(&mut img, r.gamma);
-        if r.roll_deg != 0.0 {
-            let turn = randomize::roll(config.width, config.height, r.roll_deg);
-            img = randomize::roll_image(&img, turn);
+        if let Some(turn) = r.turn.projection(config.width, config.height) {
+            img = randomize::turn_image(&img, turn);
             let plain: Vec<Label> = labels.iter().flatten().copied().collect();
-            labels = randomize::roll_labels(&plain, turn, config.width, config.height);
+            labels = randomize::turn_labels(&plain, turn, config.width, config.height);
             let (x, y) = turn * (g.x, g.y);
             g = geom::Pt::new(x, y);
         }

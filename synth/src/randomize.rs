@@ -1,12 +1,16 @@
-//! Domain randomisation (`dataset synth --randomize`): the same scenes, restyled far beyond the
-//! renderer's own variety, so a detector pretrained on them meets footage that looks unlike any
-//! one renderer. A scene's geometry and labels are kept; what changes is how it looks: lighting
-//! (exposure, white balance, gradient, vignette), the camera (sensor noise, motion and defocus
-//! blur, JPEG quality, gamma, a roll of the head), the board and tape of every carton, skin tones
-//! and gloves. A roll turns the labels and the gaze with the picture.
+//! Domain randomisation (`dataset synth --randomize`): the same scene draws, restyled far beyond
+//! the renderer's own variety, so a detector pretrained on them meets footage that looks unlike
+//! any one renderer. What changes is how a scene looks and where it is seen from: lighting
+//! (exposure, white balance, gradient, vignette), the camera (its height, a turn of the head in
+//! roll, pitch and yaw, sensor noise, motion and defocus blur, JPEG quality, gamma), the board
+//! and tape of every carton, skin tones and gloves. A turn moves the labels and the gaze with the
+//! picture.
 //!
-//! It draws from its own random stream, so `--randomize` restyles exactly the scenes the same
-//! seed gives without it, and a seed still gives byte-identical output.
+//! Two styles draw from disjoint colour sets: [`Style::Wide`] for pretraining and
+//! [`Style::HeldOut`] (boards, tapes and gloves of other colours under a stronger colour cast)
+//! for measuring how a checkpoint transfers to a look it never saw.
+//!
+//! It draws from its own random stream, so a seed still gives byte-identical output.
 
 use gazegate_dataset::{Label, XyxyPx};
 use image::RgbImage;
@@ -53,19 +57,102 @@ const GLOVES: [Rgb; 7] = [
     [60, 140, 80],
 ];
 
+/// Boards, tapes and gloves of the held-out style: purple, teal, pink, orange and lime boards;
+/// green, purple, orange and cyan tapes; red, purple, pink and leather gloves. None is near a
+/// colour of [`Style::Wide`] or of the renderer.
+const HELD_OUT_BOARDS: [Rgb; 5] = [
+    [120, 70, 140],
+    [40, 130, 130],
+    [220, 130, 160],
+    [236, 128, 36],
+    [150, 200, 60],
+];
+const HELD_OUT_TAPES: [Rgb; 4] = [
+    [40, 160, 60],
+    [130, 50, 160],
+    [250, 140, 30],
+    [40, 190, 210],
+];
+const HELD_OUT_GLOVES: [Rgb; 4] = [
+    [190, 30, 30],
+    [110, 60, 160],
+    [230, 120, 170],
+    [120, 80, 45],
+];
+
+/// Which randomised look [`randomize`] draws.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Style {
+    /// The pretraining style: boards, tapes and gloves from the warehouse's usual colours, white
+    /// balance within ±25% warm or cold.
+    #[default]
+    Wide,
+    /// A style [`Style::Wide`] never shows: other board, tape and glove colours and a colour cast
+    /// of 30-45% (sodium or cold LED light); every carton's board changes.
+    HeldOut,
+}
+
+struct Palettes {
+    boards: &'static [Rgb],
+    tapes: &'static [Rgb],
+    gloves: &'static [Rgb],
+    /// The range of the white balance's warm (or, negated, cold) shift.
+    cast: std::ops::Range<f32>,
+    /// The probability that a carton's board changes.
+    new_board: f64,
+}
+
+impl Style {
+    fn palettes(self) -> Palettes {
+        match self {
+            Style::Wide => Palettes {
+                boards: &BOARDS,
+                tapes: &TAPES,
+                gloves: &GLOVES,
+                cast: 0.0..0.25,
+                new_board: 0.6,
+            },
+            Style::HeldOut => Palettes {
+                boards: &HELD_OUT_BOARDS,
+                tapes: &HELD_OUT_TAPES,
+                gloves: &HELD_OUT_GLOVES,
+                cast: 0.3..0.45,
+                new_board: 1.0,
+            },
+        }
+    }
+}
+
 /// The skin range, lightest to darkest: tones are drawn along it, not from a few fixed ones.
 const SKIN_RANGE: [Rgb; 2] = [[250, 218, 196], [72, 46, 32]];
 
-/// How one image is restyled beyond the scene itself: the JPEG quality it is written at and a
-/// gamma for its tones.
+/// How one image is restyled beyond the scene itself: the JPEG quality it is written at, a
+/// gamma for its tones and a turn of the head.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Restyle {
     /// JPEG quality, 35 to 95.
     pub jpeg_quality: u8,
     /// Gamma applied to the rendered image (1 = none).
     pub gamma: f32,
-    /// The head's roll, degrees clockwise (0 in half the frames, else up to ±8).
+    /// How the head turns beyond the scene's own view.
+    pub turn: HeadTurn,
+}
+
+/// A turn of the head, degrees; each axis is 0 in half the frames, else up to ±8.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct HeadTurn {
+    /// About the line of sight: the picture turns clockwise (positive).
     pub roll_deg: f32,
+    /// Up (positive) or down.
+    pub pitch_deg: f32,
+    /// Right (positive) or left.
+    pub yaw_deg: f32,
+}
+
+/// The camera's height for a randomised scene, metres: a crouching to a tall worker.
+pub fn eye_height(rng: &mut impl Rng) -> f32 {
+    rng.random_range(1.0..2.0)
 }
 
 /// The random stream of image `index`'s restyling (apart from the scene's own).
@@ -74,11 +161,13 @@ pub fn restyle_rng(seed: u64, index: usize) -> ChaCha8Rng {
     super::image_rng(seed ^ 0x5eed_d0a1_7a11_0c8e, index)
 }
 
-/// Restyle `scene` in place and choose how its image is finished.
-pub fn randomize(scene: &mut Scene, rng: &mut impl Rng) -> Restyle {
+/// Restyle `scene` in place in `style` and choose how its image is finished.
+pub fn randomize(scene: &mut Scene, style: Style, rng: &mut impl Rng) -> Restyle {
+    let p = style.palettes();
     let w = scene.width as f32;
     let l = &mut scene.lighting;
-    let warm = rng.random_range(-0.25..0.25f32);
+    let sign = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+    let warm = sign * rng.random_range(p.cast.clone());
     l.exposure = rng.random_range(0.45..1.55);
     l.tint = [
         1.0 + warm,
@@ -101,10 +190,10 @@ pub fn randomize(scene: &mut Scene, rng: &mut impl Rng) -> Restyle {
     });
     l.defocus = rng.random_range(0..3);
     for carton in &mut scene.cartons {
-        if rng.random_bool(0.6) {
-            carton.look.board = vary(rng, &BOARDS, 0.1);
+        if rng.random_bool(p.new_board) {
+            carton.look.board = vary(rng, p.boards, 0.1);
         }
-        let colour = vary(rng, &TAPES, 0.08);
+        let colour = vary(rng, p.tapes, 0.08);
         match &mut carton.look.tape {
             Tape::None => {}
             Tape::Seam { colour: c, .. }
@@ -119,7 +208,7 @@ pub fn randomize(scene: &mut Scene, rng: &mut impl Rng) -> Restyle {
         let (a, b) = (f32::from(SKIN_RANGE[0][i]), f32::from(SKIN_RANGE[1][i]));
         (a + (b - a) * t).round() as u8
     });
-    let glove = rng.random_bool(0.5).then(|| vary(rng, &GLOVES, 0.1));
+    let glove = rng.random_bool(0.5).then(|| vary(rng, p.gloves, 0.1));
     for hand in &mut scene.hands {
         hand.worker.skin = skin;
         hand.worker.glove = glove;
@@ -127,35 +216,108 @@ pub fn randomize(scene: &mut Scene, rng: &mut impl Rng) -> Restyle {
     Restyle {
         jpeg_quality: rng.random_range(35..=95),
         gamma: rng.random_range(0.7..1.4),
-        roll_deg: if rng.random_bool(0.5) {
-            rng.random_range(-8.0..8.0)
-        } else {
-            0.0
+        turn: HeadTurn {
+            roll_deg: up_to_8_deg(rng),
+            pitch_deg: up_to_8_deg(rng),
+            yaw_deg: up_to_8_deg(rng),
         },
     }
 }
 
-/// The roll of `deg` degrees about the frame's centre, zoomed just enough that the turned
-/// picture still fills the frame (no empty corners, as a real camera has none).
-pub fn roll(width: u32, height: u32, deg: f32) -> Projection {
-    let (w, h) = (width as f32, height as f32);
-    let t = deg.to_radians();
-    let zoom = t.cos().abs() + t.sin().abs() * (w / h).max(h / w);
-    Projection::translate(w / 2.0, h / 2.0)
-        * Projection::rotate(t)
-        * Projection::scale(zoom, zoom)
-        * Projection::translate(-w / 2.0, -h / 2.0)
+fn up_to_8_deg(rng: &mut impl Rng) -> f32 {
+    if rng.random_bool(0.5) {
+        rng.random_range(-8.0..8.0)
+    } else {
+        0.0
+    }
+}
+
+impl HeadTurn {
+    /// How the picture of a `width` x `height` pinhole camera moves under this turn, `None` for
+    /// no turn. A pure rotation of a pinhole camera moves its image by the homography
+    /// H = K R K^-1, exact for any scene; it is zoomed just enough about the centre that the
+    /// turned picture still fills the frame (no empty corners, as a real camera has none).
+    pub fn projection(&self, width: u32, height: u32) -> Option<Projection> {
+        if *self == HeadTurn::default() {
+            return None;
+        }
+        let (w, h) = (width as f32, height as f32);
+        // The sampler's nominal focal length (0.8 of the width, ±10%).
+        let f = 0.8 * w;
+        let (cr, sr) = (
+            self.roll_deg.to_radians().cos(),
+            self.roll_deg.to_radians().sin(),
+        );
+        let (cp, sp) = (
+            self.pitch_deg.to_radians().cos(),
+            self.pitch_deg.to_radians().sin(),
+        );
+        let (cy, sy) = (
+            self.yaw_deg.to_radians().cos(),
+            self.yaw_deg.to_radians().sin(),
+        );
+        let roll = [cr, -sr, 0.0, sr, cr, 0.0, 0.0, 0.0, 1.0];
+        let pitch = [1.0, 0.0, 0.0, 0.0, cp, sp, 0.0, -sp, cp];
+        let yaw = [cy, 0.0, -sy, 0.0, 1.0, 0.0, sy, 0.0, cy];
+        let k = [f, 0.0, w / 2.0, 0.0, f, h / 2.0, 0.0, 0.0, 1.0];
+        let k_inv = [
+            1.0 / f,
+            0.0,
+            -w / (2.0 * f),
+            0.0,
+            1.0 / f,
+            -h / (2.0 * f),
+            0.0,
+            0.0,
+            1.0,
+        ];
+        let hom = [k, roll, pitch, yaw, k_inv]
+            .into_iter()
+            .reduce(mat3)
+            .expect("five factors");
+        let hom = Projection::from_matrix(hom)?;
+        let zoomed = |z: f32| {
+            Projection::translate(w / 2.0, h / 2.0)
+                * Projection::scale(z, z)
+                * Projection::translate(-w / 2.0, -h / 2.0)
+                * hom
+        };
+        // The output's corners must come from inside the source; 8° a side needs a zoom of
+        // about 1.6 at most, so the search ends well before 3.
+        let inside = |p: Projection| {
+            let back = p.invert();
+            [(0.0, 0.0), (w, 0.0), (0.0, h), (w, h)]
+                .into_iter()
+                .all(|c| {
+                    let (x, y) = back * c;
+                    (-0.5..=w + 0.5).contains(&x) && (-0.5..=h + 0.5).contains(&y)
+                })
+        };
+        let zoom = (0..200)
+            .map(|i| 1.0 + 0.01 * i as f32)
+            .find(|&z| inside(zoomed(z)))
+            .unwrap_or(3.0);
+        Some(zoomed(zoom))
+    }
+}
+
+/// The product `a b` of two row-major 3x3 matrices.
+fn mat3(a: [f32; 9], b: [f32; 9]) -> [f32; 9] {
+    std::array::from_fn(|i| {
+        let (r, c) = (i / 3, i % 3);
+        (0..3).map(|k| a[r * 3 + k] * b[k * 3 + c]).sum()
+    })
 }
 
 /// `img` turned by `projection`.
-pub fn roll_image(img: &RgbImage, projection: Projection) -> RgbImage {
+pub fn turn_image(img: &RgbImage, projection: Projection) -> RgbImage {
     warp(img, projection, Interpolation::Bilinear, Border::Replicate)
 }
 
 /// The labels turned with the picture: each box the bounds of its turned corners, clipped to the
 /// frame. A box that leaves the frame (or keeps under 2 px a side) is `None`, so indices into the
 /// labels stay valid.
-pub fn roll_labels(
+pub fn turn_labels(
     labels: &[Label],
     projection: Projection,
     width: u32,

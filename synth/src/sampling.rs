@@ -24,6 +24,17 @@ pub(crate) const P_GAZE_ON_BOX: f64 = 0.7;
 impl Scene {
     /// A random scene of `width` x `height` pixels; everything is drawn from `rng`.
     pub fn random(rng: &mut impl Rng, width: u32, height: u32) -> Scene {
+        Self::random_seen_from(rng, width, height, None)
+    }
+
+    /// [`Scene::random`] with the camera about `eye` metres above the floor (±8%) instead of
+    /// about 1.6 m (a stooping or a tall worker); `rng` is used exactly as without it.
+    pub fn random_seen_from(
+        rng: &mut impl Rng,
+        width: u32,
+        height: u32,
+        eye: Option<f32>,
+    ) -> Scene {
         let (w, h) = (width as f32, height as f32);
         let focal = 0.8 * w * rng.random_range(0.9..1.1);
         // Looking down at the floor (horizon above the frame) or ahead at a wall and rack.
@@ -36,7 +47,7 @@ impl Scene {
         let vanishing = Pt::new(w * (0.5 + rng.random_range(-0.12..0.12)), horizon);
         let cam = Camera {
             focal,
-            eye: 1.6 * rng.random_range(0.92..1.08),
+            eye: eye.unwrap_or(1.6) * rng.random_range(0.92..1.08),
             horizon,
             vanishing,
             width: w,

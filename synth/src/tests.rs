@@ -18,7 +18,7 @@ fn small(images: usize, seed: u64) -> SynthConfig {
         height: 120,
         val_fraction: 0.2,
         jpeg_quality: 90,
-        randomize: false,
+        randomize: None,
     }
 }
 
@@ -53,33 +53,26 @@ fn without_path_line(bytes: &[u8]) -> String {
 }
 
 #[test]
-fn randomize_restyles_the_same_scenes_turns_labels_with_a_roll_and_is_still_deterministic() {
-    let dirs = [
-        tempfile::tempdir().unwrap(),
-        tempfile::tempdir().unwrap(),
-        tempfile::tempdir().unwrap(),
-    ];
+fn randomize_restyles_each_image_keeps_its_labels_in_frame_and_is_still_deterministic() {
+    use super::randomize::Style;
+    let dirs: Vec<_> = (0..4).map(|_| tempfile::tempdir().unwrap()).collect();
     let plain = small(12, 5);
-    let wide = SynthConfig {
-        randomize: true,
+    let styled = |style| SynthConfig {
+        randomize: Some(style),
         ..plain.clone()
     };
     let out = |i: usize| dirs[i].path().join("out");
     synthesize(&plain, &out(0), &no_progress).unwrap();
-    synthesize(&wide, &out(1), &no_progress).unwrap();
-    synthesize(&wide, &out(2), &no_progress).unwrap();
-    let (a, b, c) = (tree(&out(0)), tree(&out(1)), tree(&out(2)));
-    let (mut changed, mut quality, mut turned) = (0, std::collections::BTreeSet::new(), 0);
+    synthesize(&styled(Style::Wide), &out(1), &no_progress).unwrap();
+    synthesize(&styled(Style::Wide), &out(2), &no_progress).unwrap();
+    synthesize(&styled(Style::HeldOut), &out(3), &no_progress).unwrap();
+    let (a, b, c, d) = (tree(&out(0)), tree(&out(1)), tree(&out(2)), tree(&out(3)));
+    let (mut changed, mut quality, mut moved) = (0, std::collections::BTreeSet::new(), 0);
     for (name, bytes) in &a {
         if name.ends_with(".txt") && bytes != &b[name] {
-            // A rolled frame's boxes turn with it: the same classes or fewer, still in the frame.
-            turned += 1;
-            let (before, after) = (
-                std::str::from_utf8(bytes).unwrap(),
-                std::str::from_utf8(&b[name]).unwrap(),
-            );
-            assert!(after.lines().count() <= before.lines().count(), "{name}");
-            for line in after.lines() {
+            // Another camera height and a turn of the head move the boxes; they stay in frame.
+            moved += 1;
+            for line in std::str::from_utf8(&b[name]).unwrap().lines() {
                 let v: Vec<f32> = line
                     .split(' ')
                     .skip(1)
@@ -89,7 +82,7 @@ fn randomize_restyles_the_same_scenes_turns_labels_with_a_roll_and_is_still_dete
             }
         }
         if name.ends_with(".jpg") {
-            changed += usize::from(bytes != &b[name]);
+            changed += usize::from(bytes != &b[name] && b[name] != d[name]);
             let (pa, pb) = (
                 image::load_from_memory(bytes).unwrap(),
                 image::load_from_memory(&b[name]).unwrap(),
@@ -98,10 +91,7 @@ fn randomize_restyles_the_same_scenes_turns_labels_with_a_roll_and_is_still_dete
             quality.insert(b[name].len() / 1000);
         }
     }
-    assert!(
-        turned > 0 && turned < 12,
-        "some frames rolled, some not: {turned} of 12"
-    );
+    assert!(moved > 0, "some frames' boxes moved");
     for (name, bytes) in &b {
         if name != "data.yaml" {
             assert!(
@@ -110,11 +100,51 @@ fn randomize_restyles_the_same_scenes_turns_labels_with_a_roll_and_is_still_dete
             );
         }
     }
-    assert_eq!(changed, 12, "every image is restyled");
+    assert_eq!(
+        changed, 12,
+        "every image is restyled, differently per style"
+    );
     assert!(
         quality.len() > 3,
         "sizes vary with the drawn JPEG quality: {quality:?}"
     );
+}
+
+#[test]
+fn a_head_turn_fills_the_frame_and_moves_the_centre_the_way_it_turns() {
+    use super::randomize::HeadTurn;
+    let (w, h) = (320, 240);
+    assert!(HeadTurn::default().projection(w, h).is_none());
+    let turn = |roll_deg, pitch_deg, yaw_deg| {
+        HeadTurn {
+            roll_deg,
+            pitch_deg,
+            yaw_deg,
+        }
+        .projection(w, h)
+        .unwrap()
+    };
+    for p in [
+        turn(8.0, 0.0, 0.0),
+        turn(-8.0, 8.0, -8.0),
+        turn(0.0, -8.0, 8.0),
+    ] {
+        // Every output corner comes from inside the source picture: no empty corners.
+        let back = p.invert();
+        for c in [(0.0, 0.0), (320.0, 0.0), (0.0, 240.0), (320.0, 240.0)] {
+            let (x, y) = back * c;
+            assert!(
+                (-0.5..=320.5).contains(&x) && (-0.5..=240.5).contains(&y),
+                "{c:?} <- {x},{y}"
+            );
+        }
+    }
+    // Looking up moves what was at the centre down the frame; looking right moves it left.
+    let centre = (160.0, 120.0);
+    let (_, y_up) = turn(0.0, 6.0, 0.0) * centre;
+    let (x_right, _) = turn(0.0, 0.0, 6.0) * centre;
+    assert!(y_up > 130.0, "{y_up}");
+    assert!(x_right < 150.0, "{x_right}");
 }
 
 #[test]

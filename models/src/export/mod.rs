@@ -20,6 +20,7 @@
 
 mod graph;
 mod metadata;
+pub mod mlserver;
 pub mod triton;
 
 use std::path::Path;

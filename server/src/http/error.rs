@@ -77,6 +77,15 @@ impl From<Error> for AppError {
             Error::ShuttingDown => {
                 Self::new(StatusCode::SERVICE_UNAVAILABLE, "shutting_down", message).retry(1)
             }
+            Error::DetectorUnavailable(_) => Self::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                "detector_unavailable",
+                message,
+            )
+            .retry(1),
+            Error::DetectorTimeout(_) => {
+                Self::new(StatusCode::GATEWAY_TIMEOUT, "detector_timeout", message)
+            }
             Error::Detector(_) | Error::Panicked(_) | Error::Io { .. } => {
                 Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", message)
             }

@@ -308,11 +308,12 @@ pub async fn healthz() -> &'static str {
     "ok\n"
 }
 
-/// Readiness: the model is loaded and warmed, and some instance of it is serving; the body
-/// says how many (`ready: 2 of 2 model instances live`).
+/// Readiness: the model is loaded and warmed, some instance of it is serving and, for a remote
+/// detector, its inference server is ready; the body says how many instances
+/// (`ready: 2 of 2 model instances live`).
 #[utoipa::path(get, path = "/readyz", tag = "ops", responses(
     (status = 200, description = "Ready, with the live instance count"),
-    (status = 503, description = "Warming up, or no model instance live", body = json::ErrorBody),
+    (status = 503, description = "Warming up, no model instance live, or the remote inference server not ready", body = json::ErrorBody),
 ))]
 pub async fn readyz(State(core): State<Arc<Core>>) -> Res<String> {
     let (live, started) = (
@@ -331,6 +332,13 @@ pub async fn readyz(State(core): State<Arc<Core>>) -> Res<String> {
             StatusCode::SERVICE_UNAVAILABLE,
             "no_instances",
             format!("0 of {started} model instances live"),
+        ));
+    }
+    if let Err(why) = core.scheduler.remote_ready() {
+        return Err(AppError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "detector_unavailable",
+            why,
         ));
     }
     Ok(format!("ready: {live} of {started} model instances live\n"))
