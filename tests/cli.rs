@@ -1,6 +1,7 @@
 //! End-to-end tests through the `gazegate` binary, each in a fresh temporary folder.
 
 mod architecture;
+mod balance;
 mod controller;
 mod demo;
 mod eval;

@@ -84,6 +84,10 @@ pub struct ServerConfig {
     pub sessions: SessionLimits,
     /// Gate parameters of sessions that do not set their own.
     pub gate: GateConfig,
+    /// This service's name among replicas behind a load balancer (`--replica`): every session
+    /// id starts with it and a `-`, so the balancer routes a session to the replica holding it
+    /// (docs/deploy.md). 1-16 lower-case letters and digits. Default none.
+    pub replica: Option<String>,
 }
 
 impl Default for ServerConfig {
@@ -106,6 +110,7 @@ impl Default for ServerConfig {
             scheduler: SchedulerConfig::default(),
             sessions: SessionLimits::default(),
             gate: GateConfig::default(),
+            replica: None,
         }
     }
 }
@@ -241,6 +246,17 @@ impl ServerConfig {
             }
         }
         self.gate.validate()?;
+        if let Some(r) = &self.replica {
+            let fine = (1..=16).contains(&r.len())
+                && r.bytes()
+                    .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit());
+            if !fine {
+                return Err(Error::Config {
+                    name: "replica",
+                    message: format!("{r:?}: must be 1-16 lower-case letters and digits"),
+                });
+            }
+        }
         let s = &self.sessions;
         count_in("sessions.max_sessions", s.max_sessions, 1..=100_000)?;
         count_in("sessions.max_subscribers", s.max_subscribers, 1..=1024)?;

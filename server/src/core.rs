@@ -75,7 +75,7 @@ impl Core {
             config.warmup_runs,
             Arc::clone(&metrics),
         )?;
-        let sessions = Sessions::new(config.sessions.clone());
+        let sessions = Sessions::of_replica(config.sessions.clone(), config.replica.as_deref());
         Ok(Arc::new(Self {
             config,
             scheduler,

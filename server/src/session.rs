@@ -179,14 +179,23 @@ impl SessionSnapshot {
 pub struct Sessions {
     table: Mutex<HashMap<String, Arc<Session>>>,
     limits: SessionLimits,
+    /// What every id starts with: the replica's name and `-`, or nothing.
+    prefix: String,
 }
 
 impl Sessions {
     /// An empty table.
     pub fn new(limits: SessionLimits) -> Self {
+        Self::of_replica(limits, None)
+    }
+
+    /// A table whose ids start with `replica` and a `-` (`a-3f9c...`), so that a balancer in
+    /// front of several services routes each session to the replica that holds it.
+    pub fn of_replica(limits: SessionLimits, replica: Option<&str>) -> Self {
         Self {
             table: Mutex::new(HashMap::new()),
             limits,
+            prefix: replica.map_or_else(String::new, |r| format!("{r}-")),
         }
     }
 
@@ -216,7 +225,7 @@ impl Sessions {
         // 128 random bits from the OS-seeded CSPRNG: an id is a capability, so it must not be
         // guessable from another (no counter). A collision is as likely as guessing one.
         let id = loop {
-            let id = format!("{:032x}", rand::random::<u128>());
+            let id = format!("{}{:032x}", self.prefix, rand::random::<u128>());
             if !table.contains_key(&id) {
                 break id;
             }
@@ -352,6 +361,15 @@ mod tests {
             a.id,
             b.id
         );
+    }
+
+    #[test]
+    fn a_replica_names_its_sessions() {
+        let s = Sessions::of_replica(SessionLimits::default(), Some("b2"));
+        let id = s.create(GateConfig::default()).unwrap().id.clone();
+        let (replica, rest) = id.split_once('-').unwrap();
+        assert_eq!((replica, rest.len()), ("b2", 32), "{id}");
+        assert!(s.get(&id).is_ok());
     }
 
     #[test]

@@ -81,6 +81,10 @@ pub struct ServeArgs {
     /// use every session.
     #[arg(long, env = "GAZEGATE_TOKEN_FILE")]
     pub token_file: Option<PathBuf>,
+    /// This replica's name behind a load balancer: session ids start with `NAME-`, so the
+    /// balancer can route each session to the replica that holds it (docs/deploy.md).
+    #[arg(long, env = "GAZEGATE_REPLICA", value_name = "NAME")]
+    pub replica: Option<String>,
     /// Serve a non-loopback address without a token (refused otherwise).
     #[arg(long)]
     pub insecure: bool,
@@ -131,6 +135,9 @@ impl ServeArgs {
         }
         if let Some(v) = self.session_idle_s {
             c.sessions.idle_s = v;
+        }
+        if let Some(r) = &self.replica {
+            c.replica = Some(r.clone());
         }
         if let (Some(url), Some(name)) = (&self.detector, &self.model_name) {
             let file_timeout = c.detector.remote.as_ref().map(|r| r.timeout_ms);

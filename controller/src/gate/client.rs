@@ -13,9 +13,15 @@
 //! goes down at once and the decision is forgotten; the client reconnects with exponential
 //! backoff, and the new stream's first keep-alive says how old the session's last decision is,
 //! so a stale On is not revived.
+//!
+//! Behind a load balancer with several service replicas (docs/deploy.md) the client sends the
+//! session id as `gazegate-session` metadata, which the balancer routes by. With
+//! [`GateClientConfig::create`] it creates the session itself and, when the service says the
+//! session is gone (NOT_FOUND: its replica was lost), creates a new one on a live replica, with
+//! posture-only assistance meanwhile; [`GateClient::session_id`] says which one to feed frames.
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -41,6 +47,10 @@ pub struct GateClientConfig {
     pub backoff_max_s: f64,
     /// Connection timeout. Default 1 s.
     pub connect_timeout_s: f64,
+    /// Create the session to follow, with these gate parameters, instead of following
+    /// `session_id`; and create a new one whenever the service no longer knows it. Default none.
+    #[serde(default)]
+    pub create: Option<gazegate_api::json::GateParams>,
 }
 
 impl GateClientConfig {
@@ -52,9 +62,21 @@ impl GateClientConfig {
             backoff_min_s: 0.1,
             backoff_max_s: 2.0,
             connect_timeout_s: 1.0,
+            create: None,
+        }
+    }
+
+    /// A client that creates its own session with `params` (see [`GateClientConfig::create`]).
+    pub fn creating(url: impl Into<String>, params: gazegate_api::json::GateParams) -> Self {
+        Self {
+            create: Some(params),
+            ..Self::new(url, "")
         }
     }
 }
+
+/// The metadata key a balancer routes gRPC calls by (the session id).
+pub const SESSION_METADATA: &str = "gazegate-session";
 
 /// Counters of a running client.
 #[derive(Debug, Default)]
@@ -67,6 +89,8 @@ pub struct GateClientStats {
     pub decisions: AtomicU64,
     /// Keep-alives received.
     pub keep_alives: AtomicU64,
+    /// Sessions created (with [`GateClientConfig::create`]).
+    pub sessions_created: AtomicU64,
 }
 
 /// A running subscription thread; dropping it stops the thread.
@@ -75,6 +99,7 @@ pub struct GateClient {
     stop: watch::Sender<bool>,
     thread: Option<JoinHandle<()>>,
     stats: Arc<GateClientStats>,
+    session: Arc<Mutex<Option<String>>>,
 }
 
 impl GateClient {
@@ -100,6 +125,10 @@ impl GateClient {
         let (stop, stop_rx) = watch::channel(false);
         let stats = Arc::new(GateClientStats::default());
         let thread_stats = Arc::clone(&stats);
+        let session = Arc::new(Mutex::new(
+            (!config.session_id.is_empty()).then(|| config.session_id.clone()),
+        ));
+        let thread_session = Arc::clone(&session);
         let thread = std::thread::Builder::new()
             .name("gazegate-gate-client".into())
             .spawn(move || {
@@ -113,14 +142,13 @@ impl GateClient {
                         return;
                     }
                 };
-                rt.block_on(follow(
+                let link = Link {
                     endpoint,
                     config,
-                    publisher,
-                    &mut now_s,
-                    stop_rx,
-                    thread_stats,
-                ));
+                    stats: thread_stats,
+                    session: thread_session,
+                };
+                rt.block_on(link.follow(publisher, &mut now_s, stop_rx));
             })
             .map_err(|e| Error::Inconsistent {
                 what: "gate client thread",
@@ -130,7 +158,16 @@ impl GateClient {
             stop,
             thread: Some(thread),
             stats,
+            session,
         })
+    }
+
+    /// The session followed now (`None` while a creating client has none).
+    pub fn session_id(&self) -> Option<String> {
+        self.session
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
     }
 
     /// The counters.
@@ -175,75 +212,136 @@ fn restated(k: &v1::KeepAlive, arrival_s: f64) -> Option<(GateLevel, f64)> {
     Some((level_of(k.last_gate())?, arrival_s - age))
 }
 
-async fn follow(
+/// What the client thread holds.
+struct Link {
     endpoint: tonic::transport::Endpoint,
     config: GateClientConfig,
-    publisher: GatePublisher,
-    now_s: &mut dyn FnMut() -> f64,
-    mut stop: watch::Receiver<bool>,
     stats: Arc<GateClientStats>,
-) {
-    let mut backoff = config.backoff_min_s;
-    while !*stop.borrow() {
-        let session = async {
-            let channel = endpoint.connect().await.ok()?;
-            let mut client = GazeGateClient::new(channel);
-            let stream = client
-                .subscribe_decisions(v1::SubscribeDecisionsRequest {
-                    session_id: config.session_id.clone(),
-                })
-                .await
-                .ok()?;
-            Some(stream.into_inner())
-        };
-        let stream = tokio::select! {
-            s = session => s,
-            _ = stop.wait_for(|s| *s) => break,
-        };
-        if let Some(mut stream) = stream {
-            stats.connects.fetch_add(1, Ordering::Relaxed);
-            publisher.connected();
-            backoff = config.backoff_min_s;
-            loop {
-                let msg = tokio::select! {
-                    m = stream.message() => m,
-                    _ = stop.wait_for(|s| *s) => break,
-                };
-                match msg {
-                    // Nothing but a decision or a restated one dates the gate: a message without
-                    // a usable level leaves the held decision to age.
-                    Ok(Some(ev)) => match ev.event {
-                        Some(Event::Decision(d)) => {
-                            if let Some(level) = level_of(d.gate()) {
-                                stats.decisions.fetch_add(1, Ordering::Relaxed);
-                                publisher.decision(level, now_s());
-                            }
-                        }
-                        Some(Event::KeepAlive(k)) => {
-                            stats.keep_alives.fetch_add(1, Ordering::Relaxed);
-                            if let Some((level, at_s)) = restated(&k, now_s()) {
-                                publisher.decision(level, at_s);
-                            }
-                        }
-                        None => {}
-                    },
-                    Ok(None) | Err(_) => break,
-                }
-            }
-        }
-        // Dropped, refused or never connected: posture-only until the stream is back.
-        publisher.link_down();
-        stats.drops.fetch_add(1, Ordering::Relaxed);
-        if *stop.borrow() {
-            break;
-        }
-        tokio::select! {
-            _ = tokio::time::sleep(Duration::from_secs_f64(backoff)) => {}
-            _ = stop.wait_for(|s| *s) => break,
-        }
-        backoff = (backoff * 2.0).min(config.backoff_max_s);
+    session: Arc<Mutex<Option<String>>>,
+}
+
+/// Why no stream came.
+enum NoStream {
+    /// The service does not know the session (it expired, or its replica was lost).
+    Gone,
+    /// Anything else: unreachable, refused, overloaded.
+    Failed,
+}
+
+impl Link {
+    fn current(&self) -> Option<String> {
+        self.session
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
     }
-    publisher.link_down();
+
+    fn set_current(&self, id: Option<String>) {
+        *self.session.lock().unwrap_or_else(|p| p.into_inner()) = id;
+    }
+
+    /// Connect, create the session if this client creates its own and has none, subscribe.
+    async fn subscribe(
+        &self,
+    ) -> std::result::Result<tonic::Streaming<v1::DecisionEvent>, NoStream> {
+        let channel = self
+            .endpoint
+            .connect()
+            .await
+            .map_err(|_| NoStream::Failed)?;
+        let mut client = GazeGateClient::new(channel);
+        let id = match (self.current(), &self.config.create) {
+            (Some(id), _) => id,
+            (None, Some(params)) => {
+                let created = client
+                    .create_session(v1::CreateSessionRequest {
+                        params: Some(params.clone().into()),
+                    })
+                    .await
+                    .map_err(|_| NoStream::Failed)?
+                    .into_inner();
+                self.stats.sessions_created.fetch_add(1, Ordering::Relaxed);
+                self.set_current(Some(created.session_id.clone()));
+                created.session_id
+            }
+            (None, None) => return Err(NoStream::Failed),
+        };
+        let mut request = tonic::Request::new(v1::SubscribeDecisionsRequest {
+            session_id: id.clone(),
+        });
+        if let Ok(value) = id.parse() {
+            request.metadata_mut().insert(SESSION_METADATA, value);
+        }
+        match client.subscribe_decisions(request).await {
+            Ok(stream) => Ok(stream.into_inner()),
+            Err(s) if s.code() == tonic::Code::NotFound => Err(NoStream::Gone),
+            Err(_) => Err(NoStream::Failed),
+        }
+    }
+
+    async fn follow(
+        &self,
+        publisher: GatePublisher,
+        now_s: &mut dyn FnMut() -> f64,
+        mut stop: watch::Receiver<bool>,
+    ) {
+        let (config, stats) = (&self.config, &self.stats);
+        let mut backoff = config.backoff_min_s;
+        while !*stop.borrow() {
+            let stream = tokio::select! {
+                s = self.subscribe() => s,
+                _ = stop.wait_for(|s| *s) => break,
+            };
+            match stream {
+                Ok(mut stream) => {
+                    stats.connects.fetch_add(1, Ordering::Relaxed);
+                    publisher.connected();
+                    backoff = config.backoff_min_s;
+                    loop {
+                        let msg = tokio::select! {
+                            m = stream.message() => m,
+                            _ = stop.wait_for(|s| *s) => break,
+                        };
+                        match msg {
+                            // Nothing but a decision or a restated one dates the gate: a message
+                            // without a usable level leaves the held decision to age.
+                            Ok(Some(ev)) => match ev.event {
+                                Some(Event::Decision(d)) => {
+                                    if let Some(level) = level_of(d.gate()) {
+                                        stats.decisions.fetch_add(1, Ordering::Relaxed);
+                                        publisher.decision(level, now_s());
+                                    }
+                                }
+                                Some(Event::KeepAlive(k)) => {
+                                    stats.keep_alives.fetch_add(1, Ordering::Relaxed);
+                                    if let Some((level, at_s)) = restated(&k, now_s()) {
+                                        publisher.decision(level, at_s);
+                                    }
+                                }
+                                None => {}
+                            },
+                            Ok(None) | Err(_) => break,
+                        }
+                    }
+                }
+                // A session of our own that the service lost: the next try makes a new one.
+                Err(NoStream::Gone) if config.create.is_some() => self.set_current(None),
+                Err(_) => {}
+            }
+            // Dropped, refused or never connected: posture-only until the stream is back.
+            publisher.link_down();
+            stats.drops.fetch_add(1, Ordering::Relaxed);
+            if *stop.borrow() {
+                break;
+            }
+            tokio::select! {
+                _ = tokio::time::sleep(Duration::from_secs_f64(backoff)) => {}
+                _ = stop.wait_for(|s| *s) => break,
+            }
+            backoff = (backoff * 2.0).min(config.backoff_max_s);
+        }
+        publisher.link_down();
+    }
 }
 
 #[cfg(test)]
