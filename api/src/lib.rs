@@ -44,5 +44,20 @@ pub mod inference {
 pub const FILE_DESCRIPTOR_SET: &[u8] =
     include_bytes!(concat!(env!("OUT_DIR"), "/gazegate_descriptor.bin"));
 
+/// The gRPC metadata key that carries a call's session id, which a load balancer in front of
+/// several service replicas routes by (docs/deploy.md); clients send it on every call that
+/// names a session.
+pub const SESSION_METADATA: &str = "gazegate-session";
+
+/// `request` with `session` as its [`SESSION_METADATA`] (left out if it is not a valid
+/// metadata value, which a session id always is).
+pub fn with_session<T>(request: T, session: &str) -> tonic::Request<T> {
+    let mut request = tonic::Request::new(request);
+    if let Ok(value) = session.parse() {
+        request.metadata_mut().insert(SESSION_METADATA, value);
+    }
+    request
+}
+
 /// The fully qualified gRPC service name, for health checks.
 pub const SERVICE_NAME: &str = "gazegate.v1.GazeGate";

@@ -56,7 +56,7 @@ pub use board::{
     spawn_board,
 };
 pub use calibrate::{Calibration, CalibrationRule, calibrate, calibrate_log};
-pub use client::{GateClient, GateClientConfig, GateClientStats, SESSION_METADATA};
+pub use client::{GateClient, GateClientConfig, GateClientStats};
 pub use controller::{Controller, Tick};
 pub use error::{Error, PlantError, Result};
 pub use experiment::{

@@ -233,8 +233,9 @@ pub async fn stream_async(
         Ok::<_, Error>(sent)
     });
 
+    let frames = tokio_stream::wrappers::ReceiverStream::new(rx);
     let mut out = client
-        .stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .stream_frames(gazegate_api::with_session(frames, &session.session_id))
         .await
         .map_err(|s| Error::rpc("opening the frame stream", &s))?
         .into_inner();
@@ -262,10 +263,12 @@ pub async fn stream_async(
         .join()
         .map_err(|_| Error::Stream("the frame reader panicked".into()))?;
     if own_session {
+        let id = session.session_id;
+        let request = v1::DeleteSessionRequest {
+            session_id: id.clone(),
+        };
         let _ = client
-            .delete_session(v1::DeleteSessionRequest {
-                session_id: session.session_id,
-            })
+            .delete_session(gazegate_api::with_session(request, &id))
             .await;
     }
     produced?;

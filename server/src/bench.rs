@@ -53,11 +53,16 @@ pub struct Layout {
     pub int8: bool,
     /// The input fitted to the frames instead of the square.
     pub rect: bool,
+    /// The model on the plan's remote Open Inference Protocol server instead of in process.
+    pub remote: bool,
 }
 
 impl Layout {
-    /// Its name in the figures (`2x1t-batch8`, `int8-2x1t-batch1-rect`).
+    /// Its name in the figures (`2x1t-batch8`, `int8-2x1t-batch1-rect`, `remote-2x-batch1`).
     pub fn name(&self) -> String {
+        if self.remote {
+            return format!("remote-{}x-batch{}", self.instances, self.max_batch);
+        }
         format!(
             "{}{}x{}t-batch{}{}",
             if self.int8 { "int8-" } else { "" },
@@ -89,8 +94,19 @@ const fn layout(instances: usize, threads: usize, max_batch: usize, int8: bool) 
         max_batch,
         int8,
         rect: false,
+        remote: false,
     }
 }
+
+/// The remote layout `bench serve --remote` adds: 2 calls in flight, no batching (the
+/// in-process default, [`LAYOUTS`]`[1]`, which it is paired with).
+pub const REMOTE_LAYOUT: Layout = Layout {
+    remote: true,
+    ..layout(2, 1, 1, false)
+};
+
+/// The in-process layout the remote one is compared with.
+const REMOTE_BASELINE: usize = 1;
 
 /// The layouts compared: 2 single-threaded instances batching up to 8, the same without
 /// batching (the server's default), one instance owning both threads (the layout before
@@ -138,6 +154,9 @@ pub struct ServePlan {
     pub frame: Bytes,
     /// Its `(width, height)`.
     pub frame_size: (u32, u32),
+    /// An Open Inference Protocol server serving the same model (the shipped checkpoint exported
+    /// at the square `imgsz`), measured as [`REMOTE_LAYOUT`] beside the in-process layouts.
+    pub remote: Option<crate::RemoteModel>,
 }
 
 /// The model files one input size needs: by (input `[h, w]`, INT8), for every [`LAYOUTS`] entry.
@@ -261,8 +280,14 @@ async fn serve_run(
     })
 }
 
-/// A server on loopback over `model` laid out as `layout` (the default batch wait unless given).
-async fn start_server(model: &Path, layout: Layout, max_wait_ms: Option<f64>) -> Result<Server> {
+/// A server on loopback over `model` laid out as `layout` (the default batch wait unless given);
+/// a remote layout calls `remote`, checked against `model`.
+async fn start_server(
+    model: &Path,
+    layout: Layout,
+    max_wait_ms: Option<f64>,
+    remote: Option<&crate::RemoteModel>,
+) -> Result<Server> {
     let mut config = ServerConfig::default();
     if let Some(ms) = max_wait_ms {
         config.scheduler.max_wait_ms = ms;
@@ -272,7 +297,15 @@ async fn start_server(model: &Path, layout: Layout, max_wait_ms: Option<f64>) ->
     config.scheduler.max_batch = layout.max_batch;
     config.detector.instances = layout.instances;
     config.detector.intra_threads = layout.threads;
-    let instances = onnx_instances(model, &config.detector)?;
+    let instances = match remote {
+        Some(remote) if layout.remote => {
+            let local = gazegate_infer::Detector::open(model, config.detector.session())
+                .map_err(|e| Error::Detector(e.to_string()))?
+                .meta();
+            crate::oip_instances(remote, local, layout.instances).await?
+        }
+        _ => onnx_instances(model, &config.detector)?,
+    };
     let mut server = Server::start(config, instances).await?;
     server.ready().await?;
     Ok(server)
@@ -287,23 +320,26 @@ pub async fn serve_bench(
     models: &Models,
 ) -> Result<Vec<Measurement>> {
     plan.validate()?;
+    let mut layouts = LAYOUTS.to_vec();
+    layouts.extend(plan.remote.as_ref().map(|_| REMOTE_LAYOUT));
     let mut servers = Vec::new();
-    for layout in LAYOUTS {
+    for &layout in &layouts {
         let key = (layout.input(imgsz, plan.frame_size), layout.int8);
         let model = models.get(&key).ok_or_else(|| Error::Config {
             name: "models",
             message: format!("no model for input {:?} (int8 {})", key.0, key.1),
         })?;
-        servers.push(start_server(model, layout, plan.max_wait_ms).await?);
+        let server = start_server(model, layout, plan.max_wait_ms, plan.remote.as_ref());
+        servers.push(server.await?);
     }
     let mut out = Vec::new();
     for &streams in &plan.streams {
         for &transport in &plan.transports {
             // runs[layout][repeat]
-            let mut runs: Vec<Vec<ServeRun>> = LAYOUTS.iter().map(|_| Vec::new()).collect();
+            let mut runs: Vec<Vec<ServeRun>> = layouts.iter().map(|_| Vec::new()).collect();
             for rep in 0..plan.repeats.max(1) {
-                for k in 0..LAYOUTS.len() {
-                    let l = (k + rep) % LAYOUTS.len();
+                for k in 0..layouts.len() {
+                    let l = (k + rep) % layouts.len();
                     runs[l].push(serve_run(&servers[l], transport, plan, streams).await?);
                 }
             }
@@ -312,10 +348,13 @@ pub async fn serve_bench(
                 streams,
                 transport,
             };
-            for (layout, rs) in LAYOUTS.iter().zip(&runs) {
+            for (layout, rs) in layouts.iter().zip(&runs) {
                 out.extend(layout_figures(plan, &at, layout, rs));
             }
             out.extend(gain_figures(&at, &runs));
+            if let Some(remote) = runs.get(LAYOUTS.len()) {
+                out.push(remote_overhead(&at, &runs[REMOTE_BASELINE], remote));
+            }
         }
     }
     for s in servers {
@@ -395,6 +434,35 @@ fn layout_figures(
         params: p.clone(),
     })
     .collect()
+}
+
+/// What the remote server adds to each frame: the p50 latency of [`REMOTE_LAYOUT`] less that
+/// of the in-process layout it mirrors, paired per repeat (both answer the same offered load).
+fn remote_overhead(at: &Point, local: &[ServeRun], remote: &[ServeRun]) -> Measurement {
+    let added: Vec<f64> = local
+        .iter()
+        .zip(remote)
+        .map(|(l, r)| percentile(&r.latencies_ms, 0.50) - percentile(&l.latencies_ms, 0.50))
+        .collect();
+    let p = params(json!({
+        "imgsz": at.imgsz, "streams": at.streams, "transport": at.transport.name(),
+        "what": format!(
+            "p50 latency of {} less that of {}, paired per repeat: the Open Inference Protocol call (encode, gRPC on loopback, the server's own runtime) per frame",
+            REMOTE_LAYOUT.name(),
+            LAYOUTS[REMOTE_BASELINE].name()
+        ),
+    }));
+    Measurement {
+        name: format!(
+            "serve/{}/{}/s{}/remote-overhead",
+            at.imgsz,
+            at.transport.name(),
+            at.streams
+        ),
+        unit: "ms".into(),
+        spread: Spread::of(&added),
+        params: p,
+    }
 }
 
 /// The [`GAINS`] ratios at one point of the sweep.

@@ -348,6 +348,14 @@ pub struct ServeBenchArgs {
     /// serve: model input sizes (comma-separated).
     #[arg(long, value_delimiter = ',', default_value = "320,640")]
     pub imgsz: Vec<usize>,
+    /// serve: also measure the model on this Open Inference Protocol server (`oip://HOST:PORT`,
+    /// serving the shipped checkpoint exported at the one --imgsz, e.g. by `gazegate export
+    /// --mlserver`), beside the in-process layouts, and report what it adds per frame.
+    #[arg(long, value_name = "oip://HOST:PORT", requires = "remote_model")]
+    pub remote: Option<String>,
+    /// serve: the model's name on the --remote server.
+    #[arg(long, requires = "remote")]
+    pub remote_model: Option<String>,
 }
 
 /// The service under load at each model size, serving the shipped pretrained yolov9-t (float32,
@@ -370,6 +378,16 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
         repeats,
         frame,
         frame_size,
+        remote: args
+            .remote
+            .clone()
+            .zip(args.remote_model.clone())
+            .map(|(url, model_name)| gazegate_server::RemoteModel {
+                url,
+                model_name,
+                model_version: String::new(),
+                timeout_ms: gazegate_server::RemoteModel::DEFAULT_TIMEOUT_MS,
+            }),
     };
     plan.validate()?;
     let calib_config = SynthConfig {

@@ -26,6 +26,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use gazegate_api::v1::gaze_gate_client::GazeGateClient;
+use gazegate_api::with_session;
 use gazegate_api::v1::{self, decision_event::Event};
 use serde::{Deserialize, Serialize};
 use tokio::sync::watch;
@@ -75,8 +76,6 @@ impl GateClientConfig {
     }
 }
 
-/// The metadata key a balancer routes gRPC calls by (the session id).
-pub const SESSION_METADATA: &str = "gazegate-session";
 
 /// Counters of a running client.
 #[derive(Debug, Default)]
@@ -266,13 +265,10 @@ impl Link {
             }
             (None, None) => return Err(NoStream::Failed),
         };
-        let mut request = tonic::Request::new(v1::SubscribeDecisionsRequest {
+        let request = v1::SubscribeDecisionsRequest {
             session_id: id.clone(),
-        });
-        if let Ok(value) = id.parse() {
-            request.metadata_mut().insert(SESSION_METADATA, value);
-        }
-        match client.subscribe_decisions(request).await {
+        };
+        match client.subscribe_decisions(with_session(request, &id)).await {
             Ok(stream) => Ok(stream.into_inner()),
             Err(s) if s.code() == tonic::Code::NotFound => Err(NoStream::Gone),
             Err(_) => Err(NoStream::Failed),
