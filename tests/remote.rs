@@ -156,6 +156,16 @@ impl Drop for MlServer {
     }
 }
 
+/// A child process killed when dropped.
+struct Killed(Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 /// The service with `remote` as its detector (the local ONNX file gives the metadata to check).
 fn start_remote(
     rt: &tokio::runtime::Runtime,
@@ -230,6 +240,36 @@ fn mlserver_gives_the_same_detections_and_gate_decisions_as_onnx_runtime_in_proc
     assert!(refused.to_string().contains("[N, 3, 64, 64]"), "{refused}");
     assert!(wrong.exists());
 
+    // The same through the binary: refused with that message, and served.
+    let exe = Path::new(env!("CARGO_BIN_EXE_gazegate"));
+    let url = ml.remote("gazegate").url;
+    let out = Command::new(exe)
+        .args([
+            "serve",
+            "--http",
+            "127.0.0.1:0",
+            "--grpc",
+            "127.0.0.1:0",
+            "--model",
+        ])
+        .arg(&onnx)
+        .args(["--detector", &url, "--model-name", "wider"])
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{said}");
+    assert!(said.contains("[N, 3, 64, 64]"), "{said}");
+    let remote_flags = [
+        "--detector",
+        url.as_str(),
+        "--model-name",
+        "gazegate",
+        "--conf",
+        "0",
+    ];
+    let (child, at) = gazegate_server::soak::spawn_serve(exe, &onnx, &remote_flags).unwrap();
+    let _child = Killed(child);
+
     let local = start_local(&rt, &onnx, test_config());
     let mut config = test_config();
     // Batches across sessions are where a remote server pays.
@@ -244,6 +284,9 @@ fn mlserver_gives_the_same_detections_and_gate_decisions_as_onnx_runtime_in_proc
         let (a, b) = (detect(&local, &png), detect(&remote, &png));
         assert_eq!((a.0, b.0), (200, 200), "{a:?} {b:?}");
         assert_same_boxes(&a.1, &b.1);
+        let c = http(at.http, "POST", "/v1/detect", Some("image/png"), &png);
+        assert_eq!(c.status, 200);
+        assert_same_boxes(&a.1, &c.json());
     }
 
     // The same gazed frames through each service's gRPC stream: the same decisions.

@@ -378,6 +378,19 @@ mod tests {
                 "sessions.max_gaze_per_request",
             ),
             ("max_image_pixels = 0\n", "max_image_pixels"),
+            (
+                "[detector.remote]\nurl = \"oip://h:1\"\nmodel_name = \"m\"\ntimeout_ms = 0\n",
+                "detector.remote.timeout_ms",
+            ),
+            (
+                "[detector.remote]\nurl = \"http://h:1\"\nmodel_name = \"m\"\n",
+                "detector.remote.url",
+            ),
+            (
+                "[detector.remote]\nurl = \"oip://h:1\"\nmodel_name = \"\"\n",
+                "detector.remote.model_name",
+            ),
+            ("replica = \"A-1\"\n", "replica"),
         ] {
             std::fs::write(&p, toml).unwrap();
             let e = ServerConfig::load(&p).expect_err(toml).to_string();
@@ -386,6 +399,12 @@ mod tests {
         // The defaults and the edges of the ranges load.
         std::fs::write(&p, "drain_timeout_s = 0.0\n[sessions]\nidle_s = 604800.0\n").unwrap();
         ServerConfig::load(&p).unwrap();
+        let remote = "replica = \"b2\"\n[detector.remote]\nurl = \"oip://triton:8001\"\nmodel_name = \"gazegate\"\n";
+        std::fs::write(&p, remote).unwrap();
+        let c = ServerConfig::load(&p).unwrap();
+        let r = c.detector.remote.unwrap();
+        assert_eq!((r.authority(), r.timeout_ms), (Ok("triton:8001"), 1000));
+        assert_eq!(c.replica.as_deref(), Some("b2"));
         ServerConfig::default().validate().unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
     }

@@ -26,8 +26,8 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use gazegate_api::v1::gaze_gate_client::GazeGateClient;
-use gazegate_api::with_session;
 use gazegate_api::v1::{self, decision_event::Event};
+use gazegate_api::with_session;
 use serde::{Deserialize, Serialize};
 use tokio::sync::watch;
 
@@ -75,7 +75,6 @@ impl GateClientConfig {
         }
     }
 }
-
 
 /// Counters of a running client.
 #[derive(Debug, Default)]
