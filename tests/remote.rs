@@ -234,9 +234,9 @@ fn mlserver_gives_the_same_detections_and_gate_decisions_as_onnx_runtime_in_proc
     let rt = runtime();
 
     // A model that is not the export given is refused at start, naming what differs.
-    let refused = start_remote(&rt, &onnx, &ml.remote("wider"), test_config())
-        .err()
-        .expect("a 96 px model behind a 64 px export is refused");
+    let Err(refused) = start_remote(&rt, &onnx, &ml.remote("wider"), test_config()) else {
+        panic!("a 96 px model behind a 64 px export is refused");
+    };
     assert!(refused.to_string().contains("[N, 3, 64, 64]"), "{refused}");
     assert!(wrong.exists());
 

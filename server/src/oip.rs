@@ -107,7 +107,7 @@ impl Element {
             Self::Fp32 => 4,
             Self::Fp16 => 2,
         };
-        if bytes.len() % width != 0 {
+        if !bytes.len().is_multiple_of(width) {
             return Err(format!(
                 "{} raw bytes are not a whole number of {} values",
                 bytes.len(),
