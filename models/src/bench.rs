@@ -22,6 +22,8 @@ pub enum Backend {
     NdArray,
     /// wgpu (Vulkan; Mesa lavapipe on a CPU-only machine); needs the crate feature `wgpu`.
     Wgpu,
+    /// CUDA on the first NVIDIA GPU; needs the crate feature `cuda`.
+    Cuda,
 }
 
 impl Backend {
@@ -33,6 +35,9 @@ impl Backend {
         }
         if cfg!(feature = "wgpu") {
             v.push(Backend::Wgpu);
+        }
+        if cfg!(feature = "cuda") {
+            v.push(Backend::Cuda);
         }
         v
     }
@@ -47,6 +52,8 @@ impl Backend {
             Backend::NdArray => Some(Device::ndarray()),
             #[cfg(feature = "wgpu")]
             Backend::Wgpu => Some(Device::wgpu(Default::default())),
+            #[cfg(feature = "cuda")]
+            Backend::Cuda => Some(Device::cuda(0)),
             #[allow(unreachable_patterns)]
             _ => None,
         }

@@ -24,6 +24,8 @@ pub enum DeviceArg {
     Cpu,
     /// A GPU through wgpu (needs the `wgpu` build feature).
     Wgpu,
+    /// The first NVIDIA GPU through CUDA (needs the `cuda` build feature).
+    Cuda,
 }
 
 /// Optimizer flag values.
@@ -157,6 +159,12 @@ fn device(arg: DeviceArg) -> anyhow::Result<Device> {
         #[cfg(not(feature = "wgpu"))]
         DeviceArg::Wgpu => anyhow::bail!(
             "--device wgpu: this gazegate was built without the `wgpu` feature (cargo build --features wgpu)"
+        ),
+        #[cfg(feature = "cuda")]
+        DeviceArg::Cuda => Ok(Device::cuda(0)),
+        #[cfg(not(feature = "cuda"))]
+        DeviceArg::Cuda => anyhow::bail!(
+            "--device cuda: this gazegate was built without the `cuda` feature (cargo build --features cuda)"
         ),
     }
 }
