@@ -27,9 +27,9 @@ pub enum Area {
     /// The service soaked at the overload point: `--soak-frames` frames (default 1e5) over HTTP
     /// and gRPC to a `gazegate serve` process, its memory sampled: minutes, so not in `all`.
     Soak,
-    /// How fast fine-tuning converges on 50 labelled frames of a scene style the shipped
-    /// checkpoint has not seen (`dataset synth --randomize held-out`), from it and from scratch: mAP50
-    /// after 1, 3 and 10 epochs. Minutes, so not in `all`.
+    /// How fast fine-tuning converges on 50 labelled frames of a scene style neither shipped
+    /// checkpoint has seen (`dataset synth --randomize held-out`), from each and from scratch:
+    /// mAP50 after 1, 3 and 10 epochs. Minutes, so not in `all`.
     Finetune,
     /// Dataset, control, infer and serve.
     All,
@@ -233,8 +233,8 @@ const FINETUNE_EPOCHS: [usize; 3] = [1, 3, 10];
 
 /// `gazegate bench finetune` (`gazegate_train::bench::convergence`): 50 training and 100
 /// validation frames of held-out randomised scenes (`dataset synth --randomize held-out`, seed 21, 320x240),
-/// yolov9-t at 320, batch 8, 10 epochs with the fine-tuning recipe's defaults, once from the
-/// shipped checkpoint and once from random weights.
+/// yolov9-t at 320, batch 8, 10 epochs with the fine-tuning recipe's defaults, from each shipped
+/// checkpoint (`synth`, `synth-dr`) and from random weights.
 fn finetune() -> anyhow::Result<Vec<Measurement>> {
     use gazegate_train::{Start, TrainConfig};
     let tmp = tempfile::tempdir()?;
@@ -249,13 +249,18 @@ fn finetune() -> anyhow::Result<Vec<Measurement>> {
         ..Default::default()
     };
     synthesize(&config, &data, &|_| {})?;
-    let shipped = tmp.path().join("shipped.safetensors");
-    gazegate_report::write_atomic(&shipped, super::demo::PRETRAINED)?;
+    let (synth, synth_dr) = (
+        tmp.path().join("synth.safetensors"),
+        tmp.path().join("synth-dr.safetensors"),
+    );
+    gazegate_report::write_atomic(&synth, super::pretrained::SYNTH)?;
+    gazegate_report::write_atomic(&synth_dr, super::pretrained::SYNTH_DR)?;
     let mut train = TrainConfig::new(data.join("data.yaml"));
     (train.epochs, train.imgsz, train.batch) = (*FINETUNE_EPOCHS.last().unwrap(), 320, 8);
     train.workers = rayon::current_num_threads();
     let starts = [
-        ("shipped".to_string(), Start::Weights(shipped)),
+        ("synth".to_string(), Start::Weights(synth)),
+        ("synth-dr".to_string(), Start::Weights(synth_dr)),
         (
             "scratch".to_string(),
             Start::Scratch(gazegate_models::Variant::T),
@@ -269,7 +274,7 @@ fn finetune() -> anyhow::Result<Vec<Measurement>> {
             let value = map50.get(epoch - 1).copied().unwrap_or(f64::NAN);
             let p = params(json!({
                 "start": start, "epoch": epoch, "train_frames": 50, "val_frames": 100,
-                "style": "dataset synth --randomize held-out (unseen by the shipped checkpoint)",
+                "style": "dataset synth --randomize held-out (unseen by either shipped checkpoint)",
                 "imgsz": 320, "batch": 8, "model": "yolov9-t",
             }));
             let m = Measurement {
@@ -349,7 +354,7 @@ pub struct ServeBenchArgs {
     #[arg(long, value_delimiter = ',', default_value = "320,640")]
     pub imgsz: Vec<usize>,
     /// serve: also measure the model on this Open Inference Protocol server (`oip://HOST:PORT`,
-    /// serving the shipped checkpoint exported at the one --imgsz, e.g. by `gazegate export
+    /// serving assets/pretrained/yolov9t-synth.safetensors exported at the one --imgsz, e.g. by `gazegate export
     /// --mlserver`), beside the in-process layouts, and report what it adds per frame.
     #[arg(long, value_name = "oip://HOST:PORT", requires = "remote_model")]
     pub remote: Option<String>,
@@ -477,7 +482,7 @@ fn export_pretrained(
     use burn::prelude::Device;
     use gazegate_models::export::{Batch, ExportConfig};
     let weights = dest.with_extension("safetensors");
-    gazegate_report::write_atomic(&weights, super::demo::PRETRAINED)?;
+    gazegate_report::write_atomic(&weights, super::pretrained::SYNTH)?;
     let checkpoint = gazegate_models::read_checkpoint(&weights)?;
     let model = gazegate_models::YoloV9::from_checkpoint(&checkpoint, None, &Device::flex())?.0;
     let onnx = model.to_onnx(

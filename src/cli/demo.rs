@@ -49,11 +49,6 @@ pub struct DemoArgs {
     pub from_scratch: bool,
 }
 
-/// yolov9-t (2 classes, f16) trained from scratch on `gazegate dataset synth` scenes by `gazegate
-/// train`; how, and what it scores, is in `assets/pretrained/README.md`.
-pub(crate) const PRETRAINED: &[u8] =
-    include_bytes!("../../assets/pretrained/yolov9t-synth.safetensors");
-
 /// Run the demo.
 pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
     let started = Instant::now();
@@ -141,7 +136,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
         (Some(w), false) => Some(w.clone()),
         (None, false) => {
             let built_in = args.out.join("pretrained.safetensors");
-            gazegate_report::write_atomic(&built_in, PRETRAINED)?;
+            gazegate_report::write_atomic(&built_in, super::pretrained::SYNTH)?;
             Some(built_in)
         }
     };

@@ -10,6 +10,7 @@ pub mod eval;
 pub mod export;
 pub mod model;
 pub mod predict;
+mod pretrained;
 pub mod replay;
 pub mod serve;
 pub mod sim;
