@@ -148,6 +148,12 @@ fn sessions_stay_on_their_replica_and_the_controller_moves_to_the_other_when_one
         assert_eq!(r.status, 200, "{id}: {}", String::from_utf8_lossy(&r.body));
     }
 
+    // A frame far above nginx's default body buffer passes too (no temporary file on the way).
+    let big = frame_png(7, 640, 480);
+    assert!(big.len() > 256 << 10, "{} bytes", big.len());
+    let r = http(http_at, "POST", "/v1/detect", Some("image/png"), &big);
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+
     // The controller makes its own session through the balancer and follows it over gRPC.
     let (png, _, on, _) = scene(http_at);
     let params = GateParams {
