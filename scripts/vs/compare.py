@@ -1,0 +1,75 @@
+"""Alternate Ultralytics and gazegate training epochs on one dataset (scripts/bench-vs-ultralytics).
+
+Each run is its own process; rounds alternate which side goes first. Both figures are one
+epoch's training images over its training time, first batches included: gazegate's from the
+phases `train --profile` reports (all but validation), Ultralytics' from the epoch's start to
+its last batch's end (callbacks). Peak RSS is each process's own (getrusage of the child).
+"""
+
+import json
+import os
+import platform
+import re
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+
+gazegate, data, imgsz, threads, rounds, out = sys.argv[1:7]
+here = os.path.dirname(os.path.abspath(__file__))
+
+
+def child_rss_mib(before):
+    return max(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, before) / 1024
+
+
+def ultralytics(workdir):
+    proc = subprocess.run(
+        [sys.executable, os.path.join(here, "ultralytics_epoch.py"), data, imgsz, threads, workdir],
+        check=True, capture_output=True, text=True)
+    line = [l for l in proc.stdout.splitlines() if l.startswith("{")][-1]
+    return json.loads(line)
+
+
+def ours(workdir):
+    env = dict(os.environ, RAYON_NUM_THREADS=threads)
+    cmd = [gazegate, "train", data, "--epochs", "1", "--imgsz", imgsz, "--batch", "8", "--cache",
+           "--seed", "0", "--project", workdir, "--name", "run", "--profile"]
+    wrapped = [sys.executable, "-c",
+               "import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True); "
+               "print('peak_rss_kib', resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)"] + cmd
+    proc = subprocess.run(wrapped, check=True, capture_output=True, text=True, env=env)
+    text = proc.stdout
+    total = float(re.search(r"^all\s+([\d.]+)", text, re.M).group(1))
+    val = float(re.search(r"^validation\s+([\d.]+)", text, re.M).group(1))
+    batches = int(re.search(r"\((\d+) batches\)", text).group(1))
+    rss = int(re.search(r"peak_rss_kib (\d+)", text).group(1))
+    return {"images_per_s": batches * 8 / (total - val), "batches": batches,
+            "peak_rss_mib": rss / 1024}
+
+
+rows = []
+for r in range(int(rounds)):
+    order = ["ultralytics", "gazegate"] if r % 2 == 0 else ["gazegate", "ultralytics"]
+    got = {}
+    for side in order:
+        with tempfile.TemporaryDirectory() as work:
+            got[side] = (ultralytics if side == "ultralytics" else ours)(work)
+        print(side, got[side], file=sys.stderr)
+    rows.append({"round": r, "first": order[0], **{k: v for k, v in got.items()},
+                 "ratio": got["gazegate"]["images_per_s"] / got["ultralytics"]["images_per_s"]})
+cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")),
+           platform.processor())
+result = {
+    "machine": {"cpu": cpu, "cores": os.cpu_count()},
+    "settings": {"imgsz": int(imgsz), "batch": 8, "threads": int(threads), "model": "yolov9-t from random weights",
+                 "data": os.environ.get("GAZEGATE_VS_DATA", data), "ultralytics": "workers=0 (forced on CPU), cache=ram, amp off",
+                 "gazegate": "train --cache, its loader threads"},
+    "rounds": rows,
+    "median_ratio": statistics.median(r["ratio"] for r in rows),
+}
+with open(out, "w") as f:
+    json.dump(result, f, indent=2)
+    f.write("\n")
+print(json.dumps({"median_ratio": result["median_ratio"], "ratios": [r["ratio"] for r in rows]}))
