@@ -15,7 +15,7 @@ use serde_json::json;
 
 use crate::error::{Error, Result};
 use crate::loadgen::{LoadError, Pacing, Sink, Transport, pace};
-use crate::{SchedulerConfig, Server, ServerConfig, onnx_instances};
+use crate::{SchedulerConfig, Server, ServerConfig, detector_instances};
 
 /// When the streams send their frames relative to each other.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -297,15 +297,8 @@ async fn start_server(
     config.scheduler.max_batch = layout.max_batch;
     config.detector.instances = layout.instances;
     config.detector.intra_threads = layout.threads;
-    let instances = match remote {
-        Some(remote) if layout.remote => {
-            let local = gazegate_infer::Detector::open(model, config.detector.session())
-                .map_err(|e| Error::Detector(e.to_string()))?
-                .meta();
-            crate::oip_instances(remote, local, layout.instances).await?
-        }
-        _ => onnx_instances(model, &config.detector)?,
-    };
+    config.detector.remote = remote.filter(|_| layout.remote).cloned();
+    let instances = detector_instances(model, &config.detector).await?;
     let mut server = Server::start(config, instances).await?;
     server.ready().await?;
     Ok(server)

@@ -63,7 +63,7 @@ pub use gazegate_infer::{Detect, ModelMeta, PostprocessConfig, SessionConfig};
 pub use limits::{GrpcLimits, HttpLimits};
 pub use metrics::Metrics;
 pub use oip::{OipDetector, RemoteModel, oip_instances};
-pub use onnx::onnx_instances;
+pub use onnx::{detector_instances, onnx_instances};
 pub use scheduler::{Scheduler, SchedulerConfig};
 pub use server::Server;
 pub use session::{FrameOutcome, SessionLimits, SessionSnapshot};

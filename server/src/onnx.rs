@@ -1,6 +1,7 @@
-//! The ONNX Runtime copies of one model that `gazegate serve` runs: the inference crate's
+//! The copies of one model that `gazegate serve` runs: the inference crate's ONNX Runtime
 //! [`Detector`] (letterbox, `session.run`, confidence filter, class-aware NMS, un-letterbox),
-//! one session per scheduler instance. Its detections are the gate's (the same type).
+//! one session per scheduler instance, or calls to the remote server of `detector.remote`.
+//! Their detections are the gate's (the same type).
 
 use std::path::Path;
 
@@ -8,6 +9,22 @@ use gazegate_infer::{Detect, Detector};
 
 use crate::config::DetectorSettings;
 use crate::error::{Error, Result};
+
+/// The model's copies `settings` asks for: [`onnx_instances`] of `path`, or, with
+/// `settings.remote`, [`oip_instances`](crate::oip_instances) checked against `path`'s metadata.
+/// Must be called inside a Tokio runtime (which carries the remote calls).
+pub async fn detector_instances(
+    path: &Path,
+    settings: &DetectorSettings,
+) -> Result<Vec<Box<dyn Detect>>> {
+    let Some(remote) = &settings.remote else {
+        return onnx_instances(path, settings);
+    };
+    let local = Detector::open(path, settings.session())
+        .map_err(|e| Error::Detector(e.to_string()))?
+        .meta();
+    crate::oip_instances(remote, local, settings.instances).await
+}
 
 /// `settings.instances` copies of `path`, each its own session with `settings.intra_threads`
 /// threads: what [`Server::start`](crate::Server::start) serves.

@@ -9,9 +9,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use gazegate_server::{
-    RemoteModel, Server, ServerConfig, TlsFiles, Token, oip_instances, onnx_instances,
-};
+use gazegate_server::{RemoteModel, Server, ServerConfig, TlsFiles, Token, detector_instances};
 
 /// Arguments of `gazegate serve`.
 #[derive(Debug, clap::Args)]
@@ -196,24 +194,6 @@ fn shutdown_signal() -> impl std::future::Future<Output = ()> {
     }
 }
 
-/// The model's copies: ONNX Runtime sessions, or calls to the remote server.
-async fn detector_instances(
-    model: &std::path::Path,
-    config: &ServerConfig,
-) -> anyhow::Result<Vec<Box<dyn gazegate_server::Detect>>> {
-    let d = &config.detector;
-    let loading = || format!("loading {}", model.display());
-    match &d.remote {
-        None => onnx_instances(model, d).with_context(loading),
-        Some(remote) => {
-            let local = gazegate_infer::Detector::open(model, d.session())
-                .with_context(loading)?
-                .meta();
-            Ok(oip_instances(remote, local, d.instances).await?)
-        }
-    }
-}
-
 /// Run the service until Ctrl-C / SIGTERM, then drain.
 pub fn run(args: ServeArgs) -> anyhow::Result<ExitCode> {
     let config = args.config()?;
@@ -227,7 +207,9 @@ pub fn run(args: ServeArgs) -> anyhow::Result<ExitCode> {
         ("http", "grpc")
     };
     rt.block_on(async move {
-        let instances = detector_instances(&args.model, &config).await?;
+        let instances = detector_instances(&args.model, &config.detector)
+            .await
+            .with_context(|| format!("loading {}", args.model.display()))?;
         let mut server = Server::start(config, instances).await?;
         let m = server.core().model().clone();
         println!(
