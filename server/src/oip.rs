@@ -90,6 +90,14 @@ impl Element {
         }
     }
 
+    /// Bytes per value.
+    fn width(self) -> usize {
+        match self {
+            Self::Fp32 => 4,
+            Self::Fp16 => 2,
+        }
+    }
+
     /// Little-endian bytes of `values` in this type.
     fn encode(self, values: &[f32]) -> Vec<u8> {
         match self {
@@ -103,11 +111,7 @@ impl Element {
 
     /// Values from little-endian bytes of this type.
     fn decode(self, bytes: &[u8]) -> Result<Vec<f32>, String> {
-        let width = match self {
-            Self::Fp32 => 4,
-            Self::Fp16 => 2,
-        };
-        if !bytes.len().is_multiple_of(width) {
+        if !bytes.len().is_multiple_of(self.width()) {
             return Err(format!(
                 "{} raw bytes are not a whole number of {} values",
                 bytes.len(),
@@ -376,8 +380,9 @@ impl OipDetector {
         let (w, h) = self.meta.input_size;
         let per_image = 3 * (w * h) as usize;
         let sent = t.batch.unwrap_or(n);
-        let mut values = input.to_vec();
-        values.resize(sent * per_image, 0.0);
+        let mut raw = t.element.encode(input);
+        // 0.0 is all-zero bytes in both widths: the frames padding a fixed batch are blank.
+        raw.resize(sent * per_image * t.element.width(), 0);
         let request = ModelInferRequest {
             model_name: self.link.target.model_name.clone(),
             model_version: self.link.target.model_version.clone(),
@@ -391,7 +396,7 @@ impl OipDetector {
                 name: t.output.clone(),
                 ..Default::default()
             }],
-            raw_input_contents: vec![t.element.encode(&values)],
+            raw_input_contents: vec![raw],
             ..Default::default()
         };
         let response = self.link.infer(request)?;
