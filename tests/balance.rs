@@ -32,20 +32,7 @@ fn nginx() -> Option<PathBuf> {
 }
 
 fn free_addr() -> SocketAddr {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-}
-
-/// A child process killed when dropped.
-struct Running(Child);
-
-impl Drop for Running {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
+    SocketAddr::from(([127, 0, 0, 1], free_port()))
 }
 
 /// nginx, stopped the way it stops itself (SIGTERM to the master, which ends its workers).
@@ -114,7 +101,7 @@ fn sessions_stay_on_their_replica_and_the_controller_moves_to_the_other_when_one
     let extra = |name: &'static str| ["--replica", name, "--conf", "0"];
     let (a, a_at) = gazegate_server::soak::spawn_serve(exe, model(), &extra("a")).unwrap();
     let (b, b_at) = gazegate_server::soak::spawn_serve(exe, model(), &extra("b")).unwrap();
-    let mut replicas = [Some(Running(a)), Some(Running(b))];
+    let mut replicas = [Some(KillOnDrop(a)), Some(KillOnDrop(b))];
     let prefix = tempfile::tempdir().unwrap();
     let (http_at, grpc_at) = (free_addr(), free_addr());
     let _nginx = start_nginx(

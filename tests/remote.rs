@@ -5,17 +5,13 @@
 //! refuse a model that is not its export, and turn the remote server's outage into 503s, its
 //! silence into 504s, and its return into recovery.
 
-use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use burn::prelude::*;
 use gazegate_api::v1;
-use gazegate_models::YoloV9Config;
 use gazegate_models::export::mlserver::write_mlserver_repo;
-use gazegate_models::export::{Batch, ExportConfig};
-use gazegate_server::{RemoteModel, Server, ServerConfig, oip_instances, onnx_instances};
+use gazegate_server::{RemoteModel, Server, ServerConfig};
 
 use crate::server::support::*;
 
@@ -34,24 +30,10 @@ fn mlserver_path() -> Option<PathBuf> {
     Some(PathBuf::from(String::from_utf8_lossy(&out.stdout).trim()))
 }
 
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 /// The test model (a seeded 2-class yolov9-t at `imgsz`, dynamic batch), exported to
 /// `dir/NAME.onnx` and as the MLServer model `NAME` in `dir/repo`.
 fn export(dir: &Path, name: &str, imgsz: usize) -> PathBuf {
-    let device = Device::flex();
-    device.seed(1);
-    let model = YoloV9Config::ultralytics_t(2).init(&device);
-    let config = ExportConfig::new(imgsz)
-        .with_batch(Batch::Dynamic)
-        .with_names(vec!["box-grasped".into(), "box-not-grasped".into()]);
-    let onnx = model.to_onnx(&config).unwrap();
+    let onnx = export_model(imgsz);
     let path = dir.join(format!("{name}.onnx"));
     onnx.save(&path).unwrap();
     write_mlserver_repo(&dir.join("repo"), &onnx, name).unwrap();
@@ -156,41 +138,15 @@ impl Drop for MlServer {
     }
 }
 
-/// A child process killed when dropped.
-struct Killed(Child);
-
-impl Drop for Killed {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 /// The service with `remote` as its detector (the local ONNX file gives the metadata to check).
 fn start_remote(
     rt: &tokio::runtime::Runtime,
     onnx: &Path,
     remote: &RemoteModel,
-    config: ServerConfig,
+    mut config: ServerConfig,
 ) -> gazegate_server::Result<Server> {
-    let local = gazegate_infer::Detector::open(onnx, config.detector.session())
-        .unwrap()
-        .meta();
-    rt.block_on(async {
-        let instances = oip_instances(remote, local, config.detector.instances).await?;
-        let mut s = Server::start(config, instances).await?;
-        s.ready().await?;
-        Ok(s)
-    })
-}
-
-fn start_local(rt: &tokio::runtime::Runtime, onnx: &Path, config: ServerConfig) -> Server {
-    let instances = onnx_instances(onnx, &config.detector).unwrap();
-    rt.block_on(async {
-        let mut s = Server::start(config, instances).await.unwrap();
-        s.ready().await.unwrap();
-        s
-    })
+    config.detector.remote = Some(remote.clone());
+    start_on(rt, onnx, config)
 }
 
 /// `POST /v1/detect` of `png` to `server`: the status and the JSON body.
@@ -268,9 +224,9 @@ fn mlserver_gives_the_same_detections_and_gate_decisions_as_onnx_runtime_in_proc
         "0",
     ];
     let (child, at) = gazegate_server::soak::spawn_serve(exe, &onnx, &remote_flags).unwrap();
-    let _child = Killed(child);
+    let _child = KillOnDrop(child);
 
-    let local = start_local(&rt, &onnx, test_config());
+    let local = start_on(&rt, &onnx, test_config()).unwrap();
     let mut config = test_config();
     // Batches across sessions are where a remote server pays.
     config.scheduler.max_batch = 4;

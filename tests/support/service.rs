@@ -21,7 +21,7 @@ use gazegate_models::export::{Batch, ExportConfig};
 use gazegate_server::gate::{XyxyPx, contains};
 use gazegate_server::{
     Detection, Gate, GateConfig, GateLevel, GazePoint, ResolvedGaze, Server, ServerConfig,
-    onnx_instances,
+    detector_instances,
 };
 use tonic::transport::Channel;
 
@@ -39,16 +39,40 @@ pub fn model() -> &'static Path {
         .get_or_init(|| {
             let dir = tempfile::tempdir().unwrap();
             let path = dir.path().join("gate.onnx");
-            let device = Device::flex();
-            device.seed(1);
-            let model = YoloV9Config::ultralytics_t(2).init(&device);
-            let config = ExportConfig::new(64)
-                .with_batch(Batch::Dynamic)
-                .with_names(vec!["box-grasped".into(), "box-not-grasped".into()]);
-            model.to_onnx(&config).unwrap().save(&path).unwrap();
+            export_model(64).save(&path).unwrap();
             (dir, path)
         })
         .1
+}
+
+/// The seeded test model of [`model`], exported at `imgsz`.
+pub fn export_model(imgsz: usize) -> gazegate_models::export::OnnxModel {
+    let device = Device::flex();
+    device.seed(1);
+    let model = YoloV9Config::ultralytics_t(2).init(&device);
+    let config = ExportConfig::new(imgsz)
+        .with_batch(Batch::Dynamic)
+        .with_names(vec!["box-grasped".into(), "box-not-grasped".into()]);
+    model.to_onnx(&config).unwrap()
+}
+
+/// A free loopback port (bound, then released).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A child process killed (and reaped) when dropped.
+pub struct KillOnDrop(pub std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
 }
 
 /// Loopback on free ports, every box a candidate, one ORT thread, quick warm-up and drain.
@@ -80,11 +104,21 @@ pub fn runtime() -> tokio::runtime::Runtime {
 
 /// The real server on [`model`], started and warmed.
 pub fn start(rt: &tokio::runtime::Runtime, config: ServerConfig) -> Server {
-    let instances = onnx_instances(model(), &config.detector).unwrap();
+    start_on(rt, model(), config).unwrap()
+}
+
+/// The real server on the model file `onnx` (run as `config.detector` says: in process, or on
+/// its remote server), started and warmed.
+pub fn start_on(
+    rt: &tokio::runtime::Runtime,
+    onnx: &Path,
+    config: ServerConfig,
+) -> gazegate_server::Result<Server> {
     rt.block_on(async {
-        let mut s = Server::start(config, instances).await.unwrap();
-        s.ready().await.unwrap();
-        s
+        let instances = detector_instances(onnx, &config.detector).await?;
+        let mut s = Server::start(config, instances).await?;
+        s.ready().await?;
+        Ok(s)
     })
 }
 
