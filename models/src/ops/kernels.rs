@@ -29,7 +29,9 @@ pub fn exp(x: f32) -> f32 {
     const SHIFTER: f32 = 12_582_912.0;
     let x = x.clamp(-87.0, 88.3);
     let t = x * LOG2E + SHIFTER;
-    let k_bits = t.to_bits() as i32 - SHIFTER.to_bits() as i32;
+    // Wrapping integer ops: the clamp keeps them in range, and a checked op (debug builds) would
+    // put a panic branch in the loop and stop it vectorising.
+    let k_bits = (t.to_bits() as i32).wrapping_sub(SHIFTER.to_bits() as i32);
     let k = t - SHIFTER;
     let r = (x - k * LN2_HI) - k * LN2_LO; // |r| <= ln2 / 2
     // Taylor polynomial to degree 7: truncation error < 3e-9 relative on |r| <= 0.347.
@@ -39,7 +41,7 @@ pub fn exp(x: f32) -> f32 {
                 + r * (1.0 / 6.0
                     + r * (1.0 / 24.0
                         + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
-    p * f32::from_bits(((k_bits + 127) << 23) as u32)
+    p * f32::from_bits((k_bits.wrapping_add(127) << 23) as u32)
 }
 
 /// `1 / (1 + e^-x)`.
