@@ -4,6 +4,8 @@ Each run is its own process; rounds alternate which side goes first. Both figure
 epoch's training images over its training time, first batches included: gazegate's from the
 phases `train --profile` reports (all but validation), Ultralytics' from the epoch's start to
 its last batch's end (callbacks). Peak RSS is each process's own (getrusage of the child).
+Each side also reports where its epoch's time went, in the same phases. With OPS=1 one more
+Ultralytics epoch runs under torch.profiler, and its per-operator table goes into the JSON.
 """
 
 import json
@@ -24,9 +26,9 @@ def child_rss_mib(before):
     return max(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, before) / 1024
 
 
-def ultralytics(workdir):
+def ultralytics(workdir, *extra):
     proc = subprocess.run(
-        [sys.executable, os.path.join(here, "ultralytics_epoch.py"), data, imgsz, threads, workdir],
+        [sys.executable, os.path.join(here, "ultralytics_epoch.py"), data, imgsz, threads, workdir, *extra],
         check=True, capture_output=True, text=True)
     line = [l for l in proc.stdout.splitlines() if l.startswith("{")][-1]
     return json.loads(line)
@@ -45,8 +47,10 @@ def ours(workdir):
     val = float(re.search(r"^validation\s+([\d.]+)", text, re.M).group(1))
     batches = int(re.search(r"\((\d+) batches\)", text).group(1))
     rss = int(re.search(r"peak_rss_kib (\d+)", text).group(1))
+    phases = {m.group(1): float(m.group(2)) for m in
+              re.finditer(r"^(\w[\w +]*?)\s+([\d.]+)\s+[\d.]+\s+[\d.]+%$", text, re.M)}
     return {"images_per_s": batches * 8 / (total - val), "batches": batches,
-            "peak_rss_mib": rss / 1024}
+            "peak_rss_mib": rss / 1024, "phases_s": phases, "phase_batches": batches}
 
 
 rows = []
@@ -59,6 +63,10 @@ for r in range(int(rounds)):
         print(side, got[side], file=sys.stderr)
     rows.append({"round": r, "first": order[0], **{k: v for k, v in got.items()},
                  "ratio": got["gazegate"]["images_per_s"] / got["ultralytics"]["images_per_s"]})
+ops = None
+if os.environ.get("OPS") == "1":
+    with tempfile.TemporaryDirectory() as work:
+        ops = ultralytics(work, "ops")["ops"]
 cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")),
            platform.processor())
 result = {
@@ -69,6 +77,8 @@ result = {
     "rounds": rows,
     "median_ratio": statistics.median(r["ratio"] for r in rows),
 }
+if ops:
+    result["ultralytics_ops"] = ops
 with open(out, "w") as f:
     json.dump(result, f, indent=2)
     f.write("\n")
