@@ -19,6 +19,8 @@ import sys
 import tempfile
 
 gazegate, data, imgsz, threads, rounds, out = sys.argv[1:7]
+# DEVICE: cpu, or cuda / wgpu for ours against Ultralytics on the first GPU (device 0).
+batch, device = os.environ.get("BATCH", "8"), os.environ.get("DEVICE", "cpu")
 here = os.path.dirname(os.path.abspath(__file__))
 
 
@@ -36,8 +38,8 @@ def ultralytics(workdir, *extra):
 
 def ours(workdir):
     env = dict(os.environ, RAYON_NUM_THREADS=threads)
-    cmd = [gazegate, "train", data, "--epochs", "1", "--imgsz", imgsz, "--batch", "8", "--cache",
-           "--seed", "0", "--project", workdir, "--name", "run", "--profile"]
+    cmd = [gazegate, "train", data, "--epochs", "1", "--imgsz", imgsz, "--batch", batch, "--cache",
+           "--seed", "0", "--project", workdir, "--name", "run", "--profile", "--device", device]
     wrapped = [sys.executable, "-c",
                "import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True); "
                "print('peak_rss_kib', resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)"] + cmd
@@ -49,7 +51,7 @@ def ours(workdir):
     rss = int(re.search(r"peak_rss_kib (\d+)", text).group(1))
     phases = {m.group(1): float(m.group(2)) for m in
               re.finditer(r"^(\w[\w +]*?)\s+([\d.]+)\s+[\d.]+\s+[\d.]+%$", text, re.M)}
-    return {"images_per_s": batches * 8 / (total - val), "batches": batches,
+    return {"images_per_s": batches * int(batch) / (total - val), "batches": batches,
             "peak_rss_mib": rss / 1024, "phases_s": phases, "phase_batches": batches}
 
 
@@ -71,7 +73,7 @@ cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.start
            platform.processor())
 result = {
     "machine": {"cpu": cpu, "cores": os.cpu_count()},
-    "settings": {"imgsz": int(imgsz), "batch": 8, "threads": int(threads), "model": "yolov9-t from random weights",
+    "settings": {"imgsz": int(imgsz), "batch": int(batch), "device": device, "threads": int(threads), "model": "yolov9-t from random weights",
                  "data": os.environ.get("GAZEGATE_VS_DATA", data), "ultralytics": "workers=0 (forced on CPU), cache=ram, amp off",
                  "gazegate": "train --cache, its loader threads"},
     "rounds": rows,

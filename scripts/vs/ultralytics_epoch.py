@@ -5,7 +5,8 @@ last batch's end, timed by callbacks; first batches included, as gazegate's figu
 them), the process's peak resident memory, and where the time went in the phases
 `gazegate train --profile` reports (wall-clock spans around the trainer's own calls, exclusive
 of the spans nested in them; what no span covers is the loader, the batch preprocessing and the
-trainer's bookkeeping). Arguments: data.yaml imgsz threads workdir [ops].
+trainer's bookkeeping). Arguments: data.yaml imgsz threads workdir [ops]; the environment's BATCH (8)
+and DEVICE (cpu; cuda or wgpu: PyTorch on GPU 0, with its peak GPU memory) as compare.py sets them.
 
 With `ops`, batches OPS_FROM .. OPS_FROM + OPS_BATCHES (default 8 .. 12) also run under
 torch.profiler and its per-operator table (self CPU time) is added to the JSON; the phase spans
@@ -13,10 +14,10 @@ leave those batches out, so the profiler's overhead does not reach them.
 """
 
 import json
+import os
 import resource
 import sys
 import time
-import os
 
 import torch
 
@@ -27,6 +28,9 @@ from ultralytics.nn.tasks import BaseModel  # noqa: E402
 from ultralytics.utils.torch_utils import ModelEMA  # noqa: E402
 
 data, imgsz = sys.argv[1], int(sys.argv[2])
+batch = int(os.environ.get("BATCH", "8"))
+# DEVICE as compare.py passes it: cpu, or a GPU backend of ours (cuda, wgpu) = PyTorch on GPU 0.
+device = "cpu" if os.environ.get("DEVICE", "cpu") == "cpu" else "0"
 want_ops = len(sys.argv) > 5 and sys.argv[5] == "ops"
 ops_from = int(os.environ.get("OPS_FROM", "8"))
 ops_batches = int(os.environ.get("OPS_BATCHES", "4"))
@@ -70,7 +74,8 @@ phases.wrap(ModelEMA, "update", "EMA")
 
 stamps = []
 state = {"batch": 0, "paused_s": 0.0}
-profiler = torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU])
+profiler = torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]
+                                  + ([torch.profiler.ProfilerActivity.CUDA] if device != "cpu" else []))
 
 
 def epoch_start(trainer):
@@ -85,6 +90,8 @@ def batch_start(trainer):
 
 
 def batch_end(trainer):
+    if device != "cpu":
+        torch.cuda.synchronize()  # a batch ends when the GPU is done with it
     stamps.append(time.perf_counter())
     state["batch"] += 1
     if want_ops and ops_from < state["batch"] <= ops_from + ops_batches:
@@ -101,21 +108,25 @@ model = YOLO("yolov9t.yaml")
 model.add_callback("on_train_epoch_start", epoch_start)
 model.add_callback("on_train_batch_start", batch_start)
 model.add_callback("on_train_batch_end", batch_end)
-# Ultralytics forces workers=0 on the CPU; the rest is the trainer's own defaults but plots and
-# AMP (CUDA only) off and the images cached in RAM, as `gazegate train --cache` does.
-model.train(data=data, epochs=1, imgsz=imgsz, batch=8, workers=0, device="cpu", val=False,
+# Ultralytics forces workers=0 on the CPU (on a GPU: its default 8); the rest is the trainer's
+# own defaults but plots and AMP off and the images cached in RAM, as `gazegate train --cache`
+# does. On a GPU the phase spans time the launches, not the kernels (only batch ends synchronise).
+model.train(data=data, epochs=1, imgsz=imgsz, batch=batch, workers=0 if device == "cpu" else 8,
+            device=device, val=False,
             plots=False, amp=False, cache="ram", seed=0, project=sys.argv[4], name="run",
             exist_ok=True, verbose=False)
 batches = len(stamps) - 1
 train_s = stamps[-1] - stamps[0]
 spans = train_s - state["paused_s"]
 result = {
-    "images_per_s": batches * 8 / train_s,
+    "images_per_s": batches * batch / train_s,
     "batches": batches,
     "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     "phases_s": {**phases.seconds, "loader + rest": spans - sum(phases.seconds.values())},
     "phase_batches": batches - (ops_batches if want_ops else 0),
 }
+if device != "cpu":
+    result["peak_gpu_mib"] = torch.cuda.max_memory_allocated() / 2**20
 if want_ops:
     rows = sorted(profiler.key_averages(), key=lambda e: e.self_cpu_time_total, reverse=True)
     total = sum(e.self_cpu_time_total for e in rows)
