@@ -30,7 +30,7 @@ pub enum Activation {
     Identity,
 }
 
-/// SiLU through [`ops::silu`] on the training path, Burn's own elsewhere.
+/// SiLU through [`ops::silu`] on Flex (training and inference), Burn's own elsewhere.
 fn fast_silu(x: Tensor<4>) -> Tensor<4> {
     match ops::enabled().then(|| ops::silu(&x)).flatten() {
         Some(y) => y,
@@ -120,7 +120,7 @@ impl Conv {
     /// # Shapes
     /// `[N, c1, H, W]` → `[N, c2, H', W']` with `H' = (H + 2⌊k/2⌋ − k)/s + 1`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        if let Some(y) = self.forward_fused(&x) {
+        if let Some(y) = self.forward_fused(&x).or_else(|| self.forward_eval(&x)) {
             return y;
         }
         let y = self.conv.forward(x);
@@ -189,6 +189,51 @@ impl Conv {
         bn.running_mean.update(mean.detach());
         bn.running_var.update(var.detach());
         Some(out.output)
+    }
+
+    /// The inference path through [`ops::conv_affine_act`] (validation, `eval`), when it applies:
+    /// fast ops on, a plain device (Burn's BatchNorm then uses its running statistics), a
+    /// BatchNorm or a folded bias (not both), an ungrouped undilated convolution.
+    fn forward_eval(&self, x: &Tensor<4>) -> Option<Tensor<4>> {
+        let conv = &self.conv;
+        let p = conv.kernel_size[0] / 2;
+        if !ops::enabled()
+            || x.device().is_autodiff()
+            || conv.groups != 1
+            || conv.dilation != [1, 1]
+            || conv.stride[0] != conv.stride[1]
+            || conv.padding != PaddingConfig2d::Explicit(p, p, p, p)
+        {
+            return None;
+        }
+        let spec = ops::ConvSpec {
+            stride: conv.stride[0],
+            padding: p,
+        };
+        let act = match self.act {
+            Activation::Silu => ops::Act::Silu,
+            Activation::Identity => ops::Act::Identity,
+        };
+        let weight = conv.weight.val();
+        match (&self.bn, &conv.bias) {
+            (Some(bn), None) => {
+                let (gamma, beta) = (bn.gamma.val(), bn.beta.val());
+                let (mean, var) = (bn.running_mean.value(), bn.running_var.value());
+                let affine = ops::EvalAffine::BatchNorm {
+                    gamma: &gamma,
+                    beta: &beta,
+                    mean: &mean,
+                    var: &var,
+                    epsilon: bn.epsilon,
+                };
+                ops::conv_affine_act(x, &weight, affine, spec, act)
+            }
+            (None, Some(bias)) => {
+                let bias = bias.val();
+                ops::conv_affine_act(x, &weight, ops::EvalAffine::Bias(&bias), spec, act)
+            }
+            _ => None,
+        }
     }
 
     /// The activation after the BatchNorm.

@@ -4,15 +4,19 @@
 //!
 //! - [`conv_bn_act`]: convolution + training BatchNorm + SiLU (or none) as one node; weight
 //!   gradient as a GEMM.
+//! - [`conv_act_eval`]: the same convolution with BatchNorm's running statistics (or a fused
+//!   bias) and SiLU, for inference on plain Flex (validation, `eval`).
 //! - [`silu`]: SiLU as one node, vectorised and multi-threaded.
 //! - [`avg_pool_2x2_s1`]: AConv/ADown's 2×2 stride-1 average pool as one node.
 //! - [`kernels`]: the slice loops both use.
 //!
-//! They apply only on the training path (`Autodiff<Flex>`, `f32`, BatchNorm in training mode,
-//! ungrouped convolutions); everything else, inference included, takes Burn's own operations.
+//! They apply on Flex in `f32` with ungrouped convolutions: the training path on
+//! `Autodiff<Flex>` with BatchNorm in training mode, and inference on plain Flex; other backends
+//! take Burn's own operations.
 //! [`set_enabled`] (or `GAZEGATE_PLAIN_OPS=1` in the environment) switches them off, so the
 //! benchmark can alternate both paths in one process and a suspect result can be cross-checked.
 
+pub mod conv_act_eval;
 pub mod conv_bn_act;
 pub mod kernels;
 pub mod silu;
@@ -21,6 +25,7 @@ pub mod smooth;
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicU8, Ordering};
 
+pub use conv_act_eval::{EvalAffine, conv_affine_act};
 pub use conv_bn_act::{ConvBnActOutput, ConvSpec, conv_bn_act};
 pub use kernels::Act;
 pub use silu::silu;
@@ -179,6 +184,76 @@ mod tests {
         close("dbeta", as4(fast_grads.3), as4(plain_grads.3));
     }
 
+    /// The inference path against Burn's conv → BatchNorm (running statistics) → SiLU on plain
+    /// Flex, and against a biased convolution (a fused block), for a 3×3 stride-2 conv on a
+    /// channel slice and a 1×1 conv.
+    fn check_eval(c_in: usize, c_out: usize, k: usize, s: usize, act: Act) {
+        let device = Device::flex();
+        let p = k / 2;
+        let config = Conv2dConfig::new([c_in, c_out], [k, k])
+            .with_stride([s, s])
+            .with_padding(PaddingConfig2d::Explicit(p, p, p, p));
+        let conv = config.clone().with_bias(false).init(&device);
+        let biased = config.with_bias(true).init(&device);
+        let mut bn = BatchNormConfig::new(c_out).with_epsilon(1e-3).init(&device);
+        let uniform = |lo, hi| Tensor::<1>::random([c_out], Distribution::Uniform(lo, hi), &device);
+        bn.gamma = Param::from_tensor(uniform(0.5, 1.5));
+        bn.beta = Param::from_tensor(uniform(-0.5, 0.5));
+        bn.running_mean = burn::module::RunningState::new(uniform(-0.3, 0.3));
+        bn.running_var = burn::module::RunningState::new(uniform(0.5, 2.0));
+        let x = Tensor::<4>::random(
+            [2, 2 * c_in, 9, 10],
+            Distribution::Normal(0.0, 1.0),
+            &device,
+        )
+        .narrow(1, c_in, c_in);
+        let spec = ConvSpec {
+            stride: s,
+            padding: p,
+        };
+        let act_plain = |y: Tensor<4>| match act {
+            Act::Silu => activation::silu(y),
+            Act::Identity => y,
+        };
+
+        let (gamma, beta) = (bn.gamma.val(), bn.beta.val());
+        let (mean, var) = (bn.running_mean.value(), bn.running_var.value());
+        let affine = EvalAffine::BatchNorm {
+            gamma: &gamma,
+            beta: &beta,
+            mean: &mean,
+            var: &var,
+            epsilon: 1e-3,
+        };
+        let fast = conv_affine_act(&x, &conv.weight.val(), affine, spec, act)
+            .expect("the inference path applies on plain Flex");
+        close("bn", fast, act_plain(bn.forward(conv.forward(x.clone()))));
+
+        let bias = biased.bias.as_ref().expect("biased conv").val();
+        let fast = conv_affine_act(&x, &biased.weight.val(), EvalAffine::Bias(&bias), spec, act)
+            .expect("the inference path applies on plain Flex");
+        close("bias", fast, act_plain(biased.forward(x)));
+    }
+
+    #[test]
+    fn inference_conv_matches_burn() {
+        check_eval(4, 6, 3, 2, Act::Silu);
+        check_eval(5, 3, 1, 1, Act::Identity);
+    }
+
+    #[test]
+    fn inference_path_is_left_to_burn_on_autodiff() {
+        let device = Device::flex().autodiff();
+        let x = Tensor::<4>::zeros([1, 2, 4, 4], &device);
+        let w = Tensor::<4>::zeros([3, 2, 1, 1], &device);
+        let b = Tensor::<1>::zeros([3], &device);
+        let spec = ConvSpec {
+            stride: 1,
+            padding: 0,
+        };
+        assert!(conv_affine_act(&x, &w, EvalAffine::Bias(&b), spec, Act::Silu).is_none());
+    }
+
     #[test]
     fn conv3x3_bn_silu_matches_burn() {
         check_block(5, 7, 3, 1, [9, 11], Act::Silu, false);
@@ -230,10 +305,17 @@ mod tests {
     }
 
     #[test]
+    fn silu_on_plain_flex_matches_burn() {
+        let device = Device::flex();
+        let x = Tensor::<4>::random([2, 3, 7, 9], Distribution::Normal(0.0, 3.0), &device);
+        let fast = silu(&x).expect("the inference pass applies on plain Flex");
+        close("silu", fast, activation::silu(x));
+    }
+
+    #[test]
     fn plain_devices_are_left_to_burn() {
         let device = Device::flex();
         let x = Tensor::<4>::ones([1, 2, 4, 4], &device);
-        assert!(silu(&x).is_none(), "no autodiff graph: Burn's own op");
         let w = Tensor::<4>::ones([3, 2, 1, 1], &device);
         let g = Tensor::<1>::ones([3], &device);
         assert!(

@@ -22,20 +22,19 @@ type Ad = Autodiff<Flex>;
 /// a feature map across both cores.
 const CHUNK: usize = 1 << 14;
 
-/// `x · sigmoid(x)` as one node when `x` lives on `Autodiff<Flex>` in `f32`; `None` otherwise.
+/// `x · sigmoid(x)` as one node when `x` lives on `Autodiff<Flex>` in `f32`, or the same
+/// vectorised pass on plain `Flex` (inference); `None` otherwise.
 pub fn silu<const D: usize>(x: &Tensor<D>) -> Option<Tensor<D>> {
     if x.dtype() != burn::tensor::DType::F32 {
         return None;
     }
+    if !x.device().is_autodiff() {
+        let input = contiguous(x.clone().try_into_primitive::<Flex>().ok()?);
+        return Some(Tensor::from_primitive::<Flex>(forward(&input)));
+    }
     let x = x.clone().try_into_primitive::<Ad>().ok()?;
     let input = contiguous(x.primitive().clone());
-    let shape = input.layout().shape().clone();
-    let xs = slice(&input);
-    let mut z = vec![0f32; xs.len()];
-    z.par_chunks_mut(CHUNK)
-        .zip(xs.par_chunks(CHUNK))
-        .for_each(|(o, i)| kernels::silu_slice(i, o));
-    let z = FlexTensor::from_data(TensorData::new(z, shape));
+    let z = forward(&input);
     let out = match SiluOp
         .prepare::<NoCheckpointing>([x.node()])
         .compute_bound()
@@ -45,6 +44,16 @@ pub fn silu<const D: usize>(x: &Tensor<D>) -> Option<Tensor<D>> {
         OpsKind::UnTracked(prep) => prep.finish(z),
     };
     Some(Tensor::from_primitive::<Ad>(out))
+}
+
+/// `silu` of a contiguous tensor, chunks in parallel.
+fn forward(input: &FlexTensor) -> FlexTensor {
+    let xs = slice(input);
+    let mut z = vec![0f32; xs.len()];
+    z.par_chunks_mut(CHUNK)
+        .zip(xs.par_chunks(CHUNK))
+        .for_each(|(o, i)| kernels::silu_slice(i, o));
+    FlexTensor::from_data(TensorData::new(z, input.layout().shape().clone()))
 }
 
 #[derive(Debug)]
