@@ -4,7 +4,8 @@ Each run is its own process; rounds alternate which side goes first. Both figure
 epoch's training images over its training time, first batches included: gazegate's from the
 phases `train --profile` reports (all but validation), Ultralytics' from the epoch's start to
 its last batch's end (callbacks). Peak RSS is each process's own (getrusage of the child).
-Each side also reports where its epoch's time went, in the same phases. With OPS=1 one more
+Each side also reports its steady rate (the batches after the first two) and where its epoch's
+time went, in the same phases. With OPS=1 one more
 Ultralytics epoch runs under torch.profiler, and its per-operator table goes into the JSON.
 """
 
@@ -51,7 +52,9 @@ def ours(workdir):
     rss = int(re.search(r"peak_rss_kib (\d+)", text).group(1))
     phases = {m.group(1): float(m.group(2)) for m in
               re.finditer(r"^(\w[\w +]*?)\s+([\d.]+)\s+[\d.]+\s+[\d.]+%$", text, re.M)}
-    return {"images_per_s": batches * int(batch) / (total - val), "batches": batches,
+    steady = float(re.search(r"^steady ([\d.]+) images/s", text, re.M).group(1))
+    return {"images_per_s": batches * int(batch) / (total - val), "steady_images_per_s": steady,
+            "batches": batches,
             "peak_rss_mib": rss / 1024, "phases_s": phases, "phase_batches": batches}
 
 
@@ -64,7 +67,9 @@ for r in range(int(rounds)):
             got[side] = (ultralytics if side == "ultralytics" else ours)(work)
         print(side, got[side], file=sys.stderr)
     rows.append({"round": r, "first": order[0], **{k: v for k, v in got.items()},
-                 "ratio": got["gazegate"]["images_per_s"] / got["ultralytics"]["images_per_s"]})
+                 "ratio": got["gazegate"]["images_per_s"] / got["ultralytics"]["images_per_s"],
+                 "steady_ratio": got["gazegate"]["steady_images_per_s"]
+                 / got["ultralytics"]["steady_images_per_s"]})
 ops = None
 if os.environ.get("OPS") == "1":
     with tempfile.TemporaryDirectory() as work:
@@ -78,10 +83,12 @@ result = {
                  "gazegate": "train --cache, its loader threads"},
     "rounds": rows,
     "median_ratio": statistics.median(r["ratio"] for r in rows),
+    "median_steady_ratio": statistics.median(r["steady_ratio"] for r in rows),
 }
 if ops:
     result["ultralytics_ops"] = ops
 with open(out, "w") as f:
     json.dump(result, f, indent=2)
     f.write("\n")
-print(json.dumps({"median_ratio": result["median_ratio"], "ratios": [r["ratio"] for r in rows]}))
+print(json.dumps({"median_ratio": result["median_ratio"], "ratios": [r["ratio"] for r in rows],
+                  "median_steady_ratio": result["median_steady_ratio"]}))

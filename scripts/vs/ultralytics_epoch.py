@@ -117,9 +117,12 @@ model.train(data=data, epochs=1, imgsz=imgsz, batch=batch, workers=0 if device =
             exist_ok=True, verbose=False)
 batches = len(stamps) - 1
 train_s = stamps[-1] - stamps[0]
+
 spans = train_s - state["paused_s"]
 result = {
     "images_per_s": batches * batch / train_s,
+    # After the first two batches, as gazegate's `steady` line (stamps[k] is batch k's end).
+    "steady_images_per_s": (batches - 2) * batch / (stamps[-1] - stamps[2]),
     "batches": batches,
     "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     "phases_s": {**phases.seconds, "loader + rest": spans - sum(phases.seconds.values())},

@@ -4,6 +4,10 @@
 
 use std::fmt::Write as _;
 
+/// Batches at the start of a run whose time the steady rate leaves out: the first batches pay for
+/// allocator growth and cold caches.
+pub const WARMUP_BATCHES: usize = 2;
+
 /// Seconds spent in each phase, summed over the run so far.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct StepTimes {
@@ -23,6 +27,12 @@ pub struct StepTimes {
     pub validation_s: f64,
     /// Batches trained.
     pub batches: usize,
+    /// Images trained.
+    pub images: usize,
+    /// Training seconds (every phase but validation) of the first [`WARMUP_BATCHES`] batches.
+    pub warmup_s: f64,
+    /// Images of the first [`WARMUP_BATCHES`] batches.
+    pub warmup_images: usize,
 }
 
 impl StepTimes {
@@ -39,7 +49,35 @@ impl StepTimes {
         ]
     }
 
-    /// A text table: seconds, milliseconds per batch and share of the total for each phase.
+    /// Counts a trained batch of `images` (after its optimizer step and EMA update, if any).
+    pub fn batch_done(&mut self, images: usize) {
+        self.batches += 1;
+        self.images += images;
+        if self.batches == WARMUP_BATCHES {
+            self.warmup_s = self.training_s();
+            self.warmup_images = self.images;
+        }
+    }
+
+    /// Seconds of every phase but validation.
+    pub fn training_s(&self) -> f64 {
+        self.phases()
+            .iter()
+            .filter(|(name, _)| *name != "validation")
+            .map(|(_, s)| s)
+            .sum()
+    }
+
+    /// Training images per second after the first [`WARMUP_BATCHES`] batches; `None` before
+    /// there are any.
+    pub fn steady_images_per_s(&self) -> Option<f64> {
+        let images = self.images.checked_sub(self.warmup_images).filter(|&n| n > 0)?;
+        let s = self.training_s() - self.warmup_s;
+        (self.batches > WARMUP_BATCHES && s > 0.0).then(|| images as f64 / s)
+    }
+
+    /// A text table: seconds, milliseconds per batch and share of the total for each phase, then
+    /// the steady training rate.
     pub fn table(&self) -> String {
         let total: f64 = self.phases().iter().map(|(_, s)| s).sum();
         let per = |s: f64| 1e3 * s / self.batches.max(1) as f64;
@@ -58,6 +96,12 @@ impl StepTimes {
             per(total),
             self.batches
         );
+        if let Some(rate) = self.steady_images_per_s() {
+            let _ = writeln!(
+                out,
+                "steady {rate:.2} images/s of training after the first {WARMUP_BATCHES} batches"
+            );
+        }
         out
     }
 }
@@ -65,6 +109,22 @@ impl StepTimes {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_steady_rate_leaves_the_first_batches_out() {
+        let mut t = StepTimes::default();
+        for (forward, validation) in [(5.0, 0.0), (3.0, 0.0), (1.0, 9.0), (1.0, 0.0)] {
+            t.forward_s += forward;
+            t.validation_s += validation;
+            if t.batches < WARMUP_BATCHES {
+                assert_eq!(t.steady_images_per_s(), None);
+            }
+            t.batch_done(8);
+        }
+        // Batches 3 and 4: 16 images in 2 s of training; validation does not count.
+        assert_eq!(t.steady_images_per_s(), Some(8.0));
+        assert_eq!((t.warmup_s, t.warmup_images, t.images), (8.0, 16, 32));
+    }
 
     #[test]
     fn the_table_gives_each_phase_its_share_and_time_per_batch() {
@@ -77,8 +137,15 @@ mod tests {
             ema_s: 0.5,
             validation_s: 0.0,
             batches: 10,
+            images: 80,
+            warmup_s: 2.0,
+            warmup_images: 16,
         };
         let table = t.table();
+        assert!(
+            table.contains("steady 8.00 images/s of training after the first 2 batches"),
+            "{table}"
+        );
         assert!(
             table.contains("forward                 3.00        300.0  30.0%"),
             "{table}"

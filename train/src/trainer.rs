@@ -807,7 +807,6 @@ impl Trainer {
             None => grads,
         });
         self.profile.backward_s += t.elapsed().as_secs_f64();
-        self.profile.batches += 1;
         if ni as i64 - self.counters.last_opt_step >= settings.accumulate as i64 {
             let grads = self.pending.take().expect("just accumulated");
             let model = self.model.clone();
@@ -827,6 +826,7 @@ impl Trainer {
             self.counters.optimizer_steps = self.optimizer.steps;
             self.counters.ema_updates = self.ema.updates;
         }
+        self.profile.batch_done(batch.shape[0]);
         Ok(BatchLoss {
             total,
             parts: p,
