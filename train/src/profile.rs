@@ -71,7 +71,10 @@ impl StepTimes {
     /// Training images per second after the first [`WARMUP_BATCHES`] batches; `None` before
     /// there are any.
     pub fn steady_images_per_s(&self) -> Option<f64> {
-        let images = self.images.checked_sub(self.warmup_images).filter(|&n| n > 0)?;
+        let images = self
+            .images
+            .checked_sub(self.warmup_images)
+            .filter(|&n| n > 0)?;
         let s = self.training_s() - self.warmup_s;
         (self.batches > WARMUP_BATCHES && s > 0.0).then(|| images as f64 / s)
     }
