@@ -190,9 +190,12 @@ impl Backward<Flex, 4> for ConvBnActOp {
 ///
 /// Each image runs as its own task (in parallel when there are at least as many images as
 /// threads), building its columns a band of output rows at a time (≈1 MiB, so they stay in
-/// cache) and accumulating `dY_band · cols_bandᵀ` into its own `dW` with one GEMM per band; the
+/// cache) and accumulating `cols_band · dY_bandᵀ` into its own `dWᵀ` with one GEMM per band; the
 /// per-image results are then added in image order, so the sum does not depend on how the
-/// images were scheduled. A 1×1 stride-1 conv needs no columns: its input is already `cols`.
+/// images were scheduled, and transposed once. `dWᵀ` rather than `dW` because the GEMM packs its
+/// left operand by gathering along the spatial axis: that way it gathers `dY` (`c_out` rows)
+/// instead of the columns (`9·c_in` rows of a 3×3 conv). A 1×1 stride-1 conv needs no columns:
+/// its input is already `cols`.
 pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -> FlexTensor {
     let x = contiguous(x.clone());
     let dy = contiguous(dy.clone());
@@ -204,23 +207,24 @@ pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -
     let one_by_one = g.is_pointwise();
     let band = g.band_rows();
     let (images_in_parallel, parallelism) = image_parallelism(n);
+    // dst dWᵀ [ckk × c_out] row-major; lhs = cols band (r, p) at r·t + p (or x: r·HW + p);
+    // rhs = dY bandᵀ: element (p, o) at o·HW' + oy0·W' + p.
     let per_image = |b: usize| -> Vec<f32> {
-        let mut dw = vec![0f32; c_out * ckk];
+        let mut dwt = vec![0f32; ckk * c_out];
         let xb = &xs[b * x_len..][..x_len];
         let dyb = &dys[b * c_out * hwo..][..c_out * hwo];
         if one_by_one {
-            // rhs = Xᵀ: element (p, c) at c·HW + p.
             gemm_into(
-                &mut dw,
-                ckk,
-                dyb,
-                1,
-                hwo,
-                xb,
-                hwo,
-                1,
+                &mut dwt,
                 c_out,
+                xb,
+                1,
+                hwo,
+                dyb,
+                hwo,
+                1,
                 ckk,
+                c_out,
                 hwo,
                 false,
                 parallelism,
@@ -230,35 +234,40 @@ pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -
             for oy0 in (0..ho).step_by(band) {
                 let t = band.min(ho - oy0) * wo;
                 kernels::im2col_rows(xb, g, oy0, band.min(ho - oy0), &mut cols[..ckk * t]);
-                // rhs = colsᵀ: element (p, r) at r·t + p.
                 gemm_into(
-                    &mut dw,
-                    ckk,
-                    &dyb[oy0 * wo..],
-                    1,
-                    hwo,
-                    &cols,
-                    t,
-                    1,
+                    &mut dwt,
                     c_out,
+                    &cols,
+                    1,
+                    t,
+                    &dyb[oy0 * wo..],
+                    hwo,
+                    1,
                     ckk,
+                    c_out,
                     t,
                     oy0 > 0,
                     parallelism,
                 );
             }
         }
-        dw
+        dwt
     };
     let partial: Vec<Vec<f32>> = if images_in_parallel {
         (0..n).into_par_iter().map(per_image).collect()
     } else {
         (0..n).map(per_image).collect()
     };
-    let mut dw = vec![0f32; c_out * ckk];
+    let mut dwt = vec![0f32; ckk * c_out];
     for p in &partial {
-        for (d, v) in dw.iter_mut().zip(p) {
+        for (d, v) in dwt.iter_mut().zip(p) {
             *d += v;
+        }
+    }
+    let mut dw = vec![0f32; c_out * ckk];
+    for (r, row) in dwt.chunks_exact(c_out).enumerate() {
+        for (o, &v) in row.iter().enumerate() {
+            dw[o * ckk + r] = v;
         }
     }
     FlexTensor::from_data(TensorData::new(dw, [c_out, g.c, g.k, g.k]))
