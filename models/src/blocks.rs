@@ -141,28 +141,10 @@ impl Conv {
     fn forward_fused(&self, x: &Tensor<4>) -> Option<Tensor<4>> {
         let bn = self.bn.as_ref()?;
         let conv = &self.conv;
-        if !ops::enabled()
-            || !x.device().is_autodiff()
-            || !bn.training.is_enabled()
-            || conv.groups != 1
-            || conv.dilation != [1, 1]
-            || conv.bias.is_some()
-            || conv.stride[0] != conv.stride[1]
-        {
+        if !x.device().is_autodiff() || !bn.training.is_enabled() || conv.bias.is_some() {
             return None;
         }
-        let act = match self.act {
-            Activation::Silu => ops::Act::Silu,
-            Activation::Identity => ops::Act::Identity,
-        };
-        let p = conv.kernel_size[0] / 2;
-        if conv.padding != PaddingConfig2d::Explicit(p, p, p, p) {
-            return None;
-        }
-        let spec = ops::ConvSpec {
-            stride: conv.stride[0],
-            padding: p,
-        };
+        let (spec, act) = self.ops_form()?;
         let out = ops::conv_bn_act(
             x,
             &conv.weight.val(),
@@ -195,25 +177,11 @@ impl Conv {
     /// fast ops on, a plain device (Burn's BatchNorm then uses its running statistics), a
     /// BatchNorm or a folded bias (not both), an ungrouped undilated convolution.
     fn forward_eval(&self, x: &Tensor<4>) -> Option<Tensor<4>> {
-        let conv = &self.conv;
-        let p = conv.kernel_size[0] / 2;
-        if !ops::enabled()
-            || x.device().is_autodiff()
-            || conv.groups != 1
-            || conv.dilation != [1, 1]
-            || conv.stride[0] != conv.stride[1]
-            || conv.padding != PaddingConfig2d::Explicit(p, p, p, p)
-        {
+        if x.device().is_autodiff() {
             return None;
         }
-        let spec = ops::ConvSpec {
-            stride: conv.stride[0],
-            padding: p,
-        };
-        let act = match self.act {
-            Activation::Silu => ops::Act::Silu,
-            Activation::Identity => ops::Act::Identity,
-        };
+        let (spec, act) = self.ops_form()?;
+        let conv = &self.conv;
         let weight = conv.weight.val();
         match (&self.bn, &conv.bias) {
             (Some(bn), None) => {
@@ -234,6 +202,31 @@ impl Conv {
             }
             _ => None,
         }
+    }
+
+    /// This block's convolution and activation as `gazegate_models::ops` takes them, when the
+    /// fast ops are on and the convolution is one they implement: ungrouped, undilated, square
+    /// stride, padding `k/2` on every side.
+    fn ops_form(&self) -> Option<(ops::ConvSpec, ops::Act)> {
+        let conv = &self.conv;
+        let p = conv.kernel_size[0] / 2;
+        if !ops::enabled()
+            || conv.groups != 1
+            || conv.dilation != [1, 1]
+            || conv.stride[0] != conv.stride[1]
+            || conv.padding != PaddingConfig2d::Explicit(p, p, p, p)
+        {
+            return None;
+        }
+        let act = match self.act {
+            Activation::Silu => ops::Act::Silu,
+            Activation::Identity => ops::Act::Identity,
+        };
+        let spec = ops::ConvSpec {
+            stride: conv.stride[0],
+            padding: p,
+        };
+        Some((spec, act))
     }
 
     /// The activation after the BatchNorm.

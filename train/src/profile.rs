@@ -61,22 +61,15 @@ impl StepTimes {
 
     /// Seconds of every phase but validation.
     pub fn training_s(&self) -> f64 {
-        self.phases()
-            .iter()
-            .filter(|(name, _)| *name != "validation")
-            .map(|(_, s)| s)
-            .sum()
+        self.phases().iter().map(|(_, s)| s).sum::<f64>() - self.validation_s
     }
 
     /// Training images per second after the first [`WARMUP_BATCHES`] batches; `None` before
     /// there are any.
     pub fn steady_images_per_s(&self) -> Option<f64> {
-        let images = self
-            .images
-            .checked_sub(self.warmup_images)
-            .filter(|&n| n > 0)?;
         let s = self.training_s() - self.warmup_s;
-        (self.batches > WARMUP_BATCHES && s > 0.0).then(|| images as f64 / s)
+        (self.batches > WARMUP_BATCHES && s > 0.0)
+            .then(|| (self.images - self.warmup_images) as f64 / s)
     }
 
     /// A text table: seconds, milliseconds per batch and share of the total for each phase, then

@@ -8,8 +8,8 @@ use burn::backend::Flex;
 use burn::backend::flex::FlexTensor;
 use burn::prelude::*;
 
-use super::conv_bn_act::{ConvSpec, contiguous, conv_forward, dims4, slice};
-use super::kernels::{self, Act, Affine, ConvGeom, Nchw};
+use super::conv_bn_act::{ConvSpec, contiguous, conv_forward, dims4, geometry, slice, to_vec};
+use super::kernels::{self, Act, Affine, Nchw};
 
 /// The per-channel affine map after the convolution.
 #[derive(Debug, Clone, Copy)]
@@ -40,28 +40,12 @@ pub fn conv_affine_act(
     spec: ConvSpec,
     act: Act,
 ) -> Option<Tensor<4>> {
-    if x.device().is_autodiff()
-        || x.dtype() != burn::tensor::DType::F32
-        || weight.dtype() != burn::tensor::DType::F32
-    {
+    if x.device().is_autodiff() {
         return None;
     }
-    let [_, c_in, _, _] = x.dims();
-    let [c_out, w_in, kh, kw] = weight.dims();
-    if w_in != c_in || kh != kw {
-        return None;
-    }
+    let (geom, c_out) = geometry(x, weight, spec)?;
     let x = contiguous(x.clone().try_into_primitive::<Flex>().ok()?);
     let w = weight.clone().try_into_primitive::<Flex>().ok()?;
-    let [_, _, h, width] = dims4(&x);
-    let geom = ConvGeom {
-        c: c_in,
-        h,
-        w: width,
-        k: kh,
-        s: spec.stride,
-        p: spec.padding,
-    };
     let y = conv_forward(&x, &w, geom, c_out);
     let [n, _, ho, wo] = dims4(&y);
     let affine = match affine {
@@ -71,12 +55,12 @@ pub fn conv_affine_act(
             mean,
             var,
             epsilon,
-        } => Affine::new(host(mean), &host(var), host(gamma), host(beta), epsilon),
+        } => Affine::new(host(mean)?, &host(var)?, host(gamma)?, host(beta)?, epsilon),
         EvalAffine::Bias(bias) => Affine {
             inv_std: vec![1.0; c_out],
             mean: vec![0.0; c_out],
             gamma: vec![1.0; c_out],
-            beta: host(bias),
+            beta: host(bias)?,
         },
     };
     let ys = slice(&y);
@@ -92,8 +76,10 @@ pub fn conv_affine_act(
     )))
 }
 
-fn host(t: &Tensor<1>) -> Vec<f32> {
-    t.to_data()
-        .try_into_vec_as::<f32>()
-        .expect("a float vector converts to f32")
+/// A per-channel vector on the host, `None` unless it is an `f32` Flex tensor.
+fn host(t: &Tensor<1>) -> Option<Vec<f32>> {
+    if t.dtype() != burn::tensor::DType::F32 {
+        return None;
+    }
+    Some(to_vec(&t.clone().try_into_primitive::<Flex>().ok()?))
 }

@@ -67,30 +67,13 @@ pub fn conv_bn_act(
     act: Act,
 ) -> Option<ConvBnActOutput> {
     let device = x.device();
-    if x.dtype() != burn::tensor::DType::F32 || weight.dtype() != burn::tensor::DType::F32 {
-        return None;
-    }
-    let [_, c_in, _, _] = x.dims();
-    let [_, w_in, kh, kw] = weight.dims();
-    if w_in != c_in || kh != kw {
-        return None;
-    }
+    let (geom, c_out) = geometry(x, weight, spec)?;
     let x = x.clone().try_into_primitive::<Ad>().ok()?;
     let weight = weight.clone().try_into_primitive::<Ad>().ok()?;
     let gamma = gamma.clone().try_into_primitive::<Ad>().ok()?;
     let beta = beta.clone().try_into_primitive::<Ad>().ok()?;
 
     let x_in = contiguous(x.primitive().clone());
-    let [_, _, h, w] = dims4(&x_in);
-    let geom = ConvGeom {
-        c: c_in,
-        h,
-        w,
-        k: kh,
-        s: spec.stride,
-        p: spec.padding,
-    };
-    let c_out = weight.primitive().layout().shape()[0];
     let y = conv_forward(&x_in, weight.primitive(), geom, c_out);
     let [n, _, ho, wo] = dims4(&y);
     let shape = Nchw {
@@ -132,6 +115,32 @@ pub fn conv_bn_act(
         mean: Tensor::from_data(TensorData::new(mean, [c_out]), &device),
         variance: Tensor::from_data(TensorData::new(var, [c_out]), &device),
     })
+}
+
+/// The convolution's geometry and output channels, when both tensors are `f32` and the weight
+/// is a square kernel over all of `x`'s channels (ungrouped); `None` otherwise.
+pub(crate) fn geometry(
+    x: &Tensor<4>,
+    weight: &Tensor<4>,
+    spec: ConvSpec,
+) -> Option<(ConvGeom, usize)> {
+    if x.dtype() != burn::tensor::DType::F32 || weight.dtype() != burn::tensor::DType::F32 {
+        return None;
+    }
+    let [_, c_in, h, w] = x.dims();
+    let [c_out, w_in, kh, kw] = weight.dims();
+    if w_in != c_in || kh != kw {
+        return None;
+    }
+    let geom = ConvGeom {
+        c: c_in,
+        h,
+        w,
+        k: kh,
+        s: spec.stride,
+        p: spec.padding,
+    };
+    Some((geom, c_out))
 }
 
 #[derive(Debug)]
@@ -483,7 +492,7 @@ pub(crate) fn slice(t: &FlexTensor) -> &[f32] {
     t.as_slice::<f32>().expect("contiguous f32 tensor")
 }
 
-fn to_vec(t: &FlexTensor) -> Vec<f32> {
+pub(crate) fn to_vec(t: &FlexTensor) -> Vec<f32> {
     contiguous(t.clone())
         .as_slice::<f32>()
         .expect("contiguous f32 tensor")
