@@ -13,7 +13,6 @@ import json
 import os
 import platform
 import re
-import resource
 import statistics
 import subprocess
 import sys
@@ -23,10 +22,6 @@ gazegate, data, imgsz, threads, rounds, out = sys.argv[1:7]
 # DEVICE: cpu, or cuda / wgpu for ours against Ultralytics on the first GPU (device 0).
 batch, device = os.environ.get("BATCH", "8"), os.environ.get("DEVICE", "cpu")
 here = os.path.dirname(os.path.abspath(__file__))
-
-
-def child_rss_mib(before):
-    return max(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, before) / 1024
 
 
 def ultralytics(workdir, *extra):
