@@ -82,8 +82,10 @@ result = {
 }
 if ops:
     result["ultralytics_ops"] = ops
-with open(out, "w") as f:
+# Written beside its place and renamed, so an interrupted run leaves the old figures whole.
+with open(out + ".partial", "w") as f:
     json.dump(result, f, indent=2)
     f.write("\n")
+os.replace(out + ".partial", out)
 print(json.dumps({"median_ratio": result["median_ratio"], "ratios": [r["ratio"] for r in rows],
                   "median_steady_ratio": result["median_steady_ratio"]}))
