@@ -64,13 +64,12 @@ pub fn conv_affine_act(
         },
     };
     let ys = slice(&y);
-    let mut z = vec![0f32; ys.len()];
     let shape = Nchw {
         n,
         c: c_out,
         hw: ho * wo,
     };
-    kernels::bn_act_forward(ys, shape, &affine, act, &mut z);
+    let z = kernels::bn_act_forward(ys, shape, &affine, act);
     Some(Tensor::from_primitive::<Flex>(FlexTensor::from_data(
         TensorData::new(z, [n, c_out, ho, wo]),
     )))

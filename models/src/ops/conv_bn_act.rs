@@ -24,11 +24,11 @@ use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
-use burn::backend::ops::FloatTensorOps;
 use burn::backend::{Autodiff, Flex};
 use burn::prelude::*;
 use rayon::prelude::*;
 
+use super::buffer::par_buffer;
 use super::kernels::{self, Act, Affine, ConvGeom, Nchw};
 
 type Ad = Autodiff<Flex>;
@@ -90,8 +90,7 @@ pub fn conv_bn_act(
         to_vec(beta.primitive()),
         epsilon,
     );
-    let mut z = vec![0f32; y_s.len()];
-    kernels::bn_act_forward(y_s, shape, &affine, act, &mut z);
+    let z = kernels::bn_act_forward(y_s, shape, &affine, act);
     let z = FlexTensor::from_data(TensorData::new(z, [n, c_out, ho, wo]));
 
     let state = State {
@@ -169,9 +168,8 @@ impl Backward<Flex, 4> for ConvBnActOp {
             c: c_out,
             hw: ho * wo,
         };
-        let mut dy = vec![0f32; shape.n * shape.c * shape.hw];
-        let (dgamma, dbeta) =
-            kernels::bn_act_backward(slice(&s.y), slice(&dz), shape, &s.affine, s.act, &mut dy);
+        let (dy, dgamma, dbeta) =
+            kernels::bn_act_backward(slice(&s.y), slice(&dz), shape, &s.affine, s.act);
         drop(dz);
         let dy = FlexTensor::from_data(TensorData::new(dy, [n, c_out, ho, wo]));
         if let Some(node) = node_gamma {
@@ -296,8 +294,7 @@ pub fn conv_forward(x: &FlexTensor, weight: &FlexTensor, g: ConvGeom, c_out: usi
     let one_by_one = g.is_pointwise();
     let band = g.band_rows();
     let (images_in_parallel, parallelism) = image_parallelism(n);
-    let mut y = vec![0f32; n * c_out * hwo];
-    let per_image = |(b, yb): (usize, &mut [f32])| {
+    let per_image = |b: usize, yb: &mut [f32]| {
         let xb = &xs[b * x_len..][..x_len];
         if one_by_one {
             gemm_into(
@@ -339,21 +336,16 @@ pub fn conv_forward(x: &FlexTensor, weight: &FlexTensor, g: ConvGeom, c_out: usi
             );
         }
     };
-    if images_in_parallel {
-        y.par_chunks_mut(c_out * hwo)
-            .enumerate()
-            .for_each(per_image);
-    } else {
-        y.chunks_mut(c_out * hwo).enumerate().for_each(per_image);
-    }
+    let y = par_buffer(n * c_out * hwo, c_out * hwo, images_in_parallel, per_image);
     FlexTensor::from_data(TensorData::new(y, [n, c_out, ho, wo]))
 }
 
-/// `dX = col2im(Wᵀ · dY)`. For a 1×1 stride-1 conv that is one GEMM broadcast over the images.
-/// Otherwise each image runs as its own task (like [`weight_grad`]): a band of output rows at a
-/// time, `dcols_band = Wᵀ · dY_band` into a cache-sized buffer, then scatter-added onto the
-/// image's input gradient. Replaces Flex's transposed convolution (whose scatter is a scalar
-/// generic loop).
+/// `dX = col2im(Wᵀ · dY)`, each image as its own task (like [`weight_grad`]). For a 1×1 stride-1
+/// conv that is one GEMM per image, `dXₙ = Wᵀ · dYₙ`, straight into the output. Otherwise a band
+/// of output rows at a time, `dcols_band = Wᵀ · dY_band` into a cache-sized buffer, then
+/// scatter-added onto the image's input gradient. Replaces Flex's transposed convolution (whose
+/// scatter is a scalar generic loop) and, for 1×1, its batched matmul (which zero-fills and
+/// copies its output on the calling thread).
 pub fn input_grad(
     weight: &FlexTensor,
     dy: &FlexTensor,
@@ -363,30 +355,38 @@ pub fn input_grad(
 ) -> FlexTensor {
     let (ho, wo) = g.out_hw();
     let (hwo, ckk) = (ho * wo, g.c * g.k * g.k);
-    if g.is_pointwise() {
-        let wt = Flex::float_swap_dims(
-            Flex::float_reshape(weight.clone(), [1, c_out, ckk].into()),
-            1,
-            2,
-        );
-        let dy = Flex::float_reshape(dy.clone(), [n, c_out, hwo].into());
-        return Flex::float_reshape(Flex::float_matmul(wt, dy), [n, g.c, g.h, g.w].into());
-    }
     let weight = contiguous(weight.clone());
     let dy = contiguous(dy.clone());
     let (ws, dys) = (slice(&weight), slice(&dy));
     let x_len = g.c * g.h * g.w;
     let band = g.band_rows();
     let (images_in_parallel, parallelism) = image_parallelism(n);
-    let mut dx = vec![0f32; n * x_len];
-    let per_image = |(b, dxb): (usize, &mut [f32])| {
+    let per_image = |b: usize, dxb: &mut [f32]| {
         let dyb = &dys[b * c_out * hwo..][..c_out * hwo];
+        // lhs = Wᵀ: element (r, o) at o·ckk + r; rhs = dY (band): element (o, p) at o·HW' + p.
+        if g.is_pointwise() {
+            gemm_into(
+                dxb,
+                hwo,
+                ws,
+                ckk,
+                1,
+                dyb,
+                1,
+                hwo,
+                ckk,
+                hwo,
+                c_out,
+                false,
+                parallelism,
+            );
+            return;
+        }
         let mut cols = vec![0f32; ckk * band * wo];
         for oy0 in (0..ho).step_by(band) {
             let rows = band.min(ho - oy0);
             let t = rows * wo;
-            // dst [ckk × t] row-major; lhs = Wᵀ: element (r, o) at o·ckk + r; rhs = dY band:
-            // element (o, p) at o·HW' + oy0·W' + p.
+            // dst [ckk × t] row-major.
             gemm_into(
                 &mut cols[..ckk * t],
                 t,
@@ -405,11 +405,7 @@ pub fn input_grad(
             kernels::col2im_rows(&cols[..ckk * t], g, oy0, rows, dxb);
         }
     };
-    if images_in_parallel {
-        dx.par_chunks_mut(x_len).enumerate().for_each(per_image);
-    } else {
-        dx.chunks_mut(x_len).enumerate().for_each(per_image);
-    }
+    let dx = par_buffer(n * x_len, x_len, images_in_parallel, per_image);
     FlexTensor::from_data(TensorData::new(dx, [n, g.c, g.h, g.w]))
 }
 

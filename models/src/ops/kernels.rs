@@ -13,6 +13,8 @@
 
 use rayon::prelude::*;
 
+use super::buffer::par_buffer;
+
 /// Lanes of the partial sums: enough independent accumulators for 512-bit vectors.
 const LANES: usize = 16;
 
@@ -226,25 +228,22 @@ multiversion! {
     }
 }
 
-/// `out = act(γ · (y − mean) / √(var + ε) + β)`, channel-parallel. `out` has `y`'s length.
-pub fn bn_act_forward(y: &[f32], shape: Nchw, affine: &Affine, act: Act, out: &mut [f32]) {
+/// `act(γ · (y − mean) / √(var + ε) + β)`, channel-parallel, in a new buffer of `y`'s length.
+pub fn bn_act_forward(y: &[f32], shape: Nchw, affine: &Affine, act: Act) -> Vec<f32> {
     let hw = shape.hw;
     // Work items are (image, channel) runs, each a contiguous `hw` block, in NCHW order.
-    out.par_chunks_mut(hw)
-        .zip(y.par_chunks(hw))
-        .enumerate()
-        .for_each(|(i, (o, yr))| {
-            let ch = i % shape.c;
-            bn_act_run(
-                yr,
-                o,
-                affine.mean[ch],
-                affine.inv_std[ch],
-                affine.gamma[ch],
-                affine.beta[ch],
-                act == Act::Silu,
-            );
-        });
+    par_buffer(y.len(), hw, true, |i, o| {
+        let ch = i % shape.c;
+        bn_act_run(
+            &y[i * hw..][..o.len()],
+            o,
+            affine.mean[ch],
+            affine.inv_std[ch],
+            affine.gamma[ch],
+            affine.beta[ch],
+            act == Act::Silu,
+        );
+    })
 }
 
 multiversion! {
@@ -266,8 +265,8 @@ multiversion! {
     }
 }
 
-/// Gradients of `z = act(BN_train(y))` given `dz`: returns `(dγ, dβ)` and writes `dy` into `dy`
-/// (which may start as anything; it has `y`'s length).
+/// Gradients of `z = act(BN_train(y))` given `dz`: returns `(dy, dγ, dβ)`, `dy` with `y`'s
+/// length.
 ///
 /// ```text
 /// g   = dz · act'(b),  x̂ = (y − mean)·inv_std
@@ -280,18 +279,14 @@ pub fn bn_act_backward(
     shape: Nchw,
     affine: &Affine,
     act: Act,
-    dy: &mut [f32],
-) -> (Vec<f32>, Vec<f32>) {
+) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let hw = shape.hw;
     let c = shape.c;
     // Pass 1 (parallel over runs): g = dz · act'(b).
-    match act {
-        Act::Silu => dy
-            .par_chunks_mut(hw)
-            .zip(y.par_chunks(hw))
-            .zip(dz.par_chunks(hw))
-            .enumerate()
-            .for_each(|(i, ((g, yr), dr))| {
+    let mut dy = par_buffer(y.len(), hw, true, |i, g| {
+        let (yr, dr) = (&y[i * hw..][..g.len()], &dz[i * hw..][..g.len()]);
+        match act {
+            Act::Silu => {
                 let ch = i % c;
                 bn_act_grad_run(
                     yr,
@@ -302,15 +297,13 @@ pub fn bn_act_backward(
                     affine.gamma[ch],
                     affine.beta[ch],
                 );
-            }),
-        Act::Identity => dy
-            .par_chunks_mut(hw)
-            .zip(dz.par_chunks(hw))
-            .for_each(|(g, dr)| g.copy_from_slice(dr)),
-    }
+            }
+            Act::Identity => g.copy_from_slice(dr),
+        }
+    });
     // Per-channel sums Σg and Σg·x̂ (parallel over channels, fixed order inside).
     let m = shape.per_channel() as f64;
-    let dy_ro: &[f32] = dy;
+    let dy_ro: &[f32] = &dy;
     let sums: Vec<(f64, f64)> = (0..c)
         .into_par_iter()
         .map(|ch| {
@@ -347,7 +340,7 @@ pub fn bn_act_backward(
         });
     let dgamma = sums.iter().map(|s| s.1 as f32).collect();
     let dbeta = sums.iter().map(|s| s.0 as f32).collect();
-    (dgamma, dbeta)
+    (dy, dgamma, dbeta)
 }
 
 /// `Σ g · (y − mean) · inv_std` with lane partial sums.

@@ -8,7 +8,7 @@
 //!   bias) and SiLU, for inference on plain Flex (validation, `eval`).
 //! - [`silu`]: SiLU as one node, vectorised and multi-threaded.
 //! - [`avg_pool_2x2_s1`]: AConv/ADown's 2×2 stride-1 average pool as one node.
-//! - [`kernels`]: the slice loops both use.
+//! - [`kernels`]: the slice loops both use; `buffer`: their output buffers, zeroed on the pool.
 //!
 //! They apply on Flex in `f32` with ungrouped convolutions: the training path on
 //! `Autodiff<Flex>` with BatchNorm in training mode, and inference on plain Flex; other backends
@@ -16,6 +16,7 @@
 //! [`set_enabled`] (or `GAZEGATE_PLAIN_OPS=1` in the environment) switches them off, so the
 //! benchmark can alternate both paths in one process and a suspect result can be cross-checked.
 
+mod buffer;
 pub mod conv_act_eval;
 pub mod conv_bn_act;
 pub mod kernels;

@@ -4,6 +4,9 @@
 //! backward). Used where the activation is not fused into [`super::conv_bn_act`]: after the sum
 //! of RepConvN's two branches.
 
+use super::buffer::par_buffer;
+use super::conv_bn_act::{contiguous, slice};
+use super::kernels;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
@@ -11,10 +14,6 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::{Autodiff, Flex};
 use burn::prelude::*;
-use rayon::prelude::*;
-
-use super::conv_bn_act::{contiguous, slice};
-use super::kernels;
 
 type Ad = Autodiff<Flex>;
 
@@ -49,10 +48,9 @@ pub fn silu<const D: usize>(x: &Tensor<D>) -> Option<Tensor<D>> {
 /// `silu` of a contiguous tensor, chunks in parallel.
 fn forward(input: &FlexTensor) -> FlexTensor {
     let xs = slice(input);
-    let mut z = vec![0f32; xs.len()];
-    z.par_chunks_mut(CHUNK)
-        .zip(xs.par_chunks(CHUNK))
-        .for_each(|(o, i)| kernels::silu_slice(i, o));
+    let z = par_buffer(xs.len(), CHUNK, true, |i, o| {
+        kernels::silu_slice(&xs[i * CHUNK..][..o.len()], o)
+    });
     FlexTensor::from_data(TensorData::new(z, input.layout().shape().clone()))
 }
 
@@ -73,11 +71,10 @@ impl Backward<Flex, 1> for SiluOp {
         let Some(node) = node_x else { return };
         let x = ops.state;
         let (xs, gs) = (slice(&x), slice(&dz));
-        let mut dx = vec![0f32; xs.len()];
-        dx.par_chunks_mut(CHUNK)
-            .zip(xs.par_chunks(CHUNK))
-            .zip(gs.par_chunks(CHUNK))
-            .for_each(|((o, i), g)| kernels::silu_backward_slice(i, g, o));
+        let dx = par_buffer(xs.len(), CHUNK, true, |i, o| {
+            let at = i * CHUNK..i * CHUNK + o.len();
+            kernels::silu_backward_slice(&xs[at.clone()], &gs[at], o)
+        });
         grads.register::<Flex>(
             node.id,
             FlexTensor::from_data(TensorData::new(dx, x.layout().shape().clone())),

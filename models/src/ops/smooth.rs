@@ -4,6 +4,8 @@
 //! quarter of each output gradient onto its four inputs. Flex's generic pooling (a 3-D window
 //! loop, forward and backward) was 5–7% of a yolov9-t training step.
 
+use super::buffer::par_buffer;
+use super::conv_bn_act::{contiguous, dims4, slice};
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
@@ -11,9 +13,6 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::{Autodiff, Flex};
 use burn::prelude::*;
-use rayon::prelude::*;
-
-use super::conv_bn_act::{contiguous, dims4, slice};
 
 type Ad = Autodiff<Flex>;
 
@@ -30,10 +29,13 @@ pub fn avg_pool_2x2_s1(x: &Tensor<4>) -> Option<Tensor<4>> {
     let x = x.clone().try_into_primitive::<Ad>().ok()?;
     let input = contiguous(x.primitive().clone());
     let [n, c, h, w] = dims4(&input);
-    let mut out = vec![0f32; n * c * (h - 1) * (w - 1)];
-    out.par_chunks_mut((h - 1) * (w - 1))
-        .zip(slice(&input).par_chunks(h * w))
-        .for_each(|(o, p)| forward_plane(p, h, w, o));
+    let xs = slice(&input);
+    let out = par_buffer(
+        n * c * (h - 1) * (w - 1),
+        (h - 1) * (w - 1),
+        true,
+        |i, o| forward_plane(&xs[i * h * w..][..h * w], h, w, o),
+    );
     let out = FlexTensor::from_data(TensorData::new(out, [n, c, h - 1, w - 1]));
     let node = match SmoothOp
         .prepare::<NoCheckpointing>([x.node()])
@@ -57,9 +59,9 @@ pub fn forward_plane(p: &[f32], h: usize, w: usize, out: &mut [f32]) {
     }
 }
 
-/// The adjoint of [`forward_plane`]: `dx` (`h × w`, overwritten) from `g` (`(h−1) × (w−1)`).
+/// The adjoint of [`forward_plane`]: adds onto `dx` (`h × w`, passed zeroed) from `g`
+/// (`(h−1) × (w−1)`).
 pub fn backward_plane(g: &[f32], h: usize, w: usize, dx: &mut [f32]) {
-    dx.fill(0.0);
     for y in 0..h - 1 {
         let gr = &g[y * (w - 1)..][..w - 1];
         for dy in 0..2 {
@@ -90,10 +92,11 @@ impl Backward<Flex, 1> for SmoothOp {
         let g = contiguous(grads.consume::<Flex>(&ops.node));
         let Some(node) = node_x else { return };
         let [n, c, h, w] = ops.state;
-        let mut dx = vec![0f32; n * c * h * w];
-        dx.par_chunks_mut(h * w)
-            .zip(slice(&g).par_chunks((h - 1) * (w - 1)))
-            .for_each(|(d, gp)| backward_plane(gp, h, w, d));
+        let gs = slice(&g);
+        let plane = (h - 1) * (w - 1);
+        let dx = par_buffer(n * c * h * w, h * w, true, |i, d| {
+            backward_plane(&gs[i * plane..][..plane], h, w, d)
+        });
         grads.register::<Flex>(
             node.id,
             FlexTensor::from_data(TensorData::new(dx, [n, c, h, w])),

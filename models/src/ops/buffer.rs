@@ -1,0 +1,55 @@
+//! Output buffers built piece by piece on the rayon pool.
+//!
+//! Why: `vec![0f32; n]` of a large block that the allocator reuses is a memset on the calling
+//! thread, which in the trainer is Burn's thread while the pool waits. At 640 px these memsets
+//! were a quarter of that thread's time and left a core idle (`perf`, issue 23). Here each piece
+//! is zeroed by the worker that fills it, just before it does, while the piece is in its cache.
+
+use rayon::prelude::*;
+
+/// `len` floats made by `fill(i, piece_i)` on the pool, where piece `i` is elements
+/// `[i·piece, min((i+1)·piece, len))` and starts zeroed. With `parallel` false the pieces are
+/// filled in order on the calling thread (for callers that parallelise inside `fill`).
+pub(crate) fn par_buffer(
+    len: usize,
+    piece: usize,
+    parallel: bool,
+    fill: impl Fn(usize, &mut [f32]) + Sync,
+) -> Vec<f32> {
+    let mut out: Vec<f32> = Vec::with_capacity(len);
+    let spare = &mut out.spare_capacity_mut()[..len];
+    let run = |(i, p): (usize, &mut [std::mem::MaybeUninit<f32>])| {
+        p.fill(std::mem::MaybeUninit::new(0.0));
+        // SAFETY: every element of `p` was initialised just above, and `MaybeUninit<f32>` has
+        // the layout of `f32`.
+        let p = unsafe { &mut *(p as *mut [std::mem::MaybeUninit<f32>] as *mut [f32]) };
+        fill(i, p);
+    };
+    let piece = piece.max(1);
+    if parallel {
+        spare.par_chunks_mut(piece).enumerate().for_each(run);
+    } else {
+        spare.chunks_mut(piece).enumerate().for_each(run);
+    }
+    // SAFETY: the chunks above cover `[0, len)` and each was initialised before `fill` ran.
+    unsafe { out.set_len(len) };
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_piece_starts_zeroed_and_is_kept() {
+        for parallel in [false, true] {
+            let v = par_buffer(10, 4, parallel, |i, p| {
+                assert!(p.iter().all(|&x| x == 0.0), "piece {i} starts zeroed");
+                assert_eq!(p.len(), if i == 2 { 2 } else { 4 }, "piece {i}");
+                p[0] = i as f32 + 1.0;
+            });
+            assert_eq!(v, [1., 0., 0., 0., 2., 0., 0., 0., 3., 0.]);
+        }
+        assert!(par_buffer(0, 8, true, |_, _| panic!("no pieces")).is_empty());
+    }
+}
