@@ -3,7 +3,11 @@
 //! Why: `vec![0f32; n]` of a large block that the allocator reuses is a memset on the calling
 //! thread, which in the trainer is Burn's thread while the pool waits. At 640 px these memsets
 //! were a quarter of that thread's time and left a core idle (`perf`, issue 23). Here each piece
-//! is zeroed by the worker that fills it, just before it does, while the piece is in its cache.
+//! is zeroed by the worker that fills it, just before it does, while the piece is in its cache;
+//! [`par_written`] skips even that for pieces that the filler overwrites whole (the zeroing was
+//! still 5 % of a 640 px step).
+
+use std::mem::MaybeUninit;
 
 use rayon::prelude::*;
 
@@ -16,22 +20,43 @@ pub(crate) fn par_buffer(
     parallel: bool,
     fill: impl Fn(usize, &mut [f32]) + Sync,
 ) -> Vec<f32> {
-    let mut out: Vec<f32> = Vec::with_capacity(len);
-    let spare = &mut out.spare_capacity_mut()[..len];
-    let run = |(i, p): (usize, &mut [std::mem::MaybeUninit<f32>])| {
-        p.fill(std::mem::MaybeUninit::new(0.0));
+    let fill = |i: usize, p: &mut [MaybeUninit<f32>]| {
+        p.fill(MaybeUninit::new(0.0));
         // SAFETY: every element of `p` was initialised just above, and `MaybeUninit<f32>` has
         // the layout of `f32`.
-        let p = unsafe { &mut *(p as *mut [std::mem::MaybeUninit<f32>] as *mut [f32]) };
-        fill(i, p);
+        fill(i, unsafe {
+            &mut *(p as *mut [MaybeUninit<f32>] as *mut [f32])
+        });
     };
+    // SAFETY: the closure initialises every element of its piece before anything else.
+    unsafe { par_written(len, piece, parallel, fill) }
+}
+
+/// Like [`par_buffer`], but each piece is handed to `fill` uninitialised.
+///
+/// # Safety
+/// `fill` must write every element of the piece it is given (or panic).
+pub(crate) unsafe fn par_written(
+    len: usize,
+    piece: usize,
+    parallel: bool,
+    fill: impl Fn(usize, &mut [MaybeUninit<f32>]) + Sync,
+) -> Vec<f32> {
+    let mut out: Vec<f32> = Vec::with_capacity(len);
+    let spare = &mut out.spare_capacity_mut()[..len];
     let piece = piece.max(1);
     if parallel {
-        spare.par_chunks_mut(piece).enumerate().for_each(run);
+        spare
+            .par_chunks_mut(piece)
+            .enumerate()
+            .for_each(|(i, p)| fill(i, p));
     } else {
-        spare.chunks_mut(piece).enumerate().for_each(run);
+        spare
+            .chunks_mut(piece)
+            .enumerate()
+            .for_each(|(i, p)| fill(i, p));
     }
-    // SAFETY: the chunks above cover `[0, len)` and each was initialised before `fill` ran.
+    // SAFETY: the pieces cover `[0, len)` and the caller's `fill` wrote every one of them.
     unsafe { out.set_len(len) };
     out
 }

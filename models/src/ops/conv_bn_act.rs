@@ -19,6 +19,8 @@
 //! Saved for the backward: the input, the weight and the conv output (all alive anyway in
 //! Burn's graph) and four per-channel vectors.
 
+use std::mem::MaybeUninit;
+
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
@@ -28,7 +30,7 @@ use burn::backend::{Autodiff, Flex};
 use burn::prelude::*;
 use rayon::prelude::*;
 
-use super::buffer::par_buffer;
+use super::buffer::{par_buffer, par_written};
 use super::kernels::{self, Act, Affine, ConvGeom, Nchw};
 
 type Ad = Autodiff<Flex>;
@@ -224,15 +226,9 @@ pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -
             gemm_into(
                 &mut dwt,
                 c_out,
-                xb,
-                1,
-                hwo,
-                dyb,
-                hwo,
-                1,
-                ckk,
-                c_out,
-                hwo,
+                Mat::new(xb, hwo, 1),
+                Mat::new(dyb, 1, hwo),
+                [ckk, c_out, hwo],
                 false,
                 parallelism,
             );
@@ -244,15 +240,9 @@ pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -
                 gemm_into(
                     &mut dwt,
                     c_out,
-                    &cols,
-                    1,
-                    t,
-                    &dyb[oy0 * wo..],
-                    hwo,
-                    1,
-                    ckk,
-                    c_out,
-                    t,
+                    Mat::new(&cols, t, 1),
+                    Mat::new(&dyb[oy0 * wo..], 1, hwo),
+                    [ckk, c_out, t],
                     oy0 > 0,
                     parallelism,
                 );
@@ -294,22 +284,16 @@ pub fn conv_forward(x: &FlexTensor, weight: &FlexTensor, g: ConvGeom, c_out: usi
     let one_by_one = g.is_pointwise();
     let band = g.band_rows();
     let (images_in_parallel, parallelism) = image_parallelism(n);
-    let per_image = |b: usize, yb: &mut [f32]| {
+    let per_image = |b: usize, yb: &mut [MaybeUninit<f32>]| {
         let xb = &xs[b * x_len..][..x_len];
+        let w = Mat::new(ws, ckk, 1);
         if one_by_one {
-            gemm_into(
+            gemm_write(
                 yb,
                 hwo,
-                ws,
-                1,
-                ckk,
-                xb,
-                1,
-                hwo,
-                c_out,
-                hwo,
-                ckk,
-                false,
+                w,
+                Mat::new(xb, hwo, 1),
+                [c_out, hwo, ckk],
                 parallelism,
             );
             return;
@@ -319,24 +303,18 @@ pub fn conv_forward(x: &FlexTensor, weight: &FlexTensor, g: ConvGeom, c_out: usi
             let rows = band.min(ho - oy0);
             let t = rows * wo;
             kernels::im2col_rows(xb, g, oy0, rows, &mut cols[..ckk * t]);
-            gemm_into(
+            gemm_write(
                 &mut yb[oy0 * wo..],
                 hwo,
-                ws,
-                1,
-                ckk,
-                &cols[..ckk * t],
-                1,
-                t,
-                c_out,
-                t,
-                ckk,
-                false,
+                w,
+                Mat::new(&cols[..ckk * t], t, 1),
+                [c_out, t, ckk],
                 parallelism,
             );
         }
     };
-    let y = par_buffer(n * c_out * hwo, c_out * hwo, images_in_parallel, per_image);
+    // SAFETY: the band GEMMs write every row of every output channel of the image.
+    let y = unsafe { par_written(n * c_out * hwo, c_out * hwo, images_in_parallel, per_image) };
     FlexTensor::from_data(TensorData::new(y, [n, c_out, ho, wo]))
 }
 
@@ -361,44 +339,30 @@ pub fn input_grad(
     let x_len = g.c * g.h * g.w;
     let band = g.band_rows();
     let (images_in_parallel, parallelism) = image_parallelism(n);
+    // Wᵀ: element (r, o) at o·ckk + r.
+    let wt = Mat::new(ws, 1, ckk);
+    if g.is_pointwise() {
+        let per_image = |b: usize, dxb: &mut [MaybeUninit<f32>]| {
+            let dyb = Mat::new(&dys[b * c_out * hwo..][..c_out * hwo], hwo, 1);
+            gemm_write(dxb, hwo, wt, dyb, [ckk, hwo, c_out], parallelism);
+        };
+        // SAFETY: the GEMM writes the whole `[c_in, H·W]` block of the image.
+        let dx = unsafe { par_written(n * x_len, x_len, images_in_parallel, per_image) };
+        return FlexTensor::from_data(TensorData::new(dx, [n, g.c, g.h, g.w]));
+    }
     let per_image = |b: usize, dxb: &mut [f32]| {
         let dyb = &dys[b * c_out * hwo..][..c_out * hwo];
-        // lhs = Wᵀ: element (r, o) at o·ckk + r; rhs = dY (band): element (o, p) at o·HW' + p.
-        if g.is_pointwise() {
-            gemm_into(
-                dxb,
-                hwo,
-                ws,
-                ckk,
-                1,
-                dyb,
-                1,
-                hwo,
-                ckk,
-                hwo,
-                c_out,
-                false,
-                parallelism,
-            );
-            return;
-        }
         let mut cols = vec![0f32; ckk * band * wo];
         for oy0 in (0..ho).step_by(band) {
             let rows = band.min(ho - oy0);
             let t = rows * wo;
-            // dst [ckk × t] row-major.
+            // dst [ckk × t] row-major; dY band: element (o, p) at o·HW' + oy0·W' + p.
             gemm_into(
                 &mut cols[..ckk * t],
                 t,
-                ws,
-                ckk,
-                1,
-                &dyb[oy0 * wo..],
-                1,
-                hwo,
-                ckk,
-                t,
-                c_out,
+                wt,
+                Mat::new(&dyb[oy0 * wo..], hwo, 1),
+                [ckk, t, c_out],
                 false,
                 parallelism,
             );
@@ -424,48 +388,129 @@ fn image_parallelism(n: usize) -> (bool, gemm::Parallelism) {
     )
 }
 
+/// A GEMM operand: element `(i, j)` at `data[i·rs + j·cs]`.
+#[derive(Debug, Clone, Copy)]
+struct Mat<'a> {
+    data: &'a [f32],
+    rs: usize,
+    cs: usize,
+}
+
+impl<'a> Mat<'a> {
+    fn new(data: &'a [f32], rs: usize, cs: usize) -> Self {
+        Mat { data, rs, cs }
+    }
+
+    /// Whether a `rows × cols` matrix with these strides fits in `data`.
+    fn covers(&self, rows: usize, cols: usize) -> bool {
+        self.data.len() >= reach(self.rs, self.cs, rows, cols)
+    }
+}
+
+/// Elements spanned by a `rows × cols` matrix with row stride `rs` and column stride `cs`.
+fn reach(rs: usize, cs: usize, rows: usize, cols: usize) -> usize {
+    (rows - 1) * rs + (cols - 1) * cs + 1
+}
+
 /// `dst[m×n] = lhs[m×k] · rhs[k×n]` (`+=` when `add`), `dst` rows `dst_rs` apart (unit column
-/// stride), general strides for the operands (`*_cs` along columns, `*_rs` along rows).
+/// stride).
 #[allow(clippy::too_many_arguments)]
 fn gemm_into(
     dst: &mut [f32],
     dst_rs: usize,
-    lhs: &[f32],
-    lhs_cs: usize,
-    lhs_rs: usize,
-    rhs: &[f32],
-    rhs_cs: usize,
-    rhs_rs: usize,
-    m: usize,
-    n: usize,
-    k: usize,
+    lhs: Mat,
+    rhs: Mat,
+    [m, n, k]: [usize; 3],
     add: bool,
     parallelism: gemm::Parallelism,
 ) {
-    let reach =
-        |cs: usize, rs: usize, rows: usize, cols: usize| (rows - 1) * rs + (cols - 1) * cs + 1;
     assert!(
-        dst.len() >= reach(1, dst_rs, m, n)
-            && lhs.len() >= reach(lhs_cs, lhs_rs, m, k)
-            && rhs.len() >= reach(rhs_cs, rhs_rs, k, n),
-        "gemm_into: operand too short"
+        dst.len() >= reach(dst_rs, 1, m, n),
+        "gemm_into: dst too short"
     );
-    // SAFETY: the bounds above cover every element the strides reach; `dst` is a separate buffer.
+    // SAFETY: `dst` is a separate, initialised buffer that covers every element written.
+    unsafe {
+        gemm_raw(
+            dst.as_mut_ptr(),
+            dst_rs,
+            lhs,
+            rhs,
+            [m, n, k],
+            add,
+            parallelism,
+        )
+    }
+}
+
+/// [`gemm_into`] without `add`, into a buffer that may be uninitialised: it writes every element
+/// of the `m × n` block.
+fn gemm_write(
+    dst: &mut [MaybeUninit<f32>],
+    dst_rs: usize,
+    lhs: Mat,
+    rhs: Mat,
+    [m, n, k]: [usize; 3],
+    parallelism: gemm::Parallelism,
+) {
+    assert!(
+        dst.len() >= reach(dst_rs, 1, m, n),
+        "gemm_write: dst too short"
+    );
+    // The `gemm` crate's main path never reads `dst` when told not to add; its small-matrix and
+    // vector paths may load it first, so give those initialised memory.
+    if m * n <= 256 || k <= 2 || m <= 1 || n <= 1 {
+        for r in 0..m {
+            dst[r * dst_rs..][..n].fill(MaybeUninit::new(0.0));
+        }
+    }
+    // SAFETY: `dst` is a separate buffer covering the block; the main path writes without
+    // reading, and the others see zeros.
+    unsafe {
+        gemm_raw(
+            dst.as_mut_ptr().cast(),
+            dst_rs,
+            lhs,
+            rhs,
+            [m, n, k],
+            false,
+            parallelism,
+        )
+    }
+}
+
+/// # Safety
+/// `dst` must be valid for writes (and, with `add`, reads of initialised floats) over the
+/// `m × n` block with row stride `dst_rs`, and must not overlap the operands.
+unsafe fn gemm_raw(
+    dst: *mut f32,
+    dst_rs: usize,
+    lhs: Mat,
+    rhs: Mat,
+    [m, n, k]: [usize; 3],
+    add: bool,
+    parallelism: gemm::Parallelism,
+) {
+    assert!(
+        lhs.covers(m, k) && rhs.covers(k, n),
+        "gemm: operand too short"
+    );
+    // SAFETY: the bounds above cover every operand element the strides reach; the caller
+    // vouches for `dst`.
     unsafe {
         gemm::gemm(
             m,
             n,
             k,
-            dst.as_mut_ptr(),
+            dst,
             1,
             dst_rs as isize,
             add,
-            lhs.as_ptr(),
-            lhs_cs as isize,
-            lhs_rs as isize,
-            rhs.as_ptr(),
-            rhs_cs as isize,
-            rhs_rs as isize,
+            lhs.data.as_ptr(),
+            lhs.cs as isize,
+            lhs.rs as isize,
+            rhs.data.as_ptr(),
+            rhs.cs as isize,
+            rhs.rs as isize,
             1.0,
             1.0,
             false,

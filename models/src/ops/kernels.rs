@@ -11,9 +11,11 @@
 //! split does not depend on how rayon schedules the work, so results are bit-identical run to
 //! run (the trainer's resume test relies on it).
 
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
-use super::buffer::par_buffer;
+use super::buffer::par_written;
 
 /// Lanes of the partial sums: enough independent accumulators for 512-bit vectors.
 const LANES: usize = 16;
@@ -88,19 +90,21 @@ macro_rules! multiversion {
 }
 
 multiversion! {
-    /// `out[i] = silu(x[i])`.
-    pub fn silu_slice(x: &[f32], out: &mut [f32]) {
+    /// `out[i] = silu(x[i])`, writing all of `out` (which must have `x`'s length).
+    pub fn silu_slice(x: &[f32], out: &mut [MaybeUninit<f32>]) {
+        assert_eq!(out.len(), x.len(), "silu_slice: lengths");
         for (o, &v) in out.iter_mut().zip(x) {
-            *o = silu(v);
+            o.write(silu(v));
         }
     }
 }
 
 multiversion! {
-    /// `out[i] = grad[i] · silu'(x[i])`.
-    pub fn silu_backward_slice(x: &[f32], grad: &[f32], out: &mut [f32]) {
+    /// `out[i] = grad[i] · silu'(x[i])`, writing all of `out` (all three of one length).
+    pub fn silu_backward_slice(x: &[f32], grad: &[f32], out: &mut [MaybeUninit<f32>]) {
+        assert!(out.len() == x.len() && grad.len() == x.len(), "silu_backward_slice: lengths");
         for ((o, &v), &g) in out.iter_mut().zip(x).zip(grad) {
-            *o = g * silu_grad(v);
+            o.write(g * silu_grad(v));
         }
     }
 }
@@ -215,14 +219,16 @@ impl Affine {
 }
 
 multiversion! {
-    fn bn_act_run(y: &[f32], out: &mut [f32], mean: f32, inv_std: f32, gamma: f32, beta: f32, silu_on: bool) {
+    /// Writes all of `out` (which has `y`'s length).
+    fn bn_act_run(y: &[f32], out: &mut [MaybeUninit<f32>], mean: f32, inv_std: f32, gamma: f32, beta: f32, silu_on: bool) {
+        assert_eq!(out.len(), y.len(), "bn_act_run: lengths");
         if silu_on {
             for (o, &v) in out.iter_mut().zip(y) {
-                *o = silu((v - mean) * inv_std * gamma + beta);
+                o.write(silu((v - mean) * inv_std * gamma + beta));
             }
         } else {
             for (o, &v) in out.iter_mut().zip(y) {
-                *o = (v - mean) * inv_std * gamma + beta;
+                o.write((v - mean) * inv_std * gamma + beta);
             }
         }
     }
@@ -232,7 +238,7 @@ multiversion! {
 pub fn bn_act_forward(y: &[f32], shape: Nchw, affine: &Affine, act: Act) -> Vec<f32> {
     let hw = shape.hw;
     // Work items are (image, channel) runs, each a contiguous `hw` block, in NCHW order.
-    par_buffer(y.len(), hw, true, |i, o| {
+    let run = |i: usize, o: &mut [MaybeUninit<f32>]| {
         let ch = i % shape.c;
         bn_act_run(
             &y[i * hw..][..o.len()],
@@ -243,15 +249,18 @@ pub fn bn_act_forward(y: &[f32], shape: Nchw, affine: &Affine, act: Act) -> Vec<
             affine.beta[ch],
             act == Act::Silu,
         );
-    })
+    };
+    // SAFETY: `bn_act_run` writes all of its output run.
+    unsafe { par_written(y.len(), hw, true, run) }
 }
 
 multiversion! {
-    /// First backward pass over one run: `g = dz · act'(b)` written to `g_out`; returns nothing,
-    /// the sums are taken by the caller from `g_out`.
-    fn bn_act_grad_run(y: &[f32], dz: &[f32], g_out: &mut [f32], mean: f32, inv_std: f32, gamma: f32, beta: f32) {
+    /// First backward pass over one run: `g = dz · act'(b)` written to all of `g_out` (the
+    /// three have one length); the sums are taken by the caller from `g_out`.
+    fn bn_act_grad_run(y: &[f32], dz: &[f32], g_out: &mut [MaybeUninit<f32>], mean: f32, inv_std: f32, gamma: f32, beta: f32) {
+        assert!(g_out.len() == y.len() && dz.len() == y.len(), "bn_act_grad_run: lengths");
         for ((g, &v), &d) in g_out.iter_mut().zip(y).zip(dz) {
-            *g = d * silu_grad((v - mean) * inv_std * gamma + beta);
+            g.write(d * silu_grad((v - mean) * inv_std * gamma + beta));
         }
     }
 }
@@ -282,8 +291,9 @@ pub fn bn_act_backward(
 ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let hw = shape.hw;
     let c = shape.c;
+    assert_eq!(dz.len(), y.len(), "bn_act_backward: lengths");
     // Pass 1 (parallel over runs): g = dz · act'(b).
-    let mut dy = par_buffer(y.len(), hw, true, |i, g| {
+    let pass1 = |i: usize, g: &mut [MaybeUninit<f32>]| {
         let (yr, dr) = (&y[i * hw..][..g.len()], &dz[i * hw..][..g.len()]);
         match act {
             Act::Silu => {
@@ -298,9 +308,13 @@ pub fn bn_act_backward(
                     affine.beta[ch],
                 );
             }
-            Act::Identity => g.copy_from_slice(dr),
+            Act::Identity => {
+                g.write_copy_of_slice(dr);
+            }
         }
-    });
+    };
+    // SAFETY: both arms write all of `g`.
+    let mut dy = unsafe { par_written(y.len(), hw, true, pass1) };
     // Per-channel sums Σg and Σg·x̂ (parallel over channels, fixed order inside).
     let m = shape.per_channel() as f64;
     let dy_ro: &[f32] = &dy;
@@ -541,8 +555,13 @@ mod tests {
             assert!((silu_grad(x) as f64 - want_g).abs() <= 1e-6, "silu'({x})");
         }
         let xs: Vec<f32> = (0..1000).map(|i| (i as f32 - 500.0) * 0.03).collect();
-        let mut out = vec![0.0; xs.len()];
+        let mut out = vec![MaybeUninit::uninit(); xs.len()];
         silu_slice(&xs, &mut out);
+        // SAFETY: silu_slice wrote every element.
+        let out: Vec<f32> = out
+            .into_iter()
+            .map(|o| unsafe { o.assume_init() })
+            .collect();
         assert!(
             xs.iter().zip(&out).all(|(&x, &o)| o == silu(x)),
             "slice form equals scalar form bit for bit"

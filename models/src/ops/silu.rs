@@ -4,9 +4,11 @@
 //! backward). Used where the activation is not fused into [`super::conv_bn_act`]: after the sum
 //! of RepConvN's two branches.
 
-use super::buffer::par_buffer;
+use super::buffer::par_written;
 use super::conv_bn_act::{contiguous, slice};
 use super::kernels;
+use std::mem::MaybeUninit;
+
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
@@ -48,9 +50,10 @@ pub fn silu<const D: usize>(x: &Tensor<D>) -> Option<Tensor<D>> {
 /// `silu` of a contiguous tensor, chunks in parallel.
 fn forward(input: &FlexTensor) -> FlexTensor {
     let xs = slice(input);
-    let z = par_buffer(xs.len(), CHUNK, true, |i, o| {
-        kernels::silu_slice(&xs[i * CHUNK..][..o.len()], o)
-    });
+    let run =
+        |i: usize, o: &mut [MaybeUninit<f32>]| kernels::silu_slice(&xs[i * CHUNK..][..o.len()], o);
+    // SAFETY: `silu_slice` writes all of its output.
+    let z = unsafe { par_written(xs.len(), CHUNK, true, run) };
     FlexTensor::from_data(TensorData::new(z, input.layout().shape().clone()))
 }
 
@@ -71,10 +74,12 @@ impl Backward<Flex, 1> for SiluOp {
         let Some(node) = node_x else { return };
         let x = ops.state;
         let (xs, gs) = (slice(&x), slice(&dz));
-        let dx = par_buffer(xs.len(), CHUNK, true, |i, o| {
+        let run = |i: usize, o: &mut [MaybeUninit<f32>]| {
             let at = i * CHUNK..i * CHUNK + o.len();
             kernels::silu_backward_slice(&xs[at.clone()], &gs[at], o)
-        });
+        };
+        // SAFETY: `silu_backward_slice` writes all of its output.
+        let dx = unsafe { par_written(xs.len(), CHUNK, true, run) };
         grads.register::<Flex>(
             node.id,
             FlexTensor::from_data(TensorData::new(dx, x.layout().shape().clone())),

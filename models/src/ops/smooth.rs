@@ -4,8 +4,10 @@
 //! quarter of each output gradient onto its four inputs. Flex's generic pooling (a 3-D window
 //! loop, forward and backward) was 5–7% of a yolov9-t training step.
 
-use super::buffer::par_buffer;
+use super::buffer::{par_buffer, par_written};
 use super::conv_bn_act::{contiguous, dims4, slice};
+use std::mem::MaybeUninit;
+
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
@@ -30,12 +32,11 @@ pub fn avg_pool_2x2_s1(x: &Tensor<4>) -> Option<Tensor<4>> {
     let input = contiguous(x.primitive().clone());
     let [n, c, h, w] = dims4(&input);
     let xs = slice(&input);
-    let out = par_buffer(
-        n * c * (h - 1) * (w - 1),
-        (h - 1) * (w - 1),
-        true,
-        |i, o| forward_plane(&xs[i * h * w..][..h * w], h, w, o),
-    );
+    let run =
+        |i: usize, o: &mut [MaybeUninit<f32>]| forward_plane(&xs[i * h * w..][..h * w], h, w, o);
+    let plane = (h - 1) * (w - 1);
+    // SAFETY: `forward_plane` writes all of its output plane.
+    let out = unsafe { par_written(n * c * plane, plane, true, run) };
     let out = FlexTensor::from_data(TensorData::new(out, [n, c, h - 1, w - 1]));
     let node = match SmoothOp
         .prepare::<NoCheckpointing>([x.node()])
@@ -48,13 +49,18 @@ pub fn avg_pool_2x2_s1(x: &Tensor<4>) -> Option<Tensor<4>> {
     Some(Tensor::from_primitive::<Ad>(node))
 }
 
-/// One plane: `out[y][x] = ((p[y][x] + p[y][x+1]) + (p[y+1][x] + p[y+1][x+1])) · ¼`.
-pub fn forward_plane(p: &[f32], h: usize, w: usize, out: &mut [f32]) {
+/// One plane: `out[y][x] = ((p[y][x] + p[y][x+1]) + (p[y+1][x] + p[y+1][x+1])) · ¼`, writing
+/// all of `out` (`(h−1) × (w−1)`).
+pub fn forward_plane(p: &[f32], h: usize, w: usize, out: &mut [MaybeUninit<f32>]) {
+    assert!(
+        p.len() == h * w && out.len() == (h - 1) * (w - 1),
+        "forward_plane: lengths"
+    );
     for y in 0..h - 1 {
         let (r0, r1) = (&p[y * w..][..w], &p[(y + 1) * w..][..w]);
         let o = &mut out[y * (w - 1)..][..w - 1];
         for x in 0..w - 1 {
-            o[x] = ((r0[x] + r0[x + 1]) + (r1[x] + r1[x + 1])) * 0.25;
+            o[x].write(((r0[x] + r0[x + 1]) + (r1[x] + r1[x + 1])) * 0.25);
         }
     }
 }
