@@ -38,6 +38,15 @@ fn fast_silu(x: Tensor<4>) -> Tensor<4> {
     }
 }
 
+/// `cat(parts, 1)` through [`ops::cat_channels`] on Flex (training and inference), Burn's own
+/// elsewhere.
+pub(crate) fn cat_channels(parts: Vec<Tensor<4>>) -> Tensor<4> {
+    match ops::enabled().then(|| ops::cat_channels(&parts)).flatten() {
+        Some(y) => y,
+        None => Tensor::cat(parts, 1),
+    }
+}
+
 /// Multiply-accumulate count of a convolution (what FLOP counters report as MACs).
 pub(crate) fn conv_macs(conv: &Conv2d, out_hw: [usize; 2]) -> u64 {
     let [c_out, c_in_per_group, kh, kw] = conv.weight.dims();
@@ -439,8 +448,7 @@ impl RepNCsp {
             .m
             .iter()
             .fold(self.cv1.forward(x.clone()), |y, b| b.forward(y));
-        self.cv3
-            .forward(Tensor::cat(vec![a, self.cv2.forward(x)], 1))
+        self.cv3.forward(cat_channels(vec![a, self.cv2.forward(x)]))
     }
 
     pub(crate) fn fuse(self) -> Self {
@@ -555,7 +563,7 @@ impl RepNcspElan4 {
         let c = self.cv2.iter().fold(y[1].clone(), |t, s| s.forward(t));
         let d = self.cv3.iter().fold(c.clone(), |t, s| s.forward(t));
         y.extend([c, d]);
-        self.cv4.forward(Tensor::cat(y, 1))
+        self.cv4.forward(cat_channels(y))
     }
 
     pub(crate) fn fuse(self) -> Self {
@@ -629,7 +637,7 @@ impl Elan1 {
         let c = self.cv2.forward(y[1].clone());
         let d = self.cv3.forward(c.clone());
         y.extend([c, d]);
-        self.cv4.forward(Tensor::cat(y, 1))
+        self.cv4.forward(cat_channels(y))
     }
 
     pub(crate) fn fuse(self) -> Self {
@@ -755,7 +763,7 @@ impl ADown {
                 .with_stride([2, 2])
                 .with_padding([1, 1]),
         );
-        Tensor::cat(vec![self.cv1.forward(x1), self.cv2.forward(x2)], 1)
+        cat_channels(vec![self.cv1.forward(x1), self.cv2.forward(x2)])
     }
 
     pub(crate) fn fuse(self) -> Self {
@@ -821,7 +829,7 @@ impl SppElan {
             let next = max_pool2d(ys.last().expect("y0").clone(), pool.clone());
             ys.push(next);
         }
-        self.cv5.forward(Tensor::cat(ys, 1))
+        self.cv5.forward(cat_channels(ys))
     }
 
     pub(crate) fn fuse(self) -> Self {
@@ -836,11 +844,15 @@ impl SppElan {
     }
 }
 
-/// Nearest-neighbour ×2 upsampling (`nn.Upsample(None, 2, 'nearest')`): pixel replication.
+/// Nearest-neighbour ×2 upsampling (`nn.Upsample(None, 2, 'nearest')`): pixel replication,
+/// through [`ops::upsample_nearest2`] on Flex.
 ///
 /// # Shapes
 /// `[N, C, H, W]` → `[N, C, 2H, 2W]`.
 pub fn upsample_nearest2(x: Tensor<4>) -> Tensor<4> {
+    if let Some(y) = ops::enabled().then(|| ops::upsample_nearest2(&x)).flatten() {
+        return y;
+    }
     let [n, c, h, w] = x.dims();
     x.reshape([n, c, h, 1, w, 1])
         .expand([n, c, h, 2, w, 2])

@@ -12,7 +12,7 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::prelude::*;
 use burn::tensor::activation::{sigmoid, softmax};
 
-use crate::blocks::{Conv, ConvConfig, conv_macs};
+use crate::blocks::{Conv, ConvConfig, cat_channels, conv_macs};
 
 /// Number of DFL bins per box side (`reg_max = 16`, both repositories).
 pub const REG_MAX: usize = 16;
@@ -248,7 +248,7 @@ impl Detect {
             .map(|(x, (b, c))| {
                 let bx = b.iter().fold(x.clone(), |t, s| s.forward(t));
                 let cx = c.iter().fold(x, |t, s| s.forward(t));
-                Tensor::cat(vec![bx, cx], 1)
+                cat_channels(vec![bx, cx])
             })
             .collect();
         HeadMaps { levels }

@@ -13,7 +13,7 @@ use burn::store::ModuleSnapshot;
 
 use crate::blocks::{
     AConv, AConvConfig, ADown, ADownConfig, Conv, ConvConfig, Elan1, Elan1Config, RepNcspElan4,
-    RepNcspElan4Config, SppElan, SppElanConfig, upsample_nearest2,
+    RepNcspElan4Config, SppElan, SppElanConfig, cat_channels, upsample_nearest2,
 };
 use crate::error::Error;
 use crate::head::{Decoded, Detect, DetectConfig, HeadFlavour, HeadMaps};
@@ -498,6 +498,7 @@ impl YoloV9 {
                 Layer::Detect(_) => {
                     return [fetch(from[0], &x), fetch(from[1], &x), fetch(from[2], &x)];
                 }
+                Layer::Concat(1) => x = cat_channels(from.iter().map(|&f| fetch(f, &x)).collect()),
                 Layer::Concat(dim) => {
                     x = Tensor::cat(from.iter().map(|&f| fetch(f, &x)).collect(), *dim)
                 }

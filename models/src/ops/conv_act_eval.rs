@@ -8,7 +8,8 @@ use burn::backend::Flex;
 use burn::backend::flex::FlexTensor;
 use burn::prelude::*;
 
-use super::conv_bn_act::{ConvSpec, contiguous, conv_forward, dims4, geometry, slice, to_vec};
+use super::conv_bn_act::{ConvSpec, conv_forward, geometry};
+use super::flex::{contiguous, dims4, slice, to_vec};
 use super::kernels::{self, Act, Affine, Nchw};
 
 /// The per-channel affine map after the convolution.

@@ -31,6 +31,7 @@ use burn::prelude::*;
 use rayon::prelude::*;
 
 use super::buffer::{par_buffer, par_written};
+use super::flex::{contiguous, dims4, slice, to_vec};
 use super::kernels::{self, Act, Affine, ConvGeom, Nchw};
 
 type Ad = Autodiff<Flex>;
@@ -519,28 +520,4 @@ unsafe fn gemm_raw(
             parallelism,
         );
     }
-}
-
-pub(crate) fn contiguous(t: FlexTensor) -> FlexTensor {
-    if t.as_slice::<f32>().is_some() {
-        t
-    } else {
-        t.to_contiguous()
-    }
-}
-
-pub(crate) fn slice(t: &FlexTensor) -> &[f32] {
-    t.as_slice::<f32>().expect("contiguous f32 tensor")
-}
-
-pub(crate) fn to_vec(t: &FlexTensor) -> Vec<f32> {
-    contiguous(t.clone())
-        .as_slice::<f32>()
-        .expect("contiguous f32 tensor")
-        .to_vec()
-}
-
-pub(crate) fn dims4(t: &FlexTensor) -> [usize; 4] {
-    let s = t.layout().shape();
-    [s[0], s[1], s[2], s[3]]
 }

@@ -8,7 +8,9 @@
 //!   bias) and SiLU, for inference on plain Flex (validation, `eval`).
 //! - [`silu`]: SiLU as one node, vectorised and multi-threaded.
 //! - [`avg_pool_2x2_s1`]: AConv/ADown's 2×2 stride-1 average pool as one node.
-//! - [`kernels`]: the slice loops both use; `buffer`: their output buffers, zeroed on the pool.
+//! - [`cat_channels`] and [`upsample_nearest2`]: the neck's copies, on the pool.
+//! - [`kernels`]: the slice loops both use; `buffer`: their output buffers, zeroed on the pool;
+//!   `flex`: their view of Flex tensors.
 //!
 //! They apply on Flex in `f32` with ungrouped convolutions: the training path on
 //! `Autodiff<Flex>` with BatchNorm in training mode, and inference on plain Flex; other backends
@@ -17,20 +19,25 @@
 //! benchmark can alternate both paths in one process and a suspect result can be cross-checked.
 
 mod buffer;
+pub mod concat;
 pub mod conv_act_eval;
 pub mod conv_bn_act;
+mod flex;
 pub mod kernels;
 pub mod silu;
 pub mod smooth;
+pub mod upsample;
 
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicU8, Ordering};
 
+pub use concat::cat_channels;
 pub use conv_act_eval::{EvalAffine, conv_affine_act};
 pub use conv_bn_act::{ConvBnActOutput, ConvSpec, conv_bn_act};
 pub use kernels::Act;
 pub use silu::silu;
 pub use smooth::avg_pool_2x2_s1;
+pub use upsample::upsample_nearest2;
 
 /// 0 = not decided yet (read the environment), 1 = on, 2 = off.
 static STATE: AtomicU8 = AtomicU8::new(0);
@@ -303,6 +310,69 @@ mod tests {
         let gf = (fast * wts.clone()).sum().backward();
         let gp = (plain * wts).sum().backward();
         close("smooth dx", x.grad(&gf).unwrap(), x.grad(&gp).unwrap());
+    }
+
+    #[test]
+    fn channel_concatenation_matches_burn_on_views_forward_and_gradient() {
+        let device = Device::flex().autodiff();
+        let x = Tensor::<4>::random([3, 6, 5, 7], Distribution::Normal(0.0, 1.0), &device)
+            .require_grad();
+        let t = Tensor::<4>::random([3, 2, 7, 5], Distribution::Normal(0.0, 1.0), &device)
+            .require_grad();
+        // chunk's halves are channel views, the swapped tensor is not a row view at all; the
+        // last part gets a second consumer so its gradient is a sum. Each run builds its own
+        // graph (Burn's tape is consumed by one backward).
+        let wts = Tensor::<4>::random([3, 8, 5, 7], Distribution::Uniform(-1.0, 1.0), &device);
+        let run = |fast: bool| {
+            let halves = (x.clone() * 2.0).chunk(2, 1);
+            let parts = vec![
+                halves[1].clone(),
+                t.clone().swap_dims(2, 3),
+                halves[0].clone(),
+            ];
+            let y = if fast {
+                cat_channels(&parts).expect("fast path applies on Autodiff<Flex>")
+            } else {
+                Tensor::cat(parts, 1)
+            };
+            let grads = ((y.clone() * wts.clone()).sum() + halves[0].clone().sum()).backward();
+            (y.detach(), grads)
+        };
+        let ((fast, gf), (plain, gp)) = (run(true), run(false));
+        close("cat", fast, plain);
+        close("cat dx", x.grad(&gf).unwrap(), x.grad(&gp).unwrap());
+        close("cat dt", t.grad(&gf).unwrap(), t.grad(&gp).unwrap());
+
+        let plain_flex = Tensor::<4>::random([2, 4, 3, 3], Distribution::Default, &Device::flex());
+        let views = plain_flex.clone().chunk(2, 1);
+        close(
+            "cat on plain Flex",
+            cat_channels(&[views[1].clone(), views[0].clone()]).expect("plain Flex"),
+            Tensor::cat(vec![views[1].clone(), views[0].clone()], 1),
+        );
+        let other = Tensor::<4>::zeros([2, 4, 3, 2], &Device::flex());
+        assert!(
+            cat_channels(&[plain_flex, other]).is_none(),
+            "parts of different widths are left to Burn"
+        );
+    }
+
+    #[test]
+    fn nearest_upsampling_matches_burn_forward_and_gradient() {
+        let device = Device::flex().autodiff();
+        let x = Tensor::<4>::random([2, 3, 4, 5], Distribution::Normal(0.0, 1.0), &device)
+            .require_grad();
+        let wts = Tensor::<4>::random([2, 3, 8, 10], Distribution::Uniform(-1.0, 1.0), &device);
+        let fast = upsample_nearest2(&x).expect("fast path applies on Autodiff<Flex>");
+        let plain = x
+            .clone()
+            .reshape([2, 3, 4, 1, 5, 1])
+            .expand([2, 3, 4, 2, 5, 2])
+            .reshape([2, 3, 8, 10]);
+        close("upsample", fast.clone().detach(), plain.clone().detach());
+        let gf = (fast * wts.clone()).sum().backward();
+        let gp = (plain * wts).sum().backward();
+        close("upsample dx", x.grad(&gf).unwrap(), x.grad(&gp).unwrap());
     }
 
     #[test]

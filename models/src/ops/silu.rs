@@ -5,7 +5,7 @@
 //! of RepConvN's two branches.
 
 use super::buffer::par_written;
-use super::conv_bn_act::{contiguous, slice};
+use super::flex::{contiguous, slice};
 use super::kernels;
 use std::mem::MaybeUninit;
 

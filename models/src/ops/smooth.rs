@@ -5,7 +5,7 @@
 //! loop, forward and backward) was 5–7% of a yolov9-t training step.
 
 use super::buffer::{par_buffer, par_written};
-use super::conv_bn_act::{contiguous, dims4, slice};
+use super::flex::{contiguous, dims4, slice};
 use std::mem::MaybeUninit;
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
