@@ -1,9 +1,9 @@
 //! Operation-level A/B of [`gazegate_models::ops`] against what it replaces, on yolov9-t-sized
 //! convolutions at batch 8 (Flex, the machine's threads): the convolution (Flex's vs
 //! `conv_forward`), the input gradient (Flex's transposed convolution vs `input_grad`), the weight
-//! gradient (Burn's generic fallback vs `weight_grad`), and a whole Conv block forward + backward
-//! (plain Burn vs the fused node). Each pair runs alternately, medians of wall and process CPU
-//! time; one JSON report on stdout.
+//! gradient (Burn's generic fallback vs `weight_grad`), a whole Conv block forward + backward
+//! (plain Burn vs the fused node), and the neck's `cat` and upsampling (Burn's vs ours). Each
+//! pair runs alternately, medians of wall and process CPU time; one JSON report on stdout.
 //!
 //! ```sh
 //! RAYON_NUM_THREADS=2 cargo bench -p gazegate-models --bench ops -- --repeats 15
@@ -143,6 +143,7 @@ fn main() {
             rows.push(serde_json::json!({"shape": name, "op": what, "old_ms": r[0], "new_ms": r[1], "old_cpu_ms": r[2], "new_cpu_ms": r[3]}));
         }
     }
+    rows.extend(copies(n, repeats));
     let threads = std::thread::available_parallelism().map_or(1, |v| v.get());
     println!(
         "{}",
@@ -151,4 +152,65 @@ fn main() {
         )
         .expect("json")
     );
+}
+
+/// The neck's copies at 640 px sizes, forward + backward on `Autodiff<Flex>`, Burn's ops against
+/// ours (`ops::set_enabled`): an ELAN-style `cat` of `chunk`'s two halves of a 64-channel map and
+/// two 32-channel maps at 80², and the 2× upsampling of a 128-channel 20² map. As in the network,
+/// the parts come out of (and their gradients go into) our SiLU nodes, and the output's gradient
+/// is a dense tensor, so Burn's side pays for making its views contiguous where the model would.
+fn copies(n: usize, repeats: usize) -> Vec<serde_json::Value> {
+    let device = Device::flex().autodiff();
+    let normal = |shape: [usize; 4]| {
+        Tensor::<4>::random(shape, Distribution::Normal(0.0, 1.0), &device).require_grad()
+    };
+    let act = |t: &Tensor<4>| ops::silu(t).expect("SiLU node on Autodiff<Flex>");
+    let (x, c, d) = (
+        normal([n, 64, 80, 80]),
+        normal([n, 32, 80, 80]),
+        normal([n, 32, 80, 80]),
+    );
+    let wts = Tensor::<4>::random([n, 128, 80, 80], Distribution::Default, &device);
+    let cat = |fast: bool| {
+        ops::set_enabled(fast);
+        let halves = act(&x).chunk(2, 1);
+        let parts = vec![halves[0].clone(), halves[1].clone(), act(&c), act(&d)];
+        let y = if fast {
+            ops::cat_channels(&parts).expect("fast path applies")
+        } else {
+            Tensor::cat(parts, 1)
+        };
+        drop((y * wts.clone()).sum().backward());
+    };
+    let up_in = normal([n, 128, 20, 20]);
+    let up = |fast: bool| {
+        ops::set_enabled(fast);
+        drop(
+            gazegate_models::upsample_nearest2(up_in.clone())
+                .sum()
+                .backward(),
+        );
+    };
+    let mut rows = Vec::new();
+    for (name, r) in [
+        (
+            "cat 4 parts -> 128 @80",
+            ab(repeats, || cat(false), || cat(true)),
+        ),
+        ("upsample 128 @20", ab(repeats, || up(false), || up(true))),
+    ] {
+        eprintln!(
+            "{name:<22} {:<14} old {:7.1} ms  new {:7.1} ms  ({:4.1}x)   CPU old {:6.0} new {:6.0} ({:4.1}x)",
+            "fwd+bwd",
+            r[0],
+            r[1],
+            r[0] / r[1],
+            r[2],
+            r[3],
+            r[2] / r[3]
+        );
+        rows.push(serde_json::json!({"shape": name, "op": "fwd+bwd", "old_ms": r[0], "new_ms": r[1], "old_cpu_ms": r[2], "new_cpu_ms": r[3]}));
+    }
+    ops::set_enabled(true);
+    rows
 }
