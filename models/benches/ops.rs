@@ -43,6 +43,20 @@ fn ab(repeats: usize, mut a: impl FnMut(), mut b: impl FnMut()) -> [f64; 4] {
     t.map(|v| median(&v))
 }
 
+/// One result of [`ab`] (wall a, wall b, CPU a, CPU b), printed to stderr and as a JSON row.
+fn row(shape: &str, op: &str, r: [f64; 4]) -> serde_json::Value {
+    eprintln!(
+        "{shape:<22} {op:<14} old {:7.1} ms  new {:7.1} ms  ({:4.1}x)   CPU old {:6.0} new {:6.0} ({:4.1}x)",
+        r[0],
+        r[1],
+        r[0] / r[1],
+        r[2],
+        r[3],
+        r[2] / r[3]
+    );
+    serde_json::json!({"shape": shape, "op": op, "old_ms": r[0], "new_ms": r[1], "old_cpu_ms": r[2], "new_cpu_ms": r[3]})
+}
+
 fn random(shape: [usize; 4]) -> FlexTensor {
     Tensor::<4>::random(shape, Distribution::Normal(0.0, 1.0), &Device::flex())
         .try_into_primitive::<Flex>()
@@ -131,16 +145,7 @@ fn main() {
             ("weight grad", dw),
             ("block fwd+bwd", blk),
         ] {
-            eprintln!(
-                "{name:<22} {what:<14} old {:7.1} ms  new {:7.1} ms  ({:4.1}x)   CPU old {:6.0} new {:6.0} ({:4.1}x)",
-                r[0],
-                r[1],
-                r[0] / r[1],
-                r[2],
-                r[3],
-                r[2] / r[3]
-            );
-            rows.push(serde_json::json!({"shape": name, "op": what, "old_ms": r[0], "new_ms": r[1], "old_cpu_ms": r[2], "new_cpu_ms": r[3]}));
+            rows.push(row(&name, what, r));
         }
     }
     rows.extend(copies(n, repeats));
@@ -199,17 +204,7 @@ fn copies(n: usize, repeats: usize) -> Vec<serde_json::Value> {
         ),
         ("upsample 128 @20", ab(repeats, || up(false), || up(true))),
     ] {
-        eprintln!(
-            "{name:<22} {:<14} old {:7.1} ms  new {:7.1} ms  ({:4.1}x)   CPU old {:6.0} new {:6.0} ({:4.1}x)",
-            "fwd+bwd",
-            r[0],
-            r[1],
-            r[0] / r[1],
-            r[2],
-            r[3],
-            r[2] / r[3]
-        );
-        rows.push(serde_json::json!({"shape": name, "op": "fwd+bwd", "old_ms": r[0], "new_ms": r[1], "old_cpu_ms": r[2], "new_cpu_ms": r[3]}));
+        rows.push(row(name, "fwd+bwd", r));
     }
     ops::set_enabled(true);
     rows

@@ -18,7 +18,7 @@ use burn::backend::{Autodiff, Flex};
 use burn::prelude::*;
 
 use super::buffer::par_written;
-use super::flex::{RowView, contiguous};
+use super::flex::{RowView, as_row_view};
 
 type Ad = Autodiff<Flex>;
 
@@ -76,13 +76,7 @@ fn tracked<const P: usize>(parts: &[Tensor<4>]) -> Option<Tensor<4>> {
 /// The concatenation, one image per work item.
 fn forward(parts: &[FlexTensor]) -> FlexTensor {
     // Parts that are not row views (rare: transposed tensors) are made contiguous first.
-    let owned: Vec<FlexTensor> = parts
-        .iter()
-        .map(|p| match RowView::of(p) {
-            Some(_) => p.clone(),
-            None => contiguous(p.clone()),
-        })
-        .collect();
+    let owned: Vec<FlexTensor> = parts.iter().map(|p| as_row_view(p.clone())).collect();
     let views: Vec<RowView> = owned
         .iter()
         .map(|p| RowView::of(p).expect("row view of a contiguous f32 tensor"))
@@ -112,10 +106,7 @@ impl<const P: usize> Backward<Flex, P> for CatOp<P> {
 
     fn backward(self, ops: Ops<[usize; P], P>, grads: &mut Gradients, _: &mut Checkpointer) {
         let dz = grads.consume::<Flex>(&ops.node);
-        let dz = match RowView::of(&dz) {
-            Some(_) => dz,
-            None => contiguous(dz),
-        };
+        let dz = as_row_view(dz);
         let view = RowView::of(&dz).expect("row view of a contiguous f32 tensor");
         let [n, _, h, w] = view.dims;
         let mut c0 = 0;

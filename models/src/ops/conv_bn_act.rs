@@ -425,14 +425,11 @@ fn gemm_into(
     add: bool,
     parallelism: gemm::Parallelism,
 ) {
-    assert!(
-        dst.len() >= reach(dst_rs, 1, m, n),
-        "gemm_into: dst too short"
-    );
-    // SAFETY: `dst` is a separate, initialised buffer that covers every element written.
+    // SAFETY: `dst` is a separate, initialised buffer; `gemm_raw` checks that it is long enough.
     unsafe {
         gemm_raw(
             dst.as_mut_ptr(),
+            dst.len(),
             dst_rs,
             lhs,
             rhs,
@@ -453,10 +450,6 @@ fn gemm_write(
     [m, n, k]: [usize; 3],
     parallelism: gemm::Parallelism,
 ) {
-    assert!(
-        dst.len() >= reach(dst_rs, 1, m, n),
-        "gemm_write: dst too short"
-    );
     // The `gemm` crate's main path never reads `dst` when told not to add; its small-matrix and
     // vector paths may load it first, so give those initialised memory.
     if m * n <= 256 || k <= 2 || m <= 1 || n <= 1 {
@@ -464,11 +457,12 @@ fn gemm_write(
             dst[r * dst_rs..][..n].fill(MaybeUninit::new(0.0));
         }
     }
-    // SAFETY: `dst` is a separate buffer covering the block; the main path writes without
-    // reading, and the others see zeros.
+    // SAFETY: `dst` is a separate buffer (its length checked by `gemm_raw`); the main path writes
+    // without reading, and the others see zeros.
     unsafe {
         gemm_raw(
             dst.as_mut_ptr().cast(),
+            dst.len(),
             dst_rs,
             lhs,
             rhs,
@@ -479,11 +473,15 @@ fn gemm_write(
     }
 }
 
+/// The GEMM on a raw `dst` of `dst_len` floats (checked to cover the block).
+///
 /// # Safety
-/// `dst` must be valid for writes (and, with `add`, reads of initialised floats) over the
-/// `m × n` block with row stride `dst_rs`, and must not overlap the operands.
+/// `dst` must be valid for writes of `dst_len` floats (and, with `add`, reads of initialised
+/// ones), and must not overlap the operands.
+#[allow(clippy::too_many_arguments)]
 unsafe fn gemm_raw(
     dst: *mut f32,
+    dst_len: usize,
     dst_rs: usize,
     lhs: Mat,
     rhs: Mat,
@@ -492,7 +490,7 @@ unsafe fn gemm_raw(
     parallelism: gemm::Parallelism,
 ) {
     assert!(
-        lhs.covers(m, k) && rhs.covers(k, n),
+        dst_len >= reach(dst_rs, 1, m, n) && lhs.covers(m, k) && rhs.covers(k, n),
         "gemm: operand too short"
     );
     // SAFETY: the bounds above cover every operand element the strides reach; the caller

@@ -28,6 +28,14 @@ pub(crate) fn contiguous(t: FlexTensor) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(data, [n, c, h, w]))
 }
 
+/// `t` itself when it is a [`RowView`], else a contiguous copy (which always is one).
+pub(crate) fn as_row_view(t: FlexTensor) -> FlexTensor {
+    match RowView::of(&t) {
+        Some(_) => t,
+        None => contiguous(t),
+    }
+}
+
 /// A 4-D `f32` tensor whose rows are contiguous: element `(b, c, y, x)` at
 /// `data[off + b·s₀ + c·s₁ + y·s₂ + x]`. Contiguous tensors and channel slices of them are such
 /// views; transposed ones are not.

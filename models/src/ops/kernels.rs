@@ -317,7 +317,6 @@ pub fn bn_act_backward(
     let mut dy = unsafe { par_written(y.len(), hw, true, pass1) };
     // Per-channel sums Σg and Σg·x̂ (parallel over channels, fixed order inside).
     let m = shape.per_channel() as f64;
-    let dy_ro: &[f32] = &dy;
     let sums: Vec<(f64, f64)> = (0..c)
         .into_par_iter()
         .map(|ch| {
@@ -326,7 +325,7 @@ pub fn bn_act_backward(
             let mut sgx = 0f64;
             for b in 0..shape.n {
                 let off = (b * c + ch) * hw;
-                let g = &dy_ro[off..][..hw];
+                let g = &dy[off..][..hw];
                 let yr = &y[off..][..hw];
                 sg += lane_sum(g, |v| v);
                 sgx += dot_xhat(g, yr, mean, inv_std);

@@ -24,6 +24,7 @@ pub mod conv_act_eval;
 pub mod conv_bn_act;
 mod flex;
 pub mod kernels;
+mod node;
 pub mod silu;
 pub mod smooth;
 pub mod upsample;
@@ -87,6 +88,25 @@ mod tests {
         assert!(
             worst <= 1e-4 * scale,
             "{name}: max |diff| {worst} vs scale {scale}"
+        );
+    }
+
+    /// `fast` against `plain` (both functions of `x`), forward and `x`'s gradient through the
+    /// weighted sum `Σ y · wts`.
+    fn close_with_grad(
+        name: &str,
+        x: &Tensor<4>,
+        fast: Tensor<4>,
+        plain: Tensor<4>,
+        wts: Tensor<4>,
+    ) {
+        close(name, fast.clone().detach(), plain.clone().detach());
+        let gf = (fast * wts.clone()).sum().backward();
+        let gp = (plain * wts).sum().backward();
+        close(
+            &format!("{name} dx"),
+            x.grad(&gf).unwrap(),
+            x.grad(&gp).unwrap(),
         );
     }
 
@@ -290,10 +310,7 @@ mod tests {
         let wts = Tensor::<4>::random([2, 3, 7, 9], Distribution::Uniform(-1.0, 1.0), &device);
         let fast = silu(&x).expect("fast path applies on Autodiff<Flex>");
         let plain = activation::silu(x.clone());
-        close("silu", fast.clone().detach(), plain.clone().detach());
-        let gf = (fast * wts.clone()).sum().backward();
-        let gp = (plain * wts).sum().backward();
-        close("silu dx", x.grad(&gf).unwrap(), x.grad(&gp).unwrap());
+        close_with_grad("silu", &x, fast, plain, wts);
     }
 
     #[test]
@@ -306,10 +323,7 @@ mod tests {
         let wts = Tensor::<4>::random([2, 3, 6, 9], Distribution::Uniform(-1.0, 1.0), &device);
         let fast = avg_pool_2x2_s1(&x).expect("fast path applies on Autodiff<Flex>");
         let plain = avg_pool2d(x.clone(), AvgPoolOptions::new([2, 2]).with_stride([1, 1]));
-        close("smooth", fast.clone().detach(), plain.clone().detach());
-        let gf = (fast * wts.clone()).sum().backward();
-        let gp = (plain * wts).sum().backward();
-        close("smooth dx", x.grad(&gf).unwrap(), x.grad(&gp).unwrap());
+        close_with_grad("smooth", &x, fast, plain, wts);
     }
 
     #[test]
@@ -369,10 +383,7 @@ mod tests {
             .reshape([2, 3, 4, 1, 5, 1])
             .expand([2, 3, 4, 2, 5, 2])
             .reshape([2, 3, 8, 10]);
-        close("upsample", fast.clone().detach(), plain.clone().detach());
-        let gf = (fast * wts.clone()).sum().backward();
-        let gp = (plain * wts).sum().backward();
-        close("upsample dx", x.grad(&gf).unwrap(), x.grad(&gp).unwrap());
+        close_with_grad("upsample", &x, fast, plain, wts);
     }
 
     #[test]

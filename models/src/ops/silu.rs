@@ -4,20 +4,19 @@
 //! backward). Used where the activation is not fused into [`super::conv_bn_act`]: after the sum
 //! of RepConvN's two branches.
 
+use std::mem::MaybeUninit;
+
+use burn::backend::Flex;
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops};
+use burn::backend::flex::FlexTensor;
+use burn::prelude::*;
+
 use super::buffer::par_written;
 use super::flex::{contiguous, slice};
 use super::kernels;
-use std::mem::MaybeUninit;
-
-use burn::backend::autodiff::checkpoint::base::Checkpointer;
-use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
-use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
-use burn::backend::flex::FlexTensor;
-use burn::backend::{Autodiff, Flex};
-use burn::prelude::*;
-
-type Ad = Autodiff<Flex>;
+use super::node::one_input_node;
 
 /// Elements per parallel work item: large enough to amortise scheduling, small enough to split
 /// a feature map across both cores.
@@ -26,25 +25,7 @@ const CHUNK: usize = 1 << 14;
 /// `x · sigmoid(x)` as one node when `x` lives on `Autodiff<Flex>` in `f32`, or the same
 /// vectorised pass on plain `Flex` (inference); `None` otherwise.
 pub fn silu<const D: usize>(x: &Tensor<D>) -> Option<Tensor<D>> {
-    if x.dtype() != burn::tensor::DType::F32 {
-        return None;
-    }
-    if !x.device().is_autodiff() {
-        let input = contiguous(x.clone().try_into_primitive::<Flex>().ok()?);
-        return Some(Tensor::from_primitive::<Flex>(forward(&input)));
-    }
-    let x = x.clone().try_into_primitive::<Ad>().ok()?;
-    let input = contiguous(x.primitive().clone());
-    let z = forward(&input);
-    let out = match SiluOp
-        .prepare::<NoCheckpointing>([x.node()])
-        .compute_bound()
-        .stateful()
-    {
-        OpsKind::Tracked(prep) => prep.finish(input, z),
-        OpsKind::UnTracked(prep) => prep.finish(z),
-    };
-    Some(Tensor::from_primitive::<Ad>(out))
+    one_input_node(x, SiluOp, forward, |input| input)
 }
 
 /// `silu` of a contiguous tensor, chunks in parallel.

@@ -7,18 +7,16 @@
 
 use std::mem::MaybeUninit;
 
+use burn::backend::Flex;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
-use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::ops::{Backward, Ops};
 use burn::backend::flex::FlexTensor;
-use burn::backend::{Autodiff, Flex};
 use burn::prelude::*;
 
 use super::buffer::par_written;
 use super::flex::{contiguous, dims4, slice};
-
-type Ad = Autodiff<Flex>;
+use super::node::one_input_node;
 
 /// `out[y][x] = x[⌊y/2⌋][⌊x/2⌋]` as one node when `x` is `f32` on Flex (with or without
 /// autodiff); `None` otherwise.
@@ -26,25 +24,7 @@ type Ad = Autodiff<Flex>;
 /// # Shapes
 /// `[N, C, H, W]` → `[N, C, 2H, 2W]`.
 pub fn upsample_nearest2(x: &Tensor<4>) -> Option<Tensor<4>> {
-    if x.dtype() != burn::tensor::DType::F32 {
-        return None;
-    }
-    if !x.device().is_autodiff() {
-        let input = contiguous(x.clone().try_into_primitive::<Flex>().ok()?);
-        return Some(Tensor::from_primitive::<Flex>(forward(&input)));
-    }
-    let x = x.clone().try_into_primitive::<Ad>().ok()?;
-    let input = contiguous(x.primitive().clone());
-    let out = forward(&input);
-    let node = match UpsampleOp
-        .prepare::<NoCheckpointing>([x.node()])
-        .compute_bound()
-        .stateful()
-    {
-        OpsKind::Tracked(prep) => prep.finish(dims4(&input), out),
-        OpsKind::UnTracked(prep) => prep.finish(out),
-    };
-    Some(Tensor::from_primitive::<Ad>(node))
+    one_input_node(x, UpsampleOp, forward, |input| dims4(&input))
 }
 
 fn forward(input: &FlexTensor) -> FlexTensor {
