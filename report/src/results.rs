@@ -145,6 +145,10 @@ pub fn results_markdown(folder: &Path) -> Result<String, ResultsError> {
 /// records in it, its scalar fields (and those of records inside, as `outer.inner`) as columns.
 fn own_shape_section(out: &mut String, file: &str, value: &serde_json::Value) {
     let _ = writeln!(out, "## [{file}]({file})\n");
+    // A correction or caveat that travels with the figures (what a run really measured).
+    if let Some(note) = value.get("note").and_then(|n| n.as_str()) {
+        let _ = writeln!(out, "**Note:** {note}\n");
+    }
     let mut tables = Vec::new();
     record_lists(value, "", &mut tables);
     if tables.is_empty() {
@@ -242,7 +246,7 @@ mod tests {
                          "params": {"imgsz": 320, "nested": {"a": 1}, "long": "aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa"}}]}"#;
         std::fs::write(dir.path().join("a.json"), bench).unwrap();
         std::fs::write(dir.path().join("b.json"), r#"{"rows": []}"#).unwrap();
-        let own = r#"{"batch": 8, "runs": [{"op": "conv", "ms": 2.0, "case": {"imgsz": 64}, "times": [1, 2]},
+        let own = r#"{"batch": 8, "note": "measured on one thread", "runs": [{"op": "conv", "ms": 2.0, "case": {"imgsz": 64}, "times": [1, 2]},
                                           {"op": "silu", "ms": 0.25}]}"#;
         std::fs::write(dir.path().join("d.json"), own).unwrap();
         let page = results_markdown(dir.path()).unwrap();
@@ -263,6 +267,10 @@ mod tests {
         assert!(page.contains("| 64 | 2.000 | conv |"), "{page}");
         assert!(page.contains("|  | 0.250 | silu |"), "{page}");
         assert!(!page.contains("times"), "{page}");
+        assert!(
+            page.contains("## [d.json](d.json)\n\n**Note:** measured on one thread\n"),
+            "{page}"
+        );
         std::fs::write(dir.path().join("c.json"), "{not json").unwrap();
         let err = results_markdown(dir.path()).unwrap_err().to_string();
         assert!(err.contains("c.json: not JSON"), "{err}");

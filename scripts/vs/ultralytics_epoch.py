@@ -2,7 +2,8 @@
 
 Prints one JSON line: training images/s over the epoch's batches (from the epoch's start to its
 last batch's end, timed by callbacks; first batches included, as gazegate's figure includes
-them), the process's peak resident memory, and where the time went in the phases
+them), the steady rate after the first two batches (the images of the batches counted), the
+thread counts PyTorch ran with (read inside every batch), the process's peak resident memory, and where the time went in the phases
 `gazegate train --profile` reports (wall-clock spans around the trainer's own calls, exclusive
 of the spans nested in them; what no span covers is the loader, the batch preprocessing and the
 trainer's bookkeeping). Arguments: data.yaml imgsz threads workdir [ops]; the environment's BATCH (8)
@@ -21,11 +22,16 @@ import time
 
 import torch
 
-torch.set_num_threads(int(sys.argv[3]))
-from ultralytics import YOLO  # noqa: E402  (after the thread count, which it reads)
+from ultralytics import YOLO  # noqa: E402
 from ultralytics.engine.trainer import BaseTrainer  # noqa: E402
 from ultralytics.nn.tasks import BaseModel  # noqa: E402
 from ultralytics.utils.torch_utils import ModelEMA  # noqa: E402
+
+# Ultralytics' trainer resets PyTorch's thread count when it picks the device (select_device sets
+# NUM_THREADS = min(8, cpu_count - 1), one thread on 2 cores), so a count set before the trainer
+# exists does not hold: `on_train_start` sets it again, after that reset, and every batch reads
+# it back (the JSON records what PyTorch really ran with).
+threads = int(sys.argv[3])
 
 data, imgsz = sys.argv[1], int(sys.argv[2])
 batch = int(os.environ.get("BATCH", "8"))
@@ -73,9 +79,16 @@ phases.wrap(BaseTrainer, "optimizer_step", "optimizer")
 phases.wrap(ModelEMA, "update", "EMA")
 
 stamps = []
+# Images per batch, as the loader handed them (the last batch may be short).
+batch_images = []
+threads_seen = set()
 state = {"batch": 0, "paused_s": 0.0}
 profiler = torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]
                                   + ([torch.profiler.ProfilerActivity.CUDA] if device != "cpu" else []))
+
+
+def train_start(trainer):
+    torch.set_num_threads(threads)
 
 
 def epoch_start(trainer):
@@ -93,6 +106,8 @@ def batch_end(trainer):
     if device != "cpu":
         torch.cuda.synchronize()  # a batch ends when the GPU is done with it
     stamps.append(time.perf_counter())
+    threads_seen.add(torch.get_num_threads())
+    batch_images.append(int(trainer.batch["img"].shape[0]))
     state["batch"] += 1
     if want_ops and ops_from < state["batch"] <= ops_from + ops_batches:
         # The whole interval since the last batch ended, its loading included.
@@ -105,6 +120,7 @@ def batch_end(trainer):
 
 
 model = YOLO("yolov9t.yaml")
+model.add_callback("on_train_start", train_start)
 model.add_callback("on_train_epoch_start", epoch_start)
 model.add_callback("on_train_batch_start", batch_start)
 model.add_callback("on_train_batch_end", batch_end)
@@ -120,10 +136,14 @@ train_s = stamps[-1] - stamps[0]
 
 spans = train_s - state["paused_s"]
 result = {
-    "images_per_s": batches * batch / train_s,
-    # After the first two batches, as gazegate's `steady` line (stamps[k] is batch k's end).
-    "steady_images_per_s": (batches - 2) * batch / (stamps[-1] - stamps[2]),
+    "images_per_s": sum(batch_images) / train_s,
+    # After the first two batches, as gazegate's `steady` line: the images of batches 2.. over the
+    # time from the end of batch 1 (stamps[k] is batch k-1's end, stamps[0] the epoch's start).
+    "steady_images_per_s": sum(batch_images[2:]) / (stamps[-1] - stamps[2]),
     "batches": batches,
+    "images": sum(batch_images),
+    "threads": {"torch_intra_op": sorted(threads_seen), "torch_inter_op": torch.get_num_interop_threads(),
+                "requested": threads},
     "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     "phases_s": {**phases.seconds, "loader + rest": spans - sum(phases.seconds.values())},
     "phase_batches": batches - (ops_batches if want_ops else 0),

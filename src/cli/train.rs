@@ -357,6 +357,13 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     let summary = run_trainer(&mut trainer, &mut console)?;
     if args.profile {
         print!("{}", trainer.step_times().table());
+        // Benchmarks read the thread counts back (scripts/vs/compare.py): Burn's Flex backend and
+        // our ops both run on rayon's global pool; the loader has its own.
+        println!(
+            "threads {} compute (rayon's global pool: Burn's Flex backend and gazegate's ops), {} loader workers",
+            rayon::current_num_threads(),
+            trainer.config().workers
+        );
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);

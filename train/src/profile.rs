@@ -87,10 +87,11 @@ impl StepTimes {
         }
         let _ = writeln!(
             out,
-            "{:<18} {total:>9.2} {:>12.1} ({} batches)",
+            "{:<18} {total:>9.2} {:>12.1} ({} batches, {} images)",
             "all",
             per(total),
-            self.batches
+            self.batches,
+            self.images
         );
         if let Some(rate) = self.steady_images_per_s() {
             let _ = writeln!(
@@ -147,7 +148,7 @@ mod tests {
             "{table}"
         );
         assert!(
-            table.contains("all                    10.00       1000.0 (10 batches)"),
+            table.contains("all                    10.00       1000.0 (10 batches, 80 images)"),
             "{table}"
         );
     }
