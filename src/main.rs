@@ -54,6 +54,10 @@ enum Command {
     /// Stream a recording (Tobii Glasses 3, Pupil Labs, dataset record/synth) through the service's
     /// gRPC API at its own rates; gate timeline CSV and PNG, optional annotated frames or video.
     Replay(cli::replay::ReplayArgs),
+    /// The gate per recording: score gate timelines (from a model run through the service in
+    /// process, or from `replay`) against when a carton was really held: onset, premature
+    /// assistance, late release, never off, missed grasps.
+    GateEval(cli::gate_eval::GateEvalArgs),
 }
 
 fn main() -> ExitCode {
@@ -74,6 +78,7 @@ fn main() -> ExitCode {
         Command::Train(args) => cli::train::run(args),
         Command::Serve(args) => cli::serve::run(args),
         Command::Replay(args) => cli::replay::run(args),
+        Command::GateEval(args) => cli::gate_eval::run(args),
     };
     match outcome {
         Ok(code) => code,

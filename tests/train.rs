@@ -127,8 +127,14 @@ fn a_kill_9_mid_epoch_then_resume_loses_no_finished_epoch() {
         .parse()
         .unwrap();
     assert!(forward > 0.0, "{said}");
-    assert!(said.contains(" batches, ") && said.contains(" images)"), "{said}");
-    assert!(said.contains("threads ") && said.contains(" compute (rayon"), "{said}");
+    assert!(
+        said.contains(" batches, ") && said.contains(" images)"),
+        "{said}"
+    );
+    assert!(
+        said.contains("threads ") && said.contains(" compute (rayon"),
+        "{said}"
+    );
     assert!(
         said.contains("resuming") && said.contains("at epoch 2"),
         "{said}"

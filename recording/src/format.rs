@@ -21,3 +21,15 @@ pub const TRUTH_HEADER: &str = "frame,class,x1,y1,x2,y2,gazed";
 
 /// A `dataset record` folder's configuration and counts.
 pub const RECORDING_JSON: &str = "recording.json";
+
+/// The `phase` word of frames in which the wearer holds a carton and looks at it.
+pub const HOLDING_PHASE: &str = "holding";
+
+/// Whether a [`FRAMES_CSV`] `phase` is one of holding a carton: `holding`, or a variant of it
+/// (`holding_looking_away`: held, with the gaze elsewhere).
+pub fn is_holding(phase: &str) -> bool {
+    phase == HOLDING_PHASE
+        || phase
+            .strip_prefix(HOLDING_PHASE)
+            .is_some_and(|rest| rest.starts_with('_'))
+}

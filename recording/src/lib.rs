@@ -16,6 +16,8 @@
 //! Video needs the `video` feature (FFmpeg); without it a video recording is refused with
 //! [`Error::VideoSupport`]. Nothing here writes into a recording: [`extract`] samples its frames
 //! into a new dataset folder for labelling, and [`check_outside`] refuses an output inside it.
+//! [`truth`] reads when the wearer held a carton (annotations, Pupil events, recorded phases),
+//! for scoring a gate timeline against it.
 #![deny(missing_docs)]
 
 mod error;
@@ -30,6 +32,7 @@ pub mod record;
 pub mod synth;
 mod table;
 pub mod tobii;
+pub mod truth;
 #[cfg(feature = "video")]
 pub mod video;
 

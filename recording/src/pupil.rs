@@ -69,6 +69,21 @@ pub fn read(dir: &Path) -> Result<Recording> {
     })
 }
 
+/// The first scene frame's Unix-nanosecond timestamp of a Cloud / Neon export (time 0 of the
+/// recording's clock); a Pupil Player export (seconds) is refused.
+pub(crate) fn first_frame_ns(dir: &Path) -> Result<i64> {
+    let path = dir.join(WORLD_TIMESTAMPS);
+    match read_world(&path)?.1 {
+        Clock::Nanos(t0) => Ok(t0),
+        Clock::Seconds(_) => Err(Error::Invalid {
+            path,
+            message: format!(
+                "is a Pupil Player export (seconds), not the `{NS}` of a Cloud / Neon export"
+            ),
+        }),
+    }
+}
+
 /// Frame times relative to the first, and the clock they were on.
 fn read_world(path: &Path) -> Result<(Vec<f64>, Clock)> {
     let table = Table::open(path)?;

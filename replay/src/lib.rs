@@ -6,6 +6,8 @@
 //! - [`stream`]: the sender (frames and gaze batches on the recording's clock) and the
 //!   [`Timeline`] of decisions it collects.
 //! - [`timeline`]: that timeline as CSV and as a figure.
+//! - [`score`]: the timeline held against when the wearer really held a carton (the gate per
+//!   recording).
 //! - [`annotate`]: annotated copies of the frames (JPEGs, or an MP4 with `video`).
 //!
 //! The recording folder is only read: [`check_outside`] (the recording crate's) refuses an
@@ -14,6 +16,7 @@
 
 pub mod annotate;
 mod error;
+pub mod score;
 pub mod stream;
 pub mod timeline;
 

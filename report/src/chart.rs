@@ -111,6 +111,44 @@ pub fn legend_line(colour: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32,
     move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour)
 }
 
+/// A legend entry sample for a dashed series, for `.legend(...)`: two short dashes in the given
+/// colour, so a threshold drawn dashed is not shown as a solid line. (A macro: the element's
+/// type names the drawing backend.)
+#[macro_export]
+macro_rules! legend_dashed {
+    ($colour:expr) => {{
+        let colour = $colour;
+        move |(x, y): (i32, i32)| {
+            $crate::plotters::element::EmptyElement::at((x, y))
+                + $crate::plotters::element::PathElement::new(vec![(0, 0), (7, 0)], colour)
+                + $crate::plotters::element::PathElement::new(vec![(13, 0), (20, 0)], colour)
+        }
+    }};
+}
+
+/// Light bands over `spans` (x from, x to) across `y`, behind what is drawn next: intervals of
+/// the truth, such as when a carton was held. With `label`, the bands get a legend entry.
+pub fn shade_spans<'c, 'a: 'c>(
+    chart: &mut Chart<'c, 'a>,
+    spans: &[(f64, f64)],
+    y: Range<f64>,
+    colour: RGBColor,
+    label: Option<&str>,
+) -> DrawResult {
+    let fill = colour.mix(0.18).filled();
+    let series = chart.draw_series(
+        spans
+            .iter()
+            .map(|&(a, b)| Rectangle::new([(a, y.start), (b, y.end)], fill)),
+    )?;
+    if let Some(label) = label {
+        series
+            .label(label)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], fill));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -31,9 +31,16 @@ pub enum Area {
     /// checkpoint has seen (`dataset synth --randomize held-out`), from each and from scratch:
     /// mAP50 after 1, 3 and 10 epochs. Minutes, so not in `all`.
     Finetune,
+    /// The gate per recording over recordings no test or training set uses (20 of the main
+    /// set, 20 of the held-out look), each detector through the service in process: clean
+    /// recordings, premature assistance, never off, onset and release (see the `gate:` options).
+    /// Minutes, so not in `all`.
+    Gate,
     /// Dataset, control, infer and serve.
     All,
 }
+
+mod gate;
 
 /// Arguments of `gazegate bench`.
 #[derive(Debug, Args)]
@@ -53,6 +60,9 @@ pub struct BenchArgs {
     /// Settings of the soak.
     #[command(flatten)]
     pub soak: SoakBenchArgs,
+    /// Settings of the gate benchmark.
+    #[command(flatten)]
+    pub gate: gate::GateBenchArgs,
 }
 
 /// Settings of `gazegate bench soak`.
@@ -70,6 +80,11 @@ pub struct SoakBenchArgs {
 pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let machine = Machine::detect();
     println!("machine: {machine}");
+    if args.area == Area::Gate {
+        // Its JSON has a shape of its own: a summary per detector and a row per recording.
+        gate::run(&args.gate, args.json.as_deref())?;
+        return Ok(ExitCode::SUCCESS);
+    }
     let mut results = Vec::new();
     if matches!(args.area, Area::Dataset | Area::All) {
         results.extend(dataset(args.repeats.max(1))?);

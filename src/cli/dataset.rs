@@ -84,6 +84,20 @@ pub struct SynthArgs {
     /// colour cast, a look the wide style never shows (for transfer benchmarks).
     #[arg(long, value_name = "STYLE", num_args = 0..=1, default_missing_value = "wide")]
     pub randomize: Option<RandomStyle>,
+    /// Which scenes: `random` (whatever the generator draws) or `recording` (as the phases of a
+    /// pick-and-place recording show them: the carton within reach eyed, reached for or just
+    /// let go, held and looked at, held while looking away; the gate's hard cases).
+    #[arg(long, value_enum, default_value = "random")]
+    pub mix: Mix,
+}
+
+/// The scene mixes of `dataset synth --mix`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mix {
+    /// Whatever the scene generator draws.
+    Random,
+    /// The scenes of a recording's phases.
+    Recording,
 }
 
 /// The styles of `dataset synth --randomize`.
@@ -122,9 +136,45 @@ pub struct RecordArgs {
     /// Gaze sampling rate.
     #[arg(long, default_value_t = 50.0)]
     pub gaze_hz: f64,
-    /// How long the wearer fixates the carton before the grasp and after putting it down, s.
-    #[arg(long, default_value_t = 0.8)]
+    /// How long the wearer fixates the carton before the grasp and after putting it down, s
+    /// (the default task).
+    #[arg(long, default_value_t = 0.8, conflicts_with = "task")]
     pub eye_s: f64,
+    /// A variation of the task with timings drawn from --seed, as the gate benchmark records
+    /// them (`bench gate`), instead of the simulator's stooping task's timeline.
+    #[arg(long, value_enum)]
+    pub task: Option<RecordTask>,
+    /// Domain randomisation of every scene (no head turn): `wide`, or `held-out`.
+    #[arg(long, value_name = "STYLE", num_args = 0..=1, default_missing_value = "wide")]
+    pub randomize: Option<RandomStyle>,
+}
+
+/// The tasks of `dataset record --task` (`gazegate_synth::recording::TaskKind`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RecordTask {
+    /// Look around, eye a carton, hold it, eye it where it was put down, look around.
+    PickAndPlace,
+    /// The hands reach for the carton before the grasp and linger by it after the release.
+    Reach,
+    /// The gaze leaves the held carton before the release.
+    GazeLeaves,
+    /// The carton stays in view after the release, the hands beside it at first.
+    PutDownInView,
+    /// Two cartons handled one after the other, a second one always in view.
+    TwoCartons,
+}
+
+impl From<RecordTask> for gazegate_synth::recording::TaskKind {
+    fn from(task: RecordTask) -> Self {
+        use gazegate_synth::recording::TaskKind as K;
+        match task {
+            RecordTask::PickAndPlace => K::PickAndPlace,
+            RecordTask::Reach => K::Reach,
+            RecordTask::GazeLeaves => K::GazeLeaves,
+            RecordTask::PutDownInView => K::PutDownInView,
+            RecordTask::TwoCartons => K::TwoCartons,
+        }
+    }
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -276,6 +326,10 @@ fn synth(args: SynthArgs) -> anyhow::Result<ExitCode> {
         height: args.imgsz.1,
         val_fraction: args.val_fraction,
         randomize: args.randomize.map(Into::into),
+        mix: match args.mix {
+            Mix::Random => gazegate_synth::SceneMix::Random,
+            Mix::Recording => gazegate_synth::SceneMix::Recording,
+        },
         ..Default::default()
     };
     let bar = indicatif::ProgressBar::new(args.images as u64).with_style(
@@ -302,8 +356,18 @@ fn synth(args: SynthArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn record(args: RecordArgs) -> anyhow::Result<ExitCode> {
-    let mut config = stoop_recording(args.eye_s);
+    let style = args.randomize.map(Into::into);
+    let mut config = match args.task {
+        Some(task) => gazegate_synth::recording::Task {
+            kind: task.into(),
+            seed: args.seed,
+            style,
+        }
+        .recording(),
+        None => stoop_recording(args.eye_s),
+    };
     config.seed = args.seed;
+    config.style = style;
     (config.width, config.height) = args.imgsz;
     config.fps = args.fps;
     config.gaze_hz = args.gaze_hz;
@@ -336,16 +400,19 @@ pub(crate) fn record_with(
     let summary =
         gazegate_synth::recording::record(config, out, &|done| bar.set_position(done as u64))?;
     bar.finish_and_clear();
-    let events = gazegate_controller::StoopTask::default().events();
+    let holds: Vec<String> = config
+        .holds()
+        .iter()
+        .map(|(g, r)| format!("grasp at {g:.2} s, release at {r:.2} s"))
+        .collect();
     println!(
-        "wrote {} frames and {} gaze samples ({} lost) over {:.1} s to {}: grasp at {:.2} s, release at {:.2} s",
+        "wrote {} frames and {} gaze samples ({} lost) over {:.1} s to {}: {}",
         summary.frames,
         summary.gaze_samples,
         summary.gaze_lost,
         config.duration_s(),
         out.display(),
-        events.grasp_s,
-        events.release_s
+        holds.join("; ")
     );
     Ok(())
 }

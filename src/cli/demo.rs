@@ -224,9 +224,11 @@ fn live_stage(onnx: &Path, recording: &Path, dir: &Path) -> anyhow::Result<()> {
     let live = live::run(onnx, recording, &setup)?;
     std::fs::create_dir_all(dir)?;
     gazegate_replay::timeline::write_csv(&live.timeline, &dir.join("timeline.csv"))?;
+    let truth = gazegate_recording::truth::find(&gazegate_recording::open(recording)?, None)?;
     gazegate_replay::timeline::write_png(
         &live.timeline,
         "the demo recording through the service",
+        truth.as_ref().map_or(&[][..], |t| &t.holds[..]),
         &dir.join("timeline.png"),
     )?;
     let runs = [simulate(&setup, Condition::Ec2)?, live.run];

@@ -39,7 +39,21 @@ pub struct ReplayArgs {
     /// Write an annotated MP4 video (needs a build with `--features video`).
     #[arg(long)]
     pub video: Option<PathBuf>,
-    /// Gate on-window N_on (frames); unset fields take the server's defaults.
+    /// The gate's parameters for the session.
+    #[command(flatten)]
+    pub gate: GateFlags,
+    /// The recording's truth as a `grasp_s,release_s` CSV, to say at the end how the gate's edges
+    /// lined up with it (default: the recording's own, from Pupil Labs `events.csv` or `dataset
+    /// record`'s phases).
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+}
+
+/// A session's gate parameters on the command line (`replay`, `gate-eval`); unset ones take the
+/// server's defaults.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct GateFlags {
+    /// Gate on-window N_on (frames).
     #[arg(long)]
     pub n_on: Option<u32>,
     /// Gate off-window N_off (frames).
@@ -57,6 +71,21 @@ pub struct ReplayArgs {
     /// Frame / gaze pairing tolerance in milliseconds.
     #[arg(long)]
     pub sync_tolerance_ms: Option<f64>,
+}
+
+impl GateFlags {
+    /// The session parameters these flags ask for.
+    pub fn params(&self) -> v1::GateParams {
+        v1::GateParams {
+            n_on: self.n_on,
+            n_off: self.n_off,
+            rho_on: self.rho_on,
+            rho_off: self.rho_off,
+            margin_px: self.margin_px,
+            sync_tolerance_ms: self.sync_tolerance_ms,
+            ..Default::default()
+        }
+    }
 }
 
 /// Run the replay.
@@ -86,15 +115,9 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         return Err(gazegate_replay::Error::NoVideo { path: v.clone() }.into());
     }
 
-    let params = v1::GateParams {
-        n_on: args.n_on,
-        n_off: args.n_off,
-        rho_on: args.rho_on,
-        rho_off: args.rho_off,
-        margin_px: args.margin_px,
-        sync_tolerance_ms: args.sync_tolerance_ms,
-        ..Default::default()
-    };
+    // A bad truth file should fail before the recording is streamed.
+    let truth = gazegate_recording::truth::find(&recording, args.truth.as_deref())?;
+    let params = args.gate.params();
     let timeline = stream(
         &recording,
         &args.server,
@@ -113,7 +136,8 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
             .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
         timeline.layout.name()
     );
-    timeline::write_png(&timeline, &title, &plot)?;
+    let holds = truth.as_ref().map_or(&[][..], |t| &t.holds[..]);
+    timeline::write_png(&timeline, &title, holds, &plot)?;
 
     let (rising, falling) = timeline.edges();
     let [valid, missing, invalid, out_of_frame] = timeline.gaze_statuses();
@@ -125,6 +149,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         timeline.gaze_sent.1,
         timeline.mean_latency_ms(),
     );
+    println!("{}", outcome_line(&timeline, truth.as_ref()));
     println!("wrote {} and {}", args.out.display(), plot.display());
     if args.annotate.is_some() || args.video.is_some() {
         let outputs = annotate::Outputs {
@@ -137,4 +162,59 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// How the gate ended, and with a truth how its edges lined up with the holds (the gate per
+/// recording, `gazegate_replay::score`).
+pub fn outcome_line(
+    timeline: &gazegate_replay::Timeline,
+    truth: Option<&gazegate_recording::truth::GraspTruth>,
+) -> String {
+    use gazegate_replay::score;
+    let levels = score::levels(timeline);
+    let on_at_end = levels.last().is_some_and(|l| l.on);
+    let Some(truth) = truth else {
+        return format!(
+            "gate at the end: {} (no grasp / release truth for this recording: pass --truth FILE.csv with grasp_s,release_s rows to score it)",
+            if on_at_end { "still ON" } else { "off" }
+        );
+    };
+    let s = score::score_truth("", &levels, truth, score::CleanRule::default());
+    let last = s.holds.len().saturating_sub(1);
+    let holds: Vec<String> = s
+        .holds
+        .iter()
+        .enumerate()
+        .map(|(i, h)| {
+            let onset = h.onset_s.map_or_else(
+                || "never on (missed)".to_string(),
+                |o| format!("on {o:.2} s after"),
+            );
+            let early = if h.premature_s > 0.0 {
+                format!(" (and {:.2} s on before it)", h.premature_s)
+            } else {
+                String::new()
+            };
+            let off = if i == last && s.never_off {
+                "still on at the end".to_string()
+            } else {
+                format!("off {:.2} s after", h.late_s)
+            };
+            format!(
+                "grasp {:.2} s: {onset}{early}; release {:.2} s: {off}",
+                h.grasp_s, h.release_s
+            )
+        })
+        .collect();
+    format!(
+        "against {}: {}; gate at the end: {}; {}",
+        truth.source,
+        holds.join("; "),
+        if on_at_end { "still ON" } else { "off" },
+        if s.clean {
+            "clean".to_string()
+        } else {
+            format!("NOT clean: {}", s.failures.join(", "))
+        }
+    )
 }

@@ -67,6 +67,23 @@ pub struct SynthConfig {
     /// white balance, noise, blur, JPEG quality, boards, tapes, skin and gloves, the camera's
     /// height and a turn of the head) far beyond the renderer's own range; `None` for none.
     pub randomize: Option<randomize::Style>,
+    /// Which scenes: any the generator draws, or those the phases of a recorded task show.
+    #[serde(default)]
+    pub mix: SceneMix,
+}
+
+/// The scenes [`synthesize`] draws.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SceneMix {
+    /// Whatever [`Scene::random`] draws (about 1 grasped to 2 not-grasped boxes).
+    #[default]
+    Random,
+    /// Scenes as a pick-and-place recording's phases show them, the gazed carton within reach
+    /// ([`recording::PHASE_MIX`]): eyed before the grasp, the hands reaching for it or just let
+    /// go of it, held and looked at, held while looking away, and looking around. The hard
+    /// cases of the gate, drawn as the recordings draw them.
+    Recording,
 }
 
 impl Default for SynthConfig {
@@ -80,6 +97,7 @@ impl Default for SynthConfig {
             val_fraction: 0.2,
             jpeg_quality: 90,
             randomize: None,
+            mix: SceneMix::Random,
         }
     }
 }
@@ -327,13 +345,16 @@ fn write_report_file(path: &Path, bytes: &[u8]) -> Result<()> {
 /// below its rendering speed.
 fn write_one(config: &SynthConfig, staging: &Path, index: usize, split: &str) -> Result<Written> {
     let mut rng = image_rng(config.seed, index);
+    let draw = |rng: &mut ChaCha8Rng, eye| match config.mix {
+        SceneMix::Random => Scene::random_seen_from(rng, config.width, config.height, eye),
+        SceneMix::Recording => recording::phase_scene(rng, config.width, config.height, eye),
+    };
     let (scene, restyle) = match config.randomize {
-        None => (Scene::random(&mut rng, config.width, config.height), None),
+        None => (draw(&mut rng, None), None),
         Some(style) => {
             let mut restyle_rng = randomize::restyle_rng(config.seed, index);
             let eye = randomize::eye_height(&mut restyle_rng);
-            let mut scene =
-                Scene::random_seen_from(&mut rng, config.width, config.height, Some(eye));
+            let mut scene = draw(&mut rng, Some(eye));
             let restyle = randomize::randomize(&mut scene, style, &mut restyle_rng);
             (scene, Some(restyle))
         }

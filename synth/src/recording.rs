@@ -4,7 +4,10 @@
 //! It stands in for a Tobii / Pupil recording in the demo and the tests: the worker looks around,
 //! fixates a resting carton, grasps and carries it, puts it down and looks at it once more, then
 //! looks away. The gate service should switch on while the carton is held and off after it is
-//! put down; [`Truth`] rows say what it should have seen.
+//! put down; [`Truth`] rows say what it should have seen. [`Task`] varies that task for the gate
+//! benchmark: the hands reaching for the carton before the grasp and lingering after the release,
+//! the gaze leaving the held carton before the release, two cartons in one recording, other
+//! timings and the randomised looks of [`crate::randomize`].
 //!
 //! Folder layout (all CSV with a header row):
 //! - `recording.json`: the [`RecordingConfig`] and a [`RecordingSummary`];
@@ -21,7 +24,8 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::{Scene, encode_jpeg, image_rng, write_new_folder, write_report_file};
-use crate::{CLASS_GRASPED, CLASS_NOT_GRASPED, Error, Result, io};
+use crate::randomize::{Restyle, Style, apply_gamma, eye_height, randomize, restyle_rng};
+use crate::{CLASS_GRASPED, CLASS_NOT_GRASPED, Error, HandRole, Result, io};
 use gazegate_recording::format::{
     FRAMES_CSV, FRAMES_HEADER, GAZE_CSV, GAZE_HEADER, RECORDING_JSON, TRUTH_CSV, TRUTH_HEADER,
 };
@@ -36,6 +40,18 @@ pub enum Activity {
     EyeingCarton,
     /// Holding a carton and looking at it.
     Holding,
+    /// A resting carton within reach, the hands next to it but not on it (about to grasp it, or
+    /// just let go of it), the wearer looking at it: the hard case of "not grasped".
+    Reaching,
+    /// Holding a carton while looking elsewhere (where to put it down): still held.
+    HoldingLookingAway,
+}
+
+impl Activity {
+    /// Whether a carton is held.
+    pub fn holds(self) -> bool {
+        matches!(self, Activity::Holding | Activity::HoldingLookingAway)
+    }
 }
 
 /// One stretch of time with one activity.
@@ -70,6 +86,18 @@ pub struct RecordingConfig {
     pub jpeg_quality: u8,
     /// The timeline, in order, without gaps.
     pub phases: Vec<Phase>,
+    /// Domain randomisation of every scene in a style (no head turn, so boxes and gaze stay
+    /// where the scene puts them); `None`: the renderer's own look.
+    #[serde(default)]
+    pub style: Option<Style>,
+    /// At least this many cartons in view in every phase but looking around (2: a second carton
+    /// stands beside the one handled).
+    #[serde(default = "one")]
+    pub cartons_in_view: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl RecordingConfig {
@@ -105,7 +133,37 @@ impl RecordingConfig {
             seed: 0,
             jpeg_quality: 90,
             phases,
+            style: None,
+            cartons_in_view: 1,
         }
+    }
+
+    /// A timeline of `(activity, seconds)` stretches from 0, for [`Task`]s.
+    fn from_stretches(stretches: &[(Activity, f64)]) -> Self {
+        let mut config = Self::pick_and_place(1.0, 2.0, 3.0, 0.5);
+        config.phases.clear();
+        let mut t = 0.0;
+        for &(activity, d) in stretches.iter().filter(|(_, d)| *d > 0.0) {
+            config.phases.push(Phase {
+                start_s: t,
+                end_s: t + d,
+                activity,
+            });
+            t += d;
+        }
+        config
+    }
+
+    /// When a carton is held: `(grasp, release)` seconds for each run of holding phases.
+    pub fn holds(&self) -> Vec<(f64, f64)> {
+        let mut out: Vec<(f64, f64)> = Vec::new();
+        for p in self.phases.iter().filter(|p| p.activity.holds()) {
+            match out.last_mut() {
+                Some(last) if (last.1 - p.start_s).abs() < 1e-9 => last.1 = p.end_s,
+                _ => out.push((p.start_s, p.end_s)),
+            }
+        }
+        out
     }
 
     /// Duration in seconds.
@@ -146,6 +204,12 @@ impl RecordingConfig {
         }
         if self.phases.is_empty() {
             return invalid("no phases".into());
+        }
+        if !(1..=3).contains(&self.cartons_in_view) {
+            return invalid(format!(
+                "cartons_in_view {} is not 1, 2 or 3",
+                self.cartons_in_view
+            ));
         }
         let mut t = 0.0;
         for (i, p) in self.phases.iter().enumerate() {
@@ -201,27 +265,95 @@ struct Manifest<'a> {
     summary: &'a RecordingSummary,
 }
 
-/// A scene that shows `activity`: rejection-sampled from the scene generator with phase `index`'s
-/// own random stream, so every phase gets one consistent scene.
-fn scene_for(activity: Activity, config: &RecordingConfig, index: usize) -> Scene {
+/// A scene that shows `activity`, restyled when the recording has a style: rejection-sampled
+/// from the scene generator with phase `index`'s own random stream, so every phase gets one
+/// consistent scene.
+fn scene_for(
+    activity: Activity,
+    config: &RecordingConfig,
+    index: usize,
+) -> (Scene, Option<Restyle>) {
     // Each phase draws from a stream far from the per-frame noise streams.
-    let mut rng = image_rng(config.seed, usize::MAX / 2 + index);
-    for _ in 0..10_000 {
-        let scene = Scene::random(&mut rng, config.width, config.height);
-        let held = scene.cartons.iter().any(|c| c.class() == CLASS_GRASPED);
-        let gazed = scene.gaze_box().map(|i| scene.cartons[i].class());
-        let ok = match activity {
-            Activity::LookingAround => !held && gazed.is_none() && !scene.cartons.is_empty(),
-            Activity::EyeingCarton => {
-                !held && gazed == Some(CLASS_NOT_GRASPED) && eyed_within_reach(&scene)
-            }
-            Activity::Holding => gazed == Some(CLASS_GRASPED),
-        };
-        if ok {
+    let stream = usize::MAX / 2 + index;
+    let mut rng = image_rng(config.seed, stream);
+    let mut restyle = config.style.map(|_| restyle_rng(config.seed, stream));
+    let eye = restyle.as_mut().map(eye_height);
+    let (w, h) = (config.width, config.height);
+    let mut scene = draw_showing(&mut rng, w, h, eye, activity, config.cartons_in_view);
+    let look = config.style.zip(restyle.as_mut()).map(|(style, r)| {
+        let mut look = randomize(&mut scene, style, r);
+        // Boxes and gaze stay where the scene puts them (truth.csv is the scene's own).
+        look.turn = Default::default();
+        look
+    });
+    (scene, look)
+}
+
+/// The first scene from `rng` that [`shows`] `activity` with `cartons` cartons.
+fn draw_showing(
+    rng: &mut impl Rng,
+    width: u32,
+    height: u32,
+    eye: Option<f32>,
+    activity: Activity,
+    cartons: usize,
+) -> Scene {
+    for _ in 0..20_000 {
+        let scene = Scene::random_seen_from(rng, width, height, eye);
+        if shows(&scene, activity, cartons) {
             return scene;
         }
     }
-    unreachable!("the scene generator shows each activity in well over 1 of 10000 draws")
+    unreachable!("the scene generator shows each activity in well over 1 of 20000 draws")
+}
+
+/// How often [`crate::SceneMix::Recording`] draws each phase's scene: mostly the carton within
+/// reach, eyed, reached for and held, where the gate decides.
+pub const PHASE_MIX: [(Activity, f64); 5] = [
+    (Activity::LookingAround, 0.1),
+    (Activity::EyeingCarton, 0.25),
+    (Activity::Reaching, 0.25),
+    (Activity::Holding, 0.3),
+    (Activity::HoldingLookingAway, 0.1),
+];
+
+/// A scene of a recording's phase, the phase drawn from [`PHASE_MIX`], the scene rejection-
+/// sampled from `rng` as [`record`] samples one (one carton in view at least).
+pub(crate) fn phase_scene(rng: &mut impl Rng, width: u32, height: u32, eye: Option<f32>) -> Scene {
+    let mut u: f64 = rng.random_range(0.0..1.0);
+    let activity = PHASE_MIX
+        .iter()
+        .find(|(_, p)| {
+            u -= p;
+            u < 0.0
+        })
+        .map_or(Activity::Holding, |(a, _)| *a);
+    draw_showing(rng, width, height, eye, activity, 1)
+}
+
+/// Whether `scene` shows `activity` with at least `cartons` cartons in view (looking around:
+/// at least one).
+fn shows(scene: &Scene, activity: Activity, cartons: usize) -> bool {
+    let held = scene.cartons.iter().any(|c| c.class() == CLASS_GRASPED);
+    let gazed = scene.gaze_box();
+    let gazed_class = gazed.map(|i| scene.cartons[i].class());
+    let enough = scene.cartons.len() >= cartons;
+    match activity {
+        Activity::LookingAround => !held && gazed.is_none() && !scene.cartons.is_empty(),
+        Activity::EyeingCarton => {
+            enough && !held && gazed_class == Some(CLASS_NOT_GRASPED) && eyed_within_reach(scene)
+        }
+        Activity::Reaching => {
+            enough
+                && !held
+                && gazed_class == Some(CLASS_NOT_GRASPED)
+                && eyed_within_reach(scene)
+                && gazed
+                    .is_some_and(|i| scene.hands.iter().any(|h| h.role == HandRole::Reaching(i)))
+        }
+        Activity::Holding => enough && gazed_class == Some(CLASS_GRASPED),
+        Activity::HoldingLookingAway => enough && held && gazed.is_none(),
+    }
 }
 
 /// A carton about to be picked or just put down is within arm's reach, so it fills a fair part
@@ -264,7 +396,7 @@ fn write_recording(
 ) -> Result<RecordingSummary> {
     let frames_dir = staging.join("frames");
     std::fs::create_dir_all(&frames_dir).map_err(io(&frames_dir))?;
-    let scenes: Vec<Scene> = config
+    let scenes: Vec<(Scene, Option<Restyle>)> = config
         .phases
         .iter()
         .enumerate()
@@ -293,12 +425,16 @@ fn write_recording(
     for frame in 0..frame_count {
         let t = frame as f64 / config.fps;
         let phase = phase_index(t);
-        let scene = &scenes[phase];
+        let (scene, look) = &scenes[phase];
         let mut rng = image_rng(config.seed, frame);
-        let img = scene.render(&mut rng);
+        let mut img = scene.render(&mut rng);
+        if let Some(look) = look {
+            apply_gamma(&mut img, look.gamma);
+        }
+        let quality = look.map_or(config.jpeg_quality, |l| l.jpeg_quality);
         let file = format!("frames/frame_{frame:06}.jpg");
         let path = staging.join(&file);
-        let jpeg = encode_jpeg(&img, config.jpeg_quality).map_err(|message| Error::Image {
+        let jpeg = encode_jpeg(&img, quality).map_err(|message| Error::Image {
             path: path.clone(),
             message,
         })?;
@@ -343,7 +479,7 @@ fn write_recording(
             gaze_csv.push_str(&format!("{t:.6},,\n"));
             continue;
         }
-        let p = scenes[phase_index(t)].gaze.point;
+        let p = scenes[phase_index(t)].0.gaze.point;
         let (dx, dy) = jitter(&mut rng, config.gaze_jitter_px);
         let gx = ((p.x + dx) / w).clamp(0.0, 1.0);
         let gy = ((p.y + dy) / h).clamp(0.0, 1.0);
@@ -362,13 +498,164 @@ fn write_recording(
     Ok(summary)
 }
 
-/// The `phase` column's word for an activity.
+/// The `phase` column's word for an activity (the holding ones are those
+/// [`gazegate_recording::format::is_holding`] knows).
 pub fn activity_name(activity: Activity) -> &'static str {
     match activity {
         Activity::LookingAround => "looking_around",
         Activity::EyeingCarton => "eyeing_carton",
-        Activity::Holding => "holding",
+        Activity::Holding => gazegate_recording::format::HOLDING_PHASE,
+        Activity::Reaching => "reaching",
+        Activity::HoldingLookingAway => "holding_looking_away",
     }
+}
+
+/// The kinds of task [`Task::recording`] draws, each a variation of one pick-and-place.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TaskKind {
+    /// Look around, eye a carton, hold it, eye it where it was put down, look around.
+    PickAndPlace,
+    /// The hands reach for the carton before the grasp (the wearer watching them) and linger by
+    /// it after the release.
+    Reach,
+    /// The gaze leaves the held carton before the release (looking where to put it).
+    GazeLeaves,
+    /// After the release the carton stays in view: eyed with the hands beside it, then in view
+    /// while the wearer looks around.
+    PutDownInView,
+    /// Two cartons handled one after the other, a second one always in view.
+    TwoCartons,
+}
+
+impl TaskKind {
+    /// Every kind, in the order the benchmark cycles through them.
+    pub const ALL: [TaskKind; 5] = [
+        TaskKind::PickAndPlace,
+        TaskKind::Reach,
+        TaskKind::GazeLeaves,
+        TaskKind::PutDownInView,
+        TaskKind::TwoCartons,
+    ];
+
+    /// The kebab-case name (as in JSON).
+    pub fn name(self) -> &'static str {
+        match self {
+            TaskKind::PickAndPlace => "pick-and-place",
+            TaskKind::Reach => "reach",
+            TaskKind::GazeLeaves => "gaze-leaves",
+            TaskKind::PutDownInView => "put-down-in-view",
+            TaskKind::TwoCartons => "two-cartons",
+        }
+    }
+}
+
+/// One task of the gate benchmark: a kind, a seed (its timings, scenes and noise) and a look.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Task {
+    /// What happens.
+    pub kind: TaskKind,
+    /// The recording's seed.
+    pub seed: u64,
+    /// Its look (`None`: the renderer's own).
+    pub style: Option<Style>,
+}
+
+impl Task {
+    /// The recording of this task: timings drawn from the seed (dwell on the carton 0.5-1.5 s
+    /// before the grasp and 0.6-1.2 s after the release, holds of 2.5-5 s), frames of 320x240 at
+    /// 25 fps, gaze at 50 Hz.
+    pub fn recording(&self) -> RecordingConfig {
+        use Activity::*;
+        let mut rng = image_rng(self.seed ^ 0x7a5c_0000_0000_0001, 0);
+        let mut r = |a: f64, b: f64| rng.random_range(a..b);
+        let (look, before, hold, after, tail) = (
+            r(0.8, 2.5),
+            r(0.5, 1.5),
+            r(2.5, 5.0),
+            r(0.6, 1.2),
+            r(1.0, 2.0),
+        );
+        let stretches: Vec<(Activity, f64)> = match self.kind {
+            TaskKind::PickAndPlace => vec![
+                (LookingAround, look),
+                (EyeingCarton, before),
+                (Holding, hold),
+                (EyeingCarton, after),
+                (LookingAround, tail),
+            ],
+            TaskKind::Reach => vec![
+                (LookingAround, look),
+                (EyeingCarton, 0.3),
+                (Reaching, before),
+                (Holding, hold),
+                (Reaching, after),
+                (LookingAround, tail),
+            ],
+            TaskKind::GazeLeaves => {
+                let away = r(0.5, 1.2);
+                vec![
+                    (LookingAround, look),
+                    (EyeingCarton, before),
+                    (Holding, hold - away),
+                    (HoldingLookingAway, away),
+                    (EyeingCarton, after),
+                    (LookingAround, tail),
+                ]
+            }
+            TaskKind::PutDownInView => vec![
+                (LookingAround, look),
+                (EyeingCarton, before),
+                (Holding, hold),
+                (Reaching, 0.4),
+                (EyeingCarton, after),
+                (LookingAround, tail),
+            ],
+            TaskKind::TwoCartons => {
+                let (before2, hold2, after2) = (r(0.5, 1.5), r(2.5, 4.0), r(0.6, 1.2));
+                vec![
+                    (LookingAround, look),
+                    (EyeingCarton, before),
+                    (Holding, hold),
+                    (EyeingCarton, after),
+                    (LookingAround, r(1.0, 2.0)),
+                    (EyeingCarton, before2),
+                    (Holding, hold2),
+                    (EyeingCarton, after2),
+                    (LookingAround, tail),
+                ]
+            }
+        };
+        let mut config = RecordingConfig::from_stretches(&stretches);
+        config.seed = self.seed;
+        config.style = self.style;
+        if self.kind == TaskKind::TwoCartons {
+            config.cartons_in_view = 2;
+        }
+        config
+    }
+
+    /// A name for the recording's folder: kind, look and seed.
+    pub fn name(&self) -> String {
+        let look = match self.style {
+            None => "plain",
+            Some(Style::Wide) => "wide",
+            Some(Style::HeldOut) => "held-out",
+        };
+        format!("{}-{look}-{}", self.kind.name(), self.seed)
+    }
+}
+
+/// The gate benchmark's tasks: `n` recordings from seed `first_seed` on, the kinds in turn; in
+/// `style`, or (`None`) every third one in the wide randomised look and the rest plain.
+pub fn benchmark_tasks(n: usize, first_seed: u64, style: Option<Style>) -> Vec<Task> {
+    (0..n)
+        .map(|i| Task {
+            kind: TaskKind::ALL[i % TaskKind::ALL.len()],
+            seed: first_seed + i as u64,
+            style: style.or((i % 3 == 2).then_some(Style::Wide)),
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -461,6 +748,106 @@ mod tests {
                 "{f}"
             );
         }
+    }
+
+    #[test]
+    fn every_task_kind_draws_a_valid_timeline_of_its_own_shape() {
+        use Activity::*;
+        for (i, kind) in TaskKind::ALL.into_iter().enumerate() {
+            for seed in [1000 + i as u64, 2000 + i as u64] {
+                let task = Task {
+                    kind,
+                    seed,
+                    style: None,
+                };
+                let c = task.recording();
+                c.validate().unwrap();
+                assert_eq!(c.seed, seed);
+                let holds = c.holds();
+                assert_eq!(
+                    holds.len(),
+                    if kind == TaskKind::TwoCartons { 2 } else { 1 },
+                    "{kind:?}"
+                );
+                for (g, r) in holds {
+                    assert!(
+                        g >= 1.3 && r - g >= 2.4 && r < c.duration_s() - 1.5,
+                        "{kind:?} {g} {r}"
+                    );
+                }
+                let has = |a: Activity| c.phases.iter().any(|p| p.activity == a);
+                assert_eq!(
+                    has(Reaching),
+                    matches!(kind, TaskKind::Reach | TaskKind::PutDownInView),
+                    "{kind:?}"
+                );
+                assert_eq!(
+                    has(HoldingLookingAway),
+                    kind == TaskKind::GazeLeaves,
+                    "{kind:?}"
+                );
+                assert_eq!(
+                    c.cartons_in_view,
+                    if kind == TaskKind::TwoCartons { 2 } else { 1 }
+                );
+            }
+        }
+        // The same seed gives the same timings; another seed others.
+        let t = |seed| {
+            Task {
+                kind: TaskKind::Reach,
+                seed,
+                style: None,
+            }
+            .recording()
+        };
+        assert_eq!(t(7), t(7));
+        assert_ne!(t(7).phases, t(8).phases);
+        let tasks = benchmark_tasks(6, 50, None);
+        assert_eq!(tasks[5].kind, TaskKind::PickAndPlace);
+        assert_eq!(tasks[2].style, Some(Style::Wide));
+        assert_eq!(tasks[3].name(), "put-down-in-view-plain-53");
+    }
+
+    #[test]
+    fn a_task_recording_shows_its_phases_and_its_truth_reads_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = Task {
+            kind: TaskKind::Reach,
+            seed: 3,
+            style: Some(Style::HeldOut),
+        }
+        .recording();
+        (c.width, c.height, c.fps) = (96, 72, 5.0);
+        record(&c, &dir.path().join("rec"), &|_| {}).unwrap();
+        let frames = std::fs::read_to_string(dir.path().join("rec/frames.csv")).unwrap();
+        assert!(
+            frames.contains(",reaching\n") && frames.contains(",holding\n"),
+            "{frames}"
+        );
+        let truth =
+            gazegate_recording::truth::read_record_phases(&dir.path().join("rec/frames.csv"))
+                .unwrap();
+        let (g, r) = c.holds()[0];
+        // Frame-quantised at 5 fps: the first holding frame is at most one period after the grasp.
+        assert!(
+            truth.holds[0].grasp_s >= g - 1e-9 && truth.holds[0].grasp_s < g + 0.2 + 1e-9,
+            "{truth:?}"
+        );
+        assert!(
+            truth.holds[0].release_s >= r - 1e-9 && truth.holds[0].release_s < r + 0.2 + 1e-9,
+            "{truth:?}"
+        );
+        // The manifest records the style, and a reader of older manifests gets the defaults.
+        let manifest: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.path().join("rec/recording.json")).unwrap())
+                .unwrap();
+        assert_eq!(manifest["config"]["style"], "held-out");
+        let mut old = manifest["config"].clone();
+        old.as_object_mut().unwrap().remove("style");
+        old.as_object_mut().unwrap().remove("cartons_in_view");
+        let back: RecordingConfig = serde_json::from_value(old).unwrap();
+        assert_eq!((back.style, back.cartons_in_view), (None, 1));
     }
 
     #[test]

@@ -19,6 +19,7 @@ fn small(images: usize, seed: u64) -> SynthConfig {
         val_fraction: 0.2,
         jpeg_quality: 90,
         randomize: None,
+        mix: SceneMix::Random,
     }
 }
 
@@ -627,4 +628,39 @@ fn the_painted_held_carton_fills_its_label_box() {
         checked += 1;
     }
     assert!(checked >= 20, "only {checked} scenes with a held carton");
+}
+
+#[test]
+fn the_recording_mix_draws_the_phases_scenes_gaze_on_a_carton_within_reach_mostly() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = SynthConfig {
+        mix: SceneMix::Recording,
+        ..small(40, 11)
+    };
+    let summary = synthesize(&config, dir.path(), &no_progress).unwrap();
+    // Every phase but looking around (a tenth) and holding while looking away (a tenth) fixates
+    // a carton; no background frame is ever drawn.
+    assert_eq!(summary.background_images, 0);
+    assert!(summary.gaze_on_box >= 24, "{summary:?}");
+    // Held in 40% of the phases: far more grasped boxes than the random mix's third.
+    let [grasped, not] = summary.boxes_per_class;
+    assert!(grasped >= 8 && not >= 8, "{summary:?}");
+    // Deterministic like the random mix, and different from it.
+    let again = tempfile::tempdir().unwrap();
+    synthesize(&config, again.path(), &no_progress).unwrap();
+    let random = tempfile::tempdir().unwrap();
+    synthesize(&small(40, 11), random.path(), &no_progress).unwrap();
+    let (a, b, c) = (tree(dir.path()), tree(again.path()), tree(random.path()));
+    assert_eq!(
+        a.get("labels/train/synth_000003.txt"),
+        b.get("labels/train/synth_000003.txt")
+    );
+    assert_ne!(
+        a.iter()
+            .filter(|(k, _)| k.ends_with(".jpg"))
+            .collect::<Vec<_>>(),
+        c.iter()
+            .filter(|(k, _)| k.ends_with(".jpg"))
+            .collect::<Vec<_>>()
+    );
 }

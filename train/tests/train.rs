@@ -22,7 +22,7 @@ fn tiny_data(root: &Path) -> PathBuf {
         height: 72,
         val_fraction: 0.25,
         jpeg_quality: 90,
-        randomize: None,
+        ..Default::default()
     };
     synthesize(&config, &out, &|_| {}).unwrap();
     out.join("data.yaml")

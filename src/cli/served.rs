@@ -1,0 +1,127 @@
+//! The gate service in this process on loopback, for commands that stream recordings through it
+//! (`gate-eval --model`, `bench gate`): the same server `gazegate serve` runs, on ephemeral
+//! ports, fed by `gazegate_replay`'s sender as `replay` feeds a remote one.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use gazegate_replay::{StreamOptions, Timeline};
+
+/// A model to serve: an ONNX export, or a checkpoint exported here at `imgsz`.
+pub fn onnx_model(model: &Path, imgsz: usize, scratch: &Path) -> anyhow::Result<PathBuf> {
+    if model
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("onnx"))
+    {
+        return Ok(model.to_path_buf());
+    }
+    let dest = scratch.join(format!(
+        "{}-{imgsz}.onnx",
+        model
+            .file_stem()
+            .map_or_else(|| "model".into(), |s| s.to_string_lossy())
+    ));
+    export_onnx(model, imgsz, &dest).with_context(|| format!("exporting {}", model.display()))?;
+    Ok(dest)
+}
+
+/// `gazegate export --weights WEIGHTS --imgsz IMGSZ --dynamic` with the synthetic scenes' class
+/// names when the checkpoint carries none; returns what was exported, in words.
+pub fn export_onnx(weights: &Path, imgsz: usize, dest: &Path) -> anyhow::Result<ExportedOnnx> {
+    use gazegate_models::export::{Batch, ExportConfig};
+    let checkpoint = gazegate_models::read_checkpoint(weights)?;
+    let names = checkpoint
+        .meta
+        .as_ref()
+        .map(|m| m.names.clone())
+        .filter(|n| !n.is_empty())
+        .unwrap_or_else(|| gazegate_synth::SYNTH_NAMES.map(String::from).to_vec());
+    let device = gazegate_models::default_device();
+    let (model, _) = gazegate_models::YoloV9::from_checkpoint(&checkpoint, None, &device)?;
+    let config = ExportConfig::new(imgsz)
+        .with_batch(Batch::Dynamic)
+        .with_names(names);
+    let what = gazegate_models::describe(model.config());
+    let exported = model.to_onnx(&config)?;
+    exported.save(dest)?;
+    Ok(ExportedOnnx { what, exported })
+}
+
+/// What [`export_onnx`] wrote.
+pub struct ExportedOnnx {
+    /// The network, in words.
+    pub what: String,
+    /// The graph and its bytes.
+    pub exported: gazegate_models::export::OnnxModel,
+}
+
+/// The service, running on loopback in this process.
+pub struct InProcess {
+    rt: tokio::runtime::Runtime,
+    server: Option<gazegate_server::Server>,
+    url: String,
+}
+
+impl InProcess {
+    /// Start the service on `model` (ONNX) with `instances` model instances, and wait until it
+    /// is ready.
+    pub fn start(model: &Path, instances: usize) -> anyhow::Result<Self> {
+        crate::cli::predict::ensure_onnxruntime()?;
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()?;
+        // Ephemeral loopback ports: never collide with a service the user runs.
+        let mut config = gazegate_server::ServerConfig {
+            http: "127.0.0.1:0".parse()?,
+            grpc: "127.0.0.1:0".parse()?,
+            ..Default::default()
+        };
+        config.detector.instances = instances.max(1);
+        let detectors = gazegate_server::onnx_instances(model, &config.detector)
+            .with_context(|| format!("loading {}", model.display()))?;
+        let mut server = rt.block_on(gazegate_server::Server::start(config, detectors))?;
+        rt.block_on(server.ready())?;
+        let url = format!("http://{}", server.grpc_addr());
+        Ok(Self {
+            rt,
+            server: Some(server),
+            url,
+        })
+    }
+
+    /// The gRPC URL.
+    pub fn url(&self) -> &str {
+        &self.url
+    }
+
+    /// Stream each recording through the service as fast as it answers, `parallel` sessions at
+    /// a time (one per model instance keeps them all busy), in the order given.
+    pub fn replay_all(
+        &self,
+        recordings: &[gazegate_recording::Recording],
+        options: &StreamOptions,
+        parallel: usize,
+    ) -> Vec<gazegate_replay::Result<Timeline>> {
+        let options = StreamOptions {
+            fast: true,
+            ..options.clone()
+        };
+        self.rt.block_on(async {
+            use futures_util::StreamExt as _;
+            futures_util::stream::iter(recordings.iter())
+                .map(|r| gazegate_replay::stream_async(r, &self.url, &options))
+                .buffered(parallel.max(1))
+                .collect()
+                .await
+        })
+    }
+}
+
+impl Drop for InProcess {
+    fn drop(&mut self) {
+        if let Some(server) = self.server.take() {
+            self.rt.block_on(server.shutdown());
+        }
+    }
+}
