@@ -68,6 +68,14 @@ pub enum Error {
         /// What is missing.
         message: String,
     },
+    /// The user's assistance cannot fit the device's torque limit (refused at start).
+    #[error(
+        "gazegate-controller: the profile's assistance does not fit the torque limit: {message}"
+    )]
+    AssistanceOverLimit {
+        /// The term, the angle, both torques and the gamma that would fit.
+        message: String,
+    },
     /// The plant (simulator or transport) failed.
     #[error(transparent)]
     Plant(#[from] PlantError),

@@ -41,10 +41,10 @@ mod rt;
 mod user;
 
 // Each module keeps its short crate path (`crate::fsm`, `crate::sim`, ...) inside the crate.
-use control::{admittance, biomech, controller, fsm, params, ramp, safety};
-use experiment::{metrics, study, sweep};
+use control::{admittance, biomech, budget, controller, fsm, params, ramp, safety};
+use experiment::{gate_model, metrics, study, sweep};
 use gate::client;
-use plant::{board, sim, udp};
+use plant::{board, drive, sim, udp};
 use rt::{bench, realtime, runner};
 use user::{calibrate, profile};
 
@@ -55,9 +55,11 @@ pub use board::{
     BoardConfig, BoardFaults, BoardHandle, BoardRefusals, HostLink, Refusal, seq_is_after,
     spawn_board,
 };
+pub use budget::AssistanceBudget;
 pub use calibrate::{Calibration, CalibrationRule, calibrate, calibrate_log};
 pub use client::{GateClient, GateClientConfig, GateClientStats};
 pub use controller::{Controller, Tick};
+pub use drive::{Drive, DriveLimits};
 pub use error::{Error, PlantError, Result};
 pub use experiment::{
     Condition, SimRow, SimRun, SimSetup, TICK_COLUMNS, draw_figure, simulate, simulate_with,
@@ -68,7 +70,13 @@ pub use gate::{
     GateDecision, GateLevel, GatePublisher, GateSample, GateSource, GateWatchdog, LinkState,
     NoVision, Outage, ScriptedGate, SharedGate,
 };
-pub use metrics::{METRIC_COLUMNS, MetricSample, SimMetrics, metric_row, sim_metrics};
+pub use gate_model::{
+    Burst, GateErrors, LossyGate, RecordedDecision, RecordedGate, TIMELINE_COLUMNS,
+};
+pub use metrics::{
+    ASSISTANCE_THRESHOLD_NM, METRIC_COLUMNS, MOVING_RAD_S, MetricSample, OPPOSING_BOUND_NM,
+    SimMetrics, assistance_reaching, metric_row, opposing_nm, sim_metrics,
+};
 pub use params::{
     AdmittanceParams, AssistanceParams, ControllerParams, MotorParams, SafetyParams, TrackingParams,
 };
@@ -85,5 +93,5 @@ pub use runner::{
 pub use safety::{EStopHandle, Fault, SafePlant, SafetyState};
 pub use sim::{HumanParams, SimPlant, StoopTask, TaskEvents};
 pub use study::{Study, run_study};
-pub use sweep::{GateSweep, LossyGate, SweepPoint, SweepReport, sweep_gate};
+pub use sweep::{CasePoint, GateCase, GateSweep, SweepPoint, SweepReport, sweep_gate};
 pub use udp::{UdpConfig, UdpExoskeleton, wire};

@@ -7,7 +7,8 @@ use std::time::{Duration, Instant};
 
 use gazegate_controller::wire::{self, Packet};
 use gazegate_controller::{
-    BoardConfig, BoardHandle, Command, HumanParams, SimPlant, StoopTask, UserProfile, spawn_board,
+    BoardConfig, BoardHandle, Command, DriveLimits, HumanParams, SimPlant, StoopTask, UserProfile,
+    spawn_board,
 };
 
 fn board(config: BoardConfig) -> BoardHandle {
@@ -161,8 +162,11 @@ fn non_finite_commands_are_refused_and_the_physics_stays_finite() {
 #[test]
 fn a_silent_host_is_released_and_the_next_sender_connects() {
     let board = board(BoardConfig {
-        command_timeout_ms: 50,
         host_release_ms: 150,
+        drive: DriveLimits {
+            command_timeout_ms: 50,
+            ..DriveLimits::default()
+        },
         ..BoardConfig::default()
     });
     let (first, second) = (Sender::to(board.addr()), Sender::to(board.addr()));
@@ -192,4 +196,90 @@ fn a_silent_host_is_released_and_the_next_sender_connects() {
         .contains("host_release_ms"),
         "a release shorter than the expiry is refused"
     );
+}
+
+/// The torque the board's motor makes from a State's current (k_t N eta i).
+fn motor_nm(s: &gazegate_controller::Sensors) -> f64 {
+    gazegate_controller::MotorParams::default().nm_per_a() * s.current_a
+}
+
+#[test]
+fn a_torque_command_beyond_the_boards_limit_is_clamped_to_it() {
+    let board = board(BoardConfig::default());
+    let limit = DriveLimits::default().max_torque_nm;
+    let host = Sender::to(board.addr());
+    let (mut seq, mut peak) = (0, 0.0f64);
+    let start = Instant::now();
+    // Torque 1000 every 5 ms for 0.2 s (the rate limit reaches 60 N m in 60 ms).
+    while start.elapsed() < Duration::from_millis(200) {
+        seq += 1;
+        host.command(seq, Command::Torque { tau_nm: 1000.0 });
+        seq += 1;
+        if let Some((s, _)) = host.state(seq) {
+            peak = peak.max(motor_nm(&s).abs());
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // Before the board had limits of its own this drew the drive's 30 A (135 N m).
+    // (The State carries the current as f32.)
+    assert!(
+        (peak - limit).abs() < 1e-4,
+        "peak {peak} N m, board limit {limit}"
+    );
+}
+
+#[test]
+fn a_step_in_one_packet_reaches_the_motor_at_the_boards_rate() {
+    let board = board(BoardConfig::default());
+    let rate = DriveLimits::default().max_torque_rate_nm_per_s;
+    let host = Sender::to(board.addr());
+    assert!(host.state(1).is_some());
+    let sent = Instant::now();
+    host.command(2, Command::Torque { tau_nm: -50.0 });
+    let mut seq = 2;
+    let mut last = 0.0;
+    while sent.elapsed() < Duration::from_millis(90) {
+        seq += 1;
+        let Some((s, _)) = host.state(seq) else {
+            continue;
+        };
+        // What the motor makes can only be what the rate allows since the command left.
+        let tau = motor_nm(&s);
+        let allowed = rate * sent.elapsed().as_secs_f64();
+        assert!(
+            tau.abs() <= allowed + 1e-4,
+            "{tau} N m after {:?}",
+            sent.elapsed()
+        );
+        last = tau;
+        // Keep the command fresh.
+        seq += 1;
+        host.command(seq, Command::Torque { tau_nm: -50.0 });
+    }
+    assert!(last < -20.0, "the torque ramped towards -50 N m: {last}");
+}
+
+#[test]
+fn no_command_for_the_timeout_means_zero_torque() {
+    let board = board(BoardConfig::default());
+    let host = Sender::to(board.addr());
+    host.command(1, Command::Torque { tau_nm: -20.0 });
+    std::thread::sleep(Duration::from_millis(40));
+    let (s, expired) = host.state(2).expect("answered");
+    assert!(!expired && motor_nm(&s) < -10.0, "{s:?}");
+    // Heartbeats only from now on: 100 ms after the command the motor is off.
+    let mut seq = 2;
+    let sent = Instant::now();
+    let off_after = loop {
+        seq += 1;
+        if let Some((s, true)) = host.state(seq) {
+            assert_eq!(s.current_a, 0.0, "zero torque once expired: {s:?}");
+            break sent.elapsed();
+        }
+        assert!(sent.elapsed() < Duration::from_secs(2), "never expired");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    // 100 ms after the command, 40 of them already slept (plus a busy machine's slack).
+    assert!(off_after < Duration::from_millis(400), "{off_after:?}");
+    assert_eq!(board.expirations(), 1);
 }

@@ -3,7 +3,8 @@
 //! stale or dropped gate removes the box term within the configured time.
 
 use gazegate_controller::{
-    Condition, ControllerParams, Outage, SimRun, SimSetup, State, StoopTask, simulate,
+    AssistanceBudget, Condition, ControllerParams, Outage, SimRun, SimSetup, State, StoopTask,
+    simulate,
 };
 use proptest::prelude::*;
 
@@ -81,6 +82,11 @@ proptest! {
         let mut setup = SimSetup { task: task(move_s, dwell_s, carry_s, latency_s), ..SimSetup::default() };
         setup.params.safety.max_torque_nm = max_torque;
         setup.params.safety.max_torque_rate_nm_per_s = rate;
+        // A limit the paper's gamma cannot fit is refused at start: run at the largest gamma
+        // that fits, so the assistance peaks at the limit and the tracking term goes beyond it.
+        let thresholds = setup.profile.thresholds.unwrap();
+        let fit = AssistanceBudget::of(&setup.params, &setup.profile, thresholds).gamma_that_fits();
+        setup.params.assistance.gamma = fit.min(0.25);
         let condition = if ec3 { Condition::Ec3 } else { Condition::Ec2 };
         let r = run(&setup, condition);
         prop_assert!(r.rows.iter().any(|x| x.tick.trigger.is_some()), "the task crosses the thresholds");

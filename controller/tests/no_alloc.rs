@@ -51,7 +51,8 @@ fn a_whole_stooping_task_of_ticks_allocates_nothing() {
         let t = k as f64 * dt;
         let sensors = plant.read(t).unwrap();
         let sample = gate.sample(t);
-        let (tick, command) = controller.update(t, &sensors, &sample, dt);
+        let applied = plant.applied_torque_nm();
+        let (tick, command) = controller.update(t, &sensors, &sample, applied, dt);
         plant.command(command, t).unwrap();
         write_tick_fields(&mut log, &tick, plant.applied_torque_nm()).unwrap();
         log.write_record(None::<&[u8]>).unwrap();

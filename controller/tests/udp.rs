@@ -65,7 +65,8 @@ fn sensors_and_commands_round_trip_over_loopback() {
     assert!((s.theta_rad - 0.05).abs() < 1e-3, "{s:?}");
     assert_eq!(s.estop, EStop::Released);
     exo.command(Command::Torque { tau_nm: -9.0 }, 0.0).unwrap();
-    std::thread::sleep(Duration::from_millis(5));
+    // The board ramps at its own 1000 N m/s: -9 N m after 9 ms.
+    std::thread::sleep(Duration::from_millis(30));
     let s = exo.read(0.0).unwrap();
     // -9 N m at 4.5 N m/A (0.1 N m/A * 50 * 0.9) is -2 A.
     assert!((s.current_a + 2.0).abs() < 1e-3, "{s:?}");

@@ -3,7 +3,9 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use gazegate_controller::{CalibrationRule, UserProfile, calibrate_log};
+use gazegate_controller::{
+    AssistanceBudget, CalibrationRule, ControllerParams, UserProfile, calibrate_log,
+};
 
 /// Arguments of `gazegate calibrate`.
 #[derive(Debug, clap::Args)]
@@ -14,10 +16,18 @@ pub struct CalibrateArgs {
     /// User profile JSON to update (body mass and height must be set; thresholds are replaced).
     #[arg(long)]
     pub profile: PathBuf,
+    /// Controller parameters JSON the profile will run with (gamma, the torque limit), to check
+    /// that its assistance fits (default: the paper's parameters).
+    #[arg(long)]
+    pub params: Option<PathBuf>,
 }
 
 /// Calibrate and write the thresholds into the profile atomically.
 pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
+    let params = match &args.params {
+        Some(p) => ControllerParams::load(p)?,
+        None => ControllerParams::default(),
+    };
     let mut profile = UserProfile::load(&args.profile)?;
     let calibration = calibrate_log(&args.log, &CalibrationRule::default())?;
     profile.thresholds = Some(calibration.thresholds);
@@ -36,5 +46,19 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
         calibration.thresholds.theta_bend_rad,
         args.profile.display()
     );
+    // The thresholds are a measurement and are kept; a profile that cannot be assisted within
+    // the limit is refused when the controller starts, so say so now.
+    let budget = AssistanceBudget::of(&params, &profile, calibration.thresholds);
+    if budget.fits() {
+        println!(
+            "largest assistance {:.1} N m ({} at {:.3} rad) fits the {:.1} N m torque limit",
+            budget.peak_nm, budget.term, budget.theta_rad, budget.limit_nm
+        );
+    } else {
+        eprintln!(
+            "warning: {}; `gazegate control` and `gazegate sim` will refuse this profile until it fits",
+            budget.message()
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }

@@ -129,6 +129,9 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
         None => (UserProfile::default(), PathBuf::from("<built-in profile>")),
     };
     let thresholds = profile.require_thresholds(&profile_path)?;
+    // Refused before anything starts when the profile's assistance cannot fit the limit.
+    let mut controller = Controller::try_new(params.clone(), &profile, thresholds)
+        .with_context(|| format!("starting the controller for {}", profile_path.display()))?;
     let task = StoopTask::default();
     let duration = args.duration_s.unwrap_or(task.events().end_s);
     anyhow::ensure!(
@@ -211,7 +214,6 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
         bar,
         last_status_s: f64::NEG_INFINITY,
     };
-    let mut controller = Controller::new(params, &profile, thresholds);
     // Last, on this thread: the threads started above (gate client, status bar) stay ordinary.
     let granted = args.realtime.then(|| {
         let granted = realtime.apply();

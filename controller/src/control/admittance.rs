@@ -1,10 +1,12 @@
-//! Variable admittance (SPEC 6, the paper's rule):
+//! Variable admittance (SPEC 6, the paper's rule), about a reference that travels with the user:
 //!
 //! ```text
-//! M theta_d'' + C(t) theta_d' + K(t) (theta_d - theta_ref) = tau_meas + tau_ass
+//! M (theta_d'' - alpha_ref) + C(t) (theta_d' - omega_ref) + K(t) (theta_d - theta_ref) = tau_meas + tau_ass
 //! Soft: K = 0,      C = C_soft                 the user idle or moving slowly (backdrivable)
 //! Hard: K = K_hard, C = 2 zeta sqrt(M K_hard)  the user starts a faster motion
 //! C(t) = max(C_soft, 2 zeta sqrt(M K(t)))      through the ramp
+//! omega_ref = theta'   while the reference leads (|theta'| > omega_th), else 0
+//! alpha_ref = theta''  the user's acceleration (low-passed over T_acc, within +-a_max)
 //! ```
 //! - **Mode rule**: |theta'| > omega_th (0.2 rad/s) switches Soft -> Hard in that tick. Hard
 //!   -> Soft needs the user slow for a whole T_hold, so a pause mid-lift or a reversal through
@@ -19,8 +21,19 @@
 //!   theta_d, so the lead stays within (0, delta_theta] and the spring torque
 //!   `K (theta_ref - theta_d)` always has the sign of the motion: one step per delta_theta
 //!   travelled, at most one per tick. When slow, theta_ref follows theta_d (the spring rests).
+//! - **What M and C act on** (issue 36: the device pushed against the lift). The damping-ratio
+//!   rule makes M, C and K one second-order system of ratio zeta: the system of the admittance
+//!   *about its reference*. While the reference leads it travels with the user (one step per
+//!   delta_theta travelled, so on average at theta'), so C acts on theta_d' - theta'. A damper
+//!   to ground instead braked every lift by C theta' (8 N m s/rad x 1.5 rad/s = 12 N m), which
+//!   the lead spring (at most K delta_theta = 2.8 N m, and nothing while K ramps in over T_K,
+//!   just when the lift accelerates) could not outweigh. Likewise M acts on the acceleration
+//!   relative to the user's: an inertia to ground is felt as M theta'' against every
+//!   acceleration (2.3 N m at this task's 4.6 rad/s^2, 9 N m in a 0.6 s bend). What remains
+//!   to ground is the Soft feel, C_soft on theta_d' while the user is slow, and the damping
+//!   while Hard holds through a pause: at most C omega_th (1.0 and 1.6 N m).
 //! - **Integration**: backward (implicit) Euler on the damping and spring terms,
-//!   `omega' = (omega + dt/M (F - K (theta - theta_ref))) / (1 + dt C/M + dt^2 K/M)`,
+//!   `omega' = (omega + dt/M (F + M alpha_ref + C omega_ref - K (theta - theta_ref))) / (1 + dt C/M + dt^2 K/M)`,
 //!   `theta' = theta + dt omega'`, which is stable for every dt > 0, M > 0, C, K >= 0.
 
 use serde::{Deserialize, Serialize};
@@ -76,6 +89,10 @@ pub struct Admittance {
     /// How long |theta'| has stayed at or below omega_th (the Hard -> Soft hold).
     slow_for_s: f64,
     k: Ramp,
+    /// The last speed reading, for the user's acceleration.
+    last_omega: Option<f64>,
+    /// alpha_ref: the user's acceleration, low-passed.
+    alpha_ref: f64,
 }
 
 impl Admittance {
@@ -88,6 +105,8 @@ impl Admittance {
             mode: Mode::Soft,
             slow_for_s: 0.0,
             k: Ramp::new(p.t_k_s, 0.0),
+            last_omega: None,
+            alpha_ref: 0.0,
             p,
         }
     }
@@ -117,7 +136,14 @@ impl Admittance {
         let force = input.tau_meas_nm + input.tau_ass_nm;
         let force = if force.is_finite() { force } else { 0.0 };
         let spring = k * (self.theta_d - self.theta_ref);
-        self.omega_d = (self.omega_d + dt_s / m * (force - spring))
+        // The reference travels with the user (see the module docs).
+        let omega_ref = if moving && input.omega_rad_s.is_finite() {
+            input.omega_rad_s
+        } else {
+            0.0
+        };
+        let alpha_ref = self.user_acceleration(input.omega_rad_s, dt_s);
+        self.omega_d = (self.omega_d + dt_s / m * (force + m * alpha_ref + c * omega_ref - spring))
             / (1.0 + dt_s * c / m + dt_s * dt_s * k / m);
         self.theta_d += dt_s * self.omega_d;
         // After the step, so the next tick's spring sees a reference strictly ahead.
@@ -130,6 +156,20 @@ impl Admittance {
             c_nm_s_per_rad: c,
             theta_ref_rad: self.theta_ref,
         }
+    }
+
+    /// alpha_ref: the user's acceleration from successive speed readings, low-passed over
+    /// `accel_filter_s` and bounded, so a glitch in one reading cannot throw the admittance.
+    fn user_acceleration(&mut self, omega_rad_s: f64, dt_s: f64) -> f64 {
+        let raw = match self.last_omega {
+            Some(w) if omega_rad_s.is_finite() && dt_s > 0.0 => (omega_rad_s - w) / dt_s,
+            _ => 0.0,
+        };
+        self.last_omega = omega_rad_s.is_finite().then_some(omega_rad_s);
+        let max = self.p.max_ref_accel_rad_s2;
+        let raw = raw.clamp(-max, max);
+        self.alpha_ref += (raw - self.alpha_ref) * dt_s / (self.p.accel_filter_s + dt_s);
+        self.alpha_ref
     }
 
     /// Soft -> Hard at once on a fast motion; Hard -> Soft after T_hold of slow motion.
@@ -313,6 +353,99 @@ mod tests {
         assert!(adm.theta_ref > adm.theta_d);
         let out = tick(&mut adm, -0.5, -5.0);
         assert!(out.theta_ref_rad < out.theta_d_rad, "{out:?}");
+    }
+
+    /// The device's torque on a user following `motion(t) = (theta, omega)` from t = 0,
+    /// tracking the admittance through the controller's PD (kp 300, kd 20) with no
+    /// assistance: the user feels `kp (theta_d - theta) + kd (omega_d - omega)` and the
+    /// admittance feels its reaction. Returns (omega, felt torque) per tick.
+    fn felt(motion: impl Fn(f64) -> (f64, f64), seconds: f64) -> Vec<(f64, f64)> {
+        let (kp, kd) = (300.0, 20.0);
+        let mut adm = Admittance::new(AdmittanceParams::default(), motion(0.0).0);
+        let mut felt = 0.0;
+        (1..=(seconds / DT) as usize)
+            .map(|i| {
+                let (theta, omega) = motion(i as f64 * DT);
+                let out = adm.update(
+                    AdmittanceInput {
+                        omega_rad_s: omega,
+                        tau_meas_nm: -felt,
+                        tau_ass_nm: 0.0,
+                    },
+                    DT,
+                );
+                felt = kp * (out.theta_d_rad - theta) + kd * (out.omega_d_rad_s - omega);
+                (omega, felt)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_steady_fast_motion_is_helped_by_the_lead_not_braked_by_the_damper() {
+        for omega in [1.5, -1.5] {
+            let felt = felt(|t| (0.3 + omega * t, omega), 1.0);
+            // After the K ramp (0.4 s) and a settling time: never against the motion, and
+            // the lead spring pushes with it on average. A damper to ground braked here by
+            // about C_hard x 1.5 = 12 N m.
+            let settled = &felt[600..];
+            let worst = settled
+                .iter()
+                .map(|(_, f)| f * omega.signum())
+                .fold(f64::INFINITY, f64::min);
+            let mean = settled.iter().map(|(_, f)| f).sum::<f64>() / settled.len() as f64;
+            assert!(
+                worst > -0.05,
+                "omega {omega}: {worst} N m against the motion"
+            );
+            assert!(
+                mean * omega.signum() > 0.3,
+                "omega {omega}: the lead helps by {mean} N m on average"
+            );
+        }
+    }
+
+    #[test]
+    fn a_fast_bend_does_not_feel_the_virtual_mass() {
+        // A minimum-jerk bend of 1.15 rad in 0.6 s: 18 rad/s^2 at its peak, where an inertia
+        // to ground would push back with M x 18 = 9 N m.
+        let (d, t_move) = (1.15, 0.6);
+        let bend = |t: f64| {
+            let u = (t / t_move).clamp(0.0, 1.0);
+            let p = u * u * u * (10.0 - 15.0 * u + 6.0 * u * u);
+            let v = 30.0 * u * u * (1.0 - u) * (1.0 - u) / t_move;
+            (0.05 + d * p, d * v)
+        };
+        let p = AdmittanceParams::default();
+        let bound = p.c_hard_nm_s_per_rad() * p.omega_step_rad_s;
+        let worst = felt(bend, 1.2)
+            .iter()
+            .map(|&(omega, f)| {
+                if omega.abs() > 0.05 {
+                    -f * omega.signum()
+                } else {
+                    0.0
+                }
+            })
+            .fold(0.0, f64::max);
+        assert!(
+            worst < bound,
+            "{worst} N m against the bend (bound {bound})"
+        );
+    }
+
+    #[test]
+    fn one_glitched_speed_reading_moves_the_admittance_by_a_bounded_amount() {
+        let p = AdmittanceParams::default();
+        let mut adm = Admittance::new(p.clone(), 0.5);
+        run(&mut adm, 0.0, 0.0, 100);
+        // 9 rad/s for one tick (plausible to the sensor check, impossible for a trunk).
+        let out = tick(&mut adm, 9.0, 0.0);
+        tick(&mut adm, 0.0, 0.0);
+        // The damper follows the reading (C_soft x 9 / M in one tick), the inertia term only
+        // the bounded, low-passed acceleration (a_max, not the reading's 9000 rad/s^2, which
+        // would kick theta_d' by 1.5 rad/s).
+        let kick = DT * (p.max_ref_accel_rad_s2 + p.c_soft_nm_s_per_rad * 9.0 / p.m_kg_m2);
+        assert!(out.omega_d_rad_s.abs() <= kick, "{out:?}");
     }
 
     #[test]

@@ -3,6 +3,7 @@
 
 pub(crate) mod admittance;
 pub(crate) mod biomech;
+pub(crate) mod budget;
 pub(crate) mod controller;
 pub(crate) mod fsm;
 pub(crate) mod params;

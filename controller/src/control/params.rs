@@ -58,7 +58,8 @@ impl Default for AssistanceParams {
     }
 }
 
-/// `M theta'' + C theta' + K (theta - theta_ref) = tau_meas + tau_ass` (SPEC 6).
+/// `M theta'' + C theta' + K (theta - theta_ref) = tau_meas + tau_ass` (SPEC 6), about a
+/// reference that travels with the user (`admittance` module docs).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AdmittanceParams {
@@ -81,6 +82,13 @@ pub struct AdmittanceParams {
     /// omega_th: above this speed the user counts as moving fast: Soft -> Hard, and the
     /// reference leads (SPEC 6: 0.2 rad/s).
     pub omega_step_rad_s: f64,
+    /// T_a: low-pass time constant of the user's acceleration (alpha_ref, what M acts
+    /// against), estimated from successive speed readings. Ours: 5 ms smooths an encoder's
+    /// speed steps and lags a 1.2 s bend by a few milliseconds.
+    pub accel_filter_s: f64,
+    /// a_max: bound on that estimate, so one glitched speed reading cannot throw the
+    /// admittance. Ours: 50 rad/s^2, about 3x the largest trunk acceleration of a 0.6 s bend.
+    pub max_ref_accel_rad_s2: f64,
 }
 
 impl Default for AdmittanceParams {
@@ -94,6 +102,8 @@ impl Default for AdmittanceParams {
             t_hold_s: 0.5,
             delta_theta_ref_rad: 0.07,
             omega_step_rad_s: 0.2,
+            accel_filter_s: 0.005,
+            max_ref_accel_rad_s2: 50.0,
         }
     }
 }
@@ -281,6 +291,13 @@ impl ControllerParams {
             1.0,
         )?;
         check("admittance.omega_step_rad_s", m.omega_step_rad_s, 0.0, 10.0)?;
+        check("admittance.accel_filter_s", m.accel_filter_s, 0.0, 1.0)?;
+        check(
+            "admittance.max_ref_accel_rad_s2",
+            m.max_ref_accel_rad_s2,
+            0.0,
+            1e4,
+        )?;
         let t = &self.tracking;
         check("tracking.kp_nm_per_rad", t.kp_nm_per_rad, 0.0, 1e5)?;
         check("tracking.kd_nm_s_per_rad", t.kd_nm_s_per_rad, 0.0, 1e4)?;

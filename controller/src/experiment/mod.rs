@@ -3,6 +3,7 @@
 //! and the figure (trunk angle with thresholds, tau_w and tau_box, assistance with and without
 //! vision) as PNG plus the ticks as CSV.
 
+pub(crate) mod gate_model;
 pub(crate) mod metrics;
 pub(crate) mod study;
 pub(crate) mod sweep;
@@ -15,7 +16,8 @@ use serde::{Deserialize, Serialize};
 use crate::controller::{Controller, Tick};
 use crate::error::{Error, Result};
 use crate::gate::{GateSource, NoVision, Outage};
-use crate::metrics::{MetricSample, SimMetrics, sim_metrics};
+use crate::gate_model::{GateErrors, RecordedGate};
+use crate::metrics::{MetricSample, SimMetrics, assistance_reaching, opposing_nm, sim_metrics};
 use crate::params::ControllerParams;
 use crate::plant::Exoskeleton;
 use crate::profile::{Thresholds, UserProfile};
@@ -49,6 +51,8 @@ pub struct SimRow {
     pub tick: Tick,
     /// Torque the safety wrapper sent.
     pub applied_tau_nm: f64,
+    /// The device's torque that reached the user (the drive's output, friction included).
+    pub device_tau_nm: f64,
     /// The user's lumbar (muscle) torque (extension positive).
     pub human_torque_nm: f64,
     /// The trunk angle the user intended (the task's script).
@@ -60,15 +64,24 @@ pub struct SimRow {
 impl SimRow {
     /// What this row contributes to the run's metrics.
     pub fn metric_sample(&self) -> MetricSample {
+        let (support_nm, box_nm) = assistance_reaching(&self.tick, self.applied_tau_nm);
         MetricSample {
             t_s: self.tick.t_s,
             state: self.tick.state,
-            alpha_b: self.tick.alpha_b,
-            applied_tau_nm: self.applied_tau_nm,
-            user_nm: self.human_torque_nm,
             theta_rad: self.tick.theta_rad,
+            omega_rad_s: self.tick.omega_rad_s,
             intended_theta_rad: self.intended_theta_rad,
+            user_nm: self.human_torque_nm,
+            device_tau_nm: self.device_tau_nm,
+            support_nm,
+            box_nm,
         }
+    }
+
+    /// The device's torque against the user's motion in this tick ([`opposing_nm`]).
+    pub fn opposing_nm(&self) -> f64 {
+        let s = self.metric_sample();
+        opposing_nm(s.omega_rad_s, s.device_tau_nm, s.support_nm)
     }
 }
 
@@ -100,6 +113,12 @@ pub struct SimSetup {
     pub task: StoopTask,
     /// An optional gate failure (EC3 only).
     pub outage: Option<Outage>,
+    /// The gate's errors (EC3 only): bursts and dropout on top of the task's edge latencies.
+    pub gate_errors: GateErrors,
+    /// EC3's gate played back from the service's decisions on a recording instead of the
+    /// scripted model (`gazegate sim --model --recording`, `--gate-timeline`); the sweep always
+    /// uses the model.
+    pub recorded_gate: Option<RecordedGate>,
 }
 
 impl SimSetup {
@@ -109,10 +128,11 @@ impl SimSetup {
         self.profile.validate()?;
         self.task.validate()?;
         self.human.validate()?;
+        self.gate_errors.validate()?;
         let thresholds = self
             .profile
             .require_thresholds(Path::new("<simulation profile>"))?;
-        let controller = Controller::new(self.params.clone(), &self.profile, thresholds);
+        let controller = Controller::try_new(self.params.clone(), &self.profile, thresholds)?;
         let plant = SimPlant::new(
             &self.profile,
             self.params.motor.clone(),
@@ -126,18 +146,15 @@ impl SimSetup {
     }
 }
 
-/// Run one condition on simulated time: no gate for EC2, the task's scripted gate (with the
-/// setup's outage, if any) for EC3.
+/// Run one condition on simulated time: no gate for EC2, the task's scripted gate with the
+/// setup's errors (and outage, if any) for EC3.
 pub fn simulate(setup: &SimSetup, condition: Condition) -> Result<SimRun> {
     let mut gate: Box<dyn GateSource> = match condition {
         Condition::Ec2 => Box::new(NoVision),
-        Condition::Ec3 => {
-            let g = setup.task.gate();
-            Box::new(match setup.outage {
-                Some(o) => g.with_outage(o),
-                None => g,
-            })
-        }
+        Condition::Ec3 => match &setup.recorded_gate {
+            Some(recorded) => Box::new(recorded.clone()),
+            None => Box::new(setup.gate_errors.gate(&setup.task, setup.outage)),
+        },
     };
     simulate_with(setup, condition, gate.as_mut(), &mut SimClock::default())
 }
@@ -174,11 +191,13 @@ pub fn simulate_with(
         prev_t = Some(t);
         let sensors = plant.read(t)?;
         let sample = gate.sample(t);
-        let (tick, command) = controller.update(t, &sensors, &sample, step_dt);
+        let applied = plant.applied_torque_nm();
+        let (tick, command) = controller.update(t, &sensors, &sample, applied, step_dt);
         plant.command(command, t)?;
         rows.push(SimRow {
             tick,
             applied_tau_nm: plant.applied_torque_nm(),
+            device_tau_nm: plant.inner().device_torque_nm(),
             human_torque_nm: plant.inner().human_torque_nm(),
             intended_theta_rad: plant.inner().intended_theta_rad(t),
             holding: plant.inner().holding_box(),
@@ -211,8 +230,8 @@ pub fn write_outputs(dir: &Path, runs: &[SimRun]) -> Result<Vec<PathBuf>> {
 }
 
 /// The column names of the tick CSV (`control --log`); simulated runs append
-/// `human_torque_nm`, `intended_theta_rad` and `holding`.
-pub const TICK_COLUMNS: [&str; 20] = [
+/// `device_tau_nm`, `opposing_nm`, `human_torque_nm`, `intended_theta_rad` and `holding`.
+pub const TICK_COLUMNS: [&str; 21] = [
     "t_s",
     "theta_rad",
     "omega_rad_s",
@@ -227,6 +246,7 @@ pub const TICK_COLUMNS: [&str; 20] = [
     "tau_box_nm",
     "tau_ref_nm",
     "support_nm",
+    "box_support_nm",
     "mode",
     "k_nm_per_rad",
     "theta_d_rad",
@@ -280,6 +300,7 @@ pub fn write_tick_fields<W: Write>(
     num(w, t.tau_box_nm)?;
     num(w, t.tau_ref_nm)?;
     num(w, t.support_nm)?;
+    num(w, t.box_support_nm)?;
     w.write_field(mode)?;
     num(w, t.k_nm_per_rad)?;
     num(w, t.theta_d_rad)?;
@@ -324,15 +345,26 @@ pub fn write_rows_csv(path: &Path, rows: &[SimRow]) -> Result<()> {
             source: std::io::Error::other(e),
         };
         let mut header: Vec<&str> = TICK_COLUMNS.to_vec();
-        header.extend(["human_torque_nm", "intended_theta_rad", "holding"]);
+        header.extend([
+            "device_tau_nm",
+            "opposing_nm",
+            "human_torque_nm",
+            "intended_theta_rad",
+            "holding",
+        ]);
         w.write_record(&header).map_err(csv_err)?;
         for r in rows {
             write_tick_fields(&mut w, &r.tick, r.applied_tau_nm).map_err(csv_err)?;
             let mut buf = NumBuf::new();
-            buf.set(r.human_torque_nm);
-            w.write_field(buf.as_bytes()).map_err(csv_err)?;
-            buf.set(r.intended_theta_rad);
-            w.write_field(buf.as_bytes()).map_err(csv_err)?;
+            for v in [
+                r.device_tau_nm,
+                r.opposing_nm(),
+                r.human_torque_nm,
+                r.intended_theta_rad,
+            ] {
+                buf.set(v);
+                w.write_field(buf.as_bytes()).map_err(csv_err)?;
+            }
             w.write_field(if r.holding { "1" } else { "0" })
                 .map_err(csv_err)?;
             w.write_record(None::<&[u8]>).map_err(csv_err)?;
@@ -441,17 +473,17 @@ pub fn draw_figure(path: &Path, runs: &[SimRun]) -> Result<()> {
         .legend(legend_line(purple));
         legend(&mut c)?;
 
-        // Panel 3: assistance.
+        // Panel 3: the torque that reached the user (assistance positive; below zero it flexes).
         let assistance = || {
             runs.iter()
-                .flat_map(|r| r.rows.iter().map(|x| -x.applied_tau_nm))
+                .flat_map(|r| r.rows.iter().map(|x| -x.device_tau_nm))
         };
         let max_a = max_of(&mut assistance()) * 1.15 + 1.0;
         let min_a = assistance().fold(0.0, f64::min) * 1.15 - 1.0;
         let mut c = panel(
             &panels[2],
             &Axes {
-                caption: "Assistance (extension torque): EC2 without vision, EC3 with vision",
+                caption: "Device torque on the user (extension positive): EC2 without vision, EC3 with vision",
                 x: 0.0..end,
                 y: min_a..max_a,
                 x_desc: "t [s]",
@@ -464,7 +496,7 @@ pub fn draw_figure(path: &Path, runs: &[SimRun]) -> Result<()> {
                 Condition::Ec3 => "EC3 vision-gated",
             };
             c.draw_series(LineSeries::new(
-                run.rows.iter().map(|r| (r.tick.t_s, -r.applied_tau_nm)),
+                run.rows.iter().map(|r| (r.tick.t_s, -r.device_tau_nm)),
                 colour(run.condition).stroke_width(2),
             ))?
             .label(label)

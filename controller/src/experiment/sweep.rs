@@ -1,55 +1,37 @@
 //! How EC3's advantage depends on the gate: the scripted gate swept over latencies and decision
-//! dropouts, each run through the whole simulated loop and compared with EC2 on the same user.
-//! The table shows where vision stops paying: once the gate is later than posture alone can
-//! tell (EC2's lag), EC3's lag and the user's lifting effort are EC2's.
+//! dropouts, and the gate error model's cases (early edges, false "on" and "off" bursts, early
+//! and late releases), each run through the whole simulated loop and compared with EC2 on the
+//! same user. The tables show where vision stops paying: once the gate is later than posture
+//! alone can tell (EC2's lag), EC3's lag and the user's lifting effort are EC2's; and what each
+//! kind of gate error costs (premature assistance, a box term gone early or kept late).
 
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
-use crate::experiment::{Condition, SimSetup, simulate, simulate_with};
-use crate::gate::{GateSample, GateSource, ScriptedGate};
+use crate::experiment::{Condition, SimSetup, simulate};
+use crate::gate_model::{Burst, GateErrors};
 use crate::metrics::{METRIC_COLUMNS, SimMetrics, metric_row};
-use crate::runner::SimClock;
 
-/// A gate whose decisions are lost with probability `dropout` each (seeded, so a sweep is
-/// reproducible): a lost decision is never heard, so the controller's watchdog sees its age.
-#[derive(Debug, Clone)]
-pub struct LossyGate<G> {
-    inner: G,
-    dropout: f64,
-    rng: ChaCha8Rng,
-    seen_at_s: Option<f64>,
-    delivered: GateSample,
+/// One case of the gate error model: edge latencies (negative: early) and errors.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GateCase {
+    /// What it stands for.
+    pub name: String,
+    /// Grasp to gate on.
+    pub on_latency_s: f64,
+    /// Release to gate off.
+    pub off_latency_s: f64,
+    /// Bursts and dropout.
+    pub errors: GateErrors,
 }
 
-impl<G: GateSource> LossyGate<G> {
-    /// Drop each of `inner`'s decisions with probability `dropout` (clamped to [0, 1]).
-    pub fn new(inner: G, dropout: f64, seed: u64) -> Self {
+impl GateCase {
+    fn new(name: &str, on_latency_s: f64, off_latency_s: f64, errors: GateErrors) -> Self {
         Self {
-            inner,
-            dropout: dropout.clamp(0.0, 1.0),
-            rng: ChaCha8Rng::seed_from_u64(seed),
-            seen_at_s: None,
-            delivered: GateSample::DOWN,
-        }
-    }
-}
-
-impl<G: GateSource> GateSource for LossyGate<G> {
-    fn sample(&mut self, now_s: f64) -> GateSample {
-        let fresh = self.inner.sample(now_s);
-        let at = fresh.latest.map(|d| d.at_s);
-        if at != self.seen_at_s {
-            self.seen_at_s = at;
-            if self.rng.random::<f64>() >= self.dropout {
-                self.delivered = fresh;
-            }
-        }
-        GateSample {
-            link: fresh.link,
-            ..self.delivered
+            name: name.into(),
+            on_latency_s,
+            off_latency_s,
+            errors,
         }
     }
 }
@@ -63,14 +45,66 @@ pub struct GateSweep {
     pub dropouts: Vec<f64>,
     /// Seed of the dropout draws.
     pub seed: u64,
+    /// The error model's cases, each run once.
+    pub cases: Vec<GateCase>,
 }
 
 impl Default for GateSweep {
     fn default() -> Self {
+        let burst = |from_grasp_s, duration_s| Burst {
+            from_grasp_s,
+            duration_s,
+        };
+        let on = |b| GateErrors {
+            false_on: vec![b],
+            ..GateErrors::default()
+        };
+        let off = |b| GateErrors {
+            false_off: vec![b],
+            ..GateErrors::default()
+        };
+        let none = GateErrors::default;
+        // Relative to the default task: bent from 0.4 s before the grasp, lifting from 0.4 s
+        // to 1.6 s after it.
+        let cases = vec![
+            GateCase::new(
+                "early edge 0.2 s (bent, eyeing the box)",
+                -0.2,
+                0.25,
+                none(),
+            ),
+            GateCase::new("early edge 0.6 s (still bending)", -0.6, 0.25, none()),
+            GateCase::new(
+                "false on 0.2 s, bent before the grasp",
+                0.25,
+                0.25,
+                on(burst(-0.35, 0.2)),
+            ),
+            GateCase::new(
+                "false on 0.3 s, upright before the bend",
+                0.25,
+                0.25,
+                on(burst(-2.5, 0.3)),
+            ),
+            GateCase::new("false off 0.3 s mid-lift", 0.25, 0.25, off(burst(0.7, 0.3))),
+            GateCase::new("early release 0.5 s", 0.25, -0.5, none()),
+            GateCase::new("late release 1.0 s", 0.25, 1.0, none()),
+            GateCase::new(
+                "50 % dropout with a false on 0.2 s bent",
+                0.25,
+                0.25,
+                GateErrors {
+                    dropout: 0.5,
+                    seed: 7,
+                    ..on(burst(-0.35, 0.2))
+                },
+            ),
+        ];
         Self {
             latencies_s: vec![0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0],
             dropouts: vec![0.0, 0.5, 0.9],
             seed: 7,
+            cases,
         }
     }
 }
@@ -84,7 +118,19 @@ pub struct SweepPoint {
     pub dropout: f64,
     /// EC3's numbers.
     pub ec3: SimMetrics,
-    /// EC3's lag is shorter than EC2's, and the user's peak lifting torque lower.
+    /// EC3's lag is shorter than EC2's (and not negative), no box assistance came before the
+    /// grasp, and the user's peak lifting torque is lower.
+    pub beats_ec2: bool,
+}
+
+/// One error-model case of the sweep.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CasePoint {
+    /// The case's name.
+    pub name: String,
+    /// EC3's numbers.
+    pub ec3: SimMetrics,
+    /// As for [`SweepPoint::beats_ec2`].
     pub beats_ec2: bool,
 }
 
@@ -97,6 +143,8 @@ pub struct SweepReport {
     pub ec2: SimMetrics,
     /// Every (latency, dropout) point, latency-major.
     pub points: Vec<SweepPoint>,
+    /// Every error-model case, in the grid's order.
+    pub cases: Vec<CasePoint>,
 }
 
 impl SweepReport {
@@ -111,6 +159,32 @@ impl SweepReport {
 }
 
 impl SweepReport {
+    /// The error-model cases as table cells: the case's name, the metrics' columns and the
+    /// verdict.
+    pub fn cases_table(&self) -> (Vec<String>, Vec<Vec<String>>) {
+        let mut header = vec!["gate error".to_string()];
+        header.extend(METRIC_COLUMNS[1..].iter().map(|c| c.to_string()));
+        header.push("beats EC2".into());
+        let rows = self
+            .cases
+            .iter()
+            .map(|c| {
+                let mut row = metric_row(&c.name, &c.ec3);
+                row.push(if c.beats_ec2 { "yes" } else { "no" }.into());
+                row
+            })
+            .collect();
+        (header, rows)
+    }
+
+    /// Every EC3 run of the sweep, points then cases.
+    pub fn all_ec3(&self) -> impl Iterator<Item = &SimMetrics> {
+        self.points
+            .iter()
+            .map(|p| &p.ec3)
+            .chain(self.cases.iter().map(|c| &c.ec3))
+    }
+
     /// The sweep as table cells: one row per point, the metrics' columns with latency and
     /// dropout first and the verdict last.
     pub fn table(&self) -> (Vec<String>, Vec<Vec<String>>) {
@@ -147,23 +221,39 @@ impl SweepReport {
 
 fn beats(ec3: &SimMetrics, ec2: &SimMetrics) -> bool {
     let lag = |m: &SimMetrics| m.grasp_to_assistance_lag_s.unwrap_or(f64::INFINITY);
-    // A millisecond and a tenth of a newton metre: below that the runs are the same.
-    lag(ec3) < lag(ec2) - 1e-3 && ec3.lift_peak_user_nm < ec2.lift_peak_user_nm - 0.1
+    // A millisecond and a tenth of a newton metre: below that the runs are the same. Early
+    // assistance is a failure of its own, never a win.
+    (0.0..ec2_lag(ec2) - 1e-3).contains(&lag(ec3))
+        && ec3.premature_assistance_s == 0.0
+        && ec3.lift_peak_user_nm < ec2.lift_peak_user_nm - 0.1
 }
 
-/// Run EC2 once and EC3 at every point of the grid.
+fn ec2_lag(ec2: &SimMetrics) -> f64 {
+    ec2.grasp_to_assistance_lag_s.unwrap_or(f64::INFINITY)
+}
+
+/// EC3 on `setup` with the gate's edges at the given latencies and `errors`.
+fn ec3_with(setup: &SimSetup, on_s: f64, off_s: f64, errors: GateErrors) -> Result<SimMetrics> {
+    let mut point = setup.clone();
+    point.task.gate_on_latency_s = on_s;
+    point.task.gate_off_latency_s = off_s;
+    point.gate_errors = errors;
+    point.recorded_gate = None;
+    Ok(simulate(&point, Condition::Ec3)?.metrics)
+}
+
+/// Run EC2 once and EC3 at every point of the grid and in every case.
 pub fn sweep_gate(setup: &SimSetup, sweep: &GateSweep) -> Result<SweepReport> {
     let ec2 = simulate(setup, Condition::Ec2)?.metrics;
     let mut points = Vec::with_capacity(sweep.latencies_s.len() * sweep.dropouts.len());
     for &latency_s in &sweep.latencies_s {
         for &dropout in &sweep.dropouts {
-            let mut point = setup.clone();
-            point.task.gate_on_latency_s = latency_s;
-            point.task.gate_off_latency_s = latency_s;
-            let gate: ScriptedGate = point.task.gate();
-            let mut gate = LossyGate::new(gate, dropout, sweep.seed);
-            let ec3 =
-                simulate_with(&point, Condition::Ec3, &mut gate, &mut SimClock::default())?.metrics;
+            let errors = GateErrors {
+                dropout,
+                seed: sweep.seed,
+                ..GateErrors::default()
+            };
+            let ec3 = ec3_with(setup, latency_s, latency_s, errors)?;
             points.push(SweepPoint {
                 latency_s,
                 dropout,
@@ -172,41 +262,22 @@ pub fn sweep_gate(setup: &SimSetup, sweep: &GateSweep) -> Result<SweepReport> {
             });
         }
     }
+    let cases = sweep
+        .cases
+        .iter()
+        .map(|c| {
+            let ec3 = ec3_with(setup, c.on_latency_s, c.off_latency_s, c.errors.clone())?;
+            Ok(CasePoint {
+                name: c.name.clone(),
+                ec3,
+                beats_ec2: beats(&ec3, &ec2),
+            })
+        })
+        .collect::<Result<_>>()?;
     Ok(SweepReport {
         sweep: sweep.clone(),
         ec2,
         points,
+        cases,
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::gate::{GateLevel, LinkState};
-
-    #[test]
-    fn a_lossy_gate_drops_about_its_share_of_decisions_and_never_invents_one() {
-        let gate = ScriptedGate::new(vec![(0.0, 100.0)], 0.04);
-        let mut lossy = LossyGate::new(gate, 0.5, 1);
-        let (mut decisions, mut heard) = (0, 0);
-        let mut last = None;
-        for i in 0..100_000 {
-            let t = i as f64 * 0.001;
-            let s = lossy.sample(t);
-            assert_eq!(s.link, LinkState::Up);
-            if let Some(d) = s.latest {
-                assert_eq!(d.level, GateLevel::On);
-                assert!(d.at_s <= t);
-                if last != Some(d.at_s) {
-                    heard += 1;
-                    last = Some(d.at_s);
-                }
-            }
-            if i % 40 == 0 {
-                decisions += 1;
-            }
-        }
-        let share = heard as f64 / decisions as f64;
-        assert!((share - 0.5).abs() < 0.05, "{heard} of {decisions}");
-    }
 }

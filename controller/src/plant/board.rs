@@ -2,7 +2,9 @@
 //! loopback, for tests and demos. The format and the exchange are documented on [`wire`].
 //!
 //! The board trusts one host at a time and only its fresh packets (see [`HostLink`]): a CRC
-//! proves a datagram intact, not that it is new or from the controller.
+//! proves a datagram intact, not that it is new or from the controller. What it then applies is
+//! held to the motor driver's own limits ([`Drive`]): a torque limit, a rate limit run on the
+//! board's clock, and a command timeout (no command for `command_timeout_ms`: zero torque).
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Arc;
@@ -13,7 +15,8 @@ use std::time::{Duration, Instant};
 use serde::{Deserialize, Serialize};
 
 use crate::error::PlantError;
-use crate::plant::{Command, Exoskeleton};
+use crate::plant::Exoskeleton;
+use crate::plant::drive::{Drive, DriveLimits};
 use crate::udp::wire::{self, Packet};
 
 /// Board-simulator settings.
@@ -22,19 +25,20 @@ use crate::udp::wire::{self, Packet};
 pub struct BoardConfig {
     /// Where to listen; must be a loopback address.
     pub bind: SocketAddr,
-    /// A command older than this disables the motor.
-    pub command_timeout_ms: u64,
     /// A host not heard for this long is released and the next sender becomes the host (a
-    /// restarted controller reconnects); longer than `command_timeout_ms`, so the motor is off.
+    /// restarted controller reconnects); longer than `drive.command_timeout_ms`, so the motor
+    /// is off by then.
     pub host_release_ms: u64,
+    /// The motor driver's own limits: torque, rate, command timeout.
+    pub drive: DriveLimits,
 }
 
 impl Default for BoardConfig {
     fn default() -> Self {
         Self {
             bind: SocketAddr::from(([127, 0, 0, 1], 0)),
-            command_timeout_ms: 100,
             host_release_ms: 1000,
+            drive: DriveLimits::default(),
         }
     }
 }
@@ -196,17 +200,15 @@ impl Drop for BoardHandle {
     }
 }
 
-/// The board thread's state: the plant, the host link and the command expiry.
+/// The board thread's state: the plant, the host link and the driver.
 struct Board<P> {
     plant: P,
     socket: UdpSocket,
     link: HostLink,
-    timeout: Duration,
+    drive: Drive,
     faults: Arc<BoardFaults>,
     counters: Arc<Counters>,
     origin: Option<Instant>,
-    last_command: Option<Instant>,
-    expired: bool,
     seq: u32,
 }
 
@@ -216,16 +218,21 @@ impl<P: Exoskeleton> Board<P> {
             .map_or(0.0, |o| now.duration_since(o).as_secs_f64())
     }
 
-    /// Disable the motor once the last accepted command is older than the timeout.
-    fn expire(&mut self, now: Instant) {
-        if let Some(at) = self.last_command
-            && !self.expired
-            && now.duration_since(at) > self.timeout
-        {
-            self.expired = true;
-            self.counters.expirations.fetch_add(1, Ordering::SeqCst);
-            let _ = self.plant.command(Command::Disable, self.plant_time(now));
+    /// Run the driver to `now`: its limited torque (or off, once the command expired) goes to
+    /// the motor. Every pass of the serve loop does this, packets or not.
+    fn drive(&mut self, now: Instant) {
+        if self.origin.is_none() {
+            return;
         }
+        let t = self.plant_time(now);
+        let Ok(s) = self.plant.read(t) else {
+            return;
+        };
+        let (command, expired) = self.drive.update(t, s.theta_rad, s.omega_rad_s);
+        if expired {
+            self.counters.expirations.fetch_add(1, Ordering::SeqCst);
+        }
+        let _ = self.plant.command(command, t);
     }
 
     /// Apply an admitted packet; the seq to echo, or `None` when there is nothing to answer.
@@ -237,9 +244,8 @@ impl<P: Exoskeleton> Board<P> {
                     self.counters.refused(Refusal::NotFinite);
                     return None;
                 }
-                self.last_command = Some(now);
-                self.expired = false;
-                let _ = self.plant.command(command, t);
+                self.drive.accept(command, t);
+                self.drive(now);
                 Some(seq)
             }
             Packet::Heartbeat { seq } => Some(seq),
@@ -260,7 +266,7 @@ impl<P: Exoskeleton> Board<P> {
             seq: self.seq,
             echo,
             sensors,
-            expired: self.expired,
+            expired: self.drive.expired(),
         };
         let len = wire::encode(&state, &mut out);
         if self.faults.corrupt_crc.load(Ordering::SeqCst) {
@@ -274,7 +280,7 @@ impl<P: Exoskeleton> Board<P> {
         while !stop.load(Ordering::SeqCst) {
             let got = self.socket.recv_from(&mut buf);
             let now = Instant::now();
-            self.expire(now);
+            self.drive(now);
             let Ok((n, from)) = got else { continue };
             let Ok(packet) = wire::decode(&buf[..n]) else {
                 continue;
@@ -308,7 +314,10 @@ pub fn spawn_board<P: Exoskeleton + Send + 'static>(
     if !config.bind.ip().is_loopback() {
         return Err(bad("the board simulator binds loopback only"));
     }
-    if config.host_release_ms <= config.command_timeout_ms {
+    if let Some(problem) = config.drive.problem() {
+        return Err(bad(&problem));
+    }
+    if config.host_release_ms <= config.drive.command_timeout_ms {
         return Err(bad(
             "host_release_ms must exceed command_timeout_ms (the motor is off before another host may connect)",
         ));
@@ -329,12 +338,10 @@ pub fn spawn_board<P: Exoskeleton + Send + 'static>(
         plant,
         socket,
         link: HostLink::new(Duration::from_millis(config.host_release_ms)),
-        timeout: Duration::from_millis(config.command_timeout_ms),
+        drive: Drive::new(config.drive.clone()),
         faults: faults.clone(),
         counters: counters.clone(),
         origin: None,
-        last_command: None,
-        expired: false,
         seq: 0,
     };
     let stop2 = stop.clone();

@@ -5,6 +5,7 @@
 //! passed in by the caller (injected clock); a plant never reads a clock itself.
 
 pub(crate) mod board;
+pub(crate) mod drive;
 pub(crate) mod sim;
 pub(crate) mod udp;
 pub mod wire;

@@ -51,9 +51,10 @@ pub struct StoopTask {
     pub carry_s: f64,
     /// Standing still at the end.
     pub stand_end_s: f64,
-    /// Gaze gate latency from grasp to gate on (dwell window + inference).
+    /// Gaze gate latency from grasp to gate on (dwell window + inference); negative: the gate
+    /// rises early.
     pub gate_on_latency_s: f64,
-    /// Gate latency from release to gate off.
+    /// Gate latency from release to gate off; negative: it falls early.
     pub gate_off_latency_s: f64,
     /// Gate decision period (one per scene frame, 25 fps).
     pub gate_period_s: f64,
@@ -80,6 +81,8 @@ impl Default for StoopTask {
 /// Instants of the task.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct TaskEvents {
+    /// The user reaches the bent posture at the box (the pick's dwell begins).
+    pub bend_end_s: f64,
     /// Hands close on the box.
     pub grasp_s: f64,
     /// The lift starts.
@@ -109,11 +112,19 @@ impl StoopTask {
         check("task.grasp_after_s", self.grasp_after_s, 0.0, self.dwell_s)?;
         check("task.carry_s", self.carry_s, 0.0, 600.0)?;
         check("task.stand_end_s", self.stand_end_s, 0.0, 600.0)?;
-        check("task.gate_on_latency_s", self.gate_on_latency_s, 0.0, 10.0)?;
+        // A negative latency is an early edge (the gate error model's): it may reach back to
+        // the task's start, never before it.
+        let e = self.events();
+        check(
+            "task.gate_on_latency_s",
+            self.gate_on_latency_s,
+            -e.grasp_s,
+            10.0,
+        )?;
         check(
             "task.gate_off_latency_s",
             self.gate_off_latency_s,
-            0.0,
+            -e.release_s,
             10.0,
         )?;
         check("task.gate_period_s", self.gate_period_s, 1e-3, 1.0)?;
@@ -146,6 +157,7 @@ impl StoopTask {
     pub fn events(&self) -> TaskEvents {
         let k = self.knots();
         TaskEvents {
+            bend_end_s: k[2].0,
             grasp_s: k[2].0 + self.grasp_after_s,
             lift_start_s: k[3].0,
             lift_end_s: k[4].0,
@@ -336,6 +348,8 @@ pub struct SimPlant {
     /// The integral term of the user's torque (what they have learned away).
     adapted_nm: f64,
     muscle_nm: f64,
+    /// The device's torque on the trunk at the last step (after the current limit and friction).
+    device_nm: f64,
     estop: EStop,
 }
 
@@ -361,6 +375,7 @@ impl SimPlant {
             sensed: DelayLine::new(human.feedback_delay_s, (theta, 0.0)),
             adapted_nm: 0.0,
             muscle_nm: 0.0,
+            device_nm: 0.0,
             estop: EStop::Released,
             task,
             human,
@@ -373,6 +388,12 @@ impl SimPlant {
     /// The user's lumbar (muscle) torque at the last step, extension positive.
     pub fn human_torque_nm(&self) -> f64 {
         self.muscle_nm
+    }
+
+    /// The torque that reached the user at the last step: the motor's output within the board's
+    /// current limit, less the drive's friction (joint frame, flexion positive).
+    pub fn device_torque_nm(&self) -> f64 {
+        self.device_nm
     }
 
     /// The movement the user intends at `t_s`: the task's script angle.
@@ -418,7 +439,13 @@ impl SimPlant {
         self.gravity_nm(ts, holding) - self.human.passive_nm(ts, ws) - self.inertia(holding) * acc_s
     }
 
-    fn device_nm(&mut self) -> f64 {
+    /// The board's current loop is ideal: the current follows the command at once.
+    fn drive_torque_nm(&mut self) -> f64 {
+        self.current_a = self.commanded_current_a();
+        self.motor.nm_per_a() * self.current_a - self.motor.friction_nm(self.omega)
+    }
+
+    fn commanded_current_a(&self) -> f64 {
         let h = &self.human;
         let tau_cmd = match self.command {
             Command::Disable => 0.0,
@@ -431,8 +458,7 @@ impl SimPlant {
                     + h.board_kd_nm_s_per_rad * (omega_rad_s - self.omega)
             }
         };
-        self.current_a = (tau_cmd / self.motor.nm_per_a()).clamp(-h.max_current_a, h.max_current_a);
-        self.motor.nm_per_a() * self.current_a - self.motor.friction_nm(self.omega)
+        (tau_cmd / self.motor.nm_per_a()).clamp(-h.max_current_a, h.max_current_a)
     }
 
     /// tau_m: delayed PD on the sensed error plus the learned integral, within the muscles'
@@ -453,7 +479,8 @@ impl SimPlant {
     }
 
     fn step(&mut self, dt: f64) {
-        let device = self.device_nm();
+        let device = self.drive_torque_nm();
+        self.device_nm = device;
         self.muscle_nm = self.muscle_torque_nm(dt);
         let holding = self.task.holding(self.t_s);
         let acc = (self.gravity_nm(self.theta, holding)
@@ -484,6 +511,7 @@ impl Exoskeleton for SimPlant {
 
     fn command(&mut self, command: Command, _now_s: f64) -> Result<(), PlantError> {
         self.command = command;
+        self.current_a = self.commanded_current_a();
         Ok(())
     }
 }

@@ -9,6 +9,7 @@ use serde::Serialize;
 use crate::error::Result;
 use crate::experiment::SimSetup;
 use crate::gate::GateSource;
+use crate::metrics::{assistance_reaching, opposing_nm};
 use crate::plant::Exoskeleton;
 use crate::realtime::{RealTime, RealTimeReport};
 use crate::runner::{Clock, MonotonicClock};
@@ -46,6 +47,11 @@ pub struct LoopTiming {
     pub period_jitter: Spread,
     /// Periods longer than 1.5 nominal periods.
     pub overruns: usize,
+    /// Largest torque against the simulated user's motion ([`crate::opposing_nm`]): what the
+    /// loop's timing on this machine did to the wearer.
+    pub opposing_peak_nm: f64,
+    /// Its integral over the run.
+    pub opposing_impulse_nm_s: f64,
 }
 
 /// The benchmark's result: the same loop as an ordinary process and with the real-time switches.
@@ -105,6 +111,7 @@ fn time_loop(ticks: usize, spin: Duration) -> Result<LoopTiming> {
     let mut periods = vec![0.0; ticks - 1];
     let mut next = clock.now_s();
     let mut prev: Option<f64> = None;
+    let (mut opposing_peak_nm, mut opposing_impulse_nm_s) = (0.0f64, 0.0);
     for i in 0..ticks {
         let now = clock.now_s();
         if let Some(p) = prev {
@@ -117,9 +124,14 @@ fn time_loop(ticks: usize, spin: Duration) -> Result<LoopTiming> {
         let t = now % setup.task.events().end_s;
         let sensors = plant.read(now)?;
         let sample = gate.sample(t);
-        let (_tick, command) = controller.update(now, &sensors, &sample, dt);
+        let applied = plant.applied_torque_nm();
+        let (tick, command) = controller.update(now, &sensors, &sample, applied, dt);
         let _ = plant.command(command, now);
         work[i] = started.elapsed().as_secs_f64() * 1e6;
+        let (support, _) = assistance_reaching(&tick, plant.applied_torque_nm());
+        let opposing = opposing_nm(tick.omega_rad_s, plant.inner().device_torque_nm(), support);
+        opposing_peak_nm = opposing_peak_nm.max(opposing);
+        opposing_impulse_nm_s += opposing * dt;
         next += period;
         clock.sleep_until(next);
     }
@@ -129,6 +141,8 @@ fn time_loop(ticks: usize, spin: Duration) -> Result<LoopTiming> {
         tick_time: Spread::of(&mut work),
         period_jitter: Spread::of(&mut jitter),
         overruns,
+        opposing_peak_nm,
+        opposing_impulse_nm_s,
     })
 }
 
@@ -143,11 +157,13 @@ pub fn control_figures(runs: &[LoopBenchReport]) -> Vec<gazegate_report::bench::
         return Vec::new();
     };
     let periods = first.ticks.saturating_sub(1).max(1) as f64;
-    let figures: [(&str, &str, Pick); 4] = [
+    let figures: [(&str, &str, Pick); 6] = [
         ("tick/p50", "us", |t| t.tick_time.p50_us),
         ("tick/p99", "us", |t| t.tick_time.p99_us),
         ("jitter/p50", "us", |t| t.period_jitter.p50_us),
         ("jitter/p99", "us", |t| t.period_jitter.p99_us),
+        ("opposing/peak", "N m", |t| t.opposing_peak_nm),
+        ("opposing/impulse", "N m s", |t| t.opposing_impulse_nm_s),
     ];
     let load = load_averages();
     let mut out = Vec::new();

@@ -185,7 +185,8 @@ pub fn run_loop<P: Exoskeleton>(
         summary.max_period_s = summary.max_period_s.max(dt);
         let sensors = plant.read(now)?;
         let gate_sample = gate.sample(now);
-        let (tick, command) = controller.update(now, &sensors, &gate_sample, dt);
+        let applied = plant.applied_torque_nm();
+        let (tick, command) = controller.update(now, &sensors, &gate_sample, applied, dt);
         let stale = clock.now_s() - now > period && plant.state() == SafetyState::Normal;
         if stale {
             summary.stale_commands += 1;

@@ -10,7 +10,6 @@ use std::path::Path;
 use std::sync::atomic::Ordering;
 use std::time::Instant;
 
-use anyhow::Context;
 use gazegate_api::v1::{self, gaze_gate_client::GazeGateClient};
 use gazegate_controller::{
     Clock, Condition, GateClient, GateClientConfig, MonotonicClock, SharedGate, SimRun, SimSetup,
@@ -33,72 +32,52 @@ pub struct Live {
 
 /// Run the live stage on `model` (ONNX) and the recording folder `recording`.
 pub fn run(model: &Path, recording: &Path, setup: &SimSetup) -> anyhow::Result<Live> {
-    crate::cli::predict::ensure_onnxruntime()?;
     let recording = gazegate_recording::open(recording)?;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()?;
-    // Ephemeral loopback ports: the demo must not collide with a service the user runs.
-    let config = gazegate_server::ServerConfig {
-        http: "127.0.0.1:0".parse()?,
-        grpc: "127.0.0.1:0".parse()?,
-        ..Default::default()
-    };
-    let instances = gazegate_server::onnx_instances(model, &config.detector)
-        .with_context(|| format!("loading {}", model.display()))?;
-    let mut server = rt.block_on(gazegate_server::Server::start(config, instances))?;
-    let grpc = server.grpc_addr();
-    let result = rt
-        .block_on(server.ready())
-        .map_err(anyhow::Error::new)
-        .and_then(|()| {
-            let url = format!("http://{grpc}");
-            let session = rt.block_on(async {
-                let mut client = GazeGateClient::connect(url.clone()).await?;
-                anyhow::Ok(
-                    client
-                        .create_session(v1::CreateSessionRequest::default())
-                        .await?
-                        .into_inner(),
-                )
-            })?;
-            let origin = Instant::now();
-            let clock = MonotonicClock::from_origin(origin);
-            let (publisher, mut gate) = SharedGate::new();
-            let mut client_clock = clock;
-            let client = GateClient::spawn(
-                GateClientConfig::new(url.clone(), session.session_id.clone()),
-                publisher,
-                move || client_clock.now_s(),
-            )?;
-            let control = {
-                let setup = setup.clone();
-                std::thread::Builder::new()
-                    .name("gazegate-demo-control".into())
-                    .spawn(move || {
-                        let mut clock = clock;
-                        simulate_with(&setup, Condition::Ec3, &mut gate, &mut clock)
-                    })?
-            };
-            let options = StreamOptions {
-                session: Some(session),
-                origin: Some(origin),
-                ..Default::default()
-            };
-            let timeline = rt.block_on(stream_async(&recording, &url, &options));
-            let run = control
-                .join()
-                .map_err(|_| anyhow::anyhow!("the control loop panicked"))?;
-            let decisions_heard = client.stats().decisions.load(Ordering::Relaxed);
-            client.stop();
-            Ok(Live {
-                run: run?,
-                timeline: timeline?,
-                decisions_heard,
-                grpc,
-            })
-        });
-    rt.block_on(server.shutdown());
-    result
+    crate::cli::sim::served::with_service(model, |rt, grpc| {
+        let url = format!("http://{grpc}");
+        let session = rt.block_on(async {
+            let mut client = GazeGateClient::connect(url.clone()).await?;
+            anyhow::Ok(
+                client
+                    .create_session(v1::CreateSessionRequest::default())
+                    .await?
+                    .into_inner(),
+            )
+        })?;
+        let origin = Instant::now();
+        let clock = MonotonicClock::from_origin(origin);
+        let (publisher, mut gate) = SharedGate::new();
+        let mut client_clock = clock;
+        let client = GateClient::spawn(
+            GateClientConfig::new(url.clone(), session.session_id.clone()),
+            publisher,
+            move || client_clock.now_s(),
+        )?;
+        let control = {
+            let setup = setup.clone();
+            std::thread::Builder::new()
+                .name("gazegate-demo-control".into())
+                .spawn(move || {
+                    let mut clock = clock;
+                    simulate_with(&setup, Condition::Ec3, &mut gate, &mut clock)
+                })?
+        };
+        let options = StreamOptions {
+            session: Some(session),
+            origin: Some(origin),
+            ..Default::default()
+        };
+        let timeline = rt.block_on(stream_async(&recording, &url, &options));
+        let run = control
+            .join()
+            .map_err(|_| anyhow::anyhow!("the control loop panicked"))?;
+        let decisions_heard = client.stats().decisions.load(Ordering::Relaxed);
+        client.stop();
+        Ok(Live {
+            run: run?,
+            timeline: timeline?,
+            decisions_heard,
+            grpc,
+        })
+    })
 }
