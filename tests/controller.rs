@@ -208,3 +208,248 @@ fn control_reaches_the_board_simulator_over_udp() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(text(&bad.stderr).contains("udp://"));
 }
+
+/// `metrics.json` of a `sim` run in `out`.
+fn sim_metrics(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn sim_runs_ec3_from_the_detector_through_the_service_and_from_its_timeline() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let onnx = root.join("m.onnx");
+    let rec = root.join("rec");
+    let pretrained = crate::util::pretrained();
+    let export = gazegate(&[
+        "export",
+        "--weights",
+        pretrained.to_str().unwrap(),
+        "--imgsz",
+        "256",
+        "--dynamic",
+        "--names",
+        "box-grasped,box-not-grasped",
+        "--out",
+        onnx.to_str().unwrap(),
+    ]);
+    assert!(export.status.success(), "{}", text(&export.stderr));
+    // A recording on the task's timeline: grasp at 2.6 s, release at 7.3 s.
+    let record = gazegate(&["dataset", "record", "--out", rec.to_str().unwrap()]);
+    assert!(record.status.success(), "{}", text(&record.stderr));
+    let served = root.join("served");
+    let run = gazegate(&[
+        "sim",
+        "--model",
+        onnx.to_str().unwrap(),
+        "--recording",
+        rec.to_str().unwrap(),
+        "--out",
+        served.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let stdout = text(&run.stdout);
+    assert!(stdout.contains("rising /"), "{stdout}");
+    let m = sim_metrics(&served);
+    // The detector's gate (N_on frames of gaze on the held carton, then the service's
+    // latency) brings the box term in after the grasp, well before posture alone.
+    let onset = m["ec3"]["box_onset_lag_s"]
+        .as_f64()
+        .expect("the box term came");
+    assert!(onset > 0.0 && onset < 1.0, "{m}");
+    assert_eq!(
+        m["ec3"]["premature_assistance_s"].as_f64(),
+        Some(0.0),
+        "{m}"
+    );
+    let lag = |c: &str| m[c]["grasp_to_assistance_lag_s"].as_f64().unwrap();
+    assert!(lag("ec3") < lag("ec2"), "{m}");
+    // The service's timeline went to the output folder, as `gazegate replay` writes it; fed
+    // back as the gate it gives the same run.
+    let timeline = served.join("timeline.csv");
+    let again = root.join("again");
+    let run = gazegate(&[
+        "sim",
+        "--gate-timeline",
+        timeline.to_str().unwrap(),
+        "--out",
+        again.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let m2 = sim_metrics(&again);
+    let onset2 = m2["ec3"]["box_onset_lag_s"].as_f64().unwrap();
+    // The CSV rounds times to 0.1 ms and latencies to 10 us.
+    assert!((onset - onset2).abs() < 0.002, "{onset} vs {onset2}");
+}
+
+/// A timeline CSV in `gazegate replay`'s columns for the default task, 25 fps, the gate on
+/// over `[on, off)`, every decision 20 ms after its frame.
+fn timeline_csv(path: &Path, on: f64, off: f64) {
+    let mut csv = String::from(
+        "frame,timestamp_s,image,gaze_x_px,gaze_y_px,gaze_status,chi_plus,chi_minus,r_on,r_off,gate,edge,latency_ms\n",
+    );
+    for i in 0..250 {
+        let t = i as f64 * 0.04;
+        let gate = u8::from(t >= on && t < off);
+        csv.push_str(&format!(
+            "{i},{t:.4},VIDEO#{i},320.00,240.00,valid,{gate},0,0.0,0.0,{gate},,20.00\n"
+        ));
+    }
+    std::fs::write(path, csv).unwrap();
+}
+
+#[test]
+fn sim_from_a_timeline_with_an_early_edge_reports_premature_assistance() {
+    let dir = tempfile::tempdir().unwrap();
+    let timeline = dir.path().join("timeline.csv");
+    // The default task grasps at 2.6 s and releases at 7.3 s; this gate rises at 2.0 s.
+    timeline_csv(&timeline, 2.0, 7.6);
+    let out = dir.path().join("sim");
+    let run = gazegate(&[
+        "sim",
+        "--gate-timeline",
+        timeline.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let m = sim_metrics(&out);
+    assert!(
+        m["ec3"]["premature_assistance_s"].as_f64().unwrap() > 0.2,
+        "{m}"
+    );
+    assert!(m["ec3"]["box_onset_lag_s"].as_f64().unwrap() < -0.2, "{m}");
+    // A bad row is named by file and line.
+    std::fs::write(
+        &timeline,
+        "timestamp_s,gate,latency_ms\n0.00,0,20\n0.04,maybe,20\n",
+    )
+    .unwrap();
+    let bad = gazegate(&[
+        "sim",
+        "--gate-timeline",
+        timeline.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(
+        text(&bad.stderr).contains("timeline.csv:3"),
+        "{}",
+        text(&bad.stderr)
+    );
+}
+
+#[test]
+fn sim_gate_errors_from_the_command_line_show_in_the_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sim");
+    // An early edge (0.4 s before the grasp) and a false "on" while upright before the bend.
+    let run = gazegate(&[
+        "sim",
+        "--condition",
+        "ec3",
+        "--gate-latency-s",
+        "-0.4",
+        "--gate-off-latency-s",
+        "0.25",
+        "--false-on",
+        "-2.5,0.3",
+        "--gate-dropout",
+        "0.2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let m = sim_metrics(&out);
+    assert!(
+        m["ec3"]["premature_assistance_s"].as_f64().unwrap() > 0.1,
+        "{m}"
+    );
+    let bad = gazegate(&["sim", "--false-on", "soon", "--out", out.to_str().unwrap()]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(
+        text(&bad.stderr).contains("START,DURATION"),
+        "{}",
+        text(&bad.stderr)
+    );
+}
+
+#[test]
+fn a_profile_whose_assistance_cannot_fit_the_limit_is_warned_at_calibration_and_refused_at_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("encoder.csv");
+    let profile = dir.path().join("heavy.json");
+    encoder_log(&log);
+    std::fs::write(&profile, r#"{"body_mass_kg": 110, "height_m": 1.90}"#).unwrap();
+    let run = gazegate(&[
+        "calibrate",
+        "--log",
+        log.to_str().unwrap(),
+        "--profile",
+        profile.to_str().unwrap(),
+    ]);
+    // The thresholds are a measurement: written, with a warning.
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let warning = text(&run.stderr);
+    assert!(
+        warning.contains("warning:")
+            && warning.contains("max_torque_nm")
+            && warning.contains("gamma <="),
+        "{warning}"
+    );
+    let p = profile.to_str().unwrap();
+    for argv in [
+        vec![
+            "control",
+            "--device",
+            "sim",
+            "--fast",
+            "--duration-s",
+            "0.5",
+            "--profile",
+            p,
+        ],
+        vec![
+            "sim",
+            "--profile",
+            p,
+            "--out",
+            dir.path().join("sim").to_str().unwrap(),
+        ],
+    ] {
+        let refused = gazegate(&argv);
+        assert_eq!(refused.status.code(), Some(2), "{argv:?}");
+        assert!(
+            text(&refused.stderr).contains("does not fit the torque limit"),
+            "{argv:?}: {}",
+            text(&refused.stderr)
+        );
+    }
+    // With the gamma the warning names, it starts.
+    let gamma: f64 = warning
+        .split("gamma <= ")
+        .nth(1)
+        .and_then(|r| r.split(|c: char| !(c.is_ascii_digit() || c == '.')).next())
+        .and_then(|g| g.parse().ok())
+        .expect("a gamma in the warning");
+    let params = dir.path().join("params.json");
+    std::fs::write(
+        &params,
+        format!(r#"{{"assistance": {{"gamma": {gamma}}}}}"#),
+    )
+    .unwrap();
+    let ok = gazegate(&[
+        "control",
+        "--device",
+        "sim",
+        "--fast",
+        "--duration-s",
+        "0.5",
+        "--profile",
+        p,
+        "--params",
+        params.to_str().unwrap(),
+    ]);
+    assert!(ok.status.success(), "{}", text(&ok.stderr));
+}

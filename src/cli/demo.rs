@@ -288,6 +288,13 @@ fn live_stage(onnx: &Path, recording: &Path, dir: &Path) -> anyhow::Result<()> {
         m.lift_peak_user_nm,
         ec2.metrics.lift_peak_user_nm
     );
+    println!(
+        "      torque against the user's motion: EC2 peak {:.2} N m ({:.3} N m s), EC3 {:.2} N m ({:.3} N m s)",
+        ec2.metrics.opposing_peak_nm,
+        ec2.metrics.opposing_impulse_nm_s,
+        m.opposing_peak_nm,
+        m.opposing_impulse_nm_s
+    );
     println!("      wrote {}", dir.display());
     Ok(())
 }

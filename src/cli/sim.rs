@@ -49,10 +49,10 @@ pub struct SimArgs {
     pub gate_off_latency_s: Option<f64>,
     /// A burst of false "on" (no box in the hands): `START,DURATION` in seconds from the grasp
     /// (START negative: before it). Repeatable.
-    #[arg(long, value_parser = parse_burst, allow_negative_numbers = true)]
+    #[arg(long, value_parser = parse_burst, allow_hyphen_values = true)]
     pub false_on: Vec<Burst>,
     /// A burst of false "off" while the box is held: `START,DURATION` from the grasp.
-    #[arg(long, value_parser = parse_burst, allow_negative_numbers = true)]
+    #[arg(long, value_parser = parse_burst, allow_hyphen_values = true)]
     pub false_off: Vec<Burst>,
     /// Share of gate decisions lost (0 to 1, seeded).
     #[arg(long, default_value_t = 0.0)]
