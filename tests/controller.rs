@@ -48,14 +48,19 @@ fn encoder_log(path: &Path) {
     std::fs::write(path, csv).unwrap();
 }
 
+/// A folder with an encoder log (`encoder.csv`) and a profile (`user.json`) of `body` (JSON).
+fn calibration_inputs(body: &str) -> (tempfile::TempDir, std::path::PathBuf, std::path::PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let (log, profile) = (dir.path().join("encoder.csv"), dir.path().join("user.json"));
+    encoder_log(&log);
+    std::fs::write(&profile, body).unwrap();
+    (dir, log, profile)
+}
+
 #[test]
 fn calibrate_stores_thresholds_in_the_profile_and_leaves_the_log_alone() {
-    let dir = tempfile::tempdir().unwrap();
-    let log = dir.path().join("encoder.csv");
-    let profile = dir.path().join("user.json");
-    encoder_log(&log);
+    let (_dir, log, profile) = calibration_inputs(r#"{"body_mass_kg": 70, "height_m": 1.70}"#);
     let before = std::fs::read(&log).unwrap();
-    std::fs::write(&profile, r#"{"body_mass_kg": 70, "height_m": 1.70}"#).unwrap();
     let run = gazegate(&[
         "calibrate",
         "--log",
@@ -81,18 +86,9 @@ fn calibrate_stores_thresholds_in_the_profile_and_leaves_the_log_alone() {
     );
 
     std::fs::write(&log, "t_s,theta_rad\n0.0,0.1\n0.01,oops\n").unwrap();
-    let run = gazegate(&[
-        "calibrate",
-        "--log",
-        log.to_str().unwrap(),
-        "--profile",
-        profile.to_str().unwrap(),
-    ]);
-    assert_eq!(run.status.code(), Some(2));
-    assert!(
-        text(&run.stderr).contains("encoder.csv:3"),
-        "{}",
-        text(&run.stderr)
+    refused(
+        &["calibrate", "--log", arg(&log), "--profile", arg(&profile)],
+        "encoder.csv:3",
     );
 }
 
@@ -214,41 +210,57 @@ fn sim_metrics(out: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap()
 }
 
+/// Run `gazegate ARGV`, which must succeed; its stdout and stderr.
+fn ok(argv: &[&str]) -> (String, String) {
+    let run = gazegate(argv);
+    assert!(run.status.success(), "{argv:?}: {}", text(&run.stderr));
+    (text(&run.stdout), text(&run.stderr))
+}
+
+/// Run `gazegate ARGV`, which must fail with exit code 2 and `needle` in its stderr.
+fn refused(argv: &[&str], needle: &str) {
+    let run = gazegate(argv);
+    assert_eq!(run.status.code(), Some(2), "{argv:?}");
+    let stderr = text(&run.stderr);
+    assert!(stderr.contains(needle), "{argv:?}: {stderr}");
+}
+
+/// A path as the `&str` an argument list takes.
+fn arg(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
 #[test]
 fn sim_runs_ec3_from_the_detector_through_the_service_and_from_its_timeline() {
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path();
-    let onnx = root.join("m.onnx");
-    let rec = root.join("rec");
+    let (onnx, rec) = (root.join("m.onnx"), root.join("rec"));
     let pretrained = crate::util::pretrained();
-    let export = gazegate(&[
+    let names = "box-grasped,box-not-grasped";
+    ok(&[
         "export",
         "--weights",
-        pretrained.to_str().unwrap(),
+        arg(&pretrained),
         "--imgsz",
         "256",
         "--dynamic",
         "--names",
-        "box-grasped,box-not-grasped",
+        names,
         "--out",
-        onnx.to_str().unwrap(),
+        arg(&onnx),
     ]);
-    assert!(export.status.success(), "{}", text(&export.stderr));
     // A recording on the task's timeline: grasp at 2.6 s, release at 7.3 s.
-    let record = gazegate(&["dataset", "record", "--out", rec.to_str().unwrap()]);
-    assert!(record.status.success(), "{}", text(&record.stderr));
+    ok(&["dataset", "record", "--out", arg(&rec)]);
     let served = root.join("served");
-    let run = gazegate(&[
+    let (stdout, _) = ok(&[
         "sim",
         "--model",
-        onnx.to_str().unwrap(),
+        arg(&onnx),
         "--recording",
-        rec.to_str().unwrap(),
+        arg(&rec),
         "--out",
-        served.to_str().unwrap(),
+        arg(&served),
     ]);
-    assert!(run.status.success(), "{}", text(&run.stderr));
-    let stdout = text(&run.stdout);
     assert!(stdout.contains("rising /"), "{stdout}");
     let m = sim_metrics(&served);
     // The detector's gate (N_on frames of gaze on the held carton, then the service's
@@ -266,18 +278,18 @@ fn sim_runs_ec3_from_the_detector_through_the_service_and_from_its_timeline() {
     assert!(lag("ec3") < lag("ec2"), "{m}");
     // The service's timeline went to the output folder, as `gazegate replay` writes it; fed
     // back as the gate it gives the same run.
-    let timeline = served.join("timeline.csv");
     let again = root.join("again");
-    let run = gazegate(&[
+    let timeline = served.join("timeline.csv");
+    ok(&[
         "sim",
         "--gate-timeline",
-        timeline.to_str().unwrap(),
+        arg(&timeline),
         "--out",
-        again.to_str().unwrap(),
+        arg(&again),
     ]);
-    assert!(run.status.success(), "{}", text(&run.stderr));
-    let m2 = sim_metrics(&again);
-    let onset2 = m2["ec3"]["box_onset_lag_s"].as_f64().unwrap();
+    let onset2 = sim_metrics(&again)["ec3"]["box_onset_lag_s"]
+        .as_f64()
+        .unwrap();
     // The CSV rounds times to 0.1 ms and latencies to 10 us.
     assert!((onset - onset2).abs() < 0.002, "{onset} vs {onset2}");
 }
@@ -305,14 +317,8 @@ fn sim_from_a_timeline_with_an_early_edge_reports_premature_assistance() {
     // The default task grasps at 2.6 s and releases at 7.3 s; this gate rises at 2.0 s.
     timeline_csv(&timeline, 2.0, 7.6);
     let out = dir.path().join("sim");
-    let run = gazegate(&[
-        "sim",
-        "--gate-timeline",
-        timeline.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(run.status.success(), "{}", text(&run.stderr));
+    let argv = ["sim", "--gate-timeline", arg(&timeline), "--out", arg(&out)];
+    ok(&argv);
     let m = sim_metrics(&out);
     assert!(
         m["ec3"]["premature_assistance_s"].as_f64().unwrap() > 0.2,
@@ -320,24 +326,9 @@ fn sim_from_a_timeline_with_an_early_edge_reports_premature_assistance() {
     );
     assert!(m["ec3"]["box_onset_lag_s"].as_f64().unwrap() < -0.2, "{m}");
     // A bad row is named by file and line.
-    std::fs::write(
-        &timeline,
-        "timestamp_s,gate,latency_ms\n0.00,0,20\n0.04,maybe,20\n",
-    )
-    .unwrap();
-    let bad = gazegate(&[
-        "sim",
-        "--gate-timeline",
-        timeline.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(bad.status.code(), Some(2));
-    assert!(
-        text(&bad.stderr).contains("timeline.csv:3"),
-        "{}",
-        text(&bad.stderr)
-    );
+    let bad = "timestamp_s,gate,latency_ms\n0.00,0,20\n0.04,maybe,20\n";
+    std::fs::write(&timeline, bad).unwrap();
+    refused(&argv, "timeline.csv:3");
 }
 
 #[test]
@@ -345,7 +336,7 @@ fn sim_gate_errors_from_the_command_line_show_in_the_figures() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("sim");
     // An early edge (0.4 s before the grasp) and a false "on" while upright before the bend.
-    let run = gazegate(&[
+    ok(&[
         "sim",
         "--condition",
         "ec3",
@@ -358,74 +349,44 @@ fn sim_gate_errors_from_the_command_line_show_in_the_figures() {
         "--gate-dropout",
         "0.2",
         "--out",
-        out.to_str().unwrap(),
+        arg(&out),
     ]);
-    assert!(run.status.success(), "{}", text(&run.stderr));
     let m = sim_metrics(&out);
     assert!(
         m["ec3"]["premature_assistance_s"].as_f64().unwrap() > 0.1,
         "{m}"
     );
-    let bad = gazegate(&["sim", "--false-on", "soon", "--out", out.to_str().unwrap()]);
-    assert_eq!(bad.status.code(), Some(2));
-    assert!(
-        text(&bad.stderr).contains("START,DURATION"),
-        "{}",
-        text(&bad.stderr)
+    refused(
+        &["sim", "--false-on", "soon", "--out", arg(&out)],
+        "START,DURATION",
     );
 }
 
 #[test]
 fn a_profile_whose_assistance_cannot_fit_the_limit_is_warned_at_calibration_and_refused_at_start() {
-    let dir = tempfile::tempdir().unwrap();
-    let log = dir.path().join("encoder.csv");
-    let profile = dir.path().join("heavy.json");
-    encoder_log(&log);
-    std::fs::write(&profile, r#"{"body_mass_kg": 110, "height_m": 1.90}"#).unwrap();
-    let run = gazegate(&[
-        "calibrate",
-        "--log",
-        log.to_str().unwrap(),
-        "--profile",
-        profile.to_str().unwrap(),
-    ]);
+    let (dir, log, profile) = calibration_inputs(r#"{"body_mass_kg": 110, "height_m": 1.90}"#);
     // The thresholds are a measurement: written, with a warning.
-    assert!(run.status.success(), "{}", text(&run.stderr));
-    let warning = text(&run.stderr);
-    assert!(
-        warning.contains("warning:")
-            && warning.contains("max_torque_nm")
-            && warning.contains("gamma <="),
-        "{warning}"
-    );
-    let p = profile.to_str().unwrap();
-    for argv in [
-        vec![
-            "control",
-            "--device",
-            "sim",
-            "--fast",
-            "--duration-s",
-            "0.5",
-            "--profile",
-            p,
-        ],
-        vec![
-            "sim",
-            "--profile",
-            p,
-            "--out",
-            dir.path().join("sim").to_str().unwrap(),
-        ],
-    ] {
-        let refused = gazegate(&argv);
-        assert_eq!(refused.status.code(), Some(2), "{argv:?}");
-        assert!(
-            text(&refused.stderr).contains("does not fit the torque limit"),
-            "{argv:?}: {}",
-            text(&refused.stderr)
-        );
+    let (_, warning) = ok(&["calibrate", "--log", arg(&log), "--profile", arg(&profile)]);
+    for part in ["warning:", "max_torque_nm", "gamma <="] {
+        assert!(warning.contains(part), "{part}: {warning}");
     }
+    let p = arg(&profile);
+    let sim_out = dir.path().join("sim");
+    let control = [
+        "control",
+        "--device",
+        "sim",
+        "--fast",
+        "--duration-s",
+        "0.5",
+        "--profile",
+        p,
+    ];
+    refused(&control, "does not fit the torque limit");
+    refused(
+        &["sim", "--profile", p, "--out", arg(&sim_out)],
+        "does not fit the torque limit",
+    );
     // With the gamma the warning names, it starts.
     let gamma: f64 = warning
         .split("gamma <= ")
@@ -439,17 +400,7 @@ fn a_profile_whose_assistance_cannot_fit_the_limit_is_warned_at_calibration_and_
         format!(r#"{{"assistance": {{"gamma": {gamma}}}}}"#),
     )
     .unwrap();
-    let ok = gazegate(&[
-        "control",
-        "--device",
-        "sim",
-        "--fast",
-        "--duration-s",
-        "0.5",
-        "--profile",
-        p,
-        "--params",
-        params.to_str().unwrap(),
-    ]);
-    assert!(ok.status.success(), "{}", text(&ok.stderr));
+    let mut with_params = control.to_vec();
+    with_params.extend(["--params", arg(&params)]);
+    ok(&with_params);
 }

@@ -33,6 +33,7 @@
 // Grouped by concern: the control law, the plant side (simulator, UDP board and its
 // simulator), the gate seam, the 1 kHz loop, the per-user profile, and the EC2 / EC3 experiment.
 mod control;
+mod csv_file;
 mod error;
 mod experiment;
 mod gate;

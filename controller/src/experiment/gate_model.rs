@@ -17,7 +17,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
+use crate::csv_file;
+use crate::error::Result;
 use crate::gate::{
     GateDecision, GateLevel, GateSample, GateSource, LinkState, Outage, ScriptedGate,
 };
@@ -179,57 +180,21 @@ impl RecordedGate {
     /// frame's capture time), `gate` (0 or 1) and `latency_ms` (the service's). A bad row is
     /// an error naming the file and line.
     pub fn from_timeline_csv(path: &Path) -> Result<Self> {
-        let io = |source| Error::Io {
-            path: path.into(),
-            source,
-        };
-        let file = std::fs::File::open(path).map_err(io)?;
-        let mut reader = csv::Reader::from_reader(std::io::BufReader::new(file));
-        let data = |line: u64, message: String| Error::Data {
-            path: path.into(),
-            line,
-            message,
-        };
-        let header = reader
-            .headers()
-            .map_err(|e| data(1, e.to_string()))?
-            .clone();
-        let mut index = [0usize; 3];
-        for (slot, name) in index.iter_mut().zip(TIMELINE_COLUMNS) {
-            *slot = header.iter().position(|h| h == name).ok_or_else(|| {
-                data(
-                    1,
-                    format!("no `{name}` column (a `gazegate replay` timeline has it)"),
-                )
-            })?;
-        }
+        let (columns, mut reader) = csv_file::open(path, &TIMELINE_COLUMNS)?;
         let mut decisions = Vec::new();
-        for (i, record) in reader.records().enumerate() {
-            let line = i as u64 + 2;
-            let record = record.map_err(|e| data(line, e.to_string()))?;
-            let field = |k: usize| record.get(index[k]).unwrap_or("");
-            let number = |k: usize| -> Result<f64> {
-                let text = field(k);
-                text.trim()
-                    .parse::<f64>()
-                    .ok()
-                    .filter(|v| v.is_finite())
-                    .ok_or_else(|| {
-                        data(
-                            line,
-                            format!("{} = {text:?} is not a finite number", TIMELINE_COLUMNS[k]),
-                        )
-                    })
-            };
-            let captured_s = number(0)?;
-            let level = match field(1).trim() {
+        for record in reader.records() {
+            let (line, record) = columns.row(record)?;
+            let captured_s = columns.number(&record, line, 0)?;
+            let level = match columns.field(&record, 1) {
                 "1" => GateLevel::On,
                 "0" => GateLevel::Off,
-                other => return Err(data(line, format!("gate = {other:?} is not 0 or 1"))),
+                other => {
+                    return Err(columns.error(line, format!("gate = {other:?} is not 0 or 1")));
+                }
             };
-            let latency_ms = number(2)?;
+            let latency_ms = columns.number(&record, line, 2)?;
             if latency_ms < 0.0 {
-                return Err(data(line, format!("latency_ms = {latency_ms} is negative")));
+                return Err(columns.error(line, format!("latency_ms = {latency_ms} is negative")));
             }
             decisions.push(RecordedDecision {
                 captured_s,
@@ -238,7 +203,7 @@ impl RecordedGate {
             });
         }
         if decisions.is_empty() {
-            return Err(data(1, "the timeline has no frames".into()));
+            return Err(columns.error(1, "the timeline has no frames".into()));
         }
         Ok(Self::new(decisions))
     }

@@ -162,19 +162,12 @@ impl SweepReport {
     /// The error-model cases as table cells: the case's name, the metrics' columns and the
     /// verdict.
     pub fn cases_table(&self) -> (Vec<String>, Vec<Vec<String>>) {
-        let mut header = vec!["gate error".to_string()];
-        header.extend(METRIC_COLUMNS[1..].iter().map(|c| c.to_string()));
-        header.push("beats EC2".into());
         let rows = self
             .cases
             .iter()
-            .map(|c| {
-                let mut row = metric_row(&c.name, &c.ec3);
-                row.push(if c.beats_ec2 { "yes" } else { "no" }.into());
-                row
-            })
+            .map(|c| verdict_row(vec![c.name.clone()], &c.ec3, c.beats_ec2))
             .collect();
-        (header, rows)
+        (verdict_header(&["gate error"]), rows)
     }
 
     /// Every EC3 run of the sweep, points then cases.
@@ -188,20 +181,15 @@ impl SweepReport {
     /// The sweep as table cells: one row per point, the metrics' columns with latency and
     /// dropout first and the verdict last.
     pub fn table(&self) -> (Vec<String>, Vec<Vec<String>>) {
-        let mut header = vec!["latency [s]".to_string(), "dropout".to_string()];
-        header.extend(METRIC_COLUMNS[1..].iter().map(|c| c.to_string()));
-        header.push("beats EC2".into());
         let rows = self
             .points
             .iter()
             .map(|p| {
-                let mut row = vec![format!("{:.2}", p.latency_s), format!("{:.2}", p.dropout)];
-                row.extend(metric_row("", &p.ec3).into_iter().skip(1));
-                row.push(if p.beats_ec2 { "yes" } else { "no" }.into());
-                row
+                let first = vec![format!("{:.2}", p.latency_s), format!("{:.2}", p.dropout)];
+                verdict_row(first, &p.ec3, p.beats_ec2)
             })
             .collect();
-        (header, rows)
+        (verdict_header(&["latency [s]", "dropout"]), rows)
     }
 
     /// One sentence per dropout: the latency from which vision stops paying.
@@ -217,6 +205,23 @@ impl SweepReport {
             })
             .collect()
     }
+}
+
+/// `first`, the metrics' columns (less the condition) and the verdict.
+fn verdict_header(first: &[&str]) -> Vec<String> {
+    first
+        .iter()
+        .chain(&METRIC_COLUMNS[1..])
+        .chain(&["beats EC2"])
+        .map(|c| c.to_string())
+        .collect()
+}
+
+/// A row of [`verdict_header`]'s columns.
+fn verdict_row(mut first: Vec<String>, ec3: &SimMetrics, beats: bool) -> Vec<String> {
+    first.extend(metric_row("", ec3).into_iter().skip(1));
+    first.push(if beats { "yes" } else { "no" }.into());
+    first
 }
 
 fn beats(ec3: &SimMetrics, ec2: &SimMetrics) -> bool {

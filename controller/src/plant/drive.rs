@@ -182,6 +182,14 @@ mod tests {
         (a - b).abs() < 1e-6
     }
 
+    /// A drive of the default limits, updated at 0 and given `command` then.
+    fn started(command: Command) -> Drive {
+        let mut drive = Drive::new(DriveLimits::default());
+        drive.update(0.0, 0.0, 0.0);
+        drive.accept(command, 0.0);
+        drive
+    }
+
     /// Updates every millisecond from `from_s` for `ms` ms; the last output.
     fn run(drive: &mut Drive, from_s: f64, ms: usize) -> f64 {
         let mut out = 0.0;
@@ -193,9 +201,7 @@ mod tests {
 
     #[test]
     fn a_torque_beyond_the_boards_limit_is_clamped() {
-        let mut drive = Drive::new(DriveLimits::default());
-        drive.update(0.0, 0.0, 0.0);
-        drive.accept(Command::Torque { tau_nm: 1000.0 }, 0.0);
+        let mut drive = started(Command::Torque { tau_nm: 1000.0 });
         assert_eq!(run(&mut drive, 0.0, 90), 60.0);
         drive.accept(Command::Torque { tau_nm: -1000.0 }, 0.09);
         let tau = run(&mut drive, 0.09, 95);
@@ -204,9 +210,7 @@ mod tests {
 
     #[test]
     fn a_step_in_one_packet_moves_the_torque_at_the_rate_limit() {
-        let mut drive = Drive::new(DriveLimits::default());
-        drive.update(0.0, 0.0, 0.0);
-        drive.accept(Command::Torque { tau_nm: -50.0 }, 0.0);
+        let mut drive = started(Command::Torque { tau_nm: -50.0 });
         let mut prev = 0.0;
         for i in 1..=60 {
             let tau = torque(drive.update(i as f64 * 1e-3, 0.0, 0.0).0);
@@ -225,9 +229,7 @@ mod tests {
 
     #[test]
     fn no_command_for_the_timeout_means_zero_torque_until_the_next() {
-        let mut drive = Drive::new(DriveLimits::default());
-        drive.update(0.0, 0.0, 0.0);
-        drive.accept(Command::Torque { tau_nm: -20.0 }, 0.0);
+        let mut drive = started(Command::Torque { tau_nm: -20.0 });
         assert_eq!(run(&mut drive, 0.0, 100), -20.0);
         assert!(!drive.expired(), "exactly 100 ms is not over the timeout");
         let (out, newly) = drive.update(0.1005, 0.0, 0.0);
@@ -245,26 +247,16 @@ mod tests {
 
     #[test]
     fn the_position_servo_is_held_to_the_same_limits() {
-        let mut drive = Drive::new(DriveLimits::default());
-        drive.update(0.0, 0.0, 0.0);
         // 300 N m/rad x 1 rad asks for 300 N m: clamped to 60, reached at the rate limit.
-        drive.accept(
-            Command::Position {
-                theta_rad: 1.0,
-                omega_rad_s: 0.0,
-            },
-            0.0,
-        );
+        let goal = Command::Position {
+            theta_rad: 1.0,
+            omega_rad_s: 0.0,
+        };
+        let mut drive = started(goal);
         assert!(close(torque(drive.update(0.001, 0.0, 0.0).0), 1.0));
         assert!(close(run(&mut drive, 0.001, 80), 60.0));
         // Near the goal the servo's own torque passes (rate permitting).
-        drive.accept(
-            Command::Position {
-                theta_rad: 1.0,
-                omega_rad_s: 0.0,
-            },
-            0.15,
-        );
+        drive.accept(goal, 0.15);
         assert!(close(torque(drive.update(0.2, 0.99, 0.0).0), 3.0));
     }
 

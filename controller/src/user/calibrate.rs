@@ -23,6 +23,7 @@ use std::path::Path;
 use gazegate_report::stats::{median, percentile};
 use serde::{Deserialize, Serialize};
 
+use crate::csv_file;
 use crate::error::{Error, Result};
 use crate::profile::Thresholds;
 
@@ -187,52 +188,18 @@ pub fn calibrate(
 /// Read an encoder log (CSV with header columns `t_s` and `theta_rad`; other columns are
 /// ignored) and calibrate. Errors name the file and line.
 pub fn calibrate_log(path: &Path, rule: &CalibrationRule) -> Result<Calibration> {
-    let io = |source| Error::Io {
-        path: path.into(),
-        source,
-    };
-    let file = std::fs::File::open(path).map_err(io)?;
-    let mut reader = csv::ReaderBuilder::new()
-        .trim(csv::Trim::All)
-        .from_reader(file);
-    let data = |line: u64, message: String| Error::Data {
-        path: path.into(),
-        line,
-        message,
-    };
-    let headers = reader
-        .headers()
-        .map_err(|e| data(1, e.to_string()))?
-        .clone();
-    let col = |name: &str| {
-        headers.iter().position(|h| h == name).ok_or_else(|| {
-            data(
-                1,
-                format!(
-                    "no `{name}` column (columns: {})",
-                    headers.iter().collect::<Vec<_>>().join(", ")
-                ),
-            )
-        })
-    };
-    let (ti, thi) = (col("t_s")?, col("theta_rad")?);
+    let (columns, mut reader) = csv_file::open(path, &["t_s", "theta_rad"])?;
     let mut samples = Vec::new();
     for record in reader.records() {
-        let record =
-            record.map_err(|e| data(e.position().map_or(0, |p| p.line()), e.to_string()))?;
-        let line = record.position().map_or(0, |p| p.line());
-        let num = |i: usize, name: &str| -> Result<f64> {
-            let text = record.get(i).unwrap_or("");
-            text.parse::<f64>()
-                .ok()
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| data(line, format!("{name} = {text:?} is not a finite number")))
-        };
-        let (t, theta) = (num(ti, "t_s")?, num(thi, "theta_rad")?);
+        let (line, record) = columns.row(record)?;
+        let (t, theta) = (
+            columns.number(&record, line, 0)?,
+            columns.number(&record, line, 1)?,
+        );
         if let Some(&(prev, _)) = samples.last()
             && t <= prev
         {
-            return Err(data(
+            return Err(columns.error(
                 line,
                 format!("t_s = {t} does not increase (previous {prev})"),
             ));
