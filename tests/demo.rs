@@ -78,10 +78,12 @@ fn demo_quick_finds_the_boxes_switches_the_gate_during_the_grasp_and_ec3_beats_e
         Some(0.0),
         "{served}"
     );
-    // Nor late: the gate falls soon after the carton is put down (issue 18: under 1 s).
+    // Nor late: the gate falls soon after the carton is put down (issue 18: under 1 s), and
+    // the box term's torque then ramps out (measured on the torque since issue 36: under the
+    // 1 N m threshold within T_tau = 0.8 s).
     let late = served["late_release_s"].as_f64().unwrap();
     assert!(
-        late < 1.0,
+        late < 1.0 + 0.8,
         "box assistance still on {late} s after the release: {served}"
     );
     // The reference sweep ran and found where vision stops paying.
