@@ -177,6 +177,8 @@ pub fn control_figures(runs: &[LoopBenchReport]) -> Vec<gazegate_report::bench::
         let p = params(json!({
             "rate_hz": first.rate_hz, "ticks": first.ticks, "plant": "simulator + safety wrapper",
             "overrun": "period > 1.5 x nominal", "load_avg": load,
+            "build": if cfg!(debug_assertions) { "dev" } else { "release" },
+            "opposing": "device torque against the simulated user's motion beyond the gravity support (metrics::opposing_nm)",
             "realtime": realtime, "granted": granted,
         }));
         let figure = |name: &str, unit: &str, values: Vec<f64>| Measurement {
