@@ -4,10 +4,13 @@
 //!
 //! The math is pure structs with `update`-style methods, no I/O and no allocation per tick
 //! (style habit 13): [`Biomechanics`], [`Fsm`], [`Ramp`], [`Admittance`], [`GateWatchdog`],
-//! and [`Controller`], which chains them. Plumbing sits around them: the [`Exoskeleton`] plant
+//! and [`Controller`], which chains them ([`AssistanceBudget`] checks at start that its
+//! assistance fits the torque limit). Plumbing sits around them: the [`Exoskeleton`] plant
 //! trait ([`SimPlant`], [`UdpExoskeleton`]), the [`SafePlant`] wrapper (torque and rate limits,
-//! angle limits, sensor faults, e-stop), the [`GateSource`] seam to the gaze-gate service,
-//! and [`run_loop`] with an injected [`Clock`].
+//! angle limits, sensor faults, e-stop), the board simulator with the driver's own limits
+//! ([`Drive`]), the [`GateSource`] seam to the gaze-gate service (and, for the simulator, the
+//! gate error model [`GateErrors`] and the recorded gate [`RecordedGate`]), and [`run_loop`]
+//! with an injected [`Clock`].
 //!
 //! All parameters live in [`ControllerParams`], whose defaults are the paper's numbers
 //! (gamma 0.25, T_tau 0.8 s, M 0.5, C_soft 5, K 40, zeta 0.9, T_K 0.4 s, delta_theta 0.07 rad,
