@@ -4,10 +4,13 @@
 //!
 //! The math is pure structs with `update`-style methods, no I/O and no allocation per tick
 //! (style habit 13): [`Biomechanics`], [`Fsm`], [`Ramp`], [`Admittance`], [`GateWatchdog`],
-//! and [`Controller`], which chains them. Plumbing sits around them: the [`Exoskeleton`] plant
+//! and [`Controller`], which chains them ([`AssistanceBudget`] checks at start that its
+//! assistance fits the torque limit). Plumbing sits around them: the [`Exoskeleton`] plant
 //! trait ([`SimPlant`], [`UdpExoskeleton`]), the [`SafePlant`] wrapper (torque and rate limits,
-//! angle limits, sensor faults, e-stop), the [`GateSource`] seam to the gaze-gate service,
-//! and [`run_loop`] with an injected [`Clock`].
+//! angle limits, sensor faults, e-stop), the board simulator with the driver's own limits
+//! ([`Drive`]), the [`GateSource`] seam to the gaze-gate service (and, for the simulator, the
+//! gate error model [`GateErrors`] and the recorded gate [`RecordedGate`]), and [`run_loop`]
+//! with an injected [`Clock`].
 //!
 //! All parameters live in [`ControllerParams`], whose defaults are the paper's numbers
 //! (gamma 0.25, T_tau 0.8 s, M 0.5, C_soft 5, K 40, zeta 0.9, T_K 0.4 s, delta_theta 0.07 rad,
@@ -33,6 +36,7 @@
 // Grouped by concern: the control law, the plant side (simulator, UDP board and its
 // simulator), the gate seam, the 1 kHz loop, the per-user profile, and the EC2 / EC3 experiment.
 mod control;
+mod csv_file;
 mod error;
 mod experiment;
 mod gate;
@@ -41,10 +45,10 @@ mod rt;
 mod user;
 
 // Each module keeps its short crate path (`crate::fsm`, `crate::sim`, ...) inside the crate.
-use control::{admittance, biomech, controller, fsm, params, ramp, safety};
-use experiment::{metrics, study, sweep};
+use control::{admittance, biomech, budget, controller, fsm, params, ramp, safety};
+use experiment::{gate_model, metrics, study, sweep};
 use gate::client;
-use plant::{board, sim, udp};
+use plant::{board, drive, sim, udp};
 use rt::{bench, realtime, runner};
 use user::{calibrate, profile};
 
@@ -55,9 +59,11 @@ pub use board::{
     BoardConfig, BoardFaults, BoardHandle, BoardRefusals, HostLink, Refusal, seq_is_after,
     spawn_board,
 };
+pub use budget::AssistanceBudget;
 pub use calibrate::{Calibration, CalibrationRule, calibrate, calibrate_log};
 pub use client::{GateClient, GateClientConfig, GateClientStats};
 pub use controller::{Controller, Tick};
+pub use drive::{Drive, DriveLimits};
 pub use error::{Error, PlantError, Result};
 pub use experiment::{
     Condition, SimRow, SimRun, SimSetup, TICK_COLUMNS, draw_figure, simulate, simulate_with,
@@ -68,7 +74,13 @@ pub use gate::{
     GateDecision, GateLevel, GatePublisher, GateSample, GateSource, GateWatchdog, LinkState,
     NoVision, Outage, ScriptedGate, SharedGate,
 };
-pub use metrics::{METRIC_COLUMNS, MetricSample, SimMetrics, metric_row, sim_metrics};
+pub use gate_model::{
+    Burst, GateErrors, LossyGate, RecordedDecision, RecordedGate, TIMELINE_COLUMNS,
+};
+pub use metrics::{
+    ASSISTANCE_THRESHOLD_NM, METRIC_COLUMNS, MOVING_RAD_S, MetricSample, OPPOSING_BOUND_NM,
+    SimMetrics, assistance_reaching, metric_row, opposing_nm, sim_metrics,
+};
 pub use params::{
     AdmittanceParams, AssistanceParams, ControllerParams, MotorParams, SafetyParams, TrackingParams,
 };
@@ -85,5 +97,5 @@ pub use runner::{
 pub use safety::{EStopHandle, Fault, SafePlant, SafetyState};
 pub use sim::{HumanParams, SimPlant, StoopTask, TaskEvents};
 pub use study::{Study, run_study};
-pub use sweep::{GateSweep, LossyGate, SweepPoint, SweepReport, sweep_gate};
+pub use sweep::{CasePoint, GateCase, GateSweep, SweepPoint, SweepReport, sweep_gate};
 pub use udp::{UdpConfig, UdpExoskeleton, wire};
