@@ -417,9 +417,8 @@ fn eval_stage(best: &Path, data_yaml: &Path, imgsz: u32, dir: &Path) -> anyhow::
 
 /// Stage 7: `gazegate export` of `best` at `imgsz` (dynamic batch, the dataset's names) to `onnx`.
 fn export_stage(best: &Path, imgsz: u32, onnx: &Path) -> anyhow::Result<()> {
-    use gazegate_models::export::{Batch, ExportConfig};
-    let names = gazegate_synth::SYNTH_NAMES.map(String::from);
-    let (imgsz_text, names_text) = (imgsz.to_string(), names.join(","));
+    let names = gazegate_synth::SYNTH_NAMES.join(",");
+    let imgsz_text = imgsz.to_string();
     command(
         "export",
         &[
@@ -429,21 +428,13 @@ fn export_stage(best: &Path, imgsz: u32, onnx: &Path) -> anyhow::Result<()> {
             &imgsz_text,
             "--dynamic",
             "--names",
-            &names_text,
+            &names,
             "--out",
             path(onnx),
         ],
     );
-    let checkpoint = gazegate_models::read_checkpoint(best)?;
-    let device = gazegate_models::default_device();
-    let (model, _) = gazegate_models::YoloV9::from_checkpoint(&checkpoint, None, &device)?;
-    let config = ExportConfig::new(imgsz as usize)
-        .with_batch(Batch::Dynamic)
-        .with_names(names.to_vec());
-    let what = gazegate_models::describe(model.config());
-    let exported = model.to_onnx(&config)?;
-    exported.save(onnx)?;
-    crate::cli::export::print_summary(&what, onnx, exported.bytes.len(), &exported);
+    let done = crate::cli::served::export_onnx(best, imgsz as usize, onnx)?;
+    crate::cli::export::print_summary(&done.what, onnx, done.exported.bytes.len(), &done.exported);
     Ok(())
 }
 

@@ -197,21 +197,22 @@ fn is_recording(dir: &Path) -> bool {
     gazegate_recording::open(dir).is_ok()
 }
 
-/// Every case's timeline from the in-process service.
+/// Every case's timeline from the service in process on `onnx`, `instances` recordings at a
+/// time.
 pub(crate) fn served_timelines(
     onnx: &Path,
     cases: &[Case],
     options: &StreamOptions,
     instances: usize,
 ) -> anyhow::Result<Vec<Timeline>> {
-    let service = crate::cli::served::InProcess::start(onnx, instances)?;
     let recordings: Vec<Recording> = cases.iter().map(|c| c.recording.clone()).collect();
-    service
-        .replay_all(&recordings, options, instances)
-        .into_iter()
-        .zip(cases)
-        .map(|(t, c)| t.with_context(|| format!("replaying {}", c.name)))
-        .collect()
+    crate::cli::served::with_service(onnx, Some(instances), |rt, grpc| {
+        crate::cli::served::replay_all(rt, grpc, &recordings, options, instances)
+            .into_iter()
+            .zip(cases)
+            .map(|(t, c)| t.with_context(|| format!("replaying {}", c.name)))
+            .collect()
+    })
 }
 
 /// Score each case's timeline, drawing its figure (and, for a served one, writing its CSV) into

@@ -14,7 +14,7 @@ pub mod predict;
 mod pretrained;
 pub mod replay;
 pub mod serve;
-mod served;
+pub(crate) mod served;
 pub mod sim;
 pub mod study;
 pub mod train;

@@ -1,7 +1,9 @@
 //! The gate service in this process on loopback, for commands that stream recordings through it
-//! (`gate-eval --model`, `bench gate`): the same server `gazegate serve` runs, on ephemeral
-//! ports, fed by `gazegate_replay`'s sender as `replay` feeds a remote one.
+//! (`gate-eval --model`, `bench gate`, `sim --model`, the demo's live stage): the same server
+//! `gazegate serve` runs, on ephemeral ports, fed by `gazegate_replay`'s sender as `replay` feeds
+//! a remote one.
 
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
@@ -55,73 +57,60 @@ pub struct ExportedOnnx {
     pub exported: gazegate_models::export::OnnxModel,
 }
 
-/// The service, running on loopback in this process.
-pub struct InProcess {
-    rt: tokio::runtime::Runtime,
-    server: Option<gazegate_server::Server>,
-    url: String,
+/// Start the service on `model` (ONNX) on ephemeral loopback ports with `instances` model
+/// instances (`None`: the service's default), wait until it is ready, run `f` with the runtime
+/// and its gRPC address, and shut it down whatever `f` returned.
+pub(crate) fn with_service<T>(
+    model: &Path,
+    instances: Option<usize>,
+    f: impl FnOnce(&tokio::runtime::Runtime, SocketAddr) -> anyhow::Result<T>,
+) -> anyhow::Result<T> {
+    crate::cli::predict::ensure_onnxruntime()?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    // Ephemeral loopback ports: never collide with a service the user runs.
+    let mut config = gazegate_server::ServerConfig {
+        http: "127.0.0.1:0".parse()?,
+        grpc: "127.0.0.1:0".parse()?,
+        ..Default::default()
+    };
+    if let Some(n) = instances {
+        config.detector.instances = n.max(1);
+    }
+    let detectors = gazegate_server::onnx_instances(model, &config.detector)
+        .with_context(|| format!("loading {}", model.display()))?;
+    let mut server = rt.block_on(gazegate_server::Server::start(config, detectors))?;
+    let grpc = server.grpc_addr();
+    let result = rt
+        .block_on(server.ready())
+        .map_err(anyhow::Error::new)
+        .and_then(|()| f(&rt, grpc));
+    rt.block_on(server.shutdown());
+    result
 }
 
-impl InProcess {
-    /// Start the service on `model` (ONNX) with `instances` model instances, and wait until it
-    /// is ready.
-    pub fn start(model: &Path, instances: usize) -> anyhow::Result<Self> {
-        crate::cli::predict::ensure_onnxruntime()?;
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
-            .enable_all()
-            .build()?;
-        // Ephemeral loopback ports: never collide with a service the user runs.
-        let mut config = gazegate_server::ServerConfig {
-            http: "127.0.0.1:0".parse()?,
-            grpc: "127.0.0.1:0".parse()?,
-            ..Default::default()
-        };
-        config.detector.instances = instances.max(1);
-        let detectors = gazegate_server::onnx_instances(model, &config.detector)
-            .with_context(|| format!("loading {}", model.display()))?;
-        let mut server = rt.block_on(gazegate_server::Server::start(config, detectors))?;
-        rt.block_on(server.ready())?;
-        let url = format!("http://{}", server.grpc_addr());
-        Ok(Self {
-            rt,
-            server: Some(server),
-            url,
-        })
-    }
-
-    /// The gRPC URL.
-    pub fn url(&self) -> &str {
-        &self.url
-    }
-
-    /// Stream each recording through the service as fast as it answers, `parallel` sessions at
-    /// a time (one per model instance keeps them all busy), in the order given.
-    pub fn replay_all(
-        &self,
-        recordings: &[gazegate_recording::Recording],
-        options: &StreamOptions,
-        parallel: usize,
-    ) -> Vec<gazegate_replay::Result<Timeline>> {
-        let options = StreamOptions {
-            fast: true,
-            ..options.clone()
-        };
-        self.rt.block_on(async {
-            use futures_util::StreamExt as _;
-            futures_util::stream::iter(recordings.iter())
-                .map(|r| gazegate_replay::stream_async(r, &self.url, &options))
-                .buffered(parallel.max(1))
-                .collect()
-                .await
-        })
-    }
-}
-
-impl Drop for InProcess {
-    fn drop(&mut self) {
-        if let Some(server) = self.server.take() {
-            self.rt.block_on(server.shutdown());
-        }
-    }
+/// Stream each recording through the service at `grpc` as fast as it answers, `parallel`
+/// sessions at a time (one per model instance keeps them all busy), in the order given.
+pub(crate) fn replay_all(
+    rt: &tokio::runtime::Runtime,
+    grpc: SocketAddr,
+    recordings: &[gazegate_recording::Recording],
+    options: &StreamOptions,
+    parallel: usize,
+) -> Vec<gazegate_replay::Result<Timeline>> {
+    let url = format!("http://{grpc}");
+    let options = StreamOptions {
+        fast: true,
+        ..options.clone()
+    };
+    rt.block_on(async {
+        use futures_util::StreamExt as _;
+        futures_util::stream::iter(recordings.iter())
+            .map(|r| gazegate_replay::stream_async(r, &url, &options))
+            .buffered(parallel.max(1))
+            .collect()
+            .await
+    })
 }

@@ -33,7 +33,7 @@ pub struct Live {
 /// Run the live stage on `model` (ONNX) and the recording folder `recording`.
 pub fn run(model: &Path, recording: &Path, setup: &SimSetup) -> anyhow::Result<Live> {
     let recording = gazegate_recording::open(recording)?;
-    crate::cli::sim::served::with_service(model, |rt, grpc| {
+    crate::cli::served::with_service(model, None, |rt, grpc| {
         let url = format!("http://{grpc}");
         let session = rt.block_on(async {
             let mut client = GazeGateClient::connect(url.clone()).await?;
