@@ -40,7 +40,7 @@ pub enum Area {
     All,
 }
 
-mod gate;
+pub(crate) mod gate;
 
 /// Arguments of `gazegate bench`.
 #[derive(Debug, Args)]

@@ -180,8 +180,18 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
     let live_dir = args.out.join("live");
     live_stage(&onnx, &recording, &live_dir)?;
 
+    let gate_dir = args.out.join("gate");
     stage(
         10,
+        &format!(
+            "the gate per recording: {} more recordings the training never saw, each scored against when the carton was held",
+            plan.gate_recordings
+        ),
+    );
+    gate_stage(&onnx, plan.gate_recordings, &gate_dir)?;
+
+    stage(
+        11,
         "simulating the stooping task: EC2 (posture only) vs EC3 with the scripted gate, swept over gate latency and dropout",
     );
     let sim_dir = args.out.join("sim");
@@ -200,8 +210,10 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
         crate::cli::sim::print_sweep(sweep);
     }
 
-    stage(11, "writing the report");
-    let index = report::write(&args.out, &eval_dir, &train_dir, &live_dir, &sim_dir)?;
+    stage(12, "writing the report");
+    let index = report::write(
+        &args.out, &eval_dir, &train_dir, &live_dir, &gate_dir, &sim_dir,
+    )?;
     println!("      wrote {}", index.display());
 
     println!(
@@ -305,6 +317,8 @@ fn live_stage(onnx: &Path, recording: &Path, dir: &Path) -> anyhow::Result<()> {
 struct Plan {
     epochs: usize,
     imgsz: u32,
+    /// Recordings of the gate stage (the first of `bench gate`'s main set).
+    gate_recordings: usize,
 }
 
 impl Plan {
@@ -313,14 +327,55 @@ impl Plan {
             Self {
                 epochs: 2,
                 imgsz: 192,
+                gate_recordings: 5,
             }
         } else {
             Self {
                 epochs: 5,
                 imgsz: 256,
+                gate_recordings: 10,
             }
         }
     }
+}
+
+/// Stage 10: the first `n` recordings of `bench gate`'s main set (seeds the training never saw,
+/// the task varied), recorded into `dir/recordings` and streamed through the service on `onnx`;
+/// `gate-eval`'s `scores.json`, `table.txt` and figures into `dir`.
+fn gate_stage(onnx: &Path, n: usize, dir: &Path) -> anyhow::Result<()> {
+    use crate::cli::bench::gate::{MAIN_SEED, cases, record_missing};
+    use gazegate_replay::score::{self, CleanRule};
+    let tasks = gazegate_synth::recording::benchmark_tasks(n, MAIN_SEED, None);
+    let recordings = dir.join("recordings");
+    for t in &tasks {
+        let (seed, kind) = (t.seed.to_string(), t.kind.name());
+        let out = recordings.join(t.name());
+        let mut argv = vec!["--out", path(&out), "--seed", &seed, "--task", kind];
+        if t.style.is_some() {
+            argv.extend(["--randomize", "wide"]);
+        }
+        command("dataset record", &argv);
+    }
+    record_missing(&tasks, &recordings)?;
+    command(
+        "gate-eval",
+        &[path(&recordings), "--model", path(onnx), "--out", path(dir)],
+    );
+    let cases = cases(&tasks, &recordings)?;
+    let options = gazegate_replay::StreamOptions::default();
+    let timelines = crate::cli::gate_eval::served_timelines(onnx, &cases, &options, 2)?;
+    let rule = CleanRule::default();
+    let scores = crate::cli::gate_eval::score_all(&cases, &timelines, rule, dir, true)?;
+    let report = crate::cli::gate_eval::Report {
+        rule,
+        model: Some(onnx.display().to_string()),
+        imgsz: None,
+        aggregate: score::aggregate(&scores),
+        recordings: &scores,
+    };
+    report.write(dir)?;
+    print_indented(&score::table(&scores));
+    Ok(())
 }
 
 fn path(p: &Path) -> &str {

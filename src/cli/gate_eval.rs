@@ -113,11 +113,7 @@ pub fn run(args: GateEvalArgs) -> anyhow::Result<ExitCode> {
         aggregate: score::aggregate(&scores),
         recordings: &scores,
     };
-    gazegate_report::write_atomic(
-        out.join("scores.json"),
-        serde_json::to_string_pretty(&report)? + "\n",
-    )?;
-    gazegate_report::write_atomic(out.join("table.txt"), score::table(&scores))?;
+    report.write(&out)?;
     println!(
         "wrote scores.json, table.txt and a timeline figure per recording to {}",
         out.display()
@@ -142,6 +138,18 @@ pub struct Report<'a> {
     pub aggregate: score::Aggregate,
     /// Each recording.
     pub recordings: &'a [RecordingScore],
+}
+
+impl Report<'_> {
+    /// `scores.json` and `table.txt` into `out`.
+    pub fn write(&self, out: &Path) -> anyhow::Result<()> {
+        gazegate_report::write_atomic(
+            out.join("scores.json"),
+            serde_json::to_string_pretty(self)? + "\n",
+        )?;
+        gazegate_report::write_atomic(out.join("table.txt"), score::table(self.recordings))?;
+        Ok(())
+    }
 }
 
 /// The recordings named, folders of recordings expanded, each with its truth.

@@ -26,22 +26,29 @@ pub const HELD_OUT_SEED: u64 = 2000;
 /// Settings of `gazegate bench gate`.
 #[derive(Debug, Clone, Args)]
 pub struct GateBenchArgs {
+    // Explicit ids: clap names an argument by its field, and `bench serve`'s own `imgsz` would
+    // otherwise take these values.
     /// gate: a detector to score, `NAME=PATH` (an ONNX export or a checkpoint); repeatable.
     /// Default: the recommended checkpoint the binary carries.
-    #[arg(long = "gate-model", value_name = "NAME=PATH")]
+    #[arg(id = "gate_models", long = "gate-model", value_name = "NAME=PATH")]
     pub models: Vec<String>,
     /// gate: input sizes at which each checkpoint is exported and served.
-    #[arg(long = "gate-imgsz", value_delimiter = ',', default_value = "256")]
+    #[arg(
+        id = "gate_imgsz",
+        long = "gate-imgsz",
+        value_delimiter = ',',
+        default_value = "256"
+    )]
     pub imgsz: Vec<usize>,
     /// gate: recordings per set (the main set, and as many of the held-out look).
-    #[arg(long = "gate-recordings", default_value_t = 20)]
+    #[arg(id = "gate_recordings", long = "gate-recordings", default_value_t = 20)]
     pub recordings: usize,
     /// gate: keep the recordings in this folder (reused when already there) instead of a
     /// temporary one.
-    #[arg(long = "gate-data", value_name = "DIR")]
+    #[arg(id = "gate_data", long = "gate-data", value_name = "DIR")]
     pub data: Option<PathBuf>,
     /// gate: write each recording's timeline (CSV and figure) under this folder.
-    #[arg(long = "gate-out", value_name = "DIR")]
+    #[arg(id = "gate_out", long = "gate-out", value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// gate: the session's gate parameters.
     #[command(flatten)]
@@ -122,7 +129,7 @@ pub fn run(args: &GateBenchArgs, json_out: Option<&Path>) -> anyhow::Result<()> 
 }
 
 /// Record each task into `dir/<task name>` unless it is there already.
-fn record_missing(tasks: &[Task], dir: &Path) -> anyhow::Result<()> {
+pub(crate) fn record_missing(tasks: &[Task], dir: &Path) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir)?;
     for task in tasks {
         let out = dir.join(task.name());
@@ -134,7 +141,7 @@ fn record_missing(tasks: &[Task], dir: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn cases(tasks: &[Task], dir: &Path) -> anyhow::Result<Vec<Case>> {
+pub(crate) fn cases(tasks: &[Task], dir: &Path) -> anyhow::Result<Vec<Case>> {
     tasks
         .iter()
         .map(|t| {

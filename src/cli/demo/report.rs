@@ -160,16 +160,75 @@ fn training_rows(csv: &str) -> anyhow::Result<Vec<Vec<String>>> {
         .collect())
 }
 
+const GATE_COLUMNS: [&str; 6] = [
+    "recording",
+    "holds",
+    "onset [s]",
+    "premature [s]",
+    "late release [s]",
+    "verdict",
+];
+
+/// One row per recording of the gate stage's `scores.json` (`gazegate_replay::score`).
+fn gate_rows(scores: &Value) -> Vec<Vec<String>> {
+    let holds = |r: &Value| r["holds"].as_array().cloned().unwrap_or_default();
+    scores["recordings"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|r| {
+            let hs = holds(r);
+            let onset: Option<f64> = hs
+                .iter()
+                .try_fold(0.0f64, |m, h| h["onset_s"].as_f64().map(|o| m.max(o)));
+            let premature: f64 = hs
+                .iter()
+                .filter_map(|h| h["premature_s"].as_f64())
+                .sum::<f64>()
+                + r["on_without_hold_s"].as_f64().unwrap_or(0.0);
+            let late = hs
+                .iter()
+                .filter_map(|h| h["late_s"].as_f64())
+                .fold(0.0, f64::max);
+            let never_off = r["never_off"].as_bool().unwrap_or(false);
+            let failures: Vec<&str> = r["failures"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .filter_map(Value::as_str)
+                .collect();
+            vec![
+                r["name"].as_str().unwrap_or("?").to_string(),
+                hs.len().to_string(),
+                onset.map_or("missed".into(), |o| format!("{o:.2}")),
+                format!("{premature:.2}"),
+                if never_off {
+                    "never off".into()
+                } else {
+                    format!("{late:.2}")
+                },
+                if failures.is_empty() {
+                    "clean".into()
+                } else {
+                    failures.join("; ")
+                },
+            ]
+        })
+        .collect()
+}
+
 /// Write `report/index.html` from the stages' outputs under `out`.
 pub fn write(
     out: &Path,
     eval_dir: &Path,
     train_dir: &Path,
     live_dir: &Path,
+    gate_dir: &Path,
     sim_dir: &Path,
 ) -> anyhow::Result<PathBuf> {
     let eval = read_json(&eval_dir.join("metrics.json"))?;
     let live = read_json(&live_dir.join("metrics.json"))?;
+    let gate = read_json(&gate_dir.join("scores.json"))?;
     let sim = read_json(&sim_dir.join("metrics.json"))?;
     let mut report = HtmlReport::new("gazegate demo");
 
@@ -192,6 +251,13 @@ pub fn write(
     );
     summary.paragraph("The gate service over the streamed recording:");
     summary.table(&SERVICE_COLUMNS, vec![service_row(&live["service"])]);
+    let a = &gate["aggregate"];
+    summary.paragraph(format!(
+        "The gate per recording beside that one: {} of {} recordings the training never saw were clean (no assistance before the grasp, on within {} s of it, off within {} s of the release); premature assistance in {}, never off in {}.",
+        a["clean"], a["recordings"], gate["rule"]["max_onset_s"], gate["rule"]["max_late_s"],
+        a["with_premature"], a["never_off"]
+    ));
+    summary.table(&GATE_COLUMNS, gate_rows(&gate));
 
     let dataset = report.section("Dataset");
     dataset.preformatted(std::fs::read_to_string(out.join("check.txt"))?);
@@ -251,6 +317,19 @@ pub fn write(
         ("timeline.csv", "../live/timeline.csv"),
         ("EC2 ticks", "../live/sim_ec2.csv"),
         ("EC3 ticks", "../live/sim_ec3.csv"),
+    ]);
+
+    let per_recording = report.section("The gate per recording");
+    per_recording.table(&GATE_COLUMNS, gate_rows(&gate));
+    if let Some(first) = gate["recordings"][0]["name"].as_str() {
+        per_recording.figure(
+            &gate_dir.join("timelines").join(format!("{first}.png")),
+            "The first of them: the gate (bottom) should be on across the shaded hold and off elsewhere.",
+        )?;
+    }
+    per_recording.links(&[
+        ("scores.json", "../gate/scores.json"),
+        ("table.txt", "../gate/table.txt"),
     ]);
 
     let reference = report.section("Controller: EC2 against EC3 with the scripted gate");
