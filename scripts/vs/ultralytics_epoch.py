@@ -107,7 +107,9 @@ def batch_end(trainer):
         torch.cuda.synchronize()  # a batch ends when the GPU is done with it
     stamps.append(time.perf_counter())
     threads_seen.add(torch.get_num_threads())
-    batch_images.append(int(trainer.batch["img"].shape[0]))
+    # The trainer keeps its batch in a local; the loader's batches are full but for the last.
+    n, size = len(trainer.train_loader.dataset), trainer.batch_size
+    batch_images.append(max(0, min(size, n - state["batch"] * size)))
     state["batch"] += 1
     if want_ops and ops_from < state["batch"] <= ops_from + ops_batches:
         # The whole interval since the last batch ended, its loading included.
