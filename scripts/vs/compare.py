@@ -47,7 +47,7 @@ def ours(workdir):
     text = proc.stdout
     total = float(re.search(r"^all\s+([\d.]+)", text, re.M).group(1))
     val = float(re.search(r"^validation\s+([\d.]+)", text, re.M).group(1))
-    batches = int(re.search(r"\((\d+) batches\)", text).group(1))
+    batches = int(re.search(r"\((\d+) batches", text).group(1))
     rss = int(re.search(r"peak_rss_kib (\d+)", text).group(1))
     phases = {m.group(1): float(m.group(2)) for m in
               re.finditer(r"^(\w[\w +]*?)\s+([\d.]+)\s+[\d.]+\s+[\d.]+%$", text, re.M)}
