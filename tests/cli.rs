@@ -5,6 +5,7 @@ mod balance;
 mod controller;
 mod demo;
 mod eval;
+mod gate;
 mod infer;
 mod model;
 mod quantize;

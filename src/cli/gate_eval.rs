@@ -74,6 +74,11 @@ pub fn run(args: GateEvalArgs) -> anyhow::Result<ExitCode> {
         "--max-onset-s and --max-late-s must be positive"
     );
     let cases = cases(&args.recordings, args.truth.as_deref())?;
+    let sources: Vec<String> = cases
+        .iter()
+        .map(|c| format!("{}: {}", c.name, c.truth.source))
+        .collect();
+    println!("truth: {}", sources.join("; "));
     let out = args
         .out
         .clone()
