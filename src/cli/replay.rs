@@ -71,6 +71,9 @@ pub struct GateFlags {
     /// Frame / gaze pairing tolerance in milliseconds.
     #[arg(long)]
     pub sync_tolerance_ms: Option<f64>,
+    /// Detections below this confidence are not read by the gate.
+    #[arg(long)]
+    pub min_confidence: Option<f64>,
 }
 
 impl GateFlags {
@@ -83,7 +86,7 @@ impl GateFlags {
             rho_off: self.rho_off,
             margin_px: self.margin_px,
             sync_tolerance_ms: self.sync_tolerance_ms,
-            ..Default::default()
+            min_confidence: self.min_confidence,
         }
     }
 }
