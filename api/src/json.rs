@@ -85,6 +85,19 @@ pub struct GazeAccepted {
     pub buffered: usize,
 }
 
+/// What a session does with a frame it cannot answer in time (proto `FramePolicy`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum FramePolicy {
+    /// Live glasses (the default): a frame overtaken by a newer one before its turn, or older
+    /// than the server's `max_frame_age_ms` when inference would start, is dropped.
+    #[default]
+    Latest,
+    /// Offline analysis (`replay --fast`): every frame is evaluated in order, however late.
+    EveryFrame,
+}
+
 /// Gate parameters; absent fields take the server's defaults.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[cfg_attr(feature = "openapi", derive(ToSchema))]
@@ -111,6 +124,9 @@ pub struct GateParams {
     /// Detections below this confidence are ignored.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub min_confidence: Option<f64>,
+    /// The session's frame policy (absent: `latest`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame_policy: Option<FramePolicy>,
 }
 
 /// The gate's output level.
@@ -162,7 +178,7 @@ pub struct SessionInfo {
     pub params: GateParams,
     /// Current gate level.
     pub gate: GateLevel,
-    /// Frames seen.
+    /// Frames the gate evaluated (what the dwell windows count).
     pub frames: u64,
     /// Rising edges so far.
     pub rising_edges: u64,
@@ -172,6 +188,9 @@ pub struct SessionInfo {
     pub r_on: f64,
     /// Current r_off.
     pub r_off: f64,
+    /// Frames dropped unanswered (overtaken, or too old when inference would start).
+    #[serde(default)]
+    pub frames_dropped: u64,
 }
 
 /// The gate's answer for one frame (`POST /v1/sessions/{id}/frames`, WebSocket messages).
@@ -180,9 +199,9 @@ pub struct SessionInfo {
 pub struct FrameDecision {
     /// Session id.
     pub session_id: String,
-    /// 0-based frame index in the session.
+    /// 0-based place of the frame among the session's frames evaluated or dropped.
     pub frame_index: u64,
-    /// Frame time, seconds.
+    /// The frame's capture time on the glasses' clock, seconds, as sent.
     pub timestamp_s: f64,
     /// Detections after NMS.
     pub detections: Vec<Detection>,
@@ -204,6 +223,9 @@ pub struct FrameDecision {
     pub gaze_px: Option<[f64; 2]>,
     /// Time from arrival to answer.
     pub latency_ms: f64,
+    /// Frames of this session dropped so far, unanswered.
+    #[serde(default)]
+    pub frames_dropped: u64,
 }
 
 /// One model served.

@@ -13,9 +13,11 @@
 //! - `From` conversions both ways between the JSON and proto forms of [`json::Detection`] and
 //!   [`json::GateParams`], which have the same fields.
 //! - [`FILE_DESCRIPTOR_SET`]: the encoded descriptors, for gRPC reflection.
+//! - [`clock`]: the glasses' clock mapped onto a receiver's ([`clock::OffsetEstimate`]), which
+//!   the service and the controller both judge a frame's age by.
 //!
-//! This crate holds no logic: the controller depends on it alone (never on the inference
-//! stack), so it stays light to compile.
+//! This crate holds no logic beyond the protocol's clock: the controller depends on it alone
+//! (never on the inference stack), so it stays light to compile.
 //!
 //! ```
 //! use gazegate_api::v1::{GazeSample, GazeUnits};
@@ -24,6 +26,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod clock;
 pub mod json;
 mod mirror;
 

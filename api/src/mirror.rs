@@ -25,19 +25,54 @@ mirror!(
     v1::Detection,
     [x1, y1, x2, y2, confidence, class_id, class_name]
 );
-mirror!(
-    json::GateParams,
-    v1::GateParams,
-    [
-        n_on,
-        n_off,
-        rho_on,
-        rho_off,
-        margin_px,
-        sync_tolerance_ms,
-        min_confidence
-    ]
-);
+/// `From` both ways between the JSON and proto gate parameters: the same fields, the frame
+/// policy an enum on one side and its number on the other.
+macro_rules! mirror_params {
+    ([$($field:ident),+ $(,)?]) => {
+        impl From<json::GateParams> for v1::GateParams {
+            fn from(v: json::GateParams) -> Self {
+                Self {
+                    $($field: v.$field,)+
+                    frame_policy: v.frame_policy.map(|p| policy_proto(p) as i32),
+                }
+            }
+        }
+        impl From<v1::GateParams> for json::GateParams {
+            fn from(v: v1::GateParams) -> Self {
+                Self {
+                    $($field: v.$field,)+
+                    frame_policy: v.frame_policy.and_then(policy_json),
+                }
+            }
+        }
+    };
+}
+
+mirror_params!([
+    n_on,
+    n_off,
+    rho_on,
+    rho_off,
+    margin_px,
+    sync_tolerance_ms,
+    min_confidence
+]);
+
+fn policy_proto(p: json::FramePolicy) -> v1::FramePolicy {
+    match p {
+        json::FramePolicy::Latest => v1::FramePolicy::Latest,
+        json::FramePolicy::EveryFrame => v1::FramePolicy::EveryFrame,
+    }
+}
+
+/// An unknown or unspecified number is no policy (the server's default).
+fn policy_json(number: i32) -> Option<json::FramePolicy> {
+    match v1::FramePolicy::try_from(number).ok()? {
+        v1::FramePolicy::Latest => Some(json::FramePolicy::Latest),
+        v1::FramePolicy::EveryFrame => Some(json::FramePolicy::EveryFrame),
+        v1::FramePolicy::Unspecified => None,
+    }
+}
 
 #[cfg(test)]
 mod tests {
@@ -58,6 +93,7 @@ mod tests {
         let p = json::GateParams {
             n_on: Some(3),
             rho_off: Some(0.5),
+            frame_policy: Some(json::FramePolicy::EveryFrame),
             ..Default::default()
         };
         let proto = v1::GateParams::from(p.clone());
@@ -65,6 +101,14 @@ mod tests {
             (proto.n_on, proto.n_off, proto.rho_off),
             (Some(3), None, Some(0.5))
         );
+        assert_eq!(proto.frame_policy(), v1::FramePolicy::EveryFrame);
         assert_eq!(json::GateParams::from(proto), p);
+        for unset in [None, Some(0), Some(99)] {
+            let proto = v1::GateParams {
+                frame_policy: unset,
+                ..Default::default()
+            };
+            assert_eq!(json::GateParams::from(proto).frame_policy, None, "{unset:?}");
+        }
     }
 }

@@ -19,4 +19,4 @@ pub mod timeline;
 
 pub use error::{Error, Result};
 pub use gazegate_recording::check_outside;
-pub use stream::{StreamOptions, Timeline, TimelineRow, stream, stream_async};
+pub use stream::{Pace, StreamOptions, Timeline, TimelineRow, stream, stream_async};

@@ -7,11 +7,18 @@
 //! goes out, every sample up to `t + tolerance` is in the buffer, exactly as if the glasses'
 //! gaze stream ran that much ahead of their video. Samples due at the same moment travel in one
 //! batch; with `fast`, all samples due before a frame go in one batch and nothing waits.
+//!
+//! Paced like the glasses, the stream is a live one: when the service is slower than the frame
+//! rate it drops the frames it can no longer answer in time (latest frame wins) and the
+//! timeline holds the frames answered; [`Pace`] says how many were dropped and how far behind
+//! the recording's own time the answers came. With `fast` the replay's own session evaluates
+//! every frame in order (`FRAME_POLICY_EVERY_FRAME`): an offline analysis.
 
 use std::time::Duration;
 
 use gazegate_api::v1::{self, gaze_gate_client::GazeGateClient, stream_frames_request::Item};
 use gazegate_recording::{FrameSource, GazeUnits, Layout, Recording};
+use gazegate_report::stats::Tail;
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 
@@ -42,6 +49,39 @@ pub struct TimelineRow {
     pub decision: v1::FrameDecision,
 }
 
+/// How a replay kept up with the recording's own time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pace {
+    /// Frames sent.
+    pub frames_sent: usize,
+    /// Frames the service dropped unanswered (sent less answered): its session could no longer
+    /// answer them in time.
+    pub frames_dropped: usize,
+    /// How far behind real time the answers came: each one's arrival less its frame's capture,
+    /// on the recording's clock (`None` with `fast`, which runs on no clock).
+    pub behind: Option<Tail>,
+}
+
+impl Pace {
+    /// One line for a summary: frames sent and dropped, and how far behind real time.
+    pub fn describe(&self) -> String {
+        let Some(b) = self.behind else {
+            return format!(
+                "{} frames sent as fast as the service answered, every one evaluated",
+                self.frames_sent
+            );
+        };
+        format!(
+            "{} frames sent at the recording's rate, {} dropped unanswered by the service (it answers the newest); answers came {:.0} ms (median), {:.0} ms (p99), {:.0} ms (max) behind real time",
+            self.frames_sent,
+            self.frames_dropped,
+            b.p50_s * 1e3,
+            b.p99_s * 1e3,
+            b.max_s * 1e3
+        )
+    }
+}
+
 /// What a replay produced.
 #[derive(Debug, Clone)]
 pub struct Timeline {
@@ -53,6 +93,8 @@ pub struct Timeline {
     pub rows: Vec<TimelineRow>,
     /// Gaze samples sent, and how many of them were missing (sent as NaN).
     pub gaze_sent: (usize, usize),
+    /// Frames sent and dropped, and how far behind real time the answers came.
+    pub pace: Pace,
 }
 
 impl Timeline {
@@ -127,11 +169,16 @@ pub async fn stream_async(
             source,
         })?;
     let own_session = options.session.is_none();
+    let mut params = options.params;
+    if options.fast {
+        // Not the glasses' pace: every frame is evaluated, none dropped for being late.
+        params.frame_policy = Some(v1::FramePolicy::EveryFrame as i32);
+    }
     let session = match &options.session {
         Some(session) => session.clone(),
         None => client
             .create_session(v1::CreateSessionRequest {
-                params: Some(options.params),
+                params: Some(params),
             })
             .await
             .map_err(|s| Error::rpc("creating a session", &s))?
@@ -161,6 +208,8 @@ pub async fn stream_async(
     } as i32;
     let fast = options.fast;
     let origin = options.origin.map(Instant::from_std);
+    // Where recording time meets the wall clock, set by the first frame sent.
+    let (clock_tx, clock_rx) = tokio::sync::watch::channel(None::<(Instant, f64)>);
     let sender = tokio::spawn(async move {
         let mut next_gaze = 0;
         let mut clock: Option<(Instant, f64)> = None;
@@ -169,9 +218,13 @@ pub async fn stream_async(
             let frame = frame?;
             // The wall clock starts at the given origin, else with the first frame, `lead` before
             // it.
-            let (wall0, rec0) = *clock.get_or_insert(match origin {
-                Some(origin) => (origin, 0.0),
-                None => (Instant::now(), frame.t_s - lead_s),
+            let (wall0, rec0) = *clock.get_or_insert_with(|| {
+                let start = match origin {
+                    Some(origin) => (origin, 0.0),
+                    None => (Instant::now(), frame.t_s - lead_s),
+                };
+                clock_tx.send_replace(Some(start));
+                start
             });
             let at = |t: f64| wall0 + Duration::from_secs_f64((t - rec0).max(0.0));
             while next_gaze < gaze.len() && gaze[next_gaze].t_s - lead_s <= frame.t_s {
@@ -240,12 +293,18 @@ pub async fn stream_async(
         .map_err(|s| Error::rpc("opening the frame stream", &s))?
         .into_inner();
     let mut rows = Vec::with_capacity(recording.frame_count().unwrap_or(0));
+    let mut behind = Vec::with_capacity(rows.capacity());
     let received = loop {
         match out.message().await {
-            Ok(Some(d)) => rows.push(TimelineRow {
-                source: recording.frame_name(d.frame_index as usize),
-                decision: d,
-            }),
+            Ok(Some(d)) => {
+                if let Some((wall0, rec0)) = *clock_rx.borrow() {
+                    behind.push(rec0 + wall0.elapsed().as_secs_f64() - d.timestamp_s);
+                }
+                rows.push(TimelineRow {
+                    source: recording.frame_name(d.frame_index as usize),
+                    decision: d,
+                })
+            }
             Ok(None) => break Ok(()),
             Err(e) => {
                 break Err(Error::rpc(
@@ -278,10 +337,13 @@ pub async fn stream_async(
         let dir = recording.dir.display();
         return Err(Error::Stream(format!("{dir}: no frames were replayed")));
     }
-    if rows.len() != sent.frames {
+    // Every frame is answered or dropped, and the service's own count of its drops agrees.
+    let said_dropped = rows.last().map_or(0, |d| d.decision.frames_dropped) as usize;
+    let dropped = sent.frames.checked_sub(rows.len());
+    if dropped.is_none_or(|d| d < said_dropped || (fast && d > 0)) {
         let (got, sent) = (rows.len(), sent.frames);
         return Err(Error::Stream(format!(
-            "{got} decisions for {sent} frames sent"
+            "{got} decisions for {sent} frames sent, the service saying it dropped {said_dropped}"
         )));
     }
     Ok(Timeline {
@@ -289,6 +351,11 @@ pub async fn stream_async(
         params,
         rows,
         gaze_sent: (sent.gaze, sent.missing),
+        pace: Pace {
+            frames_sent: sent.frames,
+            frames_dropped: dropped.unwrap_or(0),
+            behind: if fast { None } else { Tail::of(behind) },
+        },
     })
 }
 

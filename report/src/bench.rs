@@ -42,6 +42,54 @@ pub fn load_averages() -> [f64; 3] {
     std::array::from_fn(|_| fields.next().unwrap_or(f64::NAN))
 }
 
+/// CPU-bound background threads, each spinning on arithmetic until the load is dropped: what
+/// `gazegate bench live` and the real-time tests load the machine with (another build on the
+/// same cores, say).
+#[derive(Debug)]
+pub struct CpuLoad {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl CpuLoad {
+    /// Start `threads` spinning threads (0: none).
+    pub fn start(threads: usize) -> Self {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let threads = (0..threads)
+            .map(|i| {
+                let stop = std::sync::Arc::clone(&stop);
+                std::thread::Builder::new()
+                    .name(format!("gazegate-cpu-load-{i}"))
+                    .spawn(move || {
+                        let mut x = 1u64 + i as u64;
+                        while !stop.load(Ordering::Relaxed) {
+                            for _ in 0..10_000 {
+                                x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+                            }
+                        }
+                    })
+                    .expect("spawning a load thread")
+            })
+            .collect();
+        Self { stop, threads }
+    }
+
+    /// Threads spinning.
+    pub fn threads(&self) -> usize {
+        self.threads.len()
+    }
+}
+
+impl Drop for CpuLoad {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
 /// A figure's settings from a `json!({..})` object (anything else gives none).
 pub fn params(pairs: serde_json::Value) -> serde_json::Map<String, serde_json::Value> {
     pairs.as_object().cloned().unwrap_or_default()
@@ -135,5 +183,16 @@ mod tests {
         assert_eq!((s.n, s.min, s.median, s.max), (3, 1.0, 3.0, 5.0));
         assert_eq!(Spread::of(&[4.0, 1.0, 2.0, 3.0]).median, 2.5);
         assert_eq!(Spread::of(&[f64::NAN, 2.0]).min, 2.0);
+    }
+
+    #[test]
+    fn a_cpu_load_spins_its_threads_until_dropped() {
+        let t0 = std::time::Instant::now();
+        let load = CpuLoad::start(2);
+        assert_eq!(load.threads(), 2);
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        drop(load);
+        assert!(t0.elapsed() < std::time::Duration::from_secs(10), "the threads stopped");
+        assert_eq!(CpuLoad::start(0).threads(), 0);
     }
 }

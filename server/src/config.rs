@@ -4,6 +4,7 @@
 //! http = "127.0.0.1:8080"
 //! grpc = "127.0.0.1:50051"
 //! request_timeout_ms = 2000
+//! max_frame_age_ms = 250         # optional: live glasses' frames older than this are dropped
 //! [detector]
 //! instances = 2
 //! intra_threads = 1
@@ -52,6 +53,14 @@ pub struct ServerConfig {
     pub grpc: SocketAddr,
     /// Longest wait for the detector per request, milliseconds. Default 2000.
     pub request_timeout_ms: u64,
+    /// How old a frame may be when its inference starts, milliseconds since its capture on the
+    /// glasses' clock (as the session estimates that clock from its frames' arrivals); an older
+    /// one is dropped unanswered (sessions of frame policy `latest`). For live glasses: set it
+    /// below the controller's `gate_max_age_s` less an inference, since an older frame's
+    /// decision would come too late to be used. Default none: a client whose frame times are
+    /// not capture times (a batch of stills, timestamps all 0) would have every frame dropped.
+    /// 1..=60000.
+    pub max_frame_age_ms: Option<f64>,
     /// Largest request body (an encoded frame), bytes. Default 8 MiB.
     pub max_body_bytes: usize,
     /// How long shutdown waits for in-flight requests and streams, seconds. Default 10.
@@ -96,6 +105,7 @@ impl Default for ServerConfig {
             http: SocketAddr::from(([127, 0, 0, 1], 8080)),
             grpc: SocketAddr::from(([127, 0, 0, 1], 50051)),
             request_timeout_ms: 2000,
+            max_frame_age_ms: None,
             max_body_bytes: 8 << 20,
             drain_timeout_s: 10.0,
             keepalive_ms: 250,
@@ -268,6 +278,14 @@ impl ServerConfig {
         // A week at most: the reaper and `Duration::from_secs_f64` take it as it is.
         seconds_in("sessions.idle_s", s.idle_s, 0.01..=604_800.0)?;
         millis_in("request_timeout_ms", self.request_timeout_ms, 1..=600_000)?;
+        if let Some(ms) = self.max_frame_age_ms
+            && !(ms.is_finite() && (1.0..=60_000.0).contains(&ms))
+        {
+            return Err(Error::Config {
+                name: "max_frame_age_ms",
+                message: format!("{ms} ms: must be in [1, 60000] ms"),
+            });
+        }
         if self.max_body_bytes < 1024 {
             return Err(Error::Config {
                 name: "max_body_bytes",
@@ -338,6 +356,10 @@ mod tests {
             ("drain_timeout_s = inf\n", "drain_timeout_s"),
             ("request_timeout_ms = 9999999999999\n", "request_timeout_ms"),
             ("request_timeout_ms = 0\n", "request_timeout_ms"),
+            ("max_frame_age_ms = 0.0\n", "max_frame_age_ms"),
+            ("max_frame_age_ms = -5.0\n", "max_frame_age_ms"),
+            ("max_frame_age_ms = nan\n", "max_frame_age_ms"),
+            ("max_frame_age_ms = 1e9\n", "max_frame_age_ms"),
             ("keepalive_ms = 0\n", "keepalive_ms"),
             ("[scheduler]\nmax_wait_ms = 1e20\n", "max_wait_ms"),
             (
@@ -399,6 +421,8 @@ mod tests {
         // The defaults and the edges of the ranges load.
         std::fs::write(&p, "drain_timeout_s = 0.0\n[sessions]\nidle_s = 604800.0\n").unwrap();
         ServerConfig::load(&p).unwrap();
+        std::fs::write(&p, "max_frame_age_ms = 250.0\n").unwrap();
+        assert_eq!(ServerConfig::load(&p).unwrap().max_frame_age_ms, Some(250.0));
         let remote = "replica = \"b2\"\n[detector.remote]\nurl = \"oip://triton:8001\"\nmodel_name = \"gazegate\"\n";
         std::fs::write(&p, remote).unwrap();
         let c = ServerConfig::load(&p).unwrap();

@@ -45,9 +45,10 @@ pub fn config_from_json(base: &GateConfig, p: &json::GateParams) -> Result<GateC
     Ok(c)
 }
 
-/// The effective parameters as JSON.
-pub fn config_to_json(c: &GateConfig) -> json::GateParams {
+/// The effective parameters (the gate's and the frame policy) as JSON.
+pub fn config_to_json(c: &GateConfig, policy: json::FramePolicy) -> json::GateParams {
     json::GateParams {
+        frame_policy: Some(policy),
         n_on: Some(c.n_on as u32),
         n_off: Some(c.n_off as u32),
         rho_on: Some(c.rho_on),
@@ -173,6 +174,7 @@ pub fn outcome_to_json(o: &FrameOutcome, names: &[String]) -> json::FrameDecisio
         gaze_status: status_json(o.gaze_status),
         gaze_px: o.gaze_px.map(|(x, y)| [x, y]),
         latency_ms: o.latency_ms,
+        frames_dropped: o.frames_dropped,
     }
 }
 
@@ -197,6 +199,7 @@ pub fn outcome_to_proto(o: &FrameOutcome, names: &[String]) -> v1::FrameDecision
         gaze_x_px: o.gaze_px.map(|p| p.0),
         gaze_y_px: o.gaze_px.map(|p| p.1),
         latency_ms: o.latency_ms,
+        frames_dropped: o.frames_dropped,
     }
 }
 
@@ -204,13 +207,14 @@ pub fn outcome_to_proto(o: &FrameOutcome, names: &[String]) -> v1::FrameDecision
 pub fn snapshot_to_json(s: &SessionSnapshot) -> json::SessionInfo {
     json::SessionInfo {
         session_id: s.id.clone(),
-        params: config_to_json(&s.config),
+        params: config_to_json(&s.config, s.policy),
         gate: level_json(s.level),
         frames: s.frames,
         rising_edges: s.edges.0,
         falling_edges: s.edges.1,
         r_on: s.ratios.0,
         r_off: s.ratios.1,
+        frames_dropped: s.frames_dropped,
     }
 }
 
@@ -218,12 +222,13 @@ pub fn snapshot_to_json(s: &SessionSnapshot) -> json::SessionInfo {
 pub fn snapshot_to_proto(s: &SessionSnapshot) -> v1::SessionInfo {
     v1::SessionInfo {
         session_id: s.id.clone(),
-        params: Some(config_to_json(&s.config).into()),
+        params: Some(config_to_json(&s.config, s.policy).into()),
         gate: level_proto(s.level) as i32,
         frames: s.frames,
         rising_edges: s.edges.0,
         falling_edges: s.edges.1,
         r_on: s.ratios.0,
         r_off: s.ratios.1,
+        frames_dropped: s.frames_dropped,
     }
 }

@@ -11,7 +11,8 @@ use crate::config::ServerConfig;
 use crate::decode::CheckedImage;
 use crate::error::{Error, Result};
 use crate::gate::{Detection, GateConfig, GazePoint, ResolvedGaze};
-use crate::metrics::{EdgeLabels, Metrics};
+use crate::metrics::{DropLabels, EdgeLabels, Metrics};
+use crate::pacing::{FramePolicy, Ticket};
 use crate::scheduler::Scheduler;
 use crate::session::{FrameOutcome, Session, SessionSnapshot, Sessions, edge_label};
 use crate::sync::{GazeBatch, TimedGaze};
@@ -26,6 +27,17 @@ pub struct FrameInput {
     pub image: bytes::Bytes,
     /// Gaze carried by the frame.
     pub gaze: Option<GazePoint>,
+}
+
+/// A frame a session has accepted, waiting for its turn ([`Core::accept`], [`Core::run`]).
+#[derive(Debug)]
+pub struct Accepted {
+    session: Arc<Session>,
+    ticket: Ticket,
+    image: CheckedImage,
+    timestamp_s: f64,
+    gaze: Option<GazePoint>,
+    arrived: Instant,
 }
 
 /// Answer of a plain detection.
@@ -149,10 +161,10 @@ impl Core {
     }
 
     /// A new session.
-    pub fn create_session(&self, config: GateConfig) -> Result<Arc<Session>> {
+    pub fn create_session(&self, config: GateConfig, policy: FramePolicy) -> Result<Arc<Session>> {
         let s = self
             .sessions
-            .create(config)
+            .create(config, policy)
             .inspect_err(|e| self.count_rejection(e))?;
         self.metrics.sessions.set(self.sessions.len() as i64);
         Ok(s)
@@ -162,7 +174,7 @@ impl Core {
     pub async fn snapshot(&self, id: &str) -> Result<SessionSnapshot> {
         let s = self.sessions.get(id)?;
         let state = s.state.lock().await;
-        Ok(SessionSnapshot::of(&s.id, &state))
+        Ok(SessionSnapshot::of(&s, &state))
     }
 
     /// Remove a session.
@@ -211,9 +223,17 @@ impl Core {
             .inspect_err(|e| self.count_rejection(e))
     }
 
-    /// One frame through detection and the session's gate.
+    /// One frame through detection and the session's gate ([`Core::accept`] then
+    /// [`Core::run`]). A frame the session drops is [`Error::FrameDropped`].
     pub async fn frame(&self, id: &str, input: FrameInput) -> Result<Arc<FrameOutcome>> {
-        let t0 = Instant::now();
+        let accepted = self.accept(id, input)?;
+        self.run(accepted).await
+    }
+
+    /// Check a frame and give it its place in the session's order (at once, so frames read
+    /// off one stream keep their order however their runs are scheduled).
+    pub fn accept(&self, id: &str, input: FrameInput) -> Result<Accepted> {
+        let arrived = Instant::now();
         if !input.timestamp_s.is_finite() {
             return Err(Error::Config {
                 name: "timestamp_s",
@@ -222,14 +242,60 @@ impl Core {
         }
         let session = self.sessions.get(id)?;
         session.touch();
-        let ((width, height), detections) = self.detect_image(input.image).await?;
+        // The header is read here, so a frame too large to decode never takes a turn.
+        let image = CheckedImage::new(input.image, self.config.max_image_pixels)
+            .inspect_err(|e| self.count_rejection(e))?;
+        let ticket = session.pacing.arrive(input.timestamp_s, arrived);
+        Ok(Accepted {
+            session,
+            ticket,
+            image,
+            timestamp_s: input.timestamp_s,
+            gaze: input.gaze,
+            arrived,
+        })
+    }
+
+    /// Run an accepted frame at its turn: detection, gaze pairing, the gate, publishing. It is
+    /// dropped ([`Error::FrameDropped`], counted) when a newer frame came before its turn or it
+    /// would start inference older than `max_frame_age_ms` (under [`FramePolicy::Latest`]).
+    pub async fn run(&self, frame: Accepted) -> Result<Arc<FrameOutcome>> {
+        let Accepted {
+            session,
+            ticket,
+            image,
+            timestamp_s,
+            gaze,
+            arrived,
+        } = frame;
+        let dropped = |reason| {
+            ticket.taken(true);
+            self.metrics
+                .frames_dropped
+                .get_or_create(&DropLabels {
+                    reason: reason.label().into(),
+                })
+                .inc();
+            Error::FrameDropped(reason)
+        };
+        let frame_index = ticket.turn().await.map_err(dropped)?;
+        let start_by = ticket.start_by(self.max_frame_age());
+        let detected = self
+            .scheduler
+            .detect_by(image, self.timeout(), start_by)
+            .await
+            .inspect_err(|e| self.count_rejection(e));
+        let ((width, height), detections) = match detected {
+            Err(Error::FrameDropped(reason)) => return Err(dropped(reason)),
+            other => other?,
+        };
         let mut state = session.state.lock().await;
         let tolerance = state.gate.config().sync_tolerance_s;
-        let pairing = state.gaze.pair(input.timestamp_s, input.gaze, tolerance);
+        let pairing = state.gaze.pair(timestamp_s, gaze, tolerance);
         let gaze = ResolvedGaze::resolve(pairing.point(), width, height);
-        let frame_index = state.gate.frames();
         let step = state.gate.frame(&detections, &gaze);
         drop(state);
+        ticket.taken(false);
         self.metrics.frames.inc();
         if let Some(edge) = step.edge {
             self.metrics
@@ -242,15 +308,22 @@ impl Core {
         let outcome = Arc::new(FrameOutcome {
             session_id: session.id.clone(),
             frame_index,
-            timestamp_s: input.timestamp_s,
+            timestamp_s,
             detections,
             step,
             gaze_status: gaze.status(),
             gaze_px: gaze.point(),
-            latency_ms: t0.elapsed().as_secs_f64() * 1e3,
+            latency_ms: arrived.elapsed().as_secs_f64() * 1e3,
+            frames_dropped: session.pacing.dropped(),
         });
-        session.publish(Arc::clone(&outcome));
+        session.publish(Arc::clone(&outcome), ticket.captured_at());
         session.touch();
         Ok(outcome)
+    }
+
+    fn max_frame_age(&self) -> Option<Duration> {
+        self.config
+            .max_frame_age_ms
+            .map(|ms| Duration::from_secs_f64(ms / 1e3))
     }
 }

@@ -89,6 +89,10 @@ pub enum Error {
         /// The limit.
         ms: u64,
     },
+    /// The session dropped the frame unanswered, to answer a newer one in time (latest frame
+    /// wins, `server/src/pacing.rs`).
+    #[error("frame_dropped: the frame was dropped unanswered: {0}")]
+    FrameDropped(crate::pacing::DropReason),
     /// The server is shutting down.
     #[error("shutting down")]
     ShuttingDown,

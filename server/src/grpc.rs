@@ -9,7 +9,7 @@ use std::pin::Pin;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use futures_util::Stream;
+use futures_util::{Stream, StreamExt};
 use gazegate_api::v1::gaze_gate_server::GazeGate;
 use gazegate_api::v1::{self, stream_frames_request::Item};
 use tokio::sync::{broadcast, mpsc};
@@ -58,6 +58,8 @@ pub fn status_of(e: Error) -> Status {
         | Error::TooManySubscribers { .. }
         | Error::Overloaded { .. } => Status::resource_exhausted(msg),
         Error::Timeout { .. } => Status::deadline_exceeded(msg),
+        // `StreamFrames` skips a dropped frame rather than end the stream with this.
+        Error::FrameDropped(_) => Status::aborted(msg),
         Error::ShuttingDown => Status::unavailable(msg),
         Error::DetectorUnavailable(_) => Status::unavailable(msg),
         Error::DetectorTimeout(_) => Status::deadline_exceeded(msg),
@@ -75,16 +77,100 @@ pub fn status_of(e: Error) -> Status {
     s
 }
 
-/// A keep-alive restating the session's last decision and its age now (SPEC section 6: the
-/// controller judges the age of the last frame, not of the link).
+/// A keep-alive restating the session's last decision with its frame's capture time and age
+/// now (SPEC section 6: the controller judges the age of the last frame, not of the link).
 fn keep_alive(server_time_s: f64, last: &LastDecision) -> v1::KeepAlive {
-    let last = last.age_at(Instant::now());
+    let last = last.at(Instant::now());
     v1::KeepAlive {
         server_time_s,
-        last_decision_age_s: last.map(|(_, age)| age.as_secs_f64()),
-        last_gate: last.map_or(v1::GateLevel::Unspecified, |(level, _)| {
-            convert::level_proto(level)
-        }) as i32,
+        last_decision_age_s: last.map(|r| r.age.as_secs_f64()),
+        last_gate: last.map_or(v1::GateLevel::Unspecified, |r| convert::level_proto(r.level))
+            as i32,
+        last_capture_time_s: last.map(|r| r.capture_s),
+    }
+}
+
+/// A stream's frames running at once at most: each waits for its turn in the session, where
+/// all but the newest are dropped, so more would only hold images.
+const FRAMES_IN_FLIGHT: usize = 8;
+
+/// A frame's run, answered in the order the frames came.
+type Running = tokio::task::JoinHandle<crate::error::Result<Arc<crate::session::FrameOutcome>>>;
+
+/// What a finished run sends back on `StreamFrames`: nothing for a dropped frame (the next
+/// decision counts it), else the decision or the error status that ends the stream.
+fn stream_answer(
+    core: &Core,
+    t0: Instant,
+    run: Result<crate::error::Result<Arc<crate::session::FrameOutcome>>, tokio::task::JoinError>,
+) -> Option<Result<v1::FrameDecision, Status>> {
+    let r = match run {
+        Ok(Err(Error::FrameDropped(_))) => return None,
+        Ok(r) => r
+            .map(|o| convert::outcome_to_proto(&o, &core.model().names))
+            .map_err(status_of),
+        Err(e) => Err(Status::internal(format!("a frame's run failed: {e}"))),
+    };
+    let code = r
+        .as_ref()
+        .map_or_else(|s| format!("{:?}", s.code()), |_| "OK".into());
+    core.metrics.request(
+        "grpc",
+        "StreamFrames/frame",
+        &code,
+        t0.elapsed().as_secs_f64(),
+    );
+    Some(r)
+}
+
+/// A frame's run and when its message was read.
+type TimedRun = futures_util::future::Join<futures_util::future::Ready<Instant>, Running>;
+
+/// One `StreamFrames` message after the first: a frame starts its run (its place in the
+/// session is taken at once), a gaze batch goes into the buffer. An error to send back, if any.
+async fn read_item(
+    core: &Arc<Core>,
+    id: &str,
+    item: Option<Item>,
+    running: &mut futures_util::stream::FuturesOrdered<TimedRun>,
+) -> Option<Result<v1::FrameDecision, Status>> {
+    match item {
+        Some(Item::Frame(f)) => {
+            let t0 = Instant::now();
+            let gaze = match f.gaze.as_ref().map(convert::gaze_from_proto).transpose() {
+                Ok(g) => g.map(|g| g.point),
+                Err(e) => return Some(Err(status_of(e))),
+            };
+            let input = FrameInput {
+                timestamp_s: f.timestamp_s,
+                image: f.image.into(),
+                gaze,
+            };
+            match core.accept(id, input) {
+                Ok(accepted) => {
+                    let core = Arc::clone(core);
+                    let run = tokio::spawn(async move { core.run(accepted).await });
+                    running.push_back(futures_util::future::join(
+                        futures_util::future::ready(t0),
+                        run,
+                    ));
+                    None
+                }
+                Err(e) => Some(Err(status_of(e))),
+            }
+        }
+        Some(Item::Gaze(batch)) => {
+            let samples: Result<Vec<_>, _> =
+                batch.samples.iter().map(convert::gaze_from_proto).collect();
+            match samples {
+                Ok(s) => core.push_gaze(id, &s).await.err().map(|e| Err(status_of(e))),
+                Err(e) => Some(Err(status_of(e))),
+            }
+        }
+        Some(Item::SessionId(_)) => Some(Err(Status::invalid_argument(
+            "session_id may only come first",
+        ))),
+        None => None,
     }
 }
 
@@ -124,7 +210,10 @@ impl GazeGate for GrpcService {
             let params = req.into_inner().params.map(Into::into).unwrap_or_default();
             let config =
                 convert::config_from_json(&self.core.config.gate, &params).map_err(status_of)?;
-            let s = self.core.create_session(config).map_err(status_of)?;
+            let s = self
+                .core
+                .create_session(config, params.frame_policy.unwrap_or_default())
+                .map_err(status_of)?;
             let snap = self.core.snapshot(&s.id).await.map_err(status_of)?;
             Ok(Response::new(convert::snapshot_to_proto(&snap)))
         }
@@ -179,63 +268,30 @@ impl GazeGate for GrpcService {
         let open = core.metrics.stream_open("grpc_stream_frames");
         tokio::spawn(async move {
             let _open = open;
-            loop {
-                let msg = match inbound.message().await {
-                    Ok(Some(m)) => m,
-                    Ok(None) => break,
-                    Err(_) => break,
-                };
-                let answer = match msg.item {
-                    Some(Item::Frame(f)) => {
-                        let gaze = match f.gaze.as_ref().map(convert::gaze_from_proto).transpose() {
-                            Ok(g) => g.map(|g| g.point),
-                            Err(e) => {
-                                let _ = tx.send(Err(status_of(e))).await;
-                                continue;
-                            }
-                        };
-                        let input = FrameInput {
-                            timestamp_s: f.timestamp_s,
-                            image: f.image.into(),
-                            gaze,
-                        };
-                        let t0 = Instant::now();
-                        let r = core
-                            .frame(&id, input)
-                            .await
-                            .map(|o| convert::outcome_to_proto(&o, &core.model().names))
-                            .map_err(status_of);
-                        let code = r
-                            .as_ref()
-                            .map_or_else(|s| format!("{:?}", s.code()), |_| "OK".into());
-                        core.metrics.request(
-                            "grpc",
-                            "StreamFrames/frame",
-                            &code,
-                            t0.elapsed().as_secs_f64(),
-                        );
-                        // A frame the server could not take (overload, bad image) is answered
-                        // with an error status, which ends the stream: the client reconnects.
-                        Some(r)
+            // Messages are read while earlier frames run, so a frame that arrives while the
+            // session is busy can overtake the one waiting (latest frame wins); answers go out
+            // in frame order.
+            let mut running = futures_util::stream::FuturesOrdered::<TimedRun>::new();
+            let mut reading = true;
+            while reading || !running.is_empty() {
+                let answer = tokio::select! {
+                    Some((t0, run)) = running.next(), if !running.is_empty() => {
+                        stream_answer(&core, t0, run)
                     }
-                    Some(Item::Gaze(batch)) => {
-                        let samples: Result<Vec<_>, _> =
-                            batch.samples.iter().map(convert::gaze_from_proto).collect();
-                        match samples {
-                            Ok(s) => core
-                                .push_gaze(&id, &s)
-                                .await
-                                .err()
-                                .map(|e| Err(status_of(e))),
-                            Err(e) => Some(Err(status_of(e))),
+                    msg = inbound.message(), if reading && running.len() < FRAMES_IN_FLIGHT => {
+                        match msg {
+                            Ok(Some(m)) => read_item(&core, &id, m.item, &mut running).await,
+                            // The client is done sending: answer what runs, then end.
+                            Ok(None) | Err(_) => {
+                                reading = false;
+                                None
+                            }
                         }
                     }
-                    Some(Item::SessionId(_)) => Some(Err(Status::invalid_argument(
-                        "session_id may only come first",
-                    ))),
-                    None => None,
                 };
                 if let Some(a) = answer {
+                    // A frame the server could not take (overload, bad image) is answered
+                    // with an error status, which ends the stream: the client reconnects.
                     let stop = a.is_err();
                     if tx.send(a).await.is_err() || stop {
                         break;

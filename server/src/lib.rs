@@ -9,6 +9,8 @@
 //! - [`Detect`]: the detector seam (the inference crate's one trait); [`onnx_instances`] opens
 //!   the ONNX Runtime copies `gazegate serve` runs.
 //! - [`Scheduler`]: the bounded inference queue with cross-session batching.
+//! - [`pacing`]: latest frame wins: a session's frames take turns in arrival order, and one
+//!   that a newer frame overtook, or too old when inference would start, is dropped.
 //! - [`Core`]: the logic shared by [`http::router`] (axum: JSON, WebSocket, `/metrics`,
 //!   OpenAPI) and [`grpc::GrpcService`] (tonic, plus health and reflection).
 //! - [`Server`]: binding (loopback by default), warm-up, session expiry, graceful shutdown,
@@ -42,9 +44,11 @@ pub mod loadgen;
 mod metrics;
 mod oip;
 mod onnx;
+pub mod pacing;
 mod scheduler;
 mod server;
 mod session;
+mod slowed;
 pub mod soak;
 pub mod sync;
 mod tls;
@@ -52,7 +56,7 @@ mod tls;
 pub use auth::{GrpcAuth, Token};
 pub use config::{DetectorSettings, ServerConfig};
 pub use convert::detections_to_json;
-pub use core::{Core, Detected, FrameInput, decode_image};
+pub use core::{Accepted, Core, Detected, FrameInput, decode_image};
 pub use decode::CheckedImage;
 pub use error::{Error, Result};
 pub use gate::{
@@ -66,6 +70,8 @@ pub use oip::{OipDetector, RemoteModel, oip_instances};
 pub use onnx::{detector_instances, onnx_instances};
 pub use scheduler::{Scheduler, SchedulerConfig};
 pub use server::Server;
+pub use pacing::{DropReason, FramePolicy};
 pub use session::{FrameOutcome, SessionLimits, SessionSnapshot};
+pub use slowed::SlowedDetector;
 pub use sync::{GazeBatch, GazeBuffer, Pairing, TimedGaze};
 pub use tls::TlsFiles;

@@ -36,6 +36,14 @@ pub struct RejectLabels {
     pub reason: String,
 }
 
+/// Labels of a dropped frame.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, EncodeLabelSet)]
+pub struct DropLabels {
+    /// `overtaken` (a newer frame came before its turn) or `too_old` (past
+    /// `max_frame_age_ms` when inference would start).
+    pub reason: String,
+}
+
 /// Labels of an open stream.
 #[derive(Debug, Clone, PartialEq, Eq, Hash, EncodeLabelSet)]
 pub struct StreamLabels {
@@ -81,6 +89,8 @@ pub struct Metrics {
     pub rejections: Family<RejectLabels, Counter>,
     /// Frames through the gate.
     pub frames: Counter,
+    /// Frames dropped unanswered, by reason (latest frame wins).
+    pub frames_dropped: Family<DropLabels, Counter>,
     /// Frames whose decoding or inference panicked (each answered 500, the instance lived).
     pub panics: Counter,
     /// Worker loops restarted after a panic outside a frame.
@@ -139,6 +149,18 @@ impl Metrics {
         );
         let frames = Counter::default();
         registry.register("frames", "Frames through the gate", frames.clone());
+        let frames_dropped = Family::<DropLabels, Counter>::default();
+        registry.register(
+            "frames_dropped",
+            "Frames dropped unanswered so that a newer one is answered in time, by reason",
+            frames_dropped.clone(),
+        );
+        // Both series from the start, so a scrape shows 0 rather than nothing.
+        for reason in ["overtaken", "too_old"] {
+            let _ = frames_dropped.get_or_create(&DropLabels {
+                reason: reason.into(),
+            });
+        }
         let panics = Counter::default();
         registry.register(
             "panics",
@@ -176,6 +198,7 @@ impl Metrics {
             edges,
             rejections,
             frames,
+            frames_dropped,
             panics,
             instance_restarts,
             instances_live,
@@ -245,6 +268,8 @@ mod tests {
             "gazegate_sessions",
             "gazegate_streams{kind=\"websocket\"} 0",
             "gazegate_gate_edges_total{direction=\"rising\"} 1",
+            "gazegate_frames_dropped_total{reason=\"overtaken\"} 0",
+            "gazegate_frames_dropped_total{reason=\"too_old\"} 0",
             "route=\"/v1/detect\"",
         ] {
             assert!(text.contains(name), "{name} missing from\n{text}");

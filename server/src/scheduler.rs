@@ -32,6 +32,7 @@ use crate::decode::CheckedImage;
 use crate::error::{Error, Result};
 use crate::gate::Detection;
 use crate::metrics::Metrics;
+use crate::pacing::StartBy;
 use gazegate_infer::{Detect, ModelMeta, PostprocessConfig, Readiness};
 
 /// Scheduler parameters.
@@ -92,6 +93,8 @@ type Answer = Result<((u32, u32), Vec<Detection>)>;
 struct Job {
     image: CheckedImage,
     reply: oneshot::Sender<Answer>,
+    /// A frame that may not start inference after this is answered [`Error::FrameDropped`].
+    start_by: Option<StartBy>,
 }
 
 /// The queue and its workers, one per model instance.
@@ -233,12 +236,23 @@ impl Scheduler {
 
     /// Queue one checked frame; the answer arrives on the returned receiver. Fails at once when
     /// the queue is full or the scheduler is shutting down.
-    fn submit(&self, image: CheckedImage) -> Result<oneshot::Receiver<Answer>> {
+    fn submit(
+        &self,
+        image: CheckedImage,
+        start_by: Option<StartBy>,
+    ) -> Result<oneshot::Receiver<Answer>> {
         if self.closing.load(Ordering::Acquire) {
             return Err(Error::ShuttingDown);
         }
+        if let Some(reason) = start_by.and_then(|s| s.check(Instant::now())) {
+            return Err(Error::FrameDropped(reason));
+        }
         let (reply, rx) = oneshot::channel();
-        match self.tx.try_send(Job { image, reply }) {
+        match self.tx.try_send(Job {
+            image,
+            reply,
+            start_by,
+        }) {
             Ok(()) => Ok(rx),
             Err(TrySendError::Full(_)) => Err(Error::Overloaded {
                 capacity: self.capacity,
@@ -250,7 +264,18 @@ impl Scheduler {
     /// Queue one checked frame and wait, at most `timeout`, for its size and detections. A body
     /// that does not decode is [`Error::Image`].
     pub async fn detect(&self, image: CheckedImage, timeout: Duration) -> Answer {
-        let rx = self.submit(image)?;
+        self.detect_by(image, timeout, None).await
+    }
+
+    /// [`Scheduler::detect`] for a frame that must start inference by `start_by`: one that
+    /// would start later is answered [`Error::FrameDropped`] without a detector run.
+    pub async fn detect_by(
+        &self,
+        image: CheckedImage,
+        timeout: Duration,
+        start_by: Option<StartBy>,
+    ) -> Answer {
+        let rx = self.submit(image, start_by)?;
         match tokio::time::timeout(timeout, rx).await {
             Ok(Ok(result)) => result,
             Ok(Err(_)) => Err(Error::ShuttingDown),
@@ -404,13 +429,18 @@ impl Worker {
     }
 
     fn run_batch(&mut self, batch: Vec<Job>) {
-        // Callers that stopped waiting are not worth a detector run; bodies that do not decode
-        // are answered at once.
+        // Callers that stopped waiting are not worth a detector run, nor frames too old by now;
+        // bodies that do not decode are answered at once.
         let (mut images, mut replies) = (
             Vec::with_capacity(batch.len()),
             Vec::with_capacity(batch.len()),
         );
+        let now = Instant::now();
         for job in batch.into_iter().filter(|j| !j.reply.is_closed()) {
+            if let Some(reason) = job.start_by.and_then(|s| s.check(now)) {
+                let _ = job.reply.send(Err(Error::FrameDropped(reason)));
+                continue;
+            }
             match contain("decoding", || job.image.decode()) {
                 Ok(image) => {
                     images.push(image);
@@ -674,7 +704,7 @@ pub(crate) mod tests {
         batches.lock().unwrap().clear();
         det.peak.store(0, Ordering::SeqCst);
         let held: Vec<_> = (0..6)
-            .map(|i| s.submit(image((i % 2) as u8)).unwrap())
+            .map(|i| s.submit(image((i % 2) as u8), None).unwrap())
             .collect();
         s.shutdown();
         assert_eq!(s.instances(), 0);
@@ -718,7 +748,7 @@ pub(crate) mod tests {
         let mut held = vec![];
         let mut rejected = 0;
         for _ in 0..10 {
-            match s.submit(image(0)) {
+            match s.submit(image(0), None) {
                 Ok(rx) => held.push(rx),
                 Err(Error::Overloaded { capacity }) => {
                     assert_eq!(capacity, 2);
@@ -736,7 +766,7 @@ pub(crate) mod tests {
                 "shutdown drained every accepted frame"
             );
         }
-        assert!(matches!(s.submit(image(0)), Err(Error::ShuttingDown)));
+        assert!(matches!(s.submit(image(0), None), Err(Error::ShuttingDown)));
     }
 
     #[test]
@@ -752,6 +782,53 @@ pub(crate) mod tests {
         .unwrap();
         let r = rt().block_on(s.detect(image(0), Duration::from_millis(20)));
         assert!(matches!(r, Err(Error::Timeout { ms: 20 })), "{r:?}");
+    }
+
+    #[test]
+    fn a_frame_that_would_start_too_late_is_dropped_without_a_run() {
+        let (det, batches) = FakeDetector::new(Duration::from_millis(150));
+        let s = Scheduler::start(
+            vec![Box::new(det)],
+            post(),
+            &SchedulerConfig::default(),
+            0,
+            Arc::new(Metrics::new()),
+        )
+        .unwrap();
+        let max_age = Duration::from_millis(50);
+        let start_by = |age: Duration| StartBy {
+            by: Instant::now() + max_age - age,
+            max_age,
+        };
+        let rt = rt();
+        let (first, queued) = rt.block_on(async {
+            let first = s.detect_by(image(0), Duration::from_secs(5), Some(start_by(Duration::ZERO)));
+            // Queued behind a 150 ms run with 50 ms to go: too old by the time an instance is free.
+            let queued = async {
+                tokio::time::sleep(Duration::from_millis(10)).await;
+                s.detect_by(image(1), Duration::from_secs(5), Some(start_by(Duration::ZERO)))
+                    .await
+            };
+            tokio::join!(first, queued)
+        });
+        assert!(first.is_ok(), "{first:?}");
+        match queued {
+            Err(Error::FrameDropped(crate::pacing::DropReason::TooOld { age_ms, max_ms })) => {
+                assert!(age_ms > 100.0 && max_ms == 50.0, "{age_ms} ms")
+            }
+            other => panic!("{other:?}"),
+        }
+        let stale = rt.block_on(s.detect_by(
+            image(0),
+            Duration::from_secs(5),
+            Some(start_by(Duration::from_millis(80))),
+        ));
+        assert!(matches!(stale, Err(Error::FrameDropped(_))), "too old on arrival: {stale:?}");
+        assert_eq!(
+            batches.lock().unwrap().iter().sum::<usize>(),
+            1,
+            "only the first frame ran"
+        );
     }
 
     #[test]

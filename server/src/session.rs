@@ -13,6 +13,7 @@ use tokio::sync::broadcast;
 
 use crate::error::{Error, Result};
 use crate::gate::{Detection, Edge, Gate, GateConfig, GateLevel, GateStep, GazeStatus};
+use crate::pacing::{FramePolicy, Pacing};
 use crate::sync::GazeBuffer;
 
 /// Session-table limits.
@@ -46,9 +47,9 @@ impl Default for SessionLimits {
 pub struct FrameOutcome {
     /// Session id.
     pub session_id: String,
-    /// 0-based frame index.
+    /// 0-based place among the session's frames evaluated or dropped.
     pub frame_index: u64,
-    /// Frame time, seconds.
+    /// Capture time on the glasses' clock, seconds.
     pub timestamp_s: f64,
     /// Detections.
     pub detections: Vec<Detection>,
@@ -60,6 +61,8 @@ pub struct FrameOutcome {
     pub gaze_px: Option<(f64, f64)>,
     /// Arrival to answer, milliseconds.
     pub latency_ms: f64,
+    /// Frames of the session dropped so far.
+    pub frames_dropped: u64,
 }
 
 /// The mutable part of a session (behind an async lock: a session's frames pass the gate one at
@@ -72,21 +75,36 @@ pub struct SessionState {
     pub gaze: GazeBuffer,
 }
 
-/// When a session's gate last decided (its last frame), and the level: what the decision
+/// A session's last decision as its keep-alives restate it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Restated {
+    /// The level.
+    pub level: GateLevel,
+    /// The capture time of its frame, glasses' clock.
+    pub capture_s: f64,
+    /// Time since that capture, on the server's estimate of the glasses' clock.
+    pub age: Duration,
+}
+
+/// The level of a session's last decision and when its frame was captured: what the decision
 /// subscriptions' keep-alives restate, so a subscriber judges the age of the evidence rather
 /// than of the link. Shared apart from the session, which a subscription must not keep alive.
 #[derive(Debug, Default)]
-pub struct LastDecision(Mutex<Option<(Instant, GateLevel)>>);
+pub struct LastDecision(Mutex<Option<(GateLevel, f64, Instant)>>);
 
 impl LastDecision {
-    fn record(&self, level: GateLevel, at: Instant) {
-        *self.0.lock().unwrap_or_else(|p| p.into_inner()) = Some((at, level));
+    fn record(&self, level: GateLevel, capture_s: f64, captured_at: Instant) {
+        *self.0.lock().unwrap_or_else(|p| p.into_inner()) = Some((level, capture_s, captured_at));
     }
 
-    /// The last decision's level and its age at `now`; `None` before the first frame.
-    pub fn age_at(&self, now: Instant) -> Option<(GateLevel, Duration)> {
+    /// The last decision restated at `now`; `None` before the first decision.
+    pub fn at(&self, now: Instant) -> Option<Restated> {
         let last = *self.0.lock().unwrap_or_else(|p| p.into_inner());
-        last.map(|(at, level)| (level, now.saturating_duration_since(at)))
+        last.map(|(level, capture_s, captured_at)| Restated {
+            level,
+            capture_s,
+            age: now.saturating_duration_since(captured_at),
+        })
     }
 }
 
@@ -99,6 +117,8 @@ pub struct Session {
     pub created: Instant,
     /// Gate and gaze.
     pub state: tokio::sync::Mutex<SessionState>,
+    /// The order of its frames, and which are dropped.
+    pub pacing: Arc<Pacing>,
     last_used: Mutex<Instant>,
     decisions: broadcast::Sender<Arc<FrameOutcome>>,
     last_decision: Arc<LastDecision>,
@@ -134,11 +154,12 @@ impl Session {
         Arc::clone(&self.last_decision)
     }
 
-    /// Publish a decision to subscribers (none listening is fine). It is recorded first, so a
-    /// keep-alive never restates an older decision than one already sent.
-    pub fn publish(&self, outcome: Arc<FrameOutcome>) {
+    /// Publish a decision about a frame captured at `captured_at` (server clock) to
+    /// subscribers (none listening is fine). It is recorded first, so a keep-alive never
+    /// restates an older decision than one already sent.
+    pub fn publish(&self, outcome: Arc<FrameOutcome>, captured_at: Instant) {
         self.last_decision
-            .record(outcome.step.level, Instant::now());
+            .record(outcome.step.level, outcome.timestamp_s, captured_at);
         let _ = self.decisions.send(outcome);
     }
 }
@@ -150,10 +171,14 @@ pub struct SessionSnapshot {
     pub id: String,
     /// Effective parameters.
     pub config: GateConfig,
+    /// Its frame policy.
+    pub policy: FramePolicy,
     /// Gate level etc.
     pub level: crate::gate::GateLevel,
-    /// Frames seen.
+    /// Frames the gate evaluated.
     pub frames: u64,
+    /// Frames dropped unanswered.
+    pub frames_dropped: u64,
     /// Rising, falling edges.
     pub edges: (u64, u64),
     /// r_on, r_off.
@@ -161,13 +186,15 @@ pub struct SessionSnapshot {
 }
 
 impl SessionSnapshot {
-    /// Snapshot of a locked state.
-    pub fn of(id: &str, s: &SessionState) -> Self {
+    /// Snapshot of `session`, whose state `s` is locked.
+    pub fn of(session: &Session, s: &SessionState) -> Self {
         Self {
-            id: id.to_string(),
+            id: session.id.clone(),
             config: s.gate.config().clone(),
+            policy: session.pacing.policy(),
             level: s.gate.level(),
             frames: s.gate.frames(),
+            frames_dropped: session.pacing.dropped(),
             edges: s.gate.edges(),
             ratios: s.gate.ratios(),
         }
@@ -213,8 +240,8 @@ impl Sessions {
         self.len() == 0
     }
 
-    /// Create a session with `config` (validated).
-    pub fn create(&self, config: GateConfig) -> Result<Arc<Session>> {
+    /// Create a session with `config` (validated) and frame `policy`.
+    pub fn create(&self, config: GateConfig, policy: FramePolicy) -> Result<Arc<Session>> {
         let gate = Gate::new(config)?;
         let mut table = self.lock();
         if table.len() >= self.limits.max_sessions {
@@ -238,6 +265,7 @@ impl Sessions {
                 gate,
                 gaze: GazeBuffer::default(),
             }),
+            pacing: Pacing::new(policy),
             last_used: Mutex::new(Instant::now()),
             decisions,
             last_decision: Arc::default(),
@@ -298,16 +326,16 @@ mod tests {
             idle_s: 60.0,
             ..Default::default()
         });
-        let a = s.create(GateConfig::default()).unwrap();
-        let b = s.create(GateConfig::default()).unwrap();
+        let a = s.create(GateConfig::default(), FramePolicy::Latest).unwrap();
+        let b = s.create(GateConfig::default(), FramePolicy::Latest).unwrap();
         assert_ne!(a.id, b.id);
         assert!(matches!(
-            s.create(GateConfig::default()),
+            s.create(GateConfig::default(), FramePolicy::Latest),
             Err(Error::TooManySessions { max: 2 })
         ));
         s.remove(&a.id).unwrap();
         assert!(
-            s.create(GateConfig::default()).is_ok(),
+            s.create(GateConfig::default(), FramePolicy::Latest).is_ok(),
             "room again after a delete"
         );
         assert!(matches!(s.get("nope"), Err(Error::UnknownSession(_))));
@@ -321,8 +349,8 @@ mod tests {
             idle_s: 10.0,
             ..Default::default()
         });
-        let a = s.create(GateConfig::default()).unwrap();
-        let b = s.create(GateConfig::default()).unwrap();
+        let a = s.create(GateConfig::default(), FramePolicy::Latest).unwrap();
+        let b = s.create(GateConfig::default(), FramePolicy::Latest).unwrap();
         let later = Instant::now() + Duration::from_secs(11);
         *b.last_used.lock().unwrap() = later; // b was used just now, at `later`
         assert_eq!(s.expire(later), 1);
@@ -337,8 +365,8 @@ mod tests {
             idle_s: 10.0,
             ..Default::default()
         });
-        let a = s.create(GateConfig::default()).unwrap();
-        let b = s.create(GateConfig::default()).unwrap();
+        let a = s.create(GateConfig::default(), FramePolicy::Latest).unwrap();
+        let b = s.create(GateConfig::default(), FramePolicy::Latest).unwrap();
         let later = Instant::now() + Duration::from_secs(11);
         for _ in 0..3 {
             s.get(&a.id).unwrap(); // a GET, a subscription, a stream opened without frames
@@ -366,7 +394,7 @@ mod tests {
     #[test]
     fn a_replica_names_its_sessions() {
         let s = Sessions::of_replica(SessionLimits::default(), Some("b2"));
-        let id = s.create(GateConfig::default()).unwrap().id.clone();
+        let id = s.create(GateConfig::default(), FramePolicy::Latest).unwrap().id.clone();
         let (replica, rest) = id.split_once('-').unwrap();
         assert_eq!((replica, rest.len()), ("b2", 32), "{id}");
         assert!(s.get(&id).is_ok());
@@ -376,10 +404,13 @@ mod tests {
     fn an_invalid_config_creates_nothing() {
         let s = Sessions::new(SessionLimits::default());
         assert!(
-            s.create(GateConfig {
-                n_on: 0,
-                ..GateConfig::default()
-            })
+            s.create(
+                GateConfig {
+                    n_on: 0,
+                    ..GateConfig::default()
+                },
+                FramePolicy::Latest
+            )
             .is_err()
         );
         assert!(s.is_empty());
@@ -388,9 +419,9 @@ mod tests {
     #[test]
     fn the_last_decision_is_recorded_with_its_level_and_ages() {
         let s = Sessions::new(SessionLimits::default());
-        let a = s.create(GateConfig::default()).unwrap();
+        let a = s.create(GateConfig::default(), FramePolicy::Latest).unwrap();
         let last = a.last_decision();
-        assert_eq!(last.age_at(Instant::now()), None, "no frame yet");
+        assert_eq!(last.at(Instant::now()), None, "no frame yet");
         let mut state = a.state.try_lock().unwrap();
         let step = state.gate.step(crate::gate::Hits::NONE);
         drop(state);
@@ -406,22 +437,20 @@ mod tests {
             gaze_status: GazeStatus::Missing,
             gaze_px: None,
             latency_ms: 0.0,
+            frames_dropped: 0,
         };
-        a.publish(Arc::new(outcome));
-        let (level, age) = last
-            .age_at(Instant::now() + Duration::from_secs(3))
-            .unwrap();
-        assert_eq!(level, GateLevel::On);
-        assert!(
-            age >= Duration::from_secs(3) && age < Duration::from_secs(4),
-            "{age:?}"
-        );
+        // Captured half a second before it was published.
+        let captured_at = Instant::now() - Duration::from_millis(500);
+        a.publish(Arc::new(FrameOutcome { timestamp_s: 7.5, ..outcome }), captured_at);
+        let r = last.at(captured_at + Duration::from_secs(3)).unwrap();
+        assert_eq!((r.level, r.capture_s), (GateLevel::On, 7.5));
+        assert_eq!(r.age, Duration::from_secs(3), "counted from the capture");
     }
 
     #[test]
     fn a_removed_session_ends_its_subscriptions() {
         let s = Sessions::new(SessionLimits::default());
-        let a = s.create(GateConfig::default()).unwrap();
+        let a = s.create(GateConfig::default(), FramePolicy::Latest).unwrap();
         let mut rx = a.subscribe(1).unwrap();
         s.remove(&a.id).unwrap();
         drop(a);
@@ -434,7 +463,7 @@ mod tests {
     #[test]
     fn subscribers_are_capped_per_session_and_a_dropped_one_frees_its_place() {
         let s = Sessions::new(SessionLimits::default());
-        let a = s.create(GateConfig::default()).unwrap();
+        let a = s.create(GateConfig::default(), FramePolicy::Latest).unwrap();
         let held: Vec<_> = (0..3).map(|_| a.subscribe(3).unwrap()).collect();
         let e = a.subscribe(3).unwrap_err();
         assert!(

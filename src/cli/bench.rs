@@ -10,6 +10,8 @@ use gazegate_server::loadgen;
 use gazegate_synth::{SynthConfig, synthesize};
 use serde_json::json;
 
+mod live;
+
 /// Which benchmarks to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Area {
@@ -31,6 +33,11 @@ pub enum Area {
     /// checkpoint has seen (`dataset synth --randomize held-out`), from each and from scratch:
     /// mAP50 after 1, 3 and 10 epochs. Minutes, so not in `all`.
     Finetune,
+    /// The demo's live stage (service, recording streamed at its rate, controller following)
+    /// quiet, under 1 and 2 CPU-bound background threads and with the detector slowed to 1.5x
+    /// and 3x the frame period: drops, decision ages, onset, release, stale evidence. Minutes,
+    /// so not in `all`.
+    Live,
     /// Dataset, control, infer and serve.
     All,
 }
@@ -53,6 +60,12 @@ pub struct BenchArgs {
     /// Settings of the soak.
     #[command(flatten)]
     pub soak: SoakBenchArgs,
+    /// live: the ONNX model to serve (default: the shipped pretrained yolov9-t at 320).
+    #[arg(long)]
+    pub live_model: Option<PathBuf>,
+    /// live: the recording to stream (default: the demo's, `dataset record`).
+    #[arg(long)]
+    pub live_recording: Option<PathBuf>,
 }
 
 /// Settings of `gazegate bench soak`.
@@ -91,6 +104,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     }
     if args.area == Area::Finetune {
         results.extend(finetune()?);
+    }
+    if args.area == Area::Live {
+        let (model, recording) = (args.live_model.as_deref(), args.live_recording.as_deref());
+        results.extend(live::live(args.repeats.max(1), model, recording)?);
     }
     if let Some(path) = &args.json {
         let doc = json!({ "machine": machine, "results": results });

@@ -20,7 +20,7 @@ use gazegate_dataset::{
 use gazegate_synth::{SynthConfig, synthesize};
 use indicatif::{ProgressBar, ProgressStyle};
 
-mod live;
+pub(crate) mod live;
 mod report;
 
 /// Marks a folder as the demo's own, so a rerun may replace it (and nothing else).
@@ -255,7 +255,11 @@ fn live_stage(onnx: &Path, recording: &Path, dir: &Path) -> anyhow::Result<()> {
             "frames_with_detections": live.timeline.rows.iter().filter(|r| !r.decision.detections.is_empty()).count(),
             "mean_latency_ms": live.timeline.mean_latency_ms(),
             "decisions_heard_by_controller": live.decisions_heard,
+            "frames_sent": live.timeline.pace.frames_sent,
+            "frames_dropped": live.timeline.pace.frames_dropped,
+            "behind_real_time": live.timeline.pace.behind,
         },
+        "evidence": live.audit,
         "ec2": ec2.metrics,
         "ec3_live": ec3.metrics,
     });
@@ -287,6 +291,19 @@ fn live_stage(onnx: &Path, recording: &Path, dir: &Path) -> anyhow::Result<()> {
         m.late_release_s,
         m.lift_peak_user_nm,
         ec2.metrics.lift_peak_user_nm
+    );
+    println!("      {}", live.timeline.pace.describe());
+    let a = &live.audit;
+    println!(
+        "      at the controller: decision age {}; box term on stale evidence {:.3} s; posture-only fallback {:.3} s",
+        a.age_at_arrival.map_or("-".into(), |t| format!(
+            "{:.0} ms median, {:.0} ms p99, {:.0} ms max",
+            t.p50_s * 1e3,
+            t.p99_s * 1e3,
+            t.max_s * 1e3
+        )),
+        a.stale_box_s,
+        a.posture_only_s
     );
     println!("      wrote {}", dir.display());
     Ok(())

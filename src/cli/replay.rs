@@ -125,6 +125,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         timeline.gaze_sent.1,
         timeline.mean_latency_ms(),
     );
+    println!("{}", timeline.pace.describe());
     println!("wrote {} and {}", args.out.display(), plot.display());
     if args.annotate.is_some() || args.video.is_some() {
         let outputs = annotate::Outputs {

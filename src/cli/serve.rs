@@ -68,6 +68,10 @@ pub struct ServeArgs {
     /// Idle seconds before a session expires (default 120).
     #[arg(long)]
     pub session_idle_s: Option<f64>,
+    /// Drop a frame that would start inference older than this, ms since its capture on the
+    /// glasses' clock (default none; for live glasses, below the controller's gate_max_age_s).
+    #[arg(long, env = "GAZEGATE_MAX_FRAME_AGE_MS")]
+    pub max_frame_age_ms: Option<f64>,
     /// Model instances, each an ONNX Runtime session on its own thread (default 2).
     #[arg(long, env = "GAZEGATE_INSTANCES")]
     pub instances: Option<usize>,
@@ -133,6 +137,9 @@ impl ServeArgs {
         }
         if let Some(v) = self.session_idle_s {
             c.sessions.idle_s = v;
+        }
+        if let Some(v) = self.max_frame_age_ms {
+            c.max_frame_age_ms = Some(v);
         }
         if let Some(r) = &self.replica {
             c.replica = Some(r.clone());

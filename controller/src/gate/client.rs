@@ -4,15 +4,18 @@
 //!
 //! It runs on its own thread with a small single-threaded tokio runtime, so the control loop
 //! never waits on the network. Freshness comes from frames, not from the link (SPEC section 6):
-//! every decision is published dated by its arrival on the controller's clock, and every
-//! keep-alive restates the session's last decision dated by its arrival less the age the
-//! server measured when sending it (no clock sync needed; the transit time, sub-millisecond on
-//! loopback, is the error). So when frames stop while the stream stays open, the decision ages
-//! and the watchdog falls back to posture-only assistance (the paper's EC2) `gate_max_age_s`
-//! after the last frame; keep-alives cannot hold it on. When the stream ends or fails the link
-//! goes down at once and the decision is forgotten; the client reconnects with exponential
-//! backoff, and the new stream's first keep-alive says how old the session's last decision is,
-//! so a stale On is not revived.
+//! every decision is published dated by the capture of its frame (`timestamp_s`, the glasses'
+//! clock) mapped onto the controller's clock ([`GlassesClock`]: estimated from the stream, or a
+//! shared clock), never by its arrival, so a decision about a frame captured 1.5 s ago is 1.5 s
+//! old however fresh its arrival. Every keep-alive restates the session's last decision with
+//! that decision's capture time, dated the same way (before the map has a sample, by its
+//! arrival less the age the server estimated). A date after the arrival is taken as the
+//! arrival: evidence is never younger than the message that brought it. So when frames stop, or
+//! fall behind, while the stream stays open, the decision ages and the watchdog falls back to
+//! posture-only assistance (the paper's EC2) once it is `gate_max_age_s` old; keep-alives
+//! cannot hold it on. When the stream ends or fails the link goes down at once and the decision
+//! is forgotten; the client reconnects with exponential backoff, and the new stream's first
+//! keep-alive says how old the session's last decision is, so a stale On is not revived.
 //!
 //! Behind a load balancer with several service replicas (docs/deploy.md) the client sends the
 //! session id as `gazegate-session` metadata, which the balancer routes by. With
@@ -31,6 +34,8 @@ use gazegate_api::with_session;
 use serde::{Deserialize, Serialize};
 use tokio::sync::watch;
 
+use super::audit::Heard;
+use super::clock::{ClockMap, GlassesClock};
 use crate::error::{Error, Result};
 use crate::gate::{GateLevel, GatePublisher};
 
@@ -52,6 +57,10 @@ pub struct GateClientConfig {
     /// `session_id`; and create a new one whenever the service no longer knows it. Default none.
     #[serde(default)]
     pub create: Option<gazegate_api::json::GateParams>,
+    /// How the glasses' clock (the frames' capture times) maps onto the controller's. Default:
+    /// estimated from the decisions.
+    #[serde(default)]
+    pub glasses_clock: GlassesClock,
 }
 
 impl GateClientConfig {
@@ -64,6 +73,7 @@ impl GateClientConfig {
             backoff_max_s: 2.0,
             connect_timeout_s: 1.0,
             create: None,
+            glasses_clock: GlassesClock::default(),
         }
     }
 
@@ -89,6 +99,25 @@ pub struct GateClientStats {
     pub keep_alives: AtomicU64,
     /// Sessions created (with [`GateClientConfig::create`]).
     pub sessions_created: AtomicU64,
+    /// Frames the session has dropped unanswered, as its latest decision says.
+    pub frames_dropped: AtomicU64,
+}
+
+/// What the client heard, kept for an audit of a run (at most the capacity given to
+/// [`GateClient::spawn_recording`]; later ones are not kept).
+#[derive(Debug, Default)]
+struct HeardLog {
+    capacity: usize,
+    heard: Mutex<Vec<Heard>>,
+}
+
+impl HeardLog {
+    fn push(&self, h: Heard) {
+        let mut heard = self.heard.lock().unwrap_or_else(|p| p.into_inner());
+        if heard.len() < self.capacity {
+            heard.push(h);
+        }
+    }
 }
 
 /// A running subscription thread; dropping it stops the thread.
@@ -98,6 +127,7 @@ pub struct GateClient {
     thread: Option<JoinHandle<()>>,
     stats: Arc<GateClientStats>,
     session: Arc<Mutex<Option<String>>>,
+    log: Arc<HeardLog>,
 }
 
 impl GateClient {
@@ -106,7 +136,18 @@ impl GateClient {
     pub fn spawn(
         config: GateClientConfig,
         publisher: GatePublisher,
+        now_s: impl FnMut() -> f64 + Send + 'static,
+    ) -> Result<Self> {
+        Self::spawn_recording(config, publisher, now_s, 0)
+    }
+
+    /// [`GateClient::spawn`], keeping the first `capacity` decisions and keep-alives heard
+    /// ([`GateClient::heard`]) for an audit of the run ([`crate::audit_evidence`]).
+    pub fn spawn_recording(
+        config: GateClientConfig,
+        publisher: GatePublisher,
         mut now_s: impl FnMut() -> f64 + Send + 'static,
+        capacity: usize,
     ) -> Result<Self> {
         let endpoint = tonic::transport::Endpoint::from_shared(config.url.clone())
             .map_err(|e| Error::Inconsistent {
@@ -127,6 +168,11 @@ impl GateClient {
             (!config.session_id.is_empty()).then(|| config.session_id.clone()),
         ));
         let thread_session = Arc::clone(&session);
+        let log = Arc::new(HeardLog {
+            capacity,
+            heard: Mutex::new(Vec::with_capacity(capacity.min(1 << 16))),
+        });
+        let thread_log = Arc::clone(&log);
         let thread = std::thread::Builder::new()
             .name("gazegate-gate-client".into())
             .spawn(move || {
@@ -142,9 +188,11 @@ impl GateClient {
                 };
                 let link = Link {
                     endpoint,
+                    clock: Mutex::new(ClockMap::new(config.glasses_clock)),
                     config,
                     stats: thread_stats,
                     session: thread_session,
+                    log: thread_log,
                 };
                 rt.block_on(link.follow(publisher, &mut now_s, stop_rx));
             })
@@ -157,7 +205,18 @@ impl GateClient {
             thread: Some(thread),
             stats,
             session,
+            log,
         })
+    }
+
+    /// The decisions and keep-alives heard so far (none unless made with
+    /// [`GateClient::spawn_recording`]).
+    pub fn heard(&self) -> Vec<Heard> {
+        self.log
+            .heard
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
     }
 
     /// The session followed now (`None` while a creating client has none).
@@ -200,14 +259,38 @@ fn level_of(level: v1::GateLevel) -> Option<GateLevel> {
     }
 }
 
-/// The decision a keep-alive arriving at `arrival_s` restates, dated on the controller clock:
-/// `None` before the session's first frame, or when the age is not a finite, non-negative
-/// number (such a keep-alive proves nothing about the frames).
-fn restated(k: &v1::KeepAlive, arrival_s: f64) -> Option<(GateLevel, f64)> {
+/// The controller-clock time of evidence captured at `capture_s`, heard at `arrival_s`: never
+/// after the arrival.
+fn dated(clock: &ClockMap, capture_s: f64, arrival_s: f64) -> Option<f64> {
+    clock
+        .to_local(capture_s, arrival_s)
+        .map(|t| t.min(arrival_s))
+}
+
+/// The decision a keep-alive arriving at `arrival_s` restates, dated on the controller clock by
+/// its capture time, or, while `clock` has no sample, by the age the server estimated: `None`
+/// before the session's first decision, or when neither is a usable number (such a keep-alive
+/// proves nothing about the frames).
+fn restated(k: &v1::KeepAlive, arrival_s: f64, clock: &ClockMap) -> Option<(GateLevel, f64)> {
+    let level = level_of(k.last_gate())?;
+    if let Some(at_s) = k
+        .last_capture_time_s
+        .and_then(|c| dated(clock, c, arrival_s))
+    {
+        return Some((level, at_s));
+    }
     let age = k
         .last_decision_age_s
         .filter(|a| a.is_finite() && *a >= 0.0)?;
-    Some((level_of(k.last_gate())?, arrival_s - age))
+    Some((level, arrival_s - age))
+}
+
+/// A decision heard at `arrival_s`: its level and evidence time on the controller clock, after
+/// `clock` has learnt from it.
+fn decided(d: &v1::FrameDecision, arrival_s: f64, clock: &mut ClockMap) -> Option<(GateLevel, f64)> {
+    let level = level_of(d.gate())?;
+    clock.observe(d.timestamp_s, arrival_s, d.latency_ms / 1e3);
+    Some((level, dated(clock, d.timestamp_s, arrival_s)?))
 }
 
 /// What the client thread holds.
@@ -216,6 +299,9 @@ struct Link {
     config: GateClientConfig,
     stats: Arc<GateClientStats>,
     session: Arc<Mutex<Option<String>>>,
+    /// The glasses' clock of the session followed.
+    clock: Mutex<ClockMap>,
+    log: Arc<HeardLog>,
 }
 
 /// Why no stream came.
@@ -236,6 +322,50 @@ impl Link {
 
     fn set_current(&self, id: Option<String>) {
         *self.session.lock().unwrap_or_else(|p| p.into_inner()) = id;
+        // Another session may be other glasses, with a clock of their own.
+        self.clock.lock().unwrap_or_else(|p| p.into_inner()).restart();
+    }
+
+    /// Publish what one message says, and log it.
+    fn hear(&self, publisher: &GatePublisher, event: Event, arrival_s: f64) {
+        let mut clock = self.clock.lock().unwrap_or_else(|p| p.into_inner());
+        let (heard, capture_s, frames_dropped, server_s) = match &event {
+            Event::Decision(d) => {
+                self.stats.decisions.fetch_add(1, Ordering::Relaxed);
+                self.stats
+                    .frames_dropped
+                    .store(d.frames_dropped, Ordering::Relaxed);
+                (
+                    decided(d, arrival_s, &mut clock),
+                    Some(d.timestamp_s),
+                    d.frames_dropped,
+                    d.latency_ms / 1e3,
+                )
+            }
+            Event::KeepAlive(k) => {
+                self.stats.keep_alives.fetch_add(1, Ordering::Relaxed);
+                (
+                    restated(k, arrival_s, &clock),
+                    k.last_capture_time_s,
+                    self.stats.frames_dropped.load(Ordering::Relaxed),
+                    0.0,
+                )
+            }
+        };
+        drop(clock);
+        // Nothing but a decision or a restated one dates the gate: a message without a usable
+        // level or time leaves the held decision to age.
+        let Some((level, at_s)) = heard else { return };
+        publisher.decision(level, at_s);
+        self.log.push(Heard {
+            arrival_s,
+            capture_s: capture_s.unwrap_or(f64::NAN),
+            level,
+            decision: matches!(event, Event::Decision(_)),
+            frames_dropped,
+            server_s,
+            dated_s: at_s,
+        });
     }
 
     /// Connect, create the session if this client creates its own and has none, subscribe.
@@ -298,23 +428,11 @@ impl Link {
                             _ = stop.wait_for(|s| *s) => break,
                         };
                         match msg {
-                            // Nothing but a decision or a restated one dates the gate: a message
-                            // without a usable level leaves the held decision to age.
-                            Ok(Some(ev)) => match ev.event {
-                                Some(Event::Decision(d)) => {
-                                    if let Some(level) = level_of(d.gate()) {
-                                        stats.decisions.fetch_add(1, Ordering::Relaxed);
-                                        publisher.decision(level, now_s());
-                                    }
+                            Ok(Some(ev)) => {
+                                if let Some(event) = ev.event {
+                                    self.hear(&publisher, event, now_s());
                                 }
-                                Some(Event::KeepAlive(k)) => {
-                                    stats.keep_alives.fetch_add(1, Ordering::Relaxed);
-                                    if let Some((level, at_s)) = restated(&k, now_s()) {
-                                        publisher.decision(level, at_s);
-                                    }
-                                }
-                                None => {}
-                            },
+                            }
                             Ok(None) | Err(_) => break,
                         }
                     }
@@ -350,56 +468,121 @@ mod tests {
             server_time_s: 0.0,
             last_decision_age_s: age_s,
             last_gate: level as i32,
+            last_capture_time_s: None,
+        }
+    }
+
+    /// A map with no sample yet: keep-alives fall back to the server's age.
+    fn unknown_clock() -> ClockMap {
+        ClockMap::new(GlassesClock::default())
+    }
+
+    fn decision(capture_s: f64, server_ms: f64, level: v1::GateLevel) -> v1::FrameDecision {
+        v1::FrameDecision {
+            timestamp_s: capture_s,
+            latency_ms: server_ms,
+            gate: level as i32,
+            ..Default::default()
         }
     }
 
     #[test]
     fn a_keep_alive_restates_the_last_decision_dated_by_its_age() {
+        let clock = unknown_clock();
         let k = keep_alive(Some(0.25), v1::GateLevel::On);
-        assert_eq!(restated(&k, 10.0), Some((GateLevel::On, 9.75)));
+        assert_eq!(restated(&k, 10.0, &clock), Some((GateLevel::On, 9.75)));
         let off = keep_alive(Some(0.0), v1::GateLevel::Off);
-        assert_eq!(restated(&off, 3.0), Some((GateLevel::Off, 3.0)));
+        assert_eq!(restated(&off, 3.0, &clock), Some((GateLevel::Off, 3.0)));
         assert_eq!(
-            restated(&keep_alive(None, v1::GateLevel::Unspecified), 1.0),
+            restated(&keep_alive(None, v1::GateLevel::Unspecified), 1.0, &clock),
             None,
             "no frame yet"
         );
         for bad in [-0.1, f64::NAN, f64::INFINITY] {
             assert_eq!(
-                restated(&keep_alive(Some(bad), v1::GateLevel::On), 1.0),
+                restated(&keep_alive(Some(bad), v1::GateLevel::On), 1.0, &clock),
                 None,
                 "{bad}"
             );
         }
         assert_eq!(
-            restated(&keep_alive(Some(0.1), v1::GateLevel::Unspecified), 1.0),
+            restated(&keep_alive(Some(0.1), v1::GateLevel::Unspecified), 1.0, &clock),
             None
         );
     }
 
     #[test]
-    fn keep_alives_never_make_an_old_decision_fresh() {
-        // Frames stop at 1.0 s with the gate On; the stream stays open and a keep-alive arrives
-        // every 0.1 s, each with the age the server measures for that last decision.
+    fn a_keep_alive_counts_from_the_capture_once_the_clock_is_known() {
+        // The glasses' clock is 20 s behind ours. The server says 0.1 s, but the last decision's
+        // frame was captured at 4.0, which is 24.0 here: at 24.9 it is 0.9 s old.
+        let mut clock = ClockMap::new(GlassesClock::Shared { offset_s: 20.0 });
+        let mut k = keep_alive(Some(0.1), v1::GateLevel::On);
+        k.last_capture_time_s = Some(4.0);
+        assert_eq!(restated(&k, 24.9, &clock), Some((GateLevel::On, 24.0)));
+        // The estimated clock learns from a decision first (80 ms on the server, 5 ms transit).
+        clock = unknown_clock();
+        assert_eq!(restated(&k, 24.9, &clock), Some((GateLevel::On, 24.8)), "fallback");
+        decided(&decision(3.9, 80.0, v1::GateLevel::On), 23.985, &mut clock).unwrap();
+        let (_, at) = restated(&k, 24.9, &clock).unwrap();
+        assert!((at - 24.005).abs() < 1e-4, "{at}");
+    }
+
+    #[test]
+    fn a_decision_is_dated_by_its_capture_not_its_arrival() {
+        // Shared clock: a decision about a frame captured at 5.0 arrives now, at 6.5: 1.5 s old,
+        // so the watchdog (0.3 s) does not take it, though it arrived this instant.
         let (publisher, mut gate) = SharedGate::new();
         let w = GateWatchdog::new(0.3);
+        let mut clock = ClockMap::new(GlassesClock::Shared { offset_s: 0.0 });
         publisher.connected();
-        publisher.decision(GateLevel::On, 1.0);
-        for k in 0..20 {
-            let arrival = 1.05 + 0.1 * f64::from(k);
+        let (level, at_s) = decided(&decision(5.0, 20.0, v1::GateLevel::On), 6.5, &mut clock).unwrap();
+        publisher.decision(level, at_s);
+        assert_eq!((level, at_s), (GateLevel::On, 5.0));
+        assert_eq!(w.view(&gate.sample(6.5), 6.5), GateView::Unavailable);
+        // A fresh one counts.
+        let (level, at_s) = decided(&decision(6.45, 20.0, v1::GateLevel::On), 6.5, &mut clock).unwrap();
+        publisher.decision(level, at_s);
+        assert_eq!(w.view(&gate.sample(6.5), 6.5), GateView::On);
+        // A capture time after the arrival (a wrong offset, a glasses clock ahead) is dated at
+        // the arrival: it ages from there instead of staying fresh for its lead.
+        let (_, at_s) = decided(&decision(60.0, 20.0, v1::GateLevel::On), 6.5, &mut clock).unwrap();
+        assert_eq!(at_s, 6.5);
+        assert!(decided(&decision(6.6, 20.0, v1::GateLevel::Unspecified), 6.7, &mut clock).is_none());
+    }
+
+    #[test]
+    fn keep_alives_never_make_an_old_decision_fresh() {
+        // Frames stop at 1.0 s with the gate On; the stream stays open and a keep-alive arrives
+        // every 0.1 s restating that decision, with its capture time and with the age the
+        // server measures (either alone must let it go stale).
+        for with_capture in [false, true] {
+            let (publisher, mut gate) = SharedGate::new();
+            let w = GateWatchdog::new(0.3);
+            let mut clock = unknown_clock();
+            publisher.connected();
             let (level, at_s) =
-                restated(&keep_alive(Some(arrival - 1.0), v1::GateLevel::On), arrival).unwrap();
+                decided(&decision(1.0, 0.0, v1::GateLevel::On), 1.0, &mut clock).unwrap();
             publisher.decision(level, at_s);
-            let want = if arrival < 1.3 {
-                GateView::On
-            } else {
-                GateView::Unavailable
-            };
-            assert_eq!(
-                w.view(&gate.sample(arrival), arrival),
-                want,
-                "at {arrival} s"
-            );
+            for k in 0..20 {
+                let arrival = 1.05 + 0.1 * f64::from(k);
+                let mut ka = keep_alive(Some(arrival - 1.0), v1::GateLevel::On);
+                if with_capture {
+                    ka.last_decision_age_s = Some(0.0); // a server that lies: the capture wins
+                    ka.last_capture_time_s = Some(1.0);
+                }
+                let (level, at_s) = restated(&ka, arrival, &clock).unwrap();
+                publisher.decision(level, at_s);
+                let want = if arrival < 1.3 {
+                    GateView::On
+                } else {
+                    GateView::Unavailable
+                };
+                assert_eq!(
+                    w.view(&gate.sample(arrival), arrival),
+                    want,
+                    "at {arrival} s (capture {with_capture})"
+                );
+            }
         }
     }
 

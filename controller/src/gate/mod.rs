@@ -21,19 +21,26 @@
 //!   `gate_max_age_s` after the last one, however many keep-alives arrive. The loop reads the
 //!   slot without blocking.
 //!
-//! Times are seconds on the controller's clock: a network client dates a decision by its
-//! arrival, and a keep-alive's restated decision by its arrival less the age the server
-//! measured (the service's own timestamps are not comparable to the controller's clock). With
-//! the wall clock, give the client a copy of the loop's [`crate::MonotonicClock`] (it is
-//! `Copy` and shares its origin).
+//! Times are seconds on the controller's clock: a network client dates a decision by the
+//! capture of its frame on the glasses' clock, mapped onto the controller's ([`GlassesClock`]:
+//! estimated from the stream, or a shared clock), never by its arrival, and a keep-alive's
+//! restated decision by the same capture. With the wall clock, give the client a copy of the
+//! loop's [`crate::MonotonicClock`] (it is `Copy` and shares its origin).
+//! [`audit_evidence`] checks a run from outside: how long the box term ran on evidence older
+//! than the bound (it must be none).
 
+pub(crate) mod audit;
 pub(crate) mod client;
+pub(crate) mod clock;
 
 use std::sync::{Arc, Mutex};
 
 use serde::{Deserialize, Serialize};
 
 use crate::fsm::GateView;
+
+pub use audit::{AuditTick, EvidenceAudit, Heard, audit_evidence};
+pub use clock::GlassesClock;
 
 /// A gate decision's value.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]

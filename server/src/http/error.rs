@@ -74,6 +74,8 @@ impl From<Error> for AppError {
                 Self::new(StatusCode::SERVICE_UNAVAILABLE, "overloaded", message).retry(1)
             }
             Error::Timeout { .. } => Self::new(StatusCode::GATEWAY_TIMEOUT, "timeout", message),
+            // Not the client's fault, and no use retrying: a newer frame is (or was) answered.
+            Error::FrameDropped(_) => Self::new(StatusCode::CONFLICT, "frame_dropped", message),
             Error::ShuttingDown => {
                 Self::new(StatusCode::SERVICE_UNAVAILABLE, "shutting_down", message).retry(1)
             }

@@ -91,7 +91,7 @@ pub async fn create_session(
 ) -> Res<impl IntoResponse> {
     let Json(params) = body?;
     let config = convert::config_from_json(&core.config.gate, &params)?;
-    let s = core.create_session(config)?;
+    let s = core.create_session(config, params.frame_policy.unwrap_or_default())?;
     let snap = core.snapshot(&s.id).await?;
     Ok((StatusCode::CREATED, Json(convert::snapshot_to_json(&snap))))
 }
@@ -241,6 +241,7 @@ fn frame_input(q: FrameQuery, headers: &HeaderMap, image: Bytes) -> Res<FrameInp
         (status = 200, description = "The gate's decision", body = json::FrameDecision),
         (status = 400, description = "Bad image, timestamp or gaze", body = json::ErrorBody),
         (status = 404, description = "Unknown session", body = json::ErrorBody),
+        (status = 409, description = "Dropped unanswered: a newer frame of the session came before its turn, or it was older than max_frame_age_ms when inference would start (frame_dropped)", body = json::ErrorBody),
         (status = 413, description = "Body too large, or the image declares more than max_image_pixels", body = json::ErrorBody),
         (status = 415, description = "Wrong content type", body = json::ErrorBody),
         (status = 422, description = "NaN gaze or timestamp", body = json::ErrorBody),

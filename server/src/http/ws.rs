@@ -2,8 +2,9 @@
 //!
 //! Client -> server: a text message `{"type":"frame","timestamp_s":T,"gaze":{...}?}` followed
 //! by one binary message holding the JPEG/PNG image, or `{"type":"gaze","samples":[...]}`.
-//! Server -> client: one text message per frame, a `FrameDecision` JSON, or an `ErrorBody`
-//! JSON for a message that could not be processed (the stream stays open).
+//! Server -> client: one text message per evaluated frame, a `FrameDecision` JSON, or an
+//! `ErrorBody` JSON for a message that could not be processed (the stream stays open). A frame
+//! the session drops (latest frame wins) gets no message; the next decision counts it.
 
 use std::sync::Arc;
 
@@ -11,6 +12,7 @@ use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Path, State};
 use axum::response::Response;
+use futures_util::{SinkExt, StreamExt};
 use gazegate_api::json::{self, StreamMessage};
 
 use super::AppError;
@@ -70,63 +72,96 @@ fn error_text(kind: &str, message: String) -> Message {
     Message::Text(serde_json::to_string(&body).unwrap_or_default().into())
 }
 
-async fn run(mut socket: WebSocket, core: Arc<Core>, id: String) {
+/// A stream's frames running at once at most (as on gRPC's `StreamFrames`).
+const FRAMES_IN_FLIGHT: usize = 8;
+
+type Running = tokio::task::JoinHandle<crate::error::Result<Arc<crate::session::FrameOutcome>>>;
+
+/// Messages are read while earlier frames run, so a frame that arrives while the session is
+/// busy can overtake the one waiting (latest frame wins, as on gRPC); decisions go out in frame
+/// order, and a dropped frame gets none (the next decision counts it).
+async fn run(socket: WebSocket, core: Arc<Core>, id: String) {
     let _open = core.metrics.stream_open("websocket");
+    let (mut out, mut inbound) = socket.split();
     let mut pending: Option<(f64, Option<GazePoint>)> = None;
-    while let Some(Ok(msg)) = socket.recv().await {
-        let reply = match msg {
-            Message::Text(text) => match parse_text(&text) {
-                Ok(StreamMessage::Frame(f)) => {
-                    pending = Some((
-                        f.timestamp_s,
-                        f.gaze
-                            .as_ref()
-                            .map(|g| convert::gaze_from_json(&g.at(f.timestamp_s)).point),
-                    ));
+    let mut running = futures_util::stream::FuturesOrdered::<Running>::new();
+    let mut reading = true;
+    while reading || !running.is_empty() {
+        let reply = tokio::select! {
+            Some(run) = running.next(), if !running.is_empty() => match run {
+                Ok(Ok(o)) => {
+                    let d = convert::outcome_to_json(&o, &core.model().names);
+                    Some(Message::Text(serde_json::to_string(&d).unwrap_or_default().into()))
+                }
+                Ok(Err(crate::error::Error::FrameDropped(_))) => None,
+                Ok(Err(e)) => Some(error_from(e)),
+                Err(e) => Some(error_text("internal", format!("a frame's run failed: {e}"))),
+            },
+            msg = inbound.next(), if reading && running.len() < FRAMES_IN_FLIGHT => match msg {
+                Some(Ok(Message::Close(_))) | Some(Err(_)) | None => {
+                    reading = false;
                     None
                 }
-                Ok(StreamMessage::Gaze(json::GazeBatch { samples })) => {
-                    let samples: Vec<_> = samples.iter().map(convert::gaze_from_json).collect();
-                    match core.push_gaze(&id, &samples).await {
-                        Ok(_) => None,
-                        Err(e) => Some(error_from(e)),
-                    }
-                }
-                Err(message) => Some(error_text("bad_json", message)),
+                Some(Ok(msg)) => read(&core, &id, msg, &mut pending, &mut running).await,
             },
-            Message::Binary(image) => match pending.take() {
-                None => Some(error_text(
-                    "no_frame_header",
-                    "a binary image must follow a {\"type\":\"frame\"} text message".into(),
-                )),
-                Some((timestamp_s, gaze)) => match core
-                    .frame(
-                        &id,
-                        FrameInput {
-                            timestamp_s,
-                            image,
-                            gaze,
-                        },
-                    )
-                    .await
-                {
-                    Ok(o) => {
-                        let d = convert::outcome_to_json(&o, &core.model().names);
-                        Some(Message::Text(
-                            serde_json::to_string(&d).unwrap_or_default().into(),
-                        ))
-                    }
-                    Err(e) => Some(error_from(e)),
-                },
-            },
-            Message::Close(_) => break,
-            Message::Ping(_) | Message::Pong(_) => None,
         };
         if let Some(m) = reply
-            && socket.send(m).await.is_err()
+            && out.send(m).await.is_err()
         {
             break;
         }
+    }
+}
+
+/// One message from the client: a frame header waits for its image, an image starts its run
+/// (its place in the session is taken at once), a gaze batch goes into the buffer. A message
+/// to send back at once, if any.
+async fn read(
+    core: &Arc<Core>,
+    id: &str,
+    msg: Message,
+    pending: &mut Option<(f64, Option<GazePoint>)>,
+    running: &mut futures_util::stream::FuturesOrdered<Running>,
+) -> Option<Message> {
+    match msg {
+        Message::Text(text) => match parse_text(&text) {
+            Ok(StreamMessage::Frame(f)) => {
+                *pending = Some((
+                    f.timestamp_s,
+                    f.gaze
+                        .as_ref()
+                        .map(|g| convert::gaze_from_json(&g.at(f.timestamp_s)).point),
+                ));
+                None
+            }
+            Ok(StreamMessage::Gaze(json::GazeBatch { samples })) => {
+                let samples: Vec<_> = samples.iter().map(convert::gaze_from_json).collect();
+                core.push_gaze(id, &samples).await.err().map(error_from)
+            }
+            Err(message) => Some(error_text("bad_json", message)),
+        },
+        Message::Binary(image) => match pending.take() {
+            None => Some(error_text(
+                "no_frame_header",
+                "a binary image must follow a {\"type\":\"frame\"} text message".into(),
+            )),
+            Some((timestamp_s, gaze)) => {
+                let input = FrameInput {
+                    timestamp_s,
+                    image,
+                    gaze,
+                };
+                match core.accept(id, input) {
+                    Ok(accepted) => {
+                        let core = Arc::clone(core);
+                        running.push_back(tokio::spawn(async move { core.run(accepted).await }));
+                        None
+                    }
+                    Err(e) => Some(error_from(e)),
+                }
+            }
+        },
+        Message::Close(_) | Message::Ping(_) | Message::Pong(_) => None,
     }
 }
 

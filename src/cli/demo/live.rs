@@ -4,18 +4,35 @@
 //! to the same session's decisions, driving EC3 on the simulated exoskeleton on the wall clock.
 //!
 //! The recording and the control loop share one clock whose zero is the recording's time 0, so
-//! the simulated user grasps the box when the recorded hands do.
+//! the simulated user grasps the box when the recorded hands do, and the controller's client
+//! maps the frames' capture times onto its clock exactly (`GlassesClock::Shared`, offset 0).
+//! The service drops the frames it can no longer answer in time (latest frame wins, frames
+//! older than [`MAX_FRAME_AGE_MS`] when inference would start included), and the run is
+//! audited against that clock: how long the box term ran on evidence older than the watchdog's
+//! bound (`gazegate_controller::audit_evidence`; it must be 0).
 
 use std::path::Path;
 use std::sync::atomic::Ordering;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use gazegate_api::v1::{self, gaze_gate_client::GazeGateClient};
 use gazegate_controller::{
-    Clock, Condition, GateClient, GateClientConfig, MonotonicClock, SharedGate, SimRun, SimSetup,
-    simulate_with,
+    AuditTick, Clock, Condition, EvidenceAudit, GateClient, GateClientConfig, GlassesClock,
+    MonotonicClock, SharedGate, SimRun, SimSetup, audit_evidence, simulate_with,
 };
+
+/// The service's bound on a frame's age when its inference starts: below the controller's
+/// 0.3 s watchdog bound less a slow inference, since an older frame's decision would arrive
+/// too old to be used.
+pub const MAX_FRAME_AGE_MS: f64 = 200.0;
+
+/// How the live stage is run (the demo's defaults; `gazegate bench live` varies them).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LiveOptions {
+    /// Pad every detector run to this long (a detector slower than the frame rate).
+    pub detector_run: Option<Duration>,
+}
 
 use gazegate_replay::{StreamOptions, Timeline, stream_async};
 
@@ -29,10 +46,23 @@ pub struct Live {
     pub decisions_heard: u64,
     /// The service's gRPC address.
     pub grpc: std::net::SocketAddr,
+    /// The run audited on the recording's clock: decision ages at the controller, time the
+    /// box term ran on stale evidence, time in posture-only fallback.
+    pub audit: EvidenceAudit,
 }
 
 /// Run the live stage on `model` (ONNX) and the recording folder `recording`.
 pub fn run(model: &Path, recording: &Path, setup: &SimSetup) -> anyhow::Result<Live> {
+    run_with(model, recording, setup, LiveOptions::default())
+}
+
+/// [`run`] as `options` say.
+pub fn run_with(
+    model: &Path,
+    recording: &Path,
+    setup: &SimSetup,
+    options: LiveOptions,
+) -> anyhow::Result<Live> {
     crate::cli::predict::ensure_onnxruntime()?;
     let recording = gazegate_recording::open(recording)?;
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -43,10 +73,14 @@ pub fn run(model: &Path, recording: &Path, setup: &SimSetup) -> anyhow::Result<L
     let config = gazegate_server::ServerConfig {
         http: "127.0.0.1:0".parse()?,
         grpc: "127.0.0.1:0".parse()?,
+        max_frame_age_ms: Some(MAX_FRAME_AGE_MS),
         ..Default::default()
     };
-    let instances = gazegate_server::onnx_instances(model, &config.detector)
+    let mut instances = gazegate_server::onnx_instances(model, &config.detector)
         .with_context(|| format!("loading {}", model.display()))?;
+    if let Some(per_run) = options.detector_run {
+        instances = gazegate_server::SlowedDetector::all(instances, per_run);
+    }
     let mut server = rt.block_on(gazegate_server::Server::start(config, instances))?;
     let grpc = server.grpc_addr();
     let result = rt
@@ -67,11 +101,12 @@ pub fn run(model: &Path, recording: &Path, setup: &SimSetup) -> anyhow::Result<L
             let clock = MonotonicClock::from_origin(origin);
             let (publisher, mut gate) = SharedGate::new();
             let mut client_clock = clock;
-            let client = GateClient::spawn(
-                GateClientConfig::new(url.clone(), session.session_id.clone()),
-                publisher,
-                move || client_clock.now_s(),
-            )?;
+            let follow = GateClientConfig {
+                glasses_clock: GlassesClock::Shared { offset_s: 0.0 },
+                ..GateClientConfig::new(url.clone(), session.session_id.clone())
+            };
+            // Room for every decision and keep-alive of the task at 25 fps, many times over.
+            let client = GateClient::spawn_recording(follow, publisher, move || client_clock.now_s(), 100_000)?;
             let control = {
                 let setup = setup.clone();
                 std::thread::Builder::new()
@@ -91,12 +126,26 @@ pub fn run(model: &Path, recording: &Path, setup: &SimSetup) -> anyhow::Result<L
                 .join()
                 .map_err(|_| anyhow::anyhow!("the control loop panicked"))?;
             let decisions_heard = client.stats().decisions.load(Ordering::Relaxed);
+            let heard = client.heard();
             client.stop();
+            let run = run?;
+            let ticks: Vec<AuditTick> = run
+                .rows
+                .iter()
+                .map(|r| AuditTick {
+                    t_s: r.tick.t_s,
+                    alpha_b: r.tick.alpha_b,
+                    gate: r.tick.gate,
+                })
+                .collect();
+            let params = &setup.params;
+            let audit = audit_evidence(&ticks, &heard, 0.0, params.safety.gate_max_age_s, params.dt_s());
             Ok(Live {
-                run: run?,
+                run,
                 timeline: timeline?,
                 decisions_heard,
                 grpc,
+                audit,
             })
         });
     rt.block_on(server.shutdown());
