@@ -8,6 +8,7 @@ mod eval;
 mod infer;
 mod model;
 mod quantize;
+mod realtime;
 mod remote;
 mod replay;
 mod server;

@@ -11,7 +11,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use crate::server::support::{runtime, start, test_config};
+use crate::server::support::{offline_config, runtime, start};
 use crate::util::{csv_rows as timeline, gazegate_in as gazegate, stderr, stdout};
 
 fn num(row: &BTreeMap<String, String>, col: &str) -> f64 {
@@ -73,7 +73,7 @@ fn replay_pairs_a_dataset_record_folder_at_its_own_frame_and_gaze_rates() {
     assert!(rec.status.success(), "{}", stderr(&rec));
     let before = snapshot(&root.join("rec"));
     let rt = runtime();
-    let server = start(&rt, test_config());
+    let server = start(&rt, offline_config());
     let url = format!("http://{}", server.grpc_addr());
 
     let inside = gazegate(
@@ -283,7 +283,7 @@ pub(crate) mod video {
         tobii_folder(&rec);
         let before = snapshot(&rec);
         let rt = runtime();
-        let server = start(&rt, test_config());
+        let server = start(&rt, offline_config());
         let url = format!("http://{}", server.grpc_addr());
         // At the recording's own rate (2.6 s), with annotated frames and video. The last sample
         // (3 ms past the last frame's pairing horizon) is not needed and not sent.
@@ -412,7 +412,7 @@ pub(crate) mod video {
         pupil_export(&rec);
         let before = snapshot(&rec);
         let rt = runtime();
-        let server = start(&rt, test_config());
+        let server = start(&rt, offline_config());
         let url = format!("http://{}", server.grpc_addr());
         let out = gazegate(
             &[

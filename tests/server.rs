@@ -1184,7 +1184,9 @@ fn the_controller_drops_the_box_term_when_frames_stop_though_keep_alives_go_on()
             .into_inner();
         let mut last = 0.0;
         for i in 0..15 {
-            tx.send(frame_request(i as f64 * 0.04, &png, Some(gaze)))
+            // Stamped at capture on the glasses' clock, here the controller's (t0).
+            let captured = t0.elapsed().as_secs_f64();
+            tx.send(frame_request(captured, &png, Some(gaze)))
                 .await
                 .unwrap();
             let d = out.message().await.unwrap().unwrap();
@@ -1418,7 +1420,7 @@ fn replay_streams_a_synth_recording_through_grpc_and_writes_the_timeline() {
     );
     assert!(synth.status.success(), "{}", stderr(&synth));
     let rt = runtime();
-    let server = start(&rt, test_config());
+    let server = start(&rt, offline_config());
     let url = format!("http://{}", server.grpc_addr());
     let out = gazegate(
         &[

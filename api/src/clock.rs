@@ -108,7 +108,7 @@ mod tests {
         e.observe(0.0, 5.0);
         // 1000 s later a sample 1 s larger: the estimate has risen by 50 ms only.
         e.observe(1000.0, 1006.0);
-        assert!((e.offset_at(1000.0).unwrap() - 5.05).abs() < 1e-9);
+        assert!((e.offset_at(1005.0).unwrap() - 5.05).abs() < 1e-9);
         // A smaller sample wins at once.
         e.observe(1001.0, 1005.5);
         assert!((e.offset_at(1000.0).unwrap() - 4.5).abs() < 1e-9);

@@ -124,7 +124,8 @@ pub struct GateParams {
     /// Detections below this confidence are ignored.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub min_confidence: Option<f64>,
-    /// The session's frame policy (absent: `latest`).
+    /// The session's frame policy (absent: the server's `sessions.frame_policy`, `latest`
+    /// unless configured).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub frame_policy: Option<FramePolicy>,
 }

@@ -160,8 +160,13 @@ impl Core {
         })
     }
 
-    /// A new session.
-    pub fn create_session(&self, config: GateConfig, policy: FramePolicy) -> Result<Arc<Session>> {
+    /// A new session, of frame `policy` (none: the server's `sessions.frame_policy`).
+    pub fn create_session(
+        &self,
+        config: GateConfig,
+        policy: Option<FramePolicy>,
+    ) -> Result<Arc<Session>> {
+        let policy = policy.unwrap_or(self.config.sessions.frame_policy);
         let s = self
             .sessions
             .create(config, policy)
@@ -268,7 +273,7 @@ impl Core {
             gaze,
             arrived,
         } = frame;
-        let dropped = |reason| {
+        let dropped = |reason: crate::pacing::DropReason| {
             ticket.taken(true);
             self.metrics
                 .frames_dropped

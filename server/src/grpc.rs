@@ -212,7 +212,7 @@ impl GazeGate for GrpcService {
                 convert::config_from_json(&self.core.config.gate, &params).map_err(status_of)?;
             let s = self
                 .core
-                .create_session(config, params.frame_policy.unwrap_or_default())
+                .create_session(config, params.frame_policy)
                 .map_err(status_of)?;
             let snap = self.core.snapshot(&s.id).await.map_err(status_of)?;
             Ok(Response::new(convert::snapshot_to_proto(&snap)))

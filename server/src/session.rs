@@ -29,6 +29,9 @@ pub struct SessionLimits {
     pub max_subscribers: usize,
     /// Gaze samples per request at most (a 200 Hz tracker sends 10,000 in 50 s). Default 10000.
     pub max_gaze_per_request: usize,
+    /// The frame policy of sessions that do not ask for one. Default `latest` (live glasses);
+    /// `every_frame` for a service that only analyses recordings offline.
+    pub frame_policy: FramePolicy,
 }
 
 impl Default for SessionLimits {
@@ -38,6 +41,7 @@ impl Default for SessionLimits {
             idle_s: 120.0,
             max_subscribers: 8,
             max_gaze_per_request: 10_000,
+            frame_policy: FramePolicy::Latest,
         }
     }
 }

@@ -93,6 +93,16 @@ pub fn test_config() -> ServerConfig {
     c
 }
 
+/// [`test_config`] for the replay tests, which check what the timeline says of every frame:
+/// sessions evaluate every frame (`sessions.frame_policy = "every_frame"`), so that a loaded
+/// machine's slow inference drops none of a replay paced like the glasses (what drops do is
+/// `realtime.rs`'s).
+pub fn offline_config() -> ServerConfig {
+    let mut c = test_config();
+    c.sessions.frame_policy = gazegate_server::FramePolicy::EveryFrame;
+    c
+}
+
 /// A 2-worker runtime (the reference machine's cores).
 pub fn runtime() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_multi_thread()
@@ -105,6 +115,22 @@ pub fn runtime() -> tokio::runtime::Runtime {
 /// The real server on [`model`], started and warmed.
 pub fn start(rt: &tokio::runtime::Runtime, config: ServerConfig) -> Server {
     start_on(rt, model(), config).unwrap()
+}
+
+/// The real server on [`model`] with every detector run padded to `per_run` (a detector slower
+/// than the frames), started and warmed.
+pub fn start_slowed(
+    rt: &tokio::runtime::Runtime,
+    config: ServerConfig,
+    per_run: Duration,
+) -> Server {
+    rt.block_on(async {
+        let instances = detector_instances(model(), &config.detector).await.unwrap();
+        let slowed = gazegate_server::SlowedDetector::all(instances, per_run);
+        let mut s = Server::start(config, slowed).await.unwrap();
+        s.ready().await.unwrap();
+        s
+    })
 }
 
 /// The real server on the model file `onnx` (run as `config.detector` says: in process, or on
@@ -411,19 +437,35 @@ pub fn frame_request(t: f64, image: &[u8], gaze: Option<(f64, f64)>) -> v1::Stre
     }
 }
 
-/// Send `requests` in one `StreamFrames` call and collect every decision until the stream ends.
+/// Send `requests` in one `StreamFrames` call, each frame after the decision of the one
+/// before (one frame in flight, so the service drops none), and collect every decision until
+/// the stream ends.
 pub fn stream_decisions(
     rt: &tokio::runtime::Runtime,
     client: &mut GazeGateClient<Channel>,
     requests: Vec<v1::StreamFramesRequest>,
 ) -> Vec<v1::FrameDecision> {
     rt.block_on(async {
+        let (tx, rx) = tokio::sync::mpsc::channel(4);
+        let mut requests = requests.into_iter();
+        // The first message (the session) opens the call.
+        if let Some(first) = requests.next() {
+            tx.send(first).await.unwrap();
+        }
         let mut out = client
-            .stream_frames(tokio_stream::iter(requests))
+            .stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx))
             .await
             .unwrap()
             .into_inner();
         let mut v = vec![];
+        for r in requests {
+            let frame = matches!(r.item, Some(Item::Frame(_)));
+            tx.send(r).await.unwrap();
+            if frame {
+                v.push(out.message().await.unwrap().expect("a decision"));
+            }
+        }
+        drop(tx);
         while let Some(d) = out.message().await.unwrap() {
             v.push(d);
         }

@@ -159,9 +159,10 @@ mod tests {
         let ages = a.age_at_arrival.unwrap();
         assert!((ages.p50_s - 0.05).abs() < 1e-9 && (ages.max_s - 0.05).abs() < 1e-9);
         assert!(a.dated_ahead_max_s.unwrap().abs() < 1e-12);
-        // The stream estimate: 50 ms from capture to arrival, 40 of them on the server.
+        // The stream estimate: 50 ms from capture to arrival, 40 of them on the server (give or
+        // take its 50 ppm drift allowance).
         let error = a.estimate_error_s.unwrap();
-        assert!((error - 0.01).abs() < 1e-6, "{error}");
+        assert!((error - 0.01).abs() < 1e-5, "{error}");
         // The same decisions 1.5 s behind, dated by arrival (the old client): the box term ran
         // on stale evidence the whole time it was on, and the dates ran 1.5 s ahead.
         let behind: Vec<Heard> = prompt

@@ -521,7 +521,8 @@ mod tests {
         assert_eq!(restated(&k, 24.9, &clock), Some((GateLevel::On, 24.0)));
         // The estimated clock learns from a decision first (80 ms on the server, 5 ms transit).
         clock = unknown_clock();
-        assert_eq!(restated(&k, 24.9, &clock), Some((GateLevel::On, 24.8)), "fallback");
+        let (_, fallback) = restated(&k, 24.9, &clock).unwrap();
+        assert!((fallback - 24.8).abs() < 1e-9, "the server's age: {fallback}");
         decided(&decision(3.9, 80.0, v1::GateLevel::On), 23.985, &mut clock).unwrap();
         let (_, at) = restated(&k, 24.9, &clock).unwrap();
         assert!((at - 24.005).abs() < 1e-4, "{at}");

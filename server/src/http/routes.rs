@@ -91,7 +91,7 @@ pub async fn create_session(
 ) -> Res<impl IntoResponse> {
     let Json(params) = body?;
     let config = convert::config_from_json(&core.config.gate, &params)?;
-    let s = core.create_session(config, params.frame_policy.unwrap_or_default())?;
+    let s = core.create_session(config, params.frame_policy)?;
     let snap = core.snapshot(&s.id).await?;
     Ok((StatusCode::CREATED, Json(convert::snapshot_to_json(&snap))))
 }
