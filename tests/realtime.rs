@@ -59,6 +59,8 @@ struct Behind {
     sent: usize,
     /// Decisions and when each came back (the glasses' side, t0's clock).
     decisions: Vec<(v1::FrameDecision, f64)>,
+    /// Answers saying a frame was dropped.
+    dropped: usize,
     audit: gazegate_controller::EvidenceAudit,
     /// (t, alpha_b, safety normal) of every tick.
     ticks: Vec<(f64, f64, bool)>,
@@ -131,6 +133,11 @@ fn run_behind(how: GlassesClock) -> Behind {
         drop(tx);
         (reader.await.unwrap(), last)
     });
+    let (answers, dropped): (Vec<_>, Vec<_>) = decisions
+        .into_iter()
+        .partition(|(d, _)| d.dropped() == v1::DropReason::None);
+    assert!(dropped.iter().all(|(d, _)| d.gate() == v1::GateLevel::Unspecified && d.detections.is_empty()), "a dropped frame's answer is no decision");
+    let (decisions, dropped) = (answers, dropped.len());
     let (ticks, normal) = control.join().unwrap();
     let heard = follow.heard();
     follow.stop();
@@ -141,6 +148,7 @@ fn run_behind(how: GlassesClock) -> Behind {
     Behind {
         sent,
         decisions,
+        dropped,
         audit,
         ticks: ticks
             .iter()
@@ -162,6 +170,7 @@ fn check_behind(b: &Behind, how: &str) {
         "{how}: {answered} of {} answered",
         b.sent
     );
+    assert_eq!(answered + b.dropped, b.sent, "{how}: every frame answered, as dropped or not");
     let last = &b.decisions.last().unwrap().0;
     assert_eq!(
         (last.frame_index, last.frames_dropped),
@@ -317,7 +326,9 @@ fn http_websocket_and_grpc_drop_a_busy_sessions_overtaken_frames_alike() {
     let info = http(addr, "GET", &format!("/v1/sessions/{id}"), None, b"").json();
     assert_eq!((info["frames"].as_u64(), info["frames_dropped"].as_u64()), (Some(2), Some(3)), "{info}");
 
-    // WebSocket: five frames back to back: decisions for the first and the newest only.
+    // WebSocket: a frame, and while it runs four back to back: decisions for the first and the
+    // newest only. (Sent all at once, the first would be overtaken too: it is only safe from
+    // that once its turn has come.)
     let ws_session = http_session(addr, "{}");
     let ws_decisions = rt.block_on(async {
         let url = format!("ws://{addr}/v1/sessions/{ws_session}/stream");
@@ -326,35 +337,55 @@ fn http_websocket_and_grpc_drop_a_busy_sessions_overtaken_frames_alike() {
             let header = serde_json::json!({"type": "frame", "timestamp_s": f64::from(k) * 0.04});
             ws.send(Message::Text(header.to_string().into())).await.unwrap();
             ws.send(Message::Binary(png.clone().into())).await.unwrap();
+            if k == 0 {
+                tokio::time::sleep(per_run / 3).await;
+            }
         }
         let mut v = Vec::new();
-        for _ in 0..2 {
+        for _ in 0..5 {
             let msg = tokio::time::timeout(Duration::from_secs(20), ws.next()).await.unwrap().unwrap().unwrap();
             let Message::Text(text) = msg else { panic!("{msg:?}") };
             v.push(serde_json::from_str::<serde_json::Value>(text.as_str()).unwrap());
         }
-        // Nothing more comes for the dropped ones.
-        let more = tokio::time::timeout(per_run * 2, ws.next()).await;
-        assert!(more.is_err(), "a message for a dropped frame: {more:?}");
         v
     });
-    let indices: Vec<_> = ws_decisions.iter().map(|d| (d["frame_index"].as_u64(), d["frames_dropped"].as_u64())).collect();
+    // One answer per frame, in order: the dropped ones as HTTP's 409 body, naming the frame.
+    for (k, e) in ws_decisions[1..4].iter().enumerate() {
+        assert_eq!(e["error"], "frame_dropped", "{e}");
+        assert!(e["message"].as_str().unwrap().contains(&format!("frame {}", k + 1)), "{e}");
+    }
+    let indices: Vec<_> = [&ws_decisions[0], &ws_decisions[4]].iter().map(|d| (d["frame_index"].as_u64(), d["frames_dropped"].as_u64())).collect();
     assert_eq!(indices, [(Some(0), Some(0)), (Some(4), Some(3))]);
 
     // gRPC: the same five frames in one StreamFrames call.
     let grpc = format!("http://{}", server.grpc_addr());
     let (mut client, grpc_session_id) = grpc_session(&rt, &grpc);
     let decisions = rt.block_on(async {
-        let mut requests = vec![open_stream(&grpc_session_id)];
-        requests.extend((0..5).map(|k| frame_request(f64::from(k) * 0.04, &png, None)));
-        let mut out = client.stream_frames(tokio_stream::iter(requests)).await.unwrap().into_inner();
+        let (tx, rx) = tokio::sync::mpsc::channel(8);
+        tx.send(open_stream(&grpc_session_id)).await.unwrap();
+        let mut out = client
+            .stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx))
+            .await
+            .unwrap()
+            .into_inner();
+        for k in 0..5 {
+            tx.send(frame_request(f64::from(k) * 0.04, &png, None)).await.unwrap();
+            if k == 0 {
+                tokio::time::sleep(per_run / 3).await;
+            }
+        }
+        drop(tx);
         let mut v = Vec::new();
         while let Some(d) = out.message().await.unwrap() {
-            v.push((d.frame_index, d.frames_dropped));
+            v.push((d.frame_index, d.frames_dropped, d.dropped()));
         }
         v
     });
-    assert_eq!(decisions, [(0, 0), (4, 3)]);
+    use v1::DropReason::{None as Decided, Overtaken};
+    assert_eq!(
+        decisions,
+        [(0, 0, Decided), (1, 1, Overtaken), (2, 2, Overtaken), (3, 3, Overtaken), (4, 3, Decided)]
+    );
     let metrics = String::from_utf8(http(addr, "GET", "/metrics", None, b"").body).unwrap();
     assert_eq!(counter(&metrics, "gazegate_frames_dropped_total{reason=\"overtaken\"}"), 9.0, "{metrics}");
     rt.block_on(server.shutdown());

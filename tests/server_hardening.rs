@@ -983,7 +983,7 @@ fn a_short_soak_answers_every_frame_keeps_memory_flat_and_leaves_no_session_or_s
             c["failed"], 0,
             "{transport}: a request was not answered: {r}"
         );
-        let n = ["decisions", "refused", "timed_out"]
+        let n = ["decisions", "refused", "timed_out", "dropped"]
             .iter()
             .map(|k| c[k].as_u64().unwrap())
             .sum::<u64>();

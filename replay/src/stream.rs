@@ -54,8 +54,8 @@ pub struct TimelineRow {
 pub struct Pace {
     /// Frames sent.
     pub frames_sent: usize,
-    /// Frames the service dropped unanswered (sent less answered): its session could no longer
-    /// answer them in time.
+    /// Frames the service dropped without a decision: its session could no longer answer them
+    /// in time.
     pub frames_dropped: usize,
     /// How far behind real time the answers came: each one's arrival less its frame's capture,
     /// on the recording's clock (`None` with `fast`, which runs on no clock).
@@ -294,8 +294,11 @@ pub async fn stream_async(
         .into_inner();
     let mut rows = Vec::with_capacity(recording.frame_count().unwrap_or(0));
     let mut behind = Vec::with_capacity(rows.capacity());
+    let mut dropped = 0;
     let received = loop {
         match out.message().await {
+            // A frame the service dropped to answer a newer one in time: no decision.
+            Ok(Some(d)) if d.dropped() != v1::DropReason::None => dropped += 1,
             Ok(Some(d)) => {
                 if let Some((wall0, rec0)) = *clock_rx.borrow() {
                     behind.push(rec0 + wall0.elapsed().as_secs_f64() - d.timestamp_s);
@@ -337,13 +340,11 @@ pub async fn stream_async(
         let dir = recording.dir.display();
         return Err(Error::Stream(format!("{dir}: no frames were replayed")));
     }
-    // Every frame is answered or dropped, and the service's own count of its drops agrees.
-    let said_dropped = rows.last().map_or(0, |d| d.decision.frames_dropped) as usize;
-    let dropped = sent.frames.checked_sub(rows.len());
-    if dropped.is_none_or(|d| d < said_dropped || (fast && d > 0)) {
+    // Every frame is answered, with a decision or as dropped.
+    if rows.len() + dropped != sent.frames {
         let (got, sent) = (rows.len(), sent.frames);
         return Err(Error::Stream(format!(
-            "{got} decisions for {sent} frames sent, the service saying it dropped {said_dropped}"
+            "{got} decisions and {dropped} frames dropped for {sent} frames sent"
         )));
     }
     Ok(Timeline {
@@ -353,7 +354,7 @@ pub async fn stream_async(
         gaze_sent: (sent.gaze, sent.missing),
         pace: Pace {
             frames_sent: sent.frames,
-            frames_dropped: dropped.unwrap_or(0),
+            frames_dropped: dropped,
             behind: if fast { None } else { Tail::of(behind) },
         },
     })

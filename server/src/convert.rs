@@ -5,7 +5,9 @@
 
 use gazegate_api::{json, v1};
 
+use crate::core::DroppedFrame;
 use crate::error::{Error, Result};
+use crate::pacing::DropReason;
 use crate::gate::{Detection, Edge, GateConfig, GateLevel, GazePoint, GazeStatus, GazeUnits};
 use crate::session::{FrameOutcome, SessionSnapshot};
 use crate::sync::TimedGaze;
@@ -200,6 +202,23 @@ pub fn outcome_to_proto(o: &FrameOutcome, names: &[String]) -> v1::FrameDecision
         gaze_y_px: o.gaze_px.map(|p| p.1),
         latency_ms: o.latency_ms,
         frames_dropped: o.frames_dropped,
+        dropped: v1::DropReason::None as i32,
+    }
+}
+
+/// `StreamFrames`' answer to a frame the session dropped: no decision, gate UNSPECIFIED.
+pub fn dropped_to_proto(d: &DroppedFrame) -> v1::FrameDecision {
+    v1::FrameDecision {
+        session_id: d.session_id.clone(),
+        frame_index: d.frame_index,
+        timestamp_s: d.timestamp_s,
+        latency_ms: d.latency_ms,
+        frames_dropped: d.frames_dropped,
+        dropped: match d.reason {
+            DropReason::Overtaken => v1::DropReason::Overtaken,
+            DropReason::TooOld { .. } => v1::DropReason::TooOld,
+        } as i32,
+        ..Default::default()
     }
 }
 

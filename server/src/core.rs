@@ -12,7 +12,7 @@ use crate::decode::CheckedImage;
 use crate::error::{Error, Result};
 use crate::gate::{Detection, GateConfig, GazePoint, ResolvedGaze};
 use crate::metrics::{DropLabels, EdgeLabels, Metrics};
-use crate::pacing::{FramePolicy, Ticket};
+use crate::pacing::{DropReason, FramePolicy, Ticket};
 use crate::scheduler::Scheduler;
 use crate::session::{FrameOutcome, Session, SessionSnapshot, Sessions, edge_label};
 use crate::sync::{GazeBatch, TimedGaze};
@@ -38,6 +38,42 @@ pub struct Accepted {
     timestamp_s: f64,
     gaze: Option<GazePoint>,
     arrived: Instant,
+}
+
+/// A frame the session dropped unanswered (latest frame wins): what its sender is told.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DroppedFrame {
+    /// Session id.
+    pub session_id: String,
+    /// Its place among the session's frames evaluated or dropped.
+    pub frame_index: u64,
+    /// Its capture time on the glasses' clock, seconds.
+    pub timestamp_s: f64,
+    /// Why.
+    pub reason: DropReason,
+    /// The session's frames dropped so far, this one included.
+    pub frames_dropped: u64,
+    /// Arrival to answer, milliseconds.
+    pub latency_ms: f64,
+}
+
+impl std::fmt::Display for DroppedFrame {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "frame {} (captured at {} s) was dropped unanswered: {}",
+            self.frame_index, self.timestamp_s, self.reason
+        )
+    }
+}
+
+/// What became of a frame a session accepted.
+#[derive(Debug, Clone)]
+pub enum FrameAnswer {
+    /// The gate's decision.
+    Decided(Arc<FrameOutcome>),
+    /// Dropped, to answer a newer frame in time.
+    Dropped(DroppedFrame),
 }
 
 /// Answer of a plain detection.
@@ -229,8 +265,8 @@ impl Core {
     }
 
     /// One frame through detection and the session's gate ([`Core::accept`] then
-    /// [`Core::run`]). A frame the session drops is [`Error::FrameDropped`].
-    pub async fn frame(&self, id: &str, input: FrameInput) -> Result<Arc<FrameOutcome>> {
+    /// [`Core::run`]).
+    pub async fn frame(&self, id: &str, input: FrameInput) -> Result<FrameAnswer> {
         let accepted = self.accept(id, input)?;
         self.run(accepted).await
     }
@@ -262,9 +298,9 @@ impl Core {
     }
 
     /// Run an accepted frame at its turn: detection, gaze pairing, the gate, publishing. It is
-    /// dropped ([`Error::FrameDropped`], counted) when a newer frame came before its turn or it
+    /// dropped ([`FrameAnswer::Dropped`], counted) when a newer frame came before its turn or it
     /// would start inference older than `max_frame_age_ms` (under [`FramePolicy::Latest`]).
-    pub async fn run(&self, frame: Accepted) -> Result<Arc<FrameOutcome>> {
+    pub async fn run(&self, frame: Accepted) -> Result<FrameAnswer> {
         let Accepted {
             session,
             ticket,
@@ -273,7 +309,8 @@ impl Core {
             gaze,
             arrived,
         } = frame;
-        let dropped = |reason: crate::pacing::DropReason| {
+        let dropped = |reason: DropReason| {
+            let frame_index = ticket.place();
             ticket.taken(true);
             self.metrics
                 .frames_dropped
@@ -281,9 +318,19 @@ impl Core {
                     reason: reason.label().into(),
                 })
                 .inc();
-            Error::FrameDropped(reason)
+            Ok(FrameAnswer::Dropped(DroppedFrame {
+                session_id: session.id.clone(),
+                frame_index,
+                timestamp_s,
+                reason,
+                frames_dropped: session.pacing.dropped(),
+                latency_ms: arrived.elapsed().as_secs_f64() * 1e3,
+            }))
         };
-        let frame_index = ticket.turn().await.map_err(dropped)?;
+        let frame_index = match ticket.turn().await {
+            Ok(index) => index,
+            Err(reason) => return dropped(reason),
+        };
         let start_by = ticket.start_by(self.max_frame_age());
         let detected = self
             .scheduler
@@ -291,7 +338,7 @@ impl Core {
             .await
             .inspect_err(|e| self.count_rejection(e));
         let ((width, height), detections) = match detected {
-            Err(Error::FrameDropped(reason)) => return Err(dropped(reason)),
+            Err(Error::FrameDropped(reason)) => return dropped(reason),
             other => other?,
         };
         let mut state = session.state.lock().await;
@@ -323,7 +370,7 @@ impl Core {
         });
         session.publish(Arc::clone(&outcome), ticket.captured_at());
         session.touch();
-        Ok(outcome)
+        Ok(FrameAnswer::Decided(outcome))
     }
 
     fn max_frame_age(&self) -> Option<Duration> {

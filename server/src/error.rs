@@ -89,8 +89,8 @@ pub enum Error {
         /// The limit.
         ms: u64,
     },
-    /// The session dropped the frame unanswered, to answer a newer one in time (latest frame
-    /// wins, `server/src/pacing.rs`).
+    /// The scheduler would start the frame's inference too late (its `max_frame_age_ms`); the
+    /// session answers it as dropped ([`crate::core::FrameAnswer::Dropped`]).
     #[error("frame_dropped: the frame was dropped unanswered: {0}")]
     FrameDropped(crate::pacing::DropReason),
     /// The server is shutting down.

@@ -17,7 +17,7 @@ use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
 
 use crate::convert;
-use crate::core::{Core, FrameInput};
+use crate::core::{Core, FrameAnswer, FrameInput};
 use crate::error::Error;
 use crate::session::LastDecision;
 
@@ -58,7 +58,7 @@ pub fn status_of(e: Error) -> Status {
         | Error::TooManySubscribers { .. }
         | Error::Overloaded { .. } => Status::resource_exhausted(msg),
         Error::Timeout { .. } => Status::deadline_exceeded(msg),
-        // `StreamFrames` skips a dropped frame rather than end the stream with this.
+        // The session answers a dropped frame itself; this never reaches a client.
         Error::FrameDropped(_) => Status::aborted(msg),
         Error::ShuttingDown => Status::unavailable(msg),
         Error::DetectorUnavailable(_) => Status::unavailable(msg),
@@ -95,20 +95,19 @@ fn keep_alive(server_time_s: f64, last: &LastDecision) -> v1::KeepAlive {
 const FRAMES_IN_FLIGHT: usize = 8;
 
 /// A frame's run, answered in the order the frames came.
-type Running = tokio::task::JoinHandle<crate::error::Result<Arc<crate::session::FrameOutcome>>>;
+type Running = tokio::task::JoinHandle<crate::error::Result<FrameAnswer>>;
 
-/// What a finished run sends back on `StreamFrames`: nothing for a dropped frame (the next
-/// decision counts it), else the decision or the error status that ends the stream.
+/// What a finished run sends back on `StreamFrames`: the decision, the answer to a dropped
+/// frame, or the error status that ends the stream.
 fn stream_answer(
     core: &Core,
     t0: Instant,
-    run: Result<crate::error::Result<Arc<crate::session::FrameOutcome>>, tokio::task::JoinError>,
+    run: Result<crate::error::Result<FrameAnswer>, tokio::task::JoinError>,
 ) -> Option<Result<v1::FrameDecision, Status>> {
     let r = match run {
-        Ok(Err(Error::FrameDropped(_))) => return None,
-        Ok(r) => r
-            .map(|o| convert::outcome_to_proto(&o, &core.model().names))
-            .map_err(status_of),
+        Ok(Ok(FrameAnswer::Decided(o))) => Ok(convert::outcome_to_proto(&o, &core.model().names)),
+        Ok(Ok(FrameAnswer::Dropped(d))) => Ok(convert::dropped_to_proto(&d)),
+        Ok(Err(e)) => Err(status_of(e)),
         Err(e) => Err(Status::internal(format!("a frame's run failed: {e}"))),
     };
     let code = r

@@ -56,7 +56,7 @@ mod tls;
 pub use auth::{GrpcAuth, Token};
 pub use config::{DetectorSettings, ServerConfig};
 pub use convert::detections_to_json;
-pub use core::{Accepted, Core, Detected, FrameInput, decode_image};
+pub use core::{Accepted, Core, Detected, DroppedFrame, FrameAnswer, FrameInput, decode_image};
 pub use decode::CheckedImage;
 pub use error::{Error, Result};
 pub use gate::{

@@ -77,6 +77,9 @@ pub enum Answer {
     Refused,
     /// The detector did not answer in time (504 / DEADLINE_EXCEEDED).
     TimedOut,
+    /// The session dropped the frame to answer a newer one in time (409 `frame_dropped` / a
+    /// `FrameDecision` with `dropped` set).
+    Dropped,
 }
 
 /// One stream's way to the service: a session it created, and a connection to send on.
@@ -252,6 +255,7 @@ impl FrameSink for GrpcSink {
         .await
         .map_err(grpc_err)?;
         let answer = match out.message().await {
+            Ok(Some(d)) if d.dropped() != v1::DropReason::None => return Ok(Answer::Dropped),
             Ok(Some(_)) => return Ok(Answer::Decision),
             Err(s) if s.code() == tonic::Code::ResourceExhausted => Answer::Refused,
             Err(s) if s.code() == tonic::Code::DeadlineExceeded => Answer::TimedOut,
@@ -369,6 +373,7 @@ impl FrameSink for HttpSink {
             .await?
         {
             (200, _) => Ok(Answer::Decision),
+            (409, _) => Ok(Answer::Dropped),
             (503, _) => Ok(Answer::Refused),
             (504, _) => Ok(Answer::TimedOut),
             (status, body) => Err(LoadError::Unexpected {
@@ -420,15 +425,15 @@ pub struct Pacing {
 }
 
 /// What one paced stream saw: the latency of each answered frame (send to answer), frames
-/// refused (503 / RESOURCE_EXHAUSTED, 504 counted here too) and frames dropped unsent because
-/// they were already a period late.
+/// refused (503 / RESOURCE_EXHAUSTED, 504 counted here too) and frames dropped for being late
+/// (unsent because already a period late, or dropped by the service's session).
 #[derive(Debug, Default)]
 pub struct StreamResult {
     /// Send-to-decision times, ms.
     pub latencies_ms: Vec<f64>,
     /// Frames refused or timed out.
     pub refused: usize,
-    /// Frames skipped for being late.
+    /// Frames skipped for being late, here or by the service.
     pub dropped: usize,
 }
 
@@ -454,6 +459,7 @@ pub async fn pace(
         match sink.send(k as f64 / pacing.fps).await? {
             Answer::Decision => r.latencies_ms.push(sent.elapsed().as_secs_f64() * 1e3),
             Answer::Refused | Answer::TimedOut => r.refused += 1,
+            Answer::Dropped => r.dropped += 1,
         }
     }
     Ok(r)
@@ -468,6 +474,8 @@ pub struct FloodCount {
     pub refused: usize,
     /// 504 / DEADLINE_EXCEEDED.
     pub timed_out: usize,
+    /// Dropped by the session to answer a newer frame (409 / a dropped answer).
+    pub dropped: usize,
     /// Failed requests: a dropped connection, a transport error or an unexpected status.
     pub failed: usize,
 }
@@ -475,7 +483,7 @@ pub struct FloodCount {
 impl FloodCount {
     /// Every answer counted.
     pub fn total(&self) -> usize {
-        self.decisions + self.refused + self.timed_out + self.failed
+        self.decisions + self.refused + self.timed_out + self.dropped + self.failed
     }
 
     /// Add another stream's counts.
@@ -483,6 +491,7 @@ impl FloodCount {
         self.decisions += o.decisions;
         self.refused += o.refused;
         self.timed_out += o.timed_out;
+        self.dropped += o.dropped;
         self.failed += o.failed;
     }
 }
@@ -510,6 +519,7 @@ pub async fn flood(
             Ok(Answer::Decision) => c.decisions += 1,
             Ok(Answer::Refused) => c.refused += 1,
             Ok(Answer::TimedOut) => c.timed_out += 1,
+            Ok(Answer::Dropped) => c.dropped += 1,
             Err(e) => {
                 c.failed += 1;
                 if let Sink::Grpc(g) = &mut sink {

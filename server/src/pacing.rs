@@ -175,7 +175,13 @@ impl Ticket {
         if self.pacing.policy == FramePolicy::Latest && overtaken {
             return Err(DropReason::Overtaken);
         }
-        Ok(self.pacing.taken.load(Ordering::Acquire))
+        Ok(self.place())
+    }
+
+    /// The frame's `frame_index` during its turn: the session's frames evaluated or dropped
+    /// before it.
+    pub fn place(&self) -> u64 {
+        self.pacing.taken.load(Ordering::Acquire)
     }
 
     /// The latest instant inference may start under `max_age` (none under

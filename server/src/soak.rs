@@ -1,7 +1,8 @@
 //! The soak (issue 19, item 9): a long run at the overload point against a service in another
 //! process, with its resident memory sampled throughout. It checks three things a short
-//! benchmark cannot: memory stays flat, every request is answered (a decision, 503 or 504, never
-//! a dropped connection), and sessions and stream tasks do not outlive their clients (counted
+//! benchmark cannot: memory stays flat, every request is answered (a decision, 503, 504 or, for
+//! a frame a session dropped to answer a newer one of its other connection, 409 / a dropped
+//! answer; never a dropped connection), and sessions and stream tasks do not outlive their clients (counted
 //! in `/metrics` before, during and after).
 //!
 //! Sessions alternate between HTTP and gRPC; each is fed by `in_flight` connections at once (so

@@ -14,7 +14,7 @@ use utoipa::{IntoParams, ToSchema};
 
 use super::AppError;
 use crate::convert;
-use crate::core::{Core, FrameInput};
+use crate::core::{Core, FrameAnswer, FrameInput};
 use crate::gate::{GazePoint, GazeUnits};
 
 /// A binary image body.
@@ -258,11 +258,18 @@ pub async fn post_frame(
     let Query(q) = query?;
     require_image(&headers)?;
     let input = frame_input(q, &headers, body?)?;
-    let outcome = core.frame(&id, input).await?;
-    Ok(Json(convert::outcome_to_json(
-        &outcome,
-        &core.model().names,
-    )))
+    match core.frame(&id, input).await? {
+        FrameAnswer::Decided(outcome) => Ok(Json(convert::outcome_to_json(
+            &outcome,
+            &core.model().names,
+        ))),
+        // Not the client's fault, and no use retrying: a newer frame is (or was) answered.
+        FrameAnswer::Dropped(d) => Err(AppError::new(
+            StatusCode::CONFLICT,
+            "frame_dropped",
+            d.to_string(),
+        )),
+    }
 }
 
 /// Gaze samples for the session's buffer.

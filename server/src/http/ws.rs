@@ -2,9 +2,9 @@
 //!
 //! Client -> server: a text message `{"type":"frame","timestamp_s":T,"gaze":{...}?}` followed
 //! by one binary message holding the JPEG/PNG image, or `{"type":"gaze","samples":[...]}`.
-//! Server -> client: one text message per evaluated frame, a `FrameDecision` JSON, or an
-//! `ErrorBody` JSON for a message that could not be processed (the stream stays open). A frame
-//! the session drops (latest frame wins) gets no message; the next decision counts it.
+//! Server -> client: one text message per frame, a `FrameDecision` JSON, or an `ErrorBody`
+//! JSON for a message that could not be processed (the stream stays open), `frame_dropped` for
+//! a frame the session dropped to answer a newer one in time (latest frame wins).
 
 use std::sync::Arc;
 
@@ -17,7 +17,7 @@ use gazegate_api::json::{self, StreamMessage};
 
 use super::AppError;
 use crate::convert;
-use crate::core::{Core, FrameInput};
+use crate::core::{Core, FrameAnswer, FrameInput};
 use crate::gate::GazePoint;
 
 /// Upgrade, after checking the session exists (an unknown one is a JSON 404, a plain GET a
@@ -75,11 +75,11 @@ fn error_text(kind: &str, message: String) -> Message {
 /// A stream's frames running at once at most (as on gRPC's `StreamFrames`).
 const FRAMES_IN_FLIGHT: usize = 8;
 
-type Running = tokio::task::JoinHandle<crate::error::Result<Arc<crate::session::FrameOutcome>>>;
+type Running = tokio::task::JoinHandle<crate::error::Result<FrameAnswer>>;
 
 /// Messages are read while earlier frames run, so a frame that arrives while the session is
-/// busy can overtake the one waiting (latest frame wins, as on gRPC); decisions go out in frame
-/// order, and a dropped frame gets none (the next decision counts it).
+/// busy can overtake the one waiting (latest frame wins, as on gRPC); answers go out in frame
+/// order, a dropped frame's as a `frame_dropped` error (HTTP's 409 body).
 async fn run(socket: WebSocket, core: Arc<Core>, id: String) {
     let _open = core.metrics.stream_open("websocket");
     let (mut out, mut inbound) = socket.split();
@@ -89,11 +89,11 @@ async fn run(socket: WebSocket, core: Arc<Core>, id: String) {
     while reading || !running.is_empty() {
         let reply = tokio::select! {
             Some(run) = running.next(), if !running.is_empty() => match run {
-                Ok(Ok(o)) => {
+                Ok(Ok(FrameAnswer::Decided(o))) => {
                     let d = convert::outcome_to_json(&o, &core.model().names);
                     Some(Message::Text(serde_json::to_string(&d).unwrap_or_default().into()))
                 }
-                Ok(Err(crate::error::Error::FrameDropped(_))) => None,
+                Ok(Ok(FrameAnswer::Dropped(d))) => Some(error_text("frame_dropped", d.to_string())),
                 Ok(Err(e)) => Some(error_from(e)),
                 Err(e) => Some(error_text("internal", format!("a frame's run failed: {e}"))),
             },
