@@ -35,8 +35,8 @@ pub enum Area {
     Finetune,
     /// The demo's live stage (service, recording streamed at its rate, controller following)
     /// quiet, under 1 and 2 CPU-bound background threads and with the detector slowed to 1.5x
-    /// and 3x the frame period: drops, decision ages, onset, release, stale evidence. Minutes,
-    /// so not in `all`.
+    /// and 3x the frame period: drops, decision ages, onset, release, stale evidence, on the
+    /// model and recording of a `gazegate demo` run (`--live-demo`). Minutes, so not in `all`.
     Live,
     /// Dataset, control, infer and serve.
     All,
@@ -60,12 +60,10 @@ pub struct BenchArgs {
     /// Settings of the soak.
     #[command(flatten)]
     pub soak: SoakBenchArgs,
-    /// live: the ONNX model to serve (default: the shipped pretrained yolov9-t at 320).
-    #[arg(long)]
-    pub live_model: Option<PathBuf>,
-    /// live: the recording to stream (default: the demo's, `dataset record`).
-    #[arg(long)]
-    pub live_recording: Option<PathBuf>,
+    /// live: the output folder of `gazegate demo` whose fine-tuned `model.onnx` is served and
+    /// whose `recording/` is streamed.
+    #[arg(long, default_value = "demo-out")]
+    pub live_demo: PathBuf,
 }
 
 /// Settings of `gazegate bench soak`.
@@ -106,8 +104,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         results.extend(finetune()?);
     }
     if args.area == Area::Live {
-        let (model, recording) = (args.live_model.as_deref(), args.live_recording.as_deref());
-        results.extend(live::live(args.repeats.max(1), model, recording)?);
+        results.extend(live::live(args.repeats.max(1), &args.live_demo)?);
     }
     if let Some(path) = &args.json {
         let doc = json!({ "machine": machine, "results": results });

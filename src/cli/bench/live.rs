@@ -7,6 +7,9 @@
 //! stale evidence (must be 0), time in posture-only fallback, the lift's peak effort, and
 //! whether EC3 beat EC2 (shorter lag and lower peak effort than the simulated EC2 on the same
 //! user). The conditions rotate from repeat to repeat, so the machine's own load falls on all.
+//! The model and recording are a `gazegate demo` run's, its detector fine-tuned on the demo's
+//! scenes: on the shipped pretrained one a trial run's box term outlived the release by 1.41 s
+//! in every condition, which would hide what load does to the release.
 
 use std::path::Path;
 use std::time::Duration;
@@ -59,31 +62,20 @@ const LOADS: [Load; 5] = [
 /// One run's figures: (name, unit, value).
 type Figures = Vec<(&'static str, &'static str, f64)>;
 
-/// Run every condition `repeats` times on the shipped pretrained yolov9-t (or `model`) and the
-/// demo's recording (or `recording`).
-pub(super) fn live(
-    repeats: usize,
-    model: Option<&Path>,
-    recording: Option<&Path>,
-) -> anyhow::Result<Vec<Measurement>> {
+/// Run every condition `repeats` times on the fine-tuned model and the recording of the
+/// `gazegate demo` output folder `demo`.
+pub(super) fn live(repeats: usize, demo: &Path) -> anyhow::Result<Vec<Measurement>> {
     crate::cli::predict::ensure_onnxruntime()?;
-    let tmp = tempfile::tempdir()?;
-    let model = match model {
-        Some(m) => m.to_path_buf(),
-        None => {
-            let onnx = tmp.path().join("model.onnx");
-            super::export_pretrained(&onnx, 320, [320, 320])?;
-            onnx
-        }
-    };
-    let recording = match recording {
-        Some(r) => r.to_path_buf(),
-        None => {
-            let dir = tmp.path().join("recording");
-            crate::cli::dataset::record_with(&crate::cli::dataset::stoop_recording(0.8), &dir)?;
-            dir
-        }
-    };
+    let (model, recording) = (demo.join("model.onnx"), demo.join("recording"));
+    for p in [&model, &recording] {
+        anyhow::ensure!(
+            p.exists(),
+            "--live-demo {}: no {}: run `gazegate demo --quick --out {}` first",
+            demo.display(),
+            p.display(),
+            demo.display()
+        );
+    }
     let setup = SimSetup::default();
     let ec2 = simulate(&setup, Ec::Ec2)?.metrics;
     let ec2_lag = ec2.grasp_to_assistance_lag_s.unwrap_or(f64::INFINITY);
