@@ -49,7 +49,11 @@ fn demo_quick_finds_the_boxes_switches_the_gate_during_the_grasp_and_ec3_beats_e
     // Latest frame wins: every frame sent was answered or counted as dropped, and old evidence
     // was never taken for fresh: the box term never ran on evidence older than the bound.
     let dropped = service["frames_dropped"].as_u64().unwrap();
-    assert_eq!(service["frames_sent"].as_u64(), Some(frames + dropped), "{service}");
+    assert_eq!(
+        service["frames_sent"].as_u64(),
+        Some(frames + dropped),
+        "{service}"
+    );
     let evidence = &live["evidence"];
     assert_eq!(evidence["stale_box_s"].as_f64(), Some(0.0), "{evidence}");
     let (grasp, release) = (

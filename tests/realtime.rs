@@ -5,15 +5,15 @@
 //! decisions, and a decision about an old frame is ignored however fresh its arrival. The
 //! frame-rate paths run with the CPU loaded by spinning threads too.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::net::SocketAddr;
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use futures_util::{SinkExt, StreamExt};
 use gazegate_api::v1;
 use gazegate_controller::{
     AuditTick, GateClient, GateClientConfig, GateSource, GateView, GateWatchdog, GlassesClock,
-    MonotonicClock, SafetyState, SharedGate, SimSetup, State, Tick, audit_evidence, run_loop,
+    SafetyState, SharedGate, SimSetup, audit_evidence,
 };
 use gazegate_report::bench::CpuLoad;
 use tokio_tungstenite::tungstenite::Message;
@@ -40,7 +40,10 @@ fn follower(url: &str, id: &str, t0: Instant, how: GlassesClock) -> (GateClient,
 fn wait_until(what: &str, mut done: impl FnMut() -> bool) {
     let start = Instant::now();
     while !done() {
-        assert!(start.elapsed() < Duration::from_secs(20), "timed out: {what}");
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "timed out: {what}"
+        );
         std::thread::sleep(Duration::from_millis(5));
     }
 }
@@ -78,44 +81,16 @@ fn run_behind(how: GlassesClock) -> Behind {
     let setup = SimSetup::default();
     let max_age = setup.params.safety.gate_max_age_s;
     let t0 = Instant::now();
-    let (follow, mut gate) = follower(&grpc, &id, t0, how);
+    let (follow, gate) = follower(&grpc, &id, t0, how);
 
-    let bending = Arc::new(AtomicBool::new(false));
-    let in_loop = Arc::clone(&bending);
-    let control = std::thread::spawn(move || {
-        let (mut controller, mut plant) = setup.rig().unwrap();
-        let mut clock = MonotonicClock::from_origin(t0);
-        let mut seen: Vec<AuditTick> = Vec::new();
-        let mut normal: Vec<bool> = Vec::new();
-        let mut sink = |t: &Tick, _applied: f64, s: SafetyState| {
-            if t.state == State::BendToPick {
-                in_loop.store(true, Ordering::Relaxed);
-            }
-            seen.push(AuditTick {
-                t_s: t.t_s,
-                alpha_b: t.alpha_b,
-                gate: t.gate,
-            });
-            normal.push(matches!(s, SafetyState::Normal));
-            std::ops::ControlFlow::Continue(())
-        };
-        run_loop(&mut controller, &mut plant, &mut gate, &mut clock, 5.0, &mut sink).unwrap();
-        (seen, normal)
-    });
-    wait_until("the wearer bends to pick", || bending.load(Ordering::Relaxed));
+    let control = wearer_bending(setup, gate, t0, 5.0);
 
     // 2 s of frames on the grasped box at 25 fps, stamped at capture on t0's clock; the
     // answers are read as they come, apart from the sending.
     let gaze = (on.0 / f64::from(SCENE_W), on.1 / f64::from(SCENE_H));
     let sent = 50;
     let (decisions, last_capture_s) = rt.block_on(async {
-        let (tx, rx) = tokio::sync::mpsc::channel(64);
-        tx.send(open_stream(&id)).await.unwrap();
-        let mut out = client
-            .stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx))
-            .await
-            .unwrap()
-            .into_inner();
+        let (tx, mut out) = frame_call(&mut client, open_stream(&id)).await;
         let reader = tokio::spawn(async move {
             let mut v = Vec::new();
             while let Some(d) = out.message().await.unwrap() {
@@ -128,7 +103,9 @@ fn run_behind(how: GlassesClock) -> Behind {
         for _ in 0..sent {
             tick.tick().await;
             last = t0.elapsed().as_secs_f64();
-            tx.send(frame_request(last, &png, Some(gaze))).await.unwrap();
+            tx.send(frame_request(last, &png, Some(gaze)))
+                .await
+                .unwrap();
         }
         drop(tx);
         (reader.await.unwrap(), last)
@@ -136,9 +113,23 @@ fn run_behind(how: GlassesClock) -> Behind {
     let (answers, dropped): (Vec<_>, Vec<_>) = decisions
         .into_iter()
         .partition(|(d, _)| d.dropped() == v1::DropReason::None);
-    assert!(dropped.iter().all(|(d, _)| d.gate() == v1::GateLevel::Unspecified && d.detections.is_empty()), "a dropped frame's answer is no decision");
+    assert!(
+        dropped
+            .iter()
+            .all(|(d, _)| d.gate() == v1::GateLevel::Unspecified && d.detections.is_empty()),
+        "a dropped frame's answer is no decision"
+    );
     let (decisions, dropped) = (answers, dropped.len());
-    let (ticks, normal) = control.join().unwrap();
+    let (seen, _) = control.join().unwrap();
+    let ticks: Vec<AuditTick> = seen
+        .iter()
+        .map(|(t, _)| AuditTick {
+            t_s: t.t_s,
+            alpha_b: t.alpha_b,
+            gate: t.gate,
+        })
+        .collect();
+    let normal = seen.iter().map(|(_, s)| matches!(s, SafetyState::Normal));
     let heard = follow.heard();
     follow.stop();
     let audit = audit_evidence(&ticks, &heard, 0.0, max_age, 0.001);
@@ -170,7 +161,11 @@ fn check_behind(b: &Behind, how: &str) {
         "{how}: {answered} of {} answered",
         b.sent
     );
-    assert_eq!(answered + b.dropped, b.sent, "{how}: every frame answered, as dropped or not");
+    assert_eq!(
+        answered + b.dropped,
+        b.sent,
+        "{how}: every frame answered, as dropped or not"
+    );
     let last = &b.decisions.last().unwrap().0;
     assert_eq!(
         (last.frame_index, last.frames_dropped),
@@ -178,8 +173,10 @@ fn check_behind(b: &Behind, how: &str) {
         "{how}: the newest frame is answered last, the rest counted as dropped"
     );
     assert!(
-        counter(&b.metrics, "gazegate_frames_dropped_total{reason=\"overtaken\"}")
-            >= (b.sent - answered) as f64,
+        counter(
+            &b.metrics,
+            "gazegate_frames_dropped_total{reason=\"overtaken\"}"
+        ) >= (b.sent - answered) as f64,
         "{how}: {}",
         b.metrics
     );
@@ -187,7 +184,11 @@ fn check_behind(b: &Behind, how: &str) {
     // one by one the last would come 3 s late.
     for (d, at) in &b.decisions {
         let age = at - d.timestamp_s;
-        assert!(age < 0.45, "{how}: frame {} answered {age:.3} s after its capture", d.frame_index);
+        assert!(
+            age < 0.45,
+            "{how}: frame {} answered {age:.3} s after its capture",
+            d.frame_index
+        );
     }
     let ages = b.audit.age_at_arrival.unwrap();
     assert!(ages.max_s < 0.45, "{how}: {ages:?}");
@@ -211,14 +212,19 @@ fn check_behind(b: &Behind, how: &str) {
     );
     // ...and went once the last frame's decision was too old.
     let off_by = b.last_capture_s + max_age + 0.1;
-    let late = b.ticks.iter().find(|&&(t, alpha_b, _)| t > off_by && alpha_b != 0.0);
+    let late = b
+        .ticks
+        .iter()
+        .find(|&&(t, alpha_b, _)| t > off_by && alpha_b != 0.0);
     assert!(late.is_none(), "{how}: box term on at {late:?}");
-    assert!(b.ticks.iter().all(|t| t.2), "{how}: a fallback, not a fault");
+    assert!(
+        b.ticks.iter().all(|t| t.2),
+        "{how}: a fallback, not a fault"
+    );
 }
 
 #[test]
-fn a_session_behind_its_frames_answers_the_newest_and_the_box_term_follows_only_fresh_decisions()
-{
+fn a_session_behind_its_frames_answers_the_newest_and_the_box_term_follows_only_fresh_decisions() {
     // Quiet with the recording's clock shared; then with both cores loaded by spinning threads,
     // the glasses' clock estimated from the stream as a deployment does.
     let quiet = run_behind(GlassesClock::Shared { offset_s: 0.0 });
@@ -238,11 +244,16 @@ fn a_decision_about_an_old_frame_is_ignored_though_it_arrives_now() {
     let grpc = format!("http://{}", server.grpc_addr());
     let gaze = (on.0 / f64::from(SCENE_W), on.1 / f64::from(SCENE_H));
     let watchdog = GateWatchdog::new(SimSetup::default().params.safety.gate_max_age_s);
-    for how in [GlassesClock::Shared { offset_s: 0.0 }, GlassesClock::default()] {
+    for how in [
+        GlassesClock::Shared { offset_s: 0.0 },
+        GlassesClock::default(),
+    ] {
         let (mut client, id) = grpc_session(&rt, &grpc);
         let t0 = Instant::now();
         let (follow, mut gate) = follower(&grpc, &id, t0, how);
-        wait_until("the subscription", || follow.stats().connects.load(Ordering::Relaxed) > 0);
+        wait_until("the subscription", || {
+            follow.stats().connects.load(Ordering::Relaxed) > 0
+        });
         let now = || t0.elapsed().as_secs_f64();
         let heard = |n: u64| follow.stats().decisions.load(Ordering::Relaxed) >= n;
         // Fresh frames, each stamped as it is sent: the gate goes on and the controller takes it.
@@ -253,23 +264,36 @@ fn a_decision_about_an_old_frame_is_ignored_though_it_arrives_now() {
         }
         assert_eq!(fresh.last().unwrap().gate(), v1::GateLevel::On, "{how:?}");
         wait_until("the fresh decisions", || heard(4));
-        assert_eq!(watchdog.view(&gate.sample(now()), now()), GateView::On, "{how:?}");
+        assert_eq!(
+            watchdog.view(&gate.sample(now()), now()),
+            GateView::On,
+            "{how:?}"
+        );
         // Frames captured a second ago, answered On now: the controller does not take them.
         let mut requests = vec![open_stream(&id)];
-        requests.extend((0..3).map(|k| frame_request(now() - 1.0 + 0.01 * f64::from(k), &png, Some(gaze))));
+        requests.extend(
+            (0..3).map(|k| frame_request(now() - 1.0 + 0.01 * f64::from(k), &png, Some(gaze))),
+        );
         let old = stream_decisions(&rt, &mut client, requests);
         assert!(old.iter().all(|d| d.gate() == v1::GateLevel::On), "{how:?}");
         wait_until("the old decisions", || heard(7));
         let t = now();
         let s = gate.sample(t);
         let held = s.latest.unwrap();
-        assert!(t - held.at_s > 0.9, "{how:?}: dated by its capture: {s:?} at {t}");
+        assert!(
+            t - held.at_s > 0.9,
+            "{how:?}: dated by its capture: {s:?} at {t}"
+        );
         assert_eq!(watchdog.view(&s, t), GateView::Unavailable, "{how:?}");
         // A fresh one counts again.
         let requests = vec![open_stream(&id), frame_request(now(), &png, Some(gaze))];
         stream_decisions(&rt, &mut client, requests);
         wait_until("the fresh decision", || heard(8));
-        assert_eq!(watchdog.view(&gate.sample(now()), now()), GateView::On, "{how:?}");
+        assert_eq!(
+            watchdog.view(&gate.sample(now()), now()),
+            GateView::On,
+            "{how:?}"
+        );
         follow.stop();
     }
     rt.block_on(server.shutdown());
@@ -288,6 +312,24 @@ fn slow_http_server(
     (server, id)
 }
 
+/// `n` frames posted to session `id` 50 ms apart, each stamped on t0's clock as it goes: the
+/// answers, in sending order.
+fn staggered_posts(addr: SocketAddr, id: &str, png: &[u8], n: u32, t0: Instant) -> Vec<Reply> {
+    std::thread::scope(|s| {
+        let handles: Vec<_> = (0..n)
+            .map(|k| {
+                s.spawn(move || {
+                    std::thread::sleep(Duration::from_millis(50) * k);
+                    let t = t0.elapsed().as_secs_f64();
+                    let path = format!("/v1/sessions/{id}/frames?timestamp_s={t}");
+                    http(addr, "POST", &path, Some("image/png"), png)
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    })
+}
+
 #[test]
 fn http_websocket_and_grpc_drop_a_busy_sessions_overtaken_frames_alike() {
     let rt = runtime();
@@ -300,31 +342,32 @@ fn http_websocket_and_grpc_drop_a_busy_sessions_overtaken_frames_alike() {
 
     // HTTP: five posts 50 ms apart while the first runs: the first and the newest are answered,
     // the three between are dropped with a JSON 409 naming why.
-    let replies: Vec<Reply> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..5u32)
-            .map(|k| {
-                let (png, id) = (&png, &id);
-                s.spawn(move || {
-                    std::thread::sleep(Duration::from_millis(50) * k);
-                    let t = t0.elapsed().as_secs_f64();
-                    let path = format!("/v1/sessions/{id}/frames?timestamp_s={t}");
-                    http(addr, "POST", &path, Some("image/png"), png)
-                })
-            })
-            .collect();
-        handles.into_iter().map(|h| h.join().unwrap()).collect()
-    });
+    let replies = staggered_posts(addr, &id, &png, 5, t0);
     let statuses: Vec<u16> = replies.iter().map(|r| r.status).collect();
     assert_eq!(statuses, [200, 409, 409, 409, 200]);
     for r in &replies[1..4] {
         let e = r.json();
         assert_eq!(e["error"], "frame_dropped", "{e}");
-        assert!(e["message"].as_str().unwrap().contains("newer frame"), "{e}");
+        assert!(
+            e["message"].as_str().unwrap().contains("newer frame"),
+            "{e}"
+        );
     }
     let newest = replies[4].json();
-    assert_eq!((newest["frame_index"].as_u64(), newest["frames_dropped"].as_u64()), (Some(4), Some(3)), "{newest}");
+    assert_eq!(
+        (
+            newest["frame_index"].as_u64(),
+            newest["frames_dropped"].as_u64()
+        ),
+        (Some(4), Some(3)),
+        "{newest}"
+    );
     let info = http(addr, "GET", &format!("/v1/sessions/{id}"), None, b"").json();
-    assert_eq!((info["frames"].as_u64(), info["frames_dropped"].as_u64()), (Some(2), Some(3)), "{info}");
+    assert_eq!(
+        (info["frames"].as_u64(), info["frames_dropped"].as_u64()),
+        (Some(2), Some(3)),
+        "{info}"
+    );
 
     // WebSocket: a frame, and while it runs four back to back: decisions for the first and the
     // newest only. (Sent all at once, the first would be overtaken too: it is only safe from
@@ -335,7 +378,9 @@ fn http_websocket_and_grpc_drop_a_busy_sessions_overtaken_frames_alike() {
         let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
         for k in 0..5 {
             let header = serde_json::json!({"type": "frame", "timestamp_s": f64::from(k) * 0.04});
-            ws.send(Message::Text(header.to_string().into())).await.unwrap();
+            ws.send(Message::Text(header.to_string().into()))
+                .await
+                .unwrap();
             ws.send(Message::Binary(png.clone().into())).await.unwrap();
             if k == 0 {
                 tokio::time::sleep(per_run / 3).await;
@@ -343,8 +388,14 @@ fn http_websocket_and_grpc_drop_a_busy_sessions_overtaken_frames_alike() {
         }
         let mut v = Vec::new();
         for _ in 0..5 {
-            let msg = tokio::time::timeout(Duration::from_secs(20), ws.next()).await.unwrap().unwrap().unwrap();
-            let Message::Text(text) = msg else { panic!("{msg:?}") };
+            let msg = tokio::time::timeout(Duration::from_secs(20), ws.next())
+                .await
+                .unwrap()
+                .unwrap()
+                .unwrap();
+            let Message::Text(text) = msg else {
+                panic!("{msg:?}")
+            };
             v.push(serde_json::from_str::<serde_json::Value>(text.as_str()).unwrap());
         }
         v
@@ -352,24 +403,29 @@ fn http_websocket_and_grpc_drop_a_busy_sessions_overtaken_frames_alike() {
     // One answer per frame, in order: the dropped ones as HTTP's 409 body, naming the frame.
     for (k, e) in ws_decisions[1..4].iter().enumerate() {
         assert_eq!(e["error"], "frame_dropped", "{e}");
-        assert!(e["message"].as_str().unwrap().contains(&format!("frame {}", k + 1)), "{e}");
+        assert!(
+            e["message"]
+                .as_str()
+                .unwrap()
+                .contains(&format!("frame {}", k + 1)),
+            "{e}"
+        );
     }
-    let indices: Vec<_> = [&ws_decisions[0], &ws_decisions[4]].iter().map(|d| (d["frame_index"].as_u64(), d["frames_dropped"].as_u64())).collect();
+    let indices: Vec<_> = [&ws_decisions[0], &ws_decisions[4]]
+        .iter()
+        .map(|d| (d["frame_index"].as_u64(), d["frames_dropped"].as_u64()))
+        .collect();
     assert_eq!(indices, [(Some(0), Some(0)), (Some(4), Some(3))]);
 
     // gRPC: the same five frames in one StreamFrames call.
     let grpc = format!("http://{}", server.grpc_addr());
     let (mut client, grpc_session_id) = grpc_session(&rt, &grpc);
     let decisions = rt.block_on(async {
-        let (tx, rx) = tokio::sync::mpsc::channel(8);
-        tx.send(open_stream(&grpc_session_id)).await.unwrap();
-        let mut out = client
-            .stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx))
-            .await
-            .unwrap()
-            .into_inner();
+        let (tx, mut out) = frame_call(&mut client, open_stream(&grpc_session_id)).await;
         for k in 0..5 {
-            tx.send(frame_request(f64::from(k) * 0.04, &png, None)).await.unwrap();
+            tx.send(frame_request(f64::from(k) * 0.04, &png, None))
+                .await
+                .unwrap();
             if k == 0 {
                 tokio::time::sleep(per_run / 3).await;
             }
@@ -384,10 +440,23 @@ fn http_websocket_and_grpc_drop_a_busy_sessions_overtaken_frames_alike() {
     use v1::DropReason::{None as Decided, Overtaken};
     assert_eq!(
         decisions,
-        [(0, 0, Decided), (1, 1, Overtaken), (2, 2, Overtaken), (3, 3, Overtaken), (4, 3, Decided)]
+        [
+            (0, 0, Decided),
+            (1, 1, Overtaken),
+            (2, 2, Overtaken),
+            (3, 3, Overtaken),
+            (4, 3, Decided)
+        ]
     );
     let metrics = String::from_utf8(http(addr, "GET", "/metrics", None, b"").body).unwrap();
-    assert_eq!(counter(&metrics, "gazegate_frames_dropped_total{reason=\"overtaken\"}"), 9.0, "{metrics}");
+    assert_eq!(
+        counter(
+            &metrics,
+            "gazegate_frames_dropped_total{reason=\"overtaken\"}"
+        ),
+        9.0,
+        "{metrics}"
+    );
     rt.block_on(server.shutdown());
 }
 
@@ -400,30 +469,36 @@ fn a_frame_too_old_when_inference_would_start_is_dropped_and_the_bound_is_checke
     let addr = server.http_addr();
     let png = frame_png(1, SCENE_W, SCENE_H);
     let t0 = Instant::now();
-    let replies: Vec<Reply> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..2u32)
-            .map(|k| {
-                let (png, id) = (&png, &id);
-                s.spawn(move || {
-                    std::thread::sleep(Duration::from_millis(50) * k);
-                    let t = t0.elapsed().as_secs_f64();
-                    let path = format!("/v1/sessions/{id}/frames?timestamp_s={t}");
-                    http(addr, "POST", &path, Some("image/png"), png)
-                })
-            })
-            .collect();
-        handles.into_iter().map(|h| h.join().unwrap()).collect()
-    });
+    let replies = staggered_posts(addr, &id, &png, 2, t0);
     assert_eq!(replies[0].status, 200);
     assert_eq!(replies[1].status, 409);
     let e = replies[1].json();
-    assert!(e["message"].as_str().unwrap().contains("max_frame_age_ms = 150"), "{e}");
+    assert!(
+        e["message"]
+            .as_str()
+            .unwrap()
+            .contains("max_frame_age_ms = 150"),
+        "{e}"
+    );
     let metrics = String::from_utf8(http(addr, "GET", "/metrics", None, b"").body).unwrap();
-    assert_eq!(counter(&metrics, "gazegate_frames_dropped_total{reason=\"too_old\"}"), 1.0, "{metrics}");
+    assert_eq!(
+        counter(
+            &metrics,
+            "gazegate_frames_dropped_total{reason=\"too_old\"}"
+        ),
+        1.0,
+        "{metrics}"
+    );
     // A frame on its own is answered: the bound counts from capture, not from the session's start.
     std::thread::sleep(Duration::from_millis(400));
     let t = t0.elapsed().as_secs_f64();
-    let r = http(addr, "POST", &format!("/v1/sessions/{id}/frames?timestamp_s={t}"), Some("image/png"), &png);
+    let r = http(
+        addr,
+        "POST",
+        &format!("/v1/sessions/{id}/frames?timestamp_s={t}"),
+        Some("image/png"),
+        &png,
+    );
     assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
     rt.block_on(server.shutdown());
 

@@ -1120,12 +1120,8 @@ fn the_control_loop_follows_the_served_gate_and_falls_back_when_the_server_dies(
 
 #[test]
 fn the_controller_drops_the_box_term_when_frames_stop_though_keep_alives_go_on() {
-    use gazegate_controller::{
-        GateLevel, GateSource, GateView, LinkState, MonotonicClock, SafetyState, SimSetup, State,
-        Tick, run_loop,
-    };
-    use std::sync::Arc;
-    use std::sync::atomic::{AtomicBool, Ordering};
+    use gazegate_controller::{GateLevel, GateSource, GateView, LinkState, SafetyState, SimSetup};
+    use std::sync::atomic::Ordering;
     let rt = runtime();
     let server = start(&rt, test_config()); // keep-alives every 100 ms
     let (png, _, on, _) = scene(server.http_addr());
@@ -1134,54 +1130,17 @@ fn the_controller_drops_the_box_term_when_frames_stop_though_keep_alives_go_on()
     let setup = SimSetup::default();
     let max_age = setup.params.safety.gate_max_age_s;
 
-    // The 1 kHz loop on the simulated wearer, on the client's clock; it says when the wearer
+    // The 1 kHz loop on the simulated wearer, on the client's clock, from when the wearer
     // bends to pick, which is when the glasses' frames show the grasp.
-    let (follower, mut gate, t0) = follow(&grpc, &id);
-    let bending = Arc::new(AtomicBool::new(false));
-    let bending_in_loop = Arc::clone(&bending);
-    let control = std::thread::spawn(move || {
-        let (mut controller, mut plant) = setup.rig().unwrap();
-        let mut clock = MonotonicClock::from_origin(t0);
-        let mut seen: Vec<(f64, GateView, f64, SafetyState)> = Vec::new();
-        let mut sink = |t: &Tick, _applied: f64, s: SafetyState| {
-            if t.state == State::BendToPick {
-                bending_in_loop.store(true, Ordering::Relaxed);
-            }
-            seen.push((t.t_s, t.gate, t.alpha_b, s));
-            std::ops::ControlFlow::Continue(())
-        };
-        run_loop(
-            &mut controller,
-            &mut plant,
-            &mut gate,
-            &mut clock,
-            5.0,
-            &mut sink,
-        )
-        .unwrap();
-        (seen, gate)
-    });
-    let started = Instant::now();
-    while !bending.load(Ordering::Relaxed) {
-        assert!(
-            started.elapsed() < Duration::from_secs(10),
-            "the simulated wearer never bent to pick"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    let (follower, gate, t0) = follow(&grpc, &id);
+    let control = wearer_bending(setup, gate, t0, 5.0);
 
     // 15 frames at 25 fps on the grasped box, then the glasses send nothing more, but their
     // stream stays open, and so does the controller's subscription.
     let gaze = (on.0 / f64::from(SCENE_W), on.1 / f64::from(SCENE_H));
-    let (tx, rx) = tokio::sync::mpsc::channel(4);
     let session_id = id.clone();
     let (last_frame_s, open_stream_rx, tx) = rt.block_on(async move {
-        tx.send(open_stream(&id)).await.unwrap();
-        let mut out = client
-            .stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx))
-            .await
-            .unwrap()
-            .into_inner();
+        let (tx, mut out) = frame_call(&mut client, open_stream(&id)).await;
         let mut last = 0.0;
         for i in 0..15 {
             // Stamped at capture on the glasses' clock, here the controller's (t0).
@@ -1198,7 +1157,11 @@ fn the_controller_drops_the_box_term_when_frames_stop_though_keep_alives_go_on()
     });
     let keep_alives_then = follower.stats().keep_alives.load(Ordering::Relaxed);
 
-    let (seen, mut gate) = control.join().unwrap();
+    let (ticks, mut gate) = control.join().unwrap();
+    let seen: Vec<(f64, GateView, f64, SafetyState)> = ticks
+        .iter()
+        .map(|(t, s)| (t.t_s, t.gate, t.alpha_b, *s))
+        .collect();
     let end = seen.last().unwrap().0;
     assert!(
         end > last_frame_s + max_age + 1.0,

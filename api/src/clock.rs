@@ -66,13 +66,13 @@ impl OffsetEstimate {
     }
 
     /// `remote_s` on the local clock, as estimated at `local_s`.
-    pub fn to_local(&self, remote_s: f64, local_s: f64) -> Option<f64> {
+    pub fn local_time(&self, remote_s: f64, local_s: f64) -> Option<f64> {
         self.offset_at(local_s).map(|o| remote_s + o)
     }
 
     /// The age at local time `local_s` of something captured at `remote_s`.
     pub fn age_at(&self, remote_s: f64, local_s: f64) -> Option<f64> {
-        self.to_local(remote_s, local_s).map(|t| local_s - t)
+        self.local_time(remote_s, local_s).map(|t| local_s - t)
     }
 }
 

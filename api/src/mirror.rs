@@ -108,7 +108,11 @@ mod tests {
                 frame_policy: unset,
                 ..Default::default()
             };
-            assert_eq!(json::GateParams::from(proto).frame_policy, None, "{unset:?}");
+            assert_eq!(
+                json::GateParams::from(proto).frame_policy,
+                None,
+                "{unset:?}"
+            );
         }
     }
 }

@@ -65,9 +65,9 @@ pub use experiment::{
 };
 pub use fsm::{Activation, Fsm, FsmInput, GateView, State, Transition, Trigger};
 pub use gate::{
-    AuditTick, EvidenceAudit, GateDecision, GateLevel, GatePublisher, GateSample,
-    GateSource, GateWatchdog, GlassesClock, Heard, LinkState, NoVision, Outage, ScriptedGate,
-    SharedGate, audit_evidence,
+    AuditTick, EvidenceAudit, GateDecision, GateLevel, GatePublisher, GateSample, GateSource,
+    GateWatchdog, GlassesClock, Heard, LinkState, NoVision, Outage, ScriptedGate, SharedGate,
+    audit_evidence,
 };
 pub use metrics::{METRIC_COLUMNS, MetricSample, SimMetrics, metric_row, sim_metrics};
 pub use params::{

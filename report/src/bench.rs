@@ -65,7 +65,9 @@ impl CpuLoad {
                         let mut x = 1u64 + i as u64;
                         while !stop.load(Ordering::Relaxed) {
                             for _ in 0..10_000 {
-                                x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+                                x = std::hint::black_box(
+                                    x.wrapping_mul(6364136223846793005).wrapping_add(1),
+                                );
                             }
                         }
                     })
@@ -192,7 +194,10 @@ mod tests {
         assert_eq!(load.threads(), 2);
         std::thread::sleep(std::time::Duration::from_millis(20));
         drop(load);
-        assert!(t0.elapsed() < std::time::Duration::from_secs(10), "the threads stopped");
+        assert!(
+            t0.elapsed() < std::time::Duration::from_secs(10),
+            "the threads stopped"
+        );
         assert_eq!(CpuLoad::start(0).threads(), 0);
     }
 }

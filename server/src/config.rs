@@ -422,7 +422,10 @@ mod tests {
         std::fs::write(&p, "drain_timeout_s = 0.0\n[sessions]\nidle_s = 604800.0\n").unwrap();
         ServerConfig::load(&p).unwrap();
         std::fs::write(&p, "max_frame_age_ms = 250.0\n").unwrap();
-        assert_eq!(ServerConfig::load(&p).unwrap().max_frame_age_ms, Some(250.0));
+        assert_eq!(
+            ServerConfig::load(&p).unwrap().max_frame_age_ms,
+            Some(250.0)
+        );
         let remote = "replica = \"b2\"\n[detector.remote]\nurl = \"oip://triton:8001\"\nmodel_name = \"gazegate\"\n";
         std::fs::write(&p, remote).unwrap();
         let c = ServerConfig::load(&p).unwrap();

@@ -7,8 +7,8 @@ use gazegate_api::{json, v1};
 
 use crate::core::DroppedFrame;
 use crate::error::{Error, Result};
-use crate::pacing::DropReason;
 use crate::gate::{Detection, Edge, GateConfig, GateLevel, GazePoint, GazeStatus, GazeUnits};
+use crate::pacing::DropReason;
 use crate::session::{FrameOutcome, SessionSnapshot};
 use crate::sync::TimedGaze;
 

@@ -84,8 +84,9 @@ fn keep_alive(server_time_s: f64, last: &LastDecision) -> v1::KeepAlive {
     v1::KeepAlive {
         server_time_s,
         last_decision_age_s: last.map(|r| r.age.as_secs_f64()),
-        last_gate: last.map_or(v1::GateLevel::Unspecified, |r| convert::level_proto(r.level))
-            as i32,
+        last_gate: last.map_or(v1::GateLevel::Unspecified, |r| {
+            convert::level_proto(r.level)
+        }) as i32,
         last_capture_time_s: last.map(|r| r.capture_s),
     }
 }
@@ -162,7 +163,11 @@ async fn read_item(
             let samples: Result<Vec<_>, _> =
                 batch.samples.iter().map(convert::gaze_from_proto).collect();
             match samples {
-                Ok(s) => core.push_gaze(id, &s).await.err().map(|e| Err(status_of(e))),
+                Ok(s) => core
+                    .push_gaze(id, &s)
+                    .await
+                    .err()
+                    .map(|e| Err(status_of(e))),
                 Err(e) => Some(Err(status_of(e))),
             }
         }

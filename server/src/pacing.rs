@@ -53,7 +53,10 @@ impl std::fmt::Display for DropReason {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             DropReason::Overtaken => {
-                write!(f, "a newer frame of the session arrived before its turn came")
+                write!(
+                    f,
+                    "a newer frame of the session arrived before its turn came"
+                )
             }
             DropReason::TooOld { age_ms, max_ms } => write!(
                 f,
@@ -252,7 +255,11 @@ mod tests {
             let c = p.arrive(0.08, now);
             a.taken(false);
             drop(a);
-            assert_eq!(b.turn().await, Err(DropReason::Overtaken), "c came meanwhile");
+            assert_eq!(
+                b.turn().await,
+                Err(DropReason::Overtaken),
+                "c came meanwhile"
+            );
             b.taken(true);
             drop(b);
             assert_eq!(c.turn().await, Ok(2), "the newest runs, at its place");
@@ -297,7 +304,10 @@ mod tests {
         let by = late.start_by(max).unwrap();
         let want = t0 + Duration::from_millis(140);
         // Give or take the clock's 50 ppm drift allowance over the 340 ms.
-        assert!(by.by.max(want) - by.by.min(want) < Duration::from_micros(50), "captured 40 ms in");
+        assert!(
+            by.by.max(want) - by.by.min(want) < Duration::from_micros(50),
+            "captured 40 ms in"
+        );
         match by.check(t0 + Duration::from_millis(340)) {
             Some(DropReason::TooOld { age_ms, max_ms }) => {
                 assert!((age_ms - 300.0).abs() < 0.1 && max_ms == 100.0, "{age_ms}")

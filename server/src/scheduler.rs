@@ -769,9 +769,9 @@ pub(crate) mod tests {
         assert!(matches!(s.submit(image(0), None), Err(Error::ShuttingDown)));
     }
 
-    #[test]
-    fn a_caller_that_waits_too_long_gets_a_timeout() {
-        let (det, _) = FakeDetector::new(Duration::from_millis(300));
+    /// One fake instance taking `delay` a batch, the default queue; its batch sizes.
+    fn solo(delay: Duration) -> (Scheduler, Arc<Mutex<Vec<usize>>>) {
+        let (det, batches) = FakeDetector::new(delay);
         let s = Scheduler::start(
             vec![Box::new(det)],
             post(),
@@ -780,21 +780,19 @@ pub(crate) mod tests {
             Arc::new(Metrics::new()),
         )
         .unwrap();
+        (s, batches)
+    }
+
+    #[test]
+    fn a_caller_that_waits_too_long_gets_a_timeout() {
+        let (s, _) = solo(Duration::from_millis(300));
         let r = rt().block_on(s.detect(image(0), Duration::from_millis(20)));
         assert!(matches!(r, Err(Error::Timeout { ms: 20 })), "{r:?}");
     }
 
     #[test]
     fn a_frame_that_would_start_too_late_is_dropped_without_a_run() {
-        let (det, batches) = FakeDetector::new(Duration::from_millis(150));
-        let s = Scheduler::start(
-            vec![Box::new(det)],
-            post(),
-            &SchedulerConfig::default(),
-            0,
-            Arc::new(Metrics::new()),
-        )
-        .unwrap();
+        let (s, batches) = solo(Duration::from_millis(150));
         let max_age = Duration::from_millis(50);
         let start_by = |age: Duration| StartBy {
             by: Instant::now() + max_age - age,
@@ -802,12 +800,20 @@ pub(crate) mod tests {
         };
         let rt = rt();
         let (first, queued) = rt.block_on(async {
-            let first = s.detect_by(image(0), Duration::from_secs(5), Some(start_by(Duration::ZERO)));
+            let first = s.detect_by(
+                image(0),
+                Duration::from_secs(5),
+                Some(start_by(Duration::ZERO)),
+            );
             // Queued behind a 150 ms run with 50 ms to go: too old by the time an instance is free.
             let queued = async {
                 tokio::time::sleep(Duration::from_millis(10)).await;
-                s.detect_by(image(1), Duration::from_secs(5), Some(start_by(Duration::ZERO)))
-                    .await
+                s.detect_by(
+                    image(1),
+                    Duration::from_secs(5),
+                    Some(start_by(Duration::ZERO)),
+                )
+                .await
             };
             tokio::join!(first, queued)
         });
@@ -823,7 +829,10 @@ pub(crate) mod tests {
             Duration::from_secs(5),
             Some(start_by(Duration::from_millis(80))),
         ));
-        assert!(matches!(stale, Err(Error::FrameDropped(_))), "too old on arrival: {stale:?}");
+        assert!(
+            matches!(stale, Err(Error::FrameDropped(_))),
+            "too old on arrival: {stale:?}"
+        );
         assert_eq!(
             batches.lock().unwrap().iter().sum::<usize>(),
             1,

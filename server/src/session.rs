@@ -323,6 +323,11 @@ pub(crate) fn edge_label(edge: Edge) -> &'static str {
 mod tests {
     use super::*;
 
+    /// A session of the default gate and frame policy.
+    fn latest(s: &Sessions) -> Result<Arc<Session>> {
+        s.create(GateConfig::default(), FramePolicy::Latest)
+    }
+
     #[test]
     fn the_table_is_bounded_and_ids_are_unique() {
         let s = Sessions::new(SessionLimits {
@@ -330,18 +335,12 @@ mod tests {
             idle_s: 60.0,
             ..Default::default()
         });
-        let a = s.create(GateConfig::default(), FramePolicy::Latest).unwrap();
-        let b = s.create(GateConfig::default(), FramePolicy::Latest).unwrap();
+        let a = latest(&s).unwrap();
+        let b = latest(&s).unwrap();
         assert_ne!(a.id, b.id);
-        assert!(matches!(
-            s.create(GateConfig::default(), FramePolicy::Latest),
-            Err(Error::TooManySessions { max: 2 })
-        ));
+        assert!(matches!(latest(&s), Err(Error::TooManySessions { max: 2 })));
         s.remove(&a.id).unwrap();
-        assert!(
-            s.create(GateConfig::default(), FramePolicy::Latest).is_ok(),
-            "room again after a delete"
-        );
+        assert!(latest(&s).is_ok(), "room again after a delete");
         assert!(matches!(s.get("nope"), Err(Error::UnknownSession(_))));
         assert!(matches!(s.remove(&a.id), Err(Error::UnknownSession(_))));
     }
@@ -353,8 +352,8 @@ mod tests {
             idle_s: 10.0,
             ..Default::default()
         });
-        let a = s.create(GateConfig::default(), FramePolicy::Latest).unwrap();
-        let b = s.create(GateConfig::default(), FramePolicy::Latest).unwrap();
+        let a = latest(&s).unwrap();
+        let b = latest(&s).unwrap();
         let later = Instant::now() + Duration::from_secs(11);
         *b.last_used.lock().unwrap() = later; // b was used just now, at `later`
         assert_eq!(s.expire(later), 1);
@@ -369,8 +368,8 @@ mod tests {
             idle_s: 10.0,
             ..Default::default()
         });
-        let a = s.create(GateConfig::default(), FramePolicy::Latest).unwrap();
-        let b = s.create(GateConfig::default(), FramePolicy::Latest).unwrap();
+        let a = latest(&s).unwrap();
+        let b = latest(&s).unwrap();
         let later = Instant::now() + Duration::from_secs(11);
         for _ in 0..3 {
             s.get(&a.id).unwrap(); // a GET, a subscription, a stream opened without frames
@@ -398,7 +397,7 @@ mod tests {
     #[test]
     fn a_replica_names_its_sessions() {
         let s = Sessions::of_replica(SessionLimits::default(), Some("b2"));
-        let id = s.create(GateConfig::default(), FramePolicy::Latest).unwrap().id.clone();
+        let id = latest(&s).unwrap().id.clone();
         let (replica, rest) = id.split_once('-').unwrap();
         assert_eq!((replica, rest.len()), ("b2", 32), "{id}");
         assert!(s.get(&id).is_ok());
@@ -423,7 +422,7 @@ mod tests {
     #[test]
     fn the_last_decision_is_recorded_with_its_level_and_ages() {
         let s = Sessions::new(SessionLimits::default());
-        let a = s.create(GateConfig::default(), FramePolicy::Latest).unwrap();
+        let a = latest(&s).unwrap();
         let last = a.last_decision();
         assert_eq!(last.at(Instant::now()), None, "no frame yet");
         let mut state = a.state.try_lock().unwrap();
@@ -445,7 +444,13 @@ mod tests {
         };
         // Captured half a second before it was published.
         let captured_at = Instant::now() - Duration::from_millis(500);
-        a.publish(Arc::new(FrameOutcome { timestamp_s: 7.5, ..outcome }), captured_at);
+        a.publish(
+            Arc::new(FrameOutcome {
+                timestamp_s: 7.5,
+                ..outcome
+            }),
+            captured_at,
+        );
         let r = last.at(captured_at + Duration::from_secs(3)).unwrap();
         assert_eq!((r.level, r.capture_s), (GateLevel::On, 7.5));
         assert_eq!(r.age, Duration::from_secs(3), "counted from the capture");
@@ -454,7 +459,7 @@ mod tests {
     #[test]
     fn a_removed_session_ends_its_subscriptions() {
         let s = Sessions::new(SessionLimits::default());
-        let a = s.create(GateConfig::default(), FramePolicy::Latest).unwrap();
+        let a = latest(&s).unwrap();
         let mut rx = a.subscribe(1).unwrap();
         s.remove(&a.id).unwrap();
         drop(a);
@@ -467,7 +472,7 @@ mod tests {
     #[test]
     fn subscribers_are_capped_per_session_and_a_dropped_one_frees_its_place() {
         let s = Sessions::new(SessionLimits::default());
-        let a = s.create(GateConfig::default(), FramePolicy::Latest).unwrap();
+        let a = latest(&s).unwrap();
         let held: Vec<_> = (0..3).map(|_| a.subscribe(3).unwrap()).collect();
         let e = a.subscribe(3).unwrap_err();
         assert!(

@@ -4,10 +4,12 @@
 
 use std::time::{Duration, Instant};
 
-use gazegate_infer::{Detect, Detection, Error, HeadShape, Letterbox, ModelMeta, PostprocessConfig};
+use gazegate_infer::{Detect, Detection, Error, HeadShape, ModelMeta, PostprocessConfig};
 use image::RgbImage;
 
-/// `inner`, each detector run taking at least `per_run` (it sleeps out the rest).
+/// `inner`, each detector run taking at least `per_run` (it sleeps out the rest). The
+/// scheduler's [`Detect::detect`] and the raw [`Detect::head`] are padded; `detect_prepared`
+/// is the trait's own, through the padded head.
 pub struct SlowedDetector {
     inner: Box<dyn Detect>,
     per_run: Duration,
@@ -56,16 +58,6 @@ impl Detect for SlowedDetector {
     fn head(&mut self, input: &[f32], n: usize) -> Result<(Vec<f32>, HeadShape), Error> {
         let inner = &mut self.inner;
         pad(self.per_run, || inner.head(input, n))
-    }
-
-    fn detect_prepared(
-        &mut self,
-        input: &[f32],
-        letterboxes: &[Letterbox],
-        post: &PostprocessConfig,
-    ) -> Result<Vec<Vec<Detection>>, Error> {
-        let inner = &mut self.inner;
-        pad(self.per_run, || inner.detect_prepared(input, letterboxes, post))
     }
 
     fn detect(

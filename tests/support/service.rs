@@ -15,7 +15,12 @@ use std::time::{Duration, Instant};
 
 use burn::prelude::*;
 use gazegate_api::v1::{self, gaze_gate_client::GazeGateClient, stream_frames_request::Item};
-use gazegate_controller::{GateClient, GateClientConfig, SharedGate};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use gazegate_controller::{
+    GateClient, GateClientConfig, MonotonicClock, SafetyState, SharedGate, State, Tick, run_loop,
+};
 use gazegate_models::YoloV9Config;
 use gazegate_models::export::{Batch, ExportConfig};
 use gazegate_server::gate::{XyxyPx, contains};
@@ -437,6 +442,24 @@ pub fn frame_request(t: f64, image: &[u8], gaze: Option<(f64, f64)>) -> v1::Stre
     }
 }
 
+/// A `StreamFrames` call opened with `first` (the session's message), fed through the sender.
+pub async fn frame_call(
+    client: &mut GazeGateClient<Channel>,
+    first: v1::StreamFramesRequest,
+) -> (
+    tokio::sync::mpsc::Sender<v1::StreamFramesRequest>,
+    tonic::Streaming<v1::FrameDecision>,
+) {
+    let (tx, rx) = tokio::sync::mpsc::channel(64);
+    tx.send(first).await.unwrap();
+    let out = client
+        .stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await
+        .unwrap()
+        .into_inner();
+    (tx, out)
+}
+
 /// Send `requests` in one `StreamFrames` call, each frame after the decision of the one
 /// before (one frame in flight, so the service drops none), and collect every decision until
 /// the stream ends.
@@ -446,17 +469,10 @@ pub fn stream_decisions(
     requests: Vec<v1::StreamFramesRequest>,
 ) -> Vec<v1::FrameDecision> {
     rt.block_on(async {
-        let (tx, rx) = tokio::sync::mpsc::channel(4);
         let mut requests = requests.into_iter();
         // The first message (the session) opens the call.
-        if let Some(first) = requests.next() {
-            tx.send(first).await.unwrap();
-        }
-        let mut out = client
-            .stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx))
-            .await
-            .unwrap()
-            .into_inner();
+        let first = requests.next().expect("the session's message");
+        let (tx, mut out) = frame_call(client, first).await;
         let mut v = vec![];
         for r in requests {
             let frame = matches!(r.item, Some(Item::Frame(_)));
@@ -481,6 +497,51 @@ pub fn follow(url: &str, id: &str) -> (GateClient, SharedGate, Instant) {
     cfg.backoff_min_s = 0.05;
     let follower = GateClient::spawn(cfg, publisher, move || t0.elapsed().as_secs_f64()).unwrap();
     (follower, gate, t0)
+}
+
+/// The 1 kHz loop of `setup` on the simulated wearer behind the safety layer, on the clock of
+/// `t0`, following `gate` for `seconds`, on its own thread: every tick with its safety state,
+/// and the gate. It returns once the wearer bends to pick (when the glasses' frames show the
+/// grasp).
+pub fn wearer_bending(
+    setup: gazegate_controller::SimSetup,
+    mut gate: SharedGate,
+    t0: Instant,
+    seconds: f64,
+) -> std::thread::JoinHandle<(Vec<(Tick, SafetyState)>, SharedGate)> {
+    let bending = Arc::new(AtomicBool::new(false));
+    let in_loop = Arc::clone(&bending);
+    let control = std::thread::spawn(move || {
+        let (mut controller, mut plant) = setup.rig().unwrap();
+        let mut clock = MonotonicClock::from_origin(t0);
+        let mut seen = Vec::new();
+        let mut sink = |t: &Tick, _applied: f64, s: SafetyState| {
+            if t.state == State::BendToPick {
+                in_loop.store(true, Ordering::Relaxed);
+            }
+            seen.push((*t, s));
+            std::ops::ControlFlow::Continue(())
+        };
+        run_loop(
+            &mut controller,
+            &mut plant,
+            &mut gate,
+            &mut clock,
+            seconds,
+            &mut sink,
+        )
+        .unwrap();
+        (seen, gate)
+    });
+    let started = Instant::now();
+    while !bending.load(Ordering::Relaxed) {
+        assert!(
+            started.elapsed() < Duration::from_secs(10),
+            "the simulated wearer never bent to pick"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    control
 }
 
 /// Resident memory of this process, bytes (Linux `/proc/self/statm`).

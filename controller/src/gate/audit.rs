@@ -101,7 +101,7 @@ pub fn audit_evidence(
     }
     let last = decisions.last().map(|d| (d.capture_s, d.arrival_s));
     EvidenceAudit {
-        estimate_error_s: last.and_then(|(c, at)| Some(estimate.to_local(c, at)? - c - offset_s)),
+        estimate_error_s: last.and_then(|(c, at)| Some(estimate.local_time(c, at)? - c - offset_s)),
         decisions: decisions.len(),
         frames_dropped: decisions.last().map_or(0, |d| d.frames_dropped),
         age_at_arrival: Tail::of(decisions.iter().map(|d| d.arrival_s - truth(d)).collect()),
@@ -182,7 +182,17 @@ mod tests {
         assert!((a.stale_box_s - 0.1).abs() < 1e-9);
         assert_eq!((a.decisions, a.posture_only_s), (0, 0.0));
         let one = [heard(1.0, 0.9, 0.9)];
-        let a = audit_evidence(&ticks(2.0, 2.0, GateView::Unavailable), &one, 0.0, 0.3, 0.01);
-        assert!((a.posture_only_s - 1.0).abs() < 1e-9, "{}", a.posture_only_s);
+        let a = audit_evidence(
+            &ticks(2.0, 2.0, GateView::Unavailable),
+            &one,
+            0.0,
+            0.3,
+            0.01,
+        );
+        assert!(
+            (a.posture_only_s - 1.0).abs() < 1e-9,
+            "{}",
+            a.posture_only_s
+        );
     }
 }

@@ -263,7 +263,7 @@ fn level_of(level: v1::GateLevel) -> Option<GateLevel> {
 /// after the arrival.
 fn dated(clock: &ClockMap, capture_s: f64, arrival_s: f64) -> Option<f64> {
     clock
-        .to_local(capture_s, arrival_s)
+        .local_time(capture_s, arrival_s)
         .map(|t| t.min(arrival_s))
 }
 
@@ -287,7 +287,11 @@ fn restated(k: &v1::KeepAlive, arrival_s: f64, clock: &ClockMap) -> Option<(Gate
 
 /// A decision heard at `arrival_s`: its level and evidence time on the controller clock, after
 /// `clock` has learnt from it.
-fn decided(d: &v1::FrameDecision, arrival_s: f64, clock: &mut ClockMap) -> Option<(GateLevel, f64)> {
+fn decided(
+    d: &v1::FrameDecision,
+    arrival_s: f64,
+    clock: &mut ClockMap,
+) -> Option<(GateLevel, f64)> {
     let level = level_of(d.gate())?;
     clock.observe(d.timestamp_s, arrival_s, d.latency_ms / 1e3);
     Some((level, dated(clock, d.timestamp_s, arrival_s)?))
@@ -323,7 +327,10 @@ impl Link {
     fn set_current(&self, id: Option<String>) {
         *self.session.lock().unwrap_or_else(|p| p.into_inner()) = id;
         // Another session may be other glasses, with a clock of their own.
-        self.clock.lock().unwrap_or_else(|p| p.into_inner()).restart();
+        self.clock
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .restart();
     }
 
     /// Publish what one message says, and log it.
@@ -506,7 +513,11 @@ mod tests {
             );
         }
         assert_eq!(
-            restated(&keep_alive(Some(0.1), v1::GateLevel::Unspecified), 1.0, &clock),
+            restated(
+                &keep_alive(Some(0.1), v1::GateLevel::Unspecified),
+                1.0,
+                &clock
+            ),
             None
         );
     }
@@ -522,7 +533,10 @@ mod tests {
         // The estimated clock learns from a decision first (80 ms on the server, 5 ms transit).
         clock = unknown_clock();
         let (_, fallback) = restated(&k, 24.9, &clock).unwrap();
-        assert!((fallback - 24.8).abs() < 1e-9, "the server's age: {fallback}");
+        assert!(
+            (fallback - 24.8).abs() < 1e-9,
+            "the server's age: {fallback}"
+        );
         decided(&decision(3.9, 80.0, v1::GateLevel::On), 23.985, &mut clock).unwrap();
         let (_, at) = restated(&k, 24.9, &clock).unwrap();
         assert!((at - 24.005).abs() < 1e-4, "{at}");
@@ -536,19 +550,28 @@ mod tests {
         let w = GateWatchdog::new(0.3);
         let mut clock = ClockMap::new(GlassesClock::Shared { offset_s: 0.0 });
         publisher.connected();
-        let (level, at_s) = decided(&decision(5.0, 20.0, v1::GateLevel::On), 6.5, &mut clock).unwrap();
+        let (level, at_s) =
+            decided(&decision(5.0, 20.0, v1::GateLevel::On), 6.5, &mut clock).unwrap();
         publisher.decision(level, at_s);
         assert_eq!((level, at_s), (GateLevel::On, 5.0));
         assert_eq!(w.view(&gate.sample(6.5), 6.5), GateView::Unavailable);
         // A fresh one counts.
-        let (level, at_s) = decided(&decision(6.45, 20.0, v1::GateLevel::On), 6.5, &mut clock).unwrap();
+        let (level, at_s) =
+            decided(&decision(6.45, 20.0, v1::GateLevel::On), 6.5, &mut clock).unwrap();
         publisher.decision(level, at_s);
         assert_eq!(w.view(&gate.sample(6.5), 6.5), GateView::On);
         // A capture time after the arrival (a wrong offset, a glasses clock ahead) is dated at
         // the arrival: it ages from there instead of staying fresh for its lead.
         let (_, at_s) = decided(&decision(60.0, 20.0, v1::GateLevel::On), 6.5, &mut clock).unwrap();
         assert_eq!(at_s, 6.5);
-        assert!(decided(&decision(6.6, 20.0, v1::GateLevel::Unspecified), 6.7, &mut clock).is_none());
+        assert!(
+            decided(
+                &decision(6.6, 20.0, v1::GateLevel::Unspecified),
+                6.7,
+                &mut clock
+            )
+            .is_none()
+        );
     }
 
     #[test]

@@ -77,10 +77,10 @@ impl ClockMap {
 
     /// `capture_s` on the controller's clock, as known at `now_s`; `None` before the estimate
     /// has a sample (or for a non-finite capture time).
-    pub(crate) fn to_local(&self, capture_s: f64, now_s: f64) -> Option<f64> {
+    pub(crate) fn local_time(&self, capture_s: f64, now_s: f64) -> Option<f64> {
         let t = match self.how {
             GlassesClock::Shared { offset_s } => Some(capture_s + offset_s),
-            GlassesClock::Estimated { .. } => self.estimate.to_local(capture_s, now_s),
+            GlassesClock::Estimated { .. } => self.estimate.local_time(capture_s, now_s),
         };
         t.filter(|t| t.is_finite())
     }
@@ -100,26 +100,35 @@ mod tests {
         // Glasses clock = controller clock - 50 s. Decisions spend 20-60 ms on the server and
         // 1-4 ms in transit; then one is 0.8 s late (a backlog before the server).
         let mut m = ClockMap::new(GlassesClock::Estimated { drift_ppm: 0.0 });
-        assert_eq!(m.to_local(1.0, 51.0), None, "nothing heard yet");
-        for (capture, server, transit) in [(1.0, 0.02, 0.004), (1.04, 0.06, 0.001), (1.08, 0.03, 0.002)] {
+        assert_eq!(m.local_time(1.0, 51.0), None, "nothing heard yet");
+        for (capture, server, transit) in
+            [(1.0, 0.02, 0.004), (1.04, 0.06, 0.001), (1.08, 0.03, 0.002)]
+        {
             m.observe(capture, capture + 50.0 + server + transit, server);
         }
-        let at = m.to_local(1.08, 51.2).unwrap();
+        let at = m.local_time(1.08, 51.2).unwrap();
         assert!((at - (51.08 + 0.001)).abs() < 1e-9, "{at}");
         m.observe(1.12, 1.12 + 50.0 + 0.8 + 0.03, 0.03);
-        let late = m.to_local(1.12, 51.95).unwrap();
-        assert!((51.95 - late - 0.829).abs() < 1e-9, "the late one reads 0.83 s old: {late}");
+        let late = m.local_time(1.12, 51.95).unwrap();
+        assert!(
+            (51.95 - late - 0.829).abs() < 1e-9,
+            "the late one reads 0.83 s old: {late}"
+        );
         m.restart();
-        assert_eq!(m.to_local(1.12, 52.0), None, "a new session starts afresh");
+        assert_eq!(
+            m.local_time(1.12, 52.0),
+            None,
+            "a new session starts afresh"
+        );
     }
 
     #[test]
     fn a_shared_clock_is_exact_from_the_start() {
         let mut m = ClockMap::new(GlassesClock::Shared { offset_s: 0.0 });
-        assert_eq!(m.to_local(3.5, 0.0), Some(3.5));
+        assert_eq!(m.local_time(3.5, 0.0), Some(3.5));
         m.observe(3.5, 9.0, 0.0); // a late decision does not move it
-        assert_eq!(m.to_local(3.5, 9.0), Some(3.5));
-        assert_eq!(m.to_local(f64::NAN, 9.0), None);
+        assert_eq!(m.local_time(3.5, 9.0), Some(3.5));
+        assert_eq!(m.local_time(f64::NAN, 9.0), None);
         let json = serde_json::to_string(&GlassesClock::default()).unwrap();
         assert_eq!(json, r#"{"estimated":{"drift_ppm":50.0}}"#);
     }

@@ -117,8 +117,16 @@ pub(super) fn live(repeats: usize, demo: &Path) -> anyhow::Result<Vec<Measuremen
                 if beats { "beats" } else { "does not beat" },
             );
             runs[i].push(vec![
-                ("frames_dropped", "frames", live.timeline.pace.frames_dropped as f64),
-                ("frames_sent", "frames", live.timeline.pace.frames_sent as f64),
+                (
+                    "frames_dropped",
+                    "frames",
+                    live.timeline.pace.frames_dropped as f64,
+                ),
+                (
+                    "frames_sent",
+                    "frames",
+                    live.timeline.pace.frames_sent as f64,
+                ),
                 ("age_p50", "ms", age.map_or(f64::NAN, |t| t.p50_s * 1e3)),
                 ("age_p99", "ms", age.map_or(f64::NAN, |t| t.p99_s * 1e3)),
                 ("age_max", "ms", age.map_or(f64::NAN, |t| t.max_s * 1e3)),

@@ -106,7 +106,12 @@ pub fn run_with(
                 ..GateClientConfig::new(url.clone(), session.session_id.clone())
             };
             // Room for every decision and keep-alive of the task at 25 fps, many times over.
-            let client = GateClient::spawn_recording(follow, publisher, move || client_clock.now_s(), 100_000)?;
+            let client = GateClient::spawn_recording(
+                follow,
+                publisher,
+                move || client_clock.now_s(),
+                100_000,
+            )?;
             let control = {
                 let setup = setup.clone();
                 std::thread::Builder::new()
@@ -139,7 +144,13 @@ pub fn run_with(
                 })
                 .collect();
             let params = &setup.params;
-            let audit = audit_evidence(&ticks, &heard, 0.0, params.safety.gate_max_age_s, params.dt_s());
+            let audit = audit_evidence(
+                &ticks,
+                &heard,
+                0.0,
+                params.safety.gate_max_age_s,
+                params.dt_s(),
+            );
             Ok(Live {
                 run,
                 timeline: timeline?,
