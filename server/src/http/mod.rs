@@ -6,7 +6,7 @@
 //! | `POST /v1/sessions` | gate parameters (JSON, all optional) -> session (201) |
 //! | `GET /v1/sessions/{id}` | parameters and state |
 //! | `DELETE /v1/sessions/{id}` | end it (204) |
-//! | `POST /v1/sessions/{id}/frames?timestamp_s=T[&gaze_x=X&gaze_y=Y&gaze_units=normalized\|pixels]` | JPEG/PNG body -> decision |
+//! | `POST /v1/sessions/{id}/frames?timestamp_s=T[&gaze_x=X&gaze_y=Y&gaze_units=normalized\|pixels]` | JPEG/PNG body -> decision (409 `frame_dropped` for a frame the session dropped) |
 //! | `POST /v1/sessions/{id}/gaze` | `{"samples": [...]}` -> accepted count |
 //! | `GET /v1/models` | model names, imgsz, metadata |
 //! | `GET /v1/sessions/{id}/stream` | WebSocket: text frame header + binary image -> decision |

@@ -129,7 +129,7 @@ pub async fn delete_session(
 #[derive(Debug, Deserialize, IntoParams)]
 #[into_params(parameter_in = Query)]
 pub struct FrameQuery {
-    /// Frame time, seconds on the glasses' clock (or header `x-timestamp-s`).
+    /// The frame's capture time, seconds on the glasses' clock (or header `x-timestamp-s`).
     pub timestamp_s: Option<f64>,
     /// Gaze x carried by the frame (or header `x-gaze-x`); omit for the buffered gaze.
     pub gaze_x: Option<f64>,
