@@ -95,51 +95,54 @@ fn keep_alive(server_time_s: f64, last: &LastDecision) -> v1::KeepAlive {
 /// all but the newest are dropped, so more would only hold images.
 const FRAMES_IN_FLIGHT: usize = 8;
 
-/// A frame's run, answered in the order the frames came.
-type Running = tokio::task::JoinHandle<crate::error::Result<FrameAnswer>>;
+/// An answer on `StreamFrames` as it will be sent, in the order of the messages it answers:
+/// a frame's run (its decision, the answer to a dropped frame, or the error status that ends
+/// the stream), or at once an error about a message.
+type Answering = futures_util::future::BoxFuture<'static, Result<v1::FrameDecision, Status>>;
 
-/// What a finished run sends back on `StreamFrames`: the decision, the answer to a dropped
-/// frame, or the error status that ends the stream.
-fn stream_answer(
-    core: &Core,
-    t0: Instant,
-    run: Result<crate::error::Result<FrameAnswer>, tokio::task::JoinError>,
-) -> Option<Result<v1::FrameDecision, Status>> {
-    let r = match run {
-        Ok(Ok(FrameAnswer::Decided(o))) => Ok(convert::outcome_to_proto(&o, &core.model().names)),
-        Ok(Ok(FrameAnswer::Dropped(d))) => Ok(convert::dropped_to_proto(&d)),
-        Ok(Err(e)) => Err(status_of(e)),
-        Err(e) => Err(Status::internal(format!("a frame's run failed: {e}"))),
-    };
-    let code = r
-        .as_ref()
-        .map_or_else(|s| format!("{:?}", s.code()), |_| "OK".into());
-    core.metrics.request(
-        "grpc",
-        "StreamFrames/frame",
-        &code,
-        t0.elapsed().as_secs_f64(),
-    );
-    Some(r)
+/// A frame's run, recorded in the request metrics when it is answered.
+fn running(core: Arc<Core>, accepted: crate::core::Accepted) -> Answering {
+    let t0 = Instant::now();
+    let run = tokio::spawn({
+        let core = Arc::clone(&core);
+        async move { core.run(accepted).await }
+    });
+    Box::pin(async move {
+        let r = match run.await {
+            Ok(Ok(FrameAnswer::Decided(o))) => {
+                Ok(convert::outcome_to_proto(&o, &core.model().names))
+            }
+            Ok(Ok(FrameAnswer::Dropped(d))) => Ok(convert::dropped_to_proto(&d)),
+            Ok(Err(e)) => Err(status_of(e)),
+            Err(e) => Err(Status::internal(format!("a frame's run failed: {e}"))),
+        };
+        let code = r
+            .as_ref()
+            .map_or_else(|s| format!("{:?}", s.code()), |_| "OK".into());
+        core.metrics.request(
+            "grpc",
+            "StreamFrames/frame",
+            &code,
+            t0.elapsed().as_secs_f64(),
+        );
+        r
+    })
 }
 
-/// A frame's run and when its message was read.
-type TimedRun = futures_util::future::Join<futures_util::future::Ready<Instant>, Running>;
-
 /// One `StreamFrames` message after the first: a frame starts its run (its place in the
-/// session is taken at once), a gaze batch goes into the buffer. An error to send back, if any.
+/// session is taken at once), a gaze batch goes into the buffer. The frame's answer to come,
+/// or why the message is refused (which ends the stream once the answers before it are out).
 async fn read_item(
     core: &Arc<Core>,
     id: &str,
     item: Option<Item>,
-    running: &mut futures_util::stream::FuturesOrdered<TimedRun>,
-) -> Option<Result<v1::FrameDecision, Status>> {
+) -> Option<Result<Answering, Status>> {
+    let refused = |s: Status| Some(Err(s));
     match item {
         Some(Item::Frame(f)) => {
-            let t0 = Instant::now();
             let gaze = match f.gaze.as_ref().map(convert::gaze_from_proto).transpose() {
                 Ok(g) => g.map(|g| g.point),
-                Err(e) => return Some(Err(status_of(e))),
+                Err(e) => return refused(status_of(e)),
             };
             let input = FrameInput {
                 timestamp_s: f.timestamp_s,
@@ -147,33 +150,24 @@ async fn read_item(
                 gaze,
             };
             match core.accept(id, input) {
-                Ok(accepted) => {
-                    let core = Arc::clone(core);
-                    let run = tokio::spawn(async move { core.run(accepted).await });
-                    running.push_back(futures_util::future::join(
-                        futures_util::future::ready(t0),
-                        run,
-                    ));
-                    None
-                }
-                Err(e) => Some(Err(status_of(e))),
+                Ok(accepted) => Some(Ok(running(Arc::clone(core), accepted))),
+                Err(e) => refused(status_of(e)),
             }
         }
         Some(Item::Gaze(batch)) => {
             let samples: Result<Vec<_>, _> =
                 batch.samples.iter().map(convert::gaze_from_proto).collect();
             match samples {
-                Ok(s) => core
-                    .push_gaze(id, &s)
-                    .await
-                    .err()
-                    .map(|e| Err(status_of(e))),
-                Err(e) => Some(Err(status_of(e))),
+                Ok(s) => match core.push_gaze(id, &s).await {
+                    Ok(_) => None,
+                    Err(e) => refused(status_of(e)),
+                },
+                Err(e) => refused(status_of(e)),
             }
         }
-        Some(Item::SessionId(_)) => Some(Err(Status::invalid_argument(
-            "session_id may only come first",
-        ))),
+        Some(Item::SessionId(_)) => {
+            refused(Status::invalid_argument("session_id may only come first"))
+        }
         None => None,
     }
 }
@@ -275,16 +269,24 @@ impl GazeGate for GrpcService {
             // Messages are read while earlier frames run, so a frame that arrives while the
             // session is busy can overtake the one waiting (latest frame wins); answers go out
             // in frame order.
-            let mut running = futures_util::stream::FuturesOrdered::<TimedRun>::new();
+            let mut answers = futures_util::stream::FuturesOrdered::<Answering>::new();
             let mut reading = true;
-            while reading || !running.is_empty() {
+            while reading || !answers.is_empty() {
                 let answer = tokio::select! {
-                    Some((t0, run)) = running.next(), if !running.is_empty() => {
-                        stream_answer(&core, t0, run)
-                    }
-                    msg = inbound.message(), if reading && running.len() < FRAMES_IN_FLIGHT => {
+                    Some(a) = answers.next(), if !answers.is_empty() => Some(a),
+                    msg = inbound.message(), if reading && answers.len() < FRAMES_IN_FLIGHT => {
                         match msg {
-                            Ok(Some(m)) => read_item(&core, &id, m.item, &mut running).await,
+                            Ok(Some(m)) => {
+                                match read_item(&core, &id, m.item).await {
+                                    Some(Ok(a)) => answers.push_back(a),
+                                    Some(Err(s)) => {
+                                        reading = false;
+                                        answers.push_back(Box::pin(async move { Err(s) }));
+                                    }
+                                    None => {}
+                                }
+                                None
+                            }
                             // The client is done sending: answer what runs, then end.
                             Ok(None) | Err(_) => {
                                 reading = false;

@@ -75,35 +75,53 @@ fn error_text(kind: &str, message: String) -> Message {
 /// A stream's frames running at once at most (as on gRPC's `StreamFrames`).
 const FRAMES_IN_FLIGHT: usize = 8;
 
-type Running = tokio::task::JoinHandle<crate::error::Result<FrameAnswer>>;
+/// A reply as it will be sent, in the order of the messages it answers: a frame's run, or at
+/// once the error about a message.
+type Reply = futures_util::future::BoxFuture<'static, Message>;
+
+/// A frame's run: its decision, the `frame_dropped` error of a dropped frame, or its error.
+fn running(core: Arc<Core>, accepted: crate::core::Accepted) -> Reply {
+    let run = tokio::spawn({
+        let core = Arc::clone(&core);
+        async move { core.run(accepted).await }
+    });
+    Box::pin(async move {
+        match run.await {
+            Ok(Ok(FrameAnswer::Decided(o))) => {
+                let d = convert::outcome_to_json(&o, &core.model().names);
+                Message::Text(serde_json::to_string(&d).unwrap_or_default().into())
+            }
+            Ok(Ok(FrameAnswer::Dropped(d))) => error_text("frame_dropped", d.to_string()),
+            Ok(Err(e)) => error_from(e),
+            Err(e) => error_text("internal", format!("a frame's run failed: {e}")),
+        }
+    })
+}
 
 /// Messages are read while earlier frames run, so a frame that arrives while the session is
-/// busy can overtake the one waiting (latest frame wins, as on gRPC); answers go out in frame
-/// order, a dropped frame's as a `frame_dropped` error (HTTP's 409 body).
+/// busy can overtake the one waiting (latest frame wins, as on gRPC); replies go out in the
+/// order of the messages they answer, a dropped frame's as a `frame_dropped` error (HTTP's 409
+/// body).
 async fn run(socket: WebSocket, core: Arc<Core>, id: String) {
     let _open = core.metrics.stream_open("websocket");
     let (mut out, mut inbound) = socket.split();
     let mut pending: Option<(f64, Option<GazePoint>)> = None;
-    let mut running = futures_util::stream::FuturesOrdered::<Running>::new();
+    let mut replies = futures_util::stream::FuturesOrdered::<Reply>::new();
     let mut reading = true;
-    while reading || !running.is_empty() {
+    while reading || !replies.is_empty() {
         let reply = tokio::select! {
-            Some(run) = running.next(), if !running.is_empty() => match run {
-                Ok(Ok(FrameAnswer::Decided(o))) => {
-                    let d = convert::outcome_to_json(&o, &core.model().names);
-                    Some(Message::Text(serde_json::to_string(&d).unwrap_or_default().into()))
+            Some(m) = replies.next(), if !replies.is_empty() => Some(m),
+            msg = inbound.next(), if reading && replies.len() < FRAMES_IN_FLIGHT => {
+                match msg {
+                    Some(Ok(Message::Close(_))) | Some(Err(_)) | None => reading = false,
+                    Some(Ok(msg)) => {
+                        if let Some(r) = read(&core, &id, msg, &mut pending).await {
+                            replies.push_back(r);
+                        }
+                    }
                 }
-                Ok(Ok(FrameAnswer::Dropped(d))) => Some(error_text("frame_dropped", d.to_string())),
-                Ok(Err(e)) => Some(error_from(e)),
-                Err(e) => Some(error_text("internal", format!("a frame's run failed: {e}"))),
-            },
-            msg = inbound.next(), if reading && running.len() < FRAMES_IN_FLIGHT => match msg {
-                Some(Ok(Message::Close(_))) | Some(Err(_)) | None => {
-                    reading = false;
-                    None
-                }
-                Some(Ok(msg)) => read(&core, &id, msg, &mut pending, &mut running).await,
-            },
+                None
+            }
         };
         if let Some(m) = reply
             && out.send(m).await.is_err()
@@ -114,15 +132,15 @@ async fn run(socket: WebSocket, core: Arc<Core>, id: String) {
 }
 
 /// One message from the client: a frame header waits for its image, an image starts its run
-/// (its place in the session is taken at once), a gaze batch goes into the buffer. A message
-/// to send back at once, if any.
+/// (its place in the session is taken at once), a gaze batch goes into the buffer. Its reply,
+/// if it has one.
 async fn read(
     core: &Arc<Core>,
     id: &str,
     msg: Message,
     pending: &mut Option<(f64, Option<GazePoint>)>,
-    running: &mut futures_util::stream::FuturesOrdered<Running>,
-) -> Option<Message> {
+) -> Option<Reply> {
+    let at_once = |m: Message| -> Option<Reply> { Some(Box::pin(async move { m })) };
     match msg {
         Message::Text(text) => match parse_text(&text) {
             Ok(StreamMessage::Frame(f)) => {
@@ -136,12 +154,13 @@ async fn read(
             }
             Ok(StreamMessage::Gaze(json::GazeBatch { samples })) => {
                 let samples: Vec<_> = samples.iter().map(convert::gaze_from_json).collect();
-                core.push_gaze(id, &samples).await.err().map(error_from)
+                let refused = core.push_gaze(id, &samples).await.err();
+                refused.and_then(|e| at_once(error_from(e)))
             }
-            Err(message) => Some(error_text("bad_json", message)),
+            Err(message) => at_once(error_text("bad_json", message)),
         },
         Message::Binary(image) => match pending.take() {
-            None => Some(error_text(
+            None => at_once(error_text(
                 "no_frame_header",
                 "a binary image must follow a {\"type\":\"frame\"} text message".into(),
             )),
@@ -152,12 +171,8 @@ async fn read(
                     gaze,
                 };
                 match core.accept(id, input) {
-                    Ok(accepted) => {
-                        let core = Arc::clone(core);
-                        running.push_back(tokio::spawn(async move { core.run(accepted).await }));
-                        None
-                    }
-                    Err(e) => Some(error_from(e)),
+                    Ok(accepted) => Some(running(Arc::clone(core), accepted)),
+                    Err(e) => at_once(error_from(e)),
                 }
             }
         },
