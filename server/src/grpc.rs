@@ -19,6 +19,7 @@ use tonic::{Request, Response, Status, Streaming};
 use crate::convert;
 use crate::core::{Core, FrameAnswer, FrameInput};
 use crate::error::Error;
+use crate::pacing::STREAM_IN_FLIGHT;
 use crate::session::LastDecision;
 
 /// The service implementation.
@@ -90,10 +91,6 @@ fn keep_alive(server_time_s: f64, last: &LastDecision) -> v1::KeepAlive {
         last_capture_time_s: last.map(|r| r.capture_s),
     }
 }
-
-/// A stream's frames running at once at most: each waits for its turn in the session, where
-/// all but the newest are dropped, so more would only hold images.
-const FRAMES_IN_FLIGHT: usize = 8;
 
 /// An answer on `StreamFrames` as it will be sent, in the order of the messages it answers:
 /// a frame's run (its decision, the answer to a dropped frame, or the error status that ends
@@ -274,7 +271,7 @@ impl GazeGate for GrpcService {
             while reading || !answers.is_empty() {
                 let answer = tokio::select! {
                     Some(a) = answers.next(), if !answers.is_empty() => Some(a),
-                    msg = inbound.message(), if reading && answers.len() < FRAMES_IN_FLIGHT => {
+                    msg = inbound.message(), if reading && answers.len() < STREAM_IN_FLIGHT => {
                         match msg {
                             Ok(Some(m)) => {
                                 match read_item(&core, &id, m.item).await {

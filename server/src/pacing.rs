@@ -25,6 +25,11 @@ use gazegate_api::clock::OffsetEstimate;
 pub use gazegate_api::json::FramePolicy;
 use tokio::sync::watch;
 
+/// A stream's frames (WebSocket, `StreamFrames`) running or waiting for their answer at once, at
+/// most: each waits for its turn in the session, where all but the newest are dropped, so more
+/// would only hold images. A stream with this many is not read until one is answered.
+pub const STREAM_IN_FLIGHT: usize = 8;
+
 /// Why a frame was dropped unanswered.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum DropReason {

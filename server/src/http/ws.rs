@@ -19,6 +19,7 @@ use super::AppError;
 use crate::convert;
 use crate::core::{Core, FrameAnswer, FrameInput};
 use crate::gate::GazePoint;
+use crate::pacing::STREAM_IN_FLIGHT;
 
 /// Upgrade, after checking the session exists (an unknown one is a JSON 404, a plain GET a
 /// JSON 400).
@@ -72,9 +73,6 @@ fn error_text(kind: &str, message: String) -> Message {
     Message::Text(serde_json::to_string(&body).unwrap_or_default().into())
 }
 
-/// A stream's frames running at once at most (as on gRPC's `StreamFrames`).
-const FRAMES_IN_FLIGHT: usize = 8;
-
 /// A reply as it will be sent, in the order of the messages it answers: a frame's run, or at
 /// once the error about a message.
 type Reply = futures_util::future::BoxFuture<'static, Message>;
@@ -111,7 +109,7 @@ async fn run(socket: WebSocket, core: Arc<Core>, id: String) {
     while reading || !replies.is_empty() {
         let reply = tokio::select! {
             Some(m) = replies.next(), if !replies.is_empty() => Some(m),
-            msg = inbound.next(), if reading && replies.len() < FRAMES_IN_FLIGHT => {
+            msg = inbound.next(), if reading && replies.len() < STREAM_IN_FLIGHT => {
                 match msg {
                     Some(Ok(Message::Close(_))) | Some(Err(_)) | None => reading = false,
                     Some(Ok(msg)) => {
