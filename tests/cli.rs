@@ -9,6 +9,7 @@ mod gate;
 mod infer;
 mod model;
 mod quantize;
+mod realtime;
 mod remote;
 mod replay;
 mod server;

@@ -71,8 +71,9 @@ pub use experiment::{
 };
 pub use fsm::{Activation, Fsm, FsmInput, GateView, State, Transition, Trigger};
 pub use gate::{
-    GateDecision, GateLevel, GatePublisher, GateSample, GateSource, GateWatchdog, LinkState,
-    NoVision, Outage, ScriptedGate, SharedGate,
+    AuditTick, EvidenceAudit, GateDecision, GateLevel, GatePublisher, GateSample, GateSource,
+    GateWatchdog, GlassesClock, Heard, LinkState, NoVision, Outage, ScriptedGate, SharedGate,
+    audit_evidence,
 };
 pub use gate_model::{
     Burst, GateErrors, LossyGate, RecordedDecision, RecordedGate, TIMELINE_COLUMNS,

@@ -212,6 +212,10 @@ pub fn read_csv(path: &Path, layout: gazegate_recording::Layout) -> Result<Timel
     Ok(Timeline {
         layout,
         params: v1::GateParams::default(),
+        pace: crate::stream::Pace {
+            frames_sent: rows.len(),
+            ..Default::default()
+        },
         rows,
         gaze_sent: (0, 0),
     })
@@ -407,6 +411,7 @@ mod tests {
         let timeline = Timeline {
             layout: gazegate_recording::Layout::DatasetRecord,
             params: v1::GateParams::default(),
+            pace: Default::default(),
             rows: vec![
                 row(0, false, v1::Edge::None),
                 row(1, true, v1::Edge::Rising),

@@ -5,8 +5,10 @@
 
 use gazegate_api::{json, v1};
 
+use crate::core::DroppedFrame;
 use crate::error::{Error, Result};
 use crate::gate::{Detection, Edge, GateConfig, GateLevel, GazePoint, GazeStatus, GazeUnits};
+use crate::pacing::DropReason;
 use crate::session::{FrameOutcome, SessionSnapshot};
 use crate::sync::TimedGaze;
 
@@ -45,9 +47,10 @@ pub fn config_from_json(base: &GateConfig, p: &json::GateParams) -> Result<GateC
     Ok(c)
 }
 
-/// The effective parameters as JSON.
-pub fn config_to_json(c: &GateConfig) -> json::GateParams {
+/// The effective parameters (the gate's and the frame policy) as JSON.
+pub fn config_to_json(c: &GateConfig, policy: json::FramePolicy) -> json::GateParams {
     json::GateParams {
+        frame_policy: Some(policy),
         n_on: Some(c.n_on as u32),
         n_off: Some(c.n_off as u32),
         rho_on: Some(c.rho_on),
@@ -173,6 +176,7 @@ pub fn outcome_to_json(o: &FrameOutcome, names: &[String]) -> json::FrameDecisio
         gaze_status: status_json(o.gaze_status),
         gaze_px: o.gaze_px.map(|(x, y)| [x, y]),
         latency_ms: o.latency_ms,
+        frames_dropped: o.frames_dropped,
     }
 }
 
@@ -197,6 +201,24 @@ pub fn outcome_to_proto(o: &FrameOutcome, names: &[String]) -> v1::FrameDecision
         gaze_x_px: o.gaze_px.map(|p| p.0),
         gaze_y_px: o.gaze_px.map(|p| p.1),
         latency_ms: o.latency_ms,
+        frames_dropped: o.frames_dropped,
+        dropped: v1::DropReason::None as i32,
+    }
+}
+
+/// `StreamFrames`' answer to a frame the session dropped: no decision, gate UNSPECIFIED.
+pub fn dropped_to_proto(d: &DroppedFrame) -> v1::FrameDecision {
+    v1::FrameDecision {
+        session_id: d.session_id.clone(),
+        frame_index: d.frame_index,
+        timestamp_s: d.timestamp_s,
+        latency_ms: d.latency_ms,
+        frames_dropped: d.frames_dropped,
+        dropped: match d.reason {
+            DropReason::Overtaken => v1::DropReason::Overtaken,
+            DropReason::TooOld { .. } => v1::DropReason::TooOld,
+        } as i32,
+        ..Default::default()
     }
 }
 
@@ -204,13 +226,14 @@ pub fn outcome_to_proto(o: &FrameOutcome, names: &[String]) -> v1::FrameDecision
 pub fn snapshot_to_json(s: &SessionSnapshot) -> json::SessionInfo {
     json::SessionInfo {
         session_id: s.id.clone(),
-        params: config_to_json(&s.config),
+        params: config_to_json(&s.config, s.policy),
         gate: level_json(s.level),
         frames: s.frames,
         rising_edges: s.edges.0,
         falling_edges: s.edges.1,
         r_on: s.ratios.0,
         r_off: s.ratios.1,
+        frames_dropped: s.frames_dropped,
     }
 }
 
@@ -218,12 +241,13 @@ pub fn snapshot_to_json(s: &SessionSnapshot) -> json::SessionInfo {
 pub fn snapshot_to_proto(s: &SessionSnapshot) -> v1::SessionInfo {
     v1::SessionInfo {
         session_id: s.id.clone(),
-        params: Some(config_to_json(&s.config).into()),
+        params: Some(config_to_json(&s.config, s.policy).into()),
         gate: level_proto(s.level) as i32,
         frames: s.frames,
         rising_edges: s.edges.0,
         falling_edges: s.edges.1,
         r_on: s.ratios.0,
         r_off: s.ratios.1,
+        frames_dropped: s.frames_dropped,
     }
 }

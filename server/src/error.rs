@@ -89,6 +89,10 @@ pub enum Error {
         /// The limit.
         ms: u64,
     },
+    /// The scheduler would start the frame's inference too late (its `max_frame_age_ms`); the
+    /// session answers it as dropped ([`crate::core::FrameAnswer::Dropped`]).
+    #[error("frame_dropped: the frame was dropped unanswered: {0}")]
+    FrameDropped(crate::pacing::DropReason),
     /// The server is shutting down.
     #[error("shutting down")]
     ShuttingDown,

@@ -9,7 +9,7 @@ use std::pin::Pin;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use futures_util::Stream;
+use futures_util::{Stream, StreamExt};
 use gazegate_api::v1::gaze_gate_server::GazeGate;
 use gazegate_api::v1::{self, stream_frames_request::Item};
 use tokio::sync::{broadcast, mpsc};
@@ -17,8 +17,9 @@ use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
 
 use crate::convert;
-use crate::core::{Core, FrameInput};
+use crate::core::{Core, FrameAnswer, FrameInput};
 use crate::error::Error;
+use crate::pacing::STREAM_IN_FLIGHT;
 use crate::session::LastDecision;
 
 /// The service implementation.
@@ -58,6 +59,8 @@ pub fn status_of(e: Error) -> Status {
         | Error::TooManySubscribers { .. }
         | Error::Overloaded { .. } => Status::resource_exhausted(msg),
         Error::Timeout { .. } => Status::deadline_exceeded(msg),
+        // The session answers a dropped frame itself; this never reaches a client.
+        Error::FrameDropped(_) => Status::aborted(msg),
         Error::ShuttingDown => Status::unavailable(msg),
         Error::DetectorUnavailable(_) => Status::unavailable(msg),
         Error::DetectorTimeout(_) => Status::deadline_exceeded(msg),
@@ -75,16 +78,94 @@ pub fn status_of(e: Error) -> Status {
     s
 }
 
-/// A keep-alive restating the session's last decision and its age now (SPEC section 6: the
-/// controller judges the age of the last frame, not of the link).
+/// A keep-alive restating the session's last decision with its frame's capture time and age
+/// now (SPEC section 6: the controller judges the age of the last frame, not of the link).
 fn keep_alive(server_time_s: f64, last: &LastDecision) -> v1::KeepAlive {
-    let last = last.age_at(Instant::now());
+    let last = last.at(Instant::now());
     v1::KeepAlive {
         server_time_s,
-        last_decision_age_s: last.map(|(_, age)| age.as_secs_f64()),
-        last_gate: last.map_or(v1::GateLevel::Unspecified, |(level, _)| {
-            convert::level_proto(level)
+        last_decision_age_s: last.map(|r| r.age.as_secs_f64()),
+        last_gate: last.map_or(v1::GateLevel::Unspecified, |r| {
+            convert::level_proto(r.level)
         }) as i32,
+        last_capture_time_s: last.map(|r| r.capture_s),
+    }
+}
+
+/// An answer on `StreamFrames` as it will be sent, in the order of the messages it answers:
+/// a frame's run (its decision, the answer to a dropped frame, or the error status that ends
+/// the stream), or at once an error about a message.
+type Answering = futures_util::future::BoxFuture<'static, Result<v1::FrameDecision, Status>>;
+
+/// A frame's run, recorded in the request metrics when it is answered.
+fn running(core: Arc<Core>, accepted: crate::core::Accepted) -> Answering {
+    let t0 = Instant::now();
+    let run = tokio::spawn({
+        let core = Arc::clone(&core);
+        async move { core.run(accepted).await }
+    });
+    Box::pin(async move {
+        let r = match run.await {
+            Ok(Ok(FrameAnswer::Decided(o))) => {
+                Ok(convert::outcome_to_proto(&o, &core.model().names))
+            }
+            Ok(Ok(FrameAnswer::Dropped(d))) => Ok(convert::dropped_to_proto(&d)),
+            Ok(Err(e)) => Err(status_of(e)),
+            Err(e) => Err(Status::internal(format!("a frame's run failed: {e}"))),
+        };
+        let code = r
+            .as_ref()
+            .map_or_else(|s| format!("{:?}", s.code()), |_| "OK".into());
+        core.metrics.request(
+            "grpc",
+            "StreamFrames/frame",
+            &code,
+            t0.elapsed().as_secs_f64(),
+        );
+        r
+    })
+}
+
+/// One `StreamFrames` message after the first: a frame starts its run (its place in the
+/// session is taken at once), a gaze batch goes into the buffer. The frame's answer to come,
+/// or why the message is refused (which ends the stream once the answers before it are out).
+async fn read_item(
+    core: &Arc<Core>,
+    id: &str,
+    item: Option<Item>,
+) -> Option<Result<Answering, Status>> {
+    let refused = |s: Status| Some(Err(s));
+    match item {
+        Some(Item::Frame(f)) => {
+            let gaze = match f.gaze.as_ref().map(convert::gaze_from_proto).transpose() {
+                Ok(g) => g.map(|g| g.point),
+                Err(e) => return refused(status_of(e)),
+            };
+            let input = FrameInput {
+                timestamp_s: f.timestamp_s,
+                image: f.image.into(),
+                gaze,
+            };
+            match core.accept(id, input) {
+                Ok(accepted) => Some(Ok(running(Arc::clone(core), accepted))),
+                Err(e) => refused(status_of(e)),
+            }
+        }
+        Some(Item::Gaze(batch)) => {
+            let samples: Result<Vec<_>, _> =
+                batch.samples.iter().map(convert::gaze_from_proto).collect();
+            match samples {
+                Ok(s) => match core.push_gaze(id, &s).await {
+                    Ok(_) => None,
+                    Err(e) => refused(status_of(e)),
+                },
+                Err(e) => refused(status_of(e)),
+            }
+        }
+        Some(Item::SessionId(_)) => {
+            refused(Status::invalid_argument("session_id may only come first"))
+        }
+        None => None,
     }
 }
 
@@ -124,7 +205,10 @@ impl GazeGate for GrpcService {
             let params = req.into_inner().params.map(Into::into).unwrap_or_default();
             let config =
                 convert::config_from_json(&self.core.config.gate, &params).map_err(status_of)?;
-            let s = self.core.create_session(config).map_err(status_of)?;
+            let s = self
+                .core
+                .create_session(config, params.frame_policy)
+                .map_err(status_of)?;
             let snap = self.core.snapshot(&s.id).await.map_err(status_of)?;
             Ok(Response::new(convert::snapshot_to_proto(&snap)))
         }
@@ -179,63 +263,38 @@ impl GazeGate for GrpcService {
         let open = core.metrics.stream_open("grpc_stream_frames");
         tokio::spawn(async move {
             let _open = open;
-            loop {
-                let msg = match inbound.message().await {
-                    Ok(Some(m)) => m,
-                    Ok(None) => break,
-                    Err(_) => break,
-                };
-                let answer = match msg.item {
-                    Some(Item::Frame(f)) => {
-                        let gaze = match f.gaze.as_ref().map(convert::gaze_from_proto).transpose() {
-                            Ok(g) => g.map(|g| g.point),
-                            Err(e) => {
-                                let _ = tx.send(Err(status_of(e))).await;
-                                continue;
+            // Messages are read while earlier frames run, so a frame that arrives while the
+            // session is busy can overtake the one waiting (latest frame wins); answers go out
+            // in frame order.
+            let mut answers = futures_util::stream::FuturesOrdered::<Answering>::new();
+            let mut reading = true;
+            while reading || !answers.is_empty() {
+                let answer = tokio::select! {
+                    Some(a) = answers.next(), if !answers.is_empty() => Some(a),
+                    msg = inbound.message(), if reading && answers.len() < STREAM_IN_FLIGHT => {
+                        match msg {
+                            Ok(Some(m)) => {
+                                match read_item(&core, &id, m.item).await {
+                                    Some(Ok(a)) => answers.push_back(a),
+                                    Some(Err(s)) => {
+                                        reading = false;
+                                        answers.push_back(Box::pin(async move { Err(s) }));
+                                    }
+                                    None => {}
+                                }
+                                None
                             }
-                        };
-                        let input = FrameInput {
-                            timestamp_s: f.timestamp_s,
-                            image: f.image.into(),
-                            gaze,
-                        };
-                        let t0 = Instant::now();
-                        let r = core
-                            .frame(&id, input)
-                            .await
-                            .map(|o| convert::outcome_to_proto(&o, &core.model().names))
-                            .map_err(status_of);
-                        let code = r
-                            .as_ref()
-                            .map_or_else(|s| format!("{:?}", s.code()), |_| "OK".into());
-                        core.metrics.request(
-                            "grpc",
-                            "StreamFrames/frame",
-                            &code,
-                            t0.elapsed().as_secs_f64(),
-                        );
-                        // A frame the server could not take (overload, bad image) is answered
-                        // with an error status, which ends the stream: the client reconnects.
-                        Some(r)
-                    }
-                    Some(Item::Gaze(batch)) => {
-                        let samples: Result<Vec<_>, _> =
-                            batch.samples.iter().map(convert::gaze_from_proto).collect();
-                        match samples {
-                            Ok(s) => core
-                                .push_gaze(&id, &s)
-                                .await
-                                .err()
-                                .map(|e| Err(status_of(e))),
-                            Err(e) => Some(Err(status_of(e))),
+                            // The client is done sending: answer what runs, then end.
+                            Ok(None) | Err(_) => {
+                                reading = false;
+                                None
+                            }
                         }
                     }
-                    Some(Item::SessionId(_)) => Some(Err(Status::invalid_argument(
-                        "session_id may only come first",
-                    ))),
-                    None => None,
                 };
                 if let Some(a) = answer {
+                    // A frame the server could not take (overload, bad image) is answered
+                    // with an error status, which ends the stream: the client reconnects.
                     let stop = a.is_err();
                     if tx.send(a).await.is_err() || stop {
                         break;

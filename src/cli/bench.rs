@@ -10,6 +10,8 @@ use gazegate_server::loadgen;
 use gazegate_synth::{SynthConfig, synthesize};
 use serde_json::json;
 
+mod live;
+
 /// Which benchmarks to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Area {
@@ -36,6 +38,11 @@ pub enum Area {
     /// recordings, premature assistance, never off, onset and release (see the `gate:` options).
     /// Minutes, so not in `all`.
     Gate,
+    /// The demo's live stage (service, recording streamed at its rate, controller following)
+    /// quiet, under 1 and 2 CPU-bound background threads and with the detector slowed to 1.5x
+    /// and 3x the frame period: drops, decision ages, onset, release, stale evidence, on the
+    /// model and recording of a `gazegate demo` run (`--live-demo`). Minutes, so not in `all`.
+    Live,
     /// Dataset, control, infer and serve.
     All,
 }
@@ -63,6 +70,10 @@ pub struct BenchArgs {
     /// Settings of the gate benchmark.
     #[command(flatten)]
     pub gate: gate::GateBenchArgs,
+    /// live: the output folder of `gazegate demo` whose fine-tuned `model.onnx` is served and
+    /// whose `recording/` is streamed.
+    #[arg(long, default_value = "demo-out")]
+    pub live_demo: PathBuf,
 }
 
 /// Settings of `gazegate bench soak`.
@@ -106,6 +117,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     }
     if args.area == Area::Finetune {
         results.extend(finetune()?);
+    }
+    if args.area == Area::Live {
+        results.extend(live::live(args.repeats.max(1), &args.live_demo)?);
     }
     if let Some(path) = &args.json {
         let doc = json!({ "machine": machine, "results": results });

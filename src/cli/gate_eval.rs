@@ -219,7 +219,11 @@ pub(crate) fn served_timelines(
     instances: usize,
 ) -> anyhow::Result<Vec<Timeline>> {
     let recordings: Vec<Recording> = cases.iter().map(|c| c.recording.clone()).collect();
-    crate::cli::served::with_service(onnx, Some(instances), |rt, grpc| {
+    let setup = crate::cli::served::ServiceSetup {
+        instances: Some(instances),
+        ..Default::default()
+    };
+    crate::cli::served::with_service(onnx, &setup, |rt, grpc| {
         crate::cli::served::replay_all(rt, grpc, &recordings, options, instances)
             .into_iter()
             .zip(cases)

@@ -87,6 +87,7 @@ impl GateFlags {
             margin_px: self.margin_px,
             sync_tolerance_ms: self.sync_tolerance_ms,
             min_confidence: self.min_confidence,
+            ..Default::default()
         }
     }
 }
@@ -152,6 +153,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         timeline.gaze_sent.1,
         timeline.mean_latency_ms(),
     );
+    println!("{}", timeline.pace.describe());
     println!("{}", outcome_line(&timeline, truth.as_ref()));
     println!("wrote {} and {}", args.out.display(), plot.display());
     if args.annotate.is_some() || args.video.is_some() {

@@ -57,12 +57,24 @@ pub struct ExportedOnnx {
     pub exported: gazegate_models::export::OnnxModel,
 }
 
-/// Start the service on `model` (ONNX) on ephemeral loopback ports with `instances` model
-/// instances (`None`: the service's default), wait until it is ready, run `f` with the runtime
-/// and its gRPC address, and shut it down whatever `f` returned.
+/// How [`with_service`] runs the service; the defaults are `gazegate serve`'s.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct ServiceSetup {
+    /// Model instances (default: the service's).
+    pub instances: Option<usize>,
+    /// The bound on a frame's age when its inference starts (`serve --max-frame-age-ms`).
+    pub max_frame_age_ms: Option<f64>,
+    /// Pad every detector run to this long (a detector slower than the frames, for
+    /// `bench live`).
+    pub detector_run: Option<std::time::Duration>,
+}
+
+/// Start the service on `model` (ONNX) on ephemeral loopback ports as `setup` says, wait until
+/// it is ready, run `f` with the runtime and its gRPC address, and shut it down whatever `f`
+/// returned.
 pub(crate) fn with_service<T>(
     model: &Path,
-    instances: Option<usize>,
+    setup: &ServiceSetup,
     f: impl FnOnce(&tokio::runtime::Runtime, SocketAddr) -> anyhow::Result<T>,
 ) -> anyhow::Result<T> {
     crate::cli::predict::ensure_onnxruntime()?;
@@ -74,13 +86,17 @@ pub(crate) fn with_service<T>(
     let mut config = gazegate_server::ServerConfig {
         http: "127.0.0.1:0".parse()?,
         grpc: "127.0.0.1:0".parse()?,
+        max_frame_age_ms: setup.max_frame_age_ms,
         ..Default::default()
     };
-    if let Some(n) = instances {
+    if let Some(n) = setup.instances {
         config.detector.instances = n.max(1);
     }
-    let detectors = gazegate_server::onnx_instances(model, &config.detector)
+    let mut detectors = gazegate_server::onnx_instances(model, &config.detector)
         .with_context(|| format!("loading {}", model.display()))?;
+    if let Some(per_run) = setup.detector_run {
+        detectors = gazegate_server::SlowedDetector::all(detectors, per_run);
+    }
     let mut server = rt.block_on(gazegate_server::Server::start(config, detectors))?;
     let grpc = server.grpc_addr();
     let result = rt

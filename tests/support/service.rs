@@ -15,7 +15,12 @@ use std::time::{Duration, Instant};
 
 use burn::prelude::*;
 use gazegate_api::v1::{self, gaze_gate_client::GazeGateClient, stream_frames_request::Item};
-use gazegate_controller::{GateClient, GateClientConfig, SharedGate};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use gazegate_controller::{
+    GateClient, GateClientConfig, MonotonicClock, SafetyState, SharedGate, State, Tick, run_loop,
+};
 use gazegate_models::YoloV9Config;
 use gazegate_models::export::{Batch, ExportConfig};
 use gazegate_server::gate::{XyxyPx, contains};
@@ -93,6 +98,16 @@ pub fn test_config() -> ServerConfig {
     c
 }
 
+/// [`test_config`] for the replay tests, which check what the timeline says of every frame:
+/// sessions evaluate every frame (`sessions.frame_policy = "every_frame"`), so that a loaded
+/// machine's slow inference drops none of a replay paced like the glasses (what drops do is
+/// `realtime.rs`'s).
+pub fn offline_config() -> ServerConfig {
+    let mut c = test_config();
+    c.sessions.frame_policy = gazegate_server::FramePolicy::EveryFrame;
+    c
+}
+
 /// A 2-worker runtime (the reference machine's cores).
 pub fn runtime() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_multi_thread()
@@ -105,6 +120,22 @@ pub fn runtime() -> tokio::runtime::Runtime {
 /// The real server on [`model`], started and warmed.
 pub fn start(rt: &tokio::runtime::Runtime, config: ServerConfig) -> Server {
     start_on(rt, model(), config).unwrap()
+}
+
+/// The real server on [`model`] with every detector run padded to `per_run` (a detector slower
+/// than the frames), started and warmed.
+pub fn start_slowed(
+    rt: &tokio::runtime::Runtime,
+    config: ServerConfig,
+    per_run: Duration,
+) -> Server {
+    rt.block_on(async {
+        let instances = detector_instances(model(), &config.detector).await.unwrap();
+        let slowed = gazegate_server::SlowedDetector::all(instances, per_run);
+        let mut s = Server::start(config, slowed).await.unwrap();
+        s.ready().await.unwrap();
+        s
+    })
 }
 
 /// The real server on the model file `onnx` (run as `config.detector` says: in process, or on
@@ -411,19 +442,46 @@ pub fn frame_request(t: f64, image: &[u8], gaze: Option<(f64, f64)>) -> v1::Stre
     }
 }
 
-/// Send `requests` in one `StreamFrames` call and collect every decision until the stream ends.
+/// A `StreamFrames` call opened with `first` (the session's message), fed through the sender.
+pub async fn frame_call(
+    client: &mut GazeGateClient<Channel>,
+    first: v1::StreamFramesRequest,
+) -> (
+    tokio::sync::mpsc::Sender<v1::StreamFramesRequest>,
+    tonic::Streaming<v1::FrameDecision>,
+) {
+    let (tx, rx) = tokio::sync::mpsc::channel(64);
+    tx.send(first).await.unwrap();
+    let out = client
+        .stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await
+        .unwrap()
+        .into_inner();
+    (tx, out)
+}
+
+/// Send `requests` in one `StreamFrames` call, each frame after the decision of the one
+/// before (one frame in flight, so the service drops none), and collect every decision until
+/// the stream ends.
 pub fn stream_decisions(
     rt: &tokio::runtime::Runtime,
     client: &mut GazeGateClient<Channel>,
     requests: Vec<v1::StreamFramesRequest>,
 ) -> Vec<v1::FrameDecision> {
     rt.block_on(async {
-        let mut out = client
-            .stream_frames(tokio_stream::iter(requests))
-            .await
-            .unwrap()
-            .into_inner();
+        let mut requests = requests.into_iter();
+        // The first message (the session) opens the call.
+        let first = requests.next().expect("the session's message");
+        let (tx, mut out) = frame_call(client, first).await;
         let mut v = vec![];
+        for r in requests {
+            let frame = matches!(r.item, Some(Item::Frame(_)));
+            tx.send(r).await.unwrap();
+            if frame {
+                v.push(out.message().await.unwrap().expect("a decision"));
+            }
+        }
+        drop(tx);
         while let Some(d) = out.message().await.unwrap() {
             v.push(d);
         }
@@ -439,6 +497,51 @@ pub fn follow(url: &str, id: &str) -> (GateClient, SharedGate, Instant) {
     cfg.backoff_min_s = 0.05;
     let follower = GateClient::spawn(cfg, publisher, move || t0.elapsed().as_secs_f64()).unwrap();
     (follower, gate, t0)
+}
+
+/// The 1 kHz loop of `setup` on the simulated wearer behind the safety layer, on the clock of
+/// `t0`, following `gate` for `seconds`, on its own thread: every tick with its safety state,
+/// and the gate. It returns once the wearer bends to pick (when the glasses' frames show the
+/// grasp).
+pub fn wearer_bending(
+    setup: gazegate_controller::SimSetup,
+    mut gate: SharedGate,
+    t0: Instant,
+    seconds: f64,
+) -> std::thread::JoinHandle<(Vec<(Tick, SafetyState)>, SharedGate)> {
+    let bending = Arc::new(AtomicBool::new(false));
+    let in_loop = Arc::clone(&bending);
+    let control = std::thread::spawn(move || {
+        let (mut controller, mut plant) = setup.rig().unwrap();
+        let mut clock = MonotonicClock::from_origin(t0);
+        let mut seen = Vec::new();
+        let mut sink = |t: &Tick, _applied: f64, s: SafetyState| {
+            if t.state == State::BendToPick {
+                in_loop.store(true, Ordering::Relaxed);
+            }
+            seen.push((*t, s));
+            std::ops::ControlFlow::Continue(())
+        };
+        run_loop(
+            &mut controller,
+            &mut plant,
+            &mut gate,
+            &mut clock,
+            seconds,
+            &mut sink,
+        )
+        .unwrap();
+        (seen, gate)
+    });
+    let started = Instant::now();
+    while !bending.load(Ordering::Relaxed) {
+        assert!(
+            started.elapsed() < Duration::from_secs(10),
+            "the simulated wearer never bent to pick"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    control
 }
 
 /// Resident memory of this process, bytes (Linux `/proc/self/statm`).

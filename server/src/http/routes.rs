@@ -14,7 +14,7 @@ use utoipa::{IntoParams, ToSchema};
 
 use super::AppError;
 use crate::convert;
-use crate::core::{Core, FrameInput};
+use crate::core::{Core, FrameAnswer, FrameInput};
 use crate::gate::{GazePoint, GazeUnits};
 
 /// A binary image body.
@@ -91,7 +91,7 @@ pub async fn create_session(
 ) -> Res<impl IntoResponse> {
     let Json(params) = body?;
     let config = convert::config_from_json(&core.config.gate, &params)?;
-    let s = core.create_session(config)?;
+    let s = core.create_session(config, params.frame_policy)?;
     let snap = core.snapshot(&s.id).await?;
     Ok((StatusCode::CREATED, Json(convert::snapshot_to_json(&snap))))
 }
@@ -129,7 +129,7 @@ pub async fn delete_session(
 #[derive(Debug, Deserialize, IntoParams)]
 #[into_params(parameter_in = Query)]
 pub struct FrameQuery {
-    /// Frame time, seconds on the glasses' clock (or header `x-timestamp-s`).
+    /// The frame's capture time, seconds on the glasses' clock (or header `x-timestamp-s`).
     pub timestamp_s: Option<f64>,
     /// Gaze x carried by the frame (or header `x-gaze-x`); omit for the buffered gaze.
     pub gaze_x: Option<f64>,
@@ -241,6 +241,7 @@ fn frame_input(q: FrameQuery, headers: &HeaderMap, image: Bytes) -> Res<FrameInp
         (status = 200, description = "The gate's decision", body = json::FrameDecision),
         (status = 400, description = "Bad image, timestamp or gaze", body = json::ErrorBody),
         (status = 404, description = "Unknown session", body = json::ErrorBody),
+        (status = 409, description = "Dropped unanswered: a newer frame of the session came before its turn, or it was older than max_frame_age_ms when inference would start (frame_dropped)", body = json::ErrorBody),
         (status = 413, description = "Body too large, or the image declares more than max_image_pixels", body = json::ErrorBody),
         (status = 415, description = "Wrong content type", body = json::ErrorBody),
         (status = 422, description = "NaN gaze or timestamp", body = json::ErrorBody),
@@ -257,11 +258,18 @@ pub async fn post_frame(
     let Query(q) = query?;
     require_image(&headers)?;
     let input = frame_input(q, &headers, body?)?;
-    let outcome = core.frame(&id, input).await?;
-    Ok(Json(convert::outcome_to_json(
-        &outcome,
-        &core.model().names,
-    )))
+    match core.frame(&id, input).await? {
+        FrameAnswer::Decided(outcome) => Ok(Json(convert::outcome_to_json(
+            &outcome,
+            &core.model().names,
+        ))),
+        // Not the client's fault, and no use retrying: a newer frame is (or was) answered.
+        FrameAnswer::Dropped(d) => Err(AppError::new(
+            StatusCode::CONFLICT,
+            "frame_dropped",
+            d.to_string(),
+        )),
+    }
 }
 
 /// Gaze samples for the session's buffer.

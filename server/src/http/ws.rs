@@ -3,7 +3,8 @@
 //! Client -> server: a text message `{"type":"frame","timestamp_s":T,"gaze":{...}?}` followed
 //! by one binary message holding the JPEG/PNG image, or `{"type":"gaze","samples":[...]}`.
 //! Server -> client: one text message per frame, a `FrameDecision` JSON, or an `ErrorBody`
-//! JSON for a message that could not be processed (the stream stays open).
+//! JSON for a message that could not be processed (the stream stays open), `frame_dropped` for
+//! a frame the session dropped to answer a newer one in time (latest frame wins).
 
 use std::sync::Arc;
 
@@ -11,12 +12,14 @@ use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Path, State};
 use axum::response::Response;
+use futures_util::{SinkExt, StreamExt};
 use gazegate_api::json::{self, StreamMessage};
 
 use super::AppError;
 use crate::convert;
-use crate::core::{Core, FrameInput};
+use crate::core::{Core, FrameAnswer, FrameInput};
 use crate::gate::GazePoint;
+use crate::pacing::STREAM_IN_FLIGHT;
 
 /// Upgrade, after checking the session exists (an unknown one is a JSON 404, a plain GET a
 /// JSON 400).
@@ -70,63 +73,108 @@ fn error_text(kind: &str, message: String) -> Message {
     Message::Text(serde_json::to_string(&body).unwrap_or_default().into())
 }
 
-async fn run(mut socket: WebSocket, core: Arc<Core>, id: String) {
+/// A reply as it will be sent, in the order of the messages it answers: a frame's run, or at
+/// once the error about a message.
+type Reply = futures_util::future::BoxFuture<'static, Message>;
+
+/// A frame's run: its decision, the `frame_dropped` error of a dropped frame, or its error.
+fn running(core: Arc<Core>, accepted: crate::core::Accepted) -> Reply {
+    let run = tokio::spawn({
+        let core = Arc::clone(&core);
+        async move { core.run(accepted).await }
+    });
+    Box::pin(async move {
+        match run.await {
+            Ok(Ok(FrameAnswer::Decided(o))) => {
+                let d = convert::outcome_to_json(&o, &core.model().names);
+                Message::Text(serde_json::to_string(&d).unwrap_or_default().into())
+            }
+            Ok(Ok(FrameAnswer::Dropped(d))) => error_text("frame_dropped", d.to_string()),
+            Ok(Err(e)) => error_from(e),
+            Err(e) => error_text("internal", format!("a frame's run failed: {e}")),
+        }
+    })
+}
+
+/// Messages are read while earlier frames run, so a frame that arrives while the session is
+/// busy can overtake the one waiting (latest frame wins, as on gRPC); replies go out in the
+/// order of the messages they answer, a dropped frame's as a `frame_dropped` error (HTTP's 409
+/// body).
+async fn run(socket: WebSocket, core: Arc<Core>, id: String) {
     let _open = core.metrics.stream_open("websocket");
+    let (mut out, mut inbound) = socket.split();
     let mut pending: Option<(f64, Option<GazePoint>)> = None;
-    while let Some(Ok(msg)) = socket.recv().await {
-        let reply = match msg {
-            Message::Text(text) => match parse_text(&text) {
-                Ok(StreamMessage::Frame(f)) => {
-                    pending = Some((
-                        f.timestamp_s,
-                        f.gaze
-                            .as_ref()
-                            .map(|g| convert::gaze_from_json(&g.at(f.timestamp_s)).point),
-                    ));
-                    None
-                }
-                Ok(StreamMessage::Gaze(json::GazeBatch { samples })) => {
-                    let samples: Vec<_> = samples.iter().map(convert::gaze_from_json).collect();
-                    match core.push_gaze(&id, &samples).await {
-                        Ok(_) => None,
-                        Err(e) => Some(error_from(e)),
+    let mut replies = futures_util::stream::FuturesOrdered::<Reply>::new();
+    let mut reading = true;
+    while reading || !replies.is_empty() {
+        let reply = tokio::select! {
+            Some(m) = replies.next(), if !replies.is_empty() => Some(m),
+            msg = inbound.next(), if reading && replies.len() < STREAM_IN_FLIGHT => {
+                match msg {
+                    Some(Ok(Message::Close(_))) | Some(Err(_)) | None => reading = false,
+                    Some(Ok(msg)) => {
+                        if let Some(r) = read(&core, &id, msg, &mut pending).await {
+                            replies.push_back(r);
+                        }
                     }
                 }
-                Err(message) => Some(error_text("bad_json", message)),
-            },
-            Message::Binary(image) => match pending.take() {
-                None => Some(error_text(
-                    "no_frame_header",
-                    "a binary image must follow a {\"type\":\"frame\"} text message".into(),
-                )),
-                Some((timestamp_s, gaze)) => match core
-                    .frame(
-                        &id,
-                        FrameInput {
-                            timestamp_s,
-                            image,
-                            gaze,
-                        },
-                    )
-                    .await
-                {
-                    Ok(o) => {
-                        let d = convert::outcome_to_json(&o, &core.model().names);
-                        Some(Message::Text(
-                            serde_json::to_string(&d).unwrap_or_default().into(),
-                        ))
-                    }
-                    Err(e) => Some(error_from(e)),
-                },
-            },
-            Message::Close(_) => break,
-            Message::Ping(_) | Message::Pong(_) => None,
+                None
+            }
         };
         if let Some(m) = reply
-            && socket.send(m).await.is_err()
+            && out.send(m).await.is_err()
         {
             break;
         }
+    }
+}
+
+/// One message from the client: a frame header waits for its image, an image starts its run
+/// (its place in the session is taken at once), a gaze batch goes into the buffer. Its reply,
+/// if it has one.
+async fn read(
+    core: &Arc<Core>,
+    id: &str,
+    msg: Message,
+    pending: &mut Option<(f64, Option<GazePoint>)>,
+) -> Option<Reply> {
+    let at_once = |m: Message| -> Option<Reply> { Some(Box::pin(async move { m })) };
+    match msg {
+        Message::Text(text) => match parse_text(&text) {
+            Ok(StreamMessage::Frame(f)) => {
+                *pending = Some((
+                    f.timestamp_s,
+                    f.gaze
+                        .as_ref()
+                        .map(|g| convert::gaze_from_json(&g.at(f.timestamp_s)).point),
+                ));
+                None
+            }
+            Ok(StreamMessage::Gaze(json::GazeBatch { samples })) => {
+                let samples: Vec<_> = samples.iter().map(convert::gaze_from_json).collect();
+                let refused = core.push_gaze(id, &samples).await.err();
+                refused.and_then(|e| at_once(error_from(e)))
+            }
+            Err(message) => at_once(error_text("bad_json", message)),
+        },
+        Message::Binary(image) => match pending.take() {
+            None => at_once(error_text(
+                "no_frame_header",
+                "a binary image must follow a {\"type\":\"frame\"} text message".into(),
+            )),
+            Some((timestamp_s, gaze)) => {
+                let input = FrameInput {
+                    timestamp_s,
+                    image,
+                    gaze,
+                };
+                match core.accept(id, input) {
+                    Ok(accepted) => Some(running(Arc::clone(core), accepted)),
+                    Err(e) => at_once(error_from(e)),
+                }
+            }
+        },
+        Message::Close(_) | Message::Ping(_) | Message::Pong(_) => None,
     }
 }
 

@@ -17,7 +17,7 @@ pub(crate) fn detector_gate(
     recording: &Path,
 ) -> anyhow::Result<(RecordedGate, Timeline)> {
     let recording = gazegate_recording::open(recording)?;
-    let timeline = crate::cli::served::with_service(model, None, |rt, grpc| {
+    let timeline = crate::cli::served::with_service(model, &Default::default(), |rt, grpc| {
         let url = format!("http://{grpc}");
         Ok(rt.block_on(stream_async(&recording, &url, &StreamOptions::default()))?)
     })?;
