@@ -107,21 +107,23 @@ pub enum Error {
         /// The decoder's reason.
         message: String,
     },
-    /// The recording's scene is a video and this build cannot decode video.
+    /// The scene video is one this build cannot decode (not H.264 in MP4 / MOV, and no FFmpeg).
     #[error(
-        "{}: the scene is a video and this gazegate was built without video support; rebuild with `--features video` (needs FFmpeg's libavcodec-dev, libavformat-dev, libavutil-dev, libswscale-dev, libclang-dev and pkg-config)",
+        "{}: {reason}; this gazegate reads H.264 scene video in MP4 / MOV (Tobii Pro Glasses 3, Pupil Labs), and a build with `--features video` reads other codecs and containers through FFmpeg (needs libavcodec-dev, libavformat-dev, libavutil-dev, libswscale-dev, libclang-dev and pkg-config)",
         path.display()
     )]
     VideoSupport {
         /// The video file.
         path: PathBuf,
+        /// What the file is instead.
+        reason: String,
     },
-    /// FFmpeg failed on a video.
+    /// A video could not be read or written.
     #[error("{}: {message}", path.display())]
     Video {
         /// The video file.
         path: PathBuf,
-        /// FFmpeg's reason.
+        /// The decoder's, encoder's or container's reason.
         message: String,
     },
 }

@@ -13,14 +13,18 @@
 //!
 //! Gaze is read whole (a sample is a few bytes; an hour at 100 Hz is 360 000 of them); frames are
 //! decoded one at a time by [`Recording::frames`], so an hour of 1080p video is never in memory.
-//! Video needs the `video` feature (FFmpeg); without it a video recording is refused with
-//! [`Error::VideoSupport`]. Nothing here writes into a recording: [`extract`] samples its frames
+//! Scene video is H.264 in MP4 / MOV, decoded in every build by the bundled OpenH264 ([`h264`]);
+//! a build with the `video` feature reads other codecs through FFmpeg, and without it such a
+//! video is refused with [`Error::VideoSupport`] ([`video`]). Nothing here writes into a recording: [`extract`] samples its frames
 //! into a new dataset folder for labelling, and [`check_outside`] refuses an output inside it.
 #![deny(missing_docs)]
 
 mod error;
 pub mod extract;
+#[cfg(feature = "video")]
+mod ffmpeg;
 pub mod format;
+pub mod h264;
 mod inside;
 mod jpeg;
 mod outside;
@@ -30,7 +34,6 @@ pub mod record;
 pub mod synth;
 mod table;
 pub mod tobii;
-#[cfg(feature = "video")]
 pub mod video;
 
 use std::path::{Path, PathBuf};
@@ -216,8 +219,8 @@ impl Recording {
         }
     }
 
-    /// The frames in order, decoded one at a time. Fails at once for a video recording when
-    /// this build has no `video` feature.
+    /// The frames in order, decoded one at a time. Fails at once for a video this build cannot
+    /// decode.
     pub fn frames(&self) -> Result<Frames> {
         let inner = match &self.frames {
             FrameSource::Images(v) => FramesInner::Images {
@@ -230,19 +233,11 @@ impl Recording {
     }
 }
 
-#[cfg(feature = "video")]
 fn video_frames(path: &Path, times: Option<(Vec<f64>, PathBuf)>) -> Result<FramesInner> {
     Ok(FramesInner::Video {
         reader: Box::new(video::VideoReader::open(path)?),
         times,
         next: 0,
-    })
-}
-
-#[cfg(not(feature = "video"))]
-fn video_frames(path: &Path, _times: Option<(Vec<f64>, PathBuf)>) -> Result<FramesInner> {
-    Err(Error::VideoSupport {
-        path: path.to_path_buf(),
     })
 }
 
@@ -256,7 +251,6 @@ enum FramesInner {
         list: Vec<(f64, PathBuf)>,
         next: usize,
     },
-    #[cfg(feature = "video")]
     Video {
         reader: Box<video::VideoReader>,
         times: Option<(Vec<f64>, PathBuf)>,
@@ -280,7 +274,6 @@ impl Iterator for Frames {
                     file: Some(path),
                 }))
             }
-            #[cfg(feature = "video")]
             FramesInner::Video {
                 reader,
                 times,
