@@ -19,7 +19,7 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Dataset tooling: check, stats, synthetic scenes, COCO import, loader preview.
+    /// Datasets: check, stats, synth, record, extract, split, merge, import-coco, preview.
     #[command(subcommand)]
     Dataset(cli::dataset::DatasetCommand),
     /// The main job: run the whole chain on built-in synthetic data and write a report.

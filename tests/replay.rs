@@ -172,11 +172,12 @@ fn replay_pairs_a_dataset_record_folder_at_its_own_frame_and_gaze_rates() {
     rt.block_on(server.shutdown());
 }
 
-#[cfg(feature = "video")]
+/// Vendor recordings with H.264 scene video, written by the bundled encoder and read by the
+/// built-in decoder (every build).
 pub(crate) mod video {
     use std::io::Write;
 
-    use gazegate_recording::video::{VideoCodec, VideoReader, VideoWriter};
+    use gazegate_recording::video::{H264Writer, VideoReader};
     use image::{Rgb, RgbImage};
 
     use super::*;
@@ -198,8 +199,8 @@ pub(crate) mod video {
         })
     }
 
-    fn encode(path: &Path, fps: f64, codec: VideoCodec) {
-        let mut w = VideoWriter::create(path, W, H, fps, codec).unwrap();
+    fn encode(path: &Path, fps: f64) {
+        let mut w = H264Writer::create(path, W, H, fps).unwrap();
         for i in 0..FRAMES {
             w.write(&scene(i), i as f64 / fps).unwrap();
         }
@@ -268,7 +269,7 @@ pub(crate) mod video {
             .unwrap();
         std::fs::write(dir.join("eventdata.gz"), &empty).unwrap();
         std::fs::write(dir.join("imudata.gz"), &empty).unwrap();
-        encode(&dir.join("scenevideo.mp4"), 25.0, VideoCodec::H264);
+        encode(&dir.join("scenevideo.mp4"), 25.0);
     }
 
     fn tobii_x(j: usize) -> f64 {
@@ -354,7 +355,7 @@ pub(crate) mod video {
 
     const T0_NS: i64 = 1_765_792_800_123_456_789;
 
-    /// A Pupil Cloud export: 64 world frames at 30 fps (MPEG-4), gaze at 60 Hz in pixels 4 ms
+    /// A Pupil Cloud export: 64 world frames at 30 fps (H.264), gaze at 60 Hz in pixels 4 ms
     /// after each half-frame (frame i's nearest is j = 2i); blinks on samples 20-26 (frames
     /// 10-13), the glasses off the face on samples 60, 62 (frames 30, 31).
     fn pupil_export(dir: &Path) {
@@ -396,7 +397,6 @@ pub(crate) mod video {
         encode(
             &dir.join(format!("4c9e1f0a_{T0_NS}-{}.mp4", T0_NS + 2_133_333_333)),
             30.0,
-            VideoCodec::Mpeg4,
         );
     }
 

@@ -178,7 +178,6 @@ fn a_recording_becomes_a_dataset_a_fine_tuned_model_and_a_served_gate() {
         assert!(correct_from_truth(&root.join(name), &root.join(&ds)) > per_recording);
     }
 
-    #[cfg(feature = "video")]
     {
         // A Tobii Glasses 3 folder (the replay tests' 64 frames at 25 fps): names and counts.
         let tobii = root.join("tobii");

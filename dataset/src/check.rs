@@ -101,6 +101,23 @@ pub enum ImageCheck {
     Skip,
 }
 
+/// A val split that cannot grade the model: empty, or the train split itself (`sides`: the
+/// images of train and val).
+fn val_split_problem(
+    config: &DataConfig,
+    sides: &[Vec<std::path::PathBuf>; 2],
+) -> Option<ProblemKind> {
+    let [train, val] = sides;
+    if config.split(Split::Val).is_none() || val.is_empty() {
+        return Some(ProblemKind::NoValImages);
+    }
+    let mut t = train.clone();
+    let mut v = val.clone();
+    t.sort();
+    v.sort();
+    (t == v).then_some(ProblemKind::ValIsTrain { images: v.len() })
+}
+
 /// Scan every split of a dataset, optionally decoding every image.
 pub fn check_dataset(config: &DataConfig, images: ImageCheck) -> Result<CheckReport> {
     let mut splits = Vec::new();
@@ -125,6 +142,14 @@ pub fn check_dataset(config: &DataConfig, images: ImageCheck) -> Result<CheckRep
         splits.push(summarize(&scan, &image_problems, config.nc()));
         problems.extend(scan.problems);
         problems.extend(image_problems);
+    }
+    if let Some(kind) = val_split_problem(config, &sides) {
+        problems.push(Problem {
+            path: config.yaml.clone(),
+            line: None,
+            severity: Severity::Warning,
+            kind,
+        });
     }
     for (recording, train, val) in recordings_on_both_sides(&sides[0], &sides[1]) {
         problems.push(Problem {

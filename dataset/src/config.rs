@@ -82,26 +82,35 @@ pub struct DataConfig {
 }
 
 impl DataConfig {
-    /// Read and resolve a `data.yaml`, or the `data.yaml` in a dataset's folder.
+    /// Read and resolve a `data.yaml`, or a dataset's folder: its `split.yaml` when `dataset
+    /// split` wrote one (the description with a val split of its own), else its `data.yaml`.
     pub fn load(yaml: impl AsRef<Path>) -> Result<Self> {
         let yaml = yaml.as_ref();
-        // A dataset's folder stands for its data.yaml (as Ultralytics' `--data DIR`).
+        // A dataset's folder stands for its YAML (as Ultralytics' `--data DIR`).
         let in_folder;
         let yaml = if yaml.is_dir() {
-            in_folder = yaml.join("data.yaml");
-            if !in_folder.is_file() {
+            in_folder = Self::in_folder(yaml).ok_or_else(|| {
                 let why = std::io::Error::new(
                     std::io::ErrorKind::NotFound,
-                    "a folder without a data.yaml: name the dataset's YAML file",
+                    "a folder without a split.yaml or data.yaml: name the dataset's YAML file",
                 );
-                return Err(io(yaml)(why));
-            }
+                io(yaml)(why)
+            })?;
             in_folder.as_path()
         } else {
             yaml
         };
         let text = std::fs::read_to_string(yaml).map_err(io(yaml))?;
         Self::parse(&text, yaml)
+    }
+
+    /// The YAML a dataset folder stands for: `split.yaml` (written by `dataset split`), else
+    /// `data.yaml`; none when it has neither.
+    pub fn in_folder(dir: &Path) -> Option<PathBuf> {
+        [crate::split::SPLIT_YAML, "data.yaml"]
+            .into_iter()
+            .map(|name| dir.join(name))
+            .find(|p| p.is_file())
     }
 
     /// Parse YAML text as if it had been read from `yaml`.

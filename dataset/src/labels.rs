@@ -55,6 +55,11 @@ pub enum LineFault {
 impl std::fmt::Display for LineFault {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
+            // Six is `predict --save-conf`'s pre-label: the box plus its confidence.
+            LineFault::FieldCount { found: 6 } => write!(
+                f,
+                "wrong field count: 6 fields (expected `class cx cy w h`, or a polygon); a sixth field is the confidence `predict --save-conf` appends: correct the pre-labels in a labelling tool and export them, or drop the last field"
+            ),
             LineFault::FieldCount { found } => {
                 write!(
                     f,
@@ -259,6 +264,13 @@ mod tests {
         "0 0.5 0.5 0.1 0.1 0.2",
         LineFault::FieldCount { found: 6 }
     );
+    #[test]
+    fn a_save_conf_pre_label_says_where_its_sixth_field_comes_from() {
+        let text = LineFault::FieldCount { found: 6 }.to_string();
+        assert!(text.contains("predict --save-conf"), "{text}");
+        let text = LineFault::FieldCount { found: 4 }.to_string();
+        assert!(!text.contains("save-conf"), "{text}");
+    }
     fault!(
         a_word_is_not_numeric,
         "0 0.5 abc 0.1 0.1",

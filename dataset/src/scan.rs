@@ -55,6 +55,14 @@ pub enum ProblemKind {
         /// Its frames in val.
         val: usize,
     },
+    /// The val split holds no image: training would have nothing to validate on.
+    NoValImages,
+    /// The val split is the train split (a `dataset extract` folder before `dataset split`):
+    /// validation would score the model on its own training images.
+    ValIsTrain {
+        /// The images in both.
+        images: usize,
+    },
 }
 
 /// One problem, located.
@@ -95,6 +103,14 @@ impl std::fmt::Display for Problem {
             } => write!(
                 f,
                 ": {level}: recording {recording} has {train} frames in train and {val} in val; neighbouring frames are near-duplicates, so split with `gazegate dataset split --by recording`"
+            ),
+            ProblemKind::NoValImages => write!(
+                f,
+                ": {level}: the val split has no images, so training has nothing to validate on; split the dataset with `gazegate dataset split` (or merge more sessions first)"
+            ),
+            ProblemKind::ValIsTrain { images } => write!(
+                f,
+                ": {level}: val and train are the same {images} images, so validation would score the model on its own training frames; split with `gazegate dataset split` and use its split.yaml"
             ),
         }
     }

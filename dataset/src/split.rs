@@ -86,7 +86,13 @@ pub fn split_dataset(data: &Path, config: &SplitConfig) -> Result<SplitOutcome> 
             format!("{}: give a share in (0, 1)", config.val),
         ));
     }
-    let data = DataConfig::load(data)?;
+    // A folder's own data.yaml, not the split.yaml an earlier split wrote into it.
+    let source = if data.is_dir() && data.join("data.yaml").is_file() {
+        data.join("data.yaml")
+    } else {
+        data.to_path_buf()
+    };
+    let data = DataConfig::load(&source)?;
     let mut sources = Vec::new();
     for split in Split::ALL {
         sources.extend(data.split(split).unwrap_or_default().iter().cloned());

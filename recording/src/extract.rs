@@ -82,6 +82,13 @@ impl Gaze {
     }
 }
 
+/// The name (without extension) of the frame of recording `name` shown at `t_s`:
+/// `<name>__t<seconds, millisecond precision>`. `extract` names its images so, and `predict`
+/// its outputs for a recording's frames, so that pre-labels match the extracted images.
+pub fn frame_stem(name: &str, t_s: f64) -> String {
+    format!("{name}{FRAME_TIME_SEPARATOR}{t_s:08.3}")
+}
+
 /// The name frames of `recording` are written under: its folder's name, made file-safe.
 pub fn recording_name(recording: &Recording) -> String {
     let name = recording
@@ -107,7 +114,9 @@ pub fn file_safe(name: &str) -> String {
 }
 
 /// Sample `recording`'s frames into the new (or empty) folder `out`; `progress` hears the
-/// frames read so far.
+/// frames read so far. The frames are written into a hidden folder beside `out`, renamed to
+/// `out` only when every frame is in: a failed or killed run leaves `out` as it was, so the
+/// same command can simply be run again.
 pub fn extract(
     recording: &Recording,
     out: &Path,
@@ -115,7 +124,49 @@ pub fn extract(
     progress: &dyn Fn(usize),
 ) -> Result<ExtractSummary> {
     check_options(options)?;
-    prepare_out(out)?;
+    check_new(out)?;
+    let staging = staging_for(out)?;
+    let result = extract_into(recording, &staging, out, options, progress).and_then(|summary| {
+        if out.exists() {
+            std::fs::remove_dir(out).map_err(crate::error::io(out))?;
+        }
+        std::fs::rename(&staging, out).map_err(crate::error::io(out))?;
+        Ok(summary)
+    });
+    if result.is_err() {
+        let _ = std::fs::remove_dir_all(&staging);
+    }
+    result
+}
+
+/// The hidden sibling `out` is built in (a leftover of a killed run of this process id is
+/// cleared first).
+fn staging_for(out: &Path) -> Result<PathBuf> {
+    let absolute = std::path::absolute(out).map_err(crate::error::io(out))?;
+    let name = absolute
+        .file_name()
+        .map_or_else(|| "extract".into(), |n| n.to_string_lossy().into_owned());
+    let parent = absolute.parent().unwrap_or(Path::new("/"));
+    let staging = parent.join(format!(".{name}.extract-{}", std::process::id()));
+    if staging.exists() {
+        std::fs::remove_dir_all(&staging).map_err(crate::error::io(&staging))?;
+    }
+    for sub in ["images", "labels"] {
+        let dir = staging.join(sub);
+        std::fs::create_dir_all(&dir).map_err(crate::error::io(&dir))?;
+    }
+    Ok(staging)
+}
+
+/// Write the frames into `staging`; the images are renamed with it to `out` (the summary's
+/// paths are those under `out`).
+fn extract_into(
+    recording: &Recording,
+    staging: &Path,
+    out: &Path,
+    options: &ExtractOptions,
+    progress: &dyn Fn(usize),
+) -> Result<ExtractSummary> {
     let name = recording_name(recording);
     let mut gaze_csv = format!("{EXTRACT_GAZE_HEADER}\n");
     let mut summary = ExtractSummary::default();
@@ -143,8 +194,8 @@ pub fn extract(
             summary.duplicates += 1;
             continue;
         }
-        let file = format!("{name}{FRAME_TIME_SEPARATOR}{:08.3}.jpg", frame.t_s);
-        let dest = out.join("images").join(&file);
+        let file = format!("{}.jpg", frame_stem(&name, frame.t_s));
+        let dest = staging.join("images").join(&file);
         let jpeg =
             encode_jpeg(&frame.image, options.jpeg_quality).map_err(|message| Error::Image {
                 path: dest.clone(),
@@ -152,7 +203,7 @@ pub fn extract(
             })?;
         gazegate_report::write_atomic(&dest, jpeg)?;
         gaze_csv.push_str(&gaze_row(&file, frame.t_s, gaze));
-        summary.images.push(dest);
+        summary.images.push(out.join("images").join(&file));
         summary.extracted += 1;
         last_kept = thumb;
         if options.every_s > 0.0 {
@@ -160,7 +211,7 @@ pub fn extract(
             next_due = origin + (slot + 1.0) * options.every_s;
         }
     }
-    gazegate_report::write_atomic(out.join(EXTRACT_GAZE_CSV), gaze_csv)?;
+    gazegate_report::write_atomic(staging.join(EXTRACT_GAZE_CSV), gaze_csv)?;
     Ok(summary)
 }
 
@@ -190,21 +241,19 @@ fn check_options(options: &ExtractOptions) -> Result<()> {
     Ok(())
 }
 
-/// `out` new or empty, with `images/` and an empty `labels/` in it.
-fn prepare_out(out: &Path) -> Result<()> {
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| Error::Io { path, source }
-    };
-    if out.exists() && std::fs::read_dir(out).map_err(io(out))?.next().is_some() {
+/// `out` new or an empty folder.
+fn check_new(out: &Path) -> Result<()> {
+    if out.exists()
+        && (!out.is_dir()
+            || std::fs::read_dir(out)
+                .map_err(crate::error::io(out))?
+                .next()
+                .is_some())
+    {
         return Err(Error::Invalid {
             path: out.to_path_buf(),
-            message: "exists and is not empty; choose a new folder".into(),
+            message: "exists and is not an empty folder; choose a new folder".into(),
         });
-    }
-    for sub in ["images", "labels"] {
-        let dir = out.join(sub);
-        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
     }
     Ok(())
 }

@@ -1,7 +1,8 @@
 //! Annotated copies of a replayed recording: each frame with the detections the gate read
 //! (boxes of at least `min_confidence`), the paired gaze point (green on a grasped box, orange
 //! on a not-grasped one, white elsewhere) and a status line (time, r_on, r_off, gate). Written as
-//! JPEG frames into a new folder, or (feature `video`) as an MP4 at the recording's own times.
+//! JPEG frames into a new folder, or as an H.264 MP4 at the recording's own times (the bundled
+//! encoder, `gazegate_recording::video::H264Writer`, in every build).
 
 use std::path::Path;
 
@@ -22,7 +23,7 @@ use crate::stream::Timeline;
 pub struct Outputs<'a> {
     /// A new (or empty) folder for `frame_NNNNNN.jpg` files.
     pub frames_dir: Option<&'a Path>,
-    /// An MP4 file (needs the `video` feature).
+    /// An MP4 file.
     pub video: Option<&'a Path>,
 }
 
@@ -31,14 +32,7 @@ pub fn annotate(recording: &Recording, timeline: &Timeline, out: &Outputs<'_>) -
     if let Some(dir) = out.frames_dir {
         gazegate_dataset::ensure_empty_dir(dir)?;
     }
-    #[cfg(not(feature = "video"))]
-    if let Some(v) = out.video {
-        return Err(Error::NoVideo {
-            path: v.to_path_buf(),
-        });
-    }
-    #[cfg(feature = "video")]
-    let mut writer: Option<gazegate_recording::video::VideoWriter> = None;
+    let mut writer: Option<gazegate_recording::video::H264Writer> = None;
     let min_confidence = timeline.params.min_confidence.unwrap_or(0.0) as f32;
     let mut written = 0;
     for (frame, row) in recording.frames()?.zip(&timeline.rows) {
@@ -53,17 +47,12 @@ pub fn annotate(recording: &Recording, timeline: &Timeline, out: &Outputs<'_>) -
                 })?;
             gazegate_report::write_atomic(dir.join(format!("frame_{:06}.jpg", frame.index)), jpeg)?;
         }
-        #[cfg(feature = "video")]
         if let Some(path) = out.video {
             if writer.is_none() {
                 let fps = nominal_fps(timeline);
                 let (w, h) = img.dimensions();
-                writer = Some(gazegate_recording::video::VideoWriter::create(
-                    path,
-                    w,
-                    h,
-                    fps,
-                    gazegate_recording::video::VideoCodec::Mpeg4,
+                writer = Some(gazegate_recording::video::H264Writer::create(
+                    path, w, h, fps,
                 )?);
             }
             writer
@@ -73,7 +62,6 @@ pub fn annotate(recording: &Recording, timeline: &Timeline, out: &Outputs<'_>) -
         }
         written += 1;
     }
-    #[cfg(feature = "video")]
     if let Some(w) = writer {
         w.finish()?;
     }
@@ -81,7 +69,6 @@ pub fn annotate(recording: &Recording, timeline: &Timeline, out: &Outputs<'_>) -
 }
 
 /// Frames per second from the median frame interval (25 when there is one frame).
-#[cfg(feature = "video")]
 fn nominal_fps(timeline: &Timeline) -> f64 {
     let mut dt: Vec<f64> = timeline
         .rows

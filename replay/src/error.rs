@@ -54,15 +54,6 @@ pub enum Error {
     /// The stream ended other than as it should.
     #[error("{0}")]
     Stream(String),
-    /// An annotated video was asked of a build without FFmpeg.
-    #[error(
-        "{}: writing an annotated video needs a gazegate built with `--features video`",
-        path.display()
-    )]
-    NoVideo {
-        /// The video asked for.
-        path: PathBuf,
-    },
 }
 
 impl Error {

@@ -355,8 +355,9 @@ fn train_stage(
         "--seed",
         &seed_text,
     ];
-    if let Some(w) = start {
-        argv.extend(["--weights", path(w)]);
+    match start {
+        Some(w) => argv.extend(["--weights", path(w)]),
+        None => argv.push("--from-scratch"),
     }
     command("train", &argv);
     let mut config = TrainConfig::new(data_yaml);

@@ -34,13 +34,16 @@ pub struct EvalArgs {
     /// YOLOv8/9/11 export).
     #[arg(long, conflicts_with = "weights", required_unless_present = "weights")]
     model: Option<PathBuf>,
-    /// Burn checkpoint: native safetensors (from `gazegate train`) or an Ultralytics / official
-    /// .pt.
+    /// Burn checkpoint: native safetensors (from `gazegate train`), an Ultralytics / official
+    /// .pt, or the name of one the binary carries (`gazegate model info` lists them).
     #[arg(long)]
     weights: Option<PathBuf>,
-    /// The dataset's data.yaml.
-    #[arg(long)]
-    data: PathBuf,
+    /// The dataset's data.yaml or its folder.
+    #[arg(value_name = "DATA", required_unless_present = "data")]
+    data_pos: Option<PathBuf>,
+    /// The same as DATA, as flag (Ultralytics' `data=`).
+    #[arg(long, value_name = "DATA", conflicts_with = "data_pos")]
+    data: Option<PathBuf>,
     /// Split to score.
     #[arg(long, default_value = "val")]
     split: Split,
@@ -77,10 +80,25 @@ pub struct EvalArgs {
     /// Print the full result as JSON instead of the table.
     #[arg(long)]
     json: bool,
-    /// Folder for metrics.json and the plots (created; existing files of the same names are
-    /// replaced).
-    #[arg(long, default_value = "runs/eval")]
-    out: PathBuf,
+    /// Folder for metrics.json and the plots (created; files of the same names in it are
+    /// replaced). Default: a new numbered folder `--project/--name`, `exp`, `exp2`, ...
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Parent folder of the numbered run folders.
+    #[arg(long, default_value = "runs/eval", conflicts_with = "out")]
+    project: PathBuf,
+    /// Run name (exp, exp2, … when taken).
+    #[arg(long, default_value = "exp", conflicts_with = "out")]
+    name: String,
+}
+
+impl EvalArgs {
+    fn data(&self) -> &std::path::Path {
+        self.data
+            .as_deref()
+            .or(self.data_pos.as_deref())
+            .expect("clap requires DATA or --data")
+    }
 }
 
 /// Open the model the arguments name; returns it with the square input size to letterbox to
@@ -108,7 +126,7 @@ fn open_model(args: &EvalArgs) -> anyhow::Result<(Box<dyn Detect>, u32)> {
         .weights
         .as_ref()
         .expect("clap requires --model or --weights");
-    let detector = BurnDetector::load(path, args.imgsz, &[])?;
+    let detector = BurnDetector::load(&super::pretrained::resolve(path)?, args.imgsz, &[])?;
     let imgsz = detector.meta().imgsz;
     Ok((Box::new(detector), imgsz))
 }
@@ -129,7 +147,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     };
     Postprocessor::new(post)?;
     // The dataset is read before the model is opened, so a bad data.yaml is named first.
-    DataConfig::load(&args.data)?;
+    DataConfig::load(args.data())?;
     let (mut detector, imgsz) = open_model(&args)?;
     let options = EvalOptions {
         split: args.split,
@@ -165,7 +183,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let evaluation = evaluate(
         detector.as_mut(),
         model,
-        &args.data,
+        args.data(),
         &options,
         &mut progress,
     )?;
@@ -173,7 +191,12 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     for p in &evaluation.report.skipped_images {
         eprintln!("warning: skipped {p}");
     }
-    let plots = evaluation.write(&args.out)?;
+    // Named once the scoring worked: a failed run leaves no empty numbered folder.
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| gazegate_train::next_run_dir(&args.project, &args.name));
+    let plots = evaluation.write(&out)?;
     if args.save_predictions {
         let names = &evaluation.report.metrics.names;
         let mut lines = String::new();
@@ -182,7 +205,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
             lines.push_str(&serde_json::json!({ "file": file, "detections": dets }).to_string());
             lines.push('\n');
         }
-        gazegate_report::write_atomic(args.out.join("predictions.jsonl"), &lines)?;
+        gazegate_report::write_atomic(out.join("predictions.jsonl"), &lines)?;
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&evaluation.report)?);
@@ -191,7 +214,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
         println!(
             "wrote metrics.json and {} plots to {}",
             plots.len(),
-            args.out.display()
+            out.display()
         );
     }
     Ok(ExitCode::SUCCESS)

@@ -11,7 +11,8 @@ use gazegate_models::{YoloV9, default_device, describe, read_checkpoint};
 /// Arguments of `gazegate export`.
 #[derive(Debug, clap::Args)]
 pub struct ExportArgs {
-    /// Checkpoint (native safetensors, or an Ultralytics / official PyTorch .pt or safetensors).
+    /// Checkpoint (native safetensors, or an Ultralytics / official PyTorch .pt or safetensors),
+    /// or the name of one the binary carries (`gazegate model info` lists them).
     #[arg(long)]
     pub weights: PathBuf,
     /// Input size in pixels, multiples of 32: one value for a square input, or H,W for a
@@ -81,7 +82,7 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
             out.display()
         );
     }
-    let ckpt = read_checkpoint(&args.weights)?;
+    let ckpt = read_checkpoint(super::pretrained::resolve(&args.weights)?)?;
     let trained = ckpt.meta.clone();
     let imgsz = match args.imgsz[..] {
         [] => [trained.as_ref().map_or(640, |m| m.imgsz as usize); 2],

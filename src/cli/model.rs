@@ -34,7 +34,8 @@ pub struct InfoArgs {
     /// Size variant: t, s, m or c. With --weights and no --variant, the checkpoint's shapes decide.
     #[arg(long)]
     variant: Option<Variant>,
-    /// Checkpoint to load (safetensors, or an Ultralytics / official PyTorch .pt).
+    /// Checkpoint to load (safetensors, an Ultralytics / official PyTorch .pt, or the name of
+    /// one the binary carries, listed below the table).
     #[arg(long)]
     weights: Option<PathBuf>,
     /// Number of classes (default: the checkpoint's, else 80). A value different from the
@@ -55,7 +56,8 @@ pub struct InfoArgs {
 /// Arguments of `gazegate model convert`.
 #[derive(Debug, clap::Args)]
 pub struct ConvertArgs {
-    /// Checkpoint to read (safetensors, or an Ultralytics / official PyTorch .pt).
+    /// Checkpoint to read (safetensors, an Ultralytics / official PyTorch .pt, or the name of
+    /// one the binary carries).
     #[arg(long)]
     weights: PathBuf,
     /// Native checkpoint to write (atomically).
@@ -64,6 +66,13 @@ pub struct ConvertArgs {
     /// Store the float tensors as f16 (half the size; loading casts back to f32).
     #[arg(long)]
     half: bool,
+    /// Class names to record in the checkpoint, comma-separated in class order (as `train`
+    /// records the dataset's; needs --imgsz when the checkpoint carries none).
+    #[arg(long, value_delimiter = ',')]
+    names: Vec<String>,
+    /// The training size to record in the checkpoint.
+    #[arg(long)]
+    imgsz: Option<u32>,
 }
 
 /// Run `gazegate model …`.
@@ -83,7 +92,7 @@ fn info(args: InfoArgs) -> anyhow::Result<ExitCode> {
     }
     let device = default_device();
     let ckpt = match &args.weights {
-        Some(path) => Some(read_checkpoint(path)?),
+        Some(path) => Some(read_checkpoint(super::pretrained::resolve(path)?)?),
         None => None,
     };
     let inferred = ckpt.as_ref().and_then(|c| c.infer_config());
@@ -115,6 +124,12 @@ fn info(args: InfoArgs) -> anyhow::Result<ExitCode> {
             "gflops": gflops,
             "layers": table,
             "load_report": report,
+            "embedded_checkpoints": super::pretrained::EMBEDDED.iter().map(|e| serde_json::json!({
+                "name": e.name,
+                "about": e.about,
+                "bytes": e.bytes.len(),
+                "train_default": e.name == super::pretrained::RECOMMENDED,
+            })).collect::<Vec<_>>(),
         });
         println!("{}", serde_json::to_string_pretty(&json)?);
         return Ok(ExitCode::SUCCESS);
@@ -158,11 +173,20 @@ fn info(args: InfoArgs) -> anyhow::Result<ExitCode> {
         println!("\nweights {} ({:?}{entry}):", c.path.display(), c.format);
         println!("{report}");
     }
+    println!("\ncheckpoints this gazegate carries (give the name to any --weights):");
+    for e in &super::pretrained::EMBEDDED {
+        let default = if e.name == super::pretrained::RECOMMENDED {
+            " (`train`'s default start)"
+        } else {
+            ""
+        };
+        println!("  {:<18} {}{default}", e.name, e.about);
+    }
     Ok(ExitCode::SUCCESS)
 }
 
 fn convert(args: ConvertArgs) -> anyhow::Result<ExitCode> {
-    let ckpt = read_checkpoint(&args.weights)?;
+    let ckpt = read_checkpoint(super::pretrained::resolve(&args.weights)?)?;
     let (model, report) = YoloV9::from_checkpoint(&ckpt, None, &default_device())?;
     if !report.is_exact() {
         bail!(
@@ -177,8 +201,35 @@ fn convert(args: ConvertArgs) -> anyhow::Result<ExitCode> {
     } else {
         Precision::F32
     };
-    // A trained checkpoint's names and size travel with it.
-    match &ckpt.meta {
+    // A trained checkpoint's names and size travel with it; the flags set or replace them.
+    let meta = match (ckpt.meta.clone(), args.names.is_empty(), args.imgsz) {
+        (meta, true, None) => meta,
+        (meta, _, imgsz) => {
+            let names = if args.names.is_empty() {
+                meta.as_ref().map(|m| m.names.clone()).unwrap_or_default()
+            } else {
+                args.names.iter().map(|n| n.trim().to_string()).collect()
+            };
+            let Some(imgsz) = imgsz.or(meta.as_ref().map(|m| m.imgsz)) else {
+                bail!(
+                    "--names: give --imgsz too ({} records no training size)",
+                    args.weights.display()
+                );
+            };
+            if names.len() != model.nc() {
+                bail!(
+                    "--names: {} names for a model of {} classes",
+                    names.len(),
+                    model.nc()
+                );
+            }
+            if imgsz == 0 || !imgsz.is_multiple_of(32) {
+                bail!("--imgsz {imgsz}: must be a positive multiple of 32");
+            }
+            Some(gazegate_models::CheckpointMeta { names, imgsz })
+        }
+    };
+    match &meta {
         Some(meta) => model.save_with_meta(&args.out, precision, meta)?,
         None => model.save_as(&args.out, precision)?,
     }

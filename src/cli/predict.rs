@@ -12,20 +12,22 @@ use anyhow::{Context, bail};
 use gazegate_infer::{Detect, Detector, PostprocessConfig, SessionConfig};
 use gazegate_train::BurnDetector;
 use image::RgbImage;
-use outputs::Outputs;
+use outputs::{Named, Outputs};
 
 /// Arguments of `gazegate predict`.
 #[derive(Debug, clap::Args)]
 pub struct PredictArgs {
     /// Images, folders (searched recursively), glob patterns (`'frames/*.jpg'`), recording
-    /// folders (Tobii Glasses 3, Pupil Labs, `dataset record`) or video files (`--features
-    /// video`); a frame is named `<recording>__t<seconds>` as `dataset extract` names it.
+    /// folders (Tobii Glasses 3, Pupil Labs, `dataset record`) or video files (H.264 MP4 / MOV;
+    /// other codecs with `--features video`); a frame is named `<recording>__t<seconds>` as
+    /// `dataset extract` names it.
     #[arg(required = true)]
     pub sources: Vec<String>,
     /// ONNX detection model (ours or Ultralytics' YOLOv8/9/11 export).
     #[arg(long, conflicts_with = "weights", required_unless_present = "weights")]
     pub model: Option<PathBuf>,
-    /// A checkpoint run by the Burn model instead of ONNX Runtime (same output).
+    /// A checkpoint run by the Burn model instead of ONNX Runtime (same output), or the name of
+    /// one the binary carries (`gazegate model info` lists them).
     #[arg(long)]
     pub weights: Option<PathBuf>,
     /// Class names for --weights, comma-separated (default: the checkpoint's from training;
@@ -50,9 +52,16 @@ pub struct PredictArgs {
     /// ONNX Runtime threads.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
-    /// Write annotated copies of the images into this folder.
-    #[arg(long)]
-    pub save: Option<PathBuf>,
+    /// Write annotated copies of the images into this folder; without one, into a new numbered
+    /// folder `--project/--name` (`runs/predict/exp`, `exp2`, ...; Ultralytics' `save`).
+    #[arg(long, value_name = "DIR", num_args = 0..=1)]
+    pub save: Option<Option<PathBuf>>,
+    /// Parent folder of the numbered folders of a bare --save.
+    #[arg(long, default_value = "runs/predict")]
+    pub project: PathBuf,
+    /// Name of the numbered folder of a bare --save (exp, exp2, … when taken).
+    #[arg(long, default_value = "exp")]
+    pub name: String,
     /// Write YOLO label files (`class cx cy w h`, normalised; Ultralytics' `save_txt`) into this
     /// folder, one `<image stem>.txt` per image, for review in CVAT or Label Studio. An existing
     /// label file is never overwritten.
@@ -93,7 +102,10 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
             Box::new(detector)
         }
         // A trained checkpoint knows its size and names; the flags override them.
-        (None, Some(weights)) => Box::new(BurnDetector::load(weights, args.imgsz, &args.names)?),
+        (None, Some(weights)) => {
+            let weights = super::pretrained::resolve(weights)?;
+            Box::new(BurnDetector::load(&weights, args.imgsz, &args.names)?)
+        }
         (None, None) => bail!("give --model M.onnx or --weights W"),
     };
     let meta = engine.meta();
@@ -103,7 +115,22 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
     }
     .with_conf(args.conf)
     .with_iou(args.iou);
-    let mut outputs = Outputs::new(&args, &meta.names)?;
+    if args.save_conf {
+        eprintln!(
+            "note: --save-conf appends each box's confidence as a sixth field; `dataset check` and `train` read five, so correct these pre-labels in a labelling tool (which drops it) or strip the field before training"
+        );
+    }
+    let save = args
+        .save
+        .clone()
+        .map(|dir| dir.unwrap_or_else(|| gazegate_train::next_run_dir(&args.project, &args.name)));
+    let total = files.len()
+        + frame_sources
+            .iter()
+            .map(FrameSource::frame_count)
+            .sum::<usize>();
+    let mut outputs = Outputs::new(&args, &meta.names, save, total as u64)?;
+    let started = std::time::Instant::now();
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     let batch = args.batch.max(1);
@@ -119,8 +146,9 @@ pub fn run(args: PredictArgs) -> anyhow::Result<ExitCode> {
             &mut out,
         )?;
     }
-    outputs.finish()?;
     out.flush()?;
+    let summary = outputs.finish(started.elapsed().as_secs_f64())?;
+    eprintln!("{summary}");
     if failed > 0 {
         eprintln!("{failed} of {total} images could not be read");
         return Ok(ExitCode::from(1));
@@ -171,8 +199,7 @@ fn predict_files(
         }
         let detections = engine.detect_prepared(&input, &letterboxes, post)?;
         for ((path, img), dets) in paths.iter().zip(&images).zip(&detections) {
-            let name = path.display().to_string();
-            outputs.emit(out, &name, Some(path), img, dets)?;
+            outputs.emit(out, &Named::file(path), img, dets)?;
         }
     }
 }
@@ -200,8 +227,7 @@ fn predict_frames(
         let (times, images): (Vec<f64>, Vec<RgbImage>) = chunk.into_iter().unzip();
         let detections = engine.detect(&images, post)?;
         for ((t_s, img), dets) in times.iter().zip(&images).zip(&detections) {
-            let frame = format!("{name}{}{t_s:08.3}", gazegate_dataset::FRAME_TIME_SEPARATOR);
-            outputs.emit(out, &frame, None, img, dets)?;
+            outputs.emit(out, &Named::frame(&name, *t_s), img, dets)?;
         }
     }
     Ok(())
@@ -215,18 +241,9 @@ fn video_name(path: &Path) -> String {
     gazegate_recording::extract::file_safe(&stem)
 }
 
-#[cfg(feature = "video")]
 fn video_frames(path: &Path) -> anyhow::Result<TimedFrames> {
     let reader = gazegate_recording::video::VideoReader::open(path)?;
     Ok(Box::new(reader.map(|f| f.map(|f| (f.t_s, f.image)))))
-}
-
-#[cfg(not(feature = "video"))]
-fn video_frames(path: &Path) -> anyhow::Result<TimedFrames> {
-    Err(gazegate_recording::Error::VideoSupport {
-        path: path.to_path_buf(),
-    }
-    .into())
 }
 
 /// Timed frames in order.
@@ -238,6 +255,16 @@ enum FrameSource {
     Recording(gazegate_recording::Recording),
     /// A video file.
     Video(PathBuf),
+}
+
+impl FrameSource {
+    /// Frames, when known without decoding (0 otherwise).
+    fn frame_count(&self) -> usize {
+        match self {
+            Self::Recording(r) => r.frame_count().unwrap_or(0),
+            Self::Video(_) => 0,
+        }
+    }
 }
 
 /// Video files by extension.

@@ -36,7 +36,7 @@ pub struct ReplayArgs {
     /// Write annotated frames (boxes, gaze, gate) as JPEGs into this new folder.
     #[arg(long)]
     pub annotate: Option<PathBuf>,
-    /// Write an annotated MP4 video (needs a build with `--features video`).
+    /// Write an annotated H.264 MP4 video.
     #[arg(long)]
     pub video: Option<PathBuf>,
     /// Gate on-window N_on (frames); unset fields take the server's defaults.
@@ -80,10 +80,6 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         if let Some(p) = path {
             check_outside(&args.recording, p, flag)?;
         }
-    }
-    #[cfg(not(feature = "video"))]
-    if let Some(v) = &args.video {
-        return Err(gazegate_replay::Error::NoVideo { path: v.clone() }.into());
     }
 
     let params = v1::GateParams {

@@ -42,16 +42,23 @@ pub enum OptimizerArg {
 /// Arguments of `gazegate train`.
 #[derive(Debug, Args)]
 pub struct TrainArgs {
-    /// The dataset's data.yaml (not needed with --resume).
-    #[arg(required_unless_present = "resume")]
+    /// The dataset's data.yaml or its folder (not with --resume).
+    #[arg(required_unless_present_any = ["resume", "data_flag"])]
     pub data: Option<PathBuf>,
-    /// Start from this checkpoint (safetensors or PyTorch .pt; a different class count
-    /// re-initialises the class branch). Without it: from scratch.
-    #[arg(long)]
+    /// The same as DATA, as `eval --data` takes it.
+    #[arg(long = "data", value_name = "DATA", conflicts_with = "data")]
+    pub data_flag: Option<PathBuf>,
+    /// Start from this checkpoint (safetensors or PyTorch .pt, or the name of one the binary
+    /// carries; a different class count re-initialises the class branch). Without it:
+    /// fine-tuning the recommended embedded checkpoint (`gazegate model info` lists them).
+    #[arg(long, conflicts_with = "from_scratch")]
     pub weights: Option<PathBuf>,
-    /// Variant when training from scratch.
-    #[arg(long, default_value = "t")]
-    pub variant: Variant,
+    /// Train from random weights instead of fine-tuning a checkpoint.
+    #[arg(long)]
+    pub from_scratch: bool,
+    /// Variant when training from scratch (t, s, m or c).
+    #[arg(long, requires = "from_scratch")]
+    pub variant: Option<Variant>,
     /// Expected class count; an error if the dataset disagrees.
     #[arg(long)]
     pub nc: Option<usize>,
@@ -132,7 +139,7 @@ pub struct TrainArgs {
     #[arg(long, default_value = "exp")]
     pub name: String,
     /// Continue the run in this folder from weights/last.
-    #[arg(long, conflicts_with_all = ["data", "weights"])]
+    #[arg(long, conflicts_with_all = ["data", "data_flag", "weights", "from_scratch"])]
     pub resume: Option<PathBuf>,
     /// Device.
     #[arg(long, value_enum, default_value = "cpu")]
@@ -169,12 +176,36 @@ fn device(arg: DeviceArg) -> anyhow::Result<Device> {
     }
 }
 
-fn config(args: &TrainArgs, data: PathBuf) -> TrainConfig {
-    let mut c = TrainConfig::new(data);
-    c.start = match &args.weights {
-        Some(w) => Start::Weights(w.clone()),
-        None => Start::Scratch(args.variant),
+/// Where the run starts, and the line that says so: `--from-scratch`, `--weights`, or by
+/// default the recommended embedded checkpoint.
+fn start(args: &TrainArgs) -> anyhow::Result<(Start, String)> {
+    if args.from_scratch {
+        let variant = args.variant.unwrap_or(Variant::T);
+        let line = format!("start: from scratch (random weights, {variant})");
+        return Ok((Start::Scratch(variant), line));
+    }
+    let (named, default) = match &args.weights {
+        Some(w) => (w.clone(), false),
+        None => (PathBuf::from(super::pretrained::RECOMMENDED), true),
     };
+    let path = super::pretrained::resolve(&named)?;
+    let line = match (default, path == named) {
+        (true, _) => format!(
+            "start: fine-tuning {} (the recommended checkpoint this gazegate carries; --weights to choose another, --from-scratch for random weights)",
+            super::pretrained::RECOMMENDED
+        ),
+        (false, true) => format!("start: fine-tuning {}", named.display()),
+        (false, false) => format!(
+            "start: fine-tuning {} (carried by this gazegate)",
+            named.display()
+        ),
+    };
+    Ok((Start::Weights(path), line))
+}
+
+fn config(args: &TrainArgs, data: PathBuf, start: Start) -> TrainConfig {
+    let mut c = TrainConfig::new(data);
+    c.start = start;
     c.nc = args.nc;
     c.epochs = args.epochs;
     c.batch = args.batch;
@@ -344,8 +375,11 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
             let data = args
                 .data
                 .clone()
+                .or(args.data_flag.clone())
                 .expect("clap requires data without --resume");
-            let config = config(&args, data);
+            let (start, line) = start(&args)?;
+            console.line(&line);
+            let config = config(&args, data, start);
             config.check()?;
             let dir = next_run_dir(&args.project, &args.name);
             // Named once it exists: a bad data file fails first, and no folder is made.
@@ -355,6 +389,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         }
     };
     let summary = run_trainer(&mut trainer, &mut console)?;
+    if summary.outcome != Outcome::Interrupted && summary.best.is_some() {
+        report_best(&trainer)?;
+    }
     if args.profile {
         print!("{}", trainer.step_times().table());
     }
@@ -366,6 +403,24 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// Validate `best` once more on the val split, print the per-class table and say what the run
+/// folder now holds (Ultralytics' end of training).
+fn report_best(trainer: &Trainer) -> anyhow::Result<()> {
+    println!(
+        "validating {}/weights/best.safetensors ...",
+        trainer.dir().display()
+    );
+    let report = gazegate_train::finish::finish_run(trainer.dir(), trainer.config())?;
+    print!("{}", super::eval::table(&report.evaluation.report));
+    let names: Vec<String> = report
+        .files
+        .iter()
+        .filter_map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .collect();
+    println!("wrote {} in {}", names.join(", "), trainer.dir().display());
+    Ok(())
 }
 
 /// Train to the end (Ctrl-C: finish the current step, save, exit cleanly; a second Ctrl-C exits

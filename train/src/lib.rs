@@ -18,6 +18,7 @@ mod detector;
 pub mod ema;
 mod error;
 pub mod eval;
+pub mod finish;
 mod init;
 pub mod loss;
 pub mod optim;

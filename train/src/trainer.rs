@@ -466,13 +466,14 @@ impl Trainer {
             Split::Train,
             loader_config(Some(config.augment.clone()), true),
         )?;
-        if !skipped.is_empty() {
-            progress.message(&format!(
-                "train: {} images skipped (run `gazegate dataset check`)",
-                skipped.len()
-            ));
+        let (val_loader, val_skipped) =
+            Loader::from_split(&data, Split::Val, loader_config(None, false))?;
+        // Each by name, as `eval` names them: a bad label must not vanish silently.
+        for (split, list) in [("train", &skipped), ("val", &val_skipped)] {
+            for p in list.iter() {
+                progress.message(&format!("warning: {split}: skipped {p}"));
+            }
         }
-        let (val_loader, _) = Loader::from_split(&data, Split::Val, loader_config(None, false))?;
         let nb = train_loader.batches_per_epoch();
         let resolved = match &state {
             Some(s) => s.counters.optimizer,

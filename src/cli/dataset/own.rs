@@ -125,16 +125,26 @@ pub fn run_extract(args: ExtractArgs) -> anyhow::Result<ExitCode> {
     let yaml = args.out.join("data.yaml");
     gazegate_dataset::write_data_yaml(&yaml, &args.out, "images", "images", &args.names)?;
     println!(
-        "extracted {} of {} frames of a {} recording into {} ({} near-duplicates and {} without a valid gaze skipped); label them in labels/, then `gazegate dataset split {}`",
+        "extracted {} of {} frames of a {} recording into {} ({} near-duplicates and {} without a valid gaze skipped)",
         summary.extracted,
         summary.frames_read,
         recording.layout.name(),
         args.out.display(),
         summary.duplicates,
         summary.without_gaze,
-        yaml.display()
     );
+    println!("{}", next_steps(&args.out));
     Ok(ExitCode::SUCCESS)
+}
+
+/// What to do with a new extract: pre-label, correct, then merge it with the other sessions'
+/// extracts before splitting (one session alone is one group, which `split --by recording`
+/// refuses: every frame of it would sit on one side).
+fn next_steps(out: &std::path::Path) -> String {
+    let out = out.display();
+    format!(
+        "next: pre-label with `gazegate predict {out}/images --weights yolov9t-synth-dr --save-txt {out}/labels`, correct the labels, then merge this extract with your other sessions' (`gazegate dataset merge {out} OTHER... --out lab`) and split them by recording (`gazegate dataset split lab`)"
+    )
 }
 
 /// Run `dataset split`.
@@ -151,10 +161,24 @@ pub fn run_split(args: SplitArgs) -> anyhow::Result<ExitCode> {
     let outcome = split_dataset(&args.data, &config)?;
     let ((ti, tg), (vi, vg)) = (outcome.train, outcome.val);
     println!(
-        "train: {ti} images ({tg} groups), val: {vi} images ({vg} groups); wrote {} (train with --data {})",
+        "train: {ti} images ({tg} groups), val: {vi} images ({vg} groups); wrote {} (train with `gazegate train {}`)",
         outcome.yaml.display(),
         outcome.yaml.display()
     );
+    let share = vi as f64 / (ti + vi).max(1) as f64;
+    if (share - args.val).abs() > 0.05 && args.by != SplitByArg::Image {
+        let what = match args.by {
+            SplitByArg::Recording => "recordings",
+            _ => "folders",
+        };
+        println!(
+            "note: val holds {:.0} % of the images, not the {:.0} % asked: {what} stay whole, so with {} of them the share moves in steps of one ({vg} of {} went to val); more sessions give a closer split",
+            100.0 * share,
+            100.0 * args.val,
+            tg + vg,
+            tg + vg
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
 
