@@ -5,6 +5,7 @@ mod balance;
 mod controller;
 mod demo;
 mod eval;
+mod figures;
 mod infer;
 mod model;
 mod quantize;

@@ -60,8 +60,8 @@ pub use client::{GateClient, GateClientConfig, GateClientStats};
 pub use controller::{Controller, Tick};
 pub use error::{Error, PlantError, Result};
 pub use experiment::{
-    Condition, SimRow, SimRun, SimSetup, TICK_COLUMNS, draw_figure, simulate, simulate_with,
-    write_outputs, write_rows_csv, write_tick_fields,
+    Condition, SimRow, SimRun, SimSetup, THETA_BEND_COLOUR, THETA_STAND_COLOUR, TICK_COLUMNS,
+    draw_figure, simulate, simulate_with, write_outputs, write_rows_csv, write_tick_fields,
 };
 pub use fsm::{Activation, Fsm, FsmInput, GateView, State, Transition, Trigger};
 pub use gate::{

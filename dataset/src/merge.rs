@@ -35,6 +35,8 @@ pub struct MergeOutcome {
     pub images: [usize; 3],
     /// Images renamed because another input had the same name.
     pub renamed: usize,
+    /// Rows of the merged `gaze.csv` (the inputs' gaze files, their images renamed).
+    pub gaze_rows: usize,
 }
 
 /// Merge `inputs` (data.yaml files or their folders) into the new folder `out`.
@@ -63,7 +65,7 @@ pub fn merge_datasets(
         std::fs::rename(&work, out).map_err(io(out))?;
         Ok(counts)
     });
-    let (images, renamed) = filled.inspect_err(|_| {
+    let (images, renamed, gaze_rows) = filled.inspect_err(|_| {
         let _ = std::fs::remove_dir_all(&work);
     })?;
     Ok(MergeOutcome {
@@ -71,18 +73,25 @@ pub fn merge_datasets(
         names,
         images,
         renamed,
+        gaze_rows,
     })
 }
 
-/// Copy every input's images into `out` with their labels renumbered; returns the images per
-/// split and how many were renamed.
-fn fill(datasets: &[DataConfig], maps: &[Vec<usize>], out: &Path) -> Result<([usize; 3], usize)> {
+/// Copy every input's images into `out` with their labels renumbered, and their gaze rows into
+/// one `gaze.csv`; returns the images per split, how many were renamed, and the gaze rows.
+fn fill(
+    datasets: &[DataConfig],
+    maps: &[Vec<usize>],
+    out: &Path,
+) -> Result<([usize; 3], usize, usize)> {
     let mut taken: BTreeSet<(Split, String)> = BTreeSet::new();
     let (mut images, mut renamed, mut sources) = ([0usize; 3], 0, String::from("image,source\n"));
+    let mut gaze = GazeRows::default();
     for (k, (data, map)) in datasets.iter().zip(maps).enumerate() {
         // An image listed by several splits (extract's data.yaml names `images` for both) goes
         // to the first of them only.
         let mut placed = BTreeSet::new();
+        let mut renamed_to = BTreeMap::new();
         for (s, split) in Split::ALL.into_iter().enumerate() {
             let Some(split_sources) = data.split(split) else {
                 continue;
@@ -105,12 +114,62 @@ fn fill(datasets: &[DataConfig], maps: &[Vec<usize>], out: &Path) -> Result<([us
                 copy_image(&image, &dest)?;
                 write_labels(&image, &label_path(&dest), data.nc(), map)?;
                 sources.push_str(&format!("{},{}\n", csv_field(&dest, out), image.display()));
+                renamed_to.insert(file_name(&image), csv_field(&dest, out));
                 images[s] += 1;
             }
         }
+        gaze.add(&data.root.join(GAZE_CSV), &renamed_to)?;
     }
     gazegate_report::write_atomic(out.join("sources.csv"), sources)?;
-    Ok((images, renamed))
+    if let Some(text) = &gaze.text {
+        gazegate_report::write_atomic(out.join(GAZE_CSV), text)?;
+    }
+    Ok((images, renamed, gaze.rows))
+}
+
+/// The per-image gaze file `dataset extract` (and `dataset synth`) writes beside `images/`.
+const GAZE_CSV: &str = "gaze.csv";
+
+/// The inputs' `gaze.csv` rows, their first field (the image) renamed to the merged image.
+#[derive(Default)]
+struct GazeRows {
+    /// The merged file (header first), once an input had one.
+    text: Option<String>,
+    rows: usize,
+}
+
+impl GazeRows {
+    /// Add the rows of `path` (if it exists) whose image was merged, as `renamed_to` (the
+    /// image's file name -> its path in the merged dataset) renames them. A header unlike the
+    /// first input's is refused: the columns would not line up.
+    fn add(&mut self, path: &Path, renamed_to: &BTreeMap<String, String>) -> Result<()> {
+        if !path.is_file() {
+            return Ok(());
+        }
+        let content = std::fs::read_to_string(path).map_err(io(path))?;
+        let mut lines = content.lines();
+        let header = lines.next().unwrap_or_default();
+        let text = self.text.get_or_insert_with(|| format!("{header}\n"));
+        let first = text.lines().next().unwrap_or_default().to_string();
+        if first != header {
+            return Err(Error::Invalid {
+                name: "merge",
+                message: format!(
+                    "{}:1: gaze columns `{header}` differ from the first input's `{first}`",
+                    path.display()
+                ),
+            });
+        }
+        for line in lines {
+            let (image, rest) = line.split_once(',').unwrap_or((line, ""));
+            let name = file_name(Path::new(image.trim_matches('"')));
+            if let Some(new) = renamed_to.get(&name) {
+                text.push_str(&format!("{new},{rest}\n"));
+                self.rows += 1;
+            }
+        }
+        Ok(())
+    }
 }
 
 /// The merged names and, per input, its class id -> merged id.

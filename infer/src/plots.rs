@@ -230,15 +230,71 @@ fn blues(t: f64) -> RGBColor {
     RGBColor(mix(lo.0, hi.0), mix(lo.1, hi.1), mix(lo.2, hi.2))
 }
 
-/// The confusion matrix as a heat map: true class along x, predicted class along y, the last
-/// row and column "background".
+/// Where the confusion matrix plot puts things, in pixels: the matrix fills most of the canvas
+/// (cells of up to 200 px), each axis title sits just outside its tick labels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConfusionLayout {
+    /// Canvas width and height.
+    pub canvas: (u32, u32),
+    /// The matrix's top-left corner.
+    pub origin: (i32, i32),
+    /// One cell's side.
+    pub cell: u32,
+    /// Rows and columns (the classes and background).
+    pub n: usize,
+    /// Where the axis titles are centred: "True" below, "Predicted" left of the matrix.
+    pub x_title: (i32, i32),
+    /// See `x_title`.
+    pub y_title: (i32, i32),
+}
+
+const CM_TITLE_PX: i32 = 22;
+const CM_TICK_PX: u32 = 14;
+const CM_AXIS_PX: i32 = 16;
+const CM_GAP: i32 = 8;
+
+impl ConfusionLayout {
+    /// The layout for `labels` (the classes and "background").
+    pub fn new(labels: &[String]) -> Self {
+        let n = labels.len().max(1);
+        let cell = (640 / n as u32).clamp(60, 200);
+        // Tick labels at about 0.55 em per character of the 14 px font.
+        let widest = labels.iter().map(|l| l.chars().count()).max().unwrap_or(4) as u32;
+        let tick_w = (widest * CM_TICK_PX * 11 / 20) as i32;
+        let left = 12 + CM_AXIS_PX + CM_GAP + tick_w + CM_GAP;
+        let top = 14 + CM_TITLE_PX + 14;
+        let side = (n as u32 * cell) as i32;
+        let bottom = top + side;
+        let x_title = (left + side / 2, bottom + CM_GAP + CM_TICK_PX as i32 + CM_GAP + 10);
+        let y_title = (12 + CM_AXIS_PX / 2, top + side / 2);
+        Self {
+            canvas: ((left + side + 20) as u32, (x_title.1 + 10 + 14) as u32),
+            origin: (left, top),
+            cell,
+            n,
+            x_title,
+            y_title,
+        }
+    }
+
+    /// The pixel rectangle of the cell at `row` (predicted class, top first) and `col` (true
+    /// class).
+    pub fn cell_rect(&self, row: usize, col: usize) -> [(i32, i32); 2] {
+        let c = self.cell as i32;
+        let (x, y) = (self.origin.0 + col as i32 * c, self.origin.1 + row as i32 * c);
+        [(x, y), (x + c, y + c)]
+    }
+}
+
+/// The confusion matrix as a heat map (Ultralytics' layout): true class along x, predicted
+/// class along y, the last row and column "background"; every cell carries its value, zeros
+/// included.
 pub fn plot_confusion_matrix(
     report: &MetricsReport,
     scale: ConfusionScale,
     dest: &Path,
 ) -> Result<(), Error> {
     let cm = &report.confusion;
-    let n = cm.classes + 1;
     let values: Vec<Vec<f64>> = match scale {
         ConfusionScale::Counts => cm
             .counts
@@ -258,82 +314,60 @@ pub fn plot_confusion_matrix(
         .cloned()
         .chain(std::iter::once("background".to_string()))
         .collect();
-    let side = (120 + 90 * n as u32).clamp(480, 1400);
+    let layout = ConfusionLayout::new(&labels);
     let title = match scale {
         ConfusionScale::Counts => "Confusion Matrix",
         ConfusionScale::Normalized => "Confusion Matrix Normalized",
     };
-    render_png(dest, side + 60, side, |root| -> DrawResult {
+    let (w, h) = layout.canvas;
+    render_png(dest, w, h, |root| -> DrawResult {
         root.fill(&WHITE)?;
-        let label_area = 24
-            + 8 * labels
-                .iter()
-                .map(|l| l.chars().count())
-                .max()
-                .unwrap_or(4)
-                .min(20) as u32;
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, (FONT_FAMILY, 20))
-            .margin(16)
-            .x_label_area_size(label_area)
-            .y_label_area_size(label_area)
-            .build_cartesian_2d(0.0..n as f64, 0.0..n as f64)?;
-        chart
-            .configure_mesh()
-            .disable_mesh()
-            .x_labels(0)
-            .y_labels(0)
-            .x_desc("True")
-            .y_desc("Predicted")
-            .label_style((FONT_FAMILY, 14))
-            .draw()?;
-        // Row 0 (first predicted class) at the top, as matplotlib's imshow.
-        let y_of = |row: usize| (n - 1 - row) as f64;
-        chart.draw_series(values.iter().enumerate().flat_map(|(row, r)| {
-            r.iter().enumerate().map(move |(col, &v)| {
-                Rectangle::new(
-                    [(col as f64, y_of(row)), (col as f64 + 1.0, y_of(row) + 1.0)],
-                    blues(v / top).filled(),
-                )
-            })
-        }))?;
-        let cell_font = (FONT_FAMILY, 14);
+        let centred = Pos::new(HPos::Center, VPos::Center);
+        root.draw(&Text::new(
+            title,
+            (layout.origin.0 + (layout.n as u32 * layout.cell) as i32 / 2, 14 + CM_TITLE_PX / 2),
+            TextStyle::from((FONT_FAMILY, CM_TITLE_PX)).pos(centred),
+        ))?;
+        let cell_font = (FONT_FAMILY, (layout.cell as i32 / 6).clamp(11, 22));
         for (row, r) in values.iter().enumerate() {
             for (col, &v) in r.iter().enumerate() {
-                // Ultralytics leaves cells under 0.005 blank.
-                if (scale == ConfusionScale::Normalized && v < 0.005) || v == 0.0 {
-                    continue;
-                }
+                let rect = layout.cell_rect(row, col);
+                root.draw(&Rectangle::new(rect, blues(v / top).filled()))?;
                 let text = match scale {
                     ConfusionScale::Counts => format!("{}", v as u64),
                     ConfusionScale::Normalized => format!("{v:.2}"),
                 };
                 let colour = if v / top > 0.45 { WHITE } else { BLACK };
-                let style = TextStyle::from(cell_font)
-                    .color(&colour)
-                    .pos(Pos::new(HPos::Center, VPos::Center));
-                chart.draw_series(std::iter::once(Text::new(
+                let mid = ((rect[0].0 + rect[1].0) / 2, (rect[0].1 + rect[1].1) / 2);
+                root.draw(&Text::new(
                     text,
-                    (col as f64 + 0.5, y_of(row) + 0.5),
-                    style,
-                )))?;
+                    mid,
+                    TextStyle::from(cell_font).color(&colour).pos(centred),
+                ))?;
             }
         }
-        let tick = TextStyle::from((FONT_FAMILY, 13));
+        let tick = TextStyle::from((FONT_FAMILY, CM_TICK_PX as i32));
+        let bottom = layout.origin.1 + (layout.n as u32 * layout.cell) as i32;
         for (i, l) in labels.iter().enumerate() {
-            let (x, y) = chart.backend_coord(&(i as f64 + 0.5, 0.0));
+            let [(x0, y0), (x1, y1)] = layout.cell_rect(i, i);
             root.draw(&Text::new(
                 l.clone(),
-                (x, y + 6),
+                ((x0 + x1) / 2, bottom + CM_GAP),
                 tick.clone().pos(Pos::new(HPos::Center, VPos::Top)),
             ))?;
-            let (x, y) = chart.backend_coord(&(0.0, y_of(i) + 0.5));
             root.draw(&Text::new(
                 l.clone(),
-                (x - 6, y),
+                (layout.origin.0 - CM_GAP, (y0 + y1) / 2),
                 tick.clone().pos(Pos::new(HPos::Right, VPos::Center)),
             ))?;
         }
+        let axis = TextStyle::from((FONT_FAMILY, CM_AXIS_PX)).pos(centred);
+        root.draw(&Text::new("True", layout.x_title, axis.clone()))?;
+        root.draw(&Text::new(
+            "Predicted",
+            layout.y_title,
+            axis.transform(FontTransform::Rotate270),
+        ))?;
         Ok(())
     })?;
     Ok(())
@@ -414,6 +448,28 @@ mod tests {
                 .count();
             assert!(n > 100, "{colour:?}: {n} px");
         }
+        // The matrix fills most of the canvas, its axis titles beside its tick labels, and
+        // every cell carries its value: a zero cell has dark text on its pale blue.
+        let labels: Vec<String> = ["grasped", "not_grasped", "background"].map(String::from).to_vec();
+        let layout = ConfusionLayout::new(&labels);
+        let side = layout.n as f64 * layout.cell as f64;
+        let area = side * side / (layout.canvas.0 as f64 * layout.canvas.1 as f64);
+        assert!(area > 0.55, "the matrix covers {:.0} % of the canvas", 100.0 * area);
+        let bottom = layout.origin.1 + side as i32;
+        assert!(layout.x_title.1 - bottom < 50 && layout.origin.0 - layout.y_title.0 < 150);
+        let r = report();
+        let zero = (0..3)
+            .flat_map(|row| (0..3).map(move |col| (row, col)))
+            .find(|&(row, col)| r.confusion.counts[row][col] == 0)
+            .expect("a zero cell");
+        let cm = image::open(dir.path().join("confusion_matrix.png")).unwrap().to_rgb8();
+        assert_eq!(cm.dimensions(), layout.canvas);
+        let [(x0, y0), (x1, y1)] = layout.cell_rect(zero.0, zero.1);
+        let ink = (x0..x1)
+            .flat_map(|x| (y0..y1).map(move |y| (x, y)))
+            .filter(|&(x, y)| cm.get_pixel(x as u32, y as u32).0.iter().all(|&c| c < 100))
+            .count();
+        assert!(ink > 10, "the zero cell {zero:?} shows its 0: {ink} dark px");
         // The count matrix has its darkest cell (the maximum count) in full dark blue.
         let cm = image::open(dir.path().join("confusion_matrix.png"))
             .unwrap()

@@ -16,3 +16,4 @@ pub mod serve;
 pub mod sim;
 pub mod study;
 pub mod train;
+mod wait;

@@ -21,6 +21,15 @@ pub struct ReplayArgs {
     /// The service's gRPC URL.
     #[arg(long, default_value = "http://127.0.0.1:50051")]
     pub server: String,
+    /// Stream into this existing session (created with `POST /v1/sessions`), so that a
+    /// subscriber such as `gazegate control --server URL --session ID` follows its decisions;
+    /// the gate flags below are then the session's own. Default: a new session, deleted after.
+    #[arg(long, conflicts_with_all = ["n_on", "n_off", "rho_on", "rho_off", "margin_px", "sync_tolerance_ms"])]
+    pub session: Option<String>,
+    /// How long to wait for the service to become ready (its gRPC health SERVING), seconds:
+    /// `gazegate serve ... &` may still be loading its model.
+    #[arg(long, default_value_t = 30.0)]
+    pub wait_s: f64,
     /// Frame rate of a recording without frame times (`dataset synth`); others use their own.
     #[arg(long, default_value_t = 25.0)]
     pub fps: f64,
@@ -59,6 +68,24 @@ pub struct ReplayArgs {
     pub sync_tolerance_ms: Option<f64>,
 }
 
+/// The session `id` of the service at `url`, as `GetSession` reports it.
+fn existing_session(url: &str, id: &str) -> anyhow::Result<v1::SessionInfo> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    rt.block_on(async {
+        let mut client = v1::gaze_gate_client::GazeGateClient::connect(url.to_string()).await?;
+        let request = v1::GetSessionRequest {
+            session_id: id.to_string(),
+        };
+        let info = client
+            .get_session(gazegate_api::with_session(request, id))
+            .await
+            .map_err(|s| anyhow::anyhow!("--session {id}: {}", s.message()))?;
+        Ok(info.into_inner())
+    })
+}
+
 /// Run the replay.
 pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(
@@ -91,12 +118,27 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         sync_tolerance_ms: args.sync_tolerance_ms,
         ..Default::default()
     };
+    anyhow::ensure!(
+        args.wait_s.is_finite() && (0.0..=3600.0).contains(&args.wait_s),
+        "--wait-s {}: give seconds in [0, 3600]",
+        args.wait_s
+    );
+    super::wait::wait_for_gate(
+        &args.server,
+        std::time::Duration::from_secs_f64(args.wait_s),
+        &|line| eprintln!("{line}"),
+    )?;
+    let session = match &args.session {
+        Some(id) => Some(existing_session(&args.server, id)?),
+        None => None,
+    };
     let timeline = stream(
         &recording,
         &args.server,
         &StreamOptions {
             fast: args.fast,
             params,
+            session,
             ..Default::default()
         },
     )?;

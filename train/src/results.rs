@@ -57,6 +57,20 @@ pub fn write(dir: &Path, rows: &[EpochRow]) -> Result<()> {
 
 type Pick = fn(&EpochRow) -> f64;
 
+/// Whole epochs to label an axis from 1 to `last` with, at most 7 and evenly stepped (1, 2, 5,
+/// 10, ... apart): an epoch is a count, never "2.5".
+pub fn epoch_ticks(last: usize) -> Vec<f64> {
+    let last = last.max(2);
+    let span = last - 1;
+    let step = [1usize, 2, 5]
+        .iter()
+        .flat_map(|&m| (0..8).map(move |p| m * 10usize.pow(p)))
+        .filter(|s| span / s <= 6)
+        .min()
+        .unwrap_or(1);
+    (1..=last).step_by(step).map(|e| e as f64).collect()
+}
+
 /// Ten panels as Ultralytics' `results.png`: train losses, P, R on top; val losses, mAPs below.
 fn plot(dest: &Path, rows: &[EpochRow]) -> Result<()> {
     let panels: [(&str, Pick); 10] = [
@@ -86,20 +100,30 @@ fn plot(dest: &Path, rows: &[EpochRow]) -> Result<()> {
                 (0.0, 1.0)
             };
             let pad = (hi - lo) * 0.05;
-            let last = rows.last().map_or(1, |r| r.epoch).max(2) as f64;
+            let last = rows.last().map_or(1, |r| r.epoch).max(2);
+            let ticks = epoch_ticks(last);
             let mut chart = ChartBuilder::on(area)
                 .caption(title, (FONT_FAMILY, 16))
                 .margin(8)
                 .x_label_area_size(24)
                 .y_label_area_size(48)
-                .build_cartesian_2d(1f64..last, (lo - pad)..(hi + pad))?;
+                // Epochs on an integer axis: its labels are whole epochs.
+                .build_cartesian_2d(1i32..last as i32, (lo - pad)..(hi + pad))?;
             chart
                 .configure_mesh()
                 .label_style((FONT_FAMILY, 11))
-                .x_labels(6)
+                // Every epoch a tick, the evenly stepped ones labelled.
+                .x_labels(last)
+                .x_label_formatter(&|e| {
+                    if ticks.contains(&(*e as f64)) {
+                        e.to_string()
+                    } else {
+                        String::new()
+                    }
+                })
                 .y_labels(5)
                 .draw()?;
-            let points: Vec<(f64, f64)> = rows.iter().map(|r| (r.epoch as f64, pick(r))).collect();
+            let points: Vec<(i32, f64)> = rows.iter().map(|r| (r.epoch as i32, pick(r))).collect();
             chart.draw_series(LineSeries::new(
                 points.iter().copied(),
                 BLUE.stroke_width(2),
@@ -109,4 +133,22 @@ fn plot(dest: &Path, rows: &[EpochRow]) -> Result<()> {
         Ok::<_, Box<dyn std::error::Error>>(())
     })?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tick_tests {
+    use super::epoch_ticks;
+
+    #[test]
+    fn epoch_ticks_are_whole_epochs_from_the_first() {
+        assert_eq!(epoch_ticks(2), [1.0, 2.0]);
+        assert_eq!(epoch_ticks(5), [1.0, 2.0, 3.0, 4.0, 5.0]);
+        assert_eq!(epoch_ticks(10), [1.0, 3.0, 5.0, 7.0, 9.0]);
+        assert_eq!(epoch_ticks(100), [1.0, 21.0, 41.0, 61.0, 81.0]);
+        for last in 2..400 {
+            let t = epoch_ticks(last);
+            assert!(t.len() <= 7 && t[0] == 1.0, "{last}: {t:?}");
+            assert!(t.iter().all(|x| x.fract() == 0.0 && *x <= last as f64));
+        }
+    }
 }

@@ -346,6 +346,13 @@ pub fn write_rows_csv(path: &Path, rows: &[SimRow]) -> Result<()> {
     Ok(())
 }
 
+/// The dashed threshold lines of the stooping figure: colours no other line of it uses.
+pub const THETA_STAND_COLOUR: gazegate_report::plotters::style::RGBColor =
+    gazegate_report::plotters::style::RGBColor(0, 150, 136);
+/// See [`THETA_STAND_COLOUR`].
+pub const THETA_BEND_COLOUR: gazegate_report::plotters::style::RGBColor =
+    gazegate_report::plotters::style::RGBColor(230, 160, 0);
+
 /// Draw the stooping figure: trunk angle with thresholds and events; tau_w and tau_box; the
 /// assistance of each run.
 pub fn draw_figure(path: &Path, runs: &[SimRun]) -> Result<()> {
@@ -388,18 +395,23 @@ pub fn draw_figure(path: &Path, runs: &[SimRun]) -> Result<()> {
             .label(format!("theta {}", run.condition.name().to_uppercase()))
             .legend(legend_line(colour(run.condition)));
         }
-        for (value, name) in [
-            (first.thresholds.theta_stand_rad, "theta_stand"),
-            (first.thresholds.theta_bend_rad, "theta_bend"),
+        // Each threshold in its own colour, dashed in the plot and in the legend alike.
+        for (value, name, tone) in [
+            (first.thresholds.theta_stand_rad, "theta_stand", THETA_STAND_COLOUR),
+            (first.thresholds.theta_bend_rad, "theta_bend", THETA_BEND_COLOUR),
         ] {
             c.draw_series(DashedLineSeries::new(
                 [(0.0, value), (end, value)],
                 8,
                 6,
-                BLACK.stroke_width(1),
+                tone.stroke_width(2),
             ))?
             .label(name)
-            .legend(legend_line(BLACK));
+            .legend(move |(x, y)| {
+                EmptyElement::at((x, y))
+                    + PathElement::new(vec![(0, 0), (8, 0)], tone.stroke_width(2))
+                    + PathElement::new(vec![(13, 0), (20, 0)], tone.stroke_width(2))
+            });
         }
         markers(&mut c, &events, -0.1..max_theta)?;
         legend(&mut c)?;

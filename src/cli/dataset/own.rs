@@ -197,5 +197,11 @@ pub fn run_merge(args: MergeArgs) -> anyhow::Result<ExitCode> {
         outcome.renamed,
         outcome.names.join(", ")
     );
+    if outcome.gaze_rows > 0 {
+        println!(
+            "gaze.csv: {} rows of the inputs' gaze files, images renamed as merged",
+            outcome.gaze_rows
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
