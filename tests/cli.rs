@@ -8,6 +8,7 @@ mod eval;
 mod figures;
 mod infer;
 mod model;
+mod own_footage;
 mod quantize;
 mod remote;
 mod replay;

@@ -17,6 +17,17 @@ fn demo_quick_finds_the_boxes_switches_the_gate_during_the_grasp_and_ec3_beats_e
     let out = dir.path().join("demo");
     let run = gazegate(&["demo", "--quick", "--out", out.to_str().unwrap()]);
     assert!(run.status.success(), "{}\n{}", stdout(&run), stderr(&run));
+    // Stage 9 says how to redo it by hand: the service, the controller following a session,
+    // and the recording replayed into that session.
+    let said = stdout(&run);
+    for c in [
+        "$ gazegate serve --model",
+        "$ gazegate control --server http://127.0.0.1:50051 --session SESSION_ID",
+        "$ gazegate replay",
+        "/v1/sessions",
+    ] {
+        assert!(said.contains(c), "{c}: {said}");
+    }
 
     // The detector: the held-out split's macro mAP50 of the fine-tuned model.
     let eval = json(&out.join("eval/metrics.json"));

@@ -14,7 +14,9 @@ fn the_stooping_figure_tells_theta_stand_from_theta_bend() {
     ];
     let dir = tempfile::tempdir().unwrap();
     write_outputs(dir.path(), &runs).unwrap();
-    let png = image::open(dir.path().join("stooping.png")).unwrap().to_rgb8();
+    let png = image::open(dir.path().join("stooping.png"))
+        .unwrap()
+        .to_rgb8();
     for (name, colour) in [
         ("theta_stand", THETA_STAND_COLOUR),
         ("theta_bend", THETA_BEND_COLOUR),
@@ -34,6 +36,9 @@ fn the_stooping_figure_tells_theta_stand_from_theta_bend() {
             "{name}: {} columns in its colour (dashed across ~1100 px)",
             columns.len()
         );
-        assert!(px.iter().all(|p| p.1 < 1300 / 4), "{name}: only in the first panel");
+        assert!(
+            px.iter().all(|p| p.1 < 1300 / 4),
+            "{name}: only in the first panel"
+        );
     }
 }

@@ -64,13 +64,20 @@ fn time_of(name: &str) -> f64 {
 /// The guide's commands: the first `sh` block after the heading, continuation lines joined,
 /// comments and `[...]` left out.
 fn guide() -> Vec<String> {
-    let doc = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/dataset.md"))
-        .unwrap();
+    let doc =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/dataset.md"))
+            .unwrap();
     let section = doc
         .split_once("## From your own recordings")
         .expect("the guide's heading")
         .1;
-    let block = section.split_once("```sh\n").unwrap().1.split_once("```").unwrap().0;
+    let block = section
+        .split_once("```sh\n")
+        .unwrap()
+        .1
+        .split_once("```")
+        .unwrap()
+        .0;
     let mut commands = Vec::new();
     let mut line = String::new();
     for raw in block.lines() {
@@ -207,12 +214,26 @@ fn the_guide_from_recordings_to_a_served_gate_runs_as_written() {
     let events = gazegate_controller::StoopTask::default().events();
     // Three sessions of the pick-and-place task; p01 as the glasses write it.
     for (name, seed) in [("p01", "0"), ("p02", "1"), ("p03", "2")] {
-        run(&["dataset", "record", "--out", &format!("truth/{name}"), "--seed", seed], root);
+        run(
+            &[
+                "dataset",
+                "record",
+                "--out",
+                &format!("truth/{name}"),
+                "--seed",
+                seed,
+            ],
+            root,
+        );
     }
     tobii_from_record(&root.join("truth/p01"), &root.join("sessions/p01"));
     for name in ["p02", "p03"] {
         std::fs::create_dir_all(root.join("sessions")).unwrap();
-        std::fs::rename(root.join("truth").join(name), root.join("sessions").join(name)).unwrap();
+        std::fs::rename(
+            root.join("truth").join(name),
+            root.join("sessions").join(name),
+        )
+        .unwrap();
     }
     let record = |name: &str| {
         if name == "p01" {
@@ -233,12 +254,23 @@ fn the_guide_from_recordings_to_a_served_gate_runs_as_written() {
             line = line.replace(from, to);
         }
         let background = line.ends_with('&');
-        let args: Vec<&str> = line.trim_end_matches('&').split_whitespace().skip(1).collect();
-        assert_eq!(written.split_whitespace().next(), Some("gazegate"), "{written}");
+        let args: Vec<&str> = line
+            .trim_end_matches('&')
+            .split_whitespace()
+            .skip(1)
+            .collect();
+        assert_eq!(
+            written.split_whitespace().next(),
+            Some("gazegate"),
+            "{written}"
+        );
         if args[0] == "dataset" && args[1] == "merge" && !corrected {
             for name in ["p01", "p02", "p03"] {
                 let ds = root.join(format!("ds-{name}"));
-                assert!(correct_from_truth(&record(name), &ds) > per_session, "{name}");
+                assert!(
+                    correct_from_truth(&record(name), &ds) > per_session,
+                    "{name}"
+                );
             }
             corrected = true;
         }
@@ -270,19 +302,32 @@ fn the_guide_from_recordings_to_a_served_gate_runs_as_written() {
 fn check_step(root: &Path, args: &[&str], said: &str, per_session: usize) {
     match args {
         ["dataset", "extract", session, "--out", ds, ..] => {
-            assert!(said.contains(&format!("extracted {per_session} of")), "{said}");
+            assert!(
+                said.contains(&format!("extracted {per_session} of")),
+                "{said}"
+            );
             let images = files(&root.join(ds).join("images"));
             assert_eq!(images.len(), per_session);
-            let name = Path::new(session).file_name().unwrap().to_string_lossy().into_owned();
+            let name = Path::new(session)
+                .file_name()
+                .unwrap()
+                .to_string_lossy()
+                .into_owned();
             for (i, image) in images.iter().enumerate() {
                 assert!(image.starts_with(&format!("{name}__t")), "{image}");
-                assert!((time_of(image) - 0.5 * i as f64).abs() < 0.021, "{image}: every 0.5 s");
+                assert!(
+                    (time_of(image) - 0.5 * i as f64).abs() < 0.021,
+                    "{image}: every 0.5 s"
+                );
             }
             let gaze = csv_rows(&root.join(ds).join("gaze.csv"));
             assert_eq!(gaze.len(), per_session);
             assert!(gaze.iter().any(|g| g["gaze_status"] == "valid"), "{gaze:?}");
             // The hint leads to merge before split, never to a split of one session.
-            assert!(said.contains("dataset merge") && !said.contains(&format!("split {ds}")), "{said}");
+            assert!(
+                said.contains("dataset merge") && !said.contains(&format!("split {ds}")),
+                "{said}"
+            );
         }
         ["predict", images, ..] => {
             let ds = images.trim_end_matches("/images");
@@ -292,22 +337,40 @@ fn check_step(root: &Path, args: &[&str], said: &str, per_session: usize) {
             for (l, f) in labels.iter().zip(&frames) {
                 assert_eq!(l.trim_end_matches(".txt"), f.trim_end_matches(".jpg"));
             }
-            assert!(said.contains(&format!("predicted {} images", frames.len())), "{said}");
+            assert!(
+                said.contains(&format!("predicted {} images", frames.len())),
+                "{said}"
+            );
         }
         ["dataset", "merge", .., "--out", out] => {
-            assert_eq!(files(&root.join(out).join("images/train")).len(), 3 * per_session);
+            assert_eq!(
+                files(&root.join(out).join("images/train")).len(),
+                3 * per_session
+            );
             let gaze = csv_rows(&root.join(out).join("gaze.csv"));
-            assert_eq!(gaze.len(), 3 * per_session, "merge keeps each extract's gaze.csv");
-            assert!(gaze.iter().all(|g| root.join(out).join(&g["image"]).is_file()));
+            assert_eq!(
+                gaze.len(),
+                3 * per_session,
+                "merge keeps each extract's gaze.csv"
+            );
+            assert!(
+                gaze.iter()
+                    .all(|g| root.join(out).join(&g["image"]).is_file())
+            );
         }
         ["dataset", "split", data, ..] => {
-            assert!(said.contains("(1 groups)") && said.contains("(2 groups)"), "{said}");
+            assert!(
+                said.contains("(1 groups)") && said.contains("(2 groups)"),
+                "{said}"
+            );
             // 0.2 of 3 recordings cannot be had: the split says what it did.
             assert!(said.contains("note: val holds 3"), "{said}");
             let side = |f: &str| -> Vec<String> {
                 let text = std::fs::read_to_string(root.join(data).join(f)).unwrap();
-                let mut v: Vec<String> =
-                    text.lines().map(|l| l.split("__t").next().unwrap().to_string()).collect();
+                let mut v: Vec<String> = text
+                    .lines()
+                    .map(|l| l.split("__t").next().unwrap().to_string())
+                    .collect();
                 v.sort();
                 v.dedup();
                 v
@@ -319,7 +382,10 @@ fn check_step(root: &Path, args: &[&str], said: &str, per_session: usize) {
         ["dataset", "check", ..] => {
             // The folder stands for the split's split.yaml: a val split, no leak.
             assert!(said.contains("0 errors"), "{said}");
-            assert!(!said.contains("in train and") && !said.contains("val split"), "{said}");
+            assert!(
+                !said.contains("in train and") && !said.contains("val split"),
+                "{said}"
+            );
         }
         ["train", ..] => {
             assert!(said.contains("start: fine-tuning yolov9t-synth"), "{said}");
@@ -336,14 +402,20 @@ fn check_step(root: &Path, args: &[&str], said: &str, per_session: usize) {
             ] {
                 assert!(run_dir.join(f).is_file(), "{f} in the run folder: {said}");
             }
-            assert!(said.contains("macro average"), "the per-class table: {said}");
+            assert!(
+                said.contains("macro average"),
+                "the per-class table: {said}"
+            );
         }
         ["eval", ..] => {
             let metrics: serde_json::Value = serde_json::from_slice(
                 &std::fs::read(root.join("runs/eval/exp/metrics.json")).unwrap(),
             )
             .unwrap();
-            assert_eq!(metrics["metrics"]["images"].as_u64(), Some(per_session as u64));
+            assert_eq!(
+                metrics["metrics"]["images"].as_u64(),
+                Some(per_session as u64)
+            );
         }
         ["export", .., "--out", out] => assert!(root.join(out).is_file()),
         other => panic!("the guide has a step the test does not check: {other:?}"),
@@ -360,7 +432,9 @@ fn check_replay(root: &Path, said: &str, events: &gazegate_controller::TaskEvent
         .map(|r| r["timestamp_s"].parse().unwrap())
         .collect();
     assert!(
-        rising.first().is_some_and(|&t| t >= events.grasp_s && t <= events.release_s),
+        rising
+            .first()
+            .is_some_and(|&t| t >= events.grasp_s && t <= events.release_s),
         "the gate rises inside the recorded grasp ({:.2}-{:.2} s): rising edges at {rising:?}",
         events.grasp_s,
         events.release_s

@@ -68,6 +68,10 @@ impl std::str::FromStr for Split {
     }
 }
 
+/// The file `dataset split` writes its dataset description to; a dataset folder stands for it
+/// when it is there ([`DataConfig::in_folder`]).
+pub const SPLIT_YAML: &str = "split.yaml";
+
 /// A parsed `data.yaml` with every split resolved to absolute sources.
 #[derive(Debug, Clone)]
 pub struct DataConfig {
@@ -92,7 +96,7 @@ impl DataConfig {
             in_folder = Self::in_folder(yaml).ok_or_else(|| {
                 let why = std::io::Error::new(
                     std::io::ErrorKind::NotFound,
-                    "a folder without a split.yaml or data.yaml: name the dataset's YAML file",
+                    "a folder without a data.yaml (or the split.yaml of `dataset split`): name the dataset's YAML file",
                 );
                 io(yaml)(why)
             })?;
@@ -107,7 +111,7 @@ impl DataConfig {
     /// The YAML a dataset folder stands for: `split.yaml` (written by `dataset split`), else
     /// `data.yaml`; none when it has neither.
     pub fn in_folder(dir: &Path) -> Option<PathBuf> {
-        [crate::split::SPLIT_YAML, "data.yaml"]
+        [SPLIT_YAML, "data.yaml"]
             .into_iter()
             .map(|name| dir.join(name))
             .find(|p| p.is_file())

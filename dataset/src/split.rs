@@ -21,8 +21,7 @@ use crate::layout::image_files;
 /// (`<recording>__t<seconds>.jpg`), so every frame can be traced back to its recording.
 pub const FRAME_TIME_SEPARATOR: &str = "__t";
 
-/// The file `split` writes its dataset description to.
-pub const SPLIT_YAML: &str = "split.yaml";
+pub use crate::config::SPLIT_YAML;
 
 /// The first line of every [`SPLIT_YAML`]: what marks it as ours, and so replaceable.
 const MARKER: &str = "# written by gazegate dataset split";

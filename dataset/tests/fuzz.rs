@@ -74,6 +74,8 @@ fn label_file_holds(bytes: &[u8]) -> Result<(), TestCaseError> {
         std::fs::create_dir_all(root.join(sub)).unwrap();
     }
     std::fs::write(root.join("images/train/a.jpg"), b"not decoded by stats").unwrap();
+    // A val image too: an empty val split is a warning of its own.
+    std::fs::write(root.join("images/val/b.jpg"), b"not decoded by stats").unwrap();
     std::fs::write(root.join("labels/train/a.txt"), bytes).unwrap();
     std::fs::write(
         root.join("data.yaml"),

@@ -265,7 +265,10 @@ impl ConfusionLayout {
         let top = 14 + CM_TITLE_PX + 14;
         let side = (n as u32 * cell) as i32;
         let bottom = top + side;
-        let x_title = (left + side / 2, bottom + CM_GAP + CM_TICK_PX as i32 + CM_GAP + 10);
+        let x_title = (
+            left + side / 2,
+            bottom + CM_GAP + CM_TICK_PX as i32 + CM_GAP + 10,
+        );
         let y_title = (12 + CM_AXIS_PX / 2, top + side / 2);
         Self {
             canvas: ((left + side + 20) as u32, (x_title.1 + 10 + 14) as u32),
@@ -281,7 +284,10 @@ impl ConfusionLayout {
     /// class).
     pub fn cell_rect(&self, row: usize, col: usize) -> [(i32, i32); 2] {
         let c = self.cell as i32;
-        let (x, y) = (self.origin.0 + col as i32 * c, self.origin.1 + row as i32 * c);
+        let (x, y) = (
+            self.origin.0 + col as i32 * c,
+            self.origin.1 + row as i32 * c,
+        );
         [(x, y), (x + c, y + c)]
     }
 }
@@ -325,7 +331,10 @@ pub fn plot_confusion_matrix(
         let centred = Pos::new(HPos::Center, VPos::Center);
         root.draw(&Text::new(
             title,
-            (layout.origin.0 + (layout.n as u32 * layout.cell) as i32 / 2, 14 + CM_TITLE_PX / 2),
+            (
+                layout.origin.0 + (layout.n as u32 * layout.cell) as i32 / 2,
+                14 + CM_TITLE_PX / 2,
+            ),
             TextStyle::from((FONT_FAMILY, CM_TITLE_PX)).pos(centred),
         ))?;
         let cell_font = (FONT_FAMILY, (layout.cell as i32 / 6).clamp(11, 22));
@@ -450,11 +459,17 @@ mod tests {
         }
         // The matrix fills most of the canvas, its axis titles beside its tick labels, and
         // every cell carries its value: a zero cell has dark text on its pale blue.
-        let labels: Vec<String> = ["grasped", "not_grasped", "background"].map(String::from).to_vec();
+        let labels: Vec<String> = ["grasped", "not_grasped", "background"]
+            .map(String::from)
+            .to_vec();
         let layout = ConfusionLayout::new(&labels);
         let side = layout.n as f64 * layout.cell as f64;
         let area = side * side / (layout.canvas.0 as f64 * layout.canvas.1 as f64);
-        assert!(area > 0.55, "the matrix covers {:.0} % of the canvas", 100.0 * area);
+        assert!(
+            area > 0.55,
+            "the matrix covers {:.0} % of the canvas",
+            100.0 * area
+        );
         let bottom = layout.origin.1 + side as i32;
         assert!(layout.x_title.1 - bottom < 50 && layout.origin.0 - layout.y_title.0 < 150);
         let r = report();
@@ -462,14 +477,19 @@ mod tests {
             .flat_map(|row| (0..3).map(move |col| (row, col)))
             .find(|&(row, col)| r.confusion.counts[row][col] == 0)
             .expect("a zero cell");
-        let cm = image::open(dir.path().join("confusion_matrix.png")).unwrap().to_rgb8();
+        let cm = image::open(dir.path().join("confusion_matrix.png"))
+            .unwrap()
+            .to_rgb8();
         assert_eq!(cm.dimensions(), layout.canvas);
         let [(x0, y0), (x1, y1)] = layout.cell_rect(zero.0, zero.1);
         let ink = (x0..x1)
             .flat_map(|x| (y0..y1).map(move |y| (x, y)))
             .filter(|&(x, y)| cm.get_pixel(x as u32, y as u32).0.iter().all(|&c| c < 100))
             .count();
-        assert!(ink > 10, "the zero cell {zero:?} shows its 0: {ink} dark px");
+        assert!(
+            ink > 10,
+            "the zero cell {zero:?} shows its 0: {ink} dark px"
+        );
         // The count matrix has its darkest cell (the maximum count) in full dark blue.
         let cm = image::open(dir.path().join("confusion_matrix.png"))
             .unwrap()

@@ -13,8 +13,8 @@ use ff::software::scaling;
 use ffmpeg_next as ff;
 use image::RgbImage;
 
+use crate::decoded::DecodedFrame;
 use crate::error::{Error, Result};
-use crate::video::DecodedFrame;
 
 /// Initialise FFmpeg once, quietly: errors come back as values, a library never prints.
 fn init() {

@@ -19,6 +19,7 @@
 //! into a new dataset folder for labelling, and [`check_outside`] refuses an output inside it.
 #![deny(missing_docs)]
 
+mod decoded;
 mod error;
 pub mod extract;
 #[cfg(feature = "video")]

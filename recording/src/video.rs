@@ -6,23 +6,13 @@
 
 use std::path::Path;
 
-use image::RgbImage;
-
+pub use crate::decoded::DecodedFrame;
 use crate::error::Result;
 use crate::h264::H264Reader;
 pub use crate::h264::H264Writer;
 
 #[cfg(feature = "video")]
 pub use crate::ffmpeg::{DEMUXERS, VideoCodec, VideoWriter};
-
-/// One decoded frame.
-#[derive(Debug, Clone)]
-pub struct DecodedFrame {
-    /// Presentation time in seconds (the stream's clock; Tobii's scene clock).
-    pub t_s: f64,
-    /// The pixels.
-    pub image: RgbImage,
-}
 
 /// Which decoder reads a video.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

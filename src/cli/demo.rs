@@ -186,11 +186,29 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
         "      $ curl -s -X POST http://127.0.0.1:8080/v1/sessions -H 'content-type: application/json' -d '{{}}'   # gives a session_id"
     );
     let by_hand = |f: &str| live_dir.join(f).display().to_string();
-    let (control_log, timeline) = (by_hand("control-by-hand.csv"), by_hand("timeline-by-hand.csv"));
+    let (control_log, timeline) = (
+        by_hand("control-by-hand.csv"),
+        by_hand("timeline-by-hand.csv"),
+    );
     let grpc = "http://127.0.0.1:50051";
-    let control = ["--server", grpc, "--session", "SESSION_ID", "--log", &control_log];
+    let control = [
+        "--server",
+        grpc,
+        "--session",
+        "SESSION_ID",
+        "--log",
+        &control_log,
+    ];
     command("control", &control);
-    let replay = [path(&recording), "--server", grpc, "--session", "SESSION_ID", "--out", &timeline];
+    let replay = [
+        path(&recording),
+        "--server",
+        grpc,
+        "--session",
+        "SESSION_ID",
+        "--out",
+        &timeline,
+    ];
     command("replay", &replay);
 
     stage(

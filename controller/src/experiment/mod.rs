@@ -397,8 +397,16 @@ pub fn draw_figure(path: &Path, runs: &[SimRun]) -> Result<()> {
         }
         // Each threshold in its own colour, dashed in the plot and in the legend alike.
         for (value, name, tone) in [
-            (first.thresholds.theta_stand_rad, "theta_stand", THETA_STAND_COLOUR),
-            (first.thresholds.theta_bend_rad, "theta_bend", THETA_BEND_COLOUR),
+            (
+                first.thresholds.theta_stand_rad,
+                "theta_stand",
+                THETA_STAND_COLOUR,
+            ),
+            (
+                first.thresholds.theta_bend_rad,
+                "theta_bend",
+                THETA_BEND_COLOUR,
+            ),
         ] {
             c.draw_series(DashedLineSeries::new(
                 [(0.0, value), (end, value)],

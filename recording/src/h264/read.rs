@@ -12,8 +12,8 @@ use openh264::decoder::{Decoder, DecoderConfig, Flush};
 use openh264::formats::YUVSource;
 
 use super::avc;
+use crate::decoded::DecodedFrame;
 use crate::error::{Error, Result};
-use crate::video::DecodedFrame;
 
 /// The largest sample read (a 4K intra frame is a few MB): a sample table naming more is not
 /// a scene video.
