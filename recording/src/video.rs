@@ -89,6 +89,14 @@ impl VideoReader {
     }
 }
 
+/// `path` through FFmpeg whatever it holds (for comparisons with the built-in reader).
+#[cfg(feature = "video")]
+pub fn ffmpeg_reader(path: &Path) -> Result<VideoReader> {
+    Ok(VideoReader {
+        inner: Inner::Ffmpeg(Box::new(crate::ffmpeg::VideoReader::open(path)?)),
+    })
+}
+
 impl Iterator for VideoReader {
     type Item = Result<DecodedFrame>;
 
