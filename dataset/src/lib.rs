@@ -57,7 +57,7 @@ pub use loader::{
     Sample, Skipped, fit_size, letterbox_image, letterbox_planar, planar_into,
 };
 pub use merge::{MergeConfig, MergeOutcome, merge_datasets};
-pub use preview::{annotate_sample, write_preview};
+pub use preview::{annotate_sample, write_grid, write_preview};
 pub use scan::{ImageRecord, Problem, ProblemKind, Severity, SplitScan, scan_split, verify_images};
 pub use split::{
     FRAME_TIME_SEPARATOR, SPLIT_YAML, SplitBy, SplitConfig, SplitOutcome, recording_of,

@@ -36,8 +36,14 @@ pub fn write_preview(
                 .map(|s| annotate_sample(&s, names))
         })
         .collect::<Result<_>>()?;
-    let cols = (count as f64).sqrt().ceil() as usize;
-    let picture = grid(&samples, cols);
+    write_grid(&samples, out)?;
+    Ok(count)
+}
+
+/// Write `images` (one size) as a PNG grid about as wide as tall, atomically.
+pub fn write_grid(images: &[image::RgbImage], out: &Path) -> Result<()> {
+    let cols = (images.len() as f64).sqrt().ceil() as usize;
+    let picture = grid(images, cols);
     let mut png = Vec::new();
     picture
         .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
@@ -45,6 +51,5 @@ pub fn write_preview(
             path: out.to_path_buf(),
             message: e.to_string(),
         })?;
-    gazegate_report::write_atomic(out, png).map_err(Error::from)?;
-    Ok(count)
+    gazegate_report::write_atomic(out, png).map_err(Error::from)
 }

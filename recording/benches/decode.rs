@@ -39,7 +39,9 @@ fn decode(open: impl Fn() -> VideoReader) -> (Decoder, f64) {
     let reader = open();
     let decoder = reader.decoder();
     let started = Instant::now();
-    let n = reader.map(|f| f.unwrap()).count();
+    let n = reader
+        .inspect(|f| assert!(f.is_ok(), "{:?}", f.as_ref().err()))
+        .count();
     (decoder, n as f64 / started.elapsed().as_secs_f64())
 }
 

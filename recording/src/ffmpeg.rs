@@ -285,13 +285,7 @@ impl VideoWriter {
                 "cannot encode {width}x{height} frames at {fps} fps"
             )));
         }
-        if let Some(parent) = dest.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(crate::error::io(parent))?;
-        }
-        let name = dest
-            .file_name()
-            .map_or_else(|| "video".into(), |n| n.to_string_lossy().into_owned());
-        let tmp = dest.with_file_name(format!(".{name}.partial-{}.mp4", std::process::id()));
+        let tmp = crate::partial::partial_path(dest)?;
         let found = match codec {
             VideoCodec::Mpeg4 => ff::encoder::find(ff::codec::Id::MPEG4),
             VideoCodec::H264 => ff::encoder::find_by_name("libx264")
@@ -426,17 +420,7 @@ impl VideoWriter {
         self.output
             .write_trailer()
             .map_err(video_err(&self.dest, "writing the index"))?;
-        // Whole on disk before the rename, and the rename on disk after it (as AtomicFile does).
-        std::fs::File::open(&self.tmp)
-            .and_then(|f| f.sync_all())
-            .map_err(crate::error::io(&self.tmp))?;
-        std::fs::rename(&self.tmp, &self.dest).map_err(crate::error::io(&self.dest))?;
-        let folder = self
-            .dest
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(std::path::Path::new("."));
-        gazegate_report::sync_folder(folder).map_err(crate::error::io(folder))?;
+        crate::partial::commit(&self.tmp, &self.dest)?;
         self.finished = true;
         Ok(())
     }

@@ -30,6 +30,7 @@ mod inside;
 mod jpeg;
 mod outside;
 pub mod pairing;
+mod partial;
 pub mod pupil;
 pub mod record;
 pub mod synth;

@@ -8,12 +8,12 @@
 use std::path::{Path, PathBuf};
 
 use gazegate_dataset::{
-    DataConfig, Loader, LoaderConfig, Mosaic, Split, draw_box, grid, write_preview,
+    DataConfig, Loader, LoaderConfig, Mosaic, Split, draw_box, write_grid, write_preview,
 };
 use gazegate_infer::{Detect, PostprocessConfig};
 
 use crate::detector::BurnDetector;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::eval::{EvalOptions, Evaluation, evaluate};
 use crate::trainer::TrainConfig;
 
@@ -87,16 +87,8 @@ fn write_predictions(
         }
         pictures.push(img);
     }
-    if pictures.is_empty() {
-        return Ok(());
+    if !pictures.is_empty() {
+        write_grid(&pictures, out)?;
     }
-    let picture = grid(&pictures, (count as f64).sqrt().ceil() as usize);
-    let mut png = Vec::new();
-    picture
-        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .map_err(|e| Error::State {
-            path: out.to_path_buf(),
-            message: e.to_string(),
-        })?;
-    Ok(gazegate_report::write_atomic(out, png)?)
+    Ok(())
 }

@@ -51,13 +51,7 @@ impl H264Writer {
                 "cannot encode {width}x{height} frames at {fps} fps"
             )));
         }
-        if let Some(parent) = dest.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(crate::error::io(parent))?;
-        }
-        let name = dest
-            .file_name()
-            .map_or_else(|| "video".into(), |n| n.to_string_lossy().into_owned());
-        let tmp = dest.with_file_name(format!(".{name}.partial-{}.mp4", std::process::id()));
+        let tmp = crate::partial::partial_path(dest)?;
         let file = File::create(&tmp).map_err(crate::error::io(&tmp))?;
         let brand = |s: &str| s.parse().expect("a four-character code");
         let config = mp4::Mp4Config {
@@ -205,19 +199,14 @@ impl H264Writer {
             .write_end()
             .map_err(|e| self.err(format!("writing the index: {e}")))?;
         let tmp = &self.tmp;
-        let file = muxer
-            .into_writer()
-            .into_inner()
-            .map_err(|e| crate::error::io(tmp)(e.into_error()))?;
-        // Whole on disk before the rename, and the rename on disk after it (as AtomicFile does).
-        file.sync_all().map_err(crate::error::io(tmp))?;
-        std::fs::rename(tmp, &self.dest).map_err(crate::error::io(&self.dest))?;
-        let folder = self
-            .dest
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        gazegate_report::sync_folder(folder).map_err(crate::error::io(folder))?;
+        // Flushed and closed before the rename.
+        drop(
+            muxer
+                .into_writer()
+                .into_inner()
+                .map_err(|e| crate::error::io(tmp)(e.into_error()))?,
+        );
+        crate::partial::commit(tmp, &self.dest)?;
         self.finished = true;
         Ok(())
     }
