@@ -45,6 +45,17 @@ fn decode(open: impl Fn() -> VideoReader) -> (Decoder, f64) {
     (decoder, n as f64 / started.elapsed().as_secs_f64())
 }
 
+/// Frames per second through FFmpeg, in a build that has it.
+#[cfg(feature = "video")]
+fn ffmpeg_fps(path: &Path) -> Option<f64> {
+    Some(decode(|| gazegate_recording::video::ffmpeg_reader(path).unwrap()).1)
+}
+
+#[cfg(not(feature = "video"))]
+fn ffmpeg_fps(_: &Path) -> Option<f64> {
+    None
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -58,15 +69,15 @@ fn main() {
     let dir = tempfile::tempdir().unwrap();
     let (path, what) = clip(dir.path());
     println!("{what}; {repeats} repeats, alternating");
-    let (mut builtin, mut ffmpeg) = (Vec::new(), Vec::new());
+    let mut builtin = Vec::new();
+    let mut ffmpeg: Vec<f64> = Vec::new();
     for r in 0..repeats {
         let first_builtin = r % 2 == 0;
         for turn in 0..2 {
             if (turn == 0) == first_builtin {
                 builtin.push(decode(|| VideoReader::open(&path).unwrap()).1);
-            } else {
-                #[cfg(feature = "video")]
-                ffmpeg.push(decode(|| gazegate_recording::video::ffmpeg_reader(&path).unwrap()).1);
+            } else if let Some(fps) = ffmpeg_fps(&path) {
+                ffmpeg.push(fps);
             }
         }
     }
