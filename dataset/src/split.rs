@@ -21,8 +21,7 @@ use crate::layout::image_files;
 /// (`<recording>__t<seconds>.jpg`), so every frame can be traced back to its recording.
 pub const FRAME_TIME_SEPARATOR: &str = "__t";
 
-/// The file `split` writes its dataset description to.
-pub const SPLIT_YAML: &str = "split.yaml";
+pub use crate::config::SPLIT_YAML;
 
 /// The first line of every [`SPLIT_YAML`]: what marks it as ours, and so replaceable.
 const MARKER: &str = "# written by gazegate dataset split";
@@ -86,7 +85,13 @@ pub fn split_dataset(data: &Path, config: &SplitConfig) -> Result<SplitOutcome> 
             format!("{}: give a share in (0, 1)", config.val),
         ));
     }
-    let data = DataConfig::load(data)?;
+    // A folder's own data.yaml, not the split.yaml an earlier split wrote into it.
+    let source = if data.is_dir() && data.join("data.yaml").is_file() {
+        data.join("data.yaml")
+    } else {
+        data.to_path_buf()
+    };
+    let data = DataConfig::load(&source)?;
     let mut sources = Vec::new();
     for split in Split::ALL {
         sources.extend(data.split(split).unwrap_or_default().iter().cloned());

@@ -18,3 +18,4 @@ pub(crate) mod served;
 pub mod sim;
 pub mod study;
 pub mod train;
+mod wait;
