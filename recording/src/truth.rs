@@ -75,7 +75,10 @@ pub fn find(recording: &Recording, csv: Option<&Path>) -> Result<Option<GraspTru
     match recording.layout {
         Layout::PupilCloud if dir.join(PUPIL_EVENTS).is_file() => {
             let t0 = crate::pupil::first_frame_ns(dir)?;
-            read_pupil_events(&dir.join(PUPIL_EVENTS), t0).map(Some)
+            // An export's events.csv always has its recording.begin / end; without grasp events
+            // it says nothing about holds.
+            let events = read_pupil_events(&dir.join(PUPIL_EVENTS), t0)?;
+            Ok((!events.holds.is_empty()).then_some(events))
         }
         Layout::DatasetRecord => read_record_phases(&dir.join(crate::format::FRAMES_CSV)).map(Some),
         _ => Ok(None),
@@ -89,18 +92,21 @@ pub fn read_csv(path: &Path) -> Result<GraspTruth> {
     let mut holds = Vec::new();
     for row in table.rows() {
         let row = row?;
-        let hold = Hold {
-            grasp_s: row.f64(cg)?,
-            release_s: row.f64(cr)?,
-        };
-        push_hold(&mut holds, hold).map_err(|m| row.error(m))?;
+        push_hold(&mut holds, row.f64(cg)?, row.f64(cr)?).map_err(|m| row.error(m))?;
     }
-    finish(holds, TruthSource::Annotation(path.to_path_buf()), path)
+    if holds.is_empty() {
+        // An annotation without a row is a mistake, not a claim that nothing was held.
+        return Err(parse(path, 1, "no hold (grasp and release) in it"));
+    }
+    Ok(GraspTruth {
+        holds,
+        source: TruthSource::Annotation(path.to_path_buf()),
+    })
 }
 
 /// Pupil Labs `events.csv`: `grasp` and `release` events (any case) alternate, starting with a
-/// grasp; other events (`recording.begin`, ...) are skipped. `t0_ns` is the first scene frame's
-/// timestamp, the recording's time 0.
+/// grasp; other events (`recording.begin`, ...) are skipped, so a file without grasp events
+/// gives no holds. `t0_ns` is the first scene frame's timestamp, the recording's time 0.
 pub fn read_pupil_events(path: &Path, t0_ns: i64) -> Result<GraspTruth> {
     let table = Table::open(path)?;
     let (ct, cn) = (table.column("timestamp [ns]")?, table.column("name")?);
@@ -113,14 +119,7 @@ pub fn read_pupil_events(path: &Path, t0_ns: i64) -> Result<GraspTruth> {
         match (name.as_str(), open) {
             ("grasp", None) => open = Some(t),
             ("release", Some(grasp_s)) => {
-                push_hold(
-                    &mut holds,
-                    Hold {
-                        grasp_s,
-                        release_s: t,
-                    },
-                )
-                .map_err(|m| row.error(m))?;
+                push_hold(&mut holds, grasp_s, t).map_err(|m| row.error(m))?;
                 open = None;
             }
             ("grasp", Some(_)) => return Err(row.error("a second `grasp` before a `release`")),
@@ -134,12 +133,16 @@ pub fn read_pupil_events(path: &Path, t0_ns: i64) -> Result<GraspTruth> {
             message: format!("the `grasp` at {g:.3} s has no `release`"),
         });
     }
-    finish(holds, TruthSource::PupilEvents(path.to_path_buf()), path)
+    Ok(GraspTruth {
+        holds,
+        source: TruthSource::PupilEvents(path.to_path_buf()),
+    })
 }
 
 /// `dataset record`'s `frames.csv`: a hold is a run of frames whose `phase` is a holding phase
 /// ([`crate::format::is_holding`]), from its first frame's time to the next frame's (a run that
-/// lasts to the end closes one frame period after its last frame).
+/// lasts to the end closes one frame period after its last frame). A recording without one has
+/// no holds: every moment the gate is on is false assistance.
 pub fn read_record_phases(path: &Path) -> Result<GraspTruth> {
     let table = Table::open(path)?;
     let (ct, cp) = (table.column("t_s")?, table.column("phase")?);
@@ -153,14 +156,7 @@ pub fn read_record_phases(path: &Path) -> Result<GraspTruth> {
         match (crate::format::is_holding(row.str(cp)), open) {
             (true, None) => open = Some(t),
             (false, Some(grasp_s)) => {
-                push_hold(
-                    &mut holds,
-                    Hold {
-                        grasp_s,
-                        release_s: t,
-                    },
-                )
-                .map_err(|m| row.error(m))?;
+                push_hold(&mut holds, grasp_s, t).map_err(|m| row.error(m))?;
                 open = None;
             }
             _ => {}
@@ -172,34 +168,34 @@ pub fn read_record_phases(path: &Path) -> Result<GraspTruth> {
         let release_s = (last + period).max(grasp_s + 1e-3);
         holds.push(Hold { grasp_s, release_s });
     }
-    finish(holds, TruthSource::RecordPhases(path.to_path_buf()), path)
+    Ok(GraspTruth {
+        holds,
+        source: TruthSource::RecordPhases(path.to_path_buf()),
+    })
 }
 
-/// Append `hold` after the holds so far, or say why it cannot follow them.
-fn push_hold(holds: &mut Vec<Hold>, hold: Hold) -> std::result::Result<(), String> {
-    if hold.release_s <= hold.grasp_s {
+/// Append the hold `grasp_s..release_s` after the holds so far, or say why it cannot follow
+/// them.
+fn push_hold(
+    holds: &mut Vec<Hold>,
+    grasp_s: f64,
+    release_s: f64,
+) -> std::result::Result<(), String> {
+    if release_s <= grasp_s {
         return Err(format!(
-            "release {} s is not after grasp {} s",
-            hold.release_s, hold.grasp_s
+            "release {release_s} s is not after grasp {grasp_s} s"
         ));
     }
     if let Some(prev) = holds.last()
-        && hold.grasp_s < prev.release_s
+        && grasp_s < prev.release_s
     {
         return Err(format!(
-            "the hold from {} s starts before the previous one ends ({} s): holds are in time order and do not overlap",
-            hold.grasp_s, prev.release_s
+            "the hold from {grasp_s} s starts before the previous one ends ({} s): holds are in time order and do not overlap",
+            prev.release_s
         ));
     }
-    holds.push(hold);
+    holds.push(Hold { grasp_s, release_s });
     Ok(())
-}
-
-fn finish(holds: Vec<Hold>, source: TruthSource, path: &Path) -> Result<GraspTruth> {
-    if holds.is_empty() {
-        return Err(parse(path, 1, "no hold (grasp and release) in it"));
-    }
-    Ok(GraspTruth { holds, source })
 }
 
 #[cfg(test)]
@@ -267,6 +263,12 @@ mod tests {
         assert!(
             (t.holds[0].grasp_s - 2.5).abs() < 1e-9 && (t.holds[0].release_s - 6.0).abs() < 1e-9
         );
+        let p = write(
+            dir.path(),
+            "e0.csv",
+            &format!("recording id,timestamp [ns],name,type\nr,{t0},recording.begin,recording\n"),
+        );
+        assert!(read_pupil_events(&p, t0).unwrap().holds.is_empty());
         let p = write(
             dir.path(),
             "e2.csv",

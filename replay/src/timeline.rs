@@ -106,38 +106,18 @@ pub fn read_csv(path: &Path, layout: gazegate_recording::Layout) -> Result<Timel
             )
         })
     };
-    let [
-        frame,
-        time,
-        image,
-        gx,
-        gy,
-        status,
-        chi_p,
-        chi_m,
-        r_on,
-        r_off,
-        gate,
-        edge,
-        latency,
-    ] = COLUMNS.map(col);
-    let (frame, time, gate) = (frame?, time?, gate?);
-    let optional = [
-        image, gx, gy, status, chi_p, chi_m, r_on, r_off, edge, latency,
-    ]
-    .map(Result::ok);
-    let [
-        image,
-        gx,
-        gy,
-        status,
-        chi_p,
-        chi_m,
-        r_on,
-        r_off,
-        edge,
-        latency,
-    ] = optional;
+    let (frame, time, gate) = (col("frame")?, col("timestamp_s")?, col("gate")?);
+    // The rest may be missing from a hand-made timeline: empty fields then.
+    let opt = |name: &str| headers.iter().position(|h| h == name);
+    let (image, gx, gy, status) = (
+        opt("image"),
+        opt("gaze_x_px"),
+        opt("gaze_y_px"),
+        opt("gaze_status"),
+    );
+    let (chi_p, chi_m, r_on, r_off) =
+        (opt("chi_plus"), opt("chi_minus"), opt("r_on"), opt("r_off"));
+    let (edge, latency) = (opt("edge"), opt("latency_ms"));
     let mut rows: Vec<TimelineRow> = Vec::new();
     for record in reader.records() {
         let record =

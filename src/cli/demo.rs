@@ -39,8 +39,9 @@ pub struct DemoArgs {
     /// Seed of every random choice.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Checkpoint to fine-tune (anything `gazegate train --weights` reads). Default: the
-    /// yolov9-t the binary ships, pretrained on synthetic scenes (`assets/pretrained/`).
+    /// Checkpoint to fine-tune (anything `gazegate train --weights` reads, the names of the
+    /// checkpoints the binary carries included). Default: the recommended one
+    /// (`assets/pretrained/`), as `train` starts from it.
     #[arg(long, conflicts_with = "from_scratch")]
     pub weights: Option<PathBuf>,
     /// Train from random weights instead of fine-tuning (with the demo's few epochs the detector
@@ -52,8 +53,14 @@ pub struct DemoArgs {
 /// Run the demo.
 pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
     let started = Instant::now();
-    if let Some(w) = &args.weights {
-        // A bad checkpoint should fail now, not after minutes of synthesis at the training stage.
+    // A checkpoint the binary carries may be named; a bad one should fail now, not after
+    // minutes of synthesis at the training stage.
+    let weights = args
+        .weights
+        .as_deref()
+        .map(super::pretrained::resolve)
+        .transpose()?;
+    if let Some(w) = &weights {
         gazegate_models::read_checkpoint(w)
             .with_context(|| format!("--weights {}", w.display()))?;
     }
@@ -131,12 +138,15 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
 
     let plan = Plan::new(args.quick);
     let train_dir = args.out.join("train");
-    let start = match (&args.weights, args.from_scratch) {
+    let start = match (&weights, args.from_scratch) {
         (_, true) => None,
         (Some(w), false) => Some(w.clone()),
         (None, false) => {
+            // The recommended checkpoint, as `train` starts from it, copied beside the run.
             let built_in = args.out.join("pretrained.safetensors");
-            gazegate_report::write_atomic(&built_in, super::pretrained::SYNTH)?;
+            let name = super::pretrained::RECOMMENDED;
+            let recommended = super::pretrained::embedded(name).expect("the binary carries it");
+            gazegate_report::write_atomic(&built_in, recommended.bytes)?;
             Some(built_in)
         }
     };

@@ -9,7 +9,8 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use gazegate_replay::{StreamOptions, Timeline};
 
-/// A model to serve: an ONNX export, or a checkpoint exported here at `imgsz`.
+/// A model to serve: an ONNX export, or a checkpoint (a file, or the name of one the binary
+/// carries) exported here at `imgsz`.
 pub fn onnx_model(model: &Path, imgsz: usize, scratch: &Path) -> anyhow::Result<PathBuf> {
     if model
         .extension()
@@ -17,6 +18,7 @@ pub fn onnx_model(model: &Path, imgsz: usize, scratch: &Path) -> anyhow::Result<
     {
         return Ok(model.to_path_buf());
     }
+    let model = &crate::cli::pretrained::resolve(model)?;
     let dest = scratch.join(format!(
         "{}-{imgsz}.onnx",
         model

@@ -28,8 +28,8 @@ pub const HELD_OUT_SEED: u64 = 2000;
 pub struct GateBenchArgs {
     // Explicit ids: clap names an argument by its field, and `bench serve`'s own `imgsz` would
     // otherwise take these values.
-    /// gate: a detector to score, `NAME=PATH` (an ONNX export or a checkpoint); repeatable.
-    /// Default: the recommended checkpoint the binary carries.
+    /// gate: a detector to score, `NAME=PATH` (an ONNX export, a checkpoint, or the name of one
+    /// the binary carries); repeatable. Default: the recommended checkpoint the binary carries.
     #[arg(id = "gate_models", long = "gate-model", value_name = "NAME=PATH")]
     pub models: Vec<String>,
     /// gate: input sizes at which each checkpoint is exported and served.
@@ -74,7 +74,7 @@ pub fn run(args: &GateBenchArgs, json_out: Option<&Path>) -> anyhow::Result<()> 
     for (_, tasks) in &sets {
         record_missing(tasks, &data)?;
     }
-    let models = models(&args.models, scratch.path())?;
+    let models = models(&args.models)?;
     let rule = CleanRule::default();
     let options = StreamOptions {
         params: args.gate.params(),
@@ -158,24 +158,22 @@ pub(crate) fn cases(tasks: &[Task], dir: &Path) -> anyhow::Result<Vec<Case>> {
         .collect()
 }
 
-/// `NAME=PATH` pairs, or the recommended checkpoint the binary carries.
-fn models(specs: &[String], scratch: &Path) -> anyhow::Result<Vec<(String, PathBuf)>> {
+/// `NAME=PATH` pairs (PATH a file or the name of a checkpoint the binary carries), or the
+/// recommended checkpoint.
+fn models(specs: &[String]) -> anyhow::Result<Vec<(String, PathBuf)>> {
+    use crate::cli::pretrained::{RECOMMENDED, resolve};
     if specs.is_empty() {
-        let path = scratch.join("yolov9t-synth.safetensors");
-        gazegate_report::write_atomic(&path, crate::cli::pretrained::SYNTH)?;
-        return Ok(vec![("yolov9t-synth".into(), path)]);
+        return Ok(vec![(RECOMMENDED.into(), resolve(Path::new(RECOMMENDED))?)]);
     }
     specs
         .iter()
         .map(|s| {
             let (name, path) = s
                 .split_once('=')
+                .filter(|(n, _)| !n.is_empty())
                 .with_context(|| format!("--gate-model {s}: expected NAME=PATH"))?;
-            anyhow::ensure!(
-                !name.is_empty() && Path::new(path).exists(),
-                "--gate-model {s}: expected NAME=PATH with an existing file"
-            );
-            Ok((name.to_string(), PathBuf::from(path)))
+            let path = resolve(Path::new(path)).with_context(|| format!("--gate-model {s}"))?;
+            Ok((name.to_string(), path))
         })
         .collect()
 }
