@@ -15,6 +15,7 @@
 //! - [`prefetch`]: [`prefetch::DecodeAhead`], decoding the next images on a thread of its own.
 //! - [`quantize`]: post-training static INT8 quantization (QDQ) calibrated through ONNX Runtime.
 //! - [`coco`]: an evaluation's ground truth and detections as COCO instances / results JSON.
+//! - [`versus`]: ONNX files of the same weights side by side in one process (`bench infer --vs`).
 //! - [`runtime`]: where the ONNX Runtime library comes from (`ORT_DYLIB_PATH`, the project cache
 //!   filled by `scripts/onnxruntime`) and its installation from the PyPI wheel.
 #![deny(missing_docs)]
@@ -32,6 +33,7 @@ pub mod preprocess;
 pub mod quantize;
 pub mod runtime;
 pub mod session;
+pub mod versus;
 
 pub use detect::{Detect, ModelMeta, Readiness};
 pub use error::Error;

@@ -172,18 +172,7 @@ pub struct Measurement {
     pub median_cpu_ms: f64,
 }
 
-/// CPU time of all this process's threads so far, milliseconds: the sum of the nanosecond
-/// run-time counters in `/proc/self/task/*/schedstat` (Linux), NaN elsewhere.
-pub fn process_cpu_ms() -> f64 {
-    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else {
-        return f64::NAN;
-    };
-    let ns: u64 = tasks
-        .filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("schedstat")).ok())
-        .filter_map(|s| s.split_whitespace().next()?.parse::<u64>().ok())
-        .sum();
-    ns as f64 / 1e6
-}
+pub use gazegate_report::bench::process_cpu_ms;
 
 /// The whole run.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]

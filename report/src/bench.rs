@@ -42,6 +42,25 @@ pub fn load_averages() -> [f64; 3] {
     std::array::from_fn(|_| fields.next().unwrap_or(f64::NAN))
 }
 
+/// CPU time of all this process's threads so far, milliseconds: the sum of the nanosecond
+/// run-time counters in `/proc/self/task/*/schedstat` (Linux), NaN elsewhere.
+pub fn process_cpu_ms() -> f64 {
+    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else {
+        return f64::NAN;
+    };
+    let ns: u64 = tasks
+        .filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("schedstat")).ok())
+        .filter_map(|s| s.split_whitespace().next()?.parse::<u64>().ok())
+        .sum();
+    ns as f64 / 1e6
+}
+
+/// The threads of this process now (Linux `/proc/self/task`; 0 elsewhere): what a library's
+/// thread pool really started, read back rather than taken from its settings.
+pub fn process_threads() -> usize {
+    std::fs::read_dir("/proc/self/task").map_or(0, |d| d.count())
+}
+
 /// A figure's settings from a `json!({..})` object (anything else gives none).
 pub fn params(pairs: serde_json::Value) -> serde_json::Map<String, serde_json::Value> {
     pairs.as_object().cloned().unwrap_or_default()

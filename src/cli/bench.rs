@@ -41,6 +41,7 @@ pub enum Area {
 }
 
 pub(crate) mod gate;
+pub(crate) mod vs;
 
 /// Arguments of `gazegate bench`.
 #[derive(Debug, Args)]
@@ -63,6 +64,9 @@ pub struct BenchArgs {
     /// Settings of the gate benchmark.
     #[command(flatten)]
     pub gate: gate::GateBenchArgs,
+    /// Settings of `bench infer --vs`.
+    #[command(flatten)]
+    pub vs: vs::VsBenchArgs,
 }
 
 /// Settings of `gazegate bench soak`.
@@ -92,7 +96,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     if matches!(args.area, Area::Control | Area::All) {
         results.extend(control(args.repeats.max(1))?);
     }
-    if matches!(args.area, Area::Infer | Area::All) {
+    if args.area == Area::Infer && !args.vs.vs.is_empty() {
+        results.extend(vs::run(&args.vs, args.repeats.max(1))?);
+    } else if matches!(args.area, Area::Infer | Area::All) {
         results.extend(infer(args.repeats.max(1))?);
     }
     if args.area == Area::Train {
@@ -436,7 +442,7 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
             }
             let [h, w] = input;
             let fp32 = tmp.path().join(format!("yolov9t-{h}x{w}.onnx"));
-            let onnx = export_pretrained(&fp32, imgsz, input)?;
+            let onnx = export_pretrained(&fp32, input)?;
             let int8 = tmp.path().join(format!("yolov9t-{h}x{w}-int8.onnx"));
             let session = gazegate_infer::SessionConfig {
                 intra_threads: 2,
@@ -488,23 +494,14 @@ fn synth_frame(
     ))
 }
 
-/// The pretrained yolov9-t exported to ONNX at `imgsz` with input `hw`, dynamic batch, at `dest`.
+/// The pretrained yolov9-t exported to ONNX with input `hw`, dynamic batch, at `dest`.
 fn export_pretrained(
     dest: &std::path::Path,
-    imgsz: usize,
     hw: [usize; 2],
 ) -> anyhow::Result<gazegate_models::export::OnnxModel> {
-    use burn::prelude::Device;
-    use gazegate_models::export::{Batch, ExportConfig};
     let weights = dest.with_extension("safetensors");
     gazegate_report::write_atomic(&weights, super::pretrained::SYNTH)?;
-    let checkpoint = gazegate_models::read_checkpoint(&weights)?;
-    let model = gazegate_models::YoloV9::from_checkpoint(&checkpoint, None, &Device::flex())?.0;
-    let onnx = model.to_onnx(
-        &ExportConfig::new(imgsz)
-            .with_imgsz(hw)
-            .with_batch(Batch::Dynamic),
-    )?;
+    let onnx = vs::export_checkpoint(&weights, hw, gazegate_models::export::Batch::Dynamic)?;
     onnx.save(dest)?;
     Ok(onnx)
 }
@@ -522,7 +519,7 @@ fn soak(args: &SoakBenchArgs) -> anyhow::Result<Vec<Measurement>> {
     let tmp = tempfile::tempdir()?;
     let (frame, _) = synth_frame(tmp.path(), 320, 240)?;
     let model = tmp.path().join("yolov9t.onnx");
-    export_pretrained(&model, args.soak_imgsz, [args.soak_imgsz, args.soak_imgsz])?;
+    export_pretrained(&model, [args.soak_imgsz, args.soak_imgsz])?;
     let idle_s = 2.0;
     let (mut child, target) = soak::spawn_serve(
         &std::env::current_exe()?,

@@ -249,26 +249,7 @@ impl ModelWriter<'_> {
                     .weight(&format!("{p}.bias"), &b.dims(), tensor_values(b)),
             );
         }
-        let [kh, kw] = conv.kernel_size;
-        let (top, left, bottom, right) = match conv.padding {
-            PaddingConfig2d::Valid => (0, 0, 0, 0),
-            PaddingConfig2d::Explicit(t, l, b, r) => (t, l, b, r),
-            // odd kernels at stride 1, the only `Same` convolutions in these networks
-            PaddingConfig2d::Same => (kh / 2, kw / 2, kh / 2, kw / 2),
-        };
-        let ints = |v: &[usize]| v.iter().map(|&u| u as i64).collect::<Vec<_>>();
-        self.g.node(
-            "Conv",
-            p,
-            &inputs,
-            vec![
-                Attr::Ints("kernel_shape", ints(&[kh, kw])),
-                Attr::Ints("strides", ints(&conv.stride)),
-                Attr::Ints("dilations", ints(&conv.dilation)),
-                Attr::Ints("pads", ints(&[top, left, bottom, right])),
-                Attr::Int("group", conv.groups as i64),
-            ],
-        )
+        self.g.node("Conv", p, &inputs, conv_attrs(conv))
     }
 
     fn silu(&mut self, p: &str, x: String) -> String {
@@ -344,9 +325,47 @@ impl ModelWriter<'_> {
         (outs[0].clone(), outs[1].clone())
     }
 
+    /// `cv1(x).chunk(2, 1)` of the ELAN blocks as two convolutions, each with half of `cv1`'s
+    /// output channels (and SiLU): the same values as one convolution and a `Split`, but ONNX
+    /// Runtime's NCHWc layout has no `Split`, so a split block left it for plain NCHW and back
+    /// (a `ReorderOutput` before, a `ReorderInput` after, and again around the block's `Concat`):
+    /// 40 of the 64 reorders of yolov9-t at 320 (docs/inference.md, "Where the time goes").
+    fn conv_halves(&mut self, p: &str, m: &Conv, x: String) -> (String, String) {
+        assert!(m.bn.is_none(), "the exporter runs on the fused model");
+        let weight = m.conv.weight.val();
+        let dims = weight.dims();
+        let half = dims[0] / 2;
+        let w = tensor_values(weight);
+        let bias = m.conv.bias.as_ref().map(|b| tensor_values(b.val()));
+        let per = w.len() / dims[0];
+        let mut part = |j: usize, x: String| {
+            let name = format!("{p}.conv.half{j}");
+            let wn = self.g.weight(
+                &format!("{name}.weight"),
+                &[half, dims[1], dims[2], dims[3]],
+                w[j * half * per..(j + 1) * half * per].to_vec(),
+            );
+            let mut inputs = vec![x, wn];
+            if let Some(b) = &bias {
+                inputs.push(self.g.weight(
+                    &format!("{name}.bias"),
+                    &[half],
+                    b[j * half..(j + 1) * half].to_vec(),
+                ));
+            }
+            let y = self.g.node("Conv", &name, &inputs, conv_attrs(&m.conv));
+            match m.activation() {
+                Activation::Silu => self.silu(&format!("{p}.half{j}"), y),
+                Activation::Identity => y,
+            }
+        };
+        let a = part(0, x.clone());
+        let b = part(1, x);
+        (a, b)
+    }
+
     fn elan4(&mut self, p: &str, m: &RepNcspElan4, x: String) -> String {
-        let y = self.conv(&format!("{p}.cv1"), &m.cv1, x);
-        let (a, b) = self.halves(p, y, m.cv1.conv.weight.dims()[0]);
+        let (a, b) = self.conv_halves(&format!("{p}.cv1"), &m.cv1, x);
         let c = self.stages(&format!("{p}.cv2"), &m.cv2, b.clone());
         let d = self.stages(&format!("{p}.cv3"), &m.cv3, c.clone());
         let cat = self.g.node(
@@ -359,8 +378,7 @@ impl ModelWriter<'_> {
     }
 
     fn elan1(&mut self, p: &str, m: &Elan1, x: String) -> String {
-        let y = self.conv(&format!("{p}.cv1"), &m.cv1, x);
-        let (a, b) = self.halves(p, y, m.cv1.conv.weight.dims()[0]);
+        let (a, b) = self.conv_halves(&format!("{p}.cv1"), &m.cv1, x);
         let c = self.conv(&format!("{p}.cv2"), &m.cv2, b.clone());
         let d = self.conv(&format!("{p}.cv3"), &m.cv3, c.clone());
         let cat = self.g.node(
@@ -462,46 +480,17 @@ impl ModelWriter<'_> {
     /// The head, as [`Detect::forward_maps`] then [`Detect::decode`].
     fn detect(&mut self, p: &str, d: &Detect, levels: [String; 3], hw: [usize; 2]) -> String {
         let nc = d.nc();
-        let no = (4 * REG_MAX + nc) as i64;
-        let flat_shape = self
-            .g
-            .const_i64(&format!("{p}.flat_shape"), &[3], &[0, no, -1]);
-        let mut flat = Vec::with_capacity(3);
+        // The box and class maps of the three levels, each flattened and joined along the
+        // anchors on its own: the same tensors as Ultralytics' concat of [box, cls] per level,
+        // flatten, join and split, without the round trip through one [N, 64 + nc, A] tensor.
+        let mut boxes = Vec::with_capacity(3);
+        let mut classes = Vec::with_capacity(3);
         for (i, x) in levels.into_iter().enumerate() {
-            let bx = self.branch(&format!("{p}.cv2.{i}"), &d.cv2[i], x.clone());
-            let cx = self.branch(&format!("{p}.cv3.{i}"), &d.cv3[i], x);
-            let map = self.g.node(
-                "Concat",
-                &format!("{p}.level{i}.concat"),
-                &[bx, cx],
-                vec![Attr::Int("axis", 1)],
-            );
-            flat.push(self.g.node(
-                "Reshape",
-                &format!("{p}.level{i}.flatten"),
-                &[map, flat_shape.clone()],
-                vec![],
-            ));
+            boxes.push(self.branch(&format!("{p}.cv2.{i}"), &d.cv2[i], x.clone()));
+            classes.push(self.branch(&format!("{p}.cv3.{i}"), &d.cv3[i], x));
         }
-        let x = self.g.node(
-            "Concat",
-            &format!("{p}.levels"),
-            &flat,
-            vec![Attr::Int("axis", 2)],
-        );
-        let sizes = self.g.const_i64(
-            &format!("{p}.box_cls_sizes"),
-            &[2],
-            &[4 * REG_MAX as i64, nc as i64],
-        );
-        let parts = self.g.node_multi(
-            "Split",
-            &format!("{p}.box_cls"),
-            &[x, sizes],
-            2,
-            vec![Attr::Int("axis", 1)],
-        );
-        let (box_logits, cls_logits) = (parts[0].clone(), parts[1].clone());
+        let box_logits = self.flat_levels(&format!("{p}.box"), boxes, 4 * REG_MAX);
+        let cls_logits = self.flat_levels(&format!("{p}.cls"), classes, nc);
 
         // DFL: [N, 64, A] -> [N, 4, 16, A] -> bins last [N, 4, A, 16] -> softmax over the bins
         // -> MatMul with the projection's 16 weights -> [N, 4, A, 1] -> [N, 4, A]. The softmax
@@ -552,59 +541,7 @@ impl ModelWriter<'_> {
             &[expect, dist_shape],
             vec![],
         );
-
-        // dist2bbox with the anchor points of this input size, then the stride multiply.
-        let shapes: Vec<[usize; 2]> = STRIDES.iter().map(|s| [hw[0] / s, hw[1] / s]).collect();
-        let (points, strides) = anchor_values(&shapes);
-        let a = points.len() / 2;
-        let points = self
-            .g
-            .constant(&format!("{p}.anchors"), &[1, 2, a], &points);
-        let strides = self
-            .g
-            .constant(&format!("{p}.strides"), &[1, 1, a], &strides);
-        let two = self.g.const_i64(&format!("{p}.lt_rb_sizes"), &[2], &[2, 2]);
-        let sides = self.g.node_multi(
-            "Split",
-            &format!("{p}.lt_rb"),
-            &[dist, two],
-            2,
-            vec![Attr::Int("axis", 1)],
-        );
-        let x1y1 = self.g.node(
-            "Sub",
-            &format!("{p}.x1y1"),
-            &[points.clone(), sides[0].clone()],
-            vec![],
-        );
-        let x2y2 = self.g.node(
-            "Add",
-            &format!("{p}.x2y2"),
-            &[points, sides[1].clone()],
-            vec![],
-        );
-        let sum = self.g.node(
-            "Add",
-            &format!("{p}.corner_sum"),
-            &[x1y1.clone(), x2y2.clone()],
-            vec![],
-        );
-        let half = self.g.constant(&format!("{p}.two"), &[], &[2.0]);
-        let centre = self
-            .g
-            .node("Div", &format!("{p}.centre"), &[sum, half], vec![]);
-        let size = self
-            .g
-            .node("Sub", &format!("{p}.size"), &[x2y2, x1y1], vec![]);
-        let xywh = self.g.node(
-            "Concat",
-            &format!("{p}.xywh_grid"),
-            &[centre, size],
-            vec![Attr::Int("axis", 1)],
-        );
-        let xywh = self
-            .g
-            .node("Mul", &format!("{p}.xywh"), &[xywh, strides], vec![]);
+        let xywh = self.dist2bbox(p, dist, hw);
         let scores = self
             .g
             .node("Sigmoid", &format!("{p}.scores"), &[cls_logits], vec![]);
@@ -615,6 +552,92 @@ impl ModelWriter<'_> {
             vec![Attr::Int("axis", 1)],
         )
     }
+
+    /// Each level's `[N, rows, H, W]` map flattened to `[N, rows, H W]`, joined along the anchors.
+    fn flat_levels(&mut self, p: &str, maps: Vec<String>, rows: usize) -> String {
+        let shape = self
+            .g
+            .const_i64(&format!("{p}.flat_shape"), &[3], &[0, rows as i64, -1]);
+        let flat: Vec<String> = maps
+            .into_iter()
+            .enumerate()
+            .map(|(i, m)| {
+                self.g.node(
+                    "Reshape",
+                    &format!("{p}.level{i}.flatten"),
+                    &[m, shape.clone()],
+                    vec![],
+                )
+            })
+            .collect();
+        self.g.node(
+            "Concat",
+            &format!("{p}.levels"),
+            &flat,
+            vec![Attr::Int("axis", 2)],
+        )
+    }
+
+    /// `dist2bbox` then the stride multiply, as one linear map of the four distances
+    /// `(l, t, r, b)` per anchor: `cx = a_x + (r - l) / 2`, `cy = a_y + (b - t) / 2`, `w = l + r`,
+    /// `h = t + b`, times the anchor's stride. A `[4, 4]` MatMul, a Mul by the strides and an Add
+    /// of the anchor points in pixels, instead of Ultralytics' Split, Sub, Add, Add, Div, Sub,
+    /// Concat and Mul (the same values to float rounding: the parity tests hold it to 1e-4).
+    fn dist2bbox(&mut self, p: &str, dist: String, hw: [usize; 2]) -> String {
+        let shapes: Vec<[usize; 2]> = STRIDES.iter().map(|s| [hw[0] / s, hw[1] / s]).collect();
+        let (points, strides) = anchor_values(&shapes);
+        let a = points.len() / 2;
+        // rows cx, cy, w, h; columns l, t, r, b
+        #[rustfmt::skip]
+        let to_xywh = [
+            -0.5, 0.0, 0.5, 0.0,
+            0.0, -0.5, 0.0, 0.5,
+            1.0, 0.0, 1.0, 0.0,
+            0.0, 1.0, 0.0, 1.0,
+        ];
+        let to_xywh = self
+            .g
+            .constant(&format!("{p}.to_xywh"), &[4, 4], &to_xywh);
+        // anchor points in pixels, zero for the size rows
+        let mut offset = vec![0.0f32; 4 * a];
+        for k in 0..a {
+            offset[k] = points[k] * strides[k];
+            offset[a + k] = points[a + k] * strides[k];
+        }
+        let offset = self
+            .g
+            .constant(&format!("{p}.anchor_px"), &[1, 4, a], &offset);
+        let strides = self
+            .g
+            .constant(&format!("{p}.strides"), &[1, 1, a], &strides);
+        let grid = self
+            .g
+            .node("MatMul", &format!("{p}.xywh_grid"), &[to_xywh, dist], vec![]);
+        let px = self
+            .g
+            .node("Mul", &format!("{p}.xywh_px"), &[grid, strides], vec![]);
+        self.g
+            .node("Add", &format!("{p}.xywh"), &[px, offset], vec![])
+    }
+}
+
+/// The attributes of an ONNX `Conv` doing what `conv` does.
+fn conv_attrs(conv: &Conv2d) -> Vec<Attr> {
+    let [kh, kw] = conv.kernel_size;
+    let (top, left, bottom, right) = match conv.padding {
+        PaddingConfig2d::Valid => (0, 0, 0, 0),
+        PaddingConfig2d::Explicit(t, l, b, r) => (t, l, b, r),
+        // odd kernels at stride 1, the only `Same` convolutions in these networks
+        PaddingConfig2d::Same => (kh / 2, kw / 2, kh / 2, kw / 2),
+    };
+    let ints = |v: &[usize]| v.iter().map(|&u| u as i64).collect::<Vec<_>>();
+    vec![
+        Attr::Ints("kernel_shape", ints(&[kh, kw])),
+        Attr::Ints("strides", ints(&conv.stride)),
+        Attr::Ints("dilations", ints(&conv.dilation)),
+        Attr::Ints("pads", ints(&[top, left, bottom, right])),
+        Attr::Int("group", conv.groups as i64),
+    ]
 }
 
 fn tensor_values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
