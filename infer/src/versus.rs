@@ -132,7 +132,10 @@ pub fn versus(
             .position(|e| e.c.side == Side::Peer)
             .ok_or_else(|| Error::Model {
                 path: group[0].c.label.clone().into(),
-                reason: format!("no peer file at input {}x{} to compare it with", size[0], size[1]),
+                reason: format!(
+                    "no peer file at input {}x{} to compare it with",
+                    size[0], size[1]
+                ),
             })?;
         let reference = group[base].head.clone();
         let classes = group[base].detector.info().classes;

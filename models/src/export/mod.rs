@@ -293,13 +293,54 @@ impl ModelWriter<'_> {
             a = self.bottleneck(&format!("{p}.m.{j}"), b, a);
         }
         let c = self.conv(&format!("{p}.cv2"), &m.cv2, x);
-        let cat = self.g.node(
-            "Concat",
-            &format!("{p}.concat"),
-            &[a, c],
-            vec![Attr::Int("axis", 1)],
-        );
-        self.conv(&format!("{p}.cv3"), &m.cv3, cat)
+        self.pointwise_over_halves(&format!("{p}.cv3"), &m.cv3, [a, c])
+    }
+
+    /// A 1x1 [`Conv`] over `concat(a, b)` (two equal halves) as the sum of one convolution over
+    /// each: `W [a; b] = W_a a + W_b b`. ONNX Runtime folds the Add into the second convolution,
+    /// and no Concat is left: RepNCSP's halves of 24 channels (yolov9-t's 96-channel stages)
+    /// are not a multiple of the NCHWc block, so their Concat ran in plain NCHW with three
+    /// reorders around it; the whole model was 1.5 % faster in CPU time (docs/inference.md).
+    fn pointwise_over_halves(&mut self, p: &str, m: &Conv, [a, b]: [String; 2]) -> String {
+        assert!(m.bn.is_none(), "the exporter runs on the fused model");
+        let weight = m.conv.weight.val();
+        let [out, inp, kh, kw] = weight.dims();
+        assert_eq!([kh, kw], [1, 1], "{p}: a pointwise convolution");
+        let w = tensor_values(weight);
+        let half = inp / 2;
+        // The bias goes to the second half; the first gets zeros, so that every convolution of
+        // the trunk has a bias (what `gazegate_infer::quantize` takes for the trunk's end).
+        let bias = match &m.conv.bias {
+            Some(b) => tensor_values(b.val()),
+            None => vec![0.0; out],
+        };
+        let mut part = |j: usize, x: String, with_bias: bool| {
+            let name = format!("{p}.conv.in{j}");
+            let values: Vec<f32> = (0..out)
+                .flat_map(|o| w[o * inp + j * half..o * inp + (j + 1) * half].to_vec())
+                .collect();
+            let bias = if with_bias {
+                bias.clone()
+            } else {
+                vec![0.0; out]
+            };
+            let inputs = vec![
+                x,
+                self.g
+                    .weight(&format!("{name}.weight"), &[out, half, 1, 1], values),
+                self.g.weight(&format!("{name}.bias"), &[out], bias),
+            ];
+            self.g.node("Conv", &name, &inputs, conv_attrs(&m.conv))
+        };
+        let ya = part(0, a, false);
+        let yb = part(1, b, true);
+        let y = self
+            .g
+            .node("Add", &format!("{p}.conv.sum"), &[ya, yb], vec![]);
+        match m.activation() {
+            Activation::Silu => self.silu(p, y),
+            Activation::Identity => y,
+        }
     }
 
     fn stages(&mut self, p: &str, stages: &[ElanStage], x: String) -> String {
@@ -595,9 +636,7 @@ impl ModelWriter<'_> {
             1.0, 0.0, 1.0, 0.0,
             0.0, 1.0, 0.0, 1.0,
         ];
-        let to_xywh = self
-            .g
-            .constant(&format!("{p}.to_xywh"), &[4, 4], &to_xywh);
+        let to_xywh = self.g.constant(&format!("{p}.to_xywh"), &[4, 4], &to_xywh);
         // anchor points in pixels, zero for the size rows
         let mut offset = vec![0.0f32; 4 * a];
         for k in 0..a {
@@ -610,9 +649,12 @@ impl ModelWriter<'_> {
         let strides = self
             .g
             .constant(&format!("{p}.strides"), &[1, 1, a], &strides);
-        let grid = self
-            .g
-            .node("MatMul", &format!("{p}.xywh_grid"), &[to_xywh, dist], vec![]);
+        let grid = self.g.node(
+            "MatMul",
+            &format!("{p}.xywh_grid"),
+            &[to_xywh, dist],
+            vec![],
+        );
         let px = self
             .g
             .node("Mul", &format!("{p}.xywh_px"), &[grid, strides], vec![]);
