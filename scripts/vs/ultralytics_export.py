@@ -9,11 +9,13 @@ files are) and exported the way a user would: `YOLO(pt).export(format="onnx", im
 other argument at its default (static batch 1, opset from torch, onnxslim on).
 
 With --int8 CALIB_DIR it also writes ONNX Runtime's `quantize_static` of that export, calibrated
-on the images of CALIB_DIR letterboxed as Ultralytics' predictor does, twice: with quantize_static's
-defaults (QDQ, per-tensor, every op it knows) and as Ultralytics' own `export(quantize=8)` calls it
-(only Conv / Gemm / MatMul nodes, the decode tail float).
+on --calib-images (64) images of CALIB_DIR picked as `gazegate export --int8` picks them (spread
+evenly over the sorted files: file int(i * max(n_files / n, 1))), letterboxed as Ultralytics'
+predictor does, twice: with quantize_static's defaults (QDQ, per-tensor, every op it knows) and
+as Ultralytics' own `export(quantize=8)` calls it (only Conv / Gemm / MatMul nodes, the decode
+tail float). --names a,b sets the class names (default class0, class1, ...).
 
-    python ultralytics_export.py WEIGHTS.safetensors IMGSZ OUT.onnx [--int8 CALIB_DIR]
+    python ultralytics_export.py WEIGHTS.safetensors IMGSZ OUT.onnx [--names A,B] [--int8 CALIB_DIR [--calib-images N]]
 """
 
 import json
@@ -35,7 +37,7 @@ def checkpoint_config(path):
     return json.loads(header.get("__metadata__", {}).get("gazegate.model_config", "{}"))
 
 
-def ultralytics_model(weights):
+def ultralytics_model(weights, names=None):
     from ultralytics.nn.tasks import DetectionModel
 
     config = checkpoint_config(weights)
@@ -52,7 +54,10 @@ def ultralytics_model(weights):
         sys.exit(f"{weights} does not map onto Ultralytics' yolov9{variant} (nc {nc}): "
                  f"missing {missing[:5]}, unused {unused[:5]}, shape mismatches {shapes[:5]}")
     model.load_state_dict(state, strict=False)
-    model.names = {i: f"class{i}" for i in range(nc)}
+    names = names or [f"class{i}" for i in range(nc)]
+    if len(names) != nc:
+        sys.exit(f"{len(names)} names for a model of {nc} classes")
+    model.names = dict(enumerate(names))
     return model, len(state)
 
 
@@ -71,14 +76,16 @@ def letterbox(path, imgsz):
     return (canvas[:, :, ::-1].transpose(2, 0, 1)[None].astype(np.float32) / 255.0).copy()
 
 
-def quantize(onnx_file, calib_dir, imgsz, out_default, out_ultralytics):
+def quantize(onnx_file, calib_dir, n, imgsz, out_default, out_ultralytics):
     import onnx
     from onnxruntime.quantization import CalibrationDataReader, quantize_static
 
-    files = sorted(os.path.join(d, f) for d, _, fs in os.walk(calib_dir) for f in fs
+    every = sorted(os.path.join(d, f) for d, _, fs in os.walk(calib_dir) for f in fs
                    if f.lower().endswith((".jpg", ".jpeg", ".png")))
-    if not files:
+    if not every:
         sys.exit(f"{calib_dir}: no calibration images")
+    step = max(len(every) / n, 1.0)
+    files = [every[int(i * step)] for i in range(min(n, len(every)))]
 
     class Reader(CalibrationDataReader):
         def __init__(self):
@@ -100,17 +107,23 @@ def quantize(onnx_file, calib_dir, imgsz, out_default, out_ultralytics):
 
 def main():
     args = sys.argv[1:]
-    int8 = None
-    if "--int8" in args:
-        i = args.index("--int8")
-        int8 = args[i + 1]
+
+    def option(name, default=None):
+        if name not in args:
+            return default
+        i = args.index(name)
+        value = args[i + 1]
         del args[i:i + 2]
+        return value
+
+    int8, calib = option("--int8"), int(option("--calib-images", "64"))
+    names = option("--names")
     weights, imgsz, out = args[0], int(args[1]), args[2]
     torch.set_num_threads(max(1, int(os.environ.get("THREADS", "2"))))
     from ultralytics import YOLO
     import ultralytics
 
-    model, tensors = ultralytics_model(weights)
+    model, tensors = ultralytics_model(weights, names.split(",") if names else None)
     with tempfile.TemporaryDirectory() as tmp:
         pt = os.path.join(tmp, "peer.pt")
         torch.save({"model": model, "train_args": {}}, pt)
@@ -122,7 +135,7 @@ def main():
     if int8:
         stem = out[:-5] if out.endswith(".onnx") else out
         default, ultra = f"{stem}-qs-default.onnx", f"{stem}-qs-ultralytics.onnx"
-        info["calibration_images"] = quantize(out, int8, imgsz, default, ultra)
+        info["calibration_images"] = quantize(out, int8, calib, imgsz, default, ultra)
         info["int8"] = {"quantize_static_defaults": default, "ultralytics_quantize8": ultra}
     print(json.dumps(info))
 

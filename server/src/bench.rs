@@ -489,3 +489,155 @@ fn gain_figures(at: &Point, runs: &[Vec<ServeRun>]) -> Vec<Measurement> {
         })
         .collect()
 }
+
+/// A CPU-bound thread at the service's own priority, spinning until dropped: the one busy
+/// neighbour of `bench serve --headroom`.
+struct Spinner {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    handle: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Spinner {
+    fn start() -> Self {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = stop.clone();
+        let handle = std::thread::spawn(move || {
+            let mut x = 1u64;
+            while !flag.load(std::sync::atomic::Ordering::Relaxed) {
+                for _ in 0..10_000 {
+                    x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+                }
+            }
+        });
+        Self {
+            stop,
+            handle: Some(handle),
+        }
+    }
+}
+
+impl Drop for Spinner {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+/// The layouts `bench serve --headroom` runs: the server's default (2 single-threaded
+/// instances, no batching) on the float32 model, on the INT8 one, and on the INT8 one fitted
+/// to the frames.
+pub const HEADROOM_LAYOUTS: [Layout; 3] = [LAYOUTS[1], LAYOUTS[4], LAYOUTS[5]];
+
+/// The p99 frame latency a wearer's stream must stay under at 25 fps: one frame period.
+pub const HEADROOM_P99_MS: f64 = 40.0;
+
+/// `bench serve --headroom`: for each of `layouts` and each count of `background` CPU-bound
+/// threads (0: the machine otherwise as it is; 1: one busy neighbour), `plan.repeats` runs of
+/// every load of `plan.streams` over each transport, in an order that rotates every repeat.
+/// Per run the figures are the achieved frames/s, p50 / p99 / largest latency, and the frames
+/// dropped (a period late, never sent) or refused; `target_met` is p99 under
+/// [`HEADROOM_P99_MS`] with none dropped or refused in any repeat.
+pub async fn headroom_bench(
+    plan: &ServePlan,
+    imgsz: usize,
+    models: &Models,
+    layouts: &[Layout],
+    background: &[usize],
+) -> Result<Vec<Measurement>> {
+    plan.validate()?;
+    let mut servers = Vec::new();
+    for &layout in layouts {
+        let key = (layout.input(imgsz, plan.frame_size), layout.int8);
+        let model = models.get(&key).ok_or_else(|| Error::Config {
+            name: "models",
+            message: format!("no model for input {:?} (int8 {})", key.0, key.1),
+        })?;
+        servers.push(start_server(model, layout, plan.max_wait_ms, None).await?);
+    }
+    let cases: Vec<(usize, usize)> = (0..layouts.len())
+        .flat_map(|l| background.iter().map(move |&b| (l, b)))
+        .collect();
+    let mut out = Vec::new();
+    for &streams in &plan.streams {
+        for &transport in &plan.transports {
+            let mut runs: Vec<Vec<(ServeRun, [f64; 3])>> =
+                cases.iter().map(|_| Vec::new()).collect();
+            for rep in 0..plan.repeats.max(1) {
+                for k in 0..cases.len() {
+                    let c = (k + rep) % cases.len();
+                    let (l, bg) = cases[c];
+                    let before = load_averages();
+                    let spinners: Vec<Spinner> = (0..bg).map(|_| Spinner::start()).collect();
+                    let run = serve_run(&servers[l], transport, plan, streams).await;
+                    drop(spinners);
+                    runs[c].push((run?, before));
+                }
+            }
+            let at = Point {
+                imgsz,
+                streams,
+                transport,
+            };
+            for (&(l, bg), rs) in cases.iter().zip(&runs) {
+                out.extend(headroom_figures(plan, &at, &layouts[l], bg, rs));
+            }
+        }
+    }
+    for s in servers {
+        s.shutdown().await;
+    }
+    Ok(out)
+}
+
+/// The figures of one layout and background count.
+fn headroom_figures(
+    plan: &ServePlan,
+    at: &Point,
+    layout: &Layout,
+    background: usize,
+    rs: &[(ServeRun, [f64; 3])],
+) -> Vec<Measurement> {
+    let of = |f: &dyn Fn(&ServeRun) -> f64| rs.iter().map(|(r, _)| f(r)).collect::<Vec<f64>>();
+    let p99 = of(&|r| percentile(&r.latencies_ms, 0.99));
+    let dropped: usize = rs.iter().map(|(r, _)| r.dropped).sum();
+    let refused: usize = rs.iter().map(|(r, _)| r.refused).sum();
+    let worst_p99 = p99.iter().copied().fold(f64::NAN, f64::max);
+    let p = params(json!({
+        "imgsz": at.imgsz, "streams": at.streams, "phase": plan.phase.name(),
+        "fps_per_stream": plan.fps, "seconds": plan.seconds, "transport": at.transport.name(),
+        "model": if layout.int8 { "pretrained yolov9t int8" } else { "pretrained yolov9t fp32" },
+        "input_hw": layout.input(at.imgsz, plan.frame_size), "instances": layout.instances,
+        "intra_threads": layout.threads, "max_batch": layout.max_batch,
+        "background_cpu_threads": background, "dropped_late": dropped, "refused": refused,
+        "frames_offered": rs.len() * (plan.fps * plan.seconds).round() as usize * at.streams,
+        "frames_answered": rs.iter().map(|(r, _)| r.latencies_ms.len()).sum::<usize>(),
+        "worst_p99_ms": worst_p99, "p99_bound_ms": HEADROOM_P99_MS,
+        "target_met": worst_p99 < HEADROOM_P99_MS && dropped == 0 && refused == 0,
+        "load_avg_before": rs.iter().map(|(_, l)| l.to_vec()).collect::<Vec<_>>(),
+        "load_avg_1m_after": of(&|r| r.load_1m),
+    }));
+    let base = format!(
+        "serve/{}/{}/s{}/{}/bg{background}",
+        at.imgsz,
+        at.transport.name(),
+        at.streams,
+        layout.name()
+    );
+    let max = of(&|r| r.latencies_ms.last().copied().unwrap_or(f64::NAN));
+    [
+        ("fps", "frames/s", of(&|r| r.fps)),
+        ("p50", "ms", of(&|r| percentile(&r.latencies_ms, 0.50))),
+        ("p99", "ms", p99),
+        ("max", "ms", max),
+    ]
+    .into_iter()
+    .map(|(what, unit, values)| Measurement {
+        name: format!("{base}/{what}"),
+        unit: unit.into(),
+        spread: Spread::of(&values),
+        params: p.clone(),
+    })
+    .collect()
+}

@@ -382,6 +382,19 @@ pub struct ServeBenchArgs {
     /// serve: the model's name on the --remote server.
     #[arg(long, requires = "remote")]
     pub remote_model: Option<String>,
+    /// serve: the headroom run instead of the layout sweep: the server's default layout on the
+    /// float32, INT8 and fitted INT8 models, each with every --background count of CPU-bound
+    /// threads beside it, p99 against one frame period (40 ms) and frames dropped.
+    #[arg(long)]
+    pub headroom: bool,
+    /// serve --headroom: numbers of CPU-bound background threads to run beside the service.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0,1",
+        requires = "headroom"
+    )]
+    pub background: Vec<usize>,
 }
 
 /// The service under load at each model size, serving the shipped pretrained yolov9-t (float32,
@@ -454,12 +467,23 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
             models.insert((input, false), fp32);
             models.insert((input, true), int8);
         }
-        for m in rt.block_on(serve_bench(&plan, imgsz, &models))? {
+        let figures = if args.headroom {
+            use gazegate_server::bench::{HEADROOM_LAYOUTS, headroom_bench};
+            let run = headroom_bench(&plan, imgsz, &models, &HEADROOM_LAYOUTS, &args.background);
+            rt.block_on(run)?
+        } else {
+            rt.block_on(serve_bench(&plan, imgsz, &models))?
+        };
+        for m in figures {
             if m.name.ends_with("/fps") {
-                let p = &m.params;
+                let p = |k: &str| m.params.get(k).map_or("-".into(), |v| v.to_string());
                 println!(
-                    "  refused {}, dropped late {}, mean batch {:.2}, sustained {}",
-                    p["refused"], p["dropped_late"], p["mean_batch"], p["sustained"]
+                    "  refused {}, dropped late {}, mean batch {}, sustained {}, target met {}",
+                    p("refused"),
+                    p("dropped_late"),
+                    p("mean_batch"),
+                    p("sustained"),
+                    p("target_met")
                 );
             }
             report(m, &mut out);
