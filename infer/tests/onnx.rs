@@ -585,3 +585,65 @@ fn the_inference_benchmark_times_every_size_and_stage_and_refuses_no_images() {
     let err = infer_bench(&models, &[], 1, 1).unwrap_err().to_string();
     assert!(err.contains("at least one image"), "{err}");
 }
+
+#[test]
+fn the_versus_benchmark_pairs_each_file_with_the_peer_of_its_size_and_refuses_other_weights() {
+    use gazegate_infer::versus::{Contender, Side, VersusConfig, versus};
+    provision(false);
+    let export = |model: YoloV9, size| model.to_onnx(&ExportConfig::new(size)).unwrap().bytes;
+    let contender = |label: &str, side, onnx, same_weights| Contender {
+        label: label.into(),
+        side,
+        onnx,
+        source: format!("{label}.onnx"),
+        same_weights,
+    };
+    let frame = image::RgbImage::from_fn(80, 60, |x, y| image::Rgb([x as u8, y as u8, 128]));
+    let config = VersusConfig {
+        repeats: 3,
+        runs: 2,
+        session: SessionConfig {
+            intra_threads: 2,
+            ..SessionConfig::default()
+        },
+    };
+    // The same weights at 64 (peer and ours) and at 96 (a peer alone).
+    let contenders = [
+        contender("peer", Side::Peer, export(fixture_model(), 64), false),
+        contender("ours", Side::Ours, export(fixture_model(), 64), true),
+        contender("peer96", Side::Peer, export(fixture_model(), 96), false),
+    ];
+    let figures = versus(&contenders, &frame, &config).unwrap();
+    let get = |name: &str| {
+        figures
+            .iter()
+            .find(|m| m.name == name)
+            .unwrap_or_else(|| panic!("{name} missing"))
+    };
+    let ratio = get("infer/vs/64x64/ours/ratio");
+    assert_eq!(ratio.spread.n, 3);
+    assert!(ratio.spread.median.is_finite() && ratio.spread.median > 0.0);
+    // identical files answer identically, and each session's second thread is read back
+    assert_eq!(ratio.params["max_box_difference_rel"], 0.0);
+    assert_eq!(ratio.params["session_threads_started"], 1);
+    assert_eq!(ratio.params["baseline"], "peer");
+    assert!(get("infer/vs/96x96/peer96").spread.median > 0.0);
+    assert!(figures.iter().all(|m| m.name != "infer/vs/64x64/peer/ratio"));
+    assert!(figures.iter().all(|m| m.name != "infer/vs/96x96/peer96/ratio"));
+
+    // Fresh weights said to be the peer's: refused, naming the file.
+    let fresh = gazegate_models::YoloV9Config::ultralytics_t(80).init(&Device::flex());
+    let wrong = [
+        contender("peer", Side::Peer, export(fixture_model(), 64), false),
+        contender("impostor", Side::Ours, export(fresh, 64), true),
+    ];
+    let err = versus(&wrong, &frame, &config).unwrap_err().to_string();
+    assert!(
+        err.contains("impostor") && err.contains("not the same weights"),
+        "{err}"
+    );
+    // Ours alone at a size: no peer to compare it with.
+    let alone = [contender("ours", Side::Ours, export(fixture_model(), 64), true)];
+    let err = versus(&alone, &frame, &config).unwrap_err().to_string();
+    assert!(err.contains("no peer"), "{err}");
+}
