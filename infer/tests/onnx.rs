@@ -628,8 +628,16 @@ fn the_versus_benchmark_pairs_each_file_with_the_peer_of_its_size_and_refuses_ot
     assert_eq!(ratio.params["session_threads_started"], 1);
     assert_eq!(ratio.params["baseline"], "peer");
     assert!(get("infer/vs/96x96/peer96").spread.median > 0.0);
-    assert!(figures.iter().all(|m| m.name != "infer/vs/64x64/peer/ratio"));
-    assert!(figures.iter().all(|m| m.name != "infer/vs/96x96/peer96/ratio"));
+    assert!(
+        figures
+            .iter()
+            .all(|m| m.name != "infer/vs/64x64/peer/ratio")
+    );
+    assert!(
+        figures
+            .iter()
+            .all(|m| m.name != "infer/vs/96x96/peer96/ratio")
+    );
 
     // Fresh weights said to be the peer's: refused, naming the file.
     let fresh = gazegate_models::YoloV9Config::ultralytics_t(80).init(&Device::flex());
@@ -643,7 +651,12 @@ fn the_versus_benchmark_pairs_each_file_with_the_peer_of_its_size_and_refuses_ot
         "{err}"
     );
     // Ours alone at a size: no peer to compare it with.
-    let alone = [contender("ours", Side::Ours, export(fixture_model(), 64), true)];
+    let alone = [contender(
+        "ours",
+        Side::Ours,
+        export(fixture_model(), 64),
+        true,
+    )];
     let err = versus(&alone, &frame, &config).unwrap_err().to_string();
     assert!(err.contains("no peer"), "{err}");
 }

@@ -641,3 +641,59 @@ fn headroom_figures(
     })
     .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan() -> ServePlan {
+        ServePlan {
+            transports: vec![Transport::Grpc],
+            streams: vec![2],
+            phase: Phase::Staggered,
+            max_wait_ms: None,
+            fps: 25.0,
+            seconds: 60.0,
+            repeats: 2,
+            frame: Bytes::new(),
+            frame_size: (640, 480),
+            remote: None,
+        }
+    }
+
+    fn run(p99_ms: f64, dropped: usize) -> (ServeRun, [f64; 3]) {
+        // 100 answers: 98 at 10 ms, then the two slowest at p99_ms
+        let mut latencies_ms = vec![10.0; 98];
+        latencies_ms.extend([p99_ms, p99_ms]);
+        let r = ServeRun {
+            fps: 50.0,
+            latencies_ms,
+            refused: 0,
+            dropped,
+            mean_batch: 1.0,
+            load_1m: 1.0,
+        };
+        (r, [1.0; 3])
+    }
+
+    fn target_met(runs: &[(ServeRun, [f64; 3])]) -> bool {
+        let at = Point {
+            imgsz: 320,
+            streams: 2,
+            transport: Transport::Grpc,
+        };
+        let figures = headroom_figures(&plan(), &at, &HEADROOM_LAYOUTS[0], 1, runs);
+        assert_eq!(figures.len(), 4);
+        assert_eq!(figures[2].name, "serve/320/grpc/s2/2x1t-batch1/bg1/p99");
+        figures[0].params["target_met"].as_bool().unwrap()
+    }
+
+    #[test]
+    fn headroom_is_met_only_when_every_repeat_is_under_a_period_with_nothing_dropped() {
+        assert!(target_met(&[run(30.0, 0), run(39.0, 0)]));
+        // one repeat over a frame period fails the whole case, however good the median
+        assert!(!target_met(&[run(30.0, 0), run(30.0, 0), run(41.0, 0)]));
+        // a single frame dropped late fails it too
+        assert!(!target_met(&[run(20.0, 0), run(20.0, 1)]));
+    }
+}
