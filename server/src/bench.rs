@@ -414,19 +414,31 @@ fn layout_figures(
         at.streams,
         layout.name()
     );
-    [
-        ("fps", "frames/s", fps),
-        ("p50", "ms", p50),
-        ("p99", "ms", p99),
-    ]
-    .into_iter()
-    .map(|(what, unit, values)| Measurement {
-        name: format!("{base}/{what}"),
-        unit: unit.into(),
-        spread: Spread::of(&values),
-        params: p.clone(),
-    })
-    .collect()
+    named_figures(
+        &base,
+        &p,
+        [
+            ("fps", "frames/s", fps),
+            ("p50", "ms", p50),
+            ("p99", "ms", p99),
+        ],
+    )
+}
+
+/// `base/what` figures of per-repeat `values`, all with the settings `p`.
+fn named_figures<const N: usize>(
+    base: &str,
+    p: &serde_json::Map<String, serde_json::Value>,
+    rows: [(&str, &str, Vec<f64>); N],
+) -> Vec<Measurement> {
+    rows.into_iter()
+        .map(|(what, unit, values)| Measurement {
+            name: format!("{base}/{what}"),
+            unit: unit.into(),
+            spread: Spread::of(&values),
+            params: p.clone(),
+        })
+        .collect()
 }
 
 /// What the remote server adds to each frame: the p50 latency of [`REMOTE_LAYOUT`] less that
@@ -626,20 +638,13 @@ fn headroom_figures(
         layout.name()
     );
     let max = of(&|r| r.latencies_ms.last().copied().unwrap_or(f64::NAN));
-    [
+    let rows = [
         ("fps", "frames/s", of(&|r| r.fps)),
         ("p50", "ms", of(&|r| percentile(&r.latencies_ms, 0.50))),
         ("p99", "ms", p99),
         ("max", "ms", max),
-    ]
-    .into_iter()
-    .map(|(what, unit, values)| Measurement {
-        name: format!("{base}/{what}"),
-        unit: unit.into(),
-        spread: Spread::of(&values),
-        params: p.clone(),
-    })
-    .collect()
+    ];
+    named_figures(&base, &p, rows)
 }
 
 #[cfg(test)]
