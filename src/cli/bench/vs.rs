@@ -85,6 +85,7 @@ pub(crate) fn run(args: &VsBenchArgs, repeats: usize) -> anyhow::Result<Vec<Meas
         }
     };
     let mut contenders = Vec::new();
+    let mut exported = std::collections::HashSet::new();
     for peer in &args.vs {
         let c = read(peer, Side::Peer)?;
         let probe = SessionConfig {
@@ -96,8 +97,11 @@ pub(crate) fn run(args: &VsBenchArgs, repeats: usize) -> anyhow::Result<Vec<Meas
             InputBatch::Fixed(n) => Batch::Static(n),
             InputBatch::Dynamic => Batch::Dynamic,
         };
-        let ours = export_checkpoint(&weights, info.imgsz, batch)?;
         contenders.push(c);
+        if !exported.insert(info.imgsz) {
+            continue; // a second peer at this size: compared with the one export of ours
+        }
+        let ours = export_checkpoint(&weights, info.imgsz, batch)?;
         contenders.push(Contender {
             label: "ours".into(),
             side: Side::Ours,
