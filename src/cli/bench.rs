@@ -48,6 +48,7 @@ pub enum Area {
 }
 
 pub(crate) mod gate;
+pub(crate) mod vs;
 
 /// Arguments of `gazegate bench`.
 #[derive(Debug, Args)]
@@ -74,6 +75,9 @@ pub struct BenchArgs {
     /// whose `recording/` is streamed.
     #[arg(long, default_value = "demo-out")]
     pub live_demo: PathBuf,
+    /// Settings of `bench infer --vs`.
+    #[command(flatten)]
+    pub vs: vs::VsBenchArgs,
 }
 
 /// Settings of `gazegate bench soak`.
@@ -103,7 +107,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     if matches!(args.area, Area::Control | Area::All) {
         results.extend(control(args.repeats.max(1))?);
     }
-    if matches!(args.area, Area::Infer | Area::All) {
+    if args.area == Area::Infer && !args.vs.vs.is_empty() {
+        results.extend(vs::run(&args.vs, args.repeats.max(1))?);
+    } else if matches!(args.area, Area::Infer | Area::All) {
         results.extend(infer(args.repeats.max(1))?);
     }
     if args.area == Area::Train {
@@ -390,6 +396,19 @@ pub struct ServeBenchArgs {
     /// serve: the model's name on the --remote server.
     #[arg(long, requires = "remote")]
     pub remote_model: Option<String>,
+    /// serve: the headroom run instead of the layout sweep: the server's default layout on the
+    /// float32, INT8 and fitted INT8 models, each with every --background count of CPU-bound
+    /// threads beside it, p99 against one frame period (40 ms) and frames dropped.
+    #[arg(long)]
+    pub headroom: bool,
+    /// serve --headroom: numbers of CPU-bound background threads to run beside the service.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0,1",
+        requires = "headroom"
+    )]
+    pub background: Vec<usize>,
 }
 
 /// The service under load at each model size, serving the shipped pretrained yolov9-t (float32,
@@ -450,7 +469,7 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
             }
             let [h, w] = input;
             let fp32 = tmp.path().join(format!("yolov9t-{h}x{w}.onnx"));
-            let onnx = export_pretrained(&fp32, imgsz, input)?;
+            let onnx = export_pretrained(&fp32, input)?;
             let int8 = tmp.path().join(format!("yolov9t-{h}x{w}-int8.onnx"));
             let session = gazegate_infer::SessionConfig {
                 intra_threads: 2,
@@ -462,12 +481,23 @@ fn serve(repeats: usize, args: &ServeBenchArgs) -> anyhow::Result<Vec<Measuremen
             models.insert((input, false), fp32);
             models.insert((input, true), int8);
         }
-        for m in rt.block_on(serve_bench(&plan, imgsz, &models))? {
+        let figures = if args.headroom {
+            use gazegate_server::bench::{HEADROOM_LAYOUTS, headroom_bench};
+            let run = headroom_bench(&plan, imgsz, &models, &HEADROOM_LAYOUTS, &args.background);
+            rt.block_on(run)?
+        } else {
+            rt.block_on(serve_bench(&plan, imgsz, &models))?
+        };
+        for m in figures {
             if m.name.ends_with("/fps") {
-                let p = &m.params;
+                let p = |k: &str| m.params.get(k).map_or("-".into(), |v| v.to_string());
                 println!(
-                    "  refused {}, dropped late {}, mean batch {:.2}, sustained {}",
-                    p["refused"], p["dropped_late"], p["mean_batch"], p["sustained"]
+                    "  refused {}, dropped late {}, mean batch {}, sustained {}, target met {}",
+                    p("refused"),
+                    p("dropped_late"),
+                    p("mean_batch"),
+                    p("sustained"),
+                    p("target_met")
                 );
             }
             report(m, &mut out);
@@ -502,23 +532,14 @@ fn synth_frame(
     ))
 }
 
-/// The pretrained yolov9-t exported to ONNX at `imgsz` with input `hw`, dynamic batch, at `dest`.
+/// The pretrained yolov9-t exported to ONNX with input `hw`, dynamic batch, at `dest`.
 fn export_pretrained(
     dest: &std::path::Path,
-    imgsz: usize,
     hw: [usize; 2],
 ) -> anyhow::Result<gazegate_models::export::OnnxModel> {
-    use burn::prelude::Device;
-    use gazegate_models::export::{Batch, ExportConfig};
     let weights = dest.with_extension("safetensors");
     gazegate_report::write_atomic(&weights, super::pretrained::SYNTH)?;
-    let checkpoint = gazegate_models::read_checkpoint(&weights)?;
-    let model = gazegate_models::YoloV9::from_checkpoint(&checkpoint, None, &Device::flex())?.0;
-    let onnx = model.to_onnx(
-        &ExportConfig::new(imgsz)
-            .with_imgsz(hw)
-            .with_batch(Batch::Dynamic),
-    )?;
+    let onnx = vs::export_checkpoint(&weights, hw, gazegate_models::export::Batch::Dynamic)?;
     onnx.save(dest)?;
     Ok(onnx)
 }
@@ -536,7 +557,7 @@ fn soak(args: &SoakBenchArgs) -> anyhow::Result<Vec<Measurement>> {
     let tmp = tempfile::tempdir()?;
     let (frame, _) = synth_frame(tmp.path(), 320, 240)?;
     let model = tmp.path().join("yolov9t.onnx");
-    export_pretrained(&model, args.soak_imgsz, [args.soak_imgsz, args.soak_imgsz])?;
+    export_pretrained(&model, [args.soak_imgsz, args.soak_imgsz])?;
     let idle_s = 2.0;
     let (mut child, target) = soak::spawn_serve(
         &std::env::current_exe()?,
