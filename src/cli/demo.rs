@@ -69,6 +69,20 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
     let data_dir = args.out.join("data");
 
     stage(1, "synthesizing egocentric pick-and-place scenes");
+    let (images_text, seed_text) = (images.to_string(), args.seed.to_string());
+    command(
+        "dataset synth",
+        &[
+            "--out",
+            path(&data_dir),
+            "--images",
+            &images_text,
+            "--seed",
+            &seed_text,
+            "--mix",
+            "recording",
+        ],
+    );
     let bar = ProgressBar::new(images as u64).with_style(
         ProgressStyle::with_template("      {bar:40} {pos}/{len} images {per_sec}")
             .expect("valid template"),
@@ -79,6 +93,9 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
             seed: args.seed,
             width: 640,
             height: 480,
+            // The scenes the gate decides on: what a recording's phases show (the carton eyed,
+            // reached for, held, let go).
+            mix: gazegate_synth::SceneMix::Recording,
             ..Default::default()
         },
         &data_dir,
