@@ -107,6 +107,19 @@ fn demo_quick_finds_the_boxes_switches_the_gate_during_the_grasp_and_ec3_beats_e
         late < 1.0 + 0.8,
         "box assistance still on {late} s after the release: {served}"
     );
+    // The gate per recording on five recordings no training set saw (seeds 1000-1004, the
+    // tasks varied): what the wearer feels, beyond the one live recording. Each is scored
+    // against its own phases; a premature start or a gate that never falls would fail here.
+    let gate = json(&out.join("gate/scores.json"));
+    let recordings = gate["recordings"].as_array().unwrap();
+    assert_eq!(recordings.len(), 5, "{gate}");
+    let clean = recordings.iter().filter(|r| r["clean"] == true).count();
+    assert!(
+        clean >= 4 && gate["aggregate"]["never_off"] == 0,
+        "the gate per recording: {clean} of 5 clean: {}",
+        std::fs::read_to_string(out.join("gate/table.txt")).unwrap_or_default()
+    );
+    assert_eq!(gate["aggregate"]["missed"], 0, "{gate}");
     // The reference sweep ran and found where vision stops paying.
     let sweep = json(&out.join("sim/sweep.json"));
     assert!(
@@ -141,7 +154,12 @@ fn demo_quick_finds_the_boxes_switches_the_gate_during_the_grasp_and_ec3_beats_e
             "raw data pasted into the report: {raw}"
         );
     }
+    assert!(
+        summary.contains(&format!("{clean} of 5 recordings the training never saw were clean")),
+        "the summary states the gate per recording"
+    );
     for link in [
+        "../gate/scores.json",
         "../eval/metrics.json",
         "../train/results.csv",
         "../live/timeline.csv",
