@@ -155,7 +155,9 @@ fn demo_quick_finds_the_boxes_switches_the_gate_during_the_grasp_and_ec3_beats_e
         );
     }
     assert!(
-        summary.contains(&format!("{clean} of 5 recordings the training never saw were clean")),
+        summary.contains(&format!(
+            "{clean} of 5 recordings the training never saw were clean"
+        )),
         "the summary states the gate per recording"
     );
     for link in [
