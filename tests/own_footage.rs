@@ -100,7 +100,7 @@ fn every_weights_takes_the_embedded_checkpoints_by_name() {
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path();
     let info = ok(&gazegate(&["model", "info", "--imgsz", "64"]), "model info");
-    for name in ["yolov9t-synth ", "yolov9t-synth-dr "] {
+    for name in ["yolov9t-gate ", "yolov9t-synth ", "yolov9t-synth-dr "] {
         assert!(info.contains(name), "model info lists {name}: {info}");
     }
     let info = ok(
@@ -191,7 +191,7 @@ fn train_says_its_start_fine_tunes_by_default_and_warns_about_each_skipped_image
     );
     let first = said.lines().next().unwrap_or_default();
     assert!(
-        first.starts_with("start: fine-tuning yolov9t-synth"),
+        first.starts_with("start: fine-tuning yolov9t-gate"),
         "{said}"
     );
     for bad in ["bad_a.txt:1", "bad_b.txt:1"] {

@@ -388,7 +388,7 @@ fn check_step(root: &Path, args: &[&str], said: &str, per_session: usize) {
             );
         }
         ["train", ..] => {
-            assert!(said.contains("start: fine-tuning yolov9t-synth"), "{said}");
+            assert!(said.contains("start: fine-tuning yolov9t-gate"), "{said}");
             let run_dir = root.join("runs/train/exp");
             for f in [
                 "weights/best.safetensors",

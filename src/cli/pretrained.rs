@@ -1,4 +1,4 @@
-//! The two yolov9-t checkpoints the binary carries (2 classes, f16); how each was trained, and
+//! The three yolov9-t checkpoints the binary carries (2 classes, f16); how each was trained, and
 //! what it scores, is in `assets/pretrained/README.md`. Every `--weights` takes them by name
 //! ([`resolve`]).
 
@@ -13,6 +13,11 @@ pub(crate) const SYNTH: &[u8] = include_bytes!("../../assets/pretrained/yolov9t-
 pub(crate) const SYNTH_DR: &[u8] =
     include_bytes!("../../assets/pretrained/yolov9t-synth-dr.safetensors");
 
+/// [`SYNTH_DR`] trained on for the gate: scenes drawn from recordings' phases (approach, contact,
+/// hold, release) in the plain and randomised looks, hue-jittered, at 256 px. The recommended
+/// start, chosen by the gate benchmark (`gazegate bench gate`), not by per-frame mAP.
+pub(crate) const GATE: &[u8] = include_bytes!("../../assets/pretrained/yolov9t-gate.safetensors");
+
 /// A checkpoint the binary carries.
 pub(crate) struct Embedded {
     /// What `--weights` calls it.
@@ -24,21 +29,26 @@ pub(crate) struct Embedded {
 }
 
 /// Every checkpoint the binary carries, by name.
-pub(crate) const EMBEDDED: [Embedded; 2] = [
+pub(crate) const EMBEDDED: [Embedded; 3] = [
     Embedded {
         name: "yolov9t-synth",
         bytes: SYNTH,
-        about: "plain synthetic scenes; the demo's start and `train`'s default",
+        about: "plain synthetic scenes",
     },
     Embedded {
         name: "yolov9t-synth-dr",
         bytes: SYNTH_DR,
         about: "then domain-randomised scenes; transfers to looks it never saw",
     },
+    Embedded {
+        name: "yolov9t-gate",
+        bytes: GATE,
+        about: "then scenes of recordings' phases (reach, hold, release); the gate benchmark's best",
+    },
 ];
 
 /// The checkpoint `train` fine-tunes from when no `--weights` is given.
-pub(crate) const RECOMMENDED: &str = "yolov9t-synth";
+pub(crate) const RECOMMENDED: &str = "yolov9t-gate";
 
 /// The embedded checkpoint `name` (with or without `.safetensors`), if there is one.
 pub(crate) fn embedded(name: &str) -> Option<&'static Embedded> {

@@ -117,6 +117,16 @@ pub struct TrainArgs {
     /// Left-right flip probability (Ultralytics `fliplr`).
     #[arg(long, default_value_t = 0.5)]
     pub fliplr: f32,
+    /// Hue gain +- (fraction; Ultralytics `hsv_h`): each image's hue is scaled by a factor in
+    /// [1 - h, 1 + h]. Larger values teach colours the training images never show.
+    #[arg(long, default_value_t = 0.015)]
+    pub hsv_h: f32,
+    /// Saturation gain +- (fraction; Ultralytics `hsv_s`).
+    #[arg(long, default_value_t = 0.7)]
+    pub hsv_s: f32,
+    /// Value (brightness) gain +- (fraction; Ultralytics `hsv_v`).
+    #[arg(long, default_value_t = 0.4)]
+    pub hsv_v: f32,
     /// Freeze the first N layers.
     #[arg(long, default_value_t = 0)]
     pub freeze: usize,
@@ -233,6 +243,9 @@ fn config(args: &TrainArgs, data: PathBuf, start: Start) -> TrainConfig {
     c.augment.scale = args.scale;
     c.augment.translate = args.translate;
     c.augment.fliplr = args.fliplr;
+    c.augment.hsv_h = args.hsv_h;
+    c.augment.hsv_s = args.hsv_s;
+    c.augment.hsv_v = args.hsv_v;
     c.freeze = args.freeze;
     c.patience = args.patience;
     c.seed = args.seed;

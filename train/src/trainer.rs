@@ -136,6 +136,17 @@ impl TrainConfig {
         if self.schedule.lr0.is_nan() || self.schedule.lr0 <= 0.0 {
             return invalid("lr0", format!("{} must be positive", self.schedule.lr0));
         }
+        let a = &self.augment;
+        for (name, gain) in [("hsv_h", a.hsv_h), ("hsv_s", a.hsv_s), ("hsv_v", a.hsv_v)] {
+            if !(0.0..=1.0).contains(&gain) {
+                return invalid(name, format!("{gain} is not a gain fraction in [0, 1]"));
+            }
+        }
+        for (name, p) in [("fliplr", a.fliplr), ("mosaic", a.mosaic)] {
+            if !(0.0..=1.0).contains(&p) {
+                return invalid(name, format!("{p} is not a probability in [0, 1]"));
+            }
+        }
         if self.freeze > gazegate_models::HEAD_INDEX {
             return invalid(
                 "freeze",
@@ -864,5 +875,23 @@ impl Trainer {
             last: self.counters.rows.last().copied(),
             dir: self.dir.clone(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn augmentation_gains_out_of_range_are_named() {
+        let mut c = TrainConfig::new("data.yaml");
+        assert!(c.check().is_ok());
+        c.augment.hsv_h = 1.5;
+        let err = c.check().unwrap_err().to_string();
+        assert!(err.contains("hsv_h") && err.contains("1.5"), "{err}");
+        c.augment.hsv_h = 0.5;
+        c.augment.fliplr = f32::NAN;
+        let err = c.check().unwrap_err().to_string();
+        assert!(err.contains("fliplr"), "{err}");
     }
 }
