@@ -84,6 +84,10 @@ pub struct SynthArgs {
     /// colour cast, a look the wide style never shows (for transfer benchmarks).
     #[arg(long, value_name = "STYLE", num_args = 0..=1, default_missing_value = "wide")]
     pub randomize: Option<RandomStyle>,
+    /// With --randomize: the share of images restyled, in (0, 1], spread evenly; the others keep
+    /// the renderer's look.
+    #[arg(long, default_value_t = 1.0, requires = "randomize")]
+    pub randomize_share: f32,
     /// Which scenes: `random` (whatever the generator draws) or `recording` (as the phases of a
     /// pick-and-place recording show them: the carton within reach eyed, reached for or just
     /// let go, held and looked at, held while looking away; the gate's hard cases).
@@ -326,6 +330,7 @@ fn synth(args: SynthArgs) -> anyhow::Result<ExitCode> {
         height: args.imgsz.1,
         val_fraction: args.val_fraction,
         randomize: args.randomize.map(Into::into),
+        randomize_share: args.randomize_share,
         mix: match args.mix {
             Mix::Random => gazegate_synth::SceneMix::Random,
             Mix::Recording => gazegate_synth::SceneMix::Recording,

@@ -81,6 +81,10 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
             &seed_text,
             "--mix",
             "recording",
+            "--randomize",
+            "wide",
+            "--randomize-share",
+            "0.33",
         ],
     );
     let bar = ProgressBar::new(images as u64).with_style(
@@ -96,6 +100,10 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
             // The scenes the gate decides on: what a recording's phases show (the carton eyed,
             // reached for, held, let go).
             mix: gazegate_synth::SceneMix::Recording,
+            // A third in the wide randomised look, as the gate benchmark's recordings: a
+            // fine-tune on the plain look alone forgets the others.
+            randomize: Some(gazegate_synth::randomize::Style::Wide),
+            randomize_share: 0.33,
             ..Default::default()
         },
         &data_dir,

@@ -67,6 +67,10 @@ pub struct SynthConfig {
     /// white balance, noise, blur, JPEG quality, boards, tapes, skin and gloves, the camera's
     /// height and a turn of the head) far beyond the renderer's own range; `None` for none.
     pub randomize: Option<randomize::Style>,
+    /// The share of images `randomize` restyles, in (0, 1], spread evenly over the indices (image
+    /// i is restyled when floor((i + 1) s) > floor(i s)); the others keep the renderer's look.
+    #[serde(default = "all_restyled")]
+    pub randomize_share: f32,
     /// Which scenes: any the generator draws, or those the phases of a recorded task show.
     #[serde(default)]
     pub mix: SceneMix,
@@ -97,9 +101,20 @@ impl Default for SynthConfig {
             val_fraction: 0.2,
             jpeg_quality: 90,
             randomize: None,
+            randomize_share: 1.0,
             mix: SceneMix::Random,
         }
     }
+}
+
+fn all_restyled() -> f32 {
+    1.0
+}
+
+/// Whether image `index` is one of the `share` that [`SynthConfig::randomize`] restyles.
+fn restyled(share: f32, index: usize) -> bool {
+    let s = f64::from(share);
+    ((index + 1) as f64 * s).floor() > (index as f64 * s).floor()
 }
 
 impl SynthConfig {
@@ -125,6 +140,12 @@ impl SynthConfig {
                     "{}x{} is too large; width and height must be at most 16384",
                     self.width, self.height
                 ),
+            );
+        }
+        if !(self.randomize_share > 0.0 && self.randomize_share <= 1.0) {
+            return invalid(
+                "randomize share",
+                format!("{} is not a share in (0, 1]", self.randomize_share),
             );
         }
         if !(0.0..1.0).contains(&self.val_fraction) {
@@ -349,7 +370,10 @@ fn write_one(config: &SynthConfig, staging: &Path, index: usize, split: &str) ->
         SceneMix::Random => Scene::random_seen_from(rng, config.width, config.height, eye),
         SceneMix::Recording => recording::phase_scene(rng, config.width, config.height, eye),
     };
-    let (scene, restyle) = match config.randomize {
+    let style = config
+        .randomize
+        .filter(|_| restyled(config.randomize_share, index));
+    let (scene, restyle) = match style {
         None => (draw(&mut rng, None), None),
         Some(style) => {
             let mut restyle_rng = randomize::restyle_rng(config.seed, index);

@@ -19,6 +19,7 @@ fn small(images: usize, seed: u64) -> SynthConfig {
         val_fraction: 0.2,
         jpeg_quality: 90,
         randomize: None,
+        randomize_share: 1.0,
         mix: SceneMix::Random,
     }
 }
@@ -51,6 +52,40 @@ fn without_path_line(bytes: &[u8]) -> String {
         .filter(|l| !l.starts_with("path:"))
         .collect::<Vec<_>>()
         .join("\n")
+}
+
+#[test]
+fn a_randomize_share_restyles_that_share_of_the_images_and_leaves_the_rest_plain() {
+    use super::randomize::Style;
+    let dirs: Vec<_> = (0..3).map(|_| tempfile::tempdir().unwrap()).collect();
+    let plain = small(12, 7);
+    let wide = SynthConfig {
+        randomize: Some(Style::Wide),
+        ..plain.clone()
+    };
+    let half = SynthConfig {
+        randomize_share: 0.5,
+        ..wide.clone()
+    };
+    let out = |i: usize| dirs[i].path().join("out");
+    for (i, c) in [&plain, &wide, &half].into_iter().enumerate() {
+        synthesize(c, &out(i), &no_progress).unwrap();
+    }
+    let (p, w, h) = (tree(&out(0)), tree(&out(1)), tree(&out(2)));
+    let jpgs = |t: &BTreeMap<String, Vec<u8>>| t.keys().filter(|n| n.ends_with(".jpg")).count();
+    assert_eq!(jpgs(&h), 12);
+    let (mut as_plain, mut as_wide) = (0, 0);
+    for (name, bytes) in h.iter().filter(|(n, _)| n.ends_with(".jpg")) {
+        as_plain += usize::from(bytes == &p[name]);
+        as_wide += usize::from(bytes == &w[name]);
+    }
+    assert_eq!((as_plain, as_wide), (6, 6), "half restyled, half plain");
+    let bad = SynthConfig {
+        randomize_share: 0.0,
+        ..wide
+    };
+    let err = bad.validate().unwrap_err().to_string();
+    assert!(err.contains("randomize share"), "{err}");
 }
 
 #[test]
