@@ -83,6 +83,36 @@ fn no_colour_jitter() -> AugmentConfig {
 }
 
 #[test]
+fn grayscale_turns_that_share_of_the_samples_grey_and_zero_changes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let yaml = clean_dataset(dir.path(), 12);
+    let grey = |p: f32| AugmentConfig {
+        grayscale: p,
+        ..no_colour_jitter()
+    };
+    let is_grey = |s: &Sample| s.image.pixels().all(|p| p[0] == p[1] && p[1] == p[2]);
+    let (all, none, plain) = (
+        loader(&yaml, Split::Train, Some(grey(1.0)), 1, 0),
+        loader(&yaml, Split::Train, Some(grey(0.0)), 1, 0),
+        loader(&yaml, Split::Train, Some(no_colour_jitter()), 1, 0),
+    );
+    for p in 0..all.len() {
+        assert!(
+            is_grey(&all.sample(0, p, Mosaic::Off).unwrap()),
+            "sample {p}"
+        );
+        let (a, b) = (
+            none.sample(0, p, Mosaic::Off).unwrap(),
+            plain.sample(0, p, Mosaic::Off).unwrap(),
+        );
+        assert!(
+            !is_grey(&a) && a.image == b.image,
+            "sample {p}: 0 leaves it as it was"
+        );
+    }
+}
+
+#[test]
 fn validation_samples_letterbox_boxes_exactly() {
     let dir = tempfile::tempdir().unwrap();
     let yaml = clean_dataset(dir.path(), 6);

@@ -127,6 +127,10 @@ pub struct TrainArgs {
     /// Value (brightness) gain +- (fraction; Ultralytics `hsv_v`).
     #[arg(long, default_value_t = 0.4)]
     pub hsv_v: f32,
+    /// Probability of training on an image turned grey (colours the training set never shows
+    /// then matter less).
+    #[arg(long, default_value_t = 0.0)]
+    pub grayscale: f32,
     /// Freeze the first N layers.
     #[arg(long, default_value_t = 0)]
     pub freeze: usize,
@@ -246,6 +250,7 @@ fn config(args: &TrainArgs, data: PathBuf, start: Start) -> TrainConfig {
     c.augment.hsv_h = args.hsv_h;
     c.augment.hsv_s = args.hsv_s;
     c.augment.hsv_v = args.hsv_v;
+    c.augment.grayscale = args.grayscale;
     c.freeze = args.freeze;
     c.patience = args.patience;
     c.seed = args.seed;

@@ -142,7 +142,11 @@ impl TrainConfig {
                 return invalid(name, format!("{gain} is not a gain fraction in [0, 1]"));
             }
         }
-        for (name, p) in [("fliplr", a.fliplr), ("mosaic", a.mosaic)] {
+        for (name, p) in [
+            ("fliplr", a.fliplr),
+            ("mosaic", a.mosaic),
+            ("grayscale", a.grayscale),
+        ] {
             if !(0.0..=1.0).contains(&p) {
                 return invalid(name, format!("{p} is not a probability in [0, 1]"));
             }

@@ -21,7 +21,7 @@ pub use transform::{
 };
 use transform::{
     flip_horizontal, grey_canvas, hsv_jitter, letterbox_resized, place_scaled, resize_long_side,
-    to_norm, to_px, transform_labels,
+    to_grey, to_norm, to_px, transform_labels,
 };
 
 use crate::boxes::Label;
@@ -47,6 +47,10 @@ pub struct AugmentConfig {
     pub translate: f32,
     /// Mosaic probability, `mosaic`.
     pub mosaic: f32,
+    /// Probability of turning an image grey (BT.601 luma in every channel): teaches shapes and
+    /// contrast rather than the training set's colours. Not an Ultralytics hyperparameter; 0 (the
+    /// default) draws no random number, so other settings' samples stay as they were.
+    pub grayscale: f32,
 }
 
 impl Default for AugmentConfig {
@@ -59,6 +63,7 @@ impl Default for AugmentConfig {
             scale: 0.5,
             translate: 0.1,
             mosaic: 1.0,
+            grayscale: 0.0,
         }
     }
 }
@@ -327,6 +332,9 @@ impl Loader {
         }
         if rng.random::<f32>() < aug.fliplr {
             flip_horizontal(&mut image, &mut labels);
+        }
+        if aug.grayscale > 0.0 && rng.random::<f32>() < aug.grayscale {
+            to_grey(&mut image);
         }
         Ok(Sample {
             image,

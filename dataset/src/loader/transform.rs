@@ -403,6 +403,16 @@ pub fn hsv_jitter(img: &mut RgbImage, gains: [f32; 3]) {
     }
 }
 
+/// Every pixel replaced by its BT.601 luma in all three channels (OpenCV's `COLOR_RGB2GRAY`
+/// weights, rounded).
+pub fn to_grey(img: &mut RgbImage) {
+    for px in img.chunks_exact_mut(3) {
+        let y =
+            (299 * u32::from(px[0]) + 587 * u32::from(px[1]) + 114 * u32::from(px[2]) + 500) / 1000;
+        px.fill(y as u8);
+    }
+}
+
 /// OpenCV `COLOR_RGB2HSV` for 8-bit images: H = degrees / 2, S and V in [0, 255].
 ///
 /// Rounding is done as `(x + 0.5) as u8` on non-negative values: `f32::round` is a libm call on
