@@ -227,15 +227,16 @@ impl ServerConfig {
     fn validate_values(&self) -> Result<()> {
         self.scheduler.validate()?;
         let d = &self.detector;
-        if !(0.0..=1.0).contains(&d.conf) || !(0.0..=1.0).contains(&d.iou) || d.max_det == 0 {
+        if !(0.0..=1.0).contains(&d.conf) || !(0.0..=1.0).contains(&d.iou) {
             return Err(Error::Config {
                 name: "detector",
-                message: format!(
-                    "conf {} and iou {} must be in [0, 1], max_det {} >= 1",
-                    d.conf, d.iou, d.max_det
-                ),
+                message: format!("conf {} and iou {} must be in [0, 1]", d.conf, d.iou),
             });
         }
+        count_in("detector.max_det", d.max_det, 1..=100_000)?;
+        // 0 takes one thread, as 1 does.
+        count_in("detector.intra_threads", d.intra_threads, 0..=1024)?;
+        count_in("warmup_runs", self.warmup_runs, 0..=1000)?;
         if !(1..=64).contains(&d.instances) {
             return Err(Error::Config {
                 name: "detector.instances",
@@ -275,6 +276,11 @@ impl ServerConfig {
             s.max_gaze_per_request,
             1..=1_000_000,
         )?;
+        seconds_in(
+            "sessions.max_clock_jump_s",
+            s.max_clock_jump_s,
+            0.001..=86_400.0,
+        )?;
         // A week at most: the reaper and `Duration::from_secs_f64` take it as it is.
         seconds_in("sessions.idle_s", s.idle_s, 0.01..=604_800.0)?;
         millis_in("request_timeout_ms", self.request_timeout_ms, 1..=600_000)?;
@@ -286,12 +292,8 @@ impl ServerConfig {
                 message: format!("{ms} ms: must be in [1, 60000] ms"),
             });
         }
-        if self.max_body_bytes < 1024 {
-            return Err(Error::Config {
-                name: "max_body_bytes",
-                message: format!("{}: must be at least 1024", self.max_body_bytes),
-            });
-        }
+        // 1 GiB at most: the gRPC message limit adds 64 KiB to it.
+        count_in("max_body_bytes", self.max_body_bytes, 1024..=1 << 30)?;
         seconds_in("drain_timeout_s", self.drain_timeout_s, 0.0..=3600.0)?;
         millis_in("keepalive_ms", self.keepalive_ms, 1..=60_000)?;
         if !(1..=1 << 28).contains(&self.max_image_pixels) {
@@ -413,6 +415,48 @@ mod tests {
                 "detector.remote.model_name",
             ),
             ("replica = \"A-1\"\n", "replica"),
+        ] {
+            std::fs::write(&p, toml).unwrap();
+            let e = ServerConfig::load(&p).expect_err(toml).to_string();
+            assert!(e.contains(key), "{toml:?}: {e}");
+        }
+        // Every count too: `serve --queue 100000000000` used to abort allocating 7.2 TB.
+        for (toml, key) in [
+            (
+                "[scheduler]\nqueue_capacity = 100000000000\n",
+                "scheduler.queue_capacity",
+            ),
+            (
+                "[scheduler]\nqueue_capacity = 0\n",
+                "scheduler.queue_capacity",
+            ),
+            ("[scheduler]\nmax_batch = 257\n", "scheduler.max_batch"),
+            ("[detector]\nmax_det = 100000000000\n", "detector.max_det"),
+            (
+                "[detector]\nintra_threads = 100000\n",
+                "detector.intra_threads",
+            ),
+            ("[detector]\ninstances = 100000\n", "detector.instances"),
+            ("warmup_runs = 100000000000\n", "warmup_runs"),
+            ("max_body_bytes = 100000000000\n", "max_body_bytes"),
+            ("max_body_bytes = 10\n", "max_body_bytes"),
+            (
+                "[sessions]\nmax_sessions = 100000000000\n",
+                "sessions.max_sessions",
+            ),
+            (
+                "[sessions]\nmax_clock_jump_s = 0.0\n",
+                "sessions.max_clock_jump_s",
+            ),
+            (
+                "[sessions]\nmax_clock_jump_s = inf\n",
+                "sessions.max_clock_jump_s",
+            ),
+            (
+                "[http_limits]\nmax_connections = 100000000000\n",
+                "http_limits.max_connections",
+            ),
+            ("[gate]\nn_on = 100000000\n", "n_on"),
         ] {
             std::fs::write(&p, toml).unwrap();
             let e = ServerConfig::load(&p).expect_err(toml).to_string();

@@ -167,6 +167,7 @@ impl Core {
             Error::TooManySessions { .. } => self.metrics.reject("too_many_sessions"),
             Error::ImageTooLarge { .. } => self.metrics.reject("image_too_large"),
             Error::TooManySamples { .. } => self.metrics.reject("too_many_samples"),
+            Error::TimestampOutOfWindow { .. } => self.metrics.reject("timestamp_out_of_window"),
             Error::TooManySubscribers { .. } => self.metrics.reject("too_many_subscribers"),
             _ => {}
         }
@@ -233,8 +234,10 @@ impl Core {
     }
 
     /// Add gaze samples to a session's buffer: (accepted, now buffered). At most
-    /// `sessions.max_gaze_per_request` per call; sorted before the session is locked, then
-    /// merged in one pass under the lock.
+    /// `sessions.max_gaze_per_request` per call, every time within the session's clock window
+    /// (else the whole batch is refused); sorted before the session is locked, then merged in
+    /// one pass under the lock. Gaze does not keep a session alive: only frames do, so a client
+    /// sending empty batches cannot hold a place in the table.
     pub async fn push_gaze(&self, id: &str, samples: &[TimedGaze]) -> Result<(usize, usize)> {
         let max = self.config.sessions.max_gaze_per_request;
         if samples.len() > max {
@@ -246,8 +249,11 @@ impl Core {
             return Err(e);
         }
         let s = self.sessions.get(id)?;
-        s.touch();
         let batch = GazeBatch::new(samples);
+        if let Some((first, last)) = batch.span() {
+            s.clock_admits("gaze sample t_s", first, last, Instant::now())
+                .inspect_err(|e| self.count_rejection(e))?;
+        }
         let mut state = s.state.lock().await;
         state.gaze.merge(&batch);
         Ok((batch.len(), state.gaze.len()))
@@ -282,10 +288,14 @@ impl Core {
             });
         }
         let session = self.sessions.get(id)?;
-        session.touch();
         // The header is read here, so a frame too large to decode never takes a turn.
         let image = CheckedImage::new(input.image, self.config.max_image_pixels)
             .inspect_err(|e| self.count_rejection(e))?;
+        session
+            .clock_admits("timestamp_s", input.timestamp_s, input.timestamp_s, arrived)
+            .inspect_err(|e| self.count_rejection(e))?;
+        // Only an accepted frame is activity.
+        session.touch();
         let ticket = session.pacing.arrive(input.timestamp_s, arrived);
         Ok(Accepted {
             session,

@@ -57,6 +57,26 @@ pub enum Error {
         /// The limit.
         max: usize,
     },
+    /// A frame or gaze time too far from the session's clock: one sample at t = 1e300 would
+    /// otherwise push every real sample out of the gaze buffer.
+    #[error(
+        "timestamp_out_of_window: {what} {t} s lies outside [{low}, {high}] s, the session's clock (its newest time, {newest} s, and the time since) give or take sessions.max_clock_jump_s = {window} s",
+        t = seconds(.t), low = seconds(.low), high = seconds(.high), newest = seconds(.newest)
+    )]
+    TimestampOutOfWindow {
+        /// `timestamp_s` of a frame, or `gaze sample t_s`.
+        what: &'static str,
+        /// The time refused, seconds on the glasses' clock.
+        t: f64,
+        /// The earliest time accepted now.
+        low: f64,
+        /// The latest time accepted now.
+        high: f64,
+        /// The newest time the session has accepted.
+        newest: f64,
+        /// `sessions.max_clock_jump_s`.
+        window: f64,
+    },
     /// A session already has as many decision subscribers as it may.
     #[error("session {session:?} already has {max} subscribers (sessions.max_subscribers)")]
     TooManySubscribers {
@@ -104,6 +124,16 @@ pub enum Error {
         /// The cause.
         source: std::io::Error,
     },
+}
+
+/// A time for a message: to the millisecond, or in exponent form when far out (1e300 has 301
+/// digits).
+fn seconds(t: &f64) -> String {
+    if t.abs() < 1e9 {
+        format!("{t:.3}")
+    } else {
+        format!("{t:e}")
+    }
 }
 
 fn pixels(width: &u32, height: &u32) -> u64 {

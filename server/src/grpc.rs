@@ -53,7 +53,9 @@ pub fn status_of(e: Error) -> Status {
         | Error::ConfigFile { .. }
         | Error::Image(_)
         | Error::ImageTooLarge { .. } => Status::invalid_argument(msg),
-        Error::TooManySamples { .. } => Status::out_of_range(msg),
+        Error::TooManySamples { .. } | Error::TimestampOutOfWindow { .. } => {
+            Status::out_of_range(msg)
+        }
         Error::UnknownSession(_) => Status::not_found(msg),
         Error::TooManySessions { .. }
         | Error::TooManySubscribers { .. }
@@ -285,8 +287,16 @@ impl GazeGate for GrpcService {
                                 None
                             }
                             // The client is done sending: answer what runs, then end.
-                            Ok(None) | Err(_) => {
+                            Ok(None) => {
                                 reading = false;
+                                None
+                            }
+                            // A message tonic could not take (over the size limit, not
+                            // decodable) ends the stream with its status, not with OK.
+                            Err(s) => {
+                                reading = false;
+                                let s = Status::new(s.code(), format!("a StreamFrames message was refused: {}", s.message()));
+                                answers.push_back(Box::pin(async move { Err(s) }));
                                 None
                             }
                         }

@@ -63,21 +63,12 @@ impl Default for SchedulerConfig {
 impl SchedulerConfig {
     /// Check the fields.
     pub fn validate(&self) -> Result<()> {
-        if self.queue_capacity == 0 {
-            return Err(Error::Config {
-                name: "queue_capacity",
-                message: "must be at least 1".into(),
-            });
-        }
-        if self.max_batch == 0 || self.max_batch > 256 {
-            return Err(Error::Config {
-                name: "max_batch",
-                message: format!("{}: must be 1..=256", self.max_batch),
-            });
-        }
+        // The queue is allocated whole at start: `--queue 100000000000` would ask for terabytes.
+        crate::limits::count_in("scheduler.queue_capacity", self.queue_capacity, 1..=100_000)?;
+        crate::limits::count_in("scheduler.max_batch", self.max_batch, 1..=256)?;
         if !(self.max_wait_ms.is_finite() && (0.0..=1000.0).contains(&self.max_wait_ms)) {
             return Err(Error::Config {
-                name: "max_wait_ms",
+                name: "scheduler.max_wait_ms",
                 message: format!("{}: must be in [0, 1000]", self.max_wait_ms),
             });
         }

@@ -32,6 +32,14 @@ pub struct SessionLimits {
     /// The frame policy of sessions that do not ask for one. Default `latest` (live glasses);
     /// `every_frame` for a service that only analyses recordings offline.
     pub frame_policy: FramePolicy,
+    /// How far a frame's or gaze sample's time may lie from the session's clock, seconds: at
+    /// most this much before the newest time the session accepted, or after it plus the time
+    /// since it came (a recording played faster than real time steps by a frame at a time).
+    /// Further is refused (`timestamp_out_of_window`): one sample at t = 1e300 would push
+    /// every real one out of the gaze buffer. A whole gaze batch is judged against the clock
+    /// as it was before the batch. Default 60 (a 200 Hz tracker's 10,000-sample batch spans
+    /// 50 s). 0.001..=86400.
+    pub max_clock_jump_s: f64,
 }
 
 impl Default for SessionLimits {
@@ -42,8 +50,16 @@ impl Default for SessionLimits {
             max_subscribers: 8,
             max_gaze_per_request: 10_000,
             frame_policy: FramePolicy::Latest,
+            max_clock_jump_s: 60.0,
         }
     }
+}
+
+/// A session's view of the glasses' clock: the newest time it accepted and when.
+#[derive(Debug, Clone, Copy)]
+struct Newest {
+    t_s: f64,
+    at: Instant,
 }
 
 /// One frame's decision, as broadcast to subscribers and answered to the sender.
@@ -128,6 +144,10 @@ pub struct Session {
     last_decision: Arc<LastDecision>,
     /// Held while counting and adding a subscriber, so concurrent subscribers cannot pass the cap.
     subscribing: Mutex<()>,
+    /// The newest frame or gaze time accepted (none before the first).
+    clock: Mutex<Option<Newest>>,
+    /// `sessions.max_clock_jump_s`.
+    max_clock_jump_s: f64,
 }
 
 impl Session {
@@ -138,6 +158,52 @@ impl Session {
 
     fn idle_for(&self, now: Instant) -> Duration {
         now.saturating_duration_since(*self.last_used.lock().unwrap_or_else(|p| p.into_inner()))
+    }
+
+    /// Admit times `first..=last` (a frame's, or a gaze batch's span) arriving at `now` if they
+    /// lie within the clock window, and move the clock on to `last`; the first times a session
+    /// sees set its clock. `what` names the field in the error.
+    pub fn clock_admits(
+        &self,
+        what: &'static str,
+        first: f64,
+        last: f64,
+        now: Instant,
+    ) -> Result<()> {
+        let mut clock = self.clock.lock().unwrap_or_else(|p| p.into_inner());
+        let window = self.max_clock_jump_s;
+        if let Some(newest) = *clock {
+            let since = now.saturating_duration_since(newest.at).as_secs_f64();
+            let (low, high) = (newest.t_s - window, newest.t_s + since + window);
+            if let Some(t) = [first, last]
+                .into_iter()
+                .find(|t| !(low..=high).contains(t))
+            {
+                return Err(Error::TimestampOutOfWindow {
+                    what,
+                    t,
+                    low,
+                    high,
+                    newest: newest.t_s,
+                    window,
+                });
+            }
+            if last <= newest.t_s {
+                return Ok(());
+            }
+        } else if last - first > window {
+            // A first batch spanning more than the window: judge it from its first time.
+            return Err(Error::TimestampOutOfWindow {
+                what,
+                t: last,
+                low: first - window,
+                high: first + window,
+                newest: first,
+                window,
+            });
+        }
+        *clock = Some(Newest { t_s: last, at: now });
+        Ok(())
     }
 
     /// Subscribe to this session's decisions (ends when the session is removed), unless it
@@ -274,12 +340,14 @@ impl Sessions {
             decisions,
             last_decision: Arc::default(),
             subscribing: Mutex::new(()),
+            clock: Mutex::new(None),
+            max_clock_jump_s: self.limits.max_clock_jump_s,
         });
         table.insert(id, Arc::clone(&session));
         Ok(session)
     }
 
-    /// Look a session up. Reading does not mark it used (only frames and gaze do, through
+    /// Look a session up. Reading does not mark it used (only accepted frames do, through
     /// [`Session::touch`]): polling a session must not keep it from expiring.
     pub fn get(&self, id: &str) -> Result<Arc<Session>> {
         self.lock()

@@ -84,6 +84,11 @@ impl GazeBatch {
     pub fn is_empty(&self) -> bool {
         self.0.is_empty()
     }
+
+    /// The first and last time, if it holds any sample.
+    pub fn span(&self) -> Option<(f64, f64)> {
+        Some((self.0.first()?.t_s, self.0.last()?.t_s))
+    }
 }
 
 /// A bounded, time-ordered buffer of gaze samples.

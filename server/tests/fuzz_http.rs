@@ -9,9 +9,12 @@ use std::time::Duration;
 
 use axum::body::Body;
 use axum::http::{Request, Response};
-use gazegate_server::{Core, Detect, Detection, ModelMeta, ServerConfig, Token};
+use gazegate_server::{Core, ServerConfig, Token};
+
+mod support;
 use http_body_util::BodyExt;
 use proptest::prelude::*;
+use support::FindsNothing;
 use tower::ServiceExt;
 
 const TOKEN: &str = "0123456789abcdef0123";
@@ -26,39 +29,6 @@ const QUERY_KEYS: &[&str] = &[
     "x",
     "",
 ];
-
-struct FindsNothing;
-
-impl Detect for FindsNothing {
-    fn meta(&self) -> ModelMeta {
-        let names = vec!["box-grasped".into(), "box-not-grasped".into()];
-        ModelMeta {
-            name: "finds-nothing".into(),
-            imgsz: 64,
-            input_size: (64, 64),
-            names,
-            named: true,
-            stride: 32,
-            metadata: Default::default(),
-        }
-    }
-
-    fn head(
-        &mut self,
-        _: &[f32],
-        _: usize,
-    ) -> Result<(Vec<f32>, gazegate_infer::HeadShape), gazegate_infer::Error> {
-        unreachable!("the double answers whole frames (detect)")
-    }
-
-    fn detect(
-        &mut self,
-        images: &[image::RgbImage],
-        _: &gazegate_server::PostprocessConfig,
-    ) -> Result<Vec<Vec<Detection>>, gazegate_infer::Error> {
-        Ok(vec![vec![]; images.len()])
-    }
-}
 
 /// One runtime and one warmed core, with a token, and a session the cases post into.
 struct Fixture {

@@ -55,6 +55,11 @@ impl From<Error> for AppError {
             Error::TooManySamples { .. } => {
                 Self::new(StatusCode::PAYLOAD_TOO_LARGE, "too_many_samples", message)
             }
+            Error::TimestampOutOfWindow { .. } => Self::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "timestamp_out_of_window",
+                message,
+            ),
             Error::TooManySubscribers { .. } => Self::new(
                 StatusCode::SERVICE_UNAVAILABLE,
                 "too_many_subscribers",

@@ -24,6 +24,72 @@ pub struct ImageBody(#[allow(dead_code)] Vec<u8>);
 
 type Res<T> = Result<T, AppError>;
 
+/// A JSON body as `T`, refused unless every struct in it is a JSON object: serde takes an
+/// array for a struct's fields in order, so `[1, 2]` would create a session. In this API's
+/// bodies an array holds only objects (gaze samples), so the rule is the top is an object and
+/// every array holds objects alone.
+pub(crate) fn json_object<T: serde::de::DeserializeOwned>(
+    body: Result<Json<serde_json::Value>, JsonRejection>,
+) -> Res<T> {
+    let Json(value) = body?;
+    if let Err(message) = objects_only(&value) {
+        return Err(AppError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "not_an_object",
+            message,
+        ));
+    }
+    serde_path_to_error::deserialize(value).map_err(|e| {
+        AppError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "bad_json",
+            format!("Failed to deserialize the JSON body into the target type: {e}"),
+        )
+    })
+}
+
+/// Whether `value` is an object whose arrays (at any depth) hold only objects; else where not.
+pub(crate) fn objects_only(value: &serde_json::Value) -> Result<(), String> {
+    use serde_json::Value;
+    fn kind(v: &Value) -> &'static str {
+        match v {
+            Value::Null => "null",
+            Value::Bool(_) => "a boolean",
+            Value::Number(_) => "a number",
+            Value::String(_) => "a string",
+            Value::Array(_) => "an array",
+            Value::Object(_) => "an object",
+        }
+    }
+    fn walk(v: &Value, path: &str) -> Result<(), String> {
+        match v {
+            Value::Object(m) => m
+                .iter()
+                .try_for_each(|(k, v)| walk(v, &format!("{path}.{k}"))),
+            Value::Array(items) => items.iter().enumerate().try_for_each(|(i, v)| {
+                let at = format!("{path}[{i}]");
+                if v.is_object() {
+                    walk(v, &at)
+                } else {
+                    Err(format!(
+                        "{}: {} where an object is expected (fields go by name, not by position)",
+                        at.trim_start_matches('.'),
+                        kind(v)
+                    ))
+                }
+            }),
+            _ => Ok(()),
+        }
+    }
+    if !value.is_object() {
+        return Err(format!(
+            "the body is {}, not a JSON object (fields go by name, not by position)",
+            kind(value)
+        ));
+    }
+    walk(value, "")
+}
+
 /// Refuse bodies that do not say they are images (a missing type is accepted).
 fn require_image(headers: &HeaderMap) -> Res<()> {
     let Some(ct) = headers.get(header::CONTENT_TYPE) else {
@@ -82,14 +148,14 @@ pub async fn detect(
     responses(
         (status = 201, description = "Created", body = json::SessionInfo),
         (status = 400, description = "Malformed JSON", body = json::ErrorBody),
-        (status = 422, description = "A parameter out of range", body = json::ErrorBody),
+        (status = 422, description = "A parameter out of range, or the body not a JSON object (not_an_object)", body = json::ErrorBody),
         (status = 503, description = "Too many sessions (Retry-After)", body = json::ErrorBody),
     ))]
 pub async fn create_session(
     State(core): State<Arc<Core>>,
-    body: Result<Json<json::GateParams>, JsonRejection>,
+    body: Result<Json<serde_json::Value>, JsonRejection>,
 ) -> Res<impl IntoResponse> {
-    let Json(params) = body?;
+    let params: json::GateParams = json_object(body)?;
     let config = convert::config_from_json(&core.config.gate, &params)?;
     let s = core.create_session(config, params.frame_policy)?;
     let snap = core.snapshot(&s.id).await?;
@@ -244,7 +310,7 @@ fn frame_input(q: FrameQuery, headers: &HeaderMap, image: Bytes) -> Res<FrameInp
         (status = 409, description = "Dropped unanswered: a newer frame of the session came before its turn, or it was older than max_frame_age_ms when inference would start (frame_dropped)", body = json::ErrorBody),
         (status = 413, description = "Body too large, or the image declares more than max_image_pixels", body = json::ErrorBody),
         (status = 415, description = "Wrong content type", body = json::ErrorBody),
-        (status = 422, description = "NaN gaze or timestamp", body = json::ErrorBody),
+        (status = 422, description = "NaN gaze or timestamp, or a timestamp outside the session's clock window (timestamp_out_of_window)", body = json::ErrorBody),
         (status = 503, description = "Overloaded (Retry-After)", body = json::ErrorBody),
         (status = 504, description = "Timed out", body = json::ErrorBody),
     ))]
@@ -281,13 +347,14 @@ pub async fn post_frame(
         (status = 400, description = "Malformed JSON", body = json::ErrorBody),
         (status = 404, description = "Unknown session", body = json::ErrorBody),
         (status = 413, description = "More samples than max_gaze_per_request", body = json::ErrorBody),
+        (status = 422, description = "Not a JSON object of objects (not_an_object), or a sample's time outside the session's clock window (timestamp_out_of_window)", body = json::ErrorBody),
     ))]
 pub async fn post_gaze(
     State(core): State<Arc<Core>>,
     Path(id): Path<String>,
-    body: Result<Json<json::GazeBatch>, JsonRejection>,
+    body: Result<Json<serde_json::Value>, JsonRejection>,
 ) -> Res<Json<json::GazeAccepted>> {
-    let Json(batch) = body?;
+    let batch: json::GazeBatch = json_object(body)?;
     let samples: Vec<_> = batch.samples.iter().map(convert::gaze_from_json).collect();
     let (accepted, buffered) = core.push_gaze(&id, &samples).await?;
     Ok(Json(json::GazeAccepted { accepted, buffered }))

@@ -48,6 +48,7 @@ pub async fn stream(
 fn parse_text(text: &str) -> Result<StreamMessage, String> {
     let value: serde_json::Value =
         serde_json::from_str(text).map_err(|e| format!("text message: {e}"))?;
+    super::routes::objects_only(&value).map_err(|e| format!("text message: {e}"))?;
     let at = |e: serde_path_to_error::Error<serde_json::Error>| {
         format!("text message: {}: {}", e.path(), e.inner())
     };

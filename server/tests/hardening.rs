@@ -1,0 +1,325 @@
+//! Hardening, second round (issue 37): a real server (`Server::start`, HTTP and gRPC on
+//! 127.0.0.1) attacked over loopback, every request bounded in count and time. The detector
+//! finds nothing: what is under test is what the service does with its input.
+
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::time::Duration;
+
+use gazegate_api::v1::gaze_gate_client::GazeGateClient;
+use gazegate_api::v1::{self, stream_frames_request::Item};
+use gazegate_server::{Server, ServerConfig};
+
+mod support;
+use support::FindsNothing;
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+/// A warmed server on loopback ports the system picks.
+async fn serve(mut config: ServerConfig) -> Server {
+    config.http = "127.0.0.1:0".parse().unwrap();
+    config.grpc = "127.0.0.1:0".parse().unwrap();
+    config.warmup_runs = 1;
+    let mut server = Server::start(config, vec![Box::new(FindsNothing)])
+        .await
+        .unwrap();
+    server.ready().await.unwrap();
+    server
+}
+
+/// One HTTP/1.1 request on its own connection (closed after): the status and the body.
+fn http(addr: SocketAddr, method: &str, path: &str, body: &[u8]) -> (u16, String) {
+    raw(addr, &request(method, path, "", body))
+}
+
+fn request(method: &str, path: &str, extra_headers: &str, body: &[u8]) -> Vec<u8> {
+    let mut req = format!(
+        "{method} {path} HTTP/1.1\r\nhost: x\r\ncontent-type: application/json\r\ncontent-length: {}\r\nconnection: close\r\n{extra_headers}\r\n",
+        body.len()
+    )
+    .into_bytes();
+    req.extend_from_slice(body);
+    req
+}
+
+/// Send raw request bytes; the answer's status and body (the answer must come within 10 s).
+fn raw(addr: SocketAddr, req: &[u8]) -> (u16, String) {
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    // A peer that stops reading mid-request (hyper after a refusal) may reset the rest.
+    let _ = s.write_all(req);
+    let mut answer = Vec::new();
+    let _ = s.read_to_end(&mut answer);
+    let text = String::from_utf8_lossy(&answer).into_owned();
+    let status = text
+        .split(' ')
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or_else(|| panic!("no status line in {text:?}"));
+    let body = text
+        .split_once("\r\n\r\n")
+        .map_or(String::new(), |(_, b)| b.to_string());
+    (status, body)
+}
+
+fn json(body: &str) -> serde_json::Value {
+    serde_json::from_str(body).unwrap_or_else(|e| panic!("{e}: {body:?}"))
+}
+
+/// A session created over HTTP: its id.
+fn create_session(addr: SocketAddr) -> String {
+    let (status, body) = http(addr, "POST", "/v1/sessions", b"{}");
+    assert_eq!(status, 201, "{body}");
+    json(&body)["session_id"].as_str().unwrap().to_string()
+}
+
+fn png() -> Vec<u8> {
+    let mut png = Vec::new();
+    image::RgbImage::new(32, 24)
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .unwrap();
+    png
+}
+
+fn frame(addr: SocketAddr, id: &str, t: f64) -> (u16, serde_json::Value) {
+    let png = png();
+    let path = format!("/v1/sessions/{id}/frames?timestamp_s={t}");
+    let mut req = format!(
+        "POST {path} HTTP/1.1\r\nhost: x\r\ncontent-type: image/png\r\ncontent-length: {}\r\nconnection: close\r\n\r\n",
+        png.len()
+    )
+    .into_bytes();
+    req.extend_from_slice(&png);
+    let (status, body) = raw(addr, &req);
+    (status, json(&body))
+}
+
+fn gaze(addr: SocketAddr, id: &str, samples: &str) -> (u16, serde_json::Value) {
+    let body = format!("{{\"samples\": [{samples}]}}");
+    let (status, body) = http(
+        addr,
+        "POST",
+        &format!("/v1/sessions/{id}/gaze"),
+        body.as_bytes(),
+    );
+    (status, json(&body))
+}
+
+#[test]
+fn a_stream_frames_message_over_the_size_limit_ends_the_stream_with_its_status() {
+    let rt = runtime();
+    rt.block_on(async {
+        // The gRPC message limit is max_body_bytes + 64 KiB: 66,560 bytes here.
+        let server = serve(ServerConfig {
+            max_body_bytes: 1024,
+            ..Default::default()
+        })
+        .await;
+        let id = create_session(server.http_addr());
+        let mut client = GazeGateClient::connect(format!("http://{}", server.grpc_addr()))
+            .await
+            .unwrap();
+        // 5,000 samples of about 30 bytes each: some 150 KB, over the limit (and under the
+        // 10,000 samples of max_gaze_per_request, so the size is what is refused).
+        let samples = (0..5000)
+            .map(|i| v1::GazeSample {
+                timestamp_s: 1.0 + f64::from(i) * 1e-3,
+                x: 0.5,
+                y: 0.5,
+                units: v1::GazeUnits::Normalized as i32,
+            })
+            .collect();
+        let messages = vec![
+            v1::StreamFramesRequest {
+                item: Some(Item::SessionId(id.clone())),
+            },
+            v1::StreamFramesRequest {
+                item: Some(Item::Gaze(v1::GazeBatch { samples })),
+            },
+        ];
+        let mut answers = client
+            .stream_frames(tokio_stream::iter(messages))
+            .await
+            .unwrap()
+            .into_inner();
+        let end = tokio::time::timeout(Duration::from_secs(10), answers.message())
+            .await
+            .expect("the stream ends within 10 s");
+        let status =
+            end.expect_err("an over-size message must end the stream with an error, not OK");
+        assert_eq!(status.code(), tonic::Code::OutOfRange, "{status:?}");
+        assert!(
+            status.message().contains("StreamFrames message") && status.message().contains("66560"),
+            "{status:?}"
+        );
+        server.shutdown().await;
+    });
+}
+
+#[test]
+fn a_json_array_is_refused_as_not_an_object_on_every_json_route() {
+    let rt = runtime();
+    rt.block_on(async {
+        let server = serve(ServerConfig::default()).await;
+        let addr = server.http_addr();
+        tokio::task::spawn_blocking(move || {
+            // `[1, 2]` used to create a session (serde takes an array as the fields in order).
+            for body in [&b"[1, 2]"[..], b"[]", b"3", b"null", b"\"x\""] {
+                let (status, text) = http(addr, "POST", "/v1/sessions", body);
+                assert_eq!(status, 422, "{text}");
+                assert_eq!(json(&text)["error"], "not_an_object", "{text}");
+            }
+            let id = create_session(addr);
+            let (status, answer) = gaze(addr, &id, "[1.0, 0.5, 0.5]");
+            assert_eq!(
+                (status, answer["error"].as_str()),
+                (422, Some("not_an_object"))
+            );
+            assert!(
+                answer["message"].as_str().unwrap().contains("samples[0]"),
+                "{answer}"
+            );
+            let (status, answer) = gaze(addr, &id, r#"{"timestamp_s": 1.0, "x": 0.5, "y": 0.5}"#);
+            assert_eq!(
+                (status, answer["accepted"].as_u64()),
+                (200, Some(1)),
+                "{answer}"
+            );
+        })
+        .await
+        .unwrap();
+        assert_eq!(
+            server.core().sessions.len(),
+            1,
+            "only the one made from an object"
+        );
+        server.shutdown().await;
+    });
+}
+
+#[test]
+fn far_timestamps_are_refused_naming_the_window_and_real_gaze_still_pairs() {
+    let rt = runtime();
+    rt.block_on(async {
+        let server = serve(ServerConfig::default()).await;
+        let addr = server.http_addr();
+        let id = create_session(addr);
+        let id2 = id.clone();
+        tokio::task::spawn_blocking(move || {
+            let sample = |t: f64| format!(r#"{{"timestamp_s": {t}, "x": 0.5, "y": 0.5}}"#);
+            assert_eq!(gaze(addr, &id, &sample(10.0)).0, 200);
+            // One sample at 1e300 used to push every real one out of the buffer.
+            for t in ["1e300", "-1e300", "100.0"] {
+                let (status, answer) = gaze(
+                    addr,
+                    &id,
+                    &format!("{}, {}", sample(10.1), sample(t.parse().unwrap())),
+                );
+                assert_eq!(
+                    (status, answer["error"].as_str()),
+                    (422, Some("timestamp_out_of_window")),
+                    "{answer}"
+                );
+                let message = answer["message"].as_str().unwrap();
+                assert!(
+                    message.contains("max_clock_jump_s = 60") && message.contains("[-50.000, 70."),
+                    "{message}"
+                );
+                assert!(
+                    t != "1e300" || message.contains("sample t_s 1e300 s"),
+                    "{message}"
+                );
+            }
+            let (status, answer) = frame(addr, &id, 1e300);
+            assert_eq!(
+                (status, answer["error"].as_str()),
+                (422, Some("timestamp_out_of_window")),
+                "{answer}"
+            );
+            assert!(
+                answer["message"].as_str().unwrap().contains("timestamp_s"),
+                "{answer}"
+            );
+            // The refused batches left the buffer alone: a real sample still pairs with its frame.
+            assert_eq!(gaze(addr, &id, &sample(10.5)).0, 200);
+            let (status, decision) = frame(addr, &id, 10.5);
+            assert_eq!(status, 200, "{decision}");
+            assert_eq!(decision["gaze_status"], "valid", "{decision}");
+        })
+        .await
+        .unwrap();
+        // gRPC: the same refusal ends the stream with OUT_OF_RANGE.
+        let mut client = GazeGateClient::connect(format!("http://{}", server.grpc_addr()))
+            .await
+            .unwrap();
+        let far = v1::GazeSample {
+            timestamp_s: 1e300,
+            x: 0.5,
+            y: 0.5,
+            units: v1::GazeUnits::Normalized as i32,
+        };
+        let messages = vec![
+            v1::StreamFramesRequest {
+                item: Some(Item::SessionId(id2)),
+            },
+            v1::StreamFramesRequest {
+                item: Some(Item::Gaze(v1::GazeBatch { samples: vec![far] })),
+            },
+        ];
+        let mut answers = client
+            .stream_frames(tokio_stream::iter(messages))
+            .await
+            .unwrap()
+            .into_inner();
+        let end = tokio::time::timeout(Duration::from_secs(10), answers.message())
+            .await
+            .unwrap();
+        let status = end.expect_err("refused");
+        assert_eq!(status.code(), tonic::Code::OutOfRange, "{status:?}");
+        assert!(
+            status.message().contains("timestamp_out_of_window"),
+            "{status:?}"
+        );
+        server.shutdown().await;
+    });
+}
+
+#[test]
+fn empty_gaze_batches_do_not_keep_a_session_alive() {
+    let rt = runtime();
+    rt.block_on(async {
+        let mut config = ServerConfig::default();
+        config.sessions.max_sessions = 1;
+        config.sessions.idle_s = 0.5;
+        let server = serve(config).await;
+        let addr = server.http_addr();
+        tokio::task::spawn_blocking(move || {
+            let id = create_session(addr);
+            let (status, _) = http(addr, "POST", "/v1/sessions", b"{}");
+            assert_eq!(status, 503, "the table is full");
+            // 64 such sessions used to refuse every new one for as long as the batches came.
+            // Here: a batch every 100 ms for 2 s (20 requests), four times the idle time.
+            let mut answers = vec![];
+            for _ in 0..20 {
+                answers.push(gaze(addr, &id, "").0);
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            assert_eq!(answers[0], 200, "a live session takes an empty batch");
+            assert_eq!(
+                answers.last(),
+                Some(&404),
+                "{answers:?}: the session expired"
+            );
+            create_session(addr);
+        })
+        .await
+        .unwrap();
+        server.shutdown().await;
+    });
+}
