@@ -61,7 +61,9 @@ pub(crate) async fn serve_http(
     let permits = Arc::new(Semaphore::new(limits.max_connections));
     let mut http = hyper::server::conn::http1::Builder::new();
     http.timer(TokioTimer::new())
-        .header_read_timeout(limits.header_timeout());
+        .header_read_timeout(limits.header_timeout())
+        .max_headers(crate::refusals::MAX_HEADERS)
+        .max_buf_size(crate::refusals::MAX_HEAD_BYTES);
     let halt = stopped(stop.clone());
     tokio::pin!(halt);
     loop {
@@ -75,6 +77,8 @@ pub(crate) async fn serve_http(
             let Ok(io) = secure(tcp, tls.as_ref()).await else {
                 return;
             };
+            // hyper's bare answers to requests it cannot parse go out with a JSON body.
+            let io = crate::refusals::JsonRefusals::new(io);
             let conn = http
                 .serve_connection(TokioIo::new(io), TowerToHyperService::new(router))
                 .with_upgrades();

@@ -323,3 +323,44 @@ fn empty_gaze_batches_do_not_keep_a_session_alive() {
         server.shutdown().await;
     });
 }
+
+#[test]
+fn requests_hyper_cannot_parse_get_a_json_error_body() {
+    let rt = runtime();
+    rt.block_on(async {
+        let server = serve(ServerConfig::default()).await;
+        let addr = server.http_addr();
+        tokio::task::spawn_blocking(move || {
+            let many: String = (0..150).map(|i| format!("x-h{i}: v\r\n")).collect();
+            let long = format!("x-long: {}\r\n", "a".repeat(500 << 10));
+            let cases = [
+                (
+                    request("GET", "/healthz", &many, b""),
+                    431,
+                    "headers_too_large",
+                ),
+                (
+                    request("GET", "/healthz", &long, b""),
+                    431,
+                    "headers_too_large",
+                ),
+                (b"GARBAGE\r\n\r\n".to_vec(), 400, "bad_request"),
+            ];
+            for (req, status, kind) in cases {
+                let (got, body) = raw(addr, &req);
+                assert_eq!(got, status, "{body:?}");
+                assert_eq!(json(&body)["error"], kind, "{body}");
+            }
+            // The service answers on, and its own answers are untouched.
+            assert_eq!(http(addr, "GET", "/healthz", b"").0, 200);
+            let (status, body) = http(addr, "POST", "/v1/sessions", b"{not json");
+            assert_eq!(
+                (status, json(&body)["error"].as_str()),
+                (400, Some("bad_json"))
+            );
+        })
+        .await
+        .unwrap();
+        server.shutdown().await;
+    });
+}
