@@ -139,6 +139,9 @@ pub enum GateLevel {
     Off,
     /// A box held.
     On,
+    /// Read from a session whose last decision's evidence (its frame's capture) is older than
+    /// the server's `sessions.stale_after_s`: no level is claimed, so never on.
+    Stale,
 }
 
 /// A change of the gate level at a frame.
@@ -192,6 +195,14 @@ pub struct SessionInfo {
     /// Frames dropped unanswered (overtaken, or too old when inference would start).
     #[serde(default)]
     pub frames_dropped: u64,
+    /// Seconds since the frame of the gate's last decision was captured, as the server
+    /// estimates it when answering (none before the first decision); past
+    /// `sessions.stale_after_s`, `gate` reads `stale`.
+    #[serde(default)]
+    pub evidence_age_s: Option<f64>,
+    /// The capture time of that frame on the glasses' clock (its `timestamp_s`).
+    #[serde(default)]
+    pub last_capture_time_s: Option<f64>,
 }
 
 /// The gate's answer for one frame (`POST /v1/sessions/{id}/frames`, WebSocket messages).
@@ -227,6 +238,9 @@ pub struct FrameDecision {
     /// Frames of this session dropped so far, unanswered.
     #[serde(default)]
     pub frames_dropped: u64,
+    /// Seconds from the frame's capture to this decision, as the server estimates it.
+    #[serde(default)]
+    pub evidence_age_s: f64,
 }
 
 /// One model served.

@@ -281,6 +281,7 @@ impl ServerConfig {
             s.max_clock_jump_s,
             0.001..=86_400.0,
         )?;
+        seconds_in("sessions.stale_after_s", s.stale_after_s, 0.001..=3600.0)?;
         // A week at most: the reaper and `Duration::from_secs_f64` take it as it is.
         seconds_in("sessions.idle_s", s.idle_s, 0.01..=604_800.0)?;
         millis_in("request_timeout_ms", self.request_timeout_ms, 1..=600_000)?;

@@ -177,6 +177,7 @@ pub fn outcome_to_json(o: &FrameOutcome, names: &[String]) -> json::FrameDecisio
         gaze_px: o.gaze_px.map(|(x, y)| [x, y]),
         latency_ms: o.latency_ms,
         frames_dropped: o.frames_dropped,
+        evidence_age_s: o.evidence_age_s,
     }
 }
 
@@ -203,6 +204,7 @@ pub fn outcome_to_proto(o: &FrameOutcome, names: &[String]) -> v1::FrameDecision
         latency_ms: o.latency_ms,
         frames_dropped: o.frames_dropped,
         dropped: v1::DropReason::None as i32,
+        evidence_age_s: o.evidence_age_s,
     }
 }
 
@@ -227,13 +229,19 @@ pub fn snapshot_to_json(s: &SessionSnapshot) -> json::SessionInfo {
     json::SessionInfo {
         session_id: s.id.clone(),
         params: config_to_json(&s.config, s.policy),
-        gate: level_json(s.level),
+        gate: if s.stale {
+            json::GateLevel::Stale
+        } else {
+            level_json(s.level)
+        },
         frames: s.frames,
         rising_edges: s.edges.0,
         falling_edges: s.edges.1,
         r_on: s.ratios.0,
         r_off: s.ratios.1,
         frames_dropped: s.frames_dropped,
+        evidence_age_s: s.evidence.map(|e| e.age.as_secs_f64()),
+        last_capture_time_s: s.evidence.map(|e| e.capture_s),
     }
 }
 
@@ -242,12 +250,18 @@ pub fn snapshot_to_proto(s: &SessionSnapshot) -> v1::SessionInfo {
     v1::SessionInfo {
         session_id: s.id.clone(),
         params: Some(config_to_json(&s.config, s.policy).into()),
-        gate: level_proto(s.level) as i32,
+        gate: if s.stale {
+            v1::GateLevel::Stale
+        } else {
+            level_proto(s.level)
+        } as i32,
         frames: s.frames,
         rising_edges: s.edges.0,
         falling_edges: s.edges.1,
         r_on: s.ratios.0,
         r_off: s.ratios.1,
         frames_dropped: s.frames_dropped,
+        evidence_age_s: s.evidence.map(|e| e.age.as_secs_f64()),
+        last_capture_time_s: s.evidence.map(|e| e.capture_s),
     }
 }

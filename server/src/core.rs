@@ -377,6 +377,7 @@ impl Core {
             gaze_px: gaze.point(),
             latency_ms: arrived.elapsed().as_secs_f64() * 1e3,
             frames_dropped: session.pacing.dropped(),
+            evidence_age_s: ticket.captured_at().elapsed().as_secs_f64(),
         });
         session.publish(Arc::clone(&outcome), ticket.captured_at());
         session.touch();

@@ -81,14 +81,19 @@ pub fn status_of(e: Error) -> Status {
 }
 
 /// A keep-alive restating the session's last decision with its frame's capture time and age
-/// now (SPEC section 6: the controller judges the age of the last frame, not of the link).
-fn keep_alive(server_time_s: f64, last: &LastDecision) -> v1::KeepAlive {
+/// now (SPEC section 6: the controller judges the age of the last frame, not of the link);
+/// evidence older than `stale_after` restates no level (STALE).
+fn keep_alive(server_time_s: f64, last: &LastDecision, stale_after: Duration) -> v1::KeepAlive {
     let last = last.at(Instant::now());
     v1::KeepAlive {
         server_time_s,
         last_decision_age_s: last.map(|r| r.age.as_secs_f64()),
         last_gate: last.map_or(v1::GateLevel::Unspecified, |r| {
-            convert::level_proto(r.level)
+            if r.is_stale(stale_after) {
+                v1::GateLevel::Stale
+            } else {
+                convert::level_proto(r.level)
+            }
         }) as i32,
         last_capture_time_s: last.map(|r| r.capture_s),
     }
@@ -325,12 +330,9 @@ impl GazeGate for GrpcService {
         // session is removed.
         let id = &req.get_ref().session_id;
         let mut decisions = self.core.subscribe(id).map_err(status_of)?;
-        let last = self
-            .core
-            .sessions
-            .get(id)
-            .map_err(status_of)?
-            .last_decision();
+        let session = self.core.sessions.get(id).map_err(status_of)?;
+        let (last, stale_after) = (session.last_decision(), session.stale_after);
+        drop(session);
         let core = Arc::clone(&self.core);
         let keepalive = Duration::from_millis(core.config.keepalive_ms);
         let (tx, rx) = mpsc::channel(16);
@@ -348,7 +350,7 @@ impl GazeGate for GrpcService {
                         Err(broadcast::error::RecvError::Closed) => break,
                     },
                     // The first tick is at once: a new subscriber learns the last decision's age.
-                    _ = tick.tick() => v1::decision_event::Event::KeepAlive(keep_alive(core.uptime_s(), &last)),
+                    _ = tick.tick() => v1::decision_event::Event::KeepAlive(keep_alive(core.uptime_s(), &last, stale_after)),
                 };
                 if tx
                     .send(Ok(v1::DecisionEvent { event: Some(event) }))

@@ -40,6 +40,11 @@ pub struct SessionLimits {
     /// as it was before the batch. Default 60 (a 200 Hz tracker's 10,000-sample batch spans
     /// 50 s). 0.001..=86400.
     pub max_clock_jump_s: f64,
+    /// How old a session's evidence (the capture of its last decision's frame) may be for a
+    /// read of its gate (`GET`, `GetSession`, keep-alives) to state its level, seconds; older,
+    /// the gate reads `stale`, never on. Default 1 (the controller's own bound,
+    /// `gate_max_age_s`, is 0.3 s). 0.001..=3600.
+    pub stale_after_s: f64,
 }
 
 impl Default for SessionLimits {
@@ -51,6 +56,7 @@ impl Default for SessionLimits {
             max_gaze_per_request: 10_000,
             frame_policy: FramePolicy::Latest,
             max_clock_jump_s: 60.0,
+            stale_after_s: 1.0,
         }
     }
 }
@@ -83,6 +89,8 @@ pub struct FrameOutcome {
     pub latency_ms: f64,
     /// Frames of the session dropped so far.
     pub frames_dropped: u64,
+    /// From the frame's capture to this decision, seconds (the server's estimate).
+    pub evidence_age_s: f64,
 }
 
 /// The mutable part of a session (behind an async lock: a session's frames pass the gate one at
@@ -104,6 +112,13 @@ pub struct Restated {
     pub capture_s: f64,
     /// Time since that capture, on the server's estimate of the glasses' clock.
     pub age: Duration,
+}
+
+impl Restated {
+    /// Whether the evidence is older than `stale_after`: then no level may be read from it.
+    pub fn is_stale(&self, stale_after: Duration) -> bool {
+        self.age > stale_after
+    }
 }
 
 /// The level of a session's last decision and when its frame was captured: what the decision
@@ -148,6 +163,8 @@ pub struct Session {
     clock: Mutex<Option<Newest>>,
     /// `sessions.max_clock_jump_s`.
     max_clock_jump_s: f64,
+    /// `sessions.stale_after_s`.
+    pub stale_after: Duration,
 }
 
 impl Session {
@@ -253,12 +270,19 @@ pub struct SessionSnapshot {
     pub edges: (u64, u64),
     /// r_on, r_off.
     pub ratios: (f64, f64),
+    /// The last decision's evidence now (none before the first decision).
+    pub evidence: Option<Restated>,
+    /// Whether that evidence is older than `sessions.stale_after_s`: the gate reads stale.
+    pub stale: bool,
 }
 
 impl SessionSnapshot {
-    /// Snapshot of `session`, whose state `s` is locked.
+    /// Snapshot of `session`, whose state `s` is locked, read now.
     pub fn of(session: &Session, s: &SessionState) -> Self {
+        let evidence = session.last_decision.at(Instant::now());
         Self {
+            evidence,
+            stale: evidence.is_some_and(|e| e.is_stale(session.stale_after)),
             id: session.id.clone(),
             config: s.gate.config().clone(),
             policy: session.pacing.policy(),
@@ -342,6 +366,7 @@ impl Sessions {
             subscribing: Mutex::new(()),
             clock: Mutex::new(None),
             max_clock_jump_s: self.limits.max_clock_jump_s,
+            stale_after: Duration::from_secs_f64(self.limits.stale_after_s),
         });
         table.insert(id, Arc::clone(&session));
         Ok(session)
@@ -509,6 +534,7 @@ mod tests {
             gaze_px: None,
             latency_ms: 0.0,
             frames_dropped: 0,
+            evidence_age_s: 0.0,
         };
         // Captured half a second before it was published.
         let captured_at = Instant::now() - Duration::from_millis(500);

@@ -11,7 +11,7 @@ use gazegate_api::v1::{self, stream_frames_request::Item};
 use gazegate_server::{Server, ServerConfig};
 
 mod support;
-use support::FindsNothing;
+use support::{FindsAGraspedBox, FindsNothing};
 
 fn runtime() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_multi_thread()
@@ -21,14 +21,19 @@ fn runtime() -> tokio::runtime::Runtime {
         .unwrap()
 }
 
-/// A warmed server on loopback ports the system picks.
-async fn serve(mut config: ServerConfig) -> Server {
+/// A warmed server on loopback ports the system picks, whose detector finds nothing.
+async fn serve(config: ServerConfig) -> Server {
+    serve_with(config, Box::new(FindsNothing)).await
+}
+
+async fn serve_with(
+    mut config: ServerConfig,
+    detector: Box<dyn gazegate_server::Detect>,
+) -> Server {
     config.http = "127.0.0.1:0".parse().unwrap();
     config.grpc = "127.0.0.1:0".parse().unwrap();
     config.warmup_runs = 1;
-    let mut server = Server::start(config, vec![Box::new(FindsNothing)])
-        .await
-        .unwrap();
+    let mut server = Server::start(config, vec![detector]).await.unwrap();
     server.ready().await.unwrap();
     server
 }
@@ -361,6 +366,86 @@ fn requests_hyper_cannot_parse_get_a_json_error_body() {
         })
         .await
         .unwrap();
+        server.shutdown().await;
+    });
+}
+
+#[test]
+fn every_read_of_the_gate_carries_the_evidence_age_and_old_evidence_reads_stale_never_on() {
+    let rt = runtime();
+    rt.block_on(async {
+        // Every frame is a grasp (a box over the whole frame, gaze at its centre), so the gate
+        // rises at the first frame and stays on.
+        let mut config = ServerConfig::default();
+        config.sessions.stale_after_s = 0.5;
+        config.gate.n_on = 1;
+        config.gate.rho_on = 1.0;
+        let server = serve_with(config, Box::new(FindsAGraspedBox)).await;
+        let addr = server.http_addr();
+        let id = create_session(addr);
+        let mut client = GazeGateClient::connect(format!("http://{}", server.grpc_addr()))
+            .await
+            .unwrap();
+        let get = |id: String| {
+            tokio::task::spawn_blocking(move || {
+                let (status, body) = http(addr, "GET", &format!("/v1/sessions/{id}"), b"");
+                assert_eq!(status, 200, "{body}");
+                json(&body)
+            })
+        };
+        let before = get(id.clone()).await.unwrap();
+        assert_eq!((before["gate"].as_str(), &before["evidence_age_s"]), (Some("off"), &serde_json::Value::Null));
+        let id2 = id.clone();
+        let decision = tokio::task::spawn_blocking(move || {
+            let path = format!("/v1/sessions/{id2}/frames?timestamp_s=5.0&gaze_x=0.5&gaze_y=0.5");
+            let png = png();
+            let mut req = format!(
+                "POST {path} HTTP/1.1\r\nhost: x\r\ncontent-type: image/png\r\ncontent-length: {}\r\nconnection: close\r\n\r\n",
+                png.len()
+            )
+            .into_bytes();
+            req.extend_from_slice(&png);
+            let (status, body) = raw(addr, &req);
+            assert_eq!(status, 200, "{body}");
+            json(&body)
+        })
+        .await
+        .unwrap();
+        // The answer (the WebSocket's is the same JSON) says how old its evidence was.
+        assert_eq!(decision["gate"], "on", "{decision}");
+        assert!(decision["evidence_age_s"].as_f64().is_some_and(|a| a >= 0.0), "{decision}");
+        // A read states "on" only while its evidence is at most 0.5 s old, whatever the machine's pace.
+        let fresh = get(id.clone()).await.unwrap();
+        let age = fresh["evidence_age_s"].as_f64().unwrap();
+        assert_eq!(fresh["last_capture_time_s"], 5.0);
+        assert_eq!(fresh["gate"], if age <= 0.5 { "on" } else { "stale" }, "{fresh}");
+        // Frames stopped: past the bound every read says stale, with the age.
+        tokio::time::sleep(Duration::from_millis(800)).await;
+        let old = get(id.clone()).await.unwrap();
+        assert_eq!(old["gate"], "stale", "{old}");
+        assert!(old["evidence_age_s"].as_f64().unwrap() > 0.5, "{old}");
+        let info = client
+            .get_session(v1::GetSessionRequest { session_id: id.clone() })
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(info.gate(), v1::GateLevel::Stale, "{info:?}");
+        assert!(info.evidence_age_s.unwrap() > 0.5 && info.last_capture_time_s == Some(5.0), "{info:?}");
+        let mut events = client
+            .subscribe_decisions(v1::SubscribeDecisionsRequest { session_id: id.clone() })
+            .await
+            .unwrap()
+            .into_inner();
+        let first = tokio::time::timeout(Duration::from_secs(10), events.message())
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap();
+        let Some(v1::decision_event::Event::KeepAlive(k)) = first.event else {
+            panic!("a subscription starts with a keep-alive: {first:?}")
+        };
+        assert_eq!(k.last_gate(), v1::GateLevel::Stale, "{k:?}");
+        assert!(k.last_decision_age_s.unwrap() > 0.5, "{k:?}");
         server.shutdown().await;
     });
 }

@@ -255,7 +255,8 @@ fn level_of(level: v1::GateLevel) -> Option<GateLevel> {
     match level {
         v1::GateLevel::On => Some(GateLevel::On),
         v1::GateLevel::Off => Some(GateLevel::Off),
-        v1::GateLevel::Unspecified => None,
+        // A stale read claims no level: it proves nothing about the frames.
+        v1::GateLevel::Unspecified | v1::GateLevel::Stale => None,
     }
 }
 
@@ -518,6 +519,11 @@ mod tests {
                 1.0,
                 &clock
             ),
+            None
+        );
+        // The server marks a decision whose evidence is past its bound STALE: it restates nothing.
+        assert_eq!(
+            restated(&keep_alive(Some(2.0), v1::GateLevel::Stale), 10.0, &clock),
             None
         );
     }
