@@ -78,7 +78,12 @@ pub struct CocoImport {
 /// dataset at `out` (split `split`; the others point at the same images so the result trains).
 /// `out` must not exist yet or be empty.
 pub fn import_coco(json: &Path, images_dir: &Path, out: &Path, split: Split) -> Result<CocoImport> {
-    let text = std::fs::read_to_string(json).map_err(io(json))?;
+    // COCO 2017's largest annotation file is under 500 MB.
+    let text = gazegate_report::bounded::read_to_string(
+        json,
+        gazegate_report::bounded::FileBound::of(2 << 30),
+    )
+    .map_err(io(json))?;
     let coco: CocoFile = serde_json::from_str(&text).map_err(|e| Error::Json {
         path: json.to_path_buf(),
         message: format!(

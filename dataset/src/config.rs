@@ -104,7 +104,11 @@ impl DataConfig {
         } else {
             yaml
         };
-        let text = std::fs::read_to_string(yaml).map_err(io(yaml))?;
+        let text = gazegate_report::bounded::read_to_string(
+            yaml,
+            gazegate_report::bounded::FileBound::SMALL,
+        )
+        .map_err(io(yaml))?;
         Self::parse(&text, yaml)
     }
 

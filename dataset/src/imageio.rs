@@ -11,7 +11,10 @@ use crate::error::{Error, Result};
 /// A JPEG without its end-of-image marker is rejected: decoders fill the missing rows with grey
 /// and report success, which would silently train on half images.
 pub fn load_rgb(path: &Path) -> Result<RgbImage> {
-    let bytes = std::fs::read(path).map_err(crate::error::io(path))?;
+    // 256 MiB, far past any encoded training image.
+    let bytes =
+        gazegate_report::bounded::read(path, gazegate_report::bounded::FileBound::of(256 << 20))
+            .map_err(crate::error::io(path))?;
     decode_rgb(&bytes, path)
 }
 

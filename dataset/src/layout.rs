@@ -9,6 +9,10 @@ use crate::error::{Error, Result, io};
 /// File extensions read as images (lower-case comparison).
 pub const IMAGE_EXTENSIONS: [&str; 5] = ["jpg", "jpeg", "png", "bmp", "webp"];
 
+/// A list of image paths (`train.txt`) at most: 256 MiB, lines of 64 KiB.
+const LIST_BOUND: gazegate_report::bounded::FileBound =
+    gazegate_report::bounded::FileBound::lines(256 << 20, 64 << 10);
+
 /// Whether a path names an image by its extension.
 pub fn is_image_path(path: &Path) -> bool {
     path.extension()
@@ -35,7 +39,8 @@ pub fn image_files(sources: &[PathBuf]) -> Result<Vec<PathBuf>> {
                 }
             }
         } else if source.is_file() && source.extension().is_some_and(|e| e == "txt") {
-            let text = std::fs::read_to_string(source).map_err(io(source))?;
+            let text =
+                gazegate_report::bounded::read_to_string(source, LIST_BOUND).map_err(io(source))?;
             let parent = source.parent().unwrap_or(Path::new("."));
             for line in text.lines().map(str::trim).filter(|l| !l.is_empty()) {
                 let p = Path::new(line);

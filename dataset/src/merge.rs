@@ -138,6 +138,10 @@ struct GazeRows {
     rows: usize,
 }
 
+/// A dataset's `gaze.csv` at most: 1 GiB, lines of 64 KiB.
+const GAZE_CSV_BOUND: gazegate_report::bounded::FileBound =
+    gazegate_report::bounded::FileBound::lines(1 << 30, 64 << 10);
+
 impl GazeRows {
     /// Add the rows of `path` (if it exists) whose image was merged, as `renamed_to` (the
     /// image's file name -> its path in the merged dataset) renames them. A header unlike the
@@ -146,7 +150,8 @@ impl GazeRows {
         if !path.is_file() {
             return Ok(());
         }
-        let content = std::fs::read_to_string(path).map_err(io(path))?;
+        let content =
+            gazegate_report::bounded::read_to_string(path, GAZE_CSV_BOUND).map_err(io(path))?;
         let mut lines = content.lines();
         let header = lines.next().unwrap_or_default();
         let text = self.text.get_or_insert_with(|| format!("{header}\n"));
@@ -236,7 +241,10 @@ fn copy_image(from: &Path, to: &Path) -> Result<()> {
 /// `image`'s labels with their classes renumbered by `map`, at `dest` (no file: background).
 fn write_labels(image: &Path, dest: &Path, nc: usize, map: &[usize]) -> Result<()> {
     let source = label_path(image);
-    let text = match std::fs::read_to_string(&source) {
+    let text = match gazegate_report::bounded::read_to_string(
+        &source,
+        gazegate_report::bounded::FileBound::SMALL,
+    ) {
         Ok(text) => text,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
         Err(e) => return Err(io(&source)(e)),

@@ -161,7 +161,10 @@ pub fn scan_split(config: &DataConfig, split: Split) -> Result<Option<SplitScan>
             let mut problems = Vec::new();
             let mut labels = Vec::new();
             let mut has_label_errors = false;
-            match std::fs::read(&label_file) {
+            match gazegate_report::bounded::read(
+                &label_file,
+                gazegate_report::bounded::FileBound::SMALL,
+            ) {
                 Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
                 Err(e) => {
                     has_label_errors = true;

@@ -160,7 +160,11 @@ fn write_split(
 ) -> Result<SplitOutcome> {
     let yaml = data.root.join(SPLIT_YAML);
     let ours = yaml.exists() && {
-        let text = std::fs::read_to_string(&yaml).map_err(io(&yaml))?;
+        let text = gazegate_report::bounded::read_to_string(
+            &yaml,
+            gazegate_report::bounded::FileBound::SMALL,
+        )
+        .map_err(io(&yaml))?;
         text.starts_with(MARKER)
     };
     // Only a split's own files are replaced: a user's lists or YAML of these names are not.

@@ -63,3 +63,39 @@ fn a_missing_split_folder_is_named() {
         "{err}"
     );
 }
+
+#[test]
+fn a_label_file_or_data_yaml_linked_to_a_device_is_a_named_problem_not_an_endless_read() {
+    // A label file linked to /dev/zero used to be read until the memory limit (2.1 GB).
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let img = support::scene(64, 48, &[[4, 4, 20, 20]]);
+    support::add_image(root, "t", "t0", &img, None);
+    support::add_image(root, "v", "v0", &img, None);
+    std::os::unix::fs::symlink("/dev/zero", root.join("labels/t/t0.txt")).unwrap();
+    std::fs::write(
+        root.join("data.yaml"),
+        "train: images/t\nval: images/v\nnames: [g, n]\n",
+    )
+    .unwrap();
+    let data = DataConfig::load(root.join("data.yaml")).unwrap();
+    let report = check_dataset(&data, ImageCheck::Skip).unwrap();
+    let problems = format!("{:?}", report.problems);
+    assert!(
+        report.errors() == 1
+            && problems.contains("t0.txt")
+            && problems.contains("not a regular file"),
+        "{problems}"
+    );
+    // data.yaml itself: 16 MiB at most, from its size before reading.
+    let yaml = root.join("big.yaml");
+    std::fs::File::create(&yaml)
+        .unwrap()
+        .set_len((16 << 20) + 1)
+        .unwrap();
+    let e = DataConfig::load(&yaml).unwrap_err().to_string();
+    assert!(
+        e.contains("big.yaml") && e.contains("more than the 16777216 bytes"),
+        "{e}"
+    );
+}

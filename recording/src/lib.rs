@@ -317,8 +317,12 @@ impl Iterator for Frames {
     }
 }
 
+/// A frame image file at most: 256 MiB, far past any encoded frame.
+const FRAME_FILE_BOUND: gazegate_report::bounded::FileBound =
+    gazegate_report::bounded::FileBound::of(256 << 20);
+
 fn load_image(path: &Path) -> Result<image::RgbImage> {
-    let bytes = std::fs::read(path).map_err(error::io(path))?;
+    let bytes = gazegate_report::bounded::read(path, FRAME_FILE_BOUND).map_err(error::io(path))?;
     image::load_from_memory(&bytes)
         .map(|i| i.to_rgb8())
         .map_err(|e| Error::Image {

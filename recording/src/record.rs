@@ -3,6 +3,7 @@
 //! tracker's own rate, normalised like Tobii `gaze2d`, both empty for a lost sample) and
 //! `recording.json` (the configuration; its `width` / `height` give the scene size).
 
+use gazegate_report::bounded::FileBound;
 use std::path::Path;
 
 use crate::error::{Error, Result};
@@ -81,8 +82,10 @@ fn read_gaze(path: &Path) -> Result<Vec<GazeSample>> {
 /// `config.width` x `config.height` of `recording.json`; a missing file is no error (it is
 /// only informative), a malformed one is.
 fn scene_size(path: &Path) -> Result<Option<(u32, u32)>> {
-    let Ok(bytes) = std::fs::read(path) else {
-        return Ok(None);
+    let bytes = match gazegate_report::bounded::read(path, FileBound::SMALL) {
+        Ok(bytes) => bytes,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(crate::error::io(path)(e)),
     };
     let v: serde_json::Value = serde_json::from_slice(&bytes)
         .map_err(|e| crate::error::parse(path, e.line(), format!("not JSON: {e}")))?;
@@ -126,6 +129,48 @@ mod tests {
         );
         assert_eq!(r.gaze[2].point, None);
         assert_eq!(r.frame_name(1), "frames/frame_000001.jpg");
+    }
+
+    #[test]
+    fn files_linked_to_a_device_or_past_their_bound_are_named_errors_not_aborts() {
+        let frames = "frame,t_s,file,phase\n0,0.0,frames/frame_000000.jpg,holding\n";
+        let dir = folder(frames, "t_s,gx,gy\n0.0,0.5,0.5\n");
+        let (gaze, json) = (
+            dir.path().join("gaze.csv"),
+            dir.path().join("recording.json"),
+        );
+        // gaze.csv linked to /dev/zero aborted: `memory allocation of 4294967296 bytes failed`.
+        std::fs::remove_file(&gaze).unwrap();
+        std::os::unix::fs::symlink("/dev/zero", &gaze).unwrap();
+        let e = crate::open(dir.path()).unwrap_err().to_string();
+        assert!(
+            e.contains("gaze.csv") && e.contains("not a regular file"),
+            "{e}"
+        );
+        // A regular gaze.csv whose line never ends stops at the line bound.
+        std::fs::remove_file(&gaze).unwrap();
+        std::fs::write(&gaze, format!("t_s,gx,gy\n0.0,{}", "5".repeat(100 << 10))).unwrap();
+        let e = crate::open(dir.path()).unwrap_err().to_string();
+        assert!(
+            e.contains("gaze.csv") && e.contains("a line longer than 65536 bytes"),
+            "{e}"
+        );
+        // recording.json read 2.1 GB until the memory limit: now 16 MiB at most, from stat.
+        std::fs::write(&gaze, "t_s,gx,gy\n0.0,0.5,0.5\n").unwrap();
+        std::os::unix::fs::symlink("/dev/zero", &json).unwrap();
+        let e = crate::open(dir.path()).unwrap_err().to_string();
+        assert!(
+            e.contains("recording.json") && e.contains("not a regular file"),
+            "{e}"
+        );
+        std::fs::remove_file(&json).unwrap();
+        let big = std::fs::File::create(&json).unwrap();
+        big.set_len((16 << 20) + 1).unwrap(); // sparse: nothing written
+        let e = crate::open(dir.path()).unwrap_err().to_string();
+        assert!(
+            e.contains("recording.json") && e.contains("more than the 16777216 bytes"),
+            "{e}"
+        );
     }
 
     #[test]

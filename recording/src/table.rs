@@ -2,19 +2,26 @@
 
 use std::path::{Path, PathBuf};
 
+use gazegate_report::bounded::{self, Bounded, FileBound};
+
 use crate::error::{Error, Result, parse};
+
+/// A CSV table's bound: 1 GiB, the decompressed bound of a Tobii `gazedata.gz`, and lines of
+/// 64 KiB, so one record cannot grow without end (a `gaze.csv` linked to `/dev/zero` used to
+/// grow one until a 4 GiB allocation aborted).
+pub(crate) const CSV_BOUND: FileBound = FileBound::lines(1 << 30, 64 << 10);
 
 /// An open CSV file and its header.
 pub(crate) struct Table {
     path: PathBuf,
     headers: csv::StringRecord,
-    reader: csv::Reader<std::fs::File>,
+    reader: csv::Reader<Bounded<std::fs::File>>,
 }
 
 impl Table {
     /// Open `path` and read its header row.
     pub(crate) fn open(path: &Path) -> Result<Self> {
-        let file = std::fs::File::open(path).map_err(crate::error::io(path))?;
+        let file = bounded::open(path, CSV_BOUND).map_err(crate::error::io(path))?;
         // Flexible: a short row is reported by field, with its line, not as a CSV error.
         let mut reader = csv::ReaderBuilder::new().flexible(true).from_reader(file);
         let headers = reader

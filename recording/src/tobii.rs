@@ -22,7 +22,9 @@ pub const RECORDING_G3: &str = "recording.g3";
 /// Read a Glasses 3 folder (the video is opened only when frames are asked for).
 pub fn read(dir: &Path) -> Result<Recording> {
     let meta_path = dir.join(RECORDING_G3);
-    let bytes = std::fs::read(&meta_path).map_err(io(&meta_path))?;
+    let bytes =
+        gazegate_report::bounded::read(&meta_path, gazegate_report::bounded::FileBound::SMALL)
+            .map_err(io(&meta_path))?;
     let meta: serde_json::Value = serde_json::from_slice(&bytes)
         .map_err(|e| parse(&meta_path, e.line(), format!("not JSON: {e}")))?;
     if !meta.is_object() {
@@ -96,7 +98,12 @@ pub fn read_gazedata(path: &Path) -> Result<Vec<GazeSample>> {
 /// [`read_gazedata`] within `limits`: a longer line is [`Error::LineTooLong`], more data
 /// [`Error::TooLarge`], each found before more than the limit is held in memory.
 pub fn read_gazedata_with(path: &Path, limits: GazedataLimits) -> Result<Vec<GazeSample>> {
-    let file = std::fs::File::open(path).map_err(io(path))?;
+    // The compressed file within the decompressed bound too (a regular file, not a device).
+    let file = gazegate_report::bounded::open(
+        path,
+        gazegate_report::bounded::FileBound::of(limits.total_bytes),
+    )
+    .map_err(io(path))?;
     let decoded = flate2::read::MultiGzDecoder::new(std::io::BufReader::new(file));
     // One byte past the limit tells "exactly the limit" from "more".
     let mut reader = std::io::BufReader::new(decoded.take(limits.total_bytes.saturating_add(1)));

@@ -2,6 +2,8 @@
 //!
 //! - [`write_atomic`] / [`AtomicFile`]: a file appears whole or not at all (temp file in the same
 //!   folder, fsync, rename), so a crash never leaves half a checkpoint, label or report.
+//! - [`bounded`]: what the tools read from a user's disk, within a size bound (regular files
+//!   only, the size from `stat` and again while reading, lines bounded for text formats).
 //! - [`render_png`]: a plotters drawing area rendered to an RGB buffer and encoded as PNG with the
 //!   `image` crate, using an embedded DejaVu Sans font (no system font libraries needed).
 //! - [`font`]: the same font for text drawn onto images (annotated predictions, previews).
@@ -12,6 +14,7 @@
 
 mod atomic;
 pub mod bench;
+pub mod bounded;
 pub mod chart;
 pub mod html;
 pub mod paths;

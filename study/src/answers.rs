@@ -87,7 +87,9 @@ impl Answers {
     /// Read and check the answers in the CSV file at `path`.
     pub fn read(path: impl AsRef<Path>, scale: Scale) -> Result<Self> {
         let path = path.as_ref();
-        let file = std::fs::File::open(path).map_err(|source| Error::Io {
+        // 1 GiB, lines of 1 MiB (a wide file has a column per item).
+        let bound = gazegate_report::bounded::FileBound::lines(1 << 30, 1 << 20);
+        let file = gazegate_report::bounded::open(path, bound).map_err(|source| Error::Io {
             path: path.to_path_buf(),
             source,
         })?;
