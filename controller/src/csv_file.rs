@@ -2,6 +2,7 @@
 //! `gazegate replay`): fields trimmed, other columns ignored, every error naming the file and
 //! its line.
 
+use gazegate_report::bounded::{Bounded, FileBound};
 use std::fs::File;
 use std::path::Path;
 
@@ -18,11 +19,14 @@ pub(crate) struct Columns<'a> {
 pub(crate) fn open<'a>(
     path: &'a Path,
     names: &'a [&'a str],
-) -> Result<(Columns<'a>, csv::Reader<File>)> {
-    let file = File::open(path).map_err(|source| Error::Io {
-        path: path.into(),
-        source,
-    })?;
+) -> Result<(Columns<'a>, csv::Reader<Bounded<File>>)> {
+    // 1 GiB at most, lines of 64 KiB: a regular file, bounded from its size and as read.
+    let file = gazegate_report::bounded::open(path, FileBound::lines(1 << 30, 64 << 10)).map_err(
+        |source| Error::Io {
+            path: path.into(),
+            source,
+        },
+    )?;
     let mut reader = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
         .from_reader(file);

@@ -374,10 +374,13 @@ fn produce(recording: &Recording, tx: &mpsc::Sender<Result<Outgoing>>) -> Result
     match &recording.frames {
         FrameSource::Images(list) => {
             for (t_s, path) in list {
-                let image = std::fs::read(path).map_err(|source| Error::Io {
-                    path: path.clone(),
-                    source,
-                });
+                // 256 MiB at most, far past any encoded frame.
+                let bound = gazegate_report::bounded::FileBound::of(256 << 20);
+                let image =
+                    gazegate_report::bounded::read(path, bound).map_err(|source| Error::Io {
+                        path: path.clone(),
+                        source,
+                    });
                 if !send(image.map(|image| Outgoing { t_s: *t_s, image })) {
                     break;
                 }

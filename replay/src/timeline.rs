@@ -92,7 +92,9 @@ pub fn write_csv(timeline: &Timeline, dest: &Path) -> Result<()> {
 pub fn read_csv(path: &Path, layout: gazegate_recording::Layout) -> Result<Timeline> {
     let bad =
         |line: u64, message: String| Error::Stream(format!("{}:{line}: {message}", path.display()));
-    let file = std::fs::File::open(path).map_err(|source| Error::Io {
+    // A timeline: 1 GiB at most, lines of 64 KiB (a regular file, from its size and as read).
+    let bound = gazegate_report::bounded::FileBound::lines(1 << 30, 64 << 10);
+    let file = gazegate_report::bounded::open(path, bound).map_err(|source| Error::Io {
         path: path.to_path_buf(),
         source,
     })?;

@@ -49,9 +49,12 @@ impl Token {
 
     /// The token held in `path`.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::ConfigFile {
-            path: path.to_path_buf(),
-            message: e.to_string(),
+        let small = gazegate_report::bounded::FileBound::SMALL;
+        let text = gazegate_report::bounded::read_to_string(path, small).map_err(|e| {
+            Error::ConfigFile {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            }
         })?;
         Self::new(&text).map_err(|e| Error::ConfigFile {
             path: path.to_path_buf(),

@@ -184,9 +184,12 @@ impl DetectorSettings {
 impl ServerConfig {
     /// Read a TOML file (missing keys take the defaults).
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::ConfigFile {
-            path: path.to_path_buf(),
-            message: e.to_string(),
+        let small = gazegate_report::bounded::FileBound::SMALL;
+        let text = gazegate_report::bounded::read_to_string(path, small).map_err(|e| {
+            Error::ConfigFile {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            }
         })?;
         let config: Self = toml::from_str(&text).map_err(|e| Error::ConfigFile {
             path: path.to_path_buf(),
@@ -478,6 +481,19 @@ mod tests {
         assert_eq!((r.authority(), r.timeout_ms), (Ok("triton:8001"), 1000));
         assert_eq!(c.replica.as_deref(), Some("b2"));
         ServerConfig::default().validate().unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_config_or_token_file_linked_to_a_device_is_refused_naming_it() {
+        let dir = tempfile_dir("device");
+        let p = dir.join("serve.toml");
+        let _ = std::fs::remove_file(&p);
+        std::os::unix::fs::symlink("/dev/zero", &p).unwrap();
+        let e = ServerConfig::load(&p).unwrap_err().to_string();
+        assert!(e.contains("serve.toml") && e.contains("not a regular file"), "{e}");
+        let e = Token::from_file(&p).unwrap_err().to_string();
+        assert!(e.contains("serve.toml") && e.contains("not a regular file"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

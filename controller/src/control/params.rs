@@ -390,10 +390,12 @@ impl ControllerParams {
 
     /// Read parameters from JSON (missing keys take the defaults) and validate them.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
-            path: path.into(),
-            source,
-        })?;
+        let small = gazegate_report::bounded::FileBound::SMALL;
+        let text =
+            gazegate_report::bounded::read_to_string(path, small).map_err(|source| Error::Io {
+                path: path.into(),
+                source,
+            })?;
         let params: Self = serde_json::from_str(&text).map_err(|source| Error::Json {
             path: path.into(),
             source,
