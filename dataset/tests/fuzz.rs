@@ -90,7 +90,16 @@ fn label_file_holds(bytes: &[u8]) -> Result<(), TestCaseError> {
     for p in &report.problems {
         prop_assert_eq!(&p.path, &root.join("labels/train/a.txt"));
     }
-    let good = std::str::from_utf8(bytes).map_or(0, |t| parse_labels(t, 2).labels.len());
+    // A label file over its 16 MiB bound is a problem, read no further (issue 37).
+    let over = bytes.len() as u64 > gazegate_report::bounded::FileBound::SMALL.bytes;
+    prop_assert!(
+        !over || report.errors() == 1,
+        "an oversize label file is one problem"
+    );
+    let good = match std::str::from_utf8(bytes) {
+        Ok(t) if !over => parse_labels(t, 2).labels.len(),
+        _ => 0,
+    };
     prop_assert_eq!(report.total().boxes, good);
     Ok(())
 }

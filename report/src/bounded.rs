@@ -102,10 +102,15 @@ impl<R: Read> Read for Bounded<R> {
 }
 
 /// Open `path` for reading under `bound`: a regular file (links followed) whose size is within
-/// it.
+/// it. Checked before opening too: opening a named pipe would wait for a writer.
 pub fn open(path: &Path, bound: FileBound) -> io::Result<Bounded<File>> {
+    regular_within(&std::fs::metadata(path)?, bound)?;
     let file = File::open(path)?;
-    let meta = file.metadata()?;
+    regular_within(&file.metadata()?, bound)?;
+    Ok(Bounded::new(file, bound))
+}
+
+fn regular_within(meta: &std::fs::Metadata, bound: FileBound) -> io::Result<()> {
     if !meta.is_file() {
         return Err(io::Error::new(
             io::ErrorKind::InvalidInput,
@@ -122,7 +127,7 @@ pub fn open(path: &Path, bound: FileBound) -> io::Result<Bounded<File>> {
             ),
         ));
     }
-    Ok(Bounded::new(file, bound))
+    Ok(())
 }
 
 /// The whole of `path` under `bound`.
@@ -151,6 +156,17 @@ mod tests {
         let zero = dir.path().join("gaze.csv");
         std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();
         let e = read(&zero, FileBound::SMALL).unwrap_err();
+        assert!(e.to_string().contains("not a regular file"), "{e}");
+        // A named pipe is refused before it is opened (opening would wait for a writer).
+        let fifo = dir.path().join("fifo.csv");
+        assert!(
+            std::process::Command::new("mkfifo")
+                .arg(&fifo)
+                .status()
+                .unwrap()
+                .success()
+        );
+        let e = read(&fifo, FileBound::SMALL).unwrap_err();
         assert!(e.to_string().contains("not a regular file"), "{e}");
         // Read from the device itself, the bounds stop it.
         let dev = File::open("/dev/zero").unwrap();
