@@ -47,6 +47,15 @@ pub enum Error {
         /// How it leaves the folder (a phrase that reads before the folder).
         reason: &'static str,
     },
+    /// One of a layout's own files (`gazedata.gz`, `gaze.csv`, `world.mp4`, ...) is a symbolic
+    /// link that leads out of the recording folder.
+    #[error("{}: a symbolic link leading out of the recording folder {} (only files inside it are read)", path.display(), folder.display())]
+    LinkOutside {
+        /// The file as the layout names it.
+        path: PathBuf,
+        /// The recording folder.
+        folder: PathBuf,
+    },
     /// A line is longer than a reader accepts (a file without line breaks, or not the format).
     #[error("{}:{line}: line longer than {limit} bytes", path.display())]
     LineTooLong {

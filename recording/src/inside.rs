@@ -8,6 +8,16 @@ use gazegate_report::paths::join_inside;
 
 use crate::error::{Error, Result};
 
+/// The layout's own file `name` in `dir` (a default name, not one a file gives), refused as
+/// [`Error::LinkOutside`] when a link leads it out of the folder: explicitly named files were
+/// checked, default ones were followed anywhere.
+pub(crate) fn own_file(dir: &Path, name: &str) -> Result<PathBuf> {
+    join_inside(dir, name).map_err(|_| Error::LinkOutside {
+        path: dir.join(name),
+        folder: dir.to_path_buf(),
+    })
+}
+
 /// [`join_inside`], a refusal reported as [`Error::OutsideFolder`] of `file` (at `line`).
 pub(crate) fn named_inside(
     dir: &Path,

@@ -12,6 +12,7 @@
 //! Times are made relative to the first scene frame (glassesTools' t = 0), so frame `i` is at
 //! `world_timestamps[i] - world_timestamps[0]`, and video frame `i` pairs with row `i`.
 
+use crate::inside::own_file;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result, io};
@@ -36,11 +37,11 @@ enum Clock {
 
 /// Read a Pupil export.
 pub fn read(dir: &Path) -> Result<Recording> {
-    let world = dir.join(WORLD_TIMESTAMPS);
+    let world = own_file(dir, WORLD_TIMESTAMPS)?;
     let (times, clock) = read_world(&world)?;
     let (layout, units, gaze) = match clock {
         Clock::Nanos(t0) => {
-            let path = dir.join("gaze.csv");
+            let path = own_file(dir, "gaze.csv")?;
             (
                 Layout::PupilCloud,
                 GazeUnits::Pixels,
@@ -48,7 +49,7 @@ pub fn read(dir: &Path) -> Result<Recording> {
             )
         }
         Clock::Seconds(t0) => {
-            let path = dir.join("gaze_positions.csv");
+            let path = own_file(dir, "gaze_positions.csv")?;
             (
                 Layout::PupilPlayer,
                 GazeUnits::Normalized,
@@ -72,7 +73,7 @@ pub fn read(dir: &Path) -> Result<Recording> {
 /// The first scene frame's Unix-nanosecond timestamp of a Cloud / Neon export (time 0 of the
 /// recording's clock); a Pupil Player export (seconds) is refused.
 pub(crate) fn first_frame_ns(dir: &Path) -> Result<i64> {
-    let path = dir.join(WORLD_TIMESTAMPS);
+    let path = own_file(dir, WORLD_TIMESTAMPS)?;
     match read_world(&path)?.1 {
         Clock::Nanos(t0) => Ok(t0),
         Clock::Seconds(_) => Err(Error::Invalid {
@@ -209,7 +210,7 @@ fn read_player_gaze(path: &Path, t0: f64) -> Result<Vec<GazeSample>> {
 
 /// `world.mp4` (Player), else the folder's only `.mp4` (Cloud names it after the section).
 fn scene_video(dir: &Path) -> Result<PathBuf> {
-    let world = dir.join("world.mp4");
+    let world = own_file(dir, "world.mp4")?;
     if world.is_file() {
         return Ok(world);
     }
@@ -218,6 +219,10 @@ fn scene_video(dir: &Path) -> Result<PathBuf> {
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.is_file() && p.extension().is_some_and(|x| x.eq_ignore_ascii_case("mp4")))
         .collect();
+    for video in &videos {
+        let name = video.file_name().map(|n| n.to_string_lossy().into_owned());
+        own_file(dir, &name.unwrap_or_default())?;
+    }
     videos.sort();
     match videos.len() {
         1 => Ok(videos.remove(0)),

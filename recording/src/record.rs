@@ -14,7 +14,8 @@ pub use crate::format::FRAMES_CSV;
 
 /// Read a `dataset record` folder.
 pub fn read(dir: &Path) -> Result<Recording> {
-    let frames_path = dir.join(FRAMES_CSV);
+    let own = |name: &str| crate::inside::own_file(dir, name);
+    let frames_path = own(FRAMES_CSV)?;
     let table = Table::open(&frames_path)?;
     let (ct, cf) = (table.column("t_s")?, table.column("file")?);
     let mut frames = Vec::new();
@@ -43,13 +44,13 @@ pub fn read(dir: &Path) -> Result<Recording> {
             message: "no frames".into(),
         });
     }
-    let gaze = read_gaze(&dir.join(crate::format::GAZE_CSV))?;
+    let gaze = read_gaze(&own(crate::format::GAZE_CSV)?)?;
     Ok(Recording {
         dir: dir.to_path_buf(),
         layout: Layout::DatasetRecord,
         units: GazeUnits::Normalized,
         gaze,
-        scene_size: scene_size(&dir.join("recording.json"))?,
+        scene_size: scene_size(&own("recording.json")?)?,
         frames: FrameSource::Images(frames),
     })
 }
@@ -140,8 +141,20 @@ mod tests {
             dir.path().join("recording.json"),
         );
         // gaze.csv linked to /dev/zero aborted: `memory allocation of 4294967296 bytes failed`.
+        // Such a link leaves the folder (item 9); a device or pipe inside it is no regular file.
         std::fs::remove_file(&gaze).unwrap();
         std::os::unix::fs::symlink("/dev/zero", &gaze).unwrap();
+        let e = crate::open(dir.path()).unwrap_err().to_string();
+        assert!(
+            e.contains("gaze.csv") && e.contains("leading out of the recording folder"),
+            "{e}"
+        );
+        std::fs::remove_file(&gaze).unwrap();
+        let mkfifo = |p: &Path| {
+            let status = std::process::Command::new("mkfifo").arg(p).status();
+            status.unwrap().success()
+        };
+        assert!(mkfifo(&gaze));
         let e = crate::open(dir.path()).unwrap_err().to_string();
         assert!(
             e.contains("gaze.csv") && e.contains("not a regular file"),
@@ -157,7 +170,7 @@ mod tests {
         );
         // recording.json read 2.1 GB until the memory limit: now 16 MiB at most, from stat.
         std::fs::write(&gaze, "t_s,gx,gy\n0.0,0.5,0.5\n").unwrap();
-        std::os::unix::fs::symlink("/dev/zero", &json).unwrap();
+        assert!(mkfifo(&json));
         let e = crate::open(dir.path()).unwrap_err().to_string();
         assert!(
             e.contains("recording.json") && e.contains("not a regular file"),

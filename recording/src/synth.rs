@@ -13,7 +13,7 @@ pub use crate::format::GAZE_CSV;
 
 /// Read a synth folder with frames at `fps`.
 pub fn read(dir: &Path, fps: f64) -> Result<Recording> {
-    let path = dir.join(GAZE_CSV);
+    let path = crate::inside::own_file(dir, GAZE_CSV)?;
     if !(fps.is_finite() && fps > 0.0) {
         return Err(Error::Invalid {
             path,

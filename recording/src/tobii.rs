@@ -21,7 +21,7 @@ pub const RECORDING_G3: &str = "recording.g3";
 
 /// Read a Glasses 3 folder (the video is opened only when frames are asked for).
 pub fn read(dir: &Path) -> Result<Recording> {
-    let meta_path = dir.join(RECORDING_G3);
+    let meta_path = crate::inside::own_file(dir, RECORDING_G3)?;
     let bytes =
         gazegate_report::bounded::read(&meta_path, gazegate_report::bounded::FileBound::SMALL)
             .map_err(io(&meta_path))?;
@@ -32,7 +32,7 @@ pub fn read(dir: &Path) -> Result<Recording> {
     }
     let file = |section: &str, default: &str| -> Result<PathBuf> {
         match &meta[section]["file"] {
-            serde_json::Value::Null => Ok(dir.join(default)),
+            serde_json::Value::Null => crate::inside::own_file(dir, default),
             serde_json::Value::String(s) if !s.is_empty() => {
                 crate::inside::named_inside(dir, s, &meta_path, None)
             }
@@ -303,6 +303,78 @@ pub(crate) mod tests {
                 "{msg}"
             );
             assert!(msg.ends_with(&dir.path().display().to_string()), "{msg}");
+        }
+    }
+
+    #[test]
+    fn default_files_linked_out_of_the_folder_are_refused_in_every_layout() {
+        // A Tobii folder whose gazedata.gz (the default name: no `file` given) links outside was
+        // followed; named files were already checked.
+        let outside = tempfile::tempdir().unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        write_tobii_files(dir.path(), &[]);
+        std::fs::write(
+            dir.path().join(RECORDING_G3),
+            r#"{"scenecamera":{},"gaze":{}}"#,
+        )
+        .unwrap();
+        let secret = outside.path().join("secret.gz");
+        std::fs::rename(dir.path().join("gazedata.gz"), &secret).unwrap();
+        std::os::unix::fs::symlink(&secret, dir.path().join("gazedata.gz")).unwrap();
+        let err = crate::open(dir.path()).unwrap_err();
+        assert!(matches!(err, Error::LinkOutside { .. }), "{err}");
+        assert!(
+            err.to_string()
+                .contains("gazedata.gz: a symbolic link leading out of the recording folder"),
+            "{err}"
+        );
+        // A link that stays inside the folder is fine.
+        std::fs::remove_file(dir.path().join("gazedata.gz")).unwrap();
+        std::fs::rename(&secret, dir.path().join("real.gz")).unwrap();
+        std::os::unix::fs::symlink("real.gz", dir.path().join("gazedata.gz")).unwrap();
+        crate::open(dir.path()).unwrap();
+        // The marker itself, and the other layouts' own files.
+        let cases: [(&[(&str, &str)], &str); 4] = [
+            (&[(RECORDING_G3, "{}")], RECORDING_G3),
+            (
+                &[
+                    (
+                        "frames.csv",
+                        "frame,t_s,file,phase\n0,0.0,frames/a.jpg,holding\n",
+                    ),
+                    ("gaze.csv", "t_s,gx,gy\n"),
+                ],
+                "gaze.csv",
+            ),
+            (
+                &[
+                    (
+                        "frames.csv",
+                        "frame,t_s,file,phase\n0,0.0,frames/a.jpg,holding\n",
+                    ),
+                    ("gaze.csv", "t_s,gx,gy\n"),
+                    ("recording.json", "{}"),
+                ],
+                "recording.json",
+            ),
+            (&[("gaze.csv", "image,t_s,gx,gy\n")], "gaze.csv"),
+        ];
+        for (files, linked) in cases {
+            let dir = tempfile::tempdir().unwrap();
+            for (name, text) in files {
+                let path = if *name == linked {
+                    outside.path().join(name)
+                } else {
+                    dir.path().join(name)
+                };
+                std::fs::write(&path, text).unwrap();
+                if *name == linked {
+                    std::os::unix::fs::symlink(&path, dir.path().join(name)).unwrap();
+                }
+            }
+            let err = crate::open(dir.path()).unwrap_err();
+            assert!(matches!(err, Error::LinkOutside { .. }), "{linked}: {err}");
+            assert!(err.to_string().contains(linked), "{err}");
         }
     }
 

@@ -491,9 +491,15 @@ mod tests {
         let _ = std::fs::remove_file(&p);
         std::os::unix::fs::symlink("/dev/zero", &p).unwrap();
         let e = ServerConfig::load(&p).unwrap_err().to_string();
-        assert!(e.contains("serve.toml") && e.contains("not a regular file"), "{e}");
+        assert!(
+            e.contains("serve.toml") && e.contains("not a regular file"),
+            "{e}"
+        );
         let e = Token::from_file(&p).unwrap_err().to_string();
-        assert!(e.contains("serve.toml") && e.contains("not a regular file"), "{e}");
+        assert!(
+            e.contains("serve.toml") && e.contains("not a regular file"),
+            "{e}"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
