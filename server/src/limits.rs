@@ -134,6 +134,43 @@ impl GrpcLimits {
     }
 }
 
+/// File descriptors kept beyond both listeners' connection caps: the listening sockets, the
+/// model, configuration and log files, the runtime's own. Probes then never meet a full
+/// descriptor table, only (at worst) a full connection cap.
+pub(crate) const FD_RESERVE: u64 = 64;
+
+/// Make room for `http` + `grpc` connections and [`FD_RESERVE`] under the process's descriptor
+/// limit: raise its soft limit up to the hard one if need be, else refuse naming the numbers (600
+/// WebSockets at a 1,024 limit used every descriptor, and `/healthz` timed out).
+pub(crate) fn ensure_descriptors(http: usize, grpc: usize) -> Result<()> {
+    let need = (http + grpc) as u64 + FD_RESERVE;
+    let mut lim = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes the struct it is given, which lives here.
+    if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) } != 0 || lim.rlim_cur >= need {
+        return Ok(());
+    }
+    if lim.rlim_max >= need {
+        let raised = libc::rlimit {
+            rlim_cur: need,
+            rlim_max: lim.rlim_max,
+        };
+        // SAFETY: setrlimit reads the struct it is given, which lives here.
+        if unsafe { libc::setrlimit(libc::RLIMIT_NOFILE, &raised) } == 0 {
+            return Ok(());
+        }
+    }
+    Err(Error::Config {
+        name: "http_limits.max_connections",
+        message: format!(
+            "{http} HTTP and {grpc} gRPC connections and {FD_RESERVE} descriptors in reserve need {need} file descriptors, but this process may open {} (hard limit {}): lower http_limits.max_connections / grpc_limits.max_connections or raise `ulimit -n`",
+            lim.rlim_cur, lim.rlim_max
+        ),
+    })
+}
+
 /// Check both listeners' limits.
 pub(crate) fn validate(http: &HttpLimits, grpc: &GrpcLimits) -> Result<()> {
     http.validate()?;

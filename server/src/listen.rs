@@ -73,9 +73,14 @@ pub(crate) async fn serve_http(
         };
         let (http, router, tls, stop) = (http.clone(), router.clone(), tls.clone(), stop.clone());
         tokio::spawn(async move {
-            let _permit = permit;
-            let Ok(io) = secure(tcp, tls.as_ref()).await else {
+            let Ok(conn) = secure(tcp, tls.as_ref()).await else {
                 return;
+            };
+            // The permit lives with the connection's socket, so an upgraded WebSocket, which
+            // outlives this task, keeps its place under the cap until it closes.
+            let io = Capped {
+                conn,
+                _permit: permit,
             };
             // hyper's bare answers to requests it cannot parse go out with a JSON body.
             let io = crate::refusals::JsonRefusals::new(io);
@@ -93,8 +98,8 @@ pub(crate) async fn serve_http(
         });
     }
     drop(listener);
-    // Every permit back: every connection has closed (an upgraded WebSocket returns its permit
-    // at the upgrade, and its session's end closes it).
+    // Every permit back: every connection has closed (an upgraded WebSocket holds its permit
+    // until it closes, which its session's end brings about).
     let _ = permits.acquire_many(limits.max_connections as u32).await;
 }
 
@@ -106,7 +111,8 @@ async fn secure(tcp: TcpStream, tls: Option<&Handshake>) -> io::Result<Conn> {
     }
 }
 
-/// A gRPC connection holding its place under the listener's cap until it closes.
+/// A connection holding its place under the listener's cap until it closes (an HTTP one also
+/// after an upgrade to a WebSocket).
 #[derive(Debug)]
 pub(crate) struct Capped {
     conn: Conn,

@@ -76,6 +76,10 @@ impl Server {
     /// (`/readyz` and the gRPC health status turn ready when it is done). `instances` are the
     /// model's copies (see [`onnx_instances`](crate::onnx_instances)).
     pub async fn start(config: ServerConfig, instances: Vec<Box<dyn Detect>>) -> Result<Self> {
+        crate::limits::ensure_descriptors(
+            config.http_limits.max_connections,
+            config.grpc_limits.max_connections,
+        )?;
         let http = bind(config.http, "HTTP").await?;
         let grpc = bind(config.grpc, "gRPC").await?;
         let http_addr = http.local_addr().map_err(|source| Error::Io {

@@ -449,3 +449,73 @@ fn every_read_of_the_gate_carries_the_evidence_age_and_old_evidence_reads_stale_
         server.shutdown().await;
     });
 }
+
+/// A WebSocket on a session: its stream, or the HTTP status of a refused upgrade.
+async fn websocket(
+    addr: SocketAddr,
+    id: &str,
+) -> Result<
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>,
+    u16,
+> {
+    match tokio_tungstenite::connect_async(format!("ws://{addr}/v1/sessions/{id}/stream")).await {
+        Ok((ws, _)) => Ok(ws),
+        Err(tokio_tungstenite::tungstenite::Error::Http(res)) => Err(res.status().as_u16()),
+        Err(e) => panic!("{e}"),
+    }
+}
+
+#[test]
+fn websockets_count_against_the_connection_cap_and_the_session_and_end_with_it() {
+    use futures_util::StreamExt;
+    let rt = runtime();
+    rt.block_on(async {
+        let mut config = ServerConfig::default();
+        config.http_limits.max_connections = 4;
+        config.sessions.max_subscribers = 2;
+        let server = serve(config).await;
+        let addr = server.http_addr();
+        let (a, b) = (create_session(addr), create_session(addr));
+        // 600 WebSockets on one session were all accepted: now 2 (max_subscribers), then 503.
+        let mut on_a = vec![
+            websocket(addr, &a).await.unwrap(),
+            websocket(addr, &a).await.unwrap(),
+        ];
+        assert_eq!(
+            websocket(addr, &a).await.err(),
+            Some(503),
+            "a third on one session"
+        );
+        let _on_b = [
+            websocket(addr, &b).await.unwrap(),
+            websocket(addr, &b).await.unwrap(),
+        ];
+        // Four upgraded sockets hold the cap of 4: a probe waits in the backlog...
+        let probe = tokio::task::spawn_blocking(move || http(addr, "GET", "/healthz", b"").0);
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        assert!(
+            !probe.is_finished(),
+            "the WebSockets hold every connection place"
+        );
+        // ...until a session's end closes its sockets and frees their places.
+        server.core().delete_session(&a).unwrap();
+        for ws in &mut on_a {
+            let end = tokio::time::timeout(Duration::from_secs(10), ws.next())
+                .await
+                .expect("the socket ends within 10 s of its session");
+            match end {
+                Some(Ok(tokio_tungstenite::tungstenite::Message::Close(Some(f)))) => {
+                    assert!(f.reason.contains("ended"), "{f:?}")
+                }
+                other => panic!("a close frame naming the end, not {other:?}"),
+            }
+        }
+        drop(on_a);
+        let status = tokio::time::timeout(Duration::from_secs(10), probe)
+            .await
+            .expect("the probe is answered once places are free")
+            .unwrap();
+        assert_eq!(status, 200);
+        server.shutdown().await;
+    });
+}

@@ -9,11 +9,12 @@
 use std::sync::Arc;
 
 use axum::extract::ws::rejection::WebSocketUpgradeRejection;
-use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade, close_code};
 use axum::extract::{Path, State};
 use axum::response::Response;
 use futures_util::{SinkExt, StreamExt};
 use gazegate_api::json::{self, StreamMessage};
+use tokio::sync::broadcast;
 
 use super::AppError;
 use crate::convert;
@@ -22,7 +23,8 @@ use crate::gate::GazePoint;
 use crate::pacing::STREAM_IN_FLIGHT;
 
 /// Upgrade, after checking the session exists (an unknown one is a JSON 404, a plain GET a
-/// JSON 400).
+/// JSON 400) and has room: a WebSocket takes one of its `sessions.max_subscribers` places, as a
+/// `SubscribeDecisions` does (else 503 `too_many_subscribers`), and ends when the session does.
 pub async fn stream(
     State(core): State<Arc<Core>>,
     Path(id): Path<String>,
@@ -36,10 +38,13 @@ pub async fn stream(
             format!("/v1/sessions/{id}/stream: {}", r.body_text()),
         )
     })?;
+    // Its place among the session's subscribers, held while the socket is open; the session's
+    // end closes the receiver, which ends the socket.
+    let place = core.subscribe(&id)?;
     let limit = core.config.max_body_bytes;
     Ok(ws
         .max_message_size(limit)
-        .on_upgrade(move |socket| run(socket, core, id)))
+        .on_upgrade(move |socket| run(socket, core, id, place)))
 }
 
 /// A text message, a bad one's error naming the field's path (`gaze.timestamp_s`) as the HTTP
@@ -101,8 +106,9 @@ fn running(core: Arc<Core>, accepted: crate::core::Accepted) -> Reply {
 /// busy can overtake the one waiting (latest frame wins, as on gRPC); replies go out in the
 /// order of the messages they answer, a dropped frame's as a `frame_dropped` error (HTTP's 409
 /// body).
-async fn run(socket: WebSocket, core: Arc<Core>, id: String) {
+async fn run(socket: WebSocket, core: Arc<Core>, id: String, mut place: Place) {
     let _open = core.metrics.stream_open("websocket");
+    let mut session_ended = false;
     let (mut out, mut inbound) = socket.split();
     let mut pending: Option<(f64, Option<GazePoint>)> = None;
     let mut replies = futures_util::stream::FuturesOrdered::<Reply>::new();
@@ -110,6 +116,13 @@ async fn run(socket: WebSocket, core: Arc<Core>, id: String) {
     while reading || !replies.is_empty() {
         let reply = tokio::select! {
             Some(m) = replies.next(), if !replies.is_empty() => Some(m),
+            // Decisions are answered to their frames; only the session's end matters here.
+            gone = place.recv(), if !session_ended => {
+                if matches!(gone, Err(broadcast::error::RecvError::Closed)) {
+                    (session_ended, reading) = (true, false);
+                }
+                None
+            }
             msg = inbound.next(), if reading && replies.len() < STREAM_IN_FLIGHT => {
                 match msg {
                     Some(Ok(Message::Close(_))) | Some(Err(_)) | None => reading = false,
@@ -125,10 +138,22 @@ async fn run(socket: WebSocket, core: Arc<Core>, id: String) {
         if let Some(m) = reply
             && out.send(m).await.is_err()
         {
-            break;
+            return;
         }
     }
+    if session_ended {
+        let reason = format!("session {id} ended");
+        let _ = out
+            .send(Message::Close(Some(CloseFrame {
+                code: close_code::NORMAL,
+                reason: reason.into(),
+            })))
+            .await;
+    }
 }
+
+/// A WebSocket's place among its session's subscribers.
+type Place = broadcast::Receiver<Arc<crate::session::FrameOutcome>>;
 
 /// One message from the client: a frame header waits for its image, an image starts its run
 /// (its place in the session is taken at once), a gaze batch goes into the buffer. Its reply,
