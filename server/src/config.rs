@@ -19,6 +19,7 @@
 //! header_timeout_ms = 10000
 //! [grpc_limits]
 //! first_message_timeout_ms = 5000
+//! handshake_timeout_ms = 10000
 //! [sessions]
 //! max_sessions = 64
 //! max_subscribers = 8

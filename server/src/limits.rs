@@ -82,6 +82,9 @@ pub struct GrpcLimits {
     pub keepalive_timeout_ms: u64,
     /// How long `StreamFrames` waits for its first message (the session id), ms. Default 5000.
     pub first_message_timeout_ms: u64,
+    /// How long a new connection has to send the HTTP/2 preface (after TLS, if any), ms; a
+    /// silent one is closed and its place freed. Default 10000.
+    pub handshake_timeout_ms: u64,
 }
 
 impl Default for GrpcLimits {
@@ -94,6 +97,7 @@ impl Default for GrpcLimits {
             keepalive_interval_ms: 20_000,
             keepalive_timeout_ms: 10_000,
             first_message_timeout_ms: 5_000,
+            handshake_timeout_ms: 10_000,
         }
     }
 }
@@ -129,6 +133,11 @@ impl GrpcLimits {
         millis_in(
             "grpc_limits.first_message_timeout_ms",
             self.first_message_timeout_ms,
+            1..=600_000,
+        )?;
+        millis_in(
+            "grpc_limits.handshake_timeout_ms",
+            self.handshake_timeout_ms,
             1..=600_000,
         )
     }

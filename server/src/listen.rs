@@ -81,6 +81,7 @@ pub(crate) async fn serve_http(
             let io = Capped {
                 conn,
                 _permit: permit,
+                preface: None,
             };
             // hyper's bare answers to requests it cannot parse go out with a JSON body.
             let io = crate::refusals::JsonRefusals::new(io);
@@ -117,7 +118,14 @@ async fn secure(tcp: TcpStream, tls: Option<&Handshake>) -> io::Result<Conn> {
 pub(crate) struct Capped {
     conn: Conn,
     _permit: OwnedSemaphorePermit,
+    /// gRPC: the bytes of the HTTP/2 client preface still due, and the deadline they must meet.
+    /// hyper's HTTP/2 keep-alive starts only after the handshake, so a socket that never sends
+    /// the preface would hold its place for ever (260 of them shut gRPC out).
+    preface: Option<(usize, Pin<Box<tokio::time::Sleep>>)>,
 }
+
+/// `PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n`: what an HTTP/2 client sends first.
+const PREFACE_BYTES: usize = 24;
 
 /// The connections of `listener`, at most `max` open at once (handshaking ones included), for
 /// tonic's `serve_with_incoming_shutdown`. Accepting stops when tonic drops the stream.
@@ -125,6 +133,7 @@ pub(crate) fn capped(
     listener: TcpListener,
     max: usize,
     tls: Option<Handshake>,
+    preface_timeout: Duration,
 ) -> impl Stream<Item = io::Result<Capped>> {
     let permits = Arc::new(Semaphore::new(max));
     let (tx, rx) = tokio::sync::mpsc::channel::<io::Result<Capped>>(16);
@@ -141,6 +150,10 @@ pub(crate) fn capped(
                         .send(Ok(Capped {
                             conn,
                             _permit: permit,
+                            preface: Some((
+                                PREFACE_BYTES,
+                                Box::pin(tokio::time::sleep(preface_timeout)),
+                            )),
                         }))
                         .await;
                 }
@@ -164,7 +177,24 @@ impl AsyncRead for Capped {
         cx: &mut Context<'_>,
         buf: &mut ReadBuf<'_>,
     ) -> Poll<io::Result<()>> {
-        Pin::new(&mut self.conn).poll_read(cx, buf)
+        if let Some((_, deadline)) = self.preface.as_mut()
+            && deadline.as_mut().poll(cx).is_ready()
+        {
+            return Poll::Ready(Err(io::Error::new(
+                io::ErrorKind::TimedOut,
+                "no HTTP/2 preface within grpc_limits.handshake_timeout_ms",
+            )));
+        }
+        let before = buf.filled().len();
+        std::task::ready!(Pin::new(&mut self.conn).poll_read(cx, buf))?;
+        let got = buf.filled().len() - before;
+        if let Some((due, _)) = self.preface.as_mut() {
+            *due = due.saturating_sub(got);
+            if *due == 0 {
+                self.preface = None;
+            }
+        }
+        Poll::Ready(Ok(()))
     }
 }
 

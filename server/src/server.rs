@@ -151,7 +151,12 @@ impl Server {
                 .add_service(reflection_v1alpha)
                 .add_service(service)
                 .serve_with_incoming_shutdown(
-                    crate::listen::capped(grpc, limits.max_connections, grpc_tls),
+                    crate::listen::capped(
+                        grpc,
+                        limits.max_connections,
+                        grpc_tls,
+                        ms(limits.handshake_timeout_ms),
+                    ),
                     stopped(rx),
                 )
                 .await;

@@ -519,3 +519,44 @@ fn websockets_count_against_the_connection_cap_and_the_session_and_end_with_it()
         server.shutdown().await;
     });
 }
+
+#[test]
+fn silent_grpc_sockets_are_closed_after_the_handshake_timeout_and_clients_get_in() {
+    let rt = runtime();
+    rt.block_on(async {
+        let mut config = ServerConfig::default();
+        config.grpc_limits.max_connections = 4;
+        config.grpc_limits.handshake_timeout_ms = 300;
+        let server = serve(config).await;
+        let grpc = server.grpc_addr();
+        // 260 sockets that never sent the preface held every place for good: here 4 hold the cap.
+        let closed = tokio::task::spawn_blocking(move || {
+            let silent: Vec<_> = (0..4).map(|_| TcpStream::connect(grpc).unwrap()).collect();
+            silent
+                .into_iter()
+                .map(|mut s| {
+                    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+                    // EOF (or a reset) within 10 s: the server closed it.
+                    !matches!(s.read(&mut [0u8; 64]), Err(e) if e.kind() == std::io::ErrorKind::WouldBlock || e.kind() == std::io::ErrorKind::TimedOut)
+                })
+                .collect::<Vec<_>>()
+        })
+        .await
+        .unwrap();
+        assert_eq!(closed, [true; 4], "every silent socket is closed by the server");
+        // A client that speaks gets in.
+        let mut client = tokio::time::timeout(
+            Duration::from_secs(10),
+            GazeGateClient::connect(format!("http://{grpc}")),
+        )
+        .await
+        .expect("connected within 10 s")
+        .unwrap();
+        let status = client
+            .get_session(v1::GetSessionRequest { session_id: "none".into() })
+            .await
+            .unwrap_err();
+        assert_eq!(status.code(), tonic::Code::NotFound, "{status:?}");
+        server.shutdown().await;
+    });
+}
