@@ -339,7 +339,7 @@ pub fn table(scores: &[RecordingScore]) -> String {
             "{:<28} {:>6} {:>9} {:>10} {:>7} {:>9}  {verdict}",
             s.name,
             s.holds.len(),
-            onset.map_or_else(|| "missed".to_string(), |o| secs(o)),
+            onset.map_or_else(|| "missed".to_string(), &secs),
             format!("{premature:.2}"),
             if s.never_off {
                 "-".into()
