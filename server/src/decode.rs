@@ -1,6 +1,8 @@
 //! Decoding frames without trusting them: the format from the first bytes, the declared size from
 //! the header before any pixel is decoded (a 65 KB PNG can declare 23000 x 23000, 1.6 GB of RGB),
-//! and `image::Limits` on the decoder itself as a second fence.
+//! and `image::Limits` on the decoder itself as a second fence. A PNG is read by the png crate
+//! with its ICC profile and text chunks skipped, never inflated: a 143 KB frame carrying a
+//! 140 MiB iCCP chunk took some 350 ms to read, its header check on an async worker included.
 
 use std::io::Cursor;
 
@@ -34,12 +36,67 @@ fn reader(bytes: &[u8], format: ImageFormat, max_pixels: u64) -> ImageReader<Cur
     reader
 }
 
+/// A PNG reader that skips the chunks a frame does not need (ICC profile, text), so none of
+/// them is inflated, and allocates at most what `limits` allows.
+fn png_reader(bytes: &[u8], max_pixels: u64) -> Result<png::Reader<Cursor<&[u8]>>> {
+    let budget = limits(max_pixels).max_alloc.unwrap_or(u64::MAX);
+    let mut decoder = png::Decoder::new_with_limits(
+        Cursor::new(bytes),
+        png::Limits {
+            bytes: usize::try_from(budget).unwrap_or(usize::MAX),
+        },
+    );
+    decoder.set_ignore_iccp_chunk(true);
+    decoder.set_ignore_text_chunk(true);
+    decoder.set_transformations(png::Transformations::normalize_to_color8());
+    decoder
+        .read_info()
+        .map_err(|e| Error::Image(format!("the Png header cannot be read: {e}")))
+}
+
+/// A PNG decoded to RGB (alpha dropped, as `into_rgb8` does).
+fn decode_png(bytes: &[u8], max_pixels: u64) -> Result<RgbImage> {
+    let mut reader = png_reader(bytes, max_pixels)?;
+    let cannot =
+        |e: png::DecodingError| Error::Image(format!("the Png body cannot be decoded: {e}"));
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| Error::Image("the Png body is too large to decode".into()))?;
+    let mut buf = vec![0; size];
+    let frame = reader.next_frame(&mut buf).map_err(cannot)?;
+    buf.truncate(frame.buffer_size());
+    let channels = match frame.color_type {
+        png::ColorType::Grayscale => 1,
+        png::ColorType::GrayscaleAlpha => 2,
+        png::ColorType::Rgb => 3,
+        png::ColorType::Rgba => 4,
+        png::ColorType::Indexed => {
+            return Err(Error::Image("the Png palette was not expanded".into()));
+        }
+    };
+    let rgb: Vec<u8> = buf
+        .chunks_exact(channels)
+        .flat_map(|p| match channels {
+            1 | 2 => [p[0], p[0], p[0]],
+            _ => [p[0], p[1], p[2]],
+        })
+        .collect();
+    RgbImage::from_raw(frame.width, frame.height, rgb)
+        .ok_or_else(|| Error::Image("the Png body holds fewer pixels than its header".into()))
+}
+
 /// The size the header of a body of `format` declares, refused with [`Error::ImageTooLarge`]
 /// above `max_pixels`. Reads the header only: cheap enough to run before the frame is queued.
 pub(crate) fn check_size(bytes: &[u8], format: ImageFormat, max_pixels: u64) -> Result<(u32, u32)> {
-    let (width, height) = reader(bytes, format, max_pixels)
-        .into_dimensions()
-        .map_err(|e| Error::Image(format!("the {format:?} header cannot be read: {e}")))?;
+    let (width, height) = if format == ImageFormat::Png {
+        let reader = png_reader(bytes, max_pixels)?;
+        let info = reader.info();
+        (info.width, info.height)
+    } else {
+        reader(bytes, format, max_pixels)
+            .into_dimensions()
+            .map_err(|e| Error::Image(format!("the {format:?} header cannot be read: {e}")))?
+    };
     if u64::from(width) * u64::from(height) > max_pixels {
         let format = if format == ImageFormat::Png {
             "PNG"
@@ -93,6 +150,9 @@ impl CheckedImage {
 /// Decode a body of a known format to RGB, checking its size first.
 pub(crate) fn decode_as(bytes: &[u8], format: ImageFormat, max_pixels: u64) -> Result<RgbImage> {
     check_size(bytes, format, max_pixels)?;
+    if format == ImageFormat::Png {
+        return decode_png(bytes, max_pixels);
+    }
     let im = reader(bytes, format, max_pixels)
         .decode()
         .map_err(|e| Error::Image(format!("the {format:?} body cannot be decoded: {e}")))?;
@@ -109,6 +169,74 @@ mod tests {
             .write_to(&mut Cursor::new(&mut out), ImageFormat::Png)
             .unwrap();
         out
+    }
+
+    /// A PNG of `w` x `h` (a gradient) with a `kind` chunk (`iCCP`, `zTXt`) inflating to
+    /// `inflated` bytes inserted before its image data.
+    fn png_with_chunk(w: u32, h: u32, kind: &[u8; 4], inflated: usize) -> Vec<u8> {
+        use std::io::Write;
+        let img = RgbImage::from_fn(w, h, |x, y| image::Rgb([x as u8, y as u8, 7]));
+        let mut plain = Vec::new();
+        img.write_to(&mut Cursor::new(&mut plain), ImageFormat::Png)
+            .unwrap();
+        let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::best());
+        let zeros = vec![0u8; 1 << 20];
+        for _ in 0..inflated >> 20 {
+            z.write_all(&zeros).unwrap();
+        }
+        let mut data = b"x\0\0".to_vec(); // keyword / profile name, compression method 0
+        data.extend(z.finish().unwrap());
+        let mut chunk = (data.len() as u32).to_be_bytes().to_vec();
+        chunk.extend_from_slice(kind);
+        chunk.extend_from_slice(&data);
+        let crc = crc32fast::hash(&chunk[4..]);
+        chunk.extend_from_slice(&crc.to_be_bytes());
+        // After the signature (8) and IHDR (8 + 13 + 4).
+        let at = 8 + 25;
+        [&plain[..at], &chunk, &plain[at..]].concat()
+    }
+
+    #[test]
+    fn icc_and_text_chunks_are_skipped_not_inflated_and_the_pixels_still_decode() {
+        let max = crate::ServerConfig::default().max_image_pixels;
+        let bomb = png_with_chunk(64, 64, b"iCCP", 40 << 20);
+        assert!(bomb.len() < 100 << 10, "{} bytes", bomb.len());
+        // What the image crate's reader (png's defaults) did: inflate the whole profile.
+        let mut plain = png::Decoder::new(Cursor::new(&bomb[..]));
+        plain.set_transformations(png::Transformations::normalize_to_color8());
+        let inflated = plain
+            .read_info()
+            .unwrap()
+            .info()
+            .icc_profile
+            .as_ref()
+            .map(|p| p.len());
+        assert_eq!(inflated, Some(40 << 20));
+        // The service's reader skips it, in the header check and the decode alike.
+        assert!(png_reader(&bomb, max).unwrap().info().icc_profile.is_none());
+        for kind in [b"iCCP", b"zTXt"] {
+            let bomb = png_with_chunk(64, 64, kind, 40 << 20);
+            assert_eq!(check_size(&bomb, ImageFormat::Png, max).unwrap(), (64, 64));
+            let rgb = decode_as(&bomb, ImageFormat::Png, max).unwrap();
+            assert_eq!(rgb.get_pixel(5, 9), &image::Rgb([5, 9, 7]), "{kind:?}");
+            let info = png_reader(&bomb, max).unwrap();
+            assert!(info.info().compressed_latin1_text.is_empty(), "{kind:?}");
+        }
+        // Grey + alpha and RGBA frames come out as image's into_rgb8 gives them.
+        let grey = image::GrayAlphaImage::from_fn(8, 8, |x, _| image::LumaA([x as u8 * 30, 9]));
+        let rgba = image::RgbaImage::from_fn(8, 8, |x, y| image::Rgba([x as u8, y as u8, 3, 200]));
+        for img in [
+            image::DynamicImage::from(grey),
+            image::DynamicImage::from(rgba),
+        ] {
+            let mut bytes = Vec::new();
+            img.write_to(&mut Cursor::new(&mut bytes), ImageFormat::Png)
+                .unwrap();
+            assert_eq!(
+                decode_as(&bytes, ImageFormat::Png, 64).unwrap(),
+                img.to_rgb8()
+            );
+        }
     }
 
     #[test]
