@@ -599,6 +599,24 @@ fn serve_refuses_a_duration_that_would_panic_later_naming_its_key() {
             "{err}"
         );
     }
+    // A count too (issue 37): `--queue 100000000000` aborted allocating 7.2 TB.
+    let out = crate::util::gazegate_in(
+        &[
+            "serve",
+            "--model",
+            "missing.onnx",
+            "--queue",
+            "100000000000",
+        ],
+        dir.path(),
+    );
+    let err = crate::util::stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("scheduler.queue_capacity")
+            && err.contains("100000000000: must be 1..=100000"),
+        "{err}"
+    );
 }
 
 #[test]
