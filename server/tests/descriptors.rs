@@ -5,7 +5,7 @@
 use gazegate_server::{Server, ServerConfig};
 
 mod support;
-use support::FindsNothing;
+use support::FINDS_NOTHING;
 
 fn limits() -> (u64, u64) {
     let mut lim = libc::rlimit {
@@ -48,7 +48,7 @@ fn the_connection_caps_and_a_reserve_must_fit_the_descriptor_limit() {
     rt.block_on(async {
         // 150 open at most now, 200 after raising: the defaults (512 + 256 + 64) cannot fit.
         set_limits(150, 200);
-        let e = Server::start(config(512, 256), vec![Box::new(FindsNothing)])
+        let e = Server::start(config(512, 256), vec![Box::new(FINDS_NOTHING)])
             .await
             .unwrap_err()
             .to_string();
@@ -57,7 +57,7 @@ fn the_connection_caps_and_a_reserve_must_fit_the_descriptor_limit() {
             "{e}"
         );
         // 64 + 64 + 64 = 192 fits under the hard limit: the soft one is raised to it.
-        let server = Server::start(config(64, 64), vec![Box::new(FindsNothing)])
+        let server = Server::start(config(64, 64), vec![Box::new(FINDS_NOTHING)])
             .await
             .unwrap();
         assert_eq!(limits(), (192, 200));

@@ -14,7 +14,7 @@ use gazegate_server::{Core, ServerConfig, Token};
 mod support;
 use http_body_util::BodyExt;
 use proptest::prelude::*;
-use support::FindsNothing;
+use support::FINDS_NOTHING;
 use tower::ServiceExt;
 
 const TOKEN: &str = "0123456789abcdef0123";
@@ -52,7 +52,7 @@ fn fixture() -> &'static Fixture {
             ..Default::default()
         };
         config.sessions.max_sessions = 100_000;
-        let core = Core::new(config, vec![Box::new(FindsNothing)]).unwrap();
+        let core = Core::new(config, vec![Box::new(FINDS_NOTHING)]).unwrap();
         rt.block_on(core.warm_up()).unwrap();
         let mut png = Vec::new();
         image::RgbImage::new(32, 24)

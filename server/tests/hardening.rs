@@ -11,7 +11,7 @@ use gazegate_api::v1::{self, stream_frames_request::Item};
 use gazegate_server::{Server, ServerConfig};
 
 mod support;
-use support::{FindsAGraspedBox, FindsNothing};
+use support::{Canned, FINDS_NOTHING};
 
 fn runtime() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_multi_thread()
@@ -23,7 +23,7 @@ fn runtime() -> tokio::runtime::Runtime {
 
 /// A warmed server on loopback ports the system picks, whose detector finds nothing.
 async fn serve(config: ServerConfig) -> Server {
-    serve_with(config, Box::new(FindsNothing)).await
+    serve_with(config, Box::new(FINDS_NOTHING)).await
 }
 
 async fn serve_with(
@@ -116,6 +116,44 @@ fn gaze(addr: SocketAddr, id: &str, samples: &str) -> (u16, serde_json::Value) {
     (status, json(&body))
 }
 
+/// A gaze sample at `t_s` in the middle of the frame.
+fn sample(t_s: f64) -> v1::GazeSample {
+    v1::GazeSample {
+        timestamp_s: t_s,
+        x: 0.5,
+        y: 0.5,
+        units: v1::GazeUnits::Normalized as i32,
+    }
+}
+
+/// Open `StreamFrames` on session `id`, send one gaze batch: the stream's first answer (or its
+/// end), within 10 s.
+async fn stream_gaze(
+    grpc: SocketAddr,
+    id: &str,
+    samples: Vec<v1::GazeSample>,
+) -> Result<Option<v1::FrameDecision>, tonic::Status> {
+    let mut client = GazeGateClient::connect(format!("http://{grpc}"))
+        .await
+        .unwrap();
+    let messages = vec![
+        v1::StreamFramesRequest {
+            item: Some(Item::SessionId(id.to_string())),
+        },
+        v1::StreamFramesRequest {
+            item: Some(Item::Gaze(v1::GazeBatch { samples })),
+        },
+    ];
+    let mut answers = client
+        .stream_frames(tokio_stream::iter(messages))
+        .await
+        .unwrap()
+        .into_inner();
+    tokio::time::timeout(Duration::from_secs(10), answers.message())
+        .await
+        .expect("the stream answers or ends within 10 s")
+}
+
 #[test]
 fn a_stream_frames_message_over_the_size_limit_ends_the_stream_with_its_status() {
     let rt = runtime();
@@ -127,35 +165,12 @@ fn a_stream_frames_message_over_the_size_limit_ends_the_stream_with_its_status()
         })
         .await;
         let id = create_session(server.http_addr());
-        let mut client = GazeGateClient::connect(format!("http://{}", server.grpc_addr()))
-            .await
-            .unwrap();
         // 5,000 samples of about 30 bytes each: some 150 KB, over the limit (and under the
         // 10,000 samples of max_gaze_per_request, so the size is what is refused).
         let samples = (0..5000)
-            .map(|i| v1::GazeSample {
-                timestamp_s: 1.0 + f64::from(i) * 1e-3,
-                x: 0.5,
-                y: 0.5,
-                units: v1::GazeUnits::Normalized as i32,
-            })
+            .map(|i| sample(1.0 + f64::from(i) * 1e-3))
             .collect();
-        let messages = vec![
-            v1::StreamFramesRequest {
-                item: Some(Item::SessionId(id.clone())),
-            },
-            v1::StreamFramesRequest {
-                item: Some(Item::Gaze(v1::GazeBatch { samples })),
-            },
-        ];
-        let mut answers = client
-            .stream_frames(tokio_stream::iter(messages))
-            .await
-            .unwrap()
-            .into_inner();
-        let end = tokio::time::timeout(Duration::from_secs(10), answers.message())
-            .await
-            .expect("the stream ends within 10 s");
+        let end = stream_gaze(server.grpc_addr(), &id, samples).await;
         let status =
             end.expect_err("an over-size message must end the stream with an error, not OK");
         assert_eq!(status.code(), tonic::Code::OutOfRange, "{status:?}");
@@ -260,31 +275,7 @@ fn far_timestamps_are_refused_naming_the_window_and_real_gaze_still_pairs() {
         .await
         .unwrap();
         // gRPC: the same refusal ends the stream with OUT_OF_RANGE.
-        let mut client = GazeGateClient::connect(format!("http://{}", server.grpc_addr()))
-            .await
-            .unwrap();
-        let far = v1::GazeSample {
-            timestamp_s: 1e300,
-            x: 0.5,
-            y: 0.5,
-            units: v1::GazeUnits::Normalized as i32,
-        };
-        let messages = vec![
-            v1::StreamFramesRequest {
-                item: Some(Item::SessionId(id2)),
-            },
-            v1::StreamFramesRequest {
-                item: Some(Item::Gaze(v1::GazeBatch { samples: vec![far] })),
-            },
-        ];
-        let mut answers = client
-            .stream_frames(tokio_stream::iter(messages))
-            .await
-            .unwrap()
-            .into_inner();
-        let end = tokio::time::timeout(Duration::from_secs(10), answers.message())
-            .await
-            .unwrap();
+        let end = stream_gaze(server.grpc_addr(), &id2, vec![sample(1e300)]).await;
         let status = end.expect_err("refused");
         assert_eq!(status.code(), tonic::Code::OutOfRange, "{status:?}");
         assert!(
@@ -380,7 +371,7 @@ fn every_read_of_the_gate_carries_the_evidence_age_and_old_evidence_reads_stale_
         config.sessions.stale_after_s = 0.5;
         config.gate.n_on = 1;
         config.gate.rho_on = 1.0;
-        let server = serve_with(config, Box::new(FindsAGraspedBox)).await;
+        let server = serve_with(config, Box::new(Canned::AGraspedBox)).await;
         let addr = server.http_addr();
         let id = create_session(addr);
         let mut client = GazeGateClient::connect(format!("http://{}", server.grpc_addr()))
