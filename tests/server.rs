@@ -1217,7 +1217,8 @@ fn the_controller_drops_the_box_term_when_frames_stop_though_keep_alives_go_on()
     let Some(v1::decision_event::Event::KeepAlive(k)) = first.event else {
         panic!("not a keep-alive: {first:?}")
     };
-    assert_eq!(k.last_gate(), v1::GateLevel::On, "{k:?}");
+    // Its evidence is older than sessions.stale_after_s (1 s): it restates no level (issue 37).
+    assert_eq!(k.last_gate(), v1::GateLevel::Stale, "{k:?}");
     let age = k.last_decision_age_s.expect("an age after frames");
     assert!(
         (age - (now_s - last_frame_s)).abs() < 0.1,
