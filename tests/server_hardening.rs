@@ -1029,3 +1029,109 @@ fn a_short_soak_answers_every_frame_keeps_memory_flat_and_leaves_no_session_or_s
     assert!(r["memory"]["samples"].as_u64().unwrap() >= 10, "{r}");
     assert_eq!(doc["results"][0]["params"]["passed"], true, "{r}");
 }
+
+/// `gazegate ARGS` in `dir` with `GAZEGATE_TOKEN` set to `token` (or unset).
+fn gazegate_with_token(
+    args: &[&str],
+    dir: &std::path::Path,
+    token: Option<&str>,
+) -> std::process::Output {
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_gazegate"));
+    cmd.args(args)
+        .current_dir(dir)
+        .env_remove("GAZEGATE_TOKEN")
+        .env_remove("GAZEGATE_TOKEN_FILE");
+    if let Some(t) = token {
+        cmd.env("GAZEGATE_TOKEN", t);
+    }
+    cmd.output().expect("run gazegate")
+}
+
+#[test]
+fn control_and_replay_send_the_token_of_a_server_that_wants_one() {
+    // `deploy.md` showed a token on `serve` beside a `control` that could not send one (issue 37).
+    let token = "5f0c1e9a7b3d42e8a61c";
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let synth = crate::util::gazegate_in(
+        &[
+            "dataset", "synth", "--out", "rec", "--images", "4", "--seed", "3", "--imgsz", "96,72",
+        ],
+        root,
+    );
+    assert!(synth.status.success(), "{}", crate::util::stderr(&synth));
+    std::fs::write(root.join("token"), format!("{token}\n")).unwrap();
+    let rt = runtime();
+    let mut config = offline_config();
+    config.token = Some(gazegate_server::Token::new(token).unwrap());
+    let server = start(&rt, config);
+    let url = format!("http://{}", server.grpc_addr());
+    let replay = |token: Option<&str>, file: bool| {
+        let mut args = vec![
+            "replay", "rec", "--server", &url, "--fps", "50", "--out", "t.csv",
+        ];
+        if file {
+            args.extend(["--token-file", "token"]);
+        }
+        gazegate_with_token(&args, root, token)
+    };
+    let refused = replay(None, false);
+    assert!(!refused.status.success());
+    assert!(
+        crate::util::stderr(&refused)
+            .to_lowercase()
+            .contains("token"),
+        "{}",
+        crate::util::stderr(&refused)
+    );
+    for (env, file) in [(Some(token), false), (None, true)] {
+        let out = replay(env, file);
+        assert!(out.status.success(), "{}", crate::util::stderr(&out));
+        assert!(
+            crate::util::stdout(&out).contains("replayed 4 frames"),
+            "{}",
+            crate::util::stdout(&out)
+        );
+    }
+    // control follows a session of the server: it connects only with the token.
+    let id = server
+        .core()
+        .create_session(Default::default(), None)
+        .unwrap()
+        .id
+        .clone();
+    let control = |token: Option<&str>| {
+        let args = [
+            "control",
+            "--server",
+            &url,
+            "--session",
+            &id,
+            "--device",
+            "sim",
+            "--duration-s",
+            "0.5",
+        ];
+        gazegate_with_token(&args, root, token)
+    };
+    let without = control(None);
+    assert!(
+        without.status.success(),
+        "{}",
+        crate::util::stderr(&without)
+    );
+    assert!(
+        crate::util::stdout(&without).contains("gate service: 0 connections"),
+        "{}",
+        crate::util::stdout(&without)
+    );
+    let with = control(Some(token));
+    assert!(with.status.success(), "{}", crate::util::stderr(&with));
+    let line = crate::util::stdout(&with);
+    assert!(
+        line.contains("gate service: 1 connections")
+            || line.contains("gate service: 2 connections"),
+        "{line}"
+    );
+    rt.block_on(server.shutdown());
+}

@@ -26,6 +26,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod bearer;
 pub mod clock;
 pub mod json;
 mod mirror;

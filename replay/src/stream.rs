@@ -37,6 +37,8 @@ pub struct StreamOptions {
     /// The wall-clock instant of recording time 0, shared with whoever else runs on the
     /// recording's timeline (default: the first frame goes out at once).
     pub origin: Option<std::time::Instant>,
+    /// The bearer token the service wants (`serve --token-file`). Default none.
+    pub token: Option<String>,
 }
 
 /// One frame's row of the timeline.
@@ -162,12 +164,18 @@ pub async fn stream_async(
     // Fail on an unopenable video (or a build without video) before a session exists; the
     // reader thread opens it again (FFmpeg's scaler may not move between threads).
     drop(recording.frames()?);
-    let mut client = GazeGateClient::connect(server.to_string())
+    let connect_err = |source| Error::Connect {
+        url: server.to_string(),
+        source,
+    };
+    let channel = tonic::transport::Endpoint::from_shared(server.to_string())
+        .map_err(connect_err)?
+        .connect()
         .await
-        .map_err(|source| Error::Connect {
-            url: server.to_string(),
-            source,
-        })?;
+        .map_err(connect_err)?;
+    let bearer = gazegate_api::bearer::Bearer::new(options.token.as_deref())
+        .map_err(|m| Error::Stream(format!("--token-file: {m}")))?;
+    let mut client = GazeGateClient::with_interceptor(channel, bearer);
     let own_session = options.session.is_none();
     let mut params = options.params;
     if options.fast {

@@ -47,6 +47,11 @@ impl Token {
         Ok(Self(t.to_string()))
     }
 
+    /// The token itself, for a client to send.
+    pub fn secret(&self) -> &str {
+        &self.0
+    }
+
     /// The token held in `path`.
     pub fn from_file(path: &Path) -> Result<Self> {
         let small = gazegate_report::bounded::FileBound::SMALL;

@@ -54,6 +54,10 @@ pub struct ControlArgs {
     /// With `--server`: the session whose decisions to follow.
     #[arg(long, requires = "server")]
     pub session: Option<String>,
+    /// With `--server`: a file holding the bearer token the service wants (as `serve
+    /// --token-file`); the token may also come in GAZEGATE_TOKEN.
+    #[arg(long, env = "GAZEGATE_TOKEN_FILE", requires = "server")]
+    pub token_file: Option<PathBuf>,
     /// With `--gate scripted`: the gate link drops at this time (s), to see the fallback.
     #[arg(long)]
     pub gate_drop_at_s: Option<f64>,
@@ -162,8 +166,12 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
         if let (Some(url), Some(session)) = (&args.server, &args.session) {
             let (publisher, shared) = SharedGate::new();
             let mut clock = wall;
+            let token = super::serve::token_from(args.token_file.as_deref())?;
             client = Some(GateClient::spawn(
-                GateClientConfig::new(url.clone(), session.clone()),
+                GateClientConfig {
+                    token: token.map(|t| t.secret().to_string()),
+                    ..GateClientConfig::new(url.clone(), session.clone())
+                },
                 publisher,
                 move || clock.now_s(),
             )?);

@@ -21,6 +21,10 @@ pub struct ReplayArgs {
     /// The service's gRPC URL.
     #[arg(long, default_value = "http://127.0.0.1:50051")]
     pub server: String,
+    /// A file holding the bearer token the service wants (as `serve --token-file`); the token
+    /// may also come in GAZEGATE_TOKEN.
+    #[arg(long, env = "GAZEGATE_TOKEN_FILE")]
+    pub token_file: Option<PathBuf>,
     /// Stream into this existing session (created with `POST /v1/sessions`), so that a
     /// subscriber such as `gazegate control --server URL --session ID` follows its decisions;
     /// the gate flags below are then the session's own. Default: a new session, deleted after.
@@ -102,12 +106,16 @@ impl GateFlags {
 }
 
 /// The session `id` of the service at `url`, as `GetSession` reports it.
-fn existing_session(url: &str, id: &str) -> anyhow::Result<v1::SessionInfo> {
+fn existing_session(url: &str, id: &str, token: Option<&str>) -> anyhow::Result<v1::SessionInfo> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
     rt.block_on(async {
-        let mut client = v1::gaze_gate_client::GazeGateClient::connect(url.to_string()).await?;
+        let channel = tonic::transport::Endpoint::from_shared(url.to_string())?
+            .connect()
+            .await?;
+        let bearer = gazegate_api::bearer::Bearer::new(token).map_err(anyhow::Error::msg)?;
+        let mut client = v1::gaze_gate_client::GazeGateClient::with_interceptor(channel, bearer);
         let request = v1::GetSessionRequest {
             session_id: id.to_string(),
         };
@@ -155,8 +163,10 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         std::time::Duration::from_secs_f64(args.wait_s),
         &|line| eprintln!("{line}"),
     )?;
+    let token =
+        super::serve::token_from(args.token_file.as_deref())?.map(|t| t.secret().to_string());
     let session = match &args.session {
-        Some(id) => Some(existing_session(&args.server, id)?),
+        Some(id) => Some(existing_session(&args.server, id, token.as_deref())?),
         None => None,
     };
     let timeline = stream(
@@ -166,6 +176,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
             fast: args.fast,
             params,
             session,
+            token,
             ..Default::default()
         },
     )?;

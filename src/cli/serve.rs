@@ -156,11 +156,7 @@ impl ServeArgs {
                     .unwrap_or(RemoteModel::DEFAULT_TIMEOUT_MS),
             });
         }
-        c.token = match (&self.token_file, std::env::var("GAZEGATE_TOKEN")) {
-            (Some(path), _) => Some(Token::from_file(path)?),
-            (None, Ok(text)) => Some(Token::new(&text).context("GAZEGATE_TOKEN")?),
-            (None, Err(_)) => None,
-        };
+        c.token = token_from(self.token_file.as_deref())?;
         c.insecure = self.insecure;
         if let (Some(cert), Some(key)) = (&self.tls_cert, &self.tls_key) {
             let handshake = c.tls.as_ref().map(|t| t.handshake_timeout_ms);
@@ -237,4 +233,14 @@ pub fn run(args: ServeArgs) -> anyhow::Result<ExitCode> {
         anyhow::Ok(())
     })?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// The bearer token from `--token-file FILE`, else from `GAZEGATE_TOKEN`, else none: what
+/// `serve` wants and what its clients (`control`, `replay`) send.
+pub(crate) fn token_from(file: Option<&std::path::Path>) -> anyhow::Result<Option<Token>> {
+    Ok(match (file, std::env::var("GAZEGATE_TOKEN")) {
+        (Some(path), _) => Some(Token::from_file(path)?),
+        (None, Ok(text)) => Some(Token::new(&text).context("GAZEGATE_TOKEN")?),
+        (None, Err(_)) => None,
+    })
 }

@@ -28,6 +28,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+use gazegate_api::bearer::Bearer;
 use gazegate_api::v1::gaze_gate_client::GazeGateClient;
 use gazegate_api::v1::{self, decision_event::Event};
 use gazegate_api::with_session;
@@ -61,6 +62,10 @@ pub struct GateClientConfig {
     /// estimated from the decisions.
     #[serde(default)]
     pub glasses_clock: GlassesClock,
+    /// The bearer token the service wants (`serve --token-file`); never read from or written
+    /// to a file with the rest. Default none.
+    #[serde(skip)]
+    pub token: Option<String>,
 }
 
 impl GateClientConfig {
@@ -74,6 +79,7 @@ impl GateClientConfig {
             connect_timeout_s: 1.0,
             create: None,
             glasses_clock: GlassesClock::default(),
+            token: None,
         }
     }
 
@@ -155,6 +161,11 @@ impl GateClient {
                 message: format!("{:?}: {e}", config.url),
             })?
             .connect_timeout(Duration::from_secs_f64(config.connect_timeout_s));
+        let bearer =
+            Bearer::new(config.token.as_deref()).map_err(|message| Error::Inconsistent {
+                what: "gate service token",
+                message,
+            })?;
         if !(config.backoff_min_s > 0.0 && config.backoff_max_s >= config.backoff_min_s) {
             return Err(Error::Inconsistent {
                 what: "backoff_min_s, backoff_max_s",
@@ -188,6 +199,7 @@ impl GateClient {
                 };
                 let link = Link {
                     endpoint,
+                    bearer,
                     clock: Mutex::new(ClockMap::new(config.glasses_clock)),
                     config,
                     stats: thread_stats,
@@ -301,6 +313,7 @@ fn decided(
 /// What the client thread holds.
 struct Link {
     endpoint: tonic::transport::Endpoint,
+    bearer: Bearer,
     config: GateClientConfig,
     stats: Arc<GateClientStats>,
     session: Arc<Mutex<Option<String>>>,
@@ -385,7 +398,7 @@ impl Link {
             .connect()
             .await
             .map_err(|_| NoStream::Failed)?;
-        let mut client = GazeGateClient::new(channel);
+        let mut client = GazeGateClient::with_interceptor(channel, self.bearer.clone());
         let id = match (self.current(), &self.config.create) {
             (Some(id), _) => id,
             (None, Some(params)) => {
