@@ -1135,3 +1135,77 @@ fn control_and_replay_send_the_token_of_a_server_that_wants_one() {
     );
     rt.block_on(server.shutdown());
 }
+
+#[test]
+fn control_and_replay_reach_a_tls_service_trusting_the_given_ca() {
+    let token = "5f0c1e9a7b3d42e8a61c";
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let synth = crate::util::gazegate_in(
+        &[
+            "dataset", "synth", "--out", "rec", "--images", "4", "--seed", "3", "--imgsz", "96,72",
+        ],
+        root,
+    );
+    assert!(synth.status.success(), "{}", crate::util::stderr(&synth));
+    let rt = runtime();
+    let mut config = offline_config();
+    config.token = Some(gazegate_server::Token::new(token).unwrap());
+    config.tls = Some(gazegate_server::TlsFiles::new(
+        tls_fixture("localhost.crt"),
+        tls_fixture("localhost.key"),
+    ));
+    let server = start(&rt, config);
+    // The certificate names localhost.
+    let url = format!("https://localhost:{}", server.grpc_addr().port());
+    let ca = tls_fixture("ca.crt");
+    let ca = ca.to_str().unwrap();
+    let replay = |trust: bool| {
+        let mut args = vec![
+            "replay", "rec", "--server", &url, "--fps", "50", "--out", "t.csv", "--wait-s", "0",
+        ];
+        if trust {
+            args.extend(["--tls-ca", ca]);
+        }
+        gazegate_with_token(&args, root, Some(token))
+    };
+    let untrusted = replay(false);
+    assert!(
+        !untrusted.status.success(),
+        "a server whose CA is not given is not trusted"
+    );
+    let out = replay(true);
+    assert!(out.status.success(), "{}", crate::util::stderr(&out));
+    assert!(
+        crate::util::stdout(&out).contains("replayed 4 frames"),
+        "{}",
+        crate::util::stdout(&out)
+    );
+    let id = server
+        .core()
+        .create_session(Default::default(), None)
+        .unwrap()
+        .id
+        .clone();
+    let args = [
+        "control",
+        "--server",
+        &url,
+        "--session",
+        &id,
+        "--tls-ca",
+        ca,
+        "--device",
+        "sim",
+        "--duration-s",
+        "0.5",
+    ];
+    let ctl = gazegate_with_token(&args, root, Some(token));
+    assert!(ctl.status.success(), "{}", crate::util::stderr(&ctl));
+    let line = crate::util::stdout(&ctl);
+    assert!(
+        !line.contains("gate service: 0 connections") && line.contains("gate service: "),
+        "{line}"
+    );
+    rt.block_on(server.shutdown());
+}

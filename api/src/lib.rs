@@ -28,6 +28,7 @@
 
 pub mod bearer;
 pub mod clock;
+pub mod connect;
 pub mod json;
 mod mirror;
 

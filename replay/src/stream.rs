@@ -39,6 +39,9 @@ pub struct StreamOptions {
     pub origin: Option<std::time::Instant>,
     /// The bearer token the service wants (`serve --token-file`). Default none.
     pub token: Option<String>,
+    /// The certificate authority (PEM) to trust for a TLS service (`https://` URL). Default
+    /// none: plain.
+    pub tls_ca_pem: Option<Vec<u8>>,
 }
 
 /// One frame's row of the timeline.
@@ -168,7 +171,7 @@ pub async fn stream_async(
         url: server.to_string(),
         source,
     };
-    let channel = tonic::transport::Endpoint::from_shared(server.to_string())
+    let channel = gazegate_api::connect::endpoint(server, options.tls_ca_pem.as_deref())
         .map_err(connect_err)?
         .connect()
         .await

@@ -58,6 +58,10 @@ pub struct ControlArgs {
     /// --token-file`); the token may also come in GAZEGATE_TOKEN.
     #[arg(long, env = "GAZEGATE_TOKEN_FILE", requires = "server")]
     pub token_file: Option<PathBuf>,
+    /// With `--server https://HOST:PORT`: the certificate authority (PEM) to trust (HOST as the
+    /// server's certificate names it).
+    #[arg(long, value_name = "FILE", requires = "server")]
+    pub tls_ca: Option<PathBuf>,
     /// With `--gate scripted`: the gate link drops at this time (s), to see the fallback.
     #[arg(long)]
     pub gate_drop_at_s: Option<f64>,
@@ -170,6 +174,7 @@ pub fn run(args: ControlArgs) -> anyhow::Result<ExitCode> {
             client = Some(GateClient::spawn(
                 GateClientConfig {
                     token: token.map(|t| t.secret().to_string()),
+                    tls_ca_pem: super::serve::tls_ca(args.tls_ca.as_deref())?,
                     ..GateClientConfig::new(url.clone(), session.clone())
                 },
                 publisher,

@@ -25,6 +25,10 @@ pub struct ReplayArgs {
     /// may also come in GAZEGATE_TOKEN.
     #[arg(long, env = "GAZEGATE_TOKEN_FILE")]
     pub token_file: Option<PathBuf>,
+    /// The certificate authority (PEM) to trust for a TLS service (`--server https://HOST:PORT`,
+    /// HOST as the server's certificate names it).
+    #[arg(long, value_name = "FILE")]
+    pub tls_ca: Option<PathBuf>,
     /// Stream into this existing session (created with `POST /v1/sessions`), so that a
     /// subscriber such as `gazegate control --server URL --session ID` follows its decisions;
     /// the gate flags below are then the session's own. Default: a new session, deleted after.
@@ -106,12 +110,17 @@ impl GateFlags {
 }
 
 /// The session `id` of the service at `url`, as `GetSession` reports it.
-fn existing_session(url: &str, id: &str, token: Option<&str>) -> anyhow::Result<v1::SessionInfo> {
+fn existing_session(
+    url: &str,
+    ca_pem: Option<&[u8]>,
+    id: &str,
+    token: Option<&str>,
+) -> anyhow::Result<v1::SessionInfo> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
     rt.block_on(async {
-        let channel = tonic::transport::Endpoint::from_shared(url.to_string())?
+        let channel = gazegate_api::connect::endpoint(url, ca_pem)?
             .connect()
             .await?;
         let bearer = gazegate_api::bearer::Bearer::new(token).map_err(anyhow::Error::msg)?;
@@ -158,15 +167,22 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         "--wait-s {}: give seconds in [0, 3600]",
         args.wait_s
     );
+    let ca_pem = super::serve::tls_ca(args.tls_ca.as_deref())?;
     super::wait::wait_for_gate(
         &args.server,
+        ca_pem.as_deref(),
         std::time::Duration::from_secs_f64(args.wait_s),
         &|line| eprintln!("{line}"),
     )?;
     let token =
         super::serve::token_from(args.token_file.as_deref())?.map(|t| t.secret().to_string());
     let session = match &args.session {
-        Some(id) => Some(existing_session(&args.server, id, token.as_deref())?),
+        Some(id) => Some(existing_session(
+            &args.server,
+            ca_pem.as_deref(),
+            id,
+            token.as_deref(),
+        )?),
         None => None,
     };
     let timeline = stream(
@@ -177,6 +193,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
             params,
             session,
             token,
+            tls_ca_pem: ca_pem,
             ..Default::default()
         },
     )?;

@@ -244,3 +244,12 @@ pub(crate) fn token_from(file: Option<&std::path::Path>) -> anyhow::Result<Optio
         (None, Err(_)) => None,
     })
 }
+
+/// The CA certificates (PEM) in `file`, for a client of a TLS service, or none.
+pub(crate) fn tls_ca(file: Option<&std::path::Path>) -> anyhow::Result<Option<Vec<u8>>> {
+    file.map(|path| {
+        gazegate_report::bounded::read(path, gazegate_report::bounded::FileBound::SMALL)
+            .with_context(|| format!("--tls-ca {}", path.display()))
+    })
+    .transpose()
+}

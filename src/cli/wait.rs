@@ -19,7 +19,12 @@ const PAUSE: Duration = Duration::from_millis(200);
 /// Wait at most `limit` until the gate service's gRPC side at `url` reports SERVING (gRPC
 /// health of `gazegate.v1.GazeGate`, which the service sets once its model is warmed up).
 /// `say` hears one line when the first probe does not find it ready.
-pub(crate) fn wait_for_gate(url: &str, limit: Duration, say: &dyn Fn(&str)) -> anyhow::Result<()> {
+pub(crate) fn wait_for_gate(
+    url: &str,
+    ca_pem: Option<&[u8]>,
+    limit: Duration,
+    say: &dyn Fn(&str),
+) -> anyhow::Result<()> {
     let addr = socket_addr(url)?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -28,7 +33,7 @@ pub(crate) fn wait_for_gate(url: &str, limit: Duration, say: &dyn Fn(&str)) -> a
     let started = Instant::now();
     let mut told = false;
     loop {
-        let status = rt.block_on(probe(url));
+        let status = rt.block_on(probe(url, ca_pem));
         match status {
             Ok(ServingStatus::Serving) => return Ok(()),
             Err(Probe::Transport) if TcpStream::connect_timeout(&addr, PROBE).is_ok() => {
@@ -65,8 +70,8 @@ enum Probe {
     NotYet,
 }
 
-async fn probe(url: &str) -> Result<ServingStatus, Probe> {
-    let endpoint = tonic::transport::Endpoint::from_shared(url.to_string())
+async fn probe(url: &str, ca_pem: Option<&[u8]>) -> Result<ServingStatus, Probe> {
+    let endpoint = gazegate_api::connect::endpoint(url, ca_pem)
         .map_err(|_| Probe::Transport)?
         .connect_timeout(PROBE)
         .timeout(PROBE);

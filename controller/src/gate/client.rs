@@ -66,6 +66,10 @@ pub struct GateClientConfig {
     /// to a file with the rest. Default none.
     #[serde(skip)]
     pub token: Option<String>,
+    /// The certificate authority (PEM) to trust for a TLS service (`https://` URL). Default
+    /// none: plain.
+    #[serde(skip)]
+    pub tls_ca_pem: Option<Vec<u8>>,
 }
 
 impl GateClientConfig {
@@ -80,6 +84,7 @@ impl GateClientConfig {
             create: None,
             glasses_clock: GlassesClock::default(),
             token: None,
+            tls_ca_pem: None,
         }
     }
 
@@ -155,7 +160,7 @@ impl GateClient {
         mut now_s: impl FnMut() -> f64 + Send + 'static,
         capacity: usize,
     ) -> Result<Self> {
-        let endpoint = tonic::transport::Endpoint::from_shared(config.url.clone())
+        let endpoint = gazegate_api::connect::endpoint(&config.url, config.tls_ca_pem.as_deref())
             .map_err(|e| Error::Inconsistent {
                 what: "gate server URL",
                 message: format!("{:?}: {e}", config.url),
