@@ -1051,15 +1051,8 @@ fn gazegate_with_token(
 fn control_and_replay_send_the_token_of_a_server_that_wants_one() {
     // `deploy.md` showed a token on `serve` beside a `control` that could not send one (issue 37).
     let token = "5f0c1e9a7b3d42e8a61c";
-    let dir = tempfile::tempdir().unwrap();
+    let dir = synth_recording();
     let root = dir.path();
-    let synth = crate::util::gazegate_in(
-        &[
-            "dataset", "synth", "--out", "rec", "--images", "4", "--seed", "3", "--imgsz", "96,72",
-        ],
-        root,
-    );
-    assert!(synth.status.success(), "{}", crate::util::stderr(&synth));
     std::fs::write(root.join("token"), format!("{token}\n")).unwrap();
     let rt = runtime();
     let mut config = offline_config();
@@ -1139,15 +1132,8 @@ fn control_and_replay_send_the_token_of_a_server_that_wants_one() {
 #[test]
 fn control_and_replay_reach_a_tls_service_trusting_the_given_ca() {
     let token = "5f0c1e9a7b3d42e8a61c";
-    let dir = tempfile::tempdir().unwrap();
+    let dir = synth_recording();
     let root = dir.path();
-    let synth = crate::util::gazegate_in(
-        &[
-            "dataset", "synth", "--out", "rec", "--images", "4", "--seed", "3", "--imgsz", "96,72",
-        ],
-        root,
-    );
-    assert!(synth.status.success(), "{}", crate::util::stderr(&synth));
     let rt = runtime();
     let mut config = offline_config();
     config.token = Some(gazegate_server::Token::new(token).unwrap());
@@ -1208,4 +1194,15 @@ fn control_and_replay_reach_a_tls_service_trusting_the_given_ca() {
         "{line}"
     );
     rt.block_on(server.shutdown());
+}
+
+/// A folder holding `rec`, a 4-frame `dataset synth` recording.
+fn synth_recording() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    let args = [
+        "dataset", "synth", "--out", "rec", "--images", "4", "--seed", "3", "--imgsz", "96,72",
+    ];
+    let synth = crate::util::gazegate_in(&args, dir.path());
+    assert!(synth.status.success(), "{}", crate::util::stderr(&synth));
+    dir
 }

@@ -40,6 +40,7 @@ mod csv_file;
 mod error;
 mod experiment;
 mod gate;
+mod json_file;
 mod plant;
 mod rt;
 mod user;

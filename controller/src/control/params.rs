@@ -390,16 +390,7 @@ impl ControllerParams {
 
     /// Read parameters from JSON (missing keys take the defaults) and validate them.
     pub fn load(path: &Path) -> Result<Self> {
-        let small = gazegate_report::bounded::FileBound::SMALL;
-        let text =
-            gazegate_report::bounded::read_to_string(path, small).map_err(|source| Error::Io {
-                path: path.into(),
-                source,
-            })?;
-        let params: Self = serde_json::from_str(&text).map_err(|source| Error::Json {
-            path: path.into(),
-            source,
-        })?;
+        let params: Self = crate::json_file::read(path)?;
         params.validate()?;
         Ok(params)
     }

@@ -149,16 +149,7 @@ impl UserProfile {
 
     /// Read and validate a profile.
     pub fn load(path: &Path) -> Result<Self> {
-        let small = gazegate_report::bounded::FileBound::SMALL;
-        let text =
-            gazegate_report::bounded::read_to_string(path, small).map_err(|source| Error::Io {
-                path: path.into(),
-                source,
-            })?;
-        let profile: Self = serde_json::from_str(&text).map_err(|source| Error::Json {
-            path: path.into(),
-            source,
-        })?;
+        let profile: Self = crate::json_file::read(path)?;
         profile.validate()?;
         Ok(profile)
     }
