@@ -1079,12 +1079,7 @@ fn control_and_replay_send_the_token_of_a_server_that_wants_one() {
     );
     for (env, file) in [(Some(token), false), (None, true)] {
         let out = replay(env, file);
-        assert!(out.status.success(), "{}", crate::util::stderr(&out));
-        assert!(
-            crate::util::stdout(&out).contains("replayed 4 frames"),
-            "{}",
-            crate::util::stdout(&out)
-        );
+        replayed_every_frame(&out);
     }
     // control follows a session of the server: it connects only with the token.
     let id = server
@@ -1161,12 +1156,7 @@ fn control_and_replay_reach_a_tls_service_trusting_the_given_ca() {
         "a server whose CA is not given is not trusted"
     );
     let out = replay(true);
-    assert!(out.status.success(), "{}", crate::util::stderr(&out));
-    assert!(
-        crate::util::stdout(&out).contains("replayed 4 frames"),
-        "{}",
-        crate::util::stdout(&out)
-    );
+    replayed_every_frame(&out);
     let id = server
         .core()
         .create_session(Default::default(), None)
@@ -1205,4 +1195,11 @@ fn synth_recording() -> tempfile::TempDir {
     let synth = crate::util::gazegate_in(&args, dir.path());
     assert!(synth.status.success(), "{}", crate::util::stderr(&synth));
     dir
+}
+
+/// `replay` of [`synth_recording`] succeeded and answered its 4 frames.
+fn replayed_every_frame(out: &std::process::Output) {
+    assert!(out.status.success(), "{}", crate::util::stderr(out));
+    let text = crate::util::stdout(out);
+    assert!(text.contains("replayed 4 frames"), "{text}");
 }
