@@ -599,6 +599,24 @@ fn serve_refuses_a_duration_that_would_panic_later_naming_its_key() {
             "{err}"
         );
     }
+    // A count too (issue 37): `--queue 100000000000` aborted allocating 7.2 TB.
+    let out = crate::util::gazegate_in(
+        &[
+            "serve",
+            "--model",
+            "missing.onnx",
+            "--queue",
+            "100000000000",
+        ],
+        dir.path(),
+    );
+    let err = crate::util::stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("scheduler.queue_capacity")
+            && err.contains("100000000000: must be 1..=100000"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -1010,4 +1028,178 @@ fn a_short_soak_answers_every_frame_keeps_memory_flat_and_leaves_no_session_or_s
     assert!(r["settled_s"].as_f64().is_some(), "{r}");
     assert!(r["memory"]["samples"].as_u64().unwrap() >= 10, "{r}");
     assert_eq!(doc["results"][0]["params"]["passed"], true, "{r}");
+}
+
+/// `gazegate ARGS` in `dir` with `GAZEGATE_TOKEN` set to `token` (or unset).
+fn gazegate_with_token(
+    args: &[&str],
+    dir: &std::path::Path,
+    token: Option<&str>,
+) -> std::process::Output {
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_gazegate"));
+    cmd.args(args)
+        .current_dir(dir)
+        .env_remove("GAZEGATE_TOKEN")
+        .env_remove("GAZEGATE_TOKEN_FILE");
+    if let Some(t) = token {
+        cmd.env("GAZEGATE_TOKEN", t);
+    }
+    cmd.output().expect("run gazegate")
+}
+
+#[test]
+fn control_and_replay_send_the_token_of_a_server_that_wants_one() {
+    // `deploy.md` showed a token on `serve` beside a `control` that could not send one (issue 37).
+    let token = "5f0c1e9a7b3d42e8a61c";
+    let dir = synth_recording();
+    let root = dir.path();
+    std::fs::write(root.join("token"), format!("{token}\n")).unwrap();
+    let rt = runtime();
+    let mut config = offline_config();
+    config.token = Some(gazegate_server::Token::new(token).unwrap());
+    let server = start(&rt, config);
+    let url = format!("http://{}", server.grpc_addr());
+    let replay = |token: Option<&str>, file: bool| {
+        let mut args = vec![
+            "replay", "rec", "--server", &url, "--fps", "50", "--out", "t.csv",
+        ];
+        if file {
+            args.extend(["--token-file", "token"]);
+        }
+        gazegate_with_token(&args, root, token)
+    };
+    let refused = replay(None, false);
+    assert!(!refused.status.success());
+    assert!(
+        crate::util::stderr(&refused)
+            .to_lowercase()
+            .contains("token"),
+        "{}",
+        crate::util::stderr(&refused)
+    );
+    for (env, file) in [(Some(token), false), (None, true)] {
+        let out = replay(env, file);
+        replayed_every_frame(&out);
+    }
+    // control follows a session of the server: it connects only with the token.
+    let id = server
+        .core()
+        .create_session(Default::default(), None)
+        .unwrap()
+        .id
+        .clone();
+    let control = |token: Option<&str>| {
+        let args = [
+            "control",
+            "--server",
+            &url,
+            "--session",
+            &id,
+            "--device",
+            "sim",
+            "--duration-s",
+            "0.5",
+        ];
+        gazegate_with_token(&args, root, token)
+    };
+    let without = control(None);
+    assert!(
+        without.status.success(),
+        "{}",
+        crate::util::stderr(&without)
+    );
+    assert!(
+        crate::util::stdout(&without).contains("gate service: 0 connections"),
+        "{}",
+        crate::util::stdout(&without)
+    );
+    let with = control(Some(token));
+    assert!(with.status.success(), "{}", crate::util::stderr(&with));
+    let line = crate::util::stdout(&with);
+    assert!(
+        line.contains("gate service: 1 connections")
+            || line.contains("gate service: 2 connections"),
+        "{line}"
+    );
+    rt.block_on(server.shutdown());
+}
+
+#[test]
+fn control_and_replay_reach_a_tls_service_trusting_the_given_ca() {
+    let token = "5f0c1e9a7b3d42e8a61c";
+    let dir = synth_recording();
+    let root = dir.path();
+    let rt = runtime();
+    let mut config = offline_config();
+    config.token = Some(gazegate_server::Token::new(token).unwrap());
+    config.tls = Some(gazegate_server::TlsFiles::new(
+        tls_fixture("localhost.crt"),
+        tls_fixture("localhost.key"),
+    ));
+    let server = start(&rt, config);
+    // The certificate names localhost.
+    let url = format!("https://localhost:{}", server.grpc_addr().port());
+    let ca = tls_fixture("ca.crt");
+    let ca = ca.to_str().unwrap();
+    let replay = |trust: bool| {
+        let mut args = vec![
+            "replay", "rec", "--server", &url, "--fps", "50", "--out", "t.csv", "--wait-s", "0",
+        ];
+        if trust {
+            args.extend(["--tls-ca", ca]);
+        }
+        gazegate_with_token(&args, root, Some(token))
+    };
+    let untrusted = replay(false);
+    assert!(
+        !untrusted.status.success(),
+        "a server whose CA is not given is not trusted"
+    );
+    let out = replay(true);
+    replayed_every_frame(&out);
+    let id = server
+        .core()
+        .create_session(Default::default(), None)
+        .unwrap()
+        .id
+        .clone();
+    let args = [
+        "control",
+        "--server",
+        &url,
+        "--session",
+        &id,
+        "--tls-ca",
+        ca,
+        "--device",
+        "sim",
+        "--duration-s",
+        "0.5",
+    ];
+    let ctl = gazegate_with_token(&args, root, Some(token));
+    assert!(ctl.status.success(), "{}", crate::util::stderr(&ctl));
+    let line = crate::util::stdout(&ctl);
+    assert!(
+        !line.contains("gate service: 0 connections") && line.contains("gate service: "),
+        "{line}"
+    );
+    rt.block_on(server.shutdown());
+}
+
+/// A folder holding `rec`, a 4-frame `dataset synth` recording.
+fn synth_recording() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    let args = [
+        "dataset", "synth", "--out", "rec", "--images", "4", "--seed", "3", "--imgsz", "96,72",
+    ];
+    let synth = crate::util::gazegate_in(&args, dir.path());
+    assert!(synth.status.success(), "{}", crate::util::stderr(&synth));
+    dir
+}
+
+/// `replay` of [`synth_recording`] succeeded and answered its 4 frames.
+fn replayed_every_frame(out: &std::process::Output) {
+    assert!(out.status.success(), "{}", crate::util::stderr(out));
+    let text = crate::util::stdout(out);
+    assert!(text.contains("replayed 4 frames"), "{text}");
 }

@@ -26,7 +26,9 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod bearer;
 pub mod clock;
+pub mod connect;
 pub mod json;
 mod mirror;
 

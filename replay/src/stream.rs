@@ -37,6 +37,11 @@ pub struct StreamOptions {
     /// The wall-clock instant of recording time 0, shared with whoever else runs on the
     /// recording's timeline (default: the first frame goes out at once).
     pub origin: Option<std::time::Instant>,
+    /// The bearer token the service wants (`serve --token-file`). Default none.
+    pub token: Option<String>,
+    /// The certificate authority (PEM) to trust for a TLS service (`https://` URL). Default
+    /// none: plain.
+    pub tls_ca_pem: Option<Vec<u8>>,
 }
 
 /// One frame's row of the timeline.
@@ -162,12 +167,18 @@ pub async fn stream_async(
     // Fail on an unopenable video (or a build without video) before a session exists; the
     // reader thread opens it again (FFmpeg's scaler may not move between threads).
     drop(recording.frames()?);
-    let mut client = GazeGateClient::connect(server.to_string())
+    let connect_err = |source| Error::Connect {
+        url: server.to_string(),
+        source,
+    };
+    let channel = gazegate_api::connect::endpoint(server, options.tls_ca_pem.as_deref())
+        .map_err(connect_err)?
+        .connect()
         .await
-        .map_err(|source| Error::Connect {
-            url: server.to_string(),
-            source,
-        })?;
+        .map_err(connect_err)?;
+    let bearer = gazegate_api::bearer::Bearer::new(options.token.as_deref())
+        .map_err(|m| Error::Stream(format!("--token-file: {m}")))?;
+    let mut client = GazeGateClient::with_interceptor(channel, bearer);
     let own_session = options.session.is_none();
     let mut params = options.params;
     if options.fast {
@@ -374,10 +385,13 @@ fn produce(recording: &Recording, tx: &mpsc::Sender<Result<Outgoing>>) -> Result
     match &recording.frames {
         FrameSource::Images(list) => {
             for (t_s, path) in list {
-                let image = std::fs::read(path).map_err(|source| Error::Io {
-                    path: path.clone(),
-                    source,
-                });
+                // 256 MiB at most, far past any encoded frame.
+                let bound = gazegate_report::bounded::FileBound::of(256 << 20);
+                let image =
+                    gazegate_report::bounded::read(path, bound).map_err(|source| Error::Io {
+                        path: path.clone(),
+                        source,
+                    });
                 if !send(image.map(|image| Outgoing { t_s: *t_s, image })) {
                     break;
                 }

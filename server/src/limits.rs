@@ -82,6 +82,9 @@ pub struct GrpcLimits {
     pub keepalive_timeout_ms: u64,
     /// How long `StreamFrames` waits for its first message (the session id), ms. Default 5000.
     pub first_message_timeout_ms: u64,
+    /// How long a new connection has to send the HTTP/2 preface (after TLS, if any), ms; a
+    /// silent one is closed and its place freed. Default 10000.
+    pub handshake_timeout_ms: u64,
 }
 
 impl Default for GrpcLimits {
@@ -94,6 +97,7 @@ impl Default for GrpcLimits {
             keepalive_interval_ms: 20_000,
             keepalive_timeout_ms: 10_000,
             first_message_timeout_ms: 5_000,
+            handshake_timeout_ms: 10_000,
         }
     }
 }
@@ -130,8 +134,50 @@ impl GrpcLimits {
             "grpc_limits.first_message_timeout_ms",
             self.first_message_timeout_ms,
             1..=600_000,
+        )?;
+        millis_in(
+            "grpc_limits.handshake_timeout_ms",
+            self.handshake_timeout_ms,
+            1..=600_000,
         )
     }
+}
+
+/// File descriptors kept beyond both listeners' connection caps: the listening sockets, the
+/// model, configuration and log files, the runtime's own. Probes then never meet a full
+/// descriptor table, only (at worst) a full connection cap.
+pub(crate) const FD_RESERVE: u64 = 64;
+
+/// Make room for `http` + `grpc` connections and [`FD_RESERVE`] under the process's descriptor
+/// limit: raise its soft limit up to the hard one if need be, else refuse naming the numbers (600
+/// WebSockets at a 1,024 limit used every descriptor, and `/healthz` timed out).
+pub(crate) fn ensure_descriptors(http: usize, grpc: usize) -> Result<()> {
+    let need = (http + grpc) as u64 + FD_RESERVE;
+    let mut lim = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes the struct it is given, which lives here.
+    if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) } != 0 || lim.rlim_cur >= need {
+        return Ok(());
+    }
+    if lim.rlim_max >= need {
+        let raised = libc::rlimit {
+            rlim_cur: need,
+            rlim_max: lim.rlim_max,
+        };
+        // SAFETY: setrlimit reads the struct it is given, which lives here.
+        if unsafe { libc::setrlimit(libc::RLIMIT_NOFILE, &raised) } == 0 {
+            return Ok(());
+        }
+    }
+    Err(Error::Config {
+        name: "http_limits.max_connections",
+        message: format!(
+            "{http} HTTP and {grpc} gRPC connections and {FD_RESERVE} descriptors in reserve need {need} file descriptors, but this process may open {} (hard limit {}): lower http_limits.max_connections / grpc_limits.max_connections or raise `ulimit -n`",
+            lim.rlim_cur, lim.rlim_max
+        ),
+    })
 }
 
 /// Check both listeners' limits.

@@ -21,6 +21,14 @@ pub struct ReplayArgs {
     /// The service's gRPC URL.
     #[arg(long, default_value = "http://127.0.0.1:50051")]
     pub server: String,
+    /// A file holding the bearer token the service wants (as `serve --token-file`); the token
+    /// may also come in GAZEGATE_TOKEN.
+    #[arg(long, env = "GAZEGATE_TOKEN_FILE")]
+    pub token_file: Option<PathBuf>,
+    /// The certificate authority (PEM) to trust for a TLS service (`--server https://HOST:PORT`,
+    /// HOST as the server's certificate names it).
+    #[arg(long, value_name = "FILE")]
+    pub tls_ca: Option<PathBuf>,
     /// Stream into this existing session (created with `POST /v1/sessions`), so that a
     /// subscriber such as `gazegate control --server URL --session ID` follows its decisions;
     /// the gate flags below are then the session's own. Default: a new session, deleted after.
@@ -102,12 +110,21 @@ impl GateFlags {
 }
 
 /// The session `id` of the service at `url`, as `GetSession` reports it.
-fn existing_session(url: &str, id: &str) -> anyhow::Result<v1::SessionInfo> {
+fn existing_session(
+    url: &str,
+    ca_pem: Option<&[u8]>,
+    id: &str,
+    token: Option<&str>,
+) -> anyhow::Result<v1::SessionInfo> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
     rt.block_on(async {
-        let mut client = v1::gaze_gate_client::GazeGateClient::connect(url.to_string()).await?;
+        let channel = gazegate_api::connect::endpoint(url, ca_pem)?
+            .connect()
+            .await?;
+        let bearer = gazegate_api::bearer::Bearer::new(token).map_err(anyhow::Error::msg)?;
+        let mut client = v1::gaze_gate_client::GazeGateClient::with_interceptor(channel, bearer);
         let request = v1::GetSessionRequest {
             session_id: id.to_string(),
         };
@@ -150,13 +167,22 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         "--wait-s {}: give seconds in [0, 3600]",
         args.wait_s
     );
+    let ca_pem = super::serve::tls_ca(args.tls_ca.as_deref())?;
     super::wait::wait_for_gate(
         &args.server,
+        ca_pem.as_deref(),
         std::time::Duration::from_secs_f64(args.wait_s),
         &|line| eprintln!("{line}"),
     )?;
+    let token =
+        super::serve::token_from(args.token_file.as_deref())?.map(|t| t.secret().to_string());
     let session = match &args.session {
-        Some(id) => Some(existing_session(&args.server, id)?),
+        Some(id) => Some(existing_session(
+            &args.server,
+            ca_pem.as_deref(),
+            id,
+            token.as_deref(),
+        )?),
         None => None,
     };
     let timeline = stream(
@@ -166,6 +192,8 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
             fast: args.fast,
             params,
             session,
+            token,
+            tls_ca_pem: ca_pem,
             ..Default::default()
         },
     )?;

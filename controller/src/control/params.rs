@@ -390,14 +390,7 @@ impl ControllerParams {
 
     /// Read parameters from JSON (missing keys take the defaults) and validate them.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
-            path: path.into(),
-            source,
-        })?;
-        let params: Self = serde_json::from_str(&text).map_err(|source| Error::Json {
-            path: path.into(),
-            source,
-        })?;
+        let params: Self = crate::json_file::read(path)?;
         params.validate()?;
         Ok(params)
     }

@@ -28,6 +28,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+use gazegate_api::bearer::Bearer;
 use gazegate_api::v1::gaze_gate_client::GazeGateClient;
 use gazegate_api::v1::{self, decision_event::Event};
 use gazegate_api::with_session;
@@ -61,6 +62,14 @@ pub struct GateClientConfig {
     /// estimated from the decisions.
     #[serde(default)]
     pub glasses_clock: GlassesClock,
+    /// The bearer token the service wants (`serve --token-file`); never read from or written
+    /// to a file with the rest. Default none.
+    #[serde(skip)]
+    pub token: Option<String>,
+    /// The certificate authority (PEM) to trust for a TLS service (`https://` URL). Default
+    /// none: plain.
+    #[serde(skip)]
+    pub tls_ca_pem: Option<Vec<u8>>,
 }
 
 impl GateClientConfig {
@@ -74,6 +83,8 @@ impl GateClientConfig {
             connect_timeout_s: 1.0,
             create: None,
             glasses_clock: GlassesClock::default(),
+            token: None,
+            tls_ca_pem: None,
         }
     }
 
@@ -149,12 +160,17 @@ impl GateClient {
         mut now_s: impl FnMut() -> f64 + Send + 'static,
         capacity: usize,
     ) -> Result<Self> {
-        let endpoint = tonic::transport::Endpoint::from_shared(config.url.clone())
+        let endpoint = gazegate_api::connect::endpoint(&config.url, config.tls_ca_pem.as_deref())
             .map_err(|e| Error::Inconsistent {
                 what: "gate server URL",
                 message: format!("{:?}: {e}", config.url),
             })?
             .connect_timeout(Duration::from_secs_f64(config.connect_timeout_s));
+        let bearer =
+            Bearer::new(config.token.as_deref()).map_err(|message| Error::Inconsistent {
+                what: "gate service token",
+                message,
+            })?;
         if !(config.backoff_min_s > 0.0 && config.backoff_max_s >= config.backoff_min_s) {
             return Err(Error::Inconsistent {
                 what: "backoff_min_s, backoff_max_s",
@@ -188,6 +204,7 @@ impl GateClient {
                 };
                 let link = Link {
                     endpoint,
+                    bearer,
                     clock: Mutex::new(ClockMap::new(config.glasses_clock)),
                     config,
                     stats: thread_stats,
@@ -255,7 +272,8 @@ fn level_of(level: v1::GateLevel) -> Option<GateLevel> {
     match level {
         v1::GateLevel::On => Some(GateLevel::On),
         v1::GateLevel::Off => Some(GateLevel::Off),
-        v1::GateLevel::Unspecified => None,
+        // A stale read claims no level: it proves nothing about the frames.
+        v1::GateLevel::Unspecified | v1::GateLevel::Stale => None,
     }
 }
 
@@ -300,6 +318,7 @@ fn decided(
 /// What the client thread holds.
 struct Link {
     endpoint: tonic::transport::Endpoint,
+    bearer: Bearer,
     config: GateClientConfig,
     stats: Arc<GateClientStats>,
     session: Arc<Mutex<Option<String>>>,
@@ -384,7 +403,7 @@ impl Link {
             .connect()
             .await
             .map_err(|_| NoStream::Failed)?;
-        let mut client = GazeGateClient::new(channel);
+        let mut client = GazeGateClient::with_interceptor(channel, self.bearer.clone());
         let id = match (self.current(), &self.config.create) {
             (Some(id), _) => id,
             (None, Some(params)) => {
@@ -518,6 +537,11 @@ mod tests {
                 1.0,
                 &clock
             ),
+            None
+        );
+        // The server marks a decision whose evidence is past its bound STALE: it restates nothing.
+        assert_eq!(
+            restated(&keep_alive(Some(2.0), v1::GateLevel::Stale), 10.0, &clock),
             None
         );
     }
