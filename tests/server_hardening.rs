@@ -304,7 +304,7 @@ fn a_slow_loris_neither_stops_healthz_nor_keeps_its_sockets_past_the_header_time
 }
 
 #[test]
-fn connections_past_the_cap_wait_until_one_closes() {
+fn connections_past_the_cap_leave_the_probes_an_answer_and_refuse_the_rest() {
     let rt = runtime();
     let mut config = test_config();
     config.http_limits.max_connections = 4;
@@ -313,28 +313,28 @@ fn connections_past_the_cap_wait_until_one_closes() {
     let addr = server.http_addr();
     // Four idle connections fill the cap...
     let mut idle: Vec<TcpStream> = (0..4).map(|_| TcpStream::connect(addr).unwrap()).collect();
-    // ...so a fifth client is answered only after the header timeout has closed one of them:
-    // the server closes it before accepting the fifth, which it does before answering, so by
-    // the time the answer is read, the close has reached the idle socket (loopback).
-    let r = http(addr, "GET", "/healthz", None, b"");
-    assert_eq!(r.status, 200);
-    let already_closed = |s: &mut TcpStream| {
-        s.set_nonblocking(true).unwrap();
-        let r = s.read(&mut [0u8; 16]);
-        s.set_nonblocking(false).unwrap();
-        match r {
-            Ok(n) => n == 0,
-            Err(e) => e.kind() != std::io::ErrorKind::WouldBlock,
-        }
-    };
-    let closed = idle.iter_mut().map(already_closed).filter(|&c| c).count();
-    assert!(closed >= 1, "the fifth client waited for a free place");
-    // The rest are closed by the header timeout too.
+    // ...a probe is still answered, on one of the places kept past the cap (issue 37), and
+    // anything else there is refused at once rather than queued.
+    assert_eq!(http(addr, "GET", "/healthz", None, b"").status, 200);
+    let other = http(addr, "GET", "/v1/models", None, b"");
+    assert_eq!(
+        (other.status, other.json()["error"].as_str()),
+        (503, Some("connections_full"))
+    );
+    // The idle ones are closed by the header timeout, and the places are free again.
     for s in &mut idle {
         assert!(
             closed_within(s, Duration::from_secs(10)),
             "an idle connection outlived the header timeout"
         );
+    }
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while http(addr, "GET", "/v1/models", None, b"").status != 200 {
+        assert!(
+            Instant::now() < deadline,
+            "the places came back within 10 s"
+        );
+        std::thread::sleep(Duration::from_millis(50));
     }
     rt.block_on(server.shutdown());
 }

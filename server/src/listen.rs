@@ -28,50 +28,79 @@ async fn stopped(mut rx: watch::Receiver<bool>) {
     let _ = rx.wait_for(|s| *s).await;
 }
 
-/// The next connection, once one of `permits` is free; the permit travels with it.
+/// Connections the HTTP listener takes past a full `max_connections` for the probes alone
+/// (`/healthz`, `/readyz`; anything else is answered 503 `connections_full`), one request each:
+/// a cap full of WebSockets no longer holds the probes in the backlog. Inside
+/// [`crate::limits::FD_RESERVE`].
+pub(crate) const PROBE_PLACES: usize = 16;
+
+/// How long a probe connection has to send its request's headers.
+const PROBE_HEADER_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// The next connection, once one of `permits` is free, else one of `probes` (when given; the
+/// `bool` says which); the permit travels with it.
 async fn accept(
     listener: &TcpListener,
     permits: &Arc<Semaphore>,
-) -> (TcpStream, OwnedSemaphorePermit) {
-    let permit = Arc::clone(permits)
-        .acquire_owned()
-        .await
-        .expect("the semaphore is never closed");
+    probes: Option<&Arc<Semaphore>>,
+) -> (TcpStream, OwnedSemaphorePermit, bool) {
+    let never = || async { std::future::pending().await };
+    let (permit, probe) = tokio::select! {
+        biased;
+        p = Arc::clone(permits).acquire_owned() => (p, false),
+        p = async {
+            match probes {
+                Some(probes) => Arc::clone(probes).acquire_owned().await,
+                None => never().await,
+            }
+        } => (p, true),
+    };
+    let permit = permit.expect("the semaphores are never closed");
     loop {
         match listener.accept().await {
             Ok((tcp, _)) => {
                 // Small request/answer exchanges: Nagle's algorithm would hold a frame's last
                 // segment for the peer's delayed ACK (up to 40 ms on Linux).
                 let _ = tcp.set_nodelay(true);
-                return (tcp, permit);
+                return (tcp, permit, probe);
             }
             Err(_) => tokio::time::sleep(ACCEPT_BACKOFF).await,
         }
     }
 }
 
-/// Serve `router` on `listener` until `stop`, then let open connections finish their requests.
+/// Serve `router` on `listener` until `stop`, then let open connections finish their requests;
+/// past the cap, [`PROBE_PLACES`] more connections get `probes` (one request each).
 pub(crate) async fn serve_http(
     listener: TcpListener,
-    router: axum::Router,
+    (router, probes): (axum::Router, axum::Router),
     limits: HttpLimits,
     tls: Option<Handshake>,
     stop: watch::Receiver<bool>,
 ) {
     let permits = Arc::new(Semaphore::new(limits.max_connections));
+    let probe_places = Arc::new(Semaphore::new(PROBE_PLACES));
     let mut http = hyper::server::conn::http1::Builder::new();
     http.timer(TokioTimer::new())
         .header_read_timeout(limits.header_timeout())
         .max_headers(crate::refusals::MAX_HEADERS)
         .max_buf_size(crate::refusals::MAX_HEAD_BYTES);
+    let mut probe_http = http.clone();
+    probe_http
+        .keep_alive(false)
+        .header_read_timeout(PROBE_HEADER_TIMEOUT.min(limits.header_timeout()));
     let halt = stopped(stop.clone());
     tokio::pin!(halt);
     loop {
-        let (tcp, permit) = tokio::select! {
-            c = accept(&listener, &permits) => c,
+        let (tcp, permit, probe) = tokio::select! {
+            c = accept(&listener, &permits, Some(&probe_places)) => c,
             _ = &mut halt => break,
         };
-        let (http, router, tls, stop) = (http.clone(), router.clone(), tls.clone(), stop.clone());
+        let (http, router) = match probe {
+            false => (http.clone(), router.clone()),
+            true => (probe_http.clone(), probes.clone()),
+        };
+        let (tls, stop) = (tls.clone(), stop.clone());
         tokio::spawn(async move {
             let Ok(conn) = secure(tcp, tls.as_ref()).await else {
                 return;
@@ -102,6 +131,7 @@ pub(crate) async fn serve_http(
     // Every permit back: every connection has closed (an upgraded WebSocket holds its permit
     // until it closes, which its session's end brings about).
     let _ = permits.acquire_many(limits.max_connections as u32).await;
+    let _ = probe_places.acquire_many(PROBE_PLACES as u32).await;
 }
 
 /// The connection as plain TCP, or after its TLS handshake.
@@ -139,8 +169,8 @@ pub(crate) fn capped(
     let (tx, rx) = tokio::sync::mpsc::channel::<io::Result<Capped>>(16);
     tokio::spawn(async move {
         loop {
-            let (tcp, permit) = tokio::select! {
-                c = accept(&listener, &permits) => c,
+            let (tcp, permit, _) = tokio::select! {
+                c = accept(&listener, &permits, None) => c,
                 _ = tx.closed() => break,
             };
             let (tx, tls) = (tx.clone(), tls.clone());

@@ -96,10 +96,13 @@ impl Server {
         let (stop, stop_rx) = watch::channel(false);
         let mut tasks = vec![];
 
-        let router = crate::http::router(Arc::clone(&core));
+        let routers = (
+            crate::http::router(Arc::clone(&core)),
+            crate::http::probe_router(Arc::clone(&core)),
+        );
         tasks.push(tokio::spawn(crate::listen::serve_http(
             http,
-            router,
+            routers,
             core.config.http_limits.clone(),
             tls.as_ref().map(|t| t.http.clone()),
             stop_rx.clone(),

@@ -437,21 +437,29 @@ fn every_read_of_the_gate_carries_the_evidence_age_and_old_evidence_reads_stale_
         };
         assert_eq!(k.last_gate(), v1::GateLevel::Stale, "{k:?}");
         assert!(k.last_decision_age_s.unwrap() > 0.5, "{k:?}");
+        drop(events); // an open subscription would hold the shutdown for its drain time
         server.shutdown().await;
     });
 }
 
-/// A WebSocket on a session: its stream, or the HTTP status of a refused upgrade.
+/// A WebSocket on a session: its stream, or the JSON error kind of a refused upgrade.
 async fn websocket(
     addr: SocketAddr,
     id: &str,
 ) -> Result<
     tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>,
-    u16,
+    (u16, String),
 > {
     match tokio_tungstenite::connect_async(format!("ws://{addr}/v1/sessions/{id}/stream")).await {
         Ok((ws, _)) => Ok(ws),
-        Err(tokio_tungstenite::tungstenite::Error::Http(res)) => Err(res.status().as_u16()),
+        Err(tokio_tungstenite::tungstenite::Error::Http(res)) => {
+            let body = String::from_utf8_lossy(res.body().as_deref().unwrap_or_default());
+            let kind = json(&body)["error"]
+                .as_str()
+                .unwrap_or_default()
+                .to_string();
+            Err((res.status().as_u16(), kind))
+        }
         Err(e) => panic!("{e}"),
     }
 }
@@ -467,28 +475,29 @@ fn websockets_count_against_the_connection_cap_and_the_session_and_end_with_it()
         let server = serve(config).await;
         let addr = server.http_addr();
         let (a, b) = (create_session(addr), create_session(addr));
-        // 600 WebSockets on one session were all accepted: now 2 (max_subscribers), then 503.
         let mut on_a = vec![
             websocket(addr, &a).await.unwrap(),
             websocket(addr, &a).await.unwrap(),
         ];
-        assert_eq!(
-            websocket(addr, &a).await.err(),
-            Some(503),
-            "a third on one session"
-        );
-        let _on_b = [
+        let on_b = [
             websocket(addr, &b).await.unwrap(),
             websocket(addr, &b).await.unwrap(),
         ];
-        // Four upgraded sockets hold the cap of 4: a probe waits in the backlog...
-        let probe = tokio::task::spawn_blocking(move || http(addr, "GET", "/healthz", b"").0);
-        tokio::time::sleep(Duration::from_millis(500)).await;
-        assert!(
-            !probe.is_finished(),
-            "the WebSockets hold every connection place"
+        // Four upgraded sockets hold the cap of 4: the probes still answer (on a place past the
+        // cap, one request each), anything else is told the connections are full.
+        let (probe, models) = tokio::task::spawn_blocking(move || {
+            let probe = http(addr, "GET", "/healthz", b"");
+            (probe, http(addr, "GET", "/v1/models", b""))
+        })
+        .await
+        .unwrap();
+        assert_eq!(probe.0, 200, "{probe:?}");
+        assert_eq!(
+            (models.0, json(&models.1)["error"].as_str()),
+            (503, Some("connections_full")),
+            "{models:?}"
         );
-        // ...until a session's end closes its sockets and frees their places.
+        // A session's end closes its sockets and frees their places.
         server.core().delete_session(&a).unwrap();
         for ws in &mut on_a {
             let end = tokio::time::timeout(Duration::from_secs(10), ws.next())
@@ -502,11 +511,26 @@ fn websockets_count_against_the_connection_cap_and_the_session_and_end_with_it()
             }
         }
         drop(on_a);
-        let status = tokio::time::timeout(Duration::from_secs(10), probe)
-            .await
-            .expect("the probe is answered once places are free")
-            .unwrap();
-        assert_eq!(status, 200);
+        // Their places come back (at once, or within moments of the close frames).
+        let models = tokio::task::spawn_blocking(move || {
+            (0..100)
+                .map(|_| {
+                    std::thread::sleep(Duration::from_millis(50));
+                    http(addr, "GET", "/v1/models", b"").0
+                })
+                .find(|&s| s == 200)
+        })
+        .await
+        .unwrap();
+        assert_eq!(models, Some(200), "answered once places are free");
+        // 600 WebSockets on one session were all accepted: now 2 (max_subscribers), then 503.
+        let third = websocket(addr, &b).await.err();
+        assert_eq!(
+            third,
+            Some((503, "too_many_subscribers".into())),
+            "a third on one session"
+        );
+        drop(on_b);
         server.shutdown().await;
     });
 }

@@ -74,6 +74,30 @@ pub fn router(core: Arc<Core>) -> Router {
         .with_state(core)
 }
 
+/// The router of a connection taken past a full `http_limits.max_connections`: the probes
+/// answer, anything else is 503 `connections_full` (Retry-After 1).
+pub fn probe_router(core: Arc<Core>) -> Router {
+    let max = core.config.http_limits.max_connections;
+    let full = move |uri: axum::http::Uri| async move {
+        let mut e = AppError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "connections_full",
+            format!(
+                "all http_limits.max_connections = {max} connections are open; this one answers only /healthz and /readyz ({} asked)",
+                uri.path()
+            ),
+        );
+        e.retry_after_s = Some(1);
+        e
+    };
+    Router::new()
+        .route("/healthz", get(routes::healthz))
+        .route("/readyz", get(routes::readyz))
+        .fallback(full)
+        .method_not_allowed_fallback(full)
+        .with_state(core)
+}
+
 /// Request latency by route template and status.
 async fn track(State(core): State<Arc<Core>>, req: Request, next: Next) -> Response {
     let t0 = Instant::now();
