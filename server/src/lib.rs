@@ -45,6 +45,7 @@ mod metrics;
 mod oip;
 mod onnx;
 pub mod pacing;
+mod preface;
 mod refusals;
 mod scheduler;
 mod server;

@@ -37,32 +37,31 @@ pub(crate) const PROBE_PLACES: usize = 16;
 /// How long a probe connection has to send its request's headers.
 const PROBE_HEADER_TIMEOUT: Duration = Duration::from_secs(2);
 
-/// The next connection, once one of `permits` is free, else one of `probes` (when given; the
-/// `bool` says which); the permit travels with it.
+/// The next connection, once one of `permits` is free, else one of `probes` (the `bool` says
+/// which); the permit travels with it.
 async fn accept(
     listener: &TcpListener,
     permits: &Arc<Semaphore>,
-    probes: Option<&Arc<Semaphore>>,
+    probes: &Arc<Semaphore>,
 ) -> (TcpStream, OwnedSemaphorePermit, bool) {
-    let never = || async { std::future::pending().await };
     let (permit, probe) = tokio::select! {
         biased;
         p = Arc::clone(permits).acquire_owned() => (p, false),
-        p = async {
-            match probes {
-                Some(probes) => Arc::clone(probes).acquire_owned().await,
-                None => never().await,
-            }
-        } => (p, true),
+        p = Arc::clone(probes).acquire_owned() => (p, true),
     };
     let permit = permit.expect("the semaphores are never closed");
+    (accept_tcp(listener).await, permit, probe)
+}
+
+/// The next connection.
+async fn accept_tcp(listener: &TcpListener) -> TcpStream {
     loop {
         match listener.accept().await {
             Ok((tcp, _)) => {
                 // Small request/answer exchanges: Nagle's algorithm would hold a frame's last
                 // segment for the peer's delayed ACK (up to 40 ms on Linux).
                 let _ = tcp.set_nodelay(true);
-                return (tcp, permit, probe);
+                return tcp;
             }
             Err(_) => tokio::time::sleep(ACCEPT_BACKOFF).await,
         }
@@ -93,7 +92,7 @@ pub(crate) async fn serve_http(
     tokio::pin!(halt);
     loop {
         let (tcp, permit, probe) = tokio::select! {
-            c = accept(&listener, &permits, Some(&probe_places)) => c,
+            c = accept(&listener, &permits, &probe_places) => c,
             _ = &mut halt => break,
         };
         let (http, router) = match probe {
@@ -148,14 +147,9 @@ async fn secure(tcp: TcpStream, tls: Option<&Handshake>) -> io::Result<Conn> {
 pub(crate) struct Capped {
     conn: Conn,
     _permit: OwnedSemaphorePermit,
-    /// gRPC: the bytes of the HTTP/2 client preface still due, and the deadline they must meet.
-    /// hyper's HTTP/2 keep-alive starts only after the handshake, so a socket that never sends
-    /// the preface would hold its place for ever (260 of them shut gRPC out).
-    preface: Option<(usize, Pin<Box<tokio::time::Sleep>>)>,
+    /// gRPC: the wait for the HTTP/2 client preface, until it is in ([`crate::preface`]).
+    preface: Option<crate::preface::Preface>,
 }
-
-/// `PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n`: what an HTTP/2 client sends first.
-const PREFACE_BYTES: usize = 24;
 
 /// The connections of `listener`, at most `max` open at once (handshaking ones included), for
 /// tonic's `serve_with_incoming_shutdown`. Accepting stops when tonic drops the stream.
@@ -166,24 +160,34 @@ pub(crate) fn capped(
     preface_timeout: Duration,
 ) -> impl Stream<Item = io::Result<Capped>> {
     let permits = Arc::new(Semaphore::new(max));
+    let waiting = Arc::new(crate::preface::Waiting::default());
     let (tx, rx) = tokio::sync::mpsc::channel::<io::Result<Capped>>(16);
     tokio::spawn(async move {
         loop {
-            let (tcp, permit, _) = tokio::select! {
-                c = accept(&listener, &permits, None) => c,
+            // Accepted before its place is free (one socket past the cap at most): a newcomer
+            // to a full cap evicts the oldest connection still without its preface.
+            let tcp = tokio::select! {
+                t = accept_tcp(&listener) => t,
                 _ = tx.closed() => break,
             };
-            let (tx, tls) = (tx.clone(), tls.clone());
+            let permit = match Arc::clone(&permits).try_acquire_owned() {
+                Ok(p) => p,
+                Err(_) => {
+                    waiting.evict_oldest();
+                    tokio::select! {
+                        p = Arc::clone(&permits).acquire_owned() => p.expect("never closed"),
+                        _ = tx.closed() => break,
+                    }
+                }
+            };
+            let (tx, tls, waiting) = (tx.clone(), tls.clone(), Arc::clone(&waiting));
             tokio::spawn(async move {
                 if let Ok(conn) = secure(tcp, tls.as_ref()).await {
                     let _ = tx
                         .send(Ok(Capped {
                             conn,
                             _permit: permit,
-                            preface: Some((
-                                PREFACE_BYTES,
-                                Box::pin(tokio::time::sleep(preface_timeout)),
-                            )),
+                            preface: Some(waiting.enter(preface_timeout)),
                         }))
                         .await;
                 }
@@ -207,22 +211,14 @@ impl AsyncRead for Capped {
         cx: &mut Context<'_>,
         buf: &mut ReadBuf<'_>,
     ) -> Poll<io::Result<()>> {
-        if let Some((_, deadline)) = self.preface.as_mut()
-            && deadline.as_mut().poll(cx).is_ready()
-        {
-            return Poll::Ready(Err(io::Error::new(
-                io::ErrorKind::TimedOut,
-                "no HTTP/2 preface within grpc_limits.handshake_timeout_ms",
-            )));
+        if let Some(refused) = self.preface.as_mut().and_then(|p| p.poll_refused(cx)) {
+            return Poll::Ready(Err(refused));
         }
         let before = buf.filled().len();
         std::task::ready!(Pin::new(&mut self.conn).poll_read(cx, buf))?;
         let got = buf.filled().len() - before;
-        if let Some((due, _)) = self.preface.as_mut() {
-            *due = due.saturating_sub(got);
-            if *due == 0 {
-                self.preface = None;
-            }
+        if self.preface.as_mut().is_some_and(|p| p.read(got)) {
+            self.preface = None;
         }
         Poll::Ready(Ok(()))
     }

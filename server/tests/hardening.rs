@@ -549,16 +549,15 @@ fn silent_grpc_sockets_are_closed_after_the_handshake_timeout_and_clients_get_in
             let silent: Vec<_> = (0..4).map(|_| TcpStream::connect(grpc).unwrap()).collect();
             silent
                 .into_iter()
-                .map(|mut s| {
-                    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-                    // EOF (or a reset) within 10 s: the server closed it.
-                    !matches!(s.read(&mut [0u8; 64]), Err(e) if e.kind() == std::io::ErrorKind::WouldBlock || e.kind() == std::io::ErrorKind::TimedOut)
-                })
+                .map(|mut s| closed_by_server(&mut s))
                 .collect::<Vec<_>>()
         })
         .await
         .unwrap();
-        assert_eq!(closed, [true; 4], "every silent socket is closed by the server");
+        assert_eq!(
+            closed, [true; 4],
+            "every silent socket is closed by the server"
+        );
         // A client that speaks gets in.
         let mut client = tokio::time::timeout(
             Duration::from_secs(10),
@@ -568,10 +567,70 @@ fn silent_grpc_sockets_are_closed_after_the_handshake_timeout_and_clients_get_in
         .expect("connected within 10 s")
         .unwrap();
         let status = client
-            .get_session(v1::GetSessionRequest { session_id: "none".into() })
+            .get_session(v1::GetSessionRequest {
+                session_id: "none".into(),
+            })
             .await
             .unwrap_err();
         assert_eq!(status.code(), tonic::Code::NotFound, "{status:?}");
         server.shutdown().await;
     });
+}
+
+#[test]
+fn a_client_arriving_at_a_cap_full_of_silent_grpc_sockets_evicts_the_oldest() {
+    let rt = runtime();
+    rt.block_on(async {
+        let mut config = ServerConfig::default();
+        config.grpc_limits.max_connections = 2;
+        // Long: only the eviction can free a place within the test's 10 s.
+        config.grpc_limits.handshake_timeout_ms = 60_000;
+        let server = serve(config).await;
+        let grpc = server.grpc_addr();
+        let silent: Vec<_> = (0..2).map(|_| TcpStream::connect(grpc).unwrap()).collect();
+        // Both hold their places (they were accepted before the client came).
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let mut client = tokio::time::timeout(
+            Duration::from_secs(10),
+            GazeGateClient::connect(format!("http://{grpc}")),
+        )
+        .await
+        .expect("a place is made within 10 s, not after the 60 s timeout")
+        .unwrap();
+        let status = client
+            .get_session(v1::GetSessionRequest {
+                session_id: "none".into(),
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(status.code(), tonic::Code::NotFound, "{status:?}");
+        // One silent socket was closed by the server (the oldest to reach its wait; the two are
+        // accepted within moments of each other), the other keeps its place.
+        let closed: Vec<bool> = tokio::task::spawn_blocking(move || {
+            let checks: Vec<_> = silent
+                .into_iter()
+                .map(|mut s| std::thread::spawn(move || closed_by_server(&mut s)))
+                .collect();
+            checks.into_iter().map(|c| c.join().unwrap()).collect()
+        })
+        .await
+        .unwrap();
+        assert_eq!(closed.iter().filter(|&&c| c).count(), 1, "{closed:?}");
+        drop(client);
+        server.shutdown().await;
+    });
+}
+
+/// Whether the server closes `s` within 10 s: it reads to the end (the server's own HTTP/2
+/// SETTINGS may come first) or is reset, rather than timing out.
+fn closed_by_server(s: &mut TcpStream) -> bool {
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let mut sink = Vec::new();
+    match s.read_to_end(&mut sink) {
+        Ok(_) => true,
+        Err(e) => !matches!(
+            e.kind(),
+            std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+        ),
+    }
 }
