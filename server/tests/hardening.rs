@@ -559,20 +559,7 @@ fn silent_grpc_sockets_are_closed_after_the_handshake_timeout_and_clients_get_in
             "every silent socket is closed by the server"
         );
         // A client that speaks gets in.
-        let mut client = tokio::time::timeout(
-            Duration::from_secs(10),
-            GazeGateClient::connect(format!("http://{grpc}")),
-        )
-        .await
-        .expect("connected within 10 s")
-        .unwrap();
-        let status = client
-            .get_session(v1::GetSessionRequest {
-                session_id: "none".into(),
-            })
-            .await
-            .unwrap_err();
-        assert_eq!(status.code(), tonic::Code::NotFound, "{status:?}");
+        answered_within_10_s(grpc).await;
         server.shutdown().await;
     });
 }
@@ -590,20 +577,7 @@ fn a_client_arriving_at_a_cap_full_of_silent_grpc_sockets_evicts_the_oldest() {
         let silent: Vec<_> = (0..2).map(|_| TcpStream::connect(grpc).unwrap()).collect();
         // Both hold their places (they were accepted before the client came).
         tokio::time::sleep(Duration::from_millis(300)).await;
-        let mut client = tokio::time::timeout(
-            Duration::from_secs(10),
-            GazeGateClient::connect(format!("http://{grpc}")),
-        )
-        .await
-        .expect("a place is made within 10 s, not after the 60 s timeout")
-        .unwrap();
-        let status = client
-            .get_session(v1::GetSessionRequest {
-                session_id: "none".into(),
-            })
-            .await
-            .unwrap_err();
-        assert_eq!(status.code(), tonic::Code::NotFound, "{status:?}");
+        let client = answered_within_10_s(grpc).await;
         // One silent socket was closed by the server (the oldest to reach its wait; the two are
         // accepted within moments of each other), the other keeps its place.
         let closed: Vec<bool> = tokio::task::spawn_blocking(move || {
@@ -633,4 +607,24 @@ fn closed_by_server(s: &mut TcpStream) -> bool {
             std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
         ),
     }
+}
+
+/// A gRPC client of `grpc` that connected and had a call answered (`GetSession` of an unknown
+/// session: NOT_FOUND) within 10 s.
+async fn answered_within_10_s(grpc: SocketAddr) -> GazeGateClient<tonic::transport::Channel> {
+    let mut client = tokio::time::timeout(
+        Duration::from_secs(10),
+        GazeGateClient::connect(format!("http://{grpc}")),
+    )
+    .await
+    .expect("connected within 10 s")
+    .unwrap();
+    let status = client
+        .get_session(v1::GetSessionRequest {
+            session_id: "none".into(),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(status.code(), tonic::Code::NotFound, "{status:?}");
+    client
 }
