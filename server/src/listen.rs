@@ -28,50 +28,78 @@ async fn stopped(mut rx: watch::Receiver<bool>) {
     let _ = rx.wait_for(|s| *s).await;
 }
 
-/// The next connection, once one of `permits` is free; the permit travels with it.
+/// Connections the HTTP listener takes past a full `max_connections` for the probes alone
+/// (`/healthz`, `/readyz`; anything else is answered 503 `connections_full`), one request each:
+/// a cap full of WebSockets no longer holds the probes in the backlog. Inside
+/// [`crate::limits::FD_RESERVE`].
+pub(crate) const PROBE_PLACES: usize = 16;
+
+/// How long a probe connection has to send its request's headers.
+const PROBE_HEADER_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// The next connection, once one of `permits` is free, else one of `probes` (the `bool` says
+/// which); the permit travels with it.
 async fn accept(
     listener: &TcpListener,
     permits: &Arc<Semaphore>,
-) -> (TcpStream, OwnedSemaphorePermit) {
-    let permit = Arc::clone(permits)
-        .acquire_owned()
-        .await
-        .expect("the semaphore is never closed");
+    probes: &Arc<Semaphore>,
+) -> (TcpStream, OwnedSemaphorePermit, bool) {
+    let (permit, probe) = tokio::select! {
+        biased;
+        p = Arc::clone(permits).acquire_owned() => (p, false),
+        p = Arc::clone(probes).acquire_owned() => (p, true),
+    };
+    let permit = permit.expect("the semaphores are never closed");
+    (accept_tcp(listener).await, permit, probe)
+}
+
+/// The next connection.
+async fn accept_tcp(listener: &TcpListener) -> TcpStream {
     loop {
         match listener.accept().await {
             Ok((tcp, _)) => {
                 // Small request/answer exchanges: Nagle's algorithm would hold a frame's last
                 // segment for the peer's delayed ACK (up to 40 ms on Linux).
                 let _ = tcp.set_nodelay(true);
-                return (tcp, permit);
+                return tcp;
             }
             Err(_) => tokio::time::sleep(ACCEPT_BACKOFF).await,
         }
     }
 }
 
-/// Serve `router` on `listener` until `stop`, then let open connections finish their requests.
+/// Serve `router` on `listener` until `stop`, then let open connections finish their requests;
+/// past the cap, [`PROBE_PLACES`] more connections get `probes` (one request each).
 pub(crate) async fn serve_http(
     listener: TcpListener,
-    router: axum::Router,
+    (router, probes): (axum::Router, axum::Router),
     limits: HttpLimits,
     tls: Option<Handshake>,
     stop: watch::Receiver<bool>,
 ) {
     let permits = Arc::new(Semaphore::new(limits.max_connections));
+    let probe_places = Arc::new(Semaphore::new(PROBE_PLACES));
     let mut http = hyper::server::conn::http1::Builder::new();
     http.timer(TokioTimer::new())
         .header_read_timeout(limits.header_timeout())
         .max_headers(crate::refusals::MAX_HEADERS)
         .max_buf_size(crate::refusals::MAX_HEAD_BYTES);
+    let mut probe_http = http.clone();
+    probe_http
+        .keep_alive(false)
+        .header_read_timeout(PROBE_HEADER_TIMEOUT.min(limits.header_timeout()));
     let halt = stopped(stop.clone());
     tokio::pin!(halt);
     loop {
-        let (tcp, permit) = tokio::select! {
-            c = accept(&listener, &permits) => c,
+        let (tcp, permit, probe) = tokio::select! {
+            c = accept(&listener, &permits, &probe_places) => c,
             _ = &mut halt => break,
         };
-        let (http, router, tls, stop) = (http.clone(), router.clone(), tls.clone(), stop.clone());
+        let (http, router) = match probe {
+            false => (http.clone(), router.clone()),
+            true => (probe_http.clone(), probes.clone()),
+        };
+        let (tls, stop) = (tls.clone(), stop.clone());
         tokio::spawn(async move {
             let Ok(conn) = secure(tcp, tls.as_ref()).await else {
                 return;
@@ -102,6 +130,7 @@ pub(crate) async fn serve_http(
     // Every permit back: every connection has closed (an upgraded WebSocket holds its permit
     // until it closes, which its session's end brings about).
     let _ = permits.acquire_many(limits.max_connections as u32).await;
+    let _ = probe_places.acquire_many(PROBE_PLACES as u32).await;
 }
 
 /// The connection as plain TCP, or after its TLS handshake.
@@ -118,14 +147,9 @@ async fn secure(tcp: TcpStream, tls: Option<&Handshake>) -> io::Result<Conn> {
 pub(crate) struct Capped {
     conn: Conn,
     _permit: OwnedSemaphorePermit,
-    /// gRPC: the bytes of the HTTP/2 client preface still due, and the deadline they must meet.
-    /// hyper's HTTP/2 keep-alive starts only after the handshake, so a socket that never sends
-    /// the preface would hold its place for ever (260 of them shut gRPC out).
-    preface: Option<(usize, Pin<Box<tokio::time::Sleep>>)>,
+    /// gRPC: the wait for the HTTP/2 client preface, until it is in ([`crate::preface`]).
+    preface: Option<crate::preface::Preface>,
 }
-
-/// `PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n`: what an HTTP/2 client sends first.
-const PREFACE_BYTES: usize = 24;
 
 /// The connections of `listener`, at most `max` open at once (handshaking ones included), for
 /// tonic's `serve_with_incoming_shutdown`. Accepting stops when tonic drops the stream.
@@ -136,24 +160,34 @@ pub(crate) fn capped(
     preface_timeout: Duration,
 ) -> impl Stream<Item = io::Result<Capped>> {
     let permits = Arc::new(Semaphore::new(max));
+    let waiting = Arc::new(crate::preface::Waiting::default());
     let (tx, rx) = tokio::sync::mpsc::channel::<io::Result<Capped>>(16);
     tokio::spawn(async move {
         loop {
-            let (tcp, permit) = tokio::select! {
-                c = accept(&listener, &permits) => c,
+            // Accepted before its place is free (one socket past the cap at most): a newcomer
+            // to a full cap evicts the oldest connection still without its preface.
+            let tcp = tokio::select! {
+                t = accept_tcp(&listener) => t,
                 _ = tx.closed() => break,
             };
-            let (tx, tls) = (tx.clone(), tls.clone());
+            let permit = match Arc::clone(&permits).try_acquire_owned() {
+                Ok(p) => p,
+                Err(_) => {
+                    waiting.evict_oldest();
+                    tokio::select! {
+                        p = Arc::clone(&permits).acquire_owned() => p.expect("never closed"),
+                        _ = tx.closed() => break,
+                    }
+                }
+            };
+            let (tx, tls, waiting) = (tx.clone(), tls.clone(), Arc::clone(&waiting));
             tokio::spawn(async move {
                 if let Ok(conn) = secure(tcp, tls.as_ref()).await {
                     let _ = tx
                         .send(Ok(Capped {
                             conn,
                             _permit: permit,
-                            preface: Some((
-                                PREFACE_BYTES,
-                                Box::pin(tokio::time::sleep(preface_timeout)),
-                            )),
+                            preface: Some(waiting.enter(preface_timeout)),
                         }))
                         .await;
                 }
@@ -177,22 +211,14 @@ impl AsyncRead for Capped {
         cx: &mut Context<'_>,
         buf: &mut ReadBuf<'_>,
     ) -> Poll<io::Result<()>> {
-        if let Some((_, deadline)) = self.preface.as_mut()
-            && deadline.as_mut().poll(cx).is_ready()
-        {
-            return Poll::Ready(Err(io::Error::new(
-                io::ErrorKind::TimedOut,
-                "no HTTP/2 preface within grpc_limits.handshake_timeout_ms",
-            )));
+        if let Some(refused) = self.preface.as_mut().and_then(|p| p.poll_refused(cx)) {
+            return Poll::Ready(Err(refused));
         }
         let before = buf.filled().len();
         std::task::ready!(Pin::new(&mut self.conn).poll_read(cx, buf))?;
         let got = buf.filled().len() - before;
-        if let Some((due, _)) = self.preface.as_mut() {
-            *due = due.saturating_sub(got);
-            if *due == 0 {
-                self.preface = None;
-            }
+        if self.preface.as_mut().is_some_and(|p| p.read(got)) {
+            self.preface = None;
         }
         Poll::Ready(Ok(()))
     }
