@@ -50,6 +50,10 @@ pub struct DemoArgs {
     pub from_scratch: bool,
 }
 
+/// The share of stage 1's scenes in the wide randomised look, as the gate benchmark's recordings
+/// (every third): a fine-tune on the plain look alone forgets the others.
+const WIDE_SHARE: f32 = 0.33;
+
 /// Run the demo.
 pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
     let started = Instant::now();
@@ -70,6 +74,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
 
     stage(1, "synthesizing egocentric pick-and-place scenes");
     let (images_text, seed_text) = (images.to_string(), args.seed.to_string());
+    let wide_share_text = WIDE_SHARE.to_string();
     command(
         "dataset synth",
         &[
@@ -84,7 +89,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
             "--randomize",
             "wide",
             "--randomize-share",
-            "0.33",
+            &wide_share_text,
         ],
     );
     let bar = ProgressBar::new(images as u64).with_style(
@@ -100,10 +105,8 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
             // The scenes the gate decides on: what a recording's phases show (the carton eyed,
             // reached for, held, let go).
             mix: gazegate_synth::SceneMix::Recording,
-            // A third in the wide randomised look, as the gate benchmark's recordings: a
-            // fine-tune on the plain look alone forgets the others.
             randomize: Some(gazegate_synth::randomize::Style::Wide),
-            randomize_share: 0.33,
+            randomize_share: WIDE_SHARE,
             ..Default::default()
         },
         &data_dir,
