@@ -20,6 +20,7 @@
 //! [grpc_limits]
 //! first_message_timeout_ms = 5000
 //! handshake_timeout_ms = 10000
+//! evict_idle_after_ms = 2000
 //! [sessions]
 //! max_sessions = 64
 //! max_subscribers = 8

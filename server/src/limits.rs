@@ -85,6 +85,10 @@ pub struct GrpcLimits {
     /// How long a new connection has to send the HTTP/2 preface (after TLS, if any), ms; a
     /// silent one is closed and its place freed. Default 10000.
     pub handshake_timeout_ms: u64,
+    /// How long a connection must have had no call in flight before a newcomer to a full
+    /// `max_connections` may evict it, ms (a connection still without its preface goes first;
+    /// one with a call or stream open never). Default 2000.
+    pub evict_idle_after_ms: u64,
 }
 
 impl Default for GrpcLimits {
@@ -98,6 +102,7 @@ impl Default for GrpcLimits {
             keepalive_timeout_ms: 10_000,
             first_message_timeout_ms: 5_000,
             handshake_timeout_ms: 10_000,
+            evict_idle_after_ms: 2_000,
         }
     }
 }
@@ -139,6 +144,11 @@ impl GrpcLimits {
             "grpc_limits.handshake_timeout_ms",
             self.handshake_timeout_ms,
             1..=600_000,
+        )?;
+        millis_in(
+            "grpc_limits.evict_idle_after_ms",
+            self.evict_idle_after_ms,
+            0..=3_600_000,
         )
     }
 }

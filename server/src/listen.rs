@@ -17,6 +17,7 @@ use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{OwnedSemaphorePermit, Semaphore, watch};
 
+use crate::evict::{GrpcPeer, Place, Places, Preface};
 use crate::limits::HttpLimits;
 use crate::tls::{Conn, Handshake};
 
@@ -109,7 +110,7 @@ pub(crate) async fn serve_http(
             let io = Capped {
                 conn,
                 _permit: permit,
-                preface: None,
+                place: None,
             };
             // hyper's bare answers to requests it cannot parse go out with a JSON body.
             let io = crate::refusals::JsonRefusals::new(io);
@@ -147,47 +148,56 @@ async fn secure(tcp: TcpStream, tls: Option<&Handshake>) -> io::Result<Conn> {
 pub(crate) struct Capped {
     conn: Conn,
     _permit: OwnedSemaphorePermit,
-    /// gRPC: the wait for the HTTP/2 client preface, until it is in ([`crate::preface`]).
-    preface: Option<crate::preface::Preface>,
+    /// gRPC: its place as the eviction sees it, and its wait for the HTTP/2 client preface
+    /// until that is in ([`crate::evict`]).
+    place: Option<(Arc<Place>, Option<Preface>)>,
 }
 
-/// The connections of `listener`, at most `max` open at once (handshaking ones included), for
-/// tonic's `serve_with_incoming_shutdown`. Accepting stops when tonic drops the stream.
+/// How often a newcomer to a full gRPC cap looks again for a connection to evict (one may
+/// become idle long enough, or finish closing).
+const EVICT_RETRY: Duration = Duration::from_millis(100);
+
+/// The connections of `listener`, at most `limits.max_connections` open at once (handshaking
+/// ones included), for tonic's `serve_with_incoming_shutdown`. Accepting stops when tonic drops
+/// the stream.
 pub(crate) fn capped(
     listener: TcpListener,
-    max: usize,
+    limits: &crate::limits::GrpcLimits,
     tls: Option<Handshake>,
-    preface_timeout: Duration,
 ) -> impl Stream<Item = io::Result<Capped>> {
-    let permits = Arc::new(Semaphore::new(max));
-    let waiting = Arc::new(crate::preface::Waiting::default());
+    let permits = Arc::new(Semaphore::new(limits.max_connections));
+    let preface_timeout = Duration::from_millis(limits.handshake_timeout_ms);
+    let min_idle = Duration::from_millis(limits.evict_idle_after_ms);
+    let places = Arc::new(Places::default());
     let (tx, rx) = tokio::sync::mpsc::channel::<io::Result<Capped>>(16);
     tokio::spawn(async move {
         loop {
             // Accepted before its place is free (one socket past the cap at most): a newcomer
-            // to a full cap evicts the oldest connection still without its preface.
+            // to a full cap evicts a connection without its preface or one idle long enough.
             let tcp = tokio::select! {
                 t = accept_tcp(&listener) => t,
                 _ = tx.closed() => break,
             };
-            let permit = match Arc::clone(&permits).try_acquire_owned() {
-                Ok(p) => p,
-                Err(_) => {
-                    waiting.evict_oldest();
-                    tokio::select! {
-                        p = Arc::clone(&permits).acquire_owned() => p.expect("never closed"),
-                        _ = tx.closed() => break,
-                    }
+            let permit = loop {
+                if let Ok(p) = Arc::clone(&permits).try_acquire_owned() {
+                    break p;
+                }
+                places.evict_one(min_idle);
+                tokio::select! {
+                    p = Arc::clone(&permits).acquire_owned() => break p.expect("never closed"),
+                    _ = tokio::time::sleep(EVICT_RETRY) => {}
+                    _ = tx.closed() => return,
                 }
             };
-            let (tx, tls, waiting) = (tx.clone(), tls.clone(), Arc::clone(&waiting));
+            let (tx, tls, places) = (tx.clone(), tls.clone(), Arc::clone(&places));
             tokio::spawn(async move {
                 if let Ok(conn) = secure(tcp, tls.as_ref()).await {
+                    let (place, preface) = places.enter(preface_timeout);
                     let _ = tx
                         .send(Ok(Capped {
                             conn,
                             _permit: permit,
-                            preface: Some(waiting.enter(preface_timeout)),
+                            place: Some((place, Some(preface))),
                         }))
                         .await;
                 }
@@ -198,10 +208,13 @@ pub(crate) fn capped(
 }
 
 impl tonic::transport::server::Connected for Capped {
-    type ConnectInfo = <TcpStream as tonic::transport::server::Connected>::ConnectInfo;
+    type ConnectInfo = GrpcPeer;
 
     fn connect_info(&self) -> Self::ConnectInfo {
-        tonic::transport::server::Connected::connect_info(self.conn.tcp())
+        GrpcPeer {
+            tcp: tonic::transport::server::Connected::connect_info(self.conn.tcp()),
+            place: self.place.as_ref().map(|(p, _)| Arc::clone(p)),
+        }
     }
 }
 
@@ -211,14 +224,18 @@ impl AsyncRead for Capped {
         cx: &mut Context<'_>,
         buf: &mut ReadBuf<'_>,
     ) -> Poll<io::Result<()>> {
-        if let Some(refused) = self.preface.as_mut().and_then(|p| p.poll_refused(cx)) {
+        if let Some((place, preface)) = self.place.as_mut()
+            && let Some(refused) = crate::evict::refused(place, preface.as_mut(), cx)
+        {
             return Poll::Ready(Err(refused));
         }
         let before = buf.filled().len();
         std::task::ready!(Pin::new(&mut self.conn).poll_read(cx, buf))?;
         let got = buf.filled().len() - before;
-        if self.preface.as_mut().is_some_and(|p| p.read(got)) {
-            self.preface = None;
+        if let Some((place, preface)) = self.place.as_mut()
+            && preface.as_mut().is_some_and(|p| p.read(got, place))
+        {
+            *preface = None;
         }
         Poll::Ready(Ok(()))
     }

@@ -149,17 +149,13 @@ impl Server {
                 .max_concurrent_streams(limits.max_concurrent_streams)
                 .http2_keepalive_interval(Some(ms(limits.keepalive_interval_ms)))
                 .http2_keepalive_timeout(Some(ms(limits.keepalive_timeout_ms)))
+                .layer(crate::evict::CountCalls)
                 .add_service(health_service)
                 .add_service(reflection_v1)
                 .add_service(reflection_v1alpha)
                 .add_service(service)
                 .serve_with_incoming_shutdown(
-                    crate::listen::capped(
-                        grpc,
-                        limits.max_connections,
-                        grpc_tls,
-                        ms(limits.handshake_timeout_ms),
-                    ),
+                    crate::listen::capped(grpc, &limits, grpc_tls),
                     stopped(rx),
                 )
                 .await;

@@ -595,10 +595,86 @@ fn a_client_arriving_at_a_cap_full_of_silent_grpc_sockets_evicts_the_oldest() {
     });
 }
 
+#[test]
+fn a_client_arriving_at_a_cap_full_of_idle_grpc_connections_evicts_the_one_idle_longest_never_a_busy_one()
+ {
+    let rt = runtime();
+    rt.block_on(async {
+        let mut config = ServerConfig::default();
+        config.grpc_limits.max_connections = 3;
+        config.grpc_limits.handshake_timeout_ms = 60_000;
+        config.grpc_limits.evict_idle_after_ms = 200;
+        let server = serve(config).await;
+        let (http_addr, grpc) = (server.http_addr(), server.grpc_addr());
+        // The oldest connection holds a subscription open: busy, never evicted.
+        let id = tokio::task::spawn_blocking(move || create_session(http_addr))
+            .await
+            .unwrap();
+        let mut watcher = GazeGateClient::connect(format!("http://{grpc}"))
+            .await
+            .unwrap();
+        let mut events = watcher
+            .subscribe_decisions(v1::SubscribeDecisionsRequest {
+                session_id: id.clone(),
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        // Two that finish the HTTP/2 handshake (preface and SETTINGS), then only idle.
+        let handshaken = || {
+            let mut s = TcpStream::connect(grpc).unwrap();
+            s.write_all(b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n\0\0\0\x04\0\0\0\0\0")
+                .unwrap();
+            s
+        };
+        let mut older = handshaken();
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        let mut newer = handshaken();
+        tokio::time::sleep(Duration::from_millis(400)).await;
+        let client = answered_within_10_s(grpc).await;
+        let closed = tokio::task::spawn_blocking(move || {
+            (
+                closed_within(&mut older, Duration::from_secs(10)),
+                closed_within(&mut newer, Duration::from_secs(1)),
+            )
+        })
+        .await
+        .unwrap();
+        assert_eq!(
+            closed,
+            (true, false),
+            "(the one idle longest, the newer idle one)"
+        );
+        // The subscription lives on: a frame's decision reaches it.
+        let (status, body) = tokio::task::spawn_blocking(move || frame(http_addr, &id, 1.0))
+            .await
+            .unwrap();
+        assert_eq!(status, 200, "{body}");
+        let decided = tokio::time::timeout(Duration::from_secs(10), async {
+            while let Some(e) = events.message().await.unwrap() {
+                if matches!(e.event, Some(v1::decision_event::Event::Decision(_))) {
+                    return true;
+                }
+            }
+            false
+        })
+        .await
+        .unwrap();
+        assert!(decided, "the busy connection's stream ended");
+        drop((client, watcher, events));
+        server.shutdown().await;
+    });
+}
+
 /// Whether the server closes `s` within 10 s: it reads to the end (the server's own HTTP/2
 /// SETTINGS may come first) or is reset, rather than timing out.
 fn closed_by_server(s: &mut TcpStream) -> bool {
-    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    closed_within(s, Duration::from_secs(10))
+}
+
+/// Whether the server closes `s` within `wait` (see [`closed_by_server`]).
+fn closed_within(s: &mut TcpStream, wait: Duration) -> bool {
+    s.set_read_timeout(Some(wait)).unwrap();
     let mut sink = Vec::new();
     match s.read_to_end(&mut sink) {
         Ok(_) => true,
