@@ -168,6 +168,7 @@ impl Core {
             Error::ImageTooLarge { .. } => self.metrics.reject("image_too_large"),
             Error::TooManySamples { .. } => self.metrics.reject("too_many_samples"),
             Error::TimestampOutOfWindow { .. } => self.metrics.reject("timestamp_out_of_window"),
+            Error::TimestampOutOfRange { .. } => self.metrics.reject("timestamp_out_of_range"),
             Error::TooManySubscribers { .. } => self.metrics.reject("too_many_subscribers"),
             _ => {}
         }

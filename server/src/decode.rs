@@ -171,35 +171,10 @@ mod tests {
         out
     }
 
-    /// A PNG of `w` x `h` (a gradient) with a `kind` chunk (`iCCP`, `zTXt`) inflating to
-    /// `inflated` bytes inserted before its image data.
-    fn png_with_chunk(w: u32, h: u32, kind: &[u8; 4], inflated: usize) -> Vec<u8> {
-        use std::io::Write;
-        let img = RgbImage::from_fn(w, h, |x, y| image::Rgb([x as u8, y as u8, 7]));
-        let mut plain = Vec::new();
-        img.write_to(&mut Cursor::new(&mut plain), ImageFormat::Png)
-            .unwrap();
-        let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::best());
-        let zeros = vec![0u8; 1 << 20];
-        for _ in 0..inflated >> 20 {
-            z.write_all(&zeros).unwrap();
-        }
-        let mut data = b"x\0\0".to_vec(); // keyword / profile name, compression method 0
-        data.extend(z.finish().unwrap());
-        let mut chunk = (data.len() as u32).to_be_bytes().to_vec();
-        chunk.extend_from_slice(kind);
-        chunk.extend_from_slice(&data);
-        let crc = crc32fast::hash(&chunk[4..]);
-        chunk.extend_from_slice(&crc.to_be_bytes());
-        // After the signature (8) and IHDR (8 + 13 + 4).
-        let at = 8 + 25;
-        [&plain[..at], &chunk, &plain[at..]].concat()
-    }
-
     #[test]
     fn icc_and_text_chunks_are_skipped_not_inflated_and_the_pixels_still_decode() {
         let max = crate::ServerConfig::default().max_image_pixels;
-        let bomb = png_with_chunk(64, 64, b"iCCP", 40 << 20);
+        let bomb = crate::attack::png_with_chunk(b"iCCP", 40);
         assert!(bomb.len() < 100 << 10, "{} bytes", bomb.len());
         // What the image crate's reader (png's defaults) did: inflate the whole profile.
         let mut plain = png::Decoder::new(Cursor::new(&bomb[..]));
@@ -215,7 +190,7 @@ mod tests {
         // The service's reader skips it, in the header check and the decode alike.
         assert!(png_reader(&bomb, max).unwrap().info().icc_profile.is_none());
         for kind in [b"iCCP", b"zTXt"] {
-            let bomb = png_with_chunk(64, 64, kind, 40 << 20);
+            let bomb = crate::attack::png_with_chunk(kind, 40);
             assert_eq!(check_size(&bomb, ImageFormat::Png, max).unwrap(), (64, 64));
             let rgb = decode_as(&bomb, ImageFormat::Png, max).unwrap();
             assert_eq!(rgb.get_pixel(5, 9), &image::Rgb([5, 9, 7]), "{kind:?}");

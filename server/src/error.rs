@@ -77,6 +77,19 @@ pub enum Error {
         /// `sessions.max_clock_jump_s`.
         window: f64,
     },
+    /// A frame or gaze time no glasses' clock gives: checked on every time, a session's first
+    /// included (which would otherwise set its clock at 1e300 and refuse every real time after).
+    #[error(
+        "timestamp_out_of_range: {what} {t:e} s is further than {max:e} s from 0, more than any glasses' clock reads (Unix time is some 1.8e9 s)"
+    )]
+    TimestampOutOfRange {
+        /// `timestamp_s` of a frame, or `gaze sample t_s`.
+        what: &'static str,
+        /// The time refused.
+        t: f64,
+        /// [`crate::session::MAX_TIMESTAMP_S`].
+        max: f64,
+    },
     /// A session already has as many decision subscribers as it may.
     #[error("session {session:?} already has {max} subscribers (sessions.max_subscribers)")]
     TooManySubscribers {

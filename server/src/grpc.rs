@@ -53,9 +53,9 @@ pub fn status_of(e: Error) -> Status {
         | Error::ConfigFile { .. }
         | Error::Image(_)
         | Error::ImageTooLarge { .. } => Status::invalid_argument(msg),
-        Error::TooManySamples { .. } | Error::TimestampOutOfWindow { .. } => {
-            Status::out_of_range(msg)
-        }
+        Error::TooManySamples { .. }
+        | Error::TimestampOutOfWindow { .. }
+        | Error::TimestampOutOfRange { .. } => Status::out_of_range(msg),
         Error::UnknownSession(_) => Status::not_found(msg),
         Error::TooManySessions { .. }
         | Error::TooManySubscribers { .. }

@@ -28,6 +28,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod attack;
 mod auth;
 pub mod bench;
 mod config;

@@ -167,6 +167,10 @@ pub struct Session {
     pub stale_after: Duration,
 }
 
+/// The furthest from 0 a frame or gaze time may be, s (some 317 years): Unix time in seconds
+/// (Pupil Labs) and time since a recording's start (Tobii) fit; 1e300 does not.
+pub const MAX_TIMESTAMP_S: f64 = 1e10;
+
 impl Session {
     /// Mark as used now.
     pub fn touch(&self) {
@@ -187,6 +191,16 @@ impl Session {
         last: f64,
         now: Instant,
     ) -> Result<()> {
+        if let Some(t) = [first, last]
+            .into_iter()
+            .find(|t| t.abs() > MAX_TIMESTAMP_S)
+        {
+            return Err(Error::TimestampOutOfRange {
+                what,
+                t,
+                max: MAX_TIMESTAMP_S,
+            });
+        }
         let mut clock = self.clock.lock().unwrap_or_else(|p| p.into_inner());
         let window = self.max_clock_jump_s;
         if let Some(newest) = *clock {

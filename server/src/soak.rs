@@ -41,6 +41,8 @@ pub struct SoakPlan {
     /// How long the leftover sessions and tasks may take to go after the clients (the server's
     /// session idle time and a margin).
     pub settle: Duration,
+    /// Attackers mixed in from the first frame to the last (issue 37), if any.
+    pub attacks: Option<crate::attack::AttackPlan>,
 }
 
 /// The service under soak.
@@ -92,6 +94,19 @@ impl Memory {
     }
 }
 
+/// The service's open file descriptors over the run (`/proc/PID/fd`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Descriptors {
+    /// Before the first frame.
+    pub start: usize,
+    /// The most at any sample.
+    pub max: usize,
+    /// The most in each tenth of the run.
+    pub max_per_tenth: Vec<usize>,
+    /// After the clients went.
+    pub end: usize,
+}
+
 /// What the soak found.
 #[derive(Debug, Clone, Serialize)]
 pub struct SoakReport {
@@ -109,6 +124,10 @@ pub struct SoakReport {
     pub first_error: Option<String>,
     /// Resident memory.
     pub memory: Memory,
+    /// Open descriptors.
+    pub descriptors: Descriptors,
+    /// What the attackers and the probes saw, when the plan had attacks.
+    pub attacks: Option<crate::attack::AttackReport>,
     /// Before the clients came.
     pub live_before: Live,
     /// While every client was connected.
@@ -126,12 +145,14 @@ impl SoakReport {
         (self.http.total() + self.grpc.total()) as f64 / self.seconds.max(1e-9)
     }
 
-    /// Every request answered, memory flat and nothing left behind.
+    /// Every request answered, memory flat, nothing left behind, and under attack every probe
+    /// and attacking frame answered.
     pub fn passed(&self) -> bool {
         self.http.failed + self.grpc.failed == 0
             && self.http.total() + self.grpc.total() == self.frames
             && self.memory.flat()
             && self.settled_s.is_some()
+            && self.attacks.as_ref().is_none_or(|a| a.passed())
     }
 }
 
@@ -147,6 +168,11 @@ pub fn resident_mib(pid: u32) -> Option<f64> {
         .parse()
         .ok()?;
     Some(kib / 1024.0)
+}
+
+/// The service's open file descriptors (none off Linux or once the process is gone).
+pub fn open_descriptors(pid: u32) -> Option<usize> {
+    Some(std::fs::read_dir(format!("/proc/{pid}/fd")).ok()?.count())
 }
 
 /// Live sessions and streams from the exposition text.
@@ -189,21 +215,37 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-/// Read resident memory every `every` until `stop` turns true.
+/// Read resident memory and open descriptors every `every` until `stop` turns true.
 async fn sample_memory(
     pid: u32,
     every: Duration,
     stop: tokio::sync::watch::Receiver<bool>,
-) -> Vec<f64> {
-    let mut out = Vec::new();
+) -> (Vec<f64>, Vec<usize>) {
+    let (mut mib, mut fds) = (Vec::new(), Vec::new());
     let mut tick = tokio::time::interval(every);
     while !*stop.borrow() {
         tick.tick().await;
         if let Some(m) = resident_mib(pid) {
-            out.push(m);
+            mib.push(m);
+        }
+        if let Some(n) = open_descriptors(pid) {
+            fds.push(n);
         }
     }
-    out
+    (mib, fds)
+}
+
+fn descriptors(samples: &[usize], start: usize, end: usize) -> Descriptors {
+    let tenth = samples.len().div_ceil(10).max(1);
+    Descriptors {
+        start,
+        max: samples.iter().copied().max().unwrap_or(start),
+        max_per_tenth: samples
+            .chunks(tenth)
+            .map(|c| c.iter().copied().max().unwrap_or(0))
+            .collect(),
+        end,
+    }
 }
 
 /// One session's clients: its feeding connections, its subscriber, and its id.
@@ -244,8 +286,13 @@ pub async fn run(plan: &SoakPlan, target: Target) -> Result<SoakReport, LoadErro
         clients.push(connect(plan, target, i).await?);
     }
     let live_during = live(target.http).await?;
+    let start_fds = open_descriptors(target.pid).unwrap_or(0);
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     let sampler = tokio::spawn(sample_memory(target.pid, plan.sample_every, stop_rx));
+    let attacks = plan
+        .attacks
+        .as_ref()
+        .map(|a| crate::attack::start(a, target.http, target.grpc));
 
     // One budget for every stream: they all flood until the run's frames are spent.
     let budget = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(plan.frames));
@@ -291,6 +338,10 @@ pub async fn run(plan: &SoakPlan, target: Target) -> Result<SoakReport, LoadErro
         }
     }
     let seconds = t0.elapsed().as_secs_f64();
+    let attacks = match attacks {
+        Some(a) => Some(a.stop().await),
+        None => None,
+    };
 
     // The clients go: the subscribers hang up, every other session is deleted.
     for w in &watchers {
@@ -317,9 +368,10 @@ pub async fn run(plan: &SoakPlan, target: Target) -> Result<SoakReport, LoadErro
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     let _ = stop_tx.send(true);
-    let mut samples = sampler.await.unwrap_or_default();
+    let (mut samples, fds) = sampler.await.unwrap_or_default();
     let end_mib = resident_mib(target.pid).unwrap_or(f64::NAN);
     let memory = summarize(&mut samples, start_mib, end_mib);
+    let descriptors = descriptors(&fds, start_fds, open_descriptors(target.pid).unwrap_or(0));
     let first_error = first_error
         .lock()
         .unwrap_or_else(std::sync::PoisonError::into_inner)
@@ -332,6 +384,8 @@ pub async fn run(plan: &SoakPlan, target: Target) -> Result<SoakReport, LoadErro
         subscriber_decisions,
         first_error,
         memory,
+        descriptors,
+        attacks,
         live_before,
         live_during,
         live_after,

@@ -224,7 +224,7 @@ fn a_json_array_is_refused_as_not_an_object_on_every_json_route() {
 }
 
 #[test]
-fn far_timestamps_are_refused_naming_the_window_and_real_gaze_still_pairs() {
+fn far_timestamps_are_refused_naming_the_window_or_the_range_and_real_gaze_still_pairs() {
     let rt = runtime();
     rt.block_on(async {
         let server = serve(ServerConfig::default()).await;
@@ -233,9 +233,27 @@ fn far_timestamps_are_refused_naming_the_window_and_real_gaze_still_pairs() {
         let id2 = id.clone();
         tokio::task::spawn_blocking(move || {
             let sample = |t: f64| format!(r#"{{"timestamp_s": {t}, "x": 0.5, "y": 0.5}}"#);
+            // A new session's first time sets its clock: 1e300 would have set it there.
+            let (status, answer) = gaze(addr, &id, &sample(1e300));
+            assert_eq!(
+                (status, answer["error"].as_str()),
+                (422, Some("timestamp_out_of_range")),
+                "{answer}"
+            );
+            assert!(
+                answer["message"]
+                    .as_str()
+                    .unwrap()
+                    .contains("1e300 s is further than 1e10 s"),
+                "{answer}"
+            );
             assert_eq!(gaze(addr, &id, &sample(10.0)).0, 200);
             // One sample at 1e300 used to push every real one out of the buffer.
-            for t in ["1e300", "-1e300", "100.0"] {
+            for (t, error) in [
+                ("1e300", "timestamp_out_of_range"),
+                ("-1e300", "timestamp_out_of_range"),
+                ("100.0", "timestamp_out_of_window"),
+            ] {
                 let (status, answer) = gaze(
                     addr,
                     &id,
@@ -243,29 +261,27 @@ fn far_timestamps_are_refused_naming_the_window_and_real_gaze_still_pairs() {
                 );
                 assert_eq!(
                     (status, answer["error"].as_str()),
-                    (422, Some("timestamp_out_of_window")),
+                    (422, Some(error)),
                     "{answer}"
                 );
-                let message = answer["message"].as_str().unwrap();
+            }
+            let (status, answer) = gaze(addr, &id, &format!("{}, {}", sample(10.1), sample(100.0)));
+            assert_eq!(status, 422, "{answer}");
+            let message = answer["message"].as_str().unwrap();
+            assert!(
+                message.contains("max_clock_jump_s = 60")
+                    && message.contains("[-50.000, 70.")
+                    && message.contains("sample t_s 100"),
+                "{message}"
+            );
+            for t in [1e300, 90.0] {
+                let (status, answer) = frame(addr, &id, t);
+                assert_eq!(status, 422, "{answer}");
                 assert!(
-                    message.contains("max_clock_jump_s = 60") && message.contains("[-50.000, 70."),
-                    "{message}"
-                );
-                assert!(
-                    t != "1e300" || message.contains("sample t_s 1e300 s"),
-                    "{message}"
+                    answer["message"].as_str().unwrap().contains("timestamp_s"),
+                    "{answer}"
                 );
             }
-            let (status, answer) = frame(addr, &id, 1e300);
-            assert_eq!(
-                (status, answer["error"].as_str()),
-                (422, Some("timestamp_out_of_window")),
-                "{answer}"
-            );
-            assert!(
-                answer["message"].as_str().unwrap().contains("timestamp_s"),
-                "{answer}"
-            );
             // The refused batches left the buffer alone: a real sample still pairs with its frame.
             assert_eq!(gaze(addr, &id, &sample(10.5)).0, 200);
             let (status, decision) = frame(addr, &id, 10.5);
@@ -279,7 +295,7 @@ fn far_timestamps_are_refused_naming_the_window_and_real_gaze_still_pairs() {
         let status = end.expect_err("refused");
         assert_eq!(status.code(), tonic::Code::OutOfRange, "{status:?}");
         assert!(
-            status.message().contains("timestamp_out_of_window"),
+            status.message().contains("timestamp_out_of_range"),
             "{status:?}"
         );
         server.shutdown().await;

@@ -27,7 +27,8 @@ pub enum Area {
     /// without cross-session batching (see the `serve:` options).
     Serve,
     /// The service soaked at the overload point: `--soak-frames` frames (default 1e5) over HTTP
-    /// and gRPC to a `gazegate serve` process, its memory sampled: minutes, so not in `all`.
+    /// and gRPC to a `gazegate serve` process, with issue 37's attacks mixed in and probes
+    /// timed, its memory and descriptors sampled: minutes, so not in `all`.
     Soak,
     /// How fast fine-tuning converges on 50 labelled frames of a scene style neither shipped
     /// checkpoint has seen (`dataset synth --randomize held-out`), from each and from scratch:
@@ -83,12 +84,16 @@ pub struct BenchArgs {
 /// Settings of `gazegate bench soak`.
 #[derive(Debug, Clone, Args)]
 pub struct SoakBenchArgs {
-    /// soak: frames in all (4 sessions, 2 connections each, half HTTP, half gRPC).
+    /// soak: frames in all (8 sessions, 2 connections each, half HTTP, half gRPC).
     #[arg(long, default_value_t = 100_000)]
     pub soak_frames: usize,
     /// soak: the model's input size.
     #[arg(long, default_value_t = 320)]
     pub soak_imgsz: usize,
+    /// soak: without the attackers (silent and idle gRPC sockets, WebSocket floods, ICC-bomb
+    /// frames, bad gaze) and their probes.
+    #[arg(long)]
+    pub soak_no_attacks: bool,
 }
 
 /// Run benchmarks.
@@ -544,9 +549,24 @@ fn export_pretrained(
     Ok(onnx)
 }
 
+fn print_attacks(a: &gazegate_server::attack::AttackReport) {
+    println!(
+        "  attacks: silent gRPC {:?}; idle gRPC {:?}; websockets {:?}; ICC frames {:?}; bad gaze {:?}",
+        a.silent_grpc, a.idle_grpc, a.websockets, a.icc_frames, a.gaze
+    );
+    for (name, p) in [("/healthz", &a.healthz), ("gRPC health", &a.grpc_health)] {
+        println!(
+            "  probe {name} (new connection each): {} sent, {} failed, p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms (per tenth {:.0?})",
+            p.sent, p.failed, p.p50_ms, p.p99_ms, p.max_ms, p.max_per_tenth_ms
+        );
+    }
+}
+
 /// The soak (issue 19): a `gazegate serve` process with a short queue (4) and session idle time
-/// (2 s), 4 sessions fed by 2 connections each as fast as they are answered, memory sampled
-/// every 100 ms; then the clients go and the sessions and streams must follow.
+/// (2 s), 8 sessions fed by 2 connections each as fast as they are answered (more than the 2
+/// instances and the queue take, so the 503 path runs), issue 37's attackers mixed in, memory
+/// and descriptors sampled every 100 ms; then the clients go and the sessions and streams must
+/// follow.
 fn soak(args: &SoakBenchArgs) -> anyhow::Result<Vec<Measurement>> {
     use gazegate_server::soak::{self, GROWTH_BOUND_MIB, SoakPlan};
     anyhow::ensure!(
@@ -566,11 +586,12 @@ fn soak(args: &SoakBenchArgs) -> anyhow::Result<Vec<Measurement>> {
     )?;
     let plan = SoakPlan {
         frames: args.soak_frames,
-        sessions: 4,
+        sessions: 8,
         in_flight: 2,
         frame,
         sample_every: std::time::Duration::from_millis(100),
         settle: std::time::Duration::from_secs_f64(idle_s * 4.0 + 5.0),
+        attacks: (!args.soak_no_attacks).then(gazegate_server::attack::AttackPlan::issue_37),
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -600,6 +621,14 @@ fn soak(args: &SoakBenchArgs) -> anyhow::Result<Vec<Measurement>> {
         m.end_mib,
         m.flat()
     );
+    let d = &r.descriptors;
+    println!(
+        "  open descriptors: start {}, max {} (per tenth {:?}), after {}",
+        d.start, d.max, d.max_per_tenth, d.end
+    );
+    if let Some(a) = &r.attacks {
+        print_attacks(a);
+    }
     println!(
         "  live sessions / streams: before {:?}, during {:?}, after {:?} (settled in {:?} s); first error {:?}; passed {}",
         r.live_before,
@@ -609,7 +638,7 @@ fn soak(args: &SoakBenchArgs) -> anyhow::Result<Vec<Measurement>> {
         r.first_error,
         r.passed()
     );
-    let settings = json!({ "imgsz": args.soak_imgsz, "frame": "320x240 jpeg (synth)", "queue_capacity": 4, "session_idle_s": idle_s });
+    let settings = json!({ "imgsz": args.soak_imgsz, "frame": "320x240 jpeg (synth)", "queue_capacity": 4, "session_idle_s": idle_s, "attacks": plan.attacks.as_ref().map(|a| format!("{a:?}")) });
     let mut out = Vec::new();
     for m in r.measurements(&plan, settings) {
         report(m, &mut out);

@@ -60,6 +60,11 @@ impl From<Error> for AppError {
                 "timestamp_out_of_window",
                 message,
             ),
+            Error::TimestampOutOfRange { .. } => Self::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "timestamp_out_of_range",
+                message,
+            ),
             Error::TooManySubscribers { .. } => Self::new(
                 StatusCode::SERVICE_UNAVAILABLE,
                 "too_many_subscribers",

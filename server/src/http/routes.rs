@@ -310,7 +310,7 @@ fn frame_input(q: FrameQuery, headers: &HeaderMap, image: Bytes) -> Res<FrameInp
         (status = 409, description = "Dropped unanswered: a newer frame of the session came before its turn, or it was older than max_frame_age_ms when inference would start (frame_dropped)", body = json::ErrorBody),
         (status = 413, description = "Body too large, or the image declares more than max_image_pixels", body = json::ErrorBody),
         (status = 415, description = "Wrong content type", body = json::ErrorBody),
-        (status = 422, description = "NaN gaze or timestamp, or a timestamp outside the session's clock window (timestamp_out_of_window)", body = json::ErrorBody),
+        (status = 422, description = "NaN gaze or timestamp, or a timestamp outside the session's clock window (timestamp_out_of_window) or beyond 1e10 s (timestamp_out_of_range)", body = json::ErrorBody),
         (status = 503, description = "Overloaded (Retry-After)", body = json::ErrorBody),
         (status = 504, description = "Timed out", body = json::ErrorBody),
     ))]
@@ -347,7 +347,7 @@ pub async fn post_frame(
         (status = 400, description = "Malformed JSON", body = json::ErrorBody),
         (status = 404, description = "Unknown session", body = json::ErrorBody),
         (status = 413, description = "More samples than max_gaze_per_request", body = json::ErrorBody),
-        (status = 422, description = "Not a JSON object of objects (not_an_object), or a sample's time outside the session's clock window (timestamp_out_of_window)", body = json::ErrorBody),
+        (status = 422, description = "Not a JSON object of objects (not_an_object), or a sample's time outside the session's clock window (timestamp_out_of_window) or beyond 1e10 s (timestamp_out_of_range)", body = json::ErrorBody),
     ))]
 pub async fn post_gaze(
     State(core): State<Arc<Core>>,
