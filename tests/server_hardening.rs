@@ -967,7 +967,7 @@ fn serve_names_a_bad_tls_file_and_wants_both_halves() {
 #[test]
 fn a_short_soak_answers_every_frame_keeps_memory_flat_and_leaves_no_session_or_stream() {
     // docs/hardening.md's soak is 1e5 frames at 320 (`gazegate bench soak`); this one is 2,000 at
-    // 64.
+    // 64, with the same attackers.
     let dir = tempfile::tempdir().unwrap();
     let out = crate::util::gazegate_in(
         &[
@@ -1014,12 +1014,42 @@ fn a_short_soak_answers_every_frame_keeps_memory_flat_and_leaves_no_session_or_s
     assert_eq!(answered, 2000, "{r}");
     assert_eq!(
         r["live_during"]["sessions"],
-        r["live_before"]["sessions"].as_f64().unwrap() + 4.0,
+        r["live_before"]["sessions"].as_f64().unwrap() + 8.0,
         "{r}"
     );
     assert_eq!(
-        r["live_during"]["streams"], 4.0,
+        r["live_during"]["streams"], 8.0,
         "one subscriber per session: {r}"
+    );
+    // Issue 37's attackers ran beside it, and the probes on new connections were all answered.
+    let a = &r["attacks"];
+    for probe in ["healthz", "grpc_health"] {
+        assert!(a[probe]["sent"].as_u64().unwrap() > 0, "{probe}: {a}");
+        assert_eq!(a[probe]["failed"], 0, "{probe}: {a}");
+    }
+    assert!(
+        a["silent_grpc"]["closed_by_server"].as_u64().unwrap() > 0,
+        "{a}"
+    );
+    assert!(
+        a["icc_frames"]["by_status"]["200"].as_u64().unwrap() > 0,
+        "{a}"
+    );
+    assert_eq!(a["icc_frames"]["failed"], 0, "{a}");
+    let ws = &a["websockets"];
+    assert!(ws["refused"]["503"].as_u64().unwrap() > 0, "{a}");
+    assert!(
+        ws["accepted"]["opened"].as_u64().unwrap() <= 8 * ws["rounds"].as_u64().unwrap(),
+        "at most max_subscribers WebSockets a session: {a}"
+    );
+    assert!(
+        a["gaze"]["by_status"]["422"].as_u64().unwrap() > 0,
+        "t = 1e300 refused: {a}"
+    );
+    let fds = r["descriptors"]["max"].as_u64().unwrap();
+    assert!(
+        fds > 100 && fds <= 832,
+        "the caps and the reserve bound the descriptors: {r}"
     );
     assert_eq!(
         r["live_after"], r["live_before"],

@@ -39,6 +39,9 @@ pub struct AttackPlan {
     pub probe_every: Duration,
     /// A probe not answered within this counts as failed.
     pub probe_timeout: Duration,
+    /// How long the attackers run before the soak's first frame (and its first memory sample):
+    /// their sockets and sessions are in place, so what memory does after is the steady state.
+    pub ramp: Duration,
 }
 
 impl AttackPlan {
@@ -52,6 +55,7 @@ impl AttackPlan {
             icc_inflated_mib: 140,
             probe_every: Duration::from_millis(100),
             probe_timeout: Duration::from_secs(5),
+            ramp: Duration::from_secs(2),
         }
     }
 }

@@ -287,12 +287,15 @@ pub async fn run(plan: &SoakPlan, target: Target) -> Result<SoakReport, LoadErro
     }
     let live_during = live(target.http).await?;
     let start_fds = open_descriptors(target.pid).unwrap_or(0);
-    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
-    let sampler = tokio::spawn(sample_memory(target.pid, plan.sample_every, stop_rx));
     let attacks = plan
         .attacks
         .as_ref()
         .map(|a| crate::attack::start(a, target.http, target.grpc));
+    if let Some(a) = &plan.attacks {
+        tokio::time::sleep(a.ramp).await;
+    }
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let sampler = tokio::spawn(sample_memory(target.pid, plan.sample_every, stop_rx));
 
     // One budget for every stream: they all flood until the run's frames are spent.
     let budget = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(plan.frames));
