@@ -372,15 +372,18 @@ pub fn flip_horizontal(img: &mut RgbImage, labels: &mut [PxLabel]) {
     }
 }
 
-/// Ultralytics `RandomHSV`: hue, saturation and value gains applied through lookup tables in
-/// OpenCV's 8-bit HSV space (H in [0, 180)). `gains` are the factors `1 + U(-1, 1) * gain`.
+/// Ultralytics `RandomHSV` (8.3.79 on): lookup tables in OpenCV's 8-bit HSV space (H in
+/// [0, 180)). `gains` are `1 + U(-1, 1) * gain`: saturation and value are multiplied by theirs,
+/// hue is turned by `(gain - 1) * 180` (a rotation of the colour circle: `--hsv-h 0.5` reaches
+/// every hue; before 8.3.79 hue was multiplied too, which leaves reds and browns where they are).
 pub fn hsv_jitter(img: &mut RgbImage, gains: [f32; 3]) {
     let mut lut_h = [0u8; 256];
     let mut lut_s = [0u8; 256];
     let mut lut_v = [0u8; 256];
+    let turn = (gains[0] - 1.0) * 180.0;
     for x in 0..256 {
         let xf = x as f32;
-        lut_h[x] = ((xf * gains[0]) as i32).rem_euclid(180) as u8;
+        lut_h[x] = (xf + turn).rem_euclid(180.0) as u8;
         lut_s[x] = (xf * gains[1]).clamp(0.0, 255.0) as u8;
         lut_v[x] = (xf * gains[2]).clamp(0.0, 255.0) as u8;
     }
@@ -602,6 +605,29 @@ mod tests {
     }
 
     #[test]
+    fn a_hue_gain_turns_every_colour_round_the_circle_reds_included() {
+        // Half a turn (gain 1.5: 90 of OpenCV's 180 hue units): red becomes cyan, brown kraft
+        // a blue. Multiplying the hue, as Ultralytics did before 8.3.79, left both where they
+        // were (0 * 1.5 = 0).
+        let mut img = RgbImage::from_fn(2, 1, |x, _| {
+            if x == 0 {
+                Rgb([200, 0, 0])
+            } else {
+                Rgb([150, 110, 70])
+            }
+        });
+        hsv_jitter(&mut img, [1.5, 1.0, 1.0]);
+        let [r, g, b] = img.get_pixel(0, 0).0;
+        assert!(
+            r < 10 && g > 190 && b > 190,
+            "red turned to {:?}",
+            [r, g, b]
+        );
+        let [r, _, b] = img.get_pixel(1, 0).0;
+        assert!(b > r + 50, "kraft turned to {:?}", img.get_pixel(1, 0).0);
+    }
+
+    #[test]
     fn the_colour_memo_gives_the_same_pixels_as_converting_each_one() {
         // many repeated colours and many distinct ones, so the memo both hits and collides
         let img = RgbImage::from_fn(97, 61, |x, y| {
@@ -615,12 +641,12 @@ mod tests {
         let gains = [1.01, 0.6, 1.3];
         let mut fast = img.clone();
         hsv_jitter(&mut fast, gains);
+        // Ultralytics 8.4's tables: `(x + r * 180) % 180` for hue, `clip(x * (r + 1))` else.
         let lut = |x: u8, g: f32, hue: bool| {
-            let v = x as f32 * g;
             if hue {
-                (v as i32).rem_euclid(180) as u8
+                (x as f32 + (g - 1.0) * 180.0).rem_euclid(180.0) as u8
             } else {
-                v.clamp(0.0, 255.0) as u8
+                (x as f32 * g).clamp(0.0, 255.0) as u8
             }
         };
         for (a, b) in img.pixels().zip(fast.pixels()) {
