@@ -471,16 +471,7 @@ struct PanicsOnRed;
 
 impl Detect for PanicsOnRed {
     fn meta(&self) -> ModelMeta {
-        let names = vec!["box-grasped".into(), "box-not-grasped".into()];
-        ModelMeta {
-            name: "panics-on-red".into(),
-            imgsz: 64,
-            input_size: (64, 64),
-            names,
-            named: true,
-            stride: 32,
-            metadata: Default::default(),
-        }
+        ModelMeta::square_named("panics-on-red", 64, ["box-grasped", "box-not-grasped"])
     }
 
     fn head(

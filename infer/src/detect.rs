@@ -47,6 +47,19 @@ impl ModelMeta {
         }
     }
 
+    /// The metadata of a square model of `imgsz` whose file names its classes.
+    pub fn square_named<S: Into<String>>(
+        name: impl Into<String>,
+        imgsz: u32,
+        names: impl IntoIterator<Item = S>,
+    ) -> Self {
+        Self {
+            names: names.into_iter().map(Into::into).collect(),
+            named: true,
+            ..Self::square(name, imgsz, 0)
+        }
+    }
+
     /// Number of classes.
     pub fn classes(&self) -> usize {
         self.names.len()

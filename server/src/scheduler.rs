@@ -542,15 +542,7 @@ pub(crate) mod tests {
 
     impl Detect for FakeDetector {
         fn meta(&self) -> ModelMeta {
-            ModelMeta {
-                name: "fake".into(),
-                imgsz: 64,
-                input_size: (64, 64),
-                names: vec!["box-grasped".into(), "box-not-grasped".into()],
-                named: true,
-                stride: 32,
-                metadata: Default::default(),
-            }
+            ModelMeta::square_named("fake", 64, ["box-grasped", "box-not-grasped"])
         }
 
         fn head(

@@ -20,15 +20,7 @@ pub const FINDS_NOTHING: Canned = Canned::Nothing;
 
 impl Detect for Canned {
     fn meta(&self) -> ModelMeta {
-        ModelMeta {
-            name: "canned".into(),
-            imgsz: 64,
-            input_size: (64, 64),
-            names: vec!["box-grasped".into(), "box-not-grasped".into()],
-            named: true,
-            stride: 32,
-            metadata: Default::default(),
-        }
+        ModelMeta::square_named("canned", 64, ["box-grasped", "box-not-grasped"])
     }
 
     fn head(
