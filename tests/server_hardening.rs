@@ -1003,13 +1003,14 @@ fn a_short_soak_answers_every_frame_keeps_memory_flat_and_leaves_no_session_or_s
         answered += n;
     }
     assert_eq!(answered, 2000, "{r}");
-    assert_eq!(
-        r["live_during"]["sessions"],
-        r["live_before"]["sessions"].as_f64().unwrap() + 8.0,
+    // The attackers' sessions and WebSockets count too.
+    assert!(
+        r["live_during"]["sessions"].as_f64().unwrap()
+            >= r["live_before"]["sessions"].as_f64().unwrap() + 8.0,
         "{r}"
     );
-    assert_eq!(
-        r["live_during"]["streams"], 8.0,
+    assert!(
+        r["live_during"]["streams"].as_f64().unwrap() >= 8.0,
         "one subscriber per session: {r}"
     );
     // Issue 37's attackers ran beside it, and the probes on new connections were all answered.

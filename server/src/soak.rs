@@ -130,7 +130,7 @@ pub struct SoakReport {
     pub attacks: Option<crate::attack::AttackReport>,
     /// Before the clients came.
     pub live_before: Live,
-    /// While every client was connected.
+    /// While every client was connected (the attackers' sessions and WebSockets included).
     pub live_during: Live,
     /// After the clients went (and the undeleted sessions' idle time passed).
     pub live_after: Live,
@@ -281,12 +281,9 @@ async fn connect(plan: &SoakPlan, target: Target, i: usize) -> Result<Clients, L
 pub async fn run(plan: &SoakPlan, target: Target) -> Result<SoakReport, LoadError> {
     let live_before = live(target.http).await?;
     let start_mib = resident_mib(target.pid).unwrap_or(f64::NAN);
-    let mut clients = Vec::new();
-    for i in 0..plan.sessions.max(1) {
-        clients.push(connect(plan, target, i).await?);
-    }
-    let live_during = live(target.http).await?;
     let start_fds = open_descriptors(target.pid).unwrap_or(0);
+    // The attackers first: the soak's sessions, created after their ramp, must not idle
+    // through it (only frames keep a session alive).
     let attacks = plan
         .attacks
         .as_ref()
@@ -294,6 +291,11 @@ pub async fn run(plan: &SoakPlan, target: Target) -> Result<SoakReport, LoadErro
     if let Some(a) = &plan.attacks {
         tokio::time::sleep(a.ramp).await;
     }
+    let mut clients = Vec::new();
+    for i in 0..plan.sessions.max(1) {
+        clients.push(connect(plan, target, i).await?);
+    }
+    let live_during = live(target.http).await?;
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     let sampler = tokio::spawn(sample_memory(target.pid, plan.sample_every, stop_rx));
 
