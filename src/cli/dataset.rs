@@ -111,6 +111,8 @@ pub enum RandomStyle {
     Wide,
     /// Colours and casts the wide style never shows.
     HeldOut,
+    /// The wide style with gloves of any colour.
+    WideGloves,
 }
 
 impl From<RandomStyle> for gazegate_synth::randomize::Style {
@@ -118,6 +120,7 @@ impl From<RandomStyle> for gazegate_synth::randomize::Style {
         match style {
             RandomStyle::Wide => Self::Wide,
             RandomStyle::HeldOut => Self::HeldOut,
+            RandomStyle::WideGloves => Self::WideGloves,
         }
     }
 }

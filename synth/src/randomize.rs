@@ -91,6 +91,10 @@ pub enum Style {
     /// A style [`Style::Wide`] never shows: other board, tape and glove colours and a colour cast
     /// of 30-45% (sodium or cold LED light); every carton's board changes.
     HeldOut,
+    /// [`Style::Wide`], but gloves of any colour (hue anywhere on the circle, saturation
+    /// 0.25-0.9, value 0.3-0.95) instead of its seven: the hand on the carton is what tells a
+    /// grasp, and gloves come in every colour.
+    WideGloves,
 }
 
 struct Palettes {
@@ -101,17 +105,20 @@ struct Palettes {
     cast: std::ops::Range<f32>,
     /// The probability that a carton's board changes.
     new_board: f64,
+    /// Gloves of any colour rather than from `gloves`.
+    any_glove: bool,
 }
 
 impl Style {
     fn palettes(self) -> Palettes {
         match self {
-            Style::Wide => Palettes {
+            Style::Wide | Style::WideGloves => Palettes {
                 boards: &BOARDS,
                 tapes: &TAPES,
                 gloves: &GLOVES,
                 cast: 0.0..0.25,
                 new_board: 0.6,
+                any_glove: self == Style::WideGloves,
             },
             Style::HeldOut => Palettes {
                 boards: &HELD_OUT_BOARDS,
@@ -119,6 +126,7 @@ impl Style {
                 gloves: &HELD_OUT_GLOVES,
                 cast: 0.3..0.45,
                 new_board: 1.0,
+                any_glove: false,
             },
         }
     }
@@ -208,7 +216,10 @@ pub fn randomize(scene: &mut Scene, style: Style, rng: &mut impl Rng) -> Restyle
         let (a, b) = (f32::from(SKIN_RANGE[0][i]), f32::from(SKIN_RANGE[1][i]));
         (a + (b - a) * t).round() as u8
     });
-    let glove = rng.random_bool(0.5).then(|| vary(rng, p.gloves, 0.1));
+    let glove = rng.random_bool(0.5).then(|| match p.any_glove {
+        true => any_colour(rng),
+        false => vary(rng, p.gloves, 0.1),
+    });
     for hand in &mut scene.hands {
         hand.worker.skin = skin;
         hand.worker.glove = glove;
@@ -222,6 +233,26 @@ pub fn randomize(scene: &mut Scene, style: Style, rng: &mut impl Rng) -> Restyle
             yaw_deg: up_to_8_deg(rng),
         },
     }
+}
+
+/// A colour of any hue, saturation 0.25-0.9 and value 0.3-0.95 (HSV to RGB).
+fn any_colour(rng: &mut impl Rng) -> Rgb {
+    let h = rng.random_range(0.0..6.0f32);
+    let (s, v) = (
+        rng.random_range(0.25..0.9f32),
+        rng.random_range(0.3..0.95f32),
+    );
+    let c = v * s;
+    let x = c * (1.0 - (h % 2.0 - 1.0).abs());
+    let (r, g, b) = match h as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    [r, g, b].map(|k| ((k + v - c) * 255.0).round() as u8)
 }
 
 fn up_to_8_deg(rng: &mut impl Rng) -> f32 {
@@ -359,5 +390,61 @@ pub fn apply_gamma(img: &mut image::RgbImage, gamma: f32) {
     });
     for p in img.pixels_mut() {
         p.0 = p.0.map(|v| table[usize::from(v)]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// The gloves `style` puts on 400 scenes of recordings' phases (those with gloves).
+    fn gloves(style: Style) -> Vec<Rgb> {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        (0..400)
+            .filter_map(|_| {
+                let mut scene = crate::recording::phase_scene(&mut rng, 160, 120, Some(1.6));
+                randomize(&mut scene, style, &mut rng);
+                scene.hands.first().and_then(|h| h.worker.glove)
+            })
+            .collect()
+    }
+
+    /// Which sixth of the hue circle `c` lies in (none for a grey).
+    fn sextant([r, g, b]: Rgb) -> Option<u8> {
+        let (r, g, b) = (f32::from(r), f32::from(g), f32::from(b));
+        let (max, min) = (r.max(g).max(b), r.min(g).min(b));
+        if max - min < 20.0 {
+            return None;
+        }
+        let h = if max == r {
+            ((g - b) / (max - min)).rem_euclid(6.0)
+        } else if max == g {
+            (b - r) / (max - min) + 2.0
+        } else {
+            (r - g) / (max - min) + 4.0
+        };
+        Some(h as u8)
+    }
+
+    #[test]
+    fn wide_gloves_come_in_every_hue_where_the_wide_style_has_its_seven() {
+        let any = gloves(Style::WideGloves);
+        let seen: std::collections::BTreeSet<u8> = any.iter().filter_map(|&c| sextant(c)).collect();
+        assert_eq!(seen.len(), 6, "every sixth of the hue circle: {seen:?}");
+        // The wide style's gloves stay near its palette (varied by 10 % and a few levels).
+        for c in gloves(Style::Wide) {
+            let near = GLOVES
+                .iter()
+                .any(|p| (0..3).all(|i| (i32::from(p[i]) - i32::from(c[i])).abs() <= 40));
+            assert!(near, "{c:?} is none of the wide style's gloves");
+        }
+        // And some of the any-colour gloves are far from every one of them.
+        let far = any.iter().filter(|c| {
+            GLOVES
+                .iter()
+                .all(|p| (0..3).any(|i| (i32::from(p[i]) - i32::from(c[i])).abs() > 60))
+        });
+        assert!(far.count() > any.len() / 4, "{any:?}");
     }
 }

@@ -641,6 +641,7 @@ impl Task {
             None => "plain",
             Some(Style::Wide) => "wide",
             Some(Style::HeldOut) => "held-out",
+            Some(Style::WideGloves) => "wide-gloves",
         };
         format!("{}-{look}-{}", self.kind.name(), self.seed)
     }
