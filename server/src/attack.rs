@@ -21,6 +21,7 @@ use tokio::task::JoinHandle;
 use tokio::time::Instant;
 
 use crate::loadgen::HttpSink;
+use crate::stop::stopped;
 
 /// How many of each attacker.
 #[derive(Debug, Clone)]
@@ -279,10 +280,6 @@ pub(crate) fn png_with_chunk(kind: &[u8; 4], mib: usize) -> Vec<u8> {
 /// Whether `stop` has been sent.
 fn stopping(rx: &watch::Receiver<bool>) -> bool {
     *rx.borrow()
-}
-
-async fn stopped(mut rx: watch::Receiver<bool>) {
-    let _ = rx.wait_for(|s| *s).await;
 }
 
 /// Read and discard until the server closes `s` (true) or `stop` (false).

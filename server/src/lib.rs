@@ -53,6 +53,7 @@ mod server;
 mod session;
 mod slowed;
 pub mod soak;
+mod stop;
 pub mod sync;
 mod tls;
 

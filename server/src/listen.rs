@@ -19,15 +19,12 @@ use tokio::sync::{OwnedSemaphorePermit, Semaphore, watch};
 
 use crate::evict::{GrpcPeer, Place, Places, Preface};
 use crate::limits::HttpLimits;
+use crate::stop::stopped;
 use crate::tls::{Conn, Handshake};
 
 /// How long the accept loop pauses after a failed accept (out of file descriptors: retrying at
 /// once would spin).
 const ACCEPT_BACKOFF: Duration = Duration::from_millis(20);
-
-async fn stopped(mut rx: watch::Receiver<bool>) {
-    let _ = rx.wait_for(|s| *s).await;
-}
 
 /// Connections the HTTP listener takes past a full `max_connections` for the probes alone
 /// (`/healthz`, `/readyz`; anything else is answered 503 `connections_full`), one request each:

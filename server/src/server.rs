@@ -15,6 +15,7 @@ use crate::config::ServerConfig;
 use crate::core::Core;
 use crate::error::{Error, Result};
 use crate::grpc::GrpcService;
+use crate::stop::stopped;
 use gazegate_infer::Detect;
 
 /// A running server.
@@ -33,10 +34,6 @@ async fn bind(addr: SocketAddr, what: &str) -> Result<TcpListener> {
         what: format!("binding the {what} address {addr}"),
         source,
     })
-}
-
-async fn stopped(mut rx: watch::Receiver<bool>) {
-    let _ = rx.wait_for(|s| *s).await;
 }
 
 /// Keep the gRPC health status in step with readiness: SERVING once warmed while some model
