@@ -134,20 +134,16 @@ pub struct Probe {
 
 impl Probe {
     fn of(latencies: &[Option<f64>]) -> Self {
+        use gazegate_report::stats::percentile;
         let mut ok: Vec<f64> = latencies.iter().flatten().copied().collect();
         ok.sort_by(f64::total_cmp);
-        let at = |q: f64| {
-            ok.get(((ok.len() as f64 * q) as usize).min(ok.len().saturating_sub(1)))
-                .copied()
-                .unwrap_or(f64::NAN)
-        };
         let tenth = latencies.len().div_ceil(10).max(1);
         Self {
             sent: latencies.len(),
             failed: latencies.iter().filter(|l| l.is_none()).count(),
-            p50_ms: at(0.5),
-            p99_ms: at(0.99),
-            max_ms: ok.last().copied().unwrap_or(f64::NAN),
+            p50_ms: percentile(&ok, 0.5),
+            p99_ms: percentile(&ok, 0.99),
+            max_ms: percentile(&ok, 1.0),
             max_per_tenth_ms: latencies
                 .chunks(tenth)
                 .map(|c| c.iter().flatten().copied().fold(f64::NAN, f64::max))
