@@ -93,6 +93,30 @@ pub struct SynthArgs {
     /// let go, held and looked at, held while looking away; the gate's hard cases).
     #[arg(long, value_enum, default_value = "random")]
     pub mix: Mix,
+    /// A test look, different from the renderer in kind, for measuring how a checkpoint
+    /// transfers (docs/transfer.md): `workshop` (textured floors, light through blinds, mitten
+    /// gloves) or `lens` (a wide lens's barrel distortion and colour fringes, half the
+    /// resolution, defocus, heavy JPEG; boxes and gaze move with the picture).
+    #[arg(long, value_enum, conflicts_with = "randomize")]
+    pub look: Option<Look>,
+}
+
+/// The test looks of `--look` (`gazegate_synth::looks::TestLook`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Look {
+    /// Other materials, light and hands.
+    Workshop,
+    /// Other optics.
+    Lens,
+}
+
+impl From<Look> for gazegate_synth::looks::TestLook {
+    fn from(look: Look) -> Self {
+        match look {
+            Look::Workshop => Self::Workshop,
+            Look::Lens => Self::Lens,
+        }
+    }
 }
 
 /// The scene mixes of `dataset synth --mix`.
@@ -154,6 +178,9 @@ pub struct RecordArgs {
     /// Domain randomisation of every scene (no head turn): `wide`, or `held-out`.
     #[arg(long, value_name = "STYLE", num_args = 0..=1, default_missing_value = "wide")]
     pub randomize: Option<RandomStyle>,
+    /// A test look of every frame (see `dataset synth --look`); one lens for the whole recording.
+    #[arg(long, value_enum, conflicts_with = "randomize")]
+    pub look: Option<Look>,
 }
 
 /// The tasks of `dataset record --task` (`gazegate_synth::recording::TaskKind`).
@@ -338,6 +365,7 @@ fn synth(args: SynthArgs) -> anyhow::Result<ExitCode> {
             Mix::Random => gazegate_synth::SceneMix::Random,
             Mix::Recording => gazegate_synth::SceneMix::Recording,
         },
+        look: args.look.map(Into::into),
         ..Default::default()
     };
     let bar = indicatif::ProgressBar::new(args.images as u64).with_style(
@@ -370,12 +398,14 @@ fn record(args: RecordArgs) -> anyhow::Result<ExitCode> {
             kind: task.into(),
             seed: args.seed,
             style,
+            look: args.look.map(Into::into),
         }
         .recording(),
         None => stoop_recording(args.eye_s),
     };
     config.seed = args.seed;
     config.style = style;
+    config.look = args.look.map(Into::into);
     (config.width, config.height) = args.imgsz;
     config.fps = args.fps;
     config.gaze_hz = args.gaze_hz;

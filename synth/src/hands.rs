@@ -3,7 +3,7 @@
 use rand::Rng;
 
 use super::camera::{Camera, HAND_WIDTH_M};
-use super::geom::{Cuboid, Face, Pt, capsule, convex_overlap};
+use super::geom::{Cuboid, Face, Pt, capsule, convex_hull, convex_overlap};
 use super::palette::{pick, shade};
 use super::scene::*;
 
@@ -85,21 +85,36 @@ impl Hand {
             colour: shade(hand_colour, 0.95),
         });
         // Index (thumb side) to little finger: offset across the knuckles, length, width.
-        let fingers = [
+        let fingers: [(f32, f32, f32); 4] = [
             (0.35, 0.78, 0.25),
             (0.12, 0.88, 0.26),
             (-0.12, 0.82, 0.25),
             (-0.35, 0.64, 0.22),
         ];
-        for (i, (across, len, w)) in fingers.into_iter().enumerate() {
-            let base = at(0.93, across * thumb_side);
-            let splay = (i as f32 - 1.5) * -0.035 * thumb_side;
-            let tip = base.add_scaled(Pt::from_angle(self.direction + splay), len * hw * self.curl);
+        let finger_shapes = fingers
+            .into_iter()
+            .enumerate()
+            .map(|(i, (across, len, w))| {
+                let base = at(0.93, across * thumb_side);
+                let splay = (i as f32 - 1.5) * -0.035 * thumb_side;
+                let tip =
+                    base.add_scaled(Pt::from_angle(self.direction + splay), len * hw * self.curl);
+                capsule(base, tip, w * hw, w * hw * 0.85)
+            });
+        if self.worker.mittens {
+            // One pouch round all four fingers, as long as the middle finger.
+            let points: Vec<Pt> = finger_shapes.flatten().collect();
             parts.push(HandPart {
                 kind: HandPartKind::Finger,
-                shape: capsule(base, tip, w * hw, w * hw * 0.85),
+                shape: convex_hull(&points),
                 colour: shade(hand_colour, 0.94),
             });
+        } else {
+            parts.extend(finger_shapes.map(|shape| HandPart {
+                kind: HandPartKind::Finger,
+                shape,
+                colour: shade(hand_colour, 0.94),
+            }));
         }
         parts
     }

@@ -17,6 +17,7 @@ pub mod bench;
 mod camera;
 mod geom;
 mod hands;
+pub mod looks;
 mod paint;
 mod palette;
 pub mod randomize;
@@ -74,6 +75,9 @@ pub struct SynthConfig {
     /// Which scenes: any the generator draws, or those the phases of a recorded task show.
     #[serde(default)]
     pub mix: SceneMix,
+    /// A test look ([`looks`]) of every image, for measuring transfer; not with `randomize`.
+    #[serde(default)]
+    pub look: Option<looks::TestLook>,
 }
 
 /// The scenes [`synthesize`] draws.
@@ -103,6 +107,7 @@ impl Default for SynthConfig {
             randomize: None,
             randomize_share: 1.0,
             mix: SceneMix::Random,
+            look: None,
         }
     }
 }
@@ -146,6 +151,15 @@ impl SynthConfig {
             return invalid(
                 "randomize share",
                 format!("{} is not a share in (0, 1]", self.randomize_share),
+            );
+        }
+        if let (Some(look), Some(_)) = (self.look, self.randomize) {
+            return invalid(
+                "look",
+                format!(
+                    "the test look {} is a look of its own; leave out --randomize",
+                    look.name()
+                ),
             );
         }
         if !(0.0..1.0).contains(&self.val_fraction) {
@@ -373,7 +387,7 @@ fn write_one(config: &SynthConfig, staging: &Path, index: usize, split: &str) ->
     let style = config
         .randomize
         .filter(|_| restyled(config.randomize_share, index));
-    let (scene, restyle) = match style {
+    let (mut scene, restyle) = match style {
         None => (draw(&mut rng, None), None),
         Some(style) => {
             let mut restyle_rng = randomize::restyle_rng(config.seed, index);
@@ -383,10 +397,21 @@ fn write_one(config: &SynthConfig, staging: &Path, index: usize, split: &str) ->
             (scene, Some(restyle))
         }
     };
+    let mut look_rng = looks::look_rng(config.seed, index);
+    if config.look == Some(looks::TestLook::Workshop) {
+        looks::dress_workshop(&mut scene, &mut look_rng);
+    }
     let mut img = scene.render(&mut rng);
-    let quality = restyle.map_or(config.jpeg_quality, |r| r.jpeg_quality);
+    let mut quality = restyle.map_or(config.jpeg_quality, |r| r.jpeg_quality);
     let mut labels: Vec<Option<Label>> = scene.labels().into_iter().map(Some).collect();
     let mut g = scene.gaze.point;
+    if config.look == Some(looks::TestLook::Lens) {
+        let lens = looks::Lens::random(&mut look_rng);
+        img = lens.apply(&img);
+        labels = lens.labels(&scene);
+        g = lens.forward(config.width, config.height, g);
+        quality = lens.jpeg_quality;
+    }
     if let Some(r) = restyle {
         randomize::apply_gamma(&mut img, r.gamma);
         if let Some(turn) = r.turn.projection(config.width, config.height) {

@@ -10,6 +10,7 @@ use imageproc::point::Point;
 use rand::Rng;
 
 use super::geom::{Cuboid, Face, Pt, capsule, ellipse, quad_point, sub_quad};
+use super::looks::{cast_blinds, floor_colour};
 use super::palette::shade;
 use super::scene::{
     BlurDirection, Carton, Clutter, Decal, DecalKind, Grasp, Hand, HandPartKind, HandRole, Rgb,
@@ -164,6 +165,9 @@ pub(super) fn render(scene: &Scene, rng: &mut impl Rng) -> RgbImage {
         paint_hand(&mut img, hand, light);
     }
 
+    if let Some(blinds) = scene.workshop.and_then(|w| w.blinds) {
+        cast_blinds(&mut img, blinds);
+    }
     let l = &scene.lighting;
     if let Some(blur) = l.motion_blur {
         line_blur(&mut img, blur.direction, blur.length as usize);
@@ -193,8 +197,15 @@ fn paint_backdrop(img: &mut RgbImage, scene: &Scene) {
                 [0, 1, 2].map(|c| (far[c] as f32 + (near[c] as f32 - far[c] as f32) * t) as u8)
             }
         };
-        for px in row.chunks_exact_mut(3) {
-            px.copy_from_slice(&colour);
+        let floor = scene
+            .workshop
+            .filter(|_| b.wall.is_none() || yf >= wall_row);
+        for (x, px) in row.chunks_exact_mut(3).enumerate() {
+            let c = match floor {
+                Some(ws) => floor_colour(ws.floor, scene.vanishing, x as f32, yf, colour),
+                None => colour,
+            };
+            px.copy_from_slice(&c);
         }
         buf[y * w * 3..(y + 1) * w * 3].copy_from_slice(&row);
     }
@@ -603,7 +614,7 @@ fn paint_hand(img: &mut RgbImage, hand: &Hand, light: f32) {
             darken(img, &moved, strength);
         }
     }
-    let bare = hand.worker.glove.is_none();
+    let bare = hand.worker.glove.is_none() && !hand.worker.mittens;
     for part in &parts {
         fill(img, &part.shape, part.colour);
         // Edges separate the fingers and round the sleeve.

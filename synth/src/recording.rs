@@ -24,6 +24,7 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::{Scene, encode_jpeg, image_rng, write_new_folder, write_report_file};
+use crate::looks::{Lens, TestLook, dress_workshop, look_rng};
 use crate::randomize::{Restyle, Style, apply_gamma, eye_height, randomize, restyle_rng};
 use crate::{CLASS_GRASPED, CLASS_NOT_GRASPED, Error, HandRole, Result, io};
 use gazegate_recording::format::{
@@ -94,6 +95,10 @@ pub struct RecordingConfig {
     /// stands beside the one handled).
     #[serde(default = "one")]
     pub cartons_in_view: usize,
+    /// A test look ([`crate::looks`]) of every frame: the workshop's dress per phase, or one lens
+    /// for the whole recording (boxes in the truth and the gaze move with the picture).
+    #[serde(default)]
+    pub look: Option<TestLook>,
 }
 
 fn one() -> usize {
@@ -135,6 +140,7 @@ impl RecordingConfig {
             phases,
             style: None,
             cartons_in_view: 1,
+            look: None,
         }
     }
 
@@ -204,6 +210,12 @@ impl RecordingConfig {
         }
         if self.phases.is_empty() {
             return invalid("no phases".into());
+        }
+        if let (Some(look), Some(_)) = (self.look, self.style) {
+            return invalid(format!(
+                "the test look {} is a look of its own; leave out the style",
+                look.name()
+            ));
         }
         if !(1..=3).contains(&self.cartons_in_view) {
             return invalid(format!(
@@ -286,6 +298,9 @@ fn scene_for(
         look.turn = Default::default();
         look
     });
+    if config.look == Some(TestLook::Workshop) {
+        dress_workshop(&mut scene, &mut look_rng(config.seed, stream));
+    }
     (scene, look)
 }
 
@@ -411,6 +426,9 @@ fn write_recording(
     };
     let duration = config.duration_s();
     let (w, h) = (config.width as f32, config.height as f32);
+    // One pair of glasses for the whole recording.
+    let lens = (config.look == Some(TestLook::Lens))
+        .then(|| Lens::random(&mut look_rng(config.seed, usize::MAX / 4)));
 
     let mut summary = RecordingSummary {
         frames: 0,
@@ -431,7 +449,12 @@ fn write_recording(
         if let Some(look) = look {
             apply_gamma(&mut img, look.gamma);
         }
-        let quality = look.map_or(config.jpeg_quality, |l| l.jpeg_quality);
+        if let Some(lens) = &lens {
+            img = lens.apply(&img);
+        }
+        let quality = lens.map_or(look.map_or(config.jpeg_quality, |l| l.jpeg_quality), |l| {
+            l.jpeg_quality
+        });
         let file = format!("frames/frame_{frame:06}.jpg");
         let path = staging.join(&file);
         let jpeg = encode_jpeg(&img, quality).map_err(|message| Error::Image {
@@ -448,7 +471,10 @@ fn write_recording(
         ));
         let gazed = scene.gaze_box();
         for (i, carton) in scene.cartons.iter().enumerate() {
-            let b = carton.solid.bbox().clip(w, h);
+            let b = match &lens {
+                Some(lens) => lens.carton_box(config.width, config.height, carton),
+                None => carton.solid.bbox().clip(w, h),
+            };
             truth_csv.push_str(&format!(
                 "{frame},{},{:.2},{:.2},{:.2},{:.2},{}\n",
                 carton.class(),
@@ -479,7 +505,10 @@ fn write_recording(
             gaze_csv.push_str(&format!("{t:.6},,\n"));
             continue;
         }
-        let p = scenes[phase_index(t)].0.gaze.point;
+        let mut p = scenes[phase_index(t)].0.gaze.point;
+        if let Some(lens) = &lens {
+            p = lens.forward(config.width, config.height, p);
+        }
         let (dx, dy) = jitter(&mut rng, config.gaze_jitter_px);
         let gx = ((p.x + dx) / w).clamp(0.0, 1.0);
         let gy = ((p.y + dy) / h).clamp(0.0, 1.0);
@@ -559,6 +588,9 @@ pub struct Task {
     pub seed: u64,
     /// Its look (`None`: the renderer's own).
     pub style: Option<Style>,
+    /// A test look instead (`--look`), for measuring transfer.
+    #[serde(default)]
+    pub look: Option<TestLook>,
 }
 
 impl Task {
@@ -629,6 +661,7 @@ impl Task {
         let mut config = RecordingConfig::from_stretches(&stretches);
         config.seed = self.seed;
         config.style = self.style;
+        config.look = self.look;
         if self.kind == TaskKind::TwoCartons {
             config.cartons_in_view = 2;
         }
@@ -638,7 +671,7 @@ impl Task {
     /// A name for the recording's folder: kind, look and seed.
     pub fn name(&self) -> String {
         let look = match self.style {
-            None => "plain",
+            None => self.look.map_or("plain", TestLook::name),
             Some(Style::Wide) => "wide",
             Some(Style::HeldOut) => "held-out",
             Some(Style::WideGloves) => "wide-gloves",
@@ -655,6 +688,7 @@ pub fn benchmark_tasks(n: usize, first_seed: u64, style: Option<Style>) -> Vec<T
             kind: TaskKind::ALL[i % TaskKind::ALL.len()],
             seed: first_seed + i as u64,
             style: style.or((i % 3 == 2).then_some(Style::Wide)),
+            look: None,
         })
         .collect()
 }
@@ -760,6 +794,7 @@ mod tests {
                     kind,
                     seed,
                     style: None,
+                    look: None,
                 };
                 let c = task.recording();
                 c.validate().unwrap();
@@ -799,6 +834,7 @@ mod tests {
                 kind: TaskKind::Reach,
                 seed,
                 style: None,
+                look: None,
             }
             .recording()
         };
@@ -817,6 +853,7 @@ mod tests {
             kind: TaskKind::Reach,
             seed: 3,
             style: Some(Style::HeldOut),
+            look: None,
         }
         .recording();
         (c.width, c.height, c.fps) = (96, 72, 5.0);

@@ -66,6 +66,7 @@ impl Scene {
             } else {
                 0.0
             },
+            mittens: false,
         };
 
         let mut cartons: Vec<Carton> = Vec::new();
@@ -151,6 +152,7 @@ impl Scene {
             hands,
             lighting,
             gaze,
+            workshop: None,
         }
     }
 }

@@ -261,6 +261,9 @@ pub struct Worker {
     pub sleeve: Rgb,
     /// Bare forearm between wrist and sleeve, in palm widths (0 = long sleeves).
     pub bare_forearm: f32,
+    /// Knitted mittens (fingers in one pouch, thumb apart) rather than fingered hands: the hand
+    /// model of [`crate::looks::TestLook::Workshop`].
+    pub mittens: bool,
 }
 
 /// One hand with its forearm, seen from behind (the wearer's view).
@@ -509,6 +512,8 @@ pub struct Scene {
     pub lighting: Lighting,
     /// The gaze point.
     pub gaze: Gaze,
+    /// The workshop test look's floor and light, when the scene wears it.
+    pub workshop: Option<crate::looks::Workshop>,
 }
 
 impl Scene {

@@ -21,6 +21,7 @@ fn small(images: usize, seed: u64) -> SynthConfig {
         randomize: None,
         randomize_share: 1.0,
         mix: SceneMix::Random,
+        look: None,
     }
 }
 
@@ -698,4 +699,67 @@ fn the_recording_mix_draws_the_phases_scenes_gaze_on_a_carton_within_reach_mostl
             .filter(|(k, _)| k.ends_with(".jpg"))
             .collect::<Vec<_>>()
     );
+}
+
+#[test]
+fn a_test_look_changes_every_image_reproducibly_and_the_lens_moves_the_boxes() {
+    use super::looks::TestLook;
+    let dirs: Vec<_> = (0..4).map(|_| tempfile::tempdir().unwrap()).collect();
+    let plain = small(8, 9);
+    let look = |look| SynthConfig {
+        look: Some(look),
+        ..plain.clone()
+    };
+    let out = |i: usize| dirs[i].path().join("out");
+    synthesize(&plain, &out(0), &no_progress).unwrap();
+    synthesize(&look(TestLook::Workshop), &out(1), &no_progress).unwrap();
+    synthesize(&look(TestLook::Lens), &out(2), &no_progress).unwrap();
+    synthesize(&look(TestLook::Lens), &out(3), &no_progress).unwrap();
+    let (p, w, l, l2) = (tree(&out(0)), tree(&out(1)), tree(&out(2)), tree(&out(3)));
+    for (name, bytes) in &l {
+        // data.yaml names its own folder.
+        if name != "data.yaml" {
+            assert!(
+                bytes == &l2[name],
+                "{name}: a seed gives the same files, look and all"
+            );
+        }
+    }
+    let (mut moved, mut boxes) = (0, 0);
+    for (name, bytes) in &p {
+        if name.ends_with(".jpg") {
+            assert_ne!(bytes, &w[name], "{name}: the workshop dresses every scene");
+            assert_ne!(bytes, &l[name], "{name}: the lens sees every frame");
+        }
+        if name.ends_with(".txt") {
+            // The workshop keeps the scene's boxes; the lens bends them towards the centre.
+            assert_eq!(bytes, &w[name], "{name}");
+            boxes += bytes.iter().filter(|&&b| b == b'\n').count();
+            moved += usize::from(bytes != &l[name]);
+        }
+    }
+    assert!(boxes > 0 && moved > 0, "{moved} of the label files moved");
+    let mixed = SynthConfig {
+        randomize: Some(super::randomize::Style::Wide),
+        ..look(TestLook::Lens)
+    };
+    let err = mixed.validate().unwrap_err().to_string();
+    assert!(err.contains("lens") && err.contains("--randomize"), "{err}");
+}
+
+#[test]
+fn a_lens_recording_bends_its_truth_and_gaze_with_the_picture() {
+    use super::looks::TestLook;
+    use super::recording::{RecordingConfig, record};
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = RecordingConfig::pick_and_place(0.4, 0.8, 1.2, 0.2);
+    (c.width, c.height, c.fps, c.gaze_loss) = (96, 72, 5.0, 0.0);
+    record(&c, &dir.path().join("plain"), &|_| {}).unwrap();
+    c.look = Some(TestLook::Lens);
+    record(&c, &dir.path().join("lens"), &|_| {}).unwrap();
+    let read =
+        |rec: &str, file: &str| std::fs::read_to_string(dir.path().join(rec).join(file)).unwrap();
+    assert_ne!(read("plain", "truth.csv"), read("lens", "truth.csv"));
+    assert_ne!(read("plain", "gaze.csv"), read("lens", "gaze.csv"));
+    assert_eq!(read("plain", "frames.csv"), read("lens", "frames.csv"));
 }
