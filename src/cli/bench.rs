@@ -30,9 +30,10 @@ pub enum Area {
     /// and gRPC to a `gazegate serve` process, with issue 37's attacks mixed in and probes
     /// timed, its memory and descriptors sampled: minutes, so not in `all`.
     Soak,
-    /// How fast fine-tuning converges on 50 labelled frames of a scene style neither shipped
-    /// checkpoint has seen (`dataset synth --randomize held-out`), from each and from scratch:
-    /// mAP50 after 1, 3 and 10 epochs. Minutes, so not in `all`.
+    /// How the recommended checkpoint transfers to test looks unlike the renderer in kind
+    /// (`dataset synth --look`): zero-shot and after fine-tuning on 10 to 100 labelled frames,
+    /// from it and from scratch; macro F1, mAP50 and clean gate recordings of each look (see the
+    /// `finetune:` options). Minutes to an hour, so not in `all`.
     Finetune,
     /// The gate per recording over recordings no test or training set uses (20 of the main
     /// set, 20 of the held-out look), each detector through the service in process: clean
@@ -48,6 +49,7 @@ pub enum Area {
     All,
 }
 
+pub(crate) mod finetune;
 pub(crate) mod gate;
 pub(crate) mod vs;
 
@@ -72,6 +74,9 @@ pub struct BenchArgs {
     /// Settings of the gate benchmark.
     #[command(flatten)]
     pub gate: gate::GateBenchArgs,
+    /// Settings of the transfer curve.
+    #[command(flatten)]
+    pub finetune: finetune::FinetuneBenchArgs,
     /// live: the output folder of `gazegate demo` whose fine-tuned `model.onnx` is served and
     /// whose `recording/` is streamed.
     #[arg(long, default_value = "demo-out")]
@@ -127,7 +132,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
         results.extend(soak(&args.soak)?);
     }
     if args.area == Area::Finetune {
-        results.extend(finetune()?);
+        results.extend(finetune::run(&args.finetune)?);
     }
     if args.area == Area::Live {
         results.extend(live::live(args.repeats.max(1), &args.live_demo)?);
@@ -264,67 +269,6 @@ fn train(repeats: usize) -> anyhow::Result<Vec<Measurement>> {
             ),
         };
         report(m, &mut out);
-    }
-    Ok(out)
-}
-
-/// The epochs `bench finetune` reports.
-const FINETUNE_EPOCHS: [usize; 3] = [1, 3, 10];
-
-/// `gazegate bench finetune` (`gazegate_train::bench::convergence`): 50 training and 100
-/// validation frames of held-out randomised scenes (`dataset synth --randomize held-out`, seed 21, 320x240),
-/// yolov9-t at 320, batch 8, 10 epochs with the fine-tuning recipe's defaults, from each shipped
-/// checkpoint (`synth`, `synth-dr`) and from random weights.
-fn finetune() -> anyhow::Result<Vec<Measurement>> {
-    use gazegate_train::{Start, TrainConfig};
-    let tmp = tempfile::tempdir()?;
-    let data = tmp.path().join("unseen");
-    let config = SynthConfig {
-        images: 150,
-        seed: 21,
-        width: 320,
-        height: 240,
-        val_fraction: 2.0 / 3.0,
-        randomize: Some(gazegate_synth::randomize::Style::HeldOut),
-        ..Default::default()
-    };
-    synthesize(&config, &data, &|_| {})?;
-    let (synth, synth_dr) = (
-        tmp.path().join("synth.safetensors"),
-        tmp.path().join("synth-dr.safetensors"),
-    );
-    gazegate_report::write_atomic(&synth, super::pretrained::SYNTH)?;
-    gazegate_report::write_atomic(&synth_dr, super::pretrained::SYNTH_DR)?;
-    let mut train = TrainConfig::new(data.join("data.yaml"));
-    (train.epochs, train.imgsz, train.batch) = (*FINETUNE_EPOCHS.last().unwrap(), 320, 8);
-    train.workers = rayon::current_num_threads();
-    let starts = [
-        ("synth".to_string(), Start::Weights(synth)),
-        ("synth-dr".to_string(), Start::Weights(synth_dr)),
-        (
-            "scratch".to_string(),
-            Start::Scratch(gazegate_models::Variant::T),
-        ),
-    ];
-    let device = gazegate_models::default_device();
-    let runs = gazegate_train::bench::convergence(&train, &starts, tmp.path(), &device)?;
-    let mut out = Vec::new();
-    for (start, map50) in runs {
-        for epoch in FINETUNE_EPOCHS {
-            let value = map50.get(epoch - 1).copied().unwrap_or(f64::NAN);
-            let p = params(json!({
-                "start": start, "epoch": epoch, "train_frames": 50, "val_frames": 100,
-                "style": "dataset synth --randomize held-out (unseen by either shipped checkpoint)",
-                "imgsz": 320, "batch": 8, "model": "yolov9-t",
-            }));
-            let m = Measurement {
-                name: format!("finetune/{start}/epoch{epoch}/map50"),
-                unit: "mAP50".into(),
-                spread: Spread::of(&[value]),
-                params: p,
-            };
-            report(m, &mut out);
-        }
     }
     Ok(out)
 }
