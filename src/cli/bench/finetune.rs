@@ -56,9 +56,13 @@ pub fn run(args: &FinetuneBenchArgs) -> anyhow::Result<Vec<Measurement>> {
         args.finetune_frames.iter().all(|&n| (1..=400).contains(&n)),
         "--finetune-frames: each count must be 1 to 400"
     );
-    anyhow::ensure!(args.finetune_epochs >= 1, "--finetune-epochs must be at least 1");
+    anyhow::ensure!(
+        args.finetune_epochs >= 1,
+        "--finetune-epochs must be at least 1"
+    );
     let tmp = tempfile::tempdir()?;
-    let recommended = crate::cli::pretrained::resolve(Path::new(crate::cli::pretrained::RECOMMENDED))?;
+    let recommended =
+        crate::cli::pretrained::resolve(Path::new(crate::cli::pretrained::RECOMMENDED))?;
     let most = args.finetune_frames.iter().copied().max().unwrap_or(0);
     let mut out = Vec::new();
     for &look in &args.finetune_looks {
