@@ -21,6 +21,7 @@ use rand_chacha::ChaCha8Rng;
 use super::geom::Pt;
 use super::palette::{pick, shade, vary};
 use super::scene::{Carton, Rgb, Scene};
+pub use super::workshop::{Blinds, FloorPattern, Workshop};
 
 /// A look the renderer's own footage never has.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -46,48 +47,6 @@ impl TestLook {
 pub fn look_rng(seed: u64, index: usize) -> ChaCha8Rng {
     // A stream neither the scene's `image_rng` nor `restyle_rng` uses.
     super::image_rng(seed ^ 0x10c5_7e57_1a55_0041, index)
-}
-
-/// The floor's material in [`Workshop`].
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub enum FloorPattern {
-    /// Square tiles with grout lines, every other tile a shade darker.
-    Tiles {
-        /// Tile side, metres.
-        side_m: f32,
-        /// Grout colour.
-        grout: Rgb,
-    },
-    /// Wooden planks running away from the camera, with grain.
-    Planks {
-        /// Plank width, metres.
-        width_m: f32,
-    },
-    /// Steel checker plate: rows of raised diagonal lugs.
-    CheckerPlate {
-        /// Lug spacing, metres.
-        pitch_m: f32,
-    },
-}
-
-/// Light through window blinds: parallel bands of shadow over the whole picture.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct Blinds {
-    /// Direction across the bands, radians.
-    pub angle: f32,
-    /// Band period, pixels.
-    pub period_px: f32,
-    /// Brightness in the shadows (the lit bands keep 1).
-    pub shadow: f32,
-}
-
-/// Materials and light of [`TestLook::Workshop`], read by the painter.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct Workshop {
-    /// The floor's material.
-    pub floor: FloorPattern,
-    /// Blinds' shadows, in about two thirds of the frames.
-    pub blinds: Option<Blinds>,
 }
 
 /// Dress `scene` in the workshop look: its floor and light, mittens on both hands.

@@ -844,6 +844,12 @@ mod tests {
         assert_eq!(tasks[5].kind, TaskKind::PickAndPlace);
         assert_eq!(tasks[2].style, Some(Style::Wide));
         assert_eq!(tasks[3].name(), "put-down-in-view-plain-53");
+        let lens = Task {
+            look: Some(TestLook::Lens),
+            ..tasks[3]
+        };
+        assert_eq!(lens.name(), "put-down-in-view-lens-53");
+        assert_eq!(lens.recording().look, Some(TestLook::Lens));
     }
 
     #[test]

@@ -262,7 +262,7 @@ pub struct Worker {
     /// Bare forearm between wrist and sleeve, in palm widths (0 = long sleeves).
     pub bare_forearm: f32,
     /// Knitted mittens (fingers in one pouch, thumb apart) rather than fingered hands: the hand
-    /// model of [`crate::looks::TestLook::Workshop`].
+    /// model of the workshop test look.
     pub mittens: bool,
 }
 
@@ -513,7 +513,7 @@ pub struct Scene {
     /// The gaze point.
     pub gaze: Gaze,
     /// The workshop test look's floor and light, when the scene wears it.
-    pub workshop: Option<crate::looks::Workshop>,
+    pub workshop: Option<super::workshop::Workshop>,
 }
 
 impl Scene {
