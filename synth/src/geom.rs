@@ -1,7 +1,7 @@
 //! Plane geometry for scene building: points, convex polygons, the separating-axis overlap test
 //! that keeps hands off boxes they do not hold, and the one-point-perspective cuboid.
 
-use gazegate_dataset::XyxyPx;
+use gazegate_dataset::{Label, XyxyPx};
 
 /// A point in image pixels (x right, y down).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -99,6 +99,15 @@ pub fn bounds(points: impl IntoIterator<Item = Pt>) -> XyxyPx {
         b.y2 = b.y2.max(p.y);
     }
     b
+}
+
+/// A label of `class` for the box `b` (pixels, already clipped to a `width` x `height` frame), or
+/// `None` when it keeps under 2 px a side: too little of the carton is left to label.
+pub fn visible_label(class: usize, b: XyxyPx, width: f32, height: f32) -> Option<Label> {
+    (b.width() >= 2.0 && b.height() >= 2.0).then(|| Label {
+        class,
+        bbox: b.to_xywh_norm(width, height),
+    })
 }
 
 /// Whether two convex polygons overlap once `a` is grown by `margin` pixels (separating-axis

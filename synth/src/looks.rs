@@ -18,7 +18,7 @@ use imageproc::geometric_transformations::{Border, Interpolation, warp_with};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::geom::Pt;
+use super::geom::{Pt, visible_label};
 use super::palette::{pick, shade, vary};
 use super::scene::{Carton, Rgb, Scene};
 pub use super::workshop::{Blinds, FloorPattern, Workshop};
@@ -261,10 +261,7 @@ impl Lens {
             .iter()
             .map(|carton| {
                 let b = self.carton_box(scene.width, scene.height, carton);
-                (b.width() >= 2.0 && b.height() >= 2.0).then(|| Label {
-                    class: carton.class(),
-                    bbox: b.to_xywh_norm(wf, hf),
-                })
+                visible_label(carton.class(), b, wf, hf)
             })
             .collect()
     }

@@ -18,6 +18,7 @@ use imageproc::geometric_transformations::{Border, Interpolation, Projection, wa
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
+use super::geom::visible_label;
 use super::palette::{pick, vary};
 use super::scene::{BlurDirection, MotionBlur, Rgb, Scene, Tape};
 
@@ -370,10 +371,7 @@ pub fn turn_labels(
                 y2: ys.iter().copied().fold(f32::NEG_INFINITY, f32::max),
             }
             .clip(w, h);
-            (turned.width() >= 2.0 && turned.height() >= 2.0).then(|| Label {
-                class: l.class,
-                bbox: turned.to_xywh_norm(w, h),
-            })
+            visible_label(l.class, turned, w, h)
         })
         .collect()
 }

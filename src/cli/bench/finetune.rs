@@ -164,14 +164,8 @@ fn subset(pool: &Path, out: &Path, n: usize) -> anyhow::Result<PathBuf> {
         )?;
     }
     let yaml = out.join("data.yaml");
-    std::fs::write(
-        &yaml,
-        format!(
-            "path: {}\ntrain: images/train\nval: images/val\nnc: 2\nnames: [{}]\n",
-            out.display(),
-            gazegate_synth::SYNTH_NAMES.join(", ")
-        ),
-    )?;
+    let names = gazegate_synth::SYNTH_NAMES.map(String::from);
+    gazegate_dataset::write_data_yaml(&yaml, out, "images/train", "images/val", &names)?;
     Ok(yaml)
 }
 
