@@ -392,8 +392,10 @@ pub struct GateConfig {
     pub rho_on: f64,
     /// rho_off: the gate goes off when r_off >= rho_off. Default 0.6.
     pub rho_off: f64,
-    /// Boxes are grown by this many pixels for tracker accuracy. Default 0 (about 9 px is 0.6
-    /// degrees on a Glasses 3 scene camera, 15-30 px matches field accuracy; domain.md 2.4).
+    /// Boxes are grown by this many pixels for tracker accuracy. Default 8: about 0.5 degrees on
+    /// a Glasses 3 scene camera (9 px is its stated 0.6 degrees, 15-30 px its field accuracy).
+    /// With 0 a gaze on the edge of a put-down carton that the detector boxes a little tight
+    /// gives no chi- and the gate stays on (`bench gate`, docs/gate.md).
     pub margin_px: f64,
     /// Detections below this confidence are ignored. Default 0.25 (the detector's own
     /// confidence filter is usually at or above it).
@@ -415,7 +417,7 @@ impl Default for GateConfig {
             n_off: 12,
             rho_on: 0.6,
             rho_off: 0.6,
-            margin_px: 0.0,
+            margin_px: 8.0,
             min_confidence: 0.25,
             sync_tolerance_s: 0.020,
             classes: GateClasses::default(),
@@ -904,6 +906,19 @@ mod tests {
             hits(false, false),
             "other classes are ignored"
         );
+    }
+
+    #[test]
+    fn by_default_a_gaze_a_few_pixels_off_a_tight_box_still_reads_it() {
+        // bench gate's gaze-leaves-held-out-2002: the put-down carton boxed a little tight, the
+        // gaze on its edge; with no margin no chi- came and the gate stayed on.
+        let put_down = det(NOT_GRASPED, 100.0, 100.0, 200.0, 200.0);
+        let on_its_edge = pixel(207.0, 150.0);
+        let default = GateConfig::default();
+        assert_eq!(default.margin_px, 8.0);
+        assert!(hit_test(&[put_down], &on_its_edge, &default).chi_minus);
+        assert!(!hit_test(&[put_down], &on_its_edge, &reading(0.0, 0.25)).chi_minus);
+        assert!(!hit_test(&[put_down], &pixel(209.0, 150.0), &default).chi_minus);
     }
 
     fn scored(class: u32, score: f32, x1: f32, y1: f32, x2: f32, y2: f32) -> Detection {

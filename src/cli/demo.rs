@@ -193,9 +193,15 @@ pub fn run(args: DemoArgs) -> anyhow::Result<ExitCode> {
     let eval_dir = args.out.join("eval");
     eval_stage(&best, &data_yaml, plan.imgsz, &eval_dir)?;
 
-    stage(7, "exporting the fused model to ONNX");
+    stage(
+        7,
+        &format!(
+            "exporting the fused model to ONNX at {} px, the size it is served at",
+            plan.serve_imgsz
+        ),
+    );
     let onnx = args.out.join("model.onnx");
-    export_stage(&best, plan.imgsz, &onnx)?;
+    export_stage(&best, plan.serve_imgsz, &onnx)?;
 
     stage(
         8,
@@ -402,7 +408,11 @@ fn live_stage(onnx: &Path, recording: &Path, dir: &Path) -> anyhow::Result<()> {
 /// Sizes of the model stages: on 2 cores `--quick` takes about a minute, the full run about 8.
 struct Plan {
     epochs: usize,
+    /// Training and evaluation size.
     imgsz: u32,
+    /// Export and serving size: the recommended checkpoint, trained at 256, scores best served at
+    /// 320 (`bench gate`, docs/gate.md); the 4:3 frames of 320 px are then read unscaled.
+    serve_imgsz: u32,
     /// Recordings of the gate stage (the first of `bench gate`'s main set).
     gate_recordings: usize,
 }
@@ -413,12 +423,14 @@ impl Plan {
             Self {
                 epochs: 2,
                 imgsz: 192,
+                serve_imgsz: 320,
                 gate_recordings: 5,
             }
         } else {
             Self {
                 epochs: 5,
                 imgsz: 256,
+                serve_imgsz: 320,
                 gate_recordings: 10,
             }
         }
@@ -474,6 +486,12 @@ fn command(name: &str, argv: &[&str]) {
     println!("      $ gazegate {name} {}", argv.join(" "));
 }
 
+/// Layers a fine-tune leaves frozen: yolov9-t's backbone (0-9, through SPPELAN). Five epochs on
+/// 600 scenes of the look it was trained on otherwise wear off what it learnt of other looks: the
+/// full demo's fine-tune of `yolov9t-gate` scored 18 of 20 on `bench gate`'s held-out look with
+/// every layer trained, 19 with the backbone frozen (docs/gate.md).
+const FINE_TUNE_FREEZE: usize = 10;
+
 /// Stage 5: `gazegate train` from `start` (none: from scratch) into `dir`; returns the best
 /// checkpoint.
 fn train_stage(
@@ -505,8 +523,9 @@ fn train_stage(
         "--seed",
         &seed_text,
     ];
+    let freeze_text = FINE_TUNE_FREEZE.to_string();
     match start {
-        Some(w) => argv.extend(["--weights", path(w)]),
+        Some(w) => argv.extend(["--weights", path(w), "--freeze", &freeze_text]),
         None => argv.push("--from-scratch"),
     }
     command("train", &argv);
@@ -519,6 +538,9 @@ fn train_stage(
     // frames, as the glasses see them. With mosaic in its first epoch the 2-epoch fine-tune read
     // the carton just put down as still grasped and the served gate stayed on after the release.
     config.seed = seed;
+    if start.is_some() {
+        config.freeze = FINE_TUNE_FREEZE;
+    }
     config.check()?;
     let mut console = crate::cli::train::Console::new(30.0);
     let device = gazegate_models::default_device();

@@ -36,8 +36,9 @@ pub struct GateEvalArgs {
     /// the recording's own, from Pupil Labs `events.csv` or `dataset record`'s phases).
     #[arg(long)]
     pub truth: Option<PathBuf>,
-    /// Input size at which a checkpoint --model is exported.
-    #[arg(long, default_value_t = 256)]
+    /// Input size at which a checkpoint --model is exported (320: the recommended checkpoint,
+    /// trained at 256, is served best there).
+    #[arg(long, default_value_t = 320)]
     pub imgsz: usize,
     /// Model instances (and recordings streamed at once).
     #[arg(long, default_value_t = 2)]

@@ -14,7 +14,7 @@ pub(crate) const SYNTH_DR: &[u8] =
     include_bytes!("../../assets/pretrained/yolov9t-synth-dr.safetensors");
 
 /// [`SYNTH_DR`] trained on for the gate: scenes drawn from recordings' phases (approach, contact,
-/// hold, release) in the plain and randomised looks, at 256 px. The recommended
+/// hold, release) in the plain and randomised looks, at 256 px, served at 320. The recommended
 /// start, chosen by the gate benchmark (`gazegate bench gate`), not by per-frame mAP.
 pub(crate) const GATE: &[u8] = include_bytes!("../../assets/pretrained/yolov9t-gate.safetensors");
 

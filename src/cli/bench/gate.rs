@@ -32,12 +32,13 @@ pub struct GateBenchArgs {
     /// the binary carries); repeatable. Default: the recommended checkpoint the binary carries.
     #[arg(id = "gate_models", long = "gate-model", value_name = "NAME=PATH")]
     pub models: Vec<String>,
-    /// gate: input sizes at which each checkpoint is exported and served.
+    /// gate: input sizes at which each checkpoint is exported and served (default: 320, the
+    /// recommended checkpoint's serving size).
     #[arg(
         id = "gate_imgsz",
         long = "gate-imgsz",
         value_delimiter = ',',
-        default_value = "256"
+        default_value = "320"
     )]
     pub imgsz: Vec<usize>,
     /// gate: recordings per set (the main set, and as many of the held-out look).
