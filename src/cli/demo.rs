@@ -410,8 +410,9 @@ struct Plan {
     epochs: usize,
     /// Training and evaluation size.
     imgsz: u32,
-    /// Export and serving size: the recommended checkpoint, trained at 256, scores best served at
-    /// 320 (`bench gate`, docs/gate.md); the 4:3 frames of 320 px are then read unscaled.
+    /// Export and serving size, a quarter to a third above the training size: the recommended
+    /// checkpoint, trained at 256, scores best served at 320 (`bench gate`, docs/gate.md); the
+    /// quick 192 px fine-tune served at 320 missed a hold at seeds 2 and 3, at 256 none.
     serve_imgsz: u32,
     /// Recordings of the gate stage (the first of `bench gate`'s main set).
     gate_recordings: usize,
@@ -423,7 +424,7 @@ impl Plan {
             Self {
                 epochs: 2,
                 imgsz: 192,
-                serve_imgsz: 320,
+                serve_imgsz: 256,
                 gate_recordings: 5,
             }
         } else {
