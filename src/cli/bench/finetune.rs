@@ -45,9 +45,13 @@ pub struct FinetuneBenchArgs {
     /// finetune: recordings of each look the gate is scored on.
     #[arg(long, default_value_t = 10)]
     pub finetune_recordings: usize,
-    /// finetune: the training and serving input size.
+    /// finetune: the training input size.
     #[arg(long, default_value_t = 256)]
     pub finetune_imgsz: u32,
+    /// finetune: the size each detector is exported, evaluated and served at (320: as the
+    /// recommended checkpoint is served, a quarter above its training size; docs/gate.md).
+    #[arg(long, default_value_t = 320)]
+    pub finetune_serve_imgsz: u32,
 }
 
 /// Run the curve; one measurement per look, start, frame count and score.
@@ -60,6 +64,15 @@ pub fn run(args: &FinetuneBenchArgs) -> anyhow::Result<Vec<Measurement>> {
         args.finetune_epochs >= 1,
         "--finetune-epochs must be at least 1"
     );
+    for (flag, size) in [
+        ("--finetune-imgsz", args.finetune_imgsz),
+        ("--finetune-serve-imgsz", args.finetune_serve_imgsz),
+    ] {
+        anyhow::ensure!(
+            (32..=1280).contains(&size) && size.is_multiple_of(32),
+            "{flag} {size}: must be a multiple of 32 from 32 to 1280"
+        );
+    }
     let tmp = tempfile::tempdir()?;
     let recommended =
         crate::cli::pretrained::resolve(Path::new(crate::cli::pretrained::RECOMMENDED))?;
@@ -101,7 +114,8 @@ pub fn run(args: &FinetuneBenchArgs) -> anyhow::Result<Vec<Measurement>> {
                     "look": look.name(), "start": start, "train_frames": n,
                     "val_frames": VAL_FRAMES, "recordings": cases.len(),
                     "epochs": if n == 0 { 0 } else { args.finetune_epochs },
-                    "imgsz": args.finetune_imgsz, "batch": 8, "model": "yolov9-t",
+                    "imgsz": args.finetune_imgsz, "serve_imgsz": args.finetune_serve_imgsz,
+                    "batch": 8, "model": "yolov9-t",
                 }));
                 let m = Measurement {
                     name: format!("finetune/{}/{start}/frames{n}/{what}", look.name()),
@@ -196,7 +210,7 @@ fn score(
     scratch: &Path,
 ) -> anyhow::Result<Vec<(&'static str, &'static str, f64)>> {
     std::fs::create_dir_all(scratch)?;
-    let imgsz = args.finetune_imgsz as usize;
+    let imgsz = args.finetune_serve_imgsz as usize;
     let onnx = crate::cli::served::onnx_model(weights, imgsz, scratch)?;
     let mut detector = Detector::open(&onnx, SessionConfig::default())?;
     let options = gazegate_train::eval::EvalOptions::validation(Split::Val, imgsz as u32);
