@@ -487,11 +487,12 @@ fn command(name: &str, argv: &[&str]) {
     println!("      $ gazegate {name} {}", argv.join(" "));
 }
 
-/// Layers a fine-tune leaves frozen: yolov9-t's backbone (0-9, through SPPELAN). Five epochs on
-/// 600 scenes of the look it was trained on otherwise wear off what it learnt of other looks: the
-/// full demo's fine-tune of `yolov9t-gate` scored 18 of 20 on `bench gate`'s held-out look with
-/// every layer trained, 19 with the backbone frozen (docs/gate.md).
-const FINE_TUNE_FREEZE: usize = 10;
+/// Layers a fine-tune leaves frozen: all but yolov9-t's Detect head (layer 22). Five epochs on
+/// 600 scenes of the look it was trained on otherwise wear off what it learnt of other looks: on
+/// `bench gate`'s held-out look the full demo's fine-tune of `yolov9t-gate` scored 18 of 20 with
+/// every layer trained, 19 / 18 / 18 over seeds 0-2 with the backbone frozen, 20 / 19 / 20 with
+/// the head alone trained (docs/gate.md).
+const FINE_TUNE_FREEZE: usize = 22;
 
 /// Stage 5: `gazegate train` from `start` (none: from scratch) into `dir`; returns the best
 /// checkpoint.
