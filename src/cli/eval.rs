@@ -133,10 +133,8 @@ fn open_model(args: &EvalArgs) -> anyhow::Result<(Box<dyn Detect>, u32)> {
 
 /// Run `gazegate eval`.
 pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
-    if let Some(imgsz) = args.imgsz
-        && (imgsz == 0 || !imgsz.is_multiple_of(32))
-    {
-        bail!("--imgsz {imgsz}: must be a positive multiple of 32 (the largest stride)");
+    if let Some(imgsz) = args.imgsz {
+        super::imgsz::check("--imgsz", imgsz as usize)?;
     }
     ensure!(args.batch > 0, "--batch must be at least 1");
     let post = PostprocessConfig {

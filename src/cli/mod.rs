@@ -9,6 +9,7 @@ pub mod demo;
 pub mod eval;
 pub mod export;
 pub mod gate_eval;
+mod imgsz;
 pub mod model;
 pub mod predict;
 mod pretrained;

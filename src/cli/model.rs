@@ -84,12 +84,7 @@ pub fn run(cmd: ModelCommand) -> anyhow::Result<ExitCode> {
 }
 
 fn info(args: InfoArgs) -> anyhow::Result<ExitCode> {
-    if args.imgsz == 0 || !args.imgsz.is_multiple_of(32) {
-        bail!(
-            "--imgsz {}: must be a positive multiple of 32 (the largest stride)",
-            args.imgsz
-        );
-    }
+    super::imgsz::check("--imgsz", args.imgsz)?;
     let device = default_device();
     let ckpt = match &args.weights {
         Some(path) => Some(read_checkpoint(super::pretrained::resolve(path)?)?),
@@ -223,9 +218,7 @@ fn convert(args: ConvertArgs) -> anyhow::Result<ExitCode> {
                     model.nc()
                 );
             }
-            if imgsz == 0 || !imgsz.is_multiple_of(32) {
-                bail!("--imgsz {imgsz}: must be a positive multiple of 32");
-            }
+            super::imgsz::check("--imgsz", imgsz as usize)?;
             Some(gazegate_models::CheckpointMeta { names, imgsz })
         }
     };

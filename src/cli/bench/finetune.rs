@@ -68,10 +68,8 @@ pub fn run(args: &FinetuneBenchArgs) -> anyhow::Result<Vec<Measurement>> {
         ("--finetune-imgsz", args.finetune_imgsz),
         ("--finetune-serve-imgsz", args.finetune_serve_imgsz),
     ] {
-        anyhow::ensure!(
-            (32..=1280).contains(&size) && size.is_multiple_of(32),
-            "{flag} {size}: must be a multiple of 32 from 32 to 1280"
-        );
+        crate::cli::imgsz::check(flag, size as usize)?;
+        anyhow::ensure!(size <= 1280, "{flag} {size}: must be at most 1280");
     }
     let tmp = tempfile::tempdir()?;
     let recommended =
