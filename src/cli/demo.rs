@@ -405,7 +405,8 @@ fn live_stage(onnx: &Path, recording: &Path, dir: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Sizes of the model stages: on 2 cores `--quick` takes about a minute, the full run about 8.
+/// Sizes of the model stages: on 2 cores `--quick` takes about half a minute, the full run three
+/// to five minutes (docs/demo.md).
 struct Plan {
     epochs: usize,
     /// Training and evaluation size.
