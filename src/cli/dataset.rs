@@ -137,6 +137,8 @@ pub enum RandomStyle {
     HeldOut,
     /// The wide style with gloves of any colour.
     WideGloves,
+    /// Gloves of any colour on grimy floors and walls under shadows cast across the picture.
+    WideSurfaces,
 }
 
 impl From<RandomStyle> for gazegate_synth::randomize::Style {
@@ -145,6 +147,7 @@ impl From<RandomStyle> for gazegate_synth::randomize::Style {
             RandomStyle::Wide => Self::Wide,
             RandomStyle::HeldOut => Self::HeldOut,
             RandomStyle::WideGloves => Self::WideGloves,
+            RandomStyle::WideSurfaces => Self::WideSurfaces,
         }
     }
 }

@@ -24,6 +24,7 @@ pub mod randomize;
 pub mod recording;
 mod sampling;
 mod scene;
+mod surfaces;
 mod workshop;
 
 use std::io::Write as _;

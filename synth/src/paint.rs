@@ -106,6 +106,9 @@ pub(super) fn render(scene: &Scene, rng: &mut impl Rng) -> RgbImage {
     let mut img = RgbImage::new(scene.width, scene.height);
     let light = scene.lighting.light_from;
     paint_backdrop(&mut img, scene);
+    if let Some(surfaces) = &scene.surfaces {
+        surfaces.grime.apply(&mut img);
+    }
 
     for carton in scene
         .cartons
@@ -165,6 +168,9 @@ pub(super) fn render(scene: &Scene, rng: &mut impl Rng) -> RgbImage {
         paint_hand(&mut img, hand, light);
     }
 
+    for shadow in scene.surfaces.iter().flat_map(|s| &s.shadows) {
+        shadow.apply(&mut img);
+    }
     if let Some(blinds) = scene.workshop.and_then(|w| w.blinds) {
         cast_blinds(&mut img, blinds);
     }

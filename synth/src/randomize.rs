@@ -21,6 +21,7 @@ use rand_chacha::ChaCha8Rng;
 use super::geom::visible_label;
 use super::palette::{pick, vary};
 use super::scene::{BlurDirection, MotionBlur, Rgb, Scene, Tape};
+use super::surfaces::Surfaces;
 
 /// Carton boards beyond brown kraft: white-coated, grey recycled, dark, and dyed boards.
 const BOARDS: [Rgb; 10] = [
@@ -96,6 +97,10 @@ pub enum Style {
     /// 0.25-0.9, value 0.3-0.95) instead of its seven: the hand on the carton is what tells a
     /// grasp, and gloves come in every colour.
     WideGloves,
+    /// [`Style::WideGloves`] on textured surfaces under cast shadows: grime on the floor and
+    /// walls, and in two images of three 1-3 shadows of things out of view (bands and blobs with
+    /// soft or hard edges) over everything, cartons and hands included.
+    WideSurfaces,
 }
 
 struct Palettes {
@@ -113,13 +118,13 @@ struct Palettes {
 impl Style {
     fn palettes(self) -> Palettes {
         match self {
-            Style::Wide | Style::WideGloves => Palettes {
+            Style::Wide | Style::WideGloves | Style::WideSurfaces => Palettes {
                 boards: &BOARDS,
                 tapes: &TAPES,
                 gloves: &GLOVES,
                 cast: 0.0..0.25,
                 new_board: 0.6,
-                any_glove: self == Style::WideGloves,
+                any_glove: self != Style::Wide,
             },
             Style::HeldOut => Palettes {
                 boards: &HELD_OUT_BOARDS,
@@ -224,6 +229,9 @@ pub fn randomize(scene: &mut Scene, style: Style, rng: &mut impl Rng) -> Restyle
     for hand in &mut scene.hands {
         hand.worker.skin = skin;
         hand.worker.glove = glove;
+    }
+    if style == Style::WideSurfaces {
+        scene.surfaces = Some(Surfaces::random(scene.width, scene.height, rng));
     }
     Restyle {
         jpeg_quality: rng.random_range(35..=95),

@@ -675,6 +675,7 @@ impl Task {
             Some(Style::Wide) => "wide",
             Some(Style::HeldOut) => "held-out",
             Some(Style::WideGloves) => "wide-gloves",
+            Some(Style::WideSurfaces) => "wide-surfaces",
         };
         format!("{}-{look}-{}", self.kind.name(), self.seed)
     }

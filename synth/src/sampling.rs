@@ -153,6 +153,7 @@ impl Scene {
             lighting,
             gaze,
             workshop: None,
+            surfaces: None,
         }
     }
 }

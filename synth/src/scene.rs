@@ -514,6 +514,8 @@ pub struct Scene {
     pub gaze: Gaze,
     /// The workshop test look's floor and light, when the scene wears it.
     pub workshop: Option<super::workshop::Workshop>,
+    /// Grime and cast shadows of [`super::randomize::Style::WideSurfaces`].
+    pub surfaces: Option<super::surfaces::Surfaces>,
 }
 
 impl Scene {
