@@ -585,3 +585,33 @@ fn synth_then_check_passes_with_the_per_class_counts_and_a_seed_repeats_exactly(
         stderr(&bad)
     );
 }
+
+#[test]
+fn bench_finetune_refuses_a_bad_nominal_batch_and_an_unknown_checkpoint_by_their_flags() {
+    let dir = tempfile::tempdir().unwrap();
+    let nbs = gazegate(&["bench", "finetune", "--finetune-nbs", "0"], dir.path());
+    assert_eq!(nbs.status.code(), Some(2), "{}", stderr(&nbs));
+    assert!(
+        stderr(&nbs).contains("--finetune-nbs 0: must be 1 to 1024"),
+        "{}",
+        stderr(&nbs)
+    );
+    let weights = gazegate(
+        &[
+            "bench",
+            "finetune",
+            "--finetune-weights",
+            "nope.safetensors",
+        ],
+        dir.path(),
+    );
+    assert_eq!(weights.status.code(), Some(2), "{}", stderr(&weights));
+    let said = stderr(&weights);
+    assert!(
+        said.contains("--finetune-weights nope.safetensors: no such file")
+            && said.contains("yolov9t-gate"),
+        "{said}"
+    );
+    // Nothing was generated before the refusal.
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+}

@@ -60,12 +60,17 @@ pub(crate) fn embedded(name: &str) -> Option<&'static Embedded> {
 /// that name, written once into the cache (`~/.cache/gazegate/pretrained/`, rewritten when this
 /// binary carries other bytes); anything else is an error that lists the names.
 pub(crate) fn resolve(weights: &Path) -> anyhow::Result<PathBuf> {
+    resolve_flag("--weights", weights)
+}
+
+/// [`resolve`] for an argument of another name, which its error names.
+pub(crate) fn resolve_flag(flag: &str, weights: &Path) -> anyhow::Result<PathBuf> {
     if weights.exists() {
         return Ok(weights.to_path_buf());
     }
     let Some(e) = weights.to_str().and_then(embedded) else {
         anyhow::bail!(
-            "--weights {}: no such file, and not one of the checkpoints this gazegate carries ({}; `gazegate model info` lists them)",
+            "{flag} {}: no such file, and not one of the checkpoints this gazegate carries ({}; `gazegate model info` lists them)",
             weights.display(),
             names()
         );

@@ -52,6 +52,14 @@ pub struct FinetuneBenchArgs {
     /// recommended checkpoint is served, a quarter above its training size; docs/gate.md).
     #[arg(long, default_value_t = 320)]
     pub finetune_serve_imgsz: u32,
+    /// finetune: the nominal batch of each fine-tune (`train --nbs`): gradients are accumulated
+    /// over `nbs / 8` batches of 8 before a step, so 64 gives 50 frames one step an epoch.
+    #[arg(long, default_value_t = 64)]
+    pub finetune_nbs: usize,
+    /// finetune: the checkpoint to start from and score zero-shot (a path, or the name of one
+    /// the binary carries); default the recommended one.
+    #[arg(long)]
+    pub finetune_weights: Option<PathBuf>,
 }
 
 /// Run the curve; one measurement per look, start, frame count and score.
@@ -64,6 +72,11 @@ pub fn run(args: &FinetuneBenchArgs) -> anyhow::Result<Vec<Measurement>> {
         args.finetune_epochs >= 1,
         "--finetune-epochs must be at least 1"
     );
+    anyhow::ensure!(
+        (1..=1024).contains(&args.finetune_nbs),
+        "--finetune-nbs {}: must be 1 to 1024",
+        args.finetune_nbs
+    );
     for (flag, size) in [
         ("--finetune-imgsz", args.finetune_imgsz),
         ("--finetune-serve-imgsz", args.finetune_serve_imgsz),
@@ -72,8 +85,11 @@ pub fn run(args: &FinetuneBenchArgs) -> anyhow::Result<Vec<Measurement>> {
         anyhow::ensure!(size <= 1280, "{flag} {size}: must be at most 1280");
     }
     let tmp = tempfile::tempdir()?;
-    let recommended =
-        crate::cli::pretrained::resolve(Path::new(crate::cli::pretrained::RECOMMENDED))?;
+    let checkpoint = args
+        .finetune_weights
+        .as_deref()
+        .unwrap_or(Path::new(crate::cli::pretrained::RECOMMENDED));
+    let recommended = crate::cli::pretrained::resolve_flag("--finetune-weights", checkpoint)?;
     let most = args.finetune_frames.iter().copied().max().unwrap_or(0);
     let mut out = Vec::new();
     for &look in &args.finetune_looks {
@@ -113,7 +129,8 @@ pub fn run(args: &FinetuneBenchArgs) -> anyhow::Result<Vec<Measurement>> {
                     "val_frames": VAL_FRAMES, "recordings": cases.len(),
                     "epochs": if n == 0 { 0 } else { args.finetune_epochs },
                     "imgsz": args.finetune_imgsz, "serve_imgsz": args.finetune_serve_imgsz,
-                    "batch": 8, "model": "yolov9-t",
+                    "batch": 8, "nbs": args.finetune_nbs, "model": "yolov9-t",
+                    "weights": checkpoint.display().to_string(),
                 }));
                 let m = Measurement {
                     name: format!("finetune/{}/{start}/frames{n}/{what}", look.name()),
@@ -191,6 +208,7 @@ fn fine_tune(
 ) -> anyhow::Result<PathBuf> {
     let mut train = gazegate_train::TrainConfig::new(data);
     (train.epochs, train.imgsz, train.batch) = (args.finetune_epochs, args.finetune_imgsz, 8);
+    train.schedule.nominal_batch = args.finetune_nbs;
     train.workers = rayon::current_num_threads();
     let device = gazegate_models::default_device();
     gazegate_train::bench::convergence(&train, &[(String::new(), start)], dir, &device)?;
