@@ -100,7 +100,12 @@ fn every_weights_takes_the_embedded_checkpoints_by_name() {
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path();
     let info = ok(&gazegate(&["model", "info", "--imgsz", "64"]), "model info");
-    for name in ["yolov9t-gate ", "yolov9t-synth ", "yolov9t-synth-dr "] {
+    for name in [
+        "yolov9t-gate ",
+        "yolov9t-synth ",
+        "yolov9t-synth-dr ",
+        "yolov9t-gate-surfaces ",
+    ] {
         assert!(info.contains(name), "model info lists {name}: {info}");
     }
     let info = ok(

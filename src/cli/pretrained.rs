@@ -1,4 +1,4 @@
-//! The three yolov9-t checkpoints the binary carries (2 classes, f16); how each was trained, and
+//! The four yolov9-t checkpoints the binary carries (2 classes, f16); how each was trained, and
 //! what it scores, is in `assets/pretrained/README.md`. Every `--weights` takes them by name
 //! ([`resolve`]).
 
@@ -18,6 +18,13 @@ pub(crate) const SYNTH_DR: &[u8] =
 /// start, chosen by the gate benchmark (`gazegate bench gate`), not by per-frame mAP.
 pub(crate) const GATE: &[u8] = include_bytes!("../../assets/pretrained/yolov9t-gate.safetensors");
 
+/// [`GATE`] trained on for 10 epochs with scenes on grimy floors under cast shadows added
+/// (`dataset synth --randomize wide-surfaces`): the start for fine-tuning on footage of another
+/// look (`bench finetune`), not for serving as it is (its held-out look's gate scores below
+/// [`GATE`]'s).
+pub(crate) const GATE_SURFACES: &[u8] =
+    include_bytes!("../../assets/pretrained/yolov9t-gate-surfaces.safetensors");
+
 /// A checkpoint the binary carries.
 pub(crate) struct Embedded {
     /// What `--weights` calls it.
@@ -29,7 +36,7 @@ pub(crate) struct Embedded {
 }
 
 /// Every checkpoint the binary carries, by name.
-pub(crate) const EMBEDDED: [Embedded; 3] = [
+pub(crate) const EMBEDDED: [Embedded; 4] = [
     Embedded {
         name: "yolov9t-synth",
         bytes: SYNTH,
@@ -44,6 +51,11 @@ pub(crate) const EMBEDDED: [Embedded; 3] = [
         name: "yolov9t-gate",
         bytes: GATE,
         about: "then scenes of recordings' phases (reach, hold, release); the gate benchmark's best",
+    },
+    Embedded {
+        name: "yolov9t-gate-surfaces",
+        bytes: GATE_SURFACES,
+        about: "then textured floors under cast shadows too; the start for fine-tuning on a new look",
     },
 ];
 
