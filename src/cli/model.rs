@@ -169,14 +169,22 @@ fn info(args: InfoArgs) -> anyhow::Result<ExitCode> {
         println!("{report}");
     }
     println!("\ncheckpoints this gazegate carries (give the name to any --weights):");
-    let width = super::pretrained::EMBEDDED.iter().map(|e| e.name.len()).max();
+    let width = super::pretrained::EMBEDDED
+        .iter()
+        .map(|e| e.name.len())
+        .max();
     for e in &super::pretrained::EMBEDDED {
         let default = if e.name == super::pretrained::RECOMMENDED {
             " (`train`'s default start)"
         } else {
             ""
         };
-        println!("  {:<w$} {}{default}", e.name, e.about, w = width.unwrap_or(0));
+        println!(
+            "  {:<w$} {}{default}",
+            e.name,
+            e.about,
+            w = width.unwrap_or(0)
+        );
     }
     Ok(ExitCode::SUCCESS)
 }
