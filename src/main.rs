@@ -31,7 +31,7 @@ enum Command {
     #[command(subcommand)]
     Model(cli::model::ModelCommand),
     /// The project's benchmarks, with min / median / max over repeats.
-    Bench(cli::bench::BenchArgs),
+    Bench(Box<cli::bench::BenchArgs>),
     /// Score a detector on a labelled split: per-class P, R, F1 at the best-F1 confidence,
     /// mAP50, mAP50-95, confusion matrix, PR and F1 curves.
     Eval(cli::eval::EvalArgs),
@@ -67,7 +67,7 @@ fn main() -> ExitCode {
         Command::Demo(args) => cli::demo::run(args),
         Command::Study(args) => cli::study::run(args),
         Command::Model(cmd) => cli::model::run(cmd),
-        Command::Bench(args) => cli::bench::run(args),
+        Command::Bench(args) => cli::bench::run(*args),
         Command::Eval(args) => cli::eval::run(args),
         Command::Control(args) => cli::control::run(args),
         Command::Sim(args) => cli::sim::run(args),
