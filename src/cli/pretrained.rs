@@ -62,6 +62,10 @@ pub(crate) const EMBEDDED: [Embedded; 4] = [
 /// The checkpoint `train` fine-tunes from when no `--weights` is given.
 pub(crate) const RECOMMENDED: &str = "yolov9t-gate";
 
+/// The start recommended for fine-tuning on footage of a look unlike the renderer (`bench
+/// finetune`'s default; docs/transfer.md).
+pub(crate) const NEW_LOOK: &str = "yolov9t-gate-surfaces";
+
 /// The embedded checkpoint `name` (with or without `.safetensors`), if there is one.
 pub(crate) fn embedded(name: &str) -> Option<&'static Embedded> {
     let name = name.strip_suffix(".safetensors").unwrap_or(name);

@@ -1,7 +1,7 @@
 //! `gazegate bench finetune`: how a checkpoint transfers to footage that looks unlike the
 //! renderer in kind (`gazegate_synth::looks`), as a user would plan with it: zero-shot, then
-//! fine-tuned on 10, 25, 50 and 100 labelled frames of the look, from the recommended checkpoint
-//! and from random weights. Each model is scored per frame (macro F1 at the best-F1 confidence,
+//! fine-tuned on 10, 25, 50 and 100 labelled frames of the look, from the checkpoint recommended
+//! for a new look (`yolov9t-gate-surfaces`, its runs named `recommended`) and from random weights. Each model is scored per frame (macro F1 at the best-F1 confidence,
 //! mAP50, on 100 held-out frames of the look) and per recording (the gate through the service in
 //! process on recordings of the look, clean or not by the gate benchmark's rule).
 
@@ -39,8 +39,8 @@ pub struct FinetuneBenchArgs {
     /// finetune: labelled frames to fine-tune on, one run per count and start.
     #[arg(long, value_delimiter = ',', default_value = "10,25,50,100")]
     pub finetune_frames: Vec<usize>,
-    /// finetune: epochs of each fine-tune.
-    #[arg(long, default_value_t = 10)]
+    /// finetune: epochs of each fine-tune (20: the new-look recipe of docs/transfer.md).
+    #[arg(long, default_value_t = 20)]
     pub finetune_epochs: usize,
     /// finetune: recordings of each look the gate is scored on.
     #[arg(long, default_value_t = 10)]
@@ -53,13 +53,14 @@ pub struct FinetuneBenchArgs {
     #[arg(long, default_value_t = 320)]
     pub finetune_serve_imgsz: u32,
     /// finetune: the nominal batch of each fine-tune (`train --nbs`): gradients are accumulated
-    /// over `nbs / 8` batches of 8 before a step, so 64 gives 50 frames one step an epoch.
-    #[arg(long, default_value_t = 64)]
+    /// over `nbs / 8` batches of 8 before a step, so Ultralytics' 64 gives 50 frames one step an
+    /// epoch; 8, the new-look recipe, a step per batch.
+    #[arg(long, default_value_t = 8)]
     pub finetune_nbs: usize,
     /// finetune: the checkpoint to start from and score zero-shot (a path, or the name of one
-    /// the binary carries); default the recommended one.
-    #[arg(long)]
-    pub finetune_weights: Option<PathBuf>,
+    /// the binary carries): by default the start recommended for a new look.
+    #[arg(long, default_value = crate::cli::pretrained::NEW_LOOK)]
+    pub finetune_weights: PathBuf,
 }
 
 /// Run the curve; one measurement per look, start, frame count and score.
@@ -85,10 +86,7 @@ pub fn run(args: &FinetuneBenchArgs) -> anyhow::Result<Vec<Measurement>> {
         anyhow::ensure!(size <= 1280, "{flag} {size}: must be at most 1280");
     }
     let tmp = tempfile::tempdir()?;
-    let checkpoint = args
-        .finetune_weights
-        .as_deref()
-        .unwrap_or(Path::new(crate::cli::pretrained::RECOMMENDED));
+    let checkpoint = args.finetune_weights.as_path();
     let recommended = crate::cli::pretrained::resolve_flag("--finetune-weights", checkpoint)?;
     let most = args.finetune_frames.iter().copied().max().unwrap_or(0);
     let mut out = Vec::new();
