@@ -159,8 +159,7 @@ pub(crate) fn cast_blinds(img: &mut RgbImage, blinds: Blinds) {
         // Lit for half the period, shadowed for the other half, with soft edges between.
         let d = (t - 0.5).abs();
         let lit = ((d - 0.25) / soft + 0.5).clamp(0.0, 1.0);
-        let k = blinds.shadow + (1.0 - blinds.shadow) * lit;
-        px.0 = px.0.map(|c| (f32::from(c) * k).round() as u8);
+        px.0 = shade(px.0, blinds.shadow + (1.0 - blinds.shadow) * lit);
     }
 }
 

@@ -3,7 +3,8 @@
 
 use rand::Rng;
 
-use super::scene::Rgb;
+/// An sRGB colour.
+pub type Rgb = [u8; 3];
 
 pub(crate) fn shade(c: Rgb, k: f32) -> Rgb {
     c.map(|v| (v as f32 * k).round().clamp(0.0, 255.0) as u8)

@@ -10,8 +10,7 @@ use serde::Serialize;
 use super::geom::{Cuboid, Face, Pt, bounds};
 use gazegate_dataset::{Label, XyxyPx};
 
-/// An sRGB colour.
-pub type Rgb = [u8; 3];
+pub use super::palette::Rgb;
 
 pub use gazegate_dataset::{CLASS_GRASPED, CLASS_NOT_GRASPED};
 

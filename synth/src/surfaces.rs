@@ -8,6 +8,7 @@ use image::RgbImage;
 use rand::Rng;
 
 use super::geom::Pt;
+use super::palette::shade;
 
 /// Grime and cast shadows of one image.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -58,8 +59,7 @@ impl Grime {
     fn random(width: u32, height: u32, rng: &mut impl Rng) -> Grime {
         let cell_px = rng.random_range(0.08..0.3) * width as f32;
         let amplitude = rng.random_range(0.05..0.3f32);
-        let mut cols = [0; 2];
-        let nodes = [cell_px, cell_px / 4.0].map(|cell| {
+        let [(c0, coarse), (c1, fine)] = [cell_px, cell_px / 4.0].map(|cell| {
             let c = (width as f32 / cell).ceil() as usize + 2;
             let r = (height as f32 / cell).ceil() as usize + 2;
             (
@@ -67,13 +67,10 @@ impl Grime {
                 (0..c * r).map(|_| rng.random_range(-1.0..1.0f32)).collect(),
             )
         });
-        let [(c0, coarse), (c1, fine)] = nodes;
-        cols[0] = c0;
-        cols[1] = c1;
         let scale = |v: Vec<f32>, a: f32| v.into_iter().map(|n| 1.0 + a * n).collect();
         Grime {
             cell_px,
-            cols,
+            cols: [c0, c1],
             nodes: [scale(coarse, amplitude), scale(fine, amplitude / 2.0)],
         }
     }
@@ -95,9 +92,7 @@ impl Grime {
     /// Multiply every pixel of `img` by the grime at it.
     pub fn apply(&self, img: &mut RgbImage) {
         for (x, y, px) in img.enumerate_pixels_mut() {
-            let k = self.factor(x as f32, y as f32);
-            px.0 =
-                px.0.map(|c| (f32::from(c) * k).round().clamp(0.0, 255.0) as u8);
+            px.0 = shade(px.0, self.factor(x as f32, y as f32));
         }
     }
 }
@@ -152,19 +147,18 @@ impl Shadow {
 
     /// Darken `img` inside the outline, ramping from the edge over `soft_px`.
     pub fn apply(&self, img: &mut RgbImage) {
+        let wind = self.winding();
         for (x, y, px) in img.enumerate_pixels_mut() {
-            let d = self.signed_depth(Pt::new(x as f32 + 0.5, y as f32 + 0.5));
+            let d = self.signed_depth(Pt::new(x as f32 + 0.5, y as f32 + 0.5), wind);
             let inside = (d / self.soft_px.max(0.01) + 0.5).clamp(0.0, 1.0);
             if inside > 0.0 {
-                let k = 1.0 - (1.0 - self.k) * inside;
-                px.0 = px.0.map(|c| (f32::from(c) * k).round() as u8);
+                px.0 = shade(px.0, 1.0 - (1.0 - self.k) * inside);
             }
         }
     }
 
-    /// How deep `p` lies inside the outline, pixels (negative outside): the smallest signed
-    /// distance to an edge, edges taken in the outline's own winding.
-    fn signed_depth(&self, p: Pt) -> f32 {
+    /// The outline's winding: 1 or -1 (the sign of its area), so depth is positive inside.
+    fn winding(&self) -> f32 {
         let n = self.outline.len();
         let area2: f32 = (0..n)
             .map(|i| {
@@ -172,7 +166,13 @@ impl Shadow {
                 a.x * b.y - b.x * a.y
             })
             .sum();
-        let wind = area2.signum();
+        area2.signum()
+    }
+
+    /// How deep `p` lies inside the outline, pixels (negative outside): the smallest signed
+    /// distance to an edge, edges taken in the outline's winding `wind`.
+    fn signed_depth(&self, p: Pt, wind: f32) -> f32 {
+        let n = self.outline.len();
         (0..n)
             .map(|i| {
                 let (a, b) = (self.outline[i], self.outline[(i + 1) % n]);

@@ -1,9 +1,10 @@
 //! `gazegate bench finetune`: how a checkpoint transfers to footage that looks unlike the
 //! renderer in kind (`gazegate_synth::looks`), as a user would plan with it: zero-shot, then
 //! fine-tuned on 10, 25, 50 and 100 labelled frames of the look, from the checkpoint recommended
-//! for a new look (`yolov9t-gate-surfaces`, its runs named `recommended`) and from random weights. Each model is scored per frame (macro F1 at the best-F1 confidence,
-//! mAP50, on 100 held-out frames of the look) and per recording (the gate through the service in
-//! process on recordings of the look, clean or not by the gate benchmark's rule).
+//! for a new look (`yolov9t-gate-surfaces`, its runs named `recommended`) and from random
+//! weights. Each model is scored per frame (macro F1 at the best-F1 confidence, mAP50, on 100
+//! held-out frames of the look) and per recording (the gate through the service in process on
+//! recordings of the look, clean or not by the gate benchmark's rule).
 
 use std::path::{Path, PathBuf};
 
@@ -87,7 +88,7 @@ pub fn run(args: &FinetuneBenchArgs) -> anyhow::Result<Vec<Measurement>> {
     }
     let tmp = tempfile::tempdir()?;
     let checkpoint = args.finetune_weights.as_path();
-    let recommended = crate::cli::pretrained::resolve_flag("--finetune-weights", checkpoint)?;
+    let pretrained = crate::cli::pretrained::resolve_flag("--finetune-weights", checkpoint)?;
     let most = args.finetune_frames.iter().copied().max().unwrap_or(0);
     let mut out = Vec::new();
     for &look in &args.finetune_looks {
@@ -105,11 +106,11 @@ pub fn run(args: &FinetuneBenchArgs) -> anyhow::Result<Vec<Measurement>> {
         let recordings = dir.join("recordings");
         record_missing(&tasks, &recordings)?;
         let cases = cases(&tasks, &recordings)?;
-        let mut runs: Vec<(&str, usize, PathBuf)> = vec![("recommended", 0, recommended.clone())];
+        let mut runs: Vec<(&str, usize, PathBuf)> = vec![("recommended", 0, pretrained.clone())];
         for &n in &args.finetune_frames {
             let data = subset(&pool, &dir.join(format!("data-{n}")), n)?;
             for (start, from) in [
-                ("recommended", Start::Weights(recommended.clone())),
+                ("recommended", Start::Weights(pretrained.clone())),
                 ("scratch", Start::Scratch(gazegate_models::Variant::T)),
             ] {
                 let run_dir = dir.join(format!("run-{start}-{n}"));
