@@ -587,7 +587,7 @@ fn synth_then_check_passes_with_the_per_class_counts_and_a_seed_repeats_exactly(
 }
 
 #[test]
-fn bench_finetune_refuses_a_bad_nominal_batch_and_an_unknown_checkpoint_by_their_flags() {
+fn bench_finetune_refuses_a_bad_nominal_batch_soup_and_checkpoint_by_their_flags() {
     let dir = tempfile::tempdir().unwrap();
     let nbs = gazegate(&["bench", "finetune", "--finetune-nbs", "0"], dir.path());
     assert_eq!(nbs.status.code(), Some(2), "{}", stderr(&nbs));
@@ -595,6 +595,13 @@ fn bench_finetune_refuses_a_bad_nominal_batch_and_an_unknown_checkpoint_by_their
         stderr(&nbs).contains("--finetune-nbs 0: must be 1 to 1024"),
         "{}",
         stderr(&nbs)
+    );
+    let soup = gazegate(&["bench", "finetune", "--finetune-soup", "0"], dir.path());
+    assert_eq!(soup.status.code(), Some(2), "{}", stderr(&soup));
+    assert!(
+        stderr(&soup).contains("--finetune-soup 0: must be 1 to 16 seeds"),
+        "{}",
+        stderr(&soup)
     );
     let weights = gazegate(
         &[

@@ -80,6 +80,14 @@ pub enum Error {
         /// Why.
         reason: String,
     },
+    /// Checkpoints that cannot be averaged into a soup (none, or of different networks).
+    #[error("model soup: {}{reason}", path.as_ref().map(|p| format!("{}: ", p.display())).unwrap_or_default())]
+    Soup {
+        /// The checkpoint that differs from the first, if one does.
+        path: Option<PathBuf>,
+        /// What differs.
+        reason: String,
+    },
     /// Writing an output file failed.
     #[error(transparent)]
     Write(#[from] gazegate_report::Error),

@@ -11,6 +11,7 @@
 //!   [`YoloV9::forward_train`] the raw per-level maps; [`YoloV9::forward_all`] both plus the neck.
 //! - [`read_checkpoint`] + [`YoloV9::load_checkpoint`]: safetensors or PyTorch `.pt` (FP16 widened),
 //!   with a [`LoadReport`]; [`YoloV9::save`] / [`YoloV9::load`]: native safetensors + config.
+//! - [`soup`]: the mean of several fine-tunes of one start, one model at inference.
 //! - [`YoloV9::fuse`]: BatchNorm folded, RepConvN merged (inference form).
 //! - [`YoloV9::to_onnx`] ([`export`]): the fused model as an ONNX graph (opset 17, `images` →
 //!   `output0`, decoding inside, Ultralytics metadata).
@@ -40,6 +41,7 @@ mod load_report;
 mod model;
 pub mod ops;
 mod precision;
+mod soup;
 mod weights;
 
 pub use blocks::{
@@ -55,6 +57,7 @@ pub use model::{
     HEAD_INDEX, LAYERS, Layer, LayerInfo, Outputs, Spec, Variant, YoloV9, YoloV9Config,
     count_params,
 };
+pub use soup::{soup, write_soup};
 pub use weights::{
     CONFIG_METADATA_KEY, Checkpoint, CheckpointFormat, CheckpointMeta, IMGSZ_METADATA_KEY,
     LoadReport, NAMES_METADATA_KEY, ShapeMismatch, describe, read_checkpoint, state_dict_shapes,

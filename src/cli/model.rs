@@ -17,6 +17,9 @@ pub enum ModelCommand {
     /// Rewrite any checkpoint the model can import as a native safetensors checkpoint (same
     /// names, the configuration as metadata), optionally in half precision.
     Convert(ConvertArgs),
+    /// Average fine-tunes of one start into one model (a uniform model soup): the recipe for a
+    /// new look trains three seeds and serves their soup (docs/transfer.md).
+    Soup(SoupArgs),
 }
 
 /// Head flavour on the command line.
@@ -75,11 +78,27 @@ pub struct ConvertArgs {
     imgsz: Option<u32>,
 }
 
+/// Arguments of `gazegate model soup`.
+#[derive(Debug, clap::Args)]
+pub struct SoupArgs {
+    /// The checkpoints to average, comma-separated or repeated: fine-tunes of one start (the
+    /// same network and classes).
+    #[arg(long, value_delimiter = ',', required = true)]
+    weights: Vec<PathBuf>,
+    /// Native checkpoint to write (atomically), with the first checkpoint's names and size.
+    #[arg(long)]
+    out: PathBuf,
+    /// Store the float tensors as f16.
+    #[arg(long)]
+    half: bool,
+}
+
 /// Run `gazegate model …`.
 pub fn run(cmd: ModelCommand) -> anyhow::Result<ExitCode> {
     match cmd {
         ModelCommand::Info(args) => info(args),
         ModelCommand::Convert(args) => convert(args),
+        ModelCommand::Soup(args) => soup(args),
     }
 }
 
@@ -242,6 +261,27 @@ fn convert(args: ConvertArgs) -> anyhow::Result<ExitCode> {
         describe(model.config()),
         group(model.param_count()),
         bytes as f64 / 1e6
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn soup(args: SoupArgs) -> anyhow::Result<ExitCode> {
+    let ingredients = args
+        .weights
+        .iter()
+        .map(|w| Ok(read_checkpoint(super::pretrained::resolve(w)?)?))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let precision = if args.half {
+        Precision::F16
+    } else {
+        Precision::F32
+    };
+    let model = gazegate_models::write_soup(&ingredients, &args.out, precision)?;
+    println!(
+        "wrote {} (the mean of {} checkpoints of {}, {precision:?})",
+        args.out.display(),
+        ingredients.len(),
+        describe(model.config()),
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -1,8 +1,8 @@
 //! `gazegate bench finetune`: how a checkpoint transfers to footage that looks unlike the
 //! renderer in kind (`gazegate_synth::looks`), as a user would plan with it: zero-shot, then
 //! fine-tuned on 10, 25, 50 and 100 labelled frames of the look, from the checkpoint recommended
-//! for a new look (`yolov9t-gate-surfaces`, its runs named `recommended`) and from random
-//! weights. Each model is scored per frame (macro F1 at the best-F1 confidence, mAP50, on 100
+//! for a new look (`yolov9t-gate-surfaces`, its runs named `recommended`: the soup of three
+//! seeds' fine-tunes, `model soup`) and from random weights. Each model is scored per frame (macro F1 at the best-F1 confidence, mAP50, on 100
 //! held-out frames of the look) and per recording (the gate through the service in process on
 //! recordings of the look, clean or not by the gate benchmark's rule).
 
@@ -46,8 +46,9 @@ pub struct FinetuneBenchArgs {
     /// finetune: recordings of each look the gate is scored on.
     #[arg(long, default_value_t = 10)]
     pub finetune_recordings: usize,
-    /// finetune: the training input size.
-    #[arg(long, default_value_t = 256)]
+    /// finetune: the training input size (320: the frames' width and the size they are served
+    /// at; the new-look recipe).
+    #[arg(long, default_value_t = 320)]
     pub finetune_imgsz: u32,
     /// finetune: the size each detector is exported, evaluated and served at (320: as the
     /// recommended checkpoint is served, a quarter above its training size; docs/gate.md).
@@ -62,6 +63,11 @@ pub struct FinetuneBenchArgs {
     /// the binary carries): by default the start recommended for a new look.
     #[arg(long, default_value = crate::cli::pretrained::NEW_LOOK)]
     pub finetune_weights: PathBuf,
+    /// finetune: seeds fine-tuned from the checkpoint per frame count, scored as their uniform
+    /// soup (`model soup`; 3: the new-look recipe); 1 scores the one fine-tune. Runs from
+    /// random weights are one seed: fine-tunes of different random starts do not average.
+    #[arg(long, default_value_t = 3)]
+    pub finetune_soup: u64,
 }
 
 /// Run the curve; one measurement per look, start, frame count and score.
@@ -73,6 +79,11 @@ pub fn run(args: &FinetuneBenchArgs) -> anyhow::Result<Vec<Measurement>> {
     anyhow::ensure!(
         args.finetune_epochs >= 1,
         "--finetune-epochs must be at least 1"
+    );
+    anyhow::ensure!(
+        (1..=16).contains(&args.finetune_soup),
+        "--finetune-soup {}: must be 1 to 16 seeds",
+        args.finetune_soup
     );
     anyhow::ensure!(
         (1..=1024).contains(&args.finetune_nbs),
@@ -109,13 +120,17 @@ pub fn run(args: &FinetuneBenchArgs) -> anyhow::Result<Vec<Measurement>> {
         let mut runs: Vec<(&str, usize, PathBuf)> = vec![("recommended", 0, pretrained.clone())];
         for &n in &args.finetune_frames {
             let data = subset(&pool, &dir.join(format!("data-{n}")), n)?;
-            for (start, from) in [
-                ("recommended", Start::Weights(pretrained.clone())),
-                ("scratch", Start::Scratch(gazegate_models::Variant::T)),
+            for (start, from, seeds) in [
+                (
+                    "recommended",
+                    Start::Weights(pretrained.clone()),
+                    args.finetune_soup,
+                ),
+                ("scratch", Start::Scratch(gazegate_models::Variant::T), 1),
             ] {
                 let run_dir = dir.join(format!("run-{start}-{n}"));
                 println!("finetune/{}: {n} frames from {start}", look.name());
-                let best = fine_tune(args, &data, from, &run_dir)?;
+                let best = fine_tune_soup(args, &data, &from, seeds, &run_dir)?;
                 runs.push((start, n, best));
             }
         }
@@ -129,6 +144,7 @@ pub fn run(args: &FinetuneBenchArgs) -> anyhow::Result<Vec<Measurement>> {
                     "epochs": if n == 0 { 0 } else { args.finetune_epochs },
                     "imgsz": args.finetune_imgsz, "serve_imgsz": args.finetune_serve_imgsz,
                     "batch": 8, "nbs": args.finetune_nbs, "model": "yolov9-t",
+                    "soup": if n == 0 { 0 } else if start == "scratch" { 1 } else { args.finetune_soup },
                     "weights": checkpoint.display().to_string(),
                 }));
                 let m = Measurement {
@@ -197,16 +213,51 @@ fn subset(pool: &Path, out: &Path, n: usize) -> anyhow::Result<PathBuf> {
     Ok(yaml)
 }
 
+/// Fine-tune from `start` on `data` with seeds 0 to `seeds - 1`; returns the best checkpoint of
+/// the one seed or the soup of every seed's best.
+fn fine_tune_soup(
+    args: &FinetuneBenchArgs,
+    data: &Path,
+    start: &Start,
+    seeds: u64,
+    dir: &Path,
+) -> anyhow::Result<PathBuf> {
+    let bests = (0..seeds)
+        .map(|seed| {
+            fine_tune(
+                args,
+                data,
+                start.clone(),
+                seed,
+                &dir.join(format!("seed-{seed}")),
+            )
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    if let [one] = bests.as_slice() {
+        return Ok(one.clone());
+    }
+    let ingredients = bests
+        .iter()
+        .map(gazegate_models::read_checkpoint)
+        .collect::<Result<Vec<_>, _>>()?;
+    let soup = dir.join("soup.safetensors");
+    let f32 = gazegate_models::export::Precision::F32;
+    gazegate_models::write_soup(&ingredients, &soup, f32)?;
+    Ok(soup)
+}
+
 /// Fine-tune from `start` on `data` with the fine-tuning recipe's defaults; returns the best
 /// checkpoint.
 fn fine_tune(
     args: &FinetuneBenchArgs,
     data: &Path,
     start: Start,
+    seed: u64,
     dir: &Path,
 ) -> anyhow::Result<PathBuf> {
     let mut train = gazegate_train::TrainConfig::new(data);
     (train.epochs, train.imgsz, train.batch) = (args.finetune_epochs, args.finetune_imgsz, 8);
+    train.seed = seed;
     train.schedule.nominal_batch = args.finetune_nbs;
     train.workers = rayon::current_num_threads();
     let device = gazegate_models::default_device();
