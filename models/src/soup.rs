@@ -32,6 +32,7 @@ pub fn soup(ingredients: &[Checkpoint]) -> Result<Checkpoint, Error> {
     for other in rest {
         check_same_network(first, other)?;
     }
+    let n = ingredients.len() as f64;
     let mut out = first.clone();
     for (name, data) in &mut out.tensors {
         let mut sum: Vec<f64> = values(data).iter().map(|&v| f64::from(v)).collect();
@@ -40,7 +41,6 @@ pub fn soup(ingredients: &[Checkpoint]) -> Result<Checkpoint, Error> {
                 *s += f64::from(v);
             }
         }
-        let n = ingredients.len() as f64;
         let mean: Vec<f32> = sum.into_iter().map(|s| (s / n) as f32).collect();
         *data = TensorData::new(mean, data.shape().to_vec());
     }
@@ -63,10 +63,7 @@ pub fn write_soup(
             reason: format!("not every tensor maps: {}", report.mismatch_summary()),
         });
     }
-    match &mean.meta {
-        Some(meta) => model.save_with_meta(path, precision, meta)?,
-        None => model.save_as(path, precision)?,
-    }
+    model.write_checkpoint(path, precision, mean.meta.as_ref())?;
     Ok(model)
 }
 

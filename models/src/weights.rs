@@ -478,7 +478,8 @@ impl YoloV9 {
         self.write_checkpoint(path.as_ref(), precision, Some(meta))
     }
 
-    fn write_checkpoint(
+    /// Save at `path` in `precision`, with `meta` when given (what every save above does).
+    pub(crate) fn write_checkpoint(
         &self,
         path: &Path,
         precision: Precision,

@@ -219,11 +219,7 @@ fn convert(args: ConvertArgs) -> anyhow::Result<ExitCode> {
             report.mismatch_summary()
         );
     }
-    let precision = if args.half {
-        Precision::F16
-    } else {
-        Precision::F32
-    };
+    let precision = precision_of(args.half);
     // A trained checkpoint's names and size travel with it; the flags set or replace them.
     let meta = match (ckpt.meta.clone(), args.names.is_empty(), args.imgsz) {
         (meta, true, None) => meta,
@@ -271,11 +267,7 @@ fn soup(args: SoupArgs) -> anyhow::Result<ExitCode> {
         .iter()
         .map(|w| Ok(read_checkpoint(super::pretrained::resolve(w)?)?))
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let precision = if args.half {
-        Precision::F16
-    } else {
-        Precision::F32
-    };
+    let precision = precision_of(args.half);
     let model = gazegate_models::write_soup(&ingredients, &args.out, precision)?;
     println!(
         "wrote {} (the mean of {} checkpoints of {}, {precision:?})",
@@ -284,6 +276,11 @@ fn soup(args: SoupArgs) -> anyhow::Result<ExitCode> {
         describe(model.config()),
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// The precision `--half` asks for.
+fn precision_of(half: bool) -> Precision {
+    if half { Precision::F16 } else { Precision::F32 }
 }
 
 /// 2128720 → "2,128,720".

@@ -2,9 +2,10 @@
 //! renderer in kind (`gazegate_synth::looks`), as a user would plan with it: zero-shot, then
 //! fine-tuned on 10, 25, 50 and 100 labelled frames of the look, from the checkpoint recommended
 //! for a new look (`yolov9t-gate-surfaces`, its runs named `recommended`: the soup of three
-//! seeds' fine-tunes, `model soup`) and from random weights. Each model is scored per frame (macro F1 at the best-F1 confidence, mAP50, on 100
-//! held-out frames of the look) and per recording (the gate through the service in process on
-//! recordings of the look, clean or not by the gate benchmark's rule).
+//! seeds' fine-tunes, `model soup`) and from random weights. Each model is scored per frame
+//! (macro F1 at the best-F1 confidence, mAP50, on 100 held-out frames of the look) and per
+//! recording (the gate through the service in process on recordings of the look, clean or not
+//! by the gate benchmark's rule).
 
 use std::path::{Path, PathBuf};
 
@@ -117,7 +118,9 @@ pub fn run(args: &FinetuneBenchArgs) -> anyhow::Result<Vec<Measurement>> {
         let recordings = dir.join("recordings");
         record_missing(&tasks, &recordings)?;
         let cases = cases(&tasks, &recordings)?;
-        let mut runs: Vec<(&str, usize, PathBuf)> = vec![("recommended", 0, pretrained.clone())];
+        // (start, labelled frames, seeds averaged, checkpoint); zero-shot trains no seed.
+        let mut runs: Vec<(&str, usize, u64, PathBuf)> =
+            vec![("recommended", 0, 0, pretrained.clone())];
         for &n in &args.finetune_frames {
             let data = subset(&pool, &dir.join(format!("data-{n}")), n)?;
             for (start, from, seeds) in [
@@ -131,10 +134,10 @@ pub fn run(args: &FinetuneBenchArgs) -> anyhow::Result<Vec<Measurement>> {
                 let run_dir = dir.join(format!("run-{start}-{n}"));
                 println!("finetune/{}: {n} frames from {start}", look.name());
                 let best = fine_tune_soup(args, &data, &from, seeds, &run_dir)?;
-                runs.push((start, n, best));
+                runs.push((start, n, seeds, best));
             }
         }
-        for (start, n, weights) in runs {
+        for (start, n, seeds, weights) in runs {
             let scratch = dir.join(format!("score-{start}-{n}"));
             let scores = score(args, &weights, &pool, &cases, &scratch)?;
             for (what, unit, value) in scores {
@@ -144,7 +147,7 @@ pub fn run(args: &FinetuneBenchArgs) -> anyhow::Result<Vec<Measurement>> {
                     "epochs": if n == 0 { 0 } else { args.finetune_epochs },
                     "imgsz": args.finetune_imgsz, "serve_imgsz": args.finetune_serve_imgsz,
                     "batch": 8, "nbs": args.finetune_nbs, "model": "yolov9-t",
-                    "soup": if n == 0 { 0 } else if start == "scratch" { 1 } else { args.finetune_soup },
+                    "soup": seeds,
                     "weights": checkpoint.display().to_string(),
                 }));
                 let m = Measurement {
