@@ -367,7 +367,7 @@ pub fn input_grad(
                 false,
                 parallelism,
             );
-            kernels::col2im_rows(&cols[..ckk * t], g, oy0, rows, dxb);
+            kernels::col2im_rows(&mut cols[..ckk * t], g, oy0, rows, dxb);
         }
     };
     let dx = par_buffer(n * x_len, x_len, images_in_parallel, per_image);

@@ -398,6 +398,12 @@ impl ConvGeom {
         )
     }
 
+    /// A stride-1 conv whose output has the input's size (`2p + 1 = k`, as YOLOv9's 3×3 convs
+    /// with padding 1), at least `k` columns wide: each tap is the whole plane shifted.
+    pub fn is_same(&self) -> bool {
+        self.s == 1 && 2 * self.p + 1 == self.k && self.w >= self.k
+    }
+
     /// A 1×1 stride-1 unpadded conv, whose input already is its column matrix (no im2col).
     pub fn is_pointwise(&self) -> bool {
         self.k == 1 && self.s == 1 && self.p == 0
@@ -460,6 +466,9 @@ fn for_each_segment(g: ConvGeom, oy0: usize, rows: usize, mut f: impl FnMut(Segm
 /// `dY · colsᵀ` in the weight's own `[c_out, c_in, k, k]` order, and a band of columns stays in
 /// cache for the GEMM that consumes it.
 pub fn im2col_rows(x: &[f32], g: ConvGeom, oy0: usize, rows: usize, cols: &mut [f32]) {
+    if g.is_same() {
+        return im2col_same(x, g, oy0, rows, cols);
+    }
     let (_, wo) = g.out_hw();
     let t = rows * wo;
     for_each_segment(g, oy0, rows, |sg| {
@@ -486,7 +495,11 @@ pub fn im2col_rows(x: &[f32], g: ConvGeom, oy0: usize, rows: usize, cols: &mut [
 
 /// The adjoint of [`im2col_rows`]: adds a band of columns (output rows `oy0 .. oy0 + rows`,
 /// layout `[C·k·k, rows·W']`) onto one image's input gradient `dx` (`[C, H, W]`), sequentially.
-pub fn col2im_rows(cols: &[f32], g: ConvGeom, oy0: usize, rows: usize, dx: &mut [f32]) {
+/// `cols` is scratch: the entries that stand for padding may be zeroed on the way.
+pub fn col2im_rows(cols: &mut [f32], g: ConvGeom, oy0: usize, rows: usize, dx: &mut [f32]) {
+    if g.is_same() {
+        return col2im_same(cols, g, oy0, rows, dx);
+    }
     let (_, wo) = g.out_hw();
     let t = rows * wo;
     for_each_segment(g, oy0, rows, |sg| {
@@ -505,6 +518,97 @@ pub fn col2im_rows(cols: &[f32], g: ConvGeom, oy0: usize, rows: usize, dx: &mut 
             }
         }
     });
+}
+
+/// The band rows `[lo, hi)` whose input row `oy0 + r + ky − p` lies inside the image (stride 1).
+fn inside_rows(g: ConvGeom, oy0: usize, rows: usize, ky: usize) -> (usize, usize) {
+    let lo = (g.p.saturating_sub(ky)).saturating_sub(oy0).min(rows);
+    let hi = (g.h + g.p).saturating_sub(ky).saturating_sub(oy0).min(rows).max(lo);
+    (lo, hi)
+}
+
+/// One tap of a "same" convolution over the band rows `[r_lo, r_hi)`: where its input starts in
+/// the channel's plane (the input of the band's element `r_lo·W`, less `left`), and the columns
+/// at the left and right edges of each row that read padding (`p − kx` and `kx − p`).
+#[derive(Debug, Clone, Copy)]
+struct SameTap {
+    src: usize,
+    left: usize,
+    right: usize,
+}
+
+impl SameTap {
+    fn new(g: ConvGeom, oy0: usize, r_lo: usize, ky: usize, kx: usize) -> Self {
+        let (left, right) = (g.p.saturating_sub(kx), kx.saturating_sub(g.p));
+        // Element j of the tap's rows reads element first + j + kx − p of the plane.
+        let first = (oy0 + r_lo + ky - g.p) * g.w;
+        SameTap {
+            src: first + left + kx - g.p,
+            left,
+            right,
+        }
+    }
+
+    /// Sets the edge columns of `rows` (whole rows of `w`) to zero: strided stores, since at
+    /// most `p` columns a side are touched.
+    fn zero_edges(&self, rows: &mut [f32], w: usize) {
+        for j in (0..self.left).chain(w - self.right..w) {
+            for v in rows[j..].iter_mut().step_by(w) {
+                *v = 0.0;
+            }
+        }
+    }
+}
+
+/// im2col of a stride-1 "same" convolution ([`ConvGeom::is_same`]) a tap at a time: the tap's
+/// band is the channel's plane shifted by `(ky − p, kx − p)`, so one contiguous copy, then the
+/// columns that wrapped in from the neighbouring row are zeroed. The general path makes a
+/// call per output row, which at 10-80 px wide rows costs more than the copy itself.
+fn im2col_same(x: &[f32], g: ConvGeom, oy0: usize, rows: usize, cols: &mut [f32]) {
+    let (w, t) = (g.w, rows * g.w);
+    for ci in 0..g.c {
+        let plane = &x[ci * g.h * w..][..g.h * w];
+        for ky in 0..g.k {
+            let (r_lo, r_hi) = inside_rows(g, oy0, rows, ky);
+            for kx in 0..g.k {
+                let d = &mut cols[((ci * g.k + ky) * g.k + kx) * t..][..t];
+                d[..r_lo * w].fill(0.0);
+                d[r_hi * w..].fill(0.0);
+                if r_lo == r_hi {
+                    continue;
+                }
+                let tap = SameTap::new(g, oy0, r_lo, ky, kx);
+                let d = &mut d[r_lo * w..r_hi * w];
+                let n = d.len() - tap.left - tap.right;
+                d[tap.left..][..n].copy_from_slice(&plane[tap.src..][..n]);
+                tap.zero_edges(d, w);
+            }
+        }
+    }
+}
+
+/// The adjoint of [`im2col_same`]: each tap's band, its padding columns zeroed first, is added
+/// onto the shifted plane in one pass (the zeroed entries add nothing where they wrap).
+fn col2im_same(cols: &mut [f32], g: ConvGeom, oy0: usize, rows: usize, dx: &mut [f32]) {
+    let (w, t) = (g.w, rows * g.w);
+    for ci in 0..g.c {
+        let plane = &mut dx[ci * g.h * w..][..g.h * w];
+        for ky in 0..g.k {
+            let (r_lo, r_hi) = inside_rows(g, oy0, rows, ky);
+            if r_lo == r_hi {
+                continue;
+            }
+            for kx in 0..g.k {
+                let tap = SameTap::new(g, oy0, r_lo, ky, kx);
+                let c = &mut cols[((ci * g.k + ky) * g.k + kx) * t..][r_lo * w..r_hi * w];
+                tap.zero_edges(c, w);
+                let n = c.len() - tap.left - tap.right;
+                for (d, &v) in plane[tap.src..][..n].iter_mut().zip(&c[tap.left..][..n]) {
+                    *d += v;
+                }
+            }
+        }
+    }
 }
 
 /// The output columns `[lo, hi)` whose input column `ox·s + kx − p` lies inside the image.
@@ -595,6 +699,30 @@ mod tests {
                 s: 1,
                 p: 0,
             },
+            ConvGeom {
+                c: 2,
+                h: 7,
+                w: 6,
+                k: 5,
+                s: 1,
+                p: 2,
+            },
+            ConvGeom {
+                c: 2,
+                h: 1,
+                w: 3,
+                k: 3,
+                s: 1,
+                p: 1,
+            },
+            ConvGeom {
+                c: 1,
+                h: 4,
+                w: 2,
+                k: 3,
+                s: 1,
+                p: 1,
+            },
         ] {
             let (ho, wo) = g.out_hw();
             let ckk = g.c * g.k * g.k;
@@ -610,7 +738,7 @@ mod tests {
                     let rows = band.min(ho - oy0);
                     let mut cols = vec![f32::NAN; ckk * rows * wo];
                     im2col_rows(&x, g, oy0, rows, &mut cols);
-                    let c_band: Vec<f32> = (0..ckk)
+                    let mut c_band: Vec<f32> = (0..ckk)
                         .flat_map(|r| c[r * ho * wo + oy0 * wo..][..rows * wo].to_vec())
                         .collect();
                     lhs += cols
@@ -618,7 +746,7 @@ mod tests {
                         .zip(&c_band)
                         .map(|(a, b)| (a * b) as f64)
                         .sum::<f64>();
-                    col2im_rows(&c_band, g, oy0, rows, &mut back);
+                    col2im_rows(&mut c_band, g, oy0, rows, &mut back);
                 }
                 let rhs: f64 = x.iter().zip(&back).map(|(a, b)| (a * b) as f64).sum();
                 assert_eq!(lhs, rhs, "{g:?} band {band}");
@@ -681,16 +809,53 @@ mod tests {
                 s: 1,
                 p: 0,
             },
+            ConvGeom {
+                c: 2,
+                h: 7,
+                w: 6,
+                k: 5,
+                s: 1,
+                p: 2,
+            },
+            ConvGeom {
+                c: 3,
+                h: 6,
+                w: 3,
+                k: 3,
+                s: 1,
+                p: 1,
+            },
+            ConvGeom {
+                c: 1,
+                h: 3,
+                w: 2,
+                k: 3,
+                s: 1,
+                p: 1,
+            },
         ] {
-            check_im2col(g);
+            let (ho, _) = g.out_hw();
+            for band in [1, 2, 3, ho] {
+                check_im2col(g, band.min(ho));
+            }
         }
     }
 
-    fn check_im2col(g: ConvGeom) {
+    /// im2col a band of `band` output rows at a time against its definition, element by element.
+    fn check_im2col(g: ConvGeom, band: usize) {
         let x: Vec<f32> = (0..g.c * g.h * g.w).map(|i| i as f32 + 1.0).collect();
         let (ho, wo) = g.out_hw();
-        let mut cols = vec![f32::NAN; g.c * g.k * g.k * ho * wo];
-        im2col_rows(&x, g, 0, ho, &mut cols);
+        let ckk = g.c * g.k * g.k;
+        let mut cols = vec![f32::NAN; ckk * ho * wo];
+        for oy0 in (0..ho).step_by(band) {
+            let rows = band.min(ho - oy0);
+            let mut part = vec![f32::NAN; ckk * rows * wo];
+            im2col_rows(&x, g, oy0, rows, &mut part);
+            for r in 0..ckk {
+                cols[r * ho * wo + oy0 * wo..][..rows * wo]
+                    .copy_from_slice(&part[r * rows * wo..][..rows * wo]);
+            }
+        }
         for ci in 0..g.c {
             for ky in 0..g.k {
                 for kx in 0..g.k {
@@ -710,7 +875,7 @@ mod tests {
                             assert_eq!(
                                 cols[((ci * g.k + ky) * g.k + kx) * ho * wo + oy * wo + ox],
                                 want,
-                                "{g:?} c{ci} k{ky}{kx} o{oy},{ox}"
+                                "{g:?} band {band} c{ci} k{ky}{kx} o{oy},{ox}"
                             );
                         }
                     }
