@@ -700,7 +700,9 @@ impl Trainer {
             let batch = batch?;
             self.profile.loader_s += waited.elapsed().as_secs_f64();
             let b = first + offset;
-            let step = self.train_batch(&batch, epoch, b)?;
+            // On a worker of rayon's pool, so that the graph's serial work and the ops' parallel
+            // loops share the pool's threads instead of a third thread waking them.
+            let step = rayon::scope(|_| self.train_batch(&batch, epoch, b))?;
             self.count_batch(step.parts, b);
             images_seen += batch.shape[0];
             let rate = images_seen as f64 / epoch_started.elapsed().as_secs_f64().max(1e-9);

@@ -480,14 +480,22 @@ pub fn im2col_rows(x: &[f32], g: ConvGeom, oy0: usize, rows: usize, cols: &mut [
         d[..sg.lo].fill(0.0);
         d[sg.hi..].fill(0.0);
         let src = &x[(sg.ci * g.h + iy) * g.w..][..g.w];
-        if g.s == 1 {
-            d[sg.lo..sg.hi].copy_from_slice(&src[sg.first..][..sg.hi - sg.lo]);
-        } else {
-            for (v, &x) in d[sg.lo..sg.hi]
-                .iter_mut()
-                .zip(src[sg.first..].iter().step_by(g.s))
-            {
-                *v = x;
+        let d = &mut d[sg.lo..sg.hi];
+        match g.s {
+            1 => d.copy_from_slice(&src[sg.first..][..d.len()]),
+            // Whole pairs, so that the loop vectorises as a de-interleave, and the last alone
+            // (its pair may run past the row).
+            2 if !d.is_empty() => {
+                let (last, body) = d.split_last_mut().expect("not empty");
+                for (v, pair) in body.iter_mut().zip(src[sg.first..].chunks_exact(2)) {
+                    *v = pair[0];
+                }
+                *last = src[sg.first + 2 * body.len()];
+            }
+            s => {
+                for (v, &x) in d.iter_mut().zip(src[sg.first..].iter().step_by(s)) {
+                    *v = x;
+                }
             }
         }
     });
@@ -508,13 +516,24 @@ pub fn col2im_rows(cols: &mut [f32], g: ConvGeom, oy0: usize, rows: usize, dx: &
         };
         let src = &cols[sg.tap * t + sg.r * wo..][sg.lo..sg.hi];
         let dst = &mut dx[(sg.ci * g.h + iy) * g.w..][..g.w];
-        if g.s == 1 {
-            for (d, &v) in dst[sg.first..][..src.len()].iter_mut().zip(src) {
-                *d += v;
+        match g.s {
+            1 => {
+                for (d, &v) in dst[sg.first..][..src.len()].iter_mut().zip(src) {
+                    *d += v;
+                }
             }
-        } else {
-            for (j, &v) in src.iter().enumerate() {
-                dst[sg.first + j * g.s] += v;
+            // As in im2col: whole pairs, then the last alone.
+            2 => {
+                let (last, body) = src.split_last().expect("lo < hi");
+                for (pair, &v) in dst[sg.first..].chunks_exact_mut(2).zip(body) {
+                    pair[0] += v;
+                }
+                dst[sg.first + 2 * body.len()] += *last;
+            }
+            s => {
+                for (j, &v) in src.iter().enumerate() {
+                    dst[sg.first + j * s] += v;
+                }
             }
         }
     });
@@ -523,7 +542,11 @@ pub fn col2im_rows(cols: &mut [f32], g: ConvGeom, oy0: usize, rows: usize, dx: &
 /// The band rows `[lo, hi)` whose input row `oy0 + r + ky − p` lies inside the image (stride 1).
 fn inside_rows(g: ConvGeom, oy0: usize, rows: usize, ky: usize) -> (usize, usize) {
     let lo = (g.p.saturating_sub(ky)).saturating_sub(oy0).min(rows);
-    let hi = (g.h + g.p).saturating_sub(ky).saturating_sub(oy0).min(rows).max(lo);
+    let hi = (g.h + g.p)
+        .saturating_sub(ky)
+        .saturating_sub(oy0)
+        .min(rows)
+        .max(lo);
     (lo, hi)
 }
 
