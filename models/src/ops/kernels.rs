@@ -694,59 +694,29 @@ mod tests {
         );
     }
 
+    /// Strided, same, pointwise and wide-kernel geometries, and planes as narrow as the kernel
+    /// (the general path) or one row high: `(c, h, w, k, s, p)`.
+    fn geometries() -> Vec<ConvGeom> {
+        [
+            (2, 5, 4, 3, 2, 1),
+            (2, 6, 7, 3, 2, 1),
+            (2, 5, 4, 3, 1, 1),
+            (3, 6, 5, 3, 1, 1),
+            (3, 6, 3, 3, 1, 1),
+            (2, 1, 3, 3, 1, 1),
+            (1, 4, 2, 3, 1, 1),
+            (2, 7, 6, 5, 1, 2),
+            (2, 4, 4, 1, 1, 0),
+        ]
+        .into_iter()
+        .map(|(c, h, w, k, s, p)| ConvGeom { c, h, w, k, s, p })
+        .collect()
+    }
+
     #[test]
     fn col2im_is_the_adjoint_of_im2col_band_by_band() {
         // <im2col(x), c> = <x, col2im(c)> for any x and c, whatever the band split.
-        for g in [
-            ConvGeom {
-                c: 2,
-                h: 5,
-                w: 4,
-                k: 3,
-                s: 2,
-                p: 1,
-            },
-            ConvGeom {
-                c: 3,
-                h: 6,
-                w: 5,
-                k: 3,
-                s: 1,
-                p: 1,
-            },
-            ConvGeom {
-                c: 2,
-                h: 4,
-                w: 4,
-                k: 1,
-                s: 1,
-                p: 0,
-            },
-            ConvGeom {
-                c: 2,
-                h: 7,
-                w: 6,
-                k: 5,
-                s: 1,
-                p: 2,
-            },
-            ConvGeom {
-                c: 2,
-                h: 1,
-                w: 3,
-                k: 3,
-                s: 1,
-                p: 1,
-            },
-            ConvGeom {
-                c: 1,
-                h: 4,
-                w: 2,
-                k: 3,
-                s: 1,
-                p: 1,
-            },
-        ] {
+        for g in geometries() {
             let (ho, wo) = g.out_hw();
             let ckk = g.c * g.k * g.k;
             let x: Vec<f32> = (0..g.c * g.h * g.w)
@@ -799,64 +769,7 @@ mod tests {
 
     #[test]
     fn im2col_gathers_padded_strided_patches() {
-        for g in [
-            ConvGeom {
-                c: 2,
-                h: 5,
-                w: 4,
-                k: 3,
-                s: 2,
-                p: 1,
-            },
-            ConvGeom {
-                c: 2,
-                h: 5,
-                w: 4,
-                k: 3,
-                s: 1,
-                p: 1,
-            },
-            ConvGeom {
-                c: 2,
-                h: 6,
-                w: 7,
-                k: 3,
-                s: 2,
-                p: 1,
-            },
-            ConvGeom {
-                c: 2,
-                h: 3,
-                w: 3,
-                k: 1,
-                s: 1,
-                p: 0,
-            },
-            ConvGeom {
-                c: 2,
-                h: 7,
-                w: 6,
-                k: 5,
-                s: 1,
-                p: 2,
-            },
-            ConvGeom {
-                c: 3,
-                h: 6,
-                w: 3,
-                k: 3,
-                s: 1,
-                p: 1,
-            },
-            ConvGeom {
-                c: 1,
-                h: 3,
-                w: 2,
-                k: 3,
-                s: 1,
-                p: 1,
-            },
-        ] {
+        for g in geometries() {
             let (ho, _) = g.out_hw();
             for band in [1, 2, 3, ho] {
                 check_im2col(g, band.min(ho));
