@@ -243,7 +243,8 @@ fn a_decision_about_an_old_frame_is_ignored_though_it_arrives_now() {
     let (png, _, on, _) = scene(server.http_addr());
     let grpc = format!("http://{}", server.grpc_addr());
     let gaze = (on.0 / f64::from(SCENE_W), on.1 / f64::from(SCENE_H));
-    let watchdog = GateWatchdog::new(SimSetup::default().params.safety.gate_max_age_s);
+    let max_age_s = SimSetup::default().params.safety.gate_max_age_s;
+    let watchdog = GateWatchdog::new(max_age_s);
     for how in [
         GlassesClock::Shared { offset_s: 0.0 },
         GlassesClock::default(),
@@ -256,19 +257,40 @@ fn a_decision_about_an_old_frame_is_ignored_though_it_arrives_now() {
         });
         let now = || t0.elapsed().as_secs_f64();
         let heard = |n: u64| follow.stats().decisions.load(Ordering::Relaxed) >= n;
-        // Fresh frames, each stamped as it is sent: the gate goes on and the controller takes it.
-        let mut fresh = Vec::new();
-        for _ in 0..4 {
+        // A fresh frame, stamped as it is sent, answered On, and the controller's view of it once
+        // the follower has it: On while the decision is younger than the watchdog's bound. Under
+        // load (the whole suite on two cores) a round trip can take longer than that, and then
+        // the view must read unavailable and the next frame is tried, at most 20 in all.
+        let take_fresh = |client: &mut _, gate: &mut SharedGate, decisions: &mut u64| {
+            for _ in 0..20 {
+                let requests = vec![open_stream(&id), frame_request(now(), &png, Some(gaze))];
+                let d = stream_decisions(&rt, client, requests);
+                assert_eq!(d.last().unwrap().gate(), v1::GateLevel::On, "{how:?}");
+                *decisions += 1;
+                wait_until("the fresh decision", || heard(*decisions));
+                let t = now();
+                let s = gate.sample(t);
+                let age = t - s.latest.unwrap().at_s;
+                if age <= max_age_s {
+                    assert_eq!(watchdog.view(&s, t), GateView::On, "{how:?}: {age} s old");
+                    return;
+                }
+                assert_eq!(
+                    watchdog.view(&s, t),
+                    GateView::Unavailable,
+                    "{how:?}: {age} s old"
+                );
+            }
+            panic!("{how:?}: no fresh decision came back within the watchdog's bound in 20 tries");
+        };
+        // Fresh frames: the gate goes on and the controller takes it.
+        let mut decisions = 0u64;
+        for _ in 0..3 {
             let requests = vec![open_stream(&id), frame_request(now(), &png, Some(gaze))];
-            fresh.extend(stream_decisions(&rt, &mut client, requests));
+            stream_decisions(&rt, &mut client, requests);
+            decisions += 1;
         }
-        assert_eq!(fresh.last().unwrap().gate(), v1::GateLevel::On, "{how:?}");
-        wait_until("the fresh decisions", || heard(4));
-        assert_eq!(
-            watchdog.view(&gate.sample(now()), now()),
-            GateView::On,
-            "{how:?}"
-        );
+        take_fresh(&mut client, &mut gate, &mut decisions);
         // Frames captured a second ago, answered On now: the controller does not take them.
         let mut requests = vec![open_stream(&id)];
         requests.extend(
@@ -276,7 +298,8 @@ fn a_decision_about_an_old_frame_is_ignored_though_it_arrives_now() {
         );
         let old = stream_decisions(&rt, &mut client, requests);
         assert!(old.iter().all(|d| d.gate() == v1::GateLevel::On), "{how:?}");
-        wait_until("the old decisions", || heard(7));
+        decisions += 3;
+        wait_until("the old decisions", || heard(decisions));
         let t = now();
         let s = gate.sample(t);
         let held = s.latest.unwrap();
@@ -286,14 +309,7 @@ fn a_decision_about_an_old_frame_is_ignored_though_it_arrives_now() {
         );
         assert_eq!(watchdog.view(&s, t), GateView::Unavailable, "{how:?}");
         // A fresh one counts again.
-        let requests = vec![open_stream(&id), frame_request(now(), &png, Some(gaze))];
-        stream_decisions(&rt, &mut client, requests);
-        wait_until("the fresh decision", || heard(8));
-        assert_eq!(
-            watchdog.view(&gate.sample(now()), now()),
-            GateView::On,
-            "{how:?}"
-        );
+        take_fresh(&mut client, &mut gate, &mut decisions);
         follow.stop();
     }
     rt.block_on(server.shutdown());
