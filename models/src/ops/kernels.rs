@@ -67,9 +67,9 @@ pub fn silu_grad(x: f32) -> f32 {
     s * (1.0 + x * (1.0 - s))
 }
 
-/// Runs `body` compiled for AVX2 when the CPU has it (the default target is SSE2, 4 lanes), else
-/// the portable build of the same code. Both use the same IEEE operations in the same order (no
-/// FMA contraction), so they give identical bits.
+/// Runs `body` compiled for AVX-512 or AVX2 when the CPU has it (the default target is SSE2, 4
+/// lanes; AVX-512 is 16), else the portable build of the same code. All use the same IEEE
+/// operations in the same order (no FMA contraction), so they give identical bits.
 macro_rules! multiversion {
     ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
         $(#[$m])* $vis fn $name($($arg: $ty),*) {
@@ -77,8 +77,14 @@ macro_rules! multiversion {
             fn inner($($arg: $ty),*) $body
             #[cfg(target_arch = "x86_64")]
             {
+                #[target_feature(enable = "avx512f")]
+                unsafe fn avx512($($arg: $ty),*) { inner($($arg),*) }
                 #[target_feature(enable = "avx2")]
                 unsafe fn avx2($($arg: $ty),*) { inner($($arg),*) }
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU supports AVX-512F, checked just above.
+                    return unsafe { avx512($($arg),*) };
+                }
                 if std::arch::is_x86_feature_detected!("avx2") {
                     // SAFETY: the CPU supports AVX2, checked just above.
                     return unsafe { avx2($($arg),*) };
