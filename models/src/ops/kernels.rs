@@ -556,28 +556,23 @@ fn inside_rows(g: ConvGeom, oy0: usize, rows: usize, ky: usize) -> (usize, usize
     (lo, hi)
 }
 
-/// One tap of a "same" convolution over the band rows `[r_lo, r_hi)`: where its input starts in
-/// the channel's plane (the input of the band's element `r_lo·W`, less `left`), and the columns
-/// at the left and right edges of each row that read padding (`p − kx` and `kx − p`).
+/// One tap of a "same" convolution over a band: its row of the column matrix, its input
+/// channel, the band rows `[lo, hi)` whose input row lies inside the image, where their input
+/// starts in the channel's plane (that of the band's element `lo·W`, less `left`; meaningful
+/// when `lo < hi`), and the columns at each row's left and right edges that read padding
+/// (`p − kx` and `kx − p`).
 #[derive(Debug, Clone, Copy)]
 struct SameTap {
+    row: usize,
+    ci: usize,
+    lo: usize,
+    hi: usize,
     src: usize,
     left: usize,
     right: usize,
 }
 
 impl SameTap {
-    fn new(g: ConvGeom, oy0: usize, r_lo: usize, ky: usize, kx: usize) -> Self {
-        let (left, right) = (g.p.saturating_sub(kx), kx.saturating_sub(g.p));
-        // Element j of the tap's rows reads element first + j + kx − p of the plane.
-        let first = (oy0 + r_lo + ky - g.p) * g.w;
-        SameTap {
-            src: first + left + kx - g.p,
-            left,
-            right,
-        }
-    }
-
     /// Sets the edge columns of `rows` (whole rows of `w`) to zero: strided stores, since at
     /// most `p` columns a side are touched.
     fn zero_edges(&self, rows: &mut [f32], w: usize) {
@@ -589,55 +584,71 @@ impl SameTap {
     }
 }
 
+/// Visits every tap of output rows `oy0 .. oy0 + rows` of a same convolution, in column-matrix
+/// order (what [`for_each_segment`] is to the general path).
+fn for_each_same_tap(g: ConvGeom, oy0: usize, rows: usize, mut f: impl FnMut(SameTap)) {
+    for ci in 0..g.c {
+        for ky in 0..g.k {
+            let (lo, hi) = inside_rows(g, oy0, rows, ky);
+            // Element j of band row `lo` reads element first + j + kx − p of the plane.
+            let first = if lo < hi {
+                (oy0 + lo + ky - g.p) * g.w
+            } else {
+                0
+            };
+            for kx in 0..g.k {
+                let (left, right) = (g.p.saturating_sub(kx), kx.saturating_sub(g.p));
+                f(SameTap {
+                    row: (ci * g.k + ky) * g.k + kx,
+                    ci,
+                    lo,
+                    hi,
+                    src: first + left + kx - g.p,
+                    left,
+                    right,
+                });
+            }
+        }
+    }
+}
+
 /// im2col of a stride-1 "same" convolution ([`ConvGeom::is_same`]) a tap at a time: the tap's
 /// band is the channel's plane shifted by `(ky − p, kx − p)`, so one contiguous copy, then the
 /// columns that wrapped in from the neighbouring row are zeroed. The general path makes a
 /// call per output row, which at 10-80 px wide rows costs more than the copy itself.
 fn im2col_same(x: &[f32], g: ConvGeom, oy0: usize, rows: usize, cols: &mut [f32]) {
     let (w, t) = (g.w, rows * g.w);
-    for ci in 0..g.c {
-        let plane = &x[ci * g.h * w..][..g.h * w];
-        for ky in 0..g.k {
-            let (r_lo, r_hi) = inside_rows(g, oy0, rows, ky);
-            for kx in 0..g.k {
-                let d = &mut cols[((ci * g.k + ky) * g.k + kx) * t..][..t];
-                d[..r_lo * w].fill(0.0);
-                d[r_hi * w..].fill(0.0);
-                if r_lo == r_hi {
-                    continue;
-                }
-                let tap = SameTap::new(g, oy0, r_lo, ky, kx);
-                let d = &mut d[r_lo * w..r_hi * w];
-                let n = d.len() - tap.left - tap.right;
-                d[tap.left..][..n].copy_from_slice(&plane[tap.src..][..n]);
-                tap.zero_edges(d, w);
-            }
+    for_each_same_tap(g, oy0, rows, |tap| {
+        let d = &mut cols[tap.row * t..][..t];
+        d[..tap.lo * w].fill(0.0);
+        d[tap.hi * w..].fill(0.0);
+        if tap.lo == tap.hi {
+            return;
         }
-    }
+        let plane = &x[tap.ci * g.h * w..][..g.h * w];
+        let d = &mut d[tap.lo * w..tap.hi * w];
+        let n = d.len() - tap.left - tap.right;
+        d[tap.left..][..n].copy_from_slice(&plane[tap.src..][..n]);
+        tap.zero_edges(d, w);
+    });
 }
 
 /// The adjoint of [`im2col_same`]: each tap's band, its padding columns zeroed first, is added
 /// onto the shifted plane in one pass (the zeroed entries add nothing where they wrap).
 fn col2im_same(cols: &mut [f32], g: ConvGeom, oy0: usize, rows: usize, dx: &mut [f32]) {
     let (w, t) = (g.w, rows * g.w);
-    for ci in 0..g.c {
-        let plane = &mut dx[ci * g.h * w..][..g.h * w];
-        for ky in 0..g.k {
-            let (r_lo, r_hi) = inside_rows(g, oy0, rows, ky);
-            if r_lo == r_hi {
-                continue;
-            }
-            for kx in 0..g.k {
-                let tap = SameTap::new(g, oy0, r_lo, ky, kx);
-                let c = &mut cols[((ci * g.k + ky) * g.k + kx) * t..][r_lo * w..r_hi * w];
-                tap.zero_edges(c, w);
-                let n = c.len() - tap.left - tap.right;
-                for (d, &v) in plane[tap.src..][..n].iter_mut().zip(&c[tap.left..][..n]) {
-                    *d += v;
-                }
-            }
+    for_each_same_tap(g, oy0, rows, |tap| {
+        if tap.lo == tap.hi {
+            return;
         }
-    }
+        let plane = &mut dx[tap.ci * g.h * w..][..g.h * w];
+        let c = &mut cols[tap.row * t..][tap.lo * w..tap.hi * w];
+        tap.zero_edges(c, w);
+        let n = c.len() - tap.left - tap.right;
+        for (d, &v) in plane[tap.src..][..n].iter_mut().zip(&c[tap.left..][..n]) {
+            *d += v;
+        }
+    });
 }
 
 /// The output columns `[lo, hi)` whose input column `ox·s + kx − p` lies inside the image.
