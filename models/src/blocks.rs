@@ -58,6 +58,26 @@ pub(crate) fn conv_out(hw: [usize; 2], k: usize, s: usize) -> [usize; 2] {
     hw.map(|d| (d + 2 * (k / 2) - k) / s + 1)
 }
 
+/// The fast ops' form of a convolution, when they are on and it has one: ungrouped, undilated,
+/// square stride, and "same" padding (`k / 2` on every side; none for a 1×1).
+pub(crate) fn ops_spec(conv: &Conv2d) -> Option<ops::ConvSpec> {
+    let p = conv.kernel_size[0] / 2;
+    let same = conv.padding == PaddingConfig2d::Explicit(p, p, p, p)
+        || (p == 0 && conv.padding == PaddingConfig2d::Valid);
+    if !ops::enabled()
+        || conv.groups != 1
+        || conv.dilation != [1, 1]
+        || conv.stride[0] != conv.stride[1]
+        || !same
+    {
+        return None;
+    }
+    Some(ops::ConvSpec {
+        stride: conv.stride[0],
+        padding: p,
+    })
+}
+
 /// Configuration of [`Conv`]: `Conv2d(c1, c2, k, s, padding k/2, groups g, bias=False)` →
 /// `BatchNorm2d(c2)` → activation.
 #[derive(Config, Debug)]
@@ -217,25 +237,11 @@ impl Conv {
     /// fast ops are on and the convolution is one they implement: ungrouped, undilated, square
     /// stride, padding `k/2` on every side.
     fn ops_form(&self) -> Option<(ops::ConvSpec, ops::Act)> {
-        let conv = &self.conv;
-        let p = conv.kernel_size[0] / 2;
-        if !ops::enabled()
-            || conv.groups != 1
-            || conv.dilation != [1, 1]
-            || conv.stride[0] != conv.stride[1]
-            || conv.padding != PaddingConfig2d::Explicit(p, p, p, p)
-        {
-            return None;
-        }
         let act = match self.act {
             Activation::Silu => ops::Act::Silu,
             Activation::Identity => ops::Act::Identity,
         };
-        let spec = ops::ConvSpec {
-            stride: conv.stride[0],
-            padding: p,
-        };
-        Some((spec, act))
+        Some((ops_spec(&self.conv)?, act))
     }
 
     /// The activation after the BatchNorm.

@@ -12,7 +12,8 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::prelude::*;
 use burn::tensor::activation::{sigmoid, softmax};
 
-use crate::blocks::{Conv, ConvConfig, cat_channels, conv_macs};
+use crate::blocks::{Conv, ConvConfig, cat_channels, conv_macs, ops_spec};
+use crate::ops;
 
 /// Number of DFL bins per box side (`reg_max = 16`, both repositories).
 pub const REG_MAX: usize = 16;
@@ -64,7 +65,7 @@ impl HeadStage {
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         match self {
             HeadStage::Conv(m) => m.forward(x),
-            HeadStage::Out(m) => m.forward(x),
+            HeadStage::Out(m) => out_forward_fused(m, &x).unwrap_or_else(|| m.forward(x)),
         }
     }
 
@@ -81,6 +82,16 @@ impl HeadStage {
             HeadStage::Out(m) => conv_macs(m, hw),
         }
     }
+}
+
+/// The output conv in training, through [`ops::conv_bias`] (one graph node, the GEMM
+/// gradients) when it applies: fast ops on, an autodiff device, a bias.
+fn out_forward_fused(conv: &Conv2d, x: &Tensor<4>) -> Option<Tensor<4>> {
+    if !x.device().is_autodiff() {
+        return None;
+    }
+    let bias = conv.bias.as_ref()?.val();
+    ops::conv_bias(x, &conv.weight.val(), &bias, ops_spec(conv)?)
 }
 
 fn branch(

@@ -42,23 +42,40 @@ pub(crate) unsafe fn par_written(
     parallel: bool,
     fill: impl Fn(usize, &mut [MaybeUninit<f32>]) + Sync,
 ) -> Vec<f32> {
+    // SAFETY: the caller's promise, passed on.
+    unsafe { par_written_with(len, piece, parallel, fill) }.0
+}
+
+/// [`par_written`] whose `fill` also returns a value per piece (a partial sum, say), kept in
+/// piece order.
+///
+/// # Safety
+/// `fill` must write every element of the piece it is given (or panic).
+pub(crate) unsafe fn par_written_with<T: Send>(
+    len: usize,
+    piece: usize,
+    parallel: bool,
+    fill: impl Fn(usize, &mut [MaybeUninit<f32>]) -> T + Sync,
+) -> (Vec<f32>, Vec<T>) {
     let mut out: Vec<f32> = Vec::with_capacity(len);
     let spare = &mut out.spare_capacity_mut()[..len];
     let piece = piece.max(1);
-    if parallel {
+    let per_piece: Vec<T> = if parallel {
         spare
             .par_chunks_mut(piece)
             .enumerate()
-            .for_each(|(i, p)| fill(i, p));
+            .map(|(i, p)| fill(i, p))
+            .collect()
     } else {
         spare
             .chunks_mut(piece)
             .enumerate()
-            .for_each(|(i, p)| fill(i, p));
-    }
+            .map(|(i, p)| fill(i, p))
+            .collect()
+    };
     // SAFETY: the pieces cover `[0, len)` and the caller's `fill` wrote every one of them.
     unsafe { out.set_len(len) };
-    out
+    (out, per_piece)
 }
 
 #[cfg(test)]
@@ -76,5 +93,20 @@ mod tests {
             assert_eq!(v, [1., 0., 0., 0., 2., 0., 0., 0., 3., 0.]);
         }
         assert!(par_buffer(0, 8, true, |_, _| panic!("no pieces")).is_empty());
+    }
+
+    #[test]
+    fn piece_values_come_back_in_piece_order() {
+        for parallel in [false, true] {
+            // SAFETY: each call writes its whole piece.
+            let (v, firsts) = unsafe {
+                par_written_with(7, 3, parallel, |i, p| {
+                    p.fill(MaybeUninit::new(i as f32));
+                    (i, p.len())
+                })
+            };
+            assert_eq!(v, [0., 0., 0., 1., 1., 1., 2.]);
+            assert_eq!(firsts, [(0, 3), (1, 3), (2, 1)]);
+        }
     }
 }

@@ -57,12 +57,7 @@ pub fn conv_affine_act(
             var,
             epsilon,
         } => Affine::new(host(mean)?, &host(var)?, host(gamma)?, host(beta)?, epsilon),
-        EvalAffine::Bias(bias) => Affine {
-            inv_std: vec![1.0; c_out],
-            mean: vec![0.0; c_out],
-            gamma: vec![1.0; c_out],
-            beta: host(bias)?,
-        },
+        EvalAffine::Bias(bias) => Affine::bias(host(bias)?),
     };
     let ys = slice(&y);
     let shape = Nchw {

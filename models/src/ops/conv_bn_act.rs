@@ -198,14 +198,15 @@ impl Backward<Flex, 4> for ConvBnActOp {
 
 /// `dW[o, (c·k + ky)·k + kx] = Σₙ Σₚ dY[n, o, p] · cols[n, (c·k + ky)·k + kx, p]`.
 ///
-/// Each image runs as its own task (in parallel when there are at least as many images as
-/// threads), building its columns a band of output rows at a time (≈1 MiB, so they stay in
-/// cache) and accumulating `cols_band · dY_bandᵀ` into its own `dWᵀ` with one GEMM per band; the
-/// per-image results are then added in image order, so the sum does not depend on how the
-/// images were scheduled, and transposed once. `dWᵀ` rather than `dW` because the GEMM packs its
-/// left operand by gathering along the spatial axis: that way it gathers `dY` (`c_out` rows)
-/// instead of the columns (`9·c_in` rows of a 3×3 conv). A 1×1 stride-1 conv needs no columns:
-/// its input is already `cols`.
+/// The images go in fixed groups of [`IMAGES_PER_PARTIAL`], each group a task (in parallel
+/// when there are at least as many images as threads) that builds its columns a band of output
+/// rows at a time (≈1 MiB, so they stay in cache) and accumulates `cols_band · dY_bandᵀ` into
+/// the group's own `dWᵀ` with one GEMM per band. The groups' results are then added in group
+/// order and transposed in one parallel pass, so the sum depends neither on the scheduling nor
+/// on the thread count. `dWᵀ` rather than `dW` because the GEMM packs its left operand by
+/// gathering along the spatial axis: that way it gathers `dY` (`c_out` rows) instead of the
+/// columns (`9·c_in` rows of a 3×3 conv). A 1×1 stride-1 conv needs no columns: its input is
+/// already `cols`.
 pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -> FlexTensor {
     let x = contiguous(x.clone());
     let dy = contiguous(dy.clone());
@@ -219,56 +220,68 @@ pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -
     let (images_in_parallel, parallelism) = image_parallelism(n);
     // dst dWᵀ [ckk × c_out] row-major; lhs = cols band (r, p) at r·t + p (or x: r·HW + p);
     // rhs = dY bandᵀ: element (p, o) at o·HW' + oy0·W' + p.
-    let per_image = |b: usize| -> Vec<f32> {
-        let mut dwt = vec![0f32; ckk * c_out];
+    let accumulate = |b: usize, dwt: &mut [f32], cols: &mut [f32], add: bool| {
         let xb = &xs[b * x_len..][..x_len];
         let dyb = &dys[b * c_out * hwo..][..c_out * hwo];
         if one_by_one {
+            let (lhs, rhs) = (Mat::new(xb, hwo, 1), Mat::new(dyb, 1, hwo));
+            gemm_into(dwt, c_out, lhs, rhs, [ckk, c_out, hwo], add, parallelism);
+            return;
+        }
+        for oy0 in (0..ho).step_by(band) {
+            let t = band.min(ho - oy0) * wo;
+            kernels::im2col_rows(xb, g, oy0, band.min(ho - oy0), &mut cols[..ckk * t]);
+            let (lhs, rhs) = (Mat::new(cols, t, 1), Mat::new(&dyb[oy0 * wo..], 1, hwo));
             gemm_into(
-                &mut dwt,
+                dwt,
                 c_out,
-                Mat::new(xb, hwo, 1),
-                Mat::new(dyb, 1, hwo),
-                [ckk, c_out, hwo],
-                false,
+                lhs,
+                rhs,
+                [ckk, c_out, t],
+                add || oy0 > 0,
                 parallelism,
             );
+        }
+    };
+    let per_group = |group: usize| -> Vec<f32> {
+        let mut dwt = vec![0f32; ckk * c_out];
+        let mut cols = if one_by_one {
+            Vec::new()
         } else {
-            let mut cols = vec![0f32; ckk * band * wo];
-            for oy0 in (0..ho).step_by(band) {
-                let t = band.min(ho - oy0) * wo;
-                kernels::im2col_rows(xb, g, oy0, band.min(ho - oy0), &mut cols[..ckk * t]);
-                gemm_into(
-                    &mut dwt,
-                    c_out,
-                    Mat::new(&cols, t, 1),
-                    Mat::new(&dyb[oy0 * wo..], 1, hwo),
-                    [ckk, c_out, t],
-                    oy0 > 0,
-                    parallelism,
-                );
-            }
+            vec![0f32; ckk * band * wo]
+        };
+        let first = group * IMAGES_PER_PARTIAL;
+        for b in first..n.min(first + IMAGES_PER_PARTIAL) {
+            accumulate(b, &mut dwt, &mut cols, b > first);
         }
         dwt
     };
+    let groups = n.div_ceil(IMAGES_PER_PARTIAL);
     let partial: Vec<Vec<f32>> = if images_in_parallel {
-        (0..n).into_par_iter().map(per_image).collect()
+        (0..groups).into_par_iter().map(per_group).collect()
     } else {
-        (0..n).map(per_image).collect()
+        (0..groups).map(per_group).collect()
     };
-    let mut dwt = vec![0f32; ckk * c_out];
-    for p in &partial {
-        for (d, v) in dwt.iter_mut().zip(p) {
-            *d += v;
-        }
-    }
-    let mut dw = vec![0f32; c_out * ckk];
-    for (r, row) in dwt.chunks_exact(c_out).enumerate() {
-        for (o, &v) in row.iter().enumerate() {
-            dw[o * ckk + r] = v;
-        }
-    }
+    let dw = sum_transposed(&partial, ckk, c_out);
     FlexTensor::from_data(TensorData::new(dw, [c_out, g.c, g.k, g.k]))
+}
+
+/// Images whose weight gradients share one partial sum in [`weight_grad`]: fewer partials to
+/// add on one thread, still enough groups to keep two threads busy over a batch of 8.
+const IMAGES_PER_PARTIAL: usize = 2;
+
+/// `Σᵢ partialᵢᵀ` for `[rows × cols]` row-major partials, added in order, as `[cols × rows]`;
+/// each output row on the pool.
+fn sum_transposed(partial: &[Vec<f32>], rows: usize, cols: usize) -> Vec<f32> {
+    let mut out = vec![0f32; cols * rows];
+    out.par_chunks_mut(rows).enumerate().for_each(|(o, row)| {
+        for p in partial {
+            for (r, v) in row.iter_mut().enumerate() {
+                *v += p[r * cols + o];
+            }
+        }
+    });
+    out
 }
 
 /// `y = W ∗ x` (no bias) as cache-blocked GEMMs, per image in parallel like [`weight_grad`]:
@@ -517,5 +530,42 @@ unsafe fn gemm_raw(
             false,
             parallelism,
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::Distribution;
+
+    /// The weight gradient is the same to the bit whatever the thread count: its partial sums
+    /// follow fixed groups of images, not the scheduling.
+    #[test]
+    fn weight_gradient_does_not_depend_on_the_thread_count() {
+        let g = ConvGeom {
+            c: 3,
+            h: 7,
+            w: 6,
+            k: 3,
+            s: 1,
+            p: 1,
+        };
+        let device = Device::flex();
+        let flex = |t: Tensor<4>| t.try_into_primitive::<Flex>().expect("plain Flex");
+        let x = Tensor::<4>::random([5, 3, 7, 6], Distribution::Normal(0.0, 1.0), &device);
+        let dy = Tensor::<4>::random([5, 4, 7, 6], Distribution::Normal(0.0, 1.0), &device);
+        let (x, dy) = (flex(x), flex(dy));
+        let on = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            to_vec(&pool.install(|| weight_grad(&x, &dy, g, 4)))
+        };
+        let one = on(1);
+        assert_eq!(one.len(), 4 * 3 * 9);
+        for threads in [2, 3, 4] {
+            assert_eq!(on(threads), one, "{threads} threads");
+        }
     }
 }

@@ -15,7 +15,7 @@ use std::mem::MaybeUninit;
 
 use rayon::prelude::*;
 
-use super::buffer::par_written;
+use super::buffer::{par_written, par_written_with};
 
 /// Lanes of the partial sums: enough independent accumulators for 512-bit vectors.
 const LANES: usize = 16;
@@ -71,16 +71,16 @@ pub fn silu_grad(x: f32) -> f32 {
 /// lanes; AVX-512 is 16), else the portable build of the same code. All use the same IEEE
 /// operations in the same order (no FMA contraction), so they give identical bits.
 macro_rules! multiversion {
-    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
-        $(#[$m])* $vis fn $name($($arg: $ty),*) {
+    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block) => {
+        $(#[$m])* $vis fn $name($($arg: $ty),*) $(-> $ret)? {
             #[inline(always)]
-            fn inner($($arg: $ty),*) $body
+            fn inner($($arg: $ty),*) $(-> $ret)? $body
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx512f")]
-                unsafe fn avx512($($arg: $ty),*) { inner($($arg),*) }
+                unsafe fn avx512($($arg: $ty),*) $(-> $ret)? { inner($($arg),*) }
                 #[target_feature(enable = "avx2")]
-                unsafe fn avx2($($arg: $ty),*) { inner($($arg),*) }
+                unsafe fn avx2($($arg: $ty),*) $(-> $ret)? { inner($($arg),*) }
                 if std::arch::is_x86_feature_detected!("avx512f") {
                     // SAFETY: the CPU supports AVX-512F, checked just above.
                     return unsafe { avx512($($arg),*) };
@@ -117,7 +117,7 @@ multiversion! {
 
 /// Sum of `f(v)` over a slice with [`LANES`] partial sums combined in a fixed order.
 #[inline(always)]
-fn lane_sum(xs: &[f32], f: impl Fn(f32) -> f32) -> f64 {
+pub(crate) fn lane_sum(xs: &[f32], f: impl Fn(f32) -> f32) -> f64 {
     let mut acc = [0f32; LANES];
     let chunks = xs.chunks_exact(LANES);
     let tail = chunks.remainder();
@@ -194,6 +194,15 @@ pub enum Act {
     Identity,
 }
 
+/// One channel of an [`Affine`].
+#[derive(Debug, Clone, Copy)]
+struct Channel {
+    mean: f32,
+    inv_std: f32,
+    gamma: f32,
+    beta: f32,
+}
+
 /// Per-channel affine form of a training BatchNorm: `b = y · scale + shift`, with
 /// `scale = γ / √(var + ε)` and `shift = β − mean · scale`.
 #[derive(Debug, Clone)]
@@ -220,6 +229,27 @@ impl Affine {
             mean,
             gamma,
             beta,
+        }
+    }
+
+    /// Channel `ch`'s four numbers.
+    fn channel(&self, ch: usize) -> Channel {
+        Channel {
+            mean: self.mean[ch],
+            inv_std: self.inv_std[ch],
+            gamma: self.gamma[ch],
+            beta: self.beta[ch],
+        }
+    }
+
+    /// A bias alone, `b = y + bias` (a convolution with a bias and no BatchNorm).
+    pub fn bias(bias: Vec<f32>) -> Self {
+        let c = bias.len();
+        Affine {
+            inv_std: vec![1.0; c],
+            mean: vec![0.0; c],
+            gamma: vec![1.0; c],
+            beta: bias,
         }
     }
 }
@@ -262,13 +292,50 @@ pub fn bn_act_forward(y: &[f32], shape: Nchw, affine: &Affine, act: Act) -> Vec<
 
 multiversion! {
     /// First backward pass over one run: `g = dz · act'(b)` written to all of `g_out` (the
-    /// three have one length); the sums are taken by the caller from `g_out`.
-    fn bn_act_grad_run(y: &[f32], dz: &[f32], g_out: &mut [MaybeUninit<f32>], mean: f32, inv_std: f32, gamma: f32, beta: f32) {
+    /// three have one length), returning the run's `(Σ g, Σ g·x̂)`, each with [`LANES`]
+    /// partial sums as [`lane_sum`] takes them, so no second pass reads `g` back.
+    fn bn_act_grad_run(y: &[f32], dz: &[f32], g_out: &mut [MaybeUninit<f32>], ch: Channel, silu_on: bool) -> (f64, f64) {
         assert!(g_out.len() == y.len() && dz.len() == y.len(), "bn_act_grad_run: lengths");
-        for ((g, &v), &d) in g_out.iter_mut().zip(y).zip(dz) {
-            g.write(d * silu_grad((v - mean) * inv_std * gamma + beta));
+        let xhat = |v: f32| (v - ch.mean) * ch.inv_std;
+        if silu_on {
+            grad_run_sums(y, dz, g_out, xhat, |v, d| d * silu_grad(xhat(v) * ch.gamma + ch.beta))
+        } else {
+            grad_run_sums(y, dz, g_out, xhat, |_, d| d)
         }
     }
+}
+
+/// The loop of [`bn_act_grad_run`] for one activation's `grad(y, dz)`.
+#[inline(always)]
+fn grad_run_sums(
+    y: &[f32],
+    dz: &[f32],
+    g_out: &mut [MaybeUninit<f32>],
+    xhat: impl Fn(f32) -> f32,
+    grad: impl Fn(f32, f32) -> f32,
+) -> (f64, f64) {
+    let (mut acc_g, mut acc_gx) = ([0f32; LANES], [0f32; LANES]);
+    let n = y.len() / LANES * LANES;
+    let body = g_out[..n]
+        .chunks_exact_mut(LANES)
+        .zip(y[..n].chunks_exact(LANES));
+    for ((go, yc), dc) in body.zip(dz[..n].chunks_exact(LANES)) {
+        for j in 0..LANES {
+            let g = grad(yc[j], dc[j]);
+            go[j].write(g);
+            acc_g[j] += g;
+            acc_gx[j] += g * xhat(yc[j]);
+        }
+    }
+    let mut sg: f64 = acc_g.iter().map(|&a| a as f64).sum();
+    let mut sgx: f64 = acc_gx.iter().map(|&a| a as f64).sum();
+    for ((go, &v), &d) in g_out[n..].iter_mut().zip(&y[n..]).zip(&dz[n..]) {
+        let g = grad(v, d);
+        go.write(g);
+        sg += g as f64;
+        sgx += (g * xhat(v)) as f64;
+    }
+    (sg, sgx)
 }
 
 multiversion! {
@@ -298,45 +365,19 @@ pub fn bn_act_backward(
     let hw = shape.hw;
     let c = shape.c;
     assert_eq!(dz.len(), y.len(), "bn_act_backward: lengths");
-    // Pass 1 (parallel over runs): g = dz · act'(b).
+    // Pass 1 (parallel over runs): g = dz · act'(b), and each run's Σg and Σg·x̂.
     let pass1 = |i: usize, g: &mut [MaybeUninit<f32>]| {
         let (yr, dr) = (&y[i * hw..][..g.len()], &dz[i * hw..][..g.len()]);
-        match act {
-            Act::Silu => {
-                let ch = i % c;
-                bn_act_grad_run(
-                    yr,
-                    dr,
-                    g,
-                    affine.mean[ch],
-                    affine.inv_std[ch],
-                    affine.gamma[ch],
-                    affine.beta[ch],
-                );
-            }
-            Act::Identity => {
-                g.write_copy_of_slice(dr);
-            }
-        }
+        bn_act_grad_run(yr, dr, g, affine.channel(i % c), act == Act::Silu)
     };
-    // SAFETY: both arms write all of `g`.
-    let mut dy = unsafe { par_written(y.len(), hw, true, pass1) };
-    // Per-channel sums Σg and Σg·x̂ (parallel over channels, fixed order inside).
+    // SAFETY: `bn_act_grad_run` writes all of `g`.
+    let (mut dy, run_sums) = unsafe { par_written_with(y.len(), hw, true, pass1) };
+    // Per-channel sums, the images in order.
     let m = shape.per_channel() as f64;
     let sums: Vec<(f64, f64)> = (0..c)
-        .into_par_iter()
         .map(|ch| {
-            let (mean, inv_std) = (affine.mean[ch], affine.inv_std[ch]);
-            let mut sg = 0f64;
-            let mut sgx = 0f64;
-            for b in 0..shape.n {
-                let off = (b * c + ch) * hw;
-                let g = &dy[off..][..hw];
-                let yr = &y[off..][..hw];
-                sg += lane_sum(g, |v| v);
-                sgx += dot_xhat(g, yr, mean, inv_std);
-            }
-            (sg, sgx)
+            let runs = (0..shape.n).map(|b| run_sums[b * c + ch]);
+            runs.fold((0f64, 0f64), |(sg, sgx), (g, gx)| (sg + g, sgx + gx))
         })
         .collect();
     // Pass 2: dy from g.
@@ -360,22 +401,6 @@ pub fn bn_act_backward(
     let dgamma = sums.iter().map(|s| s.1 as f32).collect();
     let dbeta = sums.iter().map(|s| s.0 as f32).collect();
     (dy, dgamma, dbeta)
-}
-
-/// `Σ g · (y − mean) · inv_std` with lane partial sums.
-fn dot_xhat(g: &[f32], y: &[f32], mean: f32, inv_std: f32) -> f64 {
-    let mut acc = [0f32; LANES];
-    let n = g.len() / LANES * LANES;
-    for (gc, yc) in g[..n].chunks_exact(LANES).zip(y[..n].chunks_exact(LANES)) {
-        for j in 0..LANES {
-            acc[j] += gc[j] * ((yc[j] - mean) * inv_std);
-        }
-    }
-    let mut total: f64 = acc.iter().map(|&a| a as f64).sum();
-    for (gv, yv) in g[n..].iter().zip(&y[n..]) {
-        total += (gv * ((yv - mean) * inv_std)) as f64;
-    }
-    total
 }
 
 /// Geometry of a square-kernel 2-D convolution with symmetric padding.

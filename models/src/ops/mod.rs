@@ -4,6 +4,8 @@
 //!
 //! - [`conv_bn_act`]: convolution + training BatchNorm + SiLU (or none) as one node; weight
 //!   gradient as a GEMM.
+//! - [`conv_bias`]: a convolution with a bias (the head's output convs) as one node, with the
+//!   same GEMMs.
 //! - [`conv_act_eval`]: the same convolution with BatchNorm's running statistics (or a fused
 //!   bias) and SiLU, for inference on plain Flex (validation, `eval`).
 //! - [`silu`]: SiLU as one node, vectorised and multi-threaded.
@@ -21,6 +23,7 @@
 mod buffer;
 pub mod concat;
 pub mod conv_act_eval;
+pub mod conv_bias;
 pub mod conv_bn_act;
 mod flex;
 pub mod kernels;
@@ -34,6 +37,7 @@ use std::sync::atomic::{AtomicU8, Ordering};
 
 pub use concat::cat_channels;
 pub use conv_act_eval::{EvalAffine, conv_affine_act};
+pub use conv_bias::conv_bias;
 pub use conv_bn_act::{ConvBnActOutput, ConvSpec, conv_bn_act};
 pub use kernels::Act;
 pub use silu::silu;
@@ -369,6 +373,61 @@ mod tests {
             cat_channels(&[plain_flex, other]).is_none(),
             "parts of different widths are left to Burn"
         );
+    }
+
+    /// `conv(x) + b` both ways (the head's 1×1 output conv, and a 3×3 stride-2 one on a channel
+    /// slice), comparing the output and the gradients of x, W and b.
+    fn check_conv_bias(c_in: usize, c_out: usize, k: usize, s: usize, strided_input: bool) {
+        let device = Device::flex().autodiff();
+        let p = k / 2;
+        let padding = if p == 0 {
+            PaddingConfig2d::Valid
+        } else {
+            PaddingConfig2d::Explicit(p, p, p, p)
+        };
+        let conv = Conv2dConfig::new([c_in, c_out], [k, k])
+            .with_stride([s, s])
+            .with_padding(padding)
+            .init(&device);
+        let base = Tensor::<4>::random(
+            [3, if strided_input { 2 * c_in } else { c_in }, 9, 8],
+            Distribution::Normal(0.0, 1.0),
+            &device,
+        );
+        let x_full = base.require_grad();
+        let view = || {
+            if strided_input {
+                x_full.clone().narrow(1, c_in, c_in)
+            } else {
+                x_full.clone()
+            }
+        };
+        let bias = conv.bias.as_ref().expect("biased").val();
+        let spec = ConvSpec {
+            stride: s,
+            padding: p,
+        };
+        let fast = conv_bias(&view(), &conv.weight.val(), &bias, spec)
+            .expect("fast path applies on Autodiff<Flex>");
+        let plain = conv.forward(view());
+        let wts = Tensor::<4>::random(plain.dims(), Distribution::Uniform(-1.0, 1.0), &device);
+        let gf = (fast.clone() * wts.clone()).sum().backward();
+        let gp = (plain.clone() * wts).sum().backward();
+        close("output", fast.detach(), plain.detach());
+        close("dx", x_full.grad(&gf).unwrap(), x_full.grad(&gp).unwrap());
+        let dw = |g| conv.weight.val().grad(g).unwrap();
+        close("dW", dw(&gf), dw(&gp));
+        close(
+            "db",
+            as4(bias.grad(&gf).unwrap()),
+            as4(bias.grad(&gp).unwrap()),
+        );
+    }
+
+    #[test]
+    fn conv_with_bias_matches_burn_forward_and_gradients() {
+        check_conv_bias(6, 5, 1, 1, false);
+        check_conv_bias(4, 3, 3, 2, true);
     }
 
     #[test]
