@@ -9,7 +9,7 @@ use burn::backend::flex::FlexTensor;
 use burn::prelude::*;
 
 use super::conv_bn_act::{ConvSpec, conv_forward, geometry};
-use super::flex::{contiguous, dims4, slice, to_vec};
+use super::flex::{as_image_blocks, dims4, slice, to_vec};
 use super::kernels::{self, Act, Affine, Nchw};
 
 /// The per-channel affine map after the convolution.
@@ -45,7 +45,7 @@ pub fn conv_affine_act(
         return None;
     }
     let (geom, c_out) = geometry(x, weight, spec)?;
-    let x = contiguous(x.clone().try_into_primitive::<Flex>().ok()?);
+    let x = as_image_blocks(x.clone().try_into_primitive::<Flex>().ok()?);
     let w = weight.clone().try_into_primitive::<Flex>().ok()?;
     let y = conv_forward(&x, &w, geom, c_out);
     let [n, _, ho, wo] = dims4(&y);

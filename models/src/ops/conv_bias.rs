@@ -17,7 +17,7 @@ use burn::prelude::*;
 use rayon::prelude::*;
 
 use super::conv_bn_act::{ConvSpec, conv_forward, geometry, input_grad, weight_grad};
-use super::flex::{contiguous, dims4, slice, to_vec};
+use super::flex::{as_image_blocks, contiguous, dims4, slice, to_vec};
 use super::kernels::{self, Act, Affine, ConvGeom, Nchw, lane_sum};
 
 type Ad = Autodiff<Flex>;
@@ -35,7 +35,7 @@ pub fn conv_bias(
     let x = x.clone().try_into_primitive::<Ad>().ok()?;
     let weight = weight.clone().try_into_primitive::<Ad>().ok()?;
     let bias = bias.clone().try_into_primitive::<Ad>().ok()?;
-    let x_in = contiguous(x.primitive().clone());
+    let x_in = as_image_blocks(x.primitive().clone());
     let y = conv_forward(&x_in, weight.primitive(), geom, c_out);
     let [n, _, ho, wo] = dims4(&y);
     let shape = Nchw {

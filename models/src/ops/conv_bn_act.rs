@@ -31,7 +31,7 @@ use burn::prelude::*;
 use rayon::prelude::*;
 
 use super::buffer::{par_buffer, par_written};
-use super::flex::{contiguous, dims4, slice, to_vec};
+use super::flex::{Images, as_image_blocks, contiguous, dims4, slice, to_vec};
 use super::kernels::{self, Act, Affine, ConvGeom, Nchw};
 
 type Ad = Autodiff<Flex>;
@@ -76,7 +76,7 @@ pub fn conv_bn_act(
     let gamma = gamma.clone().try_into_primitive::<Ad>().ok()?;
     let beta = beta.clone().try_into_primitive::<Ad>().ok()?;
 
-    let x_in = contiguous(x.primitive().clone());
+    let x_in = as_image_blocks(x.primitive().clone());
     let y = conv_forward(&x_in, weight.primitive(), geom, c_out);
     let [n, _, ho, wo] = dims4(&y);
     let shape = Nchw {
@@ -208,20 +208,19 @@ impl Backward<Flex, 4> for ConvBnActOp {
 /// columns (`9·c_in` rows of a 3×3 conv). A 1×1 stride-1 conv needs no columns: its input is
 /// already `cols`.
 pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -> FlexTensor {
-    let x = contiguous(x.clone());
+    let x = as_image_blocks(x.clone());
     let dy = contiguous(dy.clone());
     let n = dims4(&x)[0];
     let (ho, wo) = g.out_hw();
     let (hwo, ckk) = (ho * wo, g.c * g.k * g.k);
-    let (xs, dys) = (slice(&x), slice(&dy));
-    let x_len = g.c * g.h * g.w;
+    let (xs, dys) = (Images::of(&x).expect("image blocks"), slice(&dy));
     let one_by_one = g.is_pointwise();
     let band = g.band_rows();
     let (images_in_parallel, parallelism) = image_parallelism(n);
     // dst dWᵀ [ckk × c_out] row-major; lhs = cols band (r, p) at r·t + p (or x: r·HW + p);
     // rhs = dY bandᵀ: element (p, o) at o·HW' + oy0·W' + p.
     let accumulate = |b: usize, dwt: &mut [f32], cols: &mut [f32], add: bool| {
-        let xb = &xs[b * x_len..][..x_len];
+        let xb = xs.image(b);
         let dyb = &dys[b * c_out * hwo..][..c_out * hwo];
         if one_by_one {
             let (lhs, rhs) = (Mat::new(xb, hwo, 1), Mat::new(dyb, 1, hwo));
@@ -288,18 +287,17 @@ fn sum_transposed(partial: &[Vec<f32>], rows: usize, cols: usize) -> Vec<f32> {
 /// `y[:, band] = W · cols_band` written straight into the output rows (a 1×1 stride-1 conv is
 /// `y = W · x`). Replaces Flex's convolution, which zero-fills and re-tiles its buffers.
 pub fn conv_forward(x: &FlexTensor, weight: &FlexTensor, g: ConvGeom, c_out: usize) -> FlexTensor {
-    let x = contiguous(x.clone());
+    let x = as_image_blocks(x.clone());
     let weight = contiguous(weight.clone());
     let n = dims4(&x)[0];
     let (ho, wo) = g.out_hw();
     let (hwo, ckk) = (ho * wo, g.c * g.k * g.k);
-    let (xs, ws) = (slice(&x), slice(&weight));
-    let x_len = g.c * g.h * g.w;
+    let (xs, ws) = (Images::of(&x).expect("image blocks"), slice(&weight));
     let one_by_one = g.is_pointwise();
     let band = g.band_rows();
     let (images_in_parallel, parallelism) = image_parallelism(n);
     let per_image = |b: usize, yb: &mut [MaybeUninit<f32>]| {
-        let xb = &xs[b * x_len..][..x_len];
+        let xb = xs.image(b);
         let w = Mat::new(ws, ckk, 1);
         if one_by_one {
             gemm_write(

@@ -99,6 +99,46 @@ impl<'a> RowView<'a> {
     }
 }
 
+/// A 4-D `f32` tensor each of whose images is one contiguous `[C, H, W]` block, the blocks a
+/// fixed stride apart: contiguous tensors, and channel slices of them (`chunk`'s halves), read
+/// in place.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Images<'a> {
+    data: &'a [f32],
+    off: usize,
+    stride: usize,
+    len: usize,
+}
+
+impl<'a> Images<'a> {
+    /// The blocks of `t`, when it is such a tensor.
+    pub fn of(t: &'a FlexTensor) -> Option<Self> {
+        let v = RowView::of(t)?;
+        let [_, c, h, w] = v.dims;
+        let planes_packed = (h == 1 || v.strides[2] == w) && (c == 1 || v.strides[1] == h * w);
+        planes_packed.then_some(Images {
+            data: v.data,
+            off: v.off,
+            stride: v.strides[0],
+            len: c * h * w,
+        })
+    }
+
+    /// Image `b`, `[C, H, W]` row-major.
+    pub fn image(&self, b: usize) -> &'a [f32] {
+        &self.data[self.off + b * self.stride..][..self.len]
+    }
+}
+
+/// `t` itself when its images are [`Images`] blocks, else a contiguous copy (which always has
+/// them).
+pub(crate) fn as_image_blocks(t: FlexTensor) -> FlexTensor {
+    match Images::of(&t) {
+        Some(_) => t,
+        None => contiguous(t),
+    }
+}
+
 /// The data of a contiguous `f32` tensor.
 pub(crate) fn slice(t: &FlexTensor) -> &[f32] {
     t.as_slice::<f32>().expect("contiguous f32 tensor")
@@ -113,4 +153,34 @@ pub(crate) fn to_vec(t: &FlexTensor) -> Vec<f32> {
 pub(crate) fn dims4(t: &FlexTensor) -> [usize; 4] {
     let s = t.layout().shape();
     [s[0], s[1], s[2], s[3]]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::backend::Flex;
+
+    fn flex(t: Tensor<4>) -> FlexTensor {
+        t.try_into_primitive::<Flex>().expect("plain Flex")
+    }
+
+    #[test]
+    fn channel_slices_are_read_in_place_and_transposes_are_not() {
+        let device = Device::flex();
+        let values: Vec<f32> = (0..2 * 6 * 3 * 4).map(|v| v as f32).collect();
+        let x = Tensor::<4>::from_data(TensorData::new(values, [2, 6, 3, 4]), &device);
+        let half = flex(x.clone().narrow(1, 3, 3));
+        let blocks = Images::of(&half).expect("a channel slice has image blocks");
+        // Image 1, channels 3..6: elements from (1·6 + 3)·12 on, 36 in a row.
+        let want: Vec<f32> = (108..144).map(|v| v as f32).collect();
+        assert_eq!(blocks.image(1), &want[..]);
+        assert!(Images::of(&flex(x.clone())).is_some(), "contiguous");
+        let swapped = flex(x.swap_dims(2, 3));
+        assert!(
+            Images::of(&swapped).is_none(),
+            "a transpose has no row blocks"
+        );
+        let copied = as_image_blocks(swapped);
+        assert!(Images::of(&copied).is_some(), "copied into blocks");
+    }
 }
