@@ -177,12 +177,16 @@ pub fn channel_stats(y: &[f32], shape: Nchw) -> (Vec<f32>, Vec<f32>) {
     stats.into_iter().unzip()
 }
 
-fn stats_sum(r: &[f32]) -> f64 {
-    lane_sum(r, |v| v)
+multiversion! {
+    fn stats_sum(r: &[f32]) -> f64 {
+        lane_sum(r, |v| v)
+    }
 }
 
-fn stats_sq_dev(r: &[f32], mean: f32) -> f64 {
-    lane_sum(r, |v| (v - mean) * (v - mean))
+multiversion! {
+    fn stats_sq_dev(r: &[f32], mean: f32) -> f64 {
+        lane_sum(r, |v| (v - mean) * (v - mean))
+    }
 }
 
 /// The activation fused after the BatchNorm.
@@ -465,112 +469,124 @@ struct Segment {
     first: usize,
 }
 
-/// Visits every (tap, band row) pair of output rows `oy0 .. oy0 + rows`, in column-matrix order.
-fn for_each_segment(g: ConvGeom, oy0: usize, rows: usize, mut f: impl FnMut(Segment)) {
-    let (_, wo) = g.out_hw();
-    for ci in 0..g.c {
-        for ky in 0..g.k {
-            for kx in 0..g.k {
-                let (lo, hi) = valid_cols(g, kx, wo);
-                let first = if lo < hi { lo * g.s + kx - g.p } else { 0 };
-                for r in 0..rows {
-                    let iy = ((oy0 + r) * g.s + ky) as isize - g.p as isize;
-                    let iy = (iy >= 0 && iy < g.h as isize).then_some(iy as usize);
-                    f(Segment {
-                        tap: (ci * g.k + ky) * g.k + kx,
-                        ci,
-                        r,
-                        iy,
-                        lo,
-                        hi,
-                        first,
-                    });
+/// Runs `$body` for every (tap, band row) pair of output rows `oy0 .. oy0 + rows`, in
+/// column-matrix order, with `$sg` bound to its [`Segment`]; `continue` goes on to the next.
+/// A macro rather than a function taking a closure: the closure was compiled apart from the
+/// AVX-512 build of its caller, for the baseline CPU.
+macro_rules! for_each_segment {
+    ($g:expr, $oy0:expr, $rows:expr, |$sg:ident| $body:block) => {{
+        let (g, oy0, rows): (ConvGeom, usize, usize) = ($g, $oy0, $rows);
+        let (_, wo) = g.out_hw();
+        for ci in 0..g.c {
+            for ky in 0..g.k {
+                for kx in 0..g.k {
+                    let (lo, hi) = valid_cols(g, kx, wo);
+                    let first = if lo < hi { lo * g.s + kx - g.p } else { 0 };
+                    for r in 0..rows {
+                        let iy = ((oy0 + r) * g.s + ky) as isize - g.p as isize;
+                        let iy = (iy >= 0 && iy < g.h as isize).then_some(iy as usize);
+                        let $sg = Segment {
+                            tap: (ci * g.k + ky) * g.k + kx,
+                            ci,
+                            r,
+                            iy,
+                            lo,
+                            hi,
+                            first,
+                        };
+                        $body
+                    }
                 }
             }
         }
+    }};
+}
+
+multiversion! {
+    /// im2col of output rows `oy0 .. oy0 + rows` of one image, transposed and sequential (callers
+    /// parallelise over images): `cols[(ci·k + ky)·k + kx][(oy − oy0)·W' + ox] =
+    /// x[ci][oy·s − p + ky][ox·s − p + kx]` (0 outside the image), so that the weight gradient is
+    /// `dY · colsᵀ` in the weight's own `[c_out, c_in, k, k]` order, and a band of columns stays in
+    /// cache for the GEMM that consumes it.
+    pub fn im2col_rows(x: &[f32], g: ConvGeom, oy0: usize, rows: usize, cols: &mut [f32]) {
+        if g.is_same() {
+            return im2col_same(x, g, oy0, rows, cols);
+        }
+        let (_, wo) = g.out_hw();
+        let t = rows * wo;
+        for_each_segment!(g, oy0, rows, |sg| {
+            let d = &mut cols[sg.tap * t + sg.r * wo..][..wo];
+            let Some(iy) = sg.iy else {
+                d.fill(0.0);
+                continue;
+            };
+            d[..sg.lo].fill(0.0);
+            d[sg.hi..].fill(0.0);
+            let src = &x[(sg.ci * g.h + iy) * g.w..][..g.w];
+            let d = &mut d[sg.lo..sg.hi];
+            match g.s {
+                1 => d.copy_from_slice(&src[sg.first..][..d.len()]),
+                // Whole pairs, so that the loop vectorises as a de-interleave, and the last alone
+                // (its pair may run past the row).
+                2 if !d.is_empty() => {
+                    let (last, body) = d.split_last_mut().expect("not empty");
+                    for (v, pair) in body.iter_mut().zip(src[sg.first..].chunks_exact(2)) {
+                        *v = pair[0];
+                    }
+                    *last = src[sg.first + 2 * body.len()];
+                }
+                s => {
+                    for (v, &x) in d.iter_mut().zip(src[sg.first..].iter().step_by(s)) {
+                        *v = x;
+                    }
+                }
+            }
+        });
     }
 }
 
-/// im2col of output rows `oy0 .. oy0 + rows` of one image, transposed and sequential (callers
-/// parallelise over images): `cols[(ci·k + ky)·k + kx][(oy − oy0)·W' + ox] =
-/// x[ci][oy·s − p + ky][ox·s − p + kx]` (0 outside the image), so that the weight gradient is
-/// `dY · colsᵀ` in the weight's own `[c_out, c_in, k, k]` order, and a band of columns stays in
-/// cache for the GEMM that consumes it.
-pub fn im2col_rows(x: &[f32], g: ConvGeom, oy0: usize, rows: usize, cols: &mut [f32]) {
-    if g.is_same() {
-        return im2col_same(x, g, oy0, rows, cols);
-    }
-    let (_, wo) = g.out_hw();
-    let t = rows * wo;
-    for_each_segment(g, oy0, rows, |sg| {
-        let d = &mut cols[sg.tap * t + sg.r * wo..][..wo];
-        let Some(iy) = sg.iy else {
-            d.fill(0.0);
-            return;
-        };
-        d[..sg.lo].fill(0.0);
-        d[sg.hi..].fill(0.0);
-        let src = &x[(sg.ci * g.h + iy) * g.w..][..g.w];
-        let d = &mut d[sg.lo..sg.hi];
-        match g.s {
-            1 => d.copy_from_slice(&src[sg.first..][..d.len()]),
-            // Whole pairs, so that the loop vectorises as a de-interleave, and the last alone
-            // (its pair may run past the row).
-            2 if !d.is_empty() => {
-                let (last, body) = d.split_last_mut().expect("not empty");
-                for (v, pair) in body.iter_mut().zip(src[sg.first..].chunks_exact(2)) {
-                    *v = pair[0];
-                }
-                *last = src[sg.first + 2 * body.len()];
-            }
-            s => {
-                for (v, &x) in d.iter_mut().zip(src[sg.first..].iter().step_by(s)) {
-                    *v = x;
-                }
-            }
+multiversion! {
+    /// The adjoint of [`im2col_rows`]: adds a band of columns (output rows `oy0 .. oy0 + rows`,
+    /// layout `[C·k·k, rows·W']`) onto one image's input gradient `dx` (`[C, H, W]`), sequentially.
+    /// `cols` is scratch: the entries that stand for padding may be zeroed on the way.
+    pub fn col2im_rows(cols: &mut [f32], g: ConvGeom, oy0: usize, rows: usize, dx: &mut [f32]) {
+        if g.is_same() {
+            return col2im_same(cols, g, oy0, rows, dx);
         }
-    });
-}
-
-/// The adjoint of [`im2col_rows`]: adds a band of columns (output rows `oy0 .. oy0 + rows`,
-/// layout `[C·k·k, rows·W']`) onto one image's input gradient `dx` (`[C, H, W]`), sequentially.
-/// `cols` is scratch: the entries that stand for padding may be zeroed on the way.
-pub fn col2im_rows(cols: &mut [f32], g: ConvGeom, oy0: usize, rows: usize, dx: &mut [f32]) {
-    if g.is_same() {
-        return col2im_same(cols, g, oy0, rows, dx);
+        let (_, wo) = g.out_hw();
+        let t = rows * wo;
+        for_each_segment!(g, oy0, rows, |sg| {
+            let Some(iy) = sg.iy.filter(|_| sg.lo < sg.hi) else {
+                continue;
+            };
+            let src = &cols[sg.tap * t + sg.r * wo..][sg.lo..sg.hi];
+            let dst = &mut dx[(sg.ci * g.h + iy) * g.w..][..g.w];
+            match g.s {
+                1 => {
+                    for (d, &v) in dst[sg.first..][..src.len()].iter_mut().zip(src) {
+                        *d += v;
+                    }
+                }
+                // As in im2col: whole pairs, then the last alone.
+                2 => {
+                    let (last, body) = src.split_last().expect("lo < hi");
+                    for (pair, &v) in dst[sg.first..].chunks_exact_mut(2).zip(body) {
+                        pair[0] += v;
+                    }
+                    dst[sg.first + 2 * body.len()] += *last;
+                }
+                s => {
+                    for (j, &v) in src.iter().enumerate() {
+                        dst[sg.first + j * s] += v;
+                    }
+                }
+            }
+        });
     }
-    let (_, wo) = g.out_hw();
-    let t = rows * wo;
-    for_each_segment(g, oy0, rows, |sg| {
-        let Some(iy) = sg.iy.filter(|_| sg.lo < sg.hi) else {
-            return;
-        };
-        let src = &cols[sg.tap * t + sg.r * wo..][sg.lo..sg.hi];
-        let dst = &mut dx[(sg.ci * g.h + iy) * g.w..][..g.w];
-        match g.s {
-            1 => {
-                for (d, &v) in dst[sg.first..][..src.len()].iter_mut().zip(src) {
-                    *d += v;
-                }
-            }
-            // As in im2col: whole pairs, then the last alone.
-            2 => {
-                let (last, body) = src.split_last().expect("lo < hi");
-                for (pair, &v) in dst[sg.first..].chunks_exact_mut(2).zip(body) {
-                    pair[0] += v;
-                }
-                dst[sg.first + 2 * body.len()] += *last;
-            }
-            s => {
-                for (j, &v) in src.iter().enumerate() {
-                    dst[sg.first + j * s] += v;
-                }
-            }
-        }
-    });
 }
 
 /// The band rows `[lo, hi)` whose input row `oy0 + r + ky − p` lies inside the image (stride 1).
+#[inline(always)]
 fn inside_rows(g: ConvGeom, oy0: usize, rows: usize, ky: usize) -> (usize, usize) {
     let lo = (g.p.saturating_sub(ky)).saturating_sub(oy0).min(rows);
     let hi = (g.h + g.p)
@@ -600,6 +616,7 @@ struct SameTap {
 impl SameTap {
     /// Sets the edge columns of `rows` (whole rows of `w`) to zero: strided stores, since at
     /// most `p` columns a side are touched.
+    #[inline(always)]
     fn zero_edges(&self, rows: &mut [f32], w: usize) {
         for j in (0..self.left).chain(w - self.right..w) {
             for v in rows[j..].iter_mut().step_by(w) {
@@ -609,46 +626,52 @@ impl SameTap {
     }
 }
 
-/// Visits every tap of output rows `oy0 .. oy0 + rows` of a same convolution, in column-matrix
-/// order (what [`for_each_segment`] is to the general path).
-fn for_each_same_tap(g: ConvGeom, oy0: usize, rows: usize, mut f: impl FnMut(SameTap)) {
-    for ci in 0..g.c {
-        for ky in 0..g.k {
-            let (lo, hi) = inside_rows(g, oy0, rows, ky);
-            // Element j of band row `lo` reads element first + j + kx − p of the plane.
-            let first = if lo < hi {
-                (oy0 + lo + ky - g.p) * g.w
-            } else {
-                0
-            };
-            for kx in 0..g.k {
-                let (left, right) = (g.p.saturating_sub(kx), kx.saturating_sub(g.p));
-                f(SameTap {
-                    row: (ci * g.k + ky) * g.k + kx,
-                    ci,
-                    lo,
-                    hi,
-                    src: first + left + kx - g.p,
-                    left,
-                    right,
-                });
+/// Runs `$body` for every tap of output rows `oy0 .. oy0 + rows` of a same convolution, in
+/// column-matrix order, with `$tap` bound to its [`SameTap`] (what [`for_each_segment!`] is to
+/// the general path).
+macro_rules! for_each_same_tap {
+    ($g:expr, $oy0:expr, $rows:expr, |$tap:ident| $body:block) => {{
+        let (g, oy0, rows): (ConvGeom, usize, usize) = ($g, $oy0, $rows);
+        for ci in 0..g.c {
+            for ky in 0..g.k {
+                let (lo, hi) = inside_rows(g, oy0, rows, ky);
+                // Element j of band row `lo` reads element first + j + kx − p of the plane.
+                let first = if lo < hi {
+                    (oy0 + lo + ky - g.p) * g.w
+                } else {
+                    0
+                };
+                for kx in 0..g.k {
+                    let (left, right) = (g.p.saturating_sub(kx), kx.saturating_sub(g.p));
+                    let $tap = SameTap {
+                        row: (ci * g.k + ky) * g.k + kx,
+                        ci,
+                        lo,
+                        hi,
+                        src: first + left + kx - g.p,
+                        left,
+                        right,
+                    };
+                    $body
+                }
             }
         }
-    }
+    }};
 }
 
 /// im2col of a stride-1 "same" convolution ([`ConvGeom::is_same`]) a tap at a time: the tap's
 /// band is the channel's plane shifted by `(ky − p, kx − p)`, so one contiguous copy, then the
 /// columns that wrapped in from the neighbouring row are zeroed. The general path makes a
 /// call per output row, which at 10-80 px wide rows costs more than the copy itself.
+#[inline(always)]
 fn im2col_same(x: &[f32], g: ConvGeom, oy0: usize, rows: usize, cols: &mut [f32]) {
     let (w, t) = (g.w, rows * g.w);
-    for_each_same_tap(g, oy0, rows, |tap| {
+    for_each_same_tap!(g, oy0, rows, |tap| {
         let d = &mut cols[tap.row * t..][..t];
         d[..tap.lo * w].fill(0.0);
         d[tap.hi * w..].fill(0.0);
         if tap.lo == tap.hi {
-            return;
+            continue;
         }
         let plane = &x[tap.ci * g.h * w..][..g.h * w];
         let d = &mut d[tap.lo * w..tap.hi * w];
@@ -660,11 +683,12 @@ fn im2col_same(x: &[f32], g: ConvGeom, oy0: usize, rows: usize, cols: &mut [f32]
 
 /// The adjoint of [`im2col_same`]: each tap's band, its padding columns zeroed first, is added
 /// onto the shifted plane in one pass (the zeroed entries add nothing where they wrap).
+#[inline(always)]
 fn col2im_same(cols: &mut [f32], g: ConvGeom, oy0: usize, rows: usize, dx: &mut [f32]) {
     let (w, t) = (g.w, rows * g.w);
-    for_each_same_tap(g, oy0, rows, |tap| {
+    for_each_same_tap!(g, oy0, rows, |tap| {
         if tap.lo == tap.hi {
-            return;
+            continue;
         }
         let plane = &mut dx[tap.ci * g.h * w..][..g.h * w];
         let c = &mut cols[tap.row * t..][tap.lo * w..tap.hi * w];
@@ -677,6 +701,7 @@ fn col2im_same(cols: &mut [f32], g: ConvGeom, oy0: usize, rows: usize, dx: &mut 
 }
 
 /// The output columns `[lo, hi)` whose input column `ox·s + kx − p` lies inside the image.
+#[inline(always)]
 fn valid_cols(g: ConvGeom, kx: usize, wo: usize) -> (usize, usize) {
     // ox·s + kx ≥ p  ⇔  ox ≥ ⌈(p − kx)/s⌉;   ox·s + kx − p < w  ⇔  ox < ⌈(w + p − kx)/s⌉.
     let lo = g.p.saturating_sub(kx).div_ceil(g.s).min(wo);
