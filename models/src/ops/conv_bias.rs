@@ -16,8 +16,8 @@ use burn::backend::{Autodiff, Flex};
 use burn::prelude::*;
 use rayon::prelude::*;
 
-use super::conv_bn_act::{ConvSpec, conv_forward, geometry, input_grad, weight_grad};
-use super::flex::{as_image_blocks, contiguous, dims4, slice, to_vec};
+use super::conv_bn_act::{ConvSpec, convolve, geometry, register_conv_grads};
+use super::flex::{contiguous, dims4, slice, to_vec};
 use super::kernels::{self, Act, Affine, ConvGeom, Nchw, lane_sum};
 
 type Ad = Autodiff<Flex>;
@@ -35,14 +35,9 @@ pub fn conv_bias(
     let x = x.clone().try_into_primitive::<Ad>().ok()?;
     let weight = weight.clone().try_into_primitive::<Ad>().ok()?;
     let bias = bias.clone().try_into_primitive::<Ad>().ok()?;
-    let x_in = as_image_blocks(x.primitive().clone());
-    let y = conv_forward(&x_in, weight.primitive(), geom, c_out);
+    let (x_in, y) = convolve(x.primitive(), weight.primitive(), geom, c_out);
     let [n, _, ho, wo] = dims4(&y);
-    let shape = Nchw {
-        n,
-        c: c_out,
-        hw: ho * wo,
-    };
+    let shape = Nchw::of(dims4(&y));
     let affine = Affine::bias(to_vec(bias.primitive()));
     let z = kernels::bn_act_forward(slice(&y), shape, &affine, Act::Identity);
     drop(y);
@@ -91,21 +86,15 @@ impl Backward<Flex, 3> for ConvBiasOp {
         let [node_x, node_w, node_b] = ops.parents;
         let dy = contiguous(grads.consume::<Flex>(&ops.node));
         let s = ops.state;
-        let [n, c_out, ho, wo] = dims4(&dy);
         if let Some(node) = node_b {
-            let shape = Nchw {
-                n,
-                c: c_out,
-                hw: ho * wo,
-            };
+            let shape = Nchw::of(dims4(&dy));
             let db = bias_grad(slice(&dy), shape);
-            grads.register::<Flex>(node.id, FlexTensor::from_data(TensorData::new(db, [c_out])));
+            grads.register::<Flex>(
+                node.id,
+                FlexTensor::from_data(TensorData::new(db, [shape.c])),
+            );
         }
-        if let Some(node) = node_w {
-            grads.register::<Flex>(node.id, weight_grad(&s.x, &dy, s.geom, c_out));
-        }
-        if let Some(node) = node_x {
-            grads.register::<Flex>(node.id, input_grad(&s.weight, &dy, s.geom, n, c_out));
-        }
+        let nodes = [node_x.map(|n| n.id), node_w.map(|n| n.id)];
+        register_conv_grads(grads, nodes, (&s.x, &s.weight), &dy, s.geom);
     }
 }

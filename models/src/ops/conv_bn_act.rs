@@ -21,6 +21,7 @@
 
 use std::mem::MaybeUninit;
 
+use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
@@ -75,15 +76,9 @@ pub fn conv_bn_act(
     let weight = weight.clone().try_into_primitive::<Ad>().ok()?;
     let gamma = gamma.clone().try_into_primitive::<Ad>().ok()?;
     let beta = beta.clone().try_into_primitive::<Ad>().ok()?;
-
-    let x_in = as_image_blocks(x.primitive().clone());
-    let y = conv_forward(&x_in, weight.primitive(), geom, c_out);
+    let (x_in, y) = convolve(x.primitive(), weight.primitive(), geom, c_out);
     let [n, _, ho, wo] = dims4(&y);
-    let shape = Nchw {
-        n,
-        c: c_out,
-        hw: ho * wo,
-    };
+    let shape = Nchw::of(dims4(&y));
     let y_s = slice(&y);
     let (mean, var) = kernels::channel_stats(y_s, shape);
     let affine = Affine::new(
@@ -117,6 +112,19 @@ pub fn conv_bn_act(
         mean: Tensor::from_data(TensorData::new(mean, [c_out]), &device),
         variance: Tensor::from_data(TensorData::new(var, [c_out]), &device),
     })
+}
+
+/// The start of both training ops: `x` as image blocks (kept for the backward) and
+/// `y = W ∗ x`.
+pub(crate) fn convolve(
+    x: &FlexTensor,
+    weight: &FlexTensor,
+    geom: ConvGeom,
+    c_out: usize,
+) -> (FlexTensor, FlexTensor) {
+    let x_in = as_image_blocks(x.clone());
+    let y = conv_forward(&x_in, weight, geom, c_out);
+    (x_in, y)
 }
 
 /// The convolution's geometry and output channels, when both tensors are `f32` and the weight
@@ -166,11 +174,7 @@ impl Backward<Flex, 4> for ConvBnActOp {
         let dz = contiguous(grads.consume::<Flex>(&ops.node));
         let s = ops.state;
         let [n, c_out, ho, wo] = dims4(&s.y);
-        let shape = Nchw {
-            n,
-            c: c_out,
-            hw: ho * wo,
-        };
+        let shape = Nchw::of(dims4(&s.y));
         let (dy, dgamma, dbeta) =
             kernels::bn_act_backward(slice(&s.y), slice(&dz), shape, &s.affine, s.act);
         drop(dz);
@@ -187,12 +191,26 @@ impl Backward<Flex, 4> for ConvBnActOp {
                 FlexTensor::from_data(TensorData::new(dbeta, [c_out])),
             );
         }
-        if let Some(node) = node_w {
-            grads.register::<Flex>(node.id, weight_grad(&s.x, &dy, s.geom, c_out));
-        }
-        if let Some(node) = node_x {
-            grads.register::<Flex>(node.id, input_grad(&s.weight, &dy, s.geom, n, c_out));
-        }
+        let nodes = [node_x.map(|n| n.id), node_w.map(|n| n.id)];
+        register_conv_grads(grads, nodes, (&s.x, &s.weight), &dy, s.geom);
+    }
+}
+
+/// Registers the convolution's input and weight gradients (`dX`, `dW`) for those of
+/// `[x, weight]` that are tracked, given the output gradient `dy`.
+pub(crate) fn register_conv_grads(
+    grads: &mut Gradients,
+    [node_x, node_w]: [Option<NodeId>; 2],
+    (x, weight): (&FlexTensor, &FlexTensor),
+    dy: &FlexTensor,
+    geom: ConvGeom,
+) {
+    let [n, c_out, _, _] = dims4(dy);
+    if let Some(id) = node_w {
+        grads.register::<Flex>(id, weight_grad(x, dy, geom, c_out));
+    }
+    if let Some(id) = node_x {
+        grads.register::<Flex>(id, input_grad(weight, dy, geom, n, c_out));
     }
 }
 

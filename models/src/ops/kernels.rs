@@ -146,6 +146,11 @@ pub struct Nchw {
 }
 
 impl Nchw {
+    /// The shape of a `[N, C, H, W]` tensor.
+    pub fn of([n, c, h, w]: [usize; 4]) -> Self {
+        Nchw { n, c, hw: h * w }
+    }
+
     fn runs<'a>(&self, data: &'a [f32], ch: usize) -> impl Iterator<Item = &'a [f32]> + 'a {
         let (c, hw) = (self.c, self.hw);
         (0..self.n).map(move |b| &data[(b * c + ch) * hw..][..hw])

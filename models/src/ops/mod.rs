@@ -119,6 +119,24 @@ mod tests {
         t.reshape([1, 1, 1, n])
     }
 
+    /// A batch of 3 random maps, `c_in` channels (twice that when the op is to read a channel
+    /// slice of it), tracked for its gradient.
+    fn input_leaf(c_in: usize, hw: [usize; 2], strided: bool, device: &Device) -> Tensor<4> {
+        let c = if strided { 2 * c_in } else { c_in };
+        Tensor::<4>::random([3, c, hw[0], hw[1]], Distribution::Normal(0.0, 1.0), device)
+            .require_grad()
+    }
+
+    /// The op's input: the leaf itself, or its second half of channels, a non-contiguous view as
+    /// after `chunk`. Each path takes its own view, so the two graphs share only leaves.
+    fn input_view(leaf: &Tensor<4>, c_in: usize, strided: bool) -> Tensor<4> {
+        if strided {
+            leaf.clone().narrow(1, c_in, c_in)
+        } else {
+            leaf.clone()
+        }
+    }
+
     /// Runs `act(BN(conv(x)))` both ways with the same weights and a loss that weighs every
     /// output differently, then compares outputs, batch statistics and the gradients of x, W, γ, β.
     fn check_block(
@@ -148,21 +166,8 @@ mod tests {
             Distribution::Uniform(-0.5, 0.5),
             &device,
         ));
-        let base = Tensor::<4>::random(
-            [3, if strided_input { 2 * c_in } else { c_in }, hw[0], hw[1]],
-            Distribution::Normal(0.0, 1.0),
-            &device,
-        );
-        let x_full = base.require_grad();
-        // A channel slice of a bigger map is a non-contiguous view, as after `chunk`.
-        // Each path gets its own view, so the two graphs share only leaves.
-        let view = || {
-            if strided_input {
-                x_full.clone().narrow(1, c_in, c_in)
-            } else {
-                x_full.clone()
-            }
-        };
+        let x_full = input_leaf(c_in, hw, strided_input, &device);
+        let view = || input_view(&x_full, c_in, strided_input);
 
         let fast = conv_bn_act(
             &view(),
@@ -389,19 +394,8 @@ mod tests {
             .with_stride([s, s])
             .with_padding(padding)
             .init(&device);
-        let base = Tensor::<4>::random(
-            [3, if strided_input { 2 * c_in } else { c_in }, 9, 8],
-            Distribution::Normal(0.0, 1.0),
-            &device,
-        );
-        let x_full = base.require_grad();
-        let view = || {
-            if strided_input {
-                x_full.clone().narrow(1, c_in, c_in)
-            } else {
-                x_full.clone()
-            }
-        };
+        let x_full = input_leaf(c_in, [9, 8], strided_input, &device);
+        let view = || input_view(&x_full, c_in, strided_input);
         let bias = conv.bias.as_ref().expect("biased").val();
         let spec = ConvSpec {
             stride: s,
