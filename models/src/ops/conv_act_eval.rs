@@ -60,11 +60,7 @@ pub fn conv_affine_act(
         EvalAffine::Bias(bias) => Affine::bias(host(bias)?),
     };
     let ys = slice(&y);
-    let shape = Nchw {
-        n,
-        c: c_out,
-        hw: ho * wo,
-    };
+    let shape = Nchw::of(dims4(&y));
     let z = kernels::bn_act_forward(ys, shape, &affine, act);
     Some(Tensor::from_primitive::<Flex>(FlexTensor::from_data(
         TensorData::new(z, [n, c_out, ho, wo]),

@@ -18,7 +18,7 @@ use rayon::prelude::*;
 
 use super::conv_bn_act::{ConvSpec, convolve, geometry, register_conv_grads};
 use super::flex::{contiguous, dims4, slice, to_vec};
-use super::kernels::{self, Act, Affine, ConvGeom, Nchw, lane_sum};
+use super::kernels::{self, Act, Affine, ConvGeom, Nchw};
 
 type Ad = Autodiff<Flex>;
 
@@ -62,10 +62,7 @@ pub fn conv_bias(
 fn bias_grad(dy: &[f32], shape: Nchw) -> Vec<f32> {
     (0..shape.c)
         .into_par_iter()
-        .map(|o| {
-            let runs = (0..shape.n).map(|b| &dy[(b * shape.c + o) * shape.hw..][..shape.hw]);
-            runs.map(|r| lane_sum(r, |v| v)).sum::<f64>() as f32
-        })
+        .map(|o| kernels::channel_sum(dy, shape, o) as f32)
         .collect()
 }
 

@@ -117,7 +117,7 @@ multiversion! {
 
 /// Sum of `f(v)` over a slice with [`LANES`] partial sums combined in a fixed order.
 #[inline(always)]
-pub(crate) fn lane_sum(xs: &[f32], f: impl Fn(f32) -> f32) -> f64 {
+fn lane_sum(xs: &[f32], f: impl Fn(f32) -> f32) -> f64 {
     let mut acc = [0f32; LANES];
     let chunks = xs.chunks_exact(LANES);
     let tail = chunks.remainder();
@@ -169,7 +169,7 @@ pub fn channel_stats(y: &[f32], shape: Nchw) -> (Vec<f32>, Vec<f32>) {
     let stats: Vec<(f32, f32)> = (0..shape.c)
         .into_par_iter()
         .map(|ch| {
-            let mean = shape.runs(y, ch).map(stats_sum).sum::<f64>() / m;
+            let mean = channel_sum(y, shape, ch) / m;
             let mean32 = mean as f32;
             let var = shape
                 .runs(y, ch)
@@ -180,6 +180,12 @@ pub fn channel_stats(y: &[f32], shape: Nchw) -> (Vec<f32>, Vec<f32>) {
         })
         .collect();
     stats.into_iter().unzip()
+}
+
+/// `Σ y` over channel `ch` of every image, the images in order (BatchNorm's mean, a bias
+/// gradient).
+pub fn channel_sum(y: &[f32], shape: Nchw, ch: usize) -> f64 {
+    shape.runs(y, ch).map(stats_sum).sum()
 }
 
 multiversion! {
