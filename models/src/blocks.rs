@@ -661,7 +661,7 @@ impl Elan1 {
 }
 
 /// `avg_pool2d(x, 2, 1, 0, ceil_mode=False, count_include_pad=True)`: the smoothing step of
-/// AConv and ADown (H → H − 1); through [`ops::avg_pool_2x2_s1`] on the training path.
+/// AConv and ADown (H → H − 1); through [`ops::avg_pool_2x2_s1`] on Flex.
 fn smooth(x: Tensor<4>) -> Tensor<4> {
     match ops::enabled().then(|| ops::avg_pool_2x2_s1(&x)).flatten() {
         Some(y) => y,
@@ -763,12 +763,7 @@ impl ADown {
         let mut halves = smooth(x).chunk(2, 1);
         let x2 = halves.pop().expect("two halves");
         let x1 = halves.pop().expect("two halves");
-        let x2 = max_pool2d(
-            x2,
-            MaxPoolOptions::new([3, 3])
-                .with_stride([2, 2])
-                .with_padding([1, 1]),
-        );
+        let x2 = max_pool(x2, ops::Window { k: 3, stride: 2 });
         cat_channels(vec![self.cv1.forward(x1), self.cv2.forward(x2)])
     }
 
@@ -827,12 +822,12 @@ impl SppElan {
     /// # Shapes
     /// `[N, c1, H, W]` → `[N, c2, H, W]`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let pool = MaxPoolOptions::new([5, 5])
-            .with_stride([1, 1])
-            .with_padding([2, 2]);
         let mut ys = vec![self.cv1.forward(x)];
         for _ in 0..3 {
-            let next = max_pool2d(ys.last().expect("y0").clone(), pool.clone());
+            let next = max_pool(
+                ys.last().expect("y0").clone(),
+                ops::Window { k: 5, stride: 1 },
+            );
             ys.push(next);
         }
         self.cv5.forward(cat_channels(ys))
@@ -848,6 +843,20 @@ impl SppElan {
     pub(crate) fn macs(&self, hw: [usize; 2]) -> u64 {
         self.cv1.macs(hw) + self.cv5.macs(hw)
     }
+}
+
+/// `max_pool2d(x, k, s, k/2)` (odd `k`, padded with −∞), through [`ops::max_pool`] on Flex.
+fn max_pool(x: Tensor<4>, window: ops::Window) -> Tensor<4> {
+    if let Some(y) = ops::enabled().then(|| ops::max_pool(&x, window)).flatten() {
+        return y;
+    }
+    let (k, s) = (window.k, window.stride);
+    max_pool2d(
+        x,
+        MaxPoolOptions::new([k, k])
+            .with_stride([s, s])
+            .with_padding([k / 2, k / 2]),
+    )
 }
 
 /// Nearest-neighbour ×2 upsampling (`nn.Upsample(None, 2, 'nearest')`): pixel replication,

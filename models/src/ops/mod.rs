@@ -10,6 +10,7 @@
 //!   bias) and SiLU, for inference on plain Flex (validation, `eval`).
 //! - [`silu`]: SiLU as one node, vectorised and multi-threaded.
 //! - [`avg_pool_2x2_s1`]: AConv/ADown's 2×2 stride-1 average pool as one node.
+//! - [`max_pool`]: ADown's and SPPELAN's max pools as one node.
 //! - [`cat_channels`] and [`upsample_nearest2`]: the neck's copies, on the pool.
 //! - [`kernels`]: the slice loops both use; `buffer`: their output buffers, zeroed on the pool;
 //!   `flex`: their view of Flex tensors.
@@ -27,6 +28,7 @@ pub mod conv_bias;
 pub mod conv_bn_act;
 mod flex;
 pub mod kernels;
+pub mod max_pool;
 mod node;
 pub mod silu;
 pub mod smooth;
@@ -40,6 +42,7 @@ pub use conv_act_eval::{EvalAffine, conv_affine_act};
 pub use conv_bias::conv_bias;
 pub use conv_bn_act::{ConvBnActOutput, ConvSpec, conv_bn_act};
 pub use kernels::Act;
+pub use max_pool::{Window, max_pool};
 pub use silu::silu;
 pub use smooth::avg_pool_2x2_s1;
 pub use upsample::upsample_nearest2;
@@ -333,6 +336,75 @@ mod tests {
         let fast = avg_pool_2x2_s1(&x).expect("fast path applies on Autodiff<Flex>");
         let plain = avg_pool2d(x.clone(), AvgPoolOptions::new([2, 2]).with_stride([1, 1]));
         close_with_grad("smooth", &x, fast, plain, wts);
+    }
+
+    /// Both of the model's windows, on a channel slice and whole, odd and even sizes, against
+    /// Burn's `max_pool2d`; then ties, −∞ and NaN against PyTorch's rule.
+    #[test]
+    fn max_pool_matches_burn_forward_and_gradient() {
+        use burn::tensor::module::max_pool2d;
+        use burn::tensor::ops::MaxPoolOptions;
+        let device = Device::flex().autodiff();
+        for (k, s, hw, strided) in [
+            (3, 2, [9, 10], true),
+            (3, 2, [8, 7], false),
+            (5, 1, [6, 9], true),
+            (5, 1, [3, 2], false),
+        ] {
+            let x = input_leaf(4, hw, strided, &device);
+            let window = Window { k, stride: s };
+            let [ho, wo] = hw.map(|d| window.out_len(d));
+            let wts =
+                Tensor::<4>::random([3, 4, ho, wo], Distribution::Uniform(-1.0, 1.0), &device);
+            let fast = max_pool(&input_view(&x, 4, strided), window).expect("applies on Flex");
+            let options = MaxPoolOptions::new([k, k])
+                .with_stride([s, s])
+                .with_padding([k / 2, k / 2]);
+            let plain = max_pool2d(input_view(&x, 4, strided), options);
+            close_with_grad(
+                &format!("max_pool {k}x{k}/{s} {hw:?}"),
+                &x,
+                fast,
+                plain,
+                wts,
+            );
+        }
+    }
+
+    /// Inference (validation, `eval`) takes the same pools on plain Flex.
+    #[test]
+    fn pools_match_burn_on_plain_flex() {
+        use burn::tensor::module::{avg_pool2d, max_pool2d};
+        use burn::tensor::ops::{AvgPoolOptions, MaxPoolOptions};
+        let device = Device::flex();
+        let x = Tensor::<4>::random([2, 6, 9, 8], Distribution::Normal(0.0, 1.0), &device);
+        let half = x.clone().narrow(1, 3, 3);
+        let fast = max_pool(&half, Window { k: 3, stride: 2 }).expect("applies on plain Flex");
+        let options = MaxPoolOptions::new([3, 3])
+            .with_stride([2, 2])
+            .with_padding([1, 1]);
+        close("max_pool plain", fast, max_pool2d(half, options));
+        let fast = avg_pool_2x2_s1(&x).expect("applies on plain Flex");
+        let plain = avg_pool2d(x, AvgPoolOptions::new([2, 2]).with_stride([1, 1]));
+        close("smooth plain", fast, plain);
+    }
+
+    #[test]
+    fn max_pool_keeps_the_first_tie_and_lets_nan_win() {
+        use std::mem::MaybeUninit;
+        let window = Window { k: 3, stride: 1 };
+        let (inf, nan) = (f32::NEG_INFINITY, f32::NAN);
+        // 2×3 plane: a tie of 5s (positions 1 and 3), −∞ alone in a window's corner, a NaN.
+        let p = [inf, 5.0, inf, 5.0, inf, nan];
+        let mut out = [MaybeUninit::new(0f32); 6];
+        let mut at = [MaybeUninit::new(0u32); 6];
+        max_pool::pool_plane(&p, [2, 3], window, &mut out, &mut at);
+        // SAFETY: pool_plane wrote every element (they also started initialised).
+        let (out, at) = unsafe { (out.map(|v| v.assume_init()), at.map(|v| v.assume_init())) };
+        // Outputs whose window holds position 5 take the NaN; the others the first 5.
+        assert_eq!([out[0], out[3]], [5.0, 5.0]);
+        assert!([1, 2, 4, 5].iter().all(|&i| out[i].is_nan()), "{out:?}");
+        assert_eq!(at, [1, 5, 5, 1, 5, 5]);
     }
 
     #[test]

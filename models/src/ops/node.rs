@@ -1,5 +1,5 @@
-//! One-input operations in Burn's graph: the shared wrapper of [`super::silu`] and
-//! [`super::upsample_nearest2`].
+//! One-input operations in Burn's graph: the shared wrapper of [`super::silu`],
+//! [`super::upsample_nearest2`], [`super::avg_pool_2x2_s1`] and [`super::max_pool`].
 
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::ops::{Backward, OpsKind};
@@ -18,15 +18,27 @@ pub(crate) fn one_input_node<const D: usize, O: Backward<Flex, 1>>(
     forward: impl FnOnce(&FlexTensor) -> FlexTensor,
     state: impl FnOnce(FlexTensor) -> O::State,
 ) -> Option<Tensor<D>> {
+    one_input_node_with(x, op, contiguous, forward, state)
+}
+
+/// [`one_input_node`] with `prepare` instead of `contiguous` making the input's layout one that
+/// `forward` reads.
+pub(crate) fn one_input_node_with<const D: usize, O: Backward<Flex, 1>>(
+    x: &Tensor<D>,
+    op: O,
+    prepare: fn(FlexTensor) -> FlexTensor,
+    forward: impl FnOnce(&FlexTensor) -> FlexTensor,
+    state: impl FnOnce(FlexTensor) -> O::State,
+) -> Option<Tensor<D>> {
     if x.dtype() != burn::tensor::DType::F32 {
         return None;
     }
     if !x.device().is_autodiff() {
-        let input = contiguous(x.clone().try_into_primitive::<Flex>().ok()?);
+        let input = prepare(x.clone().try_into_primitive::<Flex>().ok()?);
         return Some(Tensor::from_primitive::<Flex>(forward(&input)));
     }
     let x = x.clone().try_into_primitive::<Autodiff<Flex>>().ok()?;
-    let input = contiguous(x.primitive().clone());
+    let input = prepare(x.primitive().clone());
     let out = forward(&input);
     let node = match op
         .prepare::<NoCheckpointing>([x.node()])

@@ -1,52 +1,45 @@
 //! The 2×2 stride-1 average pool of AConv / ADown (`avg_pool2d(x, 2, 1, 0)`, H → H − 1) as one
-//! autodiff operation on `Autodiff<Flex>`: each output row is the mean of two neighbouring input
-//! rows and columns, a branch-free loop that vectorises, planes in parallel; the backward adds a
-//! quarter of each output gradient onto its four inputs. Flex's generic pooling (a 3-D window
-//! loop, forward and backward) was 5–7% of a yolov9-t training step.
+//! autodiff operation on `Autodiff<Flex>`, and the same pass on plain Flex: each output row is
+//! the mean of two neighbouring input rows and columns, a branch-free loop that vectorises,
+//! planes in parallel; the backward adds a quarter of each output gradient onto its four inputs.
+//! Flex's generic pooling (a 3-D window loop, forward and backward) was 5–7 % of a yolov9-t
+//! training step, and in validation 4–5 % of the epoch.
+
+use std::mem::MaybeUninit;
+
+use burn::backend::Flex;
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops};
+use burn::backend::flex::FlexTensor;
+use burn::prelude::*;
 
 use super::buffer::{par_buffer, par_written};
 use super::flex::{contiguous, dims4, slice};
-use std::mem::MaybeUninit;
+use super::node::one_input_node;
 
-use burn::backend::autodiff::checkpoint::base::Checkpointer;
-use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
-use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
-use burn::backend::flex::FlexTensor;
-use burn::backend::{Autodiff, Flex};
-use burn::prelude::*;
-
-type Ad = Autodiff<Flex>;
-
-/// `avg_pool2d(x, kernel 2, stride 1, no padding)` as one node when `x` lives on
-/// `Autodiff<Flex>` in `f32` and is at least 2×2; `None` otherwise.
+/// `avg_pool2d(x, kernel 2, stride 1, no padding)` as one node when `x` is `f32` on Flex (with
+/// or without autodiff) and at least 2×2; `None` otherwise.
 ///
 /// # Shapes
 /// `[N, C, H, W]` → `[N, C, H − 1, W − 1]`.
 pub fn avg_pool_2x2_s1(x: &Tensor<4>) -> Option<Tensor<4>> {
     let [_, _, h, w] = x.dims();
-    if x.dtype() != burn::tensor::DType::F32 || h < 2 || w < 2 {
+    if h < 2 || w < 2 {
         return None;
     }
-    let x = x.clone().try_into_primitive::<Ad>().ok()?;
-    let input = contiguous(x.primitive().clone());
-    let [n, c, h, w] = dims4(&input);
-    let xs = slice(&input);
+    one_input_node(x, SmoothOp, forward, |input| dims4(&input))
+}
+
+fn forward(input: &FlexTensor) -> FlexTensor {
+    let [n, c, h, w] = dims4(input);
+    let xs = slice(input);
     let run =
         |i: usize, o: &mut [MaybeUninit<f32>]| forward_plane(&xs[i * h * w..][..h * w], h, w, o);
     let plane = (h - 1) * (w - 1);
     // SAFETY: `forward_plane` writes all of its output plane.
     let out = unsafe { par_written(n * c * plane, plane, true, run) };
-    let out = FlexTensor::from_data(TensorData::new(out, [n, c, h - 1, w - 1]));
-    let node = match SmoothOp
-        .prepare::<NoCheckpointing>([x.node()])
-        .compute_bound()
-        .stateful()
-    {
-        OpsKind::Tracked(prep) => prep.finish([n, c, h, w], out),
-        OpsKind::UnTracked(prep) => prep.finish(out),
-    };
-    Some(Tensor::from_primitive::<Ad>(node))
+    FlexTensor::from_data(TensorData::new(out, [n, c, h - 1, w - 1]))
 }
 
 /// One plane: `out[y][x] = ((p[y][x] + p[y][x+1]) + (p[y+1][x] + p[y+1][x+1])) · ¼`, writing
