@@ -1,4 +1,4 @@
-//! Output buffers built piece by piece on the rayon pool.
+//! Output buffers built piece by piece on the rayon pool, and per-thread scratch.
 //!
 //! Why: `vec![0f32; n]` of a large block that the allocator reuses is a memset on the calling
 //! thread, which in the trainer is Burn's thread while the pool waits. At 640 px these memsets
@@ -7,9 +7,34 @@
 //! [`par_written`] skips even that for pieces that the filler overwrites whole (the zeroing was
 //! still 5 % of a 640 px step).
 
+use std::cell::Cell;
 use std::mem::MaybeUninit;
 
 use rayon::prelude::*;
+
+thread_local! {
+    /// This thread's spare scratch buffer, lent out by [`with_scratch`].
+    static SPARE: Cell<Vec<f32>> = const { Cell::new(Vec::new()) };
+}
+
+/// Runs `f` on `len` floats of this thread's scratch, whose contents are whatever an earlier
+/// user left (finite floats, or zeros when new): `f` must write what it reads.
+///
+/// Why: the convolutions' column bands, a few hundred KiB per image, were fresh `vec!`s: a
+/// memset, and page faults whenever the allocator had handed the block back to the kernel.
+/// A nested call on the same thread (a task stolen while `f` waits) gets a buffer of its own.
+pub(crate) fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
+    let mut buf = SPARE.with(Cell::take);
+    if buf.len() < len {
+        buf.resize(len, 0.0);
+    }
+    let out = f(&mut buf[..len]);
+    SPARE.with(|spare| {
+        let other = spare.take();
+        spare.set(if other.len() > buf.len() { other } else { buf });
+    });
+    out
+}
 
 /// `len` floats made by `fill(i, piece_i)` on the pool, where piece `i` is elements
 /// `[i·piece, min((i+1)·piece, len))` and starts zeroed. With `parallel` false the pieces are
@@ -30,6 +55,15 @@ pub(crate) fn par_buffer(
     };
     // SAFETY: the closure initialises every element of its piece before anything else.
     unsafe { par_written(len, piece, parallel, fill) }
+}
+
+/// `s` viewed as possibly uninitialised, for writers that take such buffers.
+///
+/// # Safety
+/// Whatever writes through the view must write initialised values only.
+pub(crate) unsafe fn as_uninit(s: &mut [f32]) -> &mut [MaybeUninit<f32>] {
+    // SAFETY: `MaybeUninit<f32>` has the layout of `f32`; the caller keeps the values initialised.
+    unsafe { &mut *(s as *mut [f32] as *mut [MaybeUninit<f32>]) }
 }
 
 /// Like [`par_buffer`], but each piece is handed to `fill` uninitialised.
@@ -93,6 +127,23 @@ mod tests {
             assert_eq!(v, [1., 0., 0., 0., 2., 0., 0., 0., 3., 0.]);
         }
         assert!(par_buffer(0, 8, true, |_, _| panic!("no pieces")).is_empty());
+    }
+
+    #[test]
+    fn scratch_is_reused_and_a_nested_call_gets_its_own() {
+        let first = with_scratch(4, |s| {
+            s.fill(7.0);
+            s.as_ptr() as usize
+        });
+        with_scratch(3, |s| {
+            assert_eq!(s.as_ptr() as usize, first, "the same buffer, lent again");
+            assert_eq!(s, [7.0; 3], "contents left by the earlier user");
+            with_scratch(2, |inner| {
+                assert_ne!(inner.as_ptr(), s.as_ptr(), "nested: a buffer of its own");
+                inner.fill(1.0);
+            });
+            assert_eq!(s, [7.0; 3], "untouched by the nested call");
+        });
     }
 
     #[test]

@@ -31,7 +31,7 @@ use burn::backend::{Autodiff, Flex};
 use burn::prelude::*;
 use rayon::prelude::*;
 
-use super::buffer::{par_buffer, par_written};
+use super::buffer::{as_uninit, par_buffer, par_written, with_scratch};
 use super::flex::{Images, as_image_blocks, contiguous, dims4, slice, to_vec};
 use super::kernels::{self, Act, Affine, ConvGeom, Nchw};
 
@@ -262,15 +262,13 @@ pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -
     };
     let per_group = |group: usize| -> Vec<f32> {
         let mut dwt = vec![0f32; ckk * c_out];
-        let mut cols = if one_by_one {
-            Vec::new()
-        } else {
-            vec![0f32; ckk * band * wo]
-        };
-        let first = group * IMAGES_PER_PARTIAL;
-        for b in first..n.min(first + IMAGES_PER_PARTIAL) {
-            accumulate(b, &mut dwt, &mut cols, b > first);
-        }
+        let cols_len = if one_by_one { 0 } else { ckk * band * wo };
+        with_scratch(cols_len, |cols| {
+            let first = group * IMAGES_PER_PARTIAL;
+            for b in first..n.min(first + IMAGES_PER_PARTIAL) {
+                accumulate(b, &mut dwt, cols, b > first);
+            }
+        });
         dwt
     };
     let groups = n.div_ceil(IMAGES_PER_PARTIAL);
@@ -328,20 +326,21 @@ pub fn conv_forward(x: &FlexTensor, weight: &FlexTensor, g: ConvGeom, c_out: usi
             );
             return;
         }
-        let mut cols = vec![0f32; ckk * band * wo];
-        for oy0 in (0..ho).step_by(band) {
-            let rows = band.min(ho - oy0);
-            let t = rows * wo;
-            kernels::im2col_rows(xb, g, oy0, rows, &mut cols[..ckk * t]);
-            gemm_write(
-                &mut yb[oy0 * wo..],
-                hwo,
-                w,
-                Mat::new(&cols[..ckk * t], t, 1),
-                [c_out, t, ckk],
-                parallelism,
-            );
-        }
+        with_scratch(ckk * band * wo, |cols| {
+            for oy0 in (0..ho).step_by(band) {
+                let rows = band.min(ho - oy0);
+                let t = rows * wo;
+                kernels::im2col_rows(xb, g, oy0, rows, &mut cols[..ckk * t]);
+                gemm_write(
+                    &mut yb[oy0 * wo..],
+                    hwo,
+                    w,
+                    Mat::new(&cols[..ckk * t], t, 1),
+                    [c_out, t, ckk],
+                    parallelism,
+                );
+            }
+        })
     };
     // SAFETY: the band GEMMs write every row of every output channel of the image.
     let y = unsafe { par_written(n * c_out * hwo, c_out * hwo, images_in_parallel, per_image) };
@@ -382,22 +381,23 @@ pub fn input_grad(
     }
     let per_image = |b: usize, dxb: &mut [f32]| {
         let dyb = &dys[b * c_out * hwo..][..c_out * hwo];
-        let mut cols = vec![0f32; ckk * band * wo];
-        for oy0 in (0..ho).step_by(band) {
-            let rows = band.min(ho - oy0);
-            let t = rows * wo;
-            // dst [ckk × t] row-major; dY band: element (o, p) at o·HW' + oy0·W' + p.
-            gemm_into(
-                &mut cols[..ckk * t],
-                t,
-                wt,
-                Mat::new(&dyb[oy0 * wo..], hwo, 1),
-                [ckk, t, c_out],
-                false,
-                parallelism,
-            );
-            kernels::col2im_rows(&mut cols[..ckk * t], g, oy0, rows, dxb);
-        }
+        with_scratch(ckk * band * wo, |cols| {
+            for oy0 in (0..ho).step_by(band) {
+                let rows = band.min(ho - oy0);
+                let t = rows * wo;
+                // dst [ckk × t] row-major; dY band: element (o, p) at o·HW' + oy0·W' + p.
+                // SAFETY: `gemm_write` writes initialised values only.
+                gemm_write(
+                    unsafe { as_uninit(&mut cols[..ckk * t]) },
+                    t,
+                    wt,
+                    Mat::new(&dyb[oy0 * wo..], hwo, 1),
+                    [ckk, t, c_out],
+                    parallelism,
+                );
+                kernels::col2im_rows(&mut cols[..ckk * t], g, oy0, rows, dxb);
+            }
+        })
     };
     let dx = par_buffer(n * x_len, x_len, images_in_parallel, per_image);
     FlexTensor::from_data(TensorData::new(dx, [n, g.c, g.h, g.w]))
