@@ -11,6 +11,7 @@
 use burn::prelude::*;
 use burn::store::{ModuleSnapshot, bridge};
 use gazegate_models::{YoloV9, YoloV9Config};
+use rayon::prelude::*;
 
 /// EMA settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -121,12 +122,16 @@ impl Ema {
         self.updates += 1;
         let d = self.decay_at(self.updates) as f32;
         let current = snapshot(model);
-        for ((name, _, ema), (cur_name, _, cur)) in self.tensors.iter_mut().zip(current) {
-            debug_assert_eq!(name, &cur_name);
-            for (e, m) in ema.iter_mut().zip(cur) {
-                *e = d * *e + (1.0 - d) * m;
-            }
-        }
+        // Tensors in parallel: over a thousand of them, one pass each.
+        self.tensors
+            .par_iter_mut()
+            .zip(current.par_iter())
+            .for_each(|((name, _, ema), (cur_name, _, cur))| {
+                debug_assert_eq!(name, cur_name);
+                for (e, &m) in ema.iter_mut().zip(cur) {
+                    *e = d * *e + (1.0 - d) * m;
+                }
+            });
     }
 
     /// A network with the averaged weights, on `device` (inference device for validation).

@@ -23,6 +23,7 @@ use std::collections::{BTreeMap, HashMap};
 use burn::module::{ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::prelude::*;
 use burn::tensor::Gradients;
+use rayon::prelude::*;
 
 /// Gradients by parameter, flattened, on the inner (non-autodiff) device: what one backward pass
 /// gives, or the sum over an accumulation window.
@@ -167,14 +168,17 @@ pub fn resolve(
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Group {
     /// Biases and BatchNorm shifts: no decay, own warmup lr.
-    Bias,
+    Bias = 0,
     /// BatchNorm scales: no decay.
-    NormWeight,
+    NormWeight = 1,
     /// Convolution kernels: decay.
-    Weight,
+    Weight = 2,
 }
 
 impl Group {
+    /// Every group, by index.
+    pub const ALL: [Group; 3] = [Group::Bias, Group::NormWeight, Group::Weight];
+
     /// Classify by the last path component (`bias`, `beta`, `gamma`, anything else).
     pub fn of(path: &str) -> Group {
         match path.rsplit('.').next().unwrap_or("") {
@@ -206,16 +210,25 @@ pub struct StepParams {
     pub momentum: f64,
 }
 
-/// Optimizer state of one parameter, flattened.
+/// Optimizer state of one parameter group, flat over its parameters in `layout` order, on the
+/// host.
 #[derive(Debug, Clone)]
-struct Slot {
+struct GroupState {
+    /// `(path, length)` of each parameter, in order.
+    layout: Vec<(String, usize)>,
     /// SGD momentum buffer or AdamW first moment.
-    m: Tensor<1>,
-    /// AdamW second moment.
-    v: Option<Tensor<1>>,
+    m: Vec<f32>,
+    /// AdamW second moment (empty for SGD).
+    v: Vec<f32>,
 }
 
-/// The optimizer with its state (momentum buffers by parameter path).
+/// One parameter's state as host arrays (a checkpoint's form), `None` where never written.
+type HostSlot = (Option<Vec<f32>>, Option<Vec<f32>>);
+
+/// The optimizer with its state: per parameter group, the momentum buffers of all its parameters
+/// as one flat host array, so that a step is one fused pass over each group, in parallel, instead
+/// of a dozen tensor operations per parameter (over a thousand parameters in yolov9-t). The
+/// values and gradients come to the host for it, once per accumulation window.
 #[derive(Debug, Clone)]
 pub struct Optimizer {
     /// Update rule.
@@ -230,7 +243,11 @@ pub struct Optimizer {
     pub max_grad_norm: f64,
     /// Optimizer steps taken.
     pub steps: u64,
-    slots: BTreeMap<String, Slot>,
+    /// By [`Group`] index.
+    groups: [Option<GroupState>; 3],
+    /// State by parameter path not in a group's flat form yet: loaded from a checkpoint, or left
+    /// by a parameter that had no gradient in the last step.
+    loose: BTreeMap<String, HostSlot>,
 }
 
 /// What a step did.
@@ -258,7 +275,8 @@ impl Optimizer {
             freeze,
             max_grad_norm,
             steps: 0,
-            slots: BTreeMap::new(),
+            groups: [None, None, None],
+            loose: BTreeMap::new(),
         }
     }
 
@@ -266,135 +284,214 @@ impl Optimizer {
     pub fn step<M: Module>(
         &mut self,
         module: M,
-        grads: Grads,
+        mut grads: Grads,
         params: StepParams,
     ) -> (M, StepReport) {
-        let mut norm = NormVisitor {
-            grads: &grads,
+        let mut members = Members {
+            grads: &mut grads,
             path: Vec::new(),
             freeze: self.freeze,
-            sum: None,
+            groups: [Vec::new(), Vec::new(), Vec::new()],
         };
-        module.visit(&mut norm);
-        let grad_norm = norm
-            .sum
-            .map(|s| s.into_scalar::<f32>().sqrt())
-            .unwrap_or(0.0);
+        module.visit(&mut members);
+        // Each group's values and gradients as one host array.
+        let flat: Vec<Option<(Device, Vec<f32>, Vec<f32>)>> = members
+            .groups
+            .iter()
+            .map(|ms| {
+                (!ms.is_empty()).then(|| {
+                    let p = Tensor::cat(ms.iter().map(|m| m.p.clone()).collect(), 0);
+                    let g = Tensor::cat(ms.iter().map(|m| m.g.clone()).collect(), 0);
+                    (p.device(), host(p), host(g))
+                })
+            })
+            .collect();
+        let sum_sq: f64 = flat.iter().flatten().map(|(_, _, g)| sum_squares(g)).sum();
+        let grad_norm = sum_sq.sqrt() as f32;
         let clip = (self.max_grad_norm / (grad_norm as f64 + 1e-6)).min(1.0);
         self.steps += 1;
-        let mut mapper = UpdateMapper {
-            optim: self,
-            grads,
-            path: Vec::new(),
-            params,
-            clip,
-            updated: 0,
-        };
-        let module = module.map(&mut mapper);
-        let updated = mapper.updated;
+        let mut new_values = HashMap::new();
+        for (gi, (ms, flat)) in members.groups.iter().zip(flat).enumerate() {
+            let Some((device, mut p, g)) = flat else {
+                continue;
+            };
+            let layout: Vec<(String, usize)> = ms.iter().map(|m| (m.path.clone(), m.len)).collect();
+            let mut state = self.take_state(gi, layout);
+            self.update(Group::ALL[gi], &mut p, &g, clip, &mut state, params);
+            let n = p.len();
+            let p = Tensor::<1>::from_data(TensorData::new(p, [n]), &device);
+            let mut offset = 0;
+            for m in ms {
+                new_values.insert(m.id, p.clone().narrow(0, offset, m.len));
+                offset += m.len;
+            }
+            self.groups[gi] = Some(state);
+        }
+        let updated = new_values.len();
+        let module = module.map(&mut Replace { new_values });
         (module, StepReport { grad_norm, updated })
     }
 
     /// The state as named host tensors (`<path>.m`, `<path>.v`) plus the step count.
     pub fn state(&self) -> Vec<(String, Vec<f32>)> {
-        let host = |t: &Tensor<1>| {
-            t.clone()
-                .into_data()
-                .convert::<f32>()
-                .try_into_vec::<f32>()
-                .expect("f32 state")
-        };
+        let mut by_path = self.loose.clone();
+        for state in self.groups.iter().flatten() {
+            by_path.extend(state.by_path());
+        }
         let mut out = Vec::new();
-        for (path, slot) in &self.slots {
-            out.push((format!("{path}.m"), host(&slot.m)));
-            if let Some(v) = &slot.v {
-                out.push((format!("{path}.v"), host(v)));
-            }
+        for (path, (m, v)) in by_path {
+            out.extend(m.map(|m| (format!("{path}.m"), m)));
+            out.extend(v.map(|v| (format!("{path}.v"), v)));
         }
         out
     }
 
     /// Restore state written by [`Optimizer::state`].
-    pub fn load_state(&mut self, steps: u64, tensors: Vec<(String, Vec<f32>)>, device: &Device) {
+    pub fn load_state(&mut self, steps: u64, tensors: Vec<(String, Vec<f32>)>) {
         self.steps = steps;
-        self.slots.clear();
-        let mut v_parts = Vec::new();
+        self.groups = [None, None, None];
+        self.loose.clear();
         for (name, values) in tensors {
-            let t = Tensor::<1>::from_floats(values.as_slice(), device);
             if let Some(path) = name.strip_suffix(".m") {
-                self.slots.insert(path.to_string(), Slot { m: t, v: None });
+                self.loose.entry(path.to_string()).or_default().0 = Some(values);
             } else if let Some(path) = name.strip_suffix(".v") {
-                v_parts.push((path.to_string(), t));
-            }
-        }
-        for (path, t) in v_parts {
-            if let Some(slot) = self.slots.get_mut(&path) {
-                slot.v = Some(t);
+                self.loose.entry(path.to_string()).or_default().1 = Some(values);
             }
         }
     }
 
-    fn update(&mut self, path: &str, p: Tensor<1>, g: Tensor<1>, params: StepParams) -> Tensor<1> {
-        let group = Group::of(path);
+    /// Group `gi`'s state laid out as `layout`: the kept one when the layout is unchanged, else
+    /// rebuilt parameter by parameter (zeros for a parameter without state: a first step).
+    fn take_state(&mut self, gi: usize, layout: Vec<(String, usize)>) -> GroupState {
+        if let Some(state) = self.groups[gi].take() {
+            if state.layout == layout {
+                return state;
+            }
+            self.loose.extend(state.by_path());
+        }
+        let adam = self.kind == OptimizerKind::AdamW;
+        let (mut m, mut v) = (Vec::new(), Vec::new());
+        for (path, n) in &layout {
+            let (pm, pv) = self.loose.remove(path).unwrap_or_default();
+            let fits = |x: Option<Vec<f32>>| x.filter(|x| x.len() == *n).unwrap_or(vec![0.0; *n]);
+            m.extend(fits(pm));
+            if adam {
+                v.extend(fits(pv));
+            }
+        }
+        GroupState { layout, m, v }
+    }
+
+    /// One group's update, in place, over its flat values `p` and gradients `g` (scaled by
+    /// `clip` first): one pass per element, chunks in parallel.
+    fn update(
+        &self,
+        group: Group,
+        p: &mut [f32],
+        g: &[f32],
+        clip: f64,
+        state: &mut GroupState,
+        params: StepParams,
+    ) {
         let lr = match group {
             Group::Bias => params.bias_lr,
             _ => params.weight_lr,
-        };
+        } as f32;
         let decay = if group == Group::Weight {
-            self.weight_decay
+            self.weight_decay as f32
         } else {
             0.0
         };
+        let clip = clip.min(1.0) as f32;
+        let chunks = p
+            .par_chunks_mut(CHUNK)
+            .zip(g.par_chunks(CHUNK))
+            .zip(state.m.par_chunks_mut(CHUNK));
         match self.kind {
             OptimizerKind::Sgd => {
-                let mu = params.momentum;
-                let d = if decay > 0.0 {
-                    g + p.clone() * decay
-                } else {
-                    g
-                };
-                let buf = match self.slots.remove(path) {
-                    Some(slot) => slot.m * mu + d.clone(),
-                    None => d.clone(),
-                };
-                let step = d + buf.clone() * mu;
-                self.slots
-                    .insert(path.to_string(), Slot { m: buf, v: None });
-                p - step * lr
+                let mu = params.momentum as f32;
+                chunks.for_each(|((p, g), m)| {
+                    for ((p, &g), b) in p.iter_mut().zip(g).zip(m) {
+                        let d = g * clip + *p * decay;
+                        // A fresh buffer is zeros, so the first step's `b = d` needs no branch.
+                        *b = mu * *b + d;
+                        *p -= lr * (d + mu * *b);
+                    }
+                });
             }
             OptimizerKind::AdamW => {
-                let (b1, b2, eps) = (self.beta1, 0.999f64, 1e-8f64);
-                let p = if decay > 0.0 {
-                    p.clone() * (1.0 - lr * decay)
-                } else {
-                    p
-                };
-                let (m, v) = match self.slots.remove(path) {
-                    Some(Slot { m, v: Some(v) }) => (
-                        m * b1 + g.clone() * (1.0 - b1),
-                        v * b2 + g.square() * (1.0 - b2),
-                    ),
-                    _ => (g.clone() * (1.0 - b1), g.square() * (1.0 - b2)),
-                };
+                let (b1, b2, eps) = (self.beta1, 0.999f64, 1e-8f32);
                 let t = self.steps as i32;
-                let (bc1, bc2) = (1.0 - b1.powi(t), 1.0 - b2.powi(t));
-                let denom = v.clone().sqrt() / bc2.sqrt() + eps;
-                let out = p - m.clone() / denom * (lr / bc1);
-                self.slots.insert(path.to_string(), Slot { m, v: Some(v) });
-                out
+                let step = (lr as f64 / (1.0 - b1.powi(t))) as f32;
+                let root_bc2 = (1.0 - b2.powi(t)).sqrt() as f32;
+                let (b1, b2) = (b1 as f32, b2 as f32);
+                let shrink = 1.0 - lr * decay;
+                chunks
+                    .zip(state.v.par_chunks_mut(CHUNK))
+                    .for_each(|(((p, g), m), v)| {
+                        for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m).zip(v) {
+                            let g = g * clip;
+                            *m = b1 * *m + (1.0 - b1) * g;
+                            *v = b2 * *v + (1.0 - b2) * g * g;
+                            *p = *p * shrink - step * *m / (v.sqrt() / root_bc2 + eps);
+                        }
+                    });
             }
         }
     }
 }
 
-struct NormVisitor<'a> {
-    grads: &'a Grads,
-    path: Vec<String>,
-    freeze: usize,
-    sum: Option<Tensor<1>>,
+/// Elements per parallel chunk of an update.
+const CHUNK: usize = 1 << 15;
+
+/// `Σ g²` in `f64`, chunks in parallel.
+fn sum_squares(g: &[f32]) -> f64 {
+    g.par_chunks(CHUNK)
+        .map(|c| c.iter().map(|&x| (x as f64) * (x as f64)).sum::<f64>())
+        .sum()
 }
 
-impl ModuleVisitor for NormVisitor<'_> {
+impl GroupState {
+    /// The state split by parameter path.
+    fn by_path(&self) -> Vec<(String, HostSlot)> {
+        let mut offset = 0;
+        let mut out = Vec::new();
+        for (path, n) in &self.layout {
+            let at = offset..offset + n;
+            let v = (!self.v.is_empty()).then(|| self.v[at.clone()].to_vec());
+            out.push((path.clone(), (Some(self.m[at].to_vec()), v)));
+            offset += n;
+        }
+        out
+    }
+}
+
+fn host(t: Tensor<1>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("f32 state")
+}
+
+/// A trainable parameter with a gradient, flattened.
+struct Member {
+    id: ParamId,
+    path: String,
+    len: usize,
+    /// The value (inner device).
+    p: Tensor<1>,
+    g: Tensor<1>,
+}
+
+/// Takes the gradient of every trainable parameter out of `grads`, by group, in visiting order.
+struct Members<'a> {
+    grads: &'a mut Grads,
+    path: Vec<String>,
+    freeze: usize,
+    groups: [Vec<Member>; 3],
+}
+
+impl ModuleVisitor for Members<'_> {
     fn enter_module(&mut self, name: &str, _container_type: &str) {
         self.path.push(name.to_string());
     }
@@ -404,62 +501,44 @@ impl ModuleVisitor for NormVisitor<'_> {
     }
 
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        if is_frozen(&self.path.join("."), self.freeze) {
+        let path = self.path.join(".");
+        if is_frozen(&path, self.freeze) {
             return;
         }
-        if let Some(g) = self.grads.map.get(&param.id) {
-            let sq = g.clone().square().sum();
-            self.sum = Some(match self.sum.take() {
-                Some(s) => s + sq,
-                None => sq,
-            });
-        }
+        let Some(g) = self.grads.map.remove(&param.id) else {
+            return;
+        };
+        let t = param.val();
+        let len = t.dims().iter().product();
+        let inner = if t.device().is_autodiff() {
+            t.inner()
+        } else {
+            t
+        };
+        let group = Group::of(&path) as usize;
+        self.groups[group].push(Member {
+            id: param.id,
+            path,
+            len,
+            p: inner.reshape([len]),
+            g,
+        });
     }
 }
 
-struct UpdateMapper<'a> {
-    optim: &'a mut Optimizer,
-    grads: Grads,
-    path: Vec<String>,
-    params: StepParams,
-    clip: f64,
-    updated: usize,
+/// Puts the updated values (flat, inner device) in place of their parameters.
+struct Replace {
+    new_values: HashMap<ParamId, Tensor<1>>,
 }
 
-impl ModuleMapper for UpdateMapper<'_> {
-    fn enter_module(&mut self, name: &str, _container_type: &str) {
-        self.path.push(name.to_string());
-    }
-
-    fn exit_module(&mut self, _name: &str, _container_type: &str) {
-        self.path.pop();
-    }
-
+impl ModuleMapper for Replace {
     fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
-        let path = self.path.join(".");
-        if is_frozen(&path, self.optim.freeze) {
-            return param;
-        }
         let (id, tensor, mapper) = param.consume();
-        let Some(grad) = self.grads.map.remove(&id) else {
+        let Some(value) = self.new_values.remove(&id) else {
             return Param::from_mapped_value(id, tensor, mapper);
         };
         let require_grad = tensor.is_require_grad();
-        let dims = tensor.dims();
-        let n: usize = dims.iter().product();
-        let inner = if tensor.device().is_autodiff() {
-            tensor.inner()
-        } else {
-            tensor
-        };
-        let g = grad;
-        let g = if self.clip < 1.0 { g * self.clip } else { g };
-        let updated = self
-            .optim
-            .update(&path, inner.reshape([n]), g, self.params)
-            .reshape(dims);
-        self.updated += 1;
-        let mut out = Tensor::from_inner(updated);
+        let mut out = Tensor::from_inner(value.reshape(tensor.dims()));
         if require_grad {
             out = out.require_grad();
         }

@@ -535,7 +535,7 @@ impl Trainer {
                         ),
                     });
                 }
-                optimizer.load_state(s.counters.optimizer_steps, s.optim, &device);
+                optimizer.load_state(s.counters.optimizer_steps, s.optim);
                 ema.load(s.ema, s.counters.ema_updates)
                     .map_err(|message| Error::Resume {
                         dir: dir.clone(),
