@@ -295,24 +295,28 @@ impl Optimizer {
         };
         module.visit(&mut members);
         // Each group's values and gradients as one host array.
-        let flat: Vec<Option<(Device, Vec<f32>, Vec<f32>)>> = members
+        let flat: Vec<Option<Flat>> = members
             .groups
             .iter()
             .map(|ms| {
                 (!ms.is_empty()).then(|| {
                     let p = Tensor::cat(ms.iter().map(|m| m.p.clone()).collect(), 0);
                     let g = Tensor::cat(ms.iter().map(|m| m.g.clone()).collect(), 0);
-                    (p.device(), host(p), host(g))
+                    Flat {
+                        device: p.device(),
+                        p: host(p),
+                        g: host(g),
+                    }
                 })
             })
             .collect();
-        let sum_sq: f64 = flat.iter().flatten().map(|(_, _, g)| sum_squares(g)).sum();
+        let sum_sq: f64 = flat.iter().flatten().map(|f| sum_squares(&f.g)).sum();
         let grad_norm = sum_sq.sqrt() as f32;
         let clip = (self.max_grad_norm / (grad_norm as f64 + 1e-6)).min(1.0);
         self.steps += 1;
         let mut new_values = HashMap::new();
         for (gi, (ms, flat)) in members.groups.iter().zip(flat).enumerate() {
-            let Some((device, mut p, g)) = flat else {
+            let Some(Flat { device, mut p, g }) = flat else {
                 continue;
             };
             let layout: Vec<(String, usize)> = ms.iter().map(|m| (m.path.clone(), m.len)).collect();
@@ -471,6 +475,13 @@ fn host(t: Tensor<1>) -> Vec<f32> {
         .convert::<f32>()
         .try_into_vec::<f32>()
         .expect("f32 state")
+}
+
+/// One group's values and gradients, concatenated on the host, and the device they came from.
+struct Flat {
+    device: Device,
+    p: Vec<f32>,
+    g: Vec<f32>,
 }
 
 /// A trainable parameter with a gradient, flattened.

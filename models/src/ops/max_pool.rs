@@ -55,7 +55,7 @@ impl Window {
 /// `[N, C, H, W]` → `[N, C, (H − 1)/s + 1, (W − 1)/s + 1]`.
 pub fn max_pool(x: &Tensor<4>, window: Window) -> Option<Tensor<4>> {
     let [_, _, h, w] = x.dims();
-    if window.k % 2 == 0 || window.stride == 0 || u32::try_from(h * w).is_err() {
+    if window.k.is_multiple_of(2) || window.stride == 0 || u32::try_from(h * w).is_err() {
         return None;
     }
     // The forward's winner positions, handed to the backward's state.
