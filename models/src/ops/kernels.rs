@@ -720,6 +720,78 @@ fn valid_cols(g: ConvGeom, kx: usize, wo: usize) -> (usize, usize) {
     (lo, hi)
 }
 
+/// Anchors per step of the DFL loops: their running values stay in registers.
+const DFL_STEP: usize = 64;
+
+multiversion! {
+    /// The DFL expectation of one side of one image: `logits` holds `bins` rows of `a` anchors
+    /// (`bins × a`, row-major). Writes all of `p` (the softmax over the rows, `bins × a`) and of
+    /// `e` (`Σ_k k·p_k`, `a`).
+    pub fn dfl_forward_side(
+        logits: &[f32],
+        bins: usize,
+        p: &mut [MaybeUninit<f32>],
+        e: &mut [MaybeUninit<f32>],
+    ) {
+        let a = e.len();
+        assert!(logits.len() == bins * a && p.len() == bins * a, "dfl_forward_side: lengths");
+        for i0 in (0..a).step_by(DFL_STEP) {
+            let n = DFL_STEP.min(a - i0);
+            let (mut max, mut sum, mut num) = ([f32::MIN; DFL_STEP], [0f32; DFL_STEP], [0f32; DFL_STEP]);
+            for k in 0..bins {
+                for (m, &v) in max[..n].iter_mut().zip(&logits[k * a + i0..][..n]) {
+                    *m = m.max(v);
+                }
+            }
+            for k in 0..bins {
+                let row = &logits[k * a + i0..][..n];
+                let out = &mut p[k * a + i0..][..n];
+                for j in 0..n {
+                    let x = exp(row[j] - max[j]);
+                    out[j].write(x);
+                    sum[j] += x;
+                    num[j] += k as f32 * x;
+                }
+            }
+            let inv: [f32; DFL_STEP] = std::array::from_fn(|j| 1.0 / sum[j]);
+            for k in 0..bins {
+                for (q, &s) in p[k * a + i0..][..n].iter_mut().zip(&inv) {
+                    // SAFETY: written in the loop above.
+                    let v = unsafe { q.assume_init() };
+                    q.write(v * s);
+                }
+            }
+            for j in 0..n {
+                e[i0 + j].write(num[j] * inv[j]);
+            }
+        }
+    }
+}
+
+multiversion! {
+    /// The adjoint of [`dfl_forward_side`]: `dlogits_k = p_k · (k − e) · g`, writing all of `dl`
+    /// (`bins × a`) from `p` (`bins × a`), `e` and `g` (`a`).
+    pub fn dfl_backward_side(
+        p: &[f32],
+        e: &[f32],
+        g: &[f32],
+        bins: usize,
+        dl: &mut [MaybeUninit<f32>],
+    ) {
+        let a = e.len();
+        assert!(
+            p.len() == bins * a && g.len() == a && dl.len() == bins * a,
+            "dfl_backward_side: lengths"
+        );
+        for k in 0..bins {
+            let (pk, out) = (&p[k * a..][..a], &mut dl[k * a..][..a]);
+            for j in 0..a {
+                out[j].write(pk[j] * (k as f32 - e[j]) * g[j]);
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -11,6 +11,7 @@
 //! - [`silu`]: SiLU as one node, vectorised and multi-threaded.
 //! - [`avg_pool_2x2_s1`]: AConv/ADown's 2×2 stride-1 average pool as one node.
 //! - [`max_pool`]: ADown's and SPPELAN's max pools as one node.
+//! - [`dfl_expectation`]: the box decoder's expectation over the DFL bins, for the loss.
 //! - [`cat_channels`] and [`upsample_nearest2`]: the neck's copies, on the pool.
 //! - [`kernels`]: the slice loops both use; `buffer`: their output buffers, zeroed on the pool;
 //!   `flex`: their view of Flex tensors.
@@ -26,6 +27,7 @@ pub mod concat;
 pub mod conv_act_eval;
 pub mod conv_bias;
 pub mod conv_bn_act;
+pub mod dfl;
 mod flex;
 pub mod kernels;
 pub mod max_pool;
@@ -41,6 +43,7 @@ pub use concat::cat_channels;
 pub use conv_act_eval::{EvalAffine, conv_affine_act};
 pub use conv_bias::conv_bias;
 pub use conv_bn_act::{ConvBnActOutput, ConvSpec, conv_bn_act};
+pub use dfl::dfl_expectation;
 pub use kernels::Act;
 pub use max_pool::{Window, max_pool};
 pub use silu::silu;
@@ -369,6 +372,48 @@ mod tests {
                 wts,
             );
         }
+    }
+
+    #[test]
+    fn dfl_expectation_matches_burn_on_a_channel_slice_forward_and_gradient() {
+        use burn::tensor::activation::softmax;
+        let device = Device::flex().autodiff();
+        let (b, sides, bins, a) = (3, 4, 16, 70);
+        // Logits with two extra channels after the box part, as the head's output has them.
+        let x = Tensor::<3>::random(
+            [b, sides * bins + 2, a],
+            Distribution::Normal(0.0, 2.0),
+            &device,
+        )
+        .require_grad();
+        let wts = Tensor::<3>::random([b, sides, a], Distribution::Uniform(-1.0, 1.0), &device);
+        let part = || x.clone().narrow(1, 0, sides * bins);
+        let fast = dfl_expectation(&part(), bins).expect("applies on Flex");
+        let k = Tensor::<1>::from_floats(
+            (0..bins).map(|k| k as f32).collect::<Vec<_>>().as_slice(),
+            &device,
+        )
+        .reshape([1, 1, bins, 1]);
+        let plain = (softmax(part().reshape([b, sides, bins, a]), 2) * k)
+            .sum_dim(2)
+            .reshape([b, sides, a]);
+        close(
+            "dfl",
+            as4_3(fast.clone().detach()),
+            as4_3(plain.clone().detach()),
+        );
+        let gf = (fast * wts.clone()).sum().backward();
+        let gp = (plain * wts).sum().backward();
+        close(
+            "dfl dx",
+            as4_3(x.grad(&gf).unwrap()),
+            as4_3(x.grad(&gp).unwrap()),
+        );
+    }
+
+    fn as4_3(t: Tensor<3>) -> Tensor<4> {
+        let [a, b, c] = t.dims();
+        t.reshape([1, a, b, c])
     }
 
     /// Inference (validation, `eval`) takes the same pools on plain Flex.

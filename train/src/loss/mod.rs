@@ -128,6 +128,28 @@ pub fn dfl_loss(logits: Tensor<3>, targets: &[[f32; 4]]) -> Tensor<1> {
         .reshape([n])
 }
 
+/// `Σ_k k · softmax_k` over each side's [`REG_MAX`] bins, through
+/// [`gazegate_models::ops::dfl_expectation`] on Flex.
+///
+/// # Shapes
+/// `[B, 4·REG_MAX, A]` → `[B, 4, A]`.
+fn expected_distances(box_logits: Tensor<3>) -> Tensor<3> {
+    use gazegate_models::ops;
+    if let Some(d) = ops::enabled()
+        .then(|| ops::dfl_expectation(&box_logits, REG_MAX))
+        .flatten()
+    {
+        return d;
+    }
+    let [b, _, a] = box_logits.dims();
+    let bins: Vec<f32> = (0..REG_MAX).map(|k| k as f32).collect();
+    let bins =
+        Tensor::<1>::from_floats(bins.as_slice(), &box_logits.device()).reshape([1, 1, REG_MAX, 1]);
+    (softmax(box_logits.reshape([b, 4, REG_MAX, a]), 2) * bins)
+        .sum_dim(2)
+        .reshape([b, 4, a])
+}
+
 impl LossConfig {
     /// The loss of a batch.
     ///
@@ -165,17 +187,7 @@ impl LossConfig {
 
         // Predicted boxes (grid units of their level): expectation over the 16 bins, dist2bbox.
         let (points, strides) = anchors(&shapes, &device);
-        let bins = Tensor::<1>::from_floats(
-            (0..REG_MAX)
-                .map(|k| k as f32)
-                .collect::<Vec<_>>()
-                .as_slice(),
-            &device,
-        )
-        .reshape([1, 1, REG_MAX, 1]);
-        let dist = (softmax(box_logits.clone().reshape([b, 4, REG_MAX, a]), 2) * bins)
-            .sum_dim(2)
-            .reshape([b, 4, a]);
+        let dist = expected_distances(box_logits.clone());
         let mut sides = dist.chunk(2, 1);
         let rb = sides.pop().expect("rb");
         let lt = sides.pop().expect("lt");
