@@ -220,7 +220,7 @@ impl Runner {
                         * 0.5;
                 let maps = self.train.forward_train(x);
                 let loss = maps
-                    .levels
+                    .levels()
                     .into_iter()
                     .map(|m| m.sum())
                     .reduce(|a, b| a + b)

@@ -164,11 +164,62 @@ pub struct Detect {
     nc: usize,
 }
 
-/// The head's raw per-level maps, as training losses take them.
+/// The head's raw per-level maps, as training losses take them: the box and class branches'
+/// outputs, kept apart (the loss and the decoder flatten each on its own, so the Ultralytics
+/// `cat[box, cls]` of a level is only built where asked for, by [`HeadMaps::levels`]).
 #[derive(Debug, Clone)]
 pub struct HeadMaps {
-    /// `[B, 4·16 + nc, H_i, W_i]` for P3, P4, P5: DFL logits then class logits.
-    pub levels: Vec<Tensor<4>>,
+    /// `[B, 4·16, H_i, W_i]` DFL logits for P3, P4, P5.
+    pub boxes: Vec<Tensor<4>>,
+    /// `[B, nc, H_i, W_i]` class logits for P3, P4, P5.
+    pub classes: Vec<Tensor<4>>,
+}
+
+impl HeadMaps {
+    /// `[B, 4·16 + nc, H_i, W_i]` per level: DFL logits then class logits (Ultralytics' `Detect`
+    /// training output).
+    pub fn levels(&self) -> Vec<Tensor<4>> {
+        self.boxes
+            .iter()
+            .zip(&self.classes)
+            .map(|(b, c)| cat_channels(vec![b.clone(), c.clone()]))
+            .collect()
+    }
+
+    /// Each level's `[H_i, W_i]`.
+    pub fn shapes(&self) -> Vec<[usize; 2]> {
+        self.boxes
+            .iter()
+            .map(|m| {
+                let [_, _, h, w] = m.dims();
+                [h, w]
+            })
+            .collect()
+    }
+
+    /// `([B, 64, A], [B, nc, A])`: the box and class logits of all levels end to end along the
+    /// anchors (A = Σ H_i·W_i, each level row-major).
+    pub fn flat(&self) -> (Tensor<3>, Tensor<3>) {
+        (flatten(&self.boxes), flatten(&self.classes))
+    }
+}
+
+/// `cat([m.flatten(2) for m in levels], 2)`, through [`ops::flatten_levels`] on Flex.
+fn flatten(levels: &[Tensor<4>]) -> Tensor<3> {
+    if let Some(t) = ops::enabled()
+        .then(|| ops::flatten_levels(levels))
+        .flatten()
+    {
+        return t;
+    }
+    let flat = levels
+        .iter()
+        .map(|m| {
+            let [b, c, h, w] = m.dims();
+            m.clone().reshape([b, c, h * w])
+        })
+        .collect();
+    Tensor::cat(flat, 2)
 }
 
 /// Decoded predictions (what the exported ONNX graph returns as `output0`, plus the logits).
@@ -248,21 +299,17 @@ impl Detect {
     }
 
     /// ```text
-    /// map_i = cat[cv2_i(x_i), cv3_i(x_i)]
+    /// box_i = cv2_i(x_i);  cls_i = cv3_i(x_i)
     /// ```
     /// # Shapes
-    /// `x_i = [B, ch_i, H_i, W_i]` → `[B, 64 + nc, H_i, W_i]`.
+    /// `x_i = [B, ch_i, H_i, W_i]` → `[B, 64, H_i, W_i]` and `[B, nc, H_i, W_i]`.
     pub fn forward_maps(&self, xs: [Tensor<4>; 3]) -> HeadMaps {
-        let levels = xs
-            .into_iter()
-            .zip(self.cv2.iter().zip(&self.cv3))
-            .map(|(x, (b, c))| {
-                let bx = b.iter().fold(x.clone(), |t, s| s.forward(t));
-                let cx = c.iter().fold(x, |t, s| s.forward(t));
-                cat_channels(vec![bx, cx])
-            })
-            .collect();
-        HeadMaps { levels }
+        let (mut boxes, mut classes) = (Vec::new(), Vec::new());
+        for (x, (b, c)) in xs.into_iter().zip(self.cv2.iter().zip(&self.cv3)) {
+            boxes.push(b.iter().fold(x.clone(), |t, s| s.forward(t)));
+            classes.push(c.iter().fold(x, |t, s| s.forward(t)));
+        }
+        HeadMaps { boxes, classes }
     }
 
     /// Decode the raw maps: DFL expectation, anchor points (cell centres), `dist2bbox` to xywh,
@@ -273,31 +320,11 @@ impl Detect {
     /// xywh = ((x1y1 + x2y2)/2, x2y2 − x1y1) · stride;   scores = σ(cls)
     /// ```
     /// # Shapes
-    /// levels `[B, 64 + nc, H_i, W_i]` → output `[B, 4 + nc, A]`, A = Σ H_i W_i.
+    /// levels `[B, 64, H_i, W_i]` and `[B, nc, H_i, W_i]` → output `[B, 4 + nc, A]`, A = Σ H_i W_i.
     pub fn decode(&self, maps: &HeadMaps) -> Decoded {
-        let first = &maps.levels[0];
-        let [b, no, _, _] = first.dims();
-        let device = first.device();
-        let flat: Vec<Tensor<3>> = maps
-            .levels
-            .iter()
-            .map(|m| {
-                let [_, _, h, w] = m.dims();
-                m.clone().reshape([b, no, h * w])
-            })
-            .collect();
-        let x = Tensor::cat(flat, 2);
-        let mut parts = x.split_with_sizes(vec![4 * REG_MAX, self.nc], 1);
-        let cls_logits = parts.pop().expect("class part");
-        let box_logits = parts.pop().expect("box part");
-        let shapes: Vec<[usize; 2]> = maps
-            .levels
-            .iter()
-            .map(|m| {
-                let [_, _, h, w] = m.dims();
-                [h, w]
-            })
-            .collect();
+        let device = maps.boxes[0].device();
+        let (box_logits, cls_logits) = maps.flat();
+        let shapes = maps.shapes();
         let (points, strides) = anchors(&shapes, &device);
         let dist = self.dfl.forward(box_logits.clone());
         let mut sides = dist.chunk(2, 1);

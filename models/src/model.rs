@@ -462,7 +462,8 @@ impl YoloV9 {
     /// The raw per-level head maps (what the training loss consumes).
     ///
     /// # Shapes
-    /// `[B, 3, H, W]` → three `[B, 64 + nc, H/s, W/s]` for s = 8, 16, 32.
+    /// `[B, 3, H, W]` → three `[B, 64, H/s, W/s]` and three `[B, nc, H/s, W/s]` for s = 8, 16,
+    /// 32.
     pub fn forward_train(&self, x: Tensor<4>) -> HeadMaps {
         self.head().forward_maps(self.forward_neck(x))
     }

@@ -27,9 +27,9 @@ fn fused_and_unfused_yolov9t_agree_within_1e_4() {
     let fused = fused_model.forward_all(x);
     for (i, (a, b)) in fused
         .maps
-        .levels
+        .levels()
         .iter()
-        .zip(&unfused.maps.levels)
+        .zip(&unfused.maps.levels())
         .enumerate()
     {
         assert_close(&format!("level {i}"), &values(a), &values(b), 1e-4);
@@ -61,9 +61,9 @@ fn fusing_the_grouped_official_head_keeps_its_outputs() {
     let fused = model.fuse().forward_all(x);
     for (i, (a, b)) in fused
         .maps
-        .levels
+        .levels()
         .iter()
-        .zip(&unfused.maps.levels)
+        .zip(&unfused.maps.levels())
         .enumerate()
     {
         assert_close(&format!("level {i}"), &values(a), &values(b), 1e-4);

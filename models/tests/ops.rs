@@ -59,7 +59,7 @@ fn loss_weights(dims: [usize; 4], device: &Device) -> Tensor<4> {
 
 fn step(model: &YoloV9, x: &Tensor<4>, fused: bool) -> Step {
     ops::set_enabled(fused);
-    let maps = model.forward_train(x.clone()).levels;
+    let maps = model.forward_train(x.clone()).levels();
     let loss = maps
         .iter()
         .map(|m| (m.clone() * loss_weights(m.dims(), &x.device())).sum())

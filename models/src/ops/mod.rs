@@ -12,6 +12,7 @@
 //! - [`avg_pool_2x2_s1`]: AConv/ADown's 2×2 stride-1 average pool as one node.
 //! - [`max_pool`]: ADown's and SPPELAN's max pools as one node.
 //! - [`dfl_expectation`]: the box decoder's expectation over the DFL bins, for the loss.
+//! - [`flatten_levels`]: the head's three levels end to end along the anchors.
 //! - [`cat_channels`] and [`upsample_nearest2`]: the neck's copies, on the pool.
 //! - [`kernels`]: the slice loops both use; `buffer`: their output buffers, zeroed on the pool;
 //!   `flex`: their view of Flex tensors.
@@ -28,6 +29,7 @@ pub mod conv_act_eval;
 pub mod conv_bias;
 pub mod conv_bn_act;
 pub mod dfl;
+pub mod flatten;
 mod flex;
 pub mod kernels;
 pub mod max_pool;
@@ -44,6 +46,7 @@ pub use conv_act_eval::{EvalAffine, conv_affine_act};
 pub use conv_bias::conv_bias;
 pub use conv_bn_act::{ConvBnActOutput, ConvSpec, conv_bn_act};
 pub use dfl::dfl_expectation;
+pub use flatten::flatten_levels;
 pub use kernels::Act;
 pub use max_pool::{Window, max_pool};
 pub use silu::silu;
@@ -409,6 +412,49 @@ mod tests {
             as4_3(x.grad(&gf).unwrap()),
             as4_3(x.grad(&gp).unwrap()),
         );
+    }
+
+    #[test]
+    fn flatten_levels_matches_burn_forward_and_gradient() {
+        let device = Device::flex().autodiff();
+        let leaf = |h: usize, w: usize| {
+            Tensor::<4>::random([2, 5, h, w], Distribution::Normal(0.0, 1.0), &device)
+                .require_grad()
+        };
+        let levels = [leaf(6, 7), leaf(3, 4), leaf(2, 2)];
+        // The middle level is also used elsewhere, so its gradient is a sum.
+        let run = |fast: bool| {
+            let parts: Vec<Tensor<4>> = levels.iter().map(|l| l.clone() * 1.5).collect();
+            let flat = if fast {
+                flatten_levels(&parts).expect("applies on Flex")
+            } else {
+                let flat = parts.iter().map(|m| {
+                    let [b, c, h, w] = m.dims();
+                    m.clone().reshape([b, c, h * w])
+                });
+                Tensor::cat(flat.collect(), 2)
+            };
+            let wts = Tensor::<3>::from_data(
+                TensorData::new(
+                    (0..2 * 5 * 58)
+                        .map(|i| (i % 11) as f32 - 5.0)
+                        .collect::<Vec<_>>(),
+                    [2, 5, 58],
+                ),
+                &device,
+            );
+            let loss = (flat.clone() * wts).sum() + parts[1].clone().sum();
+            (flat.detach(), loss.backward())
+        };
+        let ((yf, gf), (yp, gp)) = (run(true), run(false));
+        close("flatten", as4_3(yf), as4_3(yp));
+        for (i, l) in levels.iter().enumerate() {
+            close(
+                &format!("flatten d level {i}"),
+                l.grad(&gf).unwrap(),
+                l.grad(&gp).unwrap(),
+            );
+        }
     }
 
     fn as4_3(t: Tensor<3>) -> Tensor<4> {

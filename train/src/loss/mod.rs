@@ -157,33 +157,17 @@ impl LossConfig {
     /// loader's [`gazegate_dataset::Batch`] has them. `input_hw`: the network input size.
     ///
     /// # Shapes
-    /// `maps.levels[i] = [B, 4·16 + nc, H/s, W/s]`.
+    /// `maps.boxes[i] = [B, 4·16, H/s, W/s]`, `maps.classes[i] = [B, nc, H/s, W/s]`.
     pub fn compute(
         &self,
         maps: &HeadMaps,
         targets: &[[f32; 6]],
         input_hw: [usize; 2],
     ) -> LossOutput {
-        let first = &maps.levels[0];
-        let [b, no, _, _] = first.dims();
-        let nc = no - 4 * REG_MAX;
-        let device = first.device();
-        let shapes: Vec<[usize; 2]> = maps
-            .levels
-            .iter()
-            .map(|m| [m.dims()[2], m.dims()[3]])
-            .collect();
-        let flat: Vec<Tensor<3>> = maps
-            .levels
-            .iter()
-            .zip(&shapes)
-            .map(|(m, &[h, w])| m.clone().reshape([b, no, h * w]))
-            .collect();
-        let x = Tensor::cat(flat, 2);
-        let a = x.dims()[2];
-        let mut parts = x.split_with_sizes(vec![4 * REG_MAX, nc], 1);
-        let cls_logits = parts.pop().expect("class part");
-        let box_logits = parts.pop().expect("box part");
+        let (box_logits, cls_logits) = maps.flat();
+        let [b, nc, a] = cls_logits.dims();
+        let device = box_logits.device();
+        let shapes = maps.shapes();
 
         // Predicted boxes (grid units of their level): expectation over the 16 bins, dist2bbox.
         let (points, strides) = anchors(&shapes, &device);
@@ -409,11 +393,15 @@ mod tests {
         let nc = 2;
         // 64×64 input: levels 8×8, 4×4, 2×2 (84 anchors). Zero maps: uniform DFL (each side 7.5
         // grid units), class logits 0 (σ = 0.5).
-        let maps = HeadMaps {
-            levels: [8, 4, 2]
+        let zeros = |c: usize| {
+            [8, 4, 2]
                 .iter()
-                .map(|&s| Tensor::<4>::zeros([1, 64 + nc, s, s], &device))
-                .collect(),
+                .map(|&s| Tensor::<4>::zeros([1, c, s, s], &device))
+                .collect()
+        };
+        let maps = HeadMaps {
+            boxes: zeros(64),
+            classes: zeros(nc),
         };
         let empty = LossConfig::default().compute(&maps, &[], [64, 64]);
         // No targets: L_cls = 84·2·ln 2 / max(0, 1) = 116.4487; box and dfl 0; total 0.5 · that.
