@@ -38,8 +38,10 @@ def ultralytics(workdir, *extra):
 
 def ours(workdir):
     env = dict(os.environ, RAYON_NUM_THREADS=threads)
-    cmd = [gazegate, "train", data, "--epochs", "1", "--imgsz", imgsz, "--batch", batch, "--cache",
-           "--seed", "0", "--project", workdir, "--name", "run", "--profile", "--device", device]
+    # --from-scratch: random weights like Ultralytics' yolov9t.yaml (train fine-tunes by default).
+    cmd = [gazegate, "train", data, "--from-scratch", "--epochs", "1", "--imgsz", imgsz, "--batch",
+           batch, "--cache", "--seed", "0", "--project", workdir, "--name", "run", "--profile",
+           "--device", device]
     wrapped = [sys.executable, "-c",
                "import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True); "
                "print('peak_rss_kib', resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)"] + cmd
