@@ -133,8 +133,7 @@ impl Dfl {
         let mut conv = Conv2dConfig::new([REG_MAX, 1], [1, 1])
             .with_bias(false)
             .init(device);
-        let bins: Vec<f32> = (0..REG_MAX).map(|k| k as f32).collect();
-        let weight = Tensor::<1>::from_floats(bins.as_slice(), device).reshape([1, REG_MAX, 1, 1]);
+        let weight = bins(device).reshape([1, REG_MAX, 1, 1]);
         conv.weight = Param::from_tensor(weight).set_require_grad(false);
         Dfl { conv }
     }
@@ -145,11 +144,39 @@ impl Dfl {
     /// # Shapes
     /// `[B, 4·16, A]` (side-major: channel = side·16 + bin) → `[B, 4, A]` in grid units.
     pub fn forward(&self, box_logits: Tensor<3>) -> Tensor<3> {
-        let [b, _, a] = box_logits.dims();
-        let p = softmax(box_logits.reshape([b, 4, REG_MAX, a]), 2);
-        let w = self.conv.weight.val().reshape([1, 1, REG_MAX, 1]);
-        (p * w).sum_dim(2).reshape([b, 4, a])
+        expectation(box_logits, self.conv.weight.val().reshape([REG_MAX]))
     }
+}
+
+/// `[0, 1, …, REG_MAX − 1]`: the DFL projection.
+fn bins(device: &Device) -> Tensor<1> {
+    let bins: Vec<f32> = (0..REG_MAX).map(|k| k as f32).collect();
+    Tensor::<1>::from_floats(bins.as_slice(), device)
+}
+
+/// `Σ_k w_k · softmax_k(logits_side)` for each side, with Burn's operations.
+fn expectation(box_logits: Tensor<3>, w: Tensor<1>) -> Tensor<3> {
+    let [b, _, a] = box_logits.dims();
+    let p = softmax(box_logits.reshape([b, 4, REG_MAX, a]), 2);
+    (p * w.reshape([1, 1, REG_MAX, 1]))
+        .sum_dim(2)
+        .reshape([b, 4, a])
+}
+
+/// [`Dfl::forward`] without the module (the loss's box decode): `Σ_k k · softmax_k` over each
+/// side's bins, through [`ops::dfl_expectation`] on Flex.
+///
+/// # Shapes
+/// `[B, 4·16, A]` → `[B, 4, A]` in grid units.
+pub fn expected_distances(box_logits: Tensor<3>) -> Tensor<3> {
+    if let Some(d) = ops::enabled()
+        .then(|| ops::dfl_expectation(&box_logits, REG_MAX))
+        .flatten()
+    {
+        return d;
+    }
+    let device = box_logits.device();
+    expectation(box_logits, bins(&device))
 }
 
 /// The detection head (`Detect` or `DDetect`) over the three levels P3, P4, P5.

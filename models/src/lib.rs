@@ -51,7 +51,8 @@ pub use blocks::{
 };
 pub use error::Error;
 pub use head::{
-    Decoded, Detect, DetectConfig, Dfl, HeadFlavour, HeadMaps, HeadStage, REG_MAX, STRIDES, anchors,
+    Decoded, Detect, DetectConfig, Dfl, HeadFlavour, HeadMaps, HeadStage, REG_MAX, STRIDES,
+    anchors, expected_distances,
 };
 pub use model::{
     HEAD_INDEX, LAYERS, Layer, LayerInfo, Outputs, Spec, Variant, YoloV9, YoloV9Config,

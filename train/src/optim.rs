@@ -406,7 +406,7 @@ impl Optimizer {
         } else {
             0.0
         };
-        let clip = clip.min(1.0) as f32;
+        let clip = clip as f32;
         let chunks = p
             .par_chunks_mut(CHUNK)
             .zip(g.par_chunks(CHUNK))

@@ -112,6 +112,37 @@ pub(crate) unsafe fn par_written_with<T: Send>(
     (out, per_piece)
 }
 
+/// Two buffers made together on the pool: `fill(i, a_i, b_i)` gets piece `i` of each (`piece_a`
+/// and `piece_b` long), uninitialised; both must have the same number of pieces.
+///
+/// # Safety
+/// `fill` must write every element of both pieces it is given (or panic).
+pub(crate) unsafe fn par_written_pair<U: Send>(
+    [len_a, piece_a]: [usize; 2],
+    [len_b, piece_b]: [usize; 2],
+    fill: impl Fn(usize, &mut [MaybeUninit<f32>], &mut [MaybeUninit<U>]) + Sync,
+) -> (Vec<f32>, Vec<U>) {
+    let (piece_a, piece_b) = (piece_a.max(1), piece_b.max(1));
+    assert_eq!(
+        len_a.div_ceil(piece_a),
+        len_b.div_ceil(piece_b),
+        "par_written_pair: piece counts"
+    );
+    let mut a: Vec<f32> = Vec::with_capacity(len_a);
+    let mut b: Vec<U> = Vec::with_capacity(len_b);
+    a.spare_capacity_mut()[..len_a]
+        .par_chunks_mut(piece_a)
+        .zip(b.spare_capacity_mut()[..len_b].par_chunks_mut(piece_b))
+        .enumerate()
+        .for_each(|(i, (pa, pb))| fill(i, pa, pb));
+    // SAFETY: the pieces cover both buffers, and the caller's `fill` wrote all of each.
+    unsafe {
+        a.set_len(len_a);
+        b.set_len(len_b);
+    }
+    (a, b)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -144,6 +175,19 @@ mod tests {
             });
             assert_eq!(s, [7.0; 3], "untouched by the nested call");
         });
+    }
+
+    #[test]
+    fn paired_pieces_are_filled_together() {
+        // SAFETY: each call writes both of its pieces whole.
+        let (a, b) = unsafe {
+            par_written_pair([6, 2], [3, 1], |i, pa, pb| {
+                pa.fill(MaybeUninit::new(i as f32));
+                pb[0].write(10 * i as u32);
+            })
+        };
+        assert_eq!(a, [0., 0., 1., 1., 2., 2.]);
+        assert_eq!(b, [0, 10, 20]);
     }
 
     #[test]

@@ -7,6 +7,7 @@
 //! passes) ran on one thread while the other waited: about 3 % of a training step.
 
 use std::cell::Cell;
+use std::mem::MaybeUninit;
 
 use burn::backend::Flex;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
@@ -14,8 +15,8 @@ use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops};
 use burn::backend::flex::FlexTensor;
 use burn::prelude::*;
-use rayon::prelude::*;
 
+use super::buffer::{par_written, par_written_pair};
 use super::flex::{Images, as_image_blocks, contiguous, dims4, slice};
 use super::kernels;
 use super::node::one_input_node_with;
@@ -35,7 +36,7 @@ pub fn dfl_expectation(logits: &Tensor<3>, bins: usize) -> Option<Tensor<3>> {
     let kept = Cell::new(None);
     let forward = |input: &FlexTensor| {
         let (e, p) = forward(input, bins);
-        kept.set(Some((p, slice(&e).to_vec())));
+        kept.set(Some((p, e.clone())));
         e
     };
     let state = |_input: FlexTensor| {
@@ -57,23 +58,12 @@ fn forward(input: &FlexTensor, bins: usize) -> (FlexTensor, Vec<f32>) {
     let [b, c, a, _] = dims4(input);
     let images = Images::of(input).expect("as_image_blocks made image blocks");
     let sides = c / bins;
-    let (mut p, mut e) = (
-        Vec::with_capacity(b * c * a),
-        Vec::with_capacity(b * sides * a),
-    );
-    p.spare_capacity_mut()[..b * c * a]
-        .par_chunks_mut(bins * a)
-        .zip(e.spare_capacity_mut()[..b * sides * a].par_chunks_mut(a))
-        .enumerate()
-        .for_each(|(i, (p, e))| {
-            let logits = &images.image(i / sides)[(i % sides) * bins * a..][..bins * a];
-            kernels::dfl_forward_side(logits, bins, p, e);
-        });
-    // SAFETY: the pieces cover both buffers, and `dfl_forward_side` writes all of each piece.
-    unsafe {
-        p.set_len(b * c * a);
-        e.set_len(b * sides * a);
-    }
+    let side = |i: usize, p: &mut [MaybeUninit<f32>], e: &mut [MaybeUninit<f32>]| {
+        let logits = &images.image(i / sides)[(i % sides) * bins * a..][..bins * a];
+        kernels::dfl_forward_side(logits, bins, p, e);
+    };
+    // SAFETY: `dfl_forward_side` writes all of both of its pieces.
+    let (p, e) = unsafe { par_written_pair([b * c * a, bins * a], [b * sides * a, a], side) };
     let e = FlexTensor::from_data(TensorData::new(e, [b, sides, a, 1]));
     (e, p)
 }
@@ -87,8 +77,8 @@ struct State {
     dims: [usize; 4],
     /// The forward's softmax, `[B, S, bins, A]`.
     p: Vec<f32>,
-    /// The forward's output, `[B, S, A]`.
-    e: Vec<f32>,
+    /// The forward's output, `[B, S, A, 1]`.
+    e: FlexTensor,
 }
 
 impl Backward<Flex, 1> for DflOp {
@@ -103,24 +93,14 @@ impl Backward<Flex, 1> for DflOp {
             p,
             e,
         } = ops.state;
-        let g = slice(&dz);
+        let (g, e) = (slice(&dz), slice(&e));
         let side = bins * a;
-        let mut dl: Vec<f32> = Vec::with_capacity(b * sides * side);
-        dl.spare_capacity_mut()[..b * sides * side]
-            .par_chunks_mut(side)
-            .enumerate()
-            .for_each(|(i, out)| {
-                let at = i * a..(i + 1) * a;
-                kernels::dfl_backward_side(
-                    &p[i * side..][..side],
-                    &e[at.clone()],
-                    &g[at],
-                    bins,
-                    out,
-                );
-            });
-        // SAFETY: the pieces cover `dl`, and `dfl_backward_side` writes all of each.
-        unsafe { dl.set_len(b * sides * side) };
+        let run = |i: usize, out: &mut [MaybeUninit<f32>]| {
+            let at = i * a..(i + 1) * a;
+            kernels::dfl_backward_side(&p[i * side..][..side], &e[at.clone()], &g[at], bins, out);
+        };
+        // SAFETY: `dfl_backward_side` writes all of its piece.
+        let dl = unsafe { par_written(b * sides * side, side, true, run) };
         grads.register::<Flex>(
             node.id,
             FlexTensor::from_data(TensorData::new(dl, [b, sides * bins, a, 1])),

@@ -16,9 +16,8 @@ use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops};
 use burn::backend::flex::FlexTensor;
 use burn::prelude::*;
-use rayon::prelude::*;
 
-use super::buffer::par_buffer;
+use super::buffer::{par_buffer, par_written_pair};
 use super::flex::{Images, as_image_blocks, contiguous, dims4, slice};
 use super::node::one_input_node_with;
 
@@ -79,21 +78,12 @@ fn forward(input: &FlexTensor, window: Window) -> (FlexTensor, Vec<u32>) {
     let images = Images::of(input).expect("as_image_blocks made image blocks");
     let (ho, wo) = (window.out_len(h), window.out_len(w));
     let (plane, len) = (ho * wo, n * c * ho * wo);
-    let mut out: Vec<f32> = Vec::with_capacity(len);
-    let mut at: Vec<u32> = Vec::with_capacity(len);
-    out.spare_capacity_mut()[..len]
-        .par_chunks_mut(plane)
-        .zip(at.spare_capacity_mut()[..len].par_chunks_mut(plane))
-        .enumerate()
-        .for_each(|(i, (o, a))| {
-            let src = &images.image(i / c)[(i % c) * h * w..][..h * w];
-            pool_plane(src, [h, w], window, o, a);
-        });
-    // SAFETY: the pieces cover `[0, len)` of both, and `pool_plane` writes all of each.
-    unsafe {
-        out.set_len(len);
-        at.set_len(len);
-    }
+    let pool = |i: usize, o: &mut [MaybeUninit<f32>], a: &mut [MaybeUninit<u32>]| {
+        let src = &images.image(i / c)[(i % c) * h * w..][..h * w];
+        pool_plane(src, [h, w], window, o, a);
+    };
+    // SAFETY: `pool_plane` writes all of both of its pieces.
+    let (out, at) = unsafe { par_written_pair([len, plane], [len, plane], pool) };
     let out = FlexTensor::from_data(TensorData::new(out, [n, c, ho, wo]));
     (out, at)
 }
@@ -130,11 +120,12 @@ pub fn pool_plane(
         }
     }
     // Column pass over the row maxima, rows in order so that ties keep the earlier row.
+    let (mut m, mut best) = (vec![0f32; wo], vec![0u32; wo]);
     for oy in 0..ho {
         let (lo, hi) = window.span(oy, h);
         let (o, a) = (&mut out[oy * wo..][..wo], &mut at[oy * wo..][..wo]);
-        let mut m = row_max[lo * wo..][..wo].to_vec();
-        let mut best = row_at[lo * wo..][..wo].to_vec();
+        m.copy_from_slice(&row_max[lo * wo..][..wo]);
+        best.copy_from_slice(&row_at[lo * wo..][..wo]);
         for y in lo + 1..hi {
             let (vs, ps) = (&row_max[y * wo..][..wo], &row_at[y * wo..][..wo]);
             for x in 0..wo {

@@ -14,8 +14,8 @@
 pub mod assigner;
 
 use burn::prelude::*;
-use burn::tensor::activation::{log_softmax, sigmoid, softmax};
-use gazegate_models::{HeadMaps, REG_MAX, anchors};
+use burn::tensor::activation::{log_softmax, sigmoid};
+use gazegate_models::{HeadMaps, REG_MAX, anchors, expected_distances};
 
 pub use assigner::{AssignerConfig, Assignment, GtBox, Positive, Predictions, ciou};
 
@@ -126,28 +126,6 @@ pub fn dfl_loss(logits: Tensor<3>, targets: &[[f32; 4]]) -> Tensor<1> {
         .neg()
         .mean_dim(1)
         .reshape([n])
-}
-
-/// `Σ_k k · softmax_k` over each side's [`REG_MAX`] bins, through
-/// [`gazegate_models::ops::dfl_expectation`] on Flex.
-///
-/// # Shapes
-/// `[B, 4·REG_MAX, A]` → `[B, 4, A]`.
-fn expected_distances(box_logits: Tensor<3>) -> Tensor<3> {
-    use gazegate_models::ops;
-    if let Some(d) = ops::enabled()
-        .then(|| ops::dfl_expectation(&box_logits, REG_MAX))
-        .flatten()
-    {
-        return d;
-    }
-    let [b, _, a] = box_logits.dims();
-    let bins: Vec<f32> = (0..REG_MAX).map(|k| k as f32).collect();
-    let bins =
-        Tensor::<1>::from_floats(bins.as_slice(), &box_logits.device()).reshape([1, 1, REG_MAX, 1]);
-    (softmax(box_logits.reshape([b, 4, REG_MAX, a]), 2) * bins)
-        .sum_dim(2)
-        .reshape([b, 4, a])
 }
 
 impl LossConfig {
