@@ -17,6 +17,7 @@
 //!   `output0`, decoding inside, Ultralytics metadata).
 //! - [`bench`]: CPU backend throughput measurement.
 //! - [`ops`]: fused training operations for Flex (conv + BN + SiLU with a hand-written backward).
+//! - [`pool`]: keeping the rayon pool's workers polling through a training step.
 //!
 //! ```no_run
 //! use burn::prelude::*;
@@ -40,6 +41,7 @@ mod head;
 mod load_report;
 mod model;
 pub mod ops;
+pub mod pool;
 mod precision;
 mod soup;
 mod weights;

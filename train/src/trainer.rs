@@ -792,8 +792,12 @@ impl Trainer {
     pub fn train_batch(&mut self, batch: &Batch, epoch: usize, b: usize) -> Result<BatchLoss> {
         // On a worker of rayon's pool (in place when already on one), so that the graph's
         // serial work and the ops' parallel loops share the pool's threads instead of a third
-        // thread waking them: 1.12x the images/s of a 320 epoch on 2 cores.
-        rayon::scope(|_| self.run_batch(batch, epoch, b))
+        // thread waking them: 1.12x the images/s of a 320 epoch on 2 cores. The other workers
+        // poll through the step instead of parking between loops (`KeepAwake`, 1.06x).
+        rayon::scope(|_| {
+            let _awake = gazegate_models::pool::KeepAwake::start();
+            self.run_batch(batch, epoch, b)
+        })
     }
 
     fn run_batch(&mut self, batch: &Batch, epoch: usize, b: usize) -> Result<BatchLoss> {

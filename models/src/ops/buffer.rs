@@ -57,6 +57,13 @@ pub(crate) fn par_buffer(
     unsafe { par_written(len, piece, parallel, fill) }
 }
 
+/// The most pieces one task takes when `count` are shared out: at least four tasks per thread,
+/// so that a worker which joins late still finds work (rayon's own split leaves pairs of
+/// images, and an op's tail could keep one core waiting for a quarter of it).
+pub(crate) fn max_leaf(count: usize) -> usize {
+    (count / (4 * rayon::current_num_threads())).max(1)
+}
+
 /// `s` viewed as possibly uninitialised, for writers that take such buffers.
 ///
 /// # Safety
@@ -95,8 +102,10 @@ pub(crate) unsafe fn par_written_with<T: Send>(
     let spare = &mut out.spare_capacity_mut()[..len];
     let piece = piece.max(1);
     let per_piece: Vec<T> = if parallel {
+        let leaf = max_leaf(len.div_ceil(piece));
         spare
             .par_chunks_mut(piece)
+            .with_max_len(leaf)
             .enumerate()
             .map(|(i, p)| fill(i, p))
             .collect()
@@ -133,6 +142,7 @@ pub(crate) unsafe fn par_written_pair<U: Send>(
     a.spare_capacity_mut()[..len_a]
         .par_chunks_mut(piece_a)
         .zip(b.spare_capacity_mut()[..len_b].par_chunks_mut(piece_b))
+        .with_max_len(max_leaf(len_a.div_ceil(piece_a)))
         .enumerate()
         .for_each(|(i, (pa, pb))| fill(i, pa, pb));
     // SAFETY: the pieces cover both buffers, and the caller's `fill` wrote all of each.

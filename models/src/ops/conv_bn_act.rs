@@ -273,7 +273,11 @@ pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -
     };
     let groups = n.div_ceil(IMAGES_PER_PARTIAL);
     let partial: Vec<Vec<f32>> = if images_in_parallel {
-        (0..groups).into_par_iter().map(per_group).collect()
+        (0..groups)
+            .into_par_iter()
+            .with_max_len(1)
+            .map(per_group)
+            .collect()
     } else {
         (0..groups).map(per_group).collect()
     };
