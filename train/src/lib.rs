@@ -4,6 +4,7 @@
 //! - [`optim`], [`schedule`], [`ema`]: SGD (Nesterov) / AdamW over three parameter groups with
 //!   nominal-batch gradient accumulation, global-norm clipping, warmup then linear or cosine
 //!   decay, and the model EMA (yolov9.md §6).
+//! - [`memory`]: glibc told to keep freed memory for the next step.
 //! - [`trainer`]: the loop — per-epoch validation on the EMA weights, results files, atomic
 //!   `last`/`best` checkpoints with the full training state, exact resume, early stopping.
 //!
@@ -21,6 +22,7 @@ pub mod eval;
 pub mod finish;
 mod init;
 pub mod loss;
+pub mod memory;
 pub mod optim;
 pub mod profile;
 pub mod results;

@@ -654,6 +654,7 @@ impl Trainer {
     /// Train until the last epoch, early stopping, or `stop` becoming true (checked after every
     /// batch; the state is then saved and the run can be resumed).
     pub fn run(&mut self, stop: &AtomicBool, progress: &mut dyn Progress) -> Result<Summary> {
+        crate::memory::retain_freed_memory();
         let started = Instant::now();
         let epochs = self.config.epochs;
         while self.counters.epoch < epochs {
