@@ -3,7 +3,7 @@
 //! Why: rayon parks an idle worker after about 33 rounds of `sched_yield` (tens of
 //! microseconds), and on a virtual machine whose idle vCPU halts at once (`cpuidle haltpoll`
 //! with `guest_halt_poll_ns=0`, as here) waking it again takes 30-50 µs (p50, `futex` wake to
-//! run). A training step is some 600 parallel loops with serial graph work between them, so on
+//! run). A training step is hundreds of parallel loops with serial graph work between them, so on
 //! 2 cores one of the two pool threads ran alone in 29 % of a 320 px epoch's 1 ms slots
 //! (`perf`). OpenMP, which PyTorch runs on, spins before it sleeps (`OMP_WAIT_POLICY=active`
 //! behaviour); [`KeepAwake`] gives our pool the same for the span it is held.
