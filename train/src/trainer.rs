@@ -654,7 +654,6 @@ impl Trainer {
     /// Train until the last epoch, early stopping, or `stop` becoming true (checked after every
     /// batch; the state is then saved and the run can be resumed).
     pub fn run(&mut self, stop: &AtomicBool, progress: &mut dyn Progress) -> Result<Summary> {
-        crate::memory::retain_freed_memory();
         let started = Instant::now();
         let epochs = self.config.epochs;
         while self.counters.epoch < epochs {
@@ -795,6 +794,8 @@ impl Trainer {
         // serial work and the ops' parallel loops share the pool's threads instead of a third
         // thread waking them: 1.12x the images/s of a 320 epoch on 2 cores. The other workers
         // poll through the step instead of parking between loops (`KeepAwake`, 1.06x).
+        // Here rather than in `run`, so that `bench train`'s steps keep freed memory too.
+        crate::memory::retain_freed_memory();
         rayon::scope(|_| {
             let _awake = gazegate_models::pool::KeepAwake::start();
             self.run_batch(batch, epoch, b)

@@ -132,8 +132,9 @@ pub(crate) unsafe fn par_written_pair<U: Send>(
     fill: impl Fn(usize, &mut [MaybeUninit<f32>], &mut [MaybeUninit<U>]) + Sync,
 ) -> (Vec<f32>, Vec<U>) {
     let (piece_a, piece_b) = (piece_a.max(1), piece_b.max(1));
+    let pieces = len_a.div_ceil(piece_a);
     assert_eq!(
-        len_a.div_ceil(piece_a),
+        pieces,
         len_b.div_ceil(piece_b),
         "par_written_pair: piece counts"
     );
@@ -142,7 +143,7 @@ pub(crate) unsafe fn par_written_pair<U: Send>(
     a.spare_capacity_mut()[..len_a]
         .par_chunks_mut(piece_a)
         .zip(b.spare_capacity_mut()[..len_b].par_chunks_mut(piece_b))
-        .with_max_len(max_leaf(len_a.div_ceil(piece_a)))
+        .with_max_len(max_leaf(pieces))
         .enumerate()
         .for_each(|(i, (pa, pb))| fill(i, pa, pb));
     // SAFETY: the pieces cover both buffers, and the caller's `fill` wrote all of each.

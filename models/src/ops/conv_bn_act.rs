@@ -31,7 +31,7 @@ use burn::backend::{Autodiff, Flex};
 use burn::prelude::*;
 use rayon::prelude::*;
 
-use super::buffer::{as_uninit, par_buffer, par_written, with_scratch};
+use super::buffer::{as_uninit, max_leaf, par_buffer, par_written, with_scratch};
 use super::flex::{Images, as_image_blocks, contiguous, dims4, slice, to_vec};
 use super::kernels::{self, Act, Affine, ConvGeom, Nchw};
 
@@ -275,7 +275,7 @@ pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -
     let partial: Vec<Vec<f32>> = if images_in_parallel {
         (0..groups)
             .into_par_iter()
-            .with_max_len(1)
+            .with_max_len(max_leaf(groups))
             .map(per_group)
             .collect()
     } else {
