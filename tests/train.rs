@@ -213,6 +213,21 @@ fn bad_train_input_is_a_clear_error() {
         "{}",
         stdout(&missing)
     );
+    // An unknown wait policy: named with its variable, before any run folder.
+    let policy = Command::new(env!("CARGO_BIN_EXE_gazegate"))
+        .args(["train", "data/data.yaml", "--imgsz", "64"])
+        .env("GAZEGATE_WAIT_POLICY", "spin")
+        .current_dir(dir.path())
+        .output()
+        .expect("run gazegate");
+    assert_eq!(policy.status.code(), Some(2));
+    assert!(
+        stderr(&policy).contains(
+            "GAZEGATE_WAIT_POLICY: \"spin\" is not a wait policy (expected active or passive)"
+        ),
+        "{}",
+        stderr(&policy)
+    );
     assert!(!dir.path().join("runs").exists());
 }
 

@@ -12,7 +12,6 @@
 //! spinning thread takes a core from them).
 
 use std::sync::Arc;
-use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
@@ -26,31 +25,49 @@ const IDLE_SPAN: Duration = Duration::from_micros(200);
 static SPINNING: AtomicUsize = AtomicUsize::new(0);
 
 /// What idle pool workers do while a [`KeepAwake`] is held: `Active` (the default) polls for
-/// work, `Passive` parks them as rayon does. Read once from `GAZEGATE_WAIT_POLICY`
-/// (`active` / `passive`, as OpenMP's `OMP_WAIT_POLICY`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// work, `Passive` parks them as rayon does. Named as OpenMP's `OMP_WAIT_POLICY` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum WaitPolicy {
     /// Idle workers poll for work and yield the CPU between polls.
+    #[default]
     Active,
     /// Idle workers park (rayon's own behaviour).
     Passive,
 }
 
+/// The environment variable [`WaitPolicy::from_env`] reads.
+pub const WAIT_POLICY_VAR: &str = "GAZEGATE_WAIT_POLICY";
+
+/// A wait policy name other than `active` or `passive`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0:?} is not a wait policy (expected active or passive)")]
+pub struct UnknownWaitPolicy(pub String);
+
+impl std::str::FromStr for WaitPolicy {
+    type Err = UnknownWaitPolicy;
+
+    /// `active` or `passive`, in any case.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s.eq_ignore_ascii_case("active") {
+            Ok(Self::Active)
+        } else if s.eq_ignore_ascii_case("passive") {
+            Ok(Self::Passive)
+        } else {
+            Err(UnknownWaitPolicy(s.to_string()))
+        }
+    }
+}
+
 impl WaitPolicy {
-    /// The process's policy: `GAZEGATE_WAIT_POLICY`, `Active` when unset. Any value other than
-    /// `active` or `passive` (case-insensitive) counts as `Active` and is reported once on
-    /// stderr.
-    pub fn from_env() -> Self {
-        static POLICY: OnceLock<WaitPolicy> = OnceLock::new();
-        *POLICY.get_or_init(|| match std::env::var("GAZEGATE_WAIT_POLICY") {
-            Err(_) => Self::Active,
-            Ok(v) if v.eq_ignore_ascii_case("passive") => Self::Passive,
-            Ok(v) if v.eq_ignore_ascii_case("active") => Self::Active,
-            Ok(v) => {
-                eprintln!("GAZEGATE_WAIT_POLICY={v:?}: expected active or passive; using active");
-                Self::Active
+    /// The policy [`WAIT_POLICY_VAR`] names; `Active` when it is unset or empty.
+    pub fn from_env() -> Result<Self, UnknownWaitPolicy> {
+        match std::env::var(WAIT_POLICY_VAR) {
+            Ok(v) if !v.is_empty() => v.parse(),
+            Ok(_) | Err(std::env::VarError::NotPresent) => Ok(Self::Active),
+            Err(std::env::VarError::NotUnicode(v)) => {
+                Err(UnknownWaitPolicy(v.to_string_lossy().into_owned()))
             }
-        })
+        }
     }
 }
 
@@ -62,11 +79,6 @@ pub struct KeepAwake {
 }
 
 impl KeepAwake {
-    /// [`KeepAwake::with_policy`] under [`WaitPolicy::from_env`].
-    pub fn start() -> Option<Self> {
-        Self::with_policy(WaitPolicy::from_env())
-    }
-
     /// Starts `threads − 1` spinners on the current pool. `None` under `Passive`, when the
     /// caller is not on a pool worker, or when the pool has one thread.
     pub fn with_policy(policy: WaitPolicy) -> Option<Self> {
@@ -181,5 +193,14 @@ mod tests {
                 .install(|| KeepAwake::with_policy(WaitPolicy::Active))
                 .is_none()
         );
+    }
+
+    #[test]
+    fn wait_policy_names_parse_and_others_are_named_in_the_error() {
+        assert_eq!("active".parse(), Ok(WaitPolicy::Active));
+        assert_eq!("PASSIVE".parse(), Ok(WaitPolicy::Passive));
+        let err = "spin".parse::<WaitPolicy>().unwrap_err();
+        assert_eq!(err, UnknownWaitPolicy("spin".into()));
+        assert!(err.to_string().contains("\"spin\" is not a wait policy"));
     }
 }

@@ -12,6 +12,7 @@ use gazegate_dataset::{
     AugmentConfig, Batch, Cache, DataConfig, Loader, LoaderConfig, Mosaic, Split,
 };
 use gazegate_models::export::Precision;
+use gazegate_models::pool::{KeepAwake, WAIT_POLICY_VAR, WaitPolicy};
 use gazegate_models::{CheckpointMeta, Variant, YoloV9, YoloV9Config, describe, read_checkpoint};
 
 use crate::ema::{Ema, EmaConfig, restore, snapshot};
@@ -279,6 +280,7 @@ pub struct Trainer {
     counters: Counters,
     elapsed_before: f64,
     profile: StepTimes,
+    wait_policy: WaitPolicy,
 }
 
 /// What `Trainer::new` and `Trainer::resume` gather before the trainer is assembled.
@@ -290,6 +292,15 @@ struct Parts {
     data: DataConfig,
     model: YoloV9,
     state: Option<TrainState>,
+    wait_policy: WaitPolicy,
+}
+
+/// The process's wait policy, checked before a run folder is touched.
+fn wait_policy() -> Result<WaitPolicy> {
+    WaitPolicy::from_env().map_err(|e| Error::Invalid {
+        name: WAIT_POLICY_VAR,
+        message: e.to_string(),
+    })
 }
 
 fn io_err(path: &Path, e: std::io::Error) -> Error {
@@ -309,6 +320,7 @@ impl Trainer {
         progress: &mut dyn Progress,
     ) -> Result<Self> {
         config.check()?;
+        let wait_policy = wait_policy()?;
         // The decay runs over the run's epochs; say so in args.json rather than the default's 100.
         config.schedule.epochs = config.epochs;
         let data = DataConfig::load(&config.data)?;
@@ -375,6 +387,7 @@ impl Trainer {
             data,
             model,
             state: None,
+            wait_policy,
         };
         Self::assemble(parts, progress)
     }
@@ -383,6 +396,7 @@ impl Trainer {
     /// stopped. The folder's `args.json` gives the configuration; the state must describe the
     /// same network and data set size.
     pub fn resume(dir: PathBuf, device: Device, progress: &mut dyn Progress) -> Result<Self> {
+        let wait_policy = wait_policy()?;
         let bad = |message: String| Error::Resume {
             dir: dir.clone(),
             message,
@@ -451,6 +465,7 @@ impl Trainer {
             data,
             model,
             state: Some(state),
+            wait_policy,
         };
         Self::assemble(parts, progress)
     }
@@ -465,6 +480,7 @@ impl Trainer {
             data,
             model,
             state,
+            wait_policy,
         } = parts;
         let loader_config = |augment: Option<AugmentConfig>, shuffle: bool| LoaderConfig {
             imgsz: config.imgsz,
@@ -591,6 +607,7 @@ impl Trainer {
             counters,
             elapsed_before,
             profile: StepTimes::default(),
+            wait_policy,
         })
     }
 
@@ -797,7 +814,7 @@ impl Trainer {
         // Here rather than in `run`, so that `bench train`'s steps keep freed memory too.
         crate::memory::retain_freed_memory();
         rayon::scope(|_| {
-            let _awake = gazegate_models::pool::KeepAwake::start();
+            let _awake = KeepAwake::with_policy(self.wait_policy);
             self.run_batch(batch, epoch, b)
         })
     }
