@@ -206,11 +206,13 @@ pub(crate) fn register_conv_grads(
     geom: ConvGeom,
 ) {
     let [n, c_out, _, _] = dims4(dy);
-    if let Some(id) = node_w {
-        grads.register::<Flex>(id, weight_grad(x, dy, geom, c_out));
-    }
-    if let Some(id) = node_x {
-        grads.register::<Flex>(id, input_grad(weight, dy, geom, n, c_out));
+    let dw = || node_w.map(|id| (id, weight_grad(x, dy, geom, c_out)));
+    let dx = || node_x.map(|id| (id, input_grad(weight, dy, geom, n, c_out)));
+    // Side by side on the pool: the two share no data, and the last image of one overlaps the
+    // other's work instead of leaving a thread idle at the end of each.
+    let (dw, dx) = rayon::join(dw, dx);
+    for (id, grad) in dw.into_iter().chain(dx) {
+        grads.register::<Flex>(id, grad);
     }
 }
 
@@ -281,7 +283,7 @@ pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -
     } else {
         (0..groups).map(per_group).collect()
     };
-    let dw = sum_transposed(&partial, ckk, c_out);
+    let dw = sum_transposed(partial, ckk, c_out);
     FlexTensor::from_data(TensorData::new(dw, [c_out, g.c, g.k, g.k]))
 }
 
@@ -289,17 +291,46 @@ pub fn weight_grad(x: &FlexTensor, dy: &FlexTensor, g: ConvGeom, c_out: usize) -
 /// add on one thread, still enough groups to keep two threads busy over a batch of 8.
 const IMAGES_PER_PARTIAL: usize = 2;
 
-/// `Σᵢ partialᵢᵀ` for `[rows × cols]` row-major partials, added in order, as `[cols × rows]`;
-/// each output row on the pool.
-fn sum_transposed(partial: &[Vec<f32>], rows: usize, cols: usize) -> Vec<f32> {
-    let mut out = vec![0f32; cols * rows];
-    out.par_chunks_mut(rows).enumerate().for_each(|(o, row)| {
-        for p in partial {
-            for (r, v) in row.iter_mut().enumerate() {
-                *v += p[r * cols + o];
+/// `Σᵢ partialᵢᵀ` for `[rows × cols]` row-major partials, added in order, as `[cols × rows]`.
+/// The sum runs along memory into the first partial, then one tiled transpose: reading each
+/// partial transposed (a stride of `cols` per element) cost more than a small layer's GEMMs.
+fn sum_transposed(mut partial: Vec<Vec<f32>>, rows: usize, cols: usize) -> Vec<f32> {
+    let (first, rest) = partial.split_first_mut().expect("at least one image group");
+    if !rest.is_empty() {
+        let chunks = first.len().div_ceil(SUM_CHUNK);
+        first
+            .par_chunks_mut(SUM_CHUNK)
+            .with_max_len(max_leaf(chunks))
+            .enumerate()
+            .for_each(|(i, acc)| {
+                for p in rest.iter() {
+                    for (a, &v) in acc.iter_mut().zip(&p[i * SUM_CHUNK..]) {
+                        *a += v;
+                    }
+                }
+            });
+    }
+    transpose(first, rows, cols)
+}
+
+/// Elements per task of the partial sums in [`sum_transposed`].
+const SUM_CHUNK: usize = 1 << 14;
+
+/// `[rows × cols]` row-major as `[cols × rows]`, a tile of 16 output rows per task (16 write
+/// streams, each read of `src` along a row).
+fn transpose(src: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    const TILE: usize = 16;
+    let mut out = vec![0f32; rows * cols];
+    out.par_chunks_mut(TILE * rows)
+        .enumerate()
+        .for_each(|(t, block)| {
+            let (c0, cn) = (t * TILE, TILE.min(cols - t * TILE));
+            for r in 0..rows {
+                for (j, &v) in src[r * cols + c0..][..cn].iter().enumerate() {
+                    block[j * rows + r] = v;
+                }
             }
-        }
-    });
+        });
     out
 }
 
@@ -587,5 +618,26 @@ mod tests {
         for threads in [2, 3, 4] {
             assert_eq!(on(threads), one, "{threads} threads");
         }
+    }
+
+    /// Partials added in order and transposed, across sum chunks and a partial last tile.
+    #[test]
+    fn sum_transposed_adds_in_order_and_transposes() {
+        let (rows, cols) = (301, 70);
+        assert!(rows * cols > SUM_CHUNK && !cols.is_multiple_of(16));
+        let partial: Vec<Vec<f32>> = (0..3)
+            .map(|p| {
+                (0..rows * cols)
+                    .map(|i| ((i * 7 + p * 13) % 29) as f32 * 0.1)
+                    .collect()
+            })
+            .collect();
+        let mut want = vec![0f32; rows * cols];
+        for r in 0..rows {
+            for c in 0..cols {
+                want[c * rows + r] = partial.iter().fold(0.0, |acc, p| acc + p[r * cols + c]);
+            }
+        }
+        assert_eq!(sum_transposed(partial, rows, cols), want);
     }
 }
