@@ -63,7 +63,7 @@ impl WaitPolicy {
     pub fn from_env() -> Result<Self, UnknownWaitPolicy> {
         match std::env::var(WAIT_POLICY_VAR) {
             Ok(v) if !v.is_empty() => v.parse(),
-            Ok(_) | Err(std::env::VarError::NotPresent) => Ok(Self::Active),
+            Ok(_) | Err(std::env::VarError::NotPresent) => Ok(Self::default()),
             Err(std::env::VarError::NotUnicode(v)) => {
                 Err(UnknownWaitPolicy(v.to_string_lossy().into_owned()))
             }

@@ -320,18 +320,20 @@ const SUM_CHUNK: usize = 1 << 14;
 /// streams, each read of `src` along a row).
 fn transpose(src: &[f32], rows: usize, cols: usize) -> Vec<f32> {
     const TILE: usize = 16;
-    let mut out = vec![0f32; rows * cols];
-    out.par_chunks_mut(TILE * rows)
-        .enumerate()
-        .for_each(|(t, block)| {
-            let (c0, cn) = (t * TILE, TILE.min(cols - t * TILE));
-            for r in 0..rows {
-                for (j, &v) in src[r * cols + c0..][..cn].iter().enumerate() {
-                    block[j * rows + r] = v;
-                }
+    let tile = |t: usize, block: &mut [MaybeUninit<f32>]| {
+        let c0 = t * TILE;
+        for r in 0..rows {
+            for (j, &v) in src[r * cols + c0..][..block.len() / rows]
+                .iter()
+                .enumerate()
+            {
+                block[j * rows + r].write(v);
             }
-        });
-    out
+        }
+    };
+    // SAFETY: a block holds `cn` whole output rows, and the loops write each of their `rows`
+    // elements.
+    unsafe { par_written(rows * cols, TILE * rows, true, tile) }
 }
 
 /// `y = W ∗ x` (no bias) as cache-blocked GEMMs, per image in parallel like [`weight_grad`]:
